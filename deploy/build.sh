@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Installs what is missing and builds Cambium into build/ (or $CAMBIUM_BUILD_DIR).
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+build=${CAMBIUM_BUILD_DIR:-$root/build}
+"$root/deploy/install-deps.sh"
+cmake -S "$root" -B "$build" -DCMAKE_BUILD_TYPE=Release >/dev/null
+cmake --build "$build" -j"$(nproc)"

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Installs every Debian 12 package Cambium needs to build, test and benchmark.
+# Idempotent: packages already present are skipped, apt-get runs only when needed.
+# usage: deploy/install-deps.sh   (run as root, or with sudo on PATH)
+set -euo pipefail
+
+PKGS=(
+  build-essential cmake pkg-config git ca-certificates
+  pocl-opencl-icd opencl-headers opencl-clhpp-headers ocl-icd-opencl-dev clinfo
+  libopenvdb-dev libtbb-dev libboost-iostreams-dev libblosc-dev zlib1g-dev
+  libdraco-dev draco libeigen3-dev
+  nlohmann-json3-dev libcpp-httplib-dev libssl-dev
+  libgtest-dev libgmock-dev
+  python3
+)
+# Node.js runs the Khronos glTF-Validator in the tests; any installed node will do.
+if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then PKGS+=(nodejs npm); fi
+
+missing=()
+for p in "${PKGS[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+if ((${#missing[@]})); then
+  SUDO=""
+  if [[ $(id -u) -ne 0 ]]; then SUDO="sudo"; fi
+  echo "install-deps: installing ${missing[*]}" >&2
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+else
+  echo "install-deps: all packages present" >&2
+fi

@@ -1,0 +1,64 @@
+// OpenCL runtime: device selection, one context and one program built once per process.
+//
+// Contract: Runtime::create() picks a device (Selector), configures a writable PoCL
+// kernel cache directory when the caller has not (POCL_CACHE_DIR), and builds the
+// embedded program; it throws std::runtime_error naming the platform and device, with the
+// full build log, when anything fails. A Runtime is shared by threads: each evaluation
+// makes its own in-order queue and kernel objects (OpenCL kernels are not thread-safe
+// for clSetKernelArg).
+#pragma once
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "compute/cl.hpp"
+
+namespace cambium::compute {
+
+// Platform and device: empty = first platform with a device (PoCL CPU on the embedded
+// default); otherwise a decimal index or a case-insensitive substring of the name.
+// Environment: CAMBIUM_CL_PLATFORM, CAMBIUM_CL_DEVICE (read by Selector::from_env).
+struct Selector {
+    std::string platform;
+    std::string device;
+    static Selector from_env();
+};
+
+struct DeviceInfo {
+    int platform_index, device_index;
+    std::string platform, device, version, driver;
+    bool is_cpu;
+};
+std::vector<DeviceInfo> list_devices();
+
+// Sets POCL_CACHE_DIR (unless already set) to a writable directory:
+// $XDG_CACHE_HOME/cambium/pocl, $HOME/.cache/cambium/pocl, or /tmp/cambium-pocl-<uid>.
+// Returns the directory in use. Must run before the first OpenCL call to take effect.
+std::string configure_kernel_cache();
+
+class Runtime {
+public:
+    static std::shared_ptr<Runtime> create(const Selector& sel = Selector::from_env());
+
+    const cl::Context& context() const { return context_; }
+    const cl::Device& device() const { return device_; }
+    const cl::Program& program() const { return program_; }
+    const std::string& platform_name() const { return platform_name_; }
+    const std::string& device_name() const { return device_name_; }
+    // SHA-256 of the embedded kernel source: part of every cache key.
+    const std::string& kernel_hash() const;
+    double build_ms() const { return build_ms_; }
+    std::string describe() const;  // "platform / device (driver)"
+
+private:
+    cl::Context context_;
+    cl::Device device_;
+    cl::Program program_;
+    std::string platform_name_, device_name_, driver_;
+    double build_ms_ = 0;
+};
+
+// Formats an OpenCL error code as its symbolic name ("CL_OUT_OF_RESOURCES (-5)").
+std::string cl_error_name(int code);
+
+}  // namespace cambium::compute

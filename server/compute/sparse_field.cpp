@@ -1,0 +1,262 @@
+#include "compute/sparse_field.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <stdexcept>
+
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
+
+#include "kernels/field_host.h"
+
+namespace cambium::compute {
+
+namespace {
+using clock_type = std::chrono::steady_clock;
+double ms_since(clock_type::time_point t0) {
+    return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
+}
+constexpr int32_t kKeyBias = 1 << 20;
+constexpr double kMargin = 1.25;  // voxels of growth around each brick for the bounds
+
+struct Pair {
+    uint64_t key;
+    uint32_t prim;
+    float upper;  // upper bound of this primitive's field over the grown brick
+    float lower;  // lower bound
+    bool operator<(const Pair& o) const { return key != o.key ? key < o.key : prim < o.prim; }
+};
+}  // namespace
+
+AlignedFloats::AlignedFloats(size_t n) : n_(n) {
+    if (n == 0) return;
+    const size_t bytes = ((n * sizeof(float) + 4095) / 4096) * 4096;
+    p_ = static_cast<float*>(std::aligned_alloc(4096, bytes));
+    if (!p_) throw std::bad_alloc();
+}
+AlignedFloats::AlignedFloats(AlignedFloats&& o) noexcept : p_(o.p_), n_(o.n_) { o.p_ = nullptr; o.n_ = 0; }
+AlignedFloats& AlignedFloats::operator=(AlignedFloats&& o) noexcept {
+    if (this != &o) { std::free(p_); p_ = o.p_; n_ = o.n_; o.p_ = nullptr; o.n_ = 0; }
+    return *this;
+}
+AlignedFloats::~AlignedFloats() { std::free(p_); }
+
+uint64_t brick_key(int32_t bx, int32_t by, int32_t bz) {
+    return (uint64_t(uint32_t(bx + kKeyBias)) << 42) | (uint64_t(uint32_t(by + kKeyBias)) << 21) |
+           uint64_t(uint32_t(bz + kKeyBias));
+}
+Coord brick_origin(uint64_t key) {
+    const int32_t bx = int32_t((key >> 42) & 0x1FFFFF) - kKeyBias;
+    const int32_t by = int32_t((key >> 21) & 0x1FFFFF) - kKeyBias;
+    const int32_t bz = int32_t(key & 0x1FFFFF) - kKeyBias;
+    return {bx * CM_BRICK, by * CM_BRICK, bz * CM_BRICK};
+}
+
+SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double h, const EvalOptions& opt) {
+    SparseField sf;
+    sf.voxel = h;
+    const double iso = CM_ISO;
+    const double B = CM_BRICK;
+    // Grown brick: voxels [-kMargin, 7 + kMargin] around the brick's own 0..7.
+    const double half_span = (0.5 * (B - 1) + kMargin) * h;
+    const double rho = std::sqrt(3.0) * half_span;
+
+    // 1. Spatial index: every (brick, primitive) pair where the primitive's support
+    //    reaches the grown brick, with bounds of its field there.
+    auto t0 = clock_type::now();
+    tbb::enumerable_thread_specific<std::vector<Pair>> local_pairs;
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, prog.size(), 16), [&](const tbb::blocked_range<size_t>& r) {
+        auto& out = local_pairs.local();
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            const model::PrimBounds& pb = prog.bounds[i];
+            int32_t lo[3], hi[3];
+            for (int k = 0; k < 3; ++k) {
+                const double mn = std::min(pb.a[k], pb.b[k]) - pb.support_radius;
+                const double mx = std::max(pb.a[k], pb.b[k]) + pb.support_radius;
+                // brick b's grown extent is [(8b - m) h, (8b + 7 + m) h]
+                lo[k] = int32_t(std::floor((mn / h - (B - 1) - kMargin) / B)) ;
+                hi[k] = int32_t(std::floor((mx / h + kMargin) / B));
+            }
+            for (int32_t bx = lo[0]; bx <= hi[0]; ++bx)
+                for (int32_t by = lo[1]; by <= hi[1]; ++by)
+                    for (int32_t bz = lo[2]; bz <= hi[2]; ++bz) {
+                        const std::array<double, 3> c{(bx * B + 0.5 * (B - 1)) * h, (by * B + 0.5 * (B - 1)) * h,
+                                                      (bz * B + 0.5 * (B - 1)) * h};
+                        const double d = model::prim_distance(prog, i, c);
+                        const double dlow = std::max(0.0, d - pb.lipschitz * rho);
+                        if (dlow >= pb.support) continue;
+                        const double dhigh = d + pb.lipschitz * rho;
+                        // float rounding margin on the bounds: the kernel works in float
+                        out.push_back({brick_key(bx, by, bz), uint32_t(i), float(model::wyvill(dlow, pb.support) + 1e-5),
+                                       float(model::wyvill(dhigh, pb.support) - 1e-5)});
+                    }
+        }
+    });
+    std::vector<Pair> pairs;
+    {
+        size_t n = 0;
+        for (auto& v : local_pairs) n += v.size();
+        pairs.reserve(n);
+        for (auto& v : local_pairs) {
+            pairs.insert(pairs.end(), v.begin(), v.end());
+            std::vector<Pair>().swap(v);
+        }
+    }
+    tbb::parallel_sort(pairs.begin(), pairs.end());
+    sf.stats.index_ms = ms_since(t0);
+
+    // 2. Classification of each candidate brick from the summed bounds.
+    t0 = clock_type::now();
+    sf.row_begin.push_back(0);
+    for (size_t s = 0; s < pairs.size();) {
+        size_t e = s;
+        double upper = 0, lower = 0;
+        while (e < pairs.size() && pairs[e].key == pairs[s].key) {
+            upper += pairs[e].upper;
+            lower += std::max(0.0f, pairs[e].lower);
+            ++e;
+        }
+        ++sf.stats.candidate_bricks;
+        if (upper < iso) {
+            ++sf.stats.outside_bricks;
+        } else if (lower >= iso) {
+            sf.inside_origins.push_back(brick_origin(pairs[s].key));
+        } else {
+            sf.eval_origins.push_back(brick_origin(pairs[s].key));
+            sf.eval_keys.push_back(pairs[s].key);
+            for (size_t k = s; k < e; ++k) sf.row_list.push_back(pairs[k].prim);
+            sf.row_begin.push_back(uint32_t(sf.row_list.size()));
+        }
+        s = e;
+    }
+    std::vector<Pair>().swap(pairs);
+    sf.stats.inside_bricks = sf.inside_origins.size();
+    sf.stats.evaluated_bricks = sf.eval_origins.size();
+    sf.stats.brick_prim_pairs = sf.row_list.size();
+    sf.stats.prim_evals = double(sf.row_list.size()) * B * B * B;
+    sf.stats.classify_ms = ms_since(t0);
+
+    // 3. Device evaluation of the evaluated bricks, in chunks.
+    t0 = clock_type::now();
+    const size_t nb = sf.eval_origins.size();
+    const size_t per = CM_BRICK * CM_BRICK * CM_BRICK;
+    sf.values = AlignedFloats(nb * per);
+    if (nb > 0) {
+        const cl::Context& ctx = rt.context();
+        cl::CommandQueue q(ctx, rt.device());
+        cl::Kernel k(rt.program(), "eval_bricks");
+        std::vector<cl_int4> origins(nb);
+        for (size_t b = 0; b < nb; ++b) origins[b] = cl_int4{{sf.eval_origins[b][0], sf.eval_origins[b][1], sf.eval_origins[b][2], 0}};
+        auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
+        cl::Buffer d_prims(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
+        cl::Buffer d_orig(ctx, ro, nb * sizeof(cl_int4), origins.data());
+        cl::Buffer d_begin(ctx, ro, sf.row_begin.size() * sizeof(uint32_t), sf.row_begin.data());
+        cl::Buffer d_list(ctx, ro, std::max<size_t>(1, sf.row_list.size()) * sizeof(uint32_t),
+                          sf.row_list.empty() ? nullptr : sf.row_list.data());
+        cl::Buffer d_out(ctx, CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR, nb * per * sizeof(float), sf.values.data());
+        const size_t local = std::max<size_t>(1, opt.local_size);
+        for (size_t b0 = 0; b0 < nb; b0 += opt.chunk_bricks) {
+            const size_t cnt = std::min(opt.chunk_bricks, nb - b0);
+            // The chunk's brick range travels as the global offset (sub-buffers would
+            // need device-aligned offsets).
+            k.setArg(0, d_prims);
+            k.setArg(1, d_orig);
+            k.setArg(2, d_begin);
+            k.setArg(3, d_list);
+            k.setArg(4, float(h));
+            k.setArg(5, cl_uint(nb));
+            k.setArg(6, d_out);
+            const size_t items = ((cnt + local - 1) / local) * local;
+            q.enqueueNDRangeKernel(k, cl::NDRange(b0), cl::NDRange(items), cl::NDRange(local));
+            if (opt.progress) {
+                q.finish();
+                opt.progress(double(b0 + cnt) / double(nb));
+            }
+        }
+        // Map to make the results visible in the host buffer (no copy on CPU devices).
+        void* mapped = q.enqueueMapBuffer(d_out, CL_TRUE, CL_MAP_READ, 0, nb * per * sizeof(float));
+        if (mapped != sf.values.data()) std::memcpy(sf.values.data(), mapped, nb * per * sizeof(float));
+        q.enqueueUnmapMemObject(d_out, mapped);
+        q.finish();
+    }
+    sf.stats.kernel_ms = ms_since(t0);
+    return sf;
+}
+
+void evaluate_brick_host(const model::FieldProgram& prog, const SparseField& sf, size_t b, float* out) {
+    const Coord o = sf.eval_origins[b];
+    const float h = float(sf.voxel);
+    for (int x = 0; x < CM_BRICK; ++x)
+        for (int y = 0; y < CM_BRICK; ++y)
+            for (int z = 0; z < CM_BRICK; ++z) {
+                const float f = kern::sum_field(float(o[0] + x) * h, float(o[1] + y) * h, float(o[2] + z) * h,
+                                                prog.prims.data(), sf.row_list.data(), sf.row_begin[b], sf.row_begin[b + 1]);
+                out[(x << 6) | (y << 3) | z] = CM_ISO - f;
+            }
+}
+
+std::vector<float> gradients(const Runtime& rt, const model::FieldProgram& prog, const SparseField& sf,
+                             const std::vector<float>& points, double eps) {
+    const size_t n = points.size() / 3;
+    std::vector<float> out(points.size());
+    if (n == 0) return out;
+    if (sf.eval_keys.empty()) throw std::logic_error("gradients: field has no evaluated bricks");
+    // Row of an evaluated brick within one voxel of each point: try the bricks of the
+    // floor and ceil voxel along each axis.
+    std::vector<uint32_t> row(n);
+    const double h = sf.voxel;
+    auto find = [&](uint64_t key) -> int64_t {
+        auto it = std::lower_bound(sf.eval_keys.begin(), sf.eval_keys.end(), key);
+        return (it != sf.eval_keys.end() && *it == key) ? int64_t(it - sf.eval_keys.begin()) : -1;
+    };
+    auto floordiv = [](int64_t a) { return int32_t(a >= 0 ? a / CM_BRICK : -((-a + CM_BRICK - 1) / CM_BRICK)); };
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 4096), [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+            int64_t v0[3], v1[3];
+            for (int k = 0; k < 3; ++k) {
+                const double u = double(points[3 * i + k]) / h;
+                v0[k] = int64_t(std::floor(u));
+                v1[k] = int64_t(std::ceil(u));
+            }
+            int64_t found = -1;
+            for (int c = 0; c < 8 && found < 0; ++c) {
+                const int32_t bx = floordiv((c & 1) ? v1[0] : v0[0]);
+                const int32_t by = floordiv((c & 2) ? v1[1] : v0[1]);
+                const int32_t bz = floordiv((c & 4) ? v1[2] : v0[2]);
+                found = find(brick_key(bx, by, bz));
+            }
+            if (found < 0)
+                throw std::logic_error("gradients: point " + std::to_string(i) + " is not within a voxel of an evaluated brick");
+            row[i] = uint32_t(found);
+        }
+    });
+    const cl::Context& ctx = rt.context();
+    cl::CommandQueue q(ctx, rt.device());
+    cl::Kernel k(rt.program(), "eval_gradients");
+    auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
+    cl::Buffer d_prims(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
+    cl::Buffer d_pts(ctx, ro, points.size() * sizeof(float), const_cast<float*>(points.data()));
+    cl::Buffer d_row(ctx, ro, n * sizeof(uint32_t), row.data());
+    cl::Buffer d_begin(ctx, ro, sf.row_begin.size() * sizeof(uint32_t), const_cast<uint32_t*>(sf.row_begin.data()));
+    cl::Buffer d_list(ctx, ro, std::max<size_t>(1, sf.row_list.size()) * sizeof(uint32_t),
+                      const_cast<uint32_t*>(sf.row_list.data()));
+    cl::Buffer d_out(ctx, CL_MEM_WRITE_ONLY, out.size() * sizeof(float));
+    k.setArg(0, d_prims);
+    k.setArg(1, d_pts);
+    k.setArg(2, d_row);
+    k.setArg(3, d_begin);
+    k.setArg(4, d_list);
+    k.setArg(5, float(eps));
+    k.setArg(6, cl_uint(n));
+    k.setArg(7, d_out);
+    const size_t local = 64;
+    q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((n + local - 1) / local * local), cl::NDRange(local));
+    q.enqueueReadBuffer(d_out, CL_TRUE, 0, out.size() * sizeof(float), out.data());
+    return out;
+}
+
+}  // namespace cambium::compute

@@ -1,0 +1,97 @@
+#include "engine/engine.hpp"
+
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+
+#include "compute/sparse_field.hpp"
+#include "encode/encode.hpp"
+#include "mesh/mesher.hpp"
+#include "model/field_program.hpp"
+#include "skeleton/skeleton.hpp"
+
+namespace cambium {
+
+namespace {
+using clock_type = std::chrono::steady_clock;
+double ms_since(clock_type::time_point t0) {
+    return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
+}
+}  // namespace
+
+Format format_from_name(const std::string& name) {
+    if (name == "glb") return Format::glb;
+    if (name == "drc") return Format::drc;
+    throw Problem(422, "invalid-spec", "Invalid tree spec", "format must be \"glb\" or \"drc\", got \"" + name + "\"",
+                  "/format");
+}
+const char* format_name(Format f) { return f == Format::glb ? "glb" : "drc"; }
+
+Engine::Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits) : rt_(std::move(rt)), limits_(limits) {}
+
+std::unique_ptr<Engine> Engine::create_default() {
+    return std::make_unique<Engine>(compute::Runtime::create(compute::Selector::from_env()));
+}
+
+MeshResult Engine::run_text(std::string_view text, const RunOptions& opt) const {
+    const auto t0 = clock_type::now();
+    spec::TreeSpec s = spec::parse_text(text, limits_);
+    return run(s, opt, ms_since(t0));
+}
+
+MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double parse_ms) const {
+    MeshResult r;
+    r.format = opt.format;
+    r.times.parse_ms = parse_ms;
+    auto report = [&](const char* stage, double f) {
+        if (opt.progress) opt.progress(stage, f);
+    };
+
+    auto t0 = clock_type::now();
+    const Skeleton sk = Skeleton::from_spec(s);
+    r.skeleton_hash = sk.hash();
+    r.internodes = sk.size();
+    r.times.skeleton_ms = ms_since(t0);
+
+    t0 = clock_type::now();
+    const model::FieldProgram prog = model::build_blobtree(sk, s.model);
+    r.primitives = prog.size();
+    r.times.build_ms = ms_since(t0);
+
+    compute::EvalOptions eo;
+    if (opt.progress) eo.progress = [&](double f) { report("evaluate", f); };
+    const compute::SparseField field = compute::evaluate(*rt_, prog, s.mesh.voxel_size, eo);
+    r.times.index_ms = field.stats.index_ms;
+    r.times.classify_ms = field.stats.classify_ms;
+    r.times.kernel_ms = field.stats.kernel_ms;
+    r.candidate_bricks = field.stats.candidate_bricks;
+    r.evaluated_bricks = field.stats.evaluated_bricks;
+    r.inside_bricks = field.stats.inside_bricks;
+    r.prim_evals = field.stats.prim_evals;
+
+    report("mesh", 0);
+    mesh::MeshStats ms;
+    r.mesh = mesh::extract(*rt_, prog, field, &ms);
+    r.times.grid_ms = ms.grid_ms;
+    r.times.contour_ms = ms.contour_ms;
+    r.times.normals_ms = ms.normals_ms;
+    r.lo = r.mesh.lo();
+    r.hi = r.mesh.hi();
+
+    report("encode", 0);
+    t0 = clock_type::now();
+    r.bytes = opt.format == Format::glb ? encode::encode_glb(r.mesh, s.draco, s.mesh.voxel_size)
+                                        : encode::encode_drc(r.mesh, s.draco, s.mesh.voxel_size);
+    r.times.encode_ms = ms_since(t0);
+
+    char key[512];
+    std::snprintf(key, sizeof key, "%s|%s|voxel=%.17g|draco=%d,%d,%d,%d,%d|kernels=%s|%s", r.skeleton_hash.c_str(),
+                  prog.description.c_str(), s.mesh.voxel_size, s.draco.position_bits, s.draco.normal_bits,
+                  s.draco.texcoord_bits, s.draco.encode_speed, s.draco.decode_speed, rt_->kernel_hash().c_str(),
+                  format_name(opt.format));
+    r.key = sha256_hex(key, std::strlen(key));
+    report("done", 1);
+    return r;
+}
+
+}  // namespace cambium

@@ -1,0 +1,66 @@
+// Engine: the whole pipeline for one request, spec -> skeleton -> field program ->
+// sparse evaluation -> mesh -> encoded bytes, with the time of every stage.
+//
+// Contract: an Engine owns one OpenCL Runtime (program built once) and is safe to use
+// from several threads at once. run() throws cambium::Problem for caller faults (already
+// raised by spec::parse) and std::runtime_error for environment faults.
+#pragma once
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "compute/runtime.hpp"
+#include "core/trimesh.hpp"
+#include "spec/spec.hpp"
+
+namespace cambium {
+
+enum class Format { glb, drc };
+Format format_from_name(const std::string& name);  // "glb" / "drc"; throws Problem 422
+const char* format_name(Format f);
+
+struct StageTimes {
+    double parse_ms = 0, skeleton_ms = 0, build_ms = 0, index_ms = 0, classify_ms = 0, kernel_ms = 0;
+    double grid_ms = 0, contour_ms = 0, normals_ms = 0, encode_ms = 0;
+    double evaluate_ms() const { return index_ms + classify_ms + kernel_ms; }
+    double mesh_ms() const { return grid_ms + contour_ms + normals_ms; }
+    double total_ms() const { return parse_ms + skeleton_ms + build_ms + evaluate_ms() + mesh_ms() + encode_ms; }
+};
+
+struct MeshResult {
+    std::string skeleton_hash;
+    std::string key;              // cache key: skeleton hash + model + mesh + draco + kernels + format
+    Format format = Format::glb;
+    std::vector<uint8_t> bytes;
+    TriMesh mesh;                 // kept for callers that want it (tests, previews)
+    size_t internodes = 0, primitives = 0;
+    size_t candidate_bricks = 0, evaluated_bricks = 0, inside_bricks = 0;
+    double prim_evals = 0;
+    std::array<float, 3> lo{}, hi{};
+    StageTimes times;
+};
+
+struct RunOptions {
+    Format format = Format::glb;
+    std::function<void(const std::string& stage, double fraction)> progress;  // may be empty
+};
+
+class Engine {
+public:
+    explicit Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits = {});
+    // Creates the runtime from CAMBIUM_CL_PLATFORM / CAMBIUM_CL_DEVICE.
+    static std::unique_ptr<Engine> create_default();
+
+    MeshResult run_text(std::string_view spec_json, const RunOptions& opt) const;
+    MeshResult run(const spec::TreeSpec& spec, const RunOptions& opt, double parse_ms = 0) const;
+
+    const compute::Runtime& runtime() const { return *rt_; }
+    const spec::Limits& limits() const { return limits_; }
+
+private:
+    std::shared_ptr<compute::Runtime> rt_;
+    spec::Limits limits_;
+};
+
+}  // namespace cambium

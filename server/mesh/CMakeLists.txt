@@ -1,0 +1,2 @@
+add_library(cambium_mesh STATIC mesher.cpp)
+target_link_libraries(cambium_mesh PUBLIC cambium_compute OpenVDB::openvdb TBB::tbb)

@@ -1,0 +1,26 @@
+// Mesher: sparse field -> OpenVDB grid -> closed, outward triangle mesh with normals.
+//
+// Contract: to_grid() wraps a SparseField into an OpenVDB FloatGrid without resampling
+// (evaluated bricks become active leaves, inside bricks inactive tiles of value -iso,
+// the background is +iso). extract() runs tools::volumeToMesh at isovalue 0 with
+// adaptivity 0, splits each quad along its shorter diagonal, reverses the winding so
+// faces point out, and sets normals from the field gradient (compute::gradients).
+#pragma once
+#include <openvdb/openvdb.h>
+
+#include "compute/sparse_field.hpp"
+#include "core/trimesh.hpp"
+
+namespace cambium::mesh {
+
+struct MeshStats {
+    double grid_ms = 0, contour_ms = 0, normals_ms = 0;
+    size_t quads = 0, triangles_in = 0;
+};
+
+openvdb::FloatGrid::Ptr to_grid(const compute::SparseField& field);
+
+TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& field,
+                MeshStats* stats = nullptr);
+
+}  // namespace cambium::mesh

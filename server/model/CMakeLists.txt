@@ -1,0 +1,2 @@
+add_library(cambium_model STATIC field_program.cpp)
+target_link_libraries(cambium_model PUBLIC cambium_skeleton cambium_kernels)

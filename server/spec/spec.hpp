@@ -1,0 +1,116 @@
+// Spec v1: the JSON tree description every entry point accepts (see proto/spec-v1.schema.json).
+//
+// Contract: parse() validates everything a caller can get wrong before any heavy work
+// and throws cambium::Problem (status 400 for malformed JSON, 422 for invalid values,
+// 413 for values beyond Limits) naming the JSON pointer of the first offending value.
+// A TreeSpec returned by parse() is valid: ids unique, parents present, acyclic, one
+// root, finite numbers, radii > 0, internodes of non-zero length, every child starting on
+// its parent, and estimated work within the limits. Input is untrusted.
+#pragma once
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/problem.hpp"
+
+namespace cambium::spec {
+
+using Vec3 = std::array<double, 3>;
+
+struct Internode {
+    int64_t id = 0;
+    std::optional<int64_t> parent;  // nullopt for the root
+    Vec3 start{}, end{};
+    double base_radius = 0, tip_radius = 0;
+};
+
+// "model": field model and its parameters. Defaults are the documented ones.
+struct Model {
+    std::string type = "blobtree";   // only "blobtree" in v1; later issues add models
+    bool bulge_reduction = true;     // shorten a basal internode continuing into one branch
+    double bulge_factor = 1.75;      // delta_A = bulge_factor * r_Bt (seed 001 eq. 3)
+    std::string junction = "smooth"; // "smooth" = summation blend; later: "pcm"
+};
+
+// "mesh": sampling of the implicit surface.
+struct Mesh {
+    double voxel_size = 0.02;        // grid spacing in the caller's units
+};
+
+// "draco": compression options. 0 position bits = automatic (error <= voxel/4).
+struct Draco {
+    int position_bits = 0;           // 0 (auto) or 8..30
+    int normal_bits = 10;            // 4..30
+    int texcoord_bits = 12;          // 4..30
+    int encode_speed = 5;            // 0 (smallest) .. 10 (fastest); 5 keeps Edgebreaker
+    int decode_speed = 5;            // 0 .. 10
+};
+
+struct TreeSpec {
+    std::vector<Internode> internodes;  // in request order
+    Model model;
+    Mesh mesh;
+    Draco draco;
+    std::optional<std::string> format;  // top-level "format" ("glb" | "drc") if given; the
+                                        // HTTP layer reads it, parse() only validates it
+};
+
+// Documented limits; every value here appears in docs/spec.md.
+struct Limits {
+    size_t max_internodes = 200000;
+    double max_coordinate = 1e6;        // |x|, |y|, |z| of every point
+    double max_estimated_voxels = 1.0e9;  // narrow-band voxels the surface needs, estimated
+    double max_grid_extent_voxels = 1 << 22;  // bounding box edge / voxel_size, per axis
+};
+
+// Parses and validates a spec document. Throws cambium::Problem.
+TreeSpec parse(const nlohmann::json& doc, const Limits& limits = {});
+// Same, from text (malformed JSON -> 400 with the byte offset in detail).
+TreeSpec parse_text(std::string_view text, const Limits& limits = {});
+
+// Estimated number of voxels in evaluated bricks for this skeleton at this voxel size:
+// lateral surface area of all internodes / voxel^2, times 8 (the thickness of a brick).
+// Used for the limit check before any allocation; documented in docs/spec.md.
+double estimate_voxels(const std::vector<Internode>& internodes, double voxel_size);
+
+// ---- Helpers shared with the skeleton layer (so both apply the same tolerances) ----
+
+// The spec version parse() implements.
+inline constexpr int kSpecVersion = 1;
+
+// Field names each JSON object of the document accepts, keyed by the object's pointer
+// pattern: "" (top level), "/skeleton", "/skeleton/internodes/*", "/model", "/mesh",
+// "/draco". parse() rejects any other key; proto/spec-v1.schema.json lists the same.
+struct ObjectFields {
+    std::string pointer;
+    std::vector<std::string> fields;
+};
+const std::vector<ObjectFields>& accepted_fields();
+
+// RFC 6901 escaping of one reference token ("~" -> "~0", "/" -> "~1").
+std::string escape_pointer_token(std::string_view token);
+
+// Length scale of a skeleton: 1 + the largest |coordinate| of any start or end point.
+double coordinate_scale(const std::vector<Internode>& internodes);
+// An internode is of zero length when |end - start| <= min_internode_length(scale).
+double min_internode_length(double scale);  // 1e-9 * scale
+// A child starts on its parent when its start is within this distance of the parent's
+// axis segment, and at the parent's end (a continuation) when within it of the end:
+// 1e-6 * scale + 1e-3 * parent base_radius.
+double attach_tolerance(double scale, double parent_base_radius);
+
+double distance(const Vec3& a, const Vec3& b);
+// Parameter in [0, 1] of the point of segment [a, b] closest to p (0 when a == b).
+double segment_param(const Vec3& p, const Vec3& a, const Vec3& b);
+// Distance from p to segment [a, b].
+double segment_distance(const Vec3& p, const Vec3& a, const Vec3& b);
+
+// Axis-aligned bounds of the internodes: start inflated by base_radius, end by tip_radius.
+void radius_bounds(const std::vector<Internode>& internodes, Vec3& lo, Vec3& hi);
+
+}  // namespace cambium::spec

@@ -1,0 +1,1 @@
+cambium_test(test_device_host SOURCES test_device_host.cpp LIBS cambium_compute cambium_spec cambium_skeleton)

@@ -1,0 +1,193 @@
+// Device-vs-host: the OpenCL kernels against the C++ instantiation of the same math.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <set>
+#include <unistd.h>
+
+#include "compute/sparse_field.hpp"
+#include "kernels/field_host.h"
+#include "model/field_program.hpp"
+#include "skeleton/skeleton.hpp"
+#include "support/random_tree.hpp"
+
+using namespace cambium;
+
+namespace {
+
+std::shared_ptr<compute::Runtime> runtime() {
+    static auto rt = compute::Runtime::create();
+    return rt;
+}
+
+struct Built {
+    spec::TreeSpec spec;
+    Skeleton sk;
+    model::FieldProgram prog;
+};
+
+Built build(uint64_t seed, int n, double voxel) {
+    test::RandomTreeOptions o;
+    o.internodes = n;
+    o.voxel = voxel;
+    auto s = spec::parse(test::random_tree(seed, o));
+    auto sk = Skeleton::from_spec(s);
+    auto prog = model::build_blobtree(sk, s.model);
+    return {s, sk, prog};
+}
+
+// Absolute tolerance on F (values in [0, n]): float rounding and FMA contraction differ
+// between PoCL's vector code and the host compiler; the field is O(1) and smooth.
+constexpr float kTol = 2e-5f;
+
+}  // namespace
+
+TEST(DeviceHost, BrickKernelMatchesHostOnEveryVoxel) {
+    for (uint64_t seed : {11u, 12u, 13u}) {
+        SCOPED_TRACE("seed " + std::to_string(seed));
+        auto b = build(seed, 30, 0.02);
+        auto rt = runtime();
+        auto f = compute::evaluate(*rt, b.prog, b.spec.mesh.voxel_size);
+        ASSERT_GT(f.eval_origins.size(), 200u);  // >= 100k voxels compared over the seeds
+        std::vector<float> host(512);
+        double worst = 0;
+        size_t compared = 0;
+        for (size_t i = 0; i < f.eval_origins.size(); ++i) {
+            compute::evaluate_brick_host(b.prog, f, i, host.data());
+            for (int v = 0; v < 512; ++v) {
+                const double d = std::fabs(double(host[v]) - double(f.values.data()[i * 512 + v]));
+                worst = std::max(worst, d);
+                ++compared;
+                if (d > kTol) {
+                    ADD_FAILURE() << "brick " << i << " voxel " << v << " host " << host[v] << " device "
+                                  << f.values.data()[i * 512 + v];
+                    return;
+                }
+            }
+        }
+        EXPECT_GE(compared, 100000u);
+        std::printf("seed %llu: %zu voxels, max |device - host| = %.3g\n", (unsigned long long)seed, compared, worst);
+    }
+}
+
+TEST(DeviceHost, GradientKernelMatchesHostAtRandomPoints) {
+    const uint64_t seed = 21;
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    auto b = build(seed, 30, 0.02);
+    auto rt = runtime();
+    auto f = compute::evaluate(*rt, b.prog, b.spec.mesh.voxel_size);
+    ASSERT_FALSE(f.eval_origins.empty());
+    std::mt19937_64 rng(seed);
+    std::uniform_int_distribution<size_t> pick(0, f.eval_origins.size() - 1);
+    std::uniform_real_distribution<double> U(0, 8);
+    const size_t n = 120000;
+    const double h = f.voxel;
+    std::vector<float> pts(3 * n);
+    std::vector<size_t> brick(n);
+    for (size_t i = 0; i < n; ++i) {
+        brick[i] = pick(rng);
+        for (int k = 0; k < 3; ++k) pts[3 * i + k] = float((f.eval_origins[brick[i]][k] + U(rng) - 0.5) * h);
+    }
+    const double eps = 0.25 * h;
+    auto g = compute::gradients(*rt, b.prog, f, pts, eps);
+    ASSERT_EQ(g.size(), pts.size());
+    // Host: the same central differences over ALL primitives (not a brick list), which
+    // also checks that the per-brick lists miss no primitive that matters.
+    std::vector<uint32_t> all(b.prog.size());
+    for (uint32_t i = 0; i < all.size(); ++i) all[i] = i;
+    double worst = 0;
+    for (size_t i = 0; i < n; ++i) {
+        const float e = float(eps);
+        auto F = [&](float x, float y, float z) {
+            return kern::sum_field(x, y, z, b.prog.prims.data(), all.data(), 0, uint32_t(all.size()));
+        };
+        const float x = pts[3 * i], y = pts[3 * i + 1], z = pts[3 * i + 2];
+        const float hx = (F(x + e, y, z) - F(x - e, y, z)) * (0.5f / e);
+        const float hy = (F(x, y + e, z) - F(x, y - e, z)) * (0.5f / e);
+        const float hz = (F(x, y, z + e) - F(x, y, z - e)) * (0.5f / e);
+        // Differences of O(1) values over eps: tolerance scales with 1/eps.
+        const double tol = 4e-5 / eps;
+        const double d = std::max({std::fabs(hx - g[3 * i]), std::fabs(hy - g[3 * i + 1]), std::fabs(hz - g[3 * i + 2])});
+        worst = std::max(worst, d);
+        if (d > tol) {
+            ADD_FAILURE() << "point " << i << " host (" << hx << "," << hy << "," << hz << ") device (" << g[3 * i] << ","
+                          << g[3 * i + 1] << "," << g[3 * i + 2] << ")";
+            return;
+        }
+    }
+    std::printf("%zu points, max |device - host| gradient component = %.3g\n", n, worst);
+}
+
+TEST(SparseField, SkippedBricksAreOnTheRightSide) {
+    // Outside bricks must have F < iso and inside bricks F >= iso at every voxel of the
+    // brick grown by one voxel: checked on the host against all primitives.
+    const uint64_t seed = 31;
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    auto b = build(seed, 25, 0.02);
+    auto rt = runtime();
+    auto f = compute::evaluate(*rt, b.prog, b.spec.mesh.voxel_size);
+    ASSERT_GT(f.stats.inside_bricks, 0u);
+    ASSERT_GT(f.stats.outside_bricks, 0u);
+    std::vector<uint32_t> all(b.prog.size());
+    for (uint32_t i = 0; i < all.size(); ++i) all[i] = i;
+    const float h = float(f.voxel);
+    auto F = [&](int x, int y, int z) {
+        return kern::sum_field(x * h, y * h, z * h, b.prog.prims.data(), all.data(), 0, uint32_t(all.size()));
+    };
+    for (const auto& o : f.inside_origins)
+        for (int x = -1; x <= 8; ++x)
+            for (int y = -1; y <= 8; ++y)
+                for (int z = -1; z <= 8; ++z)
+                    ASSERT_GE(F(o[0] + x, o[1] + y, o[2] + z), CM_ISO) << "inside brick " << o[0] << "," << o[1] << "," << o[2];
+    // Bricks that are not candidates and not evaluated: sample a shell around evaluated ones.
+    std::set<uint64_t> known(f.eval_keys.begin(), f.eval_keys.end());
+    for (const auto& o : f.inside_origins) known.insert(compute::brick_key(o[0] / 8, o[1] / 8, o[2] / 8));
+    size_t checked = 0;
+    for (size_t i = 0; i < f.eval_origins.size(); i += 7) {
+        const auto& o = f.eval_origins[i];
+        for (int dx = -1; dx <= 1; ++dx)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dz = -1; dz <= 1; ++dz) {
+                    const int bx = o[0] / 8 + dx, by = o[1] / 8 + dy, bz = o[2] / 8 + dz;
+                    if (known.count(compute::brick_key(bx, by, bz))) continue;
+                    for (int v = 0; v < 512; v += 3) {
+                        ASSERT_LT(F(bx * 8 + (v >> 6), by * 8 + ((v >> 3) & 7), bz * 8 + (v & 7)), CM_ISO);
+                        ++checked;
+                    }
+                }
+    }
+    EXPECT_GT(checked, 1000u);
+}
+
+TEST(SparseField, CostFollowsSurfaceNotVolume) {
+    // Halving the voxel multiplies evaluated bricks by about 4 (area), not 8 (volume).
+    auto b = build(41, 20, 0.04);
+    auto rt = runtime();
+    auto f1 = compute::evaluate(*rt, b.prog, 0.04);
+    auto f2 = compute::evaluate(*rt, b.prog, 0.02);
+    const double ratio = double(f2.stats.evaluated_bricks) / double(f1.stats.evaluated_bricks);
+    std::printf("evaluated bricks %zu -> %zu (x%.2f)\n", f1.stats.evaluated_bricks, f2.stats.evaluated_bricks, ratio);
+    EXPECT_LT(ratio, 5.5);
+    EXPECT_GT(ratio, 2.5);
+}
+
+TEST(Runtime, BadSelectorNamesTheDevices) {
+    compute::Selector s;
+    s.device = "no-such-device-xyz";
+    try {
+        compute::Runtime::create(s);
+        FAIL() << "expected an error";
+    } catch (const std::runtime_error& e) {
+        EXPECT_NE(std::string(e.what()).find("no-such-device-xyz"), std::string::npos) << e.what();
+        EXPECT_NE(std::string(e.what()).find("available"), std::string::npos) << e.what();
+    }
+}
+
+TEST(Runtime, KernelCacheDirectoryIsConfigured) {
+    auto rt = runtime();
+    const char* d = std::getenv("POCL_CACHE_DIR");
+    ASSERT_NE(d, nullptr);
+    EXPECT_EQ(::access(d, W_OK), 0) << d;
+    EXPECT_EQ(rt->kernel_hash().size(), 64u);
+}

@@ -1,0 +1,124 @@
+// Mesher: closed, manifold, outward meshes at the right place, with field normals.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include "mesh/mesher.hpp"
+#include "model/field_program.hpp"
+#include "skeleton/skeleton.hpp"
+#include "support/mesh_check.hpp"
+#include "support/random_tree.hpp"
+
+using namespace cambium;
+
+namespace {
+
+std::shared_ptr<compute::Runtime> runtime() {
+    static auto rt = compute::Runtime::create();
+    return rt;
+}
+
+TriMesh mesh_of(const nlohmann::json& doc, model::FieldProgram* prog_out = nullptr) {
+    auto s = spec::parse(doc);
+    auto sk = Skeleton::from_spec(s);
+    auto prog = model::build_blobtree(sk, s.model);
+    auto f = compute::evaluate(*runtime(), prog, s.mesh.voxel_size);
+    auto m = mesh::extract(*runtime(), prog, f);
+    if (prog_out) *prog_out = prog;
+    return m;
+}
+
+nlohmann::json read_json(const std::string& rel) {
+    std::ifstream f(std::string(CAMBIUM_SOURCE_DIR) + "/" + rel);
+    return nlohmann::json::parse(f);
+}
+
+nlohmann::json single(double rb, double rt, double len, double voxel) {
+    return {{"skeleton", {{"internodes", {{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, len}},
+                                           {"base_radius", rb}, {"tip_radius", rt}}}}}},
+            {"mesh", {{"voxel_size", voxel}}}};
+}
+
+}  // namespace
+
+TEST(Mesher, LoneCylinderSitsAtItsNominalRadius) {
+    const double r = 0.25, len = 2.0, h = 0.02;
+    auto m = mesh_of(single(r, r, len, h));
+    EXPECT_VALID_TREE_MESH(m);
+    // Away from the caps every vertex is at radius r, within a fraction of a voxel.
+    double worst = 0;
+    size_t n = 0;
+    for (size_t v = 0; v < m.vertex_count(); ++v) {
+        const float* p = &m.positions[3 * v];
+        if (p[2] < 0.5 || p[2] > len - 0.5) continue;
+        worst = std::max(worst, std::fabs(std::hypot(p[0], p[1]) - r));
+        ++n;
+        // normals point away from the axis
+        const float* q = &m.normals[3 * v];
+        const double radial = (q[0] * p[0] + q[1] * p[1]) / std::hypot(p[0], p[1]);
+        ASSERT_GT(radial, 0.98) << "vertex " << v;
+    }
+    EXPECT_GT(n, 1000u);
+    EXPECT_LT(worst, 0.1 * h) << "max radial error " << worst;
+}
+
+TEST(Mesher, LoneConeFollowsItsTaper) {
+    const double rb = 0.4, rt = 0.1, len = 3.0, h = 0.02;
+    auto m = mesh_of(single(rb, rt, len, h));
+    EXPECT_VALID_TREE_MESH(m);
+    double worst = 0;
+    for (size_t v = 0; v < m.vertex_count(); ++v) {
+        const float* p = &m.positions[3 * v];
+        if (p[2] < 0.3 || p[2] > len - 0.3) continue;
+        // nominal radius interpolates linearly from rb to rt
+        const double nominal = rb + (rt - rb) * p[2] / len;
+        worst = std::max(worst, std::fabs(std::hypot(p[0], p[1]) - nominal));
+    }
+    EXPECT_LT(worst, 0.25 * h) << "max error " << worst;
+}
+
+TEST(Mesher, ExamplesMeshToValidTrees) {
+    for (const char* ex : {"proto/examples/two-branch.json", "proto/examples/sapling.json"}) {
+        SCOPED_TRACE(ex);
+        auto m = mesh_of(read_json(ex));
+        EXPECT_VALID_TREE_MESH(m);
+        EXPECT_GT(m.triangle_count(), 1000u);
+    }
+}
+
+TEST(Mesher, RandomTreesAreClosedManifoldOutward) {
+    for (uint64_t seed = 1; seed <= 6; ++seed) {
+        SCOPED_TRACE("seed " + std::to_string(seed));
+        test::RandomTreeOptions o;
+        o.internodes = 15 + int(seed) * 5;
+        o.voxel = 0.015 + 0.005 * double(seed % 3);
+        auto m = mesh_of(test::random_tree(seed, o));
+        const auto r = test::check_mesh(m);
+        // Random branches may touch and close a loop (genus > 0): require a closed,
+        // manifold, outward, connected surface with an even Euler characteristic <= 2.
+        EXPECT_EQ(r.boundary_edges, 0u) << r.summary();
+        EXPECT_EQ(r.nonmanifold_edges, 0u) << r.summary();
+        EXPECT_EQ(r.nonmanifold_vertices, 0u) << r.summary();
+        EXPECT_EQ(r.misoriented_edges, 0u) << r.summary();
+        EXPECT_EQ(r.components, 1u) << r.summary();
+        EXPECT_GT(r.volume, 0) << r.summary();
+        EXPECT_LE(r.euler, 2) << r.summary();
+        EXPECT_EQ(r.euler % 2, 0) << r.summary();
+    }
+}
+
+TEST(Mesher, GridHoldsLeavesAndInsideTiles) {
+    auto s = spec::parse(single(0.5, 0.5, 2.0, 0.02));
+    auto sk = Skeleton::from_spec(s);
+    auto prog = model::build_blobtree(sk, s.model);
+    auto f = compute::evaluate(*runtime(), prog, 0.02);
+    auto g = mesh::to_grid(f);
+    EXPECT_EQ(g->tree().leafCount(), f.eval_origins.size());
+    EXPECT_GT(f.inside_origins.size(), 0u);
+    // the axis is inside, far outside is background
+    auto acc = g->getConstAccessor();
+    EXPECT_LT(acc.getValue(openvdb::Coord(0, 0, 50)), 0.0f);
+    EXPECT_GT(acc.getValue(openvdb::Coord(200, 0, 50)), 0.0f);
+}
