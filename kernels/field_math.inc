@@ -11,8 +11,10 @@ CM_INLINE CM_V CM_FN(cone_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
     CM_V proj = dx * P[4] + dy * P[5] + dz * P[6];   /* (x - a) . (b - a) */
     CM_V traw = proj * P[7];                         /* axial parameter, unclamped */
     CM_V t = cm_clamp(traw, 0.0f, 1.0f);
-    CM_V q2 = dx * dx + dy * dy + dz * dz;
-    CM_V h = cm_sqrt(cm_fmax(q2 - proj * traw, 0.0f)); /* distance to the axis line */
+    /* distance to the axis line, from the perpendicular vector itself: |x-a|^2 - proj^2/L^2
+     * cancels catastrophically far from a and differs between FMA and non-FMA builds */
+    CM_V ex = dx - traw * P[4], ey = dy - traw * P[5], ez = dz - traw * P[6];
+    CM_V h = cm_sqrt(ex * ex + ey * ey + ez * ez);
     CM_V dr = cm_fmax(h - (P[9] + t * P[11]), 0.0f);   /* radial distance past the cone */
     CM_V ax = (traw - t) * P[8];                     /* axial distance past an end */
     CM_V u = cm_fmax(1.0f - (ax * ax + dr * dr) * P[10], 0.0f);

@@ -15,6 +15,9 @@ using clock_type = std::chrono::steady_clock;
 double ms_since(clock_type::time_point t0) {
     return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
 }
+// Field units. Near the surface samples change by 0.05-1 per voxel, so moving a sample
+// this close to the iso-value outward moves the surface by at most ~0.002 voxel.
+constexpr float kIsoSnap = 1e-4f;
 void init_openvdb() {
     static std::once_flag once;
     std::call_once(once, [] { openvdb::initialize(); });
@@ -36,7 +39,12 @@ openvdb::FloatGrid::Ptr to_grid(const compute::SparseField& f) {
         for (size_t b = r.begin(); b != r.end(); ++b) {
             const auto& o = f.eval_origins[b];
             auto* leaf = new LeafT(openvdb::Coord(o[0], o[1], o[2]), 0.0f, true);
-            std::memcpy(leaf->buffer().data(), f.values.data() + b * LeafT::SIZE, LeafT::SIZE * sizeof(float));
+            // A sample exactly at the iso-value makes every cell around that voxel put its
+            // vertex on the voxel itself (coincident vertices, zero-area triangles):
+            // nudge such samples to the outside by far less than any visible amount.
+            const float* src = f.values.data() + b * LeafT::SIZE;
+            float* dst = leaf->buffer().data();
+            for (size_t v = 0; v < LeafT::SIZE; ++v) dst[v] = std::fabs(src[v]) < kIsoSnap ? kIsoSnap : src[v];
             leaves[b] = leaf;
         }
     });

@@ -102,8 +102,8 @@ double prim_distance(const FieldProgram& prog, size_t i, const std::array<double
     const double proj = dx * bx + dy * by + dz * bz;
     const double traw = proj / len2;
     const double t = std::clamp(traw, 0.0, 1.0);
-    const double q2 = dx * dx + dy * dy + dz * dz;
-    const double h = std::sqrt(std::max(q2 - proj * traw, 0.0));
+    const double ex = dx - traw * bx, ey = dy - traw * by, ez = dz - traw * bz;
+    const double h = std::sqrt(ex * ex + ey * ey + ez * ez);
     const double dr = std::max(h - (double(P[9]) + t * double(P[11])), 0.0);
     const double ax = (traw - t) * std::sqrt(len2);
     return std::sqrt(ax * ax + dr * dr);

@@ -27,8 +27,9 @@ struct Built {
     model::FieldProgram prog;
 };
 
-Built build(uint64_t seed, int n, double voxel) {
+Built build(uint64_t seed, int n, double voxel, double twig = 0.03) {
     test::RandomTreeOptions o;
+    o.twig_radius = twig;
     o.internodes = n;
     o.voxel = voxel;
     auto s = spec::parse(test::random_tree(seed, o));
@@ -124,7 +125,7 @@ TEST(SparseField, SkippedBricksAreOnTheRightSide) {
     // brick grown by one voxel: checked on the host against all primitives.
     const uint64_t seed = 31;
     SCOPED_TRACE("seed " + std::to_string(seed));
-    auto b = build(seed, 25, 0.02);
+    auto b = build(seed, 25, 0.02, 0.12);
     auto rt = runtime();
     auto f = compute::evaluate(*rt, b.prog, b.spec.mesh.voxel_size);
     ASSERT_GT(f.stats.inside_bricks, 0u);
