@@ -1,0 +1,121 @@
+// Skeleton: resolves the internode graph of a validated spec, its bounds, canonical
+// serialization and hash. See skeleton.hpp for the contract.
+#include "skeleton/skeleton.hpp"
+
+#include <algorithm>
+#include <charconv>
+#include <numeric>
+#include <stdexcept>
+
+#include <openssl/evp.h>
+
+namespace cambium {
+
+namespace {
+
+// Canonical, locale-independent spelling of a double: "%.17g" (round-trips exactly),
+// with -0.0 written as 0.
+void append_double(std::string& out, double v) {
+    if (v == 0) v = 0.0;  // -0.0 == 0: normalize the sign
+    char buf[40];
+    auto r = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::general, 17);
+    if (r.ec != std::errc()) throw std::logic_error("skeleton: to_chars failed");
+    out.append(buf, r.ptr);
+}
+
+void append_int(std::string& out, int64_t v) {
+    char buf[24];
+    auto r = std::to_chars(buf, buf + sizeof buf, v);
+    out.append(buf, r.ptr);
+}
+
+}  // namespace
+
+double Internode::length() const { return spec::distance(start, end); }
+
+std::string sha256_hex(const void* data, size_t size) {
+    unsigned char md[EVP_MAX_MD_SIZE];
+    unsigned int len = 0;
+    if (EVP_Digest(data, size, md, &len, EVP_sha256(), nullptr) != 1 || len != 32)
+        throw std::runtime_error("sha256: EVP_Digest failed");
+    static const char* hex = "0123456789abcdef";
+    std::string s(2 * len, '0');
+    for (unsigned i = 0; i < len; ++i) {
+        s[2 * i] = hex[md[i] >> 4];
+        s[2 * i + 1] = hex[md[i] & 15];
+    }
+    return s;
+}
+
+Skeleton Skeleton::from_spec(const spec::TreeSpec& spec) {
+    const auto& in = spec.internodes;
+    const size_t n = in.size();
+    if (n == 0) throw std::logic_error("Skeleton::from_spec: empty spec (was it validated by spec::parse?)");
+    if (n > size_t(INT32_MAX)) throw std::logic_error("Skeleton::from_spec: too many internodes");
+
+    std::vector<uint32_t> order(n);
+    std::iota(order.begin(), order.end(), 0u);
+    std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return in[a].id < in[b].id; });
+
+    Skeleton s;
+    s.nodes_.resize(n);
+    std::vector<int64_t> ids(n);
+    for (size_t k = 0; k < n; ++k) {
+        const spec::Internode& src = in[order[k]];
+        Internode& dst = s.nodes_[k];
+        dst.id = src.id;
+        dst.start = src.start;
+        dst.end = src.end;
+        dst.base_radius = src.base_radius;
+        dst.tip_radius = src.tip_radius;
+        ids[k] = src.id;
+        if (k > 0 && ids[k] == ids[k - 1]) throw std::logic_error("Skeleton::from_spec: duplicate id");
+    }
+
+    const double scale = spec::coordinate_scale(in);
+    bool have_root = false;
+    for (size_t k = 0; k < n; ++k) {
+        const spec::Internode& src = in[order[k]];
+        Internode& node = s.nodes_[k];
+        if (!src.parent) {
+            if (have_root) throw std::logic_error("Skeleton::from_spec: several roots");
+            have_root = true;
+            s.root_ = uint32_t(k);
+            continue;
+        }
+        auto it = std::lower_bound(ids.begin(), ids.end(), *src.parent);
+        if (it == ids.end() || *it != *src.parent) throw std::logic_error("Skeleton::from_spec: missing parent");
+        const uint32_t p = uint32_t(it - ids.begin());
+        node.parent = int32_t(p);
+        Internode& par = s.nodes_[p];
+        par.children.push_back(uint32_t(k));  // k ascending -> children sorted by id
+        const double tol = spec::attach_tolerance(scale, par.base_radius);
+        node.continuation = spec::distance(node.start, par.end) <= tol;
+        node.parent_t = node.continuation ? 1.0 : spec::segment_param(node.start, par.start, par.end);
+    }
+    if (!have_root) throw std::logic_error("Skeleton::from_spec: no root");
+
+    spec::radius_bounds(in, s.lo_, s.hi_);
+
+    // Canonical form: header, then per internode (by id):
+    // "id parent sx sy sz ex ey ez base_radius tip_radius\n", parent "-" for the root.
+    std::string& c = s.canonical_;
+    c.reserve(24 + n * 200);
+    c += "cambium-skeleton-v1\n";
+    for (const Internode& node : s.nodes_) {
+        append_int(c, node.id);
+        c += ' ';
+        if (node.parent < 0) c += '-';
+        else append_int(c, s.nodes_[size_t(node.parent)].id);
+        for (double v : {node.start[0], node.start[1], node.start[2], node.end[0], node.end[1], node.end[2],
+                         node.base_radius, node.tip_radius}) {
+            c += ' ';
+            append_double(c, v);
+        }
+        c += '\n';
+    }
+    s.hash_ = sha256_hex(c.data(), c.size());
+    return s;
+}
+
+}  // namespace cambium

@@ -1,0 +1,626 @@
+// Spec v1 parser and validator. See spec.hpp for the contract and docs/spec.md for the
+// rules in the order they are checked.
+#include "spec/spec.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <limits>
+#include <unordered_map>
+#include <unordered_set>
+#include <utility>
+
+namespace cambium::spec {
+
+namespace {
+
+using nlohmann::json;
+
+constexpr size_t kMaxDetailBytes = 600;
+
+// Replaces invalid UTF-8 sequences by U+FFFD so that details and pointers always
+// serialize as JSON (in-process callers may hand us keys that were never validated).
+std::string sanitize_utf8(std::string_view s) {
+    std::string out;
+    out.reserve(s.size());
+    const auto* p = reinterpret_cast<const unsigned char*>(s.data());
+    const size_t n = s.size();
+    size_t i = 0;
+    while (i < n) {
+        unsigned char c = p[i];
+        size_t len = 0;
+        uint32_t cp = 0;
+        if (c < 0x80) { out.push_back(char(c)); ++i; continue; }
+        if ((c & 0xE0) == 0xC0) { len = 2; cp = c & 0x1F; }
+        else if ((c & 0xF0) == 0xE0) { len = 3; cp = c & 0x0F; }
+        else if ((c & 0xF8) == 0xF0) { len = 4; cp = c & 0x07; }
+        bool ok = len != 0 && i + len <= n;
+        for (size_t k = 1; ok && k < len; ++k) {
+            if ((p[i + k] & 0xC0) != 0x80) ok = false;
+            else cp = (cp << 6) | (p[i + k] & 0x3F);
+        }
+        if (ok) {
+            // Reject overlong forms, surrogates and values beyond U+10FFFF.
+            if ((len == 2 && cp < 0x80) || (len == 3 && cp < 0x800) || (len == 4 && cp < 0x10000) ||
+                (cp >= 0xD800 && cp <= 0xDFFF) || cp > 0x10FFFF)
+                ok = false;
+        }
+        if (ok) {
+            out.append(s.substr(i, len));
+            i += len;
+        } else {
+            out += "\xEF\xBF\xBD";
+            ++i;
+        }
+    }
+    return out;
+}
+
+std::string clip(std::string_view s, size_t max = 80) {
+    if (s.size() <= max) return std::string(s);
+    return std::string(s.substr(0, max)) + "...";
+}
+
+std::string quote_str(std::string_view s) { return "\"" + clip(s) + "\""; }
+
+std::string num(double v) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.17g", v);
+    // Prefer the shortest spelling that round-trips, for readable details.
+    for (int prec = 1; prec <= 17; ++prec) {
+        char b2[64];
+        std::snprintf(b2, sizeof b2, "%.*g", prec, v);
+        if (std::strtod(b2, nullptr) == v) return b2;
+    }
+    return buf;
+}
+
+Problem make_problem(int status, const char* type, const char* title, std::string detail, std::string pointer) {
+    if (detail.size() > kMaxDetailBytes) detail = detail.substr(0, kMaxDetailBytes) + "...";
+    return Problem(status, type, title, sanitize_utf8(detail), sanitize_utf8(pointer));
+}
+
+[[noreturn]] void invalid(const std::string& pointer, std::string detail) {
+    throw make_problem(422, "invalid-spec", "Invalid tree spec", std::move(detail), pointer);
+}
+
+[[noreturn]] void too_large(const std::string& pointer, std::string detail) {
+    throw make_problem(413, "limit-exceeded", "Limit exceeded", std::move(detail), pointer);
+}
+
+// A JSON pointer built lazily: segments live on the caller's stack and the string is made
+// only when a value is rejected (the hot path over 200k internodes allocates nothing).
+class Ptr {
+public:
+    Ptr() = default;  // the whole document, ""
+    Ptr(const Ptr& up, std::string_view key) : up_(&up), key_(key) {}
+    Ptr(const Ptr& up, size_t index) : up_(&up), index_(index), is_index_(true) {}
+    std::string str() const {
+        std::vector<const Ptr*> chain;
+        for (const Ptr* p = this; p->up_; p = p->up_) chain.push_back(p);
+        std::string s;
+        for (auto it = chain.rbegin(); it != chain.rend(); ++it)
+            s += "/" + ((*it)->is_index_ ? std::to_string((*it)->index_) : escape_pointer_token((*it)->key_));
+        return s;
+    }
+
+private:
+    const Ptr* up_ = nullptr;
+    std::string_view key_;
+    size_t index_ = 0;
+    bool is_index_ = false;
+};
+
+[[noreturn]] void invalid(const Ptr& pointer, std::string detail) { invalid(pointer.str(), std::move(detail)); }
+[[noreturn]] void too_large(const Ptr& pointer, std::string detail) { too_large(pointer.str(), std::move(detail)); }
+
+std::string kind_of(const json& v) {
+    if (v.is_number_integer() || v.is_number_unsigned()) return "integer";
+    if (v.is_number_float()) return "number";
+    return v.type_name();
+}
+
+std::string join(const std::vector<std::string>& v) {
+    std::string s;
+    for (const auto& x : v) {
+        if (!s.empty()) s += ", ";
+        s += x;
+    }
+    return s;
+}
+
+const std::vector<std::string>& fields_of(const char* pattern) {
+    for (const auto& of : accepted_fields())
+        if (of.pointer == pattern) return of.fields;
+    throw std::logic_error("spec: no field list for " + std::string(pattern));
+}
+
+// Checks that v is an object whose keys are all in `fields`.
+void check_object(const json& v, const Ptr& ptr, const std::vector<std::string>& fields,
+                  const char* what) {
+    if (!v.is_object()) invalid(ptr, std::string(what) + " must be an object, got " + kind_of(v));
+    for (const auto& item : v.items()) {
+        const std::string& key = item.key();
+        if (std::find(fields.begin(), fields.end(), key) == fields.end())
+            invalid(Ptr(ptr, key),
+                    "unknown field " + quote_str(key) + " in " + what + "; accepted fields: " + join(fields));
+    }
+}
+
+const json* find(const json& obj, const char* key) {
+    auto it = obj.find(key);
+    return it == obj.end() ? nullptr : &*it;
+}
+
+const json& require(const json& obj, const Ptr& ptr, const char* key, const char* what) {
+    const json* v = find(obj, key);
+    if (!v) invalid(Ptr(ptr, key), std::string("missing required field \"") + key + "\" in " + what);
+    return *v;
+}
+
+double get_number(const json& v, const Ptr& ptr) {
+    if (!v.is_number()) invalid(ptr, "must be a number, got " + kind_of(v));
+    double d = v.get<double>();
+    if (!std::isfinite(d)) invalid(ptr, "must be a finite number, got " + num(d));
+    return d;
+}
+
+// An integer in [lo, hi]; integral floats (1.0, 1e0) count as integers, as in JSON Schema.
+int64_t get_integer(const json& v, const Ptr& ptr, int64_t lo, int64_t hi, const char* range) {
+    int64_t r = 0;
+    if (v.is_number_unsigned()) {  // before is_number_integer(), which is also true here
+        uint64_t u = v.get<uint64_t>();
+        if (u > uint64_t(std::numeric_limits<int64_t>::max()))
+            invalid(ptr, "integer " + std::to_string(u) + " is out of range " + range);
+        r = int64_t(u);
+    } else if (v.is_number_integer()) {
+        r = v.get<int64_t>();
+    } else if (v.is_number_float()) {
+        double d = v.get<double>();
+        if (!std::isfinite(d)) invalid(ptr, "must be a finite integer, got " + num(d));
+        if (std::floor(d) != d) invalid(ptr, "must be an integer, got " + num(d));
+        // Integral floats only where they are exact: a literal such as -9223372036854775809
+        // (which a double rounds to -2^63) must not alias an in-range integer.
+        if (!(std::fabs(d) <= 9007199254740992.0))
+            invalid(ptr, "integer " + num(d) + " is out of range " + range +
+                             " or not exact (a number written with a fraction or exponent must be within 2^53)");
+        r = int64_t(d);
+    } else {
+        invalid(ptr, "must be an integer, got " + kind_of(v));
+    }
+    if (r < lo || r > hi) invalid(ptr, "integer " + std::to_string(r) + " is out of range " + range);
+    return r;
+}
+
+const std::string& get_string(const json& v, const Ptr& ptr) {
+    if (!v.is_string()) invalid(ptr, "must be a string, got " + kind_of(v));
+    return v.get_ref<const std::string&>();
+}
+
+void check_coordinate(double x, const Ptr& ptr, const Limits& limits) {
+    if (std::fabs(x) > limits.max_coordinate)
+        too_large(ptr, "coordinate " + num(x) + " exceeds the limit |x| <= " + num(limits.max_coordinate));
+}
+
+Vec3 get_point(const json& v, const Ptr& ptr, const Limits& limits) {
+    if (!v.is_array()) invalid(ptr, "must be an array of 3 numbers [x, y, z], got " + kind_of(v));
+    if (v.size() != 3)
+        invalid(ptr, "must be an array of 3 numbers [x, y, z], got " + std::to_string(v.size()) + " elements");
+    Vec3 p{};
+    for (size_t k = 0; k < 3; ++k) {
+        const Ptr pk(ptr, k);
+        p[k] = get_number(v[k], pk);
+        check_coordinate(p[k], pk, limits);
+    }
+    return p;
+}
+
+Model parse_model(const json& v) {
+    const Ptr doc_root;
+    const Ptr ptr(doc_root, "model");
+    check_object(v, ptr, fields_of("/model"), "model");
+    Model m;
+    if (const json* t = find(v, "type")) {
+        const std::string& s = get_string(*t, Ptr(ptr, "type"));
+        if (s != "blobtree") invalid(Ptr(ptr, "type"), "unknown model type " + quote_str(s) + "; v1 supports \"blobtree\"");
+        m.type = s;
+    }
+    if (const json* b = find(v, "bulge_reduction")) {
+        if (!b->is_boolean()) invalid(Ptr(ptr, "bulge_reduction"), "must be a boolean, got " + kind_of(*b));
+        m.bulge_reduction = b->get<bool>();
+    }
+    if (const json* f = find(v, "bulge_factor")) {
+        double d = get_number(*f, Ptr(ptr, "bulge_factor"));
+        if (d < 0 || d > 3) invalid(Ptr(ptr, "bulge_factor"), "bulge_factor " + num(d) + " is outside [0, 3]");
+        m.bulge_factor = d;
+    }
+    if (const json* j = find(v, "junction")) {
+        const std::string& s = get_string(*j, Ptr(ptr, "junction"));
+        if (s != "smooth") invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; v1 supports \"smooth\"");
+        m.junction = s;
+    }
+    return m;
+}
+
+Mesh parse_mesh(const json& v) {
+    const Ptr doc_root;
+    const Ptr ptr(doc_root, "mesh");
+    check_object(v, ptr, fields_of("/mesh"), "mesh");
+    Mesh m;
+    if (const json* h = find(v, "voxel_size")) {
+        double d = get_number(*h, Ptr(ptr, "voxel_size"));
+        if (!(d > 0)) invalid(Ptr(ptr, "voxel_size"), "voxel_size must be > 0, got " + num(d));
+        m.voxel_size = d;
+    }
+    return m;
+}
+
+Draco parse_draco(const json& v) {
+    const Ptr doc_root;
+    const Ptr ptr(doc_root, "draco");
+    check_object(v, ptr, fields_of("/draco"), "draco");
+    Draco d;
+    if (const json* x = find(v, "position_bits")) {
+        int64_t b = get_integer(*x, Ptr(ptr, "position_bits"), 0, 30, "0 (automatic) or [8, 30]");
+        if (b != 0 && b < 8)
+            invalid(Ptr(ptr, "position_bits"),
+                    "position_bits " + std::to_string(b) + " is out of range 0 (automatic) or [8, 30]");
+        d.position_bits = int(b);
+    }
+    if (const json* x = find(v, "normal_bits")) d.normal_bits = int(get_integer(*x, Ptr(ptr, "normal_bits"), 4, 30, "[4, 30]"));
+    if (const json* x = find(v, "texcoord_bits"))
+        d.texcoord_bits = int(get_integer(*x, Ptr(ptr, "texcoord_bits"), 4, 30, "[4, 30]"));
+    if (const json* x = find(v, "encode_speed"))
+        d.encode_speed = int(get_integer(*x, Ptr(ptr, "encode_speed"), 0, 10, "[0, 10]"));
+    if (const json* x = find(v, "decode_speed"))
+        d.decode_speed = int(get_integer(*x, Ptr(ptr, "decode_speed"), 0, 10, "[0, 10]"));
+    return d;
+}
+
+std::string node_ptr(size_t i) { return "/skeleton/internodes/" + std::to_string(i); }
+
+Internode parse_internode(const json& v, size_t i, const Limits& limits) {
+    static const std::vector<std::string>& fields = fields_of("/skeleton/internodes/*");
+    static const Ptr doc_root, skel(doc_root, "skeleton"), arr(skel, "internodes");
+    const Ptr ptr(arr, i);
+    check_object(v, ptr, fields, "internode");
+    Internode n;
+    const int64_t lo = std::numeric_limits<int64_t>::min(), hi = std::numeric_limits<int64_t>::max();
+    const char* range = "[-2^63, 2^63 - 1]";
+    n.id = get_integer(require(v, ptr, "id", "internode"), Ptr(ptr, "id"), lo, hi, range);
+    const json& parent = require(v, ptr, "parent", "internode");
+    if (!parent.is_null()) n.parent = get_integer(parent, Ptr(ptr, "parent"), lo, hi, range);
+    n.start = get_point(require(v, ptr, "start", "internode"), Ptr(ptr, "start"), limits);
+    n.end = get_point(require(v, ptr, "end", "internode"), Ptr(ptr, "end"), limits);
+    n.base_radius = get_number(require(v, ptr, "base_radius", "internode"), Ptr(ptr, "base_radius"));
+    if (!(n.base_radius > 0)) invalid(Ptr(ptr, "base_radius"), "base_radius must be > 0, got " + num(n.base_radius));
+    n.tip_radius = get_number(require(v, ptr, "tip_radius", "internode"), Ptr(ptr, "tip_radius"));
+    if (!(n.tip_radius > 0)) invalid(Ptr(ptr, "tip_radius"), "tip_radius must be > 0, got " + num(n.tip_radius));
+    return n;
+}
+
+std::string id_str(int64_t id) { return std::to_string(id); }
+
+// Graph checks: unique ids, parents present, exactly one root, no cycles. Iterative.
+void check_graph(const std::vector<Internode>& nodes) {
+    const size_t n = nodes.size();
+    constexpr size_t NONE = std::numeric_limits<size_t>::max();
+    std::unordered_map<int64_t, size_t> index;
+    index.reserve(n);
+    for (size_t i = 0; i < n; ++i) {
+        auto [it, fresh] = index.emplace(nodes[i].id, i);
+        if (!fresh)
+            invalid(node_ptr(i) + "/id", "duplicate id " + id_str(nodes[i].id) + " (also used by internode " +
+                                             std::to_string(it->second) + ")");
+    }
+    std::vector<size_t> parent(n, NONE);
+    for (size_t i = 0; i < n; ++i) {
+        if (!nodes[i].parent) continue;
+        auto it = index.find(*nodes[i].parent);
+        if (it == index.end())
+            invalid(node_ptr(i) + "/parent", "parent id " + id_str(*nodes[i].parent) + " of internode id " +
+                                                 id_str(nodes[i].id) + " does not exist");
+        parent[i] = it->second;
+    }
+    size_t root = NONE;
+    for (size_t i = 0; i < n; ++i) {
+        if (parent[i] != NONE || nodes[i].parent) continue;
+        if (root != NONE)
+            invalid(node_ptr(i) + "/parent", "several roots: internodes id " + id_str(nodes[root].id) + " and id " +
+                                                 id_str(nodes[i].id) +
+                                                 " both have parent null; a skeleton has exactly one root");
+        root = i;
+    }
+    if (root == NONE)
+        invalid("/skeleton/internodes", "no root: exactly one internode must have parent null");
+
+    // state: 0 unseen, i + 1 on the walk started at i, DONE reaches the root.
+    constexpr size_t DONE = NONE;
+    std::vector<size_t> state(n, 0);
+    for (size_t i = 0; i < n; ++i) {
+        if (state[i] == DONE) continue;
+        const size_t walk = i + 1;
+        size_t j = i;
+        while (j != NONE && state[j] == 0) {
+            state[j] = walk;
+            j = parent[j];
+        }
+        if (j != NONE && state[j] == walk) {
+            // j is on a cycle; report its member that comes first in the array.
+            size_t first = j;
+            std::string ids = id_str(nodes[j].id);
+            size_t count = 0;
+            for (size_t k = parent[j]; k != j; k = parent[k]) {
+                first = std::min(first, k);
+                if (++count < 8) ids += " -> " + id_str(nodes[k].id);
+                else if (count == 8) ids += " -> ...";
+            }
+            ids += " -> " + id_str(nodes[j].id);
+            invalid(node_ptr(first) + "/parent",
+                    "cycle in parent links: internode id " + id_str(nodes[first].id) +
+                        " is its own ancestor (" + ids + ")");
+        }
+        for (j = i; j != NONE && state[j] == walk; j = parent[j]) state[j] = DONE;
+    }
+}
+
+std::string strip_json_prefix(const char* what) {
+    std::string s = what;
+    if (!s.empty() && s[0] == '[') {
+        auto k = s.find("] ");
+        if (k != std::string::npos) s = s.substr(k + 2);
+    }
+    return s;
+}
+
+// Builds the DOM for parse_text (like nlohmann's own DOM parser, without the slow callback
+// machinery) while knowing the JSON pointer of the value being read, so that duplicate
+// keys and overflowing numbers (1e999) are reported at their pointer.
+class DomBuilder : public nlohmann::json_sax<json> {
+public:
+    json root;
+
+    bool null() override { value(nullptr); return true; }
+    bool boolean(bool v) override { value(v); return true; }
+    bool number_integer(number_integer_t v) override { value(v); return true; }
+    bool number_unsigned(number_unsigned_t v) override { value(v); return true; }
+    bool number_float(number_float_t v, const string_t&) override { value(v); return true; }
+    bool string(string_t& v) override { value(std::move(v)); return true; }
+    bool binary(binary_t& v) override { value(std::move(v)); return true; }
+    bool start_object(std::size_t) override {
+        open(value(json::value_t::object));
+        return true;
+    }
+    bool key(string_t& k) override {
+        json& obj = *stack_.back();
+        keys_.back() = k;
+        if (obj.contains(k)) invalid(pointer(false), "duplicate key " + quote_str(k) + " in an object");
+        element_ = &obj[k];
+        return true;
+    }
+    bool end_object() override { close(); return true; }
+    bool start_array(std::size_t) override {
+        open(value(json::value_t::array));
+        return true;
+    }
+    bool end_array() override { close(); return true; }
+    bool parse_error(std::size_t position, const std::string&, const json::exception& ex) override {
+        if (ex.id == 406)  // a number literal that overflows a double: valid JSON, not finite
+            invalid(pointer(true), "must be a finite number; the literal overflows a double");
+        size_t offset = position > 0 ? position - 1 : 0;
+        throw make_problem(400, "malformed-json", "Malformed JSON",
+                           "malformed JSON at byte offset " + std::to_string(offset) + ": " + strip_json_prefix(ex.what()),
+                           "");
+    }
+
+private:
+    template <class V>
+    json* value(V&& v) {
+        if (stack_.empty()) {
+            root = json(std::forward<V>(v));
+            return &root;
+        }
+        json& top = *stack_.back();
+        if (top.is_array()) {
+            auto& arr = top.get_ref<json::array_t&>();
+            arr.emplace_back(std::forward<V>(v));
+            return &arr.back();
+        }
+        *element_ = json(std::forward<V>(v));
+        return element_;
+    }
+    void open(json* container) {
+        stack_.push_back(container);
+        keys_.emplace_back();
+    }
+    void close() {
+        stack_.pop_back();
+        keys_.pop_back();
+    }
+    // Pointer of the current value; `next`: of the value being read, not yet added.
+    std::string pointer(bool next) const {
+        std::string p;
+        for (size_t d = 0; d < stack_.size(); ++d) {
+            const json& c = *stack_[d];
+            bool top = d + 1 == stack_.size();
+            if (c.is_array()) p += "/" + std::to_string(top && next ? c.size() : c.size() - 1);
+            else p += "/" + escape_pointer_token(keys_[d]);
+        }
+        return p;
+    }
+
+    std::vector<json*> stack_;       // open containers; pointers stay valid (only the top grows)
+    std::vector<std::string> keys_;  // current key per open object
+    json* element_ = nullptr;        // slot of the current key in the top object
+};
+
+}  // namespace
+
+const std::vector<ObjectFields>& accepted_fields() {
+    static const std::vector<ObjectFields> fields = {
+        {"", {"version", "format", "skeleton", "model", "mesh", "draco"}},
+        {"/skeleton", {"internodes"}},
+        {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius"}},
+        {"/model", {"type", "bulge_reduction", "bulge_factor", "junction"}},
+        {"/mesh", {"voxel_size"}},
+        {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
+    };
+    return fields;
+}
+
+std::string escape_pointer_token(std::string_view token) {
+    std::string out;
+    out.reserve(token.size());
+    for (char c : token) {
+        if (c == '~') out += "~0";
+        else if (c == '/') out += "~1";
+        else out.push_back(c);
+    }
+    return out;
+}
+
+double coordinate_scale(const std::vector<Internode>& internodes) {
+    double m = 0;
+    for (const auto& n : internodes)
+        for (int k = 0; k < 3; ++k) m = std::max({m, std::fabs(n.start[k]), std::fabs(n.end[k])});
+    return 1.0 + m;
+}
+
+double min_internode_length(double scale) { return 1e-9 * scale; }
+
+double attach_tolerance(double scale, double parent_base_radius) { return 1e-6 * scale + 1e-3 * parent_base_radius; }
+
+double distance(const Vec3& a, const Vec3& b) {
+    return std::sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]));
+}
+
+double segment_param(const Vec3& p, const Vec3& a, const Vec3& b) {
+    double dd = 0, dp = 0;
+    for (int k = 0; k < 3; ++k) {
+        double d = b[k] - a[k];
+        dd += d * d;
+        dp += d * (p[k] - a[k]);
+    }
+    if (!(dd > 0)) return 0;
+    return std::clamp(dp / dd, 0.0, 1.0);
+}
+
+double segment_distance(const Vec3& p, const Vec3& a, const Vec3& b) {
+    double t = segment_param(p, a, b);
+    Vec3 q{a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])};
+    return distance(p, q);
+}
+
+void radius_bounds(const std::vector<Internode>& internodes, Vec3& lo, Vec3& hi) {
+    const double inf = std::numeric_limits<double>::infinity();
+    lo = {inf, inf, inf};
+    hi = {-inf, -inf, -inf};
+    for (const auto& n : internodes)
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = std::min({lo[k], n.start[k] - n.base_radius, n.end[k] - n.tip_radius});
+            hi[k] = std::max({hi[k], n.start[k] + n.base_radius, n.end[k] + n.tip_radius});
+        }
+}
+
+double estimate_voxels(const std::vector<Internode>& internodes, double voxel_size) {
+    const double pi = 3.14159265358979323846;
+    double area = 0;
+    for (const auto& n : internodes) {
+        const double rb = n.base_radius, rt = n.tip_radius, L = distance(n.start, n.end);
+        area += pi * (rb + rt) * L + pi * (rb * rb + rt * rt);
+    }
+    return area / (voxel_size * voxel_size) * 8.0;
+}
+
+TreeSpec parse(const json& doc, const Limits& limits) {
+    const Ptr root, p_skel(root, "skeleton");
+    check_object(doc, root, fields_of(""), "the document");
+    TreeSpec spec;
+
+    if (const json* v = find(doc, "version")) {
+        int64_t ver = get_integer(*v, Ptr(root, "version"), std::numeric_limits<int64_t>::min(),
+                                  std::numeric_limits<int64_t>::max(), "[-2^63, 2^63 - 1]");
+        if (ver != kSpecVersion)
+            invalid("/version", "unsupported spec version " + std::to_string(ver) + "; this server implements version 1");
+    }
+    if (const json* v = find(doc, "format")) {
+        const std::string& s = get_string(*v, Ptr(root, "format"));
+        if (s != "glb" && s != "drc") invalid("/format", "unknown format " + quote_str(s) + "; expected \"glb\" or \"drc\"");
+        spec.format = s;
+    }
+
+    // Cheap structural checks and the count limit before touching any internode.
+    const json& skel = require(doc, root, "skeleton", "the document");
+    check_object(skel, p_skel, fields_of("/skeleton"), "skeleton");
+    const json& arr = require(skel, p_skel, "internodes", "skeleton");
+    if (!arr.is_array()) invalid("/skeleton/internodes", "must be an array of internodes, got " + kind_of(arr));
+    if (arr.size() > limits.max_internodes)
+        too_large("/skeleton/internodes", std::to_string(arr.size()) + " internodes exceed the limit of " +
+                                              std::to_string(limits.max_internodes));
+    if (arr.empty()) invalid("/skeleton/internodes", "a skeleton needs at least one internode (the root)");
+
+    if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
+    if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
+    if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
+
+    // Per-internode values, in array order.
+    spec.internodes.reserve(arr.size());
+    for (size_t i = 0; i < arr.size(); ++i) spec.internodes.push_back(parse_internode(arr[i], i, limits));
+    const auto& nodes = spec.internodes;
+
+    const double scale = coordinate_scale(nodes);
+    const double min_len = min_internode_length(scale);
+    for (size_t i = 0; i < nodes.size(); ++i) {
+        double L = distance(nodes[i].start, nodes[i].end);
+        if (L <= min_len)
+            invalid(node_ptr(i) + "/end", "internode id " + id_str(nodes[i].id) + " has zero length (|end - start| = " +
+                                              num(L) + " <= " + num(min_len) + ")");
+    }
+
+    check_graph(nodes);
+
+    // Every child starts on its parent's axis segment.
+    {
+        std::unordered_map<int64_t, size_t> index;
+        index.reserve(nodes.size());
+        for (size_t i = 0; i < nodes.size(); ++i) index.emplace(nodes[i].id, i);
+        for (size_t i = 0; i < nodes.size(); ++i) {
+            if (!nodes[i].parent) continue;
+            const Internode& p = nodes[index.at(*nodes[i].parent)];
+            double d = segment_distance(nodes[i].start, p.start, p.end);
+            double tol = attach_tolerance(scale, p.base_radius);
+            if (d > tol)
+                invalid(node_ptr(i) + "/start", "internode id " + id_str(nodes[i].id) + " starts " + num(d) +
+                                                    " away from the axis of its parent id " + id_str(p.id) +
+                                                    " (tolerance " + num(tol) + "); a child must start on its parent");
+        }
+    }
+
+    // Work limits.
+    const double h = spec.mesh.voxel_size;
+    Vec3 lo, hi;
+    radius_bounds(nodes, lo, hi);
+    static const char* axis[3] = {"x", "y", "z"};
+    for (int k = 0; k < 3; ++k) {
+        double cells = (hi[k] - lo[k]) / h;
+        if (!(cells <= limits.max_grid_extent_voxels))
+            too_large("/mesh/voxel_size", "the bounding box spans " + num(cells) + " voxels along " + axis[k] +
+                                              " at voxel_size " + num(h) + "; the limit is " +
+                                              num(limits.max_grid_extent_voxels) + " per axis");
+    }
+    double est = estimate_voxels(nodes, h);
+    if (!(est <= limits.max_estimated_voxels))
+        too_large("/mesh/voxel_size", "estimated " + num(std::round(est)) + " voxels at voxel_size " + num(h) +
+                                          " exceed the limit of " + num(limits.max_estimated_voxels) +
+                                          "; use a larger voxel_size");
+    return spec;
+}
+
+TreeSpec parse_text(std::string_view text, const Limits& limits) {
+    DomBuilder builder;
+    json::sax_parse(text.begin(), text.end(), &builder);
+    return parse(builder.root, limits);
+}
+
+}  // namespace cambium::spec
