@@ -15,6 +15,7 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include "core/process_tuning.hpp"
 #include "engine/engine.hpp"
 
 namespace {
@@ -125,6 +126,7 @@ int cmd_devices() {
 }  // namespace
 
 int main(int argc, char** argv) {
+    cambium::enable_huge_pages(argv);
     if (argc < 2) return usage();
     const std::string cmd = argv[1];
     if (cmd == "mesh") return cmd_mesh(argc - 2, argv + 2);

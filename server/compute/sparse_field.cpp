@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
+
+#include <sys/mman.h>
 #include <stdexcept>
 
 #include <tbb/enumerable_thread_specific.h>
@@ -34,9 +36,14 @@ struct Pair {
 
 AlignedFloats::AlignedFloats(size_t n) : n_(n) {
     if (n == 0) return;
-    const size_t bytes = ((n * sizeof(float) + 4095) / 4096) * 4096;
-    p_ = static_cast<float*>(std::aligned_alloc(4096, bytes));
+    // 2 MiB alignment and MADV_HUGEPAGE: first-touch page faults are the dominant cost
+    // of large fresh buffers on the VMs this runs on (see core/process_tuning.hpp).
+    constexpr size_t kHuge = size_t(2) << 20;
+    const size_t align = n * sizeof(float) >= kHuge ? kHuge : 4096;
+    const size_t bytes = ((n * sizeof(float) + align - 1) / align) * align;
+    p_ = static_cast<float*>(std::aligned_alloc(align, bytes));
     if (!p_) throw std::bad_alloc();
+    if (align == kHuge) ::madvise(p_, bytes, MADV_HUGEPAGE);  // advisory; failure is harmless
 }
 AlignedFloats::AlignedFloats(AlignedFloats&& o) noexcept : p_(o.p_), n_(o.n_) { o.p_ = nullptr; o.n_ = 0; }
 AlignedFloats& AlignedFloats::operator=(AlignedFloats&& o) noexcept {

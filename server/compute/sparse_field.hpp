@@ -64,7 +64,7 @@ struct SparseField {
 };
 
 struct EvalOptions {
-    size_t chunk_bricks = 8192;  // bricks per kernel launch (progress granularity)
+    size_t chunk_bricks = 16384;  // bricks per kernel launch (progress granularity)
     size_t local_size = 16;      // work-group size (work-items; one brick each)
     std::function<void(double fraction)> progress;  // called between chunks, may be empty
 };

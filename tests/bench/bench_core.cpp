@@ -24,6 +24,7 @@
 #include <vector>
 
 #include "compute/sparse_field.hpp"
+#include "core/process_tuning.hpp"
 #include "encode/encode.hpp"
 #include "engine/engine.hpp"
 #include "kernels/field_host.h"
@@ -116,6 +117,7 @@ PeerResult run_peer(const std::string& peer, const std::string& tree, double vox
 }  // namespace
 
 int main(int argc, char** argv) {
+    enable_huge_pages(argv);
     int repeat = 3;
     std::string cases = "100:0.01,1000:0.01,1000:0.005,10000:0.02";
     std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
