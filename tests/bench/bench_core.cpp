@@ -9,6 +9,7 @@
 // (../shared/bench/peers/openvdb_tree) run in the same process session; then the ratios
 // the core issue targets.
 #include <omp.h>
+#include <xmmintrin.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 
@@ -75,7 +76,12 @@ double native_eval(const model::FieldProgram& prog, const compute::SparseField& 
     out.resize(nb * 512);
     const auto t0 = clock_type::now();
     const float h = float(f.voxel);
-#pragma omp parallel for schedule(dynamic, 8) num_threads(2)
+#pragma omp parallel num_threads(2)
+    {
+    // Flush denormals to zero as OpenCL devices may (PoCL does): near the edge of a
+    // primitive's support u^3 is denormal, and x86 denormal arithmetic is ~100x slower.
+    _mm_setcsr(_mm_getcsr() | 0x8040);
+#pragma omp for schedule(dynamic, 8)
     for (size_t b = 0; b < nb; ++b) {
         alignas(64) float X[512], Y[512], Z[512], acc[512];
         const auto& o = f.eval_origins[b];
@@ -92,6 +98,7 @@ double native_eval(const model::FieldProgram& prog, const compute::SparseField& 
         }
         float* dst = out.data() + b * 512;
         for (int v = 0; v < 512; ++v) dst[v] = CM_ISO - acc[v];
+    }
     }
     return ms_since(t0);
 }

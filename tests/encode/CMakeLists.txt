@@ -1,0 +1,7 @@
+# The mesh checker's own tests (closed cubes, torus, broken variants).
+cambium_test(test_mesh_check SOURCES test_mesh_check.cpp)
+
+# Encoder round trips, malformed input, draco_decoder CLI and glTF-Validator checks.
+cambium_test(test_encode SOURCES test_encode.cpp LIBS cambium_encode)
+target_compile_definitions(test_encode PRIVATE
+  CAMBIUM_VALIDATE_GLTF_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/validate_gltf.mjs")

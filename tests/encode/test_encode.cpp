@@ -1,0 +1,721 @@
+// Encoder tests: .drc / .glb round trips on procedurally made closed meshes, error bounds,
+// GLB structure, malformed input, the draco_decoder CLI and (when installed) glTF-Validator.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <random>
+#include <set>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include <sys/wait.h>
+
+#include <nlohmann/json.hpp>
+
+#include "encode/encode.hpp"
+#include "support/mesh_check.hpp"
+
+namespace cambium::encode {
+namespace {
+
+using test::check_mesh;
+using test::is_valid_solid;
+namespace fs = std::filesystem;
+
+// ---------------------------------------------------------------- mesh generators
+
+// Icosphere of radius r, `level` subdivisions: 20 * 4^level uniform triangles, normals.
+TriMesh icosphere(int level, double r = 1.0) {
+    const double t = (1.0 + std::sqrt(5.0)) / 2.0;
+    std::vector<std::array<double, 3>> v = {{-1, t, 0}, {1, t, 0}, {-1, -t, 0}, {1, -t, 0},
+                                            {0, -1, t}, {0, 1, t}, {0, -1, -t}, {0, 1, -t},
+                                            {t, 0, -1}, {t, 0, 1}, {-t, 0, -1}, {-t, 0, 1}};
+    std::vector<uint32_t> f = {0, 11, 5, 0, 5,  1,  0, 1, 7, 0, 7,  10, 0, 10, 11, 1, 5, 9, 5, 11,
+                               4, 11, 10, 2, 10, 7, 6, 7, 1, 8, 3,  9,  4, 3,  4,  2, 3, 2, 6, 3,
+                               6, 8,  3,  8, 9,  4, 9, 5, 2, 4, 11, 6,  2, 10, 8,  6, 7, 9, 8, 1};
+    for (auto& p : v) {
+        const double l = std::sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
+        for (double& c : p) c /= l;
+    }
+    for (int s = 0; s < level; ++s) {
+        std::unordered_map<uint64_t, uint32_t> mid;
+        mid.reserve(f.size());
+        auto midpoint = [&](uint32_t a, uint32_t b) {
+            const uint64_t key = (uint64_t(std::min(a, b)) << 32) | std::max(a, b);
+            auto it = mid.find(key);
+            if (it != mid.end()) return it->second;
+            std::array<double, 3> p{};
+            for (int k = 0; k < 3; ++k) p[k] = 0.5 * (v[a][k] + v[b][k]);
+            const double l = std::sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
+            for (double& c : p) c /= l;
+            v.push_back(p);
+            return mid[key] = uint32_t(v.size() - 1);
+        };
+        std::vector<uint32_t> g;
+        g.reserve(f.size() * 4);
+        for (size_t i = 0; i < f.size(); i += 3) {
+            const uint32_t a = f[i], b = f[i + 1], c = f[i + 2];
+            const uint32_t ab = midpoint(a, b), bc = midpoint(b, c), ca = midpoint(c, a);
+            for (uint32_t k : {a, ab, ca, b, bc, ab, c, ca, bc, ab, bc, ca}) g.push_back(k);
+        }
+        f.swap(g);
+    }
+    TriMesh m;
+    m.positions.reserve(v.size() * 3);
+    m.normals.reserve(v.size() * 3);
+    for (const auto& p : v)
+        for (int k = 0; k < 3; ++k) {
+            m.positions.push_back(float(r * p[k]));
+            m.normals.push_back(float(p[k]));
+        }
+    m.indices = std::move(f);
+    return m;
+}
+
+// Surface of revolution around z: a top pole, rings (theta, z offset), a bottom pole.
+// theta is the polar angle of the ring on a sphere of radius r; z = r cos(theta) + offset.
+// Poles are single vertices, the seam is welded: closed and manifold. Normals and uv.
+TriMesh revolve(const std::vector<std::pair<double, double>>& rings, double r, int nlon,
+                double top_z, double bottom_z) {
+    const double pi = std::acos(-1.0);
+    TriMesh m;
+    auto add = [&](double x, double y, double z, double nx, double ny, double nz, double u, double vv) {
+        m.positions.insert(m.positions.end(), {float(x), float(y), float(z)});
+        m.normals.insert(m.normals.end(), {float(nx), float(ny), float(nz)});
+        m.texcoords.insert(m.texcoords.end(), {float(u), float(vv)});
+    };
+    const double height = top_z - bottom_z;
+    add(0, 0, top_z, 0, 0, 1, 0.5, 0);
+    for (const auto& [theta, off] : rings)
+        for (int j = 0; j < nlon; ++j) {
+            const double phi = 2 * pi * j / nlon;
+            const double s = std::sin(theta), c = std::cos(theta);
+            const double z = r * c + off;
+            add(r * s * std::cos(phi), r * s * std::sin(phi), z, s * std::cos(phi), s * std::sin(phi), c,
+                double(j) / nlon, (top_z - z) / height);
+        }
+    const uint32_t bottom = uint32_t(m.vertex_count());
+    add(0, 0, bottom_z, 0, 0, -1, 0.5, 1);
+    const uint32_t nr = uint32_t(rings.size());
+    auto id = [&](uint32_t ring, int j) { return 1 + ring * nlon + uint32_t(j % nlon); };
+    for (int j = 0; j < nlon; ++j) m.indices.insert(m.indices.end(), {0u, id(0, j), id(0, j + 1)});
+    for (uint32_t i = 0; i + 1 < nr; ++i)
+        for (int j = 0; j < nlon; ++j) {
+            const uint32_t a = id(i, j), b = id(i + 1, j), c = id(i + 1, j + 1), d = id(i, j + 1);
+            m.indices.insert(m.indices.end(), {a, b, c, a, c, d});
+        }
+    for (int j = 0; j < nlon; ++j) m.indices.insert(m.indices.end(), {id(nr - 1, j), bottom, id(nr - 1, j + 1)});
+    return m;
+}
+
+TriMesh uv_sphere(int nlon, int nlat, double r = 1.0) {
+    const double pi = std::acos(-1.0);
+    std::vector<std::pair<double, double>> rings;
+    for (int i = 1; i < nlat; ++i) rings.push_back({pi * i / nlat, 0.0});
+    return revolve(rings, r, nlon, r, -r);
+}
+
+// Capsule: cylinder of radius r and length h along z, hemispherical caps.
+TriMesh capsule(int nlon, int nlat_half, double r, double h) {
+    const double pi = std::acos(-1.0);
+    std::vector<std::pair<double, double>> rings;
+    for (int i = 1; i <= nlat_half; ++i) rings.push_back({0.5 * pi * i / nlat_half, 0.5 * h});
+    const int cyl = std::max(1, int(std::lround(h / (2 * pi * r / nlon))));
+    for (int i = 1; i < cyl; ++i) rings.push_back({0.5 * pi, 0.5 * h - h * i / cyl});
+    for (int i = 0; i < nlat_half; ++i) rings.push_back({0.5 * pi + 0.5 * pi * i / nlat_half, -0.5 * h});
+    return revolve(rings, r, nlon, r + 0.5 * h, -r - 0.5 * h);
+}
+
+// ---------------------------------------------------------------- measuring helpers
+
+double extent_of(const TriMesh& m) {
+    const auto lo = m.lo(), hi = m.hi();
+    return std::max({double(hi[0]) - lo[0], double(hi[1]) - lo[1], double(hi[2]) - lo[2]});
+}
+
+double min_edge_length(const TriMesh& m) {
+    double best = std::numeric_limits<double>::infinity();
+    for (size_t t = 0; t < m.triangle_count(); ++t)
+        for (int k = 0; k < 3; ++k) {
+            const uint32_t a = m.indices[3 * t + k], b = m.indices[3 * t + (k + 1) % 3];
+            double d2 = 0;
+            for (int c = 0; c < 3; ++c) {
+                const double d = double(m.positions[3 * a + c]) - m.positions[3 * b + c];
+                d2 += d * d;
+            }
+            best = std::min(best, std::sqrt(d2));
+        }
+    return best;
+}
+
+// Nearest-point queries on a fixed point set: points bucketed in a uniform grid, stored
+// as a sorted vector of (cell key, index). Finds the nearest point within `cell` or none.
+// Distances are per-axis maxima (L-infinity): the quantization bound of encode.hpp is per
+// axis (half a step), so a Euclidean error may be up to sqrt(3) times larger.
+class PointGrid {
+public:
+    PointGrid(const std::vector<float>& xyz, double cell) : xyz_(xyz) {
+        const size_t n = xyz.size() / 3;
+        for (int k = 0; k < 3; ++k) lo_[k] = n ? xyz[k] : 0;
+        double hi[3] = {lo_[0], lo_[1], lo_[2]};
+        for (size_t i = 0; i < n; ++i)
+            for (int k = 0; k < 3; ++k) {
+                lo_[k] = std::min(lo_[k], double(xyz[3 * i + k]));
+                hi[k] = std::max(hi[k], double(xyz[3 * i + k]));
+            }
+        const double ext = std::max({hi[0] - lo_[0], hi[1] - lo_[1], hi[2] - lo_[2]});
+        cell_ = std::max(cell, ext / double(1 << 19));
+        for (int k = 0; k < 3; ++k) lo_[k] -= 2 * cell_;
+        keys_.reserve(n);
+        for (size_t i = 0; i < n; ++i) keys_.push_back({key_of(&xyz[3 * i]), uint32_t(i)});
+        std::sort(keys_.begin(), keys_.end());
+    }
+    // Index of the nearest point within `cell` of p (or -1) and its distance.
+    std::pair<long, double> nearest(const float* p) const {
+        long best = -1;
+        double best_d = std::numeric_limits<double>::infinity();
+        const int64_t c[3] = {coord(p[0], 0), coord(p[1], 1), coord(p[2], 2)};
+        for (int dx = -1; dx <= 1; ++dx)
+            for (int dy = -1; dy <= 1; ++dy)
+                for (int dz = -1; dz <= 1; ++dz) {
+                    const uint64_t key = pack(c[0] + dx, c[1] + dy, c[2] + dz);
+                    auto it = std::lower_bound(keys_.begin(), keys_.end(), std::make_pair(key, uint32_t(0)));
+                    for (; it != keys_.end() && it->first == key; ++it) {
+                        double d = 0;
+                        for (int k = 0; k < 3; ++k) d = std::max(d, std::abs(double(p[k]) - xyz_[3 * it->second + k]));
+                        if (d < best_d) { best_d = d; best = long(it->second); }
+                    }
+                }
+        if (best_d > cell_) return {-1, best_d};
+        return {best, best_d};
+    }
+
+private:
+    int64_t coord(double x, int k) const { return int64_t(std::floor((x - lo_[k]) / cell_)); }
+    static uint64_t pack(int64_t x, int64_t y, int64_t z) {
+        return (uint64_t(x & 0x1fffff) << 42) | (uint64_t(y & 0x1fffff) << 21) | uint64_t(z & 0x1fffff);
+    }
+    uint64_t key_of(const float* p) const { return pack(coord(p[0], 0), coord(p[1], 1), coord(p[2], 2)); }
+    const std::vector<float>& xyz_;
+    double lo_[3];
+    double cell_;
+    std::vector<std::pair<uint64_t, uint32_t>> keys_;
+};
+
+// Symmetric Hausdorff distance (L-infinity) between the vertex sets (infinity when some vertex has no
+// partner within `cell`).
+double vertex_hausdorff(const TriMesh& a, const TriMesh& b, double cell) {
+    double worst = 0;
+    const PointGrid ga(a.positions, cell), gb(b.positions, cell);
+    for (size_t i = 0; i < b.vertex_count(); ++i) {
+        const auto [idx, d] = ga.nearest(&b.positions[3 * i]);
+        worst = std::max(worst, idx < 0 ? std::numeric_limits<double>::infinity() : d);
+    }
+    for (size_t i = 0; i < a.vertex_count(); ++i) {
+        const auto [idx, d] = gb.nearest(&a.positions[3 * i]);
+        worst = std::max(worst, idx < 0 ? std::numeric_limits<double>::infinity() : d);
+    }
+    return worst;
+}
+
+// Decoded -> original vertex map by nearest original vertex; requires a bijection.
+std::vector<uint32_t> match_vertices(const TriMesh& orig, const TriMesh& dec, double cell) {
+    const PointGrid g(orig.positions, cell);
+    std::vector<uint32_t> map(dec.vertex_count());
+    std::vector<uint8_t> used(orig.vertex_count(), 0);
+    for (size_t i = 0; i < dec.vertex_count(); ++i) {
+        const auto [idx, d] = g.nearest(&dec.positions[3 * i]);
+        EXPECT_GE(idx, 0) << "decoded vertex " << i << " has no original within " << cell;
+        if (idx < 0) return {};
+        EXPECT_FALSE(used[size_t(idx)]) << "two decoded vertices match original " << idx;
+        used[size_t(idx)] = 1;
+        map[i] = uint32_t(idx);
+    }
+    return map;
+}
+
+// Triangles as (smallest index first, orientation kept) for set comparison.
+std::array<uint32_t, 3> canonical(uint32_t a, uint32_t b, uint32_t c) {
+    if (b < a && b < c) return {b, c, a};
+    if (c < a && c < b) return {c, a, b};
+    return {a, b, c};
+}
+
+spec::Draco options(int position_bits = 0, int encode_speed = 5, int decode_speed = 5) {
+    spec::Draco o;
+    o.position_bits = position_bits;
+    o.encode_speed = encode_speed;
+    o.decode_speed = decode_speed;
+    return o;
+}
+
+fs::path output_dir() {
+    const fs::path dir = fs::path(CAMBIUM_BINARY_DIR) / "test-output" / "encode";
+    fs::create_directories(dir);
+    return dir;
+}
+
+void write_file(const fs::path& p, const std::vector<uint8_t>& bytes) {
+    std::ofstream f(p, std::ios::binary);
+    f.write(reinterpret_cast<const char*>(bytes.data()), std::streamsize(bytes.size()));
+    ASSERT_TRUE(f.good()) << p;
+}
+
+uint32_t u32(const std::vector<uint8_t>& b, size_t at) {
+    return uint32_t(b[at]) | (uint32_t(b[at + 1]) << 8) | (uint32_t(b[at + 2]) << 16) | (uint32_t(b[at + 3]) << 24);
+}
+void put_u32(std::vector<uint8_t>& b, uint32_t v) {
+    for (int k = 0; k < 4; ++k) b.push_back(uint8_t(v >> (8 * k)));
+}
+
+struct Glb {
+    nlohmann::json json;
+    std::vector<uint8_t> bin;
+};
+
+Glb split_glb(const std::vector<uint8_t>& g) {
+    Glb out;
+    const uint32_t jl = u32(g, 12);
+    out.json = nlohmann::json::parse(g.begin() + 20, g.begin() + 20 + jl);
+    const size_t bin_at = 20 + jl;
+    if (bin_at + 8 <= g.size()) {
+        const uint32_t bl = u32(g, bin_at);
+        out.bin.assign(g.begin() + long(bin_at) + 8, g.begin() + long(bin_at) + 8 + bl);
+    }
+    return out;
+}
+
+std::vector<uint8_t> join_glb(const nlohmann::json& json, const std::vector<uint8_t>& bin) {
+    std::string js = json.dump();
+    while (js.size() % 4) js.push_back(' ');
+    std::vector<uint8_t> b2 = bin;
+    while (b2.size() % 4) b2.push_back(0);
+    std::vector<uint8_t> out;
+    put_u32(out, 0x46546C67);
+    put_u32(out, 2);
+    put_u32(out, uint32_t(12 + 8 + js.size() + 8 + b2.size()));
+    put_u32(out, uint32_t(js.size()));
+    put_u32(out, 0x4E4F534A);
+    out.insert(out.end(), js.begin(), js.end());
+    put_u32(out, uint32_t(b2.size()));
+    put_u32(out, 0x004E4942);
+    out.insert(out.end(), b2.begin(), b2.end());
+    return out;
+}
+
+// Every decoder outcome on hostile input is a std::runtime_error or a mesh whose indices
+// are in range; anything else (crash, other exception) fails the test.
+template <typename Decode>
+void expect_safe(Decode decode, const std::vector<uint8_t>& bytes, const std::string& what) {
+    try {
+        const TriMesh m = decode(bytes);
+        const auto r = check_mesh(m);
+        EXPECT_EQ(r.bad_indices, 0u) << what << ": " << r.summary();
+        EXPECT_EQ(m.positions.size(), 3 * m.vertex_count()) << what;
+        if (!m.normals.empty()) { EXPECT_EQ(m.normals.size(), m.positions.size()) << what; }
+        if (!m.texcoords.empty()) { EXPECT_EQ(m.texcoords.size(), 2 * m.vertex_count()) << what; }
+    } catch (const std::runtime_error&) {
+    }
+}
+
+// Round trip through one format; checks counts, validity and the position error bound.
+void check_round_trip(const TriMesh& mesh, const spec::Draco& opt, double voxel, bool glb, long euler = 2) {
+    SCOPED_TRACE(std::string(glb ? "glb" : "drc") + " voxel=" + std::to_string(voxel) +
+                 " bits=" + std::to_string(opt.position_bits) + " speed=" + std::to_string(opt.encode_speed) +
+                 "/" + std::to_string(opt.decode_speed));
+    const std::vector<uint8_t> bytes = glb ? encode_glb(mesh, opt, voxel) : encode_drc(mesh, opt, voxel);
+    ASSERT_FALSE(bytes.empty());
+    const TriMesh dec = glb ? decode_glb(bytes) : decode_drc(bytes);
+    EXPECT_EQ(dec.vertex_count(), mesh.vertex_count());
+    EXPECT_EQ(dec.triangle_count(), mesh.triangle_count());
+    EXPECT_EQ(dec.normals.size(), mesh.normals.size());
+    EXPECT_EQ(dec.texcoords.size(), mesh.texcoords.size());
+    const auto r = check_mesh(dec);
+    EXPECT_TRUE(is_valid_solid(r, euler)) << r.summary();
+    const int bits = opt.position_bits ? opt.position_bits : auto_position_bits(mesh, voxel / 4);
+    const double ext = extent_of(mesh);
+    const double bound = opt.position_bits ? 0.5 * ext / double((1u << bits) - 1) : voxel / 4;
+    const double tol = bound + 1e-6 * ext;
+    const double err = vertex_hausdorff(mesh, dec, tol);
+    EXPECT_LE(err, tol) << "bits=" << bits;
+    const auto r0 = check_mesh(mesh);
+    EXPECT_NEAR(r.volume, r0.volume, 4 * bound * r0.area) << "volume changes by at most error * area";
+}
+
+// ---------------------------------------------------------------- tests
+
+TEST(Generators, MeshesAreValidSolids) {
+    const TriMesh ico = icosphere(5), sph = uv_sphere(128, 80), cap = capsule(96, 24, 0.3, 1.5);
+    EXPECT_EQ(ico.triangle_count(), 20480u);
+    EXPECT_EQ(sph.triangle_count(), 2u * 128 * 79);
+    EXPECT_VALID_TREE_MESH(ico);
+    EXPECT_VALID_TREE_MESH(sph);
+    EXPECT_VALID_TREE_MESH(cap);
+    EXPECT_NEAR(check_mesh(sph).volume, 4.0 / 3.0 * std::acos(-1.0), 0.01);
+}
+
+TEST(AutoPositionBits, KnownExtents) {
+    TriMesh m;
+    m.positions = {0, 0, 0, 1, 0.5f, 0.25f};  // extent 1 along x
+    EXPECT_EQ(auto_position_bits(m, 0.5 / 255), 8);
+    EXPECT_EQ(auto_position_bits(m, 0.1), 8);                   // clamped to the minimum
+    EXPECT_EQ(auto_position_bits(m, 0.5 / 1023), 10);           // exactly half a 10-bit step
+    EXPECT_EQ(auto_position_bits(m, 0.5 / 1023 * 0.999), 11);
+    EXPECT_EQ(auto_position_bits(m, 1e-12), 30);                // clamped to the maximum
+    EXPECT_EQ(auto_position_bits(m, 0.0), 30);
+    m.positions = {-5, 0, 0, 5, 1, 2};                           // extent 10, voxel 0.01
+    EXPECT_EQ(auto_position_bits(m, 0.01 / 4), 11);             // 10 / 2047 / 2 = 0.00244
+    m.positions = {0, 0, 0, 0, 0, 1000};                         // extent 1000 along z
+    EXPECT_EQ(auto_position_bits(m, 1e-6), 29);                 // 1000 / (2^29 - 1) / 2 = 9.3e-7
+    const TriMesh sphere = uv_sphere(16, 8);                     // poles at z = +-1: extent 2
+    EXPECT_EQ(auto_position_bits(sphere, 0.02 / 4), 8);          // 2 / 255 / 2 = 0.0039
+    EXPECT_EQ(auto_position_bits(sphere, 0.001 / 4), 12);        // 2 / 4095 / 2 = 0.000244
+    EXPECT_EQ(auto_position_bits(sphere, 0.0002 / 4), 15);       // 2 / 32767 / 2 = 0.0000305
+    EXPECT_EQ(auto_position_bits(TriMesh{}, 0.01), 8);           // empty
+    for (double err : {1e-1, 3e-3, 1e-4, 7e-6, 2e-7}) {
+        const int b = auto_position_bits(sphere, err);
+        const double ext = extent_of(sphere);
+        EXPECT_LE(0.5 * ext / double((1u << b) - 1), err);
+        if (b > 8) { EXPECT_GT(0.5 * ext / double((1u << (b - 1)) - 1), err); }
+    }
+}
+
+TEST(Encode, DrcRoundTripIcosphere) {
+    const TriMesh mesh = icosphere(5);
+    for (double voxel : {0.03, 0.01, 0.002}) check_round_trip(mesh, options(), voxel, false);
+}
+
+TEST(Encode, GlbRoundTripIcosphere) {
+    const TriMesh mesh = icosphere(5);
+    for (double voxel : {0.03, 0.01, 0.002}) check_round_trip(mesh, options(), voxel, true);
+}
+
+TEST(Encode, RoundTripUvSphereAndCapsuleWithTexcoords) {
+    const TriMesh sph = uv_sphere(128, 80);  // ~20k triangles, thin ones at the poles
+    const TriMesh cap = capsule(96, 24, 0.3, 1.5);
+    for (const TriMesh* m : {&sph, &cap}) {
+        const double voxel = min_edge_length(*m);  // the mesher's triangles are ~voxel-sized
+        for (bool glb : {false, true}) check_round_trip(*m, options(), voxel, glb);
+    }
+}
+
+TEST(Encode, SpeedsAndExplicitBits) {
+    const TriMesh mesh = icosphere(4);
+    for (int es : {0, 3, 5, 9, 10})
+        for (int ds : {0, 5, 10})
+            for (bool glb : {false, true}) check_round_trip(mesh, options(0, es, ds), 0.01, glb);
+    // Not 30: Draco's entropy coder allocates a histogram of 2^bits entries, so encoding
+    // costs ~2^bits (24 bits: 0.2-0.4 s and 70 MB; 27: 2 s and 0.5 GB; 30: 23 s and 4.2 GB)
+    // whatever the mesh size.
+    for (int bits : {8, 11, 14, 20, 24})
+        for (bool glb : {false, true}) check_round_trip(mesh, options(bits), 0.01, glb);
+    // More bits -> larger files; speed 10 (no Edgebreaker) -> larger files.
+    EXPECT_LT(encode_drc(mesh, options(8), 0.01).size(), encode_drc(mesh, options(16), 0.01).size());
+    EXPECT_LT(encode_drc(mesh, options(0, 5, 5), 0.01).size(), encode_drc(mesh, options(0, 10, 10), 0.01).size());
+}
+
+// With a fine quantization every decoded vertex has a unique original partner, so normals,
+// texcoords and the triangle set (with orientation) can be compared exactly.
+TEST(Encode, AttributesAndConnectivitySurvive) {
+    const TriMesh cap = capsule(64, 16, 0.3, 1.2);
+    const TriMesh ico = icosphere(3);
+    for (const TriMesh* mesh : {&cap, &ico}) {
+        for (bool glb : {false, true}) {
+            SCOPED_TRACE(glb ? "glb" : "drc");
+            spec::Draco opt = options(16);
+            const auto bytes = glb ? encode_glb(*mesh, opt, 0.01) : encode_drc(*mesh, opt, 0.01);
+            const TriMesh dec = glb ? decode_glb(bytes) : decode_drc(bytes);
+            ASSERT_EQ(dec.vertex_count(), mesh->vertex_count());
+            const double ext = extent_of(*mesh);
+            const double pos_bound = 0.5 * ext / 65535.0 + 1e-6 * ext;
+            ASSERT_LT(4 * pos_bound, min_edge_length(*mesh));
+            const std::vector<uint32_t> map = match_vertices(*mesh, dec, pos_bound);
+            ASSERT_EQ(map.size(), dec.vertex_count());
+
+            double max_pos = 0, max_n = 0, max_uv = 0;
+            for (size_t i = 0; i < map.size(); ++i) {
+                for (int k = 0; k < 3; ++k) {
+                    max_pos = std::max(max_pos, std::abs(double(dec.positions[3 * i + k]) - mesh->positions[3 * map[i] + k]));
+                    max_n = std::max(max_n, std::abs(double(dec.normals[3 * i + k]) - mesh->normals[3 * map[i] + k]));
+                }
+                if (!mesh->texcoords.empty()) {
+                    ASSERT_EQ(dec.texcoords.size(), mesh->texcoords.size());
+                    for (int k = 0; k < 2; ++k)
+                        max_uv = std::max(max_uv, std::abs(double(dec.texcoords[2 * i + k]) - mesh->texcoords[2 * map[i] + k]));
+                }
+            }
+            // Octahedral quantization: half a step is 1 / (2^bits - 2) in octahedron coordinates;
+            // mapping back onto the sphere stretches it by up to ~3.4x per component (measured).
+            const double n_bound = 4.0 / double((1 << opt.normal_bits) - 2);
+            const double uv_bound = 0.5 / double((1 << opt.texcoord_bits) - 1) + 1e-6;  // uv range is 1
+            std::printf("%s: max |dp| %.3g (bound %.3g), max |dn| %.3g (bound %.3g), max |duv| %.3g (bound %.3g)\n",
+                        glb ? "glb" : "drc", max_pos, pos_bound, max_n, n_bound, max_uv, uv_bound);
+            EXPECT_LE(max_pos, pos_bound);
+            EXPECT_LE(max_n, n_bound);
+            EXPECT_LE(max_uv, uv_bound);
+            EXPECT_EQ(check_mesh(dec).bad_normals, 0u);
+
+            std::set<std::array<uint32_t, 3>> orig, got;
+            for (size_t t = 0; t < mesh->triangle_count(); ++t)
+                orig.insert(canonical(mesh->indices[3 * t], mesh->indices[3 * t + 1], mesh->indices[3 * t + 2]));
+            for (size_t t = 0; t < dec.triangle_count(); ++t)
+                got.insert(canonical(map[dec.indices[3 * t]], map[dec.indices[3 * t + 1]], map[dec.indices[3 * t + 2]]));
+            EXPECT_EQ(got.size(), dec.triangle_count());
+            EXPECT_TRUE(orig == got) << "triangle sets (with orientation) differ";
+        }
+    }
+}
+
+TEST(Encode, MeshWithoutNormals) {
+    TriMesh mesh = icosphere(3);
+    mesh.normals.clear();
+    for (bool glb : {false, true}) {
+        const auto bytes = glb ? encode_glb(mesh, options(), 0.01) : encode_drc(mesh, options(), 0.01);
+        const TriMesh dec = glb ? decode_glb(bytes) : decode_drc(bytes);
+        EXPECT_TRUE(dec.normals.empty());
+        EXPECT_TRUE(dec.texcoords.empty());
+        EXPECT_VALID_TREE_MESH(dec);
+    }
+}
+
+TEST(Encode, GlbStructure) {
+    const TriMesh mesh = capsule(48, 12, 0.3, 1.0);
+    const std::vector<uint8_t> g = encode_glb(mesh, options(), 0.01);
+    ASSERT_GE(g.size(), 28u);
+    EXPECT_EQ(u32(g, 0), 0x46546C67u) << "magic glTF";
+    EXPECT_EQ(u32(g, 4), 2u) << "version";
+    EXPECT_EQ(u32(g, 8), g.size()) << "length";
+    EXPECT_EQ(u32(g, 16), 0x4E4F534Au) << "JSON chunk";
+    const uint32_t jl = u32(g, 12);
+    EXPECT_EQ(jl % 4, 0u);
+    ASSERT_LE(20u + jl + 8u, g.size());
+    EXPECT_EQ(u32(g, 20 + jl + 4), 0x004E4942u) << "BIN chunk";
+    EXPECT_EQ(20u + jl + 8u + u32(g, 20 + jl), g.size());
+
+    const Glb parts = split_glb(g);
+    const nlohmann::json& j = parts.json;
+    auto contains = [&](const char* list) {
+        if (!j.contains(list)) return false;
+        const auto& a = j[list];
+        return std::find(a.begin(), a.end(), "KHR_draco_mesh_compression") != a.end();
+    };
+    EXPECT_TRUE(contains("extensionsUsed")) << j.dump();
+    EXPECT_TRUE(contains("extensionsRequired")) << j.dump();
+    EXPECT_EQ(j["asset"]["version"], "2.0");
+    const auto& prim = j["meshes"][0]["primitives"][0];
+    ASSERT_TRUE(prim["extensions"].contains("KHR_draco_mesh_compression")) << prim.dump();
+    const auto& ext = prim["extensions"]["KHR_draco_mesh_compression"];
+    EXPECT_TRUE(ext["attributes"].contains("POSITION"));
+    EXPECT_TRUE(ext["attributes"].contains("NORMAL"));
+    EXPECT_TRUE(ext["attributes"].contains("TEXCOORD_0"));
+    ASSERT_TRUE(j.contains("materials"));
+    EXPECT_GE(j["materials"].size(), 1u);
+    const auto& pos_acc = j["accessors"][prim["attributes"]["POSITION"].get<int>()];
+    EXPECT_EQ(pos_acc["count"], mesh.vertex_count());
+    EXPECT_TRUE(pos_acc.contains("min") && pos_acc.contains("max")) << pos_acc.dump();
+    EXPECT_EQ(j["accessors"][prim["indices"].get<int>()]["count"], mesh.indices.size());
+
+    // The same encoded content re-assembled by the test decodes the same.
+    const TriMesh a = decode_glb(g), b = decode_glb(join_glb(parts.json, parts.bin));
+    EXPECT_EQ(a.positions, b.positions);
+    EXPECT_EQ(a.indices, b.indices);
+    write_file(output_dir() / "capsule.glb", g);
+}
+
+TEST(Decode, MalformedDrcThrows) {
+    const TriMesh mesh = icosphere(2);
+    const std::vector<uint8_t> good = encode_drc(mesh, options(), 0.01);
+    EXPECT_THROW(decode_drc({}), std::runtime_error);
+    // Truncations.
+    std::vector<size_t> cuts;
+    for (size_t n = 1; n < std::min<size_t>(good.size(), 64); ++n) cuts.push_back(n);
+    for (size_t n : {good.size() / 4, good.size() / 2, good.size() * 3 / 4, good.size() - 2, good.size() - 1})
+        cuts.push_back(n);
+    for (size_t n : cuts) {
+        const std::vector<uint8_t> cut(good.begin(), good.begin() + long(n));
+        EXPECT_THROW(decode_drc(cut), std::runtime_error) << "truncated to " << n << " of " << good.size();
+    }
+    // Random bytes.
+    const unsigned seed = std::random_device{}();
+    std::printf("MalformedDrcThrows seed %u\n", seed);
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    std::mt19937 rng(seed);
+    for (int trial = 0; trial < 200; ++trial) {
+        std::vector<uint8_t> junk(1 + rng() % 4096);
+        for (auto& b : junk) b = uint8_t(rng());
+        if (trial % 2 == 0) {
+            if (junk[0] == 'D') junk[0] = 'X';
+            EXPECT_THROW(decode_drc(junk), std::runtime_error) << "random bytes trial " << trial;
+        } else {  // a valid Draco header followed by junk
+            if (junk.size() < 11) junk.resize(11);
+            std::copy(good.begin(), good.begin() + 11, junk.begin());
+            expect_safe(decode_drc, junk, "random bytes after a header, trial " + std::to_string(trial));
+        }
+    }
+    // Random corruption of a valid file (header kept): must throw or give a sane mesh.
+    for (int trial = 0; trial < 300; ++trial) {
+        std::vector<uint8_t> bad = good;
+        const int flips = 1 + int(rng() % 8);
+        for (int f = 0; f < flips; ++f) bad[11 + rng() % (bad.size() - 11)] = uint8_t(rng());
+        expect_safe(decode_drc, bad, "corrupted trial " + std::to_string(trial));
+    }
+    // Not a Draco mesh at all.
+    EXPECT_THROW(decode_drc(encode_glb(mesh, options(), 0.01)), std::runtime_error);
+}
+
+TEST(Decode, MalformedGlbThrows) {
+    const TriMesh mesh = capsule(32, 8, 0.3, 1.0);
+    const std::vector<uint8_t> good = encode_glb(mesh, options(), 0.01);
+    ASSERT_NO_THROW(decode_glb(good));
+    EXPECT_THROW(decode_glb({}), std::runtime_error);
+    for (size_t n : {size_t(1), size_t(11), size_t(12), size_t(19), size_t(20), size_t(40), good.size() / 2,
+                     good.size() - 8, good.size() - 1}) {
+        std::vector<uint8_t> cut(good.begin(), good.begin() + long(n));
+        EXPECT_THROW(decode_glb(cut), std::runtime_error) << "truncated to " << n;
+        // Truncated with a header length that claims only what is there.
+        if (n >= 12) {
+            cut[8] = uint8_t(n), cut[9] = uint8_t(n >> 8), cut[10] = uint8_t(n >> 16), cut[11] = uint8_t(n >> 24);
+            EXPECT_THROW(decode_glb(cut), std::runtime_error) << "truncated with fixed length " << n;
+        }
+    }
+    auto patched = [&](size_t at, uint32_t v) {
+        std::vector<uint8_t> b = good;
+        for (int k = 0; k < 4; ++k) b[at + k] = uint8_t(v >> (8 * k));
+        return b;
+    };
+    EXPECT_THROW(decode_glb(patched(0, 0x12345678)), std::runtime_error) << "magic";
+    EXPECT_THROW(decode_glb(patched(4, 1)), std::runtime_error) << "version";
+    EXPECT_THROW(decode_glb(patched(8, uint32_t(good.size() + 1))), std::runtime_error) << "length";
+    EXPECT_THROW(decode_glb(patched(12, 0xfffffff0u)), std::runtime_error) << "JSON chunk length";
+    EXPECT_THROW(decode_glb(patched(16, 0x4E4942)), std::runtime_error) << "JSON chunk type";
+
+    const Glb parts = split_glb(good);
+    auto with = [&](auto edit) {
+        nlohmann::json j = parts.json;
+        edit(j);
+        return join_glb(j, parts.bin);
+    };
+    const nlohmann::json::json_pointer ext_path("/meshes/0/primitives/0/extensions/KHR_draco_mesh_compression");
+    const int view = parts.json[ext_path]["bufferView"].get<int>();
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j["bufferViews"][view]["byteOffset"] = 1u << 30; })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j["bufferViews"][view]["byteLength"] = 4294967295u; })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j["bufferViews"][view]["byteOffset"] = -4; })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j["bufferViews"][view]["byteLength"] = "12"; })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j[ext_path]["bufferView"] = 99; })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j[ext_path]["attributes"]["POSITION"] = 77; })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j[ext_path]["attributes"].erase("POSITION"); })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j["meshes"][0]["primitives"][0].erase("extensions"); })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j["meshes"][0]["primitives"][0]["mode"] = 1; })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j["meshes"] = nlohmann::json::array(); })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j.erase("bufferViews"); })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j["buffers"][0]["uri"] = "x.bin"; })), std::runtime_error);
+    EXPECT_THROW(decode_glb(with([&](auto& j) { j = nlohmann::json::array({1, 2}); })), std::runtime_error);
+    {
+        std::vector<uint8_t> b = good;  // JSON text garbled
+        for (size_t i = 20; i < 40; ++i) b[i] = '{';
+        EXPECT_THROW(decode_glb(b), std::runtime_error);
+    }
+    EXPECT_THROW(decode_glb(encode_drc(mesh, options(), 0.01)), std::runtime_error) << "a .drc is not a .glb";
+
+    const unsigned seed = std::random_device{}();
+    std::printf("MalformedGlbThrows seed %u\n", seed);
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    std::mt19937 rng(seed);
+    for (int trial = 0; trial < 200; ++trial) {
+        std::vector<uint8_t> junk(1 + rng() % 4096);
+        for (auto& b : junk) b = uint8_t(rng());
+        EXPECT_THROW(decode_glb(junk), std::runtime_error) << "random bytes trial " << trial;
+    }
+    for (int trial = 0; trial < 300; ++trial) {
+        std::vector<uint8_t> bad = good;
+        const int flips = 1 + int(rng() % 8);
+        for (int f = 0; f < flips; ++f) bad[rng() % bad.size()] = uint8_t(rng());
+        expect_safe(decode_glb, bad, "corrupted trial " + std::to_string(trial));
+    }
+}
+
+TEST(Cli, DracoDecoderReadsOurDrc) {
+    const char* tool = "/usr/bin/draco_decoder";
+    if (!fs::exists(tool)) GTEST_SKIP() << tool << " not installed (Debian package 'draco')";
+    const TriMesh mesh = capsule(64, 16, 0.3, 1.2);
+    const fs::path dir = output_dir();
+    const fs::path drc = dir / "capsule.drc", obj = dir / "capsule_cli.obj";
+    write_file(drc, encode_drc(mesh, options(), 0.005));
+    fs::remove(obj);
+    const std::string cmd = std::string(tool) + " -i '" + drc.string() + "' -o '" + obj.string() + "' > '" +
+                            (dir / "draco_decoder.log").string() + "' 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+    std::ifstream in(obj);
+    ASSERT_TRUE(in.good()) << obj;
+    size_t v = 0, f = 0, vn = 0, vt = 0;
+    std::string line;
+    while (std::getline(in, line)) {
+        if (line.rfind("v ", 0) == 0) ++v;
+        else if (line.rfind("vn ", 0) == 0) ++vn;
+        else if (line.rfind("vt ", 0) == 0) ++vt;
+        else if (line.rfind("f ", 0) == 0) ++f;
+    }
+    EXPECT_EQ(f, mesh.triangle_count());
+    EXPECT_EQ(v, mesh.vertex_count());
+    EXPECT_GT(vn, 0u);
+    EXPECT_GT(vt, 0u);
+}
+
+// Runs tests/encode/validate_gltf.mjs when node and the gltf-validator package are found
+// (NODE_PATH, or a node_modules the script can see); skips otherwise.
+TEST(Gltf, ValidatorReportsNoErrors) {
+    if (std::system("command -v node > /dev/null 2>&1") != 0) GTEST_SKIP() << "node not on PATH";
+    const fs::path dir = output_dir();
+    const fs::path glb = dir / "validator_sphere.glb";
+    write_file(glb, encode_glb(icosphere(4), options(), 0.01));
+    const std::string cmd = "node '" CAMBIUM_VALIDATE_GLTF_SCRIPT "' '" + glb.string() + "' > '" +
+                            (dir / "validator.log").string() + "' 2>&1";
+    const int rc = std::system(cmd.c_str());
+    std::ifstream log(dir / "validator.log");
+    const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
+    if (WIFEXITED(rc) && WEXITSTATUS(rc) == 2)
+        GTEST_SKIP() << "gltf-validator not installed (npm install gltf-validator; set NODE_PATH): " << text;
+    EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 0) << text;
+    std::printf("%s", text.c_str());
+}
+
+// The largest test mesh: 1.3 M triangles. Prints times and sizes.
+TEST(Encode, LargeMeshTimesAndSizes) {
+    const TriMesh mesh = icosphere(8);  // 1,310,720 triangles, 655,362 vertices
+    ASSERT_EQ(mesh.triangle_count(), 1310720u);
+    const double voxel = 0.004;  // edges are ~0.004
+    const double raw = double(mesh.positions.size() + mesh.normals.size()) * 4 + double(mesh.indices.size()) * 4;
+    for (bool glb : {false, true}) {
+        auto t0 = std::chrono::steady_clock::now();
+        const auto bytes = glb ? encode_glb(mesh, options(), voxel) : encode_drc(mesh, options(), voxel);
+        auto t1 = std::chrono::steady_clock::now();
+        const TriMesh dec = glb ? decode_glb(bytes) : decode_drc(bytes);
+        auto t2 = std::chrono::steady_clock::now();
+        const double enc_s = std::chrono::duration<double>(t1 - t0).count();
+        const double dec_s = std::chrono::duration<double>(t2 - t1).count();
+        std::printf("%s: %zu triangles, bits %d: encode %.3f s, decode %.3f s, %zu bytes, %.2f B/triangle, "
+                    "%.1fx smaller than raw float32 positions+normals + uint32 indices (%.0f bytes)\n",
+                    glb ? "glb" : "drc", mesh.triangle_count(), auto_position_bits(mesh, voxel / 4), enc_s, dec_s,
+                    bytes.size(), double(bytes.size()) / double(mesh.triangle_count()), raw / double(bytes.size()), raw);
+        EXPECT_EQ(dec.triangle_count(), mesh.triangle_count());
+        EXPECT_EQ(dec.vertex_count(), mesh.vertex_count());
+        const auto r = check_mesh(dec);
+        EXPECT_TRUE(is_valid_solid(r, 2)) << r.summary();
+        EXPECT_LE(vertex_hausdorff(mesh, dec, voxel / 4 + 1e-6), voxel / 4 + 1e-6);
+#ifdef NDEBUG
+        if (!glb) { EXPECT_LT(enc_s, 2.0) << "drc encode far slower than the ~0.3 s measured"; }
+#endif
+    }
+}
+
+}  // namespace
+}  // namespace cambium::encode
