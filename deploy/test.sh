@@ -6,5 +6,13 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 build=${CAMBIUM_BUILD_DIR:-$root/build}
 "$root/deploy/build.sh"
 export POCL_CACHE_DIR=${POCL_CACHE_DIR:-$build/pocl-cache}
+# Khronos glTF-Validator (npm, pinned by tests/e2e/package-lock.json) for the GLB checks.
+tools=$build/e2e-tools
+if [[ ! -d $tools/node_modules/gltf-validator ]]; then
+  mkdir -p "$tools"
+  cp "$root/tests/e2e/package.json" "$root/tests/e2e/package-lock.json" "$tools/"
+  (cd "$tools" && npm ci --no-audit --no-fund --loglevel=error)
+fi
+export NODE_PATH=$tools/node_modules
 cd "$build"
 ctest --output-on-failure -j"$(nproc)" --timeout 900 "$@"

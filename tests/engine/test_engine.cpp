@@ -15,6 +15,21 @@ const Engine& engine() {
     static auto e = Engine::create_default();
     return *e;
 }
+// A decoded mesh has quantized positions: Draco keeps the connectivity, but a triangle
+// smaller than a quantization step can collapse to zero area. Topology must survive.
+void expect_decoded_topology(const TriMesh& m) {
+    const auto r = test::check_mesh(m);
+    EXPECT_EQ(r.boundary_edges, 0u) << r.summary();
+    EXPECT_EQ(r.nonmanifold_edges, 0u) << r.summary();
+    EXPECT_EQ(r.nonmanifold_vertices, 0u) << r.summary();
+    EXPECT_EQ(r.misoriented_edges, 0u) << r.summary();
+    EXPECT_EQ(r.bad_indices + r.nonfinite_values + r.bad_normals, 0u) << r.summary();
+    EXPECT_EQ(r.components, 1u) << r.summary();
+    EXPECT_EQ(r.euler, 2) << r.summary();
+    EXPECT_GT(r.volume, 0) << r.summary();
+    EXPECT_LT(r.degenerate_triangles, r.triangles / 100) << r.summary();
+}
+
 std::string read_file(const std::string& rel) {
     std::ifstream f(std::string(CAMBIUM_SOURCE_DIR) + "/" + rel);
     std::stringstream ss;
@@ -33,14 +48,14 @@ TEST(Engine, ExampleToGlbAndDrcRoundTrips) {
     ASSERT_GT(r.bytes.size(), 1000u);
     auto back = encode::decode_glb(r.bytes);
     EXPECT_EQ(back.triangle_count(), r.mesh.triangle_count());
-    EXPECT_VALID_TREE_MESH(back);
+    expect_decoded_topology(back);
 
     RunOptions drc;
     drc.format = Format::drc;
     auto r2 = engine().run_text(text, drc);
     auto back2 = encode::decode_drc(r2.bytes);
     EXPECT_EQ(back2.triangle_count(), r2.mesh.triangle_count());
-    EXPECT_VALID_TREE_MESH(back2);
+    expect_decoded_topology(back2);
     EXPECT_EQ(r.skeleton_hash, r2.skeleton_hash);
     EXPECT_NE(r.key, r2.key);  // the format is part of the key
     // bounds: the trunk is 3.8 tall with radius 0.5; the surface covers it
