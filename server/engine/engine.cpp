@@ -4,6 +4,9 @@
 #include <cstdio>
 #include <cstring>
 
+#include <draco/core/draco_version.h>
+#include <openvdb/version.h>
+
 #include "compute/sparse_field.hpp"
 #include "encode/encode.hpp"
 #include "mesh/mesher.hpp"
@@ -27,7 +30,29 @@ Format format_from_name(const std::string& name) {
 }
 const char* format_name(Format f) { return f == Format::glb ? "glb" : "drc"; }
 
-Engine::Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits) : rt_(std::move(rt)), limits_(limits) {}
+Engine::Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits) : rt_(std::move(rt)), limits_(limits) {
+    engine_version_ = std::string("cambium-key-v1 kernels=") + rt_->kernel_hash() + " draco=" + draco::kDracoVersion +
+                      " openvdb=" + openvdb::getLibraryVersionString() + " device=" + rt_->device_name() + " (" +
+                      rt_->describe() + ")";
+}
+
+RequestKey Engine::key_for(const spec::TreeSpec& s, Format format) const {
+    return key_of(Skeleton::from_spec(s), s, format);
+}
+
+RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format format) const {
+    // model::describe() is what the model builder records too: every parameter after
+    // defaults, without building the field program.
+    RequestKey k;
+    k.skeleton_hash = sk.hash();
+    char buf[256];
+    std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s", s.mesh.voxel_size,
+                  s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,
+                  s.draco.decode_speed, format_name(format));
+    k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + "\n" + engine_version_;
+    k.key = sha256_hex(k.material.data(), k.material.size());
+    return k;
+}
 
 std::unique_ptr<Engine> Engine::create_default() {
     return std::make_unique<Engine>(compute::Runtime::create(compute::Selector::from_env()));
@@ -50,6 +75,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     auto t0 = clock_type::now();
     const Skeleton sk = Skeleton::from_spec(s);
     r.skeleton_hash = sk.hash();
+    r.key = key_of(sk, s, opt.format).key;
     r.internodes = sk.size();
     r.times.skeleton_ms = ms_since(t0);
 
@@ -84,12 +110,6 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
                                         : encode::encode_drc(r.mesh, s.draco, s.mesh.voxel_size);
     r.times.encode_ms = ms_since(t0);
 
-    char key[512];
-    std::snprintf(key, sizeof key, "%s|%s|voxel=%.17g|draco=%d,%d,%d,%d,%d|kernels=%s|%s", r.skeleton_hash.c_str(),
-                  prog.description.c_str(), s.mesh.voxel_size, s.draco.position_bits, s.draco.normal_bits,
-                  s.draco.texcoord_bits, s.draco.encode_speed, s.draco.decode_speed, rt_->kernel_hash().c_str(),
-                  format_name(opt.format));
-    r.key = sha256_hex(key, std::strlen(key));
     report("done", 1);
     return r;
 }

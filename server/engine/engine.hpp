@@ -12,6 +12,7 @@
 
 #include "compute/runtime.hpp"
 #include "core/trimesh.hpp"
+#include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
 
 namespace cambium {
@@ -46,6 +47,13 @@ struct RunOptions {
     std::function<void(const std::string& stage, double fraction)> progress;  // may be empty
 };
 
+// The cache identity of a request, computed without any heavy work.
+struct RequestKey {
+    std::string skeleton_hash;  // SHA-256 of the canonical skeleton
+    std::string key;            // SHA-256 of everything that determines the output bytes
+    std::string material;       // the text that was hashed into key (for logs and tests)
+};
+
 class Engine {
 public:
     explicit Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits = {});
@@ -55,12 +63,23 @@ public:
     MeshResult run_text(std::string_view spec_json, const RunOptions& opt) const;
     MeshResult run(const spec::TreeSpec& spec, const RunOptions& opt, double parse_ms = 0) const;
 
+    // Key of (spec, format): canonical skeleton, model parameters after defaults, mesh
+    // and Draco parameters, output format, and engine_version(). Specs that resolve to the
+    // same skeleton and parameters share a key whatever their formatting or key order.
+    RequestKey key_for(const spec::TreeSpec& spec, Format format) const;
+    // Everything besides the request that can change the bytes: key schema version,
+    // kernel source hash, Draco and OpenVDB versions, OpenCL device name and driver.
+    const std::string& engine_version() const { return engine_version_; }
+
     const compute::Runtime& runtime() const { return *rt_; }
     const spec::Limits& limits() const { return limits_; }
 
 private:
+    RequestKey key_of(const Skeleton& sk, const spec::TreeSpec& spec, Format format) const;
+
     std::shared_ptr<compute::Runtime> rt_;
     spec::Limits limits_;
+    std::string engine_version_;
 };
 
 }  // namespace cambium

@@ -86,11 +86,15 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         c.rcb = rt - c.offset;
         append(prog, c, int32_t(i));
     }
-    char buf[160];
-    std::snprintf(buf, sizeof buf, "blobtree-v1 bulge_reduction=%d bulge_factor=%.17g junction=%s",
-                  params.bulge_reduction ? 1 : 0, params.bulge_factor, params.junction.c_str());
-    prog.description = buf;
+    prog.description = describe(params);
     return prog;
+}
+
+std::string describe(const spec::Model& params) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "%s-v1 bulge_reduction=%d bulge_factor=%.17g junction=%s", params.type.c_str(),
+                  params.bulge_reduction ? 1 : 0, params.bulge_factor, params.junction.c_str());
+    return buf;
 }
 
 double prim_distance(const FieldProgram& prog, size_t i, const std::array<double, 3>& p) {

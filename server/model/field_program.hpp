@@ -38,6 +38,9 @@ struct FieldProgram {
 // branch by bulge_factor * r_Bt, at most 90% of its length).
 FieldProgram build_blobtree(const Skeleton& skeleton, const spec::Model& params);
 
+// Canonical text of a model's parameters after defaults (part of every cache key).
+std::string describe(const spec::Model& params);
+
 // The support radius R of the Wyvill field (1 - d^2/R^2)^3 whose value at distance
 // `offset` equals CM_ISO.
 double wyvill_support_for_offset(double offset);

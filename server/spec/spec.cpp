@@ -256,21 +256,27 @@ Mesh parse_mesh(const json& v) {
     return m;
 }
 
+// Draco's encoding cost grows with 2^bits whatever the mesh size (30 position bits took
+// 23 s and 4.2 GB for 80 triangles), so the ranges stop well before Draco's own limit:
+// 24 position bits resolve 1/16 M of the extent, 16 normal bits 0.003 degrees.
+constexpr int kMaxPositionBits = 24;
+constexpr int kMaxAttributeBits = 16;
+
 Draco parse_draco(const json& v) {
     const Ptr doc_root;
     const Ptr ptr(doc_root, "draco");
     check_object(v, ptr, fields_of("/draco"), "draco");
     Draco d;
     if (const json* x = find(v, "position_bits")) {
-        int64_t b = get_integer(*x, Ptr(ptr, "position_bits"), 0, 30, "0 (automatic) or [8, 30]");
+        int64_t b = get_integer(*x, Ptr(ptr, "position_bits"), 0, kMaxPositionBits, "0 (automatic) or [8, 24]");
         if (b != 0 && b < 8)
             invalid(Ptr(ptr, "position_bits"),
-                    "position_bits " + std::to_string(b) + " is out of range 0 (automatic) or [8, 30]");
+                    "position_bits " + std::to_string(b) + " is out of range 0 (automatic) or [8, 24]");
         d.position_bits = int(b);
     }
-    if (const json* x = find(v, "normal_bits")) d.normal_bits = int(get_integer(*x, Ptr(ptr, "normal_bits"), 4, 30, "[4, 30]"));
+    if (const json* x = find(v, "normal_bits")) d.normal_bits = int(get_integer(*x, Ptr(ptr, "normal_bits"), 4, kMaxAttributeBits, "[4, 16]"));
     if (const json* x = find(v, "texcoord_bits"))
-        d.texcoord_bits = int(get_integer(*x, Ptr(ptr, "texcoord_bits"), 4, 30, "[4, 30]"));
+        d.texcoord_bits = int(get_integer(*x, Ptr(ptr, "texcoord_bits"), 4, kMaxAttributeBits, "[4, 16]"));
     if (const json* x = find(v, "encode_speed"))
         d.encode_speed = int(get_integer(*x, Ptr(ptr, "encode_speed"), 0, 10, "[0, 10]"));
     if (const json* x = find(v, "decode_speed"))

@@ -105,10 +105,13 @@ double native_eval(const model::FieldProgram& prog, const compute::SparseField& 
 
 struct PeerResult { double build_s = 0, mesh_s = 0; size_t tris = 0; bool ok = false; };
 
-PeerResult run_peer(const std::string& peer, const std::string& tree, double voxel) {
+// huge_pages: run the peer with the same glibc huge-page tunable as this process
+// (fair on allocation cost), or in its default environment (as a user would run it).
+PeerResult run_peer(const std::string& peer, const std::string& tree, double voxel, bool huge_pages) {
     PeerResult r;
     char cmd[2048];
-    std::snprintf(cmd, sizeof cmd, "%s %s %g --threads 2 2>&1", peer.c_str(), tree.c_str(), voxel);
+    std::snprintf(cmd, sizeof cmd, "%s%s %s %g --threads 2 2>&1", huge_pages ? "" : "env -u GLIBC_TUNABLES ",
+                  peer.c_str(), tree.c_str(), voxel);
     const std::string out = run_capture(cmd);
     auto num = [&](const char* key) -> double {
         const auto p = out.find(key);
@@ -206,17 +209,21 @@ int main(int argc, char** argv) {
         const double kernel_ms = median(t["kernel"]);
         const double evals = field.stats.prim_evals;
 
-        std::vector<double> pb, pm;
+        std::vector<double> pb, pm, pbh, pmh;
         size_t ptris = 0;
         if (have_peer)
             for (int r = 0; r < repeat; ++r) {
-                auto p = run_peer(peer, tree, voxel);
-                if (!p.ok) break;
+                auto p = run_peer(peer, tree, voxel, false);
+                auto q = run_peer(peer, tree, voxel, true);
+                if (!p.ok || !q.ok) break;
                 pb.push_back(p.build_s * 1e3);
                 pm.push_back(p.mesh_s * 1e3);
+                pbh.push_back(q.build_s * 1e3);
+                pmh.push_back(q.mesh_s * 1e3);
                 ptris = p.tris;
             }
         const double peer_ms = pb.empty() ? 0 : median(pb) + median(pm);
+        const double peer_huge_ms = pbh.empty() ? 0 : median(pbh) + median(pmh);
 
         const size_t tris = last.mesh.triangle_count(), verts = last.mesh.vertex_count();
         const double raw = double(verts) * 24 + double(tris) * 12;
@@ -242,10 +249,14 @@ int main(int argc, char** argv) {
                     raw / std::max<size_t>(1, last.bytes.size()), bits, extent / ((1 << bits) - 1) / 2,
                     extent / ((1 << bits) - 1) / 2 / voxel);
         std::printf("  peak RSS %ld MiB\n", rss);
-        if (peer_ms > 0)
-            std::printf("  peer openvdb_tree: build %.1f ms + mesh %.1f ms = %.1f ms, %zu triangles; "
+        if (peer_ms > 0) {
+            std::printf("  peer openvdb_tree (default env): build %.1f ms + mesh %.1f ms = %.1f ms, %zu triangles; "
                         "cambium evaluate+mesh / peer = %.2f\n",
                         median(pb), median(pm), peer_ms, ptris, median(t["evaluate+mesh"]) / peer_ms);
+            std::printf("  peer openvdb_tree (huge pages, as cambium): build %.1f ms + mesh %.1f ms = %.1f ms; "
+                        "cambium evaluate+mesh / peer = %.2f\n",
+                        median(pbh), median(pmh), peer_huge_ms, median(t["evaluate+mesh"]) / peer_huge_ms);
+        }
         rows.push_back({n, voxel, median(t["total"]), median(t["evaluate+mesh"]), peer_ms});
     }
     // Scaling figures from the cases present.

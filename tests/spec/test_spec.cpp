@@ -621,9 +621,9 @@ TEST(SpecOptions, DracoRanges) {
         std::vector<int> ok, bad;
     };
     std::vector<R> ranges = {
-        {"position_bits", {0, 8, 20, 30}, {-1, 1, 7, 31}},
-        {"normal_bits", {4, 30}, {3, 31, 0}},
-        {"texcoord_bits", {4, 30}, {3, 31}},
+        {"position_bits", {0, 8, 20, 24}, {-1, 1, 7, 25, 30}},
+        {"normal_bits", {4, 16}, {3, 17, 30, 0}},
+        {"texcoord_bits", {4, 16}, {3, 17, 30}},
         {"encode_speed", {0, 10}, {-1, 11}},
         {"decode_speed", {0, 10}, {-1, 11}},
     };
