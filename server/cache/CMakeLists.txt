@@ -1,0 +1,5 @@
+# Cache: in-memory LRU over a disk content-addressed store, with single-flight compute.
+add_library(cambium_cache STATIC store.cpp)
+target_link_libraries(cambium_cache
+  PUBLIC cambium_core nlohmann_json::nlohmann_json Threads::Threads
+  PRIVATE cambium_skeleton OpenSSL::Crypto)

@@ -1,0 +1,119 @@
+// Cache: results keyed by RequestKey::key (64-char lowercase hex SHA-256).
+//
+// Two tiers: an in-memory LRU bounded in bytes, over a disk content-addressed store
+// bounded in bytes. Disk files live at <dir>/<key[0:2]>/<key>.cbm and hold
+//   "CAMBIUM-CACHE-1\n"
+//   one JSON line {"key": ..., "meta": ..., "sha256": <hex of payload>, "size": <payload bytes>}
+//   the payload bytes.
+// Files are written to a temp file in the same folder, fsync'ed, then renamed (atomic),
+// so readers (this process or another sharing the folder) never see partial files.
+// Every disk read verifies size and SHA-256; a bad file is deleted and counted as corrupt.
+// Disk LRU order is the file mtime (hits touch it), so it survives restarts.
+//
+// Contract: thread-safe. Keys that fail valid_key() are programming errors: get/put/
+// get_or_compute throw std::invalid_argument for them, and they never reach a path.
+// Disk write failures (full disk, permissions) are not thrown: the entry stays in memory
+// and Stats::disk_write_errors counts them. Disk accounting is per process: with two
+// processes on one folder each bounds what it knows of (files it wrote, found at startup
+// or read), and removals by the other are noticed on the next access.
+#pragma once
+#include <condition_variable>
+#include <cstdint>
+#include <functional>
+#include <list>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <unordered_map>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace cambium::cache {
+
+struct Entry {
+    std::shared_ptr<const std::vector<uint8_t>> bytes;  // never null in entries the Store returns
+    nlohmann::json meta;                                 // small JSON (format, counts, bounds, timings)
+};
+
+struct Options {
+    std::string dir;                        // cache folder; created if missing
+    uint64_t memory_bytes = 256ull << 20;   // memory tier bound (payload + meta.dump() sizes)
+    uint64_t disk_bytes = 4ull << 30;       // disk tier bound (file sizes)
+};
+
+struct Stats {
+    uint64_t memory_hits = 0, disk_hits = 0, misses = 0;
+    uint64_t memory_evictions = 0, disk_evictions = 0, corrupt = 0;
+    uint64_t memory_bytes = 0, disk_bytes = 0, memory_entries = 0, disk_entries = 0;
+    uint64_t computes = 0, waits = 0;  // get_or_compute: compute() runs / callers that joined a flight
+    uint64_t disk_write_errors = 0;
+};
+
+class Store {
+public:
+    // Creates dir (mkdir -p), scans existing files to rebuild the disk index (LRU order
+    // from mtime), removes stale temp files (owner process gone, or older than 10 min),
+    // and evicts down to disk_bytes. Throws std::runtime_error if dir cannot be created.
+    explicit Store(Options o);
+    ~Store();
+    Store(const Store&) = delete;
+    Store& operator=(const Store&) = delete;
+
+    // Exactly 64 lowercase hex chars: the only keys ever used to build paths.
+    static bool valid_key(std::string_view k);
+
+    // Memory LRU, then disk (verified; corrupt -> file deleted, counted, nullopt).
+    // Disk hits are promoted into memory and touch the file's mtime.
+    std::optional<Entry> get(const std::string& key);
+
+    // Stores in memory and on disk, evicting LRU entries beyond the bounds. An entry
+    // bigger than a tier's bound is not stored in that tier. e.bytes null = empty payload.
+    void put(const std::string& key, const Entry& e);
+
+    // Single flight: the first caller for a key looks it up, else runs compute() (outside
+    // any lock) and puts the result; concurrent callers for the same key wait and get the
+    // same Entry (or the same exception rethrown). Nothing is cached on exception, so a
+    // later call retries. *hit is set true when the entry came from a tier (for waiters:
+    // when the leader's did), false when it was computed.
+    Entry get_or_compute(const std::string& key, const std::function<Entry()>& compute, bool* hit = nullptr);
+
+    Stats stats() const;
+    bool writable() const;  // can create a file in dir now (for /readyz)
+    const Options& options() const { return opt_; }
+
+private:
+    struct MemItem {
+        Entry entry;
+        uint64_t size;
+        std::list<std::string>::iterator lru;
+    };
+    struct DiskItem {
+        uint64_t size;
+        std::list<std::string>::iterator lru;
+    };
+    struct Flight;
+
+    std::string path_of(const std::string& key) const;
+    void mem_insert_locked(const std::string& key, const Entry& e, uint64_t size);
+    void disk_index_locked(const std::string& key, uint64_t size, std::vector<std::string>* victims);
+    void disk_forget_locked(const std::string& key);
+    void remove_files(const std::vector<std::string>& keys) const;
+    std::optional<Entry> read_disk(const std::string& key, uint64_t* file_size);
+    bool write_disk(const std::string& key, const Entry& e, uint64_t* file_size);
+    void scan();
+
+    Options opt_;
+    mutable std::mutex mu_;  // memory + disk index + stats
+    std::list<std::string> mem_lru_, disk_lru_;  // front = most recently used
+    std::unordered_map<std::string, MemItem> mem_;
+    std::unordered_map<std::string, DiskItem> disk_;
+    Stats st_;
+
+    std::mutex flights_mu_;
+    std::unordered_map<std::string, std::shared_ptr<Flight>> flights_;
+};
+
+}  // namespace cambium::cache
