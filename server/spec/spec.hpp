@@ -45,9 +45,9 @@ struct Mesh {
 // "draco": compression options. 0 position bits = automatic (error <= voxel/4).
 struct Draco {
     int position_bits = 0;           // 0 (auto) or 8..24
-    int normal_bits = 10;            // 4..16
+    int normal_bits = 8;             // 4..16 (Draco's own CLI default)
     int texcoord_bits = 12;          // 4..16
-    int encode_speed = 5;            // 0 (smallest) .. 10 (fastest); 5 keeps Edgebreaker
+    int encode_speed = 3;            // 0 (smallest) .. 10 (fastest); see docs/performance.md
     int decode_speed = 5;            // 0 .. 10
 };
 

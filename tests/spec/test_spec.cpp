@@ -194,9 +194,9 @@ TEST(SpecParse, DefaultsWhenOptionalObjectsAbsent) {
     EXPECT_EQ(s.model.junction, "smooth");
     EXPECT_DOUBLE_EQ(s.mesh.voxel_size, 0.02);
     EXPECT_EQ(s.draco.position_bits, 0);
-    EXPECT_EQ(s.draco.normal_bits, 10);
+    EXPECT_EQ(s.draco.normal_bits, 8);
     EXPECT_EQ(s.draco.texcoord_bits, 12);
-    EXPECT_EQ(s.draco.encode_speed, 5);
+    EXPECT_EQ(s.draco.encode_speed, 3);
     EXPECT_EQ(s.draco.decode_speed, 5);
     EXPECT_FALSE(s.format.has_value());
     doc["model"] = json::object();
