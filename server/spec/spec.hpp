@@ -48,7 +48,7 @@ struct Draco {
     int normal_bits = 8;             // 4..16 (Draco's own CLI default)
     int texcoord_bits = 12;          // 4..16
     int encode_speed = 3;            // 0 (smallest) .. 10 (fastest); see docs/performance.md
-    int decode_speed = 5;            // 0 .. 10
+    int decode_speed = 3;            // 0 .. 10; Draco picks its tools from both speeds
 };
 
 struct TreeSpec {

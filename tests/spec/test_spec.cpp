@@ -197,7 +197,7 @@ TEST(SpecParse, DefaultsWhenOptionalObjectsAbsent) {
     EXPECT_EQ(s.draco.normal_bits, 8);
     EXPECT_EQ(s.draco.texcoord_bits, 12);
     EXPECT_EQ(s.draco.encode_speed, 3);
-    EXPECT_EQ(s.draco.decode_speed, 5);
+    EXPECT_EQ(s.draco.decode_speed, 3);
     EXPECT_FALSE(s.format.has_value());
     doc["model"] = json::object();
     doc["mesh"] = json::object();
