@@ -1,29 +1,51 @@
 // Encoders TriMesh -> .drc / .glb and the matching decoders (see encode.hpp).
 //
-// Encoding builds one draco::Mesh straight from the TriMesh arrays (one memcpy per
+// Encoding builds draco::Meshes straight from the TriMesh arrays (one memcpy per
 // attribute, identity point mapping, no deduplication: the mesh is already indexed).
+//
+// The .glb is written by hand rather than with draco::GltfEncoder because GltfEncoder
+// encodes a mesh's primitives one after another on the calling thread, and Draco had become
+// the slowest stage. encode_glb cuts a large mesh into spatial chunks, encodes them
+// concurrently with draco::Encoder and writes one glTF mesh with one
+// KHR_draco_mesh_compression primitive per chunk. Measured on the 2-core VM, 1.31 M-triangle
+// icosphere, best of 3, GLIBC_TUNABLES=glibc.malloc.hugetlb=1:glibc.malloc.arena_max=1:
+// GltfEncoder 585 / 376 ms at encode speed 4 / 6, one chunk 613 / 371 ms, two chunks
+// 332 / 229 ms, +0.9 % / +0.5 % bytes. Without arena_max=1 two chunks gain little
+// (542 / 368 ms): the second thread allocates from its own malloc arena, which
+// glibc.malloc.hugetlb=1 does not back with huge pages, and its ~25 k first-touch 4 KiB page
+// faults per 650 k-triangle chunk cost ~200 ms here (see core/process_tuning.hpp).
+// Every chunk uses the same explicit position (and texcoord) quantization grid, the whole
+// mesh's bounding box, so a vertex shared by two chunks decodes to the same bits in both
+// and the surface does not crack; normals are quantized per value (octahedral), so equal
+// bits in give equal bits out.
+//
 // GLB decoding parses the container itself (header, JSON chunk, BIN chunk) and decodes
-// the KHR_draco_mesh_compression buffer view with draco::Decoder, so no glTF library is
-// needed; every offset and length from the file is checked before it is used.
+// each KHR_draco_mesh_compression buffer view with draco::Decoder, so no glTF library is
+// needed; every offset and length from the file is checked before it is used. Several
+// primitives are merged into one TriMesh and their seams welded (weld_seams).
 #include <cstddef>  // before encode.hpp: core/trimesh.hpp uses size_t without including it
 
 #include "encode/encode.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
+#include <exception>
 #include <limits>
 #include <memory>
+#include <numeric>
 #include <stdexcept>
 #include <string>
+#include <system_error>
+#include <thread>
+#include <utility>
 
 #include <draco/compression/decode.h>
-#include <draco/compression/draco_compression_options.h>
 #include <draco/compression/encode.h>
 #include <draco/core/decoder_buffer.h>
 #include <draco/core/encoder_buffer.h>
-#include <draco/io/gltf_encoder.h>
-#include <draco/material/material.h>
+#include <draco/core/quantization_utils.h>
 #include <draco/mesh/mesh.h>
 #include <nlohmann/json.hpp>
 
@@ -47,7 +69,8 @@ void add_float_attribute(draco::Mesh& dm, draco::GeometryAttribute::Type type, i
     dm.attribute(id)->buffer()->Write(0, data.data(), sizeof(float) * comps * count);
 }
 
-std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
+// Array sizes consistent and within Draco's limits (indices are checked where they are read).
+void check_shape(const TriMesh& mesh) {
     const size_t nv = mesh.vertex_count(), nt = mesh.triangle_count();
     if (mesh.positions.size() != 3 * nv || mesh.indices.size() != 3 * nt)
         throw std::invalid_argument("encode: positions / indices are not whole triples");
@@ -57,7 +80,11 @@ std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
         throw std::invalid_argument("encode: normals must have one xyz per vertex");
     if (!mesh.texcoords.empty() && mesh.texcoords.size() != 2 * nv)
         throw std::invalid_argument("encode: texcoords must have one uv per vertex");
+}
 
+std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
+    check_shape(mesh);
+    const size_t nv = mesh.vertex_count(), nt = mesh.triangle_count();
     auto dm = std::make_unique<draco::Mesh>();
     dm->set_num_points(uint32_t(nv));
     add_float_attribute(*dm, draco::GeometryAttribute::POSITION, 3, mesh.positions, nv);
@@ -80,6 +107,13 @@ std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
 std::vector<uint8_t> to_bytes(const draco::EncoderBuffer& buf) {
     const auto* p = reinterpret_cast<const uint8_t*>(buf.data());
     return std::vector<uint8_t>(p, p + buf.size());
+}
+
+// Speeds and connectivity method shared by .drc and .glb (speed 10 drops Edgebreaker).
+void set_speeds(draco::Encoder& enc, const spec::Draco& opt) {
+    enc.SetSpeedOptions(opt.encode_speed, opt.decode_speed);
+    enc.SetEncodingMethod(opt.encode_speed < 10 ? draco::MESH_EDGEBREAKER_ENCODING
+                                                : draco::MESH_SEQUENTIAL_ENCODING);
 }
 
 // Reads attribute `att` (any numeric type, >= comps components) for every point.
@@ -190,6 +224,311 @@ const nlohmann::json& element(const nlohmann::json& arr, uint64_t i, const char*
     return arr[size_t(i)];
 }
 
+void put_u32(std::vector<uint8_t>& out, uint32_t v) {
+    for (int k = 0; k < 4; ++k) out.push_back(uint8_t(v >> (8 * k)));
+}
+
+// ---- Chunked GLB encoding.
+
+// Calls fn(i) for every i in [0, n) on min(n, hardware threads) threads, this one included
+// (thread t takes i = t, t + threads, ...). fn must not throw.
+template <typename Fn>
+void run_each(size_t n, Fn fn) {
+    if (n == 0) return;
+    const size_t threads = std::min<size_t>(n, std::max(1u, std::thread::hardware_concurrency()));
+    auto stride = [&](size_t first, size_t step) {
+        for (size_t i = first; i < n; i += step) fn(i);
+    };
+    std::vector<std::thread> pool;
+    size_t started = 1;
+    for (; started < threads; ++started) {
+        try {
+            pool.emplace_back(stride, started, threads);
+        } catch (const std::system_error&) {
+            break;  // cannot start more: this thread takes the remaining strides
+        }
+    }
+    stride(0, threads);
+    for (size_t t = started; t < threads; ++t) stride(t, threads);
+    for (std::thread& t : pool) t.join();
+}
+
+// encode_glb's automatic chunk count gives every chunk at least this many triangles:
+// smaller chunks save less time than their cut edges and headers cost in bytes.
+constexpr size_t kMinChunkTriangles = 100000;
+
+// One quantization grid for every chunk: positions over the whole mesh's bounding box
+// (origin = its minimum corner, range = its largest extent, as Draco picks for one mesh),
+// texcoords likewise over the whole mesh's (glTF-flipped) uv box.
+struct Grid {
+    int position_bits = 0;
+    std::array<float, 3> origin{};
+    float range = 1;
+    bool has_uv = false;
+    std::array<float, 2> uv_origin{};
+    float uv_range = 1;
+};
+
+// Splits order[begin, end) (ascending triangle ids) into `parts` consecutive ranges of
+// nearly equal size: the cut is the matching quantile (the median for an even split) of the
+// triangle centroids along the longest axis of their bounding box, then each side is split
+// again. Ties are broken by triangle id, so the ranges depend only on the mesh; each range
+// stays in ascending id order (a stable partition). Needs end - begin >= parts.
+void split_chunks(const std::vector<float>& centroid, std::vector<uint32_t>& order, size_t begin, size_t end,
+                  int parts, std::vector<std::pair<size_t, size_t>>& out) {
+    if (parts <= 1) {
+        out.push_back({begin, end});
+        return;
+    }
+    float lo[3], hi[3];
+    for (int k = 0; k < 3; ++k) lo[k] = hi[k] = centroid[3 * size_t(order[begin]) + k];
+    for (size_t i = begin; i < end; ++i)
+        for (int k = 0; k < 3; ++k) {
+            const float c = centroid[3 * size_t(order[i]) + k];
+            lo[k] = std::min(lo[k], c);
+            hi[k] = std::max(hi[k], c);
+        }
+    int axis = 0;
+    for (int k = 1; k < 3; ++k)
+        if (hi[k] - lo[k] > hi[axis] - lo[axis]) axis = k;
+    const int left = parts / 2;
+    const size_t n = end - begin, nl = n * size_t(left) / size_t(parts);
+    std::vector<std::pair<float, uint32_t>> keys(n);
+    for (size_t i = 0; i < n; ++i) keys[i] = {centroid[3 * size_t(order[begin + i]) + axis], order[begin + i]};
+    std::nth_element(keys.begin(), keys.begin() + long(nl), keys.end());
+    const std::pair<float, uint32_t> cut = keys[nl];  // the first key of the right side
+    std::stable_partition(order.begin() + long(begin), order.begin() + long(end), [&](uint32_t t) {
+        return std::make_pair(centroid[3 * size_t(t) + axis], t) < cut;
+    });
+    split_chunks(centroid, order, begin, begin + nl, left, out);
+    split_chunks(centroid, order, begin + nl, end, parts - left, out);
+}
+
+struct EncodedChunk {
+    std::vector<uint8_t> bytes;
+    size_t points = 0, faces = 0;          // as Draco encoded them (it may split vertices)
+    int position_id = -1, normal_id = -1, texcoord_id = -1;  // Draco attribute unique ids
+    std::array<float, 3> lo{}, hi{};       // decoded (dequantized) position bounds
+    std::exception_ptr error;
+};
+
+// Encodes triangles tris[0, count) of `mesh` (indices already checked) as one Draco mesh
+// on `grid`. Vertices keep their relative order; texcoords get glTF's v = 1 - v.
+void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const spec::Draco& opt,
+                  const Grid& grid, EncodedChunk& out) {
+    const size_t nv = mesh.vertex_count();
+    const bool has_n = !mesh.normals.empty(), has_uv = !mesh.texcoords.empty();
+    constexpr uint32_t kUnused = std::numeric_limits<uint32_t>::max();
+    std::vector<uint32_t> local(nv, kUnused);
+    for (size_t i = 0; i < count; ++i)
+        for (int k = 0; k < 3; ++k) local[mesh.indices[3 * size_t(tris[i]) + k]] = 0;
+    uint32_t used = 0;
+    for (uint32_t& l : local)
+        if (l != kUnused) l = used++;
+    TriMesh part;
+    part.positions.resize(3 * size_t(used));
+    if (has_n) part.normals.resize(3 * size_t(used));
+    if (has_uv) part.texcoords.resize(2 * size_t(used));
+    for (size_t v = 0; v < nv; ++v) {
+        const size_t l = local[v];
+        if (l == kUnused) continue;
+        for (int k = 0; k < 3; ++k) part.positions[3 * l + k] = mesh.positions[3 * v + k];
+        if (has_n)
+            for (int k = 0; k < 3; ++k) part.normals[3 * l + k] = mesh.normals[3 * v + k];
+        if (has_uv) {
+            part.texcoords[2 * l] = mesh.texcoords[2 * v];
+            part.texcoords[2 * l + 1] = 1.0f - mesh.texcoords[2 * v + 1];
+        }
+    }
+    part.indices.resize(3 * count);
+    for (size_t i = 0; i < count; ++i)
+        for (int k = 0; k < 3; ++k) part.indices[3 * i + k] = local[mesh.indices[3 * size_t(tris[i]) + k]];
+    local = {};
+
+    std::unique_ptr<draco::Mesh> dm = to_draco(part);
+    draco::Encoder enc;
+    enc.SetAttributeExplicitQuantization(draco::GeometryAttribute::POSITION, grid.position_bits, 3,
+                                         grid.origin.data(), grid.range);
+    enc.SetAttributeQuantization(draco::GeometryAttribute::NORMAL, opt.normal_bits);
+    if (grid.has_uv)
+        enc.SetAttributeExplicitQuantization(draco::GeometryAttribute::TEX_COORD, opt.texcoord_bits, 2,
+                                             grid.uv_origin.data(), grid.uv_range);
+    set_speeds(enc, opt);
+    enc.SetTrackEncodedProperties(true);  // the accessors need the encoded point count
+    draco::EncoderBuffer buf;
+    const draco::Status st = enc.EncodeMeshToBuffer(*dm, &buf);
+    if (!st.ok()) fail("draco encode: " + st.error_msg_string());
+    out.bytes = to_bytes(buf);
+    out.points = enc.num_encoded_points();
+    out.faces = enc.num_encoded_faces();
+    auto uid = [&](draco::GeometryAttribute::Type t) {
+        const draco::PointAttribute* a = dm->GetNamedAttribute(t);
+        return a == nullptr ? -1 : int(a->unique_id());
+    };
+    out.position_id = uid(draco::GeometryAttribute::POSITION);
+    out.normal_id = uid(draco::GeometryAttribute::NORMAL);
+    out.texcoord_id = uid(draco::GeometryAttribute::TEX_COORD);
+
+    // Bounds the decoder will see: Draco's own quantize / dequantize of the float bounds
+    // (both are monotonic, so the extreme values map to the extreme values).
+    const int32_t max_q = int32_t((uint32_t(1) << grid.position_bits) - 1);
+    draco::Quantizer q;
+    q.Init(grid.range, max_q);
+    draco::Dequantizer dq;
+    if (!dq.Init(grid.range, max_q)) fail("draco: bad quantization range");
+    for (int k = 0; k < 3; ++k) {
+        float lo = part.positions.empty() ? 0 : part.positions[k], hi = lo;
+        for (size_t v = 0; v < part.vertex_count(); ++v) {
+            lo = std::min(lo, part.positions[3 * v + k]);
+            hi = std::max(hi, part.positions[3 * v + k]);
+        }
+        out.lo[k] = dq.DequantizeFloat(q.QuantizeFloat(lo - grid.origin[k])) + grid.origin[k];
+        out.hi[k] = dq.DequantizeFloat(q.QuantizeFloat(hi - grid.origin[k])) + grid.origin[k];
+    }
+}
+
+// The .glb container: one mesh with one Draco primitive per chunk, one bark material,
+// one node, one scene; the chunks' Draco data back to back (4-byte aligned) in BIN.
+std::vector<uint8_t> write_glb(const std::vector<EncodedChunk>& chunks) {
+    constexpr int kFloat = 5126, kUnsignedInt = 5125;
+    const std::string draco_ext = "KHR_draco_mesh_compression";
+    nlohmann::json accessors = nlohmann::json::array(), views = nlohmann::json::array(),
+                   prims = nlohmann::json::array();
+    std::vector<uint8_t> bin;
+    for (const EncodedChunk& c : chunks) {
+        while (bin.size() % 4) bin.push_back(0);
+        const size_t view = views.size();
+        views.push_back({{"buffer", 0}, {"byteOffset", bin.size()}, {"byteLength", c.bytes.size()}});
+        bin.insert(bin.end(), c.bytes.begin(), c.bytes.end());
+
+        nlohmann::json attributes = nlohmann::json::object(), draco_ids = nlohmann::json::object();
+        auto add = [&](const char* name, int uid, const char* type, nlohmann::json extra) {
+            if (uid < 0) return;
+            attributes[name] = accessors.size();
+            draco_ids[name] = uid;
+            extra["count"] = c.points;
+            extra["componentType"] = kFloat;
+            extra["type"] = type;
+            accessors.push_back(std::move(extra));
+        };
+        add("POSITION", c.position_id, "VEC3",
+            {{"min", {c.lo[0], c.lo[1], c.lo[2]}}, {"max", {c.hi[0], c.hi[1], c.hi[2]}}});
+        add("NORMAL", c.normal_id, "VEC3", nlohmann::json::object());
+        add("TEXCOORD_0", c.texcoord_id, "VEC2", nlohmann::json::object());
+        const size_t indices = accessors.size();
+        accessors.push_back({{"count", 3 * c.faces}, {"componentType", kUnsignedInt}, {"type", "SCALAR"}});
+        prims.push_back({{"attributes", attributes},
+                         {"indices", indices},
+                         {"material", 0},
+                         {"mode", 4},
+                         {"extensions", {{draco_ext, {{"bufferView", view}, {"attributes", draco_ids}}}}}});
+    }
+    while (bin.size() % 4) bin.push_back(0);
+
+    const nlohmann::json doc = {
+        {"asset", {{"version", "2.0"}, {"generator", "cambium"}}},
+        {"extensionsUsed", {draco_ext}},
+        {"extensionsRequired", {draco_ext}},
+        {"scene", 0},
+        {"scenes", {{{"nodes", {0}}}}},
+        {"nodes", {{{"mesh", 0}}}},
+        {"meshes", {{{"primitives", prims}}}},
+        {"materials",
+         {{{"name", "bark"},
+           {"pbrMetallicRoughness",
+            {{"baseColorFactor", {0.45, 0.33, 0.22, 1.0}}, {"metallicFactor", 0.0}, {"roughnessFactor", 0.9}}}}}},
+        {"accessors", accessors},
+        {"bufferViews", views},
+        {"buffers", {{{"byteLength", bin.size()}}}},
+    };
+    std::string json = doc.dump();
+    while (json.size() % 4) json.push_back(' ');
+    if (28 + uint64_t(json.size()) + bin.size() > std::numeric_limits<uint32_t>::max())
+        fail("glb: output over 4 GiB");
+
+    std::vector<uint8_t> out;
+    out.reserve(28 + json.size() + bin.size());
+    put_u32(out, kGlbMagic);
+    put_u32(out, 2);
+    put_u32(out, uint32_t(12 + 8 + json.size() + 8 + bin.size()));
+    put_u32(out, uint32_t(json.size()));
+    put_u32(out, kChunkJson);
+    out.insert(out.end(), json.begin(), json.end());
+    put_u32(out, uint32_t(bin.size()));
+    put_u32(out, kChunkBin);
+    out.insert(out.end(), bin.begin(), bin.end());
+    return out;
+}
+
+// ---- GLB decoding: seam welding.
+
+// Flags the vertices of one primitive (global ids [base, base + np), triangles idx[0, 3 nf))
+// that lie on a boundary edge: a directed edge a->b without b->a. In a chunk of a closed
+// mesh these are the seam vertices, and the vertices Draco split where a chunk's triangles
+// meet a vertex in more than one fan; interior vertices of a closed surface are never flagged.
+void flag_boundary(const uint32_t* idx, size_t nf, size_t base, size_t np, std::vector<uint8_t>& flag) {
+    std::vector<uint32_t> start(np + 1, 0), to(3 * nf);
+    for (size_t i = 0; i < 3 * nf; ++i) ++start[idx[i] - base + 1];
+    for (size_t v = 0; v < np; ++v) start[v + 1] += start[v];
+    std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+    for (size_t f = 0; f < nf; ++f)
+        for (int k = 0; k < 3; ++k) to[fill[idx[3 * f + k] - base]++] = uint32_t(idx[3 * f + (k + 1) % 3] - base);
+    for (size_t a = 0; a < np; ++a)
+        for (uint32_t e = start[a]; e < start[a + 1]; ++e) {
+            const uint32_t b = to[e];
+            const auto first = to.begin() + start[b], last = to.begin() + start[b + 1];
+            if (std::find(first, last, uint32_t(a)) == last) flag[base + a] = flag[base + b] = 1;
+        }
+}
+
+// Merges flagged vertices whose position, normal and texcoord are bit-identical (the same
+// vertex of the encoded mesh, decoded in two chunks or split by Draco) into the one with the
+// lowest index, drops the merged copies and renumbers; the order of the rest is kept.
+void weld_seams(TriMesh& m, const std::vector<uint8_t>& flag) {
+    const size_t nv = m.vertex_count();
+    const bool has_n = !m.normals.empty(), has_uv = !m.texcoords.empty();
+    auto bits = [&](uint32_t v) {
+        std::array<uint32_t, 8> k{};
+        std::memcpy(k.data(), &m.positions[3 * size_t(v)], 12);
+        if (has_n) std::memcpy(k.data() + 3, &m.normals[3 * size_t(v)], 12);
+        if (has_uv) std::memcpy(k.data() + 6, &m.texcoords[2 * size_t(v)], 8);
+        return k;
+    };
+    std::vector<std::pair<std::array<uint32_t, 8>, uint32_t>> cand;
+    for (size_t v = 0; v < nv; ++v)
+        if (flag[v]) cand.push_back({bits(uint32_t(v)), uint32_t(v)});
+    std::sort(cand.begin(), cand.end());
+    std::vector<uint32_t> rep(nv);
+    std::iota(rep.begin(), rep.end(), 0u);
+    bool merged = false;
+    for (size_t i = 1; i < cand.size(); ++i)
+        if (cand[i].first == cand[i - 1].first) {
+            rep[cand[i].second] = rep[cand[i - 1].second];  // sorted by index within equal keys
+            merged = true;
+        }
+    if (!merged) return;
+
+    std::vector<uint32_t> id(nv);
+    size_t kept = 0;
+    for (size_t v = 0; v < nv; ++v) {
+        if (rep[v] != v) {
+            id[v] = id[rep[v]];  // rep[v] < v: already numbered
+            continue;
+        }
+        id[v] = uint32_t(kept);
+        for (int k = 0; k < 3; ++k) m.positions[3 * kept + k] = m.positions[3 * v + k];
+        if (has_n)
+            for (int k = 0; k < 3; ++k) m.normals[3 * kept + k] = m.normals[3 * v + k];
+        if (has_uv)
+            for (int k = 0; k < 2; ++k) m.texcoords[2 * kept + k] = m.texcoords[2 * v + k];
+        ++kept;
+    }
+    m.positions.resize(3 * kept);
+    if (has_n) m.normals.resize(3 * kept);
+    if (has_uv) m.texcoords.resize(2 * kept);
+    for (uint32_t& i : m.indices) i = id[i];
+}
+
 }  // namespace
 
 int auto_position_bits(const TriMesh& mesh, double max_error) {
@@ -222,41 +561,77 @@ std::vector<uint8_t> encode_drc(const TriMesh& mesh, const spec::Draco& opt, dou
     enc.SetAttributeQuantization(draco::GeometryAttribute::POSITION, bits);
     enc.SetAttributeQuantization(draco::GeometryAttribute::NORMAL, opt.normal_bits);
     enc.SetAttributeQuantization(draco::GeometryAttribute::TEX_COORD, opt.texcoord_bits);
-    enc.SetSpeedOptions(opt.encode_speed, opt.decode_speed);
-    enc.SetEncodingMethod(opt.encode_speed < 10 ? draco::MESH_EDGEBREAKER_ENCODING
-                                                : draco::MESH_SEQUENTIAL_ENCODING);
+    set_speeds(enc, opt);
     draco::EncoderBuffer buf;
     const draco::Status st = enc.EncodeMeshToBuffer(*dm, &buf);
     if (!st.ok()) fail("draco encode: " + st.error_msg_string());
     return to_bytes(buf);
 }
 
+int glb_chunk_count(size_t triangles) {
+    const size_t threads = std::max(1u, std::thread::hardware_concurrency());
+    return int(std::max<size_t>(1, std::min(threads, triangles / kMinChunkTriangles)));
+}
+
 std::vector<uint8_t> encode_glb(const TriMesh& mesh, const spec::Draco& opt, double voxel_size) {
-    const int bits = resolve_position_bits(mesh, opt, voxel_size);
-    std::unique_ptr<draco::Mesh> dm = to_draco(mesh);
+    return encode_glb_chunks(mesh, opt, voxel_size, glb_chunk_count(mesh.triangle_count()));
+}
 
-    // One plain PBR material so that the primitive's "material": 0 resolves.
-    draco::Material* mat = dm->GetMaterialLibrary().MutableMaterial(0);
-    mat->SetName("bark");
-    mat->SetColorFactor(draco::Vector4f(0.45f, 0.33f, 0.22f, 1.0f));
-    mat->SetMetallicFactor(0.0f);
-    mat->SetRoughnessFactor(0.9f);
-    mat->SetDoubleSided(false);
+std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& opt, double voxel_size,
+                                       int chunks) {
+    check_shape(mesh);
+    const size_t nv = mesh.vertex_count(), nt = mesh.triangle_count();
+    for (uint32_t i : mesh.indices)
+        if (i >= nv) throw std::invalid_argument("encode: index out of range");
 
-    // draco::GltfEncoder derives both speeds from compression_level (speed = 10 - level).
-    draco::DracoCompressionOptions dco;
-    dco.compression_level = std::clamp(10 - opt.encode_speed, 0, 10);
-    dco.quantization_position.SetQuantizationBits(bits);
-    dco.quantization_bits_normal = opt.normal_bits;
-    dco.quantization_bits_tex_coord = opt.texcoord_bits;
-    dm->SetCompressionOptions(dco);
-    dm->SetCompressionEnabled(true);
+    Grid grid;
+    grid.position_bits = resolve_position_bits(mesh, opt, voxel_size);
+    const std::array<float, 3> lo = mesh.lo(), hi = mesh.hi();
+    grid.origin = lo;
+    grid.range = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
+    if (!(grid.range > 0)) grid.range = 1;
+    if (!mesh.texcoords.empty() && nv > 0) {
+        grid.has_uv = true;
+        float ulo = mesh.texcoords[0], uhi = ulo, vlo = 1.0f - mesh.texcoords[1], vhi = vlo;
+        for (size_t v = 0; v < nv; ++v) {
+            const float u = mesh.texcoords[2 * v], w = 1.0f - mesh.texcoords[2 * v + 1];
+            ulo = std::min(ulo, u), uhi = std::max(uhi, u), vlo = std::min(vlo, w), vhi = std::max(vhi, w);
+        }
+        grid.uv_origin = {ulo, vlo};
+        grid.uv_range = std::max(uhi - ulo, vhi - vlo);
+        if (!(grid.uv_range > 0)) grid.uv_range = 1;
+    }
 
-    draco::GltfEncoder enc;
-    draco::EncoderBuffer buf;
-    const draco::Status st = enc.EncodeToBuffer(*dm, &buf);
-    if (!st.ok()) fail("glTF encode: " + st.error_msg_string());
-    return to_bytes(buf);
+    // Chunks: triangle ids split by centroid (sums of the corners: same order as the mean).
+    const int k = int(std::clamp<size_t>(size_t(std::max(chunks, 1)), 1, std::max<size_t>(nt, 1)));
+    std::vector<uint32_t> order(nt);
+    std::iota(order.begin(), order.end(), 0u);
+    std::vector<std::pair<size_t, size_t>> ranges;
+    if (k == 1) {
+        ranges.push_back({0, nt});
+    } else {
+        std::vector<float> centroid(3 * nt);
+        for (size_t t = 0; t < nt; ++t)
+            for (int c = 0; c < 3; ++c)
+                centroid[3 * t + c] = mesh.positions[3 * size_t(mesh.indices[3 * t]) + c] +
+                                      mesh.positions[3 * size_t(mesh.indices[3 * t + 1]) + c] +
+                                      mesh.positions[3 * size_t(mesh.indices[3 * t + 2]) + c];
+        split_chunks(centroid, order, 0, nt, k, ranges);
+    }
+
+    // Each chunk writes only its own slot, so the bytes do not depend on scheduling.
+    std::vector<EncodedChunk> out(ranges.size());
+    run_each(ranges.size(), [&](size_t i) {
+        try {
+            encode_chunk(mesh, order.data() + ranges[i].first, ranges[i].second - ranges[i].first, opt, grid,
+                         out[i]);
+        } catch (...) {
+            out[i].error = std::current_exception();
+        }
+    });
+    for (const EncodedChunk& c : out)
+        if (c.error) std::rethrow_exception(c.error);
+    return write_glb(out);
 }
 
 TriMesh decode_drc(const std::vector<uint8_t>& bytes) {
@@ -305,7 +680,9 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     if (!prims.is_array() || prims.empty()) fail("glb: mesh 0 has no primitives");
     const nlohmann::json& views = member(doc, "bufferViews", "document");
 
-    // All primitives must be Draco-compressed triangles; they are concatenated.
+    // All primitives must be Draco-compressed triangles; they are concatenated, then welded.
+    // Decoding stays on this thread: on the VMs, a second thread's 4 KiB page faults (its
+    // malloc arena gets no huge pages) made a two-primitive decode slower, not faster.
     std::vector<std::unique_ptr<draco::Mesh>> decoded;
     std::vector<std::array<const draco::PointAttribute*, 3>> atts;
     bool all_normals = true, all_tex = true;
@@ -350,9 +727,23 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     }
 
     TriMesh out;
-    for (size_t i = 0; i < decoded.size(); ++i)
+    std::vector<std::array<size_t, 3>> parts;  // first vertex, vertex count, first triangle
+    for (size_t i = 0; i < decoded.size(); ++i) {
+        const size_t v0 = out.vertex_count(), t0 = out.triangle_count();
         append_from_draco(*decoded[i], atts[i][0], all_normals ? atts[i][1] : nullptr,
                           all_tex ? atts[i][2] : nullptr, /*flip_v=*/true, out);
+        parts.push_back({v0, out.vertex_count() - v0, t0});
+    }
+    // Several primitives are chunks of one surface (encode_glb_chunks): weld their seams.
+    // A single primitive is returned as decoded.
+    if (parts.size() > 1) {
+        std::vector<uint8_t> flag(out.vertex_count(), 0);
+        for (size_t i = 0; i < parts.size(); ++i) {
+            const size_t t1 = i + 1 < parts.size() ? parts[i + 1][2] : out.triangle_count();
+            flag_boundary(out.indices.data() + 3 * parts[i][2], t1 - parts[i][2], parts[i][0], parts[i][1], flag);
+        }
+        weld_seams(out, flag);
+    }
     return out;
 }
 

@@ -14,6 +14,7 @@
 #include <random>
 #include <set>
 #include <string>
+#include <thread>
 #include <unordered_map>
 #include <vector>
 
@@ -511,6 +512,12 @@ TEST(Encode, GlbStructure) {
     EXPECT_TRUE(contains("extensionsUsed")) << j.dump();
     EXPECT_TRUE(contains("extensionsRequired")) << j.dump();
     EXPECT_EQ(j["asset"]["version"], "2.0");
+    EXPECT_EQ(j["asset"]["generator"], "cambium");
+    EXPECT_EQ(j["scene"], 0);
+    EXPECT_EQ(j["scenes"][0]["nodes"][0], 0);
+    EXPECT_EQ(j["nodes"][0]["mesh"], 0);
+    EXPECT_EQ(j["buffers"][0]["byteLength"], u32(g, 20 + jl)) << "buffer 0 is the whole BIN chunk";
+    EXPECT_EQ(g[20 + jl - 1] == ' ' || g[20 + jl - 1] == '}', true) << "JSON padded with spaces";
     const auto& prim = j["meshes"][0]["primitives"][0];
     ASSERT_TRUE(prim["extensions"].contains("KHR_draco_mesh_compression")) << prim.dump();
     const auto& ext = prim["extensions"]["KHR_draco_mesh_compression"];
@@ -670,22 +677,167 @@ TEST(Cli, DracoDecoderReadsOurDrc) {
     EXPECT_GT(vt, 0u);
 }
 
-// Runs tests/encode/validate_gltf.mjs when node and the gltf-validator package are found
-// (NODE_PATH, or a node_modules the script can see); skips otherwise.
-TEST(Gltf, ValidatorReportsNoErrors) {
+// Runs tests/encode/validate_gltf.mjs on `glb` (written as `name`) when node and the
+// gltf-validator package are found (NODE_PATH, or a node_modules the script can see);
+// skips otherwise.
+void expect_validator_happy(const std::vector<uint8_t>& glb, const std::string& name) {
     if (std::system("command -v node > /dev/null 2>&1") != 0) GTEST_SKIP() << "node not on PATH";
     const fs::path dir = output_dir();
-    const fs::path glb = dir / "validator_sphere.glb";
-    write_file(glb, encode_glb(icosphere(4), options(), 0.01));
-    const std::string cmd = "node '" CAMBIUM_VALIDATE_GLTF_SCRIPT "' '" + glb.string() + "' > '" +
-                            (dir / "validator.log").string() + "' 2>&1";
+    const fs::path path = dir / (name + ".glb"), log_path = dir / (name + ".validator.log");
+    write_file(path, glb);
+    const std::string cmd = "node '" CAMBIUM_VALIDATE_GLTF_SCRIPT "' '" + path.string() + "' > '" +
+                            log_path.string() + "' 2>&1";
     const int rc = std::system(cmd.c_str());
-    std::ifstream log(dir / "validator.log");
+    std::ifstream log(log_path);
     const std::string text((std::istreambuf_iterator<char>(log)), std::istreambuf_iterator<char>());
     if (WIFEXITED(rc) && WEXITSTATUS(rc) == 2)
         GTEST_SKIP() << "gltf-validator not installed (npm install gltf-validator; set NODE_PATH): " << text;
     EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 0) << text;
     std::printf("%s", text.c_str());
+}
+
+TEST(Gltf, ValidatorReportsNoErrors) {
+    expect_validator_happy(encode_glb(icosphere(4), options(), 0.01), "validator_sphere");
+}
+
+TEST(Gltf, ValidatorReportsNoErrorsForChunks) {
+    expect_validator_happy(encode_glb_chunks(capsule(96, 24, 0.3, 1.5), options(), 0.01, 3),
+                           "validator_capsule_chunks");
+}
+
+// ---------------------------------------------------------------- chunked GLB
+
+TEST(Chunks, AutomaticCount) {
+    EXPECT_EQ(glb_chunk_count(0), 1);
+    EXPECT_EQ(glb_chunk_count(199999), 1);
+    const int threads = int(std::max(1u, std::thread::hardware_concurrency()));
+    EXPECT_EQ(glb_chunk_count(200000), std::min(threads, 2));
+    EXPECT_EQ(glb_chunk_count(100000000), threads);
+    // Small meshes: one primitive, the same bytes as one explicit chunk.
+    const TriMesh mesh = icosphere(4);
+    const auto g = encode_glb(mesh, options(), 0.01);
+    EXPECT_EQ(split_glb(g).json["meshes"][0]["primitives"].size(), 1u);
+    EXPECT_EQ(g, encode_glb_chunks(mesh, options(), 0.01, 1));
+}
+
+// Every primitive on its own: accessor counts match what Draco decodes and the POSITION
+// min / max are exactly the decoded bounds. Returns each primitive's (vertices, triangles).
+std::vector<std::pair<size_t, size_t>> check_primitives(const std::vector<uint8_t>& g) {
+    const Glb parts = split_glb(g);
+    const nlohmann::json& prims = parts.json["meshes"][0]["primitives"];
+    std::vector<std::pair<size_t, size_t>> counts;
+    for (size_t i = 0; i < prims.size(); ++i) {
+        SCOPED_TRACE("primitive " + std::to_string(i));
+        nlohmann::json one = parts.json;
+        one["meshes"][0]["primitives"] = nlohmann::json::array({prims[i]});
+        const TriMesh dec = decode_glb(join_glb(one, parts.bin));
+        const auto& acc = parts.json["accessors"];
+        const auto& pos = acc[prims[i]["attributes"]["POSITION"].get<size_t>()];
+        EXPECT_EQ(pos["count"].get<size_t>(), dec.vertex_count());
+        EXPECT_EQ(acc[prims[i]["indices"].get<size_t>()]["count"].get<size_t>(), dec.indices.size());
+        EXPECT_EQ(pos["componentType"], 5126);
+        EXPECT_EQ(acc[prims[i]["indices"].get<size_t>()]["componentType"], 5125);
+        const auto lo = dec.lo(), hi = dec.hi();
+        for (int k = 0; k < 3; ++k) {
+            EXPECT_EQ(pos["min"][k].get<float>(), lo[k]) << "axis " << k;
+            EXPECT_EQ(pos["max"][k].get<float>(), hi[k]) << "axis " << k;
+        }
+        counts.push_back({dec.vertex_count(), dec.triangle_count()});
+    }
+    return counts;
+}
+
+// A closed mesh cut into chunks decodes, after welding, to the same closed solid.
+TEST(Chunks, LargeClosedMeshWeldsBackToASolid) {
+    const TriMesh mesh = icosphere(7);  // 327,680 triangles
+    const double voxel = 0.008;         // edges are ~0.008
+    for (int k : {2, 3, 4}) {
+        SCOPED_TRACE("chunks " + std::to_string(k));
+        const auto t0 = std::chrono::steady_clock::now();
+        const auto g = encode_glb_chunks(mesh, options(), voxel, k);
+        const auto t1 = std::chrono::steady_clock::now();
+        const TriMesh dec = decode_glb(g);
+        const auto t2 = std::chrono::steady_clock::now();
+        std::printf("icosphere(7), %d chunks: %zu bytes, encode %.3f s, decode %.3f s\n", k, g.size(),
+                    std::chrono::duration<double>(t1 - t0).count(), std::chrono::duration<double>(t2 - t1).count());
+        EXPECT_EQ(split_glb(g).json["meshes"][0]["primitives"].size(), size_t(k));
+        size_t min_t = mesh.triangle_count(), max_t = 0, sum_v = 0;
+        for (const auto& [v, t] : check_primitives(g)) {
+            min_t = std::min(min_t, t), max_t = std::max(max_t, t);
+            sum_v += v;
+        }
+        EXPECT_LE(max_t - min_t, 1u) << "chunks are balanced";
+        EXPECT_GT(sum_v, mesh.vertex_count()) << "seam vertices are in two chunks";
+        EXPECT_EQ(dec.triangle_count(), mesh.triangle_count());
+        EXPECT_EQ(dec.vertex_count(), mesh.vertex_count()) << "every seam vertex welded";
+        const auto r = check_mesh(dec);
+        EXPECT_TRUE(is_valid_solid(r, 2)) << r.summary();
+        EXPECT_LE(vertex_hausdorff(mesh, dec, voxel / 4 + 1e-6), voxel / 4 + 1e-6);
+    }
+}
+
+// Chunks with texcoords and explicit bits: the round trip checks of one primitive hold.
+TEST(Chunks, CapsuleRoundTrips) {
+    const TriMesh cap = capsule(256, 64, 0.3, 1.5);
+    const double voxel = min_edge_length(cap);
+    // Speeds below 4 predict normals from positions and 10 drops Edgebreaker: seams must
+    // still decode bit-identically.
+    const std::vector<std::array<int, 3>> cases = {{2, 0, 5}, {2, 14, 5}, {5, 0, 5}, {5, 14, 5},
+                                                    {3, 0, 0}, {3, 0, 3}, {3, 0, 10}};
+    for (const auto& [k, bits, speed] : cases) {
+        SCOPED_TRACE("chunks " + std::to_string(k) + " bits " + std::to_string(bits) + " speed " +
+                     std::to_string(speed));
+        const spec::Draco opt = options(bits, speed, speed);
+        const auto g = encode_glb_chunks(cap, opt, voxel, k);
+        check_primitives(g);
+        const TriMesh dec = decode_glb(g);
+        EXPECT_EQ(dec.vertex_count(), cap.vertex_count());
+        EXPECT_EQ(dec.triangle_count(), cap.triangle_count());
+        EXPECT_EQ(dec.texcoords.size(), cap.texcoords.size());
+        const auto r = check_mesh(dec);
+        EXPECT_TRUE(is_valid_solid(r, 2)) << r.summary();
+        const double ext = extent_of(cap);
+        const double bound = bits ? 0.5 * ext / double((1u << bits) - 1) : voxel / 4;
+        EXPECT_LE(vertex_hausdorff(cap, dec, bound + 1e-6 * ext), bound + 1e-6 * ext);
+    }
+    // Without normals the weld keys on position (and uv) alone.
+    TriMesh bare = icosphere(6);
+    bare.normals.clear();
+    const TriMesh dec = decode_glb(encode_glb_chunks(bare, options(), 0.01, 3));
+    EXPECT_TRUE(dec.normals.empty());
+    EXPECT_EQ(dec.vertex_count(), bare.vertex_count());
+    EXPECT_VALID_TREE_MESH(dec);
+}
+
+// Hostile multi-primitive files go through the weld too: throw or give a sane mesh.
+TEST(Chunks, MalformedChunkedGlb) {
+    const std::vector<uint8_t> good = encode_glb_chunks(capsule(32, 8, 0.3, 1.0), options(), 0.01, 3);
+    ASSERT_EQ(split_glb(good).json["meshes"][0]["primitives"].size(), 3u);
+    {  // every primitive pointing at the same Draco data: decodes (three overlapping copies)
+        Glb parts = split_glb(good);
+        for (auto& prim : parts.json["meshes"][0]["primitives"])
+            prim["extensions"]["KHR_draco_mesh_compression"]["bufferView"] = 0;
+        expect_safe(decode_glb, join_glb(parts.json, parts.bin), "shared bufferView");
+    }
+    const unsigned seed = std::random_device{}();
+    std::printf("MalformedChunkedGlb seed %u\n", seed);
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    std::mt19937 rng(seed);
+    for (int trial = 0; trial < 300; ++trial) {
+        std::vector<uint8_t> bad = good;
+        const int flips = 1 + int(rng() % 8);
+        for (int f = 0; f < flips; ++f) bad[rng() % bad.size()] = uint8_t(rng());
+        expect_safe(decode_glb, bad, "corrupted trial " + std::to_string(trial));
+    }
+}
+
+TEST(Chunks, BytesAreDeterministic) {
+    const TriMesh mesh = icosphere(7);
+    for (int k : {2, 4}) {
+        const auto a = encode_glb_chunks(mesh, spec::Draco{}, 0.008, k);
+        const auto b = encode_glb_chunks(mesh, spec::Draco{}, 0.008, k);
+        EXPECT_TRUE(a == b) << k << " chunks: two runs differ";
+    }
 }
 
 // The largest test mesh: 1.3 M triangles. Prints times and sizes.
