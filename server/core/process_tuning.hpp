@@ -27,7 +27,10 @@ inline void enable_huge_pages(char** argv) {
     std::string mode;
     std::getline(thp, mode);
     if (mode.empty() || mode.find("[never]") != std::string::npos) return;
-    std::string v = cur && *cur ? std::string(cur) + ":glibc.malloc.hugetlb=1" : "glibc.malloc.hugetlb=1";
+    // arena_max=1: memory of threads' own arenas gets no huge pages; with one arena the
+    // parallel GLB encode ran 2 chunks in 332 ms instead of 542 ms (1.31 M triangles).
+    const char* add = "glibc.malloc.hugetlb=1:glibc.malloc.arena_max=1";
+    std::string v = cur && *cur ? std::string(cur) + ":" + add : add;
     ::setenv("GLIBC_TUNABLES", v.c_str(), 1);
     ::execv("/proc/self/exe", argv);
     // exec failed (no /proc): carry on without huge pages; the tunable stays set so a

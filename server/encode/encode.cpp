@@ -256,6 +256,7 @@ void run_each(size_t n, Fn fn) {
 // encode_glb's automatic chunk count gives every chunk at least this many triangles:
 // smaller chunks save less time than their cut edges and headers cost in bytes.
 constexpr size_t kMinChunkTriangles = 100000;
+constexpr int kMaxChunks = 16;
 
 // One quantization grid for every chunk: positions over the whole mesh's bounding box
 // (origin = its minimum corner, range = its largest extent, as Draco picks for one mesh),
@@ -569,8 +570,12 @@ std::vector<uint8_t> encode_drc(const TriMesh& mesh, const spec::Draco& opt, dou
 }
 
 int glb_chunk_count(size_t triangles) {
-    const size_t threads = std::max(1u, std::thread::hardware_concurrency());
-    return int(std::max<size_t>(1, std::min(threads, triangles / kMinChunkTriangles)));
+    // A function of the mesh alone, never of the machine: the asset's bytes (and so its
+    // ETag, the cache key) must be the same on every replica. Powers of two keep the
+    // chunks balanced over 2, 4, 8 threads.
+    int chunks = 1;
+    while (chunks < kMaxChunks && triangles / size_t(2 * chunks) >= kMinChunkTriangles) chunks *= 2;
+    return chunks;
 }
 
 std::vector<uint8_t> encode_glb(const TriMesh& mesh, const spec::Draco& opt, double voxel_size) {

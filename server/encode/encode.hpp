@@ -31,8 +31,8 @@ std::vector<uint8_t> encode_glb(const TriMesh& mesh, const spec::Draco& opt, dou
 std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& opt, double voxel_size,
                                        int chunks);
 
-// encode_glb's chunk count: the hardware threads, but at most one chunk per 100 k
-// triangles (so 1 below 200 k triangles), at least 1.
+// encode_glb's chunk count, from the triangle count only (identical bytes on every
+// machine): the largest power of two <= 16 that leaves >= 100 k triangles per chunk.
 int glb_chunk_count(size_t triangles);
 
 TriMesh decode_drc(const std::vector<uint8_t>& bytes);

@@ -710,9 +710,11 @@ TEST(Gltf, ValidatorReportsNoErrorsForChunks) {
 TEST(Chunks, AutomaticCount) {
     EXPECT_EQ(glb_chunk_count(0), 1);
     EXPECT_EQ(glb_chunk_count(199999), 1);
-    const int threads = int(std::max(1u, std::thread::hardware_concurrency()));
-    EXPECT_EQ(glb_chunk_count(200000), std::min(threads, 2));
-    EXPECT_EQ(glb_chunk_count(100000000), threads);
+    EXPECT_EQ(glb_chunk_count(200000), 2);
+    EXPECT_EQ(glb_chunk_count(399999), 2);
+    EXPECT_EQ(glb_chunk_count(400000), 4);
+    EXPECT_EQ(glb_chunk_count(1374028), 8);
+    EXPECT_EQ(glb_chunk_count(100000000), 16);
     // Small meshes: one primitive, the same bytes as one explicit chunk.
     const TriMesh mesh = icosphere(4);
     const auto g = encode_glb(mesh, options(), 0.01);
