@@ -76,12 +76,12 @@ double native_eval(const model::FieldProgram& prog, const compute::SparseField& 
     out.resize(nb * 512);
     const auto t0 = clock_type::now();
     const float h = float(f.voxel);
-#pragma omp parallel num_threads(2)
-    {
     // Flush denormals to zero as OpenCL devices may (PoCL does): near the edge of a
     // primitive's support u^3 is denormal, and x86 denormal arithmetic is ~100x slower.
+    // MXCSR is per thread; OpenMP keeps its pool threads between regions.
+#pragma omp parallel num_threads(2)
     _mm_setcsr(_mm_getcsr() | 0x8040);
-#pragma omp for schedule(dynamic, 8)
+#pragma omp parallel for schedule(dynamic, 8) num_threads(2)
     for (size_t b = 0; b < nb; ++b) {
         alignas(64) float X[512], Y[512], Z[512], acc[512];
         const auto& o = f.eval_origins[b];
@@ -92,13 +92,16 @@ double native_eval(const model::FieldProgram& prog, const compute::SparseField& 
             acc[v] = 0;
         }
         for (uint32_t i = f.row_begin[b]; i < f.row_begin[b + 1]; ++i) {
-            const float* P = prog.prims.data() + size_t(f.row_list[i]) * CM_PRIM_STRIDE;
+            // A private copy of the primitive: the loop then has no possible aliasing
+            // between its stores and the parameters, and the compiler vectorises it
+            // without a scalar fallback.
+            float P[CM_PRIM_STRIDE];
+            std::memcpy(P, prog.prims.data() + size_t(f.row_list[i]) * CM_PRIM_STRIDE, sizeof P);
 #pragma omp simd aligned(X, Y, Z, acc : 64)
             for (int v = 0; v < 512; ++v) acc[v] += kern::cone_field(X[v], Y[v], Z[v], P);
         }
         float* dst = out.data() + b * 512;
         for (int v = 0; v < 512; ++v) dst[v] = CM_ISO - acc[v];
-    }
     }
     return ms_since(t0);
 }
