@@ -1,2 +1,3 @@
 add_executable(cambium main.cpp)
-target_link_libraries(cambium PRIVATE cambium_engine)
+# --server mode talks to cambiumd with cpp-httplib's client.
+target_link_libraries(cambium PRIVATE cambium_engine PkgConfig::HTTPLIB)

@@ -1,10 +1,15 @@
 // cambium: command-line client.
-//   cambium mesh SPEC.json -o tree.glb|tree.drc [--voxel V] [--quiet]
+//   cambium mesh SPEC.json -o tree.glb|tree.drc [--voxel V] [--quiet] [--server URL]
 //       meshes a spec with the engine in-process; the format follows the extension.
+//       With --server URL (e.g. http://127.0.0.1:8080) it submits the spec to cambiumd
+//       instead (POST /v1/meshes), downloads the asset and prints the metadata.
 //   cambium devices
 //       lists the OpenCL platforms and devices (select with CAMBIUM_CL_PLATFORM /
 //       CAMBIUM_CL_DEVICE: an index or a name substring).
-// Exit codes: 0 ok, 1 runtime failure, 2 usage, 3 invalid spec (problem printed as JSON).
+// Exit codes: 0 ok, 1 runtime failure (or a server/network fault), 2 usage, 3 invalid spec
+// (problem printed as JSON; with --server any 4xx problem the server answers).
+#include <algorithm>
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -15,6 +20,8 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include <httplib.h>
+
 #include "core/process_tuning.hpp"
 #include "engine/engine.hpp"
 
@@ -22,7 +29,7 @@ namespace {
 
 int usage() {
     std::fprintf(stderr,
-                 "usage: cambium mesh SPEC.json -o OUT.glb|OUT.drc [--voxel V] [--quiet]\n"
+                 "usage: cambium mesh SPEC.json -o OUT.glb|OUT.drc [--voxel V] [--quiet] [--server URL]\n"
                  "       cambium devices\n");
     return 2;
 }
@@ -40,13 +47,126 @@ void print_problem(const cambium::Problem& p) {
     std::fprintf(stderr, "%s\n", j.dump(2).c_str());
 }
 
+// Splits "http://host:port/prefix" into "http://host:port" and "/prefix" (no trailing /).
+bool split_url(const std::string& url, std::string& origin, std::string& prefix) {
+    const size_t scheme = url.find("://");
+    if (scheme == std::string::npos) return false;
+    const std::string s = url.substr(0, scheme);
+    if (s != "http" && s != "https") return false;
+    const size_t slash = url.find('/', scheme + 3);
+    origin = url.substr(0, slash);
+    prefix = slash == std::string::npos ? std::string() : url.substr(slash);
+    while (!prefix.empty() && prefix.back() == '/') prefix.pop_back();
+    return origin.size() > scheme + 3;
+}
+
+// Prints the server's answer to a failed request: its problem document when it sent one.
+int report_http_failure(const std::string& what, const httplib::Result& r) {
+    if (!r) {
+        std::fprintf(stderr, "cambium: %s: %s\n", what.c_str(), httplib::to_string(r.error()).c_str());
+        return 1;
+    }
+    auto j = nlohmann::json::parse(r->body, nullptr, false);
+    if (!j.is_discarded() && j.is_object() && j.contains("status")) std::fprintf(stderr, "%s\n", j.dump(2).c_str());
+    else std::fprintf(stderr, "cambium: %s: HTTP %d %s\n", what.c_str(), r->status, r->body.substr(0, 500).c_str());
+    return r->status >= 400 && r->status < 500 ? 3 : 1;
+}
+
+// cambium mesh --server: POST /v1/meshes, then GET the asset (progress on stderr).
+int mesh_remote(const std::string& server, std::string text, const std::string& out, cambium::Format fmt, bool progress) {
+    std::string origin, prefix;
+    if (!split_url(server, origin, prefix)) {
+        std::fprintf(stderr, "cambium: --server wants http://HOST:PORT or https://HOST:PORT, got %s\n", server.c_str());
+        return 2;
+    }
+    // The format follows the output's extension, as in-process.
+    auto j = nlohmann::json::parse(text, nullptr, false);
+    if (!j.is_discarded() && j.is_object()) {
+        j["format"] = cambium::format_name(fmt);
+        text = j.dump();
+    }
+    httplib::Client cli(origin);
+    cli.set_connection_timeout(10);
+    cli.set_read_timeout(3600);  // the server's time budget bounds a compute
+    cli.set_write_timeout(60);
+    auto show = [&](const char* stage, uint64_t cur, uint64_t total) {
+        if (!progress) return;
+        if (total) std::fprintf(stderr, "\r%-9s %5.1f%%", stage, 100.0 * double(cur) / double(total));
+        else std::fprintf(stderr, "\r%-9s %8llu bytes", stage, (unsigned long long)cur);
+    };
+
+    const auto t0 = std::chrono::steady_clock::now();
+    httplib::Headers headers = {{"Accept", "application/json"}};
+    auto r = cli.Post(
+        prefix + "/v1/meshes", headers, text.size(),
+        [&](size_t off, size_t len, httplib::DataSink& sink) {
+            const size_t n = std::min<size_t>(len, 1 << 16);
+            sink.write(text.data() + off, n);
+            show("upload", off + n, text.size());
+            if (off + n == text.size() && progress) std::fprintf(stderr, "\r%-9s on %s   ", "meshing", server.c_str());
+            return true;
+        },
+        "application/json");
+    if (progress) std::fprintf(stderr, "\n");
+    if (!r || r->status != 200) return report_http_failure("POST " + server + "/v1/meshes", r);
+    auto meta = nlohmann::json::parse(r->body, nullptr, false);
+    if (meta.is_discarded() || !meta.is_object() || !meta.contains("asset")) {
+        std::fprintf(stderr, "cambium: the server's answer is not mesh metadata: %s\n", r->body.substr(0, 500).c_str());
+        return 1;
+    }
+    const auto t1 = std::chrono::steady_clock::now();
+    const std::string asset = meta.value("asset", std::string());
+    auto g = cli.Get(prefix + asset, httplib::Headers{}, [&](uint64_t cur, uint64_t total) {
+        show("download", cur, total);
+        return true;
+    });
+    if (progress) std::fprintf(stderr, "\n");
+    if (!g || g->status != 200) return report_http_failure("GET " + server + asset, g);
+    const auto t2 = std::chrono::steady_clock::now();
+    const uint64_t want = meta.value("bytes", uint64_t(0));
+    if (g->body.size() != want) {
+        std::fprintf(stderr, "cambium: %s: got %zu bytes, the metadata says %llu\n", asset.c_str(), g->body.size(),
+                     (unsigned long long)want);
+        return 1;
+    }
+    std::ofstream o(out, std::ios::binary);
+    o.write(g->body.data(), std::streamsize(g->body.size()));
+    if (!o) {
+        std::fprintf(stderr, "cambium: cannot write %s\n", out.c_str());
+        return 1;
+    }
+    auto ms = [](auto a, auto b) { return std::chrono::duration<double, std::milli>(b - a).count(); };
+    std::printf("%s: %llu internodes, %llu primitives, %llu vertices, %llu triangles, %llu bytes %s (cache %s)\n",
+                out.c_str(), (unsigned long long)meta.value("internodes", uint64_t(0)),
+                (unsigned long long)meta.value("primitives", uint64_t(0)),
+                (unsigned long long)meta.value("vertices", uint64_t(0)),
+                (unsigned long long)meta.value("triangles", uint64_t(0)), (unsigned long long)want,
+                meta.value("format", std::string("?")).c_str(), meta.value("cache", std::string("?")).c_str());
+    std::string times;
+    if (meta.contains("timings_ms") && meta["timings_ms"].is_object())
+        for (const auto& [k, v] : meta["timings_ms"].items())
+            if (v.is_number()) {
+                char b[64];
+                std::snprintf(b, sizeof b, "%s%s %.1f", times.empty() ? "" : "  ", k.c_str(), v.get<double>());
+                times += b;
+            }
+    std::printf("server time ms: %s\n", times.c_str());
+    std::printf("client time ms: request %.1f  download %.1f  total %.1f\n", ms(t0, t1), ms(t1, t2), ms(t0, t2));
+    if (meta.contains("bounds")) std::printf("bounds %s\n", meta["bounds"].dump().c_str());
+    std::printf("server %s asset %s\n", server.c_str(), asset.c_str());
+    std::printf("skeleton %s key %s\n", meta.value("skeleton_hash", std::string()).c_str(),
+                meta.value("key", std::string()).c_str());
+    return 0;
+}
+
 int cmd_mesh(int argc, char** argv) {
-    std::string in, out;
+    std::string in, out, server;
     double voxel = 0;
     bool quiet = false;
     for (int i = 0; i < argc; ++i) {
         const std::string a = argv[i];
         if (a == "-o" && i + 1 < argc) out = argv[++i];
+        else if (a == "--server" && i + 1 < argc) server = argv[++i];
         else if (a == "--voxel" && i + 1 < argc) voxel = std::atof(argv[++i]);
         else if (a == "--quiet" || a == "-q") quiet = true;
         else if (!a.empty() && a[0] == '-') return usage();
@@ -76,6 +196,7 @@ int cmd_mesh(int argc, char** argv) {
             text = j.dump();
         }
     }
+    if (!server.empty()) return mesh_remote(server, text, out, opt.format, !quiet && isatty(2));
     if (!quiet && isatty(2)) {
         opt.progress = [](const std::string& stage, double fr) {
             std::fprintf(stderr, "\r%-9s %5.1f%%", stage.c_str(), 100 * fr);

@@ -1,0 +1,186 @@
+#include "http/metrics.hpp"
+
+#include <cmath>
+#include <cstdio>
+
+namespace cambium::http {
+
+namespace {
+constexpr const char* kStageNames[10] = {"parse", "skeleton", "build",   "index",   "classify",
+                                         "kernel", "grid",   "contour", "normals", "encode"};
+constexpr const char* kRejectNames[] = {"queue_full", "too_many_waiting", "not_ready", "shutting_down",
+                                         "bodies_in_flight"};
+
+uint64_t to_ns(double s) { return s > 0 && std::isfinite(s) ? uint64_t(s * 1e9 + 0.5) : 0; }
+
+std::string num(double v) {
+    char b[64];
+    std::snprintf(b, sizeof b, "%.17g", v);
+    return b;
+}
+
+struct Writer {
+    std::string out;
+    void head(const char* name, const char* type, const char* help) {
+        out += "# HELP ";
+        out += name;
+        out += ' ';
+        out += help;
+        out += "\n# TYPE ";
+        out += name;
+        out += ' ';
+        out += type;
+        out += '\n';
+    }
+    void sample(const std::string& name, const std::string& labels, double v) {
+        out += name;
+        if (!labels.empty()) out += "{" + labels + "}";
+        out += ' ';
+        out += num(v);
+        out += '\n';
+    }
+};
+}  // namespace
+
+const char* route_label(Route r) {
+    switch (r) {
+        case Route::meshes: return "/v1/meshes";
+        case Route::assets: return "/v1/assets/{key}.{ext}";
+        case Route::field: return "/v1/field";
+        case Route::skeletons: return "/v1/skeletons";
+        case Route::healthz: return "/healthz";
+        case Route::readyz: return "/readyz";
+        case Route::metrics: return "/metrics";
+        case Route::openapi: return "documents";
+        case Route::preflight: return "OPTIONS";
+        default: return "other";
+    }
+}
+
+void Metrics::Histogram::observe(double seconds) {
+    size_t i = 0;
+    while (i < kLatencyBuckets && seconds > kLatencyBounds[i]) ++i;
+    buckets[i].fetch_add(1, std::memory_order_relaxed);
+    sum_ns.fetch_add(to_ns(seconds), std::memory_order_relaxed);
+    count.fetch_add(1, std::memory_order_relaxed);
+}
+
+void Metrics::observe_request(Route r, int status, double seconds) {
+    const size_t ri = size_t(r) < kRoutes ? size_t(r) : size_t(Route::other);
+    if (status >= 100 && status <= 599) requests_[ri][size_t(status - 100)].fetch_add(1, std::memory_order_relaxed);
+    latency_[ri].observe(seconds);
+}
+
+void Metrics::observe_mesh_compute(const StageTimes& t, double total_s) {
+    const double ms[10] = {t.parse_ms, t.skeleton_ms, t.build_ms, t.index_ms,   t.classify_ms,
+                           t.kernel_ms, t.grid_ms,    t.contour_ms, t.normals_ms, t.encode_ms};
+    for (size_t i = 0; i < 10; ++i) stage_ns_[i].fetch_add(to_ns(ms[i] * 1e-3), std::memory_order_relaxed);
+    mesh_compute_.observe(total_s);
+}
+
+void Metrics::observe_field_compute(double total_s, size_t points) {
+    field_compute_.observe(total_s);
+    field_points_.fetch_add(points, std::memory_order_relaxed);
+}
+
+double Metrics::mean_mesh_compute_s() const {
+    const uint64_t n = mesh_compute_.count.load(std::memory_order_relaxed);
+    return n ? double(mesh_compute_.sum_ns.load(std::memory_order_relaxed)) * 1e-9 / double(n) : 0;
+}
+
+std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
+    Writer w;
+    auto load = [](const std::atomic<uint64_t>& a) { return double(a.load(std::memory_order_relaxed)); };
+    auto histogram = [&](const char* name, const Histogram& h, const std::string& labels) {
+        uint64_t cum = 0;
+        const std::string sep = labels.empty() ? "" : labels + ",";
+        for (size_t i = 0; i <= kLatencyBuckets; ++i) {
+            cum += h.buckets[i].load(std::memory_order_relaxed);
+            const std::string le = i < kLatencyBuckets ? num(kLatencyBounds[i]) : "+Inf";
+            w.sample(std::string(name) + "_bucket", sep + "le=\"" + le + "\"", double(cum));
+        }
+        w.sample(std::string(name) + "_sum", labels, double(h.sum_ns.load(std::memory_order_relaxed)) * 1e-9);
+        w.sample(std::string(name) + "_count", labels, double(h.count.load(std::memory_order_relaxed)));
+    };
+
+    w.head("cambium_http_requests_total", "counter", "HTTP responses by route template and status code.");
+    for (size_t r = 0; r < kRoutes; ++r)
+        for (size_t s = 0; s < kStatuses; ++s) {
+            const uint64_t v = requests_[r][s].load(std::memory_order_relaxed);
+            if (v)
+                w.sample("cambium_http_requests_total",
+                         std::string("route=\"") + route_label(Route(r)) + "\",status=\"" + std::to_string(100 + s) + "\"",
+                         double(v));
+        }
+    w.head("cambium_http_request_duration_seconds", "histogram",
+           "Time from the request's routing to its response being written, by route template.");
+    for (size_t r = 0; r < kRoutes; ++r)
+        if (latency_[r].count.load(std::memory_order_relaxed))
+            histogram("cambium_http_request_duration_seconds", latency_[r],
+                      std::string("route=\"") + route_label(Route(r)) + "\"");
+
+    w.head("cambium_mesh_requests_total", "counter", "Answered POST /v1/meshes by cache outcome.");
+    w.sample("cambium_mesh_requests_total", "cache=\"hit\"", load(mesh_hits_));
+    w.sample("cambium_mesh_requests_total", "cache=\"miss\"", load(mesh_misses_));
+
+    w.head("cambium_compute_seconds_total", "counter", "Mesh compute time by pipeline stage.");
+    for (size_t i = 0; i < 10; ++i)
+        w.sample("cambium_compute_seconds_total", std::string("stage=\"") + kStageNames[i] + "\"",
+                 double(stage_ns_[i].load(std::memory_order_relaxed)) * 1e-9);
+    w.head("cambium_compute_duration_seconds", "histogram", "Duration of one compute on a worker, by kind.");
+    histogram("cambium_compute_duration_seconds", mesh_compute_, "kind=\"mesh\"");
+    histogram("cambium_compute_duration_seconds", field_compute_, "kind=\"field\"");
+    w.head("cambium_field_points_total", "counter", "Points evaluated by POST /v1/field.");
+    w.sample("cambium_field_points_total", "", load(field_points_));
+    w.head("cambium_compute_failures_total", "counter", "Computes that failed with an environment fault (5xx).");
+    w.sample("cambium_compute_failures_total", "", load(compute_failures_));
+    w.head("cambium_compute_rejected_total", "counter", "Requests refused with 503 (Retry-After) before any work, by reason.");
+    for (size_t i = 0; i < size_t(Reject::count_); ++i)
+        w.sample("cambium_compute_rejected_total", std::string("reason=\"") + kRejectNames[i] + "\"", load(rejects_[i]));
+    w.head("cambium_compute_timeouts_total", "counter", "Requests answered 504 past their time budget.");
+    w.sample("cambium_compute_timeouts_total", "", load(timeouts_));
+    w.head("cambium_singleflight_joins_total", "counter",
+           "Mesh requests that joined an identical compute already in flight instead of starting one.");
+    w.sample("cambium_singleflight_joins_total", "", load(joins_));
+
+    w.head("cambium_compute_queue_depth", "gauge", "Computes waiting for a worker.");
+    w.sample("cambium_compute_queue_depth", "", double(g.queue_depth));
+    w.head("cambium_compute_running", "gauge", "Computes running on workers.");
+    w.sample("cambium_compute_running", "", double(g.running));
+    w.head("cambium_compute_waiting_requests", "gauge", "Requests blocked on a compute (joiners included).");
+    w.sample("cambium_compute_waiting_requests", "", double(g.waiting));
+
+    w.head("cambium_http_body_bytes_in_flight", "gauge", "Bytes of request bodies held by handlers (bounded).");
+    w.sample("cambium_http_body_bytes_in_flight", "", double(g.body_bytes));
+
+    w.head("cambium_cache_hits_total", "counter", "Cache lookups answered, by tier.");
+    w.sample("cambium_cache_hits_total", "tier=\"memory\"", double(c.memory_hits));
+    w.sample("cambium_cache_hits_total", "tier=\"disk\"", double(c.disk_hits));
+    w.head("cambium_cache_misses_total", "counter", "Cache lookups found in neither tier.");
+    w.sample("cambium_cache_misses_total", "", double(c.misses));
+    w.head("cambium_cache_evictions_total", "counter", "Entries evicted by the size bound, by tier.");
+    w.sample("cambium_cache_evictions_total", "tier=\"memory\"", double(c.memory_evictions));
+    w.sample("cambium_cache_evictions_total", "tier=\"disk\"", double(c.disk_evictions));
+    w.head("cambium_cache_corrupt_total", "counter", "Disk cache files that failed verification (deleted).");
+    w.sample("cambium_cache_corrupt_total", "", double(c.corrupt));
+    w.head("cambium_cache_disk_write_errors_total", "counter", "Disk cache writes that failed (entry kept in memory).");
+    w.sample("cambium_cache_disk_write_errors_total", "", double(c.disk_write_errors));
+    w.head("cambium_cache_bytes", "gauge", "Bytes held, by tier.");
+    w.sample("cambium_cache_bytes", "tier=\"memory\"", double(c.memory_bytes));
+    w.sample("cambium_cache_bytes", "tier=\"disk\"", double(c.disk_bytes));
+    w.head("cambium_cache_entries", "gauge", "Entries held, by tier.");
+    w.sample("cambium_cache_entries", "tier=\"memory\"", double(c.memory_entries));
+    w.sample("cambium_cache_entries", "tier=\"disk\"", double(c.disk_entries));
+    w.head("cambium_cache_computes_total", "counter", "Meshes computed because the cache did not have them.");
+    w.sample("cambium_cache_computes_total", "", double(c.computes));
+    w.head("cambium_cache_waits_total", "counter", "Cache callers that waited for an identical compute.");
+    w.sample("cambium_cache_waits_total", "", double(c.waits));
+
+    w.head("cambium_ready", "gauge", "1 when /readyz answers 200.");
+    w.sample("cambium_ready", "", g.ready ? 1 : 0);
+    w.head("cambium_uptime_seconds", "gauge", "Seconds since the process started serving.");
+    w.sample("cambium_uptime_seconds", "", g.uptime_s);
+    return w.out;
+}
+
+}  // namespace cambium::http

@@ -1,0 +1,311 @@
+#include "http/options.hpp"
+
+#include <unistd.h>
+
+#include <cctype>
+#include <cerrno>
+#include <cmath>
+#include <cstdlib>
+#include <sstream>
+
+namespace cambium::http {
+
+namespace {
+
+std::string lower(std::string s) {
+    for (char& c : s) c = char(std::tolower((unsigned char)c));
+    return s;
+}
+
+std::string trim(const std::string& s) {
+    size_t a = 0, b = s.size();
+    while (a < b && std::isspace((unsigned char)s[a])) ++a;
+    while (b > a && std::isspace((unsigned char)s[b - 1])) --b;
+    return s.substr(a, b - a);
+}
+
+// Splits "1.5e3unit" into the number and the unit; false when no number leads.
+bool split_number(const std::string& text, double& value, std::string& unit) {
+    const std::string t = trim(text);
+    if (t.empty()) return false;
+    const char* s = t.c_str();
+    char* end = nullptr;
+    errno = 0;
+    value = std::strtod(s, &end);
+    if (end == s || errno == ERANGE || !std::isfinite(value)) return false;
+    unit = lower(trim(std::string(end)));
+    return true;
+}
+
+uint64_t parse_count(const std::string& text, uint64_t lo, uint64_t hi) {
+    const std::string t = trim(text);
+    if (t.empty() || t.size() > 19) throw OptionError("expected an integer, got \"" + text + "\"");
+    uint64_t v = 0;
+    for (char c : t) {
+        if (c < '0' || c > '9') throw OptionError("expected an integer, got \"" + text + "\"");
+        v = v * 10 + uint64_t(c - '0');
+    }
+    if (v < lo || v > hi)
+        throw OptionError("value " + t + " is out of range [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+    return v;
+}
+
+bool parse_bool(const std::string& text) {
+    const std::string t = lower(trim(text));
+    if (t == "1" || t == "true" || t == "yes" || t == "on") return true;
+    if (t == "0" || t == "false" || t == "no" || t == "off") return false;
+    throw OptionError("expected true/false, got \"" + text + "\"");
+}
+
+std::vector<std::string> parse_list(const std::string& text) {
+    std::vector<std::string> out;
+    std::stringstream ss(text);
+    std::string item;
+    while (std::getline(ss, item, ',')) {
+        item = trim(item);
+        if (!item.empty()) out.push_back(item);
+    }
+    return out;
+}
+
+void parse_listen(const std::string& text, ServiceOptions& o) {
+    const std::string t = trim(text);
+    std::string host, port;
+    if (!t.empty() && t[0] == '[') {  // [::1]:8080
+        const size_t close = t.find(']');
+        if (close == std::string::npos || close + 1 >= t.size() || t[close + 1] != ':')
+            throw OptionError("expected HOST:PORT, got \"" + text + "\"");
+        host = t.substr(1, close - 1);
+        port = t.substr(close + 2);
+    } else {
+        const size_t colon = t.rfind(':');
+        if (colon == std::string::npos) throw OptionError("expected HOST:PORT, got \"" + text + "\"");
+        host = t.substr(0, colon);
+        port = t.substr(colon + 1);
+    }
+    if (host.empty()) host = "0.0.0.0";
+    o.host = host;
+    o.port = int(parse_count(port, 0, 65535));
+}
+
+std::string fmt_bytes(uint64_t b) {
+    if (b && b % (1ull << 30) == 0) return std::to_string(b >> 30) + "GiB";
+    if (b && b % (1ull << 20) == 0) return std::to_string(b >> 20) + "MiB";
+    if (b && b % (1ull << 10) == 0) return std::to_string(b >> 10) + "KiB";
+    return std::to_string(b);
+}
+
+std::string fmt_num(double v) {
+    std::ostringstream ss;
+    ss << v;
+    return ss.str();
+}
+
+struct Flag {
+    const char* name;   // without "--"
+    const char* arg;    // value placeholder, nullptr for a switch
+    std::function<std::string(const ServiceOptions&)> def;
+    const char* help;
+    std::function<void(ServiceOptions&, const std::string&)> set;
+};
+
+const std::vector<Flag>& flags() {
+    static const std::vector<Flag> f = {
+        {"listen", "HOST:PORT", [](const ServiceOptions& o) { return o.host + ":" + std::to_string(o.port); },
+         "address to listen on; port 0 picks a free port (printed on stdout)",
+         [](ServiceOptions& o, const std::string& v) { parse_listen(v, o); }},
+        {"cache-dir", "DIR", [](const ServiceOptions&) { return std::string("$XDG_CACHE_HOME/cambium/assets"); },
+         "disk cache folder (created if missing; kept across restarts)",
+         [](ServiceOptions& o, const std::string& v) {
+             if (trim(v).empty()) throw OptionError("must not be empty");
+             o.cache_dir = v;
+         }},
+        {"cache-memory-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.cache_memory_bytes); },
+         "bound of the in-memory LRU (payload + metadata bytes)",
+         [](ServiceOptions& o, const std::string& v) { o.cache_memory_bytes = parse_bytes(v); }},
+        {"cache-disk-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.cache_disk_bytes); },
+         "bound of the disk store (file bytes, LRU eviction)",
+         [](ServiceOptions& o, const std::string& v) { o.cache_disk_bytes = parse_bytes(v); }},
+        {"workers", "N", [](const ServiceOptions& o) { return std::to_string(o.workers); },
+         "concurrent computes (mesh and field); each already uses every core",
+         [](ServiceOptions& o, const std::string& v) { o.workers = unsigned(parse_count(v, 1, 256)); }},
+        {"queue", "N", [](const ServiceOptions& o) { return std::to_string(o.queue); },
+         "computes that may wait for a worker; beyond it requests get 503 + Retry-After",
+         [](ServiceOptions& o, const std::string& v) { o.queue = unsigned(parse_count(v, 0, 100000)); }},
+        {"max-waiting", "N", [](const ServiceOptions& o) { return std::to_string(o.max_waiting); },
+         "requests blocked on a compute at once (joiners of an identical compute included); beyond it 503",
+         [](ServiceOptions& o, const std::string& v) { o.max_waiting = unsigned(parse_count(v, 1, 100000)); }},
+        {"http-threads", "N", [](const ServiceOptions& o) { return std::to_string(o.http_threads); },
+         "connection threads; keep it above max-waiting so /healthz always has one",
+         [](ServiceOptions& o, const std::string& v) { o.http_threads = unsigned(parse_count(v, 2, 100000)); }},
+        {"cl-platform", "P", [](const ServiceOptions&) { return std::string("first with a device"); },
+         "OpenCL platform: index or case-insensitive name substring",
+         [](ServiceOptions& o, const std::string& v) { o.cl_platform = trim(v); }},
+        {"cl-device", "D", [](const ServiceOptions&) { return std::string("first"); },
+         "OpenCL device: index or case-insensitive name substring",
+         [](ServiceOptions& o, const std::string& v) { o.cl_device = trim(v); }},
+        {"time-budget", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.time_budget_s) + "s"; },
+         "per-request time budget (arrival to answer); past it 504",
+         [](ServiceOptions& o, const std::string& v) { o.time_budget_s = parse_seconds(v); }},
+        {"max-body-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.max_body_bytes); },
+         "request body limit, chunked bodies included; beyond it 413",
+         [](ServiceOptions& o, const std::string& v) {
+             o.max_body_bytes = parse_bytes(v);
+             if (o.max_body_bytes == 0) throw OptionError("must be > 0");
+         }},
+        {"max-internodes", "N", [](const ServiceOptions& o) { return std::to_string(o.max_internodes); },
+         "internodes per spec; beyond it 413 limit-exceeded",
+         [](ServiceOptions& o, const std::string& v) { o.max_internodes = parse_count(v, 1, 100000000); }},
+        {"max-points", "N", [](const ServiceOptions& o) { return std::to_string(o.max_points); },
+         "points per POST /v1/field; beyond it 413 limit-exceeded",
+         [](ServiceOptions& o, const std::string& v) { o.max_points = parse_count(v, 0, 100000000); }},
+        {"max-voxels", "N", [](const ServiceOptions& o) { return fmt_num(o.max_voxels); },
+         "estimated narrow-band voxels per mesh (docs/spec.md); beyond it 413 limit-exceeded",
+         [](ServiceOptions& o, const std::string& v) {
+             double d = 0;
+             std::string unit;
+             if (!split_number(v, d, unit) || !unit.empty() || d < 1)
+                 throw OptionError("expected a number >= 1, got \"" + v + "\"");
+             o.max_voxels = d;
+         }},
+        {"read-timeout", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.read_timeout_s) + "s"; },
+         "socket read timeout while a request arrives",
+         [](ServiceOptions& o, const std::string& v) { o.read_timeout_s = parse_seconds(v); }},
+        {"write-timeout", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.write_timeout_s) + "s"; },
+         "socket write timeout while a response leaves",
+         [](ServiceOptions& o, const std::string& v) { o.write_timeout_s = parse_seconds(v); }},
+        {"keep-alive-timeout", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.keep_alive_timeout_s) + "s"; },
+         "idle keep-alive connections are closed after this",
+         [](ServiceOptions& o, const std::string& v) { o.keep_alive_timeout_s = parse_seconds(v); }},
+        {"keep-alive-max", "N", [](const ServiceOptions& o) { return std::to_string(o.keep_alive_max); },
+         "requests served on one connection before it is closed",
+         [](ServiceOptions& o, const std::string& v) { o.keep_alive_max = unsigned(parse_count(v, 1, 100000000)); }},
+        {"cors-origins", "LIST", [](const ServiceOptions&) { return std::string("(none: CORS off)"); },
+         "comma-separated allowed origins (https://app.example.com), or *",
+         [](ServiceOptions& o, const std::string& v) { o.cors_origins = parse_list(v); }},
+        {"access-log", "BOOL", [](const ServiceOptions& o) { return std::string(o.access_log ? "true" : "false"); },
+         "log one line per request on stderr",
+         [](ServiceOptions& o, const std::string& v) { o.access_log = parse_bool(v); }},
+        {"debug-compute-delay-ms", "MS", [](const ServiceOptions& o) { return std::to_string(o.debug_compute_delay_ms); },
+         "testing only: every compute sleeps this long first",
+         [](ServiceOptions& o, const std::string& v) { o.debug_compute_delay_ms = unsigned(parse_count(v, 0, 3600000)); }},
+    };
+    return f;
+}
+
+std::string env_name(const std::string& flag) {
+    std::string e = "CAMBIUM_";
+    for (char c : flag) e += c == '-' ? '_' : char(std::toupper((unsigned char)c));
+    return e;
+}
+
+}  // namespace
+
+EnvLookup process_env() {
+    return [](const std::string& name) -> std::optional<std::string> {
+        const char* v = std::getenv(name.c_str());
+        if (!v) return std::nullopt;
+        return std::string(v);
+    };
+}
+
+uint64_t parse_bytes(const std::string& text) {
+    double v = 0;
+    std::string unit;
+    if (!split_number(text, v, unit) || v < 0) throw OptionError("expected a byte size such as 256MiB, got \"" + text + "\"");
+    double mul = 1;
+    if (unit.empty() || unit == "b") mul = 1;
+    else if (unit == "k" || unit == "kb" || unit == "kib") mul = 1024.0;
+    else if (unit == "m" || unit == "mb" || unit == "mib") mul = 1024.0 * 1024;
+    else if (unit == "g" || unit == "gb" || unit == "gib") mul = 1024.0 * 1024 * 1024;
+    else if (unit == "t" || unit == "tb" || unit == "tib") mul = 1024.0 * 1024 * 1024 * 1024;
+    else throw OptionError("unknown size unit \"" + unit + "\" in \"" + text + "\" (use B, KiB, MiB, GiB, TiB)");
+    const double b = std::floor(v * mul);
+    if (!(b < 1.8e19)) throw OptionError("size too large: \"" + text + "\"");
+    return uint64_t(b);
+}
+
+double parse_seconds(const std::string& text) {
+    double v = 0;
+    std::string unit;
+    if (!split_number(text, v, unit) || v <= 0) throw OptionError("expected a positive duration such as 30s, got \"" + text + "\"");
+    if (unit.empty() || unit == "s") return v;
+    if (unit == "ms") return v / 1000;
+    if (unit == "m" || unit == "min") return v * 60;
+    if (unit == "h") return v * 3600;
+    throw OptionError("unknown duration unit \"" + unit + "\" in \"" + text + "\" (use ms, s, m, h)");
+}
+
+std::string default_cache_dir(const EnvLookup& env) {
+    if (auto x = env("XDG_CACHE_HOME"); x && !x->empty()) return *x + "/cambium/assets";
+    if (auto h = env("HOME"); h && !h->empty()) return *h + "/.cache/cambium/assets";
+    return "/tmp/cambium-assets-" + std::to_string(::getuid());
+}
+
+ServiceOptions parse_options(int argc, const char* const* argv, const EnvLookup& env) {
+    ServiceOptions o;
+    // Environment first, then flags on top.
+    for (const Flag& f : flags()) {
+        const std::string name = env_name(f.name);
+        if (auto v = env(name)) {
+            try {
+                f.set(o, *v);
+            } catch (const OptionError& e) {
+                throw OptionError(name + ": " + e.what());
+            }
+        }
+    }
+    for (int i = 1; i < argc; ++i) {
+        std::string a = argv[i];
+        if (a == "--help" || a == "-h") {
+            o.help = true;
+            continue;
+        }
+        if (a == "--version") {
+            o.version = true;
+            continue;
+        }
+        if (a.rfind("--", 0) != 0) throw OptionError("unexpected argument \"" + a + "\" (flags start with --)");
+        std::string name = a.substr(2), value;
+        bool has_value = false;
+        if (const size_t eq = name.find('='); eq != std::string::npos) {
+            value = name.substr(eq + 1);
+            name = name.substr(0, eq);
+            has_value = true;
+        }
+        const Flag* flag = nullptr;
+        for (const Flag& f : flags())
+            if (name == f.name) flag = &f;
+        if (!flag) throw OptionError("unknown flag --" + name + " (see --help)");
+        if (!has_value) {
+            if (i + 1 >= argc) throw OptionError("--" + name + " needs a value (" + flag->arg + ")");
+            value = argv[++i];
+        }
+        try {
+            flag->set(o, value);
+        } catch (const OptionError& e) {
+            throw OptionError("--" + name + ": " + e.what());
+        }
+    }
+    if (o.cache_dir.empty()) o.cache_dir = default_cache_dir(env);
+    return o;
+}
+
+std::string usage_text() {
+    std::ostringstream ss;
+    const ServiceOptions d;
+    ss << "usage: cambiumd [FLAGS]\n"
+          "Serves the Cambium REST API (docs/http.md). Every flag has an environment variable;\n"
+          "a flag wins over its variable.\n\n";
+    for (const Flag& f : flags()) {
+        std::string left = std::string("  --") + f.name + " " + f.arg;
+        ss << left;
+        if (left.size() < 34) ss << std::string(34 - left.size(), ' ');
+        else ss << "\n" << std::string(34, ' ');
+        ss << f.help << "\n" << std::string(34, ' ') << "env " << env_name(f.name) << ", default " << f.def(d) << "\n";
+    }
+    ss << "  --help, --version\n";
+    return ss.str();
+}
+
+}  // namespace cambium::http

@@ -1,0 +1,76 @@
+// cambiumd configuration: command-line flags, each with an environment-variable
+// equivalent, and the documented defaults (docs/http.md lists the same table).
+//
+// Contract: parse_options() never exits and never reads anything but argv and the
+// environment callback it is given. A flag wins over its environment variable, which wins
+// over the default. Every flag is `--name VALUE` or `--name=VALUE`; its variable is
+// CAMBIUM_ + the name upper-cased with '-' as '_' (--cache-dir -> CAMBIUM_CACHE_DIR).
+// Bad values throw OptionError naming the flag (or variable) and the value.
+#pragma once
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace cambium::http {
+
+struct OptionError : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+struct ServiceOptions {
+    // Network
+    std::string host = "127.0.0.1";
+    int port = 8080;                       // 0 = any free port (the bound one is printed)
+    unsigned http_threads = 64;            // connection threads (one per open connection)
+    double read_timeout_s = 30;            // per socket read while receiving a request
+    double write_timeout_s = 30;           // per socket write while sending a response
+    double keep_alive_timeout_s = 5;       // idle keep-alive connection lifetime
+    unsigned keep_alive_max = 1000;        // requests per connection before it is closed
+    std::vector<std::string> cors_origins; // allowed Origin values; "*" = any; empty = CORS off
+
+    // Cache
+    std::string cache_dir;                 // default: default_cache_dir()
+    uint64_t cache_memory_bytes = 256ull << 20;
+    uint64_t cache_disk_bytes = 4ull << 30;
+
+    // Compute
+    unsigned workers = 1;                  // concurrent computes (each uses every core)
+    unsigned queue = 16;                   // computes waiting beyond the running ones
+    unsigned max_waiting = 48;             // requests blocked on a compute (incl. joiners)
+    std::string cl_platform, cl_device;    // index or name substring; empty = default
+    double time_budget_s = 120;            // per request, from arrival to the answer
+
+    // Request limits
+    uint64_t max_body_bytes = 64ull << 20;
+    uint64_t max_internodes = 200000;
+    uint64_t max_points = 100000;          // points per POST /v1/field
+    double max_voxels = 1e9;               // estimated narrow-band voxels per mesh
+
+    bool access_log = false;               // one line per request on stderr
+    unsigned debug_compute_delay_ms = 0;   // testing only: each compute sleeps first
+
+    bool help = false, version = false;
+};
+
+using EnvLookup = std::function<std::optional<std::string>(const std::string&)>;
+EnvLookup process_env();  // std::getenv
+
+// Parses argv[1..argc) and the environment. Throws OptionError.
+ServiceOptions parse_options(int argc, const char* const* argv, const EnvLookup& env = process_env());
+
+// The usage text: every flag, its variable, default and meaning.
+std::string usage_text();
+
+// $XDG_CACHE_HOME/cambium/assets, $HOME/.cache/cambium/assets or /tmp/cambium-assets-<uid>.
+std::string default_cache_dir(const EnvLookup& env = process_env());
+
+// "1048576", "64KiB", "64k", "256MiB", "256M", "4GiB", "4G" (k/M/G are powers of 1024
+// too: sizes of memory and disk). Throws OptionError.
+uint64_t parse_bytes(const std::string& text);
+// "120", "120s", "500ms", "2m". Throws OptionError.
+double parse_seconds(const std::string& text);
+
+}  // namespace cambium::http

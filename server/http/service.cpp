@@ -1,0 +1,1281 @@
+#include "http/service.hpp"
+
+#include <httplib.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <future>
+#include <mutex>
+#include <thread>
+#include <unordered_map>
+
+#include "cache/store.hpp"
+#include "engine/engine.hpp"
+#include "http/field_query.hpp"
+#include "http/json_body.hpp"
+#include "http/metrics.hpp"
+#include "http/worker_pool.hpp"
+#include "model/field_program.hpp"
+#include "skeleton/skeleton.hpp"
+
+namespace cambium::http {
+
+namespace embedded {
+extern const unsigned char openapi_data[];
+extern const unsigned long openapi_size;
+extern const char* const openapi_sha256;
+extern const unsigned char spec_schema_data[];
+extern const unsigned long spec_schema_size;
+extern const char* const spec_schema_sha256;
+}  // namespace embedded
+
+std::string_view openapi_document() {
+    return {reinterpret_cast<const char*>(embedded::openapi_data), size_t(embedded::openapi_size)};
+}
+
+namespace {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+using httplib::Request;
+using httplib::Response;
+using HR = httplib::Server::HandlerResponse;
+
+constexpr const char* kAssetPrefix = "/v1/assets/";
+constexpr const char* kImmutable = "public, max-age=31536000, immutable";
+constexpr const char* kJson = "application/json";
+constexpr const char* kProblem = "application/problem+json";
+constexpr const char* kGlbType = "model/gltf-binary";
+constexpr const char* kDrcType = "application/octet-stream";
+constexpr const char* kExposeHeaders =
+    "ETag, Location, Content-Location, Content-Length, Content-Range, Accept-Ranges, Retry-After, Server-Timing, "
+    "X-Cambium-Key, X-Cambium-Skeleton-Hash, X-Cambium-Format, X-Cambium-Bytes, X-Cambium-Vertices, "
+    "X-Cambium-Triangles, X-Cambium-Internodes, X-Cambium-Bounds, X-Cambium-Cache";
+constexpr const char* kAllowHeaders = "Content-Type, Accept, If-None-Match, If-Range, Range";
+
+// Per connection thread: when the request being handled arrived at routing. cpp-httplib
+// handles one request entirely on one thread, from pre-routing to the logger.
+struct RequestClock {
+    Clock::time_point start;
+    bool active = false;
+};
+thread_local RequestClock t_clock;
+
+double ms_between(Clock::time_point a, Clock::time_point b) {
+    return std::chrono::duration<double, std::milli>(b - a).count();
+}
+
+std::string lower(std::string s) {
+    for (char& c : s) c = char(std::tolower((unsigned char)c));
+    return s;
+}
+
+std::string trim(std::string_view s) {
+    size_t a = 0, b = s.size();
+    while (a < b && (s[a] == ' ' || s[a] == '\t')) ++a;
+    while (b > a && (s[b - 1] == ' ' || s[b - 1] == '\t')) --b;
+    return std::string(s.substr(a, b - a));
+}
+
+std::vector<std::string> split(std::string_view s, char sep) {
+    std::vector<std::string> out;
+    size_t a = 0;
+    for (;;) {
+        const size_t b = s.find(sep, a);
+        out.push_back(trim(s.substr(a, b == std::string_view::npos ? std::string_view::npos : b - a)));
+        if (b == std::string_view::npos) break;
+        a = b + 1;
+    }
+    return out;
+}
+
+Problem problem(int status, std::string type, std::string title, std::string detail, std::string pointer = {}) {
+    return Problem(status, std::move(type), std::move(title), std::move(detail), std::move(pointer));
+}
+
+// Problem details quote request bytes (a parser's last token), which need not be UTF-8:
+// those are written as U+FFFD instead of making dump() throw.
+std::string dump(const json& j) { return j.dump(-1, ' ', false, json::error_handler_t::replace); }
+
+void send_problem(Response& res, const Problem& p, bool with_pointer) {
+    res.status = p.status;
+    res.set_content(dump(problem_json(p, with_pointer)), kProblem);
+}
+
+void send_json(Response& res, int status, const json& j) {
+    res.status = status;
+    res.set_content(dump(j), kJson);
+}
+
+// cpp-httplib 0.11.4 keeps a connection open even when a handler sets "Connection: close",
+// so the unread body of a rejected request would be parsed as the next request. A
+// content provider that returns false once it has written the whole body makes the
+// library drop the connection right after this response.
+void close_after(Response& res) {
+    auto body = std::make_shared<std::string>(std::move(res.body));
+    res.body.clear();
+    std::string type = res.get_header_value("Content-Type");
+    if (type.empty()) type = kProblem;
+    res.headers.erase("Content-Type");
+    res.set_header("Connection", "close");
+    if (body->empty()) *body = "\n";
+    res.set_content_provider(body->size(), type, [body](size_t off, size_t len, httplib::DataSink& sink) {
+        sink.write(body->data() + off, len);
+        return false;
+    });
+}
+
+bool has_body(const Request& req) {
+    if (lower(req.get_header_value("Transfer-Encoding")).find("chunked") != std::string::npos) return true;
+    const std::string cl = req.get_header_value("Content-Length");
+    return !cl.empty() && cl != "0";
+}
+
+// Content-Length as declared (0 when absent or unparseable: the library rejects those).
+uint64_t declared_length(const Request& req) {
+    const std::string cl = req.get_header_value("Content-Length");
+    if (cl.empty() || cl.size() > 19) return cl.size() > 19 ? UINT64_MAX : 0;
+    uint64_t v = 0;
+    for (char c : cl) {
+        if (c < '0' || c > '9') return 0;
+        v = v * 10 + uint64_t(c - '0');
+    }
+    return v;
+}
+
+// "application/json", "application/json; charset=utf-8", "application/spec+json".
+bool is_json_type(const std::string& content_type) {
+    std::string t = lower(trim(content_type.substr(0, content_type.find(';'))));
+    if (t == "application/json") return true;
+    return t.rfind("application/", 0) == 0 && t.size() > 5 && t.compare(t.size() - 5, 5, "+json") == 0;
+}
+
+// Accept header negotiation (RFC 9110 12.5.1): the q of the most specific matching range.
+struct MediaRange {
+    std::string type;  // lower case "major/minor", "major/*" or "*/*"
+    double q = 1;
+};
+std::vector<MediaRange> parse_accept(const std::string& header) {
+    std::vector<MediaRange> out;
+    for (const std::string& item : split(header, ',')) {
+        if (item.empty()) continue;
+        const auto parts = split(item, ';');
+        MediaRange m;
+        m.type = lower(parts[0]);
+        for (size_t i = 1; i < parts.size(); ++i) {
+            const std::string p = lower(parts[i]);
+            if (p.rfind("q=", 0) == 0) {
+                char* end = nullptr;
+                const double q = std::strtod(p.c_str() + 2, &end);
+                m.q = (end && *end == 0 && q >= 0 && q <= 1) ? q : 0;
+            }
+        }
+        out.push_back(m);
+    }
+    return out;
+}
+double quality(const std::vector<MediaRange>& accept, const std::string& type) {
+    int best = 0;
+    double q = 0;
+    const std::string major = type.substr(0, type.find('/'));
+    for (const MediaRange& m : accept) {
+        int spec = 0;
+        if (m.type == type) spec = 3;
+        else if (m.type == major + "/*") spec = 2;
+        else if (m.type == "*/*") spec = 1;
+        if (spec > best) {
+            best = spec;
+            q = m.q;
+        }
+    }
+    return q;
+}
+
+// Single byte range of RFC 9110 14.1.2; several ranges, or a syntax the caller cannot
+// mean, are ignored (the whole body is sent, as 14.2 allows).
+struct ByteRange {
+    enum Kind { none, single, unsatisfiable } kind = none;
+    uint64_t first = 0, last = 0;
+};
+bool parse_u64(std::string_view s, uint64_t& v) {
+    if (s.empty() || s.size() > 19) return false;
+    v = 0;
+    for (char c : s) {
+        if (c < '0' || c > '9') return false;
+        v = v * 10 + uint64_t(c - '0');
+    }
+    return true;
+}
+ByteRange parse_range(const std::string& header, uint64_t size) {
+    ByteRange r;
+    const std::string h = trim(header);
+    if (h.size() < 6 || lower(h.substr(0, 6)) != "bytes=") return r;
+    const auto specs = split(std::string_view(h).substr(6), ',');
+    size_t n = 0;
+    for (const auto& s : specs) n += !s.empty();
+    if (n != 1) return r;  // multi-range: the whole body
+    std::string spec;
+    for (const auto& s : specs)
+        if (!s.empty()) spec = s;
+    const size_t dash = spec.find('-');
+    if (dash == std::string::npos) return r;
+    const std::string a = trim(spec.substr(0, dash)), b = trim(spec.substr(dash + 1));
+    uint64_t x = 0, y = 0;
+    if (a.empty()) {  // suffix: the last y bytes
+        if (!parse_u64(b, y)) return r;
+        if (y == 0 || size == 0) {
+            r.kind = ByteRange::unsatisfiable;
+            return r;
+        }
+        r.kind = ByteRange::single;
+        r.first = size - std::min(y, size);
+        r.last = size - 1;
+        return r;
+    }
+    if (!parse_u64(a, x)) return r;
+    if (b.empty()) y = UINT64_MAX;
+    else if (!parse_u64(b, y) || y < x) return r;
+    if (x >= size) {
+        r.kind = ByteRange::unsatisfiable;
+        return r;
+    }
+    r.kind = ByteRange::single;
+    r.first = x;
+    r.last = std::min(y, size - 1);
+    return r;
+}
+
+// If-None-Match (weak comparison, RFC 9110 13.1.2).
+bool etag_matches(const std::string& header, const std::string& etag) {
+    for (std::string t : split(header, ',')) {
+        if (t == "*") return true;
+        if (t.rfind("W/", 0) == 0) t = t.substr(2);
+        if (t == etag) return true;
+    }
+    return false;
+}
+
+std::string fmt_ms(double v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.3f", v);
+    return b;
+}
+
+double round3(double v) { return std::round(v * 1000) / 1000; }
+
+// A float as the shortest double that reads back as the same float (9 digits), so JSON
+// shows 2.08492875 rather than 2.0849287509918213.
+double float_json(float v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.9g", double(v));
+    return std::strtod(b, nullptr);
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------
+
+struct Service::Impl {
+    // A compute of one key in flight; identical requests join it (single flight).
+    struct MeshOutcome {
+        cache::Entry entry;
+        bool computed = false;  // false: the cache had it after all
+        StageTimes times;
+        std::exception_ptr error;
+        bool cancelled = false;  // dropped from the queue at shutdown, or abandoned
+    };
+    using OutcomePtr = std::shared_ptr<const MeshOutcome>;
+    struct MeshFlight {
+        std::promise<OutcomePtr> promise;
+        std::shared_future<OutcomePtr> future = promise.get_future().share();
+        int waiters = 0;  // guarded by flights_mu
+    };
+    struct FieldTask {
+        std::promise<void> done;
+        std::atomic<bool> abandoned{false};
+        bool cancelled = false;
+        FieldSamples samples;
+        std::string skeleton_hash;
+        std::exception_ptr error;
+    };
+
+    ServiceOptions opt;
+    spec::Limits limits;
+    std::unique_ptr<cache::Store> store;
+    Metrics metrics;
+    std::unique_ptr<WorkerPool> pool;
+    httplib::Server server;
+    std::unique_ptr<Engine> engine_owner;
+    std::atomic<const Engine*> engine{nullptr};
+    std::atomic<bool> stopping{false}, engine_failed{false}, serving_done{false};
+    std::thread engine_thread;
+    std::mutex flights_mu;
+    std::unordered_map<std::string, std::shared_ptr<MeshFlight>> flights;
+    std::atomic<size_t> waiting{0};
+    Clock::time_point started = Clock::now();
+    bool cors_any = false;
+
+    explicit Impl(ServiceOptions o) : opt(std::move(o)) {
+        limits.max_internodes = size_t(opt.max_internodes);
+        limits.max_estimated_voxels = opt.max_voxels;
+        store = std::make_unique<cache::Store>(
+            cache::Options{opt.cache_dir, opt.cache_memory_bytes, opt.cache_disk_bytes});
+        pool = std::make_unique<WorkerPool>(opt.workers, opt.queue);
+        cors_any = std::find(opt.cors_origins.begin(), opt.cors_origins.end(), "*") != opt.cors_origins.end();
+        install();
+    }
+
+    // ---- plumbing -------------------------------------------------------------------
+
+    Route route_of(const Request& req) const {
+        const std::string& p = req.path;
+        if (req.method == "OPTIONS") return Route::preflight;
+        if (p == "/v1/meshes") return Route::meshes;
+        if (p.rfind(kAssetPrefix, 0) == 0) return Route::assets;
+        if (p == "/v1/field") return Route::field;
+        if (p == "/v1/skeletons") return Route::skeletons;
+        if (p == "/healthz") return Route::healthz;
+        if (p == "/readyz") return Route::readyz;
+        if (p == "/metrics") return Route::metrics;
+        if (p == "/openapi.json" || p == "/spec-v1.schema.json") return Route::openapi;
+        return Route::other;
+    }
+    // Methods a known path accepts (empty for unknown paths).
+    static const char* allowed_methods(const std::string& p) {
+        if (p == "/v1/meshes" || p == "/v1/field" || p == "/v1/skeletons") return "POST, OPTIONS";
+        if (p == "/healthz" || p == "/readyz" || p == "/metrics" || p == "/openapi.json" || p == "/spec-v1.schema.json" ||
+            p.rfind(kAssetPrefix, 0) == 0)
+            return "GET, HEAD, OPTIONS";
+        return "";
+    }
+
+    Clock::time_point request_start() const { return t_clock.active ? t_clock.start : Clock::now(); }
+    Clock::time_point deadline() const {
+        return request_start() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(opt.time_budget_s));
+    }
+
+    bool origin_allowed(const std::string& origin) const {
+        if (origin.empty() || opt.cors_origins.empty()) return false;
+        return cors_any || std::find(opt.cors_origins.begin(), opt.cors_origins.end(), origin) != opt.cors_origins.end();
+    }
+
+    unsigned retry_after_s() const {
+        // Expected time until a worker frees up: mean compute time x queue ahead / workers.
+        const double mean = metrics.mean_mesh_compute_s();
+        const double ahead = double(pool->queued() + pool->running()) / double(std::max(1u, pool->workers()));
+        const double s = std::ceil(std::max(mean, 0.5) * std::max(ahead, 1.0));
+        return unsigned(std::clamp(s, 1.0, 60.0));
+    }
+
+    void send_unavailable(Response& res, Reject why, const std::string& detail, unsigned retry_s) {
+        metrics.count_reject(why);
+        static const char* types[] = {"overloaded", "overloaded", "not-ready", "shutting-down", "overloaded"};
+        static const char* titles[] = {"Service overloaded", "Service overloaded", "Not ready", "Shutting down",
+                                       "Service overloaded"};
+        send_problem(res, problem(503, types[int(why)], titles[int(why)], detail), false);
+        res.set_header("Retry-After", std::to_string(retry_s));
+    }
+
+    void install() {
+        const unsigned threads = opt.http_threads;
+        server.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
+        server.set_payload_max_length(size_t(opt.max_body_bytes));
+        auto split_s = [](double s, time_t& sec, time_t& usec) {
+            sec = time_t(s);
+            usec = time_t((s - double(sec)) * 1e6);
+        };
+        time_t sec, usec;
+        split_s(opt.read_timeout_s, sec, usec);
+        server.set_read_timeout(sec, usec);
+        split_s(opt.write_timeout_s, sec, usec);
+        server.set_write_timeout(sec, usec);
+        server.set_keep_alive_timeout(std::max<time_t>(1, time_t(std::lround(opt.keep_alive_timeout_s))));
+        server.set_keep_alive_max_count(opt.keep_alive_max);
+        server.set_tcp_nodelay(true);
+        // cpp-httplib sets SO_REUSEPORT by default, which lets a second cambiumd bind the
+        // same port and silently take half the connections; only SO_REUSEADDR here.
+        server.set_socket_options([](auto sock) {
+            int yes = 1;
+            setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, reinterpret_cast<const void*>(&yes), sizeof yes);
+        });
+
+        server.set_pre_routing_handler([this](const Request& req, Response& res) { return pre_route(req, res); });
+        server.set_expect_100_continue_handler([this](const Request& req, Response& res) { return expect_100(req, res); });
+        server.Post("/v1/meshes", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
+            post_handler(req, res, rd, &Impl::handle_mesh);
+        });
+        server.Post("/v1/field", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
+            post_handler(req, res, rd, &Impl::handle_field);
+        });
+        server.Post("/v1/skeletons", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
+            post_handler(req, res, rd, &Impl::handle_skeletons);
+        });
+        server.set_error_handler(
+            httplib::Server::HandlerWithResponse([this](const Request& req, Response& res) { return on_error(req, res); }));
+        server.set_exception_handler([this](const Request& req, Response& res, std::exception_ptr ep) {
+            std::string what = "unknown exception";
+            try {
+                if (ep) std::rethrow_exception(ep);
+            } catch (const std::exception& e) {
+                what = e.what();
+            } catch (...) {
+            }
+            std::fprintf(stderr, "cambiumd: %s %s: internal error: %s\n", req.method.c_str(), req.path.c_str(), what.c_str());
+            res.headers.clear();
+            res.body.clear();
+            send_problem(res, problem(500, "internal-error", "Internal error", "the server failed to answer; see its log"),
+                         false);
+            close_after(res);
+        });
+        server.set_post_routing_handler([this](const Request& req, Response& res) { post_route(req, res); });
+        server.set_logger([this](const Request& req, const Response& res) {
+            const double s = t_clock.active ? ms_between(t_clock.start, Clock::now()) * 1e-3 : 0;
+            t_clock.active = false;
+            metrics.observe_request(route_of(req), res.status, s);
+            if (opt.access_log)
+                std::fprintf(stderr, "%s:%d \"%s %s\" %d %.3fms\n", req.remote_addr.c_str(), req.remote_port,
+                             req.method.c_str(), req.path.substr(0, 200).c_str(), res.status, s * 1e3);
+        });
+    }
+
+    // Runs before cpp-httplib's own routing, and before it reads any body. Everything but
+    // the three POST routes is answered here (a string switch, no std::regex).
+    HR pre_route(const Request& req, Response& res) {
+        t_clock.start = Clock::now();
+        t_clock.active = true;
+        // Ranges are applied by handle_asset() alone: cpp-httplib would slice every
+        // response (errors and JSON included) and answers multi-range with multipart.
+        const_cast<Request&>(req).ranges.clear();
+        const std::string& m = req.method;
+        const std::string& path = req.path;
+        const bool body = has_body(req);
+        const char* allow = allowed_methods(path);
+        const bool post_route_path = std::string_view(allow) == "POST, OPTIONS";
+
+        if (m == "POST" && post_route_path) {
+            // Declared far beyond the limit: refuse without draining it (the library would
+            // read and discard every byte first).
+            const uint64_t len = declared_length(req);
+            if (len > opt.max_body_bytes && len - opt.max_body_bytes > (16ull << 20)) {
+                send_problem(res, too_large(len), false);
+                close_after(res);
+                return HR::Handled;
+            }
+            return HR::Unhandled;
+        }
+        if (m == "OPTIONS") {
+            preflight(req, res, allow);
+        } else if (!*allow) {
+            send_problem(res, problem(404, "not-found", "Not found", "no such resource"), false);
+        } else if (m != "GET" && m != "HEAD" && !(m == "POST" && post_route_path)) {
+            send_problem(res, problem(405, "method-not-allowed", "Method not allowed",
+                                      m + " is not allowed here; allowed: " + allow),
+                         false);
+            res.set_header("Allow", allow);
+        } else if (post_route_path) {  // GET/HEAD on a POST route
+            send_problem(res, problem(405, "method-not-allowed", "Method not allowed",
+                                      m + " is not allowed here; allowed: " + allow),
+                         false);
+            res.set_header("Allow", allow);
+        } else if (body) {
+            send_problem(res, problem(400, "unexpected-body", "Unexpected request body",
+                                      m + " requests take no body"),
+                         false);
+        } else if (path.rfind(kAssetPrefix, 0) == 0) {
+            handle_asset(req, res);
+        } else if (path == "/healthz") {
+            res.set_header("Cache-Control", "no-store");
+            send_json(res, 200, {{"status", "ok"}});
+        } else if (path == "/readyz") {
+            handle_readyz(res);
+        } else if (path == "/metrics") {
+            handle_metrics(res);
+        } else if (path == "/openapi.json") {
+            serve_document(req, res, openapi_document(), embedded::openapi_sha256, kJson);
+        } else if (path == "/spec-v1.schema.json") {
+            serve_document(req, res,
+                           {reinterpret_cast<const char*>(embedded::spec_schema_data), size_t(embedded::spec_schema_size)},
+                           embedded::spec_schema_sha256, "application/schema+json");
+        }
+        if (body) close_after(res);
+        return HR::Handled;
+    }
+
+    Problem too_large(uint64_t len) const {
+        return problem(413, "body-too-large", "Request body too large",
+                       (len == UINT64_MAX ? std::string("the request body exceeds")
+                                          : std::to_string(len) + " bytes of body exceed") +
+                           " the limit of " + std::to_string(opt.max_body_bytes) + " bytes");
+    }
+
+    // Expect: 100-continue: refuse before the client sends the body.
+    int expect_100(const Request& req, Response& res) {
+        const char* allow = allowed_methods(req.path);
+        if (req.method == "POST" && std::string_view(allow) == "POST, OPTIONS") {
+            const uint64_t len = declared_length(req);
+            if (len > opt.max_body_bytes) {
+                send_problem(res, too_large(len), false);
+                close_after(res);
+                return 413;
+            }
+            if (!is_json_type(req.get_header_value("Content-Type"))) {
+                send_problem(res, unsupported_type(req), false);
+                close_after(res);
+                return 415;
+            }
+        }
+        return 100;
+    }
+
+    Problem unsupported_type(const Request& req) const {
+        const std::string ct = req.get_header_value("Content-Type");
+        return problem(415, "unsupported-media-type", "Unsupported media type",
+                       (ct.empty() ? std::string("no Content-Type") : "Content-Type \"" + ct.substr(0, 100) + "\"") +
+                           "; send application/json");
+    }
+
+    // Fills responses the library produced itself (a malformed request line or Range
+    // header, a body over the limit) with a problem document. Responses that already
+    // have one are left alone.
+    HR on_error(const Request& req, Response& res) {
+        const_cast<Request&>(req).ranges.clear();
+        if (!res.body.empty() || res.content_provider_) return HR::Unhandled;
+        Problem p = problem(res.status, "http-error", "HTTP error " + std::to_string(res.status),
+                            "the request could not be handled");
+        switch (res.status) {
+            case 400: p = problem(400, "bad-request", "Bad request", "the request is not valid HTTP/1.1"); break;
+            case 404: p = problem(404, "not-found", "Not found", "no such resource"); break;
+            case 413: p = too_large(declared_length(req)); break;
+            case 414: p = problem(414, "uri-too-long", "URI too long", "the request target is too long"); break;
+            case 416:
+                p = problem(416, "range-not-satisfiable", "Range not satisfiable", "the Range header is malformed");
+                break;
+            default: break;
+        }
+        send_problem(res, p, false);
+        return HR::Handled;
+    }
+
+    // After every response's headers are prepared (library errors included): CORS, and
+    // consistency of the framing headers.
+    void post_route(const Request& req, Response& res) {
+        if (res.get_header_value("Connection") == "close") res.headers.erase("Keep-Alive");
+        if (res.status == 204 || res.status == 304) res.headers.erase("Content-Length");
+        // Responses written without the library's range step (Expect: 100-continue
+        // refusals) lack a Content-Length for their provider body.
+        if (res.content_provider_ && res.content_length_ > 0 && !res.has_header("Content-Length"))
+            res.set_header("Content-Length", std::to_string(res.content_length_));
+        const std::string origin = req.get_header_value("Origin");
+        if (!origin_allowed(origin)) return;
+        res.set_header("Access-Control-Allow-Origin", cors_any ? "*" : origin);
+        if (!cors_any && !res.has_header("Vary")) res.set_header("Vary", "Origin");
+        if (req.method != "OPTIONS") res.set_header("Access-Control-Expose-Headers", kExposeHeaders);
+    }
+
+    void preflight(const Request& req, Response& res, const char* allow) {
+        if (!*allow) {
+            send_problem(res, problem(404, "not-found", "Not found", "no such resource"), false);
+            return;
+        }
+        const std::string origin = req.get_header_value("Origin");
+        if (!origin.empty() && req.has_header("Access-Control-Request-Method")) {
+            if (!origin_allowed(origin)) {
+                send_problem(res, problem(403, "cors-origin-not-allowed", "Origin not allowed",
+                                          "origin \"" + origin.substr(0, 200) + "\" is not in the allowed CORS origins"),
+                             false);
+                return;
+            }
+            res.status = 204;
+            res.set_header("Access-Control-Allow-Methods", allow);
+            res.set_header("Access-Control-Allow-Headers", kAllowHeaders);
+            res.set_header("Access-Control-Max-Age", "600");
+            if (!cors_any) res.set_header("Vary", "Origin, Access-Control-Request-Method, Access-Control-Request-Headers");
+            return;
+        }
+        res.status = 204;
+        res.set_header("Allow", allow);
+    }
+
+    // ---- GET routes -----------------------------------------------------------------
+
+    void handle_asset(const Request& req, Response& res) {
+        const std::string_view name = std::string_view(req.path).substr(std::char_traits<char>::length(kAssetPrefix));
+        const size_t dot = name.rfind('.');
+        const std::string key(name.substr(0, dot == std::string_view::npos ? 0 : dot));
+        const std::string_view ext = dot == std::string_view::npos ? std::string_view() : name.substr(dot + 1);
+        if ((ext != "glb" && ext != "drc") || !cache::Store::valid_key(key)) {
+            send_problem(res, problem(404, "not-found", "Not found",
+                                      "assets are /v1/assets/<64 lowercase hex>.glb or .drc"),
+                         false);
+            return;
+        }
+        const std::string etag = "\"" + key + "\"";
+        // Keys are content addresses: a client holding this ETag holds these bytes.
+        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty() && etag_matches(inm, etag)) {
+            res.status = 304;
+            res.set_header("ETag", etag);
+            res.set_header("Cache-Control", kImmutable);
+            return;
+        }
+        std::optional<cache::Entry> e = store->get(key);
+        if (!e || !e->bytes || e->meta.value("format", std::string()) != ext) {
+            send_problem(res, problem(404, "not-found", "Not found", "no asset " + key + "." + std::string(ext)), false);
+            return;
+        }
+        const std::shared_ptr<const std::vector<uint8_t>> bytes = std::move(e->bytes);
+        const uint64_t size = bytes->size();
+        ByteRange r;
+        if (const std::string range = req.get_header_value("Range"); !range.empty()) {
+            const std::string if_range = req.get_header_value("If-Range");
+            if (if_range.empty() || if_range == etag) r = parse_range(range, size);
+        }
+        if (r.kind == ByteRange::unsatisfiable) {
+            send_problem(res, problem(416, "range-not-satisfiable", "Range not satisfiable",
+                                      "the asset has " + std::to_string(size) + " bytes"),
+                         false);
+            res.set_header("Content-Range", "bytes */" + std::to_string(size));
+            res.set_header("Accept-Ranges", "bytes");
+            return;
+        }
+        res.set_header("ETag", etag);
+        res.set_header("Cache-Control", kImmutable);
+        res.set_header("Accept-Ranges", "bytes");
+        uint64_t first = 0, len = size;
+        res.status = 200;
+        if (r.kind == ByteRange::single) {
+            first = r.first;
+            len = r.last - r.first + 1;
+            res.status = 206;
+            res.set_header("Content-Range", "bytes " + std::to_string(r.first) + "-" + std::to_string(r.last) + "/" +
+                                                std::to_string(size));
+        }
+        // The bytes leave straight from the cache's shared buffer: no copy per request.
+        res.set_content_provider(size_t(len), ext == "glb" ? kGlbType : kDrcType,
+                                 [bytes, first](size_t off, size_t n, httplib::DataSink& sink) {
+                                     sink.write(reinterpret_cast<const char*>(bytes->data()) + first + off, n);
+                                     return true;
+                                 });
+    }
+
+    void handle_readyz(Response& res) {
+        const bool kernels = engine.load() != nullptr;
+        const bool writable = store->writable();
+        const bool accepting = !stopping.load();
+        json checks = {{"kernels", kernels}, {"cache_writable", writable}, {"accepting", accepting}};
+        res.set_header("Cache-Control", "no-store");
+        if (kernels && writable && accepting) {
+            send_json(res, 200, {{"status", "ready"}, {"checks", checks}, {"device", engine.load()->runtime().describe()}});
+            return;
+        }
+        std::string why;
+        if (!kernels) why += engine_failed ? "the OpenCL engine failed to start; " : "the OpenCL kernels are being built; ";
+        if (!writable) why += "the cache folder " + store->options().dir + " is not writable; ";
+        if (!accepting) why += "the server is shutting down; ";
+        json j = problem_json(problem(503, "not-ready", "Not ready", why.substr(0, why.size() - 2)), false);
+        j["checks"] = checks;
+        res.status = 503;
+        res.set_content(dump(j), kProblem);
+        res.set_header("Retry-After", "1");
+    }
+
+    void handle_metrics(Response& res) {
+        Gauges g;
+        g.queue_depth = pool->queued();
+        g.running = pool->running();
+        g.waiting = waiting.load();
+        g.body_bytes = body_bytes.load();
+        g.ready = engine.load() != nullptr && !stopping.load();
+        g.uptime_s = ms_between(started, Clock::now()) * 1e-3;
+        res.status = 200;
+        res.set_header("Cache-Control", "no-store");
+        res.set_content(metrics.render(store->stats(), g), "text/plain; version=0.0.4; charset=utf-8");
+    }
+
+    // An embedded document (proto/openapi.json, proto/spec-v1.schema.json).
+    void serve_document(const Request& req, Response& res, std::string_view text, const char* sha256, const char* type) {
+        const std::string etag = std::string("\"") + sha256 + "\"";
+        res.set_header("ETag", etag);
+        res.set_header("Cache-Control", "public, max-age=300");
+        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty() && etag_matches(inm, etag)) {
+            res.status = 304;
+            return;
+        }
+        res.status = 200;
+        res.set_content(std::string(text), type);
+    }
+
+    // ---- POST routes ----------------------------------------------------------------
+
+    using PostFn = void (Impl::*)(const Request&, Response&, std::string&);
+
+    void post_handler(const Request& req, Response& res, const httplib::ContentReader& reader, PostFn fn) {
+        std::string body;
+        BodyReservation reservation{body_bytes};
+        if (!read_body(req, res, reader, body, reservation)) return;
+        if (!is_json_type(req.get_header_value("Content-Type"))) {
+            send_problem(res, unsupported_type(req), false);
+            return;
+        }
+        try {
+            (this->*fn)(req, res, body);
+        } catch (const Problem& p) {
+            res.headers.clear();
+            send_problem(res, p, true);
+        }
+    }
+
+    // Reads the whole body, at most max_body_bytes, whatever its framing. cpp-httplib
+    // 0.11.4 bounds only Content-Length bodies; a chunked body is counted here. Past the
+    // limit the rest is drained (up to the same amount again) so the connection stays
+    // usable, or the connection is closed after the 413.
+    // Bytes of request bodies held by handlers (read, parsed, turned into specs): a body
+    // and its JSON tree cost several times its size, so their sum is bounded
+    // (4 x max_body_bytes); past it a request gets 503 + Retry-After.
+    struct BodyReservation {
+        std::atomic<uint64_t>& total;
+        uint64_t held = 0;
+        bool add(uint64_t n, uint64_t budget) {
+            if (total.fetch_add(n) + n > budget) {
+                total.fetch_sub(n);
+                return false;
+            }
+            held += n;
+            return true;
+        }
+        ~BodyReservation() { total.fetch_sub(held); }
+    };
+    std::atomic<uint64_t> body_bytes{0};
+    uint64_t body_budget() const { return 4 * opt.max_body_bytes; }
+
+    bool read_body(const Request& req, Response& res, const httplib::ContentReader& reader, std::string& body,
+                   BodyReservation& reservation) {
+        const uint64_t limit = opt.max_body_bytes;
+        const uint64_t drain_limit = limit + std::min<uint64_t>(limit, 16ull << 20);
+        uint64_t total = 0;
+        bool busy = false;
+        const uint64_t declared = declared_length(req);
+        if (declared > 0 && declared <= limit) {
+            if (!reservation.add(declared, body_budget())) busy = true;
+            else body.reserve(size_t(declared));
+        }
+        const bool ok = !busy && reader([&](const char* data, size_t n) {
+            total += n;
+            if (total <= limit) {
+                if (total > reservation.held && !reservation.add(total - reservation.held, body_budget())) {
+                    busy = true;
+                    return false;
+                }
+                body.append(data, n);
+                return true;
+            }
+            if (!body.empty()) std::string().swap(body);
+            return total <= drain_limit;
+        });
+        if (busy) {
+            res.headers.clear();
+            send_unavailable(res, Reject::bodies_in_flight,
+                             "request bodies in progress hold " + std::to_string(body_bytes.load()) +
+                                 " bytes (limit " + std::to_string(body_budget()) + ")",
+                             1);
+            close_after(res);
+            return false;
+        }
+        if (ok && total <= limit) return true;
+        const bool over = total > limit || res.status == 413;
+        res.headers.clear();
+        if (over) {
+            send_problem(res, too_large(total > limit ? (declared > limit ? declared : UINT64_MAX) : declared), false);
+        } else {
+            send_problem(res, problem(400, "bad-request", "Bad request", "the request body could not be read"), false);
+        }
+        if (!ok) close_after(res);
+        return false;
+    }
+
+    const Engine* engine_or_503(Response& res) {
+        if (stopping.load()) {
+            send_unavailable(res, Reject::shutting_down, "the server is shutting down", 1);
+            return nullptr;
+        }
+        const Engine* e = engine.load();
+        if (!e) send_unavailable(res, Reject::not_ready, "the OpenCL kernels are being built", 1);
+        return e;
+    }
+
+    void handle_mesh(const Request& req, Response& res, std::string& body) {
+        const Clock::time_point t0 = request_start();
+        json doc = parse_body(body);
+        std::string().swap(body);
+        auto spec = std::make_shared<spec::TreeSpec>(spec::parse(doc, limits));
+        doc = json();
+        const Clock::time_point t_parsed = Clock::now();
+
+        // Response shape: JSON metadata, or the bytes themselves (Accept).
+        const std::string accept_header = req.get_header_value("Accept");
+        const auto accept = parse_accept(accept_header.empty() ? "*/*" : accept_header);
+        const double q_json = quality(accept, kJson), q_glb = quality(accept, kGlbType), q_drc = quality(accept, kDrcType);
+        Format fmt = Format::glb;
+        bool bytes_out = false;
+        if (spec->format) {
+            fmt = format_from_name(*spec->format);
+            const double q_bytes = fmt == Format::glb ? q_glb : q_drc;
+            bytes_out = q_bytes > q_json;
+            if (std::max(q_json, q_bytes) <= 0) {
+                send_problem(res, problem(406, "not-acceptable", "Not acceptable",
+                                          std::string("a ") + format_name(fmt) + " mesh is available as " + kJson +
+                                              " or " + (fmt == Format::glb ? kGlbType : kDrcType)),
+                             false);
+                return;
+            }
+        } else {
+            if (q_glb > q_json || q_drc > q_json) {
+                bytes_out = true;
+                fmt = q_glb >= q_drc ? Format::glb : Format::drc;
+            }
+            if (std::max({q_json, q_glb, q_drc}) <= 0) {
+                send_problem(res, problem(406, "not-acceptable", "Not acceptable",
+                                          std::string("meshes are available as ") + kJson + ", " + kGlbType + " (glb) or " +
+                                              kDrcType + " (drc)"),
+                             false);
+                return;
+            }
+        }
+
+        const Engine* eng = engine_or_503(res);
+        if (!eng) return;
+        const RequestKey k = eng->key_for(*spec, fmt);
+        const Clock::time_point t_key = Clock::now();
+
+        cache::Entry entry;
+        bool hit = false;
+        StageTimes times;
+        bool computed_here = false;
+        double wait_ms = 0;
+        if (std::optional<cache::Entry> e = store->get(k.key)) {
+            entry = std::move(*e);
+            hit = true;
+        } else {
+            const Clock::time_point tw = Clock::now();
+            std::shared_ptr<const MeshOutcome> out = await_mesh(k.key, spec, fmt, res);
+            if (!out) return;  // res holds the 503/504
+            wait_ms = ms_between(tw, Clock::now());
+            if (out->error) std::rethrow_exception(out->error);
+            entry = out->entry;
+            hit = !out->computed;
+            times = out->times;
+            computed_here = out->computed;
+        }
+        metrics.count_mesh_result(hit);
+        const Clock::time_point t_end = Clock::now();
+
+        const json& meta = entry.meta;
+        const std::string ext = format_name(fmt);
+        const std::string asset = std::string(kAssetPrefix) + k.key + "." + ext;
+        json timings = {{"parse", round3(ms_between(t0, t_parsed))},
+                        {"key", round3(ms_between(t_parsed, t_key))},
+                        {"wait", round3(wait_ms)}};
+        if (computed_here) {
+            timings["skeleton"] = round3(times.skeleton_ms);
+            timings["build"] = round3(times.build_ms);
+            timings["evaluate"] = round3(times.evaluate_ms());
+            timings["mesh"] = round3(times.mesh_ms());
+            timings["encode"] = round3(times.encode_ms);
+        }
+        timings["total"] = round3(ms_between(t0, t_end));
+        std::string server_timing;
+        for (const auto& [name, v] : timings.items()) {
+            if (!server_timing.empty()) server_timing += ", ";
+            server_timing += name + ";dur=" + fmt_ms(v.get<double>());
+        }
+        res.set_header("Server-Timing", server_timing);
+        res.set_header("Location", asset);
+        if (bytes_out) res.set_header("Content-Location", asset);
+        res.set_header("Cache-Control", "no-store");
+
+        if (!bytes_out) {
+            json j = {{"key", k.key},
+                      {"asset", asset},
+                      {"skeleton_hash", k.skeleton_hash},
+                      {"format", ext},
+                      {"bytes", entry.bytes ? entry.bytes->size() : 0},
+                      {"vertices", meta.value("vertices", 0)},
+                      {"triangles", meta.value("triangles", 0)},
+                      {"internodes", meta.value("internodes", 0)},
+                      {"primitives", meta.value("primitives", 0)},
+                      {"bounds", meta.value("bounds", json::object())},
+                      {"cache", hit ? "hit" : "miss"},
+                      {"timings_ms", timings}};
+            send_json(res, 200, j);
+            return;
+        }
+        const json bounds = meta.value("bounds", json::object());
+        std::string b;
+        for (const char* side : {"min", "max"})
+            if (bounds.contains(side))
+                for (const auto& v : bounds[side]) b += (b.empty() ? "" : ",") + json(v).dump();
+        res.set_header("ETag", "\"" + k.key + "\"");
+        res.set_header("X-Cambium-Key", k.key);
+        res.set_header("X-Cambium-Skeleton-Hash", k.skeleton_hash);
+        res.set_header("X-Cambium-Format", ext);
+        res.set_header("X-Cambium-Bytes", std::to_string(entry.bytes ? entry.bytes->size() : 0));
+        res.set_header("X-Cambium-Vertices", std::to_string(meta.value("vertices", 0)));
+        res.set_header("X-Cambium-Triangles", std::to_string(meta.value("triangles", 0)));
+        res.set_header("X-Cambium-Internodes", std::to_string(meta.value("internodes", 0)));
+        res.set_header("X-Cambium-Bounds", b);
+        res.set_header("X-Cambium-Cache", hit ? "hit" : "miss");
+        res.status = 200;
+        auto bytes = entry.bytes;
+        if (!bytes || bytes->empty()) {
+            res.set_content(std::string(), fmt == Format::glb ? kGlbType : kDrcType);
+            return;
+        }
+        res.set_content_provider(bytes->size(), fmt == Format::glb ? kGlbType : kDrcType,
+                                 [bytes](size_t off, size_t n, httplib::DataSink& sink) {
+                                     sink.write(reinterpret_cast<const char*>(bytes->data()) + off, n);
+                                     return true;
+                                 });
+    }
+
+    // Joins the flight computing `key`, or starts one on the worker pool; waits within the
+    // request's time budget. Null (with res set to 503/504) when there is no answer.
+    std::shared_ptr<const MeshOutcome> await_mesh(const std::string& key, std::shared_ptr<const spec::TreeSpec> spec,
+                                                  Format fmt, Response& res) {
+        std::shared_ptr<MeshFlight> flight;
+        {
+            std::lock_guard<std::mutex> lk(flights_mu);
+            if (waiting.load() >= opt.max_waiting) {
+                send_unavailable(res, Reject::too_many_waiting,
+                                 std::to_string(opt.max_waiting) + " requests are already waiting for computes",
+                                 retry_after_s());
+                return nullptr;
+            }
+            auto it = flights.find(key);
+            if (it != flights.end()) {
+                flight = it->second;
+                metrics.count_join();
+            } else {
+                flight = std::make_shared<MeshFlight>();
+                flights.emplace(key, flight);
+                WorkerPool::Job job;
+                job.run = [this, flight, key, spec, fmt] { run_mesh(flight, key, *spec, fmt); };
+                job.cancel = [this, flight, key] { finish_mesh(flight, key, nullptr); };
+                if (!pool->try_submit(std::move(job))) {
+                    flights.erase(key);
+                    if (stopping.load()) {
+                        send_unavailable(res, Reject::shutting_down, "the server is shutting down", 1);
+                    } else {
+                        send_unavailable(res, Reject::queue_full,
+                                         "the compute queue is full (" + std::to_string(pool->workers()) + " running, " +
+                                             std::to_string(pool->queue_capacity()) + " queued)",
+                                         retry_after_s());
+                    }
+                    return nullptr;
+                }
+            }
+            ++flight->waiters;
+            ++waiting;
+        }
+        const std::future_status st = flight->future.wait_until(deadline());
+        --waiting;
+        if (st != std::future_status::ready) {
+            {
+                std::lock_guard<std::mutex> lk(flights_mu);
+                --flight->waiters;
+            }
+            metrics.count_timeout();
+            send_problem(res, problem(504, "time-budget-exceeded", "Time budget exceeded",
+                                      "no answer within the time budget of " + fmt_ms(opt.time_budget_s) +
+                                          " s; the compute goes on and its result will be cached"),
+                         false);
+            return nullptr;
+        }
+        std::shared_ptr<const MeshOutcome> out = flight->future.get();
+        if (out->cancelled) {
+            send_unavailable(res, Reject::shutting_down, "the server is shutting down", 1);
+            return nullptr;
+        }
+        return out;
+    }
+
+    void finish_mesh(const std::shared_ptr<MeshFlight>& flight, const std::string& key,
+                     std::shared_ptr<MeshOutcome> out) {
+        if (!out) {
+            out = std::make_shared<MeshOutcome>();
+            out->cancelled = true;
+        }
+        {
+            std::lock_guard<std::mutex> lk(flights_mu);
+            auto it = flights.find(key);
+            if (it != flights.end() && it->second == flight) flights.erase(it);
+        }
+        flight->promise.set_value(std::move(out));
+    }
+
+    void run_mesh(const std::shared_ptr<MeshFlight>& flight, const std::string& key, const spec::TreeSpec& s,
+                  Format fmt) {
+        auto out = std::make_shared<MeshOutcome>();
+        bool abandoned = false;
+        {
+            std::lock_guard<std::mutex> lk(flights_mu);
+            abandoned = flight->waiters == 0;  // everyone gave up while it was queued
+        }
+        if (abandoned) {
+            finish_mesh(flight, key, nullptr);
+            return;
+        }
+        try {
+            bool hit = false;
+            out->entry = store->get_or_compute(
+                key, [&] { return compute_mesh(s, fmt, key, out->times); }, &hit);
+            out->computed = !hit;
+        } catch (const Problem&) {
+            out->error = std::current_exception();
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "cambiumd: compute of %s failed: %s\n", key.c_str(), e.what());
+            metrics.count_compute_failure();
+            out->error = std::current_exception();
+        }
+        finish_mesh(flight, key, std::move(out));
+    }
+
+    cache::Entry compute_mesh(const spec::TreeSpec& s, Format fmt, const std::string& key, StageTimes& times) {
+        if (opt.debug_compute_delay_ms)
+            std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
+        const Engine* eng = engine.load();
+        const Clock::time_point t0 = Clock::now();
+        RunOptions ro;
+        ro.format = fmt;
+        MeshResult r = eng->run(s, ro);
+        if (r.key != key)
+            throw std::logic_error("engine key mismatch: key_for gave " + key + ", run gave " + r.key);
+        times = r.times;
+        metrics.observe_mesh_compute(r.times, ms_between(t0, Clock::now()) * 1e-3);
+        json meta = {{"key", r.key},
+                     {"skeleton_hash", r.skeleton_hash},
+                     {"format", format_name(fmt)},
+                     {"bytes", r.bytes.size()},
+                     {"vertices", r.mesh.vertex_count()},
+                     {"triangles", r.mesh.triangle_count()},
+                     {"internodes", r.internodes},
+                     {"primitives", r.primitives},
+                     {"bounds",
+                      {{"min", {float_json(r.lo[0]), float_json(r.lo[1]), float_json(r.lo[2])}},
+                       {"max", {float_json(r.hi[0]), float_json(r.hi[1]), float_json(r.hi[2])}}}},
+                     {"compute_ms", round3(r.times.total_ms())}};
+        cache::Entry e;
+        e.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(r.bytes));
+        e.meta = std::move(meta);
+        return e;
+    }
+
+    void handle_field(const Request&, Response& res, std::string& body) {
+        json doc = parse_body(body);
+        std::string().swap(body);
+        if (!doc.is_object()) spec::parse(doc, limits);  // reports the top-level type
+        auto it = doc.find("points");
+        if (it == doc.end())
+            throw problem(422, "invalid-request", "Invalid request", "missing required field \"points\"", "/points");
+        if (!it->is_array())
+            throw problem(422, "invalid-request", "Invalid request",
+                          std::string("points must be an array of [x, y, z], got ") + it->type_name(), "/points");
+        if (it->size() > opt.max_points)
+            throw problem(413, "limit-exceeded", "Limit exceeded",
+                          std::to_string(it->size()) + " points exceed the limit of " + std::to_string(opt.max_points),
+                          "/points");
+        auto points = std::make_shared<std::vector<std::array<double, 3>>>();
+        points->reserve(it->size());
+        for (size_t i = 0; i < it->size(); ++i) {
+            const json& p = (*it)[i];
+            const std::string ptr = "/points/" + std::to_string(i);
+            if (!p.is_array() || p.size() != 3)
+                throw problem(422, "invalid-request", "Invalid request", "a point must be an array of 3 numbers", ptr);
+            std::array<double, 3> v{};
+            for (size_t d = 0; d < 3; ++d) {
+                if (!p[d].is_number())
+                    throw problem(422, "invalid-request", "Invalid request",
+                                  std::string("must be a number, got ") + p[d].type_name(), ptr + "/" + std::to_string(d));
+                v[d] = p[d].get<double>();
+                if (!std::isfinite(v[d]))
+                    throw problem(422, "invalid-request", "Invalid request", "must be a finite number",
+                                  ptr + "/" + std::to_string(d));
+                if (std::fabs(v[d]) > limits.max_coordinate)
+                    throw problem(413, "limit-exceeded", "Limit exceeded",
+                                  "|coordinate| exceeds the limit of " + fmt_ms(limits.max_coordinate),
+                                  ptr + "/" + std::to_string(d));
+            }
+            points->push_back(v);
+        }
+        doc.erase("points");
+        auto spec = std::make_shared<const spec::TreeSpec>(spec::parse(doc, limits));
+        doc = json();
+        if (stopping.load()) {
+            send_unavailable(res, Reject::shutting_down, "the server is shutting down", 1);
+            return;
+        }
+
+        auto task = std::make_shared<FieldTask>();
+        std::future<void> done = task->done.get_future();
+        {
+            std::lock_guard<std::mutex> lk(flights_mu);
+            if (waiting.load() >= opt.max_waiting) {
+                send_unavailable(res, Reject::too_many_waiting,
+                                 std::to_string(opt.max_waiting) + " requests are already waiting for computes",
+                                 retry_after_s());
+                return;
+            }
+            WorkerPool::Job job;
+            job.run = [this, task, spec, points] {
+                if (!task->abandoned.load()) {
+                    try {
+                        if (opt.debug_compute_delay_ms)
+                            std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
+                        const Clock::time_point t0 = Clock::now();
+                        const Skeleton sk = Skeleton::from_spec(*spec);
+                        const model::FieldProgram prog = model::build_blobtree(sk, spec->model);
+                        task->samples = evaluate_points(prog, *points);
+                        task->skeleton_hash = sk.hash();
+                        metrics.observe_field_compute(ms_between(t0, Clock::now()) * 1e-3, points->size());
+                    } catch (...) {
+                        task->error = std::current_exception();
+                    }
+                } else {
+                    task->cancelled = true;
+                }
+                task->done.set_value();
+            };
+            job.cancel = [task] {
+                task->cancelled = true;
+                task->done.set_value();
+            };
+            if (!pool->try_submit(std::move(job))) {
+                send_unavailable(res, Reject::queue_full, "the compute queue is full", retry_after_s());
+                return;
+            }
+            ++waiting;
+        }
+        const std::future_status st = done.wait_until(deadline());
+        --waiting;
+        if (st != std::future_status::ready) {
+            task->abandoned = true;
+            metrics.count_timeout();
+            send_problem(res, problem(504, "time-budget-exceeded", "Time budget exceeded",
+                                      "no answer within the time budget of " + fmt_ms(opt.time_budget_s) + " s"),
+                         false);
+            return;
+        }
+        if (task->cancelled) {
+            send_unavailable(res, Reject::shutting_down, "the server is shutting down", 1);
+            return;
+        }
+        if (task->error) std::rethrow_exception(task->error);
+        const FieldSamples& f = task->samples;
+        json grads = json::array();
+        for (const auto& g : f.gradients) grads.push_back({g[0], g[1], g[2]});
+        json inside = json::array();
+        for (bool b : f.inside) inside.push_back(b);
+        res.set_header("Cache-Control", "no-store");
+        send_json(res, 200,
+                  {{"values", f.values},
+                   {"gradients", std::move(grads)},
+                   {"inside", std::move(inside)},
+                   {"iso", f.iso},
+                   {"skeleton_hash", task->skeleton_hash},
+                   {"model", spec->model.type}});
+    }
+
+    void handle_skeletons(const Request&, Response& res, std::string& body) {
+        json doc = parse_body(body);
+        std::string().swap(body);
+        const spec::TreeSpec s = spec::parse(doc, limits);
+        doc = json();
+        const Skeleton sk = Skeleton::from_spec(s);
+        const auto& nodes = sk.internodes();
+        json arr = json::array();
+        for (const Internode& n : nodes) {
+            json children = json::array();
+            for (uint32_t c : n.children) children.push_back(nodes[c].id);
+            arr.push_back({{"id", n.id},
+                           {"parent", n.parent < 0 ? json(nullptr) : json(nodes[size_t(n.parent)].id)},
+                           {"start", n.start},
+                           {"end", n.end},
+                           {"base_radius", n.base_radius},
+                           {"tip_radius", n.tip_radius},
+                           {"parent_t", n.parent_t},
+                           {"continuation", n.continuation},
+                           {"children", std::move(children)}});
+        }
+        res.set_header("Cache-Control", "no-store");
+        send_json(res, 200,
+                  {{"skeleton", {{"internodes", std::move(arr)}, {"root", nodes.empty() ? json(nullptr) : json(nodes[sk.root()].id)}}},
+                   {"skeleton_hash", sk.hash()}});
+    }
+
+    // ---- lifecycle ------------------------------------------------------------------
+
+    void build_engine() {
+        try {
+            const Clock::time_point t0 = Clock::now();
+            auto rt = compute::Runtime::create(compute::Selector{opt.cl_platform, opt.cl_device});
+            engine_owner = std::make_unique<Engine>(rt, limits);
+            engine.store(engine_owner.get());
+            std::fprintf(stderr, "cambiumd: ready: %s, kernels built in %.0f ms (start-up %.0f ms)\n",
+                         rt->describe().c_str(), rt->build_ms(), ms_between(t0, Clock::now()));
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "cambiumd: cannot start the OpenCL engine: %s\n", e.what());
+            engine_failed = true;
+            request_stop();
+        }
+    }
+
+    void request_stop() {
+        stopping = true;
+        // stop() only acts on a running listener: wait (briefly) for serve() to start it.
+        for (int i = 0; i < 1000 && !server.is_running() && !serving_done.load(); ++i)
+            std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        server.stop();
+        pool->close();
+    }
+};
+
+Service::Service(ServiceOptions opt) : impl_(std::make_unique<Impl>(std::move(opt))) {}
+
+Service::~Service() {
+    if (impl_) {
+        impl_->stopping = true;
+        impl_->server.stop();
+        impl_->pool->shutdown();
+        if (impl_->engine_thread.joinable()) impl_->engine_thread.join();
+    }
+}
+
+int Service::bind() {
+    Impl& m = *impl_;
+    int port = m.opt.port;
+    if (port == 0) {
+        port = m.server.bind_to_any_port(m.opt.host);
+        if (port < 0) throw std::runtime_error("cannot bind " + m.opt.host + ":0");
+    } else if (!m.server.bind_to_port(m.opt.host, port)) {
+        throw std::runtime_error("cannot bind " + m.opt.host + ":" + std::to_string(port) +
+                                 " (in use, or not an address of this machine)");
+    }
+    return port;
+}
+
+int Service::serve() {
+    Impl& m = *impl_;
+    m.started = Clock::now();
+    m.engine_thread = std::thread([&m] { m.build_engine(); });
+    if (!m.stopping.load()) m.server.listen_after_bind();
+    m.serving_done = true;
+    m.stopping = true;
+    m.pool->shutdown();
+    if (m.engine_thread.joinable()) m.engine_thread.join();
+    return m.engine_failed.load() ? 1 : 0;
+}
+
+void Service::stop() { impl_->request_stop(); }
+
+}  // namespace cambium::http

@@ -1,0 +1,8 @@
+# cambiumd end to end: every test starts a real cambiumd on 127.0.0.1 (a port it picks)
+# with its own temporary cache folder.
+cambium_test(test_http SOURCES test_http.cpp daemon.cpp LIBS PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+add_dependencies(test_http cambiumd cambium)
+
+# proto/openapi.json lints with Redocly CLI (npm, pinned by package-lock.json) with no errors.
+add_test(NAME http_openapi_lint COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/openapi_lint.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+set_tests_properties(http_openapi_lint PROPERTIES TIMEOUT 600)
