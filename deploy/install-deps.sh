@@ -12,6 +12,7 @@ PKGS=(
   nlohmann-json3-dev libcpp-httplib-dev libssl-dev
   libgtest-dev libgmock-dev
   python3
+  wrk nginx
 )
 # Node.js runs the Khronos glTF-Validator in the tests; any installed node will do.
 if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then PKGS+=(nodejs npm); fi

@@ -154,13 +154,13 @@ const std::vector<Flag>& flags() {
              if (o.max_body_bytes == 0) throw OptionError("must be > 0");
          }},
         {"max-internodes", "N", [](const ServiceOptions& o) { return std::to_string(o.max_internodes); },
-         "internodes per spec; beyond it 413 limit-exceeded",
+         "internodes per spec; beyond it 422 limit-exceeded",
          [](ServiceOptions& o, const std::string& v) { o.max_internodes = parse_count(v, 1, 100000000); }},
         {"max-points", "N", [](const ServiceOptions& o) { return std::to_string(o.max_points); },
-         "points per POST /v1/field; beyond it 413 limit-exceeded",
+         "points per POST /v1/field; beyond it 422 limit-exceeded",
          [](ServiceOptions& o, const std::string& v) { o.max_points = parse_count(v, 0, 100000000); }},
         {"max-voxels", "N", [](const ServiceOptions& o) { return fmt_num(o.max_voxels); },
-         "estimated narrow-band voxels per mesh (docs/spec.md); beyond it 413 limit-exceeded",
+         "estimated narrow-band voxels per mesh (docs/spec.md); beyond it 422 limit-exceeded",
          [](ServiceOptions& o, const std::string& v) {
              double d = 0;
              std::string unit;

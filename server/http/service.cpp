@@ -1082,7 +1082,7 @@ struct Service::Impl {
             throw problem(422, "invalid-request", "Invalid request",
                           std::string("points must be an array of [x, y, z], got ") + it->type_name(), "/points");
         if (it->size() > opt.max_points)
-            throw problem(413, "limit-exceeded", "Limit exceeded",
+            throw problem(422, "limit-exceeded", "Limit exceeded",
                           std::to_string(it->size()) + " points exceed the limit of " + std::to_string(opt.max_points),
                           "/points");
         auto points = std::make_shared<std::vector<std::array<double, 3>>>();
@@ -1102,7 +1102,7 @@ struct Service::Impl {
                     throw problem(422, "invalid-request", "Invalid request", "must be a finite number",
                                   ptr + "/" + std::to_string(d));
                 if (std::fabs(v[d]) > limits.max_coordinate)
-                    throw problem(413, "limit-exceeded", "Limit exceeded",
+                    throw problem(422, "limit-exceeded", "Limit exceeded",
                                   "|coordinate| exceeds the limit of " + fmt_ms(limits.max_coordinate),
                                   ptr + "/" + std::to_string(d));
             }

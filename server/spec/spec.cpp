@@ -86,7 +86,7 @@ Problem make_problem(int status, const char* type, const char* title, std::strin
 }
 
 [[noreturn]] void too_large(const std::string& pointer, std::string detail) {
-    throw make_problem(413, "limit-exceeded", "Limit exceeded", std::move(detail), pointer);
+    throw make_problem(422, "limit-exceeded", "Limit exceeded", std::move(detail), pointer);
 }
 
 // A JSON pointer built lazily: segments live on the caller's stack and the string is made

@@ -2,7 +2,7 @@
 //
 // Contract: parse() validates everything a caller can get wrong before any heavy work
 // and throws cambium::Problem (status 400 for malformed JSON, 422 for invalid values,
-// 413 for values beyond Limits) naming the JSON pointer of the first offending value.
+// 422 with type "limit-exceeded" for values beyond Limits) naming the JSON pointer of the first offending value.
 // A TreeSpec returned by parse() is valid: ids unique, parents present, acyclic, one
 // root, finite numbers, radii > 0, internodes of non-zero length, every child starting on
 // its parent, and estimated work within the limits. Input is untrusted.

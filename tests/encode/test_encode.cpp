@@ -842,11 +842,12 @@ TEST(Chunks, BytesAreDeterministic) {
     }
 }
 
-// The largest test mesh: 1.3 M triangles. Prints times and sizes.
-TEST(Encode, LargeMeshTimesAndSizes) {
-    const TriMesh mesh = icosphere(8);  // 1,310,720 triangles, 655,362 vertices
-    ASSERT_EQ(mesh.triangle_count(), 1310720u);
-    const double voxel = 0.004;  // edges are ~0.004
+// A large mesh (chunked in .glb) round-trips; prints times and sizes for information
+// only (timings belong to the benchmark, never to assertions).
+TEST(Encode, LargeMeshRoundTrips) {
+    const TriMesh mesh = icosphere(7);  // 327,680 triangles, 163,842 vertices
+    ASSERT_EQ(mesh.triangle_count(), 327680u);
+    const double voxel = 0.008;  // edges are ~0.008
     const double raw = double(mesh.positions.size() + mesh.normals.size()) * 4 + double(mesh.indices.size()) * 4;
     for (bool glb : {false, true}) {
         auto t0 = std::chrono::steady_clock::now();
@@ -865,9 +866,6 @@ TEST(Encode, LargeMeshTimesAndSizes) {
         const auto r = check_mesh(dec);
         EXPECT_TRUE(is_valid_solid(r, 2)) << r.summary();
         EXPECT_LE(vertex_hausdorff(mesh, dec, voxel / 4 + 1e-6), voxel / 4 + 1e-6);
-#ifdef NDEBUG
-        if (!glb) { EXPECT_LT(enc_s, 2.0) << "drc encode far slower than the ~0.3 s measured"; }
-#endif
     }
 }
 

@@ -491,19 +491,19 @@ TEST(Errors, BodiesInFlightAreBounded) {
     EXPECT_EQ(post_json(d, "/v1/skeletons", two_branch().dump())->status, 200);
 }
 
-TEST(Errors, ConfiguredLimitsAre413WithPointers) {
+TEST(Errors, ConfiguredLimitsAre422WithPointers) {
     TempDir dir;
     Daemon d(dir.path(), {"--max-internodes", "1", "--max-points", "2", "--max-voxels", "1000"});
-    expect_problem(post_json(d, "/v1/meshes", two_branch().dump()), 413, "/skeleton/internodes", "limit-exceeded");
+    expect_problem(post_json(d, "/v1/meshes", two_branch().dump()), 422, "/skeleton/internodes", "limit-exceeded");
     json one = two_branch();
     one["skeleton"]["internodes"].erase(1);
-    expect_problem(post_json(d, "/v1/meshes", one.dump()), 413, "/mesh/voxel_size", "limit-exceeded");
+    expect_problem(post_json(d, "/v1/meshes", one.dump()), 422, "/mesh/voxel_size", "limit-exceeded");
     one["mesh"]["voxel_size"] = 0.5;
     json f = one;
     f["points"] = {{0, 0, 1}, {0, 0, 2}, {0, 0, 3}};
-    expect_problem(post_json(d, "/v1/field", f.dump()), 413, "/points", "limit-exceeded");
+    expect_problem(post_json(d, "/v1/field", f.dump()), 422, "/points", "limit-exceeded");
     f["points"] = {{0, 0, 1}, {0, 0, 2e7}};
-    expect_problem(post_json(d, "/v1/field", f.dump()), 413, "/points/1/2", "limit-exceeded");
+    expect_problem(post_json(d, "/v1/field", f.dump()), 422, "/points/1/2", "limit-exceeded");
 }
 
 TEST(Errors, MutatedBodiesNeverGet5xx) {
@@ -596,7 +596,7 @@ TEST(Field, ValuesGradientsAndInsideInTheModelsConvention) {
     json many = two_branch();
     many["points"] = json::array();
     for (int i = 0; i < 100001; ++i) many["points"].push_back({0, 0, 1});
-    expect_problem(post_json(d, "/v1/field", many.dump()), 413, "/points", "limit-exceeded");
+    expect_problem(post_json(d, "/v1/field", many.dump()), 422, "/points", "limit-exceeded");
 }
 
 TEST(Skeletons, ResolvedGraphAndHash) {

@@ -72,16 +72,20 @@ Outcome parse_str(const std::string& text, const spec::Limits& limits = {}) {
     return run([&] { (void)spec::parse_text(text, limits); });
 }
 
-#define EXPECT_PROBLEM(outcome, st, ptr)                                                  \
+#define EXPECT_PROBLEM_T(outcome, st, ty, ptr)                                          \
     do {                                                                                \
         Outcome o_ = (outcome);                                                         \
         ASSERT_TRUE(o_.threw) << "expected a Problem";                                  \
         EXPECT_EQ(o_.status, (st)) << o_.detail;                                        \
         EXPECT_EQ(o_.pointer, std::string(ptr)) << o_.detail;                           \
-        EXPECT_EQ(o_.type, (st) == 400 ? "malformed-json"                               \
-                           : (st) == 413 ? "limit-exceeded" : "invalid-spec");          \
+        EXPECT_EQ(o_.type, (ty)) << o_.detail;                                          \
         EXPECT_FALSE(o_.detail.empty());                                                \
     } while (0)
+// 400 malformed-json or 422 invalid-spec.
+#define EXPECT_PROBLEM(outcome, st, ptr) \
+    EXPECT_PROBLEM_T(outcome, st, (st) == 400 ? "malformed-json" : "invalid-spec", ptr)
+// A value beyond a documented limit: 422 limit-exceeded.
+#define EXPECT_LIMIT(outcome, ptr) EXPECT_PROBLEM_T(outcome, 422, "limit-exceeded", ptr)
 
 // Both through parse() and parse_text() of the dumped document.
 #define EXPECT_INVALID(doc, st, ptr)                          \
@@ -93,6 +97,17 @@ Outcome parse_str(const std::string& text, const spec::Limits& limits = {}) {
         {                                                     \
             SCOPED_TRACE("parse_text");                       \
             EXPECT_PROBLEM(parse_str((doc).dump()), st, ptr); \
+        }                                                     \
+    } while (0)
+#define EXPECT_INVALID_LIMIT(doc, ptr)                        \
+    do {                                                      \
+        {                                                     \
+            SCOPED_TRACE("parse(json)");                      \
+            EXPECT_LIMIT(parse_json(doc), ptr);               \
+        }                                                     \
+        {                                                     \
+            SCOPED_TRACE("parse_text");                       \
+            EXPECT_LIMIT(parse_str((doc).dump()), ptr);       \
         }                                                     \
     } while (0)
 
@@ -654,8 +669,8 @@ TEST(SpecLimits, InternodeCountBeforeContents) {
     auto& a = d["skeleton"]["internodes"];
     a.push_back("garbage");
     a.push_back("garbage");  // 4 > 3: the count is checked before any element
-    EXPECT_PROBLEM(parse_json(d, lim), 413, "/skeleton/internodes");
-    EXPECT_PROBLEM(parse_str(d.dump(), lim), 413, "/skeleton/internodes");
+    EXPECT_LIMIT(parse_json(d, lim), "/skeleton/internodes");
+    EXPECT_LIMIT(parse_str(d.dump(), lim), "/skeleton/internodes");
     lim.max_internodes = 2;
     EXPECT_FALSE(parse_json(base_doc(), lim).threw);
 }
@@ -664,28 +679,28 @@ TEST(SpecLimits, Coordinate) {
     spec::Limits lim;
     lim.max_coordinate = 3.0;
     json d = base_doc();
-    EXPECT_PROBLEM(parse_json(d, lim), 413, "/skeleton/internodes/0/end/2");
+    EXPECT_LIMIT(parse_json(d, lim), "/skeleton/internodes/0/end/2");
     node(d, 0)["end"] = {0, 0, -3.0};  // |x| == limit is allowed
     node(d, 1)["start"] = {0, 0, -1.5};
     node(d, 1)["end"] = {-3.5, 0, -1.5};
-    EXPECT_PROBLEM(parse_json(d, lim), 413, "/skeleton/internodes/1/end/0");
+    EXPECT_LIMIT(parse_json(d, lim), "/skeleton/internodes/1/end/0");
     // Default limit 1e6.
     json e = base_doc();
     node(e, 1)["end"] = {2, 0, 1.0e6 + 1};
-    EXPECT_INVALID(e, 413, "/skeleton/internodes/1/end/2");
+    EXPECT_INVALID_LIMIT(e, "/skeleton/internodes/1/end/2");
 }
 
 TEST(SpecLimits, GridExtent) {
     spec::Limits lim;
     lim.max_grid_extent_voxels = 100;  // z extent 4.6 / 0.02 = 230 voxels
     Outcome o = parse_json(base_doc(), lim);
-    EXPECT_PROBLEM(o, 413, "/mesh/voxel_size");
+    EXPECT_LIMIT(o, "/mesh/voxel_size");
     lim.max_grid_extent_voxels = 240;
     EXPECT_FALSE(parse_json(base_doc(), lim).threw);
     // Huge radii blow the extent (finite, > 0, but absurd).
     json d = base_doc();
     node(d, 0)["base_radius"] = 1e300;
-    EXPECT_INVALID(d, 413, "/mesh/voxel_size");
+    EXPECT_INVALID_LIMIT(d, "/mesh/voxel_size");
 }
 
 TEST(SpecLimits, EstimatedVoxels) {
@@ -695,16 +710,16 @@ TEST(SpecLimits, EstimatedVoxels) {
     spec::Limits lim;
     lim.max_estimated_voxels = est * 0.99;
     Outcome o = parse_json(d, lim);
-    EXPECT_PROBLEM(o, 413, "/mesh/voxel_size");
+    EXPECT_LIMIT(o, "/mesh/voxel_size");
     EXPECT_NE(o.detail.find("estimated"), std::string::npos) << o.detail;
     EXPECT_NE(o.detail.find("limit"), std::string::npos) << o.detail;
     lim.max_estimated_voxels = est * 1.01;
     EXPECT_FALSE(parse_json(d, lim).threw);
     // Default limit: a tiny voxel.
     d["mesh"]["voxel_size"] = 1e-5;
-    EXPECT_INVALID(d, 413, "/mesh/voxel_size");
+    EXPECT_INVALID_LIMIT(d, "/mesh/voxel_size");
     d["mesh"]["voxel_size"] = 1e-300;  // h^2 underflows: estimate is inf, still rejected
-    EXPECT_INVALID(d, 413, "/mesh/voxel_size");
+    EXPECT_INVALID_LIMIT(d, "/mesh/voxel_size");
 }
 
 TEST(SpecLimits, EstimateFormula) {
@@ -767,7 +782,7 @@ TEST(SpecBig, OverLimitDefault) {
     json d = chain(2);
     auto& a = d["skeleton"]["internodes"];
     for (size_t i = 0; i < 200000; ++i) a.push_back(nullptr);
-    EXPECT_PROBLEM(parse_json(d), 413, "/skeleton/internodes");
+    EXPECT_LIMIT(parse_json(d), "/skeleton/internodes");
 }
 
 TEST(SpecBig, DeepNestingDoesNotOverflowTheStack) {
