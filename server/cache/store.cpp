@@ -292,7 +292,9 @@ std::optional<Entry> Store::read_disk(const std::string& key, uint64_t* file_siz
     return Entry{std::move(payload), std::move(h["meta"])};
 }
 
-std::optional<Entry> Store::get(const std::string& key) {
+std::optional<Entry> Store::get(const std::string& key) { return lookup(key, true); }
+
+std::optional<Entry> Store::lookup(const std::string& key, bool count_miss) {
     if (!valid_key(key)) throw std::invalid_argument("cache: invalid key");
     {
         std::lock_guard<std::mutex> lk(mu_);
@@ -311,7 +313,7 @@ std::optional<Entry> Store::get(const std::string& key) {
         if (!e) {
             disk_forget_locked(key);
             if (file_size == UINT64_MAX) ++st_.corrupt;
-            ++st_.misses;
+            if (count_miss) ++st_.misses;
             return std::nullopt;
         }
         ++st_.disk_hits;
@@ -404,7 +406,9 @@ Entry Store::get_or_compute(const std::string& key, const std::function<Entry()>
     };
     try {
         Entry e;
-        std::optional<Entry> got = get(key);
+        // A re-check (another process may have stored it); a miss here is counted as
+        // the compute it leads to, not as a second miss of the caller's lookup.
+        std::optional<Entry> got = lookup(key, false);
         if (got) {
             e = std::move(*got);
             fl->hit = true;

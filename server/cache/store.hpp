@@ -85,6 +85,7 @@ public:
     const Options& options() const { return opt_; }
 
 private:
+    std::optional<Entry> lookup(const std::string& key, bool count_miss);
     struct MemItem {
         Entry entry;
         uint64_t size;

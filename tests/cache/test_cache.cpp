@@ -275,6 +275,24 @@ TEST_F(CacheTest, CorruptFilesAreDetectedCountedRemoved) {
     ASSERT_TRUE(s2.get(flip));
 }
 
+// The HTTP layer looks up first and then computes through get_or_compute: one request
+// that misses is one miss and one compute, not two misses.
+TEST_F(CacheTest, LookupThenComputeCountsOneMiss) {
+    Store s(opts());
+    const std::string k = key_of("one miss");
+    EXPECT_FALSE(s.get(k).has_value());
+    bool hit = true;
+    s.get_or_compute(k, [] { return make_entry(10, 1); }, &hit);
+    EXPECT_FALSE(hit);
+    auto st = s.stats();
+    EXPECT_EQ(st.misses, 1u);
+    EXPECT_EQ(st.computes, 1u);
+    s.get_or_compute(k, [] { return make_entry(10, 2); }, &hit);
+    EXPECT_TRUE(hit);
+    EXPECT_EQ(s.stats().memory_hits, 1u);
+    EXPECT_EQ(s.stats().computes, 1u);
+}
+
 TEST_F(CacheTest, SingleFlightComputesOnce) {
     Store s(opts());
     const std::string k = key_of("single flight");
