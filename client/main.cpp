@@ -238,7 +238,13 @@ int cmd_mesh(int argc, char** argv) {
 }
 
 int cmd_devices() {
-    for (const auto& d : cambium::compute::list_devices())
+    const auto devices = cambium::compute::list_devices();
+    if (devices.empty()) {
+        std::fprintf(stderr, "cambium: no OpenCL device found (is pocl-opencl-icd installed? POCL_DEVICES, if set, "
+                             "is a space-separated list such as \"pthread basic\")\n");
+        return 1;
+    }
+    for (const auto& d : devices)
         std::printf("[%d.%d] %s / %s (%s, %s)%s\n", d.platform_index, d.device_index, d.platform.c_str(),
                     d.device.c_str(), d.version.c_str(), d.driver.c_str(), d.is_cpu ? " cpu" : "");
     return 0;
