@@ -380,11 +380,13 @@ std::string strip_json_prefix(const char* what) {
     return s;
 }
 
-// Builds the DOM for parse_text (like nlohmann's own DOM parser, without the slow callback
-// machinery) while knowing the JSON pointer of the value being read, so that duplicate
-// keys and overflowing numbers (1e999) are reported at their pointer.
+// Builds the DOM for parse_document (like nlohmann's own DOM parser, without the slow
+// callback machinery) while knowing the JSON pointer of the value being read, so that
+// duplicate keys, overflowing numbers (1e999) and excessive nesting are reported at
+// their pointer.
 class DomBuilder : public nlohmann::json_sax<json> {
 public:
+    explicit DomBuilder(size_t max_depth) : max_depth_(max_depth) {}
     json root;
 
     bool null() override { value(nullptr); return true; }
@@ -437,6 +439,9 @@ private:
         return element_;
     }
     void open(json* container) {
+        if (max_depth_ && stack_.size() >= max_depth_)
+            throw make_problem(422, "invalid-request", "Invalid request",
+                               "JSON nesting deeper than " + std::to_string(max_depth_) + " levels", pointer(false));
         stack_.push_back(container);
         keys_.emplace_back();
     }
@@ -456,6 +461,7 @@ private:
         return p;
     }
 
+    size_t max_depth_;               // 0: unbounded
     std::vector<json*> stack_;       // open containers; pointers stay valid (only the top grows)
     std::vector<std::string> keys_;  // current key per open object
     json* element_ = nullptr;        // slot of the current key in the top object
@@ -623,10 +629,12 @@ TreeSpec parse(const json& doc, const Limits& limits) {
     return spec;
 }
 
-TreeSpec parse_text(std::string_view text, const Limits& limits) {
-    DomBuilder builder;
+json parse_document(std::string_view text, size_t max_depth) {
+    DomBuilder builder(max_depth);
     json::sax_parse(text.begin(), text.end(), &builder);
-    return parse(builder.root, limits);
+    return std::move(builder.root);
 }
+
+TreeSpec parse_text(std::string_view text, const Limits& limits) { return parse(parse_document(text), limits); }
 
 }  // namespace cambium::spec

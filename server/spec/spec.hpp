@@ -73,6 +73,13 @@ TreeSpec parse(const nlohmann::json& doc, const Limits& limits = {});
 // Same, from text (malformed JSON -> 400 with the byte offset in detail).
 TreeSpec parse_text(std::string_view text, const Limits& limits = {});
 
+// Parses untrusted JSON text into a DOM without recursing on the input. Throws Problem:
+// 400 malformed-json (byte offset in detail, pointer ""), 422 invalid-spec for a duplicate
+// key or a number literal that overflows a double (pointer of that value), and, when
+// max_depth > 0, 422 invalid-request for nesting deeper than max_depth (pointer of the
+// container). parse_text() uses it unbounded; request bodies pass a bound.
+nlohmann::json parse_document(std::string_view text, size_t max_depth = 0);
+
 // Estimated number of voxels in evaluated bricks for this skeleton at this voxel size:
 // lateral surface area of all internodes / voxel^2, times 8 (the thickness of a brick).
 // Used for the limit check before any allocation; documented in docs/spec.md.

@@ -888,3 +888,25 @@ TEST(SpecSchema, DefaultsMatchStructs) {
     spec::Limits lim;
     EXPECT_EQ(p["skeleton"]["properties"]["internodes"]["maxItems"].get<size_t>(), lim.max_internodes);
 }
+
+// The shared JSON reader: unbounded for specs, bounded for request bodies.
+TEST(ParseDocument, DepthBoundNamesTheContainer) {
+    const std::string deep = "{\"a\": [[[1]]]}";
+    EXPECT_NO_THROW(cambium::spec::parse_document(deep));
+    EXPECT_NO_THROW(cambium::spec::parse_document(deep, 4));
+    try {
+        cambium::spec::parse_document(deep, 3);
+        FAIL() << "expected a Problem";
+    } catch (const cambium::Problem& p) {
+        EXPECT_EQ(p.status, 422);
+        EXPECT_EQ(p.type, "invalid-request");
+        EXPECT_EQ(p.pointer, "/a/0/0");  // the container that goes one level too deep
+    }
+    try {
+        cambium::spec::parse_document("{\"k\": 1, \"k\": 2}", 8);
+        FAIL() << "expected a Problem";
+    } catch (const cambium::Problem& p) {
+        EXPECT_EQ(p.status, 422);
+        EXPECT_EQ(p.pointer, "/k");
+    }
+}
