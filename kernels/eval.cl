@@ -13,7 +13,7 @@
 #undef CM_V
 #undef CM_FN
 
-/* Evaluates CM_ISO - F on the 512 voxels of each brick; one work-item per brick.
+/* Evaluates the program's output (kernels/field.h) on the 512 voxels of each brick; one work-item per brick.
  * The brick is walked in 32 steps of 16 voxels: step l covers x = l / 4 and
  * y = 2 (l % 4) + {0, 1}, z = 0..7, so its 16 outputs are contiguous in OpenVDB leaf
  * order (offset = x * 64 + y * 8 + z) and one vstore16 writes them. A whole brick per
@@ -21,12 +21,14 @@
  * the few primitives a brick typically sees.
  *   origins:  brick origin voxel coordinates (x, y, z, unused), one int4 per brick
  *   begin:    CSR offsets into list, nbricks + 1 entries
- *   list:     primitive indices per brick
+ *   list:     term slot indices per brick
  *   h:        voxel size; voxel (i, j, k) sits at (i h, j h, k h)
+ *   combine:  CM_COMBINE_SUM or CM_COMBINE_MIN; band: the clamp of a min-combined field
  *   out:      512 floats per brick */
 __kernel void eval_bricks(__global const float* prims, __global const int4* origins,
                           __global const uint* begin, __global const uint* list,
-                          const float h, const uint nbricks, __global float* out)
+                          const float h, const uint nbricks, const uint combine,
+                          const float band, __global float* out)
 {
     const uint brick = get_global_id(0);
     if (brick >= nbricks) return;
@@ -38,8 +40,8 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
     for (uint lane = 0; lane < 32u; ++lane) {
         const float16 vx = (float16)((float)(o.x + (int)(lane >> 2)) * h);
         const float16 vy = ((float16)((float)(o.y + (int)((lane & 3u) * 2u))) + yoff) * h;
-        const float16 f = sum_field_16(vx, vy, vz, prims, list, b0, b1);
-        vstore16((float16)(CM_ISO) - f, brick * 32u + lane, out);
+        const float16 f = program_field_16(vx, vy, vz, prims, list, b0, b1, combine, band);
+        vstore16(f, brick * 32u + lane, out);
     }
 }
 
@@ -47,11 +49,12 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
  * Lane k of one float8 is the stencil sample p + s_k * eps (s = +x, -x, +y, -y, +z, -z, 0, 0).
  *   points:   xyz per point
  *   brick_of: CSR row (into begin) whose primitive list covers the point +- eps
- *   out:      gradient of F (not of CM_ISO - F), xyz per point */
+ *   out:      gradient of the program's output (negative inside, so it points
+ *             outward), xyz per point */
 __kernel void eval_gradients(__global const float* prims, __global const float* points,
                              __global const uint* brick_of, __global const uint* begin,
                              __global const uint* list, const float eps, const uint npoints,
-                             __global float* out)
+                             const uint combine, const float band, __global float* out)
 {
     const uint i = get_global_id(0);
     if (i >= npoints) return;
@@ -62,7 +65,7 @@ __kernel void eval_gradients(__global const float* prims, __global const float* 
     const float8 vy = (float8)(points[3 * i + 1]) + sy * eps;
     const float8 vz = (float8)(points[3 * i + 2]) + sz * eps;
     const uint r = brick_of[i];
-    const float8 f = sum_field_8(vx, vy, vz, prims, list, begin[r], begin[r + 1]);
+    const float8 f = program_field_8(vx, vy, vz, prims, list, begin[r], begin[r + 1], combine, band);
     const float inv = 0.5f / eps;
     out[3 * i + 0] = (f.s0 - f.s1) * inv;
     out[3 * i + 1] = (f.s2 - f.s3) * inv;

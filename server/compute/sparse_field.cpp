@@ -66,40 +66,43 @@ Coord brick_origin(uint64_t key) {
 SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double h, const EvalOptions& opt) {
     SparseField sf;
     sf.voxel = h;
+    sf.combine = prog.combine;
+    const bool dist = prog.is_distance();
+    const double band = dist ? kBandVoxels * h : 0.0;
+    if (dist) {
+        sf.band = float(band);
+        sf.outside_value = float(band);
+        sf.inside_value = -float(band);
+    }
     const double iso = CM_ISO;
     const double B = CM_BRICK;
     // Grown brick: voxels [-kMargin, 7 + kMargin] around the brick's own 0..7.
     const double half_span = (0.5 * (B - 1) + kMargin) * h;
     const double rho = std::sqrt(3.0) * half_span;
 
-    // 1. Spatial index: every (brick, primitive) pair where the primitive's support
-    //    reaches the grown brick, with bounds of its field there.
+    // 1. Spatial index: every (brick, term) pair where the term can matter on the grown
+    //    brick, with bounds of its value there.
     auto t0 = clock_type::now();
     tbb::enumerable_thread_specific<std::vector<Pair>> local_pairs;
     tbb::parallel_for(tbb::blocked_range<size_t>(0, prog.size(), 16), [&](const tbb::blocked_range<size_t>& r) {
         auto& out = local_pairs.local();
         for (size_t i = r.begin(); i != r.end(); ++i) {
-            const model::PrimBounds& pb = prog.bounds[i];
+            model::Point mn, mx;
+            model::term_box(prog, i, band, mn, mx);
             int32_t lo[3], hi[3];
             for (int k = 0; k < 3; ++k) {
-                const double mn = std::min(pb.a[k], pb.b[k]) - pb.support_radius;
-                const double mx = std::max(pb.a[k], pb.b[k]) + pb.support_radius;
                 // brick b's grown extent is [(8b - m) h, (8b + 7 + m) h]
-                lo[k] = int32_t(std::floor((mn / h - (B - 1) - kMargin) / B)) ;
-                hi[k] = int32_t(std::floor((mx / h + kMargin) / B));
+                lo[k] = int32_t(std::floor((mn[k] / h - (B - 1) - kMargin) / B));
+                hi[k] = int32_t(std::floor((mx[k] / h + kMargin) / B));
             }
             for (int32_t bx = lo[0]; bx <= hi[0]; ++bx)
                 for (int32_t by = lo[1]; by <= hi[1]; ++by)
                     for (int32_t bz = lo[2]; bz <= hi[2]; ++bz) {
-                        const std::array<double, 3> c{(bx * B + 0.5 * (B - 1)) * h, (by * B + 0.5 * (B - 1)) * h,
-                                                      (bz * B + 0.5 * (B - 1)) * h};
-                        const double d = model::prim_distance(prog, i, c);
-                        const double dlow = std::max(0.0, d - pb.lipschitz * rho);
-                        if (dlow >= pb.support) continue;
-                        const double dhigh = d + pb.lipschitz * rho;
-                        // float rounding margin on the bounds: the kernel works in float
-                        out.push_back({brick_key(bx, by, bz), uint32_t(i), float(model::wyvill(dlow, pb.support) + 1e-5),
-                                       float(model::wyvill(dhigh, pb.support) - 1e-5)});
+                        const model::Point c{(bx * B + 0.5 * (B - 1)) * h, (by * B + 0.5 * (B - 1)) * h,
+                                             (bz * B + 0.5 * (B - 1)) * h};
+                        const auto [lower, upper] = model::term_bounds(prog, i, c, rho);
+                        if (dist ? !(lower < band) : !(upper > 0)) continue;
+                        out.push_back({brick_key(bx, by, bz), uint32_t(i), float(upper), float(lower)});
                     }
         }
     });
@@ -116,26 +119,39 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
     tbb::parallel_sort(pairs.begin(), pairs.end());
     sf.stats.index_ms = ms_since(t0);
 
-    // 2. Classification of each candidate brick from the summed bounds.
+    // 2. Classification of each candidate brick from the terms' bounds.
     t0 = clock_type::now();
     sf.row_begin.push_back(0);
     for (size_t s = 0; s < pairs.size();) {
         size_t e = s;
         double upper = 0, lower = 0;
-        while (e < pairs.size() && pairs[e].key == pairs[s].key) {
-            upper += pairs[e].upper;
-            lower += std::max(0.0f, pairs[e].lower);
-            ++e;
+        if (dist) {
+            upper = INFINITY;
+            lower = INFINITY;
+            while (e < pairs.size() && pairs[e].key == pairs[s].key) {
+                upper = std::min(upper, double(pairs[e].upper));
+                lower = std::min(lower, double(pairs[e].lower));
+                ++e;
+            }
+        } else {
+            while (e < pairs.size() && pairs[e].key == pairs[s].key) {
+                upper += pairs[e].upper;
+                lower += std::max(0.0f, pairs[e].lower);
+                ++e;
+            }
         }
         ++sf.stats.candidate_bricks;
-        if (upper < iso) {
+        const bool outside = dist ? lower > 0 : upper < iso;
+        const bool inside = dist ? upper < 0 : lower >= iso;
+        if (outside) {
             ++sf.stats.outside_bricks;
-        } else if (lower >= iso) {
+        } else if (inside) {
             sf.inside_origins.push_back(brick_origin(pairs[s].key));
         } else {
             sf.eval_origins.push_back(brick_origin(pairs[s].key));
             sf.eval_keys.push_back(pairs[s].key);
-            for (size_t k = s; k < e; ++k) sf.row_list.push_back(pairs[k].prim);
+            for (size_t k = s; k < e; ++k)
+                if (!dist || double(pairs[k].lower) <= upper) sf.row_list.push_back(prog.bounds[pairs[k].prim].slot);
             sf.row_begin.push_back(uint32_t(sf.row_list.size()));
         }
         s = e;
@@ -176,7 +192,9 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
             k.setArg(3, d_list);
             k.setArg(4, float(h));
             k.setArg(5, cl_uint(nb));
-            k.setArg(6, d_out);
+            k.setArg(6, cl_uint(sf.combine));
+            k.setArg(7, sf.band);
+            k.setArg(8, d_out);
             const size_t items = ((cnt + local - 1) / local) * local;
             q.enqueueNDRangeKernel(k, cl::NDRange(b0), cl::NDRange(items), cl::NDRange(local));
             if (opt.progress) {
@@ -200,9 +218,9 @@ void evaluate_brick_host(const model::FieldProgram& prog, const SparseField& sf,
     for (int x = 0; x < CM_BRICK; ++x)
         for (int y = 0; y < CM_BRICK; ++y)
             for (int z = 0; z < CM_BRICK; ++z) {
-                const float f = kern::sum_field(float(o[0] + x) * h, float(o[1] + y) * h, float(o[2] + z) * h,
-                                                prog.prims.data(), sf.row_list.data(), sf.row_begin[b], sf.row_begin[b + 1]);
-                out[(x << 6) | (y << 3) | z] = CM_ISO - f;
+                out[(x << 6) | (y << 3) | z] =
+                    kern::program_field(float(o[0] + x) * h, float(o[1] + y) * h, float(o[2] + z) * h, prog.prims.data(),
+                                        sf.row_list.data(), sf.row_begin[b], sf.row_begin[b + 1], sf.combine, sf.band);
             }
 }
 
@@ -259,7 +277,9 @@ std::vector<float> gradients(const Runtime& rt, const model::FieldProgram& prog,
     k.setArg(4, d_list);
     k.setArg(5, float(eps));
     k.setArg(6, cl_uint(n));
-    k.setArg(7, d_out);
+    k.setArg(7, cl_uint(sf.combine));
+    k.setArg(8, sf.band);
+    k.setArg(9, d_out);
     const size_t local = 64;
     q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((n + local - 1) / local * local), cl::NDRange(local));
     q.enqueueReadBuffer(d_out, CL_TRUE, 0, out.size() * sizeof(float), out.data());

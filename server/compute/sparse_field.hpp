@@ -1,12 +1,18 @@
 // Sparse evaluation: the field sampled only in the 8^3 bricks the surface can cross.
 //
-// Contract: evaluate() classifies every brick within reach of some primitive's support
-// using conservative bounds over the brick grown by one voxel (so that every sign change
-// of the sampled field lies between two voxels of evaluated bricks):
+// Contract: evaluate() classifies every brick within reach of some term (model::term_box)
+// using the model's conservative bounds over the brick grown by 1.25 voxels (so that
+// every sign change of the sampled field lies between two voxels of evaluated bricks).
+// For a summed program (F, surface at F = iso):
 //   outside  - upper bound of F < iso everywhere: skipped (background, +iso)
 //   inside   - lower bound of F >= iso everywhere: an inactive tile (-iso)
-//   evaluate - everything else: 512 samples of CM_ISO - F, computed on the device from
-//              the primitives whose support reaches the brick (a CSR list per brick).
+//   evaluate - everything else: 512 samples of CM_ISO - F from the terms that reach it.
+// For a min-combined program (a distance f, surface at f = 0, clamped to +-band with
+// band = kBandVoxels voxels):
+//   outside  - every term's lower bound > 0: skipped (background, +band)
+//   inside   - some term's upper bound < 0: an inactive tile (-band)
+//   evaluate - everything else, listing only the terms whose lower bound is below the
+//              smallest upper bound (the others can never be the minimum there).
 // Work grows with the number of bricks near the surface, not the bounding box.
 // Voxel (i, j, k) is at (i h, j h, k h).
 #pragma once
@@ -52,8 +58,15 @@ struct SparseStats {
     double index_ms = 0, classify_ms = 0, kernel_ms = 0;
 };
 
+// Half-width, in voxels, of the band a min-combined field is exact in (clamped beyond).
+constexpr double kBandVoxels = 3.0;
+
 struct SparseField {
     double voxel = 0;
+    uint32_t combine = CM_COMBINE_SUM;  // the program's
+    float band = 0;                     // min-combined: the clamp (kBandVoxels * voxel)
+    float outside_value = CM_ISO;       // value of unsampled space outside
+    float inside_value = -CM_ISO;       // value of inside tiles
     std::vector<Coord> eval_origins;    // voxel coords of evaluated bricks (multiples of 8)
     AlignedFloats values;               // 512 per evaluated brick, OpenVDB leaf order
     std::vector<Coord> inside_origins;  // bricks entirely inside
@@ -71,7 +84,7 @@ struct EvalOptions {
 
 SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double voxel, const EvalOptions& opt = {});
 
-// Gradient of F at points (xyz floats), by central differences of step eps on the
+// Gradient of the sampled field (negative inside: it points outward) at points (xyz floats), by central differences of step eps on the
 // device, using the primitive list of an evaluated brick within one voxel of each
 // point. Points must lie within one voxel of an evaluated brick (mesh vertices do).
 std::vector<float> gradients(const Runtime& rt, const model::FieldProgram& prog, const SparseField& field,

@@ -80,7 +80,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     r.times.skeleton_ms = ms_since(t0);
 
     t0 = clock_type::now();
-    const model::FieldProgram prog = model::build_blobtree(sk, s.model);
+    const model::FieldProgram prog = model::build(sk, s.model);
     r.primitives = prog.size();
     r.times.build_ms = ms_since(t0);
 

@@ -14,6 +14,7 @@ namespace cambium::http {
 // (the primitives themselves are the program's floats).
 namespace fieldd {
 static inline double cm_fmax(double a, double b) { return a > b ? a : b; }
+static inline double cm_fmin(double a, double b) { return a < b ? a : b; }
 static inline double cm_clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
 static inline double cm_sqrt(double x) { return std::sqrt(x); }
 #define CM_V double
@@ -25,25 +26,31 @@ static inline double cm_sqrt(double x) { return std::sqrt(x); }
 
 namespace {
 
-// Uniform buckets of primitives by the cells their support box overlaps. A point's cell
-// lists every primitive whose support can contain it (others contribute exactly 0).
+// Uniform buckets of terms by the cells their box (model::term_box) overlaps. A point's
+// cell lists every term that can matter there: a summed term contributes exactly 0
+// elsewhere, a min-combined term is >= the bucketing band elsewhere.
 class Buckets {
 public:
-    explicit Buckets(const model::FieldProgram& prog) {
+    Buckets(const model::FieldProgram& prog, double band) {
         const size_t n = prog.size();
         if (n == 0) return;
+        boxes_.resize(n);
         std::vector<double> diam;
         diam.reserve(n);
         for (size_t d = 0; d < 3; ++d) {
             lo_[d] = INFINITY;
             hi_[d] = -INFINITY;
         }
-        for (const auto& b : prog.bounds) {
-            diam.push_back(2 * b.support_radius);
+        for (size_t i = 0; i < n; ++i) {
+            auto& [blo, bhi] = boxes_[i];
+            model::term_box(prog, i, band, blo, bhi);
+            double dm = 0;
             for (size_t d = 0; d < 3; ++d) {
-                lo_[d] = std::min(lo_[d], std::min(b.a[d], b.b[d]) - b.support_radius);
-                hi_[d] = std::max(hi_[d], std::max(b.a[d], b.b[d]) + b.support_radius);
+                lo_[d] = std::min(lo_[d], blo[d]);
+                hi_[d] = std::max(hi_[d], bhi[d]);
+                dm = std::max(dm, bhi[d] - blo[d]);
             }
+            diam.push_back(dm);
         }
         std::nth_element(diam.begin(), diam.begin() + diam.size() / 2, diam.end());
         double extent = 0;
@@ -53,16 +60,16 @@ public:
         // Grow the cells until the bucket lists stay within a fixed budget.
         for (;;) {
             double total = 0;
-            for (const auto& b : prog.bounds) total += cells_of(b);
+            for (const auto& b : boxes_) total += cells_of(b);
             if (total <= kMaxInsertions) break;
             cell_ *= 2;
         }
         for (size_t i = 0; i < n; ++i) {
-            const auto& b = prog.bounds[i];
+            const auto& [blo, bhi] = boxes_[i];
             int64_t c0[3], c1[3];
             for (size_t d = 0; d < 3; ++d) {
-                c0[d] = index(std::min(b.a[d], b.b[d]) - b.support_radius, d);
-                c1[d] = index(std::max(b.a[d], b.b[d]) + b.support_radius, d);
+                c0[d] = index(blo[d], d);
+                c1[d] = index(bhi[d], d);
             }
             for (int64_t x = c0[0]; x <= c1[0]; ++x)
                 for (int64_t y = c0[1]; y <= c1[1]; ++y)
@@ -70,7 +77,7 @@ public:
         }
     }
 
-    // Primitive indices that may reach p (nullptr: none).
+    // Term indices that may matter at p (nullptr: none).
     const std::vector<uint32_t>* at(const std::array<double, 3>& p) const {
         if (cells_.empty()) return nullptr;
         for (size_t d = 0; d < 3; ++d)
@@ -80,6 +87,7 @@ public:
     }
 
 private:
+    using Box = std::pair<model::Point, model::Point>;
     static constexpr int64_t kMaxCells = 1 << 20;       // per axis: 21-bit key fields
     static constexpr double kMaxInsertions = 1 << 24;  // total list entries
 
@@ -87,56 +95,97 @@ private:
         const double c = std::floor((v - lo_[d]) / cell_);
         return int64_t(std::clamp(c, 0.0, double(kMaxCells)));
     }
-    double cells_of(const model::PrimBounds& b) const {
+    double cells_of(const Box& b) const {
         double c = 1;
-        for (size_t d = 0; d < 3; ++d)
-            c *= double(index(std::max(b.a[d], b.b[d]) + b.support_radius, d) -
-                        index(std::min(b.a[d], b.b[d]) - b.support_radius, d) + 1);
+        for (size_t d = 0; d < 3; ++d) c *= double(index(b.second[d], d) - index(b.first[d], d) + 1);
         return c;
     }
     static uint64_t key(int64_t x, int64_t y, int64_t z) {
         return (uint64_t(x) << 42) | (uint64_t(y) << 21) | uint64_t(z);
     }
 
+    std::vector<Box> boxes_;
     std::array<double, 3> lo_{}, hi_{};
     double cell_ = 1;
     std::unordered_map<uint64_t, std::vector<uint32_t>> cells_;
 };
 
-double field_at(const model::FieldProgram& prog, const Buckets& buckets, const std::array<double, 3>& p) {
-    const std::vector<uint32_t>* list = buckets.at(p);
-    if (!list) return 0;
-    double f = 0;
-    for (uint32_t i : *list) f += fieldd::cone_field_d(p[0], p[1], p[2], prog.prims.data() + size_t(i) * CM_PRIM_STRIDE);
-    return f;
+double term_at(const model::FieldProgram& prog, size_t i, const std::array<double, 3>& p) {
+    return fieldd::term_field_d(p[0], p[1], p[2], prog.prims.data() + size_t(prog.bounds[i].slot) * CM_PRIM_STRIDE);
 }
+
+struct Query {
+    const model::FieldProgram& prog;
+    const Buckets& buckets;
+    double band;  // min-combined: bucket lists are exact below this value
+
+    double at(const std::array<double, 3>& p) const {
+        const std::vector<uint32_t>* list = buckets.at(p);
+        if (!prog.is_distance()) {
+            double f = 0;
+            if (list)
+                for (uint32_t i : *list) f += term_at(prog, i, p);
+            return f;
+        }
+        double f = INFINITY;
+        if (list)
+            for (uint32_t i : *list) f = std::min(f, term_at(prog, i, p));
+        if (f < band) return f;
+        // Far from the tree: every term, cheapest lower bound first (O(terms)).
+        std::vector<std::pair<double, uint32_t>> order;
+        order.reserve(prog.size());
+        for (size_t i = 0; i < prog.size(); ++i) {
+            model::Point lo, hi;
+            model::term_box(prog, i, 0.0, lo, hi);  // segments' box grown by rmax
+            double d2 = 0;
+            for (size_t d = 0; d < 3; ++d) {
+                const double e = std::max({lo[d] - p[d], 0.0, p[d] - hi[d]});
+                d2 += e * e;
+            }
+            order.emplace_back(std::sqrt(d2) - 2 * prog.bounds[i].rmax, uint32_t(i));
+        }
+        std::sort(order.begin(), order.end());
+        for (const auto& [lb, i] : order) {
+            if (lb > f) break;
+            f = std::min(f, term_at(prog, i, p));
+        }
+        return f;
+    }
+};
 
 }  // namespace
 
 FieldSamples evaluate_points(const model::FieldProgram& prog, const std::vector<std::array<double, 3>>& points) {
     FieldSamples out;
-    out.iso = double(CM_ISO);
+    const bool dist = prog.is_distance();
+    out.iso = dist ? 0.0 : double(CM_ISO);
     out.values.resize(points.size());
     out.gradients.resize(points.size());
     out.inside.resize(points.size());
-    const Buckets buckets(prog);
-    // Step of the central differences: small against the smallest support radius (the
-    // length scale of the field), large against double rounding of the coordinates.
-    double min_support = INFINITY;
-    for (const auto& b : prog.bounds) min_support = std::min(min_support, b.support_radius);
-    if (!std::isfinite(min_support)) min_support = 1;
+    // Length scale of the field: the smallest support radius (summed) or radius (distance).
+    double scale_len = INFINITY;
+    for (const auto& b : prog.bounds) scale_len = std::min(scale_len, dist ? b.rmin : b.support_radius);
+    if (!std::isfinite(scale_len) || !(scale_len > 0)) scale_len = 1;
+    // Distance fields: exact from the buckets within a band of a few radii of the tree.
+    double rmax = 0;
+    for (const auto& b : prog.bounds) rmax = std::max(rmax, b.rmax);
+    const double band = dist ? std::max(4 * rmax, 1e-6) : 0.0;
+    const Buckets buckets(prog, band);
+    const Query q{prog, buckets, band};
     for (size_t k = 0; k < points.size(); ++k) {
         const auto& p = points[k];
-        const double f = field_at(prog, buckets, p);
+        const double f = q.at(p);
         out.values[k] = f;
-        out.inside[k] = f >= out.iso;
+        out.inside[k] = dist ? f <= 0 : f >= out.iso;
+        // Step of the central differences: small against the field's length scale,
+        // large against double rounding of the coordinates.
         const double scale = 1 + std::max({std::fabs(p[0]), std::fabs(p[1]), std::fabs(p[2])});
-        const double h = std::max(1e-5 * min_support, 1e-10 * scale);
+        const double h = std::max(1e-5 * scale_len, 1e-10 * scale);
         for (size_t d = 0; d < 3; ++d) {
             std::array<double, 3> a = p, b = p;
             a[d] += h;
             b[d] -= h;
-            out.gradients[k][d] = (field_at(prog, buckets, a) - field_at(prog, buckets, b)) / (2 * h);
+            out.gradients[k][d] = (q.at(a) - q.at(b)) / (2 * h);
         }
     }
     return out;

@@ -1134,7 +1134,7 @@ struct Service::Impl {
                             std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
                         const Clock::time_point t0 = Clock::now();
                         const Skeleton sk = Skeleton::from_spec(*spec);
-                        const model::FieldProgram prog = model::build_blobtree(sk, spec->model);
+                        const model::FieldProgram prog = model::build(sk, spec->model);
                         task->samples = evaluate_points(prog, *points);
                         task->skeleton_hash = sk.hash();
                         metrics.observe_field_compute(ms_between(t0, Clock::now()) * 1e-3, points->size());

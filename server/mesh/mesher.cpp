@@ -15,9 +15,13 @@ using clock_type = std::chrono::steady_clock;
 double ms_since(clock_type::time_point t0) {
     return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
 }
-// Field units. Near the surface samples change by 0.05-1 per voxel, so moving a sample
+// Summed fields: near the surface samples change by 0.05-1 per voxel, so moving a sample
 // this close to the iso-value outward moves the surface by at most ~0.002 voxel.
+// Distance fields change by about one voxel per voxel: the snap is a fraction of it.
 constexpr float kIsoSnap = 1e-4f;
+float iso_snap(const compute::SparseField& f) {
+    return f.combine == CM_COMBINE_MIN ? kIsoSnap * float(f.voxel) : kIsoSnap;
+}
 void init_openvdb() {
     static std::once_flag once;
     std::call_once(once, [] { openvdb::initialize(); });
@@ -28,7 +32,8 @@ openvdb::FloatGrid::Ptr to_grid(const compute::SparseField& f) {
     init_openvdb();
     using LeafT = openvdb::FloatTree::LeafNodeType;
     static_assert(LeafT::DIM == CM_BRICK, "bricks must match OpenVDB leaves");
-    auto grid = openvdb::FloatGrid::create(CM_ISO);
+    auto grid = openvdb::FloatGrid::create(f.outside_value);
+    const float snap = iso_snap(f);
     grid->setTransform(openvdb::math::Transform::createLinearTransform(f.voxel));
     grid->setGridClass(openvdb::GRID_LEVEL_SET);
     grid->setName("field");
@@ -44,12 +49,12 @@ openvdb::FloatGrid::Ptr to_grid(const compute::SparseField& f) {
             // nudge such samples to the outside by far less than any visible amount.
             const float* src = f.values.data() + b * LeafT::SIZE;
             float* dst = leaf->buffer().data();
-            for (size_t v = 0; v < LeafT::SIZE; ++v) dst[v] = std::fabs(src[v]) < kIsoSnap ? kIsoSnap : src[v];
+            for (size_t v = 0; v < LeafT::SIZE; ++v) dst[v] = std::fabs(src[v]) < snap ? snap : src[v];
             leaves[b] = leaf;
         }
     });
     for (LeafT* leaf : leaves) tree.addLeaf(leaf);  // the tree takes ownership
-    for (const auto& o : f.inside_origins) tree.addTile(1, openvdb::Coord(o[0], o[1], o[2]), -CM_ISO, false);
+    for (const auto& o : f.inside_origins) tree.addTile(1, openvdb::Coord(o[0], o[1], o[2]), f.inside_value, false);
     return grid;
 }
 
@@ -107,8 +112,8 @@ TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, con
         for (size_t v = 0; v < m.vertex_count(); ++v) {
             float* n = m.normals.data() + 3 * v;
             const float len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
-            if (len > 1e-20f) {  // F grows inward: the outward normal is -grad F
-                n[0] /= -len; n[1] /= -len; n[2] /= -len;
+            if (len > 1e-20f) {  // the field is negative inside: its gradient points outward
+                n[0] /= len; n[1] /= len; n[2] /= len;
             } else {
                 n[0] = 0; n[1] = 0; n[2] = 1;  // flat field: no direction; keep it unit
             }

@@ -19,29 +19,78 @@ double wyvill(double d, double R) {
 
 namespace {
 
+constexpr double kPi = 3.14159265358979323846;
+
+Point sub(const Point& a, const Point& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+double dot(const Point& a, const Point& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+Point cross(const Point& a, const Point& b) {
+    return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
+double norm(const Point& a) { return std::sqrt(dot(a, a)); }
+Point lerp(const Point& a, const Point& b, double t) {
+    return {a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])};
+}
+
+// Closest point of triangle abc to p (Ericson, Real-Time Collision Detection 5.1.5).
+Point closest_on_triangle(const Point& p, const Point& a, const Point& b, const Point& c) {
+    const Point ab = sub(b, a), ac = sub(c, a), ap = sub(p, a);
+    const double d1 = dot(ab, ap), d2 = dot(ac, ap);
+    if (d1 <= 0 && d2 <= 0) return a;
+    const Point bp = sub(p, b);
+    const double d3 = dot(ab, bp), d4 = dot(ac, bp);
+    if (d3 >= 0 && d4 <= d3) return b;
+    const double vc = d1 * d4 - d3 * d2;
+    if (vc <= 0 && d1 >= 0 && d3 <= 0) return lerp(a, b, d1 / (d1 - d3));
+    const Point cp = sub(p, c);
+    const double d5 = dot(ab, cp), d6 = dot(ac, cp);
+    if (d6 >= 0 && d5 <= d6) return c;
+    const double vb = d5 * d2 - d1 * d6;
+    if (vb <= 0 && d2 >= 0 && d6 <= 0) return lerp(a, c, d2 / (d2 - d6));
+    const double va = d3 * d6 - d5 * d4;
+    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) return lerp(b, c, (d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    const double den = va + vb + vc;
+    if (!(std::fabs(den) > 0)) {  // degenerate triangle: fall back to its edges
+        const Point q[3] = {lerp(a, b, std::clamp(d1 / std::max(dot(ab, ab), 1e-300), 0.0, 1.0)),
+                            lerp(a, c, std::clamp(d2 / std::max(dot(ac, ac), 1e-300), 0.0, 1.0)), b};
+        Point best = q[0];
+        for (const auto& x : q)
+            if (norm(sub(p, x)) < norm(sub(p, best))) best = x;
+        return best;
+    }
+    const double v = vb / den, w = vc / den;
+    return {a[0] + ab[0] * v + ac[0] * w, a[1] + ab[1] * v + ac[1] * w, a[2] + ab[2] * v + ac[2] * w};
+}
+
 struct Cone {
-    std::array<double, 3> a, b;
-    double rca, rcb;   // skeleton cone radius at a and b
-    double offset;     // iso offset d_i
+    Point a, b;
+    double rca, rcb;   // radius at a and b (blobtree: skeleton cone radius; cone-blend: surface radius)
+    double offset = 0; // blobtree iso offset d_i
+    double rw0 = 0, rw1 = 0;  // cone-blend reaction wood at a and b
 };
 
-void append(FieldProgram& prog, const Cone& c, int32_t internode) {
-    std::array<double, 3> ba{c.b[0] - c.a[0], c.b[1] - c.a[1], c.b[2] - c.a[2]};
-    const double len2 = ba[0] * ba[0] + ba[1] * ba[1] + ba[2] * ba[2];
-    const double len = std::sqrt(len2);
+void put_cone(float* p, const Cone& c) {
+    const Point ba = sub(c.b, c.a);
+    const double len2 = dot(ba, ba);
+    p[0] = float(c.a[0]); p[1] = float(c.a[1]); p[2] = float(c.a[2]);
+    p[4] = float(ba[0]); p[5] = float(ba[1]); p[6] = float(ba[2]);
+    p[7] = float(1.0 / len2);
+    p[8] = float(std::sqrt(len2));
+    p[9] = float(c.rca);
+    p[11] = float(c.rcb - c.rca);
+}
+
+void append_wyvill(FieldProgram& prog, const Cone& c, int32_t internode) {
+    const double len = norm(sub(c.b, c.a));
     const double R = wyvill_support_for_offset(c.offset);
     const double slope = c.rcb - c.rca;
     float p[CM_PRIM_STRIDE] = {};
-    p[0] = float(c.a[0]); p[1] = float(c.a[1]); p[2] = float(c.a[2]);
+    put_cone(p, c);
     p[3] = float(CM_OP_CONE);
-    p[4] = float(ba[0]); p[5] = float(ba[1]); p[6] = float(ba[2]);
-    p[7] = float(1.0 / len2);
-    p[8] = float(len);
-    p[9] = float(c.rca);
     p[10] = float(1.0 / (R * R));
-    p[11] = float(slope);
-    prog.prims.insert(prog.prims.end(), p, p + CM_PRIM_STRIDE);
     PrimBounds b;
+    b.slot = uint32_t(prog.prims.size() / CM_PRIM_STRIDE);
+    b.opcode = CM_OP_CONE;
+    prog.prims.insert(prog.prims.end(), p, p + CM_PRIM_STRIDE);
     b.a = c.a;
     b.b = c.b;
     b.support = R;
@@ -53,8 +102,45 @@ void append(FieldProgram& prog, const Cone& c, int32_t internode) {
 
 }  // namespace
 
+double segment_distance(const Point& p, const Point& a, const Point& b) {
+    const Point ab = sub(b, a);
+    const double l2 = dot(ab, ab);
+    const double t = l2 > 0 ? std::clamp(dot(sub(p, a), ab) / l2, 0.0, 1.0) : 0.0;
+    return norm(sub(p, lerp(a, b, t)));
+}
+
+double hull4_distance(const Point& p, const Point& a, const Point& b, const Point& c, const Point& d) {
+    // Inside a non-degenerate tetrahedron: 0. Otherwise the distance to the hull is the
+    // distance to its boundary, which the four triangles cover (also when coplanar).
+    const double vol = dot(sub(b, a), cross(sub(c, a), sub(d, a)));
+    const double scale = std::max({norm(sub(b, a)), norm(sub(c, a)), norm(sub(d, a)), 1e-300});
+    if (std::fabs(vol) > 1e-12 * scale * scale * scale) {
+        const double s0 = dot(sub(b, p), cross(sub(c, p), sub(d, p)));
+        const double s1 = dot(sub(b, a), cross(sub(c, a), sub(p, a)));
+        const double s2 = dot(sub(b, a), cross(sub(p, a), sub(d, a)));
+        const double s3 = dot(sub(p, a), cross(sub(c, a), sub(d, a)));
+        const bool pos = vol > 0;
+        if ((s0 > 0) == pos && (s1 > 0) == pos && (s2 > 0) == pos && (s3 > 0) == pos) return 0.0;
+    }
+    const Point* v[4] = {&a, &b, &c, &d};
+    double best = INFINITY;
+    for (int skip = 0; skip < 4; ++skip) {
+        const Point* t[3];
+        int k = 0;
+        for (int j = 0; j < 4; ++j)
+            if (j != skip) t[k++] = v[j];
+        best = std::min(best, norm(sub(p, closest_on_triangle(p, *t[0], *t[1], *t[2]))));
+    }
+    return best;
+}
+
+FieldProgram build(const Skeleton& sk, const spec::Model& params) {
+    return params.type == "cone-blend" ? build_cone_blend(sk, params) : build_blobtree(sk, params);
+}
+
 FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
     FieldProgram prog;
+    prog.combine = CM_COMBINE_SUM;
     const auto& nodes = sk.internodes();
     prog.prims.reserve(nodes.size() * CM_PRIM_STRIDE);
     prog.bounds.reserve(nodes.size());
@@ -84,22 +170,208 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         }
         c.rca = rb - c.offset;
         c.rcb = rt - c.offset;
-        append(prog, c, int32_t(i));
+        append_wyvill(prog, c, int32_t(i));
+    }
+    prog.description = describe(params);
+    return prog;
+}
+
+namespace {
+
+// Reaction wood of every internode (seed 000 eq 6, docs/model.md): a branch axis starts
+// at a lateral (an internode that does not start at its parent's end) and follows its
+// continuations; t runs from 0 at the axis base to 1 at its farthest tip. The trunk's
+// axis (from the root) gets none. Delta r is the spec's number, or "auto": from the
+// static moment M = |sum over the limb of V_j (c_j - p)_horizontal| (unit density; V_j
+// and c_j each internode's frustum volume and centroid, p the junction) as
+// Delta r = min(0.5 r_b, 0.01 M / (pi r_b^3)), r_b the lateral's base radius
+// (4 M / (pi r_b^3) is the bending stress at the branch base). A fixed Delta r is
+// capped at r_b too.
+struct Reaction {
+    std::vector<double> rw0, rw1;  // reaction wood at each internode's start and end
+};
+
+Reaction reaction_wood(const Skeleton& sk, const spec::Model& params) {
+    const auto& nodes = sk.internodes();
+    const size_t n = nodes.size();
+    Reaction r;
+    r.rw0.assign(n, 0.0);
+    r.rw1.assign(n, 0.0);
+    if (!params.reaction_wood_auto && !(params.reaction_wood > 0)) return r;
+    std::vector<uint32_t> order;  // breadth first from the root: parents before children
+    order.reserve(n);
+    order.push_back(sk.root());
+    for (size_t k = 0; k < order.size(); ++k)
+        for (uint32_t c : nodes[order[k]].children) order.push_back(c);
+    // Subtree volume and volume-weighted centroid sums, children before parents.
+    std::vector<double> vol(n, 0.0);
+    std::vector<Point> moment(n, Point{0, 0, 0});
+    for (size_t k = n; k-- > 0;) {
+        const uint32_t i = order[k];
+        const Internode& in = nodes[i];
+        const double rb = in.base_radius, rt = in.tip_radius, L = in.length();
+        const double q = rb * rb + rb * rt + rt * rt;
+        const double V = kPi * L * q / 3.0;
+        const double zc = (rb * rb + 2 * rb * rt + 3 * rt * rt) / (4.0 * q);  // frustum centroid along the axis
+        const Point c = lerp(in.start, in.end, zc);
+        vol[i] += V;
+        for (int d = 0; d < 3; ++d) moment[i][d] += V * c[d];
+        if (in.parent >= 0) {
+            vol[in.parent] += vol[i];
+            for (int d = 0; d < 3; ++d) moment[in.parent][d] += moment[i][d];
+        }
+    }
+    // Arc length along each axis: s0 at each internode's start, and each axis' length.
+    std::vector<double> s0(n, 0.0);
+    std::vector<uint32_t> axis(n, 0);
+    std::vector<double> axis_len(n, 0.0);  // indexed by the axis' base internode
+    for (uint32_t i : order) {
+        const Internode& in = nodes[i];
+        if (in.parent < 0 || !in.continuation) {
+            axis[i] = i;
+            s0[i] = 0;
+        } else {
+            axis[i] = axis[in.parent];
+            s0[i] = s0[in.parent] + nodes[in.parent].length();
+        }
+        axis_len[axis[i]] = std::max(axis_len[axis[i]], s0[i] + in.length());
+    }
+    std::vector<double> dr(n, 0.0);  // per axis base
+    for (uint32_t i = 0; i < n; ++i) {
+        const Internode& in = nodes[i];
+        if (in.parent < 0 || in.continuation) continue;
+        const double rb = in.base_radius;
+        double d = params.reaction_wood;
+        if (params.reaction_wood_auto) {
+            const double hx = moment[i][0] - vol[i] * in.start[0], hy = moment[i][1] - vol[i] * in.start[1];
+            const double M = std::sqrt(hx * hx + hy * hy);
+            d = 0.01 * M / (kPi * rb * rb * rb);
+        }
+        dr[i] = std::min(d, 0.5 * rb * (params.reaction_wood_auto ? 1.0 : 2.0));
+    }
+    for (uint32_t i = 0; i < n; ++i) {
+        const uint32_t ax = axis[i];
+        const double d = dr[ax];
+        if (!(d > 0)) continue;
+        const double len = axis_len[ax];
+        r.rw0[i] = d * (1.0 - s0[i] / len);
+        r.rw1[i] = d * std::max(0.0, 1.0 - (s0[i] + nodes[i].length()) / len);
+    }
+    return r;
+}
+
+Cone cb_cone(const Internode& in, const Reaction& rw, size_t i) {
+    Cone c;
+    c.a = in.start;
+    c.b = in.end;
+    c.rca = in.base_radius;
+    c.rcb = in.tip_radius;
+    c.rw0 = rw.rw0[i];
+    c.rw1 = rw.rw1[i];
+    return c;
+}
+
+void put_cb(float* p, const Cone& c, const std::array<float, 3>& y) {
+    put_cone(p, c);
+    p[10] = float(c.rw0);
+    p[12] = float(c.rw1 - c.rw0);
+    p[13] = y[0];
+    p[14] = y[1];
+    p[15] = y[2];
+}
+
+double cone_rmax(const Cone& c) { return std::max(c.rca, c.rcb) + std::max(c.rw0, c.rw1); }
+double cone_rmin(const Cone& c) { return std::min(c.rca, c.rcb); }
+
+}  // namespace
+
+FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
+    FieldProgram prog;
+    prog.combine = CM_COMBINE_MIN;
+    const auto& nodes = sk.internodes();
+    const Reaction rw = reaction_wood(sk, params);
+    // z is up: compression wood (gymnosperms) on the underside, tension wood
+    // (angiosperms) on the upper side.
+    const std::array<float, 3> y = params.division == "gymnosperm" ? std::array<float, 3>{0, 0, -1}
+                                                                     : std::array<float, 3>{0, 0, 1};
+    const bool linear = params.radius_blend == "linear";
+    prog.prims.reserve(nodes.size() * 2 * CM_PRIM_STRIDE);
+    prog.bounds.reserve(nodes.size());
+    for (size_t i = 0; i < nodes.size(); ++i) {
+        const Internode& in = nodes[i];
+        const Cone child = cb_cone(in, rw, i);
+        PrimBounds b;
+        b.slot = uint32_t(prog.prims.size() / CM_PRIM_STRIDE);
+        b.internode = int32_t(i);
+        if (in.parent < 0) {
+            if (!in.children.empty()) continue;  // its pairs with its children cover it
+            float p[CM_PRIM_STRIDE] = {};
+            put_cb(p, child, y);
+            p[3] = float(CM_OP_CB_CONE);
+            prog.prims.insert(prog.prims.end(), p, p + CM_PRIM_STRIDE);
+            b.opcode = CM_OP_CB_CONE;
+            b.a = child.a;
+            b.b = child.b;
+            const double len = in.length();
+            b.lipschitz = 1.0 + (std::fabs(child.rcb - child.rca) + std::fabs(child.rw1 - child.rw0)) / len;
+            b.rmin = cone_rmin(child);
+            b.rmax = cone_rmax(child);
+            prog.bounds.push_back(b);
+            continue;
+        }
+        const Internode& par = nodes[in.parent];
+        const Cone parent = cb_cone(par, rw, size_t(in.parent));
+        float p[2 * CM_PRIM_STRIDE] = {};
+        put_cb(p, parent, y);
+        put_cb(p + CM_PRIM_STRIDE, child, y);
+        p[3] = float(CM_OP_CB_PAIR);
+        p[13] = linear ? 1.0f : 0.0f;
+        double swell = 0;
+        if (params.swelling && !in.continuation) {
+            // Cubic swelling: the lateral's radius reaches its parent's at the point where
+            // their skeletons meet, fading over swelling_extent parent radii.
+            const double rp = par.base_radius + in.parent_t * (par.tip_radius - par.base_radius);
+            swell = std::max(0.0, rp - in.base_radius);
+            const double ext = std::min(params.swelling_extent * rp, in.length());
+            if (swell > 0) {
+                p[14] = float(swell);
+                p[15] = float(in.length() / ext);
+            }
+        }
+        p[CM_PRIM_STRIDE + 3] = 0.0f;  // continuation slot
+        prog.prims.insert(prog.prims.end(), p, p + 2 * CM_PRIM_STRIDE);
+        b.opcode = CM_OP_CB_PAIR;
+        b.a = parent.a;
+        b.b = parent.b;
+        b.a2 = child.a;
+        b.b2 = child.b;
+        b.rmin = std::min(cone_rmin(parent), cone_rmin(child));
+        b.rmax = std::max(cone_rmax(parent), cone_rmax(child) + swell);
+        prog.bounds.push_back(b);
     }
     prog.description = describe(params);
     return prog;
 }
 
 std::string describe(const spec::Model& params) {
-    char buf[160];
+    char buf[256];
+    if (params.type == "cone-blend") {
+        char rw[48];
+        if (params.reaction_wood_auto) std::snprintf(rw, sizeof rw, "auto");
+        else std::snprintf(rw, sizeof rw, "%.17g", params.reaction_wood);
+        std::snprintf(buf, sizeof buf, "cone-blend-v1 radius_blend=%s swelling=%d swelling_extent=%.17g division=%s reaction_wood=%s",
+                      params.radius_blend.c_str(), params.swelling ? 1 : 0, params.swelling_extent,
+                      params.division.c_str(), rw);
+        return buf;
+    }
     std::snprintf(buf, sizeof buf, "%s-v1 bulge_reduction=%d bulge_factor=%.17g junction=%s", params.type.c_str(),
                   params.bulge_reduction ? 1 : 0, params.bulge_factor, params.junction.c_str());
     return buf;
 }
 
-double prim_distance(const FieldProgram& prog, size_t i, const std::array<double, 3>& p) {
-    const float* P = prog.prims.data() + i * CM_PRIM_STRIDE;
+double prim_distance(const FieldProgram& prog, size_t i, const Point& p) {
     const PrimBounds& b = prog.bounds[i];
+    const float* P = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
     const double dx = p[0] - b.a[0], dy = p[1] - b.a[1], dz = p[2] - b.a[2];
     const double bx = b.b[0] - b.a[0], by = b.b[1] - b.a[1], bz = b.b[2] - b.a[2];
     const double len2 = bx * bx + by * by + bz * bz;
@@ -111,6 +383,70 @@ double prim_distance(const FieldProgram& prog, size_t i, const std::array<double
     const double dr = std::max(h - (double(P[9]) + t * double(P[11])), 0.0);
     const double ax = (traw - t) * std::sqrt(len2);
     return std::sqrt(ax * ax + dr * dr);
+}
+
+void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point& hi) {
+    const PrimBounds& b = prog.bounds[i];
+    double grow = b.support_radius;
+    if (b.opcode != CM_OP_CONE) grow = b.rmax + band;
+    for (int k = 0; k < 3; ++k) {
+        lo[k] = std::min(b.a[k], b.b[k]);
+        hi[k] = std::max(b.a[k], b.b[k]);
+        if (b.opcode == CM_OP_CB_PAIR) {
+            lo[k] = std::min({lo[k], b.a2[k], b.b2[k]});
+            hi[k] = std::max({hi[k], b.a2[k], b.b2[k]});
+        }
+        lo[k] -= grow;
+        hi[k] += grow;
+    }
+}
+
+std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
+    const PrimBounds& b = prog.bounds[i];
+    if (b.opcode == CM_OP_CONE) {
+        const double d = prim_distance(prog, i, p);
+        const double dlow = std::max(0.0, d - b.lipschitz * rho);
+        const double dhigh = d + b.lipschitz * rho;
+        // float rounding margin: the kernel works in float on values in [0, 1]
+        return {wyvill(dhigh, b.support) - 1e-5, wyvill(dlow, b.support) + 1e-5};
+    }
+    // Distances in float carry a rounding error relative to the coordinates' size.
+    const double scale = std::max({std::fabs(p[0]), std::fabs(p[1]), std::fabs(p[2])}) + rho + b.rmax;
+    const double eps = 1e-6 + 1e-6 * scale;
+    if (b.opcode == CM_OP_CB_CONE) {
+        const float* P = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+        // f = d - r(t) - rw(t) (1 + n.y) / 2 with |grad| <= lipschitz except for the
+        // reaction term's direction factor, bounded by its range instead.
+        const Point ab = sub(b.b, b.a);
+        const double t = std::clamp(dot(sub(p, b.a), ab) / dot(ab, ab), 0.0, 1.0);
+        const double d = norm(sub(p, lerp(b.a, b.b, t)));
+        const double r = double(P[9]) + t * double(P[11]);
+        const double rw = std::max(double(P[10]), double(P[10]) + double(P[12]));
+        const double f = d - r;
+        return {f - b.lipschitz * rho - rw - eps, f + b.lipschitz * rho + eps};
+    }
+    // CB_PAIR: the segment joining the closest points lies in the hull of both
+    // skeletons, so e(x) >= dist(x, hull); and e(x) <= min(d1, d2). r(x) is a convex
+    // combination of the two cones' radii (plus swelling and reaction wood, both >= 0),
+    // so it lies in [rmin, rmax]. Distances are 1-Lipschitz.
+    // For the upper bound r(x) >= min(r1(x), r2(x)) >= the cones' own radii at the
+    // closest points (swelling and reaction wood only add), each Lipschitz with
+    // |slope| / length.
+    const double dh = hull4_distance(p, b.a, b.b, b.a2, b.b2);
+    const float* P = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+    const float* Q = P + CM_PRIM_STRIDE;
+    auto cone_at = [&](const Point& a, const Point& bb, const float* S, double& dist, double& lip) {
+        const Point ab = sub(bb, a);
+        const double t = std::clamp(dot(sub(p, a), ab) / dot(ab, ab), 0.0, 1.0);
+        dist = norm(sub(p, lerp(a, bb, t)));
+        lip = std::fabs(double(S[11])) / norm(ab);
+        return double(S[9]) + t * double(S[11]);
+    };
+    double d1, d2, l1, l2;
+    const double r1 = cone_at(b.a, b.b, P, d1, l1);
+    const double r2 = cone_at(b.a2, b.b2, Q, d2, l2);
+    const double upper = std::min(d1, d2) - std::min(r1, r2) + rho * (1.0 + std::max(l1, l2));
+    return {dh - rho - b.rmax - eps, upper + eps};
 }
 
 }  // namespace cambium::model

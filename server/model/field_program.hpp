@@ -1,14 +1,15 @@
-// Field program: the flat list of skeletal primitives a model builds from a skeleton,
-// in the layout of kernels/field.h, plus what the evaluator needs to bound each one.
+// Field program: the flat list of terms a model builds from a skeleton, in the layout of
+// kernels/field.h, plus what the evaluator needs to bound each term.
 //
-// Contract: build_blobtree() takes a skeleton built from a validated spec; it never
-// throws for caller data. Every primitive's field is zero outside its support capsule
-// (segment a-b inflated by support_radius), and the surface of a lone primitive lies at
-// its internode's nominal radius (base_radius at the start, tip_radius at the end).
+// Contract: build() takes a skeleton built from a validated spec; it never throws for
+// caller data. Each term comes with a box beyond which it cannot matter (term_box) and
+// conservative bounds of its value over any ball (term_bounds); the evaluator relies on
+// both for exactness, so every builder states them for the math it emits.
 #pragma once
 #include <array>
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "kernels/field.h"
@@ -16,20 +17,31 @@
 
 namespace cambium::model {
 
+using Point = std::array<double, 3>;
+
 struct PrimBounds {
-    std::array<double, 3> a{}, b{};  // skeletal segment
-    double support_radius = 0;       // field is 0 beyond this distance from the segment
-    double support = 0;              // R: support of the distance field itself
-    double lipschitz = 1;            // bound on |grad d| of the primitive's distance
-    int32_t internode = -1;          // skeleton index it came from
+    uint32_t slot = 0;               // first slot of the term in FieldProgram::prims
+    int32_t opcode = 0;              // CM_OP_*
+    Point a{}, b{};                  // skeletal segment (the parent's, for a pair)
+    Point a2{}, b2{};                // CB_PAIR: the child's segment
+    double support_radius = 0;       // CONE: field is 0 beyond this distance from the segment
+    double support = 0;              // CONE: R, support of the distance field itself
+    double lipschitz = 1;            // CONE, CB_CONE: bound on |grad| of the distance part
+    double rmin = 0, rmax = 0;       // CB_*: bounds of the radius r(x) the term subtracts
+    int32_t internode = -1;          // skeleton index it came from (the child, for a pair)
 };
 
 struct FieldProgram {
-    std::vector<float> prims;        // CM_PRIM_STRIDE floats per primitive
-    std::vector<PrimBounds> bounds;  // one per primitive
+    std::vector<float> prims;        // CM_PRIM_STRIDE floats per slot
+    std::vector<PrimBounds> bounds;  // one per term
+    uint32_t combine = CM_COMBINE_SUM;
     std::string description;         // canonical text of the model parameters (cache key part)
     size_t size() const { return bounds.size(); }
+    bool is_distance() const { return combine == CM_COMBINE_MIN; }
 };
+
+// The model the spec names ("blobtree" or "cone-blend").
+FieldProgram build(const Skeleton& skeleton, const spec::Model& params);
 
 // seed 001 section 3.1: one skeletal cone per internode with r_cb = r_b - r_t and
 // iso offset d_i = r_t (generalised to d_i = min(r_b, r_t) when the tip is thicker),
@@ -38,18 +50,36 @@ struct FieldProgram {
 // branch by bulge_factor * r_Bt, at most 90% of its length).
 FieldProgram build_blobtree(const Skeleton& skeleton, const spec::Model& params);
 
+// seed 000 section 2 (Hart & Baker): f = min over (parent, child) internode pairs of the
+// cone blend e(x) - r(x), with the radius blend, cubic swelling and reaction wood the
+// parameters select; an internode with no connection is a lone cone. See docs/model.md.
+FieldProgram build_cone_blend(const Skeleton& skeleton, const spec::Model& params);
+
 // Canonical text of a model's parameters after defaults (part of every cache key).
 std::string describe(const spec::Model& params);
+
+// Axis-aligned box outside which term i cannot matter: a summed term is 0 there, a
+// min-combined term is >= band there.
+void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point& hi);
+
+// Conservative bounds {lower, upper} of term i's value (the summed field, or the
+// min-combined distance) over the ball of radius rho around p, including the float
+// rounding of the kernels.
+std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho);
 
 // The support radius R of the Wyvill field (1 - d^2/R^2)^3 whose value at distance
 // `offset` equals CM_ISO.
 double wyvill_support_for_offset(double offset);
 
-// Host-side double-precision distance from point p to primitive i's skeletal cone,
+// Host-side double-precision distance from point p to a CONE term's skeletal cone,
 // matching the kernel's distance (used for conservative bounds).
-double prim_distance(const FieldProgram& prog, size_t i, const std::array<double, 3>& p);
+double prim_distance(const FieldProgram& prog, size_t i, const Point& p);
 
 // Wyvill kernel value for a distance d and support R (double precision).
 double wyvill(double d, double R);
+
+// Distance from p to the segment [a, b] and to the convex hull of four points.
+double segment_distance(const Point& p, const Point& a, const Point& b);
+double hull4_distance(const Point& p, const Point& a, const Point& b, const Point& c, const Point& d);
 
 }  // namespace cambium::model

@@ -223,8 +223,19 @@ Model parse_model(const json& v) {
     Model m;
     if (const json* t = find(v, "type")) {
         const std::string& s = get_string(*t, Ptr(ptr, "type"));
-        if (s != "blobtree") invalid(Ptr(ptr, "type"), "unknown model type " + quote_str(s) + "; v1 supports \"blobtree\"");
+        if (s != "blobtree" && s != "cone-blend")
+            invalid(Ptr(ptr, "type"), "unknown model type " + quote_str(s) + "; expected \"blobtree\" or \"cone-blend\"");
         m.type = s;
+    }
+    // Parameters belong to one model type; on the other they would be silently ignored.
+    static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "junction"};
+    static const std::vector<const char*> cone_blend_only = {"radius_blend", "swelling", "swelling_extent",
+                                                             "division", "reaction_wood"};
+    const bool cone = m.type == "cone-blend";
+    for (const char* k : cone ? blobtree_only : cone_blend_only) {
+        if (find(v, k))
+            invalid(Ptr(ptr, k), std::string("\"") + k + "\" applies to model type \"" + (cone ? "blobtree" : "cone-blend") +
+                                     "\", not \"" + m.type + "\"");
     }
     if (const json* b = find(v, "bulge_reduction")) {
         if (!b->is_boolean()) invalid(Ptr(ptr, "bulge_reduction"), "must be a boolean, got " + kind_of(*b));
@@ -239,6 +250,40 @@ Model parse_model(const json& v) {
         const std::string& s = get_string(*j, Ptr(ptr, "junction"));
         if (s != "smooth") invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; v1 supports \"smooth\"");
         m.junction = s;
+    }
+    if (const json* j = find(v, "radius_blend")) {
+        const std::string& s = get_string(*j, Ptr(ptr, "radius_blend"));
+        if (s != "spatial" && s != "linear")
+            invalid(Ptr(ptr, "radius_blend"), "unknown radius_blend " + quote_str(s) + "; expected \"spatial\" or \"linear\"");
+        m.radius_blend = s;
+    }
+    if (const json* b = find(v, "swelling")) {
+        if (!b->is_boolean()) invalid(Ptr(ptr, "swelling"), "must be a boolean, got " + kind_of(*b));
+        m.swelling = b->get<bool>();
+    }
+    if (const json* f = find(v, "swelling_extent")) {
+        double d = get_number(*f, Ptr(ptr, "swelling_extent"));
+        if (d < 0.25 || d > 8) invalid(Ptr(ptr, "swelling_extent"), "swelling_extent " + num(d) + " is outside [0.25, 8]");
+        m.swelling_extent = d;
+    }
+    if (const json* j = find(v, "division")) {
+        const std::string& s = get_string(*j, Ptr(ptr, "division"));
+        if (s != "gymnosperm" && s != "angiosperm")
+            invalid(Ptr(ptr, "division"), "unknown division " + quote_str(s) + "; expected \"gymnosperm\" or \"angiosperm\"");
+        m.division = s;
+    }
+    if (const json* r = find(v, "reaction_wood")) {
+        const Ptr pr(ptr, "reaction_wood");
+        if (r->is_string()) {
+            if (r->get_ref<const std::string&>() != "auto")
+                invalid(pr, "must be a number >= 0 or \"auto\", got " + quote_str(r->get_ref<const std::string&>()));
+            m.reaction_wood_auto = true;
+        } else {
+            if (!r->is_number()) invalid(pr, "must be a number >= 0 or \"auto\", got " + kind_of(*r));
+            double d = get_number(*r, pr);
+            if (d < 0) invalid(pr, "reaction_wood " + num(d) + " must be >= 0");
+            m.reaction_wood = d;
+        }
     }
     return m;
 }
@@ -474,7 +519,8 @@ const std::vector<ObjectFields>& accepted_fields() {
         {"", {"version", "format", "skeleton", "model", "mesh", "draco"}},
         {"/skeleton", {"internodes"}},
         {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius"}},
-        {"/model", {"type", "bulge_reduction", "bulge_factor", "junction"}},
+        {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "radius_blend", "swelling", "swelling_extent",
+                    "division", "reaction_wood"}},
         {"/mesh", {"voxel_size"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
     };

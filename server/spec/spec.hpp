@@ -30,11 +30,20 @@ struct Internode {
 };
 
 // "model": field model and its parameters. Defaults are the documented ones.
+// Parameters of one model type are rejected (422, naming them) on the other type.
 struct Model {
-    std::string type = "blobtree";   // only "blobtree" in v1; later issues add models
+    std::string type = "blobtree";   // "blobtree" (seed 001) or "cone-blend" (seed 000)
+    // blobtree
     bool bulge_reduction = true;     // shorten a basal internode continuing into one branch
     double bulge_factor = 1.75;      // delta_A = bulge_factor * r_Bt (seed 001 eq. 3)
     std::string junction = "smooth"; // "smooth" = summation blend; later: "pcm"
+    // cone-blend (Hart & Baker, seed 000 section 2)
+    std::string radius_blend = "linear";  // "spatial" (eq 4) or "linear" (eq 5)
+    bool swelling = true;            // cubic swelling of a lateral's base to its parent's radius
+    double swelling_extent = 1.5;    // swelling length, in parent radii at the junction
+    std::string division = "angiosperm";  // "angiosperm" (tension wood up) or "gymnosperm" (down)
+    bool reaction_wood_auto = false; // "reaction_wood": "auto" (static moment estimate)
+    double reaction_wood = 0;        // Delta r (eq 6) in spec units when not auto
 };
 
 // "mesh": sampling of the implicit surface.

@@ -27,15 +27,39 @@ struct Built {
     model::FieldProgram prog;
 };
 
-Built build(uint64_t seed, int n, double voxel, double twig = 0.03) {
+// Every model and opcode the kernels know: the blobtree's summed cones, and the cone
+// blend with each radius blend, swelling on and off, and reaction wood both ways.
+const std::vector<nlohmann::json>& models() {
+    static const std::vector<nlohmann::json> m = {
+        {{"type", "blobtree"}},
+        {{"type", "cone-blend"}, {"radius_blend", "linear"}, {"division", "gymnosperm"}, {"reaction_wood", "auto"}},
+        {{"type", "cone-blend"}, {"radius_blend", "spatial"}, {"swelling", false}, {"reaction_wood", 0.02}},
+    };
+    return m;
+}
+
+Built build(uint64_t seed, int n, double voxel, double twig = 0.03, const nlohmann::json& model = models()[0]) {
     test::RandomTreeOptions o;
     o.twig_radius = twig;
     o.internodes = n;
     o.voxel = voxel;
-    auto s = spec::parse(test::random_tree(seed, o));
+    auto doc = test::random_tree(seed, o);
+    doc["model"] = model;
+    auto s = spec::parse(doc);
     auto sk = Skeleton::from_spec(s);
-    auto prog = model::build_blobtree(sk, s.model);
+    auto prog = model::build(sk, s.model);
     return {s, sk, prog};
+}
+
+// The kernel output (negative inside) over every term of the program, on the host.
+float output_all(const model::FieldProgram& prog, const std::vector<uint32_t>& all, float band, float x, float y,
+                 float z) {
+    return kern::program_field(x, y, z, prog.prims.data(), all.data(), 0, uint32_t(all.size()), prog.combine, band);
+}
+std::vector<uint32_t> all_slots(const model::FieldProgram& prog) {
+    std::vector<uint32_t> all(prog.size());
+    for (uint32_t i = 0; i < all.size(); ++i) all[i] = prog.bounds[i].slot;
+    return all;
 }
 
 // Absolute tolerance on F (values in [0, n]): float rounding and FMA contraction differ
@@ -45,9 +69,10 @@ constexpr float kTol = 2e-5f;
 }  // namespace
 
 TEST(DeviceHost, BrickKernelMatchesHostOnEveryVoxel) {
+    for (size_t mi = 0; mi < models().size(); ++mi)
     for (uint64_t seed : {11u, 12u, 13u}) {
-        SCOPED_TRACE("seed " + std::to_string(seed));
-        auto b = build(seed, 30, 0.02);
+        SCOPED_TRACE("seed " + std::to_string(seed) + " model " + models()[mi].dump());
+        auto b = build(seed, 30, 0.02, 0.03, models()[mi]);
         auto rt = runtime();
         auto f = compute::evaluate(*rt, b.prog, b.spec.mesh.voxel_size);
         ASSERT_GT(f.eval_origins.size(), 200u);  // >= 100k voxels compared over the seeds
@@ -68,14 +93,16 @@ TEST(DeviceHost, BrickKernelMatchesHostOnEveryVoxel) {
             }
         }
         EXPECT_GE(compared, 100000u);
-        std::printf("seed %llu: %zu voxels, max |device - host| = %.3g\n", (unsigned long long)seed, compared, worst);
+        std::printf("seed %llu model %zu: %zu voxels, max |device - host| = %.3g\n", (unsigned long long)seed, mi, compared,
+                    worst);
     }
 }
 
 TEST(DeviceHost, GradientKernelMatchesHostAtRandomPoints) {
+    for (size_t mi = 0; mi < models().size(); ++mi) {
     const uint64_t seed = 21;
-    SCOPED_TRACE("seed " + std::to_string(seed));
-    auto b = build(seed, 30, 0.02);
+    SCOPED_TRACE("seed " + std::to_string(seed) + " model " + models()[mi].dump());
+    auto b = build(seed, 30, 0.02, 0.03, models()[mi]);
     auto rt = runtime();
     auto f = compute::evaluate(*rt, b.prog, b.spec.mesh.voxel_size);
     ASSERT_FALSE(f.eval_origins.empty());
@@ -95,14 +122,11 @@ TEST(DeviceHost, GradientKernelMatchesHostAtRandomPoints) {
     ASSERT_EQ(g.size(), pts.size());
     // Host: the same central differences over ALL primitives (not a brick list), which
     // also checks that the per-brick lists miss no primitive that matters.
-    std::vector<uint32_t> all(b.prog.size());
-    for (uint32_t i = 0; i < all.size(); ++i) all[i] = i;
+    const std::vector<uint32_t> all = all_slots(b.prog);
     double worst = 0;
     for (size_t i = 0; i < n; ++i) {
         const float e = float(eps);
-        auto F = [&](float x, float y, float z) {
-            return kern::sum_field(x, y, z, b.prog.prims.data(), all.data(), 0, uint32_t(all.size()));
-        };
+        auto F = [&](float x, float y, float z) { return output_all(b.prog, all, f.band, x, y, z); };
         const float x = pts[3 * i], y = pts[3 * i + 1], z = pts[3 * i + 2];
         const float hx = (F(x + e, y, z) - F(x - e, y, z)) * (0.5f / e);
         const float hy = (F(x, y + e, z) - F(x, y - e, z)) * (0.5f / e);
@@ -117,30 +141,30 @@ TEST(DeviceHost, GradientKernelMatchesHostAtRandomPoints) {
             return;
         }
     }
-    std::printf("%zu points, max |device - host| gradient component = %.3g\n", n, worst);
+    std::printf("model %zu: %zu points, max |device - host| gradient component = %.3g\n", mi, n, worst);
+    }
 }
 
 TEST(SparseField, SkippedBricksAreOnTheRightSide) {
-    // Outside bricks must have F < iso and inside bricks F >= iso at every voxel of the
-    // brick grown by one voxel: checked on the host against all primitives.
+    // Inside bricks must be inside and skipped bricks outside at every voxel of the brick
+    // grown by one voxel: checked on the host against all terms, for every model.
+    for (size_t mi = 0; mi < models().size(); ++mi) {
     const uint64_t seed = 31;
-    SCOPED_TRACE("seed " + std::to_string(seed));
-    auto b = build(seed, 25, 0.02, 0.12);
+    SCOPED_TRACE("seed " + std::to_string(seed) + " model " + models()[mi].dump());
+    auto b = build(seed, 25, 0.02, 0.12, models()[mi]);
     auto rt = runtime();
     auto f = compute::evaluate(*rt, b.prog, b.spec.mesh.voxel_size);
     ASSERT_GT(f.stats.inside_bricks, 0u);
     ASSERT_GT(f.stats.outside_bricks, 0u);
-    std::vector<uint32_t> all(b.prog.size());
-    for (uint32_t i = 0; i < all.size(); ++i) all[i] = i;
+    const std::vector<uint32_t> all = all_slots(b.prog);
     const float h = float(f.voxel);
-    auto F = [&](int x, int y, int z) {
-        return kern::sum_field(x * h, y * h, z * h, b.prog.prims.data(), all.data(), 0, uint32_t(all.size()));
-    };
+    // The kernel output: negative inside for every model.
+    auto F = [&](int x, int y, int z) { return output_all(b.prog, all, f.band, x * h, y * h, z * h); };
     for (const auto& o : f.inside_origins)
         for (int x = -1; x <= 8; ++x)
             for (int y = -1; y <= 8; ++y)
                 for (int z = -1; z <= 8; ++z)
-                    ASSERT_GE(F(o[0] + x, o[1] + y, o[2] + z), CM_ISO) << "inside brick " << o[0] << "," << o[1] << "," << o[2];
+                    ASSERT_LE(F(o[0] + x, o[1] + y, o[2] + z), 0.0f) << "inside brick " << o[0] << "," << o[1] << "," << o[2];
     // Bricks that are not candidates and not evaluated: sample a shell around evaluated ones.
     std::set<uint64_t> known(f.eval_keys.begin(), f.eval_keys.end());
     for (const auto& o : f.inside_origins) known.insert(compute::brick_key(o[0] / 8, o[1] / 8, o[2] / 8));
@@ -153,17 +177,20 @@ TEST(SparseField, SkippedBricksAreOnTheRightSide) {
                     const int bx = o[0] / 8 + dx, by = o[1] / 8 + dy, bz = o[2] / 8 + dz;
                     if (known.count(compute::brick_key(bx, by, bz))) continue;
                     for (int v = 0; v < 512; v += 3) {
-                        ASSERT_LT(F(bx * 8 + (v >> 6), by * 8 + ((v >> 3) & 7), bz * 8 + (v & 7)), CM_ISO);
+                        ASSERT_GT(F(bx * 8 + (v >> 6), by * 8 + ((v >> 3) & 7), bz * 8 + (v & 7)), 0.0f);
                         ++checked;
                     }
                 }
     }
     EXPECT_GT(checked, 1000u);
+    }
 }
 
 TEST(SparseField, CostFollowsSurfaceNotVolume) {
     // Halving the voxel multiplies evaluated bricks by about 4 (area), not 8 (volume).
-    auto b = build(41, 20, 0.04);
+    for (size_t mi = 0; mi < models().size(); ++mi) {
+    SCOPED_TRACE("model " + models()[mi].dump());
+    auto b = build(41, 20, 0.04, 0.03, models()[mi]);
     auto rt = runtime();
     auto f1 = compute::evaluate(*rt, b.prog, 0.04);
     auto f2 = compute::evaluate(*rt, b.prog, 0.02);
@@ -171,6 +198,7 @@ TEST(SparseField, CostFollowsSurfaceNotVolume) {
     std::printf("evaluated bricks %zu -> %zu (x%.2f)\n", f1.stats.evaluated_bricks, f2.stats.evaluated_bricks, ratio);
     EXPECT_LT(ratio, 5.5);
     EXPECT_GT(ratio, 2.5);
+    }
 }
 
 TEST(Runtime, BadSelectorNamesTheDevices) {

@@ -21,8 +21,8 @@ nlohmann::json chain(bool bulge, double factor = 1.75) {
 }
 float field_at(const model::FieldProgram& p, float x, float y, float z) {
     std::vector<uint32_t> all(p.size());
-    for (uint32_t i = 0; i < all.size(); ++i) all[i] = i;
-    return kern::sum_field(x, y, z, p.prims.data(), all.data(), 0, uint32_t(all.size()));
+    for (uint32_t i = 0; i < all.size(); ++i) all[i] = p.bounds[i].slot;
+    return (CM_ISO - kern::program_field(x, y, z, p.prims.data(), all.data(), 0, uint32_t(all.size()), CM_COMBINE_SUM, 0.0f));
 }
 }  // namespace
 
