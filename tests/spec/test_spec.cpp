@@ -879,6 +879,12 @@ TEST(SpecSchema, DefaultsMatchStructs) {
     EXPECT_EQ(p["model"]["properties"]["bulge_reduction"]["default"], m.bulge_reduction);
     EXPECT_EQ(p["model"]["properties"]["bulge_factor"]["default"].get<double>(), m.bulge_factor);
     EXPECT_EQ(p["model"]["properties"]["junction"]["default"], m.junction);
+    EXPECT_EQ(p["model"]["properties"]["radius_blend"]["default"], m.radius_blend);
+    EXPECT_EQ(p["model"]["properties"]["swelling"]["default"], m.swelling);
+    EXPECT_EQ(p["model"]["properties"]["swelling_extent"]["default"].get<double>(), m.swelling_extent);
+    EXPECT_EQ(p["model"]["properties"]["division"]["default"], m.division);
+    EXPECT_EQ(p["model"]["properties"]["reaction_wood"]["default"].get<double>(), m.reaction_wood);
+    EXPECT_FALSE(m.reaction_wood_auto);
     EXPECT_EQ(p["mesh"]["properties"]["voxel_size"]["default"].get<double>(), me.voxel_size);
     EXPECT_EQ(p["draco"]["properties"]["position_bits"]["default"], d.position_bits);
     EXPECT_EQ(p["draco"]["properties"]["normal_bits"]["default"], d.normal_bits);
@@ -909,4 +915,44 @@ TEST(ParseDocument, DepthBoundNamesTheContainer) {
         EXPECT_EQ(p.status, 422);
         EXPECT_EQ(p.pointer, "/k");
     }
+}
+
+// ---------------------------------------------------------------- cone-blend model options
+
+TEST(SpecModel, ConeBlendOptionsParse) {
+    json doc = json::parse(read_file(kSource / "proto/examples/cone-blend.json"));
+    auto s = spec::parse(doc);
+    EXPECT_EQ(s.model.type, "cone-blend");
+    EXPECT_EQ(s.model.radius_blend, "linear");
+    EXPECT_TRUE(s.model.swelling);
+    EXPECT_EQ(s.model.swelling_extent, 2.0);
+    EXPECT_EQ(s.model.division, "gymnosperm");
+    EXPECT_TRUE(s.model.reaction_wood_auto);
+    doc["model"] = {{"type", "cone-blend"}, {"reaction_wood", 0.05}, {"radius_blend", "spatial"}, {"swelling", false}};
+    s = spec::parse(doc);
+    EXPECT_FALSE(s.model.reaction_wood_auto);
+    EXPECT_EQ(s.model.reaction_wood, 0.05);
+    EXPECT_EQ(s.model.radius_blend, "spatial");
+    EXPECT_FALSE(s.model.swelling);
+}
+
+TEST(SpecModel, ConeBlendOptionsRejectedWithPointers) {
+    json doc = json::parse(read_file(kSource / "proto/examples/cone-blend.json"));
+    auto with = [&](json model) {
+        json d = doc;
+        d["model"] = std::move(model);
+        return parse_json(d);
+    };
+    EXPECT_PROBLEM(with({{"type", "cone-blend"}, {"radius_blend", "cubic"}}), 422, "/model/radius_blend");
+    EXPECT_PROBLEM(with({{"type", "cone-blend"}, {"swelling", 1}}), 422, "/model/swelling");
+    EXPECT_PROBLEM(with({{"type", "cone-blend"}, {"swelling_extent", 0.1}}), 422, "/model/swelling_extent");
+    EXPECT_PROBLEM(with({{"type", "cone-blend"}, {"swelling_extent", 9}}), 422, "/model/swelling_extent");
+    EXPECT_PROBLEM(with({{"type", "cone-blend"}, {"division", "fern"}}), 422, "/model/division");
+    EXPECT_PROBLEM(with({{"type", "cone-blend"}, {"reaction_wood", -0.1}}), 422, "/model/reaction_wood");
+    EXPECT_PROBLEM(with({{"type", "cone-blend"}, {"reaction_wood", "some"}}), 422, "/model/reaction_wood");
+    EXPECT_PROBLEM(with({{"type", "cone-blend"}, {"reaction_wood", true}}), 422, "/model/reaction_wood");
+    EXPECT_PROBLEM(with({{"type", "cone-blend"}, {"bulge_factor", 1.0}}), 422, "/model/bulge_factor");
+    EXPECT_PROBLEM(with({{"type", "blobtree"}, {"division", "gymnosperm"}}), 422, "/model/division");
+    EXPECT_PROBLEM(with({{"swelling", true}}), 422, "/model/swelling");  // default type is blobtree
+    EXPECT_PROBLEM(with({{"type", "cone"}}), 422, "/model/type");
 }
