@@ -78,7 +78,10 @@ CM_INLINE CM_V CM_FN(cb_pair_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const f
                       0.0f, 1.0f);
     CM_V qx = v1x - s * wx, qy = v1y - s * wy, qz = v1z - s * wz;
     CM_V e = cm_sqrt(qx * qx + qy * qy + qz * qz);
-    CM_V rsd = (d2 * r1 + d1 * r2) / cm_fmax(d1 + d2, 1e-30f);
+    /* eq 4 is 0/0 where both skeletons meet (d1 = d2 = 0): a tiny weight on each side
+     * keeps it a convex combination there, without a visible change anywhere else. */
+    CM_V k = 1e-6f * rr;
+    CM_V rsd = ((d2 + k) * r1 + (d1 + k) * r2) / (d1 + d2 + 2.0f * k);
     CM_V rlin = r1 + s * (r2 - r1);
     return e - (rsd + P[13] * (rlin - rsd));
 }

@@ -40,7 +40,7 @@ struct Model {
     // cone-blend (Hart & Baker, seed 000 section 2)
     std::string radius_blend = "linear";  // "spatial" (eq 4) or "linear" (eq 5)
     bool swelling = true;            // cubic swelling of a lateral's base to its parent's radius
-    double swelling_extent = 2.0;    // swelling length along the lateral, in parent radii at the junction
+    double swelling_extent = 1.5;    // swelling length along the lateral, in parent radii at the junction
     std::string division = "angiosperm";  // "angiosperm" (tension wood up) or "gymnosperm" (down)
     bool reaction_wood_auto = false; // "reaction_wood": "auto" (static moment estimate)
     double reaction_wood = 0;        // Delta r (eq 6) in spec units when not auto

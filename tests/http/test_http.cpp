@@ -916,3 +916,41 @@ TEST(Client, ServerModeDownloadsTheAssetAndPrintsMetadata) {
                          .c_str());
     EXPECT_EQ(WEXITSTATUS(st), 1) << read_text(log);
 }
+
+TEST(Field, ConeBlendIsASignedDistance) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json req = two_branch();
+    req["model"] = {{"type", "cone-blend"}, {"radius_blend", "linear"}, {"swelling", false}};
+    // On the trunk axis; just outside the trunk; far away; the trunk's far side at the
+    // branch's height (inside for the linear blend, outside for the spatial one, Fig 1).
+    req["points"] = {{0, 0, 1}, {0, 0.6, 1}, {50, 50, 50}, {-0.35, 0, 1.9}};
+    auto r = post_json(d, "/v1/field", req.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const json j = body_json(r);
+    EXPECT_EQ(j["iso"], 0.0);
+    EXPECT_EQ(j["model"], "cone-blend");
+    const double nominal = 0.5 - 0.2 * 1.0 / 3.8;
+    EXPECT_NEAR(j["values"][0].get<double>(), -nominal, 1e-6);
+    EXPECT_EQ(j["inside"][0], true);
+    EXPECT_NEAR(j["values"][1].get<double>(), 0.6 - nominal, 1e-6);
+    EXPECT_EQ(j["inside"][1], false);
+    EXPECT_NEAR(j["gradients"][1][1].get<double>(), 1.0, 1e-4);  // outward, unit: a distance
+    const double far = j["values"][2];
+    EXPECT_GT(far, 60);
+    EXPECT_LT(far, 90);
+    const auto& g = j["gradients"][2];
+    EXPECT_NEAR(std::hypot(g[0].get<double>(), g[1].get<double>(), g[2].get<double>()), 1.0, 0.05);
+    EXPECT_NEAR(j["values"][3].get<double>(), 0.35 - 0.4, 1e-5);
+    req["model"]["radius_blend"] = "spatial";
+    const json s = body_json(post_json(d, "/v1/field", req.dump()));
+    EXPECT_NEAR(s["values"][3].get<double>(), 0.35 - 0.3, 1e-3);
+    EXPECT_EQ(s["inside"][3], false);
+    // Meshes of the two models are different assets.
+    json blob = two_branch(), cone = two_branch();
+    cone["model"] = {{"type", "cone-blend"}};
+    EXPECT_NE(mesh_ok(d, blob)["key"], mesh_ok(d, cone)["key"]);
+    cone["model"]["swelling"] = 1;
+    expect_problem(post_json(d, "/v1/meshes", cone.dump()), 422, "/model/swelling");
+}

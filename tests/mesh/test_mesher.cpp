@@ -23,7 +23,7 @@ std::shared_ptr<compute::Runtime> runtime() {
 TriMesh mesh_of(const nlohmann::json& doc, model::FieldProgram* prog_out = nullptr) {
     auto s = spec::parse(doc);
     auto sk = Skeleton::from_spec(s);
-    auto prog = model::build_blobtree(sk, s.model);
+    auto prog = model::build(sk, s.model);
     auto f = compute::evaluate(*runtime(), prog, s.mesh.voxel_size);
     auto m = mesh::extract(*runtime(), prog, f);
     if (prog_out) *prog_out = prog;
@@ -112,7 +112,7 @@ TEST(Mesher, RandomTreesAreClosedManifoldOutward) {
 TEST(Mesher, GridHoldsLeavesAndInsideTiles) {
     auto s = spec::parse(single(0.5, 0.5, 2.0, 0.02));
     auto sk = Skeleton::from_spec(s);
-    auto prog = model::build_blobtree(sk, s.model);
+    auto prog = model::build(sk, s.model);
     auto f = compute::evaluate(*runtime(), prog, 0.02);
     auto g = mesh::to_grid(f);
     EXPECT_EQ(g->tree().leafCount(), f.eval_origins.size());
@@ -121,4 +121,50 @@ TEST(Mesher, GridHoldsLeavesAndInsideTiles) {
     auto acc = g->getConstAccessor();
     EXPECT_LT(acc.getValue(openvdb::Coord(0, 0, 50)), 0.0f);
     EXPECT_GT(acc.getValue(openvdb::Coord(200, 0, 50)), 0.0f);
+}
+
+// The cone-blend model meshes through the same pipeline: valid, with the trunk where the
+// model puts it and outward normals from the distance field's gradient.
+TEST(Mesher, ConeBlendMeshesAreValidTrees) {
+    nlohmann::json doc = read_json("proto/examples/cone-blend.json");
+    for (const char* blend : {"linear", "spatial"}) {
+        SCOPED_TRACE(blend);
+        doc["model"]["radius_blend"] = blend;
+        auto m = mesh_of(doc);
+        EXPECT_VALID_TREE_MESH(m);
+        EXPECT_GT(m.triangle_count(), 10000u);
+        // Linear blend: the trunk's far side is at its nominal radius (0.5 - 0.2 z / 3.8).
+        double worst = 0, sum_out = 0;
+        size_t n = 0;
+        for (size_t v = 0; v < m.vertex_count(); ++v) {
+            const float* p = &m.positions[3 * v];
+            if (p[0] > -0.2 || p[2] < 0.5 || p[2] > 3.3) continue;
+            const double r = std::hypot(p[0], p[1]), nominal = 0.5 - 0.2 * p[2] / 3.8;
+            worst = std::max(worst, std::fabs(r - nominal));
+            const float* q = &m.normals[3 * v];
+            sum_out += (q[0] * p[0] + q[1] * p[1]) / r;
+            ++n;
+        }
+        ASSERT_GT(n, 500u);
+        EXPECT_GT(sum_out / double(n), 0.95);  // normals point away from the axis
+        if (std::string(blend) == "linear") {
+            EXPECT_LT(worst, 0.25 * 0.02) << "max error " << worst;
+        }
+    }
+    for (uint64_t seed = 1; seed <= 3; ++seed) {
+        SCOPED_TRACE("random tree seed " + std::to_string(seed));
+        test::RandomTreeOptions o;
+        o.internodes = 30;
+        o.voxel = 0.02;
+        auto t = test::random_tree(seed, o);
+        t["model"] = {{"type", "cone-blend"}, {"reaction_wood", "auto"}, {"division", seed % 2 ? "gymnosperm" : "angiosperm"}};
+        auto m = mesh_of(t);
+        const auto r = test::check_mesh(m);
+        EXPECT_EQ(r.boundary_edges, 0u) << r.summary();
+        EXPECT_EQ(r.nonmanifold_edges, 0u) << r.summary();
+        EXPECT_EQ(r.nonmanifold_vertices, 0u) << r.summary();
+        EXPECT_EQ(r.misoriented_edges, 0u) << r.summary();
+        EXPECT_EQ(r.components, 1u) << r.summary();
+        EXPECT_GT(r.volume, 0) << r.summary();
+    }
 }

@@ -1,11 +1,12 @@
 // make_doc_images: meshes a few specs with the real engine and writes the pictures of
 // docs/model.md to docs/images/ (PNG), printing the figures the doc quotes.
 //
-//   make_doc_images [--out DIR] [--gen gen_tree.py] [--quick]
+//   make_doc_images [--out DIR] [--gen gen_tree.py] [--quick] [--only LETTERS]
 //
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
-// --quick uses coarser voxels (for a smoke run). Not a test: run it by hand after changing
-// the model and commit the pictures with the doc.
+// --quick uses coarser voxels (for a smoke run). --only runs the named sections only
+// (letters a-h as printed, e.g. --only gh for the cone-blend pictures). Not a test: run it
+// by hand after changing the model and commit the pictures with the doc.
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -17,9 +18,27 @@
 #include <vector>
 
 #include "engine/engine.hpp"
+#include "kernels/field.h"
+#include "model/field_program.hpp"
 #include "preview/preview.hpp"
+#include "skeleton/skeleton.hpp"
+#include "spec/spec.hpp"
 
 using namespace cambium;
+
+// The kernels' field math with one double lane (as in server/http/field_query.cpp), to
+// measure the cone-blend surface on the field itself rather than on the mesh.
+namespace fieldd {
+static inline double cm_fmax(double a, double b) { return a > b ? a : b; }
+static inline double cm_fmin(double a, double b) { return a < b ? a : b; }
+static inline double cm_clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
+static inline double cm_sqrt(double x) { return std::sqrt(x); }
+#define CM_V double
+#define CM_FN(name) name##_d
+#include "kernels/field_math.inc"
+#undef CM_V
+#undef CM_FN
+}  // namespace fieldd
 
 namespace {
 
@@ -186,18 +205,60 @@ double ray_reach(const TriMesh& m, std::array<double, 3> p, std::array<double, 3
     return best;
 }
 
+
+// The min-combined field of a cone-blend spec (negative inside), every term evaluated.
+struct DistanceField {
+    model::FieldProgram prog;
+    explicit DistanceField(const std::string& spec_text) {
+        const spec::TreeSpec s = spec::parse_text(spec_text);
+        prog = model::build(Skeleton::from_spec(s), s.model);
+        if (!prog.is_distance()) throw std::runtime_error("DistanceField: not a min-combined model");
+    }
+    double operator()(double x, double y, double z) const {
+        double f = 1e30;
+        for (const auto& b : prog.bounds)
+            f = std::min(f, fieldd::term_field_d(x, y, z, prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE));
+        return f;
+    }
+    // Distance from p (inside) along unit direction d to the first surface crossing.
+    double reach(std::array<double, 3> p, std::array<double, 3> d, double smax = 3.0) const {
+        auto at = [&](double s) { return (*this)(p[0] + s * d[0], p[1] + s * d[1], p[2] + s * d[2]); };
+        if (!(at(0) < 0)) return 0;
+        const double step = 1e-3;
+        double s0 = 0, s1 = step;
+        while (at(s1) < 0 && s1 < smax) {
+            s0 = s1;
+            s1 += step;
+        }
+        for (int k = 0; k < 50; ++k) {
+            const double m = 0.5 * (s0 + s1);
+            (at(m) < 0 ? s0 : s1) = m;
+        }
+        return 0.5 * (s0 + s1);
+    }
+};
+
+// Horizontal surface radius of the trunk of the footnote-3 configuration at height z in
+// direction theta (degrees from the branch direction +x, towards +y).
+double trunk_radius(const DistanceField& f, double z, double theta_deg) {
+    const double t = theta_deg * M_PI / 180.0;
+    return f.reach({0, 0, z}, {std::cos(t), std::sin(t), 0});
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
     out_dir = std::string(CAMBIUM_SOURCE_DIR) + "/docs/images";
     std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
+    std::string only;
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
         if (a == "--out" && i + 1 < argc) out_dir = argv[++i];
         else if (a == "--gen" && i + 1 < argc) gen = argv[++i];
         else if (a == "--quick") voxel_scale = 2.5;
+        else if (a == "--only" && i + 1 < argc) only = argv[++i];
         else {
-            std::fprintf(stderr, "usage: %s [--out DIR] [--gen gen_tree.py] [--quick]\n", argv[0]);
+            std::fprintf(stderr, "usage: %s [--out DIR] [--gen gen_tree.py] [--quick] [--only LETTERS]\n", argv[0]);
             return 2;
         }
     }
@@ -205,10 +266,11 @@ int main(int argc, char** argv) {
         std::filesystem::create_directories(out_dir);
         auto engine = Engine::create_default();
         std::printf("device: %s\n", engine->runtime().device_name().c_str());
+        auto want = [&](char section) { return only.empty() || only.find(section) != std::string::npos; };
 
         // (a) a lone tapered internode: the cone primitive
-        std::printf("(a) cone primitive\n");
-        {
+        if (want('a')) {
+            std::printf("(a) cone primitive\n");
             auto r = mesh_of(*engine, "cone", spec_json({{0, -1, {0, 0, 0}, {0, 0, 1}, 0.15, 0.08}}, 0.003));
             preview::View v = doc_view(480, 800);
             v.elevation_deg = 20;
@@ -221,8 +283,8 @@ int main(int argc, char** argv) {
         }
 
         // (b) Figure 7: a straight continuation A -> B, without and with bulge reduction
-        std::printf("(b) Figure 7: straight continuation, bulge reduction off / on\n");
-        {
+        if (want('b')) {
+            std::printf("(b) Figure 7: straight continuation, bulge reduction off / on\n");
             const double rAb = 0.12, rAt = 0.10, rBb = 0.10, rBt = 0.07;
             const std::vector<Node> nodes = {{0, -1, {0, 0, 0}, {0, 0, 1}, rAb, rAt}, {1, 0, {0, 0, 1}, {0, 0, 2}, rBb, rBt}};
             auto nominal = [&](double z) { return z < 1 ? rAb + (rAt - rAb) * z : rBb + (rBt - rBb) * (z - 1); };
@@ -250,8 +312,8 @@ int main(int argc, char** argv) {
         }
 
         // (c) Figure 8: two cone primitives at 180 and 90 degrees, bulge reduction on
-        std::printf("(c) Figure 8: 180- and 90-degree junctions\n");
-        {
+        if (want('c')) {
+            std::printf("(c) Figure 8: 180- and 90-degree junctions\n");
             const double rAb = 0.12, rAt = 0.10, rBb = 0.10, rBt = 0.06, h = 0.003;
             auto straight = mesh_of(*engine, "180 degrees",
                                     spec_json({{0, -1, {0, 0, 0}, {0, 0, 1}, rAb, rAt}, {1, 0, {0, 0, 1}, {0, 0, 2}, rBb, rBt}}, h));
@@ -283,8 +345,8 @@ int main(int argc, char** argv) {
 
         // (d), (e) the examples
         const double vd = 0.008, ve = 0.004;
-        std::printf("(d) two-branch.json\n");
-        {
+        if (want('d')) {
+            std::printf("(d) two-branch.json\n");
             std::string text = read_file(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/two-branch.json");
             const std::string from = "\"voxel_size\": 0.02";
             if (text.find(from) == std::string::npos) throw std::runtime_error("two-branch.json: voxel_size not found");
@@ -294,8 +356,8 @@ int main(int argc, char** argv) {
             v.azimuth_deg = 25;
             save("two-branch.png", draw(r.mesh, v));
         }
-        std::printf("(e) sapling.json\n");
-        {
+        if (want('e')) {
+            std::printf("(e) sapling.json\n");
             std::string text = read_file(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/sapling.json");
             const std::string from = "\"voxel_size\": 0.02";
             if (text.find(from) == std::string::npos) throw std::runtime_error("sapling.json: voxel_size not found");
@@ -317,8 +379,8 @@ int main(int argc, char** argv) {
         }
 
         // (f) a 100-internode generated tree
-        std::printf("(f) gen_tree.py 100 --seed 1\n");
-        {
+        if (want('f')) {
+            std::printf("(f) gen_tree.py 100 --seed 1\n");
             const std::string skel = run_command("python3 '" + gen + "' 100 --seed 1");
             const std::string text = "{\"skeleton\": " + skel + ", \"mesh\": {\"voxel_size\": " +
                                      fmt("%.4f", 0.01 * voxel_scale) + "}}";
@@ -327,6 +389,170 @@ int main(int argc, char** argv) {
             v.azimuth_deg = 30;
             v.elevation_deg = 10;
             save("tree-100.png", draw(r.mesh, v));
+        }
+
+        // (g) Hart & Baker cone blend (seed 000 section 2), figures 1-4, on the configuration
+        // of its footnote 3: a vertical cone (length 3.8, radii 0.5 -> 0.3) and a horizontal
+        // one (length 2, radii 0.2 -> 0.1) whose skeleton starts at the middle of the trunk's
+        if (want('g')) {
+            std::printf("(g) cone-blend: seed 000 figures 1-4 (footnote 3 configuration)\n");
+            const std::vector<Node> fn3 = {{0, -1, {0, 0, 0}, {0, 0, 3.8}, 0.5, 0.3}, {1, 0, {0, 0, 1.9}, {2, 0, 1.9}, 0.2, 0.1}};
+            const double h = 0.008, zj = 1.9;
+            auto trunk_nominal = [](double z) { return 0.5 - 0.2 * z / 3.8; };
+            auto branch_nominal = [](double x) { return 0.2 - 0.05 * x; };
+            struct Case {
+                MeshResult r;
+                DistanceField f;
+            };
+            auto run_case = [&](const std::string& name, const std::string& opts) {
+                const std::string text = spec_json(fn3, h, "{\"type\":\"cone-blend\"," + opts + "}");
+                MeshResult r = mesh_of(*engine, name, text);
+                return Case{std::move(r), DistanceField(text)};
+            };
+            // the trunk's surface radius at the junction height, all around the far side of
+            // the branch, and the branch's at 0.5 from the trunk axis
+            auto trunk_report = [&](const char* label, const DistanceField& f) {
+                double least = 1e30, at = 0;
+                for (int deg = 20; deg <= 180; ++deg) {
+                    const double r = trunk_radius(f, zj, deg);
+                    if (r < least) {
+                        least = r;
+                        at = deg;
+                    }
+                }
+                std::printf("  %-16s trunk at z %.1f (nominal %.3f): 180 deg %.4f, 120 deg %.4f, 90 deg %.4f, "
+                            "60 deg %.4f; least %.4f at %.0f deg (%+.4f)\n",
+                            label, zj, trunk_nominal(zj), trunk_radius(f, zj, 180), trunk_radius(f, zj, 120),
+                            trunk_radius(f, zj, 90), trunk_radius(f, zj, 60), least, at, least - trunk_nominal(zj));
+                std::printf("  %-16s trunk far side (180 deg) against nominal:", "");
+                for (double z : {0.5, 1.0, 1.5, 1.9, 2.3, 2.8, 3.3})
+                    std::printf("  z %.1f %+.4f", z, trunk_radius(f, z, 180) - trunk_nominal(z));
+                std::printf("\n");
+            };
+            auto branch_report = [&](const char* label, const DistanceField& f, double x) {
+                std::printf("  %-16s branch at x %.2f (nominal %.4f): up %.4f, down %.4f, side %.4f\n", label, x,
+                            branch_nominal(x), f.reach({x, 0, zj}, {0, 0, 1}), f.reach({x, 0, zj}, {0, 0, -1}),
+                            f.reach({x, 0, zj}, {0, 1, 0}));
+            };
+
+            // Figure 1: no swelling, spatial distance (left) and linear interpolation (right)
+            {
+                Case sd = run_case("fig1 spatial", "\"radius_blend\":\"spatial\",\"swelling\":false");
+                Case li = run_case("fig1 linear", "\"radius_blend\":\"linear\",\"swelling\":false");
+                preview::View v = doc_view(460, 700);
+                v.azimuth_deg = 35;
+                v.elevation_deg = 10;
+                frame_union(v, {&sd.r.mesh, &li.r.mesh});
+                save("cb-fig1-no-swelling.png", preview::side_by_side({draw(sd.r.mesh, v), draw(li.r.mesh, v)}, 24));
+                trunk_report("spatial", sd.f);
+                trunk_report("linear", li.f);
+                branch_report("spatial", sd.f, 0.5);
+                branch_report("linear", li.f, 0.5);
+            }
+            // Figures 2 and 3: cubic swelling, spatial (left) and linear (right), two views
+            {
+                Case sd = run_case("fig2 spatial", "\"radius_blend\":\"spatial\",\"swelling\":true");
+                Case li = run_case("fig2 linear", "\"radius_blend\":\"linear\",\"swelling\":true");
+                preview::View v = doc_view(460, 700);
+                v.azimuth_deg = 35;
+                v.elevation_deg = 10;
+                frame_union(v, {&sd.r.mesh, &li.r.mesh});
+                save("cb-fig2-swelling.png", preview::side_by_side({draw(sd.r.mesh, v), draw(li.r.mesh, v)}, 24));
+                // from below the branch, framed on the junction
+                preview::View b = doc_view(460, 460);
+                b.azimuth_deg = 20;
+                b.elevation_deg = -40;
+                b.use_frame = true;
+                b.frame_lo = {-0.5f, -0.5f, 1.3f};
+                b.frame_hi = {1.3f, 0.5f, 2.5f};
+                save("cb-fig3-swelling-below.png", preview::side_by_side({draw(sd.r.mesh, b), draw(li.r.mesh, b)}, 24));
+                trunk_report("spatial", sd.f);
+                trunk_report("linear", li.f);
+                for (double x : {0.5, 0.8, 1.2}) {
+                    branch_report("spatial", sd.f, x);
+                    branch_report("linear", li.f, x);
+                }
+            }
+            // Figure 4: reaction wood Delta r = 0.08 with the linear basis: gymnosperm
+            // (compression wood below, left) and angiosperm (tension wood above, right)
+            {
+                Case gy = run_case("fig4 gymnosperm", "\"division\":\"gymnosperm\",\"reaction_wood\":0.08");
+                Case an = run_case("fig4 angiosperm", "\"division\":\"angiosperm\",\"reaction_wood\":0.08");
+                preview::View v = doc_view(560, 400);
+                v.azimuth_deg = 0;
+                v.elevation_deg = 0;
+                v.use_frame = true;
+                v.frame_lo = {-0.5f, -0.3f, 1.45f};
+                v.frame_hi = {2.15f, 0.3f, 2.35f};
+                save("cb-fig4-reaction-wood.png", preview::side_by_side({draw(gy.r.mesh, v), draw(an.r.mesh, v)}, 24));
+                for (double x : {0.5, 1.0, 1.5}) {
+                    branch_report("gymnosperm", gy.f, x);
+                    branch_report("angiosperm", an.f, x);
+                }
+            }
+        }
+
+        // (h) the sapling example with both models
+        if (want('h')) {
+            std::printf("(h) sapling.json: blobtree and cone-blend\n");
+            std::string text = read_file(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/sapling.json");
+            const std::string from = "\"voxel_size\": 0.02", model = "\"model\": {\"type\": \"blobtree\", \"bulge_reduction\": true}";
+            if (text.find(from) == std::string::npos || text.find(model) == std::string::npos)
+                throw std::runtime_error("sapling.json: voxel_size or model not found");
+            text.replace(text.find(from), from.size(), "\"voxel_size\": " + fmt("%.4f", ve * voxel_scale));
+            auto blob = mesh_of(*engine, "sapling blobtree", text);
+            text.replace(text.find(model), model.size(), "\"model\": {\"type\": \"cone-blend\"}");
+            auto cone = mesh_of(*engine, "sapling cone-blend", text);
+            preview::View v = doc_view(560, 760);
+            v.azimuth_deg = 35;
+            frame_union(v, {&blob.mesh, &cone.mesh});
+            save("cb-sapling.png", preview::side_by_side({draw(blob.mesh, v), draw(cone.mesh, v)}, 24));
+        }
+
+        // XEXPLORE
+        if (only == "x") {
+            const std::vector<Node> fn3 = {{0, -1, {0, 0, 0}, {0, 0, 3.8}, 0.5, 0.3}, {1, 0, {0, 0, 1.9}, {2, 0, 1.9}, 0.2, 0.1}};
+            const char* opts[2] = {getenv("X_A"), getenv("X_B")};
+            std::vector<MeshResult> ms;
+            for (auto o : opts) ms.push_back(mesh_of(*engine, o, spec_json(fn3, 0.008, std::string("{\"type\":\"cone-blend\",") + o + "}")));
+            if (getenv("X_PROBE")) {
+                DistanceField f(spec_json(fn3, 0.008, std::string("{\"type\":\"cone-blend\",") + opts[0] + "}"));
+                for (double z : {1.7, 1.8, 1.85, 1.9, 1.95, 2.0, 2.1}) {
+                    std::printf("z %.2f:", z);
+                    for (int deg = 30; deg <= 180; deg += 10) std::printf(" %3d:%.3f", deg, trunk_radius(f, z, deg));
+                    std::printf("\n");
+                }
+                for (double z : {1.9, 1.95}) {
+                    std::printf("z %.2f fine:", z);
+                    for (int deg = 80; deg <= 100; deg += 1) std::printf(" %3d:%.3f", deg, trunk_radius(f, z, deg));
+                    std::printf("\n");
+                }
+                return 0;
+            }
+            std::istringstream views(getenv("X_VIEWS"));
+            double az, el, x0, x1, z0, z1; int w, hh, clip;
+            int k = 0;
+            while (views >> az >> el >> x0 >> x1 >> z0 >> z1 >> w >> hh >> clip) {
+                preview::View v = doc_view(w, hh);
+                v.azimuth_deg = az; v.elevation_deg = el;
+                if (getenv("X_LIGHT")) { std::istringstream l(getenv("X_LIGHT")); l >> v.light[0] >> v.light[1] >> v.light[2]; }
+                v.use_frame = true; v.frame_lo = {float(x0), -0.5f, float(z0)}; v.frame_hi = {float(x1), 0.5f, float(z1)};
+                std::vector<preview::Image> ims;
+                for (auto& m : ms) {
+                    TriMesh t = m.mesh;
+                    if (clip) {
+                        std::vector<uint32_t> keep;
+                        for (size_t i = 0; i < t.triangle_count(); ++i) {
+                            bool in = true;
+                            for (int j = 0; j < 3; ++j) { float z = t.positions[3 * t.indices[3 * i + j] + 2]; if (z < z0 || z > z1) in = false; }
+                            if (in) keep.insert(keep.end(), t.indices.begin() + 3 * i, t.indices.begin() + 3 * i + 3);
+                        }
+                        t.indices = keep;
+                    }
+                    ims.push_back(draw(t, v));
+                }
+                save("x" + std::to_string(k++) + ".png", preview::side_by_side(ims, 24));
+            }
         }
     } catch (const std::exception& ex) {
         std::fprintf(stderr, "make_doc_images: %s\n", ex.what());

@@ -925,7 +925,7 @@ TEST(SpecModel, ConeBlendOptionsParse) {
     EXPECT_EQ(s.model.type, "cone-blend");
     EXPECT_EQ(s.model.radius_blend, "linear");
     EXPECT_TRUE(s.model.swelling);
-    EXPECT_EQ(s.model.swelling_extent, 2.0);
+    EXPECT_EQ(s.model.swelling_extent, 1.5);
     EXPECT_EQ(s.model.division, "gymnosperm");
     EXPECT_TRUE(s.model.reaction_wood_auto);
     doc["model"] = {{"type", "cone-blend"}, {"reaction_wood", 0.05}, {"radius_blend", "spatial"}, {"swelling", false}};
