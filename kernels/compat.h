@@ -15,7 +15,7 @@
 #else
 #include <cmath>
 #include <cstdint>
-#define CM_INLINE static inline
+#define CM_INLINE static inline __attribute__((always_inline)) /* into the host vector loops */
 #define CM_GLOBAL
 #define CM_KERNEL
 typedef uint32_t uint;

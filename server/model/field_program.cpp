@@ -446,7 +446,14 @@ std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const 
     const double r1 = cone_at(b.a, b.b, P, d1, l1);
     const double r2 = cone_at(b.a2, b.b2, Q, d2, l2);
     const double upper = std::min(d1, d2) - std::min(r1, r2) + rho * (1.0 + std::max(l1, l2));
-    return {dh - rho - b.rmax - eps, upper + eps};
+    // For the lower bound r(x) <= max(r1(x), r2(x)) with each radius at most its value at
+    // p's closest point plus its Lipschitz change over the ball, the reaction wood's
+    // largest value on that cone and (on the child) the swelling.
+    auto rw_max = [](const float* S) { return std::max(double(S[10]), double(S[10]) + double(S[12])); };
+    const double r1max = r1 + l1 * rho + rw_max(P);
+    const double r2max = r2 + l2 * rho + rw_max(Q) + double(P[14]);
+    const double rhi = std::min(b.rmax, std::max(r1max, r2max));
+    return {dh - rho - rhi - eps, upper + eps};
 }
 
 }  // namespace cambium::model

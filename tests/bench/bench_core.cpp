@@ -1,7 +1,10 @@
 // Core benchmark (not part of the test suite): prints figures, asserts nothing.
 //
-//   bench_core [--repeat R] [--cases N:VOXEL,...] [--gen gen_tree.py] [--peer openvdb_tree]
+//   bench_core [--repeat R] [--cases N:VOXEL,...] [--models M,...] [--gen gen_tree.py] [--peer openvdb_tree]
 //
+// --models: field models to run on each case (default blobtree,cone-blend), each with
+// its kernel throughput (term evaluations and voxel samples per second); the peer runs
+// once per case.
 // For each case: a tree from ../shared/bench/gen_tree.py (seed 1), the engine's stages
 // (median of R runs, kernels already built), the kernel's primitive evaluations per
 // second, the same field math as a native C++ loop (`#pragma omp simd`, -O3
@@ -70,12 +73,27 @@ void reset_peak_rss() {
     f << "5";
 }
 
-// Native loop: the same cone math (kernels/field_host.h) over the same bricks and lists.
+// Native loop: the same field math (kernels/field_host.h) over the same bricks and lists,
+// one opcode's function per term (the dispatch outside the vector loop), combined as the
+// program says.
+template <class Fn>
+void native_term(Fn fn, const float* X, const float* Y, const float* Z, float* acc, const float* P, bool min) {
+    if (min) {
+#pragma omp simd aligned(X, Y, Z, acc : 64)
+        for (int v = 0; v < 512; ++v) acc[v] = cm_fmin(acc[v], fn(X[v], Y[v], Z[v], P));  // a value, not std::min's reference
+    } else {
+#pragma omp simd aligned(X, Y, Z, acc : 64)
+        for (int v = 0; v < 512; ++v) acc[v] += fn(X[v], Y[v], Z[v], P);
+    }
+}
+
 double native_eval(const model::FieldProgram& prog, const compute::SparseField& f, std::vector<float>& out) {
     const size_t nb = f.eval_origins.size();
     out.resize(nb * 512);
     const auto t0 = clock_type::now();
     const float h = float(f.voxel);
+    const bool min = prog.is_distance();
+    const float band = f.band;
     // Flush denormals to zero as OpenCL devices may (PoCL does): near the edge of a
     // primitive's support u^3 is denormal, and x86 denormal arithmetic is ~100x slower.
     // MXCSR is per thread; OpenMP keeps its pool threads between regions.
@@ -89,19 +107,29 @@ double native_eval(const model::FieldProgram& prog, const compute::SparseField& 
             X[v] = float(o[0] + (v >> 6)) * h;
             Y[v] = float(o[1] + ((v >> 3) & 7)) * h;
             Z[v] = float(o[2] + (v & 7)) * h;
-            acc[v] = 0;
+            acc[v] = min ? band : 0.0f;
         }
         for (uint32_t i = f.row_begin[b]; i < f.row_begin[b + 1]; ++i) {
-            // A private copy of the primitive: the loop then has no possible aliasing
-            // between its stores and the parameters, and the compiler vectorises it
-            // without a scalar fallback.
-            float P[CM_PRIM_STRIDE];
-            std::memcpy(P, prog.prims.data() + size_t(f.row_list[i]) * CM_PRIM_STRIDE, sizeof P);
-#pragma omp simd aligned(X, Y, Z, acc : 64)
-            for (int v = 0; v < 512; ++v) acc[v] += kern::cone_field(X[v], Y[v], Z[v], P);
+            // A private copy of the term: the loop then has no possible aliasing between
+            // its stores and the parameters, and the compiler vectorises it without a
+            // scalar fallback.
+            float P[2 * CM_PRIM_STRIDE];
+            const float* src = prog.prims.data() + size_t(f.row_list[i]) * CM_PRIM_STRIDE;
+            const int op = int(src[3]);
+            std::memcpy(P, src, (op == CM_OP_CB_PAIR ? 2 : 1) * CM_PRIM_STRIDE * sizeof(float));
+            // Lambdas, not function pointers: the call must inline into the vector loop.
+            if (op == CM_OP_CONE)
+                native_term([](float x, float y, float z, const float* Q) { return kern::cone_field(x, y, z, Q); }, X, Y, Z,
+                            acc, P, min);
+            else if (op == CM_OP_CB_PAIR)
+                native_term([](float x, float y, float z, const float* Q) { return kern::cb_pair_field(x, y, z, Q); }, X, Y,
+                            Z, acc, P, min);
+            else
+                native_term([](float x, float y, float z, const float* Q) { return kern::cb_cone_field(x, y, z, Q); }, X, Y,
+                            Z, acc, P, min);
         }
         float* dst = out.data() + b * 512;
-        for (int v = 0; v < 512; ++v) dst[v] = CM_ISO - acc[v];
+        for (int v = 0; v < 512; ++v) dst[v] = min ? std::max(acc[v], -band) : CM_ISO - acc[v];
     }
     return ms_since(t0);
 }
@@ -135,14 +163,18 @@ int main(int argc, char** argv) {
     std::string cases = "100:0.01,1000:0.01,1000:0.005,10000:0.02";
     std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
     std::string peer = std::string(CAMBIUM_BINARY_DIR) + "/peer/openvdb_tree";
+    std::string models_arg = "blobtree,cone-blend";
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
         if (a == "--repeat" && i + 1 < argc) repeat = std::max(1, std::atoi(argv[++i]));
         else if (a == "--cases" && i + 1 < argc) cases = argv[++i];
         else if (a == "--gen" && i + 1 < argc) gen = argv[++i];
         else if (a == "--peer" && i + 1 < argc) peer = argv[++i];
+        else if (a == "--models" && i + 1 < argc) models_arg = argv[++i];
         else {
-            std::fprintf(stderr, "usage: %s [--repeat R] [--cases N:VOXEL,...] [--gen gen_tree.py] [--peer openvdb_tree]\n", argv[0]);
+            std::fprintf(stderr,
+                         "usage: %s [--repeat R] [--cases N:VOXEL,...] [--models M,...] [--gen gen_tree.py] [--peer openvdb_tree]\n",
+                         argv[0]);
             return 2;
         }
     }
@@ -153,7 +185,12 @@ int main(int argc, char** argv) {
                 rt->kernel_hash().c_str(), rt->build_ms(), std::getenv("POCL_CACHE_DIR"));
     std::printf("peer: %s%s\n", peer.c_str(), have_peer ? "" : " (missing: build it, see tests/bench/README.md)");
 
-    struct Row { int n; double voxel; double total_ms, evalmesh_ms, peer_ms; };
+    std::vector<std::string> models;
+    {
+        std::stringstream ms(models_arg);
+        for (std::string m; std::getline(ms, m, ',');) models.push_back(m);
+    }
+    struct Row { std::string model; int n; double voxel; double total_ms, evalmesh_ms, peer_ms, kernel_ms; };
     std::vector<Row> rows;
     std::stringstream cs(cases);
     std::string item;
@@ -167,9 +204,13 @@ int main(int argc, char** argv) {
             return 1;
         }
         std::ofstream(tree) << skel;
+        std::vector<double> pb, pm, pbh, pmh;
+        size_t ptris = 0;
+        for (size_t mi = 0; mi < models.size(); ++mi) {
+        const std::string& model_name = models[mi];
         nlohmann::json doc;
         doc["skeleton"] = nlohmann::json::parse(skel);
-        doc["model"] = {{"type", "blobtree"}};
+        doc["model"] = {{"type", model_name}};
         doc["mesh"] = {{"voxel_size", voxel}};
         const std::string text = doc.dump();
 
@@ -199,7 +240,7 @@ int main(int argc, char** argv) {
         const long rss = peak_rss_mib();
         {
             auto sp = spec::parse_text(text);
-            prog = model::build_blobtree(Skeleton::from_spec(sp), sp.model);
+            prog = model::build(Skeleton::from_spec(sp), sp.model);
             field = compute::evaluate(*rt, prog, voxel);
         }
         std::vector<double> nat;
@@ -212,9 +253,7 @@ int main(int argc, char** argv) {
         const double kernel_ms = median(t["kernel"]);
         const double evals = field.stats.prim_evals;
 
-        std::vector<double> pb, pm, pbh, pmh;
-        size_t ptris = 0;
-        if (have_peer)
+        if (have_peer && mi == 0)
             for (int r = 0; r < repeat; ++r) {
                 auto p = run_peer(peer, tree, voxel, false);
                 auto q = run_peer(peer, tree, voxel, true);
@@ -233,7 +272,7 @@ int main(int argc, char** argv) {
         const int bits = encode::auto_position_bits(last.mesh, voxel / 4);
         double extent = 0;
         for (int k = 0; k < 3; ++k) extent = std::max(extent, double(last.hi[k] - last.lo[k]));
-        std::printf("\n== %d internodes, voxel %g (median of %d)\n", n, voxel, repeat);
+        std::printf("\n== %s: %d internodes, voxel %g (median of %d)\n", model_name.c_str(), n, voxel, repeat);
         std::printf("  bricks: %zu candidates, %zu evaluated, %zu inside; %zu brick-primitive pairs (%.1f per brick)\n",
                     field.stats.candidate_bricks, field.stats.evaluated_bricks, field.stats.inside_bricks,
                     field.stats.brick_prim_pairs, double(field.stats.brick_prim_pairs) / std::max<size_t>(1, field.stats.evaluated_bricks));
@@ -242,10 +281,11 @@ int main(int argc, char** argv) {
                     median(t["parse"]), median(t["skeleton+build"]), median(t["evaluate"]), median(t["index"]),
                     median(t["classify"]), kernel_ms, median(t["mesh"]), median(t["contour"]), median(t["normals"]),
                     median(t["encode"]), median(t["total"]));
-        std::printf("  kernel: %.3g cone evaluations in %.1f ms = %.3g evals/s; native omp-simd loop %.1f ms = %.3g evals/s; "
-                    "kernel/native = %.2f (max |diff| %.2g)\n",
-                    evals, kernel_ms, evals / (kernel_ms * 1e-3), native_ms, evals / (native_ms * 1e-3), native_ms / kernel_ms,
-                    maxdiff);
+        const double samples = double(field.stats.evaluated_bricks) * 512;
+        std::printf("  kernel: %.3g term evaluations (%s) in %.1f ms = %.3g evals/s, %.3g voxel samples/s; native omp-simd "
+                    "loop %.1f ms = %.3g evals/s; kernel/native = %.2f (max |diff| %.2g)\n",
+                    evals, prog.is_distance() ? "cone-blend pairs" : "Wyvill cones", kernel_ms, evals / (kernel_ms * 1e-3),
+                    samples / (kernel_ms * 1e-3), native_ms, evals / (native_ms * 1e-3), native_ms / kernel_ms, maxdiff);
         std::printf("  mesh: %zu vertices, %zu triangles; GLB %zu bytes (%.2f B/triangle), raw %.0f bytes, raw/GLB = %.1f; "
                     "position quantization %d bits, max error %.3g (= %.2f voxel)\n",
                     verts, tris, last.bytes.size(), double(last.bytes.size()) / std::max<size_t>(1, tris), raw,
@@ -260,18 +300,25 @@ int main(int argc, char** argv) {
                         "cambium evaluate+mesh / peer = %.2f\n",
                         median(pbh), median(pmh), peer_huge_ms, median(t["evaluate+mesh"]) / peer_huge_ms);
         }
-        rows.push_back({n, voxel, median(t["total"]), median(t["evaluate+mesh"]), peer_ms});
+        rows.push_back({model_name, n, voxel, median(t["total"]), median(t["evaluate+mesh"]), peer_ms, kernel_ms});
+        }
     }
     // Scaling figures from the cases present.
     std::printf("\n== scaling\n");
     for (const auto& a : rows)
         for (const auto& b : rows) {
+            if (a.model != b.model) {
+                if (a.model == models[0] && a.n == b.n && a.voxel == b.voxel)
+                    std::printf("  %d internodes, voxel %g: %s / %s kernel time x%.2f, spec->GLB x%.2f\n", a.n, a.voxel,
+                                b.model.c_str(), a.model.c_str(), b.kernel_ms / a.kernel_ms, b.total_ms / a.total_ms);
+                continue;
+            }
             if (a.voxel == b.voxel && b.n > a.n)
-                std::printf("  voxel %g: %d -> %d internodes: spec->GLB log-log slope %.2f\n", a.voxel, a.n, b.n,
-                            std::log(b.total_ms / a.total_ms) / std::log(double(b.n) / a.n));
+                std::printf("  %s voxel %g: %d -> %d internodes: spec->GLB log-log slope %.2f\n", a.model.c_str(), a.voxel,
+                            a.n, b.n, std::log(b.total_ms / a.total_ms) / std::log(double(b.n) / a.n));
             if (a.n == b.n && std::fabs(b.voxel * 2 - a.voxel) < 1e-12)
-                std::printf("  %d internodes: voxel %g -> %g costs x%.2f (spec->GLB)\n", a.n, a.voxel, b.voxel,
-                            b.total_ms / a.total_ms);
+                std::printf("  %s %d internodes: voxel %g -> %g costs x%.2f (spec->GLB)\n", a.model.c_str(), a.n, a.voxel,
+                            b.voxel, b.total_ms / a.total_ms);
         }
     return 0;
 }
