@@ -20,7 +20,7 @@ fi
 
 fail() { echo "FAIL: $*" >&2; exit 1; }
 
-for ex in two-branch sapling; do
+for ex in two-branch sapling cone-blend; do
   "$cli" mesh "$src/proto/examples/$ex.json" -o "$work/$ex.glb" | tee "$work/$ex.glb.txt"
   "$cli" mesh "$src/proto/examples/$ex.json" -o "$work/$ex.drc" | tee "$work/$ex.drc.txt"
   tris=$(grep -oE '[0-9]+ triangles' "$work/$ex.drc.txt" | grep -oE '[0-9]+')
