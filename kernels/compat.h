@@ -10,6 +10,7 @@
 #define CM_KERNEL __kernel
 #define cm_fmax fmax
 #define cm_fmin fmin
+#define cm_atan2 atan2
 #define cm_clamp clamp
 #define cm_sqrt sqrt
 #else
@@ -21,6 +22,7 @@
 typedef uint32_t uint;
 static inline float cm_fmax(float a, float b) { return a > b ? a : b; }
 static inline float cm_fmin(float a, float b) { return a < b ? a : b; }
+static inline float cm_atan2(float y, float x) { return std::atan2(y, x); }
 static inline float cm_clamp(float x, float lo, float hi) { return x < lo ? lo : (x > hi ? hi : x); }
 static inline float cm_sqrt(float x) { return std::sqrt(x); }
 #endif

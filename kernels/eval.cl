@@ -13,6 +13,12 @@
 #undef CM_V
 #undef CM_FN
 
+#define CM_V float
+#define CM_FN(name) name##_1
+#include "field_math.inc"
+#undef CM_V
+#undef CM_FN
+
 /* Evaluates the program's output (kernels/field.h) on the 512 voxels of each brick; one work-item per brick.
  * The brick is walked in 32 steps of 16 voxels: step l covers x = l / 4 and
  * y = 2 (l % 4) + {0, 1}, z = 0..7, so its 16 outputs are contiguous in OpenVDB leaf
@@ -70,4 +76,23 @@ __kernel void eval_gradients(__global const float* prims, __global const float* 
     out[3 * i + 0] = (f.s0 - f.s1) * inv;
     out[3 * i + 1] = (f.s2 - f.s3) * inv;
     out[3 * i + 2] = (f.s4 - f.s5) * inv;
+}
+
+/* Blended texture coordinates at points (mesh vertices): the field-weighted mean of the
+ * natural (u, v) of every cone primitive in the point's brick list (field_math.inc).
+ *   out: uv per point; (0, 0) where no primitive reaches the point */
+__kernel void eval_texcoords(__global const float* prims, __global const float* points,
+                             __global const uint* brick_of, __global const uint* begin,
+                             __global const uint* list, const uint npoints, __global float* out)
+{
+    const uint i = get_global_id(0);
+    if (i >= npoints) return;
+    const float x = points[3 * i + 0], y = points[3 * i + 1], z = points[3 * i + 2];
+    const uint r = brick_of[i];
+    float wu = 0.0f, wv = 0.0f, w = 0.0f;
+    for (uint k = begin[r]; k < begin[r + 1]; ++k)
+        term_uv_acc_1(x, y, z, prims + (size_t)list[k] * CM_PRIM_STRIDE, &wu, &wv, &w);
+    const float inv = w > 0.0f ? 1.0f / w : 0.0f;
+    out[2 * i + 0] = wu * inv;
+    out[2 * i + 1] = wv * inv;
 }

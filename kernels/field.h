@@ -31,6 +31,28 @@
  *     slot 1 [13..15] y: the reaction wood direction (a unit vector, or 0 for none),
  *                     used by both cones (one direction per tree)
  *
+ * CONE slot [12..15] (texture coordinates, not read by the field): v at the base (arc
+ *   length from the root), and e1, the unit vector around the axis where u = 0.
+ *
+ * CM_OP_EXPR (summed): slot 0 [0] = n, the number of instruction slots that follow;
+ *   they run as a postfix program over a stack of at most CM_EXPR_STACK values and leave
+ *   exactly one, the term's field. Instructions:
+ *   CONE       one cone slot as above; pushes its Wyvill field
+ *   BENT_CONE  slot 0: a cone slot in the bend's unbent frame (a = 0, b - a = (L, 0, 0),
+ *              L the arc length); slot 1: [0..2] C the bend circle's centre, [4..6] e_r
+ *              (unit, from C to the internode's start), [8..10] e_t (unit tangent at the
+ *              start), [12..14] e_z = e_r x e_t, [7] R the circle's radius. A point x
+ *              maps to (R atan2(d.e_t, d.e_r), |d_rt| - R, d.e_z), d = x - C, d_rt its
+ *              part in the bend plane. Slot 0 [12] holds v at the base; u is measured
+ *              from e_r (the outside of the bend).
+ *   HALFSPACE  [0..2] p on the plane, [4..6] unit normal n (out of the kept side),
+ *              [7] 1 / rho: pushes clamp(iso (1 - (x - p).n / rho), 0, 1)
+ *   SUM, MIN, MAX, DIFF   binary operators on the two top values
+ *   SCALE      [0] w: multiplies the top value
+ *   PCM        [0] m members, [1] n contacts, [4] w propagation width, [5] k bulge
+ *              (docs/model.md): member i becomes f_i + sum over the others j of
+ *              pcm(f_j - iso), pushes the max over members.
+ *
  * Output of the kernels, negative inside (the OpenVDB level-set convention):
  *   CM_COMBINE_SUM: CM_ISO - sum of terms (the surface is where the sum equals CM_ISO)
  *   CM_COMBINE_MIN: min of terms clamped to [-band, band] (roughly a distance) */
@@ -44,15 +66,27 @@
 #define CM_BRICK 8 /* bricks are 8^3 voxels, the size of an OpenVDB leaf */
 
 /* Fixed-numbered opcodes and their slot counts, one X-macro for host and kernels.
- * Never renumber. */
-#define CM_OPCODES(X)                                                           \
-    X(CONE, 1, 1)    /* Wyvill field of the distance to a skeletal cone, summed */ \
-    X(CB_CONE, 2, 1) /* Hart-Baker lone cone distance, min-combined */           \
-    X(CB_PAIR, 3, 2) /* Hart-Baker cone blend of a parent and a child, min-combined */
+ * Never renumber. A term's first slot holds CONE, CB_CONE, CB_PAIR or EXPR; the other
+ * opcodes are instructions inside an EXPR term. */
+#define CM_OPCODES(X)                                                                  \
+    X(CONE, 1, 1)      /* Wyvill field of the distance to a skeletal cone */            \
+    X(CB_CONE, 2, 1)   /* Hart-Baker lone cone distance, min-combined */                \
+    X(CB_PAIR, 3, 2)   /* Hart-Baker cone blend of a parent and a child, min-combined */ \
+    X(EXPR, 4, 1)      /* a BlobTree sub-tree: header of a postfix instruction list */  \
+    X(HALFSPACE, 5, 1) /* push the field of a half-space (CSG cutter) */                \
+    X(SUM, 6, 1)       /* pop b, a; push a + b (summation blend) */                     \
+    X(MIN, 7, 1)       /* pop b, a; push min(a, b) (CSG intersection) */                \
+    X(MAX, 8, 1)       /* pop b, a; push max(a, b) (CSG union) */                       \
+    X(DIFF, 9, 1)      /* pop b, a; push min(a, 2 iso - b) (CSG difference a - b) */    \
+    X(SCALE, 10, 1)    /* top *= w (w < 0: a negative-field primitive) */              \
+    X(PCM, 11, 1)      /* pop m members then n contacts; push their precise contact */ \
+    X(BENT_CONE, 12, 2) /* push a Wyvill cone under a Barr bend warp */
 
 #define CM_DEFINE_OP(name, num, slots) CM_OP_##name = num,
 enum { CM_OPCODES(CM_DEFINE_OP) CM_OP_COUNT_ };
 #undef CM_DEFINE_OP
+
+#define CM_EXPR_STACK 16 /* deepest EXPR stack; builders stay within it */
 
 #define CM_COMBINE_SUM 0u
 #define CM_COMBINE_MIN 1u

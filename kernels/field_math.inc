@@ -22,14 +22,14 @@ CM_INLINE CM_V CM_FN(cone_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
     return u * u * u;
 }
 
-/* Hart & Baker cone radius at the point of segment slot P closest to x: r(t) plus the
- * reaction wood (seed 000 eq 6) on the side the unit vector y points to:
- *   r(x) = r(t) + dr(t) (1 + n.y) / 2,  n = (x - closest) / |x - closest|,
+/* Hart & Baker cone radius at the point of segment slot P closest to x: r(t), plus in
+ * *rw the reaction wood (seed 000 eq 6) on the side the unit vector y points to:
+ *   rw(x) = dr(t) (1 + n.y) / 2,  n = (x - closest) / |x - closest|,
  *   dr(t) = P[10] + t P[12] (the builder folds Delta r (1 - t_axis) into it).
  * Also returns the closest point's parameter t, the vector x - closest and its length. */
 CM_INLINE CM_V CM_FN(cb_radius)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P,
                                 CM_GLOBAL const float* Y, CM_V* t, CM_V* vx, CM_V* vy,
-                                CM_V* vz, CM_V* d)
+                                CM_V* vz, CM_V* d, CM_V* rw)
 {
     CM_V dx = px - P[0], dy = py - P[1], dz = pz - P[2];
     CM_V tc = cm_clamp((dx * P[4] + dy * P[5] + dz * P[6]) * P[7], 0.0f, 1.0f);
@@ -41,15 +41,16 @@ CM_INLINE CM_V CM_FN(cb_radius)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float
     *vy = ey;
     *vz = ez;
     *d = dd;
-    return P[9] + tc * P[11] + (P[10] + tc * P[12]) * 0.5f * (1.0f + ny);
+    *rw = (P[10] + tc * P[12]) * 0.5f * (1.0f + ny);
+    return P[9] + tc * P[11];
 }
 
 /* Hart & Baker lone cone: distance to the skeleton minus the radius there. */
 CM_INLINE CM_V CM_FN(cb_cone_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P)
 {
-    CM_V t, vx, vy, vz, d;
-    CM_V r = CM_FN(cb_radius)(px, py, pz, P, P, &t, &vx, &vy, &vz, &d);
-    return d - r;
+    CM_V t, vx, vy, vz, d, rw;
+    CM_V r = CM_FN(cb_radius)(px, py, pz, P, P, &t, &vx, &vy, &vz, &d, &rw);
+    return d - (r + rw);
 }
 
 /* Hart & Baker cone blend of parent L1 (slot P) and child L2 (slot P + 16), seed 000
@@ -62,11 +63,17 @@ CM_INLINE CM_V CM_FN(cb_cone_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const f
 CM_INLINE CM_V CM_FN(cb_pair_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P)
 {
     CM_GLOBAL const float* Q = P + CM_PRIM_STRIDE;
-    CM_V t1, v1x, v1y, v1z, d1, t2, v2x, v2y, v2z, d2;
-    CM_V r1 = CM_FN(cb_radius)(px, py, pz, P, Q, &t1, &v1x, &v1y, &v1z, &d1);
-    CM_V r2 = CM_FN(cb_radius)(px, py, pz, Q, Q, &t2, &v2x, &v2y, &v2z, &d2);
+    CM_V t1, v1x, v1y, v1z, d1, t2, v2x, v2y, v2z, d2, rw1, rw2;
+    CM_V r1 = CM_FN(cb_radius)(px, py, pz, P, Q, &t1, &v1x, &v1y, &v1z, &d1, &rw1);
+    CM_V r2 = CM_FN(cb_radius)(px, py, pz, Q, Q, &t2, &v2x, &v2y, &v2z, &d2, &rw2);
     CM_V u = cm_fmin(t2 * P[15], 1.0f);
-    r2 += P[14] * (1.0f - u) * (1.0f - u) * (1.0f + 2.0f * u);
+    CM_V sw = (1.0f - u) * (1.0f - u) * (1.0f + 2.0f * u);
+    /* With swelling the child's radius meets the parent's exactly at the junction; its
+     * reaction wood fades in over the swelling so that it does not break that match
+     * (a step on the trunk where eq 5's s jumps). */
+    const float swelling = P[14] > 0.0f ? 1.0f : 0.0f;
+    r1 += rw1;
+    r2 += P[14] * sw + rw2 * (1.0f - swelling * sw);
     /* c1 = x - v1, c2 = x - v2: the segment from c1 to c2 is w = v1 - v2, and x - c1 = v1 */
     CM_V wx = v1x - v2x, wy = v1y - v2y, wz = v1z - v2z;
     /* Where c1 and c2 (nearly) coincide, eq 5's s is 0/0: rounding alone would pick any
@@ -86,11 +93,88 @@ CM_INLINE CM_V CM_FN(cb_pair_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const f
     return e - (rsd + P[13] * (rlin - rsd));
 }
 
+/* Precise contact deformation (after Gascuel 1993) that another object's field f_j
+ * applies, as a function of s = f_j - iso (docs/model.md):
+ *   s >= 0 (interpenetration):       -s, so the contact surface is where f_i = f_j
+ *   -w < s < 0 (propagation region): w (1 + u)^2 (k u^2 - u), u = s / w, a bulge
+ *   s <= -w:                          0
+ * C1 everywhere: value and slope (-1) agree at s = 0, value and slope 0 at s = -w. */
+CM_INLINE CM_V CM_FN(pcm_deform)(CM_V s, float w, float k)
+{
+    CM_V u = cm_clamp(s / w, -1.0f, 0.0f);
+    CM_V q = (1.0f + u) * (1.0f + u);
+    return w * q * (k * u * u - u) - cm_fmax(s, 0.0f);
+}
+
+/* A point in a Barr bend's unbent frame (BENT_CONE slot 1 B, layout in field.h). */
+CM_INLINE void CM_FN(bend_unwarp)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* B, CM_V* lx,
+                                  CM_V* ly, CM_V* lz)
+{
+    CM_V dx = px - B[0], dy = py - B[1], dz = pz - B[2];
+    CM_V X = dx * B[4] + dy * B[5] + dz * B[6];
+    CM_V Y = dx * B[8] + dy * B[9] + dz * B[10];
+    *lx = B[7] * cm_atan2(Y, X);
+    *ly = cm_sqrt(X * X + Y * Y) - B[7];
+    *lz = dx * B[12] + dy * B[13] + dz * B[14];
+}
+
+/* An EXPR term (field.h): its postfix instructions over a private stack. */
+CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H)
+{
+    CM_V st[CM_EXPR_STACK];
+    int sp = 0;
+    const int n = (int)H[0];
+    CM_GLOBAL const float* I = H + CM_PRIM_STRIDE;
+    for (int k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
+        const int op = (int)I[3];
+        if (op == CM_OP_CONE) {
+            st[sp++] = CM_FN(cone_field)(px, py, pz, I);
+        } else if (op == CM_OP_BENT_CONE) {
+            CM_V lx, ly, lz;
+            CM_FN(bend_unwarp)(px, py, pz, I + CM_PRIM_STRIDE, &lx, &ly, &lz);
+            st[sp++] = CM_FN(cone_field)(lx, ly, lz, I);
+            ++k;
+            I += CM_PRIM_STRIDE;
+        } else if (op == CM_OP_HALFSPACE) {
+            CM_V sd = (px - I[0]) * I[4] + (py - I[1]) * I[5] + (pz - I[2]) * I[6];
+            st[sp++] = cm_clamp(CM_ISO * (1.0f - sd * I[7]), 0.0f, 1.0f);
+        } else if (op == CM_OP_SUM) {
+            --sp;
+            st[sp - 1] += st[sp];
+        } else if (op == CM_OP_MIN) {
+            --sp;
+            st[sp - 1] = cm_fmin(st[sp - 1], st[sp]);
+        } else if (op == CM_OP_MAX) {
+            --sp;
+            st[sp - 1] = cm_fmax(st[sp - 1], st[sp]);
+        } else if (op == CM_OP_DIFF) {
+            --sp;
+            st[sp - 1] = cm_fmin(st[sp - 1], 2.0f * CM_ISO - st[sp]);
+        } else if (op == CM_OP_SCALE) {
+            st[sp - 1] *= I[0];
+        } else if (op == CM_OP_PCM) {
+            const int m = (int)I[0], all = m + (int)I[1];
+            const int base = sp - all;
+            CM_V best = -1e30f;
+            for (int i = 0; i < m; ++i) {
+                CM_V g = st[base + i];
+                for (int j = 0; j < all; ++j)
+                    if (j != i) g += CM_FN(pcm_deform)(st[base + j] - CM_ISO, I[4], I[5]);
+                best = cm_fmax(best, g);
+            }
+            sp = base;
+            st[sp++] = best;
+        }
+    }
+    return st[0];
+}
+
 /* One term of a program, dispatched on its opcode (uniform across lanes). */
 CM_INLINE CM_V CM_FN(term_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P)
 {
     const int op = (int)P[3];
     if (op == CM_OP_CONE) return CM_FN(cone_field)(px, py, pz, P);
+    if (op == CM_OP_EXPR) return CM_FN(expr_field)(px, py, pz, P);
     if (op == CM_OP_CB_PAIR) return CM_FN(cb_pair_field)(px, py, pz, P);
     return CM_FN(cb_cone_field)(px, py, pz, P);
 }
@@ -111,4 +195,50 @@ CM_INLINE CM_V CM_FN(program_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const f
     for (uint i = begin; i < end; ++i)
         f += CM_FN(term_field)(px, py, pz, prims + (size_t)list[i] * CM_PRIM_STRIDE);
     return CM_ISO - f;
+}
+
+/* Blended texture coordinates (seed 001 section 3.6): every cone primitive's natural
+ * (u, v) -- u around its axis from e1 in [0, 1), v its base's v plus the distance along
+ * the axis -- weighted by its own field value. Accumulates into wu, wv, w. */
+CM_INLINE void CM_FN(cone_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P, float ux,
+                                  float uy, float uz, CM_V* wu, CM_V* wv, CM_V* w)
+{
+    /* (ux, uy, uz): the unit vector where u = 0 (e1); e2 = axis x e1 */
+    CM_V f = CM_FN(cone_field)(px, py, pz, P);
+    CM_V dx = px - P[0], dy = py - P[1], dz = pz - P[2];
+    CM_V traw = (dx * P[4] + dy * P[5] + dz * P[6]) * P[7];
+    CM_V ex = dx - traw * P[4], ey = dy - traw * P[5], ez = dz - traw * P[6];
+    CM_V il = 1.0f / P[8];
+    CM_V e2x = (P[5] * uz - P[6] * uy) * il, e2y = (P[6] * ux - P[4] * uz) * il, e2z = (P[4] * uy - P[5] * ux) * il;
+    CM_V ang = cm_atan2(ex * e2x + ey * e2y + ez * e2z, ex * ux + ey * uy + ez * uz);
+    CM_V u = ang * 0.15915494309189535f + 0.5f;
+    CM_V v = P[12] + cm_clamp(traw, 0.0f, 1.0f) * P[8];
+    *wu += f * u;
+    *wv += f * v;
+    *w += f;
+}
+
+CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P, CM_V* wu,
+                                  CM_V* wv, CM_V* w)
+{
+    const int op = (int)P[3];
+    if (op == CM_OP_CONE) {
+        CM_FN(cone_uv_acc)(px, py, pz, P, P[13], P[14], P[15], wu, wv, w);
+        return;
+    }
+    if (op != CM_OP_EXPR) return;
+    const int n = (int)P[0];
+    CM_GLOBAL const float* I = P + CM_PRIM_STRIDE;
+    for (int k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
+        const int iop = (int)I[3];
+        if (iop == CM_OP_CONE) {
+            CM_FN(cone_uv_acc)(px, py, pz, I, I[13], I[14], I[15], wu, wv, w);
+        } else if (iop == CM_OP_BENT_CONE) {
+            CM_V lx, ly, lz;
+            CM_FN(bend_unwarp)(px, py, pz, I + CM_PRIM_STRIDE, &lx, &ly, &lz);
+            CM_FN(cone_uv_acc)(lx, ly, lz, I, 0.0f, 1.0f, 0.0f, wu, wv, w);
+            ++k;
+            I += CM_PRIM_STRIDE;
+        }
+    }
 }

@@ -178,9 +178,35 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
 
 namespace {
 
+// Branch bases for the cone blend: a lateral (starting inside its parent), or a child at
+// its parent's tip other than the one that continues the parent's axis (the tip child
+// most aligned with the parent; at a fork the others are branches, not continuations).
+std::vector<char> branch_bases(const Skeleton& sk) {
+    const auto& nodes = sk.internodes();
+    std::vector<char> base(nodes.size(), 0);
+    for (size_t i = 0; i < nodes.size(); ++i) {
+        const Internode& n = nodes[i];
+        const Point ax = sub(n.end, n.start);
+        int64_t best = -1;
+        double best_cos = -2;
+        for (uint32_t c : n.children) {
+            const Internode& ch = nodes[c];
+            if (!ch.continuation) {
+                base[c] = 1;
+                continue;
+            }
+            const Point cx = sub(ch.end, ch.start);
+            const double cs = dot(ax, cx) / (norm(ax) * norm(cx));
+            if (cs > best_cos) { best_cos = cs; best = c; }
+            base[c] = 1;
+        }
+        if (best >= 0) base[size_t(best)] = 0;
+    }
+    return base;
+}
+
 // Reaction wood of every internode (seed 000 eq 6, docs/model.md): a branch axis starts
-// at a lateral (an internode that does not start at its parent's end) and follows its
-// continuations; t runs from 0 at the axis base to 1 at its farthest tip. The trunk's
+// at a branch base (branch_bases) and follows the children that continue it; t runs from 0 at the axis base to 1 at its farthest tip. The trunk's
 // axis (from the root) gets none. Delta r is the spec's number, or "auto": from the
 // static moment M = |sum over the limb of V_j (c_j - p)_horizontal| (unit density; V_j
 // and c_j each internode's frustum volume and centroid, p the junction) as
@@ -191,7 +217,7 @@ struct Reaction {
     std::vector<double> rw0, rw1;  // reaction wood at each internode's start and end
 };
 
-Reaction reaction_wood(const Skeleton& sk, const spec::Model& params) {
+Reaction reaction_wood(const Skeleton& sk, const spec::Model& params, const std::vector<char>& is_base) {
     const auto& nodes = sk.internodes();
     const size_t n = nodes.size();
     Reaction r;
@@ -227,7 +253,7 @@ Reaction reaction_wood(const Skeleton& sk, const spec::Model& params) {
     std::vector<double> axis_len(n, 0.0);  // indexed by the axis' base internode
     for (uint32_t i : order) {
         const Internode& in = nodes[i];
-        if (in.parent < 0 || !in.continuation) {
+        if (in.parent < 0 || is_base[i]) {
             axis[i] = i;
             s0[i] = 0;
         } else {
@@ -239,7 +265,7 @@ Reaction reaction_wood(const Skeleton& sk, const spec::Model& params) {
     std::vector<double> dr(n, 0.0);  // per axis base
     for (uint32_t i = 0; i < n; ++i) {
         const Internode& in = nodes[i];
-        if (in.parent < 0 || in.continuation) continue;
+        if (in.parent < 0 || !is_base[i]) continue;
         const double rb = in.base_radius;
         double d = params.reaction_wood;
         if (params.reaction_wood_auto) {
@@ -289,7 +315,8 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
     FieldProgram prog;
     prog.combine = CM_COMBINE_MIN;
     const auto& nodes = sk.internodes();
-    const Reaction rw = reaction_wood(sk, params);
+    const std::vector<char> is_base = branch_bases(sk);
+    const Reaction rw = reaction_wood(sk, params, is_base);
     // z is up: compression wood (gymnosperms) on the underside, tension wood
     // (angiosperms) on the upper side.
     const std::array<float, 3> y = params.division == "gymnosperm" ? std::array<float, 3>{0, 0, -1}
@@ -327,7 +354,7 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
         p[3] = float(CM_OP_CB_PAIR);
         p[13] = linear ? 1.0f : 0.0f;
         double swell = 0;
-        if (params.swelling && !in.continuation) {
+        if (params.swelling && is_base[i]) {
             // Cubic swelling: the lateral's radius reaches its parent's at the point where
             // their skeletons meet, fading over swelling_extent parent radii.
             const double rp = par.base_radius + in.parent_t * (par.tip_radius - par.base_radius);

@@ -7,6 +7,7 @@
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
 // (letters a-h as printed, e.g. --only gh for the cone-blend pictures). Not a test: run it
 // by hand after changing the model and commit the pictures with the doc.
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -238,8 +239,8 @@ struct DistanceField {
     }
 };
 
-// Horizontal surface radius of the trunk of the footnote-3 configuration at height z in
-// direction theta (degrees from the branch direction +x, towards +y).
+// Surface radius about the z axis (a vertical trunk's) at height z, measured horizontally
+// in direction theta (degrees from +x, the footnote-3 branch's direction, towards +y).
 double trunk_radius(const DistanceField& f, double z, double theta_deg) {
     const double t = theta_deg * M_PI / 180.0;
     return f.reach({0, 0, z}, {std::cos(t), std::sin(t), 0});
@@ -394,6 +395,7 @@ int main(int argc, char** argv) {
         // (g) Hart & Baker cone blend (seed 000 section 2), figures 1-4, on the configuration
         // of its footnote 3: a vertical cone (length 3.8, radii 0.5 -> 0.3) and a horizontal
         // one (length 2, radii 0.2 -> 0.1) whose skeleton starts at the middle of the trunk's
+        // skeleton. z is up; the branch points along +x. Figures measured on the field.
         if (want('g')) {
             std::printf("(g) cone-blend: seed 000 figures 1-4 (footnote 3 configuration)\n");
             const std::vector<Node> fn3 = {{0, -1, {0, 0, 0}, {0, 0, 3.8}, 0.5, 0.3}, {1, 0, {0, 0, 1.9}, {2, 0, 1.9}, 0.2, 0.1}};
@@ -424,6 +426,24 @@ int main(int argc, char** argv) {
                             "60 deg %.4f; least %.4f at %.0f deg (%+.4f)\n",
                             label, zj, trunk_nominal(zj), trunk_radius(f, zj, 180), trunk_radius(f, zj, 120),
                             trunk_radius(f, zj, 90), trunk_radius(f, zj, 60), least, at, least - trunk_nominal(zj));
+                // least excess over nominal within z in [1.4, 2.4], all around (the rays at
+                // under ~30 degrees run inside the branch and never give the least)
+                double wl = 1e30, wz = 0, wdeg = 0;
+                for (int iz = 0; iz <= 100; ++iz) {
+                    const double z = 1.4 + 0.01 * iz;
+                    for (int deg = 20; deg <= 180; ++deg) {
+                        const double d = trunk_radius(f, z, deg) - trunk_nominal(z);
+                        if (d < wl) {
+                            wl = d;
+                            wz = z;
+                            wdeg = deg;
+                        }
+                    }
+                }
+                std::printf("  %-16s least excess within z in [1.4, 2.4]: %+.4f at z %.2f, %.0f deg\n", "", wl, wz, wdeg);
+                std::printf("  %-16s trunk at z %.1f across the plane x = 0:", "", zj);
+                for (double deg : {80.0, 85.0, 88.0, 89.0, 89.5, 90.0, 91.0}) std::printf("  %.1f deg %.4f", deg, trunk_radius(f, zj, deg));
+                std::printf("\n");
                 std::printf("  %-16s trunk far side (180 deg) against nominal:", "");
                 for (double z : {0.5, 1.0, 1.5, 1.9, 2.3, 2.8, 3.3})
                     std::printf("  z %.1f %+.4f", z, trunk_radius(f, z, 180) - trunk_nominal(z));
@@ -458,19 +478,33 @@ int main(int argc, char** argv) {
                 v.elevation_deg = 10;
                 frame_union(v, {&sd.r.mesh, &li.r.mesh});
                 save("cb-fig2-swelling.png", preview::side_by_side({draw(sd.r.mesh, v), draw(li.r.mesh, v)}, 24));
-                // from below the branch, framed on the junction
-                preview::View b = doc_view(460, 460);
-                b.azimuth_deg = 20;
-                b.elevation_deg = -40;
+                // from above (the trunk's upper part and top cap in front), framed on the junction,
+                // lit from the top of the picture
+                preview::View b = doc_view(460, 400);
+                b.azimuth_deg = 0;
+                b.elevation_deg = 80;
+                b.light = {-0.3f, -0.35f, 0.89f};
                 b.use_frame = true;
-                b.frame_lo = {-0.5f, -0.5f, 1.3f};
-                b.frame_hi = {1.3f, 0.5f, 2.5f};
-                save("cb-fig3-swelling-below.png", preview::side_by_side({draw(sd.r.mesh, b), draw(li.r.mesh, b)}, 24));
+                b.frame_lo = {-0.55f, -0.55f, 1.9f};
+                b.frame_hi = {1.6f, 0.55f, 1.9f};
+                save("cb-fig3-swelling-above.png", preview::side_by_side({draw(sd.r.mesh, b), draw(li.r.mesh, b)}, 24));
                 trunk_report("spatial", sd.f);
                 trunk_report("linear", li.f);
                 for (double x : {0.5, 0.8, 1.2}) {
                     branch_report("spatial", sd.f, x);
                     branch_report("linear", li.f, x);
+                }
+            }
+            // The same without swelling, with a continuation (0, 0, 3.8)-(0, 0, 5), radii
+            // 0.3 -> 0.2, on the trunk: the pair (trunk, continuation) joins the union
+            {
+                std::vector<Node> fn4 = fn3;
+                fn4.push_back({2, 0, {0, 0, 3.8}, {0, 0, 5.0}, 0.3, 0.2});
+                for (const char* basis : {"spatial", "linear"}) {
+                    const DistanceField f(spec_json(
+                        fn4, h, std::string("{\"type\":\"cone-blend\",\"swelling\":false,\"radius_blend\":\"") + basis + "\"}"));
+                    std::printf("  with a continuation on the trunk, no swelling:\n");
+                    trunk_report(basis, f);
                 }
             }
             // Figure 4: reaction wood Delta r = 0.08 with the linear basis: gymnosperm
@@ -485,6 +519,8 @@ int main(int argc, char** argv) {
                 v.frame_lo = {-0.5f, -0.3f, 1.45f};
                 v.frame_hi = {2.15f, 0.3f, 2.35f};
                 save("cb-fig4-reaction-wood.png", preview::side_by_side({draw(gy.r.mesh, v), draw(an.r.mesh, v)}, 24));
+                trunk_report("gymnosperm", gy.f);
+                trunk_report("angiosperm", an.f);
                 for (double x : {0.5, 1.0, 1.5}) {
                     branch_report("gymnosperm", gy.f, x);
                     branch_report("angiosperm", an.f, x);
@@ -507,52 +543,27 @@ int main(int argc, char** argv) {
             v.azimuth_deg = 35;
             frame_union(v, {&blob.mesh, &cone.mesh});
             save("cb-sapling.png", preview::side_by_side({draw(blob.mesh, v), draw(cone.mesh, v)}, 24));
-        }
-
-        // XEXPLORE
-        if (only == "x") {
-            const std::vector<Node> fn3 = {{0, -1, {0, 0, 0}, {0, 0, 3.8}, 0.5, 0.3}, {1, 0, {0, 0, 1.9}, {2, 0, 1.9}, 0.2, 0.1}};
-            const char* opts[2] = {getenv("X_A"), getenv("X_B")};
-            std::vector<MeshResult> ms;
-            for (auto o : opts) ms.push_back(mesh_of(*engine, o, spec_json(fn3, 0.008, std::string("{\"type\":\"cone-blend\",") + o + "}")));
-            if (getenv("X_PROBE")) {
-                DistanceField f(spec_json(fn3, 0.008, std::string("{\"type\":\"cone-blend\",") + opts[0] + "}"));
-                for (double z : {1.7, 1.8, 1.85, 1.9, 1.95, 2.0, 2.1}) {
-                    std::printf("z %.2f:", z);
-                    for (int deg = 30; deg <= 180; deg += 10) std::printf(" %3d:%.3f", deg, trunk_radius(f, z, deg));
-                    std::printf("\n");
-                }
-                for (double z : {1.9, 1.95}) {
-                    std::printf("z %.2f fine:", z);
-                    for (int deg = 80; deg <= 100; deg += 1) std::printf(" %3d:%.3f", deg, trunk_radius(f, z, deg));
-                    std::printf("\n");
-                }
-                return 0;
-            }
-            std::istringstream views(getenv("X_VIEWS"));
-            double az, el, x0, x1, z0, z1; int w, hh, clip;
-            int k = 0;
-            while (views >> az >> el >> x0 >> x1 >> z0 >> z1 >> w >> hh >> clip) {
-                preview::View v = doc_view(w, hh);
-                v.azimuth_deg = az; v.elevation_deg = el;
-                if (getenv("X_LIGHT")) { std::istringstream l(getenv("X_LIGHT")); l >> v.light[0] >> v.light[1] >> v.light[2]; }
-                v.use_frame = true; v.frame_lo = {float(x0), -0.5f, float(z0)}; v.frame_hi = {float(x1), 0.5f, float(z1)};
-                std::vector<preview::Image> ims;
-                for (auto& m : ms) {
-                    TriMesh t = m.mesh;
-                    if (clip) {
-                        std::vector<uint32_t> keep;
-                        for (size_t i = 0; i < t.triangle_count(); ++i) {
-                            bool in = true;
-                            for (int j = 0; j < 3; ++j) { float z = t.positions[3 * t.indices[3 * i + j] + 2]; if (z < z0 || z > z1) in = false; }
-                            if (in) keep.insert(keep.end(), t.indices.begin() + 3 * i, t.indices.begin() + 3 * i + 3);
-                        }
-                        t.indices = keep;
-                    }
-                    ims.push_back(draw(t, v));
-                }
-                save("x" + std::to_string(k++) + ".png", preview::side_by_side(ims, 24));
-            }
+            // the continuation joint at z 1.2, closer, with lateral 3 leaving at z 0.6 (+x)
+            preview::View c = doc_view(500, 500);
+            c.azimuth_deg = 0;
+            c.elevation_deg = 10;
+            c.use_frame = true;
+            c.frame_lo = {-0.2f, -0.2f, 0.5f};
+            c.frame_hi = {0.5f, 0.2f, 1.45f};
+            save("cb-sapling-joint.png", preview::side_by_side({draw(blob.mesh, c), draw(cone.mesh, c)}, 24));
+            // cone-blend: the trunk's radius on the side of lateral 3 (+x) and opposite (-x)
+            // about the end of internode 0 (z 1.2), and on the side of lateral 5 (-y) about
+            // the end of internode 1 (z 2.3)
+            const DistanceField f(text);
+            auto trunk = [](double z) {
+                return z < 1.2 ? 0.12 - 0.02 * z / 1.2 : z < 2.3 ? 0.1 - 0.02 * (z - 1.2) / 1.1 : 0.08 - 0.03 * (z - 2.3) / 0.9;
+            };
+            for (double z : {0.9, 1.1, 1.19, 1.21, 1.25})
+                std::printf("  cone-blend trunk at z %.2f (nominal %.4f): +x %.4f, -x %.4f\n", z, trunk(z), trunk_radius(f, z, 0),
+                            trunk_radius(f, z, 180));
+            for (double z : {2.0, 2.29, 2.31, 2.35})
+                std::printf("  cone-blend trunk at z %.2f (nominal %.4f): -y %.4f, +y %.4f\n", z, trunk(z), trunk_radius(f, z, -90),
+                            trunk_radius(f, z, 90));
         }
     } catch (const std::exception& ex) {
         std::fprintf(stderr, "make_doc_images: %s\n", ex.what());
