@@ -1,2 +1,2 @@
-add_library(cambium_model STATIC field_program.cpp)
+add_library(cambium_model STATIC field_program.cpp blobtree.cpp)
 target_link_libraries(cambium_model PUBLIC cambium_skeleton cambium_kernels)

@@ -1,4 +1,5 @@
 #include "model/field_program.hpp"
+#include "model/vec.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -21,15 +22,11 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-Point sub(const Point& a, const Point& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
-double dot(const Point& a, const Point& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
-Point cross(const Point& a, const Point& b) {
-    return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
-}
-double norm(const Point& a) { return std::sqrt(dot(a, a)); }
-Point lerp(const Point& a, const Point& b, double t) {
-    return {a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])};
-}
+using vec::sub;
+using vec::dot;
+using vec::cross;
+using vec::norm;
+using vec::lerp;
 
 // Closest point of triangle abc to p (Ericson, Real-Time Collision Detection 5.1.5).
 Point closest_on_triangle(const Point& p, const Point& a, const Point& b, const Point& c) {
@@ -79,27 +76,6 @@ void put_cone(float* p, const Cone& c) {
     p[11] = float(c.rcb - c.rca);
 }
 
-void append_wyvill(FieldProgram& prog, const Cone& c, int32_t internode) {
-    const double len = norm(sub(c.b, c.a));
-    const double R = wyvill_support_for_offset(c.offset);
-    const double slope = c.rcb - c.rca;
-    float p[CM_PRIM_STRIDE] = {};
-    put_cone(p, c);
-    p[3] = float(CM_OP_CONE);
-    p[10] = float(1.0 / (R * R));
-    PrimBounds b;
-    b.slot = uint32_t(prog.prims.size() / CM_PRIM_STRIDE);
-    b.opcode = CM_OP_CONE;
-    prog.prims.insert(prog.prims.end(), p, p + CM_PRIM_STRIDE);
-    b.a = c.a;
-    b.b = c.b;
-    b.support = R;
-    b.support_radius = std::max(c.rca, c.rcb) + R;
-    b.lipschitz = std::sqrt(1.0 + (slope / len) * (slope / len));
-    b.internode = internode;
-    prog.bounds.push_back(b);
-}
-
 }  // namespace
 
 double segment_distance(const Point& p, const Point& a, const Point& b) {
@@ -136,44 +112,6 @@ double hull4_distance(const Point& p, const Point& a, const Point& b, const Poin
 
 FieldProgram build(const Skeleton& sk, const spec::Model& params) {
     return params.type == "cone-blend" ? build_cone_blend(sk, params) : build_blobtree(sk, params);
-}
-
-FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
-    FieldProgram prog;
-    prog.combine = CM_COMBINE_SUM;
-    const auto& nodes = sk.internodes();
-    prog.prims.reserve(nodes.size() * CM_PRIM_STRIDE);
-    prog.bounds.reserve(nodes.size());
-    for (size_t i = 0; i < nodes.size(); ++i) {
-        const Internode& n = nodes[i];
-        Cone c;
-        c.a = n.start;
-        c.b = n.end;
-        c.offset = std::min(n.base_radius, n.tip_radius);
-        double rb = n.base_radius, rt = n.tip_radius;
-        // Bulge reduction (eq. 3): a basal internode A whose tip carries exactly one
-        // branch B is shortened at its tip by delta_A = k * r_Bt; the radius profile is
-        // kept, so the new tip radius is A's radius at the cut.
-        if (params.bulge_reduction) {
-            int at_tip = 0;
-            uint32_t only = 0;
-            for (uint32_t ch : n.children)
-                if (nodes[ch].continuation) { ++at_tip; only = ch; }
-            if (at_tip == 1) {
-                const double L = n.length();
-                const double delta = std::min(params.bulge_factor * nodes[only].tip_radius, 0.9 * L);
-                const double s = (L - delta) / L;
-                for (int k = 0; k < 3; ++k) c.b[k] = c.a[k] + s * (n.end[k] - n.start[k]);
-                rt = rb + s * (rt - rb);
-                c.offset = std::min(rb, rt);
-            }
-        }
-        c.rca = rb - c.offset;
-        c.rcb = rt - c.offset;
-        append_wyvill(prog, c, int32_t(i));
-    }
-    prog.description = describe(params);
-    return prog;
 }
 
 namespace {
@@ -391,8 +329,9 @@ std::string describe(const spec::Model& params) {
                       params.division.c_str(), rw);
         return buf;
     }
-    std::snprintf(buf, sizeof buf, "%s-v1 bulge_reduction=%d bulge_factor=%.17g junction=%s", params.type.c_str(),
-                  params.bulge_reduction ? 1 : 0, params.bulge_factor, params.junction.c_str());
+    std::snprintf(buf, sizeof buf, "%s-v2 bulge_reduction=%d bulge_factor=%.17g junction=%s pcm_width=%.17g pcm_bulge=%.17g bend=%.17g",
+                  params.type.c_str(), params.bulge_reduction ? 1 : 0, params.bulge_factor, params.junction.c_str(),
+                  params.pcm_width, params.pcm_bulge, params.bend);
     return buf;
 }
 
@@ -414,6 +353,11 @@ double prim_distance(const FieldProgram& prog, size_t i, const Point& p) {
 
 void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point& hi) {
     const PrimBounds& b = prog.bounds[i];
+    if (b.opcode == CM_OP_EXPR) {
+        lo = b.box_lo;
+        hi = b.box_hi;
+        return;
+    }
     double grow = b.support_radius;
     if (b.opcode != CM_OP_CONE) grow = b.rmax + band;
     for (int k = 0; k < 3; ++k) {
@@ -430,6 +374,7 @@ void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point&
 
 std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
     const PrimBounds& b = prog.bounds[i];
+    if (b.opcode == CM_OP_EXPR) return expr_bounds(prog, i, p, rho);
     if (b.opcode == CM_OP_CONE) {
         const double d = prim_distance(prog, i, p);
         const double dlow = std::max(0.0, d - b.lipschitz * rho);

@@ -28,6 +28,8 @@ struct PrimBounds {
     double support = 0;              // CONE: R, support of the distance field itself
     double lipschitz = 1;            // CONE, CB_CONE: bound on |grad| of the distance part
     double rmin = 0, rmax = 0;       // CB_*: bounds of the radius r(x) the term subtracts
+    Point box_lo{}, box_hi{};        // EXPR: the term is 0 outside this box
+    uint32_t instructions = 0;       // EXPR: instruction slots after the header
     int32_t internode = -1;          // skeleton index it came from (the child, for a pair)
 };
 
@@ -43,12 +45,23 @@ struct FieldProgram {
 // The model the spec names ("blobtree" or "cone-blend").
 FieldProgram build(const Skeleton& skeleton, const spec::Model& params);
 
-// seed 001 section 3.1: one skeletal cone per internode with r_cb = r_b - r_t and
-// iso offset d_i = r_t (generalised to d_i = min(r_b, r_t) when the tip is thicker),
-// Wyvill field calibrated so a lone cone's surface is at its nominal radius, summation
-// blend, and bulge reduction (shorten a basal internode that continues into a single
-// branch by bulge_factor * r_Bt, at most 90% of its length).
+// seed 001 sections 3.1-3.6, a BlobTree flattened into terms (server/model/blobtree.cpp,
+// docs/model.md): one skeletal cone per internode (r_cb = r_b - r_t, iso offset
+// d_i = min(r_b, r_t), Wyvill field calibrated so a lone cone's surface is at its
+// nominal radius), summed; bulge reduction at a tip (eq 3); with "ridge" junctions the
+// tip branches combined by PCM (eq 4) and summed with the basal internode (eq 5), each
+// displaced by eq 6 and the basal shortened by eq 7; PCM collars at laterals; pruning
+// by a CSG half-space; scars as stubs with negative fields; Barr bends; and per-cone
+// texture frames for the blended texture coordinates.
 FieldProgram build_blobtree(const Skeleton& skeleton, const spec::Model& params);
+
+// Bounds of an EXPR term by interval evaluation of its instructions (blobtree.cpp).
+std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho);
+
+// PCM deformation pcm(s) of kernels/field_math.inc in double, and its largest value over
+// the propagation region (the bulge amount, in field units).
+double pcm_deform(double s, double w, double k);
+double pcm_bulge_max(double w, double k);
 
 // seed 000 section 2 (Hart & Baker): f = min over (parent, child) internode pairs of the
 // cone blend e(x) - r(x), with the radius blend, cubic swelling and reaction wood the

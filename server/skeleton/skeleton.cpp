@@ -68,6 +68,7 @@ Skeleton Skeleton::from_spec(const spec::TreeSpec& spec) {
         dst.end = src.end;
         dst.base_radius = src.base_radius;
         dst.tip_radius = src.tip_radius;
+        dst.organ = src.organ;
         ids[k] = src.id;
         if (k > 0 && ids[k] == ids[k - 1]) throw std::logic_error("Skeleton::from_spec: duplicate id");
     }
@@ -112,6 +113,25 @@ Skeleton Skeleton::from_spec(const spec::TreeSpec& spec) {
             c += ' ';
             append_double(c, v);
         }
+        // Per-internode options, only where set (trees without them keep their hashes):
+        // " junction=<name>", " pruned=<at>,<influence>", " scar=<length>,<influence>,<depth>",
+        // " bend=<degrees>".
+        const spec::Organ& o = node.organ;
+        if (!o.junction.empty()) c += " junction=" + o.junction;
+        auto list = [&](const char* key, std::initializer_list<double> vs) {
+            c += ' ';
+            c += key;
+            c += '=';
+            bool first = true;
+            for (double v : vs) {
+                if (!first) c += ',';
+                first = false;
+                append_double(c, v);
+            }
+        };
+        if (o.pruned_at >= 0) list("pruned", {o.pruned_at, o.pruned_influence});
+        if (o.scar) list("scar", {o.scar_length, o.scar_influence, o.scar_depth});
+        if (o.bend >= 0) list("bend", {o.bend});
         c += '\n';
     }
     s.hash_ = sha256_hex(c.data(), c.size());

@@ -23,6 +23,7 @@ struct Internode {
     double parent_t = 0;                 // where it starts on the parent's axis, in [0, 1]
     bool continuation = false;           // starts at the parent's end (parent_t == 1)
     std::vector<uint32_t> children;      // indices, sorted by id
+    spec::Organ organ;                   // per-internode BlobTree options
     double length() const;
 };
 

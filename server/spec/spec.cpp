@@ -228,7 +228,8 @@ Model parse_model(const json& v) {
         m.type = s;
     }
     // Parameters belong to one model type; on the other they would be silently ignored.
-    static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "junction"};
+    static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "junction",
+                                                           "pcm_width", "pcm_bulge", "bend"};
     static const std::vector<const char*> cone_blend_only = {"radius_blend", "swelling", "swelling_extent",
                                                              "division", "reaction_wood"};
     const bool cone = m.type == "cone-blend";
@@ -248,8 +249,24 @@ Model parse_model(const json& v) {
     }
     if (const json* j = find(v, "junction")) {
         const std::string& s = get_string(*j, Ptr(ptr, "junction"));
-        if (s != "smooth") invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; v1 supports \"smooth\"");
+        if (s != "smooth" && s != "ridge")
+            invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
         m.junction = s;
+    }
+    if (const json* f = find(v, "pcm_width")) {
+        double d = get_number(*f, Ptr(ptr, "pcm_width"));
+        if (!(d > 0 && d <= 0.5)) invalid(Ptr(ptr, "pcm_width"), "pcm_width " + num(d) + " is outside (0, 0.5]");
+        m.pcm_width = d;
+    }
+    if (const json* f = find(v, "pcm_bulge")) {
+        double d = get_number(*f, Ptr(ptr, "pcm_bulge"));
+        if (!(d >= 0 && d <= 8)) invalid(Ptr(ptr, "pcm_bulge"), "pcm_bulge " + num(d) + " is outside [0, 8]");
+        m.pcm_bulge = d;
+    }
+    if (const json* f = find(v, "bend")) {
+        double d = get_number(*f, Ptr(ptr, "bend"));
+        if (!(d >= 0 && d <= 45)) invalid(Ptr(ptr, "bend"), "bend " + num(d) + " degrees is outside [0, 45]");
+        m.bend = d;
     }
     if (const json* j = find(v, "radius_blend")) {
         const std::string& s = get_string(*j, Ptr(ptr, "radius_blend"));
@@ -348,6 +365,62 @@ Internode parse_internode(const json& v, size_t i, const Limits& limits) {
     if (!(n.base_radius > 0)) invalid(Ptr(ptr, "base_radius"), "base_radius must be > 0, got " + num(n.base_radius));
     n.tip_radius = get_number(require(v, ptr, "tip_radius", "internode"), Ptr(ptr, "tip_radius"));
     if (!(n.tip_radius > 0)) invalid(Ptr(ptr, "tip_radius"), "tip_radius must be > 0, got " + num(n.tip_radius));
+    Organ& o = n.organ;
+    if (const json* j = find(v, "junction")) {
+        const std::string& s = get_string(*j, Ptr(ptr, "junction"));
+        if (s != "smooth" && s != "ridge")
+            invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
+        o.junction = s;
+    }
+    if (const json* pr = find(v, "pruned")) {
+        const Ptr pp(ptr, "pruned");
+        const json* at = pr;
+        if (pr->is_object()) {
+            check_object(*pr, pp, {"at", "influence"}, "pruned");
+            at = &require(*pr, pp, "at", "pruned");
+            if (const json* inf = find(*pr, "influence")) {
+                const double d = get_number(*inf, Ptr(pp, "influence"));
+                if (!(d > 0)) invalid(Ptr(pp, "influence"), "influence must be > 0, got " + num(d));
+                if (d > 4 * n.base_radius)
+                    invalid(Ptr(pp, "influence"), "influence " + num(d) + " exceeds 4 base radii (" + num(4 * n.base_radius) + ")");
+                o.pruned_influence = d;
+            }
+        } else if (!pr->is_number()) {
+            invalid(pp, "must be a number t in (0, 1] or an object {\"at\", \"influence\"}, got " + kind_of(*pr));
+        }
+        const Ptr pa = pr->is_object() ? Ptr(pp, "at") : pp;
+        const double t = get_number(*at, pa);
+        if (!(t > 0 && t <= 1)) invalid(pa, "the cut's position must be in (0, 1], got " + num(t));
+        o.pruned_at = t;
+    }
+    if (const json* sc = find(v, "scar")) {
+        const Ptr ps(ptr, "scar");
+        if (sc->is_boolean()) {
+            o.scar = sc->get<bool>();
+        } else if (sc->is_object()) {
+            check_object(*sc, ps, {"length", "influence", "depth"}, "scar");
+            o.scar = true;
+            auto ranged = [&](const char* k, double lo, double hi, double& dst) {
+                if (const json* x = find(*sc, k)) {
+                    const double d = get_number(*x, Ptr(ps, k));
+                    if (!(d >= lo && d <= hi))
+                        invalid(Ptr(ps, k), std::string(k) + " " + num(d) + " is outside [" + num(lo) + ", " + num(hi) + "]");
+                    dst = d;
+                }
+            };
+            ranged("length", 0.1, 4, o.scar_length);
+            ranged("influence", 0.5, 6, o.scar_influence);
+            ranged("depth", 0.05, 2, o.scar_depth);
+        } else {
+            invalid(ps, "must be a boolean or an object {\"length\", \"influence\", \"depth\"}, got " + kind_of(*sc));
+        }
+    }
+    if (o.scar && o.pruned_at >= 0) invalid(Ptr(ptr, "scar"), "an internode is either pruned or a scar, not both");
+    if (const json* b = find(v, "bend")) {
+        const double d = get_number(*b, Ptr(ptr, "bend"));
+        if (!(d >= 0 && d <= 45)) invalid(Ptr(ptr, "bend"), "bend " + num(d) + " degrees is outside [0, 45]");
+        o.bend = d;
+    }
     return n;
 }
 
@@ -518,9 +591,10 @@ const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
         {"", {"version", "format", "skeleton", "model", "mesh", "draco"}},
         {"/skeleton", {"internodes"}},
-        {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius"}},
-        {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "radius_blend", "swelling", "swelling_extent",
-                    "division", "reaction_wood"}},
+        {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius", "junction", "pruned", "scar",
+                                    "bend"}},
+        {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "pcm_width", "pcm_bulge", "bend", "radius_blend",
+                    "swelling", "swelling_extent", "division", "reaction_wood"}},
         {"/mesh", {"voxel_size"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
     };
@@ -625,6 +699,14 @@ TreeSpec parse(const json& doc, const Limits& limits) {
     // Per-internode values, in array order.
     spec.internodes.reserve(arr.size());
     for (size_t i = 0; i < arr.size(); ++i) spec.internodes.push_back(parse_internode(arr[i], i, limits));
+    if (spec.model.type != "blobtree")
+        for (size_t i = 0; i < spec.internodes.size(); ++i)
+            if (spec.internodes[i].organ.any()) {
+                const Organ& o = spec.internodes[i].organ;
+                const char* k = !o.junction.empty() ? "junction" : o.pruned_at >= 0 ? "pruned" : o.scar ? "scar" : "bend";
+                invalid(node_ptr(i) + "/" + k, std::string("\"") + k + "\" on an internode applies to model type \"blobtree\", not \"" +
+                                                   spec.model.type + "\"");
+            }
     const auto& nodes = spec.internodes;
 
     const double scale = coordinate_scale(nodes);

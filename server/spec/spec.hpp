@@ -22,11 +22,25 @@ namespace cambium::spec {
 
 using Vec3 = std::array<double, 3>;
 
+// Per-internode BlobTree options (blobtree model only; docs/spec.md).
+struct Organ {
+    std::string junction;           // "" = the model's; "smooth" or "ridge" at this internode's junctions
+    double pruned_at = -1;          // < 0: not pruned; else the saw cut's position t in (0, 1]
+    double pruned_influence = 0;    // radius of influence of the cut (0: half the base radius)
+    bool scar = false;              // lost: a short stub and a negative field instead of the branch
+    double scar_length = 1.0;       // stub length, in base radii
+    double scar_influence = 2.5;    // negative field's radius of influence, in base radii
+    double scar_depth = 0.5;        // negative field's strength (weight), in (0, 2]
+    double bend = -1;               // < 0: the model's; else the bend angle in degrees [0, 45]
+    bool any() const { return !junction.empty() || pruned_at >= 0 || scar || bend >= 0; }
+};
+
 struct Internode {
     int64_t id = 0;
     std::optional<int64_t> parent;  // nullopt for the root
     Vec3 start{}, end{};
     double base_radius = 0, tip_radius = 0;
+    Organ organ;
 };
 
 // "model": field model and its parameters. Defaults are the documented ones.
@@ -36,7 +50,10 @@ struct Model {
     // blobtree
     bool bulge_reduction = true;     // shorten a basal internode continuing into one branch
     double bulge_factor = 1.75;      // delta_A = bulge_factor * r_Bt (seed 001 eq. 3)
-    std::string junction = "smooth"; // "smooth" = summation blend; later: "pcm"
+    std::string junction = "smooth"; // "smooth" (summation) or "ridge" (PCM among branches, eqs 4-7)
+    double pcm_width = 0.25;         // PCM propagation width, in field units (0, 0.5]
+    double pcm_bulge = 1.5;          // PCM bulge parameter k >= 0 (docs/model.md)
+    double bend = 0;                 // Barr bend of laterals, degrees [0, 45]
     // cone-blend (Hart & Baker, seed 000 section 2)
     std::string radius_blend = "linear";  // "spatial" (eq 4) or "linear" (eq 5)
     bool swelling = true;            // cubic swelling of a lateral's base to its parent's radius

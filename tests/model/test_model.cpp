@@ -55,14 +55,14 @@ TEST(Model, LoneInternodeSurfaceIsAtItsNominalRadius) {
     }
 }
 
-TEST(Model, BulgeReductionShortensOnlySingleBranchContinuations) {
+TEST(Model, BulgeReductionShortensBasalInternodesAtTips) {
     auto s = spec::parse(chain(true));
     auto sk = Skeleton::from_spec(s);
     auto p = model::build_blobtree(sk, s.model);
     // internode 0 continues into exactly one branch (1): shortened by 1.75 * r_Bt = 0.175
-    EXPECT_NEAR(p.bounds[0].b[2], 2.0 - 1.75 * 0.1, 1e-9);
-    // internode 1 carries two branches: untouched in the smooth junction model
-    EXPECT_NEAR(p.bounds[1].b[2], 4.0, 1e-12);
+    EXPECT_NEAR(p.bounds[0].b[2], 2.0 - 1.75 * 0.1, 1e-6);  // stored as the float program
+    // internode 1 carries two branches: eq 3 with the larger tip radius (seed 001 3.2)
+    EXPECT_NEAR(p.bounds[1].b[2], 4.0 - 1.75 * 0.05, 1e-6);
     // radius profile kept: the new tip's nominal radius is the interpolated one
     const float* P0 = p.prims.data();
     const double rt_new = 0.3 + (0.2 - 0.3) * (2.0 - 0.175) / 2.0;
@@ -70,7 +70,7 @@ TEST(Model, BulgeReductionShortensOnlySingleBranchContinuations) {
     EXPECT_NEAR(model::wyvill_support_for_offset(rt_new), 1.0 / std::sqrt(double(P0[10])), 1e-5);  // ...offset r_t'
     auto s2 = spec::parse(chain(false));
     auto p2 = model::build_blobtree(Skeleton::from_spec(s2), s2.model);
-    EXPECT_NEAR(p2.bounds[0].b[2], 2.0, 1e-12);
+    EXPECT_NEAR(p2.bounds[0].b[2], 2.0, 1e-6);
     EXPECT_NE(p.description, p2.description);
 }
 

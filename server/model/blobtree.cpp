@@ -1,0 +1,566 @@
+// The BlobTree model (seed 001 sections 3.1-3.6) flattened into field-program terms.
+//
+// Every internode's skeletal cone appears in exactly one term. A term is a plain CONE
+// (summed) where no operator applies, or an EXPR: a postfix program (kernels/field.h)
+// for a junction's PCM group, a lateral's PCM collar, a saw cut, a scar or a bend.
+// The rules, in the order they are applied:
+//  1. Descendants of a pruned or scarred internode are dropped.
+//  2. Tip junction of an internode A with k children at its tip (the branches B_i):
+//     "ridge" with k >= 2: the B_i are combined by PCM (eq 4) and summed with A (eq 5);
+//     each B_i is displaced from the branching point along its axis by
+//     delta_Bi = r_A - r_i (eq 6; r_A A's tip radius, r_i B_i's base radius); A's tip is
+//     moved back by delta_A = 2.75 max(r_i) - r_A (eq 7, which folds in the paper's
+//     lengthening of A by r_A - max(r_i)). Otherwise (smooth, or one branch) with
+//     bulge_reduction: delta_A = bulge_factor max(r_Bi,t) (eq 3).
+//  3. A lateral L starting inside A in a "ridge" junction is displaced by
+//     r_A(t) - r_L and combined with A's field by PCM as a contact (a collar): the term
+//     is PCM(members {L}, contacts {A}).
+//  4. pruned: the cone intersected (CSG min) with a half-space at the cut; scar: a stub
+//     plus a negative-field primitive at the parent's surface.
+//  5. bend: a Barr bend of the cone (docs/model.md), endpoints kept.
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+
+#include "model/field_program.hpp"
+#include "model/vec.hpp"
+
+namespace cambium::model {
+
+using namespace vec;
+
+double pcm_deform(double s, double w, double k) {
+    const double u = std::clamp(s / w, -1.0, 0.0);
+    return w * (1 + u) * (1 + u) * (k * u * u - u) - std::max(s, 0.0);
+}
+
+double pcm_bulge_max(double w, double k) {
+    double best = 0;
+    for (int i = 0; i <= 2000; ++i) best = std::max(best, pcm_deform(-w * i / 2000.0, w, k));
+    // the sampled maximum is within (w / 2000)^2 * |d''| of the true one
+    return best + 1e-6 * w * (1 + k);
+}
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr int kMaxPcmGroup = CM_EXPR_STACK - 1;  // members + contacts on the stack at once
+
+// A world-space skeletal cone with its texture frame.
+struct Cone {
+    P3 a, b;
+    double rb = 0, rt = 0;   // nominal radii at a and b
+    double v0 = 0;           // texture v at a
+    P3 e1{1, 0, 0};          // texture u = 0 direction, perpendicular to b - a
+    // Barr bend (angle theta > 0): the cone follows a circular arc from a to b.
+    double bend = 0;
+};
+
+// Wyvill cone slot in the frame where the cone runs from `a` along `ab` (field.h).
+void cone_slot(float* p, const P3& a, const P3& ab, double rb, double rt, double v0, const P3& e1) {
+    const double offset = std::min(rb, rt);
+    const double R = wyvill_support_for_offset(offset);
+    const double len2 = dot(ab, ab);
+    p[0] = float(a[0]); p[1] = float(a[1]); p[2] = float(a[2]);
+    p[3] = float(CM_OP_CONE);
+    p[4] = float(ab[0]); p[5] = float(ab[1]); p[6] = float(ab[2]);
+    p[7] = float(1.0 / len2);
+    p[8] = float(std::sqrt(len2));
+    p[9] = float(rb - offset);
+    p[10] = float(1.0 / (R * R));
+    p[11] = float(rt - rb);
+    p[12] = float(v0);
+    p[13] = float(e1[0]); p[14] = float(e1[1]); p[15] = float(e1[2]);
+}
+
+double support_radius(double rb, double rt) {
+    const double offset = std::min(rb, rt);
+    return std::max(rb, rt) - offset + wyvill_support_for_offset(offset);
+}
+
+// The bend of a cone: circle through a and b whose tangent at a is turned by theta
+// away from the parent's axis `pv` (unit), in the plane of the chord and pv.
+struct BendFrame {
+    P3 C, er, et, ez;
+    double R = 0, arc = 0;
+};
+bool bend_frame(const Cone& c, const P3& pv, BendFrame& f) {
+    const P3 chord = sub(c.b, c.a);
+    const double len = norm(chord);
+    const P3 u = mul(chord, 1.0 / len);
+    const double uv = dot(u, pv);
+    P3 n = sub(mul(u, uv), pv);  // perpendicular to u, pointing away from the parent's axis
+    const double nn = norm(n);
+    if (nn < 0.02) return false;  // collinear with the basal internode (within ~1 degree): not bent
+    n = mul(n, 1.0 / nn);
+    double theta = c.bend * kPi / 180.0;
+    // Keep the circle's radius at least twice the cone's support, so the warp is one to
+    // one over everything the cone's field reaches.
+    const double sup = support_radius(c.rb, c.rt);
+    const double max_sin = len / (4.0 * sup);
+    if (max_sin < 1.0) theta = std::min(theta, std::asin(max_sin));
+    if (!(theta > 1e-4)) return false;
+    f.et = add(mul(u, std::cos(theta)), mul(n, std::sin(theta)));
+    f.R = len / (2.0 * std::sin(theta));
+    f.arc = 2.0 * theta * f.R;
+    // centre: from a, perpendicular to the tangent, towards the chord
+    const P3 towards = unit(sub(u, mul(f.et, dot(u, f.et))));
+    f.C = add(c.a, mul(towards, f.R));
+    f.er = mul(towards, -1.0);
+    f.ez = cross(f.er, f.et);
+    return true;
+}
+
+class Writer {
+public:
+    explicit Writer(FieldProgram& prog) : prog_(prog) {}
+
+    // Starts a term; `expr` false emits a single plain CONE term.
+    void begin(int32_t internode) {
+        slots_.clear();
+        depth_ = max_depth_ = 0;
+        has_box_ = false;
+        internode_ = internode;
+    }
+    void cone(const Cone& c, const P3* parent_axis) {
+        float s[2 * CM_PRIM_STRIDE] = {};
+        BendFrame bf;
+        const double sup = support_radius(c.rb, c.rt);
+        if (c.bend > 0 && parent_axis && bend_frame(c, *parent_axis, bf)) {
+            cone_slot(s, P3{0, 0, 0}, P3{bf.arc, 0, 0}, c.rb, c.rt, c.v0, P3{0, 1, 0});
+            s[3] = float(CM_OP_BENT_CONE);
+            float* B = s + CM_PRIM_STRIDE;
+            B[0] = float(bf.C[0]); B[1] = float(bf.C[1]); B[2] = float(bf.C[2]);
+            B[4] = float(bf.er[0]); B[5] = float(bf.er[1]); B[6] = float(bf.er[2]);
+            B[7] = float(bf.R);
+            B[8] = float(bf.et[0]); B[9] = float(bf.et[1]); B[10] = float(bf.et[2]);
+            B[12] = float(bf.ez[0]); B[13] = float(bf.ez[1]); B[14] = float(bf.ez[2]);
+            slots_.insert(slots_.end(), s, s + 2 * CM_PRIM_STRIDE);
+            // The arc, sampled, grown by the support and the sampling's sagitta.
+            const double theta = bf.arc / (2 * bf.R);
+            const int n = 16;
+            const double sag = bf.R * (1 - std::cos(theta / n)) + 1e-9;
+            for (int k = 0; k <= n; ++k) {
+                const double phi = 2 * theta * k / n;
+                const P3 q = add(bf.C, add(mul(bf.er, bf.R * std::cos(phi)), mul(bf.et, bf.R * std::sin(phi))));
+                grow(q, sup + sag);
+            }
+        } else {
+            cone_slot(s, c.a, sub(c.b, c.a), c.rb, c.rt, c.v0, c.e1);
+            slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
+            grow(c.a, sup);
+            grow(c.b, sup);
+        }
+        push();
+    }
+    // A Wyvill line segment with support R (a negative-field primitive before SCALE).
+    void segment(const P3& a, const P3& b, double R) {
+        float s[CM_PRIM_STRIDE] = {};
+        const P3 ab = sub(b, a);
+        const double len2 = dot(ab, ab);
+        s[0] = float(a[0]); s[1] = float(a[1]); s[2] = float(a[2]);
+        s[3] = float(CM_OP_CONE);
+        s[4] = float(ab[0]); s[5] = float(ab[1]); s[6] = float(ab[2]);
+        s[7] = float(1.0 / len2);
+        s[8] = float(std::sqrt(len2));
+        s[10] = float(1.0 / (R * R));
+        const P3 e1 = any_perpendicular(ab);
+        s[13] = float(e1[0]); s[14] = float(e1[1]); s[15] = float(e1[2]);
+        slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
+        grow(a, R);
+        grow(b, R);
+        push();
+    }
+    void halfspace(const P3& p, const P3& n, double rho) {
+        float s[CM_PRIM_STRIDE] = {};
+        s[0] = float(p[0]); s[1] = float(p[1]); s[2] = float(p[2]);
+        s[3] = float(CM_OP_HALFSPACE);
+        s[4] = float(n[0]); s[5] = float(n[1]); s[6] = float(n[2]);
+        s[7] = float(1.0 / rho);
+        slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
+        push();  // unbounded: adds nothing to the box (only ever under MIN with a cone)
+    }
+    void op(int code) {
+        float s[CM_PRIM_STRIDE] = {};
+        s[3] = float(code);
+        slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
+        --depth_;
+    }
+    void scale(double w) {
+        float s[CM_PRIM_STRIDE] = {};
+        s[3] = float(CM_OP_SCALE);
+        s[0] = float(w);
+        slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
+    }
+    void pcm(int members, int contacts, double w, double k) {
+        float s[CM_PRIM_STRIDE] = {};
+        s[3] = float(CM_OP_PCM);
+        s[0] = float(members);
+        s[1] = float(contacts);
+        s[4] = float(w);
+        s[5] = float(k);
+        slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
+        depth_ -= members + contacts - 1;
+    }
+    // Emits the term: a lone unbent cone as a plain CONE, anything else as an EXPR.
+    void end() {
+        if (depth_ != 1) throw std::logic_error("blobtree: term leaves " + std::to_string(depth_) + " values");
+        PrimBounds b;
+        b.slot = uint32_t(prog_.prims.size() / CM_PRIM_STRIDE);
+        b.internode = internode_;
+        b.box_lo = lo_;
+        b.box_hi = hi_;
+        const size_t n = slots_.size() / CM_PRIM_STRIDE;
+        if (n == 1 && int(slots_[3]) == CM_OP_CONE) {
+            b.opcode = CM_OP_CONE;
+            const float* P = slots_.data();
+            b.a = {P[0], P[1], P[2]};
+            b.b = {double(P[0]) + P[4], double(P[1]) + P[5], double(P[2]) + P[6]};
+            const double R = 1.0 / std::sqrt(double(P[10]));
+            b.support = R;
+            b.support_radius = std::max(double(P[9]), double(P[9]) + P[11]) + R;
+            const double slope = double(P[11]) / double(P[8]);
+            b.lipschitz = std::sqrt(1.0 + slope * slope);
+        } else {
+            float h[CM_PRIM_STRIDE] = {};
+            h[3] = float(CM_OP_EXPR);
+            h[0] = float(n);
+            h[1] = float(max_depth_);
+            prog_.prims.insert(prog_.prims.end(), h, h + CM_PRIM_STRIDE);
+            b.opcode = CM_OP_EXPR;
+            b.instructions = uint32_t(n);
+        }
+        prog_.prims.insert(prog_.prims.end(), slots_.begin(), slots_.end());
+        prog_.bounds.push_back(b);
+    }
+
+    static P3 any_perpendicular(const P3& axis) {
+        const P3 u = unit(axis);
+        const P3 ref = std::fabs(u[2]) < 0.9 ? P3{0, 0, 1} : P3{1, 0, 0};
+        return unit(cross(ref, u));
+    }
+
+private:
+    void push() {
+        ++depth_;
+        max_depth_ = std::max(max_depth_, depth_);
+        if (max_depth_ > CM_EXPR_STACK) throw std::logic_error("blobtree: expression deeper than CM_EXPR_STACK");
+    }
+    void grow(const P3& p, double r) {
+        for (int k = 0; k < 3; ++k) {
+            lo_[k] = has_box_ ? std::min(lo_[k], p[k] - r) : p[k] - r;
+            hi_[k] = has_box_ ? std::max(hi_[k], p[k] + r) : p[k] + r;
+        }
+        has_box_ = true;
+    }
+
+    FieldProgram& prog_;
+    std::vector<float> slots_;
+    int depth_ = 0, max_depth_ = 0;
+    bool has_box_ = false;
+    P3 lo_{}, hi_{};
+    int32_t internode_ = -1;
+};
+
+double radius_at(const Internode& n, double t) { return n.base_radius + t * (n.tip_radius - n.base_radius); }
+
+}  // namespace
+
+FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
+    FieldProgram prog;
+    prog.combine = CM_COMBINE_SUM;
+    const auto& nodes = sk.internodes();
+    const size_t N = nodes.size();
+    prog.prims.reserve(N * CM_PRIM_STRIDE);
+    prog.bounds.reserve(N);
+
+    // Breadth-first order from the root: parents before children.
+    std::vector<uint32_t> order;
+    order.reserve(N);
+    order.push_back(sk.root());
+    for (size_t k = 0; k < order.size(); ++k)
+        for (uint32_t c : nodes[order[k]].children) order.push_back(c);
+
+    // 1. Dropped: everything below a pruned or scarred internode.
+    std::vector<char> dropped(N, 0);
+    for (uint32_t i : order) {
+        const Internode& n = nodes[i];
+        const bool cut = n.organ.pruned_at >= 0 || n.organ.scar;
+        if (dropped[i] || cut)
+            for (uint32_t c : n.children) dropped[c] = 1;
+    }
+    auto mode_of = [&](uint32_t i) -> const std::string& {
+        return nodes[i].organ.junction.empty() ? params.junction : nodes[i].organ.junction;
+    };
+    auto tip_children = [&](uint32_t i) {
+        std::vector<uint32_t> t;
+        for (uint32_t c : nodes[i].children)
+            if (!dropped[c] && nodes[c].continuation) t.push_back(c);
+        return t;
+    };
+
+    // 2-3. Cone geometry: start displacement (eq 6), tip shortening (eqs 3, 7), bend.
+    std::vector<Cone> cone(N);
+    std::vector<int32_t> group_of(N, -1);  // PCM group (by its basal internode), if any
+    std::vector<char> collar(N, 0);
+    for (uint32_t i : order) {
+        if (dropped[i]) continue;
+        const Internode& n = nodes[i];
+        Cone& c = cone[i];
+        c.a = n.start;
+        c.b = n.end;
+        c.rb = n.base_radius;
+        c.rt = n.tip_radius;
+        c.bend = n.organ.bend >= 0 ? n.organ.bend : params.bend;
+        if (n.parent < 0) c.bend = 0;
+    }
+    for (uint32_t i : order) {
+        if (dropped[i]) continue;
+        const Internode& A = nodes[i];
+        if (A.organ.pruned_at >= 0 || A.organ.scar) continue;
+        const std::vector<uint32_t> tips = tip_children(i);
+        const bool ridge = mode_of(i) == "ridge";
+        const double L = A.length();
+        const P3 u = mul(sub(A.end, A.start), 1.0 / L);
+        double delta_a = 0;
+        bool simple_tips = true;  // a PCM group needs plain members
+        for (uint32_t t : tips)
+            if (nodes[t].organ.pruned_at >= 0 || nodes[t].organ.scar) simple_tips = false;
+        if (ridge && tips.size() >= 2 && tips.size() <= size_t(kMaxPcmGroup) && simple_tips) {
+            const double rA = A.tip_radius;
+            double rmax = 0;
+            for (uint32_t t : tips) {
+                const Internode& B = nodes[t];
+                rmax = std::max(rmax, B.base_radius);
+                const double LB = B.length();
+                const double d = std::clamp(rA - B.base_radius, 0.0, 0.5 * LB);  // eq 6
+                Cone& cb = cone[t];
+                const P3 ub = mul(sub(B.end, B.start), 1.0 / LB);
+                cb.a = add(B.start, mul(ub, d));
+                cb.rb = radius_at(B, d / LB);
+                cb.v0 = d;  // relative; the base v is added below
+                group_of[t] = int32_t(i);
+            }
+            delta_a = std::clamp(2.75 * rmax - rA, -rA, 0.9 * L);  // eq 7
+        } else if (params.bulge_reduction && !tips.empty()) {
+            double rbt = 0;
+            for (uint32_t t : tips) rbt = std::max(rbt, nodes[t].tip_radius);
+            delta_a = std::min(params.bulge_factor * rbt, 0.9 * L);  // eq 3
+        }
+        if (delta_a != 0) {
+            Cone& ca = cone[i];
+            ca.b = sub(A.end, mul(u, delta_a));
+            ca.rt = radius_at(A, (L - delta_a) / L);
+        }
+        // Laterals inside A with a ridge junction: collars (PCM against A).
+        if (ridge)
+            for (uint32_t c : A.children) {
+                const Internode& Lt = nodes[c];
+                if (dropped[c] || Lt.continuation || Lt.organ.pruned_at >= 0 || Lt.organ.scar) continue;
+                const double LL = Lt.length();
+                const double d = std::clamp(radius_at(A, Lt.parent_t) - Lt.base_radius, 0.0, 0.5 * LL);
+                Cone& cl = cone[c];
+                const P3 ul = mul(sub(Lt.end, Lt.start), 1.0 / LL);
+                cl.a = add(Lt.start, mul(ul, d));
+                cl.rb = radius_at(Lt, d / LL);
+                cl.v0 = d;
+                collar[c] = 1;
+            }
+    }
+
+    // Texture frames: parallel transport of e1 from the root; v is arc length from the root.
+    std::vector<double> v_base(N, 0.0), len_eff(N, 0.0);
+    std::vector<P3> e1(N);
+    for (uint32_t i : order) {
+        if (dropped[i]) continue;
+        const Internode& n = nodes[i];
+        const P3 axis = sub(n.end, n.start);
+        if (n.parent < 0) {
+            e1[i] = Writer::any_perpendicular(axis);
+            v_base[i] = 0;
+        } else {
+            const uint32_t p = uint32_t(n.parent);
+            const P3 ua = unit(axis);
+            P3 t = sub(e1[p], mul(ua, dot(e1[p], ua)));
+            e1[i] = norm(t) > 1e-3 ? unit(t) : Writer::any_perpendicular(axis);
+            v_base[i] = v_base[p] + (n.continuation ? len_eff[p] : n.parent_t * nodes[p].length());
+        }
+        len_eff[i] = n.length();
+        Cone& c = cone[i];
+        c.e1 = e1[i];
+        c.v0 += v_base[i];
+    }
+
+    const double w = params.pcm_width, k = params.pcm_bulge;
+    Writer wr(prog);
+    auto parent_axis = [&](uint32_t i) -> const P3* {
+        static thread_local P3 ax;
+        if (nodes[i].parent < 0) return nullptr;
+        const Internode& p = nodes[size_t(nodes[i].parent)];
+        ax = unit(sub(p.end, p.start));
+        return &ax;
+    };
+    // 4-5. Terms.
+    for (uint32_t i : order) {
+        if (dropped[i] || group_of[i] >= 0) continue;
+        const Internode& n = nodes[i];
+        const Cone& c = cone[i];
+        wr.begin(int32_t(i));
+        if (n.organ.pruned_at >= 0) {
+            // Saw cut: the cone intersected with the half-space behind the cut plane.
+            Cone straight = c;
+            straight.bend = 0;
+            wr.cone(straight, nullptr);
+            const P3 u = unit(sub(n.end, n.start));
+            const double rho = n.organ.pruned_influence > 0 ? n.organ.pruned_influence : 0.5 * n.base_radius;
+            wr.halfspace(lerp(n.start, n.end, n.organ.pruned_at), u, rho);
+            wr.op(CM_OP_MIN);
+        } else if (n.organ.scar) {
+            // Scar: a stub reaching scar_length base radii past the parent's surface, and a
+            // negative field centred where the branch's axis leaves the parent.
+            const double L = n.length();
+            const P3 u = mul(sub(n.end, n.start), 1.0 / L);
+            const double rp = n.parent >= 0 ? radius_at(nodes[size_t(n.parent)], n.parent_t) : 0.0;
+            const double stub = std::min(rp + n.organ.scar_length * n.base_radius, L);
+            Cone s = c;
+            s.bend = 0;
+            s.b = add(n.start, mul(u, stub));
+            s.rt = radius_at(n, stub / L);
+            wr.cone(s, nullptr);
+            const P3 e = add(n.start, mul(u, std::min(rp, stub)));
+            wr.segment(e, add(e, mul(u, 1e-3 * n.base_radius + 1e-9)), n.organ.scar_influence * n.base_radius);
+            wr.scale(-n.organ.scar_depth);
+            wr.op(CM_OP_SUM);
+        } else if (collar[i]) {
+            wr.cone(c, parent_axis(i));
+            // the contact: the parent's cone exactly as its own term has it
+            wr.cone(cone[size_t(n.parent)], parent_axis(uint32_t(n.parent)));
+            wr.pcm(1, 1, w, k);
+        } else {
+            wr.cone(c, parent_axis(i));
+        }
+        wr.end();
+        // The PCM group at this internode's tip, right after it.
+        std::vector<uint32_t> members;
+        for (uint32_t t : n.children)
+            if (group_of[t] == int32_t(i)) members.push_back(t);
+        if (!members.empty()) {
+            wr.begin(int32_t(members[0]));
+            for (uint32_t t : members) wr.cone(cone[t], parent_axis(t));
+            wr.pcm(int(members.size()), 0, w, k);
+            wr.end();
+        }
+    }
+    prog.description = describe(params);
+    return prog;
+}
+
+namespace {
+
+struct Iv {
+    double lo, hi;
+};
+
+// Distance from p to a Wyvill cone slot's skeletal cone (double precision).
+double slot_cone_distance(const float* P, const P3& p) {
+    const double dx = p[0] - P[0], dy = p[1] - P[1], dz = p[2] - P[2];
+    const double bx = P[4], by = P[5], bz = P[6];
+    const double len2 = bx * bx + by * by + bz * bz;
+    const double traw = (dx * bx + dy * by + dz * bz) / len2;
+    const double t = std::clamp(traw, 0.0, 1.0);
+    const double ex = dx - traw * bx, ey = dy - traw * by, ez = dz - traw * bz;
+    const double h = std::sqrt(ex * ex + ey * ey + ez * ez);
+    const double dr = std::max(h - (double(P[9]) + t * double(P[11])), 0.0);
+    const double ax = (traw - t) * std::sqrt(len2);
+    return std::sqrt(ax * ax + dr * dr);
+}
+
+Iv cone_interval(const float* P, const P3& p, double rho, double stretch) {
+    const double R = 1.0 / std::sqrt(double(P[10]));
+    const double slope = double(P[11]) / double(P[8]);
+    const double lip = std::sqrt(1.0 + slope * slope) * stretch;
+    const double d = slot_cone_distance(P, p);
+    return {wyvill(d + lip * rho, R), wyvill(std::max(0.0, d - lip * rho), R)};
+}
+
+}  // namespace
+
+std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
+    const PrimBounds& b = prog.bounds[i];
+    const float* I = prog.prims.data() + size_t(b.slot + 1) * CM_PRIM_STRIDE;
+    const double c = CM_ISO;
+    Iv st[CM_EXPR_STACK];
+    int sp = 0;
+    const uint32_t n = b.instructions;
+    for (uint32_t k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
+        const int op = int(I[3]);
+        if (op == CM_OP_CONE) {
+            st[sp++] = cone_interval(I, p, rho, 1.0);
+        } else if (op == CM_OP_BENT_CONE) {
+            const float* B = I + CM_PRIM_STRIDE;
+            const P3 d{p[0] - B[0], p[1] - B[1], p[2] - B[2]};
+            const double X = d[0] * B[4] + d[1] * B[5] + d[2] * B[6];
+            const double Y = d[0] * B[8] + d[1] * B[9] + d[2] * B[10];
+            const double R = B[7];
+            const P3 local{R * std::atan2(Y, X), std::sqrt(X * X + Y * Y) - R, d[0] * B[12] + d[1] * B[13] + d[2] * B[14]};
+            // The unwarp stretches tangential distances by R / rho_c; where the cone's field
+            // is non-zero rho_c >= R - support (the builder keeps R >= 2 support).
+            const double Rw = 1.0 / std::sqrt(double(I[10]));
+            const double sup = std::max(double(I[9]), double(I[9]) + I[11]) + Rw;
+            const double stretch = R / std::max(R - sup, 0.5 * R);
+            st[sp++] = cone_interval(I, local, rho, stretch);
+            ++k;
+            I += CM_PRIM_STRIDE;
+        } else if (op == CM_OP_HALFSPACE) {
+            const double s = (p[0] - I[0]) * I[4] + (p[1] - I[1]) * I[5] + (p[2] - I[2]) * I[6];
+            auto H = [&](double x) { return std::clamp(c * (1.0 - x * double(I[7])), 0.0, 1.0); };
+            st[sp++] = {H(s + rho), H(s - rho)};
+        } else if (op == CM_OP_SUM) {
+            --sp;
+            st[sp - 1] = {st[sp - 1].lo + st[sp].lo, st[sp - 1].hi + st[sp].hi};
+        } else if (op == CM_OP_MIN) {
+            --sp;
+            st[sp - 1] = {std::min(st[sp - 1].lo, st[sp].lo), std::min(st[sp - 1].hi, st[sp].hi)};
+        } else if (op == CM_OP_MAX) {
+            --sp;
+            st[sp - 1] = {std::max(st[sp - 1].lo, st[sp].lo), std::max(st[sp - 1].hi, st[sp].hi)};
+        } else if (op == CM_OP_DIFF) {
+            --sp;
+            st[sp - 1] = {std::min(st[sp - 1].lo, 2 * c - st[sp].hi), std::min(st[sp - 1].hi, 2 * c - st[sp].lo)};
+        } else if (op == CM_OP_SCALE) {
+            const double s = I[0];
+            const double a = st[sp - 1].lo * s, z = st[sp - 1].hi * s;
+            st[sp - 1] = {std::min(a, z), std::max(a, z)};
+        } else if (op == CM_OP_PCM) {
+            const int m = int(I[0]), all = m + int(I[1]);
+            const double w = I[4], kk = I[5];
+            const double D = pcm_bulge_max(w, kk);
+            const int base = sp - all;
+            // pcm(s) <= D for s < 0 and <= 0 for s >= 0; pcm(s) >= -max(s, 0).
+            double dlo[CM_EXPR_STACK], dhi[CM_EXPR_STACK];
+            for (int j = 0; j < all; ++j) {
+                const double slo = st[base + j].lo - c, shi = st[base + j].hi - c;
+                dlo[size_t(j)] = -std::max(shi, 0.0);
+                dhi[size_t(j)] = slo >= 0 ? -slo : (shi <= -w ? 0.0 : D);
+            }
+            Iv r{-1e300, -1e300};
+            for (int a = 0; a < m; ++a) {
+                Iv g = st[base + a];
+                for (int j = 0; j < all; ++j)
+                    if (j != a) {
+                        g.lo += dlo[size_t(j)];
+                        g.hi += dhi[size_t(j)];
+                    }
+                r.lo = std::max(r.lo, g.lo);
+                r.hi = std::max(r.hi, g.hi);
+            }
+            sp = base;
+            st[sp++] = r;
+        }
+    }
+    // float rounding of the kernel, a little per instruction
+    const double margin = 1e-5 * (1.0 + double(n));
+    return {st[0].lo - margin, st[0].hi + margin};
+}
+
+}  // namespace cambium::model
