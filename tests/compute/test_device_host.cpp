@@ -34,8 +34,21 @@ const std::vector<nlohmann::json>& models() {
         {{"type", "blobtree"}},
         {{"type", "cone-blend"}, {"radius_blend", "linear"}, {"division", "gymnosperm"}, {"reaction_wood", "auto"}},
         {{"type", "cone-blend"}, {"radius_blend", "spatial"}, {"swelling", false}, {"reaction_wood", 0.02}},
+        // The full BlobTree: PCM ridges and collars, bends, and (organs below) saw cuts
+        // and scars: every EXPR instruction.
+        {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 25}},
     };
     return m;
+}
+
+// Pruned and scarred internodes on a random tree (for the BlobTree model).
+void add_organs(nlohmann::json& doc) {
+    auto& in = doc["skeleton"]["internodes"];
+    for (size_t i = 1; i < in.size(); ++i) {
+        if (i % 9 == 4) in[i]["pruned"] = {{"at", 0.6}, {"influence", 0.01}};
+        else if (i % 9 == 7) in[i]["scar"] = {{"depth", 0.7}};
+        else if (i % 9 == 2) in[i]["junction"] = "smooth";
+    }
 }
 
 Built build(uint64_t seed, int n, double voxel, double twig = 0.03, const nlohmann::json& model = models()[0]) {
@@ -45,6 +58,7 @@ Built build(uint64_t seed, int n, double voxel, double twig = 0.03, const nlohma
     o.voxel = voxel;
     auto doc = test::random_tree(seed, o);
     doc["model"] = model;
+    if (model.value("junction", "") == "ridge") add_organs(doc);
     auto s = spec::parse(doc);
     auto sk = Skeleton::from_spec(s);
     auto prog = model::build(sk, s.model);
@@ -96,6 +110,102 @@ TEST(DeviceHost, BrickKernelMatchesHostOnEveryVoxel) {
         std::printf("seed %llu model %zu: %zu voxels, max |device - host| = %.3g\n", (unsigned long long)seed, mi, compared,
                     worst);
     }
+}
+
+// Worst |device - host| over every voxel of every evaluated brick of a program.
+double device_host_worst(const model::FieldProgram& prog, double voxel, size_t& compared) {
+    auto f = compute::evaluate(*runtime(), prog, voxel);
+    std::vector<float> host(512);
+    double worst = 0;
+    compared = 0;
+    for (size_t i = 0; i < f.eval_origins.size(); ++i) {
+        compute::evaluate_brick_host(prog, f, i, host.data());
+        for (int v = 0; v < 512; ++v, ++compared)
+            worst = std::max(worst, std::fabs(double(host[v]) - double(f.values.data()[i * 512 + v])));
+    }
+    return worst;
+}
+
+// Operators no builder emits yet (MAX, DIFF) and the lone cone-blend cone (CB_CONE),
+// in hand-written programs: the kernels and the host agree on them too.
+TEST(DeviceHost, HandWrittenExpressionsMatchHost) {
+    const nlohmann::json two = {
+        {"skeleton",
+         {{"internodes",
+           {{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, 1}}, {"base_radius", 0.2}, {"tip_radius", 0.15}},
+            {{"id", 1}, {"parent", 0}, {"start", {0, 0, 0.5}}, {"end", {0.6, 0, 0.9}}, {"base_radius", 0.12}, {"tip_radius", 0.08}}}}}},
+        {"model", {{"type", "blobtree"}, {"bulge_reduction", false}}}};
+    const auto s = spec::parse(two);
+    const auto cones = model::build(Skeleton::from_spec(s), s.model);
+    ASSERT_EQ(cones.size(), 2u);
+    for (int op : {CM_OP_MAX, CM_OP_DIFF, CM_OP_MIN, CM_OP_SUM}) {
+        SCOPED_TRACE("opcode " + std::to_string(op));
+        model::FieldProgram prog;
+        prog.combine = CM_COMBINE_SUM;
+        float h[CM_PRIM_STRIDE] = {};
+        h[3] = float(CM_OP_EXPR);
+        h[0] = 3;
+        prog.prims.insert(prog.prims.end(), h, h + CM_PRIM_STRIDE);
+        prog.prims.insert(prog.prims.end(), cones.prims.begin(), cones.prims.begin() + 2 * CM_PRIM_STRIDE);
+        float o[CM_PRIM_STRIDE] = {};
+        o[3] = float(op);
+        prog.prims.insert(prog.prims.end(), o, o + CM_PRIM_STRIDE);
+        model::PrimBounds b;
+        b.slot = 0;
+        b.opcode = CM_OP_EXPR;
+        b.instructions = 3;
+        b.box_lo = {-1, -1, -1};
+        b.box_hi = {1.5, 1, 2};
+        prog.bounds.push_back(b);
+        size_t n = 0;
+        const double worst = device_host_worst(prog, 0.01, n);
+        std::printf("opcode %d: %zu voxels, max |device - host| = %.3g\n", op, n, worst);
+        EXPECT_GT(n, 20000u);  // MIN: only the two cones' intersection
+        EXPECT_LT(worst, kTol);
+    }
+    nlohmann::json lone = two;
+    lone["skeleton"]["internodes"].erase(1);
+    lone["model"] = {{"type", "cone-blend"}};
+    const auto sl = spec::parse(lone);
+    const auto cb = model::build(Skeleton::from_spec(sl), sl.model);
+    ASSERT_EQ(cb.bounds[0].opcode, CM_OP_CB_CONE);
+    size_t n = 0;
+    const double worst = device_host_worst(cb, 0.01, n);
+    std::printf("CB_CONE: %zu voxels, max |device - host| = %.3g\n", n, worst);
+    EXPECT_GT(n, 50000u);
+    EXPECT_LT(worst, kTol);
+}
+
+// Opcodes present in a program, instructions of EXPR terms included.
+std::set<int> opcodes_in(const model::FieldProgram& prog) {
+    std::set<int> ops;
+    for (const auto& b : prog.bounds) {
+        const float* P = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+        ops.insert(int(P[3]));
+        if (b.opcode != CM_OP_EXPR) continue;
+        for (uint32_t k = 1; k <= b.instructions; ++k) ops.insert(int(P[k * CM_PRIM_STRIDE + 3]));
+    }
+    ops.erase(0);  // continuation slots
+    return ops;
+}
+
+TEST(DeviceHost, TheComparedProgramsUseEveryOpcode) {
+    std::set<int> all;
+    for (size_t mi = 0; mi < models().size(); ++mi)
+        for (uint64_t seed : {11u, 12u, 13u}) {
+            const auto ops = opcodes_in(build(seed, 30, 0.02, 0.03, models()[mi]).prog);
+            all.insert(ops.begin(), ops.end());
+        }
+    std::set<int> expected;
+#define CM_EXPECT_OP(name, num, slots) expected.insert(num);
+    CM_OPCODES(CM_EXPECT_OP)
+#undef CM_EXPECT_OP
+    // Not made from random trees: MAX and DIFF (no builder emits them yet) and CB_CONE
+    // (single-internode trees); HandWrittenExpressionsMatchHost covers those.
+    expected.erase(CM_OP_MAX);
+    expected.erase(CM_OP_DIFF);
+    expected.erase(CM_OP_CB_CONE);
+    for (int op : expected) EXPECT_TRUE(all.count(op)) << "opcode " << op << " is never compared";
 }
 
 TEST(DeviceHost, GradientKernelMatchesHostAtRandomPoints) {
