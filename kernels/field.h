@@ -50,8 +50,9 @@
  *   SUM, MIN, MAX, DIFF   binary operators on the two top values
  *   SCALE      [0] w: multiplies the top value
  *   PCM        [0] m members, [1] n contacts, [4] w propagation width, [5] k bulge
- *              (docs/model.md): member i becomes f_i + sum over the others j of
- *              pcm(f_j - iso), pushes the max over members.
+ *              (docs/model.md): member i becomes f_i + chi(f_i) sum over the others j
+ *              of pcm(f_j - iso), chi its presence; pushes the max over members (at
+ *              least 0).
  *
  * Output of the kernels, negative inside (the OpenVDB level-set convention):
  *   CM_COMBINE_SUM: CM_ISO - sum of terms (the surface is where the sum equals CM_ISO)

@@ -157,13 +157,31 @@ CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
             const int base = sp - all;
             CM_V best = -1e30f;
             for (int i = 0; i < m; ++i) {
-                CM_V g = st[base + i];
+                /* The deformation acts where member i is: weighted by its presence
+                 * chi = q (2 - q), q = min(2 f_i / iso, 1): 1 inside, on and near its
+                 * surface (f_i >= iso / 2), 0 beyond its support, C1. */
+                CM_V fi = st[base + i];
+                CM_V q = cm_fmin(fi * (2.0f / CM_ISO), 1.0f);
+                CM_V dsum = 0.0f;
                 for (int j = 0; j < all; ++j)
-                    if (j != i) g += CM_FN(pcm_deform)(st[base + j] - CM_ISO, I[4], I[5]);
-                best = cm_fmax(best, g);
+                    if (j != i) dsum += CM_FN(pcm_deform)(st[base + j] - CM_ISO, I[4], I[5]);
+                best = cm_fmax(best, fi + q * (2.0f - q) * dsum);
             }
+            /* Inside two members at once (both fields above iso) the contact surface
+             * f_i = f_j would be an inner wall at exactly iso: the second-largest member
+             * field keeps that overlap solid. It is below iso wherever at most one member
+             * is, so it moves no outer surface. */
+            CM_V top = -1e30f, second = -1e30f;
+            for (int i = 0; i < m; ++i) {
+                CM_V fi = st[base + i];
+                second = cm_fmax(second, cm_fmin(top, fi));
+                top = cm_fmax(top, fi);
+            }
+            best = cm_fmax(best, second);
+            /* A member deformed inside a contact that is not itself a member (a collar's
+             * parent) goes negative there: the term never takes material away. */
             sp = base;
-            st[sp++] = best;
+            st[sp++] = cm_fmax(best, 0.0f);
         }
     }
     return st[0];

@@ -224,15 +224,14 @@ void evaluate_brick_host(const model::FieldProgram& prog, const SparseField& sf,
             }
 }
 
-std::vector<float> gradients(const Runtime& rt, const model::FieldProgram& prog, const SparseField& sf,
-                             const std::vector<float>& points, double eps) {
+namespace {
+// Row of an evaluated brick within one voxel of each point: the bricks of the floor and
+// ceil voxel along each axis.
+std::vector<uint32_t> rows_for_points(const SparseField& sf, const std::vector<float>& points, const char* what) {
     const size_t n = points.size() / 3;
-    std::vector<float> out(points.size());
-    if (n == 0) return out;
-    if (sf.eval_keys.empty()) throw std::logic_error("gradients: field has no evaluated bricks");
-    // Row of an evaluated brick within one voxel of each point: try the bricks of the
-    // floor and ceil voxel along each axis.
     std::vector<uint32_t> row(n);
+    if (n == 0) return row;
+    if (sf.eval_keys.empty()) throw std::logic_error(std::string(what) + ": field has no evaluated bricks");
     const double h = sf.voxel;
     auto find = [&](uint64_t key) -> int64_t {
         auto it = std::lower_bound(sf.eval_keys.begin(), sf.eval_keys.end(), key);
@@ -255,17 +254,75 @@ std::vector<float> gradients(const Runtime& rt, const model::FieldProgram& prog,
                 found = find(brick_key(bx, by, bz));
             }
             if (found < 0)
-                throw std::logic_error("gradients: point " + std::to_string(i) + " is not within a voxel of an evaluated brick");
+                throw std::logic_error(std::string(what) + ": point " + std::to_string(i) +
+                                       " is not within a voxel of an evaluated brick");
             row[i] = uint32_t(found);
         }
     });
+    return row;
+}
+}  // namespace
+
+std::vector<float> texcoords(const Runtime& rt, const model::FieldProgram& prog, const SparseField& sf,
+                             const std::vector<float>& points) {
+    const size_t n = points.size() / 3;
+    std::vector<float> out(2 * n);
+    if (n == 0) return out;
+    const std::vector<uint32_t> row = rows_for_points(sf, points, "texcoords");
+    const cl::Context& ctx = rt.context();
+    cl::CommandQueue q(ctx, rt.device());
+    cl::Kernel k(rt.program(), "eval_texcoords");
+    auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
+    cl::Buffer d_prims(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
+    cl::Buffer d_pts(ctx, ro, points.size() * sizeof(float), const_cast<float*>(points.data()));
+    cl::Buffer d_row(ctx, ro, n * sizeof(uint32_t), const_cast<uint32_t*>(row.data()));
+    cl::Buffer d_begin(ctx, ro, sf.row_begin.size() * sizeof(uint32_t), const_cast<uint32_t*>(sf.row_begin.data()));
+    cl::Buffer d_list(ctx, ro, std::max<size_t>(1, sf.row_list.size()) * sizeof(uint32_t),
+                      const_cast<uint32_t*>(sf.row_list.data()));
+    cl::Buffer d_out(ctx, CL_MEM_WRITE_ONLY, out.size() * sizeof(float));
+    k.setArg(0, d_prims);
+    k.setArg(1, d_pts);
+    k.setArg(2, d_row);
+    k.setArg(3, d_begin);
+    k.setArg(4, d_list);
+    k.setArg(5, cl_uint(n));
+    k.setArg(6, d_out);
+    const size_t local = 64;
+    q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((n + local - 1) / local * local), cl::NDRange(local));
+    q.enqueueReadBuffer(d_out, CL_TRUE, 0, out.size() * sizeof(float), out.data());
+    return out;
+}
+
+void texcoords_host(const model::FieldProgram& prog, const SparseField& sf, const std::vector<float>& points,
+                    std::vector<float>& out) {
+    const size_t n = points.size() / 3;
+    out.assign(2 * n, 0.0f);
+    if (n == 0) return;
+    const std::vector<uint32_t> row = rows_for_points(sf, points, "texcoords_host");
+    for (size_t i = 0; i < n; ++i) {
+        float wu = 0, wv = 0, w = 0;
+        for (uint32_t k = sf.row_begin[row[i]]; k < sf.row_begin[row[i] + 1]; ++k)
+            kern::term_uv_acc(points[3 * i], points[3 * i + 1], points[3 * i + 2],
+                              prog.prims.data() + size_t(sf.row_list[k]) * CM_PRIM_STRIDE, &wu, &wv, &w);
+        const float inv = w > 0 ? 1.0f / w : 0.0f;
+        out[2 * i] = wu * inv;
+        out[2 * i + 1] = wv * inv;
+    }
+}
+
+std::vector<float> gradients(const Runtime& rt, const model::FieldProgram& prog, const SparseField& sf,
+                             const std::vector<float>& points, double eps) {
+    const size_t n = points.size() / 3;
+    std::vector<float> out(points.size());
+    if (n == 0) return out;
+    const std::vector<uint32_t> row = rows_for_points(sf, points, "gradients");
     const cl::Context& ctx = rt.context();
     cl::CommandQueue q(ctx, rt.device());
     cl::Kernel k(rt.program(), "eval_gradients");
     auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
     cl::Buffer d_prims(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
     cl::Buffer d_pts(ctx, ro, points.size() * sizeof(float), const_cast<float*>(points.data()));
-    cl::Buffer d_row(ctx, ro, n * sizeof(uint32_t), row.data());
+    cl::Buffer d_row(ctx, ro, n * sizeof(uint32_t), const_cast<uint32_t*>(row.data()));
     cl::Buffer d_begin(ctx, ro, sf.row_begin.size() * sizeof(uint32_t), const_cast<uint32_t*>(sf.row_begin.data()));
     cl::Buffer d_list(ctx, ro, std::max<size_t>(1, sf.row_list.size()) * sizeof(uint32_t),
                       const_cast<uint32_t*>(sf.row_list.data()));

@@ -90,6 +90,14 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
 std::vector<float> gradients(const Runtime& rt, const model::FieldProgram& prog, const SparseField& field,
                              const std::vector<float>& points, double eps);
 
+// Blended texture coordinates (u, v) at points (kernels/eval.cl eval_texcoords): the
+// field-weighted mean of the natural coordinates of every cone primitive in the brick
+// list of each point. Same preconditions as gradients(). And its host reference.
+std::vector<float> texcoords(const Runtime& rt, const model::FieldProgram& prog, const SparseField& field,
+                             const std::vector<float>& points);
+void texcoords_host(const model::FieldProgram& prog, const SparseField& field, const std::vector<float>& points,
+                    std::vector<float>& out);
+
 // Host reference for the same samples (one float lane, kernels/field_host.h).
 void evaluate_brick_host(const model::FieldProgram& prog, const SparseField& field, size_t brick, float* out512);
 

@@ -120,6 +120,8 @@ TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, con
         }
     }
     st.normals_ms = ms_since(t0);
+    // Blended texture coordinates (summed BlobTree programs; seed 001 section 3.6).
+    if (!prog.is_distance() && m.vertex_count() > 0) m.texcoords = compute::texcoords(rt, prog, f, m.positions);
     return m;
 }
 

@@ -435,7 +435,7 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
             wr.cone(c, parent_axis(i));
             // the contact: the parent's cone exactly as its own term has it
             wr.cone(cone[size_t(n.parent)], parent_axis(uint32_t(n.parent)));
-            wr.pcm(1, 1, w, k);
+            wr.pcm(1, 1, w, params.collar_bulge);
         } else {
             wr.cone(c, parent_axis(i));
         }
@@ -545,17 +545,31 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
             }
             Iv r{-1e300, -1e300};
             for (int a = 0; a < m; ++a) {
-                Iv g = st[base + a];
+                // presence chi(f) = q (2 - q), q = min(2 f / iso, 1): increasing, in [0, 1]
+                const double q = std::clamp(2 * st[base + a].hi / c, 0.0, 1.0);
+                const double chi_hi = q * (2 - q);
+                double slo = 0, shi = 0;
                 for (int j = 0; j < all; ++j)
                     if (j != a) {
-                        g.lo += dlo[size_t(j)];
-                        g.hi += dhi[size_t(j)];
+                        slo += dlo[size_t(j)];
+                        shi += dhi[size_t(j)];
                     }
-                r.lo = std::max(r.lo, g.lo);
-                r.hi = std::max(r.hi, g.hi);
+                // slo <= 0 <= shi: the extremes take the largest presence
+                r.lo = std::max(r.lo, st[base + a].lo + chi_hi * slo);
+                r.hi = std::max(r.hi, st[base + a].hi + chi_hi * shi);
             }
+            // the second-largest member field (kernel: keeps overlaps solid)
+            double tl = -1e300, sl = -1e300, th = -1e300, sh = -1e300;
+            for (int a = 0; a < m; ++a) {
+                sl = std::max(sl, std::min(tl, st[base + a].lo));
+                tl = std::max(tl, st[base + a].lo);
+                sh = std::max(sh, std::min(th, st[base + a].hi));
+                th = std::max(th, st[base + a].hi);
+            }
+            r.lo = std::max(r.lo, sl);
+            r.hi = std::max(r.hi, sh);
             sp = base;
-            st[sp++] = r;
+            st[sp++] = {std::max(r.lo, 0.0), std::max(r.hi, 0.0)};
         }
     }
     // float rounding of the kernel, a little per instruction

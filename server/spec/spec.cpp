@@ -229,7 +229,7 @@ Model parse_model(const json& v) {
     }
     // Parameters belong to one model type; on the other they would be silently ignored.
     static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "junction",
-                                                           "pcm_width", "pcm_bulge", "bend"};
+                                                           "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
     static const std::vector<const char*> cone_blend_only = {"radius_blend", "swelling", "swelling_extent",
                                                              "division", "reaction_wood"};
     const bool cone = m.type == "cone-blend";
@@ -260,8 +260,13 @@ Model parse_model(const json& v) {
     }
     if (const json* f = find(v, "pcm_bulge")) {
         double d = get_number(*f, Ptr(ptr, "pcm_bulge"));
-        if (!(d >= 0 && d <= 8)) invalid(Ptr(ptr, "pcm_bulge"), "pcm_bulge " + num(d) + " is outside [0, 8]");
+        if (!(d >= 0 && d <= 20)) invalid(Ptr(ptr, "pcm_bulge"), "pcm_bulge " + num(d) + " is outside [0, 20]");
         m.pcm_bulge = d;
+    }
+    if (const json* f = find(v, "collar_bulge")) {
+        double d = get_number(*f, Ptr(ptr, "collar_bulge"));
+        if (!(d >= 0 && d <= 20)) invalid(Ptr(ptr, "collar_bulge"), "collar_bulge " + num(d) + " is outside [0, 20]");
+        m.collar_bulge = d;
     }
     if (const json* f = find(v, "bend")) {
         double d = get_number(*f, Ptr(ptr, "bend"));
@@ -593,7 +598,7 @@ const std::vector<ObjectFields>& accepted_fields() {
         {"/skeleton", {"internodes"}},
         {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius", "junction", "pruned", "scar",
                                     "bend"}},
-        {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "pcm_width", "pcm_bulge", "bend", "radius_blend",
+        {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
         {"/mesh", {"voxel_size"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},

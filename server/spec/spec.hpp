@@ -51,8 +51,9 @@ struct Model {
     bool bulge_reduction = true;     // shorten a basal internode continuing into one branch
     double bulge_factor = 1.75;      // delta_A = bulge_factor * r_Bt (seed 001 eq. 3)
     std::string junction = "smooth"; // "smooth" (summation) or "ridge" (PCM among branches, eqs 4-7)
-    double pcm_width = 0.25;         // PCM propagation width, in field units (0, 0.5]
-    double pcm_bulge = 1.5;          // PCM bulge parameter k >= 0 (docs/model.md)
+    double pcm_width = 0.5;          // PCM propagation width, in field units (0, 0.5]
+    double pcm_bulge = 10;           // PCM bulge parameter k in [0, 20] among a tip's branches (ridges)
+    double collar_bulge = 3;         // PCM bulge k of a lateral against its parent (collars), [0, 20]
     double bend = 0;                 // Barr bend of laterals, degrees [0, 45]
     // cone-blend (Hart & Baker, seed 000 section 2)
     std::string radius_blend = "linear";  // "spatial" (eq 4) or "linear" (eq 5)

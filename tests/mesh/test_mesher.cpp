@@ -3,6 +3,8 @@
 
 #include <cmath>
 #include <fstream>
+#include <functional>
+#include <map>
 #include <sstream>
 
 #include "mesh/mesher.hpp"
@@ -167,4 +169,65 @@ TEST(Mesher, ConeBlendMeshesAreValidTrees) {
         EXPECT_EQ(r.components, 1u) << r.summary();
         EXPECT_GT(r.volume, 0) << r.summary();
     }
+}
+
+// Seed 001 section 3.6: blended texture coordinates are continuous across junctions.
+// The frames are transported from the root's, whose u seam faces +y here, so on the -y
+// half no primitive has its seam: there every edge's change of u and v must be small.
+TEST(Mesher, TextureCoordinatesAreContinuousAcrossJunctions) {
+    nlohmann::json doc = {
+        {"skeleton",
+         {{"internodes",
+           {{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, 1}}, {"base_radius", 0.12}, {"tip_radius", 0.1}},
+            {{"id", 1}, {"parent", 0}, {"start", {0, 0, 1}}, {"end", {0.1, 0, 2}}, {"base_radius", 0.1}, {"tip_radius", 0.07}},
+            {{"id", 2}, {"parent", 0}, {"start", {0, 0, 1}}, {"end", {0.6, 0, 1.6}}, {"base_radius", 0.06}, {"tip_radius", 0.04}},
+            {{"id", 3}, {"parent", 0}, {"start", {0, 0, 0.5}}, {"end", {-0.5, 0, 0.9}}, {"base_radius", 0.05}, {"tip_radius", 0.03}}}}}},
+        {"model", {{"junction", "ridge"}}},
+        {"mesh", {{"voxel_size", 0.01}}}};
+    model::FieldProgram prog;
+    auto m = mesh_of(doc, &prog);
+    EXPECT_VALID_TREE_MESH(m);
+    ASSERT_EQ(m.texcoords.size(), 2 * m.vertex_count());
+    double worst_u = 0, worst_v = 0;
+    size_t edges = 0;
+    for (size_t t = 0; t < m.triangle_count(); ++t)
+        for (int e = 0; e < 3; ++e) {
+            const uint32_t a = m.indices[3 * t + e], b = m.indices[3 * t + (e + 1) % 3];
+            const float* pa = &m.positions[3 * a];
+            const float* pb = &m.positions[3 * b];
+            if (pa[1] > -0.02f || pb[1] > -0.02f) continue;
+            const double len = std::sqrt(double(pa[0] - pb[0]) * (pa[0] - pb[0]) + double(pa[1] - pb[1]) * (pa[1] - pb[1]) +
+                                         double(pa[2] - pb[2]) * (pa[2] - pb[2]));
+            worst_u = std::max(worst_u, double(std::fabs(m.texcoords[2 * a] - m.texcoords[2 * b])));
+            worst_v = std::max(worst_v, std::fabs(m.texcoords[2 * a + 1] - m.texcoords[2 * b + 1]) / len);
+            ++edges;
+        }
+    std::printf("%zu edges away from the u seams: max |du| %.4f, max |dv| / edge length %.3f\n", edges, worst_u, worst_v);
+    EXPECT_GT(edges, 5000u);
+    // An edge is ~0.01 long on radii >= 0.03 (|du| <= ~0.05 on one primitive); where
+    // primitives with differently transported frames blend, u turns faster.
+    EXPECT_LT(worst_u, 0.12);
+    EXPECT_LT(worst_v, 4.0);   // v is arc length along the axes: changes about one per unit length
+    // v grows from the root: the trunk's base is near 0, the tip of internode 1 near 2.
+    float vmin = 1e9f, vmax = -1e9f;
+    for (size_t v = 0; v < m.vertex_count(); ++v) {
+        vmin = std::min(vmin, m.texcoords[2 * v + 1]);
+        vmax = std::max(vmax, m.texcoords[2 * v + 1]);
+    }
+    EXPECT_NEAR(vmin, 0.0, 0.02);
+    EXPECT_NEAR(vmax, 1.0 + std::hypot(0.1, 1.0), 0.05);
+
+    // Device against host on the same vertices.
+    auto s = spec::parse(doc);
+    auto f = compute::evaluate(*runtime(), prog, s.mesh.voxel_size);
+    std::vector<float> host;
+    compute::texcoords_host(prog, f, m.positions, host);
+    double diff = 0;
+    for (size_t i = 0; i < host.size(); ++i) {
+        double d = std::fabs(double(host[i]) - double(m.texcoords[i]));
+        if (i % 2 == 0) d = std::min(d, std::fabs(1.0 - d));  // u is periodic: 0 and 1 are one seam
+        diff = std::max(diff, d);
+    }
+    std::printf("texcoords: max |device - host| %.3g over %zu vertices\n", diff, m.vertex_count());
+    EXPECT_LT(diff, 1e-4);
 }

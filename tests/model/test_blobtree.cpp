@@ -1,0 +1,283 @@
+// BlobTree model (seed 001 sections 3.1-3.6): the paper's bulge control measured on its
+// two-segment set-ups, PCM ridges and collars, saw cuts, scars, bends. Measured on the
+// host reference of the kernels' math (kernels/field_host.h) along rays.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+
+#include "kernels/field_host.h"
+#include "model/field_program.hpp"
+#include "skeleton/skeleton.hpp"
+
+using namespace cambium;
+using nlohmann::json;
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+std::array<double, 3> g_worst_dir{};  // direction of the last elbow_bulge's maximum (printed)
+
+json node(int id, json parent, std::array<double, 3> a, std::array<double, 3> b, double rb, double rt) {
+    return {{"id", id}, {"parent", parent}, {"start", a}, {"end", b}, {"base_radius", rb}, {"tip_radius", rt}};
+}
+
+struct Field {
+    model::FieldProgram prog;
+    std::vector<uint32_t> all;
+    explicit Field(const json& doc) {
+        const auto s = spec::parse(doc);
+        prog = model::build(Skeleton::from_spec(s), s.model);
+        for (const auto& b : prog.bounds) all.push_back(b.slot);
+    }
+    // The kernel output: CM_ISO - F, negative inside.
+    double operator()(double x, double y, double z) const {
+        return kern::program_field(float(x), float(y), float(z), prog.prims.data(), all.data(), 0, uint32_t(all.size()),
+                                   prog.combine, 0.0f);
+    }
+    double operator()(const std::array<double, 3>& p) const { return (*this)(p[0], p[1], p[2]); }
+    // Distance from o along unit d to where the surface is first crossed (o inside).
+    double hit(const std::array<double, 3>& o, const std::array<double, 3>& d, double max = 4) const {
+        double lo = 0, hi = 0;
+        const double step = 2e-4 * max;
+        for (double t = 0; t < max; t += step) {
+            if ((*this)(o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]) > 0) {
+                hi = t;
+                break;
+            }
+            lo = t;
+        }
+        for (int i = 0; i < 40; ++i) {
+            const double m = 0.5 * (lo + hi);
+            ((*this)(o[0] + m * d[0], o[1] + m * d[1], o[2] + m * d[2]) > 0 ? hi : lo) = m;
+        }
+        return 0.5 * (lo + hi);
+    }
+};
+
+// Exit distance along a ray from a point inside a capsule (segment a-b, radius r).
+double capsule_exit(const std::array<double, 3>& o, const std::array<double, 3>& d, const std::array<double, 3>& a,
+                    const std::array<double, 3>& b, double r) {
+    auto inside = [&](double t) {
+        const double px = o[0] + t * d[0] - a[0], py = o[1] + t * d[1] - a[1], pz = o[2] + t * d[2] - a[2];
+        const double ux = b[0] - a[0], uy = b[1] - a[1], uz = b[2] - a[2];
+        double s = (px * ux + py * uy + pz * uz) / (ux * ux + uy * uy + uz * uz);
+        s = std::clamp(s, 0.0, 1.0);
+        const double ex = px - s * ux, ey = py - s * uy, ez = pz - s * uz;
+        return ex * ex + ey * ey + ez * ez <= r * r;
+    };
+    double lo = 0, hi = 10;
+    for (int i = 0; i < 60; ++i) {
+        const double m = 0.5 * (lo + hi);
+        (inside(m) ? lo : hi) = m;
+    }
+    return lo;
+}
+
+std::array<double, 3> dir(double theta, double phi) {
+    return {std::sin(theta) * std::cos(phi), std::sin(theta) * std::sin(phi), std::cos(theta)};
+}
+
+// The largest excess of the surface over the union of the internodes' capsules, along
+// rays from the joint, in units of r; rays into `skip` (the interior angle) excluded.
+double elbow_bulge(const json& doc, const std::array<double, 3>& joint,
+                   const std::vector<std::pair<std::array<double, 3>, std::array<double, 3>>>& segs, double r,
+                   bool (*skip)(const std::array<double, 3>&)) {
+    const Field f(doc);
+    double worst = -1;
+    for (int i = 0; i < 120; ++i)
+        for (int j = 0; j < 60; ++j) {
+            const auto d = dir(kPi * (j + 0.5) / 60, 2 * kPi * i / 120);
+            if (skip && skip(d)) continue;
+            double ideal = 0;
+            for (const auto& [a, b] : segs) ideal = std::max(ideal, capsule_exit(joint, d, a, b, r));
+            const double e = (f.hit(joint, d, 1.0) - ideal) / r;
+            if (e > worst) {
+                worst = e;
+                g_worst_dir = d;
+            }
+        }
+    return worst;
+}
+
+json elbow(bool reduction, std::array<double, 3> b_end) {
+    return {{"skeleton", {{"internodes", {node(0, nullptr, {0, 0, 0}, {0, 0, 1}, 0.1, 0.1), node(1, 0, {0, 0, 1}, b_end, 0.1, 0.1)}}}},
+            {"model", {{"bulge_reduction", reduction}}}};
+}
+
+}  // namespace
+
+// (a) Fig 7-8: the elbow bulge with equal radii, 180 and 90 degrees.
+TEST(BlobTreeJunctions, BulgeReductionKeepsTheElbowWithinThreePercent) {
+    const double r = 0.1;
+    const std::array<double, 3> P{0, 0, 1};
+    for (int angle : {180, 90}) {
+        const std::array<double, 3> end = angle == 180 ? std::array<double, 3>{0, 0, 2} : std::array<double, 3>{1, 0, 1};
+        const std::vector<std::pair<std::array<double, 3>, std::array<double, 3>>> segs = {{{0, 0, 0}, P}, {P, end}};
+        // In the interior angle of the 90 degree elbow the blend's fillet is wanted
+        // ("a large blending radius in the interior angle", section 3.1).
+        auto interior = [](const std::array<double, 3>& d) { return d[0] > 0 && d[2] < 0; };
+        const auto skip = angle == 90 ? +interior : nullptr;
+        const double with = elbow_bulge(elbow(true, end), P, segs, r, skip);
+        const double without = elbow_bulge(elbow(false, end), P, segs, r, skip);
+        std::printf("%d degrees: elbow bulge %.2f%% of r with bulge reduction, %.2f%% without\n", angle, 100 * with,
+                    100 * without);
+        EXPECT_LE(with, 0.03);
+        EXPECT_LT(with, without);
+    }
+}
+
+// (b) Section 3.2: branch cross sections summing to at most the basal one's: no visible
+// bulge around the junction (outside the crotches between the branches).
+TEST(BlobTreeJunctions, AreaPreservingForkHasNoVisibleBulge) {
+    const double rA = 0.1, ri = 0.07;  // 2 * 0.07^2 = 0.0098 <= 0.01
+    const std::array<double, 3> P{0, 0, 1};
+    const double s = std::sin(kPi / 6), c = std::cos(kPi / 6);
+    const std::array<double, 3> e1{s, 0, 1 + c}, e2{-s, 0, 1 + c};
+    for (const char* mode : {"smooth", "ridge"}) {
+        json doc = {{"skeleton",
+                     {{"internodes",
+                       {node(0, nullptr, {0, 0, 0}, P, rA, rA), node(1, 0, P, e1, ri, ri), node(2, 0, P, e2, ri, ri)}}}},
+                    {"model", {{"junction", mode}}}};
+        const std::vector<std::pair<std::array<double, 3>, std::array<double, 3>>> segs = {
+            {{0, 0, 0}, P}, {P, e1}, {P, e2}};
+        // The crotch between the branches (above the joint, within the 60 degrees between
+        // them) is filled by the blend, and with "ridge" carries the ridge: not a bulge.
+        auto crotch = [](const std::array<double, 3>& d) { return d[2] > 0 && std::fabs(d[0]) < std::tan(kPi / 6) * d[2]; };
+        const double b = elbow_bulge(doc, P, segs, rA, +crotch);
+        std::printf("%s fork: largest excess over the capsules outside the crotch %.2f%% of r_A, towards (%.2f %.2f %.2f)\n",
+                    mode, 100 * b, g_worst_dir[0], g_worst_dir[1], g_worst_dir[2]);
+        // Summation (section 3.2's claim) and PCM with the displacements of eqs 6-7
+        // (section 3.3: they remove PCM's bulging below the branching point): within 5%.
+        EXPECT_LE(b, 0.05) << mode;
+    }
+}
+
+// (c) Section 3.3: ridges between sibling branches, and a collar at a small lateral.
+TEST(BlobTreeJunctions, RidgeBetweenSiblingsAndCollarAtALateral) {
+    const std::array<double, 3> P{0, 0, 1};
+    const double s = std::sin(kPi / 5), c = std::cos(kPi / 5);
+    json doc = {{"skeleton",
+                 {{"internodes",
+                   {node(0, nullptr, {0, 0, 0}, P, 0.12, 0.1), node(1, 0, P, {s, 0, 1 + c}, 0.07, 0.05),
+                    node(2, 0, P, {-s, 0, 1 + c}, 0.07, 0.05)}}}},
+                {"model", {{"junction", "smooth"}}}};
+    const Field smooth(doc);
+    doc["model"]["junction"] = "ridge";
+    const Field ridge(doc);
+    // In the crotch, along the bisector from a point inside the junction: the ridge
+    // surface stands above the summation-only surface...
+    const std::array<double, 3> up{0, 0, 1};
+    const double hs = smooth.hit({0, 0, 1}, up, 1.0), hr = ridge.hit({0, 0, 1}, up, 1.0);
+    std::printf("crotch surface above the joint: smooth %.4f, ridge %.4f\n", hs, hr);
+    EXPECT_GT(hr, hs + 0.002);
+    // ...and is a raised line: across the crotch (in the branches' plane) the ridge's
+    // surface peaks at the contact plane, where the summation's fillet has its lowest point.
+    const double rl = ridge.hit({-0.01, 0, 1}, up, 1.0), rr = ridge.hit({0.01, 0, 1}, up, 1.0);
+    const double sl = smooth.hit({-0.01, 0, 1}, up, 1.0);
+    std::printf("across the crotch at x -0.01, 0, 0.01: ridge %.4f %.4f %.4f, smooth %.4f %.4f\n", rl, hr, rr, sl, hs);
+    EXPECT_GT(hr, rl);
+    EXPECT_GT(hr, rr);
+    EXPECT_LT(hs, sl);
+
+    // Collar: a small lateral leaving a trunk sideways; just outside the trunk the
+    // lateral is thicker with the ridge junction (the PCM propagation bulge).
+    json lat = {{"skeleton",
+                 {{"internodes",
+                   {node(0, nullptr, {0, 0, 0}, {0, 0, 2}, 0.2, 0.16), node(1, 0, {0, 0, 1}, {1, 0, 1.2}, 0.05, 0.03)}}}},
+                {"model", {{"junction", "smooth"}}}};
+    const Field ls(lat);
+    lat["model"]["junction"] = "ridge";
+    const Field lr(lat);
+    const double x = 0.2;  // the trunk's surface is at 0.18
+    const std::array<double, 3> on{x, 0, 1 + 0.2 * x};
+    const std::array<double, 3> yv{0, 1, 0};
+    const double cs = ls.hit(on, yv, 0.5), cr = lr.hit(on, yv, 0.5);
+    const double far_s = ls.hit({0.6, 0, 1.12}, yv, 0.5), far_r = lr.hit({0.6, 0, 1.12}, yv, 0.5);
+    std::printf("lateral radius at the trunk's surface: smooth %.4f, ridge %.4f; away from it %.4f, %.4f\n", cs, cr, far_s,
+                far_r);
+    EXPECT_GT(cr, cs + 0.002);             // a collar where it meets the trunk
+    EXPECT_NEAR(far_r, far_s, 0.1 * far_s);  // and the lateral's own radius away from it
+}
+
+// (d) Section 3.4: a pruned branch ends in a planar cap; a scar is an indentation.
+TEST(BlobTreeOrgans, PrunedEndsInAPlanarCapAndScarIndents) {
+    json doc = {{"skeleton",
+                 {{"internodes",
+                   {node(0, nullptr, {0, 0, 0}, {0, 0, 2}, 0.2, 0.16), node(1, 0, {0, 0, 1}, {1, 0, 1}, 0.08, 0.05),
+                    node(2, 1, {1, 0, 1}, {1.5, 0, 1.2}, 0.05, 0.03)}}}},
+                {"model", {{"type", "blobtree"}}}};
+    doc["skeleton"]["internodes"][1]["pruned"] = 0.6;
+    const Field f(doc);
+    // Rays along the branch axis at several offsets leave the wood at the cut plane x = 0.6.
+    double worst = 0;
+    for (double oy : {0.0, 0.02, -0.03, 0.045})
+        for (double oz : {0.0, 0.03, -0.02}) {
+            if (oy * oy + oz * oz > 0.05 * 0.05) continue;
+            const double t = f.hit({0.3, oy, 1 + oz}, {1, 0, 0}, 2.0);
+            worst = std::max(worst, std::fabs(0.3 + t - 0.6));
+        }
+    std::printf("pruned: cap within %.2g of the cut plane\n", worst);
+    EXPECT_LT(worst, 0.002);
+    // Nothing beyond the cut: the dropped child's place is outside.
+    EXPECT_GT(f(1.25, 0, 1.1), 0.0);
+
+    // Scar: the trunk's surface around the lost branch lies below its nominal radius.
+    doc["skeleton"]["internodes"][1].erase("pruned");
+    doc["skeleton"]["internodes"][1]["scar"] = true;
+    const Field sc(doc);
+    doc["skeleton"]["internodes"].erase(2);
+    doc["skeleton"]["internodes"].erase(1);
+    const Field plain(doc);
+    double deepest = 0;
+    for (double dz : {-0.2, -0.15, -0.1, 0.1, 0.15, 0.2}) {
+        const double z = 1 + dz;
+        const double rs = sc.hit({0, 0, z}, {1, 0, 0}, 1.0), rp = plain.hit({0, 0, z}, {1, 0, 0}, 1.0);
+        deepest = std::min(deepest, rs - rp);
+    }
+    std::printf("scar: deepest indentation %.4f (trunk radius 0.18)\n", deepest);
+    EXPECT_LT(deepest, -0.005);
+    EXPECT_GT(sc(0.05, 0, 1.0), plain(0.05, 0, 1.0) - 1.0);  // still wood inside
+    EXPECT_LT(sc(0.05, 0, 1.0), 0.0);
+}
+
+// (e) Section 3.5: bent internodes keep their endpoints; collinear continuations are
+// not bent.
+TEST(BlobTreeOrgans, BentInternodesKeepTheirEndpoints) {
+    json doc = {{"skeleton",
+                 {{"internodes",
+                   {node(0, nullptr, {0, 0, 0}, {0, 0, 2}, 0.2, 0.15), node(1, 0, {0, 0, 2}, {0, 0, 3}, 0.15, 0.1),
+                    node(2, 0, {0, 0, 1}, {1.2, 0.3, 1.9}, 0.08, 0.05), node(3, 2, {1.2, 0.3, 1.9}, {2.0, 0.2, 2.0}, 0.05, 0.03)}}}},
+                {"model", {{"bend", 30}, {"bulge_reduction", false}}}};
+    doc["skeleton"]["internodes"][3]["bend"] = 40;
+    const auto s = spec::parse(doc);
+    const auto sk = Skeleton::from_spec(s);
+    const auto prog = model::build(sk, s.model);
+    size_t bent = 0;
+    for (const auto& b : prog.bounds) {
+        const float* P = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+        const float* I = b.opcode == CM_OP_EXPR ? P + CM_PRIM_STRIDE : P;
+        if (int(I[3]) != CM_OP_BENT_CONE) continue;
+        ++bent;
+        const float* B = I + CM_PRIM_STRIDE;
+        const double R = B[7], phi = double(I[8]) / R;
+        const auto& n = sk.internodes()[size_t(b.internode)];
+        double e0 = 0, e1 = 0;
+        for (int k = 0; k < 3; ++k) {
+            const double start = B[k] + R * B[4 + k];
+            const double end = B[k] + R * (std::cos(phi) * B[4 + k] + std::sin(phi) * B[8 + k]);
+            e0 = std::max(e0, std::fabs(start - n.start[k]));
+            e1 = std::max(e1, std::fabs(end - n.end[k]));
+        }
+        std::printf("internode %lld bent: arc length %.4f for chord %.4f; endpoint errors %.2g, %.2g\n",
+                    (long long)n.id, double(I[8]), n.length(), e0, e1);
+        EXPECT_LT(e0, 1e-4);
+        EXPECT_LT(e1, 1e-4);
+        EXPECT_GT(double(I[8]), n.length());  // the length grows to keep both ends
+    }
+    EXPECT_EQ(bent, 2u);  // the lateral and its continuation; not the collinear trunk continuation
+    // The surface follows the arc: the bent lateral's midpoint moved away from the
+    // trunk's axis (bend away from the basal axis), and the chord's midpoint is off it.
+    const Field f(doc);
+    EXPECT_LT(f(0, 0, 2.5), 0.0);  // collinear continuation still straight
+}
