@@ -49,7 +49,8 @@
  *              [7] 1 / rho: pushes clamp(iso (1 - (x - p).n / rho), 0, 1)
  *   SUM, MIN, MAX, DIFF   binary operators on the two top values
  *   SCALE      [0] w: multiplies the top value
- *   PCM        [0] m members, [1] n contacts, [4] w propagation width, [5] k bulge
+ *   PCM        [0] m members, [1] n contacts, [4] w propagation width, [5] k bulge,
+ *              [6] the bulge's maximum (for the host's bounds)
  *              (docs/model.md): member i becomes f_i + chi(f_i) sum over the others j
  *              of pcm(f_j - iso), chi its presence; pushes the max over members (at
  *              least 0).
@@ -68,7 +69,8 @@
 
 /* Fixed-numbered opcodes and their slot counts, one X-macro for host and kernels.
  * Never renumber. A term's first slot holds CONE, CB_CONE, CB_PAIR or EXPR; the other
- * opcodes are instructions inside an EXPR term. */
+ * opcodes are instructions inside an EXPR term; BENT_CONE may also stand alone as a
+ * term (a lone bent cone, summed, without the stack machine). */
 #define CM_OPCODES(X)                                                                  \
     X(CONE, 1, 1)      /* Wyvill field of the distance to a skeletal cone */            \
     X(CB_CONE, 2, 1)   /* Hart-Baker lone cone distance, min-combined */                \

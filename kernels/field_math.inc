@@ -106,6 +106,19 @@ CM_INLINE CM_V CM_FN(pcm_deform)(CM_V s, float w, float k)
     return w * q * (k * u * u - u) - cm_fmax(s, 0.0f);
 }
 
+/* atan2 by a minimax polynomial (|error| < 1e-5 rad), the same on every device and the
+ * host: the library atan2 is a slow software routine on CPU OpenCL devices. */
+CM_INLINE CM_V CM_FN(fast_atan2)(CM_V y, CM_V x)
+{
+    CM_V ax = cm_fabs(x), ay = cm_fabs(y);
+    CM_V a = cm_fmin(ax, ay) / cm_fmax(cm_fmax(ax, ay), 1e-30f);
+    CM_V s = a * a;
+    CM_V r = ((-0.0464964749f * s + 0.15931422f) * s - 0.327622764f) * s * a + a;
+    r = cm_select(r, 1.57079632679f - r, ay > ax);
+    r = cm_select(r, 3.14159265359f - r, x < 0.0f);
+    return cm_select(r, -r, y < 0.0f);
+}
+
 /* A point in a Barr bend's unbent frame (BENT_CONE slot 1 B, layout in field.h). */
 CM_INLINE void CM_FN(bend_unwarp)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* B, CM_V* lx,
                                   CM_V* ly, CM_V* lz)
@@ -113,7 +126,7 @@ CM_INLINE void CM_FN(bend_unwarp)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
     CM_V dx = px - B[0], dy = py - B[1], dz = pz - B[2];
     CM_V X = dx * B[4] + dy * B[5] + dz * B[6];
     CM_V Y = dx * B[8] + dy * B[9] + dz * B[10];
-    *lx = B[7] * cm_atan2(Y, X);
+    *lx = B[7] * CM_FN(fast_atan2)(Y, X);
     *ly = cm_sqrt(X * X + Y * Y) - B[7];
     *lz = dx * B[12] + dy * B[13] + dz * B[14];
 }
@@ -155,6 +168,13 @@ CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
         } else if (op == CM_OP_PCM) {
             const int m = (int)I[0], all = m + (int)I[1];
             const int base = sp - all;
+            /* Each value's deformation once; member i gets all but its own. */
+            CM_V dv[CM_EXPR_STACK];
+            CM_V dtotal = 0.0f;
+            for (int j = 0; j < all; ++j) {
+                dv[j] = CM_FN(pcm_deform)(st[base + j] - CM_ISO, I[4], I[5]);
+                dtotal += dv[j];
+            }
             CM_V best = -1e30f;
             for (int i = 0; i < m; ++i) {
                 /* The deformation acts where member i is: weighted by its presence
@@ -162,10 +182,7 @@ CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
                  * surface (f_i >= iso / 2), 0 beyond its support, C1. */
                 CM_V fi = st[base + i];
                 CM_V q = cm_fmin(fi * (2.0f / CM_ISO), 1.0f);
-                CM_V dsum = 0.0f;
-                for (int j = 0; j < all; ++j)
-                    if (j != i) dsum += CM_FN(pcm_deform)(st[base + j] - CM_ISO, I[4], I[5]);
-                best = cm_fmax(best, fi + q * (2.0f - q) * dsum);
+                best = cm_fmax(best, fi + q * (2.0f - q) * (dtotal - dv[i]));
             }
             /* Inside two members at once (both fields above iso) the contact surface
              * f_i = f_j would be an inner wall at exactly iso: the second-largest member
@@ -193,6 +210,11 @@ CM_INLINE CM_V CM_FN(term_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
     const int op = (int)P[3];
     if (op == CM_OP_CONE) return CM_FN(cone_field)(px, py, pz, P);
     if (op == CM_OP_EXPR) return CM_FN(expr_field)(px, py, pz, P);
+    if (op == CM_OP_BENT_CONE) {
+        CM_V lx, ly, lz;
+        CM_FN(bend_unwarp)(px, py, pz, P + CM_PRIM_STRIDE, &lx, &ly, &lz);
+        return CM_FN(cone_field)(lx, ly, lz, P);
+    }
     if (op == CM_OP_CB_PAIR) return CM_FN(cb_pair_field)(px, py, pz, P);
     return CM_FN(cb_cone_field)(px, py, pz, P);
 }
@@ -242,6 +264,12 @@ CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
     const int op = (int)P[3];
     if (op == CM_OP_CONE) {
         CM_FN(cone_uv_acc)(px, py, pz, P, P[13], P[14], P[15], wu, wv, w);
+        return;
+    }
+    if (op == CM_OP_BENT_CONE) {
+        CM_V lx, ly, lz;
+        CM_FN(bend_unwarp)(px, py, pz, P + CM_PRIM_STRIDE, &lx, &ly, &lz);
+        CM_FN(cone_uv_acc)(lx, ly, lz, P, 0.0f, 1.0f, 0.0f, wu, wv, w);
         return;
     }
     if (op != CM_OP_EXPR) return;

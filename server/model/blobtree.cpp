@@ -199,6 +199,7 @@ public:
         s[1] = float(contacts);
         s[4] = float(w);
         s[5] = float(k);
+        s[6] = float(pcm_bulge_max(w, k));  // for the bounds only
         slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
         depth_ -= members + contacts - 1;
     }
@@ -211,7 +212,10 @@ public:
         b.box_lo = lo_;
         b.box_hi = hi_;
         const size_t n = slots_.size() / CM_PRIM_STRIDE;
-        if (n == 1 && int(slots_[3]) == CM_OP_CONE) {
+        if (n == 2 && int(slots_[3]) == CM_OP_BENT_CONE) {
+            b.opcode = CM_OP_BENT_CONE;  // a lone bent cone: a term of its own, no stack
+            b.instructions = 2;
+        } else if (n == 1 && int(slots_[3]) == CM_OP_CONE) {
             b.opcode = CM_OP_CONE;
             const float* P = slots_.data();
             b.a = {P[0], P[1], P[2]};
@@ -400,11 +404,23 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         ax = unit(sub(p.end, p.start));
         return &ax;
     };
+    auto emit_group = [&](uint32_t i) {
+        std::vector<uint32_t> members;
+        for (uint32_t t : nodes[i].children)
+            if (group_of[t] == int32_t(i)) members.push_back(t);
+        if (members.empty()) return;
+        wr.begin(int32_t(members[0]));
+        for (uint32_t t : members) wr.cone(cone[t], parent_axis(t));
+        wr.pcm(int(members.size()), 0, w, k);
+        wr.end();
+    };
     // 4-5. Terms.
     for (uint32_t i : order) {
-        if (dropped[i] || group_of[i] >= 0) continue;
+        if (dropped[i]) continue;
         const Internode& n = nodes[i];
         const Cone& c = cone[i];
+        emit_group(i);  // the PCM group at this internode's tip, if any
+        if (group_of[i] >= 0) continue;  // its cone is in its parent's group
         wr.begin(int32_t(i));
         if (n.organ.pruned_at >= 0) {
             // Saw cut: the cone intersected with the half-space behind the cut plane.
@@ -440,16 +456,6 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
             wr.cone(c, parent_axis(i));
         }
         wr.end();
-        // The PCM group at this internode's tip, right after it.
-        std::vector<uint32_t> members;
-        for (uint32_t t : n.children)
-            if (group_of[t] == int32_t(i)) members.push_back(t);
-        if (!members.empty()) {
-            wr.begin(int32_t(members[0]));
-            for (uint32_t t : members) wr.cone(cone[t], parent_axis(t));
-            wr.pcm(int(members.size()), 0, w, k);
-            wr.end();
-        }
     }
     prog.description = describe(params);
     return prog;
@@ -475,23 +481,25 @@ double slot_cone_distance(const float* P, const P3& p) {
     return std::sqrt(ax * ax + dr * dr);
 }
 
-Iv cone_interval(const float* P, const P3& p, double rho, double stretch) {
+Iv cone_interval(const float* P, const P3& p, double rho, double stretch, double slack = 0) {
     const double R = 1.0 / std::sqrt(double(P[10]));
     const double slope = double(P[11]) / double(P[8]);
     const double lip = std::sqrt(1.0 + slope * slope) * stretch;
     const double d = slot_cone_distance(P, p);
-    return {wyvill(d + lip * rho, R), wyvill(std::max(0.0, d - lip * rho), R)};
+    return {wyvill(d + lip * rho + slack, R), wyvill(std::max(0.0, d - lip * rho - slack), R)};
 }
 
 }  // namespace
 
 std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
     const PrimBounds& b = prog.bounds[i];
-    const float* I = prog.prims.data() + size_t(b.slot + 1) * CM_PRIM_STRIDE;
+    // An EXPR's instructions follow its header; a lone BENT_CONE term is one instruction.
+    const bool expr = b.opcode == CM_OP_EXPR;
+    const float* I = prog.prims.data() + size_t(b.slot + (expr ? 1 : 0)) * CM_PRIM_STRIDE;
     const double c = CM_ISO;
     Iv st[CM_EXPR_STACK];
     int sp = 0;
-    const uint32_t n = b.instructions;
+    const uint32_t n = expr ? b.instructions : 2;
     for (uint32_t k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
         const int op = int(I[3]);
         if (op == CM_OP_CONE) {
@@ -508,7 +516,8 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
             const double Rw = 1.0 / std::sqrt(double(I[10]));
             const double sup = std::max(double(I[9]), double(I[9]) + I[11]) + Rw;
             const double stretch = R / std::max(R - sup, 0.5 * R);
-            st[sp++] = cone_interval(I, local, rho, stretch);
+            // the kernels' polynomial atan2 is within 1e-5 rad of this one
+            st[sp++] = cone_interval(I, local, rho, stretch, 2e-5 * R);
             ++k;
             I += CM_PRIM_STRIDE;
         } else if (op == CM_OP_HALFSPACE) {
@@ -534,7 +543,8 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
         } else if (op == CM_OP_PCM) {
             const int m = int(I[0]), all = m + int(I[1]);
             const double w = I[4], kk = I[5];
-            const double D = pcm_bulge_max(w, kk);
+            const double D = double(I[6]) + 1e-6;  // pcm_bulge_max, stored by the builder
+            (void)kk;
             const int base = sp - all;
             // pcm(s) <= D for s < 0 and <= 0 for s >= 0; pcm(s) >= -max(s, 0).
             double dlo[CM_EXPR_STACK], dhi[CM_EXPR_STACK];

@@ -337,7 +337,9 @@ Image render(const TriMesh& mesh, const View& view) {
     const V3 Hv = normalized(L + V3{0, 0, 1});
     const bool have_normals = mesh.normals.size() == mesh.positions.size();
     const float* N = mesh.normals.data();
-    const double base[3] = {view.base.r / 255.0, view.base.g / 255.0, view.base.b / 255.0};
+    const double base_rgb[3] = {view.base.r / 255.0, view.base.g / 255.0, view.base.b / 255.0};
+    const bool textured = bool(view.texture) && nv > 0 && mesh.texcoords.size() == 2 * nv;
+    const float* T = mesh.texcoords.data();
     const double bg[3] = {view.background.r / 255.0, view.background.g / 255.0, view.background.b / 255.0};
     const double amb = std::clamp(double(view.ambient), 0.0, 1.0);
     const double spec = std::max(0.0, double(view.specular));
@@ -379,6 +381,31 @@ Image render(const TriMesh& mesh, const View& view) {
                         n = normalized(n);
                         V3 nc{dot(n, cam.right), dot(n, cam.up), dot(n, cam.toward)};
                         if (st.back) nc = nc * -1.0;
+                        double base[3] = {base_rgb[0], base_rgb[1], base_rgb[2]};
+                        if (textured) {
+                            double uk[3], vk[3];
+                            for (int k = 0; k < 3; ++k) {
+                                uk[k] = T[2 * size_t(st.v[k])];
+                                vk[k] = T[2 * size_t(st.v[k]) + 1];
+                            }
+                            if (view.texture_wrap_u && std::max({uk[0], uk[1], uk[2]}) - std::min({uk[0], uk[1], uk[2]}) > 0.5)
+                                for (double& u : uk)
+                                    if (u < 0.5) u += 1.0;
+                            double tu = 0, tv = 0;
+                            if (bs > 0) {
+                                for (int k = 0; k < 3; ++k) {
+                                    tu += uk[k] * (b[k] / bs);
+                                    tv += vk[k] * (b[k] / bs);
+                                }
+                            } else {
+                                tu = uk[0];
+                                tv = vk[0];
+                            }
+                            const Rgb c = view.texture(tu, tv);
+                            base[0] = c.r / 255.0;
+                            base[1] = c.g / 255.0;
+                            base[2] = c.b / 255.0;
+                        }
                         const double ndl = std::max(0.0, dot(nc, L));
                         const double hl = spec > 0 ? spec * std::pow(std::max(0.0, dot(nc, Hv)), shin) : 0.0;
                         for (int k = 0; k < 3; ++k)

@@ -21,12 +21,22 @@
 //    the viewer). Samples are averaged over supersample x supersample per pixel.
 //    Triangles facing away (counter-clockwise seen from outside is the front) are culled
 //    when cull_back_faces is set; otherwise they are drawn with their normal flipped.
-//  * Deterministic: the same mesh and View give the same bytes for any thread count.
+//  * Texture (optional): when View::texture is set and the mesh has one uv pair per vertex
+//    (TriMesh::texcoords), `base` above is replaced per sample by texture(u, v), with (u, v)
+//    the perspective-correct interpolation of the vertex texcoords. With texture_wrap_u, u
+//    is taken as periodic with period 1 (the angle around a branch): a triangle whose u
+//    values span more than 0.5 has its u values below 0.5 moved up by 1 before the
+//    interpolation, so it does not run backwards through the whole range across the seam;
+//    the texture is then called with u in [0, 2). Without texcoords (or with the wrong
+//    count) `base` is used, as when no texture is set.
+//  * Deterministic: the same mesh and View give the same bytes for any thread count
+//    (given a texture function that depends only on its arguments).
 //  * Image pixels are 8-bit RGB, rows top to bottom, no colour management (values are
 //    written as sRGB without a gamma transform of the shading).
 #pragma once
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -60,6 +70,10 @@ struct View {
     int supersample = 2;            // samples per pixel along each axis (1..4)
     bool cull_back_faces = true;
     int threads = 0;                // 0 = std::thread::hardware_concurrency()
+    // Surface colour from the mesh's texture coordinates (see contract); empty: `base`.
+    // Called concurrently from the render threads.
+    std::function<Rgb(double u, double v)> texture;
+    bool texture_wrap_u = true;     // u periodic with period 1 (see contract)
 };
 
 struct Image {

@@ -2,7 +2,8 @@
 //
 //   bench_core [--repeat R] [--cases N:VOXEL,...] [--models M,...] [--gen gen_tree.py] [--peer openvdb_tree]
 //
-// --models: field models to run on each case (default blobtree,cone-blend), each with
+// --models: field models to run on each case (default blobtree,blobtree-full,cone-blend;
+// blobtree-full = ridge junctions and bends of 15 degrees), each with
 // its kernel throughput (term evaluations and voxel samples per second); the peer runs
 // once per case.
 // For each case: a tree from ../shared/bench/gen_tree.py (seed 1), the engine's stages
@@ -163,7 +164,7 @@ int main(int argc, char** argv) {
     std::string cases = "100:0.01,1000:0.01,1000:0.005,10000:0.02";
     std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
     std::string peer = std::string(CAMBIUM_BINARY_DIR) + "/peer/openvdb_tree";
-    std::string models_arg = "blobtree,cone-blend";
+    std::string models_arg = "blobtree,blobtree-full,cone-blend";
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
         if (a == "--repeat" && i + 1 < argc) repeat = std::max(1, std::atoi(argv[++i]));
@@ -210,7 +211,16 @@ int main(int argc, char** argv) {
         const std::string& model_name = models[mi];
         nlohmann::json doc;
         doc["skeleton"] = nlohmann::json::parse(skel);
-        doc["model"] = {{"type", model_name}};
+        // "blobtree-full": the BlobTree with every operator the skeleton allows (ridge
+        // junctions with PCM, collars, bends) against plain summation ("blobtree").
+        if (model_name == "blobtree-full")
+            doc["model"] = {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 15}};
+        else if (model_name == "blobtree-ridge")
+            doc["model"] = {{"type", "blobtree"}, {"junction", "ridge"}};
+        else if (model_name == "blobtree-bend")
+            doc["model"] = {{"type", "blobtree"}, {"bend", 15}};
+        else
+            doc["model"] = {{"type", model_name}};
         doc["mesh"] = {{"voxel_size", voxel}};
         const std::string text = doc.dump();
 
@@ -284,7 +294,7 @@ int main(int argc, char** argv) {
         const double samples = double(field.stats.evaluated_bricks) * 512;
         std::printf("  kernel: %.3g term evaluations (%s) in %.1f ms = %.3g evals/s, %.3g voxel samples/s; native omp-simd "
                     "loop %.1f ms = %.3g evals/s; kernel/native = %.2f (max |diff| %.2g)\n",
-                    evals, prog.is_distance() ? "cone-blend pairs" : "Wyvill cones", kernel_ms, evals / (kernel_ms * 1e-3),
+                    evals, prog.is_distance() ? "cone-blend pairs" : "summed terms", kernel_ms, evals / (kernel_ms * 1e-3),
                     samples / (kernel_ms * 1e-3), native_ms, evals / (native_ms * 1e-3), native_ms / kernel_ms, maxdiff);
         std::printf("  mesh: %zu vertices, %zu triangles; GLB %zu bytes (%.2f B/triangle), raw %.0f bytes, raw/GLB = %.1f; "
                     "position quantization %d bits, max error %.3g (= %.2f voxel)\n",
