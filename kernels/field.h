@@ -55,6 +55,12 @@
  *              of pcm(f_j - iso), chi its presence; pushes the max over members (at
  *              least 0).
  *
+ * CM_OP_PCM2 (summed): the common PCM of exactly two values, in registers: header
+ *   [0] m (2: two members; 1: a member and a contact), [1] the items' slot count,
+ *   [4] w, [5] k, [6] the bulge's
+ *   maximum, then two items, each a CONE slot or a BENT_CONE pair. Same value as the
+ *   EXPR [item, item, PCM(m, 2 - m)].
+ *
  * Output of the kernels, negative inside (the OpenVDB level-set convention):
  *   CM_COMBINE_SUM: CM_ISO - sum of terms (the surface is where the sum equals CM_ISO)
  *   CM_COMBINE_MIN: min of terms clamped to [-band, band] (roughly a distance) */
@@ -83,7 +89,8 @@
     X(DIFF, 9, 1)      /* pop b, a; push min(a, 2 iso - b) (CSG difference a - b) */    \
     X(SCALE, 10, 1)    /* top *= w (w < 0: a negative-field primitive) */              \
     X(PCM, 11, 1)      /* pop m members then n contacts; push their precise contact */ \
-    X(BENT_CONE, 12, 2) /* push a Wyvill cone under a Barr bend warp */
+    X(BENT_CONE, 12, 2) /* push a Wyvill cone under a Barr bend warp */           \
+    X(PCM2, 13, 1)     /* a term: PCM of two cone items without the stack machine */
 
 #define CM_DEFINE_OP(name, num, slots) CM_OP_##name = num,
 enum { CM_OPCODES(CM_DEFINE_OP) CM_OP_COUNT_ };

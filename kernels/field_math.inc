@@ -204,11 +204,37 @@ CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
     return st[0];
 }
 
+/* One cone item (CONE or BENT_CONE) of a PCM2 term. */
+CM_INLINE CM_V CM_FN(cone_item)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* I)
+{
+    CM_V x = px, y = py, z = pz;
+    if ((int)I[3] == CM_OP_BENT_CONE) CM_FN(bend_unwarp)(px, py, pz, I + CM_PRIM_STRIDE, &x, &y, &z);
+    return CM_FN(cone_field)(x, y, z, I);
+}
+
+/* PCM of two values in registers (the EXPR PCM instruction's math for m + n = 2). */
+CM_INLINE CM_V CM_FN(pcm2_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H)
+{
+    CM_GLOBAL const float* I = H + CM_PRIM_STRIDE;
+    CM_V f0 = CM_FN(cone_item)(px, py, pz, I);
+    CM_V f1 = CM_FN(cone_item)(px, py, pz, I + ((int)I[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE);
+    CM_V d0 = CM_FN(pcm_deform)(f0 - CM_ISO, H[4], H[5]);
+    CM_V d1 = CM_FN(pcm_deform)(f1 - CM_ISO, H[4], H[5]);
+    CM_V q0 = cm_fmin(f0 * (2.0f / CM_ISO), 1.0f);
+    CM_V best = f0 + q0 * (2.0f - q0) * d1;
+    if ((int)H[0] == 2) {
+        CM_V q1 = cm_fmin(f1 * (2.0f / CM_ISO), 1.0f);
+        best = cm_fmax(cm_fmax(best, f1 + q1 * (2.0f - q1) * d0), cm_fmin(f0, f1));
+    }
+    return cm_fmax(best, 0.0f);
+}
+
 /* One term of a program, dispatched on its opcode (uniform across lanes). */
 CM_INLINE CM_V CM_FN(term_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P)
 {
     const int op = (int)P[3];
     if (op == CM_OP_CONE) return CM_FN(cone_field)(px, py, pz, P);
+    if (op == CM_OP_PCM2) return CM_FN(pcm2_field)(px, py, pz, P);
     if (op == CM_OP_EXPR) return CM_FN(expr_field)(px, py, pz, P);
     if (op == CM_OP_BENT_CONE) {
         CM_V lx, ly, lz;
@@ -272,8 +298,8 @@ CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
         CM_FN(cone_uv_acc)(lx, ly, lz, P, 0.0f, 1.0f, 0.0f, wu, wv, w);
         return;
     }
-    if (op != CM_OP_EXPR) return;
-    const int n = (int)P[0];
+    if (op != CM_OP_EXPR && op != CM_OP_PCM2) return;
+    const int n = (int)P[op == CM_OP_PCM2 ? 1 : 0]; /* instruction (item) slots */
     CM_GLOBAL const float* I = P + CM_PRIM_STRIDE;
     for (int k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
         const int iop = (int)I[3];

@@ -212,6 +212,31 @@ public:
         b.box_lo = lo_;
         b.box_hi = hi_;
         const size_t n = slots_.size() / CM_PRIM_STRIDE;
+        const float* last = slots_.data() + (n - 1) * CM_PRIM_STRIDE;
+        const bool items_only = [&] {  // every slot before the last is a cone item
+            for (size_t k = 0; k + 1 < n; ++k) {
+                const int op = int(slots_[k * CM_PRIM_STRIDE + 3]);
+                if (op == CM_OP_BENT_CONE) ++k;
+                else if (op != CM_OP_CONE) return false;
+            }
+            return true;
+        }();
+        if (int(last[3]) == CM_OP_PCM && int(last[0]) + int(last[1]) == 2 && items_only) {
+            // The common two-value PCM: a PCM2 term, in registers.
+            float h[CM_PRIM_STRIDE] = {};
+            h[3] = float(CM_OP_PCM2);
+            h[0] = last[0];
+            h[1] = float(n - 1);
+            h[4] = last[4];
+            h[5] = last[5];
+            h[6] = last[6];
+            prog_.prims.insert(prog_.prims.end(), h, h + CM_PRIM_STRIDE);
+            prog_.prims.insert(prog_.prims.end(), slots_.begin(), slots_.end() - CM_PRIM_STRIDE);
+            b.opcode = CM_OP_PCM2;
+            b.instructions = uint32_t(n - 1);
+            prog_.bounds.push_back(b);
+            return;
+        }
         if (n == 2 && int(slots_[3]) == CM_OP_BENT_CONE) {
             b.opcode = CM_OP_BENT_CONE;  // a lone bent cone: a term of its own, no stack
             b.instructions = 2;
@@ -494,12 +519,50 @@ Iv cone_interval(const float* P, const P3& p, double rho, double stretch, double
 std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
     const PrimBounds& b = prog.bounds[i];
     // An EXPR's instructions follow its header; a lone BENT_CONE term is one instruction.
-    const bool expr = b.opcode == CM_OP_EXPR;
-    const float* I = prog.prims.data() + size_t(b.slot + (expr ? 1 : 0)) * CM_PRIM_STRIDE;
+    const bool expr = b.opcode == CM_OP_EXPR || b.opcode == CM_OP_PCM2;
+    const float* H = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+    const float* I = H + (expr ? CM_PRIM_STRIDE : 0);
     const double c = CM_ISO;
     Iv st[CM_EXPR_STACK];
     int sp = 0;
     const uint32_t n = expr ? b.instructions : 2;
+    auto pcm = [&](int m, int all, double w, double D) {
+        const int base = sp - all;
+        // pcm(s) <= D for s < 0 and <= 0 for s >= 0; pcm(s) >= -max(s, 0).
+        double dlo[CM_EXPR_STACK], dhi[CM_EXPR_STACK];
+        for (int j = 0; j < all; ++j) {
+            const double slo = st[base + j].lo - c, shi = st[base + j].hi - c;
+            dlo[j] = -std::max(shi, 0.0);
+            dhi[j] = slo >= 0 ? -slo : (shi <= -w ? 0.0 : D);
+        }
+        Iv r{-1e300, -1e300};
+        for (int a = 0; a < m; ++a) {
+            // presence chi(f) = q (2 - q), q = min(2 f / iso, 1): increasing, in [0, 1]
+            const double q = std::clamp(2 * st[base + a].hi / c, 0.0, 1.0);
+            const double chi_hi = q * (2 - q);
+            double slo = 0, shi = 0;
+            for (int j = 0; j < all; ++j)
+                if (j != a) {
+                    slo += dlo[j];
+                    shi += dhi[j];
+                }
+            // slo <= 0 <= shi: the extremes take the largest presence
+            r.lo = std::max(r.lo, st[base + a].lo + chi_hi * slo);
+            r.hi = std::max(r.hi, st[base + a].hi + chi_hi * shi);
+        }
+        // the second-largest member field (kernel: keeps overlaps solid)
+        double tl = -1e300, sl = -1e300, th = -1e300, sh = -1e300;
+        for (int a = 0; a < m; ++a) {
+            sl = std::max(sl, std::min(tl, st[base + a].lo));
+            tl = std::max(tl, st[base + a].lo);
+            sh = std::max(sh, std::min(th, st[base + a].hi));
+            th = std::max(th, st[base + a].hi);
+        }
+        r.lo = std::max(r.lo, sl);
+        r.hi = std::max(r.hi, sh);
+        sp = base;
+        st[sp++] = {std::max(r.lo, 0.0), std::max(r.hi, 0.0)};
+    };
     for (uint32_t k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
         const int op = int(I[3]);
         if (op == CM_OP_CONE) {
@@ -541,47 +604,10 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
             const double a = st[sp - 1].lo * s, z = st[sp - 1].hi * s;
             st[sp - 1] = {std::min(a, z), std::max(a, z)};
         } else if (op == CM_OP_PCM) {
-            const int m = int(I[0]), all = m + int(I[1]);
-            const double w = I[4], kk = I[5];
-            const double D = double(I[6]) + 1e-6;  // pcm_bulge_max, stored by the builder
-            (void)kk;
-            const int base = sp - all;
-            // pcm(s) <= D for s < 0 and <= 0 for s >= 0; pcm(s) >= -max(s, 0).
-            double dlo[CM_EXPR_STACK], dhi[CM_EXPR_STACK];
-            for (int j = 0; j < all; ++j) {
-                const double slo = st[base + j].lo - c, shi = st[base + j].hi - c;
-                dlo[size_t(j)] = -std::max(shi, 0.0);
-                dhi[size_t(j)] = slo >= 0 ? -slo : (shi <= -w ? 0.0 : D);
-            }
-            Iv r{-1e300, -1e300};
-            for (int a = 0; a < m; ++a) {
-                // presence chi(f) = q (2 - q), q = min(2 f / iso, 1): increasing, in [0, 1]
-                const double q = std::clamp(2 * st[base + a].hi / c, 0.0, 1.0);
-                const double chi_hi = q * (2 - q);
-                double slo = 0, shi = 0;
-                for (int j = 0; j < all; ++j)
-                    if (j != a) {
-                        slo += dlo[size_t(j)];
-                        shi += dhi[size_t(j)];
-                    }
-                // slo <= 0 <= shi: the extremes take the largest presence
-                r.lo = std::max(r.lo, st[base + a].lo + chi_hi * slo);
-                r.hi = std::max(r.hi, st[base + a].hi + chi_hi * shi);
-            }
-            // the second-largest member field (kernel: keeps overlaps solid)
-            double tl = -1e300, sl = -1e300, th = -1e300, sh = -1e300;
-            for (int a = 0; a < m; ++a) {
-                sl = std::max(sl, std::min(tl, st[base + a].lo));
-                tl = std::max(tl, st[base + a].lo);
-                sh = std::max(sh, std::min(th, st[base + a].hi));
-                th = std::max(th, st[base + a].hi);
-            }
-            r.lo = std::max(r.lo, sl);
-            r.hi = std::max(r.hi, sh);
-            sp = base;
-            st[sp++] = {std::max(r.lo, 0.0), std::max(r.hi, 0.0)};
+            pcm(int(I[0]), int(I[0]) + int(I[1]), double(I[4]), double(I[6]) + 1e-6);
         }
     }
+    if (b.opcode == CM_OP_PCM2) pcm(int(H[0]), 2, double(H[4]), double(H[6]) + 1e-6);
     // float rounding of the kernel, a little per instruction
     const double margin = 1e-5 * (1.0 + double(n));
     return {st[0].lo - margin, st[0].hi + margin};

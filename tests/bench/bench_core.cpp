@@ -125,9 +125,12 @@ double native_eval(const model::FieldProgram& prog, const compute::SparseField& 
             else if (op == CM_OP_CB_PAIR)
                 native_term([](float x, float y, float z, const float* Q) { return kern::cb_pair_field(x, y, z, Q); }, X, Y,
                             Z, acc, P, min);
-            else
+            else if (op == CM_OP_CB_CONE)
                 native_term([](float x, float y, float z, const float* Q) { return kern::cb_cone_field(x, y, z, Q); }, X, Y,
                             Z, acc, P, min);
+            else  // BlobTree expressions: the generic dispatch on the program's own slots
+                native_term([src](float x, float y, float z, const float*) { return kern::term_field(x, y, z, src); }, X,
+                            Y, Z, acc, P, min);
         }
         float* dst = out.data() + b * 512;
         for (int v = 0; v < 512; ++v) dst[v] = min ? std::max(acc[v], -band) : CM_ISO - acc[v];

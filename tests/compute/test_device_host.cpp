@@ -182,7 +182,7 @@ std::set<int> opcodes_in(const model::FieldProgram& prog) {
     for (const auto& b : prog.bounds) {
         const float* P = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
         ops.insert(int(P[3]));
-        if (b.opcode != CM_OP_EXPR) continue;
+        if (b.opcode != CM_OP_EXPR && b.opcode != CM_OP_PCM2) continue;
         for (uint32_t k = 1; k <= b.instructions; ++k) ops.insert(int(P[k * CM_PRIM_STRIDE + 3]));
     }
     ops.erase(0);  // continuation slots
