@@ -231,3 +231,32 @@ TEST(Mesher, TextureCoordinatesAreContinuousAcrossJunctions) {
     std::printf("texcoords: max |device - host| %.3g over %zu vertices\n", diff, m.vertex_count());
     EXPECT_LT(diff, 1e-4);
 }
+
+// The full BlobTree on random trees: ridge junctions, collars, bends, saw cuts and
+// scars all mesh to closed, manifold, outward surfaces with texture coordinates.
+TEST(Mesher, FullBlobTreeRandomTreesAreValid) {
+    for (uint64_t seed = 1; seed <= 4; ++seed) {
+        SCOPED_TRACE("seed " + std::to_string(seed));
+        test::RandomTreeOptions o;
+        o.internodes = 30;
+        o.voxel = 0.015;
+        auto t = test::random_tree(seed, o);
+        t["model"] = {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 10.0 * double(seed)}};
+        auto& in = t["skeleton"]["internodes"];
+        for (size_t i = 1; i < in.size(); ++i) {
+            if (i % 11 == 5) in[i]["pruned"] = 0.5;
+            else if (i % 13 == 7) in[i]["scar"] = true;
+        }
+        auto m = mesh_of(t);
+        const auto r = test::check_mesh(m);
+        EXPECT_EQ(r.boundary_edges, 0u) << r.summary();
+        EXPECT_EQ(r.nonmanifold_edges, 0u) << r.summary();
+        EXPECT_EQ(r.nonmanifold_vertices, 0u) << r.summary();
+        EXPECT_EQ(r.misoriented_edges, 0u) << r.summary();
+        EXPECT_EQ(r.degenerate_triangles, 0u) << r.summary();
+        EXPECT_EQ(r.components, 1u) << r.summary();
+        EXPECT_GT(r.volume, 0) << r.summary();
+        EXPECT_EQ(m.texcoords.size(), 2 * m.vertex_count());
+        for (float v : m.texcoords) ASSERT_TRUE(std::isfinite(v));
+    }
+}

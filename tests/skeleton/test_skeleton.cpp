@@ -308,3 +308,18 @@ TEST(Skeleton, LongChain) {
     EXPECT_TRUE(s.internodes()[0].continuation);
     EXPECT_DOUBLE_EQ(s.hi()[2], double(n) + 0.1);
 }
+
+TEST(Skeleton, InternodeOptionsChangeTheHashOnlyWhenSet) {
+    const std::string text = read_file("proto/examples/two-branch.json");
+    nlohmann::json doc = nlohmann::json::parse(text);
+    const Skeleton plain = from_text(text);
+    doc["skeleton"]["internodes"][1]["pruned"] = 0.5;
+    const Skeleton pruned = from_text(doc.dump());
+    EXPECT_NE(plain.hash(), pruned.hash());
+    doc["skeleton"]["internodes"][1]["pruned"] = 0.6;
+    EXPECT_NE(from_text(doc.dump()).hash(), pruned.hash());
+    doc["skeleton"]["internodes"][1].erase("pruned");
+    EXPECT_EQ(from_text(doc.dump()).hash(), plain.hash());
+    doc["skeleton"]["internodes"][1]["bend"] = 10;
+    EXPECT_NE(from_text(doc.dump()).hash(), plain.hash());
+}

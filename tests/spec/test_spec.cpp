@@ -956,3 +956,63 @@ TEST(SpecModel, ConeBlendOptionsRejectedWithPointers) {
     EXPECT_PROBLEM(with({{"swelling", true}}), 422, "/model/swelling");  // default type is blobtree
     EXPECT_PROBLEM(with({{"type", "cone"}}), 422, "/model/type");
 }
+
+// ---------------------------------------------------------------- BlobTree options
+
+TEST(SpecOrgans, InternodeOptionsParse) {
+    json doc = json::parse(read_file(kSource / "proto/examples/two-branch.json"));
+    auto& in = doc["skeleton"]["internodes"];
+    in[1]["pruned"] = {{"at", 0.5}, {"influence", 0.05}};
+    in[0]["junction"] = "ridge";
+    in[0]["bend"] = 12;
+    doc["model"] = {{"type", "blobtree"}, {"junction", "ridge"}, {"pcm_width", 0.3}, {"pcm_bulge", 4}, {"collar_bulge", 2},
+                    {"bend", 20}};
+    auto s = spec::parse(doc);
+    EXPECT_EQ(s.internodes[1].organ.pruned_at, 0.5);
+    EXPECT_EQ(s.internodes[1].organ.pruned_influence, 0.05);
+    EXPECT_EQ(s.internodes[0].organ.junction, "ridge");
+    EXPECT_EQ(s.internodes[0].organ.bend, 12);
+    EXPECT_EQ(s.model.pcm_width, 0.3);
+    EXPECT_EQ(s.model.collar_bulge, 2);
+    in[1].erase("pruned");
+    in[1]["scar"] = {{"length", 0.5}, {"influence", 3}, {"depth", 0.4}};
+    s = spec::parse(doc);
+    EXPECT_TRUE(s.internodes[1].organ.scar);
+    EXPECT_EQ(s.internodes[1].organ.scar_influence, 3);
+    in[1]["scar"] = true;
+    EXPECT_TRUE(spec::parse(doc).internodes[1].organ.scar);
+}
+
+TEST(SpecOrgans, InternodeOptionsRejectedWithPointers) {
+    const json base = json::parse(read_file(kSource / "proto/examples/two-branch.json"));
+    auto with = [&](const char* key, json v) {
+        json d = base;
+        d["skeleton"]["internodes"][1][key] = std::move(v);
+        return parse_json(d);
+    };
+    EXPECT_PROBLEM(with("junction", "pcm"), 422, "/skeleton/internodes/1/junction");
+    EXPECT_PROBLEM(with("pruned", 0), 422, "/skeleton/internodes/1/pruned");
+    EXPECT_PROBLEM(with("pruned", 1.5), 422, "/skeleton/internodes/1/pruned");
+    EXPECT_PROBLEM(with("pruned", json{{"at", 2}}), 422, "/skeleton/internodes/1/pruned/at");
+    EXPECT_PROBLEM(with("pruned", json{{"influence", 0.1}}), 422, "/skeleton/internodes/1/pruned/at");
+    EXPECT_PROBLEM(with("pruned", json{{"at", 0.5}, {"influence", -1}}), 422, "/skeleton/internodes/1/pruned/influence");
+    EXPECT_PROBLEM(with("pruned", json{{"at", 0.5}, {"depth", 1}}), 422, "/skeleton/internodes/1/pruned/depth");
+    EXPECT_PROBLEM(with("scar", "yes"), 422, "/skeleton/internodes/1/scar");
+    EXPECT_PROBLEM(with("scar", json{{"depth", 5}}), 422, "/skeleton/internodes/1/scar/depth");
+    EXPECT_PROBLEM(with("bend", 50), 422, "/skeleton/internodes/1/bend");
+    json both = base;
+    both["skeleton"]["internodes"][1]["pruned"] = 0.5;
+    both["skeleton"]["internodes"][1]["scar"] = true;
+    EXPECT_PROBLEM(parse_json(both), 422, "/skeleton/internodes/1/scar");
+    json cone = base;
+    cone["model"] = {{"type", "cone-blend"}};
+    cone["skeleton"]["internodes"][1]["bend"] = 10;
+    EXPECT_PROBLEM(parse_json(cone), 422, "/skeleton/internodes/1/bend");
+    json m = base;
+    m["model"] = {{"pcm_width", 0.6}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/pcm_width");
+    m["model"] = {{"pcm_bulge", 21}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/pcm_bulge");
+    m["model"] = {{"type", "cone-blend"}, {"collar_bulge", 1}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/collar_bulge");
+}
