@@ -15,6 +15,8 @@ namespace cambium::http {
 namespace fieldd {
 static inline double cm_fmax(double a, double b) { return a > b ? a : b; }
 static inline double cm_fmin(double a, double b) { return a < b ? a : b; }
+static inline double cm_fabs(double x) { return std::fabs(x); }
+static inline double cm_atan2(double y, double x) { return std::atan2(y, x); }
 static inline double cm_clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
 static inline double cm_sqrt(double x) { return std::sqrt(x); }
 #define CM_V double
