@@ -89,10 +89,10 @@ __kernel void eval_texcoords(__global const float* prims, __global const float* 
     if (i >= npoints) return;
     const float x = points[3 * i + 0], y = points[3 * i + 1], z = points[3 * i + 2];
     const uint r = brick_of[i];
-    float wu = 0.0f, wv = 0.0f, w = 0.0f;
+    float wc = 0.0f, ws = 0.0f, wv = 0.0f, w = 0.0f;
     for (uint k = begin[r]; k < begin[r + 1]; ++k)
-        term_uv_acc_1(x, y, z, prims + (size_t)list[k] * CM_PRIM_STRIDE, &wu, &wv, &w);
-    const float inv = w > 0.0f ? 1.0f / w : 0.0f;
-    out[2 * i + 0] = wu * inv;
-    out[2 * i + 1] = wv * inv;
+        term_uv_acc_1(x, y, z, prims + (size_t)list[k] * CM_PRIM_STRIDE, &wc, &ws, &wv, &w);
+    const float u = atan2(ws, wc) * 0.15915494309189535f + 0.5f;
+    out[2 * i + 0] = u >= 1.0f ? 0.0f : u;
+    out[2 * i + 1] = w > 0.0f ? wv / w : 0.0f;
 }

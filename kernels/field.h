@@ -32,7 +32,8 @@
  *                     used by both cones (one direction per tree)
  *
  * CONE slot [12..15] (texture coordinates, not read by the field): v at the base (arc
- *   length from the root), and e1, the unit vector around the axis where u = 0.
+ *   length from the root), and e1, the unit vector around the axis where u = 1/2 (the
+ *   u seam is at -e1); e1 = 0 marks a primitive without texture (field_math.inc).
  *
  * CM_OP_EXPR (summed): slot 0 [0] = n, the number of instruction slots that follow;
  *   they run as a postfix program over a stack of at most CM_EXPR_STACK values and leave

@@ -264,38 +264,43 @@ CM_INLINE CM_V CM_FN(program_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const f
 }
 
 /* Blended texture coordinates (seed 001 section 3.6): every cone primitive's natural
- * (u, v) -- u around its axis from e1 in [0, 1), v its base's v plus the distance along
- * the axis -- weighted by its own field value. Accumulates into wu, wv, w. */
+ * coordinates -- the direction around its axis (angle from e1) and v, its base's v plus
+ * the distance along the axis -- weighted by its own field value. The angle blends as
+ * the unit vector (cos, sin), so that primitives whose angles straddle the seam do not
+ * average to the opposite side; u = atan2(sin, cos) / 2 pi + 1/2 at the end (u = 1/2 on
+ * e1, the seam at -e1). A primitive with e1 = 0 (negative fields, PCM contacts that are
+ * another term's cone) has no texture and no weight. Accumulates into wc, ws, wv, w. */
 CM_INLINE void CM_FN(cone_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P, float ux,
-                                  float uy, float uz, CM_V* wu, CM_V* wv, CM_V* w)
+                                  float uy, float uz, CM_V* wc, CM_V* ws, CM_V* wv, CM_V* w)
 {
-    /* (ux, uy, uz): the unit vector where u = 0 (e1); e2 = axis x e1 */
-    CM_V f = CM_FN(cone_field)(px, py, pz, P);
+    /* (ux, uy, uz): e1, the unit vector at angle 0 (or 0); e2 = axis x e1 */
+    CM_V f = CM_FN(cone_field)(px, py, pz, P) * (ux * ux + uy * uy + uz * uz);
     CM_V dx = px - P[0], dy = py - P[1], dz = pz - P[2];
     CM_V traw = (dx * P[4] + dy * P[5] + dz * P[6]) * P[7];
     CM_V ex = dx - traw * P[4], ey = dy - traw * P[5], ez = dz - traw * P[6];
     CM_V il = 1.0f / P[8];
     CM_V e2x = (P[5] * uz - P[6] * uy) * il, e2y = (P[6] * ux - P[4] * uz) * il, e2z = (P[4] * uy - P[5] * ux) * il;
-    CM_V ang = cm_atan2(ex * e2x + ey * e2y + ez * e2z, ex * ux + ey * uy + ez * uz);
-    CM_V u = ang * 0.15915494309189535f + 0.5f;
+    CM_V c = ex * ux + ey * uy + ez * uz, sn = ex * e2x + ey * e2y + ez * e2z;
+    CM_V inv = 1.0f / cm_fmax(cm_sqrt(c * c + sn * sn), 1e-30f);
     CM_V v = P[12] + cm_clamp(traw, 0.0f, 1.0f) * P[8];
-    *wu += f * u;
+    *wc += f * c * inv;
+    *ws += f * sn * inv;
     *wv += f * v;
     *w += f;
 }
 
-CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P, CM_V* wu,
-                                  CM_V* wv, CM_V* w)
+CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P, CM_V* wc,
+                                  CM_V* ws, CM_V* wv, CM_V* w)
 {
     const int op = (int)P[3];
     if (op == CM_OP_CONE) {
-        CM_FN(cone_uv_acc)(px, py, pz, P, P[13], P[14], P[15], wu, wv, w);
+        CM_FN(cone_uv_acc)(px, py, pz, P, P[13], P[14], P[15], wc, ws, wv, w);
         return;
     }
     if (op == CM_OP_BENT_CONE) {
         CM_V lx, ly, lz;
         CM_FN(bend_unwarp)(px, py, pz, P + CM_PRIM_STRIDE, &lx, &ly, &lz);
-        CM_FN(cone_uv_acc)(lx, ly, lz, P, 0.0f, 1.0f, 0.0f, wu, wv, w);
+        CM_FN(cone_uv_acc)(lx, ly, lz, P, 0.0f, 1.0f, 0.0f, wc, ws, wv, w);
         return;
     }
     if (op != CM_OP_EXPR && op != CM_OP_PCM2) return;
@@ -304,11 +309,11 @@ CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
     for (int k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
         const int iop = (int)I[3];
         if (iop == CM_OP_CONE) {
-            CM_FN(cone_uv_acc)(px, py, pz, I, I[13], I[14], I[15], wu, wv, w);
+            CM_FN(cone_uv_acc)(px, py, pz, I, I[13], I[14], I[15], wc, ws, wv, w);
         } else if (iop == CM_OP_BENT_CONE) {
             CM_V lx, ly, lz;
             CM_FN(bend_unwarp)(px, py, pz, I + CM_PRIM_STRIDE, &lx, &ly, &lz);
-            CM_FN(cone_uv_acc)(lx, ly, lz, I, 0.0f, 1.0f, 0.0f, wu, wv, w);
+            CM_FN(cone_uv_acc)(lx, ly, lz, I, 0.0f, 1.0f, 0.0f, wc, ws, wv, w);
             ++k;
             I += CM_PRIM_STRIDE;
         }

@@ -101,7 +101,9 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
                         const model::Point c{(bx * B + 0.5 * (B - 1)) * h, (by * B + 0.5 * (B - 1)) * h,
                                              (bz * B + 0.5 * (B - 1)) * h};
                         const auto [lower, upper] = model::term_bounds(prog, i, c, rho);
-                        if (dist ? !(lower < band) : !(upper > 0)) continue;
+                        // summed terms: skip only where the term is exactly zero (negative
+                        // fields have upper <= 0 and still matter)
+                        if (dist ? !(lower < band) : (upper == 0.0 && lower == 0.0)) continue;
                         out.push_back({brick_key(bx, by, bz), uint32_t(i), float(upper), float(lower)});
                     }
         }
@@ -136,7 +138,7 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
         } else {
             while (e < pairs.size() && pairs[e].key == pairs[s].key) {
                 upper += pairs[e].upper;
-                lower += std::max(0.0f, pairs[e].lower);
+                lower += pairs[e].lower;  // negative-field terms pull it down
                 ++e;
             }
         }
@@ -300,13 +302,13 @@ void texcoords_host(const model::FieldProgram& prog, const SparseField& sf, cons
     if (n == 0) return;
     const std::vector<uint32_t> row = rows_for_points(sf, points, "texcoords_host");
     for (size_t i = 0; i < n; ++i) {
-        float wu = 0, wv = 0, w = 0;
+        float wc = 0, ws = 0, wv = 0, w = 0;
         for (uint32_t k = sf.row_begin[row[i]]; k < sf.row_begin[row[i] + 1]; ++k)
             kern::term_uv_acc(points[3 * i], points[3 * i + 1], points[3 * i + 2],
-                              prog.prims.data() + size_t(sf.row_list[k]) * CM_PRIM_STRIDE, &wu, &wv, &w);
-        const float inv = w > 0 ? 1.0f / w : 0.0f;
-        out[2 * i] = wu * inv;
-        out[2 * i + 1] = wv * inv;
+                              prog.prims.data() + size_t(sf.row_list[k]) * CM_PRIM_STRIDE, &wc, &ws, &wv, &w);
+        const float u = std::atan2(ws, wc) * 0.15915494309189535f + 0.5f;
+        out[2 * i] = u >= 1.0f ? 0.0f : u;
+        out[2 * i + 1] = w > 0 ? wv / w : 0.0f;
     }
 }
 

@@ -10,7 +10,8 @@
 //     each B_i is displaced from the branching point along its axis by
 //     delta_Bi = r_A - r_i (eq 6; r_A A's tip radius, r_i B_i's base radius); A's tip is
 //     moved back by delta_A = 2.75 max(r_i) - r_A (eq 7, which folds in the paper's
-//     lengthening of A by r_A - max(r_i)). Otherwise (smooth, or one branch) with
+//     lengthening of A by r_A - max(r_i); r_i there is each branch's tip radius, as r_Bt
+//     in eq 3: with base radii A shrinks to a neck below the junction). Otherwise (smooth, or one branch) with
 //     bulge_reduction: delta_A = bulge_factor max(r_Bi,t) (eq 3).
 //  3. A lateral L starting inside A in a "ridge" junction is displaced by
 //     r_A(t) - r_L and combined with A's field by PCM as a contact (a collar): the term
@@ -164,8 +165,7 @@ public:
         s[7] = float(1.0 / len2);
         s[8] = float(std::sqrt(len2));
         s[10] = float(1.0 / (R * R));
-        const P3 e1 = any_perpendicular(ab);
-        s[13] = float(e1[0]); s[14] = float(e1[1]); s[15] = float(e1[2]);
+        // e1 = 0: no texture weight (field_math.inc cone_uv_acc)
         slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
         grow(a, R);
         grow(b, R);
@@ -357,10 +357,10 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
             if (nodes[t].organ.pruned_at >= 0 || nodes[t].organ.scar) simple_tips = false;
         if (ridge && tips.size() >= 2 && tips.size() <= size_t(kMaxPcmGroup) && simple_tips) {
             const double rA = A.tip_radius;
-            double rmax = 0;
+            double rmax = 0;  // eq 7's max(r_i): the branches' tip radii, as eq 3's r_Bt
             for (uint32_t t : tips) {
                 const Internode& B = nodes[t];
-                rmax = std::max(rmax, B.base_radius);
+                rmax = std::max(rmax, B.tip_radius);
                 const double LB = B.length();
                 const double d = std::clamp(rA - B.base_radius, 0.0, 0.5 * LB);  // eq 6
                 Cone& cb = cone[t];
@@ -462,20 +462,30 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
             const double L = n.length();
             const P3 u = mul(sub(n.end, n.start), 1.0 / L);
             const double rp = n.parent >= 0 ? radius_at(nodes[size_t(n.parent)], n.parent_t) : 0.0;
-            const double stub = std::min(rp + n.organ.scar_length * n.base_radius, L);
+            double exit_len = rp;
+            if (n.parent >= 0) {
+                const Internode& par = nodes[size_t(n.parent)];
+                const double cs = std::fabs(dot(u, unit(sub(par.end, par.start))));
+                exit_len = rp / std::max(std::sqrt(std::max(0.0, 1 - cs * cs)), 0.3);
+            }
+            const double stub = std::min(exit_len + n.organ.scar_length * n.base_radius, L);
             Cone s = c;
             s.bend = 0;
             s.b = add(n.start, mul(u, stub));
             s.rt = radius_at(n, stub / L);
             wr.cone(s, nullptr);
-            const P3 e = add(n.start, mul(u, std::min(rp, stub)));
+            // where the branch's axis leaves the parent: r_p / sin(angle to the parent's axis)
+            const P3 e = add(n.start, mul(u, std::min(exit_len, stub)));
             wr.segment(e, add(e, mul(u, 1e-3 * n.base_radius + 1e-9)), n.organ.scar_influence * n.base_radius);
             wr.scale(-n.organ.scar_depth);
             wr.op(CM_OP_SUM);
         } else if (collar[i]) {
             wr.cone(c, parent_axis(i));
-            // the contact: the parent's cone exactly as its own term has it
-            wr.cone(cone[size_t(n.parent)], parent_axis(uint32_t(n.parent)));
+            // the contact: the parent's cone exactly as its own term has it, without texture
+            // weight (the parent's own term carries it)
+            Cone contact = cone[size_t(n.parent)];
+            contact.e1 = P3{0, 0, 0};
+            wr.cone(contact, parent_axis(uint32_t(n.parent)));
             wr.pcm(1, 1, w, params.collar_bulge);
         } else {
             wr.cone(c, parent_axis(i));
@@ -608,6 +618,7 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
         }
     }
     if (b.opcode == CM_OP_PCM2) pcm(int(H[0]), 2, double(H[4]), double(H[6]) + 1e-6);
+    if (st[0].lo == 0.0 && st[0].hi == 0.0) return {0.0, 0.0};  // exactly zero over the ball
     // float rounding of the kernel, a little per instruction
     const double margin = 1e-5 * (1.0 + double(n));
     return {st[0].lo - margin, st[0].hi + margin};

@@ -382,6 +382,7 @@ std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const 
         const double d = prim_distance(prog, i, p);
         const double dlow = std::max(0.0, d - b.lipschitz * rho);
         const double dhigh = d + b.lipschitz * rho;
+        if (dlow >= b.support) return {0.0, 0.0};  // exactly zero over the ball
         // float rounding margin: the kernel works in float on values in [0, 1]
         return {wyvill(dhigh, b.support) - 1e-5, wyvill(dlow, b.support) + 1e-5};
     }

@@ -29,8 +29,8 @@ struct Organ {
     double pruned_influence = 0;    // radius of influence of the cut (0: half the base radius)
     bool scar = false;              // lost: a short stub and a negative field instead of the branch
     double scar_length = 1.0;       // stub length, in base radii
-    double scar_influence = 2.5;    // negative field's radius of influence, in base radii
-    double scar_depth = 0.5;        // negative field's strength (weight), in (0, 2]
+    double scar_influence = 3.0;    // negative field's radius of influence, in base radii
+    double scar_depth = 1.0;        // negative field's strength (weight), in [0.05, 2]
     double bend = -1;               // < 0: the model's; else the bend angle in degrees [0, 45]
     bool any() const { return !junction.empty() || pruned_at >= 0 || scar || bend >= 0; }
 };

@@ -204,9 +204,10 @@ TEST(Mesher, TextureCoordinatesAreContinuousAcrossJunctions) {
         }
     std::printf("%zu edges away from the u seams: max |du| %.4f, max |dv| / edge length %.3f\n", edges, worst_u, worst_v);
     EXPECT_GT(edges, 5000u);
-    // An edge is ~0.01 long on radii >= 0.03 (|du| <= ~0.05 on one primitive); where
-    // primitives with differently transported frames blend, u turns faster.
-    EXPECT_LT(worst_u, 0.12);
+    // An edge is ~0.01 long on radii >= 0.03 (|du| <= ~0.05 on one primitive). Where the
+    // directions of differently oriented primitives blend, u turns faster (0.16 here at
+    // a lateral's base), but nowhere does it jump: a seam would be |du| ~ 1.
+    EXPECT_LT(worst_u, 0.25);
     EXPECT_LT(worst_v, 4.0);   // v is arc length along the axes: changes about one per unit length
     // v grows from the root: the trunk's base is near 0, the tip of internode 1 near 2.
     float vmin = 1e9f, vmax = -1e9f;
