@@ -5,8 +5,10 @@
 //
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
-// (letters a-h as printed, e.g. --only gh for the cone-blend pictures). Not a test: run it
-// by hand after changing the model and commit the pictures with the doc.
+// (letters a-i as printed, e.g. --only gh for the cone-blend pictures, --only i for the
+// BlobTree operators). Not a test: run it by hand after changing the model and commit the
+// pictures with the doc.
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cmath>
@@ -34,6 +36,7 @@ static inline double cm_fmax(double a, double b) { return a > b ? a : b; }
 static inline double cm_fmin(double a, double b) { return a < b ? a : b; }
 static inline double cm_clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
 static inline double cm_sqrt(double x) { return std::sqrt(x); }
+static inline double cm_atan2(double y, double x) { return std::atan2(y, x); }
 #define CM_V double
 #define CM_FN(name) name##_d
 #include "kernels/field_math.inc"
@@ -74,6 +77,7 @@ struct Node {
     int id, parent;  // parent -1: root
     std::array<double, 3> a, b;
     double rb, rt;
+    std::string extra = "";  // more members of the internode object, e.g. "\"scar\":true"
 };
 
 std::string spec_json(const std::vector<Node>& nodes, double voxel, const std::string& model = "") {
@@ -84,7 +88,9 @@ std::string spec_json(const std::vector<Node>& nodes, double voxel, const std::s
         s += "{\"id\":" + std::to_string(n.id) + ",\"parent\":" + (n.parent < 0 ? std::string("null") : std::to_string(n.parent));
         s += ",\"start\":[" + fmt("%.17g", n.a[0]) + "," + fmt("%.17g", n.a[1]) + "," + fmt("%.17g", n.a[2]) + "]";
         s += ",\"end\":[" + fmt("%.17g", n.b[0]) + "," + fmt("%.17g", n.b[1]) + "," + fmt("%.17g", n.b[2]) + "]";
-        s += ",\"base_radius\":" + fmt("%.17g", n.rb) + ",\"tip_radius\":" + fmt("%.17g", n.rt) + "}";
+        s += ",\"base_radius\":" + fmt("%.17g", n.rb) + ",\"tip_radius\":" + fmt("%.17g", n.rt);
+        if (!n.extra.empty()) s += "," + n.extra;
+        s += "}";
     }
     s += "]}";
     if (!model.empty()) s += ",\"model\":" + model;
@@ -128,6 +134,24 @@ void save(const std::string& name, const preview::Image& im) {
     const std::string path = out_dir + "/" + name;
     preview::save_png(path, im);
     std::printf("  wrote %s (%dx%d)\n", path.c_str(), im.width, im.height);
+}
+
+// Stacks images top to bottom with `gap` white rows between them, each centred horizontally.
+preview::Image stack(const std::vector<preview::Image>& images, int gap) {
+    int w = 0, h = 0;
+    for (size_t i = 0; i < images.size(); ++i) {
+        w = std::max(w, images[i].width);
+        h += images[i].height + (i ? gap : 0);
+    }
+    preview::Image out(std::max(w, 1), std::max(h, 1), {255, 255, 255});
+    int y0 = 0;
+    for (const preview::Image& im : images) {
+        const int x0 = (w - im.width) / 2;
+        for (int y = 0; y < im.height; ++y)
+            for (int x = 0; x < im.width; ++x) out.set(x0 + x, y0 + y, im.at(x, y));
+        y0 += im.height + gap;
+    }
+    return out;
 }
 
 // Frame both meshes identically (union of bounds), so side-by-side pictures share a scale.
@@ -244,6 +268,104 @@ struct DistanceField {
 double trunk_radius(const DistanceField& f, double z, double theta_deg) {
     const double t = theta_deg * M_PI / 180.0;
     return f.reach({0, 0, z}, {std::cos(t), std::sin(t), 0});
+}
+
+
+// The summed field of a blobtree spec (the surface is F = CM_ISO, inside F > CM_ISO), every
+// term evaluated with the kernels' math in double.
+struct BlobField {
+    model::FieldProgram prog;
+    explicit BlobField(const std::string& spec_text) {
+        const spec::TreeSpec s = spec::parse_text(spec_text);
+        prog = model::build(Skeleton::from_spec(s), s.model);
+        if (prog.is_distance()) throw std::runtime_error("BlobField: not a summed model");
+    }
+    double operator()(double x, double y, double z) const {
+        double f = 0;
+        for (const auto& b : prog.bounds) f += fieldd::term_field_d(x, y, z, prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE);
+        return f;
+    }
+    double at(std::array<double, 3> p) const { return (*this)(p[0], p[1], p[2]); }
+    // Distance from p along unit direction d to the first crossing of the surface: leaving
+    // the solid when p is inside, entering it when p is outside; smax when there is none.
+    double cross(std::array<double, 3> p, std::array<double, 3> d, double smax = 3.0, double step = 5e-4) const {
+        auto in = [&](double s) { return (*this)(p[0] + s * d[0], p[1] + s * d[1], p[2] + s * d[2]) > CM_ISO; };
+        const bool start = in(0);
+        double s0 = 0, s1 = step;
+        while (in(s1) == start) {
+            if (s1 >= smax) return smax;
+            s0 = s1;
+            s1 += step;
+        }
+        for (int k = 0; k < 50; ++k) {
+            const double m = 0.5 * (s0 + s1);
+            (in(m) == start ? s0 : s1) = m;
+        }
+        return 0.5 * (s0 + s1);
+    }
+};
+
+// Connected components of a mesh's triangles (sharing a vertex): their vertex counts,
+// largest first, and the box around all but the largest. An internal cavity of the field
+// or a speck of solid shows as a separate closed shell.
+struct Shells {
+    std::vector<size_t> sizes;
+    std::array<double, 3> lo{1e30, 1e30, 1e30}, hi{-1e30, -1e30, -1e30};
+};
+Shells mesh_components(const TriMesh& m) {
+    std::vector<uint32_t> parent(m.vertex_count());
+    for (size_t i = 0; i < parent.size(); ++i) parent[i] = uint32_t(i);
+    auto find = [&](uint32_t x) {
+        while (parent[x] != x) x = parent[x] = parent[parent[x]];
+        return x;
+    };
+    std::vector<char> used(parent.size(), 0);
+    for (size_t t = 0; t < m.triangle_count(); ++t) {
+        for (int k = 0; k < 3; ++k) used[m.indices[3 * t + size_t(k)]] = 1;
+        const uint32_t a = find(m.indices[3 * t]), b = find(m.indices[3 * t + 1]);
+        parent[b] = a;
+        parent[find(m.indices[3 * t + 2])] = a;
+    }
+    std::vector<size_t> count(parent.size(), 0);
+    for (size_t i = 0; i < parent.size(); ++i)
+        if (used[i]) ++count[find(uint32_t(i))];
+    Shells out;
+    size_t largest = 0;
+    for (size_t r = 0; r < count.size(); ++r)
+        if (count[r]) {
+            out.sizes.push_back(count[r]);
+            if (count[r] > count[largest]) largest = r;
+        }
+    std::sort(out.sizes.rbegin(), out.sizes.rend());
+    for (size_t i = 0; i < parent.size(); ++i)
+        if (used[i] && find(uint32_t(i)) != largest)
+            for (int k = 0; k < 3; ++k) {
+                out.lo[size_t(k)] = std::min(out.lo[size_t(k)], double(m.positions[3 * i + size_t(k)]));
+                out.hi[size_t(k)] = std::max(out.hi[size_t(k)], double(m.positions[3 * i + size_t(k)]));
+            }
+    return out;
+}
+
+// Vertices of a mesh whose summed field is off the iso-value by more than tol (the
+// mesher interpolates linearly within a voxel, so a correct mesh has none at small tol).
+template <class Field>
+size_t off_iso(const TriMesh& m, const Field& f, double tol) {
+    size_t n = 0;
+    for (size_t v = 0; v < m.vertex_count(); ++v)
+        if (std::fabs(f(m.positions[3 * v], m.positions[3 * v + 1], m.positions[3 * v + 2]) - CM_ISO) > tol) ++n;
+    return n;
+}
+
+using V3d = std::array<double, 3>;
+V3d v_add(V3d a, V3d b) { return {a[0] + b[0], a[1] + b[1], a[2] + b[2]}; }
+V3d v_sub(V3d a, V3d b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+V3d v_mul(V3d a, double s) { return {a[0] * s, a[1] * s, a[2] * s}; }
+double v_dot(V3d a, V3d b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+V3d v_unit(V3d a) { return v_mul(a, 1.0 / std::sqrt(v_dot(a, a))); }
+// Unit direction at `polar` degrees from +z, turned `azimuth` degrees about z from +x.
+V3d v_dir(double polar, double azimuth) {
+    const double p = polar * M_PI / 180, a = azimuth * M_PI / 180;
+    return {std::sin(p) * std::cos(a), std::sin(p) * std::sin(a), std::cos(p)};
 }
 
 }  // namespace
@@ -564,6 +686,435 @@ int main(int argc, char** argv) {
             for (double z : {2.0, 2.29, 2.31, 2.35})
                 std::printf("  cone-blend trunk at z %.2f (nominal %.4f): -y %.4f, +y %.4f\n", z, trunk(z), trunk_radius(f, z, -90),
                             trunk_radius(f, z, 90));
+        }
+
+        // (i) BlobTree operators (seed 001 sections 3.2-3.6): PCM ridges and collars, saw
+        // cuts, scars, bends and blended texture coordinates. Surface figures are measured
+        // on the summed field (BlobField: the kernels' math in double), not on the mesh.
+        if (want('i')) {
+            std::printf("(i) BlobTree operators\n");
+            {
+                const spec::Model dm;
+                std::printf("  model defaults: pcm_width %g, pcm_bulge %g, collar_bulge %g, bend %g, bulge_factor %g\n",
+                            dm.pcm_width, dm.pcm_bulge, dm.collar_bulge, dm.bend, dm.bulge_factor);
+            }
+            const double h = 0.003;
+            auto end_of = [](V3d a, V3d d, double len) { return v_add(a, v_mul(d, len)); };
+            auto print_components = [](const char* label, const TriMesh& m) {
+                const Shells c = mesh_components(m);
+                std::printf("  %-22s %zu connected shell(s), vertices:", label, c.sizes.size());
+                for (size_t k = 0; k < c.sizes.size() && k < 8; ++k) std::printf(" %zu", c.sizes[k]);
+                std::printf("%s", c.sizes.size() > 8 ? " ..." : "");
+                if (c.sizes.size() > 1)
+                    std::printf("; the smaller ones within x %.3f..%.3f, y %.3f..%.3f, z %.3f..%.3f", c.lo[0], c.hi[0], c.lo[1],
+                                c.hi[1], c.lo[2], c.hi[2]);
+                std::printf("\n");
+            };
+
+            // i1: a tip junction (Figures 10, 11): basal A and three branches at its tip,
+            // B0 nearly as thick as A, B1 small, B2 in between
+            const V3d P{0, 0, 1};
+            const V3d d0 = v_dir(20, 0), d1 = v_dir(55, 180), d2 = v_dir(45, 90);
+            const double L0 = 0.9, L1 = 0.7, L2 = 0.7;
+            const std::vector<Node> junction = {
+                {0, -1, {0, 0, 0}, P, 0.12, 0.10},
+                {1, 0, P, end_of(P, d0, L0), 0.09, 0.06},
+                {2, 0, P, end_of(P, d1, L1), 0.04, 0.025},
+                {3, 0, P, end_of(P, d2, L2), 0.055, 0.035},
+            };
+            const std::string js = spec_json(junction, h), jr = spec_json(junction, h, "{\"junction\":\"ridge\"}");
+            auto jsm = mesh_of(*engine, "junction smooth", js);
+            auto jrm = mesh_of(*engine, "junction ridge", jr);
+            {
+                // front, from above the small branch B1 (left), and closer from nearly
+                // overhead, into the crotches around B2 (at the back)
+                preview::View v = doc_view(360, 360);
+                v.azimuth_deg = -15;
+                v.elevation_deg = 35;
+                v.use_frame = true;
+                v.frame_lo = {-0.25f, -0.2f, 0.78f};
+                v.frame_hi = {0.3f, 0.25f, 1.3f};
+                preview::View t = v;
+                t.elevation_deg = 75;
+                t.frame_lo = {-0.2f, -0.15f, 1.0f};
+                t.frame_hi = {0.25f, 0.25f, 1.15f};
+                save("bt-junction.png", stack({preview::side_by_side({draw(jsm.mesh, v), draw(jrm.mesh, v)}, 24),
+                                               preview::side_by_side({draw(jsm.mesh, t), draw(jrm.mesh, t)}, 24)},
+                                              24));
+            }
+            print_components("junction smooth", jsm.mesh);
+            print_components("junction ridge", jrm.mesh);
+            const BlobField fs(js), fr(jr);
+            // The outer surface along rays from P between two branch axes, marched inwards
+            // from 0.6 out (an internal cavity does not count): in the crotch.
+            const V3d dirs[3] = {d0, d1, d2};
+            const char* names[3] = {"B0", "B1", "B2"};
+            auto outer = [&](const BlobField& f, V3d d) {
+                const V3d far = v_add(P, v_mul(d, 0.6));
+                if (f.at(far) > CM_ISO) return 0.6;
+                return 0.6 - f.cross(far, v_mul(d, -1.0), 0.6);
+            };
+            auto crotches = [&](const char* label, const BlobField& f) {
+                for (auto [i, j] : {std::pair{0, 1}, std::pair{0, 2}, std::pair{1, 2}}) {
+                    double best = -1, at = 0, dmin = 1e30, dmin_at = 0, smin = 1e30;
+                    for (int k = 0; k <= 200; ++k) {
+                        const double s = k / 200.0;
+                        const V3d d = v_unit(v_add(v_mul(dirs[i], 1 - s), v_mul(dirs[j], s)));
+                        const double a = outer(fs, d), b = outer(f, d);
+                        if (b - a > best) best = b - a, at = s;
+                        if (b - a < dmin) dmin = b - a, dmin_at = s;
+                        smin = std::min(smin, a);
+                    }
+                    std::printf("  %-22s crotch %s-%s (smooth: surface %.4f from P at its deepest): outer surface "
+                                "%+.4f at most (s %.3f), %+.4f at least (s %.3f) against smooth\n",
+                                label, names[i], names[j], smin, best, at, dmin, dmin_at);
+                }
+            };
+            crotches("ridge", fr);
+            std::printf("  crotch profiles (outer surface from P; s from the first axis to the second):\n");
+            for (auto [i, j] : {std::pair{0, 1}, std::pair{0, 2}, std::pair{1, 2}}) {
+                std::printf("    %s-%s", names[i], names[j]);
+                for (int k = 10; k <= 36; k += 2) {
+                    const double s = k / 40.0;
+                    const V3d d = v_unit(v_add(v_mul(dirs[i], 1 - s), v_mul(dirs[j], s)));
+                    std::printf(" %.2f:%.3f/%.3f", s, outer(fs, d), outer(fr, d));
+                }
+                std::printf("\n");
+            }
+            // the small branch's radius along its axis, sideways (-y), and the outer side of
+            // the junction (+x, below B0; -y, the front) against height
+            std::printf("  B1 radius sideways at s from P along its axis (nominal / smooth / ridge):");
+            for (double s : {0.08, 0.10, 0.12, 0.14, 0.16, 0.20})
+                std::printf("  %.2f: %.4f %.4f %.4f", s, 0.04 - 0.015 * s / L1, fs.cross(end_of(P, d1, s), {0, -1, 0}),
+                            fr.cross(end_of(P, d1, s), {0, -1, 0}));
+            std::printf("\n");
+            std::printf("  B2 radius sideways (+x / -x) at s from P along its axis (nominal / smooth / ridge):");
+            for (double s : {0.08, 0.10, 0.12, 0.14, 0.16, 0.20})
+                std::printf("  %.2f: %.4f %.4f/%.4f %.4f/%.4f", s, 0.055 - 0.02 * s / L2, fs.cross(end_of(P, d2, s), {1, 0, 0}),
+                            fs.cross(end_of(P, d2, s), {-1, 0, 0}), fr.cross(end_of(P, d2, s), {1, 0, 0}),
+                            fr.cross(end_of(P, d2, s), {-1, 0, 0}));
+            std::printf("\n");
+            std::printf("  B0 radius sideways at s from P along its axis (nominal / smooth / ridge):");
+            for (double s : {0.04, 0.06, 0.08, 0.10, 0.14})
+                std::printf("  %.2f: %.4f %.4f %.4f", s, 0.09 - 0.03 * s / L0, fs.cross(end_of(P, d0, s), {0, -1, 0}),
+                            fr.cross(end_of(P, d0, s), {0, -1, 0}));
+            std::printf("\n");
+            for (auto [label, dir] : {std::pair{"+x (below B0)", V3d{1, 0, 0}}, std::pair{"-y (front)", V3d{0, -1, 0}}}) {
+                std::printf("  junction surface towards %s from the axis, z: smooth / ridge\n   ", label);
+                for (int k = 0; k <= 15; ++k) {
+                    const double z = 0.80 + 0.02 * k;
+                    std::printf(" %.2f: %.4f/%.4f", z, fs.cross({0, 0, z}, dir), fr.cross({0, 0, z}, dir));
+                    if (k == 7) std::printf("\n   ");
+                }
+                std::printf("\n");
+            }
+            // the same junction with the earlier defaults and a few other PCM parameters
+            for (const char* opts : {"\"pcm_width\":0.25,\"pcm_bulge\":1.5", "\"pcm_width\":0.5,\"pcm_bulge\":1.5",
+                                     "\"pcm_width\":0.25,\"pcm_bulge\":10"}) {
+                const std::string t = spec_json(junction, h, std::string("{\"junction\":\"ridge\",") + opts + "}");
+                const BlobField f(t);
+                crotches(opts, f);
+                std::printf("  %-22s B1 sideways at s 0.10 / 0.12: %.4f / %.4f; +x at z 0.90 / 0.96 / 1.00: %.4f / %.4f / %.4f\n",
+                            "", f.cross(end_of(P, d1, 0.10), {0, -1, 0}),
+                            f.cross(end_of(P, d1, 0.12), {0, -1, 0}), f.cross({0, 0, 0.90}, {1, 0, 0}),
+                            f.cross({0, 0, 0.96}, {1, 0, 0}), f.cross({0, 0, 1.00}, {1, 0, 0}));
+                print_components(opts, engine->run_text(t, {}).mesh);
+            }
+
+            // i2: a lateral starting inside its parent (the trunk): smooth and ridge (collar)
+            const V3d Q{0, 0, 0.8}, dl = v_dir(60, 0);
+            const double LL = 0.8;
+            auto trunk_r = [](double z) { return 0.15 - 0.02 * z; };
+            const std::vector<Node> lateral = {
+                {0, -1, {0, 0, 0}, {0, 0, 2}, 0.15, 0.11},
+                {1, 0, Q, end_of(Q, dl, LL), 0.04, 0.025},
+            };
+            const std::string ls = spec_json(lateral, h), lr = spec_json(lateral, h, "{\"junction\":\"ridge\"}");
+            const std::string lr20 = spec_json(lateral, h, "{\"junction\":\"ridge\",\"collar_bulge\":20}");
+            auto lsm = mesh_of(*engine, "lateral smooth", ls);
+            auto lrm = mesh_of(*engine, "lateral ridge", lr);
+            auto lrm20 = mesh_of(*engine, "lateral ridge cb 20", lr20);
+            {
+                // from the side (-y), the lateral to the right, and from above
+                preview::View v = doc_view(300, 260);
+                v.azimuth_deg = 0;
+                v.elevation_deg = 0;
+                v.use_frame = true;
+                v.frame_lo = {0.0f, 0.0f, 0.74f};
+                v.frame_hi = {0.4f, 0.0f, 1.08f};
+                preview::View t = v;
+                t.elevation_deg = 89;
+                t.light = {-0.3f, 0.35f, 0.89f};
+                t.frame_lo = {0.0f, -0.15f, 0.9f};
+                t.frame_hi = {0.4f, 0.15f, 0.9f};
+                save("bt-collar.png", stack({preview::side_by_side({draw(lsm.mesh, v), draw(lrm.mesh, v), draw(lrm20.mesh, v)}, 24),
+                                             preview::side_by_side({draw(lsm.mesh, t), draw(lrm.mesh, t), draw(lrm20.mesh, t)}, 24)},
+                                            24));
+            }
+            print_components("lateral ridge", lrm.mesh);
+            {
+                const BlobField f1(ls), f2(lr);
+                const double s_out = trunk_r(0.8) / std::sin(60 * M_PI / 180);
+                std::printf("  lateral: its axis leaves the trunk's nominal surface at s %.3f; radius sideways (-y) at s "
+                            "(nominal / smooth / ridge):\n   ",
+                            s_out);
+                for (int k = 0; k <= 14; ++k) {
+                    const double s = 0.12 + 0.02 * k;
+                    std::printf(" %.2f: %.4f %.4f %.4f", s, 0.04 - 0.015 * s / LL, f1.cross(end_of(Q, dl, s), {0, -1, 0}),
+                                f2.cross(end_of(Q, dl, s), {0, -1, 0}));
+                    if (k % 5 == 4) std::printf("\n   ");
+                }
+                std::printf("\n");
+                // the trunk away from the lateral (-x, the far side), against its nominal radius
+                std::printf("  lateral: trunk radius on the far side (-x) against nominal, z (smooth / ridge):");
+                for (double z : {0.1, 0.3, 0.6, 0.8, 1.0, 1.4, 1.8, 1.95})
+                    std::printf("  %.2f: %+.4f %+.4f", z, f1.cross({0, 0, z}, {-1, 0, 0}) - trunk_r(z), f2.cross({0, 0, z}, {-1, 0, 0}) - trunk_r(z));
+                std::printf("\n");
+                // above and below the lateral, vertically from its axis
+                std::printf("  lateral: surface above / below its axis at s (smooth; ridge):");
+                for (double s : {0.18, 0.20, 0.22, 0.25, 0.30}) {
+                    const V3d c = end_of(Q, dl, s);
+                    const V3d up = v_dir(-30, 0), down = v_mul(up, -1.0);  // perpendicular to the axis, in the xz plane
+                    std::printf("  %.2f: %.4f/%.4f; %.4f/%.4f", s, f1.cross(c, up), f1.cross(c, down), f2.cross(c, up), f2.cross(c, down));
+                }
+                std::printf("\n");
+                for (double cb : {0.0, 1.0, 3.0, 8.0, 20.0}) {
+                    const BlobField f(spec_json(lateral, h, "{\"junction\":\"ridge\",\"collar_bulge\":" + fmt("%g", cb) + "}"));
+                    double best = -1, at = 0;
+                    for (int k = 0; k <= 40; ++k) {
+                        const double s = 0.12 + 0.005 * k, e = f.cross(end_of(Q, dl, s), {0, -1, 0}) - f1.cross(end_of(Q, dl, s), {0, -1, 0});
+                        if (e > best) best = e, at = s;
+                    }
+                    std::printf("  lateral ridge, collar_bulge %g: largest sideways excess over smooth %+.4f at s %.3f\n", cb, best, at);
+                }
+            }
+
+            // i3: missing organs (Figures 12, 13): a lateral (and its continuation, dropped)
+            // pruned at half its length, and replaced by a scar: the default one and
+            // {length 1, influence 3, depth 1} ("1/3/1")
+            const double rl = 0.07;
+            auto organ = [&](const std::string& extra) {
+                std::vector<Node> n = {
+                    {0, -1, {0, 0, 0}, {0, 0, 2}, 0.15, 0.11},
+                    {1, 0, Q, end_of(Q, dl, LL), rl, 0.05, extra},
+                    {2, 1, end_of(Q, dl, LL), end_of(end_of(Q, dl, LL), v_dir(40, 0), 0.5), 0.05, 0.03},
+                };
+                return spec_json(n, h);
+            };
+            const std::string ps = organ("\"pruned\":0.5"), ss = organ("\"scar\":true"),
+                              sl = organ("\"scar\":{\"length\":1,\"influence\":3,\"depth\":1}");
+            auto pm = mesh_of(*engine, "pruned 0.5", ps);
+            auto sm = mesh_of(*engine, "scar", ss);
+            auto slm = mesh_of(*engine, "scar 1/3/1", sl);
+            {
+                preview::View v = doc_view(300, 420);
+                v.azimuth_deg = 55;
+                v.elevation_deg = 15;
+                v.use_frame = true;
+                v.frame_lo = {-0.2f, -0.2f, 0.45f};
+                v.frame_hi = {0.5f, 0.2f, 1.25f};
+                preview::View w = v;
+                w.azimuth_deg = 70;
+                w.frame_lo = {-0.2f, -0.2f, 0.45f};
+                w.frame_hi = {0.3f, 0.2f, 1.25f};
+                save("bt-prune-scar.png", preview::side_by_side({draw(pm.mesh, v), draw(sm.mesh, w), draw(slm.mesh, w)}, 24));
+            }
+            {
+                const BlobField fp(ps), f1(ss), f2(sl), fplain(spec_json({{0, -1, {0, 0, 0}, {0, 0, 2}, 0.15, 0.11}}, h));
+                // the cut: the surface along the lateral's axis direction from points of its
+                // section at s 0.3, on the axis and off it (sideways, y); the cut is at s 0.4
+                std::printf("  pruned at 0.5 (cut at s 0.400): the cap along the axis from the section at s 0.3, "
+                            "at y offset:");
+                for (double y : {0.0, 0.02, 0.04, 0.06}) {
+                    const V3d c = v_add(end_of(Q, dl, 0.3), {0, y, 0});
+                    std::printf("  %.2f: s %.4f", y, 0.3 + fp.cross(c, dl));
+                }
+                std::printf("\n  pruned: field at the dropped continuation's middle %.4f\n",
+                            fp.at(end_of(end_of(Q, dl, LL), v_dir(40, 0), 0.25)));
+                // the scars: the surface along the lateral's axis from its start, and the
+                // trunk's radius towards +x around the scar against the trunk alone
+                for (auto [label, f, len] : {std::tuple{"scar default", &f1, 1.0}, std::tuple{"scar 1/3/1", &f2, 1.0}}) {
+                    const double rp = trunk_r(0.8);
+                    std::printf("  %-12s stub along the axis: surface at s %.4f (stub skeleton ends at s %.4f = r_parent %.3f "
+                                "+ %.1f r_b)\n",
+                                label, f->cross(Q, dl), rp + len * rl, rp, len);
+                    std::printf("  %-12s trunk radius towards +x against the trunk alone, at z:", "");
+                    double lo = 1e30, lo_z = 0;
+                    for (int k = 0; k <= 60; ++k) {
+                        const double z = 0.5 + 0.01 * k, e = f->cross({0, 0, z}, {1, 0, 0}) - fplain.cross({0, 0, z}, {1, 0, 0});
+                        if (e < lo) lo = e, lo_z = z;
+                        if (k % 10 == 0) std::printf(" %.2f: %+.4f", z, e);
+                    }
+                    std::printf("; least %+.4f at z %.2f\n", lo, lo_z);
+                    // sideways (y) at the scar's height: the indentation around the stub
+                    std::printf("  %-12s trunk radius towards +x at y offset (z 0.80):", "");
+                    for (double y : {0.0, 0.04, 0.08, 0.12})
+                        std::printf(" %.2f: %+.4f", y, f->cross({0, y, 0.8}, {1, 0, 0}) - fplain.cross({0, y, 0.8}, {1, 0, 0}));
+                    std::printf("\n");
+                }
+                for (auto [label, m, f] : {std::tuple{"pruned", &pm.mesh, &fp}, std::tuple{"scar default", &sm.mesh, &f1},
+                                           std::tuple{"scar 1/3/1", &slm.mesh, &f2}})
+                    std::printf("  %-12s mesh vertices off the field's iso-surface by > 0.02: %zu of %zu\n", label,
+                                off_iso(*m, *f, 0.02), m->vertex_count());
+                // texture v around the scar (v is arc length from the root: on the trunk, z)
+                auto v_near = [](const TriMesh& m, V3d c, double r) {
+                    double lo = 1e30, hi = -1e30, dz = 0;
+                    for (size_t i = 0; i < m.vertex_count() && !m.texcoords.empty(); ++i) {
+                        const V3d p{m.positions[3 * i], m.positions[3 * i + 1], m.positions[3 * i + 2]};
+                        const V3d d = v_add(p, v_mul(c, -1.0));
+                        if (v_dot(d, d) > r * r) continue;
+                        const double e = m.texcoords[2 * i + 1] - p[2];
+                        if (e < lo) lo = e;
+                        if (e > hi) hi = e;
+                        dz = std::max(dz, std::fabs(e));
+                    }
+                    return std::array<double, 2>{lo, hi};
+                };
+                const V3d scar_c{trunk_r(0.8), 0, 0.8};
+                for (auto [label, m] : {std::pair{"pruned", &pm.mesh}, std::pair{"scar default", &sm.mesh}, std::pair{"scar 1/3/1", &slm.mesh}}) {
+                    const auto e = v_near(*m, scar_c, 0.1);
+                    std::printf("  %-12s texture v - z on vertices within 0.1 of (%.3f, 0, 0.8): %+.4f .. %+.4f\n", label,
+                                scar_c[0], e[0], e[1]);
+                }
+            }
+
+            // i4: bend (Figure 14): a small tree with bend 0 and 30 degrees
+            {
+                const V3d t0{0, 0, 1.4};
+                const V3d l2a{0, 0, 0.5}, l2d = v_dir(55, 0), l3a{0, 0, 0.95}, l3d = v_dir(60, 180);
+                const V3d l2b = end_of(l2a, l2d, 1.0), l3b = end_of(l3a, l3d, 0.9);
+                const std::vector<Node> tree = {
+                    {0, -1, {0, 0, 0}, t0, 0.10, 0.08},
+                    {1, 0, t0, {0, 0, 2.4}, 0.08, 0.05},                       // continuation: collinear, not bent
+                    {2, 0, l2a, l2b, 0.045, 0.025},                            // laterals
+                    {3, 0, l3a, l3b, 0.04, 0.022},
+                    {4, 0, t0, end_of(t0, v_dir(40, 0), 0.8), 0.045, 0.025},   // a second child at the tip
+                    {5, 2, l2b, end_of(l2b, v_dir(30, 0), 0.5), 0.025, 0.015}, // continuation of 2, turned
+                    {6, 1, {0, 0, 1.9}, end_of({0, 0, 1.9}, v_dir(50, 180), 0.6), 0.035, 0.02},
+                };
+                const std::string b0 = spec_json(tree, 0.004), b30 = spec_json(tree, 0.004, "{\"bend\":30}");
+                auto m0 = mesh_of(*engine, "bend 0", b0);
+                auto m30 = mesh_of(*engine, "bend 30", b30);
+                preview::View v = doc_view(420, 560);
+                v.azimuth_deg = 0;
+                v.elevation_deg = 5;
+                frame_union(v, {&m0.mesh, &m30.mesh});
+                save("bt-bend.png", preview::side_by_side({draw(m0.mesh, v), draw(m30.mesh, v)}, 24));
+                const BlobField f0(b0), f30(b30);
+                // the axis at the middle of the chord: the midpoint of the two surface crossings
+                // along the bend's normal n (in the plane of the chord and the parent's axis,
+                // pointing away from the parent's axis)
+                struct Bent {
+                    const char* name;
+                    V3d a, b, parent_axis;
+                    double rb, rt;
+                };
+                for (const Bent& bt : {Bent{"lateral 2", l2a, l2b, {0, 0, 1}, 0.045, 0.025},
+                                       Bent{"lateral 3", l3a, l3b, {0, 0, 1}, 0.04, 0.022},
+                                       Bent{"tip child 4", t0, end_of(t0, v_dir(40, 0), 0.8), {0, 0, 1}, 0.045, 0.025},
+                                       Bent{"continuation 5", l2b, end_of(l2b, v_dir(30, 0), 0.5), l2d, 0.025, 0.015}}) {
+                    const V3d ch = v_add(bt.b, v_mul(bt.a, -1.0));
+                    const double len = std::sqrt(v_dot(ch, ch));
+                    const V3d u = v_mul(ch, 1 / len);
+                    const V3d n = v_unit(v_add(u, v_mul(bt.parent_axis, -1.0 / v_dot(u, bt.parent_axis))));
+                    // n: perpendicular to u in the plane of u and the parent axis, away from the axis
+                    const V3d nn = v_unit(v_add(v_mul(u, v_dot(u, bt.parent_axis)), v_mul(bt.parent_axis, -1.0)));
+                    (void)n;
+                    const double theta = 30 * M_PI / 180, R = len / (2 * std::sin(theta)), sag = R * (1 - std::cos(theta));
+                    auto axis_offset = [&](const BlobField& f) {
+                        const V3d mid = v_add(bt.a, v_mul(ch, 0.5));
+                        const double span = 0.2;
+                        const double up = span - f.cross(v_add(mid, v_mul(nn, span)), v_mul(nn, -1.0), 2 * span);
+                        const double down = span - f.cross(v_add(mid, v_mul(nn, -span)), nn, 2 * span);
+                        return 0.5 * (up - down);
+                    };
+                    std::printf("  %-14s chord %.3f: axis at the chord's middle, off the chord towards n: bend 0 %+.4f, "
+                                "bend 30 %+.4f (a 30-degree arc: %.4f); tip surface along the chord past b: %.4f / %.4f "
+                                "(r_t %.3f)\n",
+                                bt.name, len, axis_offset(f0), axis_offset(f30), sag, f0.cross(bt.b, u), f30.cross(bt.b, u), bt.rt);
+                }
+            }
+
+            // i5: blended texture coordinates (section 3.6) on sapling.json with ridge junctions
+            {
+                std::string text = read_file(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/sapling.json");
+                const std::string from = "\"voxel_size\": 0.02", model = "\"model\": {\"type\": \"blobtree\", \"bulge_reduction\": true}";
+                if (text.find(from) == std::string::npos || text.find(model) == std::string::npos)
+                    throw std::runtime_error("sapling.json: voxel_size or model not found");
+                text.replace(text.find(from), from.size(), "\"voxel_size\": " + fmt("%.4f", 0.004 * voxel_scale));
+                text.replace(text.find(model), model.size(), "\"model\": {\"type\": \"blobtree\", \"junction\": \"ridge\"}");
+                auto r = mesh_of(*engine, "sapling ridge", text);
+                const TriMesh& m = r.mesh;
+                // a checker of 8 cells around each branch (u) by 0.1 spec units along it (v)
+                auto checker = [](double u, double v) {
+                    const long a = long(std::floor(u * 8)), b = long(std::floor(v / 0.1));
+                    return ((a + b) & 1) ? preview::Rgb{116, 84, 60} : preview::Rgb{232, 216, 190};
+                };
+                // the whole tree; the fork at z 2.3 and the top fork; lateral 3's junction from
+                // behind (+y), where the texture's seam (u = 0, on each branch's +y side) is
+                preview::View v = doc_view(220, 420);
+                v.azimuth_deg = 35;
+                v.texture = checker;
+                preview::View c = doc_view(260, 420);
+                c.azimuth_deg = 35;
+                c.elevation_deg = 20;
+                c.texture = checker;
+                c.use_frame = true;
+                c.frame_lo = {-0.25f, -0.2f, 2.05f};
+                c.frame_hi = {0.3f, 0.2f, 3.45f};
+                preview::View b = c;
+                b.azimuth_deg = 180;
+                b.elevation_deg = 10;
+                b.frame_lo = {-0.15f, 0.0f, 0.35f};
+                b.frame_hi = {0.4f, 0.0f, 1.15f};
+                save("bt-texture.png", preview::side_by_side({draw(m, v), draw(m, c), draw(m, b)}, 24));
+                // continuity: mesh edges whose texcoords jump (u taken modulo 1), sorted by
+                // where they are: at a cap's pole (a leaf's tip or the root's base, where u
+                // is undefined), near a branching point, or elsewhere
+                if (m.texcoords.size() != 2 * m.vertex_count()) throw std::runtime_error("sapling: no texcoords");
+                const spec::TreeSpec sp = spec::parse_text(text);
+                std::vector<V3d> poles, forks;
+                for (const auto& n : sp.internodes) {
+                    bool leaf = true;
+                    for (const auto& c : sp.internodes) leaf = leaf && !(c.parent && *c.parent == n.id);
+                    if (leaf) poles.push_back({n.end[0], n.end[1], n.end[2]});
+                    if (!n.parent) poles.push_back({n.start[0], n.start[1], n.start[2]});
+                    else forks.push_back({n.start[0], n.start[1], n.start[2]});
+                }
+                auto nearest = [](const std::vector<V3d>& ps, V3d q) {
+                    double d = 1e30;
+                    for (const V3d& p : ps) d = std::min(d, std::sqrt(v_dot(v_sub(p, q), v_sub(p, q))));
+                    return d;
+                };
+                size_t edges = 0, vjump = 0, at_pole = 0, at_fork = 0, other = 0;
+                double umax_fork = 0;
+                for (size_t t = 0; t < m.triangle_count(); ++t)
+                    for (int k = 0; k < 3; ++k) {
+                        const uint32_t i = m.indices[3 * t + size_t(k)], j = m.indices[3 * t + size_t((k + 1) % 3)];
+                        if (i > j) continue;
+                        ++edges;
+                        double du = std::fabs(m.texcoords[2 * i] - m.texcoords[2 * j]);
+                        du = std::min(du, 1 - du);
+                        const double dv = std::fabs(m.texcoords[2 * i + 1] - m.texcoords[2 * j + 1]);
+                        if (dv > 0.02) ++vjump;
+                        if (du <= 0.05) continue;
+                        const V3d q{m.positions[3 * i], m.positions[3 * i + 1], m.positions[3 * i + 2]};
+                        if (nearest(poles, q) < 0.1) ++at_pole;
+                        else if (nearest(forks, q) < 0.3) ++at_fork, umax_fork = std::max(umax_fork, du);
+                        else ++other;
+                    }
+                std::printf("  sapling ridge texcoords: %zu edges; jumps in v > 0.02: %zu; jumps in u > 0.05 (mod 1): %zu within 0.1 "
+                            "of a cap's pole, %zu within 0.3 of a branching point (largest %.3f), %zu elsewhere\n",
+                            edges, vjump, at_pole, at_fork, umax_fork, other);
+                // v against arc length on the trunk away from its joints (v = z there)
+                double vmax = 0;
+                for (size_t i = 0; i < m.vertex_count(); ++i) {
+                    const double x = m.positions[3 * i], y = m.positions[3 * i + 1], z = m.positions[3 * i + 2];
+                    if (z < 0.1 || z > 0.4 || x * x + y * y > 0.2 * 0.2) continue;
+                    vmax = std::max(vmax, std::fabs(m.texcoords[2 * i + 1] - z));
+                }
+                std::printf("  trunk z 0.1..0.4: |v - z| <= %.5f\n", vmax);
+            }
         }
     } catch (const std::exception& ex) {
         std::fprintf(stderr, "make_doc_images: %s\n", ex.what());
