@@ -954,3 +954,23 @@ TEST(Field, ConeBlendIsASignedDistance) {
     cone["model"]["swelling"] = 1;
     expect_problem(post_json(d, "/v1/meshes", cone.dump()), 422, "/model/swelling");
 }
+
+TEST(Meshes, BlobTreeOperatorsThroughTheService) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json spec = two_branch();
+    spec["model"] = {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 20}};
+    spec["skeleton"]["internodes"][1]["pruned"] = 0.7;
+    const json a = mesh_ok(d, spec);
+    ASSERT_TRUE(a.contains("asset"));
+    auto g = d.client()->Get(a["asset"].get<std::string>().c_str());
+    ASSERT_TRUE(g);
+    ASSERT_EQ(g->status, 200);
+    // The GLB's JSON chunk names the blended texture coordinates.
+    EXPECT_NE(g->body.find("TEXCOORD_0"), std::string::npos);
+    // A different option is a different skeleton (and asset).
+    spec["skeleton"]["internodes"][1]["pruned"] = 0.6;
+    EXPECT_NE(mesh_ok(d, spec)["skeleton_hash"], a["skeleton_hash"]);
+    spec["skeleton"]["internodes"][1]["scar"] = true;
+    expect_problem(post_json(d, "/v1/meshes", spec.dump()), 422, "/skeleton/internodes/1/scar");
+}
