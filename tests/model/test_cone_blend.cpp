@@ -310,3 +310,42 @@ TEST(ConeBlendModel, DescriptionNamesEveryParameter) {
     spec::Model blob;
     EXPECT_NE(model::describe(blob), model::describe(a));
 }
+
+// Eqs 1-2 (Bloomenthal & Wyvill's generalized-cylinder blend) are the constant-radius
+// case: with both cones of radius r, f(x) = e(x) - r whatever the radius blend, e(x) the
+// distance from x to the segment joining closest(x, L1) and closest(x, L2). Checked
+// against an independent computation at seeded random points.
+TEST(ConeBlendModel, ConstantRadiiGiveTheGeneralizedCylinderBlend) {
+    const uint64_t seed = 9;
+    std::printf("seed %llu\n", (unsigned long long)seed);
+    const double r = 0.2;
+    auto doc = [&](const char* blend) {
+        return nlohmann::json{
+            {"skeleton",
+             {{"internodes",
+               {{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, 2}}, {"base_radius", r}, {"tip_radius", r}},
+                {{"id", 1}, {"parent", 0}, {"start", {0, 0, 1}}, {"end", {1.2, 0.3, 1.6}}, {"base_radius", r}, {"tip_radius", r}}}}}},
+            {"model", {{"type", "cone-blend"}, {"radius_blend", blend}, {"swelling", false}}}};
+    };
+    const Field spatial(doc("spatial")), linear(doc("linear"));
+    auto closest = [](const model::Point& p, const model::Point& a, const model::Point& b) {
+        const double ab[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
+        double t = ((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1] + (p[2] - a[2]) * ab[2]) /
+                   (ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]);
+        t = std::clamp(t, 0.0, 1.0);
+        return model::Point{a[0] + t * ab[0], a[1] + t * ab[1], a[2] + t * ab[2]};
+    };
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> U(-1, 1);
+    double worst = 0;
+    for (int k = 0; k < 5000; ++k) {
+        const model::Point p{0.8 * U(rng) + 0.4, 0.6 * U(rng), 1 + 0.9 * U(rng)};
+        const auto c1 = closest(p, {0, 0, 0}, {0, 0, 2});
+        const auto c2 = closest(p, {0, 0, 1}, {1.2, 0.3, 1.6});
+        const double e = model::segment_distance(p, c1, c2);
+        const double f = e - r;  // eq 1
+        worst = std::max({worst, std::fabs(spatial(p[0], p[1], p[2]) - f), std::fabs(linear(p[0], p[1], p[2]) - f)});
+    }
+    std::printf("max |f - (e - r)| over 5000 points: %.3g\n", worst);
+    EXPECT_LT(worst, 2e-5);
+}

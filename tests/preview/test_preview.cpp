@@ -343,3 +343,42 @@ TEST(Preview, TwoMillionTrianglesAt1024) {
                 v.height, v.supersample, ms, std::thread::hardware_concurrency());
     EXPECT_GT(covered(im, v.background), 500000u);
 }
+
+// View::texture: a two-colour split on u colours the two halves of a sphere whose u is
+// its longitude; without texcoords, or without a texture, the base colour is used.
+TEST(Preview, TextureColoursFromTexcoords) {
+    TriMesh m = sphere(1.0, 90, 180);
+    m.texcoords.resize(2 * m.vertex_count());
+    for (size_t i = 0; i < m.vertex_count(); ++i) {
+        const float x = m.positions[3 * i], y = m.positions[3 * i + 1], z = m.positions[3 * i + 2];
+        m.texcoords[2 * i] = float(std::atan2(y, x) / (2 * M_PI) + 0.5);
+        m.texcoords[2 * i + 1] = z;
+    }
+    View v = test_view(200);
+    v.light = {0, 0, 1};
+    v.specular = 0;
+    v.ambient = 1;  // flat: the colour is the texture's
+    v.background = {0, 0, 0};
+    v.texture = [](double u, double) { return std::fmod(u, 1.0) < 0.5 ? Rgb{255, 0, 0} : Rgb{0, 0, 255}; };
+    const Image im = render(m, v);
+    size_t red = 0, blue = 0;
+    for (int y = 0; y < im.height; ++y)
+        for (int x = 0; x < im.width; ++x) {
+            const Rgb c = im.at(x, y);
+            if (c.r > 200 && c.b < 50) ++red;
+            if (c.b > 200 && c.r < 50) ++blue;
+        }
+    std::printf("red %zu, blue %zu pixels\n", red, blue);
+    EXPECT_GT(red, 3000u);
+    EXPECT_GT(blue, 3000u);
+    TriMesh plain = m;
+    plain.texcoords.clear();
+    const Image base = render(plain, v);
+    size_t coloured = 0;
+    for (int y = 0; y < base.height; ++y)
+        for (int x = 0; x < base.width; ++x) {
+            const Rgb c = base.at(x, y);
+            if ((c.r > 200 && c.b < 50) || (c.b > 200 && c.r < 50)) ++coloured;
+        }
+    EXPECT_EQ(coloured, 0u);
+}
