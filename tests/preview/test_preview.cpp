@@ -344,8 +344,8 @@ TEST(Preview, TwoMillionTrianglesAt1024) {
     EXPECT_GT(covered(im, v.background), 500000u);
 }
 
-// View::texture: a two-colour split on u colours the two halves of a sphere whose u is
-// its longitude; without texcoords, or without a texture, the base colour is used.
+// View::texture: alternating colours by u colour the sectors of a sphere whose u is its
+// longitude; without texcoords, or without a texture, the base colour is used.
 TEST(Preview, TextureColoursFromTexcoords) {
     TriMesh m = sphere(1.0, 90, 180);
     m.texcoords.resize(2 * m.vertex_count());
@@ -359,7 +359,8 @@ TEST(Preview, TextureColoursFromTexcoords) {
     v.specular = 0;
     v.ambient = 1;  // flat: the colour is the texture's
     v.background = {0, 0, 0};
-    v.texture = [](double u, double) { return std::fmod(u, 1.0) < 0.5 ? Rgb{255, 0, 0} : Rgb{0, 0, 255}; };
+    // four sectors of longitude alternate: any view of the sphere sees both colours
+    v.texture = [](double u, double) { return int(std::floor(4 * u)) % 2 == 0 ? Rgb{255, 0, 0} : Rgb{0, 0, 255}; };
     const Image im = render(m, v);
     size_t red = 0, blue = 0;
     for (int y = 0; y < im.height; ++y)
