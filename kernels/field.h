@@ -58,6 +58,7 @@
  *
  * CM_OP_PCM2 (summed): the common PCM of exactly two values, in registers: header
  *   [0] m (2: two members; 1: a member and a contact), [1] the items' slot count,
+ *   [2] 1 if an item is a BENT_CONE (0: two plain cones, the fast path),
  *   [4] w, [5] k, [6] the bulge's
  *   maximum, then two items, each a CONE slot or a BENT_CONE pair. Same value as the
  *   EXPR [item, item, PCM(m, 2 - m)].

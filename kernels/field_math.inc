@@ -213,11 +213,8 @@ CM_INLINE CM_V CM_FN(cone_item)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float
 }
 
 /* PCM of two values in registers (the EXPR PCM instruction's math for m + n = 2). */
-CM_INLINE CM_V CM_FN(pcm2_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H)
+CM_INLINE CM_V CM_FN(pcm2_combine)(CM_V f0, CM_V f1, CM_GLOBAL const float* H)
 {
-    CM_GLOBAL const float* I = H + CM_PRIM_STRIDE;
-    CM_V f0 = CM_FN(cone_item)(px, py, pz, I);
-    CM_V f1 = CM_FN(cone_item)(px, py, pz, I + ((int)I[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE);
     CM_V d0 = CM_FN(pcm_deform)(f0 - CM_ISO, H[4], H[5]);
     CM_V d1 = CM_FN(pcm_deform)(f1 - CM_ISO, H[4], H[5]);
     CM_V q0 = cm_fmin(f0 * (2.0f / CM_ISO), 1.0f);
@@ -227,6 +224,17 @@ CM_INLINE CM_V CM_FN(pcm2_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
         best = cm_fmax(cm_fmax(best, f1 + q1 * (2.0f - q1) * d0), cm_fmin(f0, f1));
     }
     return cm_fmax(best, 0.0f);
+}
+
+CM_INLINE CM_V CM_FN(pcm2_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H)
+{
+    CM_GLOBAL const float* I = H + CM_PRIM_STRIDE;
+    if ((int)H[2] == 0) /* both items plain cones: no bend test on the way */
+        return CM_FN(pcm2_combine)(CM_FN(cone_field)(px, py, pz, I),
+                                   CM_FN(cone_field)(px, py, pz, I + CM_PRIM_STRIDE), H);
+    CM_V f0 = CM_FN(cone_item)(px, py, pz, I);
+    CM_V f1 = CM_FN(cone_item)(px, py, pz, I + ((int)I[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE);
+    return CM_FN(pcm2_combine)(f0, f1, H);
 }
 
 /* One term of a program, dispatched on its opcode (uniform across lanes). */

@@ -227,6 +227,7 @@ public:
             h[3] = float(CM_OP_PCM2);
             h[0] = last[0];
             h[1] = float(n - 1);
+            h[2] = n - 1 > 2 ? 1.0f : 0.0f;  // a bent item takes two slots
             h[4] = last[4];
             h[5] = last[5];
             h[6] = last[6];
