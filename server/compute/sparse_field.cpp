@@ -28,8 +28,9 @@ constexpr double kMargin = 1.25;  // voxels of growth around each brick for the 
 struct Pair {
     uint64_t key;
     uint32_t prim;
-    float upper;  // upper bound of this primitive's field over the grown brick
-    float lower;  // lower bound
+    uint32_t slot;  // what the brick lists: the term's slot, or a reduced form of it
+    float upper;    // upper bound of this primitive's field over the grown brick
+    float lower;    // lower bound
     bool operator<(const Pair& o) const { return key != o.key ? key < o.key : prim < o.prim; }
 };
 }  // namespace
@@ -104,7 +105,9 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
                         // summed terms: skip only where the term is exactly zero (negative
                         // fields have upper <= 0 and still matter)
                         if (dist ? !(lower < band) : (upper == 0.0 && lower == 0.0)) continue;
-                        out.push_back({brick_key(bx, by, bz), uint32_t(i), float(upper), float(lower)});
+                        const uint32_t slot = model::term_slot_on(prog, i, c, rho);
+                        if (slot == model::kNoSlot) continue;  // exactly zero on this brick
+                        out.push_back({brick_key(bx, by, bz), uint32_t(i), slot, float(upper), float(lower)});
                     }
         }
     });
@@ -153,7 +156,10 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
             sf.eval_origins.push_back(brick_origin(pairs[s].key));
             sf.eval_keys.push_back(pairs[s].key);
             for (size_t k = s; k < e; ++k)
-                if (!dist || double(pairs[k].lower) <= upper) sf.row_list.push_back(prog.bounds[pairs[k].prim].slot);
+                if (!dist || double(pairs[k].lower) <= upper) {
+                    sf.row_list.push_back(pairs[k].slot);
+                    if (pairs[k].slot != prog.bounds[pairs[k].prim].slot) ++sf.stats.reduced_pairs;
+                }
             sf.row_begin.push_back(uint32_t(sf.row_list.size()));
         }
         s = e;

@@ -525,7 +525,48 @@ Iv cone_interval(const float* P, const P3& p, double rho, double stretch, double
     return {wyvill(d + lip * rho + slack, R), wyvill(std::max(0.0, d - lip * rho - slack), R)};
 }
 
+// A BENT_CONE instruction's interval: the point in the bend's unbent frame, with the
+// warp's stretch bound.
+Iv bent_interval(const float* I, const P3& p, double rho) {
+    const float* B = I + CM_PRIM_STRIDE;
+    const P3 d{p[0] - B[0], p[1] - B[1], p[2] - B[2]};
+    const double X = d[0] * B[4] + d[1] * B[5] + d[2] * B[6];
+    const double Y = d[0] * B[8] + d[1] * B[9] + d[2] * B[10];
+    const double R = B[7];
+    const P3 local{R * std::atan2(Y, X), std::sqrt(X * X + Y * Y) - R, d[0] * B[12] + d[1] * B[13] + d[2] * B[14]};
+    // The unwarp stretches tangential distances by R / rho_c; where the cone's field
+    // is non-zero rho_c >= R - support (the builder keeps R >= 2 support).
+    const double Rw = 1.0 / std::sqrt(double(I[10]));
+    const double sup = std::max(double(I[9]), double(I[9]) + I[11]) + Rw;
+    const double stretch = R / std::max(R - sup, 0.5 * R);
+    // the kernels' polynomial atan2 is within 1e-5 rad of this one
+    return cone_interval(I, local, rho, stretch, 2e-5 * R);
+}
+
+Iv item_interval(const float* I, const P3& p, double rho) {
+    return int(I[3]) == CM_OP_BENT_CONE ? bent_interval(I, p, rho) : cone_interval(I, p, rho, 1.0);
+}
+
 }  // namespace
+
+uint32_t term_slot_on(const FieldProgram& prog, size_t i, const Point& p, double rho) {
+    const PrimBounds& b = prog.bounds[i];
+    if (b.opcode != CM_OP_PCM2) return b.slot;
+    // PCM of f0 (a member) and f1 (a member, or with m = 1 a contact). With f1 = 0 over
+    // the ball, pcm(f1 - iso) = pcm(-iso) = 0 (w <= iso), so the term is f0; with f0 = 0
+    // it is f1 for two members, and 0 when f0 is the only member (its presence is 0).
+    const float* H = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+    const float* I0 = H + CM_PRIM_STRIDE;
+    const int s0 = int(I0[3]) == CM_OP_BENT_CONE ? 2 : 1;
+    const float* I1 = I0 + s0 * CM_PRIM_STRIDE;
+    const Iv f0 = item_interval(I0, p, rho), f1 = item_interval(I1, p, rho);
+    const bool z0 = f0.lo == 0.0 && f0.hi == 0.0, z1 = f1.lo == 0.0 && f1.hi == 0.0;
+    const bool two = int(H[0]) == 2;
+    if (z0 && (z1 || !two)) return kNoSlot;
+    if (z1) return b.slot + 1;
+    if (z0) return b.slot + 1 + uint32_t(s0);
+    return b.slot;
+}
 
 std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
     const PrimBounds& b = prog.bounds[i];
@@ -579,19 +620,7 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
         if (op == CM_OP_CONE) {
             st[sp++] = cone_interval(I, p, rho, 1.0);
         } else if (op == CM_OP_BENT_CONE) {
-            const float* B = I + CM_PRIM_STRIDE;
-            const P3 d{p[0] - B[0], p[1] - B[1], p[2] - B[2]};
-            const double X = d[0] * B[4] + d[1] * B[5] + d[2] * B[6];
-            const double Y = d[0] * B[8] + d[1] * B[9] + d[2] * B[10];
-            const double R = B[7];
-            const P3 local{R * std::atan2(Y, X), std::sqrt(X * X + Y * Y) - R, d[0] * B[12] + d[1] * B[13] + d[2] * B[14]};
-            // The unwarp stretches tangential distances by R / rho_c; where the cone's field
-            // is non-zero rho_c >= R - support (the builder keeps R >= 2 support).
-            const double Rw = 1.0 / std::sqrt(double(I[10]));
-            const double sup = std::max(double(I[9]), double(I[9]) + I[11]) + Rw;
-            const double stretch = R / std::max(R - sup, 0.5 * R);
-            // the kernels' polynomial atan2 is within 1e-5 rad of this one
-            st[sp++] = cone_interval(I, local, rho, stretch, 2e-5 * R);
+            st[sp++] = bent_interval(I, p, rho);
             ++k;
             I += CM_PRIM_STRIDE;
         } else if (op == CM_OP_HALFSPACE) {

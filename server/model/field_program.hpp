@@ -55,6 +55,13 @@ FieldProgram build(const Skeleton& skeleton, const spec::Model& params);
 // texture frames for the blended texture coordinates.
 FieldProgram build_blobtree(const Skeleton& skeleton, const spec::Model& params);
 
+// The slot a brick (the ball of radius rho around p) should list for term i: the term's
+// own, or a cheaper term with the same values over the ball -- a PCM2 term whose item is
+// exactly zero there is its other item's cone -- or kNoSlot where the term is exactly
+// zero over the ball (blobtree.cpp).
+constexpr uint32_t kNoSlot = 0xFFFFFFFFu;
+uint32_t term_slot_on(const FieldProgram& prog, size_t i, const Point& p, double rho);
+
 // Bounds of an EXPR term by interval evaluation of its instructions (blobtree.cpp).
 std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho);
 

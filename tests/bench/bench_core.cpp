@@ -286,9 +286,10 @@ int main(int argc, char** argv) {
         double extent = 0;
         for (int k = 0; k < 3; ++k) extent = std::max(extent, double(last.hi[k] - last.lo[k]));
         std::printf("\n== %s: %d internodes, voxel %g (median of %d)\n", model_name.c_str(), n, voxel, repeat);
-        std::printf("  bricks: %zu candidates, %zu evaluated, %zu inside; %zu brick-primitive pairs (%.1f per brick)\n",
+        std::printf("  bricks: %zu candidates, %zu evaluated, %zu inside; %zu brick-term pairs (%.1f per brick, %zu reduced)\n",
                     field.stats.candidate_bricks, field.stats.evaluated_bricks, field.stats.inside_bricks,
-                    field.stats.brick_prim_pairs, double(field.stats.brick_prim_pairs) / std::max<size_t>(1, field.stats.evaluated_bricks));
+                    field.stats.brick_prim_pairs, double(field.stats.brick_prim_pairs) / std::max<size_t>(1, field.stats.evaluated_bricks),
+                    field.stats.reduced_pairs);
         std::printf("  stages ms: parse %.1f  skeleton+build %.1f  evaluate %.1f (index %.1f, classify %.1f, kernel %.1f)  "
                     "mesh %.1f (contour %.1f, normals %.1f)  encode %.1f  | spec->GLB %.1f\n",
                     median(t["parse"]), median(t["skeleton+build"]), median(t["evaluate"]), median(t["index"]),
