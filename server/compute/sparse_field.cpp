@@ -271,15 +271,19 @@ std::vector<uint32_t> rows_for_points(const SparseField& sf, const std::vector<f
 }
 }  // namespace
 
-std::vector<float> texcoords(const Runtime& rt, const model::FieldProgram& prog, const SparseField& sf,
-                             const std::vector<float>& points) {
+namespace {
+// Runs a per-point kernel whose arguments are (prims, points, rows, begin, list, extra...,
+// npoints, [extra after npoints...], out) -- the gradient and texture kernels -- with
+// `set_extra` setting the arguments between list and out. Returns out (n_out floats).
+template <class SetExtra>
+std::vector<float> run_point_kernel(const Runtime& rt, const char* name, const model::FieldProgram& prog,
+                                    const SparseField& sf, const std::vector<float>& points,
+                                    const std::vector<uint32_t>& row, size_t n_out, SetExtra set_extra) {
+    std::vector<float> out(n_out);
     const size_t n = points.size() / 3;
-    std::vector<float> out(2 * n);
-    if (n == 0) return out;
-    const std::vector<uint32_t> row = rows_for_points(sf, points, "texcoords");
     const cl::Context& ctx = rt.context();
     cl::CommandQueue q(ctx, rt.device());
-    cl::Kernel k(rt.program(), "eval_texcoords");
+    cl::Kernel k(rt.program(), name);
     auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
     cl::Buffer d_prims(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
     cl::Buffer d_pts(ctx, ro, points.size() * sizeof(float), const_cast<float*>(points.data()));
@@ -293,12 +297,24 @@ std::vector<float> texcoords(const Runtime& rt, const model::FieldProgram& prog,
     k.setArg(2, d_row);
     k.setArg(3, d_begin);
     k.setArg(4, d_list);
-    k.setArg(5, cl_uint(n));
-    k.setArg(6, d_out);
+    const cl_uint last = set_extra(k, cl_uint(n));
+    k.setArg(last, d_out);
     const size_t local = 64;
     q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((n + local - 1) / local * local), cl::NDRange(local));
     q.enqueueReadBuffer(d_out, CL_TRUE, 0, out.size() * sizeof(float), out.data());
     return out;
+}
+}  // namespace
+
+std::vector<float> texcoords(const Runtime& rt, const model::FieldProgram& prog, const SparseField& sf,
+                             const std::vector<float>& points) {
+    const size_t n = points.size() / 3;
+    if (n == 0) return {};
+    const std::vector<uint32_t> row = rows_for_points(sf, points, "texcoords");
+    return run_point_kernel(rt, "eval_texcoords", prog, sf, points, row, 2 * n, [](cl::Kernel& k, cl_uint np) {
+        k.setArg(5, np);
+        return cl_uint(6);
+    });
 }
 
 void texcoords_host(const model::FieldProgram& prog, const SparseField& sf, const std::vector<float>& points,
@@ -321,34 +337,15 @@ void texcoords_host(const model::FieldProgram& prog, const SparseField& sf, cons
 std::vector<float> gradients(const Runtime& rt, const model::FieldProgram& prog, const SparseField& sf,
                              const std::vector<float>& points, double eps) {
     const size_t n = points.size() / 3;
-    std::vector<float> out(points.size());
-    if (n == 0) return out;
+    if (n == 0) return std::vector<float>(points.size());
     const std::vector<uint32_t> row = rows_for_points(sf, points, "gradients");
-    const cl::Context& ctx = rt.context();
-    cl::CommandQueue q(ctx, rt.device());
-    cl::Kernel k(rt.program(), "eval_gradients");
-    auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
-    cl::Buffer d_prims(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
-    cl::Buffer d_pts(ctx, ro, points.size() * sizeof(float), const_cast<float*>(points.data()));
-    cl::Buffer d_row(ctx, ro, n * sizeof(uint32_t), const_cast<uint32_t*>(row.data()));
-    cl::Buffer d_begin(ctx, ro, sf.row_begin.size() * sizeof(uint32_t), const_cast<uint32_t*>(sf.row_begin.data()));
-    cl::Buffer d_list(ctx, ro, std::max<size_t>(1, sf.row_list.size()) * sizeof(uint32_t),
-                      const_cast<uint32_t*>(sf.row_list.data()));
-    cl::Buffer d_out(ctx, CL_MEM_WRITE_ONLY, out.size() * sizeof(float));
-    k.setArg(0, d_prims);
-    k.setArg(1, d_pts);
-    k.setArg(2, d_row);
-    k.setArg(3, d_begin);
-    k.setArg(4, d_list);
-    k.setArg(5, float(eps));
-    k.setArg(6, cl_uint(n));
-    k.setArg(7, cl_uint(sf.combine));
-    k.setArg(8, sf.band);
-    k.setArg(9, d_out);
-    const size_t local = 64;
-    q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((n + local - 1) / local * local), cl::NDRange(local));
-    q.enqueueReadBuffer(d_out, CL_TRUE, 0, out.size() * sizeof(float), out.data());
-    return out;
+    return run_point_kernel(rt, "eval_gradients", prog, sf, points, row, points.size(), [&](cl::Kernel& k, cl_uint np) {
+        k.setArg(5, float(eps));
+        k.setArg(6, np);
+        k.setArg(7, cl_uint(sf.combine));
+        k.setArg(8, sf.band);
+        return cl_uint(9);
+    });
 }
 
 }  // namespace cambium::compute

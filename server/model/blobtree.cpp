@@ -503,25 +503,11 @@ struct Iv {
     double lo, hi;
 };
 
-// Distance from p to a Wyvill cone slot's skeletal cone (double precision).
-double slot_cone_distance(const float* P, const P3& p) {
-    const double dx = p[0] - P[0], dy = p[1] - P[1], dz = p[2] - P[2];
-    const double bx = P[4], by = P[5], bz = P[6];
-    const double len2 = bx * bx + by * by + bz * bz;
-    const double traw = (dx * bx + dy * by + dz * bz) / len2;
-    const double t = std::clamp(traw, 0.0, 1.0);
-    const double ex = dx - traw * bx, ey = dy - traw * by, ez = dz - traw * bz;
-    const double h = std::sqrt(ex * ex + ey * ey + ez * ez);
-    const double dr = std::max(h - (double(P[9]) + t * double(P[11])), 0.0);
-    const double ax = (traw - t) * std::sqrt(len2);
-    return std::sqrt(ax * ax + dr * dr);
-}
-
 Iv cone_interval(const float* P, const P3& p, double rho, double stretch, double slack = 0) {
     const double R = 1.0 / std::sqrt(double(P[10]));
     const double slope = double(P[11]) / double(P[8]);
     const double lip = std::sqrt(1.0 + slope * slope) * stretch;
-    const double d = slot_cone_distance(P, p);
+    const double d = cone_slot_distance(P, p);
     return {wyvill(d + lip * rho + slack, R), wyvill(std::max(0.0, d - lip * rho - slack), R)};
 }
 

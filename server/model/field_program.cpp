@@ -337,20 +337,21 @@ std::string describe(const spec::Model& params) {
     return buf;
 }
 
-double prim_distance(const FieldProgram& prog, size_t i, const Point& p) {
-    const PrimBounds& b = prog.bounds[i];
-    const float* P = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
-    const double dx = p[0] - b.a[0], dy = p[1] - b.a[1], dz = p[2] - b.a[2];
-    const double bx = b.b[0] - b.a[0], by = b.b[1] - b.a[1], bz = b.b[2] - b.a[2];
+double cone_slot_distance(const float* P, const Point& p) {
+    const double dx = p[0] - P[0], dy = p[1] - P[1], dz = p[2] - P[2];
+    const double bx = P[4], by = P[5], bz = P[6];
     const double len2 = bx * bx + by * by + bz * bz;
-    const double proj = dx * bx + dy * by + dz * bz;
-    const double traw = proj / len2;
+    const double traw = (dx * bx + dy * by + dz * bz) / len2;
     const double t = std::clamp(traw, 0.0, 1.0);
     const double ex = dx - traw * bx, ey = dy - traw * by, ez = dz - traw * bz;
     const double h = std::sqrt(ex * ex + ey * ey + ez * ez);
     const double dr = std::max(h - (double(P[9]) + t * double(P[11])), 0.0);
     const double ax = (traw - t) * std::sqrt(len2);
     return std::sqrt(ax * ax + dr * dr);
+}
+
+double prim_distance(const FieldProgram& prog, size_t i, const Point& p) {
+    return cone_slot_distance(prog.prims.data() + size_t(prog.bounds[i].slot) * CM_PRIM_STRIDE, p);
 }
 
 void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point& hi) {

@@ -92,8 +92,10 @@ std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const 
 double wyvill_support_for_offset(double offset);
 
 // Host-side double-precision distance from point p to a CONE term's skeletal cone,
-// matching the kernel's distance (used for conservative bounds).
+// matching the kernel's distance (used for conservative bounds), and the same for any
+// cone slot (kernels/field.h layout).
 double prim_distance(const FieldProgram& prog, size_t i, const Point& p);
+double cone_slot_distance(const float* slot, const Point& p);
 
 // Wyvill kernel value for a distance d and support R (double precision).
 double wyvill(double d, double R);
