@@ -1,0 +1,199 @@
+// Parametric L-systems in ABOP / cpfg notation (Prusinkiewicz & Lindenmayer, "The
+// Algorithmic Beauty of Plants", chapter 1): expressions, module strings, productions
+// with conditions, contexts and probabilities, and bounded rewriting.
+//
+// Contract
+// --------
+// * Everything here is pure computation on caller data. Bad caller data (syntax errors,
+//   unknown variables, division by zero, non-finite values, ...) raises
+//   cambium::Problem(422, "invalid-lsystem", "Invalid L-system", detail, pointer), where
+//   `pointer` is the JSON pointer string the caller attached to the text (axiom,
+//   production, ...). Exceeding a Limits bound raises
+//   cambium::Problem(422, "limit-exceeded", "Limit exceeded", detail, pointer).
+//   Nothing crashes, recurses without bound or loops without bound on any input.
+// * Limits are checked BEFORE allocation: the length of the next string is predicted by
+//   summing successor lengths of the productions chosen for each module, and the step
+//   is refused the moment the running total passes Limits::max_modules. Bracket depth
+//   is checked on the new string (already bounded by max_modules) before it is returned.
+// * Stochastic choice is reproducible: one SplitMix64 stream (seeded by the caller) is
+//   consumed in string order, one draw per module whose first matching production is
+//   stochastic. Same system + same seed + same iterations => same string, on every
+//   platform.
+//
+// Notation
+// --------
+// Module string: a sequence of modules; a module is a single printable ASCII character
+//   (anything but whitespace and ( ) , : < >), optionally followed by a parenthesised,
+//   comma-separated parameter list: "A(1,10)F(l)[&(a0)B(l*r2,w*wr)]/(d)A(l*r1,w*wr)".
+//   '[' and ']' are the branch modules (no parameters, must balance). Whitespace between
+//   modules is ignored. In an axiom or successor, parameters are expressions; in a
+//   predecessor or context, parameters are formal names (identifiers, all distinct
+//   within one production).
+// Expression: numbers (1, 2.5, .5, 1e-3), variables (formals of the production, then
+//   defines), + - * / ^ (power, right-associative, binds tighter than unary minus:
+//   -2^2 = -4), unary - + !, parentheses, < <= > >= == != (1 or 0), && || (short-circuit),
+//   and the functions sqrt exp log sin cos tan asin acos atan abs floor ceil (one
+//   argument) and min max (two arguments). Trigonometry is in degrees. Any non-finite
+//   intermediate or final value is an error, as is division by zero.
+// Production, text form:
+//     [lc <] pred [> rc] [: condition] -> successor [: probability]
+//   e.g. "A(x,y) : y <= 3 -> A(x*2,x+y)", "b < a -> b", "F -> F[+F]F : 0.33".
+//   A condition of "*" (or none) is always true. The probability is an expression of the
+//   defines, finite and > 0. The object form is ProductionSource.
+// Application: for each module, productions are tried in order; the first whose
+//   predecessor symbol and arity match, whose contexts match and whose condition is
+//   non-zero decides. If it has no probability it applies. If it has one, every
+//   matching stochastic production (anywhere in the list) becomes a candidate and one is
+//   drawn with weight proportional to its probability (weights need not sum to 1).
+//   Modules no production matches are copied unchanged.
+// Context (ABOP section 1.8): left context is a bracket-free module sequence matched
+//   backwards along the path towards the root: while scanning left, a ']' skips the
+//   whole sibling branch to its '[', a '[' is stepped over (into the parent). Right
+//   context may contain brackets: a pattern module skips whole branches "[...]" in the
+//   string before it; a pattern '[' must meet a '['; a pattern ']' skips the rest of
+//   the current branch and consumes its ']'. Reaching a ']' (end of branch) or the
+//   string end while a module is expected fails the match. Symbols in
+//   LSystem::ignore are skipped by both scans (cpfg "#ignore"); brackets can't be
+//   ignored. Context modules bind their formals like the predecessor does.
+// Not supported (yet): multi-module strict predecessors, cpfg's "#consider", new-context
+//   productions ("<<", ">>"), homomorphisms and decomposition, cut symbol '%' semantics
+//   (it is an ordinary symbol), global variables assigned in productions, multi-letter
+//   module names.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace cambium::lsystem {
+
+// A compiled expression. Identifiers are resolved at parse time to slots: first the
+// `formals` (values given per evaluation), then the `globals` (defines). An unknown
+// identifier is an error at parse time.
+class Expr {
+public:
+    static Expr parse(std::string_view text, const std::vector<std::string>& formals,
+                      const std::vector<std::string>& globals, const std::string& pointer);
+    // formals[i] for slot i < formals count, globals[j] for the next ones.
+    double eval(const double* formals, const double* globals) const;
+    const std::string& text() const { return text_; }
+
+    enum class Op : std::uint8_t {
+        Num, Formal, Global, Neg, Not, Add, Sub, Mul, Div, Pow,
+        Lt, Le, Gt, Ge, Eq, Ne, And, Or, Call1, Call2
+    };
+    struct Node {
+        Op op;
+        std::uint8_t fn = 0;  // function id for Call1 / Call2
+        int a = -1, b = -1;   // children (node indices)
+        double value = 0;     // Num: the constant; Formal/Global: the slot
+    };
+
+private:
+    double eval_node(int i, const double* f, const double* g) const;
+    std::vector<Node> nodes_;
+    int root_ = -1;
+    std::string text_;
+    std::string pointer_;
+};
+
+// Convenience: parse and evaluate once with named variables.
+double evaluate(std::string_view text, const std::map<std::string, double>& vars,
+                const std::string& pointer = {});
+
+struct Module {
+    char symbol;
+    std::vector<double> params;
+    bool operator==(const Module& o) const { return symbol == o.symbol && params == o.params; }
+};
+using ModuleString = std::vector<Module>;
+
+// Formats "A(1,10)F(2.5)[+B]": parameters in shortest round-trip form.
+std::string to_string(const ModuleString& s);
+
+// Parses a module string whose parameters are constant expressions of `defines`.
+ModuleString parse_module_string(std::string_view text, const std::map<std::string, double>& defines,
+                                 const std::string& pointer);
+
+// One production as the caller wrote it. `predecessor` may carry contexts:
+// "lc < pred > rc". An empty condition or "*" is always true.
+struct ProductionSource {
+    std::string predecessor;
+    std::string condition;
+    std::string successor;
+    std::optional<std::string> probability;  // expression of the defines
+    std::string pointer;                     // JSON pointer reported in errors
+};
+
+// Splits the text form "[lc <] pred [> rc] [: cond] -> succ [: prob]".
+ProductionSource parse_production(std::string_view text, const std::string& pointer);
+
+struct Source {
+    std::string axiom;
+    std::string axiom_pointer;
+    std::vector<ProductionSource> productions;
+    std::map<std::string, double> defines;
+    std::string ignore;  // symbols skipped by context matching
+};
+
+// A compiled production.
+struct Pattern {
+    char symbol;
+    int arity;       // number of formals
+    int first_slot;  // slot of its first formal in the production's formals
+};
+struct SuccessorModule {
+    char symbol;
+    std::vector<Expr> params;
+};
+struct Production {
+    std::vector<Pattern> left;   // in written order (matched right to left)
+    Pattern pred{};
+    std::vector<Pattern> right;  // may contain '[' and ']' (arity 0)
+    int formal_count = 0;
+    std::optional<Expr> condition;
+    std::vector<SuccessorModule> successor;
+    std::optional<double> probability;
+    std::string pointer;
+};
+
+struct LSystem {
+    ModuleString axiom;
+    std::vector<Production> productions;
+    std::vector<std::string> global_names;  // define names, slot order
+    std::vector<double> global_values;
+    std::string ignore;
+};
+
+LSystem compile(const Source& src);
+
+struct Limits {
+    int max_iterations = 64;
+    std::size_t max_modules = 1'000'000;  // longest string any step may produce
+    int max_depth = 1024;                 // deepest '[' nesting
+};
+
+// Fixed, documented PRNG (Steele et al. SplitMix64).
+class SplitMix64 {
+public:
+    explicit SplitMix64(std::uint64_t seed) : state_(seed) {}
+    std::uint64_t next();
+    double uniform();  // [0, 1), 53 bits
+private:
+    std::uint64_t state_;
+};
+
+// One parallel rewriting step.
+ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
+                  const std::string& limit_pointer = {});
+
+// `iterations` steps from the axiom with SplitMix64(seed). Checks the axiom against the
+// limits too.
+ModuleString derive(const LSystem& sys, int iterations, std::uint64_t seed, const Limits& limits,
+                    const std::string& limit_pointer = {});
+
+}  // namespace cambium::lsystem
