@@ -2,6 +2,9 @@
 // rules in the order they are checked.
 #include "spec/spec.hpp"
 
+#include "lsystem/lsystem.hpp"
+#include "lsystem/turtle.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -594,7 +597,9 @@ private:
 
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
-        {"", {"version", "format", "skeleton", "model", "mesh", "draco"}},
+        {"", {"version", "format", "skeleton", "lsystem", "model", "mesh", "draco"}},
+        {"/lsystem", {"axiom", "productions", "iterations", "defines", "seed", "ignore", "turtle"}},
+        {"/lsystem/turtle", {"step", "angle", "width"}},
         {"/skeleton", {"internodes"}},
         {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius", "junction", "pruned", "scar",
                                     "bend"}},
@@ -670,6 +675,92 @@ double estimate_voxels(const std::vector<Internode>& internodes, double voxel_si
     return area / (voxel_size * voxel_size) * 8.0;
 }
 
+// "lsystem": {"axiom", "productions": [text or {predecessor, condition, successor,
+// probability}], "iterations", "defines", "seed", "ignore", "turtle": {step, angle, width}}
+// (docs/spec.md). Errors name the offending member; the string and internode limits are
+// checked while expanding, before anything large is built.
+std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limits) {
+    const Ptr doc_root, ptr(doc_root, "lsystem");
+    check_object(v, ptr, fields_of("/lsystem"), "lsystem");
+    lsystem::Source src;
+    src.axiom = get_string(require(v, ptr, "axiom", "lsystem"), Ptr(ptr, "axiom"));
+    src.axiom_pointer = "/lsystem/axiom";
+    if (const json* d = find(v, "defines")) {
+        if (!d->is_object()) invalid(Ptr(ptr, "defines"), "must be an object of numbers, got " + kind_of(*d));
+        for (const auto& [k, x] : d->items()) src.defines[k] = get_number(x, Ptr(Ptr(ptr, "defines"), k));
+    }
+    if (const json* g = find(v, "ignore")) src.ignore = get_string(*g, Ptr(ptr, "ignore"));
+    const json& prods = require(v, ptr, "productions", "lsystem");
+    if (!prods.is_array()) invalid(Ptr(ptr, "productions"), "must be an array of productions, got " + kind_of(prods));
+    for (size_t i = 0; i < prods.size(); ++i) {
+        const Ptr pp(Ptr(ptr, "productions"), i);
+        const std::string pointer = "/lsystem/productions/" + std::to_string(i);
+        if (prods[i].is_string()) {
+            src.productions.push_back(lsystem::parse_production(prods[i].get_ref<const std::string&>(), pointer));
+        } else if (prods[i].is_object()) {
+            check_object(prods[i], pp, {"predecessor", "condition", "successor", "probability"}, "production");
+            lsystem::ProductionSource ps;
+            ps.pointer = pointer;
+            ps.predecessor = get_string(require(prods[i], pp, "predecessor", "production"), Ptr(pp, "predecessor"));
+            ps.successor = get_string(require(prods[i], pp, "successor", "production"), Ptr(pp, "successor"));
+            if (const json* c = find(prods[i], "condition")) ps.condition = get_string(*c, Ptr(pp, "condition"));
+            if (const json* q = find(prods[i], "probability")) {
+                if (q->is_number()) ps.probability = num(get_number(*q, Ptr(pp, "probability")));
+                else ps.probability = get_string(*q, Ptr(pp, "probability"));
+            }
+            src.productions.push_back(std::move(ps));
+        } else {
+            invalid(pp, "must be a production string or object, got " + kind_of(prods[i]));
+        }
+    }
+    const int64_t iterations =
+        get_integer(require(v, ptr, "iterations", "lsystem"), Ptr(ptr, "iterations"), 0, 64, "[0, 64]");
+    uint64_t seed = 1;
+    if (const json* sd = find(v, "seed"))
+        seed = uint64_t(get_integer(*sd, Ptr(ptr, "seed"), 0, std::numeric_limits<int64_t>::max(), "[0, 2^63 - 1]"));
+    lsystem::TurtleParams tp;
+    if (const json* t = find(v, "turtle")) {
+        const Ptr pt(ptr, "turtle");
+        check_object(*t, pt, fields_of("/lsystem/turtle"), "turtle");
+        auto positive = [&](const char* k, double& dst) {
+            if (const json* x = find(*t, k)) {
+                const double d = get_number(*x, Ptr(pt, k));
+                if (!(d > 0)) invalid(Ptr(pt, k), std::string(k) + " must be > 0, got " + num(d));
+                dst = d;
+            }
+        };
+        positive("step", tp.step);
+        positive("width", tp.width);
+        if (const json* x = find(*t, "angle")) tp.angle = get_number(*x, Ptr(pt, "angle"));
+    }
+    const lsystem::LSystem sys = lsystem::compile(src);
+    lsystem::Limits ll;
+    ll.max_iterations = 64;
+    ll.max_modules = std::max<size_t>(1000, 20 * limits.max_internodes);
+    const lsystem::ModuleString str = lsystem::derive(sys, int(iterations), seed, ll, "/lsystem/iterations");
+    lsystem::TurtleLimits tl;
+    tl.max_internodes = limits.max_internodes;
+    const auto drawn = lsystem::interpret(str, tp, tl, "/lsystem");
+    if (drawn.empty()) invalid("/lsystem", "the L-system draws no internode (no F after " + std::to_string(iterations) + " iterations)");
+    std::vector<Internode> out;
+    out.reserve(drawn.size());
+    for (const auto& d : drawn) {
+        Internode n;
+        n.id = d.id;
+        if (d.parent >= 0) n.parent = d.parent;
+        n.start = d.start;
+        n.end = d.end;
+        n.base_radius = d.base_radius;
+        n.tip_radius = d.tip_radius;
+        for (double c : {n.start[0], n.start[1], n.start[2], n.end[0], n.end[1], n.end[2]})
+            if (std::fabs(c) > limits.max_coordinate)
+                too_large("/lsystem", "the turtle's skeleton reaches |coordinate| " + num(c) + " beyond the limit " +
+                                          num(limits.max_coordinate));
+        out.push_back(n);
+    }
+    return out;
+}
+
 TreeSpec parse(const json& doc, const Limits& limits) {
     const Ptr root, p_skel(root, "skeleton");
     check_object(doc, root, fields_of(""), "the document");
@@ -687,8 +778,19 @@ TreeSpec parse(const json& doc, const Limits& limits) {
         spec.format = s;
     }
 
+    // An L-system instead of a skeleton: expanded and interpreted by the turtle here, so
+    // that everything after (validation, limits, hashing) sees an ordinary skeleton.
+    const json* lsys = find(doc, "lsystem");
+    if (lsys && find(doc, "skeleton"))
+        invalid("/lsystem", "give either \"skeleton\" or \"lsystem\", not both");
+    if (lsys) {
+        if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
+        if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
+        if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
+        spec.internodes = internodes_from_lsystem(*lsys, limits);
+    } else {
     // Cheap structural checks and the count limit before touching any internode.
-    const json& skel = require(doc, root, "skeleton", "the document");
+    const json& skel = require(doc, root, "skeleton", "the document (or \"lsystem\")");
     check_object(skel, p_skel, fields_of("/skeleton"), "skeleton");
     const json& arr = require(skel, p_skel, "internodes", "skeleton");
     if (!arr.is_array()) invalid("/skeleton/internodes", "must be an array of internodes, got " + kind_of(arr));
@@ -704,6 +806,7 @@ TreeSpec parse(const json& doc, const Limits& limits) {
     // Per-internode values, in array order.
     spec.internodes.reserve(arr.size());
     for (size_t i = 0; i < arr.size(); ++i) spec.internodes.push_back(parse_internode(arr[i], i, limits));
+    }
     if (spec.model.type != "blobtree")
         for (size_t i = 0; i < spec.internodes.size(); ++i)
             if (spec.internodes[i].organ.any()) {

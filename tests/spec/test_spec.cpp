@@ -856,10 +856,11 @@ TEST(SpecSchema, PropertiesMatchParser) {
     // And the parser really accepts exactly those top-level keys.
     std::set<std::string> top;
     for (const auto& [k, v] : schema.at("properties").items()) top.insert(k);
-    EXPECT_EQ(top, (std::set<std::string>{"version", "format", "skeleton", "model", "mesh", "draco"}));
+    EXPECT_EQ(top, (std::set<std::string>{"version", "format", "skeleton", "lsystem", "model", "mesh", "draco"}));
     json full = json::parse(read_file(kSource / "proto/examples/full-options.json"));
     std::set<std::string> full_keys;
     for (const auto& [k, v] : full.items()) full_keys.insert(k);
+    full_keys.insert("lsystem");  // the alternative to skeleton: proto/examples/lsystem.json
     EXPECT_EQ(full_keys, top);
     EXPECT_FALSE(parse_json(full).threw);
 }
@@ -1015,4 +1016,44 @@ TEST(SpecOrgans, InternodeOptionsRejectedWithPointers) {
     EXPECT_PROBLEM(parse_json(m), 422, "/model/pcm_bulge");
     m["model"] = {{"type", "cone-blend"}, {"collar_bulge", 1}};
     EXPECT_PROBLEM(parse_json(m), 422, "/model/collar_bulge");
+}
+
+// ---------------------------------------------------------------- L-system input
+
+TEST(SpecLSystem, ExpandsIntoASkeleton) {
+    json doc = json::parse(read_file(kSource / "proto/examples/lsystem.json"));
+    auto s = spec::parse(doc);
+    // F -> F[+F]F[-F]F, 2 iterations from F: 5^2 = 25 internodes
+    EXPECT_EQ(s.internodes.size(), 25u);
+    EXPECT_FALSE(s.internodes[0].parent.has_value());
+    for (size_t i = 1; i < s.internodes.size(); ++i) EXPECT_TRUE(s.internodes[i].parent.has_value());
+    // The same system written with an object production gives the same skeleton.
+    json obj = doc;
+    obj["lsystem"]["productions"] = {{{"predecessor", "F"}, {"successor", "F[+F]F[-F]F"}}};
+    const auto s2 = spec::parse(obj);
+    ASSERT_EQ(s2.internodes.size(), s.internodes.size());
+    for (size_t i = 0; i < s.internodes.size(); ++i) EXPECT_EQ(s2.internodes[i].end, s.internodes[i].end);
+}
+
+TEST(SpecLSystem, ErrorsNameTheMember) {
+    const json base = json::parse(read_file(kSource / "proto/examples/lsystem.json"));
+    auto with = [&](const char* key, json v) {
+        json d = base;
+        d["lsystem"][key] = std::move(v);
+        return parse_json(d);
+    };
+    EXPECT_PROBLEM(with("iterations", 65), 422, "/lsystem/iterations");
+    EXPECT_PROBLEM_T(with("productions", json::array({"F -> F[+F"})), 422, "invalid-lsystem", "/lsystem/productions/0");
+    EXPECT_PROBLEM_T(with("productions", json::array({"F -> F(1/0)"})), 422, "invalid-lsystem", "/lsystem/productions/0");
+    EXPECT_PROBLEM_T(with("axiom", "F(x)"), 422, "invalid-lsystem", "/lsystem/axiom");
+    EXPECT_PROBLEM(with("turtle", json{{"step", -1}}), 422, "/lsystem/turtle/step");
+    EXPECT_PROBLEM(with("colour", 1), 422, "/lsystem/colour");
+    // Growth past the limits stops with 422 before the string is built.
+    json big = base;
+    big["lsystem"]["productions"] = json::array({"F -> FF[+F][-F]"});
+    big["lsystem"]["iterations"] = 30;
+    EXPECT_PROBLEM_T(parse_json(big), 422, "limit-exceeded", "/lsystem/iterations");
+    json both = base;
+    both["skeleton"] = json::parse(read_file(kSource / "proto/examples/two-branch.json"))["skeleton"];
+    EXPECT_PROBLEM(parse_json(both), 422, "/lsystem");
 }
