@@ -974,3 +974,28 @@ TEST(Meshes, BlobTreeOperatorsThroughTheService) {
     spec["skeleton"]["internodes"][1]["scar"] = true;
     expect_problem(post_json(d, "/v1/meshes", spec.dump()), 422, "/skeleton/internodes/1/scar");
 }
+
+TEST(Skeletons, AnLSystemResolvesToItsSkeletonAndSharesTheCache) {
+    TempDir dir;
+    Daemon d(dir.path());
+    std::ifstream f(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/lsystem.json");
+    const json ls = json::parse(f);
+    auto r = post_json(d, "/v1/skeletons", ls.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const json sk = body_json(r);
+    ASSERT_EQ(sk["skeleton"]["internodes"].size(), 25u);
+    // The resolved skeleton posted as a skeleton is the same tree: same hash, same asset.
+    json explicit_spec = {{"skeleton", {{"internodes", json::array()}}}, {"model", ls["model"]}, {"mesh", ls["mesh"]}};
+    for (const auto& n : sk["skeleton"]["internodes"])
+        explicit_spec["skeleton"]["internodes"].push_back({{"id", n["id"]}, {"parent", n["parent"]}, {"start", n["start"]},
+                                                           {"end", n["end"]}, {"base_radius", n["base_radius"]},
+                                                           {"tip_radius", n["tip_radius"]}});
+    const json a = mesh_ok(d, ls), b = mesh_ok(d, explicit_spec);
+    EXPECT_EQ(a["skeleton_hash"], sk["skeleton_hash"]);
+    EXPECT_EQ(a["key"], b["key"]);
+    EXPECT_EQ(b["cache"], "hit");
+    json bad = ls;
+    bad["lsystem"]["productions"] = json::array({"F -> F(1/0)"});
+    expect_problem(post_json(d, "/v1/skeletons", bad.dump()), 422, "/lsystem/productions/0", "invalid-lsystem");
+}
