@@ -6,25 +6,12 @@
 #include <unordered_map>
 
 #include "kernels/field.h"
+#include "kernels/field_host_double.h"
 
 namespace cambium::http {
 
-// The field math of the kernels, instantiated with one double lane: the same source as
-// the device and the float host reference, evaluated without float rounding of the point
-// (the primitives themselves are the program's floats).
-namespace fieldd {
-static inline double cm_fmax(double a, double b) { return a > b ? a : b; }
-static inline double cm_fmin(double a, double b) { return a < b ? a : b; }
-static inline double cm_fabs(double x) { return std::fabs(x); }
-static inline double cm_atan2(double y, double x) { return std::atan2(y, x); }
-static inline double cm_clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
-static inline double cm_sqrt(double x) { return std::sqrt(x); }
-#define CM_V double
-#define CM_FN(name) name##_d
-#include "kernels/field_math.inc"
-#undef CM_V
-#undef CM_FN
-}  // namespace fieldd
+// The kernels' field math with one double lane (kernels/field_host_double.h).
+namespace fieldd = cambium::kern_double;
 
 namespace {
 

@@ -7,6 +7,7 @@
 
 #include "core/problem.hpp"
 #include "lsystem/lsystem.hpp"
+#include "expect_problem.hpp"
 
 using namespace cambium;
 using namespace cambium::lsystem;
@@ -29,19 +30,7 @@ std::string run(const LSystem& sys, int n, std::uint64_t seed = 1, Limits lim = 
     return to_string(derive(sys, n, seed, lim));
 }
 
-// Expects a Problem with this type and pointer, whose detail contains `needle`.
-void expect_problem(const std::function<void()>& f, const std::string& type, const std::string& needle,
-                    const std::string& pointer = "*") {
-    try {
-        f();
-        ADD_FAILURE() << "no Problem thrown (wanted " << type << ": " << needle << ")";
-    } catch (const Problem& p) {
-        EXPECT_EQ(p.status, 422);
-        EXPECT_EQ(p.type, type) << p.detail;
-        EXPECT_NE(p.detail.find(needle), std::string::npos) << "detail: " << p.detail;
-        if (pointer != "*") { EXPECT_EQ(p.pointer, pointer) << p.detail; }
-    }
-}
+using test::expect_problem;
 
 std::size_t count(const ModuleString& s, char c) {
     std::size_t n = 0;

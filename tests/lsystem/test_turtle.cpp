@@ -10,6 +10,7 @@
 #include "core/problem.hpp"
 #include "lsystem/lsystem.hpp"
 #include "lsystem/turtle.hpp"
+#include "expect_problem.hpp"
 
 using namespace cambium;
 using namespace cambium::lsystem;
@@ -42,16 +43,9 @@ void expect_vec(const Vec& a, const Vec& b, double eps = 1e-9) {
     EXPECT_NEAR(a[2], b[2], eps);
 }
 
+// Every turtle error names the pointer run() passes.
 void expect_problem(const std::function<void()>& f, const std::string& type, const std::string& needle) {
-    try {
-        f();
-        ADD_FAILURE() << "no Problem thrown (wanted " << type << ": " << needle << ")";
-    } catch (const Problem& p) {
-        EXPECT_EQ(p.status, 422);
-        EXPECT_EQ(p.type, type) << p.detail;
-        EXPECT_NE(p.detail.find(needle), std::string::npos) << p.detail;
-        EXPECT_EQ(p.pointer, "/turtle");
-    }
+    test::expect_problem(f, type, needle, "/turtle");
 }
 
 // Every child starts at its parent's end; ids are in drawing order.

@@ -43,6 +43,17 @@ nlohmann::json single(double rb, double rt, double len, double voxel) {
             {"mesh", {{"voxel_size", voxel}}}};
 }
 
+// Random trees may touch and close a loop (genus > 0), so they are checked as one closed,
+// manifold, outward shell without fixing the Euler characteristic.
+void expect_one_closed_outward_shell(const test::MeshReport& r) {
+    EXPECT_EQ(r.boundary_edges, 0u) << r.summary();
+    EXPECT_EQ(r.nonmanifold_edges, 0u) << r.summary();
+    EXPECT_EQ(r.nonmanifold_vertices, 0u) << r.summary();
+    EXPECT_EQ(r.misoriented_edges, 0u) << r.summary();
+    EXPECT_EQ(r.components, 1u) << r.summary();
+    EXPECT_GT(r.volume, 0) << r.summary();
+}
+
 }  // namespace
 
 TEST(Mesher, LoneCylinderSitsAtItsNominalRadius) {
@@ -100,12 +111,7 @@ TEST(Mesher, RandomTreesAreClosedManifoldOutward) {
         const auto r = test::check_mesh(m);
         // Random branches may touch and close a loop (genus > 0): require a closed,
         // manifold, outward, connected surface with an even Euler characteristic <= 2.
-        EXPECT_EQ(r.boundary_edges, 0u) << r.summary();
-        EXPECT_EQ(r.nonmanifold_edges, 0u) << r.summary();
-        EXPECT_EQ(r.nonmanifold_vertices, 0u) << r.summary();
-        EXPECT_EQ(r.misoriented_edges, 0u) << r.summary();
-        EXPECT_EQ(r.components, 1u) << r.summary();
-        EXPECT_GT(r.volume, 0) << r.summary();
+        expect_one_closed_outward_shell(r);
         EXPECT_LE(r.euler, 2) << r.summary();
         EXPECT_EQ(r.euler % 2, 0) << r.summary();
     }
@@ -162,12 +168,7 @@ TEST(Mesher, ConeBlendMeshesAreValidTrees) {
         t["model"] = {{"type", "cone-blend"}, {"reaction_wood", "auto"}, {"division", seed % 2 ? "gymnosperm" : "angiosperm"}};
         auto m = mesh_of(t);
         const auto r = test::check_mesh(m);
-        EXPECT_EQ(r.boundary_edges, 0u) << r.summary();
-        EXPECT_EQ(r.nonmanifold_edges, 0u) << r.summary();
-        EXPECT_EQ(r.nonmanifold_vertices, 0u) << r.summary();
-        EXPECT_EQ(r.misoriented_edges, 0u) << r.summary();
-        EXPECT_EQ(r.components, 1u) << r.summary();
-        EXPECT_GT(r.volume, 0) << r.summary();
+        expect_one_closed_outward_shell(r);
     }
 }
 
@@ -250,13 +251,8 @@ TEST(Mesher, FullBlobTreeRandomTreesAreValid) {
         }
         auto m = mesh_of(t);
         const auto r = test::check_mesh(m);
-        EXPECT_EQ(r.boundary_edges, 0u) << r.summary();
-        EXPECT_EQ(r.nonmanifold_edges, 0u) << r.summary();
-        EXPECT_EQ(r.nonmanifold_vertices, 0u) << r.summary();
-        EXPECT_EQ(r.misoriented_edges, 0u) << r.summary();
+        expect_one_closed_outward_shell(r);
         EXPECT_EQ(r.degenerate_triangles, 0u) << r.summary();
-        EXPECT_EQ(r.components, 1u) << r.summary();
-        EXPECT_GT(r.volume, 0) << r.summary();
         EXPECT_EQ(m.texcoords.size(), 2 * m.vertex_count());
         for (float v : m.texcoords) ASSERT_TRUE(std::isfinite(v));
     }

@@ -22,6 +22,7 @@
 
 #include "engine/engine.hpp"
 #include "kernels/field.h"
+#include "kernels/field_host_double.h"
 #include "model/field_program.hpp"
 #include "preview/preview.hpp"
 #include "skeleton/skeleton.hpp"
@@ -29,20 +30,8 @@
 
 using namespace cambium;
 
-// The kernels' field math with one double lane (as in server/http/field_query.cpp), to
-// measure the cone-blend surface on the field itself rather than on the mesh.
-namespace fieldd {
-static inline double cm_fmax(double a, double b) { return a > b ? a : b; }
-static inline double cm_fmin(double a, double b) { return a < b ? a : b; }
-static inline double cm_clamp(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
-static inline double cm_sqrt(double x) { return std::sqrt(x); }
-static inline double cm_atan2(double y, double x) { return std::atan2(y, x); }
-#define CM_V double
-#define CM_FN(name) name##_d
-#include "kernels/field_math.inc"
-#undef CM_V
-#undef CM_FN
-}  // namespace fieldd
+// The kernels' field math with one double lane (kernels/field_host_double.h).
+namespace fieldd = cambium::kern_double;
 
 namespace {
 
