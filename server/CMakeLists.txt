@@ -1,11 +1,11 @@
 # One folder per layer; each is a static library that links only to the layers before it:
-#   core -> spec -> skeleton -> model -> compute -> mesh -> encode -> engine -> cache -> http (-> cambiumd)
-#   lsystem (core only; not yet used by the other layers)
+#   core -> spec -> skeleton -> model -> compute -> (flow) -> mesh -> encode -> engine -> cache -> http (-> cambiumd)
+#   lsystem, species (core only; used by spec)
 add_library(cambium_core INTERFACE)
 target_include_directories(cambium_core INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cambium_core INTERFACE nlohmann_json::nlohmann_json)
 
-foreach(layer lsystem spec skeleton model compute mesh encode preview engine cache http cambiumd)
+foreach(layer lsystem species spec skeleton model compute flow mesh encode preview engine cache http cambiumd)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)
     add_subdirectory(${layer})
   endif()

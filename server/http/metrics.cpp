@@ -48,6 +48,7 @@ const char* route_label(Route r) {
         case Route::assets: return "/v1/assets/{key}.{ext}";
         case Route::field: return "/v1/field";
         case Route::skeletons: return "/v1/skeletons";
+        case Route::species: return "/v1/species";
         case Route::healthz: return "/healthz";
         case Route::readyz: return "/readyz";
         case Route::metrics: return "/metrics";

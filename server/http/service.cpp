@@ -20,6 +20,7 @@
 #include "http/worker_pool.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
+#include "species/species.hpp"
 
 namespace cambium::http {
 
@@ -337,6 +338,7 @@ struct Service::Impl {
         if (p.rfind(kAssetPrefix, 0) == 0) return Route::assets;
         if (p == "/v1/field") return Route::field;
         if (p == "/v1/skeletons") return Route::skeletons;
+        if (p == "/v1/species" || p.rfind("/v1/species/", 0) == 0) return Route::species;
         if (p == "/healthz") return Route::healthz;
         if (p == "/readyz") return Route::readyz;
         if (p == "/metrics") return Route::metrics;
@@ -347,7 +349,7 @@ struct Service::Impl {
     static const char* allowed_methods(const std::string& p) {
         if (p == "/v1/meshes" || p == "/v1/field" || p == "/v1/skeletons") return "POST, OPTIONS";
         if (p == "/healthz" || p == "/readyz" || p == "/metrics" || p == "/openapi.json" || p == "/spec-v1.schema.json" ||
-            p.rfind(kAssetPrefix, 0) == 0)
+            p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0)
             return "GET, HEAD, OPTIONS";
         return "";
     }
@@ -493,6 +495,8 @@ struct Service::Impl {
             handle_readyz(res);
         } else if (path == "/metrics") {
             handle_metrics(res);
+        } else if (path == "/v1/species" || path.rfind("/v1/species/", 0) == 0) {
+            handle_species(req, res);
         } else if (path == "/openapi.json") {
             serve_document(req, res, openapi_document(), embedded::openapi_sha256, kJson);
         } else if (path == "/spec-v1.schema.json") {
@@ -705,6 +709,30 @@ struct Service::Impl {
         }
         res.status = 200;
         res.set_content(std::string(text), type);
+    }
+
+    // GET /v1/species: every preset (proto/species.json as embedded); GET
+    // /v1/species/{name}: one of them, 404 naming the known ones otherwise. Both change
+    // only with the server build: ETag = the file's SHA-256 (+ the name).
+    void handle_species(const Request& req, Response& res) {
+        const std::string name = req.path.size() > 12 ? req.path.substr(12) : std::string();
+        std::string etag = std::string(species::sha256());
+        json body;
+        if (req.path == "/v1/species") {
+            body = species::document();
+        } else {
+            const species::Species* s = species::find(name);
+            if (!s) {
+                send_problem(res, problem(404, "unknown-species", "Unknown species",
+                                          "no species preset \"" + name.substr(0, 80) + "\"; known: " + species::names()),
+                             false);
+                return;
+            }
+            for (const json& e : species::document().at("species"))
+                if (e.at("name") == s->name) body = e;
+            etag += "-" + s->name;
+        }
+        serve_document(req, res, body.dump(), etag.c_str(), kJson);
     }
 
     // ---- POST routes ----------------------------------------------------------------
@@ -1208,9 +1236,10 @@ struct Service::Impl {
                            {"children", std::move(children)}});
         }
         res.set_header("Cache-Control", "no-store");
-        send_json(res, 200,
-                  {{"skeleton", {{"internodes", std::move(arr)}, {"root", nodes.empty() ? json(nullptr) : json(nodes[sk.root()].id)}}},
-                   {"skeleton_hash", sk.hash()}});
+        json out = {{"skeleton", {{"internodes", std::move(arr)}, {"root", nodes.empty() ? json(nullptr) : json(nodes[sk.root()].id)}}},
+                    {"skeleton_hash", sk.hash()}};
+        if (s.species) out["species"] = {{"name", s.species->name}, {"division", s.species->division}, {"bark", s.species->bark}};
+        send_json(res, 200, out);
     }
 
     // ---- lifecycle ------------------------------------------------------------------

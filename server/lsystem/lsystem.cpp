@@ -691,7 +691,9 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
     std::vector<std::size_t> offset(s.size(), 0);
     std::vector<double> bound;
     std::vector<double> vals(static_cast<std::size_t>(max_formals) + 1);
-    std::vector<std::pair<int, std::vector<double>>> candidates;
+    std::vector<int> candidates;        // stochastic candidates' productions
+    std::vector<double> candidate_vals;  // and their bound formals, max_formals + 1 each
+    const std::size_t stride = static_cast<std::size_t>(max_formals) + 1;
     std::size_t predicted = 0;
     for (std::size_t i = 0; i < s.size(); ++i) {
         int chosen = -1;
@@ -702,6 +704,7 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
         }
         if (chosen >= 0 && sys.productions[static_cast<std::size_t>(chosen)].probability) {
             candidates.clear();
+            candidate_vals.clear();
             double total = 0;
             for (std::size_t k = static_cast<std::size_t>(chosen); k < sys.productions.size(); ++k) {
                 const auto& p = sys.productions[k];
@@ -709,17 +712,18 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
                 if (k != static_cast<std::size_t>(chosen) && !matcher.matches(p, i, vals.data())) continue;
                 if (k == static_cast<std::size_t>(chosen)) matcher.matches(p, i, vals.data());
                 total += *p.probability;
-                candidates.emplace_back(static_cast<int>(k),
-                                        std::vector<double>(vals.begin(), vals.begin() + p.formal_count));
+                candidates.push_back(static_cast<int>(k));
+                candidate_vals.insert(candidate_vals.end(), vals.begin(), vals.begin() + static_cast<std::ptrdiff_t>(stride));
             }
             double u = rng.uniform() * total;
             std::size_t pick = candidates.size() - 1;
             for (std::size_t c = 0; c < candidates.size(); ++c) {
-                u -= *sys.productions[static_cast<std::size_t>(candidates[c].first)].probability;
+                u -= *sys.productions[static_cast<std::size_t>(candidates[c])].probability;
                 if (u < 0) { pick = c; break; }
             }
-            chosen = candidates[pick].first;
-            std::copy(candidates[pick].second.begin(), candidates[pick].second.end(), vals.begin());
+            chosen = candidates[pick];
+            std::copy(candidate_vals.begin() + static_cast<std::ptrdiff_t>(pick * stride),
+                      candidate_vals.begin() + static_cast<std::ptrdiff_t>((pick + 1) * stride), vals.begin());
         }
         choice[i] = chosen;
         const std::size_t add = chosen < 0 ? 1 : sys.productions[static_cast<std::size_t>(chosen)].successor.size();
@@ -744,10 +748,10 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
             const auto& p = sys.productions[static_cast<std::size_t>(choice[i])];
             const double* f = bound.data() + offset[i];
             for (const auto& sm : p.successor) {
-                Module m{sm.symbol, {}};
+                Module& m = out.emplace_back();
+                m.symbol = sm.symbol;
                 m.params.reserve(sm.params.size());
                 for (const auto& e : sm.params) m.params.push_back(e.eval(f, sys.global_values.data()));
-                out.push_back(std::move(m));
             }
         }
     }

@@ -62,7 +62,9 @@
 #pragma once
 
 #include <cstddef>
+#include <algorithm>
 #include <cstdint>
+#include <initializer_list>
 #include <map>
 #include <optional>
 #include <string>
@@ -105,9 +107,101 @@ private:
 double evaluate(std::string_view text, const std::map<std::string, double>& vars,
                 const std::string& pointer = {});
 
+// A module's parameters: a small vector that keeps up to kInline values in place, so
+// that rewriting a string of millions of modules does not allocate once per module
+// (bench_lsystem measures the effect). Behaves like std::vector<double> for the
+// operations used here.
+class ParamList {
+public:
+    static constexpr std::uint32_t kInline = 3;
+    ParamList() = default;
+    ParamList(std::initializer_list<double> values) {
+        reserve(values.size());
+        for (double v : values) push_back(v);
+    }
+    ParamList(const ParamList& o) { assign(o); }
+    ParamList(ParamList&& o) noexcept { steal(o); }
+    ParamList& operator=(const ParamList& o) {
+        if (this != &o) {
+            size_ = 0;
+            assign(o);
+        }
+        return *this;
+    }
+    ParamList& operator=(ParamList&& o) noexcept {
+        if (this != &o) {
+            release();
+            steal(o);
+        }
+        return *this;
+    }
+    ~ParamList() { release(); }
+
+    std::size_t size() const { return size_; }
+    bool empty() const { return size_ == 0; }
+    double* data() { return heap_ ? heap_ : inline_; }
+    const double* data() const { return heap_ ? heap_ : inline_; }
+    double& operator[](std::size_t i) { return data()[i]; }
+    const double& operator[](std::size_t i) const { return data()[i]; }
+    double* begin() { return data(); }
+    double* end() { return data() + size_; }
+    const double* begin() const { return data(); }
+    const double* end() const { return data() + size_; }
+    void clear() { size_ = 0; }
+    void reserve(std::size_t n) {
+        if (n <= cap_) return;
+        double* h = new double[n];
+        for (std::uint32_t i = 0; i < size_; ++i) h[i] = data()[i];
+        delete[] heap_;
+        heap_ = h;
+        cap_ = static_cast<std::uint32_t>(n);
+    }
+    void push_back(double v) {
+        if (size_ == cap_) reserve(std::size_t(cap_) * 2);
+        data()[size_++] = v;
+    }
+    bool operator==(const ParamList& o) const {
+        if (size_ != o.size_) return false;
+        for (std::uint32_t i = 0; i < size_; ++i)
+            if (!(data()[i] == o.data()[i])) return false;
+        return true;
+    }
+    bool operator==(const std::vector<double>& v) const {
+        return v.size() == size_ && std::equal(v.begin(), v.end(), begin());
+    }
+
+private:
+    void assign(const ParamList& o) {
+        reserve(o.size_);
+        for (std::uint32_t i = 0; i < o.size_; ++i) data()[i] = o.data()[i];
+        size_ = o.size_;
+    }
+    void steal(ParamList& o) {
+        size_ = o.size_;
+        if (o.heap_) {
+            heap_ = o.heap_;
+            cap_ = o.cap_;
+            o.heap_ = nullptr;
+            o.cap_ = kInline;
+        } else {
+            for (std::uint32_t i = 0; i < size_; ++i) inline_[i] = o.inline_[i];
+        }
+        o.size_ = 0;
+    }
+    void release() {
+        delete[] heap_;
+        heap_ = nullptr;
+        cap_ = kInline;
+        size_ = 0;
+    }
+    std::uint32_t size_ = 0, cap_ = kInline;
+    double* heap_ = nullptr;
+    double inline_[kInline];
+};
+
 struct Module {
-    char symbol;
-    std::vector<double> params;
+    char symbol = 0;
+    ParamList params;
     bool operator==(const Module& o) const { return symbol == o.symbol && params == o.params; }
 };
 using ModuleString = std::vector<Module>;

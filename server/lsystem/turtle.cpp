@@ -1,6 +1,7 @@
 // 3D turtle interpretation (see turtle.hpp for the frame and the symbol semantics).
 #include "lsystem/turtle.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 
@@ -62,6 +63,15 @@ std::vector<TurtleInternode> interpret(const ModuleString& s, const TurtleParams
     if (!std::isfinite(p.width) || !(p.width > 0))
         invalid("turtle width must be finite and > 0, got " + num(p.width), pointer);
 
+    Vec tropism{0, 0, 0};
+    if (p.elasticity != 0) {
+        if (!std::isfinite(p.elasticity)) invalid("turtle elasticity must be finite, got " + num(p.elasticity), pointer);
+        const Vec t{p.tropism[0], p.tropism[1], p.tropism[2]};
+        const double n = std::sqrt(dot(t, t));
+        if (!finite(t) || !(n > 0)) invalid("turtle tropism vector must be finite and non-zero", pointer);
+        tropism = scale(t, 1.0 / n);
+    }
+
     std::vector<TurtleInternode> out;
     std::vector<State> stack;
     State st;
@@ -113,6 +123,21 @@ std::vector<TurtleInternode> interpret(const ModuleString& s, const TurtleParams
                 out.push_back(TurtleInternode{id, st.parent, st.pos, end, r, r});
                 st.pos = end;
                 st.parent = id;
+                if (p.elasticity != 0) {
+                    // Rodrigues rotation of the frame about H x T by e |H x T|.
+                    const Vec axis = cross(st.h, tropism);
+                    const double sn = std::sqrt(dot(axis, axis));
+                    if (sn > 1e-12) {
+                        const Vec k = scale(axis, 1.0 / sn);
+                        const double a = p.elasticity * sn, c = std::cos(a), s1 = std::sin(a);
+                        const auto rot = [&](const Vec& v) {
+                            return add(lin(v, c, cross(k, v), s1), scale(k, dot(k, v) * (1 - c)));
+                        };
+                        st.h = rot(st.h);
+                        st.l = rot(st.l);
+                        orthonormalize(st);
+                    }
+                }
                 break;
             }
             case 'f': {
@@ -165,6 +190,27 @@ std::vector<TurtleInternode> interpret(const ModuleString& s, const TurtleParams
     }
     if (!stack.empty()) invalid(std::to_string(stack.size()) + " unclosed '['", pointer);
     return out;
+}
+
+void pipe_model(std::vector<TurtleInternode>& nodes, double exponent, const std::string& pointer) {
+    if (!std::isfinite(exponent) || exponent < 1 || exponent > 4)
+        invalid("pipe model exponent must be in [1, 4], got " + num(exponent), pointer);
+    const std::size_t n = nodes.size();
+    std::vector<double> sum(n, 0.0), thickest(n, 0.0);
+    std::vector<char> has_child(n, 0);
+    for (std::size_t i = n; i-- > 0;) {
+        TurtleInternode& t = nodes[i];
+        if (has_child[i]) {
+            t.base_radius = std::pow(sum[i], 1.0 / exponent);
+            t.tip_radius = thickest[i];
+        }
+        if (t.parent >= 0) {
+            const auto p = static_cast<std::size_t>(t.parent);
+            has_child[p] = 1;
+            sum[p] += std::pow(t.base_radius, exponent);
+            thickest[p] = std::max(thickest[p], t.base_radius);
+        }
+    }
 }
 
 }  // namespace cambium::lsystem

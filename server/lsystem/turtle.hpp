@@ -41,10 +41,16 @@
 //   !(w)  set the width (a diameter) to w; without a parameter the width is kept.
 //         Widths must be finite and > 0 (TurtleParams::width too).
 //   anything else is ignored.
-// Every internode has base_radius = tip_radius = width / 2 at the time it is drawn (a
-// later pipe-model option may taper them). ids are 0, 1, 2, ... in drawing order, so a
-// parent always has a smaller id than its children, and a child starts at its parent's
-// end (P is the end of the last drawn internode of the branch context). Several roots
+// Tropism (ABOP section 2.2, p. 58, used for the ternary tree of Fig. 2.8): when
+// TurtleParams::elasticity != 0, after each F the heading is rotated about H x T by
+// alpha = elasticity * |H x T| (T = TurtleParams::tropism, any non-zero length, normalised),
+// rotating L and U with it; T = (0, 0, -1) with e > 0 makes branches droop under gravity,
+// e < 0 bends them up (phototropism). |H x T| < 1e-12 (H parallel to T) leaves the frame.
+// Every internode has base_radius = tip_radius = width / 2 at the time it is drawn;
+// pipe_model() below can replace those radii with the pipe model's. ids are 0, 1, 2, ...
+// in drawing order, so a parent always has a smaller id than its children, and a child
+// starts at its parent's end (P is the end of the last drawn internode of the branch
+// context). Several roots
 // (parent -1) occur only when branches are drawn before any internode of the main axis,
 // e.g. "[+F]F"; they all start at the same point.
 //
@@ -69,6 +75,8 @@ struct TurtleParams {
     double step = 1.0;    // default F / f length
     double angle = 45.0;  // default turn angle, degrees
     double width = 1.0;   // initial width: a DIAMETER; radius = width / 2
+    std::array<double, 3> tropism{0, 0, -1};  // tropism vector T (normalised when used)
+    double elasticity = 0;                    // susceptibility e to T; 0 = no tropism
 };
 
 struct TurtleInternode {
@@ -85,5 +93,18 @@ struct TurtleLimits {
 
 std::vector<TurtleInternode> interpret(const ModuleString& s, const TurtleParams& p, const TurtleLimits& lim,
                                        const std::string& pointer);
+
+// Pipe model (Shinozaki et al. 1964, "A quantitative analysis of plant form"; with
+// exponent 2 it is da Vinci's rule): radii flow from the tips down. A terminal internode (no
+// children) keeps its drawn radius r = width / 2. Every other internode gets
+//     base_radius = (sum over its children c of base_radius(c)^e)^(1/e)
+//     tip_radius  = max over its children c of base_radius(c)
+// so the cross-section area (e = 2) is conserved through every branching point, and the
+// main axis is continuous: a parent's tip matches its thickest child's base. Children
+// always start at their parent's end in a turtle skeleton, so the children of a node are
+// all the internodes whose parent it is. `exponent` is e in [1, 4] (2 = area-preserving;
+// Problem 422 invalid-lsystem at `pointer` otherwise). Ids are in drawing order (parent
+// before child), so one reverse sweep suffices: O(n).
+void pipe_model(std::vector<TurtleInternode>& nodes, double exponent, const std::string& pointer);
 
 }  // namespace cambium::lsystem

@@ -1,5 +1,6 @@
 #include "mesh/mesher.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -86,12 +87,24 @@ TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, con
         const float x = P[3 * a] - P[3 * b], y = P[3 * a + 1] - P[3 * b + 1], z = P[3 * a + 2] - P[3 * b + 2];
         return x * x + y * y + z * z;
     };
+    auto area2 = [P](uint32_t a, uint32_t b, uint32_t c) {  // |cross|^2 = (2 area)^2
+        const float ux = P[3 * b] - P[3 * a], uy = P[3 * b + 1] - P[3 * a + 1], uz = P[3 * b + 2] - P[3 * a + 2];
+        const float vx = P[3 * c] - P[3 * a], vy = P[3 * c + 1] - P[3 * a + 1], vz = P[3 * c + 2] - P[3 * a + 2];
+        const float cx = uy * vz - uz * vy, cy = uz * vx - ux * vz, cz = ux * vy - uy * vx;
+        return cx * cx + cy * cy + cz * cz;
+    };
     // volumeToMesh winds faces inward for negative-inside fields: emit them reversed.
     tbb::parallel_for(tbb::blocked_range<size_t>(0, nq, 8192), [&](const tbb::blocked_range<size_t>& r) {
         for (size_t i = r.begin(); i != r.end(); ++i) {
             const auto& q = quads[i];
             uint32_t* o = m.indices.data() + 6 * i;
-            if (d2(q[0], q[2]) <= d2(q[1], q[3])) {
+            // Split along the diagonal whose smaller triangle is larger (a non-planar quad
+            // with three nearly collinear corners would otherwise give a sliver of zero
+            // area); between two equally good splits, the shorter diagonal.
+            const float a02 = std::min(area2(q[0], q[2], q[1]), area2(q[0], q[3], q[2]));
+            const float a13 = std::min(area2(q[0], q[3], q[1]), area2(q[1], q[3], q[2]));
+            const bool use02 = a02 > 1.5f * a13 || (a13 <= 1.5f * a02 && d2(q[0], q[2]) <= d2(q[1], q[3]));
+            if (use02) {
                 o[0] = q[0]; o[1] = q[2]; o[2] = q[1];
                 o[3] = q[0]; o[4] = q[3]; o[5] = q[2];
             } else {

@@ -4,6 +4,7 @@
 
 #include "lsystem/lsystem.hpp"
 #include "lsystem/turtle.hpp"
+#include "species/species.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -597,9 +598,9 @@ private:
 
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
-        {"", {"version", "format", "skeleton", "lsystem", "model", "mesh", "draco"}},
+        {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco"}},
         {"/lsystem", {"axiom", "productions", "iterations", "defines", "seed", "ignore", "turtle"}},
-        {"/lsystem/turtle", {"step", "angle", "width"}},
+        {"/lsystem/turtle", {"step", "angle", "width", "tropism", "elasticity", "radii", "pipe_exponent"}},
         {"/skeleton", {"internodes"}},
         {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius", "junction", "pruned", "scar",
                                     "bend"}},
@@ -719,6 +720,8 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
     if (const json* sd = find(v, "seed"))
         seed = uint64_t(get_integer(*sd, Ptr(ptr, "seed"), 0, std::numeric_limits<int64_t>::max(), "[0, 2^63 - 1]"));
     lsystem::TurtleParams tp;
+    bool pipe = false;
+    double pipe_exponent = 2.0;
     if (const json* t = find(v, "turtle")) {
         const Ptr pt(ptr, "turtle");
         check_object(*t, pt, fields_of("/lsystem/turtle"), "turtle");
@@ -732,6 +735,29 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
         positive("step", tp.step);
         positive("width", tp.width);
         if (const json* x = find(*t, "angle")) tp.angle = get_number(*x, Ptr(pt, "angle"));
+        if (const json* x = find(*t, "tropism")) {
+            const Ptr px(pt, "tropism");
+            if (!x->is_array() || x->size() != 3) invalid(px, "must be an array of 3 numbers [x, y, z]");
+            for (size_t k = 0; k < 3; ++k) tp.tropism[k] = get_number((*x)[k], Ptr(px, k));
+            if (tp.tropism[0] == 0 && tp.tropism[1] == 0 && tp.tropism[2] == 0)
+                invalid(px, "the tropism vector must not be zero");
+        }
+        if (const json* x = find(*t, "elasticity")) {
+            tp.elasticity = get_number(*x, Ptr(pt, "elasticity"));
+            if (std::fabs(tp.elasticity) > 1)
+                invalid(Ptr(pt, "elasticity"), "elasticity must be in [-1, 1], got " + num(tp.elasticity));
+        }
+        if (const json* x = find(*t, "radii")) {
+            const std::string& r = get_string(*x, Ptr(pt, "radii"));
+            if (r != "width" && r != "pipe")
+                invalid(Ptr(pt, "radii"), "unknown radii mode " + quote_str(r) + "; expected \"width\" or \"pipe\"");
+            pipe = r == "pipe";
+        }
+        if (const json* x = find(*t, "pipe_exponent")) {
+            pipe_exponent = get_number(*x, Ptr(pt, "pipe_exponent"));
+            if (pipe_exponent < 1 || pipe_exponent > 4)
+                invalid(Ptr(pt, "pipe_exponent"), "pipe_exponent must be in [1, 4], got " + num(pipe_exponent));
+        }
     }
     const lsystem::LSystem sys = lsystem::compile(src);
     lsystem::Limits ll;
@@ -740,7 +766,8 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
     const lsystem::ModuleString str = lsystem::derive(sys, int(iterations), seed, ll, "/lsystem/iterations");
     lsystem::TurtleLimits tl;
     tl.max_internodes = limits.max_internodes;
-    const auto drawn = lsystem::interpret(str, tp, tl, "/lsystem");
+    auto drawn = lsystem::interpret(str, tp, tl, "/lsystem");
+    if (pipe) lsystem::pipe_model(drawn, pipe_exponent, "/lsystem/turtle/pipe_exponent");
     if (drawn.empty()) invalid("/lsystem", "the L-system draws no internode (no F after " + std::to_string(iterations) + " iterations)");
     std::vector<Internode> out;
     out.reserve(drawn.size());
@@ -761,7 +788,85 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
     return out;
 }
 
+namespace {
+
+// Objects merge member by member (recursively); any other value replaces the base.
+void merge_over(json& base, const json& over) {
+    if (!base.is_object() || !over.is_object()) {
+        base = over;
+        return;
+    }
+    for (const auto& [k, v] : over.items()) {
+        auto it = base.find(k);
+        if (it == base.end()) base[k] = v;
+        else merge_over(*it, v);
+    }
+}
+
+}  // namespace
+
+json resolve_species(const json& doc) {
+    const Ptr root;
+    const json* sp = doc.is_object() ? find(doc, "species") : nullptr;
+    if (!sp) {
+        if (doc.is_object() && find(doc, "seed"))
+            invalid("/seed", "a top-level \"seed\" goes with \"species\"; an L-system takes \"lsystem\": {\"seed\": ...}");
+        return doc;
+    }
+    const std::string& name = get_string(*sp, Ptr(root, "species"));
+    const species::Species* s = species::find(name);
+    if (!s) invalid("/species", "unknown species " + quote_str(name) + "; known species: " + species::names());
+    json out = doc;
+    out.erase("species");
+    out.erase("seed");
+    const json* user_ls = find(doc, "lsystem");
+    if (find(doc, "skeleton")) {
+        if (find(doc, "seed"))
+            invalid("/seed", "the seed drives the species' L-system, but this request gives its own skeleton");
+    } else {
+        json ls = s->lsystem;
+        if (user_ls) merge_over(ls, *user_ls);
+        if (const json* seed = find(doc, "seed")) {
+            get_integer(*seed, Ptr(root, "seed"), 0, std::numeric_limits<int64_t>::max(), "[0, 2^63 - 1]");
+            if (user_ls && user_ls->is_object() && find(*user_ls, "seed"))
+                invalid("/seed", "give the seed once: either \"seed\" or \"lsystem\": {\"seed\"}");
+            if (ls.is_object()) ls["seed"] = *seed;
+        }
+        out["lsystem"] = std::move(ls);
+    }
+    json model = s->model;
+    if (const json* m = find(doc, "model")) {
+        const json* t = m->is_object() ? find(*m, "type") : nullptr;
+        if (t && *t != s->model.value("type", json("blobtree"))) model = *m;
+        else merge_over(model, *m);
+    }
+    if (model.is_object() && model.value("type", json("blobtree")) == "cone-blend" && !model.contains("division"))
+        model["division"] = s->division;
+    out["model"] = std::move(model);
+    json mesh = s->mesh;
+    if (const json* m = find(doc, "mesh")) merge_over(mesh, *m);
+    out["mesh"] = std::move(mesh);
+    return out;
+}
+
+namespace {
+
+TreeSpec parse_resolved(const json& doc, const Limits& limits);
+
+}  // namespace
+
 TreeSpec parse(const json& doc, const Limits& limits) {
+    check_object(doc, Ptr(), fields_of(""), "the document");
+    if (!find(doc, "species") && !find(doc, "seed")) return parse_resolved(doc, limits);
+    TreeSpec spec = parse_resolved(resolve_species(doc), limits);
+    const species::Species* s = species::find(doc.at("species").get_ref<const std::string&>());
+    spec.species = SpeciesRef{s->name, s->division, s->bark};
+    return spec;
+}
+
+namespace {
+
+TreeSpec parse_resolved(const json& doc, const Limits& limits) {
     const Ptr root, p_skel(root, "skeleton");
     check_object(doc, root, fields_of(""), "the document");
     TreeSpec spec;
@@ -864,6 +969,8 @@ TreeSpec parse(const json& doc, const Limits& limits) {
                                           "; use a larger voxel_size");
     return spec;
 }
+
+}  // namespace
 
 json parse_document(std::string_view text, size_t max_depth) {
     DomBuilder builder(max_depth);

@@ -78,8 +78,16 @@ struct Draco {
     int decode_speed = 3;            // 0 .. 10; Draco picks its tools from both speeds
 };
 
+// "species": the preset a request named (resolved by parse(); docs/spec.md).
+struct SpeciesRef {
+    std::string name;      // "quaking-aspen", ...
+    std::string division;  // "angiosperm" | "gymnosperm"
+    std::string bark;      // "spotted" | "ribbon"
+};
+
 struct TreeSpec {
     std::vector<Internode> internodes;  // in request order
+    std::optional<SpeciesRef> species;  // set when the request named a species
     Model model;
     Mesh mesh;
     Draco draco;
@@ -95,8 +103,18 @@ struct Limits {
     double max_grid_extent_voxels = 1 << 22;  // bounding box edge / voxel_size, per axis
 };
 
-// Parses and validates a spec document. Throws cambium::Problem.
+// Parses and validates a spec document. Throws cambium::Problem. A document with
+// "species" is first resolved against the preset (resolve_species) and then parsed.
 TreeSpec parse(const nlohmann::json& doc, const Limits& limits = {});
+// The document a "species" request stands for: the preset's lsystem (unless the request
+// gives a skeleton), model and mesh, with the request's own members merged over them
+// (objects member by member, recursively; anything else replaces the preset's value), the
+// top-level "seed" moved into lsystem.seed, and "species"/"seed" removed. A request
+// model of another type than the preset's replaces the preset's model entirely; a
+// cone-blend model without "division" gets the species'. Throws Problem 422 naming
+// /species (unknown name, with the known ones) or /seed. Documents without "species" are
+// returned unchanged.
+nlohmann::json resolve_species(const nlohmann::json& doc);
 // Same, from text (malformed JSON -> 400 with the byte offset in detail).
 TreeSpec parse_text(std::string_view text, const Limits& limits = {});
 

@@ -999,3 +999,60 @@ TEST(Skeletons, AnLSystemResolvesToItsSkeletonAndSharesTheCache) {
     bad["lsystem"]["productions"] = json::array({"F -> F(1/0)"});
     expect_problem(post_json(d, "/v1/skeletons", bad.dump()), 422, "/lsystem/productions/0", "invalid-lsystem");
 }
+
+TEST(Species, ListedAndEachServedAndResolvedThroughSkeletons) {
+    TempDir dir;
+    Daemon d(dir.path());
+    auto c = d.client();
+    auto r = c->Get("/v1/species");
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    EXPECT_EQ(r->get_header_value("Content-Type"), kJson);
+    const json all = body_json(r);
+    EXPECT_EQ(all, json::parse(read_text(source_file("proto/species.json"))));
+    ASSERT_EQ(all["species"].size(), 10u);
+    const std::string etag = r->get_header_value("ETag");
+    ASSERT_FALSE(etag.empty());
+    auto r304 = c->Get("/v1/species", {{"If-None-Match", etag}});
+    ASSERT_TRUE(r304);
+    EXPECT_EQ(r304->status, 304);
+
+    auto one = c->Get("/v1/species/douglas-fir");
+    ASSERT_TRUE(one);
+    ASSERT_EQ(one->status, 200);
+    const json fir = body_json(one);
+    EXPECT_EQ(fir["name"], "douglas-fir");
+    EXPECT_EQ(fir["division"], "gymnosperm");
+    EXPECT_EQ(fir["bark"], "ribbon");
+    EXPECT_TRUE(fir["lsystem"].contains("productions"));
+
+    auto missing = c->Get("/v1/species/baobab");
+    ASSERT_TRUE(missing);
+    EXPECT_EQ(missing->status, 404);
+    EXPECT_NE(missing->body.find("douglas-fir"), std::string::npos);
+    auto post = c->Post("/v1/species", "{}", kJson);
+    ASSERT_TRUE(post);
+    EXPECT_EQ(post->status, 405);
+
+    // A species request resolves to its skeleton; the same tree posted as an explicit
+    // skeleton (with the preset's model and mesh) shares the cache entry.
+    const json req = {{"species", "white-oak"}, {"seed", 3}, {"lsystem", {{"iterations", 5}}}, {"mesh", {{"voxel_size", 0.03}}}};
+    auto sk = post_json(d, "/v1/skeletons", req.dump());
+    ASSERT_TRUE(sk);
+    ASSERT_EQ(sk->status, 200) << sk->body;
+    const json skj = body_json(sk);
+    EXPECT_EQ(skj["species"]["name"], "white-oak");
+    EXPECT_EQ(skj["species"]["bark"], "ribbon");
+    json explicit_spec = {{"skeleton", {{"internodes", json::array()}}},
+                          {"model", {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 12}}},
+                          {"mesh", {{"voxel_size", 0.03}}}};
+    for (const auto& n : skj["skeleton"]["internodes"])
+        explicit_spec["skeleton"]["internodes"].push_back({{"id", n["id"]}, {"parent", n["parent"]}, {"start", n["start"]},
+                                                           {"end", n["end"]}, {"base_radius", n["base_radius"]},
+                                                           {"tip_radius", n["tip_radius"]}});
+    const json a = mesh_ok(d, req), b = mesh_ok(d, explicit_spec);
+    EXPECT_EQ(a["skeleton_hash"], skj["skeleton_hash"]);
+    EXPECT_EQ(a["key"], b["key"]);
+    EXPECT_EQ(b["cache"], "hit");
+    expect_problem(post_json(d, "/v1/meshes", json({{"species", "baobab"}}).dump()), 422, "/species", "invalid-spec");
+}

@@ -239,3 +239,67 @@ TEST(Turtle, AbopBracketedPlant) {
         EXPECT_NEAR(length(n), 1, 1e-9);
     }
 }
+
+// Tropism (ABOP section 2.2): after each F the heading turns towards T by e |H x T|.
+TEST(Turtle, TropismTurnsTheHeadingTowardsT) {
+    TurtleParams p;
+    p.tropism = {0, 0, -2};  // any length: normalised
+    p.elasticity = 0.2;
+    // Horizontal start (pitched down 90 degrees): |H x T| = 1, so each F after the first
+    // heads a further 0.2 rad down; the first is drawn before any bending.
+    const auto v = run("&(90)FFF", p);
+    ASSERT_EQ(v.size(), 3u);
+    for (int i = 0; i < 3; ++i) {
+        const Vec d = dir(v[size_t(i)]);
+        EXPECT_NEAR(d[2], i == 0 ? 0.0 : -std::sin(i == 1 ? 0.2 : 0.2 + 0.2 * std::cos(0.2)), 1e-9) << i;
+    }
+    // Vertical heading along -T (straight up against gravity): H x T = 0, no bending.
+    const auto up = run("FFF", p);
+    for (const auto& n : up) expect_vec(dir(n), {0, 0, 1});
+    // Negative elasticity bends away from T (upwards).
+    p.elasticity = -0.2;
+    const auto w = run("&(90)FF", p);
+    EXPECT_NEAR(dir(w[1])[2], std::sin(0.2), 1e-9);
+    // The frame stays orthonormal: a roll after bending still draws unit-length internodes
+    // at the given length, and a branch restores the unbent state.
+    p.elasticity = 0.3;
+    const auto b = run("&(90)F[F]/(45)F(2)", p);
+    ASSERT_EQ(b.size(), 3u);
+    EXPECT_NEAR(length(b[2]), 2.0, 1e-12);
+    expect_vec(dir(b[1]), dir(b[2]), 1e-9);  // both drawn after the same single bend
+    expect_connected(b);
+    // Bad tropism parameters are refused.
+    p.tropism = {0, 0, 0};
+    expect_problem([&] { run("F", p); }, "invalid-lsystem", "tropism vector");
+    p.tropism = {0, 0, -1};
+    p.elasticity = std::nan("");
+    expect_problem([&] { run("F", p); }, "invalid-lsystem", "elasticity");
+}
+
+// Pipe model: tips keep their radius, cross-section area (e = 2) is conserved through
+// every branching point, and the main axis is continuous.
+TEST(Turtle, PipeModelRadii) {
+    TurtleParams p;
+    p.width = 0.2;  // radius 0.1 everywhere before the pipe model
+    // 0 -> 1 -> {2, [3 -> 4]}: internode 1 has children 2 and 3; 3 continues into 4.
+    auto v = run("FF[+FF]F", p);
+    ASSERT_EQ(v.size(), 5u);
+    // drawing order: 0, 1, 2 (+F, child of 1), 3 (F, child of 2), 4 (F after ], child of 1)
+    ASSERT_EQ(v[2].parent, 1);
+    ASSERT_EQ(v[3].parent, 2);
+    ASSERT_EQ(v[4].parent, 1);
+    pipe_model(v, 2.0, "/turtle");
+    EXPECT_DOUBLE_EQ(v[3].base_radius, 0.1);  // tips unchanged
+    EXPECT_DOUBLE_EQ(v[4].base_radius, 0.1);
+    EXPECT_DOUBLE_EQ(v[2].base_radius, 0.1);  // one child: same radius
+    EXPECT_NEAR(v[1].base_radius, 0.1 * std::sqrt(2.0), 1e-15);
+    EXPECT_DOUBLE_EQ(v[1].tip_radius, 0.1);     // its thickest child's base
+    EXPECT_NEAR(v[0].base_radius, 0.1 * std::sqrt(2.0), 1e-15);
+    EXPECT_NEAR(v[0].tip_radius, v[1].base_radius, 1e-15);  // continuous along the axis
+    // exponent 3: r^3 conserved
+    auto w = run("F[+F][-F]F", p);
+    pipe_model(w, 3.0, "/turtle");
+    EXPECT_NEAR(std::pow(w[0].base_radius, 3), 3 * std::pow(0.1, 3), 1e-15);
+    expect_problem([&] { pipe_model(w, 0.5, "/turtle"); }, "invalid-lsystem", "exponent");
+    expect_problem([&] { pipe_model(w, std::nan(""), "/turtle"); }, "invalid-lsystem", "exponent");
+}

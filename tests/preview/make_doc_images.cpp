@@ -5,7 +5,7 @@
 //
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
-// (letters a-i as printed, e.g. --only gh for the cone-blend pictures, --only i for the
+// (letters a-j as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators). Not a test: run it by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -1103,6 +1103,31 @@ int main(int argc, char** argv) {
                     vmax = std::max(vmax, std::fabs(m.texcoords[2 * i + 1] - z));
                 }
                 std::printf("  trunk z 0.1..0.4: |v - z| <= %.5f\n", vmax);
+            }
+        }
+
+        // (j) species presets (issue 6): every preset at seed 1 with its own defaults, in
+        // two rows of five, each tree framed on its own (heights are printed).
+        if (want('j')) {
+            std::printf("(j) species presets, seed 1\n");
+            std::vector<preview::Image> row;
+            int n = 0;
+            for (const char* name : {"quaking-aspen", "paper-birch", "red-alder", "sugar-maple", "white-oak",
+                                     "eastern-redcedar", "coast-redwood", "white-mulberry", "lombardy-poplar",
+                                     "douglas-fir"}) {
+                std::string spec = std::string("{\"species\":\"") + name + "\",\"seed\":1";
+                if (voxel_scale != 1.0) spec += ",\"mesh\":{\"voxel_size\":" + fmt("%.4f", 0.015 * voxel_scale) + "}";
+                spec += "}";
+                auto r = mesh_of(*engine, name, spec);
+                std::printf("  %-22s height %.2f m, crown %.2f x %.2f m\n", "", r.hi[2] - r.lo[2], r.hi[0] - r.lo[0],
+                            r.hi[1] - r.lo[1]);
+                preview::View v = doc_view(300, 520);
+                v.elevation_deg = 5;
+                row.push_back(draw(r.mesh, v));
+                if (++n % 5 == 0) {
+                    save(n == 5 ? "species-1.png" : "species-2.png", preview::side_by_side(row, 12));
+                    row.clear();
+                }
             }
         }
     } catch (const std::exception& ex) {

@@ -219,4 +219,8 @@ bool is_valid_solid(const MeshReport& r, long euler) {
            r.euler == euler && r.volume > 0;
 }
 
+bool is_valid_solid_any_genus(const MeshReport& r) {
+    return r.euler <= 2 && r.euler % 2 == 0 && is_valid_solid(r, r.euler);
+}
+
 }  // namespace cambium::test

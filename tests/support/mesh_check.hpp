@@ -34,6 +34,9 @@ MeshReport check_mesh(const TriMesh& mesh);
 // True when the report describes a closed, manifold, outward, single-component mesh of
 // Euler characteristic `euler` (2 for a tree).
 bool is_valid_solid(const MeshReport& r, long euler = 2);
+// The same, of any genus (Euler characteristic 2 - 2g, g >= 0): for L-system and random
+// crowns whose branches cross each other and join into handles.
+bool is_valid_solid_any_genus(const MeshReport& r);
 
 }  // namespace cambium::test
 
@@ -43,5 +46,13 @@ bool is_valid_solid(const MeshReport& r, long euler = 2);
     do {                                                                         \
         const auto cambium_report_ = ::cambium::test::check_mesh(mesh);          \
         EXPECT_TRUE(::cambium::test::is_valid_solid(cambium_report_, 2))         \
+            << cambium_report_.summary();                                        \
+    } while (0)
+
+// EXPECT_VALID_CROWN_MESH(mesh): is_valid_solid_any_genus, report on failure.
+#define EXPECT_VALID_CROWN_MESH(mesh)                                            \
+    do {                                                                         \
+        const auto cambium_report_ = ::cambium::test::check_mesh(mesh);          \
+        EXPECT_TRUE(::cambium::test::is_valid_solid_any_genus(cambium_report_))  \
             << cambium_report_.summary();                                        \
     } while (0)

@@ -1,0 +1,44 @@
+// Species presets (issue 6): named, documented L-systems with model and mesh defaults.
+//
+// The presets live in proto/species.json (the contract: served as is, less nothing, at
+// GET /v1/species) and are embedded at build time. Each entry has
+//   name             "quaking-aspen", ...: what a spec's "species" names
+//   common_name, scientific_name, habit (a sentence on the form the L-system models)
+//   division         "angiosperm" | "gymnosperm" (reaction wood side, seed 000 section 2)
+//   bark             "spotted" | "ribbon" (geometric bark class, seed 000 section 4)
+//   lsystem          a complete "lsystem" object of the spec (without "seed")
+//   model            a complete-enough "model" object (its "type" and that type's params)
+//   mesh             a "mesh" object (the voxel size the preset was designed for)
+// spec::parse() merges the caller's document over the preset (docs/spec.md, "species").
+//
+// Contract: all() parses and checks the embedded document once (thread-safe static
+// initialisation); a malformed preset file is a build-time bug and throws
+// std::logic_error naming the entry, which the tests exercise for every entry.
+#pragma once
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace cambium::species {
+
+struct Species {
+    std::string name, common_name, scientific_name, habit;
+    std::string division;  // "angiosperm" | "gymnosperm"
+    std::string bark;      // "spotted" | "ribbon"
+    nlohmann::json lsystem, model, mesh;
+};
+
+// Every preset, in the file's order.
+const std::vector<Species>& all();
+// The preset called `name`, or nullptr.
+const Species* find(std::string_view name);
+// "quaking-aspen, paper-birch, ..." for error messages.
+std::string names();
+// The embedded proto/species.json document, parsed.
+const nlohmann::json& document();
+// SHA-256 of the embedded file (an ETag for GET /v1/species).
+std::string_view sha256();
+
+}  // namespace cambium::species

@@ -1,0 +1,1 @@
+cambium_test(test_species SOURCES test_species.cpp LIBS cambium_spec cambium_species cambium_engine)

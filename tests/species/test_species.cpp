@@ -1,0 +1,183 @@
+// Species presets (issue 6 part 6): every preset resolves, draws a plausible tree within
+// the limits, is reproducible by seed, overridable member by member, and meshes into a
+// valid surface; bad requests get a Problem naming /species or /seed.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <set>
+
+#include "engine/engine.hpp"
+#include "lsystem/expect_problem.hpp"
+#include "spec/spec.hpp"
+#include "species/species.hpp"
+#include "support/mesh_check.hpp"
+
+using namespace cambium;
+using nlohmann::json;
+using cambium::lsystem::test::expect_problem;
+
+namespace {
+
+spec::TreeSpec parse(const json& doc) { return spec::parse(doc); }
+
+double height(const spec::TreeSpec& s) {
+    spec::Vec3 lo, hi;
+    spec::radius_bounds(s.internodes, lo, hi);
+    return hi[2] - lo[2];
+}
+
+bool same_skeleton(const spec::TreeSpec& a, const spec::TreeSpec& b) {
+    if (a.internodes.size() != b.internodes.size()) return false;
+    for (size_t i = 0; i < a.internodes.size(); ++i) {
+        const auto &x = a.internodes[i], &y = b.internodes[i];
+        if (x.start != y.start || x.end != y.end || x.base_radius != y.base_radius || x.parent != y.parent) return false;
+    }
+    return true;
+}
+
+}  // namespace
+
+// The issue names ten species, each with its division and bark type.
+TEST(Species, TheTenNamedPresetsWithDivisionAndBark) {
+    const std::map<std::string, std::pair<std::string, std::string>> want = {
+        {"quaking-aspen", {"angiosperm", "spotted"}},  {"paper-birch", {"angiosperm", "spotted"}},
+        {"red-alder", {"angiosperm", "spotted"}},      {"sugar-maple", {"angiosperm", "ribbon"}},
+        {"white-oak", {"angiosperm", "ribbon"}},       {"eastern-redcedar", {"gymnosperm", "ribbon"}},
+        {"coast-redwood", {"gymnosperm", "ribbon"}},   {"white-mulberry", {"angiosperm", "ribbon"}},
+        {"lombardy-poplar", {"angiosperm", "ribbon"}}, {"douglas-fir", {"gymnosperm", "ribbon"}}};
+    EXPECT_EQ(species::all().size(), want.size());
+    for (const auto& [name, db] : want) {
+        const species::Species* s = species::find(name);
+        ASSERT_NE(s, nullptr) << name;
+        EXPECT_EQ(s->division, db.first) << name;
+        EXPECT_EQ(s->bark, db.second) << name;
+        EXPECT_FALSE(s->habit.empty());
+        EXPECT_FALSE(s->scientific_name.empty());
+    }
+    EXPECT_EQ(species::find("Quaking-Aspen"), nullptr);  // names are exact
+    EXPECT_EQ(species::sha256().size(), 64u);
+}
+
+// Every preset, for several seeds: a tree of hundreds to a few thousand internodes, metres
+// tall, every radius at least 1.5 of the preset's voxels (no branch thinner than the
+// sampling), reproducible by seed, and different seeds give different trees.
+TEST(Species, EveryPresetDrawsAReproducibleTree) {
+    for (const species::Species& s : species::all()) {
+        SCOPED_TRACE(s.name);
+        std::vector<spec::TreeSpec> trees;
+        for (int seed : {1, 2, 3, 4}) {
+            const spec::TreeSpec t = parse({{"species", s.name}, {"seed", seed}});
+            ASSERT_TRUE(t.species.has_value());
+            EXPECT_EQ(t.species->name, s.name);
+            EXPECT_EQ(t.species->division, s.division);
+            EXPECT_EQ(t.species->bark, s.bark);
+            EXPECT_GE(t.internodes.size(), 200u);
+            EXPECT_LE(t.internodes.size(), 5000u);
+            EXPECT_GT(height(t), 2.5);
+            EXPECT_LT(height(t), 15.0);
+            double rmin = 1e9;
+            for (const auto& n : t.internodes) rmin = std::min({rmin, n.base_radius, n.tip_radius});
+            EXPECT_GE(rmin, 1.5 * t.mesh.voxel_size);
+            EXPECT_EQ(t.model.type, s.model.value("type", "blobtree"));
+            trees.push_back(t);
+        }
+        EXPECT_TRUE(same_skeleton(trees[0], parse({{"species", s.name}, {"seed", 1}})));
+        int distinct = 0;
+        for (size_t i = 1; i < trees.size(); ++i) distinct += !same_skeleton(trees[0], trees[i]);
+        EXPECT_GE(distinct, 2) << "seeds should give different trees";
+    }
+}
+
+TEST(Species, SeedDefaultsToOne) {
+    EXPECT_TRUE(same_skeleton(parse({{"species", "white-oak"}}), parse({{"species", "white-oak"}, {"seed", 1}})));
+}
+
+TEST(Species, LsystemMembersOverrideThePreset) {
+    const spec::TreeSpec full = parse({{"species", "douglas-fir"}, {"seed", 5}});
+    // fewer iterations: a younger, smaller tree
+    const spec::TreeSpec young = parse({{"species", "douglas-fir"}, {"seed", 5}, {"lsystem", {{"iterations", 8}}}});
+    EXPECT_LT(young.internodes.size(), full.internodes.size() / 2);
+    EXPECT_LT(height(young), height(full));
+    // one define changed, the others kept: a wider lateral angle spreads the crown
+    const spec::TreeSpec flat =
+        parse({{"species", "douglas-fir"}, {"seed", 5}, {"lsystem", {{"defines", {{"a0", 89}}}}}});
+    EXPECT_EQ(flat.internodes.size(), full.internodes.size());
+    EXPECT_FALSE(same_skeleton(flat, full));
+    // lsystem.seed works as the top-level seed does
+    EXPECT_TRUE(same_skeleton(full, parse({{"species", "douglas-fir"}, {"lsystem", {{"seed", 5}}}})));
+    // the turtle: thicker initial width
+    const spec::TreeSpec thick =
+        parse({{"species", "douglas-fir"}, {"seed", 5}, {"lsystem", {{"defines", {{"w0", 0.5}}}}}});
+    EXPECT_GT(thick.internodes[0].base_radius, full.internodes[0].base_radius);
+}
+
+TEST(Species, ModelAndMeshOverrideThePreset) {
+    const spec::TreeSpec oak = parse({{"species", "white-oak"}});
+    EXPECT_EQ(oak.model.type, "blobtree");
+    EXPECT_EQ(oak.model.junction, "ridge");
+    EXPECT_DOUBLE_EQ(oak.model.bend, 12);
+    EXPECT_DOUBLE_EQ(oak.mesh.voxel_size, 0.015);
+    const spec::TreeSpec smooth = parse({{"species", "white-oak"}, {"model", {{"junction", "smooth"}}},
+                                         {"mesh", {{"voxel_size", 0.03}}}});
+    EXPECT_EQ(smooth.model.junction, "smooth");
+    EXPECT_DOUBLE_EQ(smooth.model.bend, 12);  // kept from the preset
+    EXPECT_DOUBLE_EQ(smooth.mesh.voxel_size, 0.03);
+    // Another model type replaces the preset's model; cone-blend takes the species' division.
+    const spec::TreeSpec fir = parse({{"species", "douglas-fir"}, {"model", {{"type", "cone-blend"}}}});
+    EXPECT_EQ(fir.model.type, "cone-blend");
+    EXPECT_EQ(fir.model.division, "gymnosperm");
+    const spec::TreeSpec oak_cb = parse({{"species", "white-oak"}, {"model", {{"type", "cone-blend"}}}});
+    EXPECT_EQ(oak_cb.model.division, "angiosperm");
+    const spec::TreeSpec fir_up =
+        parse({{"species", "douglas-fir"}, {"model", {{"type", "cone-blend"}, {"division", "angiosperm"}}}});
+    EXPECT_EQ(fir_up.model.division, "angiosperm");
+}
+
+TEST(Species, WithAnExplicitSkeletonGivesModelDefaultsOnly) {
+    const json skel = {{"internodes", json::array({{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}},
+                                                     {"end", {0, 0, 1}}, {"base_radius", 0.1}, {"tip_radius", 0.08}}})}};
+    const spec::TreeSpec t = parse({{"species", "white-oak"}, {"skeleton", skel}});
+    EXPECT_EQ(t.internodes.size(), 1u);
+    EXPECT_EQ(t.model.junction, "ridge");
+    EXPECT_EQ(t.species->bark, "ribbon");
+    expect_problem([&] { parse({{"species", "white-oak"}, {"skeleton", skel}, {"seed", 2}}); }, "invalid-spec",
+                   "own skeleton", "/seed");
+}
+
+TEST(Species, Errors) {
+    expect_problem([] { parse({{"species", "baobab"}}); }, "invalid-spec", "known species: quaking-aspen", "/species");
+    expect_problem([] { parse({{"species", 7}}); }, "invalid-spec", "must be a string", "/species");
+    expect_problem([] { parse({{"seed", 3}, {"lsystem", {{"axiom", "F"}, {"productions", json::array()}, {"iterations", 0}}}}); },
+                   "invalid-spec", "goes with \"species\"", "/seed");
+    expect_problem([] { parse({{"species", "white-oak"}, {"seed", -1}}); }, "invalid-spec", "out of range", "/seed");
+    expect_problem([] { parse({{"species", "white-oak"}, {"seed", "x"}}); }, "invalid-spec", "integer", "/seed");
+    expect_problem([] { parse({{"species", "white-oak"}, {"seed", 1}, {"lsystem", {{"seed", 2}}}}); }, "invalid-spec",
+                   "give the seed once", "/seed");
+    // Overrides are validated like any request member, with their own pointers.
+    expect_problem([] { parse({{"species", "white-oak"}, {"lsystem", {{"iterations", 65}}}}); }, "invalid-spec", "range",
+                   "/lsystem/iterations");
+    expect_problem([] { parse({{"species", "white-oak"}, {"model", {{"junction", "zigzag"}}}}); }, "invalid-spec", "zigzag",
+                   "/model/junction");
+    expect_problem([] { parse({{"species", "white-oak"}, {"lsystem", {{"colour", 1}}}}); }, "invalid-spec", "unknown field",
+                   "/lsystem/colour");
+    // Growing a preset past the limits is refused while expanding, naming the iterations.
+    expect_problem([] { parse({{"species", "sugar-maple"}, {"lsystem", {{"iterations", 40}}}}); }, "limit-exceeded", "",
+                   "/lsystem/iterations");
+}
+
+// A preset tree through the real engine (coarser voxels to keep CI quick): a valid,
+// closed mesh for one preset of each L-system form.
+TEST(Species, PresetsMeshIntoValidSurfaces) {
+    auto engine = Engine::create_default();
+    for (const char* name : {"coast-redwood", "white-oak", "paper-birch"}) {
+        SCOPED_TRACE(name);
+        const json doc = {{"species", name}, {"seed", 2}, {"mesh", {{"voxel_size", 0.03}}},
+                          {"lsystem", {{"defines", {{"wmin", 0.1}}}}}};
+        const MeshResult r = engine->run_text(doc.dump(), {});
+        EXPECT_GT(r.internodes, 200u);
+        EXPECT_VALID_CROWN_MESH(r.mesh);  // crossing branches join into handles
+        EXPECT_GT(r.hi[2] - r.lo[2], 2.5);
+    }
+}
