@@ -19,22 +19,82 @@
 #undef CM_V
 #undef CM_FN
 
+/* Step culling: bit j of the result is set where cone item I (a CONE slot or a BENT_CONE
+ * pair) is exactly zero at every voxel of step j, for 16 steps whose voxels lie in the
+ * balls of radius rs around (sx, sy, sz). mag0 + the item's coordinates bound the size
+ * of the coordinates, for the rounding margin.
+ * A cone slot's field is zero where the distance d that cone_field measures is at least
+ * its support R, and d >= |x - segment| - r_max (|x - segment|^2 = ax^2 + h^2 and
+ * h <= dr + r(t)), so the item is zero on the ball where |centre - segment| >= r_max + R
+ * + rs. A BENT_CONE's d is at least the distance to its circle (radius R_b around C, in
+ * the bend plane) minus r_max, at any angle, so the same test holds with the circle in
+ * place of the segment. The margin (1e-4 relative, 1e-5 of the coordinates' size) is far
+ * above the float rounding of the test and of the voxels' own field, which is therefore
+ * exactly 0 (u = max(1 - d^2 / R^2, 0) = 0) on every voxel of a culled step. */
+inline uint far_bits16(const float16 sx, const float16 sy, const float16 sz, const float rs, const float mag0,
+                       __global const float* I)
+{
+    const float reach0 = (I[9] > I[9] + I[11] ? I[9] : I[9] + I[11]) + 1.0f / sqrt(I[10]) + rs;
+    float16 d2;
+    float mag;
+    if ((int)I[3] == CM_OP_BENT_CONE) {
+        __global const float* B = I + CM_PRIM_STRIDE;
+        const float16 dx = sx - B[0], dy = sy - B[1], dz = sz - B[2];
+        const float16 X = dx * B[4] + dy * B[5] + dz * B[6];
+        const float16 Y = dx * B[8] + dy * B[9] + dz * B[10];
+        const float16 Z = dx * B[12] + dy * B[13] + dz * B[14];
+        const float16 l = sqrt(X * X + Y * Y) - B[7];
+        d2 = l * l + Z * Z;
+        mag = mag0 + fabs(B[0]) + fabs(B[1]) + fabs(B[2]) + B[7];
+        /* Past an end by the angle alpha (field.h) the field is 0: its distance is at least
+         * R alpha there. The half-spaces past the planes through the bend's axis at the
+         * angles -alpha and Theta + alpha (angles of at most 180 degrees beyond, all at
+         * least alpha from the arc: Theta + 2 alpha < pi) hold such points; planes are
+         * 1-Lipschitz, so a ball of radius rs that lies in one is zero. */
+        const float pr = rs * 1.0001f + 1e-5f * (1.0f + mag);
+        const float16 s0 = X * I[13] + Y * I[14], s1 = X * I[15] - Y * B[11];
+        const int16 past = isless(s0 + pr, (float16)(0.0f)) | isless(s1 + pr, (float16)(0.0f));
+        d2 = select(d2, (float16)(INFINITY), past);
+    } else {
+        const float16 dx = sx - I[0], dy = sy - I[1], dz = sz - I[2];
+        const float16 t = clamp((dx * I[4] + dy * I[5] + dz * I[6]) * I[7], 0.0f, 1.0f);
+        const float16 ex = dx - t * I[4], ey = dy - t * I[5], ez = dz - t * I[6];
+        d2 = ex * ex + ey * ey + ez * ez;
+        mag = mag0 + fabs(I[0]) + fabs(I[1]) + fabs(I[2]) + I[8];
+    }
+    const float reach = reach0 * 1.0001f + 1e-5f * (1.0f + mag);
+    const int16 bits = isgreaterequal(d2, (float16)(reach * reach)) &
+                       (int16)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768);
+    const int8 b8 = bits.lo | bits.hi;
+    const int4 b4 = b8.lo | b8.hi;
+    const int2 b2 = b4.lo | b4.hi;
+    return (uint)(b2.x | b2.y);
+}
+
 /* Evaluates the program's output (kernels/field.h) on the 512 voxels of each brick; one work-item per brick.
  * The brick is walked in 32 steps of 16 voxels: step l covers x = l / 4 and
  * y = 2 (l % 4) + {0, 1}, z = 0..7, so its 16 outputs are contiguous in OpenVDB leaf
  * order (offset = x * 64 + y * 8 + z) and one vstore16 writes them. A whole brick per
  * work-item amortises the per-work-item and per-work-group costs of CPU devices over
  * the few primitives a brick typically sees.
+ * A summed program with cull set runs term by term over the 32 steps instead, and skips
+ * the steps (and, in PCM terms, the items) where a cone item is exactly zero on all 16
+ * voxels (far_bits16): most items reach only part of a brick. Its steps are blocks of
+ * 2 x 2 x 4 voxels (x = 2 (l / 8) + {0, 1}, y = 2 (l / 2 % 4) + {0, 1}, z = 4 (l % 2) +
+ * 0..3), which fit in smaller balls than a 1 x 2 x 8 row and so cull more. The sums are
+ * taken in the same order, the voxels' coordinates are the same floats, and a skipped
+ * item or term is exactly 0, so the values are the same.
  *   origins:  brick origin voxel coordinates (x, y, z, unused), one int4 per brick
  *   begin:    CSR offsets into list, nbricks + 1 entries
  *   list:     term slot indices per brick
  *   h:        voxel size; voxel (i, j, k) sits at (i h, j h, k h)
  *   combine:  CM_COMBINE_SUM or CM_COMBINE_MIN; band: the clamp of a min-combined field
- *   out:      512 floats per brick */
+ *   out:      512 floats per brick
+ *   cull:     1: step culling (summed programs), 0: every item on every step */
 __kernel void eval_bricks(__global const float* prims, __global const int4* origins,
                           __global const uint* begin, __global const uint* list,
                           const float h, const uint nbricks, const uint combine,
-                          const float band, __global float* out)
+                          const float band, __global float* out, const uint cull)
 {
     const uint brick = get_global_id(0);
     if (brick >= nbricks) return;
@@ -43,11 +103,90 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
     const float16 yoff = (float16)(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
     const float16 zoff = (float16)(0, 1, 2, 3, 4, 5, 6, 7, 0, 1, 2, 3, 4, 5, 6, 7);
     const float16 vz = ((float16)((float)o.z) + zoff) * h;
+    if (!cull || combine != CM_COMBINE_SUM) {
+        for (uint lane = 0; lane < 32u; ++lane) {
+            const float16 vx = (float16)((float)(o.x + (int)(lane >> 2)) * h);
+            const float16 vy = ((float16)((float)(o.y + (int)((lane & 3u) * 2u))) + yoff) * h;
+            const float16 f = program_field_16(vx, vy, vz, prims, list, b0, b1, combine, band);
+            vstore16(f, brick * 32u + lane, out);
+        }
+        return;
+    }
+    /* Step l's centre is at (2 (l / 8) + 1/2, 2 (l / 2 % 4) + 1/2, 4 (l % 2) + 3/2) voxels;
+     * the ball of radius sqrt(1/4 + 1/4 + 9/4) voxels holds its 2 x 2 x 4 voxels. */
+    const float16 cxo = (float16)(0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 0.5f, 2.5f, 2.5f, 2.5f, 2.5f, 2.5f, 2.5f,
+                                  2.5f, 2.5f);
+    const float16 cyo = (float16)(0.5f, 0.5f, 2.5f, 2.5f, 4.5f, 4.5f, 6.5f, 6.5f, 0.5f, 0.5f, 2.5f, 2.5f, 4.5f, 4.5f,
+                                  6.5f, 6.5f);
+    const float16 czo = (float16)(1.5f, 5.5f, 1.5f, 5.5f, 1.5f, 5.5f, 1.5f, 5.5f, 1.5f, 5.5f, 1.5f, 5.5f, 1.5f, 5.5f,
+                                  1.5f, 5.5f);
+    const float16 sx0 = ((float16)((float)o.x) + cxo) * h, sx1 = ((float16)((float)(o.x + 4)) + cxo) * h;
+    const float16 sy = ((float16)((float)o.y) + cyo) * h, sz = ((float16)((float)o.z) + czo) * h;
+    const float rs = 1.6584f * h;
+    const float mag0 = fabs((float)o.x * h) + fabs((float)o.y * h) + fabs((float)o.z * h) + 8.0f * h;
+    /* voxel v of a step: (v / 8, v / 4 % 2, v % 4) from the step's first corner */
+    const float16 xo = (float16)(0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1);
+    const float16 yo = (float16)(0, 0, 0, 0, 1, 1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 1);
+    const float16 zo = (float16)(0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3, 0, 1, 2, 3);
+#define CM_FAR32(I) (far_bits16(sx0, sy, sz, rs, mag0, (I)) | (far_bits16(sx1, sy, sz, rs, mag0, (I)) << 16))
+#define CM_VX(l) (((float16)((float)(o.x + (int)(2u * ((l) >> 3))))  + xo) * h)
+#define CM_VY(l) (((float16)((float)(o.y + (int)(2u * (((l) >> 1) & 3u)))) + yo) * h)
+#define CM_VZ(l) (((float16)((float)(o.z + (int)(4u * ((l) & 1u)))) + zo) * h)
+    float16 acc[32];
+    for (uint lane = 0; lane < 32u; ++lane) acc[lane] = (float16)(0.0f);
+    for (uint i = b0; i < b1; ++i) {
+        __global const float* P = prims + (size_t)list[i] * CM_PRIM_STRIDE;
+        const int op = (int)P[3];
+        if (op == CM_OP_CONE) {
+            const uint zero = CM_FAR32(P);
+            for (uint lane = 0; lane < 32u; ++lane)
+                if (!((zero >> lane) & 1u)) acc[lane] += cone_field_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P);
+        } else if (op == CM_OP_BENT_CONE) {
+            const uint zero = CM_FAR32(P);
+            for (uint lane = 0; lane < 32u; ++lane)
+                if (!((zero >> lane) & 1u)) acc[lane] += bent_field_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P);
+        } else if (op == CM_OP_PCM2) {
+            __global const float* I0 = P + CM_PRIM_STRIDE;
+            __global const float* I1 = I0 + ((int)I0[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE;
+            const uint z0 = CM_FAR32(I0), z1 = CM_FAR32(I1);
+            /* zero: both items, or the only member */
+            const uint zero = z0 & ((int)P[0] == 2 ? z1 : 0xFFFFFFFFu);
+            for (uint lane = 0; lane < 32u; ++lane)
+                if (!((zero >> lane) & 1u))
+                    acc[lane] += pcm2_field_z_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P, (int)((z0 >> lane) & 1u),
+                                                 (int)((z1 >> lane) & 1u));
+        } else if (op == CM_OP_PCMN) {
+            uint z[CM_EXPR_STACK];
+            const int m = (int)P[0];
+            uint zero = 0xFFFFFFFFu;
+            __global const float* I = P + CM_PRIM_STRIDE;
+            for (int k = 0; k < m; ++k) {
+                z[k] = CM_FAR32(I);
+                zero &= z[k];
+                I += ((int)I[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE;
+            }
+            for (uint lane = 0; lane < 32u; ++lane)
+                if (!((zero >> lane) & 1u)) {
+                    uint zm = 0u;
+                    for (int k = 0; k < m; ++k) zm |= ((z[k] >> lane) & 1u) << k;
+                    acc[lane] += pcmn_field_z_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P, zm);
+                }
+        } else {
+            for (uint lane = 0; lane < 32u; ++lane) acc[lane] += term_field_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P);
+        }
+    }
+#undef CM_FAR32
+#undef CM_VX
+#undef CM_VY
+#undef CM_VZ
     for (uint lane = 0; lane < 32u; ++lane) {
-        const float16 vx = (float16)((float)(o.x + (int)(lane >> 2)) * h);
-        const float16 vy = ((float16)((float)(o.y + (int)((lane & 3u) * 2u))) + yoff) * h;
-        const float16 f = program_field_16(vx, vy, vz, prims, list, b0, b1, combine, band);
-        vstore16(f, brick * 32u + lane, out);
+        const float16 f = CM_ISO - acc[lane];
+        /* the step's four runs of 4 voxels along z, at x * 64 + y * 8 + z in the leaf */
+        const uint q = brick * 128u + (lane >> 3) * 32u + ((lane >> 1) & 3u) * 4u + (lane & 1u);
+        vstore4(f.s0123, q, out);
+        vstore4(f.s4567, q + 2u, out);
+        vstore4(f.s89ab, q + 16u, out);
+        vstore4(f.scdef, q + 18u, out);
     }
 }
 

@@ -45,7 +45,11 @@
  *              start), [12..14] e_z = e_r x e_t, [7] R the circle's radius. A point x
  *              maps to (R atan2(d.e_t, d.e_r), |d_rt| - R, d.e_z), d = x - C, d_rt its
  *              part in the bend plane. Slot 0 [12] holds v at the base; u is measured
- *              from e_r (the outside of the bend).
+ *              from e_r (the outside of the bend). For eval.cl's step culling: slot 0
+ *              [13], [14] = sin, cos of alpha, [15] and slot 1 [11] = sin, cos of
+ *              Theta + alpha, Theta = L / R the arc's angle and alpha >= (its Wyvill
+ *              support) / R an angle past either end beyond which the field is 0 (all
+ *              four 0: no such test).
  *   HALFSPACE  [0..2] p on the plane, [4..6] unit normal n (out of the kept side),
  *              [7] 1 / rho: pushes clamp(iso (1 - (x - p).n / rho), 0, 1)
  *   SUM, MIN, MAX, DIFF   binary operators on the two top values
@@ -62,6 +66,11 @@
  *   [4] w, [5] k, [6] the bulge's
  *   maximum, then two items, each a CONE slot or a BENT_CONE pair. Same value as the
  *   EXPR [item, item, PCM(m, 2 - m)].
+ *
+ * CM_OP_PCMN (summed): PCM of m >= 3 members without contacts, in a private array:
+ *   header [0] m, [1] the items' slot count, [2] 1 if an item is a BENT_CONE, [4] w,
+ *   [5] k, [6] the bulge's maximum, then m items, each a CONE slot or a BENT_CONE pair.
+ *   Same value as the EXPR [item, ..., item, PCM(m, 0)].
  *
  * Output of the kernels, negative inside (the OpenVDB level-set convention):
  *   CM_COMBINE_SUM: CM_ISO - sum of terms (the surface is where the sum equals CM_ISO)
@@ -92,7 +101,8 @@
     X(SCALE, 10, 1)    /* top *= w (w < 0: a negative-field primitive) */              \
     X(PCM, 11, 1)      /* pop m members then n contacts; push their precise contact */ \
     X(BENT_CONE, 12, 2) /* push a Wyvill cone under a Barr bend warp */           \
-    X(PCM2, 13, 1)     /* a term: PCM of two cone items without the stack machine */
+    X(PCM2, 13, 1)     /* a term: PCM of two cone items without the stack machine */ \
+    X(PCMN, 14, 1)     /* a term: PCM of 3 or more member cone items, no stack machine */
 
 #define CM_DEFINE_OP(name, num, slots) CM_OP_##name = num,
 enum { CM_OPCODES(CM_DEFINE_OP) CM_OP_COUNT_ };

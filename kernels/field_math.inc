@@ -101,7 +101,8 @@ CM_INLINE CM_V CM_FN(cb_pair_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const f
  * C1 everywhere: value and slope (-1) agree at s = 0, value and slope 0 at s = -w. */
 CM_INLINE CM_V CM_FN(pcm_deform)(CM_V s, float w, float k)
 {
-    CM_V u = cm_clamp(s / w, -1.0f, 0.0f);
+    /* s * (1 / w): one scalar division per call instead of a vector division per lane */
+    CM_V u = cm_clamp(s * (1.0f / w), -1.0f, 0.0f);
     CM_V q = (1.0f + u) * (1.0f + u);
     return w * q * (k * u * u - u) - cm_fmax(s, 0.0f);
 }
@@ -111,7 +112,8 @@ CM_INLINE CM_V CM_FN(pcm_deform)(CM_V s, float w, float k)
 CM_INLINE CM_V CM_FN(fast_atan2)(CM_V y, CM_V x)
 {
     CM_V ax = cm_fabs(x), ay = cm_fabs(y);
-    CM_V a = cm_fmin(ax, ay) / cm_fmax(cm_fmax(ax, ay), 1e-30f);
+    /* min and max as maxps / minps (no NaN handling: x and y are never NaN) */
+    CM_V a = cm_select(ay, ax, ax < ay) / cm_fmax(cm_select(ay, ax, ax > ay), 1e-30f);
     CM_V s = a * a;
     CM_V r = ((-0.0464964749f * s + 0.15931422f) * s - 0.327622764f) * s * a + a;
     r = cm_select(r, 1.57079632679f - r, ay > ax);
@@ -131,6 +133,28 @@ CM_INLINE void CM_FN(bend_unwarp)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
     *lz = dx * B[12] + dy * B[13] + dz * B[14];
 }
 
+/* A BENT_CONE item's field (slot 0 I, slot 1 I + 16): the Wyvill cone in the bend's
+ * unbent frame, with the frame's known form folded in. bend_unwarp followed by cone_field
+ * on slot 0 (a = 0, b - a = (L, 0, 0)) computes the same values: the unbent point is
+ * (R phi, rho - R, z), its axial parameter R phi / L and its distance to the axis line
+ * sqrt((rho - R)^2 + z^2) (cone_field's extra term there is rounding noise, 0 exactly). */
+CM_INLINE CM_V CM_FN(bent_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* I)
+{
+    CM_GLOBAL const float* B = I + CM_PRIM_STRIDE;
+    CM_V dx = px - B[0], dy = py - B[1], dz = pz - B[2];
+    CM_V X = dx * B[4] + dy * B[5] + dz * B[6];
+    CM_V Y = dx * B[8] + dy * B[9] + dz * B[10];
+    CM_V Z = dx * B[12] + dy * B[13] + dz * B[14];
+    CM_V traw = CM_FN(fast_atan2)(Y, X) * (B[7] * I[4] * I[7]);
+    CM_V t = cm_clamp(traw, 0.0f, 1.0f);
+    CM_V ly = cm_sqrt(X * X + Y * Y) - B[7];
+    CM_V h = cm_sqrt(ly * ly + Z * Z);
+    CM_V dr = cm_fmax(h - (I[9] + t * I[11]), 0.0f);
+    CM_V ax = (traw - t) * I[8];
+    CM_V u = cm_fmax(1.0f - (ax * ax + dr * dr) * I[10], 0.0f);
+    return u * u * u;
+}
+
 /* An EXPR term (field.h): its postfix instructions over a private stack. */
 CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H)
 {
@@ -143,9 +167,7 @@ CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
         if (op == CM_OP_CONE) {
             st[sp++] = CM_FN(cone_field)(px, py, pz, I);
         } else if (op == CM_OP_BENT_CONE) {
-            CM_V lx, ly, lz;
-            CM_FN(bend_unwarp)(px, py, pz, I + CM_PRIM_STRIDE, &lx, &ly, &lz);
-            st[sp++] = CM_FN(cone_field)(lx, ly, lz, I);
+            st[sp++] = CM_FN(bent_field)(px, py, pz, I);
             ++k;
             I += CM_PRIM_STRIDE;
         } else if (op == CM_OP_HALFSPACE) {
@@ -204,37 +226,100 @@ CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
     return st[0];
 }
 
-/* One cone item (CONE or BENT_CONE) of a PCM2 term. */
+/* One cone item (CONE or BENT_CONE) of a PCM2 or PCMN term. */
 CM_INLINE CM_V CM_FN(cone_item)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* I)
 {
-    CM_V x = px, y = py, z = pz;
-    if ((int)I[3] == CM_OP_BENT_CONE) CM_FN(bend_unwarp)(px, py, pz, I + CM_PRIM_STRIDE, &x, &y, &z);
-    return CM_FN(cone_field)(x, y, z, I);
+    if ((int)I[3] == CM_OP_BENT_CONE) return CM_FN(bent_field)(px, py, pz, I);
+    return CM_FN(cone_field)(px, py, pz, I);
 }
 
-/* PCM of two values in registers (the EXPR PCM instruction's math for m + n = 2). */
-CM_INLINE CM_V CM_FN(pcm2_combine)(CM_V f0, CM_V f1, CM_GLOBAL const float* H)
+/* Maximum and minimum of two values as x86 maxps / minps compute them (no NaN handling,
+ * which fmax and fmin add; the field has no NaN). */
+CM_INLINE CM_V CM_FN(vmax)(CM_V a, CM_V b) { return cm_select(b, a, a > b); }
+CM_INLINE CM_V CM_FN(vmin)(CM_V a, CM_V b) { return cm_select(b, a, a < b); }
+
+/* PCM of two values in registers (the EXPR PCM instruction's math for m + n = 2);
+ * two: both are members (else f1 is a contact). */
+CM_INLINE CM_V CM_FN(pcm2_combine)(CM_V f0, CM_V f1, int two, CM_GLOBAL const float* H)
 {
     CM_V d0 = CM_FN(pcm_deform)(f0 - CM_ISO, H[4], H[5]);
     CM_V d1 = CM_FN(pcm_deform)(f1 - CM_ISO, H[4], H[5]);
     CM_V q0 = cm_fmin(f0 * (2.0f / CM_ISO), 1.0f);
     CM_V best = f0 + q0 * (2.0f - q0) * d1;
-    if ((int)H[0] == 2) {
+    if (two) {
         CM_V q1 = cm_fmin(f1 * (2.0f / CM_ISO), 1.0f);
-        best = cm_fmax(cm_fmax(best, f1 + q1 * (2.0f - q1) * d0), cm_fmin(f0, f1));
+        best = CM_FN(vmax)(CM_FN(vmax)(best, f1 + q1 * (2.0f - q1) * d0), CM_FN(vmin)(f0, f1));
     }
     return cm_fmax(best, 0.0f);
 }
 
-CM_INLINE CM_V CM_FN(pcm2_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H)
+/* A PCM2 term; z0, z1: the item is known to be exactly zero on every point (eval_bricks'
+ * step culling; 0 elsewhere), so it is not evaluated. PCM with an exactly zero item is the
+ * other item's field (pcm(-iso) = 0; a zero member has presence 0), or 0 where the zero
+ * item is the only member: the same values. */
+CM_INLINE CM_V CM_FN(pcm2_field_z)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H, int z0, int z1)
 {
-    CM_GLOBAL const float* I = H + CM_PRIM_STRIDE;
+    CM_GLOBAL const float* I0 = H + CM_PRIM_STRIDE;
+    CM_GLOBAL const float* I1 = I0 + ((int)I0[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE;
+    const int two = (int)H[0] == 2;
+    if (z0 && (z1 || !two)) return 0.0f;
+    if (z1) return CM_FN(cone_item)(px, py, pz, I0);
+    if (z0) return CM_FN(cone_item)(px, py, pz, I1);
     if ((int)H[2] == 0) /* both items plain cones: no bend test on the way */
-        return CM_FN(pcm2_combine)(CM_FN(cone_field)(px, py, pz, I),
-                                   CM_FN(cone_field)(px, py, pz, I + CM_PRIM_STRIDE), H);
-    CM_V f0 = CM_FN(cone_item)(px, py, pz, I);
-    CM_V f1 = CM_FN(cone_item)(px, py, pz, I + ((int)I[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE);
-    return CM_FN(pcm2_combine)(f0, f1, H);
+        return CM_FN(pcm2_combine)(CM_FN(cone_field)(px, py, pz, I0), CM_FN(cone_field)(px, py, pz, I1), two, H);
+    return CM_FN(pcm2_combine)(CM_FN(cone_item)(px, py, pz, I0), CM_FN(cone_item)(px, py, pz, I1), two, H);
+}
+
+/* A PCMN term: PCM of m >= 3 members (no contacts) in a private array instead of the
+ * EXPR stack machine; the same math as the EXPR PCM instruction. zmask: bit i set where
+ * member i is known to be exactly zero on every point (step culling); those are left
+ * out: an exactly zero member adds pcm(-iso) = 0 to the others and its own candidate,
+ * 0 + 0, is below the result (at least 0); the second-largest member field is unchanged
+ * while two members are left, and with one left the term is that member's field. */
+CM_INLINE CM_V CM_FN(pcmn_field_z)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H, uint zmask)
+{
+    CM_V f[CM_EXPR_STACK];
+    const int m = (int)H[0];
+    int na = 0;
+    CM_GLOBAL const float* I = H + CM_PRIM_STRIDE;
+    for (int i = 0; i < m; ++i) {
+        const int bent = (int)I[3] == CM_OP_BENT_CONE;
+        if (!((zmask >> i) & 1u))
+            f[na++] = bent ? CM_FN(bent_field)(px, py, pz, I) : CM_FN(cone_field)(px, py, pz, I);
+        I += (bent ? 2 : 1) * CM_PRIM_STRIDE;
+    }
+    if (na == 0) return 0.0f;
+    if (na == 1) return f[0];
+    if (na == 2) return CM_FN(pcm2_combine)(f[0], f[1], 1, H);
+    if (na == 3) { /* the loops below for three members, in registers */
+        const CM_V f0 = f[0], f1 = f[1], f2 = f[2];
+        const CM_V d0 = CM_FN(pcm_deform)(f0 - CM_ISO, H[4], H[5]);
+        const CM_V d1 = CM_FN(pcm_deform)(f1 - CM_ISO, H[4], H[5]);
+        const CM_V d2 = CM_FN(pcm_deform)(f2 - CM_ISO, H[4], H[5]);
+        const CM_V dt = d0 + d1 + d2;
+        const CM_V q0 = cm_fmin(f0 * (2.0f / CM_ISO), 1.0f), q1 = cm_fmin(f1 * (2.0f / CM_ISO), 1.0f),
+                   q2 = cm_fmin(f2 * (2.0f / CM_ISO), 1.0f);
+        CM_V best = CM_FN(vmax)((CM_V)0.0f, f0 + q0 * (2.0f - q0) * (dt - d0));
+        best = CM_FN(vmax)(best, f1 + q1 * (2.0f - q1) * (dt - d1));
+        best = CM_FN(vmax)(best, f2 + q2 * (2.0f - q2) * (dt - d2));
+        const CM_V second = CM_FN(vmax)(CM_FN(vmin)(f0, f1), CM_FN(vmin)(CM_FN(vmax)(f0, f1), f2));
+        return CM_FN(vmax)(best, second);
+    }
+    CM_V dv[CM_EXPR_STACK];
+    CM_V dtotal = 0.0f;
+    for (int j = 0; j < na; ++j) {
+        dv[j] = CM_FN(pcm_deform)(f[j] - CM_ISO, H[4], H[5]);
+        dtotal += dv[j];
+    }
+    CM_V best = 0.0f, top = -1e30f, second = -1e30f;
+    for (int i = 0; i < na; ++i) {
+        CM_V fi = f[i];
+        CM_V q = cm_fmin(fi * (2.0f / CM_ISO), 1.0f);
+        best = CM_FN(vmax)(best, fi + q * (2.0f - q) * (dtotal - dv[i]));
+        second = CM_FN(vmax)(second, CM_FN(vmin)(top, fi));
+        top = CM_FN(vmax)(top, fi);
+    }
+    return CM_FN(vmax)(best, second);
 }
 
 /* One term of a program, dispatched on its opcode (uniform across lanes). */
@@ -242,13 +327,10 @@ CM_INLINE CM_V CM_FN(term_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
 {
     const int op = (int)P[3];
     if (op == CM_OP_CONE) return CM_FN(cone_field)(px, py, pz, P);
-    if (op == CM_OP_PCM2) return CM_FN(pcm2_field)(px, py, pz, P);
+    if (op == CM_OP_PCM2) return CM_FN(pcm2_field_z)(px, py, pz, P, 0, 0);
+    if (op == CM_OP_PCMN) return CM_FN(pcmn_field_z)(px, py, pz, P, 0u);
+    if (op == CM_OP_BENT_CONE) return CM_FN(bent_field)(px, py, pz, P);
     if (op == CM_OP_EXPR) return CM_FN(expr_field)(px, py, pz, P);
-    if (op == CM_OP_BENT_CONE) {
-        CM_V lx, ly, lz;
-        CM_FN(bend_unwarp)(px, py, pz, P + CM_PRIM_STRIDE, &lx, &ly, &lz);
-        return CM_FN(cone_field)(lx, ly, lz, P);
-    }
     if (op == CM_OP_CB_PAIR) return CM_FN(cb_pair_field)(px, py, pz, P);
     return CM_FN(cb_cone_field)(px, py, pz, P);
 }
@@ -311,8 +393,8 @@ CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
         CM_FN(cone_uv_acc)(lx, ly, lz, P, 0.0f, 1.0f, 0.0f, wc, ws, wv, w);
         return;
     }
-    if (op != CM_OP_EXPR && op != CM_OP_PCM2) return;
-    const int n = (int)P[op == CM_OP_PCM2 ? 1 : 0]; /* instruction (item) slots */
+    if (op != CM_OP_EXPR && op != CM_OP_PCM2 && op != CM_OP_PCMN) return;
+    const int n = (int)P[op == CM_OP_EXPR ? 0 : 1]; /* instruction (item) slots */
     CM_GLOBAL const float* I = P + CM_PRIM_STRIDE;
     for (int k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
         const int iop = (int)I[3];

@@ -203,6 +203,7 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
             k.setArg(6, cl_uint(sf.combine));
             k.setArg(7, sf.band);
             k.setArg(8, d_out);
+            k.setArg(9, cl_uint(opt.step_culling ? 1 : 0));
             const size_t items = ((cnt + local - 1) / local) * local;
             q.enqueueNDRangeKernel(k, cl::NDRange(b0), cl::NDRange(items), cl::NDRange(local));
             if (opt.progress) {

@@ -81,6 +81,9 @@ struct EvalOptions {
     size_t chunk_bricks = 16384;  // bricks per kernel launch (progress granularity)
     size_t local_size = 16;      // work-group size (work-items; one brick each)
     std::function<void(double fraction)> progress;  // called between chunks, may be empty
+    // Skip cone items that are exactly zero on all 16 voxels of a kernel step
+    // (kernels/field_math.inc item_far). Changes no value; off only to test that.
+    bool step_culling = true;
 };
 
 SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double voxel, const EvalOptions& opt = {});

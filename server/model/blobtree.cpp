@@ -136,6 +136,22 @@ public:
             B[7] = float(bf.R);
             B[8] = float(bf.et[0]); B[9] = float(bf.et[1]); B[10] = float(bf.et[2]);
             B[12] = float(bf.ez[0]); B[13] = float(bf.ez[1]); B[14] = float(bf.ez[2]);
+            // The step culling's planes (field.h, eval.cl far_bits16): past an end by an
+            // angle alpha the field is 0 (its distance is at least R alpha >= its Wyvill
+            // support Rw). alpha covers the kernels' atan2 error (1e-5 rad) with a margin.
+            {
+                const double Rw = 1.0 / std::sqrt(double(s[10]));
+                const double alpha = 1.0002 * Rw / bf.R + 5e-5;
+                const double Theta = bf.arc / bf.R;  // the arc's angle, 2 theta
+                if (Theta + 2 * alpha < 0.95 * kPi) {  // the planes bound only that much (eval.cl)
+                    s[13] = float(std::sin(alpha));
+                    s[14] = float(std::cos(alpha));
+                    s[15] = float(std::sin(Theta + alpha));
+                    B[11] = float(std::cos(Theta + alpha));
+                } else {
+                    s[13] = s[14] = s[15] = B[11] = 0.0f;  // no plane test
+                }
+            }
             slots_.insert(slots_.end(), s, s + 2 * CM_PRIM_STRIDE);
             // The arc, sampled, grown by the support and the sampling's sagitta.
             const double theta = bf.arc / (2 * bf.R);
@@ -234,6 +250,23 @@ public:
             prog_.prims.insert(prog_.prims.end(), h, h + CM_PRIM_STRIDE);
             prog_.prims.insert(prog_.prims.end(), slots_.begin(), slots_.end() - CM_PRIM_STRIDE);
             b.opcode = CM_OP_PCM2;
+            b.instructions = uint32_t(n - 1);
+            prog_.bounds.push_back(b);
+            return;
+        }
+        if (int(last[3]) == CM_OP_PCM && int(last[1]) == 0 && int(last[0]) >= 3 && items_only) {
+            // PCM of three or more members: a PCMN term, without the stack machine.
+            float h[CM_PRIM_STRIDE] = {};
+            h[3] = float(CM_OP_PCMN);
+            h[0] = last[0];
+            h[1] = float(n - 1);
+            h[2] = n - 1 > size_t(last[0]) ? 1.0f : 0.0f;  // a bent item takes two slots
+            h[4] = last[4];
+            h[5] = last[5];
+            h[6] = last[6];
+            prog_.prims.insert(prog_.prims.end(), h, h + CM_PRIM_STRIDE);
+            prog_.prims.insert(prog_.prims.end(), slots_.begin(), slots_.end() - CM_PRIM_STRIDE);
+            b.opcode = CM_OP_PCMN;
             b.instructions = uint32_t(n - 1);
             prog_.bounds.push_back(b);
             return;
@@ -520,11 +553,16 @@ Iv bent_interval(const float* I, const P3& p, double rho) {
     const double Y = d[0] * B[8] + d[1] * B[9] + d[2] * B[10];
     const double R = B[7];
     const P3 local{R * std::atan2(Y, X), std::sqrt(X * X + Y * Y) - R, d[0] * B[12] + d[1] * B[13] + d[2] * B[14]};
-    // The unwarp stretches tangential distances by R / rho_c; where the cone's field
-    // is non-zero rho_c >= R - support (the builder keeps R >= 2 support).
+    // The unwarp stretches tangential distances by R / rho_c (rho_c the distance to the
+    // bend's axis, through C along e_z) and keeps the others; where the cone's field is
+    // non-zero rho_c >= R - support (the builder keeps R >= 2 support), and over the ball
+    // rho_c >= rho_c(p) - rho (it is 1-Lipschitz), so the larger of the two bounds the
+    // stretch. Outside the bend's circle that is below 1: radial distances keep their
+    // scale there, so the stretch is at least 1.
     const double Rw = 1.0 / std::sqrt(double(I[10]));
     const double sup = std::max(double(I[9]), double(I[9]) + I[11]) + Rw;
-    const double stretch = R / std::max(R - sup, 0.5 * R);
+    const double rho_min = std::max({R - sup, 0.5 * R, std::sqrt(X * X + Y * Y) - rho});
+    const double stretch = std::max(1.0, R / rho_min);
     // the kernels' polynomial atan2 is within 1e-5 rad of this one
     return cone_interval(I, local, rho, stretch, 2e-5 * R);
 }
@@ -557,21 +595,35 @@ uint32_t term_slot_on(const FieldProgram& prog, size_t i, const Point& p, double
 std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
     const PrimBounds& b = prog.bounds[i];
     // An EXPR's instructions follow its header; a lone BENT_CONE term is one instruction.
-    const bool expr = b.opcode == CM_OP_EXPR || b.opcode == CM_OP_PCM2;
+    const bool expr = b.opcode == CM_OP_EXPR || b.opcode == CM_OP_PCM2 || b.opcode == CM_OP_PCMN;
     const float* H = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
     const float* I = H + (expr ? CM_PRIM_STRIDE : 0);
     const double c = CM_ISO;
     Iv st[CM_EXPR_STACK];
     int sp = 0;
     const uint32_t n = expr ? b.instructions : 2;
-    auto pcm = [&](int m, int all, double w, double D) {
+    auto pcm = [&](int m, int all, double w, double k, double D) {
         const int base = sp - all;
-        // pcm(s) <= D for s < 0 and <= 0 for s >= 0; pcm(s) >= -max(s, 0).
+        // pcm(s) <= 0 for s >= 0 and pcm(s) >= -max(s, 0). On -w < s < 0 it is
+        // w (1 + u)^2 (k u^2 - u), u = s / w: zero at both ends and unimodal (its slope
+        // w (1 + u) (4 k u^2 + (2 k - 3) u - 1) has one root u* in (-1, 0)), so over
+        // [slo, shi] its largest value is at u* if that lies inside, else at an end of the
+        // interval; D (the largest value, with its margin) bounds it either way.
+        const double ustar = k > 0 ? (-(2 * k - 3) - std::sqrt((2 * k - 3) * (2 * k - 3) + 16 * k)) / (8 * k) : -1.0 / 3.0;
         double dlo[CM_EXPR_STACK], dhi[CM_EXPR_STACK];
         for (int j = 0; j < all; ++j) {
             const double slo = st[base + j].lo - c, shi = st[base + j].hi - c;
             dlo[j] = -std::max(shi, 0.0);
-            dhi[j] = slo >= 0 ? -slo : (shi <= -w ? 0.0 : D);
+            if (slo >= 0) {
+                dhi[j] = -slo;
+            } else if (shi <= -w) {
+                dhi[j] = 0.0;
+            } else {
+                const double ua = std::max(slo / w, -1.0), ub = std::min(shi / w, 0.0);
+                dhi[j] = ua <= ustar && ustar <= ub
+                             ? D
+                             : std::min(D, std::max(pcm_deform(ua * w, w, k), pcm_deform(ub * w, w, k)) + 1e-5);
+            }
         }
         Iv r{-1e300, -1e300};
         for (int a = 0; a < m; ++a) {
@@ -630,10 +682,11 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
             const double a = st[sp - 1].lo * s, z = st[sp - 1].hi * s;
             st[sp - 1] = {std::min(a, z), std::max(a, z)};
         } else if (op == CM_OP_PCM) {
-            pcm(int(I[0]), int(I[0]) + int(I[1]), double(I[4]), double(I[6]) + 1e-6);
+            pcm(int(I[0]), int(I[0]) + int(I[1]), double(I[4]), double(I[5]), double(I[6]) + 1e-6);
         }
     }
-    if (b.opcode == CM_OP_PCM2) pcm(int(H[0]), 2, double(H[4]), double(H[6]) + 1e-6);
+    if (b.opcode == CM_OP_PCM2) pcm(int(H[0]), 2, double(H[4]), double(H[5]), double(H[6]) + 1e-6);
+    if (b.opcode == CM_OP_PCMN) pcm(int(H[0]), int(H[0]), double(H[4]), double(H[5]), double(H[6]) + 1e-6);
     if (st[0].lo == 0.0 && st[0].hi == 0.0) return {0.0, 0.0};  // exactly zero over the ball
     // float rounding of the kernel, a little per instruction
     const double margin = 1e-5 * (1.0 + double(n));

@@ -356,7 +356,8 @@ double prim_distance(const FieldProgram& prog, size_t i, const Point& p) {
 
 void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point& hi) {
     const PrimBounds& b = prog.bounds[i];
-    if (b.opcode == CM_OP_EXPR || b.opcode == CM_OP_BENT_CONE || b.opcode == CM_OP_PCM2) {
+    if (b.opcode == CM_OP_EXPR || b.opcode == CM_OP_BENT_CONE || b.opcode == CM_OP_PCM2 ||
+        b.opcode == CM_OP_PCMN) {
         lo = b.box_lo;
         hi = b.box_hi;
         return;
@@ -377,7 +378,8 @@ void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point&
 
 std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
     const PrimBounds& b = prog.bounds[i];
-    if (b.opcode == CM_OP_EXPR || b.opcode == CM_OP_BENT_CONE || b.opcode == CM_OP_PCM2)
+    if (b.opcode == CM_OP_EXPR || b.opcode == CM_OP_BENT_CONE || b.opcode == CM_OP_PCM2 ||
+        b.opcode == CM_OP_PCMN)
         return expr_bounds(prog, i, p, rho);
     if (b.opcode == CM_OP_CONE) {
         const double d = prim_distance(prog, i, p);

@@ -138,22 +138,32 @@ TEST(DeviceHost, HandWrittenExpressionsMatchHost) {
     const auto s = spec::parse(two);
     const auto cones = model::build(Skeleton::from_spec(s), s.model);
     ASSERT_EQ(cones.size(), 2u);
-    for (int op : {CM_OP_MAX, CM_OP_DIFF, CM_OP_MIN, CM_OP_SUM}) {
+    for (int op : {CM_OP_MAX, CM_OP_DIFF, CM_OP_MIN, CM_OP_SUM, CM_OP_PCM}) {
         SCOPED_TRACE("opcode " + std::to_string(op));
         model::FieldProgram prog;
         prog.combine = CM_COMBINE_SUM;
         float h[CM_PRIM_STRIDE] = {};
         h[3] = float(CM_OP_EXPR);
-        h[0] = 3;
+        h[0] = op == CM_OP_PCM ? 4 : 3;
         prog.prims.insert(prog.prims.end(), h, h + CM_PRIM_STRIDE);
         prog.prims.insert(prog.prims.end(), cones.prims.begin(), cones.prims.begin() + 2 * CM_PRIM_STRIDE);
         float o[CM_PRIM_STRIDE] = {};
         o[3] = float(op);
+        if (op == CM_OP_PCM) {
+            // PCM of two members and a contact (the first cone again): the general PCM
+            // instruction, m + n = 3
+            prog.prims.insert(prog.prims.end(), cones.prims.begin(), cones.prims.begin() + CM_PRIM_STRIDE);
+            o[0] = 2;
+            o[1] = 1;
+            o[4] = 0.5f;
+            o[5] = 10;
+            o[6] = float(model::pcm_bulge_max(0.5, 10));
+        }
         prog.prims.insert(prog.prims.end(), o, o + CM_PRIM_STRIDE);
         model::PrimBounds b;
         b.slot = 0;
         b.opcode = CM_OP_EXPR;
-        b.instructions = 3;
+        b.instructions = op == CM_OP_PCM ? 4 : 3;
         b.box_lo = {-1, -1, -1};
         b.box_hi = {1.5, 1, 2};
         prog.bounds.push_back(b);
@@ -182,7 +192,7 @@ std::set<int> opcodes_in(const model::FieldProgram& prog) {
     for (const auto& b : prog.bounds) {
         const float* P = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
         ops.insert(int(P[3]));
-        if (b.opcode != CM_OP_EXPR && b.opcode != CM_OP_PCM2) continue;
+        if (b.opcode != CM_OP_EXPR && b.opcode != CM_OP_PCM2 && b.opcode != CM_OP_PCMN) continue;
         for (uint32_t k = 1; k <= b.instructions; ++k) ops.insert(int(P[k * CM_PRIM_STRIDE + 3]));
     }
     ops.erase(0);  // continuation slots
@@ -200,11 +210,13 @@ TEST(DeviceHost, TheComparedProgramsUseEveryOpcode) {
 #define CM_EXPECT_OP(name, num, slots) expected.insert(num);
     CM_OPCODES(CM_EXPECT_OP)
 #undef CM_EXPECT_OP
-    // Not made from random trees: MAX and DIFF (no builder emits them yet) and CB_CONE
-    // (single-internode trees); HandWrittenExpressionsMatchHost covers those.
+    // Not made from random trees: MAX and DIFF (no builder emits them yet), CB_CONE
+    // (single-internode trees) and the EXPR PCM instruction (the builder's PCM groups are
+    // PCM2 and PCMN terms); HandWrittenExpressionsMatchHost covers those.
     expected.erase(CM_OP_MAX);
     expected.erase(CM_OP_DIFF);
     expected.erase(CM_OP_CB_CONE);
+    expected.erase(CM_OP_PCM);
     for (int op : expected) EXPECT_TRUE(all.count(op)) << "opcode " << op << " is never compared";
 }
 
@@ -329,4 +341,33 @@ TEST(Runtime, KernelCacheDirectoryIsConfigured) {
     ASSERT_NE(d, nullptr);
     EXPECT_EQ(::access(d, W_OK), 0) << d;
     EXPECT_EQ(rt->kernel_hash().size(), 64u);
+}
+
+// Step culling (kernels/eval.cl far_bits16) skips only cone items that are exactly zero
+// on all 16 voxels of a kernel step: the device's values with and without it are the
+// same, on every model (a PCMN term with fewer members left sums their deformations in
+// another order: float noise).
+TEST(DeviceHost, StepCullingChangesNoValue) {
+    for (size_t mi = 0; mi < models().size(); ++mi)
+        for (uint64_t seed : {11u, 14u}) {
+            SCOPED_TRACE("seed " + std::to_string(seed) + " model " + models()[mi].dump());
+            auto b = build(seed, 40, 0.01, 0.03, models()[mi]);
+            compute::EvalOptions on, off;
+            off.step_culling = false;
+            auto fa = compute::evaluate(*runtime(), b.prog, b.spec.mesh.voxel_size, on);
+            auto fb = compute::evaluate(*runtime(), b.prog, b.spec.mesh.voxel_size, off);
+            ASSERT_EQ(fa.values.size(), fb.values.size());
+            ASSERT_GT(fa.values.size(), 100000u);
+            double worst = 0;
+            size_t differ = 0;
+            for (size_t v = 0; v < fa.values.size(); ++v) {
+                const double d = std::fabs(double(fa.values.data()[v]) - double(fb.values.data()[v]));
+                worst = std::max(worst, d);
+                differ += d > 0;
+            }
+            std::printf("model %zu seed %llu: %zu voxels, %zu differ, max %.3g\n", mi, (unsigned long long)seed,
+                        fa.values.size(), differ, worst);
+            EXPECT_LT(worst, 1e-6);
+            if (models()[mi].value("junction", "") != "ridge") EXPECT_EQ(differ, 0u);  // no PCMN term: bit for bit
+        }
 }

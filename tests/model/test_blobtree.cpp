@@ -281,3 +281,70 @@ TEST(BlobTreeOrgans, BentInternodesKeepTheirEndpoints) {
     const Field f(doc);
     EXPECT_LT(f(0, 0, 2.5), 0.0);  // collinear continuation still straight
 }
+
+// A fork of three branches with ridge junctions is one PCMN term (PCM of its three
+// members in registers); it has the value of the stack machine's EXPR [items, PCM(3, 0)],
+// bent or not. And a BENT_CONE item's specialised field (bent_field) is bend_unwarp
+// followed by cone_field on the unbent frame, within float noise.
+TEST(BlobTreeJunctions, PcmnTermEqualsTheExpressionItReplaces) {
+    const std::array<double, 3> P{0, 0, 1};
+    for (double bend : {0.0, 25.0}) {
+        SCOPED_TRACE("bend " + std::to_string(bend));
+        json doc = {{"skeleton",
+                     {{"internodes",
+                       {node(0, nullptr, {0, 0, 0}, P, 0.12, 0.1), node(1, 0, P, {0.4, 0, 1.8}, 0.07, 0.05),
+                        node(2, 0, P, {-0.4, 0.1, 1.8}, 0.06, 0.04), node(3, 0, P, {0.05, -0.5, 1.7}, 0.05, 0.03)}}}},
+                    {"model", {{"junction", "ridge"}, {"bend", bend}}}};
+        const Field f(doc);
+        const model::PrimBounds* pb = nullptr;
+        for (const auto& b : f.prog.bounds)
+            if (b.opcode == CM_OP_PCMN) pb = &b;
+        ASSERT_NE(pb, nullptr);
+        const float* H = f.prog.prims.data() + size_t(pb->slot) * CM_PRIM_STRIDE;
+        ASSERT_EQ(int(H[0]), 3);
+        EXPECT_EQ(H[2] != 0, bend > 0);
+        // The same term as an EXPR: header, the items, PCM(3 members, 0 contacts).
+        std::vector<float> e(CM_PRIM_STRIDE, 0.0f);
+        e[3] = float(CM_OP_EXPR);
+        e[0] = float(pb->instructions + 1);
+        e.insert(e.end(), H + CM_PRIM_STRIDE, H + (1 + pb->instructions) * CM_PRIM_STRIDE);
+        float pcm[CM_PRIM_STRIDE] = {};
+        pcm[3] = float(CM_OP_PCM);
+        pcm[0] = 3;
+        pcm[4] = H[4];
+        pcm[5] = H[5];
+        pcm[6] = H[6];
+        e.insert(e.end(), pcm, pcm + CM_PRIM_STRIDE);
+        double worst = 0, worst_item = 0, biggest = 0;
+        size_t n = 0;
+        for (int i = 0; i < 40; ++i)
+            for (int j = 0; j < 40; ++j)
+                for (int k = 0; k < 40; ++k) {
+                    const float x = -0.6f + 1.2f * i / 39, y = -0.6f + 1.2f * j / 39, z = 0.7f + 1.2f * k / 39;
+                    const float a = kern::term_field(x, y, z, H), b = kern::term_field(x, y, z, e.data());
+                    worst = std::max(worst, double(std::fabs(a - b)));
+                    biggest = std::max(biggest, double(a));
+                    n += a > 0;
+                    const float* I = H + CM_PRIM_STRIDE;
+                    for (int m = 0; m < 3; ++m) {
+                        const bool bent = int(I[3]) == CM_OP_BENT_CONE;
+                        float ref;
+                        if (bent) {
+                            float lx, ly, lz;
+                            kern::bend_unwarp(x, y, z, I + CM_PRIM_STRIDE, &lx, &ly, &lz);
+                            ref = kern::cone_field(lx, ly, lz, I);
+                        } else {
+                            ref = kern::cone_field(x, y, z, I);
+                        }
+                        worst_item = std::max(worst_item, double(std::fabs(kern::cone_item(x, y, z, I) - ref)));
+                        I += (bent ? 2 : 1) * CM_PRIM_STRIDE;
+                    }
+                }
+        std::printf("bend %g: PCMN vs EXPR over %zu points where the term is > 0 (max %.3f): max |diff| %.3g; items %.3g\n",
+                    bend, n, biggest, worst, worst_item);
+        EXPECT_GT(n, 2000u);
+        EXPECT_GT(biggest, 0.9);
+        EXPECT_LT(worst, 2e-6);
+        EXPECT_LT(worst_item, 1e-5);  // float rounding of the two orders of operations
+    }
+}
