@@ -10,6 +10,14 @@ add_custom_command(
           ${CMAKE_CURRENT_SOURCE_DIR}/eval.cl ${_embedded} eval
   DEPENDS ${CAMBIUM_KERNEL_DEPS} ${PROJECT_SOURCE_DIR}/cmake/embed_kernel.py
   COMMENT "Embedding OpenCL kernels")
-add_library(cambium_kernels STATIC ${_embedded} kernels.hpp)
+# The particle-flow kernels (flow.cl, issue 7) are a second embedded program.
+set(_embedded_flow ${CMAKE_CURRENT_BINARY_DIR}/flow_cl.cpp)
+add_custom_command(
+  OUTPUT ${_embedded_flow}
+  COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/cmake/embed_kernel.py
+          ${CMAKE_CURRENT_SOURCE_DIR}/flow.cl ${_embedded_flow} flow
+  DEPENDS ${CAMBIUM_KERNEL_DEPS} ${PROJECT_SOURCE_DIR}/cmake/embed_kernel.py
+  COMMENT "Embedding OpenCL flow kernels")
+add_library(cambium_kernels STATIC ${_embedded} ${_embedded_flow} kernels.hpp)
 # Host code includes the math headers as "kernels/field_host.h".
 target_include_directories(cambium_kernels PUBLIC ${PROJECT_SOURCE_DIR})

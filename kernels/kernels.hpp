@@ -1,6 +1,9 @@
-// The embedded OpenCL program (flattened eval.cl) and the SHA-256 of its text.
+// The embedded OpenCL programs (flattened eval.cl and flow.cl) and the SHA-256 of their text.
 #pragma once
 namespace cambium::kernels {
 extern const char* const eval_source;
 extern const char* const eval_sha256;
+// The particle-flow kernels (kernels/flow.cl, server/flow).
+extern const char* const flow_source;
+extern const char* const flow_sha256;
 }  // namespace cambium::kernels

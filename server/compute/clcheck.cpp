@@ -1,5 +1,5 @@
-// Builds the embedded OpenCL program on the selected device and prints the build time;
-// exits non-zero with the build log on failure. Run as a build step and by hand:
+// Builds the embedded OpenCL programs (field and flow kernels) on the selected device and
+// prints the build time; exits non-zero with the build log on failure. Run as a build step and by hand:
 //   cambium_clcheck [--list]
 #include <cstdio>
 #include <cstring>
@@ -16,8 +16,12 @@ int main(int argc, char** argv) {
             return 0;
         }
         auto rt = cambium::compute::Runtime::create();
-        std::printf("kernels %.12s built on %s in %.1f ms\n", rt->kernel_hash().c_str(), rt->describe().c_str(),
-                    rt->build_ms());
+        // Runtime::create builds both embedded programs (eval.cl and flow.cl) and throws
+        // with the build log if either fails; check the flow program's kernels exist too.
+        for (const char* k : {"flow_eval", "flow_forces", "flow_integrate", "flow_project", "flow_step"})
+            cl::Kernel(rt->flow_program(), k);
+        std::printf("kernels %.12s and flow kernels %.12s built on %s in %.1f ms\n", rt->kernel_hash().c_str(),
+                    rt->flow_kernel_hash().c_str(), rt->describe().c_str(), rt->build_ms());
         return 0;
     } catch (const std::exception& e) {
         std::fprintf(stderr, "cambium_clcheck: %s\n", e.what());

@@ -128,25 +128,35 @@ std::shared_ptr<Runtime> Runtime::create(const Selector& sel) {
     rt->driver_ = chosen->driver;
     rt->context_ = cl::Context(rt->device_);
     const auto t0 = std::chrono::steady_clock::now();
-    rt->program_ = cl::Program(rt->context_, std::string(kernels::eval_source));
-    try {
-        rt->program_.build({rt->device_}, "-cl-std=CL1.2");
-    } catch (const cl::Error& e) {
-        std::string log;
+    auto build = [&](const char* source, const char* what) {
+        cl::Program prog(rt->context_, std::string(source));
         try {
-            log = rt->program_.getBuildInfo<CL_PROGRAM_BUILD_LOG>(rt->device_);
-        } catch (const cl::Error&) {
-            log = "(build log unavailable)";
+            prog.build({rt->device_}, "-cl-std=CL1.2");
+        } catch (const cl::Error& e) {
+            std::string log;
+            try {
+                log = prog.getBuildInfo<CL_PROGRAM_BUILD_LOG>(rt->device_);
+            } catch (const cl::Error&) {
+                log = "(build log unavailable)";
+            }
+            throw std::runtime_error(std::string("OpenCL program build failed (") + what + ") on " + rt->describe() +
+                                     ": " + cl_error_name(e.err()) + "\n" + log);
         }
-        throw std::runtime_error("OpenCL program build failed on " + rt->describe() + ": " + cl_error_name(e.err()) +
-                                 "\n" + log);
-    }
+        return prog;
+    };
+    rt->program_ = build(kernels::eval_source, "eval.cl");
+    rt->flow_program_ = build(kernels::flow_source, "flow.cl");
     rt->build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     return rt;
 }
 
 const std::string& Runtime::kernel_hash() const {
     static const std::string h = kernels::eval_sha256;
+    return h;
+}
+
+const std::string& Runtime::flow_kernel_hash() const {
+    static const std::string h = kernels::flow_sha256;
     return h;
 }
 

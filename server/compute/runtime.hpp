@@ -2,8 +2,9 @@
 //
 // Contract: Runtime::create() picks a device (Selector), configures a writable PoCL
 // kernel cache directory when the caller has not (POCL_CACHE_DIR), and builds the
-// embedded program; it throws std::runtime_error naming the platform and device, with the
-// full build log, when anything fails. A Runtime is shared by threads: each evaluation
+// embedded programs (the field kernels, eval.cl, and the particle-flow kernels, flow.cl);
+// it throws std::runtime_error naming the platform and device, with the full build log,
+// when anything fails. A Runtime is shared by threads: each evaluation
 // makes its own in-order queue and kernel objects (OpenCL kernels are not thread-safe
 // for clSetKernelArg).
 #pragma once
@@ -43,17 +44,23 @@ public:
     const cl::Context& context() const { return context_; }
     const cl::Device& device() const { return device_; }
     const cl::Program& program() const { return program_; }
+    // The particle-flow kernels (kernels/flow.cl; server/flow).
+    const cl::Program& flow_program() const { return flow_program_; }
     const std::string& platform_name() const { return platform_name_; }
     const std::string& device_name() const { return device_name_; }
     // SHA-256 of the embedded kernel source: part of every cache key.
     const std::string& kernel_hash() const;
-    double build_ms() const { return build_ms_; }
+    // SHA-256 of the embedded flow kernel source: part of the key of anything made by
+    // server/flow (kept apart from kernel_hash so that mesh cache keys do not move with
+    // flow.cl).
+    const std::string& flow_kernel_hash() const;
+    double build_ms() const { return build_ms_; }  // both programs
     std::string describe() const;  // "platform / device (driver)"
 
 private:
     cl::Context context_;
     cl::Device device_;
-    cl::Program program_;
+    cl::Program program_, flow_program_;
     std::string platform_name_, device_name_, driver_;
     double build_ms_ = 0;
 };

@@ -1,0 +1,790 @@
+#include "flow/flow.hpp"
+
+#include <algorithm>
+#include <cassert>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <unordered_map>
+
+#include "flow/flow_host.hpp"
+
+namespace cambium::flow {
+
+namespace {
+
+using V3 = std::array<double, 3>;
+using clock_type = std::chrono::steady_clock;
+
+V3 sub(const V3& a, const V3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+double dot(const V3& a, const V3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+double norm(const V3& a) { return std::sqrt(dot(a, a)); }
+V3 cross(const V3& a, const V3& b) {
+    return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
+V3 scaled(const V3& a, double s) { return {a[0] * s, a[1] * s, a[2] * s}; }
+V3 unit(const V3& a) {
+    const double n = norm(a);
+    return n > 0 ? scaled(a, 1 / n) : V3{0, 0, 1};
+}
+
+// Axial parameter of p on internode n (unclamped).
+double axial(const Internode& n, const V3& p) {
+    const V3 ax = sub(n.end, n.start);
+    const double l2 = dot(ax, ax);
+    return l2 > 0 ? dot(sub(p, n.start), ax) / l2 : 0;
+}
+
+// Distance from p to internode n's skeletal segment: the particle belongs to the nearest
+// axis (the skeleton's Voronoi partition), which near a junction gives the child the part
+// of the parent's surface around the child's base, so a ring that rises past a branch
+// wraps round it and its two ends there meet above it, where Table 1 cuts it.
+double skeleton_metric(const Internode& n, const V3& p) {
+    const double t = std::clamp(axial(n, p), 0.0, 1.0);
+    const V3 ax = sub(n.end, n.start);
+    const V3 c{n.start[0] + t * ax[0], n.start[1] + t * ax[1], n.start[2] + t * ax[2]};
+    return norm(sub(p, c));
+}
+
+uint64_t cell_key(int64_t i, int64_t j, int64_t k) {
+    auto w = [](int64_t v) { return uint64_t(std::clamp<int64_t>(v + (1 << 20), 0, (1 << 21) - 1)); };
+    return (w(i) << 42) | (w(j) << 21) | w(k);
+}
+
+struct Particle {
+    std::array<float, 4> x{}, v{};
+    uint32_t prev = 0, next = 0;
+    int32_t node = 0, limb = 0;
+    uint32_t loop = 0;
+    uint32_t id = 0;  // trail index
+    double arc = 0;   // v
+    float u0 = 0, u = 0;
+    bool fresh = true;  // inserted this step: no drift measured yet, birth point pending
+    bool dead = false;
+    bool lost = false;       // off the surface: removed before the next step
+    size_t good_points = 0;  // trail points verified on the surface (by the next step's drift)
+};
+
+V3 pos3(const Particle& p) { return {p.x[0], p.x[1], p.x[2]}; }
+
+double dist2(const Particle& a, const Particle& b) {
+    double s = 0;
+    for (int k = 0; k < 3; ++k) s += double(a.x[k] - b.x[k]) * double(a.x[k] - b.x[k]);
+    return s;
+}
+
+// Circular mean of two parameters in [0, 1).
+float circular_mid(float a, float b) {
+    float d = b - a;
+    if (d > 0.5f) d -= 1;
+    if (d < -0.5f) d += 1;
+    float m = a + 0.5f * d;
+    if (m < 0) m += 1;
+    if (m >= 1) m -= 1;
+    return m;
+}
+
+// OpenCL buffers of the particle state, grown as needed.
+class Device {
+   public:
+    Device(const compute::Runtime& rt, const model::FieldProgram& prog, const TermCells& cells,
+           const std::vector<float>& segs, const std::array<float, 8>& fp, uint32_t combine)
+        : rt_(rt), q_(rt.context(), rt.device()), k_(rt.flow_program(), "flow_step"), combine_(combine) {
+        auto ro = [&](const void* p, size_t bytes) {
+            return cl::Buffer(rt.context(), CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, std::max<size_t>(bytes, 16),
+                              const_cast<void*>(p));
+        };
+        static const float zero[4] = {};
+        prims_ = prog.prims.empty() ? ro(zero, 16) : ro(prog.prims.data(), prog.prims.size() * 4);
+        begin_ = ro(cells.begin.data(), cells.begin.size() * 4);
+        list_ = cells.list.empty() ? ro(zero, 16) : ro(cells.list.data(), cells.list.size() * 4);
+        segs_ = ro(segs.data(), segs.size() * 4);
+        fp_ = ro(fp.data(), fp.size() * 4);
+    }
+
+    // One step of n particles: in = pos, vel (4 floats each) and the per-particle
+    // indices; out = pos, vel, drift (2 floats each).
+    void step(size_t n, const std::vector<float>& pos, const std::vector<float>& vel, const std::vector<uint32_t>& prev,
+              const std::vector<uint32_t>& next, const std::vector<uint32_t>& seg, const std::vector<uint32_t>& rows,
+              std::vector<float>& pos_out, std::vector<float>& vel_out, std::vector<float>& drift) {
+        reserve(n);
+        q_.enqueueWriteBuffer(pos_, CL_FALSE, 0, n * 16, pos.data());
+        q_.enqueueWriteBuffer(vel_, CL_FALSE, 0, n * 16, vel.data());
+        q_.enqueueWriteBuffer(prev_, CL_FALSE, 0, n * 4, prev.data());
+        q_.enqueueWriteBuffer(next_, CL_FALSE, 0, n * 4, next.data());
+        q_.enqueueWriteBuffer(seg_, CL_FALSE, 0, n * 4, seg.data());
+        q_.enqueueWriteBuffer(rows_, CL_FALSE, 0, n * 4, rows.data());
+        int a = 0;
+        k_.setArg(a++, prims_);
+        k_.setArg(a++, begin_);
+        k_.setArg(a++, list_);
+        k_.setArg(a++, rows_);
+        k_.setArg(a++, pos_);
+        k_.setArg(a++, vel_);
+        k_.setArg(a++, prev_);
+        k_.setArg(a++, next_);
+        k_.setArg(a++, seg_);
+        k_.setArg(a++, segs_);
+        k_.setArg(a++, cl_uint(n));
+        k_.setArg(a++, cl_uint(combine_));
+        k_.setArg(a++, fp_);
+        k_.setArg(a++, pos_out_);
+        k_.setArg(a++, vel_out_);
+        k_.setArg(a++, drift_);
+        const size_t global = (n + 15) / 16 * 16;
+        q_.enqueueNDRangeKernel(k_, cl::NullRange, cl::NDRange(global), cl::NDRange(16));
+        pos_out.resize(n * 4);
+        vel_out.resize(n * 4);
+        drift.resize(n * 2);
+        q_.enqueueReadBuffer(pos_out_, CL_FALSE, 0, n * 16, pos_out.data());
+        q_.enqueueReadBuffer(vel_out_, CL_FALSE, 0, n * 16, vel_out.data());
+        q_.enqueueReadBuffer(drift_, CL_TRUE, 0, n * 8, drift.data());
+    }
+
+   private:
+    void reserve(size_t n) {
+        if (n <= cap_) return;
+        cap_ = std::max<size_t>(n + n / 2, 256);
+        auto rw = [&](size_t bytes) { return cl::Buffer(rt_.context(), CL_MEM_READ_WRITE, bytes); };
+        pos_ = rw(cap_ * 16);
+        vel_ = rw(cap_ * 16);
+        pos_out_ = rw(cap_ * 16);
+        vel_out_ = rw(cap_ * 16);
+        drift_ = rw(cap_ * 8);
+        prev_ = rw(cap_ * 4);
+        next_ = rw(cap_ * 4);
+        seg_ = rw(cap_ * 4);
+        rows_ = rw(cap_ * 4);
+    }
+
+    const compute::Runtime& rt_;
+    cl::CommandQueue q_;
+    cl::Kernel k_;
+    uint32_t combine_;
+    size_t cap_ = 0;
+    cl::Buffer prims_, begin_, list_, segs_, fp_;
+    cl::Buffer pos_, vel_, pos_out_, vel_out_, drift_, prev_, next_, seg_, rows_;
+};
+
+class Simulation {
+   public:
+    Simulation(const compute::Runtime& rt, const model::FieldProgram& prog, const Skeleton& sk, const FlowParams& p)
+        : prog_(prog), sk_(sk), p_(p), nodes_(sk.internodes()) {
+        scale_ = p.scale > 0 ? p.scale : default_scale(sk);
+        res_.stats.scale = scale_;
+        limbs_ = limbs(sk);
+        max_link_ = p.max_link * scale_;
+        min_link_ = p.min_link * scale_;
+        fp_ = kernel_params(p, scale_);
+        // Cells twice the longest link; a particle moves far less than max_link per step
+        // (2 scale / s * 0.01 s), so the lists cover it for the whole step.
+        cells_ = index_terms(prog, 2 * max_link_, max_link_, fp_[CM_FLOW_BAND]);
+        segs_.assign(nodes_.size() * 8, 0.0f);
+        for (size_t i = 0; i < nodes_.size(); ++i)
+            for (int k = 0; k < 3; ++k) {
+                segs_[8 * i + k] = float(nodes_[i].start[k]);
+                segs_[8 * i + 4 + k] = float(nodes_[i].end[k]);
+            }
+        // Candidate internodes for reassignment: itself, parent, children, siblings.
+        cand_.resize(nodes_.size());
+        for (size_t i = 0; i < nodes_.size(); ++i) {
+            auto& c = cand_[i];
+            c.push_back(uint32_t(i));
+            for (uint32_t ch : nodes_[i].children) c.push_back(ch);
+            if (nodes_[i].parent >= 0) {
+                c.push_back(uint32_t(nodes_[i].parent));
+                for (uint32_t s : nodes_[nodes_[i].parent].children)
+                    if (s != i) c.push_back(s);
+            }
+        }
+        reached_.assign(limbs_.terminal.size(), false);
+        depth_.assign(nodes_.size(), 0.0);
+        for (size_t i = 0; i < nodes_.size(); ++i) {  // parents before children? not guaranteed: walk up
+            double d = 0;
+            for (int32_t j = nodes_[i].parent, c = int32_t(i); j >= 0; c = j, j = nodes_[j].parent)
+                d += nodes_[c].parent_t * nodes_[j].length();
+            depth_[i] = d;
+        }
+        device_ = std::make_unique<Device>(rt, prog, cells_, segs_, fp_, prog.combine);
+    }
+
+    FlowResult run() {
+        const auto t0 = clock_type::now();
+        seed_ring();
+        std::vector<float> pos, vel, pos_out, vel_out, drift;
+        std::vector<uint32_t> prev, next, seg, rows;
+        size_t step = 0;
+        while (!ps_.empty()) {
+            if (step >= p_.max_steps) {
+                res_.stats.step_limit_hit = true;
+                break;
+            }
+            const size_t n = ps_.size();
+            pos.resize(4 * n);
+            vel.resize(4 * n);
+            prev.resize(n);
+            next.resize(n);
+            seg.resize(n);
+            rows.resize(n);
+            for (size_t i = 0; i < n; ++i) {
+                const Particle& q = ps_[i];
+                std::copy(q.x.begin(), q.x.end(), pos.begin() + 4 * i);
+                std::copy(q.v.begin(), q.v.end(), vel.begin() + 4 * i);
+                prev[i] = q.prev;
+                next[i] = q.next;
+                seg[i] = uint32_t(q.node);
+                rows[i] = cells_.row(q.x[0], q.x[1], q.x[2]);
+            }
+            const auto tk = clock_type::now();
+            device_->step(n, pos, vel, prev, next, seg, rows, pos_out, vel_out, drift);
+            res_.stats.kernel_seconds += std::chrono::duration<double>(clock_type::now() - tk).count();
+            res_.stats.particle_steps += double(n);
+            for (size_t i = 0; i < n; ++i) {
+                Particle& q = ps_[i];
+                // a particle the projection has lost (off the surface by more than a
+                // quarter of the shortest link, or where the field is flat) leaves its loop
+                if (!(drift[2 * i + 1] > 0) || std::fabs(drift[2 * i]) > 0.25 * min_link_ * drift[2 * i + 1]) {
+                    q.lost = true;
+                    if (p_.trails) res_.trails[q.id].points.resize(q.good_points);
+                    continue;
+                }
+                if (p_.trails) q.good_points = res_.trails[q.id].points.size();  // all on the surface
+                if (!q.fresh) {
+                    const double f = std::fabs(drift[2 * i]);
+                    res_.stats.max_drift = std::max(res_.stats.max_drift, f);
+                    if (drift[2 * i + 1] > 0)
+                        res_.stats.max_drift_distance = std::max(res_.stats.max_drift_distance, f / drift[2 * i + 1]);
+                }
+                double d = 0;
+                for (int k = 0; k < 3; ++k) {
+                    d += double(pos_out[4 * i + k] - q.x[k]) * double(pos_out[4 * i + k] - q.x[k]);
+                    q.x[k] = pos_out[4 * i + k];
+                    q.v[k] = vel_out[4 * i + k];
+                }
+                q.arc += std::sqrt(d);
+            }
+            ++step;
+            res_.stats.steps = step;
+            step_ = step;
+            topology(step);
+        }
+        for (size_t i = 0; i < ps_.size(); ++i) end_trail(ps_[i], false);
+        ps_.clear();
+        res_.stats.tips_total = limbs_.terminal.size();
+        for (size_t l = 0; l < reached_.size(); ++l) {
+            if (reached_[l])
+                ++res_.stats.tips_reached;
+            else
+                res_.stats.unreached_tips.push_back(nodes_[limbs_.terminal[l]].id);
+        }
+        res_.stats.seconds = std::chrono::duration<double>(clock_type::now() - t0).count();
+        return std::move(res_);
+    }
+
+   private:
+    // ---- particles and trails ----
+    Particle make_particle() {
+        Particle q;
+        q.id = uint32_t(res_.stats.particles_total++);
+        if (p_.trails) res_.trails.emplace_back();
+        return q;
+    }
+
+    void record(const Particle& q) {
+        if (!p_.trails) return;
+        Trail& t = res_.trails[q.id];
+        t.particle = q.id;
+        t.u0 = q.u0;
+        t.points.push_back({q.x[0], q.x[1], q.x[2], q.u, float(q.arc), q.loop});
+    }
+
+    void end_trail(const Particle& q, bool at_tip) {
+        if (!p_.trails) return;
+        record(q);
+        res_.trails[q.id].reached_tip = at_tip;
+    }
+
+    // Projects x onto the surface with the host reference; true when it converged.
+    bool project(std::array<float, 4>& x) {
+        float y[3] = {x[0], x[1], x[2]};
+        bool ok = false;
+        for (int round = 0; round < 4 && !ok; ++round) {
+            const uint32_t r = cells_.row(y[0], y[1], y[2]);
+            float g[3];
+            const float f = kern::flow_project_point(y, prog_.prims.data(), cells_.list.data(), cells_.begin[r],
+                                                     cells_.begin[r + 1], prog_.combine, fp_.data(), g);
+            const float gn = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+            ok = gn > 0 && std::fabs(f) / gn < 1e-4 * scale_;
+        }
+        x = {y[0], y[1], y[2], 0};
+        return ok;
+    }
+
+    void seed_ring() {
+        const Internode& root = nodes_[sk_.root()];
+        const V3 axis = sub(root.end, root.start);
+        const double len = norm(axis);
+        const V3 d = unit(axis);
+        const double h = std::min(p_.start_height * scale_, 0.25 * len);
+        const double t = len > 0 ? h / len : 0;
+        const V3 c{root.start[0] + h * d[0], root.start[1] + h * d[1], root.start[2] + h * d[2]};
+        const double r = root.base_radius + t * (root.tip_radius - root.base_radius);
+        V3 e1 = std::fabs(d[0]) < 0.9 ? V3{1, 0, 0} : V3{0, 1, 0};
+        e1 = unit(sub(e1, scaled(d, dot(e1, d))));
+        const V3 e2 = cross(d, e1);
+        const size_t n = std::max<size_t>(3, size_t(std::ceil(2 * M_PI * r / (p_.ring_spacing * scale_))));
+        const uint32_t loop = new_loop();
+        for (size_t k = 0; k < n; ++k) {
+            const double a = 2 * M_PI * double(k) / double(n);
+            const V3 radial{std::cos(a) * e1[0] + std::sin(a) * e2[0], std::cos(a) * e1[1] + std::sin(a) * e2[1],
+                            std::cos(a) * e1[2] + std::sin(a) * e2[2]};
+            const V3 tangent = cross(d, radial);
+            Particle q = make_particle();
+            for (int j = 0; j < 3; ++j) {
+                q.x[j] = float(c[j] + r * radial[j]);
+                q.v[j] = float(p_.initial_speed * scale_ * d[j] + p_.tangential_speed * scale_ * tangent[j]);
+            }
+            project(q.x);
+            q.node = int32_t(sk_.root());
+            q.limb = limbs_.limb_of[q.node];
+            q.loop = loop;
+            q.u0 = float(double(k) / double(n));
+            q.prev = uint32_t((k + n - 1) % n);
+            q.next = uint32_t((k + 1) % n);
+            ps_.push_back(q);
+        }
+        rebuild();
+        births();
+    }
+
+    uint32_t new_loop() {
+        ++res_.stats.loops;
+        return next_loop_++;
+    }
+
+    // ---- topology between steps ----
+    void topology(size_t step) {
+        for (uint32_t i = 0; i < ps_.size(); ++i)
+            if (ps_[i].lost && !ps_[i].dead) {
+                // its trail ends at its last point on the surface
+                if (p_.trails) res_.trails[ps_[i].id].reached_tip = false;
+                if (ps_[i].next != i) unlink_dead(i);
+                ps_[i].dead = true;
+                ++res_.stats.lost;
+            }
+        reassign();
+        merge();
+        split();
+        relink_all();
+        rebuild();
+        stop_loops();
+        rebuild();
+        res_.stats.particles = std::max(res_.stats.particles, ps_.size());
+        births();
+        if (p_.trail_every > 0 && step % size_t(p_.trail_every) == 0)
+            for (const Particle& q : ps_) record(q);
+    }
+
+    void births() {
+        for (Particle& q : ps_)
+            if (q.fresh) {
+                record(q);
+                q.fresh = false;
+            }
+    }
+
+    // A particle's internode is the nearest axis among its current internode, the parent,
+    // the children and the siblings; the current one keeps it unless another is nearer by
+    // the hysteresis fraction. With gate_at_tips a child that starts at the current
+    // internode's end is a candidate only once the particle has passed that end (t > 1),
+    // the parent only before the start (t < 0), a sibling only of the same kind.
+    void reassign() {
+        for (Particle& q : ps_) {
+            const V3 x = pos3(q);
+            const Internode& cur = nodes_[q.node];
+            const double t = axial(cur, x);
+            int32_t best = q.node;
+            double best_m = skeleton_metric(cur, x) * (1 - p_.hysteresis);
+            auto consider = [&](uint32_t c) {
+                const double m = skeleton_metric(nodes_[c], x);
+                if (m < best_m) {
+                    best_m = m;
+                    best = int32_t(c);
+                }
+            };
+            const bool gated = p_.gate_at_tips;
+            for (uint32_t c : cur.children)
+                if (!gated || !nodes_[c].continuation || t > 1) consider(c);
+            if (cur.parent >= 0) {
+                const Internode& par = nodes_[cur.parent];
+                if (!gated || t < 0) consider(uint32_t(cur.parent));
+                for (uint32_t sib : par.children)
+                    if (int32_t(sib) != q.node && (!gated || nodes_[sib].continuation == cur.continuation))
+                        consider(sib);
+            }
+            q.node = best;
+            q.limb = limbs_.limb_of[best];
+        }
+    }
+
+    size_t loop_size(uint32_t start) const {
+        size_t n = 1;
+        for (uint32_t i = ps_[start].next; i != start; i = ps_[i].next) ++n;
+        return n;
+    }
+
+    void unlink_dead(uint32_t i) {
+        const uint32_t a = ps_[i].prev, b = ps_[i].next;
+        ps_[a].next = b;
+        ps_[b].prev = a;
+        ps_[i].dead = true;
+    }
+
+    void merge() {
+        // live particles per loop (ids are unique per loop after rebuild())
+        std::unordered_map<uint32_t, size_t> live;
+        for (const Particle& q : ps_)
+            if (!q.dead) ++live[q.loop];
+        const double min2 = min_link_ * min_link_;
+        for (size_t i = 0; i < ps_.size(); ++i) {
+            Particle& a = ps_[i];
+            if (a.dead) continue;
+            size_t& n = live[a.loop];
+            if (n <= 3) continue;
+            const uint32_t b = a.next;
+            if (b == i || ps_[b].dead) continue;
+            if (dist2(a, ps_[b]) < min2) {
+                end_trail(ps_[b], false);
+                unlink_dead(b);
+                --n;
+                ++res_.stats.merges;
+            }
+        }
+    }
+
+    void split() {
+        const double max2 = max_link_ * max_link_;
+        const size_t n0 = ps_.size();
+        for (size_t i = 0; i < n0; ++i) {
+            if (ps_[i].dead) continue;
+            const uint32_t b = ps_[i].next;
+            if (b == i) continue;
+            // a loop of two has both links between the same pair: split only one
+            if (ps_[b].next == i && b < i) continue;
+            if (dist2(ps_[i], ps_[b]) <= max2) continue;
+
+            if (live_count() >= p_.max_particles) {
+                res_.stats.particle_limit_hit = true;
+                return;
+            }
+            const Particle& a = ps_[i];
+            const Particle& c = ps_[b];
+            std::array<float, 4> mx;
+            for (int k = 0; k < 4; ++k) mx[k] = 0.5f * (a.x[k] + c.x[k]);
+            // a midpoint that does not project onto the surface (deep in a flat part of a
+            // summed field, between two limbs) is not inserted
+            if (!project(mx)) continue;
+            Particle m = make_particle();
+            m.x = mx;
+            for (int k = 0; k < 4; ++k) m.v[k] = 0.5f * (a.v[k] + c.v[k]);
+            m.arc = 0.5 * (a.arc + c.arc);
+            m.u0 = circular_mid(a.u0, c.u0);
+            m.u = circular_mid(a.u, c.u);
+            m.loop = a.loop;
+            m.node = a.node;
+            // its own limb, from the two neighbours' internodes
+            const V3 x = pos3(m);
+            if (skeleton_metric(nodes_[c.node], x) < skeleton_metric(nodes_[a.node], x)) m.node = c.node;
+            m.limb = limbs_.limb_of[m.node];
+            m.prev = uint32_t(i);
+            m.next = b;
+            const uint32_t mi = uint32_t(ps_.size());
+            ps_.push_back(m);
+            ps_[i].next = mi;
+            ps_[b].prev = mi;
+            ++res_.stats.splits;
+        }
+    }
+
+    size_t live_count() const {
+        size_t n = 0;
+        for (const Particle& q : ps_) n += !q.dead;
+        return n;
+    }
+
+    // Table 1 (relink_table1 in flow.hpp) on the link (a, next(a)).
+    size_t relink(uint32_t a, uint32_t b, bool require_pinch) {
+        return relink_table1(
+            a, b, [&](uint32_t i) { return ps_[i].next; }, [&](uint32_t i) { return ps_[i].limb; },
+            [&](uint32_t i, uint32_t j) { return dist2(ps_[i], ps_[j]); },
+            [&](uint32_t i, uint32_t j) {
+                ps_[i].next = j;
+                ps_[j].prev = i;
+            },
+            require_pinch);
+    }
+
+    // Table 1 on every link whose particles are on different limbs; a loop that has
+    // straddled limbs for force_relink_steps steps without a cut gets the fallback.
+    void relink_all() {
+        std::map<uint32_t, bool> mixed;
+        for (uint32_t i = 0; i < ps_.size(); ++i) {
+            if (ps_[i].dead) continue;
+            const uint32_t b = ps_[i].next;
+            if (b == i || ps_[i].limb == ps_[b].limb) continue;
+            const uint32_t loop = ps_[i].loop;
+            mixed[loop] = true;
+            const bool force = p_.force_relink_steps > 0 && straddle_[loop] >= p_.force_relink_steps;
+            const size_t cuts = relink(i, b, true);
+            res_.stats.relinks += cuts;
+            if (!cuts && force) {
+                res_.stats.forced_relinks += relink(i, b, false);
+            }
+        }
+        std::map<uint32_t, int> next;
+        for (const auto& [loop, m] : mixed)
+            if (m) next[loop] = straddle_.count(loop) ? straddle_[loop] + 1 : 1;
+        straddle_.swap(next);
+    }
+
+    // Drops dead particles, orders the live ones loop by loop (each from its seam, the
+    // particle of smallest u0), gives every loop cut by relinking a new id, and computes
+    // the loop parameter u.
+    void rebuild() {
+        const size_t n = ps_.size();
+        std::vector<uint8_t> seen(n, 0);
+        std::vector<Particle> out;
+        out.reserve(n);
+        std::unordered_map<uint32_t, bool> used;
+        std::vector<uint32_t> cyc;
+        for (uint32_t s = 0; s < n; ++s) {
+            if (ps_[s].dead || seen[s]) continue;
+            cyc.clear();
+            uint32_t i = s;
+            do {
+                seen[i] = 1;
+                cyc.push_back(i);
+                i = ps_[i].next;
+            } while (i != s && cyc.size() <= n);
+            assert(i == s);
+            // seam: smallest u0 (then smallest id) so that u is stable while the loop lives
+            size_t seam = 0;
+            for (size_t k = 1; k < cyc.size(); ++k) {
+                const Particle& a = ps_[cyc[k]];
+                const Particle& b = ps_[cyc[seam]];
+                if (a.u0 < b.u0 || (a.u0 == b.u0 && a.id < b.id)) seam = k;
+            }
+            std::rotate(cyc.begin(), cyc.begin() + long(seam), cyc.end());
+            uint32_t loop = ps_[cyc[0]].loop;
+            if (used.count(loop)) loop = new_loop();
+            used[loop] = true;
+            const uint32_t base = uint32_t(out.size());
+            const uint32_t m = uint32_t(cyc.size());
+            double perim = 0;
+            std::vector<double> at(m);
+            for (uint32_t k = 0; k < m; ++k) {
+                at[k] = perim;
+                perim += std::sqrt(dist2(ps_[cyc[k]], ps_[cyc[(k + 1) % m]]));
+            }
+            for (uint32_t k = 0; k < m; ++k) {
+                Particle q = ps_[cyc[k]];
+                q.prev = base + (k + m - 1) % m;
+                q.next = base + (k + 1) % m;
+                q.loop = loop;
+                q.u = perim > 0 ? float(at[k] / perim) : float(k) / float(m);
+                if (q.u >= 1.0f) q.u = 0.0f;
+                out.push_back(q);
+            }
+        }
+        ps_.swap(out);
+    }
+
+    void stop_loops() {
+        const double stall = p_.stall_speed * scale_;
+        std::map<uint32_t, size_t> seen_loops;
+        for (size_t i = 0; i < ps_.size();) {
+            const size_t m = loop_size(uint32_t(i));
+            const Particle& q0 = ps_[i];
+            seen_loops[q0.loop] = 1;
+            bool one_limb = true, on_terminal = true;
+            double tsum = 0;
+            for (size_t k = i; k < i + m; ++k) {
+                const Particle& q = ps_[k];
+                one_limb = one_limb && q.limb == q0.limb;
+                on_terminal = on_terminal && uint32_t(q.node) == limbs_.terminal[q.limb];
+                if (on_terminal) tsum += axial(nodes_[q.node], pos3(q));
+            }
+            double prog = 0;
+            for (size_t k = i; k < i + m; ++k) {
+                const Particle& q = ps_[k];
+                const Internode& nd = nodes_[q.node];
+                prog += depth_[q.node] + std::clamp(axial(nd, pos3(q)), 0.0, 1.0) * nd.length();
+            }
+            prog /= double(m);
+            bool stop = false, tip = false;
+            if (one_limb && on_terminal && tsum / double(m) >= 1.0) {
+                stop = tip = true;
+                reached_[q0.limb] = true;
+            } else {
+                // progress along the skeleton: a loop that has not advanced by stall_speed
+                // over stall_steps is stuck (circling, or caught in a crotch)
+                auto it = progress_.find(q0.loop);
+                if (it == progress_.end()) {
+                    progress_[q0.loop] = {prog, step_};
+                } else if (prog > it->second.first + stall * double(p_.stall_steps) / p_.steps_per_second) {
+                    it->second = {prog, step_};
+                } else if (step_ - it->second.second >= size_t(p_.stall_steps)) {
+                    stop = true;
+                    ++res_.stats.loops_stalled;
+                }
+            }
+            if (stop) {
+                for (size_t k = i; k < i + m; ++k) {
+                    end_trail(ps_[k], tip);
+                    ps_[k].dead = true;
+                }
+                progress_.erase(q0.loop);
+            }
+            i += m;
+        }
+        for (auto it = progress_.begin(); it != progress_.end();)
+            it = seen_loops.count(it->first) ? std::next(it) : progress_.erase(it);
+    }
+
+    const model::FieldProgram& prog_;
+    const Skeleton& sk_;
+    FlowParams p_;
+    const std::vector<Internode>& nodes_;
+    double scale_ = 1, max_link_ = 0, min_link_ = 0;
+    Limbs limbs_;
+    std::array<float, 8> fp_{};
+    TermCells cells_;
+    std::vector<float> segs_;
+    std::vector<std::vector<uint32_t>> cand_;
+    std::vector<bool> reached_;
+    std::unique_ptr<Device> device_;
+    std::vector<Particle> ps_;
+    std::map<uint32_t, std::pair<double, size_t>> progress_;  // loop id -> best progress, its step
+    std::vector<double> depth_;                               // per internode: skeleton distance from the root's start
+    size_t step_ = 0;
+    std::map<uint32_t, int> straddle_;  // loop id -> consecutive steps straddling limbs
+    uint32_t next_loop_ = 0;
+    FlowResult res_;
+};
+
+}  // namespace
+
+double default_scale(const Skeleton& skeleton) {
+    const double r = skeleton.internodes()[skeleton.root()].base_radius;
+    return r > 0 ? r / 0.5 : 1.0;
+}
+
+Limbs limbs(const Skeleton& skeleton) {
+    const auto& nodes = skeleton.internodes();
+    Limbs L;
+    L.limb_of.assign(nodes.size(), -1);
+    // Depth-first from the root, so limb numbers follow the tree (limb 0 is the root's).
+    std::vector<uint32_t> starts{skeleton.root()};
+    while (!starts.empty()) {
+        uint32_t i = starts.back();
+        starts.pop_back();
+        const int32_t limb = int32_t(L.terminal.size());
+        L.first.push_back(i);
+        L.terminal.push_back(i);
+        std::vector<uint32_t> later;
+        for (;;) {
+            L.limb_of[i] = limb;
+            L.terminal[limb] = i;
+            const Internode& n = nodes[i];
+            const V3 d = unit(sub(n.end, n.start));
+            int64_t cont = -1;
+            double best = -2;
+            for (uint32_t c : n.children) {
+                if (!nodes[c].continuation) continue;
+                const double s = dot(d, unit(sub(nodes[c].end, nodes[c].start)));
+                if (s > best) {
+                    best = s;
+                    cont = c;
+                }
+            }
+            for (uint32_t c : n.children)
+                if (int64_t(c) != cont) later.push_back(c);
+            if (cont < 0) break;
+            i = uint32_t(cont);
+        }
+        // later limbs in id order on the stack (reverse so the smallest pops first)
+        std::sort(later.begin(), later.end(), std::greater<uint32_t>());
+        starts.insert(starts.end(), later.begin(), later.end());
+    }
+    return L;
+}
+
+std::array<float, 8> kernel_params(const FlowParams& p, double scale) {
+    assert(p.steps_per_second > 0 && p.projection_iterations >= 0 && p.max_link > p.min_link && scale > 0);
+    std::array<float, 8> fp{};
+    fp[CM_FLOW_DT] = float(1.0 / p.steps_per_second);
+    fp[CM_FLOW_LINK_K] = float(p.link_k);
+    fp[CM_FLOW_LINK_C] = float(p.link_damping);
+    fp[CM_FLOW_BEAM_K] = float(p.beam_k);
+    fp[CM_FLOW_BEAM_C] = float(p.beam_damping);
+    fp[CM_FLOW_EPS] = float(2e-3 * scale);
+    fp[CM_FLOW_BAND] = float(2 * p.max_link * scale);
+    fp[CM_FLOW_ITERS] = float(p.projection_iterations);
+    return fp;
+}
+
+uint32_t TermCells::row(float x, float y, float z) const {
+    const uint64_t key =
+        cell_key(int64_t(std::floor(x / cell)), int64_t(std::floor(y / cell)), int64_t(std::floor(z / cell)));
+    const auto it = std::lower_bound(keys.begin(), keys.end(), key);
+    if (it == keys.end() || *it != key) return 0;
+    return uint32_t(it - keys.begin()) + 1;
+}
+
+TermCells index_terms(const model::FieldProgram& prog, double cell, double margin, double band) {
+    assert(cell > 0 && margin >= 0);
+    TermCells tc;
+    tc.cell = cell;
+    std::vector<std::pair<uint64_t, uint32_t>> pairs;  // (cell key, term slot), in term order
+    for (size_t i = 0; i < prog.size(); ++i) {
+        model::Point lo, hi;
+        model::term_box(prog, i, band, lo, hi);
+        int64_t c0[3], c1[3];
+        for (int k = 0; k < 3; ++k) {
+            c0[k] = int64_t(std::floor((lo[k] - margin) / cell));
+            c1[k] = int64_t(std::floor((hi[k] + margin) / cell));
+        }
+        for (int64_t a = c0[0]; a <= c1[0]; ++a)
+            for (int64_t b = c0[1]; b <= c1[1]; ++b)
+                for (int64_t c = c0[2]; c <= c1[2]; ++c) pairs.push_back({cell_key(a, b, c), prog.bounds[i].slot});
+    }
+    std::stable_sort(pairs.begin(), pairs.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+    tc.begin.push_back(0);
+    tc.begin.push_back(0);  // row 0: empty
+    for (size_t k = 0; k < pairs.size(); ++k) {
+        if (k == 0 || pairs[k].first != pairs[k - 1].first) {
+            tc.keys.push_back(pairs[k].first);
+            tc.begin.push_back(tc.begin.back());
+        }
+        tc.list.push_back(pairs[k].second);
+        ++tc.begin.back();
+    }
+    return tc;
+}
+
+FlowResult simulate(const compute::Runtime& rt, const model::FieldProgram& prog, const Skeleton& skeleton,
+                    const FlowParams& params) {
+    assert(skeleton.size() > 0);
+    try {
+        Simulation sim(rt, prog, skeleton, params);
+        return sim.run();
+    } catch (const cl::Error& e) {
+        throw std::runtime_error(std::string("flow: OpenCL ") + e.what() +
+                                 " failed: " + compute::cl_error_name(e.err()) + " on " + rt.describe());
+    }
+}
+
+}  // namespace cambium::flow

@@ -1,0 +1,20 @@
+/* Host (C++) instantiation of the particle-flow math (kernels/flow_math.inc) over the
+ * float field math of kernels/field_host.h: the reference the flow kernels are tested
+ * against, and what server/flow uses to project the particles it inserts. The stencil
+ * takes the same seven samples as kernels/flow.cl, one at a time. */
+#pragma once
+
+#include "kernels/field_host.h"
+
+namespace cambium::kern {
+CM_INLINE float flow_stencil(float px, float py, float pz, float eps, const float* prims, const uint* list, uint b0,
+                             uint b1, uint combine, float band, float* g) {
+    auto F = [&](float x, float y, float z) { return program_field(x, y, z, prims, list, b0, b1, combine, band); };
+    const float inv = 0.5f / eps;
+    g[0] = (F(px + eps, py, pz) - F(px - eps, py, pz)) * inv;
+    g[1] = (F(px, py + eps, pz) - F(px, py - eps, pz)) * inv;
+    g[2] = (F(px, py, pz + eps) - F(px, py, pz - eps)) * inv;
+    return F(px, py, pz);
+}
+#include "kernels/flow_math.inc"
+}  // namespace cambium::kern

@@ -1,0 +1,165 @@
+// Particle-flow benchmark (not part of the test suite): prints figures, asserts nothing.
+//
+//   bench_flow [--n N] [--gen gen_tree.py] [--seed S] [--spec FILE] [--model blobtree|cone-blend]
+//              [--max-steps K] [--no-trails] [--repeat R] [--dump trails.csv] [--random S]
+//              [--gate] [--hysteresis H] [--force STEPS] [--stall-steps STEPS] [--spacing S]
+// (--random: tests/support's random tree; the other options set FlowParams fields)
+//
+// Runs server/flow's whole flow (seed 000 section 3) on the ../shared/bench/gen_tree.py
+// tree of N internodes (default 1,000, seed 1; or on a spec file) and prints the particle
+// steps per second, the total flow time (target: <= 2 s for the 1,000-internode tree),
+// the time in the device steps, and the flow's statistics (tips reached, relinks, drift,
+// peak particles, steps).
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "compute/runtime.hpp"
+#include "flow/flow.hpp"
+#include "model/field_program.hpp"
+#include "skeleton/skeleton.hpp"
+#include "support/random_tree.hpp"
+
+using namespace cambium;
+
+namespace {
+
+std::string run_capture(const std::string& cmd) {
+    std::string out;
+    FILE* p = popen(cmd.c_str(), "r");
+    if (!p) return out;
+    char buf[65536];
+    size_t n;
+    while ((n = fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
+    pclose(p);
+    return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    int n = 1000, seed = 1, repeat = 1;
+    std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
+    std::string spec_file, model = "blobtree";
+    flow::FlowParams params;
+    bool model_set = false;
+    int random_seed = -1;  // --random S: tests/support's random tree (12 internodes)
+    std::string dump;      // --dump FILE: trail points as CSV (particle,x,y,z,u,v,loop)
+    for (int i = 1; i < argc; ++i) {
+        const std::string a = argv[i];
+        if (a == "--n" && i + 1 < argc)
+            n = std::atoi(argv[++i]);
+        else if (a == "--gen" && i + 1 < argc)
+            gen = argv[++i];
+        else if (a == "--seed" && i + 1 < argc)
+            seed = std::atoi(argv[++i]);
+        else if (a == "--spec" && i + 1 < argc)
+            spec_file = argv[++i];
+        else if (a == "--model" && i + 1 < argc) {
+            model = argv[++i];
+            model_set = true;
+        } else if (a == "--max-steps" && i + 1 < argc)
+            params.max_steps = size_t(std::atol(argv[++i]));
+        else if (a == "--repeat" && i + 1 < argc)
+            repeat = std::max(1, std::atoi(argv[++i]));
+        else if (a == "--no-trails")
+            params.trails = false;
+        else if (a == "--gate")
+            params.gate_at_tips = true;
+        else if (a == "--stall-steps" && i + 1 < argc)
+            params.stall_steps = std::atoi(argv[++i]);
+        else if (a == "--spacing" && i + 1 < argc)
+            params.ring_spacing = std::atof(argv[++i]);
+        else if (a == "--random" && i + 1 < argc)
+            random_seed = std::atoi(argv[++i]);
+        else if (a == "--hysteresis" && i + 1 < argc)
+            params.hysteresis = std::atof(argv[++i]);
+        else if (a == "--force" && i + 1 < argc)
+            params.force_relink_steps = std::atoi(argv[++i]);
+        else if (a == "--dump" && i + 1 < argc)
+            dump = argv[++i];
+        else {
+            std::fprintf(stderr,
+                         "usage: %s [--n N] [--gen gen_tree.py] [--seed S] [--spec FILE] [--model M] [--max-steps K] "
+                         "[--no-trails] [--repeat R]\n",
+                         argv[0]);
+            return 2;
+        }
+    }
+    nlohmann::json doc;
+    std::string what;
+    if (random_seed >= 0) {
+        test::RandomTreeOptions o;
+        o.internodes = 12;
+        doc = test::random_tree(uint64_t(random_seed), o);
+        what = "random tree seed " + std::to_string(random_seed);
+        spec_file = "random";
+    } else if (!spec_file.empty()) {
+        std::ifstream f(spec_file);
+        std::stringstream ss;
+        ss << f.rdbuf();
+        doc = nlohmann::json::parse(ss.str());
+        what = spec_file;
+    } else {
+        const std::string skel =
+            run_capture("python3 " + gen + " " + std::to_string(n) + " --seed " + std::to_string(seed));
+        if (skel.empty()) {
+            std::fprintf(stderr, "cannot run %s\n", gen.c_str());
+            return 1;
+        }
+        doc["skeleton"] = nlohmann::json::parse(skel);
+        what = "gen_tree " + std::to_string(n) + " seed " + std::to_string(seed);
+    }
+    if (model_set || spec_file.empty() || !doc.contains("model")) doc["model"] = {{"type", model}};
+    const auto sp = spec::parse(doc);
+    const auto sk = Skeleton::from_spec(sp);
+    const auto prog = model::build(sk, sp.model);
+    auto rt = compute::Runtime::create();
+    std::printf("bench_flow: %s, model %s, %zu internodes, %zu terms, device %s\n", what.c_str(),
+                doc["model"].value("type", "blobtree").c_str(), sk.size(), prog.size(), rt->describe().c_str());
+    std::vector<double> secs;
+    flow::FlowResult res;
+    for (int r = 0; r < repeat; ++r) {
+        const auto t0 = std::chrono::steady_clock::now();
+        res = flow::simulate(*rt, prog, sk, params);
+        secs.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    }
+    std::sort(secs.begin(), secs.end());
+    const double t = secs[secs.size() / 2];
+    const auto& st = res.stats;
+    size_t points = 0;
+    for (const auto& tr : res.trails) points += tr.points.size();
+    std::printf("flow time %.3f s (median of %d; target <= 2 s for the 1,000-internode tree), device steps %.3f s\n", t,
+                repeat, st.kernel_seconds);
+    std::printf("particle-steps %.0f, %.3g particle-steps/s, steps %zu (%.2f simulated s)\n", st.particle_steps,
+                st.particle_steps / t, st.steps, double(st.steps) / params.steps_per_second);
+    std::printf(
+        "tips %zu/%zu reached, relinks %zu (+%zu forced), loops %zu (stalled %zu), splits %zu, merges %zu, lost %zu\n",
+        st.tips_reached, st.tips_total, st.relinks, st.forced_relinks, st.loops, st.loops_stalled, st.splits, st.merges,
+        st.lost);
+    std::printf(
+        "particles peak %zu, total %zu, trails %zu with %zu points; max drift %.3g (as a distance %.3g, scale %.3g)"
+        "; limits hit: particles %d steps %d\n",
+        st.particles, st.particles_total, res.trails.size(), points, st.max_drift, st.max_drift_distance, st.scale,
+        int(st.particle_limit_hit), int(st.step_limit_hit));
+    if (!st.unreached_tips.empty()) {
+        std::printf("unreached tips (%zu):", st.unreached_tips.size());
+        for (size_t i = 0; i < st.unreached_tips.size() && i < 40; ++i)
+            std::printf(" %lld", (long long)st.unreached_tips[i]);
+        std::printf("%s\n", st.unreached_tips.size() > 40 ? " ..." : "");
+    }
+    if (!dump.empty()) {
+        std::ofstream o(dump);
+        o << "particle,x,y,z,u,v,loop\n";
+        for (const auto& tr : res.trails)
+            for (const auto& p : tr.points)
+                o << tr.particle << ',' << p.x << ',' << p.y << ',' << p.z << ',' << p.u << ',' << p.v << ',' << p.loop
+                  << '\n';
+    }
+    return 0;
+}
