@@ -11,7 +11,7 @@ PKGS=(
   libdraco-dev draco libeigen3-dev
   nlohmann-json3-dev libcpp-httplib-dev libssl-dev
   libgtest-dev libgmock-dev
-  python3
+  python3 python3-openvdb
   wrk nginx
 )
 # Node.js runs the Khronos glTF-Validator in the tests; any installed node will do.

@@ -10,6 +10,7 @@
 #include "compute/sparse_field.hpp"
 #include "encode/encode.hpp"
 #include "mesh/mesher.hpp"
+#include "volume/volume.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
 
@@ -25,10 +26,11 @@ double ms_since(clock_type::time_point t0) {
 Format format_from_name(const std::string& name) {
     if (name == "glb") return Format::glb;
     if (name == "drc") return Format::drc;
-    throw Problem(422, "invalid-spec", "Invalid tree spec", "format must be \"glb\" or \"drc\", got \"" + name + "\"",
-                  "/format");
+    if (name == "vdb") return Format::vdb;
+    throw Problem(422, "invalid-spec", "Invalid tree spec",
+                  "format must be \"glb\", \"drc\" or \"vdb\", got \"" + name + "\"", "/format");
 }
-const char* format_name(Format f) { return f == Format::glb ? "glb" : "drc"; }
+const char* format_name(Format f) { return f == Format::glb ? "glb" : f == Format::drc ? "drc" : "vdb"; }
 
 Engine::Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits) : rt_(std::move(rt)), limits_(limits) {
     engine_version_ = std::string("cambium-key-v1 kernels=") + rt_->kernel_hash() + " draco=" + draco::kDracoVersion +
@@ -45,10 +47,14 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
     // defaults, without building the field program.
     RequestKey k;
     k.skeleton_hash = sk.hash();
-    char buf[256];
-    std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s", s.mesh.voxel_size,
-                  s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,
-                  s.draco.decode_speed, format_name(format));
+    char buf[320];
+    if (format == Format::vdb)  // Draco parameters do not touch a volume; its own options do
+        std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d format=vdb", s.mesh.voxel_size,
+                      s.volume.half_width, int(s.volume.fog), int(s.volume.uv));
+    else
+        std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s", s.mesh.voxel_size,
+                      s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,
+                      s.draco.decode_speed, format_name(format));
     k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + "\n" + engine_version_;
     k.key = sha256_hex(k.material.data(), k.material.size());
     return k;
@@ -94,6 +100,29 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     r.evaluated_bricks = field.stats.evaluated_bricks;
     r.inside_bricks = field.stats.inside_bricks;
     r.prim_evals = field.stats.prim_evals;
+
+    if (opt.format == Format::vdb) {
+        report("volume", 0);
+        volume::Options vo;
+        vo.half_width = s.volume.half_width;
+        vo.fog = s.volume.fog;
+        vo.uv = s.volume.uv;
+        volume::Stats vs;
+        const volume::Metadata meta = {{"cambium:skeleton_hash", r.skeleton_hash},
+                                       {"cambium:model", model::describe(s.model)},
+                                       {"cambium:units", "the spec's units (z up); voxel size " + std::to_string(s.mesh.voxel_size)},
+                                       {"cambium:key", r.key}};
+        r.bytes = volume::make_vdb(*rt_, prog, field, vo, meta, &vs);
+        r.times.grid_ms = vs.level_set_ms;
+        r.times.normals_ms = vs.extras_ms;
+        r.times.encode_ms = vs.write_ms;
+        r.active_voxels = vs.active_voxels;
+        r.grids = vs.grids;
+        r.lo = {float(vs.lo[0]), float(vs.lo[1]), float(vs.lo[2])};
+        r.hi = {float(vs.hi[0]), float(vs.hi[1]), float(vs.hi[2])};
+        report("done", 1);
+        return r;
+    }
 
     report("mesh", 0);
     mesh::MeshStats ms;

@@ -1,5 +1,6 @@
 // Engine: the whole pipeline for one request, spec -> skeleton -> field program ->
-// sparse evaluation -> mesh -> encoded bytes, with the time of every stage.
+// sparse evaluation -> mesh -> encoded bytes (or, for Format::vdb, -> level set ->
+// .vdb bytes, without meshing), with the time of every stage.
 //
 // Contract: an Engine owns one OpenCL Runtime (program built once) and is safe to use
 // from several threads at once. run() throws cambium::Problem for caller faults (already
@@ -17,13 +18,14 @@
 
 namespace cambium {
 
-enum class Format { glb, drc };
-Format format_from_name(const std::string& name);  // "glb" / "drc"; throws Problem 422
+enum class Format { glb, drc, vdb };
+Format format_from_name(const std::string& name);  // "glb" / "drc" / "vdb"; throws Problem 422
 const char* format_name(Format f);
 
 struct StageTimes {
     double parse_ms = 0, skeleton_ms = 0, build_ms = 0, index_ms = 0, classify_ms = 0, kernel_ms = 0;
-    double grid_ms = 0, contour_ms = 0, normals_ms = 0, encode_ms = 0;
+    double grid_ms = 0, contour_ms = 0, normals_ms = 0, encode_ms = 0;  // vdb: level set in grid_ms,
+                                                                       // extra grids in normals_ms
     double evaluate_ms() const { return index_ms + classify_ms + kernel_ms; }
     double mesh_ms() const { return grid_ms + contour_ms + normals_ms; }
     double total_ms() const { return parse_ms + skeleton_ms + build_ms + evaluate_ms() + mesh_ms() + encode_ms; }
@@ -34,7 +36,8 @@ struct MeshResult {
     std::string key;              // cache key: skeleton hash + model + mesh + draco + kernels + format
     Format format = Format::glb;
     std::vector<uint8_t> bytes;
-    TriMesh mesh;                 // kept for callers that want it (tests, previews)
+    TriMesh mesh;                 // kept for callers that want it (tests, previews); empty for vdb
+    size_t active_voxels = 0, grids = 0;  // vdb: the level set's active voxels, grids written
     size_t internodes = 0, primitives = 0;
     size_t candidate_bricks = 0, evaluated_bricks = 0, inside_bricks = 0;
     double prim_evals = 0;

@@ -45,6 +45,7 @@ struct Writer {
 const char* route_label(Route r) {
     switch (r) {
         case Route::meshes: return "/v1/meshes";
+        case Route::volumes: return "/v1/volumes";
         case Route::assets: return "/v1/assets/{key}.{ext}";
         case Route::field: return "/v1/field";
         case Route::skeletons: return "/v1/skeletons";

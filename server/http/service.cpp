@@ -335,6 +335,7 @@ struct Service::Impl {
         const std::string& p = req.path;
         if (req.method == "OPTIONS") return Route::preflight;
         if (p == "/v1/meshes") return Route::meshes;
+        if (p == "/v1/volumes") return Route::volumes;
         if (p.rfind(kAssetPrefix, 0) == 0) return Route::assets;
         if (p == "/v1/field") return Route::field;
         if (p == "/v1/skeletons") return Route::skeletons;
@@ -347,7 +348,7 @@ struct Service::Impl {
     }
     // Methods a known path accepts (empty for unknown paths).
     static const char* allowed_methods(const std::string& p) {
-        if (p == "/v1/meshes" || p == "/v1/field" || p == "/v1/skeletons") return "POST, OPTIONS";
+        if (p == "/v1/meshes" || p == "/v1/volumes" || p == "/v1/field" || p == "/v1/skeletons") return "POST, OPTIONS";
         if (p == "/healthz" || p == "/readyz" || p == "/metrics" || p == "/openapi.json" || p == "/spec-v1.schema.json" ||
             p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0)
             return "GET, HEAD, OPTIONS";
@@ -408,6 +409,9 @@ struct Service::Impl {
         server.set_expect_100_continue_handler([this](const Request& req, Response& res) { return expect_100(req, res); });
         server.Post("/v1/meshes", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
             post_handler(req, res, rd, &Impl::handle_mesh);
+        });
+        server.Post("/v1/volumes", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
+            post_handler(req, res, rd, &Impl::handle_volume);
         });
         server.Post("/v1/field", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
             post_handler(req, res, rd, &Impl::handle_field);
@@ -610,7 +614,7 @@ struct Service::Impl {
         const size_t dot = name.rfind('.');
         const std::string key(name.substr(0, dot == std::string_view::npos ? 0 : dot));
         const std::string_view ext = dot == std::string_view::npos ? std::string_view() : name.substr(dot + 1);
-        if ((ext != "glb" && ext != "drc") || !cache::Store::valid_key(key)) {
+        if ((ext != "glb" && ext != "drc" && ext != "vdb") || !cache::Store::valid_key(key)) {
             send_problem(res, problem(404, "not-found", "Not found",
                                       "assets are /v1/assets/<64 lowercase hex>.glb or .drc"),
                          false);
@@ -833,7 +837,12 @@ struct Service::Impl {
         return e;
     }
 
-    void handle_mesh(const Request& req, Response& res, std::string& body) {
+    void handle_mesh(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, false); }
+    void handle_volume(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, true); }
+
+    // POST /v1/meshes (a .glb or .drc mesh) and POST /v1/volumes (a .vdb level set): the
+    // same flow, key, cache, flights and answer shapes; only the engine's output differs.
+    void handle_output(const Request& req, Response& res, std::string& body, bool volume) {
         const Clock::time_point t0 = request_start();
         json doc = parse_body(body);
         std::string().swap(body);
@@ -847,7 +856,22 @@ struct Service::Impl {
         const double q_json = quality(accept, kJson), q_glb = quality(accept, kGlbType), q_drc = quality(accept, kDrcType);
         Format fmt = Format::glb;
         bool bytes_out = false;
-        if (spec->format) {
+        if (volume) {
+            if (spec->format && *spec->format != "vdb")
+                throw Problem(422, "invalid-spec", "Invalid tree spec",
+                              "POST /v1/volumes answers \"vdb\"; for a " + *spec->format + " mesh use POST /v1/meshes",
+                              "/format");
+            fmt = Format::vdb;
+            bytes_out = q_drc > q_json;  // application/octet-stream
+            if (std::max(q_json, q_drc) <= 0) {
+                send_problem(res, problem(406, "not-acceptable", "Not acceptable",
+                                          std::string("a volume is available as ") + kJson + " or " + kDrcType + " (vdb)"),
+                             false);
+                return;
+            }
+        } else if (spec->format && *spec->format == "vdb") {
+            throw Problem(422, "invalid-spec", "Invalid tree spec", "a vdb volume comes from POST /v1/volumes", "/format");
+        } else if (spec->format) {
             fmt = format_from_name(*spec->format);
             const double q_bytes = fmt == Format::glb ? q_glb : q_drc;
             bytes_out = q_bytes > q_json;
@@ -928,14 +952,20 @@ struct Service::Impl {
                       {"asset", asset},
                       {"skeleton_hash", k.skeleton_hash},
                       {"format", ext},
-                      {"bytes", entry.bytes ? entry.bytes->size() : 0},
-                      {"vertices", meta.value("vertices", 0)},
-                      {"triangles", meta.value("triangles", 0)},
-                      {"internodes", meta.value("internodes", 0)},
+                      {"bytes", entry.bytes ? entry.bytes->size() : 0}};
+            if (volume) {
+                j["active_voxels"] = meta.value("active_voxels", 0);
+                j["grids"] = meta.value("grids", json::array());
+                j["voxel_size"] = spec->mesh.voxel_size;
+            } else {
+                j["vertices"] = meta.value("vertices", 0);
+                j["triangles"] = meta.value("triangles", 0);
+            }
+            j.update(json{{"internodes", meta.value("internodes", 0)},
                       {"primitives", meta.value("primitives", 0)},
                       {"bounds", meta.value("bounds", json::object())},
                       {"cache", hit ? "hit" : "miss"},
-                      {"timings_ms", timings}};
+                      {"timings_ms", timings}});
             send_json(res, 200, j);
             return;
         }
@@ -1089,10 +1119,17 @@ struct Service::Impl {
                      {"triangles", r.mesh.triangle_count()},
                      {"internodes", r.internodes},
                      {"primitives", r.primitives},
+                     {"active_voxels", r.active_voxels},
                      {"bounds",
                       {{"min", {float_json(r.lo[0]), float_json(r.lo[1]), float_json(r.lo[2])}},
                        {"max", {float_json(r.hi[0]), float_json(r.hi[1]), float_json(r.hi[2])}}}},
                      {"compute_ms", round3(r.times.total_ms())}};
+        if (fmt == Format::vdb) {
+            json grids = json::array({"surface"});
+            if (s.volume.fog) grids.push_back("density");
+            if (s.volume.uv) grids.push_back("uv");
+            meta["grids"] = grids;
+        }
         cache::Entry e;
         e.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(r.bytes));
         e.meta = std::move(meta);

@@ -355,6 +355,25 @@ Draco parse_draco(const json& v) {
     return d;
 }
 
+// "volume": options of the .vdb output (POST /v1/volumes).
+Volume parse_volume(const json& v) {
+    const Ptr doc_root;
+    const Ptr ptr(doc_root, "volume");
+    check_object(v, ptr, fields_of("/volume"), "volume");
+    Volume o;
+    if (const json* x = find(v, "half_width")) {
+        o.half_width = get_number(*x, Ptr(ptr, "half_width"));
+        if (o.half_width < 1 || o.half_width > 8)
+            invalid(Ptr(ptr, "half_width"), "half_width must be in [1, 8] voxels, got " + num(o.half_width));
+    }
+    for (const char* k : {"fog", "uv"})
+        if (const json* x = find(v, k)) {
+            if (!x->is_boolean()) invalid(Ptr(ptr, k), "must be a boolean, got " + kind_of(*x));
+            (std::string(k) == "fog" ? o.fog : o.uv) = x->get<bool>();
+        }
+    return o;
+}
+
 std::string node_ptr(size_t i) { return "/skeleton/internodes/" + std::to_string(i); }
 
 Internode parse_internode(const json& v, size_t i, const Limits& limits) {
@@ -598,7 +617,7 @@ private:
 
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
-        {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco"}},
+        {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco", "volume"}},
         {"/lsystem", {"axiom", "productions", "iterations", "defines", "seed", "ignore", "turtle"}},
         {"/lsystem/turtle", {"step", "angle", "width", "tropism", "elasticity", "radii", "pipe_exponent"}},
         {"/skeleton", {"internodes"}},
@@ -608,6 +627,7 @@ const std::vector<ObjectFields>& accepted_fields() {
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
         {"/mesh", {"voxel_size"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
+        {"/volume", {"half_width", "fog", "uv"}},
     };
     return fields;
 }
@@ -879,7 +899,8 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
     }
     if (const json* v = find(doc, "format")) {
         const std::string& s = get_string(*v, Ptr(root, "format"));
-        if (s != "glb" && s != "drc") invalid("/format", "unknown format " + quote_str(s) + "; expected \"glb\" or \"drc\"");
+        if (s != "glb" && s != "drc" && s != "vdb")
+            invalid("/format", "unknown format " + quote_str(s) + "; expected \"glb\", \"drc\" or \"vdb\"");
         spec.format = s;
     }
 
@@ -892,6 +913,7 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
         if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
         if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
         if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
+        if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
         spec.internodes = internodes_from_lsystem(*lsys, limits);
     } else {
     // Cheap structural checks and the count limit before touching any internode.
@@ -907,6 +929,7 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
     if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
     if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
     if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
+    if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
 
     // Per-internode values, in array order.
     spec.internodes.reserve(arr.size());
@@ -967,6 +990,8 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
         too_large("/mesh/voxel_size", "estimated " + num(std::round(est)) + " voxels at voxel_size " + num(h) +
                                           " exceed the limit of " + num(limits.max_estimated_voxels) +
                                           "; use a larger voxel_size");
+    if (spec.volume.uv && spec.model.type == "cone-blend")
+        invalid("/volume/uv", "texture coordinates come with the blobtree model; cone-blend programs carry none");
     return spec;
 }
 

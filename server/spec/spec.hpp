@@ -78,6 +78,13 @@ struct Draco {
     int decode_speed = 3;            // 0 .. 10; Draco picks its tools from both speeds
 };
 
+// "volume": the .vdb output of POST /v1/volumes (docs/http.md).
+struct Volume {
+    double half_width = 3;  // narrow band half-width in voxels, [1, 8]
+    bool fog = false;       // add a "density" fog volume
+    bool uv = false;        // add a "uv" grid of texture coordinates (blobtree)
+};
+
 // "species": the preset a request named (resolved by parse(); docs/spec.md).
 struct SpeciesRef {
     std::string name;      // "quaking-aspen", ...
@@ -91,7 +98,8 @@ struct TreeSpec {
     Model model;
     Mesh mesh;
     Draco draco;
-    std::optional<std::string> format;  // top-level "format" ("glb" | "drc") if given; the
+    Volume volume;
+    std::optional<std::string> format;  // top-level "format" ("glb" | "drc" | "vdb") if given; the
                                         // HTTP layer reads it, parse() only validates it
 };
 

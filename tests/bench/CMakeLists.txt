@@ -11,3 +11,19 @@ target_compile_definitions(bench_core PRIVATE
 add_executable(bench_lsystem bench_lsystem.cpp)
 target_link_libraries(bench_lsystem PRIVATE cambium_spec cambium_species)
 target_compile_definitions(bench_lsystem PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# Profiling aid (not a test): the kernel's time per model and per opcode.
+add_executable(kernel_probe kernel_probe.cpp)
+target_link_libraries(kernel_probe PRIVATE cambium_engine)
+
+# Particle flow (issue 7): particle-steps per second and total flow time on the
+# 1,000-internode gen_tree.py tree.
+add_executable(bench_flow bench_flow.cpp)
+target_link_libraries(bench_flow PRIVATE cambium_flow cambium_spec cambium_skeleton)
+target_include_directories(bench_flow PRIVATE ${PROJECT_SOURCE_DIR}/tests)
+target_compile_definitions(bench_flow PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# VDB level set against the mesh for the same request (issue 9).
+add_executable(bench_volume bench_volume.cpp)
+target_link_libraries(bench_volume PRIVATE cambium_engine)
+target_compile_definitions(bench_volume PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1056,3 +1056,46 @@ TEST(Species, ListedAndEachServedAndResolvedThroughSkeletons) {
     EXPECT_EQ(b["cache"], "hit");
     expect_problem(post_json(d, "/v1/meshes", json({{"species", "baobab"}}).dump()), 422, "/species", "invalid-spec");
 }
+
+TEST(Volumes, AVdbAssetLikeAMesh) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json spec = json::parse(read_text(source_file("proto/examples/two-branch.json")));
+    spec["volume"] = {{"fog", true}};
+    auto r = post_json(d, "/v1/volumes", spec.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const json v = body_json(r);
+    EXPECT_EQ(v["format"], "vdb");
+    EXPECT_EQ(v["cache"], "miss");
+    EXPECT_EQ(v["grids"], json::array({"surface", "density"}));
+    EXPECT_GT(v["active_voxels"].get<size_t>(), 1000u);
+    const std::string asset = v["asset"];
+    ASSERT_EQ(asset.substr(asset.size() - 4), ".vdb");
+    // the same request again is a cache hit; the mesh of the same spec is another asset
+    auto r2 = post_json(d, "/v1/volumes", spec.dump());
+    ASSERT_TRUE(r2);
+    EXPECT_EQ(body_json(r2)["cache"], "hit");
+    const json m = mesh_ok(d, spec);
+    EXPECT_NE(m["key"], v["key"]);
+    EXPECT_EQ(m["skeleton_hash"], v["skeleton_hash"]);
+    // the asset: OpenVDB's file magic, the size the metadata says
+    auto c = d.client();
+    auto a = c->Get(asset.c_str());
+    ASSERT_TRUE(a);
+    ASSERT_EQ(a->status, 200);
+    EXPECT_EQ(a->body.size(), v["bytes"].get<size_t>());
+    ASSERT_GE(a->body.size(), 8u);
+    EXPECT_EQ(a->body.substr(0, 4), std::string("\x20\x42\x44\x56", 4));  // 0x56444220 little-endian
+    // bytes directly with Accept
+    auto b = c->Post("/v1/volumes", {{"Accept", "application/octet-stream"}}, spec.dump(), kJson);
+    ASSERT_TRUE(b);
+    EXPECT_EQ(b->status, 200);
+    EXPECT_EQ(b->body, a->body);
+    // formats belong to their endpoints
+    json bad = spec;
+    bad["format"] = "glb";
+    expect_problem(post_json(d, "/v1/volumes", bad.dump()), 422, "/format", "invalid-spec");
+    bad["format"] = "vdb";
+    expect_problem(post_json(d, "/v1/meshes", bad.dump()), 422, "/format", "invalid-spec");
+}

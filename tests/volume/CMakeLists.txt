@@ -1,0 +1,1 @@
+cambium_test(test_volume SOURCES test_volume.cpp LIBS cambium_volume cambium_engine cambium_spec cambium_skeleton)
