@@ -1,6 +1,7 @@
 #include "engine/engine.hpp"
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 
@@ -10,6 +11,7 @@
 #include "compute/sparse_field.hpp"
 #include "encode/encode.hpp"
 #include "mesh/mesher.hpp"
+#include "flow/flow.hpp"
 #include "volume/volume.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
@@ -30,7 +32,93 @@ Format format_from_name(const std::string& name) {
     throw Problem(422, "invalid-spec", "Invalid tree spec",
                   "format must be \"glb\", \"drc\" or \"vdb\", got \"" + name + "\"", "/format");
 }
-const char* format_name(Format f) { return f == Format::glb ? "glb" : f == Format::drc ? "drc" : "vdb"; }
+const char* format_name(Format f) {
+    switch (f) {
+        case Format::glb: return "glb";
+        case Format::drc: return "drc";
+        case Format::vdb: return "vdb";
+        case Format::flow: return "json";
+    }
+    return "?";
+}
+
+namespace {
+
+flow::FlowParams flow_params(const spec::Flow& f) {
+    flow::FlowParams p;
+    p.scale = f.scale;
+    p.steps_per_second = f.steps_per_second;
+    p.initial_speed = f.initial_speed;
+    p.tangential_speed = f.tangential_speed;
+    p.max_link = f.max_link;
+    p.min_link = f.min_link;
+    p.link_k = f.link_k;
+    p.link_damping = f.link_damping;
+    p.beam_k = f.beam_k;
+    p.beam_damping = f.beam_damping;
+    p.trail_every = f.trail_every;
+    p.max_steps = size_t(f.max_steps);
+    p.trails = f.trails;
+    return p;
+}
+
+void put_num(std::string& out, double v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.7g", std::isfinite(v) ? v : 0.0);
+    out += b;
+}
+
+// The POST /v1/flows document (docs/http.md): trails as [x, y, z, u, v, loop] rows with 7
+// significant digits (float precision), written directly: a large tree has millions of
+// numbers.
+std::string flow_document(const flow::FlowResult& fr, const std::string& skeleton_hash, size_t* points) {
+    const flow::FlowStats& st = fr.stats;
+    nlohmann::json stats = {{"tips_total", st.tips_total},
+                            {"tips_reached", st.tips_reached},
+                            {"unreached_tips", st.unreached_tips},
+                            {"relinks", st.relinks},
+                            {"forced_relinks", st.forced_relinks},
+                            {"splits", st.splits},
+                            {"merges", st.merges},
+                            {"loops", st.loops},
+                            {"loops_stalled", st.loops_stalled},
+                            {"lost", st.lost},
+                            {"max_drift", st.max_drift},
+                            {"max_drift_distance", st.max_drift_distance},
+                            {"particles", st.particles},
+                            {"particles_total", st.particles_total},
+                            {"steps", st.steps},
+                            {"particle_steps", st.particle_steps},
+                            {"particle_limit_hit", st.particle_limit_hit},
+                            {"step_limit_hit", st.step_limit_hit},
+                            {"scale", st.scale},
+                            {"seconds", st.seconds}};
+    std::string out = "{\"skeleton_hash\":\"" + skeleton_hash + "\",\"stats\":" + stats.dump() + ",\"trails\":[";
+    size_t n = 0;
+    for (size_t i = 0; i < fr.trails.size(); ++i) {
+        const flow::Trail& t = fr.trails[i];
+        if (i) out += ',';
+        out += "{\"particle\":" + std::to_string(t.particle) + ",\"u0\":";
+        put_num(out, t.u0);
+        out += std::string(",\"reached_tip\":") + (t.reached_tip ? "true" : "false") + ",\"points\":[";
+        for (size_t k = 0; k < t.points.size(); ++k) {
+            const flow::TrailPoint& p = t.points[k];
+            out += k ? ",[" : "[";
+            for (double v : {double(p.x), double(p.y), double(p.z), double(p.u), double(p.v)}) {
+                put_num(out, v);
+                out += ',';
+            }
+            out += std::to_string(p.loop) + "]";
+        }
+        n += t.points.size();
+        out += "]}";
+    }
+    out += "]}";
+    if (points) *points = n;
+    return out;
+}
+
+}  // namespace
 
 Engine::Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits) : rt_(std::move(rt)), limits_(limits) {
     engine_version_ = std::string("cambium-key-v1 kernels=") + rt_->kernel_hash() + " draco=" + draco::kDracoVersion +
@@ -47,8 +135,14 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
     // defaults, without building the field program.
     RequestKey k;
     k.skeleton_hash = sk.hash();
-    char buf[320];
-    if (format == Format::vdb)  // Draco parameters do not touch a volume; its own options do
+    char buf[512];
+    if (format == Format::flow) {
+        const spec::Flow& f = s.flow;
+        std::snprintf(buf, sizeof buf,
+                      "flow=%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%d format=flow", f.scale,
+                      f.steps_per_second, f.initial_speed, f.tangential_speed, f.max_link, f.min_link, f.link_k,
+                      f.link_damping, f.beam_k, f.beam_damping, f.trail_every, f.max_steps, int(f.trails));
+    } else if (format == Format::vdb)  // Draco parameters do not touch a volume; its own options do
         std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d format=vdb", s.mesh.voxel_size,
                       s.volume.half_width, int(s.volume.fog), int(s.volume.uv));
     else
@@ -89,6 +183,23 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     const model::FieldProgram prog = model::build(sk, s.model);
     r.primitives = prog.size();
     r.times.build_ms = ms_since(t0);
+
+    if (opt.format == Format::flow) {
+        report("flow", 0);
+        t0 = clock_type::now();
+        const flow::FlowResult fr = flow::simulate(*rt_, prog, sk, flow_params(s.flow));
+        r.times.kernel_ms = fr.stats.kernel_seconds * 1e3;
+        r.times.grid_ms = fr.stats.seconds * 1e3 - r.times.kernel_ms;  // host part of the flow
+        r.tips_total = fr.stats.tips_total;
+        r.tips_reached = fr.stats.tips_reached;
+        const auto t1 = clock_type::now();
+        const std::string doc = flow_document(fr, r.skeleton_hash, &r.trail_points);
+        r.bytes.assign(doc.begin(), doc.end());
+        r.times.encode_ms = ms_since(t1);
+        (void)t0;
+        report("done", 1);
+        return r;
+    }
 
     compute::EvalOptions eo;
     if (opt.progress) eo.progress = [&](double f) { report("evaluate", f); };

@@ -1,6 +1,7 @@
 // Engine: the whole pipeline for one request, spec -> skeleton -> field program ->
 // sparse evaluation -> mesh -> encoded bytes (or, for Format::vdb, -> level set ->
-// .vdb bytes, without meshing), with the time of every stage.
+// .vdb bytes, without meshing; for Format::flow, field program -> particle flow ->
+// JSON trails, without evaluating a grid), with the time of every stage.
 //
 // Contract: an Engine owns one OpenCL Runtime (program built once) and is safe to use
 // from several threads at once. run() throws cambium::Problem for caller faults (already
@@ -18,7 +19,9 @@
 
 namespace cambium {
 
-enum class Format { glb, drc, vdb };
+// glb, drc: meshes; vdb: a level set; flow: the particle-flow trails and statistics as a
+// JSON document (POST /v1/flows; format_name "json").
+enum class Format { glb, drc, vdb, flow };
 Format format_from_name(const std::string& name);  // "glb" / "drc" / "vdb"; throws Problem 422
 const char* format_name(Format f);
 
@@ -38,6 +41,7 @@ struct MeshResult {
     std::vector<uint8_t> bytes;
     TriMesh mesh;                 // kept for callers that want it (tests, previews); empty for vdb
     size_t active_voxels = 0, grids = 0;  // vdb: the level set's active voxels, grids written
+    size_t tips_total = 0, tips_reached = 0, trail_points = 0;  // flow
     size_t internodes = 0, primitives = 0;
     size_t candidate_bricks = 0, evaluated_bricks = 0, inside_bricks = 0;
     double prim_evals = 0;

@@ -336,6 +336,7 @@ struct Service::Impl {
         if (req.method == "OPTIONS") return Route::preflight;
         if (p == "/v1/meshes") return Route::meshes;
         if (p == "/v1/volumes") return Route::volumes;
+        if (p == "/v1/flows") return Route::flows;
         if (p.rfind(kAssetPrefix, 0) == 0) return Route::assets;
         if (p == "/v1/field") return Route::field;
         if (p == "/v1/skeletons") return Route::skeletons;
@@ -348,7 +349,8 @@ struct Service::Impl {
     }
     // Methods a known path accepts (empty for unknown paths).
     static const char* allowed_methods(const std::string& p) {
-        if (p == "/v1/meshes" || p == "/v1/volumes" || p == "/v1/field" || p == "/v1/skeletons") return "POST, OPTIONS";
+        if (p == "/v1/meshes" || p == "/v1/volumes" || p == "/v1/flows" || p == "/v1/field" || p == "/v1/skeletons")
+            return "POST, OPTIONS";
         if (p == "/healthz" || p == "/readyz" || p == "/metrics" || p == "/openapi.json" || p == "/spec-v1.schema.json" ||
             p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0)
             return "GET, HEAD, OPTIONS";
@@ -412,6 +414,9 @@ struct Service::Impl {
         });
         server.Post("/v1/volumes", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
             post_handler(req, res, rd, &Impl::handle_volume);
+        });
+        server.Post("/v1/flows", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
+            post_handler(req, res, rd, &Impl::handle_flow);
         });
         server.Post("/v1/field", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
             post_handler(req, res, rd, &Impl::handle_field);
@@ -614,7 +619,7 @@ struct Service::Impl {
         const size_t dot = name.rfind('.');
         const std::string key(name.substr(0, dot == std::string_view::npos ? 0 : dot));
         const std::string_view ext = dot == std::string_view::npos ? std::string_view() : name.substr(dot + 1);
-        if ((ext != "glb" && ext != "drc" && ext != "vdb") || !cache::Store::valid_key(key)) {
+        if ((ext != "glb" && ext != "drc" && ext != "vdb" && ext != "json") || !cache::Store::valid_key(key)) {
             send_problem(res, problem(404, "not-found", "Not found",
                                       "assets are /v1/assets/<64 lowercase hex>.glb or .drc"),
                          false);
@@ -661,7 +666,7 @@ struct Service::Impl {
                                                 std::to_string(size));
         }
         // The bytes leave straight from the cache's shared buffer: no copy per request.
-        res.set_content_provider(size_t(len), ext == "glb" ? kGlbType : kDrcType,
+        res.set_content_provider(size_t(len), ext == "glb" ? kGlbType : ext == "json" ? kJson : kDrcType,
                                  [bytes, first](size_t off, size_t n, httplib::DataSink& sink) {
                                      sink.write(reinterpret_cast<const char*>(bytes->data()) + first + off, n);
                                      return true;
@@ -838,6 +843,64 @@ struct Service::Impl {
     }
 
     void handle_mesh(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, false); }
+
+    // POST /v1/flows: the particle flow of a spec (+ "flow" parameters): the JSON document
+    // of trails and stats (engine Format::flow), computed once per key on the worker pool
+    // and cached like any asset (/v1/assets/<key>.json).
+    void handle_flow(const Request& req, Response& res, std::string& body) {
+        const Clock::time_point t0 = request_start();
+        json doc = parse_body(body);
+        std::string().swap(body);
+        auto spec = std::make_shared<spec::TreeSpec>(spec::parse(doc, limits));
+        doc = json();
+        if (spec->format)
+            throw Problem(422, "invalid-spec", "Invalid tree spec", "POST /v1/flows answers JSON; \"format\" is for meshes and volumes",
+                          "/format");
+        const auto accept = parse_accept(req.get_header_value("Accept").empty() ? "*/*" : req.get_header_value("Accept"));
+        if (quality(accept, kJson) <= 0) {
+            send_problem(res, problem(406, "not-acceptable", "Not acceptable", std::string("flows are available as ") + kJson),
+                         false);
+            return;
+        }
+        const Engine* eng = engine_or_503(res);
+        if (!eng) return;
+        const RequestKey k = eng->key_for(*spec, Format::flow);
+        cache::Entry entry;
+        bool hit = false;
+        StageTimes times;
+        if (std::optional<cache::Entry> e = store->get(k.key)) {
+            entry = std::move(*e);
+            hit = true;
+        } else {
+            std::shared_ptr<const MeshOutcome> out = await_mesh(k.key, spec, Format::flow, res);
+            if (!out) return;
+            if (out->error) std::rethrow_exception(out->error);
+            entry = out->entry;
+            hit = !out->computed;
+            times = out->times;
+        }
+        const std::string asset = std::string(kAssetPrefix) + k.key + ".json";
+        res.set_header("Location", asset);
+        res.set_header("Content-Location", asset);
+        res.set_header("Cache-Control", "no-store");
+        res.set_header("ETag", "\"" + k.key + "\"");
+        res.set_header("X-Cambium-Key", k.key);
+        res.set_header("X-Cambium-Skeleton-Hash", k.skeleton_hash);
+        res.set_header("X-Cambium-Cache", hit ? "hit" : "miss");
+        std::string timing = "total;dur=" + fmt_ms(ms_between(t0, Clock::now()));
+        if (!hit) timing += ", flow;dur=" + fmt_ms(times.grid_ms + times.kernel_ms) + ", encode;dur=" + fmt_ms(times.encode_ms);
+        res.set_header("Server-Timing", timing);
+        res.status = 200;
+        auto bytes = entry.bytes;
+        if (!bytes || bytes->empty()) {
+            res.set_content(std::string("{}"), kJson);
+            return;
+        }
+        res.set_content_provider(bytes->size(), kJson, [bytes](size_t off, size_t n, httplib::DataSink& sink) {
+            sink.write(reinterpret_cast<const char*>(bytes->data()) + off, n);
+            return true;
+        });
+    }
     void handle_volume(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, true); }
 
     // POST /v1/meshes (a .glb or .drc mesh) and POST /v1/volumes (a .vdb level set): the

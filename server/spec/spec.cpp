@@ -374,6 +374,43 @@ Volume parse_volume(const json& v) {
     return o;
 }
 
+// "flow": parameters of POST /v1/flows.
+Flow parse_flow(const json& v) {
+    const Ptr doc_root;
+    const Ptr ptr(doc_root, "flow");
+    check_object(v, ptr, fields_of("/flow"), "flow");
+    Flow o;
+    auto number = [&](const char* k, double& dst, double lo, double hi, bool lo_open) {
+        if (const json* x = find(v, k)) {
+            const double d = get_number(*x, Ptr(ptr, k));
+            if ((lo_open ? !(d > lo) : !(d >= lo)) || d > hi)
+                invalid(Ptr(ptr, k), std::string(k) + " must be in " + (lo_open ? "(" : "[") + num(lo) + ", " + num(hi) +
+                                         "], got " + num(d));
+            dst = d;
+        }
+    };
+    number("scale", o.scale, 0, 1e6, false);
+    number("steps_per_second", o.steps_per_second, 10, 1000, false);
+    number("initial_speed", o.initial_speed, 0, 100, true);
+    number("tangential_speed", o.tangential_speed, -100, 100, false);
+    number("max_link", o.max_link, 0, 10, true);
+    number("min_link", o.min_link, 0, 10, true);
+    number("link_k", o.link_k, 0, 1e5, false);
+    number("link_damping", o.link_damping, 0, 1e4, false);
+    number("beam_k", o.beam_k, 0, 1e5, false);
+    number("beam_damping", o.beam_damping, 0, 1e4, false);
+    if (!(o.min_link < 0.5 * o.max_link))
+        invalid(Ptr(ptr, "min_link"), "min_link must be below half of max_link (" + num(o.max_link) + "), got " +
+                                          num(o.min_link));
+    if (const json* x = find(v, "trail_every")) o.trail_every = int(get_integer(*x, Ptr(ptr, "trail_every"), 1, 1000, "[1, 1000]"));
+    if (const json* x = find(v, "max_steps")) o.max_steps = int(get_integer(*x, Ptr(ptr, "max_steps"), 1, 20000, "[1, 20000]"));
+    if (const json* x = find(v, "trails")) {
+        if (!x->is_boolean()) invalid(Ptr(ptr, "trails"), "must be a boolean, got " + kind_of(*x));
+        o.trails = x->get<bool>();
+    }
+    return o;
+}
+
 std::string node_ptr(size_t i) { return "/skeleton/internodes/" + std::to_string(i); }
 
 Internode parse_internode(const json& v, size_t i, const Limits& limits) {
@@ -617,7 +654,7 @@ private:
 
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
-        {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco", "volume"}},
+        {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco", "volume", "flow"}},
         {"/lsystem", {"axiom", "productions", "iterations", "defines", "seed", "ignore", "turtle"}},
         {"/lsystem/turtle", {"step", "angle", "width", "tropism", "elasticity", "radii", "pipe_exponent"}},
         {"/skeleton", {"internodes"}},
@@ -628,6 +665,8 @@ const std::vector<ObjectFields>& accepted_fields() {
         {"/mesh", {"voxel_size"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
         {"/volume", {"half_width", "fog", "uv"}},
+        {"/flow", {"scale", "steps_per_second", "initial_speed", "tangential_speed", "max_link", "min_link", "link_k",
+                   "link_damping", "beam_k", "beam_damping", "trail_every", "max_steps", "trails"}},
     };
     return fields;
 }
@@ -914,6 +953,7 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
         if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
         if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
         if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
+        if (const json* v = find(doc, "flow")) spec.flow = parse_flow(*v);
         spec.internodes = internodes_from_lsystem(*lsys, limits);
     } else {
     // Cheap structural checks and the count limit before touching any internode.
@@ -930,6 +970,7 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
     if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
     if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
     if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
+    if (const json* v = find(doc, "flow")) spec.flow = parse_flow(*v);
 
     // Per-internode values, in array order.
     spec.internodes.reserve(arr.size());

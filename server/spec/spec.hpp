@@ -85,6 +85,19 @@ struct Volume {
     bool uv = false;        // add a "uv" grid of texture coordinates (blobtree)
 };
 
+// "flow": parameters of POST /v1/flows (flow::FlowParams; docs/flow.md). Lengths and
+// speeds in the paper's units, multiplied by `scale` (0: root base radius / 0.5).
+struct Flow {
+    double scale = 0;
+    double steps_per_second = 100;
+    double initial_speed = 2, tangential_speed = 0;  // tangential > 0: spiral bark
+    double max_link = 0.15, min_link = 0.05;
+    double link_k = 100, link_damping = 1, beam_k = 100, beam_damping = 10;
+    int trail_every = 5;
+    int max_steps = 20000;
+    bool trails = true;
+};
+
 // "species": the preset a request named (resolved by parse(); docs/spec.md).
 struct SpeciesRef {
     std::string name;      // "quaking-aspen", ...
@@ -99,6 +112,7 @@ struct TreeSpec {
     Mesh mesh;
     Draco draco;
     Volume volume;
+    Flow flow;
     std::optional<std::string> format;  // top-level "format" ("glb" | "drc" | "vdb") if given; the
                                         // HTTP layer reads it, parse() only validates it
 };

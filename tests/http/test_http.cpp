@@ -1099,3 +1099,53 @@ TEST(Volumes, AVdbAssetLikeAMesh) {
     bad["format"] = "vdb";
     expect_problem(post_json(d, "/v1/meshes", bad.dump()), 422, "/format", "invalid-spec");
 }
+
+TEST(Flows, TrailsAndStatsCachedLikeAnAsset) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json spec = json::parse(read_text(source_file("proto/examples/two-branch.json")));
+    spec["flow"] = {{"trail_every", 10}};
+    auto r = post_json(d, "/v1/flows", spec.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body.substr(0, 500);
+    EXPECT_EQ(r->get_header_value("Content-Type"), kJson);
+    EXPECT_EQ(r->get_header_value("X-Cambium-Cache"), "miss");
+    const json f = body_json(r);
+    const json& st = f["stats"];
+    EXPECT_GT(st["tips_total"].get<int>(), 0);
+    EXPECT_EQ(st["tips_reached"], st["tips_total"]) << st.dump();
+    EXPECT_TRUE(st["unreached_tips"].empty());
+    for (const char* k : {"relinks", "max_drift", "particles", "steps"}) EXPECT_TRUE(st.contains(k)) << k;
+    ASSERT_GT(f["trails"].size(), 10u);
+    size_t points = 0;
+    for (const auto& t : f["trails"]) {
+        for (const auto& p : t["points"]) {
+            ASSERT_EQ(p.size(), 6u);
+            EXPECT_GE(p[3].get<double>(), 0.0);
+            EXPECT_LT(p[3].get<double>(), 1.0);
+        }
+        points += t["points"].size();
+    }
+    EXPECT_GT(points, 100u);
+    // cached: the same request is a hit with the same bytes; the asset serves them too
+    auto r2 = post_json(d, "/v1/flows", spec.dump());
+    ASSERT_TRUE(r2);
+    EXPECT_EQ(r2->get_header_value("X-Cambium-Cache"), "hit");
+    EXPECT_EQ(r2->body, r->body);
+    auto c = d.client();
+    auto a = c->Get(r->get_header_value("Location").c_str());
+    ASSERT_TRUE(a);
+    EXPECT_EQ(a->status, 200);
+    EXPECT_EQ(a->body, r->body);
+    // other parameters, another flow: spiral bark
+    spec["flow"]["tangential_speed"] = 0.5;
+    auto r3 = post_json(d, "/v1/flows", spec.dump());
+    ASSERT_TRUE(r3);
+    EXPECT_EQ(r3->get_header_value("X-Cambium-Cache"), "miss");
+    EXPECT_NE(r3->body, r->body);
+    json bad = spec;
+    bad["flow"] = {{"max_link", -1}};
+    expect_problem(post_json(d, "/v1/flows", bad.dump()), 422, "/flow/max_link", "invalid-spec");
+    bad["flow"] = {{"wind", 1}};
+    expect_problem(post_json(d, "/v1/flows", bad.dump()), 422, "/flow/wind", "invalid-spec");
+}

@@ -857,7 +857,7 @@ TEST(SpecSchema, PropertiesMatchParser) {
     std::set<std::string> top;
     for (const auto& [k, v] : schema.at("properties").items()) top.insert(k);
     EXPECT_EQ(top, (std::set<std::string>{"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh",
-                                          "draco", "volume"}));
+                                          "draco", "volume", "flow"}));
     json full = json::parse(read_file(kSource / "proto/examples/full-options.json"));
     std::set<std::string> full_keys;
     for (const auto& [k, v] : full.items()) full_keys.insert(k);
