@@ -5,6 +5,7 @@
 // indices are triangles wound counter-clockwise seen from outside. The mesher fills it,
 // encoders only read it.
 #pragma once
+#include <cstddef>
 #include <array>
 #include <cstdint>
 #include <vector>

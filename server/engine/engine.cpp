@@ -12,6 +12,7 @@
 #include "encode/encode.hpp"
 #include "mesh/mesher.hpp"
 #include "flow/flow.hpp"
+#include "flow/flow_uv.hpp"
 #include "volume/volume.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
@@ -149,7 +150,19 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
         std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s", s.mesh.voxel_size,
                       s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,
                       s.draco.decode_speed, format_name(format));
-    k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + "\n" + engine_version_;
+    std::string uv;
+    if (format != Format::vdb && format != Format::flow && s.mesh.uv != "blend") {
+        uv = " uv=" + s.mesh.uv;
+        if (s.mesh.uv == "flow") {
+            const spec::Flow& f = s.flow;
+            char fb[400];
+            std::snprintf(fb, sizeof fb, " flow=%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d", f.scale,
+                          f.steps_per_second, f.initial_speed, f.tangential_speed, f.max_link, f.min_link, f.link_k,
+                          f.link_damping, f.beam_k, f.beam_damping, f.trail_every, f.max_steps);
+            uv += fb;
+        }
+    }
+    k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + "\n" + engine_version_;
     k.key = sha256_hex(k.material.data(), k.material.size());
     return k;
 }
@@ -243,6 +256,22 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     r.times.normals_ms = ms.normals_ms;
     r.lo = r.mesh.lo();
     r.hi = r.mesh.hi();
+    if (s.mesh.uv == "none") {
+        r.mesh.texcoords.clear();
+    } else if (s.mesh.uv == "flow" && r.mesh.vertex_count() > 0) {
+        report("flow", 0);
+        const auto tf = clock_type::now();
+        flow::FlowParams fp = flow_params(s.flow);
+        fp.trails = true;
+        const flow::FlowResult fr = flow::simulate(*rt_, prog, sk, fp);
+        r.tips_total = fr.stats.tips_total;
+        r.tips_reached = fr.stats.tips_reached;
+        const double unit = fr.stats.scale;
+        flow::UvStats us;
+        r.mesh.texcoords = flow::flow_texcoords(r.mesh, fr, 2 * fp.max_link * unit, fp.max_link * unit, &us);
+        r.uv_coverage = us.vertices ? double(us.covered) / double(us.vertices) : 0;
+        r.times.normals_ms += ms_since(tf);  // reported with the mesh stage
+    }
 
     report("encode", 0);
     t0 = clock_type::now();

@@ -41,7 +41,8 @@ struct MeshResult {
     std::vector<uint8_t> bytes;
     TriMesh mesh;                 // kept for callers that want it (tests, previews); empty for vdb
     size_t active_voxels = 0, grids = 0;  // vdb: the level set's active voxels, grids written
-    size_t tips_total = 0, tips_reached = 0, trail_points = 0;  // flow
+    size_t tips_total = 0, tips_reached = 0, trail_points = 0;  // flow (and uv "flow")
+    double uv_coverage = -1;      // uv "flow": fraction of vertices within max_link of a trail
     size_t internodes = 0, primitives = 0;
     size_t candidate_bricks = 0, evaluated_bricks = 0, inside_bricks = 0;
     double prim_evals = 0;

@@ -324,6 +324,12 @@ Mesh parse_mesh(const json& v) {
         if (!(d > 0)) invalid(Ptr(ptr, "voxel_size"), "voxel_size must be > 0, got " + num(d));
         m.voxel_size = d;
     }
+    if (const json* u = find(v, "uv")) {
+        const std::string& t = get_string(*u, Ptr(ptr, "uv"));
+        if (t != "blend" && t != "flow" && t != "none")
+            invalid(Ptr(ptr, "uv"), "unknown uv " + quote_str(t) + "; expected \"blend\", \"flow\" or \"none\"");
+        m.uv = t;
+    }
     return m;
 }
 
@@ -662,7 +668,7 @@ const std::vector<ObjectFields>& accepted_fields() {
                                     "bend"}},
         {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
-        {"/mesh", {"voxel_size"}},
+        {"/mesh", {"voxel_size", "uv"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
         {"/volume", {"half_width", "fog", "uv"}},
         {"/flow", {"scale", "steps_per_second", "initial_speed", "tangential_speed", "max_link", "min_link", "link_k",
@@ -1031,6 +1037,8 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
         too_large("/mesh/voxel_size", "estimated " + num(std::round(est)) + " voxels at voxel_size " + num(h) +
                                           " exceed the limit of " + num(limits.max_estimated_voxels) +
                                           "; use a larger voxel_size");
+    if (spec.mesh.uv == "blend" && spec.model.type == "cone-blend" && find(doc, "mesh") && find(*find(doc, "mesh"), "uv"))
+        invalid("/mesh/uv", "blended texture coordinates come with the blobtree model; use \"flow\" for cone-blend");
     if (spec.volume.uv && spec.model.type == "cone-blend")
         invalid("/volume/uv", "texture coordinates come with the blobtree model; cone-blend programs carry none");
     return spec;

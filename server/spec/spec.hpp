@@ -67,6 +67,9 @@ struct Model {
 // "mesh": sampling of the implicit surface.
 struct Mesh {
     double voxel_size = 0.02;        // grid spacing in the caller's units
+    std::string uv = "blend";        // texture coordinates: "blend" (blobtree's blended frames;
+                                     // none for cone-blend), "flow" (from the particle flow's
+                                     // trails, with the "flow" parameters), "none"
 };
 
 // "draco": compression options. 0 position bits = automatic (error <= voxel/4).

@@ -1,6 +1,8 @@
 // Engine: the whole pipeline from spec text to bytes, decoded again.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <sstream>
 
@@ -89,4 +91,50 @@ TEST(Engine, InvalidSpecIsAProblemWithAPointer) {
         EXPECT_EQ(p.status, 422);
         EXPECT_EQ(p.pointer, "/skeleton/internodes/0/base_radius");
     }
+}
+
+// "mesh": {"uv": "flow"} (issue 7 item 4): texture coordinates from the particle flow's
+// trails; "none" drops them; each is its own cache key.
+TEST(Engine, FlowTextureCoordinates) {
+    nlohmann::json doc = nlohmann::json::parse(read_file("proto/examples/two-branch.json"));
+    const MeshResult blend = engine().run_text(doc.dump(), {});
+    doc["mesh"]["uv"] = "flow";
+    const MeshResult f = engine().run_text(doc.dump(), {});
+    EXPECT_VALID_TREE_MESH(f.mesh);
+    ASSERT_EQ(f.mesh.texcoords.size(), 2 * f.mesh.vertex_count());
+    EXPECT_NE(f.key, blend.key);
+    EXPECT_EQ(f.tips_reached, f.tips_total);
+    std::printf("uv flow: %zu vertices, %.1f%% within max_link of a trail\n", f.mesh.vertex_count(), 100 * f.uv_coverage);
+    EXPECT_GT(f.uv_coverage, 0.8);  // measured 86.5% (docs/flow.md)
+    // v is the arc length of the flow: on the trunk it grows with the height
+    double sz = 0, sv = 0, szz = 0, svv = 0, szv = 0;
+    size_t n = 0;
+    for (size_t i = 0; i < f.mesh.vertex_count(); ++i) {
+        const float* p = f.mesh.positions.data() + 3 * i;
+        if (p[2] < 0.3 || p[2] > 1.7 || p[0] * p[0] + p[1] * p[1] > 0.6 * 0.6) continue;
+        const double z = p[2], v = f.mesh.texcoords[2 * i + 1];
+        sz += z, sv += v, szz += z * z, svv += v * v, szv += z * v;
+        ++n;
+    }
+    ASSERT_GT(n, 100u);
+    const double cov = szv / n - sz / n * sv / n, corr = cov / std::sqrt((szz / n - sz * sz / n / n) * (svv / n - sv * sv / n / n));
+    std::printf("uv flow: corr(z, v) on the trunk %.3f\n", corr);
+    EXPECT_GT(corr, 0.95);
+    // u is continuous across most edges (circularly); it jumps at each loop's seam and
+    // where a relink starts new loops (measured 6.2% of edges; docs/flow.md)
+    size_t edges = 0, jumps = 0;
+    for (size_t t = 0; t < f.mesh.triangle_count(); ++t)
+        for (int k = 0; k < 3; ++k) {
+            const uint32_t a = f.mesh.indices[3 * t + k], b = f.mesh.indices[3 * t + (k + 1) % 3];
+            double du = std::fabs(f.mesh.texcoords[2 * a] - f.mesh.texcoords[2 * b]);
+            du = std::min(du, 1 - du);
+            ++edges;
+            jumps += du > 0.1;
+        }
+    std::printf("uv flow: %zu of %zu edges jump in u by > 0.1\n", jumps, edges);
+    EXPECT_LT(double(jumps), 0.1 * double(edges));
+    doc["mesh"]["uv"] = "none";
+    const MeshResult none = engine().run_text(doc.dump(), {});
+    EXPECT_TRUE(none.mesh.texcoords.empty());
+    EXPECT_NE(none.key, f.key);
 }
