@@ -5,7 +5,7 @@
 //
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
-// (letters a-j as printed, e.g. --only gh for the cone-blend pictures, --only i for the
+// (letters a-k as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators). Not a test: run it by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -19,6 +19,8 @@
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "engine/engine.hpp"
 #include "kernels/field.h"
@@ -1104,6 +1106,39 @@ int main(int argc, char** argv) {
                 }
                 std::printf("  trunk z 0.1..0.4: |v - z| <= %.5f\n", vmax);
             }
+        }
+
+        // (k) particle flow (issue 7; seed 000 section 3, Figs 5-6): the two-branch tree of
+        // the paper's footnote with texture coordinates from the flow's trails, as a checker
+        // and as grain lines (one line per 1/24 of a loop: the trails' paths), beside the
+        // blended coordinates of seed 001 for comparison.
+        if (want('k')) {
+            std::printf("(k) particle flow texture coordinates\n");
+            std::string text = read_file(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/two-branch.json");
+            nlohmann::json doc = nlohmann::json::parse(text);
+            doc["mesh"] = {{"voxel_size", 0.01 * voxel_scale}, {"uv", "flow"}};
+            auto flowm = mesh_of(*engine, "two-branch uv flow", doc.dump());
+            std::printf("  tips %zu of %zu reached; %.1f%% of vertices within max_link of a trail\n", flowm.tips_reached,
+                        flowm.tips_total, 100 * flowm.uv_coverage);
+            doc["mesh"]["uv"] = "blend";
+            auto blend = mesh_of(*engine, "two-branch uv blend", doc.dump());
+            auto checker = [](double u, double v) {
+                const long a = long(std::floor(u * 8)), b = long(std::floor(v / 0.25));
+                return ((a + b) & 1) ? preview::Rgb{116, 84, 60} : preview::Rgb{232, 216, 190};
+            };
+            auto grain = [](double u, double) {
+                const double f = u * 24 - std::floor(u * 24);
+                return f < 0.18 ? preview::Rgb{90, 62, 44} : preview::Rgb{226, 208, 182};
+            };
+            preview::View v = doc_view(320, 520);
+            v.azimuth_deg = 25;
+            v.elevation_deg = 15;
+            frame_union(v, {&flowm.mesh, &blend.mesh});
+            preview::View g = v;
+            v.texture = checker;
+            g.texture = grain;
+            preview::View b = v;
+            save("flow-texture.png", preview::side_by_side({draw(flowm.mesh, v), draw(flowm.mesh, g), draw(blend.mesh, b)}, 24));
         }
 
         // (j) species presets (issue 6): every preset at seed 1 with its own defaults, in
