@@ -208,6 +208,47 @@ class Simulation {
                 d += nodes_[c].parent_t * nodes_[j].length();
             depth_[i] = d;
         }
+        // Child limbs of each limb, by the skeleton distance of their base, with the point
+        // where a ring fed to them starts: clear of the parent's surface and in the child's
+        // own Voronoi cell, (r_parent + 2 r_child) / sin(angle) along the child's axis
+        // (at most half its first internode).
+        const size_t nl = limbs_.first.size();
+        child_limbs_.resize(nl);
+        limb_nodes_.resize(nl);
+        wanted_.assign(nl, false);
+        rings_.assign(nl, 0);
+        base_t_.assign(nl, 0.0);
+        best_prog_.assign(nl, 0.0);
+        arc_.assign(nl, 0.0);
+        ring_at_.assign(nl, 0.0);
+        on_limb_.assign(nl, 0);
+        for (size_t l = 0; l < nl; ++l) {
+            for (uint32_t j = limbs_.first[l];;) {
+                limb_nodes_[l].push_back(j);
+                int64_t nx = -1;
+                for (uint32_t c : nodes_[j].children)
+                    if (limbs_.limb_of[c] == int32_t(l)) nx = c;
+                if (nx < 0) break;
+                j = uint32_t(nx);
+            }
+            const uint32_t f = limbs_.first[l];
+            if (nodes_[f].parent < 0) continue;
+            const Internode& par = nodes_[nodes_[f].parent];
+            const Internode& ch = nodes_[f];
+            const double rp = par.base_radius + ch.parent_t * (par.tip_radius - par.base_radius);
+            const double cosa = std::clamp(dot(unit(sub(par.end, par.start)), unit(sub(ch.end, ch.start))), -1.0, 1.0);
+            const double sina = std::max(std::sqrt(1 - cosa * cosa), 0.2);
+            const double len = ch.length();
+            const double t = len > 0 ? std::min((rp + 2 * ch.base_radius) / sina / len, 0.5) : 0;
+            base_t_[l] = t;
+            child_limbs_[size_t(limbs_.limb_of[nodes_[f].parent])].push_back({depth_[f], t * len, int32_t(l)});
+        }
+        for (auto& v : child_limbs_)
+            std::stable_sort(v.begin(), v.end(),
+                             [](const ChildLimb& a, const ChildLimb& b) { return a.junction < b.junction; });
+        wanted_[0] = true;
+        rings_[0] = 1;  // the root's ring (seed_ring)
+        ring_at_[0] = std::min(p.start_height * scale_, 0.25 * nodes_[sk.root()].length());
         device_ = std::make_unique<Device>(rt, prog, cells_, segs_, fp_, prog.combine);
     }
 
@@ -323,41 +364,105 @@ class Simulation {
         return ok;
     }
 
+    // Output of the program at p (the kernels' cell lists).
+    float field_at(const V3& p) const {
+        const float x = float(p[0]), y = float(p[1]), z = float(p[2]);
+        const uint32_t r = cells_.row(x, y, z);
+        float g[3];
+        return kern::flow_stencil(x, y, z, fp_[CM_FLOW_EPS], prog_.prims.data(), cells_.list.data(), cells_.begin[r],
+                                  cells_.begin[r + 1], prog_.combine, fp_[CM_FLOW_BAND], g);
+    }
+
+    // The surface point on the ray c + s dir (s > 0) from an axis point c: the first sign
+    // change of the output in steps of r / 4 up to 16 r, bisected, then projected.
+    // Newton projection from c + r dir can overshoot a thin limb's steep summed field
+    // into its flat outside (a twig's surface is ~1.2 r out and the field is flat from
+    // ~2 r), which is why a ring on a thin limb is seeded this way. False when the ray
+    // never leaves the inside or the result does not project.
+    bool project_ray(const V3& c, const V3& dir, double r, std::array<float, 4>& x) {
+        auto at = [&](double s) { return V3{c[0] + s * dir[0], c[1] + s * dir[1], c[2] + s * dir[2]}; };
+        double lo = 0, hi = -1;
+        if (!(field_at(c) < 0)) return false;
+        for (int k = 1; k <= 64; ++k) {
+            const double s = 0.25 * r * k;
+            if (field_at(at(s)) >= 0) {
+                hi = s;
+                break;
+            }
+            lo = s;
+        }
+        if (hi < 0) return false;
+        for (int it = 0; it < 30; ++it) {
+            const double mid = 0.5 * (lo + hi);
+            (field_at(at(mid)) < 0 ? lo : hi) = mid;
+        }
+        const V3 p = at(0.5 * (lo + hi));
+        x = {float(p[0]), float(p[1]), float(p[2]), 0};
+        return project(x);
+    }
+
     void seed_ring() {
         const Internode& root = nodes_[sk_.root()];
-        const V3 axis = sub(root.end, root.start);
-        const double len = norm(axis);
-        const V3 d = unit(axis);
+        const double len = root.length();
         const double h = std::min(p_.start_height * scale_, 0.25 * len);
-        const double t = len > 0 ? h / len : 0;
-        const V3 c{root.start[0] + h * d[0], root.start[1] + h * d[1], root.start[2] + h * d[2]};
-        const double r = root.base_radius + t * (root.tip_radius - root.base_radius);
+        ring(sk_.root(), len > 0 ? h / len : 0, 0.0, p_.tangential_speed, true);
+        rebuild();
+        births();
+    }
+
+    // A ring of particles round internode `node` at axial parameter t, ring_spacing apart
+    // (at least 3), projected onto the surface, velocity initial_speed along the axis
+    // (plus `tangential` around it), arc length `arc`; appended to ps_ as a new loop
+    // (rebuild() orders it). Particles that do not project are left out; false (nothing
+    // appended) when fewer than 3 remain.
+    bool ring(uint32_t node, double t, double arc, double tangential, bool keep_all) {
+        const Internode& nd = nodes_[node];
+        const V3 axis = sub(nd.end, nd.start);
+        const V3 d = unit(axis);
+        const V3 c{nd.start[0] + t * axis[0], nd.start[1] + t * axis[1], nd.start[2] + t * axis[2]};
+        const double r = nd.base_radius + t * (nd.tip_radius - nd.base_radius);
         V3 e1 = std::fabs(d[0]) < 0.9 ? V3{1, 0, 0} : V3{0, 1, 0};
         e1 = unit(sub(e1, scaled(d, dot(e1, d))));
         const V3 e2 = cross(d, e1);
         const size_t n = std::max<size_t>(3, size_t(std::ceil(2 * M_PI * r / (p_.ring_spacing * scale_))));
-        const uint32_t loop = new_loop();
+        std::vector<Particle> qs;
         for (size_t k = 0; k < n; ++k) {
             const double a = 2 * M_PI * double(k) / double(n);
             const V3 radial{std::cos(a) * e1[0] + std::sin(a) * e2[0], std::cos(a) * e1[1] + std::sin(a) * e2[1],
                             std::cos(a) * e1[2] + std::sin(a) * e2[2]};
             const V3 tangent = cross(d, radial);
-            Particle q = make_particle();
+            Particle q;
             for (int j = 0; j < 3; ++j) {
                 q.x[j] = float(c[j] + r * radial[j]);
-                q.v[j] = float(p_.initial_speed * scale_ * d[j] + p_.tangential_speed * scale_ * tangent[j]);
+                q.v[j] = float(p_.initial_speed * scale_ * d[j] + tangential * scale_ * tangent[j]);
             }
-            project(q.x);
-            q.node = int32_t(sk_.root());
-            q.limb = limbs_.limb_of[q.node];
-            q.loop = loop;
+            // the root's ring keeps every particle; a spawned one only those that project
+            // (by Newton from c + r radial to within 4 r of the axis point, else found on
+            // the ray from the axis: project_ray)
+            if (keep_all) {
+                project(q.x);
+            } else if (!(project(q.x) && norm(sub(pos3(q), c)) < 4 * r) && !project_ray(c, radial, r, q.x)) {
+                continue;
+            }
+            q.node = int32_t(node);
+            q.limb = limbs_.limb_of[node];
             q.u0 = float(double(k) / double(n));
-            q.prev = uint32_t((k + n - 1) % n);
-            q.next = uint32_t((k + 1) % n);
+            q.arc = arc;
+            qs.push_back(q);
+        }
+        if (qs.size() < 3) return false;
+        const uint32_t loop = new_loop();
+        const uint32_t base = uint32_t(ps_.size()), m = uint32_t(qs.size());
+        for (uint32_t k = 0; k < m; ++k) {
+            Particle q = qs[k];
+            const Particle id = make_particle();
+            q.id = id.id;
+            q.loop = loop;
+            q.prev = base + (k + m - 1) % m;
+            q.next = base + (k + 1) % m;
             ps_.push_back(q);
         }
-        rebuild();
-        births();
+        return true;
     }
 
     uint32_t new_loop() {
@@ -605,6 +710,13 @@ class Simulation {
     void stop_loops() {
         const double stall = p_.stall_speed * scale_;
         std::map<uint32_t, size_t> seen_loops;
+        struct Seen {
+            int32_t limb;
+            double prog, arc;
+            bool tip, stalled;
+        };
+        std::vector<Seen> seen;  // per loop and limb, in loop order
+        std::fill(on_limb_.begin(), on_limb_.end(), 0);
         for (size_t i = 0; i < ps_.size();) {
             const size_t m = loop_size(uint32_t(i));
             const Particle& q0 = ps_[i];
@@ -617,13 +729,14 @@ class Simulation {
                 on_terminal = on_terminal && uint32_t(q.node) == limbs_.terminal[q.limb];
                 if (on_terminal) tsum += axial(nodes_[q.node], pos3(q));
             }
-            double prog = 0;
+            double prog = 0, arc = 0;
             for (size_t k = i; k < i + m; ++k) {
                 const Particle& q = ps_[k];
-                const Internode& nd = nodes_[q.node];
-                prog += depth_[q.node] + std::clamp(axial(nd, pos3(q)), 0.0, 1.0) * nd.length();
+                prog += progress(q);
+                arc += q.arc;
             }
             prog /= double(m);
+            arc /= double(m);
             bool stop = false, tip = false;
             if (one_limb && on_terminal && tsum / double(m) >= 1.0) {
                 stop = tip = true;
@@ -641,6 +754,22 @@ class Simulation {
                     ++res_.stats.loops_stalled;
                 }
             }
+            if (!stop)
+                for (size_t k = i; k < i + m; ++k) ++on_limb_[size_t(ps_[k].limb)];
+            if (one_limb) {
+                if (!stop) best_prog_[size_t(q0.limb)] = std::max(best_prog_[size_t(q0.limb)], prog);
+                seen.push_back({q0.limb, prog, arc, tip, stop});
+            } else if (stop) {
+                // a stalled loop across limbs: each of its limbs restarts from where its
+                // particles there are
+                std::map<int32_t, std::pair<double, size_t>> per;
+                for (size_t k = i; k < i + m; ++k) {
+                    auto& e = per[ps_[k].limb];
+                    e.first += progress(ps_[k]);
+                    ++e.second;
+                }
+                for (const auto& [limb, e] : per) seen.push_back({limb, e.first / double(e.second), arc, false, true});
+            }
             if (stop) {
                 for (size_t k = i; k < i + m; ++k) {
                     end_trail(ps_[k], tip);
@@ -652,7 +781,86 @@ class Simulation {
         }
         for (auto it = progress_.begin(); it != progress_.end();)
             it = seen_loops.count(it->first) ? std::next(it) : progress_.erase(it);
+        // Cambium's additions (see the header comment): a limb is wanted once a loop on
+        // its parent limb has passed its base (the root's from the start); a stalled loop
+        // restarts further up its limb; a wanted limb, not reached, with no particle on
+        // it gets a ring of its own. At most kMaxRings such rings per limb.
+        if (!p_.feed_limbs) return;
+        for (const Seen& e : seen) {
+            double fed_to = e.prog;  // child limbs whose base is below this are wanted
+            if (e.tip) {
+                fed_to = 1e300;
+            } else if (e.stalled) {
+                fed_to = restart(e.limb, e.prog + 2 * max_link_, e.arc, true);
+            }
+            for (const ChildLimb& c : child_limbs_[size_t(e.limb)]) {
+                if (c.junction + (e.stalled || e.tip ? 0.0 : c.offset) > fed_to) break;
+                if (!wanted_[size_t(c.limb)]) {
+                    wanted_[size_t(c.limb)] = true;
+                    arc_[size_t(c.limb)] = e.arc;
+                }
+            }
+        }
+        for (size_t l = 0; l < wanted_.size(); ++l) {
+            if (!wanted_[l] || reached_[l] || on_limb_[l] > 0) continue;
+            restart(int32_t(l), best_prog_[l], arc_[l], false);
+        }
     }
+
+    // Distance along the skeleton from the root's start to the particle's closest point.
+    double progress(const Particle& q) const {
+        const Internode& nd = nodes_[q.node];
+        return depth_[q.node] + std::clamp(axial(nd, pos3(q)), 0.0, 1.0) * nd.length();
+    }
+
+    // A new ring on `limb` (at most kMaxRings per limb) at skeleton distance prog along
+    // it, and at least 2 max_link beyond its previous ring: at its base (its first
+    // internode at base_t_) when that is not beyond, at most at 0.9 of its terminal
+    // internode. Returns the skeleton distance up to which the limb is covered: the
+    // ring's; prog when the limb is reached; everything (its child limbs are all wanted)
+    // once its rings are spent.
+    double restart(int32_t limb, double prog, double arc, bool stalled) {
+        const size_t l = size_t(limb);
+        if (reached_[l]) return prog;
+        if (rings_[l] >= kMaxRings) return 1e300;
+        if (rings_[l] > 0) prog = std::max(prog, ring_at_[l] + 2 * max_link_);
+        uint32_t node = limbs_.first[l];
+        double t = base_t_[l], at = depth_[node] + t * nodes_[node].length();
+        if (prog > at) {
+            for (uint32_t j : limb_nodes_[l]) {
+                node = j;
+                const double len = nodes_[j].length();
+                t = len > 0 ? std::clamp((prog - depth_[j]) / len, 0.0, 0.9) : 0.0;
+                if (prog < depth_[j] + len) break;
+            }
+            at = depth_[node] + t * nodes_[node].length();
+        }
+        ring_at_[l] = at;
+        ++rings_[l];
+        if (!ring(node, t, arc, 0.0, false)) {
+            ++res_.stats.spawn_failed;
+            return prog;
+        }
+        on_limb_[l] += 3;
+        ++(stalled ? res_.stats.restarts : res_.stats.spawned);
+        return at;
+    }
+
+    static constexpr int kMaxRings = 8;
+    struct ChildLimb {
+        double junction;  // skeleton distance of the child limb's base
+        double offset;    // how far past the junction a parent loop must be to want it
+        int32_t limb;
+    };
+    std::vector<std::vector<ChildLimb>> child_limbs_;  // per limb, by junction
+    std::vector<std::vector<uint32_t>> limb_nodes_;    // per limb, its internodes root to tip
+    // per limb: wanted (see stop_loops), rings started on it, the base ring's axial
+    // parameter on its first internode, best progress of a loop on it, the arc length its
+    // rings start with, particles on it in this step
+    std::vector<bool> wanted_;
+    std::vector<int> rings_;
+    std::vector<double> base_t_, best_prog_, arc_, ring_at_;
+    std::vector<size_t> on_limb_;
 
     const model::FieldProgram& prog_;
     const Skeleton& sk_;

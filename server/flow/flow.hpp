@@ -24,7 +24,20 @@
 //    Cambium's fallback: without it a chain stretched between two limbs whose ends never
 //    meet, as at the cone blend's ledges, fills with particles for ever); a loop
 //    stops when it passes its limb's tip (every particle on the limb's terminal internode
-//    and the mean axial parameter there >= 1: the loop is on the tip cap).
+//    and the mean axial parameter there >= 1: the loop is on the tip cap);
+//  * Cambium's rings (FlowParams::feed_limbs, see "Why rings" below): a limb is "wanted"
+//    once a loop on its parent limb has passed its base (every child limb of a limb whose
+//    tip a loop reached, the root's limb from the start); a wanted limb, not yet reached,
+//    with no particle on it gets a ring of its own (FlowStats::spawned): on its first
+//    internode where it is clear of the parent ((r_parent + 2 r_child) / sin(angle) along
+//    its axis, at most half the internode), or beyond the furthest point a loop on it had
+//    reached; a loop that stalls is stopped and a ring starts 2 max_link further up its
+//    limb (FlowStats::restarts), its child limbs below that point become wanted. At most
+//    8 rings per limb (the root's counts), each at least 2 max_link beyond the last; once
+//    they are spent every child limb of that limb is wanted. A ring's particles start
+//    with the arc length v of the loop that wanted it, at initial_speed along the axis,
+//    projected from the axis ray when Newton from the nominal radius overshoots a thin
+//    limb's steep field into its flat outside.
 //
 // "On the surface" is where the program's output (kernels/field.h, what the mesher
 // contours at 0: CM_ISO - F for the summed blobtree, the clamped distance for the
@@ -51,19 +64,33 @@
 // long links are no longer split, FlowStats::particle_limit_hit) and max_steps steps
 // (FlowStats::step_limit_hit); a loop whose mean position along the skeleton (distance
 // from the root's start through the internodes) advances by less than stall_speed *
-// stall_steps / steps_per_second within stall_steps steps is stopped, and its limb's tip
-// stays unreached unless another loop reaches it. A particle the projection loses (off
-// the surface by more than min_link / 4 after a step, or on a flat part of the field) is
-// taken out of its loop (FlowStats::lost) and its trail ends at its last verified point.
-// Each step costs O(particles) host work plus one kernel launch; Table 1 walks a loop
-// once per straddling link.
+// stall_steps / steps_per_second within stall_steps steps is stopped (and restarted as
+// above; without feed_limbs its limb's tip stays unreached unless another loop reaches
+// it). A particle the projection loses (off the surface by more than min_link / 4 after
+// a step, or on a flat part of the field) is taken out of its loop (FlowStats::lost) and
+// its trail ends at its last verified point. Each step costs O(particles + limbs) host
+// work plus one kernel launch; Table 1 walks a loop once per straddling link.
 //
-// Table 1 read literally also cuts off a run of a single particle that has changed limb
-// (its two ends coincide): such one-particle loops flow on alone, and each counts as a
-// loop. Tips are reached on small trees (tests/flow); on the 1,000-internode benchmark
-// tree a large share of the 583 tips is not (tests/bench/bench_flow prints how many):
-// loops cut off before they have wrapped round their limb contract to a few particles
-// and cannot feed every child of the next fork.
+// Why rings. Table 1 read literally cuts off a run of a single particle that has changed
+// limb (its two ends coincide, so the pinch test always holds): at a branch point the
+// first particle the Voronoi assignment hands to the child is cut off at once, then the
+// next, and so on, so the ring falls apart into one-particle loops at the first few
+// branch points (on the 1,000-internode benchmark tree 197 of the 363 loops that ever
+// lived reached their tip as one particle, 73 as two). A one-particle loop has no link
+// to stretch, so the split rule never re-inflates it, and at each fork it follows one
+// child: the other children get no particle at all. That, not the gating, hysteresis,
+// stall or spacing parameters, is why the flow alone reaches 172 of the 583 tips
+// (blobtree; 146 cone-blend). Requiring runs of 2 or 3 particles before a cut makes it
+// worse (97 and 80 tips: the runs on thin limbs then never pinch), so Table 1 is kept
+// as the paper gives it and the rings above feed the limbs it starves. With them 582 of
+// the 583 tips are reached for both models; the one left, twig 490, and its sibling 491
+// start at the same point and end 0.0095 apart (radius 0.02): one surface round two
+// almost coincident axes, where a particle belongs to whichever is nearer, and no loop
+// stays on 490 up to its tip through its 8 rings (491's tip is reached).
+// A restart leaves a gap of 2 max_link in its limb's trails (a spawned ring at a limb's
+// base does not: the parent loop is there). Open: the gen_tree.py seed 2 tree runs away
+// (links split without end until max_particles, drift 0.27) with or without the rings;
+// not diagnosed (docs/flow.md).
 //
 // Determinism: the same inputs on the same device give the same result (host order is
 // fixed, kernels are per-particle and do not reduce).
@@ -104,6 +131,8 @@ struct FlowParams {
     double stall_speed = 0.05;      // paper units / s: a loop whose mean position along the
     int stall_steps = 100;          //   skeleton advances slower than this over this many
                                     //   steps is stopped (stuck: circling, or in a crotch)
+    bool feed_limbs = true;         // Cambium's rings on limbs no loop feeds and after stalls
+                                    //   (false: the flow as the paper gives it; header comment)
     int force_relink_steps = 150;   // a loop straddling limbs this long is cut at every
                                     //   change of limb (relink_table1 without the pinch test)
     int trail_every = 5;            // a trail point every this many steps (and at birth and death)
@@ -134,8 +163,11 @@ struct FlowStats {
     size_t relinks = 0;                   // loop cuts by Table 1 (each splits one loop in two)
     size_t forced_relinks = 0;            // cuts by the fallback (force_relink_steps), not in relinks
     size_t splits = 0, merges = 0;        // particles inserted / removed on link length
-    size_t loops = 0;                     // loops ever (the ring and every cut)
+    size_t loops = 0;                     // loops ever (the rings and every cut)
     size_t loops_stalled = 0;
+    size_t spawned = 0;             // rings started on wanted limbs with no particle (Cambium's addition)
+    size_t restarts = 0;            // rings started further up a limb after a stall (Cambium's addition)
+    size_t spawn_failed = 0;        // rings of either kind not started: fewer than 3 particles projected
     size_t lost = 0;                // particles the projection lost (more than min_link / 4
                                     // off the surface, or a flat field), removed from their loop
     double max_drift = 0;           // max |output| after projection (field or distance units)

@@ -2,8 +2,10 @@
 //
 //   bench_flow [--n N] [--gen gen_tree.py] [--seed S] [--spec FILE] [--model blobtree|cone-blend]
 //              [--max-steps K] [--no-trails] [--repeat R] [--dump trails.csv] [--random S]
-//              [--gate] [--hysteresis H] [--force STEPS] [--stall-steps STEPS] [--spacing S]
-// (--random: tests/support's random tree; the other options set FlowParams fields)
+//              [--gate] [--hysteresis H] [--force STEPS] [--stall-steps STEPS] [--spacing S] [--no-feed]
+// (--random: tests/support's random tree of --n internodes, 12 unless given; --no-feed: the
+// flow without Cambium's rings on unfed limbs and after stalls; the other options set
+// FlowParams fields)
 //
 // Runs server/flow's whole flow (seed 000 section 3) on the ../shared/bench/gen_tree.py
 // tree of N internodes (default 1,000, seed 1; or on a spec file) and prints the particle
@@ -48,13 +50,15 @@ int main(int argc, char** argv) {
     std::string spec_file, model = "blobtree";
     flow::FlowParams params;
     bool model_set = false;
-    int random_seed = -1;  // --random S: tests/support's random tree (12 internodes)
-    std::string dump;      // --dump FILE: trail points as CSV (particle,x,y,z,u,v,loop)
+    int random_seed = -1;  // --random S: tests/support's random tree (--n internodes, 12 unless given)
+    bool n_set = false;
+    std::string dump;  // --dump FILE: trail points as CSV (particle,x,y,z,u,v,loop)
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
-        if (a == "--n" && i + 1 < argc)
+        if (a == "--n" && i + 1 < argc) {
             n = std::atoi(argv[++i]);
-        else if (a == "--gen" && i + 1 < argc)
+            n_set = true;
+        } else if (a == "--gen" && i + 1 < argc)
             gen = argv[++i];
         else if (a == "--seed" && i + 1 < argc)
             seed = std::atoi(argv[++i]);
@@ -81,6 +85,8 @@ int main(int argc, char** argv) {
             params.hysteresis = std::atof(argv[++i]);
         else if (a == "--force" && i + 1 < argc)
             params.force_relink_steps = std::atoi(argv[++i]);
+        else if (a == "--no-feed")
+            params.feed_limbs = false;
         else if (a == "--dump" && i + 1 < argc)
             dump = argv[++i];
         else {
@@ -95,7 +101,7 @@ int main(int argc, char** argv) {
     std::string what;
     if (random_seed >= 0) {
         test::RandomTreeOptions o;
-        o.internodes = 12;
+        o.internodes = n_set ? n : 12;
         doc = test::random_tree(uint64_t(random_seed), o);
         what = "random tree seed " + std::to_string(random_seed);
         spec_file = "random";
@@ -139,9 +145,10 @@ int main(int argc, char** argv) {
     std::printf("particle-steps %.0f, %.3g particle-steps/s, steps %zu (%.2f simulated s)\n", st.particle_steps,
                 st.particle_steps / t, st.steps, double(st.steps) / params.steps_per_second);
     std::printf(
-        "tips %zu/%zu reached, relinks %zu (+%zu forced), loops %zu (stalled %zu), splits %zu, merges %zu, lost %zu\n",
-        st.tips_reached, st.tips_total, st.relinks, st.forced_relinks, st.loops, st.loops_stalled, st.splits, st.merges,
-        st.lost);
+        "tips %zu/%zu reached, relinks %zu (+%zu forced), loops %zu (stalled %zu, spawned %zu (+%zu failed), "
+        "restarts %zu), splits %zu, merges %zu, lost %zu\n",
+        st.tips_reached, st.tips_total, st.relinks, st.forced_relinks, st.loops, st.loops_stalled, st.spawned,
+        st.spawn_failed, st.restarts, st.splits, st.merges, st.lost);
     std::printf(
         "particles peak %zu, total %zu, trails %zu with %zu points; max drift %.3g (as a distance %.3g, scale %.3g)"
         "; limits hit: particles %d steps %d\n",

@@ -76,11 +76,12 @@ FlowRun run(const nlohmann::json& doc, const flow::FlowParams& p = {}) {
 
 void print(const char* name, const flow::FlowStats& st) {
     std::printf(
-        "%s: scale %.3g tips %zu/%zu relinks %zu loops %zu (stalled %zu) splits %zu merges %zu particles peak %zu "
-        "total %zu steps %zu particle-steps %.0f drift %.3g (distance %.3g) limits %d/%d, %.2f s (kernel %.2f s)\n",
-        name, st.scale, st.tips_reached, st.tips_total, st.relinks, st.loops, st.loops_stalled, st.splits, st.merges,
-        st.particles, st.particles_total, st.steps, st.particle_steps, st.max_drift, st.max_drift_distance,
-        int(st.particle_limit_hit), int(st.step_limit_hit), st.seconds, st.kernel_seconds);
+        "%s: scale %.3g tips %zu/%zu relinks %zu loops %zu (stalled %zu, spawned %zu, restarts %zu) splits %zu merges "
+        "%zu particles peak %zu total %zu steps %zu particle-steps %.0f drift %.3g (distance %.3g) limits %d/%d, "
+        "%.2f s (kernel %.2f s)\n",
+        name, st.scale, st.tips_reached, st.tips_total, st.relinks, st.loops, st.loops_stalled, st.spawned, st.restarts,
+        st.splits, st.merges, st.particles, st.particles_total, st.steps, st.particle_steps, st.max_drift,
+        st.max_drift_distance, int(st.particle_limit_hit), int(st.step_limit_hit), st.seconds, st.kernel_seconds);
     if (!st.unreached_tips.empty()) {
         std::printf("  unreached tips:");
         for (auto id : st.unreached_tips) std::printf(" %lld", (long long)id);
@@ -437,4 +438,51 @@ TEST(Flow, ScaledTreeFlowsAlike) {
     EXPECT_EQ(b.res.stats.steps, a.res.stats.steps);
     EXPECT_EQ(b.res.stats.relinks, a.res.stats.relinks);
     EXPECT_EQ(b.res.stats.particles_total, a.res.stats.particles_total);
+}
+
+// Issue 7 item 6: every tip of a few-hundred-internode tree. Without Cambium's rings
+// (FlowParams::feed_limbs, flow.hpp) Table 1 chops the ring into one-particle loops at the
+// first branch points and a single particle follows one child at each fork, so about half
+// of these tips are never reached; with them every limb a loop passes gets a loop of its
+// own. The seeds are printed (and the unreached tips, by expect_good_flow) on failure.
+TEST(Flow, RandomTreeOfThreeHundredInternodesEveryTipReached) {
+    for (uint64_t seed : {1u, 2u}) {
+        SCOPED_TRACE("seed " + std::to_string(seed));
+        test::RandomTreeOptions o;
+        o.internodes = 300;
+        const FlowRun r = run(test::random_tree(seed, o));
+        const std::string name = "random 300 seed " + std::to_string(seed);
+        expect_good_flow(r, name.c_str());
+        EXPECT_GT(r.res.stats.tips_total, 150u);
+        EXPECT_GT(r.res.stats.spawned, 0u);
+        // the trails of the rings Cambium starts are trails like the others: they reach tips
+        size_t at_tip = 0;
+        for (const auto& t : r.res.trails) at_tip += t.reached_tip;
+        EXPECT_GT(at_tip, r.res.stats.tips_total);
+        if (seed == 2) {  // deterministic with the rings too
+            const FlowRun b = run(test::random_tree(seed, o));
+            EXPECT_EQ(b.res.stats.steps, r.res.stats.steps);
+            EXPECT_EQ(b.res.stats.spawned, r.res.stats.spawned);
+            EXPECT_EQ(b.res.stats.restarts, r.res.stats.restarts);
+            ASSERT_EQ(b.res.trails.size(), r.res.trails.size());
+            for (size_t i = 0; i < r.res.trails.size(); ++i) {
+                ASSERT_EQ(b.res.trails[i].points.size(), r.res.trails[i].points.size());
+                for (size_t k = 0; k < r.res.trails[i].points.size(); ++k)
+                    ASSERT_EQ(b.res.trails[i].points[k].x, r.res.trails[i].points[k].x);
+            }
+        }
+    }
+}
+
+// The same tree without Cambium's rings: the flow alone, as Table 1 leaves it (the cause
+// the rings address: far fewer tips; no ring is started).
+TEST(Flow, RandomTreeWithoutFeedingMissesTips) {
+    test::RandomTreeOptions o;
+    o.internodes = 300;
+    flow::FlowParams p;
+    p.feed_limbs = false;
+    const FlowRun r = run(test::random_tree(1, o), p);
+    print("random 300 seed 1, no feeding", r.res.stats);
+    EXPECT_EQ(r.res.stats.spawned + r.res.stats.restarts, 0u);
+    EXPECT_LT(r.res.stats.tips_reached, r.res.stats.tips_total);
 }
