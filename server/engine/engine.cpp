@@ -63,6 +63,16 @@ flow::FlowParams flow_params(const spec::Flow& f) {
     return p;
 }
 
+// The flow parameters that change the trails, for cache keys (POST /v1/flows and
+// "uv": "flow" alike).
+std::string flow_key(const spec::Flow& f) {
+    char b[400];
+    std::snprintf(b, sizeof b, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d", f.scale,
+                  f.steps_per_second, f.initial_speed, f.tangential_speed, f.max_link, f.min_link, f.link_k,
+                  f.link_damping, f.beam_k, f.beam_damping, f.trail_every, f.max_steps);
+    return b;
+}
+
 void put_num(std::string& out, double v) {
     char b[32];
     std::snprintf(b, sizeof b, "%.7g", std::isfinite(v) ? v : 0.0);
@@ -140,13 +150,9 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
     RequestKey k;
     k.skeleton_hash = sk.hash();
     char buf[512];
-    if (format == Format::flow) {
-        const spec::Flow& f = s.flow;
-        std::snprintf(buf, sizeof buf,
-                      "flow=%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%d format=flow", f.scale,
-                      f.steps_per_second, f.initial_speed, f.tangential_speed, f.max_link, f.min_link, f.link_k,
-                      f.link_damping, f.beam_k, f.beam_damping, f.trail_every, f.max_steps, int(f.trails));
-    } else if (format == Format::vdb)  // Draco parameters do not touch a volume; its own options do
+    if (format == Format::flow)
+        std::snprintf(buf, sizeof buf, "flow=%s,%d format=flow", flow_key(s.flow).c_str(), int(s.flow.trails));
+    else if (format == Format::vdb)  // Draco parameters do not touch a volume; its own options do
         std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d format=vdb", s.mesh.voxel_size,
                       s.volume.half_width, int(s.volume.fog), int(s.volume.uv));
     else
@@ -156,14 +162,7 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
     std::string uv;
     if (format != Format::vdb && format != Format::flow && s.mesh.uv != "blend") {
         uv = " uv=" + s.mesh.uv;
-        if (s.mesh.uv == "flow") {
-            const spec::Flow& f = s.flow;
-            char fb[400];
-            std::snprintf(fb, sizeof fb, " flow=%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d", f.scale,
-                          f.steps_per_second, f.initial_speed, f.tangential_speed, f.max_link, f.min_link, f.link_k,
-                          f.link_damping, f.beam_k, f.beam_damping, f.trail_every, f.max_steps);
-            uv += fb;
-        }
+        if (s.mesh.uv == "flow") uv += " flow=" + flow_key(s.flow);
     }
     k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + "\n" + engine_version_;
     k.key = sha256_hex(k.material.data(), k.material.size());
@@ -253,15 +252,13 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
 
     report("mesh", 0);
     mesh::MeshStats ms;
-    r.mesh = mesh::extract(*rt_, prog, field, &ms);
+    r.mesh = mesh::extract(*rt_, prog, field, &ms, s.mesh.uv == "blend");
     r.times.grid_ms = ms.grid_ms;
     r.times.contour_ms = ms.contour_ms;
     r.times.normals_ms = ms.normals_ms;
     r.lo = r.mesh.lo();
     r.hi = r.mesh.hi();
-    if (s.mesh.uv == "none") {
-        r.mesh.texcoords.clear();
-    } else if (s.mesh.uv == "flow" && r.mesh.vertex_count() > 0) {
+    if (s.mesh.uv == "flow" && r.mesh.vertex_count() > 0) {
         report("flow", 0);
         const auto tf = clock_type::now();
         flow::FlowParams fp = flow_params(s.flow);

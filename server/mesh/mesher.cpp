@@ -60,7 +60,7 @@ openvdb::FloatGrid::Ptr to_grid(const compute::SparseField& f) {
 }
 
 TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& f,
-                MeshStats* stats) {
+                MeshStats* stats, bool blended_texcoords) {
     MeshStats local;
     MeshStats& st = stats ? *stats : local;
     auto t0 = clock_type::now();
@@ -134,7 +134,7 @@ TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, con
     }
     st.normals_ms = ms_since(t0);
     // Blended texture coordinates (summed BlobTree programs; seed 001 section 3.6).
-    if (!prog.is_distance() && m.vertex_count() > 0) m.texcoords = compute::texcoords(rt, prog, f, m.positions);
+    if (blended_texcoords && !prog.is_distance() && m.vertex_count() > 0) m.texcoords = compute::texcoords(rt, prog, f, m.positions);
     return m;
 }
 

@@ -28,6 +28,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_util.hpp"
 #include "compute/sparse_field.hpp"
 #include "core/process_tuning.hpp"
 #include "encode/encode.hpp"
@@ -38,28 +39,14 @@
 #include "skeleton/skeleton.hpp"
 
 using namespace cambium;
+using bench::median;
+using bench::run_capture;
 using clock_type = std::chrono::steady_clock;
 
 namespace {
 
 double ms_since(clock_type::time_point t0) {
     return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
-}
-
-double median(std::vector<double> v) {
-    std::sort(v.begin(), v.end());
-    return v.empty() ? 0 : v[v.size() / 2];
-}
-
-std::string run_capture(const std::string& cmd) {
-    std::string out;
-    FILE* p = popen(cmd.c_str(), "r");
-    if (!p) return out;
-    char buf[65536];
-    size_t n;
-    while ((n = fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
-    pclose(p);
-    return out;
 }
 
 long peak_rss_mib() {

@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_util.hpp"
 #include "compute/runtime.hpp"
 #include "flow/flow.hpp"
 #include "model/field_program.hpp"
@@ -28,21 +29,9 @@
 #include "support/random_tree.hpp"
 
 using namespace cambium;
+using bench::median;
+using bench::run_capture;
 
-namespace {
-
-std::string run_capture(const std::string& cmd) {
-    std::string out;
-    FILE* p = popen(cmd.c_str(), "r");
-    if (!p) return out;
-    char buf[65536];
-    size_t n;
-    while ((n = fread(buf, 1, sizeof buf, p)) > 0) out.append(buf, n);
-    pclose(p);
-    return out;
-}
-
-}  // namespace
 
 int main(int argc, char** argv) {
     int n = 1000, seed = 1, repeat = 1;

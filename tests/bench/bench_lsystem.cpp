@@ -20,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_util.hpp"
 #include "core/process_tuning.hpp"
 #include "lsystem/lsystem.hpp"
 #include "lsystem/turtle.hpp"
@@ -27,17 +28,14 @@
 #include "species/species.hpp"
 
 using namespace cambium;
+using bench::median;
+using bench::run_capture;
 using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
 namespace {
 
 double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
-
-double median(std::vector<double> v) {
-    std::sort(v.begin(), v.end());
-    return v[v.size() / 2];
-}
 
 json preset_lsystem(const char* name, int iterations) {
     json ls = species::find(name)->lsystem;

@@ -11,26 +11,14 @@
 #include <string>
 #include <vector>
 
+#include "bench_util.hpp"
 #include "core/process_tuning.hpp"
 #include "engine/engine.hpp"
 
 using namespace cambium;
+using bench::median;
+using bench::run_capture;
 
-namespace {
-std::string run_command(const std::string& cmd) {
-    FILE* p = popen(cmd.c_str(), "r");
-    if (!p) return {};
-    std::string out;
-    char buf[65536];
-    for (size_t n; (n = std::fread(buf, 1, sizeof buf, p)) > 0;) out.append(buf, n);
-    pclose(p);
-    return out;
-}
-double median(std::vector<double> v) {
-    std::sort(v.begin(), v.end());
-    return v[v.size() / 2];
-}
-}  // namespace
 
 int main(int argc, char** argv) {
     enable_huge_pages(argv);
@@ -50,7 +38,7 @@ int main(int argc, char** argv) {
             return 2;
         }
     }
-    const std::string text = run_command("python3 " + gen + " " + std::to_string(internodes) + " --seed 1");
+    const std::string text = run_capture("python3 " + gen + " " + std::to_string(internodes) + " --seed 1");
     nlohmann::json doc;
     doc["skeleton"] = nlohmann::json::parse(text);
     doc["mesh"] = {{"voxel_size", voxel}};

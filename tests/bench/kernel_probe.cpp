@@ -22,6 +22,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "bench_util.hpp"
 #include "compute/sparse_field.hpp"
 #include "kernels/field_host.h"
 #include "core/process_tuning.hpp"
@@ -30,14 +31,11 @@
 #include "spec/spec.hpp"
 
 using namespace cambium;
+using bench::median;
+using bench::run_capture;
 using clock_type = std::chrono::steady_clock;
 
 namespace {
-double median(std::vector<double> v) {
-    std::sort(v.begin(), v.end());
-    return v.empty() ? 0 : v[v.size() / 2];
-}
-
 int kind_of(const float* P) {
     const int op = int(P[3]);
     if (op == CM_OP_CONE) return 0;
