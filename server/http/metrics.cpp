@@ -116,7 +116,7 @@ std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
                          double(v));
         }
     w.head("cambium_http_request_duration_seconds", "histogram",
-           "Time from the request's routing to its response being written, by route template.");
+           "Time from the request's routing to its response being ready to write (headers and body produced), by route template.");
     for (size_t r = 0; r < kRoutes; ++r)
         if (latency_[r].count.load(std::memory_order_relaxed))
             histogram("cambium_http_request_duration_seconds", latency_[r],

@@ -62,6 +62,7 @@ constexpr const char* kAllowHeaders = "Content-Type, Accept, If-None-Match, If-R
 struct RequestClock {
     Clock::time_point start;
     bool active = false;
+    double seconds = 0;  // routing to response, set in post_route() for the access log
 };
 thread_local RequestClock t_clock;
 
@@ -442,13 +443,14 @@ struct Service::Impl {
             close_after(res);
         });
         server.set_post_routing_handler([this](const Request& req, Response& res) { post_route(req, res); });
+        // The access log runs after the response is written; the request counter is bumped
+        // in post_route(), before it is written, so a client that reads /metrics after its
+        // answer always sees its own request counted.
         server.set_logger([this](const Request& req, const Response& res) {
-            const double s = t_clock.active ? ms_between(t_clock.start, Clock::now()) * 1e-3 : 0;
-            t_clock.active = false;
-            metrics.observe_request(route_of(req), res.status, s);
             if (opt.access_log)
                 std::fprintf(stderr, "%s:%d \"%s %s\" %d %.3fms\n", req.remote_addr.c_str(), req.remote_port,
-                             req.method.c_str(), req.path.substr(0, 200).c_str(), res.status, s * 1e3);
+                             req.method.c_str(), req.path.substr(0, 200).c_str(), res.status, t_clock.seconds * 1e3);
+            t_clock.seconds = 0;
         });
     }
 
@@ -575,6 +577,9 @@ struct Service::Impl {
     // After every response's headers are prepared (library errors included): CORS, and
     // consistency of the framing headers.
     void post_route(const Request& req, Response& res) {
+        t_clock.seconds = t_clock.active ? ms_between(t_clock.start, Clock::now()) * 1e-3 : 0;
+        t_clock.active = false;
+        metrics.observe_request(route_of(req), res.status, t_clock.seconds);
         if (res.get_header_value("Connection") == "close") res.headers.erase("Keep-Alive");
         if (res.status == 204 || res.status == 304) res.headers.erase("Content-Length");
         // Responses written without the library's range step (Expect: 100-continue
