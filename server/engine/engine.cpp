@@ -65,12 +65,13 @@ flow::FlowParams flow_params(const spec::Flow& f) {
 
 // The flow parameters that change the trails, for cache keys (POST /v1/flows and
 // "uv": "flow" alike).
-std::string flow_key(const spec::Flow& f) {
+// With the flow kernels' hash and flow::kAlgorithmVersion: the trails change with either.
+std::string flow_key(const spec::Flow& f, const std::string& flow_kernels) {
     char b[400];
     std::snprintf(b, sizeof b, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d", f.scale,
                   f.steps_per_second, f.initial_speed, f.tangential_speed, f.max_link, f.min_link, f.link_k,
                   f.link_damping, f.beam_k, f.beam_damping, f.trail_every, f.max_steps);
-    return b;
+    return std::string(b) + " flow-v" + std::to_string(flow::kAlgorithmVersion) + " flow-kernels=" + flow_kernels;
 }
 
 void put_num(std::string& out, double v) {
@@ -106,6 +107,7 @@ std::string flow_document(const flow::FlowResult& fr, const std::string& skeleto
                             {"particle_limit_hit", st.particle_limit_hit},
                             {"step_limit_hit", st.step_limit_hit},
                             {"scale", st.scale},
+                            {"u_period", st.u_period},
                             {"seconds", st.seconds}};
     std::string out = "{\"skeleton_hash\":\"" + skeleton_hash + "\",\"stats\":" + stats.dump() + ",\"trails\":[";
     size_t n = 0;
@@ -151,7 +153,7 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
     k.skeleton_hash = sk.hash();
     char buf[512];
     if (format == Format::flow)
-        std::snprintf(buf, sizeof buf, "flow=%s,%d format=flow", flow_key(s.flow).c_str(), int(s.flow.trails));
+        std::snprintf(buf, sizeof buf, "flow=%s,%d format=flow", flow_key(s.flow, rt_->flow_kernel_hash()).c_str(), int(s.flow.trails));
     else if (format == Format::vdb)  // Draco parameters do not touch a volume; its own options do
         std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d format=vdb", s.mesh.voxel_size,
                       s.volume.half_width, int(s.volume.fog), int(s.volume.uv));
@@ -162,7 +164,7 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
     std::string uv;
     if (format != Format::vdb && format != Format::flow && s.mesh.uv != "blend") {
         uv = " uv=" + s.mesh.uv;
-        if (s.mesh.uv == "flow") uv += " flow=" + flow_key(s.flow);
+        if (s.mesh.uv == "flow") uv += " flow=" + flow_key(s.flow, rt_->flow_kernel_hash());
     }
     k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + "\n" + engine_version_;
     k.key = sha256_hex(k.material.data(), k.material.size());
@@ -270,6 +272,11 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
         flow::UvStats us;
         r.mesh.texcoords = flow::flow_texcoords(r.mesh, fr, 2 * fp.max_link * unit, fp.max_link * unit, &us);
         r.uv_coverage = us.vertices ? double(us.covered) / double(us.vertices) : 0;
+        r.uv_period = fr.stats.u_period;
+        const flow::UvDistortion ud = flow::uv_distortion(r.mesh, r.mesh.texcoords, fr.stats.u_period);
+        r.uv_anisotropy_median = ud.anisotropy_median;
+        r.uv_anisotropy_p90 = ud.anisotropy_p90;
+        r.uv_seam_fraction = ud.triangles ? double(ud.seams) / double(ud.triangles) : 0;
         r.times.normals_ms += ms_since(tf);  // reported with the mesh stage
     }
 

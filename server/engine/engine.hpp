@@ -43,6 +43,9 @@ struct MeshResult {
     size_t active_voxels = 0, grids = 0;  // vdb: the level set's active voxels, grids written
     size_t tips_total = 0, tips_reached = 0, trail_points = 0;  // flow (and uv "flow")
     double uv_coverage = -1;      // uv "flow": fraction of vertices within max_link of a trail
+    double uv_period = 0;         // uv "flow": world length of u = 1 (the root ring's circumference)
+    double uv_anisotropy_median = -1, uv_anisotropy_p90 = -1;  // uv "flow": flow::uv_distortion
+    double uv_seam_fraction = -1;  // uv "flow": triangles straddling a u seam (span > 0.1)
     size_t internodes = 0, primitives = 0;
     size_t candidate_bricks = 0, evaluated_bricks = 0, inside_bricks = 0;
     double prim_evals = 0;

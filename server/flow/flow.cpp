@@ -61,7 +61,7 @@ struct Particle {
     uint32_t loop = 0;
     uint32_t id = 0;  // trail index
     double arc = 0;   // v
-    float u0 = 0, u = 0;
+    float u0 = 0;     // u: birth parameter, then carried (see TrailPoint::u)
     bool fresh = true;  // inserted this step: no drift measured yet, birth point pending
     bool dead = false;
     bool lost = false;       // off the surface: removed before the next step
@@ -75,6 +75,10 @@ double dist2(const Particle& a, const Particle& b) {
     for (int k = 0; k < 3; ++k) s += double(a.x[k] - b.x[k]) * double(a.x[k] - b.x[k]);
     return s;
 }
+
+// A link whose forward step in u (mod 1) exceeds this is a loop's seam (a link's step is
+// at most max_link / (2 pi r_root) ~ 0.05 on the root's ring, and shrinks upwards).
+constexpr float kSeamGap = 0.25f;
 
 // Circular mean of two parameters in [0, 1).
 float circular_mid(float a, float b) {
@@ -339,7 +343,7 @@ class Simulation {
         Trail& t = res_.trails[q.id];
         t.particle = q.id;
         t.u0 = q.u0;
-        t.points.push_back({q.x[0], q.x[1], q.x[2], q.u, float(q.arc), q.loop});
+        t.points.push_back({q.x[0], q.x[1], q.x[2], q.u0, float(q.arc), q.loop});
     }
 
     void end_trail(const Particle& q, bool at_tip) {
@@ -405,7 +409,10 @@ class Simulation {
         const Internode& root = nodes_[sk_.root()];
         const double len = root.length();
         const double h = std::min(p_.start_height * scale_, 0.25 * len);
-        ring(sk_.root(), len > 0 ? h / len : 0, 0.0, p_.tangential_speed, true);
+        const double t = len > 0 ? h / len : 0;
+        u_radius_ = std::max(1e-12, root.base_radius + t * (root.tip_radius - root.base_radius));
+        res_.stats.u_period = 2 * M_PI * u_radius_;
+        ring(sk_.root(), t, 0.0, p_.tangential_speed, true);
         rebuild();
         births();
     }
@@ -446,7 +453,9 @@ class Simulation {
             }
             q.node = int32_t(node);
             q.limb = limbs_.limb_of[node];
-            q.u0 = float(double(k) / double(n));
+            // u in root-ring circumferences: 0..1 round the trunk, 0..(r / r_root) round a
+            // limb that gets a ring of its own, so the texture has one density everywhere
+            q.u0 = float(double(k) / double(n) * std::min(1.0, r / u_radius_));
             q.arc = arc;
             qs.push_back(q);
         }
@@ -596,8 +605,11 @@ class Simulation {
             m.x = mx;
             for (int k = 0; k < 4; ++k) m.v[k] = 0.5f * (a.v[k] + c.v[k]);
             m.arc = 0.5 * (a.arc + c.arc);
-            m.u0 = circular_mid(a.u0, c.u0);
-            m.u = circular_mid(a.u, c.u);
+            // u is carried by the particles (a material coordinate), so it is continuous
+            // through relinks; a link whose forward step in u is large closes a loop cut
+            // from a wider one (its seam): the new particle takes a's u there
+            const float gap = c.u0 - a.u0 - std::floor(c.u0 - a.u0);
+            m.u0 = gap > kSeamGap ? a.u0 : circular_mid(a.u0, c.u0);
             m.loop = a.loop;
             m.node = a.node;
             // its own limb, from the two neighbours' internodes
@@ -656,8 +668,7 @@ class Simulation {
     }
 
     // Drops dead particles, orders the live ones loop by loop (each from its seam, the
-    // particle of smallest u0), gives every loop cut by relinking a new id, and computes
-    // the loop parameter u.
+    // particle of smallest u0) and gives every loop cut by relinking a new id.
     void rebuild() {
         const size_t n = ps_.size();
         std::vector<uint8_t> seen(n, 0);
@@ -688,19 +699,11 @@ class Simulation {
             used[loop] = true;
             const uint32_t base = uint32_t(out.size());
             const uint32_t m = uint32_t(cyc.size());
-            double perim = 0;
-            std::vector<double> at(m);
-            for (uint32_t k = 0; k < m; ++k) {
-                at[k] = perim;
-                perim += std::sqrt(dist2(ps_[cyc[k]], ps_[cyc[(k + 1) % m]]));
-            }
             for (uint32_t k = 0; k < m; ++k) {
                 Particle q = ps_[cyc[k]];
                 q.prev = base + (k + m - 1) % m;
                 q.next = base + (k + 1) % m;
                 q.loop = loop;
-                q.u = perim > 0 ? float(at[k] / perim) : float(k) / float(m);
-                if (q.u >= 1.0f) q.u = 0.0f;
                 out.push_back(q);
             }
         }
@@ -867,6 +870,7 @@ class Simulation {
     FlowParams p_;
     const std::vector<Internode>& nodes_;
     double scale_ = 1, max_link_ = 0, min_link_ = 0;
+    double u_radius_ = 1;  // radius of the root's ring: u = 1 is its circumference
     Limbs limbs_;
     std::array<float, 8> fp_{};
     TermCells cells_;

@@ -92,6 +92,16 @@
 // (links split without end until max_particles, drift 0.27) with or without the rings;
 // not diagnosed (docs/flow.md).
 //
+// Crossing trails. Nothing in the paper's forces drives a particle along a limb: it keeps
+// the momentum of the ring's upward start, the beam's damping acts along the beam only and
+// the links' along the links. On a limb leaving at a wide angle that upward momentum turns
+// into motion round the limb (the velocity is made tangent to the surface), so particles
+// of one loop circle the limb in opposite senses and their trails cross (docs/flow.md,
+// Fig. 6 picture, the lateral of the two-branch tree). Putting a particle's velocity
+// along the new axis when it is handed to a branch straightens those trails but made the
+// 1,000-internode benchmark tree run away (splits without end, drift 0.31), so it is not
+// done; open.
+//
 // Determinism: the same inputs on the same device give the same result (host order is
 // fixed, kernels are per-particle and do not reduce).
 //
@@ -109,6 +119,11 @@
 #include "skeleton/skeleton.hpp"
 
 namespace cambium::flow {
+
+// Part of every cache key of what simulate() makes (with the flow kernels' hash): bumped
+// whenever the host algorithm changes the trails for the same inputs. 2: u carried by the
+// particles (TrailPoint::u).
+constexpr int kAlgorithmVersion = 2;
 
 struct FlowParams {
     double scale = 0;  // paper unit in caller units; 0: root base radius / 0.5
@@ -141,8 +156,14 @@ struct FlowParams {
 
 struct TrailPoint {
     float x, y, z;
-    float u;        // loop parameter: arc-length position around the particle's loop, [0, 1),
-                    // from the loop's seam (its particle of smallest birth parameter u0)
+    float u;        // position around the flow, [0, 1), in circumferences of the root's ring:
+                    // a material coordinate the particle carries from its birth (i / N on the
+                    // root's ring; on a ring started on a limb, i / N times r_limb / r_root;
+                    // an inserted particle takes the circular mean of its neighbours', or the
+                    // first's across a loop's seam). So u is continuous along every trail
+                    // through branching points: a loop cut off for a limb keeps the part of
+                    // the range its particles had and closes with a seam (a step of more than
+                    // 0.25); the bark texture keeps one density, shrinking with the limb.
     float v;        // arc length travelled since the ring (an inserted particle starts at
                     // the mean of its neighbours')
     uint32_t loop;  // id of the particle's loop at that point (loops cut by relinking get new ids)
@@ -158,6 +179,7 @@ struct Trail {
 
 struct FlowStats {
     double scale = 0;  // the scale used (see the header comment)
+    double u_period = 0;  // world length of u = 1: the circumference of the root's ring
     size_t tips_total = 0, tips_reached = 0;
     std::vector<int64_t> unreached_tips;  // skeleton ids of the terminal internodes not reached
     size_t relinks = 0;                   // loop cuts by Table 1 (each splits one loop in two)

@@ -131,3 +131,95 @@ std::vector<float> flow_texcoords(const TriMesh& mesh, const FlowResult& flow, d
 }
 
 }  // namespace cambium::flow
+
+namespace cambium::flow {
+
+UvDistortion uv_distortion(const TriMesh& mesh, const std::vector<float>& uv, double u_period, double seam) {
+    UvDistortion d;
+    d.triangles = mesh.triangle_count();
+    if (uv.size() != 2 * mesh.vertex_count()) return d;
+    struct Tri {
+        double aniso, stretch;
+        int sign;
+    };
+    std::vector<Tri> tris;
+    tris.reserve(d.triangles);
+    for (size_t t = 0; t < d.triangles; ++t) {
+        const uint32_t* ix = mesh.indices.data() + 3 * t;
+        double P[3][3], U[3], V[3];
+        for (int k = 0; k < 3; ++k) {
+            for (int j = 0; j < 3; ++j) P[k][j] = mesh.positions[3 * ix[k] + j];
+            U[k] = uv[2 * ix[k]];
+            V[k] = uv[2 * ix[k] + 1];
+        }
+        // u circularly next to the first vertex's, then to world units
+        double span = 0;
+        for (int k = 1; k < 3; ++k) {
+            while (U[k] - U[0] > 0.5) U[k] -= 1;
+            while (U[0] - U[k] > 0.5) U[k] += 1;
+        }
+        span = std::max({U[0], U[1], U[2]}) - std::min({U[0], U[1], U[2]});
+        if (span > seam) {
+            ++d.seams;
+            continue;
+        }
+        for (double& u : U) u *= u_period;
+        const double du1 = U[1] - U[0], dv1 = V[1] - V[0], du2 = U[2] - U[0], dv2 = V[2] - V[0];
+        const double det = du1 * dv2 - du2 * dv1;  // twice the signed uv area
+        double e1[3], e2[3], n[3];
+        for (int j = 0; j < 3; ++j) e1[j] = P[1][j] - P[0][j], e2[j] = P[2][j] - P[0][j];
+        n[0] = e1[1] * e2[2] - e1[2] * e2[1];
+        n[1] = e1[2] * e2[0] - e1[0] * e2[2];
+        n[2] = e1[0] * e2[1] - e1[1] * e2[0];
+        const double area2 = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+        if (!(std::fabs(det) > 1e-12 * area2) || area2 == 0) {
+            ++d.degenerate;
+            continue;
+        }
+        // J = [Su Sv]: Su = (e1 dv2 - e2 dv1) / det, Sv = (e2 du1 - e1 du2) / det
+        double Su[3], Sv[3];
+        for (int j = 0; j < 3; ++j) {
+            Su[j] = (e1[j] * dv2 - e2[j] * dv1) / det;
+            Sv[j] = (e2[j] * du1 - e1[j] * du2) / det;
+        }
+        const double a = Su[0] * Su[0] + Su[1] * Su[1] + Su[2] * Su[2];
+        const double b = Su[0] * Sv[0] + Su[1] * Sv[1] + Su[2] * Sv[2];
+        const double c = Sv[0] * Sv[0] + Sv[1] * Sv[1] + Sv[2] * Sv[2];
+        const double disc = std::sqrt(std::max(0.0, (a - c) * (a - c) + 4 * b * b));
+        const double s1 = std::sqrt(std::max(0.0, 0.5 * (a + c + disc)));
+        const double s2 = std::sqrt(std::max(0.0, 0.5 * (a + c - disc)));
+        if (!(s2 > 0)) {
+            ++d.degenerate;
+            continue;
+        }
+        tris.push_back({s1 / s2, std::sqrt(s1 * s2), det > 0 ? 1 : -1});
+    }
+    // the majority orientation is the texture's; the rest are folds
+    long sum = 0;
+    for (const Tri& t : tris) sum += t.sign;
+    const int major = sum >= 0 ? 1 : -1;
+    std::vector<double> an, st;
+    for (const Tri& t : tris) {
+        if (t.sign != major) {
+            ++d.flipped;
+            continue;
+        }
+        an.push_back(t.aniso);
+        st.push_back(t.stretch);
+    }
+    d.measured = an.size();
+    auto pct = [](std::vector<double>& x, double q) {
+        if (x.empty()) return 0.0;
+        const size_t k = std::min(x.size() - 1, size_t(q * double(x.size() - 1) + 0.5));
+        std::nth_element(x.begin(), x.begin() + long(k), x.end());
+        return x[k];
+    };
+    d.anisotropy_median = pct(an, 0.5);
+    d.anisotropy_p90 = pct(an, 0.9);
+    d.stretch_median = pct(st, 0.5);
+    d.stretch_p10 = pct(st, 0.1);
+    d.stretch_p90 = pct(st, 0.9);
+    return d;
+}
+
+}  // namespace cambium::flow

@@ -1028,6 +1028,7 @@ struct Service::Impl {
             } else {
                 j["vertices"] = meta.value("vertices", 0);
                 j["triangles"] = meta.value("triangles", 0);
+                if (meta.contains("uv")) j["uv"] = meta["uv"];
             }
             j.update(json{{"internodes", meta.value("internodes", 0)},
                       {"primitives", meta.value("primitives", 0)},
@@ -1192,6 +1193,15 @@ struct Service::Impl {
                       {{"min", {float_json(r.lo[0]), float_json(r.lo[1]), float_json(r.lo[2])}},
                        {"max", {float_json(r.hi[0]), float_json(r.hi[1]), float_json(r.hi[2])}}}},
                      {"compute_ms", round3(r.times.total_ms())}};
+        if (r.uv_coverage >= 0)
+            meta["uv"] = {{"source", "flow"},
+                          {"coverage", round3(r.uv_coverage)},
+                          {"u_period", r.uv_period},
+                          {"anisotropy_median", round3(r.uv_anisotropy_median)},
+                          {"anisotropy_p90", round3(r.uv_anisotropy_p90)},
+                          {"seam_triangles", round3(r.uv_seam_fraction)},
+                          {"tips_total", r.tips_total},
+                          {"tips_reached", r.tips_reached}};
         if (fmt == Format::vdb) {
             json grids = json::array({"surface"});
             if (s.volume.fog) grids.push_back("density");

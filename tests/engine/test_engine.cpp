@@ -8,6 +8,7 @@
 
 #include "encode/encode.hpp"
 #include "engine/engine.hpp"
+#include "flow/flow_uv.hpp"
 #include "support/mesh_check.hpp"
 
 using namespace cambium;
@@ -121,7 +122,7 @@ TEST(Engine, FlowTextureCoordinates) {
     std::printf("uv flow: corr(z, v) on the trunk %.3f\n", corr);
     EXPECT_GT(corr, 0.95);
     // u is continuous across most edges (circularly); it jumps at each loop's seam and
-    // where a relink starts new loops (measured 6.2% of edges; docs/flow.md)
+    // where a relink closes a cut loop (measured 2.7% of edges; docs/flow.md)
     size_t edges = 0, jumps = 0;
     for (size_t t = 0; t < f.mesh.triangle_count(); ++t)
         for (int k = 0; k < 3; ++k) {
@@ -133,6 +134,35 @@ TEST(Engine, FlowTextureCoordinates) {
         }
     std::printf("uv flow: %zu of %zu edges jump in u by > 0.1\n", jumps, edges);
     EXPECT_LT(double(jumps), 0.1 * double(edges));
+    // distortion (u in world units: times the root ring's circumference)
+    EXPECT_NEAR(f.uv_period, 2 * M_PI * 0.5, 0.1);
+    const flow::UvDistortion ud = flow::uv_distortion(f.mesh, f.mesh.texcoords, f.uv_period);
+    std::printf("uv flow: distortion over %zu of %zu triangles (%zu at seams, %zu degenerate, %zu folded): "
+                "anisotropy median %.3f p90 %.3f, stretch median %.3f [p10 %.3f, p90 %.3f]\n",
+                ud.measured, ud.triangles, ud.seams, ud.degenerate, ud.flipped, ud.anisotropy_median,
+                ud.anisotropy_p90, ud.stretch_median, ud.stretch_p10, ud.stretch_p90);
+    EXPECT_EQ(f.uv_anisotropy_median, ud.anisotropy_median);
+    EXPECT_GT(ud.measured, ud.triangles * 6 / 10);  // the rest: below the ring, caps, seams
+    EXPECT_LT(ud.anisotropy_median, 1.4);           // measured 1.21
+    EXPECT_LT(double(ud.flipped), 0.12 * double(ud.triangles));
+    // on the trunk, between the ring and the junction, the map is nearly conformal
+    TriMesh trunk = f.mesh;
+    trunk.indices.clear();
+    for (size_t t = 0; t < f.mesh.triangle_count(); ++t) {
+        bool in = true;
+        for (int k = 0; k < 3; ++k) {
+            const float* p = f.mesh.positions.data() + 3 * f.mesh.indices[3 * t + k];
+            in = in && p[2] >= 0.3 && p[2] <= 1.7 && p[0] * p[0] + p[1] * p[1] <= 0.6 * 0.6;
+        }
+        if (in) trunk.indices.insert(trunk.indices.end(), &f.mesh.indices[3 * t], &f.mesh.indices[3 * t] + 3);
+    }
+    const flow::UvDistortion td = flow::uv_distortion(trunk, f.mesh.texcoords, f.uv_period);
+    std::printf("uv flow: trunk: %zu of %zu triangles measured, anisotropy median %.3f p90 %.3f, stretch median %.3f\n",
+                td.measured, td.triangles, td.anisotropy_median, td.anisotropy_p90, td.stretch_median);
+    EXPECT_GT(td.measured, td.triangles * 9 / 10);
+    EXPECT_LT(td.anisotropy_median, 1.2);  // measured 1.081
+    EXPECT_LT(td.anisotropy_p90, 1.4);     // measured 1.181
+    EXPECT_NEAR(td.stretch_median, 1.0, 0.15);
     doc["mesh"]["uv"] = "none";
     const MeshResult none = engine().run_text(doc.dump(), {});
     EXPECT_TRUE(none.mesh.texcoords.empty());

@@ -5,7 +5,7 @@
 //
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
-// (letters a-k as printed, e.g. --only gh for the cone-blend pictures, --only i for the
+// (letters a-l as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators). Not a test: run it by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -1139,6 +1139,81 @@ int main(int argc, char** argv) {
             g.texture = grain;
             preview::View b = v;
             save("flow-texture.png", preview::side_by_side({draw(flowm.mesh, v), draw(flowm.mesh, g), draw(blend.mesh, b)}, 24));
+        }
+
+        // (l) Fig. 6 of seed 000: the particles' trails over a branching point, drawn as thin
+        // tubes on the surface of the two-branch tree, coloured by loop: the ring rising up
+        // the trunk is one colour until Table 1 relinks it into one loop per limb.
+        if (want('l')) {
+            std::printf("(l) flow trails over the branching point (Fig. 6)\n");
+            std::string text = read_file(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/two-branch.json");
+            nlohmann::json doc = nlohmann::json::parse(text);
+            doc["mesh"] = {{"voxel_size", 0.01 * voxel_scale}};
+            auto tree = mesh_of(*engine, "two-branch", doc.dump());
+            RunOptions fo;
+            fo.format = Format::flow;
+            const MeshResult fr = engine->run_text(doc.dump(), fo);
+            const nlohmann::json flow = nlohmann::json::parse(fr.bytes.begin(), fr.bytes.end());
+            std::printf("  %zu trails, %zu points; relinks %d, tips %d of %d\n", flow["trails"].size(),
+                        fr.trail_points, flow["stats"]["relinks"].get<int>(), flow["stats"]["tips_reached"].get<int>(),
+                        flow["stats"]["tips_total"].get<int>());
+            // one merged mesh: the tree (u = -1) and a square tube of radius 0.007 per trail
+            // segment (u = the segment's colour index, 0..5, from its loop id)
+            TriMesh m = tree.mesh;
+            m.texcoords.assign(2 * m.vertex_count(), -1.0f);
+            const float tube = 0.007f;
+            size_t segments = 0;
+            for (const auto& t : flow["trails"]) {
+                const auto& pts = t["points"];
+                for (size_t k = 0; k + 1 < pts.size(); ++k) {
+                    const auto &a = pts[k], &b = pts[k + 1];
+                    V3d pa{a[0].get<double>(), a[1].get<double>(), a[2].get<double>()};
+                    V3d pb{b[0].get<double>(), b[1].get<double>(), b[2].get<double>()};
+                    const V3d d = v_sub(pb, pa);
+                    if (v_dot(d, d) < 1e-12) continue;
+                    const V3d e = v_unit(d);
+                    V3d s1 = std::fabs(e[0]) < 0.9 ? V3d{1, 0, 0} : V3d{0, 1, 0};
+                    s1 = v_unit(v_sub(s1, v_mul(e, v_dot(s1, e))));
+                    const V3d s2{e[1] * s1[2] - e[2] * s1[1], e[2] * s1[0] - e[0] * s1[2], e[0] * s1[1] - e[1] * s1[0]};
+                    const float colour = float(a[5].get<int>() % 6);
+                    const uint32_t base = uint32_t(m.vertex_count());
+                    for (int end = 0; end < 2; ++end)
+                        for (int c = 0; c < 4; ++c) {
+                            const double ang = M_PI / 2 * c;
+                            const V3d off = v_add(v_mul(s1, std::cos(ang)), v_mul(s2, std::sin(ang)));
+                            const V3d p = v_add(end ? pb : pa, v_mul(off, tube));
+                            for (int j = 0; j < 3; ++j) {
+                                m.positions.push_back(float(p[size_t(j)]));
+                                m.normals.push_back(float(off[size_t(j)]));
+                            }
+                            m.texcoords.push_back(colour);
+                            m.texcoords.push_back(0);
+                        }
+                    for (uint32_t c = 0; c < 4; ++c) {
+                        const uint32_t c1 = (c + 1) % 4;
+                        for (uint32_t ix : {base + c, base + c1, base + 4 + c1, base + c, base + 4 + c1, base + 4 + c})
+                            m.indices.push_back(ix);
+                    }
+                    ++segments;
+                }
+            }
+            std::printf("  %zu trail segments as tubes\n", segments);
+            static const preview::Rgb palette[6] = {{178, 34, 34}, {30, 90, 180}, {34, 139, 34},
+                                                    {200, 120, 0}, {128, 0, 128}, {0, 128, 128}};
+            preview::View v = doc_view(560, 380);
+            v.texture = [](double u, double) {
+                return u < 0 ? preview::Rgb{236, 228, 216} : palette[std::clamp(int(u), 0, 5)];
+            };
+            v.texture_wrap_u = false;
+            v.cull_back_faces = false;
+            v.use_frame = true;
+            v.frame_lo = {-0.6f, -0.6f, 1.3f};
+            v.frame_hi = {2.15f, 0.6f, 2.5f};
+            v.azimuth_deg = 20;
+            v.elevation_deg = 15;
+            preview::View w = v;
+            w.azimuth_deg = 200;
+            save("flow-trails.png", stack({draw(m, v), draw(m, w)}, 16));
         }
 
         // (j) species presets (issue 6): every preset at seed 1 with its own defaults, in
