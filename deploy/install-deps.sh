@@ -8,7 +8,7 @@ PKGS=(
   build-essential cmake pkg-config git ca-certificates
   pocl-opencl-icd opencl-headers opencl-clhpp-headers ocl-icd-opencl-dev clinfo
   libopenvdb-dev libtbb-dev libboost-iostreams-dev libblosc-dev zlib1g-dev
-  libdraco-dev draco libeigen3-dev
+  libdraco-dev draco libeigen3-dev libmeshoptimizer-dev
   nlohmann-json3-dev libcpp-httplib-dev libssl-dev
   libgtest-dev libgmock-dev
   python3 python3-openvdb

@@ -30,6 +30,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <exception>
 #include <limits>
@@ -532,6 +533,93 @@ void weld_seams(TriMesh& m, const std::vector<uint8_t>& flag) {
 
 }  // namespace
 
+namespace {
+
+std::vector<uint8_t> encode_glb_on_grid(const TriMesh& mesh, const spec::Draco& opt, const Grid& grid,
+                                        int chunks);
+
+// Draco's encoder options keep floats as std::to_string text (six decimals) and read them
+// back with strtof (vectors: the origin) or atof (scalars: the range), so an explicit grid is
+// the one those read-backs give. A Draco-exact float reads back as itself both ways.
+bool draco_exact(float x) {
+    const std::string s = std::to_string(x);
+    return std::isfinite(x) && std::strtof(s.c_str(), nullptr) == x && float(std::atof(s.c_str())) == x;
+}
+
+// The largest Draco-exact float <= x (down) or the smallest >= x (up), via six decimals.
+float draco_round(float x, bool up) {
+    double c = (up ? std::ceil(double(x) * 1e6) : std::floor(double(x) * 1e6)) / 1e6;
+    for (int i = 0; i < 64; ++i, c += up ? 1e-6 : -1e-6) {
+        const float f = float(c);
+        if ((up ? f >= x : f <= x) && draco_exact(f)) return f;
+    }
+    throw std::invalid_argument("encode: no Draco-exact quantization bound near " + std::to_string(x));
+}
+
+// auto_position_bits' rule on a given largest extent.
+int bits_for_extent(double extent, double max_error) {
+    if (!(extent > 0)) return 8;                    // empty or single point: anything works
+    if (!(max_error > 0) || !std::isfinite(extent)) return 30;
+    for (int bits = 8; bits <= 30; ++bits) {
+        const double step = extent / double((uint64_t(1) << bits) - 1);
+        if (0.5 * step <= max_error) return bits;
+    }
+    return 30;
+}
+
+// The explicit grid for one mesh from a Quantization: checked, and with every position (and
+// texcoord, when q has a uv box) inside it. Without a uv box in q, a mesh with texcoords gets
+// the uv grid fitted to its own (glTF-flipped when flip_v) uv box, as encode_glb_chunks does.
+Grid grid_of(const Quantization& q, const TriMesh& mesh, bool flip_v) {
+    if (q.bits < 1 || q.bits > 30) throw std::invalid_argument("encode: quantization bits must be in [1, 30]");
+    if (!(q.range > 0) || !draco_exact(q.range))
+        throw std::invalid_argument("encode: quantization range must be positive and Draco-exact");
+    for (float o : q.origin)
+        if (!draco_exact(o)) throw std::invalid_argument("encode: quantization origin must be Draco-exact");
+    Grid g;
+    g.position_bits = q.bits;
+    g.origin = q.origin;
+    g.range = q.range;
+    const size_t nv = mesh.vertex_count();
+    for (size_t v = 0; v < nv; ++v)
+        for (int k = 0; k < 3; ++k) {
+            const float d = mesh.positions[3 * v + k] - q.origin[k];  // as Draco subtracts the origin
+            if (!(d >= 0 && d <= q.range)) throw std::invalid_argument("encode: position outside the quantization grid");
+        }
+    if (mesh.texcoords.empty() || nv == 0) return g;
+    g.has_uv = true;
+    float ulo, uhi, vlo, vhi;
+    if (q.has_uv) {
+        ulo = q.uv_lo[0], uhi = q.uv_hi[0];
+        vlo = flip_v ? 1.0f - q.uv_hi[1] : q.uv_lo[1];
+        vhi = flip_v ? 1.0f - q.uv_lo[1] : q.uv_hi[1];
+        for (size_t v = 0; v < nv; ++v) {
+            const float u = mesh.texcoords[2 * v], w = mesh.texcoords[2 * v + 1];
+            if (!(u >= q.uv_lo[0] && u <= q.uv_hi[0] && w >= q.uv_lo[1] && w <= q.uv_hi[1]))
+                throw std::invalid_argument("encode: texcoord outside the quantization box");
+        }
+        // A function of q alone (every mesh on q gets the same uv grid), Draco-exact, and
+        // covering the box.
+        g.uv_origin = {draco_round(ulo, false), draco_round(vlo, false)};
+        g.uv_range = draco_round(std::max({uhi - g.uv_origin[0], vhi - g.uv_origin[1], 1e-6f}), true);
+        return g;
+    } else {
+        auto vv = [&](size_t v) { return flip_v ? 1.0f - mesh.texcoords[2 * v + 1] : mesh.texcoords[2 * v + 1]; };
+        ulo = uhi = mesh.texcoords[0];
+        vlo = vhi = vv(0);
+        for (size_t v = 0; v < nv; ++v) {
+            const float u = mesh.texcoords[2 * v], w = vv(v);
+            ulo = std::min(ulo, u), uhi = std::max(uhi, u), vlo = std::min(vlo, w), vhi = std::max(vhi, w);
+        }
+    }
+    g.uv_origin = {ulo, vlo};
+    g.uv_range = std::max(uhi - ulo, vhi - vlo);
+    if (!(g.uv_range > 0)) g.uv_range = 1;
+    return g;
+}
+
+}  // namespace
+
 int auto_position_bits(const TriMesh& mesh, double max_error) {
     const size_t nv = mesh.vertex_count();
     double extent = 0;
@@ -546,13 +634,51 @@ int auto_position_bits(const TriMesh& mesh, double max_error) {
             }
         for (int k = 0; k < 3; ++k) extent = std::max(extent, double(hi[k]) - double(lo[k]));
     }
-    if (!(extent > 0)) return 8;                    // empty or single point: anything works
-    if (!(max_error > 0) || !std::isfinite(extent)) return 30;
-    for (int bits = 8; bits <= 30; ++bits) {
-        const double step = extent / double((uint64_t(1) << bits) - 1);
-        if (0.5 * step <= max_error) return bits;
+    return bits_for_extent(extent, max_error);
+}
+
+Quantization shared_quantization(const std::vector<const TriMesh*>& meshes, double max_error) {
+    Quantization q;
+    bool any = false, all_uv = true;
+    std::array<float, 3> lo{}, hi{};
+    for (const TriMesh* m : meshes) {
+        if (m == nullptr || m->vertex_count() == 0) continue;
+        if (m->positions.size() % 3 != 0) throw std::invalid_argument("encode: positions are not whole triples");
+        const std::array<float, 3> mlo = m->lo(), mhi = m->hi();
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = any ? std::min(lo[k], mlo[k]) : mlo[k];
+            hi[k] = any ? std::max(hi[k], mhi[k]) : mhi[k];
+        }
+        if (m->texcoords.size() != 2 * m->vertex_count()) {
+            all_uv = false;
+        } else {
+            for (size_t v = 0; v < m->vertex_count(); ++v)
+                for (int k = 0; k < 2; ++k) {
+                    const float t = m->texcoords[2 * v + k];
+                    const bool first = !q.has_uv && v == 0;
+                    q.uv_lo[k] = first ? t : std::min(q.uv_lo[k], t);
+                    q.uv_hi[k] = first ? t : std::max(q.uv_hi[k], t);
+                }
+            q.has_uv = true;
+        }
+        any = true;
     }
-    return 30;
+    q.has_uv = any && all_uv && q.has_uv;
+    if (!q.has_uv) q.uv_lo = q.uv_hi = {0, 0};
+    // Draco-exact bounds: the origin rounded down, the range up, so that the grid Draco
+    // reads back is this one and still holds every position (x - origin <= range in float).
+    for (int k = 0; k < 3; ++k) q.origin[k] = draco_round(lo[k], false);
+    q.range = std::max({hi[0] - q.origin[0], hi[1] - q.origin[1], hi[2] - q.origin[2]});
+    q.range = q.range > 0 ? draco_round(q.range, true) : 1.0f;
+    q.bits = bits_for_extent(any ? double(q.range) : 0.0, max_error);
+    return q;
+}
+
+Quantization shared_quantization(const std::vector<const TriMesh*>& meshes, const spec::Draco& opt,
+                                 double voxel_size) {
+    Quantization q = shared_quantization(meshes, voxel_size / 4.0);
+    if (opt.position_bits != 0) q.bits = opt.position_bits;
+    return q;
 }
 
 std::vector<uint8_t> encode_drc(const TriMesh& mesh, const spec::Draco& opt, double voxel_size) {
@@ -562,6 +688,26 @@ std::vector<uint8_t> encode_drc(const TriMesh& mesh, const spec::Draco& opt, dou
     enc.SetAttributeQuantization(draco::GeometryAttribute::POSITION, bits);
     enc.SetAttributeQuantization(draco::GeometryAttribute::NORMAL, opt.normal_bits);
     enc.SetAttributeQuantization(draco::GeometryAttribute::TEX_COORD, opt.texcoord_bits);
+    set_speeds(enc, opt);
+    draco::EncoderBuffer buf;
+    const draco::Status st = enc.EncodeMeshToBuffer(*dm, &buf);
+    if (!st.ok()) fail("draco encode: " + st.error_msg_string());
+    return to_bytes(buf);
+}
+
+std::vector<uint8_t> encode_drc(const TriMesh& mesh, const spec::Draco& opt, const Quantization& q) {
+    check_shape(mesh);
+    const Grid grid = grid_of(q, mesh, /*flip_v=*/false);
+    std::unique_ptr<draco::Mesh> dm = to_draco(mesh);
+    draco::Encoder enc;
+    enc.SetAttributeExplicitQuantization(draco::GeometryAttribute::POSITION, grid.position_bits, 3,
+                                         grid.origin.data(), grid.range);
+    enc.SetAttributeQuantization(draco::GeometryAttribute::NORMAL, opt.normal_bits);
+    if (grid.has_uv && q.has_uv)
+        enc.SetAttributeExplicitQuantization(draco::GeometryAttribute::TEX_COORD, opt.texcoord_bits, 2,
+                                             grid.uv_origin.data(), grid.uv_range);
+    else
+        enc.SetAttributeQuantization(draco::GeometryAttribute::TEX_COORD, opt.texcoord_bits);
     set_speeds(enc, opt);
     draco::EncoderBuffer buf;
     const draco::Status st = enc.EncodeMeshToBuffer(*dm, &buf);
@@ -582,10 +728,23 @@ std::vector<uint8_t> encode_glb(const TriMesh& mesh, const spec::Draco& opt, dou
     return encode_glb_chunks(mesh, opt, voxel_size, glb_chunk_count(mesh.triangle_count()));
 }
 
+std::vector<uint8_t> encode_glb(const TriMesh& mesh, const spec::Draco& opt, const Quantization& q) {
+    return encode_glb_chunks(mesh, opt, q, glb_chunk_count(mesh.triangle_count()));
+}
+
+std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& opt, const Quantization& q,
+                                       int chunks) {
+    check_shape(mesh);
+    const size_t nv = mesh.vertex_count();
+    for (uint32_t i : mesh.indices)
+        if (i >= nv) throw std::invalid_argument("encode: index out of range");
+    return encode_glb_on_grid(mesh, opt, grid_of(q, mesh, /*flip_v=*/true), chunks);
+}
+
 std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& opt, double voxel_size,
                                        int chunks) {
     check_shape(mesh);
-    const size_t nv = mesh.vertex_count(), nt = mesh.triangle_count();
+    const size_t nv = mesh.vertex_count();
     for (uint32_t i : mesh.indices)
         if (i >= nv) throw std::invalid_argument("encode: index out of range");
 
@@ -606,7 +765,15 @@ std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& o
         grid.uv_range = std::max(uhi - ulo, vhi - vlo);
         if (!(grid.uv_range > 0)) grid.uv_range = 1;
     }
+    return encode_glb_on_grid(mesh, opt, grid, chunks);
+}
 
+namespace {
+
+// The chunked .glb of a checked mesh on `grid`.
+std::vector<uint8_t> encode_glb_on_grid(const TriMesh& mesh, const spec::Draco& opt, const Grid& grid,
+                                        int chunks) {
+    const size_t nt = mesh.triangle_count();
     // Chunks: triangle ids split by centroid (sums of the corners: same order as the mean).
     const int k = int(std::clamp<size_t>(size_t(std::max(chunks, 1)), 1, std::max<size_t>(nt, 1)));
     std::vector<uint32_t> order(nt);
@@ -638,6 +805,8 @@ std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& o
         if (c.error) std::rethrow_exception(c.error);
     return write_glb(out);
 }
+
+}  // namespace
 
 TriMesh decode_drc(const std::vector<uint8_t>& bytes) {
     std::unique_ptr<draco::Mesh> dm = decode_draco_mesh(bytes.data(), bytes.size());

@@ -1,2 +1,3 @@
-add_library(cambium_mesh STATIC mesher.cpp)
-target_link_libraries(cambium_mesh PUBLIC cambium_compute OpenVDB::openvdb TBB::tbb)
+add_library(cambium_mesh STATIC mesher.cpp simplify.cpp)
+target_link_libraries(cambium_mesh PUBLIC cambium_compute OpenVDB::openvdb TBB::tbb
+  PRIVATE meshoptimizer::meshoptimizer)

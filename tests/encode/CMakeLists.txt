@@ -5,3 +5,6 @@ cambium_test(test_mesh_check SOURCES test_mesh_check.cpp)
 cambium_test(test_encode SOURCES test_encode.cpp LIBS cambium_encode)
 target_compile_definitions(test_encode PRIVATE
   CAMBIUM_VALIDATE_GLTF_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/validate_gltf.mjs")
+
+# Levels of detail: LOD chains of mesher output on one shared quantization grid.
+cambium_test(test_lod SOURCES test_lod.cpp LIBS cambium_encode cambium_mesh cambium_spec cambium_skeleton)

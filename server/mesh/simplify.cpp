@@ -1,0 +1,521 @@
+// Simplifier and LOD chains on meshoptimizer (see simplify.hpp).
+//
+// meshopt_simplify returns an index buffer into the input's vertices; the result is then
+// vertex-cache ordered, and meshopt_optimizeVertexFetchRemap builds the compact vertex order
+// (first use), through which every vertex stream (positions, normals, texcoords) is copied.
+// The topology check is exact and linear-ish: sorted directed edges (each must appear once,
+// its reverse once), then one walk around every vertex's fan.
+#include "mesh/simplify.hpp"
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <numeric>
+#include <stdexcept>
+#include <string>
+#include <unordered_map>
+
+#include <meshoptimizer.h>
+
+namespace cambium::mesh {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double ms_since(Clock::time_point t0) {
+    return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+void check_shape(const TriMesh& m) {
+    const size_t nv = m.vertex_count();
+    if (m.positions.size() % 3 != 0 || m.indices.size() % 3 != 0)
+        throw std::invalid_argument("simplify: positions / indices are not whole triples");
+    if (!m.normals.empty() && m.normals.size() != 3 * nv)
+        throw std::invalid_argument("simplify: normals must have one xyz per vertex");
+    if (!m.texcoords.empty() && m.texcoords.size() != 2 * nv)
+        throw std::invalid_argument("simplify: texcoords must have one uv per vertex");
+    if (nv > std::numeric_limits<uint32_t>::max()) throw std::invalid_argument("simplify: too many vertices");
+    for (uint32_t i : m.indices)
+        if (i >= nv) throw std::invalid_argument("simplify: index out of range");
+}
+
+uint32_t find_root(std::vector<uint32_t>& parent, uint32_t v) {
+    while (parent[v] != v) v = parent[v] = parent[parent[v]];
+    return v;
+}
+
+// Area-weighted face normals, normalised; a vertex whose sum vanishes keeps `fallback`'s.
+void recompute_normals(TriMesh& m, const std::vector<float>& fallback) {
+    const size_t nv = m.vertex_count();
+    std::vector<double> acc(3 * nv, 0.0);
+    const float* P = m.positions.data();
+    for (size_t t = 0; t < m.triangle_count(); ++t) {
+        const uint32_t a = m.indices[3 * t], b = m.indices[3 * t + 1], c = m.indices[3 * t + 2];
+        double e1[3], e2[3];
+        for (int k = 0; k < 3; ++k) {
+            e1[k] = double(P[3 * b + k]) - P[3 * a + k];
+            e2[k] = double(P[3 * c + k]) - P[3 * a + k];
+        }
+        const double n[3] = {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                             e1[0] * e2[1] - e1[1] * e2[0]};  // length = 2 * area
+        for (uint32_t v : {a, b, c})
+            for (int k = 0; k < 3; ++k) acc[3 * size_t(v) + k] += n[k];
+    }
+    m.normals.resize(3 * nv);
+    for (size_t v = 0; v < nv; ++v) {
+        const double l = std::sqrt(acc[3 * v] * acc[3 * v] + acc[3 * v + 1] * acc[3 * v + 1] +
+                                   acc[3 * v + 2] * acc[3 * v + 2]);
+        for (int k = 0; k < 3; ++k)
+            m.normals[3 * v + k] = l > 0 ? float(acc[3 * v + k] / l)
+                                         : (fallback.empty() ? 0.0f : fallback[3 * v + k]);
+    }
+}
+
+// The mesh made of `mesh`'s vertices referenced by `idx` (indices into mesh), vertex-cache
+// then vertex-fetch ordered.
+TriMesh compact(const TriMesh& mesh, const std::vector<uint32_t>& idx) {
+    const size_t nv = mesh.vertex_count(), ni = idx.size();
+    std::vector<uint32_t> ordered(ni);
+    meshopt_optimizeVertexCache(ordered.data(), idx.data(), ni, nv);
+    std::vector<uint32_t> remap(nv);
+    const size_t used = meshopt_optimizeVertexFetchRemap(remap.data(), ordered.data(), ni, nv);
+    TriMesh out;
+    out.positions.resize(3 * used);
+    meshopt_remapVertexBuffer(out.positions.data(), mesh.positions.data(), nv, 3 * sizeof(float), remap.data());
+    if (!mesh.normals.empty()) {
+        out.normals.resize(3 * used);
+        meshopt_remapVertexBuffer(out.normals.data(), mesh.normals.data(), nv, 3 * sizeof(float), remap.data());
+    }
+    if (!mesh.texcoords.empty()) {
+        out.texcoords.resize(2 * used);
+        meshopt_remapVertexBuffer(out.texcoords.data(), mesh.texcoords.data(), nv, 2 * sizeof(float),
+                                  remap.data());
+    }
+    out.indices.resize(ni);
+    meshopt_remapIndexBuffer(out.indices.data(), ordered.data(), ni, remap.data());
+    return out;
+}
+
+using V3 = std::array<double, 3>;
+V3 vsub(const V3& a, const V3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+double vdot(const V3& a, const V3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+V3 point(const TriMesh& m, uint32_t v) {
+    return {m.positions[3 * size_t(v)], m.positions[3 * size_t(v) + 1], m.positions[3 * size_t(v) + 2]};
+}
+
+// Distance from p to triangle abc (the closest-point case analysis of Ericson, Real-Time
+// Collision Detection, 5.1.5).
+double point_triangle_distance(const V3& p, const V3& a, const V3& b, const V3& c) {
+    const V3 ab = vsub(b, a), ac = vsub(c, a), ap = vsub(p, a);
+    auto at = [&](double v, double w) {
+        const V3 q{a[0] + v * ab[0] + w * ac[0], a[1] + v * ab[1] + w * ac[1], a[2] + v * ab[2] + w * ac[2]};
+        const V3 d = vsub(p, q);
+        return std::sqrt(vdot(d, d));
+    };
+    const double d1 = vdot(ab, ap), d2 = vdot(ac, ap);
+    if (d1 <= 0 && d2 <= 0) return at(0, 0);
+    const V3 bp = vsub(p, b);
+    const double d3 = vdot(ab, bp), d4 = vdot(ac, bp);
+    if (d3 >= 0 && d4 <= d3) return at(1, 0);
+    const double vc = d1 * d4 - d3 * d2;
+    if (vc <= 0 && d1 >= 0 && d3 <= 0) return at(d1 / (d1 - d3), 0);
+    const V3 cp = vsub(p, c);
+    const double d5 = vdot(ab, cp), d6 = vdot(ac, cp);
+    if (d6 >= 0 && d5 <= d6) return at(0, 1);
+    const double vb = d5 * d2 - d1 * d6;
+    if (vb <= 0 && d2 >= 0 && d6 <= 0) return at(0, d2 / (d2 - d6));
+    const double va = d3 * d6 - d5 * d4;
+    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+        const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return at(1 - w, w);
+    }
+    const double denom = 1 / (va + vb + vc);
+    return at(vb * denom, vc * denom);
+}
+
+// Largest distance from the samples of `from` (its vertices and triangle centroids) to the
+// surface `to`, or `cap` when some sample has no triangle of `to` within cap. Triangles are
+// binned in a hash grid of cells no smaller than cap (nor than the mean edge of `to`, so a
+// triangle covers few cells), so a query looks at most at 27 cells, nearest first, skipping
+// cells farther than the best distance found.
+double deviation(const TriMesh& from, const TriMesh& to, double cap) {
+    if (to.triangle_count() == 0) return cap;
+    const auto lo = to.lo();
+    double edge = 0;
+    for (size_t t = 0; t < to.triangle_count(); ++t) {
+        const V3 d = vsub(point(to, to.indices[3 * t]), point(to, to.indices[3 * t + 1]));
+        edge += std::sqrt(vdot(d, d));
+    }
+    const double cell = std::max(cap, edge / double(to.triangle_count()));
+    auto cell_of = [&](double x, int k) { return int64_t(std::floor((x - lo[k]) / cell)); };
+    auto key = [](int64_t i, int64_t j, int64_t k) {
+        return (uint64_t(i & 0x1fffff) << 42) | (uint64_t(j & 0x1fffff) << 21) | uint64_t(k & 0x1fffff);
+    };
+    std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
+    for (size_t t = 0; t < to.triangle_count(); ++t) {
+        const V3 a = point(to, to.indices[3 * t]), b = point(to, to.indices[3 * t + 1]),
+                 c = point(to, to.indices[3 * t + 2]);
+        int64_t l[3], h[3];
+        for (int k = 0; k < 3; ++k) {
+            l[k] = cell_of(std::min({a[k], b[k], c[k]}), k);
+            h[k] = cell_of(std::max({a[k], b[k], c[k]}), k);
+        }
+        for (int64_t i = l[0]; i <= h[0]; ++i)
+            for (int64_t j = l[1]; j <= h[1]; ++j)
+                for (int64_t k = l[2]; k <= h[2]; ++k) grid[key(i, j, k)].push_back(uint32_t(t));
+    }
+    auto dist = [&](const V3& p) {
+        double best = cap;
+        const int64_t ci = cell_of(p[0], 0), cj = cell_of(p[1], 1), ck = cell_of(p[2], 2);
+        // Offsets ordered by the distance from p to the cell, the own cell first.
+        std::array<std::pair<double, int>, 27> order;
+        for (int o = 0; o < 27; ++o) {
+            const int64_t c[3] = {ci + o % 3 - 1, cj + (o / 3) % 3 - 1, ck + o / 9 - 1};
+            double d2 = 0;
+            for (int k = 0; k < 3; ++k) {
+                const double a = lo[k] + double(c[k]) * cell, b = a + cell;
+                const double g = p[k] < a ? a - p[k] : (p[k] > b ? p[k] - b : 0.0);
+                d2 += g * g;
+            }
+            order[size_t(o)] = {d2, o};
+        }
+        std::sort(order.begin(), order.end());
+        for (const auto& [d2, o] : order) {
+            if (d2 >= best * best) break;
+            auto it = grid.find(key(ci + o % 3 - 1, cj + (o / 3) % 3 - 1, ck + o / 9 - 1));
+            if (it == grid.end()) continue;
+            for (uint32_t t : it->second)
+                best = std::min(best, point_triangle_distance(p, point(to, to.indices[3 * size_t(t)]),
+                                                              point(to, to.indices[3 * size_t(t) + 1]),
+                                                              point(to, to.indices[3 * size_t(t) + 2])));
+        }
+        return best;
+    };
+    double worst = 0;
+    for (size_t v = 0; v < from.vertex_count() && worst < cap; ++v) worst = std::max(worst, dist(point(from, uint32_t(v))));
+    for (size_t t = 0; t < from.triangle_count() && worst < cap; ++t) {
+        const V3 a = point(from, from.indices[3 * t]), b = point(from, from.indices[3 * t + 1]),
+                 c = point(from, from.indices[3 * t + 2]);
+        worst = std::max(worst, dist({(a[0] + b[0] + c[0]) / 3, (a[1] + b[1] + c[1]) / 3, (a[2] + b[2] + c[2]) / 3}));
+    }
+    return worst;
+}
+
+}  // namespace
+
+namespace {
+
+struct Topology {
+    bool ok = false;
+    size_t components = 0;
+    long euler = 0;
+    std::vector<uint32_t> bad;  // vertices of defects (when collected), sorted, unique
+};
+
+// The closed-manifold check on positions P (nv vertices, bounding-box diagonal^2 diag2 for the
+// zero-area threshold) and triangles I; indices must be < nv.
+Topology check_topology(const float* P, size_t nv, double diag2, const std::vector<uint32_t>& indices,
+                        bool collect) {
+    Topology r;
+    const size_t nt = indices.size() / 3;
+    const uint32_t* I = indices.data();
+    bool ok = nt > 0;
+    auto flag = [&](uint32_t v) {
+        ok = false;
+        if (collect) r.bad.push_back(v);
+    };
+
+    // Degenerate triangles: repeated index, or |cross| below mesh_check's threshold.
+    const double min_cross = 2.0 * 1e-12 * diag2;
+    for (size_t t = 0; t < nt; ++t) {
+        const uint32_t a = I[3 * t], b = I[3 * t + 1], c = I[3 * t + 2];
+        double e1[3], e2[3];
+        for (int k = 0; k < 3; ++k) {
+            e1[k] = double(P[3 * size_t(b) + k]) - P[3 * size_t(a) + k];
+            e2[k] = double(P[3 * size_t(c) + k]) - P[3 * size_t(a) + k];
+        }
+        const double cx = e1[1] * e2[2] - e1[2] * e2[1], cy = e1[2] * e2[0] - e1[0] * e2[2],
+                     cz = e1[0] * e2[1] - e1[1] * e2[0];
+        if (a == b || b == c || a == c || !(std::sqrt(cx * cx + cy * cy + cz * cz) > min_cross))
+            for (uint32_t v : {a, b, c}) flag(v);
+    }
+
+    // Directed edges: each exactly once, and its reverse present (closed, oriented, 2 per edge).
+    std::vector<uint64_t> directed(3 * nt);
+    for (size_t t = 0; t < nt; ++t)
+        for (int k = 0; k < 3; ++k)
+            directed[3 * t + k] = (uint64_t(I[3 * t + k]) << 32) | I[3 * t + (k + 1) % 3];
+    std::sort(directed.begin(), directed.end());
+    for (size_t i = 0; i < directed.size(); ++i) {
+        const uint64_t rev = (directed[i] << 32) | (directed[i] >> 32);
+        if ((i > 0 && directed[i] == directed[i - 1]) || !std::binary_search(directed.begin(), directed.end(), rev)) {
+            flag(uint32_t(directed[i] >> 32));
+            flag(uint32_t(directed[i]));
+        }
+        if (!ok && !collect) break;
+    }
+
+    // Two triangles on the same three vertices: in a closed manifold they make a flat,
+    // zero-volume pocket of their own (meshoptimizer folds a twig tip into one).
+    {
+        std::vector<std::array<uint32_t, 3>> sets(nt);
+        for (size_t t = 0; t < nt; ++t) {
+            sets[t] = {I[3 * t], I[3 * t + 1], I[3 * t + 2]};
+            std::sort(sets[t].begin(), sets[t].end());
+        }
+        std::sort(sets.begin(), sets.end());
+        for (size_t t = 1; t < nt; ++t)
+            if (sets[t] == sets[t - 1])
+                for (uint32_t v : sets[t]) flag(v);
+    }
+
+    // Vertex fans: the corners at v, as b -> c (triangle v, b, c), must form one cycle.
+    if (ok || collect) {
+        std::vector<uint32_t> start(nv + 1, 0);
+        for (size_t i = 0; i < 3 * nt; ++i) ++start[I[i] + 1];
+        for (size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+        std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+        std::vector<std::pair<uint32_t, uint32_t>> corner(3 * nt);
+        for (size_t t = 0; t < nt; ++t)
+            for (int k = 0; k < 3; ++k)
+                corner[fill[I[3 * t + k]]++] = {I[3 * t + (k + 1) % 3], I[3 * t + (k + 2) % 3]};
+        for (size_t v = 0; v < nv && (ok || collect); ++v) {
+            const uint32_t s = start[v], e = start[v + 1];
+            if (s == e) continue;
+            uint32_t at = corner[s].second, steps = 1;
+            while (at != corner[s].first && steps <= e - s) {
+                uint32_t next = std::numeric_limits<uint32_t>::max();
+                for (uint32_t j = s; j < e; ++j)
+                    if (corner[j].first == at) next = corner[j].second;
+                if (next == std::numeric_limits<uint32_t>::max()) break;
+                at = next;
+                ++steps;
+            }
+            if (at != corner[s].first || steps != e - s) flag(uint32_t(v));
+        }
+    }
+
+    // Components (union-find over edges) and V - E + F over referenced vertices.
+    std::vector<uint32_t> parent(nv);
+    std::iota(parent.begin(), parent.end(), 0u);
+    std::vector<uint8_t> referenced(nv, 0);
+    std::vector<uint64_t> undirected(3 * nt);
+    for (size_t t = 0; t < nt; ++t)
+        for (int k = 0; k < 3; ++k) {
+            const uint32_t a = I[3 * t + k], b = I[3 * t + (k + 1) % 3];
+            referenced[a] = 1;
+            parent[find_root(parent, a)] = find_root(parent, b);
+            undirected[3 * t + k] = (uint64_t(std::min(a, b)) << 32) | std::max(a, b);
+        }
+    std::sort(undirected.begin(), undirected.end());
+    const size_t edges = size_t(std::unique(undirected.begin(), undirected.end()) - undirected.begin());
+    size_t verts = 0;
+    for (size_t v = 0; v < nv; ++v)
+        if (referenced[v]) {
+            ++verts;
+            r.components += find_root(parent, uint32_t(v)) == v;
+        }
+    r.euler = long(verts) - long(edges) + long(nt);
+    r.ok = ok;
+    std::sort(r.bad.begin(), r.bad.end());
+    r.bad.erase(std::unique(r.bad.begin(), r.bad.end()), r.bad.end());
+    return r;
+}
+
+double diagonal2(const TriMesh& m) {
+    double d2 = 0;
+    if (m.vertex_count() == 0) return 0;
+    const auto lo = m.lo(), hi = m.hi();
+    for (int k = 0; k < 3; ++k) d2 += double(hi[k] - lo[k]) * double(hi[k] - lo[k]);
+    return d2;
+}
+
+// meshopt_simplify never moves or removes a vertex with three or more position-identical
+// copies ("wedges"; meshoptimizer classifies it Kind_Locked), and the vertices around it get
+// open edges, so meshopt_SimplifyLockBorder locks them too. lock_indices gives every triangle
+// at a locked vertex but the first its own copy (appended after the input's vertices);
+// positions_out has the copies' positions, origin[copy - nv] the vertex each copies.
+void lock_indices(const TriMesh& mesh, const std::vector<uint8_t>& locked, std::vector<uint32_t>& indices_out,
+                  std::vector<float>& positions_out, std::vector<uint32_t>& origin) {
+    const size_t nv = mesh.vertex_count();
+    indices_out = mesh.indices;
+    positions_out = mesh.positions;
+    origin.clear();
+    std::vector<uint8_t> seen(nv, 0);
+    for (uint32_t& i : indices_out) {
+        if (!locked[i]) continue;
+        if (!seen[i]) {
+            seen[i] = 1;
+            continue;
+        }
+        const uint32_t copy = uint32_t(nv + origin.size());
+        origin.push_back(i);
+        for (int k = 0; k < 3; ++k) positions_out.push_back(mesh.positions[3 * size_t(i) + k]);
+        i = copy;
+    }
+}
+
+}  // namespace
+
+bool is_closed_manifold(const TriMesh& mesh, size_t* components, long* euler) {
+    const size_t nv = mesh.vertex_count();
+    for (uint32_t i : mesh.indices)
+        if (i >= nv) return false;
+    const Topology t = check_topology(mesh.positions.data(), nv, diagonal2(mesh), mesh.indices, false);
+    if (components != nullptr) *components = t.components;
+    if (euler != nullptr) *euler = t.euler;
+    return t.ok;
+}
+
+TriMesh simplify(const TriMesh& mesh, const SimplifyOptions& opt, SimplifyStats* stats) {
+    const auto t0 = Clock::now();
+    check_shape(mesh);
+    if (opt.target_triangles == 0 && !(opt.ratio > 0 && opt.ratio <= 1))
+        throw std::invalid_argument("simplify: ratio must be in (0, 1]");
+    if (!std::isfinite(opt.target_error)) throw std::invalid_argument("simplify: target_error must be finite");
+
+    const size_t nv = mesh.vertex_count(), nt = mesh.triangle_count();
+    SimplifyStats st;
+    st.triangles_in = nt;
+    st.vertices_in = nv;
+    size_t target = opt.target_triangles > 0 ? opt.target_triangles
+                                             : size_t(std::ceil(opt.ratio * double(nt)));
+    target = std::clamp<size_t>(target, 1, std::max<size_t>(nt, 1));
+    st.error_scale = nv > 0 ? double(meshopt_simplifyScale(mesh.positions.data(), nv, 3 * sizeof(float))) : 0;
+    float rel_error = std::numeric_limits<float>::max();
+    if (opt.target_error > 0)
+        rel_error = opt.error_absolute ? (st.error_scale > 0 ? float(opt.target_error / st.error_scale) : 0.0f)
+                                       : float(opt.target_error);
+    const double bound = opt.target_error <= 0 ? 0.0
+                         : opt.error_absolute  ? opt.target_error
+                                               : opt.target_error * st.error_scale;
+    TriMesh out;
+    bool done = false;
+    if (target < nt) {
+        const double diag2 = diagonal2(mesh);
+        const Topology in = opt.validate ? check_topology(mesh.positions.data(), nv, diag2, mesh.indices, false)
+                                         : Topology{};
+        const bool check = in.ok;
+        // Defects are first repaired by locking the vertices around them (same target);
+        // when locking finds nothing new, or after kLockRounds, the target count is bisected
+        // between `bad` (a result count whose topology broke) and `good` (the smallest valid
+        // result so far, or the input).
+        constexpr int kLockRounds = kMaxAttempts - 4;
+        std::vector<uint8_t> locked(nv, 0);
+        bool any_locked = false;
+        size_t bad = 0, good = nt;
+        constexpr int kMaxTightening = 5;  // error-limit reductions before giving up
+        int tightened = 0;
+        const size_t close_enough = std::max<size_t>(2, nt / 200);
+        std::vector<uint32_t> work_indices, origin, idx;
+        std::vector<float> work_positions;
+        for (int attempt = 0; attempt < kMaxAttempts && target < nt; ++attempt) {
+            const uint32_t* I = mesh.indices.data();
+            const float* P = mesh.positions.data();
+            size_t work_nv = nv;
+            if (any_locked) {
+                lock_indices(mesh, locked, work_indices, work_positions, origin);
+                I = work_indices.data();
+                P = work_positions.data();
+                work_nv = nv + origin.size();
+            }
+            idx.resize(mesh.indices.size());
+            float err = 0;
+            const size_t n = meshopt_simplify(idx.data(), I, mesh.indices.size(), P, work_nv, 3 * sizeof(float),
+                                              3 * target, rel_error, meshopt_SimplifyLockBorder, &err);
+            ++st.attempts;
+            if (n / 3 >= nt) break;  // nothing collapses within the error bound: keep the input
+            idx.resize(n);
+            for (uint32_t& i : idx)
+                if (i >= nv) i = origin[i - nv];
+            Topology t;
+            if (check) t = check_topology(mesh.positions.data(), nv, diag2, idx, true);
+            const bool topo_ok = !check || (t.ok && t.components == in.components && t.euler == in.euler);
+            if (!topo_ok) {
+                size_t fresh = 0;
+                for (uint32_t v : t.bad)
+                    if (!locked[v]) locked[v] = 1, ++fresh;
+                st.locked += fresh;
+                any_locked = any_locked || fresh > 0;
+                if (fresh > 0 && attempt + 1 < kLockRounds) continue;  // same target, more locks
+                bad = std::max(bad, std::max(target, n / 3));
+                if (good <= bad + close_enough) break;
+                target = bad + (good - bad) / 2;  // less aggressive, half-way to the best valid
+                continue;
+            }
+            TriMesh cand = compact(mesh, idx);
+            if (bound > 0) {
+                const double d = std::max(deviation(mesh, cand, 2 * bound), deviation(cand, mesh, 2 * bound));
+                if (d > bound) {
+                    // meshoptimizer's error underestimates the distance: tighten it and retry.
+                    if (++tightened > kMaxTightening) break;
+                    rel_error = float(double(rel_error) * 0.8 * bound / d);
+                    continue;
+                }
+                st.deviation = d;
+            }
+            if (!done || cand.triangle_count() < out.triangle_count()) {
+                out = std::move(cand);
+                st.error = double(err) * st.error_scale;
+                done = true;
+            }
+            good = std::min(good, n / 3);
+            if (bad == 0 || good <= bad + close_enough) break;
+            target = bad + (good - bad) / 2;
+        }
+        st.fell_back = !done;
+    }
+    if (!done) out = mesh;  // nothing to remove, or every attempt broke the topology
+    if (opt.recompute_normals && done) {
+        const std::vector<float> kept = out.normals;
+        recompute_normals(out, kept);
+    }
+    st.triangles_out = out.triangle_count();
+    st.vertices_out = out.vertex_count();
+    st.ms = ms_since(t0);
+    if (stats != nullptr) *stats = st;
+    return out;
+}
+
+std::vector<TriMesh> lod_chain(const TriMesh& base, const std::vector<LodLevel>& levels,
+                               std::vector<SimplifyStats>* stats) {
+    for (size_t i = 0; i < levels.size(); ++i) {
+        const LodLevel& l = levels[i];
+        const std::string where = "lod_chain: level " + std::to_string(i);
+        if (!(l.ratio >= 0 && l.ratio <= 1)) throw std::invalid_argument(where + ": ratio must be in (0, 1]");
+        if (!(l.error >= 0) || std::isinf(l.error)) throw std::invalid_argument(where + ": error must be >= 0");
+        if (l.ratio == 0 && l.error == 0) throw std::invalid_argument(where + ": needs a ratio or an error");
+    }
+    std::vector<TriMesh> chain;
+    if (stats != nullptr) stats->clear();
+    size_t prev = base.triangle_count();
+    for (const LodLevel& l : levels) {
+        if (prev <= 1) break;
+        SimplifyOptions o;
+        o.ratio = l.ratio > 0 ? l.ratio : 1;
+        o.target_triangles = l.ratio > 0 ? 0 : 1;  // error only: as far as the error allows
+        o.target_error = l.error;
+        o.error_absolute = true;
+        SimplifyStats st;
+        TriMesh m = simplify(base, o, &st);
+        if (m.triangle_count() >= prev) {
+            SimplifyStats again;
+            o.target_triangles = prev - 1;
+            m = simplify(base, o, &again);
+            again.ms += st.ms;
+            again.attempts += st.attempts;
+            again.locked += st.locked;
+            st = again;
+            if (m.triangle_count() >= prev) break;  // cannot get smaller: the chain ends here
+        }
+        prev = m.triangle_count();
+        chain.push_back(std::move(m));
+        if (stats != nullptr) stats->push_back(st);
+    }
+    return chain;
+}
+
+}  // namespace cambium::mesh
