@@ -18,6 +18,15 @@ add_custom_command(
           ${CMAKE_CURRENT_SOURCE_DIR}/flow.cl ${_embedded_flow} flow
   DEPENDS ${CAMBIUM_KERNEL_DEPS} ${PROJECT_SOURCE_DIR}/cmake/embed_kernel.py
   COMMENT "Embedding OpenCL flow kernels")
-add_library(cambium_kernels STATIC ${_embedded} ${_embedded_flow} kernels.hpp)
+# The preview ray-marcher (render.cl, issue 9) is a third embedded program; its symbols
+# are declared where they are used (server/compute/runtime.cpp).
+set(_embedded_render ${CMAKE_CURRENT_BINARY_DIR}/render_cl.cpp)
+add_custom_command(
+  OUTPUT ${_embedded_render}
+  COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/cmake/embed_kernel.py
+          ${CMAKE_CURRENT_SOURCE_DIR}/render.cl ${_embedded_render} render
+  DEPENDS ${CAMBIUM_KERNEL_DEPS} ${PROJECT_SOURCE_DIR}/cmake/embed_kernel.py
+  COMMENT "Embedding OpenCL render kernels")
+add_library(cambium_kernels STATIC ${_embedded} ${_embedded_flow} ${_embedded_render} kernels.hpp)
 # Host code includes the math headers as "kernels/field_host.h".
 target_include_directories(cambium_kernels PUBLIC ${PROJECT_SOURCE_DIR})

@@ -12,6 +12,12 @@
 
 #include "kernels/kernels.hpp"
 
+// The preview ray-marcher (kernels/render.cl), embedded by kernels/CMakeLists.txt.
+namespace cambium::kernels {
+extern const char* const render_source;
+extern const char* const render_sha256;
+}  // namespace cambium::kernels
+
 namespace cambium::compute {
 
 namespace {
@@ -146,6 +152,7 @@ std::shared_ptr<Runtime> Runtime::create(const Selector& sel) {
     };
     rt->program_ = build(kernels::eval_source, "eval.cl");
     rt->flow_program_ = build(kernels::flow_source, "flow.cl");
+    rt->render_program_ = build(kernels::render_source, "render.cl");
     rt->build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     return rt;
 }
@@ -157,6 +164,11 @@ const std::string& Runtime::kernel_hash() const {
 
 const std::string& Runtime::flow_kernel_hash() const {
     static const std::string h = kernels::flow_sha256;
+    return h;
+}
+
+const std::string& Runtime::render_kernel_hash() const {
+    static const std::string h = kernels::render_sha256;
     return h;
 }
 

@@ -2,7 +2,8 @@
 //
 // Contract: Runtime::create() picks a device (Selector), configures a writable PoCL
 // kernel cache directory when the caller has not (POCL_CACHE_DIR), and builds the
-// embedded programs (the field kernels, eval.cl, and the particle-flow kernels, flow.cl);
+// embedded programs (the field kernels, eval.cl, the particle-flow kernels, flow.cl, and
+// the preview ray-marcher, render.cl);
 // it throws std::runtime_error naming the platform and device, with the full build log,
 // when anything fails. A Runtime is shared by threads: each evaluation
 // makes its own in-order queue and kernel objects (OpenCL kernels are not thread-safe
@@ -46,6 +47,8 @@ public:
     const cl::Program& program() const { return program_; }
     // The particle-flow kernels (kernels/flow.cl; server/flow).
     const cl::Program& flow_program() const { return flow_program_; }
+    // The preview ray-marcher (kernels/render.cl; server/preview/trace.hpp).
+    const cl::Program& render_program() const { return render_program_; }
     const std::string& platform_name() const { return platform_name_; }
     const std::string& device_name() const { return device_name_; }
     // SHA-256 of the embedded kernel source: part of every cache key.
@@ -54,13 +57,16 @@ public:
     // server/flow (kept apart from kernel_hash so that mesh cache keys do not move with
     // flow.cl).
     const std::string& flow_kernel_hash() const;
-    double build_ms() const { return build_ms_; }  // both programs
+    // SHA-256 of the embedded render kernel source (render.cl), for anything made by
+    // server/preview's trace(); apart from kernel_hash for the same reason.
+    const std::string& render_kernel_hash() const;
+    double build_ms() const { return build_ms_; }  // all three programs
     std::string describe() const;  // "platform / device (driver)"
 
 private:
     cl::Context context_;
     cl::Device device_;
-    cl::Program program_, flow_program_;
+    cl::Program program_, flow_program_, render_program_;
     std::string platform_name_, device_name_, driver_;
     double build_ms_ = 0;
 };

@@ -2,3 +2,8 @@
 find_package(ZLIB REQUIRED)
 add_library(cambium_preview STATIC preview.cpp)
 target_link_libraries(cambium_preview PUBLIC cambium_core PRIVATE ZLIB::ZLIB Threads::Threads)
+
+# Preview by ray marching the field program on the OpenCL device (kernels/render.cl,
+# issue 9): its own library so that the rasteriser stays free of OpenCL.
+add_library(cambium_preview_trace STATIC trace.cpp trace.hpp)
+target_link_libraries(cambium_preview_trace PUBLIC cambium_preview cambium_compute cambium_model)

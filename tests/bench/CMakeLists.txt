@@ -27,3 +27,8 @@ target_compile_definitions(bench_flow PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOUR
 add_executable(bench_volume bench_volume.cpp)
 target_link_libraries(bench_volume PRIVATE cambium_engine)
 target_compile_definitions(bench_volume PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# Ray-marched preview (issue 9): 512 x 512 of the 1,000-internode gen_tree.py tree.
+add_executable(bench_preview bench_preview.cpp)
+target_link_libraries(bench_preview PRIVATE cambium_preview_trace cambium_spec cambium_skeleton)
+target_compile_definitions(bench_preview PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

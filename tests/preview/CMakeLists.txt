@@ -7,3 +7,7 @@ cambium_test(test_preview SOURCES test_preview.cpp LIBS cambium_preview ZLIB::ZL
 add_executable(make_doc_images make_doc_images.cpp)
 target_link_libraries(make_doc_images PRIVATE cambium_engine cambium_preview)
 target_compile_definitions(make_doc_images PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# Preview by ray marching on the OpenCL device against the host reference and the
+# skeleton (issue 9).
+cambium_test(test_trace SOURCES test_trace.cpp LIBS cambium_preview_trace cambium_spec cambium_skeleton ZLIB::ZLIB)

@@ -1,0 +1,66 @@
+/* Preview ray-marcher (OpenCL C 1.2, issue 9): one work-item per pixel, an orthographic
+ * ray sphere-traced through the field program over a uniform grid of term cells. The
+ * per-ray math is kernels/render_math.inc (also the C++ host reference,
+ * server/preview/trace.cpp); server/preview/trace.cpp builds the grid and drives it.
+ * Arguments:
+ *   rp:            CM_R_NPARAMS floats (render_math.inc)
+ *   prims:         the field program (kernels/field.h)
+ *   begin, list:   CSR term lists of the grid's rows (row 0: empty)
+ *   cells:         per grid cell (x fastest), its row, 0 where no surface can be
+ *   lip:           per row, the bound on the output's gradient there
+ *   width, height: the image
+ *   rgb:           3 bytes per pixel, rows top to bottom
+ *   info:          per pixel, 8-sample evaluations, bit 31 set on a hit */
+#include "field.h"
+
+#define CM_V float8
+#define CM_FN(name) name##_8
+#define CM_BOTH_POS(a, b) any(isgreater((a), 0.0f) & isgreater((b), 0.0f)) /* as eval.cl */
+#include "field_math.inc"
+#undef CM_V
+#undef CM_FN
+#undef CM_BOTH_POS
+
+/* Eight samples along the ray as one float8. */
+inline void render_samples8(const float* o, const float* d, float t0, float dt, __global const float* prims,
+                            __global const uint* list, uint b0, uint b1, uint combine, float band, float* g)
+{
+    const float8 t = (float8)(t0) + (float8)(0, 1, 2, 3, 4, 5, 6, 7) * dt;
+    const float8 f = program_field_8((float8)(o[0]) + t * d[0], (float8)(o[1]) + t * d[1],
+                                     (float8)(o[2]) + t * d[2], prims, list, b0, b1, combine, band);
+    vstore8(f, 0, g);
+}
+
+/* Output and central-difference gradient at p, the seven samples as one float8 (as
+ * flow_stencil in flow.cl). */
+inline float render_stencil(float px, float py, float pz, float eps, __global const float* prims,
+                            __global const uint* list, uint b0, uint b1, uint combine, float band,
+                            float* g)
+{
+    const float8 sx = (float8)(1, -1, 0, 0, 0, 0, 0, 0);
+    const float8 sy = (float8)(0, 0, 1, -1, 0, 0, 0, 0);
+    const float8 sz = (float8)(0, 0, 0, 0, 1, -1, 0, 0);
+    const float8 f = program_field_8((float8)(px) + sx * eps, (float8)(py) + sy * eps,
+                                     (float8)(pz) + sz * eps, prims, list, b0, b1, combine, band);
+    const float inv = 0.5f / eps;
+    g[0] = (f.s0 - f.s1) * inv;
+    g[1] = (f.s2 - f.s3) * inv;
+    g[2] = (f.s4 - f.s5) * inv;
+    return f.s6;
+}
+
+#include "render_math.inc"
+
+__kernel void render_trace(__global const float* rp, __global const float* prims, __global const uint* begin,
+                           __global const uint* list, __global const uint* cells, __global const float* lip,
+                           const uint width, const uint height, __global uchar* rgb, __global uint* info)
+{
+    const uint i = get_global_id(0);
+    if (i >= width * height) return;
+    const uint px = i % width, py = i / width;
+    float c[3];
+    info[i] = render_pixel(px, py, rp, prims, begin, list, cells, lip, c);
+    rgb[3 * i + 0] = (uchar)render_byte(c[0]);
+    rgb[3 * i + 1] = (uchar)render_byte(c[1]);
+    rgb[3 * i + 2] = (uchar)render_byte(c[2]);
+}
