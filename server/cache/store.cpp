@@ -375,6 +375,21 @@ void Store::put(const std::string& key, const Entry& in) {
     remove_files(victims);
 }
 
+void Store::erase(const std::string& key) {
+    if (!valid_key(key)) throw std::invalid_argument("cache: invalid key");
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        auto it = mem_.find(key);
+        if (it != mem_.end()) {
+            st_.memory_bytes -= it->second.size;
+            mem_lru_.erase(it->second.lru);
+            mem_.erase(it);
+        }
+        disk_forget_locked(key);
+    }
+    remove_files({key});
+}
+
 Entry Store::get_or_compute(const std::string& key, const std::function<Entry()>& compute, bool* hit) {
     if (!valid_key(key)) throw std::invalid_argument("cache: invalid key");
     std::shared_ptr<Flight> fl;

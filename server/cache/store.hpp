@@ -73,6 +73,9 @@ public:
     // bigger than a tier's bound is not stored in that tier. e.bytes null = empty payload.
     void put(const std::string& key, const Entry& e);
 
+    // Drops key from both tiers (and its file); a no-op when absent.
+    void erase(const std::string& key);
+
     // Single flight: the first caller for a key looks it up, else runs compute() (outside
     // any lock) and puts the result; concurrent callers for the same key wait and get the
     // same Entry (or the same exception rethrown). Nothing is cached on exception, so a

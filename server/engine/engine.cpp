@@ -11,6 +11,7 @@
 #include "compute/sparse_field.hpp"
 #include "encode/encode.hpp"
 #include "mesh/mesher.hpp"
+#include "mesh/simplify.hpp"
 #include "flow/flow.hpp"
 #include "flow/flow_uv.hpp"
 #include "volume/volume.hpp"
@@ -161,14 +162,111 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
         std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s", s.mesh.voxel_size,
                       s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,
                       s.draco.decode_speed, format_name(format));
+    std::string lod;
+    if (format != Format::vdb && format != Format::flow && !s.lod.empty()) {
+        lod = " lod=";
+        for (const spec::LodLevel& l : s.lod) {
+            char b[96];
+            std::snprintf(b, sizeof b, "%.17g/%.17g/%.17g;", l.ratio, l.error, l.voxel_size);
+            lod += b;
+        }
+    }
     std::string uv;
     if (format != Format::vdb && format != Format::flow && s.mesh.uv != "blend") {
         uv = " uv=" + s.mesh.uv;
         if (s.mesh.uv == "flow") uv += " flow=" + flow_key(s.flow, rt_->flow_kernel_hash());
     }
-    k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + "\n" + engine_version_;
+    k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + lod + "\n" + engine_version_;
     k.key = sha256_hex(k.material.data(), k.material.size());
     return k;
+}
+
+// The flow behind "uv": "flow", kept so that re-meshed levels of detail get the same trails.
+struct Engine::FlowUv {
+    flow::FlowResult result;
+    double search = 0, within = 0;
+};
+
+std::string lod_key(const std::string& base_key, size_t index) {
+    const std::string m = base_key + "/lod/" + std::to_string(index);
+    return sha256_hex(m.data(), m.size());
+}
+
+// The levels of detail (spec "lod"): each level re-meshed at its voxel size and/or
+// simplified (mesh::simplify, from its own re-mesh or from the base), made strictly
+// smaller than the level before (a level that is not is simplified again to one triangle
+// less, as mesh::lod_chain does; the chain ends at a level that cannot get smaller), then
+// the base and every level encoded on one shared quantization grid
+// (encode::shared_quantization, bits from the base's voxel size) so that levels and GLB
+// chunks never crack.
+void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt,
+                       MeshResult& r, const FlowUv* flow_uv,
+                       const std::function<void(const char*, double)>& report) const {
+    std::vector<TriMesh> meshes;
+    size_t prev = r.mesh.triangle_count();
+    for (size_t i = 0; i < s.lod.size() && prev > 1; ++i) {
+        const spec::LodLevel& L = s.lod[i];
+        report("lod", double(i) / double(s.lod.size()));
+        const auto t0 = clock_type::now();
+        LodResult lr;
+        lr.level = L;
+        lr.key = lod_key(r.key, i + 1);
+        TriMesh remeshed;
+        const TriMesh* from = &r.mesh;
+        if (L.voxel_size > 0) {
+            const compute::SparseField f = compute::evaluate(*rt_, prog, L.voxel_size, {});
+            remeshed = mesh::extract(*rt_, prog, f, nullptr, s.mesh.uv == "blend");
+            if (flow_uv && remeshed.vertex_count() > 0)
+                remeshed.texcoords = flow::flow_texcoords(remeshed, flow_uv->result, flow_uv->search, flow_uv->within);
+            from = &remeshed;
+        }
+        TriMesh m;
+        mesh::SimplifyStats st;
+        mesh::SimplifyOptions so;
+        so.error_absolute = true;
+        so.target_error = L.error;
+        so.ratio = L.ratio > 0 ? L.ratio : 1;
+        so.target_triangles = L.ratio > 0 || L.error == 0 ? 0 : 1;  // error only: as far as it allows
+        if (L.ratio > 0 || L.error > 0) {
+            m = mesh::simplify(*from, so, &st);
+            lr.deviation = L.error > 0 ? st.deviation : -1;
+            lr.fell_back = st.fell_back;
+        } else {
+            m = std::move(remeshed);
+        }
+        if (m.triangle_count() >= prev) {
+            so.target_triangles = prev - 1;
+            m = mesh::simplify(from == &remeshed && remeshed.vertex_count() ? remeshed : r.mesh, so, &st);
+            lr.fell_back = st.fell_back;
+            if (L.error > 0) lr.deviation = st.deviation;
+            if (m.triangle_count() >= prev) break;  // cannot get smaller: the chain ends here
+        }
+        prev = m.triangle_count();
+        lr.vertices = m.vertex_count();
+        lr.triangles = m.triangle_count();
+        lr.ms = ms_since(t0);
+        meshes.push_back(std::move(m));
+        r.lods.push_back(std::move(lr));
+    }
+
+    report("encode", 0);
+    const auto t0 = clock_type::now();
+    std::vector<const TriMesh*> all{&r.mesh};
+    for (const TriMesh& m : meshes) all.push_back(&m);
+    const encode::Quantization q = encode::shared_quantization(all, s.draco, s.mesh.voxel_size);
+    r.quantization_bits = q.bits;
+    r.quantization_origin = q.origin;
+    r.quantization_range = q.range;
+    auto enc = [&](const TriMesh& m) {
+        return opt.format == Format::glb ? encode::encode_glb(m, s.draco, q) : encode::encode_drc(m, s.draco, q);
+    };
+    r.bytes = enc(r.mesh);
+    for (size_t i = 0; i < meshes.size(); ++i) {
+        const auto t1 = clock_type::now();
+        r.lods[i].bytes = enc(meshes[i]);
+        r.lods[i].ms += ms_since(t1);
+    }
+    r.times.encode_ms = ms_since(t0);
 }
 
 std::unique_ptr<Engine> Engine::create_default() {
@@ -260,17 +358,22 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     r.times.normals_ms = ms.normals_ms;
     r.lo = r.mesh.lo();
     r.hi = r.mesh.hi();
+    std::unique_ptr<FlowUv> flow_uv;  // kept for the levels of detail
     if (s.mesh.uv == "flow" && r.mesh.vertex_count() > 0) {
         report("flow", 0);
         const auto tf = clock_type::now();
         flow::FlowParams fp = flow_params(s.flow);
         fp.trails = true;
-        const flow::FlowResult fr = flow::simulate(*rt_, prog, sk, fp);
+        flow_uv = std::make_unique<FlowUv>();
+        flow_uv->result = flow::simulate(*rt_, prog, sk, fp);
+        const flow::FlowResult& fr = flow_uv->result;
         r.tips_total = fr.stats.tips_total;
         r.tips_reached = fr.stats.tips_reached;
         const double unit = fr.stats.scale;
+        flow_uv->search = 2 * fp.max_link * unit;
+        flow_uv->within = fp.max_link * unit;
         flow::UvStats us;
-        r.mesh.texcoords = flow::flow_texcoords(r.mesh, fr, 2 * fp.max_link * unit, fp.max_link * unit, &us);
+        r.mesh.texcoords = flow::flow_texcoords(r.mesh, fr, flow_uv->search, flow_uv->within, &us);
         r.uv_coverage = us.vertices ? double(us.covered) / double(us.vertices) : 0;
         r.uv_period = fr.stats.u_period;
         const flow::UvDistortion ud = flow::uv_distortion(r.mesh, r.mesh.texcoords, fr.stats.u_period);
@@ -278,6 +381,12 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
         r.uv_anisotropy_p90 = ud.anisotropy_p90;
         r.uv_seam_fraction = ud.triangles ? double(ud.seams) / double(ud.triangles) : 0;
         r.times.normals_ms += ms_since(tf);  // reported with the mesh stage
+    }
+
+    if (!s.lod.empty()) {
+        make_lods(s, prog, opt, r, flow_uv.get(), report);
+        report("done", 1);
+        return r;
     }
 
     report("encode", 0);

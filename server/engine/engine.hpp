@@ -17,6 +17,10 @@
 #include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
 
+namespace cambium::model {
+struct FieldProgram;
+}
+
 namespace cambium {
 
 // glb, drc: meshes; vdb: a level set; flow: the particle-flow trails and statistics as a
@@ -34,6 +38,22 @@ struct StageTimes {
     double total_ms() const { return parse_ms + skeleton_ms + build_ms + evaluate_ms() + mesh_ms() + encode_ms; }
 };
 
+// One level of detail after the base mesh (spec "lod"): its own cache key and bytes, on the
+// chain's shared quantization grid.
+struct LodResult {
+    spec::LodLevel level;
+    std::string key;              // lod_key(base key, index)
+    std::vector<uint8_t> bytes;
+    size_t vertices = 0, triangles = 0;
+    double deviation = -1;        // measured distance to the level's source surface (error levels)
+    bool fell_back = false;       // the simplifier kept its input (mesh::SimplifyStats::fell_back)
+    double ms = 0;                // re-mesh + simplify + encode
+};
+
+// Cache key of level `index` (1-based: 0 is the base, whose key is the request's) of the
+// chain whose base has `base_key`.
+std::string lod_key(const std::string& base_key, size_t index);
+
 struct MeshResult {
     std::string skeleton_hash;
     std::string key;              // cache key: skeleton hash + model + mesh + draco + kernels + format
@@ -50,6 +70,12 @@ struct MeshResult {
     size_t candidate_bricks = 0, evaluated_bricks = 0, inside_bricks = 0;
     double prim_evals = 0;
     std::array<float, 3> lo{}, hi{};
+    // spec "lod": the levels after the base (the base is bytes/mesh above) and the Draco
+    // quantization grid every level shares (bits 0 without levels)
+    std::vector<LodResult> lods;
+    int quantization_bits = 0;
+    std::array<float, 3> quantization_origin{};
+    float quantization_range = 0;
     StageTimes times;
 };
 
@@ -86,6 +112,9 @@ public:
     const spec::Limits& limits() const { return limits_; }
 
 private:
+    struct FlowUv;
+    void make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt, MeshResult& r,
+                   const FlowUv* flow_uv, const std::function<void(const char*, double)>& report) const;
     RequestKey key_of(const Skeleton& sk, const spec::TreeSpec& spec, Format format) const;
 
     std::shared_ptr<compute::Runtime> rt_;

@@ -861,6 +861,9 @@ struct Service::Impl {
         if (spec->format)
             throw Problem(422, "invalid-spec", "Invalid tree spec", "POST /v1/flows answers JSON; \"format\" is for meshes and volumes",
                           "/format");
+        if (!spec->lod.empty())
+            throw Problem(422, "invalid-spec", "Invalid tree spec", "levels of detail are meshes: \"lod\" applies to POST /v1/meshes",
+                          "/lod");
         const auto accept = parse_accept(req.get_header_value("Accept").empty() ? "*/*" : req.get_header_value("Accept"));
         if (quality(accept, kJson) <= 0) {
             send_problem(res, problem(406, "not-acceptable", "Not acceptable", std::string("flows are available as ") + kJson),
@@ -925,6 +928,9 @@ struct Service::Impl {
         Format fmt = Format::glb;
         bool bytes_out = false;
         if (volume) {
+            if (!spec->lod.empty())
+                throw Problem(422, "invalid-spec", "Invalid tree spec",
+                              "levels of detail are meshes: \"lod\" applies to POST /v1/meshes", "/lod");
             if (spec->format && *spec->format != "vdb")
                 throw Problem(422, "invalid-spec", "Invalid tree spec",
                               "POST /v1/volumes answers \"vdb\"; for a " + *spec->format + " mesh use POST /v1/meshes",
@@ -974,8 +980,13 @@ struct Service::Impl {
         StageTimes times;
         bool computed_here = false;
         double wait_ms = 0;
-        if (std::optional<cache::Entry> e = store->get(k.key)) {
-            entry = std::move(*e);
+        std::optional<cache::Entry> cached = store->get(k.key);
+        if (cached && !levels_cached(cached->meta)) {
+            store->erase(k.key);  // a level was evicted: make the whole chain again
+            cached.reset();
+        }
+        if (cached) {
+            entry = std::move(*cached);
             hit = true;
         } else {
             const Clock::time_point tw = Clock::now();
@@ -1029,6 +1040,8 @@ struct Service::Impl {
                 j["vertices"] = meta.value("vertices", 0);
                 j["triangles"] = meta.value("triangles", 0);
                 if (meta.contains("uv")) j["uv"] = meta["uv"];
+                for (const char* m : {"lods", "lod_levels_requested", "quantization"})
+                    if (meta.contains(m)) j[m] = meta[m];
             }
             j.update(json{{"internodes", meta.value("internodes", 0)},
                       {"primitives", meta.value("primitives", 0)},
@@ -1168,6 +1181,72 @@ struct Service::Impl {
         finish_mesh(flight, key, std::move(out));
     }
 
+    // Every level of detail a base entry lists is still in the cache (and is touched, so
+    // that a chain in use stays together in the LRU order).
+    bool levels_cached(const json& meta) {
+        auto it = meta.find("lods");
+        if (it == meta.end()) return true;
+        for (const json& l : *it) {
+            if (l.value("level", 0) == 0) continue;
+            const std::string key = l.value("key", "");
+            if (!cache::Store::valid_key(key) || !store->get(key)) return false;
+        }
+        return true;
+    }
+
+    // Levels of detail: every level after the base is put in the cache as its own asset
+    // (before the base's entry, which lists them, is stored by the caller); returns the
+    // base's "lods" and "quantization" members.
+    json store_lods(MeshResult& r, const spec::TreeSpec& s, Format fmt) {
+        const std::string ext = format_name(fmt);
+        json lods = json::array();
+        lods.push_back({{"level", 0},
+                        {"key", r.key},
+                        {"asset", std::string(kAssetPrefix) + r.key + "." + ext},
+                        {"vertices", r.mesh.vertex_count()},
+                        {"triangles", r.mesh.triangle_count()},
+                        {"bytes", r.bytes.size()},
+                        {"voxel_size", s.mesh.voxel_size}});
+        for (size_t i = 0; i < r.lods.size(); ++i) {
+            LodResult& l = r.lods[i];
+            json level = {{"level", i + 1},
+                          {"key", l.key},
+                          {"asset", std::string(kAssetPrefix) + l.key + "." + ext},
+                          {"vertices", l.vertices},
+                          {"triangles", l.triangles},
+                          {"bytes", l.bytes.size()},
+                          {"voxel_size", l.level.voxel_size > 0 ? l.level.voxel_size : s.mesh.voxel_size}};
+            if (l.level.ratio > 0) level["ratio"] = l.level.ratio;
+            if (l.level.error > 0) {
+                level["error"] = l.level.error;
+                level["deviation"] = l.deviation;
+            }
+            if (l.fell_back) level["simplified"] = false;
+            level["compute_ms"] = round3(l.ms);
+            cache::Entry e;
+            e.meta = {{"key", l.key},
+                      {"skeleton_hash", r.skeleton_hash},
+                      {"format", ext},
+                      {"bytes", l.bytes.size()},
+                      {"vertices", l.vertices},
+                      {"triangles", l.triangles},
+                      {"internodes", r.internodes},
+                      {"primitives", r.primitives},
+                      {"lod", {{"level", i + 1}, {"base", r.key}}}};
+            e.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(l.bytes));
+            store->put(l.key, e);
+            lods.push_back(std::move(level));
+        }
+        const double step = double(r.quantization_range) / double((uint64_t(1) << r.quantization_bits) - 1);
+        return {{"lods", lods},
+                {"lod_levels_requested", s.lod.size()},
+                {"quantization",
+                 {{"position_bits", r.quantization_bits},
+                  {"origin", {r.quantization_origin[0], r.quantization_origin[1], r.quantization_origin[2]}},
+                  {"range", r.quantization_range},
+                  {"step", step}}}};
+    }
+
     cache::Entry compute_mesh(const spec::TreeSpec& s, Format fmt, const std::string& key, StageTimes& times) {
         if (opt.debug_compute_delay_ms)
             std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
@@ -1193,6 +1272,7 @@ struct Service::Impl {
                       {{"min", {float_json(r.lo[0]), float_json(r.lo[1]), float_json(r.lo[2])}},
                        {"max", {float_json(r.hi[0]), float_json(r.hi[1]), float_json(r.hi[2])}}}},
                      {"compute_ms", round3(r.times.total_ms())}};
+        if (!r.lods.empty() || !s.lod.empty()) meta.update(store_lods(r, s, fmt));
         if (r.uv_coverage >= 0)
             meta["uv"] = {{"source", "flow"},
                           {"coverage", round3(r.uv_coverage)},

@@ -380,6 +380,57 @@ Volume parse_volume(const json& v) {
     return o;
 }
 
+// "lod": the levels of detail after the base mesh, each finer-to-coarser than the last
+// where that can be told from the request (voxel sizes grow, ratios and errors shrink and
+// grow within levels of one voxel size); the engine makes triangle counts decrease.
+std::vector<LodLevel> parse_lod(const json& v, const Mesh& mesh) {
+    const Ptr doc_root;
+    const Ptr ptr(doc_root, "lod");
+    if (!v.is_array()) invalid(ptr, "must be an array of levels, got " + kind_of(v));
+    if (v.empty()) invalid(ptr, "give at least one level, or leave \"lod\" out");
+    if (v.size() > kMaxLodLevels)
+        invalid(ptr, std::to_string(v.size()) + " levels exceed the limit of " + std::to_string(kMaxLodLevels));
+    std::vector<LodLevel> out;
+    for (size_t i = 0; i < v.size(); ++i) {
+        const Ptr pi(ptr, i);
+        check_object(v[i], pi, fields_of("/lod/*"), "a level");
+        LodLevel l;
+        if (const json* x = find(v[i], "ratio")) {
+            l.ratio = get_number(*x, Ptr(pi, "ratio"));
+            if (!(l.ratio > 0 && l.ratio < 1)) invalid(Ptr(pi, "ratio"), "ratio must be in (0, 1), got " + num(l.ratio));
+        }
+        if (const json* x = find(v[i], "error")) {
+            l.error = get_number(*x, Ptr(pi, "error"));
+            if (!(l.error > 0)) invalid(Ptr(pi, "error"), "error must be > 0 (world units), got " + num(l.error));
+        }
+        if (const json* x = find(v[i], "voxel_size")) {
+            l.voxel_size = get_number(*x, Ptr(pi, "voxel_size"));
+            if (!(l.voxel_size > mesh.voxel_size) || l.voxel_size > 64 * mesh.voxel_size)
+                invalid(Ptr(pi, "voxel_size"), "a level's voxel_size must be in (" + num(mesh.voxel_size) + ", " +
+                                                   num(64 * mesh.voxel_size) + "] (coarser than the mesh's, at most 64x), got " +
+                                                   num(l.voxel_size));
+        }
+        if (l.ratio > 0 && l.error > 0) invalid(pi, "give \"ratio\" or \"error\", not both");
+        if (l.ratio == 0 && l.error == 0 && l.voxel_size == 0)
+            invalid(pi, "a level needs \"ratio\", \"error\" or \"voxel_size\"");
+        if (!out.empty()) {
+            const LodLevel& p = out.back();
+            const double pv = p.voxel_size > 0 ? p.voxel_size : mesh.voxel_size;
+            const double lv = l.voxel_size > 0 ? l.voxel_size : mesh.voxel_size;
+            if (lv < pv) invalid(Ptr(pi, "voxel_size"), "levels go from fine to coarse: voxel_size " + num(lv) +
+                                                            " after " + num(pv));
+            if (lv == pv && l.ratio > 0 && p.ratio > 0 && l.ratio >= p.ratio)
+                invalid(Ptr(pi, "ratio"), "levels go from fine to coarse: ratio " + num(l.ratio) + " after " + num(p.ratio));
+            if (lv == pv && l.error > 0 && p.error > 0 && l.error <= p.error)
+                invalid(Ptr(pi, "error"), "levels go from fine to coarse: error " + num(l.error) + " after " + num(p.error));
+            if (lv == pv && l.ratio == 0 && l.error == 0)
+                invalid(pi, "this level repeats the previous one's voxel_size without simplifying");
+        }
+        out.push_back(l);
+    }
+    return out;
+}
+
 // "flow": parameters of POST /v1/flows.
 Flow parse_flow(const json& v) {
     const Ptr doc_root;
@@ -660,7 +711,9 @@ private:
 
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
-        {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco", "volume", "flow"}},
+        {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco", "volume", "flow",
+              "lod"}},
+        {"/lod/*", {"ratio", "error", "voxel_size"}},
         {"/lsystem", {"axiom", "productions", "iterations", "defines", "seed", "ignore", "turtle"}},
         {"/lsystem/turtle", {"step", "angle", "width", "tropism", "elasticity", "radii", "pipe_exponent"}},
         {"/skeleton", {"internodes"}},
@@ -982,6 +1035,7 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
     spec.internodes.reserve(arr.size());
     for (size_t i = 0; i < arr.size(); ++i) spec.internodes.push_back(parse_internode(arr[i], i, limits));
     }
+    if (const json* v = find(doc, "lod")) spec.lod = parse_lod(*v, spec.mesh);
     if (spec.model.type != "blobtree")
         for (size_t i = 0; i < spec.internodes.size(); ++i)
             if (spec.internodes[i].organ.any()) {

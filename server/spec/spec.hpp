@@ -108,6 +108,17 @@ struct SpeciesRef {
     std::string bark;      // "spotted" | "ribbon"
 };
 
+// "lod": one level of detail after the base mesh (POST /v1/meshes; docs/spec.md). A
+// level re-meshes the tree at `voxel_size` (> the base's) and/or simplifies (from the base,
+// or from its own re-mesh) to `ratio` of the triangles or within `error` (world units) of
+// the surface, with meshoptimizer (server/mesh/simplify.hpp). 0 = not set; at least one is.
+struct LodLevel {
+    double ratio = 0;       // (0, 1)
+    double error = 0;       // > 0, in the caller's units
+    double voxel_size = 0;  // > mesh.voxel_size
+};
+constexpr size_t kMaxLodLevels = 8;
+
 struct TreeSpec {
     std::vector<Internode> internodes;  // in request order
     std::optional<SpeciesRef> species;  // set when the request named a species
@@ -116,6 +127,7 @@ struct TreeSpec {
     Draco draco;
     Volume volume;
     Flow flow;
+    std::vector<LodLevel> lod;          // "lod": the chain after the base mesh, fine to coarse
     std::optional<std::string> format;  // top-level "format" ("glb" | "drc" | "vdb") if given; the
                                         // HTTP layer reads it, parse() only validates it
 };

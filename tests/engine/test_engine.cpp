@@ -168,3 +168,46 @@ TEST(Engine, FlowTextureCoordinates) {
     EXPECT_TRUE(none.mesh.texcoords.empty());
     EXPECT_NE(none.key, f.key);
 }
+
+// "lod" (issue 9 part 3): a chain of levels, each smaller than the last, each with its own
+// key, all on one quantization grid (decoded positions are origin + q * step).
+TEST(Engine, LevelsOfDetailShareOneGrid) {
+    nlohmann::json doc = nlohmann::json::parse(read_file("proto/examples/two-branch.json"));
+    doc["lod"] = {{{"ratio", 0.25}}, {{"voxel_size", 0.05}}, {{"voxel_size", 0.08}, {"error", 0.02}}};
+    const MeshResult r = engine().run_text(doc.dump(), {});
+    ASSERT_EQ(r.lods.size(), 3u);
+    EXPECT_VALID_TREE_MESH(r.mesh);
+    size_t prev = r.mesh.triangle_count();
+    std::printf("lod 0: %zu triangles, %zu bytes\n", prev, r.bytes.size());
+    const double step = double(r.quantization_range) / double((uint64_t(1) << r.quantization_bits) - 1);
+    std::vector<std::vector<uint8_t>> all{r.bytes};
+    for (size_t i = 0; i < r.lods.size(); ++i) {
+        const LodResult& l = r.lods[i];
+        std::printf("lod %zu: %zu triangles, %zu bytes, deviation %.4f, %.0f ms\n", i + 1, l.triangles, l.bytes.size(),
+                    l.deviation, l.ms);
+        EXPECT_LT(l.triangles, prev);
+        prev = l.triangles;
+        EXPECT_EQ(l.key, lod_key(r.key, i + 1));
+        EXPECT_NE(l.key, r.key);
+        all.push_back(l.bytes);
+    }
+    EXPECT_LE(r.lods[2].deviation, 0.02);
+    for (size_t i = 0; i < all.size(); ++i) {
+        const TriMesh m = encode::decode_glb(all[i]);
+        // quantization collapses some tiny triangles (as for any Draco mesh): the decoded
+        // level is checked for watertightness, the level itself by tests/mesh
+        const test::MeshReport rep = test::check_mesh(m);
+        EXPECT_EQ(rep.boundary_edges + rep.nonmanifold_edges + rep.misoriented_edges, 0u) << "level " << i;
+        EXPECT_EQ(m.triangle_count(), i ? r.lods[i - 1].triangles : r.mesh.triangle_count());
+        size_t off = 0;
+        for (size_t v = 0; v < m.vertex_count(); ++v)
+            for (int k = 0; k < 3; ++k) {
+                const double q = (double(m.positions[3 * v + k]) - double(r.quantization_origin[k])) / step;
+                off += std::fabs(q - std::round(q)) > 1e-3;
+            }
+        EXPECT_EQ(off, 0u);
+    }
+    // the base of a chain is on the chain's grid: another key than the plain mesh's
+    doc.erase("lod");
+    EXPECT_NE(engine().run_text(doc.dump(), {}).key, r.key);
+}

@@ -185,6 +185,46 @@ TEST(Meshes, MissThenHitThenAsset) {
     EXPECT_EQ(metric(m, "cambium_compute_duration_seconds_count{kind=\"mesh\"}"), 1);
 }
 
+// "lod" (issue 9 part 3): the answer lists every level as its own asset, with triangle
+// counts and the shared quantization; a level evicted from the cache makes the chain again.
+TEST(Meshes, LevelsOfDetailAreAssets) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json spec = two_branch();
+    spec["lod"] = {{{"ratio", 0.3}}, {{"voxel_size", 0.06}, {"ratio", 0.5}}};
+    const json a = mesh_ok(d, spec);
+    ASSERT_TRUE(a.contains("lods")) << a.dump();
+    ASSERT_EQ(a["lods"].size(), 3u);
+    EXPECT_EQ(a["lods"][0]["key"], a["key"]);
+    EXPECT_EQ(a["lods"][0]["triangles"], a["triangles"]);
+    EXPECT_GT(a["quantization"]["position_bits"].get<int>(), 7);
+    EXPECT_EQ(a["quantization"]["origin"].size(), 3u);
+    long prev = 1L << 40;
+    for (const json& l : a["lods"]) {
+        EXPECT_LT(l["triangles"].get<long>(), prev);
+        prev = l["triangles"].get<long>();
+        auto g = d.client()->Get(l["asset"].get<std::string>().c_str());
+        ASSERT_TRUE(g);
+        EXPECT_EQ(g->status, 200);
+        EXPECT_EQ(g->get_header_value("Content-Type"), "model/gltf-binary");
+        EXPECT_EQ(g->body.size(), l["bytes"].get<size_t>());
+    }
+    const json b = mesh_ok(d, spec);
+    EXPECT_EQ(b["cache"], "hit");
+    EXPECT_EQ(b["lods"], a["lods"]);
+    // errors name the level
+    spec["lod"] = {{{"ratio", 0.3}}, {{"ratio", 0.5}}};
+    auto bad = post_json(d, "/v1/meshes", spec.dump());
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 422);
+    EXPECT_EQ(body_json(bad)["pointer"], "/lod/1/ratio");
+    spec["lod"] = {{{"ratio", 1.5}}};
+    bad = post_json(d, "/v1/volumes", spec.dump());
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 422);
+    EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
 TEST(Meshes, ReformattedAndReorderedSpecSharesTheKey) {
     TempDir dir;
     Daemon d(dir.path());

@@ -857,13 +857,14 @@ TEST(SpecSchema, PropertiesMatchParser) {
     std::set<std::string> top;
     for (const auto& [k, v] : schema.at("properties").items()) top.insert(k);
     EXPECT_EQ(top, (std::set<std::string>{"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh",
-                                          "draco", "volume", "flow"}));
+                                          "draco", "volume", "flow", "lod"}));
     json full = json::parse(read_file(kSource / "proto/examples/full-options.json"));
     std::set<std::string> full_keys;
     for (const auto& [k, v] : full.items()) full_keys.insert(k);
     full_keys.insert("lsystem");  // the alternative to skeleton: proto/examples/lsystem.json
     full_keys.insert("species");  // presets: proto/examples/species.json
     full_keys.insert("seed");
+    full_keys.insert("lod");  // levels of detail, no default: proto/examples/lod.json
     EXPECT_EQ(full_keys, top);
     EXPECT_FALSE(parse_json(full).threw);
 }
