@@ -12,6 +12,7 @@
 #include "encode/encode.hpp"
 #include "mesh/mesher.hpp"
 #include "mesh/simplify.hpp"
+#include "preview/trace.hpp"
 #include "flow/flow.hpp"
 #include "flow/flow_uv.hpp"
 #include "volume/volume.hpp"
@@ -40,6 +41,7 @@ const char* format_name(Format f) {
         case Format::drc: return "drc";
         case Format::vdb: return "vdb";
         case Format::flow: return "json";
+        case Format::png: return "png";
     }
     return "?";
 }
@@ -153,7 +155,15 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
     RequestKey k;
     k.skeleton_hash = sk.hash();
     char buf[512];
-    if (format == Format::flow)
+    const spec::Preview& pv = s.preview;
+    if (format == Format::png)  // the picture's own options and the render kernels
+        std::snprintf(buf, sizeof buf,
+                      "preview=%d,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%d,%d,%d,%d,%d "
+                      "render-kernels=%s format=png",
+                      pv.width, pv.height, pv.azimuth, pv.elevation, pv.margin, pv.light[0], pv.light[1], pv.light[2],
+                      pv.ambient, pv.specular, int(pv.shadows), pv.background[0], pv.background[1], pv.background[2],
+                      pv.color[0], pv.color[1], pv.color[2], rt_->render_kernel_hash().c_str());
+    else if (format == Format::flow)
         std::snprintf(buf, sizeof buf, "flow=%s,%d format=flow", flow_key(s.flow, rt_->flow_kernel_hash()).c_str(), int(s.flow.trails));
     else if (format == Format::vdb)  // Draco parameters do not touch a volume; its own options do
         std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d format=vdb", s.mesh.voxel_size,
@@ -162,8 +172,9 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
         std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s", s.mesh.voxel_size,
                       s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,
                       s.draco.decode_speed, format_name(format));
+    const bool mesh_format = format == Format::glb || format == Format::drc;
     std::string lod;
-    if (format != Format::vdb && format != Format::flow && !s.lod.empty()) {
+    if (mesh_format && !s.lod.empty()) {
         lod = " lod=";
         for (const spec::LodLevel& l : s.lod) {
             char b[96];
@@ -172,7 +183,7 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
         }
     }
     std::string uv;
-    if (format != Format::vdb && format != Format::flow && s.mesh.uv != "blend") {
+    if (mesh_format && s.mesh.uv != "blend") {
         uv = " uv=" + s.mesh.uv;
         if (s.mesh.uv == "flow") uv += " flow=" + flow_key(s.flow, rt_->flow_kernel_hash());
     }
@@ -298,6 +309,35 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     const model::FieldProgram prog = model::build(sk, s.model);
     r.primitives = prog.size();
     r.times.build_ms = ms_since(t0);
+
+    if (opt.format == Format::png) {
+        report("preview", 0);
+        preview::TraceView v;
+        const spec::Preview& pv = s.preview;
+        v.width = pv.width;
+        v.height = pv.height;
+        v.azimuth_deg = pv.azimuth;
+        v.elevation_deg = pv.elevation;
+        v.margin = pv.margin;
+        for (int k = 0; k < 3; ++k) v.light[size_t(k)] = float(pv.light[size_t(k)]);
+        v.ambient = float(pv.ambient);
+        v.specular = float(pv.specular);
+        v.shadows = pv.shadows;
+        v.background = {uint8_t(pv.background[0]), uint8_t(pv.background[1]), uint8_t(pv.background[2])};
+        v.base = {uint8_t(pv.color[0]), uint8_t(pv.color[1]), uint8_t(pv.color[2])};
+        preview::TraceStats ts;
+        const preview::Image im = preview::trace(*rt_, prog, v, &ts);
+        r.times.index_ms = ts.index_ms;
+        r.times.kernel_ms = ts.kernel_ms;
+        const auto t1 = clock_type::now();
+        r.bytes = preview::encode_png(im);
+        r.times.encode_ms = ms_since(t1);
+        r.width = im.width;
+        r.height = im.height;
+        r.hit_fraction = ts.rays ? double(ts.hits) / double(ts.rays) : 0;
+        report("done", 1);
+        return r;
+    }
 
     if (opt.format == Format::flow) {
         report("flow", 0);

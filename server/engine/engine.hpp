@@ -25,7 +25,8 @@ namespace cambium {
 
 // glb, drc: meshes; vdb: a level set; flow: the particle-flow trails and statistics as a
 // JSON document (POST /v1/flows; format_name "json").
-enum class Format { glb, drc, vdb, flow };
+// png: a sphere-traced preview picture (POST /v1/previews, mesh thumbnails).
+enum class Format { glb, drc, vdb, flow, png };
 Format format_from_name(const std::string& name);  // "glb" / "drc" / "vdb"; throws Problem 422
 const char* format_name(Format f);
 
@@ -62,6 +63,8 @@ struct MeshResult {
     TriMesh mesh;                 // kept for callers that want it (tests, previews); empty for vdb
     size_t active_voxels = 0, grids = 0;  // vdb: the level set's active voxels, grids written
     size_t tips_total = 0, tips_reached = 0, trail_points = 0;  // flow (and uv "flow")
+    int width = 0, height = 0;    // png
+    double hit_fraction = -1;     // png: pixels showing the tree
     double uv_coverage = -1;      // uv "flow": fraction of vertices within max_link of a trail
     double uv_period = 0;         // uv "flow": world length of u = 1 (the root ring's circumference)
     double uv_anisotropy_median = -1, uv_anisotropy_p90 = -1;  // uv "flow": flow::uv_distortion

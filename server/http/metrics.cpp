@@ -46,6 +46,7 @@ const char* route_label(Route r) {
     switch (r) {
         case Route::meshes: return "/v1/meshes";
         case Route::volumes: return "/v1/volumes";
+        case Route::previews: return "/v1/previews";
         case Route::flows: return "/v1/flows";
         case Route::assets: return "/v1/assets/{key}.{ext}";
         case Route::field: return "/v1/field";

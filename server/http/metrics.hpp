@@ -16,7 +16,7 @@
 namespace cambium::http {
 
 enum class Route : int {
-    meshes, volumes, flows, assets, field, skeletons, species, healthz, readyz, metrics, openapi, preflight, other, count_
+    meshes, volumes, previews, flows, assets, field, skeletons, species, healthz, readyz, metrics, openapi, preflight, other, count_
 };
 const char* route_label(Route r);  // "/v1/meshes", "/v1/assets/{key}.{ext}", ..., "other"
 

@@ -51,6 +51,7 @@ constexpr const char* kJson = "application/json";
 constexpr const char* kProblem = "application/problem+json";
 constexpr const char* kGlbType = "model/gltf-binary";
 constexpr const char* kDrcType = "application/octet-stream";
+constexpr const char* kPngType = "image/png";
 constexpr const char* kExposeHeaders =
     "ETag, Location, Content-Location, Content-Length, Content-Range, Accept-Ranges, Retry-After, Server-Timing, "
     "X-Cambium-Key, X-Cambium-Skeleton-Hash, X-Cambium-Format, X-Cambium-Bytes, X-Cambium-Vertices, "
@@ -337,6 +338,7 @@ struct Service::Impl {
         if (req.method == "OPTIONS") return Route::preflight;
         if (p == "/v1/meshes") return Route::meshes;
         if (p == "/v1/volumes") return Route::volumes;
+        if (p == "/v1/previews") return Route::previews;
         if (p == "/v1/flows") return Route::flows;
         if (p.rfind(kAssetPrefix, 0) == 0) return Route::assets;
         if (p == "/v1/field") return Route::field;
@@ -350,7 +352,8 @@ struct Service::Impl {
     }
     // Methods a known path accepts (empty for unknown paths).
     static const char* allowed_methods(const std::string& p) {
-        if (p == "/v1/meshes" || p == "/v1/volumes" || p == "/v1/flows" || p == "/v1/field" || p == "/v1/skeletons")
+        if (p == "/v1/meshes" || p == "/v1/volumes" || p == "/v1/previews" || p == "/v1/flows" || p == "/v1/field" ||
+            p == "/v1/skeletons")
             return "POST, OPTIONS";
         if (p == "/healthz" || p == "/readyz" || p == "/metrics" || p == "/openapi.json" || p == "/spec-v1.schema.json" ||
             p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0)
@@ -415,6 +418,9 @@ struct Service::Impl {
         });
         server.Post("/v1/volumes", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
             post_handler(req, res, rd, &Impl::handle_volume);
+        });
+        server.Post("/v1/previews", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
+            post_handler(req, res, rd, &Impl::handle_preview);
         });
         server.Post("/v1/flows", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
             post_handler(req, res, rd, &Impl::handle_flow);
@@ -624,7 +630,7 @@ struct Service::Impl {
         const size_t dot = name.rfind('.');
         const std::string key(name.substr(0, dot == std::string_view::npos ? 0 : dot));
         const std::string_view ext = dot == std::string_view::npos ? std::string_view() : name.substr(dot + 1);
-        if ((ext != "glb" && ext != "drc" && ext != "vdb" && ext != "json") || !cache::Store::valid_key(key)) {
+        if ((ext != "glb" && ext != "drc" && ext != "vdb" && ext != "json" && ext != "png") || !cache::Store::valid_key(key)) {
             send_problem(res, problem(404, "not-found", "Not found",
                                       "assets are /v1/assets/<64 lowercase hex>.glb or .drc"),
                          false);
@@ -671,7 +677,8 @@ struct Service::Impl {
                                                 std::to_string(size));
         }
         // The bytes leave straight from the cache's shared buffer: no copy per request.
-        res.set_content_provider(size_t(len), ext == "glb" ? kGlbType : ext == "json" ? kJson : kDrcType,
+        res.set_content_provider(size_t(len),
+                                 ext == "glb" ? kGlbType : ext == "json" ? kJson : ext == "png" ? kPngType : kDrcType,
                                  [bytes, first](size_t off, size_t n, httplib::DataSink& sink) {
                                      sink.write(reinterpret_cast<const char*>(bytes->data()) + first + off, n);
                                      return true;
@@ -847,7 +854,8 @@ struct Service::Impl {
         return e;
     }
 
-    void handle_mesh(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, false); }
+    enum class Kind { mesh, volume, preview };
+    void handle_mesh(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, Kind::mesh); }
 
     // POST /v1/flows: the particle flow of a spec (+ "flow" parameters): the JSON document
     // of trails and stats (engine Format::flow), computed once per key on the worker pool
@@ -909,11 +917,15 @@ struct Service::Impl {
             return true;
         });
     }
-    void handle_volume(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, true); }
+    void handle_volume(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, Kind::volume); }
+
+    // POST /v1/previews: a .png picture of the tree (engine Format::png), sphere-traced.
+    void handle_preview(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, Kind::preview); }
 
     // POST /v1/meshes (a .glb or .drc mesh) and POST /v1/volumes (a .vdb level set): the
     // same flow, key, cache, flights and answer shapes; only the engine's output differs.
-    void handle_output(const Request& req, Response& res, std::string& body, bool volume) {
+    void handle_output(const Request& req, Response& res, std::string& body, Kind kind) {
+        const bool volume = kind == Kind::volume;
         const Clock::time_point t0 = request_start();
         json doc = parse_body(body);
         std::string().swap(body);
@@ -927,7 +939,24 @@ struct Service::Impl {
         const double q_json = quality(accept, kJson), q_glb = quality(accept, kGlbType), q_drc = quality(accept, kDrcType);
         Format fmt = Format::glb;
         bool bytes_out = false;
-        if (volume) {
+        if (kind == Kind::preview) {
+            if (!spec->lod.empty())
+                throw Problem(422, "invalid-spec", "Invalid tree spec",
+                              "levels of detail are meshes: \"lod\" applies to POST /v1/meshes", "/lod");
+            if (spec->format && *spec->format != "png")
+                throw Problem(422, "invalid-spec", "Invalid tree spec",
+                              "POST /v1/previews answers \"png\"; for a " + *spec->format + " use POST /v1/meshes or /v1/volumes",
+                              "/format");
+            fmt = Format::png;
+            const double q_png = quality(accept, kPngType);
+            bytes_out = q_png > q_json;
+            if (std::max(q_json, q_png) <= 0) {
+                send_problem(res, problem(406, "not-acceptable", "Not acceptable",
+                                          std::string("a preview is available as ") + kJson + " or " + kPngType),
+                             false);
+                return;
+            }
+        } else if (volume) {
             if (!spec->lod.empty())
                 throw Problem(422, "invalid-spec", "Invalid tree spec",
                               "levels of detail are meshes: \"lod\" applies to POST /v1/meshes", "/lod");
@@ -945,6 +974,8 @@ struct Service::Impl {
             }
         } else if (spec->format && *spec->format == "vdb") {
             throw Problem(422, "invalid-spec", "Invalid tree spec", "a vdb volume comes from POST /v1/volumes", "/format");
+        } else if (spec->format && *spec->format == "png") {
+            throw Problem(422, "invalid-spec", "Invalid tree spec", "a png preview comes from POST /v1/previews", "/format");
         } else if (spec->format) {
             fmt = format_from_name(*spec->format);
             const double q_bytes = fmt == Format::glb ? q_glb : q_drc;
@@ -1036,12 +1067,21 @@ struct Service::Impl {
                 j["active_voxels"] = meta.value("active_voxels", 0);
                 j["grids"] = meta.value("grids", json::array());
                 j["voxel_size"] = spec->mesh.voxel_size;
+            } else if (kind == Kind::preview) {
+                j["width"] = meta.value("width", 0);
+                j["height"] = meta.value("height", 0);
+                j["hit_fraction"] = meta.value("hit_fraction", 0.0);
             } else {
                 j["vertices"] = meta.value("vertices", 0);
                 j["triangles"] = meta.value("triangles", 0);
                 if (meta.contains("uv")) j["uv"] = meta["uv"];
                 for (const char* m : {"lods", "lod_levels_requested", "quantization"})
                     if (meta.contains(m)) j[m] = meta[m];
+                if (spec->thumbnail) {
+                    const std::string thumb = thumbnail(spec, res);
+                    if (thumb.empty()) return;  // res holds the 503/504
+                    j["thumbnail"] = thumb;
+                }
             }
             j.update(json{{"internodes", meta.value("internodes", 0)},
                       {"primitives", meta.value("primitives", 0)},
@@ -1068,15 +1108,30 @@ struct Service::Impl {
         res.set_header("X-Cambium-Cache", hit ? "hit" : "miss");
         res.status = 200;
         auto bytes = entry.bytes;
+        const char* type = fmt == Format::glb ? kGlbType : fmt == Format::png ? kPngType : kDrcType;
         if (!bytes || bytes->empty()) {
-            res.set_content(std::string(), fmt == Format::glb ? kGlbType : kDrcType);
+            res.set_content(std::string(), type);
             return;
         }
-        res.set_content_provider(bytes->size(), fmt == Format::glb ? kGlbType : kDrcType,
+        res.set_content_provider(bytes->size(), type,
                                  [bytes](size_t off, size_t n, httplib::DataSink& sink) {
                                      sink.write(reinterpret_cast<const char*>(bytes->data()) + off, n);
                                      return true;
                                  });
+    }
+
+    // "thumbnail": true on a mesh request: the preview of the same spec (the asset POST
+    // /v1/previews gives for it, so the two share the cache), made on the worker pool when
+    // missing. Returns its asset path, or "" when res holds a 503/504.
+    std::string thumbnail(const std::shared_ptr<spec::TreeSpec>& spec, Response& res) {
+        const Engine* eng = engine.load();
+        const RequestKey pk = eng->key_for(*spec, Format::png);
+        if (!store->get(pk.key)) {
+            std::shared_ptr<const MeshOutcome> out = await_mesh(pk.key, spec, Format::png, res);
+            if (!out) return "";
+            if (out->error) std::rethrow_exception(out->error);
+        }
+        return std::string(kAssetPrefix) + pk.key + ".png";
     }
 
     // Joins the flight computing `key`, or starts one on the worker pool; waits within the
@@ -1273,6 +1328,11 @@ struct Service::Impl {
                        {"max", {float_json(r.hi[0]), float_json(r.hi[1]), float_json(r.hi[2])}}}},
                      {"compute_ms", round3(r.times.total_ms())}};
         if (!r.lods.empty() || !s.lod.empty()) meta.update(store_lods(r, s, fmt));
+        if (fmt == Format::png) {
+            meta["width"] = r.width;
+            meta["height"] = r.height;
+            meta["hit_fraction"] = round3(r.hit_fraction);
+        }
         if (r.uv_coverage >= 0)
             meta["uv"] = {{"source", "flow"},
                           {"coverage", round3(r.uv_coverage)},

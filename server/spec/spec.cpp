@@ -431,6 +431,56 @@ std::vector<LodLevel> parse_lod(const json& v, const Mesh& mesh) {
     return out;
 }
 
+// "preview": size, camera, light and colours of a preview.
+Preview parse_preview(const json& v) {
+    const Ptr doc_root;
+    const Ptr ptr(doc_root, "preview");
+    check_object(v, ptr, fields_of("/preview"), "preview");
+    Preview o;
+    if (const json* x = find(v, "width")) o.width = int(get_integer(*x, Ptr(ptr, "width"), 16, 2048, "[16, 2048]"));
+    if (const json* x = find(v, "height")) o.height = int(get_integer(*x, Ptr(ptr, "height"), 16, 2048, "[16, 2048]"));
+    auto in_range = [](const json& x, const Ptr& p, double lo, double hi) {
+        const double d = get_number(x, p);
+        if (d < lo || d > hi) invalid(p, "must be in [" + num(lo) + ", " + num(hi) + "], got " + num(d));
+        return d;
+    };
+    if (const json* c = find(v, "camera")) {
+        const Ptr pc(ptr, "camera");
+        check_object(*c, pc, fields_of("/preview/camera"), "camera");
+        if (const json* x = find(*c, "azimuth")) o.azimuth = in_range(*x, Ptr(pc, "azimuth"), -360, 360);
+        if (const json* x = find(*c, "elevation")) o.elevation = in_range(*x, Ptr(pc, "elevation"), -89, 89);
+        if (const json* x = find(*c, "margin")) o.margin = in_range(*x, Ptr(pc, "margin"), 0, 0.4);
+    }
+    if (const json* l = find(v, "light")) {
+        const Ptr pl(ptr, "light");
+        check_object(*l, pl, fields_of("/preview/light"), "light");
+        if (const json* x = find(*l, "direction")) {
+            const Ptr pd(pl, "direction");
+            if (!x->is_array() || x->size() != 3) invalid(pd, "must be an array of 3 numbers (camera space: x right, y up, z towards the viewer)");
+            double n = 0;
+            for (size_t k = 0; k < 3; ++k) {
+                o.light[k] = get_number((*x)[k], Ptr(pd, k));
+                n += o.light[k] * o.light[k];
+            }
+            if (!(n > 1e-12)) invalid(pd, "must not be the zero vector");
+        }
+        if (const json* x = find(*l, "ambient")) o.ambient = in_range(*x, Ptr(pl, "ambient"), 0, 1);
+        if (const json* x = find(*l, "specular")) o.specular = in_range(*x, Ptr(pl, "specular"), 0, 1);
+        if (const json* x = find(*l, "shadows")) {
+            if (!x->is_boolean()) invalid(Ptr(pl, "shadows"), "must be a boolean, got " + kind_of(*x));
+            o.shadows = x->get<bool>();
+        }
+    }
+    for (const char* k : {"background", "color"})
+        if (const json* x = find(v, k)) {
+            const Ptr pk(ptr, k);
+            if (!x->is_array() || x->size() != 3) invalid(pk, "must be an array of 3 integers in [0, 255] (sRGB)");
+            auto& dst = std::string(k) == "color" ? o.color : o.background;
+            for (size_t i = 0; i < 3; ++i) dst[i] = int(get_integer((*x)[i], Ptr(pk, i), 0, 255, "[0, 255]"));
+        }
+    return o;
+}
+
 // "flow": parameters of POST /v1/flows.
 Flow parse_flow(const json& v) {
     const Ptr doc_root;
@@ -712,8 +762,11 @@ private:
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
         {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco", "volume", "flow",
-              "lod"}},
+              "lod", "preview", "thumbnail"}},
         {"/lod/*", {"ratio", "error", "voxel_size"}},
+        {"/preview", {"width", "height", "camera", "light", "background", "color"}},
+        {"/preview/camera", {"azimuth", "elevation", "margin"}},
+        {"/preview/light", {"direction", "ambient", "specular", "shadows"}},
         {"/lsystem", {"axiom", "productions", "iterations", "defines", "seed", "ignore", "turtle"}},
         {"/lsystem/turtle", {"step", "angle", "width", "tropism", "elasticity", "radii", "pipe_exponent"}},
         {"/skeleton", {"internodes"}},
@@ -1036,6 +1089,11 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
     for (size_t i = 0; i < arr.size(); ++i) spec.internodes.push_back(parse_internode(arr[i], i, limits));
     }
     if (const json* v = find(doc, "lod")) spec.lod = parse_lod(*v, spec.mesh);
+    if (const json* v = find(doc, "preview")) spec.preview = parse_preview(*v);
+    if (const json* v = find(doc, "thumbnail")) {
+        if (!v->is_boolean()) invalid("/thumbnail", "must be a boolean, got " + kind_of(*v));
+        spec.thumbnail = v->get<bool>();
+    }
     if (spec.model.type != "blobtree")
         for (size_t i = 0; i < spec.internodes.size(); ++i)
             if (spec.internodes[i].organ.any()) {

@@ -108,6 +108,19 @@ struct SpeciesRef {
     std::string bark;      // "spotted" | "ribbon"
 };
 
+// "preview": the picture of POST /v1/previews and of mesh thumbnails (docs/spec.md): a
+// sphere-traced render of the field (server/preview/trace.hpp), orthographic, framing the
+// whole tree by default.
+struct Preview {
+    int width = 512, height = 512;            // [16, 2048]
+    double azimuth = 30, elevation = 15;      // camera, degrees (as preview::View)
+    double margin = 0.04;                     // [0, 0.4] of the image on each side
+    std::array<double, 3> light{-0.45, 0.55, 0.70};  // towards the light, camera space
+    double ambient = 0.22, specular = 0.12;   // [0, 1]
+    bool shadows = true;
+    std::array<int, 3> background{255, 255, 255}, color{182, 164, 144};  // 0..255
+};
+
 // "lod": one level of detail after the base mesh (POST /v1/meshes; docs/spec.md). A
 // level re-meshes the tree at `voxel_size` (> the base's) and/or simplifies (from the base,
 // or from its own re-mesh) to `ratio` of the triangles or within `error` (world units) of
@@ -128,6 +141,8 @@ struct TreeSpec {
     Volume volume;
     Flow flow;
     std::vector<LodLevel> lod;          // "lod": the chain after the base mesh, fine to coarse
+    Preview preview;                    // "preview"
+    bool thumbnail = false;             // "thumbnail": a mesh answer also links the preview
     std::optional<std::string> format;  // top-level "format" ("glb" | "drc" | "vdb") if given; the
                                         // HTTP layer reads it, parse() only validates it
 };

@@ -225,6 +225,73 @@ TEST(Meshes, LevelsOfDetailAreAssets) {
     EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
+// POST /v1/previews (issue 9 part 2): a sphere-traced PNG, cached like any asset; a mesh
+// request with "thumbnail": true links the same asset.
+TEST(Previews, APngAssetAndAMeshThumbnail) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json spec = two_branch();
+    spec["preview"] = {{"width", 200}, {"height", 300}, {"camera", {{"azimuth", 40}}}};
+    auto r = post_json(d, "/v1/previews", spec.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const json a = body_json(r);
+    EXPECT_EQ(a["format"], "png");
+    EXPECT_EQ(a["width"], 200);
+    EXPECT_EQ(a["height"], 300);
+    EXPECT_EQ(a["cache"], "miss");
+    std::printf("preview: %s of the image shows the tree\n", a["hit_fraction"].dump().c_str());
+    EXPECT_GT(a["hit_fraction"].get<double>(), 0.05);
+    EXPECT_LT(a["hit_fraction"].get<double>(), 0.6);
+    const std::string asset = a["asset"];
+    EXPECT_EQ(asset, "/v1/assets/" + a["key"].get<std::string>() + ".png");
+    auto g = d.client()->Get(asset.c_str());
+    ASSERT_TRUE(g);
+    EXPECT_EQ(g->status, 200);
+    EXPECT_EQ(g->get_header_value("Content-Type"), "image/png");
+    ASSERT_GT(g->body.size(), 33u);
+    EXPECT_EQ(g->body.substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8));
+    auto be32 = [&](size_t at) {
+        return (uint32_t(uint8_t(g->body[at])) << 24) | (uint32_t(uint8_t(g->body[at + 1])) << 16) |
+               (uint32_t(uint8_t(g->body[at + 2])) << 8) | uint32_t(uint8_t(g->body[at + 3]));
+    };
+    EXPECT_EQ(g->body.substr(12, 4), "IHDR");
+    EXPECT_EQ(be32(16), 200u);
+    EXPECT_EQ(be32(20), 300u);
+    // the bytes themselves with Accept: image/png, from the cache
+    auto b = post_json(d, "/v1/previews", spec.dump(), {{"Accept", "image/png"}});
+    ASSERT_TRUE(b);
+    EXPECT_EQ(b->status, 200);
+    EXPECT_EQ(b->get_header_value("Content-Type"), "image/png");
+    EXPECT_EQ(b->get_header_value("X-Cambium-Cache"), "hit");
+    EXPECT_EQ(b->body, g->body);
+    // a mesh with "thumbnail": true links the preview of the same spec
+    spec["thumbnail"] = true;
+    const json m = mesh_ok(d, spec);
+    EXPECT_EQ(m["thumbnail"], asset);
+    EXPECT_EQ(m["format"], "glb");
+    spec.erase("preview");
+    const json m2 = mesh_ok(d, spec);
+    EXPECT_EQ(m2["key"], m["key"]);  // the preview options do not touch the mesh
+    ASSERT_TRUE(m2["thumbnail"].is_string());
+    EXPECT_NE(m2["thumbnail"], asset);
+    auto t = d.client()->Get(m2["thumbnail"].get<std::string>().c_str());
+    ASSERT_TRUE(t);
+    EXPECT_EQ(t->status, 200);
+    EXPECT_EQ(t->get_header_value("Content-Type"), "image/png");
+    // errors name the field
+    spec["preview"] = {{"width", 10}};
+    auto bad = post_json(d, "/v1/previews", spec.dump());
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 422);
+    EXPECT_EQ(body_json(bad)["pointer"], "/preview/width");
+    spec["preview"] = {{"light", {{"direction", {0, 0, 0}}}}};
+    bad = post_json(d, "/v1/previews", spec.dump());
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(body_json(bad)["pointer"], "/preview/light/direction");
+    EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
 TEST(Meshes, ReformattedAndReorderedSpecSharesTheKey) {
     TempDir dir;
     Daemon d(dir.path());

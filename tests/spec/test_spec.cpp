@@ -857,7 +857,7 @@ TEST(SpecSchema, PropertiesMatchParser) {
     std::set<std::string> top;
     for (const auto& [k, v] : schema.at("properties").items()) top.insert(k);
     EXPECT_EQ(top, (std::set<std::string>{"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh",
-                                          "draco", "volume", "flow", "lod"}));
+                                          "draco", "volume", "flow", "lod", "preview", "thumbnail"}));
     json full = json::parse(read_file(kSource / "proto/examples/full-options.json"));
     std::set<std::string> full_keys;
     for (const auto& [k, v] : full.items()) full_keys.insert(k);
@@ -865,6 +865,8 @@ TEST(SpecSchema, PropertiesMatchParser) {
     full_keys.insert("species");  // presets: proto/examples/species.json
     full_keys.insert("seed");
     full_keys.insert("lod");  // levels of detail, no default: proto/examples/lod.json
+    full_keys.insert("preview");  // previews: proto/examples/preview.json
+    full_keys.insert("thumbnail");
     EXPECT_EQ(full_keys, top);
     EXPECT_FALSE(parse_json(full).threw);
 }
