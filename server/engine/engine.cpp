@@ -166,8 +166,8 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
     else if (format == Format::flow)
         std::snprintf(buf, sizeof buf, "flow=%s,%d format=flow", flow_key(s.flow, rt_->flow_kernel_hash()).c_str(), int(s.flow.trails));
     else if (format == Format::vdb)  // Draco parameters do not touch a volume; its own options do
-        std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d format=vdb", s.mesh.voxel_size,
-                      s.volume.half_width, int(s.volume.fog), int(s.volume.uv));
+        std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d volume-v%d format=vdb", s.mesh.voxel_size,
+                      s.volume.half_width, int(s.volume.fog), int(s.volume.uv), volume::kAlgorithmVersion);
     else
         std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s", s.mesh.voxel_size,
                       s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,

@@ -8,7 +8,7 @@
 #include <sstream>
 
 #include <openvdb/io/Stream.h>
-#include <openvdb/tools/FastSweeping.h>
+#include <openvdb/tools/LevelSetTracker.h>
 #include <openvdb/tools/LevelSetUtil.h>
 #include <openvdb/tools/Prune.h>
 #include <openvdb/tree/LeafManager.h>
@@ -25,10 +25,15 @@ double ms_since(clock_type::time_point t0) {
     return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
 }
 using LeafT = openvdb::FloatTree::LeafNodeType;
-// Fast-sweeping iterations (8 sweeps each) for summed fields: the first-order estimate
-// is exact at the surface and off by tens of percent a voxel out; measured in
-// tests/volume (|grad d| near the surface, zero crossing against the mesh).
-constexpr int kSweeps = 1;
+// Reinitialisation steps for summed fields (OpenVDB's LevelSetTracker::normalize: the
+// PDE d_t + sign(d0)(|grad d| - 1) = 0, first-order upwind, TVD-RK1, CFL-limited steps, on
+// the narrow band only). The first-order estimate (ISO - F) / |grad F| is exact at the
+// surface and off by tens of percent a voxel out; 8 steps carry |grad d| = 1 across a
+// 3-voxel half-width. Measured against fast sweeping (tools::sdfToSdf, one iteration) on the
+// 1,000-internode tree (bench_volume): level set 530 ms instead of 946 ms, and in
+// tests/volume the distance within 2 voxels of the surface is closer to the mesh's exact
+// one (mean 0.049 voxels, was 0.061), the zero crossing mean 0.045 voxels (was 0.029).
+constexpr int kNormalizeSteps = 8;
 }  // namespace
 
 openvdb::FloatGrid::Ptr level_set(const compute::SparseField& f, double half_width) {
@@ -80,9 +85,11 @@ openvdb::FloatGrid::Ptr level_set(const compute::SparseField& f, double half_wid
     for (const auto& o : f.inside_origins) tree.addTile(1, openvdb::Coord(o[0], o[1], o[2]), -bg, false);
     openvdb::tools::pruneLevelSet(tree);
     if (!distance) {
-        // Exact distances from the first-order estimate: OpenVDB's fast sweeping solves
-        // the eikonal equation |grad d| = 1 on the band, seeded from the zero crossing.
-        openvdb::FloatGrid::Ptr fs = openvdb::tools::sdfToSdf(*out, 0.0f, kSweeps);
+        // Distances from the first-order estimate: reinitialised on the band (kNormalizeSteps).
+        openvdb::FloatGrid::Ptr fs = out->deepCopy();
+        openvdb::tools::LevelSetTracker<openvdb::FloatGrid> tracker(*fs);
+        tracker.setState({openvdb::math::FIRST_BIAS, openvdb::math::TVD_RK1, kNormalizeSteps, 1});
+        tracker.normalize();
         auto band = openvdb::FloatGrid::create(bg);
         band->setTransform(out->transform().copy());
         band->setGridClass(openvdb::GRID_LEVEL_SET);

@@ -12,7 +12,8 @@
 //  * summed programs (BlobTree) sample s = ISO - F, not a distance; the distance is
 //    estimated to first order as d = s / |grad s| (central differences on the bricks),
 //    exact at the surface, then the band is rebuilt to the half-width and renormalised
-//    by OpenVDB's LevelSetTracker (a few iterations of |grad d| = 1 reinitialisation),
+//    by OpenVDB's LevelSetTracker::normalize (8 first-order upwind steps of
+//    |grad d| = 1 reinitialisation on the band; kNormalizeSteps in volume.cpp),
 //    so that the zero crossing stays where the mesher puts it, within a small fraction
 //    of a voxel.
 // fog() is tools::sdfToFogVolume of a copy ("density": 1 deep inside, 0 outside, a ramp
@@ -34,6 +35,10 @@
 #include "model/field_program.hpp"
 
 namespace cambium::volume {
+
+// Part of the cache key of every .vdb: bumped whenever the same inputs give other grids.
+// 2: BlobTree distances reinitialised by LevelSetTracker::normalize (was fast sweeping).
+constexpr int kAlgorithmVersion = 2;
 
 struct Options {
     double half_width = 3;  // voxels, [1, 8] (min-combined programs: at most 3)
