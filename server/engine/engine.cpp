@@ -95,6 +95,7 @@ std::string flow_document(const flow::FlowResult& fr, const std::string& skeleto
                             {"forced_relinks", st.forced_relinks},
                             {"splits", st.splits},
                             {"merges", st.merges},
+                            {"loop_cap_hits", st.loop_cap_hits},
                             {"loops", st.loops},
                             {"loops_stalled", st.loops_stalled},
                             {"lost", st.lost},

@@ -9,6 +9,7 @@
 #include <stdexcept>
 #include <string>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "flow/flow_host.hpp"
 
@@ -79,6 +80,12 @@ double dist2(const Particle& a, const Particle& b) {
 // A link whose forward step in u (mod 1) exceeds this is a loop's seam (a link's step is
 // at most max_link / (2 pi r_root) ~ 0.05 on the root's ring, and shrinks upwards).
 constexpr float kSeamGap = 0.25f;
+
+// Most particles a loop may hold, in multiples of what a loop hugging its widest internode
+// can hold after merging (2 pi r / min_link): the guard against the runaway in which a
+// chain caught between two limbs whose surfaces touch (crossing branches of a crown)
+// splits without end (FlowStats::loop_cap_hits).
+constexpr double kLoopCap = 4.0;
 
 // Circular mean of two parameters in [0, 1).
 float circular_mid(float a, float b) {
@@ -582,6 +589,20 @@ class Simulation {
     void split() {
         const double max2 = max_link_ * max_link_;
         const size_t n0 = ps_.size();
+        // Per loop: live particles and the cap kLoopCap * 2 pi r / min_link, r the widest
+        // internode its particles are on (a loop that hugs its limb holds at most
+        // 2 pi r / min_link after merging; junctions widen it a few times at most).
+        struct LoopCount {
+            size_t live = 0;
+            double r = 0;
+        };
+        std::unordered_map<uint32_t, LoopCount> loops;
+        for (const Particle& q : ps_)
+            if (!q.dead) {
+                LoopCount& lc = loops[q.loop];
+                ++lc.live;
+                lc.r = std::max({lc.r, nodes_[q.node].base_radius, nodes_[q.node].tip_radius});
+            }
         for (size_t i = 0; i < n0; ++i) {
             if (ps_[i].dead) continue;
             const uint32_t b = ps_[i].next;
@@ -589,6 +610,13 @@ class Simulation {
             // a loop of two has both links between the same pair: split only one
             if (ps_[b].next == i && b < i) continue;
             if (dist2(ps_[i], ps_[b]) <= max2) continue;
+            LoopCount& lc = loops[ps_[i].loop];
+            if (double(lc.live) >= std::max(8.0, kLoopCap * 2 * M_PI * lc.r / min_link_)) {
+                ++res_.stats.loop_cap_hits;  // a chain stretched across limbs that touch:
+                capped_.insert(ps_[i].loop);  // stopped as stalled (and restarted above)
+                continue;
+            }
+            ++lc.live;
 
             if (live_count() >= p_.max_particles) {
                 res_.stats.particle_limit_hit = true;
@@ -752,7 +780,7 @@ class Simulation {
                     progress_[q0.loop] = {prog, step_};
                 } else if (prog > it->second.first + stall * double(p_.stall_steps) / p_.steps_per_second) {
                     it->second = {prog, step_};
-                } else if (step_ - it->second.second >= size_t(p_.stall_steps)) {
+                } else if (step_ - it->second.second >= size_t(p_.stall_steps) || capped_.count(q0.loop)) {
                     stop = true;
                     ++res_.stats.loops_stalled;
                 }
@@ -784,6 +812,7 @@ class Simulation {
         }
         for (auto it = progress_.begin(); it != progress_.end();)
             it = seen_loops.count(it->first) ? std::next(it) : progress_.erase(it);
+        capped_.clear();
         // Cambium's additions (see the header comment): a limb is wanted once a loop on
         // its parent limb has passed its base (the root's from the start); a stalled loop
         // restarts further up its limb; a wanted limb, not reached, with no particle on
@@ -871,6 +900,7 @@ class Simulation {
     const std::vector<Internode>& nodes_;
     double scale_ = 1, max_link_ = 0, min_link_ = 0;
     double u_radius_ = 1;  // radius of the root's ring: u = 1 is its circumference
+    std::unordered_set<uint32_t> capped_;  // loops that hit kLoopCap this step
     Limbs limbs_;
     std::array<float, 8> fp_{};
     TermCells cells_;

@@ -88,9 +88,15 @@
 // almost coincident axes, where a particle belongs to whichever is nearer, and no loop
 // stays on 490 up to its tip through its 8 rings (491's tip is reached).
 // A restart leaves a gap of 2 max_link in its limb's trails (a spawned ring at a limb's
-// base does not: the parent loop is there). Open: the gen_tree.py seed 2 tree runs away
-// (links split without end until max_particles, drift 0.27) with or without the rings;
-// not diagnosed (docs/flow.md).
+// base does not: the parent loop is there).
+//
+// Loop cap. Where two limbs that are not parent, child or sibling cross and their surfaces
+// merge (crowns have such crossings), a chain tied by its beams to one limb is projected
+// onto the other's surface; its links stretch across the blend, split, and the inserted
+// particles stretch again: on the gen_tree.py seed 2 tree this ran to the 50,000-particle
+// limit. A loop holding kLoopCap (4) times what a loop hugging its widest internode can
+// hold after merging (2 pi r / min_link) splits no more and is stopped as stalled (so it
+// restarts further up with the rings): FlowStats::loop_cap_hits.
 //
 // Crossing trails. Nothing in the paper's forces drives a particle along a limb: it keeps
 // the momentum of the ring's upward start, the beam's damping acts along the beam only and
@@ -122,7 +128,7 @@ namespace cambium::flow {
 
 // Part of every cache key of what simulate() makes (with the flow kernels' hash): bumped
 // whenever the host algorithm changes the trails for the same inputs. 2: u carried by the
-// particles (TrailPoint::u).
+// particles (TrailPoint::u), the loop cap (FlowStats::loop_cap_hits).
 constexpr int kAlgorithmVersion = 2;
 
 struct FlowParams {
@@ -185,6 +191,8 @@ struct FlowStats {
     size_t relinks = 0;                   // loop cuts by Table 1 (each splits one loop in two)
     size_t forced_relinks = 0;            // cuts by the fallback (force_relink_steps), not in relinks
     size_t splits = 0, merges = 0;        // particles inserted / removed on link length
+    size_t loop_cap_hits = 0;             // splits refused: the loop held 4 x 2 pi r / min_link
+                                          //   particles already (r: its widest internode)
     size_t loops = 0;                     // loops ever (the rings and every cut)
     size_t loops_stalled = 0;
     size_t spawned = 0;             // rings started on wanted limbs with no particle (Cambium's addition)

@@ -135,9 +135,9 @@ int main(int argc, char** argv) {
                 st.particle_steps / t, st.steps, double(st.steps) / params.steps_per_second);
     std::printf(
         "tips %zu/%zu reached, relinks %zu (+%zu forced), loops %zu (stalled %zu, spawned %zu (+%zu failed), "
-        "restarts %zu), splits %zu, merges %zu, lost %zu\n",
+        "restarts %zu), splits %zu (refused at the loop cap %zu), merges %zu, lost %zu\n",
         st.tips_reached, st.tips_total, st.relinks, st.forced_relinks, st.loops, st.loops_stalled, st.spawned,
-        st.spawn_failed, st.restarts, st.splits, st.merges, st.lost);
+        st.spawn_failed, st.restarts, st.splits, st.loop_cap_hits, st.merges, st.lost);
     std::printf(
         "particles peak %zu, total %zu, trails %zu with %zu points; max drift %.3g (as a distance %.3g, scale %.3g)"
         "; limits hit: particles %d steps %d\n",

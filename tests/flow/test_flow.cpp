@@ -486,3 +486,31 @@ TEST(Flow, RandomTreeWithoutFeedingMissesTips) {
     EXPECT_EQ(r.res.stats.spawned + r.res.stats.restarts, 0u);
     EXPECT_LT(r.res.stats.tips_reached, r.res.stats.tips_total);
 }
+
+// Crossing limbs whose surfaces touch (the crowns of real trees have them): a chain caught
+// between the two must not split without end. The loop cap (kLoopCap in flow.cpp) stops
+// such a loop as stalled. Here the uncapped chain grows to 430 particles and stops on its
+// own (the 1,000-internode gen_tree.py seed 2 tree ran away to the 50,000 limit); capped,
+// the peak is 202: the cap is hit and bounds it.
+TEST(Flow, CrossingLimbsDoNotRunAway) {
+    std::vector<nlohmann::json> in;
+    in.push_back(internode(0, nullptr, {0, 0, 0}, {0, 0, 2}, 0.2, 0.15));
+    in.push_back(internode(1, 0, {0, 0, 2}, {1, 0, 3}, 0.1, 0.08));
+    in.push_back(internode(2, 0, {0, 0, 2}, {-1, 0, 3}, 0.1, 0.08));
+    // from the tip of 1 back across 2, 0.12 from its axis: the two surfaces merge
+    in.push_back(internode(3, 1, {1, 0, 3}, {-1, 0.03, 2.62}, 0.06, 0.04));
+    const nlohmann::json doc = {{"skeleton", {{"internodes", in}}}, {"model", {{"type", "blobtree"}}}};
+    for (bool feed : {true, false}) {
+        flow::FlowParams p;
+        p.feed_limbs = feed;
+        p.max_steps = 4000;
+        const FlowRun r = run(doc, p);
+        print(feed ? "crossing limbs" : "crossing limbs, no rings", r.res.stats);
+        std::printf("  loop cap hits %zu\n", r.res.stats.loop_cap_hits);
+        EXPECT_FALSE(r.res.stats.particle_limit_hit);
+        EXPECT_FALSE(r.res.stats.step_limit_hit);
+        EXPECT_GE(r.res.stats.loop_cap_hits, 1u);
+        EXPECT_LT(r.res.stats.particles, 300u);  // measured 202 (430 without the cap)
+        if (feed) EXPECT_GE(r.res.stats.tips_reached, 2u);
+    }
+}
