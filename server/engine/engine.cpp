@@ -90,6 +90,7 @@ std::string flow_document(const flow::FlowResult& fr, const std::string& skeleto
     const flow::FlowStats& st = fr.stats;
     nlohmann::json stats = {{"tips_total", st.tips_total},
                             {"tips_reached", st.tips_reached},
+                            {"tips_shared", st.tips_shared},
                             {"unreached_tips", st.unreached_tips},
                             {"relinks", st.relinks},
                             {"forced_relinks", st.forced_relinks},

@@ -326,8 +326,24 @@ class Simulation {
         for (size_t i = 0; i < ps_.size(); ++i) end_trail(ps_[i], false);
         ps_.clear();
         res_.stats.tips_total = limbs_.terminal.size();
+        // A tip whose end lies within the tip radius of a reached tip's end shares that
+        // tip's cap (one surface round two almost coincident axes): reached too, counted in
+        // tips_shared.
+        std::vector<bool> reached = reached_;
         for (size_t l = 0; l < reached_.size(); ++l) {
-            if (reached_[l])
+            if (reached_[l]) continue;
+            const Internode& a = nodes_[limbs_.terminal[l]];
+            for (size_t m = 0; m < reached_.size() && !reached[l]; ++m) {
+                if (!reached_[m]) continue;
+                const Internode& b = nodes_[limbs_.terminal[m]];
+                if (norm(sub(a.end, b.end)) <= std::max(a.tip_radius, b.tip_radius)) {
+                    reached[l] = true;
+                    ++res_.stats.tips_shared;
+                }
+            }
+        }
+        for (size_t l = 0; l < reached.size(); ++l) {
+            if (reached[l])
                 ++res_.stats.tips_reached;
             else
                 res_.stats.unreached_tips.push_back(nodes_[limbs_.terminal[l]].id);

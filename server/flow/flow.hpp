@@ -83,7 +83,8 @@
 // (blobtree; 146 cone-blend). Requiring runs of 2 or 3 particles before a cut makes it
 // worse (97 and 80 tips: the runs on thin limbs then never pinch), so Table 1 is kept
 // as the paper gives it and the rings above feed the limbs it starves. With them 582 of
-// the 583 tips are reached for both models; the one left, twig 490, and its sibling 491
+// the 583 tips are reached for both models (583 counting shared caps, FlowStats::tips_shared);
+// the one left, twig 490, and its sibling 491
 // start at the same point and end 0.0095 apart (radius 0.02): one surface round two
 // almost coincident axes, where a particle belongs to whichever is nearer, and no loop
 // stays on 490 up to its tip through its 8 rings (491's tip is reached).
@@ -187,6 +188,9 @@ struct FlowStats {
     double scale = 0;  // the scale used (see the header comment)
     double u_period = 0;  // world length of u = 1: the circumference of the root's ring
     size_t tips_total = 0, tips_reached = 0;
+    size_t tips_shared = 0;               // of tips_reached: not reached by a loop of their own, but
+                                          //   their end lies within the tip radius of a reached
+                                          //   tip's end (the two share one cap)
     std::vector<int64_t> unreached_tips;  // skeleton ids of the terminal internodes not reached
     size_t relinks = 0;                   // loop cuts by Table 1 (each splits one loop in two)
     size_t forced_relinks = 0;            // cuts by the fallback (force_relink_steps), not in relinks

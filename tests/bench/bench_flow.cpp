@@ -134,9 +134,9 @@ int main(int argc, char** argv) {
     std::printf("particle-steps %.0f, %.3g particle-steps/s, steps %zu (%.2f simulated s)\n", st.particle_steps,
                 st.particle_steps / t, st.steps, double(st.steps) / params.steps_per_second);
     std::printf(
-        "tips %zu/%zu reached, relinks %zu (+%zu forced), loops %zu (stalled %zu, spawned %zu (+%zu failed), "
+        "tips %zu/%zu reached (%zu sharing a reached tip's cap), relinks %zu (+%zu forced), loops %zu (stalled %zu, spawned %zu (+%zu failed), "
         "restarts %zu), splits %zu (refused at the loop cap %zu), merges %zu, lost %zu\n",
-        st.tips_reached, st.tips_total, st.relinks, st.forced_relinks, st.loops, st.loops_stalled, st.spawned,
+        st.tips_reached, st.tips_total, st.tips_shared, st.relinks, st.forced_relinks, st.loops, st.loops_stalled, st.spawned,
         st.spawn_failed, st.restarts, st.splits, st.loop_cap_hits, st.merges, st.lost);
     std::printf(
         "particles peak %zu, total %zu, trails %zu with %zu points; max drift %.3g (as a distance %.3g, scale %.3g)"

@@ -514,3 +514,23 @@ TEST(Flow, CrossingLimbsDoNotRunAway) {
         if (feed) EXPECT_GE(r.res.stats.tips_reached, 2u);
     }
 }
+
+// Two twigs from one point whose ends are 0.008 apart (radius 0.02): one surface round two
+// almost coincident axes, one cap. A tip not reached by a loop of its own counts as reached
+// when its end lies within the tip radius of a reached tip's end (FlowStats::tips_shared).
+// Here loops reach both of their own (tips_shared 0, printed); on the 1,000-internode
+// benchmark tree twig 490 is the one the rule counts (bench_flow prints it).
+TEST(Flow, CoincidentTwigsShareACap) {
+    std::vector<nlohmann::json> in;
+    in.push_back(internode(0, nullptr, {0, 0, 0}, {0, 0, 1.5}, 0.12, 0.08));
+    in.push_back(internode(1, 0, {0, 0, 1.5}, {0.3, 0, 2.2}, 0.05, 0.02));
+    in.push_back(internode(2, 0, {0, 0, 1.5}, {0.3, 0.008, 2.2}, 0.05, 0.02));
+    in.push_back(internode(3, 0, {0, 0, 1.5}, {-0.3, 0, 2.3}, 0.06, 0.03));
+    const nlohmann::json doc = {{"skeleton", {{"internodes", in}}}, {"model", {{"type", "blobtree"}}}};
+    const FlowRun r = run(doc);
+    print("coincident twigs", r.res.stats);
+    std::printf("  tips shared %zu\n", r.res.stats.tips_shared);
+    EXPECT_EQ(r.res.stats.tips_reached, r.res.stats.tips_total);
+    EXPECT_LE(r.res.stats.tips_shared, 1u);
+    EXPECT_TRUE(r.res.stats.unreached_tips.empty());
+}
