@@ -29,7 +29,8 @@ namespace {
 
 int usage() {
     std::fprintf(stderr,
-                 "usage: cambium mesh SPEC.json -o OUT.glb|OUT.drc [--voxel V] [--quiet] [--server URL]\n"
+                 "usage: cambium mesh SPEC.json -o OUT.glb|OUT.drc|OUT.vdb|OUT.png [--voxel V] [--quiet] [--server URL]\n"
+                 "       (.vdb: the OpenVDB level set, POST /v1/volumes; .png: the preview, POST /v1/previews)\n"
                  "       cambium devices\n");
     return 2;
 }
@@ -97,8 +98,11 @@ int mesh_remote(const std::string& server, std::string text, const std::string& 
 
     const auto t0 = std::chrono::steady_clock::now();
     httplib::Headers headers = {{"Accept", "application/json"}};
+    const std::string route = fmt == cambium::Format::vdb   ? "/v1/volumes"
+                              : fmt == cambium::Format::png ? "/v1/previews"
+                                                            : "/v1/meshes";
     auto r = cli.Post(
-        prefix + "/v1/meshes", headers, text.size(),
+        prefix + route, headers, text.size(),
         [&](size_t off, size_t len, httplib::DataSink& sink) {
             const size_t n = std::min<size_t>(len, 1 << 16);
             sink.write(text.data() + off, n);
@@ -108,7 +112,7 @@ int mesh_remote(const std::string& server, std::string text, const std::string& 
         },
         "application/json");
     if (progress) std::fprintf(stderr, "\n");
-    if (!r || r->status != 200) return report_http_failure("POST " + server + "/v1/meshes", r);
+    if (!r || r->status != 200) return report_http_failure("POST " + server + route, r);
     auto meta = nlohmann::json::parse(r->body, nullptr, false);
     if (meta.is_discarded() || !meta.is_object() || !meta.contains("asset")) {
         std::fprintf(stderr, "cambium: the server's answer is not mesh metadata: %s\n", r->body.substr(0, 500).c_str());
@@ -177,8 +181,10 @@ int cmd_mesh(int argc, char** argv) {
     cambium::RunOptions opt;
     if (ends_with(out, ".glb")) opt.format = cambium::Format::glb;
     else if (ends_with(out, ".drc")) opt.format = cambium::Format::drc;
+    else if (ends_with(out, ".vdb")) opt.format = cambium::Format::vdb;
+    else if (ends_with(out, ".png")) opt.format = cambium::Format::png;
     else {
-        std::fprintf(stderr, "cambium: output must end in .glb or .drc: %s\n", out.c_str());
+        std::fprintf(stderr, "cambium: output must end in .glb, .drc, .vdb or .png: %s\n", out.c_str());
         return 2;
     }
     std::ifstream f(in, std::ios::binary);
@@ -215,10 +221,18 @@ int cmd_mesh(int argc, char** argv) {
         struct rusage ru {};
         getrusage(RUSAGE_SELF, &ru);
         const auto& t = r.times;
-        std::printf("%s: %zu internodes, %zu primitives, %zu active bricks (%zu candidates, %zu inside), "
-                    "%zu vertices, %zu triangles, %zu bytes %s\n",
-                    out.c_str(), r.internodes, r.primitives, r.evaluated_bricks, r.candidate_bricks, r.inside_bricks,
-                    r.mesh.vertex_count(), r.mesh.triangle_count(), r.bytes.size(), cambium::format_name(r.format));
+        if (r.format == cambium::Format::png)
+            std::printf("%s: %zu internodes, %zu primitives, %dx%d preview, %.1f%% of it the tree, %zu bytes png\n",
+                        out.c_str(), r.internodes, r.primitives, r.width, r.height, 100 * r.hit_fraction, r.bytes.size());
+        else if (r.format == cambium::Format::vdb)
+            std::printf("%s: %zu internodes, %zu primitives, %zu active bricks, %zu active voxels, %zu grids, %zu bytes vdb\n",
+                        out.c_str(), r.internodes, r.primitives, r.evaluated_bricks, r.active_voxels, r.grids,
+                        r.bytes.size());
+        else
+            std::printf("%s: %zu internodes, %zu primitives, %zu active bricks (%zu candidates, %zu inside), "
+                        "%zu vertices, %zu triangles, %zu bytes %s\n",
+                        out.c_str(), r.internodes, r.primitives, r.evaluated_bricks, r.candidate_bricks, r.inside_bricks,
+                        r.mesh.vertex_count(), r.mesh.triangle_count(), r.bytes.size(), cambium::format_name(r.format));
         std::printf("time ms: parse %.1f  skeleton %.1f  build %.1f  evaluate %.1f (index %.1f, classify %.1f, "
                     "kernel %.1f)  mesh %.1f (grid %.1f, contour %.1f, normals %.1f)  encode %.1f  total %.1f\n",
                     t.parse_ms, t.skeleton_ms, t.build_ms, t.evaluate_ms(), t.index_ms, t.classify_ms, t.kernel_ms,

@@ -1050,8 +1050,8 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
     }
     if (const json* v = find(doc, "format")) {
         const std::string& s = get_string(*v, Ptr(root, "format"));
-        if (s != "glb" && s != "drc" && s != "vdb")
-            invalid("/format", "unknown format " + quote_str(s) + "; expected \"glb\", \"drc\" or \"vdb\"");
+        if (s != "glb" && s != "drc" && s != "vdb" && s != "png")
+            invalid("/format", "unknown format " + quote_str(s) + "; expected \"glb\", \"drc\", \"vdb\" or \"png\"");
         spec.format = s;
     }
 

@@ -34,6 +34,14 @@ for ex in two-branch sapling cone-blend; do
   echo "$ex: glb valid, drc decodes to $faces triangles"
 done
 
+# A preview and a volume in-process: a PNG of the asked size, a .vdb OpenVDB file.
+"$cli" mesh "$src/proto/examples/preview.json" -o "$work/preview.png" | tee "$work/preview.txt"
+grep -q '384x512 preview' "$work/preview.txt" || fail "preview: no 384x512 line"
+[[ $(head -c 8 "$work/preview.png" | od -An -tx1 | tr -d ' \n') == 89504e470d0a1a0a ]] || fail "preview.png: not a PNG"
+"$cli" mesh "$src/proto/examples/two-branch.json" -o "$work/two-branch.vdb" | tee "$work/vdb.txt"
+grep -q 'bytes vdb' "$work/vdb.txt" || fail "vdb: no summary line"
+echo "preview and volume written"
+
 # A bad spec: exit status 3 and a problem document with the pointer.
 echo '{"skeleton":{"internodes":[{"id":0,"parent":null,"start":[0,0,0],"end":[0,0,1],"base_radius":0.1,"tip_radius":0.1,"colour":"red"}]}}' > "$work/bad.json"
 set +e

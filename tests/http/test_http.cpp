@@ -1007,6 +1007,15 @@ TEST(Client, ServerModeDownloadsTheAssetAndPrintsMetadata) {
     EXPECT_EQ(WEXITSTATUS(st), 0) << read_text(log);
     EXPECT_EQ(read_text(work.path() + "/tree.drc").substr(0, 5), "DRACO");
 
+    // png and vdb from the extension: POST /v1/previews and /v1/volumes.
+    for (const char* ext : {"png", "vdb"}) {
+        const std::string o = work.path() + "/tree." + ext;
+        st = std::system((cli + " mesh " + spec + " -o " + o + " --server " + d.url() + " > " + log + " 2>&1").c_str());
+        EXPECT_EQ(WEXITSTATUS(st), 0) << read_text(log);
+        EXPECT_NE(read_text(log).find(std::string(" ") + ext + " (cache miss)"), std::string::npos) << read_text(log);
+    }
+    EXPECT_EQ(read_text(work.path() + "/tree.png").substr(1, 3), "PNG");
+
     // An invalid spec: exit 3 and the server's problem document with the pointer.
     std::ofstream(spec) << read_text(source_file("proto/examples/invalid/child-off-parent.json"));
     st = std::system((cli + " mesh " + spec + " -o " + work.path() + "/bad.glb --server " + d.url() + " > " + log +
