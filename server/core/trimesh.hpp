@@ -2,6 +2,7 @@
 //
 // Contract: positions and normals are xyz float triples (normals unit length, pointing
 // out of the solid); texcoords, when present, are uv pairs with one pair per vertex;
+// colors, when present, are 8-bit sRGB triples, one per vertex;
 // indices are triangles wound counter-clockwise seen from outside. The mesher fills it,
 // encoders only read it.
 #pragma once
@@ -16,6 +17,7 @@ struct TriMesh {
     std::vector<float> positions;    // 3 * vertex_count
     std::vector<float> normals;      // 3 * vertex_count, or empty
     std::vector<float> texcoords;    // 2 * vertex_count, or empty
+    std::vector<uint8_t> colors;     // 3 * vertex_count sRGB (glTF COLOR_0, Draco COLOR), or empty
     std::vector<uint32_t> indices;   // 3 * triangle_count
 
     size_t vertex_count() const { return positions.size() / 3; }

@@ -81,6 +81,8 @@ void check_shape(const TriMesh& mesh) {
         throw std::invalid_argument("encode: normals must have one xyz per vertex");
     if (!mesh.texcoords.empty() && mesh.texcoords.size() != 2 * nv)
         throw std::invalid_argument("encode: texcoords must have one uv per vertex");
+    if (!mesh.colors.empty() && mesh.colors.size() != 3 * nv)
+        throw std::invalid_argument("encode: colors must have one rgb per vertex");
 }
 
 std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
@@ -92,6 +94,13 @@ std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
     if (!mesh.normals.empty()) add_float_attribute(*dm, draco::GeometryAttribute::NORMAL, 3, mesh.normals, nv);
     if (!mesh.texcoords.empty())
         add_float_attribute(*dm, draco::GeometryAttribute::TEX_COORD, 2, mesh.texcoords, nv);
+    if (!mesh.colors.empty()) {  // 8-bit sRGB, normalized (glTF COLOR_0 as UNSIGNED_BYTE)
+        draco::GeometryAttribute ga;
+        ga.Init(draco::GeometryAttribute::COLOR, nullptr, 3, draco::DT_UINT8, true, 3, 0);
+        const int id = dm->AddAttribute(ga, true, uint32_t(nv));
+        if (id < 0) fail("draco: could not add attribute");
+        dm->attribute(id)->buffer()->Write(0, mesh.colors.data(), 3 * nv);
+    }
 
     // Faces: Mesh::Face is std::array<PointIndex, 3> and PointIndex wraps a uint32_t.
     dm->SetNumFaces(nt);
@@ -144,7 +153,7 @@ void read_attribute(const draco::PointAttribute* att, int comps, uint32_t num_po
 // Appends decoded mesh `dm` to `out`; attribute pointers choose what to read (may be null).
 void append_from_draco(const draco::Mesh& dm, const draco::PointAttribute* pos,
                        const draco::PointAttribute* nrm, const draco::PointAttribute* tex, bool flip_v,
-                       TriMesh& out) {
+                       TriMesh& out, const draco::PointAttribute* col = nullptr) {
     const uint32_t np = dm.num_points();
     const uint32_t nf = dm.num_faces();
     const size_t base = out.vertex_count();
@@ -164,6 +173,18 @@ void append_from_draco(const draco::Mesh& dm, const draco::PointAttribute* pos,
         if (flip_v)
             for (size_t i = 1; i < tmp.size(); i += 2) tmp[i] = 1.0f - tmp[i];
         out.texcoords.insert(out.texcoords.end(), tmp.begin(), tmp.end());
+    }
+    if (col != nullptr) {
+        if (col->num_components() < 3) fail("draco: COLOR has too few components");
+        if (!col->is_mapping_identity() && col->indices_map_size() < np) fail("draco: COLOR point map too short");
+        const size_t c0 = out.colors.size();
+        out.colors.resize(c0 + 3 * size_t(np));
+        for (uint32_t p = 0; p < np; ++p) {
+            const draco::AttributeValueIndex avi = col->mapped_index(draco::PointIndex(p));
+            if (avi.value() >= col->size()) fail("draco: COLOR value index out of range");
+            if (!col->ConvertValue<uint8_t>(avi, 3, out.colors.data() + c0 + 3 * size_t(p)))
+                fail("draco: cannot read COLOR");
+        }
     }
     const size_t first = out.indices.size();
     out.indices.resize(first + size_t(nf) * 3);
@@ -309,7 +330,7 @@ void split_chunks(const std::vector<float>& centroid, std::vector<uint32_t>& ord
 struct EncodedChunk {
     std::vector<uint8_t> bytes;
     size_t points = 0, faces = 0;          // as Draco encoded them (it may split vertices)
-    int position_id = -1, normal_id = -1, texcoord_id = -1;  // Draco attribute unique ids
+    int position_id = -1, normal_id = -1, texcoord_id = -1, color_id = -1;  // Draco attribute unique ids
     std::array<float, 3> lo{}, hi{};       // decoded (dequantized) position bounds
     std::exception_ptr error;
 };
@@ -319,7 +340,7 @@ struct EncodedChunk {
 void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const spec::Draco& opt,
                   const Grid& grid, EncodedChunk& out) {
     const size_t nv = mesh.vertex_count();
-    const bool has_n = !mesh.normals.empty(), has_uv = !mesh.texcoords.empty();
+    const bool has_n = !mesh.normals.empty(), has_uv = !mesh.texcoords.empty(), has_c = !mesh.colors.empty();
     constexpr uint32_t kUnused = std::numeric_limits<uint32_t>::max();
     std::vector<uint32_t> local(nv, kUnused);
     for (size_t i = 0; i < count; ++i)
@@ -331,6 +352,7 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
     part.positions.resize(3 * size_t(used));
     if (has_n) part.normals.resize(3 * size_t(used));
     if (has_uv) part.texcoords.resize(2 * size_t(used));
+    if (has_c) part.colors.resize(3 * size_t(used));
     for (size_t v = 0; v < nv; ++v) {
         const size_t l = local[v];
         if (l == kUnused) continue;
@@ -341,6 +363,8 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
             part.texcoords[2 * l] = mesh.texcoords[2 * v];
             part.texcoords[2 * l + 1] = 1.0f - mesh.texcoords[2 * v + 1];
         }
+        if (has_c)
+            for (int k = 0; k < 3; ++k) part.colors[3 * l + k] = mesh.colors[3 * v + k];
     }
     part.indices.resize(3 * count);
     for (size_t i = 0; i < count; ++i)
@@ -370,6 +394,7 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
     out.position_id = uid(draco::GeometryAttribute::POSITION);
     out.normal_id = uid(draco::GeometryAttribute::NORMAL);
     out.texcoord_id = uid(draco::GeometryAttribute::TEX_COORD);
+    out.color_id = uid(draco::GeometryAttribute::COLOR);
 
     // Bounds the decoder will see: Draco's own quantize / dequantize of the float bounds
     // (both are monotonic, so the extreme values map to the extreme values).
@@ -409,7 +434,7 @@ std::vector<uint8_t> write_glb(const std::vector<EncodedChunk>& chunks) {
             attributes[name] = accessors.size();
             draco_ids[name] = uid;
             extra["count"] = c.points;
-            extra["componentType"] = kFloat;
+            if (!extra.contains("componentType")) extra["componentType"] = kFloat;
             extra["type"] = type;
             accessors.push_back(std::move(extra));
         };
@@ -417,6 +442,7 @@ std::vector<uint8_t> write_glb(const std::vector<EncodedChunk>& chunks) {
             {{"min", {c.lo[0], c.lo[1], c.lo[2]}}, {"max", {c.hi[0], c.hi[1], c.hi[2]}}});
         add("NORMAL", c.normal_id, "VEC3", nlohmann::json::object());
         add("TEXCOORD_0", c.texcoord_id, "VEC2", nlohmann::json::object());
+        add("COLOR_0", c.color_id, "VEC3", {{"componentType", 5121}, {"normalized", true}});  // UNSIGNED_BYTE
         const size_t indices = accessors.size();
         accessors.push_back({{"count", 3 * c.faces}, {"componentType", kUnsignedInt}, {"type", "SCALAR"}});
         prims.push_back({{"attributes", attributes},
@@ -488,15 +514,16 @@ void flag_boundary(const uint32_t* idx, size_t nf, size_t base, size_t np, std::
 // lowest index, drops the merged copies and renumbers; the order of the rest is kept.
 void weld_seams(TriMesh& m, const std::vector<uint8_t>& flag) {
     const size_t nv = m.vertex_count();
-    const bool has_n = !m.normals.empty(), has_uv = !m.texcoords.empty();
+    const bool has_n = !m.normals.empty(), has_uv = !m.texcoords.empty(), has_c = !m.colors.empty();
     auto bits = [&](uint32_t v) {
-        std::array<uint32_t, 8> k{};
+        std::array<uint32_t, 9> k{};
         std::memcpy(k.data(), &m.positions[3 * size_t(v)], 12);
         if (has_n) std::memcpy(k.data() + 3, &m.normals[3 * size_t(v)], 12);
         if (has_uv) std::memcpy(k.data() + 6, &m.texcoords[2 * size_t(v)], 8);
+        if (has_c) std::memcpy(k.data() + 8, &m.colors[3 * size_t(v)], 3);
         return k;
     };
-    std::vector<std::pair<std::array<uint32_t, 8>, uint32_t>> cand;
+    std::vector<std::pair<std::array<uint32_t, 9>, uint32_t>> cand;
     for (size_t v = 0; v < nv; ++v)
         if (flag[v]) cand.push_back({bits(uint32_t(v)), uint32_t(v)});
     std::sort(cand.begin(), cand.end());
@@ -523,11 +550,14 @@ void weld_seams(TriMesh& m, const std::vector<uint8_t>& flag) {
             for (int k = 0; k < 3; ++k) m.normals[3 * kept + k] = m.normals[3 * v + k];
         if (has_uv)
             for (int k = 0; k < 2; ++k) m.texcoords[2 * kept + k] = m.texcoords[2 * v + k];
+        if (has_c)
+            for (int k = 0; k < 3; ++k) m.colors[3 * kept + k] = m.colors[3 * v + k];
         ++kept;
     }
     m.positions.resize(3 * kept);
     if (has_n) m.normals.resize(3 * kept);
     if (has_uv) m.texcoords.resize(2 * kept);
+    if (has_c) m.colors.resize(3 * kept);
     for (uint32_t& i : m.indices) i = id[i];
 }
 
@@ -813,7 +843,8 @@ TriMesh decode_drc(const std::vector<uint8_t>& bytes) {
     TriMesh out;
     append_from_draco(*dm, dm->GetNamedAttribute(draco::GeometryAttribute::POSITION),
                       dm->GetNamedAttribute(draco::GeometryAttribute::NORMAL),
-                      dm->GetNamedAttribute(draco::GeometryAttribute::TEX_COORD), false, out);
+                      dm->GetNamedAttribute(draco::GeometryAttribute::TEX_COORD), false, out,
+                      dm->GetNamedAttribute(draco::GeometryAttribute::COLOR));
     return out;
 }
 
@@ -858,8 +889,8 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     // Decoding stays on this thread: on the VMs, a second thread's 4 KiB page faults (its
     // malloc arena gets no huge pages) made a two-primitive decode slower, not faster.
     std::vector<std::unique_ptr<draco::Mesh>> decoded;
-    std::vector<std::array<const draco::PointAttribute*, 3>> atts;
-    bool all_normals = true, all_tex = true;
+    std::vector<std::array<const draco::PointAttribute*, 4>> atts;
+    bool all_normals = true, all_tex = true, all_col = true;
     for (const nlohmann::json& prim : prims) {
         if (!prim.is_object()) fail("glb: primitive is not an object");
         if (optional_index(prim, "mode", 4, "primitive mode") != 4) fail("glb: primitive is not triangles");
@@ -894,9 +925,11 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
         if (pos == nullptr) fail("glb: primitive has no POSITION");
         const draco::PointAttribute* nrm = lookup("NORMAL");
         const draco::PointAttribute* tex = lookup("TEXCOORD_0");
+        const draco::PointAttribute* col = lookup("COLOR_0");
         all_normals = all_normals && nrm != nullptr;
         all_tex = all_tex && tex != nullptr;
-        atts.push_back({pos, nrm, tex});
+        all_col = all_col && col != nullptr;
+        atts.push_back({pos, nrm, tex, col});
         decoded.push_back(std::move(dm));
     }
 
@@ -905,7 +938,7 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     for (size_t i = 0; i < decoded.size(); ++i) {
         const size_t v0 = out.vertex_count(), t0 = out.triangle_count();
         append_from_draco(*decoded[i], atts[i][0], all_normals ? atts[i][1] : nullptr,
-                          all_tex ? atts[i][2] : nullptr, /*flip_v=*/true, out);
+                          all_tex ? atts[i][2] : nullptr, /*flip_v=*/true, out, all_col ? atts[i][3] : nullptr);
         parts.push_back({v0, out.vertex_count() - v0, t0});
     }
     // Several primitives are chunks of one surface (encode_glb_chunks): weld their seams.

@@ -2,6 +2,8 @@
 // GLB structure, malformed input, the draco_decoder CLI and (when installed) glTF-Validator.
 #include <gtest/gtest.h>
 
+#include <map>
+
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -703,6 +705,53 @@ TEST(Gltf, ValidatorReportsNoErrors) {
 TEST(Gltf, ValidatorReportsNoErrorsForChunks) {
     expect_validator_happy(encode_glb_chunks(capsule(96, 24, 0.3, 1.5), options(), 0.01, 3),
                            "validator_capsule_chunks");
+}
+
+// Vertex colours (TriMesh::colors): Draco COLOR (uint8, normalized) in .drc, COLOR_0
+// (UNSIGNED_BYTE, normalized) in .glb; exact round trips, chunks weld on them too, and the
+// validator accepts the file.
+TriMesh coloured(TriMesh m) {
+    m.colors.resize(3 * m.vertex_count());
+    for (size_t v = 0; v < m.vertex_count(); ++v)
+        for (int k = 0; k < 3; ++k)
+            m.colors[3 * v + k] = uint8_t(std::lround(127.5 + 127.5 * std::tanh(3 * m.positions[3 * v + k])));
+    return m;
+}
+
+TEST(Encode, VertexColorsRoundTrip) {
+    const TriMesh m = coloured(capsule(96, 24, 0.3, 1.5));
+    const double voxel = min_edge_length(m);
+    // colours are a smooth function of position: each decoded vertex's colour is the
+    // function at its decoded position, within what the position's quantization moves it
+    auto worst = [](const TriMesh& d) {
+        const TriMesh again = coloured(d);
+        int w = 0;
+        for (size_t i = 0; i < d.colors.size(); ++i) w = std::max(w, std::abs(int(d.colors[i]) - int(again.colors[i])));
+        return w;
+    };
+    const TriMesh d = decode_drc(encode_drc(m, options(), voxel));
+    ASSERT_EQ(d.colors.size(), 3 * d.vertex_count());
+    EXPECT_EQ(d.vertex_count(), m.vertex_count());
+    EXPECT_LE(worst(d), 2);
+    for (int chunks : {1, 3}) {
+        const auto g = encode_glb_chunks(m, options(), voxel, chunks);
+        const TriMesh dg = decode_glb(g);
+        EXPECT_EQ(dg.vertex_count(), m.vertex_count()) << chunks;
+        ASSERT_EQ(dg.colors.size(), 3 * dg.vertex_count());
+        EXPECT_LE(worst(dg), 2);
+        EXPECT_VALID_TREE_MESH(dg);
+        const uint32_t json_len = uint32_t(g[12]) | (uint32_t(g[13]) << 8) | (uint32_t(g[14]) << 16) | (uint32_t(g[15]) << 24);
+        const std::string json(reinterpret_cast<const char*>(g.data()) + 20, json_len);
+        EXPECT_NE(json.find("\"COLOR_0\""), std::string::npos);
+    }
+    TriMesh bad = m;
+    bad.colors.pop_back();
+    EXPECT_THROW(encode_drc(bad, options(), voxel), std::invalid_argument);
+}
+
+TEST(Gltf, ValidatorReportsNoErrorsWithColors) {
+    expect_validator_happy(encode_glb_chunks(coloured(capsule(96, 24, 0.3, 1.5)), options(), 0.01, 2),
+                           "validator_capsule_colors");
 }
 
 // ---------------------------------------------------------------- chunked GLB
