@@ -5,7 +5,7 @@ add_library(cambium_core INTERFACE)
 target_include_directories(cambium_core INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cambium_core INTERFACE nlohmann_json::nlohmann_json)
 
-foreach(layer lsystem species spec skeleton model compute flow mesh volume encode preview engine cache http cambiumd)
+foreach(layer lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache http cambiumd)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)
     add_subdirectory(${layer})
   endif()

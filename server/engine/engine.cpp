@@ -1,5 +1,6 @@
 #include "engine/engine.hpp"
 
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -8,6 +9,7 @@
 #include <draco/core/draco_version.h>
 #include <openvdb/version.h>
 
+#include "bark/bark.hpp"
 #include "compute/sparse_field.hpp"
 #include "encode/encode.hpp"
 #include "mesh/mesher.hpp"
@@ -65,6 +67,10 @@ flow::FlowParams flow_params(const spec::Flow& f) {
     p.trails = f.trails;
     return p;
 }
+
+// Part of the key of meshes with bark: bumped when server/bark makes other geometry for
+// the same inputs.
+constexpr int kBarkVersion = 1;
 
 // The flow parameters that change the trails, for cache keys (POST /v1/flows and
 // "uv": "flow" alike).
@@ -184,12 +190,20 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
             lod += b;
         }
     }
+    std::string bark;
+    if (mesh_format && s.bark.surface != "implicit") {
+        char b[256];
+        std::snprintf(b, sizeof b, " bark=%s,%.17g,%.17g,%s,%zu,%s bark-v%d flow=", s.bark.surface.c_str(), s.bark.age,
+                      s.bark.density, s.bark.type.c_str(), s.bark.max_triangles,
+                      s.species ? s.species->name.c_str() : "", kBarkVersion);
+        bark = b + flow_key(s.flow, rt_->flow_kernel_hash());
+    }
     std::string uv;
     if (mesh_format && s.mesh.uv != "blend") {
         uv = " uv=" + s.mesh.uv;
         if (s.mesh.uv == "flow") uv += " flow=" + flow_key(s.flow, rt_->flow_kernel_hash());
     }
-    k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + lod + "\n" + engine_version_;
+    k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + lod + bark + "\n" + engine_version_;
     k.key = sha256_hex(k.material.data(), k.material.size());
     return k;
 }
@@ -199,6 +213,73 @@ struct Engine::FlowUv {
     flow::FlowResult result;
     double search = 0, within = 0;
 };
+
+// Geometric bark (spec "bark", server/bark): the flow's trails (those of "uv": "flow" when
+// the request has them, else a flow of its own with the "flow" parameters), the bark
+// parameters of the species (or of the type) at the request's age, then the mesh answered
+// is the bark ("bark") or the implicit surface and the bark together ("both", the surface
+// coloured with the bark's background colour; bark vertices get uv (0, 0) when the surface
+// has texture coordinates). Per-vertex colours go out as COLOR_0 / Draco COLOR.
+void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, MeshResult& r,
+                      const FlowUv* flow_uv) const {
+    bark::BarkParams bp;
+    const double age = s.bark.age;
+    if (!s.bark.type.empty())
+        bp = bark::bark_params_for(s.bark.type == "ribbon" ? bark::BarkType::ribbon : bark::BarkType::spotted, age);
+    else if (s.species)
+        bp = bark::bark_params_for(s.species->name, age);
+    else
+        bp = bark::bark_params_for(bark::BarkType::spotted, age);
+    if (s.bark.density >= 0) bp.density = s.bark.density;
+    bp.max_triangles = s.bark.max_triangles;
+    // deterministic per tree: the seed from the skeleton's hash
+    uint64_t seed = 0;
+    const std::string h = r.skeleton_hash;
+    for (size_t i = 0; i < 16 && i < h.size(); ++i) seed = seed * 16 + uint64_t(std::isdigit(h[i]) ? h[i] - '0' : h[i] - 'a' + 10);
+    bp.seed = seed | 1;
+    flow::FlowResult own;
+    const flow::FlowResult* fr = flow_uv ? &flow_uv->result : nullptr;
+    if (!fr) {
+        flow::FlowParams fp = flow_params(s.flow);
+        fp.trails = true;
+        own = flow::simulate(*rt_, prog, sk, fp);
+        r.tips_total = own.stats.tips_total;
+        r.tips_reached = own.stats.tips_reached;
+        fr = &own;
+    }
+    const size_t estimate = bark::estimate_polygons(*fr, bp);
+    if (estimate > bp.max_triangles)
+        throw Problem(422, "bark-too-large", "Bark too large",
+                      "the bark would have about " + std::to_string(estimate) + " triangles, above the limit of " +
+                          std::to_string(bp.max_triangles) + " (raise \"max_triangles\", lower \"density\" or coarsen the flow)",
+                      "/bark/max_triangles");
+    bark::BarkStats bs;
+    bark::BarkResult br = bark::make_bark(prog, *fr, bp, &bs);
+    br.mesh.colors = std::move(br.rgb);
+    r.bark_triangles = br.mesh.triangle_count();
+    r.bark_features = bs.decorated;
+    r.bark_coverage = bs.coverage;
+    if (s.bark.surface == "bark") {
+        r.mesh = std::move(br.mesh);
+    } else {
+        TriMesh& m = r.mesh;
+        const size_t nv = m.vertex_count();
+        m.colors.resize(3 * nv);
+        for (size_t v = 0; v < nv; ++v) {
+            m.colors[3 * v] = bp.background.r;
+            m.colors[3 * v + 1] = bp.background.g;
+            m.colors[3 * v + 2] = bp.background.b;
+        }
+        const uint32_t base = uint32_t(nv);
+        m.positions.insert(m.positions.end(), br.mesh.positions.begin(), br.mesh.positions.end());
+        if (!m.normals.empty()) m.normals.insert(m.normals.end(), br.mesh.normals.begin(), br.mesh.normals.end());
+        if (!m.texcoords.empty()) m.texcoords.resize(2 * m.vertex_count(), 0.0f);
+        m.colors.insert(m.colors.end(), br.mesh.colors.begin(), br.mesh.colors.end());
+        for (uint32_t i : br.mesh.indices) m.indices.push_back(base + i);
+    }
+    r.lo = r.mesh.lo();
+    r.hi = r.mesh.hi();
+}
 
 std::string lod_key(const std::string& base_key, size_t index) {
     const std::string m = base_key + "/lod/" + std::to_string(index);
@@ -423,6 +504,13 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
         r.uv_anisotropy_p90 = ud.anisotropy_p90;
         r.uv_seam_fraction = ud.triangles ? double(ud.seams) / double(ud.triangles) : 0;
         r.times.normals_ms += ms_since(tf);  // reported with the mesh stage
+    }
+
+    if (s.bark.surface != "implicit") {
+        report("bark", 0);
+        const auto tb = clock_type::now();
+        add_bark(s, prog, sk, r, flow_uv.get());
+        r.times.normals_ms += ms_since(tb);  // reported with the mesh stage
     }
 
     if (!s.lod.empty()) {

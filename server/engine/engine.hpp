@@ -64,6 +64,8 @@ struct MeshResult {
     size_t active_voxels = 0, grids = 0;  // vdb: the level set's active voxels, grids written
     size_t tips_total = 0, tips_reached = 0, trail_points = 0;  // flow (and uv "flow")
     int width = 0, height = 0;    // png
+    size_t bark_triangles = 0, bark_features = 0;  // spec "bark" (surface "bark" / "both")
+    double bark_coverage = -1;    // bark: fraction of probes a background quad covers
     double hit_fraction = -1;     // png: pixels showing the tree
     double uv_coverage = -1;      // uv "flow": fraction of vertices within max_link of a trail
     double uv_period = 0;         // uv "flow": world length of u = 1 (the root ring's circumference)
@@ -116,6 +118,8 @@ public:
 
 private:
     struct FlowUv;
+    void add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, MeshResult& r,
+                  const FlowUv* flow_uv) const;
     void make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt, MeshResult& r,
                    const FlowUv* flow_uv, const std::function<void(const char*, double)>& report) const;
     RequestKey key_of(const Skeleton& sk, const spec::TreeSpec& spec, Format format) const;

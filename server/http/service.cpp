@@ -872,6 +872,10 @@ struct Service::Impl {
         if (!spec->lod.empty())
             throw Problem(422, "invalid-spec", "Invalid tree spec", "levels of detail are meshes: \"lod\" applies to POST /v1/meshes",
                           "/lod");
+        if (spec->bark.surface != "implicit")
+            throw Problem(422, "invalid-spec", "Invalid tree spec",
+                          "geometric bark is a mesh: \"bark\" with a surface other than \"implicit\" applies to POST /v1/meshes",
+                          "/bark/surface");
         const auto accept = parse_accept(req.get_header_value("Accept").empty() ? "*/*" : req.get_header_value("Accept"));
         if (quality(accept, kJson) <= 0) {
             send_problem(res, problem(406, "not-acceptable", "Not acceptable", std::string("flows are available as ") + kJson),
@@ -939,6 +943,10 @@ struct Service::Impl {
         const double q_json = quality(accept, kJson), q_glb = quality(accept, kGlbType), q_drc = quality(accept, kDrcType);
         Format fmt = Format::glb;
         bool bytes_out = false;
+        if (kind != Kind::mesh && spec->bark.surface != "implicit")
+            throw Problem(422, "invalid-spec", "Invalid tree spec",
+                          "geometric bark is a mesh: \"bark\" with a surface other than \"implicit\" applies to POST /v1/meshes",
+                          "/bark/surface");
         if (kind == Kind::preview) {
             if (!spec->lod.empty())
                 throw Problem(422, "invalid-spec", "Invalid tree spec",
@@ -1075,6 +1083,7 @@ struct Service::Impl {
                 j["vertices"] = meta.value("vertices", 0);
                 j["triangles"] = meta.value("triangles", 0);
                 if (meta.contains("uv")) j["uv"] = meta["uv"];
+                if (meta.contains("bark")) j["bark"] = meta["bark"];
                 for (const char* m : {"lods", "lod_levels_requested", "quantization"})
                     if (meta.contains(m)) j[m] = meta[m];
                 if (spec->thumbnail) {
@@ -1328,6 +1337,11 @@ struct Service::Impl {
                        {"max", {float_json(r.hi[0]), float_json(r.hi[1]), float_json(r.hi[2])}}}},
                      {"compute_ms", round3(r.times.total_ms())}};
         if (!r.lods.empty() || !s.lod.empty()) meta.update(store_lods(r, s, fmt));
+        if (r.bark_coverage >= 0)
+            meta["bark"] = {{"surface", s.bark.surface},
+                            {"triangles", r.bark_triangles},
+                            {"features", r.bark_features},
+                            {"coverage", round3(r.bark_coverage)}};
         if (fmt == Format::png) {
             meta["width"] = r.width;
             meta["height"] = r.height;

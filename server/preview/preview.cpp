@@ -339,6 +339,7 @@ Image render(const TriMesh& mesh, const View& view) {
     const float* N = mesh.normals.data();
     const double base_rgb[3] = {view.base.r / 255.0, view.base.g / 255.0, view.base.b / 255.0};
     const bool textured = bool(view.texture) && nv > 0 && mesh.texcoords.size() == 2 * nv;
+    const bool coloured = !textured && view.vertex_colors && nv > 0 && mesh.colors.size() == 3 * nv;
     const float* T = mesh.texcoords.data();
     const double bg[3] = {view.background.r / 255.0, view.background.g / 255.0, view.background.b / 255.0};
     const double amb = std::clamp(double(view.ambient), 0.0, 1.0);
@@ -405,6 +406,13 @@ Image render(const TriMesh& mesh, const View& view) {
                             base[0] = c.r / 255.0;
                             base[1] = c.g / 255.0;
                             base[2] = c.b / 255.0;
+                        } else if (coloured) {
+                            for (int c = 0; c < 3; ++c) {
+                                double sum = 0;
+                                for (int k = 0; k < 3; ++k)
+                                    sum += mesh.colors[3 * size_t(st.v[k]) + c] * (bs > 0 ? b[k] / bs : k == 0 ? 1.0 : 0.0);
+                                base[c] = sum / 255.0;
+                            }
                         }
                         const double ndl = std::max(0.0, dot(nc, L));
                         const double hl = spec > 0 ? spec * std::pow(std::max(0.0, dot(nc, Hv)), shin) : 0.0;

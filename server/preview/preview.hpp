@@ -74,6 +74,8 @@ struct View {
     // Called concurrently from the render threads.
     std::function<Rgb(double u, double v)> texture;
     bool texture_wrap_u = true;     // u periodic with period 1 (see contract)
+    bool vertex_colors = true;      // without a texture: `base` replaced by the interpolated
+                                    // TriMesh::colors when the mesh has one per vertex
 };
 
 struct Image {

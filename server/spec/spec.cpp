@@ -431,6 +431,35 @@ std::vector<LodLevel> parse_lod(const json& v, const Mesh& mesh) {
     return out;
 }
 
+// "bark": which surface a mesh request answers and the bark's age, density and type.
+Bark parse_bark(const json& v) {
+    const Ptr doc_root;
+    const Ptr ptr(doc_root, "bark");
+    check_object(v, ptr, fields_of("/bark"), "bark");
+    Bark b;
+    if (const json* x = find(v, "surface")) {
+        b.surface = get_string(*x, Ptr(ptr, "surface"));
+        if (b.surface != "implicit" && b.surface != "bark" && b.surface != "both")
+            invalid(Ptr(ptr, "surface"), "surface must be \"implicit\", \"bark\" or \"both\", got " + quote_str(b.surface));
+    }
+    if (const json* x = find(v, "age")) {
+        b.age = get_number(*x, Ptr(ptr, "age"));
+        if (b.age < 0 || b.age > 1) invalid(Ptr(ptr, "age"), "age must be in [0, 1], got " + num(b.age));
+    }
+    if (const json* x = find(v, "density")) {
+        b.density = get_number(*x, Ptr(ptr, "density"));
+        if (b.density < 0 || b.density > 1) invalid(Ptr(ptr, "density"), "density must be in [0, 1], got " + num(b.density));
+    }
+    if (const json* x = find(v, "type")) {
+        b.type = get_string(*x, Ptr(ptr, "type"));
+        if (b.type != "spotted" && b.type != "ribbon")
+            invalid(Ptr(ptr, "type"), "type must be \"spotted\" or \"ribbon\", got " + quote_str(b.type));
+    }
+    if (const json* x = find(v, "max_triangles"))
+        b.max_triangles = size_t(get_integer(*x, Ptr(ptr, "max_triangles"), 1000, 20000000, "[1000, 20000000]"));
+    return b;
+}
+
 // "preview": size, camera, light and colours of a preview.
 Preview parse_preview(const json& v) {
     const Ptr doc_root;
@@ -762,7 +791,8 @@ private:
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
         {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco", "volume", "flow",
-              "lod", "preview", "thumbnail"}},
+              "lod", "preview", "thumbnail", "bark"}},
+        {"/bark", {"surface", "age", "density", "type", "max_triangles"}},
         {"/lod/*", {"ratio", "error", "voxel_size"}},
         {"/preview", {"width", "height", "camera", "light", "background", "color"}},
         {"/preview/camera", {"azimuth", "elevation", "margin"}},
@@ -1090,6 +1120,9 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
     }
     if (const json* v = find(doc, "lod")) spec.lod = parse_lod(*v, spec.mesh);
     if (const json* v = find(doc, "preview")) spec.preview = parse_preview(*v);
+    if (const json* v = find(doc, "bark")) spec.bark = parse_bark(*v);
+    if (spec.bark.surface != "implicit" && !spec.lod.empty())
+        invalid("/lod", "levels of detail are made from the implicit surface; with \"bark\" give \"surface\": \"implicit\"");
     if (const json* v = find(doc, "thumbnail")) {
         if (!v->is_boolean()) invalid("/thumbnail", "must be a boolean, got " + kind_of(*v));
         spec.thumbnail = v->get<bool>();

@@ -121,6 +121,16 @@ struct Preview {
     std::array<int, 3> background{255, 255, 255}, color{182, 164, 144};  // 0..255
 };
 
+// "bark": geometric bark (seed 000 section 4; server/bark/bark.hpp) on POST /v1/meshes.
+struct Bark {
+    std::string surface = "implicit";  // "implicit" (the blended mesh), "bark" (the bark
+                                       // geometry) or "both"
+    double age = 0.5;                  // [0, 1]: smooth young bark .. heavily textured old bark
+    double density = -1;               // [0, 1] fraction of polygons with a feature; < 0: the preset's
+    std::string type;                  // "spotted" | "ribbon"; empty: the species' (else spotted)
+    size_t max_triangles = 4000000;    // 422 beyond (the estimate is in the problem)
+};
+
 // "lod": one level of detail after the base mesh (POST /v1/meshes; docs/spec.md). A
 // level re-meshes the tree at `voxel_size` (> the base's) and/or simplifies (from the base,
 // or from its own re-mesh) to `ratio` of the triangles or within `error` (world units) of
@@ -142,6 +152,7 @@ struct TreeSpec {
     Flow flow;
     std::vector<LodLevel> lod;          // "lod": the chain after the base mesh, fine to coarse
     Preview preview;                    // "preview"
+    Bark bark;                          // "bark"
     bool thumbnail = false;             // "thumbnail": a mesh answer also links the preview
     std::optional<std::string> format;  // top-level "format" ("glb" | "drc" | "vdb") if given; the
                                         // HTTP layer reads it, parse() only validates it

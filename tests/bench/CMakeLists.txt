@@ -32,3 +32,9 @@ target_compile_definitions(bench_volume PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SO
 add_executable(bench_preview bench_preview.cpp)
 target_link_libraries(bench_preview PRIVATE cambium_preview_trace cambium_spec cambium_skeleton)
 target_compile_definitions(bench_preview PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# Geometric bark (issue 8): flow time and bark time (spotted and ribbon) on the
+# 1,000-internode gen_tree.py tree; --obj writes the bark as OBJ with vertex colours.
+add_executable(bench_bark bench_bark.cpp)
+target_link_libraries(bench_bark PRIVATE cambium_bark cambium_spec cambium_skeleton)
+target_compile_definitions(bench_bark PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

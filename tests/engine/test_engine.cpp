@@ -211,3 +211,41 @@ TEST(Engine, LevelsOfDetailShareOneGrid) {
     doc.erase("lod");
     EXPECT_NE(engine().run_text(doc.dump(), {}).key, r.key);
 }
+
+// "bark" (issue 8): the bark geometry alone, or with the implicit surface, with vertex
+// colours, in GLB; its own key; deterministic.
+TEST(Engine, GeometricBarkSurfaces) {
+    nlohmann::json doc = nlohmann::json::parse(read_file("proto/examples/two-branch.json"));
+    const MeshResult plain = engine().run_text(doc.dump(), {});
+    doc["bark"] = {{"surface", "bark"}, {"type", "spotted"}, {"age", 0.7}};
+    const MeshResult b = engine().run_text(doc.dump(), {});
+    EXPECT_NE(b.key, plain.key);
+    ASSERT_GT(b.mesh.triangle_count(), 1000u);
+    EXPECT_EQ(b.mesh.colors.size(), 3 * b.mesh.vertex_count());
+    EXPECT_EQ(b.bark_triangles, b.mesh.triangle_count());
+    EXPECT_GT(b.bark_features, 0u);
+    std::printf("bark: %zu triangles, %zu features, coverage %.3f, tips %zu/%zu\n", b.bark_triangles, b.bark_features,
+                b.bark_coverage, b.tips_reached, b.tips_total);
+    EXPECT_GT(b.bark_coverage, 0.8);
+    const TriMesh dec = encode::decode_glb(b.bytes);
+    EXPECT_EQ(dec.triangle_count(), b.mesh.triangle_count());
+    EXPECT_EQ(dec.colors.size(), 3 * dec.vertex_count());
+    EXPECT_EQ(engine().run_text(doc.dump(), {}).bytes, b.bytes);  // deterministic
+
+    doc["bark"]["surface"] = "both";
+    const MeshResult both = engine().run_text(doc.dump(), {});
+    EXPECT_EQ(both.mesh.triangle_count(), plain.mesh.triangle_count() + b.mesh.triangle_count());
+    EXPECT_EQ(both.mesh.colors.size(), 3 * both.mesh.vertex_count());
+    EXPECT_EQ(both.mesh.texcoords.size(), 2 * both.mesh.vertex_count());
+    EXPECT_NE(both.key, b.key);
+    // the limit is a 422 naming the field, with the estimate
+    doc["bark"]["max_triangles"] = 1000;
+    try {
+        engine().run_text(doc.dump(), {});
+        ADD_FAILURE() << "expected a Problem";
+    } catch (const Problem& p) {
+        EXPECT_EQ(p.status, 422);
+        EXPECT_EQ(p.pointer, "/bark/max_triangles");
+        EXPECT_NE(p.detail.find("triangles"), std::string::npos);
+    }
+}

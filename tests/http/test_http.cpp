@@ -292,6 +292,34 @@ TEST(Previews, APngAssetAndAMeshThumbnail) {
     EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
+// "bark" (issue 8): a mesh answer with the bark's figures; other endpoints refuse it.
+TEST(Meshes, GeometricBarkThroughTheService) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json spec = json::parse(read_text(source_file("proto/examples/bark.json")));
+    const json a = mesh_ok(d, spec);
+    ASSERT_TRUE(a.contains("bark")) << a.dump();
+    EXPECT_EQ(a["bark"]["surface"], "both");
+    EXPECT_GT(a["bark"]["triangles"].get<long>(), 1000);
+    EXPECT_GT(a["bark"]["features"].get<long>(), 10);
+    EXPECT_GT(a["bark"]["coverage"].get<double>(), 0.8);
+    auto g = d.client()->Get(a["asset"].get<std::string>().c_str());
+    ASSERT_TRUE(g);
+    EXPECT_EQ(g->status, 200);
+    EXPECT_NE(g->body.find("COLOR_0"), std::string::npos);
+    EXPECT_EQ(mesh_ok(d, spec)["cache"], "hit");
+    auto bad = post_json(d, "/v1/volumes", spec.dump());
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 422);
+    EXPECT_EQ(body_json(bad)["pointer"], "/bark/surface");
+    spec["bark"]["age"] = 2;
+    bad = post_json(d, "/v1/meshes", spec.dump());
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 422);
+    EXPECT_EQ(body_json(bad)["pointer"], "/bark/age");
+    EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
 TEST(Meshes, ReformattedAndReorderedSpecSharesTheKey) {
     TempDir dir;
     Daemon d(dir.path());

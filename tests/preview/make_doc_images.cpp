@@ -5,7 +5,7 @@
 //
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
-// (letters a-l as printed, e.g. --only gh for the cone-blend pictures, --only i for the
+// (letters a-m as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators). Not a test: run it by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -1214,6 +1214,34 @@ int main(int argc, char** argv) {
             preview::View w = v;
             w.azimuth_deg = 200;
             save("flow-trails.png", stack({draw(m, v), draw(m, w)}, 16));
+        }
+
+        // (m) geometric bark (issue 8; seed 000 section 4, Figs 7-8) on the two-branch tree's
+        // skeleton: spotted (quaking aspen) and ribbon (sugar maple) bark, and the maple young
+        // and old, each as "surface": "both" (the implicit surface under the bark geometry).
+        if (want('m')) {
+            std::printf("(m) geometric bark\n");
+            std::string text = read_file(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/two-branch.json");
+            std::vector<preview::Image> row;
+            for (const auto& [species, age] : std::vector<std::pair<std::string, double>>{
+                     {"quaking-aspen", 0.6}, {"sugar-maple", 0.6}, {"sugar-maple", 0.1}, {"sugar-maple", 0.95}}) {
+                nlohmann::json doc = nlohmann::json::parse(text);
+                doc["species"] = species;
+                doc["mesh"] = {{"voxel_size", 0.02 * voxel_scale}};
+                doc["bark"] = {{"surface", "both"}, {"age", age}};
+                auto r = mesh_of(*engine, species + " age " + fmt("%.2f", age), doc.dump());
+                std::printf("  %-22s bark %zu triangles, %zu features, coverage %.3f\n", "", r.bark_triangles,
+                            r.bark_features, r.bark_coverage);
+                preview::View v = doc_view(300, 420);
+                v.use_frame = true;
+                v.frame_lo = {-0.6f, -0.6f, 0.9f};
+                v.frame_hi = {1.3f, 0.6f, 2.6f};
+                v.azimuth_deg = 20;
+                v.elevation_deg = 10;
+                v.cull_back_faces = false;
+                row.push_back(draw(r.mesh, v));
+            }
+            save("bark.png", preview::side_by_side(row, 16));
         }
 
         // (j) species presets (issue 6): every preset at seed 1 with its own defaults, in

@@ -857,7 +857,7 @@ TEST(SpecSchema, PropertiesMatchParser) {
     std::set<std::string> top;
     for (const auto& [k, v] : schema.at("properties").items()) top.insert(k);
     EXPECT_EQ(top, (std::set<std::string>{"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh",
-                                          "draco", "volume", "flow", "lod", "preview", "thumbnail"}));
+                                          "draco", "volume", "flow", "lod", "preview", "thumbnail", "bark"}));
     json full = json::parse(read_file(kSource / "proto/examples/full-options.json"));
     std::set<std::string> full_keys;
     for (const auto& [k, v] : full.items()) full_keys.insert(k);
@@ -867,6 +867,7 @@ TEST(SpecSchema, PropertiesMatchParser) {
     full_keys.insert("lod");  // levels of detail, no default: proto/examples/lod.json
     full_keys.insert("preview");  // previews: proto/examples/preview.json
     full_keys.insert("thumbnail");
+    full_keys.insert("bark");  // geometric bark: proto/examples/bark.json
     EXPECT_EQ(full_keys, top);
     EXPECT_FALSE(parse_json(full).threw);
 }

@@ -1,0 +1,760 @@
+// Geometric bark: see bark.hpp.
+#include "bark/bark.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cassert>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include <tbb/parallel_for.h>
+
+#include "flow/flow_host.hpp"
+
+namespace cambium::bark {
+namespace {
+
+using V3 = std::array<double, 3>;
+
+V3 add(const V3& a, const V3& b) { return {a[0] + b[0], a[1] + b[1], a[2] + b[2]}; }
+V3 sub(const V3& a, const V3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
+V3 mul(const V3& a, double s) { return {a[0] * s, a[1] * s, a[2] * s}; }
+double dot(const V3& a, const V3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+V3 cross(const V3& a, const V3& b) {
+    return {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+}
+double norm(const V3& a) { return std::sqrt(dot(a, a)); }
+V3 unit(const V3& a, const V3& fallback) {
+    const double n = norm(a);
+    return n > 1e-30 ? mul(a, 1 / n) : fallback;
+}
+V3 pt(const flow::TrailPoint& p) { return {p.x, p.y, p.z}; }
+
+uint64_t splitmix(uint64_t x) {
+    x += 0x9E3779B97F4A7C15ull;
+    x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
+    x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
+    return x ^ (x >> 31);
+}
+uint64_t hash3(uint64_t seed, uint64_t trail, uint64_t point, uint64_t salt = 0) {
+    return splitmix(splitmix(splitmix(seed ^ (salt * 0xD1B54A32D192ED03ull)) ^ trail) ^ point);
+}
+double u01(uint64_t h) { return double(h >> 11) * (1.0 / 9007199254740992.0); }
+
+// Small deterministic stream for one feature.
+struct Rng {
+    uint64_t s;
+    double next() {
+        s = splitmix(s);
+        return u01(s);
+    }
+};
+
+// The program's output and gradient on the host (server/flow's stencil over cell lists).
+struct Field {
+    const model::FieldProgram& prog;
+    flow::TermCells cells;
+    float eps, band;
+    Field(const model::FieldProgram& p, double scale)
+        : prog(p), eps(float(2e-3 * scale)), band(float(0.3 * scale)) {
+        cells = flow::index_terms(p, 0.3 * scale, 0.05 * scale, band);
+    }
+    // Output at x (the cell lists of x's cell).
+    double value(const V3& x) const {
+        const float px = float(x[0]), py = float(x[1]), pz = float(x[2]);
+        const uint32_t r = cells.row(px, py, pz);
+        return kern::program_field(px, py, pz, prog.prims.data(), cells.list.data(), cells.begin[r],
+                                   cells.begin[r + 1], prog.combine, band);
+    }
+    // Output and gradient at x (forward differences: 4 evaluations; the cells' margin
+    // covers the offsets).
+    double eval(const V3& x, V3& g) const {
+        const float px = float(x[0]), py = float(x[1]), pz = float(x[2]);
+        const uint32_t r = cells.row(px, py, pz);
+        auto F = [&](float a, float b, float c) {
+            return kern::program_field(a, b, c, prog.prims.data(), cells.list.data(), cells.begin[r],
+                                       cells.begin[r + 1], prog.combine, band);
+        };
+        const float f = F(px, py, pz);
+        g = {(F(px + eps, py, pz) - f) / eps, (F(px, py + eps, pz) - f) / eps, (F(px, py, pz + eps) - f) / eps};
+        return f;
+    }
+    // Signed distance estimate f / |g| and the unit normal.
+    double distance(const V3& x, V3& n) const {
+        V3 g;
+        const double f = eval(x, g);
+        const double gn = norm(g);
+        n = gn > 0 ? mul(g, 1 / gn) : V3{0, 0, 1};
+        return gn > 0 ? f / gn : 1e30;
+    }
+    // Newton steps onto the surface along the gradient.
+    V3 project(V3 x, int iters = 3) const {
+        for (int k = 0; k < iters; ++k) {
+            V3 g;
+            const double f = eval(x, g);
+            const double g2 = dot(g, g);
+            if (!(g2 > 0)) break;
+            x = sub(x, mul(g, f / g2));
+        }
+        return x;
+    }
+    // Up to `iters` Newton steps onto the surface, stopping once |f| / |g| < tol; n = the
+    // unit normal at the point returned.
+    V3 project_n(V3 x, int iters, V3& n, double tol = 0) const {
+        for (int k = 0;; ++k) {
+            V3 g;
+            const double f = eval(x, g);
+            const double g2 = dot(g, g);
+            n = g2 > 0 ? mul(g, 1 / std::sqrt(g2)) : V3{0, 0, 1};
+            if (k == iters || !(g2 > 0) || std::fabs(f) < tol * std::sqrt(g2)) break;
+            x = sub(x, mul(g, f / g2));
+        }
+        return x;
+    }
+    // x itself when it is outside (or on) the surface, else x moved out onto it.
+    V3 outside(const V3& x) const { return value(x) >= 0 ? x : project(x, 2); }
+};
+
+// Uniform hash grid over points (sorted (key, index) pairs).
+struct Grid {
+    double cell = 1;
+    std::vector<uint64_t> keys;
+    std::vector<uint32_t> begin, items;
+    static uint64_t key(int64_t a, int64_t b, int64_t c) {
+        const uint64_t m = (1ull << 21) - 1;
+        return (uint64_t(a + (1 << 20)) & m) << 42 | (uint64_t(b + (1 << 20)) & m) << 21 | (uint64_t(c + (1 << 20)) & m);
+    }
+    void build(const std::vector<V3>& pts, double c) {
+        cell = c;
+        std::vector<std::pair<uint64_t, uint32_t>> kv(pts.size());
+        for (size_t i = 0; i < pts.size(); ++i)
+            kv[i] = {key(int64_t(std::floor(pts[i][0] / c)), int64_t(std::floor(pts[i][1] / c)),
+                         int64_t(std::floor(pts[i][2] / c))),
+                     uint32_t(i)};
+        std::sort(kv.begin(), kv.end());
+        for (size_t i = 0; i < kv.size(); ++i) {
+            if (i == 0 || kv[i].first != kv[i - 1].first) {
+                keys.push_back(kv[i].first);
+                begin.push_back(uint32_t(i));
+            }
+            items.push_back(kv[i].second);
+        }
+        begin.push_back(uint32_t(kv.size()));
+    }
+    template <class F>
+    void near(const V3& x, F f) const {
+        const int64_t a = int64_t(std::floor(x[0] / cell)), b = int64_t(std::floor(x[1] / cell)),
+                      c = int64_t(std::floor(x[2] / cell));
+        for (int64_t i = a - 1; i <= a + 1; ++i)
+            for (int64_t j = b - 1; j <= b + 1; ++j)
+                for (int64_t k = c - 1; k <= c + 1; ++k) {
+                    const auto it = std::lower_bound(keys.begin(), keys.end(), key(i, j, k));
+                    if (it == keys.end() || *it != key(i, j, k)) continue;
+                    const size_t r = size_t(it - keys.begin());
+                    for (uint32_t q = begin[r]; q < begin[r + 1]; ++q) f(items[q]);
+                }
+    }
+};
+
+struct Sample {
+    uint32_t trail, point;
+};
+
+double flow_scale(const flow::FlowResult& flow) { return flow.stats.scale > 0 ? flow.stats.scale : 1.0; }
+
+// Samples along each trail: its first point, then each point at least `spacing` from the
+// last sample.
+std::vector<Sample> sample_trails(const flow::FlowResult& flow, double spacing) {
+    std::vector<Sample> out;
+    for (size_t t = 0; t < flow.trails.size(); ++t) {
+        const auto& ps = flow.trails[t].points;
+        if (ps.empty()) continue;
+        out.push_back({uint32_t(t), 0});
+        V3 last = pt(ps[0]);
+        for (size_t j = 1; j < ps.size(); ++j) {
+            const V3 p = pt(ps[j]);
+            if (norm(sub(p, last)) >= spacing) {
+                out.push_back({uint32_t(t), uint32_t(j)});
+                last = p;
+            }
+        }
+    }
+    return out;
+}
+
+int spot_triangles(const BarkParams& p) { return p.spot_raise ? 3 * p.spot_sides : p.spot_sides; }
+// The most triangles one ribbon can have, and the expected number (each way a uniform
+// count in [ceil(m / 2), m] segments; trails' ends not counted).
+int ribbon_triangles(const BarkParams& p) { return p.layers * (2 * p.ribbon_segments * 6 + 4); }
+double ribbon_triangles_expected(const BarkParams& p) {
+    const int m = p.ribbon_segments, mmin = (m + 1) / 2;
+    return p.layers * (2 * 0.5 * (mmin + m) * 6 + 4);
+}
+int feature_triangles_max(const BarkParams& p) {
+    return p.type == BarkType::spotted ? spot_triangles(p) : ribbon_triangles(p);
+}
+size_t estimate_for(size_t samples, const BarkParams& p) {
+    const double per = p.type == BarkType::spotted ? spot_triangles(p) : ribbon_triangles_expected(p);
+    return 2 * samples + size_t(std::ceil(double(samples) * p.density * per));
+}
+
+void check_params(const BarkParams& p) {
+    assert(p.sample_spacing > 0 && p.overlap > 0 && p.max_gap > 0);
+    assert(p.density >= 0 && p.density <= 1);
+    assert(p.spot_sides >= 3 && p.spot_size > 0 && p.spot_height >= 0 && p.spot_elongation > 0);
+    assert(p.spot_cover > 0 && p.spot_cover <= 1 && p.raise_fraction >= 0 && p.raise_fraction <= 1);
+    assert(p.ribbon_width > 0 && p.ribbon_height >= 0 && p.ribbon_segments >= 1 && p.ribbon_segment > 0);
+    assert(p.max_twist_deg >= 0 && p.max_twist_deg < 90 && p.layers >= 1);
+    (void)p;
+}
+
+// Geometry of one sample's quad.
+struct Quad {
+    V3 c, n, a, s;
+    double down, up, left, right;  // extents from c along -a, +a, -s, +s
+};
+
+// Output buffer of one chunk of samples.
+struct Part {
+    std::vector<float> pos, nrm;
+    std::vector<uint8_t> rgb;
+    std::vector<BarkFeature> features;  // first_triangle relative to the part's features
+    std::vector<float> nodes;
+    size_t tris = 0;
+    double max_aspect = 0, max_twist = 0;
+    size_t clamped = 0, decorated = 0;
+    std::vector<uint32_t> idx;  // triangles, indices local to the part
+    uint32_t vertex(const V3& x, const V3& n, const std::array<uint8_t, 3>& c) {
+        for (int k = 0; k < 3; ++k) {
+            pos.push_back(float(x[k]));
+            nrm.push_back(float(n[k]));
+            rgb.push_back(c[k]);
+        }
+        return uint32_t(pos.size() / 3 - 1);
+    }
+    // A flat triangle facing `want` (its winding flipped if needed), its own 3 vertices.
+    void tri(V3 A, V3 B, V3 C, const V3& want, const std::array<uint8_t, 3>& col) {
+        V3 fn = cross(sub(B, A), sub(C, A));
+        if (dot(fn, want) < 0) {
+            std::swap(B, C);
+            fn = mul(fn, -1);
+        }
+        fn = unit(fn, want);
+        idx.push_back(vertex(A, fn, col));
+        idx.push_back(vertex(B, fn, col));
+        idx.push_back(vertex(C, fn, col));
+        ++tris;
+    }
+    // A flat quadrilateral A B C D facing `want`: 4 vertices with the normal of its two
+    // triangles' sum, triangles (A B C), (A C D) in the winding that faces `want`.
+    void quad(V3 A, V3 B, const V3& C, V3 D, const V3& want, const std::array<uint8_t, 3>& col) {
+        V3 fn = add(cross(sub(B, A), sub(C, A)), cross(sub(C, A), sub(D, A)));
+        if (dot(fn, want) < 0) {
+            std::swap(B, D);
+            fn = mul(fn, -1);
+        }
+        fn = unit(fn, want);
+        const uint32_t a = vertex(A, fn, col), b = vertex(B, fn, col), c = vertex(C, fn, col), d = vertex(D, fn, col);
+        for (uint32_t v : {a, b, c, a, c, d}) idx.push_back(v);
+        tris += 2;
+    }
+};
+
+std::array<uint8_t, 3> shade(const Rgb& c, double f) {
+    auto q = [&](uint8_t v) { return uint8_t(std::clamp(std::lround(v * f), 0l, 255l)); };
+    return {q(c.r), q(c.g), q(c.b)};
+}
+
+// The trail's position at arc length v (linear in v between its points, clamped).
+V3 trail_at(const std::vector<flow::TrailPoint>& ps, double v) {
+    const size_t j = size_t(std::lower_bound(ps.begin(), ps.end(), v, [](const flow::TrailPoint& p, double x) {
+                                return p.v < x;
+                            }) - ps.begin());
+    if (j == 0) return pt(ps.front());
+    if (j >= ps.size()) return pt(ps.back());
+    const double dv = ps[j].v - ps[j - 1].v, t = dv > 0 ? (v - ps[j - 1].v) / dv : 1;
+    return add(pt(ps[j - 1]), mul(sub(pt(ps[j]), pt(ps[j - 1])), t));
+}
+
+// The growth axis at arc length v: the chord of the trail from v - h to v + h.
+V3 trail_dir(const std::vector<flow::TrailPoint>& ps, double v, double h, const V3& fallback) {
+    if (ps.size() < 2) return fallback;
+    return unit(sub(trail_at(ps, v + h), trail_at(ps, v - h)), fallback);
+}
+
+V3 tangent(const V3& a, const V3& n, const V3& fallback) { return unit(sub(a, mul(n, dot(a, n))), fallback); }
+
+}  // namespace
+
+size_t estimate_polygons(const flow::FlowResult& flow, const BarkParams& params) {
+    return estimate_for(sample_trails(flow, params.sample_spacing * flow_scale(flow)).size(), params);
+}
+
+BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& flow, const BarkParams& P,
+                     BarkStats* stats_out) {
+    check_params(P);
+    const auto t0 = std::chrono::steady_clock::now();
+    const double scale = flow_scale(flow);
+    const double spacing = P.sample_spacing * scale, max_gap = P.max_gap * scale;
+    const std::vector<Sample> samples = sample_trails(flow, spacing);
+    const size_t estimate = estimate_for(samples.size(), P);
+    if (estimate > P.max_triangles)
+        throw std::length_error("bark: estimated " + std::to_string(estimate) + " triangles exceed the limit " +
+                                std::to_string(P.max_triangles));
+    BarkStats st;
+    st.samples = samples.size();
+    st.estimate = estimate;
+    Field field(prog, scale);
+
+    // The samples' points, for the gaps to other trails.
+    std::vector<V3> all(samples.size());
+    std::vector<uint32_t> owner(samples.size());
+    for (size_t i = 0; i < samples.size(); ++i) {
+        all[i] = pt(flow.trails[samples[i].trail].points[samples[i].point]);
+        owner[i] = samples[i].trail;
+    }
+    Grid grid;
+    grid.build(all, max_gap);
+
+    const size_t S = samples.size();
+    const size_t chunk = 512, nchunks = (S + chunk - 1) / chunk;
+    auto for_chunks = [&](auto&& body) {
+        if (P.threads)
+            tbb::parallel_for(size_t(0), nchunks, [&](size_t c) { body(c, c * chunk, std::min(S, (c + 1) * chunk)); });
+        else
+            for (size_t c = 0; c < nchunks; ++c) body(c, c * chunk, std::min(S, (c + 1) * chunk));
+    };
+
+    // ---- phase 1: quads ----
+    std::vector<Quad> quads(S);
+    for_chunks([&](size_t, size_t b, size_t e) {
+        for (size_t i = b; i < e; ++i) {
+            const Sample sm = samples[i];
+            const auto& ps = flow.trails[sm.trail].points;
+            Quad& q = quads[i];
+            q.c = pt(ps[sm.point]);
+            field.distance(q.c, q.n);
+            const size_t j0 = sm.point > 0 ? sm.point - 1 : 0, j1 = std::min<size_t>(sm.point + 1, ps.size() - 1);
+            V3 any = std::fabs(q.n[2]) < 0.9 ? V3{0, 0, 1} : V3{1, 0, 0};
+            const V3 fallback = tangent(any, q.n, V3{1, 0, 0});
+            q.a = tangent(sub(pt(ps[j1]), pt(ps[j0])), q.n, fallback);
+            q.s = cross(q.a, q.n);
+            // along the trail: the neighbouring samples of the same trail
+            const bool has_prev = i > 0 && samples[i - 1].trail == sm.trail;
+            const bool has_next = i + 1 < S && samples[i + 1].trail == sm.trail;
+            double dn = has_prev ? norm(sub(q.c, pt(ps[samples[i - 1].point]))) : -1;
+            double dp = has_next ? norm(sub(pt(ps[samples[i + 1].point]), q.c)) : -1;
+            if (dn < 0) dn = dp >= 0 ? dp : spacing;
+            if (dp < 0) dp = dn;
+            q.down = P.overlap * 0.5 * std::min(dn, max_gap);
+            q.up = P.overlap * 0.5 * std::min(dp, max_gap);
+            // to the sides: nearest point of another trail
+            double gl = 1e30, gr = 1e30;
+            const double window = 0.6 * std::max({spacing, dn, dp}), min_gap = 0.25 * spacing;
+            grid.near(q.c, [&](uint32_t k) {
+                if (owner[k] == sm.trail) return;
+                const V3 d = sub(all[k], q.c);
+                const double al = dot(d, q.a), la = dot(d, q.s), nr = dot(d, q.n);
+                if (std::fabs(al) > window || std::fabs(nr) > std::fabs(la)) return;
+                const double g = std::fabs(la);
+                if (g < min_gap || g > max_gap) return;
+                if (la > 0)
+                    gr = std::min(gr, g);
+                else
+                    gl = std::min(gl, g);
+            });
+            if (gl > 1e29) gl = gr < 1e29 ? gr : spacing;
+            if (gr > 1e29) gr = gl;
+            q.left = P.overlap * 0.5 * gl;
+            q.right = P.overlap * 0.5 * gr;
+        }
+    });
+
+    // ---- coverage probes ----
+    std::vector<V3> centres(S);
+    double ext = 0;
+    for (size_t i = 0; i < S; ++i) {
+        centres[i] = quads[i].c;
+        ext = std::max({ext, quads[i].down, quads[i].up, quads[i].left, quads[i].right});
+    }
+    Grid qgrid;
+    // a rectangle's points are within sqrt(2) ext of its centre in every coordinate
+    qgrid.build(centres, std::max(ext, 1e-9 * scale) * 1.5);
+    std::vector<uint8_t> covered(S, 0), valid(S, 0);
+    for_chunks([&](size_t, size_t b, size_t e) {
+        for (size_t i = b; i < e; ++i) {
+            const Quad& q = quads[i];
+            const uint64_t h = hash3(P.seed, samples[i].trail, samples[i].point, 7);
+            // uniform in the ellipse of semi-axes 1.5 x the quad's size along a and s
+            const double ang = 2 * M_PI * u01(h), rad = 1.5 * std::sqrt(u01(splitmix(h)));
+            const V3 x0 = add(q.c, add(mul(q.a, rad * (q.down + q.up) * std::cos(ang)),
+                                       mul(q.s, rad * (q.left + q.right) * std::sin(ang))));
+            V3 n;
+            const V3 x = field.project_n(x0, 3, n);
+            // a probe Newton does not bring onto the surface (off a thin limb into its
+            // flat outside) is not counted
+            if (!(std::fabs(field.distance(x, n)) < 1e-3 * scale)) continue;
+            valid[i] = 1;
+            bool hit = false;
+            qgrid.near(x, [&](uint32_t k) {
+                if (hit) return;
+                const Quad& o = quads[k];
+                const V3 d = sub(x, o.c);
+                const double al = dot(d, o.a), la = dot(d, o.s), nr = dot(d, o.n);
+                if (al < -o.down || al > o.up || la < -o.left || la > o.right) return;
+                if (std::fabs(nr) > 0.5 * std::max(o.down + o.up, o.left + o.right)) return;
+                hit = true;
+            });
+            covered[i] = hit;
+        }
+    });
+
+    // ---- phase 2: features, into per-chunk parts ----
+    std::vector<Part> parts(nchunks);
+    const double tw = P.max_twist_deg * M_PI / 180;
+    for_chunks([&](size_t c, size_t b, size_t e) {
+        Part& part = parts[c];
+        {  // reserve for the expected features of the chunk (at most the largest feature each)
+            const size_t expect = size_t(double(e - b) * P.density + 8) * size_t(feature_triangles_max(P));
+            part.idx.reserve(3 * expect);
+            const size_t verts = P.type == BarkType::spotted ? 3 * expect : 2 * expect;
+            part.pos.reserve(3 * verts);
+            part.nrm.reserve(3 * verts);
+            part.rgb.reserve(3 * verts);
+        }
+        for (size_t i = b; i < e; ++i) {
+            const Sample sm = samples[i];
+            if (!(u01(hash3(P.seed, sm.trail, sm.point)) < P.density)) continue;
+            ++part.decorated;
+            const Quad& q = quads[i];
+            Rng rng{hash3(P.seed, sm.trail, sm.point, 1)};
+            const double bright = 1 + P.jitter * (2 * rng.next() - 1);
+            const double w = q.left + q.right, hgt = q.down + q.up, size = std::sqrt(w * hgt);
+            const double ha = std::min(q.down, q.up), hs = std::min(q.left, q.right);
+            if (P.type == BarkType::spotted) {
+                BarkFeature f;
+                f.type = BarkType::spotted;
+                f.trail = sm.trail;
+                f.point = sm.point;
+                f.quad = uint32_t(i);
+                f.first_triangle = uint32_t(part.tris);
+                const double e2 = std::sqrt(P.spot_elongation);
+                double ra, rs;
+                if (P.spot_raise) {
+                    ra = P.spot_cover * ha;
+                    rs = P.spot_cover * hs;
+                } else {
+                    ra = std::min(P.spot_size * ha / e2, 0.95 * ha);
+                    rs = std::min(P.spot_size * hs * e2, 0.95 * hs);
+                }
+                const double shoulder = P.spot_raise ? 0.85 : 1.0;
+                const int N = P.spot_sides;
+                const double phase = 2 * M_PI * rng.next() / N;
+                std::vector<V3> rim(N), off(N), sh(N);
+                // width: the smallest diameter of the rings round the peak's axis, measured on
+                // the placed vertices (a rim vertex pushed out of a crotch moves a little)
+                double width = 1e30;
+                for (int k = 0; k < N; ++k) {
+                    const double phi = phase + 2 * M_PI * k / N;
+                    off[k] = add(mul(q.a, ra * std::cos(phi)), mul(q.s, rs * std::sin(phi)));
+                    rim[k] = field.outside(add(q.c, off[k]));
+                    const V3 d = sub(rim[k], q.c);
+                    const double lat = norm(sub(d, mul(q.n, dot(d, q.n))));
+                    width = std::min(width, 2 * std::min(lat, shoulder * norm(off[k])));
+                }
+                double H = P.spot_height * size;
+                if (H > 2 * width) {
+                    H = 2 * width;
+                    ++part.clamped;
+                }
+                f.height = float(H);
+                f.width = float(width);
+                part.max_aspect = std::max(part.max_aspect, width > 0 ? H / width : 0);
+                const auto col = shade(P.feature, bright);
+                const V3 peak = add(q.c, mul(q.n, H));
+                for (int k = 0; k < N; ++k)
+                    sh[k] = P.spot_raise ? field.outside(add(add(q.c, mul(off[k], shoulder)), mul(q.n, P.raise_fraction * H)))
+                                         : rim[k];
+                for (int k = 0; k < N; ++k) {
+                    const int k1 = (k + 1) % N;
+                    if (P.spot_raise) {
+                        const V3 mid = mul(add(add(rim[k], rim[k1]), add(sh[k], sh[k1])), 0.25);
+                        const V3 want = unit(add(sub(mid, q.c), mul(q.n, 0.25 * size)), q.n);
+                        part.quad(rim[k], rim[k1], sh[k1], sh[k], want, shade(P.feature, bright * 0.85));
+                        part.tri(sh[k], sh[k1], peak, q.n, col);
+                    } else {
+                        part.tri(rim[k], rim[k1], peak, q.n, col);
+                    }
+                }
+                f.triangle_count = uint32_t(part.tris - f.first_triangle);
+                part.features.push_back(f);
+            } else {
+                const auto& ps = flow.trails[sm.trail].points;
+                const double v0 = ps[sm.point].v;
+                const double L = P.ribbon_segment * spacing;
+                for (int layer = 0; layer < P.layers; ++layer) {
+                    BarkFeature f;
+                    f.type = BarkType::ribbon;
+                    f.trail = sm.trail;
+                    f.point = sm.point;
+                    f.quad = uint32_t(i);
+                    f.layer = uint32_t(layer);
+                    f.first_triangle = uint32_t(part.tris);
+                    f.first_node = uint32_t(part.nodes.size() / 3);
+                    const double H = P.ribbon_height * size * (layer + 1) / P.layers;
+                    const double W = P.ribbon_width * w * (1 - 0.4 * layer / P.layers);
+                    f.height = float(H);
+                    f.width = float(W);
+                    const int m = P.ribbon_segments, mmin = (m + 1) / 2;
+                    const int n_up = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
+                    const int n_dn = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
+                    // centreline: walk down then up from the particle; nodes[k] with normal and side
+                    struct Node {
+                        V3 x, n, s;
+                    };
+                    std::vector<Node> down_nodes, up_nodes;
+                    const double theta0 = tw * 0.5 * (2 * rng.next() - 1);
+                    for (int dir = -1; dir <= 1; dir += 2) {
+                        auto& out = dir < 0 ? down_nodes : up_nodes;
+                        const int count = dir < 0 ? n_dn : n_up;
+                        V3 x = q.c, n = q.n;
+                        double theta = theta0, v = v0;
+                        for (int k = 0; k < count; ++k) {
+                            if (v + dir * L < ps.front().v || v + dir * L > ps.back().v) break;  // trail's end
+                            const V3 axis = trail_dir(ps, v + dir * 0.5 * L, 0.5 * L, q.a);
+                            const V3 a = tangent(axis, n, q.a);
+                            const V3 s = cross(a, n);
+                            const V3 d = add(mul(a, std::cos(theta)), mul(s, std::sin(theta)));
+                            V3 ny;
+                            const V3 y = field.project_n(add(x, mul(d, dir * L)), 3, ny, 2e-4 * scale);
+                            // where the surface turns the projected step off the growth axis by
+                            // more than the twist bound (a crotch, a tip cap) the ribbon ends
+                            const V3 nm = unit(add(n, ny), ny);
+                            const V3 a2 = tangent(axis, nm, a), seg = tangent(sub(y, x), nm, a);
+                            if (std::fabs(dot(a2, seg)) < std::cos(tw + 1.0 * M_PI / 180)) break;
+                            part.max_twist = std::max(part.max_twist, std::fabs(theta));
+                            x = y;
+                            n = ny;
+                            out.push_back({x, n, V3{}});
+                            v += dir * L;
+                            theta = std::clamp(theta + tw * 0.5 * (2 * rng.next() - 1), -tw, tw);
+                        }
+                    }
+                    std::vector<Node> line(down_nodes.rbegin(), down_nodes.rend());
+                    line.push_back({q.c, q.n, V3{}});
+                    line.insert(line.end(), up_nodes.begin(), up_nodes.end());
+                    if (line.size() < 2) continue;  // a trail too short for a segment
+                    // sides from the centreline's own direction (the strip follows its twist)
+                    for (size_t k = 0; k < line.size(); ++k) {
+                        const V3 d = sub(line[std::min(k + 1, line.size() - 1)].x, line[k > 0 ? k - 1 : 0].x);
+                        line[k].s = cross(tangent(d, line[k].n, q.a), line[k].n);
+                    }
+                    const double dark = 0.7 + 0.3 * (layer + 1) / P.layers;
+                    const auto top = shade(P.feature, bright * dark), wall = shade(P.feature, bright * dark * 0.8);
+                    std::vector<std::array<V3, 4>> xs(line.size());  // BL, TL, TR, BR
+                    for (size_t k = 0; k < line.size(); ++k) {
+                        const Node& nd = line[k];
+                        const V3 bl = field.outside(sub(nd.x, mul(nd.s, 0.5 * W)));
+                        const V3 br = field.outside(add(nd.x, mul(nd.s, 0.5 * W)));
+                        xs[k] = {bl, field.outside(add(sub(nd.x, mul(nd.s, 0.5 * W)), mul(nd.n, H))),
+                                 field.outside(add(add(nd.x, mul(nd.s, 0.5 * W)), mul(nd.n, H))), br};
+                        for (int c3 = 0; c3 < 3; ++c3) part.nodes.push_back(float(nd.x[c3]));
+                    }
+                    f.node_count = uint32_t(line.size());
+                    f.centre_node = uint32_t(down_nodes.size());
+                    for (size_t k = 0; k + 1 < line.size(); ++k) {
+                        const auto &A = xs[k], &B = xs[k + 1];
+                        const V3 n = unit(add(line[k].n, line[k + 1].n), q.n);
+                        const V3 s = unit(add(line[k].s, line[k + 1].s), q.s);
+                        part.quad(A[1], A[2], B[2], B[1], n, top);
+                        part.quad(A[0], A[1], B[1], B[0], mul(s, -1), wall);
+                        part.quad(A[3], A[2], B[2], B[3], s, wall);
+                    }
+                    const V3 ax0 = unit(sub(line.front().x, line[1].x), mul(q.a, -1));
+                    const V3 ax1 = unit(sub(line.back().x, line[line.size() - 2].x), q.a);
+                    part.quad(xs.front()[0], xs.front()[1], xs.front()[2], xs.front()[3], ax0, wall);
+                    part.quad(xs.back()[0], xs.back()[1], xs.back()[2], xs.back()[3], ax1, wall);
+                    f.triangle_count = uint32_t(part.tris - f.first_triangle);
+                    part.features.push_back(f);
+                }
+            }
+        }
+    });
+
+    // ---- assemble: quads, then the parts in order (fixed offsets, filled in parallel) ----
+    BarkResult res;
+    res.quads = S;
+    const size_t np = parts.size();
+    std::vector<size_t> voff(np + 1, 4 * S), toff(np + 1, 2 * S), noff(np + 1, 0);
+    for (size_t c = 0; c < np; ++c) {
+        voff[c + 1] = voff[c] + parts[c].pos.size() / 3;
+        toff[c + 1] = toff[c] + parts[c].idx.size() / 3;
+        noff[c + 1] = noff[c] + parts[c].nodes.size();
+    }
+    TriMesh& m = res.mesh;
+    m.positions.resize(3 * voff[np]);
+    m.normals.resize(3 * voff[np]);
+    m.indices.resize(3 * toff[np]);
+    res.rgb.resize(3 * voff[np]);
+    res.nodes.resize(noff[np]);
+    for_chunks([&](size_t, size_t b, size_t e) {
+        for (size_t i = b; i < e; ++i) {
+            const Quad& q = quads[i];
+            const V3 corners[4] = {add(q.c, add(mul(q.s, -q.left), mul(q.a, -q.down))),
+                                   add(q.c, add(mul(q.s, q.right), mul(q.a, -q.down))),
+                                   add(q.c, add(mul(q.s, q.right), mul(q.a, q.up))),
+                                   add(q.c, add(mul(q.s, -q.left), mul(q.a, q.up)))};
+            const double bright =
+                1 + P.jitter * (2 * u01(hash3(P.seed, samples[i].trail, samples[i].point, 2)) - 1);
+            const auto col = shade(P.background, bright);
+            for (int v = 0; v < 4; ++v)
+                for (int k = 0; k < 3; ++k) {
+                    m.positions[12 * i + 3 * v + k] = float(corners[v][k]);
+                    m.normals[12 * i + 3 * v + k] = float(q.n[k]);
+                    res.rgb[12 * i + 3 * v + k] = col[k];
+                }
+            const uint32_t tri[6] = {0, 1, 2, 0, 2, 3};
+            for (int t = 0; t < 6; ++t) m.indices[6 * i + t] = uint32_t(4 * i) + tri[t];
+        }
+    });
+    auto copy_part = [&](size_t c) {
+        const Part& p = parts[c];
+        std::copy(p.pos.begin(), p.pos.end(), m.positions.begin() + 3 * voff[c]);
+        std::copy(p.nrm.begin(), p.nrm.end(), m.normals.begin() + 3 * voff[c]);
+        std::copy(p.rgb.begin(), p.rgb.end(), res.rgb.begin() + 3 * voff[c]);
+        std::copy(p.nodes.begin(), p.nodes.end(), res.nodes.begin() + noff[c]);
+        for (size_t k = 0; k < p.idx.size(); ++k) m.indices[3 * toff[c] + k] = uint32_t(voff[c]) + p.idx[k];
+    };
+    if (P.threads)
+        tbb::parallel_for(size_t(0), np, copy_part);
+    else
+        for (size_t c = 0; c < np; ++c) copy_part(c);
+    double sw = 0, sh = 0;
+    for (size_t i = 0; i < S; ++i) {
+        sw += quads[i].left + quads[i].right;
+        sh += quads[i].down + quads[i].up;
+        st.probes += valid[i];
+        st.coverage += covered[i];
+    }
+    for (size_t c = 0; c < np; ++c) {
+        const Part& p = parts[c];
+        for (auto f : p.features) {
+            f.first_triangle += uint32_t(toff[c]);
+            f.first_node += uint32_t(noff[c] / 3);
+            res.features.push_back(f);
+        }
+        st.max_spot_aspect = std::max(st.max_spot_aspect, p.max_aspect);
+        st.max_twist_deg = std::max(st.max_twist_deg, p.max_twist * 180 / M_PI);
+        st.clamped_spots += p.clamped;
+        st.decorated += p.decorated;
+    }
+    for (size_t k = 0; k < res.features.size(); ++k) {
+        const auto& f = res.features[k];
+        if (f.type == BarkType::spotted)
+            ++st.spots;
+        else
+            ++st.ribbon_layers;
+        if (f.type == BarkType::ribbon && (k == 0 || res.features[k - 1].quad != f.quad)) ++st.ribbons;
+    }
+    st.coverage = st.probes ? st.coverage / double(st.probes) : 0;
+    st.mean_width = S ? sw / double(S) : 0;
+    st.mean_height = S ? sh / double(S) : 0;
+    st.vertices = m.vertex_count();
+    st.triangles = m.triangle_count();
+    st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    if (stats_out) *stats_out = st;
+    return res;
+}
+
+// ---- presets ----
+
+namespace {
+
+struct Preset {
+    const char* name;
+    BarkType type;
+    double density0, density1;  // young, old
+    double height0, height1;    // spot_height / ribbon_height, young, old
+    double size_or_width;       // spot_size / ribbon_width
+    double elongation;          // spots
+    bool raise;                 // spots
+    double twist;               // ribbons, degrees
+    int layers1;                // ribbons: layers when old (1 when young)
+    int segments0, segments1;   // ribbons
+    Rgb bg0, bg1, fg;
+};
+
+const Preset kPresets[] = {
+    {"quaking-aspen", BarkType::spotted, 0.05, 0.35, 0.08, 0.5, 0.55, 1.3, false, 0, 1, 1, 1,
+     {200, 214, 182}, {170, 172, 160}, {40, 36, 32}},
+    {"paper-birch", BarkType::spotted, 0.04, 0.25, 0.05, 0.3, 0.5, 3.0, false, 0, 1, 1, 1,
+     {238, 235, 226}, {222, 218, 208}, {45, 35, 30}},
+    {"red-alder", BarkType::spotted, 0.15, 0.7, 0.05, 0.25, 0.9, 1.0, true, 0, 1, 1, 1,
+     {112, 112, 106}, {92, 92, 88}, {196, 196, 186}},
+    {"sugar-maple", BarkType::ribbon, 0.1, 0.6, 0.08, 0.5, 0.6, 1, false, 10, 3, 1, 3,
+     {74, 58, 46}, {58, 44, 36}, {134, 118, 102}},
+    {"white-oak", BarkType::ribbon, 0.1, 0.65, 0.08, 0.45, 0.7, 1, false, 15, 3, 1, 2,
+     {86, 82, 76}, {70, 66, 62}, {170, 164, 152}},
+    {"eastern-redcedar", BarkType::ribbon, 0.2, 0.9, 0.06, 0.35, 0.45, 1, false, 6, 3, 2, 5,
+     {96, 60, 44}, {80, 50, 38}, {146, 88, 62}},
+    {"coast-redwood", BarkType::ribbon, 0.3, 1.0, 0.1, 0.7, 0.6, 1, false, 5, 4, 2, 5,
+     {100, 48, 32}, {84, 40, 28}, {156, 78, 52}},
+    {"white-mulberry", BarkType::ribbon, 0.1, 0.6, 0.06, 0.4, 0.55, 1, false, 20, 2, 1, 3,
+     {112, 82, 56}, {96, 70, 48}, {168, 126, 84}},
+    {"lombardy-poplar", BarkType::ribbon, 0.08, 0.55, 0.06, 0.45, 0.6, 1, false, 8, 2, 2, 4,
+     {64, 62, 58}, {50, 48, 46}, {108, 104, 98}},
+    {"douglas-fir", BarkType::ribbon, 0.15, 0.8, 0.1, 0.8, 0.65, 1, false, 10, 3, 1, 3,
+     {64, 42, 32}, {50, 34, 26}, {116, 74, 52}},
+};
+
+Rgb lerp(const Rgb& a, const Rgb& b, double t) {
+    auto l = [&](uint8_t x, uint8_t y) { return uint8_t(std::lround(x + (y - x) * t)); };
+    return {l(a.r, b.r), l(a.g, b.g), l(a.b, b.b)};
+}
+
+BarkParams from_preset(const Preset& p, double age) {
+    const double t = std::clamp(age, 0.0, 1.0);
+    BarkParams b;
+    b.type = p.type;
+    b.density = p.density0 + (p.density1 - p.density0) * t;
+    b.background = lerp(p.bg0, p.bg1, t);
+    b.feature = p.fg;
+    if (p.type == BarkType::spotted) {
+        b.spot_height = p.height0 + (p.height1 - p.height0) * t;
+        b.spot_size = p.size_or_width;
+        b.spot_elongation = p.elongation;
+        b.spot_raise = p.raise;
+    } else {
+        b.ribbon_height = p.height0 + (p.height1 - p.height0) * t;
+        b.ribbon_width = p.size_or_width;
+        b.max_twist_deg = p.twist;
+        b.layers = 1 + int(std::lround((p.layers1 - 1) * t));
+        b.ribbon_segments = p.segments0 + int(std::lround((p.segments1 - p.segments0) * t));
+    }
+    return b;
+}
+
+}  // namespace
+
+BarkParams bark_params_for(const std::string& species, double age) {
+    for (const auto& p : kPresets)
+        if (species == p.name) return from_preset(p, age);
+    throw std::invalid_argument("bark: unknown species '" + species + "'");
+}
+
+BarkParams bark_params_for(BarkType type, double age) {
+    const Preset generic_spotted{"", BarkType::spotted, 0.05, 0.4, 0.08, 0.5, 0.6, 1.0, false, 0, 1, 1, 1,
+                                 {190, 188, 178}, {160, 158, 150}, {50, 44, 38}};
+    const Preset generic_ribbon{"", BarkType::ribbon, 0.1, 0.7, 0.08, 0.5, 0.6, 1, false, 10, 3, 1, 3,
+                                {80, 64, 52}, {64, 50, 40}, {136, 120, 104}};
+    return from_preset(type == BarkType::spotted ? generic_spotted : generic_ribbon, age);
+}
+
+std::vector<std::string> bark_species() {
+    std::vector<std::string> out;
+    for (const auto& p : kPresets) out.push_back(p.name);
+    return out;
+}
+
+}  // namespace cambium::bark

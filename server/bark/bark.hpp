@@ -1,0 +1,185 @@
+// Geometric bark (issue 8; seed 000 section 4, Hart & Baker, Figs 7-8): polygons attached
+// to the particles of the flow (server/flow), in two phases.
+//
+// Phase 1, background. Each trail is sampled along its arc, a sample every
+// sample_spacing (paper units times the flow's scale; 0.1, the ring spacing, by default).
+// Each sample gets a quadrilateral (two triangles, its own four vertices: flat shaded) in
+// the tangent plane at its trail point (which is on the surface): normal n = the field's
+// normalized gradient (outward), growth axis a = the trail's direction there made tangent,
+// side s = a x n. Sizing rule: along the axis the quad reaches overlap / 2 of the distance
+// to the previous and to the next sample of its trail; to each side it reaches overlap / 2
+// of the gap to the nearest sample of another trail on that side (samples of other
+// particles within 0.6 x the larger of sample_spacing and the two along-trail distances
+// along the axis, more to the side than along the normal, at least 0.25 sample_spacing and
+// at most max_gap away); a side with no such neighbour takes the other side's gap, or
+// sample_spacing. Together the quads cover the surface the trails
+// pass over; BarkStats::coverage measures it on probe points: a point at a random tangent
+// offset from each sample's trail point (uniform in the ellipse of semi-axes 1.5 x its
+// quad's extents along a and s), projected onto the surface by Newton steps (probes that
+// do not converge onto it are dropped), is covered when it lies within some quad's
+// rectangle (and within half the quad's size of its plane).
+//
+// Phase 2, foreground. A sample carries a feature when hash(seed, trail, point) / 2^64 <
+// density (splitmix64; no global state), so the count is binomial(samples, density).
+// Feature sizes are relative to the sample's quad: size = sqrt(width x height).
+//  * spotted: a fan of spot_sides triangles, the rim an ellipse in the quad's plane (semi-
+//    axes spot_size times the quad's smaller half extents, stretched round the limb by
+//    sqrt(spot_elongation) and shrunk along it by the same), the peak spot_height x size
+//    above the centre along n. The peak's height is clamped to at most twice the spot's
+//    width (the rim's smallest diameter): height-to-width <= 2:1. spot_raise: the whole spot
+//    raised and enlarged (rim at spot_cover of the quad's half extents, a shoulder ring at
+//    0.85 of the rim raised raise_fraction of the height, then the peak; the width is then
+//    the shoulder's smallest diameter): alder-like plates rather than aspen/birch lenticels.
+//  * ribbon: `layers` strips, each a centreline of nodes on the surface from the particle
+//    up and down the trail, up to ribbon_segments segments each way (a random count in
+//    [ceil(m/2), m] per layer and way), segment length ribbon_segment x sample_spacing. A
+//    segment's direction is the trail's direction at that arc length (tangent at the node)
+//    rotated round n by a twist angle that does a clamped random walk, |twist| <= max_twist_deg
+//    (steps up to max_twist_deg / 2). Each node is projected onto the surface. Layer l
+//    (0 = lowest) stands (l + 1) / layers x ribbon_height x size above the surface and is
+//    ribbon_width x width x (1 - 0.4 l / layers) wide: a top strip and two side walls down to
+//    the surface per segment (6 triangles) and a cap at each end (2 x 2). A layer ends early
+//    at its trail's ends, and where the surface turns a projected step off the growth axis
+//    by more than max_twist_deg + 1 (in a crotch, on a tip cap): so every segment is within
+//    the twist bound of the trail's chord over the same arc length (the growth axis), both
+//    made tangent with the mean of the two nodes' normals.
+// A feature's base vertices (rim, wall feet) lie in the tangent plane, pushed out onto the
+// surface where that plane dips inside it (in a crotch), so every feature vertex is on or
+// above the surface, and at most its height (plus the tangent plane's sagitta) above it.
+//
+// Mesh layout (BarkResult): background quads first, quad q = vertices 4q..4q+3 (counter-
+// clockwise round n) and triangles 2q, 2q+1; then the features in sample order, each
+// facet (a fan triangle, or a quadrilateral of two triangles: ribbon strips, walls, caps,
+// raised spots' skirts) with its own vertices and flat normal (faceted). rgb: 3 bytes per
+// vertex. normals per vertex (flat: equal for a facet's vertices).
+//
+// Polygon limit: estimate_polygons() counts the samples (one pass over the trail points)
+// and returns 2 per sample plus density x the triangles of one feature (a spot's exact
+// count; a ribbon's expected count, its random lengths at their mean: ribbons cut short at
+// trails' ends or by the twist bound make the actual count lower, the binomial feature
+// count can make it a little higher); make_bark throws std::length_error (message "bark:
+// estimated N triangles exceed the limit M") when it exceeds params.max_triangles, before
+// building anything.
+//
+// Species and age (bark_params_for): presets for proto/species.json's species, age in
+// [0, 1] from smooth young bark (density and heights low, few ribbon layers, young
+// colours) to heavily textured old bark. Colours (Little 1994 as the paper uses it):
+//   quaking-aspen    pale green-white (young greener, old greyer), black lenticel spots
+//   paper-birch      chalk white, dark brown-black lenticels stretched round the stem
+//   red-alder        smooth grey, raised near-covering grey-white lichen-like plates
+//   sugar-maple      grey-brown plates/ribbons over dark brown furrows
+//   white-oak        ash-grey scaly ribbons over dark grey
+//   eastern-redcedar red-brown fibrous strips over dark brown, long, many layers
+//   coast-redwood    red-brown thick fibrous ribbons, the most layers, over dark red-brown
+//   white-mulberry   orange-tan twisted ribbons over brown
+//   lombardy-poplar  dark grey ridges over grey-black furrows
+//   douglas-fir      corky red-brown ridges over dark brown, tall
+//
+// Determinism: the result depends only on the inputs and params.seed (threads write
+// fixed chunks, concatenated in order), so the same inputs give the same bytes.
+//
+// Contract: make_bark takes the field program the flow ran on and its result, and params in
+// range (asserted: caller mistakes); it throws std::length_error for the polygon limit
+// and std::invalid_argument from bark_params_for for an unknown species. Thread safe (no
+// shared state).
+#pragma once
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/trimesh.hpp"
+#include "flow/flow.hpp"
+#include "model/field_program.hpp"
+
+namespace cambium::bark {
+
+enum class BarkType { spotted, ribbon };
+
+struct Rgb {
+    uint8_t r = 0, g = 0, b = 0;
+};
+
+struct BarkParams {
+    BarkType type = BarkType::spotted;
+    uint64_t seed = 1;
+    // phase 1
+    double sample_spacing = 0.1;  // paper units (x flow scale): arc spacing of samples on a trail
+    double overlap = 1.25;        // quad extents = overlap x half the gaps (>= 1 to tile)
+    double max_gap = 0.15;        // paper units: gaps to other trails beyond this are not bridged
+                                  //   (the flow's max_link: neighbours in a loop are closer)
+    // phase 2
+    double density = 0.3;  // fraction of samples with a feature, [0, 1]
+    // spotted
+    double spot_size = 0.6;        // rim semi-axes / the quad's smaller half extents
+    double spot_height = 0.3;      // peak height in quad sizes (clamped: height <= 2 x width)
+    double spot_elongation = 1;    // round the limb / along it
+    int spot_sides = 8;
+    bool spot_raise = false;       // raise and enlarge the whole spot
+    double spot_cover = 0.95;      // spot_raise: rim / quad half extents
+    double raise_fraction = 0.6;   // spot_raise: shoulder height / peak height
+    // ribbon
+    double ribbon_width = 0.5;     // lowest layer's width / quad width
+    double ribbon_height = 0.3;    // top layer's height in quad sizes
+    int ribbon_segments = 3;       // at most this many segments each way from the particle
+    double ribbon_segment = 1.0;   // segment length / sample_spacing
+    double max_twist_deg = 10;     // bound of the twist from the growth axis
+    int layers = 2;
+    // colours (per quad / feature jittered by +-jitter in brightness)
+    Rgb background{200, 200, 190}, feature{60, 50, 40};
+    double jitter = 0.08;
+    size_t max_triangles = 4000000;
+    bool threads = true;  // TBB over fixed chunks (same result either way)
+};
+
+// One feature part: a spot, or one layer of a ribbon.
+struct BarkFeature {
+    BarkType type = BarkType::spotted;
+    uint32_t trail = 0, point = 0;  // trail index in FlowResult::trails, point index
+    uint32_t quad = 0;              // its background quad
+    uint32_t layer = 0;             // ribbon layer (0 = lowest)
+    uint32_t first_triangle = 0, triangle_count = 0;  // its triangles in the mesh
+    uint32_t first_node = 0, node_count = 0;          // ribbon: centreline in BarkResult::nodes,
+    uint32_t centre_node = 0;                         //   node k at arc v + (k - centre_node) x
+                                                      //   segment length of the particle's trail
+    float height = 0, width = 0;    // peak / layer height above the surface, smallest width
+};
+
+struct BarkResult {
+    TriMesh mesh;                      // positions, normals (flat), indices; no texcoords
+    std::vector<uint8_t> rgb;          // 3 per vertex
+    size_t quads = 0;                  // background quads (the first 4 x quads vertices)
+    std::vector<BarkFeature> features; // in sample order
+    std::vector<float> nodes;          // ribbon centrelines on the surface, xyz
+};
+
+struct BarkStats {
+    size_t samples = 0;        // = background quads
+    size_t decorated = 0;      // samples with a feature
+    size_t spots = 0, ribbons = 0, ribbon_layers = 0;  // ribbons: samples with >= 1 layer (a layer
+                                                       //   needs one segment of its trail)
+    size_t estimate = 0;       // estimate_polygons()
+    size_t vertices = 0, triangles = 0;
+    double coverage = 0;       // fraction of probes covered by a quad (header comment)
+    size_t probes = 0;
+    double mean_width = 0, mean_height = 0;  // quads' world extents
+    double max_spot_aspect = 0;              // height / width over spots
+    double max_twist_deg = 0;                // largest |twist| used
+    size_t clamped_spots = 0;                // spots whose height the 2:1 rule clamped
+    double seconds = 0;
+};
+
+// Triangles make_bark would make (the expected count: header comment). O(trail points).
+size_t estimate_polygons(const flow::FlowResult& flow, const BarkParams& params);
+
+BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& flow, const BarkParams& params,
+                     BarkStats* stats = nullptr);
+
+// Presets (header comment). species: a proto/species.json name; age in [0, 1] (clamped).
+BarkParams bark_params_for(const std::string& species, double age);
+// The generic young-to-old preset of a bark type (grey-brown colours).
+BarkParams bark_params_for(BarkType type, double age);
+// The species bark_params_for knows.
+std::vector<std::string> bark_species();
+
+}  // namespace cambium::bark
