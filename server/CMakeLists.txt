@@ -1,5 +1,6 @@
 # One folder per layer; each is a static library that links only to the layers before it:
-#   core -> spec -> skeleton -> model -> compute -> (flow) -> mesh -> encode -> engine -> cache -> http (-> cambiumd)
+#   core -> spec -> skeleton -> model -> compute -> (flow -> bark) -> mesh -> (volume) -> encode -> (preview)
+#   -> engine -> cache -> http (-> cambiumd)
 #   lsystem, species (core only; used by spec)
 add_library(cambium_core INTERFACE)
 target_include_directories(cambium_core INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
