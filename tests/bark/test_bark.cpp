@@ -17,6 +17,7 @@
 #include "flow/flow.hpp"
 #include "kernels/field_host.h"
 #include "model/field_program.hpp"
+#include "preview/preview.hpp"
 #include "skeleton/skeleton.hpp"
 #include "support/mesh_check.hpp"
 #include "support/random_tree.hpp"
@@ -551,4 +552,49 @@ TEST(Bark, Presets) {
     bark::make_bark(r.prog, r.res, bark::bark_params_for("sugar-maple", 1), &so);
     std::printf("sugar-maple young %zu triangles, old %zu\n", sy.triangles, so.triangles);
     EXPECT_LT(sy.triangles, so.triangles);
+}
+
+// "Ribbons may hide the background completely" (issue 8 item 2): the bark alone, rendered
+// with the background quads blue and the features red (the CPU rasteriser, vertex
+// colours), seen square-on to the trunk between the ring and the junction: old redwood's
+// fibrous strips leave almost no blue (measured 0.5%); a young maple most of it (75%).
+TEST(Bark, OldRedwoodRibbonsHideTheBackground) {
+    const auto& r = two_branch();
+    auto visible_background = [&](bark::BarkParams p, const char* name) {
+        p.background = {0, 0, 255};
+        p.feature = {255, 0, 0};
+        p.jitter = 0;
+        bark::BarkResult b = bark::make_bark(r.prog, r.res, p);
+        b.mesh.colors = b.rgb;
+        preview::View v;
+        v.width = 200;
+        v.height = 300;
+        v.supersample = 1;
+        v.use_frame = true;
+        v.frame_lo = {-0.45f, -0.45f, 0.6f};
+        v.frame_hi = {0.45f, 0.45f, 1.5f};
+        v.margin = 0;
+        v.azimuth_deg = 200;  // away from the lateral (+x)
+        v.elevation_deg = 0;
+        v.ambient = 0.6f;
+        v.specular = 0;
+        v.cull_back_faces = false;
+        const preview::Image im = preview::render(b.mesh, v);
+        size_t blue = 0, red = 0;
+        // the middle half of the trunk's width (square-on to the surface), rows 10% to 75%
+        // down the view (clear of the bottom, where the bark starts above the flow's ring)
+        for (int y = im.height / 10; y < im.height * 3 / 4; ++y)
+            for (int x = im.width * 3 / 8; x < im.width * 5 / 8; ++x) {
+                const preview::Rgb c = im.at(x, y);
+                if (c.b > c.r + 40) ++blue;
+                else if (c.r > c.b + 40) ++red;
+            }
+        const double f = blue + red ? double(blue) / double(blue + red) : 1.0;
+        std::printf("%s: background visible on %.1f%% of the bark's pixels (%zu blue, %zu red)\n", name, 100 * f, blue,
+                    red);
+        EXPECT_GT(blue + red, 3000u) << name;
+        return f;
+    };
+    EXPECT_LT(visible_background(bark::bark_params_for("coast-redwood", 1.0), "coast-redwood, age 1"), 0.03);
+    EXPECT_GT(visible_background(bark::bark_params_for("sugar-maple", 0.2), "sugar-maple, age 0.2"), 0.3);
 }
