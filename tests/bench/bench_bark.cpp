@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "core/process_tuning.hpp"
 #include "bark/bark.hpp"
 #include "bench_util.hpp"
 #include "compute/runtime.hpp"
@@ -64,6 +65,7 @@ bool write_obj(const std::string& path, const bark::BarkResult& b) {
 }  // namespace
 
 int main(int argc, char** argv) {
+    cambium::enable_huge_pages(argv);  // as cambiumd does (core/process_tuning.hpp); CAMBIUM_HUGE_PAGES=0: without
     int n = 1000, seed = 1, repeat = 1;
     double age = 1.0;
     std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
