@@ -31,23 +31,10 @@ inline void render_samples8(const float* o, const float* d, float t0, float dt, 
     vstore8(f, 0, g);
 }
 
-/* Output and central-difference gradient at p, the seven samples as one float8 (as
- * flow_stencil in flow.cl). */
-inline float render_stencil(float px, float py, float pz, float eps, __global const float* prims,
-                            __global const uint* list, uint b0, uint b1, uint combine, float band,
-                            float* g)
-{
-    const float8 sx = (float8)(1, -1, 0, 0, 0, 0, 0, 0);
-    const float8 sy = (float8)(0, 0, 1, -1, 0, 0, 0, 0);
-    const float8 sz = (float8)(0, 0, 0, 0, 1, -1, 0, 0);
-    const float8 f = program_field_8((float8)(px) + sx * eps, (float8)(py) + sy * eps,
-                                     (float8)(pz) + sz * eps, prims, list, b0, b1, combine, band);
-    const float inv = 0.5f / eps;
-    g[0] = (f.s0 - f.s1) * inv;
-    g[1] = (f.s2 - f.s3) * inv;
-    g[2] = (f.s4 - f.s5) * inv;
-    return f.s6;
-}
+#include "stencil8.inc"
+
+/* The stencil the per-item math calls (kernels/stencil8.inc). */
+#define render_stencil cm_stencil8
 
 #include "render_math.inc"
 

@@ -30,7 +30,6 @@
 
 using namespace cambium;
 using bench::median;
-using bench::run_capture;
 
 
 int main(int argc, char** argv) {
@@ -94,21 +93,9 @@ int main(int argc, char** argv) {
         doc = test::random_tree(uint64_t(random_seed), o);
         what = "random tree seed " + std::to_string(random_seed);
         spec_file = "random";
-    } else if (!spec_file.empty()) {
-        std::ifstream f(spec_file);
-        std::stringstream ss;
-        ss << f.rdbuf();
-        doc = nlohmann::json::parse(ss.str());
-        what = spec_file;
     } else {
-        const std::string skel =
-            run_capture("python3 " + gen + " " + std::to_string(n) + " --seed " + std::to_string(seed));
-        if (skel.empty()) {
-            std::fprintf(stderr, "cannot run %s\n", gen.c_str());
-            return 1;
-        }
-        doc["skeleton"] = nlohmann::json::parse(skel);
-        what = "gen_tree " + std::to_string(n) + " seed " + std::to_string(seed);
+        doc = bench::tree_doc(spec_file, gen, n, seed, &what);
+        if (doc.is_null()) return 1;
     }
     if (model_set || spec_file.empty() || !doc.contains("model")) doc["model"] = {{"type", model}};
     const auto sp = spec::parse(doc);
