@@ -1,12 +1,12 @@
 # One folder per layer; each is a static library that links only to the layers before it:
 #   core -> spec -> skeleton -> model -> compute -> (flow -> bark) -> mesh -> (volume) -> encode -> (preview)
-#   -> engine -> cache -> http (-> cambiumd)
+#   -> engine -> cache -> batch -> http (-> cambiumd)
 #   lsystem, species (core only; used by spec)
 add_library(cambium_core INTERFACE)
 target_include_directories(cambium_core INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cambium_core INTERFACE nlohmann_json::nlohmann_json)
 
-foreach(layer lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache http cambiumd)
+foreach(layer lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache batch http cambiumd)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)
     add_subdirectory(${layer})
   endif()

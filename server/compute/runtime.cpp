@@ -106,23 +106,75 @@ std::vector<DeviceInfo> list_devices() {
     return out;
 }
 
+namespace {
+std::string available(const std::vector<DeviceInfo>& devices) {
+    std::string have;
+    for (const auto& d : devices)
+        have += "\n  [" + std::to_string(d.platform_index) + "." + std::to_string(d.device_index) + "] " + d.platform +
+                " / " + d.device;
+    return have.empty() ? std::string(" none (is pocl-opencl-icd installed?)") : have;
+}
+}  // namespace
+
 std::shared_ptr<Runtime> Runtime::create(const Selector& sel) {
     configure_kernel_cache();
     const auto devices = list_devices();
-    const DeviceInfo* chosen = nullptr;
     for (const auto& d : devices)
-        if (selects(sel.platform, d.platform_index, d.platform) && selects(sel.device, d.device_index, d.device)) {
-            chosen = &d;
-            break;
+        if (selects(sel.platform, d.platform_index, d.platform) && selects(sel.device, d.device_index, d.device))
+            return open(d);
+    throw std::runtime_error("no OpenCL device matches platform '" + sel.platform + "' device '" + sel.device +
+                             "'; available:" + available(devices));
+}
+
+std::vector<std::shared_ptr<Runtime>> Runtime::create_all(const Selector& sel) {
+    configure_kernel_cache();
+    const auto devices = list_devices();
+    std::vector<std::string> wants;
+    if (!sel.device.empty() && lower(trim(sel.device)) != "all") {
+        std::string item;
+        for (char c : sel.device + ",") {
+            if (c != ',') {
+                item += c;
+                continue;
+            }
+            while (!item.empty() && std::isspace((unsigned char)item.front())) item.erase(item.begin());
+            item = trim(item);
+            if (!item.empty()) wants.push_back(item);
+            item.clear();
         }
-    if (!chosen) {
-        std::string have;
-        for (const auto& d : devices)
-            have += "\n  [" + std::to_string(d.platform_index) + "." + std::to_string(d.device_index) + "] " +
-                    d.platform + " / " + d.device;
-        throw std::runtime_error("no OpenCL device matches platform '" + sel.platform + "' device '" + sel.device +
-                                 "'; available:" + (have.empty() ? std::string(" none (is pocl-opencl-icd installed?)") : have));
     }
+    std::vector<std::shared_ptr<Runtime>> out;
+    std::vector<bool> taken(devices.size(), false);
+    auto take = [&](size_t i) {
+        if (taken[i]) return;
+        taken[i] = true;
+        out.push_back(open(devices[i]));
+    };
+    if (wants.empty()) {
+        for (size_t i = 0; i < devices.size(); ++i)
+            if (selects(sel.platform, devices[i].platform_index, devices[i].platform)) take(i);
+    } else {
+        for (const std::string& w : wants) {
+            bool any = false;
+            for (size_t i = 0; i < devices.size(); ++i)
+                if (selects(sel.platform, devices[i].platform_index, devices[i].platform) &&
+                    selects(w, devices[i].device_index, devices[i].device)) {
+                    take(i);
+                    any = true;
+                }
+            if (!any)
+                throw std::runtime_error("no OpenCL device matches platform '" + sel.platform + "' device '" + w +
+                                         "'; available:" + available(devices));
+        }
+    }
+    if (out.empty())
+        throw std::runtime_error("no OpenCL device matches platform '" + sel.platform + "'; available:" +
+                                 available(devices));
+    return out;
+}
+
+std::shared_ptr<Runtime> Runtime::open(const DeviceInfo& di) {
+    const DeviceInfo* chosen = &di;
     auto rt = std::shared_ptr<Runtime>(new Runtime());
     std::vector<cl::Platform> platforms;
     cl::Platform::get(&platforms);
@@ -132,6 +184,9 @@ std::shared_ptr<Runtime> Runtime::create(const Selector& sel) {
     rt->platform_name_ = chosen->platform;
     rt->device_name_ = chosen->device;
     rt->driver_ = chosen->driver;
+    rt->label_ = std::to_string(chosen->platform_index) + "." + std::to_string(chosen->device_index) + " " +
+                 chosen->device;
+    rt->compute_units_ = std::max<cl_uint>(1, rt->device_.getInfo<CL_DEVICE_MAX_COMPUTE_UNITS>());
     rt->context_ = cl::Context(rt->device_);
     const auto t0 = std::chrono::steady_clock::now();
     auto build = [&](const char* source, const char* what) {

@@ -20,6 +20,9 @@ namespace cambium::compute {
 // Platform and device: empty = first platform with a device (PoCL CPU on the embedded
 // default); otherwise a decimal index or a case-insensitive substring of the name.
 // Environment: CAMBIUM_CL_PLATFORM, CAMBIUM_CL_DEVICE (read by Selector::from_env).
+// For Runtime::create_all, `device` may also be a comma-separated list of such selectors
+// ("pthread,basic", "0,1") or "all"; empty there means every device of every platform
+// that `platform` selects (empty: all platforms).
 struct Selector {
     std::string platform;
     std::string device;
@@ -41,6 +44,10 @@ std::string configure_kernel_cache();
 class Runtime {
 public:
     static std::shared_ptr<Runtime> create(const Selector& sel = Selector::from_env());
+    // Every device the selector allows (see Selector), in platform/device order, each with
+    // its own context and programs: the devices the service schedules work across. Throws
+    // like create() when none matches or a build fails.
+    static std::vector<std::shared_ptr<Runtime>> create_all(const Selector& sel);
 
     const cl::Context& context() const { return context_; }
     const cl::Device& device() const { return device_; }
@@ -62,13 +69,18 @@ public:
     const std::string& render_kernel_hash() const;
     double build_ms() const { return build_ms_; }  // all three programs
     std::string describe() const;  // "platform / device (driver)"
+    // A short, stable label for metrics and logs: "<platform index>.<device index> <name>".
+    const std::string& label() const { return label_; }
+    unsigned compute_units() const { return compute_units_; }
 
 private:
     cl::Context context_;
     cl::Device device_;
     cl::Program program_, flow_program_, render_program_;
-    std::string platform_name_, device_name_, driver_;
+    std::string platform_name_, device_name_, driver_, label_;
+    unsigned compute_units_ = 1;
     double build_ms_ = 0;
+    static std::shared_ptr<Runtime> open(const DeviceInfo& d);
 };
 
 // Formats an OpenCL error code as its symbolic name ("CL_OUT_OF_RESOURCES (-5)").

@@ -469,23 +469,7 @@ std::vector<uint8_t> write_glb(const std::vector<EncodedChunk>& chunks) {
         {"bufferViews", views},
         {"buffers", {{{"byteLength", bin.size()}}}},
     };
-    std::string json = doc.dump();
-    while (json.size() % 4) json.push_back(' ');
-    if (28 + uint64_t(json.size()) + bin.size() > std::numeric_limits<uint32_t>::max())
-        fail("glb: output over 4 GiB");
-
-    std::vector<uint8_t> out;
-    out.reserve(28 + json.size() + bin.size());
-    put_u32(out, kGlbMagic);
-    put_u32(out, 2);
-    put_u32(out, uint32_t(12 + 8 + json.size() + 8 + bin.size()));
-    put_u32(out, uint32_t(json.size()));
-    put_u32(out, kChunkJson);
-    out.insert(out.end(), json.begin(), json.end());
-    put_u32(out, uint32_t(bin.size()));
-    put_u32(out, kChunkBin);
-    out.insert(out.end(), bin.begin(), bin.end());
-    return out;
+    return glb_container(doc, bin);
 }
 
 // ---- GLB decoding: seam welding.
@@ -849,35 +833,10 @@ TriMesh decode_drc(const std::vector<uint8_t>& bytes) {
 }
 
 TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
-    const size_t n = bytes.size();
-    const uint8_t* b = bytes.data();
-    if (n < 20) fail("glb: shorter than header + chunk header");
-    if (read_u32(b) != kGlbMagic) fail("glb: bad magic");
-    if (read_u32(b + 4) != 2) fail("glb: unsupported version " + std::to_string(read_u32(b + 4)));
-    const uint64_t length = read_u32(b + 8);
-    if (length > n) fail("glb: header length " + std::to_string(length) + " exceeds " + std::to_string(n) + " bytes");
-    if (length < 20) fail("glb: header length too small");
-
-    const uint64_t json_len = read_u32(b + 12);
-    if (read_u32(b + 16) != kChunkJson) fail("glb: first chunk is not JSON");
-    if (20 + json_len > length) fail("glb: JSON chunk overruns the file");
-    const uint8_t* json_begin = b + 20;
-    const uint8_t* json_end = json_begin + json_len;
-
-    const uint8_t* bin = nullptr;
-    uint64_t bin_len = 0;
-    const uint64_t next = 20 + json_len;
-    if (next + 8 <= length) {
-        bin_len = read_u32(b + next);
-        if (read_u32(b + next + 4) != kChunkBin) fail("glb: second chunk is not BIN");
-        if (next + 8 + bin_len > length) fail("glb: BIN chunk overruns the file");
-        bin = b + next + 8;
-    } else if (next != length) {
-        fail("glb: trailing bytes after JSON chunk");
-    }
-
-    const nlohmann::json doc = nlohmann::json::parse(json_begin, json_end, nullptr, false);
-    if (doc.is_discarded() || !doc.is_object()) fail("glb: JSON chunk is not a JSON object");
+    const GlbParts glb = split_glb(bytes);
+    const nlohmann::json& doc = glb.doc;
+    const uint8_t* bin = glb.bin;
+    const uint64_t bin_len = glb.bin_len;
 
     const nlohmann::json& meshes = member(doc, "meshes", "document");
     if (!meshes.is_array() || meshes.empty()) fail("glb: no meshes");
@@ -951,6 +910,65 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
         }
         weld_seams(out, flag);
     }
+    return out;
+}
+
+
+GlbParts split_glb(const std::vector<uint8_t>& bytes) {
+    const size_t n = bytes.size();
+    const uint8_t* b = bytes.data();
+    if (n < 20) fail("glb: shorter than header + chunk header");
+    if (read_u32(b) != kGlbMagic) fail("glb: bad magic");
+    if (read_u32(b + 4) != 2) fail("glb: unsupported version " + std::to_string(read_u32(b + 4)));
+    const uint64_t length = read_u32(b + 8);
+    if (length > n) fail("glb: header length " + std::to_string(length) + " exceeds " + std::to_string(n) + " bytes");
+    if (length < 20) fail("glb: header length too small");
+
+    const uint64_t json_len = read_u32(b + 12);
+    if (read_u32(b + 16) != kChunkJson) fail("glb: first chunk is not JSON");
+    if (20 + json_len > length) fail("glb: JSON chunk overruns the file");
+    const uint8_t* json_begin = b + 20;
+    const uint8_t* json_end = json_begin + json_len;
+
+    const uint8_t* bin = nullptr;
+    uint64_t bin_len = 0;
+    const uint64_t next = 20 + json_len;
+    if (next + 8 <= length) {
+        bin_len = read_u32(b + next);
+        if (read_u32(b + next + 4) != kChunkBin) fail("glb: second chunk is not BIN");
+        if (next + 8 + bin_len > length) fail("glb: BIN chunk overruns the file");
+        bin = b + next + 8;
+    } else if (next != length) {
+        fail("glb: trailing bytes after JSON chunk");
+    }
+
+    GlbParts parts;
+    parts.doc = nlohmann::json::parse(json_begin, json_end, nullptr, false);
+    if (parts.doc.is_discarded() || !parts.doc.is_object()) fail("glb: JSON chunk is not a JSON object");
+    parts.bin = bin;
+    parts.bin_len = bin_len;
+    return parts;
+
+}
+
+std::vector<uint8_t> glb_container(const nlohmann::json& doc, const std::vector<uint8_t>& bin) {
+    std::string json = doc.dump();
+    while (json.size() % 4) json.push_back(' ');
+    const size_t bin_size = (bin.size() + 3) / 4 * 4;
+    if (28 + uint64_t(json.size()) + bin_size > std::numeric_limits<uint32_t>::max()) fail("glb: output over 4 GiB");
+
+    std::vector<uint8_t> out;
+    out.reserve(28 + json.size() + bin_size);
+    put_u32(out, kGlbMagic);
+    put_u32(out, 2);
+    put_u32(out, uint32_t(12 + 8 + json.size() + 8 + bin_size));
+    put_u32(out, uint32_t(json.size()));
+    put_u32(out, kChunkJson);
+    out.insert(out.end(), json.begin(), json.end());
+    put_u32(out, uint32_t(bin_size));
+    put_u32(out, kChunkBin);
+    out.insert(out.end(), bin.begin(), bin.end());
+    out.resize(out.size() + (bin_size - bin.size()), 0);
     return out;
 }
 

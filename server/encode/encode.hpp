@@ -26,6 +26,8 @@
 #include <cstdint>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "core/trimesh.hpp"
 #include "spec/spec.hpp"
 
@@ -80,6 +82,19 @@ std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& o
                                        int chunks);
 
 TriMesh decode_drc(const std::vector<uint8_t>& bytes);
+
+// The .glb container (glTF 2.0 binary): split_glb checks the header and chunk framing of
+// untrusted bytes and returns the JSON document and the BIN chunk (bin points into
+// `bytes`; null and 0 without one), throwing std::runtime_error when malformed;
+// glb_container writes a document and a BIN chunk (padded to 4 bytes) as a .glb, throwing
+// std::runtime_error past 4 GiB.
+struct GlbParts {
+    nlohmann::json doc;
+    const uint8_t* bin = nullptr;
+    uint64_t bin_len = 0;
+};
+GlbParts split_glb(const std::vector<uint8_t>& bytes);
+std::vector<uint8_t> glb_container(const nlohmann::json& doc, const std::vector<uint8_t>& bin);
 TriMesh decode_glb(const std::vector<uint8_t>& bytes);
 
 }  // namespace cambium::encode

@@ -148,9 +148,16 @@ std::string flow_document(const flow::FlowResult& fr, const std::string& skeleto
 }  // namespace
 
 Engine::Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits) : rt_(std::move(rt)), limits_(limits) {
-    engine_version_ = std::string("cambium-key-v1 kernels=") + rt_->kernel_hash() + " draco=" + draco::kDracoVersion +
-                      " openvdb=" + openvdb::getLibraryVersionString() + " device=" + rt_->device_name() + " (" +
-                      rt_->describe() + ")";
+    common_version_ = std::string("cambium-key-v1 kernels=") + rt_->kernel_hash() + " draco=" + draco::kDracoVersion +
+                      " openvdb=" + openvdb::getLibraryVersionString();
+    engine_version_ = common_version_ + " device=" + rt_->device_name() + " (" + rt_->describe() + ")";
+}
+
+RequestKey Engine::rekey(const RequestKey& k) const {
+    RequestKey out = k;
+    out.material = k.request_material + "\n" + engine_version_;
+    out.key = sha256_hex(out.material.data(), out.material.size());
+    return out;
 }
 
 RequestKey Engine::key_for(const spec::TreeSpec& s, Format format) const {
@@ -203,8 +210,11 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
         uv = " uv=" + s.mesh.uv;
         if (s.mesh.uv == "flow") uv += " flow=" + flow_key(s.flow, rt_->flow_kernel_hash());
     }
-    k.material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + lod + bark + "\n" + engine_version_;
+    k.request_material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + lod + bark;
+    k.material = k.request_material + "\n" + engine_version_;
     k.key = sha256_hex(k.material.data(), k.material.size());
+    const std::string req = k.request_material + "\n" + common_version_;
+    k.request = sha256_hex(req.data(), req.size());
     return k;
 }
 

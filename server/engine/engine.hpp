@@ -94,6 +94,12 @@ struct RequestKey {
     std::string skeleton_hash;  // SHA-256 of the canonical skeleton
     std::string key;            // SHA-256 of everything that determines the output bytes
     std::string material;       // the text that was hashed into key (for logs and tests)
+    // The request alone, without the device: SHA-256 of the material before its engine
+    // version line plus the device-independent part of that version. Two engines on
+    // different devices give one request the same `request` and their own `key`s
+    // (Engine::rekey): batch dedup is by `request`, every cached result by `key`.
+    std::string request;
+    std::string request_material;  // material up to (without) the engine version line
 };
 
 class Engine {
@@ -109,6 +115,8 @@ public:
     // and Draco parameters, output format, and engine_version(). Specs that resolve to the
     // same skeleton and parameters share a key whatever their formatting or key order.
     RequestKey key_for(const spec::TreeSpec& spec, Format format) const;
+    // The same request's key on this engine's device (k from any engine's key_for).
+    RequestKey rekey(const RequestKey& k) const;
     // Everything besides the request that can change the bytes: key schema version,
     // kernel source hash, Draco and OpenVDB versions, OpenCL device name and driver.
     const std::string& engine_version() const { return engine_version_; }
@@ -126,7 +134,7 @@ private:
 
     std::shared_ptr<compute::Runtime> rt_;
     spec::Limits limits_;
-    std::string engine_version_;
+    std::string engine_version_, common_version_;
 };
 
 }  // namespace cambium

@@ -24,5 +24,5 @@ add_library(cambium_http STATIC
   service.cpp options.cpp metrics.cpp worker_pool.cpp field_query.cpp json_body.cpp
   ${_openapi_cpp} ${_schema_cpp})
 target_link_libraries(cambium_http
-  PUBLIC cambium_engine cambium_cache Threads::Threads
+  PUBLIC cambium_engine cambium_cache cambium_batch Threads::Threads
   PRIVATE PkgConfig::HTTPLIB)

@@ -48,6 +48,8 @@ const char* route_label(Route r) {
         case Route::volumes: return "/v1/volumes";
         case Route::previews: return "/v1/previews";
         case Route::flows: return "/v1/flows";
+        case Route::batches: return "/v1/batches";
+        case Route::operations: return "/v1/operations/{id}";
         case Route::assets: return "/v1/assets/{key}.{ext}";
         case Route::field: return "/v1/field";
         case Route::skeletons: return "/v1/skeletons";
@@ -179,6 +181,47 @@ std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
     w.sample("cambium_cache_computes_total", "", double(c.computes));
     w.head("cambium_cache_waits_total", "counter", "Cache callers that waited for an identical compute.");
     w.sample("cambium_cache_waits_total", "", double(c.waits));
+
+    // Devices (batch work is scheduled across them by measured throughput).
+    auto dev = [](const batch::Scheduler::DeviceStats& d) {
+        std::string v;
+        for (char ch : d.label) {
+            if (ch == '"' || ch == '\\') v += '\\';
+            if (ch == '\n') { v += "\\n"; continue; }
+            v += ch;
+        }
+        return "device=\"" + v + "\"";
+    };
+    w.head("cambium_device_tasks_total", "counter", "Batch trees made on each OpenCL device.");
+    for (const auto& d : g.devices) w.sample("cambium_device_tasks_total", dev(d), double(d.tasks));
+    w.head("cambium_device_stolen_tasks_total", "counter", "Of them, taken from another device's queue (work stealing).");
+    for (const auto& d : g.devices) w.sample("cambium_device_stolen_tasks_total", dev(d), double(d.stolen));
+    w.head("cambium_device_busy_seconds_total", "counter", "Seconds each device's batch worker spent on trees.");
+    for (const auto& d : g.devices) w.sample("cambium_device_busy_seconds_total", dev(d), d.busy_s);
+    w.head("cambium_device_work_voxels_total", "counter",
+           "Estimated narrow-band voxels (the scheduler's cost unit) of the trees each device made.");
+    for (const auto& d : g.devices) w.sample("cambium_device_work_voxels_total", dev(d), d.cost_done);
+    w.head("cambium_device_throughput_voxels_per_second", "gauge",
+           "Each device's measured throughput (moving average; an estimate from compute units until measured).");
+    for (const auto& d : g.devices) w.sample("cambium_device_throughput_voxels_per_second", dev(d), d.throughput);
+    w.head("cambium_device_queue_depth", "gauge", "Batch trees queued on each device.");
+    for (const auto& d : g.devices) w.sample("cambium_device_queue_depth", dev(d), double(d.queued));
+
+    const batch::BatchStats& b = g.batches;
+    w.head("cambium_batch_operations_total", "counter", "Batch operations by how they ended (submitted: all).");
+    w.sample("cambium_batch_operations_total", "outcome=\"submitted\"", double(b.submitted));
+    w.sample("cambium_batch_operations_total", "outcome=\"succeeded\"", double(b.succeeded));
+    w.sample("cambium_batch_operations_total", "outcome=\"failed\"", double(b.failed));
+    w.sample("cambium_batch_operations_total", "outcome=\"cancelled\"", double(b.cancelled));
+    w.sample("cambium_batch_operations_total", "outcome=\"resumed\"", double(b.resumed));
+    w.sample("cambium_batch_operations_total", "outcome=\"expired\"", double(b.expired));
+    w.head("cambium_batch_operations_active", "gauge", "Unfinished batch operations.");
+    w.sample("cambium_batch_operations_active", "", double(b.active));
+    w.head("cambium_batch_trees_total", "counter", "Distinct batch trees, by whether they were computed or found in the cache.");
+    w.sample("cambium_batch_trees_total", "source=\"computed\"", double(b.trees_computed));
+    w.sample("cambium_batch_trees_total", "source=\"cache\"", double(b.trees_cached));
+    w.head("cambium_batch_instances_total", "counter", "Tree instances submitted in batches.");
+    w.sample("cambium_batch_instances_total", "", double(b.instances));
 
     w.head("cambium_ready", "gauge", "1 when /readyz answers 200.");
     w.sample("cambium_ready", "", g.ready ? 1 : 0);

@@ -10,13 +10,14 @@
 #include <cstdint>
 #include <string>
 
+#include "batch/batches.hpp"
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
 
 namespace cambium::http {
 
 enum class Route : int {
-    meshes, volumes, previews, flows, assets, field, skeletons, species, healthz, readyz, metrics, openapi, preflight, other, count_
+    meshes, volumes, previews, flows, batches, operations, assets, field, skeletons, species, healthz, readyz, metrics, openapi, preflight, other, count_
 };
 const char* route_label(Route r);  // "/v1/meshes", "/v1/assets/{key}.{ext}", ..., "other"
 
@@ -28,6 +29,8 @@ struct Gauges {
     uint64_t body_bytes = 0;  // request bodies held by handlers
     bool ready = false;
     double uptime_s = 0;
+    std::vector<batch::Scheduler::DeviceStats> devices;  // empty until the engines are up
+    batch::BatchStats batches;
 };
 
 class Metrics {

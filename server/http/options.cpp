@@ -138,15 +138,34 @@ const std::vector<Flag>& flags() {
         {"http-threads", "N", [](const ServiceOptions& o) { return std::to_string(o.http_threads); },
          "connection threads; keep it above max-waiting so /healthz always has one",
          [](ServiceOptions& o, const std::string& v) { o.http_threads = unsigned(parse_count(v, 2, 100000)); }},
-        {"cl-platform", "P", [](const ServiceOptions&) { return std::string("first with a device"); },
+        {"cl-platform", "P", [](const ServiceOptions&) { return std::string("all"); },
          "OpenCL platform: index or case-insensitive name substring",
          [](ServiceOptions& o, const std::string& v) { o.cl_platform = trim(v); }},
-        {"cl-device", "D", [](const ServiceOptions&) { return std::string("first"); },
-         "OpenCL device: index or case-insensitive name substring",
+        {"cl-device", "LIST", [](const ServiceOptions&) { return std::string("all"); },
+         "OpenCL devices to open: comma-separated indices or case-insensitive name substrings, or all; "
+         "interactive requests run on the first, batch work on all of them",
          [](ServiceOptions& o, const std::string& v) { o.cl_device = trim(v); }},
         {"time-budget", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.time_budget_s) + "s"; },
          "per-request time budget (arrival to answer); past it 504",
          [](ServiceOptions& o, const std::string& v) { o.time_budget_s = parse_seconds(v); }},
+        {"operations-dir", "DIR", [](const ServiceOptions&) { return std::string("<cache-dir>/operations"); },
+         "folder of the persisted batch operations (kept across restarts)",
+         [](ServiceOptions& o, const std::string& v) {
+             if (trim(v).empty()) throw OptionError("must not be empty");
+             o.operations_dir = v;
+         }},
+        {"operation-ttl", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.operation_ttl_s) + "s"; },
+         "a finished batch operation is kept (and served) this long, then deleted",
+         [](ServiceOptions& o, const std::string& v) { o.operation_ttl_s = parse_seconds(v); }},
+        {"max-batches", "N", [](const ServiceOptions& o) { return std::to_string(o.max_batches); },
+         "unfinished batch operations at once; beyond it POST /v1/batches gets 503 + Retry-After",
+         [](ServiceOptions& o, const std::string& v) { o.max_batches = unsigned(parse_count(v, 1, 100000)); }},
+        {"max-batch-instances", "N", [](const ServiceOptions& o) { return std::to_string(o.max_batch_instances); },
+         "trees (instances) per batch; beyond it 422 limit-exceeded",
+         [](ServiceOptions& o, const std::string& v) { o.max_batch_instances = parse_count(v, 1, 100000000); }},
+        {"max-batch-trees", "N", [](const ServiceOptions& o) { return std::to_string(o.max_batch_trees); },
+         "distinct trees per batch; beyond it 422 limit-exceeded",
+         [](ServiceOptions& o, const std::string& v) { o.max_batch_trees = parse_count(v, 1, 1000000); }},
         {"max-body-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.max_body_bytes); },
          "request body limit, chunked bodies included; beyond it 413",
          [](ServiceOptions& o, const std::string& v) {
@@ -288,6 +307,7 @@ ServiceOptions parse_options(int argc, const char* const* argv, const EnvLookup&
         }
     }
     if (o.cache_dir.empty()) o.cache_dir = default_cache_dir(env);
+    if (o.operations_dir.empty()) o.operations_dir = o.cache_dir + "/operations";
     return o;
 }
 

@@ -40,8 +40,17 @@ struct ServiceOptions {
     unsigned workers = 1;                  // concurrent computes (each uses every core)
     unsigned queue = 16;                   // computes waiting beyond the running ones
     unsigned max_waiting = 48;             // requests blocked on a compute (incl. joiners)
-    std::string cl_platform, cl_device;    // index or name substring; empty = default
+    std::string cl_platform;               // index or name substring; empty = every platform
+    std::string cl_device;                 // comma-separated indices / name substrings, or
+                                           // empty = every device (work is scheduled over them)
     double time_budget_s = 120;            // per request, from arrival to the answer
+
+    // Batch operations (POST /v1/batches)
+    std::string operations_dir;            // default: <cache_dir>/operations
+    double operation_ttl_s = 86400;        // a finished operation is kept this long
+    unsigned max_batches = 16;             // unfinished operations at once; 503 beyond
+    uint64_t max_batch_instances = 100000; // trees per batch
+    uint64_t max_batch_trees = 1000;       // distinct trees per batch
 
     // Request limits
     uint64_t max_body_bytes = 64ull << 20;

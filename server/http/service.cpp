@@ -12,6 +12,7 @@
 #include <thread>
 #include <unordered_map>
 
+#include "batch/batches.hpp"
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
 #include "http/field_query.hpp"
@@ -311,8 +312,9 @@ struct Service::Impl {
     Metrics metrics;
     std::unique_ptr<WorkerPool> pool;
     httplib::Server server;
-    std::unique_ptr<Engine> engine_owner;
-    std::atomic<const Engine*> engine{nullptr};
+    std::vector<std::unique_ptr<Engine>> engines;  // one per OpenCL device; [0] answers requests
+    std::atomic<const Engine*> engine{nullptr};     // engines[0] once every engine is up
+    std::unique_ptr<batch::BatchManager> batches;   // set before `engine`
     std::atomic<bool> stopping{false}, engine_failed{false}, serving_done{false};
     std::thread engine_thread;
     std::mutex flights_mu;
@@ -340,6 +342,8 @@ struct Service::Impl {
         if (p == "/v1/volumes") return Route::volumes;
         if (p == "/v1/previews") return Route::previews;
         if (p == "/v1/flows") return Route::flows;
+        if (p == "/v1/batches") return Route::batches;
+        if (p == "/v1/operations" || p.rfind("/v1/operations/", 0) == 0) return Route::operations;
         if (p.rfind(kAssetPrefix, 0) == 0) return Route::assets;
         if (p == "/v1/field") return Route::field;
         if (p == "/v1/skeletons") return Route::skeletons;
@@ -353,8 +357,10 @@ struct Service::Impl {
     // Methods a known path accepts (empty for unknown paths).
     static const char* allowed_methods(const std::string& p) {
         if (p == "/v1/meshes" || p == "/v1/volumes" || p == "/v1/previews" || p == "/v1/flows" || p == "/v1/field" ||
-            p == "/v1/skeletons")
+            p == "/v1/skeletons" || p == "/v1/batches")
             return "POST, OPTIONS";
+        if (p.rfind("/v1/operations/", 0) == 0) return "GET, HEAD, DELETE, OPTIONS";
+        if (p == "/v1/operations") return "GET, HEAD, OPTIONS";
         if (p == "/healthz" || p == "/readyz" || p == "/metrics" || p == "/openapi.json" || p == "/spec-v1.schema.json" ||
             p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0)
             return "GET, HEAD, OPTIONS";
@@ -425,6 +431,9 @@ struct Service::Impl {
         server.Post("/v1/flows", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
             post_handler(req, res, rd, &Impl::handle_flow);
         });
+        server.Post("/v1/batches", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
+            post_handler(req, res, rd, &Impl::handle_batch);
+        });
         server.Post("/v1/field", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
             post_handler(req, res, rd, &Impl::handle_field);
         });
@@ -489,7 +498,8 @@ struct Service::Impl {
             preflight(req, res, allow);
         } else if (!*allow) {
             send_problem(res, problem(404, "not-found", "Not found", "no such resource"), false);
-        } else if (m != "GET" && m != "HEAD" && !(m == "POST" && post_route_path)) {
+        } else if (m != "GET" && m != "HEAD" && !(m == "POST" && post_route_path) &&
+                   !(m == "DELETE" && std::string_view(allow).find("DELETE") != std::string_view::npos)) {
             send_problem(res, problem(405, "method-not-allowed", "Method not allowed",
                                       m + " is not allowed here; allowed: " + allow),
                          false);
@@ -505,6 +515,8 @@ struct Service::Impl {
                          false);
         } else if (path.rfind(kAssetPrefix, 0) == 0) {
             handle_asset(req, res);
+        } else if (path == "/v1/operations" || path.rfind("/v1/operations/", 0) == 0) {
+            handle_operation(req, res);
         } else if (path == "/healthz") {
             res.set_header("Cache-Control", "no-store");
             send_json(res, 200, {{"status", "ok"}});
@@ -692,7 +704,10 @@ struct Service::Impl {
         json checks = {{"kernels", kernels}, {"cache_writable", writable}, {"accepting", accepting}};
         res.set_header("Cache-Control", "no-store");
         if (kernels && writable && accepting) {
-            send_json(res, 200, {{"status", "ready"}, {"checks", checks}, {"device", engine.load()->runtime().describe()}});
+            json devices = json::array();
+            for (const auto& e : engines) devices.push_back(e->runtime().describe());
+            send_json(res, 200, {{"status", "ready"}, {"checks", checks}, {"device", engine.load()->runtime().describe()},
+                                 {"devices", devices}});
             return;
         }
         std::string why;
@@ -714,6 +729,10 @@ struct Service::Impl {
         g.body_bytes = body_bytes.load();
         g.ready = engine.load() != nullptr && !stopping.load();
         g.uptime_s = ms_between(started, Clock::now()) * 1e-3;
+        if (engine.load()) {
+            g.devices = batches->devices();
+            g.batches = batches->stats();
+        }
         res.status = 200;
         res.set_header("Cache-Control", "no-store");
         res.set_content(metrics.render(store->stats(), g), "text/plain; version=0.0.4; charset=utf-8");
@@ -773,6 +792,7 @@ struct Service::Impl {
         } catch (const Problem& p) {
             res.headers.clear();
             send_problem(res, p, true);
+            if (p.status == 503) res.set_header("Retry-After", std::to_string(retry_after_s()));
         }
     }
 
@@ -923,6 +943,47 @@ struct Service::Impl {
     }
     void handle_volume(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, Kind::volume); }
 
+    // POST /v1/batches: a forest scene, validated (422 naming the JSON pointer) and
+    // persisted before the answer: 202 with the operation and its Location.
+    void handle_batch(const Request&, Response& res, std::string& body) {
+        json doc = parse_body(body);
+        std::string().swap(body);
+        if (!engine_or_503(res)) return;
+        json op = batches->submit(doc);
+        const std::string id = op["name"].get<std::string>().substr(std::char_traits<char>::length("operations/"));
+        res.set_header("Location", "/v1/operations/" + id);
+        res.set_header("Cache-Control", "no-store");
+        send_json(res, 202, op);
+    }
+
+    // GET /v1/operations (AIP-151 ListOperations), GET and DELETE /v1/operations/{id}
+    // (DELETE cancels: the operation ends with error code 1, CANCELLED, and stays readable
+    // until it expires).
+    void handle_operation(const Request& req, Response& res) {
+        res.set_header("Cache-Control", "no-store");
+        if (!engine.load()) {
+            send_unavailable(res, Reject::not_ready, "the OpenCL kernels are being built", 1);
+            return;
+        }
+        if (req.path == "/v1/operations") {
+            send_json(res, 200, batches->list());
+            return;
+        }
+        const std::string id = req.path.substr(std::char_traits<char>::length("/v1/operations/"));
+        if (!batch::BatchManager::valid_id(id)) {
+            send_problem(res, problem(404, "not-found", "Not found", "operations are /v1/operations/<32 lowercase hex>"),
+                         false);
+            return;
+        }
+        std::optional<json> op = req.method == "DELETE" ? batches->cancel(id) : batches->get(id);
+        if (!op) {
+            send_problem(res, problem(404, "not-found", "Not found", "no operation " + id + " (unknown or expired)"),
+                         false);
+            return;
+        }
+        send_json(res, 200, *op);
+    }
+
     // POST /v1/previews: a .png picture of the tree (engine Format::png), sphere-traced.
     void handle_preview(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, Kind::preview); }
 
@@ -1011,7 +1072,7 @@ struct Service::Impl {
 
         const Engine* eng = engine_or_503(res);
         if (!eng) return;
-        const RequestKey k = eng->key_for(*spec, fmt);
+        RequestKey k = eng->key_for(*spec, fmt);
         const Clock::time_point t_key = Clock::now();
 
         cache::Entry entry;
@@ -1020,6 +1081,11 @@ struct Service::Impl {
         bool computed_here = false;
         double wait_ms = 0;
         std::optional<cache::Entry> cached = store->get(k.key);
+        // Made on another device (batch work runs on all of them): that result is served.
+        for (size_t d = 1; !cached && d < engines.size(); ++d) {
+            RequestKey other = engines[d]->rekey(k);
+            if ((cached = store->get(other.key))) k = std::move(other);
+        }
         if (cached && !levels_cached(cached->meta)) {
             store->erase(k.key);  // a level was evicted: make the whole chain again
             cached.reset();
@@ -1312,9 +1378,15 @@ struct Service::Impl {
     }
 
     cache::Entry compute_mesh(const spec::TreeSpec& s, Format fmt, const std::string& key, StageTimes& times) {
+        return compute_mesh_on(*engine.load(), s, fmt, key, times);
+    }
+
+    // The cache entry of (s, fmt) made by `eng` (any device's engine), whose key is `key`.
+    cache::Entry compute_mesh_on(const Engine& engine_d, const spec::TreeSpec& s, Format fmt, const std::string& key,
+                                 StageTimes& times) {
         if (opt.debug_compute_delay_ms)
             std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
-        const Engine* eng = engine.load();
+        const Engine* eng = &engine_d;
         const Clock::time_point t0 = Clock::now();
         RunOptions ro;
         ro.format = fmt;
@@ -1516,11 +1588,34 @@ struct Service::Impl {
     void build_engine() {
         try {
             const Clock::time_point t0 = Clock::now();
-            auto rt = compute::Runtime::create(compute::Selector{opt.cl_platform, opt.cl_device});
-            engine_owner = std::make_unique<Engine>(rt, limits);
-            engine.store(engine_owner.get());
-            std::fprintf(stderr, "cambiumd: ready: %s, kernels built in %.0f ms (start-up %.0f ms)\n",
-                         rt->describe().c_str(), rt->build_ms(), ms_between(t0, Clock::now()));
+            const auto runtimes = compute::Runtime::create_all(compute::Selector{opt.cl_platform, opt.cl_device});
+            std::vector<const Engine*> ptrs;
+            double build_ms = 0;
+            for (const auto& rt : runtimes) {
+                engines.push_back(std::make_unique<Engine>(rt, limits));
+                ptrs.push_back(engines.back().get());
+                build_ms += rt->build_ms();
+            }
+            batch::BatchOptions bo;
+            bo.dir = opt.operations_dir;
+            bo.ttl_s = opt.operation_ttl_s;
+            bo.max_active = opt.max_batches;
+            bo.limits.max_instances = size_t(opt.max_batch_instances);
+            bo.limits.max_unique_trees = size_t(opt.max_batch_trees);
+            batches = std::make_unique<batch::BatchManager>(
+                bo, *store, ptrs, [this](size_t d, const spec::TreeSpec& s, const RequestKey& k) {
+                    StageTimes t;
+                    return compute_mesh_on(*engines[d], s, Format::glb, k.key, t);
+                });
+            const size_t resumed = batches->resume();
+            engine.store(engines[0].get());
+            std::string names;
+            for (const auto& rt : runtimes) names += (names.empty() ? "" : "; ") + rt->describe();
+            std::fprintf(stderr,
+                         "cambiumd: ready: %zu device%s: %s, kernels built in %.0f ms (start-up %.0f ms)%s\n",
+                         runtimes.size(), runtimes.size() == 1 ? "" : "s", names.c_str(), build_ms,
+                         ms_between(t0, Clock::now()),
+                         resumed ? (", " + std::to_string(resumed) + " batch operation(s) resumed").c_str() : "");
         } catch (const std::exception& e) {
             std::fprintf(stderr, "cambiumd: cannot start the OpenCL engine: %s\n", e.what());
             engine_failed = true;
@@ -1546,6 +1641,7 @@ Service::~Service() {
         impl_->server.stop();
         impl_->pool->shutdown();
         if (impl_->engine_thread.joinable()) impl_->engine_thread.join();
+        if (impl_->batches) impl_->batches->shutdown();
     }
 }
 
@@ -1571,6 +1667,7 @@ int Service::serve() {
     m.stopping = true;
     m.pool->shutdown();
     if (m.engine_thread.joinable()) m.engine_thread.join();
+    if (m.batches) m.batches->shutdown();  // running batch trees finish; the rest resumes at the next start
     return m.engine_failed.load() ? 1 : 0;
 }
 

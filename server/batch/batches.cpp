@@ -1,0 +1,720 @@
+#include "batch/batches.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include "core/problem.hpp"
+#include "encode/scene.hpp"
+#include "skeleton/skeleton.hpp"  // sha256_hex
+
+namespace cambium::batch {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+constexpr const char* kAssetPrefix = "/v1/assets/";
+constexpr int kCancelled = 1, kInvalidArgument = 3, kInternal = 13, kResourceExhausted = 8;
+
+double unix_now() {
+    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+// RFC 3339 UTC with milliseconds.
+std::string rfc3339(double unix_s) {
+    const time_t t = time_t(std::floor(unix_s));
+    std::tm tm{};
+    gmtime_r(&t, &tm);
+    char b[64];
+    std::snprintf(b, sizeof b, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
+                  tm.tm_hour, tm.tm_min, tm.tm_sec, int((unix_s - std::floor(unix_s)) * 1000));
+    return b;
+}
+
+std::string new_id() {
+    std::random_device rd;
+    static const char* hex = "0123456789abcdef";
+    std::string id;
+    for (int i = 0; i < 4; ++i) {  // 128 random bits
+        uint32_t v = rd();
+        for (int k = 0; k < 4; ++k) {
+            id += hex[(v >> 4) & 15];
+            id += hex[v & 15];
+            v >>= 8;
+        }
+    }
+    return id;
+}
+
+// Atomic file replacement: temp file in the same folder, fsync, rename.
+bool write_atomic(const fs::path& path, const std::string& text) {
+    const fs::path tmp = path.string() + ".tmp." + std::to_string(::getpid());
+    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (fd < 0) return false;
+    size_t off = 0;
+    bool ok = true;
+    while (off < text.size()) {
+        const ssize_t n = ::write(fd, text.data() + off, text.size() - off);
+        if (n <= 0) {
+            ok = false;
+            break;
+        }
+        off += size_t(n);
+    }
+    ok = ok && ::fsync(fd) == 0;
+    ok = (::close(fd) == 0) && ok;
+    std::error_code ec;
+    if (ok) fs::rename(tmp, path, ec);
+    if (!ok || ec) {
+        fs::remove(tmp, ec);
+        return false;
+    }
+    return true;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------
+
+struct BatchManager::Op {
+    std::string id;
+    uint64_t group = 0;
+    json request;
+    ForestPlan plan;
+    enum TreeState : uint8_t { pending, queued, done };
+    std::vector<TreeState> state;
+    std::vector<bool> ever_done;            // made at least once (progress counts these)
+    std::vector<std::string> key;           // the tree's asset key once made
+    std::vector<uint64_t> bytes;
+    std::vector<int> device;                // the device that made it (-1: cache hit / unknown)
+    size_t done_instances = 0, cache_hits = 0, computed = 0;
+    double remaining_cost = 0;
+    int assembly_attempts = 0;
+    bool finished = false, cancelled = false;
+    json response, error;
+    double create_time = 0, update_time = 0, end_time = 0;
+    uint64_t version = 0, written = 0;      // persist(): a newer snapshot wins
+    std::mutex write_mu;
+};
+
+BatchManager::BatchManager(BatchOptions opt, cache::Store& store, std::vector<const Engine*> engines, ComputeFn compute)
+    : opt_(std::move(opt)),
+      store_(store),
+      engines_(std::move(engines)),
+      compute_(std::move(compute)),
+      scheduler_(
+          [&] {
+              std::vector<std::string> labels;
+              for (const Engine* e : engines_) labels.push_back(e->runtime().label());
+              return labels;
+          }(),
+          [&] {
+              std::vector<unsigned> units;
+              for (const Engine* e : engines_) units.push_back(e->runtime().compute_units());
+              return units;
+          }()) {
+    if (engines_.empty()) throw std::invalid_argument("BatchManager needs at least one engine");
+    std::error_code ec;
+    fs::create_directories(opt_.dir, ec);
+    if (ec) throw std::runtime_error("cannot create the operations folder " + opt_.dir + ": " + ec.message());
+    coordinator_ = std::thread([this] { coordinator(); });
+}
+
+BatchManager::~BatchManager() { shutdown(); }
+
+bool BatchManager::valid_id(const std::string& id) {
+    if (id.size() != 32) return false;
+    for (char c : id)
+        if (!((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'))) return false;
+    return true;
+}
+
+void BatchManager::shutdown() {
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (stopping_ && !coordinator_.joinable()) return;
+        stopping_ = true;
+        cv_.notify_all();
+    }
+    if (coordinator_.joinable()) coordinator_.join();
+    scheduler_.shutdown();  // queued trees are cancelled: their operations stay unfinished on disk
+    std::vector<std::shared_ptr<Op>> all;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        for (auto& [id, op] : ops_) all.push_back(op);
+    }
+    for (auto& op : all) persist(op);
+}
+
+json BatchManager::submit(const json& doc) {
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (stopping_) throw Problem(503, "shutting-down", "Shutting down", "the server is shutting down");
+        if (st_.active >= opt_.max_active)
+            throw Problem(503, "overloaded", "Service overloaded",
+                          std::to_string(st_.active) + " batch operations are unfinished (limit " +
+                              std::to_string(opt_.max_active) + "); retry later");
+    }
+    auto op = std::make_shared<Op>();
+    op->plan = plan_forest(doc, *engines_[0], opt_.limits);  // throws Problem 422
+    op->request = doc;
+    op->id = new_id();
+    op->create_time = op->update_time = unix_now();
+    const size_t n = op->plan.trees.size();
+    op->state.assign(n, Op::pending);
+    op->ever_done.assign(n, false);
+    op->key.assign(n, std::string());
+    op->bytes.assign(n, 0);
+    op->device.assign(n, -1);
+    json out;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (st_.active >= opt_.max_active)
+            throw Problem(503, "overloaded", "Service overloaded",
+                          std::to_string(st_.active) + " batch operations are unfinished (limit " +
+                              std::to_string(opt_.max_active) + "); retry later");
+        op->group = next_group_++;
+        ops_[op->id] = op;
+        ++st_.submitted;
+        ++st_.active;
+        st_.instances += op->plan.instances.size();
+        ++op->version;
+        out = to_json_locked(*op);
+    }
+    persist(op);
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        admissions_.push_back(op);
+        cv_.notify_all();
+    }
+    return out;
+}
+
+std::optional<json> BatchManager::get(const std::string& id) const {
+    std::lock_guard<std::mutex> lk(mu_);
+    auto it = ops_.find(id);
+    if (it == ops_.end()) return std::nullopt;
+    return to_json_locked(*it->second);
+}
+
+std::optional<json> BatchManager::cancel(const std::string& id) {
+    std::shared_ptr<Op> op;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        auto it = ops_.find(id);
+        if (it == ops_.end()) return std::nullopt;
+        op = it->second;
+        if (op->finished) return to_json_locked(*op);
+        op->cancelled = true;
+    }
+    scheduler_.cancel_group(op->group);
+    fail(op, kCancelled, "the operation was cancelled", json::array());
+    return get(id);
+}
+
+json BatchManager::list() const {
+    std::lock_guard<std::mutex> lk(mu_);
+    std::vector<std::shared_ptr<Op>> v;
+    for (const auto& [id, op] : ops_) v.push_back(op);
+    std::sort(v.begin(), v.end(), [](const auto& a, const auto& b) { return a->create_time > b->create_time; });
+    json arr = json::array();
+    for (const auto& op : v) arr.push_back(to_json_locked(*op));
+    return {{"operations", arr}};
+}
+
+BatchStats BatchManager::stats() const {
+    std::lock_guard<std::mutex> lk(mu_);
+    return st_;
+}
+
+// ---- state ------------------------------------------------------------------------------
+
+json BatchManager::to_json_locked(const Op& op) const {
+    size_t total = op.plan.instances.size();
+    json devices = json::object();
+    for (size_t t = 0; t < op.device.size(); ++t)
+        if (op.device[t] >= 0) devices[engines_[size_t(op.device[t])]->runtime().label()] =
+                                   devices.value(engines_[size_t(op.device[t])]->runtime().label(), 0) + 1;
+    uint64_t bytes = 0;
+    for (uint64_t b : op.bytes) bytes += b;
+    json eta = nullptr;
+    if (op.finished) {
+        eta = 0;
+    } else {
+        double thr = 0;
+        bool measured = false;
+        for (const auto& d : scheduler_.stats()) {
+            thr += d.throughput;
+            measured = measured || d.measured;
+        }
+        if (measured && thr > 0) eta = std::round(op.remaining_cost / thr * 10) / 10;
+    }
+    const char* state = !op.finished ? "RUNNING" : op.cancelled ? "CANCELLED" : op.error.is_null() ? "SUCCEEDED" : "FAILED";
+    json meta = {{"@type", "cambium.v1.BatchMetadata"},
+                 {"state", state},
+                 {"progress", {{"done", op.done_instances}, {"total", total}}},
+                 {"unique_trees", op.plan.trees.size()},
+                 {"cache_hits", op.cache_hits},
+                 {"computed", op.computed},
+                 {"bytes", bytes},
+                 {"eta_s", eta},
+                 {"devices", devices},
+                 {"create_time", rfc3339(op.create_time)},
+                 {"update_time", rfc3339(op.update_time)}};
+    if (!op.plan.name.empty()) meta["batch_name"] = op.plan.name;
+    if (op.finished) meta["expire_time"] = rfc3339(op.end_time + opt_.ttl_s);
+    json j = {{"name", "operations/" + op.id}, {"done", op.finished}, {"metadata", meta}};
+    if (op.finished) {
+        if (op.error.is_null()) j["response"] = op.response;
+        else j["error"] = op.error;
+    }
+    return j;
+}
+
+json BatchManager::record_locked(const Op& op) const {
+    json trees = json::array();
+    for (size_t t = 0; t < op.key.size(); ++t)
+        trees.push_back(op.ever_done[t] ? json{{"key", op.key[t]}, {"bytes", op.bytes[t]}, {"device", op.device[t]}}
+                                         : json(nullptr));
+    json r = {{"version", 1},
+              {"id", op.id},
+              {"request", op.request},
+              {"trees", trees},
+              {"done_instances", op.done_instances},
+              {"cache_hits", op.cache_hits},
+              {"computed", op.computed},
+              {"create_time", op.create_time},
+              {"update_time", op.update_time},
+              {"finished", op.finished},
+              {"cancelled", op.cancelled}};
+    if (op.finished) {
+        r["end_time"] = op.end_time;
+        r["response"] = op.response;
+        r["error"] = op.error;
+    }
+    return r;
+}
+
+void BatchManager::persist(const std::shared_ptr<Op>& op) {
+    std::string text;
+    uint64_t version;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        text = record_locked(*op).dump();
+        version = op->version;
+    }
+    std::lock_guard<std::mutex> wl(op->write_mu);
+    if (version < op->written) return;  // a newer snapshot is on disk already
+    if (!write_atomic(fs::path(opt_.dir) / (op->id + ".json"), text))
+        std::fprintf(stderr, "cambiumd: cannot write operation %s to %s\n", op->id.c_str(), opt_.dir.c_str());
+    op->written = version;
+}
+
+std::optional<cache::Entry> BatchManager::cached_anywhere(const RequestKey& k, std::string* key) const {
+    for (const Engine* e : engines_) {
+        const RequestKey dk = e->rekey(k);
+        if (std::optional<cache::Entry> hit = store_.get(dk.key)) {
+            if (key) *key = dk.key;
+            return hit;
+        }
+    }
+    return std::nullopt;
+}
+
+// ---- work ---------------------------------------------------------------------------------
+
+void BatchManager::coordinator() {
+    std::unique_lock<std::mutex> lk(mu_);
+    auto last_sweep = Clock::now();
+    while (!stopping_) {
+        cv_.wait_for(lk, std::chrono::seconds(30), [&] { return stopping_ || !admissions_.empty(); });
+        if (stopping_) break;
+        if (!admissions_.empty()) {
+            auto op = admissions_.front();
+            admissions_.pop_front();
+            lk.unlock();
+            admit(op);
+            lk.lock();
+        }
+        if (Clock::now() - last_sweep > std::chrono::seconds(60)) {
+            lk.unlock();
+            sweep();
+            lk.lock();
+            last_sweep = Clock::now();
+        }
+    }
+}
+
+// Cache hits first (they count at once), then the rest to the devices, largest first so
+// that the devices finish together.
+void BatchManager::admit(const std::shared_ptr<Op>& op) {
+    std::vector<size_t> todo;
+    for (size_t t = 0; t < op->plan.trees.size(); ++t) {
+        {
+            std::lock_guard<std::mutex> lk(mu_);
+            if (op->finished) return;
+            if (op->state[t] == Op::done) continue;
+        }
+        std::string key;
+        if (std::optional<cache::Entry> e = cached_anywhere(op->plan.trees[t].key, &key)) {
+            tree_done(op, t, key, e->bytes ? e->bytes->size() : 0, true, size_t(-1));
+            continue;
+        }
+        todo.push_back(t);
+    }
+    std::sort(todo.begin(), todo.end(),
+              [&](size_t a, size_t b) { return op->plan.trees[a].cost > op->plan.trees[b].cost; });
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (op->finished) return;
+        op->remaining_cost = 0;
+        for (size_t t : todo) {
+            op->state[t] = Op::queued;
+            op->remaining_cost += op->plan.trees[t].cost;
+        }
+    }
+    if (todo.empty()) {
+        assemble(op);
+        return;
+    }
+    for (size_t t : todo) {
+        Scheduler::Task task;
+        task.group = op->group;
+        task.cost = std::max(1.0, op->plan.trees[t].cost);
+        task.run = [this, op, t](size_t device) { run_tree(op, t, device); };
+        scheduler_.submit(std::move(task));
+    }
+}
+
+void BatchManager::run_tree(const std::shared_ptr<Op>& op, size_t t, size_t device) {
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (op->finished) return;
+    }
+    const ForestTree& tree = op->plan.trees[t];
+    try {
+        std::string key;
+        if (std::optional<cache::Entry> e = cached_anywhere(tree.key, &key)) {  // made meanwhile
+            tree_done(op, t, key, e->bytes ? e->bytes->size() : 0, true, size_t(-1));
+            return;
+        }
+        const RequestKey dk = engines_[device]->rekey(tree.key);
+        bool hit = false;
+        cache::Entry e = store_.get_or_compute(
+            dk.key, [&] { return compute_(device, *tree.spec, dk); }, &hit);
+        tree_done(op, t, dk.key, e.bytes ? e.bytes->size() : 0, hit, hit ? size_t(-1) : device);
+    } catch (const Problem& p) {
+        json details = json::array({{{"@type", "cambium.v1.TreeError"},
+                                     {"tree", t},
+                                     {"pointer", tree.pointer + p.pointer},
+                                     {"status", p.status},
+                                     {"type", p.type},
+                                     {"detail", p.detail}}});
+        fail(op, kInvalidArgument, "tree at " + tree.pointer + ": " + p.detail, details);
+    } catch (const std::exception& e) {
+        std::fprintf(stderr, "cambiumd: batch %s: tree %zu failed: %s\n", op->id.c_str(), t, e.what());
+        fail(op, kInternal, std::string("tree at ") + tree.pointer + " could not be made: " + e.what(),
+             json::array({{{"@type", "cambium.v1.TreeError"}, {"tree", t}, {"pointer", tree.pointer}}}));
+    }
+}
+
+void BatchManager::tree_done(const std::shared_ptr<Op>& op, size_t t, const std::string& key, uint64_t bytes, bool hit,
+                             size_t device) {
+    bool all = false;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (op->finished) return;
+        const bool was_queued = op->state[t] == Op::queued;
+        op->state[t] = Op::done;
+        op->key[t] = key;
+        op->bytes[t] = bytes;
+        if (was_queued) op->remaining_cost = std::max(0.0, op->remaining_cost - op->plan.trees[t].cost);
+        if (!op->ever_done[t]) {
+            op->ever_done[t] = true;
+            op->done_instances += op->plan.trees[t].instances;
+            if (hit) {
+                ++op->cache_hits;
+                ++st_.trees_cached;
+            } else {
+                ++op->computed;
+                ++st_.trees_computed;
+            }
+        }
+        if (!hit && device < engines_.size()) op->device[t] = int(device);
+        op->update_time = unix_now();
+        ++op->version;
+        all = std::all_of(op->state.begin(), op->state.end(), [](Op::TreeState s) { return s == Op::done; });
+    }
+    persist(op);
+    if (all) assemble(op);
+}
+
+void BatchManager::fail(const std::shared_ptr<Op>& op, int code, const std::string& message, const json& details) {
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (op->finished) return;
+        op->finished = true;
+        op->error = {{"code", code}, {"message", message}, {"details", details}};
+        op->end_time = op->update_time = unix_now();
+        op->remaining_cost = 0;
+        ++op->version;
+        --st_.active;
+        if (code == kCancelled) ++st_.cancelled;
+        else ++st_.failed;
+    }
+    scheduler_.cancel_group(op->group);
+    persist(op);
+}
+
+// Scene and manifest from the trees' cached assets. A tree evicted from the cache since it
+// was made is made again (its progress stays counted); after three tries the operation
+// fails (the cache is too small for the batch).
+void BatchManager::assemble(const std::shared_ptr<Op>& op) {
+    const ForestPlan& plan = op->plan;
+    std::vector<std::string> keys;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (op->finished) return;
+        keys = op->key;
+        ++op->assembly_attempts;
+    }
+    std::vector<std::shared_ptr<const std::vector<uint8_t>>> glbs(plan.trees.size());
+    std::vector<json> metas(plan.trees.size());
+    std::vector<size_t> missing;
+    for (size_t t = 0; t < plan.trees.size(); ++t) {
+        std::optional<cache::Entry> e = store_.get(keys[t]);
+        if (!e || !e->bytes) {
+            missing.push_back(t);
+            continue;
+        }
+        glbs[t] = e->bytes;
+        metas[t] = e->meta;
+    }
+    if (!missing.empty()) {
+        int attempts;
+        {
+            std::lock_guard<std::mutex> lk(mu_);
+            attempts = op->assembly_attempts;
+            for (size_t t : missing) op->state[t] = Op::pending;
+        }
+        if (attempts >= 3) {
+            fail(op, kResourceExhausted,
+                 std::to_string(missing.size()) + " trees were evicted from the cache before the scene could be made; "
+                 "the cache is too small for this batch",
+                 json::array());
+            return;
+        }
+        std::lock_guard<std::mutex> lk(mu_);
+        admissions_.push_back(op);
+        cv_.notify_all();
+        return;
+    }
+    try {
+        // The scene: placements grouped by tree.
+        std::vector<encode::SceneTree> scene(plan.trees.size());
+        for (size_t t = 0; t < plan.trees.size(); ++t) {
+            scene[t].glb = glbs[t].get();
+            scene[t].name = "tree " + std::to_string(t);
+        }
+        std::string identity = "cambium-forest-v1\n";
+        for (const std::string& k : keys) identity += k + "\n";
+        json instances = json::array();
+        for (size_t i = 0; i < plan.instances.size(); ++i) {
+            const ForestInstance& in = plan.instances[i];
+            scene[in.tree].instances.push_back(in.placement);
+            json rows = json::array();
+            for (int r = 0; r < 4; ++r)
+                rows.push_back({in.matrix[4 * r], in.matrix[4 * r + 1], in.matrix[4 * r + 2], in.matrix[4 * r + 3]});
+            const auto& p = in.placement;
+            instances.push_back({{"tree", in.tree},
+                                 {"asset", std::string(kAssetPrefix) + keys[in.tree] + ".glb"},
+                                 {"transform", rows},
+                                 {"translation", {p.translation[0], p.translation[1], p.translation[2]}},
+                                 {"rotation", {p.rotation[0], p.rotation[1], p.rotation[2], p.rotation[3]}},
+                                 {"scale", {p.scale[0], p.scale[1], p.scale[2]}}});
+            char b[200];
+            std::snprintf(b, sizeof b, "%zu %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", in.tree,
+                          p.translation[0], p.translation[1], p.translation[2], p.rotation[0], p.rotation[1],
+                          p.rotation[2], p.rotation[3], p.scale[0], p.scale[1], p.scale[2]);
+            identity += b;
+        }
+        const std::string scene_key = sha256_hex(identity.data(), identity.size());
+        const std::string man_identity = identity + "manifest name=" + plan.name + "\n";
+        const std::string manifest_key = sha256_hex(man_identity.data(), man_identity.size());
+        const std::string scene_asset = std::string(kAssetPrefix) + scene_key + ".glb";
+        const std::string manifest_asset = std::string(kAssetPrefix) + manifest_key + ".json";
+
+        if (!store_.get(scene_key)) {
+            auto bytes = std::make_shared<const std::vector<uint8_t>>(encode::encode_instanced_scene(scene));
+            cache::Entry e;
+            e.meta = {{"key", scene_key}, {"format", "glb"}, {"bytes", bytes->size()}, {"scene", true},
+                      {"instances", plan.instances.size()}, {"unique_trees", plan.trees.size()}};
+            e.bytes = bytes;
+            store_.put(scene_key, e);
+        }
+        json trees = json::array(), tree_assets = json::array();
+        for (size_t t = 0; t < plan.trees.size(); ++t) {
+            const std::string asset = std::string(kAssetPrefix) + keys[t] + ".glb";
+            tree_assets.push_back(asset);
+            trees.push_back({{"tree", t},
+                             {"key", keys[t]},
+                             {"asset", asset},
+                             {"skeleton_hash", plan.trees[t].key.skeleton_hash},
+                             {"request", plan.trees[t].key.request},
+                             {"spec_pointer", plan.trees[t].pointer},
+                             {"instances", plan.trees[t].instances},
+                             {"vertices", metas[t].value("vertices", 0)},
+                             {"triangles", metas[t].value("triangles", 0)},
+                             {"bytes", glbs[t]->size()},
+                             {"bounds", metas[t].value("bounds", json::object())}});
+        }
+        const json manifest = {{"format", "cambium-forest-manifest-1"},
+                               {"name", plan.name},
+                               {"up", "+z"},
+                               {"scene", scene_asset},
+                               {"unique_trees", plan.trees.size()},
+                               {"trees", trees},
+                               {"instance_count", plan.instances.size()},
+                               {"instances", instances}};
+        if (!store_.get(manifest_key)) {
+            const std::string text = manifest.dump();
+            cache::Entry e;
+            e.bytes = std::make_shared<const std::vector<uint8_t>>(text.begin(), text.end());
+            e.meta = {{"key", manifest_key}, {"format", "json"}, {"bytes", text.size()}, {"manifest", true}};
+            store_.put(manifest_key, e);
+        }
+        {
+            std::lock_guard<std::mutex> lk(mu_);
+            if (op->finished) return;
+            op->response = {{"@type", "cambium.v1.BatchResponse"},
+                            {"instances", plan.instances.size()},
+                            {"unique_trees", plan.trees.size()},
+                            {"manifest", manifest_asset},
+                            {"scene", scene_asset},
+                            {"trees", tree_assets}};
+            op->finished = true;
+            op->end_time = op->update_time = unix_now();
+            op->remaining_cost = 0;
+            ++op->version;
+            --st_.active;
+            ++st_.succeeded;
+        }
+        persist(op);
+    } catch (const std::exception& e) {
+        std::fprintf(stderr, "cambiumd: batch %s: scene failed: %s\n", op->id.c_str(), e.what());
+        fail(op, kInternal, std::string("the scene could not be made: ") + e.what(), json::array());
+    }
+}
+
+// ---- start-up and expiry ----------------------------------------------------------------
+
+size_t BatchManager::resume() {
+    size_t resumed = 0;
+    std::error_code ec;
+    const double now = unix_now();
+    for (const auto& entry : fs::directory_iterator(opt_.dir, ec)) {
+        const fs::path p = entry.path();
+        const std::string name = p.filename().string();
+        if (name.find(".tmp.") != std::string::npos) {
+            fs::remove(p, ec);  // a write cut short
+            continue;
+        }
+        if (p.extension() != ".json" || !valid_id(p.stem().string())) continue;
+        std::ifstream in(p);
+        json r = json::parse(in, nullptr, false);
+        if (r.is_discarded() || !r.is_object() || r.value("id", "") != p.stem().string()) {
+            std::fprintf(stderr, "cambiumd: ignoring unreadable operation file %s\n", p.c_str());
+            continue;
+        }
+        auto op = std::make_shared<Op>();
+        op->id = r["id"];
+        op->request = r.value("request", json());
+        op->create_time = r.value("create_time", now);
+        op->update_time = r.value("update_time", now);
+        op->finished = r.value("finished", false);
+        op->cancelled = r.value("cancelled", false);
+        op->done_instances = r.value("done_instances", size_t(0));
+        op->cache_hits = r.value("cache_hits", size_t(0));
+        op->computed = r.value("computed", size_t(0));
+        if (op->finished) {
+            op->end_time = r.value("end_time", op->update_time);
+            if (op->end_time + opt_.ttl_s < now) {
+                fs::remove(p, ec);
+                std::lock_guard<std::mutex> lk(mu_);
+                ++st_.expired;
+                continue;
+            }
+            op->response = r.value("response", json());
+            op->error = r.value("error", json());
+        }
+        bool replanned = false;
+        try {
+            op->plan = plan_forest(op->request, *engines_[0], opt_.limits);
+            replanned = true;
+        } catch (const std::exception& e) {
+            if (!op->finished) {
+                op->finished = true;
+                op->end_time = now;
+                op->error = {{"code", kInvalidArgument},
+                             {"message", std::string("the batch could not be planned again after a restart: ") + e.what()},
+                             {"details", json::array()}};
+            }
+        }
+        const size_t n = op->plan.trees.size();
+        op->state.assign(n, Op::pending);
+        op->ever_done.assign(n, false);
+        op->key.assign(n, std::string());
+        op->bytes.assign(n, 0);
+        op->device.assign(n, -1);
+        const json trees = r.value("trees", json::array());
+        for (size_t t = 0; t < n && t < trees.size(); ++t)
+            if (trees[t].is_object()) {
+                op->ever_done[t] = true;
+                op->key[t] = trees[t].value("key", "");
+                op->bytes[t] = trees[t].value("bytes", uint64_t(0));
+                op->device[t] = trees[t].value("device", -1);
+            }
+        std::lock_guard<std::mutex> lk(mu_);
+        op->group = next_group_++;
+        ops_[op->id] = op;
+        if (!op->finished && replanned) {
+            ++st_.active;
+            ++st_.resumed;
+            ++resumed;
+            admissions_.push_back(op);
+        }
+    }
+    cv_.notify_all();
+    return resumed;
+}
+
+void BatchManager::sweep() {
+    const double now = unix_now();
+    std::vector<std::string> expired;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        for (auto it = ops_.begin(); it != ops_.end();) {
+            if (it->second->finished && it->second->end_time + opt_.ttl_s < now) {
+                expired.push_back(it->first);
+                it = ops_.erase(it);
+                ++st_.expired;
+            } else {
+                ++it;
+            }
+        }
+    }
+    std::error_code ec;
+    for (const std::string& id : expired) fs::remove(fs::path(opt_.dir) / (id + ".json"), ec);
+}
+
+}  // namespace cambium::batch

@@ -1,0 +1,124 @@
+// Batch operations (POST /v1/batches, /v1/operations): forest scenes computed in the
+// background across every device, with progress, dedup, persistence and instanced output.
+//
+// An operation is a forest plan (forest.hpp) whose distinct trees are made once each:
+// a tree already in the cache (under the key of any open device) is a cache hit and is not
+// recomputed; the others go to the Scheduler, which runs them on the devices by measured
+// throughput, each through Store::get_or_compute (so a batch and a POST /v1/meshes of the
+// same tree on the same device compute it once). When every tree is there, the scene
+// .glb (encode_instanced_scene: each tree once, instances by EXT_mesh_gpu_instancing) and
+// the manifest (every instance with its tree's asset and transform) are stored in the cache
+// as assets, and the operation is done with a response naming them.
+//
+// Operations are Google AIP-151 long-running operations:
+//   {"name": "operations/<id>", "done": bool,
+//    "metadata": {"@type", "state", "progress": {"done", "total"}, "unique_trees",
+//                 "cache_hits", "computed", "bytes", "eta_s", "devices", "create_time",
+//                 "update_time"},
+//    "response": {...} | "error": {"code", "message", "details"}}
+// progress counts instances whose tree has been made (never decreases, also across a
+// restart); "bytes" is the size of the trees' assets made so far.
+//
+// Persistence: every operation is a file <dir>/<id>.json (written to a temp file, fsync'ed
+// and renamed), rewritten when a tree finishes and when it ends. resume() loads the folder
+// at start-up: finished operations are served again until they expire (ttl_s after they
+// ended: then the file is deleted), unfinished ones are planned again from their request
+// and go on (trees made before the restart are cache hits). Cancelled operations (DELETE)
+// end at once with error code 1 (CANCELLED); their queued trees are dropped, a running one
+// finishes into the cache.
+//
+// Contract: thread-safe. submit() throws cambium::Problem for a bad request (422, pointer
+// into the batch) and Problem 503 "overloaded" when max_active operations are unfinished.
+#pragma once
+#include <atomic>
+#include <condition_variable>
+#include <deque>
+#include <functional>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "batch/forest.hpp"
+#include "batch/scheduler.hpp"
+#include "cache/store.hpp"
+#include "engine/engine.hpp"
+
+namespace cambium::batch {
+
+struct BatchOptions {
+    std::string dir;         // operations folder; created if missing
+    double ttl_s = 86400;    // a finished operation is kept (and served) this long
+    size_t max_active = 16;  // unfinished operations at once; 503 beyond
+    ForestLimits limits;
+};
+
+// Makes the cache entry of one tree on one device (the service's mesh compute: engine run,
+// metadata). Throws Problem for a tree the engine refuses, std::exception otherwise.
+using ComputeFn = std::function<cache::Entry(size_t device, const spec::TreeSpec&, const RequestKey& key)>;
+
+struct BatchStats {
+    uint64_t submitted = 0, succeeded = 0, failed = 0, cancelled = 0, resumed = 0, expired = 0;
+    uint64_t trees_computed = 0, trees_cached = 0, instances = 0;
+    uint64_t active = 0;  // unfinished now
+};
+
+class BatchManager {
+public:
+    // engines[i] runs on scheduler device i; engines[0] plans and keys the requests.
+    BatchManager(BatchOptions opt, cache::Store& store, std::vector<const Engine*> engines, ComputeFn compute);
+    ~BatchManager();
+    BatchManager(const BatchManager&) = delete;
+    BatchManager& operator=(const BatchManager&) = delete;
+
+    nlohmann::json submit(const nlohmann::json& doc);  // the new operation
+    std::optional<nlohmann::json> get(const std::string& id) const;
+    std::optional<nlohmann::json> cancel(const std::string& id);
+    nlohmann::json list() const;  // {"operations": [...]}, newest first
+    // Loads the folder (see above); call once, after construction. Returns the number of
+    // operations resumed.
+    size_t resume();
+    // Cancels nothing: stops the scheduler (running trees finish), persists, joins.
+    void shutdown();
+
+    BatchStats stats() const;
+    std::vector<Scheduler::DeviceStats> devices() const { return scheduler_.stats(); }
+    static bool valid_id(const std::string& id);  // 32 lowercase hex
+
+private:
+    struct Op;
+    void admit(const std::shared_ptr<Op>& op);                 // coordinator thread
+    void run_tree(const std::shared_ptr<Op>& op, size_t tree, size_t device);
+    void tree_done(const std::shared_ptr<Op>& op, size_t tree, const std::string& key, uint64_t bytes, bool hit,
+                   size_t device);
+    void fail(const std::shared_ptr<Op>& op, int code, const std::string& message, const nlohmann::json& details);
+    void assemble(const std::shared_ptr<Op>& op);
+    nlohmann::json to_json_locked(const Op& op) const;
+    nlohmann::json record_locked(const Op& op) const;  // what the file holds
+    void persist(const std::shared_ptr<Op>& op);
+    void coordinator();
+    void sweep();
+    std::optional<cache::Entry> cached_anywhere(const RequestKey& k, std::string* key) const;
+
+    BatchOptions opt_;
+    cache::Store& store_;
+    std::vector<const Engine*> engines_;
+    ComputeFn compute_;
+    Scheduler scheduler_;
+
+    mutable std::mutex mu_;
+    std::condition_variable cv_;
+    std::map<std::string, std::shared_ptr<Op>> ops_;
+    std::deque<std::shared_ptr<Op>> admissions_;
+    BatchStats st_;
+    uint64_t next_group_ = 1;
+    bool stopping_ = false;
+    std::thread coordinator_;
+};
+
+}  // namespace cambium::batch

@@ -1,0 +1,38 @@
+// Instanced scenes: one .glb holding each distinct tree once and placing every instance
+// of it with EXT_mesh_gpu_instancing (the forest scenes of POST /v1/batches).
+//
+// Contract: each SceneTree's glb is a .glb as encode_glb writes it (any glTF 2.0 binary
+// whose meshes use only accessors, buffer views and materials: no images, textures,
+// skins or animations); its meshes are copied with their Draco buffer views untouched, so
+// the scene decodes to exactly the trees' own meshes. The scene has one root node,
+// "forest", that turns the service's z-up frame into glTF's y-up (a -90 degree rotation
+// about x), and below it one node per tree (named by SceneTree::name) with one mesh per
+// source mesh and an EXT_mesh_gpu_instancing extension whose TRANSLATION, ROTATION
+// (unit quaternion x, y, z, w) and SCALE accessors hold the placements in the z-up frame.
+// EXT_mesh_gpu_instancing is declared in extensionsUsed (a viewer without it draws one
+// instance per tree); KHR_draco_mesh_compression stays required when a tree uses it.
+// Throws std::invalid_argument for a tree without instances or a non-finite placement, and
+// std::runtime_error for a malformed or unsupported .glb.
+#pragma once
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace cambium::encode {
+
+struct Placement {
+    std::array<float, 3> translation{0, 0, 0};
+    std::array<float, 4> rotation{0, 0, 0, 1};  // unit quaternion x, y, z, w
+    std::array<float, 3> scale{1, 1, 1};
+};
+
+struct SceneTree {
+    const std::vector<uint8_t>* glb = nullptr;
+    std::vector<Placement> instances;
+    std::string name;
+};
+
+std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees);
+
+}  // namespace cambium::encode
