@@ -3,6 +3,11 @@
 //       meshes a spec with the engine in-process; the format follows the extension.
 //       With --server URL (e.g. http://127.0.0.1:8080) it submits the spec to cambiumd
 //       instead (POST /v1/meshes), downloads the asset and prints the metadata.
+//   cambium batch FOREST.json --server URL -o OUTDIR [--quiet] [--operation ID] [--timeout SECONDS]
+//       submits a forest scene (POST /v1/batches), polls its operation with a progress bar
+//       (through dropped connections and server restarts, until --timeout, default 3600 s),
+//       then downloads OUTDIR/scene.glb, OUTDIR/manifest.json and OUTDIR/trees/<key>.glb.
+//       --operation ID follows an operation already submitted instead (no FOREST.json).
 //   cambium devices
 //       lists the OpenCL platforms and devices (select with CAMBIUM_CL_PLATFORM /
 //       CAMBIUM_CL_DEVICE: an index or a name substring).
@@ -15,9 +20,12 @@
 #include <fstream>
 #include <iostream>
 #include <sstream>
+#include <functional>
 #include <string>
+#include <thread>
 
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <httplib.h>
@@ -31,6 +39,7 @@ int usage() {
     std::fprintf(stderr,
                  "usage: cambium mesh SPEC.json -o OUT.glb|OUT.drc|OUT.vdb|OUT.png [--voxel V] [--quiet] [--server URL]\n"
                  "       (.vdb: the OpenVDB level set, POST /v1/volumes; .png: the preview, POST /v1/previews)\n"
+                 "       cambium batch FOREST.json --server URL -o OUTDIR [--quiet] [--operation ID] [--timeout S]\n"
                  "       cambium devices\n");
     return 2;
 }
@@ -251,6 +260,178 @@ int cmd_mesh(int argc, char** argv) {
     }
 }
 
+// ---- cambium batch ------------------------------------------------------------------
+
+using Clock = std::chrono::steady_clock;
+
+// GET with retries through connection failures and 5xx until `deadline` (a restart of the
+// server looks like both). 4xx answers are returned at once.
+httplib::Result get_retrying(httplib::Client& cli, const std::string& path, Clock::time_point deadline,
+                             const std::function<void(const std::string&)>& on_retry) {
+    double wait = 0.25;
+    for (;;) {
+        auto r = cli.Get(path);
+        if (r && r->status < 500) return r;
+        if (Clock::now() + std::chrono::duration<double>(wait) > deadline) return r;
+        on_retry(r ? "HTTP " + std::to_string(r->status) : httplib::to_string(r.error()));
+        std::this_thread::sleep_for(std::chrono::duration<double>(wait));
+        wait = std::min(wait * 2, 5.0);
+    }
+}
+
+bool write_file(const std::string& path, const std::string& bytes) {
+    std::ofstream o(path, std::ios::binary);
+    o.write(bytes.data(), std::streamsize(bytes.size()));
+    return bool(o);
+}
+
+int cmd_batch(int argc, char** argv) {
+    std::string in, out, server, op_id;
+    bool quiet = false;
+    double timeout_s = 3600;
+    for (int i = 0; i < argc; ++i) {
+        const std::string a = argv[i];
+        if (a == "-o" && i + 1 < argc) out = argv[++i];
+        else if (a == "--server" && i + 1 < argc) server = argv[++i];
+        else if (a == "--operation" && i + 1 < argc) op_id = argv[++i];
+        else if (a == "--timeout" && i + 1 < argc) timeout_s = std::atof(argv[++i]);
+        else if (a == "--quiet" || a == "-q") quiet = true;
+        else if (!a.empty() && a[0] == '-') return usage();
+        else if (in.empty()) in = a;
+        else return usage();
+    }
+    if (out.empty() || server.empty() || (in.empty() == op_id.empty()) || !(timeout_s > 0)) return usage();
+    std::string origin, prefix;
+    if (!split_url(server, origin, prefix)) {
+        std::fprintf(stderr, "cambium: --server wants http://HOST:PORT or https://HOST:PORT, got %s\n", server.c_str());
+        return 2;
+    }
+    ::mkdir(out.c_str(), 0755);
+    ::mkdir((out + "/trees").c_str(), 0755);
+    struct stat st {};
+    if (::stat((out + "/trees").c_str(), &st) != 0 || !S_ISDIR(st.st_mode)) {
+        std::fprintf(stderr, "cambium: cannot create %s/trees\n", out.c_str());
+        return 1;
+    }
+    const bool tty = !quiet && isatty(2);
+    const Clock::time_point t0 = Clock::now();
+    const Clock::time_point deadline = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(timeout_s));
+    httplib::Client cli(origin);
+    cli.set_connection_timeout(5);
+    cli.set_read_timeout(60);
+    cli.set_write_timeout(60);
+    auto retrying = [&](const std::string& why) {
+        if (!quiet) std::fprintf(stderr, "%scambium: server unreachable (%s); polling again\n", tty ? "\n" : "", why.c_str());
+    };
+
+    if (op_id.empty()) {
+        std::ifstream f(in, std::ios::binary);
+        if (!f) {
+            std::fprintf(stderr, "cambium: cannot read %s\n", in.c_str());
+            return 1;
+        }
+        std::stringstream ss;
+        ss << f.rdbuf();
+        const std::string text = ss.str();
+        // Only a refused connection is retried: once the body went out the server may have
+        // accepted it, and a second POST would start a second operation.
+        httplib::Result r = cli.Post(prefix + "/v1/batches", text, "application/json");
+        for (double wait = 0.5; !r && r.error() == httplib::Error::Connection && Clock::now() < deadline; wait = std::min(wait * 2, 5.0)) {
+            retrying(httplib::to_string(r.error()));
+            std::this_thread::sleep_for(std::chrono::duration<double>(wait));
+            r = cli.Post(prefix + "/v1/batches", text, "application/json");
+        }
+        if (!r || r->status != 202) return report_http_failure("POST " + server + "/v1/batches", r);
+        auto j = nlohmann::json::parse(r->body, nullptr, false);
+        if (j.is_discarded() || !j.contains("name")) {
+            std::fprintf(stderr, "cambium: the server's answer is not an operation: %s\n", r->body.substr(0, 300).c_str());
+            return 1;
+        }
+        op_id = j["name"].get<std::string>().substr(std::strlen("operations/"));
+        if (!quiet) std::fprintf(stderr, "cambium: operation %s (follow it again with --operation %s)\n", op_id.c_str(), op_id.c_str());
+    }
+    write_file(out + "/operation.txt", op_id + "\n");
+
+    // Poll until done.
+    nlohmann::json op;
+    uint64_t last_done = UINT64_MAX;
+    double poll = 0.2;
+    for (;;) {
+        auto r = get_retrying(cli, prefix + "/v1/operations/" + op_id, deadline, retrying);
+        if (!r || r->status != 200) return report_http_failure("GET " + server + "/v1/operations/" + op_id, r);
+        op = nlohmann::json::parse(r->body, nullptr, false);
+        if (op.is_discarded() || !op.is_object()) {
+            std::fprintf(stderr, "cambium: the server's answer is not an operation\n");
+            return 1;
+        }
+        const auto& md = op["metadata"];
+        const uint64_t done = md["progress"].value("done", uint64_t(0)), total = md["progress"].value("total", uint64_t(0));
+        const bool finished = op.value("done", false);
+        const double secs = std::chrono::duration<double>(Clock::now() - t0).count();
+        std::string eta = md.contains("eta_s") && md["eta_s"].is_number()
+                              ? std::to_string(int(std::lround(md["eta_s"].get<double>()))) + "s"
+                              : std::string("?");
+        if (tty) {
+            const int width = 30, fill = total ? int(width * double(done) / double(total)) : 0;
+            std::fprintf(stderr, "\r[%s%s] %llu/%llu instances  %llu/%llu trees (%llu cached)  %.0fs  eta %s   ",
+                         std::string(size_t(fill), '#').c_str(), std::string(size_t(width - fill), '.').c_str(),
+                         (unsigned long long)done, (unsigned long long)total,
+                         (unsigned long long)(md.value("computed", uint64_t(0)) + md.value("cache_hits", uint64_t(0))),
+                         (unsigned long long)md.value("unique_trees", uint64_t(0)),
+                         (unsigned long long)md.value("cache_hits", uint64_t(0)), secs, eta.c_str());
+        } else if (!quiet && done != last_done) {
+            std::fprintf(stderr, "progress %llu/%llu instances after %.1f s\n", (unsigned long long)done,
+                         (unsigned long long)total, secs);
+        }
+        last_done = done;
+        if (finished) break;
+        if (Clock::now() > deadline) {
+            std::fprintf(stderr, "%scambium: operation %s not done after %.0f s\n", tty ? "\n" : "", op_id.c_str(), timeout_s);
+            return 1;
+        }
+        std::this_thread::sleep_for(std::chrono::duration<double>(poll));
+        poll = std::min(poll * 1.5, 2.0);
+    }
+    if (tty) std::fprintf(stderr, "\n");
+    if (op.contains("error")) {
+        std::fprintf(stderr, "%s\n", op["error"].dump(2).c_str());
+        return op["error"].value("code", 13) == 3 ? 3 : 1;
+    }
+
+    // Downloads.
+    const auto& resp = op["response"];
+    uint64_t bytes = 0;
+    auto fetch = [&](const std::string& asset, const std::string& path) {
+        auto r = get_retrying(cli, prefix + asset, deadline, retrying);
+        if (!r || r->status != 200) return report_http_failure("GET " + server + asset, r);
+        if (!write_file(path, r->body)) {
+            std::fprintf(stderr, "cambium: cannot write %s\n", path.c_str());
+            return 1;
+        }
+        bytes += r->body.size();
+        return 0;
+    };
+    if (int rc = fetch(resp.value("scene", ""), out + "/scene.glb")) return rc;
+    if (int rc = fetch(resp.value("manifest", ""), out + "/manifest.json")) return rc;
+    size_t trees = 0;
+    for (const auto& t : resp.value("trees", nlohmann::json::array())) {
+        const std::string asset = t.get<std::string>();
+        const std::string name = asset.substr(asset.rfind('/') + 1);
+        if (int rc = fetch(asset, out + "/trees/" + name)) return rc;
+        ++trees;
+    }
+    const auto& md = op["metadata"];
+    std::printf("%s: %llu instances of %llu distinct trees (%llu computed, %llu from the cache), %zu files, %llu bytes, "
+                "%.1f s\n",
+                out.c_str(), (unsigned long long)resp.value("instances", uint64_t(0)),
+                (unsigned long long)resp.value("unique_trees", uint64_t(0)),
+                (unsigned long long)md.value("computed", uint64_t(0)), (unsigned long long)md.value("cache_hits", uint64_t(0)),
+                trees + 2, (unsigned long long)bytes, std::chrono::duration<double>(Clock::now() - t0).count());
+    std::printf("operation %s scene %s manifest %s\n", op_id.c_str(), resp.value("scene", "").c_str(),
+                resp.value("manifest", "").c_str());
+    return 0;
+}
+
 int cmd_devices() {
     const auto devices = cambium::compute::list_devices();
     if (devices.empty()) {
@@ -271,6 +452,7 @@ int main(int argc, char** argv) {
     if (argc < 2) return usage();
     const std::string cmd = argv[1];
     if (cmd == "mesh") return cmd_mesh(argc - 2, argv + 2);
+    if (cmd == "batch") return cmd_batch(argc - 2, argv + 2);
     if (cmd == "devices") return cmd_devices();
     if (cmd == "--help" || cmd == "-h" || cmd == "help") {
         usage();
