@@ -25,6 +25,7 @@
 #include <nlohmann/json.hpp>
 
 #include "encode/encode.hpp"
+#include "encode/scene.hpp"
 #include "support/mesh_check.hpp"
 
 namespace cambium::encode {
@@ -916,6 +917,100 @@ TEST(Encode, LargeMeshRoundTrips) {
         EXPECT_TRUE(is_valid_solid(r, 2)) << r.summary();
         EXPECT_LE(vertex_hausdorff(mesh, dec, voxel / 4 + 1e-6), voxel / 4 + 1e-6);
     }
+}
+
+
+// ---------------------------------------------------------------- instanced scenes
+
+// Two trees (a sphere with three instances, a chunked capsule with two) in one scene: the
+// validator accepts it, EXT_mesh_gpu_instancing is declared and holds the placements bit
+// for bit (rotations normalised), the root turns z-up into y-up, and the scene's first
+// mesh decodes to exactly the first tree's mesh.
+TEST(Scene, InstancedSceneValidatesAndKeepsTheTreesMeshes) {
+    const std::vector<uint8_t> a = encode_glb(icosphere(3), options(), 0.01);
+    const std::vector<uint8_t> b = encode_glb_chunks(capsule(48, 12, 0.3, 1.5), options(), 0.01, 2);
+    std::vector<SceneTree> trees(2);
+    trees[0].glb = &a;
+    trees[0].name = "sphere";
+    for (int i = 0; i < 3; ++i) {
+        Placement p;
+        p.translation = {float(i) * 3.0f, 1.0f, 0.0f};
+        p.rotation = {0, 0, float(std::sin(0.3 * i)), float(std::cos(0.3 * i))};
+        p.scale = {1.0f + 0.25f * float(i), 1.0f + 0.25f * float(i), 1.0f + 0.25f * float(i)};
+        trees[0].instances.push_back(p);
+    }
+    trees[1].glb = &b;
+    trees[1].name = "capsule";
+    Placement q;
+    q.translation = {-2, -2, 0.5f};
+    q.rotation = {0, 0, 2, 0};  // not unit: stored normalised
+    trees[1].instances = {q, Placement{}};
+    const std::vector<uint8_t> scene = encode_instanced_scene(trees);
+
+    const GlbParts parts = encode::split_glb(scene);
+    const nlohmann::json& doc = parts.doc;
+    const auto& used = doc.at("extensionsUsed");
+    EXPECT_NE(std::find(used.begin(), used.end(), "EXT_mesh_gpu_instancing"), used.end()) << used;
+    EXPECT_NE(std::find(used.begin(), used.end(), "KHR_draco_mesh_compression"), used.end()) << used;
+    ASSERT_EQ(doc.at("meshes").size(), 2u);
+    const auto& root = doc.at("nodes").at(0);
+    EXPECT_NEAR(root.at("rotation")[0].get<double>(), -std::sqrt(0.5), 1e-12);
+    EXPECT_NEAR(root.at("rotation")[3].get<double>(), std::sqrt(0.5), 1e-12);
+    ASSERT_EQ(root.at("children").size(), 2u);
+    auto floats = [&](size_t accessor) {
+        const auto& acc = doc.at("accessors").at(accessor);
+        const auto& view = doc.at("bufferViews").at(acc.at("bufferView").get<size_t>());
+        const size_t n = acc.at("count").get<size_t>() * (acc.at("type") == "VEC4" ? 4 : 3);
+        std::vector<float> v(n);
+        const size_t off = view.value("byteOffset", size_t(0));
+        EXPECT_LE(off + 4 * n, parts.bin_len);
+        std::memcpy(v.data(), parts.bin + off, 4 * n);
+        return v;
+    };
+    for (size_t t = 0; t < 2; ++t) {
+        const auto& node = doc.at("nodes").at(root.at("children")[t].get<size_t>());
+        EXPECT_EQ(node.at("name"), trees[t].name);
+        EXPECT_EQ(node.at("mesh").get<size_t>(), t);
+        const auto& at = node.at("extensions").at("EXT_mesh_gpu_instancing").at("attributes");
+        const std::vector<float> tr = floats(at.at("TRANSLATION")), rot = floats(at.at("ROTATION")),
+                                 sc = floats(at.at("SCALE"));
+        ASSERT_EQ(tr.size(), 3 * trees[t].instances.size());
+        for (size_t i = 0; i < trees[t].instances.size(); ++i) {
+            const Placement& p = trees[t].instances[i];
+            double n = 0;
+            for (float c : p.rotation) n += double(c) * c;
+            n = std::sqrt(n);
+            for (size_t k = 0; k < 3; ++k) {
+                EXPECT_EQ(tr[3 * i + k], p.translation[k]);
+                EXPECT_EQ(sc[3 * i + k], p.scale[k]);
+            }
+            for (size_t k = 0; k < 4; ++k) EXPECT_FLOAT_EQ(rot[4 * i + k], float(p.rotation[k] / n));
+        }
+    }
+    // Mesh 0 of the scene is tree 0's mesh, unchanged (its Draco bytes are copied).
+    const TriMesh from_scene = decode_glb(scene), from_tree = decode_glb(a);
+    EXPECT_EQ(from_scene.positions, from_tree.positions);
+    EXPECT_EQ(from_scene.indices, from_tree.indices);
+    EXPECT_TRUE(is_valid_solid(check_mesh(from_scene), 2)) << check_mesh(from_scene).summary();
+    expect_validator_happy(scene, "validator_scene");
+}
+
+TEST(Scene, RejectsTreesWithoutInstancesBadPlacementsAndBadFiles) {
+    const std::vector<uint8_t> a = encode_glb(icosphere(1), options(), 0.01);
+    std::vector<SceneTree> trees(1);
+    trees[0].glb = &a;
+    EXPECT_THROW(encode_instanced_scene(trees), std::invalid_argument);
+    Placement p;
+    p.translation[1] = std::numeric_limits<float>::quiet_NaN();
+    trees[0].instances = {p};
+    EXPECT_THROW(encode_instanced_scene(trees), std::invalid_argument);
+    trees[0].instances = {Placement{}};
+    trees[0].instances[0].rotation = {0, 0, 0, 0};
+    EXPECT_THROW(encode_instanced_scene(trees), std::invalid_argument);
+    std::vector<uint8_t> broken(a.begin(), a.begin() + 40);
+    trees[0].glb = &broken;
+    trees[0].instances = {Placement{}};
+    EXPECT_THROW(encode_instanced_scene(trees), std::runtime_error);
 }
 
 }  // namespace
