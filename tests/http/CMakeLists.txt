@@ -6,3 +6,9 @@ add_dependencies(test_http cambiumd cambium)
 # proto/openapi.json lints with Redocly CLI (npm, pinned by package-lock.json) with no errors.
 add_test(NAME http_openapi_lint COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/openapi_lint.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
 set_tests_properties(http_openapi_lint PROPERTIES TIMEOUT 600)
+
+# Batch operations end to end (POST /v1/batches, /v1/operations, restart, two devices).
+cambium_test(test_batches SOURCES test_batches.cpp daemon.cpp LIBS PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+add_dependencies(test_batches cambiumd cambium)
+target_compile_definitions(test_batches PRIVATE
+  CAMBIUM_VALIDATE_GLTF_SCRIPT="${PROJECT_SOURCE_DIR}/tests/encode/validate_gltf.mjs")

@@ -1,0 +1,301 @@
+// Batch operations end to end against a real cambiumd on 127.0.0.1: POST /v1/batches
+// (202 + Location), polling with monotone progress, dedup and cache hits, the scene (glTF
+// Validator), manifest and tree assets, DELETE (cancel), kill -9 mid-batch and resume
+// (with `cambium batch` polling through the restart), two OpenCL devices both used.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "daemon.hpp"
+
+using nlohmann::json;
+using namespace cambium::test;
+
+namespace {
+
+namespace fs = std::filesystem;
+
+// Distinct two-branch trees (one per dx) at a coarse voxel, each placed `copies` times.
+json forest(int distinct, int copies, double voxel = 0.08) {
+    json trees = json::array();
+    for (int c = 0; c < copies; ++c)
+        for (int i = 0; i < distinct; ++i)
+            trees.push_back({{"spec", two_branch(0.1 * i, voxel)}, {"position", {4 * c, 4 * i, 0}}, {"rotation_z", 15 * c}});
+    return {{"name", "test forest"}, {"trees", trees}};
+}
+
+httplib::Result post(const Daemon& d, const json& body) {
+    return d.client()->Post("/v1/batches", body.dump(), "application/json");
+}
+
+std::string submit(const Daemon& d, const json& body) {
+    auto r = post(d, body);
+    if (!r) {
+        ADD_FAILURE() << httplib::to_string(r.error());
+        return {};
+    }
+    EXPECT_EQ(r->status, 202) << r->body;
+    const json op = json::parse(r->body);
+    const std::string id = op["name"].get<std::string>().substr(11);
+    EXPECT_EQ(r->get_header_value("Location"), "/v1/operations/" + id);
+    EXPECT_EQ(id.size(), 32u);
+    EXPECT_FALSE(op["done"].get<bool>());
+    EXPECT_EQ(op["metadata"]["progress"]["total"].get<size_t>(), body["trees"].size());
+    return id;
+}
+
+json get_op(const Daemon& d, const std::string& id) {
+    auto r = d.client()->Get(("/v1/operations/" + id).c_str());
+    if (!r || r->status != 200) {
+        ADD_FAILURE() << (r ? r->body : httplib::to_string(r.error()));
+        return json();
+    }
+    return json::parse(r->body);
+}
+
+json wait_done(const Daemon& d, const std::string& id, std::vector<uint64_t>* progress = nullptr) {
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(300);
+    json op;
+    while (std::chrono::steady_clock::now() < until) {
+        op = get_op(d, id);
+        if (op.is_null()) return op;
+        if (progress) progress->push_back(op["metadata"]["progress"]["done"].get<uint64_t>());
+        if (op["done"].get<bool>()) return op;
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    ADD_FAILURE() << "operation " << id << " not done: " << op.dump();
+    return op;
+}
+
+// Runs the glTF Validator (tests/encode/validate_gltf.mjs) on bytes; skips when absent.
+void expect_valid_gltf(const std::string& bytes, const std::string& dir) {
+    if (std::system("command -v node > /dev/null 2>&1") != 0) GTEST_SKIP() << "node not on PATH";
+    const std::string path = dir + "/scene.glb", log = dir + "/validator.log";
+    std::ofstream(path, std::ios::binary) << bytes;
+    const int rc = std::system(("node '" CAMBIUM_VALIDATE_GLTF_SCRIPT "' '" + path + "' > '" + log + "' 2>&1").c_str());
+    if (WIFEXITED(rc) && WEXITSTATUS(rc) == 2) GTEST_SKIP() << "gltf-validator not installed: " << read_text(log);
+    EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) == 0) << read_text(log);
+    const std::string text = read_text(log);
+    EXPECT_NE(text.find("numErrors=0"), std::string::npos) << text;
+    EXPECT_NE(text.find("EXT_mesh_gpu_instancing"), std::string::npos) << text;
+}
+
+// Sum of a counter over its label sets ("name{...} value" lines).
+std::vector<std::pair<std::string, double>> series(const std::string& text, const std::string& name) {
+    std::vector<std::pair<std::string, double>> out;
+    size_t at = 0;
+    while ((at = text.find("\n" + name + "{", at)) != std::string::npos) {
+        const size_t end = text.find('\n', at + 1);
+        const std::string line = text.substr(at + 1, end - at - 1);
+        const size_t sp = line.rfind(' ');
+        out.emplace_back(line.substr(0, sp), std::atof(line.c_str() + sp + 1));
+        at = end;
+    }
+    return out;
+}
+
+}  // namespace
+
+TEST(Batches, AcceptedPolledDoneWithSceneManifestAndTrees) {
+    TempDir dir, work;
+    Daemon d(dir.path(), {"--debug-compute-delay-ms", "150"});
+    const json body = forest(3, 2);
+    std::vector<uint64_t> progress;
+    const json op = wait_done(d, submit(d, body), &progress);
+    ASSERT_TRUE(op.contains("response")) << op.dump();
+    for (size_t i = 1; i < progress.size(); ++i) EXPECT_GE(progress[i], progress[i - 1]) << "progress went back";
+    EXPECT_GT(progress.size(), 2u);
+    const json& md = op["metadata"];
+    EXPECT_EQ(md["state"], "SUCCEEDED");
+    EXPECT_EQ(md["progress"]["done"], 6);
+    EXPECT_EQ(md["unique_trees"], 3);
+    EXPECT_EQ(md["computed"], 3);
+    EXPECT_EQ(md["cache_hits"], 0);
+    EXPECT_EQ(md["eta_s"], 0);
+    EXPECT_EQ(md["batch_name"], "test forest");
+    const json& resp = op["response"];
+    EXPECT_EQ(resp["instances"], 6);
+    ASSERT_EQ(resp["trees"].size(), 3u);
+
+    auto cli = d.client();
+    auto scene = cli->Get(resp["scene"].get<std::string>().c_str());
+    ASSERT_TRUE(scene && scene->status == 200);
+    EXPECT_EQ(scene->get_header_value("Content-Type"), "model/gltf-binary");
+    auto manifest = cli->Get(resp["manifest"].get<std::string>().c_str());
+    ASSERT_TRUE(manifest && manifest->status == 200);
+    EXPECT_EQ(manifest->get_header_value("Content-Type"), "application/json");
+    const json man = json::parse(manifest->body);
+    ASSERT_EQ(man["instances"].size(), 6u);
+    EXPECT_EQ(man["scene"], resp["scene"]);
+    for (const json& in : man["instances"]) {
+        EXPECT_EQ(in["asset"], resp["trees"][in["tree"].get<size_t>()]);
+        EXPECT_EQ(in["transform"].size(), 4u);
+    }
+    EXPECT_EQ(man["instances"][4]["transform"][0][3], 4);  // copy 1, tree 1: position [4, 4, 0]
+    EXPECT_EQ(man["instances"][4]["transform"][1][3], 4);
+    for (const json& t : resp["trees"]) {
+        auto g = cli->Get(t.get<std::string>().c_str());
+        ASSERT_TRUE(g && g->status == 200) << t;
+    }
+    // A tree of the batch asked for on its own is a cache hit: batch and meshes share the cache.
+    auto m = cli->Post("/v1/meshes", two_branch(0.1, 0.08).dump(), "application/json");
+    ASSERT_TRUE(m && m->status == 200);
+    EXPECT_EQ(json::parse(m->body)["cache"], "hit");
+
+    // The same forest again: nothing computed, the same scene.
+    const json again = wait_done(d, submit(d, body));
+    EXPECT_EQ(again["metadata"]["cache_hits"], 3);
+    EXPECT_EQ(again["metadata"]["computed"], 0);
+    EXPECT_EQ(again["response"]["scene"], resp["scene"]);
+    auto list = cli->Get("/v1/operations");
+    ASSERT_TRUE(list && list->status == 200);
+    EXPECT_EQ(json::parse(list->body)["operations"].size(), 2u);
+    const std::string metrics = cli->Get("/metrics")->body;
+    EXPECT_EQ(metric(metrics, "cambium_batch_operations_total{outcome=\"succeeded\"}"), 2);
+    EXPECT_EQ(metric(metrics, "cambium_batch_trees_total{source=\"computed\"}"), 3);
+    EXPECT_EQ(metric(metrics, "cambium_batch_trees_total{source=\"cache\"}"), 3);
+    EXPECT_EQ(metric(metrics, "cambium_batch_instances_total"), 12);
+    EXPECT_EQ(metric(metrics, "cambium_http_requests_total{route=\"/v1/batches\",status=\"202\"}"), 2);
+    expect_valid_gltf(scene->body, work.path());
+}
+
+TEST(Batches, BadBatchesAre422WithPointersAndWrongRoutesAre404Or405) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json body = forest(2, 1);
+    body["trees"][1]["spec"]["skeleton"]["internodes"][0]["base_radius"] = "thick";
+    auto r = post(d, body);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 422) << r->body;
+    EXPECT_EQ(r->get_header_value("Content-Type"), "application/problem+json");
+    EXPECT_EQ(json::parse(r->body)["pointer"], "/trees/1/spec/skeleton/internodes/0/base_radius") << r->body;
+    body = forest(1, 1);
+    body["trees"][0]["transform"] = {{1, 1, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 0}, {0, 0, 0, 1}};
+    body["trees"][0].erase("position");
+    body["trees"][0].erase("rotation_z");
+    r = post(d, body);
+    EXPECT_EQ(r->status, 422);
+    EXPECT_EQ(json::parse(r->body)["pointer"], "/trees/0/transform") << r->body;
+    r = d.client()->Post("/v1/batches", "{\"trees\": [", "application/json");
+    EXPECT_EQ(r->status, 400);
+    r = d.client()->Post("/v1/batches", "{}", "text/plain");
+    EXPECT_EQ(r->status, 415);
+
+    auto cli = d.client();
+    EXPECT_EQ(cli->Get(("/v1/operations/" + std::string(32, 'a')).c_str())->status, 404);
+    EXPECT_EQ(cli->Get("/v1/operations/nope")->status, 404);
+    EXPECT_EQ(cli->Delete(("/v1/operations/" + std::string(32, 'b')).c_str())->status, 404);
+    auto g = cli->Get("/v1/batches");
+    EXPECT_EQ(g->status, 405);
+    EXPECT_EQ(g->get_header_value("Allow"), "POST, OPTIONS");
+    auto p = cli->Put(("/v1/operations/" + std::string(32, 'a')).c_str(), "", "application/json");
+    EXPECT_EQ(p->status, 405);
+    EXPECT_EQ(p->get_header_value("Allow"), "GET, HEAD, DELETE, OPTIONS");
+    EXPECT_EQ(cli->Delete("/v1/operations")->status, 405);
+}
+
+TEST(Batches, DeleteCancels) {
+    TempDir dir;
+    Daemon d(dir.path(), {"--debug-compute-delay-ms", "800"});
+    const std::string id = submit(d, forest(4, 1));
+    auto r = d.client()->Delete(("/v1/operations/" + id).c_str());
+    ASSERT_TRUE(r && r->status == 200) << (r ? r->body : "");
+    const json op = json::parse(r->body);
+    EXPECT_TRUE(op["done"].get<bool>());
+    EXPECT_EQ(op["error"]["code"], 1);
+    EXPECT_EQ(op["metadata"]["state"], "CANCELLED");
+    EXPECT_FALSE(op.contains("response"));
+    EXPECT_EQ(get_op(d, id)["metadata"]["state"], "CANCELLED");
+    // cancelling again changes nothing
+    r = d.client()->Delete(("/v1/operations/" + id).c_str());
+    EXPECT_EQ(json::parse(r->body)["metadata"]["state"], "CANCELLED");
+    EXPECT_EQ(metric_of(d, "cambium_batch_operations_total{outcome=\"cancelled\"}"), 1);
+    EXPECT_EQ(metric_of(d, "cambium_batch_operations_active"), 0);
+}
+
+// kill -9 in the middle of a batch, a new cambiumd on the same port and cache: the
+// operation resumes and finishes, its progress never went back, and `cambium batch`,
+// polling all along, downloads the results.
+TEST(Batches, KillNineMidBatchThenRestartResumesAndTheClientFinishes) {
+    TempDir dir, work;
+    auto d = std::make_unique<Daemon>(dir.path(), std::vector<std::string>{"--debug-compute-delay-ms", "600"});
+    const int port = d->port();
+    const std::string url = d->url(), spec = work.path() + "/forest.json", out = work.path() + "/out",
+                      log = work.path() + "/cli.log";
+    std::ofstream(spec) << forest(4, 3).dump();
+    const std::string cmd = built("client/cambium") + " batch " + spec + " --server " + url + " -o " + out +
+                            " --timeout 300 > " + log + " 2>&1";
+    std::thread client([&] { EXPECT_EQ(WEXITSTATUS(std::system(cmd.c_str())), 0) << read_text(log); });
+    // wait until the client submitted and at least one tree is done, then kill the daemon
+    std::string id;
+    uint64_t before = 0;
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    while (std::chrono::steady_clock::now() < until) {
+        if (id.empty() && fs::exists(out + "/operation.txt")) {
+            id = read_text(out + "/operation.txt");
+            while (!id.empty() && id.back() == '\n') id.pop_back();
+        }
+        if (!id.empty()) {
+            const json op = get_op(*d, id);
+            before = op["metadata"]["progress"]["done"].get<uint64_t>();
+            if (before > 0) break;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    ASSERT_FALSE(id.empty()) << read_text(log);
+    ASSERT_GT(before, 0u);
+    ASSERT_LT(before, 12u) << "the batch finished before the kill";
+    d->stop(SIGKILL);
+    d.reset();
+    std::this_thread::sleep_for(std::chrono::milliseconds(700));  // the client sees a dead server
+    Daemon again(dir.path(), {"--listen", "127.0.0.1:" + std::to_string(port)});
+    ASSERT_EQ(again.port(), port);
+    std::vector<uint64_t> progress = {before};
+    const json op = wait_done(again, id, &progress);
+    client.join();
+    for (size_t i = 1; i < progress.size(); ++i) EXPECT_GE(progress[i], progress[i - 1]) << "progress went back";
+    EXPECT_EQ(op["metadata"]["state"], "SUCCEEDED") << op.dump();
+    EXPECT_EQ(op["metadata"]["progress"]["done"], 12);
+    EXPECT_EQ(metric_of(again, "cambium_batch_operations_total{outcome=\"resumed\"}"), 1);
+    // the client downloaded everything
+    const std::string printed = read_text(log);
+    EXPECT_NE(printed.find("polling again"), std::string::npos) << printed;
+    EXPECT_NE(printed.find("12 instances of 4 distinct trees"), std::string::npos) << printed;
+    EXPECT_TRUE(fs::exists(out + "/scene.glb"));
+    const json man = json::parse(read_text(out + "/manifest.json"));
+    EXPECT_EQ(man["instances"].size(), 12u);
+    size_t trees = 0;
+    for (const auto& f : fs::directory_iterator(out + "/trees")) trees += f.path().extension() == ".glb";
+    EXPECT_EQ(trees, 4u);
+    EXPECT_EQ(read_text(out + "/scene.glb"), again.client()->Get(op["response"]["scene"].get<std::string>().c_str())->body);
+}
+
+// POCL_DEVICES="pthread basic": PoCL exposes two CPU devices; the service opens both and
+// the batch's trees run on both (per-device counters in /metrics).
+TEST(Batches, TwoDevicesAreBothUsed) {
+    TempDir dir;
+    Daemon d(dir.path(), {}, {"POCL_DEVICES=pthread basic"});
+    auto ready = d.client()->Get("/readyz");
+    ASSERT_TRUE(ready && ready->status == 200);
+    ASSERT_EQ(json::parse(ready->body)["devices"].size(), 2u) << ready->body;
+    const json op = wait_done(d, submit(d, forest(8, 1, 0.05)));
+    ASSERT_EQ(op["metadata"]["state"], "SUCCEEDED") << op.dump();
+    EXPECT_EQ(op["metadata"]["devices"].size(), 2u) << op.dump();
+    const std::string metrics = d.client()->Get("/metrics")->body;
+    const auto tasks = series(metrics, "cambium_device_tasks_total");
+    ASSERT_EQ(tasks.size(), 2u) << metrics;
+    double total = 0;
+    for (const auto& [name, v] : tasks) {
+        EXPECT_GT(v, 0) << name << " made no tree";
+        total += v;
+    }
+    EXPECT_EQ(total, 8);
+    for (const auto& [name, v] : series(metrics, "cambium_device_throughput_voxels_per_second")) EXPECT_GT(v, 0) << name;
+    for (const auto& [name, v] : series(metrics, "cambium_device_busy_seconds_total")) EXPECT_GT(v, 0) << name;
+}
