@@ -38,3 +38,9 @@ target_compile_definitions(bench_preview PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_S
 add_executable(bench_bark bench_bark.cpp)
 target_link_libraries(bench_bark PRIVATE cambium_bark cambium_spec cambium_skeleton)
 target_compile_definitions(bench_bark PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# Forest batches (issue 10): 1,000 instances of 50 distinct 1,000-internode trees against
+# the trees alone, with one and two PoCL devices.
+add_executable(bench_batch bench_batch.cpp)
+target_link_libraries(bench_batch PRIVATE cambium_batch)
+target_compile_definitions(bench_batch PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

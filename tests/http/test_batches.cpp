@@ -287,15 +287,20 @@ TEST(Batches, TwoDevicesAreBothUsed) {
     const json op = wait_done(d, submit(d, forest(8, 1, 0.05)));
     ASSERT_EQ(op["metadata"]["state"], "SUCCEEDED") << op.dump();
     EXPECT_EQ(op["metadata"]["devices"].size(), 2u) << op.dump();
-    const std::string metrics = d.client()->Get("/metrics")->body;
-    const auto tasks = series(metrics, "cambium_device_tasks_total");
-    ASSERT_EQ(tasks.size(), 2u) << metrics;
+    // A device's counters are closed just after its last tree ended the operation: poll.
+    std::string metrics;
+    std::vector<std::pair<std::string, double>> tasks;
     double total = 0;
-    for (const auto& [name, v] : tasks) {
-        EXPECT_GT(v, 0) << name << " made no tree";
-        total += v;
+    for (int k = 0; k < 500 && total != 8; ++k) {
+        if (k) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        metrics = d.client()->Get("/metrics")->body;
+        tasks = series(metrics, "cambium_device_tasks_total");
+        total = 0;
+        for (const auto& [name, v] : tasks) total += v;
     }
-    EXPECT_EQ(total, 8);
+    EXPECT_EQ(total, 8) << metrics;
+    ASSERT_EQ(tasks.size(), 2u) << metrics;
+    for (const auto& [name, v] : tasks) EXPECT_GT(v, 0) << name << " made no tree";
     for (const auto& [name, v] : series(metrics, "cambium_device_throughput_voxels_per_second")) EXPECT_GT(v, 0) << name;
     for (const auto& [name, v] : series(metrics, "cambium_device_busy_seconds_total")) EXPECT_GT(v, 0) << name;
 }

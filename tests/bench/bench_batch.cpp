@@ -1,0 +1,186 @@
+// Forest batches (issue 10): a forest of --instances instances of --trees distinct
+// 1,000-internode trees (../shared/bench/gen_tree.py, seeds 1..trees) against the same
+// trees alone, each run on a cold cache, in-process through batch::BatchManager (the code
+// behind POST /v1/batches: planning, dedup, scheduling, scene and manifest).
+//
+//   bench_batch [--trees 50] [--instances 1000] [--n 1000] [--voxel 0.01] [--devices 1|2]
+//
+// Rows: "direct" (the distinct trees made back to back with Engine::run on one device, no
+// batch machinery: the floor), "alone" (a batch of the distinct trees once each), "forest"
+// (the batch of all instances), and the ratio forest / direct. --devices 2 reruns the
+// batches in a child process with POCL_DEVICES="pthread basic" (PoCL's two CPU devices) and
+// prints the per-device split.
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <random>
+#include <string>
+#include <thread>
+
+#include "batch/batches.hpp"
+#include "bench_util.hpp"
+#include "core/process_tuning.hpp"
+
+using namespace cambium;
+using nlohmann::json;
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+double secs(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
+
+cache::Entry make_entry(const Engine& e, const spec::TreeSpec& s, const RequestKey& k) {
+    RunOptions ro;
+    ro.format = Format::glb;
+    MeshResult r = e.run(s, ro);
+    if (r.key != k.key) throw std::logic_error("key mismatch");
+    cache::Entry out;
+    out.meta = {{"key", r.key},
+                {"format", "glb"},
+                {"vertices", r.mesh.vertex_count()},
+                {"triangles", r.mesh.triangle_count()},
+                {"bytes", r.bytes.size()}};
+    out.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(r.bytes));
+    return out;
+}
+
+struct Result {
+    double seconds = 0;
+    json op;
+    std::vector<batch::Scheduler::DeviceStats> devices;
+};
+
+Result run_batch(const std::vector<const Engine*>& engines, const json& forest, const fs::path& dir) {
+    fs::remove_all(dir);
+    cache::Options co;
+    co.dir = (dir / "cache").string();
+    co.disk_bytes = 64ull << 30;
+    co.memory_bytes = 4ull << 30;
+    cache::Store store(co);
+    batch::BatchOptions bo;
+    bo.dir = (dir / "ops").string();
+    Result res;
+    {
+        batch::BatchManager m(bo, store, engines, [&](size_t d, const spec::TreeSpec& s, const RequestKey& k) {
+            return make_entry(*engines[d], s, k);
+        });
+        const Clock::time_point t0 = Clock::now();
+        const std::string id = m.submit(forest)["name"].get<std::string>().substr(11);
+        for (;;) {
+            res.op = *m.get(id);
+            if (res.op["done"].get<bool>()) break;
+            std::this_thread::sleep_for(std::chrono::milliseconds(10));
+        }
+        res.seconds = secs(t0, Clock::now());
+        m.shutdown();  // the workers' books close just after the last tree finishes the operation
+        res.devices = m.devices();
+    }
+    fs::remove_all(dir);
+    return res;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+    int trees = 50, instances = 1000, n = 1000, devices = 1;
+    double voxel = 0.01;
+    bool child = false;
+    std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
+    for (int i = 1; i < argc; ++i) {
+        const std::string a = argv[i];
+        auto next = [&] { return i + 1 < argc ? std::string(argv[++i]) : std::string(); };
+        if (a == "--trees") trees = std::atoi(next().c_str());
+        else if (a == "--instances") instances = std::atoi(next().c_str());
+        else if (a == "--n") n = std::atoi(next().c_str());
+        else if (a == "--voxel") voxel = std::atof(next().c_str());
+        else if (a == "--devices") devices = std::atoi(next().c_str());
+        else if (a == "--gen") gen = next();
+        else if (a == "--child") child = true;
+        else {
+            std::fprintf(stderr, "usage: %s [--trees T] [--instances I] [--n N] [--voxel V] [--devices 1|2] [--gen gen_tree.py]\n",
+                         argv[0]);
+            return 2;
+        }
+    }
+    if (trees < 1 || instances < trees) {
+        std::fprintf(stderr, "need 1 <= trees <= instances\n");
+        return 2;
+    }
+    enable_huge_pages(argv);
+    // The forests: the distinct trees as named specs; "alone" places each once, "forest"
+    // places instance i of tree i % trees at a random spot.
+    json specs = json::object();
+    for (int t = 0; t < trees; ++t) {
+        std::string what;
+        json doc = bench::tree_doc("", gen, n, t + 1, &what);
+        if (doc.is_null()) return 1;
+        doc["mesh"]["voxel_size"] = voxel;
+        specs["t" + std::to_string(t)] = doc;
+    }
+    std::mt19937 rng(1);
+    std::uniform_real_distribution<double> pos(-500, 500), rot(0, 360), sc(0.8, 1.25);
+    json alone = {{"specs", specs}, {"trees", json::array()}}, forest = {{"specs", specs}, {"trees", json::array()}};
+    for (int t = 0; t < trees; ++t) alone["trees"].push_back({{"spec", "t" + std::to_string(t)}});
+    for (int i = 0; i < instances; ++i)
+        forest["trees"].push_back({{"spec", "t" + std::to_string(i % trees)},
+                                   {"position", {pos(rng), pos(rng), 0}},
+                                   {"rotation_z", rot(rng)},
+                                   {"scale", sc(rng)}});
+    const fs::path dir = fs::temp_directory_path() / ("cambium-bench-batch-" + std::to_string(::getpid()));
+
+    std::vector<std::unique_ptr<Engine>> owned;
+    std::vector<const Engine*> engines;
+    if (child) {
+        for (auto& rt : compute::Runtime::create_all({}))
+            owned.push_back(std::make_unique<Engine>(rt)), engines.push_back(owned.back().get());
+    } else {
+        owned.push_back(std::make_unique<Engine>(compute::Runtime::create()));
+        engines.push_back(owned.back().get());
+    }
+    std::string names;
+    for (const Engine* e : engines) names += (names.empty() ? "" : " + ") + e->runtime().label();
+    std::printf("%d distinct gen_tree %d trees (seeds 1..%d) at voxel %g, %d instances; %zu device(s): %s\n", trees, n,
+                trees, voxel, instances, engines.size(), names.c_str());
+
+    double direct = 0;
+    if (!child) {
+        const Clock::time_point t0 = Clock::now();
+        size_t tris = 0;
+        for (const auto& [name, doc] : specs.items()) {
+            const spec::TreeSpec s = spec::parse(doc);
+            RunOptions ro;
+            tris += engines[0]->run(s, ro).mesh.triangle_count();
+        }
+        direct = secs(t0, Clock::now());
+        std::printf("direct: %d trees back to back with Engine::run: %.2f s (%.2f trees/s, %.1f M triangles)\n", trees,
+                    direct, trees / direct, double(tris) * 1e-6);
+    }
+    const Result a = run_batch(engines, alone, dir);
+    std::printf("alone:  batch of the %d trees once each: %.2f s (%.2f trees/s), %s\n", trees, a.seconds,
+                trees / a.seconds, a.op["metadata"]["state"].get<std::string>().c_str());
+    const Result f = run_batch(engines, forest, dir);
+    std::printf("forest: batch of %d instances: %.2f s (%.2f trees/s, %.0f instances/s), %s, %zu distinct, scene %s\n",
+                instances, f.seconds, trees / f.seconds, instances / f.seconds,
+                f.op["metadata"]["state"].get<std::string>().c_str(), f.op["metadata"]["unique_trees"].get<size_t>(),
+                f.op.contains("response") ? "made" : "missing");
+    std::printf("ratio forest / alone: %.3f", f.seconds / a.seconds);
+    if (direct > 0) std::printf(", forest / direct: %.3f", f.seconds / direct);
+    std::printf("\n");
+    for (const auto& d : f.devices)
+        std::printf("  device %s: %llu trees (%llu stolen), busy %.2f s, %.3g voxels/s\n", d.label.c_str(),
+                    (unsigned long long)d.tasks, (unsigned long long)d.stolen, d.busy_s, d.throughput);
+    std::fflush(stdout);
+    if (!child && devices >= 2) {
+        std::printf("\n-- two devices (POCL_DEVICES=\"pthread basic\") --\n");
+        std::fflush(stdout);
+        std::string cmd = "POCL_DEVICES='pthread basic' '" + std::string(argv[0]) + "' --child --trees " +
+                          std::to_string(trees) + " --instances " + std::to_string(instances) + " --n " +
+                          std::to_string(n) + " --voxel " + std::to_string(voxel) + " --gen '" + gen + "'";
+        std::fputs(bench::run_capture(cmd).c_str(), stdout);
+    }
+    return 0;
+}
