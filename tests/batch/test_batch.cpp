@@ -86,6 +86,15 @@ TEST(Forest, DedupBySpecTextAndByRequest) {
     EXPECT_EQ(coarse.trees[2].spec->mesh.voxel_size, 0.05);  // the spec's own value wins
 }
 
+TEST(Forest, TheExampleForestPlans) {
+    std::ifstream f(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/batches/forest.json");
+    const ForestPlan plan = plan_forest(json::parse(f), engine());
+    EXPECT_EQ(plan.name, "grove");
+    EXPECT_EQ(plan.instances.size(), 6u);
+    EXPECT_EQ(plan.trees.size(), 4u);  // aspen 1 (twice), aspen 2, maple, two-branch (twice)
+    for (const auto& t : plan.trees) EXPECT_EQ(t.spec->mesh.voxel_size, 0.03);
+}
+
 TEST(Forest, ErrorsNameTheirPointer) {
     const json tb = two_branch();
     json bad_inner = tb;

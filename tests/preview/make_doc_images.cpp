@@ -5,7 +5,7 @@
 //
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
-// (letters a-m as printed, e.g. --only gh for the cone-blend pictures, --only i for the
+// (letters a-n as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators). Not a test: run it by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -22,6 +23,9 @@
 
 #include <nlohmann/json.hpp>
 
+#include "batch/forest.hpp"
+#include "encode/encode.hpp"
+#include "encode/scene.hpp"
 #include "engine/engine.hpp"
 #include "kernels/field.h"
 #include "kernels/field_host_double.h"
@@ -1242,6 +1246,87 @@ int main(int argc, char** argv) {
                 row.push_back(draw(r.mesh, v));
             }
             save("bark.png", preview::side_by_side(row, 16));
+        }
+
+        // (n) a forest batch (issue 10): a forest planned as POST /v1/batches plans it, each
+        // distinct tree meshed once, the instanced scene written, and the picture drawn from
+        // the scene's own EXT_mesh_gpu_instancing placements (read back from the .glb).
+        if (want('n')) {
+            std::printf("(n) forest scene\n");
+            nlohmann::json forest = {{"defaults", {{"mesh", {{"voxel_size", 0.03 * voxel_scale}}}}},
+                                     {"trees", nlohmann::json::array()}};
+            const std::vector<std::pair<const char*, int>> kinds = {
+                {"quaking-aspen", 1}, {"quaking-aspen", 2}, {"sugar-maple", 1}, {"douglas-fir", 2}, {"paper-birch", 3}};
+            uint32_t h = 12345;
+            auto rnd = [&h] {
+                h = h * 1664525u + 1013904223u;
+                return double(h >> 8) / double(1u << 24);
+            };
+            for (int gx = 0; gx < 5; ++gx)
+                for (int gy = 0; gy < 3; ++gy) {
+                    const auto& k = kinds[size_t(gx * 3 + gy) % kinds.size()];
+                    forest["trees"].push_back({{"species", k.first},
+                                               {"seed", k.second},
+                                               {"position", {gx * 6.0 + 2 * rnd(), gy * 6.0 + 2 * rnd(), 0}},
+                                               {"rotation_z", 360 * rnd()},
+                                               {"scale", 0.8 + 0.4 * rnd()}});
+                }
+            const batch::ForestPlan plan = batch::plan_forest(forest, *engine);
+            std::printf("  %zu instances of %zu distinct trees\n", plan.instances.size(), plan.trees.size());
+            std::vector<std::vector<uint8_t>> glbs(plan.trees.size());
+            std::vector<TriMesh> meshes(plan.trees.size());
+            for (size_t t = 0; t < plan.trees.size(); ++t) {
+                MeshResult r = engine->run(*plan.trees[t].spec, {});
+                std::printf("  tree %zu: %zu internodes, %zu triangles, %zu bytes\n", t, r.internodes,
+                            r.mesh.triangle_count(), r.bytes.size());
+                glbs[t] = std::move(r.bytes);
+                meshes[t] = std::move(r.mesh);
+            }
+            std::vector<encode::SceneTree> st(plan.trees.size());
+            for (size_t t = 0; t < st.size(); ++t) st[t].glb = &glbs[t];
+            for (const auto& in : plan.instances) st[in.tree].instances.push_back(in.placement);
+            const std::vector<uint8_t> scene = encode::encode_instanced_scene(st);
+            std::printf("  scene %zu bytes (the trees' .glb files: %zu bytes)\n", scene.size(),
+                        [&] { size_t n = 0; for (auto& g : glbs) n += g.size(); return n; }());
+            // Every instance from the scene's accessors, in the z-up frame.
+            const encode::GlbParts parts = encode::split_glb(scene);
+            const nlohmann::json& d = parts.doc;
+            auto floats = [&](size_t accessor) {
+                const auto& acc = d["accessors"][accessor];
+                const auto& view = d["bufferViews"][acc["bufferView"].get<size_t>()];
+                const size_t n = acc["count"].get<size_t>() * (acc["type"] == "VEC4" ? 4 : 3);
+                std::vector<float> v(n);
+                std::memcpy(v.data(), parts.bin + view.value("byteOffset", size_t(0)), 4 * n);
+                return v;
+            };
+            TriMesh all;
+            for (const auto& child : d["nodes"][0]["children"]) {
+                const auto& node = d["nodes"][child.get<size_t>()];
+                const TriMesh& m = meshes[node["mesh"].get<size_t>()];
+                const auto& at = node["extensions"]["EXT_mesh_gpu_instancing"]["attributes"];
+                const auto tr = floats(at["TRANSLATION"]), rot = floats(at["ROTATION"]), sc = floats(at["SCALE"]);
+                for (size_t i = 0; i < tr.size() / 3; ++i) {
+                    const double x = rot[4 * i], y = rot[4 * i + 1], z = rot[4 * i + 2], w = rot[4 * i + 3];
+                    const double R[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)},
+                                            {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)},
+                                            {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}};
+                    const uint32_t base = uint32_t(all.vertex_count());
+                    for (size_t v = 0; v < m.vertex_count(); ++v) {
+                        double p[3], n[3];
+                        for (int k = 0; k < 3; ++k) p[k] = m.positions[3 * v + size_t(k)] * sc[3 * i + size_t(k)];
+                        for (int k = 0; k < 3; ++k) {
+                            all.positions.push_back(float(R[k][0] * p[0] + R[k][1] * p[1] + R[k][2] * p[2] + tr[3 * i + size_t(k)]));
+                            n[k] = R[k][0] * m.normals[3 * v] + R[k][1] * m.normals[3 * v + 1] + R[k][2] * m.normals[3 * v + 2];
+                        }
+                        for (int k = 0; k < 3; ++k) all.normals.push_back(float(n[k]));
+                    }
+                    for (uint32_t idx : m.indices) all.indices.push_back(base + idx);
+                }
+            }
+            preview::View v = doc_view(1100, 520);
+            v.elevation_deg = 22;
+            v.azimuth_deg = 35;
+            save("forest.png", draw(all, v));
         }
 
         // (j) species presets (issue 6): every preset at seed 1 with its own defaults, in
