@@ -90,7 +90,7 @@ struct BatchManager::Op {
     std::string id;
     uint64_t group = 0;
     json request;
-    ForestPlan plan;
+    std::shared_ptr<const ForestPlan> plan;  // null once finished (release())
     enum TreeState : uint8_t { pending, queued, done };
     std::vector<TreeState> state;
     std::vector<bool> ever_done;            // made at least once (progress counts these)
@@ -98,6 +98,8 @@ struct BatchManager::Op {
     std::vector<uint64_t> bytes;
     std::vector<int> device;                // the device that made it (-1: cache hit / unknown)
     size_t done_instances = 0, cache_hits = 0, computed = 0;
+    size_t total_instances = 0, unique_trees = 0;  // kept when the plan is released
+    std::string name;
     double remaining_cost = 0;
     int assembly_attempts = 0;
     bool finished = false, cancelled = false;
@@ -166,11 +168,14 @@ json BatchManager::submit(const json& doc) {
                               std::to_string(opt_.max_active) + "); retry later");
     }
     auto op = std::make_shared<Op>();
-    op->plan = plan_forest(doc, *engines_[0], opt_.limits);  // throws Problem 422
+    op->plan = std::make_shared<const ForestPlan>(plan_forest(doc, *engines_[0], opt_.limits));  // throws Problem 422
     op->request = doc;
     op->id = new_id();
     op->create_time = op->update_time = unix_now();
-    const size_t n = op->plan.trees.size();
+    op->total_instances = op->plan->instances.size();
+    op->unique_trees = op->plan->trees.size();
+    op->name = op->plan->name;
+    const size_t n = op->unique_trees;
     op->state.assign(n, Op::pending);
     op->ever_done.assign(n, false);
     op->key.assign(n, std::string());
@@ -187,7 +192,7 @@ json BatchManager::submit(const json& doc) {
         ops_[op->id] = op;
         ++st_.submitted;
         ++st_.active;
-        st_.instances += op->plan.instances.size();
+        st_.instances += op->total_instances;
         ++op->version;
         out = to_json_locked(*op);
     }
@@ -240,7 +245,7 @@ BatchStats BatchManager::stats() const {
 // ---- state ------------------------------------------------------------------------------
 
 json BatchManager::to_json_locked(const Op& op) const {
-    size_t total = op.plan.instances.size();
+    const size_t total = op.total_instances;
     json devices = json::object();
     for (size_t t = 0; t < op.device.size(); ++t)
         if (op.device[t] >= 0) devices[engines_[size_t(op.device[t])]->runtime().label()] =
@@ -263,7 +268,7 @@ json BatchManager::to_json_locked(const Op& op) const {
     json meta = {{"@type", "cambium.v1.BatchMetadata"},
                  {"state", state},
                  {"progress", {{"done", op.done_instances}, {"total", total}}},
-                 {"unique_trees", op.plan.trees.size()},
+                 {"unique_trees", op.unique_trees},
                  {"cache_hits", op.cache_hits},
                  {"computed", op.computed},
                  {"bytes", bytes},
@@ -271,7 +276,7 @@ json BatchManager::to_json_locked(const Op& op) const {
                  {"devices", devices},
                  {"create_time", rfc3339(op.create_time)},
                  {"update_time", rfc3339(op.update_time)}};
-    if (!op.plan.name.empty()) meta["batch_name"] = op.plan.name;
+    if (!op.name.empty()) meta["batch_name"] = op.name;
     if (op.finished) meta["expire_time"] = rfc3339(op.end_time + opt_.ttl_s);
     json j = {{"name", "operations/" + op.id}, {"done", op.finished}, {"metadata", meta}};
     if (op.finished) {
@@ -288,9 +293,12 @@ json BatchManager::record_locked(const Op& op) const {
                                          : json(nullptr));
     json r = {{"version", 1},
               {"id", op.id},
-              {"request", op.request},
+              {"request", op.finished ? json() : op.request},  // only an unfinished one is planned again
               {"trees", trees},
               {"done_instances", op.done_instances},
+              {"total_instances", op.total_instances},
+              {"unique_trees", op.unique_trees},
+              {"name", op.name},
               {"cache_hits", op.cache_hits},
               {"computed", op.computed},
               {"create_time", op.create_time},
@@ -358,29 +366,35 @@ void BatchManager::coordinator() {
 // Cache hits first (they count at once), then the rest to the devices, largest first so
 // that the devices finish together.
 void BatchManager::admit(const std::shared_ptr<Op>& op) {
+    std::shared_ptr<const ForestPlan> plan;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (op->finished) return;
+        plan = op->plan;
+    }
     std::vector<size_t> todo;
-    for (size_t t = 0; t < op->plan.trees.size(); ++t) {
+    for (size_t t = 0; t < plan->trees.size(); ++t) {
         {
             std::lock_guard<std::mutex> lk(mu_);
             if (op->finished) return;
             if (op->state[t] == Op::done) continue;
         }
         std::string key;
-        if (std::optional<cache::Entry> e = cached_anywhere(op->plan.trees[t].key, &key)) {
+        if (std::optional<cache::Entry> e = cached_anywhere(plan->trees[t].key, &key)) {
             tree_done(op, t, key, e->bytes ? e->bytes->size() : 0, true, size_t(-1));
             continue;
         }
         todo.push_back(t);
     }
     std::sort(todo.begin(), todo.end(),
-              [&](size_t a, size_t b) { return op->plan.trees[a].cost > op->plan.trees[b].cost; });
+              [&](size_t a, size_t b) { return plan->trees[a].cost > plan->trees[b].cost; });
     {
         std::lock_guard<std::mutex> lk(mu_);
         if (op->finished) return;
         op->remaining_cost = 0;
         for (size_t t : todo) {
             op->state[t] = Op::queued;
-            op->remaining_cost += op->plan.trees[t].cost;
+            op->remaining_cost += plan->trees[t].cost;
         }
     }
     if (todo.empty()) {
@@ -390,18 +404,20 @@ void BatchManager::admit(const std::shared_ptr<Op>& op) {
     for (size_t t : todo) {
         Scheduler::Task task;
         task.group = op->group;
-        task.cost = std::max(1.0, op->plan.trees[t].cost);
+        task.cost = std::max(1.0, plan->trees[t].cost);
         task.run = [this, op, t](size_t device) { run_tree(op, t, device); };
         scheduler_.submit(std::move(task));
     }
 }
 
 void BatchManager::run_tree(const std::shared_ptr<Op>& op, size_t t, size_t device) {
+    std::shared_ptr<const ForestPlan> plan;  // held: a cancel may release the operation's
     {
         std::lock_guard<std::mutex> lk(mu_);
         if (op->finished) return;
+        plan = op->plan;
     }
-    const ForestTree& tree = op->plan.trees[t];
+    const ForestTree& tree = plan->trees[t];
     try {
         std::string key;
         if (std::optional<cache::Entry> e = cached_anywhere(tree.key, &key)) {  // made meanwhile
@@ -438,10 +454,10 @@ void BatchManager::tree_done(const std::shared_ptr<Op>& op, size_t t, const std:
         op->state[t] = Op::done;
         op->key[t] = key;
         op->bytes[t] = bytes;
-        if (was_queued) op->remaining_cost = std::max(0.0, op->remaining_cost - op->plan.trees[t].cost);
+        if (was_queued) op->remaining_cost = std::max(0.0, op->remaining_cost - op->plan->trees[t].cost);
         if (!op->ever_done[t]) {
             op->ever_done[t] = true;
-            op->done_instances += op->plan.trees[t].instances;
+            op->done_instances += op->plan->trees[t].instances;
             if (hit) {
                 ++op->cache_hits;
                 ++st_.trees_cached;
@@ -474,20 +490,23 @@ void BatchManager::fail(const std::shared_ptr<Op>& op, int code, const std::stri
     }
     scheduler_.cancel_group(op->group);
     persist(op);
+    release(op);
 }
 
 // Scene and manifest from the trees' cached assets. A tree evicted from the cache since it
 // was made is made again (its progress stays counted); after three tries the operation
 // fails (the cache is too small for the batch).
 void BatchManager::assemble(const std::shared_ptr<Op>& op) {
-    const ForestPlan& plan = op->plan;
+    std::shared_ptr<const ForestPlan> held;
     std::vector<std::string> keys;
     {
         std::lock_guard<std::mutex> lk(mu_);
         if (op->finished) return;
+        held = op->plan;
         keys = op->key;
         ++op->assembly_attempts;
     }
+    const ForestPlan& plan = *held;
     std::vector<std::shared_ptr<const std::vector<uint8_t>>> glbs(plan.trees.size());
     std::vector<json> metas(plan.trees.size());
     std::vector<size_t> missing;
@@ -610,10 +629,18 @@ void BatchManager::assemble(const std::shared_ptr<Op>& op) {
             ++st_.succeeded;
         }
         persist(op);
+        release(op);
     } catch (const std::exception& e) {
         std::fprintf(stderr, "cambiumd: batch %s: scene failed: %s\n", op->id.c_str(), e.what());
         fail(op, kInternal, std::string("the scene could not be made: ") + e.what(), json::array());
     }
+}
+
+// A finished operation keeps only what GET shows: its plan and request go.
+void BatchManager::release(const std::shared_ptr<Op>& op) {
+    std::lock_guard<std::mutex> lk(mu_);
+    op->plan.reset();
+    op->request = json();
 }
 
 // ---- start-up and expiry ----------------------------------------------------------------
@@ -657,12 +684,18 @@ size_t BatchManager::resume() {
             op->response = r.value("response", json());
             op->error = r.value("error", json());
         }
+        op->total_instances = r.value("total_instances", size_t(0));
+        op->unique_trees = r.value("unique_trees", size_t(0));
+        op->name = r.value("name", "");
         bool replanned = false;
-        try {
-            op->plan = plan_forest(op->request, *engines_[0], opt_.limits);
-            replanned = true;
-        } catch (const std::exception& e) {
-            if (!op->finished) {
+        if (!op->finished) {
+            try {
+                op->plan = std::make_shared<const ForestPlan>(plan_forest(op->request, *engines_[0], opt_.limits));
+                op->total_instances = op->plan->instances.size();
+                op->unique_trees = op->plan->trees.size();
+                op->name = op->plan->name;
+                replanned = true;
+            } catch (const std::exception& e) {
                 op->finished = true;
                 op->end_time = now;
                 op->error = {{"code", kInvalidArgument},
@@ -670,8 +703,8 @@ size_t BatchManager::resume() {
                              {"details", json::array()}};
             }
         }
-        const size_t n = op->plan.trees.size();
-        op->state.assign(n, Op::pending);
+        const size_t n = op->unique_trees;
+        op->state.assign(n, op->finished ? Op::done : Op::pending);
         op->ever_done.assign(n, false);
         op->key.assign(n, std::string());
         op->bytes.assign(n, 0);

@@ -98,6 +98,7 @@ private:
                    size_t device);
     void fail(const std::shared_ptr<Op>& op, int code, const std::string& message, const nlohmann::json& details);
     void assemble(const std::shared_ptr<Op>& op);
+    void release(const std::shared_ptr<Op>& op);
     nlohmann::json to_json_locked(const Op& op) const;
     nlohmann::json record_locked(const Op& op) const;  // what the file holds
     void persist(const std::shared_ptr<Op>& op);

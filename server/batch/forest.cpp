@@ -22,9 +22,12 @@ Problem limit(const std::string& detail, const std::string& pointer) {
 std::string escape(const std::string& s) {
     std::string out;
     for (char c : s) {
-        if (c == '~') out += "~0";
-        else if (c == '/') out += "~1";
-        else out += c;
+        if (c == '~')
+            out += "~0";
+        else if (c == '/')
+            out += "~1";
+        else
+            out += c;
     }
     return out;
 }
@@ -146,19 +149,21 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
     }
     json defaults = json::object();
     if (auto d = doc.find("defaults"); d != doc.end()) {
-        if (!d->is_object()) throw invalid(std::string("defaults must be an object, got ") + d->type_name(), "/defaults");
+        if (!d->is_object())
+            throw invalid(std::string("defaults must be an object, got ") + d->type_name(), "/defaults");
         defaults = *d;
     }
     const json* specs = nullptr;
     if (auto s = doc.find("specs"); s != doc.end()) {
         if (!s->is_object()) throw invalid(std::string("specs must be an object, got ") + s->type_name(), "/specs");
         if (s->size() > lim.max_named_specs)
-            throw limit(std::to_string(s->size()) + " named specs exceed the limit of " +
-                            std::to_string(lim.max_named_specs),
-                        "/specs");
+            throw limit(
+                std::to_string(s->size()) + " named specs exceed the limit of " + std::to_string(lim.max_named_specs),
+                "/specs");
         for (const auto& [k, v] : s->items())
             if (!v.is_object())
-                throw invalid(std::string("a named spec must be an object, got ") + v.type_name(), "/specs/" + escape(k));
+                throw invalid(std::string("a named spec must be an object, got ") + v.type_name(),
+                              "/specs/" + escape(k));
         specs = &*s;
     }
     auto t = doc.find("trees");
@@ -173,7 +178,44 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
     const double max_coord = eng.limits().max_coordinate;
     std::unordered_map<std::string, size_t> by_text;     // spec document text -> tree index
     std::unordered_map<std::string, size_t> by_request;  // RequestKey::request -> tree index
-    std::vector<size_t> text_tree;                        // by_text value -> tree index
+    std::vector<size_t> text_tree;                       // by_text value -> tree index
+    std::unordered_map<std::string, size_t> by_name;     // "spec": NAME -> tree index (the
+                                                         // same merged text every time)
+    // The tree of a spec document (before defaults) that sptr points at, found or added.
+    auto tree_of = [&](const json& sdoc, const std::string& sptr, const std::string& ptr) -> size_t {
+        json merged = defaults;
+        merged.merge_patch(sdoc);
+        if (auto f = merged.find("format"); f != merged.end() && !(f->is_string() && *f == "glb"))
+            throw invalid("the trees of a batch are .glb meshes: \"format\" may only be \"glb\"", sptr + "/format");
+        for (const char* single : {"lod", "thumbnail"})
+            if (merged.contains(single))
+                throw invalid(std::string("\"") + single + "\" applies to POST /v1/meshes, not to the trees of a batch",
+                              sptr + "/" + single);
+
+        std::string text = merged.dump();
+        if (auto it = by_text.find(text); it != by_text.end()) return text_tree[it->second];
+        auto parsed = std::make_shared<spec::TreeSpec>(parse_at(merged, eng, sptr));
+        RequestKey key = eng.key_for(*parsed, Format::glb);
+        size_t tree_index;
+        if (auto r = by_request.find(key.request); r != by_request.end()) {
+            tree_index = r->second;
+        } else {
+            if (plan.trees.size() >= lim.max_unique_trees)
+                throw limit("more than " + std::to_string(lim.max_unique_trees) + " distinct trees in one batch", ptr);
+            tree_index = plan.trees.size();
+            ForestTree ft;
+            ft.cost = spec::estimate_voxels(parsed->internodes, parsed->mesh.voxel_size);
+            ft.spec = std::move(parsed);
+            ft.document = merged;
+            ft.key = std::move(key);
+            ft.pointer = sptr;
+            by_request.emplace(ft.key.request, tree_index);
+            plan.trees.push_back(std::move(ft));
+        }
+        by_text.emplace(std::move(text), text_tree.size());
+        text_tree.push_back(tree_index);
+        return tree_index;
+    };
     plan.instances.reserve(t->size());
     for (size_t i = 0; i < t->size(); ++i) {
         const json& tree = (*t)[i];
@@ -188,7 +230,7 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
                               ptr + "/" + escape(k));
         // The tree's spec document and where errors in it point.
         json sdoc;
-        std::string sptr;
+        std::string sptr, named;  // named: "spec": NAME
         const bool has_spec = tree.contains("spec"), has_species = tree.contains("species");
         if (has_spec == has_species) throw invalid("a tree needs exactly one of \"spec\" and \"species\"", ptr);
         if (has_spec) {
@@ -199,53 +241,29 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
                 const std::string name = s.get<std::string>();
                 if (!specs || !specs->contains(name))
                     throw invalid("no spec \"" + name.substr(0, 100) + "\" in specs", ptr + "/spec");
-                sdoc = (*specs)[name];
+                named = name;
                 sptr = "/specs/" + escape(name);
             } else if (s.is_object()) {
                 sdoc = s;
                 sptr = ptr + "/spec";
             } else {
-                throw invalid(std::string("spec must be a spec object or the name of one in specs, got ") + s.type_name(),
-                              ptr + "/spec");
+                throw invalid(
+                    std::string("spec must be a spec object or the name of one in specs, got ") + s.type_name(),
+                    ptr + "/spec");
             }
         } else {
             sdoc = json{{"species", tree["species"]}};
             if (tree.contains("seed")) sdoc["seed"] = tree["seed"];
             sptr = ptr;
         }
-        json merged = defaults;
-        merged.merge_patch(sdoc);
-        if (auto f = merged.find("format"); f != merged.end() && !(f->is_string() && *f == "glb"))
-            throw invalid("the trees of a batch are .glb meshes: \"format\" may only be \"glb\"", sptr + "/format");
-        for (const char* single : {"lod", "thumbnail"})
-            if (merged.contains(single))
-                throw invalid(std::string("\"") + single + "\" applies to POST /v1/meshes, not to the trees of a batch",
-                              sptr + "/" + single);
-
-        std::string text = merged.dump();
         size_t tree_index;
-        if (auto it = by_text.find(text); it != by_text.end()) {
-            tree_index = text_tree[it->second];
+        if (named.empty()) {
+            tree_index = tree_of(sdoc, sptr, ptr);
+        } else if (auto known = by_name.find(named); known != by_name.end()) {
+            tree_index = known->second;  // merged and parsed before: no copy, no text
         } else {
-            auto parsed = std::make_shared<spec::TreeSpec>(parse_at(merged, eng, sptr));
-            RequestKey key = eng.key_for(*parsed, Format::glb);
-            if (auto r = by_request.find(key.request); r != by_request.end()) {
-                tree_index = r->second;
-            } else {
-                if (plan.trees.size() >= lim.max_unique_trees)
-                    throw limit("more than " + std::to_string(lim.max_unique_trees) + " distinct trees in one batch", ptr);
-                tree_index = plan.trees.size();
-                ForestTree ft;
-                ft.cost = spec::estimate_voxels(parsed->internodes, parsed->mesh.voxel_size);
-                ft.spec = std::move(parsed);
-                ft.document = merged;
-                ft.key = std::move(key);
-                ft.pointer = sptr;
-                by_request.emplace(ft.key.request, tree_index);
-                plan.trees.push_back(std::move(ft));
-            }
-            by_text.emplace(std::move(text), text_tree.size());
-            text_tree.push_back(tree_index);
+            tree_index = tree_of((*specs)[named], sptr, ptr);
+            by_name.emplace(named, tree_index);
         }
 
         // Placement.
@@ -254,16 +272,19 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
         if (auto tr = tree.find("transform"); tr != tree.end()) {
             for (const char* k : {"position", "rotation_z", "scale"})
                 if (tree.contains(k))
-                    throw invalid(std::string("\"transform\" replaces \"") + k + "\": give one or the other", ptr + "/" + k);
+                    throw invalid(std::string("\"transform\" replaces \"") + k + "\": give one or the other",
+                                  ptr + "/" + k);
             if (!tr->is_array() || tr->size() != 4)
                 throw invalid("transform must be 4 rows of 4 numbers", ptr + "/transform");
             for (size_t r = 0; r < 4; ++r) {
                 const json& row = (*tr)[r];
                 const std::string rp = ptr + "/transform/" + std::to_string(r);
                 if (!row.is_array() || row.size() != 4) throw invalid("a transform row must be 4 numbers", rp);
-                for (size_t c = 0; c < 4; ++c) inst.matrix[4 * r + c] = number(row[c], rp + "/" + std::to_string(c), "a matrix element");
+                for (size_t c = 0; c < 4; ++c)
+                    inst.matrix[4 * r + c] = number(row[c], rp + "/" + std::to_string(c), "a matrix element");
             }
-            for (size_t r = 0; r < 3; ++r) check_coordinate(inst.matrix[4 * r + 3], ptr + "/transform/" + std::to_string(r) + "/3", max_coord);
+            for (size_t r = 0; r < 3; ++r)
+                check_coordinate(inst.matrix[4 * r + 3], ptr + "/transform/" + std::to_string(r) + "/3", max_coord);
             std::string why;
             if (!decompose(inst.matrix, inst.placement, why)) throw invalid("transform: " + why, ptr + "/transform");
         } else {
