@@ -3,13 +3,14 @@
 // trees alone, each run on a cold cache, in-process through batch::BatchManager (the code
 // behind POST /v1/batches: planning, dedup, scheduling, scene and manifest).
 //
-//   bench_batch [--trees 50] [--instances 1000] [--n 1000] [--voxel 0.01] [--devices 1|2]
+//   bench_batch [--trees 50] [--instances 1000] [--n 1000] [--voxel 0.01] [--devices 1|2] [--repeat R]
 //
 // Rows: "direct" (the distinct trees made back to back with Engine::run on one device, no
 // batch machinery: the floor), "alone" (a batch of the distinct trees once each), "forest"
 // (the batch of all instances), and the ratio forest / direct. --devices 2 reruns the
 // batches in a child process with POCL_DEVICES="pthread basic" (PoCL's two CPU devices) and
-// prints the per-device split.
+// prints the per-device split. --repeat R alternates the alone and forest batches R times
+// and reports medians (the ratio is then robust to other load on the machine).
 #include <unistd.h>
 
 #include <chrono>
@@ -86,7 +87,7 @@ Result run_batch(const std::vector<const Engine*>& engines, const json& forest, 
 }  // namespace
 
 int main(int argc, char** argv) {
-    int trees = 50, instances = 1000, n = 1000, devices = 1;
+    int trees = 50, instances = 1000, n = 1000, devices = 1, repeat = 1;
     double voxel = 0.01;
     bool child = false;
     std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
@@ -98,6 +99,7 @@ int main(int argc, char** argv) {
         else if (a == "--n") n = std::atoi(next().c_str());
         else if (a == "--voxel") voxel = std::atof(next().c_str());
         else if (a == "--devices") devices = std::atoi(next().c_str());
+        else if (a == "--repeat") repeat = std::max(1, std::atoi(next().c_str()));
         else if (a == "--gen") gen = next();
         else if (a == "--child") child = true;
         else {
@@ -159,16 +161,25 @@ int main(int argc, char** argv) {
         std::printf("direct: %d trees back to back with Engine::run: %.2f s (%.2f trees/s, %.1f M triangles)\n", trees,
                     direct, trees / direct, double(tris) * 1e-6);
     }
-    const Result a = run_batch(engines, alone, dir);
-    std::printf("alone:  batch of the %d trees once each: %.2f s (%.2f trees/s), %s\n", trees, a.seconds,
-                trees / a.seconds, a.op["metadata"]["state"].get<std::string>().c_str());
-    const Result f = run_batch(engines, forest, dir);
-    std::printf("forest: batch of %d instances: %.2f s (%.2f trees/s, %.0f instances/s), %s, %zu distinct, scene %s\n",
-                instances, f.seconds, trees / f.seconds, instances / f.seconds,
-                f.op["metadata"]["state"].get<std::string>().c_str(), f.op["metadata"]["unique_trees"].get<size_t>(),
-                f.op.contains("response") ? "made" : "missing");
-    std::printf("ratio forest / alone: %.3f", f.seconds / a.seconds);
-    if (direct > 0) std::printf(", forest / direct: %.3f", f.seconds / direct);
+    std::vector<double> ta, tf;
+    Result a, f;
+    for (int k = 0; k < repeat; ++k) {
+        a = run_batch(engines, alone, dir);
+        ta.push_back(a.seconds);
+        std::printf("alone:  batch of the %d trees once each: %.2f s (%.2f trees/s), %s\n", trees, a.seconds,
+                    trees / a.seconds, a.op["metadata"]["state"].get<std::string>().c_str());
+        f = run_batch(engines, forest, dir);
+        tf.push_back(f.seconds);
+        std::printf("forest: batch of %d instances: %.2f s (%.2f trees/s, %.0f instances/s), %s, %zu distinct, scene %s\n",
+                    instances, f.seconds, trees / f.seconds, instances / f.seconds,
+                    f.op["metadata"]["state"].get<std::string>().c_str(), f.op["metadata"]["unique_trees"].get<size_t>(),
+                    f.op.contains("response") ? "made" : "missing");
+        std::fflush(stdout);
+    }
+    const double ma = bench::median(ta), mf = bench::median(tf);
+    if (repeat > 1) std::printf("medians of %d: alone %.2f s, forest %.2f s\n", repeat, ma, mf);
+    std::printf("ratio forest / alone: %.3f", mf / ma);
+    if (direct > 0) std::printf(", forest / direct: %.3f", mf / direct);
     std::printf("\n");
     for (const auto& d : f.devices)
         std::printf("  device %s: %llu trees (%llu stolen), busy %.2f s, %.3g voxels/s\n", d.label.c_str(),
@@ -179,7 +190,8 @@ int main(int argc, char** argv) {
         std::fflush(stdout);
         std::string cmd = "POCL_DEVICES='pthread basic' '" + std::string(argv[0]) + "' --child --trees " +
                           std::to_string(trees) + " --instances " + std::to_string(instances) + " --n " +
-                          std::to_string(n) + " --voxel " + std::to_string(voxel) + " --gen '" + gen + "'";
+                          std::to_string(n) + " --voxel " + std::to_string(voxel) + " --repeat " +
+                          std::to_string(repeat) + " --gen '" + gen + "'";
         std::fputs(bench::run_capture(cmd).c_str(), stdout);
     }
     return 0;
