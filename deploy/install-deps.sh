@@ -13,6 +13,7 @@ PKGS=(
   libgtest-dev libgmock-dev
   python3 python3-openvdb
   wrk nginx
+  libhiredis-dev redis-server prometheus
 )
 # Node.js runs the Khronos glTF-Validator in the tests; any installed node will do.
 if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then PKGS+=(nodejs npm); fi

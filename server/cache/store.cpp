@@ -7,6 +7,8 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <chrono>
+#include <thread>
 #include <atomic>
 #include <cerrno>
 #include <cstring>
@@ -313,9 +315,24 @@ std::optional<Entry> Store::lookup(const std::string& key, bool count_miss) {
         if (!e) {
             disk_forget_locked(key);
             if (file_size == UINT64_MAX) ++st_.corrupt;
-            if (count_miss) ++st_.misses;
-            return std::nullopt;
+            if (!remote_ && count_miss) ++st_.misses;
         }
+    }
+    if (!e) {
+        if (remote_) {
+            if (std::optional<Entry> r = remote_->get(key)) {
+                put_local(key, *r);
+                std::lock_guard<std::mutex> lk(mu_);
+                ++st_.remote_hits;
+                return r;
+            }
+            std::lock_guard<std::mutex> lk(mu_);
+            if (count_miss) ++st_.misses;
+        }
+        return std::nullopt;
+    }
+    {
+        std::lock_guard<std::mutex> lk(mu_);
         ++st_.disk_hits;
         if (file_size <= opt_.disk_bytes) disk_index_locked(key, file_size, &victims);
         mem_insert_locked(key, *e, mem_size(*e));
@@ -354,6 +371,11 @@ bool Store::write_disk(const std::string& key, const Entry& e, uint64_t* file_si
 }
 
 void Store::put(const std::string& key, const Entry& in) {
+    put_local(key, in);
+    if (remote_) remote_->put(key, Entry{in.bytes ? in.bytes : std::make_shared<const std::vector<uint8_t>>(), in.meta});
+}
+
+void Store::put_local(const std::string& key, const Entry& in) {
     if (!valid_key(key)) throw std::invalid_argument("cache: invalid key");
     Entry e{in.bytes ? in.bytes : std::make_shared<const std::vector<uint8_t>>(), in.meta};
     {
@@ -427,6 +449,10 @@ Entry Store::get_or_compute(const std::string& key, const std::function<Entry()>
         if (got) {
             e = std::move(*got);
             fl->hit = true;
+        } else if (remote_) {
+            bool h = false;
+            e = compute_with_lease(key, compute, &h);
+            fl->hit = h;
         } else {
             {
                 std::lock_guard<std::mutex> lk(mu_);
@@ -444,6 +470,75 @@ Entry Store::get_or_compute(const std::string& key, const std::function<Entry()>
         finish();
         fl->promise.set_exception(std::current_exception());
         throw;
+    }
+}
+
+// Cross-replica single flight: the remote lease first; another replica's lease means
+// waiting for its result (polling the remote tier), unless the lease goes away without one
+// or the wait passes remote_wait_s_; an unavailable remote tier means computing here.
+Entry Store::compute_with_lease(const std::string& key, const std::function<Entry()>& compute, bool* hit) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                                                  std::chrono::duration<double>(remote_wait_s_));
+    auto run = [&](const RemoteTier::Lease& lease) {
+        {
+            std::lock_guard<std::mutex> lk(mu_);
+            ++st_.computes;
+        }
+        // Renew the lease while the compute runs (a third of its lifetime at a time).
+        std::mutex m;
+        std::condition_variable cv;
+        bool done = false;
+        std::thread keeper;
+        if (lease.state == RemoteTier::Lease::granted)
+            keeper = std::thread([&] {
+                std::unique_lock<std::mutex> lk(m);
+                while (!cv.wait_for(lk, std::chrono::seconds(5), [&] { return done; })) remote_->renew(key, lease.token);
+            });
+        auto stop = [&] {
+            {
+                std::lock_guard<std::mutex> lk(m);
+                done = true;
+            }
+            cv.notify_all();
+            if (keeper.joinable()) keeper.join();
+        };
+        Entry e;
+        try {
+            e = compute();
+        } catch (...) {
+            stop();
+            if (lease.state == RemoteTier::Lease::granted) remote_->release(key, lease.token);
+            throw;
+        }
+        stop();
+        if (!e.bytes) e.bytes = std::make_shared<const std::vector<uint8_t>>();
+        put(key, e);  // before the release: a waiter that sees the lease gone finds the blob
+        if (lease.state == RemoteTier::Lease::granted) remote_->release(key, lease.token);
+        *hit = false;
+        return e;
+    };
+    int wait_ms = 20;
+    for (;;) {
+        const RemoteTier::Lease lease = remote_->lease(key);
+        if (lease.state != RemoteTier::Lease::held_elsewhere || std::chrono::steady_clock::now() > deadline)
+            return run(lease);
+        {
+            std::lock_guard<std::mutex> lk(mu_);
+            ++st_.remote_waits;
+        }
+        // Another replica computes it: wait for its blob while its lease lives.
+        while (std::chrono::steady_clock::now() < deadline) {
+            std::this_thread::sleep_for(std::chrono::milliseconds(wait_ms));
+            wait_ms = std::min(wait_ms * 2, 200);
+            if (std::optional<Entry> r = remote_->get(key)) {
+                put_local(key, *r);
+                std::lock_guard<std::mutex> lk(mu_);
+                ++st_.remote_hits;
+                *hit = true;
+                return *r;
+            }
+            if (!remote_->lease_held(key)) break;  // its holder died or failed: try to take it
+        }
     }
 }
 

@@ -44,8 +44,37 @@ struct Options {
     uint64_t disk_bytes = 4ull << 30;       // disk tier bound (file sizes)
 };
 
+// A tier shared by replicas behind the local ones (cache/redis.hpp: RedisTier). Lookups
+// that miss memory and disk ask it; puts go to it too; get_or_compute takes its lease
+// before computing so that replicas compute a key once. Every method degrades instead of
+// throwing: unavailable = a miss, a failed put, a lease granted locally.
+struct RemoteStats {
+    uint64_t hits = 0, misses = 0, puts = 0, too_big = 0, corrupt = 0, leases = 0, lease_waits = 0;
+    uint64_t commands = 0, failures = 0, skipped = 0, down_transitions = 0;
+    bool up = false;
+};
+class RemoteTier {
+public:
+    struct Lease {
+        enum State { granted, held_elsewhere, unavailable } state = unavailable;
+        std::string token;
+    };
+    virtual ~RemoteTier() = default;
+    virtual std::optional<Entry> get(const std::string& key) = 0;
+    virtual bool put(const std::string& key, const Entry& e) = 0;
+    virtual Lease lease(const std::string& key) = 0;
+    virtual bool lease_held(const std::string& key) = 0;  // false when unavailable
+    virtual void renew(const std::string& key, const std::string& token) = 0;
+    virtual void release(const std::string& key, const std::string& token) = 0;
+    virtual bool available() const = 0;
+    virtual std::string describe() const = 0;
+    virtual RemoteStats stats() const = 0;
+};
+
 struct Stats {
     uint64_t memory_hits = 0, disk_hits = 0, misses = 0;
+    uint64_t remote_hits = 0;     // found in the remote tier (then kept locally too)
+    uint64_t remote_waits = 0;    // computes that waited for another replica's lease
     uint64_t memory_evictions = 0, disk_evictions = 0, corrupt = 0;
     uint64_t memory_bytes = 0, disk_bytes = 0, memory_entries = 0, disk_entries = 0;
     uint64_t computes = 0, waits = 0;  // get_or_compute: compute() runs / callers that joined a flight
@@ -72,6 +101,8 @@ public:
     // Stores in memory and on disk, evicting LRU entries beyond the bounds. An entry
     // bigger than a tier's bound is not stored in that tier. e.bytes null = empty payload.
     void put(const std::string& key, const Entry& e);
+    // put() without the remote tier (what a remote hit is kept as locally).
+    void put_local(const std::string& key, const Entry& e);
 
     // Drops key from both tiers (and its file); a no-op when absent.
     void erase(const std::string& key);
@@ -85,6 +116,12 @@ public:
 
     Stats stats() const;
     bool writable() const;  // can create a file in dir now (for /readyz)
+
+    // The shared tier (set once, before the store is used by other threads).
+    void set_remote(std::shared_ptr<RemoteTier> remote) { remote_ = std::move(remote); }
+    RemoteTier* remote() const { return remote_.get(); }
+    // How long get_or_compute waits for another replica's lease before computing anyway.
+    void set_remote_wait(double seconds) { remote_wait_s_ = seconds; }
     const Options& options() const { return opt_; }
 
 private:
@@ -115,6 +152,10 @@ private:
     std::unordered_map<std::string, MemItem> mem_;
     std::unordered_map<std::string, DiskItem> disk_;
     Stats st_;
+
+    std::shared_ptr<RemoteTier> remote_;
+    double remote_wait_s_ = 600;
+    Entry compute_with_lease(const std::string& key, const std::function<Entry()>& compute, bool* hit);
 
     std::mutex flights_mu_;
     std::unordered_map<std::string, std::shared_ptr<Flight>> flights_;

@@ -177,6 +177,32 @@ std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
     w.head("cambium_cache_entries", "gauge", "Entries held, by tier.");
     w.sample("cambium_cache_entries", "tier=\"memory\"", double(c.memory_entries));
     w.sample("cambium_cache_entries", "tier=\"disk\"", double(c.disk_entries));
+    w.head("cambium_cache_remote_hits_total", "counter", "Lookups answered by the shared (Redis) tier, then kept locally.");
+    w.sample("cambium_cache_remote_hits_total", "", double(c.remote_hits));
+    w.head("cambium_cache_remote_waits_total", "counter", "Computes that waited for another replica's lease instead of computing.");
+    w.sample("cambium_cache_remote_waits_total", "", double(c.remote_waits));
+    if (g.has_remote) {
+        const cache::RemoteStats& r = g.remote;
+        w.head("cambium_redis_up", "gauge", "1 while the Redis tier is used; 0 during a backoff after a failure (local caches only).");
+        w.sample("cambium_redis_up", "", r.up ? 1 : 0);
+        w.head("cambium_redis_commands_total", "counter", "Redis commands answered.");
+        w.sample("cambium_redis_commands_total", "", double(r.commands));
+        w.head("cambium_redis_failures_total", "counter", "Redis connections or commands that failed or timed out (each starts a backoff).");
+        w.sample("cambium_redis_failures_total", "", double(r.failures));
+        w.head("cambium_redis_skipped_total", "counter", "Redis calls skipped during a backoff (served locally instead).");
+        w.sample("cambium_redis_skipped_total", "", double(r.skipped));
+        w.head("cambium_redis_down_transitions_total", "counter", "Times the Redis tier went from up to down.");
+        w.sample("cambium_redis_down_transitions_total", "", double(r.down_transitions));
+        w.head("cambium_redis_blobs_total", "counter", "Shared-tier blob operations: hit, miss, put, too_big (kept local), corrupt (deleted).");
+        w.sample("cambium_redis_blobs_total", "op=\"hit\"", double(r.hits));
+        w.sample("cambium_redis_blobs_total", "op=\"miss\"", double(r.misses));
+        w.sample("cambium_redis_blobs_total", "op=\"put\"", double(r.puts));
+        w.sample("cambium_redis_blobs_total", "op=\"too_big\"", double(r.too_big));
+        w.sample("cambium_redis_blobs_total", "op=\"corrupt\"", double(r.corrupt));
+        w.head("cambium_redis_leases_total", "counter", "Cross-replica single flight: leases taken, and computes that found another replica's.");
+        w.sample("cambium_redis_leases_total", "outcome=\"taken\"", double(r.leases));
+        w.sample("cambium_redis_leases_total", "outcome=\"held_elsewhere\"", double(r.lease_waits));
+    }
     w.head("cambium_cache_computes_total", "counter", "Meshes computed because the cache did not have them.");
     w.sample("cambium_cache_computes_total", "", double(c.computes));
     w.head("cambium_cache_waits_total", "counter", "Cache callers that waited for an identical compute.");

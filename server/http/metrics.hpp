@@ -31,6 +31,8 @@ struct Gauges {
     double uptime_s = 0;
     std::vector<batch::Scheduler::DeviceStats> devices;  // empty until the engines are up
     batch::BatchStats batches;
+    bool has_remote = false;  // --redis
+    cache::RemoteStats remote;
 };
 
 class Metrics {

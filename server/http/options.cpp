@@ -126,6 +126,22 @@ const std::vector<Flag>& flags() {
         {"cache-disk-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.cache_disk_bytes); },
          "bound of the disk store (file bytes, LRU eviction)",
          [](ServiceOptions& o, const std::string& v) { o.cache_disk_bytes = parse_bytes(v); }},
+        {"redis", "URL", [](const ServiceOptions&) { return std::string("(none: local cache only)"); },
+         "shared cache tier and cross-replica single flight: redis://HOST:PORT[/DB] (docs/operations.md)",
+         [](ServiceOptions& o, const std::string& v) {
+             const std::string t = trim(v);
+             if (!t.empty() && t.rfind("redis://", 0) != 0) throw OptionError("expected redis://HOST:PORT[/DB]");
+             o.redis_url = t;
+         }},
+        {"redis-max-blob-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.redis_max_blob_bytes); },
+         "assets bigger than this are not put in Redis (they stay in the local tiers)",
+         [](ServiceOptions& o, const std::string& v) { o.redis_max_blob_bytes = parse_bytes(v); }},
+        {"redis-timeout", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.redis_timeout_s) + "s"; },
+         "per Redis command (connect: a quarter of it); past it Redis counts as down for a backoff",
+         [](ServiceOptions& o, const std::string& v) { o.redis_timeout_s = parse_seconds(v); }},
+        {"replica", "NAME", [](const ServiceOptions&) { return std::string("<host name>-<pid>"); },
+         "this replica's name in Redis leases and logs",
+         [](ServiceOptions& o, const std::string& v) { o.replica = trim(v); }},
         {"workers", "N", [](const ServiceOptions& o) { return std::to_string(o.workers); },
          "concurrent computes (mesh and field); each already uses every core",
          [](ServiceOptions& o, const std::string& v) { o.workers = unsigned(parse_count(v, 1, 256)); }},

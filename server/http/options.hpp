@@ -36,6 +36,12 @@ struct ServiceOptions {
     uint64_t cache_memory_bytes = 256ull << 20;
     uint64_t cache_disk_bytes = 4ull << 30;
 
+    // Shared tier (scale-out): empty = local cache only
+    std::string redis_url;                 // redis://HOST:PORT[/DB]
+    uint64_t redis_max_blob_bytes = 64ull << 20;  // bigger assets stay local
+    double redis_timeout_s = 1;            // per command (connect: a quarter of it)
+    std::string replica;                   // name in leases and logs; default host name + pid
+
     // Compute
     unsigned workers = 1;                  // concurrent computes (each uses every core)
     unsigned queue = 16;                   // computes waiting beyond the running ones

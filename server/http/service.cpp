@@ -1,6 +1,7 @@
 #include "http/service.hpp"
 
 #include <httplib.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -13,6 +14,7 @@
 #include <unordered_map>
 
 #include "batch/batches.hpp"
+#include "cache/redis.hpp"
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
 #include "http/field_query.hpp"
@@ -328,6 +330,26 @@ struct Service::Impl {
         limits.max_estimated_voxels = opt.max_voxels;
         store = std::make_unique<cache::Store>(
             cache::Options{opt.cache_dir, opt.cache_memory_bytes, opt.cache_disk_bytes});
+        if (!opt.redis_url.empty()) {
+            cache::RedisOptions ro;
+            ro.url = opt.redis_url;
+            ro.command_timeout_s = opt.redis_timeout_s;
+            ro.connect_timeout_s = opt.redis_timeout_s / 4;
+            ro.max_blob_bytes = opt.redis_max_blob_bytes;
+            ro.replica = opt.replica;
+            if (ro.replica.empty()) {
+                char host[256] = {0};
+                ::gethostname(host, sizeof host - 1);
+                ro.replica = std::string(host) + "-" + std::to_string(::getpid());
+            }
+            try {
+                store->set_remote(std::make_shared<cache::RedisTier>(std::make_shared<cache::Redis>(ro)));
+            } catch (const std::invalid_argument& e) {
+                throw std::runtime_error(e.what());
+            }
+            // a waiter gives up on another replica's lease within the request's budget
+            store->set_remote_wait(std::max(1.0, opt.time_budget_s));
+        }
         pool = std::make_unique<WorkerPool>(opt.workers, opt.queue);
         cors_any = std::find(opt.cors_origins.begin(), opt.cors_origins.end(), "*") != opt.cors_origins.end();
         install();
@@ -702,6 +724,8 @@ struct Service::Impl {
         const bool writable = store->writable();
         const bool accepting = !stopping.load();
         json checks = {{"kernels", kernels}, {"cache_writable", writable}, {"accepting", accepting}};
+        // Redis down is degraded service (local caches only), not unreadiness: reported, not failed.
+        if (cache::RemoteTier* r = store->remote()) checks["shared_cache"] = r->available() ? "up" : "down";
         res.set_header("Cache-Control", "no-store");
         if (kernels && writable && accepting) {
             json devices = json::array();
@@ -729,6 +753,10 @@ struct Service::Impl {
         g.body_bytes = body_bytes.load();
         g.ready = engine.load() != nullptr && !stopping.load();
         g.uptime_s = ms_between(started, Clock::now()) * 1e-3;
+        if (cache::RemoteTier* r = store->remote()) {
+            g.has_remote = true;
+            g.remote = r->stats();
+        }
         if (engine.load()) {
             g.devices = batches->devices();
             g.batches = batches->stats();
