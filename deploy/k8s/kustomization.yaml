@@ -1,0 +1,25 @@
+# Cambium on Kubernetes: kubectl apply -k deploy/k8s (renders with kubectl kustomize).
+apiVersion: kustomize.config.k8s.io/v1beta1
+kind: Kustomization
+namespace: cambium
+labels:
+  - pairs:
+      app.kubernetes.io/part-of: cambium
+    includeSelectors: false
+resources:
+  - namespace.yaml
+  - redis.yaml
+  - deployment.yaml
+  - service.yaml
+  - hpa.yaml
+  - pdb.yaml
+  - batch-job.yaml
+images:
+  - name: cambium
+    newName: registry.example.com/cambium
+    newTag: latest
+configMapGenerator:
+  - name: cambium-forests
+    files:
+      - forests/forest-0.json
+      - forests/forest-1.json
