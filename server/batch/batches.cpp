@@ -496,6 +496,104 @@ void BatchManager::fail(const std::shared_ptr<Op>& op, int code, const std::stri
 // Scene and manifest from the trees' cached assets. A tree evicted from the cache since it
 // was made is made again (its progress stays counted); after three tries the operation
 // fails (the cache is too small for the batch).
+std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vector<std::string>& keys, cache::Store& store,
+                                        std::vector<size_t>* missing) {
+    std::vector<std::shared_ptr<const std::vector<uint8_t>>> glbs(plan.trees.size());
+    std::vector<json> metas(plan.trees.size());
+    missing->clear();
+    for (size_t t = 0; t < plan.trees.size(); ++t) {
+        std::optional<cache::Entry> e = cache::Store::valid_key(keys[t]) ? store.get(keys[t]) : std::nullopt;
+        if (!e || !e->bytes) {
+            missing->push_back(t);
+            continue;
+        }
+        glbs[t] = e->bytes;
+        metas[t] = e->meta;
+    }
+    if (!missing->empty()) return std::nullopt;
+    // The scene: placements grouped by tree.
+    std::vector<encode::SceneTree> scene(plan.trees.size());
+    for (size_t t = 0; t < plan.trees.size(); ++t) {
+        scene[t].glb = glbs[t].get();
+        scene[t].name = "tree " + std::to_string(t);
+    }
+    std::string identity = "cambium-forest-v1\n";
+    for (const std::string& k : keys) identity += k + "\n";
+    json instances = json::array();
+    for (size_t i = 0; i < plan.instances.size(); ++i) {
+        const ForestInstance& in = plan.instances[i];
+        scene[in.tree].instances.push_back(in.placement);
+        json rows = json::array();
+        for (int r = 0; r < 4; ++r)
+            rows.push_back({in.matrix[4 * r], in.matrix[4 * r + 1], in.matrix[4 * r + 2], in.matrix[4 * r + 3]});
+        const auto& p = in.placement;
+        instances.push_back({{"tree", in.tree},
+                             {"asset", std::string(kAssetPrefix) + keys[in.tree] + ".glb"},
+                             {"transform", rows},
+                             {"translation", {p.translation[0], p.translation[1], p.translation[2]}},
+                             {"rotation", {p.rotation[0], p.rotation[1], p.rotation[2], p.rotation[3]}},
+                             {"scale", {p.scale[0], p.scale[1], p.scale[2]}}});
+        char b[200];
+        std::snprintf(b, sizeof b, "%zu %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", in.tree, p.translation[0],
+                      p.translation[1], p.translation[2], p.rotation[0], p.rotation[1], p.rotation[2], p.rotation[3],
+                      p.scale[0], p.scale[1], p.scale[2]);
+        identity += b;
+    }
+    const std::string scene_key = sha256_hex(identity.data(), identity.size());
+    const std::string man_identity = identity + "manifest name=" + plan.name + "\n";
+    const std::string manifest_key = sha256_hex(man_identity.data(), man_identity.size());
+    const std::string scene_asset = std::string(kAssetPrefix) + scene_key + ".glb";
+    const std::string manifest_asset = std::string(kAssetPrefix) + manifest_key + ".json";
+    if (!store.get(scene_key)) {
+        auto bytes = std::make_shared<const std::vector<uint8_t>>(encode::encode_instanced_scene(scene));
+        cache::Entry e;
+        e.meta = {{"key", scene_key}, {"format", "glb"}, {"bytes", bytes->size()}, {"scene", true},
+                  {"instances", plan.instances.size()}, {"unique_trees", plan.trees.size()}};
+        e.bytes = bytes;
+        store.put(scene_key, e);
+    }
+    json trees = json::array(), tree_assets = json::array();
+    for (size_t t = 0; t < plan.trees.size(); ++t) {
+        const std::string asset = std::string(kAssetPrefix) + keys[t] + ".glb";
+        tree_assets.push_back(asset);
+        trees.push_back({{"tree", t},
+                         {"key", keys[t]},
+                         {"asset", asset},
+                         {"skeleton_hash", plan.trees[t].key.skeleton_hash},
+                         {"request", plan.trees[t].key.request},
+                         {"spec_pointer", plan.trees[t].pointer},
+                         {"instances", plan.trees[t].instances},
+                         {"vertices", metas[t].value("vertices", 0)},
+                         {"triangles", metas[t].value("triangles", 0)},
+                         {"bytes", glbs[t]->size()},
+                         {"bounds", metas[t].value("bounds", json::object())}});
+    }
+    if (!store.get(manifest_key)) {
+        const json manifest = {{"format", "cambium-forest-manifest-1"},
+                               {"name", plan.name},
+                               {"up", "+z"},
+                               {"scene", scene_asset},
+                               {"unique_trees", plan.trees.size()},
+                               {"trees", trees},
+                               {"instance_count", plan.instances.size()},
+                               {"instances", instances}};
+        const std::string text = manifest.dump();
+        cache::Entry e;
+        e.bytes = std::make_shared<const std::vector<uint8_t>>(text.begin(), text.end());
+        e.meta = {{"key", manifest_key}, {"format", "json"}, {"bytes", text.size()}, {"manifest", true}};
+        store.put(manifest_key, e);
+    }
+    return json{{"@type", "cambium.v1.BatchResponse"},
+                {"instances", plan.instances.size()},
+                {"unique_trees", plan.trees.size()},
+                {"manifest", manifest_asset},
+                {"scene", scene_asset},
+                {"trees", tree_assets}};
+}
+
+// Scene and manifest from the trees' cached assets. A tree evicted from the cache since it
+// was made is made again (its progress stays counted); after three tries the operation
+// fails (the cache is too small for the batch).
 void BatchManager::assemble(const std::shared_ptr<Op>& op) {
     std::shared_ptr<const ForestPlan> held;
     std::vector<std::string> keys;
@@ -506,20 +604,16 @@ void BatchManager::assemble(const std::shared_ptr<Op>& op) {
         keys = op->key;
         ++op->assembly_attempts;
     }
-    const ForestPlan& plan = *held;
-    std::vector<std::shared_ptr<const std::vector<uint8_t>>> glbs(plan.trees.size());
-    std::vector<json> metas(plan.trees.size());
     std::vector<size_t> missing;
-    for (size_t t = 0; t < plan.trees.size(); ++t) {
-        std::optional<cache::Entry> e = store_.get(keys[t]);
-        if (!e || !e->bytes) {
-            missing.push_back(t);
-            continue;
-        }
-        glbs[t] = e->bytes;
-        metas[t] = e->meta;
+    std::optional<json> response;
+    try {
+        response = make_forest_outputs(*held, keys, store_, &missing);
+    } catch (const std::exception& e) {
+        std::fprintf(stderr, "cambiumd: batch %s: scene failed: %s\n", op->id.c_str(), e.what());
+        fail(op, kInternal, std::string("the scene could not be made: ") + e.what(), json::array());
+        return;
     }
-    if (!missing.empty()) {
+    if (!response) {
         int attempts;
         {
             std::lock_guard<std::mutex> lk(mu_);
@@ -538,102 +632,19 @@ void BatchManager::assemble(const std::shared_ptr<Op>& op) {
         cv_.notify_all();
         return;
     }
-    try {
-        // The scene: placements grouped by tree.
-        std::vector<encode::SceneTree> scene(plan.trees.size());
-        for (size_t t = 0; t < plan.trees.size(); ++t) {
-            scene[t].glb = glbs[t].get();
-            scene[t].name = "tree " + std::to_string(t);
-        }
-        std::string identity = "cambium-forest-v1\n";
-        for (const std::string& k : keys) identity += k + "\n";
-        json instances = json::array();
-        for (size_t i = 0; i < plan.instances.size(); ++i) {
-            const ForestInstance& in = plan.instances[i];
-            scene[in.tree].instances.push_back(in.placement);
-            json rows = json::array();
-            for (int r = 0; r < 4; ++r)
-                rows.push_back({in.matrix[4 * r], in.matrix[4 * r + 1], in.matrix[4 * r + 2], in.matrix[4 * r + 3]});
-            const auto& p = in.placement;
-            instances.push_back({{"tree", in.tree},
-                                 {"asset", std::string(kAssetPrefix) + keys[in.tree] + ".glb"},
-                                 {"transform", rows},
-                                 {"translation", {p.translation[0], p.translation[1], p.translation[2]}},
-                                 {"rotation", {p.rotation[0], p.rotation[1], p.rotation[2], p.rotation[3]}},
-                                 {"scale", {p.scale[0], p.scale[1], p.scale[2]}}});
-            char b[200];
-            std::snprintf(b, sizeof b, "%zu %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g %.9g\n", in.tree,
-                          p.translation[0], p.translation[1], p.translation[2], p.rotation[0], p.rotation[1],
-                          p.rotation[2], p.rotation[3], p.scale[0], p.scale[1], p.scale[2]);
-            identity += b;
-        }
-        const std::string scene_key = sha256_hex(identity.data(), identity.size());
-        const std::string man_identity = identity + "manifest name=" + plan.name + "\n";
-        const std::string manifest_key = sha256_hex(man_identity.data(), man_identity.size());
-        const std::string scene_asset = std::string(kAssetPrefix) + scene_key + ".glb";
-        const std::string manifest_asset = std::string(kAssetPrefix) + manifest_key + ".json";
-
-        if (!store_.get(scene_key)) {
-            auto bytes = std::make_shared<const std::vector<uint8_t>>(encode::encode_instanced_scene(scene));
-            cache::Entry e;
-            e.meta = {{"key", scene_key}, {"format", "glb"}, {"bytes", bytes->size()}, {"scene", true},
-                      {"instances", plan.instances.size()}, {"unique_trees", plan.trees.size()}};
-            e.bytes = bytes;
-            store_.put(scene_key, e);
-        }
-        json trees = json::array(), tree_assets = json::array();
-        for (size_t t = 0; t < plan.trees.size(); ++t) {
-            const std::string asset = std::string(kAssetPrefix) + keys[t] + ".glb";
-            tree_assets.push_back(asset);
-            trees.push_back({{"tree", t},
-                             {"key", keys[t]},
-                             {"asset", asset},
-                             {"skeleton_hash", plan.trees[t].key.skeleton_hash},
-                             {"request", plan.trees[t].key.request},
-                             {"spec_pointer", plan.trees[t].pointer},
-                             {"instances", plan.trees[t].instances},
-                             {"vertices", metas[t].value("vertices", 0)},
-                             {"triangles", metas[t].value("triangles", 0)},
-                             {"bytes", glbs[t]->size()},
-                             {"bounds", metas[t].value("bounds", json::object())}});
-        }
-        const json manifest = {{"format", "cambium-forest-manifest-1"},
-                               {"name", plan.name},
-                               {"up", "+z"},
-                               {"scene", scene_asset},
-                               {"unique_trees", plan.trees.size()},
-                               {"trees", trees},
-                               {"instance_count", plan.instances.size()},
-                               {"instances", instances}};
-        if (!store_.get(manifest_key)) {
-            const std::string text = manifest.dump();
-            cache::Entry e;
-            e.bytes = std::make_shared<const std::vector<uint8_t>>(text.begin(), text.end());
-            e.meta = {{"key", manifest_key}, {"format", "json"}, {"bytes", text.size()}, {"manifest", true}};
-            store_.put(manifest_key, e);
-        }
-        {
-            std::lock_guard<std::mutex> lk(mu_);
-            if (op->finished) return;
-            op->response = {{"@type", "cambium.v1.BatchResponse"},
-                            {"instances", plan.instances.size()},
-                            {"unique_trees", plan.trees.size()},
-                            {"manifest", manifest_asset},
-                            {"scene", scene_asset},
-                            {"trees", tree_assets}};
-            op->finished = true;
-            op->end_time = op->update_time = unix_now();
-            op->remaining_cost = 0;
-            ++op->version;
-            --st_.active;
-            ++st_.succeeded;
-        }
-        persist(op);
-        release(op);
-    } catch (const std::exception& e) {
-        std::fprintf(stderr, "cambiumd: batch %s: scene failed: %s\n", op->id.c_str(), e.what());
-        fail(op, kInternal, std::string("the scene could not be made: ") + e.what(), json::array());
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (op->finished) return;
+        op->response = std::move(*response);
+        op->finished = true;
+        op->end_time = op->update_time = unix_now();
+        op->remaining_cost = 0;
+        ++op->version;
+        --st_.active;
+        ++st_.succeeded;
     }
+    persist(op);
+    release(op);
 }
 
 // A finished operation keeps only what GET shows: its plan and request go.

@@ -68,6 +68,12 @@ struct BatchStats {
     uint64_t active = 0;  // unfinished now
 };
 
+// The scene (.glb, instanced) and the manifest of a plan whose tree t is the cached asset
+// keys[t]: both are put in the store, and the operation's response is returned; nullopt
+// (with *missing) when some tree is not in the store. Throws what the scene encoder throws.
+std::optional<nlohmann::json> make_forest_outputs(const ForestPlan& plan, const std::vector<std::string>& keys,
+                                                  cache::Store& store, std::vector<size_t>* missing);
+
 class BatchManager {
 public:
     // engines[i] runs on scheduler device i; engines[0] plans and keys the requests.
@@ -88,6 +94,7 @@ public:
 
     BatchStats stats() const;
     std::vector<Scheduler::DeviceStats> devices() const { return scheduler_.stats(); }
+    Scheduler& scheduler() { return scheduler_; }  // shared with SharedBatches (one worker per device)
     static bool valid_id(const std::string& id);  // 32 lowercase hex
 
 private:

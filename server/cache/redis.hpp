@@ -11,7 +11,7 @@
 // and counted, never served.
 //
 // Single flight across replicas: before computing a key that no tier has, a replica takes
-// the lease cambium:lease:<key> with SET NX PX (lease_s, renewed every lease_s / 3 while the
+// the lease cambium:lease:<key> with SET NX PX (lease_s, 10 s, renewed every lease_s / 3 while the
 // compute runs, released by a compare-and-delete script); a replica that finds the lease
 // taken polls for the blob and computes itself only when the lease disappears without a
 // blob (its holder died or failed).
@@ -46,7 +46,7 @@ struct RedisOptions {
     double connect_timeout_s = 0.25;
     double command_timeout_s = 1.0;
     uint64_t max_blob_bytes = 64ull << 20;
-    double lease_s = 30;
+    double lease_s = 10;               // renewed every third of it while the compute runs
     std::string replica;               // this process's name in leases and logs
 };
 
@@ -104,6 +104,7 @@ public:
     void renew(const std::string& key, const std::string& token) override;
     void release(const std::string& key, const std::string& token) override;
     bool available() const override { return redis_->up(); }
+    double lease_seconds() const override { return redis_->options().lease_s; }
     std::string describe() const override { return "redis " + redis_->where(); }
     RemoteStats stats() const override;
     Redis& redis() { return *redis_; }

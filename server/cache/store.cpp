@@ -491,8 +491,10 @@ Entry Store::compute_with_lease(const std::string& key, const std::function<Entr
         std::thread keeper;
         if (lease.state == RemoteTier::Lease::granted)
             keeper = std::thread([&] {
+                const auto every = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                    std::chrono::duration<double>(remote_->lease_seconds() / 3));
                 std::unique_lock<std::mutex> lk(m);
-                while (!cv.wait_for(lk, std::chrono::seconds(5), [&] { return done; })) remote_->renew(key, lease.token);
+                while (!cv.wait_for(lk, every, [&] { return done; })) remote_->renew(key, lease.token);
             });
         auto stop = [&] {
             {

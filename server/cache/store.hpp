@@ -67,6 +67,7 @@ public:
     virtual void renew(const std::string& key, const std::string& token) = 0;
     virtual void release(const std::string& key, const std::string& token) = 0;
     virtual bool available() const = 0;
+    virtual double lease_seconds() const = 0;  // a lease's lifetime; renewed every third of it
     virtual std::string describe() const = 0;
     virtual RemoteStats stats() const = 0;
 };

@@ -249,6 +249,19 @@ std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
     w.head("cambium_batch_instances_total", "counter", "Tree instances submitted in batches.");
     w.sample("cambium_batch_instances_total", "", double(b.instances));
 
+    if (g.has_shared) {
+        const batch::SharedStats& sh = g.shared;
+        w.head("cambium_batch_shared_operations_total", "counter", "Shared (Redis) batch operations this replica submitted or ended.");
+        w.sample("cambium_batch_shared_operations_total", "outcome=\"submitted\"", double(sh.submitted));
+        w.sample("cambium_batch_shared_operations_total", "outcome=\"succeeded\"", double(sh.succeeded));
+        w.sample("cambium_batch_shared_operations_total", "outcome=\"failed\"", double(sh.failed));
+        w.sample("cambium_batch_shared_operations_total", "outcome=\"cancelled\"", double(sh.cancelled));
+        w.head("cambium_batch_stream_items_total", "counter",
+               "Batch work items (trees) from the Redis stream: taken by this replica, of them reclaimed from a replica that stopped, done.");
+        w.sample("cambium_batch_stream_items_total", "event=\"taken\"", double(sh.items_taken));
+        w.sample("cambium_batch_stream_items_total", "event=\"reclaimed\"", double(sh.items_reclaimed));
+        w.sample("cambium_batch_stream_items_total", "event=\"done\"", double(sh.items_done));
+    }
     w.head("cambium_ready", "gauge", "1 when /readyz answers 200.");
     w.sample("cambium_ready", "", g.ready ? 1 : 0);
     w.head("cambium_uptime_seconds", "gauge", "Seconds since the process started serving.");

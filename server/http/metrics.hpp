@@ -11,6 +11,7 @@
 #include <string>
 
 #include "batch/batches.hpp"
+#include "batch/shared.hpp"
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
 
@@ -31,6 +32,8 @@ struct Gauges {
     double uptime_s = 0;
     std::vector<batch::Scheduler::DeviceStats> devices;  // empty until the engines are up
     batch::BatchStats batches;
+    bool has_shared = false;  // --redis: batches shared by replicas
+    batch::SharedStats shared;
     bool has_remote = false;  // --redis
     cache::RemoteStats remote;
 };

@@ -182,6 +182,9 @@ const std::vector<Flag>& flags() {
         {"max-batch-trees", "N", [](const ServiceOptions& o) { return std::to_string(o.max_batch_trees); },
          "distinct trees per batch; beyond it 422 limit-exceeded",
          [](ServiceOptions& o, const std::string& v) { o.max_batch_trees = parse_count(v, 1, 1000000); }},
+        {"batch-claim-idle", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.batch_claim_idle_s) + "s"; },
+         "with --redis: a batch item whose replica stopped renewing it this long is taken over by another",
+         [](ServiceOptions& o, const std::string& v) { o.batch_claim_idle_s = parse_seconds(v); }},
         {"max-body-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.max_body_bytes); },
          "request body limit, chunked bodies included; beyond it 413",
          [](ServiceOptions& o, const std::string& v) {

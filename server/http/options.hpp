@@ -57,6 +57,7 @@ struct ServiceOptions {
     unsigned max_batches = 16;             // unfinished operations at once; 503 beyond
     uint64_t max_batch_instances = 100000; // trees per batch
     uint64_t max_batch_trees = 1000;       // distinct trees per batch
+    double batch_claim_idle_s = 30;        // --redis: a batch item idle this long is taken over
 
     // Request limits
     uint64_t max_body_bytes = 64ull << 20;

@@ -14,6 +14,7 @@
 #include <unordered_map>
 
 #include "batch/batches.hpp"
+#include "batch/shared.hpp"
 #include "cache/redis.hpp"
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
@@ -317,6 +318,8 @@ struct Service::Impl {
     std::vector<std::unique_ptr<Engine>> engines;  // one per OpenCL device; [0] answers requests
     std::atomic<const Engine*> engine{nullptr};     // engines[0] once every engine is up
     std::unique_ptr<batch::BatchManager> batches;   // set before `engine`
+    std::shared_ptr<cache::Redis> redis;            // --redis
+    std::unique_ptr<batch::SharedBatches> shared;   // --redis: batches spread over replicas
     std::atomic<bool> stopping{false}, engine_failed{false}, serving_done{false};
     std::thread engine_thread;
     std::mutex flights_mu;
@@ -343,7 +346,8 @@ struct Service::Impl {
                 ro.replica = std::string(host) + "-" + std::to_string(::getpid());
             }
             try {
-                store->set_remote(std::make_shared<cache::RedisTier>(std::make_shared<cache::Redis>(ro)));
+                redis = std::make_shared<cache::Redis>(ro);
+                store->set_remote(std::make_shared<cache::RedisTier>(redis));
             } catch (const std::invalid_argument& e) {
                 throw std::runtime_error(e.what());
             }
@@ -760,6 +764,10 @@ struct Service::Impl {
         if (engine.load()) {
             g.devices = batches->devices();
             g.batches = batches->stats();
+            if (shared) {
+                g.has_shared = true;
+                g.shared = shared->stats();
+            }
         }
         res.status = 200;
         res.set_header("Cache-Control", "no-store");
@@ -977,7 +985,17 @@ struct Service::Impl {
         json doc = parse_body(body);
         std::string().swap(body);
         if (!engine_or_503(res)) return;
-        json op = batches->submit(doc);
+        json op;
+        bool submitted = false;
+        if (shared) {
+            try {
+                op = shared->submit(doc);  // any replica can answer it and take its trees
+                submitted = true;
+            } catch (const batch::SharedBatches::Unavailable& e) {
+                std::fprintf(stderr, "cambiumd: %s: the batch runs on this replica alone\n", e.what());
+            }
+        }
+        if (!submitted) op = batches->submit(doc);
         const std::string id = op["name"].get<std::string>().substr(std::char_traits<char>::length("operations/"));
         res.set_header("Location", "/v1/operations/" + id);
         res.set_header("Cache-Control", "no-store");
@@ -994,7 +1012,15 @@ struct Service::Impl {
             return;
         }
         if (req.path == "/v1/operations") {
-            send_json(res, 200, batches->list());
+            json all = batches->list();
+            if (shared) {
+                try {
+                    for (json& o : shared->list()["operations"]) all["operations"].push_back(std::move(o));
+                } catch (const std::exception&) {
+                    // Redis unavailable: this replica's own operations only
+                }
+            }
+            send_json(res, 200, all);
             return;
         }
         const std::string id = req.path.substr(std::char_traits<char>::length("/v1/operations/"));
@@ -1004,6 +1030,15 @@ struct Service::Impl {
             return;
         }
         std::optional<json> op = req.method == "DELETE" ? batches->cancel(id) : batches->get(id);
+        if (!op && shared) {
+            try {
+                op = req.method == "DELETE" ? shared->cancel(id) : shared->get(id);
+            } catch (const std::exception& e) {
+                send_unavailable(res, Reject::not_ready,
+                                 std::string("shared batch operations are unavailable: ") + e.what(), 2);
+                return;
+            }
+        }
         if (!op) {
             send_problem(res, problem(404, "not-found", "Not found", "no operation " + id + " (unknown or expired)"),
                          false);
@@ -1636,6 +1671,20 @@ struct Service::Impl {
                     return compute_mesh_on(*engines[d], s, Format::glb, k.key, t);
                 });
             const size_t resumed = batches->resume();
+            if (redis) {
+                batch::SharedOptions so;
+                so.ttl_s = opt.operation_ttl_s;
+                so.claim_idle_s = opt.batch_claim_idle_s;
+                so.limits = bo.limits;
+                so.replica = redis->options().replica;
+                shared = std::make_unique<batch::SharedBatches>(
+                    so, *store, redis, ptrs,
+                    [this](size_t d, const spec::TreeSpec& s, const RequestKey& k) {
+                        StageTimes t;
+                        return compute_mesh_on(*engines[d], s, Format::glb, k.key, t);
+                    },
+                    batches->scheduler());
+            }
             engine.store(engines[0].get());
             std::string names;
             for (const auto& rt : runtimes) names += (names.empty() ? "" : "; ") + rt->describe();
@@ -1669,6 +1718,7 @@ Service::~Service() {
         impl_->server.stop();
         impl_->pool->shutdown();
         if (impl_->engine_thread.joinable()) impl_->engine_thread.join();
+        if (impl_->shared) impl_->shared->shutdown();
         if (impl_->batches) impl_->batches->shutdown();
     }
 }
@@ -1695,6 +1745,7 @@ int Service::serve() {
     m.stopping = true;
     m.pool->shutdown();
     if (m.engine_thread.joinable()) m.engine_thread.join();
+    if (m.shared) m.shared->shutdown();    // its pending items are taken by other replicas, or by us again
     if (m.batches) m.batches->shutdown();  // running batch trees finish; the rest resumes at the next start
     return m.engine_failed.load() ? 1 : 0;
 }

@@ -316,3 +316,60 @@ TEST(Scaleout, PrometheusScrapesEveryReplica) {
         60))
         << q;
 }
+
+// A batch submitted to A is answered by B and made by both (Redis Streams consumer
+// group); kill -9 of B while it makes a tree: A takes B's item over once it is idle
+// (XAUTOCLAIM) and the batch completes.
+TEST(Scaleout, ABatchSpreadsOverReplicasAndSurvivesKillNineOfOne) {
+    if (!have("redis-server")) GTEST_SKIP() << "redis-server not installed";
+    TempDir dir, ca, cb;
+    Redis redis(dir.path());
+    const std::vector<std::string> common = {"--redis", redis.url(), "--debug-compute-delay-ms", "1200",
+                                             "--batch-claim-idle", "2s"};
+    auto args = [&](const char* name) {
+        std::vector<std::string> v = common;
+        v.insert(v.end(), {"--replica", name});
+        return v;
+    };
+    Daemon a(ca.path(), args("a"));
+    auto b = std::make_unique<Daemon>(cb.path(), args("b"));
+    json trees = json::array();
+    for (int i = 0; i < 6; ++i) trees.push_back({{"spec", two_branch(0.1 * i, 0.07)}, {"position", {4 * i, 0, 0}}});
+    auto r = a.client()->Post("/v1/batches", json{{"trees", trees}}.dump(), "application/json");
+    ASSERT_TRUE(r && r->status == 202) << (r ? r->body : "");
+    const std::string id = json::parse(r->body)["name"].get<std::string>().substr(11);
+    // B answers the operation too
+    auto on_b = b->client()->Get(("/v1/operations/" + id).c_str());
+    ASSERT_TRUE(on_b && on_b->status == 200) << (on_b ? on_b->body : "");
+    EXPECT_TRUE(json::parse(on_b->body)["metadata"]["shared"].get<bool>());
+    // wait until B is in the middle of a tree, then kill it
+    ASSERT_TRUE(eventually([&] {
+        return metric_of(*b, "cambium_batch_stream_items_total{event=\"taken\"}") >
+               metric_of(*b, "cambium_batch_stream_items_total{event=\"done\"}");
+    })) << b->log();
+    const double b_done = metric_of(*b, "cambium_batch_stream_items_total{event=\"done\"}");
+    b->stop(SIGKILL);
+    b.reset();
+    json op;
+    ASSERT_TRUE(eventually(
+        [&] {
+            auto g = a.client()->Get(("/v1/operations/" + id).c_str());
+            if (!g || g->status != 200) return false;
+            op = json::parse(g->body);
+            return op["done"].get<bool>();
+        },
+        120))
+        << op.dump() << a.log();
+    EXPECT_EQ(op["metadata"]["state"], "SUCCEEDED") << op.dump();
+    EXPECT_EQ(op["metadata"]["progress"]["done"], 6);
+    EXPECT_EQ(op["metadata"]["computed"], 6);
+    EXPECT_GE(metric_of(a, "cambium_batch_stream_items_total{event=\"reclaimed\"}"), 1) << "A took nothing over";
+    EXPECT_EQ(metric_of(a, "cambium_batch_stream_items_total{event=\"done\"}") + b_done, 6);
+    const json& devices = op["metadata"]["devices"];
+    bool by_a = false;
+    for (const auto& [k, v] : devices.items()) by_a |= k.rfind("a/", 0) == 0;
+    EXPECT_TRUE(by_a) << devices;
+    auto scene = a.client()->Get(op["response"]["scene"].get<std::string>().c_str());
+    ASSERT_TRUE(scene);
+    EXPECT_EQ(scene->status, 200);
+}
