@@ -50,6 +50,9 @@ std::string random_token() {
 }
 
 std::string blob_key(const std::string& key) { return "cambium:blob:" + key; }
+
+// A blob's transfer: the command timeout plus its size at 50 MB/s.
+double blob_timeout(const RedisOptions& o, double bytes) { return o.command_timeout_s + bytes / 50e6; }
 std::string lease_key(const std::string& key) { return "cambium:lease:" + key; }
 
 }  // namespace
@@ -161,9 +164,10 @@ void Redis::release(redisContext* c, bool broken) {
     else redisFree(c);
 }
 
-std::optional<RedisReply> Redis::command(const std::vector<std::string>& argv) {
+std::optional<RedisReply> Redis::command(const std::vector<std::string>& argv, double timeout_s) {
     redisContext* c = acquire();
     if (!c) return std::nullopt;
+    if (timeout_s > 0) redisSetTimeout(c, to_timeval(timeout_s));
     std::vector<const char*> args;
     std::vector<size_t> lens;
     for (const std::string& a : argv) {
@@ -179,6 +183,7 @@ std::optional<RedisReply> Redis::command(const std::vector<std::string>& argv) {
     }
     RedisReply out = convert(r);
     freeReplyObject(r);
+    if (timeout_s > 0) redisSetTimeout(c, to_timeval(opt_.command_timeout_s));
     release(c, false);
     std::lock_guard<std::mutex> lk(mu_);
     ++st_.commands;
@@ -191,7 +196,7 @@ std::optional<RedisReply> Redis::command(const std::vector<std::string>& argv) {
 RedisTier::RedisTier(std::shared_ptr<Redis> redis) : redis_(std::move(redis)) {}
 
 std::optional<Entry> RedisTier::get(const std::string& key) {
-    auto r = redis_->command({"GET", blob_key(key)});
+    auto r = redis_->command({"GET", blob_key(key)}, blob_timeout(redis_->options(), double(redis_->options().max_blob_bytes)));
     if (!r || r->type != RedisReply::string) {
         ++misses_;
         return std::nullopt;
@@ -229,7 +234,7 @@ bool RedisTier::put(const std::string& key, const Entry& e) {
                               {"size", size}};
     std::string v = std::string(kBlobMagic) + h.dump() + "\n";
     if (size) v.append(reinterpret_cast<const char*>(e.bytes->data()), size);
-    auto r = redis_->command({"SET", blob_key(key), v});
+    auto r = redis_->command({"SET", blob_key(key), v}, blob_timeout(redis_->options(), double(v.size())));
     const bool ok = r && r->type == RedisReply::status;
     if (ok) ++puts_;
     return ok;

@@ -67,7 +67,9 @@ public:
 
     // One command; nullopt when the tier is down, the connection fails or times out (an
     // error reply is returned as a reply of type error, and counted).
-    std::optional<RedisReply> command(const std::vector<std::string>& argv);
+    // timeout_s > 0 replaces the command timeout for this command (blob transfers: their
+    // size over the network takes longer than a round trip).
+    std::optional<RedisReply> command(const std::vector<std::string>& argv, double timeout_s = 0);
     bool up() const;  // not in a backoff
     const RedisOptions& options() const { return opt_; }
     std::string where() const { return host_ + ":" + std::to_string(port_); }

@@ -373,3 +373,32 @@ TEST(Scaleout, ABatchSpreadsOverReplicasAndSurvivesKillNineOfOne) {
     ASSERT_TRUE(scene);
     EXPECT_EQ(scene->status, 200);
 }
+
+// A blob altered in Redis is detected (size and SHA-256), deleted and never served: the
+// replica that finds it recomputes. A bad --redis URL stops cambiumd at start with a message.
+TEST(Scaleout, ACorruptBlobInRedisIsNeverServedAndBadUrlsAreRefused) {
+    if (!have("redis-server") || !have("redis-cli")) GTEST_SKIP() << "redis-server not installed";
+    TempDir dir, ca, cb;
+    Redis redis(dir.path());
+    Daemon a(ca.path(), {"--redis", redis.url()});
+    const json m = post_mesh(a, two_branch(0.4, 0.06));
+    const std::string key = m["key"];
+    const std::string cli = "redis-cli -p " + std::to_string(redis.port()) + " ";
+    // flip the blob: same length, different bytes
+    ASSERT_EQ(std::system((cli + "SETRANGE cambium:blob:" + key + " 400 XXXXXXXX > /dev/null").c_str()), 0);
+    Daemon b(cb.path(), {"--redis", redis.url()});
+    const json again = post_mesh(b, two_branch(0.4, 0.06));
+    EXPECT_EQ(again["cache"], "miss");
+    EXPECT_EQ(computes(b), 1);
+    EXPECT_EQ(metric_of(b, "cambium_redis_blobs_total{op=\"corrupt\"}"), 1);
+    auto ga = a.client()->Get(m["asset"].get<std::string>().c_str());
+    auto gb = b.client()->Get(m["asset"].get<std::string>().c_str());
+    EXPECT_EQ(ga->body, gb->body);  // the recomputed asset is the same bytes
+    for (const char* url : {"redis://", "http://127.0.0.1:6379", "redis://h:0", "redis://u:p@h:6379", "redis://h:6379/x"}) {
+        const std::string cmd = built("server/cambiumd/cambiumd") + " --listen 127.0.0.1:0 --cache-dir " + dir.path() +
+                                "/bad --redis '" + url + "' > " + dir.path() + "/bad.log 2>&1";
+        const int rc = std::system(cmd.c_str());
+        EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) != 0) << url;
+        EXPECT_NE(read_text(dir.path() + "/bad.log").find("redis"), std::string::npos) << url << ": " << read_text(dir.path() + "/bad.log");
+    }
+}
