@@ -10,6 +10,7 @@
 
 #include <tbb/parallel_for.h>
 
+#include "bark/field4.hpp"
 #include "flow/flow_host.hpp"
 
 namespace cambium::bark {
@@ -67,18 +68,17 @@ struct Field {
         return kern::program_field(px, py, pz, prog.prims.data(), cells.list.data(), cells.begin[r],
                                    cells.begin[r + 1], prog.combine, band);
     }
-    // Output and gradient at x (forward differences: 4 evaluations; the cells' margin
-    // covers the offsets).
+    // Output and gradient at x (forward differences: the point and its three offsets in one
+    // four-lane pass, field4.hpp; the cells' margin covers the offsets).
     double eval(const V3& x, V3& g) const {
         const float px = float(x[0]), py = float(x[1]), pz = float(x[2]);
         const uint32_t r = cells.row(px, py, pz);
-        auto F = [&](float a, float b, float c) {
-            return kern::program_field(a, b, c, prog.prims.data(), cells.list.data(), cells.begin[r],
-                                       cells.begin[r + 1], prog.combine, band);
-        };
-        const float f = F(px, py, pz);
-        g = {(F(px + eps, py, pz) - f) / eps, (F(px, py + eps, pz) - f) / eps, (F(px, py, pz + eps) - f) / eps};
-        return f;
+        const lanes4::V4 f = lanes4::program_field_4(lanes4::V4(px, px + eps, px, px), lanes4::V4(py, py, py + eps, py),
+                                                     lanes4::V4(pz, pz, pz, pz + eps), prog.prims.data(),
+                                                     cells.list.data(), cells.begin[r], cells.begin[r + 1],
+                                                     prog.combine, band);
+        g = {(f[1] - f[0]) / eps, (f[2] - f[0]) / eps, (f[3] - f[0]) / eps};
+        return f[0];
     }
     // Signed distance estimate f / |g| and the unit normal.
     double distance(const V3& x, V3& n) const {
@@ -114,6 +114,27 @@ struct Field {
     }
     // x itself when it is outside (or on) the surface, else x moved out onto it.
     V3 outside(const V3& x) const { return value(x) >= 0 ? x : project(x, 2); }
+    // outside() of four points at once: one four-lane pass when they share a cell (the
+    // same terms, so the same values as value()), else one by one.
+    void outside4(V3 (&x)[4]) const {
+        float p[4][3];
+        uint32_t r[4];
+        for (int k = 0; k < 4; ++k) {
+            for (int c = 0; c < 3; ++c) p[k][c] = float(x[k][c]);
+            r[k] = cells.row(p[k][0], p[k][1], p[k][2]);
+        }
+        if (r[0] != r[1] || r[0] != r[2] || r[0] != r[3]) {
+            for (auto& y : x) y = outside(y);
+            return;
+        }
+        const lanes4::V4 f = lanes4::program_field_4(lanes4::V4(p[0][0], p[1][0], p[2][0], p[3][0]),
+                                                     lanes4::V4(p[0][1], p[1][1], p[2][1], p[3][1]),
+                                                     lanes4::V4(p[0][2], p[1][2], p[2][2], p[3][2]), prog.prims.data(),
+                                                     cells.list.data(), cells.begin[r[0]], cells.begin[r[0] + 1],
+                                                     prog.combine, band);
+        for (int k = 0; k < 4; ++k)
+            if (!(double(f[k]) >= 0)) x[k] = project(x[k], 2);
+    }
 };
 
 // Uniform hash grid over points (sorted (key, index) pairs).
