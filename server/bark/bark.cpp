@@ -236,8 +236,34 @@ struct Quad {
     double down, up, left, right;  // extents from c along -a, +a, -s, +s
 };
 
-// Output buffer of one chunk of samples.
+// A ribbon layer's node as phase 2 leaves it: the four corners of its cross-section (BL,
+// TL, TR, BR), and the unit normals of the segment to the next node's top strip and two
+// walls (oriented as Part::quad orients them, flip: B and D swapped, bits 0-2).
+struct RibbonNode {
+    float c[4][3];
+    float fn[3][3];
+    uint8_t flip;
+};
+// A ribbon layer: nodes [first, first + count) of Part::rnodes, colours, the end caps'
+// normals and flips.
+struct RibbonLayer {
+    uint32_t first, count;
+    std::array<uint8_t, 3> top, wall;
+    float cap_n[2][3];
+    uint8_t cap_flip[2];
+};
+// Vertices and triangles of a ribbon layer of `nodes` nodes (K = nodes - 1 segments): the
+// top strip and the two walls share their vertices along the layer, 2 per node each (6
+// (K + 1)), the two caps have 4 each; 6 K + 4 triangles.
+size_t ribbon_layer_vertices(size_t nodes) { return 6 * nodes + 8; }
+size_t ribbon_layer_triangles(size_t nodes) { return 6 * (nodes - 1) + 4; }
+
+// Output buffer of one chunk of samples: spots as finished vertices and triangles,
+// ribbons as layers (written out by emit_ribbon straight into the mesh).
 struct Part {
+    std::vector<RibbonLayer> layers;
+    std::vector<RibbonNode> rnodes;
+    size_t ribbon_vertices = 0;
     std::vector<float> pos, nrm;
     std::vector<uint8_t> rgb;
     std::vector<BarkFeature> features;  // first_triangle relative to the part's features
@@ -280,7 +306,75 @@ struct Part {
         for (uint32_t v : {a, b, c, a, c, d}) idx.push_back(v);
         tris += 2;
     }
+    size_t vertex_count() const { return pos.size() / 3 + ribbon_vertices; }
 };
+
+// The unit normal of the flat quadrilateral A B C D and whether it faces away from `want`
+// (then B and D swap), as Part::quad computes them.
+bool quad_normal(const V3& A, const V3& B, const V3& C, const V3& D, const V3& want, float out[3]) {
+    V3 fn = add(cross(sub(B, A), sub(C, A)), cross(sub(C, A), sub(D, A)));
+    const bool flip = dot(fn, want) < 0;
+    if (flip) fn = mul(fn, -1);
+    fn = unit(fn, want);
+    for (int k = 0; k < 3; ++k) out[k] = float(fn[k]);
+    return flip;
+}
+
+// Writes ribbon layer L of part p at vertex vb, triangle tb of the mesh (vertex layout:
+// the top strip's TL, TR per node, the left wall's BL, TL per node, the right wall's BR,
+// TR per node, then the caps' four corners each). A strip vertex's normal is the unit sum
+// of its one or two segments' normals (the segments of a strip turn by a few degrees at
+// most: the twist's steps, the surface's curvature).
+void emit_ribbon(const Part& p, const RibbonLayer& L, size_t vb, size_t tb, float* pos, float* nrm, uint8_t* rgb,
+                 uint32_t* idx) {
+    const RibbonNode* nd = p.rnodes.data() + L.first;
+    const size_t n = L.count, K = n - 1;
+    auto put = [&](size_t v, const float* x, const float* nn, const std::array<uint8_t, 3>& col) {
+        for (int k = 0; k < 3; ++k) {
+            pos[3 * v + k] = x[k];
+            nrm[3 * v + k] = nn[k];
+            rgb[3 * v + k] = col[k];
+        }
+    };
+    // strips: s = 0 top (corners TL, TR), 1 left wall (BL, TL), 2 right wall (BR, TR)
+    static constexpr int corner[3][2] = {{1, 2}, {0, 1}, {3, 2}};
+    for (int s = 0; s < 3; ++s) {
+        const size_t base = vb + 2 * n * size_t(s);
+        for (size_t k = 0; k < n; ++k) {
+            float nn[3];
+            if (k == 0 || k == K) {
+                const float* f = nd[k == 0 ? 0 : K - 1].fn[s];
+                for (int c = 0; c < 3; ++c) nn[c] = f[c];
+            } else {
+                const float* f0 = nd[k - 1].fn[s];
+                const float* f1 = nd[k].fn[s];
+                const V3 sum{double(f0[0]) + f1[0], double(f0[1]) + f1[1], double(f0[2]) + f1[2]};
+                const V3 u = unit(sum, V3{f1[0], f1[1], f1[2]});
+                for (int c = 0; c < 3; ++c) nn[c] = float(u[c]);
+            }
+            const auto& col = s == 0 ? L.top : L.wall;
+            put(base + 2 * k, nd[k].c[corner[s][0]], nn, col);
+            put(base + 2 * k + 1, nd[k].c[corner[s][1]], nn, col);
+        }
+    }
+    uint32_t* t = idx + 3 * tb;
+    auto quad = [&](uint32_t a, uint32_t b, uint32_t c, uint32_t d, bool flip) {
+        if (flip) std::swap(b, d);
+        for (uint32_t v : {a, b, c, a, c, d}) *t++ = v;
+    };
+    for (size_t k = 0; k < K; ++k)
+        for (int s = 0; s < 3; ++s) {
+            const uint32_t base = uint32_t(vb + 2 * n * size_t(s) + 2 * k);
+            // A = first corner at k, B = second at k, C = second at k + 1, D = first at k + 1
+            quad(base, base + 1, base + 3, base + 2, (nd[k].flip >> s) & 1);
+        }
+    for (int e = 0; e < 2; ++e) {
+        const size_t v0 = vb + 6 * n + 4 * size_t(e);
+        const RibbonNode& end = nd[e == 0 ? 0 : K];
+        for (int c = 0; c < 4; ++c) put(v0 + c, end.c[c], L.cap_n[e], L.wall);
+        quad(uint32_t(v0), uint32_t(v0 + 1), uint32_t(v0 + 2), uint32_t(v0 + 3), L.cap_flip[e]);
+    }
+}
 
 std::array<uint8_t, 3> shade(const Rgb& c, double f) {
     auto q = [&](uint8_t v) { return uint8_t(std::clamp(std::lround(v * f), 0l, 255l)); };
@@ -434,15 +528,27 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
     // ---- phase 2: features, into per-chunk parts ----
     std::vector<Part> parts(nchunks);
     const double tw = P.max_twist_deg * M_PI / 180;
+    struct Node {
+        V3 x, n, s;
+    };
     for_chunks([&](size_t c, size_t b, size_t e) {
         Part& part = parts[c];
+        std::vector<Node> down_nodes, up_nodes, line;  // a ribbon layer's centreline (reused)
+        std::vector<std::array<V3, 4>> xs;              // its corners
         {  // reserve for the expected features of the chunk (at most the largest feature each)
-            const size_t expect = size_t(double(e - b) * P.density + 8) * size_t(feature_triangles_max(P));
-            part.idx.reserve(3 * expect);
-            const size_t verts = P.type == BarkType::spotted ? 3 * expect : 2 * expect;
-            part.pos.reserve(3 * verts);
-            part.nrm.reserve(3 * verts);
-            part.rgb.reserve(3 * verts);
+            const size_t feats = size_t(double(e - b) * P.density + 8);
+            if (P.type == BarkType::spotted) {
+                const size_t expect = feats * size_t(feature_triangles_max(P));
+                part.idx.reserve(3 * expect);
+                part.pos.reserve(9 * expect);
+                part.nrm.reserve(9 * expect);
+                part.rgb.reserve(9 * expect);
+            } else {
+                const size_t nodes = feats * size_t(P.layers) * size_t(2 * P.ribbon_segments + 1);
+                part.layers.reserve(feats * size_t(P.layers));
+                part.rnodes.reserve(nodes);
+                part.nodes.reserve(3 * nodes);
+            }
         }
         for (size_t i = b; i < e; ++i) {
             const Sample sm = samples[i];
@@ -531,10 +637,8 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                     const int n_up = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
                     const int n_dn = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
                     // centreline: walk down then up from the particle; nodes[k] with normal and side
-                    struct Node {
-                        V3 x, n, s;
-                    };
-                    std::vector<Node> down_nodes, up_nodes;
+                    down_nodes.clear();
+                    up_nodes.clear();
                     const double theta0 = tw * 0.5 * (2 * rng.next() - 1);
                     for (int dir = -1; dir <= 1; dir += 2) {
                         auto& out = dir < 0 ? down_nodes : up_nodes;
@@ -562,7 +666,7 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                             theta = std::clamp(theta + tw * 0.5 * (2 * rng.next() - 1), -tw, tw);
                         }
                     }
-                    std::vector<Node> line(down_nodes.rbegin(), down_nodes.rend());
+                    line.assign(down_nodes.rbegin(), down_nodes.rend());
                     line.push_back({q.c, q.n, V3{}});
                     line.insert(line.end(), up_nodes.begin(), up_nodes.end());
                     if (line.size() < 2) continue;  // a trail too short for a segment
@@ -573,13 +677,24 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                     }
                     const double dark = 0.7 + 0.3 * (layer + 1) / P.layers;
                     const auto top = shade(P.feature, bright * dark), wall = shade(P.feature, bright * dark * 0.8);
-                    std::vector<std::array<V3, 4>> xs(line.size());  // BL, TL, TR, BR
+                    RibbonLayer rl;
+                    rl.first = uint32_t(part.rnodes.size());
+                    rl.count = uint32_t(line.size());
+                    rl.top = top;
+                    rl.wall = wall;
+                    const size_t r0 = part.rnodes.size();
+                    part.rnodes.resize(r0 + line.size());
+                    RibbonNode* rn = part.rnodes.data() + r0;
+                    xs.resize(line.size());  // BL, TL, TR, BR
                     for (size_t k = 0; k < line.size(); ++k) {
                         const Node& nd = line[k];
-                        const V3 bl = field.outside(sub(nd.x, mul(nd.s, 0.5 * W)));
-                        const V3 br = field.outside(add(nd.x, mul(nd.s, 0.5 * W)));
-                        xs[k] = {bl, field.outside(add(sub(nd.x, mul(nd.s, 0.5 * W)), mul(nd.n, H))),
-                                 field.outside(add(add(nd.x, mul(nd.s, 0.5 * W)), mul(nd.n, H))), br};
+                        const V3 bl = sub(nd.x, mul(nd.s, 0.5 * W)), br = add(nd.x, mul(nd.s, 0.5 * W));
+                        V3 c4[4] = {bl, add(bl, mul(nd.n, H)), add(br, mul(nd.n, H)), br};
+                        field.outside4(c4);
+                        for (int j = 0; j < 4; ++j) {
+                            xs[k][j] = c4[j];
+                            for (int c3 = 0; c3 < 3; ++c3) rn[k].c[j][c3] = float(c4[j][c3]);
+                        }
                         for (int c3 = 0; c3 < 3; ++c3) part.nodes.push_back(float(nd.x[c3]));
                     }
                     f.node_count = uint32_t(line.size());
@@ -588,14 +703,20 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                         const auto &A = xs[k], &B = xs[k + 1];
                         const V3 n = unit(add(line[k].n, line[k + 1].n), q.n);
                         const V3 s = unit(add(line[k].s, line[k + 1].s), q.s);
-                        part.quad(A[1], A[2], B[2], B[1], n, top);
-                        part.quad(A[0], A[1], B[1], B[0], mul(s, -1), wall);
-                        part.quad(A[3], A[2], B[2], B[3], s, wall);
+                        rn[k].flip = uint8_t(quad_normal(A[1], A[2], B[2], B[1], n, rn[k].fn[0]) |
+                                             quad_normal(A[0], A[1], B[1], B[0], mul(s, -1), rn[k].fn[1]) << 1 |
+                                             quad_normal(A[3], A[2], B[2], B[3], s, rn[k].fn[2]) << 2);
                     }
+                    rn[line.size() - 1].flip = 0;
                     const V3 ax0 = unit(sub(line.front().x, line[1].x), mul(q.a, -1));
                     const V3 ax1 = unit(sub(line.back().x, line[line.size() - 2].x), q.a);
-                    part.quad(xs.front()[0], xs.front()[1], xs.front()[2], xs.front()[3], ax0, wall);
-                    part.quad(xs.back()[0], xs.back()[1], xs.back()[2], xs.back()[3], ax1, wall);
+                    rl.cap_flip[0] = quad_normal(xs.front()[0], xs.front()[1], xs.front()[2], xs.front()[3], ax0,
+                                                 rl.cap_n[0]);
+                    rl.cap_flip[1] =
+                        quad_normal(xs.back()[0], xs.back()[1], xs.back()[2], xs.back()[3], ax1, rl.cap_n[1]);
+                    part.layers.push_back(rl);
+                    part.ribbon_vertices += ribbon_layer_vertices(line.size());
+                    part.tris += ribbon_layer_triangles(line.size());
                     f.triangle_count = uint32_t(part.tris - f.first_triangle);
                     part.features.push_back(f);
                 }
@@ -609,8 +730,8 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
     const size_t np = parts.size();
     std::vector<size_t> voff(np + 1, 4 * S), toff(np + 1, 2 * S), noff(np + 1, 0);
     for (size_t c = 0; c < np; ++c) {
-        voff[c + 1] = voff[c] + parts[c].pos.size() / 3;
-        toff[c + 1] = toff[c] + parts[c].idx.size() / 3;
+        voff[c + 1] = voff[c] + parts[c].vertex_count();
+        toff[c + 1] = toff[c] + parts[c].tris;
         noff[c + 1] = noff[c] + parts[c].nodes.size();
     }
     TriMesh& m = res.mesh;
@@ -646,6 +767,13 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
         std::copy(p.rgb.begin(), p.rgb.end(), res.rgb.begin() + 3 * voff[c]);
         std::copy(p.nodes.begin(), p.nodes.end(), res.nodes.begin() + noff[c]);
         for (size_t k = 0; k < p.idx.size(); ++k) m.indices[3 * toff[c] + k] = uint32_t(voff[c]) + p.idx[k];
+        // ribbons (a part holds spots or ribbons: one type per call), after its spots
+        size_t vb = voff[c] + p.pos.size() / 3, tb = toff[c] + p.idx.size() / 3;
+        for (const RibbonLayer& L : p.layers) {
+            emit_ribbon(p, L, vb, tb, m.positions.data(), m.normals.data(), res.rgb.data(), m.indices.data());
+            vb += ribbon_layer_vertices(L.count);
+            tb += ribbon_layer_triangles(L.count);
+        }
     };
     if (P.threads)
         tbb::parallel_for(size_t(0), np, copy_part);
