@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cassert>
 #include <chrono>
 #include <cmath>
@@ -57,14 +58,45 @@ struct Field {
     const model::FieldProgram& prog;
     flow::TermCells cells;
     float eps, band;
+    double margin;
+    uint64_t id;  // unique per Field: the key of the thread-local row cache
     Field(const model::FieldProgram& p, double scale)
-        : prog(p), eps(float(2e-3 * scale)), band(float(0.3 * scale)) {
-        cells = flow::index_terms(p, 0.3 * scale, 0.05 * scale, band);
+        : prog(p), eps(float(2e-3 * scale)), band(float(0.3 * scale)), margin(0.05 * scale) {
+        static std::atomic<uint64_t> next{0};
+        id = ++next;
+        cells = flow::index_terms(p, 0.3 * scale, margin, band);
+    }
+    // The cell-list row to evaluate at x (and its +eps offsets) with: the thread's last row
+    // while x lies in that row's cell grown by margin - 2 eps, else x's own row (then
+    // cached). A row lists, in term order, every term whose box reaches its cell grown by
+    // the margin, so any point within the margin sees the same non-zero (summed) or
+    // below-band (min) terms in the same order as with its own row: the same values. Saves
+    // the binary search over the cells for the many evaluations a ribbon makes close by.
+    uint32_t row(float x, float y, float z) const {
+        struct Cache {
+            uint64_t id = 0;
+            float lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+            uint32_t r = 0;
+        };
+        static thread_local Cache c;
+        if (c.id == id && x >= c.lo[0] && x <= c.hi[0] && y >= c.lo[1] && y <= c.hi[1] && z >= c.lo[2] &&
+            z <= c.hi[2])
+            return c.r;
+        c.r = cells.row(x, y, z);
+        const double cs = cells.cell, grow = margin - 2.0 * eps;
+        const float p[3] = {x, y, z};
+        for (int k = 0; k < 3; ++k) {
+            const double a = std::floor(p[k] / cs);
+            c.lo[k] = float(a * cs - grow);
+            c.hi[k] = float((a + 1) * cs + grow);
+        }
+        c.id = id;
+        return c.r;
     }
     // Output at x (the cell lists of x's cell).
     double value(const V3& x) const {
         const float px = float(x[0]), py = float(x[1]), pz = float(x[2]);
-        const uint32_t r = cells.row(px, py, pz);
+        const uint32_t r = row(px, py, pz);
         return kern::program_field(px, py, pz, prog.prims.data(), cells.list.data(), cells.begin[r],
                                    cells.begin[r + 1], prog.combine, band);
     }
@@ -72,7 +104,7 @@ struct Field {
     // four-lane pass, field4.hpp; the cells' margin covers the offsets).
     double eval(const V3& x, V3& g) const {
         const float px = float(x[0]), py = float(x[1]), pz = float(x[2]);
-        const uint32_t r = cells.row(px, py, pz);
+        const uint32_t r = row(px, py, pz);
         const lanes4::V4 f = lanes4::program_field_4(lanes4::V4(px, px + eps, px, px), lanes4::V4(py, py, py + eps, py),
                                                      lanes4::V4(pz, pz, pz, pz + eps), prog.prims.data(),
                                                      cells.list.data(), cells.begin[r], cells.begin[r + 1],
@@ -121,7 +153,7 @@ struct Field {
         uint32_t r[4];
         for (int k = 0; k < 4; ++k) {
             for (int c = 0; c < 3; ++c) p[k][c] = float(x[k][c]);
-            r[k] = cells.row(p[k][0], p[k][1], p[k][2]);
+            r[k] = row(p[k][0], p[k][1], p[k][2]);
         }
         if (r[0] != r[1] || r[0] != r[2] || r[0] != r[3]) {
             for (auto& y : x) y = outside(y);
