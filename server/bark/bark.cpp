@@ -271,23 +271,30 @@ struct Quad {
 // A ribbon layer's node as phase 2 leaves it: the four corners of its cross-section (BL,
 // TL, TR, BR), and the unit normals of the segment to the next node's top strip and two
 // walls (oriented as Part::quad orients them, flip: B and D swapped, bits 0-2).
+// crease: bit s set where strip s (0 top, 1 left wall, 2 right wall) creases at this node
+// (the two segments' normals more than kCreaseDeg apart): there the strip keeps a pair of
+// vertices for each segment.
 struct RibbonNode {
     float c[4][3];
     float fn[3][3];
-    uint8_t flip;
+    uint8_t flip, crease;
 };
-// A ribbon layer: nodes [first, first + count) of Part::rnodes, colours, the end caps'
-// normals and flips.
+// A ribbon layer: nodes [first, first + count) of Part::rnodes, its vertex count,
+// colours, the end caps' normals and flips.
 struct RibbonLayer {
-    uint32_t first, count;
+    uint32_t first, count, vertices;
     std::array<uint8_t, 3> top, wall;
     float cap_n[2][3];
     uint8_t cap_flip[2];
 };
+// A strip's adjacent segments share their edge's two vertices (normal: the unit sum of
+// the two flat normals, so within kCreaseDeg / 2 of each) unless their normals are more
+// than kCreaseDeg apart (a wall folding where a corner was pushed out of a crotch, say).
+constexpr double kCreaseDeg = 30;
 // Vertices and triangles of a ribbon layer of `nodes` nodes (K = nodes - 1 segments): the
-// top strip and the two walls share their vertices along the layer, 2 per node each (6
-// (K + 1)), the two caps have 4 each; 6 K + 4 triangles.
-size_t ribbon_layer_vertices(size_t nodes) { return 6 * nodes + 8; }
+// top strip and the two walls 2 per node each (6 (K + 1)), plus 2 per crease, the two caps
+// 4 each; 6 K + 4 triangles.
+size_t ribbon_layer_vertices(size_t nodes, size_t creases) { return 6 * nodes + 2 * creases + 8; }
 size_t ribbon_layer_triangles(size_t nodes) { return 6 * (nodes - 1) + 4; }
 
 // Output buffer of one chunk of samples: spots as finished vertices and triangles,
@@ -353,10 +360,9 @@ bool quad_normal(const V3& A, const V3& B, const V3& C, const V3& D, const V3& w
 }
 
 // Writes ribbon layer L of part p at vertex vb, triangle tb of the mesh (vertex layout:
-// the top strip's TL, TR per node, the left wall's BL, TL per node, the right wall's BR,
-// TR per node, then the caps' four corners each). A strip vertex's normal is the unit sum
-// of its one or two segments' normals (the segments of a strip turn by a few degrees at
-// most: the twist's steps, the surface's curvature).
+// per strip -- the top strip's TL, TR, the left wall's BL, TL, the right wall's BR, TR --
+// a pair per node, two pairs at a crease, then the caps' four corners each). A shared
+// pair's normal is the unit sum of its two segments' normals.
 void emit_ribbon(const Part& p, const RibbonLayer& L, size_t vb, size_t tb, float* pos, float* nrm, uint8_t* rgb,
                  uint32_t* idx) {
     const RibbonNode* nd = p.rnodes.data() + L.first;
@@ -368,44 +374,57 @@ void emit_ribbon(const Part& p, const RibbonLayer& L, size_t vb, size_t tb, floa
             rgb[3 * v + k] = col[k];
         }
     };
+    // the pair segment k starts from (out) and the pair segment k - 1 ends on (in), per strip
+    static thread_local std::vector<uint32_t> out_pair, in_pair;
+    out_pair.resize(3 * n);
+    in_pair.resize(3 * n);
     // strips: s = 0 top (corners TL, TR), 1 left wall (BL, TL), 2 right wall (BR, TR)
     static constexpr int corner[3][2] = {{1, 2}, {0, 1}, {3, 2}};
+    size_t v = vb;
     for (int s = 0; s < 3; ++s) {
-        const size_t base = vb + 2 * n * size_t(s);
+        const auto& col = s == 0 ? L.top : L.wall;
+        auto pair = [&](size_t k, const float* nn) {
+            put(v, nd[k].c[corner[s][0]], nn, col);
+            put(v + 1, nd[k].c[corner[s][1]], nn, col);
+            v += 2;
+            return uint32_t(v - 2);
+        };
         for (size_t k = 0; k < n; ++k) {
-            float nn[3];
-            if (k == 0 || k == K) {
-                const float* f = nd[k == 0 ? 0 : K - 1].fn[s];
-                for (int c = 0; c < 3; ++c) nn[c] = f[c];
+            if (k == 0) {
+                in_pair[3 * k + s] = out_pair[3 * k + s] = pair(k, nd[0].fn[s]);
+            } else if (k == K) {
+                in_pair[3 * k + s] = out_pair[3 * k + s] = pair(k, nd[K - 1].fn[s]);
+            } else if ((nd[k].crease >> s) & 1) {
+                in_pair[3 * k + s] = pair(k, nd[k - 1].fn[s]);
+                out_pair[3 * k + s] = pair(k, nd[k].fn[s]);
             } else {
                 const float* f0 = nd[k - 1].fn[s];
                 const float* f1 = nd[k].fn[s];
-                const V3 sum{double(f0[0]) + f1[0], double(f0[1]) + f1[1], double(f0[2]) + f1[2]};
-                const V3 u = unit(sum, V3{f1[0], f1[1], f1[2]});
-                for (int c = 0; c < 3; ++c) nn[c] = float(u[c]);
+                const V3 u = unit(V3{double(f0[0]) + f1[0], double(f0[1]) + f1[1], double(f0[2]) + f1[2]},
+                                  V3{f1[0], f1[1], f1[2]});
+                const float nn[3] = {float(u[0]), float(u[1]), float(u[2])};
+                in_pair[3 * k + s] = out_pair[3 * k + s] = pair(k, nn);
             }
-            const auto& col = s == 0 ? L.top : L.wall;
-            put(base + 2 * k, nd[k].c[corner[s][0]], nn, col);
-            put(base + 2 * k + 1, nd[k].c[corner[s][1]], nn, col);
         }
     }
     uint32_t* t = idx + 3 * tb;
     auto quad = [&](uint32_t a, uint32_t b, uint32_t c, uint32_t d, bool flip) {
         if (flip) std::swap(b, d);
-        for (uint32_t v : {a, b, c, a, c, d}) *t++ = v;
+        for (uint32_t w : {a, b, c, a, c, d}) *t++ = w;
     };
     for (size_t k = 0; k < K; ++k)
         for (int s = 0; s < 3; ++s) {
-            const uint32_t base = uint32_t(vb + 2 * n * size_t(s) + 2 * k);
             // A = first corner at k, B = second at k, C = second at k + 1, D = first at k + 1
-            quad(base, base + 1, base + 3, base + 2, (nd[k].flip >> s) & 1);
+            const uint32_t a = out_pair[3 * k + s], d = in_pair[3 * (k + 1) + s];
+            quad(a, a + 1, d + 1, d, (nd[k].flip >> s) & 1);
         }
     for (int e = 0; e < 2; ++e) {
-        const size_t v0 = vb + 6 * n + 4 * size_t(e);
         const RibbonNode& end = nd[e == 0 ? 0 : K];
-        for (int c = 0; c < 4; ++c) put(v0 + c, end.c[c], L.cap_n[e], L.wall);
-        quad(uint32_t(v0), uint32_t(v0 + 1), uint32_t(v0 + 2), uint32_t(v0 + 3), L.cap_flip[e]);
+        for (int c = 0; c < 4; ++c) put(v + c, end.c[c], L.cap_n[e], L.wall);
+        quad(uint32_t(v), uint32_t(v + 1), uint32_t(v + 2), uint32_t(v + 3), L.cap_flip[e]);
+        v += 4;
     }
+    assert(v == vb + L.vertices);
 }
 
 std::array<uint8_t, 3> shade(const Rgb& c, double f) {
@@ -740,6 +759,21 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                                              quad_normal(A[3], A[2], B[2], B[3], s, rn[k].fn[2]) << 2);
                     }
                     rn[line.size() - 1].flip = 0;
+                    size_t creases = 0;
+                    const float cos_crease = float(std::cos(kCreaseDeg * M_PI / 180));
+                    for (size_t k = 0; k < line.size(); ++k) {
+                        rn[k].crease = 0;
+                        if (k == 0 || k + 1 == line.size()) continue;
+                        for (int j = 0; j < 3; ++j) {
+                            const float* f0 = rn[k - 1].fn[j];
+                            const float* f1 = rn[k].fn[j];
+                            if (f0[0] * f1[0] + f0[1] * f1[1] + f0[2] * f1[2] < cos_crease) {
+                                rn[k].crease |= uint8_t(1 << j);
+                                ++creases;
+                            }
+                        }
+                    }
+                    rl.vertices = uint32_t(ribbon_layer_vertices(line.size(), creases));
                     const V3 ax0 = unit(sub(line.front().x, line[1].x), mul(q.a, -1));
                     const V3 ax1 = unit(sub(line.back().x, line[line.size() - 2].x), q.a);
                     rl.cap_flip[0] = quad_normal(xs.front()[0], xs.front()[1], xs.front()[2], xs.front()[3], ax0,
@@ -747,7 +781,7 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                     rl.cap_flip[1] =
                         quad_normal(xs.back()[0], xs.back()[1], xs.back()[2], xs.back()[3], ax1, rl.cap_n[1]);
                     part.layers.push_back(rl);
-                    part.ribbon_vertices += ribbon_layer_vertices(line.size());
+                    part.ribbon_vertices += rl.vertices;
                     part.tris += ribbon_layer_triangles(line.size());
                     f.triangle_count = uint32_t(part.tris - f.first_triangle);
                     part.features.push_back(f);
@@ -803,7 +837,7 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
         size_t vb = voff[c] + p.pos.size() / 3, tb = toff[c] + p.idx.size() / 3;
         for (const RibbonLayer& L : p.layers) {
             emit_ribbon(p, L, vb, tb, m.positions.data(), m.normals.data(), res.rgb.data(), m.indices.data());
-            vb += ribbon_layer_vertices(L.count);
+            vb += L.vertices;
             tb += ribbon_layer_triangles(L.count);
         }
     };

@@ -6,13 +6,16 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <cstdio>
 #include <fstream>
 #include <random>
+#include <map>
 #include <set>
 #include <sstream>
 
 #include "bark/bark.hpp"
+#include "bark/field4.hpp"
 #include "compute/runtime.hpp"
 #include "flow/flow.hpp"
 #include "kernels/field_host.h"
@@ -356,6 +359,77 @@ void expect_ribbon_alignment(const FlowRun& r, const bark::BarkResult& b, const 
     EXPECT_LE(sum / std::max<size_t>(segs, 1), max_twist) << name;
 }
 
+// Vertex sharing (the mesh layout in bark.hpp): background quad q is exactly vertices
+// 4q..4q+3, four distinct, with one normal (planar: exact flat shading), used by triangles
+// 2q, 2q+1 only. A feature's vertices are consecutive and used by its triangles alone; a
+// spot's facets have their own (3 per fan triangle, 4 per skirt quad); a ribbon layer of
+// n nodes has 6 (n - 1) + 4 triangles (quadrilaterals A B C, A C D) on 6 n + 8 vertices
+// (top strip and walls a pair per node, caps 4) plus 2 per crease (at most one per strip
+// and inner node). Shading stays flat-looking: every vertex normal of a ribbon facet is
+// within kCreaseDeg / 2 = 15 degrees of the facet's own flat normal (the normal it had
+// before vertices were shared). Prints the distribution.
+void expect_shared_vertices(const bark::BarkResult& b, const char* name) {
+    const auto& m = b.mesh;
+    std::vector<uint32_t> uses(m.vertex_count(), 0);
+    for (uint32_t i : m.indices) ++uses[i];
+    for (size_t q = 0; q < b.quads; ++q) {
+        std::set<uint32_t> vs(m.indices.begin() + 6 * q, m.indices.begin() + 6 * q + 6);
+        ASSERT_EQ(vs.size(), 4u) << name << " quad " << q;
+        EXPECT_EQ(*vs.begin(), 4 * q) << name << " quad " << q;
+        EXPECT_EQ(*vs.rbegin(), 4 * q + 3) << name << " quad " << q;
+        for (uint32_t v = 1; v < 4; ++v)
+            for (int k = 0; k < 3; ++k)
+                ASSERT_EQ(m.normals[3 * (4 * q + v) + k], m.normals[3 * 4 * q + k]) << name << " quad " << q;
+        for (uint32_t v = 0; v < 4; ++v) EXPECT_EQ(uses[4 * q + v], v == 0 || v == 2 ? 2u : 1u) << name;
+    }
+    std::vector<double> angs;
+    size_t shared = 0, ribbon_vertices = 0, ribbon_triangles = 0;
+    for (const auto& f : b.features) {
+        std::map<uint32_t, uint32_t> vs;  // vertex -> uses by the feature
+        for (uint32_t t = f.first_triangle; t < f.first_triangle + f.triangle_count; ++t)
+            for (int k = 0; k < 3; ++k) ++vs[m.indices[3 * t + k]];
+        const uint32_t lo = vs.begin()->first, hi = vs.rbegin()->first;
+        EXPECT_EQ(hi - lo + 1, vs.size()) << name << ": a feature's vertices are consecutive";
+        for (const auto& [v, n] : vs) ASSERT_EQ(uses[v], n) << name << ": vertex " << v << " used by another feature";
+        if (f.type == bark::BarkType::spotted) {
+            EXPECT_LE(vs.size(), 3 * f.triangle_count) << name;
+            continue;
+        }
+        const size_t nn = f.node_count;
+        EXPECT_EQ(f.triangle_count, 6 * (nn - 1) + 4) << name;
+        EXPECT_GE(vs.size(), 6 * nn + 8) << name << " ribbon layer of " << nn << " nodes";
+        EXPECT_LE(vs.size(), 6 * nn + 8 + 6 * (nn - 2)) << name << " ribbon layer of " << nn << " nodes";
+        ribbon_vertices += vs.size();
+        ribbon_triangles += f.triangle_count;
+        for (uint32_t t = f.first_triangle; t < f.first_triangle + f.triangle_count; t += 2) {
+            const uint32_t* ix = &m.indices[3 * t];
+            ASSERT_EQ(ix[0], ix[3]) << name;  // A B C, A C D
+            ASSERT_EQ(ix[2], ix[4]) << name;
+            const uint32_t A = ix[0], B = ix[1], C = ix[2], D = ix[5];
+            const V3 a = vtx(m, A), e1 = sub(vtx(m, B), a), e2 = sub(vtx(m, C), a), e3 = sub(vtx(m, D), a);
+            const V3 c1 = cross(e1, e2), c2 = cross(e2, e3);
+            const V3 qn{c1[0] + c2[0], c1[1] + c2[1], c1[2] + c2[2]};  // the facet's flat normal
+            const double ql = len(qn);
+            if (!(ql > 0)) continue;
+            for (uint32_t v : {A, B, C, D}) {
+                const V3 vn{m.normals[3 * v], m.normals[3 * v + 1], m.normals[3 * v + 2]};
+                angs.push_back(std::acos(std::clamp(dot(qn, vn) / ql, -1.0, 1.0)) * 180 / M_PI);
+                shared += vs[v] > 2;
+            }
+        }
+    }
+    std::printf("  %s: %zu vertices for %zu triangles (ribbons %zu for %zu)", name, m.vertex_count(),
+                m.triangle_count(), ribbon_vertices, ribbon_triangles);
+    if (!angs.empty()) {
+        std::sort(angs.begin(), angs.end());
+        std::printf("; ribbon vertex normals to their facet's flat normal: median %.2f, 99%% %.2f, worst %.2f deg "
+                    "(%zu corners, %zu on shared vertices)",
+                    angs[angs.size() / 2], angs[angs.size() * 99 / 100], angs.back(), angs.size(), shared);
+        EXPECT_LE(angs.back(), 15.0 + 0.5) << name;  // + float rounding of thin facets
+    }
+    std::printf("\n");
+}
+
 // Independent coverage on the two-branch trunk: surface points found by bisection along
 // rays from the trunk axis at seeded random (angle, height), each covered when its
 // projection falls inside one of the background triangles within half a quad's size of
@@ -411,6 +485,8 @@ TEST(Bark, TwoBranchSpotted) {
     EXPECT_GE(cov, 0.95);
     EXPECT_LE(st.triangles, st.estimate * 1.1);
     EXPECT_EQ(st.triangles, b.mesh.triangle_count());
+    EXPECT_EQ(st.vertices, b.mesh.vertex_count());
+    expect_shared_vertices(b, "aspen");
 }
 
 TEST(Bark, TwoBranchRaisedSpotsAndBirch) {
@@ -424,6 +500,7 @@ TEST(Bark, TwoBranchRaisedSpotsAndBirch) {
         expect_density(st, p.density, sp);
         expect_spot_aspect(b, sp);
         expect_on_surface(r, b, sp);
+        expect_shared_vertices(b, sp);
     }
 }
 
@@ -458,6 +535,7 @@ TEST(Bark, TwoBranchRibbon) {
         expect_on_surface(r, b, sp);
         expect_ribbon_alignment(r, b, p, sp);
         EXPECT_LE(st.triangles, st.estimate * 1.1);
+        expect_shared_vertices(b, sp);
     }
 }
 
@@ -478,6 +556,7 @@ TEST(Bark, RandomTree) {
             expect_spot_aspect(b, sp);
         else
             expect_ribbon_alignment(r, b, p, sp);
+        expect_shared_vertices(b, sp);
     }
 }
 
@@ -597,4 +676,46 @@ TEST(Bark, OldRedwoodRibbonsHideTheBackground) {
     };
     EXPECT_LT(visible_background(bark::bark_params_for("coast-redwood", 1.0), "coast-redwood, age 1"), 0.03);
     EXPECT_GT(visible_background(bark::bark_params_for("sugar-maple", 0.2), "sugar-maple, age 0.2"), 0.3);
+}
+
+// server/bark's four-lane field (field4.hpp) gives program_field's values bit for bit,
+// lane by lane: for the blobtree (summed) and cone-blend (min-combined) programs of the
+// two-branch tree, at seeded random points around it (inside, on and outside the surface).
+TEST(Bark, FourLaneFieldMatchesHostField) {
+    for (const char* model : {"blobtree", "cone-blend"}) {
+        auto doc = load("proto/examples/two-branch.json");
+        doc["model"] = {{"type", model}};
+        const auto s = spec::parse(doc);
+        const auto sk = Skeleton::from_spec(s);
+        const auto prog = model::build(sk, s.model);
+        std::vector<uint32_t> all;
+        for (const auto& bd : prog.bounds) all.push_back(bd.slot);
+        std::mt19937_64 rng(11);
+        std::uniform_real_distribution<float> U(-1.2f, 1.2f), Z(-0.2f, 4.5f);
+        const float band = 0.3f;
+        size_t n = 0, inside = 0;
+        for (int it = 0; it < 20000; ++it) {
+            float x[4], y[4], z[4];
+            for (int k = 0; k < 4; ++k) {
+                // half the points close together (the gradient stencil, a node's corners)
+                x[k] = k && (it & 1) ? x[0] + 0.01f * U(rng) : U(rng);
+                y[k] = k && (it & 1) ? y[0] + 0.01f * U(rng) : U(rng);
+                z[k] = k && (it & 1) ? z[0] + 0.01f * U(rng) : Z(rng);
+            }
+            const auto f = bark::lanes4::program_field_4(bark::lanes4::V4(x[0], x[1], x[2], x[3]),
+                                                         bark::lanes4::V4(y[0], y[1], y[2], y[3]),
+                                                         bark::lanes4::V4(z[0], z[1], z[2], z[3]), prog.prims.data(),
+                                                         all.data(), 0, uint32_t(all.size()), prog.combine, band);
+            for (int k = 0; k < 4; ++k) {
+                const float want = kern::program_field(x[k], y[k], z[k], prog.prims.data(), all.data(), 0,
+                                                       uint32_t(all.size()), prog.combine, band);
+                ASSERT_EQ(std::memcmp(&want, &f.v[k], sizeof(float)), 0)
+                    << model << " at " << x[k] << " " << y[k] << " " << z[k] << ": " << want << " vs " << f[k];
+                ++n;
+                inside += want < 0;
+            }
+        }
+        std::printf("%s: %zu points (%zu inside), four-lane values identical\n", model, n, inside);
+        EXPECT_GT(inside, 100u) << model;
+    }
 }
