@@ -10,6 +10,7 @@
 #include <stdexcept>
 
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
 #include "bark/field4.hpp"
 #include "flow/flow_host.hpp"
@@ -199,14 +200,15 @@ struct Grid {
     void near(const V3& x, F f) const {
         const int64_t a = int64_t(std::floor(x[0] / cell)), b = int64_t(std::floor(x[1] / cell)),
                       c = int64_t(std::floor(x[2] / cell));
+        // the three cells (i, j, c - 1..c + 1) have consecutive keys: one search per column
         for (int64_t i = a - 1; i <= a + 1; ++i)
-            for (int64_t j = b - 1; j <= b + 1; ++j)
-                for (int64_t k = c - 1; k <= c + 1; ++k) {
-                    const auto it = std::lower_bound(keys.begin(), keys.end(), key(i, j, k));
-                    if (it == keys.end() || *it != key(i, j, k)) continue;
+            for (int64_t j = b - 1; j <= b + 1; ++j) {
+                const uint64_t k0 = key(i, j, c - 1), k1 = key(i, j, c + 1);
+                for (auto it = std::lower_bound(keys.begin(), keys.end(), k0); it != keys.end() && *it <= k1; ++it) {
                     const size_t r = size_t(it - keys.begin());
                     for (uint32_t q = begin[r]; q < begin[r + 1]; ++q) f(items[q]);
                 }
+            }
     }
 };
 
@@ -801,11 +803,22 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
         noff[c + 1] = noff[c] + parts[c].nodes.size();
     }
     TriMesh& m = res.mesh;
-    m.positions.resize(3 * voff[np]);
-    m.normals.resize(3 * voff[np]);
-    m.indices.resize(3 * toff[np]);
-    res.rgb.resize(3 * voff[np]);
-    res.nodes.resize(noff[np]);
+    // the buffers side by side: their first touch (the kernel zeroing fresh pages, a large
+    // part of the time for millions of vertices) then runs on every thread
+    auto sizes = [&, nv = 3 * voff[np], nt = 3 * toff[np], nn = noff[np]](int which) {
+        switch (which) {
+            case 0: m.positions.resize(nv); break;
+            case 1: m.normals.resize(nv); break;
+            case 2: m.indices.resize(nt); break;
+            case 3: res.rgb.resize(nv); break;
+            default: res.nodes.resize(nn); break;
+        }
+    };
+    if (P.threads)
+        tbb::parallel_invoke([&] { sizes(0); }, [&] { sizes(1); }, [&] { sizes(2); }, [&] { sizes(3); },
+                             [&] { sizes(4); });
+    else
+        for (int w = 0; w < 5; ++w) sizes(w);
     for_chunks([&](size_t, size_t b, size_t e) {
         for (size_t i = b; i < e; ++i) {
             const Quad& q = quads[i];
@@ -851,6 +864,11 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
         sh += quads[i].down + quads[i].up;
         st.probes += valid[i];
         st.coverage += covered[i];
+    }
+    {
+        size_t nf = 0;
+        for (const Part& p : parts) nf += p.features.size();
+        res.features.reserve(nf);
     }
     for (size_t c = 0; c < np; ++c) {
         const Part& p = parts[c];

@@ -3,7 +3,8 @@
 //
 // Phase 1, background. Each trail is sampled along its arc, a sample every
 // sample_spacing (paper units times the flow's scale; 0.1, the ring spacing, by default).
-// Each sample gets a quadrilateral (two triangles, its own four vertices: flat shaded) in
+// Each sample gets a quadrilateral (two triangles on its own four vertices, one normal:
+// the quad is planar, so that is exact flat shading) in
 // the tangent plane at its trail point (which is on the surface): normal n = the field's
 // normalized gradient (outward), growth axis a = the trail's direction there made tangent,
 // side s = a x n. Sizing rule: along the axis the quad reaches overlap / 2 of the distance
@@ -48,10 +49,19 @@
 // above the surface, and at most its height (plus the tangent plane's sagitta) above it.
 //
 // Mesh layout (BarkResult): background quads first, quad q = vertices 4q..4q+3 (counter-
-// clockwise round n) and triangles 2q, 2q+1; then the features in sample order, each
-// facet (a fan triangle, or a quadrilateral of two triangles: ribbon strips, walls, caps,
-// raised spots' skirts) with its own vertices and flat normal (faceted). rgb: 3 bytes per
-// vertex. normals per vertex (flat: equal for a facet's vertices).
+// clockwise round n) and triangles 2q, 2q+1 = (4q, 4q+1, 4q+2), (4q, 4q+2, 4q+3); then
+// the features in sample order, each on consecutive vertices of its own:
+//  * a spot: each facet (a fan triangle; a raised spot's skirt quadrilateral) with its own
+//    vertices and flat normal (faceted: neighbouring facets are far from coplanar).
+//  * a ribbon layer of n nodes: 6 (n - 1) + 4 triangles, quadrilaterals (A B C, A C D)
+//    per segment -- top strip, left wall, right wall -- then the two end caps. The three
+//    strips share their vertices along the layer: a pair per node and strip (the top's TL,
+//    TR; the left wall's BL, TL; the right wall's BR, TR), whose normal is the unit sum of
+//    its two segments' flat normals, except at a crease (the two normals more than 30
+//    degrees apart: kCreaseDeg in bark.cpp), where each segment keeps its own pair; so a
+//    vertex normal is within 15 degrees of each facet's flat normal. The caps have 4
+//    vertices each (flat). 6 n + 8 vertices plus 2 per crease.
+// rgb: 3 bytes per vertex. normals per vertex.
 //
 // Polygon limit: estimate_polygons() counts the samples (one pass over the trail points)
 // and returns 2 per sample plus density x the triangles of one feature (a spot's exact

@@ -70,7 +70,7 @@ flow::FlowParams flow_params(const spec::Flow& f) {
 
 // Part of the key of meshes with bark: bumped when server/bark makes other geometry for
 // the same inputs.
-constexpr int kBarkVersion = 1;
+constexpr int kBarkVersion = 2;  // 2: ribbon strips share vertices (bark.hpp mesh layout)
 
 // The flow parameters that change the trails, for cache keys (POST /v1/flows and
 // "uv": "flow" alike).
