@@ -523,10 +523,10 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
             grid.near(q.c, [&](uint32_t k) {
                 if (owner[k] == sm.trail) return;
                 const V3 d = sub(all[k], q.c);
-                const double al = dot(d, q.a), la = dot(d, q.s), nr = dot(d, q.n);
-                if (std::fabs(al) > window || std::fabs(nr) > std::fabs(la)) return;
-                const double g = std::fabs(la);
+                const double la = dot(d, q.s), g = std::fabs(la);  // the cheapest test first
                 if (g < min_gap || g > max_gap) return;
+                const double al = dot(d, q.a), nr = dot(d, q.n);
+                if (std::fabs(al) > window || std::fabs(nr) > g) return;
                 if (la > 0)
                     gr = std::min(gr, g);
                 else
