@@ -5,6 +5,7 @@
 // the result is deterministic per seed, the polygon limit throws with the estimate.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <cstdio>
@@ -372,6 +373,7 @@ void expect_shared_vertices(const bark::BarkResult& b, const char* name) {
     const auto& m = b.mesh;
     std::vector<uint32_t> uses(m.vertex_count(), 0);
     for (uint32_t i : m.indices) ++uses[i];
+    EXPECT_EQ(std::count(uses.begin(), uses.end(), 0u), 0) << name << ": unreferenced vertices";
     for (size_t q = 0; q < b.quads; ++q) {
         std::set<uint32_t> vs(m.indices.begin() + 6 * q, m.indices.begin() + 6 * q + 6);
         ASSERT_EQ(vs.size(), 4u) << name << " quad " << q;
