@@ -3,13 +3,16 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cassert>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
 
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
+#include "bark/field4.hpp"
 #include "flow/flow_host.hpp"
 
 namespace cambium::bark {
@@ -56,29 +59,59 @@ struct Field {
     const model::FieldProgram& prog;
     flow::TermCells cells;
     float eps, band;
+    double margin;
+    uint64_t id;  // unique per Field: the key of the thread-local row cache
     Field(const model::FieldProgram& p, double scale)
-        : prog(p), eps(float(2e-3 * scale)), band(float(0.3 * scale)) {
-        cells = flow::index_terms(p, 0.3 * scale, 0.05 * scale, band);
+        : prog(p), eps(float(2e-3 * scale)), band(float(0.3 * scale)), margin(0.05 * scale) {
+        static std::atomic<uint64_t> next{0};
+        id = ++next;
+        cells = flow::index_terms(p, 0.3 * scale, margin, band);
+    }
+    // The cell-list row to evaluate at x (and its +eps offsets) with: the thread's last row
+    // while x lies in that row's cell grown by margin - 2 eps, else x's own row (then
+    // cached). A row lists, in term order, every term whose box reaches its cell grown by
+    // the margin, so any point within the margin sees the same non-zero (summed) or
+    // below-band (min) terms in the same order as with its own row: the same values. Saves
+    // the binary search over the cells for the many evaluations a ribbon makes close by.
+    uint32_t row(float x, float y, float z) const {
+        struct Cache {
+            uint64_t id = 0;
+            float lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+            uint32_t r = 0;
+        };
+        static thread_local Cache c;
+        if (c.id == id && x >= c.lo[0] && x <= c.hi[0] && y >= c.lo[1] && y <= c.hi[1] && z >= c.lo[2] &&
+            z <= c.hi[2])
+            return c.r;
+        c.r = cells.row(x, y, z);
+        const double cs = cells.cell, grow = margin - 2.0 * eps;
+        const float p[3] = {x, y, z};
+        for (int k = 0; k < 3; ++k) {
+            const double a = std::floor(p[k] / cs);
+            c.lo[k] = float(a * cs - grow);
+            c.hi[k] = float((a + 1) * cs + grow);
+        }
+        c.id = id;
+        return c.r;
     }
     // Output at x (the cell lists of x's cell).
     double value(const V3& x) const {
         const float px = float(x[0]), py = float(x[1]), pz = float(x[2]);
-        const uint32_t r = cells.row(px, py, pz);
+        const uint32_t r = row(px, py, pz);
         return kern::program_field(px, py, pz, prog.prims.data(), cells.list.data(), cells.begin[r],
                                    cells.begin[r + 1], prog.combine, band);
     }
-    // Output and gradient at x (forward differences: 4 evaluations; the cells' margin
-    // covers the offsets).
+    // Output and gradient at x (forward differences: the point and its three offsets in one
+    // four-lane pass, field4.hpp; the cells' margin covers the offsets).
     double eval(const V3& x, V3& g) const {
         const float px = float(x[0]), py = float(x[1]), pz = float(x[2]);
-        const uint32_t r = cells.row(px, py, pz);
-        auto F = [&](float a, float b, float c) {
-            return kern::program_field(a, b, c, prog.prims.data(), cells.list.data(), cells.begin[r],
-                                       cells.begin[r + 1], prog.combine, band);
-        };
-        const float f = F(px, py, pz);
-        g = {(F(px + eps, py, pz) - f) / eps, (F(px, py + eps, pz) - f) / eps, (F(px, py, pz + eps) - f) / eps};
-        return f;
+        const uint32_t r = row(px, py, pz);
+        const lanes4::V4 f = lanes4::program_field_4(lanes4::V4(px, px + eps, px, px), lanes4::V4(py, py, py + eps, py),
+                                                     lanes4::V4(pz, pz, pz, pz + eps), prog.prims.data(),
+                                                     cells.list.data(), cells.begin[r], cells.begin[r + 1],
+                                                     prog.combine, band);
+        g = {(f[1] - f[0]) / eps, (f[2] - f[0]) / eps, (f[3] - f[0]) / eps};
+        return f[0];
     }
     // Signed distance estimate f / |g| and the unit normal.
     double distance(const V3& x, V3& n) const {
@@ -114,6 +147,27 @@ struct Field {
     }
     // x itself when it is outside (or on) the surface, else x moved out onto it.
     V3 outside(const V3& x) const { return value(x) >= 0 ? x : project(x, 2); }
+    // outside() of four points at once: one four-lane pass when they share a cell (the
+    // same terms, so the same values as value()), else one by one.
+    void outside4(V3 (&x)[4]) const {
+        float p[4][3];
+        uint32_t r[4];
+        for (int k = 0; k < 4; ++k) {
+            for (int c = 0; c < 3; ++c) p[k][c] = float(x[k][c]);
+            r[k] = row(p[k][0], p[k][1], p[k][2]);
+        }
+        if (r[0] != r[1] || r[0] != r[2] || r[0] != r[3]) {
+            for (auto& y : x) y = outside(y);
+            return;
+        }
+        const lanes4::V4 f = lanes4::program_field_4(lanes4::V4(p[0][0], p[1][0], p[2][0], p[3][0]),
+                                                     lanes4::V4(p[0][1], p[1][1], p[2][1], p[3][1]),
+                                                     lanes4::V4(p[0][2], p[1][2], p[2][2], p[3][2]), prog.prims.data(),
+                                                     cells.list.data(), cells.begin[r[0]], cells.begin[r[0] + 1],
+                                                     prog.combine, band);
+        for (int k = 0; k < 4; ++k)
+            if (!(double(f[k]) >= 0)) x[k] = project(x[k], 2);
+    }
 };
 
 // Uniform hash grid over points (sorted (key, index) pairs).
@@ -146,14 +200,15 @@ struct Grid {
     void near(const V3& x, F f) const {
         const int64_t a = int64_t(std::floor(x[0] / cell)), b = int64_t(std::floor(x[1] / cell)),
                       c = int64_t(std::floor(x[2] / cell));
+        // the three cells (i, j, c - 1..c + 1) have consecutive keys: one search per column
         for (int64_t i = a - 1; i <= a + 1; ++i)
-            for (int64_t j = b - 1; j <= b + 1; ++j)
-                for (int64_t k = c - 1; k <= c + 1; ++k) {
-                    const auto it = std::lower_bound(keys.begin(), keys.end(), key(i, j, k));
-                    if (it == keys.end() || *it != key(i, j, k)) continue;
+            for (int64_t j = b - 1; j <= b + 1; ++j) {
+                const uint64_t k0 = key(i, j, c - 1), k1 = key(i, j, c + 1);
+                for (auto it = std::lower_bound(keys.begin(), keys.end(), k0); it != keys.end() && *it <= k1; ++it) {
                     const size_t r = size_t(it - keys.begin());
                     for (uint32_t q = begin[r]; q < begin[r + 1]; ++q) f(items[q]);
                 }
+            }
     }
 };
 
@@ -215,8 +270,41 @@ struct Quad {
     double down, up, left, right;  // extents from c along -a, +a, -s, +s
 };
 
-// Output buffer of one chunk of samples.
+// A ribbon layer's node as phase 2 leaves it: the four corners of its cross-section (BL,
+// TL, TR, BR), and the unit normals of the segment to the next node's top strip and two
+// walls (oriented as Part::quad orients them, flip: B and D swapped, bits 0-2).
+// crease: bit s set where strip s (0 top, 1 left wall, 2 right wall) creases at this node
+// (the two segments' normals more than kCreaseDeg apart): there the strip keeps a pair of
+// vertices for each segment.
+struct RibbonNode {
+    float c[4][3];
+    float fn[3][3];
+    uint8_t flip, crease;
+};
+// A ribbon layer: nodes [first, first + count) of Part::rnodes, its vertex count,
+// colours, the end caps' normals and flips.
+struct RibbonLayer {
+    uint32_t first, count, vertices;
+    std::array<uint8_t, 3> top, wall;
+    float cap_n[2][3];
+    uint8_t cap_flip[2];
+};
+// A strip's adjacent segments share their edge's two vertices (normal: the unit sum of
+// the two flat normals, so within kCreaseDeg / 2 of each) unless their normals are more
+// than kCreaseDeg apart (a wall folding where a corner was pushed out of a crotch, say).
+constexpr double kCreaseDeg = 30;
+// Vertices and triangles of a ribbon layer of `nodes` nodes (K = nodes - 1 segments): the
+// top strip and the two walls 2 per node each (6 (K + 1)), plus 2 per crease, the two caps
+// 4 each; 6 K + 4 triangles.
+size_t ribbon_layer_vertices(size_t nodes, size_t creases) { return 6 * nodes + 2 * creases + 8; }
+size_t ribbon_layer_triangles(size_t nodes) { return 6 * (nodes - 1) + 4; }
+
+// Output buffer of one chunk of samples: spots as finished vertices and triangles,
+// ribbons as layers (written out by emit_ribbon straight into the mesh).
 struct Part {
+    std::vector<RibbonLayer> layers;
+    std::vector<RibbonNode> rnodes;
+    size_t ribbon_vertices = 0;
     std::vector<float> pos, nrm;
     std::vector<uint8_t> rgb;
     std::vector<BarkFeature> features;  // first_triangle relative to the part's features
@@ -259,7 +347,87 @@ struct Part {
         for (uint32_t v : {a, b, c, a, c, d}) idx.push_back(v);
         tris += 2;
     }
+    size_t vertex_count() const { return pos.size() / 3 + ribbon_vertices; }
 };
+
+// The unit normal of the flat quadrilateral A B C D and whether it faces away from `want`
+// (then B and D swap), as Part::quad computes them.
+bool quad_normal(const V3& A, const V3& B, const V3& C, const V3& D, const V3& want, float out[3]) {
+    V3 fn = add(cross(sub(B, A), sub(C, A)), cross(sub(C, A), sub(D, A)));
+    const bool flip = dot(fn, want) < 0;
+    if (flip) fn = mul(fn, -1);
+    fn = unit(fn, want);
+    for (int k = 0; k < 3; ++k) out[k] = float(fn[k]);
+    return flip;
+}
+
+// Writes ribbon layer L of part p at vertex vb, triangle tb of the mesh (vertex layout:
+// per strip -- the top strip's TL, TR, the left wall's BL, TL, the right wall's BR, TR --
+// a pair per node, two pairs at a crease, then the caps' four corners each). A shared
+// pair's normal is the unit sum of its two segments' normals.
+void emit_ribbon(const Part& p, const RibbonLayer& L, size_t vb, size_t tb, float* pos, float* nrm, uint8_t* rgb,
+                 uint32_t* idx) {
+    const RibbonNode* nd = p.rnodes.data() + L.first;
+    const size_t n = L.count, K = n - 1;
+    auto put = [&](size_t v, const float* x, const float* nn, const std::array<uint8_t, 3>& col) {
+        for (int k = 0; k < 3; ++k) {
+            pos[3 * v + k] = x[k];
+            nrm[3 * v + k] = nn[k];
+            rgb[3 * v + k] = col[k];
+        }
+    };
+    // the pair segment k starts from (out) and the pair segment k - 1 ends on (in), per strip
+    static thread_local std::vector<uint32_t> out_pair, in_pair;
+    out_pair.resize(3 * n);
+    in_pair.resize(3 * n);
+    // strips: s = 0 top (corners TL, TR), 1 left wall (BL, TL), 2 right wall (BR, TR)
+    static constexpr int corner[3][2] = {{1, 2}, {0, 1}, {3, 2}};
+    size_t v = vb;
+    for (int s = 0; s < 3; ++s) {
+        const auto& col = s == 0 ? L.top : L.wall;
+        auto pair = [&](size_t k, const float* nn) {
+            put(v, nd[k].c[corner[s][0]], nn, col);
+            put(v + 1, nd[k].c[corner[s][1]], nn, col);
+            v += 2;
+            return uint32_t(v - 2);
+        };
+        for (size_t k = 0; k < n; ++k) {
+            if (k == 0) {
+                in_pair[3 * k + s] = out_pair[3 * k + s] = pair(k, nd[0].fn[s]);
+            } else if (k == K) {
+                in_pair[3 * k + s] = out_pair[3 * k + s] = pair(k, nd[K - 1].fn[s]);
+            } else if ((nd[k].crease >> s) & 1) {
+                in_pair[3 * k + s] = pair(k, nd[k - 1].fn[s]);
+                out_pair[3 * k + s] = pair(k, nd[k].fn[s]);
+            } else {
+                const float* f0 = nd[k - 1].fn[s];
+                const float* f1 = nd[k].fn[s];
+                const V3 u = unit(V3{double(f0[0]) + f1[0], double(f0[1]) + f1[1], double(f0[2]) + f1[2]},
+                                  V3{f1[0], f1[1], f1[2]});
+                const float nn[3] = {float(u[0]), float(u[1]), float(u[2])};
+                in_pair[3 * k + s] = out_pair[3 * k + s] = pair(k, nn);
+            }
+        }
+    }
+    uint32_t* t = idx + 3 * tb;
+    auto quad = [&](uint32_t a, uint32_t b, uint32_t c, uint32_t d, bool flip) {
+        if (flip) std::swap(b, d);
+        for (uint32_t w : {a, b, c, a, c, d}) *t++ = w;
+    };
+    for (size_t k = 0; k < K; ++k)
+        for (int s = 0; s < 3; ++s) {
+            // A = first corner at k, B = second at k, C = second at k + 1, D = first at k + 1
+            const uint32_t a = out_pair[3 * k + s], d = in_pair[3 * (k + 1) + s];
+            quad(a, a + 1, d + 1, d, (nd[k].flip >> s) & 1);
+        }
+    for (int e = 0; e < 2; ++e) {
+        const RibbonNode& end = nd[e == 0 ? 0 : K];
+        for (int c = 0; c < 4; ++c) put(v + c, end.c[c], L.cap_n[e], L.wall);
+        quad(uint32_t(v), uint32_t(v + 1), uint32_t(v + 2), uint32_t(v + 3), L.cap_flip[e]);
+        v += 4;
+    }
+    assert(v == vb + L.vertices);
+}
 
 std::array<uint8_t, 3> shade(const Rgb& c, double f) {
     auto q = [&](uint8_t v) { return uint8_t(std::clamp(std::lround(v * f), 0l, 255l)); };
@@ -355,10 +523,10 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
             grid.near(q.c, [&](uint32_t k) {
                 if (owner[k] == sm.trail) return;
                 const V3 d = sub(all[k], q.c);
-                const double al = dot(d, q.a), la = dot(d, q.s), nr = dot(d, q.n);
-                if (std::fabs(al) > window || std::fabs(nr) > std::fabs(la)) return;
-                const double g = std::fabs(la);
+                const double la = dot(d, q.s), g = std::fabs(la);  // the cheapest test first
                 if (g < min_gap || g > max_gap) return;
+                const double al = dot(d, q.a), nr = dot(d, q.n);
+                if (std::fabs(al) > window || std::fabs(nr) > g) return;
                 if (la > 0)
                     gr = std::min(gr, g);
                 else
@@ -413,15 +581,27 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
     // ---- phase 2: features, into per-chunk parts ----
     std::vector<Part> parts(nchunks);
     const double tw = P.max_twist_deg * M_PI / 180;
+    struct Node {
+        V3 x, n, s;
+    };
     for_chunks([&](size_t c, size_t b, size_t e) {
         Part& part = parts[c];
+        std::vector<Node> down_nodes, up_nodes, line;  // a ribbon layer's centreline (reused)
+        std::vector<std::array<V3, 4>> xs;              // its corners
         {  // reserve for the expected features of the chunk (at most the largest feature each)
-            const size_t expect = size_t(double(e - b) * P.density + 8) * size_t(feature_triangles_max(P));
-            part.idx.reserve(3 * expect);
-            const size_t verts = P.type == BarkType::spotted ? 3 * expect : 2 * expect;
-            part.pos.reserve(3 * verts);
-            part.nrm.reserve(3 * verts);
-            part.rgb.reserve(3 * verts);
+            const size_t feats = size_t(double(e - b) * P.density + 8);
+            if (P.type == BarkType::spotted) {
+                const size_t expect = feats * size_t(feature_triangles_max(P));
+                part.idx.reserve(3 * expect);
+                part.pos.reserve(9 * expect);
+                part.nrm.reserve(9 * expect);
+                part.rgb.reserve(9 * expect);
+            } else {
+                const size_t nodes = feats * size_t(P.layers) * size_t(2 * P.ribbon_segments + 1);
+                part.layers.reserve(feats * size_t(P.layers));
+                part.rnodes.reserve(nodes);
+                part.nodes.reserve(3 * nodes);
+            }
         }
         for (size_t i = b; i < e; ++i) {
             const Sample sm = samples[i];
@@ -510,10 +690,8 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                     const int n_up = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
                     const int n_dn = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
                     // centreline: walk down then up from the particle; nodes[k] with normal and side
-                    struct Node {
-                        V3 x, n, s;
-                    };
-                    std::vector<Node> down_nodes, up_nodes;
+                    down_nodes.clear();
+                    up_nodes.clear();
                     const double theta0 = tw * 0.5 * (2 * rng.next() - 1);
                     for (int dir = -1; dir <= 1; dir += 2) {
                         auto& out = dir < 0 ? down_nodes : up_nodes;
@@ -541,7 +719,7 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                             theta = std::clamp(theta + tw * 0.5 * (2 * rng.next() - 1), -tw, tw);
                         }
                     }
-                    std::vector<Node> line(down_nodes.rbegin(), down_nodes.rend());
+                    line.assign(down_nodes.rbegin(), down_nodes.rend());
                     line.push_back({q.c, q.n, V3{}});
                     line.insert(line.end(), up_nodes.begin(), up_nodes.end());
                     if (line.size() < 2) continue;  // a trail too short for a segment
@@ -552,13 +730,24 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                     }
                     const double dark = 0.7 + 0.3 * (layer + 1) / P.layers;
                     const auto top = shade(P.feature, bright * dark), wall = shade(P.feature, bright * dark * 0.8);
-                    std::vector<std::array<V3, 4>> xs(line.size());  // BL, TL, TR, BR
+                    RibbonLayer rl;
+                    rl.first = uint32_t(part.rnodes.size());
+                    rl.count = uint32_t(line.size());
+                    rl.top = top;
+                    rl.wall = wall;
+                    const size_t r0 = part.rnodes.size();
+                    part.rnodes.resize(r0 + line.size());
+                    RibbonNode* rn = part.rnodes.data() + r0;
+                    xs.resize(line.size());  // BL, TL, TR, BR
                     for (size_t k = 0; k < line.size(); ++k) {
                         const Node& nd = line[k];
-                        const V3 bl = field.outside(sub(nd.x, mul(nd.s, 0.5 * W)));
-                        const V3 br = field.outside(add(nd.x, mul(nd.s, 0.5 * W)));
-                        xs[k] = {bl, field.outside(add(sub(nd.x, mul(nd.s, 0.5 * W)), mul(nd.n, H))),
-                                 field.outside(add(add(nd.x, mul(nd.s, 0.5 * W)), mul(nd.n, H))), br};
+                        const V3 bl = sub(nd.x, mul(nd.s, 0.5 * W)), br = add(nd.x, mul(nd.s, 0.5 * W));
+                        V3 c4[4] = {bl, add(bl, mul(nd.n, H)), add(br, mul(nd.n, H)), br};
+                        field.outside4(c4);
+                        for (int j = 0; j < 4; ++j) {
+                            xs[k][j] = c4[j];
+                            for (int c3 = 0; c3 < 3; ++c3) rn[k].c[j][c3] = float(c4[j][c3]);
+                        }
                         for (int c3 = 0; c3 < 3; ++c3) part.nodes.push_back(float(nd.x[c3]));
                     }
                     f.node_count = uint32_t(line.size());
@@ -567,14 +756,35 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                         const auto &A = xs[k], &B = xs[k + 1];
                         const V3 n = unit(add(line[k].n, line[k + 1].n), q.n);
                         const V3 s = unit(add(line[k].s, line[k + 1].s), q.s);
-                        part.quad(A[1], A[2], B[2], B[1], n, top);
-                        part.quad(A[0], A[1], B[1], B[0], mul(s, -1), wall);
-                        part.quad(A[3], A[2], B[2], B[3], s, wall);
+                        rn[k].flip = uint8_t(quad_normal(A[1], A[2], B[2], B[1], n, rn[k].fn[0]) |
+                                             quad_normal(A[0], A[1], B[1], B[0], mul(s, -1), rn[k].fn[1]) << 1 |
+                                             quad_normal(A[3], A[2], B[2], B[3], s, rn[k].fn[2]) << 2);
                     }
+                    rn[line.size() - 1].flip = 0;
+                    size_t creases = 0;
+                    const float cos_crease = float(std::cos(kCreaseDeg * M_PI / 180));
+                    for (size_t k = 0; k < line.size(); ++k) {
+                        rn[k].crease = 0;
+                        if (k == 0 || k + 1 == line.size()) continue;
+                        for (int j = 0; j < 3; ++j) {
+                            const float* f0 = rn[k - 1].fn[j];
+                            const float* f1 = rn[k].fn[j];
+                            if (f0[0] * f1[0] + f0[1] * f1[1] + f0[2] * f1[2] < cos_crease) {
+                                rn[k].crease |= uint8_t(1 << j);
+                                ++creases;
+                            }
+                        }
+                    }
+                    rl.vertices = uint32_t(ribbon_layer_vertices(line.size(), creases));
                     const V3 ax0 = unit(sub(line.front().x, line[1].x), mul(q.a, -1));
                     const V3 ax1 = unit(sub(line.back().x, line[line.size() - 2].x), q.a);
-                    part.quad(xs.front()[0], xs.front()[1], xs.front()[2], xs.front()[3], ax0, wall);
-                    part.quad(xs.back()[0], xs.back()[1], xs.back()[2], xs.back()[3], ax1, wall);
+                    rl.cap_flip[0] = quad_normal(xs.front()[0], xs.front()[1], xs.front()[2], xs.front()[3], ax0,
+                                                 rl.cap_n[0]);
+                    rl.cap_flip[1] =
+                        quad_normal(xs.back()[0], xs.back()[1], xs.back()[2], xs.back()[3], ax1, rl.cap_n[1]);
+                    part.layers.push_back(rl);
+                    part.ribbon_vertices += rl.vertices;
+                    part.tris += ribbon_layer_triangles(line.size());
                     f.triangle_count = uint32_t(part.tris - f.first_triangle);
                     part.features.push_back(f);
                 }
@@ -588,16 +798,27 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
     const size_t np = parts.size();
     std::vector<size_t> voff(np + 1, 4 * S), toff(np + 1, 2 * S), noff(np + 1, 0);
     for (size_t c = 0; c < np; ++c) {
-        voff[c + 1] = voff[c] + parts[c].pos.size() / 3;
-        toff[c + 1] = toff[c] + parts[c].idx.size() / 3;
+        voff[c + 1] = voff[c] + parts[c].vertex_count();
+        toff[c + 1] = toff[c] + parts[c].tris;
         noff[c + 1] = noff[c] + parts[c].nodes.size();
     }
     TriMesh& m = res.mesh;
-    m.positions.resize(3 * voff[np]);
-    m.normals.resize(3 * voff[np]);
-    m.indices.resize(3 * toff[np]);
-    res.rgb.resize(3 * voff[np]);
-    res.nodes.resize(noff[np]);
+    // the buffers side by side: their first touch (the kernel zeroing fresh pages, a large
+    // part of the time for millions of vertices) then runs on every thread
+    auto sizes = [&, nv = 3 * voff[np], nt = 3 * toff[np], nn = noff[np]](int which) {
+        switch (which) {
+            case 0: m.positions.resize(nv); break;
+            case 1: m.normals.resize(nv); break;
+            case 2: m.indices.resize(nt); break;
+            case 3: res.rgb.resize(nv); break;
+            default: res.nodes.resize(nn); break;
+        }
+    };
+    if (P.threads)
+        tbb::parallel_invoke([&] { sizes(0); }, [&] { sizes(1); }, [&] { sizes(2); }, [&] { sizes(3); },
+                             [&] { sizes(4); });
+    else
+        for (int w = 0; w < 5; ++w) sizes(w);
     for_chunks([&](size_t, size_t b, size_t e) {
         for (size_t i = b; i < e; ++i) {
             const Quad& q = quads[i];
@@ -625,6 +846,13 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
         std::copy(p.rgb.begin(), p.rgb.end(), res.rgb.begin() + 3 * voff[c]);
         std::copy(p.nodes.begin(), p.nodes.end(), res.nodes.begin() + noff[c]);
         for (size_t k = 0; k < p.idx.size(); ++k) m.indices[3 * toff[c] + k] = uint32_t(voff[c]) + p.idx[k];
+        // ribbons (a part holds spots or ribbons: one type per call), after its spots
+        size_t vb = voff[c] + p.pos.size() / 3, tb = toff[c] + p.idx.size() / 3;
+        for (const RibbonLayer& L : p.layers) {
+            emit_ribbon(p, L, vb, tb, m.positions.data(), m.normals.data(), res.rgb.data(), m.indices.data());
+            vb += L.vertices;
+            tb += ribbon_layer_triangles(L.count);
+        }
     };
     if (P.threads)
         tbb::parallel_for(size_t(0), np, copy_part);
@@ -636,6 +864,11 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
         sh += quads[i].down + quads[i].up;
         st.probes += valid[i];
         st.coverage += covered[i];
+    }
+    {
+        size_t nf = 0;
+        for (const Part& p : parts) nf += p.features.size();
+        res.features.reserve(nf);
     }
     for (size_t c = 0; c < np; ++c) {
         const Part& p = parts[c];
