@@ -455,6 +455,44 @@ V3 tangent(const V3& a, const V3& n, const V3& fallback) { return unit(sub(a, mu
 
 }  // namespace
 
+size_t extend_to_base(flow::FlowResult& flow, const model::FieldProgram& prog, const std::array<double, 3>& base,
+                      const std::array<double, 3>& axis_in, double spacing) {
+    if (!(spacing > 0)) return 0;
+    const double an = std::sqrt(axis_in[0] * axis_in[0] + axis_in[1] * axis_in[1] + axis_in[2] * axis_in[2]);
+    if (!(an > 0)) return 0;
+    const V3 axis = {axis_in[0] / an, axis_in[1] / an, axis_in[2] / an}, b = {base[0], base[1], base[2]};
+    auto height = [&](const V3& x) { return dot(sub(x, b), axis); };
+    double lowest = 1e300;
+    for (const flow::Trail& t : flow.trails)
+        if (!t.points.empty()) lowest = std::min(lowest, height(pt(t.points.front())));
+    const Field field(prog, flow_scale(flow));
+    size_t added = 0;
+    for (flow::Trail& t : flow.trails) {
+        if (t.points.empty()) continue;
+        const flow::TrailPoint first = t.points.front();
+        V3 x = pt(first);
+        if (height(x) > lowest + spacing) continue;  // a particle born higher up
+        std::vector<flow::TrailPoint> below;
+        float v = first.v;
+        // at most the ring's height over the spacing steps (plus slack for a slanted trunk)
+        for (int k = 0; k < 1000 && height(x) > 0; ++k) {
+            const double step = std::min(spacing, height(x));
+            V3 n;
+            const V3 y = field.project_n(sub(x, mul(axis, step)), 3, n);
+            if (!(std::fabs(field.distance(y, n)) < 1e-3 * flow_scale(flow)) || height(y) >= height(x)) break;
+            v -= float(norm(sub(y, x)));
+            x = y;
+            below.push_back({float(x[0]), float(x[1]), float(x[2]), first.u, v, first.loop});
+            if (step < spacing) break;  // reached the base plane
+        }
+        if (below.empty()) continue;
+        std::reverse(below.begin(), below.end());
+        t.points.insert(t.points.begin(), below.begin(), below.end());
+        added += below.size();
+    }
+    return added;
+}
+
 size_t estimate_polygons(const flow::FlowResult& flow, const BarkParams& params) {
     return estimate_for(sample_trails(flow, params.sample_spacing * flow_scale(flow)).size(), params);
 }

@@ -179,6 +179,19 @@ struct BarkStats {
     double seconds = 0;
 };
 
+// The flow starts on a ring a little above the root's base (flow::FlowParams), so its
+// trails, and the bark on them, leave the bottom of the trunk bare. extend_to_base()
+// prepends to every trail that starts on that ring (its first point within one sample
+// spacing of the lowest first point, measured along the root's axis) points stepping
+// down: from the first point against the root's axis (base -> tip direction `axis`),
+// `spacing` (BarkParams::sample_spacing x the flow's scale) at a time, each projected onto
+// the surface, until the plane through `base` normal to the axis; u is kept, v decreases
+// by the arc, loop is the first point's. A step the projection cannot keep on the surface
+// ends the trail there. Returns the points added. O(trails x points added) field
+// evaluations.
+size_t extend_to_base(flow::FlowResult& flow, const model::FieldProgram& prog, const std::array<double, 3>& base,
+                      const std::array<double, 3>& axis, double spacing);
+
 // Triangles make_bark would make (the expected count: header comment). O(trail points).
 size_t estimate_polygons(const flow::FlowResult& flow, const BarkParams& params);
 

@@ -70,7 +70,7 @@ flow::FlowParams flow_params(const spec::Flow& f) {
 
 // Part of the key of meshes with bark: bumped when server/bark makes other geometry for
 // the same inputs.
-constexpr int kBarkVersion = 2;  // 2: ribbon strips share vertices (bark.hpp mesh layout)
+constexpr int kBarkVersion = 3;  // 2: ribbon strips share vertices (bark.hpp mesh layout); 3: trails extended to the base
 
 // The flow parameters that change the trails, for cache keys (POST /v1/flows and
 // "uv": "flow" alike).
@@ -256,7 +256,19 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
         r.tips_total = own.stats.tips_total;
         r.tips_reached = own.stats.tips_reached;
         fr = &own;
+    } else {
+        own = *fr;  // extended below: the texture coordinates keep the flow as it was
     }
+    // The flow starts on a ring above the root's base: its trails go down to the base first,
+    // so the bark covers the whole trunk.
+    if (!sk.internodes().empty()) {
+        const Internode& root = sk.internodes()[sk.root()];
+        const std::array<double, 3> base = {root.start[0], root.start[1], root.start[2]},
+                                    axis = {root.end[0] - root.start[0], root.end[1] - root.start[1],
+                                            root.end[2] - root.start[2]};
+        bark::extend_to_base(own, prog, base, axis, bp.sample_spacing * (own.stats.scale > 0 ? own.stats.scale : 1.0));
+    }
+    fr = &own;
     const size_t estimate = bark::estimate_polygons(*fr, bp);
     if (estimate > bp.max_triangles)
         throw Problem(422, "bark-too-large", "Bark too large",

@@ -436,13 +436,13 @@ void expect_shared_vertices(const bark::BarkResult& b, const char* name) {
 // rays from the trunk axis at seeded random (angle, height), each covered when its
 // projection falls inside one of the background triangles within half a quad's size of
 // its plane.
-double trunk_coverage(const FlowRun& r, const bark::BarkResult& b, int samples) {
+double trunk_coverage(const FlowRun& r, const bark::BarkResult& b, int samples, double z0 = 0.5, double z1 = 3.3) {
     std::mt19937_64 rng(5);
     std::uniform_real_distribution<double> U(0, 1);
     const auto& m = b.mesh;
     int covered = 0;
     for (int s = 0; s < samples; ++s) {
-        const double th = 2 * M_PI * U(rng), z = 0.5 + 2.8 * U(rng);
+        const double th = 2 * M_PI * U(rng), z = z0 + (z1 - z0) * U(rng);
         const V3 dir{std::cos(th), std::sin(th), 0};
         double lo = 0, hi = 1.0;
         for (int k = 0; k < 50; ++k) {
@@ -489,6 +489,47 @@ TEST(Bark, TwoBranchSpotted) {
     EXPECT_EQ(st.triangles, b.mesh.triangle_count());
     EXPECT_EQ(st.vertices, b.mesh.vertex_count());
     expect_shared_vertices(b, "aspen");
+}
+
+// The flow starts on a ring 0.25 up the trunk; extend_to_base() walks its trails down to
+// the base, so the bark covers the bottom of the trunk too.
+TEST(Bark, TrailsExtendedToTheBaseCoverTheBottomOfTheTrunk) {
+    const auto& r = two_branch();
+    auto p = bark::bark_params_for("sugar-maple", 0.6);
+    const auto before = bark::make_bark(r.prog, r.res, p);
+    flow::FlowResult ext = r.res;
+    const double spacing = p.sample_spacing * (ext.stats.scale > 0 ? ext.stats.scale : 1.0);
+    const size_t added = bark::extend_to_base(ext, r.prog, {0, 0, 0}, {0, 0, 3.8}, spacing);
+    EXPECT_GT(added, 0u);
+    double lowest = 1e9;
+    size_t extended = 0;
+    for (size_t t = 0; t < ext.trails.size(); ++t) {
+        const auto& a = ext.trails[t].points;
+        const auto& o = r.res.trails[t].points;
+        ASSERT_GE(a.size(), o.size());
+        if (a.size() == o.size()) continue;
+        ++extended;
+        lowest = std::min<double>(lowest, a.front().z);
+        // the original points follow the added ones unchanged; v decreases downwards; on the surface
+        EXPECT_EQ(a[a.size() - o.size()].z, o.front().z);
+        for (size_t k = 0; k + 1 < a.size() - o.size() + 1; ++k) {
+            EXPECT_LT(a[k].z, a[k + 1].z);
+            EXPECT_LT(a[k].v, a[k + 1].v);
+            EXPECT_EQ(a[k].u, o.front().u);
+        }
+        for (size_t k = 0; k < a.size() - o.size(); ++k)
+            EXPECT_LT(std::fabs(r.field({a[k].x, a[k].y, a[k].z})), 1e-3) << "point " << k << " of trail " << t;
+    }
+    EXPECT_GT(extended, 10u);
+    EXPECT_LT(lowest, 0.5 * spacing);
+    EXPECT_GE(lowest, 0.0);
+    const auto after = bark::make_bark(r.prog, ext, p);
+    const double cov_before = trunk_coverage(r, before, 600, 0.03, 0.22), cov_after = trunk_coverage(r, after, 600, 0.03, 0.22);
+    std::printf("  maple: %zu points added to %zu trails; bottom of the trunk (z 0.03-0.22) covered %.3f before, %.3f after\n",
+                added, extended, cov_before, cov_after);
+    EXPECT_LT(cov_before, 0.5);
+    EXPECT_GE(cov_after, 0.95);
+    EXPECT_GE(trunk_coverage(r, after, 600), 0.95);  // and the rest stays covered
 }
 
 TEST(Bark, TwoBranchRaisedSpotsAndBirch) {
