@@ -17,6 +17,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <algorithm>
 #include <random>
 #include <string>
 #include <thread>
@@ -176,9 +177,20 @@ int main(int argc, char** argv) {
                     f.op.contains("response") ? "made" : "missing");
         std::fflush(stdout);
     }
+    // Each forest run against the alone run just before it (the same machine state), then
+    // the median of those ratios (the mean of the middle two for an even count).
+    std::vector<double> ratios;
+    std::string each;
+    for (size_t k = 0; k < ta.size(); ++k) {
+        ratios.push_back(tf[k] / ta[k]);
+        each += (k ? ", " : "") + std::to_string(ratios.back()).substr(0, 5);
+    }
+    std::sort(ratios.begin(), ratios.end());
+    const size_t h = ratios.size() / 2;
+    const double ratio = ratios.size() % 2 ? ratios[h] : 0.5 * (ratios[h - 1] + ratios[h]);
     const double ma = bench::median(ta), mf = bench::median(tf);
-    if (repeat > 1) std::printf("medians of %d: alone %.2f s, forest %.2f s\n", repeat, ma, mf);
-    std::printf("ratio forest / alone: %.3f", mf / ma);
+    if (repeat > 1) std::printf("medians of %d: alone %.2f s, forest %.2f s; pair ratios %s\n", repeat, ma, mf, each.c_str());
+    std::printf("ratio forest / alone: %.3f", ratio);
     if (direct > 0) std::printf(", forest / direct: %.3f", mf / direct);
     std::printf("\n");
     for (const auto& d : f.devices)
