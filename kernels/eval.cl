@@ -132,6 +132,18 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
 #define CM_VX(l) (((float16)((float)(o.x + (int)(2u * ((l) >> 3))))  + xo) * h)
 #define CM_VY(l) (((float16)((float)(o.y + (int)(2u * (((l) >> 1) & 3u)))) + yo) * h)
 #define CM_VZ(l) (((float16)((float)(o.z + (int)(4u * ((l) & 1u)))) + zo) * h)
+/* the steps l_ of a mask in increasing order (its set bits) */
+#define CM_EACH_STEP(mask) for (uint m_ = (mask); m_; m_ &= m_ - 1u) { const uint l_ = 31u - clz(m_ & (0u - m_));
+#define CM_END_STEP }
+/* one cone item's own field added on the steps of a mask, the kind's test out of the loop */
+#define CM_ITEM_STEPS(mask, I)                                                                        \
+    do {                                                                                              \
+        if ((int)(I)[3] == CM_OP_BENT_CONE) {                                                         \
+            CM_EACH_STEP(mask) acc[l_] += bent_field_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
+        } else {                                                                                      \
+            CM_EACH_STEP(mask) acc[l_] += cone_field_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
+        }                                                                                             \
+    } while (0)
     float16 acc[32];
     for (uint lane = 0; lane < 32u; ++lane) acc[lane] = (float16)(0.0f);
     for (uint i = b0; i < b1; ++i) {
@@ -146,31 +158,59 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
             for (uint lane = 0; lane < 32u; ++lane)
                 if (!((zero >> lane) & 1u)) acc[lane] += bent_field_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P);
         } else if (op == CM_OP_PCM2) {
+            /* Each step takes the value pcm2_field_z gives it, split by which items are
+             * live: one item alone is its own field (the other adds pcm(-iso) = 0 and, as a
+             * member, has presence 0), the combination only where both are. */
             __global const float* I0 = P + CM_PRIM_STRIDE;
             __global const float* I1 = I0 + ((int)I0[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE;
             const uint z0 = CM_FAR32(I0), z1 = CM_FAR32(I1);
-            /* zero: both items, or the only member */
-            const uint zero = z0 & ((int)P[0] == 2 ? z1 : 0xFFFFFFFFu);
-            for (uint lane = 0; lane < 32u; ++lane)
-                if (!((zero >> lane) & 1u))
-                    acc[lane] += pcm2_field_z_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P, (int)((z0 >> lane) & 1u),
-                                                 (int)((z1 >> lane) & 1u));
+            const int two = (int)P[0] == 2;
+            CM_ITEM_STEPS(~z0 & z1, I0);
+            if (two) CM_ITEM_STEPS(z0 & ~z1, I1);
+            CM_EACH_STEP(~z0 & ~z1) acc[l_] +=
+                pcm2_combine_16(cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), I0),
+                                cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), I1), two, P);
+            CM_END_STEP
         } else if (op == CM_OP_PCMN) {
             uint z[CM_EXPR_STACK];
             const int m = (int)P[0];
             uint zero = 0xFFFFFFFFu;
             __global const float* I = P + CM_PRIM_STRIDE;
+            __global const float* It[3];
             for (int k = 0; k < m; ++k) {
                 z[k] = CM_FAR32(I);
                 zero &= z[k];
+                if (k < 3) It[k] = I;
                 I += ((int)I[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE;
             }
-            for (uint lane = 0; lane < 32u; ++lane)
-                if (!((zero >> lane) & 1u)) {
-                    uint zm = 0u;
-                    for (int k = 0; k < m; ++k) zm |= ((z[k] >> lane) & 1u) << k;
-                    acc[lane] += pcmn_field_z_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P, zm);
-                }
+            if (m == 3) {
+                /* pcmn_field_z by the live members: one alone is its own field, two their
+                 * pcm2_combine (in member order), all three pcm3_combine */
+                const uint a = z[0], b = z[1], c = z[2];
+                CM_ITEM_STEPS(~a & b & c, It[0]);
+                CM_ITEM_STEPS(a & ~b & c, It[1]);
+                CM_ITEM_STEPS(a & b & ~c, It[2]);
+#define CM_PAIR_STEPS(mask, IA, IB)                                                                   \
+    CM_EACH_STEP(mask) acc[l_] += pcm2_combine_16(cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (IA)), \
+                                                  cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (IB)), 1, P); \
+    CM_END_STEP
+                CM_PAIR_STEPS(~a & ~b & c, It[0], It[1]);
+                CM_PAIR_STEPS(~a & b & ~c, It[0], It[2]);
+                CM_PAIR_STEPS(a & ~b & ~c, It[1], It[2]);
+#undef CM_PAIR_STEPS
+                CM_EACH_STEP(~a & ~b & ~c) acc[l_] +=
+                    pcm3_combine_16(cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), It[0]),
+                                    cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), It[1]),
+                                    cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), It[2]), P);
+                CM_END_STEP
+            } else {
+                for (uint lane = 0; lane < 32u; ++lane)
+                    if (!((zero >> lane) & 1u)) {
+                        uint zm = 0u;
+                        for (int k = 0; k < m; ++k) zm |= ((z[k] >> lane) & 1u) << k;
+                        acc[lane] += pcmn_field_z_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P, zm);
+                    }
+            }
         } else {
             for (uint lane = 0; lane < 32u; ++lane) acc[lane] += term_field_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P);
         }
@@ -179,6 +219,9 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
 #undef CM_VX
 #undef CM_VY
 #undef CM_VZ
+#undef CM_EACH_STEP
+#undef CM_END_STEP
+#undef CM_ITEM_STEPS
     for (uint lane = 0; lane < 32u; ++lane) {
         const float16 f = CM_ISO - acc[lane];
         /* the step's four runs of 4 voxels along z, at x * 64 + y * 8 + z in the leaf */

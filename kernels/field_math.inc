@@ -253,6 +253,22 @@ CM_INLINE CM_V CM_FN(pcm2_combine)(CM_V f0, CM_V f1, int two, CM_GLOBAL const fl
     return cm_fmax(best, 0.0f);
 }
 
+/* PCM of three members in registers (the PCM instruction's loops for m = 3, n = 0). */
+CM_INLINE CM_V CM_FN(pcm3_combine)(CM_V f0, CM_V f1, CM_V f2, CM_GLOBAL const float* H)
+{
+    const CM_V d0 = CM_FN(pcm_deform)(f0 - CM_ISO, H[4], H[5]);
+    const CM_V d1 = CM_FN(pcm_deform)(f1 - CM_ISO, H[4], H[5]);
+    const CM_V d2 = CM_FN(pcm_deform)(f2 - CM_ISO, H[4], H[5]);
+    const CM_V dt = d0 + d1 + d2;
+    const CM_V q0 = cm_fmin(f0 * (2.0f / CM_ISO), 1.0f), q1 = cm_fmin(f1 * (2.0f / CM_ISO), 1.0f),
+               q2 = cm_fmin(f2 * (2.0f / CM_ISO), 1.0f);
+    CM_V best = CM_FN(vmax)((CM_V)0.0f, f0 + q0 * (2.0f - q0) * (dt - d0));
+    best = CM_FN(vmax)(best, f1 + q1 * (2.0f - q1) * (dt - d1));
+    best = CM_FN(vmax)(best, f2 + q2 * (2.0f - q2) * (dt - d2));
+    const CM_V second = CM_FN(vmax)(CM_FN(vmin)(f0, f1), CM_FN(vmin)(CM_FN(vmax)(f0, f1), f2));
+    return CM_FN(vmax)(best, second);
+}
+
 /* A PCM2 term; z0, z1: the item is known to be exactly zero on every point (eval_bricks'
  * step culling; 0 elsewhere), so it is not evaluated. PCM with an exactly zero item is the
  * other item's field (pcm(-iso) = 0; a zero member has presence 0), or 0 where the zero
@@ -291,20 +307,7 @@ CM_INLINE CM_V CM_FN(pcmn_field_z)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const fl
     if (na == 0) return 0.0f;
     if (na == 1) return f[0];
     if (na == 2) return CM_FN(pcm2_combine)(f[0], f[1], 1, H);
-    if (na == 3) { /* the loops below for three members, in registers */
-        const CM_V f0 = f[0], f1 = f[1], f2 = f[2];
-        const CM_V d0 = CM_FN(pcm_deform)(f0 - CM_ISO, H[4], H[5]);
-        const CM_V d1 = CM_FN(pcm_deform)(f1 - CM_ISO, H[4], H[5]);
-        const CM_V d2 = CM_FN(pcm_deform)(f2 - CM_ISO, H[4], H[5]);
-        const CM_V dt = d0 + d1 + d2;
-        const CM_V q0 = cm_fmin(f0 * (2.0f / CM_ISO), 1.0f), q1 = cm_fmin(f1 * (2.0f / CM_ISO), 1.0f),
-                   q2 = cm_fmin(f2 * (2.0f / CM_ISO), 1.0f);
-        CM_V best = CM_FN(vmax)((CM_V)0.0f, f0 + q0 * (2.0f - q0) * (dt - d0));
-        best = CM_FN(vmax)(best, f1 + q1 * (2.0f - q1) * (dt - d1));
-        best = CM_FN(vmax)(best, f2 + q2 * (2.0f - q2) * (dt - d2));
-        const CM_V second = CM_FN(vmax)(CM_FN(vmin)(f0, f1), CM_FN(vmin)(CM_FN(vmax)(f0, f1), f2));
-        return CM_FN(vmax)(best, second);
-    }
+    if (na == 3) return CM_FN(pcm3_combine)(f[0], f[1], f[2], H);
     CM_V dv[CM_EXPR_STACK];
     CM_V dtotal = 0.0f;
     for (int j = 0; j < na; ++j) {
