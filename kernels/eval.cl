@@ -154,9 +154,7 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
             for (uint lane = 0; lane < 32u; ++lane)
                 if (!((zero >> lane) & 1u)) acc[lane] += cone_field_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P);
         } else if (op == CM_OP_BENT_CONE) {
-            const uint zero = CM_FAR32(P);
-            for (uint lane = 0; lane < 32u; ++lane)
-                if (!((zero >> lane) & 1u)) acc[lane] += bent_field_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P);
+            CM_ITEM_STEPS(~CM_FAR32(P), P);
         } else if (op == CM_OP_PCM2) {
             /* Each step takes the value pcm2_field_z gives it, split by which items are
              * live: one item alone is its own field (the other adds pcm(-iso) = 0 and, as a
