@@ -107,8 +107,9 @@ CM_INLINE CM_V CM_FN(pcm_deform)(CM_V s, float w, float k)
     return w * q * (k * u * u - u) - cm_fmax(s, 0.0f);
 }
 
-/* atan2 by a minimax polynomial (|error| < 1e-5 rad), the same on every device and the
- * host: the library atan2 is a slow software routine on CPU OpenCL devices. */
+/* atan2 by a polynomial (|error| <= 2.0e-4 rad, largest at |y| = |x|; the model's bounds
+ * and culling margins allow 5e-4), the same on every device and the host: the library
+ * atan2 is a slow software routine on CPU OpenCL devices. */
 CM_INLINE CM_V CM_FN(fast_atan2)(CM_V y, CM_V x)
 {
     CM_V ax = cm_fabs(x), ay = cm_fabs(y);

@@ -138,10 +138,11 @@ public:
             B[12] = float(bf.ez[0]); B[13] = float(bf.ez[1]); B[14] = float(bf.ez[2]);
             // The step culling's planes (field.h, eval.cl far_bits16): past an end by an
             // angle alpha the field is 0 (its distance is at least R alpha >= its Wyvill
-            // support Rw). alpha covers the kernels' atan2 error (1e-5 rad) with a margin.
+            // support Rw). alpha covers the kernels' atan2 error (measured 2.0e-4 rad at
+            // |y| = |x|, field_math.inc) with a margin.
             {
                 const double Rw = 1.0 / std::sqrt(double(s[10]));
-                const double alpha = 1.0002 * Rw / bf.R + 5e-5;
+                const double alpha = 1.0002 * Rw / bf.R + 5e-4;
                 const double Theta = bf.arc / bf.R;  // the arc's angle, 2 theta
                 if (Theta + 2 * alpha < 0.95 * kPi) {  // the planes bound only that much (eval.cl)
                     s[13] = float(std::sin(alpha));
@@ -563,8 +564,8 @@ Iv bent_interval(const float* I, const P3& p, double rho) {
     const double sup = std::max(double(I[9]), double(I[9]) + I[11]) + Rw;
     const double rho_min = std::max({R - sup, 0.5 * R, std::sqrt(X * X + Y * Y) - rho});
     const double stretch = std::max(1.0, R / rho_min);
-    // the kernels' polynomial atan2 is within 1e-5 rad of this one
-    return cone_interval(I, local, rho, stretch, 2e-5 * R);
+    // the kernels' polynomial atan2 is within 2.0e-4 rad of this one (field_math.inc)
+    return cone_interval(I, local, rho, stretch, 5e-4 * R);
 }
 
 Iv item_interval(const float* I, const P3& p, double rho) {
