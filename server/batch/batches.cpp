@@ -26,36 +26,6 @@ namespace {
 constexpr const char* kAssetPrefix = "/v1/assets/";
 constexpr int kCancelled = 1, kInvalidArgument = 3, kInternal = 13, kResourceExhausted = 8;
 
-double unix_now() {
-    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
-// RFC 3339 UTC with milliseconds.
-std::string rfc3339(double unix_s) {
-    const time_t t = time_t(std::floor(unix_s));
-    std::tm tm{};
-    gmtime_r(&t, &tm);
-    char b[64];
-    std::snprintf(b, sizeof b, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
-                  tm.tm_hour, tm.tm_min, tm.tm_sec, int((unix_s - std::floor(unix_s)) * 1000));
-    return b;
-}
-
-std::string new_id() {
-    std::random_device rd;
-    static const char* hex = "0123456789abcdef";
-    std::string id;
-    for (int i = 0; i < 4; ++i) {  // 128 random bits
-        uint32_t v = rd();
-        for (int k = 0; k < 4; ++k) {
-            id += hex[(v >> 4) & 15];
-            id += hex[v & 15];
-            v >>= 8;
-        }
-    }
-    return id;
-}
-
 // Atomic file replacement: temp file in the same folder, fsync, rename.
 bool write_atomic(const fs::path& path, const std::string& text) {
     const fs::path tmp = path.string() + ".tmp." + std::to_string(::getpid());
@@ -83,6 +53,39 @@ bool write_atomic(const fs::path& path, const std::string& text) {
 }
 
 }  // namespace
+
+double unix_now() {
+    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+std::string rfc3339(double unix_s) {
+    const time_t t = time_t(std::floor(unix_s));
+    std::tm tm{};
+    gmtime_r(&t, &tm);
+    char b[64];
+    std::snprintf(b, sizeof b, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
+                  tm.tm_hour, tm.tm_min, tm.tm_sec, int((unix_s - std::floor(unix_s)) * 1000));
+    return b;
+}
+
+std::string new_operation_id() {
+    std::random_device rd;
+    char b[40];
+    std::snprintf(b, sizeof b, "%08x%08x%08x%08x", rd(), rd(), rd(), rd());  // 128 random bits
+    return b;
+}
+
+std::optional<cache::Entry> find_cached(cache::Store& store, const std::vector<const Engine*>& engines,
+                                        const RequestKey& k, std::string* key) {
+    for (const Engine* e : engines) {
+        const RequestKey dk = e->rekey(k);
+        if (std::optional<cache::Entry> hit = store.get(dk.key)) {
+            if (key) *key = dk.key;
+            return hit;
+        }
+    }
+    return std::nullopt;
+}
 
 // ---------------------------------------------------------------------------------------
 
@@ -170,7 +173,7 @@ json BatchManager::submit(const json& doc) {
     auto op = std::make_shared<Op>();
     op->plan = std::make_shared<const ForestPlan>(plan_forest(doc, *engines_[0], opt_.limits));  // throws Problem 422
     op->request = doc;
-    op->id = new_id();
+    op->id = new_operation_id();
     op->create_time = op->update_time = unix_now();
     op->total_instances = op->plan->instances.size();
     op->unique_trees = op->plan->trees.size();
@@ -328,17 +331,6 @@ void BatchManager::persist(const std::shared_ptr<Op>& op) {
     op->written = version;
 }
 
-std::optional<cache::Entry> BatchManager::cached_anywhere(const RequestKey& k, std::string* key) const {
-    for (const Engine* e : engines_) {
-        const RequestKey dk = e->rekey(k);
-        if (std::optional<cache::Entry> hit = store_.get(dk.key)) {
-            if (key) *key = dk.key;
-            return hit;
-        }
-    }
-    return std::nullopt;
-}
-
 // ---- work ---------------------------------------------------------------------------------
 
 void BatchManager::coordinator() {
@@ -380,7 +372,7 @@ void BatchManager::admit(const std::shared_ptr<Op>& op) {
             if (op->state[t] == Op::done) continue;
         }
         std::string key;
-        if (std::optional<cache::Entry> e = cached_anywhere(plan->trees[t].key, &key)) {
+        if (std::optional<cache::Entry> e = find_cached(store_, engines_, plan->trees[t].key, &key)) {
             tree_done(op, t, key, e->bytes ? e->bytes->size() : 0, true, size_t(-1));
             continue;
         }
@@ -420,7 +412,7 @@ void BatchManager::run_tree(const std::shared_ptr<Op>& op, size_t t, size_t devi
     const ForestTree& tree = plan->trees[t];
     try {
         std::string key;
-        if (std::optional<cache::Entry> e = cached_anywhere(tree.key, &key)) {  // made meanwhile
+        if (std::optional<cache::Entry> e = find_cached(store_, engines_, tree.key, &key)) {  // made meanwhile
             tree_done(op, t, key, e->bytes ? e->bytes->size() : 0, true, size_t(-1));
             return;
         }

@@ -68,6 +68,16 @@ struct BatchStats {
     uint64_t active = 0;  // unfinished now
 };
 
+// Shared by BatchManager and SharedBatches: the wall clock in seconds since the epoch, as
+// RFC 3339 UTC with milliseconds, a new operation id (128 random bits, 32 lowercase hex),
+// and the cached result of a request under the key of any of the engines (the first
+// found, and its key in *key).
+double unix_now();
+std::string rfc3339(double unix_s);
+std::string new_operation_id();
+std::optional<cache::Entry> find_cached(cache::Store& store, const std::vector<const Engine*>& engines,
+                                        const RequestKey& k, std::string* key);
+
 // The scene (.glb, instanced) and the manifest of a plan whose tree t is the cached asset
 // keys[t]: both are put in the store, and the operation's response is returned; nullopt
 // (with *missing) when some tree is not in the store. Throws what the scene encoder throws.
@@ -111,7 +121,6 @@ private:
     void persist(const std::shared_ptr<Op>& op);
     void coordinator();
     void sweep();
-    std::optional<cache::Entry> cached_anywhere(const RequestKey& k, std::string* key) const;
 
     BatchOptions opt_;
     cache::Store& store_;

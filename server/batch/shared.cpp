@@ -3,7 +3,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <random>
 
 #include "core/problem.hpp"
 
@@ -22,27 +21,6 @@ constexpr int kCancelled = 1, kInvalidArgument = 3, kInternal = 13;
 std::string op_key(const std::string& id) { return "cambium:op:" + id; }
 std::string trees_key(const std::string& id) { return "cambium:op:" + id + ":trees"; }
 std::string assemble_key(const std::string& id) { return "cambium:op:" + id + ":assemble"; }
-
-double unix_now() {
-    return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
-std::string rfc3339(double unix_s) {
-    const time_t t = time_t(std::floor(unix_s));
-    std::tm tm{};
-    gmtime_r(&t, &tm);
-    char b[64];
-    std::snprintf(b, sizeof b, "%04d-%02d-%02dT%02d:%02d:%02d.%03dZ", tm.tm_year + 1900, tm.tm_mon + 1, tm.tm_mday,
-                  tm.tm_hour, tm.tm_min, tm.tm_sec, int((unix_s - std::floor(unix_s)) * 1000));
-    return b;
-}
-
-std::string new_id() {
-    std::random_device rd;
-    char b[40];
-    std::snprintf(b, sizeof b, "%08x%08x%08x%08x", rd(), rd(), rd(), rd());
-    return b;
-}
 
 // HGETALL's flat field/value array as a map.
 std::map<std::string, std::string> as_map(const cache::RedisReply& r) {
@@ -116,7 +94,7 @@ std::shared_ptr<const ForestPlan> SharedBatches::plan_of(const std::string& id, 
 json SharedBatches::submit(const json& doc) {
     if (!redis_->up()) throw Unavailable("Redis " + redis_->where() + " is unavailable");
     auto plan = std::make_shared<const ForestPlan>(plan_forest(doc, *engines_[0], opt_.limits));  // Problem 422
-    const std::string id = new_id();
+    const std::string id = new_operation_id();
     const double now = unix_now();
     must({"HSET", op_key(id), "request", doc.dump(), "name", plan->name, "state", "RUNNING", "create_time", num(now),
           "update_time", num(now), "total_instances", std::to_string(plan->instances.size()), "unique_trees",
@@ -130,16 +108,11 @@ json SharedBatches::submit(const json& doc) {
     // Cache hits count at once; the other trees become work items, largest first.
     std::vector<size_t> todo;
     for (size_t t = 0; t < plan->trees.size(); ++t) {
-        bool found = false;
-        for (const Engine* e : engines_) {
-            const RequestKey k = e->rekey(plan->trees[t].key);
-            if (std::optional<cache::Entry> hit = store_.get(k.key)) {
-                record(id, t, k.key, hit->bytes ? hit->bytes->size() : 0, true, opt_.replica, plan->trees[t].instances);
-                found = true;
-                break;
-            }
-        }
-        if (!found) todo.push_back(t);
+        std::string key;
+        if (std::optional<cache::Entry> hit = find_cached(store_, engines_, plan->trees[t].key, &key))
+            record(id, t, key, hit->bytes ? hit->bytes->size() : 0, true, opt_.replica, plan->trees[t].instances);
+        else
+            todo.push_back(t);
     }
     std::sort(todo.begin(), todo.end(), [&](size_t a, size_t b) { return plan->trees[a].cost > plan->trees[b].cost; });
     for (size_t t : todo) must({"XADD", kStream, "*", "op", id, "tree", std::to_string(t)});
@@ -422,14 +395,7 @@ void SharedBatches::run_item(const Item& item, std::shared_ptr<const ForestPlan>
         std::string state;
         if (plan_of(item.op, &state) && state == "RUNNING") {
             std::string key;
-            std::optional<cache::Entry> found;
-            for (const Engine* e : engines_) {
-                const RequestKey k = e->rekey(tree.key);
-                if ((found = store_.get(k.key))) {
-                    key = k.key;
-                    break;
-                }
-            }
+            std::optional<cache::Entry> found = find_cached(store_, engines_, tree.key, &key);
             bool hit = bool(found);
             if (!found) {
                 const RequestKey dk = engines_[device]->rekey(tree.key);
