@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Installs what is missing and builds Cambium into build/ (or $CAMBIUM_BUILD_DIR).
+# Installs what is missing and builds Cambium into build/ (or $CAMBIUM_BUILD_DIR). The
+# build runs `npm ci` and esbuild for the web viewer (client/web) and embeds it in cambiumd.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 build=${CAMBIUM_BUILD_DIR:-$root/build}

@@ -14,8 +14,10 @@ PKGS=(
   python3 python3-openvdb
   wrk nginx
   libhiredis-dev redis-server prometheus
+  chromium
 )
-# Node.js runs the Khronos glTF-Validator in the tests; any installed node will do.
+# Node.js and npm build the web viewer (client/web, bundled into cambiumd) and run the
+# Khronos glTF-Validator and the browser test (chromium, above) in the tests.
 if ! command -v node >/dev/null 2>&1 || ! command -v npm >/dev/null 2>&1; then PKGS+=(nodejs npm); fi
 
 missing=()

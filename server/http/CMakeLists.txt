@@ -26,3 +26,47 @@ add_library(cambium_http STATIC
 target_link_libraries(cambium_http
   PUBLIC cambium_engine cambium_cache cambium_batch Threads::Threads
   PRIVATE PkgConfig::HTTPLIB)
+
+# The web viewer (client/web, served at /): `npm ci` into the build tree (pinned by
+# client/web/package-lock.json), esbuild bundles three.js and the page, and
+# cmake/embed_web.py embeds the files. Without npm (or with -DCAMBIUM_WEB_UI=OFF) the
+# server still builds and / answers a problem saying the viewer was not built.
+option(CAMBIUM_WEB_UI "Build the web viewer into cambiumd (needs node and npm)" ON)
+find_program(CAMBIUM_NPM npm)
+find_program(CAMBIUM_NODE node)
+set(_web_src_dir ${PROJECT_SOURCE_DIR}/client/web)
+set(_web_dir ${PROJECT_BINARY_DIR}/web-ui)
+set(_web_cpp ${CMAKE_CURRENT_BINARY_DIR}/web_ui_files.cpp)
+if(CAMBIUM_WEB_UI AND CAMBIUM_NPM AND CAMBIUM_NODE)
+  set(CAMBIUM_WEB_UI_BUILT ON CACHE INTERNAL "the web viewer is embedded in cambiumd")
+  set(_web_stamp ${_web_dir}/node_modules/.cambium-npm-ci)
+  add_custom_command(
+    OUTPUT ${_web_stamp}
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${_web_dir}
+    COMMAND ${CMAKE_COMMAND} -E copy ${_web_src_dir}/package.json ${_web_src_dir}/package-lock.json ${_web_dir}/
+    COMMAND ${CAMBIUM_NPM} ci --no-audit --no-fund --loglevel=error --prefix ${_web_dir}
+    COMMAND ${CMAKE_COMMAND} -E touch ${_web_stamp}
+    DEPENDS ${_web_src_dir}/package.json ${_web_src_dir}/package-lock.json
+    COMMENT "npm ci for the web viewer (client/web)")
+  file(GLOB _web_sources CONFIGURE_DEPENDS ${_web_src_dir}/src/*)
+  add_custom_command(
+    OUTPUT ${_web_cpp}
+    COMMAND ${CAMBIUM_NODE} ${_web_src_dir}/build.mjs ${_web_dir}/dist --node-modules ${_web_dir}/node_modules
+    COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/cmake/embed_web.py ${_web_dir}/dist ${_web_cpp}
+    DEPENDS ${_web_stamp} ${_web_sources} ${_web_src_dir}/build.mjs ${PROJECT_SOURCE_DIR}/cmake/embed_web.py
+    COMMENT "Bundling and embedding the web viewer (esbuild)")
+else()
+  set(CAMBIUM_WEB_UI_BUILT OFF CACHE INTERNAL "the web viewer is embedded in cambiumd")
+  if(NOT CAMBIUM_WEB_UI)
+    set(_why "it was turned off (-DCAMBIUM_WEB_UI=OFF)")
+  else()
+    set(_why "node and npm were not found at build time")
+  endif()
+  message(STATUS "Web viewer not built: ${_why}")
+  add_custom_command(
+    OUTPUT ${_web_cpp}
+    COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/cmake/embed_web.py --none "${_why}" ${_web_cpp}
+    DEPENDS ${PROJECT_SOURCE_DIR}/cmake/embed_web.py
+    COMMENT "Web viewer not built: ${_why}")
+endif()
+target_sources(cambium_http PRIVATE web_ui.cpp ${_web_cpp})

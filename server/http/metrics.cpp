@@ -58,6 +58,7 @@ const char* route_label(Route r) {
         case Route::readyz: return "/readyz";
         case Route::metrics: return "/metrics";
         case Route::openapi: return "documents";
+        case Route::viewer: return "viewer";
         case Route::preflight: return "OPTIONS";
         default: return "other";
     }

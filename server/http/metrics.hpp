@@ -18,7 +18,7 @@
 namespace cambium::http {
 
 enum class Route : int {
-    meshes, volumes, previews, flows, batches, operations, assets, field, skeletons, species, healthz, readyz, metrics, openapi, preflight, other, count_
+    meshes, volumes, previews, flows, batches, operations, assets, field, skeletons, species, healthz, readyz, metrics, openapi, viewer, preflight, other, count_
 };
 const char* route_label(Route r);  // "/v1/meshes", "/v1/assets/{key}.{ext}", ..., "other"
 

@@ -21,6 +21,7 @@
 #include "http/field_query.hpp"
 #include "http/json_body.hpp"
 #include "http/metrics.hpp"
+#include "http/web_ui.hpp"
 #include "http/worker_pool.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
@@ -378,6 +379,7 @@ struct Service::Impl {
         if (p == "/readyz") return Route::readyz;
         if (p == "/metrics") return Route::metrics;
         if (p == "/openapi.json" || p == "/spec-v1.schema.json") return Route::openapi;
+        if (is_web_ui_path(p)) return Route::viewer;
         return Route::other;
     }
     // Methods a known path accepts (empty for unknown paths).
@@ -388,7 +390,8 @@ struct Service::Impl {
         if (p.rfind("/v1/operations/", 0) == 0) return "GET, HEAD, DELETE, OPTIONS";
         if (p == "/v1/operations") return "GET, HEAD, OPTIONS";
         if (p == "/healthz" || p == "/readyz" || p == "/metrics" || p == "/openapi.json" || p == "/spec-v1.schema.json" ||
-            p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0)
+            p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0 ||
+            is_web_ui_path(p))
             return "GET, HEAD, OPTIONS";
         return "";
     }
@@ -558,6 +561,8 @@ struct Service::Impl {
             serve_document(req, res,
                            {reinterpret_cast<const char*>(embedded::spec_schema_data), size_t(embedded::spec_schema_size)},
                            embedded::spec_schema_sha256, "application/schema+json");
+        } else if (is_web_ui_path(path)) {
+            handle_web_ui(req, res);
         }
         if (body) close_after(res);
         return HR::Handled;
@@ -775,6 +780,38 @@ struct Service::Impl {
     }
 
     // An embedded document (proto/openapi.json, proto/spec-v1.schema.json).
+    // The web viewer: / is revalidated (it names the current bundle), /ui/ files carry a
+    // content hash in their path and are immutable.
+    void handle_web_ui(const Request& req, Response& res) {
+        if (const std::string_view why = web_ui_not_built(); !why.empty()) {
+            send_problem(res, problem(404, "viewer-not-built", "Web viewer not built",
+                                      "this cambiumd was built without the web viewer (" + std::string(why) +
+                                          "); install node and npm (deploy/install-deps.sh) and rebuild"),
+                         false);
+            return;
+        }
+        const WebUiFile* f = find_web_ui_file(req.path);
+        if (!f) {
+            send_problem(res, problem(404, "not-found", "Not found", "no such file of the web viewer"), false);
+            return;
+        }
+        const bool page = req.path == "/";
+        const std::string etag = std::string("\"") + f->sha256 + "\"";
+        res.set_header("ETag", etag);
+        res.set_header("Cache-Control", page ? "no-cache" : kImmutable);
+        res.set_header("X-Content-Type-Options", "nosniff");
+        if (page) {
+            res.set_header("Content-Security-Policy", kWebUiCsp);
+            res.set_header("Referrer-Policy", "no-referrer");
+        }
+        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty() && etag_matches(inm, etag)) {
+            res.status = 304;
+            return;
+        }
+        res.status = 200;
+        res.set_content(f->data, size_t(f->size), f->type);
+    }
+
     void serve_document(const Request& req, Response& res, std::string_view text, const char* sha256, const char* type) {
         const std::string etag = std::string("\"") + sha256 + "\"";
         res.set_header("ETag", etag);

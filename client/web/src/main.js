@@ -1,0 +1,736 @@
+// The Cambium web viewer: designs a tree spec, asks cambiumd for its mesh and shows it.
+// Everything comes from the server that serves this page (same origin, no CDN).
+import './style.css';
+import * as THREE from 'three';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { DRACOLoader } from 'three/addons/loaders/DRACOLoader.js';
+import { lineColumn, locatePointer } from './pointer.js';
+
+const DEFAULT_SPECIES = 'quaking-aspen';
+const DEFAULT_VOXEL = 0.03;  // coarser than the presets' 0.015: a first tree in about a second
+const LOD_LEVELS = [{ ratio: 0.5 }, { ratio: 0.2 }, { ratio: 0.05 }];
+const RECENT_MAX = 8;
+const THUMB_SIZE = 192;
+
+const $ = (id) => document.getElementById(id);
+const ui = {
+  species: $('species'), seed: $('seed'), voxel: $('voxel'), model: $('model'), junction: $('junction'),
+  bark: $('bark'), lod: $('lod'), lodShow: $('lod-show'), spec: $('spec'), problem: $('problem'),
+  generate: $('generate'), progress: $('progress'), wireframe: $('wireframe'), flow: $('flow'), uv: $('uv'),
+  stats: $('stats').tBodies[0], recent: $('recent'), viewport: $('viewport'),
+};
+
+// ---- scene ------------------------------------------------------------------------
+
+const renderer = new THREE.WebGLRenderer({ antialias: true });
+renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+ui.viewport.appendChild(renderer.domElement);
+const scene = new THREE.Scene();
+scene.background = new THREE.Color(0xe9e6e0);
+const camera = new THREE.PerspectiveCamera(35, 1, 0.01, 2000);
+camera.up.set(0, 0, 1);  // specs are z up
+camera.position.set(6, -10, 5);
+scene.add(camera);
+const controls = new OrbitControls(camera, renderer.domElement);
+controls.enableDamping = true;
+const hemi = new THREE.HemisphereLight(0xfffaf0, 0x5a4a3a, 1.4);
+hemi.position.set(0, 0, 1);
+scene.add(hemi);
+const sun = new THREE.DirectionalLight(0xffffff, 2.2);
+sun.position.set(-0.6, 0.8, 1);  // camera space: upper left, towards the viewer
+camera.add(sun);
+const grid = new THREE.GridHelper(20, 20, 0xb8b0a4, 0xd3ccc2);
+grid.rotation.x = Math.PI / 2;
+scene.add(grid);
+
+function resize() {
+  const w = Math.max(1, ui.viewport.clientWidth), h = Math.max(1, ui.viewport.clientHeight);
+  renderer.setSize(w, h, false);
+  camera.aspect = w / h;
+  camera.updateProjectionMatrix();
+}
+new ResizeObserver(resize).observe(ui.viewport);
+resize();
+renderer.setAnimationLoop(() => {
+  controls.update();
+  renderer.render(scene, camera);
+});
+
+const draco = new DRACOLoader();
+draco.setDecoderPath(document.querySelector('meta[name="cambium-draco-path"]').content);
+draco.setDecoderConfig({ type: 'wasm' });
+const gltfLoader = new GLTFLoader();
+gltfLoader.setDRACOLoader(draco);
+
+function checkerTexture() {
+  const c = document.createElement('canvas');
+  c.width = c.height = 64;
+  const g = c.getContext('2d');
+  const colors = ['#f2efe8', '#3d5a80', '#ee6c4d', '#f2efe8'];
+  for (let y = 0; y < 2; ++y)
+    for (let x = 0; x < 2; ++x) {
+      g.fillStyle = colors[y * 2 + x];
+      g.fillRect(x * 32, y * 32, 32, 32);
+    }
+  const t = new THREE.CanvasTexture(c);
+  t.wrapS = t.wrapT = THREE.RepeatWrapping;
+  t.magFilter = THREE.NearestFilter;
+  t.colorSpace = THREE.SRGBColorSpace;
+  t.repeat.set(4, 3);  // u in [0, 1) around a branch: 8 squares; v in metres: 6 squares a metre
+  return t;
+}
+const checker = checkerTexture();
+
+// What is on screen.
+const view = { group: null, meshes: [], flow: null, flowFor: null, meta: null, body: null, text: null, hasUv: false };
+
+function disposeGroup(g) {
+  g.traverse((o) => {
+    if (o.geometry) o.geometry.dispose();
+    if (o.material) o.material.dispose();
+  });
+}
+
+function applyMaterials() {
+  for (const m of view.meshes) {
+    const mat = m.material;
+    mat.wireframe = ui.wireframe.checked;
+    const wantMap = ui.uv.checked && view.hasUv ? checker : null;
+    if (mat.map !== wantMap) {
+      mat.map = wantMap;
+      mat.color.set(wantMap || mat.vertexColors ? 0xffffff : 0xb6a490);
+      mat.needsUpdate = true;
+    }
+  }
+}
+
+// Puts a decoded model on screen and returns its triangle count.
+function showModel(root, reframe) {
+  if (view.group) {
+    scene.remove(view.group);
+    disposeGroup(view.group);
+  }
+  const meshes = [];
+  let triangles = 0;
+  let hasUv = false;
+  root.traverse((o) => {
+    if (!o.isMesh) return;
+    const geo = o.geometry;
+    const colors = !!geo.attributes.color;
+    hasUv = hasUv || !!geo.attributes.uv;
+    if (!geo.attributes.normal) geo.computeVertexNormals();
+    o.material = new THREE.MeshStandardMaterial({
+      color: colors ? 0xffffff : 0xb6a490, vertexColors: colors, roughness: 0.85, metalness: 0,
+      polygonOffset: true, polygonOffsetFactor: 1, polygonOffsetUnits: 1,  // flow trails lie on it
+    });
+    triangles += (geo.index ? geo.index.count : geo.attributes.position.count) / 3;
+    meshes.push(o);
+  });
+  view.group = root;
+  view.meshes = meshes;
+  view.hasUv = hasUv;
+  ui.uv.disabled = !hasUv;
+  ui.uv.parentElement.title = hasUv ? '' : 'this mesh has no texture coordinates (cone-blend)';
+  applyMaterials();
+  scene.add(root);
+  if (reframe) frame(root);
+  renderer.render(scene, camera);
+  ui.viewport.dataset.triangles = String(triangles);
+  return triangles;
+}
+
+function frame(obj) {
+  const box = new THREE.Box3().setFromObject(obj);
+  if (box.isEmpty()) return;
+  const center = box.getCenter(new THREE.Vector3());
+  const size = box.getSize(new THREE.Vector3());
+  const radius = Math.max(size.length() / 2, 0.1);
+  const dist = radius / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2)) * 1.05;
+  const dir = new THREE.Vector3(0.5, -1, 0.35).normalize();
+  controls.target.copy(center);
+  camera.position.copy(center).addScaledVector(dir, dist);
+  camera.near = dist / 100;
+  camera.far = dist * 10;
+  camera.updateProjectionMatrix();
+  const extent = Math.max(2, Math.ceil(Math.max(size.x, size.y) * 1.5));
+  grid.scale.setScalar(extent / 20);
+  grid.position.set(center.x, center.y, box.min.z);
+  controls.update();
+}
+
+// ---- requests ---------------------------------------------------------------------
+
+class ProblemError extends Error {
+  constructor(problem, text) {
+    super(problem.detail || problem.title || 'request failed');
+    this.problem = problem;
+    this.text = text;  // the body the pointer refers to
+  }
+}
+
+async function readProblem(res) {
+  const type = res.headers.get('Content-Type') || '';
+  if (type.includes('json')) {
+    try {
+      return await res.json();
+    } catch {
+      /* fall through */
+    }
+  }
+  return { title: `HTTP ${res.status}`, status: res.status, detail: (await res.text()).slice(0, 300) };
+}
+
+// POSTs a JSON body; retries on 503 with Retry-After (kernels still building, queue full).
+async function post(path, text, onWait) {
+  for (let attempt = 0; ; ++attempt) {
+    const res = await fetch(path, {
+      method: 'POST', headers: { 'Content-Type': 'application/json', Accept: 'application/json' }, body: text,
+    });
+    if (res.ok) return res;
+    const problem = await readProblem(res);
+    const retry = Number(res.headers.get('Retry-After'));
+    if (res.status === 503 && retry > 0 && attempt < 20) {
+      if (onWait) onWait(problem, retry);
+      await new Promise((r) => setTimeout(r, retry * 1000));
+      continue;
+    }
+    throw new ProblemError(problem, text);
+  }
+}
+
+function serverTiming(res) {
+  const out = {};
+  for (const part of (res.headers.get('Server-Timing') || '').split(',')) {
+    const m = /^\s*([\w-]+)\s*;\s*dur=([\d.]+)/.exec(part);
+    if (m) out[m[1]] = Number(m[2]);
+  }
+  return out;
+}
+
+// Downloads an asset with progress; answers the bytes.
+async function download(url, onProgress) {
+  const res = await fetch(url);
+  if (!res.ok) throw new ProblemError(await readProblem(res), null);
+  const total = Number(res.headers.get('Content-Length')) || 0;
+  const reader = res.body.getReader();
+  const chunks = [];
+  let got = 0;
+  for (;;) {
+    const { done, value } = await reader.read();
+    if (done) break;
+    chunks.push(value);
+    got += value.length;
+    onProgress(got, total);
+  }
+  const buf = new Uint8Array(got);
+  let off = 0;
+  for (const c of chunks) {
+    buf.set(c, off);
+    off += c.length;
+  }
+  return buf.buffer;
+}
+
+async function decode(buffer, format) {
+  if (format === 'drc') {
+    const geometry = await new Promise((resolve, reject) => draco.parse(buffer, resolve, reject));
+    const g = new THREE.Group();
+    g.add(new THREE.Mesh(geometry));
+    return g;
+  }
+  const gltf = await gltfLoader.parseAsync(buffer, '');
+  return gltf.scene;
+}
+
+// ---- progress ---------------------------------------------------------------------
+
+let busy = null;
+function setBusy(phase) {
+  if (!busy) {
+    busy = { start: performance.now(), phase, timer: setInterval(() => paintBusy(), 100) };
+    ui.viewport.dataset.state = 'loading';
+  }
+  busy.phase = phase;
+  paintBusy();
+}
+function paintBusy() {
+  if (busy) ui.progress.textContent = `${busy.phase} · ${((performance.now() - busy.start) / 1000).toFixed(1)} s`;
+}
+function endBusy(state, text) {
+  if (busy) clearInterval(busy.timer);
+  busy = null;
+  ui.viewport.dataset.state = state;
+  ui.progress.textContent = text || '';
+}
+
+// ---- the spec and the controls ----------------------------------------------------
+
+function parseBody() {
+  try {
+    const body = JSON.parse(ui.spec.value);
+    if (body && typeof body === 'object' && !Array.isArray(body)) return body;
+  } catch {
+    /* below */
+  }
+  return null;
+}
+
+function setPath(obj, keys, value) {
+  let o = obj;
+  for (const k of keys.slice(0, -1)) {
+    if (typeof o[k] !== 'object' || o[k] === null || Array.isArray(o[k])) o[k] = {};
+    o = o[k];
+  }
+  const last = keys[keys.length - 1];
+  if (value === undefined) delete o[last];
+  else o[last] = value;
+  // drop objects the deletion left empty
+  if (value === undefined && keys.length > 1) {
+    const parent = keys.slice(0, -1).reduce((a, k) => a[k], obj);
+    if (Object.keys(parent).length === 0) setPath(obj, keys.slice(0, -1), undefined);
+  }
+}
+
+// Writes the controls' values into a request body.
+function applyControls(body) {
+  const voxel = ui.voxel.value.trim();
+  setPath(body, ['mesh', 'voxel_size'], voxel === '' ? undefined : Number(voxel));
+  setPath(body, ['model', 'type'], ui.model.value || undefined);
+  setPath(body, ['model', 'junction'], ui.junction.value || undefined);
+  setPath(body, ['bark', 'surface'], ui.bark.value || undefined);
+  const lod = Number(ui.lod.value);
+  if (lod > 0) body.lod = LOD_LEVELS.slice(0, lod);
+  else delete body.lod;
+  if (body.species !== undefined) body.seed = Math.max(0, Math.floor(Number(ui.seed.value) || 0));
+  return body;
+}
+
+// Shows the body's values in the controls.
+function syncControls(body) {
+  const known = [...ui.species.options].some((o) => o.value && o.value === body.species);
+  ui.species.value = known ? body.species : '';
+  if (Number.isInteger(body.seed)) ui.seed.value = body.seed;
+  const voxel = body.mesh && body.mesh.voxel_size;
+  ui.voxel.value = typeof voxel === 'number' ? voxel : '';
+  const pick = (sel, v) => {
+    sel.value = [...sel.options].some((o) => o.value === v) ? v : '';
+  };
+  pick(ui.model, body.model && body.model.type);
+  pick(ui.junction, body.model && body.model.junction);
+  pick(ui.bark, body.bark && body.bark.surface);
+  ui.lod.value = String(Array.isArray(body.lod) ? Math.min(body.lod.length, 3) : 0);
+}
+
+function writeBody(body) {
+  ui.spec.value = JSON.stringify(body, null, 2);
+}
+
+const SKELETON_EXAMPLE = {
+  skeleton: {
+    internodes: [
+      { id: 0, parent: null, start: [0, 0, 0], end: [0, 0, 3.8], base_radius: 0.5, tip_radius: 0.3 },
+      { id: 1, parent: 0, start: [0, 0, 1.9], end: [2, 0, 1.9], base_radius: 0.2, tip_radius: 0.1 },
+    ],
+  },
+  model: { type: 'blobtree' },
+  mesh: { voxel_size: 0.02 },
+};
+
+function onControl() {
+  const body = parseBody();
+  if (!body) {
+    showProblem({ title: 'Not JSON', detail: 'fix the request body before changing the controls' }, null);
+    return;
+  }
+  writeBody(applyControls(body));
+  generate();
+}
+
+function onSpecies() {
+  let body;
+  if (ui.species.value) body = applyControls({ species: ui.species.value, seed: 1 });
+  else {
+    body = structuredClone(SKELETON_EXAMPLE);
+    syncControls(body);
+  }
+  writeBody(body);
+  generate();
+}
+
+// ---- problems ---------------------------------------------------------------------
+
+const FIELD_CONTROLS = {
+  '/species': 'species', '/seed': 'seed', '/mesh/voxel_size': 'voxel', '/model/type': 'model',
+  '/model/junction': 'junction', '/bark': 'bark', '/bark/surface': 'bark', '/lod': 'lod',
+};
+
+function clearProblem() {
+  ui.problem.hidden = true;
+  ui.problem.textContent = '';
+  delete ui.problem.dataset.pointer;
+  ui.spec.classList.remove('invalid');
+  for (const id of new Set(Object.values(FIELD_CONTROLS))) ui[id].classList.remove('invalid');
+}
+
+// Offset in a string of the character that starts at UTF-8 byte `bytes`.
+function charOffset(text, bytes) {
+  const enc = new TextEncoder();
+  let lo = 0, hi = text.length;
+  while (lo < hi) {
+    const mid = (lo + hi) >> 1;
+    if (enc.encode(text.slice(0, mid)).length < bytes) lo = mid + 1;
+    else hi = mid;
+  }
+  return lo;
+}
+
+function showProblem(p, text) {
+  clearProblem();
+  const lines = [];
+  const head = document.createElement('strong');
+  head.textContent = `${p.title || 'Error'}${p.status ? ` (${p.status})` : ''}`;
+  lines.push(head);
+  if (p.detail) lines.push(document.createTextNode(`\n${p.detail}`));
+  let span = null;
+  if (typeof p.pointer === 'string' && text !== null) {
+    ui.problem.dataset.pointer = p.pointer;
+    const where = document.createElement('div');
+    const code = document.createElement('code');
+    code.textContent = p.pointer === '' ? '(the whole document)' : p.pointer;
+    where.append('at ', code);
+    const loc = locatePointer(text, p.pointer);
+    if (loc) {
+      const { line, column } = lineColumn(text, loc.start);
+      where.append(`, line ${line}, column ${column}`);
+      if (loc.found !== p.pointer)
+        where.append(` (the body has no value there; shown at ${loc.found || 'the document'}, merged from the preset)`);
+      span = [loc.start, loc.end];
+    }
+    lines.push(where);
+    const control = FIELD_CONTROLS[p.pointer] || FIELD_CONTROLS[p.pointer.replace(/\/\d+(\/.*)?$/, '')];
+    if (control) ui[control].classList.add('invalid');
+  } else if (text !== null && p.status === 400) {
+    const m = /byte (\d+)|offset (\d+)/.exec(p.detail || '');
+    if (m) {
+      const at = charOffset(text, Number(m[1] || m[2]));
+      const { line, column } = lineColumn(text, at);
+      lines.push(document.createTextNode(`\nline ${line}, column ${column}`));
+      span = [at, Math.min(text.length, at + 1)];
+    }
+  }
+  ui.problem.append(...lines);
+  ui.problem.hidden = false;
+  if (span && ui.spec.value === text) {
+    ui.spec.classList.add('invalid');
+    ui.spec.focus();
+    ui.spec.setSelectionRange(span[0], span[1]);
+  }
+}
+
+// ---- stats ------------------------------------------------------------------------
+
+const fmtInt = (n) => Number(n).toLocaleString('en-US');
+const fmtBytes = (n) => (n >= 1 << 20 ? `${(n / (1 << 20)).toFixed(2)} MiB` : `${(n / 1024).toFixed(1)} KiB`);
+const fmtMs = (n) => (n >= 1000 ? `${(n / 1000).toFixed(2)} s` : `${n.toFixed(1)} ms`);
+
+function showStats(rows) {
+  ui.stats.replaceChildren(
+    ...rows.filter(Boolean).map(([k, v]) => {
+      const tr = document.createElement('tr');
+      const th = document.createElement('th');
+      const td = document.createElement('td');
+      th.textContent = k;
+      td.textContent = v;
+      tr.dataset.stat = k;
+      tr.append(th, td);
+      return tr;
+    }),
+  );
+}
+
+function statsRows(meta, level, shown) {
+  const t = shown.timing;
+  const stages = ['evaluate', 'mesh', 'encode'].filter((s) => t[s] !== undefined).map((s) => `${s} ${fmtMs(t[s])}`);
+  return [
+    ['triangles', `${fmtInt(shown.triangles)} on screen${level ? ` (level ${level})` : ''}`],
+    ['vertices', fmtInt(shown.vertices)],
+    ['bytes', `${fmtBytes(shown.bytes)} ${shown.format.toUpperCase()}`],
+    ['cache', meta.cache],
+    ['server', `${fmtMs(t.total ?? meta.timings_ms.total)}${stages.length ? ` (${stages.join(', ')})` : ''}`],
+    ['browser', `request ${fmtMs(shown.requestMs)}, download ${fmtMs(shown.downloadMs)}, decode ${fmtMs(shown.decodeMs)}`],
+    ['tree', `${fmtInt(meta.internodes)} internodes, ${fmtInt(meta.primitives)} field terms`],
+    meta.bark && ['bark', `${meta.bark.surface}: ${fmtInt(meta.bark.triangles)} triangles, ${fmtInt(meta.bark.features)} features`],
+    meta.lods && ['levels', [meta.triangles, ...meta.lods.map((l) => l.triangles)].map(fmtInt).join(' → ')],
+    ['key', meta.key.slice(0, 16) + '…'],
+  ];
+}
+
+// ---- generate ---------------------------------------------------------------------
+
+let seq = 0;
+
+async function fetchAndShow(meta, url, format, reframe, my, extra) {
+  setBusy('downloading');
+  const t0 = performance.now();
+  const buffer = await download(url, (got, total) => {
+    if (my === seq) setBusy(`downloading ${fmtBytes(got)}${total ? ` of ${fmtBytes(total)}` : ''}`);
+  });
+  const t1 = performance.now();
+  if (my !== seq) return null;
+  setBusy('decoding');
+  const root = await decode(buffer, format);
+  const t2 = performance.now();
+  if (my !== seq) {
+    disposeGroup(root);
+    return null;
+  }
+  const triangles = showModel(root, reframe);
+  let vertices = 0;
+  for (const m of view.meshes) vertices += m.geometry.attributes.position.count;
+  return { triangles, vertices, bytes: buffer.byteLength, format, downloadMs: t1 - t0, decodeMs: t2 - t1, ...extra };
+}
+
+async function generate() {
+  const text = ui.spec.value;
+  const body = parseBody();
+  const my = ++seq;
+  clearProblem();
+  setBusy('computing on the server');
+  try {
+    const t0 = performance.now();
+    const res = await post('/v1/meshes', text, (p, s) => my === seq && setBusy(`${String(p.title || 'busy').toLowerCase()}, retrying in ${s} s`));
+    const meta = await res.json();
+    const requestMs = performance.now() - t0;
+    if (my !== seq) return;
+    const shown = await fetchAndShow(meta, meta.asset, meta.format, true, my, { requestMs, timing: serverTiming(res) });
+    if (!shown) return;
+    view.meta = meta;
+    view.body = body;
+    view.text = text;
+    view.shown = shown;
+    ui.viewport.dataset.key = meta.key;
+    ui.lodShow.replaceChildren(new Option('base', '0'), ...(meta.lods || []).map((l) => new Option(`level ${l.level}`, String(l.level))));
+    ui.lodShow.disabled = !meta.lods;
+    showStats(statsRows(meta, 0, shown));
+    endBusy('ready', `${fmtInt(shown.triangles)} triangles, ${meta.cache}`);
+    addRecent(text, body, meta);
+    if (ui.flow.checked) showFlow();
+  } catch (e) {
+    if (my !== seq) return;
+    endBusy('error', 'failed');
+    if (e instanceof ProblemError) showProblem(e.problem, e.text);
+    else showProblem({ title: 'Request failed', detail: String(e && e.message ? e.message : e) }, null);
+  }
+}
+
+async function showLevel() {
+  if (!view.meta) return;
+  const level = Number(ui.lodShow.value);
+  const meta = view.meta;
+  const l = level ? meta.lods.find((x) => x.level === level) : null;
+  const my = ++seq;
+  try {
+    const shown = await fetchAndShow(meta, l ? l.asset : meta.asset, meta.format, false, my, {
+      requestMs: 0, timing: l ? { total: l.compute_ms } : view.shown.timing,
+    });
+    if (!shown) return;
+    showStats(statsRows(meta, level, shown));
+    endBusy('ready', `${fmtInt(shown.triangles)} triangles`);
+  } catch (e) {
+    if (my !== seq) return;
+    endBusy('error', 'failed');
+    showProblem(e.problem || { title: 'Download failed', detail: String(e.message || e) }, null);
+  }
+}
+
+// ---- derived requests: flow trails, downloads, thumbnails -------------------------
+
+// The same tree for another endpoint: without what only meshes take.
+function derived(body, extra = {}) {
+  const b = structuredClone(body);
+  for (const k of ['format', 'lod', 'bark', 'thumbnail']) delete b[k];
+  return Object.assign(b, extra);
+}
+
+async function showFlow() {
+  if (!view.body) return;
+  const text = JSON.stringify(derived(view.body, { preview: undefined }));
+  if (view.flow && view.flowFor === text) {
+    view.flow.visible = true;
+    return;
+  }
+  if (view.flow) {
+    scene.remove(view.flow);
+    view.flow.geometry.dispose();
+    view.flow = null;
+  }
+  const prev = ui.progress.textContent;
+  ui.progress.textContent = 'tracing flow trails…';
+  try {
+    const res = await post('/v1/flows', text);
+    const flow = await res.json();
+    if (!ui.flow.checked || text !== JSON.stringify(derived(view.body, { preview: undefined }))) return;
+    const pos = [], col = [];
+    const c = new THREE.Color();
+    for (const trail of flow.trails) {
+      c.setHSL(trail.u0, 0.75, trail.reached_tip ? 0.42 : 0.62);
+      for (let i = 1; i < trail.points.length; ++i) {
+        const a = trail.points[i - 1], b = trail.points[i];
+        pos.push(a[0], a[1], a[2], b[0], b[1], b[2]);
+        col.push(c.r, c.g, c.b, c.r, c.g, c.b);
+      }
+    }
+    const geo = new THREE.BufferGeometry();
+    geo.setAttribute('position', new THREE.Float32BufferAttribute(pos, 3));
+    geo.setAttribute('color', new THREE.Float32BufferAttribute(col, 3));
+    view.flow = new THREE.LineSegments(geo, new THREE.LineBasicMaterial({ vertexColors: true }));
+    view.flowFor = text;
+    scene.add(view.flow);
+    const s = flow.stats;
+    ui.progress.textContent = `${fmtInt(flow.trails.length)} trails, ${s.tips_reached}/${s.tips_total} tips reached`;
+  } catch (e) {
+    ui.progress.textContent = prev;
+    showProblem(e.problem || { title: 'Flow failed', detail: String(e.message || e) }, null);
+    ui.flow.checked = false;
+  }
+}
+
+async function downloadAs(kind) {
+  if (!view.body) return;
+  const name = (view.body.species || 'tree') + (view.body.seed !== undefined ? `-${view.body.seed}` : '');
+  let url;
+  try {
+    if (kind === view.meta.format) url = view.meta.asset;
+    else {
+      ui.progress.textContent = `making the ${kind.toUpperCase()}…`;
+      const path = kind === 'vdb' ? '/v1/volumes' : '/v1/meshes';
+      const body = kind === 'vdb' ? derived(view.body) : { ...view.body, format: kind };
+      const res = await post(path, JSON.stringify(body));
+      url = (await res.json()).asset;
+      ui.progress.textContent = '';
+    }
+  } catch (e) {
+    showProblem(e.problem || { title: 'Download failed', detail: String(e.message || e) }, null);
+    return;
+  }
+  const a = document.createElement('a');
+  a.href = url;
+  a.download = `${name}.${kind}`;
+  document.body.append(a);
+  a.click();
+  a.remove();
+}
+
+// Recent results, newest first, with thumbnails from POST /v1/previews (kept in
+// localStorage: the previews are cached assets, content-addressed).
+let recent = [];
+try {
+  recent = JSON.parse(localStorage.getItem('cambium.recent') || '[]').filter((r) => r && r.text && r.key);
+} catch {
+  recent = [];
+}
+function saveRecent() {
+  try {
+    localStorage.setItem('cambium.recent', JSON.stringify(recent));
+  } catch {
+    /* private mode */
+  }
+}
+function paintRecent() {
+  ui.recent.replaceChildren(
+    ...recent.map((r) => {
+      const b = document.createElement('button');
+      b.type = 'button';
+      b.title = r.label;
+      if (r.thumb) {
+        const img = document.createElement('img');
+        img.src = r.thumb;
+        img.alt = r.label;
+        b.append(img);
+      } else {
+        const s = document.createElement('span');
+        s.className = 'pending';
+        s.textContent = r.failed ? 'no preview' : 'rendering…';
+        b.append(s);
+      }
+      b.addEventListener('click', () => {
+        ui.spec.value = r.text;
+        const body = parseBody();
+        if (body) syncControls(body);
+        generate();
+      });
+      return b;
+    }),
+  );
+}
+async function addRecent(text, body, meta) {
+  const old = recent.find((r) => r.key === meta.key);
+  recent = recent.filter((r) => r.key !== meta.key);
+  const label = `${body && body.species ? `${body.species} ${body.seed ?? ''}` : 'spec'} · ${fmtInt(meta.triangles)} triangles`;
+  const entry = old && old.thumb ? { ...old, text, label } : { key: meta.key, text, label, thumb: null };
+  recent.unshift(entry);
+  recent = recent.slice(0, RECENT_MAX);
+  saveRecent();
+  paintRecent();
+  if (entry.thumb || !body) return;
+  try {
+    const preview = { ...(body.preview || {}), width: THUMB_SIZE, height: THUMB_SIZE };
+    const res = await post('/v1/previews', JSON.stringify(derived(body, { preview })));
+    entry.thumb = (await res.json()).asset;
+  } catch {
+    entry.failed = true;
+  }
+  saveRecent();
+  paintRecent();
+}
+
+// ---- wiring -----------------------------------------------------------------------
+
+ui.species.addEventListener('change', onSpecies);
+for (const c of [ui.seed, ui.voxel, ui.model, ui.junction, ui.bark, ui.lod]) c.addEventListener('change', onControl);
+ui.lodShow.addEventListener('change', showLevel);
+ui.generate.addEventListener('click', generate);
+ui.spec.addEventListener('input', () => {
+  const body = parseBody();
+  if (body) syncControls(body);
+});
+ui.spec.addEventListener('keydown', (e) => {
+  if (e.key === 'Enter' && (e.ctrlKey || e.metaKey)) generate();
+});
+ui.wireframe.addEventListener('change', applyMaterials);
+ui.uv.addEventListener('change', applyMaterials);
+ui.flow.addEventListener('change', () => {
+  if (ui.flow.checked) showFlow();
+  else if (view.flow) view.flow.visible = false;
+});
+for (const b of document.querySelectorAll('[data-download]')) b.addEventListener('click', () => downloadAs(b.dataset.download));
+
+async function start() {
+  paintRecent();
+  const q = new URLSearchParams(location.search);
+  setBusy('loading species');
+  let list = [];
+  try {
+    const res = await fetch('/v1/species');
+    if (!res.ok) throw new ProblemError(await readProblem(res), null);
+    list = (await res.json()).species;
+  } catch (e) {
+    endBusy('error', 'failed');
+    showProblem(e.problem || { title: 'Cannot reach cambiumd', detail: String(e.message || e) }, null);
+    return;
+  }
+  ui.species.replaceChildren(
+    ...list.map((s) => new Option(`${s.common_name} (${s.scientific_name})`, s.name)),
+    new Option('(custom spec)', ''),
+  );
+  const names = list.map((s) => s.name);
+  const species = names.includes(q.get('species')) ? q.get('species') : names.includes(DEFAULT_SPECIES) ? DEFAULT_SPECIES : names[0];
+  ui.species.value = species;
+  ui.seed.value = q.has('seed') ? q.get('seed') : '1';
+  ui.voxel.value = q.has('voxel') ? q.get('voxel') : String(DEFAULT_VOXEL);
+  const body = applyControls({ species, seed: 1 });
+  writeBody(body);
+  await generate();
+}
+start();

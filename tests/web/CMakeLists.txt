@@ -1,0 +1,10 @@
+# The web viewer in a real browser (playwright-core driving Debian's chromium headless):
+# only where the viewer is built into cambiumd (node and npm at build time).
+if(CAMBIUM_WEB_UI_BUILT)
+  add_test(NAME web_viewer
+           COMMAND ${CAMBIUM_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/web_viewer.cjs ${PROJECT_BINARY_DIR})
+  # deploy/test.sh installs tests/e2e/package.json (playwright-core) in build/e2e-tools.
+  set_tests_properties(web_viewer PROPERTIES
+    ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache;NODE_PATH=${PROJECT_BINARY_DIR}/e2e-tools/node_modules"
+    TIMEOUT 600 PROCESSORS 2)
+endif()

@@ -1,0 +1,331 @@
+'use strict';
+// The web viewer in a real browser: starts cambiumd (127.0.0.1, port 0, a temp cache),
+// drives Debian's chromium headless through playwright-core (npm, from NODE_PATH), and
+// checks what docs/http.md says of GET / and the page: the default tree on load, another
+// tree on a species change, a server problem shown at its JSON pointer, a screenshot that
+// is not blank, thumbnails, downloads, the view toggles, and no page or console errors.
+//
+// usage: node web_viewer.cjs BUILD_DIR
+//   CAMBIUM_WEB_SCREENSHOT=docs/images/web-viewer.png also writes a full-page screenshot.
+//   CAMBIUM_CHROMIUM (default /usr/bin/chromium) names the browser.
+const { spawn } = require('node:child_process');
+const fs = require('node:fs');
+const os = require('node:os');
+const path = require('node:path');
+const zlib = require('node:zlib');
+
+let chromium;
+try {
+  ({ chromium } = require('playwright-core'));
+} catch (e) {
+  console.error('playwright-core not found: npm ci in tests/e2e and set NODE_PATH (deploy/test.sh does both)');
+  process.exit(1);
+}
+
+const build = path.resolve(process.argv[2] || 'build');
+const browserPath = process.env.CAMBIUM_CHROMIUM || '/usr/bin/chromium';
+const screenshotOut = process.env.CAMBIUM_WEB_SCREENSHOT || '';
+// Coarse trees keep the test short: the species presets mesh at 0.015.
+const VOXEL = process.env.CAMBIUM_WEB_VOXEL || '0.08';
+const FIRST = 'quaking-aspen';
+const SECOND = 'paper-birch';
+
+let passed = 0, failed = 0;
+function check(name, ok, detail = '') {
+  if (ok) ++passed;
+  else ++failed;
+  console.log(`${ok ? 'ok  ' : 'FAIL'} ${name}${detail ? `: ${detail}` : ''}`);
+  return ok;
+}
+
+const temps = [];
+function tempDir(prefix) {
+  const d = fs.mkdtempSync(path.join(os.tmpdir(), prefix));
+  temps.push(d);
+  return d;
+}
+
+function startDaemon() {
+  const cache = tempDir('cambium-web-cache-');
+  const exe = path.join(build, 'server/cambiumd/cambiumd');
+  const child = spawn(exe, ['--listen', '127.0.0.1:0', '--cache-dir', cache], {
+    stdio: ['ignore', 'pipe', 'pipe'],
+    env: { ...process.env, POCL_CACHE_DIR: process.env.POCL_CACHE_DIR || path.join(build, 'pocl-cache') },
+  });
+  let log = '';
+  child.stderr.on('data', (d) => (log += d));
+  return new Promise((resolve, reject) => {
+    let out = '';
+    const timer = setTimeout(() => reject(new Error(`cambiumd printed no address in 60 s: ${log}`)), 60000);
+    child.stdout.on('data', (d) => {
+      out += d;
+      const m = /listening on (http:\/\/[\d.]+:\d+)/.exec(out);
+      if (m) {
+        clearTimeout(timer);
+        resolve({ child, base: m[1], log: () => log });
+      }
+    });
+    child.on('exit', (code) => reject(new Error(`cambiumd exited (${code}): ${log}`)));
+  });
+}
+
+async function waitReady(base) {
+  for (let i = 0; i < 600; ++i) {
+    try {
+      if ((await fetch(`${base}/readyz`)).status === 200) return;
+    } catch {
+      /* not yet */
+    }
+    await new Promise((r) => setTimeout(r, 200));
+  }
+  throw new Error('cambiumd not ready in 120 s');
+}
+
+// A PNG decoder (8-bit RGB/RGBA, non-interlaced: what Chromium writes) for the blank check.
+function decodePng(buf) {
+  if (buf.readUInt32BE(0) !== 0x89504e47) throw new Error('not a PNG');
+  let off = 8, w = 0, h = 0, type = 0;
+  const idat = [];
+  while (off < buf.length) {
+    const len = buf.readUInt32BE(off);
+    const tag = buf.toString('latin1', off + 4, off + 8);
+    const data = buf.subarray(off + 8, off + 8 + len);
+    if (tag === 'IHDR') {
+      w = data.readUInt32BE(0);
+      h = data.readUInt32BE(4);
+      if (data[8] !== 8 || data[12] !== 0) throw new Error('unsupported PNG');
+      type = data[9];
+    } else if (tag === 'IDAT') idat.push(data);
+    off += 12 + len;
+  }
+  const bpp = type === 6 ? 4 : type === 2 ? 3 : 0;
+  if (!bpp) throw new Error(`unsupported PNG colour type ${type}`);
+  const raw = zlib.inflateSync(Buffer.concat(idat));
+  const stride = w * bpp;
+  const px = Buffer.alloc(h * stride);
+  for (let y = 0; y < h; ++y) {
+    const f = raw[y * (stride + 1)];
+    const src = raw.subarray(y * (stride + 1) + 1, (y + 1) * (stride + 1));
+    for (let x = 0; x < stride; ++x) {
+      const a = x >= bpp ? px[y * stride + x - bpp] : 0;
+      const b = y > 0 ? px[(y - 1) * stride + x] : 0;
+      const c = x >= bpp && y > 0 ? px[(y - 1) * stride + x - bpp] : 0;
+      let v = src[x];
+      if (f === 1) v += a;
+      else if (f === 2) v += b;
+      else if (f === 3) v += (a + b) >> 1;
+      else if (f === 4) {
+        const p = a + b - c, pa = Math.abs(p - a), pb = Math.abs(p - b), pc = Math.abs(p - c);
+        v += pa <= pb && pa <= pc ? a : pb <= pc ? b : c;
+      }
+      px[y * stride + x] = v & 255;
+    }
+  }
+  return { w, h, bpp, px };
+}
+
+// Fraction of pixels unlike the most common colour, and the number of distinct colours.
+function picture(png) {
+  const counts = new Map();
+  const n = png.w * png.h;
+  for (let i = 0; i < n; ++i) {
+    const o = i * png.bpp;
+    const k = (png.px[o] << 16) | (png.px[o + 1] << 8) | png.px[o + 2];
+    counts.set(k, (counts.get(k) || 0) + 1);
+  }
+  let bg = 0, best = -1;
+  for (const [k, c] of counts) if (c > best) [bg, best] = [k, c];
+  let differ = 0;
+  for (let i = 0; i < n; ++i) {
+    const o = i * png.bpp;
+    const d = Math.abs(png.px[o] - (bg >> 16)) + Math.abs(png.px[o + 1] - ((bg >> 8) & 255)) + Math.abs(png.px[o + 2] - (bg & 255));
+    if (d > 30) ++differ;
+  }
+  return { fraction: differ / n, colours: counts.size };
+}
+
+async function httpChecks(base) {
+  const r = await fetch(`${base}/`);
+  const html = await r.text();
+  check('GET / is the page', r.status === 200 && (r.headers.get('content-type') || '').startsWith('text/html'),
+    `${r.status} ${r.headers.get('content-type')}`);
+  const csp = r.headers.get('content-security-policy') || '';
+  check('GET / has a strict CSP', csp.includes("default-src 'self'") && csp.includes("'wasm-unsafe-eval'"), csp);
+  check('GET / is revalidated', r.headers.get('cache-control') === 'no-cache' && !!r.headers.get('etag'));
+  const again = await fetch(`${base}/`, { headers: { 'If-None-Match': r.headers.get('etag') } });
+  check('GET / answers 304 to its ETag', again.status === 304, String(again.status));
+  const refs = [...html.matchAll(/(?:src|href|content)="(\/ui\/[^"]+)"/g)].map((m) => m[1]);
+  check('the page names its bundle under /ui/', refs.some((u) => u.endsWith('.js')) && refs.some((u) => u.endsWith('.css')),
+    refs.join(' '));
+  const dracoDir = refs.find((u) => u.endsWith('/'));
+  const files = refs.filter((u) => !u.endsWith('/'));
+  if (dracoDir) files.push(`${dracoDir}draco_wasm_wrapper.js`, `${dracoDir}draco_decoder.wasm`);
+  const want = { '.js': 'text/javascript', '.css': 'text/css', '.svg': 'image/svg+xml', '.wasm': 'application/wasm' };
+  for (const u of files) {
+    const a = await fetch(`${base}${u}`);
+    const body = Buffer.from(await a.arrayBuffer());
+    const type = want[path.extname(u)];
+    check(`GET ${u}`, a.status === 200 && (a.headers.get('content-type') || '').startsWith(type) && body.length > 0 &&
+      a.headers.get('cache-control') === 'public, max-age=31536000, immutable',
+      `${a.status} ${a.headers.get('content-type')} ${body.length} bytes ${a.headers.get('cache-control')}`);
+    if (u.endsWith('.wasm')) check('the Draco decoder is WebAssembly', body.readUInt32BE(0) === 0x0061736d);
+  }
+  const missing = await fetch(`${base}/ui/no-such-file.js`);
+  check('an unknown /ui/ file is a 404 problem', missing.status === 404 &&
+    (missing.headers.get('content-type') || '').startsWith('application/problem+json'), String(missing.status));
+  const post = await fetch(`${base}/`, { method: 'POST', body: '{}', headers: { 'Content-Type': 'application/json' } });
+  check('POST / is 405', post.status === 405 && post.headers.get('allow') === 'GET, HEAD, OPTIONS', String(post.status));
+}
+
+async function main() {
+  const daemon = await startDaemon();
+  const { base } = daemon;
+  let context;
+  try {
+    await waitReady(base);
+    await httpChecks(base);
+
+    context = await chromium.launchPersistentContext(tempDir('cambium-web-chromium-'), {
+      executablePath: browserPath,
+      headless: true,
+      args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+        '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+      viewport: { width: 1280, height: 800 },
+      acceptDownloads: true,
+    });
+    const page = context.pages()[0] || (await context.newPage());
+    page.setDefaultTimeout(120000);
+    const errors = [];
+    let expect422 = false, seen422 = 0;
+    page.on('pageerror', (e) => errors.push(`pageerror: ${e.message}`));
+    page.on('console', (m) => {
+      if (m.type() !== 'error') return;
+      // The browser logs a failed fetch: only the invalid spec's 422 is expected.
+      if (expect422 && /status of 422/.test(m.text()) && m.location().url === `${base}/v1/meshes`) ++seen422;
+      else errors.push(`console: ${m.text()} (${m.location().url})`);
+    });
+    page.on('requestfailed', (r) => errors.push(`request failed: ${r.url()} ${r.failure() && r.failure().errorText}`));
+
+    const ready = async (notKey) => {
+      await page.waitForFunction((k) => {
+        const v = document.getElementById('viewport');
+        return v.dataset.state === 'ready' && Number(v.dataset.triangles) > 0 && v.dataset.key !== k;
+      }, notKey, { timeout: 120000 });
+      return page.evaluate(() => {
+        const v = document.getElementById('viewport');
+        return { triangles: Number(v.dataset.triangles), key: v.dataset.key, spec: document.getElementById('spec').value };
+      });
+    };
+
+    // 1. The default tree, without a click.
+    await page.goto(`${base}/?voxel=${VOXEL}`);
+    const first = await ready(undefined);
+    check('the page shows a default tree on load', first.triangles > 0, `${first.triangles} triangles`);
+    check('the default is a species preset', JSON.parse(first.spec).species === FIRST, first.spec.replace(/\s+/g, ' '));
+    // The server's own count for the same body: the page counts what it decoded.
+    const meta = await (await fetch(`${base}/v1/meshes`, {
+      method: 'POST', headers: { 'Content-Type': 'application/json' }, body: first.spec,
+    })).json();
+    check('data-triangles is the triangle count of the model', meta.triangles === first.triangles,
+      `server ${meta.triangles}, page ${first.triangles}`);
+    check('the same key', meta.key === first.key);
+    const stats = await page.$$eval('#stats tr', (rows) => Object.fromEntries(rows.map((r) => [r.dataset.stat, r.cells[1].textContent])));
+    check('stats: triangles, bytes, timings, cache', stats.triangles.includes(first.triangles.toLocaleString('en-US')) &&
+      /KiB|MiB/.test(stats.bytes) && /ms|s/.test(stats.server) && /decode/.test(stats.browser) && stats.cache === 'miss',
+      JSON.stringify(stats));
+
+    // 2. Another species shows another tree.
+    await page.selectOption('#species', SECOND);
+    const second = await ready(first.key);
+    check('a species change shows another tree', second.triangles > 0 && second.triangles !== first.triangles &&
+      JSON.parse(second.spec).species === SECOND, `${first.triangles} -> ${second.triangles} triangles`);
+
+    // Thumbnails of both results, from POST /v1/previews.
+    await page.waitForFunction(() => {
+      const imgs = [...document.querySelectorAll('#recent img')];
+      return imgs.length >= 2 && imgs.every((i) => i.complete && i.naturalWidth > 0);
+    }, null, { timeout: 120000 });
+    const thumbs = await page.$$eval('#recent img', (imgs) => imgs.map((i) => i.getAttribute('src')));
+    check('recent results have preview thumbnails', thumbs.length === 2 && thumbs.every((s) => /^\/v1\/assets\/[0-9a-f]{64}\.png$/.test(s)),
+      thumbs.join(' '));
+
+    // 3. A screenshot of the canvas is not blank.
+    const shot = await page.locator('#viewport').screenshot();
+    const pic = picture(decodePng(shot));
+    check('the screenshot is not blank', pic.fraction > 0.01 && pic.fraction < 0.95 && pic.colours > 50,
+      `${(pic.fraction * 100).toFixed(1)}% of pixels unlike the background, ${pic.colours} colours`);
+    if (screenshotOut) {
+      fs.mkdirSync(path.dirname(path.resolve(screenshotOut)), { recursive: true });
+      await page.screenshot({ path: screenshotOut });
+      console.log(`wrote ${screenshotOut}`);
+    }
+
+    // 4. The view toggles: wireframe, UV checker (changes the picture), flow trails.
+    await page.check('#wireframe');
+    const wire = picture(decodePng(await page.locator('#viewport').screenshot()));
+    check('wireframe changes the picture', Math.abs(wire.fraction - pic.fraction) > 0.001 || wire.colours !== pic.colours,
+      `${(wire.fraction * 100).toFixed(1)}%`);
+    await page.uncheck('#wireframe');
+    check('the UV checker is available (blobtree has texture coordinates)', await page.isEnabled('#uv'));
+    await page.check('#uv');
+    await page.uncheck('#uv');
+    await page.check('#flow');
+    await page.waitForFunction(() => /\d+ trails/.test(document.getElementById('progress').textContent), null, { timeout: 120000 });
+    check('flow trails are shown', true, await page.textContent('#progress'));
+    await page.uncheck('#flow');
+
+    // 5. Downloads: the GLB on screen, a DRC and a VDB of the same tree.
+    const magic = { glb: 'glTF', drc: 'DRACO', vdb: ' BDV' };
+    for (const kind of ['glb', 'drc', 'vdb']) {
+      const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 120000 }), page.click(`[data-download="${kind}"]`)]);
+      const file = await dl.path();
+      const head = fs.readFileSync(file).subarray(0, 5).toString('latin1');
+      check(`download ${kind.toUpperCase()}`, dl.suggestedFilename() === `${SECOND}-1.${kind}` && head.startsWith(magic[kind]),
+        `${dl.suggestedFilename()} ${fs.statSync(file).size} bytes`);
+    }
+
+    // 6. An invalid spec: the server's problem shown at the pointer it names.
+    const bad = JSON.stringify({
+      skeleton: { internodes: [{ id: 0, parent: null, start: [0, 0, 0], end: [0, 0, 1], base_radius: -0.1, tip_radius: 0.05 }] },
+      mesh: { voxel_size: 0.05 },
+    }, null, 2);
+    await page.fill('#spec', bad);
+    expect422 = true;
+    await page.click('#generate');
+    await page.waitForSelector('#problem:not([hidden])');
+    await page.waitForFunction(() => document.getElementById('viewport').dataset.state === 'error');
+    expect422 = false;
+    const problem = await page.evaluate(() => {
+      const p = document.getElementById('problem');
+      const t = document.getElementById('spec');
+      return { text: p.textContent, pointer: p.dataset.pointer, selected: t.value.slice(t.selectionStart, t.selectionEnd) };
+    });
+    check('an invalid spec shows the message at its pointer', problem.pointer === '/skeleton/internodes/0/base_radius' &&
+      problem.text.includes('/skeleton/internodes/0/base_radius') && /radius/i.test(problem.text),
+      problem.text.replace(/\n/g, ' | '));
+    check('the offending value is selected in the editor', problem.selected === '-0.1', JSON.stringify(problem.selected));
+    const after = await page.evaluate(() => Number(document.getElementById('viewport').dataset.triangles));
+    check('the last good tree stays on screen', after === second.triangles);
+    console.log(`(the browser logged ${seen422} failed-fetch console message(s) for the 422, which are expected)`);
+
+    check('no page errors or console errors', errors.length === 0, errors.join('\n  '));
+  } finally {
+    if (context) await context.close();
+    daemon.child.kill('SIGTERM');
+    await new Promise((r) => (daemon.child.exitCode !== null ? r() : daemon.child.on('exit', r)));
+    for (const d of temps) fs.rmSync(d, { recursive: true, force: true });
+  }
+}
+
+main().then(
+  () => {
+    console.log(`${passed} passed, ${failed} failed`);
+    process.exit(failed ? 1 : 0);
+  },
+  (e) => {
+    console.error(e && e.stack ? e.stack : e);
+    console.log(`${passed} passed, ${failed + 1} failed`);
+    for (const d of temps) fs.rmSync(d, { recursive: true, force: true });
+    process.exit(1);
+  },
+);
