@@ -26,7 +26,7 @@ const build = path.resolve(process.argv[2] || 'build');
 const browserPath = process.env.CAMBIUM_CHROMIUM || '/usr/bin/chromium';
 const screenshotOut = process.env.CAMBIUM_WEB_SCREENSHOT || '';
 // Coarse trees keep the test short: the species presets mesh at 0.015.
-const VOXEL = process.env.CAMBIUM_WEB_VOXEL || '0.08';
+const VOXEL = process.env.CAMBIUM_WEB_VOXEL || '0.05';
 const FIRST = 'quaking-aspen';
 const SECOND = 'paper-birch';
 
@@ -124,7 +124,8 @@ function decodePng(buf) {
   return { w, h, bpp, px };
 }
 
-// Fraction of pixels unlike the most common colour, and the number of distinct colours.
+// Fraction of pixels unlike the most common colour, the number of distinct colours, and
+// the fraction of blue pixels.
 function picture(png) {
   const counts = new Map();
   const n = png.w * png.h;
@@ -135,13 +136,14 @@ function picture(png) {
   }
   let bg = 0, best = -1;
   for (const [k, c] of counts) if (c > best) [bg, best] = [k, c];
-  let differ = 0;
+  let differ = 0, blue = 0;
   for (let i = 0; i < n; ++i) {
     const o = i * png.bpp;
+    if (png.px[o + 2] > png.px[o] + 40) ++blue;  // the UV checker's blue; bark and background are warm
     const d = Math.abs(png.px[o] - (bg >> 16)) + Math.abs(png.px[o + 1] - ((bg >> 8) & 255)) + Math.abs(png.px[o + 2] - (bg & 255));
     if (d > 30) ++differ;
   }
-  return { fraction: differ / n, colours: counts.size };
+  return { fraction: differ / n, colours: counts.size, blue: blue / n };
 }
 
 async function httpChecks(base) {
@@ -234,6 +236,51 @@ async function main() {
       /KiB|MiB/.test(stats.bytes) && /ms|s/.test(stats.server) && /decode/.test(stats.browser) && stats.cache === 'miss',
       JSON.stringify(stats));
 
+    // The view toggles: wireframe (changes the picture), UV checker, flow trails.
+    const pic0 = picture(decodePng(await page.locator('#viewport').screenshot()));
+    await page.check('#wireframe');
+    const wire = picture(decodePng(await page.locator('#viewport').screenshot()));
+    check('wireframe changes the picture', Math.abs(wire.fraction - pic0.fraction) > 0.001 || wire.colours !== pic0.colours,
+      `${(wire.fraction * 100).toFixed(1)}%`);
+    await page.uncheck('#wireframe');
+    check('the UV checker is available (blobtree has texture coordinates)', await page.isEnabled('#uv'));
+    await page.check('#uv');
+    const uv = picture(decodePng(await page.locator('#viewport').screenshot()));
+    check('the UV checker shows its blue squares on the bark', pic0.blue < 0.0005 && uv.blue > 0.002,
+      `blue pixels ${(pic0.blue * 100).toFixed(2)}% -> ${(uv.blue * 100).toFixed(2)}%`);
+    await page.uncheck('#uv');
+    await page.check('#flow');
+    await page.waitForFunction(() => /\d+ trails/.test(document.getElementById('progress').textContent), null, { timeout: 120000 });
+    const shownTrails = Number((/([\d,]+) trails/.exec(await page.textContent('#progress'))[1]).replace(/,/g, ''));
+    const flow = await (await fetch(`${base}/v1/flows`, {
+      method: 'POST', headers: { 'Content-Type': 'application/json' }, body: first.spec,
+    })).json();
+    const trailPic = picture(decodePng(await page.locator('#viewport').screenshot()));
+    check('flow trails: every trail of POST /v1/flows is drawn', shownTrails > 0 && shownTrails === flow.trails.length &&
+      trailPic.fraction > pic0.fraction, `${shownTrails} trails of ${flow.trails.length}; ` +
+      `${(pic0.fraction * 100).toFixed(1)}% -> ${(trailPic.fraction * 100).toFixed(1)}% of pixels`);
+    await page.uncheck('#flow');
+
+
+    // Levels of detail: two levels, each shown with fewer triangles than the base.
+    await page.selectOption('#lod', '2');
+    const lod = await ready(first.key);
+    const levels = await page.$$eval('#lod-show option', (o) => o.map((x) => x.value));
+    check('LOD levels are listed', levels.join(',') === '0,1,2', levels.join(','));
+    let prevTriangles = lod.triangles;
+    for (const level of ['1', '2']) {
+      await page.selectOption('#lod-show', level);
+      await page.waitForFunction((t) => {
+        const v = document.getElementById('viewport');
+        return v.dataset.state === 'ready' && Number(v.dataset.triangles) < t;
+      }, prevTriangles);
+      const t = await page.evaluate(() => Number(document.getElementById('viewport').dataset.triangles));
+      check(`LOD level ${level} has fewer triangles`, t > 0 && t < prevTriangles, `${prevTriangles} -> ${t}`);
+      prevTriangles = t;
+    }
+    await page.selectOption('#lod', '0');
+    await ready(lod.key);
+
     // 2. Another species shows another tree.
     await page.selectOption('#species', SECOND);
     const second = await ready(first.key);
@@ -243,10 +290,11 @@ async function main() {
     // Thumbnails of both results, from POST /v1/previews.
     await page.waitForFunction(() => {
       const imgs = [...document.querySelectorAll('#recent img')];
-      return imgs.length >= 2 && imgs.every((i) => i.complete && i.naturalWidth > 0);
+      return imgs.length >= 3 && imgs.length === document.querySelectorAll('#recent button').length &&
+        imgs.every((i) => i.complete && i.naturalWidth > 0);
     }, null, { timeout: 120000 });
     const thumbs = await page.$$eval('#recent img', (imgs) => imgs.map((i) => i.getAttribute('src')));
-    check('recent results have preview thumbnails', thumbs.length === 2 && thumbs.every((s) => /^\/v1\/assets\/[0-9a-f]{64}\.png$/.test(s)),
+    check('recent results have preview thumbnails', thumbs.length === 3 && thumbs.every((s) => /^\/v1\/assets\/[0-9a-f]{64}\.png$/.test(s)),
       thumbs.join(' '));
 
     // 3. A screenshot of the canvas is not blank.
@@ -259,20 +307,6 @@ async function main() {
       await page.screenshot({ path: screenshotOut });
       console.log(`wrote ${screenshotOut}`);
     }
-
-    // 4. The view toggles: wireframe, UV checker (changes the picture), flow trails.
-    await page.check('#wireframe');
-    const wire = picture(decodePng(await page.locator('#viewport').screenshot()));
-    check('wireframe changes the picture', Math.abs(wire.fraction - pic.fraction) > 0.001 || wire.colours !== pic.colours,
-      `${(wire.fraction * 100).toFixed(1)}%`);
-    await page.uncheck('#wireframe');
-    check('the UV checker is available (blobtree has texture coordinates)', await page.isEnabled('#uv'));
-    await page.check('#uv');
-    await page.uncheck('#uv');
-    await page.check('#flow');
-    await page.waitForFunction(() => /\d+ trails/.test(document.getElementById('progress').textContent), null, { timeout: 120000 });
-    check('flow trails are shown', true, await page.textContent('#progress'));
-    await page.uncheck('#flow');
 
     // 5. Downloads: the GLB on screen, a DRC and a VDB of the same tree.
     const magic = { glb: 'glTF', drc: 'DRACO', vdb: ' BDV' };

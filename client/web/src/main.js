@@ -8,7 +8,6 @@ import { DRACOLoader } from 'three/addons/loaders/DRACOLoader.js';
 import { lineColumn, locatePointer } from './pointer.js';
 
 const DEFAULT_SPECIES = 'quaking-aspen';
-const DEFAULT_VOXEL = 0.03;  // coarser than the presets' 0.015: a first tree in about a second
 const LOD_LEVELS = [{ ratio: 0.5 }, { ratio: 0.2 }, { ratio: 0.05 }];
 const RECENT_MAX = 8;
 const THUMB_SIZE = 192;
@@ -59,7 +58,6 @@ renderer.setAnimationLoop(() => {
 
 const draco = new DRACOLoader();
 draco.setDecoderPath(document.querySelector('meta[name="cambium-draco-path"]').content);
-draco.setDecoderConfig({ type: 'wasm' });
 const gltfLoader = new GLTFLoader();
 gltfLoader.setDRACOLoader(draco);
 
@@ -145,9 +143,12 @@ function frame(obj) {
   if (box.isEmpty()) return;
   const center = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3());
-  const radius = Math.max(size.length() / 2, 0.1);
-  const dist = radius / Math.sin(THREE.MathUtils.degToRad(camera.fov / 2)) * 1.05;
-  const dir = new THREE.Vector3(0.5, -1, 0.35).normalize();
+  // Fit the height in the vertical field of view and the horizontal diagonal in the
+  // horizontal one, from a little above the tree.
+  const across = Math.max(Math.hypot(size.x, size.y), 0.1);
+  const tanV = Math.tan(THREE.MathUtils.degToRad(camera.fov / 2));
+  const dist = 1.1 * Math.max(Math.max(size.z, 0.1) / 2 / tanV, across / 2 / (tanV * camera.aspect)) + across / 2;
+  const dir = new THREE.Vector3(0.5, -1, 0.3).normalize();
   controls.target.copy(center);
   camera.position.copy(center).addScaledVector(dir, dist);
   camera.near = dist / 100;
@@ -461,7 +462,7 @@ function statsRows(meta, level, shown) {
     ['browser', `request ${fmtMs(shown.requestMs)}, download ${fmtMs(shown.downloadMs)}, decode ${fmtMs(shown.decodeMs)}`],
     ['tree', `${fmtInt(meta.internodes)} internodes, ${fmtInt(meta.primitives)} field terms`],
     meta.bark && ['bark', `${meta.bark.surface}: ${fmtInt(meta.bark.triangles)} triangles, ${fmtInt(meta.bark.features)} features`],
-    meta.lods && ['levels', [meta.triangles, ...meta.lods.map((l) => l.triangles)].map(fmtInt).join(' → ')],
+    meta.lods && ['levels', meta.lods.map((l) => fmtInt(l.triangles)).join(' → ') + ' triangles'],
     ['key', meta.key.slice(0, 16) + '…'],
   ];
 }
@@ -510,7 +511,9 @@ async function generate() {
     view.text = text;
     view.shown = shown;
     ui.viewport.dataset.key = meta.key;
-    ui.lodShow.replaceChildren(new Option('base', '0'), ...(meta.lods || []).map((l) => new Option(`level ${l.level}`, String(l.level))));
+    // meta.lods lists the base as level 0, then the coarser levels
+    ui.lodShow.replaceChildren(new Option('base', '0'),
+      ...(meta.lods || []).filter((l) => l.level > 0).map((l) => new Option(`level ${l.level}`, String(l.level))));
     ui.lodShow.disabled = !meta.lods;
     showStats(statsRows(meta, 0, shown));
     endBusy('ready', `${fmtInt(shown.triangles)} triangles, ${meta.cache}`);
@@ -728,7 +731,7 @@ async function start() {
   const species = names.includes(q.get('species')) ? q.get('species') : names.includes(DEFAULT_SPECIES) ? DEFAULT_SPECIES : names[0];
   ui.species.value = species;
   ui.seed.value = q.has('seed') ? q.get('seed') : '1';
-  ui.voxel.value = q.has('voxel') ? q.get('voxel') : String(DEFAULT_VOXEL);
+  ui.voxel.value = q.get('voxel') || '';  // empty: the preset's voxel size
   const body = applyControls({ species, seed: 1 });
   writeBody(body);
   await generate();
