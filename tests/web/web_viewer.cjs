@@ -246,7 +246,7 @@ async function main() {
     check('the UV checker is available (blobtree has texture coordinates)', await page.isEnabled('#uv'));
     await page.check('#uv');
     const uv = picture(decodePng(await page.locator('#viewport').screenshot()));
-    check('the UV checker shows its blue squares on the bark', pic0.blue < 0.0005 && uv.blue > 0.002,
+    check('the UV checker shows its blue squares on the bark', uv.blue > 0.01 * pic0.fraction && pic0.blue < 0.1 * uv.blue,
       `blue pixels ${(pic0.blue * 100).toFixed(2)}% -> ${(uv.blue * 100).toFixed(2)}%`);
     await page.uncheck('#uv');
     await page.check('#flow');

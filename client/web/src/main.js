@@ -43,17 +43,29 @@ const grid = new THREE.GridHelper(20, 20, 0xb8b0a4, 0xd3ccc2);
 grid.rotation.x = Math.PI / 2;
 scene.add(grid);
 
+// Renders only when something changed (a software renderer draws a million triangles a
+// second or so): the controls moving (damping included), or requestRender().
+let dirty = true;
+const requestRender = () => {
+  dirty = true;
+};
+
 function resize() {
   const w = Math.max(1, ui.viewport.clientWidth), h = Math.max(1, ui.viewport.clientHeight);
   renderer.setSize(w, h, false);
   camera.aspect = w / h;
   camera.updateProjectionMatrix();
+  requestRender();
 }
 new ResizeObserver(resize).observe(ui.viewport);
 resize();
+controls.addEventListener('change', requestRender);
 renderer.setAnimationLoop(() => {
-  controls.update();
-  renderer.render(scene, camera);
+  const moved = controls.update();
+  if (moved || dirty) {
+    dirty = false;
+    renderer.render(scene, camera);
+  }
 });
 
 const draco = new DRACOLoader();
@@ -101,6 +113,7 @@ function applyMaterials() {
       mat.needsUpdate = true;
     }
   }
+  requestRender();
 }
 
 // Puts a decoded model on screen and returns its triangle count.
@@ -134,6 +147,7 @@ function showModel(root, reframe) {
   scene.add(root);
   if (reframe) frame(root);
   renderer.render(scene, camera);
+  requestRender();
   ui.viewport.dataset.triangles = String(triangles);
   return triangles;
 }
@@ -561,12 +575,14 @@ async function showFlow() {
   const text = JSON.stringify(derived(view.body, { preview: undefined }));
   if (view.flow && view.flowFor === text) {
     view.flow.visible = true;
+    requestRender();
     return;
   }
   if (view.flow) {
     scene.remove(view.flow);
     view.flow.geometry.dispose();
     view.flow = null;
+    requestRender();
   }
   const prev = ui.progress.textContent;
   ui.progress.textContent = 'tracing flow trails…';
@@ -590,6 +606,7 @@ async function showFlow() {
     view.flow = new THREE.LineSegments(geo, new THREE.LineBasicMaterial({ vertexColors: true }));
     view.flowFor = text;
     scene.add(view.flow);
+    requestRender();
     const s = flow.stats;
     ui.progress.textContent = `${fmtInt(flow.trails.length)} trails, ${s.tips_reached}/${s.tips_total} tips reached`;
   } catch (e) {
@@ -705,7 +722,10 @@ ui.wireframe.addEventListener('change', applyMaterials);
 ui.uv.addEventListener('change', applyMaterials);
 ui.flow.addEventListener('change', () => {
   if (ui.flow.checked) showFlow();
-  else if (view.flow) view.flow.visible = false;
+  else if (view.flow) {
+    view.flow.visible = false;
+    requestRender();
+  }
 });
 for (const b of document.querySelectorAll('[data-download]')) b.addEventListener('click', () => downloadAs(b.dataset.download));
 
