@@ -24,14 +24,10 @@ def c_string(s):
 
 
 def write(dst, cpp):
-    old = None
-    try:
-        old = open(dst).read()
-    except OSError:
-        pass
-    if old != cpp:
-        with open(dst, "w") as f:
-            f.write(cpp)
+    # Always written: the build reruns this only when an input changed, and the output
+    # must then be newer than every input.
+    with open(dst, "w") as f:
+        f.write(cpp)
 
 
 def main():

@@ -37,7 +37,10 @@ find_program(CAMBIUM_NODE node)
 set(_web_src_dir ${PROJECT_SOURCE_DIR}/client/web)
 set(_web_dir ${PROJECT_BINARY_DIR}/web-ui)
 set(_web_cpp ${CMAKE_CURRENT_BINARY_DIR}/web_ui_files.cpp)
+# Rewritten (and so newer) only when the choice changes: either command below reruns then.
+set(_web_mode ${CMAKE_CURRENT_BINARY_DIR}/web_ui_mode.txt)
 if(CAMBIUM_WEB_UI AND CAMBIUM_NPM AND CAMBIUM_NODE)
+  file(CONFIGURE OUTPUT ${_web_mode} CONTENT "built")
   set(CAMBIUM_WEB_UI_BUILT ON CACHE INTERNAL "the web viewer is embedded in cambiumd")
   set(_web_stamp ${_web_dir}/node_modules/.cambium-npm-ci)
   add_custom_command(
@@ -47,26 +50,31 @@ if(CAMBIUM_WEB_UI AND CAMBIUM_NPM AND CAMBIUM_NODE)
     COMMAND ${CAMBIUM_NPM} ci --no-audit --no-fund --loglevel=error --prefix ${_web_dir}
     COMMAND ${CMAKE_COMMAND} -E touch ${_web_stamp}
     DEPENDS ${_web_src_dir}/package.json ${_web_src_dir}/package-lock.json
-    COMMENT "npm ci for the web viewer (client/web)")
+    COMMENT "npm ci for the web viewer (client/web)"
+    VERBATIM)
   file(GLOB _web_sources CONFIGURE_DEPENDS ${_web_src_dir}/src/*)
   add_custom_command(
     OUTPUT ${_web_cpp}
     COMMAND ${CAMBIUM_NODE} ${_web_src_dir}/build.mjs ${_web_dir}/dist --node-modules ${_web_dir}/node_modules
     COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/cmake/embed_web.py ${_web_dir}/dist ${_web_cpp}
     DEPENDS ${_web_stamp} ${_web_sources} ${_web_src_dir}/build.mjs ${PROJECT_SOURCE_DIR}/cmake/embed_web.py
-    COMMENT "Bundling and embedding the web viewer (esbuild)")
+            ${_web_mode}
+    COMMENT "Bundling and embedding the web viewer (esbuild)"
+    VERBATIM)
 else()
   set(CAMBIUM_WEB_UI_BUILT OFF CACHE INTERNAL "the web viewer is embedded in cambiumd")
   if(NOT CAMBIUM_WEB_UI)
-    set(_why "it was turned off (-DCAMBIUM_WEB_UI=OFF)")
+    set(_why "it was turned off with -DCAMBIUM_WEB_UI=OFF; configure with -DCAMBIUM_WEB_UI=ON and rebuild")
   else()
-    set(_why "node and npm were not found at build time")
+    set(_why "node and npm were not found at build time; install them with deploy/install-deps.sh and rebuild")
   endif()
   message(STATUS "Web viewer not built: ${_why}")
+  file(CONFIGURE OUTPUT ${_web_mode} CONTENT "not built: ${_why}")
   add_custom_command(
     OUTPUT ${_web_cpp}
     COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/cmake/embed_web.py --none "${_why}" ${_web_cpp}
-    DEPENDS ${PROJECT_SOURCE_DIR}/cmake/embed_web.py
-    COMMENT "Web viewer not built: ${_why}")
+    DEPENDS ${PROJECT_SOURCE_DIR}/cmake/embed_web.py ${_web_mode}
+    COMMENT "Web viewer not built: ${_why}"
+    VERBATIM)
 endif()
 target_sources(cambium_http PRIVATE web_ui.cpp ${_web_cpp})

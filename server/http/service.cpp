@@ -785,8 +785,7 @@ struct Service::Impl {
     void handle_web_ui(const Request& req, Response& res) {
         if (const std::string_view why = web_ui_not_built(); !why.empty()) {
             send_problem(res, problem(404, "viewer-not-built", "Web viewer not built",
-                                      "this cambiumd was built without the web viewer (" + std::string(why) +
-                                          "); install node and npm (deploy/install-deps.sh) and rebuild"),
+                                      "this cambiumd was built without the web viewer: " + std::string(why)),
                          false);
             return;
         }
