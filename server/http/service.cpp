@@ -638,7 +638,14 @@ struct Service::Impl {
         const std::string origin = req.get_header_value("Origin");
         if (!origin_allowed(origin)) return;
         res.set_header("Access-Control-Allow-Origin", cors_any ? "*" : origin);
-        if (!cors_any && !res.has_header("Vary")) res.set_header("Vary", "Origin");
+        if (!cors_any) {
+            const std::string vary = res.get_header_value("Vary");
+            if (vary.empty()) res.set_header("Vary", "Origin");
+            else if (vary.find("Origin") == std::string::npos) {
+                res.headers.erase("Vary");  // set_header adds a header line; one Vary list
+                res.set_header("Vary", vary + ", Origin");
+            }
+        }
         if (req.method != "OPTIONS") res.set_header("Access-Control-Expose-Headers", kExposeHeaders);
     }
 
@@ -799,6 +806,7 @@ struct Service::Impl {
         res.set_header("ETag", etag);
         res.set_header("Cache-Control", page ? "no-cache" : kImmutable);
         res.set_header("X-Content-Type-Options", "nosniff");
+        res.set_header("Vary", "Accept-Encoding");  // the library gzips text for clients that take it
         if (page) {
             res.set_header("Content-Security-Policy", kWebUiCsp);
             res.set_header("Referrer-Policy", "no-referrer");

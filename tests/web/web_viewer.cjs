@@ -154,6 +154,9 @@ async function httpChecks(base) {
   const csp = r.headers.get('content-security-policy') || '';
   check('GET / has a strict CSP', csp.includes("default-src 'self'") && csp.includes("'wasm-unsafe-eval'"), csp);
   check('GET / is revalidated', r.headers.get('cache-control') === 'no-cache' && !!r.headers.get('etag'));
+  const head = await fetch(`${base}/`, { method: 'HEAD' });
+  check('HEAD / has the ETag and no body', head.status === 200 && head.headers.get('etag') === r.headers.get('etag') &&
+    (await head.arrayBuffer()).byteLength === 0);
   const again = await fetch(`${base}/`, { headers: { 'If-None-Match': r.headers.get('etag') } });
   check('GET / answers 304 to its ETag', again.status === 304, String(again.status));
   const refs = [...html.matchAll(/(?:src|href|content)="(\/ui\/[^"]+)"/g)].map((m) => m[1]);
