@@ -8,3 +8,8 @@ if(CAMBIUM_WEB_UI_BUILT)
     ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache;NODE_PATH=${PROJECT_BINARY_DIR}/e2e-tools/node_modules"
     TIMEOUT 600 PROCESSORS 2)
 endif()
+
+# How the page finds the text a problem's JSON pointer names (node's test runner; no build).
+if(CAMBIUM_NODE)
+  add_test(NAME web_pointer COMMAND ${CAMBIUM_NODE} --test ${CMAKE_CURRENT_SOURCE_DIR}/pointer_test.mjs)
+endif()

@@ -665,8 +665,15 @@ function paintRecent() {
       b.title = r.label;
       if (r.thumb) {
         const img = document.createElement('img');
-        img.src = r.thumb;
         img.alt = r.label;
+        img.addEventListener('error', () => {
+          // evicted from the server's cache since: make it again next time
+          r.thumb = null;
+          r.failed = true;
+          saveRecent();
+          paintRecent();
+        });
+        img.src = r.thumb;
         b.append(img);
       } else {
         const s = document.createElement('span');
