@@ -201,12 +201,12 @@ async function main() {
     const page = context.pages()[0] || (await context.newPage());
     page.setDefaultTimeout(120000);
     const errors = [];
-    let expect422 = false, seen422 = 0;
+    let expectRefusal = false, seenRefusals = 0;
     page.on('pageerror', (e) => errors.push(`pageerror: ${e.message}`));
     page.on('console', (m) => {
       if (m.type() !== 'error') return;
-      // The browser logs a failed fetch: only the invalid spec's 422 is expected.
-      if (expect422 && /status of 422/.test(m.text()) && m.location().url === `${base}/v1/meshes`) ++seen422;
+      // The browser logs a refused fetch: only the invalid specs' 400 and 422 are expected.
+      if (expectRefusal && /status of 4(00|22)/.test(m.text()) && m.location().url === `${base}/v1/meshes`) ++seenRefusals;
       else errors.push(`console: ${m.text()} (${m.location().url})`);
     });
     page.on('requestfailed', (r) => errors.push(`request failed: ${r.url()} ${r.failure() && r.failure().errorText}`));
@@ -327,11 +327,10 @@ async function main() {
       mesh: { voxel_size: 0.05 },
     }, null, 2);
     await page.fill('#spec', bad);
-    expect422 = true;
+    expectRefusal = true;
     await page.click('#generate');
     await page.waitForSelector('#problem:not([hidden])');
     await page.waitForFunction(() => document.getElementById('viewport').dataset.state === 'error');
-    expect422 = false;
     const problem = await page.evaluate(() => {
       const p = document.getElementById('problem');
       const t = document.getElementById('spec');
@@ -343,7 +342,15 @@ async function main() {
     check('the offending value is selected in the editor', problem.selected === '-0.1', JSON.stringify(problem.selected));
     const after = await page.evaluate(() => Number(document.getElementById('viewport').dataset.triangles));
     check('the last good tree stays on screen', after === second.triangles);
-    console.log(`(the browser logged ${seen422} failed-fetch console message(s) for the 422, which are expected)`);
+
+    // Not JSON at all: the parser's byte offset, shown as a line and column.
+    await page.fill('#spec', '{\n  "species": "quaking-aspen"\n  "seed": 2\n}');
+    await page.click('#generate');
+    await page.waitForFunction(() => /Malformed JSON/.test(document.getElementById('problem').textContent));
+    expectRefusal = false;
+    const malformed = await page.textContent('#problem');
+    check('malformed JSON shows the line and column', /at line 3, column \d+/.test(malformed), malformed.replace(/\n/g, ' | '));
+    console.log(`(the browser logged ${seenRefusals} refused-fetch console message(s) for the 4xx answers, which are expected)`);
 
     check('no page errors or console errors', errors.length === 0, errors.join('\n  '));
   } finally {

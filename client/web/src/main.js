@@ -408,7 +408,14 @@ function showProblem(p, text) {
   lines.push(head);
   if (p.detail) lines.push(document.createTextNode(`\n${p.detail}`));
   let span = null;
-  if (typeof p.pointer === 'string' && text !== null) {
+  const offset = text !== null && p.status === 400 ? /byte offset (\d+)/.exec(p.detail || '') : null;
+  if (offset) {
+    // malformed JSON: the parser's byte offset, in UTF-8 bytes of the body
+    const at = charOffset(text, Number(offset[1]));
+    const { line, column } = lineColumn(text, at);
+    lines.push(document.createTextNode(`\nat line ${line}, column ${column}`));
+    span = [at, Math.min(text.length, at + 1)];
+  } else if (typeof p.pointer === 'string' && text !== null) {
     ui.problem.dataset.pointer = p.pointer;
     const where = document.createElement('div');
     const code = document.createElement('code');
@@ -425,14 +432,6 @@ function showProblem(p, text) {
     lines.push(where);
     const control = FIELD_CONTROLS[p.pointer] || FIELD_CONTROLS[p.pointer.replace(/\/\d+(\/.*)?$/, '')];
     if (control) ui[control].classList.add('invalid');
-  } else if (text !== null && p.status === 400) {
-    const m = /byte (\d+)|offset (\d+)/.exec(p.detail || '');
-    if (m) {
-      const at = charOffset(text, Number(m[1] || m[2]));
-      const { line, column } = lineColumn(text, at);
-      lines.push(document.createTextNode(`\nline ${line}, column ${column}`));
-      span = [at, Math.min(text.length, at + 1)];
-    }
   }
   ui.problem.append(...lines);
   ui.problem.hidden = false;
