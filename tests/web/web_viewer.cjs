@@ -146,6 +146,17 @@ function picture(png) {
   return { fraction: differ / n, colours: counts.size, blue: blue / n };
 }
 
+// Fraction of pixels that differ between two pictures of the same size.
+function changed(a, b) {
+  if (a.w !== b.w || a.h !== b.h) return 1;
+  let n = 0;
+  for (let i = 0; i < a.w * a.h; ++i) {
+    const o = i * a.bpp, q = i * b.bpp;
+    if (Math.abs(a.px[o] - b.px[q]) + Math.abs(a.px[o + 1] - b.px[q + 1]) + Math.abs(a.px[o + 2] - b.px[q + 2]) > 30) ++n;
+  }
+  return n / (a.w * a.h);
+}
+
 async function httpChecks(base) {
   const r = await fetch(`${base}/`);
   const html = await r.text();
@@ -240,11 +251,11 @@ async function main() {
       JSON.stringify(stats));
 
     // The view toggles: wireframe (changes the picture), UV checker, flow trails.
-    const pic0 = picture(decodePng(await page.locator('#viewport').screenshot()));
+    const png0 = decodePng(await page.locator('#viewport').screenshot());
+    const pic0 = picture(png0);
     await page.check('#wireframe');
-    const wire = picture(decodePng(await page.locator('#viewport').screenshot()));
-    check('wireframe changes the picture', Math.abs(wire.fraction - pic0.fraction) > 0.001 || wire.colours !== pic0.colours,
-      `${(wire.fraction * 100).toFixed(1)}%`);
+    const wire = changed(png0, decodePng(await page.locator('#viewport').screenshot()));
+    check('wireframe changes the picture', wire > 0.1 * pic0.fraction, `${(wire * 100).toFixed(2)}% of pixels changed`);
     await page.uncheck('#wireframe');
     check('the UV checker is available (blobtree has texture coordinates)', await page.isEnabled('#uv'));
     await page.check('#uv');
@@ -258,11 +269,12 @@ async function main() {
     const flow = await (await fetch(`${base}/v1/flows`, {
       method: 'POST', headers: { 'Content-Type': 'application/json' }, body: first.spec,
     })).json();
-    const trailPic = picture(decodePng(await page.locator('#viewport').screenshot()));
+    const trails = changed(png0, decodePng(await page.locator('#viewport').screenshot()));
     check('flow trails: every trail of POST /v1/flows is drawn', shownTrails > 0 && shownTrails === flow.trails.length &&
-      trailPic.fraction > pic0.fraction, `${shownTrails} trails of ${flow.trails.length}; ` +
-      `${(pic0.fraction * 100).toFixed(1)}% -> ${(trailPic.fraction * 100).toFixed(1)}% of pixels`);
+      trails > 0.1 * pic0.fraction, `${shownTrails} trails of ${flow.trails.length}; ${(trails * 100).toFixed(2)}% of pixels changed`);
     await page.uncheck('#flow');
+    const back = changed(png0, decodePng(await page.locator('#viewport').screenshot()));
+    check('with the toggles off the picture is as before', back < 0.02 * pic0.fraction, `${(back * 100).toFixed(3)}% of pixels differ`);
 
 
     // Levels of detail: two levels, each shown with fewer triangles than the base.
