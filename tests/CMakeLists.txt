@@ -17,11 +17,13 @@ function(cambium_test name)
     PROPERTIES ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache")
 endfunction()
 
-foreach(layer lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache batch http scaleout deploy client e2e web)
+foreach(layer lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache batch http scaleout deploy client e2e)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)
     add_subdirectory(${layer})
   endif()
 endforeach()
+# The web viewer (client/web) in a real browser, and its JSON pointer locator.
+add_subdirectory(web)
 
 if(CAMBIUM_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
   add_subdirectory(bench)
