@@ -22,6 +22,8 @@ foreach(layer lsystem species spec skeleton model compute flow bark mesh volume 
     add_subdirectory(${layer})
   endif()
 endforeach()
+# The web viewer (client/web) in a real browser, and its JSON pointer locator.
+add_subdirectory(web)
 
 if(CAMBIUM_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
   add_subdirectory(bench)
