@@ -218,6 +218,22 @@ const std::vector<Flag>& flags() {
         {"keep-alive-max", "N", [](const ServiceOptions& o) { return std::to_string(o.keep_alive_max); },
          "requests served on one connection before it is closed",
          [](ServiceOptions& o, const std::string& v) { o.keep_alive_max = unsigned(parse_count(v, 1, 100000000)); }},
+        {"header-timeout", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.header_timeout_s) + "s"; },
+         "the request line and headers must arrive within this of the first byte; else 408, closed",
+         [](ServiceOptions& o, const std::string& v) { o.header_timeout_s = parse_seconds(v); }},
+        {"request-timeout", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.request_timeout_s) + "s"; },
+         "the whole request (headers and body) must arrive within this of its first byte; else 408, closed",
+         [](ServiceOptions& o, const std::string& v) { o.request_timeout_s = parse_seconds(v); }},
+        {"max-header-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.max_header_bytes); },
+         "request line and headers; beyond it 431, closed",
+         [](ServiceOptions& o, const std::string& v) {
+             o.max_header_bytes = parse_bytes(v);
+             if (o.max_header_bytes < 1024 || o.max_header_bytes > (64ull << 20))
+                 throw OptionError("expected a size in [1KiB, 64MiB], got \"" + v + "\"");
+         }},
+        {"max-connections", "N", [](const ServiceOptions& o) { return std::to_string(o.max_connections); },
+         "open connections (waiting for a thread included); beyond it 503 and closed at once",
+         [](ServiceOptions& o, const std::string& v) { o.max_connections = unsigned(parse_count(v, 1, 1000000)); }},
         {"cors-origins", "LIST", [](const ServiceOptions&) { return std::string("(none: CORS off)"); },
          "comma-separated allowed origins (https://app.example.com), or *",
          [](ServiceOptions& o, const std::string& v) { o.cors_origins = parse_list(v); }},

@@ -29,6 +29,10 @@ struct ServiceOptions {
     double write_timeout_s = 30;           // per socket write while sending a response
     double keep_alive_timeout_s = 5;       // idle keep-alive connection lifetime
     unsigned keep_alive_max = 1000;        // requests per connection before it is closed
+    double header_timeout_s = 10;          // request line + headers, from the request's first byte
+    double request_timeout_s = 60;         // the whole request (headers + body), from its first byte
+    uint64_t max_header_bytes = 64 << 10;  // request line + headers
+    unsigned max_connections = 512;        // open connections (waiting for a thread included)
     std::vector<std::string> cors_origins; // allowed Origin values; "*" = any; empty = CORS off
 
     // Cache

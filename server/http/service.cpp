@@ -19,6 +19,7 @@
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
 #include "http/field_query.hpp"
+#include "http/guard.hpp"
 #include "http/json_body.hpp"
 #include "http/metrics.hpp"
 #include "http/worker_pool.hpp"
@@ -314,7 +315,7 @@ struct Service::Impl {
     std::unique_ptr<cache::Store> store;
     Metrics metrics;
     std::unique_ptr<WorkerPool> pool;
-    httplib::Server server;
+    GuardedServer server;  // cpp-httplib with arrival deadlines and a connection cap (guard.hpp)
     std::vector<std::unique_ptr<Engine>> engines;  // one per OpenCL device; [0] answers requests
     std::atomic<const Engine*> engine{nullptr};     // engines[0] once every engine is up
     std::unique_ptr<batch::BatchManager> batches;   // set before `engine`
@@ -422,7 +423,8 @@ struct Service::Impl {
 
     void install() {
         const unsigned threads = opt.http_threads;
-        server.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
+        server.configure(GuardOptions{threads, opt.max_connections, opt.header_timeout_s, opt.request_timeout_s,
+                                      opt.max_header_bytes});
         server.set_payload_max_length(size_t(opt.max_body_bytes));
         auto split_s = [](double s, time_t& sec, time_t& usec) {
             sec = time_t(s);
@@ -601,6 +603,14 @@ struct Service::Impl {
     // have one are left alone.
     HR on_error(const Request& req, Response& res) {
         const_cast<Request&>(req).ranges.clear();
+        // The request's arrival was cut off (deadline, header bytes): the library saw a
+        // failed read and answers 400; the client gets the real reason, then the close.
+        if (auto cut = server.cutoff_problem(GuardedServer::current_cutoff())) {
+            res.headers.clear();
+            send_problem(res, *cut, false);
+            close_after(res);
+            return HR::Handled;
+        }
         if (!res.body.empty() || res.content_provider_) return HR::Unhandled;
         Problem p = problem(res.status, "http-error", "HTTP error " + std::to_string(res.status),
                             "the request could not be handled");
@@ -771,7 +781,7 @@ struct Service::Impl {
         }
         res.status = 200;
         res.set_header("Cache-Control", "no-store");
-        res.set_content(metrics.render(store->stats(), g), "text/plain; version=0.0.4; charset=utf-8");
+        res.set_content(metrics.render(store->stats(), g) + server.metrics_text(), "text/plain; version=0.0.4; charset=utf-8");
     }
 
     // An embedded document (proto/openapi.json, proto/spec-v1.schema.json).
@@ -891,7 +901,9 @@ struct Service::Impl {
         if (ok && total <= limit) return true;
         const bool over = total > limit || res.status == 413;
         res.headers.clear();
-        if (over) {
+        if (auto cut = server.cutoff_problem(GuardedServer::current_cutoff())) {
+            send_problem(res, *cut, false);  // a body too slow, or a chunk line too long
+        } else if (over) {
             send_problem(res, too_large(total > limit ? (declared > limit ? declared : UINT64_MAX) : declared), false);
         } else {
             send_problem(res, problem(400, "bad-request", "Bad request", "the request body could not be read"), false);

@@ -1,0 +1,90 @@
+// Connection guard for cambiumd's cpp-httplib 0.11.4 server: bounds what a hostile or
+// broken client can hold, independently of the library's per-recv read timeout.
+//
+// cpp-httplib serves one connection per pool thread and times out each recv() alone, so
+// a client that sends one header byte every few seconds (slowloris) holds a thread
+// forever, and enough of them starve every other request (/healthz included). Its line
+// reader also grows a request line, header line or chunk-size line without bound until
+// the line ends. GuardedServer replaces the library's per-connection loop (the virtual
+// Server::process_and_close_socket) with one that reads through its own Stream:
+//
+//  - header deadline: the request line and headers must arrive within header_timeout_s
+//    of the request's first byte; then 408 request-timeout and the connection closed.
+//  - request deadline: the whole request (headers and body, chunked or not) within
+//    request_timeout_s of its first byte; then 408 and closed. The deadline covers
+//    reading only: computing and writing the answer are bounded elsewhere (time budget,
+//    write timeout).
+//  - header bytes: at most max_header_bytes from the request line to the blank line;
+//    then 431 header-too-large and closed, before the library has buffered more.
+//  - body lines: a chunk-size line longer than kMaxBodyLine bytes fails the read (400,
+//    closed) instead of growing the library's line buffer.
+//  - open connections: at most max_connections accepted and not yet closed (queued for
+//    a thread included); past it a connection gets a canned 503 overloaded and is closed
+//    at once on the accepting thread, before any of its bytes are read.
+//
+// Everything else (keep-alive idle timeout and request count, read/write timeouts, the
+// handlers) is as in the library. Counters are exported as Prometheus text.
+#pragma once
+#include <httplib.h>
+
+#include <atomic>
+#include <cstdint>
+#include <optional>
+#include <string>
+
+#include "core/problem.hpp"
+
+namespace cambium::http {
+
+struct GuardOptions {
+    unsigned threads = 64;            // connection threads
+    unsigned max_connections = 512;   // open connections (queued ones included)
+    double header_timeout_s = 10;     // request line + headers, from the first byte
+    double request_timeout_s = 60;    // headers + body, from the first byte
+    uint64_t max_header_bytes = 64 << 10;  // request line + headers
+};
+
+// The longest line (chunk size + extensions) accepted inside a body.
+inline constexpr size_t kMaxBodyLine = 8192;
+
+// Why the reads of the request being handled on this thread were cut off.
+enum class Cutoff : int { none, header_timeout, request_timeout, header_too_large, line_too_long, count_ };
+
+class GuardedServer : public httplib::Server {
+public:
+    GuardedServer() = default;
+    // Before listening: installs the connection-counting task queue.
+    void configure(const GuardOptions& o);
+    const GuardOptions& options() const { return opt_; }
+
+    // The cutoff of the request being read or handled on the calling thread (a
+    // connection thread), none elsewhere or when its reads were not cut off.
+    static Cutoff current_cutoff();
+    // The problem a client gets for a cutoff (408, 431 or 400); nullopt for none.
+    std::optional<Problem> cutoff_problem(Cutoff c) const;
+
+    uint64_t open_connections() const { return open_.load(); }
+    uint64_t rejected_connections() const { return rejected_.load(); }
+    uint64_t cutoffs(Cutoff c) const { return cutoffs_[int(c)].load(); }
+    // Prometheus text: cambium_http_connections_open, _connections_rejected_total,
+    // cambium_http_request_cutoffs_total{reason}.
+    std::string metrics_text() const;
+
+    // Implementation: the per-connection stream and the connection-counting task queue.
+    class Conn;
+    class Queue;
+
+private:
+    bool process_and_close_socket(socket_t sock) override;
+    void reject(socket_t sock);
+    bool wait_for_request(socket_t sock) const;  // keep-alive idle wait: false = close
+
+    friend class Conn;
+    friend class Queue;
+
+    GuardOptions opt_;
+    std::atomic<uint64_t> open_{0}, rejected_{0};
+    std::atomic<uint64_t> cutoffs_[int(Cutoff::count_)]{};
+};
+
+}  // namespace cambium::http
