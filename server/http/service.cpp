@@ -826,13 +826,16 @@ struct Service::Impl {
     using PostFn = void (Impl::*)(const Request&, Response&, std::string&);
 
     void post_handler(const Request& req, Response& res, const httplib::ContentReader& reader, PostFn fn) {
+        // The type first: the library parses a multipart/form-data body itself while
+        // reading it (and fails with a 400); the body of a 415 is never read.
+        if (!is_json_type(req.get_header_value("Content-Type"))) {
+            send_problem(res, unsupported_type(req), false);
+            close_after(res);
+            return;
+        }
         std::string body;
         BodyReservation reservation{body_bytes};
         if (!read_body(req, res, reader, body, reservation)) return;
-        if (!is_json_type(req.get_header_value("Content-Type"))) {
-            send_problem(res, unsupported_type(req), false);
-            return;
-        }
         try {
             (this->*fn)(req, res, body);
         } catch (const Problem& p) {

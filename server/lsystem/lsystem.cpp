@@ -680,8 +680,34 @@ void check_depth(const ModuleString& s, const Limits& limits, const std::string&
 
 }  // namespace
 
-ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
-                  const std::string& limit_pointer) {
+namespace {
+
+// One step, charging its work to `work` (see Limits::max_work).
+ModuleString step_counted(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
+                          const std::string& limit_pointer, std::size_t& work) {
+    // Cost of trying production k on a module whose symbol and arity match (its
+    // condition), and of writing its successor (modules + parameter expressions).
+    std::vector<std::size_t> try_cost(sys.productions.size()), write_cost(sys.productions.size());
+    for (std::size_t k = 0; k < sys.productions.size(); ++k) {
+        const auto& p = sys.productions[k];
+        try_cost[k] = 1 + (p.condition ? p.condition->cost() : 0);
+        write_cost[k] = p.successor.size();
+        for (const auto& sm : p.successor)
+            for (const auto& e : sm.params) write_cost[k] += e.cost();
+    }
+    auto charge = [&](std::size_t units) {
+        if (units > limits.max_work - std::min(work, limits.max_work))
+            limit("deriving the L-system would exceed max_work " + std::to_string(limits.max_work) +
+                      " steps (productions tried, modules written, expression nodes evaluated)",
+                  limit_pointer);
+        work += units;
+    };
+    auto attempt = [&](std::size_t k, std::size_t i) {
+        const auto& p = sys.productions[k];
+        charge(s[i].symbol == p.pred.symbol && static_cast<int>(s[i].params.size()) == p.pred.arity
+                   ? try_cost[k] + p.left.size() + p.right.size()
+                   : 1);
+    };
     const Matcher matcher(sys, s);
     int max_formals = 0;
     for (const auto& p : sys.productions) max_formals = std::max(max_formals, p.formal_count);
@@ -698,6 +724,7 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
     for (std::size_t i = 0; i < s.size(); ++i) {
         int chosen = -1;
         for (std::size_t k = 0; k < sys.productions.size(); ++k) {
+            attempt(k, i);
             if (!matcher.matches(sys.productions[k], i, vals.data())) continue;
             chosen = static_cast<int>(k);
             break;
@@ -709,6 +736,7 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
             for (std::size_t k = static_cast<std::size_t>(chosen); k < sys.productions.size(); ++k) {
                 const auto& p = sys.productions[k];
                 if (!p.probability) continue;
+                attempt(k, i);
                 if (k != static_cast<std::size_t>(chosen) && !matcher.matches(p, i, vals.data())) continue;
                 if (k == static_cast<std::size_t>(chosen)) matcher.matches(p, i, vals.data());
                 total += *p.probability;
@@ -726,6 +754,7 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
                       candidate_vals.begin() + static_cast<std::ptrdiff_t>((pick + 1) * stride), vals.begin());
         }
         choice[i] = chosen;
+        charge(chosen < 0 ? 1 : write_cost[static_cast<std::size_t>(chosen)]);
         const std::size_t add = chosen < 0 ? 1 : sys.productions[static_cast<std::size_t>(chosen)].successor.size();
         if (add > limits.max_modules - std::min(predicted, limits.max_modules))
             limit("the string would exceed max_modules " + std::to_string(limits.max_modules) + " modules",
@@ -759,6 +788,14 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
     return out;
 }
 
+}  // namespace
+
+ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
+                  const std::string& limit_pointer) {
+    std::size_t work = 0;
+    return step_counted(sys, s, rng, limits, limit_pointer, work);
+}
+
 ModuleString derive(const LSystem& sys, int iterations, std::uint64_t seed, const Limits& limits,
                     const std::string& limit_pointer) {
     if (iterations < 0) invalid("iterations must be >= 0", limit_pointer);
@@ -770,7 +807,8 @@ ModuleString derive(const LSystem& sys, int iterations, std::uint64_t seed, cons
     check_depth(sys.axiom, limits, limit_pointer);
     SplitMix64 rng(seed);
     ModuleString s = sys.axiom;
-    for (int it = 0; it < iterations; ++it) s = step(sys, s, rng, limits, limit_pointer);
+    std::size_t work = 0;
+    for (int it = 0; it < iterations; ++it) s = step_counted(sys, s, rng, limits, limit_pointer, work);
     return s;
 }
 

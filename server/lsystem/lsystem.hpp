@@ -83,6 +83,8 @@ public:
     // formals[i] for slot i < formals count, globals[j] for the next ones.
     double eval(const double* formals, const double* globals) const;
     const std::string& text() const { return text_; }
+    // Nodes of the expression tree: an upper bound of the nodes one eval() visits.
+    std::size_t cost() const { return nodes_.size(); }
 
     enum class Op : std::uint8_t {
         Num, Formal, Global, Neg, Not, Add, Sub, Mul, Div, Pow,
@@ -269,6 +271,12 @@ struct Limits {
     int max_iterations = 64;
     std::size_t max_modules = 1'000'000;  // longest string any step may produce
     int max_depth = 1024;                 // deepest '[' nesting
+    // Work of the whole derivation (derive(); one step() alone for step()): one unit per
+    // production tried on a module and per module written, plus the nodes of every
+    // condition and successor parameter expression evaluated. Charged before the work
+    // is done, so a short string with heavy expressions (or many productions) is
+    // refused like a long one.
+    std::size_t max_work = 64'000'000;
 };
 
 // Fixed, documented PRNG (Steele et al. SplitMix64).

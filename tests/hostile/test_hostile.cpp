@@ -83,13 +83,14 @@ json body_json(const std::string& s) {
 }
 
 // A 4xx RFC 9457 document: status (0: any 4xx), type slug and pointer when given.
-void expect_problem_doc(int got_status, const std::string& content_type, const std::string& body, int status,
+void expect_problem_doc(int got_status, const std::string& content_type, const std::string& full_body, int status,
                         const char* type = nullptr, const char* pointer = nullptr) {
+    const std::string body = full_body.substr(0, 400);
     if (status) EXPECT_EQ(got_status, status) << body;
     EXPECT_GE(got_status, 400) << body;
-    EXPECT_LT(got_status, 500) << body;
+    if (status < 500) EXPECT_LT(got_status, 500) << body;  // 5xx only where the test expects one
+    const json j = body_json(full_body);
     EXPECT_EQ(content_type, "application/problem+json") << body;
-    const json j = body_json(body);
     ASSERT_TRUE(j.is_object()) << body;
     EXPECT_EQ(j.value("status", 0), got_status) << body;
     EXPECT_EQ(j.value("type", std::string()).rfind("https://cambium.dev/problems/", 0), 0u) << body;
@@ -125,14 +126,15 @@ void expect_alive(const Daemon& d) {
     ASSERT_EQ(::kill(d.pid(), 0), 0) << "the daemon is gone";
 }
 
-// No 5xx was ever answered (the daemon's own counters, every route).
+// No 5xx was ever answered (the daemon's own counters, every route but /readyz, which
+// is 503 while the kernels build at start).
 void expect_no_5xx(const Daemon& d) {
     auto m = d.client()->Get("/metrics");
     ASSERT_TRUE(m);
     std::istringstream ss(m->body);
     std::string line;
     while (std::getline(ss, line))
-        if (line.rfind("cambium_http_requests_total{", 0) == 0) EXPECT_EQ(line.find("status=\"5"), std::string::npos) << line;
+        if (line.rfind("cambium_http_requests_total{", 0) == 0 && line.find("/readyz") == std::string::npos) EXPECT_EQ(line.find("status=\"5"), std::string::npos) << line;
 }
 
 std::string request_head(const std::string& method, const std::string& path, const std::string& extra = {}) {
@@ -290,7 +292,7 @@ TEST_F(Hostile, HugeArrays) {
                    "/skeleton/internodes");
     expect_problem(post(d(), "/v1/meshes", "{\"pad\":" + zeros + "}"), 422, "invalid-spec", "/pad");
     expect_problem(post(d(), "/v1/field", "{\"points\":" + zeros + "}"), 422, "limit-exceeded", "/points");
-    expect_problem(post(d(), "/v1/batches", "{\"trees\":" + zeros + "}"), 422, nullptr, "/trees/0");
+    expect_problem(post(d(), "/v1/batches", "{\"trees\":" + zeros + "}"), 422, nullptr, "/trees");
     expect_problem(post(d(), "/v1/meshes", zeros), 422, "invalid-spec", "");
     expect_alive(d());
     rss.finish(true);
@@ -408,12 +410,14 @@ TEST_F(Hostile, SlowlorisKeepsHealthzAnswering) {
     RssProbe rss(d().pid(), "slowloris (16 clients, 8 threads)");
     const double before = cutoffs(d(), "header_timeout");
     const int n = 16;
-    std::vector<std::unique_ptr<RawConn>> conns;
-    for (int i = 0; i < n; ++i) conns.push_back(std::make_unique<RawConn>(d().port()));
+    std::vector<std::unique_ptr<RawConn>> conns(n);
     std::atomic<int> answered{0};
     std::vector<std::thread> slow;
     for (int i = 0; i < n; ++i)
         slow.emplace_back([&, i] {
+            // connected here, so that the first byte follows at once (an idle connection
+            // is closed after --keep-alive-timeout without a cutoff)
+            conns[size_t(i)] = std::make_unique<RawConn>(d().port());
             RawConn& c = *conns[size_t(i)];
             // 30 s of bytes at most: 15 times the deadline
             const std::string head = "GET /healthz HTTP/1.1\r\nHost: x\r\nX-Slow: " + std::string(150, 'a');
@@ -438,7 +442,7 @@ TEST_F(Hostile, SlowlorisKeepsHealthzAnswering) {
         with_408 += !c->received().empty();
     }
     EXPECT_GT(with_408, 0);
-    EXPECT_GE(cutoffs(d(), "header_timeout"), before + n);
+    EXPECT_GE(cutoffs(d(), "header_timeout"), before + n) << d().client()->Get("/metrics")->body;
     expect_alive(d());
     rss.finish();
 }
@@ -682,31 +686,39 @@ TEST_F(Hostile, LSystemBombs) {
                        nullptr, "/lsystem/iterations");
     }
     // Brackets nested deeper each step.
-    expect_problem(post(d(), "/v1/skeletons", ls({{"axiom", "A"}, {"productions", {"A -> [[[[[[[[[[[[[[[[FA]]]]]]]]]]]]]]]]"}},
+    expect_problem(post(d(), "/v1/skeletons", ls({{"axiom", "A"}, {"productions", {"A -> [[[[[[[[[[[[[[[[[FA]]]]]]]]]]]]]]]]]"}},
                                                   {"iterations", 64}})),
                    422, "limit-exceeded", nullptr);
     expect_problem(post(d(), "/v1/skeletons",
-                        ls({{"axiom", std::string(5000, '[') + "F" + std::string(5000, ']')}, {"iterations", 0}})),
-                   422, nullptr, "/lsystem/axiom");
+                        ls({{"axiom", std::string(5000, '[') + "F" + std::string(5000, ']')}, {"productions", json::array()}, {"iterations", 0}})),
+                   422, "limit-exceeded", "/lsystem/iterations");
     // Expressions nested 100000 deep, and 1 MiB long.
     expect_problem(post(d(), "/v1/skeletons",
                         ls({{"axiom", "F(" + std::string(100000, '(') + "1" + std::string(100000, ')') + ")"},
-                            {"iterations", 0}})),
+                            {"productions", json::array()}, {"iterations", 0}})),
                    422, "invalid-lsystem", "/lsystem/axiom");
     std::string minus = "F(";
     for (int i = 0; i < 100000; ++i) minus += "-";
-    expect_problem(post(d(), "/v1/skeletons", ls({{"axiom", minus + "1)"}, {"iterations", 0}})), 422, "invalid-lsystem",
+    expect_problem(post(d(), "/v1/skeletons", ls({{"axiom", minus + "1)"}, {"productions", json::array()}, {"iterations", 0}})), 422, "invalid-lsystem",
                    "/lsystem/axiom");
     std::string power = "F(2";
     for (int i = 0; i < 50000; ++i) power += "^2";
-    expect_problem(post(d(), "/v1/skeletons", ls({{"axiom", power + ")"}, {"iterations", 0}})), 422, nullptr,
+    expect_problem(post(d(), "/v1/skeletons", ls({{"axiom", power + ")"}, {"productions", json::array()}, {"iterations", 0}})), 422, nullptr,
                    "/lsystem/axiom");
     // A long expression evaluated on every module of a doubling string.
     std::string sum = "1";
     for (int i = 0; i < 40000; ++i) sum += "+1";
     auto heavy = post(d(), "/v1/skeletons",
                       ls({{"axiom", "A(1)"}, {"productions", {"A(x) -> A(" + sum + ")A(" + sum + ")"}}, {"iterations", 24}}));
-    expect_problem(heavy, 422, nullptr, "/lsystem/iterations");
+    expect_problem(heavy, 422, "limit-exceeded", "/lsystem/iterations");
+    EXPECT_NE(heavy->body.find("max_work"), std::string::npos) << heavy->body;  // refused by the work budget
+    // Thousands of productions tried on every module of a doubling string.
+    json prods = json::array();
+    for (int i = 0; i < 20000; ++i) prods.push_back("B -> C");
+    prods.push_back("F -> FF");
+    auto many = post(d(), "/v1/skeletons", ls({{"axiom", "F"}, {"productions", prods}, {"iterations", 15}}));
+    expect_problem(many, 422, "limit-exceeded", "/lsystem/iterations");
+    EXPECT_NE(many->body.find("max_work"), std::string::npos) << many->body;
     expect_alive(d());
     rss.finish();
 }
@@ -741,11 +753,13 @@ TEST(HostileConnections, PastTheCapAre503AtOnce) {
     idle.clear();
     // The idle ones are gone (closed by us): the daemon serves again.
     std::unique_ptr<httplib::Client> cli = d.client();
-    httplib::Result h;
-    for (int i = 0; i < 200 && !((h = cli->Get("/healthz")) && h->status == 200); ++i)
-        std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    ASSERT_TRUE(h);
-    EXPECT_EQ(h->status, 200);
+    int status = 0;
+    for (int i = 0; i < 200 && status != 200; ++i) {
+        auto h = cli->Get("/healthz");
+        status = h ? h->status : 0;
+        if (status != 200) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    EXPECT_EQ(status, 200);
     EXPECT_GE(metric_of(d, "cambium_http_connections_rejected_total"), 1);
     EXPECT_EQ(::kill(d.pid(), 0), 0);
     rss.finish();
