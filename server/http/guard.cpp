@@ -12,6 +12,11 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include <fcntl.h>
 
 #include <nlohmann/json.hpp>
 
@@ -66,37 +71,33 @@ std::string canned(int status, const char* reason, const Problem& p) {
     return r + "\r\n" + body;
 }
 
-thread_local bool t_reject = false;  // set by Queue::enqueue while it runs a refused connection
-
 }  // namespace
 
 // ---- one connection's stream ----------------------------------------------------------
 
+// A connection between requests: parked on the reactor until its next request's head
+// has arrived.
+struct GuardedServer::Parked {
+    socket_t fd = INVALID_SOCKET;
+    std::string buf;                      // bytes of the next request so far
+    Clock::time_point idle_until{};       // no byte yet: closed silently then
+    Clock::time_point first_byte{};       // the request's first byte (started)
+    Clock::time_point deadline{};         // head deadline once started
+    bool started = false;
+    size_t requests_left = 1;             // keep-alive requests still allowed
+    size_t scan_from = 0;                 // where to look for the blank line next
+};
+
 class GuardedServer::Conn final : public httplib::Stream {
 public:
-    Conn(GuardedServer& s, socket_t fd)
+    Conn(GuardedServer& s, socket_t fd, std::string pre)
         : s_(s), fd_(fd), read_ms_(ms_of(s.read_timeout_sec_, s.read_timeout_usec_)),
-          write_ms_(ms_of(s.write_timeout_sec_, s.write_timeout_usec_)) {}
+          write_ms_(ms_of(s.write_timeout_sec_, s.write_timeout_usec_)), pre_(std::move(pre)) {}
 
-    // Keep-alive idle wait before a request: true once a byte is available, false when
-    // the idle timeout passes, the listener stops or the socket fails.
-    bool wait_for_request(time_t idle_s) {
-        if (pos_ < end_) return true;  // a pipelined request is already buffered
-        const auto until = Clock::now() + std::chrono::seconds(std::max<time_t>(idle_s, 0));
-        for (;;) {
-            if (s_.svr_sock_ == INVALID_SOCKET) return false;
-            const auto now = Clock::now();
-            if (now >= until) return false;
-            const int r = poll_one(fd_, POLLIN, std::min(100, ms_until(until, now)));
-            if (r > 0) return true;
-            if (r < 0) return false;
-        }
-    }
-
-    void begin_request() {
-        const auto now = Clock::now();
-        request_deadline_ = now + seconds(s_.opt_.request_timeout_s);
-        header_deadline_ = std::min(request_deadline_, now + seconds(s_.opt_.header_timeout_s));
+    // A request starts (its first byte came at `first`): deadlines from there.
+    void begin_request(Clock::time_point first) {
+        request_deadline_ = first + seconds(s_.opt_.request_timeout_s);
+        header_deadline_ = std::min(request_deadline_, first + seconds(s_.opt_.header_timeout_s));
         in_headers_ = true;
         header_bytes_ = 0;
         line_run_ = 0;
@@ -106,10 +107,12 @@ public:
     void headers_done() { in_headers_ = false; }
     Cutoff cutoff() const { return cut_; }
     bool wrote() const { return written_ > 0; }
+    // Bytes already read from the socket and not yet consumed (a pipelined request).
+    bool buffered() const { return pre_pos_ < pre_.size() || pos_ < end_; }
 
     bool is_readable() const override {
         if (cut_ != Cutoff::none) return false;
-        if (pos_ < end_) return true;
+        if (buffered()) return true;
         return poll_one(fd_, POLLIN, read_ms_) > 0;
     }
     bool is_writable() const override { return poll_one(fd_, POLLOUT, write_ms_) > 0 && alive(); }
@@ -117,29 +120,46 @@ public:
     ssize_t read(char* ptr, size_t size) override {
         if (cut_ != Cutoff::none) return -1;
         if (size == 0) return 0;
-        if (pos_ == end_) {
-            if (!wait_readable()) return -1;
-            ssize_t n;
-            do n = ::recv(fd_, buf_, sizeof buf_, 0);
-            while (n < 0 && errno == EINTR);
-            if (n <= 0) return n;
-            pos_ = 0;
-            end_ = size_t(n);
+        const char* src;
+        size_t avail;
+        if (pre_pos_ < pre_.size()) {  // what the reactor gathered comes first
+            src = pre_.data() + pre_pos_;
+            avail = pre_.size() - pre_pos_;
+        } else {
+            if (pos_ == end_) {
+                if (!wait_readable()) return -1;
+                ssize_t n;
+                do n = ::recv(fd_, buf_, sizeof buf_, 0);
+                while (n < 0 && errno == EINTR);
+                if (n <= 0) return n;
+                pos_ = 0;
+                end_ = size_t(n);
+            }
+            src = buf_ + pos_;
+            avail = end_ - pos_;
         }
-        const size_t n = std::min(size, end_ - pos_);
+        const size_t n = std::min(size, avail);
         if (in_headers_) {
             if (header_bytes_ + n > s_.opt_.max_header_bytes) return cut(Cutoff::header_too_large);
             header_bytes_ += n;
         } else if (size == 1) {
             // The library reads lines (chunk sizes, trailers) one byte at a time and
             // bodies in blocks: a long run of single-byte reads is one long line.
-            if (buf_[pos_] == '\n') line_run_ = 0;
+            if (*src == '\n') line_run_ = 0;
             else if (++line_run_ > kMaxBodyLine) return cut(Cutoff::line_too_long);
         } else {
             line_run_ = 0;
         }
-        std::memcpy(ptr, buf_ + pos_, n);
-        pos_ += n;
+        std::memcpy(ptr, src, n);
+        if (pre_pos_ < pre_.size()) {
+            pre_pos_ += n;
+            if (pre_pos_ == pre_.size()) {
+                std::string().swap(pre_);
+                pre_pos_ = 0;
+            }
+        } else {
+            pos_ += n;
+        }
         return ssize_t(n);
     }
 
@@ -197,6 +217,8 @@ private:
     GuardedServer& s_;
     socket_t fd_;
     int read_ms_, write_ms_;
+    std::string pre_;
+    size_t pre_pos_ = 0;
     char buf_[16384];
     size_t pos_ = 0, end_ = 0;
     Clock::time_point header_deadline_{}, request_deadline_{};
@@ -208,36 +230,186 @@ private:
 };
 
 namespace {
+
 thread_local GuardedServer::Conn* t_conn = nullptr;
+enum class Mode { normal, reject, park };
+thread_local Mode t_mode = Mode::normal;  // set by Queue::enqueue on the accepting thread
+
+// Best effort on a socket nobody reads from any more: the answer, our FIN, whatever
+// the client already sent dropped (so that close() does not reset the connection
+// before the answer reaches it), then close.
+void answer_and_close(socket_t sock, const std::string& response) {
+    if (!response.empty()) ::send(sock, response.data(), response.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
+    ::shutdown(sock, SHUT_WR);
+    char buf[4096];
+    for (int i = 0; i < 16 && ::recv(sock, buf, sizeof buf, MSG_DONTWAIT) > 0; ++i) {
+    }
+    ::close(sock);
 }
 
-// ---- the connection-counting task queue -------------------------------------------------
+}  // namespace
+
+// ---- the task queue: connection count, reactor, connection threads ---------------------
 
 class GuardedServer::Queue final : public httplib::TaskQueue {
 public:
-    Queue(GuardedServer& s, size_t threads) : s_(s), pool_(threads) {}
-    void enqueue(std::function<void()> fn) override {
-        if (s_.open_.load() >= s_.opt_.max_connections) {
-            // Runs on the accepting thread: process_and_close_socket() sees t_reject and
-            // answers 503 without blocking.
-            s_.rejected_.fetch_add(1);
-            t_reject = true;
-            fn();
-            t_reject = false;
-            return;
-        }
-        s_.open_.fetch_add(1);
-        GuardedServer* s = &s_;
-        pool_.enqueue([s, fn = std::move(fn)] {
-            fn();
-            s->open_.fetch_sub(1);
-        });
+    Queue(GuardedServer& s, size_t threads) : s_(s), pool_(threads) {
+        if (::pipe2(wake_, O_CLOEXEC | O_NONBLOCK) != 0) wake_[0] = wake_[1] = -1;
+        s_.queue_ = this;
+        reactor_ = std::thread([this] { run(); });
     }
-    void shutdown() override { pool_.shutdown(); }
+    ~Queue() override {
+        if (reactor_.joinable()) shutdown();
+    }
+
+    void enqueue(std::function<void()> fn) override {
+        // fn is the library's [=] { process_and_close_socket(sock); }: run here, on the
+        // accepting thread, it parks the connection or refuses it without blocking.
+        if (s_.open_.load() >= s_.opt_.max_connections) {
+            s_.rejected_.fetch_add(1);
+            t_mode = Mode::reject;
+        } else {
+            s_.open_.fetch_add(1);
+            t_mode = Mode::park;
+        }
+        fn();
+        t_mode = Mode::normal;
+    }
+
+    void shutdown() override {
+        {
+            std::lock_guard<std::mutex> lock(mu_);
+            if (stopping_) return;
+            stopping_ = true;
+        }
+        wake();
+        if (reactor_.joinable()) reactor_.join();
+        for (Parked& p : items_) s_.close_conn(p.fd);
+        items_.clear();
+        for (Parked& p : incoming_) s_.close_conn(p.fd);
+        incoming_.clear();
+        pool_.shutdown();  // requests in progress finish; their connections close
+        s_.queue_ = nullptr;
+        for (int& fd : wake_)
+            if (fd >= 0) ::close(fd), fd = -1;
+    }
+
+    // A connection waits for its next request here (closed when the queue is stopping).
+    void park(Parked p) {
+        {
+            std::lock_guard<std::mutex> lock(mu_);
+            if (!stopping_) {
+                incoming_.push_back(std::move(p));
+                p.fd = INVALID_SOCKET;
+            }
+        }
+        if (p.fd != INVALID_SOCKET) s_.close_conn(p.fd);
+        else wake();
+    }
 
 private:
+    void wake() {
+        const char c = 1;
+        if (wake_[1] >= 0) (void)!::write(wake_[1], &c, 1);
+    }
+
+    void dispatch(Parked p) {
+        auto shared = std::make_shared<Parked>(std::move(p));
+        GuardedServer* s = &s_;
+        pool_.enqueue([s, shared] { s->serve(std::move(*shared)); });
+    }
+
+    // Refuses a parked request's head: the problem, then close.
+    void refuse(Parked& p, Cutoff c) {
+        s_.cutoffs_[int(c)].fetch_add(1);
+        const Problem pr = *s_.cutoff_problem(c);
+        answer_and_close(p.fd, canned(pr.status, pr.status == 408 ? "Request Timeout" : "Request Header Fields Too Large", pr));
+        s_.open_.fetch_sub(1);
+    }
+
+    // Reads what a parked connection has; false when it is gone (closed or handed on).
+    bool on_readable(Parked& p, Clock::time_point now) {
+        const size_t limit = size_t(s_.opt_.max_header_bytes);
+        char tmp[16384];
+        for (;;) {
+            const size_t want = std::min(sizeof tmp, limit + 1 - std::min(limit, p.buf.size()));
+            const ssize_t n = ::recv(p.fd, tmp, want, MSG_DONTWAIT);
+            if (n < 0 && errno == EINTR) continue;
+            if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) return true;
+            if (n <= 0) {  // closed by the client, or reset: nothing to answer
+                s_.close_conn(p.fd);
+                return false;
+            }
+            if (!p.started) {
+                p.started = true;
+                p.first_byte = now;
+                p.deadline = now + seconds(std::min(s_.opt_.header_timeout_s, s_.opt_.request_timeout_s));
+            }
+            p.buf.append(tmp, size_t(n));
+            const size_t end = p.buf.find("\r\n\r\n", p.scan_from);
+            if (end != std::string::npos) {
+                dispatch(std::move(p));
+                return false;
+            }
+            p.scan_from = p.buf.size() < 3 ? 0 : p.buf.size() - 3;
+            if (p.buf.size() > limit) {
+                refuse(p, Cutoff::header_too_large);
+                return false;
+            }
+            if (size_t(n) < want) return true;
+        }
+    }
+
+    void run() {
+        std::vector<pollfd> fds;
+        std::vector<Parked> keep;
+        for (;;) {
+            {
+                std::lock_guard<std::mutex> lock(mu_);
+                if (stopping_) return;
+                for (Parked& p : incoming_) items_.push_back(std::move(p));
+                incoming_.clear();
+            }
+            auto now = Clock::now();
+            int timeout = 1000;
+            for (const Parked& p : items_) timeout = std::min(timeout, ms_until(p.started ? p.deadline : p.idle_until, now));
+            fds.clear();
+            fds.push_back({wake_[0], POLLIN, 0});
+            for (const Parked& p : items_) fds.push_back({p.fd, POLLIN, 0});
+            const int r = ::poll(fds.data(), fds.size(), timeout);
+            if (r < 0 && errno != EINTR) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+            if (fds[0].revents & POLLIN) {
+                char b[64];
+                while (::read(wake_[0], b, sizeof b) > 0) {
+                }
+            }
+            now = Clock::now();
+            keep.clear();
+            for (size_t i = 0; i < items_.size(); ++i) {
+                Parked& p = items_[i];
+                if (r > 0 && (fds[i + 1].revents & (POLLIN | POLLHUP | POLLERR)) && !on_readable(p, now)) continue;
+                if (p.started && now >= p.deadline) {
+                    refuse(p, Cutoff::header_timeout);
+                    continue;
+                }
+                if (!p.started && now >= p.idle_until) {  // keep-alive idle timeout
+                    s_.close_conn(p.fd);
+                    continue;
+                }
+                keep.push_back(std::move(p));
+            }
+            items_.swap(keep);
+        }
+    }
+
     GuardedServer& s_;
     httplib::ThreadPool pool_;
+    std::thread reactor_;
+    int wake_[2] = {-1, -1};
+    std::mutex mu_;
+    bool stopping_ = false;          // guarded by mu_
+    std::vector<Parked> incoming_;   // guarded by mu_
+    std::vector<Parked> items_;      // the reactor's own
 };
 
 // ---- GuardedServer ----------------------------------------------------------------------
@@ -278,39 +450,50 @@ void GuardedServer::reject(socket_t sock) {
     static const std::string response =
         canned(503, "Service Unavailable",
                Problem(503, "overloaded", "Service overloaded", "too many open connections; retry later"));
-    ::send(sock, response.data(), response.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
-    ::shutdown(sock, SHUT_WR);
-    // Whatever the client already sent is read and dropped, so that close() does not
-    // reset the connection before the 503 reaches it.
-    char buf[4096];
-    for (int i = 0; i < 16 && ::recv(sock, buf, sizeof buf, MSG_DONTWAIT) > 0; ++i) {
-    }
+    answer_and_close(sock, response);
+}
+
+void GuardedServer::close_conn(socket_t sock) {
+    ::shutdown(sock, SHUT_RDWR);
     ::close(sock);
+    open_.fetch_sub(1);
 }
 
 bool GuardedServer::process_and_close_socket(socket_t sock) {
-    if (t_reject) {
+    Queue* q = queue_.load();
+    if (t_mode == Mode::reject || !q) {
         reject(sock);
         return false;
     }
-    Conn c(*this, sock);
+    Parked p;
+    p.fd = sock;
+    p.idle_until = Clock::now() + std::chrono::seconds(std::max<time_t>(keep_alive_timeout_sec_, 0));
+    p.requests_left = std::max<size_t>(1, keep_alive_max_count_);
+    q->park(std::move(p));
+    return true;
+}
+
+void GuardedServer::serve(Parked p) {
+    Conn c(*this, p.fd, std::move(p.buf));
     t_conn = &c;
-    bool ret = false;
-    size_t count = keep_alive_max_count_;
-    while (count > 0 && c.wait_for_request(keep_alive_timeout_sec_)) {
-        c.begin_request();
+    size_t left = p.requests_left;
+    Clock::time_point first = p.first_byte;
+    bool again = false;
+    while (left > 0) {
+        c.begin_request(first);
         bool connection_closed = false;
-        ret = process_request(c, count == 1, connection_closed, [&c](httplib::Request&) { c.headers_done(); });
+        const bool ret =
+            process_request(c, left == 1, connection_closed, [&c](httplib::Request&) { c.headers_done(); });
         if (const Cutoff cut = c.cutoff(); cut != Cutoff::none) {
             cutoffs_[int(cut)].fetch_add(1);
             // Cut off before the library wrote anything (inside the request line): the
             // client still gets the problem, on a best-effort write.
             if (!c.wrote()) {
-                const Problem p = *cutoff_problem(cut);
-                const char* reason = p.status == 408 ? "Request Timeout"
-                                     : p.status == 431 ? "Request Header Fields Too Large"
-                                                       : "Bad Request";
-                const std::string r = canned(p.status, reason, p);
+                const Problem pr = *cutoff_problem(cut);
+                const char* reason = pr.status == 408 ? "Request Timeout"
+                                     : pr.status == 431 ? "Request Header Fields Too Large"
+                                                        : "Bad Request";
+                const std::string r = canned(pr.status, reason, pr);
                 size_t off = 0;
                 while (off < r.size()) {
                     const ssize_t n = c.write(r.data() + off, r.size() - off);
@@ -318,16 +501,27 @@ bool GuardedServer::process_and_close_socket(socket_t sock) {
                     off += size_t(n);
                 }
             }
-            ret = false;
             break;
         }
-        if (!ret || connection_closed) break;
-        --count;
+        if (!ret || connection_closed || --left == 0 || svr_sock_ == INVALID_SOCKET) break;
+        if (c.buffered()) {  // a pipelined request: at once, on this thread
+            first = Clock::now();
+            continue;
+        }
+        again = true;
+        break;
     }
     t_conn = nullptr;
-    ::shutdown(sock, SHUT_RDWR);
-    ::close(sock);
-    return ret;
+    Queue* q = queue_.load();
+    if (again && q) {
+        Parked next;
+        next.fd = p.fd;
+        next.idle_until = Clock::now() + std::chrono::seconds(std::max<time_t>(keep_alive_timeout_sec_, 0));
+        next.requests_left = left;
+        q->park(std::move(next));
+        return;
+    }
+    close_conn(p.fd);
 }
 
 std::string GuardedServer::metrics_text() const {

@@ -6,8 +6,14 @@
 // forever, and enough of them starve every other request (/healthz included). Its line
 // reader also grows a request line, header line or chunk-size line without bound until
 // the line ends. GuardedServer replaces the library's per-connection loop (the virtual
-// Server::process_and_close_socket) with one that reads through its own Stream:
+// Server::process_and_close_socket) with its own:
 //
+//  - no thread while a request's head arrives: an accepted connection, and a keep-alive
+//    connection between requests, is parked on one poll() thread (the reactor) that
+//    gathers the request line and headers without blocking; only a complete head goes
+//    to a connection thread, which then reads the body and answers through its own
+//    Stream. Slow or idle clients hold a file descriptor and a small buffer, not a
+//    thread, so /healthz is answered however many of them there are.
 //  - header deadline: the request line and headers must arrive within header_timeout_s
 //    of the request's first byte; then 408 request-timeout and the connection closed.
 //  - request deadline: the whole request (headers and body, chunked or not) within
@@ -15,15 +21,16 @@
 //    reading only: computing and writing the answer are bounded elsewhere (time budget,
 //    write timeout).
 //  - header bytes: at most max_header_bytes from the request line to the blank line;
-//    then 431 header-too-large and closed, before the library has buffered more.
+//    then 431 header-too-large and closed, before more is buffered.
 //  - body lines: a chunk-size line longer than kMaxBodyLine bytes fails the read (400,
 //    closed) instead of growing the library's line buffer.
-//  - open connections: at most max_connections accepted and not yet closed (queued for
-//    a thread included); past it a connection gets a canned 503 overloaded and is closed
-//    at once on the accepting thread, before any of its bytes are read.
+//  - open connections: at most max_connections accepted and not yet closed (parked,
+//    waiting for a thread or served); past it a connection gets a canned 503 overloaded
+//    and is closed at once on the accepting thread, before any of its bytes are read.
 //
 // Everything else (keep-alive idle timeout and request count, read/write timeouts, the
-// handlers) is as in the library. Counters are exported as Prometheus text.
+// handlers) is as in the library: a parked keep-alive connection is closed silently
+// after keep_alive_timeout without a byte. Counters are exported as Prometheus text.
 #pragma once
 #include <httplib.h>
 
@@ -70,19 +77,23 @@ public:
     // cambium_http_request_cutoffs_total{reason}.
     std::string metrics_text() const;
 
-    // Implementation: the per-connection stream and the connection-counting task queue.
+    // Implementation: the per-connection stream, the task queue with its reactor, and a
+    // connection between requests.
     class Conn;
     class Queue;
+    struct Parked;
 
 private:
     bool process_and_close_socket(socket_t sock) override;
     void reject(socket_t sock);
-    bool wait_for_request(socket_t sock) const;  // keep-alive idle wait: false = close
+    void serve(Parked p);        // on a connection thread: requests until it parks or closes
+    void close_conn(socket_t sock);  // closes a counted connection
 
     friend class Conn;
     friend class Queue;
 
     GuardOptions opt_;
+    std::atomic<Queue*> queue_{nullptr};  // while listening
     std::atomic<uint64_t> open_{0}, rejected_{0};
     std::atomic<uint64_t> cutoffs_[int(Cutoff::count_)]{};
 };

@@ -24,7 +24,7 @@ struct ServiceOptions {
     // Network
     std::string host = "127.0.0.1";
     int port = 8080;                       // 0 = any free port (the bound one is printed)
-    unsigned http_threads = 64;            // connection threads (one per open connection)
+    unsigned http_threads = 64;            // connection threads (one per request being read or answered)
     double read_timeout_s = 30;            // per socket read while receiving a request
     double write_timeout_s = 30;           // per socket write while sending a response
     double keep_alive_timeout_s = 5;       // idle keep-alive connection lifetime

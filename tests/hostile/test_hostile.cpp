@@ -404,14 +404,14 @@ TEST_F(Hostile, ChunkedBodiesThatNeverEnd) {
 
 // (a) Slowloris: twice as many clients as connection threads, each sending one header
 // byte every 200 ms. Before the guard they held every thread for good (the read
-// timeout is per recv); now each is cut off at the header deadline with a 408, and
-// /healthz is answered meanwhile.
+// timeout is per recv); now their heads are gathered without a thread, each is cut off
+// at the header deadline with a 408, and /healthz is answered meanwhile.
 TEST_F(Hostile, SlowlorisKeepsHealthzAnswering) {
     RssProbe rss(d().pid(), "slowloris (16 clients, 8 threads)");
     const double before = cutoffs(d(), "header_timeout");
     const int n = 16;
     std::vector<std::unique_ptr<RawConn>> conns(n);
-    std::atomic<int> answered{0};
+    std::atomic<int> answered{0}, finished{0};
     std::vector<std::thread> slow;
     for (int i = 0; i < n; ++i)
         slow.emplace_back([&, i] {
@@ -424,6 +424,7 @@ TEST_F(Hostile, SlowlorisKeepsHealthzAnswering) {
             c.dribble(head, 200);
             c.read_until_close(5000);
             if (c.closed()) ++answered;
+            ++finished;
         });
     std::this_thread::sleep_for(std::chrono::milliseconds(500));  // the slow ones hold the threads
     {
@@ -431,8 +432,12 @@ TEST_F(Hostile, SlowlorisKeepsHealthzAnswering) {
         c->set_read_timeout(25);
         c->set_connection_timeout(25);
         auto h = c->Get("/healthz");
+        const int finished_then = finished.load();
         ASSERT_TRUE(h) << "/healthz starved: " << httplib::to_string(h.error());
         EXPECT_EQ(h->status, 200);
+        // Answered while slow clients were still connected, not after they were cut off:
+        // a slow head holds no connection thread.
+        EXPECT_LT(finished_then, n);
     }
     for (auto& t : slow) t.join();
     EXPECT_EQ(answered.load(), n) << "slow clients still connected after 30 s";
