@@ -12,6 +12,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <string_view>
 #include <mutex>
 #include <thread>
 #include <vector>
@@ -473,6 +474,19 @@ bool GuardedServer::process_and_close_socket(socket_t sock) {
     return true;
 }
 
+namespace {
+// Whether a complete request head (through the blank line) is already readable, waiting
+// up to 1 ms for it: a keep-alive client's next request usually follows its answer at
+// once, and serving it on the same thread saves the trip through the reactor. A partial
+// head is left to the reactor, so a slow one never holds this thread.
+bool head_ready(socket_t fd) {
+    if (poll_one(fd, POLLIN, 1) <= 0) return false;
+    char buf[8192];
+    const ssize_t n = ::recv(fd, buf, sizeof buf, MSG_PEEK | MSG_DONTWAIT);
+    return n > 0 && std::string_view(buf, size_t(n)).find("\r\n\r\n") != std::string_view::npos;
+}
+}  // namespace
+
 void GuardedServer::serve(Parked p) {
     Conn c(*this, p.fd, std::move(p.buf));
     t_conn = &c;
@@ -504,7 +518,7 @@ void GuardedServer::serve(Parked p) {
             break;
         }
         if (!ret || connection_closed || --left == 0 || svr_sock_ == INVALID_SOCKET) break;
-        if (c.buffered()) {  // a pipelined request: at once, on this thread
+        if (c.buffered() || head_ready(p.fd)) {  // the next head is here: at once, on this thread
             first = Clock::now();
             continue;
         }
