@@ -232,7 +232,7 @@ const std::vector<Flag>& flags() {
                  throw OptionError("expected a size in [1KiB, 64MiB], got \"" + v + "\"");
          }},
         {"max-connections", "N", [](const ServiceOptions& o) { return std::to_string(o.max_connections); },
-         "open connections (waiting for a thread included); beyond it 503 and closed at once",
+         "open connections (idle and slow ones included); beyond it 503 and closed at once",
          [](ServiceOptions& o, const std::string& v) { o.max_connections = unsigned(parse_count(v, 1, 1000000)); }},
         {"cors-origins", "LIST", [](const ServiceOptions&) { return std::string("(none: CORS off)"); },
          "comma-separated allowed origins (https://app.example.com), or *",

@@ -32,7 +32,7 @@ struct ServiceOptions {
     double header_timeout_s = 10;          // request line + headers, from the request's first byte
     double request_timeout_s = 60;         // the whole request (headers + body), from its first byte
     uint64_t max_header_bytes = 64 << 10;  // request line + headers
-    unsigned max_connections = 512;        // open connections (waiting for a thread included)
+    unsigned max_connections = 512;        // open connections (idle and slow ones included)
     std::vector<std::string> cors_origins; // allowed Origin values; "*" = any; empty = CORS off
 
     // Cache

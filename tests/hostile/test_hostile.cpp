@@ -12,10 +12,12 @@
 // assertion: a slow attack is one the server must end before the client gives up
 // (many times the deadline).
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 
 #include <atomic>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <memory>
@@ -769,4 +771,27 @@ TEST(HostileConnections, PastTheCapAre503AtOnce) {
     EXPECT_EQ(::kill(d.pid(), 0), 0);
     rss.finish();
     EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
+// The new limits are flags with their defaults in --help, and bad values are refused.
+TEST(HostileFlags, LimitsAreFlagsWithDefaults) {
+    const std::string bin = built("server/cambiumd/cambiumd");
+    FILE* p = popen((bin + " --help").c_str(), "r");
+    ASSERT_NE(p, nullptr);
+    std::string help;
+    char buf[4096];
+    while (size_t n = fread(buf, 1, sizeof buf, p)) help.append(buf, n);
+    pclose(p);
+    for (const char* f : {"--header-timeout SECONDS", "default 10s", "--request-timeout SECONDS", "default 60s",
+                          "--max-header-bytes BYTES", "default 64KiB", "--max-connections N", "default 512",
+                          "CAMBIUM_MAX_CONNECTIONS", "CAMBIUM_HEADER_TIMEOUT"})
+        EXPECT_NE(help.find(f), std::string::npos) << f << "\n" << help;
+    auto run = [&](const std::string& args) {
+        const int st = std::system((bin + " " + args + " >/dev/null 2>&1").c_str());
+        return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+    };
+    EXPECT_EQ(run("--max-connections 0"), 2);
+    EXPECT_EQ(run("--header-timeout 0"), 2);
+    EXPECT_EQ(run("--request-timeout soon"), 2);
+    EXPECT_EQ(run("--max-header-bytes 100"), 2);
 }

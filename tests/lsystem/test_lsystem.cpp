@@ -394,6 +394,36 @@ TEST(Limits, Depth) {
     expect_problem([&] { derive(make("[[[[[A]]]]]", {}), 0, 0, lim); }, "limit-exceeded", "max_depth 4");
 }
 
+TEST(Limits, WorkIsChargedBeforeItIsDone) {
+    // F -> FF: per module one production tried and two modules written; 3 steps are
+    // 1x3 + 2x3 + 4x3 = 21 units.
+    const auto sys = make("F", {"F -> FF"});
+    Limits lim;
+    lim.max_work = 21;
+    EXPECT_EQ(derive(sys, 3, 0, lim).size(), 8u);
+    lim.max_work = 20;
+    expect_problem([&] { derive(sys, 3, 0, lim, "/lsystem/iterations"); }, "limit-exceeded", "max_work 20",
+                   "/lsystem/iterations");
+    // Expression nodes count: A(x) -> A(x+1) is 1 (tried) + 1 (module) + 3 (x, 1, +) per step.
+    const auto counter = make("A(0)", {"A(x) -> A(x+1)"});
+    lim.max_work = 50;
+    EXPECT_EQ(run(counter, 10, 0, lim), "A(10)");
+    lim.max_work = 49;
+    expect_problem([&] { derive(counter, 10, 0, lim); }, "limit-exceeded", "max_work");
+    // A string that stays short but carries a heavy expression: refused by the work
+    // budget long before max_modules would stop it.
+    std::string sum = "x";
+    for (int i = 0; i < 2000; ++i) sum += "+1";
+    lim = {};
+    lim.max_work = 100000;
+    expect_problem([&] { derive(make("A(0)", {"A(x) -> A(" + sum + ")A(" + sum + ")"}), 20, 0, lim); },
+                   "limit-exceeded", "max_work");
+    // Many productions tried on every module count too.
+    std::vector<std::string> prods(5000, "B -> C");
+    prods.push_back("F -> FF");
+    expect_problem([&] { derive(make("F", prods), 12, 0, lim); }, "limit-exceeded", "max_work");
+}
+
 TEST(Limits, NegativeIterations) {
     expect_problem([] { derive(make("A", {}), -1, 0, {}); }, "invalid-lsystem", "iterations");
 }
