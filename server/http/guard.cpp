@@ -317,6 +317,7 @@ private:
     void dispatch(Parked p) {
         auto shared = std::make_shared<Parked>(std::move(p));
         GuardedServer* s = &s_;
+        s_.waiting_.fetch_add(1);
         pool_.enqueue([s, shared] { s->serve(std::move(*shared)); });
     }
 
@@ -488,6 +489,7 @@ bool head_ready(socket_t fd) {
 }  // namespace
 
 void GuardedServer::serve(Parked p) {
+    waiting_.fetch_sub(1);
     Conn c(*this, p.fd, std::move(p.buf));
     t_conn = &c;
     size_t left = p.requests_left;
@@ -518,7 +520,9 @@ void GuardedServer::serve(Parked p) {
             break;
         }
         if (!ret || connection_closed || --left == 0 || svr_sock_ == INVALID_SOCKET) break;
-        if (c.buffered() || head_ready(p.fd)) {  // the next head is here: at once, on this thread
+        // The next head is here and no other connection waits for a thread: at once, on
+        // this thread (else through the reactor, behind the others).
+        if (c.buffered() || (waiting_.load() == 0 && head_ready(p.fd))) {
             first = Clock::now();
             continue;
         }

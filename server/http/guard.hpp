@@ -95,6 +95,7 @@ private:
     GuardOptions opt_;
     std::atomic<Queue*> queue_{nullptr};  // while listening
     std::atomic<uint64_t> open_{0}, rejected_{0};
+    std::atomic<uint64_t> waiting_{0};  // complete heads waiting for a connection thread
     std::atomic<uint64_t> cutoffs_[int(Cutoff::count_)]{};
 };
 
