@@ -544,7 +544,7 @@ void GuardedServer::serve(Parked p) {
 
 std::string GuardedServer::metrics_text() const {
     std::string s;
-    s += "# HELP cambium_http_connections_open Connections accepted and not yet closed (waiting for a thread included)\n"
+    s += "# HELP cambium_http_connections_open Connections accepted and not yet closed (idle, sending a head or waiting for a thread included)\n"
          "# TYPE cambium_http_connections_open gauge\n"
          "cambium_http_connections_open " + std::to_string(open_.load()) + "\n";
     s += "# HELP cambium_http_connections_rejected_total Connections answered 503 and closed at once past --max-connections\n"

@@ -45,7 +45,7 @@ namespace cambium::http {
 
 struct GuardOptions {
     unsigned threads = 64;            // connection threads
-    unsigned max_connections = 512;   // open connections (queued ones included)
+    unsigned max_connections = 512;   // open connections (idle, slow and queued ones included)
     double header_timeout_s = 10;     // request line + headers, from the first byte
     double request_timeout_s = 60;    // headers + body, from the first byte
     uint64_t max_header_bytes = 64 << 10;  // request line + headers
