@@ -83,11 +83,47 @@ struct GuardedServer::Parked {
     std::string buf;                      // bytes of the next request so far
     Clock::time_point idle_until{};       // no byte yet: closed silently then
     Clock::time_point first_byte{};       // the request's first byte (started)
-    Clock::time_point deadline{};         // head deadline once started
+    Clock::time_point deadline{};         // head (then whole request) deadline once started
     bool started = false;
     size_t requests_left = 1;             // keep-alive requests still allowed
     size_t scan_from = 0;                 // where to look for the blank line next
+    size_t head_end = 0;                  // > 0 once the head is complete: its length
+    size_t body_wanted = 0;               // small Content-Length body gathered here too
 };
+
+namespace {
+
+// The Content-Length of a head whose body the reactor gathers as well: one valid
+// Content-Length of at most kReactorBody bytes, no Transfer-Encoding, no Expect (the
+// client waits for "100 Continue" first). npos: hand the connection on after the head.
+constexpr size_t kReactorBody = 64 << 10;
+size_t small_body_length(std::string_view head) {
+    size_t length = 0, seen = 0;
+    size_t at = head.find("\r\n");
+    while (at != std::string_view::npos && at + 2 < head.size()) {
+        const size_t eol = head.find("\r\n", at + 2);
+        const std::string_view line = head.substr(at + 2, (eol == std::string_view::npos ? head.size() : eol) - at - 2);
+        at = eol;
+        const size_t colon = line.find(':');
+        if (colon == std::string_view::npos) continue;
+        std::string name(line.substr(0, colon));
+        for (char& ch : name) ch = char(std::tolower((unsigned char)ch));
+        if (name == "transfer-encoding" || name == "expect") return std::string_view::npos;
+        if (name != "content-length") continue;
+        std::string_view v = line.substr(colon + 1);
+        while (!v.empty() && (v.front() == ' ' || v.front() == '\t')) v.remove_prefix(1);
+        while (!v.empty() && (v.back() == ' ' || v.back() == '\t')) v.remove_suffix(1);
+        if (v.empty() || v.size() > 7 || ++seen > 1) return std::string_view::npos;
+        length = 0;
+        for (char ch : v) {
+            if (ch < '0' || ch > '9') return std::string_view::npos;
+            length = length * 10 + size_t(ch - '0');
+        }
+    }
+    return length <= kReactorBody ? length : std::string_view::npos;
+}
+
+}  // namespace
 
 class GuardedServer::Conn final : public httplib::Stream {
 public:
@@ -325,7 +361,8 @@ private:
     void refuse(Parked& p, Cutoff c) {
         s_.cutoffs_[int(c)].fetch_add(1);
         const Problem pr = *s_.cutoff_problem(c);
-        answer_and_close(p.fd, canned(pr.status, pr.status == 408 ? "Request Timeout" : "Request Header Fields Too Large", pr));
+        answer_and_close(p.fd,
+                         canned(pr.status, pr.status == 408 ? "Request Timeout" : "Request Header Fields Too Large", pr));
         s_.open_.fetch_sub(1);
     }
 
@@ -334,7 +371,13 @@ private:
         const size_t limit = size_t(s_.opt_.max_header_bytes);
         char tmp[16384];
         for (;;) {
-            const size_t want = std::min(sizeof tmp, limit + 1 - std::min(limit, p.buf.size()));
+            const size_t want =
+                p.head_end ? std::min(sizeof tmp, p.head_end + p.body_wanted - std::min(p.buf.size(), p.head_end + p.body_wanted))
+                           : std::min(sizeof tmp, limit + 1 - std::min(limit, p.buf.size()));
+            if (want == 0) {  // (not reached: a complete request is handed on)
+                dispatch(std::move(p));
+                return false;
+            }
             const ssize_t n = ::recv(p.fd, tmp, want, MSG_DONTWAIT);
             if (n < 0 && errno == EINTR) continue;
             if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) return true;
@@ -348,10 +391,29 @@ private:
                 p.deadline = now + seconds(std::min(s_.opt_.header_timeout_s, s_.opt_.request_timeout_s));
             }
             p.buf.append(tmp, size_t(n));
-            const size_t end = p.buf.find("\r\n\r\n", p.scan_from);
-            if (end != std::string::npos) {
-                dispatch(std::move(p));
-                return false;
+            if (!p.head_end) {
+                const size_t end = p.buf.find("\r\n\r\n", p.scan_from);
+                if (end != std::string::npos) {
+                    // A small body is gathered here as well, within the request deadline,
+                    // so a slow one holds no thread either; anything else goes on now.
+                    const size_t body = small_body_length(std::string_view(p.buf).substr(0, end + 4));
+                    if (body == std::string_view::npos || p.buf.size() >= end + 4 + body) {
+                        dispatch(std::move(p));
+                        return false;
+                    }
+                    p.head_end = end + 4;
+                    p.body_wanted = body;
+                    p.deadline = p.first_byte + seconds(s_.opt_.request_timeout_s);
+                    continue;
+                }
+            }
+            if (p.head_end) {
+                if (p.buf.size() >= p.head_end + p.body_wanted) {
+                    dispatch(std::move(p));
+                    return false;
+                }
+                if (size_t(n) < want) return true;
+                continue;
             }
             p.scan_from = p.buf.size() < 3 ? 0 : p.buf.size() - 3;
             if (p.buf.size() > limit) {
@@ -391,7 +453,7 @@ private:
                 Parked& p = items_[i];
                 if (r > 0 && (fds[i + 1].revents & (POLLIN | POLLHUP | POLLERR)) && !on_readable(p, now)) continue;
                 if (p.started && now >= p.deadline) {
-                    refuse(p, Cutoff::header_timeout);
+                    refuse(p, p.head_end ? Cutoff::request_timeout : Cutoff::header_timeout);
                     continue;
                 }
                 if (!p.started && now >= p.idle_until) {  // keep-alive idle timeout

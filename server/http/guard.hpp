@@ -10,10 +10,11 @@
 //
 //  - no thread while a request's head arrives: an accepted connection, and a keep-alive
 //    connection between requests, is parked on one poll() thread (the reactor) that
-//    gathers the request line and headers without blocking; only a complete head goes
-//    to a connection thread, which then reads the body and answers through its own
-//    Stream. Slow or idle clients hold a file descriptor and a small buffer, not a
-//    thread, so /healthz is answered however many of them there are.
+//    gathers the request line and headers (and a body of at most 64 KiB declared by
+//    Content-Length) without blocking; only then does the connection go to a
+//    connection thread, which reads the rest and answers through its own Stream. Slow
+//    or idle clients hold a file descriptor and a small buffer, not a thread, so
+//    /healthz is answered however many of them there are.
 //  - header deadline: the request line and headers must arrive within header_timeout_s
 //    of the request's first byte; then 408 request-timeout and the connection closed.
 //  - request deadline: the whole request (headers and body, chunked or not) within

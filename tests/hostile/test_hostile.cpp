@@ -454,14 +454,52 @@ TEST_F(Hostile, SlowlorisKeepsHealthzAnswering) {
     rss.finish();
 }
 
-// (a) A body that trickles in after prompt headers: 408 at the request deadline.
+// (a) Bodies that trickle in after prompt headers (R.U.D.Y.): 408 at the request
+// deadline. Small ones (up to 64 KiB) are gathered before a thread is given, so twice
+// as many as there are threads leave /healthz answering; a larger one is read, and cut
+// off, on a connection thread.
 TEST_F(Hostile, SlowBody) {
-    RawConn c(d().port());
-    c.send_all("POST /v1/skeletons HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 10000\r\n\r\n");
-    c.dribble(std::string(10000, ' '), 100);  // 1000 s at this rate
-    c.read_until_close(5000);
-    expect_problem_or_close(c, 408, "request-timeout");
-    EXPECT_FALSE(c.received().empty());
+    const double before = cutoffs(d(), "request_timeout");
+    const int n = 16;
+    std::vector<std::unique_ptr<RawConn>> conns(n);
+    std::atomic<int> finished{0};
+    std::vector<std::thread> slow;
+    for (int i = 0; i < n; ++i)
+        slow.emplace_back([&, i] {
+            conns[size_t(i)] = std::make_unique<RawConn>(d().port());
+            RawConn& c = *conns[size_t(i)];
+            c.send_all("POST /v1/skeletons HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                       "Content-Length: 10000\r\n\r\n");
+            c.dribble(std::string(150, ' '), 200);  // 30 s at most: ten times the deadline
+            c.read_until_close(5000);
+            ++finished;
+        });
+    std::this_thread::sleep_for(std::chrono::milliseconds(500));
+    {
+        auto c = d().client();
+        c->set_read_timeout(25);
+        auto h = c->Get("/healthz");
+        const int finished_then = finished.load();
+        ASSERT_TRUE(h) << "/healthz starved: " << httplib::to_string(h.error());
+        EXPECT_EQ(h->status, 200);
+        EXPECT_LT(finished_then, n);
+    }
+    for (auto& t : slow) t.join();
+    for (auto& c : conns) {
+        expect_problem_or_close(*c, 408, "request-timeout");
+        EXPECT_FALSE(c->received().empty());
+    }
+    EXPECT_GE(cutoffs(d(), "request_timeout"), before + n);
+    {  // 200 KiB declared: read on a connection thread, cut off there
+        RawConn c(d().port());
+        c.send_all("POST /v1/skeletons HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                   "Content-Length: 204800\r\n\r\n" + std::string(100000, ' '));
+        c.dribble(std::string(150, ' '), 200);
+        c.read_until_close(5000);
+        expect_problem_or_close(c, 408, "request-timeout");
+        EXPECT_FALSE(c.received().empty());
+    }
+    EXPECT_GE(cutoffs(d(), "request_timeout"), before + n + 1);
     EXPECT_EQ(metric_of(d(), "cambium_http_body_bytes_in_flight"), 0);
     expect_alive(d());
 }

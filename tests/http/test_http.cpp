@@ -606,13 +606,15 @@ TEST(Errors, OversizedBodiesLeaveTheConnectionSane) {
 TEST(Errors, BodiesInFlightAreBounded) {
     TempDir dir;
     Daemon d(dir.path(), {"--max-body-bytes", "1KiB"});  // bodies held at once: 4 KiB
-    // Four slow clients each announce 1000 bytes and send 10.
+    // Four slow clients each announce 1000 bytes and send 10 (with Expect: 100-continue,
+    // so that their bodies are read by handlers: a small body without it is gathered
+    // before any handler runs).
     std::vector<std::thread> slow;
     for (int i = 0; i < 4; ++i)
         slow.emplace_back([&] {
             raw_exchange(d.port(),
                          "POST /v1/skeletons HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
-                         "Content-Length: 1000\r\n\r\n{\"skeleton\"",
+                         "Content-Length: 1000\r\nExpect: 100-continue\r\n\r\n{\"skeleton\"",
                          1500);
         });
     ASSERT_TRUE(eventually([&] { return metric_of(d, "cambium_http_body_bytes_in_flight") == 4000; }));
