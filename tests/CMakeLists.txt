@@ -28,3 +28,7 @@ add_subdirectory(web)
 if(CAMBIUM_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
   add_subdirectory(bench)
 endif()
+
+# The hostile HTTP suite: a real cambiumd under attack (beside the layer list, so that
+# it merges with other layers' additions).
+add_subdirectory(hostile)

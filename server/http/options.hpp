@@ -24,11 +24,15 @@ struct ServiceOptions {
     // Network
     std::string host = "127.0.0.1";
     int port = 8080;                       // 0 = any free port (the bound one is printed)
-    unsigned http_threads = 64;            // connection threads (one per open connection)
+    unsigned http_threads = 64;            // connection threads (one per request being read or answered)
     double read_timeout_s = 30;            // per socket read while receiving a request
     double write_timeout_s = 30;           // per socket write while sending a response
     double keep_alive_timeout_s = 5;       // idle keep-alive connection lifetime
     unsigned keep_alive_max = 1000;        // requests per connection before it is closed
+    double header_timeout_s = 10;          // request line + headers, from the request's first byte
+    double request_timeout_s = 60;         // the whole request (headers + body), from its first byte
+    uint64_t max_header_bytes = 64 << 10;  // request line + headers
+    unsigned max_connections = 512;        // open connections (idle and slow ones included)
     std::vector<std::string> cors_origins; // allowed Origin values; "*" = any; empty = CORS off
 
     // Cache
