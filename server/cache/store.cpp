@@ -11,6 +11,7 @@
 #include <thread>
 #include <atomic>
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <ctime>
 #include <filesystem>
@@ -358,12 +359,16 @@ bool Store::write_disk(const std::string& key, const Entry& e, uint64_t* file_si
         bool ok = write_all(fd.fd, header.data(), header.size()) &&
                   write_all(fd.fd, e.bytes->data(), e.bytes->size()) && ::fsync(fd.fd) == 0;
         if (!ok) {
-            ::unlink(tmp.c_str());
+            const int err = errno;
+            ::unlink(tmp.c_str());  // no partial file is left behind
+            errno = err;
             return false;
         }
     }
     if (::rename(tmp.c_str(), path_of(key).c_str()) != 0) {
+        const int err = errno;
         ::unlink(tmp.c_str());
+        errno = err;
         return false;
     }
     fsync_dir(shard);
@@ -384,13 +389,18 @@ void Store::put_local(const std::string& key, const Entry& in) {
     }
     uint64_t file_size = 0;
     bool ok = write_disk(key, e, &file_size);
+    const int write_errno = errno;
     std::vector<std::string> victims;
     {
         std::lock_guard<std::mutex> lk(mu_);
-        if (!ok) {
-            ++st_.disk_write_errors;
-            return;
-        }
+        if (!ok) ++st_.disk_write_errors;
+    }
+    if (!ok) {
+        log_write_error(key, write_errno);
+        return;
+    }
+    {
+        std::lock_guard<std::mutex> lk(mu_);
         if (file_size > opt_.disk_bytes) return;
         disk_index_locked(key, file_size, &victims);
     }
@@ -552,14 +562,28 @@ Stats Store::stats() const {
     return s;
 }
 
-bool Store::writable() const {
+std::string Store::write_problem() const {
     const std::string probe = opt_.dir + "/" + temp_name(".probe");
     int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-    if (fd < 0) return false;
-    bool ok = write_all(fd, "ok", 2);
+    if (fd < 0) return std::strerror(errno);
+    // A block, as an entry would need: on a full disk creating the file can succeed.
+    const std::string block(4096, 'x');
+    int err = 0;
+    if (!write_all(fd, block.data(), block.size())) err = errno;
     ::close(fd);
     ::unlink(probe.c_str());
-    return ok;
+    return err ? std::strerror(err) : std::string();
+}
+
+void Store::log_write_error(const std::string& key, int err) {
+    const auto now = std::chrono::steady_clock::now();
+    {
+        std::lock_guard<std::mutex> lk(log_mu_);
+        if (last_write_log_.time_since_epoch().count() != 0 && now - last_write_log_ < std::chrono::seconds(10)) return;
+        last_write_log_ = now;
+    }
+    std::fprintf(stderr, "cambium cache: cannot write %s: %s (the entry is kept in memory only)\n",
+                 path_of(key).c_str(), std::strerror(err));
 }
 
 }  // namespace cambium::cache

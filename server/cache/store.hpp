@@ -12,11 +12,13 @@
 //
 // Contract: thread-safe. Keys that fail valid_key() are programming errors: get/put/
 // get_or_compute throw std::invalid_argument for them, and they never reach a path.
-// Disk write failures (full disk, permissions) are not thrown: the entry stays in memory
-// and Stats::disk_write_errors counts them. Disk accounting is per process: with two
+// Disk write failures (full disk, permissions) are not thrown: the entry stays in memory,
+// Stats::disk_write_errors counts them, a line on stderr names the error, and the temp
+// file is removed (no partial file is left). Disk accounting is per process: with two
 // processes on one folder each bounds what it knows of (files it wrote, found at startup
 // or read), and removals by the other are noticed on the next access.
 #pragma once
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <functional>
@@ -116,7 +118,10 @@ public:
     Entry get_or_compute(const std::string& key, const std::function<Entry()>& compute, bool* hit = nullptr);
 
     Stats stats() const;
-    bool writable() const;  // can create a file in dir now (for /readyz)
+    bool writable() const { return write_problem().empty(); }
+    // "" when a file can be created and written in dir now (for /readyz), else why not
+    // (strerror of the failing call: "Read-only file system", "No space left on device").
+    std::string write_problem() const;
 
     // The shared tier (set once, before the store is used by other threads).
     void set_remote(std::shared_ptr<RemoteTier> remote) { remote_ = std::move(remote); }
@@ -157,6 +162,12 @@ private:
     std::shared_ptr<RemoteTier> remote_;
     double remote_wait_s_ = 600;
     Entry compute_with_lease(const std::string& key, const std::function<Entry()>& compute, bool* hit);
+
+    // Disk write failures are logged (stderr) once per outage: the first, then one every
+    // 10 s while they go on, with the error.
+    std::mutex log_mu_;
+    std::chrono::steady_clock::time_point last_write_log_{};
+    void log_write_error(const std::string& key, int err);
 
     std::mutex flights_mu_;
     std::unordered_map<std::string, std::shared_ptr<Flight>> flights_;

@@ -224,6 +224,17 @@ const std::vector<Flag>& flags() {
         {"access-log", "BOOL", [](const ServiceOptions& o) { return std::string(o.access_log ? "true" : "false"); },
          "log one line per request on stderr",
          [](ServiceOptions& o, const std::string& v) { o.access_log = parse_bool(v); }},
+        {"supervise", "BOOL", [](const ServiceOptions& o) { return std::string(o.supervise ? "true" : "false"); },
+         "run as a supervisor that owns the socket and restarts a crashed or hung serving process "
+         "(--no-supervise = --supervise false: one process, for debugging)",
+         [](ServiceOptions& o, const std::string& v) { o.supervise = parse_bool(v); }},
+        {"watchdog-grace", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.watchdog_grace_s) + "s"; },
+         "a request's compute still running this long past the time budget makes the serving process "
+         "exit (status 70) to be restarted",
+         [](ServiceOptions& o, const std::string& v) { o.watchdog_grace_s = parse_seconds(v); }},
+        {"heartbeat-timeout", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.heartbeat_timeout_s) + "s"; },
+         "the supervisor SIGKILLs (and restarts) a serving process that has not heartbeated this long",
+         [](ServiceOptions& o, const std::string& v) { o.heartbeat_timeout_s = parse_seconds(v); }},
         {"debug-compute-delay-ms", "MS", [](const ServiceOptions& o) { return std::to_string(o.debug_compute_delay_ms); },
          "testing only: every compute sleeps this long first",
          [](ServiceOptions& o, const std::string& v) { o.debug_compute_delay_ms = unsigned(parse_count(v, 0, 3600000)); }},
@@ -297,6 +308,10 @@ ServiceOptions parse_options(int argc, const char* const* argv, const EnvLookup&
         std::string a = argv[i];
         if (a == "--help" || a == "-h") {
             o.help = true;
+            continue;
+        }
+        if (a == "--no-supervise") {
+            o.supervise = false;
             continue;
         }
         if (a == "--version") {

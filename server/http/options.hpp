@@ -65,6 +65,17 @@ struct ServiceOptions {
     uint64_t max_points = 100000;          // points per POST /v1/field
     double max_voxels = 1e9;               // estimated narrow-band voxels per mesh
 
+    // Process model (docs/operations.md): a supervisor process owns the listening socket
+    // and restarts the serving process when it crashes, hangs or stops heartbeating.
+    bool supervise = true;                 // --supervise false / --no-supervise: one process
+    double watchdog_grace_s = 60;          // a compute past time_budget + this: process restart
+    double heartbeat_timeout_s = 10;       // supervisor SIGKILLs a serving process this silent
+    // Set by cambiumd's main() in the serving process, not flags: the inherited listening
+    // socket (-1 = bind() makes one) and the supervisor's restart counts by reason.
+    int listen_fd = -1;
+    bool supervised = false;
+    uint64_t restarts_crash = 0, restarts_watchdog = 0, restarts_heartbeat = 0, restarts_exit = 0;
+
     bool access_log = false;               // one line per request on stderr
     unsigned debug_compute_delay_ms = 0;   // testing only: each compute sleeps first
 

@@ -1,6 +1,8 @@
 #include "http/service.hpp"
 
 #include <httplib.h>
+#include <sys/socket.h>
+#include <netinet/in.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -21,6 +23,7 @@
 #include "http/field_query.hpp"
 #include "http/json_body.hpp"
 #include "http/metrics.hpp"
+#include "http/watchdog.hpp"
 #include "http/worker_pool.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
@@ -285,6 +288,12 @@ double float_json(float v) {
 
 // ---------------------------------------------------------------------------------------
 
+// cpp-httplib's Server, able to serve a listening socket made elsewhere (the supervisor's,
+// inherited across fork): listen_after_bind() accepts on svr_sock_ whoever made it.
+struct AdoptingServer : httplib::Server {
+    void adopt(int fd) { svr_sock_ = fd; }
+};
+
 struct Service::Impl {
     // A compute of one key in flight; identical requests join it (single flight).
     struct MeshOutcome {
@@ -314,7 +323,9 @@ struct Service::Impl {
     std::unique_ptr<cache::Store> store;
     Metrics metrics;
     std::unique_ptr<WorkerPool> pool;
-    httplib::Server server;
+    AdoptingServer server;
+    ComputeWatch watch;  // request computes on the workers, for the watchdog
+    FaultHook fault;     // CAMBIUM_FAULT (tests only; inert unless set)
     std::vector<std::unique_ptr<Engine>> engines;  // one per OpenCL device; [0] answers requests
     std::atomic<const Engine*> engine{nullptr};     // engines[0] once every engine is up
     std::unique_ptr<batch::BatchManager> batches;   // set before `engine`
@@ -725,7 +736,8 @@ struct Service::Impl {
 
     void handle_readyz(Response& res) {
         const bool kernels = engine.load() != nullptr;
-        const bool writable = store->writable();
+        const std::string write_problem = store->write_problem();
+        const bool writable = write_problem.empty();
         const bool accepting = !stopping.load();
         json checks = {{"kernels", kernels}, {"cache_writable", writable}, {"accepting", accepting}};
         // Redis down is degraded service (local caches only), not unreadiness: reported, not failed.
@@ -740,7 +752,7 @@ struct Service::Impl {
         }
         std::string why;
         if (!kernels) why += engine_failed ? "the OpenCL engine failed to start; " : "the OpenCL kernels are being built; ";
-        if (!writable) why += "the cache folder " + store->options().dir + " is not writable; ";
+        if (!writable) why += "the cache folder " + store->options().dir + " is not writable (" + write_problem + "); ";
         if (!accepting) why += "the server is shutting down; ";
         json j = problem_json(problem(503, "not-ready", "Not ready", why.substr(0, why.size() - 2)), false);
         j["checks"] = checks;
@@ -771,7 +783,27 @@ struct Service::Impl {
         }
         res.status = 200;
         res.set_header("Cache-Control", "no-store");
-        res.set_content(metrics.render(store->stats(), g), "text/plain; version=0.0.4; charset=utf-8");
+        std::string text = metrics.render(store->stats(), g);
+        text += process_metrics();
+        res.set_content(std::move(text), "text/plain; version=0.0.4; charset=utf-8");
+    }
+
+    // The process model's series (docs/operations.md): restarts the supervisor made of
+    // the serving process before this one, by reason, and whether it is supervised.
+    std::string process_metrics() const {
+        std::string t =
+            "# HELP cambium_supervised 1 when this serving process runs under cambiumd's supervisor\n"
+            "# TYPE cambium_supervised gauge\n"
+            "cambium_supervised " + std::string(opt.supervised ? "1" : "0") + "\n"
+            "# HELP cambium_process_restarts_total Serving processes the supervisor restarted, by reason\n"
+            "# TYPE cambium_process_restarts_total counter\n";
+        const std::pair<const char*, uint64_t> reasons[] = {{"crash", opt.restarts_crash},
+                                                            {"watchdog", opt.restarts_watchdog},
+                                                            {"heartbeat", opt.restarts_heartbeat},
+                                                            {"exit", opt.restarts_exit}};
+        for (const auto& [r, n] : reasons)
+            t += std::string("cambium_process_restarts_total{reason=\"") + r + "\"} " + std::to_string(n) + "\n";
+        return t;
     }
 
     // An embedded document (proto/openapi.json, proto/spec-v1.schema.json).
@@ -1360,9 +1392,15 @@ struct Service::Impl {
             return;
         }
         try {
+            ComputeWatch::Scope watched(watch, std::string(format_name(fmt)) + " " + key);
             bool hit = false;
             out->entry = store->get_or_compute(
-                key, [&] { return compute_mesh(s, fmt, key, out->times); }, &hit);
+                key,
+                [&] {
+                    fault.in_compute();
+                    return compute_mesh(s, fmt, key, out->times);
+                },
+                &hit);
             out->computed = !hit;
         } catch (const Problem&) {
             out->error = std::current_exception();
@@ -1562,6 +1600,8 @@ struct Service::Impl {
             job.run = [this, task, spec, points] {
                 if (!task->abandoned.load()) {
                     try {
+                        ComputeWatch::Scope watched(watch, "field of " + std::to_string(points->size()) + " points");
+                        fault.in_compute();
                         if (opt.debug_compute_delay_ms)
                             std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
                         const Clock::time_point t0 = Clock::now();
@@ -1725,6 +1765,15 @@ Service::~Service() {
 
 int Service::bind() {
     Impl& m = *impl_;
+    if (m.opt.listen_fd >= 0) {  // the supervisor's socket, already bound and listening
+        sockaddr_storage a{};
+        socklen_t len = sizeof a;
+        if (::getsockname(m.opt.listen_fd, reinterpret_cast<sockaddr*>(&a), &len) != 0)
+            throw std::runtime_error("the inherited listening socket is not a socket");
+        m.server.adopt(m.opt.listen_fd);
+        return ntohs(a.ss_family == AF_INET6 ? reinterpret_cast<sockaddr_in6*>(&a)->sin6_port
+                                             : reinterpret_cast<sockaddr_in*>(&a)->sin_port);
+    }
     int port = m.opt.port;
     if (port == 0) {
         port = m.server.bind_to_any_port(m.opt.host);
@@ -1751,5 +1800,11 @@ int Service::serve() {
 }
 
 void Service::stop() { impl_->request_stop(); }
+
+std::string Service::overdue_compute() const {
+    return impl_->watch.overdue(impl_->opt.time_budget_s + impl_->opt.watchdog_grace_s);
+}
+
+bool Service::fault_stall_heartbeat() const { return impl_->fault.stall_heartbeat(); }
 
 }  // namespace cambium::http

@@ -17,6 +17,7 @@
 //    application/problem+json document.
 #pragma once
 #include <memory>
+#include <string>
 
 #include "http/options.hpp"
 
@@ -29,9 +30,17 @@ public:
     Service(const Service&) = delete;
     Service& operator=(const Service&) = delete;
 
+    // With opt.listen_fd >= 0 (a socket inherited from the supervisor) bind() adopts it
+    // and returns its port.
     int bind();
     int serve();
     void stop();
+
+    // The watchdog's check (thread-safe): "" while no request compute has run longer than
+    // time budget + watchdog grace, else which one has (http/watchdog.hpp).
+    std::string overdue_compute() const;
+    // CAMBIUM_FAULT=stall-heartbeat (a test hook): the process should stop heartbeating.
+    bool fault_stall_heartbeat() const;
 
 private:
     struct Impl;
