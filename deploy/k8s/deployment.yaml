@@ -31,6 +31,10 @@ spec:
       containers:
         - name: cambiumd
           image: cambium
+          # PID 1 is cambiumd's supervisor: it owns the socket and restarts a crashed or
+          # hung serving process inside the pod (the emptyDir caches survive); SIGTERM
+          # reaches it alone and is forwarded once (docs/operations.md, "Process model").
+          # The liveness probe covers what it cannot: the whole pod wedged.
           args: ["--listen", "0.0.0.0:8080"]
           ports:
             - containerPort: 8080

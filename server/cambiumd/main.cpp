@@ -13,9 +13,10 @@
 // its time budget + --watchdog-grace) or when it stops heartbeating for
 // --heartbeat-timeout (then the supervisor SIGKILLs it), with a backoff of 0.1 s doubling
 // to 5 s (reset after 30 s of service). SIGTERM/SIGINT are forwarded to the serving
-// process; its exit status (0 or 1) becomes the supervisor's. The serving process dies
-// with the supervisor (PR_SET_PDEATHSIG), so a SIGKILL of the supervisor leaves no orphan
-// holding the port. --no-supervise runs one process that serves (for debugging).
+// process; its exit status (0 or 1) becomes the supervisor's. The serving process is
+// this program exec'ed afresh (fork + exec, nothing but the two descriptors inherited) and
+// dies with the supervisor (PR_SET_PDEATHSIG), so a SIGKILL of the supervisor leaves no
+// orphan holding the port. --no-supervise runs one process that serves (for debugging).
 #include <fcntl.h>
 #include <netdb.h>
 #include <netinet/in.h>
@@ -38,15 +39,22 @@
 #include <memory>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "core/process_tuning.hpp"
 #include "http/options.hpp"
 #include "http/service.hpp"
 #include "http/watchdog.hpp"
 
+extern char** environ;
+
 namespace {
 
 using Clock = std::chrono::steady_clock;
+
+// Set by the supervisor for the serving process it starts: "LISTEN_FD:HEARTBEAT_FD:
+// CRASH:WATCHDOG:HEARTBEAT:EXIT" (the restart counts so far). Internal, not a flag.
+constexpr char kServingVar[] = "CAMBIUM_SERVING_PROCESS";
 
 std::string shown_host(const cambium::http::ServiceOptions& opt) {
     return opt.host.find(':') != std::string::npos ? "[" + opt.host + "]" : opt.host;
@@ -196,7 +204,7 @@ const char* signal_name(int sig) {
 }
 
 // The supervisor. Returns the process exit status (or, in a forked serving process, never).
-int supervise(cambium::http::ServiceOptions opt) {
+int supervise(cambium::http::ServiceOptions opt, char** argv) {
     int port = 0;
     std::string err;
     const int lfd = listen_socket(opt.host, opt.port, &port, &err);
@@ -204,9 +212,6 @@ int supervise(cambium::http::ServiceOptions opt) {
         std::fprintf(stderr, "cambiumd: %s\n", err.c_str());
         return 1;
     }
-    // The socket must survive into the serving process (fork without exec: CLOEXEC is
-    // harmless, but keep the contract obvious).
-    ::fcntl(lfd, F_SETFD, 0);
 
     sigset_t sigs, old;
     sigemptyset(&sigs);
@@ -232,24 +237,36 @@ int supervise(cambium::http::ServiceOptions opt) {
             std::fprintf(stderr, "cambiumd: pipe: %s\n", std::strerror(errno));
             return 1;
         }
+        // The serving process is this program again (fork + exec: a fresh process, no
+        // library state or threads copied from this one), told by one variable which
+        // descriptors it inherits and the restart counts so far. Built before fork: only
+        // async-signal-safe calls happen in the child.
+        std::vector<std::string> env_s;
+        for (char** e = environ; *e; ++e)
+            if (std::strncmp(*e, kServingVar, std::strlen(kServingVar)) != 0 || (*e)[std::strlen(kServingVar)] != '=')
+                env_s.push_back(*e);
+        env_s.push_back(std::string(kServingVar) + "=" + std::to_string(lfd) + ":" + std::to_string(hb[1]) + ":" +
+                        std::to_string(opt.restarts_crash) + ":" + std::to_string(opt.restarts_watchdog) + ":" +
+                        std::to_string(opt.restarts_heartbeat) + ":" + std::to_string(opt.restarts_exit));
+        std::vector<char*> envp;
+        for (std::string& e : env_s) envp.push_back(e.data());
+        envp.push_back(nullptr);
         const pid_t pid = ::fork();
         if (pid < 0) {
             std::fprintf(stderr, "cambiumd: fork: %s\n", std::strerror(errno));
             return 1;
         }
         if (pid == 0) {
-            ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // dies with the supervisor, whatever kills it
+            ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // dies with the supervisor, whatever kills it (kept by exec)
             if (::getppid() != self) ::_exit(1);
             // Its own process group: a terminal's Ctrl-C reaches the supervisor only, which
             // forwards it once (two SIGINTs would mean "exit at once").
             ::setpgid(0, 0);
-            ::close(sfd);
-            ::close(hb[0]);
-            ::fcntl(hb[1], F_SETFL, O_NONBLOCK);
+            ::fcntl(lfd, F_SETFD, 0);    // inherited across exec
+            ::fcntl(hb[1], F_SETFD, 0);
             sigprocmask(SIG_SETMASK, &old, nullptr);
-            opt.listen_fd = lfd;
-            opt.supervised = true;
-            std::exit(serve_process(opt, hb[1]));
+            ::execve("/proc/self/exe", argv, envp.data());
+            ::_exit(127);
         }
         ::close(hb[1]);
         const Clock::time_point born = Clock::now();
@@ -364,6 +381,26 @@ int main(int argc, char** argv) {
         std::printf("cambiumd %s\n", CAMBIUM_VERSION);
         return 0;
     }
+    // A serving process started by the supervisor (fds and restart counts in kServingVar).
+    if (const char* v = std::getenv(kServingVar)) {
+        int lfd = -1, hb = -1;
+        unsigned long long c = 0, w = 0, h = 0, x = 0;
+        if (std::sscanf(v, "%d:%d:%llu:%llu:%llu:%llu", &lfd, &hb, &c, &w, &h, &x) != 6 || lfd < 0 || hb < 0) {
+            std::fprintf(stderr, "cambiumd: bad %s=%s\n", kServingVar, v);
+            return 1;
+        }
+        ::unsetenv(kServingVar);
+        ::fcntl(lfd, F_SETFD, FD_CLOEXEC);
+        ::fcntl(hb, F_SETFD, FD_CLOEXEC);
+        ::fcntl(hb, F_SETFL, O_NONBLOCK);
+        opt.listen_fd = lfd;
+        opt.supervised = true;
+        opt.restarts_crash = c;
+        opt.restarts_watchdog = w;
+        opt.restarts_heartbeat = h;
+        opt.restarts_exit = x;
+        return serve_process(opt, hb);
+    }
     if (!opt.supervise) return serve_process(opt, -1);
-    return supervise(opt);
+    return supervise(opt, argv);
 }

@@ -1,0 +1,143 @@
+// Overload degrades gracefully (issue 13, part 3): a real cambiumd with one worker and a
+// short queue gets more concurrent computes than it may hold. The excess is refused at
+// once (503 problem+json with Retry-After) -- every refusal arrives before the first
+// accepted compute finishes -- while /healthz keeps answering 200. Ordering, not clocks:
+// each answer takes a ticket from one counter as it arrives.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "daemon.hpp"
+
+using json = nlohmann::json;
+using namespace cambium::test;
+
+namespace {
+
+struct Answer {
+    int status = 0;  // 0: no response
+    int ticket = -1;
+    std::string type, retry_after, body;
+};
+
+// Fires every spec at once (one thread and connection each) and returns the answers with
+// their arrival tickets; `health` collects the /healthz answers (status, ticket) polled
+// on another connection all the while.
+std::vector<Answer> fire(const Daemon& d, const std::vector<json>& specs, std::vector<std::pair<int, int>>* health) {
+    std::atomic<int> tickets{0};
+    std::atomic<int> left{int(specs.size())};
+    std::vector<Answer> out(specs.size());
+    std::mutex hmu;
+    std::thread poller([&] {
+        auto c = d.client();
+        while (left.load() > 0) {
+            auto r = c->Get("/healthz");
+            const int t = tickets.fetch_add(1);
+            std::lock_guard<std::mutex> lk(hmu);
+            health->push_back({r ? r->status : 0, t});
+            std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        }
+    });
+    std::atomic<int> ready{0};
+    std::vector<std::thread> threads;
+    for (size_t i = 0; i < specs.size(); ++i)
+        threads.emplace_back([&, i] {
+            auto c = d.client();
+            const std::string body = specs[i].dump();
+            ++ready;
+            while (ready.load() < int(specs.size())) std::this_thread::yield();  // all at once
+            auto r = c->Post("/v1/meshes", body, "application/json");
+            Answer& a = out[i];
+            a.ticket = tickets.fetch_add(1);
+            if (r) {
+                a.status = r->status;
+                a.retry_after = r->get_header_value("Retry-After");
+                a.body = r->body;
+                const json j = json::parse(r->body, nullptr, false);
+                if (j.is_object()) a.type = j.value("type", "");
+            }
+            --left;
+        });
+    for (auto& t : threads) t.join();
+    poller.join();
+    return out;
+}
+
+// One worker, one queue slot: of six distinct slow computes two are held (running and
+// queued), four are refused with queue_full at once.
+TEST(Overload, ExcessComputesAre503AtOnceWithRetryAfterWhileHealthStaysGreen) {
+    TempDir dir;
+    Daemon d(dir.path(), {"--workers", "1", "--queue", "1", "--max-waiting", "16", "--http-threads", "32",
+                          "--debug-compute-delay-ms", "2500"});
+    std::vector<json> specs;
+    for (int i = 0; i < 6; ++i) specs.push_back(two_branch(5.0 * i, 0.1));
+    std::vector<std::pair<int, int>> health;
+    const std::vector<Answer> got = fire(d, specs, &health);
+
+    int ok = 0, refused = 0, first_ok = 1 << 30, last_refused = -1;
+    for (const Answer& a : got) {
+        if (a.status == 200) {
+            ++ok;
+            first_ok = std::min(first_ok, a.ticket);
+        } else {
+            ASSERT_EQ(a.status, 503) << a.body;
+            ++refused;
+            last_refused = std::max(last_refused, a.ticket);
+            EXPECT_EQ(a.type, "https://cambium.dev/problems/overloaded") << a.body;
+            EXPECT_GE(std::atoi(a.retry_after.c_str()), 1) << "Retry-After: " << a.retry_after;
+        }
+    }
+    EXPECT_EQ(ok, 2);
+    EXPECT_EQ(refused, 4);
+    // At once: every refusal came before the first accepted compute finished.
+    EXPECT_LT(last_refused, first_ok);
+    // Health stayed green throughout, and answered while the computes were held.
+    ASSERT_FALSE(health.empty());
+    int during = 0;
+    for (const auto& [status, ticket] : health) {
+        EXPECT_EQ(status, 200) << "ticket " << ticket;
+        during += ticket > last_refused && ticket < first_ok;
+    }
+    EXPECT_GT(during, 0) << "no /healthz answer between the refusals and the first compute";
+    EXPECT_EQ(metric_of(d, "cambium_compute_rejected_total{reason=\"queue_full\"}"), 4);
+    EXPECT_EQ(metric_of(d, "cambium_cache_computes_total"), 2);
+    EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
+// Identical requests join one compute, but at most --max-waiting requests may wait: the
+// others are refused (too_many_waiting) at once.
+TEST(Overload, WaitersBeyondMaxWaitingAre503AtOnce) {
+    TempDir dir;
+    Daemon d(dir.path(), {"--workers", "1", "--max-waiting", "3", "--http-threads", "32", "--debug-compute-delay-ms",
+                          "2500"});
+    const std::vector<json> specs(7, two_branch(0, 0.1));
+    std::vector<std::pair<int, int>> health;
+    const std::vector<Answer> got = fire(d, specs, &health);
+    int ok = 0, refused = 0, first_ok = 1 << 30, last_refused = -1;
+    for (const Answer& a : got) {
+        if (a.status == 200) {
+            ++ok;
+            first_ok = std::min(first_ok, a.ticket);
+        } else {
+            ASSERT_EQ(a.status, 503) << a.body;
+            ++refused;
+            last_refused = std::max(last_refused, a.ticket);
+            EXPECT_EQ(a.type, "https://cambium.dev/problems/overloaded") << a.body;
+            EXPECT_GE(std::atoi(a.retry_after.c_str()), 1);
+        }
+    }
+    EXPECT_EQ(ok, 3);
+    EXPECT_EQ(refused, 4);
+    EXPECT_LT(last_refused, first_ok);
+    for (const auto& [status, ticket] : health) EXPECT_EQ(status, 200) << "ticket " << ticket;
+    EXPECT_EQ(metric_of(d, "cambium_compute_rejected_total{reason=\"too_many_waiting\"}"), 4);
+    EXPECT_EQ(metric_of(d, "cambium_cache_computes_total"), 1);
+    EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
+}  // namespace
