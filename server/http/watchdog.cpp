@@ -61,8 +61,12 @@ void FaultHook::in_compute() {
         fired_ = true;
     }
     if (kind_ == Kind::crash_kernel) {
-        std::fprintf(stderr, "cambiumd: test fault: crash-kernel: raising SIGSEGV in a compute\n");
-        ::raise(SIGSEGV);
+        std::fprintf(stderr, "cambiumd: test fault: crash-kernel: a null-pointer store in a compute\n");
+        // A real invalid access, not raise(): LLVM (loaded by PoCL) installs a SIGSEGV
+        // handler that cleans up and returns, so only a faulting instruction, executed
+        // again with the default action, ends the process as a kernel bug would.
+        volatile int* volatile p = nullptr;
+        *p = 1;
         return;
     }
     std::fprintf(stderr, "cambiumd: test fault: hang-kernel: this compute never returns\n");

@@ -12,7 +12,7 @@
 // FaultHook: a test hook, inert unless the environment variable CAMBIUM_FAULT is set
 // when the process starts (read once, in the constructor). Values:
 //   hang-kernel      the next request compute blocks forever (cannot be cancelled)
-//   crash-kernel     the next request compute raises SIGSEGV
+//   crash-kernel     the next request compute stores through a null pointer (SIGSEGV)
 //   stall-heartbeat  the process stops heartbeating to its supervisor once ready
 // The supervisor clears CAMBIUM_FAULT for the processes it restarts, so a fault fires in
 // the first serving process only. An unknown value is a start-up error.

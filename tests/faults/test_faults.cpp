@@ -8,7 +8,7 @@
 //    /readyz 503 naming the folder and the error, the asset still served from memory,
 //    the write failure counted, no partial file.
 //  * CAMBIUM_FAULT (the test hook): a compute that hangs past budget + grace, a compute
-//    that raises SIGSEGV, a serving process that stops heartbeating: the supervisor
+//    that crashes (SIGSEGV), a serving process that stops heartbeating: the supervisor
 //    restarts it, /healthz answers again, a later compute succeeds, the cache is intact,
 //    /metrics tells the restart and its reason; a batch resumes; SIGKILL of the supervisor
 //    leaves no serving process behind.
