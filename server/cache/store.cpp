@@ -19,6 +19,7 @@
 #include <stdexcept>
 #include <tuple>
 
+#include "core/cancel.hpp"
 #include "skeleton/skeleton.hpp"  // sha256_hex
 
 namespace cambium::cache {
@@ -443,9 +444,15 @@ Entry Store::get_or_compute(const std::string& key, const std::function<Entry()>
             std::lock_guard<std::mutex> lk(mu_);
             ++st_.waits;
         }
-        Entry e = fl->future.get();  // rethrows the leader's exception
-        if (hit) *hit = fl->hit;
-        return e;
+        try {
+            Entry e = fl->future.get();  // rethrows the leader's exception
+            if (hit) *hit = fl->hit;
+            return e;
+        } catch (const Cancelled&) {
+            // The leader's compute was cancelled (its requests ran out of time), not
+            // this caller's: lead a fresh flight (the cancelled one is gone already).
+            return get_or_compute(key, compute, hit);
+        }
     }
     auto finish = [&] {
         std::lock_guard<std::mutex> lk(flights_mu_);

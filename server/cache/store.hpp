@@ -112,7 +112,8 @@ public:
 
     // Single flight: the first caller for a key looks it up, else runs compute() (outside
     // any lock) and puts the result; concurrent callers for the same key wait and get the
-    // same Entry (or the same exception rethrown). Nothing is cached on exception, so a
+    // same Entry (or the same exception rethrown; but when the leader's compute threw
+    // cambium::Cancelled, a waiter runs its own compute instead). Nothing is cached on exception, so a
     // later call retries. *hit is set true when the entry came from a tier (for waiters:
     // when the leader's did), false when it was computed.
     Entry get_or_compute(const std::string& key, const std::function<Entry()>& compute, bool* hit = nullptr);

@@ -231,7 +231,7 @@ struct Engine::FlowUv {
 // coloured with the bark's background colour; bark vertices get uv (0, 0) when the surface
 // has texture coordinates). Per-vertex colours go out as COLOR_0 / Draco COLOR.
 void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, MeshResult& r,
-                      const FlowUv* flow_uv) const {
+                      const FlowUv* flow_uv, const CancelCheck& cancelled) const {
     bark::BarkParams bp;
     const double age = s.bark.age;
     if (!s.bark.type.empty())
@@ -252,6 +252,7 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     if (!fr) {
         flow::FlowParams fp = flow_params(s.flow);
         fp.trails = true;
+        fp.cancelled = cancelled;
         own = flow::simulate(*rt_, prog, sk, fp);
         r.tips_total = own.stats.tips_total;
         r.tips_reached = own.stats.tips_reached;
@@ -399,7 +400,9 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     MeshResult r;
     r.format = opt.format;
     r.times.parse_ms = parse_ms;
+    // Every stage boundary is also a cancellation point.
     auto report = [&](const char* stage, double f) {
+        throw_if_cancelled(opt.cancelled);
         if (opt.progress) opt.progress(stage, f);
     };
 
@@ -409,6 +412,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     r.key = key_of(sk, s, opt.format).key;
     r.internodes = sk.size();
     r.times.skeleton_ms = ms_since(t0);
+    throw_if_cancelled(opt.cancelled);
 
     t0 = clock_type::now();
     const model::FieldProgram prog = model::build(sk, s.model);
@@ -447,7 +451,9 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     if (opt.format == Format::flow) {
         report("flow", 0);
         t0 = clock_type::now();
-        const flow::FlowResult fr = flow::simulate(*rt_, prog, sk, flow_params(s.flow));
+        flow::FlowParams fp = flow_params(s.flow);
+        fp.cancelled = opt.cancelled;
+        const flow::FlowResult fr = flow::simulate(*rt_, prog, sk, fp);
         r.times.kernel_ms = fr.stats.kernel_seconds * 1e3;
         r.times.grid_ms = fr.stats.seconds * 1e3 - r.times.kernel_ms;  // host part of the flow
         r.tips_total = fr.stats.tips_total;
@@ -462,7 +468,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     }
 
     compute::EvalOptions eo;
-    if (opt.progress) eo.progress = [&](double f) { report("evaluate", f); };
+    if (opt.progress || opt.cancelled) eo.progress = [&](double f) { report("evaluate", f); };
     const compute::SparseField field = compute::evaluate(*rt_, prog, s.mesh.voxel_size, eo);
     r.times.index_ms = field.stats.index_ms;
     r.times.classify_ms = field.stats.classify_ms;
@@ -509,6 +515,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
         const auto tf = clock_type::now();
         flow::FlowParams fp = flow_params(s.flow);
         fp.trails = true;
+        fp.cancelled = opt.cancelled;
         flow_uv = std::make_unique<FlowUv>();
         flow_uv->result = flow::simulate(*rt_, prog, sk, fp);
         const flow::FlowResult& fr = flow_uv->result;
@@ -531,7 +538,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     if (s.bark.surface != "implicit") {
         report("bark", 0);
         const auto tb = clock_type::now();
-        add_bark(s, prog, sk, r, flow_uv.get());
+        add_bark(s, prog, sk, r, flow_uv.get(), opt.cancelled);
         r.times.normals_ms += ms_since(tb);  // reported with the mesh stage
     }
 

@@ -7,6 +7,7 @@
 // from several threads at once. run() throws cambium::Problem for caller faults (already
 // raised by spec::parse) and std::runtime_error for environment faults.
 #pragma once
+#include "core/cancel.hpp"
 #include <functional>
 #include <memory>
 #include <string>
@@ -87,6 +88,9 @@ struct MeshResult {
 struct RunOptions {
     Format format = Format::glb;
     std::function<void(const std::string& stage, double fraction)> progress;  // may be empty
+    // Polled between stages, brick chunks, LOD levels and flow steps: true -> run() throws
+    // cambium::Cancelled (core/cancel.hpp) and produces nothing. May be empty.
+    CancelCheck cancelled;
 };
 
 // The cache identity of a request, computed without any heavy work.
@@ -127,7 +131,7 @@ public:
 private:
     struct FlowUv;
     void add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, MeshResult& r,
-                  const FlowUv* flow_uv) const;
+                  const FlowUv* flow_uv, const CancelCheck& cancelled) const;
     void make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt, MeshResult& r,
                    const FlowUv* flow_uv, const std::function<void(const char*, double)>& report) const;
     RequestKey key_of(const Skeleton& sk, const spec::TreeSpec& spec, Format format) const;

@@ -270,6 +270,7 @@ class Simulation {
         std::vector<uint32_t> prev, next, seg, rows;
         size_t step = 0;
         while (!ps_.empty()) {
+            throw_if_cancelled(p_.cancelled);
             if (step >= p_.max_steps) {
                 res_.stats.step_limit_hit = true;
                 break;

@@ -117,6 +117,7 @@
 // std::runtime_error only for OpenCL failures. Thread safety: it makes its own queue and
 // kernels, so concurrent calls on one Runtime are fine.
 #pragma once
+#include "core/cancel.hpp"
 #include <array>
 #include <cstdint>
 #include <vector>
@@ -159,6 +160,7 @@ struct FlowParams {
                                     //   change of limb (relink_table1 without the pinch test)
     int trail_every = 5;            // a trail point every this many steps (and at birth and death)
     bool trails = true;             // false: statistics only
+    CancelCheck cancelled;          // polled every step: true -> throws Cancelled (not hashed)
 };
 
 struct TrailPoint {

@@ -308,6 +308,9 @@ struct Service::Impl {
         std::promise<OutcomePtr> promise;
         std::shared_future<OutcomePtr> future = promise.get_future().share();
         int waiters = 0;  // guarded by flights_mu
+        // Set when every waiter has given up (504): the compute stops at its next
+        // cancellation point (core/cancel.hpp) and frees its worker.
+        std::atomic<bool> cancel{false};
     };
     struct FieldTask {
         std::promise<void> done;
@@ -325,6 +328,7 @@ struct Service::Impl {
     std::unique_ptr<WorkerPool> pool;
     AdoptingServer server;
     ComputeWatch watch;  // request computes on the workers, for the watchdog
+    std::atomic<uint64_t> computes_cancelled{0};
     FaultHook fault;     // CAMBIUM_FAULT (tests only; inert unless set)
     std::vector<std::unique_ptr<Engine>> engines;  // one per OpenCL device; [0] answers requests
     std::atomic<const Engine*> engine{nullptr};     // engines[0] once every engine is up
@@ -797,6 +801,9 @@ struct Service::Impl {
             "cambium_supervised " + std::string(opt.supervised ? "1" : "0") + "\n"
             "# HELP cambium_process_restarts_total Serving processes the supervisor restarted, by reason\n"
             "# TYPE cambium_process_restarts_total counter\n";
+        t += "# HELP cambium_computes_cancelled_total Computes stopped because every request waiting for them ran out of time\n"
+             "# TYPE cambium_computes_cancelled_total counter\n"
+             "cambium_computes_cancelled_total " + std::to_string(computes_cancelled.load()) + "\n";
         const std::pair<const char*, uint64_t> reasons[] = {{"crash", opt.restarts_crash},
                                                             {"watchdog", opt.restarts_watchdog},
                                                             {"heartbeat", opt.restarts_heartbeat},
@@ -1318,12 +1325,12 @@ struct Service::Impl {
                 return nullptr;
             }
             auto it = flights.find(key);
-            if (it != flights.end()) {
+            if (it != flights.end() && !it->second->cancel.load()) {
                 flight = it->second;
                 metrics.count_join();
             } else {
                 flight = std::make_shared<MeshFlight>();
-                flights.emplace(key, flight);
+                flights[key] = flight;  // replaces a cancelled flight of the key
                 WorkerPool::Job job;
                 job.run = [this, flight, key, spec, fmt] { run_mesh(flight, key, *spec, fmt); };
                 job.cancel = [this, flight, key] { finish_mesh(flight, key, nullptr); };
@@ -1346,14 +1353,19 @@ struct Service::Impl {
         const std::future_status st = flight->future.wait_until(deadline());
         --waiting;
         if (st != std::future_status::ready) {
+            bool last = false;
             {
                 std::lock_guard<std::mutex> lk(flights_mu);
-                --flight->waiters;
+                // Nobody waits for it any more: the compute stops at its next stage, brick
+                // chunk or flow step. Under the lock: a request joins only a flight not
+                // cancelled (else it starts its own).
+                last = --flight->waiters == 0;
+                if (last) flight->cancel = true;
             }
             metrics.count_timeout();
             send_problem(res, problem(504, "time-budget-exceeded", "Time budget exceeded",
                                       "no answer within the time budget of " + fmt_ms(opt.time_budget_s) +
-                                          " s; the compute goes on and its result will be cached"),
+                                          (last ? " s; the compute is cancelled" : " s; the compute goes on for the other requests waiting for it")),
                          false);
             return nullptr;
         }
@@ -1398,12 +1410,16 @@ struct Service::Impl {
                 key,
                 [&] {
                     fault.in_compute();
-                    return compute_mesh(s, fmt, key, out->times);
+                    return compute_mesh(s, fmt, key, out->times, [flight] { return flight->cancel.load(); });
                 },
                 &hit);
             out->computed = !hit;
         } catch (const Problem&) {
             out->error = std::current_exception();
+        } catch (const Cancelled&) {
+            ++computes_cancelled;
+            std::fprintf(stderr, "cambiumd: compute of %s cancelled: every request for it ran out of time\n", key.c_str());
+            out->cancelled = true;
         } catch (const std::exception& e) {
             std::fprintf(stderr, "cambiumd: compute of %s failed: %s\n", key.c_str(), e.what());
             metrics.count_compute_failure();
@@ -1478,19 +1494,26 @@ struct Service::Impl {
                   {"step", step}}}};
     }
 
-    cache::Entry compute_mesh(const spec::TreeSpec& s, Format fmt, const std::string& key, StageTimes& times) {
-        return compute_mesh_on(*engine.load(), s, fmt, key, times);
+    cache::Entry compute_mesh(const spec::TreeSpec& s, Format fmt, const std::string& key, StageTimes& times,
+                              CancelCheck cancelled = {}) {
+        return compute_mesh_on(*engine.load(), s, fmt, key, times, std::move(cancelled));
     }
 
     // The cache entry of (s, fmt) made by `eng` (any device's engine), whose key is `key`.
     cache::Entry compute_mesh_on(const Engine& engine_d, const spec::TreeSpec& s, Format fmt, const std::string& key,
-                                 StageTimes& times) {
-        if (opt.debug_compute_delay_ms)
-            std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
+                                 StageTimes& times, CancelCheck cancelled = {}) {
+        if (opt.debug_compute_delay_ms) {  // a cancellable sleep (in 10 ms steps)
+            const Clock::time_point until = Clock::now() + std::chrono::milliseconds(opt.debug_compute_delay_ms);
+            while (Clock::now() < until) {
+                throw_if_cancelled(cancelled);
+                std::this_thread::sleep_for(std::min<Clock::duration>(std::chrono::milliseconds(10), until - Clock::now()));
+            }
+        }
         const Engine* eng = &engine_d;
         const Clock::time_point t0 = Clock::now();
         RunOptions ro;
         ro.format = fmt;
+        ro.cancelled = std::move(cancelled);
         MeshResult r = eng->run(s, ro);
         if (r.key != key)
             throw std::logic_error("engine key mismatch: key_for gave " + key + ", run gave " + r.key);

@@ -943,7 +943,9 @@ TEST(Compute, FullQueueAnswers503WithRetryAfterAndHealthStaysUp) {
     EXPECT_EQ(first["cache"], "miss");
 }
 
-TEST(Compute, PastTheTimeBudgetAnswers504AndTheResultIsStillCached) {
+// Past the budget, with nobody else waiting for it, the compute is cancelled (it stops at
+// its next cancellation point, here the test delay) and nothing is cached.
+TEST(Compute, PastTheTimeBudgetAnswers504AndTheComputeIsCancelled) {
     TempDir dir;
     Daemon d(dir.path(), {"--time-budget", "300ms", "--debug-compute-delay-ms", "1500"});
     expect_problem(post_json(d, "/v1/meshes", two_branch().dump()), 504, nullptr, "time-budget-exceeded");
@@ -951,10 +953,12 @@ TEST(Compute, PastTheTimeBudgetAnswers504AndTheResultIsStillCached) {
     json f = two_branch();
     f["points"] = {{0, 0, 1}};
     expect_problem(post_json(d, "/v1/field", f.dump()), 504, nullptr, "time-budget-exceeded");
-    ASSERT_TRUE(eventually([&] { return metric_of(d, "cambium_cache_computes_total") == 1; }));
+    ASSERT_TRUE(eventually([&] { return metric_of(d, "cambium_computes_cancelled_total") == 1; }));
     ASSERT_TRUE(eventually([&] { return metric_of(d, "cambium_compute_running") == 0; }));
+    EXPECT_EQ(metric_of(d, "cambium_cache_computes_total"), 1);
     const json m = mesh_ok(d, two_branch());
-    EXPECT_EQ(m["cache"], "hit");
+    EXPECT_EQ(m["cache"], "miss");
+    EXPECT_EQ(metric_of(d, "cambium_cache_computes_total"), 2);
 }
 
 TEST(Lifecycle, SigtermFinishesTheRequestInFlightThenExits0) {

@@ -140,4 +140,30 @@ TEST(Overload, WaitersBeyondMaxWaitingAre503AtOnce) {
     EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
+// Cooperative cancellation: a heavy compute past a small budget is answered 504 and
+// stops at its next stage or brick chunk, freeing the only worker: the next request is
+// served, and /metrics counts the cancel. Nothing of the heavy tree is cached.
+TEST(Overload, ComputePastItsBudgetIsCancelledAndFreesItsWorker) {
+    TempDir dir;
+    Daemon d(dir.path(), {"--workers", "1", "--queue", "0", "--time-budget", "500ms"});
+    auto r = d.client()->Post("/v1/meshes", two_branch(0, 0.002).dump(), "application/json");
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 504) << r->body;
+    EXPECT_NE(r->body.find("cancelled"), std::string::npos) << r->body;
+    // The worker comes back without the heavy tree finishing: cancelled, nothing cached.
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    while (metric_of(d, "cambium_computes_cancelled_total") != 1 && std::chrono::steady_clock::now() < until)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_EQ(metric_of(d, "cambium_computes_cancelled_total"), 1) << d.log();
+    EXPECT_EQ(metric_of(d, "cambium_compute_running"), 0);
+    EXPECT_EQ(metric_of(d, "cambium_cache_entries{tier=\"memory\"}"), 0);
+    EXPECT_NE(d.log().find("cancelled"), std::string::npos) << d.log();
+    // With --queue 0 a busy worker would refuse it: served, so the worker is free.
+    auto next = d.client()->Post("/v1/meshes", two_branch(5, 0.1).dump(), "application/json");
+    ASSERT_TRUE(next);
+    EXPECT_EQ(next->status, 200) << next->body;
+    EXPECT_EQ(metric_of(d, "cambium_process_restarts_total{reason=\"watchdog\"}"), 0);
+    EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
 }  // namespace
