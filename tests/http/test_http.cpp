@@ -956,8 +956,10 @@ TEST(Compute, PastTheTimeBudgetAnswers504AndTheComputeIsCancelled) {
     ASSERT_TRUE(eventually([&] { return metric_of(d, "cambium_computes_cancelled_total") == 1; }));
     ASSERT_TRUE(eventually([&] { return metric_of(d, "cambium_compute_running") == 0; }));
     EXPECT_EQ(metric_of(d, "cambium_cache_computes_total"), 1);
-    const json m = mesh_ok(d, two_branch());
-    EXPECT_EQ(m["cache"], "miss");
+    EXPECT_EQ(metric_of(d, "cambium_cache_entries{tier=\"memory\"}"), 0);  // nothing cached
+    // The next request for it computes again (and, at this budget, is cancelled again).
+    expect_problem(post_json(d, "/v1/meshes", two_branch().dump()), 504, nullptr, "time-budget-exceeded");
+    ASSERT_TRUE(eventually([&] { return metric_of(d, "cambium_computes_cancelled_total") == 2; }));
     EXPECT_EQ(metric_of(d, "cambium_cache_computes_total"), 2);
 }
 
