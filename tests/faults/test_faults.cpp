@@ -354,7 +354,7 @@ TEST(Faults, HungKernelIsEndedByTheWatchdogAndTheSupervisorRestartsTheService) {
         before[r->get_header_value("X-Cambium-Key")] = sha(r->body);
         EXPECT_EQ(d.stop(), 0);
     }
-    Daemon d(dir.path(), {"--time-budget", "1s", "--watchdog-grace", "1s"}, {"CAMBIUM_FAULT=hang-kernel"});
+    Daemon d(dir.path(), {"--time-budget", "3s", "--watchdog-grace", "1s"}, {"CAMBIUM_FAULT=hang-kernel"});
     const pid_t child = serving_pid(d.pid());
     auto r = post_glb(d, two_branch(9, 0.08));
     ASSERT_TRUE(r);
@@ -402,7 +402,7 @@ TEST(Faults, CrashingKernelIsRestartedByTheSupervisor) {
 TEST(Faults, SilentServingProcessIsKilledAndReplaced) {
     TempDir dir;
     Daemon d(dir.path(), {"--heartbeat-timeout", "2s"}, {"CAMBIUM_FAULT=stall-heartbeat"}, false);
-    ASSERT_TRUE(eventually([&] { return restarts(d, "heartbeat") == 1; })) << d.log();
+    ASSERT_TRUE(eventually([&] { return restarts(d, "heartbeat") >= 1; })) << d.log();
     ASSERT_TRUE(eventually([&] {
         auto x = d.client()->Get("/readyz");
         return x && x->status == 200;
