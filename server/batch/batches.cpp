@@ -418,9 +418,17 @@ void BatchManager::run_tree(const std::shared_ptr<Op>& op, size_t t, size_t devi
         }
         const RequestKey dk = engines_[device]->rekey(tree.key);
         bool hit = false;
+        // DELETE (or a failed tree) ends the operation: its running tree stops at the
+        // next cancellation point instead of finishing for nobody.
+        const CancelCheck ended = [this, op] {
+            std::lock_guard<std::mutex> lk(mu_);
+            return op->finished;
+        };
         cache::Entry e = store_.get_or_compute(
-            dk.key, [&] { return compute_(device, *tree.spec, dk); }, &hit);
+            dk.key, [&] { return compute_(device, *tree.spec, dk, ended); }, &hit);
         tree_done(op, t, dk.key, e.bytes ? e.bytes->size() : 0, hit, hit ? size_t(-1) : device);
+    } catch (const Cancelled&) {
+        std::fprintf(stderr, "cambiumd: batch %s: tree %zu stopped: the operation ended\n", op->id.c_str(), t);
     } catch (const Problem& p) {
         json details = json::array({{{"@type", "cambium.v1.TreeError"},
                                      {"tree", t},

@@ -30,6 +30,7 @@
 // Contract: thread-safe. submit() throws cambium::Problem for a bad request (422, pointer
 // into the batch) and Problem 503 "overloaded" when max_active operations are unfinished.
 #pragma once
+#include "core/cancel.hpp"
 #include <atomic>
 #include <condition_variable>
 #include <deque>
@@ -60,7 +61,10 @@ struct BatchOptions {
 
 // Makes the cache entry of one tree on one device (the service's mesh compute: engine run,
 // metadata). Throws Problem for a tree the engine refuses, std::exception otherwise.
-using ComputeFn = std::function<cache::Entry(size_t device, const spec::TreeSpec&, const RequestKey& key)>;
+// `cancelled` (may be empty) turns true when no operation wants the tree any more (its
+// operation was cancelled or failed): the compute may stop by throwing cambium::Cancelled.
+using ComputeFn = std::function<cache::Entry(size_t device, const spec::TreeSpec&, const RequestKey& key,
+                                             const CancelCheck& cancelled)>;
 
 struct BatchStats {
     uint64_t submitted = 0, succeeded = 0, failed = 0, cancelled = 0, resumed = 0, expired = 0;

@@ -399,7 +399,7 @@ void SharedBatches::run_item(const Item& item, std::shared_ptr<const ForestPlan>
             bool hit = bool(found);
             if (!found) {
                 const RequestKey dk = engines_[device]->rekey(tree.key);
-                found = store_.get_or_compute(dk.key, [&] { return compute_(device, *tree.spec, dk); }, &hit);
+                found = store_.get_or_compute(dk.key, [&] { return compute_(device, *tree.spec, dk, CancelCheck()); }, &hit);
                 key = dk.key;
             }
             record(item.op, item.tree, key, found->bytes ? found->bytes->size() : 0, hit, by, tree.instances);

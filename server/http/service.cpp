@@ -801,7 +801,7 @@ struct Service::Impl {
             "cambium_supervised " + std::string(opt.supervised ? "1" : "0") + "\n"
             "# HELP cambium_process_restarts_total Serving processes the supervisor restarted, by reason\n"
             "# TYPE cambium_process_restarts_total counter\n";
-        t += "# HELP cambium_computes_cancelled_total Computes stopped because every request waiting for them ran out of time\n"
+        t += "# HELP cambium_computes_cancelled_total Computes stopped: every request waiting for them ran out of time, or their batch was deleted\n"
              "# TYPE cambium_computes_cancelled_total counter\n"
              "cambium_computes_cancelled_total " + std::to_string(computes_cancelled.load()) + "\n";
         const std::pair<const char*, uint64_t> reasons[] = {{"crash", opt.restarts_crash},
@@ -1729,9 +1729,15 @@ struct Service::Impl {
             bo.limits.max_instances = size_t(opt.max_batch_instances);
             bo.limits.max_unique_trees = size_t(opt.max_batch_trees);
             batches = std::make_unique<batch::BatchManager>(
-                bo, *store, ptrs, [this](size_t d, const spec::TreeSpec& s, const RequestKey& k) {
+                bo, *store, ptrs,
+                [this](size_t d, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck& cancelled) {
                     StageTimes t;
-                    return compute_mesh_on(*engines[d], s, Format::glb, k.key, t);
+                    try {
+                        return compute_mesh_on(*engines[d], s, Format::glb, k.key, t, cancelled);
+                    } catch (const Cancelled&) {
+                        ++computes_cancelled;  // its batch operation ended (DELETE)
+                        throw;
+                    }
                 });
             const size_t resumed = batches->resume();
             if (redis) {
@@ -1742,7 +1748,7 @@ struct Service::Impl {
                 so.replica = redis->options().replica;
                 shared = std::make_unique<batch::SharedBatches>(
                     so, *store, redis, ptrs,
-                    [this](size_t d, const spec::TreeSpec& s, const RequestKey& k) {
+                    [this](size_t d, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck&) {
                         StageTimes t;
                         return compute_mesh_on(*engines[d], s, Format::glb, k.key, t);
                     },

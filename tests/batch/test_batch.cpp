@@ -315,7 +315,7 @@ struct FakeCompute {
     std::condition_variable cv;
     bool hold = false;
     std::atomic<int> calls{0};
-    cache::Entry operator()(size_t, const spec::TreeSpec& s, const RequestKey& k) {
+    cache::Entry operator()(size_t, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck&) {
         {
             std::unique_lock<std::mutex> lk(mu);
             cv.wait(lk, [&] { return !hold; });
@@ -524,7 +524,7 @@ TEST(Operations, ExpiredOperationsAreRemovedAtStart) {
 TEST(Operations, AFailingTreeFailsTheOperationWithItsPointer) {
     Dirs dirs;
     cache::Store store(store_opts(dirs.cache()));
-    BatchManager m(opts(dirs.ops()), store, {&engine()}, [](size_t, const spec::TreeSpec&, const RequestKey&) -> cache::Entry {
+    BatchManager m(opts(dirs.ops()), store, {&engine()}, [](size_t, const spec::TreeSpec&, const RequestKey&, const CancelCheck&) -> cache::Entry {
         throw Problem(422, "bark-too-large", "Bark too large", "too many", "/bark/max_triangles");
     });
     const json op = wait_done(m, id_of(m.submit({{"trees", {{{"spec", two_branch()}}}}})));

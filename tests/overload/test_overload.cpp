@@ -166,4 +166,44 @@ TEST(Overload, ComputePastItsBudgetIsCancelledAndFreesItsWorker) {
     EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
+// DELETE of a batch operation stops its running tree too (at its next cancellation point,
+// here the test delay), and the device takes the next batch.
+TEST(Overload, DeletingABatchCancelsItsRunningTree) {
+    TempDir dir;
+    Daemon d(dir.path(), {"--debug-compute-delay-ms", "2000"});
+    auto get_op = [&](const std::string& id) {
+        auto r = d.client()->Get(("/v1/operations/" + id).c_str());
+        return r && r->status == 200 ? json::parse(r->body) : json();
+    };
+    auto submit = [&](double dx) {
+        const json body = {{"trees", json::array({{{"spec", two_branch(dx, 0.1)}, {"position", {0, 0, 0}}}})}};
+        auto r = d.client()->Post("/v1/batches", body.dump(), "application/json");
+        EXPECT_TRUE(r && r->status == 202);
+        return r ? json::parse(r->body)["name"].get<std::string>().substr(11) : std::string();
+    };
+    const std::string id = submit(0);
+    // Its tree is running once the cache counted the compute.
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    while (metric_of(d, "cambium_cache_computes_total") != 1 && std::chrono::steady_clock::now() < until)
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    ASSERT_EQ(metric_of(d, "cambium_cache_computes_total"), 1);
+    auto del = d.client()->Delete(("/v1/operations/" + id).c_str());
+    ASSERT_TRUE(del && del->status == 200);
+    EXPECT_EQ(json::parse(del->body)["metadata"]["state"], "CANCELLED") << del->body;
+    while (metric_of(d, "cambium_computes_cancelled_total") != 1 && std::chrono::steady_clock::now() < until)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_EQ(metric_of(d, "cambium_computes_cancelled_total"), 1) << d.log();
+    EXPECT_NE(d.log().find("stopped: the operation ended"), std::string::npos) << d.log();
+    EXPECT_EQ(metric_of(d, "cambium_cache_entries{tier=\"memory\"}"), 0);  // nothing cached
+    const std::string next = submit(5);
+    json op;
+    while (std::chrono::steady_clock::now() < until) {
+        op = get_op(next);
+        if (op.is_object() && op["done"].get<bool>()) break;
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    EXPECT_EQ(op["metadata"]["state"], "SUCCEEDED") << op.dump();
+    EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
 }  // namespace
