@@ -67,7 +67,7 @@ Result run_batch(const std::vector<const Engine*>& engines, const json& forest, 
     bo.dir = (dir / "ops").string();
     Result res;
     {
-        batch::BatchManager m(bo, store, engines, [&](size_t d, const spec::TreeSpec& s, const RequestKey& k) {
+        batch::BatchManager m(bo, store, engines, [&](size_t d, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck&) {
             return make_entry(*engines[d], s, k);
         });
         const Clock::time_point t0 = Clock::now();
