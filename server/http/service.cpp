@@ -1,6 +1,8 @@
 #include "http/service.hpp"
 
 #include <httplib.h>
+#include <sys/socket.h>
+#include <netinet/in.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -22,6 +24,7 @@
 #include "http/guard.hpp"
 #include "http/json_body.hpp"
 #include "http/metrics.hpp"
+#include "http/watchdog.hpp"
 #include "http/web_ui.hpp"
 #include "http/worker_pool.hpp"
 #include "model/field_program.hpp"
@@ -287,6 +290,12 @@ double float_json(float v) {
 
 // ---------------------------------------------------------------------------------------
 
+// cpp-httplib's Server, able to serve a listening socket made elsewhere (the supervisor's,
+// inherited across fork): listen_after_bind() accepts on svr_sock_ whoever made it.
+struct AdoptingServer : GuardedServer {
+    void adopt(int fd) { svr_sock_ = fd; }
+};
+
 struct Service::Impl {
     // A compute of one key in flight; identical requests join it (single flight).
     struct MeshOutcome {
@@ -301,6 +310,9 @@ struct Service::Impl {
         std::promise<OutcomePtr> promise;
         std::shared_future<OutcomePtr> future = promise.get_future().share();
         int waiters = 0;  // guarded by flights_mu
+        // Set when every waiter has given up (504): the compute stops at its next
+        // cancellation point (core/cancel.hpp) and frees its worker.
+        std::atomic<bool> cancel{false};
     };
     struct FieldTask {
         std::promise<void> done;
@@ -316,7 +328,10 @@ struct Service::Impl {
     std::unique_ptr<cache::Store> store;
     Metrics metrics;
     std::unique_ptr<WorkerPool> pool;
-    GuardedServer server;  // cpp-httplib with arrival deadlines and a connection cap (guard.hpp)
+    AdoptingServer server;  // cpp-httplib with arrival deadlines and a connection cap (guard.hpp)
+    ComputeWatch watch;  // request computes on the workers, for the watchdog
+    std::atomic<uint64_t> computes_cancelled{0};
+    FaultHook fault;     // CAMBIUM_FAULT (tests only; inert unless set)
     std::vector<std::unique_ptr<Engine>> engines;  // one per OpenCL device; [0] answers requests
     std::atomic<const Engine*> engine{nullptr};     // engines[0] once every engine is up
     std::unique_ptr<batch::BatchManager> batches;   // set before `engine`
@@ -747,7 +762,8 @@ struct Service::Impl {
 
     void handle_readyz(Response& res) {
         const bool kernels = engine.load() != nullptr;
-        const bool writable = store->writable();
+        const std::string write_problem = store->write_problem();
+        const bool writable = write_problem.empty();
         const bool accepting = !stopping.load();
         json checks = {{"kernels", kernels}, {"cache_writable", writable}, {"accepting", accepting}};
         // Redis down is degraded service (local caches only), not unreadiness: reported, not failed.
@@ -762,7 +778,7 @@ struct Service::Impl {
         }
         std::string why;
         if (!kernels) why += engine_failed ? "the OpenCL engine failed to start; " : "the OpenCL kernels are being built; ";
-        if (!writable) why += "the cache folder " + store->options().dir + " is not writable; ";
+        if (!writable) why += "the cache folder " + store->options().dir + " is not writable (" + write_problem + "); ";
         if (!accepting) why += "the server is shutting down; ";
         json j = problem_json(problem(503, "not-ready", "Not ready", why.substr(0, why.size() - 2)), false);
         j["checks"] = checks;
@@ -793,7 +809,31 @@ struct Service::Impl {
         }
         res.status = 200;
         res.set_header("Cache-Control", "no-store");
-        res.set_content(metrics.render(store->stats(), g) + server.metrics_text(), "text/plain; version=0.0.4; charset=utf-8");
+        std::string text = metrics.render(store->stats(), g);
+        text += server.metrics_text();
+        text += process_metrics();
+        res.set_content(std::move(text), "text/plain; version=0.0.4; charset=utf-8");
+    }
+
+    // The process model's series (docs/operations.md): restarts the supervisor made of
+    // the serving process before this one, by reason, and whether it is supervised.
+    std::string process_metrics() const {
+        std::string t =
+            "# HELP cambium_supervised 1 when this serving process runs under cambiumd's supervisor\n"
+            "# TYPE cambium_supervised gauge\n"
+            "cambium_supervised " + std::string(opt.supervised ? "1" : "0") + "\n"
+            "# HELP cambium_process_restarts_total Serving processes the supervisor restarted, by reason\n"
+            "# TYPE cambium_process_restarts_total counter\n";
+        t += "# HELP cambium_computes_cancelled_total Computes stopped: every request waiting for them ran out of time, or their batch was deleted\n"
+             "# TYPE cambium_computes_cancelled_total counter\n"
+             "cambium_computes_cancelled_total " + std::to_string(computes_cancelled.load()) + "\n";
+        const std::pair<const char*, uint64_t> reasons[] = {{"crash", opt.restarts_crash},
+                                                            {"watchdog", opt.restarts_watchdog},
+                                                            {"heartbeat", opt.restarts_heartbeat},
+                                                            {"exit", opt.restarts_exit}};
+        for (const auto& [r, n] : reasons)
+            t += std::string("cambium_process_restarts_total{reason=\"") + r + "\"} " + std::to_string(n) + "\n";
+        return t;
     }
 
     // An embedded document (proto/openapi.json, proto/spec-v1.schema.json).
@@ -1345,12 +1385,12 @@ struct Service::Impl {
                 return nullptr;
             }
             auto it = flights.find(key);
-            if (it != flights.end()) {
+            if (it != flights.end() && !it->second->cancel.load()) {
                 flight = it->second;
                 metrics.count_join();
             } else {
                 flight = std::make_shared<MeshFlight>();
-                flights.emplace(key, flight);
+                flights[key] = flight;  // replaces a cancelled flight of the key
                 WorkerPool::Job job;
                 job.run = [this, flight, key, spec, fmt] { run_mesh(flight, key, *spec, fmt); };
                 job.cancel = [this, flight, key] { finish_mesh(flight, key, nullptr); };
@@ -1373,14 +1413,19 @@ struct Service::Impl {
         const std::future_status st = flight->future.wait_until(deadline());
         --waiting;
         if (st != std::future_status::ready) {
+            bool last = false;
             {
                 std::lock_guard<std::mutex> lk(flights_mu);
-                --flight->waiters;
+                // Nobody waits for it any more: the compute stops at its next stage, brick
+                // chunk or flow step. Under the lock: a request joins only a flight not
+                // cancelled (else it starts its own).
+                last = --flight->waiters == 0;
+                if (last) flight->cancel = true;
             }
             metrics.count_timeout();
             send_problem(res, problem(504, "time-budget-exceeded", "Time budget exceeded",
                                       "no answer within the time budget of " + fmt_ms(opt.time_budget_s) +
-                                          " s; the compute goes on and its result will be cached"),
+                                          (last ? " s; the compute is cancelled" : " s; the compute goes on for the other requests waiting for it")),
                          false);
             return nullptr;
         }
@@ -1419,12 +1464,22 @@ struct Service::Impl {
             return;
         }
         try {
+            ComputeWatch::Scope watched(watch, std::string(format_name(fmt)) + " " + key);
             bool hit = false;
             out->entry = store->get_or_compute(
-                key, [&] { return compute_mesh(s, fmt, key, out->times); }, &hit);
+                key,
+                [&] {
+                    fault.in_compute();
+                    return compute_mesh(s, fmt, key, out->times, [flight] { return flight->cancel.load(); });
+                },
+                &hit);
             out->computed = !hit;
         } catch (const Problem&) {
             out->error = std::current_exception();
+        } catch (const Cancelled&) {
+            ++computes_cancelled;
+            std::fprintf(stderr, "cambiumd: compute of %s cancelled: every request for it ran out of time\n", key.c_str());
+            out->cancelled = true;
         } catch (const std::exception& e) {
             std::fprintf(stderr, "cambiumd: compute of %s failed: %s\n", key.c_str(), e.what());
             metrics.count_compute_failure();
@@ -1499,19 +1554,26 @@ struct Service::Impl {
                   {"step", step}}}};
     }
 
-    cache::Entry compute_mesh(const spec::TreeSpec& s, Format fmt, const std::string& key, StageTimes& times) {
-        return compute_mesh_on(*engine.load(), s, fmt, key, times);
+    cache::Entry compute_mesh(const spec::TreeSpec& s, Format fmt, const std::string& key, StageTimes& times,
+                              CancelCheck cancelled = {}) {
+        return compute_mesh_on(*engine.load(), s, fmt, key, times, std::move(cancelled));
     }
 
     // The cache entry of (s, fmt) made by `eng` (any device's engine), whose key is `key`.
     cache::Entry compute_mesh_on(const Engine& engine_d, const spec::TreeSpec& s, Format fmt, const std::string& key,
-                                 StageTimes& times) {
-        if (opt.debug_compute_delay_ms)
-            std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
+                                 StageTimes& times, CancelCheck cancelled = {}) {
+        if (opt.debug_compute_delay_ms) {  // a cancellable sleep (in 10 ms steps)
+            const Clock::time_point until = Clock::now() + std::chrono::milliseconds(opt.debug_compute_delay_ms);
+            while (Clock::now() < until) {
+                throw_if_cancelled(cancelled);
+                std::this_thread::sleep_for(std::min<Clock::duration>(std::chrono::milliseconds(10), until - Clock::now()));
+            }
+        }
         const Engine* eng = &engine_d;
         const Clock::time_point t0 = Clock::now();
         RunOptions ro;
         ro.format = fmt;
+        ro.cancelled = std::move(cancelled);
         MeshResult r = eng->run(s, ro);
         if (r.key != key)
             throw std::logic_error("engine key mismatch: key_for gave " + key + ", run gave " + r.key);
@@ -1621,6 +1683,8 @@ struct Service::Impl {
             job.run = [this, task, spec, points] {
                 if (!task->abandoned.load()) {
                     try {
+                        ComputeWatch::Scope watched(watch, "field of " + std::to_string(points->size()) + " points");
+                        fault.in_compute();
                         if (opt.debug_compute_delay_ms)
                             std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
                         const Clock::time_point t0 = Clock::now();
@@ -1725,9 +1789,15 @@ struct Service::Impl {
             bo.limits.max_instances = size_t(opt.max_batch_instances);
             bo.limits.max_unique_trees = size_t(opt.max_batch_trees);
             batches = std::make_unique<batch::BatchManager>(
-                bo, *store, ptrs, [this](size_t d, const spec::TreeSpec& s, const RequestKey& k) {
+                bo, *store, ptrs,
+                [this](size_t d, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck& cancelled) {
                     StageTimes t;
-                    return compute_mesh_on(*engines[d], s, Format::glb, k.key, t);
+                    try {
+                        return compute_mesh_on(*engines[d], s, Format::glb, k.key, t, cancelled);
+                    } catch (const Cancelled&) {
+                        ++computes_cancelled;  // its batch operation ended (DELETE)
+                        throw;
+                    }
                 });
             const size_t resumed = batches->resume();
             if (redis) {
@@ -1738,7 +1808,7 @@ struct Service::Impl {
                 so.replica = redis->options().replica;
                 shared = std::make_unique<batch::SharedBatches>(
                     so, *store, redis, ptrs,
-                    [this](size_t d, const spec::TreeSpec& s, const RequestKey& k) {
+                    [this](size_t d, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck&) {
                         StageTimes t;
                         return compute_mesh_on(*engines[d], s, Format::glb, k.key, t);
                     },
@@ -1784,6 +1854,15 @@ Service::~Service() {
 
 int Service::bind() {
     Impl& m = *impl_;
+    if (m.opt.listen_fd >= 0) {  // the supervisor's socket, already bound and listening
+        sockaddr_storage a{};
+        socklen_t len = sizeof a;
+        if (::getsockname(m.opt.listen_fd, reinterpret_cast<sockaddr*>(&a), &len) != 0)
+            throw std::runtime_error("the inherited listening socket is not a socket");
+        m.server.adopt(m.opt.listen_fd);
+        return ntohs(a.ss_family == AF_INET6 ? reinterpret_cast<sockaddr_in6*>(&a)->sin6_port
+                                             : reinterpret_cast<sockaddr_in*>(&a)->sin_port);
+    }
     int port = m.opt.port;
     if (port == 0) {
         port = m.server.bind_to_any_port(m.opt.host);
@@ -1810,5 +1889,11 @@ int Service::serve() {
 }
 
 void Service::stop() { impl_->request_stop(); }
+
+std::string Service::overdue_compute() const {
+    return impl_->watch.overdue(impl_->opt.time_budget_s + impl_->opt.watchdog_grace_s);
+}
+
+bool Service::fault_stall_heartbeat() const { return impl_->fault.stall_heartbeat(); }
 
 }  // namespace cambium::http
