@@ -12,6 +12,27 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(CAMBIUM_BUILD_TESTS "Build the test suite" ON)
 option(CAMBIUM_BUILD_BENCH "Build the benchmark (tests/bench)" ON)
+# A separate clang build of the parsing layers and the libFuzzer targets only
+# (tests/fuzz; docs/security.md): configure with -DCMAKE_CXX_COMPILER=clang++
+# -DCMAKE_C_COMPILER=clang -DCAMBIUM_FUZZ=ON in a build dir of its own.
+option(CAMBIUM_FUZZ "Build only the libFuzzer targets with ASan + UBSan (clang)" OFF)
+
+if(CAMBIUM_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "CAMBIUM_FUZZ=ON needs clang (-DCMAKE_CXX_COMPILER=clang++ -DCMAKE_C_COMPILER=clang)")
+  endif()
+  find_package(Threads REQUIRED)
+  find_package(Python3 REQUIRED COMPONENTS Interpreter)
+  find_package(nlohmann_json 3.11 CONFIG REQUIRED)
+  find_package(OpenSSL 3 REQUIRED)
+  add_compile_options(-Wall -Wextra -Wno-unused-parameter -g -fno-omit-frame-pointer -UNDEBUG
+                      -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined)
+  set(CAMBIUM_FUZZ_LINK -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined)
+  set(CAMBIUM_LAYERS lsystem species spec skeleton)
+  add_subdirectory(server)
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
 
 find_package(Threads REQUIRED)
 find_package(Python3 REQUIRED COMPONENTS Interpreter)

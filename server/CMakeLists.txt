@@ -6,7 +6,10 @@ add_library(cambium_core INTERFACE)
 target_include_directories(cambium_core INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cambium_core INTERFACE nlohmann_json::nlohmann_json)
 
-foreach(layer lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache batch http cambiumd)
+if(NOT CAMBIUM_LAYERS)  # CAMBIUM_FUZZ builds only the parsing layers
+  set(CAMBIUM_LAYERS lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache batch http cambiumd)
+endif()
+foreach(layer ${CAMBIUM_LAYERS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)
     add_subdirectory(${layer})
   endif()

@@ -1,0 +1,48 @@
+// Replays files through a fuzz target without libFuzzer (the g++ test build): every
+// regular file under the given files or directories (recursively, in sorted order) is
+// passed to LLVMFuzzerTestOneInput once. A finding aborts (the targets call
+// std::abort on a broken invariant; a crash is a crash), so the exit status tells.
+#include <algorithm>
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <string>
+#include <vector>
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size);
+
+int main(int argc, char** argv) {
+    namespace fs = std::filesystem;
+    std::vector<fs::path> files;
+    for (int i = 1; i < argc; ++i) {
+        const fs::path p(argv[i]);
+        if (fs::is_directory(p)) {
+            for (const auto& e : fs::recursive_directory_iterator(p))
+                if (e.is_regular_file()) files.push_back(e.path());
+        } else if (fs::is_regular_file(p)) {
+            files.push_back(p);
+        } else {
+            std::fprintf(stderr, "replay: %s: no such file or directory\n", argv[i]);
+            return 2;
+        }
+    }
+    std::sort(files.begin(), files.end());
+    if (files.empty()) {
+        std::fprintf(stderr, "replay: no input files\n");
+        return 2;
+    }
+    for (const auto& f : files) {
+        std::ifstream in(f, std::ios::binary);
+        const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+        if (!in.good() && !in.eof()) {
+            std::fprintf(stderr, "replay: cannot read %s\n", f.c_str());
+            return 2;
+        }
+        std::fprintf(stderr, "replay: %s (%zu bytes)\n", f.c_str(), bytes.size());
+        LLVMFuzzerTestOneInput(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size());
+    }
+    std::printf("replay: %zu inputs, no finding\n", files.size());
+    return 0;
+}
