@@ -16,6 +16,7 @@ namespace {
 
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
 constexpr int kMaxNesting = 200;      // expression / parenthesis nesting
+constexpr int kMaxHeight = 1000;      // operations on the longest root-to-leaf path (eval recurses on it)
 constexpr std::size_t kMaxText = 1 << 20;  // longest text accepted anywhere
 
 [[noreturn]] void invalid(const std::string& detail, const std::string& pointer) {
@@ -77,8 +78,14 @@ private:
         return false;
     }
     int add(Expr::Op op, int a = -1, int b = -1, double v = 0, std::uint8_t fn = 0) {
+        // A chain of binary operators ("1+1+...+1") nests no parenthesis but builds a tree
+        // as deep as it is long, and eval_node recurses on that depth: bound it here.
+        const int h = 1 + std::max(a >= 0 ? height_[static_cast<std::size_t>(a)] : 0,
+                                   b >= 0 ? height_[static_cast<std::size_t>(b)] : 0);
+        if (h > kMaxHeight) fail("expression too deep (more than " + std::to_string(kMaxHeight) + " nested operations)");
         Expr::Node n; n.op = op; n.a = a; n.b = b; n.value = v; n.fn = fn;
         nodes_.push_back(n);
+        height_.push_back(h);
         return static_cast<int>(nodes_.size()) - 1;
     }
     struct Depth {
@@ -212,6 +219,7 @@ private:
     const std::vector<std::string>& globals_;
     const std::string& pointer_;
     std::vector<Expr::Node>& nodes_;
+    std::vector<int> height_;  // per node: 1 + the height of its deeper child
     std::size_t pos_ = 0;
     int depth_ = 0;
 };

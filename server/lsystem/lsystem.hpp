@@ -34,7 +34,10 @@
 //   -2^2 = -4), unary - + !, parentheses, < <= > >= == != (1 or 0), && || (short-circuit),
 //   and the functions sqrt exp log sin cos tan asin acos atan abs floor ceil (one
 //   argument) and min max (two arguments). Trigonometry is in degrees. Any non-finite
-//   intermediate or final value is an error, as is division by zero.
+//   intermediate or final value is an error, as is division by zero. At most 200 nested
+//   parentheses / unary operators, and at most 1000 operations on any root-to-leaf path
+//   of the expression tree (a chain "1+1+...+1" is as deep as it is long; evaluation
+//   recurses on that depth), else invalid-lsystem.
 // Production, text form:
 //     [lc <] pred [> rc] [: condition] -> successor [: probability]
 //   e.g. "A(x,y) : y <= 3 -> A(x*2,x+y)", "b < a -> b", "F -> F[+F]F : 0.33".

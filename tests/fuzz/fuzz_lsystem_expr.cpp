@@ -36,7 +36,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
             try {
                 e2 = Expr::parse(w, kFormals, kGlobals, "/lsystem/axiom");
             } catch (const Problem& p) {
-                FUZZ_CHECK(p.detail.find("nested too deeply") != std::string::npos ||
+                FUZZ_CHECK(p.detail.find("nested too deeply") != std::string::npos || p.detail.find("too deep") != std::string::npos ||
                                p.detail.find("too long") != std::string::npos,
                            "'%.200s' parses, '%.200s' does not: %s", text.c_str(), w.c_str(), p.what());
                 continue;

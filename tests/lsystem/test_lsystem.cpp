@@ -115,6 +115,18 @@ TEST(Expr, Errors) {
     expect_problem([&] { evaluate(deep, {}, ptr); }, "invalid-lsystem", "nested too deeply", ptr);
     const std::string negs = std::string(100000, '-') + "1";
     expect_problem([&] { evaluate(negs, {}, ptr); }, "invalid-lsystem", "nested too deeply", ptr);
+    // So is a long operator chain, which nests no parenthesis but builds a tree as deep as
+    // it is long (found by fuzz_lsystem_expr: 200,000 terms overflowed the stack in eval).
+    auto chain = [](int terms, const char* op) {
+        std::string s = "1";
+        for (int i = 1; i < terms; ++i) s += op + std::string("1");
+        return s;
+    };
+    EXPECT_EQ(evaluate(chain(1000, "+"), {}, ptr), 1000);
+    EXPECT_EQ(evaluate(chain(1000, "*"), {}, ptr), 1);
+    expect_problem([&] { evaluate(chain(1001, "+"), {}, ptr); }, "invalid-lsystem", "too deep", ptr);
+    expect_problem([&] { evaluate(chain(200000, "-"), {}, ptr); }, "invalid-lsystem", "too deep", ptr);
+    expect_problem([&] { evaluate(chain(200000, "&&"), {}, ptr); }, "invalid-lsystem", "too deep", ptr);
 }
 
 // ---------------------------------------------------------------------------------------
