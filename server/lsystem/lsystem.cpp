@@ -9,6 +9,7 @@
 #include <set>
 
 #include "core/problem.hpp"
+#include "core/utf8.hpp"
 
 namespace cambium::lsystem {
 
@@ -19,11 +20,13 @@ constexpr int kMaxNesting = 200;      // expression / parenthesis nesting
 constexpr int kMaxHeight = 1000;      // operations on the longest root-to-leaf path (eval recurses on it)
 constexpr std::size_t kMaxText = 1 << 20;  // longest text accepted anywhere
 
+// Details quote the caller's text (clipped to 200 bytes, possibly inside a UTF-8
+// sequence): sanitized so that the problem document always serializes.
 [[noreturn]] void invalid(const std::string& detail, const std::string& pointer) {
-    throw Problem(422, "invalid-lsystem", "Invalid L-system", detail, pointer);
+    throw Problem(422, "invalid-lsystem", "Invalid L-system", sanitize_utf8(detail), sanitize_utf8(pointer));
 }
 [[noreturn]] void limit(const std::string& detail, const std::string& pointer) {
-    throw Problem(422, "limit-exceeded", "Limit exceeded", detail, pointer);
+    throw Problem(422, "limit-exceeded", "Limit exceeded", sanitize_utf8(detail), sanitize_utf8(pointer));
 }
 
 std::string quote(std::string_view s) {

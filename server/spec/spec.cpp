@@ -5,6 +5,7 @@
 #include "lsystem/lsystem.hpp"
 #include "lsystem/turtle.hpp"
 #include "species/species.hpp"
+#include "core/utf8.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -23,43 +24,9 @@ using nlohmann::json;
 
 constexpr size_t kMaxDetailBytes = 600;
 
-// Replaces invalid UTF-8 sequences by U+FFFD so that details and pointers always
-// serialize as JSON (in-process callers may hand us keys that were never validated).
-std::string sanitize_utf8(std::string_view s) {
-    std::string out;
-    out.reserve(s.size());
-    const auto* p = reinterpret_cast<const unsigned char*>(s.data());
-    const size_t n = s.size();
-    size_t i = 0;
-    while (i < n) {
-        unsigned char c = p[i];
-        size_t len = 0;
-        uint32_t cp = 0;
-        if (c < 0x80) { out.push_back(char(c)); ++i; continue; }
-        if ((c & 0xE0) == 0xC0) { len = 2; cp = c & 0x1F; }
-        else if ((c & 0xF0) == 0xE0) { len = 3; cp = c & 0x0F; }
-        else if ((c & 0xF8) == 0xF0) { len = 4; cp = c & 0x07; }
-        bool ok = len != 0 && i + len <= n;
-        for (size_t k = 1; ok && k < len; ++k) {
-            if ((p[i + k] & 0xC0) != 0x80) ok = false;
-            else cp = (cp << 6) | (p[i + k] & 0x3F);
-        }
-        if (ok) {
-            // Reject overlong forms, surrogates and values beyond U+10FFFF.
-            if ((len == 2 && cp < 0x80) || (len == 3 && cp < 0x800) || (len == 4 && cp < 0x10000) ||
-                (cp >= 0xD800 && cp <= 0xDFFF) || cp > 0x10FFFF)
-                ok = false;
-        }
-        if (ok) {
-            out.append(s.substr(i, len));
-            i += len;
-        } else {
-            out += "\xEF\xBF\xBD";
-            ++i;
-        }
-    }
-    return out;
-}
+// Details and pointers always serialize as JSON (in-process callers may hand us keys
+// that were never validated): invalid UTF-8 becomes U+FFFD (core/utf8.hpp).
+std::string sanitize_utf8(std::string_view s) { return cambium::sanitize_utf8(s); }
 
 std::string clip(std::string_view s, size_t max = 80) {
     if (s.size() <= max) return std::string(s);

@@ -5,6 +5,8 @@
 #include <cstdio>
 #include <functional>
 
+#include <nlohmann/json.hpp>
+
 #include "core/problem.hpp"
 #include "lsystem/lsystem.hpp"
 #include "expect_problem.hpp"
@@ -127,6 +129,29 @@ TEST(Expr, Errors) {
     expect_problem([&] { evaluate(chain(1001, "+"), {}, ptr); }, "invalid-lsystem", "too deep", ptr);
     expect_problem([&] { evaluate(chain(200000, "-"), {}, ptr); }, "invalid-lsystem", "too deep", ptr);
     expect_problem([&] { evaluate(chain(200000, "&&"), {}, ptr); }, "invalid-lsystem", "too deep", ptr);
+}
+
+// Details quote the caller's text; they must stay valid UTF-8 (the problem document is
+// JSON, and nlohmann's dump() throws on invalid UTF-8), also where a quote is clipped
+// inside a multi-byte character (found by fuzz_lsystem / fuzz_lsystem_expr).
+TEST(Expressions, ProblemDetailsAreValidUtf8) {
+    auto detail_of = [](const std::function<void()>& f) {
+        try {
+            f();
+        } catch (const Problem& p) {
+            return p.detail;
+        }
+        ADD_FAILURE() << "no Problem thrown";
+        return std::string();
+    };
+    const std::string bad_byte = detail_of([] { parse_module_string("F\xa4", {}, "/lsystem/axiom"); });
+    EXPECT_NE(bad_byte.find("\xEF\xBF\xBD"), std::string::npos) << bad_byte;  // U+FFFD for the stray byte
+    EXPECT_NO_THROW((void)nlohmann::json(bad_byte).dump());
+    const std::string expr = detail_of([] { evaluate("l*a\xff\xff", {{"l", 1}, {"a", 2}}); });
+    EXPECT_NO_THROW((void)nlohmann::json(expr).dump()) << expr;
+    // 199 ASCII bytes, then a two-byte character that the 200-byte quote cuts in half.
+    const std::string clipped = detail_of([] { parse_module_string(std::string(199, 'A') + "\xc3\xa9(", {}, "/lsystem/axiom"); });
+    EXPECT_NO_THROW((void)nlohmann::json(clipped).dump()) << clipped;
 }
 
 // ---------------------------------------------------------------------------------------
