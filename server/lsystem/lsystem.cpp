@@ -590,7 +590,9 @@ namespace {
 
 class Matcher {
 public:
-    Matcher(const LSystem& sys, const ModuleString& s) : sys_(sys), s_(s) {
+    // Every production tried, context module visited and condition node evaluated adds
+    // to `ops` (the caller checks it against Limits::max_operations).
+    Matcher(const LSystem& sys, const ModuleString& s, std::uint64_t& ops) : sys_(sys), s_(s), ops_(ops) {
         bool need = false;
         for (const auto& p : sys.productions) need = need || !p.left.empty() || !p.right.empty();
         if (!need) return;
@@ -609,11 +611,15 @@ public:
     // Binds the formals into `vals` (size formal_count) if production `p` matches at `i`.
     bool matches(const Production& p, std::size_t i, double* vals) const {
         const Module& m = s_[i];
+        ++ops_;
         if (m.symbol != p.pred.symbol || static_cast<int>(m.params.size()) != p.pred.arity) return false;
         if (!p.left.empty() && !match_left(p, i, vals)) return false;
         if (!p.right.empty() && !match_right(p, i, vals)) return false;
         for (int k = 0; k < p.pred.arity; ++k) vals[p.pred.first_slot + k] = m.params[k];
-        if (p.condition && p.condition->eval(vals, sys_.global_values.data()) == 0) return false;
+        if (p.condition) {
+            ops_ += p.condition->size();
+            if (p.condition->eval(vals, sys_.global_values.data()) == 0) return false;
+        }
         return true;
     }
 
@@ -630,6 +636,7 @@ private:
         std::size_t j = i;  // candidate is j-1
         for (std::size_t k = p.left.size(); k-- > 0;) {
             for (;;) {
+                ++ops_;
                 if (j == 0) return false;
                 const Module& m = s_[j - 1];
                 if (m.symbol == ']') { j = match_[j - 1]; continue; }  // skip the sibling branch
@@ -650,6 +657,7 @@ private:
         for (const Pattern& pat : p.right) {
             if (pat.symbol == ']') {  // skip the rest of this branch, consume its ']'
                 for (;;) {
+                    ++ops_;
                     if (j >= n) return false;
                     if (s_[j].symbol == '[') { j = match_[j] + 1; continue; }
                     if (s_[j].symbol == ']') { ++j; break; }
@@ -657,14 +665,15 @@ private:
                 }
                 continue;
             }
-            while (j < n && ignored(s_[j].symbol)) ++j;
+            while (j < n && ignored(s_[j].symbol)) ++j, ++ops_;
             if (pat.symbol == '[') {
                 if (j >= n || s_[j].symbol != '[') return false;
                 ++j;
                 continue;
             }
             for (;;) {
-                while (j < n && ignored(s_[j].symbol)) ++j;
+                ++ops_;
+                while (j < n && ignored(s_[j].symbol)) ++j, ++ops_;
                 if (j < n && s_[j].symbol == '[') { j = match_[j] + 1; continue; }
                 break;
             }
@@ -677,6 +686,7 @@ private:
 
     const LSystem& sys_;
     const ModuleString& s_;
+    std::uint64_t& ops_;
     std::vector<std::size_t> match_;
 };
 
@@ -692,10 +702,23 @@ void check_depth(const ModuleString& s, const Limits& limits, const std::string&
 }  // namespace
 
 ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
-                  const std::string& limit_pointer) {
-    const Matcher matcher(sys, s);
+                  const std::string& limit_pointer, std::uint64_t* operations) {
+    std::uint64_t own = 0;
+    std::uint64_t& ops = operations ? *operations : own;
+    auto check_ops = [&] {
+        if (ops > limits.max_operations)
+            limit("the derivation would exceed max_operations " + std::to_string(limits.max_operations) +
+                      " (productions tried, context modules visited, expression nodes evaluated)",
+                  limit_pointer);
+    };
+    const Matcher matcher(sys, s, ops);
     int max_formals = 0;
     for (const auto& p : sys.productions) max_formals = std::max(max_formals, p.formal_count);
+    // Expression nodes of each production's successor parameters: pass 2's work per use.
+    std::vector<std::uint64_t> successor_ops(sys.productions.size(), 0);
+    for (std::size_t k = 0; k < sys.productions.size(); ++k)
+        for (const auto& sm : sys.productions[k].successor)
+            for (const auto& e : sm.params) successor_ops[k] += e.size();
 
     // Pass 1: choose a production per module, bind its formals, predict the length.
     std::vector<int> choice(s.size(), -1);
@@ -709,7 +732,9 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
     for (std::size_t i = 0; i < s.size(); ++i) {
         int chosen = -1;
         for (std::size_t k = 0; k < sys.productions.size(); ++k) {
-            if (!matcher.matches(sys.productions[k], i, vals.data())) continue;
+            const bool m = matcher.matches(sys.productions[k], i, vals.data());
+            check_ops();  // per production tried: one module's scans stay O(string length)
+            if (!m) continue;
             chosen = static_cast<int>(k);
             break;
         }
@@ -720,8 +745,9 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
             for (std::size_t k = static_cast<std::size_t>(chosen); k < sys.productions.size(); ++k) {
                 const auto& p = sys.productions[k];
                 if (!p.probability) continue;
-                if (k != static_cast<std::size_t>(chosen) && !matcher.matches(p, i, vals.data())) continue;
+                if (k != static_cast<std::size_t>(chosen) && !matcher.matches(p, i, vals.data())) { check_ops(); continue; }
                 if (k == static_cast<std::size_t>(chosen)) matcher.matches(p, i, vals.data());
+                check_ops();
                 total += *p.probability;
                 candidates.push_back(static_cast<int>(k));
                 candidate_vals.insert(candidate_vals.end(), vals.begin(), vals.begin() + static_cast<std::ptrdiff_t>(stride));
@@ -737,6 +763,8 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
                       candidate_vals.begin() + static_cast<std::ptrdiff_t>((pick + 1) * stride), vals.begin());
         }
         choice[i] = chosen;
+        if (chosen >= 0) ops += successor_ops[static_cast<std::size_t>(chosen)];
+        check_ops();
         const std::size_t add = chosen < 0 ? 1 : sys.productions[static_cast<std::size_t>(chosen)].successor.size();
         if (add > limits.max_modules - std::min(predicted, limits.max_modules))
             limit("the string would exceed max_modules " + std::to_string(limits.max_modules) + " modules",
@@ -781,7 +809,8 @@ ModuleString derive(const LSystem& sys, int iterations, std::uint64_t seed, cons
     check_depth(sys.axiom, limits, limit_pointer);
     SplitMix64 rng(seed);
     ModuleString s = sys.axiom;
-    for (int it = 0; it < iterations; ++it) s = step(sys, s, rng, limits, limit_pointer);
+    std::uint64_t operations = 0;
+    for (int it = 0; it < iterations; ++it) s = step(sys, s, rng, limits, limit_pointer, &operations);
     return s;
 }
 

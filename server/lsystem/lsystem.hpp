@@ -10,7 +10,8 @@
 //   `pointer` is the JSON pointer string the caller attached to the text (axiom,
 //   production, ...). Exceeding a Limits bound raises
 //   cambium::Problem(422, "limit-exceeded", "Limit exceeded", detail, pointer).
-//   Nothing crashes, recurses without bound or loops without bound on any input.
+//   Nothing crashes, recurses without bound or loops without bound on any input, and
+//   the work of a derivation is bounded by Limits::max_operations.
 // * Limits are checked BEFORE allocation: the length of the next string is predicted by
 //   summing successor lengths of the productions chosen for each module, and the step
 //   is refused the moment the running total passes Limits::max_modules. Bracket depth
@@ -86,6 +87,8 @@ public:
     // formals[i] for slot i < formals count, globals[j] for the next ones.
     double eval(const double* formals, const double* globals) const;
     const std::string& text() const { return text_; }
+    // Number of nodes: the most operations one eval() performs (the work budget's unit).
+    std::size_t size() const { return nodes_.size(); }
 
     enum class Op : std::uint8_t {
         Num, Formal, Global, Neg, Not, Add, Sub, Mul, Div, Pow,
@@ -272,6 +275,12 @@ struct Limits {
     int max_iterations = 64;
     std::size_t max_modules = 1'000'000;  // longest string any step may produce
     int max_depth = 1024;                 // deepest '[' nesting
+    // Work of one derive() (of one step() called alone): one operation per production
+    // tried on a module, per module visited by context matching and per expression node
+    // (conditions, and the successors' parameters, counted before they are built). Without
+    // it a few productions with long conditions over a long string, or a context scan over
+    // a long run of ignored symbols (quadratic in the string length), take hours.
+    std::uint64_t max_operations = 200'000'000;
 };
 
 // Fixed, documented PRNG (Steele et al. SplitMix64).
@@ -284,9 +293,10 @@ private:
     std::uint64_t state_;
 };
 
-// One parallel rewriting step.
+// One parallel rewriting step. `operations`, if given, is the running count of a
+// derivation (checked against limits.max_operations); else the step counts alone.
 ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
-                  const std::string& limit_pointer = {});
+                  const std::string& limit_pointer = {}, std::uint64_t* operations = nullptr);
 
 // `iterations` steps from the axiom with SplitMix64(seed). Checks the axiom against the
 // limits too.

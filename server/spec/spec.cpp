@@ -931,6 +931,7 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
     lsystem::Limits ll;
     ll.max_iterations = 64;
     ll.max_modules = std::max<size_t>(1000, 20 * limits.max_internodes);
+    ll.max_operations = limits.max_lsystem_operations;
     const lsystem::ModuleString str = lsystem::derive(sys, int(iterations), seed, ll, "/lsystem/iterations");
     lsystem::TurtleLimits tl;
     tl.max_internodes = limits.max_internodes;

@@ -164,6 +164,7 @@ struct Limits {
     double max_coordinate = 1e6;        // |x|, |y|, |z| of every point
     double max_estimated_voxels = 1.0e9;  // narrow-band voxels the surface needs, estimated
     double max_grid_extent_voxels = 1 << 22;  // bounding box edge / voxel_size, per axis
+    uint64_t max_lsystem_operations = 200'000'000;  // work of an "lsystem" expansion (lsystem::Limits::max_operations)
 };
 
 // Parses and validates a spec document. Throws cambium::Problem. A document with

@@ -6,8 +6,9 @@
 //     #ignore SYMBOLS
 //     the first other line is the axiom, every further line a production in text form
 // Limits are the documented defaults except max_modules (100,000 instead of the
-// 4,000,000 the spec layer allows), so that one input stays fast; the code paths are
-// the same. Invariants besides "no crash": a derived string has balanced brackets within
+// 4,000,000 the spec layer allows) and max_operations (2e7 instead of 2e8), so that one
+// input stays well under libFuzzer's -timeout with the sanitizers; the code paths are the
+// same, and work the budget does not count shows up as a timeout. Invariants besides "no crash": a derived string has balanced brackets within
 // max_depth and at most max_modules modules, its text form (to_string) parses back to the
 // same string, derivation is reproducible (same seed, same string), and the turtle's
 // internodes are finite with positive radii, parents drawn before children.
@@ -62,6 +63,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     if (!fuzz::accepted([&] { sys = compile(src); })) return 0;
     Limits lim;
     lim.max_modules = 100000;
+    lim.max_operations = 20'000'000;
     ModuleString s;
     if (!fuzz::accepted([&] { s = derive(sys, int(iterations), seed, lim, "/lsystem/iterations"); })) return 0;
 

@@ -14,6 +14,14 @@
 
 namespace {
 constexpr size_t kHttpMaxDepth = 32;  // server/http/json_body.hpp kMaxDepth
+// The default limits, except the L-system work budget (2e8 operations take about 15 s
+// under ASan; 2e7 keep one input near a second): work it does not count shows
+// up as a timeout all the same.
+cambium::spec::Limits fuzz_limits() {
+    cambium::spec::Limits l;
+    l.max_lsystem_operations = 20'000'000;
+    return l;
+}
 }
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
@@ -23,14 +31,14 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     nlohmann::json doc;
     if (!fuzz::accepted([&] { doc = spec::parse_document(text, kHttpMaxDepth); })) return 0;
     spec::TreeSpec s;
-    if (!fuzz::accepted([&] { s = spec::parse(doc); })) return 0;
+    if (!fuzz::accepted([&] { s = spec::parse(doc, fuzz_limits()); })) return 0;
     FUZZ_CHECK(!s.internodes.empty(), "a validated spec without internodes");
 
     const nlohmann::json j1 = fuzz::spec_json(s);
     const std::string t1 = j1.dump();
     spec::TreeSpec s2;
     try {
-        s2 = spec::parse(spec::parse_document(t1, kHttpMaxDepth));
+        s2 = spec::parse(spec::parse_document(t1, kHttpMaxDepth), fuzz_limits());
     } catch (const Problem& p) {
         FUZZ_CHECK(false, "the JSON form of a valid spec is rejected: %s\n%.2000s", p.what(), t1.c_str());
     }

@@ -422,6 +422,50 @@ TEST(Limits, ModulesPredictedBeforeBuilding) {
     expect_problem([&] { derive(make("FFFF", {}), 0, 0, lim); }, "limit-exceeded", "axiom");
 }
 
+// The work of a derivation is bounded (found by fuzzing: a context scan over a run of
+// ignored symbols is quadratic in the string length, and long conditions multiply with
+// the number of productions and modules; both took hours on a 1 MB request).
+TEST(Limits, OperationsBounded) {
+    Limits lim;
+    lim.max_operations = 10'000'000;
+    // Quadratic context scan: each '+' (ignored) looks right past all the others for a B.
+    const auto scan = make(std::string(20000, '+'), {"+ > B -> X"}, {}, "+");
+    expect_problem([&] { derive(scan, 1, 0, lim, "/lsystem/iterations"); }, "limit-exceeded", "max_operations 10000000",
+                   "/lsystem/iterations");
+    const auto scan_left = make("B" + std::string(20000, '+'), {"B < + -> X"}, {}, "+");
+    expect_problem([&] { derive(scan_left, 1, 0, lim); }, "limit-exceeded", "max_operations");
+    // A right context ']' skipping the rest of a long branch, from every module in it.
+    const auto branch = make("[" + std::string(20000, 'A') + "]", {"A > ] -> X"});
+    expect_problem([&] { derive(branch, 1, 0, lim); }, "limit-exceeded", "max_operations");
+    // Long conditions tried by many productions on every module.
+    std::string cond = "x";
+    for (int i = 0; i < 500; ++i) cond += "+x";
+    std::vector<std::string> prods;
+    for (int i = 0; i < 50; ++i) prods.push_back("A(x) : " + cond + " < 0 -> B");
+    std::string axiom;
+    for (int i = 0; i < 1000; ++i) axiom += "A(1)";
+    expect_problem([&] { derive(make(axiom, prods), 1, 0, lim); }, "limit-exceeded", "max_operations");
+    // The budget is per derivation, over all its steps: F -> FF tries one production per
+    // module, 1 + 2 + ... + 256 = 511 operations for 9 steps, 1023 for 10.
+    const auto grow = make("F", {"F -> FF"});
+    Limits small;
+    small.max_operations = 511;
+    EXPECT_EQ(derive(grow, 9, 0, small).size(), 512u);
+    expect_problem([&] { derive(grow, 10, 0, small); }, "limit-exceeded", "max_operations 511");
+    // Successor parameters count their expression nodes: x+1 is 3 nodes.
+    const auto params = make("A(0)", {"A(x) -> A(x+1)"});
+    small.max_operations = 4 * 10;
+    EXPECT_EQ(run(params, 10, 0, small), "A(10)");
+    expect_problem([&] { derive(params, 11, 0, small); }, "limit-exceeded", "max_operations 40");
+    // Ordinary systems of the same size stay far below the default budget.
+    EXPECT_EQ(derive(make(std::string(20000, '+') + "B", {"+ > B -> X"}, {}, "+"), 1, 0, {}).size(), 20001u);
+    std::uint64_t ops = 0;
+    SplitMix64 rng(1);
+    const auto ctx = make("A" + std::string(20000, 'B'), {"A < B -> A", "A -> B"});
+    step(ctx, ctx.axiom, rng, Limits{}, {}, &ops);
+    EXPECT_LT(ops, 200000u);
+}
+
 TEST(Limits, Depth) {
     const auto sys = make("A", {"A -> [A]"});
     Limits lim;
