@@ -25,7 +25,10 @@ if(CAMBIUM_FUZZ)
   find_package(Python3 REQUIRED COMPONENTS Interpreter)
   find_package(nlohmann_json 3.11 CONFIG REQUIRED)
   find_package(OpenSSL 3 REQUIRED)
-  add_compile_options(-Wall -Wextra -Wno-unused-parameter -g -fno-omit-frame-pointer -UNDEBUG
+  # Optimized a little, line tables only: the sub-build is part of CI (tests/fuzz/smoke.sh).
+  set(CMAKE_CXX_FLAGS_RELWITHDEBINFO "-O1 -gline-tables-only")
+  set(CMAKE_C_FLAGS_RELWITHDEBINFO "-O1 -gline-tables-only")
+  add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-omit-frame-pointer -UNDEBUG
                       -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined)
   set(CAMBIUM_FUZZ_LINK -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined)
   set(CAMBIUM_LAYERS lsystem species spec skeleton)

@@ -14,6 +14,7 @@
 #include <string_view>
 
 #include "fuzz_common.hpp"
+#include "spec_json.hpp"
 #include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
 

@@ -10,6 +10,7 @@
 #include <string_view>
 
 #include "fuzz_common.hpp"
+#include "spec_json.hpp"
 #include "spec/spec.hpp"
 
 namespace {

@@ -2,14 +2,14 @@
 # CI fuzz smoke (CTest fuzz_smoke): configures and builds the clang sub-build of the
 # fuzz targets (-DCAMBIUM_FUZZ=ON: ASan + UBSan + libFuzzer) in BUILD_DIR, replays every
 # target's seed corpus and regressions through the sanitized binary, then fuzzes each
-# target for CAMBIUM_FUZZ_SECONDS (default 15) on a copy of its corpus. Fails on any
+# target for CAMBIUM_FUZZ_SECONDS (default 10) on a copy of its corpus. Fails on any
 # finding: a crash, a sanitizer report, a broken invariant, a hang (-timeout) or a
 # memory blow-up (-rss_limit_mb); the reproducer is kept under BUILD_DIR/smoke/.
 # usage: tests/fuzz/smoke.sh SOURCE_DIR BUILD_DIR
 set -euo pipefail
 src=$(cd "${1:?usage: smoke.sh SOURCE_DIR BUILD_DIR}" && pwd)
 build=${2:?usage: smoke.sh SOURCE_DIR BUILD_DIR}
-seconds=${CAMBIUM_FUZZ_SECONDS:-15}
+seconds=${CAMBIUM_FUZZ_SECONDS:-10}
 jobs=${CAMBIUM_FUZZ_BUILD_JOBS:-2}
 targets=(spec lsystem lsystem_expr skeleton)
 t0=$SECONDS

@@ -1,0 +1,97 @@
+// The JSON form of a validated spec, for the round-trip invariants of fuzz_spec and
+// fuzz_skeleton.
+#pragma once
+#include <nlohmann/json.hpp>
+
+#include "spec/spec.hpp"
+
+namespace cambium::fuzz {
+
+// The JSON document of a validated spec, in skeleton form (an L-system's drawn
+// internodes, a species' resolved values; the species reference itself is not part of
+// it). Members equal to their documented defaults are left out, so that the document is
+// accepted again exactly when the spec was valid: parse(spec_json(parse(d))) must give
+// back the same spec, i.e. the same spec_json.
+inline nlohmann::json spec_json(const spec::TreeSpec& s) {
+    using nlohmann::json;
+    json d = json::object();
+    d["version"] = spec::kSpecVersion;
+    if (s.format) d["format"] = *s.format;
+    json nodes = json::array();
+    for (const auto& n : s.internodes) {
+        json j{{"id", n.id},
+               {"parent", n.parent ? json(*n.parent) : json(nullptr)},
+               {"start", n.start},
+               {"end", n.end},
+               {"base_radius", n.base_radius},
+               {"tip_radius", n.tip_radius}};
+        const spec::Organ& o = n.organ;
+        if (!o.junction.empty()) j["junction"] = o.junction;
+        if (o.pruned_at >= 0) {
+            json p{{"at", o.pruned_at}};
+            if (o.pruned_influence > 0) p["influence"] = o.pruned_influence;
+            j["pruned"] = p;
+        }
+        if (o.scar) j["scar"] = {{"length", o.scar_length}, {"influence", o.scar_influence}, {"depth", o.scar_depth}};
+        if (o.bend >= 0) j["bend"] = o.bend;
+        nodes.push_back(std::move(j));
+    }
+    d["skeleton"] = {{"internodes", std::move(nodes)}};
+    const spec::Model& m = s.model;
+    json model{{"type", m.type}};
+    if (m.type == "blobtree") {
+        model["bulge_reduction"] = m.bulge_reduction;
+        model["bulge_factor"] = m.bulge_factor;
+        model["junction"] = m.junction;
+        model["pcm_width"] = m.pcm_width;
+        model["pcm_bulge"] = m.pcm_bulge;
+        model["collar_bulge"] = m.collar_bulge;
+        model["bend"] = m.bend;
+    } else {
+        model["radius_blend"] = m.radius_blend;
+        model["swelling"] = m.swelling;
+        model["swelling_extent"] = m.swelling_extent;
+        model["division"] = m.division;
+        model["reaction_wood"] = m.reaction_wood_auto ? json("auto") : json(m.reaction_wood);
+    }
+    d["model"] = std::move(model);
+    json mesh{{"voxel_size", s.mesh.voxel_size}};
+    if (s.mesh.uv != "blend") mesh["uv"] = s.mesh.uv;  // "blend" is the default, refused when given with cone-blend
+    d["mesh"] = std::move(mesh);
+    d["draco"] = {{"position_bits", s.draco.position_bits}, {"normal_bits", s.draco.normal_bits},
+                  {"texcoord_bits", s.draco.texcoord_bits}, {"encode_speed", s.draco.encode_speed},
+                  {"decode_speed", s.draco.decode_speed}};
+    d["volume"] = {{"half_width", s.volume.half_width}, {"fog", s.volume.fog}, {"uv", s.volume.uv}};
+    const spec::Flow& f = s.flow;
+    d["flow"] = {{"scale", f.scale}, {"steps_per_second", f.steps_per_second}, {"initial_speed", f.initial_speed},
+                 {"tangential_speed", f.tangential_speed}, {"max_link", f.max_link}, {"min_link", f.min_link},
+                 {"link_k", f.link_k}, {"link_damping", f.link_damping}, {"beam_k", f.beam_k},
+                 {"beam_damping", f.beam_damping}, {"trail_every", f.trail_every}, {"max_steps", f.max_steps},
+                 {"trails", f.trails}};
+    if (!s.lod.empty()) {
+        json lod = json::array();
+        for (const auto& l : s.lod) {
+            json j = json::object();
+            if (l.ratio > 0) j["ratio"] = l.ratio;
+            if (l.error > 0) j["error"] = l.error;
+            if (l.voxel_size > 0) j["voxel_size"] = l.voxel_size;
+            lod.push_back(std::move(j));
+        }
+        d["lod"] = std::move(lod);
+    }
+    const spec::Preview& p = s.preview;
+    d["preview"] = {{"width", p.width},
+                    {"height", p.height},
+                    {"camera", {{"azimuth", p.azimuth}, {"elevation", p.elevation}, {"margin", p.margin}}},
+                    {"light", {{"direction", p.light}, {"ambient", p.ambient}, {"specular", p.specular}, {"shadows", p.shadows}}},
+                    {"background", p.background},
+                    {"color", p.color}};
+    json bark{{"surface", s.bark.surface}, {"age", s.bark.age}, {"max_triangles", s.bark.max_triangles}};
+    if (s.bark.density >= 0) bark["density"] = s.bark.density;
+    if (!s.bark.type.empty()) bark["type"] = s.bark.type;
+    d["bark"] = std::move(bark);
+    if (s.thumbnail) d["thumbnail"] = true;
+    return d;
+}
+
+}  // namespace cambium::fuzz
