@@ -11,6 +11,7 @@ PKGS=(
   libdraco-dev draco libeigen3-dev libmeshoptimizer-dev
   nlohmann-json3-dev libcpp-httplib-dev libssl-dev
   libgtest-dev libgmock-dev
+  clang libclang-rt-14-dev llvm
   python3 python3-openvdb
   wrk nginx
   libhiredis-dev redis-server prometheus

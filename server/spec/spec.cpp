@@ -1165,6 +1165,10 @@ json parse_document(std::string_view text, size_t max_depth) {
     return std::move(builder.root);
 }
 
-TreeSpec parse_text(std::string_view text, const Limits& limits) { return parse(parse_document(text), limits); }
+// Bounded: a species document is copied and merged recursively (resolve_species), and an
+// unbounded "model" of 50,000 nested arrays overflowed the stack there (found by fuzz_spec).
+TreeSpec parse_text(std::string_view text, const Limits& limits) {
+    return parse(parse_document(text, kMaxTextDepth), limits);
+}
 
 }  // namespace cambium::spec

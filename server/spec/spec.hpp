@@ -179,14 +179,18 @@ TreeSpec parse(const nlohmann::json& doc, const Limits& limits = {});
 // /species (unknown name, with the known ones) or /seed. Documents without "species" are
 // returned unchanged.
 nlohmann::json resolve_species(const nlohmann::json& doc);
-// Same, from text (malformed JSON -> 400 with the byte offset in detail).
+// Same, from text (malformed JSON -> 400 with the byte offset in detail; nesting deeper
+// than kMaxTextDepth -> 422 invalid-request, as parse_document reports it).
 TreeSpec parse_text(std::string_view text, const Limits& limits = {});
+// The nesting parse_text accepts: far beyond any spec (5 levels), far below what the
+// recursive parts of the validator (species merging, nlohmann's copies) can take.
+inline constexpr size_t kMaxTextDepth = 64;
 
 // Parses untrusted JSON text into a DOM without recursing on the input. Throws Problem:
 // 400 malformed-json (byte offset in detail, pointer ""), 422 invalid-spec for a duplicate
 // key or a number literal that overflows a double (pointer of that value), and, when
 // max_depth > 0, 422 invalid-request for nesting deeper than max_depth (pointer of the
-// container). parse_text() uses it unbounded; request bodies pass a bound.
+// container). parse_text() passes kMaxTextDepth; request bodies pass their own bound.
 nlohmann::json parse_document(std::string_view text, size_t max_depth = 0);
 
 // Estimated number of voxels in evaluated bricks for this skeleton at this voxel size:

@@ -1,6 +1,7 @@
 // Fuzz target: the spec parser and validator on the path POST /v1/meshes takes
 // (server/http: parse_body = spec::parse_document with http::kMaxDepth, then spec::parse
-// with the default Limits; species presets and L-systems resolve inside parse).
+// with the default Limits; species presets and L-systems resolve inside parse), and, for
+// documents nested deeper than that, spec::parse_text (Engine::run_text, the client).
 // Findings: crashes, sanitizer reports, uncaught non-Problem exceptions, hangs, memory
 // blow-ups, and these invariants:
 // * every rejection is a 4xx Problem whose document serializes (fuzz::check_problem);
@@ -30,7 +31,20 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     if (size > fuzz::kMaxInput) return -1;  // the HTTP layer's 413, before parsing
     const std::string_view text(reinterpret_cast<const char*>(data), size);
     nlohmann::json doc;
-    if (!fuzz::accepted([&] { doc = spec::parse_document(text, kHttpMaxDepth); })) return 0;
+    bool too_deep = false;
+    try {
+        doc = spec::parse_document(text, kHttpMaxDepth);
+    } catch (const Problem& p) {
+        fuzz::check_problem(p);
+        too_deep = p.type == "invalid-request";
+        if (!too_deep) return 0;
+    }
+    if (too_deep) {
+        // Deeper than the HTTP layer takes: the engine's and the command-line client's
+        // path (Engine::run_text -> spec::parse_text, a bound of its own) must cope too.
+        fuzz::accepted([&] { (void)spec::parse_text(text, fuzz_limits()); });
+        return 0;
+    }
     spec::TreeSpec s;
     if (!fuzz::accepted([&] { s = spec::parse(doc, fuzz_limits()); })) return 0;
     FUZZ_CHECK(!s.internodes.empty(), "a validated spec without internodes");

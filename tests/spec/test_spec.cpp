@@ -794,9 +794,23 @@ TEST(SpecBig, DeepNestingDoesNotOverflowTheStack) {
     text.append(depth, '[');
     text.append(depth, ']');
     text += "," + rest;
-    EXPECT_PROBLEM(parse_str(text), 422, "/model");
+    // parse_text bounds the nesting (kMaxTextDepth): 422 at the container one level too
+    // deep, however deep the document goes.
+    std::string too_deep = "/model", unclosed_ptr;
+    for (size_t i = 1; i < spec::kMaxTextDepth; ++i) too_deep += "/0";
+    for (size_t i = 0; i < spec::kMaxTextDepth; ++i) unclosed_ptr += "/0";
+    EXPECT_PROBLEM_T(parse_str(text), 422, "invalid-request", too_deep);
     std::string unclosed(depth, '[');
-    EXPECT_PROBLEM(parse_str(unclosed), 400, "");
+    EXPECT_PROBLEM_T(parse_str(unclosed), 422, "invalid-request", unclosed_ptr);
+    // The DOM itself is built without recursion at any depth: the dumped document's own
+    // check (parse of a DOM) rejects the array at /model.
+    EXPECT_PROBLEM(run([&] { (void)spec::parse(spec::parse_document(text)); }), 422, "/model");
+    EXPECT_PROBLEM(run([&] { (void)spec::parse_document(unclosed); }), 400, "");
+    // A species document is copied and merged recursively: bounded before that (found by
+    // fuzz_spec: 50,000 nested arrays under "model" overflowed the stack).
+    const std::string species = "{\"species\": \"douglas-fir\", \"model\": " + std::string(50000, '[') +
+                                std::string(50000, ']') + "}";
+    EXPECT_PROBLEM_T(parse_str(species), 422, "invalid-request", too_deep);
     // 1e999 deep inside: the pointer still names it.
     std::string t2 = "{\"model\": [[[{\"a\": [0, 1e999]}]]]," + rest;
     EXPECT_PROBLEM(parse_str(t2), 422, "/model/0/0/0/a/1");
