@@ -1166,7 +1166,8 @@ json parse_document(std::string_view text, size_t max_depth) {
 }
 
 // Bounded: a species document is copied and merged recursively (resolve_species), and an
-// unbounded "model" of 50,000 nested arrays overflowed the stack there (found by fuzz_spec).
+// unbounded "model" of 50,000 nested arrays overflowed the stack there (seen while writing fuzz_spec;
+// tests/fuzz/regressions/spec/species-deep-nesting.json).
 TreeSpec parse_text(std::string_view text, const Limits& limits) {
     return parse(parse_document(text, kMaxTextDepth), limits);
 }

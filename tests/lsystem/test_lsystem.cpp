@@ -118,7 +118,7 @@ TEST(Expr, Errors) {
     const std::string negs = std::string(100000, '-') + "1";
     expect_problem([&] { evaluate(negs, {}, ptr); }, "invalid-lsystem", "nested too deeply", ptr);
     // So is a long operator chain, which nests no parenthesis but builds a tree as deep as
-    // it is long (found by fuzz_lsystem_expr: 200,000 terms overflowed the stack in eval).
+    // it is long (200,000 terms overflowed the stack in eval; regression input of fuzz_lsystem_expr).
     auto chain = [](int terms, const char* op) {
         std::string s = "1";
         for (int i = 1; i < terms; ++i) s += op + std::string("1");
@@ -422,7 +422,7 @@ TEST(Limits, ModulesPredictedBeforeBuilding) {
     expect_problem([&] { derive(make("FFFF", {}), 0, 0, lim); }, "limit-exceeded", "axiom");
 }
 
-// The work of a derivation is bounded (found by fuzzing: a context scan over a run of
+// The work of a derivation is bounded (seen while writing fuzz_lsystem: a context scan over a run of
 // ignored symbols is quadratic in the string length, and long conditions multiply with
 // the number of productions and modules; both took hours on a 1 MB request).
 TEST(Limits, OperationsBounded) {

@@ -806,8 +806,8 @@ TEST(SpecBig, DeepNestingDoesNotOverflowTheStack) {
     // check (parse of a DOM) rejects the array at /model.
     EXPECT_PROBLEM(run([&] { (void)spec::parse(spec::parse_document(text)); }), 422, "/model");
     EXPECT_PROBLEM(run([&] { (void)spec::parse_document(unclosed); }), 400, "");
-    // A species document is copied and merged recursively: bounded before that (found by
-    // fuzz_spec: 50,000 nested arrays under "model" overflowed the stack).
+    // A species document is copied and merged recursively: bounded before that (50,000
+    // nested arrays under "model" overflowed the stack; regression input of fuzz_spec).
     const std::string species = "{\"species\": \"douglas-fir\", \"model\": " + std::string(50000, '[') +
                                 std::string(50000, ']') + "}";
     EXPECT_PROBLEM_T(parse_str(species), 422, "invalid-request", too_deep);
