@@ -39,4 +39,4 @@ endforeach()
 # The clang sub-build + a short fuzzing run of every target; fails on any finding.
 add_test(NAME fuzz_smoke
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/smoke.sh ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/fuzz)
-set_tests_properties(fuzz_smoke PROPERTIES TIMEOUT 900 RUN_SERIAL TRUE)
+set_tests_properties(fuzz_smoke PROPERTIES TIMEOUT 900)

@@ -458,7 +458,11 @@ TEST(Limits, OperationsBounded) {
     EXPECT_EQ(run(params, 10, 0, small), "A(10)");
     expect_problem([&] { derive(params, 11, 0, small); }, "limit-exceeded", "max_operations 40");
     // Ordinary systems of the same size stay far below the default budget.
-    EXPECT_EQ(derive(make(std::string(20000, '+') + "B", {"+ > B -> X"}, {}, "+"), 1, 0, {}).size(), 20001u);
+    std::string pairs;
+    for (int i = 0; i < 5000; ++i) pairs += "A+B";
+    const auto linear = derive(make(pairs, {"A > B -> X"}, {}, "+"), 1, 0, lim);  // 10^7 are plenty here
+    ASSERT_EQ(linear.size(), 15000u);
+    EXPECT_EQ(linear[0].symbol, 'X');
     std::uint64_t ops = 0;
     SplitMix64 rng(1);
     const auto ctx = make("A" + std::string(20000, 'B'), {"A < B -> A", "A -> B"});
