@@ -19,8 +19,10 @@
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
 #include "http/field_query.hpp"
+#include "http/guard.hpp"
 #include "http/json_body.hpp"
 #include "http/metrics.hpp"
+#include "http/web_ui.hpp"
 #include "http/worker_pool.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
@@ -314,7 +316,7 @@ struct Service::Impl {
     std::unique_ptr<cache::Store> store;
     Metrics metrics;
     std::unique_ptr<WorkerPool> pool;
-    httplib::Server server;
+    GuardedServer server;  // cpp-httplib with arrival deadlines and a connection cap (guard.hpp)
     std::vector<std::unique_ptr<Engine>> engines;  // one per OpenCL device; [0] answers requests
     std::atomic<const Engine*> engine{nullptr};     // engines[0] once every engine is up
     std::unique_ptr<batch::BatchManager> batches;   // set before `engine`
@@ -378,6 +380,7 @@ struct Service::Impl {
         if (p == "/readyz") return Route::readyz;
         if (p == "/metrics") return Route::metrics;
         if (p == "/openapi.json" || p == "/spec-v1.schema.json") return Route::openapi;
+        if (is_web_ui_path(p)) return Route::viewer;
         return Route::other;
     }
     // Methods a known path accepts (empty for unknown paths).
@@ -388,7 +391,8 @@ struct Service::Impl {
         if (p.rfind("/v1/operations/", 0) == 0) return "GET, HEAD, DELETE, OPTIONS";
         if (p == "/v1/operations") return "GET, HEAD, OPTIONS";
         if (p == "/healthz" || p == "/readyz" || p == "/metrics" || p == "/openapi.json" || p == "/spec-v1.schema.json" ||
-            p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0)
+            p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0 ||
+            is_web_ui_path(p))
             return "GET, HEAD, OPTIONS";
         return "";
     }
@@ -422,7 +426,8 @@ struct Service::Impl {
 
     void install() {
         const unsigned threads = opt.http_threads;
-        server.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
+        server.configure(GuardOptions{threads, opt.max_connections, opt.header_timeout_s, opt.request_timeout_s,
+                                      opt.max_header_bytes});
         server.set_payload_max_length(size_t(opt.max_body_bytes));
         auto split_s = [](double s, time_t& sec, time_t& usec) {
             sec = time_t(s);
@@ -558,6 +563,8 @@ struct Service::Impl {
             serve_document(req, res,
                            {reinterpret_cast<const char*>(embedded::spec_schema_data), size_t(embedded::spec_schema_size)},
                            embedded::spec_schema_sha256, "application/schema+json");
+        } else if (is_web_ui_path(path)) {
+            handle_web_ui(req, res);
         }
         if (body) close_after(res);
         return HR::Handled;
@@ -601,6 +608,14 @@ struct Service::Impl {
     // have one are left alone.
     HR on_error(const Request& req, Response& res) {
         const_cast<Request&>(req).ranges.clear();
+        // The request's arrival was cut off (deadline, header bytes): the library saw a
+        // failed read and answers 400; the client gets the real reason, then the close.
+        if (auto cut = server.cutoff_problem(GuardedServer::current_cutoff())) {
+            res.headers.clear();
+            send_problem(res, *cut, false);
+            close_after(res);
+            return HR::Handled;
+        }
         if (!res.body.empty() || res.content_provider_) return HR::Unhandled;
         Problem p = problem(res.status, "http-error", "HTTP error " + std::to_string(res.status),
                             "the request could not be handled");
@@ -633,7 +648,14 @@ struct Service::Impl {
         const std::string origin = req.get_header_value("Origin");
         if (!origin_allowed(origin)) return;
         res.set_header("Access-Control-Allow-Origin", cors_any ? "*" : origin);
-        if (!cors_any && !res.has_header("Vary")) res.set_header("Vary", "Origin");
+        if (!cors_any) {
+            const std::string vary = res.get_header_value("Vary");
+            if (vary.empty()) res.set_header("Vary", "Origin");
+            else if (vary.find("Origin") == std::string::npos) {
+                res.headers.erase("Vary");  // set_header adds a header line; one Vary list
+                res.set_header("Vary", vary + ", Origin");
+            }
+        }
         if (req.method != "OPTIONS") res.set_header("Access-Control-Expose-Headers", kExposeHeaders);
     }
 
@@ -771,10 +793,42 @@ struct Service::Impl {
         }
         res.status = 200;
         res.set_header("Cache-Control", "no-store");
-        res.set_content(metrics.render(store->stats(), g), "text/plain; version=0.0.4; charset=utf-8");
+        res.set_content(metrics.render(store->stats(), g) + server.metrics_text(), "text/plain; version=0.0.4; charset=utf-8");
     }
 
     // An embedded document (proto/openapi.json, proto/spec-v1.schema.json).
+    // The web viewer: / is revalidated (it names the current bundle), /ui/ files carry a
+    // content hash in their path and are immutable.
+    void handle_web_ui(const Request& req, Response& res) {
+        if (const std::string_view why = web_ui_not_built(); !why.empty()) {
+            send_problem(res, problem(404, "viewer-not-built", "Web viewer not built",
+                                      "this cambiumd was built without the web viewer: " + std::string(why)),
+                         false);
+            return;
+        }
+        const WebUiFile* f = find_web_ui_file(req.path);
+        if (!f) {
+            send_problem(res, problem(404, "not-found", "Not found", "no such file of the web viewer"), false);
+            return;
+        }
+        const bool page = req.path == "/";
+        const std::string etag = std::string("\"") + f->sha256 + "\"";
+        res.set_header("ETag", etag);
+        res.set_header("Cache-Control", page ? "no-cache" : kImmutable);
+        res.set_header("X-Content-Type-Options", "nosniff");
+        res.set_header("Vary", "Accept-Encoding");  // the library gzips text for clients that take it
+        if (page) {
+            res.set_header("Content-Security-Policy", kWebUiCsp);
+            res.set_header("Referrer-Policy", "no-referrer");
+        }
+        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty() && etag_matches(inm, etag)) {
+            res.status = 304;
+            return;
+        }
+        res.status = 200;
+        res.set_content(f->data, size_t(f->size), f->type);
+    }
+
     void serve_document(const Request& req, Response& res, std::string_view text, const char* sha256, const char* type) {
         const std::string etag = std::string("\"") + sha256 + "\"";
         res.set_header("ETag", etag);
@@ -816,13 +870,16 @@ struct Service::Impl {
     using PostFn = void (Impl::*)(const Request&, Response&, std::string&);
 
     void post_handler(const Request& req, Response& res, const httplib::ContentReader& reader, PostFn fn) {
+        // The type first: the library parses a multipart/form-data body itself while
+        // reading it (and fails with a 400); the body of a 415 is never read.
+        if (!is_json_type(req.get_header_value("Content-Type"))) {
+            send_problem(res, unsupported_type(req), false);
+            close_after(res);
+            return;
+        }
         std::string body;
         BodyReservation reservation{body_bytes};
         if (!read_body(req, res, reader, body, reservation)) return;
-        if (!is_json_type(req.get_header_value("Content-Type"))) {
-            send_problem(res, unsupported_type(req), false);
-            return;
-        }
         try {
             (this->*fn)(req, res, body);
         } catch (const Problem& p) {
@@ -891,7 +948,9 @@ struct Service::Impl {
         if (ok && total <= limit) return true;
         const bool over = total > limit || res.status == 413;
         res.headers.clear();
-        if (over) {
+        if (auto cut = server.cutoff_problem(GuardedServer::current_cutoff())) {
+            send_problem(res, *cut, false);  // a body too slow, or a chunk line too long
+        } else if (over) {
             send_problem(res, too_large(total > limit ? (declared > limit ? declared : UINT64_MAX) : declared), false);
         } else {
             send_problem(res, problem(400, "bad-request", "Bad request", "the request body could not be read"), false);

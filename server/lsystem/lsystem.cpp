@@ -590,9 +590,10 @@ namespace {
 
 class Matcher {
 public:
-    // Every production tried, context module visited and condition node evaluated adds
-    // to `ops` (the caller checks it against Limits::max_operations).
-    Matcher(const LSystem& sys, const ModuleString& s, std::uint64_t& ops) : sys_(sys), s_(s), ops_(ops) {
+    // Every module a context scan visits adds to `scanned` (charged to Limits::max_work
+    // by the caller): skipping a run of ignored symbols or the rest of a branch is linear
+    // in its length, from every module that scans it.
+    Matcher(const LSystem& sys, const ModuleString& s, std::size_t& scanned) : sys_(sys), s_(s), ops_(scanned) {
         bool need = false;
         for (const auto& p : sys.productions) need = need || !p.left.empty() || !p.right.empty();
         if (!need) return;
@@ -611,15 +612,11 @@ public:
     // Binds the formals into `vals` (size formal_count) if production `p` matches at `i`.
     bool matches(const Production& p, std::size_t i, double* vals) const {
         const Module& m = s_[i];
-        ++ops_;
         if (m.symbol != p.pred.symbol || static_cast<int>(m.params.size()) != p.pred.arity) return false;
         if (!p.left.empty() && !match_left(p, i, vals)) return false;
         if (!p.right.empty() && !match_right(p, i, vals)) return false;
         for (int k = 0; k < p.pred.arity; ++k) vals[p.pred.first_slot + k] = m.params[k];
-        if (p.condition) {
-            ops_ += p.condition->size();
-            if (p.condition->eval(vals, sys_.global_values.data()) == 0) return false;
-        }
+        if (p.condition && p.condition->eval(vals, sys_.global_values.data()) == 0) return false;
         return true;
     }
 
@@ -686,7 +683,7 @@ private:
 
     const LSystem& sys_;
     const ModuleString& s_;
-    std::uint64_t& ops_;
+    std::size_t& ops_;  // modules visited by context scans
     std::vector<std::size_t> match_;
 };
 
@@ -701,24 +698,46 @@ void check_depth(const ModuleString& s, const Limits& limits, const std::string&
 
 }  // namespace
 
-ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
-                  const std::string& limit_pointer, std::uint64_t* operations) {
-    std::uint64_t own = 0;
-    std::uint64_t& ops = operations ? *operations : own;
-    auto check_ops = [&] {
-        if (ops > limits.max_operations)
-            limit("the derivation would exceed max_operations " + std::to_string(limits.max_operations) +
-                      " (productions tried, context modules visited, expression nodes evaluated)",
+namespace {
+
+// One step, charging its work to `work` (see Limits::max_work).
+ModuleString step_counted(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
+                          const std::string& limit_pointer, std::size_t& work) {
+    // Cost of trying production k on a module whose symbol and arity match (its
+    // condition), and of writing its successor (modules + parameter expressions).
+    std::vector<std::size_t> try_cost(sys.productions.size()), write_cost(sys.productions.size());
+    for (std::size_t k = 0; k < sys.productions.size(); ++k) {
+        const auto& p = sys.productions[k];
+        try_cost[k] = 1 + (p.condition ? p.condition->cost() : 0);
+        write_cost[k] = p.successor.size();
+        for (const auto& sm : p.successor)
+            for (const auto& e : sm.params) write_cost[k] += e.cost();
+    }
+    auto charge = [&](std::size_t units) {
+        if (units > limits.max_work - std::min(work, limits.max_work))
+            limit("deriving the L-system would exceed max_work " + std::to_string(limits.max_work) +
+                      " steps (productions tried, modules written, expression nodes evaluated)",
                   limit_pointer);
+        work += units;
     };
-    const Matcher matcher(sys, s, ops);
+    auto attempt = [&](std::size_t k, std::size_t i) {
+        const auto& p = sys.productions[k];
+        charge(s[i].symbol == p.pred.symbol && static_cast<int>(s[i].params.size()) == p.pred.arity
+                   ? try_cost[k] + p.left.size() + p.right.size()
+                   : 1);
+    };
+    std::size_t scanned = 0;
+    const Matcher matcher(sys, s, scanned);
+    // What context scans visited while matching (quadratic over a long run of ignored
+    // symbols; found while writing fuzz_lsystem), charged after each match: one scan is
+    // at most the string's length.
+    auto charge_scans = [&] {
+        const std::size_t n = scanned;
+        scanned = 0;
+        if (n) charge(n);
+    };
     int max_formals = 0;
     for (const auto& p : sys.productions) max_formals = std::max(max_formals, p.formal_count);
-    // Expression nodes of each production's successor parameters: pass 2's work per use.
-    std::vector<std::uint64_t> successor_ops(sys.productions.size(), 0);
-    for (std::size_t k = 0; k < sys.productions.size(); ++k)
-        for (const auto& sm : sys.productions[k].successor)
-            for (const auto& e : sm.params) successor_ops[k] += e.size();
 
     // Pass 1: choose a production per module, bind its formals, predict the length.
     std::vector<int> choice(s.size(), -1);
@@ -732,8 +751,9 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
     for (std::size_t i = 0; i < s.size(); ++i) {
         int chosen = -1;
         for (std::size_t k = 0; k < sys.productions.size(); ++k) {
+            attempt(k, i);
             const bool m = matcher.matches(sys.productions[k], i, vals.data());
-            check_ops();  // per production tried: one module's scans stay O(string length)
+            charge_scans();
             if (!m) continue;
             chosen = static_cast<int>(k);
             break;
@@ -745,9 +765,10 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
             for (std::size_t k = static_cast<std::size_t>(chosen); k < sys.productions.size(); ++k) {
                 const auto& p = sys.productions[k];
                 if (!p.probability) continue;
-                if (k != static_cast<std::size_t>(chosen) && !matcher.matches(p, i, vals.data())) { check_ops(); continue; }
+                attempt(k, i);
+                if (k != static_cast<std::size_t>(chosen) && !matcher.matches(p, i, vals.data())) { charge_scans(); continue; }
                 if (k == static_cast<std::size_t>(chosen)) matcher.matches(p, i, vals.data());
-                check_ops();
+                charge_scans();
                 total += *p.probability;
                 candidates.push_back(static_cast<int>(k));
                 candidate_vals.insert(candidate_vals.end(), vals.begin(), vals.begin() + static_cast<std::ptrdiff_t>(stride));
@@ -763,8 +784,7 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
                       candidate_vals.begin() + static_cast<std::ptrdiff_t>((pick + 1) * stride), vals.begin());
         }
         choice[i] = chosen;
-        if (chosen >= 0) ops += successor_ops[static_cast<std::size_t>(chosen)];
-        check_ops();
+        charge(chosen < 0 ? 1 : write_cost[static_cast<std::size_t>(chosen)]);
         const std::size_t add = chosen < 0 ? 1 : sys.productions[static_cast<std::size_t>(chosen)].successor.size();
         if (add > limits.max_modules - std::min(predicted, limits.max_modules))
             limit("the string would exceed max_modules " + std::to_string(limits.max_modules) + " modules",
@@ -798,6 +818,14 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
     return out;
 }
 
+}  // namespace
+
+ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
+                  const std::string& limit_pointer) {
+    std::size_t work = 0;
+    return step_counted(sys, s, rng, limits, limit_pointer, work);
+}
+
 ModuleString derive(const LSystem& sys, int iterations, std::uint64_t seed, const Limits& limits,
                     const std::string& limit_pointer) {
     if (iterations < 0) invalid("iterations must be >= 0", limit_pointer);
@@ -809,8 +837,8 @@ ModuleString derive(const LSystem& sys, int iterations, std::uint64_t seed, cons
     check_depth(sys.axiom, limits, limit_pointer);
     SplitMix64 rng(seed);
     ModuleString s = sys.axiom;
-    std::uint64_t operations = 0;
-    for (int it = 0; it < iterations; ++it) s = step(sys, s, rng, limits, limit_pointer, &operations);
+    std::size_t work = 0;
+    for (int it = 0; it < iterations; ++it) s = step_counted(sys, s, rng, limits, limit_pointer, work);
     return s;
 }
 

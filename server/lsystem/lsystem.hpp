@@ -10,8 +10,7 @@
 //   `pointer` is the JSON pointer string the caller attached to the text (axiom,
 //   production, ...). Exceeding a Limits bound raises
 //   cambium::Problem(422, "limit-exceeded", "Limit exceeded", detail, pointer).
-//   Nothing crashes, recurses without bound or loops without bound on any input, and
-//   the work of a derivation is bounded by Limits::max_operations.
+//   Nothing crashes, recurses without bound or loops without bound on any input.
 // * Limits are checked BEFORE allocation: the length of the next string is predicted by
 //   summing successor lengths of the productions chosen for each module, and the step
 //   is refused the moment the running total passes Limits::max_modules. Bracket depth
@@ -87,8 +86,8 @@ public:
     // formals[i] for slot i < formals count, globals[j] for the next ones.
     double eval(const double* formals, const double* globals) const;
     const std::string& text() const { return text_; }
-    // Number of nodes: the most operations one eval() performs (the work budget's unit).
-    std::size_t size() const { return nodes_.size(); }
+    // Nodes of the expression tree: an upper bound of the nodes one eval() visits.
+    std::size_t cost() const { return nodes_.size(); }
 
     enum class Op : std::uint8_t {
         Num, Formal, Global, Neg, Not, Add, Sub, Mul, Div, Pow,
@@ -275,12 +274,13 @@ struct Limits {
     int max_iterations = 64;
     std::size_t max_modules = 1'000'000;  // longest string any step may produce
     int max_depth = 1024;                 // deepest '[' nesting
-    // Work of one derive() (of one step() called alone): one operation per production
-    // tried on a module, per module visited by context matching and per expression node
-    // (conditions, and the successors' parameters, counted before they are built). Without
-    // it a few productions with long conditions over a long string, or a context scan over
-    // a long run of ignored symbols (quadratic in the string length), take hours.
-    std::uint64_t max_operations = 200'000'000;
+    // Work of the whole derivation (derive(); one step() alone for step()): one unit per
+    // production tried on a module and per module written, plus the nodes of every
+    // condition and successor parameter expression evaluated, and per module a context
+    // match visits (charged after each match: one scan is at most the string's length).
+    // Charged before the work is done, so a short string with heavy expressions (or many
+    // productions) is refused like a long one.
+    std::size_t max_work = 64'000'000;
 };
 
 // Fixed, documented PRNG (Steele et al. SplitMix64).
@@ -293,10 +293,9 @@ private:
     std::uint64_t state_;
 };
 
-// One parallel rewriting step. `operations`, if given, is the running count of a
-// derivation (checked against limits.max_operations); else the step counts alone.
+// One parallel rewriting step.
 ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, const Limits& limits,
-                  const std::string& limit_pointer = {}, std::uint64_t* operations = nullptr);
+                  const std::string& limit_pointer = {});
 
 // `iterations` steps from the axiom with SplitMix64(seed). Checks the axiom against the
 // limits too.

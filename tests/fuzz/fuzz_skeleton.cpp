@@ -23,7 +23,7 @@ constexpr size_t kHttpMaxDepth = 32;  // server/http/json_body.hpp kMaxDepth
 // As fuzz_spec: the default limits with a smaller L-system work budget.
 cambium::spec::Limits fuzz_limits() {
     cambium::spec::Limits l;
-    l.max_lsystem_operations = 20'000'000;
+    l.max_lsystem_work = 20'000'000;
     return l;
 }
 

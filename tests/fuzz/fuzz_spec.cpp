@@ -16,12 +16,12 @@
 
 namespace {
 constexpr size_t kHttpMaxDepth = 32;  // server/http/json_body.hpp kMaxDepth
-// The default limits, except the L-system work budget (2e8 operations take about 15 s
-// under ASan; 2e7 keep one input near a second): work it does not count shows
+// The default limits, except the L-system work budget (the default 2.56e8 units take
+// 10-20 s under ASan; 2e7 keep one input near a second): work it does not count shows
 // up as a timeout all the same.
 cambium::spec::Limits fuzz_limits() {
     cambium::spec::Limits l;
-    l.max_lsystem_operations = 20'000'000;
+    l.max_lsystem_work = 20'000'000;
     return l;
 }
 }

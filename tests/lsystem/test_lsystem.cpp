@@ -422,52 +422,32 @@ TEST(Limits, ModulesPredictedBeforeBuilding) {
     expect_problem([&] { derive(make("FFFF", {}), 0, 0, lim); }, "limit-exceeded", "axiom");
 }
 
-// The work of a derivation is bounded (seen while writing fuzz_lsystem: a context scan over a run of
-// ignored symbols is quadratic in the string length, and long conditions multiply with
-// the number of productions and modules; both took hours on a 1 MB request).
-TEST(Limits, OperationsBounded) {
+// Context scans count as work (seen while writing fuzz_lsystem): skipping a run of
+// ignored symbols, or the rest of a branch, is linear in its length from every module
+// that scans it, so the step is quadratic in the string length; a 1 MB request took
+// hours over 64 iterations before the visited modules were charged to max_work.
+TEST(Limits, ContextScansCountAsWork) {
     Limits lim;
-    lim.max_operations = 10'000'000;
-    // Quadratic context scan: each '+' (ignored) looks right past all the others for a B.
+    lim.max_work = 10'000'000;
+    // Each '+' (ignored) looks right past all the others for a B.
     const auto scan = make(std::string(20000, '+'), {"+ > B -> X"}, {}, "+");
-    expect_problem([&] { derive(scan, 1, 0, lim, "/lsystem/iterations"); }, "limit-exceeded", "max_operations 10000000",
+    expect_problem([&] { derive(scan, 1, 0, lim, "/lsystem/iterations"); }, "limit-exceeded", "max_work 10000000",
                    "/lsystem/iterations");
     const auto scan_left = make("B" + std::string(20000, '+'), {"B < + -> X"}, {}, "+");
-    expect_problem([&] { derive(scan_left, 1, 0, lim); }, "limit-exceeded", "max_operations");
+    expect_problem([&] { derive(scan_left, 1, 0, lim); }, "limit-exceeded", "max_work");
     // A right context ']' skipping the rest of a long branch, from every module in it.
     const auto branch = make("[" + std::string(20000, 'A') + "]", {"A > ] -> X"});
-    expect_problem([&] { derive(branch, 1, 0, lim); }, "limit-exceeded", "max_operations");
-    // Long conditions tried by many productions on every module.
-    std::string cond = "x";
-    for (int i = 0; i < 500; ++i) cond += "+x";
-    std::vector<std::string> prods;
-    for (int i = 0; i < 50; ++i) prods.push_back("A(x) : " + cond + " < 0 -> B");
-    std::string axiom;
-    for (int i = 0; i < 1000; ++i) axiom += "A(1)";
-    expect_problem([&] { derive(make(axiom, prods), 1, 0, lim); }, "limit-exceeded", "max_operations");
-    // The budget is per derivation, over all its steps: F -> FF tries one production per
-    // module, 1 + 2 + ... + 256 = 511 operations for 9 steps, 1023 for 10.
-    const auto grow = make("F", {"F -> FF"});
-    Limits small;
-    small.max_operations = 511;
-    EXPECT_EQ(derive(grow, 9, 0, small).size(), 512u);
-    expect_problem([&] { derive(grow, 10, 0, small); }, "limit-exceeded", "max_operations 511");
-    // Successor parameters count their expression nodes: x+1 is 3 nodes.
-    const auto params = make("A(0)", {"A(x) -> A(x+1)"});
-    small.max_operations = 4 * 10;
-    EXPECT_EQ(run(params, 10, 0, small), "A(10)");
-    expect_problem([&] { derive(params, 11, 0, small); }, "limit-exceeded", "max_operations 40");
-    // Ordinary systems of the same size stay far below the default budget.
+    expect_problem([&] { derive(branch, 1, 0, lim); }, "limit-exceeded", "max_work");
+    // Context systems of the same size whose scans are short stay far below it.
     std::string pairs;
     for (int i = 0; i < 5000; ++i) pairs += "A+B";
-    const auto linear = derive(make(pairs, {"A > B -> X"}, {}, "+"), 1, 0, lim);  // 10^7 are plenty here
+    const auto linear = derive(make(pairs, {"A > B -> X"}, {}, "+"), 1, 0, lim);
     ASSERT_EQ(linear.size(), 15000u);
     EXPECT_EQ(linear[0].symbol, 'X');
-    std::uint64_t ops = 0;
-    SplitMix64 rng(1);
+    Limits tight;
+    tight.max_work = 200000;
     const auto ctx = make("A" + std::string(20000, 'B'), {"A < B -> A", "A -> B"});
-    step(ctx, ctx.axiom, rng, Limits{}, {}, &ops);
-    EXPECT_LT(ops, 200000u);
+    EXPECT_EQ(derive(ctx, 1, 0, tight).size(), 20001u);
 }
 
 TEST(Limits, Depth) {
@@ -477,6 +457,36 @@ TEST(Limits, Depth) {
     EXPECT_EQ(run(sys, 4, 0, lim), "[[[[A]]]]");
     expect_problem([&] { derive(sys, 5, 0, lim); }, "limit-exceeded", "max_depth 4");
     expect_problem([&] { derive(make("[[[[[A]]]]]", {}), 0, 0, lim); }, "limit-exceeded", "max_depth 4");
+}
+
+TEST(Limits, WorkIsChargedBeforeItIsDone) {
+    // F -> FF: per module one production tried and two modules written; 3 steps are
+    // 1x3 + 2x3 + 4x3 = 21 units.
+    const auto sys = make("F", {"F -> FF"});
+    Limits lim;
+    lim.max_work = 21;
+    EXPECT_EQ(derive(sys, 3, 0, lim).size(), 8u);
+    lim.max_work = 20;
+    expect_problem([&] { derive(sys, 3, 0, lim, "/lsystem/iterations"); }, "limit-exceeded", "max_work 20",
+                   "/lsystem/iterations");
+    // Expression nodes count: A(x) -> A(x+1) is 1 (tried) + 1 (module) + 3 (x, 1, +) per step.
+    const auto counter = make("A(0)", {"A(x) -> A(x+1)"});
+    lim.max_work = 50;
+    EXPECT_EQ(run(counter, 10, 0, lim), "A(10)");
+    lim.max_work = 49;
+    expect_problem([&] { derive(counter, 10, 0, lim); }, "limit-exceeded", "max_work");
+    // A string that stays short but carries a heavy expression: refused by the work
+    // budget long before max_modules would stop it.
+    std::string sum = "x";
+    for (int i = 0; i < 900; ++i) sum += "+1";  // under the 1000-operation expression height
+    lim = {};
+    lim.max_work = 100000;
+    expect_problem([&] { derive(make("A(0)", {"A(x) -> A(" + sum + ")A(" + sum + ")"}), 20, 0, lim); },
+                   "limit-exceeded", "max_work");
+    // Many productions tried on every module count too.
+    std::vector<std::string> prods(5000, "B -> C");
+    prods.push_back("F -> FF");
+    expect_problem([&] { derive(make("F", prods), 12, 0, lim); }, "limit-exceeded", "max_work");
 }
 
 TEST(Limits, NegativeIterations) {
