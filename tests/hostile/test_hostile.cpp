@@ -750,9 +750,10 @@ TEST_F(Hostile, LSystemBombs) {
     for (int i = 0; i < 50000; ++i) power += "^2";
     expect_problem(post(d(), "/v1/skeletons", ls({{"axiom", power + ")"}, {"productions", json::array()}, {"iterations", 0}})), 422, nullptr,
                    "/lsystem/axiom");
-    // A long expression evaluated on every module of a doubling string.
+    // A long expression evaluated on every module of a doubling string (900 terms: a
+    // chain of more than 1000 operations is refused when it is parsed, docs/spec.md).
     std::string sum = "1";
-    for (int i = 0; i < 40000; ++i) sum += "+1";
+    for (int i = 0; i < 900; ++i) sum += "+1";
     auto heavy = post(d(), "/v1/skeletons",
                       ls({{"axiom", "A(1)"}, {"productions", {"A(x) -> A(" + sum + ")A(" + sum + ")"}}, {"iterations", 24}}));
     expect_problem(heavy, 422, "limit-exceeded", "/lsystem/iterations");
