@@ -9,6 +9,7 @@
 #include <set>
 
 #include "core/problem.hpp"
+#include "core/utf8.hpp"
 
 namespace cambium::lsystem {
 
@@ -16,13 +17,16 @@ namespace {
 
 constexpr double kDeg = 3.14159265358979323846 / 180.0;
 constexpr int kMaxNesting = 200;      // expression / parenthesis nesting
+constexpr int kMaxHeight = 1000;      // operations on the longest root-to-leaf path (eval recurses on it)
 constexpr std::size_t kMaxText = 1 << 20;  // longest text accepted anywhere
 
+// Details quote the caller's text (clipped to 200 bytes, possibly inside a UTF-8
+// sequence): sanitized so that the problem document always serializes.
 [[noreturn]] void invalid(const std::string& detail, const std::string& pointer) {
-    throw Problem(422, "invalid-lsystem", "Invalid L-system", detail, pointer);
+    throw Problem(422, "invalid-lsystem", "Invalid L-system", sanitize_utf8(detail), sanitize_utf8(pointer));
 }
 [[noreturn]] void limit(const std::string& detail, const std::string& pointer) {
-    throw Problem(422, "limit-exceeded", "Limit exceeded", detail, pointer);
+    throw Problem(422, "limit-exceeded", "Limit exceeded", sanitize_utf8(detail), sanitize_utf8(pointer));
 }
 
 std::string quote(std::string_view s) {
@@ -77,8 +81,14 @@ private:
         return false;
     }
     int add(Expr::Op op, int a = -1, int b = -1, double v = 0, std::uint8_t fn = 0) {
+        // A chain of binary operators ("1+1+...+1") nests no parenthesis but builds a tree
+        // as deep as it is long, and eval_node recurses on that depth: bound it here.
+        const int h = 1 + std::max(a >= 0 ? height_[static_cast<std::size_t>(a)] : 0,
+                                   b >= 0 ? height_[static_cast<std::size_t>(b)] : 0);
+        if (h > kMaxHeight) fail("expression too deep (more than " + std::to_string(kMaxHeight) + " nested operations)");
         Expr::Node n; n.op = op; n.a = a; n.b = b; n.value = v; n.fn = fn;
         nodes_.push_back(n);
+        height_.push_back(h);
         return static_cast<int>(nodes_.size()) - 1;
     }
     struct Depth {
@@ -212,6 +222,7 @@ private:
     const std::vector<std::string>& globals_;
     const std::string& pointer_;
     std::vector<Expr::Node>& nodes_;
+    std::vector<int> height_;  // per node: 1 + the height of its deeper child
     std::size_t pos_ = 0;
     int depth_ = 0;
 };
@@ -579,7 +590,10 @@ namespace {
 
 class Matcher {
 public:
-    Matcher(const LSystem& sys, const ModuleString& s) : sys_(sys), s_(s) {
+    // Every module a context scan visits adds to `scanned` (charged to Limits::max_work
+    // by the caller): skipping a run of ignored symbols or the rest of a branch is linear
+    // in its length, from every module that scans it.
+    Matcher(const LSystem& sys, const ModuleString& s, std::size_t& scanned) : sys_(sys), s_(s), ops_(scanned) {
         bool need = false;
         for (const auto& p : sys.productions) need = need || !p.left.empty() || !p.right.empty();
         if (!need) return;
@@ -619,6 +633,7 @@ private:
         std::size_t j = i;  // candidate is j-1
         for (std::size_t k = p.left.size(); k-- > 0;) {
             for (;;) {
+                ++ops_;
                 if (j == 0) return false;
                 const Module& m = s_[j - 1];
                 if (m.symbol == ']') { j = match_[j - 1]; continue; }  // skip the sibling branch
@@ -639,6 +654,7 @@ private:
         for (const Pattern& pat : p.right) {
             if (pat.symbol == ']') {  // skip the rest of this branch, consume its ']'
                 for (;;) {
+                    ++ops_;
                     if (j >= n) return false;
                     if (s_[j].symbol == '[') { j = match_[j] + 1; continue; }
                     if (s_[j].symbol == ']') { ++j; break; }
@@ -646,14 +662,15 @@ private:
                 }
                 continue;
             }
-            while (j < n && ignored(s_[j].symbol)) ++j;
+            while (j < n && ignored(s_[j].symbol)) ++j, ++ops_;
             if (pat.symbol == '[') {
                 if (j >= n || s_[j].symbol != '[') return false;
                 ++j;
                 continue;
             }
             for (;;) {
-                while (j < n && ignored(s_[j].symbol)) ++j;
+                ++ops_;
+                while (j < n && ignored(s_[j].symbol)) ++j, ++ops_;
                 if (j < n && s_[j].symbol == '[') { j = match_[j] + 1; continue; }
                 break;
             }
@@ -666,6 +683,7 @@ private:
 
     const LSystem& sys_;
     const ModuleString& s_;
+    std::size_t& ops_;  // modules visited by context scans
     std::vector<std::size_t> match_;
 };
 
@@ -708,7 +726,16 @@ ModuleString step_counted(const LSystem& sys, const ModuleString& s, SplitMix64&
                    ? try_cost[k] + p.left.size() + p.right.size()
                    : 1);
     };
-    const Matcher matcher(sys, s);
+    std::size_t scanned = 0;
+    const Matcher matcher(sys, s, scanned);
+    // What context scans visited while matching (quadratic over a long run of ignored
+    // symbols; found while writing fuzz_lsystem), charged after each match: one scan is
+    // at most the string's length.
+    auto charge_scans = [&] {
+        const std::size_t n = scanned;
+        scanned = 0;
+        if (n) charge(n);
+    };
     int max_formals = 0;
     for (const auto& p : sys.productions) max_formals = std::max(max_formals, p.formal_count);
 
@@ -725,7 +752,9 @@ ModuleString step_counted(const LSystem& sys, const ModuleString& s, SplitMix64&
         int chosen = -1;
         for (std::size_t k = 0; k < sys.productions.size(); ++k) {
             attempt(k, i);
-            if (!matcher.matches(sys.productions[k], i, vals.data())) continue;
+            const bool m = matcher.matches(sys.productions[k], i, vals.data());
+            charge_scans();
+            if (!m) continue;
             chosen = static_cast<int>(k);
             break;
         }
@@ -737,8 +766,9 @@ ModuleString step_counted(const LSystem& sys, const ModuleString& s, SplitMix64&
                 const auto& p = sys.productions[k];
                 if (!p.probability) continue;
                 attempt(k, i);
-                if (k != static_cast<std::size_t>(chosen) && !matcher.matches(p, i, vals.data())) continue;
+                if (k != static_cast<std::size_t>(chosen) && !matcher.matches(p, i, vals.data())) { charge_scans(); continue; }
                 if (k == static_cast<std::size_t>(chosen)) matcher.matches(p, i, vals.data());
+                charge_scans();
                 total += *p.probability;
                 candidates.push_back(static_cast<int>(k));
                 candidate_vals.insert(candidate_vals.end(), vals.begin(), vals.begin() + static_cast<std::ptrdiff_t>(stride));

@@ -34,7 +34,10 @@
 //   -2^2 = -4), unary - + !, parentheses, < <= > >= == != (1 or 0), && || (short-circuit),
 //   and the functions sqrt exp log sin cos tan asin acos atan abs floor ceil (one
 //   argument) and min max (two arguments). Trigonometry is in degrees. Any non-finite
-//   intermediate or final value is an error, as is division by zero.
+//   intermediate or final value is an error, as is division by zero. At most 200 nested
+//   parentheses / unary operators, and at most 1000 operations on any root-to-leaf path
+//   of the expression tree (a chain "1+1+...+1" is as deep as it is long; evaluation
+//   recurses on that depth), else invalid-lsystem.
 // Production, text form:
 //     [lc <] pred [> rc] [: condition] -> successor [: probability]
 //   e.g. "A(x,y) : y <= 3 -> A(x*2,x+y)", "b < a -> b", "F -> F[+F]F : 0.33".
@@ -273,9 +276,10 @@ struct Limits {
     int max_depth = 1024;                 // deepest '[' nesting
     // Work of the whole derivation (derive(); one step() alone for step()): one unit per
     // production tried on a module and per module written, plus the nodes of every
-    // condition and successor parameter expression evaluated. Charged before the work
-    // is done, so a short string with heavy expressions (or many productions) is
-    // refused like a long one.
+    // condition and successor parameter expression evaluated, and per module a context
+    // match visits (charged after each match: one scan is at most the string's length).
+    // Charged before the work is done, so a short string with heavy expressions (or many
+    // productions) is refused like a long one.
     std::size_t max_work = 64'000'000;
 };
 

@@ -5,6 +5,8 @@
 #include <cstdio>
 #include <functional>
 
+#include <nlohmann/json.hpp>
+
 #include "core/problem.hpp"
 #include "lsystem/lsystem.hpp"
 #include "expect_problem.hpp"
@@ -115,6 +117,41 @@ TEST(Expr, Errors) {
     expect_problem([&] { evaluate(deep, {}, ptr); }, "invalid-lsystem", "nested too deeply", ptr);
     const std::string negs = std::string(100000, '-') + "1";
     expect_problem([&] { evaluate(negs, {}, ptr); }, "invalid-lsystem", "nested too deeply", ptr);
+    // So is a long operator chain, which nests no parenthesis but builds a tree as deep as
+    // it is long (200,000 terms overflowed the stack in eval; regression input of fuzz_lsystem_expr).
+    auto chain = [](int terms, const char* op) {
+        std::string s = "1";
+        for (int i = 1; i < terms; ++i) s += op + std::string("1");
+        return s;
+    };
+    EXPECT_EQ(evaluate(chain(1000, "+"), {}, ptr), 1000);
+    EXPECT_EQ(evaluate(chain(1000, "*"), {}, ptr), 1);
+    expect_problem([&] { evaluate(chain(1001, "+"), {}, ptr); }, "invalid-lsystem", "too deep", ptr);
+    expect_problem([&] { evaluate(chain(200000, "-"), {}, ptr); }, "invalid-lsystem", "too deep", ptr);
+    expect_problem([&] { evaluate(chain(200000, "&&"), {}, ptr); }, "invalid-lsystem", "too deep", ptr);
+}
+
+// Details quote the caller's text; they must stay valid UTF-8 (the problem document is
+// JSON, and nlohmann's dump() throws on invalid UTF-8), also where a quote is clipped
+// inside a multi-byte character (found by fuzz_lsystem / fuzz_lsystem_expr).
+TEST(Expressions, ProblemDetailsAreValidUtf8) {
+    auto detail_of = [](const std::function<void()>& f) {
+        try {
+            f();
+        } catch (const Problem& p) {
+            return p.detail;
+        }
+        ADD_FAILURE() << "no Problem thrown";
+        return std::string();
+    };
+    const std::string bad_byte = detail_of([] { parse_module_string("F\xa4", {}, "/lsystem/axiom"); });
+    EXPECT_NE(bad_byte.find("\xEF\xBF\xBD"), std::string::npos) << bad_byte;  // U+FFFD for the stray byte
+    EXPECT_NO_THROW((void)nlohmann::json(bad_byte).dump());
+    const std::string expr = detail_of([] { evaluate("l*a\xff\xff", {{"l", 1}, {"a", 2}}); });
+    EXPECT_NO_THROW((void)nlohmann::json(expr).dump()) << expr;
+    // 199 ASCII bytes, then a two-byte character that the 200-byte quote cuts in half.
+    const std::string clipped = detail_of([] { parse_module_string(std::string(199, 'A') + "\xc3\xa9(", {}, "/lsystem/axiom"); });
+    EXPECT_NO_THROW((void)nlohmann::json(clipped).dump()) << clipped;
 }
 
 // ---------------------------------------------------------------------------------------
@@ -385,6 +422,34 @@ TEST(Limits, ModulesPredictedBeforeBuilding) {
     expect_problem([&] { derive(make("FFFF", {}), 0, 0, lim); }, "limit-exceeded", "axiom");
 }
 
+// Context scans count as work (seen while writing fuzz_lsystem): skipping a run of
+// ignored symbols, or the rest of a branch, is linear in its length from every module
+// that scans it, so the step is quadratic in the string length; a 1 MB request took
+// hours over 64 iterations before the visited modules were charged to max_work.
+TEST(Limits, ContextScansCountAsWork) {
+    Limits lim;
+    lim.max_work = 10'000'000;
+    // Each '+' (ignored) looks right past all the others for a B.
+    const auto scan = make(std::string(20000, '+'), {"+ > B -> X"}, {}, "+");
+    expect_problem([&] { derive(scan, 1, 0, lim, "/lsystem/iterations"); }, "limit-exceeded", "max_work 10000000",
+                   "/lsystem/iterations");
+    const auto scan_left = make("B" + std::string(20000, '+'), {"B < + -> X"}, {}, "+");
+    expect_problem([&] { derive(scan_left, 1, 0, lim); }, "limit-exceeded", "max_work");
+    // A right context ']' skipping the rest of a long branch, from every module in it.
+    const auto branch = make("[" + std::string(20000, 'A') + "]", {"A > ] -> X"});
+    expect_problem([&] { derive(branch, 1, 0, lim); }, "limit-exceeded", "max_work");
+    // Context systems of the same size whose scans are short stay far below it.
+    std::string pairs;
+    for (int i = 0; i < 5000; ++i) pairs += "A+B";
+    const auto linear = derive(make(pairs, {"A > B -> X"}, {}, "+"), 1, 0, lim);
+    ASSERT_EQ(linear.size(), 15000u);
+    EXPECT_EQ(linear[0].symbol, 'X');
+    Limits tight;
+    tight.max_work = 200000;
+    const auto ctx = make("A" + std::string(20000, 'B'), {"A < B -> A", "A -> B"});
+    EXPECT_EQ(derive(ctx, 1, 0, tight).size(), 20001u);
+}
+
 TEST(Limits, Depth) {
     const auto sys = make("A", {"A -> [A]"});
     Limits lim;
@@ -413,7 +478,7 @@ TEST(Limits, WorkIsChargedBeforeItIsDone) {
     // A string that stays short but carries a heavy expression: refused by the work
     // budget long before max_modules would stop it.
     std::string sum = "x";
-    for (int i = 0; i < 2000; ++i) sum += "+1";
+    for (int i = 0; i < 900; ++i) sum += "+1";  // under the 1000-operation expression height
     lim = {};
     lim.max_work = 100000;
     expect_problem([&] { derive(make("A(0)", {"A(x) -> A(" + sum + ")A(" + sum + ")"}), 20, 0, lim); },
