@@ -604,21 +604,4 @@ void GuardedServer::serve(Parked p) {
     close_conn(p.fd);
 }
 
-std::string GuardedServer::metrics_text() const {
-    std::string s;
-    s += "# HELP cambium_http_connections_open Connections accepted and not yet closed (idle, sending a head or waiting for a thread included)\n"
-         "# TYPE cambium_http_connections_open gauge\n"
-         "cambium_http_connections_open " + std::to_string(open_.load()) + "\n";
-    s += "# HELP cambium_http_connections_rejected_total Connections answered 503 and closed at once past --max-connections\n"
-         "# TYPE cambium_http_connections_rejected_total counter\n"
-         "cambium_http_connections_rejected_total " + std::to_string(rejected_.load()) + "\n";
-    s += "# HELP cambium_http_request_cutoffs_total Requests whose arrival was cut off, by reason\n"
-         "# TYPE cambium_http_request_cutoffs_total counter\n";
-    static const char* names[] = {"", "header_timeout", "request_timeout", "header_too_large", "line_too_long"};
-    for (int i = 1; i < int(Cutoff::count_); ++i)
-        s += std::string("cambium_http_request_cutoffs_total{reason=\"") + names[i] + "\"} " +
-             std::to_string(cutoffs_[i].load()) + "\n";
-    return s;
-}
-
 }  // namespace cambium::http

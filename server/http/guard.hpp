@@ -74,9 +74,6 @@ public:
     uint64_t open_connections() const { return open_.load(); }
     uint64_t rejected_connections() const { return rejected_.load(); }
     uint64_t cutoffs(Cutoff c) const { return cutoffs_[int(c)].load(); }
-    // Prometheus text: cambium_http_connections_open, _connections_rejected_total,
-    // cambium_http_request_cutoffs_total{reason}.
-    std::string metrics_text() const;
 
     // Implementation: the per-connection stream, the task queue with its reactor, and a
     // connection between requests.

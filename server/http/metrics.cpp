@@ -146,6 +146,9 @@ std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
         w.sample("cambium_compute_rejected_total", std::string("reason=\"") + kRejectNames[i] + "\"", load(rejects_[i]));
     w.head("cambium_compute_timeouts_total", "counter", "Requests answered 504 past their time budget.");
     w.sample("cambium_compute_timeouts_total", "", load(timeouts_));
+    w.head("cambium_computes_cancelled_total", "counter",
+           "Computes stopped: every request waiting for them ran out of time, or their batch was deleted");
+    w.sample("cambium_computes_cancelled_total", "", load(cancelled_));
     w.head("cambium_singleflight_joins_total", "counter",
            "Mesh requests that joined an identical compute already in flight instead of starting one.");
     w.sample("cambium_singleflight_joins_total", "", load(joins_));
@@ -267,6 +270,26 @@ std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
     w.sample("cambium_ready", "", g.ready ? 1 : 0);
     w.head("cambium_uptime_seconds", "gauge", "Seconds since the process started serving.");
     w.sample("cambium_uptime_seconds", "", g.uptime_s);
+
+    w.head("cambium_http_connections_open", "gauge",
+           "Connections accepted and not yet closed (idle, sending a head or waiting for a thread included)");
+    w.sample("cambium_http_connections_open", "", double(g.connections_open));
+    w.head("cambium_http_connections_rejected_total", "counter",
+           "Connections answered 503 and closed at once past --max-connections");
+    w.sample("cambium_http_connections_rejected_total", "", double(g.connections_rejected));
+    w.head("cambium_http_request_cutoffs_total", "counter", "Requests whose arrival was cut off, by reason");
+    static const char* cutoff_names[] = {"header_timeout", "request_timeout", "header_too_large", "line_too_long"};
+    for (size_t i = 0; i < g.cutoffs.size(); ++i)
+        w.sample("cambium_http_request_cutoffs_total", std::string("reason=\"") + cutoff_names[i] + "\"",
+                 double(g.cutoffs[i]));
+
+    w.head("cambium_supervised", "gauge", "1 when this serving process runs under cambiumd's supervisor");
+    w.sample("cambium_supervised", "", g.supervised ? 1 : 0);
+    w.head("cambium_process_restarts_total", "counter", "Serving processes the supervisor restarted, by reason");
+    static const char* restart_names[] = {"crash", "watchdog", "heartbeat", "exit"};
+    for (size_t i = 0; i < g.restarts.size(); ++i)
+        w.sample("cambium_process_restarts_total", std::string("reason=\"") + restart_names[i] + "\"",
+                 double(g.restarts[i]));
     return w.out;
 }
 

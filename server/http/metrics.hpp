@@ -36,6 +36,14 @@ struct Gauges {
     batch::SharedStats shared;
     bool has_remote = false;  // --redis
     cache::RemoteStats remote;
+    // The connection guard (guard.hpp): open and refused connections, cut-off arrivals by
+    // reason (Cutoff order: header_timeout, request_timeout, header_too_large, line_too_long).
+    uint64_t connections_open = 0, connections_rejected = 0;
+    std::array<uint64_t, 4> cutoffs{};
+    // The process model (docs/operations.md): under the supervisor, and the restarts it
+    // made before this serving process, by reason (crash, watchdog, heartbeat, exit).
+    bool supervised = false;
+    std::array<uint64_t, 4> restarts{};
 };
 
 class Metrics {
@@ -51,6 +59,8 @@ public:
     void count_compute_failure() { compute_failures_.fetch_add(1, std::memory_order_relaxed); }
     void count_reject(Reject why) { rejects_[size_t(why)].fetch_add(1, std::memory_order_relaxed); }
     void count_timeout() { timeouts_.fetch_add(1, std::memory_order_relaxed); }
+    // A compute stopped: every request waiting for it ran out of time, or its batch ended.
+    void count_cancelled() { cancelled_.fetch_add(1, std::memory_order_relaxed); }
     void count_join() { joins_.fetch_add(1, std::memory_order_relaxed); }
     void count_mesh_result(bool hit) { (hit ? mesh_hits_ : mesh_misses_).fetch_add(1, std::memory_order_relaxed); }
 
@@ -73,7 +83,7 @@ private:
     std::array<Histogram, kRoutes> latency_{};
     Histogram mesh_compute_, field_compute_;
     std::array<std::atomic<uint64_t>, 10> stage_ns_{};
-    std::atomic<uint64_t> field_points_{0}, compute_failures_{0}, timeouts_{0}, joins_{0};
+    std::atomic<uint64_t> field_points_{0}, compute_failures_{0}, timeouts_{0}, cancelled_{0}, joins_{0};
     std::atomic<uint64_t> mesh_hits_{0}, mesh_misses_{0};
     std::array<std::atomic<uint64_t>, size_t(Reject::count_)> rejects_{};
 };

@@ -330,7 +330,6 @@ struct Service::Impl {
     std::unique_ptr<WorkerPool> pool;
     AdoptingServer server;  // cpp-httplib with arrival deadlines and a connection cap (guard.hpp)
     ComputeWatch watch;  // request computes on the workers, for the watchdog
-    std::atomic<uint64_t> computes_cancelled{0};
     FaultHook fault;     // CAMBIUM_FAULT (tests only; inert unless set)
     std::vector<std::unique_ptr<Engine>> engines;  // one per OpenCL device; [0] answers requests
     std::atomic<const Engine*> engine{nullptr};     // engines[0] once every engine is up
@@ -807,33 +806,15 @@ struct Service::Impl {
                 g.shared = shared->stats();
             }
         }
+        g.connections_open = server.open_connections();
+        g.connections_rejected = server.rejected_connections();
+        static_assert(int(Cutoff::count_) - 1 == std::tuple_size<decltype(g.cutoffs)>::value);
+        for (int c = 1; c < int(Cutoff::count_); ++c) g.cutoffs[size_t(c - 1)] = server.cutoffs(Cutoff(c));
+        g.supervised = opt.supervised;
+        g.restarts = {opt.restarts_crash, opt.restarts_watchdog, opt.restarts_heartbeat, opt.restarts_exit};
         res.status = 200;
         res.set_header("Cache-Control", "no-store");
-        std::string text = metrics.render(store->stats(), g);
-        text += server.metrics_text();
-        text += process_metrics();
-        res.set_content(std::move(text), "text/plain; version=0.0.4; charset=utf-8");
-    }
-
-    // The process model's series (docs/operations.md): restarts the supervisor made of
-    // the serving process before this one, by reason, and whether it is supervised.
-    std::string process_metrics() const {
-        std::string t =
-            "# HELP cambium_supervised 1 when this serving process runs under cambiumd's supervisor\n"
-            "# TYPE cambium_supervised gauge\n"
-            "cambium_supervised " + std::string(opt.supervised ? "1" : "0") + "\n"
-            "# HELP cambium_process_restarts_total Serving processes the supervisor restarted, by reason\n"
-            "# TYPE cambium_process_restarts_total counter\n";
-        t += "# HELP cambium_computes_cancelled_total Computes stopped: every request waiting for them ran out of time, or their batch was deleted\n"
-             "# TYPE cambium_computes_cancelled_total counter\n"
-             "cambium_computes_cancelled_total " + std::to_string(computes_cancelled.load()) + "\n";
-        const std::pair<const char*, uint64_t> reasons[] = {{"crash", opt.restarts_crash},
-                                                            {"watchdog", opt.restarts_watchdog},
-                                                            {"heartbeat", opt.restarts_heartbeat},
-                                                            {"exit", opt.restarts_exit}};
-        for (const auto& [r, n] : reasons)
-            t += std::string("cambium_process_restarts_total{reason=\"") + r + "\"} " + std::to_string(n) + "\n";
-        return t;
+        res.set_content(metrics.render(store->stats(), g), "text/plain; version=0.0.4; charset=utf-8");
     }
 
     // An embedded document (proto/openapi.json, proto/spec-v1.schema.json).
@@ -1477,7 +1458,7 @@ struct Service::Impl {
         } catch (const Problem&) {
             out->error = std::current_exception();
         } catch (const Cancelled&) {
-            ++computes_cancelled;
+            metrics.count_cancelled();
             std::fprintf(stderr, "cambiumd: compute of %s cancelled: every request for it ran out of time\n", key.c_str());
             out->cancelled = true;
         } catch (const std::exception& e) {
@@ -1795,7 +1776,7 @@ struct Service::Impl {
                     try {
                         return compute_mesh_on(*engines[d], s, Format::glb, k.key, t, cancelled);
                     } catch (const Cancelled&) {
-                        ++computes_cancelled;  // its batch operation ended (DELETE)
+                        metrics.count_cancelled();  // its batch operation ended (DELETE)
                         throw;
                     }
                 });

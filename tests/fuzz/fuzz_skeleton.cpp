@@ -19,13 +19,6 @@
 #include "spec/spec.hpp"
 
 namespace {
-constexpr size_t kHttpMaxDepth = 32;  // server/http/json_body.hpp kMaxDepth
-// As fuzz_spec: the default limits with a smaller L-system work budget.
-cambium::spec::Limits fuzz_limits() {
-    cambium::spec::Limits l;
-    l.max_lsystem_work = 20'000'000;
-    return l;
-}
 
 void check_graph(const cambium::Skeleton& sk) {
     const auto& nodes = sk.internodes();
@@ -57,7 +50,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     if (size > fuzz::kMaxInput) return -1;
     const std::string_view text(reinterpret_cast<const char*>(data), size);
     spec::TreeSpec s;
-    if (!fuzz::accepted([&] { s = spec::parse(spec::parse_document(text, kHttpMaxDepth), fuzz_limits()); })) return 0;
+    if (!fuzz::accepted([&] { s = spec::parse(spec::parse_document(text, fuzz::kHttpMaxDepth), fuzz::fuzz_limits()); })) return 0;
 
     const Skeleton a = Skeleton::from_spec(s);
     const size_t n = a.size();
@@ -99,7 +92,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     const std::string t = fuzz::spec_json(s).dump();
     spec::TreeSpec s2;
     try {
-        s2 = spec::parse(spec::parse_document(t, kHttpMaxDepth), fuzz_limits());
+        s2 = spec::parse(spec::parse_document(t, fuzz::kHttpMaxDepth), fuzz::fuzz_limits());
     } catch (const Problem& p) {
         FUZZ_CHECK(false, "the JSON form of a valid spec is rejected: %s", p.what());
     }

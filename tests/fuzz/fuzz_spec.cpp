@@ -14,18 +14,6 @@
 #include "spec_json.hpp"
 #include "spec/spec.hpp"
 
-namespace {
-constexpr size_t kHttpMaxDepth = 32;  // server/http/json_body.hpp kMaxDepth
-// The default limits, except the L-system work budget (the default 2.56e8 units take
-// 10-20 s under ASan; 2e7 keep one input near a second): work it does not count shows
-// up as a timeout all the same.
-cambium::spec::Limits fuzz_limits() {
-    cambium::spec::Limits l;
-    l.max_lsystem_work = 20'000'000;
-    return l;
-}
-}
-
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     using namespace cambium;
     if (size > fuzz::kMaxInput) return -1;  // the HTTP layer's 413, before parsing
@@ -33,7 +21,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     nlohmann::json doc;
     bool too_deep = false;
     try {
-        doc = spec::parse_document(text, kHttpMaxDepth);
+        doc = spec::parse_document(text, fuzz::kHttpMaxDepth);
     } catch (const Problem& p) {
         fuzz::check_problem(p);
         too_deep = p.type == "invalid-request";
@@ -42,18 +30,18 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     if (too_deep) {
         // Deeper than the HTTP layer takes: the engine's and the command-line client's
         // path (Engine::run_text -> spec::parse_text, a bound of its own) must cope too.
-        fuzz::accepted([&] { (void)spec::parse_text(text, fuzz_limits()); });
+        fuzz::accepted([&] { (void)spec::parse_text(text, fuzz::fuzz_limits()); });
         return 0;
     }
     spec::TreeSpec s;
-    if (!fuzz::accepted([&] { s = spec::parse(doc, fuzz_limits()); })) return 0;
+    if (!fuzz::accepted([&] { s = spec::parse(doc, fuzz::fuzz_limits()); })) return 0;
     FUZZ_CHECK(!s.internodes.empty(), "a validated spec without internodes");
 
     const nlohmann::json j1 = fuzz::spec_json(s);
     const std::string t1 = j1.dump();
     spec::TreeSpec s2;
     try {
-        s2 = spec::parse(spec::parse_document(t1, kHttpMaxDepth), fuzz_limits());
+        s2 = spec::parse(spec::parse_document(t1, fuzz::kHttpMaxDepth), fuzz::fuzz_limits());
     } catch (const Problem& p) {
         FUZZ_CHECK(false, "the JSON form of a valid spec is rejected: %s\n%.2000s", p.what(), t1.c_str());
     }

@@ -1,11 +1,24 @@
 // The JSON form of a validated spec, for the round-trip invariants of fuzz_spec and
-// fuzz_skeleton.
+// fuzz_skeleton, and the limits both parse with.
 #pragma once
 #include <nlohmann/json.hpp>
 
+#include "http/json_body.hpp"  // kMaxDepth (a constant: nothing of cambium_http is linked)
 #include "spec/spec.hpp"
 
 namespace cambium::fuzz {
+
+// The nesting bound of request bodies (the HTTP layer's parse_body).
+inline constexpr size_t kHttpMaxDepth = http::kMaxDepth;
+
+// The default limits, except the L-system work budget (the default 2.56e8 units take
+// 10-20 s under ASan; 2e7 keep one input near a second): work it does not count shows
+// up as a timeout all the same.
+inline spec::Limits fuzz_limits() {
+    spec::Limits l;
+    l.max_lsystem_work = 20'000'000;
+    return l;
+}
 
 // The JSON document of a validated spec, in skeleton form (an L-system's drawn
 // internodes, a species' resolved values; the species reference itself is not part of

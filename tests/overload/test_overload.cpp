@@ -68,6 +68,26 @@ std::vector<Answer> fire(const Daemon& d, const std::vector<json>& specs, std::v
     return out;
 }
 
+// The answers of fire(): 200s and 503s (each an `overloaded` problem with a Retry-After
+// of at least 1 s), with the first 200's and the last 503's arrival tickets.
+struct Outcome {
+    int ok = 0, refused = 0, first_ok = 1 << 30, last_refused = -1;
+};
+void tally(const std::vector<Answer>& got, Outcome& o) {
+    for (const Answer& a : got) {
+        if (a.status == 200) {
+            ++o.ok;
+            o.first_ok = std::min(o.first_ok, a.ticket);
+        } else {
+            ASSERT_EQ(a.status, 503) << a.body;
+            ++o.refused;
+            o.last_refused = std::max(o.last_refused, a.ticket);
+            EXPECT_EQ(a.type, "https://cambium.dev/problems/overloaded") << a.body;
+            EXPECT_GE(std::atoi(a.retry_after.c_str()), 1) << "Retry-After: " << a.retry_after;
+        }
+    }
+}
+
 // One worker, one queue slot: of six distinct slow computes two are held (running and
 // queued), four are refused with queue_full at once.
 TEST(Overload, ExcessComputesAre503AtOnceWithRetryAfterWhileHealthStaysGreen) {
@@ -79,19 +99,9 @@ TEST(Overload, ExcessComputesAre503AtOnceWithRetryAfterWhileHealthStaysGreen) {
     std::vector<std::pair<int, int>> health;
     const std::vector<Answer> got = fire(d, specs, &health);
 
-    int ok = 0, refused = 0, first_ok = 1 << 30, last_refused = -1;
-    for (const Answer& a : got) {
-        if (a.status == 200) {
-            ++ok;
-            first_ok = std::min(first_ok, a.ticket);
-        } else {
-            ASSERT_EQ(a.status, 503) << a.body;
-            ++refused;
-            last_refused = std::max(last_refused, a.ticket);
-            EXPECT_EQ(a.type, "https://cambium.dev/problems/overloaded") << a.body;
-            EXPECT_GE(std::atoi(a.retry_after.c_str()), 1) << "Retry-After: " << a.retry_after;
-        }
-    }
+    Outcome o;
+    ASSERT_NO_FATAL_FAILURE(tally(got, o));
+    const int ok = o.ok, refused = o.refused, first_ok = o.first_ok, last_refused = o.last_refused;
     EXPECT_EQ(ok, 2);
     EXPECT_EQ(refused, 4);
     // At once: every refusal came before the first accepted compute finished.
@@ -118,19 +128,9 @@ TEST(Overload, WaitersBeyondMaxWaitingAre503AtOnce) {
     const std::vector<json> specs(7, two_branch(0, 0.1));
     std::vector<std::pair<int, int>> health;
     const std::vector<Answer> got = fire(d, specs, &health);
-    int ok = 0, refused = 0, first_ok = 1 << 30, last_refused = -1;
-    for (const Answer& a : got) {
-        if (a.status == 200) {
-            ++ok;
-            first_ok = std::min(first_ok, a.ticket);
-        } else {
-            ASSERT_EQ(a.status, 503) << a.body;
-            ++refused;
-            last_refused = std::max(last_refused, a.ticket);
-            EXPECT_EQ(a.type, "https://cambium.dev/problems/overloaded") << a.body;
-            EXPECT_GE(std::atoi(a.retry_after.c_str()), 1);
-        }
-    }
+    Outcome o;
+    ASSERT_NO_FATAL_FAILURE(tally(got, o));
+    const int ok = o.ok, refused = o.refused, first_ok = o.first_ok, last_refused = o.last_refused;
     EXPECT_EQ(ok, 3);
     EXPECT_EQ(refused, 4);
     EXPECT_LT(last_refused, first_ok);
