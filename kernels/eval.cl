@@ -26,43 +26,48 @@
  * A cone slot's field is zero where the distance d that cone_field measures is at least
  * its support R, and d >= |x - segment| - r_max (|x - segment|^2 = ax^2 + h^2 and
  * h <= dr + r(t)), so the item is zero on the ball where |centre - segment| >= r_max + R
- * + rs. A BENT_CONE's d is at least the distance to its circle (radius R_b around C, in
- * the bend plane) minus r_max, at any angle, so the same test holds with the circle in
- * place of the segment. The margin (1e-4 relative, 1e-5 of the coordinates' size) is far
- * above the float rounding of the test and of the voxels' own field, which is therefore
- * exactly 0 (u = max(1 - d^2 / R^2, 0) = 0) on every voxel of a culled step. */
+ * + rs. A BENT_CONE's d is likewise at least D - r_max, D = sqrt(ax^2 + h^2) its unbent
+ * point's distance to the unbent axis segment: h the distance to the bend's circle and ax
+ * = R Delta, Delta the angle past the nearer end (the arc spans [-gamma, gamma], gamma =
+ * Theta / 2, in the slot's frame). Over the ball h >= h(centre) - rs (h is 1-Lipschitz),
+ * and R Delta >= R sin Delta = (R / rho) g with g = rho sin(|phi| - gamma) = |Y| cos gamma
+ * - X sin gamma (1-Lipschitz, a maximum of two planes'), so where rho <= R + r_max + R_w
+ * (beyond, h alone reaches) R Delta >= kappa (g(centre) - rs), kappa = R / (R + r_max +
+ * R_w); less the atan polynomial's error (5e-4 R) this bounds the kernel's ax. The item is
+ * zero on the ball where those lower bounds of ax and h put D past r_max + R. The margin
+ * (1e-4 relative, 1e-5 of the coordinates' size) is far above the float rounding of the
+ * test and of the voxels' own field, which is therefore exactly 0 (u = max(1 - d^2 / R^2,
+ * 0) = 0) on every voxel of a culled step. */
 inline uint far_bits16(const float16 sx, const float16 sy, const float16 sz, const float rs, const float mag0,
                        __global const float* I)
 {
-    const float reach0 = (I[9] > I[9] + I[11] ? I[9] : I[9] + I[11]) + 1.0f / sqrt(I[10]) + rs;
+    const float rmax = I[9] > I[9] + I[11] ? I[9] : I[9] + I[11];
     float16 d2;
-    float mag;
+    float reach;
     if ((int)I[3] == CM_OP_BENT_CONE) {
         __global const float* B = I + CM_PRIM_STRIDE;
         const float16 dx = sx - B[0], dy = sy - B[1], dz = sz - B[2];
         const float16 X = dx * B[4] + dy * B[5] + dz * B[6];
         const float16 Y = dx * B[8] + dy * B[9] + dz * B[10];
         const float16 Z = dx * B[12] + dy * B[13] + dz * B[14];
-        const float16 l = sqrt(X * X + Y * Y) - B[7];
-        d2 = l * l + Z * Z;
-        mag = mag0 + fabs(B[0]) + fabs(B[1]) + fabs(B[2]) + B[7];
-        /* Past an end by the angle alpha (field.h) the field is 0: its distance is at least
-         * R alpha there. The half-spaces past the planes through the bend's axis at the
-         * angles -alpha and Theta + alpha (angles of at most 180 degrees beyond, all at
-         * least alpha from the arc: Theta + 2 alpha < pi) hold such points; planes are
-         * 1-Lipschitz, so a ball of radius rs that lies in one is zero. */
-        const float pr = rs * 1.0001f + 1e-5f * (1.0f + mag);
-        const float16 s0 = X * I[13] + Y * I[14], s1 = X * I[15] - Y * B[11];
-        const int16 past = isless(s0 + pr, (float16)(0.0f)) | isless(s1 + pr, (float16)(0.0f));
-        d2 = select(d2, (float16)(INFINITY), past);
+        const float16 rho = sqrt(X * X + Y * Y), l = rho - B[7];
+        const float mag = mag0 + fabs(B[0]) + fabs(B[1]) + fabs(B[2]) + B[7];
+        const float slack = 1e-4f * rs + 1e-5f * (1.0f + mag);
+        const float reach0 = rmax + 1.0f / sqrt(I[10]);
+        const float16 kappa = B[7] / (fmin(rho + rs, B[7] + reach0) * 1.0001f + slack);
+        const float16 hl = fmax(sqrt(l * l + Z * Z) - (rs * 1.0001f + slack), 0.0f);
+        const float16 g = fabs(Y) * I[14] - X * I[13];
+        const float16 al = fmax(kappa * (g - (rs * 1.0001f + slack)) - (5e-4f * B[7] + slack), 0.0f);
+        d2 = al * al + hl * hl;
+        reach = reach0 * 1.0001f + slack;
     } else {
         const float16 dx = sx - I[0], dy = sy - I[1], dz = sz - I[2];
         const float16 t = clamp((dx * I[4] + dy * I[5] + dz * I[6]) * I[7], 0.0f, 1.0f);
         const float16 ex = dx - t * I[4], ey = dy - t * I[5], ez = dz - t * I[6];
         d2 = ex * ex + ey * ey + ez * ez;
-        mag = mag0 + fabs(I[0]) + fabs(I[1]) + fabs(I[2]) + I[8];
+        const float mag = mag0 + fabs(I[0]) + fabs(I[1]) + fabs(I[2]) + I[8];
+        reach = (rmax + 1.0f / sqrt(I[10]) + rs) * 1.0001f + 1e-5f * (1.0f + mag);
     }
-    const float reach = reach0 * 1.0001f + 1e-5f * (1.0f + mag);
     const int16 bits = isgreaterequal(d2, (float16)(reach * reach)) &
                        (int16)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768);
     const int8 b8 = bits.lo | bits.hi;
@@ -135,16 +140,26 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
 /* the steps l_ of a mask in increasing order (its set bits) */
 #define CM_EACH_STEP(mask) for (uint m_ = (mask); m_; m_ &= m_ - 1u) { const uint l_ = 31u - clz(m_ & (0u - m_));
 #define CM_END_STEP }
-/* one cone item's own field added on the steps of a mask, the kind's test out of the loop */
-#define CM_ITEM_STEPS(mask, I)                                                                        \
-    do {                                                                                              \
-        if ((int)(I)[3] == CM_OP_BENT_CONE) {                                                         \
-            CM_EACH_STEP(mask) acc[l_] += bent_field_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
-        } else {                                                                                      \
-            CM_EACH_STEP(mask) acc[l_] += cone_field_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
-        }                                                                                             \
+/* A cone item's kind, for the loops below: 0 CONE, 1 BENT_CONE by mid_atan, 2 BENT_CONE by
+ * fast_atan2 (field_math.inc bent_field) */
+#define CM_KIND(I) ((int)(I)[3] != CM_OP_BENT_CONE ? 0 : (I)[CM_PRIM_STRIDE + 3] == 0.0f ? 1 : 2)
+/* one cone item's own field on the steps of a mask, into DST[step] by OP (+= or =); the
+ * kind's test is out of the loop, so that every loop is one straight body */
+#define CM_ITEM_STEPS_OP(mask, I, DST, OP)                                                              \
+    do {                                                                                                \
+        const int k_ = CM_KIND(I);                                                                      \
+        if (k_ == 1) {                                                                                  \
+            CM_EACH_STEP(mask) DST[l_] OP bent_field_mid_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
+        } else if (k_ == 2) {                                                                           \
+            CM_EACH_STEP(mask) DST[l_] OP bent_field_any_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
+        } else {                                                                                        \
+            CM_EACH_STEP(mask) DST[l_] OP cone_field_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
+        }                                                                                               \
     } while (0)
+#define CM_ITEM_STEPS(mask, I) CM_ITEM_STEPS_OP(mask, I, acc, +=)
     float16 acc[32];
+    /* the items' fields on the steps where a PCM term combines two or three of them */
+    float16 t0[32], t1[32], t2[32];
     for (uint lane = 0; lane < 32u; ++lane) acc[lane] = (float16)(0.0f);
     for (uint i = b0; i < b1; ++i) {
         __global const float* P = prims + (size_t)list[i] * CM_PRIM_STRIDE;
@@ -158,17 +173,19 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
         } else if (op == CM_OP_PCM2) {
             /* Each step takes the value pcm2_field_z gives it, split by which items are
              * live: one item alone is its own field (the other adds pcm(-iso) = 0 and, as a
-             * member, has presence 0), the combination only where both are. */
+             * member, has presence 0), the combination only where both are: each item's
+             * field there first, then pcm2_combine. */
             __global const float* I0 = P + CM_PRIM_STRIDE;
             __global const float* I1 = I0 + ((int)I0[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE;
-            const uint z0 = CM_FAR32(I0), z1 = CM_FAR32(I1);
+            const uint z0 = CM_FAR32(I0), z1 = CM_FAR32(I1), both = ~z0 & ~z1;
             const int two = (int)P[0] == 2;
             CM_ITEM_STEPS(~z0 & z1, I0);
             if (two) CM_ITEM_STEPS(z0 & ~z1, I1);
-            CM_EACH_STEP(~z0 & ~z1) acc[l_] +=
-                pcm2_combine_16(cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), I0),
-                                cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), I1), two, P);
-            CM_END_STEP
+            if (both) {
+                CM_ITEM_STEPS_OP(both, I0, t0, =);
+                CM_ITEM_STEPS_OP(both, I1, t1, =);
+                CM_EACH_STEP(both) acc[l_] += pcm2_combine_16(t0[l_], t1[l_], two, P); CM_END_STEP
+            }
         } else if (op == CM_OP_PCMN) {
             uint z[CM_EXPR_STACK];
             const int m = (int)P[0];
@@ -183,24 +200,19 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
             }
             if (m == 3) {
                 /* pcmn_field_z by the live members: one alone is its own field, two their
-                 * pcm2_combine (in member order), all three pcm3_combine */
+                 * pcm2_combine (in member order), all three pcm3_combine; each member's
+                 * field first where it is live beside another */
                 const uint a = z[0], b = z[1], c = z[2];
                 CM_ITEM_STEPS(~a & b & c, It[0]);
                 CM_ITEM_STEPS(a & ~b & c, It[1]);
                 CM_ITEM_STEPS(a & b & ~c, It[2]);
-#define CM_PAIR_STEPS(mask, IA, IB)                                                                   \
-    CM_EACH_STEP(mask) acc[l_] += pcm2_combine_16(cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (IA)), \
-                                                  cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (IB)), 1, P); \
-    CM_END_STEP
-                CM_PAIR_STEPS(~a & ~b & c, It[0], It[1]);
-                CM_PAIR_STEPS(~a & b & ~c, It[0], It[2]);
-                CM_PAIR_STEPS(a & ~b & ~c, It[1], It[2]);
-#undef CM_PAIR_STEPS
-                CM_EACH_STEP(~a & ~b & ~c) acc[l_] +=
-                    pcm3_combine_16(cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), It[0]),
-                                    cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), It[1]),
-                                    cone_item_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), It[2]), P);
-                CM_END_STEP
+                CM_ITEM_STEPS_OP(~a & ~(b & c), It[0], t0, =);
+                CM_ITEM_STEPS_OP(~b & ~(a & c), It[1], t1, =);
+                CM_ITEM_STEPS_OP(~c & ~(a & b), It[2], t2, =);
+                CM_EACH_STEP(~a & ~b & c) acc[l_] += pcm2_combine_16(t0[l_], t1[l_], 1, P); CM_END_STEP
+                CM_EACH_STEP(~a & b & ~c) acc[l_] += pcm2_combine_16(t0[l_], t2[l_], 1, P); CM_END_STEP
+                CM_EACH_STEP(a & ~b & ~c) acc[l_] += pcm2_combine_16(t1[l_], t2[l_], 1, P); CM_END_STEP
+                CM_EACH_STEP(~a & ~b & ~c) acc[l_] += pcm3_combine_16(t0[l_], t1[l_], t2[l_], P); CM_END_STEP
             } else {
                 for (uint lane = 0; lane < 32u; ++lane)
                     if (!((zero >> lane) & 1u)) {
@@ -220,6 +232,8 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
 #undef CM_EACH_STEP
 #undef CM_END_STEP
 #undef CM_ITEM_STEPS
+#undef CM_ITEM_STEPS_OP
+#undef CM_KIND
     for (uint lane = 0; lane < 32u; ++lane) {
         const float16 f = CM_ISO - acc[lane];
         /* the step's four runs of 4 voxels along z, at x * 64 + y * 8 + z in the leaf */

@@ -41,15 +41,16 @@
  *   CONE       one cone slot as above; pushes its Wyvill field
  *   BENT_CONE  slot 0: a cone slot in the bend's unbent frame (a = 0, b - a = (L, 0, 0),
  *              L the arc length); slot 1: [0..2] C the bend circle's centre, [4..6] e_r
- *              (unit, from C to the internode's start), [8..10] e_t (unit tangent at the
- *              start), [12..14] e_z = e_r x e_t, [7] R the circle's radius. A point x
- *              maps to (R atan2(d.e_t, d.e_r), |d_rt| - R, d.e_z), d = x - C, d_rt its
- *              part in the bend plane. Slot 0 [12] holds v at the base; u is measured
- *              from e_r (the outside of the bend). For eval.cl's step culling: slot 0
- *              [13], [14] = sin, cos of alpha, [15] and slot 1 [11] = sin, cos of
- *              Theta + alpha, Theta = L / R the arc's angle and alpha >= (its Wyvill
- *              support) / R an angle past either end beyond which the field is 0 (all
- *              four 0: no such test).
+ *              (unit, from C to the arc's middle), [8..10] e_t (unit tangent there),
+ *              [12..14] e_z = e_r x e_t, [7] R the circle's radius. A point x maps to
+ *              (R phi + L / 2, |d_rt| - R, d.e_z), phi = atan2(d.e_t, d.e_r), d = x - C,
+ *              d_rt its part in the bend plane: the arc spans phi in [-Theta / 2,
+ *              Theta / 2], Theta = L / R its angle. Slot 0 [12] holds v at the base; u is
+ *              measured from e_r (the outside of the bend). Slot 1 [3]: 0 where the field
+ *              is 0 beyond 45 degrees from e_r (phi by field_math.inc's mid_atan), 1 else
+ *              (by fast_atan2). For eval.cl's step culling: slot 0 [13], [14] = sin,
+ *              cos of Theta / 2 (0, 0: no bound of the angle past an end); slot 0 [15]
+ *              and slot 1 [11], [15] are 0.
  *   HALFSPACE  [0..2] p on the plane, [4..6] unit normal n (out of the kept side),
  *              [7] 1 / rho: pushes clamp(iso (1 - (x - p).n / rho), 0, 1)
  *   SUM, MIN, MAX, DIFF   binary operators on the two top values

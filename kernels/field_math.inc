@@ -122,14 +122,28 @@ CM_INLINE CM_V CM_FN(fast_atan2)(CM_V y, CM_V x)
     return cm_select(r, -r, y < 0.0f);
 }
 
-/* A point in a Barr bend's unbent frame (BENT_CONE slot 1 B, layout in field.h). */
-CM_INLINE void CM_FN(bend_unwarp)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* B, CM_V* lx,
+/* The angle of (x, y) for x > 0 and |y| <= x, by fast_atan2's polynomial alone, clamped
+ * to +-pi/4 (within 2e-4 rad) beyond |y| = x and wherever x <= 0. A BENT_CONE slot whose
+ * field is zero beyond 45 degrees from its frame's e_r (B[3] 0: the builder checks that
+ * the arc's half angle plus the support's angle stays below that) takes its angle this
+ * way: no quadrant selects, one comparison. */
+CM_INLINE CM_V CM_FN(mid_atan)(CM_V y, CM_V x)
+{
+    const CM_V a = cm_clamp(cm_select(y / x, (CM_V)1.0f, x <= 0.0f), -1.0f, 1.0f);
+    const CM_V s = a * a;
+    return ((-0.0464964749f * s + 0.15931422f) * s - 0.327622764f) * s * a + a;
+}
+
+/* A point in a Barr bend's unbent frame (BENT_CONE slot 0 I, slot 1 I + 16; layout in
+ * field.h): the slot's frame is at the arc's middle, so angle 0 is x = L / 2. */
+CM_INLINE void CM_FN(bend_unwarp)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* I, CM_V* lx,
                                   CM_V* ly, CM_V* lz)
 {
+    CM_GLOBAL const float* B = I + CM_PRIM_STRIDE;
     CM_V dx = px - B[0], dy = py - B[1], dz = pz - B[2];
     CM_V X = dx * B[4] + dy * B[5] + dz * B[6];
     CM_V Y = dx * B[8] + dy * B[9] + dz * B[10];
-    *lx = B[7] * CM_FN(fast_atan2)(Y, X);
+    *lx = B[7] * CM_FN(fast_atan2)(Y, X) + 0.5f * I[8];
     *ly = cm_sqrt(X * X + Y * Y) - B[7];
     *lz = dx * B[12] + dy * B[13] + dz * B[14];
 }
@@ -137,23 +151,38 @@ CM_INLINE void CM_FN(bend_unwarp)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
 /* A BENT_CONE item's field (slot 0 I, slot 1 I + 16): the Wyvill cone in the bend's
  * unbent frame, with the frame's known form folded in. bend_unwarp followed by cone_field
  * on slot 0 (a = 0, b - a = (L, 0, 0)) computes the same values: the unbent point is
- * (R phi, rho - R, z), its axial parameter R phi / L and its distance to the axis line
- * sqrt((rho - R)^2 + z^2) (cone_field's extra term there is rounding noise, 0 exactly). */
+ * (R phi + L / 2, rho - R, z), its axial parameter R phi / L + 1/2 and its distance to the
+ * axis line sqrt((rho - R)^2 + z^2) (cone_field's extra term there is rounding noise, 0
+ * exactly). bent_field_mid takes phi by mid_atan (for slot 1 [3] = 0: the field is 0
+ * where it clamps), bent_field_any by fast_atan2; bent_field picks by the slot. The
+ * kernels' hot loops pick once per item, outside the loop. */
+#define CM_BENT_FIELD_BODY(ANGLE)                                                      \
+    CM_GLOBAL const float* B = I + CM_PRIM_STRIDE;                                     \
+    CM_V dx = px - B[0], dy = py - B[1], dz = pz - B[2];                               \
+    CM_V X = dx * B[4] + dy * B[5] + dz * B[6];                                        \
+    CM_V Y = dx * B[8] + dy * B[9] + dz * B[10];                                       \
+    CM_V Z = dx * B[12] + dy * B[13] + dz * B[14];                                     \
+    CM_V traw = CM_FN(ANGLE)(Y, X) * (B[7] * I[4] * I[7]) + 0.5f;                      \
+    CM_V t = cm_clamp(traw, 0.0f, 1.0f);                                               \
+    CM_V ly = cm_sqrt(X * X + Y * Y) - B[7];                                           \
+    CM_V h = cm_sqrt(ly * ly + Z * Z);                                                 \
+    CM_V dr = cm_fmax(h - (I[9] + t * I[11]), 0.0f);                                   \
+    CM_V ax = (traw - t) * I[8];                                                       \
+    CM_V u = cm_fmax(1.0f - (ax * ax + dr * dr) * I[10], 0.0f);                        \
+    return u * u * u;
+CM_INLINE CM_V CM_FN(bent_field_mid)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* I)
+{
+    CM_BENT_FIELD_BODY(mid_atan)
+}
+CM_INLINE CM_V CM_FN(bent_field_any)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* I)
+{
+    CM_BENT_FIELD_BODY(fast_atan2)
+}
+#undef CM_BENT_FIELD_BODY
 CM_INLINE CM_V CM_FN(bent_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* I)
 {
-    CM_GLOBAL const float* B = I + CM_PRIM_STRIDE;
-    CM_V dx = px - B[0], dy = py - B[1], dz = pz - B[2];
-    CM_V X = dx * B[4] + dy * B[5] + dz * B[6];
-    CM_V Y = dx * B[8] + dy * B[9] + dz * B[10];
-    CM_V Z = dx * B[12] + dy * B[13] + dz * B[14];
-    CM_V traw = CM_FN(fast_atan2)(Y, X) * (B[7] * I[4] * I[7]);
-    CM_V t = cm_clamp(traw, 0.0f, 1.0f);
-    CM_V ly = cm_sqrt(X * X + Y * Y) - B[7];
-    CM_V h = cm_sqrt(ly * ly + Z * Z);
-    CM_V dr = cm_fmax(h - (I[9] + t * I[11]), 0.0f);
-    CM_V ax = (traw - t) * I[8];
-    CM_V u = cm_fmax(1.0f - (ax * ax + dr * dr) * I[10], 0.0f);
-    return u * u * u;
+    if (I[CM_PRIM_STRIDE + 3] == 0.0f) return CM_FN(bent_field_mid)(px, py, pz, I);
+    return CM_FN(bent_field_any)(px, py, pz, I);
 }
 
 /* An EXPR term (field.h): its postfix instructions over a private stack. */
@@ -393,7 +422,7 @@ CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
     }
     if (op == CM_OP_BENT_CONE) {
         CM_V lx, ly, lz;
-        CM_FN(bend_unwarp)(px, py, pz, P + CM_PRIM_STRIDE, &lx, &ly, &lz);
+        CM_FN(bend_unwarp)(px, py, pz, P, &lx, &ly, &lz);
         CM_FN(cone_uv_acc)(lx, ly, lz, P, 0.0f, 1.0f, 0.0f, wc, ws, wv, w);
         return;
     }
@@ -406,7 +435,7 @@ CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
             CM_FN(cone_uv_acc)(px, py, pz, I, I[13], I[14], I[15], wc, ws, wv, w);
         } else if (iop == CM_OP_BENT_CONE) {
             CM_V lx, ly, lz;
-            CM_FN(bend_unwarp)(px, py, pz, I + CM_PRIM_STRIDE, &lx, &ly, &lz);
+            CM_FN(bend_unwarp)(px, py, pz, I, &lx, &ly, &lz);
             CM_FN(cone_uv_acc)(lx, ly, lz, I, 0.0f, 1.0f, 0.0f, wc, ws, wv, w);
             ++k;
             I += CM_PRIM_STRIDE;

@@ -101,11 +101,11 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
                     for (int32_t bz = lo[2]; bz <= hi[2]; ++bz) {
                         const model::Point c{(bx * B + 0.5 * (B - 1)) * h, (by * B + 0.5 * (B - 1)) * h,
                                              (bz * B + 0.5 * (B - 1)) * h};
-                        const auto [lower, upper] = model::term_bounds(prog, i, c, rho);
+                        uint32_t slot;
+                        const auto [lower, upper] = model::term_bounds(prog, i, c, rho, &slot);
                         // summed terms: skip only where the term is exactly zero (negative
                         // fields have upper <= 0 and still matter)
                         if (dist ? !(lower < band) : (upper == 0.0 && lower == 0.0)) continue;
-                        const uint32_t slot = model::term_slot_on(prog, i, c, rho);
                         if (slot == model::kNoSlot) continue;  // exactly zero on this brick
                         out.push_back({brick_key(bx, by, bz), uint32_t(i), slot, float(upper), float(lower)});
                     }

@@ -131,28 +131,32 @@ public:
             cone_slot(s, P3{0, 0, 0}, P3{bf.arc, 0, 0}, c.rb, c.rt, c.v0, P3{0, 1, 0});
             s[3] = float(CM_OP_BENT_CONE);
             float* B = s + CM_PRIM_STRIDE;
+            // The slot's frame is turned to the arc's middle (field.h): e_r, e_t there, so
+            // that the arc spans the angles [-Theta / 2, Theta / 2] about e_r.
+            const double half = bf.arc / (2 * bf.R);
+            const P3 er = add(mul(bf.er, std::cos(half)), mul(bf.et, std::sin(half)));
+            const P3 et = sub(mul(bf.et, std::cos(half)), mul(bf.er, std::sin(half)));
             B[0] = float(bf.C[0]); B[1] = float(bf.C[1]); B[2] = float(bf.C[2]);
-            B[4] = float(bf.er[0]); B[5] = float(bf.er[1]); B[6] = float(bf.er[2]);
+            B[4] = float(er[0]); B[5] = float(er[1]); B[6] = float(er[2]);
             B[7] = float(bf.R);
-            B[8] = float(bf.et[0]); B[9] = float(bf.et[1]); B[10] = float(bf.et[2]);
+            B[8] = float(et[0]); B[9] = float(et[1]); B[10] = float(et[2]);
             B[12] = float(bf.ez[0]); B[13] = float(bf.ez[1]); B[14] = float(bf.ez[2]);
-            // The step culling's planes (field.h, eval.cl far_bits16): past an end by an
-            // angle alpha the field is 0 (its distance is at least R alpha >= its Wyvill
-            // support Rw). alpha covers the kernels' atan2 error (measured 2.0e-4 rad at
-            // |y| = |x|, field_math.inc) with a margin.
+            // Past an end by an angle alpha the field is 0 (its distance is at least R alpha
+            // >= its Wyvill support Rw); alpha covers the kernels' atan error (measured 2.0e-4
+            // rad at |y| = |x|, field_math.inc) with a margin. Within 45 degrees of e_r for
+            // beta = Theta / 2 + alpha (every bend up to 16 degrees: R >= 2 support keeps
+            // alpha below 28.7 degrees) the kernels take the angle by the one-sided
+            // polynomial, clamped at 45 degrees, where the field is 0 already (B[3] 0); else
+            // (B[3] 1) by the full fast_atan2.
             {
                 const double Rw = 1.0 / std::sqrt(double(s[10]));
                 const double alpha = 1.0002 * Rw / bf.R + 5e-4;
-                const double Theta = bf.arc / bf.R;  // the arc's angle, 2 theta
-                if (Theta + 2 * alpha < 0.95 * kPi) {  // the planes bound only that much (eval.cl)
-                    s[13] = float(std::sin(alpha));
-                    s[14] = float(std::cos(alpha));
-                    s[15] = float(std::sin(Theta + alpha));
-                    B[11] = float(std::cos(Theta + alpha));
-                } else {
-                    s[13] = s[14] = s[15] = B[11] = 0.0f;  // no plane test
-                }
+                B[3] = half + alpha <= 0.25 * kPi - 1e-4 ? 0.0f : 1.0f;
             }
+            // The step culling's bound of the angle past an end (eval.cl far_bits16).
+            s[13] = float(std::sin(half));
+            s[14] = float(std::cos(half));
+            s[15] = B[11] = 0.0f;
             slots_.insert(slots_.end(), s, s + 2 * CM_PRIM_STRIDE);
             // The arc, sampled, grown by the support and the sampling's sagitta.
             const double theta = bf.arc / (2 * bf.R);
@@ -553,7 +557,9 @@ Iv bent_interval(const float* I, const P3& p, double rho) {
     const double X = d[0] * B[4] + d[1] * B[5] + d[2] * B[6];
     const double Y = d[0] * B[8] + d[1] * B[9] + d[2] * B[10];
     const double R = B[7];
-    const P3 local{R * std::atan2(Y, X), std::sqrt(X * X + Y * Y) - R, d[0] * B[12] + d[1] * B[13] + d[2] * B[14]};
+    // the slot's frame is at the arc's middle: angle 0 is the unbent x = L / 2
+    const P3 local{R * std::atan2(Y, X) + 0.5 * I[8], std::sqrt(X * X + Y * Y) - R,
+                   d[0] * B[12] + d[1] * B[13] + d[2] * B[14]};
     // The unwarp stretches tangential distances by R / rho_c (rho_c the distance to the
     // bend's axis, through C along e_z) and keeps the others; where the cone's field is
     // non-zero rho_c >= R - support (the builder keeps R >= 2 support), and over the ball
@@ -574,26 +580,47 @@ Iv item_interval(const float* I, const P3& p, double rho) {
 
 }  // namespace
 
-uint32_t term_slot_on(const FieldProgram& prog, size_t i, const Point& p, double rho) {
-    const PrimBounds& b = prog.bounds[i];
-    if (b.opcode != CM_OP_PCM2) return b.slot;
+namespace {
+// term_slot_on from the intervals of a PCM2 or PCMN term's items over the ball (in order).
+uint32_t slot_from_items(const FieldProgram& prog, const PrimBounds& b, const Iv* items) {
+    const float* H = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+    auto zero = [](const Iv& f) { return f.lo == 0.0 && f.hi == 0.0; };
+    if (b.opcode == CM_OP_PCMN) {
+        // PCM of m >= 3 members, no contacts: an exactly zero member adds pcm(-iso) = 0 to
+        // the others and is below the result itself (kernels/field_math.inc pcmn_field_z),
+        // so with one member left non-zero over the ball the term is that member's cone.
+        const int m = int(H[0]);
+        uint32_t slot = b.slot + 1, live_slot = kNoSlot;
+        int live = 0;
+        for (int k = 0; k < m && live < 2; ++k) {
+            if (!zero(items[k])) ++live, live_slot = slot;
+            slot += int(prog.prims[size_t(slot) * CM_PRIM_STRIDE + 3]) == CM_OP_BENT_CONE ? 2 : 1;
+        }
+        if (live == 0) return kNoSlot;
+        return live == 1 ? live_slot : b.slot;
+    }
     // PCM of f0 (a member) and f1 (a member, or with m = 1 a contact). With f1 = 0 over
     // the ball, pcm(f1 - iso) = pcm(-iso) = 0 (w <= iso), so the term is f0; with f0 = 0
     // it is f1 for two members, and 0 when f0 is the only member (its presence is 0).
-    const float* H = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
     const float* I0 = H + CM_PRIM_STRIDE;
     const int s0 = int(I0[3]) == CM_OP_BENT_CONE ? 2 : 1;
-    const float* I1 = I0 + s0 * CM_PRIM_STRIDE;
-    const Iv f0 = item_interval(I0, p, rho), f1 = item_interval(I1, p, rho);
-    const bool z0 = f0.lo == 0.0 && f0.hi == 0.0, z1 = f1.lo == 0.0 && f1.hi == 0.0;
+    const bool z0 = zero(items[0]), z1 = zero(items[1]);
     const bool two = int(H[0]) == 2;
     if (z0 && (z1 || !two)) return kNoSlot;
     if (z1) return b.slot + 1;
     if (z0) return b.slot + 1 + uint32_t(s0);
     return b.slot;
 }
+}  // namespace
 
-std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
+uint32_t term_slot_on(const FieldProgram& prog, size_t i, const Point& p, double rho) {
+    uint32_t slot = prog.bounds[i].slot;
+    const PrimBounds& b = prog.bounds[i];
+    if (b.opcode == CM_OP_PCM2 || b.opcode == CM_OP_PCMN) expr_bounds(prog, i, p, rho, &slot);
+    return slot;
+}
+
+std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho, uint32_t* slot) {
     const PrimBounds& b = prog.bounds[i];
     // An EXPR's instructions follow its header; a lone BENT_CONE term is one instruction.
     const bool expr = b.opcode == CM_OP_EXPR || b.opcode == CM_OP_PCM2 || b.opcode == CM_OP_PCMN;
@@ -686,6 +713,8 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
             pcm(int(I[0]), int(I[0]) + int(I[1]), double(I[4]), double(I[5]), double(I[6]) + 1e-6);
         }
     }
+    // a PCM2 or PCMN term's items are on the stack now, in order
+    if (slot && (b.opcode == CM_OP_PCM2 || b.opcode == CM_OP_PCMN)) *slot = slot_from_items(prog, b, st);
     if (b.opcode == CM_OP_PCM2) pcm(int(H[0]), 2, double(H[4]), double(H[5]), double(H[6]) + 1e-6);
     if (b.opcode == CM_OP_PCMN) pcm(int(H[0]), int(H[0]), double(H[4]), double(H[5]), double(H[6]) + 1e-6);
     if (st[0].lo == 0.0 && st[0].hi == 0.0) return {0.0, 0.0};  // exactly zero over the ball

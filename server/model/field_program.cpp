@@ -376,11 +376,12 @@ void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point&
     }
 }
 
-std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho) {
+std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho, uint32_t* slot) {
     const PrimBounds& b = prog.bounds[i];
+    if (slot) *slot = b.slot;
     if (b.opcode == CM_OP_EXPR || b.opcode == CM_OP_BENT_CONE || b.opcode == CM_OP_PCM2 ||
         b.opcode == CM_OP_PCMN)
-        return expr_bounds(prog, i, p, rho);
+        return expr_bounds(prog, i, p, rho, slot);
     if (b.opcode == CM_OP_CONE) {
         const double d = prim_distance(prog, i, p);
         const double dlow = std::max(0.0, d - b.lipschitz * rho);

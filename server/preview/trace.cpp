@@ -411,10 +411,10 @@ TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, do
         double hi_sum = 0, lo_min = 1e300, hi_min = 1e300, L = 0;
         for (uint32_t e = cnt[c]; e < cnt[c + 1]; ++e) {
             const uint32_t i = terms[e];
-            const auto [blo, bhi] = model::term_bounds(prog, i, p, rho);
+            uint32_t slot;
+            const auto [blo, bhi] = model::term_bounds(prog, i, p, rho, &slot);
             if (sum) {
                 if (blo == 0.0 && bhi == 0.0) continue;  // exactly zero over the cell
-                const uint32_t slot = model::term_slot_on(prog, i, p, rho);
                 if (slot == model::kNoSlot) continue;
                 hi_sum += bhi;
                 keep.push_back(slot);

@@ -3,6 +3,9 @@
 // Environment: PROBE_CPU=1 times process CPU time instead of wall time (steadier on a
 // shared machine), PROBE_QUICK=1 runs only the interleaved comparison, PROBE_CULL_ONLY=1
 // only its step-culling rounds. It also checks that step culling changes no value.
+// PROBE_ALT=DIR/eval.cl builds a second eval program from that file (includes from DIR)
+// and interleaves it with the embedded one in the same process (A/B of a kernel change on
+// the same load and memory; compare the "alt" ratios with the embedded ones).
 // For each BlobTree variant (summation, ridge, bend, full) on the skeleton in TREE.json:
 // the brick-term pairs by what the bricks list (CONE, BENT_CONE, PCM2 of plain cones,
 // PCM2 with a bent item, EXPR), the kernel time of the whole evaluation (median), and the
@@ -16,6 +19,7 @@
 #include <ctime>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -51,11 +55,11 @@ const char* kKind[kKinds] = {"CONE", "BENT_CONE", "PCM2", "PCM2-bent", "EXPR", "
 // The kernel over sf's bricks with the given lists; returns the median ms.
 double run(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& sf,
            const std::vector<uint32_t>& begin, const std::vector<uint32_t>& list, int repeat, int cull = 1,
-           std::vector<float>* result = nullptr) {
+           std::vector<float>* result = nullptr, const cl::Program* program = nullptr) {
     const size_t nb = sf.eval_origins.size();
     const cl::Context& ctx = rt.context();
     cl::CommandQueue q(ctx, rt.device());
-    cl::Kernel k(rt.program(), "eval_bricks");
+    cl::Kernel k(program ? *program : rt.program(), "eval_bricks");
     std::vector<cl_int4> origins(nb);
     for (size_t b = 0; b < nb; ++b) origins[b] = cl_int4{{sf.eval_origins[b][0], sf.eval_origins[b][1], sf.eval_origins[b][2], 0}};
     auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
@@ -195,27 +199,33 @@ int main(int argc, char** argv) {
                 // the kernel's cull test (eval.cl far_bits16) on the 2 x 2 x 4 steps, against exact zeros
                 for (size_t j = 0; j < its.size(); ++j) {
                     const float* I = its[j];
-                    const double reach0 = std::max(double(I[9]), double(I[9]) + I[11]) + 1.0 / std::sqrt(double(I[10])) + 1.6584 * voxel;
+                    const double rmax = std::max(double(I[9]), double(I[9]) + I[11]), Rw = 1.0 / std::sqrt(double(I[10]));
+                    const double rs = 1.6584 * voxel;
                     for (int l = 0; l < 32; ++l) {
                         const int sx = 2 * (l >> 3), sy = 2 * ((l >> 1) & 3), sz = 4 * (l & 1);
                         const double cx = (o[0] + sx + 0.5) * voxel, cy = (o[1] + sy + 0.5) * voxel, cz = (o[2] + sz + 1.5) * voxel;
-                        double d2;
+                        double d2, reach;
                         if (int(I[3]) == CM_OP_BENT_CONE) {
+                            // eval.cl far_bits16 without its rounding margins: lower bounds of
+                            // the unbent point's distance to the unbent axis over the ball
                             const float* B = I + CM_PRIM_STRIDE;
                             const double dx = cx - B[0], dy = cy - B[1], dz = cz - B[2];
                             const double X = dx * B[4] + dy * B[5] + dz * B[6], Y = dx * B[8] + dy * B[9] + dz * B[10],
                                          Z = dx * B[12] + dy * B[13] + dz * B[14];
                             const double lr = std::sqrt(X * X + Y * Y) - B[7];
-                            d2 = lr * lr + Z * Z;
-                            const double rs = 1.6584 * voxel;
-                            if (X * I[13] + Y * I[14] + rs <= 0 || X * I[15] - Y * B[11] + rs <= 0) d2 = 1e300;
+                            const double kappa = B[7] / std::min(std::sqrt(X * X + Y * Y) + rs, B[7] + rmax + Rw);
+                            const double hl = std::max(std::sqrt(lr * lr + Z * Z) - rs, 0.0);
+                            const double al = std::max(kappa * (std::fabs(Y) * I[14] - X * I[13] - rs) - 5e-4 * B[7], 0.0);
+                            d2 = al * al + hl * hl;
+                            reach = rmax + Rw;
                         } else {
                             const double dx = cx - I[0], dy = cy - I[1], dz = cz - I[2];
                             const double t = std::clamp((dx * I[4] + dy * I[5] + dz * I[6]) * I[7], 0.0, 1.0);
                             const double ex = dx - t * I[4], ey = dy - t * I[5], ez = dz - t * I[6];
                             d2 = ex * ex + ey * ey + ez * ez;
+                            reach = rmax + Rw + rs;
                         }
-                        const bool test_live = d2 < reach0 * reach0;
+                        const bool test_live = d2 < reach * reach;
                         bool live = false;
                         for (int v = 0; v < 16 && !live; ++v) {
                             const float x = float(o[0] + sx + (v >> 3)) * hh, y = float(o[1] + sy + ((v >> 2) & 1)) * hh,
@@ -265,17 +275,63 @@ int main(int argc, char** argv) {
             if (a[v] != b[v]) ++diff, worst = std::max(worst, double(std::fabs(a[v] - b[v])));
         std::printf("%s: step culling changes %zu of %zu values (max %.3g)\n", names[i].c_str(), diff, a.size(), worst);
     }
-    std::vector<double> best[2] = {std::vector<double>(names.size(), 1e30), std::vector<double>(names.size(), 1e30)};
-    for (int r = 0; r < 3 * repeat; ++r)
-        for (int cull : {0, 1})
-            for (size_t i = 0; i < names.size(); ++i)
-                if (cull || !std::getenv("PROBE_CULL_ONLY"))
-                best[cull][i] = std::min(best[cull][i], run(*rt, progs[i], fields[i], fields[i].row_begin, fields[i].row_list, 1, cull));
-    for (int cull : {0, 1}) {
-        std::printf("\ninterleaved, step culling %s, min of %d rounds:", cull ? "on" : "off", 3 * repeat);
-        for (size_t i = 0; i < names.size(); ++i)
-            std::printf("  %s %.2f ms (x%.2f)", names[i].c_str(), best[cull][i], best[cull][i] / best[cull][0]);
-        std::printf("\n");
+    std::optional<cl::Program> alt;
+    if (const char* path = std::getenv("PROBE_ALT")) {
+        std::ifstream af(path);
+        std::stringstream as;
+        as << af.rdbuf();
+        std::string dir = path;
+        dir = dir.substr(0, dir.find_last_of('/') + 1);
+        alt.emplace(rt->context(), as.str());
+        try {
+            alt->build({rt->device()}, ("-cl-std=CL1.2 -I " + (dir.empty() ? std::string(".") : dir)).c_str());
+        } catch (const cl::Error&) {
+            std::fprintf(stderr, "PROBE_ALT build failed:\n%s\n", alt->getBuildInfo<CL_PROGRAM_BUILD_LOG>(rt->device()).c_str());
+            return 1;
+        }
+        for (size_t i = 0; i < names.size(); ++i) {
+            std::vector<float> a, b;
+            run(*rt, progs[i], fields[i], fields[i].row_begin, fields[i].row_list, 1, 1, &a);
+            run(*rt, progs[i], fields[i], fields[i].row_begin, fields[i].row_list, 1, 1, &b, &*alt);
+            size_t diff = 0;
+            double worst = 0;
+            for (size_t v = 0; v < a.size(); ++v)
+                if (a[v] != b[v]) ++diff, worst = std::max(worst, double(std::fabs(a[v] - b[v])));
+            std::printf("%s: alt kernel changes %zu of %zu values (max %.3g)\n", names[i].c_str(), diff, a.size(), worst);
+        }
     }
+    const int variants = alt ? 2 : 1;
+    std::vector<double> best[2][2];
+    for (auto& v : best) v[0] = v[1] = std::vector<double>(names.size(), 1e30);
+    // per-round ratios to the same round's first model (culling on): adjacent in time, so
+    // they cancel the machine's slow drifts; their median is the steadier figure
+    std::vector<std::vector<double>> ratios(2 * names.size());
+    for (int r = 0; r < 3 * repeat; ++r)
+        for (int cull : {0, 1}) {
+            double first = 0;
+            for (size_t i = 0; i < names.size(); ++i)
+                for (int a = 0; a < variants; ++a)
+                    if (cull || !std::getenv("PROBE_CULL_ONLY")) {
+                        const double t = run(*rt, progs[i], fields[i], fields[i].row_begin, fields[i].row_list, 1, cull,
+                                             nullptr, a ? &*alt : nullptr);
+                        best[a][cull][i] = std::min(best[a][cull][i], t);
+                        if (cull && i == 0 && a == 0) first = t;
+                        if (cull) ratios[a * names.size() + i].push_back(t / first);
+                    }
+        }
+    for (int a = 0; a < variants; ++a)
+        for (int cull : {0, 1}) {
+            if (!cull && std::getenv("PROBE_CULL_ONLY")) continue;
+            std::printf("\n%sinterleaved, step culling %s, min of %d rounds:", a ? "alt kernel, " : "", cull ? "on" : "off",
+                        3 * repeat);
+            for (size_t i = 0; i < names.size(); ++i)
+                std::printf("  %s %.2f ms (x%.2f)", names[i].c_str(), best[a][cull][i], best[a][cull][i] / best[0][cull][0]);
+            std::printf("\n");
+            if (!cull) continue;
+            std::printf("%smedian of per-round ratios:", a ? "alt kernel, " : "");
+            for (size_t i = 0; i < names.size(); ++i)
+                std::printf("  %s x%.3f", names[i].c_str(), median(ratios[a * names.size() + i]));
+            std::printf("\n");
+        }
     return 0;
 }

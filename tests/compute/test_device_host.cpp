@@ -37,6 +37,9 @@ const std::vector<nlohmann::json>& models() {
         // The full BlobTree: PCM ridges and collars, bends, and (organs below) saw cuts
         // and scars: every EXPR instruction.
         {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 25}},
+        // Strong bends: their slots take the angle by the full fast_atan2 (field.h
+        // BENT_CONE slot 1 [3] = 1), gentle ones by mid_atan.
+        {{"type", "blobtree"}, {"bend", 45}},
     };
     return m;
 }
@@ -201,11 +204,19 @@ std::set<int> opcodes_in(const model::FieldProgram& prog) {
 
 TEST(DeviceHost, TheComparedProgramsUseEveryOpcode) {
     std::set<int> all;
+    size_t bent_kinds[2] = {0, 0};  // BENT_CONE slots by mid_atan, by fast_atan2 (field.h)
     for (size_t mi = 0; mi < models().size(); ++mi)
         for (uint64_t seed : {11u, 12u, 13u}) {
-            const auto ops = opcodes_in(build(seed, 30, 0.02, 0.03, models()[mi]).prog);
+            const auto prog = build(seed, 30, 0.02, 0.03, models()[mi]).prog;
+            const auto ops = opcodes_in(prog);
             all.insert(ops.begin(), ops.end());
+            for (size_t s = 0; s + 1 < prog.prims.size() / CM_PRIM_STRIDE; ++s)
+                if (int(prog.prims[s * CM_PRIM_STRIDE + 3]) == CM_OP_BENT_CONE)
+                    ++bent_kinds[prog.prims[(s + 1) * CM_PRIM_STRIDE + 3] == 0.0f ? 0 : 1];
         }
+    std::printf("BENT_CONE slots compared: %zu by mid_atan, %zu by fast_atan2\n", bent_kinds[0], bent_kinds[1]);
+    EXPECT_GT(bent_kinds[0], 0u);
+    EXPECT_GT(bent_kinds[1], 0u);
     std::set<int> expected;
 #define CM_EXPECT_OP(name, num, slots) expected.insert(num);
     CM_OPCODES(CM_EXPECT_OP)
@@ -319,7 +330,9 @@ TEST(SparseField, CostFollowsSurfaceNotVolume) {
     const double ratio = double(f2.stats.evaluated_bricks) / double(f1.stats.evaluated_bricks);
     std::printf("evaluated bricks %zu -> %zu (x%.2f)\n", f1.stats.evaluated_bricks, f2.stats.evaluated_bricks, ratio);
     EXPECT_LT(ratio, 5.5);
-    EXPECT_GT(ratio, 2.5);
+    // Below 4 on these small trees: at the coarse voxel the bounds' slack (most of all the
+    // stretch of strong bends, 2.48 at 45 degrees) lists relatively more bricks.
+    EXPECT_GT(ratio, 2.2);
     }
 }
 

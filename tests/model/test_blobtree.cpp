@@ -260,12 +260,13 @@ TEST(BlobTreeOrgans, BentInternodesKeepTheirEndpoints) {
         if (int(I[3]) != CM_OP_BENT_CONE) continue;
         ++bent;
         const float* B = I + CM_PRIM_STRIDE;
-        const double R = B[7], phi = double(I[8]) / R;
+        // the slot's frame is at the arc's middle: the ends are at -+ half its angle
+        const double R = B[7], half = 0.5 * double(I[8]) / R;
         const auto& n = sk.internodes()[size_t(b.internode)];
         double e0 = 0, e1 = 0;
         for (int k = 0; k < 3; ++k) {
-            const double start = B[k] + R * B[4 + k];
-            const double end = B[k] + R * (std::cos(phi) * B[4 + k] + std::sin(phi) * B[8 + k]);
+            const double start = B[k] + R * (std::cos(half) * B[4 + k] - std::sin(half) * B[8 + k]);
+            const double end = B[k] + R * (std::cos(half) * B[4 + k] + std::sin(half) * B[8 + k]);
             e0 = std::max(e0, std::fabs(start - n.start[k]));
             e1 = std::max(e1, std::fabs(end - n.end[k]));
         }
@@ -331,7 +332,7 @@ TEST(BlobTreeJunctions, PcmnTermEqualsTheExpressionItReplaces) {
                         float ref;
                         if (bent) {
                             float lx, ly, lz;
-                            kern::bend_unwarp(x, y, z, I + CM_PRIM_STRIDE, &lx, &ly, &lz);
+                            kern::bend_unwarp(x, y, z, I, &lx, &ly, &lz);
                             ref = kern::cone_field(lx, ly, lz, I);
                         } else {
                             ref = kern::cone_field(x, y, z, I);
@@ -347,4 +348,52 @@ TEST(BlobTreeJunctions, PcmnTermEqualsTheExpressionItReplaces) {
         EXPECT_LT(worst, 2e-6);
         EXPECT_LT(worst_item, 1e-5);  // float rounding of the two orders of operations
     }
+}
+
+// A BENT_CONE slot takes its angle by the one-sided mid_atan where the builder found the
+// field zero beyond 45 degrees from the arc's middle (slot 1 [3] = 0), else by the full
+// fast_atan2: gentle bends of thin internodes get the first, strong bends of thick ones
+// the second, and where the first is chosen both give the same field (the clamp at 45
+// degrees lies where the field is 0; elsewhere they differ by float noise).
+TEST(BlobTreeBend, OneSidedAngleOnlyWhereTheFieldVanishesBeyond45Degrees) {
+    size_t kinds[2] = {0, 0};
+    double worst = 0;
+    size_t nonzero = 0;
+    for (double bend : {10.0, 16.0, 30.0, 45.0})
+        for (double r : {0.02, 0.08}) {
+            SCOPED_TRACE("bend " + std::to_string(bend) + " radius " + std::to_string(r));
+            json doc = {{"skeleton",
+                         {{"internodes",
+                           {node(0, nullptr, {0, 0, 0}, {0, 0, 1}, 0.15, 0.12),
+                            node(1, 0, {0, 0, 1}, {0.35, 0.1, 1.5}, r, 0.7 * r)}}}},
+                        {"model", {{"bend", bend}}}};
+            const Field f(doc);
+            for (const auto& b : f.prog.bounds) {
+                const float* I = f.prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+                if (int(I[3]) != CM_OP_BENT_CONE) continue;
+                const float* B = I + CM_PRIM_STRIDE;
+                const bool mid = B[3] == 0.0f;
+                ++kinds[mid ? 0 : 1];
+                // the builder's condition: half the arc's angle plus the support's angle
+                const double R = B[7], half = 0.5 * double(I[8]) / R, Rw = 1.0 / std::sqrt(double(I[10]));
+                EXPECT_EQ(mid, half + 1.0002 * Rw / R + 5e-4 <= 0.25 * M_PI - 1e-4);
+                EXPECT_FLOAT_EQ(I[13], float(std::sin(half)));
+                EXPECT_FLOAT_EQ(I[14], float(std::cos(half)));
+                if (!mid) continue;
+                for (int i = 0; i < 30; ++i)
+                    for (int j = 0; j < 30; ++j)
+                        for (int k = 0; k < 30; ++k) {
+                            const float x = -0.3f + 1.0f * i / 29, y = -0.5f + 1.0f * j / 29, z = 0.6f + 1.2f * k / 29;
+                            const float a = kern::bent_field_mid(x, y, z, I), c = kern::bent_field_any(x, y, z, I);
+                            worst = std::max(worst, double(std::fabs(a - c)));
+                            nonzero += a > 0;
+                        }
+            }
+        }
+    std::printf("bent slots by mid_atan %zu, by fast_atan2 %zu; %zu non-zero samples, max |mid - any| %.3g\n", kinds[0],
+                kinds[1], nonzero, worst);
+    EXPECT_GT(kinds[0], 0u);
+    EXPECT_GT(kinds[1], 0u);
+    EXPECT_GT(nonzero, 1000u);
+    EXPECT_LT(worst, 1e-5);
 }
