@@ -571,7 +571,27 @@ Iv bent_interval(const float* I, const P3& p, double rho) {
     const double rho_min = std::max({R - sup, 0.5 * R, std::sqrt(X * X + Y * Y) - rho});
     const double stretch = std::max(1.0, R / rho_min);
     // the kernels' polynomial atan2 is within 2.0e-4 rad of this one (field_math.inc)
-    return cone_interval(I, local, rho, stretch, 5e-4 * R);
+    const double slack = 5e-4 * R;
+    Iv f = cone_interval(I, local, rho, stretch, slack);
+    if (f.hi == 0.0) return f;
+    // A second lower bound of the kernel's distance d = sqrt(ax^2 + max(h - r(t), 0)^2),
+    // by its two parts, which keeps the stretch off the radial one (the Lipschitz bound
+    // above stretches every direction): over the ball h >= h(p) - rho and the arc length
+    // moves by at most stretch rho, so h - r(t) >= h(p) - r(t(p)) - rho - |slope| stretch
+    // rho; and ax = R Delta, Delta the angle past the nearer end, is at least kappa (g(p) -
+    // rho) with g = |Y| cos(Theta / 2) - X sin(Theta / 2) (the bound eval.cl's far_bits16
+    // takes for a kernel step). The larger of the two lower bounds holds.
+    const double L = I[8], slope = double(I[11]) / L;
+    const double tc = std::clamp(local[0] / L, 0.0, 1.0);
+    const double radial = std::sqrt(local[1] * local[1] + local[2] * local[2]) - (double(I[9]) + tc * I[11]) - rho -
+                          std::fabs(slope) * (stretch * rho + slack) - slack;
+    const double kappa = R / std::min(std::sqrt(X * X + Y * Y) + rho, R + sup);
+    const double g = std::fabs(Y) * double(I[14]) - X * double(I[13]);
+    const double ax = std::max(0.0, kappa * (g - rho) - slack);
+    const double d2 = std::sqrt(ax * ax + std::max(radial, 0.0) * std::max(radial, 0.0));
+    f.hi = std::min(f.hi, wyvill(d2, Rw));
+    f.lo = std::min(f.lo, f.hi);
+    return f;
 }
 
 Iv item_interval(const float* I, const P3& p, double rho) {

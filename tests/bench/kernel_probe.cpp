@@ -2,7 +2,8 @@
 //   kernel_probe TREE.json VOXEL [REPEAT] [MODELS]   (MODELS: blobtree,blobtree-ridge,...)
 // Environment: PROBE_CPU=1 times process CPU time instead of wall time (steadier on a
 // shared machine), PROBE_QUICK=1 runs only the interleaved comparison, PROBE_CULL_ONLY=1
-// only its step-culling rounds. It also checks that step culling changes no value.
+// only its step-culling rounds. It also checks that step culling changes no value, and
+// counts the evaluated bricks by what they hold (the surface, only outside or inside values).
 // PROBE_ALT=DIR/eval.cl builds a second eval program from that file (includes from DIR)
 // and interleaves it with the embedded one in the same process (A/B of a kernel change on
 // the same load and memory; compare the "alt" ratios with the embedded ones).
@@ -274,6 +275,18 @@ int main(int argc, char** argv) {
         for (size_t v = 0; v < a.size(); ++v)
             if (a[v] != b[v]) ++diff, worst = std::max(worst, double(std::fabs(a[v] - b[v])));
         std::printf("%s: step culling changes %zu of %zu values (max %.3g)\n", names[i].c_str(), diff, a.size(), worst);
+        // evaluated bricks by what they turned out to hold: the surface (both signs), only
+        // outside (> 0) or only inside values
+        size_t crossing = 0, outside = 0, inside = 0;
+        for (size_t b0 = 0; b0 + 512 <= b.size(); b0 += 512) {
+            bool pos = false, neg = false;
+            for (size_t v = b0; v < b0 + 512; ++v) (b[v] > 0 ? pos : neg) = true;
+            crossing += pos && neg;
+            outside += pos && !neg;
+            inside += neg && !pos;
+        }
+        std::printf("  evaluated bricks: %zu hold the surface, %zu only outside values, %zu only inside\n", crossing, outside,
+                    inside);
     }
     std::optional<cl::Program> alt;
     if (const char* path = std::getenv("PROBE_ALT")) {

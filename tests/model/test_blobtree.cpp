@@ -5,10 +5,12 @@
 
 #include <cmath>
 #include <cstdio>
+#include <random>
 
 #include "kernels/field_host.h"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
+#include "support/random_tree.hpp"
 
 using namespace cambium;
 using nlohmann::json;
@@ -396,4 +398,63 @@ TEST(BlobTreeBend, OneSidedAngleOnlyWhereTheFieldVanishesBeyond45Degrees) {
     EXPECT_GT(kinds[1], 0u);
     EXPECT_GT(nonzero, 1000u);
     EXPECT_LT(worst, 1e-5);
+}
+
+// The host's bounds of every term over a ball (model::term_bounds, which the evaluator's
+// brick lists and classification rest on) hold the term's kernel value at points sampled
+// in the ball, and the slot it lists there has the same values: on random full BlobTrees
+// (ridges, collars, bends gentle and strong) around their surface.
+TEST(BlobTreeBounds, TermBoundsHoldAndListedSlotsAgreeOnRandomBalls) {
+    const uint64_t seed = std::random_device{}();
+    std::printf("seed %llu\n", (unsigned long long)seed);
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> U(-1, 1);
+    size_t balls = 0, nonzero = 0, reduced = 0, zero_slots = 0;
+    for (double bend : {15.0, 45.0}) {
+        test::RandomTreeOptions o;
+        o.internodes = 30;
+        auto doc = test::random_tree(rng(), o);
+        doc["model"] = {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", bend}};
+        const Field f(doc);
+        for (size_t i = 0; i < f.prog.bounds.size(); ++i) {
+            const auto& b = f.prog.bounds[i];
+            model::Point lo, hi;
+            model::term_box(f.prog, i, 0.0, lo, hi);
+            const float* P = f.prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+            for (int k = 0; k < 40; ++k) {
+                // a ball of a brick's size (voxel 0.005 to 0.02) somewhere in the term's box
+                const double rho = std::sqrt(3.0) * 4.25 * (0.005 + 0.0075 * (U(rng) + 1));
+                model::Point c;
+                for (int a = 0; a < 3; ++a) c[a] = 0.5 * (lo[a] + hi[a]) + 0.5 * (hi[a] - lo[a]) * U(rng);
+                uint32_t slot = 0;
+                const auto [blo, bhi] = model::term_bounds(f.prog, i, c, rho, &slot);
+                ++balls;
+                reduced += slot != b.slot && slot != model::kNoSlot;
+                zero_slots += slot == model::kNoSlot;
+                for (int m = 0; m < 24; ++m) {
+                    double q[3], n2 = 0;
+                    do {
+                        n2 = 0;
+                        for (double& x : q) x = U(rng), n2 += x * x;
+                    } while (n2 > 1);
+                    const float x = float(c[0] + rho * q[0]), y = float(c[1] + rho * q[1]), z = float(c[2] + rho * q[2]);
+                    const double v = kern::term_field(x, y, z, P);
+                    nonzero += v > 0;
+                    ASSERT_GE(v, blo - 1e-9) << "term " << i << " at " << x << "," << y << "," << z;
+                    ASSERT_LE(v, bhi + 1e-9) << "term " << i << " at " << x << "," << y << "," << z;
+                    if (slot == model::kNoSlot) {
+                        ASSERT_EQ(v, 0.0) << "term " << i;
+                    } else if (slot != b.slot) {
+                        const double w = kern::term_field(x, y, z, f.prog.prims.data() + size_t(slot) * CM_PRIM_STRIDE);
+                        ASSERT_NEAR(v, w, 2e-6) << "term " << i << " listed as slot " << slot;
+                    }
+                }
+            }
+        }
+    }
+    std::printf("%zu balls (%zu listed as a cheaper slot, %zu as nothing), %zu non-zero samples\n", balls, reduced,
+                zero_slots, nonzero);
+    EXPECT_GT(nonzero, 2000u);
+    EXPECT_GT(reduced, 50u);
 }
