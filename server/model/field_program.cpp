@@ -329,8 +329,10 @@ std::string describe(const spec::Model& params) {
                       params.division.c_str(), rw);
         return buf;
     }
+    // -vN: the builder's program for the same parameters (bumped when it changes values:
+    // v3, bent cones framed at the arc's middle)
     std::snprintf(buf, sizeof buf,
-                  "%s-v2 bulge_reduction=%d bulge_factor=%.17g junction=%s pcm_width=%.17g pcm_bulge=%.17g "
+                  "%s-v3 bulge_reduction=%d bulge_factor=%.17g junction=%s pcm_width=%.17g pcm_bulge=%.17g "
                   "collar_bulge=%.17g bend=%.17g",
                   params.type.c_str(), params.bulge_reduction ? 1 : 0, params.bulge_factor, params.junction.c_str(),
                   params.pcm_width, params.pcm_bulge, params.collar_bulge, params.bend);
