@@ -31,9 +31,10 @@
  * = R Delta, Delta the angle past the nearer end (the arc spans [-gamma, gamma], gamma =
  * Theta / 2, in the slot's frame). Over the ball h >= h(centre) - rs (h is 1-Lipschitz),
  * and R Delta >= R sin Delta = (R / rho) g with g = rho sin(|phi| - gamma) = |Y| cos gamma
- * - X sin gamma (1-Lipschitz, a maximum of two planes'), so where rho <= R + r_max + R_w
- * (beyond, h alone reaches) R Delta >= kappa (g(centre) - rs), kappa = R / (R + r_max +
- * R_w); less the atan polynomial's error (5e-4 R) this bounds the kernel's ax. The item is
+ * - X sin gamma (1-Lipschitz, a maximum of two planes'), so, as rho <= rho(centre) + rs
+ * over the ball and points with rho > R + r_max + R_w are zero by h alone, R Delta >=
+ * kappa (g(centre) - rs) with kappa = R / min(rho(centre) + rs, R + r_max + R_w); less the
+ * atan polynomial's error (5e-4 R) this bounds the kernel's ax. The item is
  * zero on the ball where those lower bounds of ax and h put D past r_max + R. The margin
  * (1e-4 relative, 1e-5 of the coordinates' size) is far above the float rounding of the
  * test and of the voxels' own field, which is therefore exactly 0 (u = max(1 - d^2 / R^2,

@@ -557,18 +557,21 @@ Iv bent_interval(const float* I, const P3& p, double rho) {
     const double X = d[0] * B[4] + d[1] * B[5] + d[2] * B[6];
     const double Y = d[0] * B[8] + d[1] * B[9] + d[2] * B[10];
     const double R = B[7];
+    const double rho_c = std::sqrt(X * X + Y * Y), Zc = d[0] * B[12] + d[1] * B[13] + d[2] * B[14];
+    const double Rw = 1.0 / std::sqrt(double(I[10]));
+    const double sup = std::max(double(I[9]), double(I[9]) + I[11]) + Rw;
+    // Far from the bend's whole circle the field is 0 over the ball without the angle: the
+    // kernel's distance is at least h - r_max, h (1-Lipschitz) the distance to the circle.
+    if (std::sqrt((rho_c - R) * (rho_c - R) + Zc * Zc) - rho >= sup * (1.0 + 1e-9) + 1e-6) return {0.0, 0.0};
     // the slot's frame is at the arc's middle: angle 0 is the unbent x = L / 2
-    const P3 local{R * std::atan2(Y, X) + 0.5 * I[8], std::sqrt(X * X + Y * Y) - R,
-                   d[0] * B[12] + d[1] * B[13] + d[2] * B[14]};
+    const P3 local{R * std::atan2(Y, X) + 0.5 * I[8], rho_c - R, Zc};
     // The unwarp stretches tangential distances by R / rho_c (rho_c the distance to the
     // bend's axis, through C along e_z) and keeps the others; where the cone's field is
     // non-zero rho_c >= R - support (the builder keeps R >= 2 support), and over the ball
     // rho_c >= rho_c(p) - rho (it is 1-Lipschitz), so the larger of the two bounds the
     // stretch. Outside the bend's circle that is below 1: radial distances keep their
     // scale there, so the stretch is at least 1.
-    const double Rw = 1.0 / std::sqrt(double(I[10]));
-    const double sup = std::max(double(I[9]), double(I[9]) + I[11]) + Rw;
-    const double rho_min = std::max({R - sup, 0.5 * R, std::sqrt(X * X + Y * Y) - rho});
+    const double rho_min = std::max({R - sup, 0.5 * R, rho_c - rho});
     const double stretch = std::max(1.0, R / rho_min);
     // the kernels' polynomial atan2 is within 2.0e-4 rad of this one (field_math.inc)
     const double slack = 5e-4 * R;
@@ -585,7 +588,7 @@ Iv bent_interval(const float* I, const P3& p, double rho) {
     const double tc = std::clamp(local[0] / L, 0.0, 1.0);
     const double radial = std::sqrt(local[1] * local[1] + local[2] * local[2]) - (double(I[9]) + tc * I[11]) - rho -
                           std::fabs(slope) * (stretch * rho + slack) - slack;
-    const double kappa = R / std::min(std::sqrt(X * X + Y * Y) + rho, R + sup);
+    const double kappa = R / std::min(rho_c + rho, R + sup);
     const double g = std::fabs(Y) * double(I[14]) - X * double(I[13]);
     const double ax = std::max(0.0, kappa * (g - rho) - slack);
     const double d2 = std::sqrt(ax * ax + std::max(radial, 0.0) * std::max(radial, 0.0));
