@@ -54,7 +54,7 @@ struct SparseStats {
     size_t inside_bricks = 0;
     size_t outside_bricks = 0;    // candidates proven outside without sampling
     size_t brick_prim_pairs = 0;  // sum of list lengths over evaluated bricks
-    size_t reduced_pairs = 0;     // of those, listed as a cheaper equivalent (model::term_slot_on)
+    size_t reduced_pairs = 0;     // of those, listed as a cheaper equivalent (model::term_bounds' slot)
     double prim_evals = 0;        // brick_prim_pairs * 512
     double index_ms = 0, classify_ms = 0, kernel_ms = 0;
 };

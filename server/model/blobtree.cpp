@@ -597,14 +597,8 @@ Iv bent_interval(const float* I, const P3& p, double rho) {
     return f;
 }
 
-Iv item_interval(const float* I, const P3& p, double rho) {
-    return int(I[3]) == CM_OP_BENT_CONE ? bent_interval(I, p, rho) : cone_interval(I, p, rho, 1.0);
-}
-
-}  // namespace
-
-namespace {
-// term_slot_on from the intervals of a PCM2 or PCMN term's items over the ball (in order).
+// The slot to list (field_program.hpp kNoSlot) for a PCM2 or PCMN term, from the intervals
+// of its items over the ball (in order).
 uint32_t slot_from_items(const FieldProgram& prog, const PrimBounds& b, const Iv* items) {
     const float* H = prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
     auto zero = [](const Iv& f) { return f.lo == 0.0 && f.hi == 0.0; };
@@ -635,13 +629,6 @@ uint32_t slot_from_items(const FieldProgram& prog, const PrimBounds& b, const Iv
     return b.slot;
 }
 }  // namespace
-
-uint32_t term_slot_on(const FieldProgram& prog, size_t i, const Point& p, double rho) {
-    uint32_t slot = prog.bounds[i].slot;
-    const PrimBounds& b = prog.bounds[i];
-    if (b.opcode == CM_OP_PCM2 || b.opcode == CM_OP_PCMN) expr_bounds(prog, i, p, rho, &slot);
-    return slot;
-}
 
 std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho, uint32_t* slot) {
     const PrimBounds& b = prog.bounds[i];

@@ -55,15 +55,16 @@ FieldProgram build(const Skeleton& skeleton, const spec::Model& params);
 // texture frames for the blended texture coordinates.
 FieldProgram build_blobtree(const Skeleton& skeleton, const spec::Model& params);
 
-// The slot a brick (the ball of radius rho around p) should list for term i: the term's
-// own, or a cheaper term with the same values over the ball -- a PCM2 term whose item is
-// exactly zero there is its other item's cone, a PCMN term with one member left non-zero
-// that member's -- or kNoSlot where the term is exactly zero over the ball (blobtree.cpp).
+// The slot a brick (the ball of radius rho around p) should list for term i, which
+// term_bounds gives with its bounds: the term's own, or a cheaper term with the same
+// values over the ball -- a PCM2 term whose item is exactly zero there is its other item's
+// cone, a PCMN term with one member left non-zero that member's -- or kNoSlot where the
+// term is exactly zero over the ball (blobtree.cpp).
 constexpr uint32_t kNoSlot = 0xFFFFFFFFu;
-uint32_t term_slot_on(const FieldProgram& prog, size_t i, const Point& p, double rho);
 
 // Bounds of an EXPR term by interval evaluation of its instructions (blobtree.cpp); with
-// slot, also term_slot_on's answer for a PCM2 or PCMN term, from the same item intervals.
+// slot, also the slot to list (kNoSlot above) for a PCM2 or PCMN term, from the same item
+// intervals.
 std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho,
                                       uint32_t* slot = nullptr);
 
@@ -87,7 +88,7 @@ void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point&
 // Conservative bounds {lower, upper} of term i's value (the summed field, or the
 // min-combined distance) over the ball of radius rho around p, including the float
 // rounding of the kernels.
-// With slot, also the slot the ball should list for the term (term_slot_on), from the
+// With slot, also the slot the ball should list for the term (kNoSlot above), from the
 // same interval evaluation.
 std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho,
                                       uint32_t* slot = nullptr);

@@ -124,7 +124,7 @@ Lv pcm_lv(const Lv* v, int m, int all, double w, double k, double bulge) {
 }
 
 // Gradient bound of the summed term whose first slot is P (any opcode a summed program
-// lists, including the cone item term_slot_on may substitute).
+// lists, including the cone item term_bounds may list instead).
 double slot_lipschitz(const float* P) {
     const int op = int(P[3]);
     if (op == CM_OP_CONE) return cone_lv(P, 1.0).L * kMargin;

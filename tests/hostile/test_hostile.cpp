@@ -128,6 +128,19 @@ void expect_alive(const Daemon& d) {
     ASSERT_EQ(::kill(d.pid(), 0), 0) << "the daemon is gone";
 }
 
+// /healthz answers while n slow clients (finished counts those done) are still
+// connected, not only after they were cut off.
+void expect_healthz_while_held(const Daemon& d, const std::atomic<int>& finished, int n) {
+    auto c = d.client();
+    c->set_read_timeout(25);
+    c->set_connection_timeout(25);
+    auto h = c->Get("/healthz");
+    const int finished_then = finished.load();
+    ASSERT_TRUE(h) << "/healthz starved: " << httplib::to_string(h.error());
+    EXPECT_EQ(h->status, 200);
+    EXPECT_LT(finished_then, n);
+}
+
 // No 5xx was ever answered (the daemon's own counters, every route but /readyz, which
 // is 503 while the kernels build at start).
 void expect_no_5xx(const Daemon& d) {
@@ -429,18 +442,8 @@ TEST_F(Hostile, SlowlorisKeepsHealthzAnswering) {
             ++finished;
         });
     std::this_thread::sleep_for(std::chrono::milliseconds(500));  // the slow ones hold the threads
-    {
-        auto c = d().client();
-        c->set_read_timeout(25);
-        c->set_connection_timeout(25);
-        auto h = c->Get("/healthz");
-        const int finished_then = finished.load();
-        ASSERT_TRUE(h) << "/healthz starved: " << httplib::to_string(h.error());
-        EXPECT_EQ(h->status, 200);
-        // Answered while slow clients were still connected, not after they were cut off:
-        // a slow head holds no connection thread.
-        EXPECT_LT(finished_then, n);
-    }
+    // a slow head holds no connection thread
+    ASSERT_NO_FATAL_FAILURE(expect_healthz_while_held(d(), finished, n));
     for (auto& t : slow) t.join();
     EXPECT_EQ(answered.load(), n) << "slow clients still connected after 30 s";
     int with_408 = 0;
@@ -475,15 +478,7 @@ TEST_F(Hostile, SlowBody) {
             ++finished;
         });
     std::this_thread::sleep_for(std::chrono::milliseconds(500));
-    {
-        auto c = d().client();
-        c->set_read_timeout(25);
-        auto h = c->Get("/healthz");
-        const int finished_then = finished.load();
-        ASSERT_TRUE(h) << "/healthz starved: " << httplib::to_string(h.error());
-        EXPECT_EQ(h->status, 200);
-        EXPECT_LT(finished_then, n);
-    }
+    ASSERT_NO_FATAL_FAILURE(expect_healthz_while_held(d(), finished, n));
     for (auto& t : slow) t.join();
     for (auto& c : conns) {
         expect_problem_or_close(*c, 408, "request-timeout");
@@ -825,10 +820,7 @@ TEST(HostileFlags, LimitsAreFlagsWithDefaults) {
                           "--max-header-bytes BYTES", "default 64KiB", "--max-connections N", "default 512",
                           "CAMBIUM_MAX_CONNECTIONS", "CAMBIUM_HEADER_TIMEOUT"})
         EXPECT_NE(help.find(f), std::string::npos) << f << "\n" << help;
-    auto run = [&](const std::string& args) {
-        const int st = std::system((bin + " " + args + " >/dev/null 2>&1").c_str());
-        return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-    };
+    auto run = [&](const std::string& args) { return exit_status_of(bin, args); };
     EXPECT_EQ(run("--max-connections 0"), 2);
     EXPECT_EQ(run("--header-timeout 0"), 2);
     EXPECT_EQ(run("--request-timeout soon"), 2);

@@ -128,6 +128,11 @@ std::unique_ptr<httplib::Client> Daemon::client() const {
     return c;
 }
 
+int exit_status_of(const std::string& bin, const std::string& args) {
+    const int st = std::system((bin + " " + args + " >/dev/null 2>&1").c_str());
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
 int Daemon::wait_exit() {
     if (pid_ <= 0) return -1;
     int st = 0;

@@ -60,6 +60,9 @@ private:
 std::string built(const std::string& rel);
 std::string source_file(const std::string& rel);
 std::string read_text(const std::string& path);
+// Runs `bin args` through the shell with its output discarded; its exit status, or -1
+// where it did not exit.
+int exit_status_of(const std::string& bin, const std::string& args);
 
 // Sends raw bytes on a new connection to 127.0.0.1:port and returns everything received
 // until the peer closes or `idle_ms` pass without data. `closed` tells which.

@@ -986,10 +986,7 @@ TEST(Lifecycle, SigintExits0) {
 
 TEST(Flags, HelpBadFlagsAndEnvironment) {
     const std::string bin = built("server/cambiumd/cambiumd");
-    auto run = [&](const std::string& args) {
-        const int st = std::system((bin + " " + args + " >/dev/null 2>&1").c_str());
-        return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-    };
+    auto run = [&](const std::string& args) { return exit_status_of(bin, args); };
     EXPECT_EQ(run("--help"), 0);
     EXPECT_EQ(run("--version"), 0);
     EXPECT_EQ(run("--bogus 1"), 2);
