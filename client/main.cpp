@@ -243,9 +243,14 @@ int cmd_mesh(int argc, char** argv) {
                         out.c_str(), r.internodes, r.primitives, r.evaluated_bricks, r.candidate_bricks, r.inside_bricks,
                         r.mesh.vertex_count(), r.mesh.triangle_count(), r.bytes.size(), cambium::format_name(r.format));
         std::printf("time ms: parse %.1f  skeleton %.1f  build %.1f  evaluate %.1f (index %.1f, classify %.1f, "
-                    "kernel %.1f)  mesh %.1f (grid %.1f, contour %.1f, normals %.1f)  encode %.1f  total %.1f\n",
+                    "kernel %.1f)  mesh %.1f (grid %.1f, contour %.1f, simplify %.1f, "
+                    "measure %.1f, normals %.1f)  encode %.1f  total %.1f\n",
                     t.parse_ms, t.skeleton_ms, t.build_ms, t.evaluate_ms(), t.index_ms, t.classify_ms, t.kernel_ms,
-                    t.mesh_ms(), t.grid_ms, t.contour_ms, t.normals_ms, t.encode_ms, t.total_ms());
+                    t.mesh_ms(), t.grid_ms, t.contour_ms, t.simplify_ms, t.measure_ms,
+                    t.normals_ms, t.encode_ms, t.total_ms());
+        if (r.format == cambium::Format::glb || r.format == cambium::Format::drc)
+            std::printf("surface: deviation %.6g (max_error %.6g, max_triangles %zu), contoured at voxel %.6g\n",
+                        r.deviation, r.max_error, r.max_triangles, r.mesh_voxel);
         std::printf("kernel: %.3g primitive evaluations, %.3g evals/s on %s (program build %.0f ms); peak RSS %ld MiB\n",
                     r.prim_evals, t.kernel_ms > 0 ? r.prim_evals / (t.kernel_ms * 1e-3) : 0.0,
                     engine->runtime().describe().c_str(), engine->runtime().build_ms(), ru.ru_maxrss / 1024);

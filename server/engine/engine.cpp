@@ -14,6 +14,7 @@
 #include "encode/encode.hpp"
 #include "mesh/mesher.hpp"
 #include "mesh/simplify.hpp"
+#include "mesh/surface.hpp"
 #include "preview/trace.hpp"
 #include "flow/flow.hpp"
 #include "flow/flow_uv.hpp"
@@ -184,7 +185,8 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
         std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d volume-v%d format=vdb", s.mesh.voxel_size,
                       s.volume.half_width, int(s.volume.fog), int(s.volume.uv), volume::kAlgorithmVersion);
     else
-        std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s", s.mesh.voxel_size,
+        std::snprintf(buf, sizeof buf, "voxel=%.17g surface=%.17g,%zu,surface-v%d draco=%d,%d,%d,%d,%d format=%s",
+                      s.mesh.voxel_size, s.mesh.max_error, s.mesh.max_triangles, mesh::kSurfaceVersion,
                       s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,
                       s.draco.decode_speed, format_name(format));
     const bool mesh_format = format == Format::glb || format == Format::drc;
@@ -502,11 +504,30 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     }
 
     report("mesh", 0);
-    mesh::MeshStats ms;
-    r.mesh = mesh::extract(*rt_, prog, field, &ms, s.mesh.uv == "blend");
-    r.times.grid_ms = ms.grid_ms;
-    r.times.contour_ms = ms.contour_ms;
-    r.times.normals_ms = ms.normals_ms;
+    mesh::SurfaceOptions so;
+    so.max_error = s.mesh.max_error;
+    so.max_triangles = s.mesh.max_triangles;
+    so.blended_texcoords = s.mesh.uv == "blend";
+    so.cancelled = opt.cancelled;
+    mesh::SurfaceStats ss;
+    try {
+        r.mesh = mesh::make_surface(*rt_, prog, field, so, &ss);
+    } catch (const mesh::BudgetTooSmall& e) {
+        throw Problem(422, "budget-too-small", "Triangle budget too small",
+                      "max_triangles " + std::to_string(e.requested) +
+                          " is below the smallest closed surface Cambium made for this tree: " +
+                          std::to_string(e.smallest) + " triangles",
+                      "/mesh/max_triangles");
+    }
+    r.deviation = ss.deviation;
+    r.error_met = ss.error_met;
+    r.mesh_voxel = ss.mesh_voxel;
+    r.max_error = s.mesh.max_triangles ? 0 : s.mesh.max_error;
+    r.max_triangles = s.mesh.max_triangles;
+    r.times.contour_ms = ss.contour_ms;
+    r.times.normals_ms = ss.normals_ms;
+    r.times.simplify_ms = ss.simplify_ms;
+    r.times.measure_ms = ss.measure_ms;
     r.lo = r.mesh.lo();
     r.hi = r.mesh.hi();
     std::unique_ptr<FlowUv> flow_uv;  // kept for the levels of detail

@@ -35,8 +35,12 @@ struct StageTimes {
     double parse_ms = 0, skeleton_ms = 0, build_ms = 0, index_ms = 0, classify_ms = 0, kernel_ms = 0;
     double grid_ms = 0, contour_ms = 0, normals_ms = 0, encode_ms = 0;  // vdb: level set in grid_ms,
                                                                        // extra grids in normals_ms
+    // The surface's own work (mesh::SurfaceStats): simplification, measurement of the deviation.
+    double simplify_ms = 0, measure_ms = 0;
     double evaluate_ms() const { return index_ms + classify_ms + kernel_ms; }
-    double mesh_ms() const { return grid_ms + contour_ms + normals_ms; }
+    double mesh_ms() const {
+        return grid_ms + contour_ms + normals_ms + simplify_ms + measure_ms;
+    }
     double total_ms() const { return parse_ms + skeleton_ms + build_ms + evaluate_ms() + mesh_ms() + encode_ms; }
 };
 
@@ -62,6 +66,12 @@ struct MeshResult {
     Format format = Format::glb;
     std::vector<uint8_t> bytes;
     TriMesh mesh;                 // kept for callers that want it (tests, previews); empty for vdb
+    // The surface (mesh formats; mesh::SurfaceStats): its measured deviation from the field's
+    // zero set at voxel_size (-1: the uniform mesh, not measured), the voxel it was contoured
+    // at, and the error and budget it was made for.
+    double deviation = -1, mesh_voxel = 0, max_error = 0;
+    size_t max_triangles = 0;
+    bool error_met = true;        // false: no mesh reached max_error (mesh::SurfaceStats::error_met)
     size_t active_voxels = 0, grids = 0;  // vdb: the level set's active voxels, grids written
     size_t tips_total = 0, tips_reached = 0, trail_points = 0;  // flow (and uv "flow")
     int width = 0, height = 0;    // png

@@ -1573,6 +1573,16 @@ struct Service::Impl {
                       {{"min", {float_json(r.lo[0]), float_json(r.lo[1]), float_json(r.lo[2])}},
                        {"max", {float_json(r.hi[0]), float_json(r.hi[1]), float_json(r.hi[2])}}}},
                      {"compute_ms", round3(r.times.total_ms())}};
+        if (fmt == Format::glb || fmt == Format::drc) {
+            json surf = {{"voxel_size", r.mesh_voxel}};
+            if (r.max_triangles > 0) surf["max_triangles"] = r.max_triangles;
+            else surf["max_error"] = r.max_error;
+            if (r.deviation >= 0) {
+                meta["deviation"] = r.deviation;
+                surf["error_met"] = r.error_met;
+            }
+            meta["surface"] = std::move(surf);
+        }
         if (!r.lods.empty() || !s.lod.empty()) meta.update(store_lods(r, s, fmt));
         if (r.bark_coverage >= 0)
             meta["bark"] = {{"surface", s.bark.surface},

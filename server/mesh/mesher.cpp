@@ -29,6 +29,11 @@ void init_openvdb() {
 }
 }  // namespace
 
+float contoured_value(const compute::SparseField& f, float v) {
+    const float snap = iso_snap(f);
+    return std::fabs(v) < snap ? snap : v;
+}
+
 openvdb::FloatGrid::Ptr to_grid(const compute::SparseField& f) {
     init_openvdb();
     using LeafT = openvdb::FloatTree::LeafNodeType;
@@ -59,8 +64,7 @@ openvdb::FloatGrid::Ptr to_grid(const compute::SparseField& f) {
     return grid;
 }
 
-TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& f,
-                MeshStats* stats, bool blended_texcoords) {
+TriMesh contour(const compute::SparseField& f, MeshStats* stats) {
     MeshStats local;
     MeshStats& st = stats ? *stats : local;
     auto t0 = clock_type::now();
@@ -118,8 +122,12 @@ TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, con
         o[0] = tris[i][0]; o[1] = tris[i][2]; o[2] = tris[i][1];
     }
     st.contour_ms = ms_since(t0);
+    return m;
+}
 
-    t0 = clock_type::now();
+void field_normals(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& f,
+                   TriMesh& m) {
+    m.normals.clear();
     if (m.vertex_count() > 0) {
         m.normals = compute::gradients(rt, prog, f, m.positions, 0.25 * f.voxel);
         for (size_t v = 0; v < m.vertex_count(); ++v) {
@@ -132,6 +140,15 @@ TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, con
             }
         }
     }
+}
+
+TriMesh extract(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& f,
+                MeshStats* stats, bool blended_texcoords) {
+    MeshStats local;
+    MeshStats& st = stats ? *stats : local;
+    TriMesh m = contour(f, &st);
+    const auto t0 = clock_type::now();
+    field_normals(rt, prog, f, m);
     st.normals_ms = ms_since(t0);
     // Blended texture coordinates (summed BlobTree programs; seed 001 section 3.6).
     if (blended_texcoords && !prog.is_distance() && m.vertex_count() > 0) m.texcoords = compute::texcoords(rt, prog, f, m.positions);

@@ -20,6 +20,17 @@ struct MeshStats {
 };
 
 openvdb::FloatGrid::Ptr to_grid(const compute::SparseField& field);
+// The sample value to_grid() gives the contouring: samples closer to the iso-value than a
+// tiny snap are moved just outside (so no vertex lands exactly on a voxel).
+float contoured_value(const compute::SparseField& field, float sample);
+
+// contour(): the grid and volumeToMesh part of extract(), positions and indices only
+// (stats: grid_ms, contour_ms, quads, triangles_in).
+TriMesh contour(const compute::SparseField& field, MeshStats* stats = nullptr);
+// Unit outward normals from the field gradient at every vertex (replacing any), as
+// extract() sets them; vertices must lie within a voxel of an evaluated brick of field.
+void field_normals(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& field,
+                   TriMesh& mesh);
 
 // blended_texcoords: fill TriMesh::texcoords with the program's blended texture
 // coordinates (summed programs only); false when the caller makes its own or none.

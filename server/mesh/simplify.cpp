@@ -7,6 +7,8 @@
 // its reverse once), then one walk around every vertex's fan.
 #include "mesh/simplify.hpp"
 
+#include "mesh/distance.hpp"
+
 #include <algorithm>
 #include <array>
 #include <chrono>
@@ -99,109 +101,11 @@ TriMesh compact(const TriMesh& mesh, const std::vector<uint32_t>& idx) {
     return out;
 }
 
-using V3 = std::array<double, 3>;
-V3 vsub(const V3& a, const V3& b) { return {a[0] - b[0], a[1] - b[1], a[2] - b[2]}; }
-double vdot(const V3& a, const V3& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
-V3 point(const TriMesh& m, uint32_t v) {
-    return {m.positions[3 * size_t(v)], m.positions[3 * size_t(v) + 1], m.positions[3 * size_t(v) + 2]};
-}
-
-// Distance from p to triangle abc (the closest-point case analysis of Ericson, Real-Time
-// Collision Detection, 5.1.5).
-double point_triangle_distance(const V3& p, const V3& a, const V3& b, const V3& c) {
-    const V3 ab = vsub(b, a), ac = vsub(c, a), ap = vsub(p, a);
-    auto at = [&](double v, double w) {
-        const V3 q{a[0] + v * ab[0] + w * ac[0], a[1] + v * ab[1] + w * ac[1], a[2] + v * ab[2] + w * ac[2]};
-        const V3 d = vsub(p, q);
-        return std::sqrt(vdot(d, d));
-    };
-    const double d1 = vdot(ab, ap), d2 = vdot(ac, ap);
-    if (d1 <= 0 && d2 <= 0) return at(0, 0);
-    const V3 bp = vsub(p, b);
-    const double d3 = vdot(ab, bp), d4 = vdot(ac, bp);
-    if (d3 >= 0 && d4 <= d3) return at(1, 0);
-    const double vc = d1 * d4 - d3 * d2;
-    if (vc <= 0 && d1 >= 0 && d3 <= 0) return at(d1 / (d1 - d3), 0);
-    const V3 cp = vsub(p, c);
-    const double d5 = vdot(ab, cp), d6 = vdot(ac, cp);
-    if (d6 >= 0 && d5 <= d6) return at(0, 1);
-    const double vb = d5 * d2 - d1 * d6;
-    if (vb <= 0 && d2 >= 0 && d6 <= 0) return at(0, d2 / (d2 - d6));
-    const double va = d3 * d6 - d5 * d4;
-    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
-        const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return at(1 - w, w);
-    }
-    const double denom = 1 / (va + vb + vc);
-    return at(vb * denom, vc * denom);
-}
-
 // Largest distance from the samples of `from` (its vertices and triangle centroids) to the
-// surface `to`, or `cap` when some sample has no triangle of `to` within cap. Triangles are
-// binned in a hash grid of cells no smaller than cap (nor than the mean edge of `to`, so a
-// triangle covers few cells), so a query looks at most at 27 cells, nearest first, skipping
-// cells farther than the best distance found.
+// surface `to`, or `cap` when some sample has no triangle of `to` within cap.
 double deviation(const TriMesh& from, const TriMesh& to, double cap) {
     if (to.triangle_count() == 0) return cap;
-    const auto lo = to.lo();
-    double edge = 0;
-    for (size_t t = 0; t < to.triangle_count(); ++t) {
-        const V3 d = vsub(point(to, to.indices[3 * t]), point(to, to.indices[3 * t + 1]));
-        edge += std::sqrt(vdot(d, d));
-    }
-    const double cell = std::max(cap, edge / double(to.triangle_count()));
-    auto cell_of = [&](double x, int k) { return int64_t(std::floor((x - lo[k]) / cell)); };
-    auto key = [](int64_t i, int64_t j, int64_t k) {
-        return (uint64_t(i & 0x1fffff) << 42) | (uint64_t(j & 0x1fffff) << 21) | uint64_t(k & 0x1fffff);
-    };
-    std::unordered_map<uint64_t, std::vector<uint32_t>> grid;
-    for (size_t t = 0; t < to.triangle_count(); ++t) {
-        const V3 a = point(to, to.indices[3 * t]), b = point(to, to.indices[3 * t + 1]),
-                 c = point(to, to.indices[3 * t + 2]);
-        int64_t l[3], h[3];
-        for (int k = 0; k < 3; ++k) {
-            l[k] = cell_of(std::min({a[k], b[k], c[k]}), k);
-            h[k] = cell_of(std::max({a[k], b[k], c[k]}), k);
-        }
-        for (int64_t i = l[0]; i <= h[0]; ++i)
-            for (int64_t j = l[1]; j <= h[1]; ++j)
-                for (int64_t k = l[2]; k <= h[2]; ++k) grid[key(i, j, k)].push_back(uint32_t(t));
-    }
-    auto dist = [&](const V3& p) {
-        double best = cap;
-        const int64_t ci = cell_of(p[0], 0), cj = cell_of(p[1], 1), ck = cell_of(p[2], 2);
-        // Offsets ordered by the distance from p to the cell, the own cell first.
-        std::array<std::pair<double, int>, 27> order;
-        for (int o = 0; o < 27; ++o) {
-            const int64_t c[3] = {ci + o % 3 - 1, cj + (o / 3) % 3 - 1, ck + o / 9 - 1};
-            double d2 = 0;
-            for (int k = 0; k < 3; ++k) {
-                const double a = lo[k] + double(c[k]) * cell, b = a + cell;
-                const double g = p[k] < a ? a - p[k] : (p[k] > b ? p[k] - b : 0.0);
-                d2 += g * g;
-            }
-            order[size_t(o)] = {d2, o};
-        }
-        std::sort(order.begin(), order.end());
-        for (const auto& [d2, o] : order) {
-            if (d2 >= best * best) break;
-            auto it = grid.find(key(ci + o % 3 - 1, cj + (o / 3) % 3 - 1, ck + o / 9 - 1));
-            if (it == grid.end()) continue;
-            for (uint32_t t : it->second)
-                best = std::min(best, point_triangle_distance(p, point(to, to.indices[3 * size_t(t)]),
-                                                              point(to, to.indices[3 * size_t(t) + 1]),
-                                                              point(to, to.indices[3 * size_t(t) + 2])));
-        }
-        return best;
-    };
-    double worst = 0;
-    for (size_t v = 0; v < from.vertex_count() && worst < cap; ++v) worst = std::max(worst, dist(point(from, uint32_t(v))));
-    for (size_t t = 0; t < from.triangle_count() && worst < cap; ++t) {
-        const V3 a = point(from, from.indices[3 * t]), b = point(from, from.indices[3 * t + 1]),
-                 c = point(from, from.indices[3 * t + 2]);
-        worst = std::max(worst, dist({(a[0] + b[0] + c[0]) / 3, (a[1] + b[1] + c[1]) / 3, (a[2] + b[2] + c[2]) / 3}));
-    }
-    return worst;
+    return TriangleIndex(to, cap).max_distance(mesh_samples(from));
 }
 
 }  // namespace
@@ -447,7 +351,7 @@ TriMesh simplify(const TriMesh& mesh, const SimplifyOptions& opt, SimplifyStats*
                 continue;
             }
             TriMesh cand = compact(mesh, idx);
-            if (bound > 0) {
+            if (bound > 0 && opt.check_deviation) {
                 const double d = std::max(deviation(mesh, cand, 2 * bound), deviation(cand, mesh, 2 * bound));
                 if (d > bound) {
                     // meshoptimizer's error underestimates the distance: tighten it and retry.

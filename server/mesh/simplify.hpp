@@ -61,6 +61,8 @@ struct SimplifyOptions {
     bool error_absolute = false;    // target_error in world units, else relative to the extent
     bool recompute_normals = false; // area-weighted face normals instead of the input's
     bool validate = true;           // check (and retry / fall back) as in the contract
+    bool check_deviation = true;    // with a target error, measure the result against the input
+                                    // (false: meshoptimizer's error limit alone; the caller measures)
 };
 
 struct SimplifyStats {

@@ -297,6 +297,19 @@ Mesh parse_mesh(const json& v) {
             invalid(Ptr(ptr, "uv"), "unknown uv " + quote_str(t) + "; expected \"blend\", \"flow\" or \"none\"");
         m.uv = t;
     }
+    const json* e = find(v, "max_error");
+    const json* n = find(v, "max_triangles");
+    if (e && n) invalid(Ptr(ptr, "max_triangles"), "give \"max_error\" or \"max_triangles\", not both");
+    if (e) {
+        const double d = get_number(*e, Ptr(ptr, "max_error"));
+        if (!(d >= 0) || d > 64 * m.voxel_size)
+            invalid(Ptr(ptr, "max_error"), "max_error must be in [0, " + num(64 * m.voxel_size) +
+                                               "] (world units, at most 64 voxels), got " + num(d));
+        m.max_error = d;
+    } else if (n) {
+        m.max_triangles = size_t(get_integer(*n, Ptr(ptr, "max_triangles"), 4, int64_t(kMaxMeshTriangles),
+                                             "[4, 50000000]"));
+    }
     return m;
 }
 
@@ -771,7 +784,7 @@ const std::vector<ObjectFields>& accepted_fields() {
                                     "bend"}},
         {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
-        {"/mesh", {"voxel_size", "uv"}},
+        {"/mesh", {"voxel_size", "uv", "max_error", "max_triangles"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
         {"/volume", {"half_width", "fog", "uv"}},
         {"/flow", {"scale", "steps_per_second", "initial_speed", "tangential_speed", "max_link", "min_link", "link_k",

@@ -70,7 +70,12 @@ struct Mesh {
     std::string uv = "blend";        // texture coordinates: "blend" (blobtree's blended frames;
                                      // none for cone-blend), "flow" (from the particle flow's
                                      // trails, with the "flow" parameters), "none"
+    // The surface answered (server/mesh/surface.hpp): the largest distance, in world units,
+    // from it to the field's zero set at voxel_size (0: the uniform mesh at voxel_size);
+    double max_error = 0;
+    size_t max_triangles = 0;        // > 0: a triangle budget instead (between 0.8 N and N)
 };
+constexpr size_t kMaxMeshTriangles = 50000000;
 
 // "draco": compression options. 0 position bits = automatic (error <= voxel/4).
 struct Draco {

@@ -1,0 +1,44 @@
+// Point-to-mesh distances: the sampled Hausdorff measures behind every reported deviation.
+//
+// Contract: TriangleIndex bins the triangles of a mesh (which it references, not copies:
+// the mesh must outlive it) in a uniform grid of cells twice the mesh's mean edge (`cap`
+// must be > 0). distance(p) is the exact Euclidean distance from p to the nearest triangle
+// when that is < cap, else cap: a query visits shells of cells around p's own, outward,
+// until the next shell lies farther than the best distance found (or than cap). Queries are const and may run on many threads at once.
+// max_distance() is the largest distance over a point set (computed in parallel), capped.
+// mesh_samples() are a mesh's vertices and triangle centroids, the samples every deviation
+// in server/mesh is measured on.
+#pragma once
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include "core/trimesh.hpp"
+
+namespace cambium::mesh {
+
+class TriangleIndex {
+public:
+    TriangleIndex(const TriMesh& mesh, double cap);
+    double distance(const std::array<double, 3>& p) const;
+    double max_distance(const std::vector<float>& points) const;  // xyz triples
+    double cap() const { return cap_; }
+
+private:
+    uint64_t key(int64_t i, int64_t j, int64_t k) const;
+    const TriMesh& mesh_;
+    double cap_, cell_;
+    std::array<double, 3> lo_{};
+    std::vector<uint64_t> keys_;     // sorted distinct cell keys
+    std::vector<uint32_t> begin_;    // CSR rows into tris_, one per key (+1)
+    std::vector<uint32_t> tris_;
+};
+
+// Vertices then triangle centroids of `mesh`, as xyz triples.
+std::vector<float> mesh_samples(const TriMesh& mesh);
+
+// Distance from p to triangle abc (Ericson, Real-Time Collision Detection, 5.1.5).
+double point_triangle_distance(const std::array<double, 3>& p, const std::array<double, 3>& a,
+                               const std::array<double, 3>& b, const std::array<double, 3>& c);
+
+}  // namespace cambium::mesh

@@ -1,0 +1,199 @@
+// Surfaces with a stated error (server/mesh/surface.hpp): the measured deviation checked
+// against an independent brute-force Hausdorff distance to the uniform mesh, budgets, the
+// error bound, and the validity of every mesh made.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <random>
+
+#include "mesh/mesher.hpp"
+#include "mesh/surface.hpp"
+#include "model/field_program.hpp"
+#include "skeleton/skeleton.hpp"
+#include "support/mesh_check.hpp"
+#include "support/random_tree.hpp"
+
+using namespace cambium;
+
+namespace {
+
+std::shared_ptr<compute::Runtime> runtime() {
+    static auto rt = compute::Runtime::create();
+    return rt;
+}
+
+struct Tree {
+    model::FieldProgram prog;
+    compute::SparseField fine;
+    TriMesh uniform;
+};
+
+Tree tree(uint64_t seed, int internodes, double voxel) {
+    test::RandomTreeOptions o;
+    o.internodes = internodes;
+    o.voxel = voxel;
+    const auto s = spec::parse(test::random_tree(seed, o));
+    Tree t;
+    t.prog = model::build(Skeleton::from_spec(s), s.model);
+    t.fine = compute::evaluate(*runtime(), t.prog, voxel);
+    t.uniform = mesh::extract(*runtime(), t.prog, t.fine);
+    return t;
+}
+
+// Brute force, written apart from server/mesh/distance: the distance from p to triangle abc
+// as the smallest of the distance to its plane (when the foot is inside) and to its edges.
+double brute_point_triangle(const double p[3], const float* a, const float* b, const float* c) {
+    auto sub = [](const double* x, const float* y, double* o) { for (int k = 0; k < 3; ++k) o[k] = x[k] - y[k]; };
+    auto seg = [&](const float* u, const float* v) {
+        double d[3], w[3];
+        for (int k = 0; k < 3; ++k) d[k] = double(v[k]) - u[k];
+        sub(p, u, w);
+        const double dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        const double t = dd > 0 ? std::clamp((w[0] * d[0] + w[1] * d[1] + w[2] * d[2]) / dd, 0.0, 1.0) : 0.0;
+        double e2 = 0;
+        for (int k = 0; k < 3; ++k) e2 += (w[k] - t * d[k]) * (w[k] - t * d[k]);
+        return std::sqrt(e2);
+    };
+    double best = std::min({seg(a, b), seg(b, c), seg(c, a)});
+    double e1[3], e2[3], n[3], w[3];
+    for (int k = 0; k < 3; ++k) e1[k] = double(b[k]) - a[k], e2[k] = double(c[k]) - a[k];
+    n[0] = e1[1] * e2[2] - e1[2] * e2[1];
+    n[1] = e1[2] * e2[0] - e1[0] * e2[2];
+    n[2] = e1[0] * e2[1] - e1[1] * e2[0];
+    const double nn = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+    if (nn == 0) return best;
+    sub(p, a, w);
+    const double dist = (w[0] * n[0] + w[1] * n[1] + w[2] * n[2]) / nn;
+    double q[3];
+    for (int k = 0; k < 3; ++k) q[k] = p[k] - dist * n[k] / nn;
+    // inside test by the signs of the three sub-triangle normals along n
+    auto side = [&](const float* u, const float* v) {
+        double x[3], y[3];
+        for (int k = 0; k < 3; ++k) x[k] = double(v[k]) - u[k], y[k] = q[k] - u[k];
+        return (x[1] * y[2] - x[2] * y[1]) * n[0] + (x[2] * y[0] - x[0] * y[2]) * n[1] + (x[0] * y[1] - x[1] * y[0]) * n[2];
+    };
+    if (side(a, b) >= 0 && side(b, c) >= 0 && side(c, a) >= 0) best = std::min(best, std::fabs(dist));
+    return best;
+}
+
+// Largest distance from `count` random vertices and centroids of `from` to the surface `to`.
+double brute_one_way(const TriMesh& from, const TriMesh& to, size_t count, std::mt19937_64& rng) {
+    std::uniform_int_distribution<size_t> pickv(0, from.vertex_count() - 1), pickt(0, from.triangle_count() - 1);
+    double worst = 0;
+    for (size_t s = 0; s < count; ++s) {
+        double p[3];
+        if (s % 2 == 0) {
+            const size_t v = pickv(rng);
+            for (int k = 0; k < 3; ++k) p[k] = from.positions[3 * v + k];
+        } else {
+            const uint32_t* t = from.indices.data() + 3 * pickt(rng);
+            for (int k = 0; k < 3; ++k)
+                p[k] = (double(from.positions[3 * t[0] + k]) + from.positions[3 * t[1] + k] + from.positions[3 * t[2] + k]) / 3;
+        }
+        double best = 1e30;
+        for (size_t t = 0; t < to.triangle_count(); ++t) {
+            const uint32_t* i = to.indices.data() + 3 * t;
+            best = std::min(best, brute_point_triangle(p, &to.positions[3 * i[0]], &to.positions[3 * i[1]],
+                                                       &to.positions[3 * i[2]]));
+        }
+        worst = std::max(worst, best);
+    }
+    return worst;
+}
+
+// Closed, manifold, outward, with the uniform contour's components and Euler characteristic.
+void expect_valid(const TriMesh& m, const TriMesh& uniform) {
+    const auto r = test::check_mesh(m), u = test::check_mesh(uniform);
+    EXPECT_TRUE(test::is_valid_solid_any_genus(r)) << r.summary();
+    EXPECT_EQ(r.components, u.components) << r.summary();
+    EXPECT_EQ(r.euler, u.euler) << r.summary();
+    EXPECT_EQ(r.degenerate_triangles, 0u) << r.summary();
+    EXPECT_EQ(r.bad_normals, 0u) << r.summary();
+}
+
+}  // namespace
+
+TEST(SurfaceError, UniformMeshIsCloseAndAShiftedOneIsNot) {
+    const Tree t = tree(11, 12, 0.02);
+    const double h = t.fine.voxel;
+    const mesh::SurfaceError e = mesh::surface_error(t.fine, t.uniform, 64 * h);
+    std::printf("uniform mesh: to %.4g from %.4g (voxel %.3g), %zu + %zu samples\n", e.to_surface, e.from_surface, h,
+                e.mesh_samples, e.surface_samples);
+    EXPECT_GT(e.surface_samples, 100u);
+    EXPECT_EQ(e.unresolved, 0u);
+    EXPECT_LT(e.deviation(), h);  // the contour of the reference itself
+    TriMesh shifted = t.uniform;
+    for (size_t v = 0; v < shifted.vertex_count(); ++v) shifted.positions[3 * v] += float(3 * h);
+    const mesh::SurfaceError s = mesh::surface_error(t.fine, shifted, 64 * h);
+    std::printf("shifted by 3 voxels: to %.4g from %.4g\n", s.to_surface, s.from_surface);
+    EXPECT_GT(s.to_surface, 2 * h);
+    EXPECT_GT(s.from_surface, 2 * h);
+}
+
+TEST(Surface, BudgetsLandWithinRangeAndTheirDeviationHoldsAgainstTheUniformMesh) {
+    const uint64_t seed = 20261223;
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    std::printf("seed %llu\n", (unsigned long long)seed);
+    const Tree t = tree(seed, 20, 0.02);
+    const double h = t.fine.voxel;
+    EXPECT_TRUE(test::is_valid_solid_any_genus(test::check_mesh(t.uniform)));
+    std::mt19937_64 rng(seed);
+    for (const double frac : {0.5, 0.2, 0.1}) {
+        const size_t N = size_t(frac * double(t.uniform.triangle_count()));
+        mesh::SurfaceOptions o;
+        o.max_triangles = N;
+        mesh::SurfaceStats st;
+        const TriMesh m = mesh::make_surface(*runtime(), t.prog, t.fine, o, &st);
+        std::printf("budget %zu of %zu: %zu triangles, contoured at %.3g, deviation %.4g\n", N,
+                    t.uniform.triangle_count(), m.triangle_count(), st.mesh_voxel, st.deviation);
+        expect_valid(m, t.uniform);
+        EXPECT_LE(m.triangle_count(), N);
+        EXPECT_GE(m.triangle_count(), (4 * N + 4) / 5);
+        ASSERT_GE(st.deviation, 0);
+        // Independently: the brute-force Hausdorff distance to the uniform mesh, both ways, is
+        // within the reported deviation plus the uniform mesh's own distance to the reference.
+        const double own = mesh::surface_error(t.fine, t.uniform, 64 * h).deviation();
+        const double brute = std::max(brute_one_way(m, t.uniform, 400, rng), brute_one_way(t.uniform, m, 400, rng));
+        std::printf("  brute-force Hausdorff to the uniform mesh %.4g (uniform's own deviation %.4g)\n", brute, own);
+        EXPECT_LE(brute, st.deviation + own + 1e-6);
+    }
+}
+
+TEST(Surface, MaxErrorIsMetAndMeasuredOrSaidNotMet) {
+    const Tree t = tree(7, 16, 0.02);
+    const double h = t.fine.voxel;
+    mesh::SurfaceOptions o;
+    o.max_error = h;
+    mesh::SurfaceStats st;
+    const TriMesh m = mesh::make_surface(*runtime(), t.prog, t.fine, o, &st);
+    std::printf("max_error %.3g: %zu triangles (uniform %zu), deviation %.4g, contoured at %.3g\n", o.max_error,
+                m.triangle_count(), t.uniform.triangle_count(), st.deviation, st.mesh_voxel);
+    expect_valid(m, t.uniform);
+    EXPECT_TRUE(st.error_met);
+    EXPECT_LE(st.deviation, o.max_error);
+    EXPECT_LT(m.triangle_count(), t.uniform.triangle_count());
+    EXPECT_LE(mesh::surface_error(t.fine, m, 64 * h).deviation(), o.max_error);  // measured again, same result
+    // A bound below what even the uniform contour reaches: the closest mesh, said so.
+    o.max_error = 1e-6;
+    const TriMesh u = mesh::make_surface(*runtime(), t.prog, t.fine, o, &st);
+    expect_valid(u, t.uniform);
+    EXPECT_FALSE(st.error_met);
+    EXPECT_EQ(u.triangle_count(), t.uniform.triangle_count());
+    EXPECT_GT(st.deviation, o.max_error);
+}
+
+TEST(Surface, ImpossibleBudgetThrowsWithTheSmallestMade) {
+    const Tree t = tree(5, 20, 0.02);
+    mesh::SurfaceOptions o;
+    o.max_triangles = 4;
+    try {
+        mesh::make_surface(*runtime(), t.prog, t.fine, o);
+        FAIL() << "a 4-triangle budget was met";
+    } catch (const mesh::BudgetTooSmall& e) {
+        std::printf("smallest: %zu\n", e.smallest);
+        EXPECT_EQ(e.requested, 4u);
+        EXPECT_GT(e.smallest, 4u);
+    }
+}
