@@ -1293,7 +1293,7 @@ struct Service::Impl {
                 j["triangles"] = meta.value("triangles", 0);
                 if (meta.contains("uv")) j["uv"] = meta["uv"];
                 if (meta.contains("bark")) j["bark"] = meta["bark"];
-                for (const char* m : {"lods", "lod_levels_requested", "quantization"})
+                for (const char* m : {"deviation", "surface", "lods", "lod_levels_requested", "quantization"})
                     if (meta.contains(m)) j[m] = meta[m];
                 if (spec->thumbnail) {
                     const std::string thumb = thumbnail(spec, res);

@@ -1078,3 +1078,26 @@ TEST(SpecLSystem, ErrorsNameTheMember) {
     both["skeleton"] = json::parse(read_file(kSource / "proto/examples/two-branch.json"))["skeleton"];
     EXPECT_PROBLEM(parse_json(both), 422, "/lsystem");
 }
+
+TEST(SpecMesh, MaxErrorAndMaxTrianglesAreValidatedAtTheirPointers) {
+    json doc = json::parse(read_file(kSource / "proto/examples/two-branch.json"));
+    auto with = [&](json mesh) {
+        json d = doc;
+        d["mesh"] = std::move(mesh);
+        return d;
+    };
+    const spec::TreeSpec plain = spec::parse(doc);
+    EXPECT_EQ(plain.mesh.max_error, 0.0);  // the uniform mesh unless asked
+    EXPECT_EQ(plain.mesh.max_triangles, 0u);
+    const spec::TreeSpec e = spec::parse(with({{"voxel_size", 0.02}, {"max_error", 0.01}}));
+    EXPECT_DOUBLE_EQ(e.mesh.max_error, 0.01);
+    const spec::TreeSpec n = spec::parse(with({{"max_triangles", 20000}}));
+    EXPECT_EQ(n.mesh.max_triangles, 20000u);
+    EXPECT_PROBLEM_T(parse_json(with({{"max_error", -0.1}})), 422, "invalid-spec", "/mesh/max_error");
+    EXPECT_PROBLEM_T(parse_json(with({{"voxel_size", 0.01}, {"max_error", 0.65}})), 422, "invalid-spec", "/mesh/max_error");
+    EXPECT_PROBLEM_T(parse_json(with({{"max_error", "fine"}})), 422, "invalid-spec", "/mesh/max_error");
+    EXPECT_PROBLEM_T(parse_json(with({{"max_triangles", 3}})), 422, "invalid-spec", "/mesh/max_triangles");
+    EXPECT_PROBLEM_T(parse_json(with({{"max_triangles", 1.5}})), 422, "invalid-spec", "/mesh/max_triangles");
+    EXPECT_PROBLEM_T(parse_json(with({{"max_triangles", 1000}, {"max_error", 0.01}})), 422, "invalid-spec",
+                     "/mesh/max_triangles");
+}
