@@ -518,7 +518,16 @@ TEST(Encode, GlbStructure) {
     EXPECT_EQ(j["asset"]["generator"], "cambium");
     EXPECT_EQ(j["scene"], 0);
     EXPECT_EQ(j["scenes"][0]["nodes"][0], 0);
-    EXPECT_EQ(j["nodes"][0]["mesh"], 0);
+    // +Y up: the root node turns the z-up positions (-90 degrees about x), the mesh is its child.
+    ASSERT_EQ(j["nodes"].size(), 2u) << j["nodes"].dump();
+    EXPECT_FALSE(j["nodes"][0].contains("mesh"));
+    EXPECT_NEAR(j["nodes"][0]["rotation"][0].get<double>(), -std::sqrt(0.5), 1e-12);
+    EXPECT_EQ(j["nodes"][0]["rotation"][1].get<double>(), 0.0);
+    EXPECT_EQ(j["nodes"][0]["rotation"][2].get<double>(), 0.0);
+    EXPECT_NEAR(j["nodes"][0]["rotation"][3].get<double>(), std::sqrt(0.5), 1e-12);
+    EXPECT_EQ(j["nodes"][0]["children"], nlohmann::json::array({1}));
+    EXPECT_EQ(j["nodes"][1]["mesh"], 0);
+    EXPECT_FALSE(j["nodes"][1].contains("rotation"));
     EXPECT_EQ(j["buffers"][0]["byteLength"], u32(g, 20 + jl)) << "buffer 0 is the whole BIN chunk";
     EXPECT_EQ(g[20 + jl - 1] == ' ' || g[20 + jl - 1] == '}', true) << "JSON padded with spaces";
     const auto& prim = j["meshes"][0]["primitives"][0];

@@ -27,21 +27,28 @@ renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
 ui.viewport.appendChild(renderer.domElement);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0xe9e6e0);
+// glTF's +Y up: cambiumd's GLBs turn the service's z-up frame in their root node; what
+// comes in that frame directly (.drc, flow trails) is turned by zUp().
 const camera = new THREE.PerspectiveCamera(35, 1, 0.01, 2000);
-camera.up.set(0, 0, 1);  // specs are z up
-camera.position.set(6, -10, 5);
+camera.position.set(6, 5, 10);
 scene.add(camera);
 const controls = new OrbitControls(camera, renderer.domElement);
 controls.enableDamping = true;
 const hemi = new THREE.HemisphereLight(0xfffaf0, 0x5a4a3a, 1.4);
-hemi.position.set(0, 0, 1);
+hemi.position.set(0, 1, 0);
 scene.add(hemi);
 const sun = new THREE.DirectionalLight(0xffffff, 2.2);
 sun.position.set(-0.6, 0.8, 1);  // camera space: upper left, towards the viewer
 camera.add(sun);
-const grid = new THREE.GridHelper(20, 20, 0xb8b0a4, 0xd3ccc2);
-grid.rotation.x = Math.PI / 2;
+const grid = new THREE.GridHelper(20, 20, 0xb8b0a4, 0xd3ccc2);  // the xz plane: the ground, y up
 scene.add(grid);
+
+// An object in the service's z-up frame, turned to y-up as the GLBs' root node does
+// (-90 degrees about x).
+function zUp(obj) {
+  obj.rotation.x = -Math.PI / 2;
+  return obj;
+}
 
 // Renders only when something changed (a software renderer draws a million triangles a
 // second or so): the controls moving (damping included), or requestRender().
@@ -157,20 +164,20 @@ function frame(obj) {
   if (box.isEmpty()) return;
   const center = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3());
-  // Fit the height in the vertical field of view and the horizontal diagonal in the
-  // horizontal one, from a little above the tree.
-  const across = Math.max(Math.hypot(size.x, size.y), 0.1);
+  // Fit the height (y) in the vertical field of view and the horizontal diagonal (x, z)
+  // in the horizontal one, from a little above the tree.
+  const across = Math.max(Math.hypot(size.x, size.z), 0.1);
   const tanV = Math.tan(THREE.MathUtils.degToRad(camera.fov / 2));
-  const dist = 1.1 * Math.max(Math.max(size.z, 0.1) / 2 / tanV, across / 2 / (tanV * camera.aspect)) + across / 2;
-  const dir = new THREE.Vector3(0.5, -1, 0.3).normalize();
+  const dist = 1.1 * Math.max(Math.max(size.y, 0.1) / 2 / tanV, across / 2 / (tanV * camera.aspect)) + across / 2;
+  const dir = new THREE.Vector3(0.5, 0.3, 1).normalize();
   controls.target.copy(center);
   camera.position.copy(center).addScaledVector(dir, dist);
   camera.near = dist / 100;
   camera.far = dist * 10;
   camera.updateProjectionMatrix();
-  const extent = Math.max(2, Math.ceil(Math.max(size.x, size.y) * 1.5));
+  const extent = Math.max(2, Math.ceil(Math.max(size.x, size.z) * 1.5));
   grid.scale.setScalar(extent / 20);
-  grid.position.set(center.x, center.y, box.min.z);
+  grid.position.set(center.x, box.min.y, center.z);
   controls.update();
 }
 
@@ -251,7 +258,7 @@ async function decode(buffer, format) {
   if (format === 'drc') {
     const geometry = await new Promise((resolve, reject) => draco.parse(buffer, resolve, reject));
     const g = new THREE.Group();
-    g.add(new THREE.Mesh(geometry));
+    g.add(zUp(new THREE.Mesh(geometry)));
     return g;
   }
   const gltf = await gltfLoader.parseAsync(buffer, '');
@@ -602,7 +609,7 @@ async function showFlow() {
     const geo = new THREE.BufferGeometry();
     geo.setAttribute('position', new THREE.Float32BufferAttribute(pos, 3));
     geo.setAttribute('color', new THREE.Float32BufferAttribute(col, 3));
-    view.flow = new THREE.LineSegments(geo, new THREE.LineBasicMaterial({ vertexColors: true }));
+    view.flow = zUp(new THREE.LineSegments(geo, new THREE.LineBasicMaterial({ vertexColors: true })));
     view.flowFor = text;
     scene.add(view.flow);
     requestRender();
