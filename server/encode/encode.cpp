@@ -26,6 +26,7 @@
 #include <cstddef>  // before encode.hpp: core/trimesh.hpp uses size_t without including it
 
 #include "encode/encode.hpp"
+#include "encode/accessors.hpp"
 
 #include <algorithm>
 #include <array>
@@ -54,11 +55,6 @@ namespace cambium::encode {
 namespace {
 
 [[noreturn]] void fail(const std::string& what) { throw std::runtime_error(what); }
-
-int resolve_position_bits(const TriMesh& mesh, const spec::Draco& opt, double voxel_size) {
-    if (opt.position_bits != 0) return opt.position_bits;
-    return auto_position_bits(mesh, voxel_size / 4.0);
-}
 
 // Copies `count` values of `comps` floats into a new float attribute with identity mapping.
 void add_float_attribute(draco::Mesh& dm, draco::GeometryAttribute::Type type, int comps,
@@ -327,6 +323,17 @@ void split_chunks(const std::vector<float>& centroid, std::vector<uint32_t>& ord
     split_chunks(centroid, order, begin + nl, end, parts - left, out);
 }
 
+}  // namespace
+
+nlohmann::json y_up_nodes(nlohmann::json mesh_node) {
+    const double h = std::sqrt(0.5);
+    mesh_node["mesh"] = 0;
+    return nlohmann::json::array(
+        {nlohmann::json{{"name", "tree"}, {"rotation", {-h, 0.0, 0.0, h}}, {"children", {1}}}, std::move(mesh_node)});
+}
+
+namespace {
+
 struct EncodedChunk {
     std::vector<uint8_t> bytes;
     size_t points = 0, faces = 0;          // as Draco encoded them (it may split vertices)
@@ -415,7 +422,7 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
 }
 
 // The .glb container: one mesh with one Draco primitive per chunk, one bark material,
-// one node, one scene; the chunks' Draco data back to back (4-byte aligned) in BIN.
+// the y-up root node over the mesh's node (y_up_nodes), one scene; the chunks' Draco data back to back (4-byte aligned) in BIN.
 std::vector<uint8_t> write_glb(const std::vector<EncodedChunk>& chunks) {
     constexpr int kFloat = 5126, kUnsignedInt = 5125;
     const std::string draco_ext = "KHR_draco_mesh_compression";
@@ -459,7 +466,7 @@ std::vector<uint8_t> write_glb(const std::vector<EncodedChunk>& chunks) {
         {"extensionsRequired", {draco_ext}},
         {"scene", 0},
         {"scenes", {{{"nodes", {0}}}}},
-        {"nodes", {{{"mesh", 0}}}},
+        {"nodes", y_up_nodes(nlohmann::json::object())},
         {"meshes", {{{"primitives", prims}}}},
         {"materials",
          {{{"name", "bark"},
@@ -696,17 +703,10 @@ Quantization shared_quantization(const std::vector<const TriMesh*>& meshes, cons
 }
 
 std::vector<uint8_t> encode_drc(const TriMesh& mesh, const spec::Draco& opt, double voxel_size) {
-    const int bits = resolve_position_bits(mesh, opt, voxel_size);
-    std::unique_ptr<draco::Mesh> dm = to_draco(mesh);
-    draco::Encoder enc;
-    enc.SetAttributeQuantization(draco::GeometryAttribute::POSITION, bits);
-    enc.SetAttributeQuantization(draco::GeometryAttribute::NORMAL, opt.normal_bits);
-    enc.SetAttributeQuantization(draco::GeometryAttribute::TEX_COORD, opt.texcoord_bits);
-    set_speeds(enc, opt);
-    draco::EncoderBuffer buf;
-    const draco::Status st = enc.EncodeMeshToBuffer(*dm, &buf);
-    if (!st.ok()) fail("draco encode: " + st.error_msg_string());
-    return to_bytes(buf);
+    check_shape(mesh);
+    TriMesh m = mesh;
+    const Quantization q = prepare_draco_grid({&m}, opt, voxel_size);
+    return encode_drc(m, opt, q);
 }
 
 std::vector<uint8_t> encode_drc(const TriMesh& mesh, const spec::Draco& opt, const Quantization& q) {
@@ -758,28 +758,9 @@ std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& o
 std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& opt, double voxel_size,
                                        int chunks) {
     check_shape(mesh);
-    const size_t nv = mesh.vertex_count();
-    for (uint32_t i : mesh.indices)
-        if (i >= nv) throw std::invalid_argument("encode: index out of range");
-
-    Grid grid;
-    grid.position_bits = resolve_position_bits(mesh, opt, voxel_size);
-    const std::array<float, 3> lo = mesh.lo(), hi = mesh.hi();
-    grid.origin = lo;
-    grid.range = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
-    if (!(grid.range > 0)) grid.range = 1;
-    if (!mesh.texcoords.empty() && nv > 0) {
-        grid.has_uv = true;
-        float ulo = mesh.texcoords[0], uhi = ulo, vlo = 1.0f - mesh.texcoords[1], vhi = vlo;
-        for (size_t v = 0; v < nv; ++v) {
-            const float u = mesh.texcoords[2 * v], w = 1.0f - mesh.texcoords[2 * v + 1];
-            ulo = std::min(ulo, u), uhi = std::max(uhi, u), vlo = std::min(vlo, w), vhi = std::max(vhi, w);
-        }
-        grid.uv_origin = {ulo, vlo};
-        grid.uv_range = std::max(uhi - ulo, vhi - vlo);
-        if (!(grid.uv_range > 0)) grid.uv_range = 1;
-    }
-    return encode_glb_on_grid(mesh, opt, grid, chunks);
+    TriMesh m = mesh;
+    const Quantization q = prepare_draco_grid({&m}, opt, voxel_size);
+    return encode_glb_chunks(m, opt, q, chunks);
 }
 
 namespace {
@@ -832,6 +813,27 @@ TriMesh decode_drc(const std::vector<uint8_t>& bytes) {
     return out;
 }
 
+namespace {
+
+// decode_glb of a .glb whose primitives are plain accessors (the meshopt .glb).
+TriMesh decode_accessor_glb(const GlbParts& glb, const nlohmann::json& prims) {
+    bool normals = true, texcoords = true, colors = true;
+    for (const nlohmann::json& prim : prims) {
+        if (!prim.is_object()) fail("glb: primitive is not an object");
+        if (optional_index(prim, "mode", 4, "primitive mode") != 4) fail("glb: primitive is not triangles");
+        if (!glb_uses_accessors(prim)) fail("glb: Draco and plain primitives mixed in one mesh");
+        const nlohmann::json& atts = member(prim, "attributes", "primitive");
+        normals = normals && atts.contains("NORMAL");
+        texcoords = texcoords && atts.contains("TEXCOORD_0");
+        colors = colors && atts.contains("COLOR_0");
+    }
+    TriMesh out;
+    for (const nlohmann::json& prim : prims) append_accessor_primitive(glb, prim, normals, texcoords, colors, out);
+    return out;
+}
+
+}  // namespace
+
 TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     const GlbParts glb = split_glb(bytes);
     const nlohmann::json& doc = glb.doc;
@@ -843,6 +845,7 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     const nlohmann::json& prims = member(element(meshes, 0, "mesh"), "primitives", "mesh 0");
     if (!prims.is_array() || prims.empty()) fail("glb: mesh 0 has no primitives");
     const nlohmann::json& views = member(doc, "bufferViews", "document");
+    if (glb_uses_accessors(prims[0])) return decode_accessor_glb(glb, prims);
 
     // All primitives must be Draco-compressed triangles; they are concatenated, then welded.
     // Decoding stays on this thread: on the VMs, a second thread's 4 KiB page faults (its

@@ -2,7 +2,11 @@
 //
 // Contract: the mesh is valid (see trimesh.hpp); options were validated by spec::parse.
 // position_bits == 0 picks the smallest quantization whose error is <= voxel_size / 4
-// (auto_position_bits). Decoders are for tests, the CLI and clients; they take untrusted
+// (auto_position_bits), refined while a triangle would decode degenerate (prepare_grid).
+// The overloads taking a voxel size encode a copy of the mesh welded on its grid
+// (prepare_draco_grid over shared_quantization of the mesh alone), so what they write never
+// decodes to a zero-area triangle; the engine welds its own meshes first (their triangle
+// counts are what it reports) and calls the Quantization overloads. Decoders are for tests, the CLI and clients; they take untrusted
 // bytes and throw std::runtime_error on malformed input. decode_glb merges all primitives of
 // mesh 0 into one TriMesh; with several, it welds vertices on primitive boundaries whose
 // position, normal and texcoord are bit-identical.
@@ -19,8 +23,8 @@
 // must be Draco-exact (floats that survive that round trip: shared_quantization makes them
 // so, rounding the origin down and the range up by < 1e-6); the overloads throw
 // std::invalid_argument for one that is not, for bits outside [1, 30], and when a position
-// (or texcoord) lies outside the grid's box. The overloads without a Quantization are
-// unchanged, byte for byte.
+// (or texcoord) lies outside the grid's box. The Quantization overloads encode the mesh as
+// given: weld it first (prepare_grid) for an answer without degenerate triangles.
 #pragma once
 #include <array>
 #include <cstdint>
@@ -32,6 +36,12 @@
 #include "spec/spec.hpp"
 
 namespace cambium::encode {
+
+// The version of what the encoders write, part of every mesh cache key: a change that alters
+// the bytes (or the meaning) of an encoded mesh bumps it. 1: z-up positions under a plain
+// node; 2: a +Y-up root node over the mesh, meshes welded on their grid (no decoded
+// triangle is degenerate), the meshopt .glb.
+inline constexpr int kEncoderVersion = 2;
 
 // Smallest bit count in [8, 30] such that half a quantization step over the mesh's
 // largest bounding-box extent is <= max_error.
@@ -81,6 +91,38 @@ std::vector<uint8_t> encode_glb(const TriMesh& mesh, const spec::Draco& opt, con
 std::vector<uint8_t> encode_glb_chunks(const TriMesh& mesh, const spec::Draco& opt, const Quantization& q,
                                        int chunks);
 
+// ---- Triangles that collapse on the grid (no decoded answer has a degenerate triangle).
+//
+// grid_coordinates: the integer grid point of every vertex (3 per vertex) as Draco quantizes
+// on q (its float quantizer: floor((x - origin) * (2^bits - 1) / range + 0.5), clamped to the
+// grid), which is also the meshopt GLB's 16-bit grid. Throws std::invalid_argument for bits
+// outside [1, 30].
+std::vector<uint32_t> grid_coordinates(const TriMesh& mesh, const Quantization& q);
+// The triangles of `mesh` whose three grid points are collinear or coincide: zero area once
+// decoded. Indices must be in range.
+size_t degenerate_on_grid(const TriMesh& mesh, const Quantization& q);
+// Collapses every edge whose two ends share a grid point, where the collapse keeps a closed
+// 2-manifold (link condition), removing its two triangles and the merged vertex (the kept
+// vertex keeps its own position, normal, texcoord and colour). Both ends decode to the same
+// point, so the decoded surface is the one the grid gave, without its zero-area triangles;
+// the mesh stays closed, manifold and outward, and every remaining vertex keeps its float
+// position (so a shared grid's no-crack property holds). Returns the triangles removed.
+// Throws std::invalid_argument for an index out of range.
+size_t weld_on_grid(TriMesh& mesh, const Quantization& q);
+// Makes q a grid on which none of `meshes` (null entries skipped) has a degenerate
+// triangle: welds every mesh (weld_on_grid), and while some triangle is still flat
+// (collinear grid points, or a collapse the link condition refused) and `refine`, adds a
+// position bit (at most 4 past q.bits) and welds again. The meshes are changed in place;
+// returns the grid to encode them on (q with its final bits), and the triangles removed in
+// *welded when given. Without `refine` (explicit position bits) the bits stay; a flat
+// triangle that welding cannot remove can then remain.
+Quantization prepare_grid(const std::vector<TriMesh*>& meshes, Quantization q, bool refine,
+                          size_t* welded = nullptr);
+// prepare_grid over shared_quantization(meshes, opt, voxel_size), refining only automatic
+// bits (opt.position_bits == 0): what the engine calls before encoding a mesh or a chain.
+Quantization prepare_draco_grid(const std::vector<TriMesh*>& meshes, const spec::Draco& opt, double voxel_size,
+                                size_t* welded = nullptr);
+
 TriMesh decode_drc(const std::vector<uint8_t>& bytes);
 
 // The .glb container (glTF 2.0 binary): split_glb checks the header and chunk framing of
@@ -95,6 +137,34 @@ struct GlbParts {
 };
 GlbParts split_glb(const std::vector<uint8_t>& bytes);
 std::vector<uint8_t> glb_container(const nlohmann::json& doc, const std::vector<uint8_t>& bin);
+// The "nodes" of every single-tree .glb: node 0, the scene's root "tree", turns the
+// service's z-up frame into glTF's +Y up (rotation -90 degrees about x, quaternion
+// [-sqrt(1/2), 0, 0, sqrt(1/2)]) and has one child, node 1: `mesh_node` with "mesh": 0 (it may
+// carry the translation and scale that dequantize KHR_mesh_quantization positions).
+// Positions stay in the service's z-up frame; only the node turns them.
+nlohmann::json y_up_nodes(nlohmann::json mesh_node);
+// Decodes mesh 0 of a .glb: Draco primitives (as written by encode_glb) or accessor
+// primitives (as written by encode_glb_meshopt: EXT_meshopt_compression views decoded with
+// libmeshoptimizer's decoders and filters, KHR_mesh_quantization positions dequantized by the
+// translation and uniform scale of the node holding mesh 0). Positions come back in the
+// service's z-up frame: the root node's rotation to +Y up is not applied.
 TriMesh decode_glb(const std::vector<uint8_t>& bytes);
+
+// ---- meshopt .glb (spec "compression": "meshopt").
+//
+// The grid of meshes encoded together (a mesh, or every level of a chain: each level is its
+// own .glb on this grid, so shared vertices dequantize to the same floats): the box of
+// shared_quantization(meshes, max_error) with 16 bits when its rule needs at most 16, the
+// meshes welded on it (weld_on_grid, no refinement); bits 0 (float positions) when 16 bits
+// would miss max_error or leave a flat triangle. The meshes are changed in place; *welded
+// gets the triangles removed.
+Quantization prepare_meshopt_grid(const std::vector<TriMesh*>& meshes, double max_error, size_t* welded = nullptr);
+// One .glb with EXT_meshopt_compression (required; the fallback buffer holds no data) and
+// KHR_mesh_quantization: positions as uint16 on q (q.bits 16; the mesh node's translation
+// and scale dequantize them) or float (q.bits 0), octahedral 8-bit normals, exponent-filtered
+// float texcoords, 8-bit colours; triangles and vertices reordered for the codecs. The root
+// node turns z-up into +Y up (y_up_nodes). Throws std::invalid_argument for a malformed mesh,
+// other bits, or a position outside q's box.
+std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization& q);
 
 }  // namespace cambium::encode

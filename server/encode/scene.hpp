@@ -3,14 +3,20 @@
 //
 // Contract: each SceneTree's glb is a .glb as encode_glb writes it (any glTF 2.0 binary
 // whose meshes use only accessors, buffer views and materials: no images, textures,
-// skins or animations); its meshes are copied with their Draco buffer views untouched, so
-// the scene decodes to exactly the trees' own meshes. The scene has one root node,
+// skins or animations), or as encode_glb_meshopt writes it; its meshes are copied with their
+// Draco or EXT_meshopt_compression buffer views untouched (a meshopt tree's views keep their
+// data in the BIN chunk and their sizes in the scene's fallback buffer, buffer 1), so the
+// scene decodes to exactly the trees' own meshes. The translation and uniform scale of a
+// tree's mesh node (a meshopt tree's KHR_mesh_quantization dequantization) are folded into
+// its instances' placements, since EXT_mesh_gpu_instancing applies a node's own transform
+// after the instance's; the tree's own root (its y-up rotation) is replaced by the scene's. The scene has one root node,
 // "forest", that turns the service's z-up frame into glTF's y-up (a -90 degree rotation
 // about x), and below it one node per tree (named by SceneTree::name) with one mesh per
 // source mesh and an EXT_mesh_gpu_instancing extension whose TRANSLATION, ROTATION
 // (unit quaternion x, y, z, w) and SCALE accessors hold the placements in the z-up frame.
 // EXT_mesh_gpu_instancing is declared in extensionsUsed (a viewer without it draws one
-// instance per tree); KHR_draco_mesh_compression stays required when a tree uses it.
+// instance per tree); the trees' required extensions (KHR_draco_mesh_compression,
+// EXT_meshopt_compression, KHR_mesh_quantization) stay required.
 // Throws std::invalid_argument for a tree without instances or a non-finite placement, and
 // std::runtime_error for a malformed or unsupported .glb.
 #pragma once

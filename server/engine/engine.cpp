@@ -147,6 +147,33 @@ std::string flow_document(const flow::FlowResult& fr, const std::string& skeleto
 
 }  // namespace
 
+namespace {
+
+// The codec of a mesh answer: meshopt only for a glb that asks for it (a drc is Draco).
+bool use_meshopt(const spec::TreeSpec& s, Format f) {
+    return f == Format::glb && s.compression == spec::Compression::meshopt;
+}
+
+const char* answer_compression(const spec::TreeSpec& s, Format f) {
+    return spec::compression_name(use_meshopt(s, f) ? spec::Compression::meshopt : spec::Compression::draco);
+}
+
+// Welds `meshes` (a mesh, or a base and its levels) on the grid the answer's codec encodes
+// them on, and returns that grid: after it no decoded triangle is degenerate
+// (encode::prepare_draco_grid, or prepare_meshopt_grid with the Draco path's error voxel / 4).
+encode::Quantization answer_grid(const std::vector<TriMesh*>& meshes, const spec::TreeSpec& s, Format f) {
+    if (use_meshopt(s, f)) return encode::prepare_meshopt_grid(meshes, s.mesh.voxel_size / 4.0);
+    return encode::prepare_draco_grid(meshes, s.draco, s.mesh.voxel_size);
+}
+
+// The bytes of one mesh on the grid answer_grid gave.
+std::vector<uint8_t> encode_answer(const TriMesh& m, const spec::TreeSpec& s, Format f, const encode::Quantization& q) {
+    if (use_meshopt(s, f)) return encode::encode_glb_meshopt(m, q);
+    return f == Format::glb ? encode::encode_glb(m, s.draco, q) : encode::encode_drc(m, s.draco, q);
+}
+
+}  // namespace
+
 Engine::Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits) : rt_(std::move(rt)), limits_(limits) {
     common_version_ = std::string("cambium-key-v1 kernels=") + rt_->kernel_hash() + " draco=" + draco::kDracoVersion +
                       " openvdb=" + openvdb::getLibraryVersionString();
@@ -184,9 +211,10 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
         std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d volume-v%d format=vdb", s.mesh.voxel_size,
                       s.volume.half_width, int(s.volume.fog), int(s.volume.uv), volume::kAlgorithmVersion);
     else
-        std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s", s.mesh.voxel_size,
-                      s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,
-                      s.draco.decode_speed, format_name(format));
+        std::snprintf(buf, sizeof buf, "voxel=%.17g draco=%d,%d,%d,%d,%d format=%s compression=%s encoder-v%d",
+                      s.mesh.voxel_size, s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits,
+                      s.draco.encode_speed, s.draco.decode_speed, format_name(format),
+                      answer_compression(s, format), encode::kEncoderVersion);
     const bool mesh_format = format == Format::glb || format == Format::drc;
     std::string lod;
     if (mesh_format && !s.lod.empty()) {
@@ -368,15 +396,17 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
 
     report("encode", 0);
     const auto t0 = clock_type::now();
-    std::vector<const TriMesh*> all{&r.mesh};
-    for (const TriMesh& m : meshes) all.push_back(&m);
-    const encode::Quantization q = encode::shared_quantization(all, s.draco, s.mesh.voxel_size);
+    std::vector<TriMesh*> all{&r.mesh};
+    for (TriMesh& m : meshes) all.push_back(&m);
+    const encode::Quantization q = answer_grid(all, s, opt.format);
+    for (size_t i = 0; i < meshes.size(); ++i) {  // welding on the grid may drop triangles
+        r.lods[i].vertices = meshes[i].vertex_count();
+        r.lods[i].triangles = meshes[i].triangle_count();
+    }
     r.quantization_bits = q.bits;
     r.quantization_origin = q.origin;
     r.quantization_range = q.range;
-    auto enc = [&](const TriMesh& m) {
-        return opt.format == Format::glb ? encode::encode_glb(m, s.draco, q) : encode::encode_drc(m, s.draco, q);
-    };
+    auto enc = [&](const TriMesh& m) { return encode_answer(m, s, opt.format, q); };
     r.bytes = enc(r.mesh);
     for (size_t i = 0; i < meshes.size(); ++i) {
         const auto t1 = clock_type::now();
@@ -550,8 +580,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
 
     report("encode", 0);
     t0 = clock_type::now();
-    r.bytes = opt.format == Format::glb ? encode::encode_glb(r.mesh, s.draco, s.mesh.voxel_size)
-                                        : encode::encode_drc(r.mesh, s.draco, s.mesh.voxel_size);
+    r.bytes = encode_answer(r.mesh, s, opt.format, answer_grid({&r.mesh}, s, opt.format));
     r.times.encode_ms = ms_since(t0);
 
     report("done", 1);

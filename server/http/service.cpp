@@ -1189,7 +1189,7 @@ struct Service::Impl {
         } else if (spec->format && *spec->format == "png") {
             throw Problem(422, "invalid-spec", "Invalid tree spec", "a png preview comes from POST /v1/previews", "/format");
         } else if (spec->format) {
-            fmt = format_from_name(*spec->format);
+            fmt = format_from_name(*spec->format);  // drc with meshopt: rejected by spec::parse
             const double q_bytes = fmt == Format::glb ? q_glb : q_drc;
             bytes_out = q_bytes > q_json;
             if (std::max(q_json, q_bytes) <= 0) {
@@ -1203,6 +1203,10 @@ struct Service::Impl {
             if (q_glb > q_json || q_drc > q_json) {
                 bytes_out = true;
                 fmt = q_glb >= q_drc ? Format::glb : Format::drc;
+                if (fmt == Format::drc && spec->compression == spec::Compression::meshopt)
+                    throw Problem(422, "invalid-spec", "Invalid tree spec",
+                                  "\"meshopt\" compresses a glb; this request accepts only a drc (Draco by definition)",
+                                  "/compression");
             }
             if (std::max({q_json, q_glb, q_drc}) <= 0) {
                 send_problem(res, problem(406, "not-acceptable", "Not acceptable",
@@ -1289,6 +1293,7 @@ struct Service::Impl {
                 j["height"] = meta.value("height", 0);
                 j["hit_fraction"] = meta.value("hit_fraction", 0.0);
             } else {
+                j["compression"] = meta.value("compression", std::string("draco"));
                 j["vertices"] = meta.value("vertices", 0);
                 j["triangles"] = meta.value("triangles", 0);
                 if (meta.contains("uv")) j["uv"] = meta["uv"];
@@ -1525,7 +1530,10 @@ struct Service::Impl {
             store->put(l.key, e);
             lods.push_back(std::move(level));
         }
-        const double step = double(r.quantization_range) / double((uint64_t(1) << r.quantization_bits) - 1);
+        // bits 0: a meshopt chain with float positions (no grid)
+        const double step = r.quantization_bits > 0
+                                ? double(r.quantization_range) / double((uint64_t(1) << r.quantization_bits) - 1)
+                                : 0.0;
         return {{"lods", lods},
                 {"lod_levels_requested", s.lod.size()},
                 {"quantization",
@@ -1563,6 +1571,7 @@ struct Service::Impl {
         json meta = {{"key", r.key},
                      {"skeleton_hash", r.skeleton_hash},
                      {"format", format_name(fmt)},
+                     {"compression", fmt == Format::glb ? spec::compression_name(s.compression) : "draco"},
                      {"bytes", r.bytes.size()},
                      {"vertices", r.mesh.vertex_count()},
                      {"triangles", r.mesh.triangle_count()},

@@ -755,10 +755,18 @@ private:
 
 }  // namespace
 
+const char* compression_name(Compression c) {
+    switch (c) {
+        case Compression::draco: return "draco";
+        case Compression::meshopt: return "meshopt";
+    }
+    return "draco";  // unreachable: every enumerator is listed
+}
+
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
-        {"", {"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco", "volume", "flow",
-              "lod", "preview", "thumbnail", "bark"}},
+        {"", {"version", "format", "compression", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco",
+              "volume", "flow", "lod", "preview", "thumbnail", "bark"}},
         {"/bark", {"surface", "age", "density", "type", "max_triangles"}},
         {"/lod/*", {"ratio", "error", "voxel_size"}},
         {"/preview", {"width", "height", "camera", "light", "background", "color"}},
@@ -1052,6 +1060,14 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
         if (s != "glb" && s != "drc" && s != "vdb" && s != "png")
             invalid("/format", "unknown format " + quote_str(s) + "; expected \"glb\", \"drc\", \"vdb\" or \"png\"");
         spec.format = s;
+    }
+    if (const json* v = find(doc, "compression")) {
+        const std::string& s = get_string(*v, Ptr(root, "compression"));
+        if (s == "draco") spec.compression = Compression::draco;
+        else if (s == "meshopt") spec.compression = Compression::meshopt;
+        else invalid("/compression", "unknown compression " + quote_str(s) + "; expected \"draco\" or \"meshopt\"");
+        if (spec.compression == Compression::meshopt && spec.format && *spec.format == "drc")
+            invalid("/compression", "\"meshopt\" compresses a glb; a drc is Draco by definition (give \"format\": \"glb\")");
     }
 
     // An L-system instead of a skeleton: expanded and interpreted by the turtle here, so

@@ -142,6 +142,12 @@ struct LodLevel {
 };
 constexpr size_t kMaxLodLevels = 8;
 
+// "compression": the codec of a glb answer (docs/spec.md). Draco (KHR_draco_mesh_compression)
+// is the default; meshopt (EXT_meshopt_compression + KHR_mesh_quantization) decodes several
+// times faster in a browser. A drc is always Draco.
+enum class Compression { draco, meshopt };
+const char* compression_name(Compression c);
+
 struct TreeSpec {
     std::vector<Internode> internodes;  // in request order
     std::optional<SpeciesRef> species;  // set when the request named a species
@@ -156,6 +162,7 @@ struct TreeSpec {
     bool thumbnail = false;             // "thumbnail": a mesh answer also links the preview
     std::optional<std::string> format;  // top-level "format" ("glb" | "drc" | "vdb") if given; the
                                         // HTTP layer reads it, parse() only validates it
+    Compression compression = Compression::draco;  // "compression"; meshopt with "format": "drc" is a 422
 };
 
 // Documented limits; every value here appears in docs/spec.md.
