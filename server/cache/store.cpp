@@ -15,12 +15,15 @@
 #include <cstring>
 #include <ctime>
 #include <filesystem>
+#include <limits>
 #include <future>
 #include <stdexcept>
 #include <tuple>
 
 #include "core/cancel.hpp"
 #include "skeleton/skeleton.hpp"  // sha256_hex
+
+#include <zlib.h>
 
 namespace cambium::cache {
 namespace fs = std::filesystem;
@@ -114,11 +117,58 @@ bool stale_temp(const std::string& path, const std::string& name) {
     return errno == ESRCH;
 }
 
-uint64_t mem_size(const Entry& e) { return e.bytes->size() + e.meta.dump().size(); }
+uint64_t mem_size(const Entry& e) {
+    return e.bytes->size() + (e.gzip ? e.gzip->size() : 0) + e.meta.dump().size();
+}
+
+// One deflate pass into a gzip wrapper (windowBits 15 + 16), growing the output as needed.
+std::vector<uint8_t> gzip_of(const std::vector<uint8_t>& in) {
+    z_stream z{};
+    if (deflateInit2(&z, 6, Z_DEFLATED, 15 + 16, 8, Z_DEFAULT_STRATEGY) != Z_OK)
+        throw std::runtime_error("cache: deflateInit2 failed");
+    std::vector<uint8_t> out(deflateBound(&z, uLong(in.size())));
+    z.next_in = const_cast<Bytef*>(in.data());
+    z.avail_in = uInt(in.size());
+    z.next_out = out.data();
+    z.avail_out = uInt(out.size());
+    const int rc = deflate(&z, Z_FINISH);
+    const size_t n = z.total_out;
+    deflateEnd(&z);
+    if (rc != Z_STREAM_END) throw std::runtime_error("cache: deflate did not finish (" + std::to_string(rc) + ")");
+    out.resize(n);
+    return out;
+}
 
 enum class ReadStatus { ok, missing, corrupt };
 
 }  // namespace
+
+void add_gzip(Entry& e) {
+    if (e.gzip || !e.bytes || e.bytes->empty() || e.bytes->size() > std::numeric_limits<uInt>::max() / 2) return;
+    if (e.meta.is_object() && e.meta.value("format", std::string()) == "png") return;
+    auto gz = std::make_shared<std::vector<uint8_t>>(gzip_of(*e.bytes));
+    if (gz->size() < e.bytes->size()) e.gzip = std::move(gz);
+}
+
+std::vector<uint8_t> gunzip(const std::vector<uint8_t>& gz) {
+    z_stream z{};
+    if (inflateInit2(&z, 15 + 16) != Z_OK) throw std::runtime_error("gunzip: inflateInit2 failed");
+    std::vector<uint8_t> out;
+    uint8_t buf[1 << 16];
+    z.next_in = const_cast<Bytef*>(gz.data());
+    z.avail_in = uInt(gz.size());
+    int rc = Z_OK;
+    while (rc == Z_OK) {
+        z.next_out = buf;
+        z.avail_out = sizeof buf;
+        rc = inflate(&z, Z_NO_FLUSH);
+        out.insert(out.end(), buf, buf + (sizeof buf - z.avail_out));
+        if (rc == Z_BUF_ERROR && z.avail_in == 0) break;
+    }
+    inflateEnd(&z);
+    if (rc != Z_STREAM_END) throw std::runtime_error("gunzip: malformed or truncated gzip stream");
+    return out;
+}
 
 struct Store::Flight {
     std::promise<Entry> promise;
@@ -284,16 +334,30 @@ std::optional<Entry> Store::read_disk(const std::string& key, uint64_t* file_siz
         h["key"] != key || !h.contains("meta"))
         return corrupt();
     const uint64_t size = h["size"].get<uint64_t>();
-    if (total != header_len + size) return corrupt();
+    uint64_t gz_size = 0;
+    if (h.contains("gzip")) {
+        const json& g = h["gzip"];
+        if (!g.is_object() || !g.contains("size") || !g["size"].is_number_unsigned() || !g.contains("sha256") ||
+            !g["sha256"].is_string())
+            return corrupt();
+        gz_size = g["size"].get<uint64_t>();
+    }
+    if (size > total || gz_size > total || total != header_len + size + gz_size) return corrupt();
     auto payload = std::make_shared<std::vector<uint8_t>>(static_cast<size_t>(size));
-    const size_t have = head.size() - header_len;  // payload bytes already read with the header
+    const size_t have = std::min<uint64_t>(head.size() - header_len, size);  // read with the header
     if (have > 0) std::memcpy(payload->data(), head.data() + header_len, have);
-    if (size > have && !pread_all(fd.fd, payload->data() + have, size - have, static_cast<off_t>(total - (size - have))))
+    if (size > have && !pread_all(fd.fd, payload->data() + have, size - have, static_cast<off_t>(header_len + have)))
         return corrupt();
     if (sha256_hex(payload->data(), payload->size()) != h["sha256"].get<std::string>()) return corrupt();
+    std::shared_ptr<std::vector<uint8_t>> gz;
+    if (gz_size > 0) {
+        gz = std::make_shared<std::vector<uint8_t>>(static_cast<size_t>(gz_size));
+        if (!pread_all(fd.fd, gz->data(), gz_size, static_cast<off_t>(header_len + size))) return corrupt();
+        if (sha256_hex(gz->data(), gz->size()) != h["gzip"]["sha256"].get<std::string>()) return corrupt();
+    }
     ::futimens(fd.fd, nullptr);  // touch: LRU order survives restarts
     *file_size = total;
-    return Entry{std::move(payload), std::move(h["meta"])};
+    return Entry{std::move(payload), std::move(h["meta"]), std::move(gz)};
 }
 
 std::optional<Entry> Store::get(const std::string& key) { return lookup(key, true); }
@@ -350,15 +414,18 @@ bool Store::write_disk(const std::string& key, const Entry& e, uint64_t* file_si
     if (made) fsync_dir(opt_.dir);
     json h = {{"key", key}, {"meta", e.meta}, {"sha256", sha256_hex(e.bytes->data(), e.bytes->size())},
               {"size", static_cast<uint64_t>(e.bytes->size())}};
+    if (e.gzip)
+        h["gzip"] = {{"sha256", sha256_hex(e.gzip->data(), e.gzip->size())}, {"size", uint64_t(e.gzip->size())}};
     std::string header = std::string(kMagic) + h.dump() + "\n";
-    *file_size = header.size() + e.bytes->size();
+    *file_size = header.size() + e.bytes->size() + (e.gzip ? e.gzip->size() : 0);
     if (*file_size > opt_.disk_bytes) return true;  // too big for this tier: not an error
     const std::string tmp = shard + "/" + temp_name(key + ".cbm");
     {
         Fd fd(::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644));
         if (fd.fd < 0) return false;
         bool ok = write_all(fd.fd, header.data(), header.size()) &&
-                  write_all(fd.fd, e.bytes->data(), e.bytes->size()) && ::fsync(fd.fd) == 0;
+                  write_all(fd.fd, e.bytes->data(), e.bytes->size()) &&
+                  (!e.gzip || write_all(fd.fd, e.gzip->data(), e.gzip->size())) && ::fsync(fd.fd) == 0;
         if (!ok) {
             const int err = errno;
             ::unlink(tmp.c_str());  // no partial file is left behind
@@ -383,7 +450,8 @@ void Store::put(const std::string& key, const Entry& in) {
 
 void Store::put_local(const std::string& key, const Entry& in) {
     if (!valid_key(key)) throw std::invalid_argument("cache: invalid key");
-    Entry e{in.bytes ? in.bytes : std::make_shared<const std::vector<uint8_t>>(), in.meta};
+    Entry e{in.bytes ? in.bytes : std::make_shared<const std::vector<uint8_t>>(), in.meta, in.gzip};
+    add_gzip(e);
     {
         std::lock_guard<std::mutex> lk(mu_);
         mem_insert_locked(key, e, mem_size(e));
@@ -477,6 +545,7 @@ Entry Store::get_or_compute(const std::string& key, const std::function<Entry()>
             }
             e = compute();
             if (!e.bytes) e.bytes = std::make_shared<const std::vector<uint8_t>>();
+            add_gzip(e);  // once, here: put() keeps it
             put(key, e);
         }
         finish();  // later callers now find it in memory (or retry)
@@ -531,6 +600,7 @@ Entry Store::compute_with_lease(const std::string& key, const std::function<Entr
         }
         stop();
         if (!e.bytes) e.bytes = std::make_shared<const std::vector<uint8_t>>();
+        add_gzip(e);
         put(key, e);  // before the release: a waiter that sees the lease gone finds the blob
         if (lease.state == RemoteTier::Lease::granted) remote_->release(key, lease.token);
         *hit = false;

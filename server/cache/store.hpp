@@ -3,8 +3,9 @@
 // Two tiers: an in-memory LRU bounded in bytes, over a disk content-addressed store
 // bounded in bytes. Disk files live at <dir>/<key[0:2]>/<key>.cbm and hold
 //   "CAMBIUM-CACHE-1\n"
-//   one JSON line {"key": ..., "meta": ..., "sha256": <hex of payload>, "size": <payload bytes>}
-//   the payload bytes.
+//   one JSON line {"key": ..., "meta": ..., "sha256": <hex of payload>, "size": <payload bytes>
+//                  [, "gzip": {"sha256": <hex>, "size": <bytes>}]}
+//   the payload bytes, then the gzip copy's when the header names one (Entry::gzip).
 // Files are written to a temp file in the same folder, fsync'ed, then renamed (atomic),
 // so readers (this process or another sharing the folder) never see partial files.
 // Every disk read verifies size and SHA-256; a bad file is deleted and counted as corrupt.
@@ -38,7 +39,18 @@ namespace cambium::cache {
 struct Entry {
     std::shared_ptr<const std::vector<uint8_t>> bytes;  // never null in entries the Store returns
     nlohmann::json meta;                                 // small JSON (format, counts, bounds, timings)
+    // The gzip copy of `bytes` (RFC 1952, one member, mtime 0: the same bytes on every
+    // replica), made once when the entry is put (add_gzip); null when it would not be
+    // smaller, for PNGs (already deflated) and for an empty payload.
+    std::shared_ptr<const std::vector<uint8_t>> gzip;
 };
+
+// Sets e.gzip when it is null and a gzip copy of e.bytes (zlib level 6) is smaller; what
+// Store::put does to every entry (get_or_compute's result carries it too). PNG entries
+// (meta "format": "png") are skipped. Throws std::runtime_error when zlib fails.
+void add_gzip(Entry& e);
+// Inflates a gzip stream (for tests and clients); throws std::runtime_error when malformed.
+std::vector<uint8_t> gunzip(const std::vector<uint8_t>& gz);
 
 struct Options {
     std::string dir;                        // cache folder; created if missing

@@ -62,9 +62,9 @@ constexpr const char* kGlbType = "model/gltf-binary";
 constexpr const char* kDrcType = "application/octet-stream";
 constexpr const char* kPngType = "image/png";
 constexpr const char* kExposeHeaders =
-    "ETag, Location, Content-Location, Content-Length, Content-Range, Accept-Ranges, Retry-After, Server-Timing, "
+    "ETag, Location, Content-Location, Content-Length, Content-Range, Content-Encoding, Accept-Ranges, Retry-After, Server-Timing, "
     "X-Cambium-Key, X-Cambium-Skeleton-Hash, X-Cambium-Format, X-Cambium-Bytes, X-Cambium-Vertices, "
-    "X-Cambium-Triangles, X-Cambium-Internodes, X-Cambium-Bounds, X-Cambium-Cache";
+    "X-Cambium-Triangles, X-Cambium-Internodes, X-Cambium-Bounds, X-Cambium-Cache, X-Cambium-Compression";
 constexpr const char* kAllowHeaders = "Content-Type, Accept, If-None-Match, If-Range, Range";
 
 // Per connection thread: when the request being handled arrived at routing. cpp-httplib
@@ -268,6 +268,28 @@ bool etag_matches(const std::string& header, const std::string& etag) {
         if (t == etag) return true;
     }
     return false;
+}
+
+// Accept-Encoding (RFC 9110 12.5.3) takes gzip: "gzip" / "x-gzip" with q > 0, or "*" with
+// q > 0 when gzip is not named.
+bool accepts_gzip(const std::string& header) {
+    bool star = false, named = false, gzip = false;
+    for (const std::string& part : split(header, ',')) {
+        const size_t semi = part.find(';');
+        std::string coding = part.substr(0, semi);
+        while (!coding.empty() && (coding.back() == ' ' || coding.back() == '\t')) coding.pop_back();
+        while (!coding.empty() && (coding.front() == ' ' || coding.front() == '\t')) coding.erase(0, 1);
+        for (char& c : coding) c = char(std::tolower(static_cast<unsigned char>(c)));
+        double q = 1;
+        if (semi != std::string::npos) {
+            const std::string params = part.substr(semi + 1);
+            const size_t at = params.find("q=");
+            if (at != std::string::npos) q = std::strtod(params.c_str() + at + 2, nullptr);
+        }
+        if (coding == "gzip" || coding == "x-gzip") named = true, gzip = gzip || q > 0;
+        else if (coding == "*") star = q > 0;
+    }
+    return named ? gzip : star;
 }
 
 std::string fmt_ms(double v) {
@@ -710,21 +732,30 @@ struct Service::Impl {
                          false);
             return;
         }
-        const std::string etag = "\"" + key + "\"";
-        // Keys are content addresses: a client holding this ETag holds these bytes.
-        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty() && etag_matches(inm, etag)) {
-            res.status = 304;
-            res.set_header("ETag", etag);
-            res.set_header("Cache-Control", kImmutable);
-            return;
+        // Two representations: the bytes ("<key>") and, for clients that accept gzip, the
+        // cache's gzip copy ("<key>-gzip"), when it has one (it is smaller).
+        const std::string identity_etag = "\"" + key + "\"", gzip_etag = "\"" + key + "-gzip\"";
+        res.set_header("Vary", "Accept-Encoding");
+        // Keys are content addresses: a client holding either ETag holds these bytes.
+        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty()) {
+            const bool id = etag_matches(inm, identity_etag), gz = !id && etag_matches(inm, gzip_etag);
+            if (id || gz) {
+                res.status = 304;
+                res.set_header("ETag", id ? identity_etag : gzip_etag);
+                res.set_header("Cache-Control", kImmutable);
+                return;
+            }
         }
         std::optional<cache::Entry> e = store->get(key);
         if (!e || !e->bytes || e->meta.value("format", std::string()) != ext) {
             send_problem(res, problem(404, "not-found", "Not found", "no asset " + key + "." + std::string(ext)), false);
             return;
         }
-        const std::shared_ptr<const std::vector<uint8_t>> bytes = std::move(e->bytes);
+        const bool gzipped = e->gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
+        const std::string etag = gzipped ? gzip_etag : identity_etag;
+        const std::shared_ptr<const std::vector<uint8_t>> bytes = gzipped ? std::move(e->gzip) : std::move(e->bytes);
         const uint64_t size = bytes->size();
+        if (gzipped) res.set_header("Content-Encoding", "gzip");  // ranges count the gzip bytes
         ByteRange r;
         if (const std::string range = req.get_header_value("Range"); !range.empty()) {
             const std::string if_range = req.get_header_value("If-Range");
@@ -1039,7 +1070,11 @@ struct Service::Impl {
         res.set_header("Location", asset);
         res.set_header("Content-Location", asset);
         res.set_header("Cache-Control", "no-store");
-        res.set_header("ETag", "\"" + k.key + "\"");
+        // The gzip copy for clients that take it, as GET /v1/assets serves it.
+        const bool gzipped = entry.gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
+        res.set_header("Vary", "Accept-Encoding");
+        res.set_header("ETag", "\"" + k.key + (gzipped ? "-gzip\"" : "\""));
+        if (gzipped) res.set_header("Content-Encoding", "gzip");
         res.set_header("X-Cambium-Key", k.key);
         res.set_header("X-Cambium-Skeleton-Hash", k.skeleton_hash);
         res.set_header("X-Cambium-Cache", hit ? "hit" : "miss");
@@ -1329,8 +1364,9 @@ struct Service::Impl {
         res.set_header("X-Cambium-Internodes", std::to_string(meta.value("internodes", 0)));
         res.set_header("X-Cambium-Bounds", b);
         res.set_header("X-Cambium-Cache", hit ? "hit" : "miss");
+        if (fmt == Format::glb) res.set_header("X-Cambium-Compression", meta.value("compression", std::string("draco")));
         res.status = 200;
-        auto bytes = entry.bytes;
+        auto bytes = gzipped ? entry.gzip : entry.bytes;
         const char* type = fmt == Format::glb ? kGlbType : fmt == Format::png ? kPngType : kDrcType;
         if (!bytes || bytes->empty()) {
             res.set_content(std::string(), type);

@@ -250,6 +250,28 @@ async function main() {
       /KiB|MiB/.test(stats.bytes) && /ms|s/.test(stats.server) && /decode/.test(stats.browser) && stats.cache === 'miss',
       JSON.stringify(stats));
 
+    // meshopt: the same tree decoded by three.js's MeshoptDecoder, the server's triangle count,
+    // upright (+Y up, the root node's rotation) and fetched gzipped.
+    await page.selectOption('#compression', 'meshopt');
+    const mo = await ready(first.key);
+    const moMeta = await (await fetch(`${base}/v1/meshes`, {
+      method: 'POST', headers: { 'Content-Type': 'application/json' }, body: mo.spec,
+    })).json();
+    check('meshopt: the body asks for it', JSON.parse(mo.spec).compression === 'meshopt', mo.spec.replace(/\s+/g, ' '));
+    check('meshopt: data-triangles is the server\'s triangle count', moMeta.compression === 'meshopt' &&
+      moMeta.triangles === mo.triangles && mo.triangles > 0, `server ${moMeta.triangles} (${moMeta.compression}), page ${mo.triangles}`);
+    const moView = await page.evaluate(() => ({ ...document.getElementById('viewport').dataset }));
+    check('meshopt: the browser got the gzip copy', Number(moView.transferBytes) > 0 &&
+      Number(moView.transferBytes) < Number(moView.bytes), `${moView.transferBytes} bytes transferred for ${moView.bytes}`);
+    const moStats = await page.$$eval('#stats tr', (rows) => Object.fromEntries(rows.map((r) => [r.dataset.stat, r.cells[1].textContent])));
+    check('meshopt: stats name the codec and the decode time', /meshopt/.test(moStats.bytes) && /decode \d/.test(moStats.browser),
+      JSON.stringify(moStats));
+    // Upright: the tree's height is along +Y in the loaded scene.
+    const upright = await page.evaluate(() => document.getElementById('viewport').dataset.upright);
+    check('the tree stands along +Y', upright === 'y', String(upright));
+    await page.selectOption('#compression', '');
+    await ready(mo.key);
+
     // The view toggles: wireframe (changes the picture), UV checker, flow trails.
     const png0 = decodePng(await page.locator('#viewport').screenshot());
     const pic0 = picture(png0);

@@ -5,6 +5,7 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { DRACOLoader } from 'three/addons/loaders/DRACOLoader.js';
+import { MeshoptDecoder } from 'three/addons/libs/meshopt_decoder.module.js';
 import { lineColumn, locatePointer } from './pointer.js';
 
 const DEFAULT_SPECIES = 'quaking-aspen';
@@ -15,7 +16,7 @@ const THUMB_SIZE = 192;
 const $ = (id) => document.getElementById(id);
 const ui = {
   species: $('species'), seed: $('seed'), voxel: $('voxel'), model: $('model'), junction: $('junction'),
-  bark: $('bark'), lod: $('lod'), lodShow: $('lod-show'), spec: $('spec'), problem: $('problem'),
+  bark: $('bark'), lod: $('lod'), lodShow: $('lod-show'), compression: $('compression'), spec: $('spec'), problem: $('problem'),
   generate: $('generate'), progress: $('progress'), wireframe: $('wireframe'), flow: $('flow'), uv: $('uv'),
   stats: $('stats').tBodies[0], recent: $('recent'), viewport: $('viewport'),
 };
@@ -79,6 +80,7 @@ const draco = new DRACOLoader();
 draco.setDecoderPath(document.querySelector('meta[name="cambium-draco-path"]').content);
 const gltfLoader = new GLTFLoader();
 gltfLoader.setDRACOLoader(draco);
+gltfLoader.setMeshoptDecoder(MeshoptDecoder);  // "compression": "meshopt" answers
 
 function checkerTexture() {
   const c = document.createElement('canvas');
@@ -153,6 +155,9 @@ function showModel(root, reframe) {
   applyMaterials();
   scene.add(root);
   if (reframe) frame(root);
+  // The axis the model is tallest along (tests check that trees stand along +Y).
+  const size = new THREE.Box3().setFromObject(root).getSize(new THREE.Vector3());
+  ui.viewport.dataset.upright = size.y >= size.x && size.y >= size.z ? 'y' : size.z >= size.x ? 'z' : 'x';
   renderer.render(scene, camera);
   requestRender();
   ui.viewport.dataset.triangles = String(triangles);
@@ -234,7 +239,8 @@ function serverTiming(res) {
 async function download(url, onProgress) {
   const res = await fetch(url);
   if (!res.ok) throw new ProblemError(await readProblem(res), null);
-  const total = Number(res.headers.get('Content-Length')) || 0;
+  // A gzip answer's Content-Length counts compressed bytes; the reader yields decoded ones.
+  const total = res.headers.get('Content-Encoding') ? 0 : Number(res.headers.get('Content-Length')) || 0;
   const reader = res.body.getReader();
   const chunks = [];
   let got = 0;
@@ -321,6 +327,7 @@ function applyControls(body) {
   setPath(body, ['model', 'type'], ui.model.value || undefined);
   setPath(body, ['model', 'junction'], ui.junction.value || undefined);
   setPath(body, ['bark', 'surface'], ui.bark.value || undefined);
+  setPath(body, ['compression'], ui.compression.value || undefined);
   const lod = Number(ui.lod.value);
   if (lod > 0) body.lod = LOD_LEVELS.slice(0, lod);
   else delete body.lod;
@@ -341,6 +348,7 @@ function syncControls(body) {
   pick(ui.model, body.model && body.model.type);
   pick(ui.junction, body.model && body.model.junction);
   pick(ui.bark, body.bark && body.bark.surface);
+  pick(ui.compression, body.compression);
   ui.lod.value = String(Array.isArray(body.lod) ? Math.min(body.lod.length, 3) : 0);
 }
 
@@ -384,7 +392,7 @@ function onSpecies() {
 
 const FIELD_CONTROLS = {
   '/species': 'species', '/seed': 'seed', '/mesh/voxel_size': 'voxel', '/model/type': 'model',
-  '/model/junction': 'junction', '/bark': 'bark', '/bark/surface': 'bark', '/lod': 'lod',
+  '/model/junction': 'junction', '/bark': 'bark', '/bark/surface': 'bark', '/lod': 'lod', '/compression': 'compression',
 };
 
 function clearProblem() {
@@ -476,7 +484,8 @@ function statsRows(meta, level, shown) {
   return [
     ['triangles', `${fmtInt(shown.triangles)} on screen${level ? ` (level ${level})` : ''}`],
     ['vertices', fmtInt(shown.vertices)],
-    ['bytes', `${fmtBytes(shown.bytes)} ${shown.format.toUpperCase()}`],
+    ['bytes', `${fmtBytes(shown.bytes)} ${shown.format.toUpperCase()}${shown.format === 'glb' ? ` (${meta.compression || 'draco'})` : ''}` +
+      (shown.transferBytes && shown.transferBytes !== shown.bytes ? `, ${fmtBytes(shown.transferBytes)} transferred (gzip)` : '')],
     ['cache', meta.cache],
     ['server', `${fmtMs(t.total ?? meta.timings_ms.total)}${stages.length ? ` (${stages.join(', ')})` : ''}`],
     ['browser', `request ${fmtMs(shown.requestMs)}, download ${fmtMs(shown.downloadMs)}, decode ${fmtMs(shown.decodeMs)}`],
@@ -509,7 +518,11 @@ async function fetchAndShow(meta, url, format, reframe, my, extra) {
   const triangles = showModel(root, reframe);
   let vertices = 0;
   for (const m of view.meshes) vertices += m.geometry.attributes.position.count;
-  return { triangles, vertices, bytes: buffer.byteLength, format, downloadMs: t1 - t0, decodeMs: t2 - t1, ...extra };
+  // What came over the wire: the gzip copy's size when the server sent one.
+  const timing = performance.getEntriesByName(new URL(url, location.href).href).pop();
+  const transferBytes = timing && timing.encodedBodySize ? timing.encodedBodySize : buffer.byteLength;
+  Object.assign(ui.viewport.dataset, { decodeMs: (t2 - t1).toFixed(1), bytes: String(buffer.byteLength), transferBytes: String(transferBytes) });
+  return { triangles, vertices, bytes: buffer.byteLength, transferBytes, format, downloadMs: t1 - t0, decodeMs: t2 - t1, ...extra };
 }
 
 async function generate() {
@@ -572,7 +585,7 @@ async function showLevel() {
 // The same tree for another endpoint: without what only meshes take.
 function derived(body, extra = {}) {
   const b = structuredClone(body);
-  for (const k of ['format', 'lod', 'bark', 'thumbnail']) delete b[k];
+  for (const k of ['format', 'compression', 'lod', 'bark', 'thumbnail']) delete b[k];
   return Object.assign(b, extra);
 }
 
@@ -632,6 +645,7 @@ async function downloadAs(kind) {
       ui.progress.textContent = `making the ${kind.toUpperCase()}…`;
       const path = kind === 'vdb' ? '/v1/volumes' : '/v1/meshes';
       const body = kind === 'vdb' ? derived(view.body) : { ...view.body, format: kind };
+      if (kind === 'drc') delete body.compression;  // a drc is Draco
       const res = await post(path, JSON.stringify(body));
       url = (await res.json()).asset;
       ui.progress.textContent = '';
@@ -721,7 +735,7 @@ async function addRecent(text, body, meta) {
 // ---- wiring -----------------------------------------------------------------------
 
 ui.species.addEventListener('change', onSpecies);
-for (const c of [ui.seed, ui.voxel, ui.model, ui.junction, ui.bark, ui.lod]) c.addEventListener('change', onControl);
+for (const c of [ui.seed, ui.voxel, ui.model, ui.junction, ui.bark, ui.lod, ui.compression]) c.addEventListener('change', onControl);
 ui.lodShow.addEventListener('change', showLevel);
 ui.generate.addEventListener('click', generate);
 ui.spec.addEventListener('input', () => {
