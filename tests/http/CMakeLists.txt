@@ -1,6 +1,7 @@
 # cambiumd end to end: every test starts a real cambiumd on 127.0.0.1 (a port it picks)
 # with its own temporary cache folder.
-cambium_test(test_http SOURCES test_http.cpp daemon.cpp LIBS PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+find_package(ZLIB REQUIRED)
+cambium_test(test_http SOURCES test_http.cpp daemon.cpp LIBS PkgConfig::HTTPLIB nlohmann_json::nlohmann_json ZLIB::ZLIB)
 add_dependencies(test_http cambiumd cambium)
 
 # proto/openapi.json lints with Redocly CLI (npm, pinned by package-lock.json) with no errors.

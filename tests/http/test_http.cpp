@@ -14,6 +14,8 @@
 #include <random>
 #include <thread>
 
+#include <zlib.h>
+
 #include "daemon.hpp"
 
 using nlohmann::json;
@@ -455,6 +457,119 @@ TEST(Assets, ConditionalRequestsAndRanges) {
     auto hz = c->Get("/healthz", {{"Range", "bytes=0-1"}});
     EXPECT_EQ(hz->status, 200);
     EXPECT_EQ(body_json(hz)["status"], "ok");
+}
+
+// Inflates a gzip stream (zlib, independent of the server's code path).
+std::string inflate_gzip(const std::string& gz) {
+    z_stream z{};
+    EXPECT_EQ(inflateInit2(&z, 15 + 16), Z_OK);
+    std::string out;
+    char buf[1 << 15];
+    z.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(gz.data()));
+    z.avail_in = uInt(gz.size());
+    int rc = Z_OK;
+    while (rc == Z_OK) {
+        z.next_out = reinterpret_cast<Bytef*>(buf);
+        z.avail_out = sizeof buf;
+        rc = inflate(&z, Z_NO_FLUSH);
+        out.append(buf, sizeof buf - z.avail_out);
+        if (rc == Z_BUF_ERROR) break;
+    }
+    inflateEnd(&z);
+    EXPECT_EQ(rc, Z_STREAM_END) << "not a whole gzip stream";
+    return out;
+}
+
+// The gzip representation of an asset: made once at cache write, sent to clients that accept
+// gzip with its own ETag, decodes to the asset's bytes, and Range / If-Range / If-None-Match
+// work on it; a client without Accept-Encoding gets the identity bytes.
+TEST(Assets, GzipRepresentation) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json spec = two_branch();
+    spec["compression"] = "meshopt";
+    const json a = mesh_ok(d, spec);
+    EXPECT_EQ(a.value("compression", std::string()), "meshopt") << a.dump();
+    const std::string path = a["asset"], key = a["key"];
+    const std::string id_etag = "\"" + key + "\"", gz_etag = "\"" + key + "-gzip\"";
+    auto c = d.client();
+    c->set_decompress(false);  // the gzip bytes as sent
+
+    auto id = c->Get(path.c_str(), {{"Accept-Encoding", "identity"}});
+    ASSERT_TRUE(id);
+    ASSERT_EQ(id->status, 200);
+    EXPECT_EQ(id->body.size(), a["bytes"].get<size_t>());
+    EXPECT_FALSE(id->has_header("Content-Encoding"));
+    EXPECT_EQ(id->get_header_value("ETag"), id_etag);
+    EXPECT_NE(id->get_header_value("Vary").find("Accept-Encoding"), std::string::npos) << id->get_header_value("Vary");
+
+    auto gz = c->Get(path.c_str(), {{"Accept-Encoding", "gzip, deflate"}});
+    ASSERT_TRUE(gz);
+    ASSERT_EQ(gz->status, 200);
+    EXPECT_EQ(gz->get_header_value("Content-Encoding"), "gzip");
+    EXPECT_EQ(gz->get_header_value("ETag"), gz_etag);
+    EXPECT_NE(gz->get_header_value("Vary").find("Accept-Encoding"), std::string::npos);
+    EXPECT_LT(gz->body.size(), id->body.size());
+    EXPECT_EQ(inflate_gzip(gz->body), id->body);
+    EXPECT_EQ(gz->get_header_value("Content-Length"), std::to_string(gz->body.size()));
+    // The copy is the cache's, not made per request: the same bytes again.
+    EXPECT_EQ(c->Get(path.c_str(), {{"Accept-Encoding", "gzip"}})->body, gz->body);
+    for (const char* refuse : {"gzip;q=0", "br", "identity, *;q=0"}) {
+        auto r = c->Get(path.c_str(), {{"Accept-Encoding", refuse}});
+        EXPECT_EQ(r->body, id->body) << refuse;
+        EXPECT_FALSE(r->has_header("Content-Encoding")) << refuse;
+    }
+    EXPECT_EQ(c->Get(path.c_str(), {{"Accept-Encoding", "*"}})->get_header_value("Content-Encoding"), "gzip");
+
+    // Ranges count the gzip bytes.
+    const size_t n = gz->body.size();
+    auto r1 = c->Get(path.c_str(), {{"Accept-Encoding", "gzip"}, {"Range", "bytes=0-99"}});
+    EXPECT_EQ(r1->status, 206);
+    EXPECT_EQ(r1->body, gz->body.substr(0, 100));
+    EXPECT_EQ(r1->get_header_value("Content-Range"), "bytes 0-99/" + std::to_string(n));
+    EXPECT_EQ(r1->get_header_value("Content-Encoding"), "gzip");
+    auto r2 = c->Get(path.c_str(), {{"Accept-Encoding", "gzip"}, {"Range", "bytes=100-"}});
+    EXPECT_EQ(r2->status, 206);
+    EXPECT_EQ(r1->body + r2->body, gz->body);
+    auto r3 = c->Get(path.c_str(), {{"Accept-Encoding", "gzip"}, {"Range", "bytes=0-9"}, {"If-Range", gz_etag}});
+    EXPECT_EQ(r3->status, 206);
+    auto r4 = c->Get(path.c_str(), {{"Accept-Encoding", "gzip"}, {"Range", "bytes=0-9"}, {"If-Range", id_etag}});
+    EXPECT_EQ(r4->status, 200);
+    EXPECT_EQ(r4->body, gz->body);
+    auto r416 = c->Get(path.c_str(), {{"Accept-Encoding", "gzip"}, {"Range", "bytes=" + std::to_string(n) + "-"}});
+    EXPECT_EQ(r416->status, 416);
+    EXPECT_EQ(r416->get_header_value("Content-Range"), "bytes */" + std::to_string(n));
+
+    for (const std::string& etag : {gz_etag, id_etag}) {
+        auto r = c->Get(path.c_str(), {{"Accept-Encoding", "gzip"}, {"If-None-Match", etag}});
+        EXPECT_EQ(r->status, 304) << etag;
+        EXPECT_EQ(r->get_header_value("ETag"), etag);
+    }
+
+    // No Accept-Encoding at all (a raw request): the identity bytes.
+    bool closed = false;
+    const std::string raw = raw_exchange(d.port(), "GET " + path + " HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+                                         5000, &closed);
+    const size_t body_at = raw.find("\r\n\r\n");
+    ASSERT_NE(body_at, std::string::npos) << raw.substr(0, 300);
+    EXPECT_EQ(raw.substr(body_at + 4), id->body);
+    EXPECT_EQ(raw.substr(0, body_at).find("Content-Encoding"), std::string::npos) << raw.substr(0, body_at);
+
+    // The direct byte answer of POST /v1/meshes follows the same rule.
+    auto post = post_json(d, "/v1/meshes", spec.dump(), {{"Accept", "model/gltf-binary"}, {"Accept-Encoding", "gzip"}});
+    ASSERT_TRUE(post);
+    EXPECT_EQ(post->get_header_value("Content-Encoding"), "gzip");
+    EXPECT_EQ(inflate_gzip(post->body), id->body);
+    EXPECT_EQ(post->get_header_value("X-Cambium-Compression"), "meshopt");
+
+    // meshopt with a drc answer: 422 naming /compression (format, or an Accept that leaves only drc).
+    json drc = spec;
+    drc["format"] = "drc";
+    expect_problem(post_json(d, "/v1/meshes", drc.dump()), 422, "/compression");
+    expect_problem(post_json(d, "/v1/meshes", spec.dump(), {{"Accept", "application/octet-stream"}}), 422, "/compression");
+    json bad = spec;
+    bad["compression"] = "zstd";
+    expect_problem(post_json(d, "/v1/meshes", bad.dump()), 422, "/compression");
 }
 
 TEST(Assets, UnknownAndMalformedKeysAre404) {

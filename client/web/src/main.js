@@ -521,7 +521,10 @@ async function fetchAndShow(meta, url, format, reframe, my, extra) {
   // What came over the wire: the gzip copy's size when the server sent one.
   const timing = performance.getEntriesByName(new URL(url, location.href).href).pop();
   const transferBytes = timing && timing.encodedBodySize ? timing.encodedBodySize : buffer.byteLength;
-  Object.assign(ui.viewport.dataset, { decodeMs: (t2 - t1).toFixed(1), bytes: String(buffer.byteLength), transferBytes: String(transferBytes) });
+  Object.assign(ui.viewport.dataset, {
+    decodeMs: (t2 - t1).toFixed(1), bytes: String(buffer.byteLength), transferBytes: String(transferBytes),
+    loads: String(Number(ui.viewport.dataset.loads || 0) + 1),  // tests and benchmarks count loads
+  });
   return { triangles, vertices, bytes: buffer.byteLength, transferBytes, format, downloadMs: t1 - t0, decodeMs: t2 - t1, ...extra };
 }
 
