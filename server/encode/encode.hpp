@@ -109,10 +109,18 @@ size_t degenerate_on_grid(const TriMesh& mesh, const Quantization& q);
 // position (so a shared grid's no-crack property holds). Returns the triangles removed.
 // Throws std::invalid_argument for an index out of range.
 size_t weld_on_grid(TriMesh& mesh, const Quantization& q);
+// Flips the edge opposite the middle corner of each triangle whose three distinct grid
+// points are collinear: (m, p, q) with m between p and q and its neighbour (q, p, d) become
+// (m, p, d) and (m, d, q), unless the edge m-d already exists (manifoldness). Decoded, m lies
+// on p-q, so the two new triangles tile the neighbour's decoded triangle exactly: the
+// decoded surface is unchanged but for the zero-area triangle; vertices, triangle count and
+// orientation are kept. Returns the flips made (a few passes). Indices must be in range.
+size_t flip_flat_on_grid(TriMesh& mesh, const Quantization& q);
 // Makes q a grid on which none of `meshes` (null entries skipped) has a degenerate
-// triangle: welds every mesh (weld_on_grid), and while some triangle is still flat
-// (collinear grid points, or a collapse the link condition refused) and `refine`, adds a
-// position bit (at most 4 past q.bits) and welds again. The meshes are changed in place;
+// triangle: welds every mesh (weld_on_grid) and flips its flat triangles
+// (flip_flat_on_grid), and while some triangle is still flat (a collapse the link condition
+// refused, a flip that would duplicate an edge) and `refine`, adds a position bit (at most 4
+// past q.bits) and does both again. The meshes are changed in place;
 // returns the grid to encode them on (q with its final bits), and the triangles removed in
 // *welded when given. Without `refine` (explicit position bits) the bits stay; a flat
 // triangle that welding cannot remove can then remain.

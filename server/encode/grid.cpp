@@ -160,7 +160,77 @@ private:
     std::vector<uint32_t> ta_, tb_, shared_, ra_, rb_;
 };
 
+uint64_t edge_key(uint32_t a, uint32_t b) { return (uint64_t(a) << 32) | b; }
+
+// Of three distinct collinear grid points, the index (0..2) of the one between the others.
+int middle(const std::vector<uint32_t>& g, const uint32_t v[3]) {
+    int axis = 0;  // the axis along which the points spread most orders them
+    int64_t best = -1;
+    for (int k = 0; k < 3; ++k) {
+        const int64_t lo = std::min({g[3 * size_t(v[0]) + k], g[3 * size_t(v[1]) + k], g[3 * size_t(v[2]) + k]});
+        const int64_t hi = std::max({g[3 * size_t(v[0]) + k], g[3 * size_t(v[1]) + k], g[3 * size_t(v[2]) + k]});
+        if (hi - lo > best) best = hi - lo, axis = k;
+    }
+    const int64_t c[3] = {g[3 * size_t(v[0]) + axis], g[3 * size_t(v[1]) + axis], g[3 * size_t(v[2]) + axis]};
+    for (int i = 0; i < 3; ++i)
+        if ((c[i] - c[(i + 1) % 3]) * (c[i] - c[(i + 2) % 3]) < 0) return i;
+    return -1;  // two points share the extreme coordinate: not distinct along the line
+}
+
+// One pass of edge flips over the flat triangles: a flat triangle (m, p, q) with m between p
+// and q and its neighbour (q, p, d) across p-q become (m, p, d) and (m, d, q), unless the
+// edge m-d exists. Returns the flips made.
+size_t flip_pass(TriMesh& m, const std::vector<uint32_t>& g) {
+    const size_t nt = m.triangle_count();
+    uint32_t* I = m.indices.data();
+    std::unordered_map<uint64_t, uint32_t> tri_of;  // directed edge -> triangle
+    tri_of.reserve(3 * nt);
+    for (size_t t = 0; t < nt; ++t)
+        for (int k = 0; k < 3; ++k) tri_of[edge_key(I[3 * t + k], I[3 * t + (k + 1) % 3])] = uint32_t(t);
+    size_t flips = 0;
+    for (size_t t = 0; t < nt; ++t) {
+        uint32_t* T = I + 3 * t;
+        if (!flat(g, T[0], T[1], T[2]) || same_cell(g, T[0], T[1]) || same_cell(g, T[1], T[2]) ||
+            same_cell(g, T[0], T[2]))
+            continue;
+        const int i = middle(g, T);
+        if (i < 0) continue;
+        const uint32_t mv = T[i], p = T[(i + 1) % 3], q = T[(i + 2) % 3];
+        auto it = tri_of.find(edge_key(q, p));
+        if (it == tri_of.end()) continue;
+        const uint32_t u = it->second;
+        uint32_t* U = I + 3 * size_t(u);
+        uint32_t d = U[0] + U[1] + U[2] - p - q;  // the neighbour's third corner
+        if (d == mv || tri_of.count(edge_key(mv, d)) || tri_of.count(edge_key(d, mv))) continue;
+        tri_of.erase(edge_key(p, q));
+        tri_of.erase(edge_key(q, p));
+        T[0] = mv, T[1] = p, T[2] = d;
+        U[0] = mv, U[1] = d, U[2] = q;
+        tri_of[edge_key(p, d)] = uint32_t(t);
+        tri_of[edge_key(d, mv)] = uint32_t(t);
+        tri_of[edge_key(mv, p)] = uint32_t(t);
+        tri_of[edge_key(mv, d)] = u;
+        tri_of[edge_key(d, q)] = u;
+        tri_of[edge_key(q, mv)] = u;
+        ++flips;
+    }
+    return flips;
+}
+
 }  // namespace
+
+size_t flip_flat_on_grid(TriMesh& mesh, const Quantization& q) {
+    const std::vector<uint32_t> g = grid_coordinates(mesh, q);
+    for (uint32_t i : mesh.indices)
+        if (i >= mesh.vertex_count()) throw std::invalid_argument("encode: index out of range");
+    size_t total = 0;
+    for (int pass = 0; pass < 8; ++pass) {
+        const size_t n = flip_pass(mesh, g);
+        total += n;
+        if (n == 0) break;
+    }
+    return total;
+}
 
 std::vector<uint32_t> grid_coordinates(const TriMesh& mesh, const Quantization& q) {
     if (q.bits < 1 || q.bits > 30) throw std::invalid_argument("encode: quantization bits must be in [1, 30]");
@@ -219,6 +289,7 @@ Quantization prepare_grid(const std::vector<TriMesh*>& meshes, Quantization q, b
         for (TriMesh* m : meshes) {
             if (m == nullptr) continue;
             total += weld_on_grid(*m, q);
+            flip_flat_on_grid(*m, q);
             left += degenerate_on_grid(*m, q);
         }
         if (left == 0 || !refine || q.bits >= cap) break;

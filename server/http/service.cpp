@@ -1082,7 +1082,7 @@ struct Service::Impl {
         if (!hit) timing += ", flow;dur=" + fmt_ms(times.grid_ms + times.kernel_ms) + ", encode;dur=" + fmt_ms(times.encode_ms);
         res.set_header("Server-Timing", timing);
         res.status = 200;
-        auto bytes = entry.bytes;
+        auto bytes = gzipped ? entry.gzip : entry.bytes;
         if (!bytes || bytes->empty()) {
             res.set_content(std::string("{}"), kJson);
             return;
@@ -1354,7 +1354,11 @@ struct Service::Impl {
         for (const char* side : {"min", "max"})
             if (bounds.contains(side))
                 for (const auto& v : bounds[side]) b += (b.empty() ? "" : ",") + json(v).dump();
-        res.set_header("ETag", "\"" + k.key + "\"");
+        // The gzip copy for clients that take it, as GET /v1/assets serves it.
+        const bool gzipped = entry.gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
+        res.set_header("Vary", "Accept-Encoding");
+        res.set_header("ETag", "\"" + k.key + (gzipped ? "-gzip\"" : "\""));
+        if (gzipped) res.set_header("Content-Encoding", "gzip");
         res.set_header("X-Cambium-Key", k.key);
         res.set_header("X-Cambium-Skeleton-Hash", k.skeleton_hash);
         res.set_header("X-Cambium-Format", ext);
