@@ -141,7 +141,9 @@ TEST(Engine, FlowTextureCoordinates) {
                 "anisotropy median %.3f p90 %.3f, stretch median %.3f [p10 %.3f, p90 %.3f]\n",
                 ud.measured, ud.triangles, ud.seams, ud.degenerate, ud.flipped, ud.anisotropy_median,
                 ud.anisotropy_p90, ud.stretch_median, ud.stretch_p10, ud.stretch_p90);
-    EXPECT_EQ(f.uv_anisotropy_median, ud.anisotropy_median);
+    // The answer's uv figures are measured on the mesh before it is welded on its
+    // quantization grid (encode::prepare_grid drops its zero-area triangles, ~1 %).
+    EXPECT_NEAR(f.uv_anisotropy_median, ud.anisotropy_median, 0.01);
     EXPECT_GT(ud.measured, ud.triangles * 6 / 10);  // the rest: below the ring, caps, seams
     EXPECT_LT(ud.anisotropy_median, 1.4);           // measured 1.21
     EXPECT_LT(double(ud.flipped), 0.12 * double(ud.triangles));
@@ -194,10 +196,10 @@ TEST(Engine, LevelsOfDetailShareOneGrid) {
     EXPECT_LE(r.lods[2].deviation, 0.02);
     for (size_t i = 0; i < all.size(); ++i) {
         const TriMesh m = encode::decode_glb(all[i]);
-        // quantization collapses some tiny triangles (as for any Draco mesh): the decoded
-        // level is checked for watertightness, the level itself by tests/mesh
+        // welded on the shared grid: no decoded triangle collapses, and the level stays closed
         const test::MeshReport rep = test::check_mesh(m);
         EXPECT_EQ(rep.boundary_edges + rep.nonmanifold_edges + rep.misoriented_edges, 0u) << "level " << i;
+        EXPECT_EQ(rep.degenerate_triangles, 0u) << "level " << i << ": " << rep.summary();
         EXPECT_EQ(m.triangle_count(), i ? r.lods[i - 1].triangles : r.mesh.triangle_count());
         size_t off = 0;
         for (size_t v = 0; v < m.vertex_count(); ++v)
@@ -234,7 +236,11 @@ TEST(Engine, GeometricBarkSurfaces) {
 
     doc["bark"]["surface"] = "both";
     const MeshResult both = engine().run_text(doc.dump(), {});
-    EXPECT_EQ(both.mesh.triangle_count(), plain.mesh.triangle_count() + b.mesh.triangle_count());
+    // Each answer is welded on its own quantization grid (zero-area triangles removed), so
+    // the union's count is the parts' within what welding takes (< 1 %), and what decodes.
+    const double parts = double(plain.mesh.triangle_count() + b.mesh.triangle_count());
+    EXPECT_NEAR(double(both.mesh.triangle_count()), parts, 0.01 * parts);
+    EXPECT_EQ(encode::decode_glb(both.bytes).triangle_count(), both.mesh.triangle_count());
     EXPECT_EQ(both.mesh.colors.size(), 3 * both.mesh.vertex_count());
     EXPECT_EQ(both.mesh.texcoords.size(), 2 * both.mesh.vertex_count());
     EXPECT_NE(both.key, b.key);

@@ -622,6 +622,28 @@ TEST(SpecOptions, ModelRanges) {
     EXPECT_INVALID(d, 422, "/model/junction");
 }
 
+TEST(SpecOptions, Compression) {
+    EXPECT_EQ(spec::parse(base_doc()).compression, spec::Compression::draco);
+    for (const char* c : {"draco", "meshopt"}) {
+        json d = base_doc();
+        d["compression"] = c;
+        EXPECT_EQ(spec::compression_name(spec::parse(d).compression), std::string(c));
+        d["format"] = "glb";
+        EXPECT_FALSE(parse_json(d).threw) << c;
+    }
+    for (const json& bad : {json("zstd"), json(""), json(1), json(nullptr), json("MESHOPT")}) {
+        json d = base_doc();
+        d["compression"] = bad;
+        EXPECT_INVALID(d, 422, "/compression");
+    }
+    json d = base_doc();
+    d["compression"] = "meshopt";
+    d["format"] = "drc";  // a drc is Draco
+    EXPECT_INVALID(d, 422, "/compression");
+    d["compression"] = "draco";
+    EXPECT_FALSE(parse_json(d).threw);
+}
+
 TEST(SpecOptions, VoxelSize) {
     for (double h : {0.0, -0.02}) {
         json d = base_doc();
@@ -870,8 +892,9 @@ TEST(SpecSchema, PropertiesMatchParser) {
     // And the parser really accepts exactly those top-level keys.
     std::set<std::string> top;
     for (const auto& [k, v] : schema.at("properties").items()) top.insert(k);
-    EXPECT_EQ(top, (std::set<std::string>{"version", "format", "species", "seed", "skeleton", "lsystem", "model", "mesh",
-                                          "draco", "volume", "flow", "lod", "preview", "thumbnail", "bark"}));
+    EXPECT_EQ(top, (std::set<std::string>{"version", "format", "compression", "species", "seed", "skeleton", "lsystem",
+                                          "model", "mesh", "draco", "volume", "flow", "lod", "preview", "thumbnail",
+                                          "bark"}));
     json full = json::parse(read_file(kSource / "proto/examples/full-options.json"));
     std::set<std::string> full_keys;
     for (const auto& [k, v] : full.items()) full_keys.insert(k);
