@@ -556,10 +556,11 @@ TEST(Assets, GzipRepresentation) {
     EXPECT_EQ(raw.substr(0, body_at).find("Content-Encoding"), std::string::npos) << raw.substr(0, body_at);
 
     // The direct byte answer of POST /v1/meshes follows the same rule.
-    auto post = post_json(d, "/v1/meshes", spec.dump(), {{"Accept", "model/gltf-binary"}, {"Accept-Encoding", "gzip"}});
+    auto post = c->Post("/v1/meshes", {{"Accept", "model/gltf-binary"}, {"Accept-Encoding", "gzip"}}, spec.dump(), kJson);
     ASSERT_TRUE(post);
     EXPECT_EQ(post->get_header_value("Content-Encoding"), "gzip");
-    EXPECT_EQ(inflate_gzip(post->body), id->body);
+    // (cpp-httplib's client inflates a POST answer whatever set_decompress says)
+    EXPECT_EQ(post->body.rfind("glTF", 0) == 0 ? post->body : inflate_gzip(post->body), id->body);
     EXPECT_EQ(post->get_header_value("X-Cambium-Compression"), "meshopt");
 
     // meshopt with a drc answer: 422 naming /compression (format, or an Accept that leaves only drc).
@@ -882,7 +883,7 @@ TEST(Cors, OriginsPreflightAndExposedHeaders) {
     auto r = c->Get(a["asset"].get<std::string>().c_str(), {{"Origin", "https://app.example"}});
     ASSERT_TRUE(r);
     EXPECT_EQ(r->get_header_value("Access-Control-Allow-Origin"), "https://app.example");
-    EXPECT_EQ(r->get_header_value("Vary"), "Origin");
+    EXPECT_EQ(r->get_header_value("Vary"), "Accept-Encoding, Origin");  // assets also vary by their gzip copy
     const std::string expose = r->get_header_value("Access-Control-Expose-Headers");
     for (const char* h : {"ETag", "Location", "Content-Length", "X-Cambium-Key", "X-Cambium-Triangles", "X-Cambium-Cache"})
         EXPECT_NE(expose.find(h), std::string::npos) << h;
