@@ -327,11 +327,12 @@ async function main() {
     // Thumbnails of both results, from POST /v1/previews.
     await page.waitForFunction(() => {
       const imgs = [...document.querySelectorAll('#recent img')];
-      return imgs.length >= 3 && imgs.length === document.querySelectorAll('#recent button').length &&
+      return imgs.length >= 4 && imgs.length === document.querySelectorAll('#recent button').length &&
         imgs.every((i) => i.complete && i.naturalWidth > 0);
     }, null, { timeout: 120000 });
     const thumbs = await page.$$eval('#recent img', (imgs) => imgs.map((i) => i.getAttribute('src')));
-    check('recent results have preview thumbnails', thumbs.length === 3 && thumbs.every((s) => /^\/v1\/assets\/[0-9a-f]{64}\.png$/.test(s)),
+    // four results: the first tree, its meshopt answer, its levels of detail, the second tree
+    check('recent results have preview thumbnails', thumbs.length === 4 && thumbs.every((s) => /^\/v1\/assets\/[0-9a-f]{64}\.png$/.test(s)),
       thumbs.join(' '));
 
     // 3. A screenshot of the canvas is not blank.
