@@ -161,16 +161,16 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes);
 // ---- meshopt .glb (spec "compression": "meshopt").
 //
 // The grid of meshes encoded together (a mesh, or every level of a chain: each level is its
-// own .glb on this grid, so shared vertices dequantize to the same floats): the box of
-// shared_quantization(meshes, max_error) with 16 bits when its rule needs at most 16, the
-// meshes welded on it (weld_on_grid, no refinement); bits 0 (float positions) when 16 bits
-// would miss max_error or leave a flat triangle. The meshes are changed in place; *welded
-// gets the triangles removed.
+// own .glb on this grid, so shared vertices dequantize to the same floats): prepare_grid over
+// shared_quantization(meshes, max_error) (the Draco path's grid and rule: 2^bits - 1 steps
+// over the shared cube, welded and flipped, refined while a triangle is flat), kept when it
+// has at most 16 bits; else bits 0 (float positions). The meshes are changed in place;
+// *welded gets the triangles removed.
 Quantization prepare_meshopt_grid(const std::vector<TriMesh*>& meshes, double max_error, size_t* welded = nullptr);
 // One .glb with EXT_meshopt_compression (required; the fallback buffer holds no data) and
-// KHR_mesh_quantization: positions as uint16 on q (q.bits 16; the mesh node's translation
-// and scale dequantize them) or float (q.bits 0), octahedral 8-bit normals, exponent-filtered
-// float texcoords, 8-bit colours; triangles and vertices reordered for the codecs. The root
+// KHR_mesh_quantization: positions as uint16 on q (q.bits in [1, 16]; the mesh node's
+// translation and scale dequantize them) or float (q.bits 0), octahedral 8-bit normals,
+// exponent-filtered float texcoords (12-bit mantissa), 8-bit colours; triangles and vertices reordered for the codecs. The root
 // node turns z-up into +Y up (y_up_nodes). Throws std::invalid_argument for a malformed mesh,
 // other bits, or a position outside q's box.
 std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization& q);

@@ -6,10 +6,11 @@
 // "TRIANGLES" mode). Before encoding, triangles are ordered for the vertex cache and vertices
 // for fetch (meshopt_optimizeVertexCache / VertexFetch): the codecs predict from the previous
 // vertex and triangle, so that order is what makes them small.
-//   POSITION    uint16 x3 (+2 bytes padding, stride 8) on the shared grid, dequantized by the
+//   POSITION    uint16 x3 (+2 bytes padding, stride 8) on the shared grid (the Draco path's
+//               error rule: 2^bits - 1 steps, bits <= 16), dequantized by the
 //               mesh node's translation (grid origin) and uniform scale (grid step); or float x3
 //   NORMAL      int8 x3 normalized (stride 4), OCTAHEDRAL filter, 8 bits
-//   TEXCOORD_0  float x2, EXPONENTIAL filter (per component, 16-bit mantissa): v is the arc
+//   TEXCOORD_0  float x2, EXPONENTIAL filter (one exponent per vertex, 12-bit mantissa): v is the arc
 //               length from the root, not in [0, 1], so normalized integers do not fit
 //   COLOR_0     uint8 x3 normalized (stride 4)
 // The fallback buffer (buffer 1) has no data, as the extension allows when it is required.
@@ -36,7 +37,7 @@ using nlohmann::json;
 constexpr int kByte = 5120, kUnsignedByte = 5121, kUnsignedShort = 5123, kUnsignedInt = 5125, kFloat = 5126;
 constexpr const char* kMeshopt = "EXT_meshopt_compression";
 constexpr const char* kQuantization = "KHR_mesh_quantization";
-constexpr int kTexcoordMantissa = 16;
+constexpr int kTexcoordMantissa = 12;  // Draco's default texcoord_bits
 
 [[noreturn]] void fail(const std::string& what) { throw std::runtime_error(what); }
 
@@ -156,8 +157,9 @@ json texcoords(Writer& w, const TriMesh& m) {
         in[2 * v + 1] = 1.0f - m.texcoords[2 * v + 1];  // glTF's v points down the image
     }
     std::vector<uint32_t> out(2 * nv);
-    // Stride 4: every component gets its own exponent (u in [0, 1), v up to the tree's height).
-    meshopt_encodeFilterExp(out.data(), 2 * nv, 4, kTexcoordMantissa, in.data());
+    // One exponent per vertex (stride 8): u and v get the same absolute step, that of the
+    // larger (v, up to the tree's height), as Draco's uv grid gives one step over the uv box.
+    meshopt_encodeFilterExp(out.data(), nv, 8, kTexcoordMantissa, in.data());
     const size_t view = w.view(out.data(), nv, 8, false, "EXPONENTIAL", kArrayBuffer);
     return w.accessor({{"bufferView", view}, {"componentType", kFloat}, {"count", nv}, {"type", "VEC2"}});
 }
@@ -191,11 +193,11 @@ Quantization prepare_meshopt_grid(const std::vector<TriMesh*>& meshes, double ma
         q.bits = 0;  // 16 bits miss the error: float positions
         return q;
     }
-    q.bits = 16;
-    q = prepare_grid(meshes, q, /*refine=*/false, welded);
+    // The error's own grid (as Draco's), not 2^16 steps: coarser integers are smaller deltas.
+    q = prepare_grid(meshes, q, /*refine=*/true, welded);
     for (const TriMesh* m : meshes)
-        if (m && degenerate_on_grid(*m, q) > 0) {
-            q.bits = 0;  // a triangle welding cannot remove: floats keep it
+        if (q.bits > 16 || (m && degenerate_on_grid(*m, q) > 0)) {
+            q.bits = 0;  // past 16 bits, or a triangle welding cannot remove: floats keep it
             break;
         }
     return q;
@@ -211,8 +213,8 @@ std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization&
     if ((!mesh.normals.empty() && mesh.normals.size() != 3 * nv) ||
         (!mesh.texcoords.empty() && mesh.texcoords.size() != 2 * nv) || (!mesh.colors.empty() && mesh.colors.size() != 3 * nv))
         throw std::invalid_argument("encode: attribute arrays do not match the vertex count");
-    if (q.bits != 0 && q.bits != 16) throw std::invalid_argument("encode: a meshopt grid has 16 bits or none (floats)");
-    if (q.bits == 16)
+    if (q.bits < 0 || q.bits > 16) throw std::invalid_argument("encode: a meshopt grid has at most 16 bits (0: floats)");
+    if (q.bits > 0)
         for (size_t i = 0; i < mesh.positions.size(); ++i) {
             const float d = mesh.positions[i] - q.origin[i % 3];
             if (!(d >= 0 && d <= q.range)) throw std::invalid_argument("encode: position outside the quantization grid");
@@ -229,13 +231,13 @@ std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization&
     while (w.bin.size() % 4) w.bin.push_back(0);
 
     json mesh_node = json::object();
-    if (q.bits == 16) {
+    if (q.bits > 0) {
         const double s = q.step();
         mesh_node["translation"] = {q.origin[0], q.origin[1], q.origin[2]};
         mesh_node["scale"] = {s, s, s};
     }
     std::vector<std::string> exts{kMeshopt};
-    if (q.bits == 16 || !m.normals.empty()) exts.push_back(kQuantization);
+    if (q.bits > 0 || !m.normals.empty()) exts.push_back(kQuantization);
     const json doc = {
         {"asset", {{"version", "2.0"}, {"generator", "cambium"}}},
         {"extensionsUsed", exts},

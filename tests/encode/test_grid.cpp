@@ -197,19 +197,22 @@ TEST(Grid, LevelsWeldedOnOneGridStayCrackFree) {
     }
 }
 
-// The meshopt .glb of the real tree: 16-bit grid (voxel / 4 holds), no degenerate triangle,
+// The meshopt .glb of the real tree: the Draco path's grid in uint16 (voxel / 4 holds), no degenerate triangle,
 // the same triangles on the grid as the mesh it encodes, positions within the quantization
 // step, and the validator's approval.
 TEST(Meshopt, DecodesToTheTrianglesItEncodes) {
     TriMesh m = tree();
     const encode::Quantization q = encode::prepare_meshopt_grid({&m}, kVoxel / 4);
-    ASSERT_EQ(q.bits, 16);
+    ASSERT_GT(q.bits, 0);
+    ASSERT_LE(q.bits, 16);
+    EXPECT_EQ(q.bits, encode::shared_quantization({&tree()}, kVoxel / 4).bits);  // nothing left flat to refine
     EXPECT_LE(0.5 * q.step(), kVoxel / 4);
     const std::vector<uint8_t> glb = encode::encode_glb_meshopt(m, q);
     const TriMesh d = encode::decode_glb(glb);
     expect_clean(d, "meshopt");
     ASSERT_EQ(d.triangle_count(), m.triangle_count());
     ASSERT_EQ(d.vertex_count(), m.vertex_count());
+    EXPECT_LT(m.triangle_count(), tree().triangle_count());  // welded
     double worst = 0;
     const std::vector<uint32_t> gd = recovered_grid(d, q, &worst);
     EXPECT_LT(worst, 0.05 * q.step()) << "decoded positions are not origin + step * integer (float rounding aside)";
