@@ -62,9 +62,9 @@ constexpr const char* kGlbType = "model/gltf-binary";
 constexpr const char* kDrcType = "application/octet-stream";
 constexpr const char* kPngType = "image/png";
 constexpr const char* kExposeHeaders =
-    "ETag, Location, Content-Location, Content-Length, Content-Range, Accept-Ranges, Retry-After, Server-Timing, "
+    "ETag, Location, Content-Location, Content-Length, Content-Range, Content-Encoding, Accept-Ranges, Retry-After, Server-Timing, "
     "X-Cambium-Key, X-Cambium-Skeleton-Hash, X-Cambium-Format, X-Cambium-Bytes, X-Cambium-Vertices, "
-    "X-Cambium-Triangles, X-Cambium-Internodes, X-Cambium-Bounds, X-Cambium-Cache";
+    "X-Cambium-Triangles, X-Cambium-Internodes, X-Cambium-Bounds, X-Cambium-Cache, X-Cambium-Compression";
 constexpr const char* kAllowHeaders = "Content-Type, Accept, If-None-Match, If-Range, Range";
 
 // Per connection thread: when the request being handled arrived at routing. cpp-httplib
@@ -268,6 +268,28 @@ bool etag_matches(const std::string& header, const std::string& etag) {
         if (t == etag) return true;
     }
     return false;
+}
+
+// Accept-Encoding (RFC 9110 12.5.3) takes gzip: "gzip" / "x-gzip" with q > 0, or "*" with
+// q > 0 when gzip is not named.
+bool accepts_gzip(const std::string& header) {
+    bool star = false, named = false, gzip = false;
+    for (const std::string& part : split(header, ',')) {
+        const size_t semi = part.find(';');
+        std::string coding = part.substr(0, semi);
+        while (!coding.empty() && (coding.back() == ' ' || coding.back() == '\t')) coding.pop_back();
+        while (!coding.empty() && (coding.front() == ' ' || coding.front() == '\t')) coding.erase(0, 1);
+        for (char& c : coding) c = char(std::tolower(static_cast<unsigned char>(c)));
+        double q = 1;
+        if (semi != std::string::npos) {
+            const std::string params = part.substr(semi + 1);
+            const size_t at = params.find("q=");
+            if (at != std::string::npos) q = std::strtod(params.c_str() + at + 2, nullptr);
+        }
+        if (coding == "gzip" || coding == "x-gzip") named = true, gzip = gzip || q > 0;
+        else if (coding == "*") star = q > 0;
+    }
+    return named ? gzip : star;
 }
 
 std::string fmt_ms(double v) {
@@ -710,21 +732,30 @@ struct Service::Impl {
                          false);
             return;
         }
-        const std::string etag = "\"" + key + "\"";
-        // Keys are content addresses: a client holding this ETag holds these bytes.
-        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty() && etag_matches(inm, etag)) {
-            res.status = 304;
-            res.set_header("ETag", etag);
-            res.set_header("Cache-Control", kImmutable);
-            return;
+        // Two representations: the bytes ("<key>") and, for clients that accept gzip, the
+        // cache's gzip copy ("<key>-gzip"), when it has one (it is smaller).
+        const std::string identity_etag = "\"" + key + "\"", gzip_etag = "\"" + key + "-gzip\"";
+        res.set_header("Vary", "Accept-Encoding");
+        // Keys are content addresses: a client holding either ETag holds these bytes.
+        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty()) {
+            const bool id = etag_matches(inm, identity_etag), gz = !id && etag_matches(inm, gzip_etag);
+            if (id || gz) {
+                res.status = 304;
+                res.set_header("ETag", id ? identity_etag : gzip_etag);
+                res.set_header("Cache-Control", kImmutable);
+                return;
+            }
         }
         std::optional<cache::Entry> e = store->get(key);
         if (!e || !e->bytes || e->meta.value("format", std::string()) != ext) {
             send_problem(res, problem(404, "not-found", "Not found", "no asset " + key + "." + std::string(ext)), false);
             return;
         }
-        const std::shared_ptr<const std::vector<uint8_t>> bytes = std::move(e->bytes);
+        const bool gzipped = e->gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
+        const std::string etag = gzipped ? gzip_etag : identity_etag;
+        const std::shared_ptr<const std::vector<uint8_t>> bytes = gzipped ? std::move(e->gzip) : std::move(e->bytes);
         const uint64_t size = bytes->size();
+        if (gzipped) res.set_header("Content-Encoding", "gzip");  // ranges count the gzip bytes
         ByteRange r;
         if (const std::string range = req.get_header_value("Range"); !range.empty()) {
             const std::string if_range = req.get_header_value("If-Range");
@@ -1039,7 +1070,11 @@ struct Service::Impl {
         res.set_header("Location", asset);
         res.set_header("Content-Location", asset);
         res.set_header("Cache-Control", "no-store");
-        res.set_header("ETag", "\"" + k.key + "\"");
+        // The gzip copy for clients that take it, as GET /v1/assets serves it.
+        const bool gzipped = entry.gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
+        res.set_header("Vary", "Accept-Encoding");
+        res.set_header("ETag", "\"" + k.key + (gzipped ? "-gzip\"" : "\""));
+        if (gzipped) res.set_header("Content-Encoding", "gzip");
         res.set_header("X-Cambium-Key", k.key);
         res.set_header("X-Cambium-Skeleton-Hash", k.skeleton_hash);
         res.set_header("X-Cambium-Cache", hit ? "hit" : "miss");
@@ -1047,7 +1082,7 @@ struct Service::Impl {
         if (!hit) timing += ", flow;dur=" + fmt_ms(times.grid_ms + times.kernel_ms) + ", encode;dur=" + fmt_ms(times.encode_ms);
         res.set_header("Server-Timing", timing);
         res.status = 200;
-        auto bytes = entry.bytes;
+        auto bytes = gzipped ? entry.gzip : entry.bytes;
         if (!bytes || bytes->empty()) {
             res.set_content(std::string("{}"), kJson);
             return;
@@ -1189,7 +1224,7 @@ struct Service::Impl {
         } else if (spec->format && *spec->format == "png") {
             throw Problem(422, "invalid-spec", "Invalid tree spec", "a png preview comes from POST /v1/previews", "/format");
         } else if (spec->format) {
-            fmt = format_from_name(*spec->format);
+            fmt = format_from_name(*spec->format);  // drc with meshopt: rejected by spec::parse
             const double q_bytes = fmt == Format::glb ? q_glb : q_drc;
             bytes_out = q_bytes > q_json;
             if (std::max(q_json, q_bytes) <= 0) {
@@ -1203,6 +1238,10 @@ struct Service::Impl {
             if (q_glb > q_json || q_drc > q_json) {
                 bytes_out = true;
                 fmt = q_glb >= q_drc ? Format::glb : Format::drc;
+                if (fmt == Format::drc && spec->compression == spec::Compression::meshopt)
+                    throw Problem(422, "invalid-spec", "Invalid tree spec",
+                                  "\"meshopt\" compresses a glb; this request accepts only a drc (Draco by definition)",
+                                  "/compression");
             }
             if (std::max({q_json, q_glb, q_drc}) <= 0) {
                 send_problem(res, problem(406, "not-acceptable", "Not acceptable",
@@ -1289,6 +1328,7 @@ struct Service::Impl {
                 j["height"] = meta.value("height", 0);
                 j["hit_fraction"] = meta.value("hit_fraction", 0.0);
             } else {
+                j["compression"] = meta.value("compression", std::string("draco"));
                 j["vertices"] = meta.value("vertices", 0);
                 j["triangles"] = meta.value("triangles", 0);
                 if (meta.contains("uv")) j["uv"] = meta["uv"];
@@ -1314,7 +1354,11 @@ struct Service::Impl {
         for (const char* side : {"min", "max"})
             if (bounds.contains(side))
                 for (const auto& v : bounds[side]) b += (b.empty() ? "" : ",") + json(v).dump();
-        res.set_header("ETag", "\"" + k.key + "\"");
+        // The gzip copy for clients that take it, as GET /v1/assets serves it.
+        const bool gzipped = entry.gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
+        res.set_header("Vary", "Accept-Encoding");
+        res.set_header("ETag", "\"" + k.key + (gzipped ? "-gzip\"" : "\""));
+        if (gzipped) res.set_header("Content-Encoding", "gzip");
         res.set_header("X-Cambium-Key", k.key);
         res.set_header("X-Cambium-Skeleton-Hash", k.skeleton_hash);
         res.set_header("X-Cambium-Format", ext);
@@ -1324,8 +1368,9 @@ struct Service::Impl {
         res.set_header("X-Cambium-Internodes", std::to_string(meta.value("internodes", 0)));
         res.set_header("X-Cambium-Bounds", b);
         res.set_header("X-Cambium-Cache", hit ? "hit" : "miss");
+        if (fmt == Format::glb) res.set_header("X-Cambium-Compression", meta.value("compression", std::string("draco")));
         res.status = 200;
-        auto bytes = entry.bytes;
+        auto bytes = gzipped ? entry.gzip : entry.bytes;
         const char* type = fmt == Format::glb ? kGlbType : fmt == Format::png ? kPngType : kDrcType;
         if (!bytes || bytes->empty()) {
             res.set_content(std::string(), type);
@@ -1525,7 +1570,10 @@ struct Service::Impl {
             store->put(l.key, e);
             lods.push_back(std::move(level));
         }
-        const double step = double(r.quantization_range) / double((uint64_t(1) << r.quantization_bits) - 1);
+        // bits 0: a meshopt chain with float positions (no grid)
+        const double step = r.quantization_bits > 0
+                                ? double(r.quantization_range) / double((uint64_t(1) << r.quantization_bits) - 1)
+                                : 0.0;
         return {{"lods", lods},
                 {"lod_levels_requested", s.lod.size()},
                 {"quantization",
@@ -1563,6 +1611,7 @@ struct Service::Impl {
         json meta = {{"key", r.key},
                      {"skeleton_hash", r.skeleton_hash},
                      {"format", format_name(fmt)},
+                     {"compression", fmt == Format::glb ? spec::compression_name(s.compression) : "draco"},
                      {"bytes", r.bytes.size()},
                      {"vertices", r.mesh.vertex_count()},
                      {"triangles", r.mesh.triangle_count()},

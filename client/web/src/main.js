@@ -5,6 +5,7 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { DRACOLoader } from 'three/addons/loaders/DRACOLoader.js';
+import { MeshoptDecoder } from 'three/addons/libs/meshopt_decoder.module.js';
 import { lineColumn, locatePointer } from './pointer.js';
 
 const DEFAULT_SPECIES = 'quaking-aspen';
@@ -15,7 +16,7 @@ const THUMB_SIZE = 192;
 const $ = (id) => document.getElementById(id);
 const ui = {
   species: $('species'), seed: $('seed'), voxel: $('voxel'), model: $('model'), junction: $('junction'),
-  bark: $('bark'), lod: $('lod'), lodShow: $('lod-show'), spec: $('spec'), problem: $('problem'),
+  bark: $('bark'), lod: $('lod'), lodShow: $('lod-show'), compression: $('compression'), spec: $('spec'), problem: $('problem'),
   generate: $('generate'), progress: $('progress'), wireframe: $('wireframe'), flow: $('flow'), uv: $('uv'),
   stats: $('stats').tBodies[0], recent: $('recent'), viewport: $('viewport'),
 };
@@ -27,21 +28,28 @@ renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
 ui.viewport.appendChild(renderer.domElement);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0xe9e6e0);
+// glTF's +Y up: cambiumd's GLBs turn the service's z-up frame in their root node; what
+// comes in that frame directly (.drc, flow trails) is turned by zUp().
 const camera = new THREE.PerspectiveCamera(35, 1, 0.01, 2000);
-camera.up.set(0, 0, 1);  // specs are z up
-camera.position.set(6, -10, 5);
+camera.position.set(6, 5, 10);
 scene.add(camera);
 const controls = new OrbitControls(camera, renderer.domElement);
 controls.enableDamping = true;
 const hemi = new THREE.HemisphereLight(0xfffaf0, 0x5a4a3a, 1.4);
-hemi.position.set(0, 0, 1);
+hemi.position.set(0, 1, 0);
 scene.add(hemi);
 const sun = new THREE.DirectionalLight(0xffffff, 2.2);
 sun.position.set(-0.6, 0.8, 1);  // camera space: upper left, towards the viewer
 camera.add(sun);
-const grid = new THREE.GridHelper(20, 20, 0xb8b0a4, 0xd3ccc2);
-grid.rotation.x = Math.PI / 2;
+const grid = new THREE.GridHelper(20, 20, 0xb8b0a4, 0xd3ccc2);  // the xz plane: the ground, y up
 scene.add(grid);
+
+// An object in the service's z-up frame, turned to y-up as the GLBs' root node does
+// (-90 degrees about x).
+function zUp(obj) {
+  obj.rotation.x = -Math.PI / 2;
+  return obj;
+}
 
 // Renders only when something changed (a software renderer draws a million triangles a
 // second or so): the controls moving (damping included), or requestRender().
@@ -72,6 +80,7 @@ const draco = new DRACOLoader();
 draco.setDecoderPath(document.querySelector('meta[name="cambium-draco-path"]').content);
 const gltfLoader = new GLTFLoader();
 gltfLoader.setDRACOLoader(draco);
+gltfLoader.setMeshoptDecoder(MeshoptDecoder);  // "compression": "meshopt" answers
 
 function checkerTexture() {
   const c = document.createElement('canvas');
@@ -146,6 +155,9 @@ function showModel(root, reframe) {
   applyMaterials();
   scene.add(root);
   if (reframe) frame(root);
+  // The axis the model is tallest along (tests check that trees stand along +Y).
+  const size = new THREE.Box3().setFromObject(root).getSize(new THREE.Vector3());
+  ui.viewport.dataset.upright = size.y >= size.x && size.y >= size.z ? 'y' : size.z >= size.x ? 'z' : 'x';
   renderer.render(scene, camera);
   requestRender();
   ui.viewport.dataset.triangles = String(triangles);
@@ -157,20 +169,20 @@ function frame(obj) {
   if (box.isEmpty()) return;
   const center = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3());
-  // Fit the height in the vertical field of view and the horizontal diagonal in the
-  // horizontal one, from a little above the tree.
-  const across = Math.max(Math.hypot(size.x, size.y), 0.1);
+  // Fit the height (y) in the vertical field of view and the horizontal diagonal (x, z)
+  // in the horizontal one, from a little above the tree.
+  const across = Math.max(Math.hypot(size.x, size.z), 0.1);
   const tanV = Math.tan(THREE.MathUtils.degToRad(camera.fov / 2));
-  const dist = 1.1 * Math.max(Math.max(size.z, 0.1) / 2 / tanV, across / 2 / (tanV * camera.aspect)) + across / 2;
-  const dir = new THREE.Vector3(0.5, -1, 0.3).normalize();
+  const dist = 1.1 * Math.max(Math.max(size.y, 0.1) / 2 / tanV, across / 2 / (tanV * camera.aspect)) + across / 2;
+  const dir = new THREE.Vector3(0.5, 0.3, 1).normalize();
   controls.target.copy(center);
   camera.position.copy(center).addScaledVector(dir, dist);
   camera.near = dist / 100;
   camera.far = dist * 10;
   camera.updateProjectionMatrix();
-  const extent = Math.max(2, Math.ceil(Math.max(size.x, size.y) * 1.5));
+  const extent = Math.max(2, Math.ceil(Math.max(size.x, size.z) * 1.5));
   grid.scale.setScalar(extent / 20);
-  grid.position.set(center.x, center.y, box.min.z);
+  grid.position.set(center.x, box.min.y, center.z);
   controls.update();
 }
 
@@ -227,7 +239,8 @@ function serverTiming(res) {
 async function download(url, onProgress) {
   const res = await fetch(url);
   if (!res.ok) throw new ProblemError(await readProblem(res), null);
-  const total = Number(res.headers.get('Content-Length')) || 0;
+  // A gzip answer's Content-Length counts compressed bytes; the reader yields decoded ones.
+  const total = res.headers.get('Content-Encoding') ? 0 : Number(res.headers.get('Content-Length')) || 0;
   const reader = res.body.getReader();
   const chunks = [];
   let got = 0;
@@ -251,7 +264,7 @@ async function decode(buffer, format) {
   if (format === 'drc') {
     const geometry = await new Promise((resolve, reject) => draco.parse(buffer, resolve, reject));
     const g = new THREE.Group();
-    g.add(new THREE.Mesh(geometry));
+    g.add(zUp(new THREE.Mesh(geometry)));
     return g;
   }
   const gltf = await gltfLoader.parseAsync(buffer, '');
@@ -314,6 +327,7 @@ function applyControls(body) {
   setPath(body, ['model', 'type'], ui.model.value || undefined);
   setPath(body, ['model', 'junction'], ui.junction.value || undefined);
   setPath(body, ['bark', 'surface'], ui.bark.value || undefined);
+  setPath(body, ['compression'], ui.compression.value || undefined);
   const lod = Number(ui.lod.value);
   if (lod > 0) body.lod = LOD_LEVELS.slice(0, lod);
   else delete body.lod;
@@ -334,6 +348,7 @@ function syncControls(body) {
   pick(ui.model, body.model && body.model.type);
   pick(ui.junction, body.model && body.model.junction);
   pick(ui.bark, body.bark && body.bark.surface);
+  pick(ui.compression, body.compression);
   ui.lod.value = String(Array.isArray(body.lod) ? Math.min(body.lod.length, 3) : 0);
 }
 
@@ -377,7 +392,7 @@ function onSpecies() {
 
 const FIELD_CONTROLS = {
   '/species': 'species', '/seed': 'seed', '/mesh/voxel_size': 'voxel', '/model/type': 'model',
-  '/model/junction': 'junction', '/bark': 'bark', '/bark/surface': 'bark', '/lod': 'lod',
+  '/model/junction': 'junction', '/bark': 'bark', '/bark/surface': 'bark', '/lod': 'lod', '/compression': 'compression',
 };
 
 function clearProblem() {
@@ -469,7 +484,8 @@ function statsRows(meta, level, shown) {
   return [
     ['triangles', `${fmtInt(shown.triangles)} on screen${level ? ` (level ${level})` : ''}`],
     ['vertices', fmtInt(shown.vertices)],
-    ['bytes', `${fmtBytes(shown.bytes)} ${shown.format.toUpperCase()}`],
+    ['bytes', `${fmtBytes(shown.bytes)} ${shown.format.toUpperCase()}${shown.format === 'glb' ? ` (${meta.compression || 'draco'})` : ''}` +
+      (shown.transferBytes && shown.transferBytes !== shown.bytes ? `, ${fmtBytes(shown.transferBytes)} transferred (gzip)` : '')],
     ['cache', meta.cache],
     ['server', `${fmtMs(t.total ?? meta.timings_ms.total)}${stages.length ? ` (${stages.join(', ')})` : ''}`],
     ['browser', `request ${fmtMs(shown.requestMs)}, download ${fmtMs(shown.downloadMs)}, decode ${fmtMs(shown.decodeMs)}`],
@@ -502,7 +518,14 @@ async function fetchAndShow(meta, url, format, reframe, my, extra) {
   const triangles = showModel(root, reframe);
   let vertices = 0;
   for (const m of view.meshes) vertices += m.geometry.attributes.position.count;
-  return { triangles, vertices, bytes: buffer.byteLength, format, downloadMs: t1 - t0, decodeMs: t2 - t1, ...extra };
+  // What came over the wire: the gzip copy's size when the server sent one.
+  const timing = performance.getEntriesByName(new URL(url, location.href).href).pop();
+  const transferBytes = timing && timing.encodedBodySize ? timing.encodedBodySize : buffer.byteLength;
+  Object.assign(ui.viewport.dataset, {
+    decodeMs: (t2 - t1).toFixed(1), bytes: String(buffer.byteLength), transferBytes: String(transferBytes),
+    loads: String(Number(ui.viewport.dataset.loads || 0) + 1),  // tests and benchmarks count loads
+  });
+  return { triangles, vertices, bytes: buffer.byteLength, transferBytes, format, downloadMs: t1 - t0, decodeMs: t2 - t1, ...extra };
 }
 
 async function generate() {
@@ -565,7 +588,7 @@ async function showLevel() {
 // The same tree for another endpoint: without what only meshes take.
 function derived(body, extra = {}) {
   const b = structuredClone(body);
-  for (const k of ['format', 'lod', 'bark', 'thumbnail']) delete b[k];
+  for (const k of ['format', 'compression', 'lod', 'bark', 'thumbnail']) delete b[k];
   return Object.assign(b, extra);
 }
 
@@ -602,7 +625,7 @@ async function showFlow() {
     const geo = new THREE.BufferGeometry();
     geo.setAttribute('position', new THREE.Float32BufferAttribute(pos, 3));
     geo.setAttribute('color', new THREE.Float32BufferAttribute(col, 3));
-    view.flow = new THREE.LineSegments(geo, new THREE.LineBasicMaterial({ vertexColors: true }));
+    view.flow = zUp(new THREE.LineSegments(geo, new THREE.LineBasicMaterial({ vertexColors: true })));
     view.flowFor = text;
     scene.add(view.flow);
     requestRender();
@@ -625,6 +648,7 @@ async function downloadAs(kind) {
       ui.progress.textContent = `making the ${kind.toUpperCase()}…`;
       const path = kind === 'vdb' ? '/v1/volumes' : '/v1/meshes';
       const body = kind === 'vdb' ? derived(view.body) : { ...view.body, format: kind };
+      if (kind === 'drc') delete body.compression;  // a drc is Draco
       const res = await post(path, JSON.stringify(body));
       url = (await res.json()).asset;
       ui.progress.textContent = '';
@@ -714,7 +738,7 @@ async function addRecent(text, body, meta) {
 // ---- wiring -----------------------------------------------------------------------
 
 ui.species.addEventListener('change', onSpecies);
-for (const c of [ui.seed, ui.voxel, ui.model, ui.junction, ui.bark, ui.lod]) c.addEventListener('change', onControl);
+for (const c of [ui.seed, ui.voxel, ui.model, ui.junction, ui.bark, ui.lod, ui.compression]) c.addEventListener('change', onControl);
 ui.lodShow.addEventListener('change', showLevel);
 ui.generate.addEventListener('click', generate);
 ui.spec.addEventListener('input', () => {
