@@ -160,7 +160,6 @@ private:
     std::vector<uint32_t> ta_, tb_, shared_, ra_, rb_;
 };
 
-uint64_t edge_key(uint32_t a, uint32_t b) { return (uint64_t(a) << 32) | b; }
 
 // Of three distinct collinear grid points, the index (0..2) of the one between the others.
 int middle(const std::vector<uint32_t>& g, const uint32_t v[3]) {
@@ -179,39 +178,55 @@ int middle(const std::vector<uint32_t>& g, const uint32_t v[3]) {
 
 // One pass of edge flips over the flat triangles: a flat triangle (m, p, q) with m between p
 // and q and its neighbour (q, p, d) across p-q become (m, p, d) and (m, d, q), unless the
-// edge m-d exists. Returns the flips made.
+// edge m-d exists. A flip whose four corners include one an earlier flip of this pass
+// touched waits for the next pass, so the vertex-to-triangle table built at the start stays
+// exact for every vertex a flip reads. Returns the flips made.
 size_t flip_pass(TriMesh& m, const std::vector<uint32_t>& g) {
-    const size_t nt = m.triangle_count();
+    const size_t nt = m.triangle_count(), nv = m.vertex_count();
     uint32_t* I = m.indices.data();
-    std::unordered_map<uint64_t, uint32_t> tri_of;  // directed edge -> triangle
-    tri_of.reserve(3 * nt);
-    for (size_t t = 0; t < nt; ++t)
-        for (int k = 0; k < 3; ++k) tri_of[edge_key(I[3 * t + k], I[3 * t + (k + 1) % 3])] = uint32_t(t);
-    size_t flips = 0;
+    std::vector<uint32_t> flats;
     for (size_t t = 0; t < nt; ++t) {
-        uint32_t* T = I + 3 * t;
-        if (!flat(g, T[0], T[1], T[2]) || same_cell(g, T[0], T[1]) || same_cell(g, T[1], T[2]) ||
-            same_cell(g, T[0], T[2]))
-            continue;
+        const uint32_t* T = I + 3 * t;
+        if (flat(g, T[0], T[1], T[2]) && !same_cell(g, T[0], T[1]) && !same_cell(g, T[1], T[2]) &&
+            !same_cell(g, T[0], T[2]))
+            flats.push_back(uint32_t(t));
+    }
+    if (flats.empty()) return 0;
+    std::vector<uint32_t> start(nv + 1, 0), tris(3 * nt);
+    for (size_t i = 0; i < 3 * nt; ++i) ++start[size_t(I[i]) + 1];
+    for (size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+    {
+        std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+        for (size_t t = 0; t < nt; ++t)
+            for (int k = 0; k < 3; ++k) tris[fill[I[3 * t + k]]++] = uint32_t(t);
+    }
+    auto has_directed = [&](uint32_t t, uint32_t a, uint32_t b) {
+        const uint32_t* T = I + 3 * size_t(t);
+        for (int k = 0; k < 3; ++k)
+            if (T[k] == a && T[(k + 1) % 3] == b) return true;
+        return false;
+    };
+    auto triangle_with = [&](uint32_t a, uint32_t b) -> int64_t {  // the triangle holding edge a -> b
+        for (uint32_t e = start[a]; e < start[a + 1]; ++e)
+            if (has_directed(tris[e], a, b)) return tris[e];
+        return -1;
+    };
+    std::vector<uint8_t> touched(nv, 0);
+    size_t flips = 0;
+    for (uint32_t t : flats) {
+        uint32_t* T = I + 3 * size_t(t);
         const int i = middle(g, T);
         if (i < 0) continue;
         const uint32_t mv = T[i], p = T[(i + 1) % 3], q = T[(i + 2) % 3];
-        auto it = tri_of.find(edge_key(q, p));
-        if (it == tri_of.end()) continue;
-        const uint32_t u = it->second;
+        if (touched[mv] || touched[p] || touched[q]) continue;
+        const int64_t u = triangle_with(q, p);
+        if (u < 0) continue;
         uint32_t* U = I + 3 * size_t(u);
-        uint32_t d = U[0] + U[1] + U[2] - p - q;  // the neighbour's third corner
-        if (d == mv || tri_of.count(edge_key(mv, d)) || tri_of.count(edge_key(d, mv))) continue;
-        tri_of.erase(edge_key(p, q));
-        tri_of.erase(edge_key(q, p));
+        const uint32_t d = U[0] + U[1] + U[2] - p - q;  // the neighbour's third corner
+        if (d == mv || touched[d] || triangle_with(mv, d) >= 0 || triangle_with(d, mv) >= 0) continue;
         T[0] = mv, T[1] = p, T[2] = d;
         U[0] = mv, U[1] = d, U[2] = q;
-        tri_of[edge_key(p, d)] = uint32_t(t);
-        tri_of[edge_key(d, mv)] = uint32_t(t);
-        tri_of[edge_key(mv, p)] = uint32_t(t);
-        tri_of[edge_key(mv, d)] = u;
-        tri_of[edge_key(d, q)] = u;
-        tri_of[edge_key(q, mv)] = u;
+        for (uint32_t v : {mv, p, q, d}) touched[v] = 1;
         ++flips;
     }
     return flips;
@@ -224,7 +239,7 @@ size_t flip_flat_on_grid(TriMesh& mesh, const Quantization& q) {
     for (uint32_t i : mesh.indices)
         if (i >= mesh.vertex_count()) throw std::invalid_argument("encode: index out of range");
     size_t total = 0;
-    for (int pass = 0; pass < 8; ++pass) {
+    for (int pass = 0; pass < 16; ++pass) {
         const size_t n = flip_pass(mesh, g);
         total += n;
         if (n == 0) break;

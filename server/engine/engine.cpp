@@ -556,6 +556,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     r.max_triangles = s.mesh.max_triangles;
     r.times.contour_ms = ss.contour_ms;
     r.times.normals_ms = ss.normals_ms;
+    r.times.project_ms = ss.project_ms;
     r.times.simplify_ms = ss.simplify_ms;
     r.times.measure_ms = ss.measure_ms;
     r.lo = r.mesh.lo();
@@ -601,7 +602,8 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
 
     report("encode", 0);
     t0 = clock_type::now();
-    r.bytes = encode_answer(r.mesh, s, opt.format, answer_grid({&r.mesh}, s, opt.format));
+    const encode::Quantization grid = answer_grid({&r.mesh}, s, opt.format);
+    r.bytes = encode_answer(r.mesh, s, opt.format, grid);
     r.times.encode_ms = ms_since(t0);
 
     report("done", 1);

@@ -35,11 +35,12 @@ struct StageTimes {
     double parse_ms = 0, skeleton_ms = 0, build_ms = 0, index_ms = 0, classify_ms = 0, kernel_ms = 0;
     double grid_ms = 0, contour_ms = 0, normals_ms = 0, encode_ms = 0;  // vdb: level set in grid_ms,
                                                                        // extra grids in normals_ms
-    // The surface's own work (mesh::SurfaceStats): simplification, measurement of the deviation.
-    double simplify_ms = 0, measure_ms = 0;
+    // The surface's own work (mesh::SurfaceStats): projection onto the zero set,
+    // simplification, measurement of the deviation.
+    double project_ms = 0, simplify_ms = 0, measure_ms = 0;
     double evaluate_ms() const { return index_ms + classify_ms + kernel_ms; }
     double mesh_ms() const {
-        return grid_ms + contour_ms + normals_ms + simplify_ms + measure_ms;
+        return grid_ms + contour_ms + normals_ms + project_ms + simplify_ms + measure_ms;
     }
     double total_ms() const { return parse_ms + skeleton_ms + build_ms + evaluate_ms() + mesh_ms() + encode_ms; }
 };

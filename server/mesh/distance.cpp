@@ -61,7 +61,7 @@ TriangleIndex::TriangleIndex(const TriMesh& mesh, double cap) : mesh_(mesh), cap
         const V3 d = vsub(vertex(mesh, mesh.indices[3 * t]), vertex(mesh, mesh.indices[3 * t + 1]));
         edge += std::sqrt(vdot(d, d));
     }
-    cell_ = 2 * edge / double(nt);
+    cell_ = edge / double(nt);
     if (!(cell_ > 0)) cell_ = cap;
     std::vector<std::pair<uint64_t, uint32_t>> pairs;
     pairs.reserve(nt * 2);
@@ -95,6 +95,14 @@ double TriangleIndex::distance(const V3& p) const {
     int64_t c0[3];
     for (int k = 0; k < 3; ++k) c0[k] = int64_t(std::floor((p[k] - lo_[k]) / cell_));
     auto visit = [&](int64_t i, int64_t j, int64_t k) {
+        double d2 = 0;  // from p to the cell's box: a cell no nearer than the best is skipped
+        const int64_t c[3] = {i, j, k};
+        for (int a = 0; a < 3; ++a) {
+            const double lo = lo_[a] + double(c[a]) * cell_, hi = lo + cell_;
+            const double g = p[a] < lo ? lo - p[a] : (p[a] > hi ? p[a] - hi : 0.0);
+            d2 += g * g;
+        }
+        if (d2 >= best * best) return;
         const uint64_t kk = key(i, j, k);
         const auto it = std::lower_bound(keys_.begin(), keys_.end(), kk);
         if (it == keys_.end() || *it != kk) return;

@@ -1,10 +1,11 @@
 // Point-to-mesh distances: the sampled Hausdorff measures behind every reported deviation.
 //
 // Contract: TriangleIndex bins the triangles of a mesh (which it references, not copies:
-// the mesh must outlive it) in a uniform grid of cells twice the mesh's mean edge (`cap`
+// the mesh must outlive it) in a uniform grid of cells the size of the mesh's mean edge (`cap`
 // must be > 0). distance(p) is the exact Euclidean distance from p to the nearest triangle
 // when that is < cap, else cap: a query visits shells of cells around p's own, outward,
-// until the next shell lies farther than the best distance found (or than cap). Queries are const and may run on many threads at once.
+// until the next shell lies farther than the best distance found (or than cap), skipping
+// cells whose box is no nearer than the best so far. Queries are const and may run on many threads at once.
 // max_distance() is the largest distance over a point set (computed in parallel), capped.
 // mesh_samples() are a mesh's vertices and triangle centroids, the samples every deviation
 // in server/mesh is measured on.

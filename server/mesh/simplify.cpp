@@ -16,11 +16,15 @@
 #include <cstdint>
 #include <limits>
 #include <numeric>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <unordered_map>
 
 #include <meshoptimizer.h>
+#include <tbb/enumerable_thread_specific.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 
 namespace cambium::mesh {
 namespace {
@@ -147,20 +151,31 @@ Topology check_topology(const float* P, size_t nv, double diag2, const std::vect
             for (uint32_t v : {a, b, c}) flag(v);
     }
 
-    // Directed edges: each exactly once, and its reverse present (closed, oriented, 2 per edge).
-    std::vector<uint64_t> directed(3 * nt);
+    // Directed edges: each exactly once, and its reverse present (closed, oriented, 2 per edge):
+    // the sorted edges and the sorted reversed edges are then the same list; an edge of the
+    // first missing from the second (a linear merge) has no reverse.
+    std::vector<uint64_t> directed(3 * nt), reversed(3 * nt);
     for (size_t t = 0; t < nt; ++t)
-        for (int k = 0; k < 3; ++k)
-            directed[3 * t + k] = (uint64_t(I[3 * t + k]) << 32) | I[3 * t + (k + 1) % 3];
-    std::sort(directed.begin(), directed.end());
-    for (size_t i = 0; i < directed.size(); ++i) {
-        const uint64_t rev = (directed[i] << 32) | (directed[i] >> 32);
-        if ((i > 0 && directed[i] == directed[i - 1]) || !std::binary_search(directed.begin(), directed.end(), rev)) {
-            flag(uint32_t(directed[i] >> 32));
-            flag(uint32_t(directed[i]));
+        for (int k = 0; k < 3; ++k) {
+            const uint64_t a = I[3 * t + k], b = I[3 * t + (k + 1) % 3];
+            directed[3 * t + k] = (a << 32) | b;
+            reversed[3 * t + k] = (b << 32) | a;
         }
-        if (!ok && !collect) break;
+    tbb::parallel_sort(directed.begin(), directed.end());
+    tbb::parallel_sort(reversed.begin(), reversed.end());
+    auto flag_edge = [&](uint64_t e) {
+        flag(uint32_t(e >> 32));
+        flag(uint32_t(e));
+    };
+    for (size_t i = 1; i < directed.size() && (ok || collect); ++i)
+        if (directed[i] == directed[i - 1]) flag_edge(directed[i]);
+    for (size_t i = 0, j = 0; i < directed.size() && (ok || collect);) {
+        if (j == reversed.size() || directed[i] < reversed[j]) flag_edge(directed[i++]);
+        else if (reversed[j] < directed[i]) ++j;
+        else ++i, ++j;
     }
+    const bool closed_oriented = ok;
+    std::vector<uint64_t>().swap(reversed);
 
     // Two triangles on the same three vertices: in a closed manifold they make a flat,
     // zero-volume pocket of their own (meshoptimizer folds a twig tip into one).
@@ -170,7 +185,7 @@ Topology check_topology(const float* P, size_t nv, double diag2, const std::vect
             sets[t] = {I[3 * t], I[3 * t + 1], I[3 * t + 2]};
             std::sort(sets[t].begin(), sets[t].end());
         }
-        std::sort(sets.begin(), sets.end());
+        tbb::parallel_sort(sets.begin(), sets.end());
         for (size_t t = 1; t < nt; ++t)
             if (sets[t] == sets[t - 1])
                 for (uint32_t v : sets[t]) flag(v);
@@ -206,16 +221,19 @@ Topology check_topology(const float* P, size_t nv, double diag2, const std::vect
     std::vector<uint32_t> parent(nv);
     std::iota(parent.begin(), parent.end(), 0u);
     std::vector<uint8_t> referenced(nv, 0);
-    std::vector<uint64_t> undirected(3 * nt);
     for (size_t t = 0; t < nt; ++t)
         for (int k = 0; k < 3; ++k) {
             const uint32_t a = I[3 * t + k], b = I[3 * t + (k + 1) % 3];
             referenced[a] = 1;
             parent[find_root(parent, a)] = find_root(parent, b);
-            undirected[3 * t + k] = (uint64_t(std::min(a, b)) << 32) | std::max(a, b);
         }
-    std::sort(undirected.begin(), undirected.end());
-    const size_t edges = size_t(std::unique(undirected.begin(), undirected.end()) - undirected.begin());
+    // Closed and oriented: every undirected edge is two directed ones.
+    size_t edges = directed.size() / 2;
+    if (!closed_oriented) {
+        for (uint64_t& e : directed) e = (std::min(e >> 32, e & 0xffffffffu) << 32) | std::max(e >> 32, e & 0xffffffffu);
+        tbb::parallel_sort(directed.begin(), directed.end());
+        edges = size_t(std::unique(directed.begin(), directed.end()) - directed.begin());
+    }
     size_t verts = 0;
     for (size_t v = 0; v < nv; ++v)
         if (referenced[v]) {
@@ -420,6 +438,217 @@ std::vector<TriMesh> lod_chain(const TriMesh& base, const std::vector<LodLevel>&
         if (stats != nullptr) stats->push_back(st);
     }
     return chain;
+}
+
+namespace {
+
+// Euler characteristic and component count of a piece (triangles as vertex indices): a
+// piece whose rim is kept has the same two after a simplification that kept its topology.
+std::pair<long, size_t> piece_topology(std::vector<uint32_t> idx) {
+    std::vector<uint32_t> verts(idx);
+    std::sort(verts.begin(), verts.end());
+    verts.erase(std::unique(verts.begin(), verts.end()), verts.end());
+    for (uint32_t& i : idx) i = uint32_t(std::lower_bound(verts.begin(), verts.end(), i) - verts.begin());
+    const size_t nv = verts.size();
+    std::vector<uint32_t> parent(nv);
+    std::iota(parent.begin(), parent.end(), 0u);
+    // Undirected edges bucketed by their smaller end (counting sort), deduplicated per bucket.
+    std::vector<uint32_t> start(nv + 1, 0), other(idx.size());
+    for (size_t t = 0; t + 2 < idx.size(); t += 3)
+        for (int k = 0; k < 3; ++k) ++start[std::min(idx[t + k], idx[t + (k + 1) % 3]) + 1];
+    for (size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+    std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+    for (size_t t = 0; t + 2 < idx.size(); t += 3)
+        for (int k = 0; k < 3; ++k) {
+            const uint32_t a = idx[t + k], b = idx[t + (k + 1) % 3];
+            parent[find_root(parent, a)] = find_root(parent, b);
+            other[fill[std::min(a, b)]++] = std::max(a, b);
+        }
+    size_t ne = 0;
+    for (size_t v = 0; v < nv; ++v) {
+        std::sort(other.begin() + start[v], other.begin() + start[v + 1]);
+        ne += size_t(std::unique(other.begin() + start[v], other.begin() + start[v + 1]) - (other.begin() + start[v]));
+    }
+    size_t comps = 0;
+    for (uint32_t v = 0; v < nv; ++v) comps += find_root(parent, v) == v;
+    return {long(nv) - long(ne) + long(idx.size() / 3), comps};
+}
+
+// One block of a parallel pass: the triangles `tris` of `mesh` (which may also hold other
+// blocks' triangles), simplified on their own with their rim locked (meshopt's border), and
+// `locked` vertices kept in place by giving every triangle at one but the first its own
+// copy. Returns the result's triangles as indices into mesh. `stamp` is this thread's
+// scratch (mesh.vertex_count() entries, any content).
+std::vector<uint32_t> simplify_block(const TriMesh& mesh, const uint32_t* tris, size_t count, double abs_error,
+                                     size_t target, const std::vector<uint8_t>& locked,
+                                     std::vector<uint32_t>& stamp, std::vector<uint32_t>& global,
+                                     std::optional<std::pair<long, size_t>>& before) {
+    global.clear();
+    std::vector<uint32_t> idx(3 * count);
+    std::vector<float> pos;
+    std::vector<uint8_t> seen_locked;
+    for (size_t t = 0; t < count; ++t)
+        for (int k = 0; k < 3; ++k) {
+            const uint32_t v = mesh.indices[3 * size_t(tris[t]) + k];
+            uint32_t l = stamp[v];
+            const bool fresh = !(l < global.size() && global[l] == v);
+            if (fresh || (locked[v] && seen_locked[l])) {
+                l = uint32_t(global.size());
+                if (fresh) stamp[v] = l;
+                global.push_back(v);
+                seen_locked.push_back(0);
+                pos.insert(pos.end(), mesh.positions.begin() + 3 * size_t(v), mesh.positions.begin() + 3 * size_t(v) + 3);
+            }
+            if (locked[v]) seen_locked[stamp[v]] = 1;
+            idx[3 * t + k] = l;
+        }
+    const size_t nl = global.size();
+    const float scale = meshopt_simplifyScale(pos.data(), nl, 3 * sizeof(float));
+    const float rel = abs_error > 0 && scale > 0 ? float(abs_error / scale) : std::numeric_limits<float>::max();
+    std::vector<uint32_t> original(3 * count);
+    for (size_t t = 0; t < count; ++t)
+        for (int k = 0; k < 3; ++k) original[3 * t + k] = mesh.indices[3 * size_t(tris[t]) + k];
+    if (!before) before = piece_topology(original);
+    // A result that changed the piece's topology (a twig pinched off, a handle closed, a
+    // small shell gone) is redone with half the error, then given up (the block unchanged).
+    float limit = rel;
+    std::vector<uint32_t> out(idx.size());
+    for (int attempt = 0; attempt < 3; ++attempt, limit *= 0.5f) {
+        out.resize(idx.size());
+        const size_t n = meshopt_simplify(out.data(), idx.data(), idx.size(), pos.data(), nl, 3 * sizeof(float),
+                                          std::max<size_t>(3 * target, 3), limit, meshopt_SimplifyLockBorder, nullptr);
+        out.resize(n);
+        for (uint32_t& i : out) i = global[i];
+        if (n > 0 && piece_topology(out) == *before) return out;
+    }
+    return original;
+}
+
+// One pass: the triangles of `mesh` in blocks of edge `block` offset by `shift` (world
+// units, by centroid), each simplified by simplify_block in parallel; rounds of topology
+// repair redo only the blocks that hold a newly locked vertex.
+class ParallelPass {
+public:
+    ParallelPass(const TriMesh& mesh, double block, double shift) : mesh_(mesh) {
+        const size_t nt = mesh.triangle_count();
+        std::vector<std::pair<uint64_t, uint32_t>> keyed(nt);
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, nt, 8192), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t t = r.begin(); t != r.end(); ++t) {
+                uint64_t key = 0;
+                for (int k = 0; k < 3; ++k) {
+                    const double c = (double(mesh.positions[3 * size_t(mesh.indices[3 * t]) + k]) +
+                                      mesh.positions[3 * size_t(mesh.indices[3 * t + 1]) + k] +
+                                      mesh.positions[3 * size_t(mesh.indices[3 * t + 2]) + k]) / 3;
+                    key = (key << 21) | (uint64_t(int64_t(std::floor((c - shift) / block)) + (1 << 20)) & 0x1fffff);
+                }
+                keyed[t] = {key, uint32_t(t)};
+            }
+        });
+        tbb::parallel_sort(keyed.begin(), keyed.end());
+        order_.resize(nt);
+        for (size_t i = 0; i < nt; ++i) {
+            if (i == 0 || keyed[i].first != keyed[i - 1].first) starts_.push_back(i);
+            order_[i] = keyed[i].second;
+        }
+        starts_.push_back(nt);
+        results_.resize(starts_.size() - 1);
+        before_.resize(starts_.size() - 1);
+    }
+
+    // Simplifies the blocks holding a vertex with redo[v] (every block when redo is null).
+    void run(double abs_error, double fraction, const std::vector<uint8_t>& locked, const std::vector<uint8_t>* redo) {
+        const size_t nb = results_.size();
+        tbb::enumerable_thread_specific<std::pair<std::vector<uint32_t>, std::vector<uint32_t>>> scratch(
+            [&] { return std::make_pair(std::vector<uint32_t>(mesh_.vertex_count(), 0u), std::vector<uint32_t>()); });
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1), [&](const tbb::blocked_range<size_t>& r) {
+            auto& [stamp, global] = scratch.local();
+            for (size_t b = r.begin(); b != r.end(); ++b) {
+                const uint32_t* tris = order_.data() + starts_[b];
+                const size_t count = starts_[b + 1] - starts_[b];
+                if (redo && !holds(tris, count, *redo)) continue;
+                const size_t target = fraction > 0 ? size_t(std::ceil(fraction * double(count))) : 1;
+                results_[b] = simplify_block(mesh_, tris, count, abs_error, target, locked, stamp, global, before_[b]);
+            }
+        });
+    }
+
+    std::vector<uint32_t> indices() const {
+        std::vector<uint32_t> out;
+        for (const auto& r : results_) out.insert(out.end(), r.begin(), r.end());
+        return out;
+    }
+
+private:
+    bool holds(const uint32_t* tris, size_t count, const std::vector<uint8_t>& mark) const {
+        for (size_t t = 0; t < count; ++t)
+            for (int k = 0; k < 3; ++k)
+                if (mark[mesh_.indices[3 * size_t(tris[t]) + k]]) return true;
+        return false;
+    }
+    const TriMesh& mesh_;
+    std::vector<uint32_t> order_;
+    std::vector<size_t> starts_;
+    std::vector<std::vector<uint32_t>> results_;
+    std::vector<std::optional<std::pair<long, size_t>>> before_;  // each block's topology, once
+};
+
+}  // namespace
+
+TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, SimplifyStats* stats) {
+    const auto t0 = Clock::now();
+    check_shape(mesh);
+    if (!(opt.block > 0)) throw std::invalid_argument("simplify_parallel: block must be > 0");
+    SimplifyStats st;
+    st.triangles_in = mesh.triangle_count();
+    st.vertices_in = mesh.vertex_count();
+    const size_t nv = mesh.vertex_count();
+    const double diag2 = diagonal2(mesh);
+    // The input's components and Euler characteristic (the result must keep them) without
+    // the full check: an input that is not a closed manifold never passes the results' check,
+    // so it comes back unchanged.
+    Topology in;
+    in.ok = true;
+    {
+        const auto [euler, comps] = piece_topology(mesh.indices);
+        in.euler = euler;
+        in.components = comps;
+    }
+    TriMesh cur = mesh;
+    for (int pass = 0; pass < opt.passes; ++pass) {
+        const size_t nt = cur.triangle_count();
+        const double fraction =
+            opt.target_triangles > 0 ? std::min(1.0, double(opt.target_triangles) / double(std::max<size_t>(nt, 1))) : 0.0;
+        if (opt.target_triangles > 0 && nt <= opt.target_triangles) break;
+        const double shift = (pass % 2) * 0.5 * opt.block;
+        std::vector<uint8_t> locked(cur.vertex_count(), 0), fresh_mark;
+        std::vector<uint32_t> idx;
+        ParallelPass blocks(cur, opt.block, shift);
+        bool ok = false;
+        for (int round = 0; round < 6; ++round) {
+            blocks.run(opt.error, fraction, locked, round == 0 ? nullptr : &fresh_mark);
+            idx = blocks.indices();
+            ++st.attempts;
+            const Topology t = check_topology(cur.positions.data(), cur.vertex_count(), diag2, idx, true);
+            if (t.ok && t.components == in.components && t.euler == in.euler) {
+                ok = true;
+                break;
+            }
+            fresh_mark.assign(cur.vertex_count(), 0);
+            size_t fresh = 0;
+            for (uint32_t v : t.bad)
+                if (!locked[v]) locked[v] = 1, fresh_mark[v] = 1, ++fresh;
+            st.locked += fresh;
+            if (fresh == 0) break;
+        }
+        if (!ok) break;  // this pass could not keep the topology: keep the previous one's mesh
+        cur = compact(cur, idx);
+    }
+    st.fell_back = cur.triangle_count() == mesh.triangle_count();
+    st.triangles_out = cur.triangle_count();
+    st.vertices_out = cur.vertex_count();
+    st.ms = ms_since(t0);
+    if (stats) *stats = st;
+    return cur;
 }
 
 }  // namespace cambium::mesh

@@ -92,6 +92,24 @@ TriMesh simplify(const TriMesh& mesh, const SimplifyOptions& opt, SimplifyStats*
 std::vector<TriMesh> lod_chain(const TriMesh& base, const std::vector<LodLevel>& levels,
                                std::vector<SimplifyStats>* stats = nullptr);
 
+// Parallel simplification for large meshes: the triangles are split into cubic blocks of
+// edge `block` (by centroid) and each block is simplified on its own by meshopt_simplify,
+// in parallel, with its rim locked (so blocks stitch back exactly); a second pass with the
+// blocks shifted by half an edge simplifies the first pass's rims, and so on for `passes`.
+// After each pass the whole result is checked as simplify() checks one (closed, manifold,
+// the input's components and Euler characteristic); the vertices of any defect are locked
+// (kept in place) and the pass is redone, at most 6 times, after which the pass is dropped
+// and the previous pass's mesh returned. error: meshoptimizer's error limit in world units
+// per block (0: none); target_triangles: each block is asked for its share of it (0: as
+// far as the error allows). The result is not measured (the caller measures).
+struct ParallelOptions {
+    double block = 0;
+    double error = 0;
+    size_t target_triangles = 0;
+    int passes = 2;
+};
+TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, SimplifyStats* stats = nullptr);
+
 // True when the mesh is closed, 2-manifold (edges and vertex fans), consistently oriented
 // and has no repeated-index or zero-area triangles and no two triangles on the same three
 // vertices; components and euler (V - E + F over referenced vertices) are filled either way

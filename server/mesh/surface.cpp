@@ -2,9 +2,11 @@
 #include "mesh/surface.hpp"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <unordered_map>
 
 #include <tbb/enumerable_thread_specific.h>
@@ -88,13 +90,14 @@ private:
 
 // Newton's method on the reference from every start point (xyz triples).
 struct NewtonPaths {
+    std::vector<float> pos;    // where each point ended (its start where the path failed)
     std::vector<double> dist;  // |end - start| + the remaining |f| / |grad f|; +inf where it failed
 };
 
 NewtonPaths newton(const SampledField& sf, const std::vector<float>& start, int steps) {
     const size_t n = start.size() / 3;
     const double h = sf.voxel(), max_step = 0.5 * h, converged = 1e-4 * h;
-    NewtonPaths r{std::vector<double>(n, std::numeric_limits<double>::infinity())};
+    NewtonPaths r{start, std::vector<double>(n, std::numeric_limits<double>::infinity())};
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1024), [&](const tbb::blocked_range<size_t>& br) {
         for (size_t i = br.begin(); i != br.end(); ++i) {
             double p[3] = {start[3 * i], start[3 * i + 1], start[3 * i + 2]}, f = 0, g[3];
@@ -107,6 +110,7 @@ NewtonPaths newton(const SampledField& sf, const std::vector<float>& start, int 
                     double d2 = 0;
                     for (int k = 0; k < 3; ++k) d2 += (p[k] - start[3 * i + k]) * (p[k] - start[3 * i + k]);
                     r.dist[i] = std::sqrt(d2) + rest;
+                    for (int k = 0; k < 3; ++k) r.pos[3 * i + k] = float(p[k]);
                     break;
                 }
                 const double s = -f / g2 * std::min(1.0, max_step / rest);
@@ -124,89 +128,72 @@ BudgetTooSmall::BudgetTooSmall(size_t req, size_t small)
                          std::to_string(small)),
       requested(req), smallest(small) {}
 
-std::vector<float> zero_set_samples(const compute::SparseField& f, int stride) {
-    constexpr int B = CM_BRICK;
-    const size_t nb = f.eval_origins.size();
-    const double h = f.voxel;
-    auto row_of = [&](int32_t bx, int32_t by, int32_t bz) -> int64_t {
-        const uint64_t key = compute::brick_key(bx, by, bz);
-        auto it = std::lower_bound(f.eval_keys.begin(), f.eval_keys.end(), key);
-        return (it != f.eval_keys.end() && *it == key) ? int64_t(it - f.eval_keys.begin()) : -1;
-    };
-    auto on_line = [stride](int64_t g) { return ((g % stride) + stride) % stride == 0; };
-    tbb::enumerable_thread_specific<std::vector<float>> acc;
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 64), [&](const tbb::blocked_range<size_t>& r) {
-        std::vector<float>& out = acc.local();
-        for (size_t b = r.begin(); b != r.end(); ++b) {
-            const compute::Coord& o = f.eval_origins[b];
-            const float* v = f.values.data() + b * B * B * B;
-            int64_t nbr[3];
-            for (int a = 0; a < 3; ++a) {
-                int32_t bi[3] = {o[0] / B, o[1] / B, o[2] / B};
-                ++bi[a];
-                nbr[a] = row_of(bi[0], bi[1], bi[2]);
-            }
-            auto value = [&](const float* brick, int x, int y, int z) {
-                return contoured_value(f, brick[(x * B + y) * B + z]);
-            };
-            // Along axis a: the lines whose other two coordinates are multiples of stride.
-            for (int a = 0; a < 3; ++a) {
-                const int b1 = (a + 1) % 3, b2 = (a + 2) % 3;
-                const float* next = nbr[a] >= 0 ? f.values.data() + size_t(nbr[a]) * B * B * B : nullptr;
-                for (int p = 0; p < B; ++p) {
-                    if (!on_line(o[b1] + p)) continue;
-                    for (int q = 0; q < B; ++q) {
-                        if (!on_line(o[b2] + q)) continue;
-                        int l[3];
-                        l[b1] = p;
-                        l[b2] = q;
-                        l[a] = 0;
-                        float v0 = value(v, l[0], l[1], l[2]);
-                        for (int t = 0; t < B; ++t) {
-                            float v1;
-                            if (t + 1 < B) {
-                                ++l[a];
-                                v1 = value(v, l[0], l[1], l[2]);
-                            } else {
-                                if (!next) break;  // no sign change crosses into an unevaluated brick
-                                l[a] = 0;
-                                v1 = value(next, l[0], l[1], l[2]);
-                            }
-                            if ((v0 < 0) != (v1 < 0)) {
-                                const double s = double(v0) / (double(v0) - double(v1));
-                                for (int k = 0; k < 3; ++k) {
-                                    const double g = double(o[k]) + (k == a ? double(t) + s : double(k == b1 ? p : q));
-                                    out.push_back(float(g * h));
-                                }
-                            }
-                            v0 = v1;
-                        }
-                    }
-                }
-            }
-        }
-    });
-    std::vector<float> all;
-    for (const auto& part : acc) all.insert(all.end(), part.begin(), part.end());
-    return all;
-}
-
-SurfaceError surface_error(const compute::SparseField& fine, const TriMesh& mesh, double cap) {
+SurfaceError surface_error(const TriMesh& mesh, const TriMesh& reference, const TriangleIndex& reference_index,
+                           double cap) {
     const auto t0 = Clock::now();
     SurfaceError e;
-    const SampledField sf(fine);
     const std::vector<float> samples = mesh_samples(mesh);
     e.mesh_samples = samples.size() / 3;
-    const NewtonPaths np = newton(sf, samples, kNewtonSteps);
-    for (double d : np.dist) {
-        if (!std::isfinite(d)) ++e.unresolved;
-        e.to_surface = std::max(e.to_surface, std::min(cap, std::isfinite(d) ? d : cap));
-    }
-    const std::vector<float> z = zero_set_samples(fine, 2);
-    e.surface_samples = z.size() / 3;
-    e.from_surface = mesh.triangle_count() ? TriangleIndex(mesh, cap).max_distance(z) : cap;
+    e.to_surface = reference_index.max_distance(samples);
+    e.surface_samples = reference.vertex_count();
+    e.from_surface = mesh.triangle_count() ? TriangleIndex(mesh, cap).max_distance(reference.positions) : cap;
     e.ms = ms_since(t0);
     return e;
+}
+
+namespace {
+std::array<double, 3> tri_normal(const float* P, const uint32_t* t) {
+    double e1[3], e2[3];
+    for (int k = 0; k < 3; ++k) {
+        e1[k] = double(P[3 * size_t(t[1]) + k]) - P[3 * size_t(t[0]) + k];
+        e2[k] = double(P[3 * size_t(t[2]) + k]) - P[3 * size_t(t[0]) + k];
+    }
+    return {e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]};
+}
+}  // namespace
+
+size_t project_to_surface(const compute::SparseField& fine, TriMesh& m) {
+    const NewtonPaths np = newton(SampledField(fine), m.positions, kNewtonSteps);
+    const size_t nv = m.vertex_count(), nt = m.triangle_count();
+    // How far along its Newton path each vertex goes: all the way, or (where that folds or
+    // flattens a triangle) half as far, again, down to staying put.
+    std::vector<float> along(nv, 1.0f);
+    for (size_t v = 0; v < nv; ++v)
+        if (!std::isfinite(np.dist[v])) along[v] = 0.0f;
+    std::vector<float> moved(m.positions.size());
+    const float* old = m.positions.data();
+    for (int round = 0; round < 24; ++round) {
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, nv, 8192), [&](const tbb::blocked_range<size_t>& r) {
+            for (size_t v = r.begin(); v != r.end(); ++v)
+                for (int k = 0; k < 3; ++k)
+                    moved[3 * v + k] = old[3 * v + k] + along[v] * (np.pos[3 * v + k] - old[3 * v + k]);
+        });
+        tbb::enumerable_thread_specific<std::vector<uint32_t>> bad_acc;
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, nt, 8192), [&](const tbb::blocked_range<size_t>& r) {
+            auto& bad = bad_acc.local();
+            for (size_t t = r.begin(); t != r.end(); ++t) {
+                const uint32_t* tri = m.indices.data() + 3 * t;
+                if (along[tri[0]] == 0 && along[tri[1]] == 0 && along[tri[2]] == 0) continue;
+                const auto a = tri_normal(old, tri), b = tri_normal(moved.data(), tri);
+                const double la = std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+                const double lb = std::sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]);
+                const double dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+                if (!(dot > 0.0) || !(lb > 1e-3 * la)) bad.insert(bad.end(), tri, tri + 3);
+            }
+        });
+        std::vector<uint8_t> hit(nv, 0);
+        size_t any = 0;
+        for (const auto& bad : bad_acc)
+            for (uint32_t v : bad)
+                if (along[v] > 0 && !hit[v]) hit[v] = 1, ++any;
+        if (any == 0) break;
+        for (size_t v = 0; v < nv; ++v)
+            if (hit[v]) along[v] = along[v] > 0.2f && round < 16 ? 0.5f * along[v] : 0.0f;
+    }
+    size_t n_moved = 0;
+    for (size_t v = 0; v < nv; ++v) n_moved += along[v] > 0;
+    m.positions.swap(moved);
+    return n_moved;
 }
 
 namespace {
@@ -229,12 +216,16 @@ struct Builder {
         return m;
     }
 
+    TriMesh reference;                            // the projected uniform contour
+    std::unique_ptr<TriangleIndex> reference_index;
+
     SurfaceError measure(const TriMesh& m) {
         throw_if_cancelled(opt.cancelled);
         // The deviation is exact below the cap: twice the bound (at least a voxel), or for
         // budgets 64 voxels.
         const double cap = opt.max_triangles > 0 ? 64 * fine.voxel : std::max(2 * opt.max_error, fine.voxel);
-        SurfaceError e = surface_error(fine, m, cap);
+        if (!reference_index) reference_index = std::make_unique<TriangleIndex>(reference, cap);
+        SurfaceError e = surface_error(m, reference, *reference_index, cap);
         st.measure_ms += e.ms;
         ++st.measurements;
         return e;
@@ -268,41 +259,66 @@ struct Builder {
         st.from_surface = e.from_surface;
     }
 
+    TriMesh projected_uniform();
+    TriMesh parallel(const TriMesh& m, double error, size_t target, int passes);
     TriMesh to_error();
     TriMesh to_budget();
 };
 
+TriMesh Builder::projected_uniform() {
+    TriMesh m = uniform();
+    const auto t0 = Clock::now();
+    if (m.vertex_count() > 0) project_to_surface(fine, m);
+    reference = m;
+    st.project_ms += ms_since(t0);
+    throw_if_cancelled(opt.cancelled);
+    return m;
+}
+
+TriMesh Builder::parallel(const TriMesh& m, double error, size_t target, int passes) {
+    throw_if_cancelled(opt.cancelled);
+    ParallelOptions po;
+    po.block = kBlockVoxels * fine.voxel;
+    po.error = error;
+    po.target_triangles = target;
+    po.passes = passes;
+    SimplifyStats ss;
+    TriMesh out = simplify_parallel(m, po, &ss);
+    st.simplify_ms += ss.ms;
+    ++st.simplifications;
+    return out;
+}
+
 TriMesh Builder::to_error() {
     const double E = opt.max_error;
-    const TriMesh base = uniform();
-    const SurfaceError base_err = measure(base);
-    TriMesh best = base;
-    SurfaceError best_err = base_err;
-    double limit = E;  // meshoptimizer's error is a distance to planes: start at the bound itself
-    for (int i = 0; i < kSimplifyTries && base_err.deviation() < E; ++i) {
-        SimplifyStats ss;
-        TriMesh m = simplified(base, limit, 0, &ss);
-        if (m.triangle_count() >= base.triangle_count()) break;
+    const TriMesh base = projected_uniform();
+    st.contour_triangles = base.triangle_count();
+    // meshoptimizer's error is a distance to the collapsed triangles' planes, which the
+    // measured deviation exceeds (by ~1.2-1.5x on trees): start below the bound.
+    double limit = 0.35 * E;
+    for (int i = 0; i < kSimplifyTries; ++i) {
+        TriMesh m = parallel(base, limit, 0, 2);
         const SurfaceError e = measure(m);
         if (e.deviation() <= E) {
-            best = std::move(m);
-            best_err = e;
             st.simplify_error = limit;
-            break;
+            record(e);
+            finish(m);
+            return m;
         }
-        // The part of the deviation the simplifier added, scaled back into what is left.
-        limit *= 0.8 * (E - base_err.deviation()) / std::max(e.deviation() - base_err.deviation(), 1e-30);
-        limit = std::min(limit, 0.8 * E);
+        limit *= 0.7 * E / e.deviation();
     }
-    record(best_err);
-    finish(best);
-    return best;
+    TriMesh m = base;  // no simplification met the bound: the projected contour, measured
+    record(measure(m));
+    finish(m);
+    return m;
 }
 
 TriMesh Builder::to_budget() {
     const size_t N = opt.max_triangles;
-    TriMesh m = uniform();
-    if (m.triangle_count() > N) {
+    TriMesh m = projected_uniform();
+    st.contour_triangles = m.triangle_count();
+    if (m.triangle_count() > N) m = parallel(m, 0, N, 3);
+    if (m.triangle_count() > N) {  // the blocks' rims held it above N: finish on the whole mesh
         SimplifyStats ss;
         m = simplified(m, 0, N, &ss);
         if (m.triangle_count() > N) throw BudgetTooSmall(N, m.triangle_count());

@@ -1,36 +1,30 @@
 // Surfaces with a stated error: the field's zero set meshed to a measured distance, or to a
 // triangle budget.
 //
-// The reference is the zero set of the field sampled at the request's voxel size (the
-// `fine` field; the uniform mesh at that voxel is its contour). surface_error() measures a
-// mesh against it both ways, on samples:
-//   to_surface   - from each vertex and triangle centroid of the mesh: the length of the
-//                  Newton path (p <- p - f grad f / |grad f|^2, steps clamped to half a
-//                  fine voxel, kNewtonSteps steps, on the trilinear interpolant of the fine
-//                  samples) that takes it onto the zero set: the straight distance to where
-//                  it ends plus the remaining |f| / |grad f|, an upper bound of the
-//                  distance to the reference (first order in the remainder, which is
-//                  below 1e-4 voxel once converged); a sample where the path fails (a
-//                  vanishing gradient) counts as `cap`.
-//   from_surface - from each zero crossing of the fine samples on the grid lines whose two
-//                  other coordinates are even (lines 2 voxels apart, in all three
-//                  directions; the crossing linearly interpolated, as the contour places
-//                  it): the exact distance to the mesh's nearest triangle (TriangleIndex).
-// Both are capped at `cap`; the deviation is the larger.
+// The reference is the field sampled at the request's voxel size (the `fine` field): its
+// uniform contour, with every vertex moved onto the zero set of the trilinear interpolant of
+// the samples (project_to_surface). surface_error() measures a mesh against it both ways,
+// on samples, as a symmetric Hausdorff distance: the exact distance from every vertex and
+// triangle centroid of the mesh to the reference's nearest triangle, and from every vertex
+// of the reference to the mesh's nearest triangle (TriangleIndex), capped at `cap`; the
+// deviation is the larger. (Measured against the interpolant's zero set itself, by Newton's
+// method, the contour is up to 0.57 voxel off on gen_tree trees: cells where the contour
+// bridges a gap thinner than a voxel. The uniform mesh is the reference the answer is held to.)
 //
-// make_surface() (SurfaceOptions) simplifies the uniform contour at the fine voxel with
-// meshoptimizer through simplify() (whose topology check keeps the contour's components
-// and Euler characteristic: no twig is pinched off or dropped):
-//   max_error > 0 - measures the contour, then simplifies it with meshoptimizer's error
-//     limit set to max_error and measures the result, scaling the limit down by the part of
-//     the deviation the simplifier added until the measured deviation is <= max_error (after
-//     kSimplifyTries, the contour itself is the answer). When even the contour's deviation
-//     exceeds max_error, the contour is the answer and SurfaceStats::error_met is false.
-//   max_triangles = N > 0 - simplifies the contour to at most N triangles (a contour with
-//     fewer is returned as it is: the finest this voxel gives) and measures the result;
-//     when the topology check stops the simplifier above N, throws BudgetTooSmall with the
-//     smallest count it made.
-//   both 0 - the uniform contour (extract()).
+// make_surface() (SurfaceOptions) contours the fine field uniformly, moves the vertices onto
+// the zero set (project_to_surface), then simplifies with meshoptimizer in parallel blocks
+// (simplify_parallel: rims locked, two shifted passes, the topology of every block and of
+// the whole kept, so no twig is pinched off or dropped):
+//   max_error > 0 - with meshoptimizer's error limit at 0.7 max_error, measures the result
+//     and scales the limit by 0.7 max_error / deviation until the measured deviation is <=
+//     max_error; after kSimplifyTries, the projected contour itself is the answer, and when
+//     even its deviation exceeds max_error, SurfaceStats::error_met is false.
+//   max_triangles = N > 0 - parallel passes with each block asked for its share of N, then
+//     (when the blocks' rims held it above N) simplify() on the whole mesh; the result is
+//     measured. A contour with fewer than N triangles is returned as it is (the finest this
+//     voxel gives); when the topology check stops the simplifier above N, throws
+//     BudgetTooSmall with the smallest count it made.
+//   both 0 - the uniform contour (extract()), not projected.
 // Coarser contours (re-evaluating the field at 2-4 voxels) were tried and are not used: at
 // thin twigs their vertices lie more than a voxel off the zero set, and twigs split from
 // the tree (docs/performance.md).
@@ -44,6 +38,7 @@
 #include "compute/sparse_field.hpp"
 #include "core/cancel.hpp"
 #include "core/trimesh.hpp"
+#include "mesh/distance.hpp"
 
 namespace cambium::mesh {
 
@@ -51,19 +46,18 @@ namespace cambium::mesh {
 inline constexpr int kSurfaceVersion = 1;
 inline constexpr int kNewtonSteps = 6;
 inline constexpr int kSimplifyTries = 4;
+inline constexpr int kBlockVoxels = 64;  // edge of simplify_parallel's blocks, in fine voxels
 
 struct SurfaceError {
     double to_surface = 0, from_surface = 0;
     size_t mesh_samples = 0, surface_samples = 0;
-    size_t unresolved = 0;  // mesh samples counted as cap (no brick near, flat field)
     double ms = 0;
     double deviation() const { return to_surface > from_surface ? to_surface : from_surface; }
 };
 
-SurfaceError surface_error(const compute::SparseField& fine, const TriMesh& mesh, double cap);
-
-// Zero crossings of the fine field on the grid lines `stride` voxels apart (see above).
-std::vector<float> zero_set_samples(const compute::SparseField& field, int stride);
+// reference_index: a TriangleIndex of `reference` built with the same cap.
+SurfaceError surface_error(const TriMesh& mesh, const TriMesh& reference, const TriangleIndex& reference_index,
+                           double cap);
 
 struct SurfaceOptions {
     double max_error = 0;      // world units; 0 with max_triangles 0: the uniform mesh
@@ -81,7 +75,7 @@ struct SurfaceStats {
     double simplify_error = 0;     // meshoptimizer's error limit of the result (world units), 0: none
     size_t contour_triangles = 0;  // triangles of the contour the result was simplified from
     int contours = 0, measurements = 0, simplifications = 0;
-    double contour_ms = 0, simplify_ms = 0, measure_ms = 0, normals_ms = 0;
+    double contour_ms = 0, project_ms = 0, simplify_ms = 0, measure_ms = 0, normals_ms = 0;
 };
 
 // No mesh of at most `requested` triangles could be made; `smallest` is the fewest made.
@@ -92,5 +86,10 @@ struct BudgetTooSmall : std::runtime_error {
 
 TriMesh make_surface(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& fine,
                      const SurfaceOptions& opt, SurfaceStats* stats = nullptr);
+
+// Moves the vertices onto the reference (Newton on the trilinear interpolant of `fine`'s
+// samples, kNewtonSteps steps of at most half a voxel), leaving in place the corners of any
+// triangle the move would turn by more than ~70 degrees or flatten. Returns the vertices moved.
+size_t project_to_surface(const compute::SparseField& fine, TriMesh& mesh);
 
 }  // namespace cambium::mesh

@@ -115,18 +115,36 @@ void expect_valid(const TriMesh& m, const TriMesh& uniform) {
 
 }  // namespace
 
-TEST(SurfaceError, UniformMeshIsCloseAndAShiftedOneIsNot) {
+// The reference: the uniform contour with its vertices on the zero set.
+TriMesh reference_of(const Tree& t) {
+    TriMesh r = t.uniform;
+    const size_t moved = mesh::project_to_surface(t.fine, r);
+    EXPECT_GT(moved, r.vertex_count() / 2);
+    return r;
+}
+
+double deviation_from_reference(const Tree& t, const TriMesh& ref, const TriMesh& m) {
+    const double cap = 64 * t.fine.voxel;
+    const mesh::TriangleIndex index(ref, cap);
+    return mesh::surface_error(m, ref, index, cap).deviation();
+}
+
+TEST(SurfaceError, ProjectionMovesLittleAndAShiftedMeshIsFar) {
     const Tree t = tree(11, 12, 0.02);
     const double h = t.fine.voxel;
-    const mesh::SurfaceError e = mesh::surface_error(t.fine, t.uniform, 64 * h);
-    std::printf("uniform mesh: to %.4g from %.4g (voxel %.3g), %zu + %zu samples\n", e.to_surface, e.from_surface, h,
-                e.mesh_samples, e.surface_samples);
-    EXPECT_GT(e.surface_samples, 100u);
-    EXPECT_EQ(e.unresolved, 0u);
-    EXPECT_LT(e.deviation(), h);  // the contour of the reference itself
+    const TriMesh ref = reference_of(t);
+    expect_valid(ref, t.uniform);
+    const double cap = 64 * h;
+    const mesh::TriangleIndex index(ref, cap);
+    const mesh::SurfaceError e = mesh::surface_error(t.uniform, ref, index, cap);
+    std::printf("uniform against its projection: to %.4g from %.4g (voxel %.3g), %zu + %zu samples\n", e.to_surface,
+                e.from_surface, h, e.mesh_samples, e.surface_samples);
+    EXPECT_EQ(e.surface_samples, ref.vertex_count());
+    EXPECT_LT(e.deviation(), h);
+    EXPECT_LT(mesh::surface_error(ref, ref, index, cap).deviation(), 1e-6);  // float centroids
     TriMesh shifted = t.uniform;
     for (size_t v = 0; v < shifted.vertex_count(); ++v) shifted.positions[3 * v] += float(3 * h);
-    const mesh::SurfaceError s = mesh::surface_error(t.fine, shifted, 64 * h);
+    const mesh::SurfaceError s = mesh::surface_error(shifted, ref, index, cap);
     std::printf("shifted by 3 voxels: to %.4g from %.4g\n", s.to_surface, s.from_surface);
     EXPECT_GT(s.to_surface, 2 * h);
     EXPECT_GT(s.from_surface, 2 * h);
@@ -137,7 +155,7 @@ TEST(Surface, BudgetsLandWithinRangeAndTheirDeviationHoldsAgainstTheUniformMesh)
     SCOPED_TRACE("seed " + std::to_string(seed));
     std::printf("seed %llu\n", (unsigned long long)seed);
     const Tree t = tree(seed, 20, 0.02);
-    const double h = t.fine.voxel;
+    const TriMesh ref = reference_of(t);
     EXPECT_TRUE(test::is_valid_solid_any_genus(test::check_mesh(t.uniform)));
     std::mt19937_64 rng(seed);
     for (const double frac : {0.5, 0.2, 0.1}) {
@@ -154,7 +172,7 @@ TEST(Surface, BudgetsLandWithinRangeAndTheirDeviationHoldsAgainstTheUniformMesh)
         ASSERT_GE(st.deviation, 0);
         // Independently: the brute-force Hausdorff distance to the uniform mesh, both ways, is
         // within the reported deviation plus the uniform mesh's own distance to the reference.
-        const double own = mesh::surface_error(t.fine, t.uniform, 64 * h).deviation();
+        const double own = deviation_from_reference(t, ref, t.uniform);
         const double brute = std::max(brute_one_way(m, t.uniform, 400, rng), brute_one_way(t.uniform, m, 400, rng));
         std::printf("  brute-force Hausdorff to the uniform mesh %.4g (uniform's own deviation %.4g)\n", brute, own);
         EXPECT_LE(brute, st.deviation + own + 1e-6);
@@ -174,26 +192,42 @@ TEST(Surface, MaxErrorIsMetAndMeasuredOrSaidNotMet) {
     EXPECT_TRUE(st.error_met);
     EXPECT_LE(st.deviation, o.max_error);
     EXPECT_LT(m.triangle_count(), t.uniform.triangle_count());
-    EXPECT_LE(mesh::surface_error(t.fine, m, 64 * h).deviation(), o.max_error);  // measured again, same result
-    // A bound below what even the uniform contour reaches: the closest mesh, said so.
+    EXPECT_LE(deviation_from_reference(t, reference_of(t), m), o.max_error);  // measured again, same result
+    // A bound no simplification meets: the reference itself (the projected contour).
     o.max_error = 1e-6;
     const TriMesh u = mesh::make_surface(*runtime(), t.prog, t.fine, o, &st);
     expect_valid(u, t.uniform);
-    EXPECT_FALSE(st.error_met);
+    EXPECT_TRUE(st.error_met);
     EXPECT_EQ(u.triangle_count(), t.uniform.triangle_count());
-    EXPECT_GT(st.deviation, o.max_error);
+    EXPECT_LE(st.deviation, o.max_error);
 }
 
 TEST(Surface, ImpossibleBudgetThrowsWithTheSmallestMade) {
-    const Tree t = tree(5, 20, 0.02);
+    // A branch that bends back into the trunk makes a handle (genus 1): the smallest torus
+    // has 14 triangles, so a budget of 4 cannot keep the topology.
+    const nlohmann::json doc = {
+        {"skeleton",
+         {{"internodes",
+           {{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, 2}}, {"base_radius", 0.15}, {"tip_radius", 0.1}},
+            {{"id", 1}, {"parent", 0}, {"start", {0, 0, 2}}, {"end", {0.6, 0, 2}}, {"base_radius", 0.08}, {"tip_radius", 0.08}},
+            {{"id", 2}, {"parent", 1}, {"start", {0.6, 0, 2}}, {"end", {0.6, 0, 1}}, {"base_radius", 0.08}, {"tip_radius", 0.08}},
+            {{"id", 3}, {"parent", 2}, {"start", {0.6, 0, 1}}, {"end", {0.05, 0, 1}}, {"base_radius", 0.08}, {"tip_radius", 0.08}}}}}},
+        {"mesh", {{"voxel_size", 0.02}}}};
+    const auto s = spec::parse(doc);
+    const auto prog = model::build(Skeleton::from_spec(s), s.model);
+    const auto fine = compute::evaluate(*runtime(), prog, 0.02);
+    const TriMesh uniform = mesh::extract(*runtime(), prog, fine);
+    const auto u = test::check_mesh(uniform);
+    ASSERT_TRUE(test::is_valid_solid_any_genus(u)) << u.summary();
+    ASSERT_EQ(u.euler, 0) << u.summary();  // one handle
     mesh::SurfaceOptions o;
     o.max_triangles = 4;
     try {
-        mesh::make_surface(*runtime(), t.prog, t.fine, o);
+        mesh::make_surface(*runtime(), prog, fine, o);
         FAIL() << "a 4-triangle budget was met";
     } catch (const mesh::BudgetTooSmall& e) {
-        std::printf("smallest: %zu\n", e.smallest);
+        std::printf("smallest: %zu of %zu\n", e.smallest, uniform.triangle_count());
         EXPECT_EQ(e.requested, 4u);
-        EXPECT_GT(e.smallest, 4u);
+        EXPECT_GE(e.smallest, 14u);
     }
 }
