@@ -31,8 +31,14 @@ using nlohmann::json;
 
 namespace {
 
-constexpr char kMagic[] = "CAMBIUM-CACHE-1\n";
+// Written: version 2 (the payload, then the gzip copy the header names, if any). Read: 2,
+// and 1 (before gzip copies: the payload only, i.e. a version 2 file without a "gzip"
+// member, served without a gzip copy; the few version 1 files that name one, written
+// before the version was bumped, are read and verified like version 2 files).
+constexpr char kMagic[] = "CAMBIUM-CACHE-2\n";
+constexpr char kMagicV1[] = "CAMBIUM-CACHE-1\n";
 constexpr size_t kMagicLen = sizeof(kMagic) - 1;
+static_assert(sizeof(kMagicV1) == sizeof(kMagic), "both magics have one length");
 constexpr size_t kMaxHeader = 1u << 20;          // magic + JSON line
 constexpr int64_t kStaleTempSeconds = 10 * 60;    // temp files older than this are debris
 constexpr char kTempSuffix[] = ".tmp";
@@ -324,7 +330,9 @@ std::optional<Entry> Store::read_disk(const std::string& key, uint64_t* file_siz
     const uint64_t total = static_cast<uint64_t>(sb.st_size);
     std::string head(static_cast<size_t>(std::min<uint64_t>(total, kMaxHeader)), '\0');
     if (!pread_all(fd.fd, head.data(), head.size(), 0)) return corrupt();
-    if (head.size() < kMagicLen || head.compare(0, kMagicLen, kMagic) != 0) return corrupt();
+    if (head.size() < kMagicLen) return corrupt();
+    const bool v1 = head.compare(0, kMagicLen, kMagicV1) == 0;
+    if (!v1 && head.compare(0, kMagicLen, kMagic) != 0) return corrupt();
     size_t nl = head.find('\n', kMagicLen);
     if (nl == std::string::npos) return corrupt();
     const size_t header_len = nl + 1;
@@ -341,6 +349,7 @@ std::optional<Entry> Store::read_disk(const std::string& key, uint64_t* file_siz
             !g["sha256"].is_string())
             return corrupt();
         gz_size = g["size"].get<uint64_t>();
+        if (gz_size == 0 || gz_size >= size) return corrupt();  // kept only when smaller
     }
     if (size > total || gz_size > total || total != header_len + size + gz_size) return corrupt();
     auto payload = std::make_shared<std::vector<uint8_t>>(static_cast<size_t>(size));
@@ -443,12 +452,13 @@ bool Store::write_disk(const std::string& key, const Entry& e, uint64_t* file_si
     return true;
 }
 
-void Store::put(const std::string& key, const Entry& in) {
-    put_local(key, in);
-    if (remote_) remote_->put(key, Entry{in.bytes ? in.bytes : std::make_shared<const std::vector<uint8_t>>(), in.meta});
+Entry Store::put(const std::string& key, const Entry& in) {
+    Entry e = put_local(key, in);
+    if (remote_) remote_->put(key, Entry{e.bytes, e.meta, nullptr});
+    return e;
 }
 
-void Store::put_local(const std::string& key, const Entry& in) {
+Entry Store::put_local(const std::string& key, const Entry& in) {
     if (!valid_key(key)) throw std::invalid_argument("cache: invalid key");
     Entry e{in.bytes ? in.bytes : std::make_shared<const std::vector<uint8_t>>(), in.meta, in.gzip};
     add_gzip(e);
@@ -466,14 +476,15 @@ void Store::put_local(const std::string& key, const Entry& in) {
     }
     if (!ok) {
         log_write_error(key, write_errno);
-        return;
+        return e;
     }
     {
         std::lock_guard<std::mutex> lk(mu_);
-        if (file_size > opt_.disk_bytes) return;
+        if (file_size > opt_.disk_bytes) return e;
         disk_index_locked(key, file_size, &victims);
     }
     remove_files(victims);
+    return e;
 }
 
 void Store::erase(const std::string& key) {
@@ -544,9 +555,7 @@ Entry Store::get_or_compute(const std::string& key, const std::function<Entry()>
                 ++st_.computes;
             }
             e = compute();
-            if (!e.bytes) e.bytes = std::make_shared<const std::vector<uint8_t>>();
-            add_gzip(e);  // once, here: put() keeps it
-            put(key, e);
+            e = put(key, e);  // with its gzip copy, made there once
         }
         finish();  // later callers now find it in memory (or retry)
         fl->promise.set_value(e);
@@ -599,9 +608,7 @@ Entry Store::compute_with_lease(const std::string& key, const std::function<Entr
             throw;
         }
         stop();
-        if (!e.bytes) e.bytes = std::make_shared<const std::vector<uint8_t>>();
-        add_gzip(e);
-        put(key, e);  // before the release: a waiter that sees the lease gone finds the blob
+        e = put(key, e);  // before the release: a waiter that sees the lease gone finds the blob
         if (lease.state == RemoteTier::Lease::granted) remote_->release(key, lease.token);
         *hit = false;
         return e;

@@ -1,14 +1,20 @@
 // Cache: results keyed by RequestKey::key (64-char lowercase hex SHA-256).
 //
 // Two tiers: an in-memory LRU bounded in bytes, over a disk content-addressed store
-// bounded in bytes. Disk files live at <dir>/<key[0:2]>/<key>.cbm and hold
-//   "CAMBIUM-CACHE-1\n"
+// bounded in bytes. Disk files live at <dir>/<key[0:2]>/<key>.cbm and hold (version 2)
+//   "CAMBIUM-CACHE-2\n"
 //   one JSON line {"key": ..., "meta": ..., "sha256": <hex of payload>, "size": <payload bytes>
-//                  [, "gzip": {"sha256": <hex>, "size": <bytes>}]}
-//   the payload bytes, then the gzip copy's when the header names one (Entry::gzip).
+//                  [, "gzip": {"sha256": <hex of the gzip copy>, "size": <its bytes>}]}
+//   the payload bytes (the identity representation), then the gzip copy's bytes when the
+//   header names one (Entry::gzip; named only when it is smaller than the payload, so
+//   0 < gzip size < size). The file is exactly magic + header line + size + gzip size bytes.
+// Version 1 ("CAMBIUM-CACHE-1\n", before gzip copies) is the same without "gzip": it is
+// still read (served without a gzip copy); a version 1 reader deletes version 2 files
+// as corrupt (a miss, then a recompute), never serves them.
 // Files are written to a temp file in the same folder, fsync'ed, then renamed (atomic),
 // so readers (this process or another sharing the folder) never see partial files.
-// Every disk read verifies size and SHA-256; a bad file is deleted and counted as corrupt.
+// Every disk read verifies the length and the SHA-256 of the payload and of the gzip copy;
+// a bad file is deleted and counted as corrupt.
 // Disk LRU order is the file mtime (hits touch it), so it survives restarts.
 //
 // Contract: thread-safe. Keys that fail valid_key() are programming errors: get/put/
@@ -54,8 +60,10 @@ std::vector<uint8_t> gunzip(const std::vector<uint8_t>& gz);
 
 struct Options {
     std::string dir;                        // cache folder; created if missing
-    uint64_t memory_bytes = 256ull << 20;   // memory tier bound (payload + meta.dump() sizes)
-    uint64_t disk_bytes = 4ull << 30;       // disk tier bound (file sizes)
+    // Memory tier bound: what entries hold, payload + gzip copy + meta.dump() sizes (a
+    // compressible payload costs more than its size; an incompressible one keeps no copy).
+    uint64_t memory_bytes = 256ull << 20;
+    uint64_t disk_bytes = 4ull << 30;       // disk tier bound (file sizes, gzip part included)
 };
 
 // A tier shared by replicas behind the local ones (cache/redis.hpp: RedisTier). Lookups
@@ -115,9 +123,12 @@ public:
 
     // Stores in memory and on disk, evicting LRU entries beyond the bounds. An entry
     // bigger than a tier's bound is not stored in that tier. e.bytes null = empty payload.
-    void put(const std::string& key, const Entry& e);
+    // Makes the gzip copy (add_gzip) unless e has one, and returns the entry as stored
+    // (with it). The remote tier gets the payload and meta only (replicas make the same
+    // copy: deterministic bytes).
+    Entry put(const std::string& key, const Entry& e);
     // put() without the remote tier (what a remote hit is kept as locally).
-    void put_local(const std::string& key, const Entry& e);
+    Entry put_local(const std::string& key, const Entry& e);
 
     // Drops key from both tiers (and its file); a no-op when absent.
     void erase(const std::string& key);

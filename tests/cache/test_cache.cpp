@@ -29,10 +29,37 @@ namespace {
 
 std::string key_of(const std::string& s) { return cambium::sha256_hex(s.data(), s.size()); }
 
+// Pseudo-random bytes (the same for the same seed): they do not compress, so the store
+// keeps no gzip copy and an entry holds its payload and meta only, which the byte bounds
+// below are sized by. make_compressible is the other case.
 Entry make_entry(size_t n, uint8_t seed, nlohmann::json meta = {{"format", "glb"}}) {
     auto v = std::make_shared<std::vector<uint8_t>>(n);
+    std::mt19937 rng(seed);
+    for (size_t i = 0; i < n; ++i) (*v)[i] = static_cast<uint8_t>(rng() >> 24);
+    return Entry{v, std::move(meta), nullptr};
+}
+
+// A period of 256 bytes: gzip takes it to about a quarter of its size at n = 1000.
+Entry make_compressible(size_t n, uint8_t seed, nlohmann::json meta = {{"format", "glb"}}) {
+    auto v = std::make_shared<std::vector<uint8_t>>(n);
     for (size_t i = 0; i < n; ++i) (*v)[i] = static_cast<uint8_t>(seed + i * 7);
-    return Entry{v, std::move(meta)};
+    return Entry{v, std::move(meta), nullptr};
+}
+
+struct CbmFile {
+    std::string magic;
+    nlohmann::json header;
+    std::string rest;  // everything after the header line
+};
+CbmFile read_cbm(const std::string& path) {
+    CbmFile c;
+    std::ifstream in(path, std::ios::binary);
+    std::string header;
+    std::getline(in, c.magic);
+    std::getline(in, header);
+    c.header = nlohmann::json::parse(header);
+    c.rest.assign((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    return c;
 }
 
 std::string file_of(const std::string& dir, const std::string& key) {
@@ -103,18 +130,17 @@ TEST_F(CacheTest, PutGetRoundTrip) {
     EXPECT_EQ(*got->bytes, *e.bytes);
     EXPECT_EQ(got->meta, e.meta);
     ASSERT_TRUE(fs::exists(file_of(dir_, k)));
-    {  // file format: magic, JSON header line, payload
-        std::ifstream in(file_of(dir_, k), std::ios::binary);
-        std::string magic, header;
-        std::getline(in, magic);
-        std::getline(in, header);
-        EXPECT_EQ(magic, "CAMBIUM-CACHE-1");
-        auto h = nlohmann::json::parse(header);
+    EXPECT_FALSE(got->gzip);  // incompressible: no gzip copy
+    {  // file format: magic, JSON header line, payload (no gzip part: it would not be smaller)
+        const CbmFile c = read_cbm(file_of(dir_, k));
+        EXPECT_EQ(c.magic, "CAMBIUM-CACHE-2");
+        const auto& h = c.header;
+        EXPECT_EQ(h["key"], k);
         EXPECT_EQ(h["size"], 1000);
         EXPECT_EQ(h["sha256"], cambium::sha256_hex(e.bytes->data(), e.bytes->size()));
         EXPECT_EQ(h["meta"], e.meta);
-        std::string rest((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-        EXPECT_EQ(rest.size(), 1000u);
+        EXPECT_FALSE(h.contains("gzip")) << h.dump();
+        EXPECT_EQ(c.rest, std::string(e.bytes->begin(), e.bytes->end()));
     }
     auto st = s.stats();
     EXPECT_EQ(st.memory_hits, 1u);
@@ -122,8 +148,96 @@ TEST_F(CacheTest, PutGetRoundTrip) {
     EXPECT_EQ(st.memory_entries, 1u);
     EXPECT_EQ(st.disk_entries, 1u);
     EXPECT_EQ(st.disk_bytes, fs::file_size(file_of(dir_, k)));
-    EXPECT_GE(st.memory_bytes, 1000u);
+    EXPECT_EQ(st.memory_bytes, 1000u + e.meta.dump().size());
     EXPECT_EQ(st.disk_write_errors, 0u);
+}
+
+// A payload that compresses gets its gzip copy at put: in memory, in the file after the
+// payload (named by the header, both verified), counted in both tiers' bytes; a fresh
+// store reads it back, and a damaged gzip part makes the file corrupt (never served).
+TEST_F(CacheTest, GzipCopyWhenSmallerKeptInTheFileVerifiedAndCounted) {
+    Store s(opts());
+    const std::string k = key_of("gzip copy");
+    const Entry e = make_compressible(1000, 3);
+    const Entry stored = s.put(k, e);
+    ASSERT_TRUE(stored.gzip);
+    EXPECT_LT(stored.gzip->size(), e.bytes->size());
+    EXPECT_EQ(cambium::cache::gunzip(*stored.gzip), *e.bytes);
+    const std::string payload(e.bytes->begin(), e.bytes->end()), gz(stored.gzip->begin(), stored.gzip->end());
+    {
+        const CbmFile c = read_cbm(file_of(dir_, k));
+        EXPECT_EQ(c.magic, "CAMBIUM-CACHE-2");
+        EXPECT_EQ(c.header["size"], 1000);
+        EXPECT_EQ(c.header["sha256"], cambium::sha256_hex(e.bytes->data(), e.bytes->size()));
+        ASSERT_TRUE(c.header.contains("gzip")) << c.header.dump();
+        EXPECT_EQ(c.header["gzip"]["size"], gz.size());
+        EXPECT_EQ(c.header["gzip"]["sha256"], cambium::sha256_hex(gz.data(), gz.size()));
+        EXPECT_EQ(c.rest, payload + gz);  // the identity bytes first, whole, then the copy
+    }
+    auto st = s.stats();
+    EXPECT_EQ(st.memory_bytes, payload.size() + gz.size() + e.meta.dump().size());
+    EXPECT_EQ(st.disk_bytes, fs::file_size(file_of(dir_, k)));
+    {
+        Store fresh(opts());
+        auto got = fresh.get(k);
+        ASSERT_TRUE(got);
+        EXPECT_EQ(fresh.stats().disk_hits, 1u);
+        EXPECT_EQ(*got->bytes, *e.bytes);
+        ASSERT_TRUE(got->gzip);
+        EXPECT_EQ(*got->gzip, *stored.gzip);
+    }
+    {  // the last byte of the file is the gzip copy's
+        std::fstream f(file_of(dir_, k), std::ios::in | std::ios::out | std::ios::binary);
+        f.seekg(-1, std::ios::end);
+        char c;
+        f.get(c);
+        f.seekp(-1, std::ios::end);
+        f.put(static_cast<char>(c ^ 0x01));
+    }
+    Store fresh(opts());
+    EXPECT_FALSE(fresh.get(k));
+    EXPECT_EQ(fresh.stats().corrupt, 1u);
+    EXPECT_FALSE(fs::exists(file_of(dir_, k)));
+    // Not kept where it would not be smaller, for PNGs, or for an empty payload.
+    EXPECT_FALSE(s.put(key_of("random"), make_entry(1000, 1)).gzip);
+    EXPECT_FALSE(s.put(key_of("png"), make_compressible(1000, 1, {{"format", "png"}})).gzip);
+    EXPECT_FALSE(s.put(key_of("empty"), Entry{nullptr, {{"format", "glb"}}, nullptr}).gzip);
+    EXPECT_FALSE(read_cbm(file_of(dir_, key_of("png"))).header.contains("gzip"));
+    // get_or_compute's result carries the copy too.
+    Entry c = s.get_or_compute(key_of("computed"), [] { return make_compressible(1000, 5); });
+    ASSERT_TRUE(c.gzip);
+    EXPECT_EQ(cambium::cache::gunzip(*c.gzip), *make_compressible(1000, 5).bytes);
+}
+
+// Version 1 files (before gzip copies: magic "CAMBIUM-CACHE-1", payload only) are read
+// and served, without a gzip copy; a gzip part that is not smaller than the payload is
+// refused as corrupt (the writer never makes one).
+TEST_F(CacheTest, VersionOneFilesAreReadAndBadGzipHeadersAreCorrupt) {
+    const std::string k1 = key_of("v1"), big = key_of("big gzip");
+    const Entry e = make_compressible(1000, 2);
+    const std::string payload(e.bytes->begin(), e.bytes->end());
+    fs::create_directories(dir_ + "/" + k1.substr(0, 2));
+    fs::create_directories(dir_ + "/" + big.substr(0, 2));
+    {
+        nlohmann::json h = {{"key", k1}, {"meta", e.meta}, {"sha256", cambium::sha256_hex(payload.data(), payload.size())},
+                            {"size", payload.size()}};
+        std::ofstream(file_of(dir_, k1), std::ios::binary) << "CAMBIUM-CACHE-1\n" << h.dump() << "\n" << payload;
+    }
+    {
+        const std::string gz = payload;  // "gzip" as big as the payload
+        nlohmann::json h = {{"key", big}, {"meta", e.meta}, {"sha256", cambium::sha256_hex(payload.data(), payload.size())},
+                            {"size", payload.size()},
+                            {"gzip", {{"sha256", cambium::sha256_hex(gz.data(), gz.size())}, {"size", gz.size()}}}};
+        std::ofstream(file_of(dir_, big), std::ios::binary) << "CAMBIUM-CACHE-2\n" << h.dump() << "\n" << payload << gz;
+    }
+    Store s(opts());
+    auto got = s.get(k1);
+    ASSERT_TRUE(got);
+    EXPECT_EQ(*got->bytes, *e.bytes);
+    EXPECT_FALSE(got->gzip);
+    EXPECT_FALSE(s.get(big));
+    EXPECT_EQ(s.stats().corrupt, 1u);
+    EXPECT_FALSE(fs::exists(file_of(dir_, big)));
 }
 
 TEST_F(CacheTest, MemoryLruEvictsUnderByteBound) {
@@ -235,7 +349,7 @@ TEST_F(CacheTest, CorruptFilesAreDetectedCountedRemoved) {
         Store s(opts());
         for (const auto& k : {flip, trunc, junk, hdr}) s.put(k, make_entry(2000, 5));
     }
-    {  // flip one payload byte (the last byte of the file is payload)
+    {  // flip one payload byte (the last byte of the file is payload: no gzip copy)
         std::fstream f(file_of(dir_, flip), std::ios::in | std::ios::out | std::ios::binary);
         f.seekg(-1, std::ios::end);
         char c;
