@@ -21,6 +21,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdlib>
@@ -33,6 +34,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "cache/store.hpp"  // gunzip
 #include "daemon.hpp"
 #include "skeleton/skeleton.hpp"  // sha256_hex
 
@@ -101,17 +103,22 @@ double restarts(const Daemon& d, const char* reason) {
     return metric_of(d, std::string("cambium_process_restarts_total{reason=\"") + reason + "\"}");
 }
 
-// A cache file: <dir>/<2 hex>/<key>.cbm = magic line, JSON header line, payload.
+// A cache file (server/cache/store.hpp, version 2): <dir>/<2 hex>/<key>.cbm = magic line,
+// JSON header line, the payload ("size" bytes), then the gzip copy when the header names
+// one ("gzip": {"size", "sha256"}). `whole`: the file is exactly that long.
 struct CacheFile {
     std::string key, header_sha, payload;
     uint64_t header_size = 0;
-    bool parsed = false;
+    bool has_gzip = false;
+    std::string gzip_sha, gzip;
+    uint64_t gzip_size = 0;
+    bool parsed = false, whole = false;
 };
 
 CacheFile parse_cbm(const std::string& path) {
     CacheFile c;
     const std::string all = read_text(path);
-    const std::string magic = "CAMBIUM-CACHE-1\n";
+    const std::string magic = "CAMBIUM-CACHE-2\n";
     if (all.compare(0, magic.size(), magic) != 0) return c;
     const size_t nl = all.find('\n', magic.size());
     if (nl == std::string::npos) return c;
@@ -120,9 +127,23 @@ CacheFile parse_cbm(const std::string& path) {
     c.key = h.value("key", "");
     c.header_sha = h.value("sha256", "");
     c.header_size = h.value("size", uint64_t(0));
-    c.payload = all.substr(nl + 1);
+    if (h.contains("gzip") && h["gzip"].is_object()) {
+        c.has_gzip = true;
+        c.gzip_sha = h["gzip"].value("sha256", "");
+        c.gzip_size = h["gzip"].value("size", uint64_t(0));
+    }
+    const std::string rest = all.substr(nl + 1);
+    c.whole = rest.size() == c.header_size + c.gzip_size;
+    c.payload = rest.substr(0, std::min<uint64_t>(rest.size(), c.header_size));
+    if (rest.size() > c.header_size) c.gzip = rest.substr(c.header_size);
     c.parsed = true;
     return c;
+}
+
+// The identity bytes of an asset, as sent (cpp-httplib's client would otherwise ask for
+// gzip and inflate it).
+httplib::Result get_identity(const Daemon& d, const std::string& key) {
+    return d.client()->Get(("/v1/assets/" + key + ".glb").c_str(), {{"Accept-Encoding", "identity"}});
 }
 
 struct Scan {
@@ -141,12 +162,15 @@ Scan scan(const std::string& dir) {
 }
 
 httplib::Result post_glb(const Daemon& d, const json& spec) {
-    return d.client()->Post("/v1/meshes", {{"Accept", "model/gltf-binary"}}, spec.dump(), "application/json");
+    return d.client()->Post("/v1/meshes", {{"Accept", "model/gltf-binary"}, {"Accept-Encoding", "identity"}},
+                            spec.dump(), "application/json");
 }
 
-// Every cache file on disk is whole (its payload matches its header's size and SHA-256)
-// and is served byte for byte; every asset the clients got is served with the same
-// bytes; no temp file is left. Returns the number of files checked.
+// Every cache file on disk is whole (its payload matches its header's size and SHA-256,
+// and so does its gzip copy, which inflates to the payload) and is served byte for byte
+// (the identity bytes, and the gzip copy to a client that takes gzip); every asset the
+// clients got is served with the same bytes; no temp file is left. Returns the number of
+// files checked.
 size_t expect_cache_intact(const std::string& dir, const Daemon& d, const std::map<std::string, std::string>& got) {
     const Scan s = scan(dir);
     EXPECT_TRUE(s.tmp.empty()) << s.tmp.size() << " temp files left, e.g. " << s.tmp[0];
@@ -154,18 +178,45 @@ size_t expect_cache_intact(const std::string& dir, const Daemon& d, const std::m
         const CacheFile c = parse_cbm(p);
         EXPECT_TRUE(c.parsed) << p << " is not a cache file";
         if (!c.parsed) continue;
+        EXPECT_TRUE(c.whole) << p << ": a partial file";
         EXPECT_EQ(c.payload.size(), c.header_size) << p << ": a partial file";
         EXPECT_EQ(sha(c.payload), c.header_sha) << p << ": payload does not match its SHA-256";
-        auto r = d.client()->Get(("/v1/assets/" + c.key + ".glb").c_str());
+        if (c.has_gzip) {
+            EXPECT_EQ(c.gzip.size(), c.gzip_size) << p << ": a partial gzip copy";
+            EXPECT_EQ(sha(c.gzip), c.gzip_sha) << p << ": gzip copy does not match its SHA-256";
+            EXPECT_LT(c.gzip_size, c.header_size) << p << ": a gzip copy that is not smaller";
+            std::string inflated;
+            try {
+                const auto v = cambium::cache::gunzip(std::vector<uint8_t>(c.gzip.begin(), c.gzip.end()));
+                inflated.assign(v.begin(), v.end());
+            } catch (const std::exception& ex) {
+                ADD_FAILURE() << p << ": " << ex.what();
+            }
+            EXPECT_EQ(sha(inflated), c.header_sha) << p << ": the gzip copy does not inflate to the payload";
+        }
+        auto r = get_identity(d, c.key);
         if (!r) {
             ADD_FAILURE() << httplib::to_string(r.error());
             continue;
         }
         EXPECT_EQ(r->status, 200) << c.key << ": " << r->body;
+        EXPECT_EQ(r->get_header_value("Content-Encoding"), "") << c.key;
         EXPECT_EQ(sha(r->body), c.header_sha) << c.key << ": served bytes differ from the entry's SHA-256";
+        if (c.has_gzip) {
+            auto cli = d.client();
+            cli->set_decompress(false);  // the gzip bytes as sent
+            auto g = cli->Get(("/v1/assets/" + c.key + ".glb").c_str(), {{"Accept-Encoding", "gzip"}});
+            if (!g) {
+                ADD_FAILURE() << httplib::to_string(g.error());
+                continue;
+            }
+            EXPECT_EQ(g->status, 200) << c.key;
+            EXPECT_EQ(g->get_header_value("Content-Encoding"), "gzip") << c.key;
+            EXPECT_EQ(sha(g->body), c.gzip_sha) << c.key << ": served gzip bytes differ from the entry's gzip SHA-256";
+        }
     }
     for (const auto& [key, digest] : got) {
-        auto r = d.client()->Get(("/v1/assets/" + key + ".glb").c_str());
+        auto r = get_identity(d, key);
         if (!r) {
             ADD_FAILURE() << httplib::to_string(r.error());
             continue;
@@ -289,7 +340,7 @@ TEST(Faults, FullDiskServesFromMemoryCountsTheFailureAndLeavesNoPartialFile) {
     const Scan s = scan(t.path);
     EXPECT_TRUE(s.tmp.empty()) << s.tmp[0];
     EXPECT_TRUE(s.cbm.empty()) << s.cbm[0];
-    auto a = d.client()->Get(("/v1/assets/" + key + ".glb").c_str());
+    auto a = get_identity(d, key);
     ASSERT_TRUE(a);
     EXPECT_EQ(a->status, 200);
     EXPECT_EQ(sha(a->body), sha(r->body));
@@ -306,8 +357,12 @@ TEST(Faults, FullDiskServesFromMemoryCountsTheFailureAndLeavesNoPartialFile) {
     const std::string key2 = r2->get_header_value("X-Cambium-Key");
     const CacheFile c = parse_cbm(t.path + "/" + key2.substr(0, 2) + "/" + key2 + ".cbm");
     ASSERT_TRUE(c.parsed);
+    EXPECT_TRUE(c.whole);
     EXPECT_EQ(c.header_sha, sha(r2->body));
     EXPECT_EQ(sha(c.payload), c.header_sha);
+    if (c.has_gzip) {
+        EXPECT_EQ(sha(c.gzip), c.gzip_sha);
+    }
     EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
