@@ -309,6 +309,9 @@ Mesh parse_mesh(const json& v) {
     } else if (n) {
         m.max_triangles = size_t(get_integer(*n, Ptr(ptr, "max_triangles"), 4, int64_t(kMaxMeshTriangles),
                                              "[4, 50000000]"));
+        m.max_error = 0;
+    } else {
+        m.max_error = m.voxel_size / 2;
     }
     return m;
 }
