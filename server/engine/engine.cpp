@@ -339,10 +339,12 @@ std::string lod_key(const std::string& base_key, size_t index) {
     return sha256_hex(m.data(), m.size());
 }
 
-// The levels of detail (spec "lod"): each level re-meshed at its voxel size and/or
-// simplified (mesh::simplify, from its own re-mesh or from the base), made strictly
-// smaller than the level before (a level that is not is simplified again to one triangle
-// less, as mesh::lod_chain does; the chain ends at a level that cannot get smaller), then
+// The levels of detail (spec "lod"): each level re-meshed at its voxel size (the level's own
+// surface, mesh::make_surface with the base's max_error relative to the voxel) and/or
+// simplified (mesh::simplify, from its own re-mesh or from the base); a level with more than
+// half the triangles of the level before is simplified again from the same source to that
+// half, within the level's error (so an error level may stay above half, never above its
+// error; the chain ends at a level that cannot get smaller than the one before), then
 // the base and every level encoded on one shared quantization grid
 // (encode::shared_quantization, bits from the base's voxel size) so that levels and GLB
 // chunks never crack.
@@ -362,7 +364,13 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         const TriMesh* from = &r.mesh;
         if (L.voxel_size > 0) {
             const compute::SparseField f = compute::evaluate(*rt_, prog, L.voxel_size, {});
-            remeshed = mesh::extract(*rt_, prog, f, nullptr, s.mesh.uv == "blend");
+            // The level's own surface at its voxel, with the base's error relative to the voxel
+            // (a uniform base, max_error 0, gets uniform levels).
+            mesh::SurfaceOptions lo;
+            lo.max_error = s.mesh.max_triangles == 0 ? s.mesh.max_error * L.voxel_size / s.mesh.voxel_size : 0.0;
+            lo.blended_texcoords = s.mesh.uv == "blend";
+            lo.cancelled = opt.cancelled;
+            remeshed = mesh::make_surface(*rt_, prog, f, lo);
             if (flow_uv && remeshed.vertex_count() > 0)
                 remeshed.texcoords = flow::flow_texcoords(remeshed, flow_uv->result, flow_uv->search, flow_uv->within);
             from = &remeshed;
@@ -379,13 +387,16 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
             lr.deviation = L.error > 0 ? st.deviation : -1;
             lr.fell_back = st.fell_back;
         } else {
-            m = std::move(remeshed);
+            m = remeshed;  // kept: the source if the level must be halved below
         }
-        if (m.triangle_count() >= prev) {
-            so.target_triangles = prev - 1;
-            m = mesh::simplify(from == &remeshed && remeshed.vertex_count() ? remeshed : r.mesh, so, &st);
-            lr.fell_back = st.fell_back;
-            if (L.error > 0) lr.deviation = st.deviation;
+        if (m.triangle_count() > prev / 2) {  // at most half the level before, within the level's error
+            so.target_triangles = std::max<size_t>(prev / 2, 1);
+            TriMesh again = mesh::simplify(*from, so, &st);
+            if (again.triangle_count() < m.triangle_count()) {
+                m = std::move(again);
+                lr.fell_back = st.fell_back;
+                if (L.error > 0) lr.deviation = st.deviation;
+            }
             if (m.triangle_count() >= prev) break;  // cannot get smaller: the chain ends here
         }
         prev = m.triangle_count();

@@ -311,7 +311,9 @@ Mesh parse_mesh(const json& v) {
                                              "[4, 50000000]"));
         m.max_error = 0;
     } else {
-        m.max_error = m.voxel_size / 2;
+        // Flow texture coordinates are per vertex, from trails max_link apart: they need the
+        // dense mesh (on a simplified one a triangle spans trails and its uv folds).
+        m.max_error = m.uv == "flow" ? 0.0 : m.voxel_size / 2;
     }
     return m;
 }

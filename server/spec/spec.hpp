@@ -73,6 +73,7 @@ struct Mesh {
     // The surface answered (server/mesh/surface.hpp): the largest distance, in world units,
     // from it to the field's zero set at voxel_size (0: the uniform mesh at voxel_size);
     double max_error = 0.01;         // voxel_size / 2 unless the request gives it or max_triangles
+                                     // (0 by default with uv "flow")
     size_t max_triangles = 0;        // > 0: a triangle budget instead (between 0.8 N and N)
 };
 constexpr size_t kMaxMeshTriangles = 50000000;

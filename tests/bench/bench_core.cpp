@@ -233,6 +233,9 @@ int main(int argc, char** argv) {
             t["kernel"].push_back(s.kernel_ms);
             t["mesh"].push_back(s.mesh_ms());
             t["contour"].push_back(s.contour_ms);
+            t["project"].push_back(s.project_ms);
+            t["simplify"].push_back(s.simplify_ms);
+            t["measure"].push_back(s.measure_ms);
             t["normals"].push_back(s.normals_ms);
             t["encode"].push_back(s.encode_ms);
             t["evaluate+mesh"].push_back(s.evaluate_ms() + s.mesh_ms());
@@ -292,11 +295,25 @@ int main(int argc, char** argv) {
                     verts, tris, last.bytes.size(), double(last.bytes.size()) / std::max<size_t>(1, tris), raw,
                     raw / std::max<size_t>(1, last.bytes.size()), bits, extent / ((1 << bits) - 1) / 2,
                     extent / ((1 << bits) - 1) / 2 / voxel);
+        std::printf("  surface (max_error %g, the default voxel/2): deviation %.4g measured; project %.1f  simplify %.1f  "
+                    "measure %.1f ms\n",
+                    last.max_error, last.deviation, median(t["project"]), median(t["simplify"]), median(t["measure"]));
+        if (mi == 0) {  // the uniform mesh of the same request, once, for the triangle ratio
+            nlohmann::json u = doc;
+            u["mesh"]["max_error"] = 0;
+            const auto t0 = clock_type::now();
+            const MeshResult ur = engine.run_text(u.dump(), RunOptions{});
+            std::printf("  uniform mesh (max_error 0): %zu triangles, GLB %zu bytes, spec->GLB %.1f ms; uniform / default "
+                        "triangles = %.2f\n",
+                        ur.mesh.triangle_count(), ur.bytes.size(), ms_since(t0),
+                        double(ur.mesh.triangle_count()) / double(std::max<size_t>(1, tris)));
+        }
         std::printf("  peak RSS %ld MiB\n", rss);
         if (peer_ms > 0) {
             std::printf("  peer openvdb_tree (default env): build %.1f ms + mesh %.1f ms = %.1f ms, %zu triangles; "
-                        "cambium evaluate+mesh / peer = %.2f\n",
-                        median(pb), median(pm), peer_ms, ptris, median(t["evaluate+mesh"]) / peer_ms);
+                        "cambium evaluate+mesh / peer = %.2f; spec->GLB / peer = %.2f\n",
+                        median(pb), median(pm), peer_ms, ptris, median(t["evaluate+mesh"]) / peer_ms,
+                        median(t["total"]) / peer_ms);
             std::printf("  peer openvdb_tree (huge pages, as cambium): build %.1f ms + mesh %.1f ms = %.1f ms; "
                         "cambium evaluate+mesh / peer = %.2f\n",
                         median(pbh), median(pmh), peer_huge_ms, median(t["evaluate+mesh"]) / peer_huge_ms);

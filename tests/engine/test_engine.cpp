@@ -176,6 +176,9 @@ TEST(Engine, FlowTextureCoordinates) {
 TEST(Engine, LevelsOfDetailShareOneGrid) {
     nlohmann::json doc = nlohmann::json::parse(read_file("proto/examples/two-branch.json"));
     doc["lod"] = {{{"ratio", 0.25}}, {{"voxel_size", 0.05}}, {{"voxel_size", 0.08}, {"error", 0.02}}};
+    // The uniform base and levels (max_error 0): the default half-voxel base of these two
+    // cylinders is already too coarse for a third level within 0.02 that halves the second.
+    doc["mesh"]["max_error"] = 0;
     const MeshResult r = engine().run_text(doc.dump(), {});
     ASSERT_EQ(r.lods.size(), 3u);
     EXPECT_VALID_TREE_MESH(r.mesh);

@@ -1113,6 +1113,7 @@ TEST(SpecMesh, MaxErrorAndMaxTrianglesAreValidatedAtTheirPointers) {
     EXPECT_DOUBLE_EQ(plain.mesh.max_error, plain.mesh.voxel_size / 2);  // half a voxel unless asked
     EXPECT_EQ(spec::parse(with({{"max_error", 0}})).mesh.max_error, 0.0);  // the uniform mesh
     EXPECT_EQ(spec::parse(with({{"max_triangles", 100}})).mesh.max_error, 0.0);
+    EXPECT_EQ(spec::parse(with({{"uv", "flow"}})).mesh.max_error, 0.0);  // flow uv needs the dense mesh
     EXPECT_EQ(plain.mesh.max_triangles, 0u);
     const spec::TreeSpec e = spec::parse(with({{"voxel_size", 0.02}, {"max_error", 0.01}}));
     EXPECT_DOUBLE_EQ(e.mesh.max_error, 0.01);
