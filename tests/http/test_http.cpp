@@ -958,11 +958,17 @@ TEST(Cache, DiskCacheSurvivesARestart) {
 
 TEST(Cache, EvictionUnderTheDiskBound) {
     // Sizes of three similar assets, then a daemon whose disk holds two of them.
+    // Uniform meshes (max_error 0): assets large next to the file headers and gzip copies.
+    auto spec_of = [](int i) {
+        nlohmann::json j = two_branch(10.0 * i);
+        j["mesh"]["max_error"] = 0;
+        return j;
+    };
     std::vector<size_t> sizes;
     {
         TempDir probe;
         Daemon p(probe.path());
-        for (int i = 0; i < 3; ++i) sizes.push_back(mesh_ok(p, two_branch(10.0 * i))["bytes"].get<size_t>());
+        for (int i = 0; i < 3; ++i) sizes.push_back(mesh_ok(p, spec_of(i))["bytes"].get<size_t>());
     }
     const size_t big = *std::max_element(sizes.begin(), sizes.end());
     const size_t small = *std::min_element(sizes.begin(), sizes.end());
@@ -971,7 +977,7 @@ TEST(Cache, EvictionUnderTheDiskBound) {
     TempDir dir;
     Daemon d(dir.path(), {"--cache-memory-bytes", "1", "--cache-disk-bytes", std::to_string(bound)});
     std::vector<std::string> assets;
-    for (int i = 0; i < 3; ++i) assets.push_back(mesh_ok(d, two_branch(10.0 * i))["asset"]);
+    for (int i = 0; i < 3; ++i) assets.push_back(mesh_ok(d, spec_of(i))["asset"]);
     const std::string m = d.client()->Get("/metrics")->body;
     EXPECT_GE(metric(m, "cambium_cache_evictions_total{tier=\"disk\"}"), 1);
     EXPECT_LE(metric(m, "cambium_cache_bytes{tier=\"disk\"}"), double(bound));
@@ -980,7 +986,7 @@ TEST(Cache, EvictionUnderTheDiskBound) {
     EXPECT_EQ(c->Get(assets[0].c_str())->status, 404);  // least recently used: gone
     EXPECT_EQ(c->Get(assets[2].c_str())->status, 200);
     // Asking again recomputes it.
-    const json again = mesh_ok(d, two_branch(0));
+    const json again = mesh_ok(d, spec_of(0));
     EXPECT_EQ(again["cache"], "miss");
     EXPECT_EQ(c->Get(assets[0].c_str())->status, 200);
 }

@@ -381,13 +381,16 @@ TEST(Scaleout, ACorruptBlobInRedisIsNeverServedAndBadUrlsAreRefused) {
     TempDir dir, ca, cb;
     Redis redis(dir.path());
     Daemon a(ca.path(), {"--redis", redis.url()});
-    const json m = post_mesh(a, two_branch(0.4, 0.06));
+    json spec = two_branch(0.4, 0.06);
+    spec["mesh"]["max_error"] = 0;  // the uniform mesh: a blob well past the flipped bytes at 400
+    const json m = post_mesh(a, spec);
     const std::string key = m["key"];
+    ASSERT_GT(m["bytes"].get<size_t>(), 1000u);
     const std::string cli = "redis-cli -p " + std::to_string(redis.port()) + " ";
     // flip the blob: same length, different bytes
     ASSERT_EQ(std::system((cli + "SETRANGE cambium:blob:" + key + " 400 XXXXXXXX > /dev/null").c_str()), 0);
     Daemon b(cb.path(), {"--redis", redis.url()});
-    const json again = post_mesh(b, two_branch(0.4, 0.06));
+    const json again = post_mesh(b, spec);
     EXPECT_EQ(again["cache"], "miss");
     EXPECT_EQ(computes(b), 1);
     EXPECT_EQ(metric_of(b, "cambium_redis_blobs_total{op=\"corrupt\"}"), 1);
