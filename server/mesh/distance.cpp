@@ -6,6 +6,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
+#include <tbb/parallel_sort.h>
 
 namespace cambium::mesh {
 
@@ -77,7 +78,7 @@ TriangleIndex::TriangleIndex(const TriMesh& mesh, double cap) : mesh_(mesh), cap
             for (int64_t j = l[1]; j <= h[1]; ++j)
                 for (int64_t k = l[2]; k <= h[2]; ++k) pairs.push_back({key(i, j, k), uint32_t(t)});
     }
-    std::sort(pairs.begin(), pairs.end());
+    tbb::parallel_sort(pairs.begin(), pairs.end());
     tris_.resize(pairs.size());
     for (size_t i = 0; i < pairs.size(); ++i) {
         if (i == 0 || pairs[i].first != pairs[i - 1].first) {

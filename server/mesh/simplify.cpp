@@ -442,16 +442,13 @@ std::vector<TriMesh> lod_chain(const TriMesh& base, const std::vector<LodLevel>&
 
 namespace {
 
-// Euler characteristic and component count of a piece (triangles as vertex indices): a
-// piece whose rim is kept has the same two after a simplification that kept its topology.
-std::pair<long, size_t> piece_topology(std::vector<uint32_t> idx) {
-    std::vector<uint32_t> verts(idx);
-    std::sort(verts.begin(), verts.end());
-    verts.erase(std::unique(verts.begin(), verts.end()), verts.end());
-    for (uint32_t& i : idx) i = uint32_t(std::lower_bound(verts.begin(), verts.end(), i) - verts.begin());
-    const size_t nv = verts.size();
+// Euler characteristic (V - E + F over referenced vertices) and component count of triangles
+// whose indices are all < nv: a block whose rim is kept has the same two after a
+// simplification that kept its topology.
+std::pair<long, size_t> dense_topology(const std::vector<uint32_t>& idx, size_t nv) {
     std::vector<uint32_t> parent(nv);
     std::iota(parent.begin(), parent.end(), 0u);
+    std::vector<uint8_t> used(nv, 0);
     // Undirected edges bucketed by their smaller end (counting sort), deduplicated per bucket.
     std::vector<uint32_t> start(nv + 1, 0), other(idx.size());
     for (size_t t = 0; t + 2 < idx.size(); t += 3)
@@ -461,17 +458,17 @@ std::pair<long, size_t> piece_topology(std::vector<uint32_t> idx) {
     for (size_t t = 0; t + 2 < idx.size(); t += 3)
         for (int k = 0; k < 3; ++k) {
             const uint32_t a = idx[t + k], b = idx[t + (k + 1) % 3];
+            used[a] = 1;
             parent[find_root(parent, a)] = find_root(parent, b);
             other[fill[std::min(a, b)]++] = std::max(a, b);
         }
-    size_t ne = 0;
+    size_t ne = 0, nu = 0, comps = 0;
     for (size_t v = 0; v < nv; ++v) {
         std::sort(other.begin() + start[v], other.begin() + start[v + 1]);
         ne += size_t(std::unique(other.begin() + start[v], other.begin() + start[v + 1]) - (other.begin() + start[v]));
+        if (used[v]) ++nu, comps += find_root(parent, uint32_t(v)) == v;
     }
-    size_t comps = 0;
-    for (uint32_t v = 0; v < nv; ++v) comps += find_root(parent, v) == v;
-    return {long(nv) - long(ne) + long(idx.size() / 3), comps};
+    return {long(nu) - long(ne) + long(idx.size() / 3), comps};
 }
 
 // One block of a parallel pass: the triangles `tris` of `mesh` (which may also hold other
@@ -505,10 +502,12 @@ std::vector<uint32_t> simplify_block(const TriMesh& mesh, const uint32_t* tris, 
     const size_t nl = global.size();
     const float scale = meshopt_simplifyScale(pos.data(), nl, 3 * sizeof(float));
     const float rel = abs_error > 0 && scale > 0 ? float(abs_error / scale) : std::numeric_limits<float>::max();
-    std::vector<uint32_t> original(3 * count);
-    for (size_t t = 0; t < count; ++t)
-        for (int k = 0; k < 3; ++k) original[3 * t + k] = mesh.indices[3 * size_t(tris[t]) + k];
-    if (!before) before = piece_topology(original);
+    // Local indices without the locked copies: each copy stands for its vertex's first.
+    std::vector<uint32_t> first(nl);
+    for (size_t l = 0; l < nl; ++l) first[l] = stamp[global[l]];
+    std::vector<uint32_t> plain(idx.size());
+    for (size_t i = 0; i < idx.size(); ++i) plain[i] = first[idx[i]];
+    if (!before) before = dense_topology(plain, nl);
     // A result that changed the piece's topology (a twig pinched off, a handle closed, a
     // small shell gone) is redone with half the error, then given up (the block unchanged).
     float limit = rel;
@@ -518,9 +517,15 @@ std::vector<uint32_t> simplify_block(const TriMesh& mesh, const uint32_t* tris, 
         const size_t n = meshopt_simplify(out.data(), idx.data(), idx.size(), pos.data(), nl, 3 * sizeof(float),
                                           std::max<size_t>(3 * target, 3), limit, meshopt_SimplifyLockBorder, nullptr);
         out.resize(n);
-        for (uint32_t& i : out) i = global[i];
-        if (n > 0 && piece_topology(out) == *before) return out;
+        for (uint32_t& i : out) i = first[i];
+        if (n > 0 && dense_topology(out, nl) == *before) {
+            for (uint32_t& i : out) i = global[i];
+            return out;
+        }
     }
+    std::vector<uint32_t> original(3 * count);
+    for (size_t t = 0; t < count; ++t)
+        for (int k = 0; k < 3; ++k) original[3 * t + k] = mesh.indices[3 * size_t(tris[t]) + k];
     return original;
 }
 
@@ -609,7 +614,7 @@ TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, Simpl
     Topology in;
     in.ok = true;
     {
-        const auto [euler, comps] = piece_topology(mesh.indices);
+        const auto [euler, comps] = dense_topology(mesh.indices, nv);
         in.euler = euler;
         in.components = comps;
     }
