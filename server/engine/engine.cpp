@@ -353,6 +353,21 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
                        const std::function<void(const char*, double)>& report) const {
     std::vector<TriMesh> meshes;
     size_t prev = r.mesh.triangle_count();
+    double coarsest = s.mesh.voxel_size;  // the coarsest voxel a level was re-meshed at
+    // The surface at voxel v, with the base's error relative to the voxel (a uniform base,
+    // max_error 0, gets uniform levels).
+    auto level_surface = [&](double v) {
+        throw_if_cancelled(opt.cancelled);
+        const compute::SparseField f = compute::evaluate(*rt_, prog, v, {});
+        mesh::SurfaceOptions lo;
+        lo.max_error = s.mesh.max_triangles == 0 ? s.mesh.max_error * v / s.mesh.voxel_size : 0.0;
+        lo.blended_texcoords = s.mesh.uv == "blend";
+        lo.cancelled = opt.cancelled;
+        TriMesh m = f.eval_origins.empty() ? TriMesh{} : mesh::make_surface(*rt_, prog, f, lo);
+        if (flow_uv && m.vertex_count() > 0)
+            m.texcoords = flow::flow_texcoords(m, flow_uv->result, flow_uv->search, flow_uv->within);
+        return m;
+    };
     for (size_t i = 0; i < s.lod.size() && prev > 1; ++i) {
         const spec::LodLevel& L = s.lod[i];
         report("lod", double(i) / double(s.lod.size()));
@@ -363,16 +378,8 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         TriMesh remeshed;
         const TriMesh* from = &r.mesh;
         if (L.voxel_size > 0) {
-            const compute::SparseField f = compute::evaluate(*rt_, prog, L.voxel_size, {});
-            // The level's own surface at its voxel, with the base's error relative to the voxel
-            // (a uniform base, max_error 0, gets uniform levels).
-            mesh::SurfaceOptions lo;
-            lo.max_error = s.mesh.max_triangles == 0 ? s.mesh.max_error * L.voxel_size / s.mesh.voxel_size : 0.0;
-            lo.blended_texcoords = s.mesh.uv == "blend";
-            lo.cancelled = opt.cancelled;
-            remeshed = mesh::make_surface(*rt_, prog, f, lo);
-            if (flow_uv && remeshed.vertex_count() > 0)
-                remeshed.texcoords = flow::flow_texcoords(remeshed, flow_uv->result, flow_uv->search, flow_uv->within);
+            remeshed = level_surface(L.voxel_size);
+            coarsest = std::max(coarsest, L.voxel_size);
             from = &remeshed;
         }
         TriMesh m;
@@ -397,8 +404,18 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
                 lr.fell_back = st.fell_back;
                 if (L.error > 0) lr.deviation = st.deviation;
             }
-            if (m.triangle_count() >= prev) break;  // cannot get smaller: the chain ends here
         }
+        // A ratio level the simplifier cannot bring to half the level before (the source is at
+        // its topological floor: thin twigs) is the surface re-meshed at twice the voxel, and
+        // twice again, up to 64 base voxels, while that is not yet half.
+        for (double v = 2 * coarsest; m.triangle_count() > prev / 2 && L.ratio > 0 && L.voxel_size == 0 &&
+                                      v <= 64 * s.mesh.voxel_size;
+             v *= 2) {
+            TriMesh cand = level_surface(v);
+            if (cand.triangle_count() > 0 && cand.triangle_count() < m.triangle_count())
+                m = std::move(cand), coarsest = v, lr.level.voxel_size = v;
+        }
+        if (m.triangle_count() >= prev) break;  // cannot get smaller: the chain ends here
         prev = m.triangle_count();
         lr.vertices = m.vertex_count();
         lr.triangles = m.triangle_count();

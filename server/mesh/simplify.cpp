@@ -577,6 +577,19 @@ public:
         });
     }
 
+    // Puts back the original triangles of every block holding a vertex with mark[v]: with
+    // the rims locked they fit their neighbours' results exactly.
+    void revert(const std::vector<uint8_t>& mark) {
+        for (size_t b = 0; b < results_.size(); ++b) {
+            const uint32_t* tris = order_.data() + starts_[b];
+            const size_t count = starts_[b + 1] - starts_[b];
+            if (!holds(tris, count, mark)) continue;
+            results_[b].resize(3 * count);
+            for (size_t t = 0; t < count; ++t)
+                for (int k = 0; k < 3; ++k) results_[b][3 * t + k] = mesh_.indices[3 * size_t(tris[t]) + k];
+        }
+    }
+
     std::vector<uint32_t> indices() const {
         std::vector<uint32_t> out;
         for (const auto& r : results_) out.insert(out.end(), r.begin(), r.end());
@@ -609,8 +622,7 @@ TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, Simpl
     const size_t nv = mesh.vertex_count();
     const double diag2 = diagonal2(mesh);
     // The input's components and Euler characteristic (the result must keep them) without
-    // the full check: an input that is not a closed manifold never passes the results' check,
-    // so it comes back unchanged.
+    // the full check (see below for an input that is not a closed manifold).
     Topology in;
     in.ok = true;
     {
@@ -629,8 +641,12 @@ TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, Simpl
         std::vector<uint32_t> idx;
         ParallelPass blocks(cur, opt.block, shift);
         bool ok = false;
-        for (int round = 0; round < 6; ++round) {
-            blocks.run(opt.error, fraction, locked, round == 0 ? nullptr : &fresh_mark);
+        // Rounds of locking the vertices of defects (kLockRounds), then rounds that put back
+        // the blocks still holding a defect.
+        constexpr int kLockRounds = 4, kRevertRounds = 3;
+        for (int round = 0; round < kLockRounds + kRevertRounds; ++round) {
+            if (round < kLockRounds) blocks.run(opt.error, fraction, locked, round == 0 ? nullptr : &fresh_mark);
+            else blocks.revert(fresh_mark);
             idx = blocks.indices();
             ++st.attempts;
             const Topology t = check_topology(cur.positions.data(), cur.vertex_count(), diag2, idx, true);
@@ -640,11 +656,18 @@ TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, Simpl
             }
             fresh_mark.assign(cur.vertex_count(), 0);
             size_t fresh = 0;
-            for (uint32_t v : t.bad)
-                if (!locked[v]) locked[v] = 1, fresh_mark[v] = 1, ++fresh;
+            for (uint32_t v : t.bad) {
+                fresh_mark[v] = 1;
+                if (!locked[v]) locked[v] = 1, ++fresh;
+            }
             st.locked += fresh;
-            if (fresh == 0) break;
+            if (t.bad.empty()) break;  // a change of topology without a local defect: give the pass up
+            if (fresh == 0 && round < kLockRounds) round = kLockRounds - 1;  // locking is done: revert
         }
+        // An input that is itself not a closed manifold (its defects never pass the check) is
+        // simplified without the check, as simplify() does; the full input check is only run
+        // then, since it costs as much as a pass.
+        if (!ok && !check_topology(cur.positions.data(), cur.vertex_count(), diag2, cur.indices, false).ok) ok = true;
         if (!ok) break;  // this pass could not keep the topology: keep the previous one's mesh
         cur = compact(cur, idx);
     }

@@ -98,8 +98,10 @@ std::vector<TriMesh> lod_chain(const TriMesh& base, const std::vector<LodLevel>&
 // blocks shifted by half an edge simplifies the first pass's rims, and so on for `passes`.
 // After each pass the whole result is checked as simplify() checks one (closed, manifold,
 // the input's components and Euler characteristic); the vertices of any defect are locked
-// (kept in place) and the pass is redone, at most 6 times, after which the pass is dropped
-// and the previous pass's mesh returned. error: meshoptimizer's error limit in world units
+// (kept in place) and their blocks redone (4 rounds in all), then the blocks still holding
+// a defect are put back as they were (3 rounds); a pass that still fails (or changes the
+// topology with no local defect) is dropped and the previous pass's mesh returned. An input
+// that is not a closed manifold is simplified without the check. error: meshoptimizer's error limit in world units
 // per block (0: none); target_triangles: each block is asked for its share of it (0: as
 // far as the error allows). The result is not measured (the caller measures).
 struct ParallelOptions {

@@ -15,14 +15,15 @@
 // the zero set (project_to_surface), then simplifies with meshoptimizer in parallel blocks
 // (simplify_parallel: rims locked, two shifted passes, the topology of every block and of
 // the whole kept, so no twig is pinched off or dropped):
-//   max_error > 0 - with meshoptimizer's error limit at 0.7 max_error, measures the result
-//     and scales the limit by 0.7 max_error / deviation until the measured deviation is <=
-//     max_error; after kSimplifyTries, the projected contour itself is the answer, and when
-//     even its deviation exceeds max_error, SurfaceStats::error_met is false.
+//   max_error > 0 - with meshoptimizer's error limit at 0.35 max_error (its error, a distance
+//     to planes, is 1.2-2.7x below the measured one on trees), measures the result and
+//     scales the limit by 0.7 max_error / deviation until the measured deviation is <=
+//     max_error; after kSimplifyTries, the projected contour itself is the answer (its
+//     deviation is ~0), and SurfaceStats::error_met says whether the bound was met.
 //   max_triangles = N > 0 - parallel passes with each block asked for its share of N, then
 //     (when the blocks' rims held it above N) simplify() on the whole mesh; the result is
-//     measured. A contour with fewer than N triangles is returned as it is (the finest this
-//     voxel gives); when the topology check stops the simplifier above N, throws
+//     measured. A contour with fewer than N triangles is returned as it is, projected (the
+//     finest this voxel gives); when the topology check stops the simplifier above N, throws
 //     BudgetTooSmall with the smallest count it made.
 //   both 0 - the uniform contour (extract()), not projected.
 // Coarser contours (re-evaluating the field at 2-4 voxels) were tried and are not used: at
