@@ -389,20 +389,23 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         so.target_error = L.error;
         so.ratio = L.ratio > 0 ? L.ratio : 1;
         so.target_triangles = L.ratio > 0 || L.error == 0 ? 0 : 1;  // error only: as far as it allows
-        if (L.ratio > 0 || L.error > 0) {
+        if (L.error > 0) {  // as far as the error allows, measured against the source
+            double dev = 0;
+            m = mesh::simplify_within(*from, L.error, mesh::kBlockVoxels * s.mesh.voxel_size, &dev);
+            lr.deviation = dev;
+            lr.fell_back = m.triangle_count() == from->triangle_count();
+        } else if (L.ratio > 0) {
             m = mesh::simplify(*from, so, &st);
-            lr.deviation = L.error > 0 ? st.deviation : -1;
             lr.fell_back = st.fell_back;
         } else {
             m = remeshed;  // kept: the source if the level must be halved below
         }
-        if (m.triangle_count() > prev / 2) {  // at most half the level before, within the level's error
+        if (m.triangle_count() > prev / 2 && L.error == 0) {  // at most half the level before
             so.target_triangles = std::max<size_t>(prev / 2, 1);
             TriMesh again = mesh::simplify(*from, so, &st);
             if (again.triangle_count() < m.triangle_count()) {
                 m = std::move(again);
                 lr.fell_back = st.fell_back;
-                if (L.error > 0) lr.deviation = st.deviation;
             }
         }
         // A ratio level the simplifier cannot bring to half the level before (the source is at

@@ -643,7 +643,7 @@ TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, Simpl
         bool ok = false;
         // Rounds of locking the vertices of defects (kLockRounds), then rounds that put back
         // the blocks still holding a defect.
-        constexpr int kLockRounds = 4, kRevertRounds = 3;
+        constexpr int kLockRounds = 2, kRevertRounds = 2;
         for (int round = 0; round < kLockRounds + kRevertRounds; ++round) {
             if (round < kLockRounds) blocks.run(opt.error, fraction, locked, round == 0 ? nullptr : &fresh_mark);
             else blocks.revert(fresh_mark);

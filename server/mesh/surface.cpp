@@ -330,6 +330,26 @@ TriMesh Builder::to_budget() {
 
 }  // namespace
 
+TriMesh simplify_within(const TriMesh& source, double max_error, double block, double* deviation) {
+    const double cap = 2 * max_error;
+    const TriangleIndex index(source, cap);
+    double limit = 0.35 * max_error;
+    for (int i = 0; i < kSimplifyTries && source.triangle_count() > 0; ++i) {
+        ParallelOptions po;
+        po.block = block;
+        po.error = limit;
+        TriMesh m = simplify_parallel(source, po);
+        const SurfaceError e = surface_error(m, source, index, cap);
+        if (e.deviation() <= max_error) {
+            if (deviation) *deviation = e.deviation();
+            return m;
+        }
+        limit *= 0.7 * max_error / e.deviation();
+    }
+    if (deviation) *deviation = 0;
+    return source;
+}
+
 TriMesh make_surface(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& fine,
                      const SurfaceOptions& opt, SurfaceStats* stats) {
     SurfaceStats local;

@@ -88,6 +88,12 @@ struct BudgetTooSmall : std::runtime_error {
 TriMesh make_surface(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& fine,
                      const SurfaceOptions& opt, SurfaceStats* stats = nullptr);
 
+// `source` simplified by simplify_parallel (blocks of edge `block`) until its measured
+// deviation from source (surface_error with source as the reference) is <= max_error, the
+// error limit tightened as make_surface() does; deviation gets the figure (0 when no
+// simplification met the bound and source itself is returned). For levels of detail.
+TriMesh simplify_within(const TriMesh& source, double max_error, double block, double* deviation);
+
 // Moves the vertices onto the reference (Newton on the trilinear interpolant of `fine`'s
 // samples, kNewtonSteps steps of at most half a voxel), leaving in place the corners of any
 // triangle the move would turn by more than ~70 degrees or flatten. Returns the vertices moved.
