@@ -384,11 +384,8 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         }
         TriMesh m;
         mesh::SimplifyStats st;
-        mesh::SimplifyOptions so;
-        so.error_absolute = true;
-        so.target_error = L.error;
+        mesh::SimplifyOptions so;  // ratio levels, and halving levels without an error
         so.ratio = L.ratio > 0 ? L.ratio : 1;
-        so.target_triangles = L.ratio > 0 || L.error == 0 ? 0 : 1;  // error only: as far as it allows
         if (L.error > 0) {  // as far as the error allows, measured against the source
             double dev = 0;
             m = mesh::simplify_within(*from, L.error, mesh::kBlockVoxels * s.mesh.voxel_size, &dev);

@@ -23,7 +23,6 @@ public:
     TriangleIndex(const TriMesh& mesh, double cap);
     double distance(const std::array<double, 3>& p) const;
     double max_distance(const std::vector<float>& points) const;  // xyz triples
-    double cap() const { return cap_; }
 
 private:
     uint64_t key(int64_t i, int64_t j, int64_t k) const;

@@ -211,13 +211,12 @@ struct Builder {
         TriMesh m = contour(fine, &ms);
         st.contour_ms += ms.grid_ms + ms.contour_ms;
         st.mesh_voxel = fine.voxel;
-        st.contour_triangles = m.triangle_count();
         throw_if_cancelled(opt.cancelled);
         return m;
     }
 
-    TriMesh reference;                            // the projected uniform contour
-    std::unique_ptr<TriangleIndex> reference_index;
+    TriMesh reference{};                          // the projected uniform contour
+    std::unique_ptr<TriangleIndex> reference_index{};
 
     SurfaceError measure(const TriMesh& m) {
         throw_if_cancelled(opt.cancelled);
@@ -227,7 +226,6 @@ struct Builder {
         if (!reference_index) reference_index = std::make_unique<TriangleIndex>(reference, cap);
         SurfaceError e = surface_error(m, reference, *reference_index, cap);
         st.measure_ms += e.ms;
-        ++st.measurements;
         return e;
     }
 
@@ -240,7 +238,6 @@ struct Builder {
         so.check_deviation = false;  // the surface is measured against the field instead
         TriMesh out = simplify(m, so, ss);
         st.simplify_ms += ss->ms;
-        ++st.simplifications;
         return out;
     }
 
@@ -285,14 +282,12 @@ TriMesh Builder::parallel(const TriMesh& m, double error, size_t target, int pas
     SimplifyStats ss;
     TriMesh out = simplify_parallel(m, po, &ss);
     st.simplify_ms += ss.ms;
-    ++st.simplifications;
     return out;
 }
 
 TriMesh Builder::to_error() {
     const double E = opt.max_error;
     const TriMesh base = projected_uniform();
-    st.contour_triangles = base.triangle_count();
     // meshoptimizer's error is a distance to the collapsed triangles' planes, which the
     // measured deviation exceeds (by ~1.2-1.5x on trees): start below the bound.
     double limit = 0.35 * E;
@@ -300,7 +295,6 @@ TriMesh Builder::to_error() {
         TriMesh m = parallel(base, limit, 0, 2);
         const SurfaceError e = measure(m);
         if (e.deviation() <= E) {
-            st.simplify_error = limit;
             record(e);
             finish(m);
             return m;
@@ -316,7 +310,6 @@ TriMesh Builder::to_error() {
 TriMesh Builder::to_budget() {
     const size_t N = opt.max_triangles;
     TriMesh m = projected_uniform();
-    st.contour_triangles = m.triangle_count();
     if (m.triangle_count() > N) m = parallel(m, 0, N, 3);
     if (m.triangle_count() > N) {  // the blocks' rims held it above N: finish on the whole mesh
         SimplifyStats ss;
@@ -359,10 +352,8 @@ TriMesh make_surface(const compute::Runtime& rt, const model::FieldProgram& prog
         MeshStats ms;
         TriMesh m = extract(rt, prog, fine, &ms, opt.blended_texcoords);
         st.mesh_voxel = fine.voxel;
-        st.contour_triangles = m.triangle_count();
         st.contour_ms = ms.grid_ms + ms.contour_ms;
         st.normals_ms = ms.normals_ms;
-        st.contours = 1;
         return m;
     }
     Builder b{rt, prog, fine, opt, st};

@@ -73,9 +73,6 @@ struct SurfaceStats {
                                    // is the closest made, the uniform contour at the fine voxel)
     double to_surface = -1, from_surface = -1;
     double mesh_voxel = 0;         // the voxel contoured (the fine voxel)
-    double simplify_error = 0;     // meshoptimizer's error limit of the result (world units), 0: none
-    size_t contour_triangles = 0;  // triangles of the contour the result was simplified from
-    int contours = 0, measurements = 0, simplifications = 0;
     double contour_ms = 0, project_ms = 0, simplify_ms = 0, measure_ms = 0, normals_ms = 0;
 };
 
