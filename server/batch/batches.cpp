@@ -132,6 +132,7 @@ BatchManager::BatchManager(BatchOptions opt, cache::Store& store, std::vector<co
     std::error_code ec;
     fs::create_directories(opt_.dir, ec);
     if (ec) throw std::runtime_error("cannot create the operations folder " + opt_.dir + ": " + ec.message());
+    planner_ = std::make_unique<Planner>(opt_.planner, *engines_[0], opt_.limits);
     coordinator_ = std::thread([this] { coordinator(); });
 }
 
@@ -161,7 +162,11 @@ void BatchManager::shutdown() {
     for (auto& op : all) persist(op);
 }
 
-json BatchManager::submit(const json& doc) {
+PlanResult BatchManager::plan(std::shared_ptr<const json> doc) { return planner_->plan(std::move(doc)); }
+
+json BatchManager::submit(const json& doc) { return submit(doc, plan(std::make_shared<const json>(doc))); }
+
+json BatchManager::submit(const json& doc, const PlanResult& planned) {
     {
         std::lock_guard<std::mutex> lk(mu_);
         if (stopping_) throw Problem(503, "shutting-down", "Shutting down", "the server is shutting down");
@@ -171,7 +176,7 @@ json BatchManager::submit(const json& doc) {
                               std::to_string(opt_.max_active) + "); retry later");
     }
     auto op = std::make_shared<Op>();
-    op->plan = std::make_shared<const ForestPlan>(plan_forest(doc, *engines_[0], opt_.limits));  // throws Problem 422
+    op->plan = planned.plan;
     op->request = doc;
     op->id = new_operation_id();
     op->create_time = op->update_time = unix_now();

@@ -46,6 +46,7 @@
 #include <nlohmann/json.hpp>
 
 #include "batch/forest.hpp"
+#include "batch/planner.hpp"
 #include "batch/scheduler.hpp"
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
@@ -57,6 +58,7 @@ struct BatchOptions {
     double ttl_s = 86400;    // a finished operation is kept (and served) this long
     size_t max_active = 16;  // unfinished operations at once; 503 beyond
     ForestLimits limits;
+    PlannerOptions planner;  // POST /v1/batches plans on these threads (planner.hpp)
 };
 
 // Makes the cache entry of one tree on one device (the service's mesh compute: engine run,
@@ -96,7 +98,12 @@ public:
     BatchManager(const BatchManager&) = delete;
     BatchManager& operator=(const BatchManager&) = delete;
 
-    nlohmann::json submit(const nlohmann::json& doc);  // the new operation
+    // Plans a batch on the planner's threads under its deadline (planner.hpp): the plan or
+    // a Problem (422 for the batch, 503 overloaded / planning-timeout).
+    PlanResult plan(std::shared_ptr<const nlohmann::json> doc);
+    // The new operation of a planned batch (plan() of the same document).
+    nlohmann::json submit(const nlohmann::json& doc, const PlanResult& plan);
+    nlohmann::json submit(const nlohmann::json& doc);  // plan(), then submit()
     std::optional<nlohmann::json> get(const std::string& id) const;
     std::optional<nlohmann::json> cancel(const std::string& id);
     nlohmann::json list() const;  // {"operations": [...]}, newest first
@@ -131,6 +138,7 @@ private:
     std::vector<const Engine*> engines_;
     ComputeFn compute_;
     Scheduler scheduler_;
+    std::unique_ptr<Planner> planner_;
 
     mutable std::mutex mu_;
     std::condition_variable cv_;

@@ -60,9 +60,9 @@ std::array<double, 16> trs_matrix(const std::array<double, 3>& t, const std::arr
 }
 
 // Parses one spec document (after defaults) with the pointer prefix of where it came from.
-spec::TreeSpec parse_at(const json& doc, const Engine& eng, const std::string& prefix) {
+spec::TreeSpec parse_at(const json& doc, const Engine& eng, const std::string& prefix, spec::ParseBudget& budget) {
     try {
-        return spec::parse(doc, eng.limits());
+        return spec::parse(doc, eng.limits(), &budget);
     } catch (const Problem& p) {
         throw Problem(p.status, p.type, p.title, p.detail, prefix + p.pointer);
     }
@@ -136,7 +136,8 @@ bool decompose(const std::array<double, 16>& m, encode::Placement& out, std::str
     return true;
 }
 
-ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& lim) {
+ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& lim, const CancelCheck& cancelled,
+                       size_t* work) {
     if (!doc.is_object()) throw invalid(std::string("a batch is a JSON object, got ") + doc.type_name(), "");
     for (const auto& [k, v] : doc.items())
         if (k != "trees" && k != "specs" && k != "defaults" && k != "name")
@@ -176,6 +177,8 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
                     "/trees");
 
     const double max_coord = eng.limits().max_coordinate;
+    spec::ParseBudget budget(lim.max_work, "--max-batch-work", cancelled);
+    double cost = 0;
     std::unordered_map<std::string, size_t> by_text;     // spec document text -> tree index
     std::unordered_map<std::string, size_t> by_request;  // RequestKey::request -> tree index
     std::vector<size_t> text_tree;                       // by_text value -> tree index
@@ -194,7 +197,8 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
 
         std::string text = merged.dump();
         if (auto it = by_text.find(text); it != by_text.end()) return text_tree[it->second];
-        auto parsed = std::make_shared<spec::TreeSpec>(parse_at(merged, eng, sptr));
+        throw_if_cancelled(cancelled);
+        auto parsed = std::make_shared<spec::TreeSpec>(parse_at(merged, eng, sptr, budget));
         RequestKey key = eng.key_for(*parsed, Format::glb);
         size_t tree_index;
         if (auto r = by_request.find(key.request); r != by_request.end()) {
@@ -205,6 +209,15 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
             tree_index = plan.trees.size();
             ForestTree ft;
             ft.cost = spec::estimate_voxels(parsed->internodes, parsed->mesh.voxel_size);
+            if (ft.cost > lim.max_cost - cost) {
+                char b[200];
+                std::snprintf(b, sizeof b,
+                              "the distinct trees up to this one need an estimated %.3g voxels, beyond the batch "
+                              "limit of %.3g (--max-batch-cost)",
+                              cost + ft.cost, lim.max_cost);
+                throw limit(b, ptr);
+            }
+            cost += ft.cost;
             ft.spec = std::move(parsed);
             ft.document = merged;
             ft.key = std::move(key);
@@ -331,6 +344,7 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
         ++plan.trees[tree_index].instances;
         plan.instances.push_back(inst);
     }
+    if (work) *work = budget.used;
     return plan;
 }
 

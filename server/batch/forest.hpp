@@ -20,7 +20,11 @@
 // the request: /trees/3/transform/1/2, /specs/oak/internodes/4/start, /trees/9/spec/... Specs
 // are parsed once per distinct text, then merged by RequestKey::request, so instances of
 // the same skeleton and parameters share one tree whatever their wording. Cost: linear in
-// the document plus one spec parse per distinct spec.
+// the document plus one spec parse per distinct spec text, all of them charged to one
+// spec::ParseBudget of ForestLimits::max_work (an L-system derivation shared by several
+// texts, e.g. ones that differ only in "turtle", is expanded once), and the distinct trees'
+// estimated voxels are bounded by ForestLimits::max_cost; beyond either, 422
+// limit-exceeded naming the tree's pointer.
 #pragma once
 #include <array>
 #include <memory>
@@ -29,6 +33,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/cancel.hpp"
 #include "encode/scene.hpp"
 #include "engine/engine.hpp"
 #include "spec/spec.hpp"
@@ -40,6 +45,11 @@ struct ForestLimits {
     size_t max_instances = 100000;
     size_t max_unique_trees = 1000;
     size_t max_named_specs = 1000;
+    // Parsing work of the whole batch (--max-batch-work): L-system expansions, turtle
+    // drawings and skeletons, in spec::ParseBudget's units, charged before the work.
+    size_t max_work = 1'000'000'000;
+    // The summed spec::estimate_voxels of the distinct trees (--max-batch-cost).
+    double max_cost = 2.0e10;
 };
 
 struct ForestTree {
@@ -64,7 +74,11 @@ struct ForestPlan {
     double total_cost() const;
 };
 
-ForestPlan plan_forest(const nlohmann::json& doc, const Engine& engine, const ForestLimits& limits = {});
+// `cancelled` (may be empty) is polled between trees and during L-system expansions (the
+// caller's deadline): true stops the planning with cambium::Cancelled. `work` (if given)
+// receives the parsing work the plan charged (spec::ParseBudget units).
+ForestPlan plan_forest(const nlohmann::json& doc, const Engine& engine, const ForestLimits& limits = {},
+                       const CancelCheck& cancelled = {}, size_t* work = nullptr);
 
 // Row-major matrix -> TRS; false (with why) when it has shear, a reflection, a zero or
 // non-finite scale, or a last row other than 0 0 0 1 (tolerance 1e-4 relative).

@@ -93,7 +93,11 @@ std::shared_ptr<const ForestPlan> SharedBatches::plan_of(const std::string& id, 
 
 json SharedBatches::submit(const json& doc) {
     if (!redis_->up()) throw Unavailable("Redis " + redis_->where() + " is unavailable");
-    auto plan = std::make_shared<const ForestPlan>(plan_forest(doc, *engines_[0], opt_.limits));  // Problem 422
+    return submit(doc, std::make_shared<const ForestPlan>(plan_forest(doc, *engines_[0], opt_.limits)));
+}
+
+json SharedBatches::submit(const json& doc, std::shared_ptr<const ForestPlan> plan) {
+    if (!redis_->up()) throw Unavailable("Redis " + redis_->where() + " is unavailable");
     const std::string id = new_operation_id();
     const double now = unix_now();
     must({"HSET", op_key(id), "request", doc.dump(), "name", plan->name, "state", "RUNNING", "create_time", num(now),

@@ -67,7 +67,9 @@ public:
     SharedBatches(const SharedBatches&) = delete;
     SharedBatches& operator=(const SharedBatches&) = delete;
 
-    nlohmann::json submit(const nlohmann::json& doc);
+    nlohmann::json submit(const nlohmann::json& doc);  // plans on the caller's thread
+    // A batch planned already (BatchManager::plan of the same document).
+    nlohmann::json submit(const nlohmann::json& doc, std::shared_ptr<const ForestPlan> plan);
     std::optional<nlohmann::json> get(const std::string& id);
     std::optional<nlohmann::json> cancel(const std::string& id);
     nlohmann::json list();

@@ -101,6 +101,15 @@ std::string fmt_num(double v) {
     return ss.str();
 }
 
+// A plain number in [lo, hi] (1e9 and 2000000000 alike).
+double parse_amount(const std::string& text, double lo, double hi) {
+    double d = 0;
+    std::string unit;
+    if (!split_number(text, d, unit) || !unit.empty() || d < lo || d > hi)
+        throw OptionError("expected a number in [" + fmt_num(lo) + ", " + fmt_num(hi) + "], got \"" + text + "\"");
+    return d;
+}
+
 struct Flag {
     const char* name;   // without "--"
     const char* arg;    // value placeholder, nullptr for a switch
@@ -182,6 +191,18 @@ const std::vector<Flag>& flags() {
         {"max-batch-trees", "N", [](const ServiceOptions& o) { return std::to_string(o.max_batch_trees); },
          "distinct trees per batch; beyond it 422 limit-exceeded",
          [](ServiceOptions& o, const std::string& v) { o.max_batch_trees = parse_count(v, 1, 1000000); }},
+        {"max-batch-work", "N", [](const ServiceOptions& o) { return fmt_num(o.max_batch_work); },
+         "parsing work per batch: L-system and skeleton work units, about 4 ns each (docs/http.md); beyond it 422 limit-exceeded",
+         [](ServiceOptions& o, const std::string& v) { o.max_batch_work = parse_amount(v, 1e3, 1e13); }},
+        {"max-batch-cost", "N", [](const ServiceOptions& o) { return fmt_num(o.max_batch_cost); },
+         "estimated narrow-band voxels of a batch's distinct trees together; beyond it 422 limit-exceeded",
+         [](ServiceOptions& o, const std::string& v) { o.max_batch_cost = parse_amount(v, 1, 1e15); }},
+        {"plan-threads", "N", [](const ServiceOptions& o) { return std::to_string(o.plan_threads); },
+         "threads that plan (parse and expand) submitted batches, off the connection threads",
+         [](ServiceOptions& o, const std::string& v) { o.plan_threads = unsigned(parse_count(v, 1, 64)); }},
+        {"plan-timeout", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.plan_timeout_s) + "s"; },
+         "a batch not planned this long after it arrived gets 503 + Retry-After",
+         [](ServiceOptions& o, const std::string& v) { o.plan_timeout_s = parse_seconds(v); }},
         {"batch-claim-idle", "SECONDS", [](const ServiceOptions& o) { return fmt_num(o.batch_claim_idle_s) + "s"; },
          "with --redis: a batch item whose replica stopped renewing it this long is taken over by another",
          [](ServiceOptions& o, const std::string& v) { o.batch_claim_idle_s = parse_seconds(v); }},

@@ -61,6 +61,10 @@ struct ServiceOptions {
     unsigned max_batches = 16;             // unfinished operations at once; 503 beyond
     uint64_t max_batch_instances = 100000; // trees per batch
     uint64_t max_batch_trees = 1000;       // distinct trees per batch
+    double max_batch_work = 1e9;           // parsing work units per batch (spec::ParseBudget)
+    double max_batch_cost = 2e10;          // summed estimated voxels of a batch's distinct trees
+    unsigned plan_threads = 1;             // threads that plan batches (off the connection threads)
+    double plan_timeout_s = 10;            // arrival to plan; past it 503
     double batch_claim_idle_s = 30;        // --redis: a batch item idle this long is taken over
 
     // Request limits

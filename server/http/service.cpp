@@ -1097,22 +1097,25 @@ struct Service::Impl {
     // POST /v1/batches: a forest scene, validated (422 naming the JSON pointer) and
     // persisted before the answer: 202 with the operation and its Location.
     void handle_batch(const Request&, Response& res, std::string& body) {
-        json doc = parse_body(body);
+        auto doc = std::make_shared<const json>(parse_body(body));
         std::string().swap(body);
         if (!engine_or_503(res)) return;
+        const batch::PlanResult planned = batches->plan(doc);  // on the planner's threads; Problem 422 / 503
         json op;
         bool submitted = false;
         if (shared) {
             try {
-                op = shared->submit(doc);  // any replica can answer it and take its trees
+                op = shared->submit(*doc, planned.plan);  // any replica can answer it and take its trees
                 submitted = true;
             } catch (const batch::SharedBatches::Unavailable& e) {
                 std::fprintf(stderr, "cambiumd: %s: the batch runs on this replica alone\n", e.what());
             }
         }
-        if (!submitted) op = batches->submit(doc);
+        if (!submitted) op = batches->submit(*doc, planned);
         const std::string id = op["name"].get<std::string>().substr(std::char_traits<char>::length("operations/"));
         res.set_header("Location", "/v1/operations/" + id);
+        res.set_header("Server-Timing", "plan-queue;dur=" + fmt_ms(planned.wait_ms) + ", plan;dur=" + fmt_ms(planned.ms) +
+                                            ";desc=\"" + std::to_string(planned.work) + " work units\"");
         res.set_header("Cache-Control", "no-store");
         send_json(res, 202, op);
     }
@@ -1828,6 +1831,11 @@ struct Service::Impl {
             bo.max_active = opt.max_batches;
             bo.limits.max_instances = size_t(opt.max_batch_instances);
             bo.limits.max_unique_trees = size_t(opt.max_batch_trees);
+            bo.limits.max_work = size_t(opt.max_batch_work);
+            bo.limits.max_cost = opt.max_batch_cost;
+            bo.planner.threads = opt.plan_threads;
+            bo.planner.max_queued = opt.max_batches;
+            bo.planner.deadline_s = opt.plan_timeout_s;
             batches = std::make_unique<batch::BatchManager>(
                 bo, *store, ptrs,
                 [this](size_t d, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck& cancelled) {

@@ -8,6 +8,7 @@
 #include <limits>
 #include <set>
 
+#include "core/cancel.hpp"
 #include "core/problem.hpp"
 #include "core/utf8.hpp"
 
@@ -749,6 +750,7 @@ ModuleString step_counted(const LSystem& sys, const ModuleString& s, SplitMix64&
     const std::size_t stride = static_cast<std::size_t>(max_formals) + 1;
     std::size_t predicted = 0;
     for (std::size_t i = 0; i < s.size(); ++i) {
+        if ((i & 4095) == 4095) throw_if_cancelled(limits.cancelled);
         int chosen = -1;
         for (std::size_t k = 0; k < sys.productions.size(); ++k) {
             attempt(k, i);
@@ -827,7 +829,7 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
 }
 
 ModuleString derive(const LSystem& sys, int iterations, std::uint64_t seed, const Limits& limits,
-                    const std::string& limit_pointer) {
+                    const std::string& limit_pointer, std::size_t* work_out) {
     if (iterations < 0) invalid("iterations must be >= 0", limit_pointer);
     if (iterations > limits.max_iterations)
         limit("iterations " + std::to_string(iterations) + " exceed max_iterations " +
@@ -838,7 +840,11 @@ ModuleString derive(const LSystem& sys, int iterations, std::uint64_t seed, cons
     SplitMix64 rng(seed);
     ModuleString s = sys.axiom;
     std::size_t work = 0;
-    for (int it = 0; it < iterations; ++it) s = step_counted(sys, s, rng, limits, limit_pointer, work);
+    for (int it = 0; it < iterations; ++it) {
+        throw_if_cancelled(limits.cancelled);
+        s = step_counted(sys, s, rng, limits, limit_pointer, work);
+    }
+    if (work_out) *work_out = work;
     return s;
 }
 

@@ -63,6 +63,7 @@
 //   (it is an ordinary symbol), global variables assigned in productions, multi-letter
 //   module names.
 #pragma once
+#include <functional>
 
 #include <cstddef>
 #include <algorithm>
@@ -281,6 +282,9 @@ struct Limits {
     // Charged before the work is done, so a short string with heavy expressions (or many
     // productions) is refused like a long one.
     std::size_t max_work = 64'000'000;
+    // Polled between modules (every 4,096) and steps; true stops the derivation with
+    // cambium::Cancelled (a caller's deadline). May be empty.
+    std::function<bool()> cancelled;
 };
 
 // Fixed, documented PRNG (Steele et al. SplitMix64).
@@ -299,7 +303,8 @@ ModuleString step(const LSystem& sys, const ModuleString& s, SplitMix64& rng, co
 
 // `iterations` steps from the axiom with SplitMix64(seed). Checks the axiom against the
 // limits too.
+// `*work` (if given) receives the units the derivation charged (see Limits::max_work).
 ModuleString derive(const LSystem& sys, int iterations, std::uint64_t seed, const Limits& limits,
-                    const std::string& limit_pointer = {});
+                    const std::string& limit_pointer = {}, std::size_t* work = nullptr);
 
 }  // namespace cambium::lsystem

@@ -56,8 +56,29 @@ void orthonormalize(State& st) {
 
 }  // namespace
 
+bool turtle_symbol(char c) {
+    switch (c) {
+        case 'F': case 'f': case '+': case '-': case '&': case '^': case '\\': case '/': case '|': case '$':
+        case '!': case '[': case ']':
+            return true;
+        default:
+            return false;
+    }
+}
+
+ModuleString turtle_modules(const ModuleString& s, std::vector<std::size_t>* positions) {
+    ModuleString out;
+    if (positions) positions->clear();
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        if (!turtle_symbol(s[i].symbol)) continue;
+        out.push_back(s[i]);
+        if (positions) positions->push_back(i);
+    }
+    return out;
+}
+
 std::vector<TurtleInternode> interpret(const ModuleString& s, const TurtleParams& p, const TurtleLimits& lim,
-                                       const std::string& pointer) {
+                                       const std::string& pointer, const std::vector<std::size_t>* positions) {
     if (!std::isfinite(p.step) || !(p.step > 0)) invalid("turtle step must be finite and > 0, got " + num(p.step), pointer);
     if (!std::isfinite(p.angle)) invalid("turtle angle must be finite, got " + num(p.angle), pointer);
     if (!std::isfinite(p.width) || !(p.width > 0))
@@ -79,7 +100,7 @@ std::vector<TurtleInternode> interpret(const ModuleString& s, const TurtleParams
 
     for (std::size_t i = 0; i < s.size(); ++i) {
         const Module& m = s[i];
-        const auto where = [&] { return " (module " + std::to_string(i) + " '" + std::string(1, m.symbol) + "')"; };
+        const auto where = [&] { return " (module " + std::to_string(positions ? (*positions)[i] : i) + " '" + std::string(1, m.symbol) + "')"; };
         const auto angle_rad = [&] {
             const double a = m.params.empty() ? p.angle : m.params[0];
             if (!std::isfinite(a)) invalid("turn angle must be finite, got " + num(a) + where(), pointer);

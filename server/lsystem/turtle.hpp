@@ -91,8 +91,19 @@ struct TurtleLimits {
     std::size_t max_depth = 1024;
 };
 
+// `positions` (may be null): the index of each module of `s` in the string it was taken
+// from (turtle_modules), so that errors name the module where the caller's string has it.
 std::vector<TurtleInternode> interpret(const ModuleString& s, const TurtleParams& p, const TurtleLimits& lim,
-                                       const std::string& pointer);
+                                       const std::string& pointer,
+                                       const std::vector<std::size_t>* positions = nullptr);
+
+// True for the symbols interpret() acts on: F f + - & ^ \ / | $ ! [ ]. It skips every
+// other module, so a string without them draws exactly the same skeleton.
+bool turtle_symbol(char symbol);
+// The modules of `s` the turtle acts on, in order; `positions` (if not null) receives the
+// index in `s` of each. A derived string is mostly modules that only rewrite (apices,
+// counters), so this is what a caller keeps to draw one derivation several times.
+ModuleString turtle_modules(const ModuleString& s, std::vector<std::size_t>* positions);
 
 // Pipe model (Shinozaki et al. 1964, "A quantitative analysis of plant form"; with
 // exponent 2 it is da Vinci's rule): radii flow from the tips down. A terminal internode (no

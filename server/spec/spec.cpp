@@ -870,11 +870,68 @@ double estimate_voxels(const std::vector<Internode>& internodes, double voxel_si
     return area / (voxel_size * voxel_size) * 8.0;
 }
 
+struct ParseBudget::Derivation {
+    lsystem::ModuleString modules;   // the derived string's turtle modules
+    std::vector<size_t> positions;   // their indices in the derived string
+};
+
+namespace {
+
+// Charges `units` of a batch's work (ParseBudget) before the work runs.
+void charge(ParseBudget& b, size_t units, const std::string& pointer, const std::string& what) {
+    if (units > b.remaining())
+        too_large(pointer, what + " needs " + std::to_string(units) + " work units, beyond what is left of the batch's " +
+                               std::to_string(b.limit) + " (" + std::to_string(b.used) + " used by the specs before; " +
+                               b.limit_name + ")");
+    b.used += units;
+}
+
+// The derivation of `sys` from the budget's memo, or expanded now (charged to the budget;
+// the per-spec max_work still applies). The memo's key is the L-system document without
+// the members that only the turtle reads.
+std::shared_ptr<const ParseBudget::Derivation> derivation(ParseBudget& b, const json& lsys, const lsystem::LSystem& sys,
+                                                          int iterations, uint64_t seed, lsystem::Limits ll) {
+    json key = lsys;
+    key.erase("turtle");
+    key["iterations"] = iterations;
+    bool stochastic = false;
+    for (const auto& p : sys.productions) stochastic = stochastic || p.probability.has_value();
+    if (stochastic) key["seed"] = seed;  // a deterministic system draws the same string with every seed
+    else key.erase("seed");
+    std::string text = key.dump();
+    if (auto it = b.derivations.find(text); it != b.derivations.end()) {
+        ++b.derivations_reused;
+        return it->second;
+    }
+    const size_t own = ll.max_work;
+    const bool batch_binds = b.remaining() < own;
+    ll.max_work = std::min(own, b.remaining());
+    ll.cancelled = b.cancelled;
+    size_t work = 0;
+    lsystem::ModuleString str;
+    try {
+        str = lsystem::derive(sys, iterations, seed, ll, "/lsystem/iterations", &work);
+    } catch (const Problem& p) {
+        if (!batch_binds || p.type != "limit-exceeded" || p.detail.find("max_work") == std::string::npos) throw;
+        too_large("/lsystem", "expanding this L-system needs more work units than are left of the batch's " +
+                                  std::to_string(b.limit) + " (" + std::to_string(b.used) + " used by the specs before; " +
+                                  b.limit_name + ")");
+    }
+    b.used += work;
+    ++b.derivations_made;
+    auto d = std::make_shared<ParseBudget::Derivation>();
+    d->modules = lsystem::turtle_modules(str, &d->positions);
+    b.derivations.emplace(std::move(text), d);
+    return d;
+}
+
+}  // namespace
+
 // "lsystem": {"axiom", "productions": [text or {predecessor, condition, successor,
 // probability}], "iterations", "defines", "seed", "ignore", "turtle": {step, angle, width}}
 // (docs/spec.md). Errors name the offending member; the string and internode limits are
 // checked while expanding, before anything large is built.
-std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limits) {
+std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limits, ParseBudget* budget) {
     const Ptr doc_root, ptr(doc_root, "lsystem");
     check_object(v, ptr, fields_of("/lsystem"), "lsystem");
     lsystem::Source src;
@@ -959,10 +1016,23 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
     ll.max_modules = std::max<size_t>(1000, 20 * limits.max_internodes);
     ll.max_work = limits.max_lsystem_work ? limits.max_lsystem_work
                                           : 64 * ll.max_modules;  // rewriting work: 64 units per allowed module (docs/spec.md)
-    const lsystem::ModuleString str = lsystem::derive(sys, int(iterations), seed, ll, "/lsystem/iterations");
     lsystem::TurtleLimits tl;
     tl.max_internodes = limits.max_internodes;
-    auto drawn = lsystem::interpret(str, tp, tl, "/lsystem");
+    std::vector<lsystem::TurtleInternode> drawn;
+    if (!budget) {
+        const lsystem::ModuleString str = lsystem::derive(sys, int(iterations), seed, ll, "/lsystem/iterations");
+        drawn = lsystem::interpret(str, tp, tl, "/lsystem");
+    } else {
+        const std::shared_ptr<const ParseBudget::Derivation> d =
+            derivation(*budget, v, sys, int(iterations), seed, ll);
+        charge(*budget, kTurtleWorkPerModule * d->modules.size(), "/lsystem",
+               "drawing " + std::to_string(d->modules.size()) + " turtle modules");
+        drawn = lsystem::interpret(d->modules, tp, tl, "/lsystem", &d->positions);
+        // What follows is per internode (validation, the model's checks, the skeleton hash):
+        // charged as an explicit skeleton's internodes are.
+        charge(*budget, kDrawnWorkPerInternode * drawn.size(), "/lsystem",
+               "a skeleton of " + std::to_string(drawn.size()) + " drawn internodes");
+    }
     if (pipe) lsystem::pipe_model(drawn, pipe_exponent, "/lsystem/turtle/pipe_exponent");
     if (drawn.empty()) invalid("/lsystem", "the L-system draws no internode (no F after " + std::to_string(iterations) + " iterations)");
     std::vector<Internode> out;
@@ -1047,14 +1117,14 @@ json resolve_species(const json& doc) {
 
 namespace {
 
-TreeSpec parse_resolved(const json& doc, const Limits& limits);
+TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budget);
 
 }  // namespace
 
-TreeSpec parse(const json& doc, const Limits& limits) {
+TreeSpec parse(const json& doc, const Limits& limits, ParseBudget* budget) {
     check_object(doc, Ptr(), fields_of(""), "the document");
-    if (!find(doc, "species") && !find(doc, "seed")) return parse_resolved(doc, limits);
-    TreeSpec spec = parse_resolved(resolve_species(doc), limits);
+    if (!find(doc, "species") && !find(doc, "seed")) return parse_resolved(doc, limits, budget);
+    TreeSpec spec = parse_resolved(resolve_species(doc), limits, budget);
     const species::Species* s = species::find(doc.at("species").get_ref<const std::string&>());
     spec.species = SpeciesRef{s->name, s->division, s->bark};
     return spec;
@@ -1062,7 +1132,7 @@ TreeSpec parse(const json& doc, const Limits& limits) {
 
 namespace {
 
-TreeSpec parse_resolved(const json& doc, const Limits& limits) {
+TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budget) {
     const Ptr root, p_skel(root, "skeleton");
     check_object(doc, root, fields_of(""), "the document");
     TreeSpec spec;
@@ -1099,7 +1169,7 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
         if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
         if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
         if (const json* v = find(doc, "flow")) spec.flow = parse_flow(*v);
-        spec.internodes = internodes_from_lsystem(*lsys, limits);
+        spec.internodes = internodes_from_lsystem(*lsys, limits, budget);
     } else {
     // Cheap structural checks and the count limit before touching any internode.
     const json& skel = require(doc, root, "skeleton", "the document (or \"lsystem\")");
@@ -1110,6 +1180,9 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits) {
         too_large("/skeleton/internodes", std::to_string(arr.size()) + " internodes exceed the limit of " +
                                               std::to_string(limits.max_internodes));
     if (arr.empty()) invalid("/skeleton/internodes", "a skeleton needs at least one internode (the root)");
+    if (budget)
+        charge(*budget, kSkeletonWorkPerInternode * arr.size(), "/skeleton/internodes",
+               "a skeleton of " + std::to_string(arr.size()) + " internodes");
 
     if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
     if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);

@@ -9,9 +9,12 @@
 #pragma once
 #include <array>
 #include <cstdint>
+#include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <string_view>
+#include <unordered_map>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -180,9 +183,40 @@ struct Limits {
     size_t max_lsystem_work = 0;  // lsystem::Limits::max_work of an expansion; 0: 64 per allowed module
 };
 
+// Work shared by the parses of several specs: the trees of one batch (docs/http.md,
+// POST /v1/batches). Each L-system expansion, turtle drawing and explicit skeleton is
+// charged to it before it runs, in the L-system's work units (Limits::max_work of
+// lsystem.hpp: about 2-3 ns each on this machine); past `limit` the parse throws
+// Problem 422 limit-exceeded naming the spec's /lsystem (or /skeleton/internodes) and the
+// figures. Identical derivations (same axiom, productions, defines, ignore, iterations and
+// seed: what neither the turtle nor the model changes) are expanded once; later specs
+// that share one pay only for drawing the modules the turtle acts on. `cancelled` (may be
+// empty) is polled during expansions: a caller's deadline (throws cambium::Cancelled).
+// One budget per batch; not thread-safe.
+struct ParseBudget {
+    struct Derivation;  // spec.cpp: the turtle's modules of one derivation
+    explicit ParseBudget(size_t limit_units, std::string flag = "--max-batch-work", std::function<bool()> cancel = {})
+        : limit(limit_units), limit_name(std::move(flag)), cancelled(std::move(cancel)) {}
+    size_t limit;
+    std::string limit_name;  // how an operator raises it, for the 422's detail
+    std::function<bool()> cancelled;
+    size_t used = 0;
+    size_t derivations_made = 0, derivations_reused = 0;
+    std::unordered_map<std::string, std::shared_ptr<const Derivation>> derivations;
+    size_t remaining() const { return used >= limit ? 0 : limit - used; }
+};
+// Units charged per internode of an explicit skeleton, per internode the turtle draws
+// (validation, the model's checks and the skeleton hash follow), and per module the
+// turtle reads; calibrated on this machine against the L-system's units (4.3 ns each
+// there): 3 us per explicit internode, 1.5 us per drawn one (docs/http.md, "Batch limits").
+inline constexpr size_t kSkeletonWorkPerInternode = 700;
+inline constexpr size_t kDrawnWorkPerInternode = 350;
+inline constexpr size_t kTurtleWorkPerModule = 4;
+
 // Parses and validates a spec document. Throws cambium::Problem. A document with
 // "species" is first resolved against the preset (resolve_species) and then parsed.
-TreeSpec parse(const nlohmann::json& doc, const Limits& limits = {});
+// `budget` (may be null): the batch's shared work (above).
+TreeSpec parse(const nlohmann::json& doc, const Limits& limits = {}, ParseBudget* budget = nullptr);
 // The document a "species" request stands for: the preset's lsystem (unless the request
 // gives a skeleton), model and mesh, with the request's own members merged over them
 // (objects member by member, recursively; anything else replaces the preset's value), the
