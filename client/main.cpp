@@ -8,6 +8,11 @@
 //       (through dropped connections and server restarts, until --timeout, default 3600 s),
 //       then downloads OUTDIR/scene.glb, OUTDIR/manifest.json and OUTDIR/trees/<key>.glb.
 //       --operation ID follows an operation already submitted instead (no FOREST.json).
+//       The operation's id goes to OUTDIR/operation.txt and its cancel token (the only
+//       thing that may cancel it, besides an operator) to OUTDIR/cancel_token (mode 0600).
+//   cambium cancel --server URL -o OUTDIR      (or --operation ID --token TOKEN)
+//       cancels the batch that `cambium batch ... -o OUTDIR` submitted (DELETE
+//       /v1/operations/ID with Authorization: Bearer <its cancel token>).
 //   cambium devices
 //       lists the OpenCL platforms and devices (select with CAMBIUM_CL_PLATFORM /
 //       CAMBIUM_CL_DEVICE: an index or a name substring).
@@ -24,6 +29,7 @@
 #include <string>
 #include <thread>
 
+#include <fcntl.h>
 #include <sys/resource.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -40,6 +46,7 @@ int usage() {
                  "usage: cambium mesh SPEC.json -o OUT.glb|OUT.drc|OUT.vdb|OUT.png [--voxel V] [--quiet] [--server URL]\n"
                  "       (.vdb: the OpenVDB level set, POST /v1/volumes; .png: the preview, POST /v1/previews)\n"
                  "       cambium batch FOREST.json --server URL -o OUTDIR [--quiet] [--operation ID] [--timeout S]\n"
+                 "       cambium cancel --server URL (-o OUTDIR | --operation ID --token TOKEN)\n"
                  "       cambium devices\n");
     return 2;
 }
@@ -353,7 +360,20 @@ int cmd_batch(int argc, char** argv) {
             return 1;
         }
         op_id = j["name"].get<std::string>().substr(std::strlen("operations/"));
-        if (!quiet) std::fprintf(stderr, "cambium: operation %s (follow it again with --operation %s)\n", op_id.c_str(), op_id.c_str());
+        if (!quiet)
+            std::fprintf(stderr, "cambium: operation %s (follow it again with --operation %s; cancel it with cambium cancel -o %s)\n",
+                         op_id.c_str(), op_id.c_str(), out.c_str());
+        const std::string token = j.value("cancel_token", "");
+        if (!token.empty()) {
+            const std::string path = out + "/cancel_token";
+            ::unlink(path.c_str());
+            const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+            const std::string line = token + "\n";
+            if (fd < 0 || ::write(fd, line.data(), line.size()) != ssize_t(line.size()))
+                std::fprintf(stderr, "cambium: cannot write %s (the operation can only be cancelled with its token: %s)\n",
+                             path.c_str(), token.c_str());
+            if (fd >= 0) ::close(fd);
+        }
     }
     write_file(out + "/operation.txt", op_id + "\n");
 
@@ -437,6 +457,45 @@ int cmd_batch(int argc, char** argv) {
     return 0;
 }
 
+std::string read_line(const std::string& path) {
+    std::ifstream f(path);
+    std::string line;
+    std::getline(f, line);
+    while (!line.empty() && (line.back() == '\r' || line.back() == ' ')) line.pop_back();
+    return line;
+}
+
+int cmd_cancel(int argc, char** argv) {
+    std::string out, server, op_id, token;
+    for (int i = 0; i < argc; ++i) {
+        const std::string a = argv[i];
+        if (a == "-o" && i + 1 < argc) out = argv[++i];
+        else if (a == "--server" && i + 1 < argc) server = argv[++i];
+        else if (a == "--operation" && i + 1 < argc) op_id = argv[++i];
+        else if (a == "--token" && i + 1 < argc) token = argv[++i];
+        else return usage();
+    }
+    if (!out.empty()) {
+        if (op_id.empty()) op_id = read_line(out + "/operation.txt");
+        if (token.empty()) token = read_line(out + "/cancel_token");
+    }
+    if (server.empty() || op_id.empty() || token.empty()) return usage();
+    std::string origin, prefix;
+    if (!split_url(server, origin, prefix)) {
+        std::fprintf(stderr, "cambium: --server wants http://HOST:PORT or https://HOST:PORT, got %s\n", server.c_str());
+        return 2;
+    }
+    httplib::Client cli(origin);
+    cli.set_connection_timeout(5);
+    cli.set_read_timeout(60);
+    auto r = cli.Delete(prefix + "/v1/operations/" + op_id, httplib::Headers{{"Authorization", "Bearer " + token}});
+    if (!r || r->status != 200) return report_http_failure("DELETE " + server + "/v1/operations/" + op_id, r);
+    auto op = nlohmann::json::parse(r->body, nullptr, false);
+    const std::string state = op.is_object() ? op["metadata"].value("state", "") : "";
+    std::printf("operation %s %s\n", op_id.c_str(), state.c_str());
+    return 0;
+}
+
 int cmd_devices() {
     const auto devices = cambium::compute::list_devices();
     if (devices.empty()) {
@@ -458,6 +517,7 @@ int main(int argc, char** argv) {
     const std::string cmd = argv[1];
     if (cmd == "mesh") return cmd_mesh(argc - 2, argv + 2);
     if (cmd == "batch") return cmd_batch(argc - 2, argv + 2);
+    if (cmd == "cancel") return cmd_cancel(argc - 2, argv + 2);
     if (cmd == "devices") return cmd_devices();
     if (cmd == "--help" || cmd == "-h" || cmd == "help") {
         usage();

@@ -75,6 +75,27 @@ std::string new_operation_id() {
     return b;
 }
 
+std::string new_cancel_token() {
+    std::random_device rd;
+    std::string t;
+    char b[9];
+    for (int i = 0; i < 8; ++i) {  // 8 x 32 random bits
+        std::snprintf(b, sizeof b, "%08x", unsigned(rd()));
+        t += b;
+    }
+    return t;
+}
+
+std::string token_sha256(const std::string& token) { return sha256_hex(token.data(), token.size()); }
+
+bool token_matches(const std::string& sha256_hex_, const std::string& token) {
+    const std::string h = token_sha256(token);  // fixed length whatever the token
+    if (h.size() != sha256_hex_.size()) return false;
+    unsigned char diff = 0;
+    for (size_t i = 0; i < h.size(); ++i) diff |= static_cast<unsigned char>(h[i] ^ sha256_hex_[i]);
+    return diff == 0;
+}
+
 std::optional<cache::Entry> find_cached(cache::Store& store, const std::vector<const Engine*>& engines,
                                         const RequestKey& k, std::string* key) {
     for (const Engine* e : engines) {
@@ -103,6 +124,7 @@ struct BatchManager::Op {
     size_t done_instances = 0, cache_hits = 0, computed = 0;
     size_t total_instances = 0, unique_trees = 0;  // kept when the plan is released
     std::string name;
+    std::string cancel_sha256;  // of its cancel token; empty: operators only (older records)
     double remaining_cost = 0;
     int assembly_attempts = 0;
     bool finished = false, cancelled = false;
@@ -179,6 +201,8 @@ json BatchManager::submit(const json& doc, const PlanResult& planned) {
     op->plan = planned.plan;
     op->request = doc;
     op->id = new_operation_id();
+    const std::string token = new_cancel_token();
+    op->cancel_sha256 = token_sha256(token);
     op->create_time = op->update_time = unix_now();
     op->total_instances = op->plan->instances.size();
     op->unique_trees = op->plan->trees.size();
@@ -204,6 +228,7 @@ json BatchManager::submit(const json& doc, const PlanResult& planned) {
         ++op->version;
         out = to_json_locked(*op);
     }
+    out["cancel_token"] = token;
     persist(op);
     {
         std::lock_guard<std::mutex> lk(mu_);
@@ -220,13 +245,15 @@ std::optional<json> BatchManager::get(const std::string& id) const {
     return to_json_locked(*it->second);
 }
 
-std::optional<json> BatchManager::cancel(const std::string& id) {
+std::optional<json> BatchManager::cancel(const std::string& id, const std::string& token, bool admin) {
     std::shared_ptr<Op> op;
     {
         std::lock_guard<std::mutex> lk(mu_);
         auto it = ops_.find(id);
         if (it == ops_.end()) return std::nullopt;
         op = it->second;
+        if (!admin && (op->cancel_sha256.empty() || !token_matches(op->cancel_sha256, token)))
+            throw Problem(403, "forbidden", "Forbidden", "the token is not this operation's cancel token");
         if (op->finished) return to_json_locked(*op);
         op->cancelled = true;
     }
@@ -307,6 +334,7 @@ json BatchManager::record_locked(const Op& op) const {
               {"total_instances", op.total_instances},
               {"unique_trees", op.unique_trees},
               {"name", op.name},
+              {"cancel_sha256", op.cancel_sha256},
               {"cache_hits", op.cache_hits},
               {"computed", op.computed},
               {"create_time", op.create_time},
@@ -703,6 +731,7 @@ size_t BatchManager::resume() {
         op->total_instances = r.value("total_instances", size_t(0));
         op->unique_trees = r.value("unique_trees", size_t(0));
         op->name = r.value("name", "");
+        op->cancel_sha256 = r.value("cancel_sha256", "");
         bool replanned = false;
         if (!op->finished) {
             try {

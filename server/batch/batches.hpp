@@ -10,6 +10,9 @@
 // the manifest (every instance with its tree's asset and transform) are stored in the cache
 // as assets, and the operation is done with a response naming them.
 //
+// The 202 answer of submit() also carries "cancel_token" (new_cancel_token), which
+// DELETE needs (cancel()); nothing else ever shows it again.
+//
 // Operations are Google AIP-151 long-running operations:
 //   {"name": "operations/<id>", "done": bool,
 //    "metadata": {"@type", "state", "progress": {"done", "total"}, "unique_trees",
@@ -81,6 +84,13 @@ struct BatchStats {
 double unix_now();
 std::string rfc3339(double unix_s);
 std::string new_operation_id();
+// Who may cancel an operation: its submitter, with the "cancel_token" of the 202 answer
+// (256 random bits, 64 lowercase hex; only its SHA-256 is kept, on disk and in Redis), or
+// an operator (the HTTP layer's --admin-token-file). token_matches compares the SHA-256 of
+// `token` with `sha256_hex` in constant time.
+std::string new_cancel_token();
+std::string token_sha256(const std::string& token);
+bool token_matches(const std::string& sha256_hex, const std::string& token);
 std::optional<cache::Entry> find_cached(cache::Store& store, const std::vector<const Engine*>& engines,
                                         const RequestKey& k, std::string* key);
 
@@ -105,7 +115,9 @@ public:
     nlohmann::json submit(const nlohmann::json& doc, const PlanResult& plan);
     nlohmann::json submit(const nlohmann::json& doc);  // plan(), then submit()
     std::optional<nlohmann::json> get(const std::string& id) const;
-    std::optional<nlohmann::json> cancel(const std::string& id);
+    // Cancels the operation for a caller holding its cancel token, or for an operator
+    // (`admin`): nullopt for no such operation, Problem 403 "forbidden" for a wrong token.
+    std::optional<nlohmann::json> cancel(const std::string& id, const std::string& token, bool admin = false);
     nlohmann::json list() const;  // {"operations": [...]}, newest first
     // Loads the folder (see above); call once, after construction. Returns the number of
     // operations resumed.

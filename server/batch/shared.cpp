@@ -99,8 +99,9 @@ json SharedBatches::submit(const json& doc) {
 json SharedBatches::submit(const json& doc, std::shared_ptr<const ForestPlan> plan) {
     if (!redis_->up()) throw Unavailable("Redis " + redis_->where() + " is unavailable");
     const std::string id = new_operation_id();
+    const std::string token = new_cancel_token();
     const double now = unix_now();
-    must({"HSET", op_key(id), "request", doc.dump(), "name", plan->name, "state", "RUNNING", "create_time", num(now),
+    must({"HSET", op_key(id), "request", doc.dump(), "name", plan->name, "cancel_sha256", token_sha256(token), "state", "RUNNING", "create_time", num(now),
           "update_time", num(now), "total_instances", std::to_string(plan->instances.size()), "unique_trees",
           std::to_string(plan->trees.size()), "done_instances", "0", "cache_hits", "0", "computed", "0"});
     must({"ZADD", kOps, num(now), id});
@@ -124,6 +125,7 @@ json SharedBatches::submit(const json& doc, std::shared_ptr<const ForestPlan> pl
     if (todo.empty()) maybe_finish(id);
     std::optional<json> op = get(id);
     if (!op) throw Unavailable("the operation vanished from Redis");
+    (*op)["cancel_token"] = token;
     return *op;
 }
 
@@ -178,9 +180,15 @@ std::optional<json> SharedBatches::get(const std::string& id) {
     return op;
 }
 
-std::optional<json> SharedBatches::cancel(const std::string& id) {
+std::optional<json> SharedBatches::cancel(const std::string& id, const std::string& token, bool admin) {
     std::optional<json> op = get(id);
-    if (!op || (*op)["done"].get<bool>()) return op;
+    if (!op) return op;
+    if (!admin) {
+        const cache::RedisReply h = must({"HGET", op_key(id), "cancel_sha256"});
+        if (h.type != cache::RedisReply::string || !token_matches(h.str, token))
+            throw Problem(403, "forbidden", "Forbidden", "the token is not this operation's cancel token");
+    }
+    if ((*op)["done"].get<bool>()) return op;
     finish(id, "CANCELLED", json(),
            {{"code", kCancelled}, {"message", "the operation was cancelled"}, {"details", json::array()}});
     scheduler_.cancel_group(group_of(id));

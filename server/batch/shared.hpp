@@ -71,7 +71,8 @@ public:
     // A batch planned already (BatchManager::plan of the same document).
     nlohmann::json submit(const nlohmann::json& doc, std::shared_ptr<const ForestPlan> plan);
     std::optional<nlohmann::json> get(const std::string& id);
-    std::optional<nlohmann::json> cancel(const std::string& id);
+    // As BatchManager::cancel: the operation's cancel token, or an operator (`admin`).
+    std::optional<nlohmann::json> cancel(const std::string& id, const std::string& token, bool admin = false);
     nlohmann::json list();
     void shutdown();
     SharedStats stats() const;

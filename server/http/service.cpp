@@ -10,8 +10,10 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
 #include <future>
 #include <mutex>
+#include <sstream>
 #include <thread>
 #include <unordered_map>
 
@@ -358,6 +360,27 @@ struct Service::Impl {
     std::unique_ptr<batch::BatchManager> batches;   // set before `engine`
     std::shared_ptr<cache::Redis> redis;            // --redis
     std::unique_ptr<batch::SharedBatches> shared;   // --redis: batches spread over replicas
+    std::string admin_token_sha256;                 // of --admin-token-file's token; empty: none
+
+    // The operators' token: the file's content without surrounding white space, at least
+    // 16 bytes (a start-up error otherwise).
+    static std::string read_admin_token(const std::string& path) {
+        std::ifstream f(path, std::ios::binary);
+        if (!f) throw std::runtime_error("--admin-token-file: cannot read " + path);
+        std::stringstream ss;
+        ss << f.rdbuf();
+        std::string t = ss.str();
+        const auto ws = [](char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; };
+        while (!t.empty() && ws(t.back())) t.pop_back();
+        size_t b = 0;
+        while (b < t.size() && ws(t[b])) ++b;
+        t = t.substr(b);
+        if (t.size() < 16) throw std::runtime_error("--admin-token-file: the token in " + path + " is shorter than 16 bytes");
+        for (char c : t)
+            if (static_cast<unsigned char>(c) < 0x21 || static_cast<unsigned char>(c) > 0x7e)
+                throw std::runtime_error("--admin-token-file: the token must be printable ASCII without spaces");
+        return t;
+    }
     std::atomic<bool> stopping{false}, engine_failed{false}, serving_done{false};
     std::thread engine_thread;
     std::mutex flights_mu;
@@ -392,6 +415,7 @@ struct Service::Impl {
             // a waiter gives up on another replica's lease within the request's budget
             store->set_remote_wait(std::max(1.0, opt.time_budget_s));
         }
+        if (!opt.admin_token_file.empty()) admin_token_sha256 = batch::token_sha256(read_admin_token(opt.admin_token_file));
         pool = std::make_unique<WorkerPool>(opt.workers, opt.queue);
         cors_any = std::find(opt.cors_origins.begin(), opt.cors_origins.end(), "*") != opt.cors_origins.end();
         install();
@@ -1120,6 +1144,40 @@ struct Service::Impl {
         send_json(res, 202, op);
     }
 
+    // The token of "Authorization: Bearer <token>" (RFC 6750; scheme case-insensitive).
+    static bool bearer(const Request& req, std::string& token) {
+        if (req.get_header_value_count("Authorization") != 1) return false;
+        const std::string v = req.get_header_value("Authorization");
+        if (v.size() < 8 || !std::equal(v.begin(), v.begin() + 7, "bearer ", [](char a, char b) {
+                return std::tolower(static_cast<unsigned char>(a)) == b;
+            }))
+            return false;
+        size_t b = 7;
+        while (b < v.size() && v[b] == ' ') ++b;
+        size_t e = v.size();
+        while (e > b && v[e - 1] == ' ') --e;
+        token = v.substr(b, e - b);
+        return !token.empty();
+    }
+    static void unauthorized(Response& res, const std::string& detail) {
+        res.set_header("WWW-Authenticate", "Bearer realm=\"cambium\"");
+        send_problem(res, problem(401, "unauthorized", "Unauthorized", detail), false);
+    }
+    // The operators' token (--admin-token-file): 401 without a bearer token, 403 with
+    // another; true when it is the operators'.
+    bool operator_authorized(const Request& req, Response& res) {
+        std::string token;
+        if (!bearer(req, token)) {
+            unauthorized(res, "this needs Authorization: Bearer <the operators' token>");
+            return false;
+        }
+        if (!batch::token_matches(admin_token_sha256, token)) {
+            send_problem(res, problem(403, "forbidden", "Forbidden", "the token is not the operators' token"), false);
+            return false;
+        }
+        return true;
+    }
+
     // GET /v1/operations (AIP-151 ListOperations), GET and DELETE /v1/operations/{id}
     // (DELETE cancels: the operation ends with error code 1, CANCELLED, and stays readable
     // until it expires).
@@ -1130,6 +1188,14 @@ struct Service::Impl {
             return;
         }
         if (req.path == "/v1/operations") {
+            if (admin_token_sha256.empty()) {
+                send_problem(res, problem(403, "forbidden", "Forbidden",
+                                          "listing operations is for operators: cambiumd was started without "
+                                          "--admin-token-file"),
+                             false);
+                return;
+            }
+            if (!operator_authorized(req, res)) return;
             json all = batches->list();
             if (shared) {
                 try {
@@ -1147,10 +1213,28 @@ struct Service::Impl {
                          false);
             return;
         }
-        std::optional<json> op = req.method == "DELETE" ? batches->cancel(id) : batches->get(id);
+        std::string token;
+        bool admin = false;
+        if (req.method == "DELETE") {
+            if (!bearer(req, token)) {
+                unauthorized(res, "DELETE needs Authorization: Bearer <the cancel_token of the batch's 202 answer>");
+                return;
+            }
+            admin = !admin_token_sha256.empty() && batch::token_matches(admin_token_sha256, token);
+        }
+        std::optional<json> op;
+        try {
+            op = req.method == "DELETE" ? batches->cancel(id, token, admin) : batches->get(id);
+        } catch (const Problem& p) {  // 403: not this operation's token
+            send_problem(res, p, false);
+            return;
+        }
         if (!op && shared) {
             try {
-                op = req.method == "DELETE" ? shared->cancel(id) : shared->get(id);
+                op = req.method == "DELETE" ? shared->cancel(id, token, admin) : shared->get(id);
+            } catch (const Problem& p) {
+                send_problem(res, p, false);
+                return;
             } catch (const std::exception& e) {
                 send_unavailable(res, Reject::not_ready,
                                  std::string("shared batch operations are unavailable: ") + e.what(), 2);

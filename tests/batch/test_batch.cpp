@@ -444,8 +444,16 @@ TEST(Operations, CancelEndsWithCancelledAndDropsQueuedTrees) {
     FakeCompute fake;
     fake.set_hold(true);
     BatchManager m(opts(dirs.ops()), store, {&engine()}, std::ref(fake));
-    const std::string id = id_of(m.submit(forest(1)));
-    const json op = *m.cancel(id);
+    const json sub = m.submit(forest(1));
+    const std::string id = id_of(sub);
+    const std::string token = sub["cancel_token"];
+    EXPECT_EQ(token.size(), 64u);
+    // Only the token's holder (or an operator) may cancel it.
+    EXPECT_THROW(m.cancel(id, std::string(64, '0')), Problem);
+    EXPECT_THROW(m.cancel(id, ""), Problem);
+    EXPECT_EQ((*m.get(id))["metadata"]["state"], "RUNNING");
+    EXPECT_FALSE(m.get(id)->contains("cancel_token"));  // shown once, in the 202
+    const json op = *m.cancel(id, token);
     EXPECT_TRUE(op["done"].get<bool>());
     EXPECT_EQ(op["error"]["code"], 1);
     EXPECT_EQ(op["metadata"]["state"], "CANCELLED");
@@ -454,7 +462,7 @@ TEST(Operations, CancelEndsWithCancelledAndDropsQueuedTrees) {
     EXPECT_LE(fake.calls.load(), 1);  // at most the tree that was running
     EXPECT_EQ((*m.get(id))["metadata"]["state"], "CANCELLED");
     EXPECT_FALSE(m.get(std::string(32, 'a')));
-    EXPECT_FALSE(m.cancel(std::string(32, 'a')));
+    EXPECT_FALSE(m.cancel(std::string(32, 'a'), token));
     EXPECT_EQ(m.stats().cancelled, 1u);
 }
 

@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
+#include <map>
 #include <fstream>
 #include <thread>
 
@@ -34,6 +35,22 @@ httplib::Result post(const Daemon& d, const json& body) {
     return d.client()->Post("/v1/batches", body.dump(), "application/json");
 }
 
+// The cancel tokens of the operations submit() made, by id.
+std::map<std::string, std::string>& tokens() {
+    static std::map<std::string, std::string> t;
+    return t;
+}
+
+httplib::Headers bearer(const std::string& token) { return {{"Authorization", "Bearer " + token}}; }
+
+// An operators' token file in dir, for --admin-token-file.
+const char* kAdminToken = "operators-0123456789abcdef";
+std::string admin_token_file(const std::string& dir) {
+    const std::string path = dir + "/admin-token";
+    std::ofstream(path) << kAdminToken << "\n";
+    return path;
+}
+
 std::string submit(const Daemon& d, const json& body) {
     auto r = post(d, body);
     if (!r) {
@@ -47,6 +64,8 @@ std::string submit(const Daemon& d, const json& body) {
     EXPECT_EQ(id.size(), 32u);
     EXPECT_FALSE(op["done"].get<bool>());
     EXPECT_EQ(op["metadata"]["progress"]["total"].get<size_t>(), body["trees"].size());
+    EXPECT_EQ(op.value("cancel_token", "").size(), 64u) << r->body;
+    tokens()[id] = op.value("cancel_token", "");
     return id;
 }
 
@@ -104,7 +123,7 @@ std::vector<std::pair<std::string, double>> series(const std::string& text, cons
 
 TEST(Batches, AcceptedPolledDoneWithSceneManifestAndTrees) {
     TempDir dir, work;
-    Daemon d(dir.path(), {"--debug-compute-delay-ms", "150"});
+    Daemon d(dir.path(), {"--debug-compute-delay-ms", "150", "--admin-token-file", admin_token_file(work.path())});
     const json body = forest(3, 2);
     std::vector<uint64_t> progress;
     const json op = wait_done(d, submit(d, body), &progress);
@@ -153,9 +172,16 @@ TEST(Batches, AcceptedPolledDoneWithSceneManifestAndTrees) {
     EXPECT_EQ(again["metadata"]["cache_hits"], 3);
     EXPECT_EQ(again["metadata"]["computed"], 0);
     EXPECT_EQ(again["response"]["scene"], resp["scene"]);
+    // The list is for operators: 401 without a token, 403 with another (a submitter's).
     auto list = cli->Get("/v1/operations");
+    ASSERT_TRUE(list);
+    EXPECT_EQ(list->status, 401);
+    EXPECT_EQ(list->get_header_value("WWW-Authenticate"), "Bearer realm=\"cambium\"");
+    EXPECT_EQ(cli->Get("/v1/operations", bearer(tokens().begin()->second))->status, 403);
+    list = cli->Get("/v1/operations", bearer(kAdminToken));
     ASSERT_TRUE(list && list->status == 200);
     EXPECT_EQ(json::parse(list->body)["operations"].size(), 2u);
+    for (const json& o : json::parse(list->body)["operations"]) EXPECT_FALSE(o.contains("cancel_token"));
     const std::string metrics = cli->Get("/metrics")->body;
     EXPECT_EQ(metric(metrics, "cambium_batch_operations_total{outcome=\"succeeded\"}"), 2);
     EXPECT_EQ(metric(metrics, "cambium_batch_trees_total{source=\"computed\"}"), 3);
@@ -190,7 +216,10 @@ TEST(Batches, BadBatchesAre422WithPointersAndWrongRoutesAre404Or405) {
     auto cli = d.client();
     EXPECT_EQ(cli->Get(("/v1/operations/" + std::string(32, 'a')).c_str())->status, 404);
     EXPECT_EQ(cli->Get("/v1/operations/nope")->status, 404);
-    EXPECT_EQ(cli->Delete(("/v1/operations/" + std::string(32, 'b')).c_str())->status, 404);
+    EXPECT_EQ(cli->Delete(("/v1/operations/" + std::string(32, 'b')).c_str())->status, 401);
+    EXPECT_EQ(cli->Delete(("/v1/operations/" + std::string(32, 'b')).c_str(), bearer(std::string(64, '0')))->status, 404);
+    // Without --admin-token-file nobody may list the operations.
+    EXPECT_EQ(cli->Get("/v1/operations", bearer(kAdminToken))->status, 403);
     auto g = cli->Get("/v1/batches");
     EXPECT_EQ(g->status, 405);
     EXPECT_EQ(g->get_header_value("Allow"), "POST, OPTIONS");
@@ -201,10 +230,21 @@ TEST(Batches, BadBatchesAre422WithPointersAndWrongRoutesAre404Or405) {
 }
 
 TEST(Batches, DeleteCancels) {
-    TempDir dir;
-    Daemon d(dir.path(), {"--debug-compute-delay-ms", "800"});
-    const std::string id = submit(d, forest(4, 1));
-    auto r = d.client()->Delete(("/v1/operations/" + id).c_str());
+    TempDir dir, work;
+    Daemon d(dir.path(), {"--debug-compute-delay-ms", "800", "--admin-token-file", admin_token_file(work.path())});
+    const std::string id = submit(d, forest(4, 1)), other = submit(d, forest(2, 1, 0.09));
+    const std::string path = "/v1/operations/" + id;
+    // Only the holder of its cancel token may cancel it: 401 without one (with the
+    // challenge), 403 with another batch's token or a malformed header.
+    auto r = d.client()->Delete(path.c_str());
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 401) << r->body;
+    EXPECT_EQ(r->get_header_value("WWW-Authenticate"), "Bearer realm=\"cambium\"");
+    EXPECT_EQ(d.client()->Delete(path.c_str(), bearer(tokens()[other]))->status, 403);
+    EXPECT_EQ(d.client()->Delete(path.c_str(), httplib::Headers{{"Authorization", "Basic " + tokens()[id]}})->status, 401);
+    EXPECT_EQ(d.client()->Delete(path.c_str(), bearer(tokens()[id] + "0"))->status, 403);
+    EXPECT_EQ(get_op(d, id)["metadata"]["state"], "RUNNING");
+    r = d.client()->Delete(path.c_str(), bearer(tokens()[id]));
     ASSERT_TRUE(r && r->status == 200) << (r ? r->body : "");
     const json op = json::parse(r->body);
     EXPECT_TRUE(op["done"].get<bool>());
@@ -213,10 +253,61 @@ TEST(Batches, DeleteCancels) {
     EXPECT_FALSE(op.contains("response"));
     EXPECT_EQ(get_op(d, id)["metadata"]["state"], "CANCELLED");
     // cancelling again changes nothing
-    r = d.client()->Delete(("/v1/operations/" + id).c_str());
+    r = d.client()->Delete(path.c_str(), bearer(tokens()[id]));
     EXPECT_EQ(json::parse(r->body)["metadata"]["state"], "CANCELLED");
-    EXPECT_EQ(metric_of(d, "cambium_batch_operations_total{outcome=\"cancelled\"}"), 1);
+    // An operator may cancel any operation.
+    r = d.client()->Delete(("/v1/operations/" + other).c_str(), bearer(kAdminToken));
+    ASSERT_TRUE(r && r->status == 200) << (r ? r->body : "");
+    EXPECT_EQ(json::parse(r->body)["metadata"]["state"], "CANCELLED");
+    EXPECT_EQ(metric_of(d, "cambium_batch_operations_total{outcome=\"cancelled\"}"), 2);
     EXPECT_EQ(metric_of(d, "cambium_batch_operations_active"), 0);
+}
+
+// `cambium batch` keeps the cancel token (OUTDIR/cancel_token, mode 0600) and `cambium
+// cancel -o OUTDIR` uses it; the token's hash outlives a restart (only the hash is on
+// disk), so the submitter can still cancel and others still cannot.
+TEST(Batches, TheClientKeepsTheCancelTokenAndItOutlivesARestart) {
+    TempDir dir, work;
+    auto d = std::make_unique<Daemon>(dir.path(), std::vector<std::string>{"--debug-compute-delay-ms", "3000"});
+    const int port = d->port();
+    const std::string url = d->url(), spec = work.path() + "/forest.json", out = work.path() + "/out",
+                      log = work.path() + "/cli.log";
+    std::ofstream(spec) << forest(4, 1).dump();
+    const std::string cmd = built("client/cambium") + " batch " + spec + " --server " + url + " -o " + out +
+                            " --timeout 300 > " + log + " 2>&1";
+    int batch_rc = -1;
+    std::thread client([&] { batch_rc = WEXITSTATUS(std::system(cmd.c_str())); });
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (!fs::exists(out + "/cancel_token") && std::chrono::steady_clock::now() < until)
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    ASSERT_TRUE(fs::exists(out + "/cancel_token")) << read_text(log);
+    EXPECT_EQ(fs::status(out + "/cancel_token").permissions() & fs::perms::all, fs::perms::owner_read | fs::perms::owner_write);
+    std::string id = read_text(out + "/operation.txt"), token = read_text(out + "/cancel_token");
+    while (!id.empty() && id.back() == '\n') id.pop_back();
+    while (!token.empty() && token.back() == '\n') token.pop_back();
+    ASSERT_EQ(token.size(), 64u);
+    // the operation file on disk holds the token's hash, never the token
+    const std::string record = read_text(dir.path() + "/operations/" + id + ".json");
+    EXPECT_EQ(record.find(token), std::string::npos);
+    EXPECT_NE(record.find("cancel_sha256"), std::string::npos) << record;
+
+    const std::string cancel = built("client/cambium") + " cancel --server " + url + " -o " + out + " > " +
+                               work.path() + "/cancel.log 2>&1";
+    EXPECT_EQ(WEXITSTATUS(std::system(cancel.c_str())), 0) << read_text(work.path() + "/cancel.log");
+    EXPECT_NE(read_text(work.path() + "/cancel.log").find("CANCELLED"), std::string::npos)
+        << read_text(work.path() + "/cancel.log");
+    client.join();
+    EXPECT_EQ(batch_rc, 1) << read_text(log);  // the client reports the cancelled operation
+    EXPECT_NE(read_text(log).find("cancelled"), std::string::npos) << read_text(log);
+
+    d->stop(SIGKILL);
+    d.reset();
+    Daemon again(dir.path(), {"--listen", "127.0.0.1:" + std::to_string(port)});
+    const std::string path = "/v1/operations/" + id;
+    EXPECT_EQ(again.client()->Delete(path.c_str(), bearer(std::string(64, 'f')))->status, 403);
+    auto r = again.client()->Delete(path.c_str(), bearer(token));
+    ASSERT_TRUE(r && r->status == 200) << (r ? r->body : "");
+    EXPECT_EQ(json::parse(r->body)["metadata"]["state"], "CANCELLED");
 }
 
 // kill -9 in the middle of a batch, a new cambiumd on the same port and cache: the

@@ -7,6 +7,7 @@
 
 #include <atomic>
 #include <mutex>
+#include <map>
 #include <thread>
 #include <vector>
 
@@ -175,11 +176,16 @@ TEST(Overload, DeletingABatchCancelsItsRunningTree) {
         auto r = d.client()->Get(("/v1/operations/" + id).c_str());
         return r && r->status == 200 ? json::parse(r->body) : json();
     };
+    std::map<std::string, std::string> tokens;  // cancel tokens by operation id
     auto submit = [&](double dx) {
         const json body = {{"trees", json::array({{{"spec", two_branch(dx, 0.1)}, {"position", {0, 0, 0}}}})}};
         auto r = d.client()->Post("/v1/batches", body.dump(), "application/json");
         EXPECT_TRUE(r && r->status == 202);
-        return r ? json::parse(r->body)["name"].get<std::string>().substr(11) : std::string();
+        if (!r) return std::string();
+        const json op = json::parse(r->body);
+        const std::string id = op["name"].get<std::string>().substr(11);
+        tokens[id] = op["cancel_token"];
+        return id;
     };
     const std::string id = submit(0);
     // Its tree is running once the cache counted the compute.
@@ -187,7 +193,7 @@ TEST(Overload, DeletingABatchCancelsItsRunningTree) {
     while (metric_of(d, "cambium_cache_computes_total") != 1 && std::chrono::steady_clock::now() < until)
         std::this_thread::sleep_for(std::chrono::milliseconds(5));
     ASSERT_EQ(metric_of(d, "cambium_cache_computes_total"), 1);
-    auto del = d.client()->Delete(("/v1/operations/" + id).c_str());
+    auto del = d.client()->Delete(("/v1/operations/" + id).c_str(), httplib::Headers{{"Authorization", "Bearer " + tokens[id]}});
     ASSERT_TRUE(del && del->status == 200);
     EXPECT_EQ(json::parse(del->body)["metadata"]["state"], "CANCELLED") << del->body;
     while (metric_of(d, "cambium_computes_cancelled_total") != 1 && std::chrono::steady_clock::now() < until)
