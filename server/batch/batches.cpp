@@ -131,6 +131,7 @@ struct BatchManager::Op {
     json response, error;
     double create_time = 0, update_time = 0, end_time = 0;
     uint64_t version = 0, written = 0;      // persist(): a newer snapshot wins
+    uint64_t file_bytes = 0;                // its file's size (under mu_)
     std::mutex write_mu;
 };
 
@@ -262,6 +263,82 @@ std::optional<json> BatchManager::cancel(const std::string& id, const std::strin
     return get(id);
 }
 
+// page_token: "p1." then the cursor's create_time in microseconds and its id, as hex of
+// those bytes (opaque to callers; parse_page_token takes back only what this makes).
+std::string page_token(const ListCursor& c) {
+    const std::string raw = std::to_string(int64_t(std::llround(c.create_time * 1e6))) + "." + c.id;
+    std::string hex = "p1.";
+    char b[3];
+    for (unsigned char ch : raw) {
+        std::snprintf(b, sizeof b, "%02x", ch);
+        hex += b;
+    }
+    return hex;
+}
+
+bool parse_page_token(const std::string& token, ListCursor& c) {
+    if (token.size() < 3 || token.compare(0, 3, "p1.") != 0 || (token.size() - 3) % 2 || token.size() > 200) return false;
+    std::string raw;
+    for (size_t i = 3; i < token.size(); i += 2) {
+        int v = 0;
+        for (size_t k = i; k < i + 2; ++k) {
+            const char ch = token[k];
+            v = v * 16 + (ch >= '0' && ch <= '9' ? ch - '0' : ch >= 'a' && ch <= 'f' ? ch - 'a' + 10 : -1000);
+        }
+        if (v < 0) return false;
+        raw += char(v);
+    }
+    const size_t dot = raw.find('.');
+    if (dot == std::string::npos || dot == 0 || dot > 20) return false;
+    int64_t us = 0;
+    for (size_t i = 0; i < dot; ++i) {
+        if (raw[i] < '0' || raw[i] > '9') return false;
+        us = us * 10 + (raw[i] - '0');
+    }
+    c.create_time = double(us) / 1e6;
+    c.id = raw.substr(dot + 1);
+    return BatchManager::valid_id(c.id);
+}
+
+bool after(const ListCursor& c, double create_time, const std::string& id) {
+    const int64_t a = std::llround(create_time * 1e6), b = std::llround(c.create_time * 1e6);
+    return a < b || (a == b && id < c.id);
+}
+
+std::vector<ListedOperation> BatchManager::list_page(const ListCursor* cursor, size_t n) const {
+    std::vector<std::shared_ptr<Op>> all;
+    {
+        std::lock_guard<std::mutex> lk(mu_);  // pointers only
+        all.reserve(ops_.size());
+        for (const auto& [id, op] : ops_) all.push_back(op);
+    }
+    // create_time and id never change after submit (or resume): read without the lock.
+    std::vector<std::shared_ptr<Op>> page;
+    for (auto& op : all)
+        if (!cursor || after(*cursor, op->create_time, op->id)) page.push_back(std::move(op));
+    auto newer = [](const auto& a, const auto& b) {
+        const int64_t x = std::llround(a->create_time * 1e6), y = std::llround(b->create_time * 1e6);
+        return x != y ? x > y : a->id > b->id;
+    };
+    if (page.size() > n) {
+        std::partial_sort(page.begin(), page.begin() + std::ptrdiff_t(n), page.end(), newer);
+        page.resize(n);
+    } else {
+        std::sort(page.begin(), page.end(), newer);
+    }
+    std::vector<ListedOperation> out;
+    out.reserve(page.size());
+    for (const auto& op : page) {
+        json j;
+        {
+            std::lock_guard<std::mutex> lk(mu_);  // one operation at a time
+            j = to_json_locked(*op);
+        }
+        out.push_back({op->create_time, op->id, std::move(j)});
+    }
+    return out;
+}
+
 json BatchManager::list() const {
     std::lock_guard<std::mutex> lk(mu_);
     std::vector<std::shared_ptr<Op>> v;
@@ -359,9 +436,62 @@ void BatchManager::persist(const std::shared_ptr<Op>& op) {
     }
     std::lock_guard<std::mutex> wl(op->write_mu);
     if (version < op->written) return;  // a newer snapshot is on disk already
-    if (!write_atomic(fs::path(opt_.dir) / (op->id + ".json"), text))
-        std::fprintf(stderr, "cambiumd: cannot write operation %s to %s\n", op->id.c_str(), opt_.dir.c_str());
+    const bool ok = write_atomic(fs::path(opt_.dir) / (op->id + ".json"), text);
+    if (!ok) std::fprintf(stderr, "cambiumd: cannot write operation %s to %s\n", op->id.c_str(), opt_.dir.c_str());
     op->written = version;
+    uint64_t total;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        if (ok) {
+            st_.disk_bytes += text.size();
+            st_.disk_bytes -= std::min(st_.disk_bytes, op->file_bytes);
+            op->file_bytes = text.size();
+        }
+        total = st_.disk_bytes;
+    }
+    if (opt_.on_disk_bytes) opt_.on_disk_bytes(total);
+}
+
+void BatchManager::remove_files(const std::vector<std::string>& ids) {
+    std::error_code ec;
+    for (const std::string& id : ids) fs::remove(fs::path(opt_.dir) / (id + ".json"), ec);
+    uint64_t total;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        total = st_.disk_bytes;
+    }
+    if (opt_.on_disk_bytes && !ids.empty()) opt_.on_disk_bytes(total);
+}
+
+// The oldest finished operations go first once there are more than max_finished of them
+// or their files hold more than max_finished_bytes.
+void BatchManager::trim() {
+    std::vector<std::string> gone;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        std::vector<std::shared_ptr<Op>> done;
+        uint64_t bytes = 0;
+        for (const auto& [id, op] : ops_)
+            if (op->finished) {
+                done.push_back(op);
+                bytes += op->file_bytes;
+            }
+        if (done.size() <= opt_.max_finished && bytes <= opt_.max_finished_bytes) return;
+        std::sort(done.begin(), done.end(), [](const auto& a, const auto& b) {
+            return a->end_time != b->end_time ? a->end_time < b->end_time : a->id < b->id;
+        });
+        size_t count = done.size();
+        for (const auto& op : done) {
+            if (count <= opt_.max_finished && bytes <= opt_.max_finished_bytes) break;
+            --count;
+            bytes -= op->file_bytes;
+            st_.disk_bytes -= std::min(st_.disk_bytes, op->file_bytes);
+            ops_.erase(op->id);
+            ++st_.evicted;
+            gone.push_back(op->id);
+        }
+    }
+    remove_files(gone);
 }
 
 // ---- work ---------------------------------------------------------------------------------
@@ -524,6 +654,7 @@ void BatchManager::fail(const std::shared_ptr<Op>& op, int code, const std::stri
     scheduler_.cancel_group(op->group);
     persist(op);
     release(op);
+    trim();
 }
 
 // Scene and manifest from the trees' cached assets. A tree evicted from the cache since it
@@ -678,6 +809,7 @@ void BatchManager::assemble(const std::shared_ptr<Op>& op) {
     }
     persist(op);
     release(op);
+    trim();
 }
 
 // A finished operation keeps only what GET shows: its plan and request go.
@@ -709,6 +841,8 @@ size_t BatchManager::resume() {
         }
         auto op = std::make_shared<Op>();
         op->id = r["id"];
+        op->file_bytes = entry.file_size(ec);
+        if (ec) op->file_bytes = 0;
         op->request = r.value("request", json());
         op->create_time = r.value("create_time", now);
         op->update_time = r.value("update_time", now);
@@ -765,6 +899,7 @@ size_t BatchManager::resume() {
         std::lock_guard<std::mutex> lk(mu_);
         op->group = next_group_++;
         ops_[op->id] = op;
+        st_.disk_bytes += op->file_bytes;
         if (!op->finished && replanned) {
             ++st_.active;
             ++st_.resumed;
@@ -773,6 +908,13 @@ size_t BatchManager::resume() {
         }
     }
     cv_.notify_all();
+    trim();
+    uint64_t total;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        total = st_.disk_bytes;
+    }
+    if (opt_.on_disk_bytes) opt_.on_disk_bytes(total);
     return resumed;
 }
 
@@ -784,6 +926,7 @@ void BatchManager::sweep() {
         for (auto it = ops_.begin(); it != ops_.end();) {
             if (it->second->finished && it->second->end_time + opt_.ttl_s < now) {
                 expired.push_back(it->first);
+                st_.disk_bytes -= std::min(st_.disk_bytes, it->second->file_bytes);
                 it = ops_.erase(it);
                 ++st_.expired;
             } else {
@@ -791,8 +934,8 @@ void BatchManager::sweep() {
             }
         }
     }
-    std::error_code ec;
-    for (const std::string& id : expired) fs::remove(fs::path(opt_.dir) / (id + ".json"), ec);
+    remove_files(expired);
+    trim();
 }
 
 }  // namespace cambium::batch

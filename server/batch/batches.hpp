@@ -62,7 +62,31 @@ struct BatchOptions {
     size_t max_active = 16;  // unfinished operations at once; 503 beyond
     ForestLimits limits;
     PlannerOptions planner;  // POST /v1/batches plans on these threads (planner.hpp)
+    // Finished operations kept at most (--max-operations) and their files' bytes at most:
+    // beyond either, the oldest finished are deleted (file and memory) before their ttl.
+    size_t max_finished = 1000;
+    uint64_t max_finished_bytes = 64ull << 20;
+    // Told the bytes of every operation file in `dir` whenever they change (the service
+    // counts them in the cache's disk budget: Store::set_reserved_disk_bytes). May be empty.
+    std::function<void(uint64_t)> on_disk_bytes;
 };
+
+// A page of GET /v1/operations (AIP-158), newest first: operations are ordered by
+// (create_time, id) descending; a cursor is the last one a page showed.
+struct ListCursor {
+    double create_time = 0;
+    std::string id;
+};
+struct ListedOperation {
+    double create_time = 0;
+    std::string id;
+    nlohmann::json op;
+};
+// The opaque page_token of a cursor, and back (false for a token this did not make).
+std::string page_token(const ListCursor& c);
+bool parse_page_token(const std::string& token, ListCursor& c);
+// True when (t, id) comes after the cursor in the list's order.
+bool after(const ListCursor& c, double create_time, const std::string& id);
 
 // Makes the cache entry of one tree on one device (the service's mesh compute: engine run,
 // metadata). Throws Problem for a tree the engine refuses, std::exception otherwise.
@@ -73,6 +97,8 @@ using ComputeFn = std::function<cache::Entry(size_t device, const spec::TreeSpec
 
 struct BatchStats {
     uint64_t submitted = 0, succeeded = 0, failed = 0, cancelled = 0, resumed = 0, expired = 0;
+    uint64_t evicted = 0;     // finished ones deleted early (max_finished, max_finished_bytes)
+    uint64_t disk_bytes = 0;  // operation files now
     uint64_t trees_computed = 0, trees_cached = 0, instances = 0;
     uint64_t active = 0;  // unfinished now
 };
@@ -118,7 +144,10 @@ public:
     // Cancels the operation for a caller holding its cancel token, or for an operator
     // (`admin`): nullopt for no such operation, Problem 403 "forbidden" for a wrong token.
     std::optional<nlohmann::json> cancel(const std::string& id, const std::string& token, bool admin = false);
-    nlohmann::json list() const;  // {"operations": [...]}, newest first
+    nlohmann::json list() const;  // {"operations": [...]}, newest first (every one)
+    // At most `n` operations after `cursor` (null: from the newest), newest first. The
+    // batch lock is held only to copy the operations' pointers and to render each listed one.
+    std::vector<ListedOperation> list_page(const ListCursor* cursor, size_t n) const;
     // Loads the folder (see above); call once, after construction. Returns the number of
     // operations resumed.
     size_t resume();
@@ -144,6 +173,8 @@ private:
     void persist(const std::shared_ptr<Op>& op);
     void coordinator();
     void sweep();
+    void trim();  // max_finished, max_finished_bytes
+    void remove_files(const std::vector<std::string>& ids);
 
     BatchOptions opt_;
     cache::Store& store_;

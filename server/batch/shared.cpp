@@ -195,6 +195,24 @@ std::optional<json> SharedBatches::cancel(const std::string& id, const std::stri
     return get(id);
 }
 
+std::vector<ListedOperation> SharedBatches::list_page(const ListCursor* cursor, size_t n) {
+    // Scores are create times; ties with the cursor's time are filtered by id (fetched
+    // with 64 to spare).
+    char b[48];
+    std::snprintf(b, sizeof b, "%.6f", cursor ? cursor->create_time + 1e-3 : 0.0);
+    const std::string max = cursor ? std::string(b) : std::string("+inf");
+    const cache::RedisReply r =
+        must({"ZREVRANGEBYSCORE", kOps, max, "-inf", "WITHSCORES", "LIMIT", "0", std::to_string(n + 64)});
+    std::vector<ListedOperation> out;
+    for (size_t i = 0; i + 1 < r.elements.size() && out.size() < n; i += 2) {
+        const std::string& id = r.elements[i].str;
+        const double t = std::atof(r.elements[i + 1].str.c_str());
+        if (cursor && !after(*cursor, t, id)) continue;
+        if (std::optional<json> op = get(id)) out.push_back({t, id, std::move(*op)});
+    }
+    return out;
+}
+
 json SharedBatches::list() {
     const cache::RedisReply r = must({"ZREVRANGE", kOps, "0", "99"});
     json arr = json::array();

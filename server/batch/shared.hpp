@@ -74,6 +74,8 @@ public:
     // As BatchManager::cancel: the operation's cancel token, or an operator (`admin`).
     std::optional<nlohmann::json> cancel(const std::string& id, const std::string& token, bool admin = false);
     nlohmann::json list();
+    // As BatchManager::list_page, for the operations in Redis.
+    std::vector<ListedOperation> list_page(const ListCursor* cursor, size_t n);
     void shutdown();
     SharedStats stats() const;
 

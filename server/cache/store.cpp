@@ -250,7 +250,7 @@ void Store::scan() {
             disk_.emplace(f.key, DiskItem{f.size, disk_lru_.begin()});
             st_.disk_bytes += f.size;
         }
-        while (st_.disk_bytes > opt_.disk_bytes && !disk_lru_.empty()) {
+        while (st_.disk_bytes > disk_bound() && !disk_lru_.empty()) {
             std::string victim = disk_lru_.back();
             disk_forget_locked(victim);
             ++st_.disk_evictions;
@@ -299,7 +299,7 @@ void Store::disk_index_locked(const std::string& key, uint64_t size, std::vector
         disk_.emplace(key, DiskItem{size, disk_lru_.begin()});
         st_.disk_bytes += size;
     }
-    while (st_.disk_bytes > opt_.disk_bytes && disk_lru_.back() != key) {
+    while (st_.disk_bytes > disk_bound() && disk_lru_.back() != key) {
         std::string victim = disk_lru_.back();
         disk_forget_locked(victim);
         ++st_.disk_evictions;
@@ -409,7 +409,7 @@ std::optional<Entry> Store::lookup(const std::string& key, bool count_miss) {
     {
         std::lock_guard<std::mutex> lk(mu_);
         ++st_.disk_hits;
-        if (file_size <= opt_.disk_bytes) disk_index_locked(key, file_size, &victims);
+        if (file_size <= disk_bound()) disk_index_locked(key, file_size, &victims);
         mem_insert_locked(key, *e, mem_size(*e));
     }
     remove_files(victims);
@@ -427,7 +427,7 @@ bool Store::write_disk(const std::string& key, const Entry& e, uint64_t* file_si
         h["gzip"] = {{"sha256", sha256_hex(e.gzip->data(), e.gzip->size())}, {"size", uint64_t(e.gzip->size())}};
     std::string header = std::string(kMagic) + h.dump() + "\n";
     *file_size = header.size() + e.bytes->size() + (e.gzip ? e.gzip->size() : 0);
-    if (*file_size > opt_.disk_bytes) return true;  // too big for this tier: not an error
+    if (*file_size > disk_bound()) return true;  // too big for this tier: not an error
     const std::string tmp = shard + "/" + temp_name(key + ".cbm");
     {
         Fd fd(::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644));
@@ -480,11 +480,31 @@ Entry Store::put_local(const std::string& key, const Entry& in) {
     }
     {
         std::lock_guard<std::mutex> lk(mu_);
-        if (file_size > opt_.disk_bytes) return e;
+        if (file_size > disk_bound()) return e;
         disk_index_locked(key, file_size, &victims);
     }
     remove_files(victims);
     return e;
+}
+
+uint64_t Store::disk_bound() const {
+    const uint64_t r = reserved_disk_.load();
+    return r >= opt_.disk_bytes ? 0 : opt_.disk_bytes - r;
+}
+
+void Store::set_reserved_disk_bytes(uint64_t bytes) {
+    reserved_disk_.store(bytes);
+    std::vector<std::string> victims;
+    {
+        std::lock_guard<std::mutex> lk(mu_);
+        while (st_.disk_bytes > disk_bound() && !disk_lru_.empty()) {
+            std::string victim = disk_lru_.back();
+            disk_forget_locked(victim);
+            ++st_.disk_evictions;
+            victims.push_back(std::move(victim));
+        }
+    }
+    remove_files(victims);
 }
 
 void Store::erase(const std::string& key) {

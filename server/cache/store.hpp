@@ -25,6 +25,7 @@
 // processes on one folder each bounds what it knows of (files it wrote, found at startup
 // or read), and removals by the other are noticed on the next access.
 #pragma once
+#include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
@@ -153,8 +154,13 @@ public:
     // How long get_or_compute waits for another replica's lease before computing anyway.
     void set_remote_wait(double seconds) { remote_wait_s_ = seconds; }
     const Options& options() const { return opt_; }
+    // Bytes of disk_bytes that others use (the batch operations' files): the disk tier
+    // keeps to disk_bytes minus them, evicting LRU entries at once when they grow.
+    void set_reserved_disk_bytes(uint64_t bytes);
+    uint64_t reserved_disk_bytes() const { return reserved_disk_.load(); }
 
 private:
+    uint64_t disk_bound() const;  // disk_bytes less the reserved bytes
     std::optional<Entry> lookup(const std::string& key, bool count_miss);
     struct MemItem {
         Entry entry;
@@ -184,6 +190,7 @@ private:
     Stats st_;
 
     std::shared_ptr<RemoteTier> remote_;
+    std::atomic<uint64_t> reserved_disk_{0};
     double remote_wait_s_ = 600;
     Entry compute_with_lease(const std::string& key, const std::function<Entry()>& compute, bool* hit);
 

@@ -245,6 +245,9 @@ std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
     w.sample("cambium_batch_operations_total", "outcome=\"cancelled\"", double(b.cancelled));
     w.sample("cambium_batch_operations_total", "outcome=\"resumed\"", double(b.resumed));
     w.sample("cambium_batch_operations_total", "outcome=\"expired\"", double(b.expired));
+    w.sample("cambium_batch_operations_total", "outcome=\"evicted\"", double(b.evicted));
+    w.head("cambium_batch_operations_disk_bytes", "gauge", "Bytes of the operation files (counted in --cache-disk-bytes).");
+    w.sample("cambium_batch_operations_disk_bytes", "", double(b.disk_bytes));
     w.head("cambium_batch_operations_active", "gauge", "Unfinished batch operations.");
     w.sample("cambium_batch_operations_active", "", double(b.active));
     w.head("cambium_batch_trees_total", "counter", "Distinct batch trees, by whether they were computed or found in the cache.");

@@ -66,6 +66,8 @@ struct ServiceOptions {
     unsigned plan_threads = 1;             // threads that plan batches (off the connection threads)
     double plan_timeout_s = 10;            // arrival to plan; past it 503
     double batch_claim_idle_s = 30;        // --redis: a batch item idle this long is taken over
+    uint64_t max_operations = 1000;        // finished operations kept; the oldest go first
+    uint64_t max_operations_bytes = 64ull << 20;  // their files' bytes
     std::string admin_token_file;          // operators' bearer token (GET /v1/operations, any DELETE)
 
     // Request limits

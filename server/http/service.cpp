@@ -1178,6 +1178,55 @@ struct Service::Impl {
         return true;
     }
 
+    // GET /v1/operations?page_size=N&page_token=T (AIP-158): newest first, this replica's
+    // operations and (with --redis) the shared ones merged; page_size 0 or absent is 50,
+    // beyond 1000 it is 1000; "next_page_token" while more remain.
+    void list_operations(const Request& req, Response& res) {
+        size_t page_size = 50;
+        if (req.has_param("page_size")) {
+            const std::string v = req.get_param_value("page_size");
+            long long n = -1;
+            if (!v.empty() && v.size() <= 9 && std::all_of(v.begin(), v.end(), [](char c) { return c >= '0' && c <= '9'; }))
+                n = std::stoll(v);
+            if (n < 0) {
+                send_problem(res, problem(400, "invalid-argument", "Invalid argument",
+                                          "page_size must be a non-negative integer, got \"" + v.substr(0, 40) + "\""),
+                             false);
+                return;
+            }
+            page_size = n == 0 ? 50 : std::min<size_t>(size_t(n), 1000);
+        }
+        batch::ListCursor cursor;
+        const bool paged = req.has_param("page_token") && !req.get_param_value("page_token").empty();
+        if (paged && !batch::parse_page_token(req.get_param_value("page_token"), cursor)) {
+            send_problem(res, problem(400, "invalid-argument", "Invalid argument",
+                                      "page_token is not one this service gave (take next_page_token as it is)"),
+                         false);
+            return;
+        }
+        // One more than the page: whether a next page exists.
+        std::vector<batch::ListedOperation> all = batches->list_page(paged ? &cursor : nullptr, page_size + 1);
+        if (shared) {
+            try {
+                for (auto& o : shared->list_page(paged ? &cursor : nullptr, page_size + 1)) all.push_back(std::move(o));
+            } catch (const std::exception&) {
+                // Redis unavailable: this replica's own operations only
+            }
+        }
+        std::sort(all.begin(), all.end(), [](const auto& a, const auto& b) {
+            const long long x = std::llround(a.create_time * 1e6), y = std::llround(b.create_time * 1e6);
+            return x != y ? x > y : a.id > b.id;
+        });
+        all.erase(std::unique(all.begin(), all.end(), [](const auto& a, const auto& b) { return a.id == b.id; }), all.end());
+        json ops = json::array();
+        const size_t n = std::min(page_size, all.size());
+        for (size_t i = 0; i < n; ++i) ops.push_back(std::move(all[i].op));
+        json out = {{"operations", ops}};
+        if (all.size() > page_size)
+            out["next_page_token"] = batch::page_token({all[n - 1].create_time, all[n - 1].id});
+        send_json(res, 200, out);
+    }
+
     // GET /v1/operations (AIP-151 ListOperations), GET and DELETE /v1/operations/{id}
     // (DELETE cancels: the operation ends with error code 1, CANCELLED, and stays readable
     // until it expires).
@@ -1196,15 +1245,7 @@ struct Service::Impl {
                 return;
             }
             if (!operator_authorized(req, res)) return;
-            json all = batches->list();
-            if (shared) {
-                try {
-                    for (json& o : shared->list()["operations"]) all["operations"].push_back(std::move(o));
-                } catch (const std::exception&) {
-                    // Redis unavailable: this replica's own operations only
-                }
-            }
-            send_json(res, 200, all);
+            list_operations(req, res);
             return;
         }
         const std::string id = req.path.substr(std::char_traits<char>::length("/v1/operations/"));
@@ -1920,6 +1961,9 @@ struct Service::Impl {
             bo.planner.threads = opt.plan_threads;
             bo.planner.max_queued = opt.max_batches;
             bo.planner.deadline_s = opt.plan_timeout_s;
+            bo.max_finished = size_t(opt.max_operations);
+            bo.max_finished_bytes = opt.max_operations_bytes;
+            bo.on_disk_bytes = [this](uint64_t b) { store->set_reserved_disk_bytes(b); };
             batches = std::make_unique<batch::BatchManager>(
                 bo, *store, ptrs,
                 [this](size_t d, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck& cancelled) {

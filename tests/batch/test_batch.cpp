@@ -560,5 +560,76 @@ TEST(Operations, TooManyUnfinishedOperationsAre503) {
     fake.set_hold(false);
 }
 
+// Finished operations are bounded by count (and bytes): the oldest finished go first, file
+// and all; the operation files' bytes are reported (the service counts them in the cache's
+// disk budget) and match the folder.
+TEST(Operations, FinishedOperationsAreBoundedOldestFirstAndTheirBytesReported) {
+    Dirs dirs;
+    cache::Store store(store_opts(dirs.cache()));
+    FakeCompute fake;
+    BatchOptions o = opts(dirs.ops());
+    o.max_finished = 2;
+    std::atomic<uint64_t> reported{0};
+    o.on_disk_bytes = [&](uint64_t b) { reported = b; };
+    BatchManager m(o, store, {&engine()}, std::ref(fake));
+    std::vector<std::string> ids;
+    for (int i = 0; i < 4; ++i) {
+        ids.push_back(id_of(m.submit(forest(1))));
+        wait_done(m, ids.back());
+    }
+    EXPECT_FALSE(m.get(ids[0]));
+    EXPECT_FALSE(m.get(ids[1]));
+    EXPECT_TRUE(m.get(ids[2]));
+    EXPECT_TRUE(m.get(ids[3]));
+    EXPECT_FALSE(fs::exists(fs::path(dirs.ops()) / (ids[0] + ".json")));
+    EXPECT_TRUE(fs::exists(fs::path(dirs.ops()) / (ids[3] + ".json")));
+    EXPECT_EQ(m.stats().evicted, 2u);
+    uint64_t folder = 0;
+    for (const auto& f : fs::directory_iterator(dirs.ops())) folder += f.file_size();
+    EXPECT_EQ(m.stats().disk_bytes, folder);
+    EXPECT_EQ(reported.load(), folder);
+
+    // By bytes: a bound below two files keeps one.
+    BatchOptions ob = opts(dirs.ops());
+    ob.max_finished_bytes = folder * 3 / 4;
+    BatchManager again(ob, store, {&engine()}, std::ref(fake));
+    again.resume();
+    EXPECT_FALSE(again.get(ids[2]));
+    EXPECT_TRUE(again.get(ids[3]));
+    EXPECT_EQ(again.stats().evicted, 1u);
+}
+
+// GET /v1/operations pages (AIP-158): newest first, every operation exactly once across
+// the pages, tokens that round-trip and refuse what they did not make.
+TEST(Operations, ListPagesNewestFirstWithOpaqueTokens) {
+    Dirs dirs;
+    cache::Store store(store_opts(dirs.cache()));
+    FakeCompute fake;
+    fake.set_hold(true);
+    BatchManager m(opts(dirs.ops()), store, {&engine()}, std::ref(fake));
+    std::vector<std::string> ids;
+    for (int i = 0; i < 5; ++i) ids.push_back(id_of(m.submit(forest(1))));
+    std::vector<std::string> seen;
+    const ListCursor* cur = nullptr;
+    ListCursor c;
+    for (int page = 0; page < 10; ++page) {
+        const auto items = m.list_page(cur, 2);
+        for (const auto& it : items) seen.push_back(it.id);
+        if (items.size() < 2) break;
+        ASSERT_TRUE(parse_page_token(page_token({items.back().create_time, items.back().id}), c));
+        EXPECT_EQ(c.id, items.back().id);
+        cur = &c;
+    }
+    ASSERT_EQ(seen.size(), 5u);
+    EXPECT_EQ(std::set<std::string>(seen.begin(), seen.end()).size(), 5u);
+    for (size_t i = 0; i < seen.size(); ++i) EXPECT_EQ(seen[i], ids[ids.size() - 1 - i]) << i;  // newest first
+    ListCursor bad;
+    EXPECT_FALSE(parse_page_token("", bad));
+    EXPECT_FALSE(parse_page_token("p1.zz", bad));
+    EXPECT_FALSE(parse_page_token("p1." + std::string(10, 'a'), bad));
+    EXPECT_FALSE(parse_page_token(ids[0], bad));
+    fake.set_hold(false);
+}
+
 }  // namespace
 }  // namespace cambium::batch

@@ -300,6 +300,28 @@ TEST_F(CacheTest, DiskLruEvictsUnderByteBound) {
     EXPECT_EQ(s.stats().disk_write_errors, 0u);
 }
 
+// Bytes reserved by others in the same disk budget (the batch operations' files): the
+// disk tier evicts down to the bound less them at once and stays there.
+TEST_F(CacheTest, ReservedDiskBytesShrinkTheDiskTier) {
+    Store s(opts(0, 4000));
+    std::vector<std::string> k;
+    for (int i = 0; i < 4; ++i) k.push_back(key_of("reserved" + std::to_string(i)));
+    for (int i = 0; i < 3; ++i) s.put(k[i], make_entry(1000, static_cast<uint8_t>(i)));
+    EXPECT_EQ(s.stats().disk_entries, 3u);
+    s.set_reserved_disk_bytes(1500);  // 2500 left: two files
+    EXPECT_EQ(s.stats().disk_entries, 2u);
+    EXPECT_FALSE(fs::exists(file_of(dir_, k[0])));  // the LRU one
+    EXPECT_LE(s.stats().disk_bytes, 2500u);
+    s.put(k[3], make_entry(1000, 3));
+    EXPECT_EQ(s.stats().disk_entries, 2u);
+    EXPECT_LE(s.stats().disk_bytes, 2500u);
+    s.set_reserved_disk_bytes(5000);  // more than the bound: nothing fits, nothing is written
+    EXPECT_EQ(s.stats().disk_entries, 0u);
+    s.put(k[0], make_entry(1000, 0));
+    EXPECT_FALSE(fs::exists(file_of(dir_, k[0])));
+    EXPECT_EQ(s.stats().disk_write_errors, 0u);
+}
+
 TEST_F(CacheTest, RestartFindsOldEntriesInMtimeOrder) {
     std::vector<std::string> k;
     for (int i = 0; i < 4; ++i) k.push_back(key_of("restart" + std::to_string(i)));

@@ -182,6 +182,23 @@ TEST(Batches, AcceptedPolledDoneWithSceneManifestAndTrees) {
     ASSERT_TRUE(list && list->status == 200);
     EXPECT_EQ(json::parse(list->body)["operations"].size(), 2u);
     for (const json& o : json::parse(list->body)["operations"]) EXPECT_FALSE(o.contains("cancel_token"));
+    EXPECT_FALSE(json::parse(list->body).contains("next_page_token"));
+    // Pages of one (AIP-158): newest first, then the other, then no token.
+    auto p1 = cli->Get("/v1/operations?page_size=1", bearer(kAdminToken));
+    ASSERT_TRUE(p1 && p1->status == 200);
+    const json j1 = json::parse(p1->body);
+    ASSERT_EQ(j1["operations"].size(), 1u);
+    ASSERT_TRUE(j1.contains("next_page_token")) << p1->body;
+    EXPECT_EQ(j1["operations"][0]["name"], json::parse(list->body)["operations"][0]["name"]);
+    auto p2 = cli->Get(("/v1/operations?page_size=1&page_token=" + j1["next_page_token"].get<std::string>()).c_str(),
+                       bearer(kAdminToken));
+    ASSERT_TRUE(p2 && p2->status == 200);
+    const json j2 = json::parse(p2->body);
+    ASSERT_EQ(j2["operations"].size(), 1u);
+    EXPECT_EQ(j2["operations"][0]["name"], json::parse(list->body)["operations"][1]["name"]);
+    EXPECT_FALSE(j2.contains("next_page_token")) << p2->body;
+    EXPECT_EQ(cli->Get("/v1/operations?page_size=-1", bearer(kAdminToken))->status, 400);
+    EXPECT_EQ(cli->Get("/v1/operations?page_token=nonsense", bearer(kAdminToken))->status, 400);
     const std::string metrics = cli->Get("/metrics")->body;
     EXPECT_EQ(metric(metrics, "cambium_batch_operations_total{outcome=\"succeeded\"}"), 2);
     EXPECT_EQ(metric(metrics, "cambium_batch_trees_total{source=\"computed\"}"), 3);
