@@ -704,10 +704,7 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
         identity += b;
     }
     const std::string scene_key = sha256_hex(identity.data(), identity.size());
-    const std::string man_identity = identity + "manifest name=" + plan.name + "\n";
-    const std::string manifest_key = sha256_hex(man_identity.data(), man_identity.size());
     const std::string scene_asset = std::string(kAssetPrefix) + scene_key + ".glb";
-    const std::string manifest_asset = std::string(kAssetPrefix) + manifest_key + ".json";
     if (!store.get(scene_key)) {
         auto bytes = std::make_shared<const std::vector<uint8_t>>(encode::encode_instanced_scene(scene));
         cache::Entry e;
@@ -732,16 +729,21 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
                          {"bytes", glbs[t]->size()},
                          {"bounds", metas[t].value("bounds", json::object())}});
     }
+    // The manifest's key is the hash of its bytes: a content address that covers all of it
+    // (the spec pointers and names too), so two batches that differ in any byte of their
+    // manifests never share one, and every replica holds the same bytes under a key.
+    const json manifest = {{"format", "cambium-forest-manifest-1"},
+                           {"name", plan.name},
+                           {"up", "+z"},
+                           {"scene", scene_asset},
+                           {"unique_trees", plan.trees.size()},
+                           {"trees", trees},
+                           {"instance_count", plan.instances.size()},
+                           {"instances", instances}};
+    const std::string text = manifest.dump();
+    const std::string manifest_key = sha256_hex(text.data(), text.size());
+    const std::string manifest_asset = std::string(kAssetPrefix) + manifest_key + ".json";
     if (!store.get(manifest_key)) {
-        const json manifest = {{"format", "cambium-forest-manifest-1"},
-                               {"name", plan.name},
-                               {"up", "+z"},
-                               {"scene", scene_asset},
-                               {"unique_trees", plan.trees.size()},
-                               {"trees", trees},
-                               {"instance_count", plan.instances.size()},
-                               {"instances", instances}};
-        const std::string text = manifest.dump();
         cache::Entry e;
         e.bytes = std::make_shared<const std::vector<uint8_t>>(text.begin(), text.end());
         e.meta = {{"key", manifest_key}, {"format", "json"}, {"bytes", text.size()}, {"manifest", true}};

@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include <nlohmann/json.hpp>
+#include <openssl/hmac.h>
 
 #include "skeleton/skeleton.hpp"  // sha256_hex
 
@@ -16,7 +17,7 @@ namespace cambium::cache {
 
 namespace {
 
-constexpr const char* kBlobMagic = "CAMBIUM-REDIS-1\n";
+constexpr const char* kBlobMagic = "CAMBIUM-REDIS-2\n";
 constexpr size_t kMaxIdle = 32;
 
 timeval to_timeval(double s) {
@@ -54,6 +55,29 @@ std::string blob_key(const std::string& key) { return "cambium:blob:" + key; }
 // A blob's transfer: the command timeout plus its size at 50 MB/s.
 double blob_timeout(const RedisOptions& o, double bytes) { return o.command_timeout_s + bytes / 50e6; }
 std::string lease_key(const std::string& key) { return "cambium:lease:" + key; }
+
+// HMAC-SHA256(secret, text) as lowercase hex.
+std::string hmac_hex(const std::string& secret, const std::string& text) {
+    unsigned char mac[EVP_MAX_MD_SIZE];
+    unsigned int len = 0;
+    if (!HMAC(EVP_sha256(), secret.data(), int(secret.size()), reinterpret_cast<const unsigned char*>(text.data()),
+              text.size(), mac, &len))
+        throw std::runtime_error("HMAC-SHA256 failed");
+    static const char* hex = "0123456789abcdef";
+    std::string out;
+    for (unsigned int i = 0; i < len; ++i) {
+        out += hex[mac[i] >> 4];
+        out += hex[mac[i] & 15];
+    }
+    return out;
+}
+
+bool equal_constant_time(const std::string& a, const std::string& b) {
+    if (a.size() != b.size()) return false;
+    unsigned char d = 0;
+    for (size_t i = 0; i < a.size(); ++i) d |= static_cast<unsigned char>(a[i] ^ b[i]);
+    return d == 0;
+}
 
 }  // namespace
 
@@ -213,7 +237,16 @@ std::optional<Entry> RedisTier::get(const std::string& key) {
     };
     if (v.compare(0, magic, kBlobMagic) != 0 || nl == std::string::npos) return corrupt();
     const nlohmann::json h = nlohmann::json::parse(v.begin() + long(magic), v.begin() + long(nl), nullptr, false);
-    if (h.is_discarded() || !h.is_object() || !h.contains("sha256") || !h.contains("size")) return corrupt();
+    if (h.is_discarded() || !h.is_object() || !h.contains("sha256") || !h.contains("size") || !h.contains("key") ||
+        !h["key"].is_string() || h["key"] != key)
+        return corrupt();  // not written for this key
+    const std::string& secret = redis_->options().secret;
+    if (!secret.empty()) {
+        if (!h.contains("mac") || !h["mac"].is_string()) return corrupt();
+        nlohmann::json unsigned_h = h;
+        unsigned_h.erase("mac");
+        if (!equal_constant_time(hmac_hex(secret, unsigned_h.dump()), h["mac"].get<std::string>())) return corrupt();
+    }
     const size_t size = v.size() - nl - 1;
     if (h.value("size", uint64_t(0)) != size || sha256_hex(v.data() + nl + 1, size) != h.value("sha256", "")) return corrupt();
     Entry e;
@@ -229,9 +262,11 @@ bool RedisTier::put(const std::string& key, const Entry& e) {
         ++too_big_;
         return false;
     }
-    const nlohmann::json h = {{"meta", e.meta},
-                              {"sha256", sha256_hex(size ? e.bytes->data() : nullptr, size)},
-                              {"size", size}};
+    nlohmann::json h = {{"key", key},
+                        {"meta", e.meta},
+                        {"sha256", sha256_hex(size ? e.bytes->data() : nullptr, size)},
+                        {"size", size}};
+    if (!redis_->options().secret.empty()) h["mac"] = hmac_hex(redis_->options().secret, h.dump());
     std::string v = std::string(kBlobMagic) + h.dump() + "\n";
     if (size) v.append(reinterpret_cast<const char*>(e.bytes->data()), size);
     auto r = redis_->command({"SET", blob_key(key), v}, blob_timeout(redis_->options(), double(v.size())));

@@ -6,9 +6,13 @@
 // Kubernetes), Redis bounds the shared tier itself (maxmemory with allkeys-lru evicts
 // the least recently used asset), and a hit is one round trip. Assets are 0.05-10 MB;
 // one bigger than max_blob_bytes (default 64 MiB) stays local only. Each blob is
-// "CAMBIUM-REDIS-1\n" + {"meta", "sha256", "size"} + "\n" + payload under
-// cambium:blob:<key>, verified (size and SHA-256) on every read: a bad blob is deleted
-// and counted, never served.
+// "CAMBIUM-REDIS-2\n" + {"key", "meta", "sha256", "size"[, "mac"]} + "\n" + payload under
+// cambium:blob:<key>, verified on every read: the key in the header must be the key it was
+// read for (a blob copied under another key is refused), the size and SHA-256 must match,
+// and with a secret (--redis-secret-file) "mac" must be HMAC-SHA256(secret, the header
+// without "mac"), so that only holders of the secret can write a blob any replica serves.
+// A bad blob (or a version 1 blob, which names no key) is deleted and counted, never
+// served.
 //
 // Single flight across replicas: before computing a key that no tier has, a replica takes
 // the lease cambium:lease:<key> with SET NX PX (lease_s, 10 s, renewed every lease_s / 3 while the
@@ -48,6 +52,7 @@ struct RedisOptions {
     uint64_t max_blob_bytes = 64ull << 20;
     double lease_s = 10;               // renewed every third of it while the compute runs
     std::string replica;               // this process's name in leases and logs
+    std::string secret;                // HMAC key of the blobs (empty: key-bound, unsigned)
 };
 
 // One reply: string/status/error text, integer, array elements; nil.

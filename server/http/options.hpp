@@ -44,6 +44,7 @@ struct ServiceOptions {
     std::string redis_url;                 // redis://HOST:PORT[/DB]
     uint64_t redis_max_blob_bytes = 64ull << 20;  // bigger assets stay local
     double redis_timeout_s = 1;            // per command (connect: a quarter of it)
+    std::string redis_secret_file;         // HMAC key of the shared blobs (all replicas the same)
     std::string replica;                   // name in leases and logs; default host name + pid
 
     // Compute

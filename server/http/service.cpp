@@ -362,11 +362,11 @@ struct Service::Impl {
     std::unique_ptr<batch::SharedBatches> shared;   // --redis: batches spread over replicas
     std::string admin_token_sha256;                 // of --admin-token-file's token; empty: none
 
-    // The operators' token: the file's content without surrounding white space, at least
-    // 16 bytes (a start-up error otherwise).
-    static std::string read_admin_token(const std::string& path) {
+    // A token or secret file (--admin-token-file, --redis-secret-file): its content without
+    // surrounding white space, printable ASCII, at least 16 bytes (a start-up error otherwise).
+    static std::string read_secret(const std::string& path, const std::string& flag) {
         std::ifstream f(path, std::ios::binary);
-        if (!f) throw std::runtime_error("--admin-token-file: cannot read " + path);
+        if (!f) throw std::runtime_error(flag + ": cannot read " + path);
         std::stringstream ss;
         ss << f.rdbuf();
         std::string t = ss.str();
@@ -375,10 +375,10 @@ struct Service::Impl {
         size_t b = 0;
         while (b < t.size() && ws(t[b])) ++b;
         t = t.substr(b);
-        if (t.size() < 16) throw std::runtime_error("--admin-token-file: the token in " + path + " is shorter than 16 bytes");
+        if (t.size() < 16) throw std::runtime_error(flag + ": the secret in " + path + " is shorter than 16 bytes");
         for (char c : t)
             if (static_cast<unsigned char>(c) < 0x21 || static_cast<unsigned char>(c) > 0x7e)
-                throw std::runtime_error("--admin-token-file: the token must be printable ASCII without spaces");
+                throw std::runtime_error(flag + ": the secret must be printable ASCII without spaces");
         return t;
     }
     std::atomic<bool> stopping{false}, engine_failed{false}, serving_done{false};
@@ -400,6 +400,7 @@ struct Service::Impl {
             ro.command_timeout_s = opt.redis_timeout_s;
             ro.connect_timeout_s = opt.redis_timeout_s / 4;
             ro.max_blob_bytes = opt.redis_max_blob_bytes;
+            if (!opt.redis_secret_file.empty()) ro.secret = read_secret(opt.redis_secret_file, "--redis-secret-file");
             ro.replica = opt.replica;
             if (ro.replica.empty()) {
                 char host[256] = {0};
@@ -415,7 +416,8 @@ struct Service::Impl {
             // a waiter gives up on another replica's lease within the request's budget
             store->set_remote_wait(std::max(1.0, opt.time_budget_s));
         }
-        if (!opt.admin_token_file.empty()) admin_token_sha256 = batch::token_sha256(read_admin_token(opt.admin_token_file));
+        if (!opt.admin_token_file.empty())
+            admin_token_sha256 = batch::token_sha256(read_secret(opt.admin_token_file, "--admin-token-file"));
         pool = std::make_unique<WorkerPool>(opt.workers, opt.queue);
         cors_any = std::find(opt.cors_origins.begin(), opt.cors_origins.end(), "*") != opt.cors_origins.end();
         install();

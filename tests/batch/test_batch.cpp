@@ -18,6 +18,7 @@
 #include "batch/scheduler.hpp"
 #include "core/problem.hpp"
 #include "encode/encode.hpp"
+#include "skeleton/skeleton.hpp"
 #include "support/mesh_check.hpp"
 
 namespace cambium::batch {
@@ -629,6 +630,33 @@ TEST(Operations, ListPagesNewestFirstWithOpaqueTokens) {
     EXPECT_FALSE(parse_page_token("p1." + std::string(10, 'a'), bad));
     EXPECT_FALSE(parse_page_token(ids[0], bad));
     fake.set_hold(false);
+}
+
+// A manifest's key is the SHA-256 of its bytes: two batches of the same trees whose
+// manifests differ only in their spec pointers get two manifests, each under its own hash
+// (before, the pointers were left out of the key and the first writer won).
+TEST(Operations, AManifestsKeyIsTheHashOfAllItsBytes) {
+    Dirs dirs;
+    cache::Store store(store_opts(dirs.cache()));
+    FakeCompute fake;
+    BatchManager m(opts(dirs.ops()), store, {&engine()}, std::ref(fake));
+    const json tb = two_branch();
+    const json inline_doc = {{"trees", {{{"spec", tb}}}}};
+    const json named_doc = {{"specs", {{"tb", tb}}}, {"trees", {{{"spec", "tb"}}}}};
+    const json a = wait_done(m, id_of(m.submit(inline_doc))), b = wait_done(m, id_of(m.submit(named_doc)));
+    EXPECT_EQ(a["response"]["scene"], b["response"]["scene"]);  // the same scene
+    ASSERT_NE(a["response"]["manifest"], b["response"]["manifest"]);
+    for (const json* op : {&a, &b}) {
+        const std::string asset = (*op)["response"]["manifest"];
+        const std::string key = asset.substr(asset.rfind('/') + 1, 64);
+        const auto e = store.get(key);
+        ASSERT_TRUE(e);
+        EXPECT_EQ(sha256_hex(e->bytes->data(), e->bytes->size()), key);
+    }
+    EXPECT_EQ(json::parse(std::string(store.get(std::string(b["response"]["manifest"]).substr(11, 64))->bytes->begin(),
+                                      store.get(std::string(b["response"]["manifest"]).substr(11, 64))->bytes->end()))
+                  ["trees"][0]["spec_pointer"],
+              "/specs/tb");
 }
 
 }  // namespace

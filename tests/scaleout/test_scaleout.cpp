@@ -405,3 +405,45 @@ TEST(Scaleout, ACorruptBlobInRedisIsNeverServedAndBadUrlsAreRefused) {
         EXPECT_NE(read_text(dir.path() + "/bad.log").find("redis"), std::string::npos) << url << ": " << read_text(dir.path() + "/bad.log");
     }
 }
+
+// A blob is accepted only for the key it was written for, and with --redis-secret-file
+// only when signed with the secret: whoever can write to Redis cannot make a replica
+// serve chosen bytes for a key (the review's finding). A blob copied over another key's,
+// and one written by a replica without the secret, are both refused (counted corrupt,
+// deleted, recomputed); replicas sharing the secret share the cache as before.
+TEST(Scaleout, ABlobIsServedOnlyForItsOwnKeyAndOnlyWhenSigned) {
+    if (!have("redis-server") || !have("redis-cli")) GTEST_SKIP() << "redis-server not installed";
+    TempDir dir, ca, cb, cc;
+    Redis redis(dir.path());
+    const std::string secret = dir.path() + "/secret";
+    std::ofstream(secret) << "0123456789abcdef-shared-secret\n";
+    Daemon a(ca.path(), {"--redis", redis.url(), "--redis-secret-file", secret});
+    const json s1 = two_branch(0.4, 0.08), s2 = two_branch(0.7, 0.08), s3 = two_branch(1.0, 0.08);
+    const json m1 = post_mesh(a, s1), m2 = post_mesh(a, s2);
+    const std::string cli = "redis-cli -p " + std::to_string(redis.port()) + " ";
+    ASSERT_EQ(std::system((cli + "COPY cambium:blob:" + m1["key"].get<std::string>() + " cambium:blob:" +
+                           m2["key"].get<std::string>() + " REPLACE > /dev/null")
+                              .c_str()),
+              0);
+    // An unsigned blob for s3, written by a replica that has no secret.
+    {
+        Daemon c(cc.path(), {"--redis", redis.url()});
+        post_mesh(c, s3);
+    }
+    Daemon b(cb.path(), {"--redis", redis.url(), "--redis-secret-file", secret});
+    const json h1 = post_mesh(b, s1);  // signed and in its place: shared
+    EXPECT_EQ(h1["cache"], "hit");
+    EXPECT_EQ(metric_of(b, "cambium_redis_blobs_total{op=\"corrupt\"}"), 0);
+    const json h2 = post_mesh(b, s2);  // the copy of s1's blob under s2's key: refused
+    EXPECT_EQ(h2["cache"], "miss");
+    EXPECT_EQ(metric_of(b, "cambium_redis_blobs_total{op=\"corrupt\"}"), 1);
+    const json h3 = post_mesh(b, s3);  // unsigned: refused
+    EXPECT_EQ(h3["cache"], "miss");
+    EXPECT_EQ(metric_of(b, "cambium_redis_blobs_total{op=\"corrupt\"}"), 2);
+    EXPECT_EQ(computes(b), 2);
+    auto g1 = b.client()->Get(m1["asset"].get<std::string>().c_str());
+    auto g2 = b.client()->Get(m2["asset"].get<std::string>().c_str());
+    ASSERT_TRUE(g1 && g2);
+    EXPECT_NE(g1->body, g2->body);
+    EXPECT_EQ(g2->body, a.client()->Get(m2["asset"].get<std::string>().c_str())->body);  // s2's own bytes
+}
