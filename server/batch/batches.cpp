@@ -230,7 +230,19 @@ json BatchManager::submit(const json& doc, const PlanResult& planned) {
         out = to_json_locked(*op);
     }
     out["cancel_token"] = token;
-    persist(op);
+    if (!persist(op)) {  // the 202 promises a persisted operation: take it back
+        {
+            std::lock_guard<std::mutex> lk(mu_);
+            ops_.erase(op->id);
+            --st_.submitted;
+            --st_.active;
+            st_.instances -= op->total_instances;
+            op->finished = true;
+        }
+        throw Problem(507, "insufficient-storage", "Insufficient storage",
+                      "the operation could not be written to the operations folder (" + opt_.dir +
+                          "): the disk is full or not writable; retry when there is space");
+    }
     {
         std::lock_guard<std::mutex> lk(mu_);
         admissions_.push_back(op);
@@ -426,7 +438,7 @@ json BatchManager::record_locked(const Op& op) const {
     return r;
 }
 
-void BatchManager::persist(const std::shared_ptr<Op>& op) {
+bool BatchManager::persist(const std::shared_ptr<Op>& op) {
     std::string text;
     uint64_t version;
     {
@@ -435,7 +447,7 @@ void BatchManager::persist(const std::shared_ptr<Op>& op) {
         version = op->version;
     }
     std::lock_guard<std::mutex> wl(op->write_mu);
-    if (version < op->written) return;  // a newer snapshot is on disk already
+    if (version < op->written) return true;  // a newer snapshot is on disk already
     const bool ok = write_atomic(fs::path(opt_.dir) / (op->id + ".json"), text);
     if (!ok) std::fprintf(stderr, "cambiumd: cannot write operation %s to %s\n", op->id.c_str(), opt_.dir.c_str());
     op->written = version;
@@ -450,6 +462,7 @@ void BatchManager::persist(const std::shared_ptr<Op>& op) {
         total = st_.disk_bytes;
     }
     if (opt_.on_disk_bytes) opt_.on_disk_bytes(total);
+    return ok;
 }
 
 void BatchManager::remove_files(const std::vector<std::string>& ids) {

@@ -31,7 +31,9 @@
 // finishes into the cache.
 //
 // Contract: thread-safe. submit() throws cambium::Problem for a bad request (422, pointer
-// into the batch) and Problem 503 "overloaded" when max_active operations are unfinished.
+// into the batch), Problem 503 "overloaded" when max_active operations are unfinished and
+// Problem 507 "insufficient-storage" when the operation's file cannot be written (a full
+// disk: nothing is left of it, and a later submit works once there is space).
 #pragma once
 #include "core/cancel.hpp"
 #include <atomic>
@@ -170,7 +172,7 @@ private:
     void release(const std::shared_ptr<Op>& op);
     nlohmann::json to_json_locked(const Op& op) const;
     nlohmann::json record_locked(const Op& op) const;  // what the file holds
-    void persist(const std::shared_ptr<Op>& op);
+    bool persist(const std::shared_ptr<Op>& op);  // false: the file could not be written
     void coordinator();
     void sweep();
     void trim();  // max_finished, max_finished_bytes

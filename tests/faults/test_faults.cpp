@@ -344,6 +344,20 @@ TEST(Faults, FullDiskServesFromMemoryCountsTheFailureAndLeavesNoPartialFile) {
     ASSERT_TRUE(a);
     EXPECT_EQ(a->status, 200);
     EXPECT_EQ(sha(a->body), sha(r->body));
+    // A mesh with levels of detail and a thumbnail: answered too (from memory).
+    json with_lod = two_branch(3, 0.05);
+    with_lod["lod"] = json::array({{{"ratio", 0.5}}});
+    auto rl = post_glb(d, with_lod);
+    ASSERT_TRUE(rl);
+    EXPECT_EQ(rl->status, 200) << rl->body;
+    // A batch cannot be persisted: 507 (problem+json), nothing left of it in the folder.
+    const json forest = {{"trees", json::array({{{"spec", two_branch(5, 0.08)}}})}};
+    auto b = d.client()->Post("/v1/batches", forest.dump(), "application/json");
+    ASSERT_TRUE(b);
+    EXPECT_EQ(b->status, 507) << b->body;
+    EXPECT_EQ(b->get_header_value("Content-Type"), "application/problem+json");
+    EXPECT_EQ(json::parse(b->body)["type"], "https://cambium.dev/problems/insufficient-storage") << b->body;
+    for (const auto& f : fs::directory_iterator(t.path + "/operations")) ADD_FAILURE() << "left behind: " << f.path();
 
     // Space again: ready, and the next asset is on disk, whole.
     fs::remove(filler);
@@ -363,6 +377,9 @@ TEST(Faults, FullDiskServesFromMemoryCountsTheFailureAndLeavesNoPartialFile) {
     if (c.has_gzip) {
         EXPECT_EQ(sha(c.gzip), c.gzip_sha);
     }
+    b = d.client()->Post("/v1/batches", forest.dump(), "application/json");
+    ASSERT_TRUE(b);
+    EXPECT_EQ(b->status, 202) << b->body;
     EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
