@@ -764,6 +764,56 @@ TEST_F(Hostile, LSystemBombs) {
     rss.finish();
 }
 
+// Batch admission (the second review): cosmetically different copies of a heavy spec are
+// expanded once; distinct heavy derivations are refused by the batch's work budget at the
+// tree that crosses it; nobody without a token may cancel a batch or list them.
+TEST(HostileBatches, AdmissionIsBoundedAndCancellingNeedsTheToken) {
+    TempDir dir;
+    Daemon d(dir.path(), {"--max-batch-work", "2e7", "--debug-compute-delay-ms", "2000"});
+    std::string ten = "x";
+    for (int i = 1; i < 10; ++i) ten += "+x";
+    auto heavy = [&](double angle, int define) {
+        return json{{"lsystem",
+                     {{"axiom", "F A(1)"},
+                      {"productions", {"A(x) : " + ten + " > 0 -> A(x)A(x)"}},
+                      {"iterations", 15},
+                      {"defines", {{"k", define}}},
+                      {"turtle", {{"angle", angle}}}}},
+                    {"mesh", {{"voxel_size", 0.05}}}};
+    };
+    json cosmetic = json::array(), distinct = json::array();
+    for (int i = 0; i < 1000; ++i) cosmetic.push_back({{"spec", heavy(20 + 0.001 * i, 0)}});
+    for (int i = 0; i < 100; ++i) distinct.push_back({{"spec", heavy(25, i)}});
+    auto ok = post(d, "/v1/batches", json{{"trees", cosmetic}}.dump());
+    ASSERT_TRUE(ok);
+    ASSERT_EQ(ok->status, 202) << ok->body;
+    const json op = json::parse(ok->body);
+    EXPECT_EQ(op["metadata"]["unique_trees"], 1);
+    auto refused = post(d, "/v1/batches", json{{"trees", distinct}}.dump());
+    expect_problem(refused, 422, "limit-exceeded", nullptr);
+    const std::string pointer = json::parse(refused->body).value("pointer", "");
+    EXPECT_EQ(pointer.rfind("/trees/", 0), 0u) << refused->body;
+    EXPECT_NE(pointer.find("/spec/lsystem"), std::string::npos) << refused->body;
+    EXPECT_NE(refused->body.find("--max-batch-work"), std::string::npos) << refused->body;
+
+    const std::string path = "/v1/operations/" + op["name"].get<std::string>().substr(11);
+    auto c = d.client();
+    expect_problem(c->Delete(path.c_str()), 401, "unauthorized");
+    expect_problem(c->Delete(path.c_str(), {{"Authorization", "Bearer " + std::string(64, 'a')}}), 403, "forbidden");
+    expect_problem(c->Delete(path.c_str(), {{"Authorization", "Bearer"}}), 401, "unauthorized");
+    expect_problem(c->Delete(path.c_str(), {{"Authorization", "Bearer x"}, {"Authorization", "Bearer y"}}), 401,
+                   "unauthorized");
+    expect_problem(c->Get("/v1/operations"), 403, "forbidden");  // no --admin-token-file: nobody lists
+    auto g = c->Get(path.c_str());
+    ASSERT_TRUE(g);
+    EXPECT_EQ(json::parse(g->body)["metadata"]["state"], "RUNNING");
+    EXPECT_EQ(g->body.find("cancel_token"), std::string::npos);
+    auto del = c->Delete(path.c_str(), {{"Authorization", "Bearer " + op["cancel_token"].get<std::string>()}});
+    ASSERT_TRUE(del);
+    EXPECT_EQ(del->status, 200) << del->body;
+    expect_no_5xx(d);
+}
+
 // A cap on open connections: past --max-connections a connection is answered 503 and
 // closed at once, before a thread is given to it; the daemon recovers when they go.
 TEST(HostileConnections, PastTheCapAre503AtOnce) {
