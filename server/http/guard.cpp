@@ -74,6 +74,61 @@ std::string canned(int status, const char* reason, const Problem& p) {
 
 }  // namespace
 
+// ---- framing ----------------------------------------------------------------------------
+
+std::string framing_error(std::string_view head) {
+    auto lower = [](std::string_view v) {
+        std::string s(v);
+        for (char& ch : s) ch = char(std::tolower((unsigned char)ch));
+        return s;
+    };
+    auto trim = [](std::string_view v) {
+        while (!v.empty() && (v.front() == ' ' || v.front() == '\t')) v.remove_prefix(1);
+        while (!v.empty() && (v.back() == ' ' || v.back() == '\t')) v.remove_suffix(1);
+        return v;
+    };
+    size_t lengths = 0, encodings = 0;
+    std::string length, encoding;
+    size_t at = head.find("\r\n");  // past the request line
+    while (at != std::string_view::npos && at + 2 < head.size()) {
+        const size_t eol = head.find("\r\n", at + 2);
+        const std::string_view line = head.substr(at + 2, (eol == std::string_view::npos ? head.size() : eol) - at - 2);
+        at = eol;
+        if (line.empty()) break;  // the blank line ending the head
+        if (line.front() == ' ' || line.front() == '\t') return "a folded header line (obs-fold)";
+        const size_t colon = line.find(':');
+        if (colon == std::string_view::npos) continue;  // the library ignores it too
+        const std::string_view name = line.substr(0, colon);
+        if (name.find_first_of(" \t") != std::string_view::npos)
+            return "whitespace between a header name and its colon";
+        const std::string n = lower(name);
+        const std::string_view value = trim(line.substr(colon + 1));
+        if (n == "content-length") {
+            size_t from = 0;
+            for (;;) {  // each member of a comma list counts as one value
+                const size_t comma = value.find(',', from);
+                const std::string_view v =
+                    trim(value.substr(from, comma == std::string_view::npos ? std::string_view::npos : comma - from));
+                ++lengths;
+                if (v.empty() || v.find_first_not_of("0123456789") != std::string_view::npos)
+                    return "Content-Length \"" + std::string(value.substr(0, 40)) + "\" is not a number of bytes";
+                length = std::string(v);
+                if (comma == std::string_view::npos) break;
+                from = comma + 1;
+            }
+        } else if (n == "transfer-encoding") {
+            ++encodings;
+            encoding = std::string(value.substr(0, 40));
+        }
+    }
+    if (lengths && encodings) return "both Content-Length and Transfer-Encoding";
+    if (lengths > 1) return "several Content-Length values";
+    if (encodings > 1) return "several Transfer-Encoding headers";
+    if (encodings && lower(encoding) != "chunked")
+        return "Transfer-Encoding \"" + encoding + "\" (only \"chunked\" is accepted)";
+    return {};
+}
+
 // ---- one connection's stream ----------------------------------------------------------
 
 // A connection between requests: parked on the reactor until its next request's head
@@ -136,12 +191,21 @@ public:
         request_deadline_ = first + seconds(s_.opt_.request_timeout_s);
         header_deadline_ = std::min(request_deadline_, first + seconds(s_.opt_.header_timeout_s));
         in_headers_ = true;
+        head_.clear();
+        framing_.clear();
         header_bytes_ = 0;
         line_run_ = 0;
         written_ = 0;
         cut_ = Cutoff::none;
     }
-    void headers_done() { in_headers_ = false; }
+    // The head is read (the library has parsed it, no body byte is read yet): its framing
+    // is judged on the bytes as they came, before the library's percent-decoding.
+    void headers_done() {
+        in_headers_ = false;
+        framing_ = framing_error(head_);
+        std::string().swap(head_);
+    }
+    const std::string& framing() const { return framing_; }
     Cutoff cutoff() const { return cut_; }
     bool wrote() const { return written_ > 0; }
     // Bytes already read from the socket and not yet consumed (a pipelined request).
@@ -179,6 +243,7 @@ public:
         if (in_headers_) {
             if (header_bytes_ + n > s_.opt_.max_header_bytes) return cut(Cutoff::header_too_large);
             header_bytes_ += n;
+            head_.append(src, n);
         } else if (size == 1) {
             // The library reads lines (chunk sizes, trailers) one byte at a time and
             // bodies in blocks: a long run of single-byte reads is one long line.
@@ -260,6 +325,8 @@ private:
     size_t pos_ = 0, end_ = 0;
     Clock::time_point header_deadline_{}, request_deadline_{};
     bool in_headers_ = true;
+    std::string head_;     // the request line and headers as read (while in_headers_)
+    std::string framing_;  // framing_error() of the last head
     uint64_t header_bytes_ = 0;
     size_t line_run_ = 0;
     size_t written_ = 0;
@@ -486,6 +553,8 @@ void GuardedServer::configure(const GuardOptions& o) {
 }
 
 Cutoff GuardedServer::current_cutoff() { return t_conn ? t_conn->cutoff() : Cutoff::none; }
+
+std::string GuardedServer::current_framing_error() { return t_conn ? t_conn->framing() : std::string(); }
 
 std::optional<Problem> GuardedServer::cutoff_problem(Cutoff c) const {
     auto secs = [](double s) {

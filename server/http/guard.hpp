@@ -25,6 +25,14 @@
 //    then 431 header-too-large and closed, before more is buffered.
 //  - body lines: a chunk-size line longer than kMaxBodyLine bytes fails the read (400,
 //    closed) instead of growing the library's line buffer.
+//  - framing: the raw head is kept while it arrives, and a request whose body framing is
+//    ambiguous (RFC 9112 6.1-6.3: Content-Length with Transfer-Encoding, several
+//    Content-Length values, a Content-Length that is not digits, a Transfer-Encoding
+//    other than exactly "chunked", whitespace before a header's colon, a folded header
+//    line) is flagged before the library reads any body (framing_error()); the service
+//    answers it 400 and closes the connection, so no bytes of it are read as a second
+//    request. cpp-httplib alone takes the first Content-Length, percent-decodes header
+//    values, and reads a body with "Transfer-Encoding: chunked, identity" until close.
 //  - open connections: at most max_connections accepted and not yet closed (parked,
 //    waiting for a thread or served); past it a connection gets a canned 503 overloaded
 //    and is closed at once on the accepting thread, before any of its bytes are read.
@@ -39,6 +47,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include "core/problem.hpp"
 
@@ -58,6 +67,10 @@ inline constexpr size_t kMaxBodyLine = 8192;
 // Why the reads of the request being handled on this thread were cut off.
 enum class Cutoff : int { none, header_timeout, request_timeout, header_too_large, line_too_long, count_ };
 
+// Why a raw request head (request line, header lines, each ending in CRLF) has ambiguous
+// body framing, empty when it has not: see "framing" above.
+std::string framing_error(std::string_view head);
+
 class GuardedServer : public httplib::Server {
 public:
     GuardedServer() = default;
@@ -68,6 +81,11 @@ public:
     // The cutoff of the request being read or handled on the calling thread (a
     // connection thread), none elsewhere or when its reads were not cut off.
     static Cutoff current_cutoff();
+    // Why the framing of the request being handled on the calling thread is ambiguous
+    // (empty when it is not, or off a connection thread). Known once its headers are read,
+    // before any of its body is.
+    static std::string current_framing_error();
+
     // The problem a client gets for a cutoff (408, 431 or 400); nullopt for none.
     std::optional<Problem> cutoff_problem(Cutoff c) const;
 

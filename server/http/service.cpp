@@ -544,6 +544,9 @@ struct Service::Impl {
         // Ranges are applied by handle_asset() alone: cpp-httplib would slice every
         // response (errors and JSON included) and answers multi-range with multipart.
         const_cast<Request&>(req).ranges.clear();
+        // Ambiguous body framing (guard.hpp): 400 and closed before any body byte is read,
+        // so nothing of it is taken for a second request.
+        if (refuse_framing(res)) return HR::Handled;
         const std::string& m = req.method;
         const std::string& path = req.path;
         const bool body = has_body(req);
@@ -613,8 +616,19 @@ struct Service::Impl {
                            " the limit of " + std::to_string(opt.max_body_bytes) + " bytes");
     }
 
+    // A request whose body framing is ambiguous gets 400 problem+json and the connection
+    // closed after it (true), before the library reads its body.
+    bool refuse_framing(Response& res) {
+        const std::string why = GuardedServer::current_framing_error();
+        if (why.empty()) return false;
+        send_problem(res, problem(400, "bad-request", "Bad request", "ambiguous body framing: " + why), false);
+        close_after(res);
+        return true;
+    }
+
     // Expect: 100-continue: refuse before the client sends the body.
     int expect_100(const Request& req, Response& res) {
+        if (refuse_framing(res)) return 400;
         const char* allow = allowed_methods(req.path);
         if (req.method == "POST" && std::string_view(allow) == "POST, OPTIONS") {
             const uint64_t len = declared_length(req);

@@ -662,6 +662,83 @@ TEST_F(Hostile, HeaderFloods) {
     rss.finish(true);
 }
 
+// How many responses raw bytes hold (status lines: a smuggled request's answer is one).
+size_t responses_in(const std::string& bytes) {
+    size_t n = 0;
+    for (size_t at = bytes.find("HTTP/1.1 "); at != std::string::npos; at = bytes.find("HTTP/1.1 ", at + 1)) ++n;
+    return n;
+}
+
+// (k) Request smuggling by ambiguous body framing (security.md, "Ambiguous framing"):
+// no nginx in front (Kubernetes), so cambiumd itself must refuse what cpp-httplib
+// would frame one way and a front another (it takes the first Content-Length,
+// prefers chunked over Content-Length, reads "chunked, identity" until close).
+// Each gets one 400 problem+json with Connection: close, the connection is closed,
+// and the request hidden in its body is never answered.
+TEST_F(Hostile, AmbiguousFramingIs400AndClosed) {
+    const std::string smuggled = "GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n";
+    const std::string len = std::to_string(smuggled.size());
+    const std::string post = "POST /v1/skeletons HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n";
+    const std::string get = "GET /healthz HTTP/1.1\r\nHost: x\r\n";
+    const std::vector<std::pair<std::string, std::string>> cases = {
+        // Content-Length with Transfer-Encoding: httplib reads the empty chunked body,
+        // a front honouring Content-Length would pass the rest on as this request's body.
+        {"CL + TE", post + "Content-Length: " + len + "\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n" + smuggled},
+        {"TE + CL", post + "Transfer-Encoding: chunked\r\nContent-Length: 5\r\n\r\n0\r\n\r\n" + smuggled},
+        {"GET CL + TE", get + "Content-Length: 5\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n" + smuggled},
+        // Two Content-Length headers: httplib takes the first (0), the rest is a request.
+        {"two CL", post + "Content-Length: 0\r\nContent-Length: " + len + "\r\n\r\n" + smuggled},
+        {"two equal CL", post + "Content-Length: " + len + "\r\nContent-Length: " + len + "\r\n\r\n" + smuggled},
+        {"GET two CL", get + "Content-Length: 0\r\nContent-Length: " + len + "\r\n\r\n" + smuggled},
+        {"CL list", post + "Content-Length: 0, " + len + "\r\n\r\n" + smuggled},
+        {"GET CL list", get + "Content-Length: 0," + len + "\r\n\r\n" + smuggled},
+        // Percent-encoded: httplib decodes header values ("%30" is "0").
+        {"CL percent", get + "Content-Length: %30\r\n\r\n" + smuggled},
+        // Whitespace before the colon, a folded line: httplib ignores those headers.
+        {"CL space colon", get + "Content-Length : " + len + "\r\n\r\n" + smuggled},
+        {"TE folded", post + "Transfer-Encoding:\r\n chunked\r\nContent-Length: 0\r\n\r\n" + smuggled},
+        // Transfer-Encoding other than exactly chunked: httplib reads these until close.
+        {"TE chunked, identity", post + "Transfer-Encoding: chunked, identity\r\n\r\n0\r\n\r\n" + smuggled},
+        {"TE identity", post + "Transfer-Encoding: identity\r\n\r\n" + smuggled},
+        {"TE gzip, chunked", post + "Transfer-Encoding: gzip, chunked\r\n\r\n0\r\n\r\n" + smuggled},
+        {"two TE", post + "Transfer-Encoding: chunked\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n" + smuggled},
+        {"GET TE identity", get + "Transfer-Encoding: identity\r\n\r\n" + smuggled},
+    };
+    for (const auto& [name, bytes] : cases) {
+        SCOPED_TRACE(name);
+        RawConn c(d().port());
+        ASSERT_GE(c.fd(), 0);
+        c.send_all(bytes);  // and the connection left open: the server must close it
+        c.read_until_close(2500);
+        const RawResponse r = parse_response(c.received());
+        EXPECT_EQ(r.status, 400) << c.received();
+        if (r.header("content-type") == "application/problem+json") expect_problem_or_close(c, 400, "bad-request");
+        else ADD_FAILURE() << "not a problem document: " << c.received();
+        EXPECT_EQ(r.header("connection"), "close") << c.received();
+        EXPECT_NE(r.body.find("ambiguous body framing"), std::string::npos) << r.body;
+        EXPECT_EQ(responses_in(c.received()), 1u) << "the smuggled request was answered: " << c.received();
+    }
+    {  // Expect: 100-continue with ambiguous framing: 400 before any "100 Continue"
+        RawConn c(d().port());
+        c.send_all(post + "Content-Length: 2\r\nContent-Length: 2\r\nExpect: 100-continue\r\n\r\n");
+        c.read_until_close(2500);
+        expect_problem_or_close(c, 400, "bad-request");
+        EXPECT_EQ(c.received().find("100 Continue"), std::string::npos) << c.received();
+    }
+    // The control: unambiguous framing on one kept-alive connection is answered request
+    // by request (so a second answer above would have been seen), chunked in any case.
+    for (const std::string te : {"chunked", "Chunked", "  chunked  "}) {
+        SCOPED_TRACE(te);
+        RawConn c(d().port());
+        c.send_all(post + "Transfer-Encoding:" + te + "\r\n\r\n2\r\n{}\r\n0\r\n\r\n" + get + "Content-Length: 0\r\n\r\n" +
+                   get + "Connection: close\r\n\r\n");
+        c.read_until_close(5000);
+        EXPECT_EQ(responses_in(c.received()), 3u) << c.received();
+        EXPECT_EQ(c.received().find("ambiguous"), std::string::npos) << c.received();
+    }
+    expect_alive(d());
+}
+
 // (h) Wrong methods: 405 with Allow on known paths (400 for methods HTTP does not
 // know); wrong or missing Content-Type on POST routes: 415.
 TEST_F(Hostile, WrongMethodsAndContentTypes) {
