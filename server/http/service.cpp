@@ -750,16 +750,8 @@ struct Service::Impl {
         // cache's gzip copy ("<key>-gzip"), when it has one (it is smaller).
         const std::string identity_etag = "\"" + key + "\"", gzip_etag = "\"" + key + "-gzip\"";
         res.set_header("Vary", "Accept-Encoding");
-        // Keys are content addresses: a client holding either ETag holds these bytes.
-        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty()) {
-            const bool id = etag_matches(inm, identity_etag), gz = !id && etag_matches(inm, gzip_etag);
-            if (id || gz) {
-                res.status = 304;
-                res.set_header("ETag", id ? identity_etag : gzip_etag);
-                res.set_header("Cache-Control", kImmutable);
-                return;
-            }
-        }
+        // Conditions are evaluated on an asset that exists (RFC 9110 13.2.1): a key that
+        // is not in the cache is 404 whatever If-None-Match says ("*" included).
         std::optional<cache::Entry> e = store->get(key);
         if (!e || !e->bytes || e->meta.value("format", std::string()) != ext) {
             send_problem(res, problem(404, "not-found", "Not found", "no asset " + key + "." + std::string(ext)), false);
@@ -767,6 +759,18 @@ struct Service::Impl {
         }
         const bool gzipped = e->gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
         const std::string etag = gzipped ? gzip_etag : identity_etag;
+        // Keys are content addresses: a client holding either ETag holds these bytes ("*"
+        // names the representation this request would get).
+        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty()) {
+            const std::string& other = gzipped ? identity_etag : gzip_etag;
+            const bool mine = etag_matches(inm, etag), theirs = !mine && etag_matches(inm, other);
+            if (mine || theirs) {
+                res.status = 304;
+                res.set_header("ETag", mine ? etag : other);
+                res.set_header("Cache-Control", kImmutable);
+                return;
+            }
+        }
         const std::shared_ptr<const std::vector<uint8_t>> bytes = gzipped ? std::move(e->gzip) : std::move(e->bytes);
         const uint64_t size = bytes->size();
         if (gzipped) res.set_header("Content-Encoding", "gzip");  // ranges count the gzip bytes

@@ -739,6 +739,26 @@ TEST_F(Hostile, AmbiguousFramingIs400AndClosed) {
     expect_alive(d());
 }
 
+// (l) A conditional GET of an asset that does not exist is 404, as a plain GET is: not
+// 304 with "immutable", which would let a cache keep an answer for a key never made.
+TEST_F(Hostile, ConditionalGetOfMissingAssetIs404) {
+    const std::string key(64, 'c');
+    for (const std::string& path : {"/v1/assets/" + key + ".glb", "/v1/assets/" + key + ".drc"}) {
+        for (const std::string& cond : {std::string("If-None-Match: *"), "If-None-Match: \"" + key + "\"",
+                                       "If-None-Match: W/\"" + key + "-gzip\"",
+                                       std::string("If-Modified-Since: Wed, 21 Oct 2015 07:28:00 GMT")}) {
+            SCOPED_TRACE(path + " " + cond);
+            RawConn c(d().port());
+            c.send_all(request_head("GET", path, cond + "\r\nAccept-Encoding: gzip\r\nConnection: close\r\n"));
+            c.read_until_close(5000);
+            const RawResponse r = parse_response(c.received());
+            expect_problem_doc(r.status, r.header("content-type"), r.body, 404, "not-found");
+            EXPECT_EQ(r.header("cache-control").find("immutable"), std::string::npos) << c.received();
+        }
+    }
+    expect_alive(d());
+}
+
 // (h) Wrong methods: 405 with Allow on known paths (400 for methods HTTP does not
 // know); wrong or missing Content-Type on POST routes: 415.
 TEST_F(Hostile, WrongMethodsAndContentTypes) {

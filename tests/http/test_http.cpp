@@ -393,6 +393,37 @@ TEST(Meshes, BytesWhenAcceptAsksForThem) {
                    "not-acceptable");
 }
 
+// A conditional GET (or HEAD) of a key that is not in the cache is 404, as without the
+// condition: the condition is evaluated on the asset, after the lookup (before, "*" and
+// the key's own ETag were 304 with "immutable" for a key that never existed).
+TEST(Assets, ConditionalGetOfMissingKeyIs404) {
+    TempDir dir;
+    Daemon d(dir.path());
+    const json a = mesh_ok(d, two_branch());
+    const std::string key = a["key"];
+    std::string missing = key;
+    missing[0] = missing[0] == 'f' ? 'e' : 'f';
+    auto c = d.client();
+    for (const std::string& path : {"/v1/assets/" + missing + ".glb", "/v1/assets/" + key + ".drc"}) {
+        const std::string k = path.substr(11, 64);
+        for (const std::string& inm : {std::string("*"), "\"" + k + "\"", "W/\"" + k + "\"", "\"" + k + "-gzip\""}) {
+            for (const bool head : {false, true}) {
+                SCOPED_TRACE(path + " If-None-Match: " + inm + (head ? " (HEAD)" : ""));
+                const httplib::Headers h = {{"If-None-Match", inm}, {"Accept-Encoding", "gzip"}};
+                auto r = head ? c->Head(path.c_str(), h) : c->Get(path.c_str(), h);
+                ASSERT_TRUE(r);
+                EXPECT_EQ(r->status, 404);
+                EXPECT_EQ(r->get_header_value("Cache-Control").find("immutable"), std::string::npos);
+                EXPECT_TRUE(r->get_header_value("ETag").empty());
+            }
+        }
+    }
+    // The asset that exists still answers 304 to the same conditions.
+    auto hit = c->Get(a["asset"].get<std::string>().c_str(), {{"If-None-Match", "*"}});
+    ASSERT_TRUE(hit);
+    EXPECT_EQ(hit->status, 304);
+}
+
 TEST(Assets, ConditionalRequestsAndRanges) {
     TempDir dir;
     Daemon d(dir.path());
