@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <random>
 #include <string>
@@ -286,16 +287,54 @@ TEST(Preview, EmptyAndDegenerateMeshesGiveBackground) {
     EXPECT_THROW(render(TriMesh{}, bad), std::invalid_argument);
 }
 
+// Mean absolute difference per channel of two images of the same size; with `mirror`,
+// b is read point-reflected through the image centre (b(w-1-x, h-1-y)).
+double mean_abs_diff(const Image& a, const Image& b, bool mirror = false) {
+    EXPECT_EQ(a.width, b.width);
+    EXPECT_EQ(a.height, b.height);
+    double sum = 0;
+    for (int y = 0; y < a.height; ++y)
+        for (int x = 0; x < a.width; ++x) {
+            const Rgb p = a.at(x, y), q = mirror ? b.at(b.width - 1 - x, b.height - 1 - y) : b.at(x, y);
+            sum += std::abs(p.r - q.r) + std::abs(p.g - q.g) + std::abs(p.b - q.b);
+        }
+    return sum / (3.0 * a.width * a.height);
+}
+
 TEST(Preview, BackFacesCulledOrFlipped) {
-    // inside-out sphere: with culling only the far inner half shows (same silhouette);
-    // without culling both halves are drawn and shaded as the outside
-    TriMesh m = sphere(1.0, 60, 120);
-    for (size_t t = 0; t < m.triangle_count(); ++t) std::swap(m.indices[3 * t + 1], m.indices[3 * t + 2]);
+    // An inside-out sphere (every triangle wound the other way, normals still outward)
+    // against the same sphere the right way out, seen head on with the light from the
+    // upper left. Without culling, the near half wins the depth test; its triangles are
+    // back faces, drawn with the normal flipped: the picture is the ordinary sphere's.
+    // With culling, the near half is dropped and the far half (its front faces, normal
+    // flipped by the winding: towards the camera) is seen from inside: a bowl, lit from
+    // the upper left, so the ordinary sphere's shading reflected through the centre.
+    // Culling that does nothing, culls the wrong side or does not flip fails one of these.
+    const TriMesh out = sphere(1.0, 60, 120, {0, 0, 0}, false);  // face normals from the winding
+    TriMesh in = out;
+    for (size_t t = 0; t < in.triangle_count(); ++t) std::swap(in.indices[3 * t + 1], in.indices[3 * t + 2]);
     View v = test_view(128);
+    const Image sphere_image = render(out, v);
+    const Image culled = render(in, v);
     v.cull_back_faces = false;
-    const Image both = render(m, v);
-    const double r = both.pixels_per_unit();
-    EXPECT_NEAR(double(covered(both, v.background)), M_PI * r * r, 0.03 * M_PI * r * r);
+    const Image unculled = render(in, v);
+    const double r = sphere_image.pixels_per_unit();
+    for (const Image* im : {&sphere_image, &culled, &unculled})
+        EXPECT_NEAR(double(covered(*im, v.background)), M_PI * r * r, 0.03 * M_PI * r * r);
+    // The light is on the left: the sphere's left half is brighter, the bowl's right half.
+    const Rgb bg = v.background;
+    EXPECT_GT(luminance(sphere_image, 0, 64, bg), luminance(sphere_image, 64, 128, bg) + 20);
+    EXPECT_GT(luminance(culled, 64, 128, bg), luminance(culled, 0, 64, bg) + 20);
+    EXPECT_GT(luminance(unculled, 0, 64, bg), luminance(unculled, 64, 128, bg) + 20);
+    // Whole pictures: unculled is the sphere, culled is the sphere mirrored, and the two
+    // renders of the inside-out sphere differ by far more than their rasterisation noise.
+    const double same = mean_abs_diff(unculled, sphere_image), mirrored = mean_abs_diff(culled, sphere_image, true),
+                 apart = mean_abs_diff(culled, unculled);
+    std::printf("inside-out sphere: |unculled - sphere| %.2f, |culled - mirrored sphere| %.2f, |culled - unculled| %.2f\n",
+                same, mirrored, apart);
+    EXPECT_LT(same, 1.0);
+    EXPECT_LT(mirrored, 2.0);
+    EXPECT_GT(apart, 10.0);
 }
 
 TEST(Preview, DeterministicAcrossThreadCounts) {
