@@ -218,34 +218,71 @@ TEST(Forest, DecomposeRejectsShearMirrorsProjectionsAndZeroScale) {
 
 // ---- scheduler
 
-// Two simulated devices: device 0 takes 2 ms per cost unit, device 1 takes 8 ms.
+// A condition tasks signal: wait() returns once pred() holds (false after 30 s), woken
+// by every notify(). The tasks change what pred() reads (atomics) before notifying.
+struct Signal {
+    std::mutex mu;
+    std::condition_variable cv;
+    void notify() {
+        std::lock_guard<std::mutex> lk(mu);
+        cv.notify_all();
+    }
+    template <class Pred>
+    bool wait(Pred pred) {
+        std::unique_lock<std::mutex> lk(mu);
+        return cv.wait_for(lk, std::chrono::seconds(30), pred);
+    }
+};
+
+// Two devices, the second slow by construction, not by timing: a task on device 1 does
+// not finish until every other task has (and the tasks on device 0 wait until device 1
+// has started one, so it does take one). Device 1 gets tasks queued (at submission
+// neither is measured: they share the work), so device 0 can finish the 39 others only
+// by taking device 1's queue. Device 1's one task then lasts longer than all of device
+// 0's together, so its measured throughput is the lower one.
 TEST(Scheduler, SpreadsByMeasuredThroughputAndSteals) {
     Scheduler s({"fast", "slow"}, {1, 1});
     std::atomic<int> ran[2] = {0, 0};
     std::vector<std::atomic<int>> runs(40);
     std::atomic<int> finished{0};
+    std::atomic<bool> slow_started{false};
+    Signal sig;
     for (int i = 0; i < 40; ++i) {
         Scheduler::Task t;
         t.cost = 1;
         t.run = [&, i](size_t d) {
-            std::this_thread::sleep_for(std::chrono::milliseconds(d == 0 ? 2 : 8));
+            if (d == 1) {
+                slow_started = true;
+                sig.notify();
+                EXPECT_TRUE(sig.wait([&] { return finished.load() == 39; }))
+                    << "device 0 did not take device 1's queue: " << finished.load() << " finished";
+            } else {
+                EXPECT_TRUE(sig.wait([&] { return slow_started.load(); })) << "device 1 never started a task";
+            }
             ++ran[d];
             ++runs[size_t(i)];
             ++finished;
+            sig.notify();
         };
         s.submit(std::move(t));
     }
-    for (int k = 0; k < 2000 && finished.load() < 40; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(5));
-    ASSERT_EQ(finished.load(), 40);
+    ASSERT_TRUE(sig.wait([&] { return finished.load() == 40; })) << finished.load();
     for (auto& r : runs) EXPECT_EQ(r.load(), 1);  // each task exactly once
-    EXPECT_GT(ran[0].load(), 0);
-    EXPECT_GT(ran[1].load(), 0);
-    EXPECT_GT(ran[0].load(), ran[1].load()) << "the faster device must do more";
+    EXPECT_EQ(ran[0].load(), 39);
+    EXPECT_EQ(ran[1].load(), 1);
+    // The counters are updated under the scheduler's lock after run() returns.
+    const auto done = [&] {
+        const auto st = s.stats();
+        return st[0].tasks + st[1].tasks == 40;
+    };
+    for (int k = 0; k < 30000 && !done(); ++k) std::this_thread::sleep_for(std::chrono::milliseconds(1));
     const auto st = s.stats();
     ASSERT_EQ(st.size(), 2u);
     EXPECT_TRUE(st[0].measured && st[1].measured);
     EXPECT_GT(st[0].throughput, st[1].throughput);
-    EXPECT_EQ(st[0].tasks + st[1].tasks, 40u);
+    EXPECT_EQ(st[0].tasks, 39u);
+    EXPECT_EQ(st[1].tasks, 1u);
+    EXPECT_GE(st[0].stolen, 1u) << "device 1 had tasks queued that device 0 ran";
     EXPECT_EQ(st[0].queued + st[1].queued, 0u);
     std::printf("fast: %llu tasks (%llu stolen), %.0f/s; slow: %llu tasks (%llu stolen), %.0f/s\n",
                 (unsigned long long)st[0].tasks, (unsigned long long)st[0].stolen, st[0].throughput,
@@ -258,6 +295,7 @@ TEST(Scheduler, CancelGroupDropsQueuedTasksAndShutdownCancelsTheRest) {
     std::condition_variable cv;
     bool release = false;
     std::atomic<int> ran1{0}, ran2{0}, cancelled2{0}, cancelled3{0};
+    Signal sig;
     Scheduler::Task blocker;
     blocker.group = 9;
     blocker.run = [&](size_t) {
@@ -268,7 +306,10 @@ TEST(Scheduler, CancelGroupDropsQueuedTasksAndShutdownCancelsTheRest) {
     for (int i = 0; i < 5; ++i) {
         Scheduler::Task a, b;
         a.group = 1;
-        a.run = [&](size_t) { ++ran1; };
+        a.run = [&](size_t) {
+            ++ran1;
+            sig.notify();
+        };
         b.group = 2;
         b.run = [&](size_t) { ++ran2; };
         b.cancel = [&] { ++cancelled2; };
@@ -282,8 +323,7 @@ TEST(Scheduler, CancelGroupDropsQueuedTasksAndShutdownCancelsTheRest) {
         release = true;
     }
     cv.notify_all();
-    for (int k = 0; k < 1000 && ran1.load() < 5; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(2));
-    EXPECT_EQ(ran1.load(), 5);
+    EXPECT_TRUE(sig.wait([&] { return ran1.load() == 5; })) << ran1.load();
     EXPECT_EQ(ran2.load(), 0);
     // shutdown: queued tasks are cancelled, not run
     {
@@ -315,9 +355,12 @@ struct FakeCompute {
     std::condition_variable cv;
     bool hold = false;
     std::atomic<int> calls{0};
+    int entered = 0;  // calls begun (held or not), guarded by mu
     cache::Entry operator()(size_t, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck&) {
         {
             std::unique_lock<std::mutex> lk(mu);
+            ++entered;
+            cv.notify_all();
             cv.wait(lk, [&] { return !hold; });
         }
         ++calls;
@@ -331,6 +374,11 @@ struct FakeCompute {
         e.bytes = std::make_shared<const std::vector<uint8_t>>(encode::encode_glb(m, d, 0.01));
         e.meta = {{"key", k.key}, {"format", "glb"}, {"vertices", 6}, {"triangles", 8}};
         return e;
+    }
+    // Waits (at most 30 s) until n calls have begun; whether they did.
+    bool wait_entered(int n) {
+        std::unique_lock<std::mutex> lk(mu);
+        return cv.wait_for(lk, std::chrono::seconds(30), [&] { return entered >= n; });
     }
     void set_hold(bool h) {
         {
@@ -445,13 +493,20 @@ TEST(Operations, CancelEndsWithCancelledAndDropsQueuedTrees) {
     fake.set_hold(true);
     BatchManager m(opts(dirs.ops()), store, {&engine()}, std::ref(fake));
     const std::string id = id_of(m.submit(forest(1)));
+    // Cancelled while its first tree is running and the other two are queued behind it.
+    ASSERT_TRUE(fake.wait_entered(1));
     const json op = *m.cancel(id);
     EXPECT_TRUE(op["done"].get<bool>());
     EXPECT_EQ(op["error"]["code"], 1);
     EXPECT_EQ(op["metadata"]["state"], "CANCELLED");
     fake.set_hold(false);
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    EXPECT_LE(fake.calls.load(), 1);  // at most the tree that was running
+    // A fence instead of a sleep: one device runs the trees in the order they were queued,
+    // so once a batch submitted after the cancel is done, every tree of the cancelled one
+    // that was going to run has run.
+    const json fence = wait_done(m, id_of(m.submit({{"trees", {{{"species", "quaking-aspen"}, {"seed", 3}}}}})));
+    EXPECT_EQ(fence["metadata"]["state"], "SUCCEEDED") << fence.dump();
+    EXPECT_EQ(fence["metadata"]["computed"], 1);
+    EXPECT_EQ(fake.calls.load(), 2);  // the tree that was running, and the fence's
     EXPECT_EQ((*m.get(id))["metadata"]["state"], "CANCELLED");
     EXPECT_FALSE(m.get(std::string(32, 'a')));
     EXPECT_FALSE(m.cancel(std::string(32, 'a')));

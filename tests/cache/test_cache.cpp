@@ -407,6 +407,21 @@ TEST_F(CacheTest, LookupThenComputeCountsOneMiss) {
     EXPECT_EQ(s.stats().computes, 1u);
 }
 
+namespace {
+// Waits until pred() holds, checking every millisecond, for at most 30 s: whether it held.
+// For counters the store bumps under its own lock (waiters joining a flight), which a test
+// can read but not wait on.
+template <class Pred>
+bool until(Pred pred) {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (!pred()) {
+        if (std::chrono::steady_clock::now() > end) return false;
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    return true;
+}
+}  // namespace
+
 TEST_F(CacheTest, SingleFlightComputesOnce) {
     Store s(opts());
     const std::string k = key_of("single flight");
@@ -421,7 +436,9 @@ TEST_F(CacheTest, SingleFlightComputesOnce) {
             bool hit = true;
             results[i] = s.get_or_compute(k, [&] {
                 ++calls;
-                std::this_thread::sleep_for(std::chrono::milliseconds(100));
+                // Finishes only once the 15 others have joined this flight (no fixed sleep:
+                // a caller still on its way cannot arrive after the compute and hit).
+                EXPECT_TRUE(until([&] { return s.stats().waits == 15; })) << s.stats().waits << " waiters";
                 return make_entry(4096, 42, {{"format", "drc"}});
             }, &hit);
             hits[i] = hit ? 1 : 0;
@@ -458,7 +475,7 @@ TEST_F(CacheTest, ExceptionPropagatesToAllWaitersThenRetries) {
             try {
                 s.get_or_compute(k, [&]() -> Entry {
                     ++calls;
-                    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+                    EXPECT_TRUE(until([&] { return s.stats().waits == 7; })) << s.stats().waits << " waiters";
                     throw std::runtime_error("boom");
                 });
             } catch (const std::runtime_error& e) {
