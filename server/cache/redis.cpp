@@ -136,6 +136,16 @@ redisContext* Redis::acquire() {
         return nullptr;
     }
     redisSetTimeout(c, to_timeval(opt_.command_timeout_s));
+    if (!opt_.password.empty()) {
+        auto* r = static_cast<redisReply*>(redisCommand(c, "AUTH %b", opt_.password.data(), opt_.password.size()));
+        const std::string err = !r ? std::string(c->errstr) : r->type == REDIS_REPLY_ERROR ? std::string(r->str, r->len) : "";
+        if (r) freeReplyObject(r);
+        if (!r || !err.empty()) {
+            mark_down("AUTH failed: " + err);
+            redisFree(c);
+            return nullptr;
+        }
+    }
     if (db_ != 0) {
         auto* r = static_cast<redisReply*>(redisCommand(c, "SELECT %d", db_));
         const bool ok = r && r->type != REDIS_REPLY_ERROR;

@@ -43,6 +43,7 @@ namespace cambium::cache {
 
 struct RedisOptions {
     std::string url;                   // redis://HOST:PORT[/DB]
+    std::string password;              // sent with AUTH on every new connection when not empty
     double connect_timeout_s = 0.25;
     double command_timeout_s = 1.0;
     uint64_t max_blob_bytes = 64ull << 20;
