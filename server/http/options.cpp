@@ -133,6 +133,10 @@ const std::vector<Flag>& flags() {
              if (!t.empty() && t.rfind("redis://", 0) != 0) throw OptionError("expected redis://HOST:PORT[/DB]");
              o.redis_url = t;
          }},
+        {"redis-password-file", "FILE", [](const ServiceOptions&) { return std::string("(none: no AUTH)"); },
+         "with --redis: a file whose first line is the password Redis wants (AUTH on every connection; "
+         "read at start, a Kubernetes Secret mounted as a file)",
+         [](ServiceOptions& o, const std::string& v) { o.redis_password_file = trim(v); }},
         {"redis-max-blob-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.redis_max_blob_bytes); },
          "assets bigger than this are not put in Redis (they stay in the local tiers)",
          [](ServiceOptions& o, const std::string& v) { o.redis_max_blob_bytes = parse_bytes(v); }},

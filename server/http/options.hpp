@@ -42,6 +42,7 @@ struct ServiceOptions {
 
     // Shared tier (scale-out): empty = local cache only
     std::string redis_url;                 // redis://HOST:PORT[/DB]
+    std::string redis_password_file;       // its first line is sent with AUTH; empty: no AUTH
     uint64_t redis_max_blob_bytes = 64ull << 20;  // bigger assets stay local
     double redis_timeout_s = 1;            // per command (connect: a quarter of it)
     std::string replica;                   // name in leases and logs; default host name + pid

@@ -7,9 +7,12 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <fstream>
 #include <future>
 #include <mutex>
 #include <thread>
@@ -138,6 +141,18 @@ void close_after(Response& res) {
         sink.write(body->data() + off, len);
         return false;
     });
+}
+
+// The first line of --redis-password-file (without its line end); the service does not
+// start when the file cannot be read or the line is empty.
+std::string read_password(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    std::string line;
+    if (!in || !std::getline(in, line))
+        throw std::runtime_error("--redis-password-file " + path + ": cannot read it (" + std::strerror(errno) + ")");
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) throw std::runtime_error("--redis-password-file " + path + ": the first line is empty");
+    return line;
 }
 
 bool has_body(const Request& req) {
@@ -374,6 +389,7 @@ struct Service::Impl {
         if (!opt.redis_url.empty()) {
             cache::RedisOptions ro;
             ro.url = opt.redis_url;
+            if (!opt.redis_password_file.empty()) ro.password = read_password(opt.redis_password_file);
             ro.command_timeout_s = opt.redis_timeout_s;
             ro.connect_timeout_s = opt.redis_timeout_s / 4;
             ro.max_blob_bytes = opt.redis_max_blob_bytes;

@@ -102,12 +102,13 @@ bool have(const char* tool) { return std::system((std::string("command -v ") + t
 
 class Redis {
 public:
-    explicit Redis(const std::string& dir, int port = 0) : port_(port ? port : free_port()) {
-        proc_ = std::make_unique<Proc>(
-            std::vector<std::string>{"redis-server", "--port", std::to_string(port_), "--bind", "127.0.0.1", "--save", "",
-                                     "--appendonly", "no", "--maxmemory", "256mb", "--maxmemory-policy", "allkeys-lru",
-                                     "--dir", dir},
-            dir + "/redis-" + std::to_string(port_) + ".log");
+    explicit Redis(const std::string& dir, int port = 0, std::vector<std::string> extra = {})
+        : port_(port ? port : free_port()) {
+        std::vector<std::string> argv{"redis-server", "--port", std::to_string(port_), "--bind", "127.0.0.1", "--save", "",
+                                      "--appendonly", "no", "--maxmemory", "256mb", "--maxmemory-policy", "allkeys-lru",
+                                      "--dir", dir};
+        argv.insert(argv.end(), extra.begin(), extra.end());
+        proc_ = std::make_unique<Proc>(argv, dir + "/redis-" + std::to_string(port_) + ".log");
         if (!eventually([&] { return tcp_open(port_); }, 30)) ADD_FAILURE() << "redis-server did not start: " << proc_->log();
     }
     void stop() { proc_->stop(SIGKILL); }
@@ -405,3 +406,44 @@ TEST(Scaleout, ACorruptBlobInRedisIsNeverServedAndBadUrlsAreRefused) {
         EXPECT_NE(read_text(dir.path() + "/bad.log").find("redis"), std::string::npos) << url << ": " << read_text(dir.path() + "/bad.log");
     }
 }
+
+// A Redis that wants a password (requirepass, as deploy/k8s/redis.yaml sets it from a
+// Secret): replicas given --redis-password-file share it; without the password, or with
+// a wrong one, Redis is down for them (local cache only), and a missing file stops
+// cambiumd at start.
+TEST(Scaleout, RedisWithAPasswordFromAFile) {
+    if (!have("redis-server")) GTEST_SKIP() << "redis-server not installed";
+    TempDir dir, ca, cb, cc, cd;
+    Redis redis(dir.path(), 0, {"--requirepass", "s3cret-Pa55"});
+    {
+        std::ofstream(dir.path() + "/password") << "s3cret-Pa55\n";
+        std::ofstream(dir.path() + "/wrong") << "not-it\n";
+    }
+    Daemon a(ca.path(), {"--redis", redis.url(), "--redis-password-file", dir.path() + "/password"});
+    Daemon b(cb.path(), {"--redis", redis.url()}, {"CAMBIUM_REDIS_PASSWORD_FILE=" + dir.path() + "/password"});
+    const json first = post_mesh(a, two_branch(0, 0.05));
+    EXPECT_EQ(first["cache"], "miss");
+    const json second = post_mesh(b, two_branch(0, 0.05));
+    EXPECT_EQ(second["cache"], "hit") << "B did not find A's mesh in Redis";
+    EXPECT_EQ(metric_of(b, "cambium_redis_up"), 1);
+    EXPECT_EQ(json::parse(b.client()->Get("/readyz")->body)["checks"]["shared_cache"], "up");
+
+    Daemon none(cc.path(), {"--redis", redis.url()});
+    Daemon wrong(cd.path(), {"--redis", redis.url(), "--redis-password-file", dir.path() + "/wrong"});
+    for (const Daemon* d : {&none, &wrong}) {
+        const json m = post_mesh(*d, two_branch(0, 0.05));
+        EXPECT_EQ(m["cache"], "miss");  // served, but not from the shared tier
+        EXPECT_EQ(metric_of(*d, "cambium_cache_remote_hits_total"), 0);
+    }
+    EXPECT_NE(wrong.log().find("AUTH failed"), std::string::npos) << wrong.log();
+    EXPECT_EQ(wrong.log().find("not-it"), std::string::npos) << "the password is logged";
+
+    const std::string cmd = built("server/cambiumd/cambiumd") + " --listen 127.0.0.1:0 --cache-dir " + dir.path() +
+                            "/bad --redis " + redis.url() + " --redis-password-file " + dir.path() + "/missing > " +
+                            dir.path() + "/bad.log 2>&1";
+    const int rc = std::system(cmd.c_str());
+    EXPECT_TRUE(WIFEXITED(rc) && WEXITSTATUS(rc) != 0);
+    EXPECT_NE(read_text(dir.path() + "/bad.log").find("--redis-password-file"), std::string::npos)
+        << read_text(dir.path() + "/bad.log");
+}
+
