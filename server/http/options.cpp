@@ -114,6 +114,24 @@ const std::vector<Flag>& flags() {
         {"listen", "HOST:PORT", [](const ServiceOptions& o) { return o.host + ":" + std::to_string(o.port); },
          "address to listen on; port 0 picks a free port (printed on stdout)",
          [](ServiceOptions& o, const std::string& v) { parse_listen(v, o); }},
+        {"metrics-listen", "HOST:PORT",
+         [](const ServiceOptions& o) {
+             return o.metrics_port < 0 ? std::string("(none: /metrics on --listen)")
+                                       : o.metrics_host + ":" + std::to_string(o.metrics_port);
+         },
+         "serve GET /metrics on this address only (a port the Service and the public never reach); "
+         "/metrics on --listen is then 404",
+         [](ServiceOptions& o, const std::string& v) {
+             if (trim(v).empty()) {
+                 o.metrics_port = -1;
+                 return;
+             }
+             ServiceOptions t;
+             parse_listen(v, t);
+             if (t.port == 0) throw OptionError("the metrics port must be given (not 0)");
+             o.metrics_host = t.host;
+             o.metrics_port = t.port;
+         }},
         {"cache-dir", "DIR", [](const ServiceOptions&) { return std::string("$XDG_CACHE_HOME/cambium/assets"); },
          "disk cache folder (created if missing; kept across restarts)",
          [](ServiceOptions& o, const std::string& v) {

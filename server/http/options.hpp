@@ -24,6 +24,10 @@ struct ServiceOptions {
     // Network
     std::string host = "127.0.0.1";
     int port = 8080;                       // 0 = any free port (the bound one is printed)
+    // --metrics-listen: GET /metrics on this address only (and 404 on --listen); port -1:
+    // none, /metrics on --listen
+    std::string metrics_host;
+    int metrics_port = -1;
     unsigned http_threads = 64;            // connection threads (one per request being read or answered)
     double read_timeout_s = 30;            // per socket read while receiving a request
     double write_timeout_s = 30;           // per socket write while sending a response

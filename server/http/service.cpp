@@ -1,6 +1,7 @@
 #include "http/service.hpp"
 
 #include <httplib.h>
+#include <netdb.h>
 #include <sys/socket.h>
 #include <netinet/in.h>
 #include <unistd.h>
@@ -153,6 +154,26 @@ std::string read_password(const std::string& path) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
     if (line.empty()) throw std::runtime_error("--redis-password-file " + path + ": the first line is empty");
     return line;
+}
+
+// Whether binding host:port fails because the address is in use (a serving process
+// before this one still holds it), rather than for good (no such local address).
+bool address_in_use(const std::string& host, int port) {
+    addrinfo hints{}, *res = nullptr;
+    hints.ai_family = AF_UNSPEC;
+    hints.ai_socktype = SOCK_STREAM;
+    hints.ai_flags = AI_PASSIVE | AI_NUMERICSERV;
+    if (::getaddrinfo(host.c_str(), std::to_string(port).c_str(), &hints, &res) != 0 || !res) return false;
+    bool in_use = false;
+    const int fd = ::socket(res->ai_family, res->ai_socktype | SOCK_CLOEXEC, res->ai_protocol);
+    if (fd >= 0) {
+        int yes = 1;
+        ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+        in_use = ::bind(fd, res->ai_addr, res->ai_addrlen) != 0 && errno == EADDRINUSE;
+        ::close(fd);
+    }
+    ::freeaddrinfo(res);
+    return in_use;
 }
 
 bool has_body(const Request& req) {
@@ -609,7 +630,10 @@ struct Service::Impl {
         } else if (path == "/readyz") {
             handle_readyz(res);
         } else if (path == "/metrics") {
-            handle_metrics(res);
+            if (opt.metrics_port >= 0)  // --metrics-listen: served on that address alone
+                send_problem(res, problem(404, "not-found", "Not found", "no such resource"), false);
+            else
+                handle_metrics(res);
         } else if (path == "/v1/species" || path.rfind("/v1/species/", 0) == 0) {
             handle_species(req, res);
         } else if (path == "/openapi.json") {
@@ -1903,6 +1927,41 @@ struct Service::Impl {
         }
     }
 
+    // --metrics-listen: a small plain server with GET /metrics alone, bound by bind() and
+    // run beside the main one by serve().
+    std::unique_ptr<httplib::Server> metrics_server;
+    std::thread metrics_thread;
+
+    void bind_metrics() {
+        metrics_server = std::make_unique<httplib::Server>();
+        httplib::Server& ms = *metrics_server;
+        ms.new_task_queue = [] { return new httplib::ThreadPool(2); };
+        ms.set_read_timeout(5, 0);
+        ms.set_write_timeout(5, 0);
+        ms.set_keep_alive_max_count(100);
+        ms.set_socket_options([](auto sock) {
+            int yes = 1;
+            setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, reinterpret_cast<const void*>(&yes), sizeof yes);
+        });
+        ms.Get("/metrics", [this](const Request&, Response& res) { handle_metrics(res); });
+        // A restarted serving process binds again at once; the one before may take a
+        // moment to be gone (in use: retried for 5 s).
+        for (int i = 0; !ms.bind_to_port(opt.metrics_host, opt.metrics_port); ++i) {
+            if (i == 50 || !address_in_use(opt.metrics_host, opt.metrics_port))
+                throw std::runtime_error("--metrics-listen: cannot bind " + opt.metrics_host + ":" +
+                                         std::to_string(opt.metrics_port) + " (in use, or not an address of this machine)");
+            std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        }
+    }
+
+    void stop_metrics() {
+        if (!metrics_thread.joinable()) return;
+        for (int i = 0; i < 1000 && !metrics_server->is_running(); ++i)
+            std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        metrics_server->stop();
+        metrics_thread.join();
+    }
+
     void request_stop() {
         stopping = true;
         // stop() only acts on a running listener: wait (briefly) for serve() to start it.
@@ -1928,6 +1987,7 @@ Service::~Service() {
 
 int Service::bind() {
     Impl& m = *impl_;
+    if (m.opt.metrics_port >= 0 && !m.metrics_server) m.bind_metrics();
     if (m.opt.listen_fd >= 0) {  // the supervisor's socket, already bound and listening
         sockaddr_storage a{};
         socklen_t len = sizeof a;
@@ -1952,7 +2012,9 @@ int Service::serve() {
     Impl& m = *impl_;
     m.started = Clock::now();
     m.engine_thread = std::thread([&m] { m.build_engine(); });
+    if (m.metrics_server) m.metrics_thread = std::thread([&m] { m.metrics_server->listen_after_bind(); });
     if (!m.stopping.load()) m.server.listen_after_bind();
+    m.stop_metrics();
     m.serving_done = true;
     m.stopping = true;
     m.pool->shutdown();

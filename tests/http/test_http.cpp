@@ -5,7 +5,11 @@
 // budget, graceful shutdown and the CLI's --server mode. No wall-clock bounds: waits
 // poll /metrics until a state is reached.
 #include <gtest/gtest.h>
+#include <arpa/inet.h>
+#include <netinet/in.h>
 #include <signal.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <chrono>
@@ -396,6 +400,48 @@ TEST(Meshes, BytesWhenAcceptAsksForThem) {
 // A conditional GET (or HEAD) of a key that is not in the cache is 404, as without the
 // condition: the condition is evaluated on the asset, after the lookup (before, "*" and
 // the key's own ETag were 304 with "immutable" for a key that never existed).
+// --metrics-listen (deploy/k8s: a port the Service does not expose): /metrics is served
+// there, in the same text as before, and is 404 on the API port; the metrics port serves
+// nothing else.
+TEST(Metrics, SeparateListenAddressKeepsMetricsOffTheApiPort) {
+    const int mport = [] {  // a free port (bound, read, released)
+        const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+        sockaddr_in a{};
+        a.sin_family = AF_INET;
+        a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+        socklen_t len = sizeof a;
+        ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
+        ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
+        ::close(fd);
+        return int(ntohs(a.sin_port));
+    }();
+    TempDir dir;
+    Daemon d(dir.path(), {"--metrics-listen", "127.0.0.1:" + std::to_string(mport)});
+    auto api = d.client();
+    ASSERT_EQ(api->Get("/healthz")->status, 200);
+    auto hidden = api->Get("/metrics");
+    ASSERT_TRUE(hidden);
+    EXPECT_EQ(hidden->status, 404);
+    EXPECT_EQ(hidden->body.find("cambium_http_requests_total"), std::string::npos);
+    httplib::Client mc("127.0.0.1", mport);
+    auto m = mc.Get("/metrics");
+    ASSERT_TRUE(m) << httplib::to_string(m.error()) << "\n" << d.log();
+    EXPECT_EQ(m->status, 200);
+    EXPECT_EQ(m->get_header_value("Content-Type").rfind("text/plain; version=0.0.4", 0), 0u);
+    EXPECT_EQ(metric(m->body, "cambium_http_requests_total{route=\"/healthz\",status=\"200\"}"), 1);
+    EXPECT_EQ(metric(m->body, "cambium_ready"), 1);
+    for (const char* path : {"/healthz", "/v1/species", "/openapi.json"}) {
+        auto r = mc.Get(path);
+        ASSERT_TRUE(r) << path;
+        EXPECT_EQ(r->status, 404) << path;
+    }
+    EXPECT_EQ(d.stop(), 0) << d.log();
+    // a port the daemon cannot bind: it does not start
+    const int rc = exit_status_of(built("server/cambiumd/cambiumd"),
+                                  "--listen 127.0.0.1:0 --cache-dir " + dir.path() + "/x --metrics-listen 192.0.2.1:9");
+    EXPECT_NE(rc, 0);
+}
+
 TEST(Assets, ConditionalGetOfMissingKeyIs404) {
     TempDir dir;
     Daemon d(dir.path());
