@@ -13,7 +13,7 @@ PKGS=(
   libgtest-dev libgmock-dev
   clang libclang-rt-14-dev llvm
   python3 python3-openvdb
-  wrk nginx
+  wrk nginx systemd  # systemd: systemd-analyze verify of deploy/systemd in the deploy lint
   libhiredis-dev redis-server prometheus
   chromium
 )

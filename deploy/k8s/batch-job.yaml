@@ -13,9 +13,14 @@ spec:
   template:
     spec:
       restartPolicy: OnFailure
+      automountServiceAccountToken: false
       securityContext:
         runAsNonRoot: true
         runAsUser: 999
+        runAsGroup: 999
+        fsGroup: 999
+        seccompProfile:
+          type: RuntimeDefault
       containers:
         - name: batch
           image: cambium
@@ -23,6 +28,16 @@ spec:
           args:
             - exec /usr/local/bin/cambium batch /forests/forest-${JOB_COMPLETION_INDEX}.json
               --server http://cambiumd:8080 -o /out/forest-${JOB_COMPLETION_INDEX} --timeout 7200
+          # Writes only to /out and /tmp (volumes); the root filesystem is read-only.
+          securityContext:
+            allowPrivilegeEscalation: false
+            readOnlyRootFilesystem: true
+            runAsNonRoot: true
+            privileged: false
+            capabilities:
+              drop: ["ALL"]
+            seccompProfile:
+              type: RuntimeDefault
           resources:
             requests:
               cpu: 100m
@@ -34,9 +49,14 @@ spec:
               mountPath: /forests
             - name: out
               mountPath: /out
+            - name: tmp
+              mountPath: /tmp
       volumes:
         - name: forests
           configMap:
             name: cambium-forests
         - name: out
           emptyDir: {}
+        - name: tmp
+          emptyDir:
+            sizeLimit: 256Mi

@@ -9,15 +9,19 @@ labels:
 resources:
   - namespace.yaml
   - redis.yaml
+  - network-policy.yaml
   - deployment.yaml
   - service.yaml
   - hpa.yaml
   - pdb.yaml
   - batch-job.yaml
+# Pinned images (never "latest"): cambium at the project's version (CMakeLists.txt
+# project(VERSION); build it with deploy/docker/Dockerfile and push it under this tag),
+# Redis at the tag in redis.yaml.
 images:
   - name: cambium
     newName: registry.example.com/cambium
-    newTag: latest
+    newTag: "0.1.0"
 configMapGenerator:
   - name: cambium-forests
     files:

@@ -1,9 +1,18 @@
 #!/usr/bin/env bash
-# Checks deploy/: the nginx front parses (nginx -t, Debian's nginx), the kustomization
-# renders (kubectl kustomize when kubectl is installed; Debian 12 has no package for it, so
-# otherwise the resource files themselves), every Kubernetes document validates against the
-# API schemas (kubernetes-models from npm, pinned by tests/deploy/package-lock.json), the
-# Dockerfile builds with deploy/install-deps.sh, and the systemd unit parses.
+# Checks deploy/, and fails on the first thing wrong:
+#  - the nginx front parses (nginx -t, Debian's nginx);
+#  - the kustomization renders (kubectl kustomize when kubectl is installed; Debian 12 has
+#    no package for it, so otherwise the resource files themselves, with the
+#    kustomization's images), every Kubernetes document validates against the API schemas
+#    (kubernetes-models from npm, pinned by tests/deploy/package-lock.json), and the
+#    manifests have the probes, hardening, pinned images, Redis password, NetworkPolicies
+#    and private metrics port of issues 11 and 22 (validate_k8s.mjs);
+#  - the Dockerfile validates (dockerfile-utils) and has a build stage with
+#    deploy/install-deps.sh and a runtime stage with run-time packages only, pinned bases
+#    and a non-root USER (check_dockerfile.mjs);
+#  - the systemd unit verifies (systemd-analyze verify, its binary path pointed at the
+#    build's cambiumd): any error or warning fails.
+# tests/deploy/deploy_lint_negative.sh runs this on broken copies and expects each to fail.
 # usage: deploy_lint.sh BUILD_DIR SOURCE_DIR
 set -euo pipefail
 build=$1 src=$(cd "$2" && pwd)
@@ -47,16 +56,37 @@ if [[ ! -d $tools/node_modules/kubernetes-models ]] || ! cmp -s "$src/tests/depl
   cp "$src/tests/deploy/package.json" "$src/tests/deploy/package-lock.json" "$tools/"
   (cd "$tools" && npm ci --no-audit --no-fund --loglevel=error)
 fi
-cp "$src/tests/deploy/validate_k8s.mjs" "$tools/"
-node "$tools/validate_k8s.mjs" "$work/k8s.yaml"
+cp "$src/tests/deploy/validate_k8s.mjs" "$src/tests/deploy/check_dockerfile.mjs" "$tools/"
+node "$tools/validate_k8s.mjs" "$work/k8s.yaml" "$src/deploy/k8s/kustomization.yaml"
 
-# Dockerfile: the same install script as CI, Debian 12.
-grep -q '^FROM debian:12' "$src/deploy/docker/Dockerfile"
-grep -q 'deploy/install-deps.sh' "$src/deploy/docker/Dockerfile"
-echo "Dockerfile: debian:12 with deploy/install-deps.sh"
-# systemd unit.
-if command -v systemd-analyze >/dev/null 2>&1; then
-  systemd-analyze verify --man=no "$src/deploy/systemd/cambiumd.service" 2>&1 | grep -v -e 'not executable' -e 'No such file' -e 'Failed to' || true
+# Dockerfile.
+node "$tools/check_dockerfile.mjs" "$src/deploy/docker/Dockerfile"
+
+# systemd unit: verified as installed, with ExecStart's binary (/opt/cambium/...) pointed
+# at this build's cambiumd (or a stand-in when it is not built), since verify checks that
+# it is executable. Warnings (unknown keys, bad values) count as failures.
+if ! command -v systemd-analyze >/dev/null 2>&1; then
+  echo "FAIL systemd-analyze not installed (deploy/install-deps.sh installs systemd)"
+  exit 1
 fi
-grep -q '^ExecStart=' "$src/deploy/systemd/cambiumd.service"
+unit=$src/deploy/systemd/cambiumd.service
+grep -q '^ExecStart=/opt/cambium/build/server/cambiumd/cambiumd ' "$unit" || {
+  echo "FAIL $unit: ExecStart does not run /opt/cambium/build/server/cambiumd/cambiumd"
+  exit 1
+}
+bin=$build/server/cambiumd/cambiumd
+if [[ ! -x $bin ]]; then
+  bin=$work/cambiumd
+  printf '#!/bin/sh\n' > "$bin" && chmod +x "$bin"
+fi
+mkdir -p "$work/systemd"
+sed "s#/opt/cambium/build/server/cambiumd/cambiumd#$bin#" "$unit" > "$work/systemd/cambiumd.service"
+rc=0
+out=$(systemd-analyze verify --man=no "$work/systemd/cambiumd.service" 2>&1) || rc=$?
+if [[ $rc -ne 0 || -n $out ]]; then
+  echo "FAIL systemd-analyze verify deploy/systemd/cambiumd.service (exit $rc):"
+  echo "$out"
+  exit 1
+fi
+echo "systemd: deploy/systemd/cambiumd.service verifies"
 echo "deploy: ok"
