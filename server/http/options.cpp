@@ -123,6 +123,24 @@ const std::vector<Flag>& flags() {
         {"listen", "HOST:PORT", [](const ServiceOptions& o) { return o.host + ":" + std::to_string(o.port); },
          "address to listen on; port 0 picks a free port (printed on stdout)",
          [](ServiceOptions& o, const std::string& v) { parse_listen(v, o); }},
+        {"metrics-listen", "HOST:PORT",
+         [](const ServiceOptions& o) {
+             return o.metrics_port < 0 ? std::string("(none: /metrics on --listen)")
+                                       : o.metrics_host + ":" + std::to_string(o.metrics_port);
+         },
+         "serve GET /metrics on this address only (a port the Service and the public never reach); "
+         "/metrics on --listen is then 404",
+         [](ServiceOptions& o, const std::string& v) {
+             if (trim(v).empty()) {
+                 o.metrics_port = -1;
+                 return;
+             }
+             ServiceOptions t;
+             parse_listen(v, t);
+             if (t.port == 0) throw OptionError("the metrics port must be given (not 0)");
+             o.metrics_host = t.host;
+             o.metrics_port = t.port;
+         }},
         {"cache-dir", "DIR", [](const ServiceOptions&) { return std::string("$XDG_CACHE_HOME/cambium/assets"); },
          "disk cache folder (created if missing; kept across restarts)",
          [](ServiceOptions& o, const std::string& v) {
@@ -142,6 +160,10 @@ const std::vector<Flag>& flags() {
              if (!t.empty() && t.rfind("redis://", 0) != 0) throw OptionError("expected redis://HOST:PORT[/DB]");
              o.redis_url = t;
          }},
+        {"redis-password-file", "FILE", [](const ServiceOptions&) { return std::string("(none: no AUTH)"); },
+         "with --redis: a file whose first line is the password Redis wants (AUTH on every connection; "
+         "read at start, a Kubernetes Secret mounted as a file)",
+         [](ServiceOptions& o, const std::string& v) { o.redis_password_file = trim(v); }},
         {"redis-max-blob-bytes", "BYTES", [](const ServiceOptions& o) { return fmt_bytes(o.redis_max_blob_bytes); },
          "assets bigger than this are not put in Redis (they stay in the local tiers)",
          [](ServiceOptions& o, const std::string& v) { o.redis_max_blob_bytes = parse_bytes(v); }},

@@ -24,6 +24,10 @@ struct ServiceOptions {
     // Network
     std::string host = "127.0.0.1";
     int port = 8080;                       // 0 = any free port (the bound one is printed)
+    // --metrics-listen: GET /metrics on this address only (and 404 on --listen); port -1:
+    // none, /metrics on --listen
+    std::string metrics_host;
+    int metrics_port = -1;
     unsigned http_threads = 64;            // connection threads (one per request being read or answered)
     double read_timeout_s = 30;            // per socket read while receiving a request
     double write_timeout_s = 30;           // per socket write while sending a response
@@ -42,6 +46,7 @@ struct ServiceOptions {
 
     // Shared tier (scale-out): empty = local cache only
     std::string redis_url;                 // redis://HOST:PORT[/DB]
+    std::string redis_password_file;       // its first line is sent with AUTH; empty: no AUTH
     uint64_t redis_max_blob_bytes = 64ull << 20;  // bigger assets stay local
     double redis_timeout_s = 1;            // per command (connect: a quarter of it)
     std::string redis_secret_file;         // HMAC key of the shared blobs (all replicas the same)

@@ -1,15 +1,18 @@
 #include "http/service.hpp"
 
 #include <httplib.h>
+#include <netdb.h>
 #include <sys/socket.h>
 #include <netinet/in.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <future>
 #include <mutex>
@@ -140,6 +143,38 @@ void close_after(Response& res) {
         sink.write(body->data() + off, len);
         return false;
     });
+}
+
+// The first line of --redis-password-file (without its line end); the service does not
+// start when the file cannot be read or the line is empty.
+std::string read_password(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    std::string line;
+    if (!in || !std::getline(in, line))
+        throw std::runtime_error("--redis-password-file " + path + ": cannot read it (" + std::strerror(errno) + ")");
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) throw std::runtime_error("--redis-password-file " + path + ": the first line is empty");
+    return line;
+}
+
+// Whether binding host:port fails because the address is in use (a serving process
+// before this one still holds it), rather than for good (no such local address).
+bool address_in_use(const std::string& host, int port) {
+    addrinfo hints{}, *res = nullptr;
+    hints.ai_family = AF_UNSPEC;
+    hints.ai_socktype = SOCK_STREAM;
+    hints.ai_flags = AI_PASSIVE | AI_NUMERICSERV;
+    if (::getaddrinfo(host.c_str(), std::to_string(port).c_str(), &hints, &res) != 0 || !res) return false;
+    bool in_use = false;
+    const int fd = ::socket(res->ai_family, res->ai_socktype | SOCK_CLOEXEC, res->ai_protocol);
+    if (fd >= 0) {
+        int yes = 1;
+        ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+        in_use = ::bind(fd, res->ai_addr, res->ai_addrlen) != 0 && errno == EADDRINUSE;
+        ::close(fd);
+    }
+    ::freeaddrinfo(res);
+    return in_use;
 }
 
 bool has_body(const Request& req) {
@@ -397,6 +432,7 @@ struct Service::Impl {
         if (!opt.redis_url.empty()) {
             cache::RedisOptions ro;
             ro.url = opt.redis_url;
+            if (!opt.redis_password_file.empty()) ro.password = read_password(opt.redis_password_file);
             ro.command_timeout_s = opt.redis_timeout_s;
             ro.connect_timeout_s = opt.redis_timeout_s / 4;
             ro.max_blob_bytes = opt.redis_max_blob_bytes;
@@ -570,6 +606,9 @@ struct Service::Impl {
         // Ranges are applied by handle_asset() alone: cpp-httplib would slice every
         // response (errors and JSON included) and answers multi-range with multipart.
         const_cast<Request&>(req).ranges.clear();
+        // Ambiguous body framing (guard.hpp): 400 and closed before any body byte is read,
+        // so nothing of it is taken for a second request.
+        if (refuse_framing(res)) return HR::Handled;
         const std::string& m = req.method;
         const std::string& path = req.path;
         const bool body = has_body(req);
@@ -616,7 +655,10 @@ struct Service::Impl {
         } else if (path == "/readyz") {
             handle_readyz(res);
         } else if (path == "/metrics") {
-            handle_metrics(res);
+            if (opt.metrics_port >= 0)  // --metrics-listen: served on that address alone
+                send_problem(res, problem(404, "not-found", "Not found", "no such resource"), false);
+            else
+                handle_metrics(res);
         } else if (path == "/v1/species" || path.rfind("/v1/species/", 0) == 0) {
             handle_species(req, res);
         } else if (path == "/openapi.json") {
@@ -639,8 +681,19 @@ struct Service::Impl {
                            " the limit of " + std::to_string(opt.max_body_bytes) + " bytes");
     }
 
+    // A request whose body framing is ambiguous gets 400 problem+json and the connection
+    // closed after it (true), before the library reads its body.
+    bool refuse_framing(Response& res) {
+        const std::string why = GuardedServer::current_framing_error();
+        if (why.empty()) return false;
+        send_problem(res, problem(400, "bad-request", "Bad request", "ambiguous body framing: " + why), false);
+        close_after(res);
+        return true;
+    }
+
     // Expect: 100-continue: refuse before the client sends the body.
     int expect_100(const Request& req, Response& res) {
+        if (refuse_framing(res)) return 400;
         const char* allow = allowed_methods(req.path);
         if (req.method == "POST" && std::string_view(allow) == "POST, OPTIONS") {
             const uint64_t len = declared_length(req);
@@ -762,16 +815,8 @@ struct Service::Impl {
         // cache's gzip copy ("<key>-gzip"), when it has one (it is smaller).
         const std::string identity_etag = "\"" + key + "\"", gzip_etag = "\"" + key + "-gzip\"";
         res.set_header("Vary", "Accept-Encoding");
-        // Keys are content addresses: a client holding either ETag holds these bytes.
-        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty()) {
-            const bool id = etag_matches(inm, identity_etag), gz = !id && etag_matches(inm, gzip_etag);
-            if (id || gz) {
-                res.status = 304;
-                res.set_header("ETag", id ? identity_etag : gzip_etag);
-                res.set_header("Cache-Control", kImmutable);
-                return;
-            }
-        }
+        // Conditions are evaluated on an asset that exists (RFC 9110 13.2.1): a key that
+        // is not in the cache is 404 whatever If-None-Match says ("*" included).
         std::optional<cache::Entry> e = store->get(key);
         if (!e || !e->bytes || e->meta.value("format", std::string()) != ext) {
             send_problem(res, problem(404, "not-found", "Not found", "no asset " + key + "." + std::string(ext)), false);
@@ -779,6 +824,18 @@ struct Service::Impl {
         }
         const bool gzipped = e->gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
         const std::string etag = gzipped ? gzip_etag : identity_etag;
+        // Keys are content addresses: a client holding either ETag holds these bytes ("*"
+        // names the representation this request would get).
+        if (const std::string inm = req.get_header_value("If-None-Match"); !inm.empty()) {
+            const std::string& other = gzipped ? identity_etag : gzip_etag;
+            const bool mine = etag_matches(inm, etag), theirs = !mine && etag_matches(inm, other);
+            if (mine || theirs) {
+                res.status = 304;
+                res.set_header("ETag", mine ? etag : other);
+                res.set_header("Cache-Control", kImmutable);
+                return;
+            }
+        }
         const std::shared_ptr<const std::vector<uint8_t>> bytes = gzipped ? std::move(e->gzip) : std::move(e->bytes);
         const uint64_t size = bytes->size();
         if (gzipped) res.set_header("Content-Encoding", "gzip");  // ranges count the gzip bytes
@@ -2007,6 +2064,41 @@ struct Service::Impl {
         }
     }
 
+    // --metrics-listen: a small plain server with GET /metrics alone, bound by bind() and
+    // run beside the main one by serve().
+    std::unique_ptr<httplib::Server> metrics_server;
+    std::thread metrics_thread;
+
+    void bind_metrics() {
+        metrics_server = std::make_unique<httplib::Server>();
+        httplib::Server& ms = *metrics_server;
+        ms.new_task_queue = [] { return new httplib::ThreadPool(2); };
+        ms.set_read_timeout(5, 0);
+        ms.set_write_timeout(5, 0);
+        ms.set_keep_alive_max_count(100);
+        ms.set_socket_options([](auto sock) {
+            int yes = 1;
+            setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, reinterpret_cast<const void*>(&yes), sizeof yes);
+        });
+        ms.Get("/metrics", [this](const Request&, Response& res) { handle_metrics(res); });
+        // A restarted serving process binds again at once; the one before may take a
+        // moment to be gone (in use: retried for 5 s).
+        for (int i = 0; !ms.bind_to_port(opt.metrics_host, opt.metrics_port); ++i) {
+            if (i == 50 || !address_in_use(opt.metrics_host, opt.metrics_port))
+                throw std::runtime_error("--metrics-listen: cannot bind " + opt.metrics_host + ":" +
+                                         std::to_string(opt.metrics_port) + " (in use, or not an address of this machine)");
+            std::this_thread::sleep_for(std::chrono::milliseconds(100));
+        }
+    }
+
+    void stop_metrics() {
+        if (!metrics_thread.joinable()) return;
+        for (int i = 0; i < 1000 && !metrics_server->is_running(); ++i)
+            std::this_thread::sleep_for(std::chrono::milliseconds(5));
+        metrics_server->stop();
+        metrics_thread.join();
+    }
+
     void request_stop() {
         stopping = true;
         // stop() only acts on a running listener: wait (briefly) for serve() to start it.
@@ -2032,6 +2124,7 @@ Service::~Service() {
 
 int Service::bind() {
     Impl& m = *impl_;
+    if (m.opt.metrics_port >= 0 && !m.metrics_server) m.bind_metrics();
     if (m.opt.listen_fd >= 0) {  // the supervisor's socket, already bound and listening
         sockaddr_storage a{};
         socklen_t len = sizeof a;
@@ -2056,7 +2149,9 @@ int Service::serve() {
     Impl& m = *impl_;
     m.started = Clock::now();
     m.engine_thread = std::thread([&m] { m.build_engine(); });
+    if (m.metrics_server) m.metrics_thread = std::thread([&m] { m.metrics_server->listen_after_bind(); });
     if (!m.stopping.load()) m.server.listen_after_bind();
+    m.stop_metrics();
     m.serving_done = true;
     m.stopping = true;
     m.pool->shutdown();
