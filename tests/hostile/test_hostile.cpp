@@ -21,6 +21,8 @@
 #include <filesystem>
 #include <fstream>
 #include <memory>
+#include <set>
+#include <string>
 #include <thread>
 
 #include "../http/daemon.hpp"
@@ -908,6 +910,45 @@ TEST(HostileBatches, AdmissionIsBoundedAndCancellingNeedsTheToken) {
     auto del = c->Delete(path.c_str(), {{"Authorization", "Bearer " + op["cancel_token"].get<std::string>()}});
     ASSERT_TRUE(del);
     EXPECT_EQ(del->status, 200) << del->body;
+    expect_no_5xx(d);
+}
+
+// The operators' list under hostile paging: bad page sizes and forged page tokens are
+// 400, a huge page size is capped, and the token of one page never lists twice.
+TEST(HostileBatches, ListPagingRefusesForgedTokens) {
+    TempDir dir;
+    const std::string token_file = dir.path() + "/admin";
+    std::ofstream(token_file) << "operators-hostile-0123456789\n";
+    Daemon d(dir.path() + "/cache", {"--admin-token-file", token_file, "--debug-compute-delay-ms", "2000"});
+    const httplib::Headers admin = {{"Authorization", "Bearer operators-hostile-0123456789"}};
+    auto c = d.client();
+    for (int i = 0; i < 3; ++i) {
+        json node = {{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, 1 + i}},
+                     {"base_radius", 0.2}, {"tip_radius", 0.1}};
+        json spec = {{"skeleton", {{"internodes", json::array({node})}}}};
+        json forest = {{"trees", json::array({json{{"spec", spec}}})}};
+        auto r = post(d, "/v1/batches", forest.dump());
+        ASSERT_TRUE(r);
+        ASSERT_EQ(r->status, 202) << r->body;
+    }
+    for (const char* q : {"page_size=-1", "page_size=abc", "page_size=1e3", "page_size=99999999999", "page_token=p1.zz",
+                          "page_token=p1.3030", "page_token=%00", "page_token=../../etc/passwd"})
+        expect_problem(c->Get(("/v1/operations?" + std::string(q)).c_str(), admin), 400, "invalid-argument");
+    auto big = c->Get("/v1/operations?page_size=100000000", admin);
+    ASSERT_TRUE(big);
+    EXPECT_EQ(big->status, 200);
+    EXPECT_EQ(json::parse(big->body)["operations"].size(), 3u);
+    std::set<std::string> seen;
+    std::string next;
+    for (int page = 0; page < 5; ++page) {
+        auto r = c->Get(("/v1/operations?page_size=1" + (next.empty() ? "" : "&page_token=" + next)).c_str(), admin);
+        ASSERT_TRUE(r && r->status == 200);
+        const json j = json::parse(r->body);
+        for (const json& o : j["operations"]) EXPECT_TRUE(seen.insert(o["name"]).second) << o["name"];
+        if (!j.contains("next_page_token")) break;
+        next = j["next_page_token"];
+    }
+    EXPECT_EQ(seen.size(), 3u);
     expect_no_5xx(d);
 }
 
