@@ -15,6 +15,7 @@
 #include <cstring>
 #include <fstream>
 #include <future>
+#include <limits>
 #include <mutex>
 #include <sstream>
 #include <thread>
@@ -396,6 +397,15 @@ struct Service::Impl {
     std::shared_ptr<cache::Redis> redis;            // --redis
     std::unique_ptr<batch::SharedBatches> shared;   // --redis: batches spread over replicas
     std::string admin_token_sha256;                 // of --admin-token-file's token; empty: none
+
+    // The limits of a request that samples no grid (POST /v1/skeletons, /v1/field): the
+    // mesh's voxel estimate and grid extent do not apply to it.
+    spec::Limits gridless_limits() const {
+        spec::Limits l = limits;
+        l.max_estimated_voxels = std::numeric_limits<double>::infinity();
+        l.max_grid_extent_voxels = std::numeric_limits<double>::infinity();
+        return l;
+    }
 
     // A token or secret file (--admin-token-file, --redis-secret-file): its content without
     // surrounding white space, printable ASCII, at least 16 bytes (a start-up error otherwise).
@@ -1854,7 +1864,7 @@ struct Service::Impl {
     void handle_field(const Request&, Response& res, std::string& body) {
         json doc = parse_body(body);
         std::string().swap(body);
-        if (!doc.is_object()) spec::parse(doc, limits);  // reports the top-level type
+        if (!doc.is_object()) spec::parse(doc, gridless_limits());  // reports the top-level type
         auto it = doc.find("points");
         if (it == doc.end())
             throw problem(422, "invalid-request", "Invalid request", "missing required field \"points\"", "/points");
@@ -1889,7 +1899,7 @@ struct Service::Impl {
             points->push_back(v);
         }
         doc.erase("points");
-        auto spec = std::make_shared<const spec::TreeSpec>(spec::parse(doc, limits));
+        auto spec = std::make_shared<const spec::TreeSpec>(spec::parse(doc, gridless_limits()));
         doc = json();
         if (stopping.load()) {
             send_unavailable(res, Reject::shutting_down, "the server is shutting down", 1);
@@ -1971,7 +1981,7 @@ struct Service::Impl {
     void handle_skeletons(const Request&, Response& res, std::string& body) {
         json doc = parse_body(body);
         std::string().swap(body);
-        const spec::TreeSpec s = spec::parse(doc, limits);
+        const spec::TreeSpec s = spec::parse(doc, gridless_limits());
         doc = json();
         const Skeleton sk = Skeleton::from_spec(s);
         const auto& nodes = sk.internodes();

@@ -871,6 +871,32 @@ TEST(Errors, MutatedBodiesNeverGet5xx) {
     }
 }
 
+// ABOP Fig. 2.8 (ternary branching, 200 units tall): POST /v1/skeletons and
+// /v1/field sample no grid, so the mesh's voxel limits do not apply to them; the same
+// spec as a mesh is still refused at /mesh/voxel_size.
+TEST(Skeletons, MeshLimitsDoNotApplyToEndpointsThatMakeNoMesh) {
+    TempDir dir;
+    Daemon d(dir.path());
+    const json ternary = {
+        {"lsystem",
+         {{"axiom", "!(1)F(200)/(45)A"},
+          {"defines", {{"d1", 94.74}, {"d2", 132.63}, {"a", 18.95}, {"lr", 1.109}, {"vr", 1.732}}},
+          {"productions",
+           {"A -> !(vr)F(50)[&(a)F(50)A]/(d1)[&(a)F(50)A]/(d2)[&(a)F(50)A]", "F(l) -> F(l*lr)", "!(w) -> !(w*vr)"}},
+          {"iterations", 6}}}};
+    auto r = post_json(d, "/v1/skeletons", ternary.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    EXPECT_EQ(body_json(r)["skeleton"]["internodes"].size(), 1457u);
+    json q = ternary;
+    q["points"] = {{0, 0, 100}, {500, 500, 0}};
+    auto f = post_json(d, "/v1/field", q.dump());
+    ASSERT_TRUE(f);
+    ASSERT_EQ(f->status, 200) << f->body;
+    EXPECT_EQ(body_json(f)["inside"][0], true);
+    expect_problem(post_json(d, "/v1/meshes", ternary.dump()), 422, "/mesh/voxel_size", "limit-exceeded");
+}
+
 TEST(Field, ValuesGradientsAndInsideInTheModelsConvention) {
     TempDir dir;
     Daemon d(dir.path());
