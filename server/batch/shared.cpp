@@ -109,6 +109,7 @@ json SharedBatches::submit(const json& doc, std::shared_ptr<const ForestPlan> pl
         std::lock_guard<std::mutex> lk(mu_);
         plans_[id] = plan;
         ++st_.submitted;
+        st_.instances += plan->instances.size();
     }
     // Cache hits count at once; the other trees become work items, largest first.
     std::vector<size_t> todo;

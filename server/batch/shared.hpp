@@ -51,7 +51,7 @@ struct SharedOptions {
 };
 
 struct SharedStats {
-    uint64_t submitted = 0, succeeded = 0, failed = 0, cancelled = 0;
+    uint64_t submitted = 0, succeeded = 0, failed = 0, cancelled = 0, instances = 0;
     uint64_t items_taken = 0, items_reclaimed = 0, items_done = 0, trees_computed = 0, trees_cached = 0;
 };
 

@@ -237,8 +237,20 @@ std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
     w.head("cambium_device_queue_depth", "gauge", "Batch trees queued on each device.");
     for (const auto& d : g.devices) w.sample("cambium_device_queue_depth", dev(d), double(d.queued));
 
-    const batch::BatchStats& b = g.batches;
-    w.head("cambium_batch_operations_total", "counter", "Batch operations by how they ended (submitted: all).");
+    // Local and shared (Redis) operations alike: each counted on the replica that
+    // submitted it (submitted, instances) and on the one that ended it (the outcomes).
+    batch::BatchStats b = g.batches;
+    if (g.has_shared) {
+        b.submitted += g.shared.submitted;
+        b.succeeded += g.shared.succeeded;
+        b.failed += g.shared.failed;
+        b.cancelled += g.shared.cancelled;
+        b.instances += g.shared.instances;
+        b.trees_computed += g.shared.trees_computed;
+        b.trees_cached += g.shared.trees_cached;
+    }
+    w.head("cambium_batch_operations_total", "counter",
+           "Batch operations by how they ended (submitted: all), local and shared ones alike.");
     w.sample("cambium_batch_operations_total", "outcome=\"submitted\"", double(b.submitted));
     w.sample("cambium_batch_operations_total", "outcome=\"succeeded\"", double(b.succeeded));
     w.sample("cambium_batch_operations_total", "outcome=\"failed\"", double(b.failed));

@@ -366,6 +366,11 @@ TEST(Scaleout, ABatchSpreadsOverReplicasAndSurvivesKillNineOfOne) {
     EXPECT_EQ(op["metadata"]["computed"], 6);
     EXPECT_GE(metric_of(a, "cambium_batch_stream_items_total{event=\"reclaimed\"}"), 1) << "A took nothing over";
     EXPECT_EQ(metric_of(a, "cambium_batch_stream_items_total{event=\"done\"}") + b_done, 6);
+    // The shared operation counts in the replicas' operation counters like a local one:
+    // submitted on A (which took the POST) and ended on A (B is gone).
+    EXPECT_EQ(metric_of(a, "cambium_batch_operations_total{outcome=\"submitted\"}"), 1);
+    EXPECT_EQ(metric_of(a, "cambium_batch_operations_total{outcome=\"succeeded\"}"), 1);
+    EXPECT_EQ(metric_of(a, "cambium_batch_instances_total"), 6);
     const json& devices = op["metadata"]["devices"];
     bool by_a = false;
     for (const auto& [k, v] : devices.items()) by_a |= k.rfind("a/", 0) == 0;
