@@ -26,6 +26,7 @@
 // (or texcoord) lies outside the grid's box. The Quantization overloads encode the mesh as
 // given: weld it first (prepare_grid) for an answer without degenerate triangles.
 #pragma once
+#include "core/versions.hpp"
 #include <array>
 #include <cstdint>
 #include <vector>
@@ -37,11 +38,9 @@
 
 namespace cambium::encode {
 
-// The version of what the encoders write, part of every mesh cache key: a change that alters
-// the bytes (or the meaning) of an encoded mesh bumps it. 1: z-up positions under a plain
-// node; 2: a +Y-up root node over the mesh, meshes welded on their grid (no decoded
-// triangle is degenerate), the meshopt .glb.
-inline constexpr int kEncoderVersion = 2;
+// The version of what the encoders write, part of every mesh cache key (core/versions.hpp):
+// a change that alters the bytes (or the meaning) of an encoded mesh bumps it.
+inline constexpr int kEncoderVersion = versions::encoder;
 
 // Smallest bit count in [8, 30] such that half a quantization step over the mesh's
 // largest bounding-box extent is <= max_error.

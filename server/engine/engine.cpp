@@ -1,5 +1,7 @@
 #include "engine/engine.hpp"
 
+#include "core/versions.hpp"
+
 #include <cctype>
 #include <chrono>
 #include <cmath>
@@ -69,19 +71,24 @@ flow::FlowParams flow_params(const spec::Flow& f) {
     return p;
 }
 
-// Part of the key of meshes with bark: bumped when server/bark makes other geometry for
-// the same inputs.
-constexpr int kBarkVersion = 3;  // 2: ribbon strips share vertices (bark.hpp mesh layout); 3: trails extended to the base
-
 // The flow parameters that change the trails, for cache keys (POST /v1/flows and
-// "uv": "flow" alike).
-// With the flow kernels' hash and flow::kAlgorithmVersion: the trails change with either.
-std::string flow_key(const spec::Flow& f, const std::string& flow_kernels) {
-    char b[400];
-    std::snprintf(b, sizeof b, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d", f.scale,
-                  f.steps_per_second, f.initial_speed, f.tangential_speed, f.max_link, f.min_link, f.link_k,
-                  f.link_damping, f.beam_k, f.beam_damping, f.trail_every, f.max_steps);
-    return std::string(b) + " flow-v" + std::to_string(flow::kAlgorithmVersion) + " flow-kernels=" + flow_kernels;
+// "uv": "flow" alike), with the flow kernels' hash and the flow version: the trails
+// change with either.
+nlohmann::json flow_key(const spec::Flow& f, const std::string& flow_kernels) {
+    return {{"scale", f.scale},
+            {"steps_per_second", f.steps_per_second},
+            {"initial_speed", f.initial_speed},
+            {"tangential_speed", f.tangential_speed},
+            {"max_link", f.max_link},
+            {"min_link", f.min_link},
+            {"link_k", f.link_k},
+            {"link_damping", f.link_damping},
+            {"beam_k", f.beam_k},
+            {"beam_damping", f.beam_damping},
+            {"trail_every", f.trail_every},
+            {"max_steps", f.max_steps},
+            {"version", versions::flow},
+            {"kernels", flow_kernels}};
 }
 
 void put_num(std::string& out, double v) {
@@ -176,9 +183,17 @@ std::vector<uint8_t> encode_answer(const TriMesh& m, const spec::TreeSpec& s, Fo
 }  // namespace
 
 Engine::Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits) : rt_(std::move(rt)), limits_(limits) {
-    common_version_ = std::string("cambium-key-v1 kernels=") + rt_->kernel_hash() + " draco=" + draco::kDracoVersion +
+    common_version_ = std::string("kernels=") + rt_->kernel_hash() + " draco=" + draco::kDracoVersion +
                       " openvdb=" + openvdb::getLibraryVersionString();
     engine_version_ = common_version_ + " device=" + rt_->device_name() + " (" + rt_->describe() + ")";
+}
+
+FieldSamples Engine::sample_field(const spec::TreeSpec& spec, const std::vector<std::array<double, 3>>& points,
+                                  std::string* skeleton_hash) {
+    const Skeleton sk = Skeleton::from_spec(spec);
+    const model::FieldProgram prog = model::build(sk, spec.model);
+    if (skeleton_hash) *skeleton_hash = sk.hash();
+    return evaluate_points(prog, points);
 }
 
 RequestKey Engine::rekey(const RequestKey& k) const {
@@ -192,55 +207,75 @@ RequestKey Engine::key_for(const spec::TreeSpec& s, Format format) const {
     return key_of(Skeleton::from_spec(s), s, format);
 }
 
+// The key material is canonical JSON (nlohmann's objects keep their keys sorted; doubles
+// are written with the digits that round-trip) of every resolved parameter the result
+// depends on and the versions (core/versions.hpp) of the layers that make it; then a line
+// of the engine's version (kernels, libraries, device).
 RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format format) const {
-    // model::describe() is what the model builder records too: every parameter after
-    // defaults, without building the field program.
+    using nlohmann::json;
     RequestKey k;
     k.skeleton_hash = sk.hash();
-    char buf[512];
+    json m = {{"key", versions::key},
+              {"skeleton", k.skeleton_hash},
+              {"model", model::describe_json(s.model)},
+              {"format", format_name(format)}};
     const spec::Preview& pv = s.preview;
-    if (format == Format::png)  // the picture's own options and the render kernels
-        std::snprintf(buf, sizeof buf,
-                      "preview=%d,%d,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%d,%d,%d,%d,%d "
-                      "render-kernels=%s format=png",
-                      pv.width, pv.height, pv.azimuth, pv.elevation, pv.margin, pv.light[0], pv.light[1], pv.light[2],
-                      pv.ambient, pv.specular, int(pv.shadows), pv.background[0], pv.background[1], pv.background[2],
-                      pv.color[0], pv.color[1], pv.color[2], rt_->render_kernel_hash().c_str());
-    else if (format == Format::flow)
-        std::snprintf(buf, sizeof buf, "flow=%s,%d format=flow", flow_key(s.flow, rt_->flow_kernel_hash()).c_str(), int(s.flow.trails));
-    else if (format == Format::vdb)  // Draco parameters do not touch a volume; its own options do
-        std::snprintf(buf, sizeof buf, "voxel=%.17g volume=%.17g,%d,%d volume-v%d format=vdb", s.mesh.voxel_size,
-                      s.volume.half_width, int(s.volume.fog), int(s.volume.uv), volume::kAlgorithmVersion);
-    else
-        std::snprintf(buf, sizeof buf,
-                      "voxel=%.17g surface=%.17g,%zu,surface-v%d draco=%d,%d,%d,%d,%d format=%s compression=%s encoder-v%d",
-                      s.mesh.voxel_size, s.mesh.max_error, s.mesh.max_triangles, mesh::kSurfaceVersion,
-                      s.draco.position_bits, s.draco.normal_bits, s.draco.texcoord_bits, s.draco.encode_speed,
-                      s.draco.decode_speed, format_name(format), answer_compression(s, format), encode::kEncoderVersion);
-    const bool mesh_format = format == Format::glb || format == Format::drc;
-    std::string lod;
-    if (mesh_format && !s.lod.empty()) {
-        lod = " lod=";
-        for (const spec::LodLevel& l : s.lod) {
-            char b[96];
-            std::snprintf(b, sizeof b, "%.17g/%.17g/%.17g;", l.ratio, l.error, l.voxel_size);
-            lod += b;
+    if (format == Format::png) {  // the picture's own options and the render kernels
+        m["preview"] = {{"width", pv.width},
+                        {"height", pv.height},
+                        {"azimuth", pv.azimuth},
+                        {"elevation", pv.elevation},
+                        {"margin", pv.margin},
+                        {"light", pv.light},
+                        {"ambient", pv.ambient},
+                        {"specular", pv.specular},
+                        {"shadows", pv.shadows},
+                        {"background", pv.background},
+                        {"color", pv.color},
+                        {"version", versions::preview},
+                        {"kernels", rt_->render_kernel_hash()}};
+    } else if (format == Format::flow) {
+        m["flow"] = flow_key(s.flow, rt_->flow_kernel_hash());
+        m["trails"] = s.flow.trails;
+    } else if (format == Format::vdb) {  // Draco parameters do not touch a volume; its own options do
+        m["voxel"] = s.mesh.voxel_size;
+        m["volume"] = {{"half_width", s.volume.half_width},
+                       {"fog", s.volume.fog},
+                       {"uv", s.volume.uv},
+                       {"version", versions::volume}};
+    } else {
+        m["voxel"] = s.mesh.voxel_size;
+        m["surface"] = {{"max_error", s.mesh.max_error},
+                        {"max_triangles", s.mesh.max_triangles},
+                        {"version", versions::surface}};
+        m["draco"] = {{"position_bits", s.draco.position_bits},
+                      {"normal_bits", s.draco.normal_bits},
+                      {"texcoord_bits", s.draco.texcoord_bits},
+                      {"encode_speed", s.draco.encode_speed},
+                      {"decode_speed", s.draco.decode_speed}};
+        m["compression"] = answer_compression(s, format);
+        m["encoder"] = versions::encoder;
+        if (!s.lod.empty()) {
+            json lod = json::array();
+            for (const spec::LodLevel& l : s.lod)
+                lod.push_back({{"ratio", l.ratio}, {"error", l.error}, {"voxel_size", l.voxel_size}});
+            m["lod"] = lod;
+        }
+        if (s.bark.surface != "implicit")
+            m["bark"] = {{"surface", s.bark.surface},
+                         {"age", s.bark.age},
+                         {"density", s.bark.density},
+                         {"type", s.bark.type},
+                         {"max_triangles", s.bark.max_triangles},
+                         {"species", s.species ? s.species->name : std::string()},
+                         {"version", versions::bark},
+                         {"flow", flow_key(s.flow, rt_->flow_kernel_hash())}};
+        if (s.mesh.uv != "blend") {
+            m["uv"] = s.mesh.uv;
+            if (s.mesh.uv == "flow") m["uv_flow"] = flow_key(s.flow, rt_->flow_kernel_hash());
         }
     }
-    std::string bark;
-    if (mesh_format && s.bark.surface != "implicit") {
-        char b[256];
-        std::snprintf(b, sizeof b, " bark=%s,%.17g,%.17g,%s,%zu,%s bark-v%d flow=", s.bark.surface.c_str(), s.bark.age,
-                      s.bark.density, s.bark.type.c_str(), s.bark.max_triangles,
-                      s.species ? s.species->name.c_str() : "", kBarkVersion);
-        bark = b + flow_key(s.flow, rt_->flow_kernel_hash());
-    }
-    std::string uv;
-    if (mesh_format && s.mesh.uv != "blend") {
-        uv = " uv=" + s.mesh.uv;
-        if (s.mesh.uv == "flow") uv += " flow=" + flow_key(s.flow, rt_->flow_kernel_hash());
-    }
-    k.request_material = "skeleton=" + k.skeleton_hash + "\nmodel=" + model::describe(s.model) + "\n" + buf + uv + lod + bark;
+    k.request_material = m.dump();
     k.material = k.request_material + "\n" + engine_version_;
     k.key = sha256_hex(k.material.data(), k.material.size());
     const std::string req = k.request_material + "\n" + common_version_;

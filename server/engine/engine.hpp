@@ -7,6 +7,7 @@
 // from several threads at once. run() throws cambium::Problem for caller faults (already
 // raised by spec::parse) and std::runtime_error for environment faults.
 #pragma once
+#include "engine/field_query.hpp"
 #include "core/cancel.hpp"
 #include <functional>
 #include <memory>
@@ -138,6 +139,12 @@ public:
 
     const compute::Runtime& runtime() const { return *rt_; }
     const spec::Limits& limits() const { return limits_; }
+
+    // POST /v1/field: the model's field, its gradient and inside-ness at `points`, on the
+    // host in double precision (field_query.hpp); no device and no grid. *skeleton_hash (if
+    // given) receives the skeleton's hash.
+    static FieldSamples sample_field(const spec::TreeSpec& spec, const std::vector<std::array<double, 3>>& points,
+                                     std::string* skeleton_hash = nullptr);
 
 private:
     struct FlowUv;

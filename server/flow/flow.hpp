@@ -117,6 +117,7 @@
 // std::runtime_error only for OpenCL failures. Thread safety: it makes its own queue and
 // kernels, so concurrent calls on one Runtime are fine.
 #pragma once
+#include "core/versions.hpp"
 #include "core/cancel.hpp"
 #include <array>
 #include <cstdint>
@@ -128,10 +129,10 @@
 
 namespace cambium::flow {
 
-// Part of every cache key of what simulate() makes (with the flow kernels' hash): bumped
-// whenever the host algorithm changes the trails for the same inputs. 2: u carried by the
-// particles (TrailPoint::u), the loop cap (FlowStats::loop_cap_hits).
-constexpr int kAlgorithmVersion = 2;
+// Part of every cache key of what simulate() makes (with the flow kernels' hash; the
+// table is core/versions.hpp): bumped whenever the host algorithm changes the trails for
+// the same inputs.
+constexpr int kAlgorithmVersion = versions::flow;
 
 struct FlowParams {
     double scale = 0;  // paper unit in caller units; 0: root base radius / 0.5

@@ -26,7 +26,6 @@
 #include "cache/redis.hpp"
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
-#include "http/field_query.hpp"
 #include "http/guard.hpp"
 #include "http/json_body.hpp"
 #include "http/metrics.hpp"
@@ -1925,10 +1924,7 @@ struct Service::Impl {
                         if (opt.debug_compute_delay_ms)
                             std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
                         const Clock::time_point t0 = Clock::now();
-                        const Skeleton sk = Skeleton::from_spec(*spec);
-                        const model::FieldProgram prog = model::build(sk, spec->model);
-                        task->samples = evaluate_points(prog, *points);
-                        task->skeleton_hash = sk.hash();
+                        task->samples = Engine::sample_field(*spec, *points, &task->skeleton_hash);
                         metrics.observe_field_compute(ms_between(t0, Clock::now()) * 1e-3, points->size());
                     } catch (...) {
                         task->error = std::current_exception();

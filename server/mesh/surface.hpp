@@ -38,13 +38,15 @@
 
 #include "compute/sparse_field.hpp"
 #include "core/cancel.hpp"
+#include "core/versions.hpp"
 #include "core/trimesh.hpp"
 #include "mesh/distance.hpp"
 
 namespace cambium::mesh {
 
-// Part of every mesh cache key: bumped when make_surface() makes other meshes for the same inputs.
-inline constexpr int kSurfaceVersion = 1;
+// Part of every mesh cache key (core/versions.hpp): bumped when make_surface() makes other
+// meshes for the same inputs.
+inline constexpr int kSurfaceVersion = versions::surface;
 inline constexpr int kNewtonSteps = 6;
 inline constexpr int kSimplifyTries = 4;
 inline constexpr int kBlockVoxels = 64;  // edge of simplify_parallel's blocks, in fine voxels

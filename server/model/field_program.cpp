@@ -1,4 +1,6 @@
 #include "model/field_program.hpp"
+
+#include "core/versions.hpp"
 #include "model/vec.hpp"
 
 #include <algorithm>
@@ -318,26 +320,27 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
     return prog;
 }
 
-std::string describe(const spec::Model& params) {
-    char buf[256];
-    if (params.type == "cone-blend") {
-        char rw[48];
-        if (params.reaction_wood_auto) std::snprintf(rw, sizeof rw, "auto");
-        else std::snprintf(rw, sizeof rw, "%.17g", params.reaction_wood);
-        std::snprintf(buf, sizeof buf, "cone-blend-v1 radius_blend=%s swelling=%d swelling_extent=%.17g division=%s reaction_wood=%s",
-                      params.radius_blend.c_str(), params.swelling ? 1 : 0, params.swelling_extent,
-                      params.division.c_str(), rw);
-        return buf;
-    }
-    // -vN: the builder's program for the same parameters (bumped when it changes values:
-    // v3, bent cones framed at the arc's middle)
-    std::snprintf(buf, sizeof buf,
-                  "%s-v3 bulge_reduction=%d bulge_factor=%.17g junction=%s pcm_width=%.17g pcm_bulge=%.17g "
-                  "collar_bulge=%.17g bend=%.17g",
-                  params.type.c_str(), params.bulge_reduction ? 1 : 0, params.bulge_factor, params.junction.c_str(),
-                  params.pcm_width, params.pcm_bulge, params.collar_bulge, params.bend);
-    return buf;
+nlohmann::json describe_json(const spec::Model& params) {
+    if (params.type == "cone-blend")
+        return {{"type", "cone-blend"},
+                {"version", versions::cone_blend},
+                {"radius_blend", params.radius_blend},
+                {"swelling", params.swelling},
+                {"swelling_extent", params.swelling_extent},
+                {"division", params.division},
+                {"reaction_wood", params.reaction_wood_auto ? nlohmann::json("auto") : nlohmann::json(params.reaction_wood)}};
+    return {{"type", params.type},
+            {"version", versions::blobtree},
+            {"bulge_reduction", params.bulge_reduction},
+            {"bulge_factor", params.bulge_factor},
+            {"junction", params.junction},
+            {"pcm_width", params.pcm_width},
+            {"pcm_bulge", params.pcm_bulge},
+            {"collar_bulge", params.collar_bulge},
+            {"bend", params.bend}};
 }
+
+std::string describe(const spec::Model& params) { return describe_json(params).dump(); }
 
 double cone_slot_distance(const float* P, const Point& p) {
     const double dx = p[0] - P[0], dy = p[1] - P[1], dz = p[2] - P[2];

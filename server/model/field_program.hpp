@@ -12,6 +12,8 @@
 #include <utility>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "kernels/field.h"
 #include "skeleton/skeleton.hpp"
 
@@ -78,7 +80,10 @@ double pcm_bulge_max(double w, double k);
 // parameters select; an internode with no connection is a lone cone. See docs/model.md.
 FieldProgram build_cone_blend(const Skeleton& skeleton, const spec::Model& params);
 
-// Canonical text of a model's parameters after defaults (part of every cache key).
+// A model's parameters after defaults, with the builder's version (core/versions.hpp),
+// as JSON (part of every cache key); describe() is its canonical text (sorted keys,
+// numbers that round-trip).
+nlohmann::json describe_json(const spec::Model& params);
 std::string describe(const spec::Model& params);
 
 // Axis-aligned box outside which term i cannot matter: a summed term is 0 there, a

@@ -23,6 +23,7 @@
 // encode() writes grids into .vdb bytes (OpenVDB's own stream format, ZIP/Blosc
 // compressed as the library defaults) with file metadata.
 #pragma once
+#include "core/versions.hpp"
 #include <cstdint>
 #include <map>
 #include <string>
@@ -36,9 +37,9 @@
 
 namespace cambium::volume {
 
-// Part of the cache key of every .vdb: bumped whenever the same inputs give other grids.
-// 2: BlobTree distances reinitialised by LevelSetTracker::normalize (was fast sweeping).
-constexpr int kAlgorithmVersion = 2;
+// Part of the cache key of every .vdb (core/versions.hpp): bumped whenever the same inputs
+// give other grids.
+constexpr int kAlgorithmVersion = versions::volume;
 
 struct Options {
     double half_width = 3;  // voxels, [1, 8] (min-combined programs: at most 3)

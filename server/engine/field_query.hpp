@@ -21,7 +21,7 @@
 
 #include "model/field_program.hpp"
 
-namespace cambium::http {
+namespace cambium {
 
 struct FieldSamples {
     std::vector<double> values;
@@ -32,4 +32,4 @@ struct FieldSamples {
 
 FieldSamples evaluate_points(const model::FieldProgram& prog, const std::vector<std::array<double, 3>>& points);
 
-}  // namespace cambium::http
+}  // namespace cambium

@@ -1,4 +1,4 @@
-#include "http/field_query.hpp"
+#include "engine/field_query.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -8,7 +8,7 @@
 #include "kernels/field.h"
 #include "kernels/field_host_double.h"
 
-namespace cambium::http {
+namespace cambium {
 
 // The kernels' field math with one double lane (kernels/field_host_double.h).
 namespace fieldd = cambium::kern_double;
@@ -180,4 +180,4 @@ FieldSamples evaluate_points(const model::FieldProgram& prog, const std::vector<
     return out;
 }
 
-}  // namespace cambium::http
+}  // namespace cambium

@@ -1,0 +1,32 @@
+// The one table of output versions: each number is part of the cache key of every result
+// it affects, and is bumped when the same inputs would give other values or bytes (the
+// golden test tests/engine/test_golden_values.cpp fails when values change and the
+// version did not). Every layer reads its own entry from here, and the engine puts the
+// entries a result depends on into its key (engine/key.cpp), so there is one place to
+// look and one place to bump.
+#pragma once
+
+namespace cambium::versions {
+
+// The layout of the key material itself (engine/key.cpp: canonical JSON).
+inline constexpr int key = 2;
+// Field programs, per model: what model::build writes for the same parameters.
+inline constexpr int blobtree = 3;    // 3: bent cones framed at the arc's middle
+inline constexpr int cone_blend = 1;
+// mesh::make_surface: the adaptive surface for the same field and options.
+inline constexpr int surface = 1;
+// volume: the .vdb grids for the same field (2: distances reinitialised by
+// LevelSetTracker::normalize).
+inline constexpr int volume = 2;
+// flow::simulate: the trails for the same field and parameters (2: u carried by the
+// particles, the loop cap).
+inline constexpr int flow = 2;
+// bark: the geometric bark for the same trails (3: trails extended to the base).
+inline constexpr int bark = 3;
+// encode: the bytes written for the same mesh (2: a +Y-up root node, meshes welded on
+// their quantization grid, the meshopt .glb).
+inline constexpr int encoder = 2;
+// preview: the PNG sphere-traced for the same field and options (with the render kernels' hash).
+inline constexpr int preview = 1;
+
+}  // namespace cambium::versions

@@ -1,0 +1,176 @@
+// Golden values, pinned per output version (core/versions.hpp): for a few small trees,
+// what each layer makes -- field samples (host, double precision), the uniform and the
+// default surface, a volume, the encoder's bytes for a fixed mesh -- recorded in
+// tests/engine/golden/values.json beside the versions they were made with.
+//
+// A case fails when its values differ from the golden ones:
+//  - with the same versions: a change altered values without bumping the version that
+//    keys them, so caches would serve stale results under unchanged keys. Bump the entry
+//    of core/versions.hpp the message names;
+//  - with other versions: the bump is there; record the new values with
+//      CAMBIUM_UPDATE_GOLDEN=1 build/tests/engine/test_golden_values
+//    (it rewrites the file in the source tree) and commit them with the bump.
+// Signatures are rounded (field values to 9 significant digits, areas and volumes to 5)
+// so that they do not depend on the CPU's floating-point contraction, only on the math.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include "core/versions.hpp"
+#include "encode/encode.hpp"
+#include "engine/engine.hpp"
+#include "skeleton/skeleton.hpp"
+#include "spec/spec.hpp"
+#include "support/mesh_check.hpp"
+
+using namespace cambium;
+using nlohmann::json;
+
+namespace {
+
+const Engine& engine() {
+    static auto e = Engine::create_default();
+    return *e;
+}
+
+std::string golden_path() { return std::string(CAMBIUM_SOURCE_DIR) + "/tests/engine/golden/values.json"; }
+
+json example(const std::string& name) {
+    std::ifstream f(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/" + name);
+    return json::parse(f);
+}
+
+double round_sig(double v, int digits) {
+    if (v == 0 || !std::isfinite(v)) return v;
+    char b[64];
+    std::snprintf(b, sizeof b, "%.*g", digits, v);
+    return std::strtod(b, nullptr);
+}
+
+// Field values at a 4 x 4 x 4 lattice over the tree's bounds (and a little beyond).
+json field_signature(const json& doc) {
+    const spec::TreeSpec s = spec::parse(doc);
+    const Skeleton sk = Skeleton::from_spec(s);
+    std::vector<std::array<double, 3>> pts;
+    for (int i = 0; i < 4; ++i)
+        for (int j = 0; j < 4; ++j)
+            for (int k = 0; k < 4; ++k) {
+                std::array<double, 3> p;
+                const int ijk[3] = {i, j, k};
+                for (int d = 0; d < 3; ++d) {
+                    const double lo = sk.lo()[d], hi = sk.hi()[d], pad = 0.1 * (hi - lo);
+                    p[d] = lo - pad + (hi - lo + 2 * pad) * (ijk[d] + 0.37) / 4.0;
+                }
+                pts.push_back(p);
+            }
+    const FieldSamples f = Engine::sample_field(s, pts);
+    json values = json::array();
+    for (double v : f.values) values.push_back(round_sig(v, 9));
+    return values;
+}
+
+json mesh_signature(const TriMesh& m) {
+    const auto r = test::check_mesh(m);
+    return {{"triangles", m.triangle_count()},
+            {"vertices", m.positions.size() / 3},
+            {"area", round_sig(r.area, 5)},
+            {"volume", round_sig(r.volume, 5)}};
+}
+
+json surface_signature(json doc, double max_error) {
+    doc["mesh"]["max_error"] = max_error;
+    RunOptions o;
+    o.format = Format::glb;
+    const MeshResult r = engine().run_text(doc.dump(), o);
+    EXPECT_VALID_TREE_MESH(r.mesh);
+    return mesh_signature(r.mesh);
+}
+
+json volume_signature(const json& doc) {
+    RunOptions o;
+    o.format = Format::vdb;
+    const MeshResult r = engine().run_text(doc.dump(), o);
+    return {{"active_voxels", r.active_voxels}, {"grids", r.grids}};
+}
+
+// The encoder alone: a fixed octahedron, encoded as .glb (Draco and meshopt) and .drc.
+json encoder_signature() {
+    TriMesh m;
+    m.positions = {1, 0, 0, -1, 0, 0, 0, 1, 0, 0, -1, 0, 0, 0, 1, 0, 0, -1};
+    m.normals = {1, 0, 0, -1, 0, 0, 0, 1, 0, 0, -1, 0, 0, 0, 1, 0, 0, -1};
+    m.indices = {0, 2, 4, 2, 1, 4, 1, 3, 4, 3, 0, 4, 2, 0, 5, 1, 2, 5, 3, 1, 5, 0, 3, 5};
+    spec::Draco d;
+    auto hash = [](const std::vector<uint8_t>& b) { return sha256_hex(b.data(), b.size()); };
+    std::vector<TriMesh*> one = {&m};
+    const encode::Quantization q = encode::prepare_draco_grid(one, d, 0.01);
+    TriMesh mo = m;
+    std::vector<TriMesh*> one_mo = {&mo};
+    const encode::Quantization qm = encode::prepare_meshopt_grid(one_mo, 0.0025);
+    return {{"glb", hash(encode::encode_glb(m, d, q))},
+            {"drc", hash(encode::encode_drc(m, d, q))},
+            {"glb_meshopt", hash(encode::encode_glb_meshopt(mo, qm))}};
+}
+
+struct Case {
+    const char* name;
+    json versions;                // the entries of core/versions.hpp its values depend on
+    std::function<json()> make;   // its signature
+};
+
+std::vector<Case> cases() {
+    json tb = example("two-branch.json");
+    tb["mesh"]["voxel_size"] = 0.05;
+    json cb = example("cone-blend.json");
+    cb["mesh"]["voxel_size"] = 0.05;
+    json ls = example("lsystem.json");
+    return {
+        {"field/blobtree two-branch", {{"blobtree", versions::blobtree}}, [tb] { return field_signature(tb); }},
+        {"field/blobtree lsystem", {{"blobtree", versions::blobtree}}, [ls] { return field_signature(ls); }},
+        {"field/cone-blend", {{"cone_blend", versions::cone_blend}}, [cb] { return field_signature(cb); }},
+        {"mesh/uniform two-branch", {{"blobtree", versions::blobtree}, {"surface", versions::surface}},
+         [tb] { return surface_signature(tb, 0); }},
+        {"mesh/default two-branch", {{"blobtree", versions::blobtree}, {"surface", versions::surface}},
+         [tb] { return surface_signature(tb, 0.025); }},
+        {"volume/two-branch", {{"blobtree", versions::blobtree}, {"volume", versions::volume}},
+         [tb] { return volume_signature(tb); }},
+        {"encoder/octahedron", {{"encoder", versions::encoder}}, [] { return encoder_signature(); }},
+    };
+}
+
+}  // namespace
+
+TEST(GoldenValues, ValuesChangeOnlyWithTheirVersion) {
+    json golden = json::object();
+    {
+        std::ifstream f(golden_path());
+        if (f) golden = json::parse(f);
+    }
+    const bool update = std::getenv("CAMBIUM_UPDATE_GOLDEN") != nullptr;
+    json out = {{"cases", json::object()}};
+    for (const Case& c : cases()) {
+        const json sig = c.make();
+        out["cases"][c.name] = {{"versions", c.versions}, {"signature", sig}};
+        if (update) continue;
+        ASSERT_TRUE(golden.contains("cases") && golden["cases"].contains(c.name))
+            << c.name << ": no golden values; record them with CAMBIUM_UPDATE_GOLDEN=1";
+        const json& g = golden["cases"][c.name];
+        if (g["signature"] == sig) continue;
+        if (g["versions"] == c.versions)
+            ADD_FAILURE() << c.name << ": values changed but the versions " << c.versions.dump()
+                          << " did not; bump the entry of server/core/versions.hpp that keys them (then record "
+                             "the new values with CAMBIUM_UPDATE_GOLDEN=1)\n  golden: "
+                          << g["signature"].dump().substr(0, 600) << "\n  now:    " << sig.dump().substr(0, 600);
+        else
+            ADD_FAILURE() << c.name << ": versions bumped from " << g["versions"].dump() << " to " << c.versions.dump()
+                          << "; record the new values with CAMBIUM_UPDATE_GOLDEN=1 and commit them with the bump";
+    }
+    if (update) {
+        std::ofstream f(golden_path());
+        f << out.dump(1) << "\n";
+        std::printf("recorded %s\n", golden_path().c_str());
+    }
+}
