@@ -1,4 +1,5 @@
 #include "engine/engine.hpp"
+#include "core/timing.hpp"
 
 #include "core/versions.hpp"
 
@@ -28,9 +29,6 @@ namespace cambium {
 
 namespace {
 using clock_type = std::chrono::steady_clock;
-double ms_since(clock_type::time_point t0) {
-    return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
-}
 }  // namespace
 
 Format format_from_name(const std::string& name) {

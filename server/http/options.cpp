@@ -1,4 +1,5 @@
 #include "http/options.hpp"
+#include "core/text.hpp"
 
 #include <unistd.h>
 
@@ -12,17 +13,6 @@ namespace cambium::http {
 
 namespace {
 
-std::string lower(std::string s) {
-    for (char& c : s) c = char(std::tolower((unsigned char)c));
-    return s;
-}
-
-std::string trim(const std::string& s) {
-    size_t a = 0, b = s.size();
-    while (a < b && std::isspace((unsigned char)s[a])) ++a;
-    while (b > a && std::isspace((unsigned char)s[b - 1])) --b;
-    return s.substr(a, b - a);
-}
 
 // Splits "1.5e3unit" into the number and the unit; false when no number leads.
 bool split_number(const std::string& text, double& value, std::string& unit) {

@@ -1,4 +1,6 @@
 #include "http/service.hpp"
+#include "core/text.hpp"
+#include "core/timing.hpp"
 
 #include <httplib.h>
 #include <netdb.h>
@@ -27,6 +29,7 @@
 #include "cache/store.hpp"
 #include "engine/engine.hpp"
 #include "http/guard.hpp"
+#include "http/negotiate.hpp"
 #include "http/json_body.hpp"
 #include "http/metrics.hpp"
 #include "http/watchdog.hpp"
@@ -81,33 +84,6 @@ struct RequestClock {
 };
 thread_local RequestClock t_clock;
 
-double ms_between(Clock::time_point a, Clock::time_point b) {
-    return std::chrono::duration<double, std::milli>(b - a).count();
-}
-
-std::string lower(std::string s) {
-    for (char& c : s) c = char(std::tolower((unsigned char)c));
-    return s;
-}
-
-std::string trim(std::string_view s) {
-    size_t a = 0, b = s.size();
-    while (a < b && (s[a] == ' ' || s[a] == '\t')) ++a;
-    while (b > a && (s[b - 1] == ' ' || s[b - 1] == '\t')) --b;
-    return std::string(s.substr(a, b - a));
-}
-
-std::vector<std::string> split(std::string_view s, char sep) {
-    std::vector<std::string> out;
-    size_t a = 0;
-    for (;;) {
-        const size_t b = s.find(sep, a);
-        out.push_back(trim(s.substr(a, b == std::string_view::npos ? std::string_view::npos : b - a)));
-        if (b == std::string_view::npos) break;
-        a = b + 1;
-    }
-    return out;
-}
 
 Problem problem(int status, std::string type, std::string title, std::string detail, std::string pointer = {}) {
     return Problem(status, std::move(type), std::move(title), std::move(detail), std::move(pointer));
@@ -145,15 +121,21 @@ void close_after(Response& res) {
     });
 }
 
-// The first line of --redis-password-file (without its line end); the service does not
-// start when the file cannot be read or the line is empty.
-std::string read_password(const std::string& path) {
+// A password, token or secret file (--redis-password-file, --redis-secret-file,
+// --admin-token-file): its first line without surrounding white space, printable ASCII
+// without spaces, at least `min_bytes` long. The service does not start otherwise.
+std::string read_secret(const std::string& path, const std::string& flag, size_t min_bytes) {
     std::ifstream in(path, std::ios::binary);
     std::string line;
     if (!in || !std::getline(in, line))
-        throw std::runtime_error("--redis-password-file " + path + ": cannot read it (" + std::strerror(errno) + ")");
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (line.empty()) throw std::runtime_error("--redis-password-file " + path + ": the first line is empty");
+        throw std::runtime_error(flag + " " + path + ": cannot read it (" + std::strerror(errno) + ")");
+    line = trim(line);
+    if (line.size() < min_bytes)
+        throw std::runtime_error(flag + " " + path + ": the first line is " +
+                                 (line.empty() ? std::string("empty") : "shorter than " + std::to_string(min_bytes) + " bytes"));
+    for (char c : line)
+        if (static_cast<unsigned char>(c) < 0x21 || static_cast<unsigned char>(c) > 0x7e)
+            throw std::runtime_error(flag + " " + path + ": the first line must be printable ASCII without spaces");
     return line;
 }
 
@@ -183,151 +165,7 @@ bool has_body(const Request& req) {
     return !cl.empty() && cl != "0";
 }
 
-// Content-Length as declared (0 when absent or unparseable: the library rejects those).
-uint64_t declared_length(const Request& req) {
-    const std::string cl = req.get_header_value("Content-Length");
-    if (cl.empty() || cl.size() > 19) return cl.size() > 19 ? UINT64_MAX : 0;
-    uint64_t v = 0;
-    for (char c : cl) {
-        if (c < '0' || c > '9') return 0;
-        v = v * 10 + uint64_t(c - '0');
-    }
-    return v;
-}
-
-// "application/json", "application/json; charset=utf-8", "application/spec+json".
-bool is_json_type(const std::string& content_type) {
-    std::string t = lower(trim(content_type.substr(0, content_type.find(';'))));
-    if (t == "application/json") return true;
-    return t.rfind("application/", 0) == 0 && t.size() > 5 && t.compare(t.size() - 5, 5, "+json") == 0;
-}
-
-// Accept header negotiation (RFC 9110 12.5.1): the q of the most specific matching range.
-struct MediaRange {
-    std::string type;  // lower case "major/minor", "major/*" or "*/*"
-    double q = 1;
-};
-std::vector<MediaRange> parse_accept(const std::string& header) {
-    std::vector<MediaRange> out;
-    for (const std::string& item : split(header, ',')) {
-        if (item.empty()) continue;
-        const auto parts = split(item, ';');
-        MediaRange m;
-        m.type = lower(parts[0]);
-        for (size_t i = 1; i < parts.size(); ++i) {
-            const std::string p = lower(parts[i]);
-            if (p.rfind("q=", 0) == 0) {
-                char* end = nullptr;
-                const double q = std::strtod(p.c_str() + 2, &end);
-                m.q = (end && *end == 0 && q >= 0 && q <= 1) ? q : 0;
-            }
-        }
-        out.push_back(m);
-    }
-    return out;
-}
-double quality(const std::vector<MediaRange>& accept, const std::string& type) {
-    int best = 0;
-    double q = 0;
-    const std::string major = type.substr(0, type.find('/'));
-    for (const MediaRange& m : accept) {
-        int spec = 0;
-        if (m.type == type) spec = 3;
-        else if (m.type == major + "/*") spec = 2;
-        else if (m.type == "*/*") spec = 1;
-        if (spec > best) {
-            best = spec;
-            q = m.q;
-        }
-    }
-    return q;
-}
-
-// Single byte range of RFC 9110 14.1.2; several ranges, or a syntax the caller cannot
-// mean, are ignored (the whole body is sent, as 14.2 allows).
-struct ByteRange {
-    enum Kind { none, single, unsatisfiable } kind = none;
-    uint64_t first = 0, last = 0;
-};
-bool parse_u64(std::string_view s, uint64_t& v) {
-    if (s.empty() || s.size() > 19) return false;
-    v = 0;
-    for (char c : s) {
-        if (c < '0' || c > '9') return false;
-        v = v * 10 + uint64_t(c - '0');
-    }
-    return true;
-}
-ByteRange parse_range(const std::string& header, uint64_t size) {
-    ByteRange r;
-    const std::string h = trim(header);
-    if (h.size() < 6 || lower(h.substr(0, 6)) != "bytes=") return r;
-    const auto specs = split(std::string_view(h).substr(6), ',');
-    size_t n = 0;
-    for (const auto& s : specs) n += !s.empty();
-    if (n != 1) return r;  // multi-range: the whole body
-    std::string spec;
-    for (const auto& s : specs)
-        if (!s.empty()) spec = s;
-    const size_t dash = spec.find('-');
-    if (dash == std::string::npos) return r;
-    const std::string a = trim(spec.substr(0, dash)), b = trim(spec.substr(dash + 1));
-    uint64_t x = 0, y = 0;
-    if (a.empty()) {  // suffix: the last y bytes
-        if (!parse_u64(b, y)) return r;
-        if (y == 0 || size == 0) {
-            r.kind = ByteRange::unsatisfiable;
-            return r;
-        }
-        r.kind = ByteRange::single;
-        r.first = size - std::min(y, size);
-        r.last = size - 1;
-        return r;
-    }
-    if (!parse_u64(a, x)) return r;
-    if (b.empty()) y = UINT64_MAX;
-    else if (!parse_u64(b, y) || y < x) return r;
-    if (x >= size) {
-        r.kind = ByteRange::unsatisfiable;
-        return r;
-    }
-    r.kind = ByteRange::single;
-    r.first = x;
-    r.last = std::min(y, size - 1);
-    return r;
-}
-
-// If-None-Match (weak comparison, RFC 9110 13.1.2).
-bool etag_matches(const std::string& header, const std::string& etag) {
-    for (std::string t : split(header, ',')) {
-        if (t == "*") return true;
-        if (t.rfind("W/", 0) == 0) t = t.substr(2);
-        if (t == etag) return true;
-    }
-    return false;
-}
-
-// Accept-Encoding (RFC 9110 12.5.3) takes gzip: "gzip" / "x-gzip" with q > 0, or "*" with
-// q > 0 when gzip is not named.
-bool accepts_gzip(const std::string& header) {
-    bool star = false, named = false, gzip = false;
-    for (const std::string& part : split(header, ',')) {
-        const size_t semi = part.find(';');
-        std::string coding = part.substr(0, semi);
-        while (!coding.empty() && (coding.back() == ' ' || coding.back() == '\t')) coding.pop_back();
-        while (!coding.empty() && (coding.front() == ' ' || coding.front() == '\t')) coding.erase(0, 1);
-        for (char& c : coding) c = char(std::tolower(static_cast<unsigned char>(c)));
-        double q = 1;
-        if (semi != std::string::npos) {
-            const std::string params = part.substr(semi + 1);
-            const size_t at = params.find("q=");
-            if (at != std::string::npos) q = std::strtod(params.c_str() + at + 2, nullptr);
-        }
-        if (coding == "gzip" || coding == "x-gzip") named = true, gzip = gzip || q > 0;
-        else if (coding == "*") star = q > 0;
-    }
-    return named ? gzip : star;
-}
+uint64_t declared_length(const Request& req) { return http::declared_length(req.get_header_value("Content-Length")); }
 
 std::string fmt_ms(double v) {
     char b[32];
@@ -406,25 +244,6 @@ struct Service::Impl {
         return l;
     }
 
-    // A token or secret file (--admin-token-file, --redis-secret-file): its content without
-    // surrounding white space, printable ASCII, at least 16 bytes (a start-up error otherwise).
-    static std::string read_secret(const std::string& path, const std::string& flag) {
-        std::ifstream f(path, std::ios::binary);
-        if (!f) throw std::runtime_error(flag + ": cannot read " + path);
-        std::stringstream ss;
-        ss << f.rdbuf();
-        std::string t = ss.str();
-        const auto ws = [](char c) { return c == ' ' || c == '\t' || c == '\n' || c == '\r'; };
-        while (!t.empty() && ws(t.back())) t.pop_back();
-        size_t b = 0;
-        while (b < t.size() && ws(t[b])) ++b;
-        t = t.substr(b);
-        if (t.size() < 16) throw std::runtime_error(flag + ": the secret in " + path + " is shorter than 16 bytes");
-        for (char c : t)
-            if (static_cast<unsigned char>(c) < 0x21 || static_cast<unsigned char>(c) > 0x7e)
-                throw std::runtime_error(flag + ": the secret must be printable ASCII without spaces");
-        return t;
-    }
     std::atomic<bool> stopping{false}, engine_failed{false}, serving_done{false};
     std::thread engine_thread;
     std::mutex flights_mu;
@@ -441,11 +260,11 @@ struct Service::Impl {
         if (!opt.redis_url.empty()) {
             cache::RedisOptions ro;
             ro.url = opt.redis_url;
-            if (!opt.redis_password_file.empty()) ro.password = read_password(opt.redis_password_file);
+            if (!opt.redis_password_file.empty()) ro.password = read_secret(opt.redis_password_file, "--redis-password-file", 1);
             ro.command_timeout_s = opt.redis_timeout_s;
             ro.connect_timeout_s = opt.redis_timeout_s / 4;
             ro.max_blob_bytes = opt.redis_max_blob_bytes;
-            if (!opt.redis_secret_file.empty()) ro.secret = read_secret(opt.redis_secret_file, "--redis-secret-file");
+            if (!opt.redis_secret_file.empty()) ro.secret = read_secret(opt.redis_secret_file, "--redis-secret-file", 16);
             ro.replica = opt.replica;
             if (ro.replica.empty()) {
                 char host[256] = {0};
@@ -462,7 +281,7 @@ struct Service::Impl {
             store->set_remote_wait(std::max(1.0, opt.time_budget_s));
         }
         if (!opt.admin_token_file.empty())
-            admin_token_sha256 = batch::token_sha256(read_secret(opt.admin_token_file, "--admin-token-file"));
+            admin_token_sha256 = batch::token_sha256(read_secret(opt.admin_token_file, "--admin-token-file", 16));
         pool = std::make_unique<WorkerPool>(opt.workers, opt.queue);
         cors_any = std::find(opt.cors_origins.begin(), opt.cors_origins.end(), "*") != opt.cors_origins.end();
         install();

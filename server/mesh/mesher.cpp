@@ -1,4 +1,5 @@
 #include "mesh/mesher.hpp"
+#include "core/timing.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -13,9 +14,6 @@ namespace cambium::mesh {
 
 namespace {
 using clock_type = std::chrono::steady_clock;
-double ms_since(clock_type::time_point t0) {
-    return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
-}
 // Summed fields: near the surface samples change by 0.05-1 per voxel, so moving a sample
 // this close to the iso-value outward moves the surface by at most ~0.002 voxel.
 // Distance fields change by about one voxel per voxel: the snap is a fraction of it.

@@ -6,6 +6,7 @@
 // The topology check is exact and linear-ish: sorted directed edges (each must appear once,
 // its reverse once), then one walk around every vertex's fan.
 #include "mesh/simplify.hpp"
+#include "core/timing.hpp"
 
 #include "mesh/distance.hpp"
 
@@ -31,9 +32,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-double ms_since(Clock::time_point t0) {
-    return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
-}
 
 void check_shape(const TriMesh& m) {
     const size_t nv = m.vertex_count();

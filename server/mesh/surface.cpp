@@ -1,5 +1,6 @@
 // Surfaces with a stated error (see surface.hpp).
 #include "mesh/surface.hpp"
+#include "core/timing.hpp"
 
 #include <algorithm>
 #include <array>
@@ -20,7 +21,6 @@ namespace cambium::mesh {
 
 namespace {
 using Clock = std::chrono::steady_clock;
-double ms_since(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
 
 // The reference surface: the zero set of the trilinear interpolant of the fine samples
 // (the uniform contour at that voxel is its mesh), with samples as contour() sees them.

@@ -13,3 +13,5 @@ cambium_test(test_batches SOURCES test_batches.cpp daemon.cpp LIBS PkgConfig::HT
 add_dependencies(test_batches cambiumd cambium)
 target_compile_definitions(test_batches PRIVATE
   CAMBIUM_VALIDATE_GLTF_SCRIPT="${PROJECT_SOURCE_DIR}/tests/encode/validate_gltf.mjs")
+# Content negotiation, ranges and conditional requests as pure functions (http/negotiate.hpp).
+cambium_test(test_negotiate SOURCES test_negotiate.cpp LIBS cambium_http)

@@ -698,8 +698,16 @@ TEST(Errors, BadInputsAreProblemDocuments) {
     for (const auto& [file, want] : expected.items()) {
         SCOPED_TRACE(file);
         const std::string text = read_text(source_file("proto/examples/invalid/" + file));
-        for (const char* path : {"/v1/meshes", "/v1/skeletons"})
-            expect_problem(post_json(d, path, text), want["status"].get<int>(), want["pointer"].get<std::string>().c_str());
+        const std::string pointer = want["pointer"];
+        expect_problem(post_json(d, "/v1/meshes", text), want["status"].get<int>(), pointer.c_str());
+        // A skeleton samples no grid: the mesh's voxel limits do not refuse it.
+        if (pointer == "/mesh/voxel_size") {
+            auto r = post_json(d, "/v1/skeletons", text);
+            ASSERT_TRUE(r);
+            EXPECT_EQ(r->status, 200) << r->body;
+        } else {
+            expect_problem(post_json(d, "/v1/skeletons", text), want["status"].get<int>(), pointer.c_str());
+        }
     }
 
     // 415: wrong or missing Content-Type.
