@@ -451,7 +451,6 @@ bool BatchManager::persist(const std::shared_ptr<Op>& op) {
     const bool ok = write_atomic(fs::path(opt_.dir) / (op->id + ".json"), text);
     if (!ok) std::fprintf(stderr, "cambiumd: cannot write operation %s to %s\n", op->id.c_str(), opt_.dir.c_str());
     op->written = version;
-    uint64_t total;
     {
         std::lock_guard<std::mutex> lk(mu_);
         if (ok) {
@@ -459,21 +458,28 @@ bool BatchManager::persist(const std::shared_ptr<Op>& op) {
             st_.disk_bytes -= std::min(st_.disk_bytes, op->file_bytes);
             op->file_bytes = text.size();
         }
-        total = st_.disk_bytes;
     }
-    if (opt_.on_disk_bytes) opt_.on_disk_bytes(total);
+    report_disk_bytes();
     return ok;
 }
 
-void BatchManager::remove_files(const std::vector<std::string>& ids) {
-    std::error_code ec;
-    for (const std::string& id : ids) fs::remove(fs::path(opt_.dir) / (id + ".json"), ec);
+// Reads the total and tells it under one mutex, so that reports from concurrent writers
+// cannot arrive out of order: the last report carries the last total.
+void BatchManager::report_disk_bytes() {
+    if (!opt_.on_disk_bytes) return;
+    std::lock_guard<std::mutex> rl(report_mu_);
     uint64_t total;
     {
         std::lock_guard<std::mutex> lk(mu_);
         total = st_.disk_bytes;
     }
-    if (opt_.on_disk_bytes && !ids.empty()) opt_.on_disk_bytes(total);
+    opt_.on_disk_bytes(total);
+}
+
+void BatchManager::remove_files(const std::vector<std::string>& ids) {
+    std::error_code ec;
+    for (const std::string& id : ids) fs::remove(fs::path(opt_.dir) / (id + ".json"), ec);
+    if (!ids.empty()) report_disk_bytes();
 }
 
 // The oldest finished operations go first once there are more than max_finished of them
@@ -924,12 +930,7 @@ size_t BatchManager::resume() {
     }
     cv_.notify_all();
     trim();
-    uint64_t total;
-    {
-        std::lock_guard<std::mutex> lk(mu_);
-        total = st_.disk_bytes;
-    }
-    if (opt_.on_disk_bytes) opt_.on_disk_bytes(total);
+    report_disk_bytes();
     return resumed;
 }
 

@@ -177,6 +177,7 @@ private:
     void sweep();
     void trim();  // max_finished, max_finished_bytes
     void remove_files(const std::vector<std::string>& ids);
+    void report_disk_bytes();  // opt_.on_disk_bytes with the current total
 
     BatchOptions opt_;
     cache::Store& store_;
@@ -186,6 +187,7 @@ private:
     std::unique_ptr<Planner> planner_;
 
     mutable std::mutex mu_;
+    std::mutex report_mu_;  // report_disk_bytes: one report at a time, in order
     std::condition_variable cv_;
     std::map<std::string, std::shared_ptr<Op>> ops_;
     std::deque<std::shared_ptr<Op>> admissions_;

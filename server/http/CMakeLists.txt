@@ -21,7 +21,7 @@ add_custom_command(
   COMMENT "Embedding proto/spec-v1.schema.json")
 
 add_library(cambium_http STATIC
-  service.cpp negotiate.cpp guard.cpp options.cpp metrics.cpp worker_pool.cpp json_body.cpp watchdog.cpp
+  service.cpp routes.cpp negotiate.cpp guard.cpp options.cpp metrics.cpp worker_pool.cpp json_body.cpp watchdog.cpp
   ${_openapi_cpp} ${_schema_cpp})
 target_link_libraries(cambium_http
   PUBLIC cambium_engine cambium_cache cambium_batch Threads::Threads

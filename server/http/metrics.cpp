@@ -42,27 +42,6 @@ struct Writer {
 };
 }  // namespace
 
-const char* route_label(Route r) {
-    switch (r) {
-        case Route::meshes: return "/v1/meshes";
-        case Route::volumes: return "/v1/volumes";
-        case Route::previews: return "/v1/previews";
-        case Route::flows: return "/v1/flows";
-        case Route::batches: return "/v1/batches";
-        case Route::operations: return "/v1/operations/{id}";
-        case Route::assets: return "/v1/assets/{key}.{ext}";
-        case Route::field: return "/v1/field";
-        case Route::skeletons: return "/v1/skeletons";
-        case Route::species: return "/v1/species";
-        case Route::healthz: return "/healthz";
-        case Route::readyz: return "/readyz";
-        case Route::metrics: return "/metrics";
-        case Route::openapi: return "documents";
-        case Route::viewer: return "viewer";
-        case Route::preflight: return "OPTIONS";
-        default: return "other";
-    }
-}
 
 void Metrics::Histogram::observe(double seconds) {
     size_t i = 0;

@@ -5,6 +5,7 @@
 // templates, not raw paths; status codes 100-599), so the series count is bounded
 // whatever clients send. render() is consistent per counter, not across counters.
 #pragma once
+#include "http/routes.hpp"
 #include <array>
 #include <atomic>
 #include <cstdint>
@@ -17,10 +18,6 @@
 
 namespace cambium::http {
 
-enum class Route : int {
-    meshes, volumes, previews, flows, batches, operations, assets, field, skeletons, species, healthz, readyz, metrics, openapi, viewer, preflight, other, count_
-};
-const char* route_label(Route r);  // "/v1/meshes", "/v1/assets/{key}.{ext}", ..., "other"
 
 enum class Reject : int { queue_full, too_many_waiting, not_ready, shutting_down, bodies_in_flight, count_ };
 

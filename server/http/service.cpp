@@ -289,38 +289,10 @@ struct Service::Impl {
 
     // ---- plumbing -------------------------------------------------------------------
 
-    Route route_of(const Request& req) const {
-        const std::string& p = req.path;
+    static Route route_of(const Request& req) {
         if (req.method == "OPTIONS") return Route::preflight;
-        if (p == "/v1/meshes") return Route::meshes;
-        if (p == "/v1/volumes") return Route::volumes;
-        if (p == "/v1/previews") return Route::previews;
-        if (p == "/v1/flows") return Route::flows;
-        if (p == "/v1/batches") return Route::batches;
-        if (p == "/v1/operations" || p.rfind("/v1/operations/", 0) == 0) return Route::operations;
-        if (p.rfind(kAssetPrefix, 0) == 0) return Route::assets;
-        if (p == "/v1/field") return Route::field;
-        if (p == "/v1/skeletons") return Route::skeletons;
-        if (p == "/v1/species" || p.rfind("/v1/species/", 0) == 0) return Route::species;
-        if (p == "/healthz") return Route::healthz;
-        if (p == "/readyz") return Route::readyz;
-        if (p == "/metrics") return Route::metrics;
-        if (p == "/openapi.json" || p == "/spec-v1.schema.json") return Route::openapi;
-        if (is_web_ui_path(p)) return Route::viewer;
-        return Route::other;
-    }
-    // Methods a known path accepts (empty for unknown paths).
-    static const char* allowed_methods(const std::string& p) {
-        if (p == "/v1/meshes" || p == "/v1/volumes" || p == "/v1/previews" || p == "/v1/flows" || p == "/v1/field" ||
-            p == "/v1/skeletons" || p == "/v1/batches")
-            return "POST, OPTIONS";
-        if (p.rfind("/v1/operations/", 0) == 0) return "GET, HEAD, DELETE, OPTIONS";
-        if (p == "/v1/operations") return "GET, HEAD, OPTIONS";
-        if (p == "/healthz" || p == "/readyz" || p == "/metrics" || p == "/openapi.json" || p == "/spec-v1.schema.json" ||
-            p == "/v1/species" || p.rfind("/v1/species/", 0) == 0 || p.rfind(kAssetPrefix, 0) == 0 ||
-            is_web_ui_path(p))
-            return "GET, HEAD, OPTIONS";
-        return "";
+        const RouteRow* r = match_route(req.path);
+        return r ? r->route : Route::other;
     }
 
     Clock::time_point request_start() const { return t_clock.active ? t_clock.start : Clock::now(); }
@@ -350,6 +322,22 @@ struct Service::Impl {
         res.set_header("Retry-After", std::to_string(retry_s));
     }
 
+    using PostFn = void (Impl::*)(const Request&, Response&, std::string&);
+    // The handler of each POST route of the table.
+    static PostFn post_handler_of(Route r) {
+        switch (r) {
+            case Route::meshes: return &Impl::handle_mesh;
+            case Route::volumes: return &Impl::handle_volume;
+            case Route::previews: return &Impl::handle_preview;
+            case Route::flows: return &Impl::handle_flow;
+            case Route::batches: return &Impl::handle_batch;
+            case Route::field: return &Impl::handle_field;
+            case Route::skeletons: return &Impl::handle_skeletons;
+            default: break;
+        }
+        throw std::logic_error(std::string("no POST handler for route ") + route_label(r));
+    }
+
     void install() {
         const unsigned threads = opt.http_threads;
         server.configure(GuardOptions{threads, opt.max_connections, opt.header_timeout_s, opt.request_timeout_s,
@@ -376,27 +364,13 @@ struct Service::Impl {
 
         server.set_pre_routing_handler([this](const Request& req, Response& res) { return pre_route(req, res); });
         server.set_expect_100_continue_handler([this](const Request& req, Response& res) { return expect_100(req, res); });
-        server.Post("/v1/meshes", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
-            post_handler(req, res, rd, &Impl::handle_mesh);
-        });
-        server.Post("/v1/volumes", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
-            post_handler(req, res, rd, &Impl::handle_volume);
-        });
-        server.Post("/v1/previews", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
-            post_handler(req, res, rd, &Impl::handle_preview);
-        });
-        server.Post("/v1/flows", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
-            post_handler(req, res, rd, &Impl::handle_flow);
-        });
-        server.Post("/v1/batches", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
-            post_handler(req, res, rd, &Impl::handle_batch);
-        });
-        server.Post("/v1/field", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
-            post_handler(req, res, rd, &Impl::handle_field);
-        });
-        server.Post("/v1/skeletons", [this](const Request& req, Response& res, const httplib::ContentReader& rd) {
-            post_handler(req, res, rd, &Impl::handle_skeletons);
-        });
+        for (const RouteRow& row : route_table()) {
+            if (!(row.methods & kPost)) continue;
+            const PostFn fn = post_handler_of(row.route);
+            server.Post(row.path, [this, fn](const Request& req, Response& res, const httplib::ContentReader& rd) {
+                post_handler(req, res, rd, fn);
+            });
+        }
         server.set_error_handler(
             httplib::Server::HandlerWithResponse([this](const Request& req, Response& res) { return on_error(req, res); }));
         server.set_exception_handler([this](const Request& req, Response& res, std::exception_ptr ep) {
@@ -440,10 +414,12 @@ struct Service::Impl {
         const std::string& m = req.method;
         const std::string& path = req.path;
         const bool body = has_body(req);
-        const char* allow = allowed_methods(path);
-        const bool post_route_path = std::string_view(allow) == "POST, OPTIONS";
+        const RouteRow* row = match_route(path);
+        const std::string allow = row ? allow_header(row->methods) : std::string();
+        const unsigned method = m == "GET" ? kGet : m == "HEAD" ? kHead : m == "POST" ? kPost : m == "DELETE" ? kDelete
+                                : m == "OPTIONS" ? kOptions : 0u;
 
-        if (m == "POST" && post_route_path) {
+        if (row && method == kPost && (row->methods & kPost)) {
             // Declared far beyond the limit: refuse without draining it (the library would
             // read and discard every byte first).
             const uint64_t len = declared_length(req);
@@ -452,54 +428,59 @@ struct Service::Impl {
                 close_after(res);
                 return HR::Handled;
             }
-            return HR::Unhandled;
+            return HR::Unhandled;  // the POST handler registered for the row (install())
         }
-        if (m == "OPTIONS") {
-            preflight(req, res, allow);
-        } else if (!*allow) {
+        if (method == kOptions) {
+            preflight(req, res, allow.c_str());
+        } else if (!row) {
             send_problem(res, problem(404, "not-found", "Not found", "no such resource"), false);
-        } else if (m != "GET" && m != "HEAD" && !(m == "POST" && post_route_path) &&
-                   !(m == "DELETE" && std::string_view(allow).find("DELETE") != std::string_view::npos)) {
-            send_problem(res, problem(405, "method-not-allowed", "Method not allowed",
-                                      m + " is not allowed here; allowed: " + allow),
-                         false);
-            res.set_header("Allow", allow);
-        } else if (post_route_path) {  // GET/HEAD on a POST route
+        } else if (!(row->methods & method)) {
             send_problem(res, problem(405, "method-not-allowed", "Method not allowed",
                                       m + " is not allowed here; allowed: " + allow),
                          false);
             res.set_header("Allow", allow);
         } else if (body) {
-            send_problem(res, problem(400, "unexpected-body", "Unexpected request body",
-                                      m + " requests take no body"),
+            send_problem(res, problem(400, "unexpected-body", "Unexpected request body", m + " requests take no body"),
                          false);
-        } else if (path.rfind(kAssetPrefix, 0) == 0) {
-            handle_asset(req, res);
-        } else if (path == "/v1/operations" || path.rfind("/v1/operations/", 0) == 0) {
-            handle_operation(req, res);
-        } else if (path == "/healthz") {
-            res.set_header("Cache-Control", "no-store");
-            send_json(res, 200, {{"status", "ok"}});
-        } else if (path == "/readyz") {
-            handle_readyz(res);
-        } else if (path == "/metrics") {
-            if (opt.metrics_port >= 0)  // --metrics-listen: served on that address alone
-                send_problem(res, problem(404, "not-found", "Not found", "no such resource"), false);
-            else
-                handle_metrics(res);
-        } else if (path == "/v1/species" || path.rfind("/v1/species/", 0) == 0) {
-            handle_species(req, res);
-        } else if (path == "/openapi.json") {
-            serve_document(req, res, openapi_document(), embedded::openapi_sha256, kJson);
-        } else if (path == "/spec-v1.schema.json") {
-            serve_document(req, res,
-                           {reinterpret_cast<const char*>(embedded::spec_schema_data), size_t(embedded::spec_schema_size)},
-                           embedded::spec_schema_sha256, "application/schema+json");
-        } else if (is_web_ui_path(path)) {
-            handle_web_ui(req, res);
+        } else {
+            dispatch_read(row->route, req, res);
         }
         if (body) close_after(res);
         return HR::Handled;
+    }
+
+    // The GET / HEAD / DELETE routes of the table, answered from pre_route.
+    void dispatch_read(Route route, const Request& req, Response& res) {
+        switch (route) {
+            case Route::assets: handle_asset(req, res); return;
+            case Route::operations: handle_operation(req, res); return;
+            case Route::healthz:
+                res.set_header("Cache-Control", "no-store");
+                send_json(res, 200, {{"status", "ok"}});
+                return;
+            case Route::readyz: handle_readyz(res); return;
+            case Route::metrics:
+                if (opt.metrics_port >= 0)  // --metrics-listen: served on that address alone
+                    send_problem(res, problem(404, "not-found", "Not found", "no such resource"), false);
+                else
+                    handle_metrics(res);
+                return;
+            case Route::species: handle_species(req, res); return;
+            case Route::openapi:
+                if (req.path == "/openapi.json")
+                    serve_document(req, res, openapi_document(), embedded::openapi_sha256, kJson);
+                else
+                    serve_document(req, res,
+                                   {reinterpret_cast<const char*>(embedded::spec_schema_data),
+                                    size_t(embedded::spec_schema_size)},
+                                   embedded::spec_schema_sha256, "application/schema+json");
+                return;
+            case Route::viewer: handle_web_ui(req, res); return;
+            case Route::meshes: case Route::volumes: case Route::previews: case Route::flows: case Route::batches:
+            case Route::field: case Route::skeletons: case Route::preflight: case Route::other: case Route::count_:
+                break;
+        }
+        throw std::logic_error(std::string("no read handler for route ") + route_label(route));
     }
 
     Problem too_large(uint64_t len) const {
@@ -522,8 +503,8 @@ struct Service::Impl {
     // Expect: 100-continue: refuse before the client sends the body.
     int expect_100(const Request& req, Response& res) {
         if (refuse_framing(res)) return 400;
-        const char* allow = allowed_methods(req.path);
-        if (req.method == "POST" && std::string_view(allow) == "POST, OPTIONS") {
+        const RouteRow* row = match_route(req.path);
+        if (req.method == "POST" && row && (row->methods & kPost)) {
             const uint64_t len = declared_length(req);
             if (len > opt.max_body_bytes) {
                 send_problem(res, too_large(len), false);
@@ -830,7 +811,6 @@ struct Service::Impl {
 
     // ---- POST routes ----------------------------------------------------------------
 
-    using PostFn = void (Impl::*)(const Request&, Response&, std::string&);
 
     void post_handler(const Request& req, Response& res, const httplib::ContentReader& reader, PostFn fn) {
         // The type first: the library parses a multipart/form-data body itself while

@@ -633,6 +633,8 @@ TEST(Operations, FinishedOperationsAreBoundedOldestFirstAndTheirBytesReported) {
         ids.push_back(id_of(m.submit(forest(1))));
         wait_done(m, ids.back());
     }
+    // An operation is seen done a moment before the trim that follows its last write.
+    for (int k = 0; k < 2000 && m.stats().evicted < 2; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(1));
     EXPECT_FALSE(m.get(ids[0]));
     EXPECT_FALSE(m.get(ids[1]));
     EXPECT_TRUE(m.get(ids[2]));
@@ -643,6 +645,8 @@ TEST(Operations, FinishedOperationsAreBoundedOldestFirstAndTheirBytesReported) {
     uint64_t folder = 0;
     for (const auto& f : fs::directory_iterator(dirs.ops())) folder += f.file_size();
     EXPECT_EQ(m.stats().disk_bytes, folder);
+    // The trim's report follows its eviction count.
+    for (int k = 0; k < 2000 && reported.load() != folder; ++k) std::this_thread::sleep_for(std::chrono::milliseconds(1));
     EXPECT_EQ(reported.load(), folder);
 
     // By bytes: a bound below two files keeps one.

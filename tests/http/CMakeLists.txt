@@ -15,3 +15,5 @@ target_compile_definitions(test_batches PRIVATE
   CAMBIUM_VALIDATE_GLTF_SCRIPT="${PROJECT_SOURCE_DIR}/tests/encode/validate_gltf.mjs")
 # Content negotiation, ranges and conditional requests as pure functions (http/negotiate.hpp).
 cambium_test(test_negotiate SOURCES test_negotiate.cpp LIBS cambium_http)
+# The route table against proto/openapi.json, matching, Allow and metric labels.
+cambium_test(test_routes SOURCES test_routes.cpp LIBS cambium_http)
