@@ -211,14 +211,6 @@ struct Service::Impl {
         // cancellation point (core/cancel.hpp) and frees its worker.
         std::atomic<bool> cancel{false};
     };
-    struct FieldTask {
-        std::promise<void> done;
-        std::atomic<bool> abandoned{false};
-        bool cancelled = false;
-        FieldSamples samples;
-        std::string skeleton_hash;
-        std::exception_ptr error;
-    };
 
     ServiceOptions opt;
     spec::Limits limits;
@@ -248,6 +240,7 @@ struct Service::Impl {
     std::thread engine_thread;
     std::mutex flights_mu;
     std::unordered_map<std::string, std::shared_ptr<MeshFlight>> flights;
+    std::atomic<uint64_t> next_unshared{0};  // keys of flights nobody may join (field queries)
     std::atomic<size_t> waiting{0};
     Clock::time_point started = Clock::now();
     bool cors_any = false;
@@ -1394,8 +1387,33 @@ struct Service::Impl {
 
     // Joins the flight computing `key`, or starts one on the worker pool; waits within the
     // request's time budget. Null (with res set to 503/504) when there is no answer.
+    // The work of a flight: fills the outcome (entry, times, computed), polling `cancelled`
+    // (true once nobody waits for it) at its natural boundaries.
+    using ComputeWork = std::function<void(MeshOutcome&, const CancelCheck& cancelled)>;
+
+    // A mesh, volume, preview or flow of `key`: the cache's single flight behind the gate.
     std::shared_ptr<const MeshOutcome> await_mesh(const std::string& key, std::shared_ptr<const spec::TreeSpec> spec,
                                                   Format fmt, Response& res) {
+        return await_compute(key, res, [this, spec, fmt, key](MeshOutcome& out, const CancelCheck& cancelled) {
+            bool hit = false;
+            out.entry = store->get_or_compute(
+                key,
+                [&] {
+                    fault.in_compute();
+                    return compute_mesh(*spec, fmt, key, out.times, cancelled);
+                },
+                &hit);
+            out.computed = !hit;
+        });
+    }
+
+    // The one compute gate of every request that computes (meshes, volumes, previews,
+    // flows, field queries): identical requests (the same non-empty `key`) join one flight;
+    // beyond --max-waiting waiters, or with the worker queue full, 503 with Retry-After;
+    // past the time budget 504, and a compute nobody waits for any more is cancelled at its
+    // next check; at shutdown 503. nullptr when `res` has been answered.
+    std::shared_ptr<const MeshOutcome> await_compute(std::string key, Response& res, ComputeWork work) {
+        if (key.empty()) key = "unshared:" + std::to_string(next_unshared.fetch_add(1));  // never joined
         std::shared_ptr<MeshFlight> flight;
         {
             std::lock_guard<std::mutex> lk(flights_mu);
@@ -1413,7 +1431,7 @@ struct Service::Impl {
                 flight = std::make_shared<MeshFlight>();
                 flights[key] = flight;  // replaces a cancelled flight of the key
                 WorkerPool::Job job;
-                job.run = [this, flight, key, spec, fmt] { run_mesh(flight, key, *spec, fmt); };
+                job.run = [this, flight, key, work = std::move(work)] { run_flight(flight, key, work); };
                 job.cancel = [this, flight, key] { finish_mesh(flight, key, nullptr); };
                 if (!pool->try_submit(std::move(job))) {
                     flights.erase(key);
@@ -1472,8 +1490,7 @@ struct Service::Impl {
         flight->promise.set_value(std::move(out));
     }
 
-    void run_mesh(const std::shared_ptr<MeshFlight>& flight, const std::string& key, const spec::TreeSpec& s,
-                  Format fmt) {
+    void run_flight(const std::shared_ptr<MeshFlight>& flight, const std::string& key, const ComputeWork& work) {
         auto out = std::make_shared<MeshOutcome>();
         bool abandoned = false;
         {
@@ -1485,16 +1502,8 @@ struct Service::Impl {
             return;
         }
         try {
-            ComputeWatch::Scope watched(watch, std::string(format_name(fmt)) + " " + key);
-            bool hit = false;
-            out->entry = store->get_or_compute(
-                key,
-                [&] {
-                    fault.in_compute();
-                    return compute_mesh(s, fmt, key, out->times, [flight] { return flight->cancel.load(); });
-                },
-                &hit);
-            out->computed = !hit;
+            ComputeWatch::Scope watched(watch, key);
+            work(*out, [flight] { return flight->cancel.load(); });
         } catch (const Problem&) {
             out->error = std::current_exception();
         } catch (const Cancelled&) {
@@ -1704,61 +1713,20 @@ struct Service::Impl {
             return;
         }
 
-        auto task = std::make_shared<FieldTask>();
-        std::future<void> done = task->done.get_future();
-        {
-            std::lock_guard<std::mutex> lk(flights_mu);
-            if (waiting.load() >= opt.max_waiting) {
-                send_unavailable(res, Reject::too_many_waiting,
-                                 std::to_string(opt.max_waiting) + " requests are already waiting for computes",
-                                 retry_after_s());
-                return;
-            }
-            WorkerPool::Job job;
-            job.run = [this, task, spec, points] {
-                if (!task->abandoned.load()) {
-                    try {
-                        ComputeWatch::Scope watched(watch, "field of " + std::to_string(points->size()) + " points");
-                        fault.in_compute();
-                        if (opt.debug_compute_delay_ms)
-                            std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
-                        const Clock::time_point t0 = Clock::now();
-                        task->samples = Engine::sample_field(*spec, *points, &task->skeleton_hash);
-                        metrics.observe_field_compute(ms_between(t0, Clock::now()) * 1e-3, points->size());
-                    } catch (...) {
-                        task->error = std::current_exception();
-                    }
-                } else {
-                    task->cancelled = true;
-                }
-                task->done.set_value();
-            };
-            job.cancel = [task] {
-                task->cancelled = true;
-                task->done.set_value();
-            };
-            if (!pool->try_submit(std::move(job))) {
-                send_unavailable(res, Reject::queue_full, "the compute queue is full", retry_after_s());
-                return;
-            }
-            ++waiting;
-        }
-        const std::future_status st = done.wait_until(deadline());
-        --waiting;
-        if (st != std::future_status::ready) {
-            task->abandoned = true;
-            metrics.count_timeout();
-            send_problem(res, problem(504, "time-budget-exceeded", "Time budget exceeded",
-                                      "no answer within the time budget of " + fmt_ms(opt.time_budget_s) + " s"),
-                         false);
-            return;
-        }
-        if (task->cancelled) {
-            send_unavailable(res, Reject::shutting_down, "the server is shutting down", 1);
-            return;
-        }
-        if (task->error) std::rethrow_exception(task->error);
-        const FieldSamples& f = task->samples;
+        auto samples = std::make_shared<FieldSamples>();
+        auto skeleton_hash = std::make_shared<std::string>();
+        std::shared_ptr<const MeshOutcome> out =
+            await_compute({}, res, [this, spec, points, samples, skeleton_hash](MeshOutcome&, const CancelCheck&) {
+                fault.in_compute();
+                if (opt.debug_compute_delay_ms)
+                    std::this_thread::sleep_for(std::chrono::milliseconds(opt.debug_compute_delay_ms));
+                const Clock::time_point t0 = Clock::now();
+                *samples = Engine::sample_field(*spec, *points, skeleton_hash.get());
+                metrics.observe_field_compute(ms_between(t0, Clock::now()) * 1e-3, points->size());
+            });
+        if (!out) return;
+        if (out->error) std::rethrow_exception(out->error);
+        const FieldSamples& f = *samples;
         json grads = json::array();
         for (const auto& g : f.gradients) grads.push_back({g[0], g[1], g[2]});
         json inside = json::array();
@@ -1769,7 +1737,7 @@ struct Service::Impl {
                    {"gradients", std::move(grads)},
                    {"inside", std::move(inside)},
                    {"iso", f.iso},
-                   {"skeleton_hash", task->skeleton_hash},
+                   {"skeleton_hash", *skeleton_hash},
                    {"model", spec->model.type}});
     }
 

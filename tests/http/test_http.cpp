@@ -905,6 +905,41 @@ TEST(Skeletons, MeshLimitsDoNotApplyToEndpointsThatMakeNoMesh) {
     expect_problem(post_json(d, "/v1/meshes", ternary.dump()), 422, "/mesh/voxel_size", "limit-exceeded");
 }
 
+// Field queries go through the same compute gate as meshes: past the time budget 504,
+// and with the queue full 503 with Retry-After, while /healthz answers.
+TEST(Field, TheComputeGateBoundsFieldQueriesToo) {
+    TempDir dir;
+    Daemon d(dir.path(), {"--time-budget", "1", "--debug-compute-delay-ms", "2500", "--queue", "1"});
+    json req = two_branch();
+    req["points"] = {{0, 0, 1}};
+    std::vector<std::thread> ts;
+    std::vector<int> statuses(3, 0);
+    std::vector<std::string> retry(3);
+    for (int i = 0; i < 3; ++i)
+        ts.emplace_back([&, i] {
+            auto r = post_json(d, "/v1/field", req.dump());
+            if (r) {
+                statuses[size_t(i)] = r->status;
+                retry[size_t(i)] = r->get_header_value("Retry-After");
+            }
+        });
+    for (auto& t : ts) t.join();
+    int n504 = 0, n503 = 0;
+    for (size_t i = 0; i < 3; ++i) {
+        n504 += statuses[i] == 504;
+        if (statuses[i] == 503) {
+            ++n503;
+            EXPECT_FALSE(retry[i].empty());
+        }
+    }
+    EXPECT_EQ(n504 + n503, 3) << statuses[0] << " " << statuses[1] << " " << statuses[2];
+    EXPECT_GE(n504, 1);
+    EXPECT_GE(n503, 1);  // one runs, one waits in the queue of 1, the third finds it full
+    auto h = d.client()->Get("/healthz");
+    ASSERT_TRUE(h);
+    EXPECT_EQ(h->status, 200);
+}
+
 TEST(Field, ValuesGradientsAndInsideInTheModelsConvention) {
     TempDir dir;
     Daemon d(dir.path());
