@@ -121,6 +121,21 @@ void close_after(Response& res) {
     });
 }
 
+// Streams `bytes` (a cache entry's shared buffer, no copy per request) from `first`,
+// `len` of them; an empty body gets an empty content of `type`.
+void stream_bytes(Response& res, std::shared_ptr<const std::vector<uint8_t>> bytes, const char* type,
+                  uint64_t first = 0, uint64_t len = UINT64_MAX) {
+    if (!bytes || bytes->empty()) {
+        res.set_content(std::string(), type);
+        return;
+    }
+    if (len == UINT64_MAX) len = bytes->size() - first;
+    res.set_content_provider(size_t(len), type, [bytes, first](size_t off, size_t n, httplib::DataSink& sink) {
+        sink.write(reinterpret_cast<const char*>(bytes->data()) + first + off, n);
+        return true;
+    });
+}
+
 // A password, token or secret file (--redis-password-file, --redis-secret-file,
 // --admin-token-file): its first line without surrounding white space, printable ASCII
 // without spaces, at least `min_bytes` long. The service does not start otherwise.
@@ -666,13 +681,8 @@ struct Service::Impl {
             res.set_header("Content-Range", "bytes " + std::to_string(r.first) + "-" + std::to_string(r.last) + "/" +
                                                 std::to_string(size));
         }
-        // The bytes leave straight from the cache's shared buffer: no copy per request.
-        res.set_content_provider(size_t(len),
-                                 ext == "glb" ? kGlbType : ext == "json" ? kJson : ext == "png" ? kPngType : kDrcType,
-                                 [bytes, first](size_t off, size_t n, httplib::DataSink& sink) {
-                                     sink.write(reinterpret_cast<const char*>(bytes->data()) + first + off, n);
-                                     return true;
-                                 });
+        stream_bytes(res, bytes, ext == "glb" ? kGlbType : ext == "json" ? kJson : ext == "png" ? kPngType : kDrcType,
+                     first, len);
     }
 
     void handle_readyz(Response& res) {
@@ -971,10 +981,7 @@ struct Service::Impl {
             res.set_content(std::string("{}"), kJson);
             return;
         }
-        res.set_content_provider(bytes->size(), kJson, [bytes](size_t off, size_t n, httplib::DataSink& sink) {
-            sink.write(reinterpret_cast<const char*>(bytes->data()) + off, n);
-            return true;
-        });
+        stream_bytes(res, bytes, kJson);
     }
     void handle_volume(const Request& req, Response& res, std::string& body) { handle_output(req, res, body, Kind::volume); }
 
@@ -1155,101 +1162,76 @@ struct Service::Impl {
 
     // POST /v1/meshes (a .glb or .drc mesh) and POST /v1/volumes (a .vdb level set): the
     // same flow, key, cache, flights and answer shapes; only the engine's output differs.
-    void handle_output(const Request& req, Response& res, std::string& body, Kind kind) {
-        const bool volume = kind == Kind::volume;
-        const Clock::time_point t0 = request_start();
-        json doc = parse_body(body);
-        std::string().swap(body);
-        auto spec = std::make_shared<spec::TreeSpec>(spec::parse(doc, limits));
-        doc = json();
-        const Clock::time_point t_parsed = Clock::now();
-
-        // Response shape: JSON metadata, or the bytes themselves (Accept).
-        const std::string accept_header = req.get_header_value("Accept");
-        const auto accept = parse_accept(accept_header.empty() ? "*/*" : accept_header);
-        const double q_json = quality(accept, kJson), q_glb = quality(accept, kGlbType), q_drc = quality(accept, kDrcType);
+    // What an output request answers: the format, and whether the bytes themselves (else
+    // the JSON metadata), from the route, the spec's "format" and Accept. nullopt when
+    // Accept takes neither (res holds the 406); Problem 422 for a spec the route cannot
+    // answer.
+    struct OutputChoice {
         Format fmt = Format::glb;
         bool bytes_out = false;
-        if (kind != Kind::mesh && spec->bark.surface != "implicit")
-            throw Problem(422, "invalid-spec", "Invalid tree spec",
-                          "geometric bark is a mesh: \"bark\" with a surface other than \"implicit\" applies to POST /v1/meshes",
-                          "/bark/surface");
-        if (kind == Kind::preview) {
-            if (!spec->lod.empty())
-                throw Problem(422, "invalid-spec", "Invalid tree spec",
-                              "levels of detail are meshes: \"lod\" applies to POST /v1/meshes", "/lod");
-            if (spec->format && *spec->format != "png")
-                throw Problem(422, "invalid-spec", "Invalid tree spec",
-                              "POST /v1/previews answers \"png\"; for a " + *spec->format + " use POST /v1/meshes or /v1/volumes",
+    };
+    static std::optional<OutputChoice> choose_output(Kind kind, const spec::TreeSpec& s, const std::string& accept_header,
+                                                     Response& res) {
+        const auto accept = parse_accept(accept_header.empty() ? "*/*" : accept_header);
+        const double q_json = quality(accept, kJson);
+        auto invalid = [](const std::string& detail, const char* pointer) {
+            return Problem(422, "invalid-spec", "Invalid tree spec", detail, pointer);
+        };
+        auto not_acceptable = [&](const std::string& what) {
+            send_problem(res, problem(406, "not-acceptable", "Not acceptable", what), false);
+            return std::nullopt;
+        };
+        if (kind != Kind::mesh) {
+            if (s.bark.surface != "implicit")
+                throw invalid("geometric bark is a mesh: \"bark\" with a surface other than \"implicit\" applies to POST /v1/meshes",
+                              "/bark/surface");
+            if (!s.lod.empty()) throw invalid("levels of detail are meshes: \"lod\" applies to POST /v1/meshes", "/lod");
+            // One format per route: the route's own type, or JSON.
+            const bool preview = kind == Kind::preview;
+            const char* name = preview ? "png" : "vdb";
+            if (s.format && *s.format != name)
+                throw invalid(std::string(preview ? "POST /v1/previews" : "POST /v1/volumes") + " answers \"" + name +
+                                  "\"; for a " + *s.format + (preview ? " use POST /v1/meshes or /v1/volumes" : " mesh use POST /v1/meshes"),
                               "/format");
-            fmt = Format::png;
-            const double q_png = quality(accept, kPngType);
-            bytes_out = q_png > q_json;
-            if (std::max(q_json, q_png) <= 0) {
-                send_problem(res, problem(406, "not-acceptable", "Not acceptable",
-                                          std::string("a preview is available as ") + kJson + " or " + kPngType),
-                             false);
-                return;
-            }
-        } else if (volume) {
-            if (!spec->lod.empty())
-                throw Problem(422, "invalid-spec", "Invalid tree spec",
-                              "levels of detail are meshes: \"lod\" applies to POST /v1/meshes", "/lod");
-            if (spec->format && *spec->format != "vdb")
-                throw Problem(422, "invalid-spec", "Invalid tree spec",
-                              "POST /v1/volumes answers \"vdb\"; for a " + *spec->format + " mesh use POST /v1/meshes",
-                              "/format");
-            fmt = Format::vdb;
-            bytes_out = q_drc > q_json;  // application/octet-stream
-            if (std::max(q_json, q_drc) <= 0) {
-                send_problem(res, problem(406, "not-acceptable", "Not acceptable",
-                                          std::string("a volume is available as ") + kJson + " or " + kDrcType + " (vdb)"),
-                             false);
-                return;
-            }
-        } else if (spec->format && *spec->format == "vdb") {
-            throw Problem(422, "invalid-spec", "Invalid tree spec", "a vdb volume comes from POST /v1/volumes", "/format");
-        } else if (spec->format && *spec->format == "png") {
-            throw Problem(422, "invalid-spec", "Invalid tree spec", "a png preview comes from POST /v1/previews", "/format");
-        } else if (spec->format) {
-            fmt = format_from_name(*spec->format);  // drc with meshopt: rejected by spec::parse
-            const double q_bytes = fmt == Format::glb ? q_glb : q_drc;
-            bytes_out = q_bytes > q_json;
-            if (std::max(q_json, q_bytes) <= 0) {
-                send_problem(res, problem(406, "not-acceptable", "Not acceptable",
-                                          std::string("a ") + format_name(fmt) + " mesh is available as " + kJson +
-                                              " or " + (fmt == Format::glb ? kGlbType : kDrcType)),
-                             false);
-                return;
-            }
-        } else {
-            if (q_glb > q_json || q_drc > q_json) {
-                bytes_out = true;
-                fmt = q_glb >= q_drc ? Format::glb : Format::drc;
-                if (fmt == Format::drc && spec->compression == spec::Compression::meshopt)
-                    throw Problem(422, "invalid-spec", "Invalid tree spec",
-                                  "\"meshopt\" compresses a glb; this request accepts only a drc (Draco by definition)",
-                                  "/compression");
-            }
-            if (std::max({q_json, q_glb, q_drc}) <= 0) {
-                send_problem(res, problem(406, "not-acceptable", "Not acceptable",
-                                          std::string("meshes are available as ") + kJson + ", " + kGlbType + " (glb) or " +
-                                              kDrcType + " (drc)"),
-                             false);
-                return;
-            }
+            const char* type = preview ? kPngType : kDrcType;  // a volume is application/octet-stream
+            const double q = quality(accept, type);
+            if (std::max(q_json, q) <= 0)
+                return not_acceptable(std::string(preview ? "a preview" : "a volume") + " is available as " + kJson + " or " +
+                                      type + (preview ? "" : " (vdb)"));
+            return OutputChoice{preview ? Format::png : Format::vdb, q > q_json};
         }
+        if (s.format && *s.format == "vdb") throw invalid("a vdb volume comes from POST /v1/volumes", "/format");
+        if (s.format && *s.format == "png") throw invalid("a png preview comes from POST /v1/previews", "/format");
+        const double q_glb = quality(accept, kGlbType), q_drc = quality(accept, kDrcType);
+        if (s.format) {
+            const Format fmt = format_from_name(*s.format);  // drc with meshopt: rejected by spec::parse
+            const double q = fmt == Format::glb ? q_glb : q_drc;
+            if (std::max(q_json, q) <= 0)
+                return not_acceptable(std::string("a ") + format_name(fmt) + " mesh is available as " + kJson + " or " +
+                                      (fmt == Format::glb ? kGlbType : kDrcType));
+            return OutputChoice{fmt, q > q_json};
+        }
+        if (std::max({q_json, q_glb, q_drc}) <= 0)
+            return not_acceptable(std::string("meshes are available as ") + kJson + ", " + kGlbType + " (glb) or " + kDrcType +
+                                  " (drc)");
+        if (q_glb <= q_json && q_drc <= q_json) return OutputChoice{Format::glb, false};
+        const Format fmt = q_glb >= q_drc ? Format::glb : Format::drc;
+        if (fmt == Format::drc && s.compression == spec::Compression::meshopt)
+            throw invalid("\"meshopt\" compresses a glb; this request accepts only a drc (Draco by definition)", "/compression");
+        return OutputChoice{fmt, true};
+    }
 
-        const Engine* eng = engine_or_503(res);
-        if (!eng) return;
-        RequestKey k = eng->key_for(*spec, fmt);
-        const Clock::time_point t_key = Clock::now();
-
+    // The cached result of k (made on any device, with every level of detail it lists), or
+    // the compute's through the gate. nullopt when res holds a 503/504.
+    struct Produced {
         cache::Entry entry;
-        bool hit = false;
+        bool hit = false, computed_here = false;
         StageTimes times;
-        bool computed_here = false;
         double wait_ms = 0;
+    };
+    std::optional<Produced> lookup_or_compute(RequestKey& k, const std::shared_ptr<spec::TreeSpec>& spec, Format fmt,
+                                              Response& res) {
+        Produced p;
         std::optional<cache::Entry> cached = store->get(k.key);
         // Made on another device (batch work runs on all of them): that result is served.
         for (size_t d = 1; !cached && d < engines.size(); ++d) {
@@ -1261,29 +1243,51 @@ struct Service::Impl {
             cached.reset();
         }
         if (cached) {
-            entry = std::move(*cached);
-            hit = true;
-        } else {
-            const Clock::time_point tw = Clock::now();
-            std::shared_ptr<const MeshOutcome> out = await_mesh(k.key, spec, fmt, res);
-            if (!out) return;  // res holds the 503/504
-            wait_ms = ms_between(tw, Clock::now());
-            if (out->error) std::rethrow_exception(out->error);
-            entry = out->entry;
-            hit = !out->computed;
-            times = out->times;
-            computed_here = out->computed;
+            p.entry = std::move(*cached);
+            p.hit = true;
+            return p;
         }
-        metrics.count_mesh_result(hit);
+        const Clock::time_point tw = Clock::now();
+        std::shared_ptr<const MeshOutcome> out = await_mesh(k.key, spec, fmt, res);
+        if (!out) return std::nullopt;
+        p.wait_ms = ms_between(tw, Clock::now());
+        if (out->error) std::rethrow_exception(out->error);
+        p.entry = out->entry;
+        p.hit = !out->computed;
+        p.times = out->times;
+        p.computed_here = out->computed;
+        return p;
+    }
+
+    // POST /v1/meshes, /v1/volumes, /v1/previews: parse, choose the answer, key, the
+    // cache or the gate, then the metadata or the bytes.
+    void handle_output(const Request& req, Response& res, std::string& body, Kind kind) {
+        const Clock::time_point t0 = request_start();
+        json doc = parse_body(body);
+        std::string().swap(body);
+        auto spec = std::make_shared<spec::TreeSpec>(spec::parse(doc, limits));
+        doc = json();
+        const Clock::time_point t_parsed = Clock::now();
+        const std::optional<OutputChoice> choice = choose_output(kind, *spec, req.get_header_value("Accept"), res);
+        if (!choice) return;
+        const Format fmt = choice->fmt;
+
+        const Engine* eng = engine_or_503(res);
+        if (!eng) return;
+        RequestKey k = eng->key_for(*spec, fmt);
+        const Clock::time_point t_key = Clock::now();
+        std::optional<Produced> made = lookup_or_compute(k, spec, fmt, res);
+        if (!made) return;  // res holds the 503/504
+        metrics.count_mesh_result(made->hit);
         const Clock::time_point t_end = Clock::now();
 
-        const json& meta = entry.meta;
         const std::string ext = format_name(fmt);
         const std::string asset = std::string(kAssetPrefix) + k.key + "." + ext;
         json timings = {{"parse", round3(ms_between(t0, t_parsed))},
                         {"key", round3(ms_between(t_parsed, t_key))},
-                        {"wait", round3(wait_ms)}};
-        if (computed_here) {
+                        {"wait", round3(made->wait_ms)}};
+        if (made->computed_here) {
+            const StageTimes& times = made->times;
             timings["skeleton"] = round3(times.skeleton_ms);
             timings["build"] = round3(times.build_ms);
             timings["evaluate"] = round3(times.evaluate_ms());
@@ -1298,77 +1302,78 @@ struct Service::Impl {
         }
         res.set_header("Server-Timing", server_timing);
         res.set_header("Location", asset);
-        if (bytes_out) res.set_header("Content-Location", asset);
+        if (choice->bytes_out) res.set_header("Content-Location", asset);
         res.set_header("Cache-Control", "no-store");
+        if (choice->bytes_out) answer_bytes(req, res, k, fmt, *made);
+        else answer_metadata(res, k, kind, spec, *made, asset, timings);
+    }
 
-        if (!bytes_out) {
-            json j = {{"key", k.key},
-                      {"asset", asset},
-                      {"skeleton_hash", k.skeleton_hash},
-                      {"format", ext},
-                      {"bytes", entry.bytes ? entry.bytes->size() : 0}};
-            if (volume) {
-                j["active_voxels"] = meta.value("active_voxels", 0);
-                j["grids"] = meta.value("grids", json::array());
-                j["voxel_size"] = spec->mesh.voxel_size;
-            } else if (kind == Kind::preview) {
-                j["width"] = meta.value("width", 0);
-                j["height"] = meta.value("height", 0);
-                j["hit_fraction"] = meta.value("hit_fraction", 0.0);
-            } else {
-                j["compression"] = meta.value("compression", std::string("draco"));
-                j["vertices"] = meta.value("vertices", 0);
-                j["triangles"] = meta.value("triangles", 0);
-                if (meta.contains("uv")) j["uv"] = meta["uv"];
-                if (meta.contains("bark")) j["bark"] = meta["bark"];
-                for (const char* m : {"deviation", "surface", "lods", "lod_levels_requested", "quantization"})
-                    if (meta.contains(m)) j[m] = meta[m];
-                if (spec->thumbnail) {
-                    const std::string thumb = thumbnail(spec, res);
-                    if (thumb.empty()) return;  // res holds the 503/504
-                    j["thumbnail"] = thumb;
-                }
+    // The JSON answer of an output request.
+    void answer_metadata(Response& res, const RequestKey& k, Kind kind, const std::shared_ptr<spec::TreeSpec>& spec,
+                         const Produced& made, const std::string& asset, const json& timings) {
+        const json& meta = made.entry.meta;
+        json j = {{"key", k.key},
+                  {"asset", asset},
+                  {"skeleton_hash", k.skeleton_hash},
+                  {"format", asset.substr(asset.rfind('.') + 1)},
+                  {"bytes", made.entry.bytes ? made.entry.bytes->size() : 0}};
+        if (kind == Kind::volume) {
+            j["active_voxels"] = meta.value("active_voxels", 0);
+            j["grids"] = meta.value("grids", json::array());
+            j["voxel_size"] = spec->mesh.voxel_size;
+        } else if (kind == Kind::preview) {
+            j["width"] = meta.value("width", 0);
+            j["height"] = meta.value("height", 0);
+            j["hit_fraction"] = meta.value("hit_fraction", 0.0);
+        } else {
+            j["compression"] = meta.value("compression", std::string("draco"));
+            j["vertices"] = meta.value("vertices", 0);
+            j["triangles"] = meta.value("triangles", 0);
+            if (meta.contains("uv")) j["uv"] = meta["uv"];
+            if (meta.contains("bark")) j["bark"] = meta["bark"];
+            for (const char* m : {"deviation", "surface", "lods", "lod_levels_requested", "quantization"})
+                if (meta.contains(m)) j[m] = meta[m];
+            if (spec->thumbnail) {
+                const std::string thumb = thumbnail(spec, res);
+                if (thumb.empty()) return;  // res holds the 503/504
+                j["thumbnail"] = thumb;
             }
-            j.update(json{{"internodes", meta.value("internodes", 0)},
+        }
+        j.update(json{{"internodes", meta.value("internodes", 0)},
                       {"primitives", meta.value("primitives", 0)},
                       {"bounds", meta.value("bounds", json::object())},
-                      {"cache", hit ? "hit" : "miss"},
+                      {"cache", made.hit ? "hit" : "miss"},
                       {"timings_ms", timings}});
-            send_json(res, 200, j);
-            return;
-        }
+        send_json(res, 200, j);
+    }
+
+    // The bytes of an output request (Accept asked for them), with the metadata in
+    // X-Cambium-* headers and the gzip copy for a client that takes it.
+    void answer_bytes(const Request& req, Response& res, const RequestKey& k, Format fmt, const Produced& made) {
+        const json& meta = made.entry.meta;
         const json bounds = meta.value("bounds", json::object());
         std::string b;
         for (const char* side : {"min", "max"})
             if (bounds.contains(side))
                 for (const auto& v : bounds[side]) b += (b.empty() ? "" : ",") + json(v).dump();
-        // The gzip copy for clients that take it, as GET /v1/assets serves it.
-        const bool gzipped = entry.gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
+        const bool gzipped = made.entry.gzip && accepts_gzip(req.get_header_value("Accept-Encoding"));
+        const std::string ext = format_name(fmt);
         res.set_header("Vary", "Accept-Encoding");
         res.set_header("ETag", "\"" + k.key + (gzipped ? "-gzip\"" : "\""));
         if (gzipped) res.set_header("Content-Encoding", "gzip");
         res.set_header("X-Cambium-Key", k.key);
         res.set_header("X-Cambium-Skeleton-Hash", k.skeleton_hash);
         res.set_header("X-Cambium-Format", ext);
-        res.set_header("X-Cambium-Bytes", std::to_string(entry.bytes ? entry.bytes->size() : 0));
+        res.set_header("X-Cambium-Bytes", std::to_string(made.entry.bytes ? made.entry.bytes->size() : 0));
         res.set_header("X-Cambium-Vertices", std::to_string(meta.value("vertices", 0)));
         res.set_header("X-Cambium-Triangles", std::to_string(meta.value("triangles", 0)));
         res.set_header("X-Cambium-Internodes", std::to_string(meta.value("internodes", 0)));
         res.set_header("X-Cambium-Bounds", b);
-        res.set_header("X-Cambium-Cache", hit ? "hit" : "miss");
+        res.set_header("X-Cambium-Cache", made.hit ? "hit" : "miss");
         if (fmt == Format::glb) res.set_header("X-Cambium-Compression", meta.value("compression", std::string("draco")));
         res.status = 200;
-        auto bytes = gzipped ? entry.gzip : entry.bytes;
-        const char* type = fmt == Format::glb ? kGlbType : fmt == Format::png ? kPngType : kDrcType;
-        if (!bytes || bytes->empty()) {
-            res.set_content(std::string(), type);
-            return;
-        }
-        res.set_content_provider(bytes->size(), type,
-                                 [bytes](size_t off, size_t n, httplib::DataSink& sink) {
-                                     sink.write(reinterpret_cast<const char*>(bytes->data()) + off, n);
-                                     return true;
-                                 });
+        stream_bytes(res, gzipped ? made.entry.gzip : made.entry.bytes,
+                     fmt == Format::glb ? kGlbType : fmt == Format::png ? kPngType : kDrcType);
     }
 
     // "thumbnail": true on a mesh request: the preview of the same spec (the asset POST
