@@ -497,6 +497,222 @@ size_t estimate_polygons(const flow::FlowResult& flow, const BarkParams& params)
     return estimate_for(sample_trails(flow, params.sample_spacing * flow_scale(flow)).size(), params);
 }
 
+// What the feature makers read of one make_bark call.
+struct FeatureInputs {
+    const BarkParams& P;
+    const Field& field;
+    const flow::FlowResult& flow;
+    double spacing, scale;
+    double tw;  // the ribbons' twist bound, radians
+};
+
+// A ribbon layer's centreline (nodes with normal and side) and corners, reused by a chunk.
+struct RibbonNodeScratch {
+    V3 x, n, s;
+};
+struct RibbonScratch {
+    std::vector<RibbonNodeScratch> down_nodes, up_nodes, line;
+    std::vector<std::array<V3, 4>> xs;
+};
+
+// A spotted feature (a lenticel or plate) on quad q of sample sm: a cone, or a raised
+// shoulder and cone, over the quad's centre; its triangles go to `part`.
+void add_spot(const FeatureInputs& in, Part& part, const Sample& sm, size_t i, const Quad& q, Rng& rng, double bright,
+              double size, double ha, double hs) {
+    const BarkParams& P = in.P;
+    const Field& field = in.field;
+    BarkFeature f;
+    f.type = BarkType::spotted;
+    f.trail = sm.trail;
+    f.point = sm.point;
+    f.quad = uint32_t(i);
+    f.first_triangle = uint32_t(part.tris);
+    const double e2 = std::sqrt(P.spot_elongation);
+    double ra, rs;
+    if (P.spot_raise) {
+        ra = P.spot_cover * ha;
+        rs = P.spot_cover * hs;
+    } else {
+        ra = std::min(P.spot_size * ha / e2, 0.95 * ha);
+        rs = std::min(P.spot_size * hs * e2, 0.95 * hs);
+    }
+    const double shoulder = P.spot_raise ? 0.85 : 1.0;
+    const int N = P.spot_sides;
+    const double phase = 2 * M_PI * rng.next() / N;
+    std::vector<V3> rim(N), off(N), sh(N);
+    // width: the smallest diameter of the rings round the peak's axis, measured on
+    // the placed vertices (a rim vertex pushed out of a crotch moves a little)
+    double width = 1e30;
+    for (int k = 0; k < N; ++k) {
+        const double phi = phase + 2 * M_PI * k / N;
+        off[k] = add(mul(q.a, ra * std::cos(phi)), mul(q.s, rs * std::sin(phi)));
+        rim[k] = field.outside(add(q.c, off[k]));
+        const V3 d = sub(rim[k], q.c);
+        const double lat = norm(sub(d, mul(q.n, dot(d, q.n))));
+        width = std::min(width, 2 * std::min(lat, shoulder * norm(off[k])));
+    }
+    double H = P.spot_height * size;
+    if (H > 2 * width) {
+        H = 2 * width;
+        ++part.clamped;
+    }
+    f.height = float(H);
+    f.width = float(width);
+    part.max_aspect = std::max(part.max_aspect, width > 0 ? H / width : 0);
+    const auto col = shade(P.feature, bright);
+    const V3 peak = add(q.c, mul(q.n, H));
+    for (int k = 0; k < N; ++k)
+        sh[k] = P.spot_raise ? field.outside(add(add(q.c, mul(off[k], shoulder)), mul(q.n, P.raise_fraction * H)))
+                             : rim[k];
+    for (int k = 0; k < N; ++k) {
+        const int k1 = (k + 1) % N;
+        if (P.spot_raise) {
+            const V3 mid = mul(add(add(rim[k], rim[k1]), add(sh[k], sh[k1])), 0.25);
+            const V3 want = unit(add(sub(mid, q.c), mul(q.n, 0.25 * size)), q.n);
+            part.quad(rim[k], rim[k1], sh[k1], sh[k], want, shade(P.feature, bright * 0.85));
+            part.tri(sh[k], sh[k1], peak, q.n, col);
+        } else {
+            part.tri(rim[k], rim[k1], peak, q.n, col);
+        }
+    }
+    f.triangle_count = uint32_t(part.tris - f.first_triangle);
+    part.features.push_back(f);
+}
+
+// The ribbon layers of a feature on quad q of sample sm: each a strip walked down and up
+// the trail from the particle, twisting within the bound, ending where the surface turns
+// it away; their nodes and triangle counts go to `part`.
+void add_ribbon(const FeatureInputs& in, Part& part, RibbonScratch& scratch, const Sample& sm, size_t i, const Quad& q,
+                Rng& rng, double bright, double size, double w) {
+    const BarkParams& P = in.P;
+    const Field& field = in.field;
+    const flow::FlowResult& flow = in.flow;
+    const double spacing = in.spacing, scale = in.scale, tw = in.tw;
+    using Node = RibbonNodeScratch;
+    auto& down_nodes = scratch.down_nodes;
+    auto& up_nodes = scratch.up_nodes;
+    auto& line = scratch.line;
+    auto& xs = scratch.xs;
+    const auto& ps = flow.trails[sm.trail].points;
+    const double v0 = ps[sm.point].v;
+    const double L = P.ribbon_segment * spacing;
+    for (int layer = 0; layer < P.layers; ++layer) {
+        BarkFeature f;
+        f.type = BarkType::ribbon;
+        f.trail = sm.trail;
+        f.point = sm.point;
+        f.quad = uint32_t(i);
+        f.layer = uint32_t(layer);
+        f.first_triangle = uint32_t(part.tris);
+        f.first_node = uint32_t(part.nodes.size() / 3);
+        const double H = P.ribbon_height * size * (layer + 1) / P.layers;
+        const double W = P.ribbon_width * w * (1 - 0.4 * layer / P.layers);
+        f.height = float(H);
+        f.width = float(W);
+        const int m = P.ribbon_segments, mmin = (m + 1) / 2;
+        const int n_up = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
+        const int n_dn = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
+        // centreline: walk down then up from the particle; nodes[k] with normal and side
+        down_nodes.clear();
+        up_nodes.clear();
+        const double theta0 = tw * 0.5 * (2 * rng.next() - 1);
+        for (int dir = -1; dir <= 1; dir += 2) {
+            auto& out = dir < 0 ? down_nodes : up_nodes;
+            const int count = dir < 0 ? n_dn : n_up;
+            V3 x = q.c, n = q.n;
+            double theta = theta0, v = v0;
+            for (int k = 0; k < count; ++k) {
+                if (v + dir * L < ps.front().v || v + dir * L > ps.back().v) break;  // trail's end
+                const V3 axis = trail_dir(ps, v + dir * 0.5 * L, 0.5 * L, q.a);
+                const V3 a = tangent(axis, n, q.a);
+                const V3 s = cross(a, n);
+                const V3 d = add(mul(a, std::cos(theta)), mul(s, std::sin(theta)));
+                V3 ny;
+                const V3 y = field.project_n(add(x, mul(d, dir * L)), 3, ny, 2e-4 * scale);
+                // where the surface turns the projected step off the growth axis by
+                // more than the twist bound (a crotch, a tip cap) the ribbon ends
+                const V3 nm = unit(add(n, ny), ny);
+                const V3 a2 = tangent(axis, nm, a), seg = tangent(sub(y, x), nm, a);
+                if (std::fabs(dot(a2, seg)) < std::cos(tw + 1.0 * M_PI / 180)) break;
+                part.max_twist = std::max(part.max_twist, std::fabs(theta));
+                x = y;
+                n = ny;
+                out.push_back({x, n, V3{}});
+                v += dir * L;
+                theta = std::clamp(theta + tw * 0.5 * (2 * rng.next() - 1), -tw, tw);
+            }
+        }
+        line.assign(down_nodes.rbegin(), down_nodes.rend());
+        line.push_back({q.c, q.n, V3{}});
+        line.insert(line.end(), up_nodes.begin(), up_nodes.end());
+        if (line.size() < 2) continue;  // a trail too short for a segment
+        // sides from the centreline's own direction (the strip follows its twist)
+        for (size_t k = 0; k < line.size(); ++k) {
+            const V3 d = sub(line[std::min(k + 1, line.size() - 1)].x, line[k > 0 ? k - 1 : 0].x);
+            line[k].s = cross(tangent(d, line[k].n, q.a), line[k].n);
+        }
+        const double dark = 0.7 + 0.3 * (layer + 1) / P.layers;
+        const auto top = shade(P.feature, bright * dark), wall = shade(P.feature, bright * dark * 0.8);
+        RibbonLayer rl;
+        rl.first = uint32_t(part.rnodes.size());
+        rl.count = uint32_t(line.size());
+        rl.top = top;
+        rl.wall = wall;
+        const size_t r0 = part.rnodes.size();
+        part.rnodes.resize(r0 + line.size());
+        RibbonNode* rn = part.rnodes.data() + r0;
+        xs.resize(line.size());  // BL, TL, TR, BR
+        for (size_t k = 0; k < line.size(); ++k) {
+            const Node& nd = line[k];
+            const V3 bl = sub(nd.x, mul(nd.s, 0.5 * W)), br = add(nd.x, mul(nd.s, 0.5 * W));
+            V3 c4[4] = {bl, add(bl, mul(nd.n, H)), add(br, mul(nd.n, H)), br};
+            field.outside4(c4);
+            for (int j = 0; j < 4; ++j) {
+                xs[k][j] = c4[j];
+                for (int c3 = 0; c3 < 3; ++c3) rn[k].c[j][c3] = float(c4[j][c3]);
+            }
+            for (int c3 = 0; c3 < 3; ++c3) part.nodes.push_back(float(nd.x[c3]));
+        }
+        f.node_count = uint32_t(line.size());
+        f.centre_node = uint32_t(down_nodes.size());
+        for (size_t k = 0; k + 1 < line.size(); ++k) {
+            const auto &A = xs[k], &B = xs[k + 1];
+            const V3 n = unit(add(line[k].n, line[k + 1].n), q.n);
+            const V3 s = unit(add(line[k].s, line[k + 1].s), q.s);
+            rn[k].flip = uint8_t(quad_normal(A[1], A[2], B[2], B[1], n, rn[k].fn[0]) |
+                                 quad_normal(A[0], A[1], B[1], B[0], mul(s, -1), rn[k].fn[1]) << 1 |
+                                 quad_normal(A[3], A[2], B[2], B[3], s, rn[k].fn[2]) << 2);
+        }
+        rn[line.size() - 1].flip = 0;
+        size_t creases = 0;
+        const float cos_crease = float(std::cos(kCreaseDeg * M_PI / 180));
+        for (size_t k = 0; k < line.size(); ++k) {
+            rn[k].crease = 0;
+            if (k == 0 || k + 1 == line.size()) continue;
+            for (int j = 0; j < 3; ++j) {
+                const float* f0 = rn[k - 1].fn[j];
+                const float* f1 = rn[k].fn[j];
+                if (f0[0] * f1[0] + f0[1] * f1[1] + f0[2] * f1[2] < cos_crease) {
+                    rn[k].crease |= uint8_t(1 << j);
+                    ++creases;
+                }
+            }
+        }
+        rl.vertices = uint32_t(ribbon_layer_vertices(line.size(), creases));
+        const V3 ax0 = unit(sub(line.front().x, line[1].x), mul(q.a, -1));
+        const V3 ax1 = unit(sub(line.back().x, line[line.size() - 2].x), q.a);
+        rl.cap_flip[0] = quad_normal(xs.front()[0], xs.front()[1], xs.front()[2], xs.front()[3], ax0,
+                                     rl.cap_n[0]);
+        rl.cap_flip[1] =
+            quad_normal(xs.back()[0], xs.back()[1], xs.back()[2], xs.back()[3], ax1, rl.cap_n[1]);
+        part.layers.push_back(rl);
+        part.ribbon_vertices += rl.vertices;
+        part.tris += ribbon_layer_triangles(line.size());
+        f.triangle_count = uint32_t(part.tris - f.first_triangle);
+        part.features.push_back(f);
+    }
+}
+
 BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& flow, const BarkParams& P,
                      BarkStats* stats_out) {
     check_params(P);
@@ -618,14 +834,10 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
 
     // ---- phase 2: features, into per-chunk parts ----
     std::vector<Part> parts(nchunks);
-    const double tw = P.max_twist_deg * M_PI / 180;
-    struct Node {
-        V3 x, n, s;
-    };
+    const FeatureInputs in{P, field, flow, spacing, scale, P.max_twist_deg * M_PI / 180};
     for_chunks([&](size_t c, size_t b, size_t e) {
         Part& part = parts[c];
-        std::vector<Node> down_nodes, up_nodes, line;  // a ribbon layer's centreline (reused)
-        std::vector<std::array<V3, 4>> xs;              // its corners
+        RibbonScratch scratch;  // a ribbon layer's centreline and corners, reused
         {  // reserve for the expected features of the chunk (at most the largest feature each)
             const size_t feats = size_t(double(e - b) * P.density + 8);
             if (P.type == BarkType::spotted) {
@@ -650,183 +862,10 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
             const double bright = 1 + P.jitter * (2 * rng.next() - 1);
             const double w = q.left + q.right, hgt = q.down + q.up, size = std::sqrt(w * hgt);
             const double ha = std::min(q.down, q.up), hs = std::min(q.left, q.right);
-            if (P.type == BarkType::spotted) {
-                BarkFeature f;
-                f.type = BarkType::spotted;
-                f.trail = sm.trail;
-                f.point = sm.point;
-                f.quad = uint32_t(i);
-                f.first_triangle = uint32_t(part.tris);
-                const double e2 = std::sqrt(P.spot_elongation);
-                double ra, rs;
-                if (P.spot_raise) {
-                    ra = P.spot_cover * ha;
-                    rs = P.spot_cover * hs;
-                } else {
-                    ra = std::min(P.spot_size * ha / e2, 0.95 * ha);
-                    rs = std::min(P.spot_size * hs * e2, 0.95 * hs);
-                }
-                const double shoulder = P.spot_raise ? 0.85 : 1.0;
-                const int N = P.spot_sides;
-                const double phase = 2 * M_PI * rng.next() / N;
-                std::vector<V3> rim(N), off(N), sh(N);
-                // width: the smallest diameter of the rings round the peak's axis, measured on
-                // the placed vertices (a rim vertex pushed out of a crotch moves a little)
-                double width = 1e30;
-                for (int k = 0; k < N; ++k) {
-                    const double phi = phase + 2 * M_PI * k / N;
-                    off[k] = add(mul(q.a, ra * std::cos(phi)), mul(q.s, rs * std::sin(phi)));
-                    rim[k] = field.outside(add(q.c, off[k]));
-                    const V3 d = sub(rim[k], q.c);
-                    const double lat = norm(sub(d, mul(q.n, dot(d, q.n))));
-                    width = std::min(width, 2 * std::min(lat, shoulder * norm(off[k])));
-                }
-                double H = P.spot_height * size;
-                if (H > 2 * width) {
-                    H = 2 * width;
-                    ++part.clamped;
-                }
-                f.height = float(H);
-                f.width = float(width);
-                part.max_aspect = std::max(part.max_aspect, width > 0 ? H / width : 0);
-                const auto col = shade(P.feature, bright);
-                const V3 peak = add(q.c, mul(q.n, H));
-                for (int k = 0; k < N; ++k)
-                    sh[k] = P.spot_raise ? field.outside(add(add(q.c, mul(off[k], shoulder)), mul(q.n, P.raise_fraction * H)))
-                                         : rim[k];
-                for (int k = 0; k < N; ++k) {
-                    const int k1 = (k + 1) % N;
-                    if (P.spot_raise) {
-                        const V3 mid = mul(add(add(rim[k], rim[k1]), add(sh[k], sh[k1])), 0.25);
-                        const V3 want = unit(add(sub(mid, q.c), mul(q.n, 0.25 * size)), q.n);
-                        part.quad(rim[k], rim[k1], sh[k1], sh[k], want, shade(P.feature, bright * 0.85));
-                        part.tri(sh[k], sh[k1], peak, q.n, col);
-                    } else {
-                        part.tri(rim[k], rim[k1], peak, q.n, col);
-                    }
-                }
-                f.triangle_count = uint32_t(part.tris - f.first_triangle);
-                part.features.push_back(f);
-            } else {
-                const auto& ps = flow.trails[sm.trail].points;
-                const double v0 = ps[sm.point].v;
-                const double L = P.ribbon_segment * spacing;
-                for (int layer = 0; layer < P.layers; ++layer) {
-                    BarkFeature f;
-                    f.type = BarkType::ribbon;
-                    f.trail = sm.trail;
-                    f.point = sm.point;
-                    f.quad = uint32_t(i);
-                    f.layer = uint32_t(layer);
-                    f.first_triangle = uint32_t(part.tris);
-                    f.first_node = uint32_t(part.nodes.size() / 3);
-                    const double H = P.ribbon_height * size * (layer + 1) / P.layers;
-                    const double W = P.ribbon_width * w * (1 - 0.4 * layer / P.layers);
-                    f.height = float(H);
-                    f.width = float(W);
-                    const int m = P.ribbon_segments, mmin = (m + 1) / 2;
-                    const int n_up = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
-                    const int n_dn = mmin + int(rng.next() * (m - mmin + 1) * 0.999999);
-                    // centreline: walk down then up from the particle; nodes[k] with normal and side
-                    down_nodes.clear();
-                    up_nodes.clear();
-                    const double theta0 = tw * 0.5 * (2 * rng.next() - 1);
-                    for (int dir = -1; dir <= 1; dir += 2) {
-                        auto& out = dir < 0 ? down_nodes : up_nodes;
-                        const int count = dir < 0 ? n_dn : n_up;
-                        V3 x = q.c, n = q.n;
-                        double theta = theta0, v = v0;
-                        for (int k = 0; k < count; ++k) {
-                            if (v + dir * L < ps.front().v || v + dir * L > ps.back().v) break;  // trail's end
-                            const V3 axis = trail_dir(ps, v + dir * 0.5 * L, 0.5 * L, q.a);
-                            const V3 a = tangent(axis, n, q.a);
-                            const V3 s = cross(a, n);
-                            const V3 d = add(mul(a, std::cos(theta)), mul(s, std::sin(theta)));
-                            V3 ny;
-                            const V3 y = field.project_n(add(x, mul(d, dir * L)), 3, ny, 2e-4 * scale);
-                            // where the surface turns the projected step off the growth axis by
-                            // more than the twist bound (a crotch, a tip cap) the ribbon ends
-                            const V3 nm = unit(add(n, ny), ny);
-                            const V3 a2 = tangent(axis, nm, a), seg = tangent(sub(y, x), nm, a);
-                            if (std::fabs(dot(a2, seg)) < std::cos(tw + 1.0 * M_PI / 180)) break;
-                            part.max_twist = std::max(part.max_twist, std::fabs(theta));
-                            x = y;
-                            n = ny;
-                            out.push_back({x, n, V3{}});
-                            v += dir * L;
-                            theta = std::clamp(theta + tw * 0.5 * (2 * rng.next() - 1), -tw, tw);
-                        }
-                    }
-                    line.assign(down_nodes.rbegin(), down_nodes.rend());
-                    line.push_back({q.c, q.n, V3{}});
-                    line.insert(line.end(), up_nodes.begin(), up_nodes.end());
-                    if (line.size() < 2) continue;  // a trail too short for a segment
-                    // sides from the centreline's own direction (the strip follows its twist)
-                    for (size_t k = 0; k < line.size(); ++k) {
-                        const V3 d = sub(line[std::min(k + 1, line.size() - 1)].x, line[k > 0 ? k - 1 : 0].x);
-                        line[k].s = cross(tangent(d, line[k].n, q.a), line[k].n);
-                    }
-                    const double dark = 0.7 + 0.3 * (layer + 1) / P.layers;
-                    const auto top = shade(P.feature, bright * dark), wall = shade(P.feature, bright * dark * 0.8);
-                    RibbonLayer rl;
-                    rl.first = uint32_t(part.rnodes.size());
-                    rl.count = uint32_t(line.size());
-                    rl.top = top;
-                    rl.wall = wall;
-                    const size_t r0 = part.rnodes.size();
-                    part.rnodes.resize(r0 + line.size());
-                    RibbonNode* rn = part.rnodes.data() + r0;
-                    xs.resize(line.size());  // BL, TL, TR, BR
-                    for (size_t k = 0; k < line.size(); ++k) {
-                        const Node& nd = line[k];
-                        const V3 bl = sub(nd.x, mul(nd.s, 0.5 * W)), br = add(nd.x, mul(nd.s, 0.5 * W));
-                        V3 c4[4] = {bl, add(bl, mul(nd.n, H)), add(br, mul(nd.n, H)), br};
-                        field.outside4(c4);
-                        for (int j = 0; j < 4; ++j) {
-                            xs[k][j] = c4[j];
-                            for (int c3 = 0; c3 < 3; ++c3) rn[k].c[j][c3] = float(c4[j][c3]);
-                        }
-                        for (int c3 = 0; c3 < 3; ++c3) part.nodes.push_back(float(nd.x[c3]));
-                    }
-                    f.node_count = uint32_t(line.size());
-                    f.centre_node = uint32_t(down_nodes.size());
-                    for (size_t k = 0; k + 1 < line.size(); ++k) {
-                        const auto &A = xs[k], &B = xs[k + 1];
-                        const V3 n = unit(add(line[k].n, line[k + 1].n), q.n);
-                        const V3 s = unit(add(line[k].s, line[k + 1].s), q.s);
-                        rn[k].flip = uint8_t(quad_normal(A[1], A[2], B[2], B[1], n, rn[k].fn[0]) |
-                                             quad_normal(A[0], A[1], B[1], B[0], mul(s, -1), rn[k].fn[1]) << 1 |
-                                             quad_normal(A[3], A[2], B[2], B[3], s, rn[k].fn[2]) << 2);
-                    }
-                    rn[line.size() - 1].flip = 0;
-                    size_t creases = 0;
-                    const float cos_crease = float(std::cos(kCreaseDeg * M_PI / 180));
-                    for (size_t k = 0; k < line.size(); ++k) {
-                        rn[k].crease = 0;
-                        if (k == 0 || k + 1 == line.size()) continue;
-                        for (int j = 0; j < 3; ++j) {
-                            const float* f0 = rn[k - 1].fn[j];
-                            const float* f1 = rn[k].fn[j];
-                            if (f0[0] * f1[0] + f0[1] * f1[1] + f0[2] * f1[2] < cos_crease) {
-                                rn[k].crease |= uint8_t(1 << j);
-                                ++creases;
-                            }
-                        }
-                    }
-                    rl.vertices = uint32_t(ribbon_layer_vertices(line.size(), creases));
-                    const V3 ax0 = unit(sub(line.front().x, line[1].x), mul(q.a, -1));
-                    const V3 ax1 = unit(sub(line.back().x, line[line.size() - 2].x), q.a);
-                    rl.cap_flip[0] = quad_normal(xs.front()[0], xs.front()[1], xs.front()[2], xs.front()[3], ax0,
-                                                 rl.cap_n[0]);
-                    rl.cap_flip[1] =
-                        quad_normal(xs.back()[0], xs.back()[1], xs.back()[2], xs.back()[3], ax1, rl.cap_n[1]);
-                    part.layers.push_back(rl);
-                    part.ribbon_vertices += rl.vertices;
-                    part.tris += ribbon_layer_triangles(line.size());
-                    f.triangle_count = uint32_t(part.tris - f.first_triangle);
-                    part.features.push_back(f);
-                }
-            }
+            if (P.type == BarkType::spotted)
+                add_spot(in, part, sm, i, q, rng, bright, size, ha, hs);
+            else
+                add_ribbon(in, part, scratch, sm, i, q, rng, bright, size, w);
         }
     });
 
