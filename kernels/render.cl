@@ -1,4 +1,4 @@
-/* Preview ray-marcher (OpenCL C 1.2, issue 9): one work-item per pixel, an orthographic
+/* Preview ray-marcher (OpenCL C 1.2): one work-item per pixel, an orthographic
  * ray sphere-traced through the field program over a uniform grid of term cells. The
  * per-ray math is kernels/render_math.inc (also the C++ host reference,
  * server/preview/trace.cpp); server/preview/trace.cpp builds the grid and drives it.

@@ -1,4 +1,4 @@
-/* Per-ray math of the preview ray-marcher (issue 9): one orthographic ray per pixel walks
+/* Per-ray math of the preview ray-marcher: one orthographic ray per pixel walks
  * a uniform grid of cells (3D DDA, Amanatides & Woo) whose rows list the field terms that
  * can be non-zero there (server/preview/trace.cpp builds it), skips cells that cannot hold
  * the surface, marches the others with a conservative step, refines the first crossing

@@ -1,4 +1,4 @@
-// Geometric bark (issue 8; seed 000 section 4, Hart & Baker, Figs 7-8): polygons attached
+// Geometric bark (seed 000 section 4, Hart & Baker, Figs 7-8): polygons attached
 // to the particles of the flow (server/flow), in two phases.
 //
 // Phase 1, background. Each trail is sampled along its arc, a sample every

@@ -1,4 +1,4 @@
-// Particle flow on the implicit surface (issue 7; seed 000 section 3, Hart & Baker,
+// Particle flow on the implicit surface (seed 000 section 3, Hart & Baker,
 // Table 1 and Figs 5-6): a chain of particles constrained to the tree surface, pushed from
 // the trunk base to the tips. The trails of the particles are the grain of the bark.
 //

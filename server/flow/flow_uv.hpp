@@ -1,4 +1,4 @@
-// Texture coordinates from the particle flow (issue 7 item 4: "uv": "flow"): every mesh
+// Texture coordinates from the particle flow ("uv": "flow"): every mesh
 // vertex takes (u, v) from the trails nearest to it, v the arc length along the flow and
 // u the position around the loop, so the texture follows the bark grain through the
 // branching points, where the blended coordinates of seed 001 section 3.6 turn fast.
@@ -26,7 +26,7 @@ struct UvStats {
     size_t unassigned = 0;     // no trail found at all (uv (0, 0))
 };
 
-// Distortion of texture coordinates over a mesh (issue 7 item 6). Per triangle, the
+// Distortion of texture coordinates over a mesh. Per triangle, the
 // Jacobian J of the map from the plane (u * u_period, v) to the surface has singular
 // values s1 >= s2 (Sander et al. 2001): stretch s1 and s2 are lengths on the surface per
 // unit of texture, anisotropy s1 / s2 is 1 for a conformal map. Triangles whose u spans

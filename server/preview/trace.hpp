@@ -1,6 +1,6 @@
 // Preview by ray marching: a PNG-ready picture of a tree's implicit surface straight from
 // its field program, sphere-traced in an OpenCL kernel (kernels/render.cl), without
-// meshing it first (issue 9).
+// meshing it first.
 //
 // Contract:
 //  * trace() renders `prog` as seen from `view` on the runtime's device; trace_host() runs

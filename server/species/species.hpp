@@ -1,4 +1,4 @@
-// Species presets (issue 6): named, documented L-systems with model and mesh defaults.
+// Species presets: named, documented L-systems with model and mesh defaults.
 //
 // The presets live in proto/species.json (the contract: served as is, less nothing, at
 // GET /v1/species) and are embedded at build time. Each entry has

@@ -1,4 +1,4 @@
-// Volume: the tree's surface as an OpenVDB narrow-band level set (issue 9 part 1).
+// Volume: the tree's surface as an OpenVDB narrow-band level set.
 //
 // Contract: level_set() turns the SparseField the mesher would contour into a FloatGrid
 // of grid class GRID_LEVEL_SET named "surface": a signed distance in the spec's units
