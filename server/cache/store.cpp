@@ -250,12 +250,7 @@ void Store::scan() {
             disk_.emplace(f.key, DiskItem{f.size, disk_lru_.begin()});
             st_.disk_bytes += f.size;
         }
-        while (st_.disk_bytes > disk_bound() && !disk_lru_.empty()) {
-            std::string victim = disk_lru_.back();
-            disk_forget_locked(victim);
-            ++st_.disk_evictions;
-            victims.push_back(std::move(victim));
-        }
+        evict_to_bound_locked(victims);
     }
     remove_files(victims);
 }
@@ -277,6 +272,17 @@ void Store::mem_insert_locked(const std::string& key, const Entry& e, uint64_t s
         mem_.erase(v);
         mem_lru_.pop_back();
         ++st_.memory_evictions;
+    }
+}
+
+// Drops LRU disk entries until the tier is within its bound; their files go to `victims`
+// (removed outside the lock).
+void Store::evict_to_bound_locked(std::vector<std::string>& victims) {
+    while (st_.disk_bytes > disk_bound() && !disk_lru_.empty()) {
+        std::string victim = disk_lru_.back();
+        disk_forget_locked(victim);
+        ++st_.disk_evictions;
+        victims.push_back(std::move(victim));
     }
 }
 
@@ -497,12 +503,7 @@ void Store::set_reserved_disk_bytes(uint64_t bytes) {
     std::vector<std::string> victims;
     {
         std::lock_guard<std::mutex> lk(mu_);
-        while (st_.disk_bytes > disk_bound() && !disk_lru_.empty()) {
-            std::string victim = disk_lru_.back();
-            disk_forget_locked(victim);
-            ++st_.disk_evictions;
-            victims.push_back(std::move(victim));
-        }
+        evict_to_bound_locked(victims);
     }
     remove_files(victims);
 }

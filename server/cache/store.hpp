@@ -161,6 +161,7 @@ public:
 
 private:
     uint64_t disk_bound() const;  // disk_bytes less the reserved bytes
+    void evict_to_bound_locked(std::vector<std::string>& victims);
     std::optional<Entry> lookup(const std::string& key, bool count_miss);
     struct MemItem {
         Entry entry;
