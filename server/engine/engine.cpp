@@ -259,8 +259,8 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                 lod.push_back({{"ratio", l.ratio}, {"error", l.error}, {"voxel_size", l.voxel_size}});
             m["lod"] = lod;
         }
-        if (s.bark.surface != "implicit")
-            m["bark"] = {{"surface", s.bark.surface},
+        if (s.bark.surface != spec::BarkSurface::implicit)
+            m["bark"] = {{"surface", spec::bark_surface_name(s.bark.surface)},
                          {"age", s.bark.age},
                          {"density", s.bark.density},
                          {"type", s.bark.type},
@@ -268,9 +268,9 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                          {"species", s.species ? s.species->name : std::string()},
                          {"version", versions::bark},
                          {"flow", flow_key(s.flow, rt_->flow_kernel_hash())}};
-        if (s.mesh.uv != "blend") {
-            m["uv"] = s.mesh.uv;
-            if (s.mesh.uv == "flow") m["uv_flow"] = flow_key(s.flow, rt_->flow_kernel_hash());
+        if (s.mesh.uv != spec::Uv::blend) {
+            m["uv"] = spec::uv_name(s.mesh.uv);
+            if (s.mesh.uv == spec::Uv::flow) m["uv_flow"] = flow_key(s.flow, rt_->flow_kernel_hash());
         }
     }
     k.request_material = m.dump();
@@ -345,7 +345,7 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     r.bark_triangles = br.mesh.triangle_count();
     r.bark_features = bs.decorated;
     r.bark_coverage = bs.coverage;
-    if (s.bark.surface == "bark") {
+    if (s.bark.surface == spec::BarkSurface::bark) {
         r.mesh = std::move(br.mesh);
     } else {
         TriMesh& m = r.mesh;
@@ -394,7 +394,7 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         const compute::SparseField f = compute::evaluate(*rt_, prog, v, {});
         mesh::SurfaceOptions lo;
         lo.max_error = s.mesh.max_triangles == 0 ? s.mesh.max_error * v / s.mesh.voxel_size : 0.0;
-        lo.blended_texcoords = s.mesh.uv == "blend";
+        lo.blended_texcoords = s.mesh.uv == spec::Uv::blend;
         lo.cancelled = opt.cancelled;
         TriMesh m = f.eval_origins.empty() ? TriMesh{} : mesh::make_surface(*rt_, prog, f, lo);
         if (flow_uv && m.vertex_count() > 0)
@@ -598,7 +598,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     mesh::SurfaceOptions so;
     so.max_error = s.mesh.max_error;
     so.max_triangles = s.mesh.max_triangles;
-    so.blended_texcoords = s.mesh.uv == "blend";
+    so.blended_texcoords = s.mesh.uv == spec::Uv::blend;
     so.cancelled = opt.cancelled;
     mesh::SurfaceStats ss;
     try {
@@ -623,7 +623,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     r.lo = r.mesh.lo();
     r.hi = r.mesh.hi();
     std::unique_ptr<FlowUv> flow_uv;  // kept for the levels of detail
-    if (s.mesh.uv == "flow" && r.mesh.vertex_count() > 0) {
+    if (s.mesh.uv == spec::Uv::flow && r.mesh.vertex_count() > 0) {
         report("flow", 0);
         const auto tf = clock_type::now();
         flow::FlowParams fp = flow_params(s.flow);
@@ -648,7 +648,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
         r.times.normals_ms += ms_since(tf);  // reported with the mesh stage
     }
 
-    if (s.bark.surface != "implicit") {
+    if (s.bark.surface != spec::BarkSurface::implicit) {
         report("bark", 0);
         const auto tb = clock_type::now();
         add_bark(s, prog, sk, r, flow_uv.get(), opt.cancelled);

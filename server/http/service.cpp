@@ -933,7 +933,7 @@ struct Service::Impl {
         if (!spec->lod.empty())
             throw Problem(422, "invalid-spec", "Invalid tree spec", "levels of detail are meshes: \"lod\" applies to POST /v1/meshes",
                           "/lod");
-        if (spec->bark.surface != "implicit")
+        if (spec->bark.surface != spec::BarkSurface::implicit)
             throw Problem(422, "invalid-spec", "Invalid tree spec",
                           "geometric bark is a mesh: \"bark\" with a surface other than \"implicit\" applies to POST /v1/meshes",
                           "/bark/surface");
@@ -1182,7 +1182,7 @@ struct Service::Impl {
             return std::nullopt;
         };
         if (kind != Kind::mesh) {
-            if (s.bark.surface != "implicit")
+            if (s.bark.surface != spec::BarkSurface::implicit)
                 throw invalid("geometric bark is a mesh: \"bark\" with a surface other than \"implicit\" applies to POST /v1/meshes",
                               "/bark/surface");
             if (!s.lod.empty()) throw invalid("levels of detail are meshes: \"lod\" applies to POST /v1/meshes", "/lod");
@@ -1643,7 +1643,7 @@ struct Service::Impl {
         }
         if (!r.lods.empty() || !s.lod.empty()) meta.update(store_lods(r, s, fmt));
         if (r.bark_coverage >= 0)
-            meta["bark"] = {{"surface", s.bark.surface},
+            meta["bark"] = {{"surface", spec::bark_surface_name(s.bark.surface)},
                             {"triangles", r.bark_triangles},
                             {"features", r.bark_features},
                             {"coverage", round3(r.bark_coverage)}};

@@ -293,9 +293,10 @@ Mesh parse_mesh(const json& v) {
     }
     if (const json* u = find(v, "uv")) {
         const std::string& t = get_string(*u, Ptr(ptr, "uv"));
-        if (t != "blend" && t != "flow" && t != "none")
-            invalid(Ptr(ptr, "uv"), "unknown uv " + quote_str(t) + "; expected \"blend\", \"flow\" or \"none\"");
-        m.uv = t;
+        if (t == "blend") m.uv = Uv::blend;
+        else if (t == "flow") m.uv = Uv::flow;
+        else if (t == "none") m.uv = Uv::none;
+        else invalid(Ptr(ptr, "uv"), "unknown uv " + quote_str(t) + "; expected \"blend\", \"flow\" or \"none\"");
     }
     const json* e = find(v, "max_error");
     const json* n = find(v, "max_triangles");
@@ -313,7 +314,7 @@ Mesh parse_mesh(const json& v) {
     } else {
         // Flow texture coordinates are per vertex, from trails max_link apart: they need the
         // dense mesh (on a simplified one a triangle spans trails and its uv folds).
-        m.max_error = m.uv == "flow" ? 0.0 : m.voxel_size / 2;
+        m.max_error = m.uv == Uv::flow ? 0.0 : m.voxel_size / 2;
     }
     return m;
 }
@@ -423,9 +424,11 @@ Bark parse_bark(const json& v) {
     check_object(v, ptr, fields_of("/bark"), "bark");
     Bark b;
     if (const json* x = find(v, "surface")) {
-        b.surface = get_string(*x, Ptr(ptr, "surface"));
-        if (b.surface != "implicit" && b.surface != "bark" && b.surface != "both")
-            invalid(Ptr(ptr, "surface"), "surface must be \"implicit\", \"bark\" or \"both\", got " + quote_str(b.surface));
+        const std::string& t = get_string(*x, Ptr(ptr, "surface"));
+        if (t == "implicit") b.surface = BarkSurface::implicit;
+        else if (t == "bark") b.surface = BarkSurface::bark;
+        else if (t == "both") b.surface = BarkSurface::both;
+        else invalid(Ptr(ptr, "surface"), "surface must be \"implicit\", \"bark\" or \"both\", got " + quote_str(t));
     }
     if (const json* x = find(v, "age")) {
         b.age = get_number(*x, Ptr(ptr, "age"));
@@ -772,6 +775,24 @@ private:
 };
 
 }  // namespace
+
+const char* uv_name(Uv u) {
+    switch (u) {
+        case Uv::blend: return "blend";
+        case Uv::flow: return "flow";
+        case Uv::none: return "none";
+    }
+    return "blend";  // unreachable: every enumerator is listed
+}
+
+const char* bark_surface_name(BarkSurface s) {
+    switch (s) {
+        case BarkSurface::implicit: return "implicit";
+        case BarkSurface::bark: return "bark";
+        case BarkSurface::both: return "both";
+    }
+    return "implicit";  // unreachable: every enumerator is listed
+}
 
 const char* compression_name(Compression c) {
     switch (c) {
@@ -1197,7 +1218,7 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
     if (const json* v = find(doc, "lod")) spec.lod = parse_lod(*v, spec.mesh);
     if (const json* v = find(doc, "preview")) spec.preview = parse_preview(*v);
     if (const json* v = find(doc, "bark")) spec.bark = parse_bark(*v);
-    if (spec.bark.surface != "implicit" && !spec.lod.empty())
+    if (spec.bark.surface != BarkSurface::implicit && !spec.lod.empty())
         invalid("/lod", "levels of detail are made from the implicit surface; with \"bark\" give \"surface\": \"implicit\"");
     if (const json* v = find(doc, "thumbnail")) {
         if (!v->is_boolean()) invalid("/thumbnail", "must be a boolean, got " + kind_of(*v));
@@ -1258,7 +1279,7 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         too_large("/mesh/voxel_size", "estimated " + num(std::round(est)) + " voxels at voxel_size " + num(h) +
                                           " exceed the limit of " + num(limits.max_estimated_voxels) +
                                           "; use a larger voxel_size");
-    if (spec.mesh.uv == "blend" && spec.model.type == "cone-blend" && find(doc, "mesh") && find(*find(doc, "mesh"), "uv"))
+    if (spec.mesh.uv == Uv::blend && spec.model.type == "cone-blend" && find(doc, "mesh") && find(*find(doc, "mesh"), "uv"))
         invalid("/mesh/uv", "blended texture coordinates come with the blobtree model; use \"flow\" for cone-blend");
     if (spec.volume.uv && spec.model.type == "cone-blend")
         invalid("/volume/uv", "texture coordinates come with the blobtree model; cone-blend programs carry none");

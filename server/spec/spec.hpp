@@ -67,10 +67,16 @@ struct Model {
     double reaction_wood = 0;        // Delta r (eq 6) in spec units when not auto
 };
 
+// Modes a spec selects, parsed once here (the names are what the JSON says).
+enum class Uv { blend, flow, none };             // "mesh.uv"
+enum class BarkSurface { implicit, bark, both };  // "bark.surface"
+const char* uv_name(Uv u);
+const char* bark_surface_name(BarkSurface s);
+
 // "mesh": sampling of the implicit surface.
 struct Mesh {
     double voxel_size = 0.02;        // grid spacing in the caller's units
-    std::string uv = "blend";        // texture coordinates: "blend" (blobtree's blended frames;
+    Uv uv = Uv::blend;               // texture coordinates: "blend" (blobtree's blended frames;
                                      // none for cone-blend), "flow" (from the particle flow's
                                      // trails, with the "flow" parameters), "none"
     // The surface answered (server/mesh/surface.hpp): the largest distance, in world units,
@@ -132,7 +138,7 @@ struct Preview {
 
 // "bark": geometric bark (seed 000 section 4; server/bark/bark.hpp) on POST /v1/meshes.
 struct Bark {
-    std::string surface = "implicit";  // "implicit" (the blended mesh), "bark" (the bark
+    BarkSurface surface = BarkSurface::implicit;  // "implicit" (the blended mesh), "bark" (the bark
                                        // geometry) or "both"
     double age = 0.5;                  // [0, 1]: smooth young bark .. heavily textured old bark
     double density = -1;               // [0, 1] fraction of polygons with a feature; < 0: the preset's

@@ -69,7 +69,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
     }
     d["model"] = std::move(model);
     json mesh{{"voxel_size", s.mesh.voxel_size}};
-    if (s.mesh.uv != "blend") mesh["uv"] = s.mesh.uv;  // "blend" is the default, refused when given with cone-blend
+    if (s.mesh.uv != spec::Uv::blend) mesh["uv"] = spec::uv_name(s.mesh.uv);  // "blend" is the default, refused when given with cone-blend
     d["mesh"] = std::move(mesh);
     d["draco"] = {{"position_bits", s.draco.position_bits}, {"normal_bits", s.draco.normal_bits},
                   {"texcoord_bits", s.draco.texcoord_bits}, {"encode_speed", s.draco.encode_speed},
@@ -99,7 +99,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
                     {"light", {{"direction", p.light}, {"ambient", p.ambient}, {"specular", p.specular}, {"shadows", p.shadows}}},
                     {"background", p.background},
                     {"color", p.color}};
-    json bark{{"surface", s.bark.surface}, {"age", s.bark.age}, {"max_triangles", s.bark.max_triangles}};
+    json bark{{"surface", spec::bark_surface_name(s.bark.surface)}, {"age", s.bark.age}, {"max_triangles", s.bark.max_triangles}};
     if (s.bark.density >= 0) bark["density"] = s.bark.density;
     if (!s.bark.type.empty()) bark["type"] = s.bark.type;
     d["bark"] = std::move(bark);
