@@ -1,5 +1,9 @@
 /* Field program layout shared by host and kernels. Numbers here never change: they are
- * part of every cache key through the kernel source hash.
+ * part of every cache key through the kernel source hash. Every slot below has a name
+ * (CM_CONE_*, CM_BEND_*, ... after the opcodes); the builders, the kernels and the host
+ * evaluators index slots by those names only, and the layout checks at the end of this
+ * file refuse to compile (as C++ and as OpenCL C) a layout whose fields overlap or leave
+ * the slot.
  *
  * A program is an array of 16-float slots holding terms. A term is one record of one or
  * more consecutive slots; slot [3] of its first slot is its opcode (CM_OP_*, a float
@@ -108,10 +112,138 @@
 #define CM_DEFINE_OP(name, num, slots) CM_OP_##name = num,
 enum { CM_OPCODES(CM_DEFINE_OP) CM_OP_COUNT_ };
 #undef CM_DEFINE_OP
+/* CM_OP_SLOTS_<name>: the slots one record of the opcode spans */
+#define CM_DEFINE_OP_SLOTS(name, num, slots) CM_OP_SLOTS_##name = slots,
+enum { CM_OPCODES(CM_DEFINE_OP_SLOTS) CM_OP_SLOTS_COUNT_ };
+#undef CM_DEFINE_OP_SLOTS
 
 #define CM_EXPR_STACK 16 /* deepest EXPR stack; builders stay within it */
 
 #define CM_COMBINE_SUM 0u
 #define CM_COMBINE_MIN 1u
+
+/* Slot fields (float offsets into one slot); a field of 3 floats is a vector x, y, z at
+ * name + 0, 1, 2. The layout above, by name. */
+enum {
+    CM_SLOT_OP = 3, /* the opcode, in a term's or an instruction's first slot */
+
+    /* Cone slot (CONE, and slot 0 of a BENT_CONE in its unbent frame) */
+    CM_CONE_A = 0,            /* 3: base point a */
+    CM_CONE_AXIS = 4,         /* 3: b - a */
+    CM_CONE_INV_LEN2 = 7,     /* 1 / |b - a|^2 */
+    CM_CONE_LEN = 8,          /* |b - a| */
+    CM_CONE_R0 = 9,           /* radius at the base */
+    CM_CONE_INV_SUPPORT2 = 10, /* 1 / R^2, R the Wyvill support */
+    CM_CONE_DR = 11,          /* radius slope per unit t */
+    CM_CONE_V0 = 12,          /* texture v at the base */
+    CM_CONE_E1 = 13,          /* 3: texture e1 (0: no texture) */
+
+    /* Hart & Baker cone slot (CB_CONE, either slot of a CB_PAIR): the cone slot's A, AXIS,
+     * INV_LEN2, LEN, R0 and DR, and */
+    CM_CB_RW0 = 10,      /* reaction wood at the base */
+    CM_CB_RW_SLOPE = 12, /* reaction wood slope per unit t */
+    CM_CB_Y = 13,        /* 3: reaction wood direction (CB_CONE, CB_PAIR slot 1) */
+    CM_CBP_BLEND = 13,   /* CB_PAIR slot 0: radius blend, 0 spatial, 1 linear */
+    CM_CBP_SWELL = 14,   /* CB_PAIR slot 0: cubic swelling, radius at the child's base */
+    CM_CBP_SWELL_SPAN = 15, /* CB_PAIR slot 0: cubic swelling, 1 / extent in the child's t */
+
+    /* BENT_CONE slot 0 (a cone slot) for eval.cl's step culling */
+    CM_BENT_SIN_HALF = 13, /* sin(Theta / 2) */
+    CM_BENT_COS_HALF = 14, /* cos(Theta / 2) */
+    /* BENT_CONE slot 1: the bend */
+    CM_BEND_C = 0,    /* 3: the bend circle's centre */
+    CM_BEND_ATAN = 3, /* 0: angle by mid_atan (field 0 beyond 45 degrees), 1: fast_atan2 */
+    CM_BEND_ER = 4,   /* 3: e_r, unit, from C to the arc's middle */
+    CM_BEND_R = 7,    /* the circle's radius */
+    CM_BEND_ET = 8,   /* 3: e_t, the unit tangent at the arc's middle */
+    CM_BEND_EZ = 12,  /* 3: e_z = e_r x e_t */
+
+    /* HALFSPACE */
+    CM_HALF_P = 0,       /* 3: a point on the plane */
+    CM_HALF_N = 4,       /* 3: unit normal, out of the kept side */
+    CM_HALF_INV_RHO = 7, /* 1 / rho */
+
+    /* SCALE */
+    CM_SCALE_W = 0,
+
+    /* EXPR header */
+    CM_EXPR_N = 0,     /* instruction slots that follow */
+    CM_EXPR_DEPTH = 1, /* the deepest stack the instructions reach (for the host) */
+
+    /* PCM instruction, and the PCM2 and PCMN headers */
+    CM_PCM_M = 0,          /* members */
+    CM_PCM_CONTACTS = 1,   /* PCM instruction: contacts */
+    CM_PCM_ITEM_SLOTS = 1, /* PCM2, PCMN: the items' slot count */
+    CM_PCM_BENT = 2,       /* PCM2, PCMN: 1 if an item is a BENT_CONE */
+    CM_PCM_W = 4,          /* propagation width w */
+    CM_PCM_K = 5,          /* bulge k */
+    CM_PCM_BULGE_MAX = 6   /* the bulge's maximum (for the host's bounds) */
+};
+
+/* A value no field takes: what the kernels' evaluators give for an opcode they do not
+ * know (model::check_program refuses such programs before they reach a kernel). */
+#ifdef __OPENCL_VERSION__
+#define CM_BAD_OPCODE_VALUE NAN
+#else
+#define CM_BAD_OPCODE_VALUE __builtin_nanf("")
+#endif
+
+/* Layout checks, compiled by the host and by every kernel: within each record the fields
+ * are disjoint and inside the slot. A field of width w at offset o covers the bits
+ * ((1 << w) - 1) << o of a 16-bit mask; the fields are disjoint exactly when the sum of
+ * their masks equals their union. */
+#ifdef __cplusplus
+#define CM_STATIC_ASSERT(cond, name) static_assert(cond, #name)
+#else
+#define CM_STATIC_ASSERT(cond, name) typedef char cm_layout_check_##name[(cond) ? 1 : -1]
+#endif
+#define CM_FIELD_MASK(off, width) ((((1u << (width)) - 1u) << (off)))
+#define CM_FIELD_SUM(off, width) +CM_FIELD_MASK(off, width)
+#define CM_FIELD_OR(off, width) | CM_FIELD_MASK(off, width)
+#define CM_CHECK_RECORD(REC, name)                                                         \
+    CM_STATIC_ASSERT((0u REC(CM_FIELD_SUM)) == (0u REC(CM_FIELD_OR)), name##_fields_disjoint); \
+    CM_STATIC_ASSERT((0u REC(CM_FIELD_OR)) < (1u << CM_PRIM_STRIDE), name##_fields_in_slot)
+
+#define CM_REC_CONE(F)                                                                     \
+    F(CM_CONE_A, 3) F(CM_SLOT_OP, 1) F(CM_CONE_AXIS, 3) F(CM_CONE_INV_LEN2, 1) F(CM_CONE_LEN, 1) \
+    F(CM_CONE_R0, 1) F(CM_CONE_INV_SUPPORT2, 1) F(CM_CONE_DR, 1) F(CM_CONE_V0, 1) F(CM_CONE_E1, 3)
+#define CM_REC_CB_CONE(F)                                                                  \
+    F(CM_CONE_A, 3) F(CM_SLOT_OP, 1) F(CM_CONE_AXIS, 3) F(CM_CONE_INV_LEN2, 1) F(CM_CONE_LEN, 1) \
+    F(CM_CONE_R0, 1) F(CM_CB_RW0, 1) F(CM_CONE_DR, 1) F(CM_CB_RW_SLOPE, 1) F(CM_CB_Y, 3)
+#define CM_REC_CB_PAIR0(F)                                                                 \
+    F(CM_CONE_A, 3) F(CM_SLOT_OP, 1) F(CM_CONE_AXIS, 3) F(CM_CONE_INV_LEN2, 1) F(CM_CONE_LEN, 1) \
+    F(CM_CONE_R0, 1) F(CM_CB_RW0, 1) F(CM_CONE_DR, 1) F(CM_CB_RW_SLOPE, 1) F(CM_CBP_BLEND, 1)   \
+    F(CM_CBP_SWELL, 1) F(CM_CBP_SWELL_SPAN, 1)
+#define CM_REC_BENT0(F)                                                                    \
+    F(CM_CONE_A, 3) F(CM_SLOT_OP, 1) F(CM_CONE_AXIS, 3) F(CM_CONE_INV_LEN2, 1) F(CM_CONE_LEN, 1) \
+    F(CM_CONE_R0, 1) F(CM_CONE_INV_SUPPORT2, 1) F(CM_CONE_DR, 1) F(CM_CONE_V0, 1)               \
+    F(CM_BENT_SIN_HALF, 1) F(CM_BENT_COS_HALF, 1)
+#define CM_REC_BENT1(F) \
+    F(CM_BEND_C, 3) F(CM_BEND_ATAN, 1) F(CM_BEND_ER, 3) F(CM_BEND_R, 1) F(CM_BEND_ET, 3) F(CM_BEND_EZ, 3)
+#define CM_REC_HALFSPACE(F) F(CM_HALF_P, 3) F(CM_SLOT_OP, 1) F(CM_HALF_N, 3) F(CM_HALF_INV_RHO, 1)
+#define CM_REC_SCALE(F) F(CM_SCALE_W, 1) F(CM_SLOT_OP, 1)
+#define CM_REC_EXPR(F) F(CM_EXPR_N, 1) F(CM_EXPR_DEPTH, 1) F(CM_SLOT_OP, 1)
+#define CM_REC_PCM(F) \
+    F(CM_PCM_M, 1) F(CM_PCM_CONTACTS, 1) F(CM_SLOT_OP, 1) F(CM_PCM_W, 1) F(CM_PCM_K, 1) F(CM_PCM_BULGE_MAX, 1)
+#define CM_REC_PCM_TERM(F)                                                                 \
+    F(CM_PCM_M, 1) F(CM_PCM_ITEM_SLOTS, 1) F(CM_PCM_BENT, 1) F(CM_SLOT_OP, 1) F(CM_PCM_W, 1) \
+    F(CM_PCM_K, 1) F(CM_PCM_BULGE_MAX, 1)
+
+CM_CHECK_RECORD(CM_REC_CONE, cone);
+CM_CHECK_RECORD(CM_REC_CB_CONE, cb_cone);
+CM_CHECK_RECORD(CM_REC_CB_PAIR0, cb_pair0);
+CM_CHECK_RECORD(CM_REC_BENT0, bent0);
+CM_CHECK_RECORD(CM_REC_BENT1, bent1);
+CM_CHECK_RECORD(CM_REC_HALFSPACE, halfspace);
+CM_CHECK_RECORD(CM_REC_SCALE, scale);
+CM_CHECK_RECORD(CM_REC_EXPR, expr);
+CM_CHECK_RECORD(CM_REC_PCM, pcm);
+CM_CHECK_RECORD(CM_REC_PCM_TERM, pcm_term);
+/* every float of a cone and a Hart & Baker slot has its name */
+CM_STATIC_ASSERT((0u CM_REC_CONE(CM_FIELD_OR)) == 0xFFFFu, cone_fields_cover_slot);
+CM_STATIC_ASSERT((0u CM_REC_CB_CONE(CM_FIELD_OR)) == 0xFFFFu, cb_cone_fields_cover_slot);
+CM_STATIC_ASSERT((0u CM_REC_CB_PAIR0(CM_FIELD_OR)) == 0xFFFFu, cb_pair0_fields_cover_slot);
+/* the records the kernels step over by these counts */
+CM_STATIC_ASSERT(CM_OP_SLOTS_BENT_CONE == 2 && CM_OP_SLOTS_CB_PAIR == 2 && CM_OP_SLOTS_CONE == 1, op_slots);
 
 #endif
