@@ -38,36 +38,48 @@
  * zero on the ball where those lower bounds of ax and h put D past r_max + R. The margin
  * (1e-4 relative, 1e-5 of the coordinates' size) is far above the float rounding of the
  * test and of the voxels' own field, which is therefore exactly 0 (u = max(1 - d^2 / R^2,
- * 0) = 0) on every voxel of a culled step. */
+ * 0) = 0) on every voxel of a culled step. An item that is neither (an opcode the
+ * kernels do not know) is never culled, so that its steps run and give
+ * CM_BAD_OPCODE_VALUE. */
 inline uint far_bits16(const float16 sx, const float16 sy, const float16 sz, const float rs, const float mag0,
                        __global const float* I)
 {
-    const float rmax = I[9] > I[9] + I[11] ? I[9] : I[9] + I[11];
+    const float r0 = I[CM_CONE_R0], r1 = I[CM_CONE_R0] + I[CM_CONE_DR];
+    const float rmax = r0 > r1 ? r0 : r1;
     float16 d2;
     float reach;
-    if ((int)I[3] == CM_OP_BENT_CONE) {
+    switch ((int)I[CM_SLOT_OP]) {
+    case CM_OP_BENT_CONE: {
         __global const float* B = I + CM_PRIM_STRIDE;
-        const float16 dx = sx - B[0], dy = sy - B[1], dz = sz - B[2];
-        const float16 X = dx * B[4] + dy * B[5] + dz * B[6];
-        const float16 Y = dx * B[8] + dy * B[9] + dz * B[10];
-        const float16 Z = dx * B[12] + dy * B[13] + dz * B[14];
-        const float16 rho = sqrt(X * X + Y * Y), l = rho - B[7];
-        const float mag = mag0 + fabs(B[0]) + fabs(B[1]) + fabs(B[2]) + B[7];
+        const float16 dx = sx - B[CM_BEND_C], dy = sy - B[CM_BEND_C + 1], dz = sz - B[CM_BEND_C + 2];
+        const float16 X = dx * B[CM_BEND_ER] + dy * B[CM_BEND_ER + 1] + dz * B[CM_BEND_ER + 2];
+        const float16 Y = dx * B[CM_BEND_ET] + dy * B[CM_BEND_ET + 1] + dz * B[CM_BEND_ET + 2];
+        const float16 Z = dx * B[CM_BEND_EZ] + dy * B[CM_BEND_EZ + 1] + dz * B[CM_BEND_EZ + 2];
+        const float16 rho = sqrt(X * X + Y * Y), l = rho - B[CM_BEND_R];
+        const float mag = mag0 + fabs(B[CM_BEND_C]) + fabs(B[CM_BEND_C + 1]) + fabs(B[CM_BEND_C + 2]) + B[CM_BEND_R];
         const float slack = 1e-4f * rs + 1e-5f * (1.0f + mag);
-        const float reach0 = rmax + 1.0f / sqrt(I[10]);
-        const float16 kappa = B[7] / (fmin(rho + rs, B[7] + reach0) * 1.0001f + slack);
+        const float reach0 = rmax + 1.0f / sqrt(I[CM_CONE_INV_SUPPORT2]);
+        const float16 kappa = B[CM_BEND_R] / (fmin(rho + rs, B[CM_BEND_R] + reach0) * 1.0001f + slack);
         const float16 hl = fmax(sqrt(l * l + Z * Z) - (rs * 1.0001f + slack), 0.0f);
-        const float16 g = fabs(Y) * I[14] - X * I[13];
-        const float16 al = fmax(kappa * (g - (rs * 1.0001f + slack)) - (5e-4f * B[7] + slack), 0.0f);
+        const float16 g = fabs(Y) * I[CM_BENT_COS_HALF] - X * I[CM_BENT_SIN_HALF];
+        const float16 al = fmax(kappa * (g - (rs * 1.0001f + slack)) - (5e-4f * B[CM_BEND_R] + slack), 0.0f);
         d2 = al * al + hl * hl;
         reach = reach0 * 1.0001f + slack;
-    } else {
-        const float16 dx = sx - I[0], dy = sy - I[1], dz = sz - I[2];
-        const float16 t = clamp((dx * I[4] + dy * I[5] + dz * I[6]) * I[7], 0.0f, 1.0f);
-        const float16 ex = dx - t * I[4], ey = dy - t * I[5], ez = dz - t * I[6];
+        break;
+    }
+    case CM_OP_CONE: {
+        const float16 dx = sx - I[CM_CONE_A], dy = sy - I[CM_CONE_A + 1], dz = sz - I[CM_CONE_A + 2];
+        const float16 t =
+            clamp((dx * I[CM_CONE_AXIS] + dy * I[CM_CONE_AXIS + 1] + dz * I[CM_CONE_AXIS + 2]) * I[CM_CONE_INV_LEN2],
+                  0.0f, 1.0f);
+        const float16 ex = dx - t * I[CM_CONE_AXIS], ey = dy - t * I[CM_CONE_AXIS + 1], ez = dz - t * I[CM_CONE_AXIS + 2];
         d2 = ex * ex + ey * ey + ez * ez;
-        const float mag = mag0 + fabs(I[0]) + fabs(I[1]) + fabs(I[2]) + I[8];
-        reach = (rmax + 1.0f / sqrt(I[10]) + rs) * 1.0001f + 1e-5f * (1.0f + mag);
+        const float mag = mag0 + fabs(I[CM_CONE_A]) + fabs(I[CM_CONE_A + 1]) + fabs(I[CM_CONE_A + 2]) + I[CM_CONE_LEN];
+        reach = (rmax + 1.0f / sqrt(I[CM_CONE_INV_SUPPORT2]) + rs) * 1.0001f + 1e-5f * (1.0f + mag);
+        break;
+    }
+    default:
+        return 0u;
     }
     const int16 bits = isgreaterequal(d2, (float16)(reach * reach)) &
                        (int16)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768);
@@ -142,8 +154,11 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
 #define CM_EACH_STEP(mask) for (uint m_ = (mask); m_; m_ &= m_ - 1u) { const uint l_ = 31u - clz(m_ & (0u - m_));
 #define CM_END_STEP }
 /* A cone item's kind, for the loops below: 0 CONE, 1 BENT_CONE by mid_atan, 2 BENT_CONE by
- * fast_atan2 (field_math.inc bent_field) */
-#define CM_KIND(I) ((int)(I)[3] != CM_OP_BENT_CONE ? 0 : (I)[CM_PRIM_STRIDE + 3] == 0.0f ? 1 : 2)
+ * fast_atan2 (field_math.inc bent_field), 3 an opcode that is not an item's */
+#define CM_KIND(I)                                                                                  \
+    ((int)(I)[CM_SLOT_OP] == CM_OP_CONE                                                             \
+         ? 0                                                                                        \
+         : (int)(I)[CM_SLOT_OP] != CM_OP_BENT_CONE ? 3 : (I)[CM_PRIM_STRIDE + CM_BEND_ATAN] == 0.0f ? 1 : 2)
 /* one cone item's own field on the steps of a mask, into DST[step] by OP (+= or =); the
  * kind's test is out of the loop, so that every loop is one straight body */
 #define CM_ITEM_STEPS_OP(mask, I, DST, OP)                                                              \
@@ -153,8 +168,10 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
             CM_EACH_STEP(mask) DST[l_] OP bent_field_mid_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
         } else if (k_ == 2) {                                                                           \
             CM_EACH_STEP(mask) DST[l_] OP bent_field_any_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
-        } else {                                                                                        \
+        } else if (k_ == 0) {                                                                           \
             CM_EACH_STEP(mask) DST[l_] OP cone_field_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
+        } else {                                                                                        \
+            CM_EACH_STEP(mask) DST[l_] OP (float16)CM_BAD_OPCODE_VALUE; CM_END_STEP                      \
         }                                                                                               \
     } while (0)
 #define CM_ITEM_STEPS(mask, I) CM_ITEM_STEPS_OP(mask, I, acc, +=)
@@ -164,22 +181,25 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
     for (uint lane = 0; lane < 32u; ++lane) acc[lane] = (float16)(0.0f);
     for (uint i = b0; i < b1; ++i) {
         __global const float* P = prims + (size_t)list[i] * CM_PRIM_STRIDE;
-        const int op = (int)P[3];
-        if (op == CM_OP_CONE) {
+        switch ((int)P[CM_SLOT_OP]) {
+        case CM_OP_CONE: {
             const uint zero = CM_FAR32(P);
             for (uint lane = 0; lane < 32u; ++lane)
                 if (!((zero >> lane) & 1u)) acc[lane] += cone_field_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P);
-        } else if (op == CM_OP_BENT_CONE) {
+            break;
+        }
+        case CM_OP_BENT_CONE:
             CM_ITEM_STEPS(~CM_FAR32(P), P);
-        } else if (op == CM_OP_PCM2) {
+            break;
+        case CM_OP_PCM2: {
             /* Each step takes the value pcm2_field_z gives it, split by which items are
              * live: one item alone is its own field (the other adds pcm(-iso) = 0 and, as a
              * member, has presence 0), the combination only where both are: each item's
              * field there first, then pcm2_combine. */
             __global const float* I0 = P + CM_PRIM_STRIDE;
-            __global const float* I1 = I0 + ((int)I0[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE;
+            __global const float* I1 = next_item_16(I0);
             const uint z0 = CM_FAR32(I0), z1 = CM_FAR32(I1), both = ~z0 & ~z1;
-            const int two = (int)P[0] == 2;
+            const int two = (int)P[CM_PCM_M] == 2;
             CM_ITEM_STEPS(~z0 & z1, I0);
             if (two) CM_ITEM_STEPS(z0 & ~z1, I1);
             if (both) {
@@ -187,9 +207,11 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
                 CM_ITEM_STEPS_OP(both, I1, t1, =);
                 CM_EACH_STEP(both) acc[l_] += pcm2_combine_16(t0[l_], t1[l_], two, P); CM_END_STEP
             }
-        } else if (op == CM_OP_PCMN) {
+            break;
+        }
+        case CM_OP_PCMN: {
             uint z[CM_EXPR_STACK];
-            const int m = (int)P[0];
+            const int m = (int)P[CM_PCM_M];
             uint zero = 0xFFFFFFFFu;
             __global const float* I = P + CM_PRIM_STRIDE;
             __global const float* It[3];
@@ -197,7 +219,7 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
                 z[k] = CM_FAR32(I);
                 zero &= z[k];
                 if (k < 3) It[k] = I;
-                I += ((int)I[3] == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE;
+                I = next_item_16(I);
             }
             if (m == 3) {
                 /* pcmn_field_z by the live members: one alone is its own field, two their
@@ -222,8 +244,16 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
                         acc[lane] += pcmn_field_z_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P, zm);
                     }
             }
-        } else {
+            break;
+        }
+        case CM_OP_EXPR:
+        case CM_OP_CB_CONE:
+        case CM_OP_CB_PAIR:
             for (uint lane = 0; lane < 32u; ++lane) acc[lane] += term_field_16(CM_VX(lane), CM_VY(lane), CM_VZ(lane), P);
+            break;
+        default:
+            for (uint lane = 0; lane < 32u; ++lane) acc[lane] = (float16)CM_BAD_OPCODE_VALUE;
+            break;
         }
     }
 #undef CM_FAR32
