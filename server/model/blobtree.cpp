@@ -62,16 +62,18 @@ void cone_slot(float* p, const P3& a, const P3& ab, double rb, double rt, double
     const double offset = std::min(rb, rt);
     const double R = wyvill_support_for_offset(offset);
     const double len2 = dot(ab, ab);
-    p[0] = float(a[0]); p[1] = float(a[1]); p[2] = float(a[2]);
-    p[3] = float(CM_OP_CONE);
-    p[4] = float(ab[0]); p[5] = float(ab[1]); p[6] = float(ab[2]);
-    p[7] = float(1.0 / len2);
-    p[8] = float(std::sqrt(len2));
-    p[9] = float(rb - offset);
-    p[10] = float(1.0 / (R * R));
-    p[11] = float(rt - rb);
-    p[12] = float(v0);
-    p[13] = float(e1[0]); p[14] = float(e1[1]); p[15] = float(e1[2]);
+    for (int k = 0; k < 3; ++k) {
+        p[CM_CONE_A + k] = float(a[k]);
+        p[CM_CONE_AXIS + k] = float(ab[k]);
+        p[CM_CONE_E1 + k] = float(e1[k]);
+    }
+    p[CM_SLOT_OP] = float(CM_OP_CONE);
+    p[CM_CONE_INV_LEN2] = float(1.0 / len2);
+    p[CM_CONE_LEN] = float(std::sqrt(len2));
+    p[CM_CONE_R0] = float(rb - offset);
+    p[CM_CONE_INV_SUPPORT2] = float(1.0 / (R * R));
+    p[CM_CONE_DR] = float(rt - rb);
+    p[CM_CONE_V0] = float(v0);
 }
 
 double support_radius(double rb, double rt) {
@@ -124,40 +126,43 @@ public:
         internode_ = internode;
     }
     void cone(const Cone& c, const P3* parent_axis) {
-        float s[2 * CM_PRIM_STRIDE] = {};
+        float s[CM_OP_SLOTS_BENT_CONE * CM_PRIM_STRIDE] = {};
         BendFrame bf;
         const double sup = support_radius(c.rb, c.rt);
         if (c.bend > 0 && parent_axis && bend_frame(c, *parent_axis, bf)) {
             cone_slot(s, P3{0, 0, 0}, P3{bf.arc, 0, 0}, c.rb, c.rt, c.v0, P3{0, 1, 0});
-            s[3] = float(CM_OP_BENT_CONE);
+            s[CM_SLOT_OP] = float(CM_OP_BENT_CONE);
             float* B = s + CM_PRIM_STRIDE;
             // The slot's frame is turned to the arc's middle (field.h): e_r, e_t there, so
             // that the arc spans the angles [-Theta / 2, Theta / 2] about e_r.
             const double half = bf.arc / (2 * bf.R);
             const P3 er = add(mul(bf.er, std::cos(half)), mul(bf.et, std::sin(half)));
             const P3 et = sub(mul(bf.et, std::cos(half)), mul(bf.er, std::sin(half)));
-            B[0] = float(bf.C[0]); B[1] = float(bf.C[1]); B[2] = float(bf.C[2]);
-            B[4] = float(er[0]); B[5] = float(er[1]); B[6] = float(er[2]);
-            B[7] = float(bf.R);
-            B[8] = float(et[0]); B[9] = float(et[1]); B[10] = float(et[2]);
-            B[12] = float(bf.ez[0]); B[13] = float(bf.ez[1]); B[14] = float(bf.ez[2]);
+            for (int k = 0; k < 3; ++k) {
+                B[CM_BEND_C + k] = float(bf.C[k]);
+                B[CM_BEND_ER + k] = float(er[k]);
+                B[CM_BEND_ET + k] = float(et[k]);
+                B[CM_BEND_EZ + k] = float(bf.ez[k]);
+            }
+            B[CM_BEND_R] = float(bf.R);
             // Past an end by an angle alpha the field is 0 (its distance is at least R alpha
             // >= its Wyvill support Rw); alpha covers the kernels' atan error (measured 2.0e-4
             // rad at |y| = |x|, field_math.inc) with a margin. Within 45 degrees of e_r for
             // beta = Theta / 2 + alpha (every bend up to 16 degrees: R >= 2 support keeps
             // alpha below 28.7 degrees) the kernels take the angle by the one-sided
-            // polynomial, clamped at 45 degrees, where the field is 0 already (B[3] 0); else
-            // (B[3] 1) by the full fast_atan2.
+            // polynomial, clamped at 45 degrees, where the field is 0 already
+            // (CM_BEND_ATAN 0); else (1) by the full fast_atan2.
             {
-                const double Rw = 1.0 / std::sqrt(double(s[10]));
+                const double Rw = 1.0 / std::sqrt(double(s[CM_CONE_INV_SUPPORT2]));
                 const double alpha = 1.0002 * Rw / bf.R + 5e-4;
-                B[3] = half + alpha <= 0.25 * kPi - 1e-4 ? 0.0f : 1.0f;
+                B[CM_BEND_ATAN] = half + alpha <= 0.25 * kPi - 1e-4 ? 0.0f : 1.0f;
             }
-            // The step culling's bound of the angle past an end (eval.cl far_bits16).
-            s[13] = float(std::sin(half));
-            s[14] = float(std::cos(half));
-            s[15] = B[11] = 0.0f;
-            slots_.insert(slots_.end(), s, s + 2 * CM_PRIM_STRIDE);
+            // The step culling's bound of the angle past an end (eval.cl far_bits16), in
+            // place of the texture frame (a bent cone's is fixed: field_math.inc); the
+            // slots' unnamed floats are 0 (slot 0's last: cone_slot's e1 z).
+            s[CM_BENT_SIN_HALF] = float(std::sin(half));
+            s[CM_BENT_COS_HALF] = float(std::cos(half));
+            slots_.insert(slots_.end(), s, s + CM_OP_SLOTS_BENT_CONE * CM_PRIM_STRIDE);
             // The arc, sampled, grown by the support and the sampling's sagitta.
             const double theta = bf.arc / (2 * bf.R);
             const int n = 16;
@@ -180,12 +185,14 @@ public:
         float s[CM_PRIM_STRIDE] = {};
         const P3 ab = sub(b, a);
         const double len2 = dot(ab, ab);
-        s[0] = float(a[0]); s[1] = float(a[1]); s[2] = float(a[2]);
-        s[3] = float(CM_OP_CONE);
-        s[4] = float(ab[0]); s[5] = float(ab[1]); s[6] = float(ab[2]);
-        s[7] = float(1.0 / len2);
-        s[8] = float(std::sqrt(len2));
-        s[10] = float(1.0 / (R * R));
+        for (int k = 0; k < 3; ++k) {
+            s[CM_CONE_A + k] = float(a[k]);
+            s[CM_CONE_AXIS + k] = float(ab[k]);
+        }
+        s[CM_SLOT_OP] = float(CM_OP_CONE);
+        s[CM_CONE_INV_LEN2] = float(1.0 / len2);
+        s[CM_CONE_LEN] = float(std::sqrt(len2));
+        s[CM_CONE_INV_SUPPORT2] = float(1.0 / (R * R));
         // e1 = 0: no texture weight (field_math.inc cone_uv_acc)
         slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
         grow(a, R);
@@ -194,33 +201,35 @@ public:
     }
     void halfspace(const P3& p, const P3& n, double rho) {
         float s[CM_PRIM_STRIDE] = {};
-        s[0] = float(p[0]); s[1] = float(p[1]); s[2] = float(p[2]);
-        s[3] = float(CM_OP_HALFSPACE);
-        s[4] = float(n[0]); s[5] = float(n[1]); s[6] = float(n[2]);
-        s[7] = float(1.0 / rho);
+        for (int k = 0; k < 3; ++k) {
+            s[CM_HALF_P + k] = float(p[k]);
+            s[CM_HALF_N + k] = float(n[k]);
+        }
+        s[CM_SLOT_OP] = float(CM_OP_HALFSPACE);
+        s[CM_HALF_INV_RHO] = float(1.0 / rho);
         slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
         push();  // unbounded: adds nothing to the box (only ever under MIN with a cone)
     }
     void op(int code) {
         float s[CM_PRIM_STRIDE] = {};
-        s[3] = float(code);
+        s[CM_SLOT_OP] = float(code);
         slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
         --depth_;
     }
     void scale(double w) {
         float s[CM_PRIM_STRIDE] = {};
-        s[3] = float(CM_OP_SCALE);
-        s[0] = float(w);
+        s[CM_SLOT_OP] = float(CM_OP_SCALE);
+        s[CM_SCALE_W] = float(w);
         slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
     }
     void pcm(int members, int contacts, double w, double k) {
         float s[CM_PRIM_STRIDE] = {};
-        s[3] = float(CM_OP_PCM);
-        s[0] = float(members);
-        s[1] = float(contacts);
-        s[4] = float(w);
-        s[5] = float(k);
-        s[6] = float(pcm_bulge_max(w, k));  // for the bounds only
+        s[CM_SLOT_OP] = float(CM_OP_PCM);
+        s[CM_PCM_M] = float(members);
+        s[CM_PCM_CONTACTS] = float(contacts);
+        s[CM_PCM_W] = float(w);
+        s[CM_PCM_K] = float(k);
+        s[CM_PCM_BULGE_MAX] = float(pcm_bulge_max(w, k));  // for the bounds only
         slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
         depth_ -= members + contacts - 1;
     }
@@ -236,22 +245,28 @@ public:
         const float* last = slots_.data() + (n - 1) * CM_PRIM_STRIDE;
         const bool items_only = [&] {  // every slot before the last is a cone item
             for (size_t k = 0; k + 1 < n; ++k) {
-                const int op = int(slots_[k * CM_PRIM_STRIDE + 3]);
-                if (op == CM_OP_BENT_CONE) ++k;
+                const int op = int(slots_[k * CM_PRIM_STRIDE + CM_SLOT_OP]);
+                if (op == CM_OP_BENT_CONE) k += CM_OP_SLOTS_BENT_CONE - 1;
                 else if (op != CM_OP_CONE) return false;
             }
             return true;
         }();
-        if (int(last[3]) == CM_OP_PCM && int(last[0]) + int(last[1]) == 2 && items_only) {
+        // PCM2 and PCMN headers: the PCM instruction's members and parameters, and the items'
+        // slots (a bent item takes two)
+        auto pcm_header = [&](float* h, int op, size_t items) {
+            h[CM_SLOT_OP] = float(op);
+            h[CM_PCM_M] = last[CM_PCM_M];
+            h[CM_PCM_ITEM_SLOTS] = float(n - 1);
+            h[CM_PCM_BENT] = n - 1 > items ? 1.0f : 0.0f;
+            h[CM_PCM_W] = last[CM_PCM_W];
+            h[CM_PCM_K] = last[CM_PCM_K];
+            h[CM_PCM_BULGE_MAX] = last[CM_PCM_BULGE_MAX];
+        };
+        const int last_op = int(last[CM_SLOT_OP]);
+        if (last_op == CM_OP_PCM && int(last[CM_PCM_M]) + int(last[CM_PCM_CONTACTS]) == 2 && items_only) {
             // The common two-value PCM: a PCM2 term, in registers.
             float h[CM_PRIM_STRIDE] = {};
-            h[3] = float(CM_OP_PCM2);
-            h[0] = last[0];
-            h[1] = float(n - 1);
-            h[2] = n - 1 > 2 ? 1.0f : 0.0f;  // a bent item takes two slots
-            h[4] = last[4];
-            h[5] = last[5];
-            h[6] = last[6];
+            pcm_header(h, CM_OP_PCM2, 2);
             prog_.prims.insert(prog_.prims.end(), h, h + CM_PRIM_STRIDE);
             prog_.prims.insert(prog_.prims.end(), slots_.begin(), slots_.end() - CM_PRIM_STRIDE);
             b.opcode = CM_OP_PCM2;
@@ -259,16 +274,10 @@ public:
             prog_.bounds.push_back(b);
             return;
         }
-        if (int(last[3]) == CM_OP_PCM && int(last[1]) == 0 && int(last[0]) >= 3 && items_only) {
+        if (last_op == CM_OP_PCM && int(last[CM_PCM_CONTACTS]) == 0 && int(last[CM_PCM_M]) >= 3 && items_only) {
             // PCM of three or more members: a PCMN term, without the stack machine.
             float h[CM_PRIM_STRIDE] = {};
-            h[3] = float(CM_OP_PCMN);
-            h[0] = last[0];
-            h[1] = float(n - 1);
-            h[2] = n - 1 > size_t(last[0]) ? 1.0f : 0.0f;  // a bent item takes two slots
-            h[4] = last[4];
-            h[5] = last[5];
-            h[6] = last[6];
+            pcm_header(h, CM_OP_PCMN, size_t(last[CM_PCM_M]));
             prog_.prims.insert(prog_.prims.end(), h, h + CM_PRIM_STRIDE);
             prog_.prims.insert(prog_.prims.end(), slots_.begin(), slots_.end() - CM_PRIM_STRIDE);
             b.opcode = CM_OP_PCMN;
@@ -276,24 +285,25 @@ public:
             prog_.bounds.push_back(b);
             return;
         }
-        if (n == 2 && int(slots_[3]) == CM_OP_BENT_CONE) {
+        if (n == CM_OP_SLOTS_BENT_CONE && int(slots_[CM_SLOT_OP]) == CM_OP_BENT_CONE) {
             b.opcode = CM_OP_BENT_CONE;  // a lone bent cone: a term of its own, no stack
-            b.instructions = 2;
-        } else if (n == 1 && int(slots_[3]) == CM_OP_CONE) {
+            b.instructions = CM_OP_SLOTS_BENT_CONE;
+        } else if (n == 1 && int(slots_[CM_SLOT_OP]) == CM_OP_CONE) {
             b.opcode = CM_OP_CONE;
             const float* P = slots_.data();
-            b.a = {P[0], P[1], P[2]};
-            b.b = {double(P[0]) + P[4], double(P[1]) + P[5], double(P[2]) + P[6]};
-            const double R = 1.0 / std::sqrt(double(P[10]));
+            b.a = {P[CM_CONE_A], P[CM_CONE_A + 1], P[CM_CONE_A + 2]};
+            b.b = {double(P[CM_CONE_A]) + P[CM_CONE_AXIS], double(P[CM_CONE_A + 1]) + P[CM_CONE_AXIS + 1],
+                   double(P[CM_CONE_A + 2]) + P[CM_CONE_AXIS + 2]};
+            const double R = 1.0 / std::sqrt(double(P[CM_CONE_INV_SUPPORT2]));
             b.support = R;
-            b.support_radius = std::max(double(P[9]), double(P[9]) + P[11]) + R;
-            const double slope = double(P[11]) / double(P[8]);
+            b.support_radius = std::max(double(P[CM_CONE_R0]), double(P[CM_CONE_R0]) + P[CM_CONE_DR]) + R;
+            const double slope = double(P[CM_CONE_DR]) / double(P[CM_CONE_LEN]);
             b.lipschitz = std::sqrt(1.0 + slope * slope);
         } else {
             float h[CM_PRIM_STRIDE] = {};
-            h[3] = float(CM_OP_EXPR);
-            h[0] = float(n);
-            h[1] = float(max_depth_);
+            h[CM_SLOT_OP] = float(CM_OP_EXPR);
+            h[CM_EXPR_N] = float(n);
+            h[CM_EXPR_DEPTH] = float(max_depth_);
             prog_.prims.insert(prog_.prims.end(), h, h + CM_PRIM_STRIDE);
             b.opcode = CM_OP_EXPR;
             b.instructions = uint32_t(n);
@@ -532,6 +542,7 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         wr.end();
     }
     prog.description = describe(params);
+    check_program(prog);
     return prog;
 }
 
@@ -542,8 +553,8 @@ struct Iv {
 };
 
 Iv cone_interval(const float* P, const P3& p, double rho, double stretch, double slack = 0) {
-    const double R = 1.0 / std::sqrt(double(P[10]));
-    const double slope = double(P[11]) / double(P[8]);
+    const double R = 1.0 / std::sqrt(double(P[CM_CONE_INV_SUPPORT2]));
+    const double slope = double(P[CM_CONE_DR]) / double(P[CM_CONE_LEN]);
     const double lip = std::sqrt(1.0 + slope * slope) * stretch;
     const double d = cone_slot_distance(P, p);
     return {wyvill(d + lip * rho + slack, R), wyvill(std::max(0.0, d - lip * rho - slack), R)};
@@ -553,18 +564,19 @@ Iv cone_interval(const float* P, const P3& p, double rho, double stretch, double
 // warp's stretch bound.
 Iv bent_interval(const float* I, const P3& p, double rho) {
     const float* B = I + CM_PRIM_STRIDE;
-    const P3 d{p[0] - B[0], p[1] - B[1], p[2] - B[2]};
-    const double X = d[0] * B[4] + d[1] * B[5] + d[2] * B[6];
-    const double Y = d[0] * B[8] + d[1] * B[9] + d[2] * B[10];
-    const double R = B[7];
-    const double rho_c = std::sqrt(X * X + Y * Y), Zc = d[0] * B[12] + d[1] * B[13] + d[2] * B[14];
-    const double Rw = 1.0 / std::sqrt(double(I[10]));
-    const double sup = std::max(double(I[9]), double(I[9]) + I[11]) + Rw;
+    const P3 d{p[0] - B[CM_BEND_C], p[1] - B[CM_BEND_C + 1], p[2] - B[CM_BEND_C + 2]};
+    const double X = d[0] * B[CM_BEND_ER] + d[1] * B[CM_BEND_ER + 1] + d[2] * B[CM_BEND_ER + 2];
+    const double Y = d[0] * B[CM_BEND_ET] + d[1] * B[CM_BEND_ET + 1] + d[2] * B[CM_BEND_ET + 2];
+    const double R = B[CM_BEND_R];
+    const double rho_c = std::sqrt(X * X + Y * Y),
+                 Zc = d[0] * B[CM_BEND_EZ] + d[1] * B[CM_BEND_EZ + 1] + d[2] * B[CM_BEND_EZ + 2];
+    const double Rw = 1.0 / std::sqrt(double(I[CM_CONE_INV_SUPPORT2]));
+    const double sup = std::max(double(I[CM_CONE_R0]), double(I[CM_CONE_R0]) + I[CM_CONE_DR]) + Rw;
     // Far from the bend's whole circle the field is 0 over the ball without the angle: the
     // kernel's distance is at least h - r_max, h (1-Lipschitz) the distance to the circle.
     if (std::sqrt((rho_c - R) * (rho_c - R) + Zc * Zc) - rho >= sup * (1.0 + 1e-9) + 1e-6) return {0.0, 0.0};
     // the slot's frame is at the arc's middle: angle 0 is the unbent x = L / 2
-    const P3 local{R * std::atan2(Y, X) + 0.5 * I[8], rho_c - R, Zc};
+    const P3 local{R * std::atan2(Y, X) + 0.5 * I[CM_CONE_LEN], rho_c - R, Zc};
     // The unwarp stretches tangential distances by R / rho_c (rho_c the distance to the
     // bend's axis, through C along e_z) and keeps the others; where the cone's field is
     // non-zero rho_c >= R - support (the builder keeps R >= 2 support), and over the ball
@@ -584,12 +596,12 @@ Iv bent_interval(const float* I, const P3& p, double rho) {
     // rho; and ax = R Delta, Delta the angle past the nearer end, is at least kappa (g(p) -
     // rho) with g = |Y| cos(Theta / 2) - X sin(Theta / 2) (the bound eval.cl's far_bits16
     // takes for a kernel step). The larger of the two lower bounds holds.
-    const double L = I[8], slope = double(I[11]) / L;
+    const double L = I[CM_CONE_LEN], slope = double(I[CM_CONE_DR]) / L;
     const double tc = std::clamp(local[0] / L, 0.0, 1.0);
-    const double radial = std::sqrt(local[1] * local[1] + local[2] * local[2]) - (double(I[9]) + tc * I[11]) - rho -
+    const double radial = std::sqrt(local[1] * local[1] + local[2] * local[2]) - (double(I[CM_CONE_R0]) + tc * I[CM_CONE_DR]) - rho -
                           std::fabs(slope) * (stretch * rho + slack) - slack;
     const double kappa = R / std::min(rho_c + rho, R + sup);
-    const double g = std::fabs(Y) * double(I[14]) - X * double(I[13]);
+    const double g = std::fabs(Y) * double(I[CM_BENT_COS_HALF]) - X * double(I[CM_BENT_SIN_HALF]);
     const double ax = std::max(0.0, kappa * (g - rho) - slack);
     const double d2 = std::sqrt(ax * ax + std::max(radial, 0.0) * std::max(radial, 0.0));
     f.hi = std::min(f.hi, wyvill(d2, Rw));
@@ -606,12 +618,12 @@ uint32_t slot_from_items(const FieldProgram& prog, const PrimBounds& b, const Iv
         // PCM of m >= 3 members, no contacts: an exactly zero member adds pcm(-iso) = 0 to
         // the others and is below the result itself (kernels/field_math.inc pcmn_field_z),
         // so with one member left non-zero over the ball the term is that member's cone.
-        const int m = int(H[0]);
+        const int m = int(H[CM_PCM_M]);
         uint32_t slot = b.slot + 1, live_slot = kNoSlot;
         int live = 0;
         for (int k = 0; k < m && live < 2; ++k) {
             if (!zero(items[k])) ++live, live_slot = slot;
-            slot += int(prog.prims[size_t(slot) * CM_PRIM_STRIDE + 3]) == CM_OP_BENT_CONE ? 2 : 1;
+            slot += item_slots(prog.prims.data() + size_t(slot) * CM_PRIM_STRIDE);
         }
         if (live == 0) return kNoSlot;
         return live == 1 ? live_slot : b.slot;
@@ -620,9 +632,9 @@ uint32_t slot_from_items(const FieldProgram& prog, const PrimBounds& b, const Iv
     // the ball, pcm(f1 - iso) = pcm(-iso) = 0 (w <= iso), so the term is f0; with f0 = 0
     // it is f1 for two members, and 0 when f0 is the only member (its presence is 0).
     const float* I0 = H + CM_PRIM_STRIDE;
-    const int s0 = int(I0[3]) == CM_OP_BENT_CONE ? 2 : 1;
+    const int s0 = item_slots(I0);
     const bool z0 = zero(items[0]), z1 = zero(items[1]);
-    const bool two = int(H[0]) == 2;
+    const bool two = int(H[CM_PCM_M]) == 2;
     if (z0 && (z1 || !two)) return kNoSlot;
     if (z1) return b.slot + 1;
     if (z0) return b.slot + 1 + uint32_t(s0);
@@ -639,7 +651,7 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
     const double c = CM_ISO;
     Iv st[CM_EXPR_STACK];
     int sp = 0;
-    const uint32_t n = expr ? b.instructions : 2;
+    const uint32_t n = expr ? b.instructions : uint32_t(CM_OP_SLOTS_BENT_CONE);
     auto pcm = [&](int m, int all, double w, double k, double D) {
         const int base = sp - all;
         // pcm(s) <= 0 for s >= 0 and pcm(s) >= -max(s, 0). On -w < s < 0 it is
@@ -692,41 +704,59 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
         st[sp++] = {std::max(r.lo, 0.0), std::max(r.hi, 0.0)};
     };
     for (uint32_t k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
-        const int op = int(I[3]);
-        if (op == CM_OP_CONE) {
+        switch (int(I[CM_SLOT_OP])) {
+        case CM_OP_CONE:
             st[sp++] = cone_interval(I, p, rho, 1.0);
-        } else if (op == CM_OP_BENT_CONE) {
+            break;
+        case CM_OP_BENT_CONE:
             st[sp++] = bent_interval(I, p, rho);
-            ++k;
-            I += CM_PRIM_STRIDE;
-        } else if (op == CM_OP_HALFSPACE) {
-            const double s = (p[0] - I[0]) * I[4] + (p[1] - I[1]) * I[5] + (p[2] - I[2]) * I[6];
-            auto H = [&](double x) { return std::clamp(c * (1.0 - x * double(I[7])), 0.0, 1.0); };
+            k += CM_OP_SLOTS_BENT_CONE - 1;
+            I += (CM_OP_SLOTS_BENT_CONE - 1) * CM_PRIM_STRIDE;
+            break;
+        case CM_OP_HALFSPACE: {
+            const double s = (p[0] - I[CM_HALF_P]) * I[CM_HALF_N] + (p[1] - I[CM_HALF_P + 1]) * I[CM_HALF_N + 1] +
+                             (p[2] - I[CM_HALF_P + 2]) * I[CM_HALF_N + 2];
+            auto H = [&](double x) { return std::clamp(c * (1.0 - x * double(I[CM_HALF_INV_RHO])), 0.0, 1.0); };
             st[sp++] = {H(s + rho), H(s - rho)};
-        } else if (op == CM_OP_SUM) {
+            break;
+        }
+        case CM_OP_SUM:
             --sp;
             st[sp - 1] = {st[sp - 1].lo + st[sp].lo, st[sp - 1].hi + st[sp].hi};
-        } else if (op == CM_OP_MIN) {
+            break;
+        case CM_OP_MIN:
             --sp;
             st[sp - 1] = {std::min(st[sp - 1].lo, st[sp].lo), std::min(st[sp - 1].hi, st[sp].hi)};
-        } else if (op == CM_OP_MAX) {
+            break;
+        case CM_OP_MAX:
             --sp;
             st[sp - 1] = {std::max(st[sp - 1].lo, st[sp].lo), std::max(st[sp - 1].hi, st[sp].hi)};
-        } else if (op == CM_OP_DIFF) {
+            break;
+        case CM_OP_DIFF:
             --sp;
             st[sp - 1] = {std::min(st[sp - 1].lo, 2 * c - st[sp].hi), std::min(st[sp - 1].hi, 2 * c - st[sp].lo)};
-        } else if (op == CM_OP_SCALE) {
-            const double s = I[0];
+            break;
+        case CM_OP_SCALE: {
+            const double s = I[CM_SCALE_W];
             const double a = st[sp - 1].lo * s, z = st[sp - 1].hi * s;
             st[sp - 1] = {std::min(a, z), std::max(a, z)};
-        } else if (op == CM_OP_PCM) {
-            pcm(int(I[0]), int(I[0]) + int(I[1]), double(I[4]), double(I[5]), double(I[6]) + 1e-6);
+            break;
+        }
+        case CM_OP_PCM:
+            pcm(int(I[CM_PCM_M]), int(I[CM_PCM_M]) + int(I[CM_PCM_CONTACTS]), double(I[CM_PCM_W]), double(I[CM_PCM_K]),
+                double(I[CM_PCM_BULGE_MAX]) + 1e-6);
+            break;
+        default:
+            throw std::logic_error("expr_bounds: instruction opcode " + std::to_string(int(I[CM_SLOT_OP])) +
+                                   " at slot " + std::to_string(size_t(I - prog.prims.data()) / CM_PRIM_STRIDE));
         }
     }
     // a PCM2 or PCMN term's items are on the stack now, in order
     if (slot && (b.opcode == CM_OP_PCM2 || b.opcode == CM_OP_PCMN)) *slot = slot_from_items(prog, b, st);
-    if (b.opcode == CM_OP_PCM2) pcm(int(H[0]), 2, double(H[4]), double(H[5]), double(H[6]) + 1e-6);
-    if (b.opcode == CM_OP_PCMN) pcm(int(H[0]), int(H[0]), double(H[4]), double(H[5]), double(H[6]) + 1e-6);
+    if (b.opcode == CM_OP_PCM2 || b.opcode == CM_OP_PCMN) {
+        const int m = int(H[CM_PCM_M]);
+        pcm(m, b.opcode == CM_OP_PCM2 ? 2 : m, double(H[CM_PCM_W]), double(H[CM_PCM_K]), double(H[CM_PCM_BULGE_MAX]) + 1e-6);
+    }
     if (st[0].lo == 0.0 && st[0].hi == 0.0) return {0.0, 0.0};  // exactly zero over the ball
     // float rounding of the kernel, a little per instruction
     const double margin = 1e-5 * (1.0 + double(n));

@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <stdexcept>
+#include <string>
 
 namespace cambium::model {
 
@@ -68,12 +70,14 @@ struct Cone {
 void put_cone(float* p, const Cone& c) {
     const Point ba = sub(c.b, c.a);
     const double len2 = dot(ba, ba);
-    p[0] = float(c.a[0]); p[1] = float(c.a[1]); p[2] = float(c.a[2]);
-    p[4] = float(ba[0]); p[5] = float(ba[1]); p[6] = float(ba[2]);
-    p[7] = float(1.0 / len2);
-    p[8] = float(std::sqrt(len2));
-    p[9] = float(c.rca);
-    p[11] = float(c.rcb - c.rca);
+    for (int k = 0; k < 3; ++k) {
+        p[CM_CONE_A + k] = float(c.a[k]);
+        p[CM_CONE_AXIS + k] = float(ba[k]);
+    }
+    p[CM_CONE_INV_LEN2] = float(1.0 / len2);
+    p[CM_CONE_LEN] = float(std::sqrt(len2));
+    p[CM_CONE_R0] = float(c.rca);
+    p[CM_CONE_DR] = float(c.rcb - c.rca);
 }
 
 }  // namespace
@@ -112,6 +116,106 @@ double hull4_distance(const Point& p, const Point& a, const Point& b, const Poin
 
 FieldProgram build(const Skeleton& sk, const spec::Model& params) {
     return params.type == "cone-blend" ? build_cone_blend(sk, params) : build_blobtree(sk, params);
+}
+
+void check_program(const FieldProgram& prog) {
+    auto fail = [](size_t slot, const std::string& why) {
+        throw std::logic_error("field program: slot " + std::to_string(slot) + ": " + why);
+    };
+    if (prog.prims.size() % CM_PRIM_STRIDE != 0) fail(prog.prims.size() / CM_PRIM_STRIDE, "a partial slot");
+    if (prog.combine != CM_COMBINE_SUM && prog.combine != CM_COMBINE_MIN)
+        throw std::logic_error("field program: combine operator " + std::to_string(prog.combine));
+    const size_t nslots = prog.prims.size() / CM_PRIM_STRIDE;
+    const float* P = prog.prims.data();
+    auto at = [&](size_t slot, int field) { return P[slot * CM_PRIM_STRIDE + size_t(field)]; };
+    auto op_at = [&](size_t slot) { return int(at(slot, CM_SLOT_OP)); };
+    auto need = [&](size_t slot, size_t n) {
+        if (slot + n > nslots) fail(slot, "a record of " + std::to_string(n) + " slots runs past the program's end");
+    };
+    for (const PrimBounds& b : prog.bounds) {
+        const size_t s = b.slot;
+        need(s, 1);
+        const int op = op_at(s);
+        if (op != b.opcode)
+            fail(s, "opcode " + std::to_string(op) + " where its bounds say " + std::to_string(b.opcode));
+        switch (op) {
+        case CM_OP_CONE:
+        case CM_OP_CB_CONE:
+            break;
+        case CM_OP_CB_PAIR:
+            need(s, CM_OP_SLOTS_CB_PAIR);
+            break;
+        case CM_OP_BENT_CONE:
+            need(s, CM_OP_SLOTS_BENT_CONE);
+            break;
+        case CM_OP_EXPR: {
+            const size_t n = size_t(at(s, CM_EXPR_N));
+            need(s, 1 + n);
+            int depth = 0;
+            for (size_t k = 0; k < n; ++k) {
+                const size_t is = s + 1 + k;
+                const int iop = op_at(is);
+                switch (iop) {
+                case CM_OP_CONE:
+                case CM_OP_HALFSPACE:
+                    ++depth;
+                    break;
+                case CM_OP_BENT_CONE:
+                    if (k + CM_OP_SLOTS_BENT_CONE > n) fail(is, "a BENT_CONE past the EXPR's end");
+                    k += CM_OP_SLOTS_BENT_CONE - 1;
+                    ++depth;
+                    break;
+                case CM_OP_SUM:
+                case CM_OP_MIN:
+                case CM_OP_MAX:
+                case CM_OP_DIFF:
+                    if (depth < 2) fail(is, "a binary instruction on fewer than two values");
+                    --depth;
+                    break;
+                case CM_OP_SCALE:
+                    if (depth < 1) fail(is, "SCALE on an empty stack");
+                    break;
+                case CM_OP_PCM: {
+                    const int m = int(at(is, CM_PCM_M)), c = int(at(is, CM_PCM_CONTACTS));
+                    if (m < 1 || c < 0 || m + c > depth) fail(is, "PCM of more values than the stack holds");
+                    depth -= m + c - 1;
+                    break;
+                }
+                default:
+                    fail(is, "instruction opcode " + std::to_string(iop) + " is not an instruction's");
+                }
+                if (depth > CM_EXPR_STACK) fail(is, "EXPR deeper than CM_EXPR_STACK");
+            }
+            if (depth != 1) fail(s, "EXPR leaves " + std::to_string(depth) + " values");
+            break;
+        }
+        case CM_OP_PCM2:
+        case CM_OP_PCMN: {
+            const int m = int(at(s, CM_PCM_M));
+            const size_t n = size_t(at(s, CM_PCM_ITEM_SLOTS));
+            need(s, 1 + n);
+            size_t k = 0;
+            int items = 0;
+            bool bent = false;
+            while (k < n) {
+                const int iop = op_at(s + 1 + k);
+                if (iop != CM_OP_CONE && iop != CM_OP_BENT_CONE)
+                    fail(s + 1 + k, "item opcode " + std::to_string(iop) + " is not a cone's");
+                bent = bent || iop == CM_OP_BENT_CONE;
+                k += size_t(item_slots(P + (s + 1 + k) * CM_PRIM_STRIDE));
+                ++items;
+            }
+            if (k != n) fail(s, "items run past the term's slots");
+            if (bent != (at(s, CM_PCM_BENT) != 0.0f)) fail(s, "bend flag does not match the items");
+            const bool ok = op == CM_OP_PCM2 ? items == 2 && (m == 1 || m == 2)
+                                             : m >= 3 && items == m && m <= CM_EXPR_STACK;
+            if (!ok) fail(s, std::to_string(items) + " items with " + std::to_string(m) + " members");
+            break;
+        }
+        default:
+            fail(s, "opcode " + std::to_string(op) + " is not a term's");
+        }
+    }
 }
 
 namespace {
@@ -237,11 +341,9 @@ Cone cb_cone(const Internode& in, const Reaction& rw, size_t i) {
 
 void put_cb(float* p, const Cone& c, const std::array<float, 3>& y) {
     put_cone(p, c);
-    p[10] = float(c.rw0);
-    p[12] = float(c.rw1 - c.rw0);
-    p[13] = y[0];
-    p[14] = y[1];
-    p[15] = y[2];
+    p[CM_CB_RW0] = float(c.rw0);
+    p[CM_CB_RW_SLOPE] = float(c.rw1 - c.rw0);
+    for (int k = 0; k < 3; ++k) p[CM_CB_Y + k] = y[k];
 }
 
 double cone_rmax(const Cone& c) { return std::max(c.rca, c.rcb) + std::max(c.rw0, c.rw1); }
@@ -272,7 +374,7 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
             if (!in.children.empty()) continue;  // its pairs with its children cover it
             float p[CM_PRIM_STRIDE] = {};
             put_cb(p, child, y);
-            p[3] = float(CM_OP_CB_CONE);
+            p[CM_SLOT_OP] = float(CM_OP_CB_CONE);
             prog.prims.insert(prog.prims.end(), p, p + CM_PRIM_STRIDE);
             b.opcode = CM_OP_CB_CONE;
             b.a = child.a;
@@ -286,11 +388,15 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
         }
         const Internode& par = nodes[in.parent];
         const Cone parent = cb_cone(par, rw, size_t(in.parent));
-        float p[2 * CM_PRIM_STRIDE] = {};
+        float p[CM_OP_SLOTS_CB_PAIR * CM_PRIM_STRIDE] = {};
+        // Slot 0's CM_CBP_* floats are where put_cb writes y: the blend, and the swelling
+        // where there is one, replace it; without swelling CM_CBP_SWELL holds y's y
+        // component, 0 for both directions y takes here (no swelling), and the span,
+        // unread then, y's z.
         put_cb(p, parent, y);
         put_cb(p + CM_PRIM_STRIDE, child, y);
-        p[3] = float(CM_OP_CB_PAIR);
-        p[13] = linear ? 1.0f : 0.0f;
+        p[CM_SLOT_OP] = float(CM_OP_CB_PAIR);
+        p[CM_CBP_BLEND] = linear ? 1.0f : 0.0f;
         double swell = 0;
         if (params.swelling && is_base[i]) {
             // Cubic swelling: the lateral's radius reaches its parent's at the point where
@@ -299,12 +405,12 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
             swell = std::max(0.0, rp - in.base_radius);
             const double ext = std::min(params.swelling_extent * rp, in.length());
             if (swell > 0) {
-                p[14] = float(swell);
-                p[15] = float(in.length() / ext);
+                p[CM_CBP_SWELL] = float(swell);
+                p[CM_CBP_SWELL_SPAN] = float(in.length() / ext);
             }
         }
-        p[CM_PRIM_STRIDE + 3] = 0.0f;  // continuation slot
-        prog.prims.insert(prog.prims.end(), p, p + 2 * CM_PRIM_STRIDE);
+        p[CM_PRIM_STRIDE + CM_SLOT_OP] = 0.0f;  // continuation slot
+        prog.prims.insert(prog.prims.end(), p, p + CM_OP_SLOTS_CB_PAIR * CM_PRIM_STRIDE);
         b.opcode = CM_OP_CB_PAIR;
         b.a = parent.a;
         b.b = parent.b;
@@ -315,6 +421,7 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
         prog.bounds.push_back(b);
     }
     prog.description = describe(params);
+    check_program(prog);
     return prog;
 }
 
@@ -340,14 +447,14 @@ std::string describe(const spec::Model& params) {
 }
 
 double cone_slot_distance(const float* P, const Point& p) {
-    const double dx = p[0] - P[0], dy = p[1] - P[1], dz = p[2] - P[2];
-    const double bx = P[4], by = P[5], bz = P[6];
+    const double dx = p[0] - P[CM_CONE_A], dy = p[1] - P[CM_CONE_A + 1], dz = p[2] - P[CM_CONE_A + 2];
+    const double bx = P[CM_CONE_AXIS], by = P[CM_CONE_AXIS + 1], bz = P[CM_CONE_AXIS + 2];
     const double len2 = bx * bx + by * by + bz * bz;
     const double traw = (dx * bx + dy * by + dz * bz) / len2;
     const double t = std::clamp(traw, 0.0, 1.0);
     const double ex = dx - traw * bx, ey = dy - traw * by, ez = dz - traw * bz;
     const double h = std::sqrt(ex * ex + ey * ey + ez * ez);
-    const double dr = std::max(h - (double(P[9]) + t * double(P[11])), 0.0);
+    const double dr = std::max(h - (double(P[CM_CONE_R0]) + t * double(P[CM_CONE_DR])), 0.0);
     const double ax = (traw - t) * std::sqrt(len2);
     return std::sqrt(ax * ax + dr * dr);
 }
@@ -356,16 +463,34 @@ double prim_distance(const FieldProgram& prog, size_t i, const Point& p) {
     return cone_slot_distance(prog.prims.data() + size_t(prog.bounds[i].slot) * CM_PRIM_STRIDE, p);
 }
 
+namespace {
+[[noreturn]] void bad_term(const char* what, const PrimBounds& b) {
+    throw std::logic_error(std::string(what) + ": term at slot " + std::to_string(b.slot) + " has opcode " +
+                           std::to_string(b.opcode) + ", not a term's");
+}
+}  // namespace
+
 void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point& hi) {
     const PrimBounds& b = prog.bounds[i];
-    if (b.opcode == CM_OP_EXPR || b.opcode == CM_OP_BENT_CONE || b.opcode == CM_OP_PCM2 ||
-        b.opcode == CM_OP_PCMN) {
+    double grow = 0;
+    switch (b.opcode) {
+    case CM_OP_EXPR:
+    case CM_OP_BENT_CONE:
+    case CM_OP_PCM2:
+    case CM_OP_PCMN:
         lo = b.box_lo;
         hi = b.box_hi;
         return;
+    case CM_OP_CONE:
+        grow = b.support_radius;
+        break;
+    case CM_OP_CB_CONE:
+    case CM_OP_CB_PAIR:
+        grow = b.rmax + band;
+        break;
+    default:
+        bad_term("term_box", b);
     }
-    double grow = b.support_radius;
-    if (b.opcode != CM_OP_CONE) grow = b.rmax + band;
     for (int k = 0; k < 3; ++k) {
         lo[k] = std::min(b.a[k], b.b[k]);
         hi[k] = std::max(b.a[k], b.b[k]);
@@ -381,16 +506,25 @@ void term_box(const FieldProgram& prog, size_t i, double band, Point& lo, Point&
 std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const Point& p, double rho, uint32_t* slot) {
     const PrimBounds& b = prog.bounds[i];
     if (slot) *slot = b.slot;
-    if (b.opcode == CM_OP_EXPR || b.opcode == CM_OP_BENT_CONE || b.opcode == CM_OP_PCM2 ||
-        b.opcode == CM_OP_PCMN)
+    switch (b.opcode) {
+    case CM_OP_EXPR:
+    case CM_OP_BENT_CONE:
+    case CM_OP_PCM2:
+    case CM_OP_PCMN:
         return expr_bounds(prog, i, p, rho, slot);
-    if (b.opcode == CM_OP_CONE) {
+    case CM_OP_CONE: {
         const double d = prim_distance(prog, i, p);
         const double dlow = std::max(0.0, d - b.lipschitz * rho);
         const double dhigh = d + b.lipschitz * rho;
         if (dlow >= b.support) return {0.0, 0.0};  // exactly zero over the ball
         // float rounding margin: the kernel works in float on values in [0, 1]
         return {wyvill(dhigh, b.support) - 1e-5, wyvill(dlow, b.support) + 1e-5};
+    }
+    case CM_OP_CB_CONE:
+    case CM_OP_CB_PAIR:
+        break;
+    default:
+        bad_term("term_bounds", b);
     }
     // Distances in float carry a rounding error relative to the coordinates' size.
     const double scale = std::max({std::fabs(p[0]), std::fabs(p[1]), std::fabs(p[2])}) + rho + b.rmax;
@@ -402,8 +536,8 @@ std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const 
         const Point ab = sub(b.b, b.a);
         const double t = std::clamp(dot(sub(p, b.a), ab) / dot(ab, ab), 0.0, 1.0);
         const double d = norm(sub(p, lerp(b.a, b.b, t)));
-        const double r = double(P[9]) + t * double(P[11]);
-        const double rw = std::max(double(P[10]), double(P[10]) + double(P[12]));
+        const double r = double(P[CM_CONE_R0]) + t * double(P[CM_CONE_DR]);
+        const double rw = std::max(double(P[CM_CB_RW0]), double(P[CM_CB_RW0]) + double(P[CM_CB_RW_SLOPE]));
         const double f = d - r;
         return {f - b.lipschitz * rho - rw - eps, f + b.lipschitz * rho + eps};
     }
@@ -421,8 +555,8 @@ std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const 
         const Point ab = sub(bb, a);
         const double t = std::clamp(dot(sub(p, a), ab) / dot(ab, ab), 0.0, 1.0);
         dist = norm(sub(p, lerp(a, bb, t)));
-        lip = std::fabs(double(S[11])) / norm(ab);
-        return double(S[9]) + t * double(S[11]);
+        lip = std::fabs(double(S[CM_CONE_DR])) / norm(ab);
+        return double(S[CM_CONE_R0]) + t * double(S[CM_CONE_DR]);
     };
     double d1, d2, l1, l2;
     const double r1 = cone_at(b.a, b.b, P, d1, l1);
@@ -431,9 +565,9 @@ std::pair<double, double> term_bounds(const FieldProgram& prog, size_t i, const 
     // For the lower bound r(x) <= max(r1(x), r2(x)) with each radius at most its value at
     // p's closest point plus its Lipschitz change over the ball, the reaction wood's
     // largest value on that cone and (on the child) the swelling.
-    auto rw_max = [](const float* S) { return std::max(double(S[10]), double(S[10]) + double(S[12])); };
+    auto rw_max = [](const float* S) { return std::max(double(S[CM_CB_RW0]), double(S[CM_CB_RW0]) + double(S[CM_CB_RW_SLOPE])); };
     const double r1max = r1 + l1 * rho + rw_max(P);
-    const double r2max = r2 + l2 * rho + rw_max(Q) + double(P[14]);
+    const double r2max = r2 + l2 * rho + rw_max(Q) + double(P[CM_CBP_SWELL]);
     const double rhi = std::min(b.rmax, std::max(r1max, r2max));
     return {dh - rho - rhi - eps, upper + eps};
 }

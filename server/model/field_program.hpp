@@ -45,6 +45,21 @@ struct FieldProgram {
 // The model the spec names ("blobtree" or "cone-blend").
 FieldProgram build(const Skeleton& skeleton, const spec::Model& params);
 
+// Checks that prog is a program the kernels and the host evaluators know (kernels/field.h):
+// the combine operator; every term's opcode (and that it is the one its bounds record);
+// every EXPR instruction, with the stack's depth and balance; the items of PCM2 and PCMN
+// terms (CONE or BENT_CONE), their count, members and bend flag; and that no record runs
+// past the program's end. Throws std::logic_error naming the first fault and its slot.
+// The builders check their output; compute::evaluate, preview::trace and the flow check a
+// program again before it reaches a kernel, where an opcode the kernels do not know gives
+// CM_BAD_OPCODE_VALUE (NaN), which a min-combined program or a PCM's maximum may hide.
+void check_program(const FieldProgram& prog);
+
+// The slots of a cone item (CONE or BENT_CONE) of a PCM2 or PCMN term.
+inline int item_slots(const float* item) {
+    return int(item[CM_SLOT_OP]) == CM_OP_BENT_CONE ? CM_OP_SLOTS_BENT_CONE : CM_OP_SLOTS_CONE;
+}
+
 // seed 001 sections 3.1-3.6, a BlobTree flattened into terms (server/model/blobtree.cpp,
 // docs/model.md): one skeletal cone per internode (r_cb = r_b - r_t, iso offset
 // d_i = min(r_b, r_t), Wyvill field calibrated so a lone cone's surface is at its
