@@ -65,6 +65,7 @@ Coord brick_origin(uint64_t key) {
 }
 
 SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double h, const EvalOptions& opt) {
+    model::check_program(prog);
     SparseField sf;
     sf.voxel = h;
     sf.combine = prog.combine;

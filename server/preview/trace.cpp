@@ -90,14 +90,15 @@ constexpr double kWyvillSlope = 96.0 / (25.0 * 2.2360679774997896);  // max |d/d
 constexpr double kMargin = 1.02;
 
 Lv cone_lv(const float* P, double stretch) {
-    const double R = 1.0 / std::sqrt(double(P[10]));
-    const double slope = double(P[11]) / double(P[8]);
+    const double R = 1.0 / std::sqrt(double(P[CM_CONE_INV_SUPPORT2]));
+    const double slope = double(P[CM_CONE_DR]) / double(P[CM_CONE_LEN]);
     return {kWyvillSlope / R * std::sqrt(1 + slope * slope) * stretch, 0.0, 1.0};
 }
 
-Lv item_lv(const float* I) { return int(I[3]) == CM_OP_BENT_CONE ? cone_lv(I, 2.0) : cone_lv(I, 1.0); }
+Lv item_lv(const float* I) { return int(I[CM_SLOT_OP]) == CM_OP_BENT_CONE ? cone_lv(I, 2.0) : cone_lv(I, 1.0); }
 
-// PCM of m members then n contacts (the top m + n entries of st), H: w [4], k [5], bulge [6].
+// PCM of m members then n contacts (the top m + n entries of st), with the PCM record's
+// CM_PCM_W, CM_PCM_K and CM_PCM_BULGE_MAX.
 Lv pcm_lv(const Lv* v, int m, int all, double w, double k, double bulge) {
     (void)w;
     const double c = CM_ISO;
@@ -126,62 +127,86 @@ Lv pcm_lv(const Lv* v, int m, int all, double w, double k, double bulge) {
 // Gradient bound of the summed term whose first slot is P (any opcode a summed program
 // lists, including the cone item term_bounds may list instead).
 double slot_lipschitz(const float* P) {
-    const int op = int(P[3]);
-    if (op == CM_OP_CONE) return cone_lv(P, 1.0).L * kMargin;
-    if (op == CM_OP_BENT_CONE) return cone_lv(P, 2.0).L * kMargin;
-    if (op == CM_OP_PCM2 || op == CM_OP_PCMN) {
-        const int m = int(P[0]);
-        const int all = op == CM_OP_PCM2 ? 2 : m;
+    switch (int(P[CM_SLOT_OP])) {
+    case CM_OP_CONE:
+        return cone_lv(P, 1.0).L * kMargin;
+    case CM_OP_BENT_CONE:
+        return cone_lv(P, 2.0).L * kMargin;
+    case CM_OP_PCM2:
+    case CM_OP_PCMN: {
+        const int m = int(P[CM_PCM_M]);
+        const int all = int(P[CM_SLOT_OP]) == CM_OP_PCM2 ? 2 : m;
         Lv v[CM_EXPR_STACK];
         const float* I = P + CM_PRIM_STRIDE;
         for (int i = 0; i < all; ++i) {
             v[i] = item_lv(I);
-            I += (int(I[3]) == CM_OP_BENT_CONE ? 2 : 1) * CM_PRIM_STRIDE;
+            I += model::item_slots(I) * CM_PRIM_STRIDE;
         }
-        return pcm_lv(v, m, all, P[4], P[5], P[6]).L * kMargin;
+        return pcm_lv(v, m, all, P[CM_PCM_W], P[CM_PCM_K], P[CM_PCM_BULGE_MAX]).L * kMargin;
     }
-    if (op == CM_OP_EXPR) {
-        Lv st[CM_EXPR_STACK];
-        int sp = 0;
-        const int n = int(P[0]);
-        const float* I = P + CM_PRIM_STRIDE;
-        for (int k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
-            const int o = int(I[3]);
-            if (o == CM_OP_CONE) {
-                st[sp++] = cone_lv(I, 1.0);
-            } else if (o == CM_OP_BENT_CONE) {
-                st[sp++] = cone_lv(I, 2.0);
-                ++k;
-                I += CM_PRIM_STRIDE;
-            } else if (o == CM_OP_HALFSPACE) {
-                st[sp++] = {CM_ISO * std::fabs(double(I[7])), 0.0, 1.0};
-            } else if (o == CM_OP_SUM) {
-                --sp;
-                st[sp - 1] = {st[sp - 1].L + st[sp].L, st[sp - 1].lo + st[sp].lo, st[sp - 1].hi + st[sp].hi};
-            } else if (o == CM_OP_MIN || o == CM_OP_MAX) {
-                --sp;
-                const Lv a = st[sp - 1], b = st[sp];
-                st[sp - 1] = o == CM_OP_MIN ? Lv{std::max(a.L, b.L), std::min(a.lo, b.lo), std::min(a.hi, b.hi)}
-                                            : Lv{std::max(a.L, b.L), std::max(a.lo, b.lo), std::max(a.hi, b.hi)};
-            } else if (o == CM_OP_DIFF) {
-                --sp;
-                const Lv a = st[sp - 1], b = st[sp];
-                st[sp - 1] = {std::max(a.L, b.L), std::min(a.lo, 2 * CM_ISO - b.hi), std::min(a.hi, 2 * CM_ISO - b.lo)};
-            } else if (o == CM_OP_SCALE) {
-                const double w = I[0];
-                const Lv a = st[sp - 1];
-                st[sp - 1] = {a.L * std::fabs(w), std::min(a.lo * w, a.hi * w), std::max(a.lo * w, a.hi * w)};
-            } else if (o == CM_OP_PCM) {
-                const int m = int(I[0]), all = m + int(I[1]);
-                const int base = sp - all;
-                const Lv r = pcm_lv(st + base, m, all, I[4], I[5], I[6]);
-                sp = base;
-                st[sp++] = r;
-            }
+    case CM_OP_EXPR:
+        break;
+    case CM_OP_CB_CONE:
+    case CM_OP_CB_PAIR:
+        return 0.0;  // distance terms: never in a summed program
+    default:
+        throw std::logic_error("trace: term opcode " + std::to_string(int(P[CM_SLOT_OP])));
+    }
+    Lv st[CM_EXPR_STACK];
+    int sp = 0;
+    const int n = int(P[CM_EXPR_N]);
+    const float* I = P + CM_PRIM_STRIDE;
+    for (int k = 0; k < n; ++k, I += CM_PRIM_STRIDE) {
+        const int o = int(I[CM_SLOT_OP]);
+        switch (o) {
+        case CM_OP_CONE:
+            st[sp++] = cone_lv(I, 1.0);
+            break;
+        case CM_OP_BENT_CONE:
+            st[sp++] = cone_lv(I, 2.0);
+            k += CM_OP_SLOTS_BENT_CONE - 1;
+            I += (CM_OP_SLOTS_BENT_CONE - 1) * CM_PRIM_STRIDE;
+            break;
+        case CM_OP_HALFSPACE:
+            st[sp++] = {CM_ISO * std::fabs(double(I[CM_HALF_INV_RHO])), 0.0, 1.0};
+            break;
+        case CM_OP_SUM:
+            --sp;
+            st[sp - 1] = {st[sp - 1].L + st[sp].L, st[sp - 1].lo + st[sp].lo, st[sp - 1].hi + st[sp].hi};
+            break;
+        case CM_OP_MIN:
+        case CM_OP_MAX: {
+            --sp;
+            const Lv a = st[sp - 1], b = st[sp];
+            st[sp - 1] = o == CM_OP_MIN ? Lv{std::max(a.L, b.L), std::min(a.lo, b.lo), std::min(a.hi, b.hi)}
+                                        : Lv{std::max(a.L, b.L), std::max(a.lo, b.lo), std::max(a.hi, b.hi)};
+            break;
         }
-        return sp > 0 ? st[0].L * kMargin : 0.0;
+        case CM_OP_DIFF: {
+            --sp;
+            const Lv a = st[sp - 1], b = st[sp];
+            st[sp - 1] = {std::max(a.L, b.L), std::min(a.lo, 2 * CM_ISO - b.hi), std::min(a.hi, 2 * CM_ISO - b.lo)};
+            break;
+        }
+        case CM_OP_SCALE: {
+            const double w = I[CM_SCALE_W];
+            const Lv a = st[sp - 1];
+            st[sp - 1] = {a.L * std::fabs(w), std::min(a.lo * w, a.hi * w), std::max(a.lo * w, a.hi * w)};
+            break;
+        }
+        case CM_OP_PCM: {
+            const int m = int(I[CM_PCM_M]), all = m + int(I[CM_PCM_CONTACTS]);
+            const int base = sp - all;
+            const Lv r = pcm_lv(st + base, m, all, I[CM_PCM_W], I[CM_PCM_K], I[CM_PCM_BULGE_MAX]);
+            sp = base;
+            st[sp++] = r;
+            break;
+        }
+        default:
+            throw std::logic_error("trace: instruction opcode " + std::to_string(o));
+        }
     }
-    return 0.0;  // CB_* terms are never summed
+    return sp > 0 ? st[0].L * kMargin : 0.0;
 }
 
 // The box holding the surface: the union of the terms' boxes (band 0 for a min-combined
@@ -504,6 +529,7 @@ Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceSt
 
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view, TraceStats* stats) {
     if (stats) *stats = TraceStats{};
+    model::check_program(prog);
     const Setup s = setup(prog, view, stats);
     Image img(view.width, view.height, view.background);
     img.scale = s.scale;
