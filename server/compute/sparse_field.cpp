@@ -13,6 +13,7 @@
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_sort.h>
 
+#include "compute/launch.hpp"
 #include "kernels/field_host.h"
 
 namespace cambium::compute {
@@ -180,7 +181,7 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
     if (nb > 0) {
         const cl::Context& ctx = rt.context();
         cl::CommandQueue q(ctx, rt.device());
-        cl::Kernel k(rt.program(), "eval_bricks");
+        Launch<sig::eval_bricks> eval_bricks(rt.program());
         std::vector<cl_int4> origins(nb);
         for (size_t b = 0; b < nb; ++b) origins[b] = cl_int4{{sf.eval_origins[b][0], sf.eval_origins[b][1], sf.eval_origins[b][2], 0}};
         auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
@@ -195,18 +196,10 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
             const size_t cnt = std::min(opt.chunk_bricks, nb - b0);
             // The chunk's brick range travels as the global offset (sub-buffers would
             // need device-aligned offsets).
-            k.setArg(0, d_prims);
-            k.setArg(1, d_orig);
-            k.setArg(2, d_begin);
-            k.setArg(3, d_list);
-            k.setArg(4, float(h));
-            k.setArg(5, cl_uint(nb));
-            k.setArg(6, cl_uint(sf.combine));
-            k.setArg(7, sf.band);
-            k.setArg(8, d_out);
-            k.setArg(9, cl_uint(opt.step_culling ? 1 : 0));
             const size_t items = ((cnt + local - 1) / local) * local;
-            q.enqueueNDRangeKernel(k, cl::NDRange(b0), cl::NDRange(items), cl::NDRange(local));
+            eval_bricks(cl::EnqueueArgs(q, cl::NDRange(b0), cl::NDRange(items), cl::NDRange(local)), d_prims, d_orig,
+                        d_begin, d_list, cl_float(h), cl_uint(nb), cl_uint(sf.combine), sf.band, d_out,
+                        cl_uint(opt.step_culling ? 1 : 0));
             if (opt.progress) {
                 q.finish();
                 opt.progress(double(b0 + cnt) / double(nb));
@@ -274,38 +267,37 @@ std::vector<uint32_t> rows_for_points(const SparseField& sf, const std::vector<f
 }  // namespace
 
 namespace {
-// Runs a per-point kernel whose arguments are (prims, points, rows, begin, list, extra...,
-// npoints, [extra after npoints...], out) -- the gradient and texture kernels -- with
-// `set_extra` setting the arguments between list and out. Returns out (n_out floats).
-template <class SetExtra>
-std::vector<float> run_point_kernel(const Runtime& rt, const char* name, const model::FieldProgram& prog,
-                                    const SparseField& sf, const std::vector<float>& points,
-                                    const std::vector<uint32_t>& row, size_t n_out, SetExtra set_extra) {
-    std::vector<float> out(n_out);
-    const size_t n = points.size() / 3;
-    const cl::Context& ctx = rt.context();
-    cl::CommandQueue q(ctx, rt.device());
-    cl::Kernel k(rt.program(), name);
-    auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
-    cl::Buffer d_prims(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
-    cl::Buffer d_pts(ctx, ro, points.size() * sizeof(float), const_cast<float*>(points.data()));
-    cl::Buffer d_row(ctx, ro, n * sizeof(uint32_t), const_cast<uint32_t*>(row.data()));
-    cl::Buffer d_begin(ctx, ro, sf.row_begin.size() * sizeof(uint32_t), const_cast<uint32_t*>(sf.row_begin.data()));
-    cl::Buffer d_list(ctx, ro, std::max<size_t>(1, sf.row_list.size()) * sizeof(uint32_t),
-                      const_cast<uint32_t*>(sf.row_list.data()));
-    cl::Buffer d_out(ctx, CL_MEM_WRITE_ONLY, out.size() * sizeof(float));
-    k.setArg(0, d_prims);
-    k.setArg(1, d_pts);
-    k.setArg(2, d_row);
-    k.setArg(3, d_begin);
-    k.setArg(4, d_list);
-    const cl_uint last = set_extra(k, cl_uint(n));
-    k.setArg(last, d_out);
-    const size_t local = 64;
-    q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((n + local - 1) / local * local), cl::NDRange(local));
-    q.enqueueReadBuffer(d_out, CL_TRUE, 0, out.size() * sizeof(float), out.data());
-    return out;
-}
+// The buffers of a per-point kernel (the gradient and texture kernels): the program, the
+// points, each point's row and the rows' lists, and n_out floats of output.
+struct PointKernel {
+    cl::CommandQueue q;
+    cl::Buffer prims, points, rows, begin, list, out;
+    size_t n = 0, n_out = 0;
+
+    PointKernel(const Runtime& rt, const model::FieldProgram& prog, const SparseField& sf,
+                const std::vector<float>& pts, const std::vector<uint32_t>& row, size_t n_out_)
+        : q(rt.context(), rt.device()), n(pts.size() / 3), n_out(n_out_) {
+        const cl::Context& ctx = rt.context();
+        auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
+        prims = cl::Buffer(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
+        points = cl::Buffer(ctx, ro, pts.size() * sizeof(float), const_cast<float*>(pts.data()));
+        rows = cl::Buffer(ctx, ro, n * sizeof(uint32_t), const_cast<uint32_t*>(row.data()));
+        begin = cl::Buffer(ctx, ro, sf.row_begin.size() * sizeof(uint32_t), const_cast<uint32_t*>(sf.row_begin.data()));
+        list = cl::Buffer(ctx, ro, std::max<size_t>(1, sf.row_list.size()) * sizeof(uint32_t),
+                          const_cast<uint32_t*>(sf.row_list.data()));
+        out = cl::Buffer(ctx, CL_MEM_WRITE_ONLY, n_out * sizeof(float));
+    }
+    // One work-item per point, in work-groups of 64.
+    cl::EnqueueArgs range() {
+        const size_t local = 64;
+        return cl::EnqueueArgs(q, cl::NDRange((n + local - 1) / local * local), cl::NDRange(local));
+    }
+    std::vector<float> read() {
+        std::vector<float> o(n_out);
+        q.enqueueReadBuffer(out, CL_TRUE, 0, o.size() * sizeof(float), o.data());
+        return o;
+    }
+};
 }  // namespace
 
 std::vector<float> texcoords(const Runtime& rt, const model::FieldProgram& prog, const SparseField& sf,
@@ -313,10 +305,10 @@ std::vector<float> texcoords(const Runtime& rt, const model::FieldProgram& prog,
     const size_t n = points.size() / 3;
     if (n == 0) return {};
     const std::vector<uint32_t> row = rows_for_points(sf, points, "texcoords");
-    return run_point_kernel(rt, "eval_texcoords", prog, sf, points, row, 2 * n, [](cl::Kernel& k, cl_uint np) {
-        k.setArg(5, np);
-        return cl_uint(6);
-    });
+    PointKernel pk(rt, prog, sf, points, row, 2 * n);
+    Launch<sig::eval_texcoords> eval_texcoords(rt.program());
+    eval_texcoords(pk.range(), pk.prims, pk.points, pk.rows, pk.begin, pk.list, cl_uint(n), pk.out);
+    return pk.read();
 }
 
 void texcoords_host(const model::FieldProgram& prog, const SparseField& sf, const std::vector<float>& points,
@@ -341,13 +333,11 @@ std::vector<float> gradients(const Runtime& rt, const model::FieldProgram& prog,
     const size_t n = points.size() / 3;
     if (n == 0) return std::vector<float>(points.size());
     const std::vector<uint32_t> row = rows_for_points(sf, points, "gradients");
-    return run_point_kernel(rt, "eval_gradients", prog, sf, points, row, points.size(), [&](cl::Kernel& k, cl_uint np) {
-        k.setArg(5, float(eps));
-        k.setArg(6, np);
-        k.setArg(7, cl_uint(sf.combine));
-        k.setArg(8, sf.band);
-        return cl_uint(9);
-    });
+    PointKernel pk(rt, prog, sf, points, row, points.size());
+    Launch<sig::eval_gradients> eval_gradients(rt.program());
+    eval_gradients(pk.range(), pk.prims, pk.points, pk.rows, pk.begin, pk.list, cl_float(eps), cl_uint(n),
+                   cl_uint(sf.combine), sf.band, pk.out);
+    return pk.read();
 }
 
 }  // namespace cambium::compute

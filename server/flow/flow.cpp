@@ -11,6 +11,7 @@
 #include <unordered_map>
 #include <unordered_set>
 
+#include "compute/launch.hpp"
 #include "flow/flow_host.hpp"
 
 namespace cambium::flow {
@@ -103,7 +104,7 @@ class Device {
    public:
     Device(const compute::Runtime& rt, const model::FieldProgram& prog, const TermCells& cells,
            const std::vector<float>& segs, const std::array<float, 8>& fp, uint32_t combine)
-        : rt_(rt), q_(rt.context(), rt.device()), k_(rt.flow_program(), "flow_step"), combine_(combine) {
+        : rt_(rt), q_(rt.context(), rt.device()), flow_step_(rt.flow_program()), combine_(combine) {
         auto ro = [&](const void* p, size_t bytes) {
             return cl::Buffer(rt.context(), CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, std::max<size_t>(bytes, 16),
                               const_cast<void*>(p));
@@ -128,25 +129,9 @@ class Device {
         q_.enqueueWriteBuffer(next_, CL_FALSE, 0, n * 4, next.data());
         q_.enqueueWriteBuffer(seg_, CL_FALSE, 0, n * 4, seg.data());
         q_.enqueueWriteBuffer(rows_, CL_FALSE, 0, n * 4, rows.data());
-        int a = 0;
-        k_.setArg(a++, prims_);
-        k_.setArg(a++, begin_);
-        k_.setArg(a++, list_);
-        k_.setArg(a++, rows_);
-        k_.setArg(a++, pos_);
-        k_.setArg(a++, vel_);
-        k_.setArg(a++, prev_);
-        k_.setArg(a++, next_);
-        k_.setArg(a++, seg_);
-        k_.setArg(a++, segs_);
-        k_.setArg(a++, cl_uint(n));
-        k_.setArg(a++, cl_uint(combine_));
-        k_.setArg(a++, fp_);
-        k_.setArg(a++, pos_out_);
-        k_.setArg(a++, vel_out_);
-        k_.setArg(a++, drift_);
         const size_t global = (n + 15) / 16 * 16;
-        q_.enqueueNDRangeKernel(k_, cl::NullRange, cl::NDRange(global), cl::NDRange(16));
+        flow_step_(cl::EnqueueArgs(q_, cl::NDRange(global), cl::NDRange(16)), prims_, begin_, list_, rows_, pos_, vel_,
+                   prev_, next_, seg_, segs_, cl_uint(n), cl_uint(combine_), fp_, pos_out_, vel_out_, drift_);
         pos_out.resize(n * 4);
         vel_out.resize(n * 4);
         drift.resize(n * 2);
@@ -173,7 +158,7 @@ class Device {
 
     const compute::Runtime& rt_;
     cl::CommandQueue q_;
-    cl::Kernel k_;
+    compute::Launch<compute::sig::flow_step> flow_step_;
     uint32_t combine_;
     size_t cap_ = 0;
     cl::Buffer prims_, begin_, list_, segs_, fp_;
@@ -1037,6 +1022,7 @@ TermCells index_terms(const model::FieldProgram& prog, double cell, double margi
 FlowResult simulate(const compute::Runtime& rt, const model::FieldProgram& prog, const Skeleton& skeleton,
                     const FlowParams& params) {
     assert(skeleton.size() > 0);
+    model::check_program(prog);
     try {
         Simulation sim(rt, prog, skeleton, params);
         return sim.run();

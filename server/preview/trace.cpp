@@ -42,6 +42,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "compute/launch.hpp"
 #include "kernels/field_host.h"
 
 namespace cambium::kern {
@@ -545,7 +546,7 @@ Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const T
             return cl::Buffer(rt.context(), CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, bytes, const_cast<void*>(p));
         };
         cl::CommandQueue q(rt.context(), rt.device());
-        cl::Kernel k(rt.render_program(), "render_trace");
+        compute::Launch<compute::sig::render_trace> render_trace(rt.render_program());
         cl::Buffer rp = ro(s.rp.data(), s.rp.size() * 4);
         cl::Buffer prims = ro(prog.prims.data(), prog.prims.size() * 4);
         cl::Buffer begin = ro(s.index.begin.data(), s.index.begin.size() * 4);
@@ -554,14 +555,9 @@ Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const T
         cl::Buffer lip = ro(s.index.lip.data(), s.index.lip.size() * 4);
         cl::Buffer rgb(rt.context(), CL_MEM_WRITE_ONLY, npix * 3);
         cl::Buffer inf(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);
-        int a = 0;
-        for (const cl::Buffer* b : {&rp, &prims, &begin, &list, &cells, &lip}) k.setArg(a++, *b);
-        k.setArg(a++, cl_uint(view.width));
-        k.setArg(a++, cl_uint(view.height));
-        k.setArg(a++, rgb);
-        k.setArg(a++, inf);
         constexpr size_t kLocal = 64;
-        q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((npix + kLocal - 1) / kLocal * kLocal), cl::NDRange(kLocal));
+        render_trace(cl::EnqueueArgs(q, cl::NDRange((npix + kLocal - 1) / kLocal * kLocal), cl::NDRange(kLocal)), rp,
+                     prims, begin, list, cells, lip, cl_uint(view.width), cl_uint(view.height), rgb, inf);
         q.enqueueReadBuffer(rgb, CL_FALSE, 0, npix * 3, img.rgb.data());
         q.enqueueReadBuffer(inf, CL_TRUE, 0, npix * 4, info.data());
     } catch (const cl::Error& e) {

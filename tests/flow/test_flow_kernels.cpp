@@ -7,6 +7,7 @@
 #include <cmath>
 #include <random>
 
+#include "compute/launch.hpp"
 #include "compute/runtime.hpp"
 #include "flow/flow.hpp"
 #include "flow/flow_host.hpp"
@@ -153,66 +154,34 @@ DeviceRun run_device(const FlowCase& S, const std::vector<float>& acc_in) {
         v.resize(floats);
         q.enqueueReadBuffer(b, CL_TRUE, 0, floats * 4, v.data());
     };
+    const cl::EnqueueArgs range(q, global);
+    const cl_uint combine = cl_uint(S.prog.combine);
     {
-        cl::Kernel k(rt.flow_program(), "flow_eval");
-        int a = 0;
-        for (auto* b : {&prims, &begin, &list, &rows, &pos}) k.setArg(a++, *b);
-        k.setArg(a++, n);
-        k.setArg(a++, cl_uint(S.prog.combine));
-        k.setArg(a++, fp);
-        k.setArg(a++, o4a);
-        q.enqueueNDRangeKernel(k, cl::NullRange, global, cl::NullRange);
+        compute::Launch<compute::sig::flow_eval> k(rt.flow_program());
+        k(range, prims, begin, list, rows, pos, n, combine, fp, o4a);
         read(o4a, d.eval, 4 * S.n);
     }
     {
-        cl::Kernel k(rt.flow_program(), "flow_forces");
-        int a = 0;
-        for (auto* b : {&pos, &vel, &prev, &next, &seg, &segs}) k.setArg(a++, *b);
-        k.setArg(a++, n);
-        k.setArg(a++, fp);
-        k.setArg(a++, o4a);
-        q.enqueueNDRangeKernel(k, cl::NullRange, global, cl::NullRange);
+        compute::Launch<compute::sig::flow_forces> k(rt.flow_program());
+        k(range, pos, vel, prev, next, seg, segs, n, fp, o4a);
         read(o4a, d.acc, 4 * S.n);
     }
     {
-        cl::Kernel k(rt.flow_program(), "flow_integrate");
-        int a = 0;
-        for (auto* b : {&prims, &begin, &list, &rows, &pos, &vel, &accb}) k.setArg(a++, *b);
-        k.setArg(a++, n);
-        k.setArg(a++, cl_uint(S.prog.combine));
-        k.setArg(a++, fp);
-        k.setArg(a++, o4a);
-        k.setArg(a++, o4b);
-        k.setArg(a++, o2);
-        q.enqueueNDRangeKernel(k, cl::NullRange, global, cl::NullRange);
+        compute::Launch<compute::sig::flow_integrate> k(rt.flow_program());
+        k(range, prims, begin, list, rows, pos, vel, accb, n, combine, fp, o4a, o4b, o2);
         read(o4a, d.ipos, 4 * S.n);
         read(o4b, d.ivel, 4 * S.n);
         read(o2, d.idrift, 2 * S.n);
     }
     {
-        cl::Kernel k(rt.flow_program(), "flow_project");
-        int a = 0;
-        for (auto* b : {&prims, &begin, &list, &rows, &pos}) k.setArg(a++, *b);
-        k.setArg(a++, n);
-        k.setArg(a++, cl_uint(S.prog.combine));
-        k.setArg(a++, fp);
-        k.setArg(a++, o4a);
-        k.setArg(a++, o2);
-        q.enqueueNDRangeKernel(k, cl::NullRange, global, cl::NullRange);
+        compute::Launch<compute::sig::flow_project> k(rt.flow_program());
+        k(range, prims, begin, list, rows, pos, n, combine, fp, o4a, o2);
         read(o4a, d.ppos, 4 * S.n);
         read(o2, d.presid, S.n);
     }
     {
-        cl::Kernel k(rt.flow_program(), "flow_step");
-        int a = 0;
-        for (auto* b : {&prims, &begin, &list, &rows, &pos, &vel, &prev, &next, &seg, &segs}) k.setArg(a++, *b);
-        k.setArg(a++, n);
-        k.setArg(a++, cl_uint(S.prog.combine));
-        k.setArg(a++, fp);
-        k.setArg(a++, o4a);
-        k.setArg(a++, o4b);
-        k.setArg(a++, o2);
-        q.enqueueNDRangeKernel(k, cl::NullRange, global, cl::NullRange);
+        compute::Launch<compute::sig::flow_step> k(rt.flow_program());
+        k(range, prims, begin, list, rows, pos, vel, prev, next, seg, segs, n, combine, fp, o4a, o4b, o2);
         read(o4a, d.spos, 4 * S.n);
         read(o4b, d.svel, 4 * S.n);
         read(o2, d.sdrift, 2 * S.n);
