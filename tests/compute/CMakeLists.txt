@@ -10,3 +10,16 @@ set_tests_properties(device_host_pocl_basic PROPERTIES ENVIRONMENT
 # evaluators, preview), recorded bit for bit.
 cambium_test(test_golden_field SOURCES test_golden_field.cpp
   LIBS cambium_compute cambium_preview_trace cambium_spec cambium_skeleton)
+
+# Compile-time checks: a kernel launch whose arguments do not match the kernel's
+# parameters (compute/launch.hpp) and a slot record whose fields overlap or leave the
+# slot (kernels/field.h) must fail to compile; launch_ok is the control.
+set(_cc_flags -std=c++17 -fsyntax-only -DCL_TARGET_OPENCL_VERSION=120 -I${PROJECT_SOURCE_DIR}/server
+    -I${PROJECT_SOURCE_DIR} -I${PROJECT_BINARY_DIR}/server/compute/gen)
+add_test(NAME KernelCompileCheck.LaunchOk
+  COMMAND ${CMAKE_CXX_COMPILER} ${_cc_flags} ${CMAKE_CURRENT_SOURCE_DIR}/compile_fail/launch_ok.cpp)
+foreach(_case launch_wrong_type launch_wrong_count layout_overlap layout_outside)
+  add_test(NAME KernelCompileCheck.${_case}
+    COMMAND ${CMAKE_CXX_COMPILER} ${_cc_flags} ${CMAKE_CURRENT_SOURCE_DIR}/compile_fail/${_case}.cpp)
+  set_tests_properties(KernelCompileCheck.${_case} PROPERTIES PASS_REGULAR_EXPRESSION "static assertion failed")
+endforeach()

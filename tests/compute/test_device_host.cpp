@@ -6,7 +6,9 @@
 #include <set>
 #include <unistd.h>
 
+#include "compute/launch.hpp"
 #include "compute/sparse_field.hpp"
+#include "kernels/kernels.hpp"
 #include "kernels/field_host.h"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
@@ -383,4 +385,90 @@ TEST(DeviceHost, StepCullingChangesNoValue) {
             EXPECT_LT(worst, 1e-6);
             if (models()[mi].value("junction", "") != "ridge") EXPECT_EQ(differ, 0u);  // no PCMN term: bit for bit
         }
+}
+
+namespace {
+// eval_bricks launched directly (past compute::evaluate's check_program) on one brick at
+// the origin whose list is the program's first term.
+std::vector<float> raw_brick(const std::vector<float>& prims, cl_uint cull) {
+    const auto& rt = *runtime();
+    cl::CommandQueue q(rt.context(), rt.device());
+    auto ro = [&](const void* p, size_t bytes) {
+        return cl::Buffer(rt.context(), CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, bytes, const_cast<void*>(p));
+    };
+    const cl_int4 origin{{0, 0, 0, 0}};
+    const uint32_t begin[2] = {0, 1}, list[1] = {0};
+    cl::Buffer d_prims = ro(prims.data(), prims.size() * 4), d_orig = ro(&origin, sizeof origin),
+               d_begin = ro(begin, sizeof begin), d_list = ro(list, sizeof list);
+    cl::Buffer d_out(rt.context(), CL_MEM_WRITE_ONLY, 512 * 4);
+    compute::Launch<compute::sig::eval_bricks> k(rt.program());
+    k(cl::EnqueueArgs(q, cl::NDRange(1), cl::NDRange(1)), d_prims, d_orig, d_begin, d_list, cl_float(0.02f), cl_uint(1),
+      cl_uint(CM_COMBINE_SUM), cl_float(0), d_out, cull);
+    std::vector<float> out(512);
+    q.enqueueReadBuffer(d_out, CL_TRUE, 0, 512 * 4, out.data());
+    return out;
+}
+// A cone along z from the origin (radius 0.1, support 0.2), as one slot.
+std::vector<float> cone_slot() {
+    std::vector<float> s(CM_PRIM_STRIDE, 0.0f);
+    s[CM_SLOT_OP] = float(CM_OP_CONE);
+    s[CM_CONE_AXIS + 2] = 1.0f;
+    s[CM_CONE_INV_LEN2] = 1.0f;
+    s[CM_CONE_LEN] = 1.0f;
+    s[CM_CONE_R0] = 0.1f;
+    s[CM_CONE_INV_SUPPORT2] = 25.0f;
+    return s;
+}
+}  // namespace
+
+// The brick kernel gives NaN (CM_BAD_OPCODE_VALUE) on every voxel for a term or an EXPR
+// instruction whose opcode it does not know, with and without step culling, where it once
+// evaluated an unknown term as a lone cone; compute::evaluate refuses such a program.
+TEST(DeviceHost, UnknownOpcodeGivesNaNOnTheDevice) {
+    for (cl_uint cull : {0u, 1u}) {
+        SCOPED_TRACE("cull " + std::to_string(cull));
+        const auto good = raw_brick(cone_slot(), cull);
+        EXPECT_LT(*std::min_element(good.begin(), good.end()), 0.0f);  // the cone is inside the brick
+        for (float bad : {0.0f, 99.0f, float(CM_OP_SUM)}) {
+            auto term = cone_slot();
+            term[CM_SLOT_OP] = bad;
+            for (float v : raw_brick(term, cull)) ASSERT_TRUE(std::isnan(v)) << "term opcode " << bad;
+            if (bad == float(CM_OP_SUM)) continue;  // an instruction's opcode, below
+            // EXPR [cone, bad]
+            std::vector<float> expr(CM_PRIM_STRIDE, 0.0f);
+            expr[CM_SLOT_OP] = float(CM_OP_EXPR);
+            expr[CM_EXPR_N] = 2;
+            const auto c = cone_slot();
+            expr.insert(expr.end(), c.begin(), c.end());
+            std::vector<float> ins(CM_PRIM_STRIDE, 0.0f);
+            ins[CM_SLOT_OP] = bad;
+            expr.insert(expr.end(), ins.begin(), ins.end());
+            for (float v : raw_brick(expr, cull)) ASSERT_TRUE(std::isnan(v)) << "instruction opcode " << bad;
+        }
+    }
+    model::FieldProgram prog;
+    prog.prims = cone_slot();
+    prog.prims[CM_SLOT_OP] = 99.0f;
+    model::PrimBounds b;
+    b.opcode = 99;
+    prog.bounds.push_back(b);
+    EXPECT_THROW(compute::evaluate(*runtime(), prog, 0.02), std::logic_error);
+}
+
+// kernels/field.h's layout checks hold in OpenCL C too: the embedded program with one
+// field moved onto another does not build.
+TEST(DeviceHost, LayoutCheckFailsTheKernelBuild) {
+    std::string src = kernels::eval_source;
+    const std::string field = "CM_CB_Y = 13";
+    const size_t at = src.find(field);
+    ASSERT_NE(at, std::string::npos);
+    src.replace(at, field.size(), "CM_CB_Y = 12");
+    const auto& rt = *runtime();
+    cl::Program p(rt.context(), src);
+    EXPECT_THROW(p.build({rt.device()}), cl::Error);
+    const std::string log = p.getBuildInfo<CL_PROGRAM_BUILD_LOG>(rt.device());
+    EXPECT_NE(log.find("cm_layout_check_cb_cone_fields_disjoint"), std::string::npos) << log;
+    // and the embedded program itself builds
+    cl::Program ok(rt.context(), std::string(kernels::eval_source));
+    EXPECT_NO_THROW(ok.build({rt.device()}));
 }

@@ -92,3 +92,125 @@ TEST(Model, BulgeReductionReducesTheBulge) {
     EXPECT_LT(std::fabs(with - 0.2), std::fabs(without - 0.2));
     EXPECT_GT(without, 0.22);
 }
+
+namespace {
+// A one-term program: a plain cone along z from the origin, radius 0.1, support 0.2.
+model::FieldProgram one_cone() {
+    model::FieldProgram prog;
+    float s[CM_PRIM_STRIDE] = {};
+    s[CM_SLOT_OP] = float(CM_OP_CONE);
+    s[CM_CONE_AXIS + 2] = 1.0f;
+    s[CM_CONE_INV_LEN2] = 1.0f;
+    s[CM_CONE_LEN] = 1.0f;
+    s[CM_CONE_R0] = 0.1f;
+    s[CM_CONE_INV_SUPPORT2] = 25.0f;
+    s[CM_CONE_E1] = 1.0f;
+    prog.prims.assign(s, s + CM_PRIM_STRIDE);
+    model::PrimBounds b;
+    b.opcode = CM_OP_CONE;
+    b.b = {0, 0, 1};
+    b.support = 0.2;
+    b.support_radius = 0.3;
+    prog.bounds.push_back(b);
+    return prog;
+}
+float term_at(const model::FieldProgram& prog, float x, float y, float z) {
+    return kern::term_field(x, y, z, prog.prims.data() + size_t(prog.bounds[0].slot) * CM_PRIM_STRIDE);
+}
+}  // namespace
+
+TEST(FieldProgram, CheckAcceptsWhatTheBuildersMake) {
+    const auto prog = one_cone();
+    EXPECT_NO_THROW(model::check_program(prog));
+    EXPECT_GT(term_at(prog, 0.05f, 0, 0.5f), 0.0f);
+}
+
+// An opcode the evaluators do not know is refused by the host's check and by every host
+// evaluator, and the kernels' math gives CM_BAD_OPCODE_VALUE (NaN) for it: never the
+// field of some other term (an unknown term opcode used to evaluate as a lone cone).
+TEST(FieldProgram, UnknownTermOpcodeIsDetected) {
+    for (float bad : {0.0f, 15.0f, 99.0f, float(CM_OP_SUM), float(CM_OP_HALFSPACE)}) {
+        SCOPED_TRACE("opcode " + std::to_string(bad));
+        auto prog = one_cone();
+        prog.prims[CM_SLOT_OP] = bad;
+        prog.bounds[0].opcode = int(bad);
+        EXPECT_THROW(model::check_program(prog), std::logic_error);
+        model::Point lo, hi;
+        EXPECT_THROW(model::term_box(prog, 0, 0.0, lo, hi), std::logic_error);
+        EXPECT_THROW(model::term_bounds(prog, 0, {0, 0, 0.5}, 0.01), std::logic_error);
+        EXPECT_TRUE(std::isnan(term_at(prog, 0.05f, 0, 0.5f)));
+        const uint32_t all[1] = {0};
+        EXPECT_TRUE(std::isnan(kern::program_field(0.05f, 0, 0.5f, prog.prims.data(), all, 0, 1, CM_COMBINE_SUM, 0.0f)));
+        float wc = 0, ws = 0, wv = 0, w = 0;
+        kern::term_uv_acc(0.05f, 0, 0.5f, prog.prims.data(), &wc, &ws, &wv, &w);
+        EXPECT_TRUE(std::isnan(w) && std::isnan(wv) && std::isnan(wc) && std::isnan(ws));
+        // and the recorded opcode must be the slot's
+        auto mismatch = one_cone();
+        mismatch.bounds[0].opcode = int(bad);
+        EXPECT_THROW(model::check_program(mismatch), std::logic_error);
+    }
+}
+
+TEST(FieldProgram, UnknownInstructionAndItemOpcodesAreDetected) {
+    const auto cone = one_cone();
+    auto expr = [&](float op2) {  // EXPR [cone, op2]
+        model::FieldProgram prog;
+        float h[CM_PRIM_STRIDE] = {};
+        h[CM_SLOT_OP] = float(CM_OP_EXPR);
+        h[CM_EXPR_N] = 2;
+        h[CM_EXPR_DEPTH] = 1;
+        float i2[CM_PRIM_STRIDE] = {};
+        i2[CM_SLOT_OP] = op2;
+        i2[CM_SCALE_W] = 0.5f;
+        prog.prims.insert(prog.prims.end(), h, h + CM_PRIM_STRIDE);
+        prog.prims.insert(prog.prims.end(), cone.prims.begin(), cone.prims.end());
+        prog.prims.insert(prog.prims.end(), i2, i2 + CM_PRIM_STRIDE);
+        model::PrimBounds b;
+        b.opcode = CM_OP_EXPR;
+        b.instructions = 2;
+        b.box_lo = {-1, -1, -1};
+        b.box_hi = {1, 1, 2};
+        prog.bounds.push_back(b);
+        return prog;
+    };
+    const auto good = expr(float(CM_OP_SCALE));
+    EXPECT_NO_THROW(model::check_program(good));
+    EXPECT_FLOAT_EQ(term_at(good, 0.05f, 0, 0.5f), 0.5f * term_at(cone, 0.05f, 0, 0.5f));
+    for (float bad : {0.0f, 42.0f, float(CM_OP_EXPR), float(CM_OP_PCM2), float(CM_OP_CB_PAIR)}) {
+        SCOPED_TRACE("instruction opcode " + std::to_string(bad));
+        const auto prog = expr(bad);
+        EXPECT_THROW(model::check_program(prog), std::logic_error);
+        EXPECT_THROW(model::term_bounds(prog, 0, {0, 0, 0.5}, 0.01), std::logic_error);
+        EXPECT_TRUE(std::isnan(term_at(prog, 0.05f, 0, 0.5f)));
+    }
+    // A PCM2 term whose second item is not a cone.
+    auto pcm2 = [&](float item_op) {
+        model::FieldProgram prog;
+        float h[CM_PRIM_STRIDE] = {};
+        h[CM_SLOT_OP] = float(CM_OP_PCM2);
+        h[CM_PCM_M] = 2;
+        h[CM_PCM_ITEM_SLOTS] = 2;
+        h[CM_PCM_W] = 0.2f;
+        h[CM_PCM_K] = 1.0f;
+        prog.prims.insert(prog.prims.end(), h, h + CM_PRIM_STRIDE);
+        prog.prims.insert(prog.prims.end(), cone.prims.begin(), cone.prims.end());
+        prog.prims.insert(prog.prims.end(), cone.prims.begin(), cone.prims.end());
+        prog.prims[2 * CM_PRIM_STRIDE + CM_SLOT_OP] = item_op;
+        prog.prims[2 * CM_PRIM_STRIDE + CM_CONE_A] = 0.05f;
+        model::PrimBounds b;
+        b.opcode = CM_OP_PCM2;
+        b.instructions = 2;
+        b.box_lo = {-1, -1, -1};
+        b.box_hi = {1, 1, 2};
+        prog.bounds.push_back(b);
+        return prog;
+    };
+    EXPECT_NO_THROW(model::check_program(pcm2(float(CM_OP_CONE))));
+    EXPECT_FALSE(std::isnan(term_at(pcm2(float(CM_OP_CONE)), 0.05f, 0, 0.5f)));
+    for (float bad : {0.0f, 77.0f, float(CM_OP_HALFSPACE)}) {
+        SCOPED_TRACE("item opcode " + std::to_string(bad));
+        const auto prog = pcm2(bad);
+        EXPECT_THROW(model::check_program(prog), std::logic_error);
+        EXPECT_TRUE(std::isnan(kern::cone_item(0.05f, 0, 0.5f, prog.prims.data() + 2 * CM_PRIM_STRIDE)));
+    }
+}
