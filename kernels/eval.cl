@@ -38,9 +38,8 @@
  * zero on the ball where those lower bounds of ax and h put D past r_max + R. The margin
  * (1e-4 relative, 1e-5 of the coordinates' size) is far above the float rounding of the
  * test and of the voxels' own field, which is therefore exactly 0 (u = max(1 - d^2 / R^2,
- * 0) = 0) on every voxel of a culled step. An item that is neither (an opcode the
- * kernels do not know) is never culled, so that its steps run and give
- * CM_BAD_OPCODE_VALUE. */
+ * 0) = 0) on every voxel of a culled step. I is a CONE where it is not a BENT_CONE
+ * (items_known). */
 inline uint far_bits16(const float16 sx, const float16 sy, const float16 sz, const float rs, const float mag0,
                        __global const float* I)
 {
@@ -48,8 +47,7 @@ inline uint far_bits16(const float16 sx, const float16 sy, const float16 sz, con
     const float rmax = r0 > r1 ? r0 : r1;
     float16 d2;
     float reach;
-    switch ((int)I[CM_SLOT_OP]) {
-    case CM_OP_BENT_CONE: {
+    if ((int)I[CM_SLOT_OP] == CM_OP_BENT_CONE) {
         __global const float* B = I + CM_PRIM_STRIDE;
         const float16 dx = sx - B[CM_BEND_C], dy = sy - B[CM_BEND_C + 1], dz = sz - B[CM_BEND_C + 2];
         const float16 X = dx * B[CM_BEND_ER] + dy * B[CM_BEND_ER + 1] + dz * B[CM_BEND_ER + 2];
@@ -65,9 +63,7 @@ inline uint far_bits16(const float16 sx, const float16 sy, const float16 sz, con
         const float16 al = fmax(kappa * (g - (rs * 1.0001f + slack)) - (5e-4f * B[CM_BEND_R] + slack), 0.0f);
         d2 = al * al + hl * hl;
         reach = reach0 * 1.0001f + slack;
-        break;
-    }
-    case CM_OP_CONE: {
+    } else {
         const float16 dx = sx - I[CM_CONE_A], dy = sy - I[CM_CONE_A + 1], dz = sz - I[CM_CONE_A + 2];
         const float16 t =
             clamp((dx * I[CM_CONE_AXIS] + dy * I[CM_CONE_AXIS + 1] + dz * I[CM_CONE_AXIS + 2]) * I[CM_CONE_INV_LEN2],
@@ -76,10 +72,6 @@ inline uint far_bits16(const float16 sx, const float16 sy, const float16 sz, con
         d2 = ex * ex + ey * ey + ez * ez;
         const float mag = mag0 + fabs(I[CM_CONE_A]) + fabs(I[CM_CONE_A + 1]) + fabs(I[CM_CONE_A + 2]) + I[CM_CONE_LEN];
         reach = (rmax + 1.0f / sqrt(I[CM_CONE_INV_SUPPORT2]) + rs) * 1.0001f + 1e-5f * (1.0f + mag);
-        break;
-    }
-    default:
-        return 0u;
     }
     const int16 bits = isgreaterequal(d2, (float16)(reach * reach)) &
                        (int16)(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192, 16384, 32768);
@@ -87,6 +79,21 @@ inline uint far_bits16(const float16 sx, const float16 sy, const float16 sz, con
     const int4 b4 = b8.lo | b8.hi;
     const int2 b2 = b4.lo | b4.hi;
     return (uint)(b2.x | b2.y);
+}
+
+/* 1 if every item of the PCM2 or PCMN term H is a CONE or a BENT_CONE, the only items
+ * the brick kernel's culled loops evaluate (they take an item that is not bent as a cone);
+ * else the term's voxels get CM_BAD_OPCODE_VALUE. */
+inline int items_known(__global const float* H)
+{
+    const int n = (int)H[CM_PCM_ITEM_SLOTS];
+    for (int k = 0; k < n;) {
+        const int op = (int)H[(1 + k) * CM_PRIM_STRIDE + CM_SLOT_OP];
+        if (op == CM_OP_CONE) k += CM_OP_SLOTS_CONE;
+        else if (op == CM_OP_BENT_CONE) k += CM_OP_SLOTS_BENT_CONE;
+        else return 0;
+    }
+    return 1;
 }
 
 /* Evaluates the program's output (kernels/field.h) on the 512 voxels of each brick; one work-item per brick.
@@ -154,11 +161,10 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
 #define CM_EACH_STEP(mask) for (uint m_ = (mask); m_; m_ &= m_ - 1u) { const uint l_ = 31u - clz(m_ & (0u - m_));
 #define CM_END_STEP }
 /* A cone item's kind, for the loops below: 0 CONE, 1 BENT_CONE by mid_atan, 2 BENT_CONE by
- * fast_atan2 (field_math.inc bent_field), 3 an opcode that is not an item's */
-#define CM_KIND(I)                                                                                  \
-    ((int)(I)[CM_SLOT_OP] == CM_OP_CONE                                                             \
-         ? 0                                                                                        \
-         : (int)(I)[CM_SLOT_OP] != CM_OP_BENT_CONE ? 3 : (I)[CM_PRIM_STRIDE + CM_BEND_ATAN] == 0.0f ? 1 : 2)
+ * fast_atan2 (field_math.inc bent_field); an item is a CONE where it is not a BENT_CONE
+ * (items_known) */
+#define CM_KIND(I) \
+    ((int)(I)[CM_SLOT_OP] != CM_OP_BENT_CONE ? 0 : (I)[CM_PRIM_STRIDE + CM_BEND_ATAN] == 0.0f ? 1 : 2)
 /* one cone item's own field on the steps of a mask, into DST[step] by OP (+= or =); the
  * kind's test is out of the loop, so that every loop is one straight body */
 #define CM_ITEM_STEPS_OP(mask, I, DST, OP)                                                              \
@@ -168,10 +174,8 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
             CM_EACH_STEP(mask) DST[l_] OP bent_field_mid_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
         } else if (k_ == 2) {                                                                           \
             CM_EACH_STEP(mask) DST[l_] OP bent_field_any_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
-        } else if (k_ == 0) {                                                                           \
-            CM_EACH_STEP(mask) DST[l_] OP cone_field_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
         } else {                                                                                        \
-            CM_EACH_STEP(mask) DST[l_] OP (float16)CM_BAD_OPCODE_VALUE; CM_END_STEP                      \
+            CM_EACH_STEP(mask) DST[l_] OP cone_field_16(CM_VX(l_), CM_VY(l_), CM_VZ(l_), (I)); CM_END_STEP \
         }                                                                                               \
     } while (0)
 #define CM_ITEM_STEPS(mask, I) CM_ITEM_STEPS_OP(mask, I, acc, +=)
@@ -192,6 +196,10 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
             CM_ITEM_STEPS(~CM_FAR32(P), P);
             break;
         case CM_OP_PCM2: {
+            if (!items_known(P)) {
+                for (uint lane = 0; lane < 32u; ++lane) acc[lane] = (float16)CM_BAD_OPCODE_VALUE;
+                break;
+            }
             /* Each step takes the value pcm2_field_z gives it, split by which items are
              * live: one item alone is its own field (the other adds pcm(-iso) = 0 and, as a
              * member, has presence 0), the combination only where both are: each item's
@@ -210,6 +218,10 @@ __kernel void eval_bricks(__global const float* prims, __global const int4* orig
             break;
         }
         case CM_OP_PCMN: {
+            if (!items_known(P)) {
+                for (uint lane = 0; lane < 32u; ++lane) acc[lane] = (float16)CM_BAD_OPCODE_VALUE;
+                break;
+            }
             uint z[CM_EXPR_STACK];
             const int m = (int)P[CM_PCM_M];
             uint zero = 0xFFFFFFFFu;

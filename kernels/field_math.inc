@@ -207,19 +207,45 @@ CM_INLINE CM_V CM_FN(pcm_presence)(CM_V f)
     return q * (2.0f - q);
 }
 
-/* The precise contact combination (docs/model.md) of the values f[0, all): the first m are
- * members, the others contacts; w, k the deformation's width and bulge. Member i becomes
- * f_i + chi(f_i) sum over the others j of pcm(f_j - iso); the result is the largest of
- * those, of the second-largest member field and of 0. Inside two members at once (both
- * fields above iso) the contact surface f_i = f_j would be an inner wall at exactly iso:
- * the second-largest member field keeps that overlap solid; it is below iso wherever at
- * most one member is, so it moves no outer surface. A member deformed inside a contact
- * that is not itself a member (a collar's parent) goes negative there: the result never
- * takes material away (at least 0).
- * The others' deformation is the total less the member's own, each value's deformation
- * computed once; with two values it is the other one's, as it is. Every PCM (the EXPR
- * instruction, PCM2, PCMN, the kernels' culled steps) combines by this function; with
- * constant m and all (pcm2_combine, pcm3_combine) it unrolls into registers. */
+/* The precise contact combination (docs/model.md), member by member. Member i becomes
+ * f_i + chi(f_i) o_i, o_i the sum over the other values j (members and contacts) of
+ * pcm(f_j - iso); the combination is the largest of those, of the second-largest member
+ * field and of 0. Inside two members at once (both fields above iso) the contact surface
+ * f_i = f_j would be an inner wall at exactly iso: the second-largest member field keeps
+ * that overlap solid; it is below iso wherever at most one member is, so it moves no
+ * outer surface. A member deformed inside a contact that is not itself a member (a
+ * collar's parent) goes negative there: the combination never takes material away.
+ * Every PCM combines by pcm_member and pcm_result: the EXPR instruction and PCMN over an
+ * array (pcm_combine), PCM2 and three-member PCMN in registers (pcm2_combine,
+ * pcm3_combine; a private array there does not stay in registers on CPU devices). */
+typedef struct {
+    CM_V best, top, second; /* best candidate (and 0); largest, second-largest member field */
+    int members;            /* members so far */
+} CM_FN(pcm_acc);
+
+CM_INLINE void CM_FN(pcm_member)(CM_FN(pcm_acc) * a, CM_V f, CM_V others)
+{
+    const CM_V c = f + CM_FN(pcm_presence)(f) * others;
+    if (a->members == 0) {
+        a->best = CM_FN(vmax)((CM_V)0.0f, c);
+        a->top = f;
+    } else {
+        a->best = CM_FN(vmax)(a->best, c);
+        if (a->members == 1) a->second = CM_FN(vmin)(a->top, f);
+        else a->second = CM_FN(vmax)(a->second, CM_FN(vmin)(a->top, f));
+        a->top = CM_FN(vmax)(a->top, f);
+    }
+    ++a->members;
+}
+
+CM_INLINE CM_V CM_FN(pcm_result)(const CM_FN(pcm_acc) * a)
+{
+    return a->members > 1 ? CM_FN(vmax)(a->best, a->second) : a->best;
+}
+
+/* PCM of the values f[0, all), the first m members, the others contacts; w, k the
+ * deformation's width and bulge. Each value's deformation is taken once; o_i is their
+ * total less the member's own (with two values, the other one's as it is). */
 CM_INLINE CM_V CM_FN(pcm_combine)(const CM_V* f, int m, int all, float w, float k)
 {
     CM_V dv[CM_EXPR_STACK];
@@ -228,32 +254,38 @@ CM_INLINE CM_V CM_FN(pcm_combine)(const CM_V* f, int m, int all, float w, float 
         dv[j] = CM_FN(pcm_deform)(f[j] - CM_ISO, w, k);
         dtotal += dv[j];
     }
-    CM_V best = 0.0f, top = -1e30f, second = -1e30f;
-    for (int i = 0; i < m; ++i) {
-        CM_V others;
-        if (all == 2) others = dv[1 - i];
-        else others = dtotal - dv[i];
-        best = CM_FN(vmax)(best, f[i] + CM_FN(pcm_presence)(f[i]) * others);
-        second = CM_FN(vmax)(second, CM_FN(vmin)(top, f[i]));
-        top = CM_FN(vmax)(top, f[i]);
-    }
-    return CM_FN(vmax)(best, second);
+    CM_FN(pcm_acc) a;
+    a.members = 0;
+    for (int i = 0; i < m; ++i) CM_FN(pcm_member)(&a, f[i], all == 2 ? dv[1 - i] : dtotal - dv[i]);
+    return CM_FN(pcm_result)(&a);
 }
 
 /* PCM of two values in registers under a PCM2 or PCMN header H; two: both are members
  * (else f1 is a contact). */
 CM_INLINE CM_V CM_FN(pcm2_combine)(CM_V f0, CM_V f1, int two, CM_GLOBAL const float* H)
 {
-    const CM_V f[2] = {f0, f1};
-    if (two) return CM_FN(pcm_combine)(f, 2, 2, H[CM_PCM_W], H[CM_PCM_K]);
-    return CM_FN(pcm_combine)(f, 1, 2, H[CM_PCM_W], H[CM_PCM_K]);
+    const CM_V d0 = CM_FN(pcm_deform)(f0 - CM_ISO, H[CM_PCM_W], H[CM_PCM_K]);
+    const CM_V d1 = CM_FN(pcm_deform)(f1 - CM_ISO, H[CM_PCM_W], H[CM_PCM_K]);
+    CM_FN(pcm_acc) a;
+    a.members = 0;
+    CM_FN(pcm_member)(&a, f0, d1);
+    if (two) CM_FN(pcm_member)(&a, f1, d0);
+    return CM_FN(pcm_result)(&a);
 }
 
 /* PCM of three members in registers under a PCMN header H. */
 CM_INLINE CM_V CM_FN(pcm3_combine)(CM_V f0, CM_V f1, CM_V f2, CM_GLOBAL const float* H)
 {
-    const CM_V f[3] = {f0, f1, f2};
-    return CM_FN(pcm_combine)(f, 3, 3, H[CM_PCM_W], H[CM_PCM_K]);
+    const CM_V d0 = CM_FN(pcm_deform)(f0 - CM_ISO, H[CM_PCM_W], H[CM_PCM_K]);
+    const CM_V d1 = CM_FN(pcm_deform)(f1 - CM_ISO, H[CM_PCM_W], H[CM_PCM_K]);
+    const CM_V d2 = CM_FN(pcm_deform)(f2 - CM_ISO, H[CM_PCM_W], H[CM_PCM_K]);
+    const CM_V dt = d0 + d1 + d2;
+    CM_FN(pcm_acc) a;
+    a.members = 0;
+    CM_FN(pcm_member)(&a, f0, dt - d0);
+    CM_FN(pcm_member)(&a, f1, dt - d1);
+    CM_FN(pcm_member)(&a, f2, dt - d2);
+    return CM_FN(pcm_result)(&a);
 }
 
 /* An EXPR term (field.h): its postfix instructions over a private stack. An instruction
@@ -360,8 +392,8 @@ CM_INLINE CM_V CM_FN(pcmn_field_z)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const fl
         if (!((zmask >> i) & 1u)) f[na++] = CM_FN(cone_item)(px, py, pz, I);
     if (na == 0) return 0.0f;
     if (na == 1) return f[0];
-    if (na == 2) return CM_FN(pcm_combine)(f, 2, 2, H[CM_PCM_W], H[CM_PCM_K]);
-    if (na == 3) return CM_FN(pcm_combine)(f, 3, 3, H[CM_PCM_W], H[CM_PCM_K]);
+    if (na == 2) return CM_FN(pcm2_combine)(f[0], f[1], 1, H);
+    if (na == 3) return CM_FN(pcm3_combine)(f[0], f[1], f[2], H);
     return CM_FN(pcm_combine)(f, na, na, H[CM_PCM_W], H[CM_PCM_K]);
 }
 
