@@ -389,14 +389,14 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
         const Internode& par = nodes[in.parent];
         const Cone parent = cb_cone(par, rw, size_t(in.parent));
         float p[CM_OP_SLOTS_CB_PAIR * CM_PRIM_STRIDE] = {};
-        // Slot 0's CM_CBP_* floats are where put_cb writes y: the blend, and the swelling
-        // where there is one, replace it; without swelling CM_CBP_SWELL holds y's y
-        // component, 0 for both directions y takes here (no swelling), and the span,
-        // unread then, y's z.
+        // Slot 0 holds the blend and the swelling where a lone cone holds y (slot 1
+        // carries y for both cones).
         put_cb(p, parent, y);
         put_cb(p + CM_PRIM_STRIDE, child, y);
         p[CM_SLOT_OP] = float(CM_OP_CB_PAIR);
         p[CM_CBP_BLEND] = linear ? 1.0f : 0.0f;
+        p[CM_CBP_SWELL] = 0.0f;  // no swelling unless set below
+        p[CM_CBP_SWELL_SPAN] = 0.0f;
         double swell = 0;
         if (params.swelling && is_base[i]) {
             // Cubic swelling: the lateral's radius reaches its parent's at the point where
