@@ -74,6 +74,8 @@ double Metrics::mean_mesh_compute_s() const {
     return n ? double(mesh_compute_.sum_ns.load(std::memory_order_relaxed)) * 1e-9 / double(n) : 0;
 }
 
+// The exposition, family by family in the order docs/http.md lists them: long because it
+// is that list (a HELP/TYPE head and its samples per family), with no logic between.
 std::string Metrics::render(const cache::Stats& c, const Gauges& g) const {
     Writer w;
     auto load = [](const std::atomic<uint64_t>& a) { return double(a.load(std::memory_order_relaxed)); };

@@ -108,6 +108,8 @@ struct Flag {
     std::function<void(ServiceOptions&, const std::string&)> set;
 };
 
+// The one table of flags (name, value, default, help, parser): long because it is a
+// table, one row per flag; parsing, --help and the environment variables all read it.
 const std::vector<Flag>& flags() {
     static const std::vector<Flag> f = {
         {"listen", "HOST:PORT", [](const ServiceOptions& o) { return o.host + ":" + std::to_string(o.port); },
