@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "core/problem.hpp"
+#include "core/text.hpp"
 #include "encode/scene.hpp"
 #include "skeleton/skeleton.hpp"  // sha256_hex
 
@@ -89,11 +90,7 @@ std::string new_cancel_token() {
 std::string token_sha256(const std::string& token) { return sha256_hex(token.data(), token.size()); }
 
 bool token_matches(const std::string& sha256_hex_, const std::string& token) {
-    const std::string h = token_sha256(token);  // fixed length whatever the token
-    if (h.size() != sha256_hex_.size()) return false;
-    unsigned char diff = 0;
-    for (size_t i = 0; i < h.size(); ++i) diff |= static_cast<unsigned char>(h[i] ^ sha256_hex_[i]);
-    return diff == 0;
+    return constant_time_equal(token_sha256(token), sha256_hex_);  // fixed length whatever the token
 }
 
 std::optional<cache::Entry> find_cached(cache::Store& store, const std::vector<const Engine*>& engines,
@@ -312,9 +309,13 @@ bool parse_page_token(const std::string& token, ListCursor& c) {
     return BatchManager::valid_id(c.id);
 }
 
+bool listed_before(double t1, const std::string& id1, double t2, const std::string& id2) {
+    const int64_t a = std::llround(t1 * 1e6), b = std::llround(t2 * 1e6);
+    return a != b ? a > b : id1 > id2;
+}
+
 bool after(const ListCursor& c, double create_time, const std::string& id) {
-    const int64_t a = std::llround(create_time * 1e6), b = std::llround(c.create_time * 1e6);
-    return a < b || (a == b && id < c.id);
+    return listed_before(c.create_time, c.id, create_time, id);
 }
 
 std::vector<ListedOperation> BatchManager::list_page(const ListCursor* cursor, size_t n) const {
@@ -328,10 +329,7 @@ std::vector<ListedOperation> BatchManager::list_page(const ListCursor* cursor, s
     std::vector<std::shared_ptr<Op>> page;
     for (auto& op : all)
         if (!cursor || after(*cursor, op->create_time, op->id)) page.push_back(std::move(op));
-    auto newer = [](const auto& a, const auto& b) {
-        const int64_t x = std::llround(a->create_time * 1e6), y = std::llround(b->create_time * 1e6);
-        return x != y ? x > y : a->id > b->id;
-    };
+    auto newer = [](const auto& a, const auto& b) { return listed_before(a->create_time, a->id, b->create_time, b->id); };
     if (page.size() > n) {
         std::partial_sort(page.begin(), page.begin() + std::ptrdiff_t(n), page.end(), newer);
         page.resize(n);

@@ -87,7 +87,9 @@ struct ListedOperation {
 // The opaque page_token of a cursor, and back (false for a token this did not make).
 std::string page_token(const ListCursor& c);
 bool parse_page_token(const std::string& token, ListCursor& c);
-// True when (t, id) comes after the cursor in the list's order.
+// The list's order: (t1, id1) comes before (t2, id2), newest first (create times to the
+// microsecond, then ids descending); after() is whether (t, id) comes after the cursor.
+bool listed_before(double t1, const std::string& id1, double t2, const std::string& id2);
 bool after(const ListCursor& c, double create_time, const std::string& id);
 
 // Makes the cache entry of one tree on one device (the service's mesh compute: engine run,

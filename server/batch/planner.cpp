@@ -6,6 +6,7 @@
 
 #include "core/cancel.hpp"
 #include "core/problem.hpp"
+#include "core/timing.hpp"
 
 namespace cambium::batch {
 
@@ -99,8 +100,8 @@ void Planner::worker() {
             err = std::current_exception();
         }
         const auto t1 = Clock::now();
-        r.ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
-        r.wait_ms = std::chrono::duration<double, std::milli>(t0 - job->arrival).count();
+        r.ms = ms_between(t0, t1);
+        r.wait_ms = ms_between(job->arrival, t0);
         lk.lock();
         job->result = std::move(r);
         job->error = err;

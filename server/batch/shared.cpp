@@ -91,11 +91,6 @@ std::shared_ptr<const ForestPlan> SharedBatches::plan_of(const std::string& id, 
 
 // ---- the API -------------------------------------------------------------------------------
 
-json SharedBatches::submit(const json& doc) {
-    if (!redis_->up()) throw Unavailable("Redis " + redis_->where() + " is unavailable");
-    return submit(doc, std::make_shared<const ForestPlan>(plan_forest(doc, *engines_[0], opt_.limits)));
-}
-
 json SharedBatches::submit(const json& doc, std::shared_ptr<const ForestPlan> plan) {
     if (!redis_->up()) throw Unavailable("Redis " + redis_->where() + " is unavailable");
     const std::string id = new_operation_id();

@@ -67,8 +67,8 @@ public:
     SharedBatches(const SharedBatches&) = delete;
     SharedBatches& operator=(const SharedBatches&) = delete;
 
-    nlohmann::json submit(const nlohmann::json& doc);  // plans on the caller's thread
-    // A batch planned already (BatchManager::plan of the same document).
+    // A batch planned already (BatchManager::plan of the same document: planning runs on
+    // its planner thread, under its deadline).
     nlohmann::json submit(const nlohmann::json& doc, std::shared_ptr<const ForestPlan> plan);
     std::optional<nlohmann::json> get(const std::string& id);
     // As BatchManager::cancel: the operation's cancel token, or an operator (`admin`).

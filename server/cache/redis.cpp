@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <openssl/hmac.h>
 
+#include "core/text.hpp"
 #include "skeleton/skeleton.hpp"  // sha256_hex
 
 namespace cambium::cache {
@@ -72,12 +73,6 @@ std::string hmac_hex(const std::string& secret, const std::string& text) {
     return out;
 }
 
-bool equal_constant_time(const std::string& a, const std::string& b) {
-    if (a.size() != b.size()) return false;
-    unsigned char d = 0;
-    for (size_t i = 0; i < a.size(); ++i) d |= static_cast<unsigned char>(a[i] ^ b[i]);
-    return d == 0;
-}
 
 }  // namespace
 
@@ -255,7 +250,7 @@ std::optional<Entry> RedisTier::get(const std::string& key) {
         if (!h.contains("mac") || !h["mac"].is_string()) return corrupt();
         nlohmann::json unsigned_h = h;
         unsigned_h.erase("mac");
-        if (!equal_constant_time(hmac_hex(secret, unsigned_h.dump()), h["mac"].get<std::string>())) return corrupt();
+        if (!constant_time_equal(hmac_hex(secret, unsigned_h.dump()), h["mac"].get<std::string>())) return corrupt();
     }
     const size_t size = v.size() - nl - 1;
     if (h.value("size", uint64_t(0)) != size || sha256_hex(v.data() + nl + 1, size) != h.value("sha256", "")) return corrupt();

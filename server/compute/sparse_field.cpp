@@ -1,4 +1,5 @@
 #include "compute/sparse_field.hpp"
+#include "core/timing.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -20,9 +21,6 @@ namespace cambium::compute {
 
 namespace {
 using clock_type = std::chrono::steady_clock;
-double ms_since(clock_type::time_point t0) {
-    return std::chrono::duration<double, std::milli>(clock_type::now() - t0).count();
-}
 constexpr int32_t kKeyBias = 1 << 20;
 constexpr double kMargin = 1.25;  // voxels of growth around each brick for the bounds
 

@@ -21,6 +21,15 @@ inline std::string trim(std::string_view s) {
     return std::string(s.substr(a, b - a));
 }
 
+// Equality that takes the same time wherever the strings differ (tokens, MACs); strings
+// of different lengths are unequal at once (callers compare fixed-length digests).
+inline bool constant_time_equal(std::string_view a, std::string_view b) {
+    if (a.size() != b.size()) return false;
+    unsigned char diff = 0;
+    for (size_t i = 0; i < a.size(); ++i) diff |= static_cast<unsigned char>(a[i] ^ b[i]);
+    return diff == 0;
+}
+
 // The parts between `sep`, each trimmed; an empty string gives one empty part.
 inline std::vector<std::string> split(std::string_view s, char sep) {
     std::vector<std::string> out;

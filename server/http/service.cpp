@@ -1080,11 +1080,10 @@ struct Service::Impl {
                 // Redis unavailable: this replica's own operations only
             }
         }
+        // Local and shared operations are disjoint (a batch is submitted to one or the other).
         std::sort(all.begin(), all.end(), [](const auto& a, const auto& b) {
-            const long long x = std::llround(a.create_time * 1e6), y = std::llround(b.create_time * 1e6);
-            return x != y ? x > y : a.id > b.id;
+            return batch::listed_before(a.create_time, a.id, b.create_time, b.id);
         });
-        all.erase(std::unique(all.begin(), all.end(), [](const auto& a, const auto& b) { return a.id == b.id; }), all.end());
         json ops = json::array();
         const size_t n = std::min(page_size, all.size());
         for (size_t i = 0; i < n; ++i) ops.push_back(std::move(all[i].op));

@@ -898,12 +898,16 @@ struct ParseBudget::Derivation {
 
 namespace {
 
+// How much of the batch's budget is left, for its 422s.
+std::string budget_left(const ParseBudget& b) {
+    return "what is left of the batch's " + std::to_string(b.limit) + " (" + std::to_string(b.used) +
+           " used by the specs before; " + b.limit_name + ")";
+}
+
 // Charges `units` of a batch's work (ParseBudget) before the work runs.
 void charge(ParseBudget& b, size_t units, const std::string& pointer, const std::string& what) {
     if (units > b.remaining())
-        too_large(pointer, what + " needs " + std::to_string(units) + " work units, beyond what is left of the batch's " +
-                               std::to_string(b.limit) + " (" + std::to_string(b.used) + " used by the specs before; " +
-                               b.limit_name + ")");
+        too_large(pointer, what + " needs " + std::to_string(units) + " work units, beyond " + budget_left(b));
     b.used += units;
 }
 
@@ -920,10 +924,7 @@ std::shared_ptr<const ParseBudget::Derivation> derivation(ParseBudget& b, const 
     if (stochastic) key["seed"] = seed;  // a deterministic system draws the same string with every seed
     else key.erase("seed");
     std::string text = key.dump();
-    if (auto it = b.derivations.find(text); it != b.derivations.end()) {
-        ++b.derivations_reused;
-        return it->second;
-    }
+    if (auto it = b.derivations.find(text); it != b.derivations.end()) return it->second;
     const size_t own = ll.max_work;
     const bool batch_binds = b.remaining() < own;
     ll.max_work = std::min(own, b.remaining());
@@ -934,12 +935,9 @@ std::shared_ptr<const ParseBudget::Derivation> derivation(ParseBudget& b, const 
         str = lsystem::derive(sys, iterations, seed, ll, "/lsystem/iterations", &work);
     } catch (const Problem& p) {
         if (!batch_binds || p.type != "limit-exceeded" || p.detail.find("max_work") == std::string::npos) throw;
-        too_large("/lsystem", "expanding this L-system needs more work units than are left of the batch's " +
-                                  std::to_string(b.limit) + " (" + std::to_string(b.used) + " used by the specs before; " +
-                                  b.limit_name + ")");
+        too_large("/lsystem", "expanding this L-system needs more work units than " + budget_left(b));
     }
     b.used += work;
-    ++b.derivations_made;
     auto d = std::make_shared<ParseBudget::Derivation>();
     d->modules = lsystem::turtle_modules(str, &d->positions);
     b.derivations.emplace(std::move(text), d);

@@ -207,7 +207,6 @@ struct ParseBudget {
     std::string limit_name;  // how an operator raises it, for the 422's detail
     std::function<bool()> cancelled;
     size_t used = 0;
-    size_t derivations_made = 0, derivations_reused = 0;
     std::unordered_map<std::string, std::shared_ptr<const Derivation>> derivations;
     size_t remaining() const { return used >= limit ? 0 : limit - used; }
 };
