@@ -227,7 +227,7 @@ int cmd_mesh(int argc, char** argv) {
     }
     try {
         auto engine = cambium::Engine::create_default();
-        const cambium::MeshResult r = engine->run_text(text, opt);
+        const cambium::RunResult r = engine->run_text(text, opt);
         std::ofstream o(out, std::ios::binary);
         o.write(reinterpret_cast<const char*>(r.bytes.data()), std::streamsize(r.bytes.size()));
         if (!o) {
@@ -239,16 +239,18 @@ int cmd_mesh(int argc, char** argv) {
         const auto& t = r.times;
         if (r.format == cambium::Format::png)
             std::printf("%s: %zu internodes, %zu primitives, %dx%d preview, %.1f%% of it the tree, %zu bytes png\n",
-                        out.c_str(), r.internodes, r.primitives, r.width, r.height, 100 * r.hit_fraction, r.bytes.size());
+                        out.c_str(), r.internodes, r.primitives, r.preview().width, r.preview().height,
+                        100 * r.preview().hit_fraction, r.bytes.size());
         else if (r.format == cambium::Format::vdb)
             std::printf("%s: %zu internodes, %zu primitives, %zu active bricks, %zu active voxels, %zu grids, %zu bytes vdb\n",
-                        out.c_str(), r.internodes, r.primitives, r.evaluated_bricks, r.active_voxels, r.grids,
-                        r.bytes.size());
+                        out.c_str(), r.internodes, r.primitives, r.eval.evaluated_bricks, r.volume().active_voxels,
+                        r.volume().grids, r.bytes.size());
         else
             std::printf("%s: %zu internodes, %zu primitives, %zu active bricks (%zu candidates, %zu inside), "
                         "%zu vertices, %zu triangles, %zu bytes %s\n",
-                        out.c_str(), r.internodes, r.primitives, r.evaluated_bricks, r.candidate_bricks, r.inside_bricks,
-                        r.mesh.vertex_count(), r.mesh.triangle_count(), r.bytes.size(), cambium::format_name(r.format));
+                        out.c_str(), r.internodes, r.primitives, r.eval.evaluated_bricks, r.eval.candidate_bricks,
+                        r.eval.inside_bricks, r.mesh().geometry.vertex_count(), r.mesh().geometry.triangle_count(),
+                        r.bytes.size(), cambium::format_name(r.format));
         std::printf("time ms: parse %.1f  skeleton %.1f  build %.1f  evaluate %.1f (index %.1f, classify %.1f, "
                     "kernel %.1f)  mesh %.1f (grid %.1f, contour %.1f, project %.1f, simplify %.1f, "
                     "measure %.1f, normals %.1f)  encode %.1f  total %.1f\n",
@@ -257,9 +259,9 @@ int cmd_mesh(int argc, char** argv) {
                     t.normals_ms, t.encode_ms, t.total_ms());
         if (r.format == cambium::Format::glb || r.format == cambium::Format::drc)
             std::printf("surface: deviation %.6g (max_error %.6g, max_triangles %zu), contoured at voxel %.6g\n",
-                        r.deviation, r.max_error, r.max_triangles, r.mesh_voxel);
+                        r.mesh().deviation, r.mesh().max_error, r.mesh().max_triangles, r.mesh().mesh_voxel);
         std::printf("kernel: %.3g primitive evaluations, %.3g evals/s on %s (program build %.0f ms); peak RSS %ld MiB\n",
-                    r.prim_evals, t.kernel_ms > 0 ? r.prim_evals / (t.kernel_ms * 1e-3) : 0.0,
+                    r.eval.prim_evals, t.kernel_ms > 0 ? r.eval.prim_evals / (t.kernel_ms * 1e-3) : 0.0,
                     engine->runtime().describe().c_str(), engine->runtime().build_ms(), ru.ru_maxrss / 1024);
         std::printf("skeleton %s key %s\n", r.skeleton_hash.c_str(), r.key.c_str());
         return 0;

@@ -1,13 +1,13 @@
 # One folder per layer; each is a static library that links only to the layers before it:
 #   core -> spec -> skeleton -> model -> compute -> (flow -> bark) -> mesh -> (volume) -> encode -> (preview)
-#   -> engine -> cache -> batch -> http (-> cambiumd)
+#   -> engine -> cache -> asset (engine results as cache entries) -> batch -> http (-> cambiumd)
 #   lsystem, species (core only; used by spec)
 add_library(cambium_core INTERFACE)
 target_include_directories(cambium_core INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cambium_core INTERFACE nlohmann_json::nlohmann_json)
 
 if(NOT CAMBIUM_LAYERS)  # CAMBIUM_FUZZ builds only the parsing layers
-  set(CAMBIUM_LAYERS lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache batch http cambiumd)
+  set(CAMBIUM_LAYERS lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache asset batch http cambiumd)
 endif()
 foreach(layer ${CAMBIUM_LAYERS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)

@@ -293,8 +293,9 @@ struct Engine::FlowUv {
 // is the bark ("bark") or the implicit surface and the bark together ("both", the surface
 // coloured with the bark's background colour; bark vertices get uv (0, 0) when the surface
 // has texture coordinates). Per-vertex colours go out as COLOR_0 / Draco COLOR.
-void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, MeshResult& r,
-                      const FlowUv* flow_uv, const CancelCheck& cancelled) const {
+void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
+                      const std::string& skeleton_hash, MeshOutput& out, const FlowUv* flow_uv,
+                      const CancelCheck& cancelled) const {
     bark::BarkParams bp;
     const double age = s.bark.age;
     if (!s.bark.type.empty())
@@ -307,7 +308,7 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     bp.max_triangles = s.bark.max_triangles;
     // deterministic per tree: the seed from the skeleton's hash
     uint64_t seed = 0;
-    const std::string h = r.skeleton_hash;
+    const std::string& h = skeleton_hash;
     for (size_t i = 0; i < 16 && i < h.size(); ++i) seed = seed * 16 + uint64_t(std::isdigit(h[i]) ? h[i] - '0' : h[i] - 'a' + 10);
     bp.seed = seed | 1;
     flow::FlowResult own;
@@ -317,8 +318,8 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
         fp.trails = true;
         fp.cancelled = cancelled;
         own = flow::simulate(*rt_, prog, sk, fp);
-        r.tips_total = own.stats.tips_total;
-        r.tips_reached = own.stats.tips_reached;
+        out.tips_total = own.stats.tips_total;
+        out.tips_reached = own.stats.tips_reached;
         fr = &own;
     } else {
         own = *fr;  // extended below: the texture coordinates keep the flow as it was
@@ -342,13 +343,11 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     bark::BarkStats bs;
     bark::BarkResult br = bark::make_bark(prog, *fr, bp, &bs);
     br.mesh.colors = std::move(br.rgb);
-    r.bark_triangles = br.mesh.triangle_count();
-    r.bark_features = bs.decorated;
-    r.bark_coverage = bs.coverage;
+    out.bark = MeshOutput::Bark{br.mesh.triangle_count(), bs.decorated, bs.coverage};
     if (s.bark.surface == spec::BarkSurface::bark) {
-        r.mesh = std::move(br.mesh);
+        out.geometry = std::move(br.mesh);
     } else {
-        TriMesh& m = r.mesh;
+        TriMesh& m = out.geometry;
         const size_t nv = m.vertex_count();
         m.colors.resize(3 * nv);
         for (size_t v = 0; v < nv; ++v) {
@@ -363,8 +362,6 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
         m.colors.insert(m.colors.end(), br.mesh.colors.begin(), br.mesh.colors.end());
         for (uint32_t i : br.mesh.indices) m.indices.push_back(base + i);
     }
-    r.lo = r.mesh.lo();
-    r.hi = r.mesh.hi();
 }
 
 std::string lod_key(const std::string& base_key, size_t index) {
@@ -382,10 +379,11 @@ std::string lod_key(const std::string& base_key, size_t index) {
 // (encode::shared_quantization, bits from the base's voxel size) so that levels and GLB
 // chunks never crack.
 void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt,
-                       MeshResult& r, const FlowUv* flow_uv,
-                       const std::function<void(const char*, double)>& report) const {
+                       RunResult& r, const FlowUv* flow_uv,
+                       const Report& report) const {
+    MeshOutput& out = r.mesh();
     std::vector<TriMesh> meshes;
-    size_t prev = r.mesh.triangle_count();
+    size_t prev = out.geometry.triangle_count();
     double coarsest = s.mesh.voxel_size;  // the coarsest voxel a level was re-meshed at
     // The surface at voxel v, with the base's error relative to the voxel (a uniform base,
     // max_error 0, gets uniform levels).
@@ -409,7 +407,7 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         lr.level = L;
         lr.key = lod_key(r.key, i + 1);
         TriMesh remeshed;
-        const TriMesh* from = &r.mesh;
+        const TriMesh* from = &out.geometry;
         if (L.voxel_size > 0) {
             remeshed = level_surface(L.voxel_size);
             coarsest = std::max(coarsest, L.voxel_size);
@@ -454,27 +452,27 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         lr.triangles = m.triangle_count();
         lr.ms = ms_since(t0);
         meshes.push_back(std::move(m));
-        r.lods.push_back(std::move(lr));
+        out.lods.push_back(std::move(lr));
     }
 
     report("encode", 0);
     const auto t0 = clock_type::now();
-    std::vector<TriMesh*> all{&r.mesh};
+    std::vector<TriMesh*> all{&out.geometry};
     for (TriMesh& m : meshes) all.push_back(&m);
     const encode::Quantization q = answer_grid(all, s, opt.format);
     for (size_t i = 0; i < meshes.size(); ++i) {  // welding on the grid may drop triangles
-        r.lods[i].vertices = meshes[i].vertex_count();
-        r.lods[i].triangles = meshes[i].triangle_count();
+        out.lods[i].vertices = meshes[i].vertex_count();
+        out.lods[i].triangles = meshes[i].triangle_count();
     }
-    r.quantization_bits = q.bits;
-    r.quantization_origin = q.origin;
-    r.quantization_range = q.range;
+    out.quantization_bits = q.bits;
+    out.quantization_origin = q.origin;
+    out.quantization_range = q.range;
     auto enc = [&](const TriMesh& m) { return encode_answer(m, s, opt.format, q); };
-    r.bytes = enc(r.mesh);
+    r.bytes = enc(out.geometry);
     for (size_t i = 0; i < meshes.size(); ++i) {
         const auto t1 = clock_type::now();
-        r.lods[i].bytes = enc(meshes[i]);
-        r.lods[i].ms += ms_since(t1);
+        out.lods[i].bytes = enc(meshes[i]);
+        out.lods[i].ms += ms_since(t1);
     }
     r.times.encode_ms = ms_since(t0);
 }
@@ -483,18 +481,20 @@ std::unique_ptr<Engine> Engine::create_default() {
     return std::make_unique<Engine>(compute::Runtime::create(compute::Selector::from_env()));
 }
 
-MeshResult Engine::run_text(std::string_view text, const RunOptions& opt) const {
+RunResult Engine::run_text(std::string_view text, const RunOptions& opt) const {
     const auto t0 = clock_type::now();
     spec::TreeSpec s = spec::parse_text(text, limits_);
     return run(s, opt, ms_since(t0));
 }
 
-MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double parse_ms) const {
-    MeshResult r;
+// A run: the skeleton and the field program every format starts from, then the
+// format's own path (run_preview, run_flow; run_volume and run_mesh after the sparse
+// evaluation). Every stage boundary is a cancellation point.
+RunResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double parse_ms) const {
+    RunResult r;
     r.format = opt.format;
     r.times.parse_ms = parse_ms;
-    // Every stage boundary is also a cancellation point.
-    auto report = [&](const char* stage, double f) {
+    const Report report = [&](const char* stage, double f) {
         throw_if_cancelled(opt.cancelled);
         if (opt.progress) opt.progress(stage, f);
     };
@@ -513,88 +513,101 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     r.times.build_ms = ms_since(t0);
 
     if (opt.format == Format::png) {
-        report("preview", 0);
-        preview::TraceView v;
-        const spec::Preview& pv = s.preview;
-        v.width = pv.width;
-        v.height = pv.height;
-        v.azimuth_deg = pv.azimuth;
-        v.elevation_deg = pv.elevation;
-        v.margin = pv.margin;
-        for (int k = 0; k < 3; ++k) v.light[size_t(k)] = float(pv.light[size_t(k)]);
-        v.ambient = float(pv.ambient);
-        v.specular = float(pv.specular);
-        v.shadows = pv.shadows;
-        v.background = {uint8_t(pv.background[0]), uint8_t(pv.background[1]), uint8_t(pv.background[2])};
-        v.base = {uint8_t(pv.color[0]), uint8_t(pv.color[1]), uint8_t(pv.color[2])};
-        preview::TraceStats ts;
-        const preview::Image im = preview::trace(*rt_, prog, v, &ts);
-        r.times.index_ms = ts.index_ms;
-        r.times.kernel_ms = ts.kernel_ms;
-        const auto t1 = clock_type::now();
-        r.bytes = preview::encode_png(im);
-        r.times.encode_ms = ms_since(t1);
-        r.width = im.width;
-        r.height = im.height;
-        r.hit_fraction = ts.rays ? double(ts.hits) / double(ts.rays) : 0;
-        report("done", 1);
-        return r;
+        run_preview(s, prog, r, report);
+    } else if (opt.format == Format::flow) {
+        run_flow(s, prog, sk, opt, r, report);
+    } else {
+        compute::EvalOptions eo;
+        if (opt.progress || opt.cancelled) eo.progress = [&](double f) { report("evaluate", f); };
+        const compute::SparseField field = compute::evaluate(*rt_, prog, s.mesh.voxel_size, eo);
+        r.times.index_ms = field.stats.index_ms;
+        r.times.classify_ms = field.stats.classify_ms;
+        r.times.kernel_ms = field.stats.kernel_ms;
+        r.eval = {field.stats.candidate_bricks, field.stats.evaluated_bricks, field.stats.inside_bricks,
+                  field.stats.prim_evals};
+        if (opt.format == Format::vdb) run_volume(s, prog, field, r, report);
+        else run_mesh(s, prog, sk, field, opt, r, report);
     }
+    report("done", 1);
+    return r;
+}
 
-    if (opt.format == Format::flow) {
-        report("flow", 0);
-        t0 = clock_type::now();
-        flow::FlowParams fp = flow_params(s.flow);
-        fp.cancelled = opt.cancelled;
-        const flow::FlowResult fr = flow::simulate(*rt_, prog, sk, fp);
-        r.times.kernel_ms = fr.stats.kernel_seconds * 1e3;
-        r.times.grid_ms = fr.stats.seconds * 1e3 - r.times.kernel_ms;  // host part of the flow
-        r.tips_total = fr.stats.tips_total;
-        r.tips_reached = fr.stats.tips_reached;
-        const auto t1 = clock_type::now();
-        const std::string doc = flow_document(fr, r.skeleton_hash, &r.trail_points);
-        r.bytes.assign(doc.begin(), doc.end());
-        r.times.encode_ms = ms_since(t1);
-        (void)t0;
-        report("done", 1);
-        return r;
-    }
+// png: the preview traced on the device, then PNG-encoded.
+void Engine::run_preview(const spec::TreeSpec& s, const model::FieldProgram& prog, RunResult& r,
+                         const Report& report) const {
+    report("preview", 0);
+    preview::TraceView v;
+    const spec::Preview& pv = s.preview;
+    v.width = pv.width;
+    v.height = pv.height;
+    v.azimuth_deg = pv.azimuth;
+    v.elevation_deg = pv.elevation;
+    v.margin = pv.margin;
+    for (int k = 0; k < 3; ++k) v.light[size_t(k)] = float(pv.light[size_t(k)]);
+    v.ambient = float(pv.ambient);
+    v.specular = float(pv.specular);
+    v.shadows = pv.shadows;
+    v.background = {uint8_t(pv.background[0]), uint8_t(pv.background[1]), uint8_t(pv.background[2])};
+    v.base = {uint8_t(pv.color[0]), uint8_t(pv.color[1]), uint8_t(pv.color[2])};
+    preview::TraceStats ts;
+    const preview::Image im = preview::trace(*rt_, prog, v, &ts);
+    r.times.index_ms = ts.index_ms;
+    r.times.kernel_ms = ts.kernel_ms;
+    const auto t1 = clock_type::now();
+    r.bytes = preview::encode_png(im);
+    r.times.encode_ms = ms_since(t1);
+    r.output = PreviewOutput{im.width, im.height, ts.rays ? double(ts.hits) / double(ts.rays) : 0};
+}
 
-    compute::EvalOptions eo;
-    if (opt.progress || opt.cancelled) eo.progress = [&](double f) { report("evaluate", f); };
-    const compute::SparseField field = compute::evaluate(*rt_, prog, s.mesh.voxel_size, eo);
-    r.times.index_ms = field.stats.index_ms;
-    r.times.classify_ms = field.stats.classify_ms;
-    r.times.kernel_ms = field.stats.kernel_ms;
-    r.candidate_bricks = field.stats.candidate_bricks;
-    r.evaluated_bricks = field.stats.evaluated_bricks;
-    r.inside_bricks = field.stats.inside_bricks;
-    r.prim_evals = field.stats.prim_evals;
+// flow: the particle flow over the field program, its trails as JSON; no grid.
+void Engine::run_flow(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
+                      const RunOptions& opt, RunResult& r, const Report& report) const {
+    report("flow", 0);
+    flow::FlowParams fp = flow_params(s.flow);
+    fp.cancelled = opt.cancelled;
+    const flow::FlowResult fr = flow::simulate(*rt_, prog, sk, fp);
+    r.times.kernel_ms = fr.stats.kernel_seconds * 1e3;
+    r.times.grid_ms = fr.stats.seconds * 1e3 - r.times.kernel_ms;  // host part of the flow
+    FlowOutput out;
+    out.tips_total = fr.stats.tips_total;
+    out.tips_reached = fr.stats.tips_reached;
+    const auto t1 = clock_type::now();
+    const std::string doc = flow_document(fr, r.skeleton_hash, &out.trail_points);
+    r.bytes.assign(doc.begin(), doc.end());
+    r.times.encode_ms = ms_since(t1);
+    r.output = out;
+}
 
-    if (opt.format == Format::vdb) {
-        report("volume", 0);
-        volume::Options vo;
-        vo.half_width = s.volume.half_width;
-        vo.fog = s.volume.fog;
-        vo.uv = s.volume.uv;
-        volume::Stats vs;
-        const volume::Metadata meta = {{"cambium:skeleton_hash", r.skeleton_hash},
-                                       {"cambium:model", model::describe(s.model)},
-                                       {"cambium:units", "the spec's units (z up); voxel size " + std::to_string(s.mesh.voxel_size)},
-                                       {"cambium:key", r.key}};
-        r.bytes = volume::make_vdb(*rt_, prog, field, vo, meta, &vs);
-        r.times.grid_ms = vs.level_set_ms;
-        r.times.normals_ms = vs.extras_ms;
-        r.times.encode_ms = vs.write_ms;
-        r.active_voxels = vs.active_voxels;
-        r.grids = vs.grids;
-        r.lo = {float(vs.lo[0]), float(vs.lo[1]), float(vs.lo[2])};
-        r.hi = {float(vs.hi[0]), float(vs.hi[1]), float(vs.hi[2])};
-        report("done", 1);
-        return r;
-    }
+// vdb: the level set (and the extra grids asked for) written as .vdb; no meshing.
+void Engine::run_volume(const spec::TreeSpec& s, const model::FieldProgram& prog, const compute::SparseField& field,
+                        RunResult& r, const Report& report) const {
+    report("volume", 0);
+    volume::Options vo;
+    vo.half_width = s.volume.half_width;
+    vo.fog = s.volume.fog;
+    vo.uv = s.volume.uv;
+    volume::Stats vs;
+    const volume::Metadata meta = {{"cambium:skeleton_hash", r.skeleton_hash},
+                                   {"cambium:model", model::describe(s.model)},
+                                   {"cambium:units", "the spec's units (z up); voxel size " + std::to_string(s.mesh.voxel_size)},
+                                   {"cambium:key", r.key}};
+    r.bytes = volume::make_vdb(*rt_, prog, field, vo, meta, &vs);
+    r.times.grid_ms = vs.level_set_ms;
+    r.times.normals_ms = vs.extras_ms;
+    r.times.encode_ms = vs.write_ms;
+    r.output = VolumeOutput{vs.active_voxels, vs.grids};
+    r.lo = {float(vs.lo[0]), float(vs.lo[1]), float(vs.lo[2])};
+    r.hi = {float(vs.hi[0]), float(vs.hi[1]), float(vs.hi[2])};
+}
 
+// glb, drc: the surface within the request's error or budget, its texture coordinates
+// (uv "flow"), geometric bark, then the levels of detail or the encoding of the one mesh.
+void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
+                      const compute::SparseField& field, const RunOptions& opt, RunResult& r,
+                      const Report& report) const {
     report("mesh", 0);
+    r.output = MeshOutput{};
+    MeshOutput& out = r.mesh();
     mesh::SurfaceOptions so;
     so.max_error = s.mesh.max_error;
     so.max_triangles = s.mesh.max_triangles;
@@ -602,7 +615,7 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
     so.cancelled = opt.cancelled;
     mesh::SurfaceStats ss;
     try {
-        r.mesh = mesh::make_surface(*rt_, prog, field, so, &ss);
+        out.geometry = mesh::make_surface(*rt_, prog, field, so, &ss);
     } catch (const mesh::BudgetTooSmall& e) {
         throw Problem(422, "budget-too-small", "Triangle budget too small",
                       "max_triangles " + std::to_string(e.requested) +
@@ -610,65 +623,70 @@ MeshResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double pa
                           std::to_string(e.smallest) + " triangles",
                       "/mesh/max_triangles");
     }
-    r.deviation = ss.deviation;
-    r.error_met = ss.error_met;
-    r.mesh_voxel = ss.mesh_voxel;
-    r.max_error = s.mesh.max_triangles ? 0 : s.mesh.max_error;
-    r.max_triangles = s.mesh.max_triangles;
+    out.deviation = ss.deviation;
+    out.error_met = ss.error_met;
+    out.mesh_voxel = ss.mesh_voxel;
+    out.max_error = s.mesh.max_triangles ? 0 : s.mesh.max_error;
+    out.max_triangles = s.mesh.max_triangles;
     r.times.contour_ms = ss.contour_ms;
     r.times.normals_ms = ss.normals_ms;
     r.times.project_ms = ss.project_ms;
     r.times.simplify_ms = ss.simplify_ms;
     r.times.measure_ms = ss.measure_ms;
-    r.lo = r.mesh.lo();
-    r.hi = r.mesh.hi();
     std::unique_ptr<FlowUv> flow_uv;  // kept for the levels of detail
-    if (s.mesh.uv == spec::Uv::flow && r.mesh.vertex_count() > 0) {
+    if (s.mesh.uv == spec::Uv::flow && out.geometry.vertex_count() > 0) {
         report("flow", 0);
         const auto tf = clock_type::now();
-        flow::FlowParams fp = flow_params(s.flow);
-        fp.trails = true;
-        fp.cancelled = opt.cancelled;
-        flow_uv = std::make_unique<FlowUv>();
-        flow_uv->result = flow::simulate(*rt_, prog, sk, fp);
-        const flow::FlowResult& fr = flow_uv->result;
-        r.tips_total = fr.stats.tips_total;
-        r.tips_reached = fr.stats.tips_reached;
-        const double unit = fr.stats.scale;
-        flow_uv->search = 2 * fp.max_link * unit;
-        flow_uv->within = fp.max_link * unit;
-        flow::UvStats us;
-        r.mesh.texcoords = flow::flow_texcoords(r.mesh, fr, flow_uv->search, flow_uv->within, &us);
-        r.uv_coverage = us.vertices ? double(us.covered) / double(us.vertices) : 0;
-        r.uv_period = fr.stats.u_period;
-        const flow::UvDistortion ud = flow::uv_distortion(r.mesh, r.mesh.texcoords, fr.stats.u_period);
-        r.uv_anisotropy_median = ud.anisotropy_median;
-        r.uv_anisotropy_p90 = ud.anisotropy_p90;
-        r.uv_seam_fraction = ud.triangles ? double(ud.seams) / double(ud.triangles) : 0;
+        flow_uv = flow_texcoords_of(s, prog, sk, opt.cancelled, out);
         r.times.normals_ms += ms_since(tf);  // reported with the mesh stage
     }
-
     if (s.bark.surface != spec::BarkSurface::implicit) {
         report("bark", 0);
         const auto tb = clock_type::now();
-        add_bark(s, prog, sk, r, flow_uv.get(), opt.cancelled);
+        add_bark(s, prog, sk, r.skeleton_hash, out, flow_uv.get(), opt.cancelled);
         r.times.normals_ms += ms_since(tb);  // reported with the mesh stage
     }
-
+    r.lo = out.geometry.lo();
+    r.hi = out.geometry.hi();
     if (!s.lod.empty()) {
         make_lods(s, prog, opt, r, flow_uv.get(), report);
-        report("done", 1);
-        return r;
+        return;
     }
-
     report("encode", 0);
-    t0 = clock_type::now();
-    const encode::Quantization grid = answer_grid({&r.mesh}, s, opt.format);
-    r.bytes = encode_answer(r.mesh, s, opt.format, grid);
+    const auto t0 = clock_type::now();
+    const encode::Quantization grid = answer_grid({&out.geometry}, s, opt.format);
+    r.bytes = encode_answer(out.geometry, s, opt.format, grid);
     r.times.encode_ms = ms_since(t0);
+}
 
-    report("done", 1);
-    return r;
+// uv "flow": the particle flow's trails, the mesh's texture coordinates from them and
+// their distortion; the flow is returned for the levels of detail.
+std::unique_ptr<Engine::FlowUv> Engine::flow_texcoords_of(const spec::TreeSpec& s, const model::FieldProgram& prog,
+                                                           const Skeleton& sk, const CancelCheck& cancelled,
+                                                           MeshOutput& out) const {
+    flow::FlowParams fp = flow_params(s.flow);
+    fp.trails = true;
+    fp.cancelled = cancelled;
+    auto flow_uv = std::make_unique<FlowUv>();
+    flow_uv->result = flow::simulate(*rt_, prog, sk, fp);
+    const flow::FlowResult& fr = flow_uv->result;
+    out.tips_total = fr.stats.tips_total;
+    out.tips_reached = fr.stats.tips_reached;
+    const double unit = fr.stats.scale;
+    flow_uv->search = 2 * fp.max_link * unit;
+    flow_uv->within = fp.max_link * unit;
+    flow::UvStats us;
+    TriMesh& m = out.geometry;
+    m.texcoords = flow::flow_texcoords(m, fr, flow_uv->search, flow_uv->within, &us);
+    const flow::UvDistortion ud = flow::uv_distortion(m, m.texcoords, fr.stats.u_period);
+    MeshOutput::FlowUv uv;
+    uv.coverage = us.vertices ? double(us.covered) / double(us.vertices) : 0;
+    uv.period = fr.stats.u_period;
+    uv.anisotropy_median = ud.anisotropy_median;
+    uv.anisotropy_p90 = ud.anisotropy_p90;
+    uv.seam_fraction = ud.triangles ? double(ud.seams) / double(ud.triangles) : 0;
+    out.uv = uv;
+    return flow_uv;
 }
 
 }  // namespace cambium

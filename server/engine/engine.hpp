@@ -11,7 +11,11 @@
 #include "core/cancel.hpp"
 #include <functional>
 #include <memory>
+#include <optional>
+#include <stdexcept>
 #include <string>
+#include <utility>
+#include <variant>
 #include <vector>
 
 #include "compute/runtime.hpp"
@@ -21,6 +25,9 @@
 
 namespace cambium::model {
 struct FieldProgram;
+}
+namespace cambium::compute {
+struct SparseField;
 }
 
 namespace cambium {
@@ -62,39 +69,86 @@ struct LodResult {
 // chain whose base has `base_key`.
 std::string lod_key(const std::string& base_key, size_t index);
 
-struct MeshResult {
-    std::string skeleton_hash;
-    std::string key;              // cache key: skeleton hash + model + mesh + draco + kernels + format
-    Format format = Format::glb;
-    std::vector<uint8_t> bytes;
-    TriMesh mesh;                 // kept for callers that want it (tests, previews); empty for vdb
-    // The surface (mesh formats; mesh::SurfaceStats): its measured deviation from the field's
-    // zero set at voxel_size (-1: the uniform mesh, not measured), the voxel it was contoured
-    // at, and the error and budget it was made for.
+// What a mesh answer (glb, drc) has besides its bytes.
+struct MeshOutput {
+    TriMesh geometry;             // the mesh encoded (wood, bark or both)
+    // The surface (mesh::SurfaceStats): its measured deviation from the field's zero set at
+    // voxel_size (-1: the uniform mesh, not measured), the voxel it was contoured at, and
+    // the error and budget it was made for.
     double deviation = -1, mesh_voxel = 0, max_error = 0;
     size_t max_triangles = 0;
     bool error_met = true;        // false: no mesh reached max_error (mesh::SurfaceStats::error_met)
-    size_t active_voxels = 0, grids = 0;  // vdb: the level set's active voxels, grids written
-    size_t tips_total = 0, tips_reached = 0, trail_points = 0;  // flow (and uv "flow")
-    int width = 0, height = 0;    // png
-    size_t bark_triangles = 0, bark_features = 0;  // spec "bark" (surface "bark" / "both")
-    double bark_coverage = -1;    // bark: fraction of probes a background quad covers
-    double hit_fraction = -1;     // png: pixels showing the tree
-    double uv_coverage = -1;      // uv "flow": fraction of vertices within max_link of a trail
-    double uv_period = 0;         // uv "flow": world length of u = 1 (the root ring's circumference)
-    double uv_anisotropy_median = -1, uv_anisotropy_p90 = -1;  // uv "flow": flow::uv_distortion
-    double uv_seam_fraction = -1;  // uv "flow": triangles straddling a u seam (span > 0.1)
-    size_t internodes = 0, primitives = 0;
-    size_t candidate_bricks = 0, evaluated_bricks = 0, inside_bricks = 0;
-    double prim_evals = 0;
-    std::array<float, 3> lo{}, hi{};
-    // spec "lod": the levels after the base (the base is bytes/mesh above) and the Draco
-    // quantization grid every level shares (bits 0 without levels)
+    // spec "bark" with a surface "bark" or "both": its triangles, decorated features, and
+    // the fraction of probes a background quad covers.
+    struct Bark {
+        size_t triangles = 0, features = 0;
+        double coverage = 0;
+    };
+    std::optional<Bark> bark;
+    // mesh.uv "flow": texture coordinates from the particle flow (flow::flow_texcoords).
+    struct FlowUv {
+        double coverage = 0;      // fraction of vertices within max_link of a trail
+        double period = 0;        // world length of u = 1 (the root ring's circumference)
+        double anisotropy_median = 0, anisotropy_p90 = 0;  // flow::uv_distortion
+        double seam_fraction = 0;  // triangles straddling a u seam (span > 0.1)
+    };
+    std::optional<FlowUv> uv;
+    size_t tips_total = 0, tips_reached = 0;  // of the flow behind uv or bark (0: no flow)
+    // spec "lod": the levels after the base and the Draco quantization grid every level
+    // shares (bits 0 without levels: a meshopt chain with float positions).
     std::vector<LodResult> lods;
     int quantization_bits = 0;
     std::array<float, 3> quantization_origin{};
     float quantization_range = 0;
+};
+
+// A vdb answer: the level set's active voxels and the grids written.
+struct VolumeOutput {
+    size_t active_voxels = 0, grids = 0;
+};
+
+// A png answer (a sphere-traced preview).
+struct PreviewOutput {
+    int width = 0, height = 0;
+    double hit_fraction = 0;      // pixels showing the tree
+};
+
+// A flow answer (the trails as JSON).
+struct FlowOutput {
+    size_t tips_total = 0, tips_reached = 0, trail_points = 0;
+};
+
+// The sparse evaluation behind a mesh or a volume (compute::EvalStats).
+struct EvalCounts {
+    size_t candidate_bricks = 0, evaluated_bricks = 0, inside_bricks = 0;
+    double prim_evals = 0;
+};
+
+// One run's answer: what every format has, and the output of its format.
+struct RunResult {
+    std::string skeleton_hash;
+    std::string key;              // cache key (Engine::key_for)
+    Format format = Format::glb;
+    std::vector<uint8_t> bytes;
+    size_t internodes = 0, primitives = 0;
+    EvalCounts eval;              // meshes and volumes
+    std::array<float, 3> lo{}, hi{};  // bounds of the mesh or the level set (0 for png, flow)
     StageTimes times;
+    std::variant<MeshOutput, VolumeOutput, PreviewOutput, FlowOutput> output;
+
+    // The output of the result's format; std::logic_error for another format's.
+    const MeshOutput& mesh() const { return get<MeshOutput>("a mesh"); }
+    MeshOutput& mesh() { return const_cast<MeshOutput&>(std::as_const(*this).mesh()); }
+    const VolumeOutput& volume() const { return get<VolumeOutput>("a volume"); }
+    const PreviewOutput& preview() const { return get<PreviewOutput>("a preview"); }
+    const FlowOutput& flow() const { return get<FlowOutput>("a flow"); }
+
+private:
+    template <class T>
+    const T& get(const char* what) const {
+        if (const T* o = std::get_if<T>(&output)) return *o;
+        throw std::logic_error(std::string("this result (") + format_name(format) + ") is not " + what);
+    }
 };
 
 struct RunOptions {
@@ -124,8 +178,8 @@ public:
     // Creates the runtime from CAMBIUM_CL_PLATFORM / CAMBIUM_CL_DEVICE.
     static std::unique_ptr<Engine> create_default();
 
-    MeshResult run_text(std::string_view spec_json, const RunOptions& opt) const;
-    MeshResult run(const spec::TreeSpec& spec, const RunOptions& opt, double parse_ms = 0) const;
+    RunResult run_text(std::string_view spec_json, const RunOptions& opt) const;
+    RunResult run(const spec::TreeSpec& spec, const RunOptions& opt, double parse_ms = 0) const;
 
     // Key of (spec, format): canonical skeleton, model parameters after defaults, mesh
     // and Draco parameters, output format, and engine_version(). Specs that resolve to the
@@ -148,10 +202,21 @@ public:
 
 private:
     struct FlowUv;
-    void add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, MeshResult& r,
-                  const FlowUv* flow_uv, const CancelCheck& cancelled) const;
-    void make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt, MeshResult& r,
-                   const FlowUv* flow_uv, const std::function<void(const char*, double)>& report) const;
+    using Report = std::function<void(const char* stage, double fraction)>;
+    void run_preview(const spec::TreeSpec& s, const model::FieldProgram& prog, RunResult& r, const Report& report) const;
+    void run_flow(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, const RunOptions& opt,
+                  RunResult& r, const Report& report) const;
+    void run_volume(const spec::TreeSpec& s, const model::FieldProgram& prog, const compute::SparseField& field,
+                    RunResult& r, const Report& report) const;
+    void run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
+                  const compute::SparseField& field, const RunOptions& opt, RunResult& r, const Report& report) const;
+    std::unique_ptr<FlowUv> flow_texcoords_of(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
+                                              const CancelCheck& cancelled, MeshOutput& out) const;
+    void add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
+                  const std::string& skeleton_hash, MeshOutput& out, const FlowUv* flow_uv,
+                  const CancelCheck& cancelled) const;
+    void make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt, RunResult& r,
+                   const FlowUv* flow_uv, const Report& report) const;
     RequestKey key_of(const Skeleton& sk, const spec::TreeSpec& spec, Format format) const;
 
     std::shared_ptr<compute::Runtime> rt_;

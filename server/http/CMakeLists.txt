@@ -21,10 +21,12 @@ add_custom_command(
   COMMENT "Embedding proto/spec-v1.schema.json")
 
 add_library(cambium_http STATIC
-  service.cpp routes.cpp negotiate.cpp guard.cpp options.cpp metrics.cpp worker_pool.cpp json_body.cpp watchdog.cpp
+  service.cpp state.cpp compute_gate.cpp body.cpp cors.cpp respond.cpp
+  assets.cpp operations.cpp queries.cpp status.cpp
+  routes.cpp negotiate.cpp guard.cpp options.cpp metrics.cpp worker_pool.cpp json_body.cpp watchdog.cpp
   ${_openapi_cpp} ${_schema_cpp})
 target_link_libraries(cambium_http
-  PUBLIC cambium_engine cambium_cache cambium_batch Threads::Threads
+  PUBLIC cambium_engine cambium_cache cambium_asset cambium_batch Threads::Threads
   PRIVATE PkgConfig::HTTPLIB)
 
 # The web viewer (client/web, served at /): `npm ci` into the build tree (pinned by

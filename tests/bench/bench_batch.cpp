@@ -22,6 +22,7 @@
 #include <string>
 #include <thread>
 
+#include "asset/asset.hpp"
 #include "batch/batches.hpp"
 #include "bench_util.hpp"
 #include "core/process_tuning.hpp"
@@ -34,21 +35,6 @@ using Clock = std::chrono::steady_clock;
 namespace {
 
 double secs(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); }
-
-cache::Entry make_entry(const Engine& e, const spec::TreeSpec& s, const RequestKey& k) {
-    RunOptions ro;
-    ro.format = Format::glb;
-    MeshResult r = e.run(s, ro);
-    if (r.key != k.key) throw std::logic_error("key mismatch");
-    cache::Entry out;
-    out.meta = {{"key", r.key},
-                {"format", "glb"},
-                {"vertices", r.mesh.vertex_count()},
-                {"triangles", r.mesh.triangle_count()},
-                {"bytes", r.bytes.size()}};
-    out.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(r.bytes));
-    return out;
-}
 
 struct Result {
     double seconds = 0;
@@ -67,8 +53,8 @@ Result run_batch(const std::vector<const Engine*>& engines, const json& forest, 
     bo.dir = (dir / "ops").string();
     Result res;
     {
-        batch::BatchManager m(bo, store, engines, [&](size_t d, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck&) {
-            return make_entry(*engines[d], s, k);
+        batch::BatchManager m(bo, store, engines, [&](size_t d, const spec::TreeSpec& s, const RequestKey& k, const CancelCheck& c) {
+            return asset::make(*engines[d], s, Format::glb, k.key, store, nullptr, c);
         });
         const Clock::time_point t0 = Clock::now();
         const std::string id = m.submit(forest)["name"].get<std::string>().substr(11);
@@ -156,7 +142,7 @@ int main(int argc, char** argv) {
         for (const auto& [name, doc] : specs.items()) {
             const spec::TreeSpec s = spec::parse(doc);
             RunOptions ro;
-            tris += engines[0]->run(s, ro).mesh.triangle_count();
+            tris += engines[0]->run(s, ro).mesh().geometry.triangle_count();
         }
         direct = secs(t0, Clock::now());
         std::printf("direct: %d trees back to back with Engine::run: %.2f s (%.2f trees/s, %.1f M triangles)\n", trees,

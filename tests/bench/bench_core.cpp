@@ -216,7 +216,7 @@ int main(int argc, char** argv) {
 
         reset_peak_rss();
         std::map<std::string, std::vector<double>> t;
-        MeshResult last;
+        RunResult last;
         compute::SparseField field;
         model::FieldProgram prog;
         for (int r = 0; r < repeat; ++r) {
@@ -270,9 +270,9 @@ int main(int argc, char** argv) {
         const double peer_ms = pb.empty() ? 0 : median(pb) + median(pm);
         const double peer_huge_ms = pbh.empty() ? 0 : median(pbh) + median(pmh);
 
-        const size_t tris = last.mesh.triangle_count(), verts = last.mesh.vertex_count();
+        const size_t tris = last.mesh().geometry.triangle_count(), verts = last.mesh().geometry.vertex_count();
         const double raw = double(verts) * 24 + double(tris) * 12;
-        const int bits = encode::auto_position_bits(last.mesh, voxel / 4);
+        const int bits = encode::auto_position_bits(last.mesh().geometry, voxel / 4);
         double extent = 0;
         for (int k = 0; k < 3; ++k) extent = std::max(extent, double(last.hi[k] - last.lo[k]));
         std::printf("\n== %s: %d internodes, voxel %g (median of %d)\n", model_name.c_str(), n, voxel, repeat);
@@ -297,16 +297,16 @@ int main(int argc, char** argv) {
                     extent / ((1 << bits) - 1) / 2 / voxel);
         std::printf("  surface (max_error %g, the default voxel/2): deviation %.4g measured; project %.1f  simplify %.1f  "
                     "measure %.1f ms\n",
-                    last.max_error, last.deviation, median(t["project"]), median(t["simplify"]), median(t["measure"]));
+                    last.mesh().max_error, last.mesh().deviation, median(t["project"]), median(t["simplify"]), median(t["measure"]));
         if (mi == 0) {  // the uniform mesh of the same request, once, for the triangle ratio
             nlohmann::json u = doc;
             u["mesh"]["max_error"] = 0;
             const auto t0 = clock_type::now();
-            const MeshResult ur = engine.run_text(u.dump(), RunOptions{});
+            const RunResult ur = engine.run_text(u.dump(), RunOptions{});
             std::printf("  uniform mesh (max_error 0): %zu triangles, GLB %zu bytes, spec->GLB %.1f ms; uniform / default "
                         "triangles = %.2f\n",
-                        ur.mesh.triangle_count(), ur.bytes.size(), ms_since(t0),
-                        double(ur.mesh.triangle_count()) / double(std::max<size_t>(1, tris)));
+                        ur.mesh().geometry.triangle_count(), ur.bytes.size(), ms_since(t0),
+                        double(ur.mesh().geometry.triangle_count()) / double(std::max<size_t>(1, tris)));
         }
         std::printf("  peak RSS %ld MiB\n", rss);
         if (peer_ms > 0) {

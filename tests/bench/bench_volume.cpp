@@ -50,15 +50,15 @@ int main(int argc, char** argv) {
     for (int r = 0; r < repeat + 1; ++r) {  // the first run warms the kernel cache
         RunOptions g;
         g.format = Format::glb;
-        const MeshResult a = engine->run(spec::parse(doc), g);
+        const RunResult a = engine->run(spec::parse(doc), g);
         RunOptions v;
         v.format = Format::vdb;
-        const MeshResult b = engine->run(spec::parse(doc), v);
+        const RunResult b = engine->run(spec::parse(doc), v);
         std::printf("  glb %7.0f ms (evaluate %5.0f, mesh %5.0f, encode %5.0f; %8zu triangles, %6.1f MB) | "
                     "vdb %7.0f ms (evaluate %5.0f, level set %5.0f, write %5.0f; %9zu active voxels, %6.1f MB)%s\n",
                     a.times.total_ms(), a.times.evaluate_ms(), a.times.mesh_ms(), a.times.encode_ms,
-                    a.mesh.triangle_count(), a.bytes.size() / 1e6, b.times.total_ms(), b.times.evaluate_ms(),
-                    b.times.grid_ms + b.times.normals_ms, b.times.encode_ms, b.active_voxels, b.bytes.size() / 1e6,
+                    a.mesh().geometry.triangle_count(), a.bytes.size() / 1e6, b.times.total_ms(), b.times.evaluate_ms(),
+                    b.times.grid_ms + b.times.normals_ms, b.times.encode_ms, b.volume().active_voxels, b.bytes.size() / 1e6,
                     r == 0 ? "  (warm-up)" : "");
         if (r == 0) continue;
         tg.push_back(a.times.total_ms());

@@ -47,20 +47,22 @@ TEST(Engine, ExampleToGlbAndDrcRoundTrips) {
     RunOptions glb;
     glb.format = Format::glb;
     auto r = engine().run_text(text, glb);
-    EXPECT_VALID_TREE_MESH(r.mesh);
+    EXPECT_VALID_TREE_MESH(r.mesh().geometry);
     ASSERT_GT(r.bytes.size(), 1000u);
     auto back = encode::decode_glb(r.bytes);
-    EXPECT_EQ(back.triangle_count(), r.mesh.triangle_count());
+    EXPECT_EQ(back.triangle_count(), r.mesh().geometry.triangle_count());
     expect_decoded_topology(back);
 
     RunOptions drc;
     drc.format = Format::drc;
     auto r2 = engine().run_text(text, drc);
     auto back2 = encode::decode_drc(r2.bytes);
-    EXPECT_EQ(back2.triangle_count(), r2.mesh.triangle_count());
+    EXPECT_EQ(back2.triangle_count(), r2.mesh().geometry.triangle_count());
     expect_decoded_topology(back2);
     EXPECT_EQ(r.skeleton_hash, r2.skeleton_hash);
     EXPECT_NE(r.key, r2.key);  // the format is part of the key
+    EXPECT_THROW((void)r.volume(), std::logic_error);  // a mesh result has no volume output
+    EXPECT_THROW((void)r2.preview(), std::logic_error);
     // bounds: the trunk is 3.8 tall with radius 0.5; the surface covers it
     EXPECT_NEAR(r.lo[2], -0.3, 0.05);
     EXPECT_NEAR(r.hi[2], 3.8 + 0.3, 0.05);
@@ -79,8 +81,8 @@ TEST(Engine, KeyIgnoresSpellingButNotParameters) {
     EXPECT_EQ(ra.bytes, rb.bytes);  // deterministic output
     EXPECT_EQ(ra.skeleton_hash, rc.skeleton_hash);
     EXPECT_NE(ra.key, rc.key);
-    EXPECT_VALID_TREE_MESH(ra.mesh);
-    EXPECT_VALID_TREE_MESH(rc.mesh);
+    EXPECT_VALID_TREE_MESH(ra.mesh().geometry);
+    EXPECT_VALID_TREE_MESH(rc.mesh().geometry);
 }
 
 TEST(Engine, InvalidSpecIsAProblemWithAPointer) {
@@ -98,22 +100,22 @@ TEST(Engine, InvalidSpecIsAProblemWithAPointer) {
 // trails; "none" drops them; each is its own cache key.
 TEST(Engine, FlowTextureCoordinates) {
     nlohmann::json doc = nlohmann::json::parse(read_file("proto/examples/two-branch.json"));
-    const MeshResult blend = engine().run_text(doc.dump(), {});
+    const RunResult blend = engine().run_text(doc.dump(), {});
     doc["mesh"]["uv"] = "flow";
-    const MeshResult f = engine().run_text(doc.dump(), {});
-    EXPECT_VALID_TREE_MESH(f.mesh);
-    ASSERT_EQ(f.mesh.texcoords.size(), 2 * f.mesh.vertex_count());
+    const RunResult f = engine().run_text(doc.dump(), {});
+    EXPECT_VALID_TREE_MESH(f.mesh().geometry);
+    ASSERT_EQ(f.mesh().geometry.texcoords.size(), 2 * f.mesh().geometry.vertex_count());
     EXPECT_NE(f.key, blend.key);
-    EXPECT_EQ(f.tips_reached, f.tips_total);
-    std::printf("uv flow: %zu vertices, %.1f%% within max_link of a trail\n", f.mesh.vertex_count(), 100 * f.uv_coverage);
-    EXPECT_GT(f.uv_coverage, 0.8);  // measured 86.5% (docs/flow.md)
+    EXPECT_EQ(f.mesh().tips_reached, f.mesh().tips_total);
+    std::printf("uv flow: %zu vertices, %.1f%% within max_link of a trail\n", f.mesh().geometry.vertex_count(), 100 * f.mesh().uv->coverage);
+    EXPECT_GT(f.mesh().uv->coverage, 0.8);  // measured 86.5% (docs/flow.md)
     // v is the arc length of the flow: on the trunk it grows with the height
     double sz = 0, sv = 0, szz = 0, svv = 0, szv = 0;
     size_t n = 0;
-    for (size_t i = 0; i < f.mesh.vertex_count(); ++i) {
-        const float* p = f.mesh.positions.data() + 3 * i;
+    for (size_t i = 0; i < f.mesh().geometry.vertex_count(); ++i) {
+        const float* p = f.mesh().geometry.positions.data() + 3 * i;
         if (p[2] < 0.3 || p[2] > 1.7 || p[0] * p[0] + p[1] * p[1] > 0.6 * 0.6) continue;
-        const double z = p[2], v = f.mesh.texcoords[2 * i + 1];
+        const double z = p[2], v = f.mesh().geometry.texcoords[2 * i + 1];
         sz += z, sv += v, szz += z * z, svv += v * v, szv += z * v;
         ++n;
     }
@@ -124,10 +126,10 @@ TEST(Engine, FlowTextureCoordinates) {
     // u is continuous across most edges (circularly); it jumps at each loop's seam and
     // where a relink closes a cut loop (measured 2.7% of edges; docs/flow.md)
     size_t edges = 0, jumps = 0;
-    for (size_t t = 0; t < f.mesh.triangle_count(); ++t)
+    for (size_t t = 0; t < f.mesh().geometry.triangle_count(); ++t)
         for (int k = 0; k < 3; ++k) {
-            const uint32_t a = f.mesh.indices[3 * t + k], b = f.mesh.indices[3 * t + (k + 1) % 3];
-            double du = std::fabs(f.mesh.texcoords[2 * a] - f.mesh.texcoords[2 * b]);
+            const uint32_t a = f.mesh().geometry.indices[3 * t + k], b = f.mesh().geometry.indices[3 * t + (k + 1) % 3];
+            double du = std::fabs(f.mesh().geometry.texcoords[2 * a] - f.mesh().geometry.texcoords[2 * b]);
             du = std::min(du, 1 - du);
             ++edges;
             jumps += du > 0.1;
@@ -135,30 +137,30 @@ TEST(Engine, FlowTextureCoordinates) {
     std::printf("uv flow: %zu of %zu edges jump in u by > 0.1\n", jumps, edges);
     EXPECT_LT(double(jumps), 0.1 * double(edges));
     // distortion (u in world units: times the root ring's circumference)
-    EXPECT_NEAR(f.uv_period, 2 * M_PI * 0.5, 0.1);
-    const flow::UvDistortion ud = flow::uv_distortion(f.mesh, f.mesh.texcoords, f.uv_period);
+    EXPECT_NEAR(f.mesh().uv->period, 2 * M_PI * 0.5, 0.1);
+    const flow::UvDistortion ud = flow::uv_distortion(f.mesh().geometry, f.mesh().geometry.texcoords, f.mesh().uv->period);
     std::printf("uv flow: distortion over %zu of %zu triangles (%zu at seams, %zu degenerate, %zu folded): "
                 "anisotropy median %.3f p90 %.3f, stretch median %.3f [p10 %.3f, p90 %.3f]\n",
                 ud.measured, ud.triangles, ud.seams, ud.degenerate, ud.flipped, ud.anisotropy_median,
                 ud.anisotropy_p90, ud.stretch_median, ud.stretch_p10, ud.stretch_p90);
     // The answer's uv figures are measured on the mesh before it is welded on its
     // quantization grid (encode::prepare_grid drops its zero-area triangles, ~1 %).
-    EXPECT_NEAR(f.uv_anisotropy_median, ud.anisotropy_median, 0.01);
+    EXPECT_NEAR(f.mesh().uv->anisotropy_median, ud.anisotropy_median, 0.01);
     EXPECT_GT(ud.measured, ud.triangles * 6 / 10);  // the rest: below the ring, caps, seams
     EXPECT_LT(ud.anisotropy_median, 1.4);           // measured 1.21
     EXPECT_LT(double(ud.flipped), 0.12 * double(ud.triangles));
     // on the trunk, between the ring and the junction, the map is nearly conformal
-    TriMesh trunk = f.mesh;
+    TriMesh trunk = f.mesh().geometry;
     trunk.indices.clear();
-    for (size_t t = 0; t < f.mesh.triangle_count(); ++t) {
+    for (size_t t = 0; t < f.mesh().geometry.triangle_count(); ++t) {
         bool in = true;
         for (int k = 0; k < 3; ++k) {
-            const float* p = f.mesh.positions.data() + 3 * f.mesh.indices[3 * t + k];
+            const float* p = f.mesh().geometry.positions.data() + 3 * f.mesh().geometry.indices[3 * t + k];
             in = in && p[2] >= 0.3 && p[2] <= 1.7 && p[0] * p[0] + p[1] * p[1] <= 0.6 * 0.6;
         }
-        if (in) trunk.indices.insert(trunk.indices.end(), &f.mesh.indices[3 * t], &f.mesh.indices[3 * t] + 3);
+        if (in) trunk.indices.insert(trunk.indices.end(), &f.mesh().geometry.indices[3 * t], &f.mesh().geometry.indices[3 * t] + 3);
     }
-    const flow::UvDistortion td = flow::uv_distortion(trunk, f.mesh.texcoords, f.uv_period);
+    const flow::UvDistortion td = flow::uv_distortion(trunk, f.mesh().geometry.texcoords, f.mesh().uv->period);
     std::printf("uv flow: trunk: %zu of %zu triangles measured, anisotropy median %.3f p90 %.3f, stretch median %.3f\n",
                 td.measured, td.triangles, td.anisotropy_median, td.anisotropy_p90, td.stretch_median);
     EXPECT_GT(td.measured, td.triangles * 9 / 10);
@@ -166,8 +168,8 @@ TEST(Engine, FlowTextureCoordinates) {
     EXPECT_LT(td.anisotropy_p90, 1.4);     // measured 1.181
     EXPECT_NEAR(td.stretch_median, 1.0, 0.15);
     doc["mesh"]["uv"] = "none";
-    const MeshResult none = engine().run_text(doc.dump(), {});
-    EXPECT_TRUE(none.mesh.texcoords.empty());
+    const RunResult none = engine().run_text(doc.dump(), {});
+    EXPECT_TRUE(none.mesh().geometry.texcoords.empty());
     EXPECT_NE(none.key, f.key);
 }
 
@@ -179,15 +181,15 @@ TEST(Engine, LevelsOfDetailShareOneGrid) {
     // The uniform base and levels (max_error 0): the default half-voxel base of these two
     // cylinders is already too coarse for a third level within 0.02 that halves the second.
     doc["mesh"]["max_error"] = 0;
-    const MeshResult r = engine().run_text(doc.dump(), {});
-    ASSERT_EQ(r.lods.size(), 3u);
-    EXPECT_VALID_TREE_MESH(r.mesh);
-    size_t prev = r.mesh.triangle_count();
+    const RunResult r = engine().run_text(doc.dump(), {});
+    ASSERT_EQ(r.mesh().lods.size(), 3u);
+    EXPECT_VALID_TREE_MESH(r.mesh().geometry);
+    size_t prev = r.mesh().geometry.triangle_count();
     std::printf("lod 0: %zu triangles, %zu bytes\n", prev, r.bytes.size());
-    const double step = double(r.quantization_range) / double((uint64_t(1) << r.quantization_bits) - 1);
+    const double step = double(r.mesh().quantization_range) / double((uint64_t(1) << r.mesh().quantization_bits) - 1);
     std::vector<std::vector<uint8_t>> all{r.bytes};
-    for (size_t i = 0; i < r.lods.size(); ++i) {
-        const LodResult& l = r.lods[i];
+    for (size_t i = 0; i < r.mesh().lods.size(); ++i) {
+        const LodResult& l = r.mesh().lods[i];
         std::printf("lod %zu: %zu triangles, %zu bytes, deviation %.4f, %.0f ms\n", i + 1, l.triangles, l.bytes.size(),
                     l.deviation, l.ms);
         EXPECT_LT(l.triangles, prev);
@@ -196,18 +198,18 @@ TEST(Engine, LevelsOfDetailShareOneGrid) {
         EXPECT_NE(l.key, r.key);
         all.push_back(l.bytes);
     }
-    EXPECT_LE(r.lods[2].deviation, 0.02);
+    EXPECT_LE(r.mesh().lods[2].deviation, 0.02);
     for (size_t i = 0; i < all.size(); ++i) {
         const TriMesh m = encode::decode_glb(all[i]);
         // welded on the shared grid: no decoded triangle collapses, and the level stays closed
         const test::MeshReport rep = test::check_mesh(m);
         EXPECT_EQ(rep.boundary_edges + rep.nonmanifold_edges + rep.misoriented_edges, 0u) << "level " << i;
         EXPECT_EQ(rep.degenerate_triangles, 0u) << "level " << i << ": " << rep.summary();
-        EXPECT_EQ(m.triangle_count(), i ? r.lods[i - 1].triangles : r.mesh.triangle_count());
+        EXPECT_EQ(m.triangle_count(), i ? r.mesh().lods[i - 1].triangles : r.mesh().geometry.triangle_count());
         size_t off = 0;
         for (size_t v = 0; v < m.vertex_count(); ++v)
             for (int k = 0; k < 3; ++k) {
-                const double q = (double(m.positions[3 * v + k]) - double(r.quantization_origin[k])) / step;
+                const double q = (double(m.positions[3 * v + k]) - double(r.mesh().quantization_origin[k])) / step;
                 off += std::fabs(q - std::round(q)) > 1e-3;
             }
         EXPECT_EQ(off, 0u);
@@ -221,31 +223,31 @@ TEST(Engine, LevelsOfDetailShareOneGrid) {
 // colours, in GLB; its own key; deterministic.
 TEST(Engine, GeometricBarkSurfaces) {
     nlohmann::json doc = nlohmann::json::parse(read_file("proto/examples/two-branch.json"));
-    const MeshResult plain = engine().run_text(doc.dump(), {});
+    const RunResult plain = engine().run_text(doc.dump(), {});
     doc["bark"] = {{"surface", "bark"}, {"type", "spotted"}, {"age", 0.7}};
-    const MeshResult b = engine().run_text(doc.dump(), {});
+    const RunResult b = engine().run_text(doc.dump(), {});
     EXPECT_NE(b.key, plain.key);
-    ASSERT_GT(b.mesh.triangle_count(), 1000u);
-    EXPECT_EQ(b.mesh.colors.size(), 3 * b.mesh.vertex_count());
-    EXPECT_EQ(b.bark_triangles, b.mesh.triangle_count());
-    EXPECT_GT(b.bark_features, 0u);
-    std::printf("bark: %zu triangles, %zu features, coverage %.3f, tips %zu/%zu\n", b.bark_triangles, b.bark_features,
-                b.bark_coverage, b.tips_reached, b.tips_total);
-    EXPECT_GT(b.bark_coverage, 0.8);
+    ASSERT_GT(b.mesh().geometry.triangle_count(), 1000u);
+    EXPECT_EQ(b.mesh().geometry.colors.size(), 3 * b.mesh().geometry.vertex_count());
+    EXPECT_EQ(b.mesh().bark->triangles, b.mesh().geometry.triangle_count());
+    EXPECT_GT(b.mesh().bark->features, 0u);
+    std::printf("bark: %zu triangles, %zu features, coverage %.3f, tips %zu/%zu\n", b.mesh().bark->triangles, b.mesh().bark->features,
+                b.mesh().bark->coverage, b.mesh().tips_reached, b.mesh().tips_total);
+    EXPECT_GT(b.mesh().bark->coverage, 0.8);
     const TriMesh dec = encode::decode_glb(b.bytes);
-    EXPECT_EQ(dec.triangle_count(), b.mesh.triangle_count());
+    EXPECT_EQ(dec.triangle_count(), b.mesh().geometry.triangle_count());
     EXPECT_EQ(dec.colors.size(), 3 * dec.vertex_count());
     EXPECT_EQ(engine().run_text(doc.dump(), {}).bytes, b.bytes);  // deterministic
 
     doc["bark"]["surface"] = "both";
-    const MeshResult both = engine().run_text(doc.dump(), {});
+    const RunResult both = engine().run_text(doc.dump(), {});
     // Each answer is welded on its own quantization grid (zero-area triangles removed), so
     // the union's count is the parts' within what welding takes (< 1 %), and what decodes.
-    const double parts = double(plain.mesh.triangle_count() + b.mesh.triangle_count());
-    EXPECT_NEAR(double(both.mesh.triangle_count()), parts, 0.01 * parts);
-    EXPECT_EQ(encode::decode_glb(both.bytes).triangle_count(), both.mesh.triangle_count());
-    EXPECT_EQ(both.mesh.colors.size(), 3 * both.mesh.vertex_count());
-    EXPECT_EQ(both.mesh.texcoords.size(), 2 * both.mesh.vertex_count());
+    const double parts = double(plain.mesh().geometry.triangle_count() + b.mesh().geometry.triangle_count());
+    EXPECT_NEAR(double(both.mesh().geometry.triangle_count()), parts, 0.01 * parts);
+    EXPECT_EQ(encode::decode_glb(both.bytes).triangle_count(), both.mesh().geometry.triangle_count());
+    EXPECT_EQ(both.mesh().geometry.colors.size(), 3 * both.mesh().geometry.vertex_count());
+    EXPECT_EQ(both.mesh().geometry.texcoords.size(), 2 * both.mesh().geometry.vertex_count());
     EXPECT_NE(both.key, b.key);
     // the limit is a 422 naming the field, with the estimate
     doc["bark"]["max_triangles"] = 1000;

@@ -85,16 +85,16 @@ json surface_signature(json doc, double max_error) {
     doc["mesh"]["max_error"] = max_error;
     RunOptions o;
     o.format = Format::glb;
-    const MeshResult r = engine().run_text(doc.dump(), o);
-    EXPECT_VALID_TREE_MESH(r.mesh);
-    return mesh_signature(r.mesh);
+    const RunResult r = engine().run_text(doc.dump(), o);
+    EXPECT_VALID_TREE_MESH(r.mesh().geometry);
+    return mesh_signature(r.mesh().geometry);
 }
 
 json volume_signature(const json& doc) {
     RunOptions o;
     o.format = Format::vdb;
-    const MeshResult r = engine().run_text(doc.dump(), o);
-    return {{"active_voxels", r.active_voxels}, {"grids", r.grids}};
+    const RunResult r = engine().run_text(doc.dump(), o);
+    return {{"active_voxels", r.volume().active_voxels}, {"grids", r.volume().grids}};
 }
 
 // The encoder alone: a fixed octahedron, encoded as .glb (Draco and meshopt) and .drc.

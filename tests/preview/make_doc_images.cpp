@@ -93,9 +93,16 @@ std::string spec_json(const std::vector<Node>& nodes, double voxel, const std::s
     return s;
 }
 
-MeshResult mesh_of(const Engine& e, const std::string& name, const std::string& spec) {
+// A mesh run with its triangles at hand as `.mesh` (moved out of the mesh output).
+struct MeshRun : RunResult {
+    TriMesh mesh;
+};
+
+MeshRun mesh_of(const Engine& e, const std::string& name, const std::string& spec) {
     const auto t0 = std::chrono::steady_clock::now();
-    MeshResult r = e.run_text(spec, {});
+    MeshRun r;
+    static_cast<RunResult&>(r) = e.run_text(spec, {});
+    r.mesh = std::move(r.RunResult::mesh().geometry);
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     std::printf("  %-22s %3zu internodes  %8zu triangles  engine %7.0f ms\n", name.c_str(), r.internodes,
                 r.mesh.triangle_count(), ms);
@@ -423,7 +430,7 @@ int main(int argc, char** argv) {
             // the paper: the factor 1.75 may vary by 3% without changing the bulge appreciably
             for (double k : {1.70, 1.75, 1.80}) {
                 auto r = engine->run_text(spec_json(nodes, h, "{\"bulge_factor\":" + fmt("%.3f", k) + "}"), {});
-                const Excess e = radial_excess(r.mesh, 0.6, 1.4, nominal);
+                const Excess e = radial_excess(r.mesh().geometry, 0.6, 1.4, nominal);
                 std::printf("  bulge_factor %.2f: max excess %+.4f (%+.1f%%), least %+.4f\n", k, e.max_excess,
                             100 * e.max_excess / rAt, e.min_excess);
             }
@@ -520,12 +527,12 @@ int main(int argc, char** argv) {
             auto trunk_nominal = [](double z) { return 0.5 - 0.2 * z / 3.8; };
             auto branch_nominal = [](double x) { return 0.2 - 0.05 * x; };
             struct Case {
-                MeshResult r;
+                MeshRun r;
                 DistanceField f;
             };
             auto run_case = [&](const std::string& name, const std::string& opts) {
                 const std::string text = spec_json(fn3, h, "{\"type\":\"cone-blend\"," + opts + "}");
-                MeshResult r = mesh_of(*engine, name, text);
+                MeshRun r = mesh_of(*engine, name, text);
                 return Case{std::move(r), DistanceField(text)};
             };
             // the trunk's surface radius at the junction height, all around the far side of
@@ -813,7 +820,7 @@ int main(int argc, char** argv) {
                             "", f.cross(end_of(P, d1, 0.10), {0, -1, 0}),
                             f.cross(end_of(P, d1, 0.12), {0, -1, 0}), f.cross({0, 0, 0.90}, {1, 0, 0}),
                             f.cross({0, 0, 0.96}, {1, 0, 0}), f.cross({0, 0, 1.00}, {1, 0, 0}));
-                print_components(opts, engine->run_text(t, {}).mesh);
+                print_components(opts, engine->run_text(t, {}).mesh().geometry);
             }
 
             // i2: a lateral starting inside its parent (the trunk): smooth and ridge (collar)
@@ -1122,8 +1129,8 @@ int main(int argc, char** argv) {
             nlohmann::json doc = nlohmann::json::parse(text);
             doc["mesh"] = {{"voxel_size", 0.01 * voxel_scale}, {"uv", "flow"}};
             auto flowm = mesh_of(*engine, "two-branch uv flow", doc.dump());
-            std::printf("  tips %zu of %zu reached; %.1f%% of vertices within max_link of a trail\n", flowm.tips_reached,
-                        flowm.tips_total, 100 * flowm.uv_coverage);
+            std::printf("  tips %zu of %zu reached; %.1f%% of vertices within max_link of a trail\n", flowm.RunResult::mesh().tips_reached,
+                        flowm.RunResult::mesh().tips_total, 100 * flowm.RunResult::mesh().uv->coverage);
             doc["mesh"]["uv"] = "blend";
             auto blend = mesh_of(*engine, "two-branch uv blend", doc.dump());
             auto checker = [](double u, double v) {
@@ -1156,10 +1163,10 @@ int main(int argc, char** argv) {
             auto tree = mesh_of(*engine, "two-branch", doc.dump());
             RunOptions fo;
             fo.format = Format::flow;
-            const MeshResult fr = engine->run_text(doc.dump(), fo);
+            const RunResult fr = engine->run_text(doc.dump(), fo);
             const nlohmann::json flow = nlohmann::json::parse(fr.bytes.begin(), fr.bytes.end());
             std::printf("  %zu trails, %zu points; relinks %d, tips %d of %d\n", flow["trails"].size(),
-                        fr.trail_points, flow["stats"]["relinks"].get<int>(), flow["stats"]["tips_reached"].get<int>(),
+                        fr.flow().trail_points, flow["stats"]["relinks"].get<int>(), flow["stats"]["tips_reached"].get<int>(),
                         flow["stats"]["tips_total"].get<int>());
             // one merged mesh: the tree (u = -1) and a square tube of radius 0.007 per trail
             // segment (u = the segment's colour index, 0..5, from its loop id)
@@ -1234,8 +1241,8 @@ int main(int argc, char** argv) {
                 doc["mesh"] = {{"voxel_size", 0.02 * voxel_scale}};
                 doc["bark"] = {{"surface", "both"}, {"age", age}};
                 auto r = mesh_of(*engine, species + " age " + fmt("%.2f", age), doc.dump());
-                std::printf("  %-22s bark %zu triangles, %zu features, coverage %.3f\n", "", r.bark_triangles,
-                            r.bark_features, r.bark_coverage);
+                std::printf("  %-22s bark %zu triangles, %zu features, coverage %.3f\n", "", r.RunResult::mesh().bark->triangles,
+                            r.RunResult::mesh().bark->features, r.RunResult::mesh().bark->coverage);
                 preview::View v = doc_view(300, 420);
                 v.use_frame = true;
                 v.frame_lo = {-0.6f, -0.6f, 0.9f};
@@ -1276,11 +1283,11 @@ int main(int argc, char** argv) {
             std::vector<std::vector<uint8_t>> glbs(plan.trees.size());
             std::vector<TriMesh> meshes(plan.trees.size());
             for (size_t t = 0; t < plan.trees.size(); ++t) {
-                MeshResult r = engine->run(*plan.trees[t].spec, {});
+                RunResult r = engine->run(*plan.trees[t].spec, {});
                 std::printf("  tree %zu: %zu internodes, %zu triangles, %zu bytes\n", t, r.internodes,
-                            r.mesh.triangle_count(), r.bytes.size());
+                            r.mesh().geometry.triangle_count(), r.bytes.size());
                 glbs[t] = std::move(r.bytes);
-                meshes[t] = std::move(r.mesh);
+                meshes[t] = std::move(r.mesh().geometry);
             }
             std::vector<encode::SceneTree> st(plan.trees.size());
             for (size_t t = 0; t < st.size(); ++t) st[t].glb = &glbs[t];

@@ -175,9 +175,9 @@ TEST(Species, PresetsMeshIntoValidSurfaces) {
         SCOPED_TRACE(name);
         const json doc = {{"species", name}, {"seed", 2}, {"mesh", {{"voxel_size", 0.03}}},
                           {"lsystem", {{"defines", {{"wmin", 0.1}}}}}};
-        const MeshResult r = engine->run_text(doc.dump(), {});
+        const RunResult r = engine->run_text(doc.dump(), {});
         EXPECT_GT(r.internodes, 200u);
-        EXPECT_VALID_CROWN_MESH(r.mesh);  // crossing branches join into handles
+        EXPECT_VALID_CROWN_MESH(r.mesh().geometry);  // crossing branches join into handles
         EXPECT_GT(r.hi[2] - r.lo[2], 2.5);
     }
 }

@@ -195,11 +195,11 @@ TEST(Volume, EngineVdbReadsBackInCppAndPython) {
     doc["volume"] = {{"fog", true}, {"uv", true}};
     RunOptions ro;
     ro.format = Format::vdb;
-    const MeshResult r = engine->run_text(doc.dump(), ro);
+    const RunResult r = engine->run_text(doc.dump(), ro);
     EXPECT_EQ(r.format, Format::vdb);
-    EXPECT_EQ(r.grids, 3u);
-    EXPECT_GT(r.active_voxels, 1000u);
-    EXPECT_EQ(r.mesh.vertex_count(), 0u);  // no meshing for a volume
+    EXPECT_EQ(r.volume().grids, 3u);
+    EXPECT_GT(r.volume().active_voxels, 1000u);
+    EXPECT_FALSE(std::holds_alternative<MeshOutput>(r.output));  // no meshing for a volume
     EXPECT_NE(r.key, engine->key_for(spec::parse(doc), Format::glb).key);
     ASSERT_GT(r.bytes.size(), 1000u);
 

@@ -1,0 +1,171 @@
+#include "asset/asset.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+
+#include "core/timing.hpp"
+
+namespace cambium::asset {
+
+using nlohmann::json;
+
+namespace {
+
+// A float as the shortest double that reads back as the same float (9 digits), so JSON
+// shows 2.08492875 rather than 2.0849287509918213.
+double float_json(float v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.9g", double(v));
+    return std::strtod(b, nullptr);
+}
+
+json bounds_json(const RunResult& r) {
+    return {{"min", {float_json(r.lo[0]), float_json(r.lo[1]), float_json(r.lo[2])}},
+            {"max", {float_json(r.hi[0]), float_json(r.hi[1]), float_json(r.hi[2])}}};
+}
+
+// Levels of detail: every level after the base is put in the store as its own asset;
+// returns the base's "lods", "lod_levels_requested" and "quantization" members.
+json store_lods(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::Store& store) {
+    const std::string ext = format_name(r.format);
+    json lods = json::array();
+    lods.push_back({{"level", 0},
+                    {"key", r.key},
+                    {"asset", path(r.key, ext)},
+                    {"vertices", m.geometry.vertex_count()},
+                    {"triangles", m.geometry.triangle_count()},
+                    {"bytes", r.bytes.size()},
+                    {"voxel_size", s.mesh.voxel_size}});
+    for (size_t i = 0; i < m.lods.size(); ++i) {
+        LodResult& l = m.lods[i];
+        json level = {{"level", i + 1},
+                      {"key", l.key},
+                      {"asset", path(l.key, ext)},
+                      {"vertices", l.vertices},
+                      {"triangles", l.triangles},
+                      {"bytes", l.bytes.size()},
+                      {"voxel_size", l.level.voxel_size > 0 ? l.level.voxel_size : s.mesh.voxel_size}};
+        if (l.level.ratio > 0) level["ratio"] = l.level.ratio;
+        if (l.level.error > 0) {
+            level["error"] = l.level.error;
+            level["deviation"] = l.deviation;
+        }
+        if (l.fell_back) level["simplified"] = false;
+        level["compute_ms"] = round_ms(l.ms);
+        cache::Entry e;
+        e.meta = {{"key", l.key},
+                  {"skeleton_hash", r.skeleton_hash},
+                  {"format", ext},
+                  {"bytes", l.bytes.size()},
+                  {"vertices", l.vertices},
+                  {"triangles", l.triangles},
+                  {"internodes", r.internodes},
+                  {"primitives", r.primitives},
+                  {"lod", {{"level", i + 1}, {"base", r.key}}}};
+        e.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(l.bytes));
+        store.put(l.key, e);
+        lods.push_back(std::move(level));
+    }
+    const double step = m.quantization_bits > 0
+                            ? double(m.quantization_range) / double((uint64_t(1) << m.quantization_bits) - 1)
+                            : 0.0;
+    return {{"lods", lods},
+            {"lod_levels_requested", s.lod.size()},
+            {"quantization",
+             {{"position_bits", m.quantization_bits},
+              {"origin", {m.quantization_origin[0], m.quantization_origin[1], m.quantization_origin[2]}},
+              {"range", m.quantization_range},
+              {"step", step}}}};
+}
+
+// The members of a mesh's metadata besides the common ones.
+void describe_mesh(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::Store& store, json& meta) {
+    meta["vertices"] = m.geometry.vertex_count();
+    meta["triangles"] = m.geometry.triangle_count();
+    json surf = {{"voxel_size", m.mesh_voxel}};
+    if (m.max_triangles > 0) surf["max_triangles"] = m.max_triangles;
+    else surf["max_error"] = m.max_error;
+    if (m.deviation >= 0) {
+        meta["deviation"] = m.deviation;
+        surf["error_met"] = m.error_met;
+    }
+    meta["surface"] = std::move(surf);
+    if (!m.lods.empty() || !s.lod.empty()) meta.update(store_lods(r, m, s, store));
+    if (m.bark)
+        meta["bark"] = {{"surface", spec::bark_surface_name(s.bark.surface)},
+                        {"triangles", m.bark->triangles},
+                        {"features", m.bark->features},
+                        {"coverage", round_ms(m.bark->coverage)}};
+    if (m.uv)
+        meta["uv"] = {{"source", "flow"},
+                      {"coverage", round_ms(m.uv->coverage)},
+                      {"u_period", m.uv->period},
+                      {"anisotropy_median", round_ms(m.uv->anisotropy_median)},
+                      {"anisotropy_p90", round_ms(m.uv->anisotropy_p90)},
+                      {"seam_triangles", round_ms(m.uv->seam_fraction)},
+                      {"tips_total", m.tips_total},
+                      {"tips_reached", m.tips_reached}};
+}
+
+}  // namespace
+
+std::string path(const std::string& key, std::string_view ext) {
+    return "/v1/assets/" + key + "." + std::string(ext);
+}
+
+cache::Entry entry_of(RunResult& r, const spec::TreeSpec& s, cache::Store& store) {
+    json meta = {{"key", r.key},
+                 {"skeleton_hash", r.skeleton_hash},
+                 {"format", format_name(r.format)},
+                 {"compression", r.format == Format::glb ? spec::compression_name(s.compression) : "draco"},
+                 {"bytes", r.bytes.size()},
+                 {"vertices", 0},
+                 {"triangles", 0},
+                 {"internodes", r.internodes},
+                 {"primitives", r.primitives},
+                 {"active_voxels", 0},
+                 {"bounds", bounds_json(r)},
+                 {"compute_ms", round_ms(r.times.total_ms())}};
+    if (MeshOutput* m = std::get_if<MeshOutput>(&r.output)) {
+        describe_mesh(r, *m, s, store, meta);
+    } else if (const VolumeOutput* v = std::get_if<VolumeOutput>(&r.output)) {
+        meta["active_voxels"] = v->active_voxels;
+        json grids = json::array({"surface"});
+        if (s.volume.fog) grids.push_back("density");
+        if (s.volume.uv) grids.push_back("uv");
+        meta["grids"] = grids;
+    } else if (const PreviewOutput* p = std::get_if<PreviewOutput>(&r.output)) {
+        meta["width"] = p->width;
+        meta["height"] = p->height;
+        meta["hit_fraction"] = round_ms(p->hit_fraction);
+    }
+    cache::Entry e;
+    e.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(r.bytes));
+    e.meta = std::move(meta);
+    return e;
+}
+
+cache::Entry make(const Engine& eng, const spec::TreeSpec& s, Format fmt, const std::string& key, cache::Store& store,
+                  StageTimes* times, CancelCheck cancelled) {
+    RunOptions ro;
+    ro.format = fmt;
+    ro.cancelled = std::move(cancelled);
+    RunResult r = eng.run(s, ro);
+    if (r.key != key) throw std::logic_error("engine key mismatch: key_for gave " + key + ", run gave " + r.key);
+    if (times) *times = r.times;
+    return entry_of(r, s, store);
+}
+
+bool levels_cached(cache::Store& store, const json& meta) {
+    auto it = meta.find("lods");
+    if (it == meta.end()) return true;
+    for (const json& l : *it) {
+        if (l.value("level", 0) == 0) continue;
+        const std::string key = l.value("key", "");
+        if (!cache::Store::valid_key(key) || !store.get(key)) return false;
+    }
+    return true;
+}
+
+}  // namespace cambium::asset

@@ -1,0 +1,43 @@
+// The asset format: what the cache stores for an engine result, used alike by the HTTP
+// layer (requests) and the batch layer (forest trees).
+//
+// An asset is a cache entry (cache::Entry): the bytes of one format and a metadata
+// document beside them (docs/cache.md). The metadata holds what every answer reports
+// without decoding the bytes: key, skeleton hash, format, compression, sizes, bounds,
+// compute time, and per format the surface's measured deviation and error, the bark and
+// flow texture statistics (meshes), the grids (volumes), the picture's size (previews).
+// A mesh with levels of detail lists them ("lods"); each level after the base is an asset
+// of its own, with a "lod" member naming its base, put in the store before the base's
+// entry so that a base found in the cache implies its levels were stored.
+//
+// Contract: make() runs the engine and never touches the store except to put the levels;
+// the caller stores the base (usually through Store::get_or_compute). Thread-safe.
+#pragma once
+#include <string>
+#include <string_view>
+
+#include <nlohmann/json.hpp>
+
+#include "cache/store.hpp"
+#include "engine/engine.hpp"
+
+namespace cambium::asset {
+
+// The public address of an asset: /v1/assets/<key>.<ext>.
+std::string path(const std::string& key, std::string_view ext);
+
+// The entry of (s, fmt) made by `eng` (any device's engine), whose key must be `key`
+// (std::logic_error otherwise). The levels of detail are put in `store`; the stage times
+// go to *times when given. `cancelled` as in RunOptions.
+cache::Entry make(const Engine& eng, const spec::TreeSpec& s, Format fmt, const std::string& key, cache::Store& store,
+                  StageTimes* times = nullptr, CancelCheck cancelled = {});
+
+// The entry of a result already made: its bytes (moved out of r) and metadata; levels of
+// detail (moved out of r too) are put in `store`.
+cache::Entry entry_of(RunResult& r, const spec::TreeSpec& s, cache::Store& store);
+
+// Every level of detail a base entry lists is still in the store (and is touched, so that
+// a chain in use stays together in the LRU order). True for an entry without levels.
+bool levels_cached(cache::Store& store, const nlohmann::json& meta);
+
+}  // namespace cambium::asset
