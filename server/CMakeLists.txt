@@ -4,7 +4,7 @@
 #   lsystem, species (core only; used by spec)
 add_library(cambium_core INTERFACE)
 target_include_directories(cambium_core INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(cambium_core INTERFACE nlohmann_json::nlohmann_json)
+target_link_libraries(cambium_core INTERFACE nlohmann_json::nlohmann_json OpenSSL::Crypto)
 
 if(NOT CAMBIUM_LAYERS)  # CAMBIUM_FUZZ builds only the parsing layers
   set(CAMBIUM_LAYERS lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache asset batch http cambiumd)

@@ -14,7 +14,7 @@
 #include "core/problem.hpp"
 #include "core/text.hpp"
 #include "encode/scene.hpp"
-#include "skeleton/skeleton.hpp"  // sha256_hex
+#include "core/sha256.hpp"
 
 namespace cambium::batch {
 

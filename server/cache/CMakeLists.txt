@@ -5,4 +5,4 @@ find_package(ZLIB REQUIRED)
 add_library(cambium_cache STATIC store.cpp redis.cpp)
 target_link_libraries(cambium_cache
   PUBLIC cambium_core nlohmann_json::nlohmann_json Threads::Threads
-  PRIVATE cambium_skeleton OpenSSL::Crypto PkgConfig::HIREDIS ZLIB::ZLIB)
+  PRIVATE OpenSSL::Crypto PkgConfig::HIREDIS ZLIB::ZLIB)

@@ -12,7 +12,7 @@
 #include <openssl/hmac.h>
 
 #include "core/text.hpp"
-#include "skeleton/skeleton.hpp"  // sha256_hex
+#include "core/sha256.hpp"
 
 namespace cambium::cache {
 

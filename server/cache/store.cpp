@@ -21,7 +21,7 @@
 #include <tuple>
 
 #include "core/cancel.hpp"
-#include "skeleton/skeleton.hpp"  // sha256_hex
+#include "core/sha256.hpp"
 
 #include <zlib.h>
 

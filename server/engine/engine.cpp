@@ -24,6 +24,7 @@
 #include "volume/volume.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
+#include "core/sha256.hpp"
 
 namespace cambium {
 

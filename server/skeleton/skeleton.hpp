@@ -47,7 +47,4 @@ private:
     std::string canonical_, hash_;
 };
 
-// Lowercase hex SHA-256 (OpenSSL) of arbitrary bytes.
-std::string sha256_hex(const void* data, size_t size);
-
 }  // namespace cambium

@@ -13,6 +13,7 @@
 #include <set>
 #include <thread>
 
+#include "core/sha256.hpp"
 #include "batch/batches.hpp"
 #include "batch/forest.hpp"
 #include "batch/scheduler.hpp"

@@ -17,6 +17,7 @@
 #include <stdexcept>
 #include <thread>
 
+#include "core/sha256.hpp"
 #include "cache/store.hpp"
 #include "skeleton/skeleton.hpp"
 

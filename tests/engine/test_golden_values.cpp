@@ -20,6 +20,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/sha256.hpp"
 #include "core/versions.hpp"
 #include "encode/encode.hpp"
 #include "engine/engine.hpp"

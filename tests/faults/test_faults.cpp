@@ -34,6 +34,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/sha256.hpp"
 #include "cache/store.hpp"  // gunzip
 #include "daemon.hpp"
 #include "skeleton/skeleton.hpp"  // sha256_hex

@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <string_view>
 
+#include "core/sha256.hpp"
 #include "fuzz_common.hpp"
 #include "spec_json.hpp"
 #include "skeleton/skeleton.hpp"

@@ -10,6 +10,7 @@
 #include <sstream>
 #include <string>
 
+#include "core/sha256.hpp"
 #include "skeleton/skeleton.hpp"
 
 using cambium::Skeleton;
