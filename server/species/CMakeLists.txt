@@ -8,5 +8,5 @@ add_custom_command(
           ${_species_src} ${_species_cpp} cambium::species::embedded presets
   DEPENDS ${_species_src} ${PROJECT_SOURCE_DIR}/cmake/embed_file.py
   COMMENT "Embedding proto/species.json")
-add_library(cambium_species STATIC species.cpp ${_species_cpp})
+add_library(cambium_species STATIC species.cpp leaves.cpp ${_species_cpp})
 target_link_libraries(cambium_species PUBLIC cambium_core nlohmann_json::nlohmann_json)

@@ -52,6 +52,7 @@ struct Table {
             s.lsystem = object(e, "lsystem", s.name);
             s.model = object(e, "model", s.name);
             s.mesh = object(e, "mesh", s.name);
+            s.foliage = parse_foliage(object(e, "foliage", s.name), s.name);
             if (s.lsystem.contains("seed"))
                 throw std::logic_error("proto/species.json: " + s.name + ": the seed belongs to the request");
             for (const Species& o : list)

@@ -9,6 +9,8 @@
 //   lsystem          a complete "lsystem" object of the spec (without "seed")
 //   model            a complete-enough "model" object (its "type" and that type's params)
 //   mesh             a "mesh" object (the voxel size the preset was designed for)
+//   foliage          leaves or needles, their arrangement and colours by season
+//                    (species/leaves.hpp; docs/foliage.md with the botanical sources)
 // spec::parse() merges the caller's document over the preset (docs/spec.md, "species").
 //
 // Contract: all() parses and checks the embedded document once (thread-safe static
@@ -21,6 +23,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "species/leaves.hpp"
+
 namespace cambium::species {
 
 struct Species {
@@ -28,6 +32,7 @@ struct Species {
     std::string division;  // "angiosperm" | "gymnosperm"
     std::string bark;      // "spotted" | "ribbon"
     nlohmann::json lsystem, model, mesh;
+    Foliage foliage;       // parsed and checked "foliage" (species/leaves.hpp)
 };
 
 // Every preset, in the file's order.
