@@ -2,12 +2,13 @@
 #   core -> spec -> skeleton -> model -> compute -> (flow -> bark) -> mesh -> (volume) -> encode -> (preview)
 #   -> engine -> cache -> batch -> http (-> cambiumd)
 #   lsystem, species (core only; used by spec)
+#   foliage (skeleton + species; used by the engine and encoders when wired in)
 add_library(cambium_core INTERFACE)
 target_include_directories(cambium_core INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cambium_core INTERFACE nlohmann_json::nlohmann_json)
 
 if(NOT CAMBIUM_LAYERS)  # CAMBIUM_FUZZ builds only the parsing layers
-  set(CAMBIUM_LAYERS lsystem species spec skeleton model compute flow bark mesh volume encode preview engine cache batch http cambiumd)
+  set(CAMBIUM_LAYERS lsystem species spec skeleton foliage model compute flow bark mesh volume encode preview engine cache batch http cambiumd)
 endif()
 foreach(layer ${CAMBIUM_LAYERS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)

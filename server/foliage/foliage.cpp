@@ -1,0 +1,613 @@
+// Foliage: request parameters, the leaf plan of a skeleton (which internodes, how many
+// nodes, where), and the placement of every leaf. See foliage.hpp for the contract and
+// docs/foliage.md for the model.
+#include "foliage/foliage.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <limits>
+
+#include "core/problem.hpp"
+#include "core/utf8.hpp"
+#include "foliage/internal.hpp"
+#include "spec/spec.hpp"
+
+namespace cambium::foliage {
+
+namespace {
+
+using nlohmann::json;
+using V3 = detail::V3;
+using detail::add;
+using detail::cross;
+using detail::dot;
+using detail::len;
+using detail::mul;
+using detail::normalize;
+using detail::sub;
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kDeg = kPi / 180;
+
+// ---- request parsing -------------------------------------------------------------------
+
+std::string num(double v) {
+    for (int prec = 1; prec <= 17; ++prec) {
+        char b[64];
+        std::snprintf(b, sizeof b, "%.*g", prec, v);
+        if (std::strtod(b, nullptr) == v) return b;
+    }
+    char b[64];
+    std::snprintf(b, sizeof b, "%.17g", v);
+    return b;
+}
+
+std::string kind_of(const json& v) {
+    if (v.is_number_integer() || v.is_number_unsigned()) return "integer";
+    if (v.is_number_float()) return "number";
+    return v.type_name();
+}
+
+[[noreturn]] void invalid(const std::string& pointer, const std::string& detail) {
+    throw Problem(422, "invalid-spec", "Invalid tree spec", sanitize_utf8(detail), sanitize_utf8(pointer));
+}
+
+std::string at(const std::string& pointer, std::string_view key) {
+    return pointer + "/" + spec::escape_pointer_token(key);
+}
+
+void check_fields(const json& v, const std::string& pointer, const char* what,
+                  const std::vector<std::string>& fields) {
+    if (!v.is_object()) invalid(pointer, std::string(what) + " must be an object, got " + kind_of(v));
+    for (const auto& item : v.items())
+        if (std::find(fields.begin(), fields.end(), item.key()) == fields.end()) {
+            std::string list;
+            for (const auto& f : fields) list += (list.empty() ? "" : ", ") + f;
+            std::string key = item.key().substr(0, 80);
+            invalid(at(pointer, item.key()),
+                    "unknown field \"" + key + "\" in " + what + "; accepted fields: " + list);
+        }
+}
+
+double number_in(const json& v, const std::string& pointer, double lo, double hi, bool lo_open) {
+    if (!v.is_number()) invalid(pointer, "must be a number, got " + kind_of(v));
+    const double d = v.get<double>();
+    if (!std::isfinite(d)) invalid(pointer, "must be a finite number, got " + num(d));
+    if ((lo_open ? !(d > lo) : !(d >= lo)) || d > hi)
+        invalid(pointer, "must be in " + std::string(lo_open ? "(" : "[") + num(lo) + ", " + num(hi) + "], got " + num(d));
+    return d;
+}
+
+bool boolean(const json& v, const std::string& pointer) {
+    if (!v.is_boolean()) invalid(pointer, "must be a boolean, got " + kind_of(v));
+    return v.get<bool>();
+}
+
+uint64_t seed_of(const json& v, const std::string& pointer) {
+    const char* range = "[0, 2^63 - 1]";
+    if (v.is_number_unsigned()) {
+        const uint64_t u = v.get<uint64_t>();
+        if (u > uint64_t(std::numeric_limits<int64_t>::max()))
+            invalid(pointer, "integer " + std::to_string(u) + " is out of range " + range);
+        return u;
+    }
+    if (v.is_number_integer()) {
+        const int64_t i = v.get<int64_t>();
+        if (i < 0) invalid(pointer, "integer " + std::to_string(i) + " is out of range " + range);
+        return uint64_t(i);
+    }
+    if (v.is_number_float()) {  // integral floats count as integers, as in spec.cpp
+        const double d = v.get<double>();
+        if (!std::isfinite(d) || std::floor(d) != d) invalid(pointer, "must be an integer, got " + num(d));
+        if (d < 0 || !(d <= 9007199254740992.0))
+            invalid(pointer, "integer " + num(d) + " is out of range " + range +
+                                 " or not exact (a number written with a fraction or exponent must be within 2^53)");
+        return uint64_t(d);
+    }
+    invalid(pointer, "must be an integer, got " + kind_of(v));
+}
+
+LeafOverride parse_leaf(const json& v, const std::string& pointer) {
+    check_fields(v, pointer, "leaf", {"shape", "length", "width", "petiole", "color"});
+    LeafOverride o;
+    if (const auto it = v.find("shape"); it != v.end()) {
+        const std::string p = at(pointer, "shape");
+        if (!it->is_string()) invalid(p, "must be a string, got " + kind_of(*it));
+        const auto s = species::outline_from_name(it->get_ref<const std::string&>());
+        if (!s)
+            invalid(p, "unknown leaf shape \"" + it->get_ref<const std::string&>().substr(0, 80) +
+                           "\"; known shapes: " + species::outline_names());
+        o.shape = *s;
+    }
+    if (const auto it = v.find("length"); it != v.end()) o.length = number_in(*it, at(pointer, "length"), 0, 2, true);
+    if (const auto it = v.find("width"); it != v.end()) o.width = number_in(*it, at(pointer, "width"), 0, 2, true);
+    if (const auto it = v.find("petiole"); it != v.end()) o.petiole = number_in(*it, at(pointer, "petiole"), 0, 1, false);
+    if (const auto it = v.find("color"); it != v.end()) {
+        const std::string p = at(pointer, "color");
+        if (!it->is_array() || it->size() != 3) invalid(p, "must be an array of 3 integers in [0, 255] (sRGB)");
+        Rgb c{};
+        for (size_t k = 0; k < 3; ++k) {
+            const json& x = (*it)[k];
+            const std::string pk = p + "/" + std::to_string(k);
+            if (!x.is_number()) invalid(pk, "must be an integer in [0, 255], got " + kind_of(x));
+            const double d = x.get<double>();
+            if (!std::isfinite(d) || std::floor(d) != d) invalid(pk, "must be an integer in [0, 255], got " + num(d));
+            if (d < 0 || d > 255) invalid(pk, "integer " + num(d) + " is out of range [0, 255]");
+            c[k] = uint8_t(d);
+        }
+        o.color = c;
+    }
+    return o;
+}
+
+// ---- deterministic jitter --------------------------------------------------------------
+
+// A stream of uniform numbers in [0, 1) for one leaf (or node): draws are splitmix64 of
+// (key, counter), so a leaf's numbers do not depend on how many others came before it.
+struct Draws {
+    uint64_t key;
+    uint64_t n = 0;
+    double next() { return double(detail::mix64(key + 0x9E3779B97F4A7C15ull * ++n) >> 11) * 0x1.0p-53; }
+    double signed_unit() { return 2 * next() - 1; }  // [-1, 1)
+};
+
+uint64_t node_key(uint64_t seed_key, int64_t internode_id, uint64_t node) {
+    return detail::mix64(seed_key ^ detail::mix64(uint64_t(internode_id) * 0xD1B54A32D192ED03ull + node));
+}
+
+// ---- the plan: which internodes, their leafy part, their node counts -------------------
+
+struct Interval {
+    double a, b;  // arc length along the internode
+};
+
+struct Twig {
+    uint32_t index;
+    uint32_t nodes;                   // nodes of per_node leaves on it
+    double leafy;                     // leafy arc length
+    std::array<Interval, 4> parts;    // the leafy intervals (at most 4; further cuts merge)
+    uint32_t part_count;
+};
+
+double radius_at(const Internode& n, double t) { return n.base_radius + (n.tip_radius - n.base_radius) * t; }
+
+V3 dir(const Internode& n) { return normalize(sub(n.end, n.start)); }
+
+// Distance along a ray `a` (unit, from a junction) beyond which a tube of radius r around
+// it is clear of a tube of radius rn around the neighbour ray `e` (unit) from the same
+// point. In the plane of a and e, with c = a.e and s = |a x e|, the tube's point at
+// distance x on the side facing e is inside the neighbour while x s - r c < rn (acute
+// angle, c > 0); at an obtuse angle while x s + r |c| < rn and it still projects onto e
+// (x <= r s / |c|), or while it lies in the ball of radius rn around the junction.
+double clearance(const V3& a, double r, const V3& e, double rn) {
+    const double c = dot(a, e);
+    const double s = std::sqrt(std::max(0.0, 1 - c * c));
+    if (c > 0) return (rn + r * c) / std::max(s, 1e-3);
+    const double ball = std::sqrt(std::max(0.0, rn * rn - r * r));
+    if (s < 1e-9) return ball;  // straight behind
+    const double side = std::min(r * s / std::max(-c, 1e-9), (rn + r * c) / s);
+    return std::max(ball, side);
+}
+
+constexpr double kMargin = 1.15;  // on every clearance: the blend bulges past the cylinders
+
+// The leafy intervals of internode i (arc length from its start), or none.
+void leafy_parts(const Skeleton& sk, uint32_t i, Twig& tw) {
+    const auto& nodes = sk.internodes();
+    const Internode& n = nodes[i];
+    const double L = n.length();
+    const V3 a = dir(n);
+    double s0 = 0, s1 = 0;
+    Interval cuts[8];
+    int ncuts = 0;
+    if (n.parent >= 0) {
+        const Internode& p = nodes[size_t(n.parent)];
+        const double rp = radius_at(p, n.parent_t);
+        const V3 ap = dir(p);
+        const double r0 = n.base_radius;
+        s0 = std::max(s0, clearance(a, r0, mul(ap, -1), rp));        // the parent behind
+        if (!n.continuation) s0 = std::max(s0, clearance(a, r0, ap, rp));  // and ahead
+        for (uint32_t c : p.children) {
+            if (c == i) continue;
+            const Internode& sib = nodes[c];
+            if (spec::distance(sib.start, n.start) > sib.base_radius + r0) continue;  // elsewhere on the parent
+            s0 = std::max(s0, clearance(a, r0, dir(sib), sib.base_radius));
+        }
+    }
+    const V3 back = mul(a, -1);
+    for (uint32_t c : n.children) {
+        const Internode& ch = nodes[c];
+        if (ch.continuation) {
+            s1 = std::max(s1, clearance(back, n.tip_radius, dir(ch), ch.base_radius));
+        } else if (ncuts < 8) {  // a lateral part-way along: a window around its base
+            const V3 ac = dir(ch);
+            const double r = radius_at(n, ch.parent_t);
+            const double h = std::max(clearance(a, r, ac, ch.base_radius), clearance(back, r, ac, ch.base_radius));
+            const double m = ch.parent_t * L;
+            cuts[ncuts++] = {m - kMargin * h, m + kMargin * h};
+        }
+    }
+    Interval whole{kMargin * s0, L - kMargin * s1};
+    tw.part_count = 0;
+    tw.leafy = 0;
+    if (!(whole.b > whole.a)) return;
+    for (int k = 1; k < ncuts; ++k)  // insertion sort: at most 8
+        for (int j = k; j > 0 && cuts[j].a < cuts[j - 1].a; --j) std::swap(cuts[j], cuts[j - 1]);
+    double from = whole.a;
+    auto emit = [&](double lo, double hi) {
+        if (!(hi > lo)) return;
+        if (tw.part_count == tw.parts.size()) {  // merge into the last (rare: many laterals)
+            tw.parts.back().b = hi;
+        } else {
+            tw.parts[tw.part_count++] = {lo, hi};
+        }
+    };
+    for (int k = 0; k < ncuts; ++k) {
+        emit(from, std::min(cuts[k].a, whole.b));
+        from = std::max(from, cuts[k].b);
+    }
+    emit(from, whole.b);
+    for (uint32_t k = 0; k < tw.part_count; ++k) tw.leafy += tw.parts[k].b - tw.parts[k].a;
+}
+
+// Steps from each internode to its nearest descendant tip (a tip: 0).
+std::vector<int32_t> steps_to_tip(const Skeleton& sk) {
+    const auto& nodes = sk.internodes();
+    std::vector<uint32_t> order;
+    order.reserve(nodes.size());
+    order.push_back(sk.root());
+    for (size_t k = 0; k < order.size(); ++k)
+        for (uint32_t c : nodes[order[k]].children) order.push_back(c);
+    std::vector<int32_t> steps(nodes.size(), std::numeric_limits<int32_t>::max() / 2);
+    for (auto it = order.rbegin(); it != order.rend(); ++it) {
+        const Internode& n = nodes[*it];
+        if (n.children.empty()) {
+            steps[*it] = 0;
+            continue;
+        }
+        int32_t best = std::numeric_limits<int32_t>::max() / 2;
+        for (uint32_t c : n.children) best = std::min(best, steps[c] + 1);
+        steps[*it] = best;
+    }
+    return steps;
+}
+
+bool leafless(const Foliage& f, const FoliageParams& p) {
+    return !p.enabled || !(p.density > 0) || (p.season == Season::winter && f.colors.winter.empty());
+}
+
+// The plan: every leaf-bearing internode with its node count. `total` gets the fractional
+// leaf count (what estimate_count answers). With `twigs` null only the total is computed.
+double plan(const Skeleton& sk, const Foliage& f, const FoliageParams& p, std::vector<Twig>* twigs) {
+    if (leafless(f, p)) return 0;
+    const auto& nodes = sk.internodes();
+    const std::vector<int32_t> steps = steps_to_tip(sk);
+    const double per_node = f.arrangement.per_node;
+    const double nodes_per_metre = p.density * f.arrangement.leaves_per_metre_effective() / per_node;
+    double acc = 0;        // nodes so far, fractional
+    uint64_t emitted = 0;  // nodes placed so far
+    for (uint32_t i = 0; i < nodes.size(); ++i) {
+        const Internode& n = nodes[i];
+        const bool bearing = steps[i] < f.bearing.tip_internodes ||
+                             (f.bearing.max_radius > 0 && 0.5 * (n.base_radius + n.tip_radius) < f.bearing.max_radius);
+        if (!bearing) continue;
+        Twig tw{};
+        tw.index = i;
+        leafy_parts(sk, i, tw);
+        if (!(tw.leafy > 0)) continue;
+        acc += nodes_per_metre * tw.leafy;
+        const double whole = std::floor(acc);
+        tw.nodes = uint32_t(std::max(0.0, whole - double(emitted)));
+        emitted += tw.nodes;
+        if (twigs && tw.nodes > 0) twigs->push_back(tw);
+    }
+    return acc * per_node;
+}
+
+// ---- placing ---------------------------------------------------------------------------
+
+std::array<float, 3> srgb_to_linear(const Rgb& c) {
+    std::array<float, 3> out{};
+    for (int k = 0; k < 3; ++k) {
+        const double s = c[k] / 255.0;
+        out[k] = float(s <= 0.04045 ? s / 12.92 : std::pow((s + 0.055) / 1.055, 2.4));
+    }
+    return out;
+}
+
+const std::vector<Rgb>& palette(const Foliage& f, Season s) {
+    switch (s) {
+        case Season::spring: return f.colors.spring;
+        case Season::summer: return f.colors.summer;
+        case Season::autumn: return f.colors.autumn;
+        case Season::winter: return f.colors.winter;
+    }
+    return f.colors.summer;
+}
+
+// Unit quaternion (x, y, z, w) of the rotation whose matrix has columns X, Y, Z.
+std::array<float, 4> quaternion(const V3& X, const V3& Y, const V3& Z) {
+    const double m00 = X[0], m10 = X[1], m20 = X[2];
+    const double m01 = Y[0], m11 = Y[1], m21 = Y[2];
+    const double m02 = Z[0], m12 = Z[1], m22 = Z[2];
+    double x, y, z, w;
+    const double tr = m00 + m11 + m22;
+    if (tr > 0) {
+        const double s = 2 * std::sqrt(tr + 1);
+        w = 0.25 * s, x = (m21 - m12) / s, y = (m02 - m20) / s, z = (m10 - m01) / s;
+    } else if (m00 > m11 && m00 > m22) {
+        const double s = 2 * std::sqrt(1 + m00 - m11 - m22);
+        w = (m21 - m12) / s, x = 0.25 * s, y = (m01 + m10) / s, z = (m02 + m20) / s;
+    } else if (m11 > m22) {
+        const double s = 2 * std::sqrt(1 + m11 - m00 - m22);
+        w = (m02 - m20) / s, x = (m01 + m10) / s, y = 0.25 * s, z = (m12 + m21) / s;
+    } else {
+        const double s = 2 * std::sqrt(1 + m22 - m00 - m11);
+        w = (m10 - m01) / s, x = (m02 + m20) / s, y = (m12 + m21) / s, z = 0.25 * s;
+    }
+    const double q = std::sqrt(x * x + y * y + z * z + w * w);
+    if (w < 0) x = -x, y = -y, z = -z, w = -w;  // one of the two signs, always the same
+    return {float(x / q), float(y / q), float(z / q), float(w / q)};
+}
+
+// cos and sin of a small angle (|x| <= 0.4: errors below 1e-7), without libm.
+inline void small_sincos(double x, double& c, double& s) {
+    const double x2 = x * x;
+    c = 1 - x2 / 2 * (1 - x2 / 12 * (1 - x2 / 30));
+    s = x * (1 - x2 / 6 * (1 - x2 / 20 * (1 - x2 / 42)));
+}
+
+// Jitter amplitudes (docs/foliage.md, "Model").
+constexpr double kPhaseJitter = 0.12;     // radians about the twig
+constexpr double kInsertJitter = 10 * kDeg;
+constexpr double kRollJitter = 20 * kDeg;  // the blade about its petiole
+constexpr double kScaleJitter = 0.15;      // +- of the size
+constexpr double kBrightJitter = 0.12;     // +- of the colour's brightness
+constexpr double kOutward = 0.5;           // weight of "outward from the twig" against "up"
+constexpr double kSpringSize = 0.8;        // deciduous leaves in spring: still expanding
+constexpr double kFascicleSpread = 14 * kDeg;
+const double kMinSinInsertion = std::sin(2 * kDeg);
+
+struct Placer {
+    const Skeleton& sk;
+    const Foliage& f;
+    const FoliageParams& p;
+    uint64_t seed_key;
+    uint32_t variants;
+    std::vector<std::array<float, 3>> colors;  // the season's palette, linear
+    double size;
+    std::vector<LeafInstance>& out;
+
+    // One leaf: base point b on the twig, radial direction r (unit, perpendicular to the
+    // axis), petiole direction d (unit), its own draws.
+    void emit(const V3& b, const V3& r, V3 d, uint32_t twig, Draws& rnd) {
+        const V3 up{0, 0, 1};
+        V3 w = normalize(add(up, mul(r, kOutward)));
+        V3 nrm = sub(w, mul(d, dot(w, d)));
+        if (len(nrm) < 1e-6) nrm = sub(r, mul(d, dot(r, d)));
+        if (len(nrm) < 1e-6) nrm = detail::any_perpendicular(d);
+        nrm = normalize(nrm);
+        const double roll = kRollJitter * rnd.signed_unit();  // about d: nrm is perpendicular to it
+        double croll, sroll;
+        small_sincos(roll, croll, sroll);
+        nrm = normalize(add(mul(nrm, croll), mul(cross(d, nrm), sroll)));
+        const V3 x = normalize(cross(d, nrm));
+        nrm = cross(x, d);  // re-orthogonalized
+        LeafInstance leaf;
+        leaf.position = {float(b[0]), float(b[1]), float(b[2])};
+        leaf.rotation = quaternion(x, d, nrm);
+        leaf.scale = float(size * (1 + kScaleJitter * rnd.signed_unit()));
+        leaf.mesh = uint32_t(rnd.next() * variants) % variants;
+        const double pick = rnd.next() * double(colors.size());
+        const size_t c0 = size_t(pick) % colors.size(), c1 = (c0 + 1) % colors.size();
+        const double mixw = colors.size() > 1 ? 0.5 * (pick - std::floor(pick)) : 0;
+        const double bright = 1 + kBrightJitter * rnd.signed_unit();
+        for (int k = 0; k < 3; ++k) {
+            const double v = ((1 - mixw) * colors[c0][k] + mixw * colors[c1][k]) * bright;
+            leaf.color[k] = float(std::clamp(v, 0.0, 1.0));
+        }
+        leaf.internode = twig;
+        out.push_back(leaf);
+    }
+
+    void twig(const Twig& tw) {
+        const Internode& n = sk.internodes()[tw.index];
+        const double L = n.length();
+        const V3 a = dir(n);
+        const V3 up{0, 0, 1};
+        // The shoot's frame: u "up" perpendicular to the axis, s to the side.
+        V3 u = sub(up, mul(a, dot(up, a)));
+        if (len(u) < 1e-6) u = sub(V3{1, 0, 0}, mul(a, a[0]));
+        u = normalize(u);
+        const V3 s = cross(a, u);
+        const Arrangement& arr = f.arrangement;
+        const double verticality = std::fabs(dot(a, up));
+        const double planar = arr.planar * (1 - verticality);  // an upright shoot is radial
+        const double div = arr.divergence * kDeg;
+        const int per = arr.per_node;
+        const bool fascicle = arr.kind == Phyllotaxis::fascicle;
+        const double cluster = 1 + 3 * f.bearing.tip_cluster;
+        Draws twig_rnd{node_key(seed_key, n.id, ~0ull)};
+        const double phase0 = 2 * kPi * twig_rnd.next();
+        const double cos_ins = std::cos(arr.insertion * kDeg), sin_ins = std::sin(arr.insertion * kDeg);
+        for (uint32_t j = 0; j < tw.nodes; ++j) {
+            Draws rnd{node_key(seed_key, n.id, j)};
+            // where along the leafy parts
+            double sigma = (j + 0.5 + 0.6 * (rnd.next() - 0.5)) / tw.nodes;
+            if (cluster != 1) sigma = 1 - std::pow(1 - sigma, cluster);
+            double arc = sigma * tw.leafy, pos = tw.parts[0].a;
+            for (uint32_t k = 0; k < tw.part_count; ++k) {
+                const double span = tw.parts[k].b - tw.parts[k].a;
+                if (arc <= span || k + 1 == tw.part_count) {
+                    pos = tw.parts[k].a + std::min(arc, span);
+                    break;
+                }
+                arc -= span;
+            }
+            const double t = std::clamp(pos / L, 0.0, 1.0);
+            const V3 axis_pt = add(n.start, mul(sub(n.end, n.start), t));
+            const double radius = radius_at(n, t);
+            const double phase = phase0 + j * div + kPhaseJitter * rnd.signed_unit();
+            for (int k = 0; k < per; ++k) {
+                const double phi = fascicle ? phase : phase + 2 * kPi * k / per;
+                const double cphi = std::cos(phi), sphi = std::sin(phi);
+                const V3 r = add(mul(s, cphi), mul(u, sphi));
+                const V3 b = add(axis_pt, mul(r, radius));
+                // the petiole's radial direction, twisted towards the shoot's plane (its
+                // angle from the side direction s is atan2((1 - planar) sin phi, cos phi))
+                V3 r2 = add(mul(s, cphi), mul(u, (1 - planar) * sphi));
+                r2 = len(r2) > 1e-9 ? normalize(r2) : r;
+                // insertion angle plus jitter: cos and sin by the angle-sum formulas
+                double cj, sj;
+                small_sincos(kInsertJitter * rnd.signed_unit(), cj, sj);
+                double cins = cos_ins * cj - sin_ins * sj, sins = sin_ins * cj + cos_ins * sj;
+                if (sins < kMinSinInsertion) {  // kept between 2 and 90 degrees from the axis
+                    sins = kMinSinInsertion, cins = std::sqrt(1 - sins * sins);
+                } else if (cins < 0) {
+                    cins = 0, sins = 1;
+                }
+                V3 d = add(mul(a, cins), mul(r2, sins));
+                if (arr.droop > 0) {  // towards the horizontal, but never back into the twig
+                    const V3 dd = normalize(sub(d, mul(up, arr.droop * d[2])));
+                    if (dot(dd, r) >= 0.5 * dot(d, r)) d = dd;
+                }
+                d = normalize(d);
+                if (fascicle) {  // needles of one fascicle splay around its axis
+                    const V3 e1 = normalize(cross(d, r2));
+                    const V3 e2 = cross(d, e1);
+                    const double psi = 2 * kPi * k / per;
+                    d = normalize(add(mul(d, std::cos(kFascicleSpread)),
+                                      mul(add(mul(e1, std::cos(psi)), mul(e2, std::sin(psi))),
+                                          std::sin(kFascicleSpread))));
+                }
+                emit(b, r, d, tw.index, rnd);
+            }
+        }
+    }
+};
+
+}  // namespace
+
+const char* season_name(Season s) {
+    switch (s) {
+        case Season::spring: return "spring";
+        case Season::summer: return "summer";
+        case Season::autumn: return "autumn";
+        case Season::winter: return "winter";
+    }
+    return "summer";
+}
+
+const Foliage& generic() {
+    static const Foliage g = [] {
+        Foliage f;
+        f.species = "";
+        f.habit = LeafHabit::deciduous;
+        f.leaf = {LeafOutline::ovate, 0.06, 0.04, 0.015, {}, 0};
+        f.arrangement.kind = Phyllotaxis::alternate;
+        f.arrangement.divergence = 137.5;
+        f.arrangement.per_node = 1;
+        f.arrangement.leaves_per_metre = 30;
+        f.arrangement.shoots = 4;
+        f.arrangement.insertion = 50;
+        f.arrangement.planar = 0.3;
+        f.arrangement.droop = 0.3;
+        f.bearing = {3, 0, 0};
+        f.colors.spring = {{150, 192, 86}};
+        f.colors.summer = {{70, 114, 50}, {82, 124, 56}};
+        f.colors.autumn = {{226, 180, 50}, {214, 120, 40}};
+        f.colors.winter = {};
+        return f;
+    }();
+    return g;
+}
+
+FoliageParams defaults(const Foliage& species_default) {
+    FoliageParams p;
+    p.enabled = !species_default.species.empty();
+    return p;
+}
+
+FoliageParams parse(const json& obj, const std::string& pointer, const Foliage& species_default) {
+    check_fields(obj, pointer, "foliage", {"enabled", "season", "density", "size", "seed", "leaf"});
+    FoliageParams p = defaults(species_default);
+    if (const auto it = obj.find("leaf"); it != obj.end()) {
+        p.leaf = parse_leaf(*it, at(pointer, "leaf"));
+        p.enabled = true;
+    }
+    if (const auto it = obj.find("enabled"); it != obj.end()) p.enabled = boolean(*it, at(pointer, "enabled"));
+    if (const auto it = obj.find("season"); it != obj.end()) {
+        const std::string ps = at(pointer, "season");
+        if (!it->is_string()) invalid(ps, "must be a string, got " + kind_of(*it));
+        const std::string& s = it->get_ref<const std::string&>();
+        bool found = false;
+        for (Season x : {Season::spring, Season::summer, Season::autumn, Season::winter})
+            if (s == season_name(x)) p.season = x, found = true;
+        if (!found)
+            invalid(ps, "unknown season \"" + s.substr(0, 80) + "\"; expected \"spring\", \"summer\", \"autumn\" or \"winter\"");
+    }
+    if (const auto it = obj.find("density"); it != obj.end()) p.density = number_in(*it, at(pointer, "density"), 0, 2, false);
+    if (const auto it = obj.find("size"); it != obj.end()) p.size = number_in(*it, at(pointer, "size"), 0.1, 5, false);
+    if (const auto it = obj.find("seed"); it != obj.end()) p.seed = seed_of(*it, at(pointer, "seed"));
+    return p;
+}
+
+Foliage effective(const Foliage& species_default, const FoliageParams& params) {
+    Foliage f = species_default;
+    if (!params.leaf) return f;
+    const LeafOverride& o = *params.leaf;
+    if (o.shape && *o.shape != f.leaf.shape) {
+        f.leaf.shape = *o.shape;
+        f.leaf.lobes.clear();  // the new shape's own
+        f.leaf.lobe_depth = f.leaf.shape == LeafOutline::palmate ? 0.45
+                            : f.leaf.shape == LeafOutline::lobed ? 0.55
+                                                                 : 0;
+    }
+    if (o.length) f.leaf.length = *o.length;
+    if (o.width) f.leaf.width = *o.width;
+    if (o.petiole) f.leaf.petiole = *o.petiole;
+    if (o.color) {
+        f.colors.spring = f.colors.summer = f.colors.autumn = {*o.color};
+        if (f.habit == LeafHabit::evergreen) f.colors.winter = {*o.color};
+    }
+    return f;
+}
+
+double estimate_count(const Skeleton& skeleton, const Foliage& foliage, const FoliageParams& params) {
+    return plan(skeleton, effective(foliage, params), params, nullptr);
+}
+
+void check_count(double estimate, const std::string& pointer, double limit) {
+    if (estimate > limit)
+        throw Problem(422, "limit-exceeded", "Limit exceeded",
+                      "the foliage would have about " + std::to_string(uint64_t(std::llround(estimate))) +
+                          " leaves, beyond the limit of " + std::to_string(uint64_t(std::llround(limit))) +
+                          " per tree; lower the density",
+                      sanitize_utf8(pointer + "/density"));
+}
+
+std::vector<LeafInstance> place(const Skeleton& skeleton, const Foliage& foliage, const FoliageParams& params) {
+    std::vector<LeafInstance> out;
+    const Foliage f = effective(foliage, params);
+    std::vector<Twig> twigs;
+    const double total = plan(skeleton, f, params, &twigs);
+    if (twigs.empty()) return out;
+    out.reserve(size_t(total) + size_t(f.arrangement.per_node));
+    const double season_size = params.season == Season::spring && f.habit == LeafHabit::deciduous ? kSpringSize : 1.0;
+    Placer pl{skeleton, f, params, detail::mix64(params.seed ^ 0x6C8E9CF570932BD5ull), detail::variants_of(f), {},
+              params.size * season_size, out};
+    for (const Rgb& c : palette(f, params.season)) pl.colors.push_back(srgb_to_linear(c));
+    for (const Twig& tw : twigs) pl.twig(tw);
+    return out;
+}
+
+size_t instanced_triangles(const std::vector<LeafInstance>& leaves, const std::vector<LeafMesh>& meshes) {
+    size_t t = 0;
+    for (const LeafInstance& l : leaves)
+        if (l.mesh < meshes.size()) t += meshes[l.mesh].mesh.triangle_count();
+    return t;
+}
+
+}  // namespace cambium::foliage

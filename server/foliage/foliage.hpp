@@ -1,0 +1,151 @@
+// Foliage: leaves and needles on a skeleton, by species and season (issue 24 part 2;
+// docs/foliage.md). A layer of its own above skeleton and species; the engine and the
+// encoders use it, it uses neither.
+//
+//   parse()          the request's "foliage" object -> FoliageParams (422 with pointers)
+//   estimate_count() the number of leaves place() will make, in O(internodes), before any
+//                    geometry: for the per-tree limit (kMaxLeavesPerTree; check_count())
+//   place()          one LeafInstance per leaf: where its petiole meets the twig (on the
+//                    twig's surface), its orientation, scale, mesh variant and colour
+//   leaf_meshes()    the few small meshes the instances refer to (glTF
+//                    EXT_mesh_gpu_instancing: TRANSLATION = position, ROTATION = rotation,
+//                    SCALE = scale on all three axes)
+//
+// Model (docs/foliage.md, "Model"). An internode carries leaves when it is among the last
+// Bearing::tip_internodes of a path to a tip, or thinner than Bearing::max_radius. Along it,
+// leaves sit in nodes (Arrangement::per_node leaves each) spaced evenly over its leafy
+// part: the internode less the clearance where another internode's wood meets it (its
+// parent, its siblings, a child starting part-way along it), so that a petiole does not
+// start inside a neighbour's cylinder. Successive nodes turn by Arrangement::divergence
+// about the twig. A petiole starts on the twig's tapered surface, leaves it at
+// Arrangement::insertion degrees from the axis (twisted into the shoot's plane by
+// Arrangement::planar, pulled to the horizontal by Arrangement::droop); the blade's normal
+// is the direction between up (+z) and outward from the twig that is perpendicular to
+// the petiole. Jitter (angles, scale, colour, mesh variant) comes from a counter-based hash
+// of (seed, internode id, leaf index), so results are identical on every platform.
+//
+// The leaf's local frame (meshes and rotation): the petiole's base at the origin, the
+// petiole and midrib along +y, the blade's upper side facing +z, +x across (x = y cross z);
+// texture coordinates u across the blade, v along it (0 at the petiole's base, 1 at the
+// tip). Meshes are single open sheets: render them double-sided.
+//
+// Counts: the number of nodes on an internode is density * leaves_per_metre * shoots *
+// leafy length / per_node, rounded by carrying the fraction over to the next internode, so
+// the total is floor of the sum (+-1 per node of per_node leaves) and linear in density.
+// Deciduous species have no leaves in winter; evergreen ones keep them in every season.
+//
+// Contract: every function is deterministic for its inputs (seed included), thread-safe
+// (no shared state) and takes a Skeleton that Skeleton::from_spec built. place() and
+// estimate_count() agree: place() returns exactly the count estimate_count() rounds
+// down to (a fraction of a node aside). Only parse() and check_count() throw
+// (cambium::Problem); nothing else throws for any skeleton and params parse() accepted.
+#pragma once
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/trimesh.hpp"
+#include "skeleton/skeleton.hpp"
+#include "species/leaves.hpp"
+
+namespace cambium::foliage {
+
+using species::Arrangement;
+using species::Bearing;
+using species::Foliage;
+using species::LeafHabit;
+using species::LeafOutline;
+using species::LeafShape;
+using species::Phyllotaxis;
+using species::Rgb;
+using species::SeasonColors;
+
+enum class Season { spring, summer, autumn, winter };
+const char* season_name(Season s);
+
+// "foliage": {"leaf": {...}}: replaces the species' leaf (each member on its own).
+struct LeafOverride {
+    std::optional<LeafOutline> shape;
+    std::optional<double> length, width, petiole;  // metres (the spec's units)
+    std::optional<Rgb> color;                      // sRGB: every season's palette becomes it
+};
+
+// The request's "foliage" object (docs/foliage.md, "Parameters").
+struct FoliageParams {
+    bool enabled = true;     // default: true for a species preset, false for a bare
+                             // skeleton or L-system unless "leaf" is given
+    Season season = Season::summer;
+    double density = 1;      // [0, 2]: multiplies the species' leaves per metre
+    double size = 1;         // [0.1, 5]: multiplies every leaf's size
+    uint64_t seed = 1;       // [0, 2^63 - 1]: jitter of angles, scale, colour, variant
+    std::optional<LeafOverride> leaf;
+};
+
+// Default leaves per tree beyond which a request is refused (check_count()).
+inline constexpr double kMaxLeavesPerTree = 2'000'000;
+
+// The foliage of a tree without a species preset: a generic ovate broadleaf (deciduous,
+// alternate, spiral), species "".
+const Foliage& generic();
+
+// The parameters a request without "foliage" gets.
+FoliageParams defaults(const Foliage& species_default);
+
+// Parses the request's "foliage" object at `pointer` (e.g. "/foliage"). Fields: "enabled"
+// (boolean), "season" ("spring" | "summer" | "autumn" | "winter"), "density" (number in
+// [0, 2]), "size" (number in [0.1, 5]), "seed" (integer in [0, 2^63 - 1]), "leaf" (object:
+// "shape" (an outline name), "length" (0, 2], "width" (0, 2], "petiole" [0, 1] (metres),
+// "color" [r, g, b] integers in [0, 255]). Throws cambium::Problem 422 "invalid-spec"
+// naming the offending value's pointer (pointer + "/density", ...) for an unknown field,
+// a wrong type or a value out of range.
+FoliageParams parse(const nlohmann::json& obj, const std::string& pointer, const Foliage& species_default);
+
+// The species' foliage with the request's leaf override applied (what place() and
+// leaf_meshes() use).
+Foliage effective(const Foliage& species_default, const FoliageParams& params);
+
+// The number of leaves place() makes (before rounding), in O(internodes): 0 when not
+// enabled, at density 0, or for a deciduous species in winter.
+double estimate_count(const Skeleton& skeleton, const Foliage& foliage, const FoliageParams& params);
+
+// Throws cambium::Problem 422 "limit-exceeded" at pointer + "/density" when estimate >
+// limit, with both figures in the detail.
+void check_count(double estimate, const std::string& pointer, double limit = kMaxLeavesPerTree);
+
+struct LeafInstance {
+    std::array<float, 3> position;  // where the petiole meets the twig: on its surface
+    std::array<float, 4> rotation;  // unit quaternion (x, y, z, w), leaf frame -> world
+    float scale;                    // uniform: size, season and jitter (meshes are at the
+                                    // species' size)
+    std::array<float, 3> color;     // linear RGB in [0, 1] (glTF's colour space)
+    uint32_t mesh;                  // index into leaf_meshes()
+    uint32_t internode;             // index of the twig in skeleton.internodes()
+};
+
+// The leaves of the tree, internode by internode in the skeleton's order.
+std::vector<LeafInstance> place(const Skeleton& skeleton, const Foliage& foliage, const FoliageParams& params);
+
+struct LeafMesh {
+    std::string name;  // "<species or generic>/<shape>/<variant>"
+    TriMesh mesh;      // positions, unit normals (+z side), texcoords (u across, v along),
+                       // indices; no colours (the instance colour tints it)
+};
+
+// How many mesh variants leaf_meshes() makes for this foliage (2 to 4; place() draws
+// instance meshes from [0, variant_count)).
+uint32_t variant_count(const Foliage& foliage, const FoliageParams& params);
+
+// The leaf meshes of this foliage: broad leaves tens of triangles (the outline sampled
+// from the shape, a drooping midrib and cupped halves), needles 3 triangles, scale sprays
+// a lobed strip. Depend only on the effective leaf (species' or override), not on the
+// seed, season, density or size: trees of one species share them.
+std::vector<LeafMesh> leaf_meshes(const Foliage& foliage, const FoliageParams& params);
+
+// Triangles the instances stand for (the "triangles" an answer reports).
+size_t instanced_triangles(const std::vector<LeafInstance>& leaves, const std::vector<LeafMesh>& meshes);
+
+}  // namespace cambium::foliage
