@@ -1,0 +1,1 @@
+cambium_test(test_foliage SOURCES test_foliage.cpp LIBS cambium_foliage cambium_spec cambium_skeleton cambium_species)
