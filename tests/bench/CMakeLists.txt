@@ -44,3 +44,9 @@ target_compile_definitions(bench_bark PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOUR
 add_executable(bench_batch bench_batch.cpp)
 target_link_libraries(bench_batch PRIVATE cambium_batch)
 target_compile_definitions(bench_batch PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# Foliage (issue 24): leaf counts of every species preset and place() of 100,000 leaves
+# (target <= 50 ms, one thread). No OpenCL.
+add_executable(bench_foliage bench_foliage.cpp)
+target_link_libraries(bench_foliage PRIVATE cambium_foliage cambium_spec cambium_skeleton cambium_species)
+target_compile_definitions(bench_foliage PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
