@@ -360,9 +360,9 @@ inline void small_sincos(double x, double& c, double& s) {
 }
 
 // Jitter amplitudes (docs/foliage.md, "Model").
-constexpr double kPhaseJitter = 0.12;     // radians about the twig
-constexpr double kInsertJitter = 10 * kDeg;
-constexpr double kRollJitter = 20 * kDeg;  // the blade about its petiole
+constexpr double kPhaseJitter = 0.3;      // radians about the twig
+constexpr double kInsertJitter = 15 * kDeg;
+constexpr double kRollJitter = 35 * kDeg;  // the blade about its petiole
 constexpr double kScaleJitter = 0.15;      // +- of the size
 constexpr double kBrightJitter = 0.12;     // +- of the colour's brightness
 constexpr double kOutward = 0.5;           // weight of "outward from the twig" against "up"

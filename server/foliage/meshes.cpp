@@ -57,7 +57,7 @@ double ribbon_raw(const Variant& s, double v) {
         case LeafOutline::deltoid: return std::pow(v, 0.28) * std::pow(1 - v, 1.15);
         case LeafOutline::lobed: return std::pow(v, 0.9) * std::pow(1 - v, 0.55) * pinnate(v, s.lobes, s.depth);
         case LeafOutline::scale: return std::pow(v, 0.5) * std::pow(1 - v, 0.8) * pinnate(v, s.lobes, s.depth);
-        default: return std::pow(v, 0.6) * std::pow(1 - v, 0.95);  // ovate
+        default: return std::pow(v, 0.55) * std::pow(1 - v, 1.25);  // ovate, acuminate
     }
 }
 
