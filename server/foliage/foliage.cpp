@@ -165,9 +165,9 @@ struct Interval {
 
 struct Twig {
     uint32_t index;
-    uint32_t nodes;                   // nodes of per_node leaves on it
-    double leafy;                     // leafy arc length
-    std::array<Interval, 4> parts;    // the leafy intervals (at most 4; further cuts merge)
+    uint32_t nodes;       // nodes of per_node leaves on it
+    double leafy;         // leafy arc length
+    uint32_t first_part;  // its leafy intervals: parts[first_part, first_part + part_count)
     uint32_t part_count;
 };
 
@@ -193,15 +193,15 @@ double clearance(const V3& a, double r, const V3& e, double rn) {
 
 constexpr double kMargin = 1.15;  // on every clearance: the blend bulges past the cylinders
 
-// The leafy intervals of internode i (arc length from its start), or none.
-void leafy_parts(const Skeleton& sk, uint32_t i, Twig& tw) {
+// The leafy intervals of internode i (arc length from its start) appended to `parts`, and
+// their count and total length in `tw`. `cuts` is scratch.
+void leafy_parts(const Skeleton& sk, uint32_t i, Twig& tw, std::vector<Interval>& parts, std::vector<Interval>& cuts) {
     const auto& nodes = sk.internodes();
     const Internode& n = nodes[i];
     const double L = n.length();
     const V3 a = dir(n);
     double s0 = 0, s1 = 0;
-    Interval cuts[8];
-    int ncuts = 0;
+    cuts.clear();
     if (n.parent >= 0) {
         const Internode& p = nodes[size_t(n.parent)];
         const double rp = radius_at(p, n.parent_t);
@@ -221,35 +221,32 @@ void leafy_parts(const Skeleton& sk, uint32_t i, Twig& tw) {
         const Internode& ch = nodes[c];
         if (ch.continuation) {
             s1 = std::max(s1, clearance(back, n.tip_radius, dir(ch), ch.base_radius));
-        } else if (ncuts < 8) {  // a lateral part-way along: a window around its base
+        } else {  // a lateral part-way along: a window around its base
             const V3 ac = dir(ch);
             const double r = radius_at(n, ch.parent_t);
             const double h = std::max(clearance(a, r, ac, ch.base_radius), clearance(back, r, ac, ch.base_radius));
             const double m = ch.parent_t * L;
-            cuts[ncuts++] = {m - kMargin * h, m + kMargin * h};
+            cuts.push_back({m - kMargin * h, m + kMargin * h});
         }
     }
-    Interval whole{kMargin * s0, L - kMargin * s1};
+    const Interval whole{kMargin * s0, L - kMargin * s1};
+    tw.first_part = uint32_t(parts.size());
     tw.part_count = 0;
     tw.leafy = 0;
     if (!(whole.b > whole.a)) return;
-    for (int k = 1; k < ncuts; ++k)  // insertion sort: at most 8
-        for (int j = k; j > 0 && cuts[j].a < cuts[j - 1].a; --j) std::swap(cuts[j], cuts[j - 1]);
+    std::sort(cuts.begin(), cuts.end(), [](const Interval& x, const Interval& y) { return x.a < y.a; });
     double from = whole.a;
     auto emit = [&](double lo, double hi) {
         if (!(hi > lo)) return;
-        if (tw.part_count == tw.parts.size()) {  // merge into the last (rare: many laterals)
-            tw.parts.back().b = hi;
-        } else {
-            tw.parts[tw.part_count++] = {lo, hi};
-        }
+        parts.push_back({lo, hi});
+        ++tw.part_count;
+        tw.leafy += hi - lo;
     };
-    for (int k = 0; k < ncuts; ++k) {
-        emit(from, std::min(cuts[k].a, whole.b));
-        from = std::max(from, cuts[k].b);
+    for (const Interval& c : cuts) {
+        emit(from, std::min(c.a, whole.b));
+        from = std::max(from, c.b);
     }
     emit(from, whole.b);
-    for (uint32_t k = 0; k < tw.part_count; ++k) tw.leafy += tw.parts[k].b - tw.parts[k].a;
 }
 
 // Steps from each internode to its nearest descendant tip (a tip: 0).
@@ -278,9 +275,11 @@ bool leafless(const Foliage& f, const FoliageParams& p) {
     return !p.enabled || !(p.density > 0) || (p.season == Season::winter && f.colors.winter.empty());
 }
 
-// The plan: every leaf-bearing internode with its node count. `total` gets the fractional
-// leaf count (what estimate_count answers). With `twigs` null only the total is computed.
-double plan(const Skeleton& sk, const Foliage& f, const FoliageParams& p, std::vector<Twig>* twigs) {
+// The plan: every leaf-bearing internode with its node count and leafy intervals (in
+// `parts`); answers the fractional leaf count (what estimate_count answers). With `twigs`
+// null only the total is computed.
+double plan(const Skeleton& sk, const Foliage& f, const FoliageParams& p, std::vector<Twig>* twigs,
+            std::vector<Interval>* parts) {
     if (leafless(f, p)) return 0;
     const auto& nodes = sk.internodes();
     const std::vector<int32_t> steps = steps_to_tip(sk);
@@ -288,6 +287,8 @@ double plan(const Skeleton& sk, const Foliage& f, const FoliageParams& p, std::v
     const double nodes_per_metre = p.density * f.arrangement.leaves_per_metre_effective() / per_node;
     double acc = 0;        // nodes so far, fractional
     uint64_t emitted = 0;  // nodes placed so far
+    std::vector<Interval> scratch, cuts;
+    std::vector<Interval>& out_parts = parts ? *parts : scratch;
     for (uint32_t i = 0; i < nodes.size(); ++i) {
         const Internode& n = nodes[i];
         const bool bearing = steps[i] < f.bearing.tip_internodes ||
@@ -295,11 +296,12 @@ double plan(const Skeleton& sk, const Foliage& f, const FoliageParams& p, std::v
         if (!bearing) continue;
         Twig tw{};
         tw.index = i;
-        leafy_parts(sk, i, tw);
+        if (!twigs) out_parts.clear();  // only the totals are kept
+        leafy_parts(sk, i, tw, out_parts, cuts);
         if (!(tw.leafy > 0)) continue;
         acc += nodes_per_metre * tw.leafy;
         const double whole = std::floor(acc);
-        tw.nodes = uint32_t(std::max(0.0, whole - double(emitted)));
+        tw.nodes = uint32_t(std::clamp(whole - double(emitted), 0.0, double(UINT32_MAX)));
         emitted += tw.nodes;
         if (twigs && tw.nodes > 0) twigs->push_back(tw);
     }
@@ -376,6 +378,7 @@ struct Placer {
     const FoliageParams& p;
     uint64_t seed_key;
     uint32_t variants;
+    const std::vector<Interval>& parts;        // the twigs' leafy intervals
     std::vector<std::array<float, 3>> colors;  // the season's palette, linear
     double size;
     std::vector<LeafInstance>& out;
@@ -437,11 +440,12 @@ struct Placer {
             // where along the leafy parts
             double sigma = (j + 0.5 + 0.6 * (rnd.next() - 0.5)) / tw.nodes;
             if (cluster != 1) sigma = 1 - std::pow(1 - sigma, cluster);
-            double arc = sigma * tw.leafy, pos = tw.parts[0].a;
+            const Interval* iv = parts.data() + tw.first_part;
+            double arc = sigma * tw.leafy, pos = iv[0].a;
             for (uint32_t k = 0; k < tw.part_count; ++k) {
-                const double span = tw.parts[k].b - tw.parts[k].a;
+                const double span = iv[k].b - iv[k].a;
                 if (arc <= span || k + 1 == tw.part_count) {
-                    pos = tw.parts[k].a + std::min(arc, span);
+                    pos = iv[k].a + std::min(arc, span);
                     break;
                 }
                 arc -= span;
@@ -576,7 +580,7 @@ Foliage effective(const Foliage& species_default, const FoliageParams& params) {
 }
 
 double estimate_count(const Skeleton& skeleton, const Foliage& foliage, const FoliageParams& params) {
-    return plan(skeleton, effective(foliage, params), params, nullptr);
+    return plan(skeleton, effective(foliage, params), params, nullptr, nullptr);
 }
 
 void check_count(double estimate, const std::string& pointer, double limit) {
@@ -592,12 +596,13 @@ std::vector<LeafInstance> place(const Skeleton& skeleton, const Foliage& foliage
     std::vector<LeafInstance> out;
     const Foliage f = effective(foliage, params);
     std::vector<Twig> twigs;
-    const double total = plan(skeleton, f, params, &twigs);
+    std::vector<Interval> parts;
+    const double total = plan(skeleton, f, params, &twigs, &parts);
     if (twigs.empty()) return out;
     out.reserve(size_t(total) + size_t(f.arrangement.per_node));
     const double season_size = params.season == Season::spring && f.habit == LeafHabit::deciduous ? kSpringSize : 1.0;
-    Placer pl{skeleton, f, params, detail::mix64(params.seed ^ 0x6C8E9CF570932BD5ull), detail::variants_of(f), {},
-              params.size * season_size, out};
+    Placer pl{skeleton, f, params, detail::mix64(params.seed ^ 0x6C8E9CF570932BD5ull), detail::variants_of(f), parts,
+              {}, params.size * season_size, out};
     for (const Rgb& c : palette(f, params.season)) pl.colors.push_back(srgb_to_linear(c));
     for (const Twig& tw : twigs) pl.twig(tw);
     return out;

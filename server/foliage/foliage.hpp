@@ -36,9 +36,9 @@
 //
 // Contract: every function is deterministic for its inputs (seed included), thread-safe
 // (no shared state) and takes a Skeleton that Skeleton::from_spec built. place() and
-// estimate_count() agree: place() returns exactly the count estimate_count() rounds
-// down to (a fraction of a node aside). Only parse() and check_count() throw
-// (cambium::Problem); nothing else throws for any skeleton and params parse() accepted.
+// estimate_count() agree: place() makes per_node * floor(estimate / per_node) leaves.
+// Only parse() and check_count() throw cambium::Problem; place() allocates its leaves, so
+// callers check the estimate against the limit first (check_count()).
 #pragma once
 #include <array>
 #include <cstdint>

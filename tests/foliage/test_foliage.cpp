@@ -312,32 +312,38 @@ TEST(Foliage, TipClusterMovesLeavesTowardsTheTips) {
     EXPECT_GT(mean_t(of(oak)), mean_t(even) + 0.1);
 }
 
-// A lateral part-way along an explicit skeleton's internode: no petiole inside it.
-TEST(Foliage, ExplicitSkeletonWithAMidLateral) {
-    const json doc = {{"skeleton",
-                       {{"internodes", json::array({{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}},
-                                                     {"end", {0, 0, 2}}, {"base_radius", 0.05}, {"tip_radius", 0.02}},
-                                                    {{"id", 1}, {"parent", 0}, {"start", {0, 0, 1}},
-                                                     {"end", {0.8, 0, 1.6}}, {"base_radius", 0.03}, {"tip_radius", 0.01}}})}}}};
-    const Skeleton sk = Skeleton::from_spec(spec::parse(doc));
-    ASSERT_FALSE(sk.internodes()[1].continuation);
+// Laterals part-way along an explicit skeleton's internode (ten on one trunk): no petiole
+// inside any of them; a bare skeleton has no leaves unless asked.
+TEST(Foliage, ExplicitSkeletonWithMidLaterals) {
+    json nodes = json::array({{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, 3}},
+                               {"base_radius", 0.06}, {"tip_radius", 0.02}}});
+    for (int k = 1; k <= 10; ++k) {
+        const double z = 0.27 * k, az = 2.4 * k;
+        nodes.push_back({{"id", k}, {"parent", 0}, {"start", {0, 0, z}},
+                         {"end", {0.7 * std::cos(az), 0.7 * std::sin(az), z + 0.5}}, {"base_radius", 0.025},
+                         {"tip_radius", 0.008}});
+    }
+    const Skeleton sk = Skeleton::from_spec(spec::parse(json{{"skeleton", {{"internodes", nodes}}}}));
+    for (size_t k = 1; k < sk.size(); ++k) ASSERT_FALSE(sk.internodes()[k].continuation);
     const FoliageParams none = foliage::parse(json::object(), "/foliage", foliage::generic());
-    EXPECT_FALSE(none.enabled);  // a bare skeleton has no leaves unless asked
+    EXPECT_FALSE(none.enabled);
     EXPECT_EQ(foliage::place(sk, foliage::generic(), none).size(), 0u);
-    FoliageParams p = foliage::parse(json{{"enabled", true}, {"density", 2}}, "/foliage", foliage::generic());
+    const FoliageParams p = foliage::parse(json{{"enabled", true}, {"density", 2}}, "/foliage", foliage::generic());
     const auto leaves = foliage::place(sk, foliage::generic(), p);
-    ASSERT_GT(leaves.size(), 100u);
-    size_t on_trunk = 0;
+    ASSERT_GT(leaves.size(), 500u);
+    size_t on_trunk = 0, inside = 0;
     for (const auto& l : leaves) {
-        const Internode& lat = sk.internodes()[1];
+        if (l.internode != 0) continue;
+        ++on_trunk;
         const V3 q = pos(l);
-        if (l.internode == 0) {
-            ++on_trunk;
-            EXPECT_GE(spec::segment_distance(q, lat.start, lat.end),
-                      radius_at(lat, spec::segment_param(q, lat.start, lat.end)) - 1e-3);
+        for (size_t k = 1; k < sk.size(); ++k) {
+            const Internode& lat = sk.internodes()[k];
+            if (spec::segment_distance(q, lat.start, lat.end) < radius_at(lat, spec::segment_param(q, lat.start, lat.end)) - 1e-3)
+                ++inside;
         }
     }
-    EXPECT_GT(on_trunk, 0u);
+    EXPECT_GT(on_trunk, 100u);
+    EXPECT_EQ(inside, 0u);
     EXPECT_NEAR(double(leaves.size()), foliage::estimate_count(sk, foliage::generic(), p), 1.0);
 }
 
