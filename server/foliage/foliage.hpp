@@ -22,7 +22,7 @@
 // Arrangement::planar, pulled to the horizontal by Arrangement::droop); the blade's normal
 // is the direction between up (+z) and outward from the twig that is perpendicular to
 // the petiole. Jitter (angles, scale, colour, mesh variant) comes from a counter-based hash
-// of (seed, internode id, leaf index), so results are identical on every platform.
+// of (seed, internode id, node index, draw), so results are identical on every platform.
 //
 // The leaf's local frame (meshes and rotation): the petiole's base at the origin, the
 // petiole and midrib along +y, the blade's upper side facing +z, +x across (x = y cross z);
