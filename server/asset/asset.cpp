@@ -97,6 +97,10 @@ void describe_mesh(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::
                         {"triangles", m.bark->triangles},
                         {"features", m.bark->features},
                         {"coverage", round_ms(m.bark->coverage)}};
+    if (m.foliage)
+        meta["foliage"] = {{"leaves", m.foliage->leaves},
+                           {"leaf_meshes", m.foliage->leaf_meshes},
+                           {"triangles", m.foliage->triangles}};
     if (m.uv)
         meta["uv"] = {{"source", "flow"},
                       {"coverage", round_ms(m.uv->coverage)},

@@ -199,6 +199,9 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
         if (auto it = by_text.find(text); it != by_text.end()) return text_tree[it->second];
         throw_if_cancelled(cancelled);
         auto parsed = std::make_shared<spec::TreeSpec>(parse_at(merged, eng, sptr, budget));
+        // A forest scene is wood for now: its trees' leaves would be instances of instances
+        // (EXT_mesh_gpu_instancing does not nest), one leaf set per tree placement.
+        parsed->foliage.enabled = false;
         RequestKey key = eng.key_for(*parsed, Format::glb);
         size_t tree_index;
         if (auto r = by_request.find(key.request); r != by_request.end()) {

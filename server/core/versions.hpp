@@ -26,6 +26,9 @@ inline constexpr int bark = 3;
 // encode: the bytes written for the same mesh (2: a +Y-up root node, meshes welded on
 // their quantization grid, the meshopt .glb).
 inline constexpr int encoder = 2;
+// foliage: the leaves placed and encoded for the same skeleton, species data and
+// parameters (with the species presets' hash in the key).
+inline constexpr int foliage = 1;
 // preview: the PNG sphere-traced for the same field and options (with the render kernels' hash).
 inline constexpr int preview = 1;
 

@@ -25,6 +25,9 @@
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
 #include "core/sha256.hpp"
+#include "encode/instances.hpp"
+#include "foliage/foliage.hpp"
+#include "species/species.hpp"
 
 namespace cambium {
 
@@ -156,6 +159,13 @@ std::string flow_document(const flow::FlowResult& fr, const std::string& skeleto
 
 namespace {
 
+// The leaves a spec's foliage starts from: its species' own, or the generic broadleaf.
+const species::Foliage& species_foliage(const spec::TreeSpec& s) {
+    if (s.species)
+        if (const species::Species* sp = species::find(s.species->name)) return sp->foliage;
+    return spec::generic_foliage();
+}
+
 // The codec of a mesh answer: meshopt only for a glb that asks for it (a drc is Draco).
 bool use_meshopt(const spec::TreeSpec& s, Format f) {
     return f == Format::glb && s.compression == spec::Compression::meshopt;
@@ -269,6 +279,11 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                          {"species", s.species ? s.species->name : std::string()},
                          {"version", versions::bark},
                          {"flow", flow_key(s.flow, rt_->flow_kernel_hash())}};
+        if (format == Format::glb && s.foliage.enabled)  // a .drc is the wood alone
+            m["foliage"] = {{"params", spec::foliage_json(s.foliage)},
+                            {"species", s.species ? s.species->name : std::string()},
+                            {"presets", std::string(species::sha256())},
+                            {"version", versions::foliage}};
         if (s.mesh.uv != spec::Uv::blend) {
             m["uv"] = spec::uv_name(s.mesh.uv);
             if (s.mesh.uv == spec::Uv::flow) m["uv_flow"] = flow_key(s.flow, rt_->flow_kernel_hash());
@@ -505,6 +520,8 @@ RunResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double par
     r.skeleton_hash = sk.hash();
     r.key = key_of(sk, s, opt.format).key;
     r.internodes = sk.size();
+    if (opt.format == Format::glb && s.foliage.enabled)  // the leaf count's limit, before any geometry
+        foliage::check_count(foliage::estimate_count(sk, species_foliage(s), s.foliage), "/foliage");
     r.times.skeleton_ms = ms_since(t0);
     throw_if_cancelled(opt.cancelled);
 
@@ -651,13 +668,85 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     r.hi = out.geometry.hi();
     if (!s.lod.empty()) {
         make_lods(s, prog, opt, r, flow_uv.get(), report);
+    } else {
+        report("encode", 0);
+        const auto t0 = clock_type::now();
+        const encode::Quantization grid = answer_grid({&out.geometry}, s, opt.format);
+        r.bytes = encode_answer(out.geometry, s, opt.format, grid);
+        r.times.encode_ms = ms_since(t0);
+    }
+    if (opt.format == Format::glb && s.foliage.enabled) {
+        report("foliage", 0);
+        add_foliage(s, sk, prog, r);
+    }
+}
+
+namespace {
+
+// The leaves whose blade's middle the wood's field holds inside (where branches cross or
+// blend wider than their radii) are dropped.
+std::vector<foliage::LeafInstance> outside_the_wood(std::vector<foliage::LeafInstance> placed,
+                                                   const species::Foliage& leaves, const model::FieldProgram& prog) {
+    std::vector<std::array<double, 3>> mids;
+    mids.reserve(placed.size());
+    const double along = leaves.leaf.petiole + 0.5 * leaves.leaf.length;
+    for (const foliage::LeafInstance& l : placed) {
+        const double x = l.rotation[0], y = l.rotation[1], z = l.rotation[2], w = l.rotation[3];
+        const double Y[3] = {2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)};  // the leaf's +y
+        const double d = double(l.scale) * along;
+        mids.push_back({l.position[0] + d * Y[0], l.position[1] + d * Y[1], l.position[2] + d * Y[2]});
+    }
+    const FieldSamples f = evaluate_points(prog, mids);
+    size_t kept = 0;
+    for (size_t i = 0; i < placed.size(); ++i)
+        if (!f.inside[i]) placed[kept++] = placed[i];
+    placed.resize(kept);
+    return placed;
+}
+
+}  // namespace
+
+// Foliage (spec "foliage", server/foliage): the leaves placed on the skeleton, those
+// outside the wood added to the .glb as one EXT_mesh_gpu_instancing node per leaf mesh. A
+// level of detail n keeps every 2^n-th leaf, scaled by sqrt(2^n) so the crown keeps its
+// leaf area.
+void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const model::FieldProgram& prog,
+                         RunResult& r) const {
+    const auto t0 = clock_type::now();
+    const species::Foliage leaves = foliage::effective(species_foliage(s), s.foliage);
+    const std::vector<foliage::LeafInstance> placed =
+        outside_the_wood(foliage::place(sk, leaves, s.foliage), leaves, prog);
+    MeshOutput& out = r.mesh();
+    out.foliage = MeshOutput::Foliage{};
+    out.foliage->leaves = placed.size();
+    if (placed.empty()) {
+        out.foliage->ms = ms_since(t0);
         return;
     }
-    report("encode", 0);
-    const auto t0 = clock_type::now();
-    const encode::Quantization grid = answer_grid({&out.geometry}, s, opt.format);
-    r.bytes = encode_answer(out.geometry, s, opt.format, grid);
-    r.times.encode_ms = ms_since(t0);
+    const std::vector<foliage::LeafMesh> meshes = foliage::leaf_meshes(leaves, s.foliage);
+    out.foliage->leaf_meshes = meshes.size();
+    out.foliage->triangles = foliage::instanced_triangles(placed, meshes);
+    auto with_leaves = [&](const std::vector<uint8_t>& glb, size_t every) {
+        std::vector<encode::InstancedMesh> inst(meshes.size());
+        for (size_t m = 0; m < meshes.size(); ++m) inst[m].name = "foliage/" + meshes[m].name, inst[m].mesh = meshes[m].mesh;
+        const float grow = float(std::sqrt(double(every)));
+        for (size_t i = 0; i < placed.size(); i += every) {
+            const foliage::LeafInstance& l = placed[i];
+            encode::Placement p;
+            p.translation = l.position;
+            p.rotation = l.rotation;
+            p.scale = {l.scale * grow, l.scale * grow, l.scale * grow};
+            inst[l.mesh].instances.push_back(p);
+            inst[l.mesh].colors.push_back(l.color);
+        }
+        inst.erase(std::remove_if(inst.begin(), inst.end(), [](const auto& im) { return im.instances.empty(); }),
+                   inst.end());
+        return inst.empty() ? glb : encode::add_instanced_meshes(glb, inst);
+    };
+    r.bytes = with_leaves(r.bytes, 1);
+    for (size_t i = 0; i < out.lods.size(); ++i) out.lods[i].bytes = with_leaves(out.lods[i].bytes, size_t(1) << (i + 1));
+    out.foliage->ms = ms_since(t0);
+    r.times.encode_ms += out.foliage->ms;
 }
 
 // uv "flow": the particle flow's trails, the mesh's texture coordinates from them and

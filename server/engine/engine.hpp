@@ -94,6 +94,13 @@ struct MeshOutput {
     };
     std::optional<FlowUv> uv;
     size_t tips_total = 0, tips_reached = 0;  // of the flow behind uv or bark (0: no flow)
+    // spec "foliage" (glb only): leaves as EXT_mesh_gpu_instancing nodes of a few leaf
+    // meshes; the triangles the instances stand for; placement and encoding time.
+    struct Foliage {
+        size_t leaves = 0, leaf_meshes = 0, triangles = 0;
+        double ms = 0;
+    };
+    std::optional<Foliage> foliage;
     // spec "lod": the levels after the base and the Draco quantization grid every level
     // shares (bits 0 without levels: a meshopt chain with float positions).
     std::vector<LodResult> lods;
@@ -217,6 +224,7 @@ private:
                   const CancelCheck& cancelled) const;
     void make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt, RunResult& r,
                    const FlowUv* flow_uv, const Report& report) const;
+    void add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const model::FieldProgram& prog, RunResult& r) const;
     RequestKey key_of(const Skeleton& sk, const spec::TreeSpec& spec, Format format) const;
 
     std::shared_ptr<compute::Runtime> rt_;

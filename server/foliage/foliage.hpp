@@ -2,7 +2,7 @@
 // docs/foliage.md). A layer of its own above skeleton and species; the engine and the
 // encoders use it, it uses neither.
 //
-//   parse()          the request's "foliage" object -> FoliageParams (422 with pointers)
+//   (the request's "foliage" object is parsed in spec: spec/foliage.hpp, FoliageParams)
 //   estimate_count() the number of leaves place() will make, in O(internodes), before any
 //                    geometry: for the per-tree limit (kMaxLeavesPerTree; check_count())
 //   place()          one LeafInstance per leaf: where its petiole meets the twig (on the
@@ -37,7 +37,7 @@
 // Contract: every function is deterministic for its inputs (seed included), thread-safe
 // (no shared state) and takes a Skeleton that Skeleton::from_spec built. place() and
 // estimate_count() agree: place() makes per_node * floor(estimate / per_node) leaves.
-// Only parse() and check_count() throw cambium::Problem; place() allocates its leaves, so
+// Only check_count() throws cambium::Problem; place() allocates its leaves, so
 // callers check the estimate against the limit first (check_count()).
 #pragma once
 #include <array>
@@ -51,6 +51,7 @@
 #include "core/trimesh.hpp"
 #include "skeleton/skeleton.hpp"
 #include "species/leaves.hpp"
+#include "spec/foliage.hpp"
 
 namespace cambium::foliage {
 
@@ -64,45 +65,13 @@ using species::Phyllotaxis;
 using species::Rgb;
 using species::SeasonColors;
 
-enum class Season { spring, summer, autumn, winter };
-const char* season_name(Season s);
-
-// "foliage": {"leaf": {...}}: replaces the species' leaf (each member on its own).
-struct LeafOverride {
-    std::optional<LeafOutline> shape;
-    std::optional<double> length, width, petiole;  // metres (the spec's units)
-    std::optional<Rgb> color;                      // sRGB: every season's palette becomes it
-};
-
-// The request's "foliage" object (docs/foliage.md, "Parameters").
-struct FoliageParams {
-    bool enabled = true;     // default: true for a species preset, false for a bare
-                             // skeleton or L-system unless "leaf" is given
-    Season season = Season::summer;
-    double density = 1;      // [0, 2]: multiplies the species' leaves per metre
-    double size = 1;         // [0.1, 5]: multiplies every leaf's size
-    uint64_t seed = 1;       // [0, 2^63 - 1]: jitter of angles, scale, colour, variant
-    std::optional<LeafOverride> leaf;
-};
+using spec::FoliageParams;
+using spec::LeafOverride;
+using spec::Season;
+using spec::season_name;
 
 // Default leaves per tree beyond which a request is refused (check_count()).
 inline constexpr double kMaxLeavesPerTree = 2'000'000;
-
-// The foliage of a tree without a species preset: a generic ovate broadleaf (deciduous,
-// alternate, spiral), species "".
-const Foliage& generic();
-
-// The parameters a request without "foliage" gets.
-FoliageParams defaults(const Foliage& species_default);
-
-// Parses the request's "foliage" object at `pointer` (e.g. "/foliage"). Fields: "enabled"
-// (boolean), "season" ("spring" | "summer" | "autumn" | "winter"), "density" (number in
-// [0, 2]), "size" (number in [0.1, 5]), "seed" (integer in [0, 2^63 - 1]), "leaf" (object:
-// "shape" (an outline name), "length" (0, 2], "width" (0, 2], "petiole" [0, 1] (metres),
-// "color" [r, g, b] integers in [0, 255]). Throws cambium::Problem 422 "invalid-spec"
-// naming the offending value's pointer (pointer + "/density", ...) for an unknown field,
-// a wrong type or a value out of range.
-FoliageParams parse(const nlohmann::json& obj, const std::string& pointer, const Foliage& species_default);
 
 // The species' foliage with the request's leaf override applied (what place() and
 // leaf_meshes() use).
@@ -144,6 +113,10 @@ uint32_t variant_count(const Foliage& foliage, const FoliageParams& params);
 // a lobed strip. Depend only on the effective leaf (species' or override), not on the
 // seed, season, density or size: trees of one species share them.
 std::vector<LeafMesh> leaf_meshes(const Foliage& foliage, const FoliageParams& params);
+
+// The instances as one mesh: every leaf's triangles placed, with its colour as 8-bit sRGB
+// vertex colours (for CPU pictures and previews; answers keep them instanced).
+TriMesh expand(const std::vector<LeafInstance>& leaves, const std::vector<LeafMesh>& meshes);
 
 // Triangles the instances stand for (the "triangles" an answer reports).
 size_t instanced_triangles(const std::vector<LeafInstance>& leaves, const std::vector<LeafMesh>& meshes);

@@ -805,8 +805,10 @@ const char* compression_name(Compression c) {
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
         {"", {"version", "format", "compression", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco",
-              "volume", "flow", "lod", "preview", "thumbnail", "bark"}},
+              "volume", "flow", "lod", "preview", "thumbnail", "bark", "foliage"}},
         {"/bark", {"surface", "age", "density", "type", "max_triangles"}},
+        {"/foliage", {"enabled", "season", "density", "size", "seed", "leaf"}},
+        {"/foliage/leaf", {"shape", "length", "width", "petiole", "color"}},
         {"/lod/*", {"ratio", "error", "voxel_size"}},
         {"/preview", {"width", "height", "camera", "light", "background", "color"}},
         {"/preview/camera", {"azimuth", "elevation", "margin"}},
@@ -1142,10 +1144,17 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
 
 TreeSpec parse(const json& doc, const Limits& limits, ParseBudget* budget) {
     check_object(doc, Ptr(), fields_of(""), "the document");
-    if (!find(doc, "species") && !find(doc, "seed")) return parse_resolved(doc, limits, budget);
-    TreeSpec spec = parse_resolved(resolve_species(doc), limits, budget);
-    const species::Species* s = species::find(doc.at("species").get_ref<const std::string&>());
-    spec.species = SpeciesRef{s->name, s->division, s->bark};
+    const bool preset = find(doc, "species") || find(doc, "seed");
+    TreeSpec spec = preset ? parse_resolved(resolve_species(doc), limits, budget) : parse_resolved(doc, limits, budget);
+    const species::Species* s = nullptr;
+    if (const json* v = find(doc, "species")) {
+        s = species::find(v->get_ref<const std::string&>());
+        spec.species = SpeciesRef{s->name, s->division, s->bark};
+    }
+    // "foliage" defaults to the species' leaves (none for a bare skeleton or L-system).
+    const species::Foliage& leaves = s ? s->foliage : generic_foliage();
+    const json* f = find(doc, "foliage");
+    spec.foliage = f ? parse_foliage(*f, "/foliage", leaves) : default_foliage(leaves);
     return spec;
 }
 

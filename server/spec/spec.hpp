@@ -7,6 +7,7 @@
 // root, finite numbers, radii > 0, internodes of non-zero length, every child starting on
 // its parent, and estimated work within the limits. Input is untrusted.
 #pragma once
+#include "spec/foliage.hpp"
 #include <array>
 #include <cstdint>
 #include <functional>
@@ -178,6 +179,7 @@ struct TreeSpec {
     std::optional<std::string> format;  // top-level "format" ("glb" | "drc" | "vdb") if given; the
                                         // HTTP layer reads it, parse() only validates it
     Compression compression = Compression::draco;  // "compression"; meshopt with "format": "drc" is a 422
+    FoliageParams foliage;              // "foliage" (spec/foliage.hpp): leaves of a glb answer
 };
 
 // Documented limits; every value here appears in docs/spec.md.

@@ -91,7 +91,7 @@ int main(int argc, char** argv) {
                 "estimate", "summer", "winter", "meshes", "tris/mesh", "leaf_m2", "LAI", "estim_ms", "place_ms");
     for (const species::Species& s : species::all()) {
         const Skeleton sk = Skeleton::from_spec(spec::parse(json{{"species", s.name}, {"seed", 1}}));
-        foliage::FoliageParams p = foliage::defaults(s.foliage);
+        foliage::FoliageParams p = spec::default_foliage(s.foliage);
         const double est = foliage::estimate_count(sk, s.foliage, p);
         std::vector<double> te, tp;
         std::vector<foliage::LeafInstance> leaves;
@@ -123,7 +123,7 @@ int main(int argc, char** argv) {
     for (const char* name : {"paper-birch", "douglas-fir"}) {
         const species::Species& s = *species::find(name);
         const Skeleton sk = Skeleton::from_spec(spec::parse(json{{"species", s.name}, {"seed", 1}}));
-        foliage::FoliageParams p = foliage::defaults(s.foliage);
+        foliage::FoliageParams p = spec::default_foliage(s.foliage);
         p.density = target / foliage::estimate_count(sk, s.foliage, p);
         std::vector<double> tp;
         std::vector<foliage::LeafInstance> leaves;

@@ -7,7 +7,10 @@
 #include <sstream>
 
 #include "encode/encode.hpp"
+#include "encode/instances.hpp"
 #include "engine/engine.hpp"
+#include "foliage/foliage.hpp"
+#include "species/species.hpp"
 #include "flow/flow_uv.hpp"
 #include "support/mesh_check.hpp"
 
@@ -258,5 +261,126 @@ TEST(Engine, GeometricBarkSurfaces) {
         EXPECT_EQ(p.status, 422);
         EXPECT_EQ(p.pointer, "/bark/max_triangles");
         EXPECT_NE(p.detail.find("triangles"), std::string::npos);
+    }
+}
+
+namespace {
+
+// The EXT_mesh_gpu_instancing nodes of a .glb: (mesh name, instance count).
+std::vector<std::pair<std::string, size_t>> instanced_nodes(const std::vector<uint8_t>& glb) {
+    const encode::GlbParts parts = encode::split_glb(glb);
+    std::vector<std::pair<std::string, size_t>> out;
+    for (const auto& n : parts.doc.value("nodes", nlohmann::json::array()))
+        if (n.contains("extensions") && n["extensions"].contains("EXT_mesh_gpu_instancing")) {
+            const auto& at = n["extensions"]["EXT_mesh_gpu_instancing"]["attributes"];
+            const size_t count = parts.doc["accessors"][at["TRANSLATION"].get<size_t>()]["count"].get<size_t>();
+            EXPECT_EQ(parts.doc["accessors"][at["_COLOR_0"].get<size_t>()]["count"].get<size_t>(), count);
+            out.emplace_back(parts.doc["meshes"][n["mesh"].get<size_t>()].value("name", ""), count);
+        }
+    return out;
+}
+
+nlohmann::json small_species(const char* name) {
+    return {{"species", name}, {"seed", 1}, {"lsystem", {{"iterations", 7}}}, {"mesh", {{"voxel_size", 0.03}}}};
+}
+
+}  // namespace
+
+TEST(Engine, FoliageIsInstancedInTheGlbAndKeyed) {
+    nlohmann::json doc = small_species("sugar-maple");
+    const RunResult r = engine().run_text(doc.dump(), {});
+    ASSERT_TRUE(r.mesh().foliage);
+    const MeshOutput::Foliage& f = *r.mesh().foliage;
+    ASSERT_GT(f.leaves, 100u);
+    EXPECT_GE(f.leaf_meshes, 2u);
+    const auto nodes = instanced_nodes(r.bytes);
+    EXPECT_EQ(nodes.size(), f.leaf_meshes);
+    size_t total = 0;
+    for (const auto& [name, count] : nodes) total += count;
+    EXPECT_EQ(total, f.leaves);
+    // The wood decodes as before: the leaves are other meshes of the file.
+    EXPECT_EQ(encode::decode_glb(r.bytes).triangle_count(), r.mesh().geometry.triangle_count());
+    std::printf("sugar-maple (7 iterations): %zu leaves on %zu meshes, %zu triangles instanced, %zu bytes\n", f.leaves,
+                f.leaf_meshes, f.triangles, r.bytes.size());
+
+    doc["foliage"] = {{"enabled", false}};
+    const RunResult bare = engine().run_text(doc.dump(), {});
+    EXPECT_FALSE(bare.mesh().foliage);
+    EXPECT_TRUE(instanced_nodes(bare.bytes).empty());
+    EXPECT_NE(bare.key, r.key);
+    EXPECT_LT(bare.bytes.size(), r.bytes.size());
+    EXPECT_EQ(bare.mesh().geometry.triangle_count(), r.mesh().geometry.triangle_count());
+
+    doc["foliage"] = {{"season", "winter"}};  // a deciduous tree is bare in winter
+    const RunResult winter = engine().run_text(doc.dump(), {});
+    ASSERT_TRUE(winter.mesh().foliage);
+    EXPECT_EQ(winter.mesh().foliage->leaves, 0u);
+    EXPECT_TRUE(instanced_nodes(winter.bytes).empty());
+    EXPECT_NE(winter.key, r.key);
+
+    doc["foliage"] = {{"density", 0.5}};
+    const RunResult half = engine().run_text(doc.dump(), {});
+    EXPECT_NEAR(double(half.mesh().foliage->leaves), 0.5 * double(f.leaves), 0.05 * double(f.leaves));
+
+    // A .drc is the wood alone: foliage parameters do not change its key or bytes.
+    RunOptions drc;
+    drc.format = Format::drc;
+    const RunResult d1 = engine().run_text(small_species("sugar-maple").dump(), drc);
+    const RunResult d2 = engine().run_text(doc.dump(), drc);
+    EXPECT_EQ(d1.key, d2.key);
+    EXPECT_EQ(d1.bytes, d2.bytes);
+    EXPECT_FALSE(d1.mesh().foliage);
+}
+
+TEST(Engine, ConifersKeepNeedlesInWinter) {
+    nlohmann::json doc = small_species("douglas-fir");
+    doc["foliage"] = {{"season", "winter"}};
+    const RunResult r = engine().run_text(doc.dump(), {});
+    ASSERT_TRUE(r.mesh().foliage);
+    EXPECT_GT(r.mesh().foliage->leaves, 100u);
+    EXPECT_FALSE(instanced_nodes(r.bytes).empty());
+}
+
+TEST(Engine, LeafBladesLieOutsideTheWoodAndPetiolesOnTwigs) {
+    // Every leaf of the answer (decoded from the .glb): the middle of its blade outside the
+    // wood's field (Engine::sample_field: the model's own, on the host), its petiole's base
+    // on a twig (within a few millimetres of the surface of the nearest internode).
+    for (const char* name : {"paper-birch", "white-oak", "coast-redwood"}) {
+        SCOPED_TRACE(name);
+        const nlohmann::json doc = small_species(name);
+        const RunResult r = engine().run_text(doc.dump(), {});
+        const spec::TreeSpec s = spec::parse(doc);
+        const Skeleton sk = Skeleton::from_spec(s);
+        const species::Foliage& leaves = species::find(name)->foliage;
+        std::vector<std::array<double, 3>> mids;
+        const double along = leaves.leaf.petiole + 0.5 * leaves.leaf.length;
+        double worst_petiole = 0;
+        for (const encode::InstancedMesh& im : encode::decode_instances(r.bytes))
+            for (const encode::Placement& l : im.instances) {
+                const double x = l.rotation[0], y = l.rotation[1], z = l.rotation[2], w = l.rotation[3];
+                const double Y[3] = {2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)};  // leaf +y
+                const double d = l.scale[0] * along;
+                mids.push_back({l.translation[0] + d * Y[0], l.translation[1] + d * Y[1], l.translation[2] + d * Y[2]});
+                double best = 1e9;  // distance of the petiole's base to the nearest twig surface
+                for (const Internode& n : sk.internodes()) {
+                    double ab[3], ap[3], t = 0, l2 = 0;
+                    for (int k = 0; k < 3; ++k) ab[k] = n.end[k] - n.start[k], ap[k] = l.translation[k] - n.start[k];
+                    for (int k = 0; k < 3; ++k) t += ab[k] * ap[k], l2 += ab[k] * ab[k];
+                    t = std::clamp(t / l2, 0.0, 1.0);
+                    double q = 0;
+                    for (int k = 0; k < 3; ++k) q += (ap[k] - t * ab[k]) * (ap[k] - t * ab[k]);
+                    best = std::min(best, std::fabs(std::sqrt(q) - (n.base_radius + t * (n.tip_radius - n.base_radius))));
+                }
+                worst_petiole = std::max(worst_petiole, best);
+            }
+        ASSERT_EQ(mids.size(), r.mesh().foliage->leaves);
+        ASSERT_GT(mids.size(), 50u);
+        const FieldSamples f = Engine::sample_field(s, mids);
+        size_t inside = 0;
+        for (bool b : f.inside) inside += b;
+        std::printf("%s: %zu leaves, %zu blade middles inside the wood, petiole base at most %.2f mm off a twig\n", name,
+                    mids.size(), inside, worst_petiole * 1e3);
+        EXPECT_EQ(inside, 0u);
+        EXPECT_LT(worst_petiole, 1e-3 + 2e-4);  // a millimetre, and the quantization's step
     }
 }

@@ -44,7 +44,7 @@ const Skeleton& preset(const std::string& name, int seed = 1) {
 const foliage::Foliage& of(const std::string& name) { return species::find(name)->foliage; }
 
 FoliageParams params(const std::string& name, Season season = Season::summer, double density = 1) {
-    FoliageParams p = foliage::defaults(of(name));
+    FoliageParams p = spec::default_foliage(of(name));
     p.season = season;
     p.density = density;
     return p;
@@ -271,7 +271,7 @@ TEST(Foliage, PhyllotaxisKinds) {
                     1e-5);  // metres: positions are floats
         EXPECT_NEAR(dot(radial(n, a), radial(n, b)), -1, 1e-5);  // opposite sides
     }
-    foliage::Foliage pine = foliage::generic();
+    foliage::Foliage pine = spec::generic_foliage();
     pine.species = "test-pine";
     pine.habit = foliage::LeafHabit::evergreen;
     pine.leaf = {foliage::LeafOutline::needle, 0.1, 0.0015, 0.002, {}, 0};
@@ -279,7 +279,7 @@ TEST(Foliage, PhyllotaxisKinds) {
     pine.arrangement.per_node = 2;
     pine.arrangement.leaves_per_metre = 200;
     pine.colors.winter = pine.colors.summer;
-    FoliageParams p = foliage::defaults(pine);
+    FoliageParams p = spec::default_foliage(pine);
     p.season = Season::winter;
     const auto needles = foliage::place(preset("douglas-fir"), pine, p);
     ASSERT_GT(needles.size(), 100u);
@@ -325,11 +325,11 @@ TEST(Foliage, ExplicitSkeletonWithMidLaterals) {
     }
     const Skeleton sk = Skeleton::from_spec(spec::parse(json{{"skeleton", {{"internodes", nodes}}}}));
     for (size_t k = 1; k < sk.size(); ++k) ASSERT_FALSE(sk.internodes()[k].continuation);
-    const FoliageParams none = foliage::parse(json::object(), "/foliage", foliage::generic());
+    const FoliageParams none = spec::parse_foliage(json::object(), "/foliage", spec::generic_foliage());
     EXPECT_FALSE(none.enabled);
-    EXPECT_EQ(foliage::place(sk, foliage::generic(), none).size(), 0u);
-    const FoliageParams p = foliage::parse(json{{"enabled", true}, {"density", 2}}, "/foliage", foliage::generic());
-    const auto leaves = foliage::place(sk, foliage::generic(), p);
+    EXPECT_EQ(foliage::place(sk, spec::generic_foliage(), none).size(), 0u);
+    const FoliageParams p = spec::parse_foliage(json{{"enabled", true}, {"density", 2}}, "/foliage", spec::generic_foliage());
+    const auto leaves = foliage::place(sk, spec::generic_foliage(), p);
     ASSERT_GT(leaves.size(), 500u);
     size_t on_trunk = 0, inside = 0;
     for (const auto& l : leaves) {
@@ -344,7 +344,7 @@ TEST(Foliage, ExplicitSkeletonWithMidLaterals) {
     }
     EXPECT_GT(on_trunk, 100u);
     EXPECT_EQ(inside, 0u);
-    EXPECT_NEAR(double(leaves.size()), foliage::estimate_count(sk, foliage::generic(), p), 1.0);
+    EXPECT_NEAR(double(leaves.size()), foliage::estimate_count(sk, spec::generic_foliage(), p), 1.0);
 }
 
 // Leaf meshes: 2 to 4 variants, valid open sheets (no degenerate triangles, no NaNs, unit
@@ -354,7 +354,7 @@ TEST(Foliage, LeafMeshesAreValidSheets) {
     std::vector<std::pair<std::string, foliage::Foliage>> cases;
     for (const auto& s : species::all()) cases.emplace_back(s.name, s.foliage);
     for (int k = 0; k <= int(foliage::LeafOutline::needle); ++k) {  // every outline kind, through an override
-        foliage::Foliage g = foliage::generic();
+        foliage::Foliage g = spec::generic_foliage();
         g.species = std::string("generic-") + species::outline_name(foliage::LeafOutline(k));
         g.leaf.shape = foliage::LeafOutline(k);
         if (species::is_narrow(g.leaf.shape)) g.leaf.width = 0.004;
@@ -362,7 +362,7 @@ TEST(Foliage, LeafMeshesAreValidSheets) {
     }
     for (const auto& [name, f] : cases) {
         SCOPED_TRACE(name);
-        const FoliageParams p = foliage::defaults(f);
+        const FoliageParams p = spec::default_foliage(f);
         const auto meshes = foliage::leaf_meshes(f, p);
         ASSERT_GE(meshes.size(), 2u);
         ASSERT_LE(meshes.size(), 4u);
@@ -406,7 +406,7 @@ TEST(Foliage, LeafMeshesAreValidSheets) {
         }
     }
     // Meshes do not depend on season, density, size or seed.
-    FoliageParams a = foliage::defaults(of("sugar-maple")), b = a;
+    FoliageParams a = spec::default_foliage(of("sugar-maple")), b = a;
     b.season = Season::autumn, b.density = 0.3, b.size = 2, b.seed = 99;
     const auto ma = foliage::leaf_meshes(of("sugar-maple"), a), mb = foliage::leaf_meshes(of("sugar-maple"), b);
     ASSERT_EQ(ma.size(), mb.size());
@@ -417,7 +417,7 @@ TEST(Foliage, LeafMeshesAreValidSheets) {
 TEST(Foliage, LeafOverride) {
     const std::string birch = "paper-birch";
     const json doc = {{"leaf", {{"shape", "cordate"}, {"length", 0.2}, {"color", {200, 40, 30}}}}, {"size", 1.5}};
-    const FoliageParams p = foliage::parse(doc, "/foliage", of(birch));
+    const FoliageParams p = spec::parse_foliage(doc, "/foliage", of(birch));
     ASSERT_TRUE(p.leaf.has_value());
     const auto eff = foliage::effective(of(birch), p);
     EXPECT_EQ(eff.leaf.shape, foliage::LeafOutline::cordate);
@@ -443,7 +443,7 @@ TEST(Foliage, LeafOverride) {
 TEST(Foliage, ParseAcceptsEveryField) {
     const json doc = {{"enabled", true}, {"season", "autumn"}, {"density", 1.5}, {"size", 0.8}, {"seed", 42},
                       {"leaf", {{"shape", "needle"}, {"length", 0.03}, {"width", 0.002}, {"petiole", 0}, {"color", {10, 20, 30}}}}};
-    const FoliageParams p = foliage::parse(doc, "/foliage", of("douglas-fir"));
+    const FoliageParams p = spec::parse_foliage(doc, "/foliage", of("douglas-fir"));
     EXPECT_TRUE(p.enabled);
     EXPECT_EQ(p.season, Season::autumn);
     EXPECT_DOUBLE_EQ(p.density, 1.5);
@@ -453,22 +453,22 @@ TEST(Foliage, ParseAcceptsEveryField) {
     EXPECT_EQ(*p.leaf->shape, foliage::LeafOutline::needle);
     EXPECT_EQ(*p.leaf->color, (foliage::Rgb{10, 20, 30}));
     // defaults: a species preset has leaves, a bare tree none unless "leaf" is given
-    EXPECT_TRUE(foliage::parse(json::object(), "/foliage", of("white-oak")).enabled);
-    EXPECT_EQ(foliage::parse(json::object(), "/foliage", of("white-oak")).season, Season::summer);
-    EXPECT_FALSE(foliage::parse(json::object(), "/foliage", foliage::generic()).enabled);
-    EXPECT_TRUE(foliage::parse(json{{"leaf", {{"length", 0.05}}}}, "/foliage", foliage::generic()).enabled);
-    EXPECT_FALSE(foliage::parse(json{{"enabled", false}}, "/foliage", of("white-oak")).enabled);
-    EXPECT_EQ(foliage::parse(json{{"seed", 1e3}}, "/foliage", of("white-oak")).seed, 1000u);
+    EXPECT_TRUE(spec::parse_foliage(json::object(), "/foliage", of("white-oak")).enabled);
+    EXPECT_EQ(spec::parse_foliage(json::object(), "/foliage", of("white-oak")).season, Season::summer);
+    EXPECT_FALSE(spec::parse_foliage(json::object(), "/foliage", spec::generic_foliage()).enabled);
+    EXPECT_TRUE(spec::parse_foliage(json{{"leaf", {{"length", 0.05}}}}, "/foliage", spec::generic_foliage()).enabled);
+    EXPECT_FALSE(spec::parse_foliage(json{{"enabled", false}}, "/foliage", of("white-oak")).enabled);
+    EXPECT_EQ(spec::parse_foliage(json{{"seed", 1e3}}, "/foliage", of("white-oak")).seed, 1000u);
 }
 
 TEST(Foliage, ParseErrorsNameTheirPointers) {
     const auto& oak = of("white-oak");
     auto bad = [&](const json& doc, const std::string& needle, const std::string& pointer) {
         SCOPED_TRACE(doc.dump());
-        expect_problem([&] { foliage::parse(doc, "/foliage", oak); }, "invalid-spec", needle, pointer);
+        expect_problem([&] { spec::parse_foliage(doc, "/foliage", oak); }, "invalid-spec", needle, pointer);
     };
-    expect_problem([&] { foliage::parse(json::array(), "/foliage", oak); }, "invalid-spec", "must be an object", "/foliage");
-    expect_problem([&] { foliage::parse(json{{"density", 3}}, "/trees/2/foliage", oak); }, "invalid-spec", "[0, 2]",
+    expect_problem([&] { spec::parse_foliage(json::array(), "/foliage", oak); }, "invalid-spec", "must be an object", "/foliage");
+    expect_problem([&] { spec::parse_foliage(json{{"density", 3}}, "/trees/2/foliage", oak); }, "invalid-spec", "[0, 2]",
                    "/trees/2/foliage/density");
     bad({{"density", 2.5}}, "must be in [0, 2], got 2.5", "/foliage/density");
     bad({{"density", -0.1}}, "[0, 2]", "/foliage/density");

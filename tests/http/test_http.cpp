@@ -1453,7 +1453,9 @@ TEST(Species, ListedAndEachServedAndResolvedThroughSkeletons) {
 
     // A species request resolves to its skeleton; the same tree posted as an explicit
     // skeleton (with the preset's model and mesh) shares the cache entry.
-    const json req = {{"species", "white-oak"}, {"seed", 3}, {"lsystem", {{"iterations", 5}}}, {"mesh", {{"voxel_size", 0.03}}}};
+    // (Without its leaves: a species' foliage is not in the skeleton.)
+    const json req = {{"species", "white-oak"}, {"seed", 3}, {"lsystem", {{"iterations", 5}}}, {"mesh", {{"voxel_size", 0.03}}},
+                      {"foliage", {{"enabled", false}}}};
     auto sk = post_json(d, "/v1/skeletons", req.dump());
     ASSERT_TRUE(sk);
     ASSERT_EQ(sk->status, 200) << sk->body;

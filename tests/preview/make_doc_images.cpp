@@ -5,7 +5,7 @@
 //
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
-// (letters a-n as printed, e.g. --only gh for the cone-blend pictures, --only i for the
+// (letters a-o as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators). Not a test: run it by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -30,6 +30,8 @@
 #include "kernels/field.h"
 #include "kernels/field_host_double.h"
 #include "model/field_program.hpp"
+#include "foliage/foliage.hpp"
+#include "species/species.hpp"
 #include "preview/preview.hpp"
 #include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
@@ -1358,6 +1360,49 @@ int main(int argc, char** argv) {
                     save(n == 5 ? "species-1.png" : "species-2.png", preview::side_by_side(row, 12));
                     row.clear();
                 }
+            }
+        }
+        // (o) foliage: every preset's wood, then its leaves in summer, autumn and winter
+        // (the leaves placed by server/foliage, drawn as the instances they are in the .glb).
+        if (want('o')) {
+            std::printf("(o) foliage by season, seed 1\n");
+            for (const char* name : {"quaking-aspen", "paper-birch", "red-alder", "sugar-maple", "white-oak",
+                                     "eastern-redcedar", "coast-redwood", "white-mulberry", "lombardy-poplar",
+                                     "douglas-fir"}) {
+                nlohmann::json doc = {{"species", name}, {"seed", 1}, {"foliage", {{"enabled", false}}}};
+                if (voxel_scale != 1.0) doc["mesh"] = {{"voxel_size", 0.015 * voxel_scale}};
+                auto r = mesh_of(*engine, name, doc.dump());
+                TriMesh wood = r.mesh;
+                wood.colors.assign(3 * wood.vertex_count(), 0);
+                for (size_t v = 0; v < wood.vertex_count(); ++v)
+                    wood.colors[3 * v] = 120, wood.colors[3 * v + 1] = 100, wood.colors[3 * v + 2] = 84;
+                wood.texcoords.clear();
+                const spec::TreeSpec ts = spec::parse(doc);
+                const Skeleton sk = Skeleton::from_spec(ts);
+                const species::Foliage& leaves = species::find(name)->foliage;
+                preview::View v = doc_view(300, 460);
+                v.elevation_deg = 5;
+                v.cull_back_faces = false;  // leaves are single sheets, seen from both sides
+                v.use_frame = true;
+                v.frame_lo = r.lo, v.frame_hi = r.hi;
+                std::vector<preview::Image> row{draw(wood, v)};
+                for (spec::Season season : {spec::Season::summer, spec::Season::autumn, spec::Season::winter}) {
+                    spec::FoliageParams fp = spec::default_foliage(leaves);
+                    fp.season = season;
+                    const auto placed = foliage::place(sk, leaves, fp);
+                    const auto meshes = foliage::leaf_meshes(leaves, fp);
+                    TriMesh all = wood;
+                    const TriMesh lm = foliage::expand(placed, meshes);
+                    const uint32_t base = uint32_t(all.vertex_count());
+                    all.positions.insert(all.positions.end(), lm.positions.begin(), lm.positions.end());
+                    all.normals.insert(all.normals.end(), lm.normals.begin(), lm.normals.end());
+                    all.colors.insert(all.colors.end(), lm.colors.begin(), lm.colors.end());
+                    for (uint32_t i : lm.indices) all.indices.push_back(base + i);
+                    std::printf("  %-22s %s: %zu leaves, %zu leaf triangles\n", "", spec::season_name(season),
+                                placed.size(), lm.triangle_count());
+                    row.push_back(draw(all, v));
+                }
+                save(std::string("foliage-") + name + ".png", preview::side_by_side(row, 12));
             }
         }
     } catch (const std::exception& ex) {

@@ -132,11 +132,16 @@ function showModel(root, reframe) {
     disposeGroup(view.group);
   }
   const meshes = [];
-  let triangles = 0;
+  let triangles = 0, leaves = 0;
   let hasUv = false;
   root.traverse((o) => {
     if (!o.isMesh) return;
     const geo = o.geometry;
+    if (o.isInstancedMesh) {  // foliage: leaf sheets tinted by their instance colour
+      o.material = new THREE.MeshStandardMaterial({ color: 0xffffff, side: THREE.DoubleSide, roughness: 0.75, metalness: 0 });
+      leaves += o.count;
+      return;
+    }
     const colors = !!geo.attributes.color;
     hasUv = hasUv || !!geo.attributes.uv;
     if (!geo.attributes.normal) geo.computeVertexNormals();
@@ -160,7 +165,8 @@ function showModel(root, reframe) {
   ui.viewport.dataset.upright = size.y >= size.x && size.y >= size.z ? 'y' : size.z >= size.x ? 'z' : 'x';
   renderer.render(scene, camera);
   requestRender();
-  ui.viewport.dataset.triangles = String(triangles);
+  ui.viewport.dataset.triangles = String(triangles);  // the wood's, as the server counts them
+  ui.viewport.dataset.leaves = String(leaves);
   return triangles;
 }
 
@@ -491,6 +497,7 @@ function statsRows(meta, level, shown) {
     ['browser', `request ${fmtMs(shown.requestMs)}, download ${fmtMs(shown.downloadMs)}, decode ${fmtMs(shown.decodeMs)}`],
     ['tree', `${fmtInt(meta.internodes)} internodes, ${fmtInt(meta.primitives)} field terms`],
     meta.bark && ['bark', `${meta.bark.surface}: ${fmtInt(meta.bark.triangles)} triangles, ${fmtInt(meta.bark.features)} features`],
+    meta.foliage && ['foliage', `${fmtInt(meta.foliage.leaves)} leaves, ${fmtInt(meta.foliage.triangles)} triangles instanced`],
     meta.lods && ['levels', meta.lods.map((l) => fmtInt(l.triangles)).join(' → ') + ' triangles'],
     ['key', meta.key.slice(0, 16) + '…'],
   ];
