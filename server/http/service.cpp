@@ -1742,7 +1742,7 @@ struct Service::Impl {
                    {"inside", std::move(inside)},
                    {"iso", f.iso},
                    {"skeleton_hash", *skeleton_hash},
-                   {"model", spec->model.type}});
+                   {"model", spec::model_type_name(spec->model.type)}});
     }
 
     void handle_skeletons(const Request&, Response& res, std::string& body) {

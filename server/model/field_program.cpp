@@ -117,7 +117,7 @@ double hull4_distance(const Point& p, const Point& a, const Point& b, const Poin
 }
 
 FieldProgram build(const Skeleton& sk, const spec::Model& params) {
-    return params.type == "cone-blend" ? build_cone_blend(sk, params) : build_blobtree(sk, params);
+    return params.type == spec::ModelType::cone_blend ? build_cone_blend(sk, params) : build_blobtree(sk, params);
 }
 
 void check_program(const FieldProgram& prog) {
@@ -428,7 +428,7 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
 }
 
 nlohmann::json describe_json(const spec::Model& params) {
-    if (params.type == "cone-blend")
+    if (params.type == spec::ModelType::cone_blend)
         return {{"type", "cone-blend"},
                 {"version", versions::cone_blend},
                 {"radius_blend", params.radius_blend},
@@ -436,7 +436,7 @@ nlohmann::json describe_json(const spec::Model& params) {
                 {"swelling_extent", params.swelling_extent},
                 {"division", params.division},
                 {"reaction_wood", params.reaction_wood_auto ? nlohmann::json("auto") : nlohmann::json(params.reaction_wood)}};
-    return {{"type", params.type},
+    return {{"type", spec::model_type_name(params.type)},
             {"version", versions::blobtree},
             {"bulge_reduction", params.bulge_reduction},
             {"bulge_factor", params.bulge_factor},

@@ -194,20 +194,20 @@ Model parse_model(const json& v) {
     Model m;
     if (const json* t = find(v, "type")) {
         const std::string& s = get_string(*t, Ptr(ptr, "type"));
-        if (s != "blobtree" && s != "cone-blend")
-            invalid(Ptr(ptr, "type"), "unknown model type " + quote_str(s) + "; expected \"blobtree\" or \"cone-blend\"");
-        m.type = s;
+        if (s == "blobtree") m.type = ModelType::blobtree;
+        else if (s == "cone-blend") m.type = ModelType::cone_blend;
+        else invalid(Ptr(ptr, "type"), "unknown model type " + quote_str(s) + "; expected \"blobtree\" or \"cone-blend\"");
     }
     // Parameters belong to one model type; on the other they would be silently ignored.
     static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "junction",
                                                            "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
     static const std::vector<const char*> cone_blend_only = {"radius_blend", "swelling", "swelling_extent",
                                                              "division", "reaction_wood"};
-    const bool cone = m.type == "cone-blend";
+    const bool cone = m.type == ModelType::cone_blend;
     for (const char* k : cone ? blobtree_only : cone_blend_only) {
         if (find(v, k))
             invalid(Ptr(ptr, k), std::string("\"") + k + "\" applies to model type \"" + (cone ? "blobtree" : "cone-blend") +
-                                     "\", not \"" + m.type + "\"");
+                                     "\", not \"" + model_type_name(m.type) + "\"");
     }
     if (const json* b = find(v, "bulge_reduction")) {
         if (!b->is_boolean()) invalid(Ptr(ptr, "bulge_reduction"), "must be a boolean, got " + kind_of(*b));
@@ -776,6 +776,14 @@ private:
 
 }  // namespace
 
+const char* model_type_name(ModelType t) {
+    switch (t) {
+        case ModelType::blobtree: return "blobtree";
+        case ModelType::cone_blend: return "cone-blend";
+    }
+    return "blobtree";  // unreachable: every enumerator is listed
+}
+
 const char* uv_name(Uv u) {
     switch (u) {
         case Uv::blend: return "blend";
@@ -1222,13 +1230,13 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         if (!v->is_boolean()) invalid("/thumbnail", "must be a boolean, got " + kind_of(*v));
         spec.thumbnail = v->get<bool>();
     }
-    if (spec.model.type != "blobtree")
+    if (spec.model.type != ModelType::blobtree)
         for (size_t i = 0; i < spec.internodes.size(); ++i)
             if (spec.internodes[i].organ.any()) {
                 const Organ& o = spec.internodes[i].organ;
                 const char* k = !o.junction.empty() ? "junction" : o.pruned_at >= 0 ? "pruned" : o.scar ? "scar" : "bend";
                 invalid(node_ptr(i) + "/" + k, std::string("\"") + k + "\" on an internode applies to model type \"blobtree\", not \"" +
-                                                   spec.model.type + "\"");
+                                                   model_type_name(spec.model.type) + "\"");
             }
     const auto& nodes = spec.internodes;
 
@@ -1277,9 +1285,9 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         too_large("/mesh/voxel_size", "estimated " + num(std::round(est)) + " voxels at voxel_size " + num(h) +
                                           " exceed the limit of " + num(limits.max_estimated_voxels) +
                                           "; use a larger voxel_size");
-    if (spec.mesh.uv == Uv::blend && spec.model.type == "cone-blend" && find(doc, "mesh") && find(*find(doc, "mesh"), "uv"))
+    if (spec.mesh.uv == Uv::blend && spec.model.type == ModelType::cone_blend && find(doc, "mesh") && find(*find(doc, "mesh"), "uv"))
         invalid("/mesh/uv", "blended texture coordinates come with the blobtree model; use \"flow\" for cone-blend");
-    if (spec.volume.uv && spec.model.type == "cone-blend")
+    if (spec.volume.uv && spec.model.type == ModelType::cone_blend)
         invalid("/volume/uv", "texture coordinates come with the blobtree model; cone-blend programs carry none");
     return spec;
 }

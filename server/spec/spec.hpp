@@ -25,6 +25,14 @@ namespace cambium::spec {
 
 using Vec3 = std::array<double, 3>;
 
+// Modes a spec selects, parsed once here (the names are what the JSON says).
+enum class ModelType { blobtree, cone_blend };    // "model.type": "blobtree", "cone-blend"
+enum class Uv { blend, flow, none };             // "mesh.uv"
+enum class BarkSurface { implicit, bark, both };  // "bark.surface"
+const char* model_type_name(ModelType t);
+const char* uv_name(Uv u);
+const char* bark_surface_name(BarkSurface s);
+
 // Per-internode BlobTree options (blobtree model only; docs/spec.md).
 struct Organ {
     std::string junction;           // "" = the model's; "smooth" or "ridge" at this internode's junctions
@@ -49,7 +57,7 @@ struct Internode {
 // "model": field model and its parameters. Defaults are the documented ones.
 // Parameters of one model type are rejected (422, naming them) on the other type.
 struct Model {
-    std::string type = "blobtree";   // "blobtree" (seed 001) or "cone-blend" (seed 000)
+    ModelType type = ModelType::blobtree;  // "blobtree" (seed 001) or "cone-blend" (seed 000)
     // blobtree
     bool bulge_reduction = true;     // shorten a basal internode continuing into one branch
     double bulge_factor = 1.75;      // delta_A = bulge_factor * r_Bt (seed 001 eq. 3)
@@ -66,12 +74,6 @@ struct Model {
     bool reaction_wood_auto = false; // "reaction_wood": "auto" (static moment estimate)
     double reaction_wood = 0;        // Delta r (eq 6) in spec units when not auto
 };
-
-// Modes a spec selects, parsed once here (the names are what the JSON says).
-enum class Uv { blend, flow, none };             // "mesh.uv"
-enum class BarkSurface { implicit, bark, both };  // "bark.surface"
-const char* uv_name(Uv u);
-const char* bark_surface_name(BarkSurface s);
 
 // "mesh": sampling of the implicit surface.
 struct Mesh {

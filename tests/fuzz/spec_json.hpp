@@ -51,8 +51,8 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
     }
     d["skeleton"] = {{"internodes", std::move(nodes)}};
     const spec::Model& m = s.model;
-    json model{{"type", m.type}};
-    if (m.type == "blobtree") {
+    json model{{"type", spec::model_type_name(m.type)}};
+    if (m.type == spec::ModelType::blobtree) {
         model["bulge_reduction"] = m.bulge_reduction;
         model["bulge_factor"] = m.bulge_factor;
         model["junction"] = m.junction;

@@ -295,7 +295,7 @@ TEST(ConeBlendModel, HullDistanceMatchesSampling) {
 
 TEST(ConeBlendModel, DescriptionNamesEveryParameter) {
     spec::Model a;
-    a.type = "cone-blend";
+    a.type = spec::ModelType::cone_blend;
     spec::Model b = a;
     b.radius_blend = "spatial";
     spec::Model c = a;

@@ -143,7 +143,7 @@ TEST(SpecExamples, TwoBranchIsTheDocumentedExample) {
     EXPECT_EQ(s.internodes[1].start, (spec::Vec3{0, 0, 1.9}));
     EXPECT_DOUBLE_EQ(s.internodes[0].base_radius, 0.5);
     EXPECT_DOUBLE_EQ(s.internodes[1].tip_radius, 0.1);
-    EXPECT_EQ(s.model.type, "blobtree");
+    EXPECT_EQ(s.model.type, spec::ModelType::blobtree);
     EXPECT_DOUBLE_EQ(s.mesh.voxel_size, 0.02);
 }
 
@@ -203,7 +203,7 @@ TEST(SpecParse, DefaultsWhenOptionalObjectsAbsent) {
     doc.erase("model");
     doc.erase("mesh");
     auto s = spec::parse(doc);
-    EXPECT_EQ(s.model.type, "blobtree");
+    EXPECT_EQ(s.model.type, spec::ModelType::blobtree);
     EXPECT_TRUE(s.model.bulge_reduction);
     EXPECT_DOUBLE_EQ(s.model.bulge_factor, 1.75);
     EXPECT_EQ(s.model.junction, "smooth");
@@ -920,7 +920,7 @@ TEST(SpecSchema, DefaultsMatchStructs) {
     spec::Model m;
     spec::Mesh me;
     spec::Draco d;
-    EXPECT_EQ(p["model"]["properties"]["type"]["default"], m.type);
+    EXPECT_EQ(p["model"]["properties"]["type"]["default"], spec::model_type_name(m.type));
     EXPECT_EQ(p["model"]["properties"]["bulge_reduction"]["default"], m.bulge_reduction);
     EXPECT_EQ(p["model"]["properties"]["bulge_factor"]["default"].get<double>(), m.bulge_factor);
     EXPECT_EQ(p["model"]["properties"]["junction"]["default"], m.junction);
@@ -967,7 +967,7 @@ TEST(ParseDocument, DepthBoundNamesTheContainer) {
 TEST(SpecModel, ConeBlendOptionsParse) {
     json doc = json::parse(read_file(kSource / "proto/examples/cone-blend.json"));
     auto s = spec::parse(doc);
-    EXPECT_EQ(s.model.type, "cone-blend");
+    EXPECT_EQ(s.model.type, spec::ModelType::cone_blend);
     EXPECT_EQ(s.model.radius_blend, "linear");
     EXPECT_TRUE(s.model.swelling);
     EXPECT_EQ(s.model.swelling_extent, 1.5);

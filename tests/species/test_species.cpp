@@ -80,7 +80,7 @@ TEST(Species, EveryPresetDrawsAReproducibleTree) {
             double rmin = 1e9;
             for (const auto& n : t.internodes) rmin = std::min({rmin, n.base_radius, n.tip_radius});
             EXPECT_GE(rmin, 1.5 * t.mesh.voxel_size);
-            EXPECT_EQ(t.model.type, s.model.value("type", "blobtree"));
+            EXPECT_EQ(spec::model_type_name(t.model.type), s.model.value("type", "blobtree"));
             trees.push_back(t);
         }
         EXPECT_TRUE(same_skeleton(trees[0], parse({{"species", s.name}, {"seed", 1}})));
@@ -115,7 +115,7 @@ TEST(Species, LsystemMembersOverrideThePreset) {
 
 TEST(Species, ModelAndMeshOverrideThePreset) {
     const spec::TreeSpec oak = parse({{"species", "white-oak"}});
-    EXPECT_EQ(oak.model.type, "blobtree");
+    EXPECT_EQ(oak.model.type, spec::ModelType::blobtree);
     EXPECT_EQ(oak.model.junction, "ridge");
     EXPECT_DOUBLE_EQ(oak.model.bend, 12);
     EXPECT_DOUBLE_EQ(oak.mesh.voxel_size, 0.015);
@@ -126,7 +126,7 @@ TEST(Species, ModelAndMeshOverrideThePreset) {
     EXPECT_DOUBLE_EQ(smooth.mesh.voxel_size, 0.03);
     // Another model type replaces the preset's model; cone-blend takes the species' division.
     const spec::TreeSpec fir = parse({{"species", "douglas-fir"}, {"model", {{"type", "cone-blend"}}}});
-    EXPECT_EQ(fir.model.type, "cone-blend");
+    EXPECT_EQ(fir.model.type, spec::ModelType::cone_blend);
     EXPECT_EQ(fir.model.division, "gymnosperm");
     const spec::TreeSpec oak_cb = parse({{"species", "white-oak"}, {"model", {{"type", "cone-blend"}}}});
     EXPECT_EQ(oak_cb.model.division, "angiosperm");
