@@ -367,9 +367,7 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         if (dropped[i] || cut)
             for (uint32_t c : n.children) dropped[c] = 1;
     }
-    auto mode_of = [&](uint32_t i) -> const std::string& {
-        return nodes[i].organ.junction.empty() ? params.junction : nodes[i].organ.junction;
-    };
+    auto mode_of = [&](uint32_t i) { return nodes[i].organ.junction.value_or(params.junction); };
     auto tip_children = [&](uint32_t i) {
         std::vector<uint32_t> t;
         for (uint32_t c : nodes[i].children)
@@ -397,7 +395,7 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         const Internode& A = nodes[i];
         if (A.organ.pruned_at >= 0 || A.organ.scar) continue;
         const std::vector<uint32_t> tips = tip_children(i);
-        const bool ridge = mode_of(i) == "ridge";
+        const bool ridge = mode_of(i) == spec::Junction::ridge;
         const double L = A.length();
         const P3 u = mul(sub(A.end, A.start), 1.0 / L);
         double delta_a = 0;

@@ -440,7 +440,7 @@ nlohmann::json describe_json(const spec::Model& params) {
             {"version", versions::blobtree},
             {"bulge_reduction", params.bulge_reduction},
             {"bulge_factor", params.bulge_factor},
-            {"junction", params.junction},
+            {"junction", spec::junction_name(params.junction)},
             {"pcm_width", params.pcm_width},
             {"pcm_bulge", params.pcm_bulge},
             {"collar_bulge", params.collar_bulge},

@@ -117,7 +117,10 @@ Skeleton Skeleton::from_spec(const spec::TreeSpec& spec) {
         // " junction=<name>", " pruned=<at>,<influence>", " scar=<length>,<influence>,<depth>",
         // " bend=<degrees>".
         const spec::Organ& o = node.organ;
-        if (!o.junction.empty()) c += " junction=" + o.junction;
+        if (o.junction) {
+            c += " junction=";
+            c += spec::junction_name(*o.junction);
+        }
         auto list = [&](const char* key, std::initializer_list<double> vs) {
             c += ' ';
             c += key;

@@ -220,9 +220,9 @@ Model parse_model(const json& v) {
     }
     if (const json* j = find(v, "junction")) {
         const std::string& s = get_string(*j, Ptr(ptr, "junction"));
-        if (s != "smooth" && s != "ridge")
-            invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
-        m.junction = s;
+        if (s == "smooth") m.junction = Junction::smooth;
+        else if (s == "ridge") m.junction = Junction::ridge;
+        else invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
     }
     if (const json* f = find(v, "pcm_width")) {
         double d = get_number(*f, Ptr(ptr, "pcm_width"));
@@ -557,9 +557,9 @@ Internode parse_internode(const json& v, size_t i, const Limits& limits) {
     Organ& o = n.organ;
     if (const json* j = find(v, "junction")) {
         const std::string& s = get_string(*j, Ptr(ptr, "junction"));
-        if (s != "smooth" && s != "ridge")
-            invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
-        o.junction = s;
+        if (s == "smooth") o.junction = Junction::smooth;
+        else if (s == "ridge") o.junction = Junction::ridge;
+        else invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
     }
     if (const json* pr = find(v, "pruned")) {
         const Ptr pp(ptr, "pruned");
@@ -782,6 +782,14 @@ const char* model_type_name(ModelType t) {
         case ModelType::cone_blend: return "cone-blend";
     }
     return "blobtree";  // unreachable: every enumerator is listed
+}
+
+const char* junction_name(Junction j) {
+    switch (j) {
+        case Junction::smooth: return "smooth";
+        case Junction::ridge: return "ridge";
+    }
+    return "smooth";  // unreachable: every enumerator is listed
 }
 
 const char* uv_name(Uv u) {
@@ -1234,7 +1242,7 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         for (size_t i = 0; i < spec.internodes.size(); ++i)
             if (spec.internodes[i].organ.any()) {
                 const Organ& o = spec.internodes[i].organ;
-                const char* k = !o.junction.empty() ? "junction" : o.pruned_at >= 0 ? "pruned" : o.scar ? "scar" : "bend";
+                const char* k = o.junction ? "junction" : o.pruned_at >= 0 ? "pruned" : o.scar ? "scar" : "bend";
                 invalid(node_ptr(i) + "/" + k, std::string("\"") + k + "\" on an internode applies to model type \"blobtree\", not \"" +
                                                    model_type_name(spec.model.type) + "\"");
             }

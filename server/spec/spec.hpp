@@ -27,15 +27,17 @@ using Vec3 = std::array<double, 3>;
 
 // Modes a spec selects, parsed once here (the names are what the JSON says).
 enum class ModelType { blobtree, cone_blend };    // "model.type": "blobtree", "cone-blend"
+enum class Junction { smooth, ridge };            // "model.junction" and an internode's "junction"
 enum class Uv { blend, flow, none };             // "mesh.uv"
 enum class BarkSurface { implicit, bark, both };  // "bark.surface"
 const char* model_type_name(ModelType t);
+const char* junction_name(Junction j);
 const char* uv_name(Uv u);
 const char* bark_surface_name(BarkSurface s);
 
 // Per-internode BlobTree options (blobtree model only; docs/spec.md).
 struct Organ {
-    std::string junction;           // "" = the model's; "smooth" or "ridge" at this internode's junctions
+    std::optional<Junction> junction;  // none: the model's; "smooth" or "ridge" at this internode's junctions
     double pruned_at = -1;          // < 0: not pruned; else the saw cut's position t in (0, 1]
     double pruned_influence = 0;    // radius of influence of the cut (0: half the base radius)
     bool scar = false;              // lost: a short stub and a negative field instead of the branch
@@ -43,7 +45,7 @@ struct Organ {
     double scar_influence = 3.0;    // negative field's radius of influence, in base radii
     double scar_depth = 1.0;        // negative field's strength (weight), in [0.05, 2]
     double bend = -1;               // < 0: the model's; else the bend angle in degrees [0, 45]
-    bool any() const { return !junction.empty() || pruned_at >= 0 || scar || bend >= 0; }
+    bool any() const { return junction.has_value() || pruned_at >= 0 || scar || bend >= 0; }
 };
 
 struct Internode {
@@ -61,7 +63,7 @@ struct Model {
     // blobtree
     bool bulge_reduction = true;     // shorten a basal internode continuing into one branch
     double bulge_factor = 1.75;      // delta_A = bulge_factor * r_Bt (seed 001 eq. 3)
-    std::string junction = "smooth"; // "smooth" (summation) or "ridge" (PCM among branches, eqs 4-7)
+    Junction junction = Junction::smooth;  // "smooth" (summation) or "ridge" (PCM among branches, eqs 4-7)
     double pcm_width = 0.5;          // PCM propagation width, in field units (0, 0.5]
     double pcm_bulge = 10;           // PCM bulge parameter k in [0, 20] among a tip's branches (ridges)
     double collar_bulge = 3;         // PCM bulge k of a lateral against its parent (collars), [0, 20]

@@ -39,7 +39,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
                {"base_radius", n.base_radius},
                {"tip_radius", n.tip_radius}};
         const spec::Organ& o = n.organ;
-        if (!o.junction.empty()) j["junction"] = o.junction;
+        if (o.junction) j["junction"] = spec::junction_name(*o.junction);
         if (o.pruned_at >= 0) {
             json p{{"at", o.pruned_at}};
             if (o.pruned_influence > 0) p["influence"] = o.pruned_influence;
@@ -55,7 +55,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
     if (m.type == spec::ModelType::blobtree) {
         model["bulge_reduction"] = m.bulge_reduction;
         model["bulge_factor"] = m.bulge_factor;
-        model["junction"] = m.junction;
+        model["junction"] = spec::junction_name(m.junction);
         model["pcm_width"] = m.pcm_width;
         model["pcm_bulge"] = m.pcm_bulge;
         model["collar_bulge"] = m.collar_bulge;

@@ -206,7 +206,7 @@ TEST(SpecParse, DefaultsWhenOptionalObjectsAbsent) {
     EXPECT_EQ(s.model.type, spec::ModelType::blobtree);
     EXPECT_TRUE(s.model.bulge_reduction);
     EXPECT_DOUBLE_EQ(s.model.bulge_factor, 1.75);
-    EXPECT_EQ(s.model.junction, "smooth");
+    EXPECT_EQ(s.model.junction, spec::Junction::smooth);
     EXPECT_DOUBLE_EQ(s.mesh.voxel_size, 0.02);
     EXPECT_EQ(s.draco.position_bits, 0);
     EXPECT_EQ(s.draco.normal_bits, 8);
@@ -923,7 +923,7 @@ TEST(SpecSchema, DefaultsMatchStructs) {
     EXPECT_EQ(p["model"]["properties"]["type"]["default"], spec::model_type_name(m.type));
     EXPECT_EQ(p["model"]["properties"]["bulge_reduction"]["default"], m.bulge_reduction);
     EXPECT_EQ(p["model"]["properties"]["bulge_factor"]["default"].get<double>(), m.bulge_factor);
-    EXPECT_EQ(p["model"]["properties"]["junction"]["default"], m.junction);
+    EXPECT_EQ(p["model"]["properties"]["junction"]["default"], spec::junction_name(m.junction));
     EXPECT_EQ(p["model"]["properties"]["radius_blend"]["default"], m.radius_blend);
     EXPECT_EQ(p["model"]["properties"]["swelling"]["default"], m.swelling);
     EXPECT_EQ(p["model"]["properties"]["swelling_extent"]["default"].get<double>(), m.swelling_extent);
@@ -1015,7 +1015,7 @@ TEST(SpecOrgans, InternodeOptionsParse) {
     auto s = spec::parse(doc);
     EXPECT_EQ(s.internodes[1].organ.pruned_at, 0.5);
     EXPECT_EQ(s.internodes[1].organ.pruned_influence, 0.05);
-    EXPECT_EQ(s.internodes[0].organ.junction, "ridge");
+    EXPECT_EQ(s.internodes[0].organ.junction, std::optional<spec::Junction>(spec::Junction::ridge));
     EXPECT_EQ(s.internodes[0].organ.bend, 12);
     EXPECT_EQ(s.model.pcm_width, 0.3);
     EXPECT_EQ(s.model.collar_bulge, 2);

@@ -116,12 +116,12 @@ TEST(Species, LsystemMembersOverrideThePreset) {
 TEST(Species, ModelAndMeshOverrideThePreset) {
     const spec::TreeSpec oak = parse({{"species", "white-oak"}});
     EXPECT_EQ(oak.model.type, spec::ModelType::blobtree);
-    EXPECT_EQ(oak.model.junction, "ridge");
+    EXPECT_EQ(oak.model.junction, spec::Junction::ridge);
     EXPECT_DOUBLE_EQ(oak.model.bend, 12);
     EXPECT_DOUBLE_EQ(oak.mesh.voxel_size, 0.015);
     const spec::TreeSpec smooth = parse({{"species", "white-oak"}, {"model", {{"junction", "smooth"}}},
                                          {"mesh", {{"voxel_size", 0.03}}}});
-    EXPECT_EQ(smooth.model.junction, "smooth");
+    EXPECT_EQ(smooth.model.junction, spec::Junction::smooth);
     EXPECT_DOUBLE_EQ(smooth.model.bend, 12);  // kept from the preset
     EXPECT_DOUBLE_EQ(smooth.mesh.voxel_size, 0.03);
     // Another model type replaces the preset's model; cone-blend takes the species' division.
@@ -140,7 +140,7 @@ TEST(Species, WithAnExplicitSkeletonGivesModelDefaultsOnly) {
                                                      {"end", {0, 0, 1}}, {"base_radius", 0.1}, {"tip_radius", 0.08}}})}};
     const spec::TreeSpec t = parse({{"species", "white-oak"}, {"skeleton", skel}});
     EXPECT_EQ(t.internodes.size(), 1u);
-    EXPECT_EQ(t.model.junction, "ridge");
+    EXPECT_EQ(t.model.junction, spec::Junction::ridge);
     EXPECT_EQ(t.species->bark, "ribbon");
     expect_problem([&] { parse({{"species", "white-oak"}, {"skeleton", skel}, {"seed", 2}}); }, "invalid-spec",
                    "own skeleton", "/seed");
