@@ -363,7 +363,7 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
     // (angiosperms) on the upper side.
     const std::array<float, 3> y = params.division == "gymnosperm" ? std::array<float, 3>{0, 0, -1}
                                                                      : std::array<float, 3>{0, 0, 1};
-    const bool linear = params.radius_blend == "linear";
+    const bool linear = params.radius_blend == spec::RadiusBlend::linear;
     prog.prims.reserve(nodes.size() * 2 * CM_PRIM_STRIDE);
     prog.bounds.reserve(nodes.size());
     for (size_t i = 0; i < nodes.size(); ++i) {
@@ -431,7 +431,7 @@ nlohmann::json describe_json(const spec::Model& params) {
     if (params.type == spec::ModelType::cone_blend)
         return {{"type", "cone-blend"},
                 {"version", versions::cone_blend},
-                {"radius_blend", params.radius_blend},
+                {"radius_blend", spec::radius_blend_name(params.radius_blend)},
                 {"swelling", params.swelling},
                 {"swelling_extent", params.swelling_extent},
                 {"division", params.division},

@@ -246,9 +246,9 @@ Model parse_model(const json& v) {
     }
     if (const json* j = find(v, "radius_blend")) {
         const std::string& s = get_string(*j, Ptr(ptr, "radius_blend"));
-        if (s != "spatial" && s != "linear")
-            invalid(Ptr(ptr, "radius_blend"), "unknown radius_blend " + quote_str(s) + "; expected \"spatial\" or \"linear\"");
-        m.radius_blend = s;
+        if (s == "spatial") m.radius_blend = RadiusBlend::spatial;
+        else if (s == "linear") m.radius_blend = RadiusBlend::linear;
+        else invalid(Ptr(ptr, "radius_blend"), "unknown radius_blend " + quote_str(s) + "; expected \"spatial\" or \"linear\"");
     }
     if (const json* b = find(v, "swelling")) {
         if (!b->is_boolean()) invalid(Ptr(ptr, "swelling"), "must be a boolean, got " + kind_of(*b));
@@ -790,6 +790,14 @@ const char* junction_name(Junction j) {
         case Junction::ridge: return "ridge";
     }
     return "smooth";  // unreachable: every enumerator is listed
+}
+
+const char* radius_blend_name(RadiusBlend b) {
+    switch (b) {
+        case RadiusBlend::spatial: return "spatial";
+        case RadiusBlend::linear: return "linear";
+    }
+    return "linear";  // unreachable: every enumerator is listed
 }
 
 const char* uv_name(Uv u) {

@@ -28,10 +28,12 @@ using Vec3 = std::array<double, 3>;
 // Modes a spec selects, parsed once here (the names are what the JSON says).
 enum class ModelType { blobtree, cone_blend };    // "model.type": "blobtree", "cone-blend"
 enum class Junction { smooth, ridge };            // "model.junction" and an internode's "junction"
+enum class RadiusBlend { spatial, linear };       // "model.radius_blend"
 enum class Uv { blend, flow, none };             // "mesh.uv"
 enum class BarkSurface { implicit, bark, both };  // "bark.surface"
 const char* model_type_name(ModelType t);
 const char* junction_name(Junction j);
+const char* radius_blend_name(RadiusBlend b);
 const char* uv_name(Uv u);
 const char* bark_surface_name(BarkSurface s);
 
@@ -69,7 +71,7 @@ struct Model {
     double collar_bulge = 3;         // PCM bulge k of a lateral against its parent (collars), [0, 20]
     double bend = 0;                 // Barr bend of laterals, degrees [0, 45]
     // cone-blend (Hart & Baker, seed 000 section 2)
-    std::string radius_blend = "linear";  // "spatial" (eq 4) or "linear" (eq 5)
+    RadiusBlend radius_blend = RadiusBlend::linear;  // "spatial" (eq 4) or "linear" (eq 5)
     bool swelling = true;            // cubic swelling of a lateral's base to its parent's radius
     double swelling_extent = 1.5;    // swelling length along the lateral, in parent radii at the junction
     std::string division = "angiosperm";  // "angiosperm" (tension wood up) or "gymnosperm" (down)

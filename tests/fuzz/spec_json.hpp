@@ -61,7 +61,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
         model["collar_bulge"] = m.collar_bulge;
         model["bend"] = m.bend;
     } else {
-        model["radius_blend"] = m.radius_blend;
+        model["radius_blend"] = spec::radius_blend_name(m.radius_blend);
         model["swelling"] = m.swelling;
         model["swelling_extent"] = m.swelling_extent;
         model["division"] = m.division;

@@ -297,7 +297,7 @@ TEST(ConeBlendModel, DescriptionNamesEveryParameter) {
     spec::Model a;
     a.type = spec::ModelType::cone_blend;
     spec::Model b = a;
-    b.radius_blend = "spatial";
+    b.radius_blend = spec::RadiusBlend::spatial;
     spec::Model c = a;
     c.reaction_wood_auto = true;
     spec::Model d = a;

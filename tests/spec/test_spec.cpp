@@ -924,7 +924,7 @@ TEST(SpecSchema, DefaultsMatchStructs) {
     EXPECT_EQ(p["model"]["properties"]["bulge_reduction"]["default"], m.bulge_reduction);
     EXPECT_EQ(p["model"]["properties"]["bulge_factor"]["default"].get<double>(), m.bulge_factor);
     EXPECT_EQ(p["model"]["properties"]["junction"]["default"], spec::junction_name(m.junction));
-    EXPECT_EQ(p["model"]["properties"]["radius_blend"]["default"], m.radius_blend);
+    EXPECT_EQ(p["model"]["properties"]["radius_blend"]["default"], spec::radius_blend_name(m.radius_blend));
     EXPECT_EQ(p["model"]["properties"]["swelling"]["default"], m.swelling);
     EXPECT_EQ(p["model"]["properties"]["swelling_extent"]["default"].get<double>(), m.swelling_extent);
     EXPECT_EQ(p["model"]["properties"]["division"]["default"], m.division);
@@ -968,7 +968,7 @@ TEST(SpecModel, ConeBlendOptionsParse) {
     json doc = json::parse(read_file(kSource / "proto/examples/cone-blend.json"));
     auto s = spec::parse(doc);
     EXPECT_EQ(s.model.type, spec::ModelType::cone_blend);
-    EXPECT_EQ(s.model.radius_blend, "linear");
+    EXPECT_EQ(s.model.radius_blend, spec::RadiusBlend::linear);
     EXPECT_TRUE(s.model.swelling);
     EXPECT_EQ(s.model.swelling_extent, 1.5);
     EXPECT_EQ(s.model.division, "gymnosperm");
@@ -977,7 +977,7 @@ TEST(SpecModel, ConeBlendOptionsParse) {
     s = spec::parse(doc);
     EXPECT_FALSE(s.model.reaction_wood_auto);
     EXPECT_EQ(s.model.reaction_wood, 0.05);
-    EXPECT_EQ(s.model.radius_blend, "spatial");
+    EXPECT_EQ(s.model.radius_blend, spec::RadiusBlend::spatial);
     EXPECT_FALSE(s.model.swelling);
 }
 
