@@ -361,7 +361,7 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
     const Reaction rw = reaction_wood(sk, params, is_base);
     // z is up: compression wood (gymnosperms) on the underside, tension wood
     // (angiosperms) on the upper side.
-    const std::array<float, 3> y = params.division == "gymnosperm" ? std::array<float, 3>{0, 0, -1}
+    const std::array<float, 3> y = params.division == spec::Division::gymnosperm ? std::array<float, 3>{0, 0, -1}
                                                                      : std::array<float, 3>{0, 0, 1};
     const bool linear = params.radius_blend == spec::RadiusBlend::linear;
     prog.prims.reserve(nodes.size() * 2 * CM_PRIM_STRIDE);
@@ -434,7 +434,7 @@ nlohmann::json describe_json(const spec::Model& params) {
                 {"radius_blend", spec::radius_blend_name(params.radius_blend)},
                 {"swelling", params.swelling},
                 {"swelling_extent", params.swelling_extent},
-                {"division", params.division},
+                {"division", spec::division_name(params.division)},
                 {"reaction_wood", params.reaction_wood_auto ? nlohmann::json("auto") : nlohmann::json(params.reaction_wood)}};
     return {{"type", spec::model_type_name(params.type)},
             {"version", versions::blobtree},

@@ -261,9 +261,9 @@ Model parse_model(const json& v) {
     }
     if (const json* j = find(v, "division")) {
         const std::string& s = get_string(*j, Ptr(ptr, "division"));
-        if (s != "gymnosperm" && s != "angiosperm")
-            invalid(Ptr(ptr, "division"), "unknown division " + quote_str(s) + "; expected \"gymnosperm\" or \"angiosperm\"");
-        m.division = s;
+        if (s == "gymnosperm") m.division = Division::gymnosperm;
+        else if (s == "angiosperm") m.division = Division::angiosperm;
+        else invalid(Ptr(ptr, "division"), "unknown division " + quote_str(s) + "; expected \"gymnosperm\" or \"angiosperm\"");
     }
     if (const json* r = find(v, "reaction_wood")) {
         const Ptr pr(ptr, "reaction_wood");
@@ -1150,7 +1150,7 @@ json resolve_species(const json& doc) {
         else merge_over(model, *m);
     }
     if (model.is_object() && model.value("type", json("blobtree")) == "cone-blend" && !model.contains("division"))
-        model["division"] = s->division;
+        model["division"] = division_name(s->division);
     out["model"] = std::move(model);
     json mesh = s->mesh;
     if (const json* m = find(doc, "mesh")) merge_over(mesh, *m);
@@ -1169,7 +1169,7 @@ TreeSpec parse(const json& doc, const Limits& limits, ParseBudget* budget) {
     if (!find(doc, "species") && !find(doc, "seed")) return parse_resolved(doc, limits, budget);
     TreeSpec spec = parse_resolved(resolve_species(doc), limits, budget);
     const species::Species* s = species::find(doc.at("species").get_ref<const std::string&>());
-    spec.species = SpeciesRef{s->name, s->division, s->bark};
+    spec.species = SpeciesRef{s->name, division_name(s->division), s->bark};
     return spec;
 }
 

@@ -20,6 +20,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/problem.hpp"
+#include "species/species.hpp"
 
 namespace cambium::spec {
 
@@ -29,11 +30,13 @@ using Vec3 = std::array<double, 3>;
 enum class ModelType { blobtree, cone_blend };    // "model.type": "blobtree", "cone-blend"
 enum class Junction { smooth, ridge };            // "model.junction" and an internode's "junction"
 enum class RadiusBlend { spatial, linear };       // "model.radius_blend"
+using species::Division;                          // "model.division" (a species' division too)
 enum class Uv { blend, flow, none };             // "mesh.uv"
 enum class BarkSurface { implicit, bark, both };  // "bark.surface"
 const char* model_type_name(ModelType t);
 const char* junction_name(Junction j);
 const char* radius_blend_name(RadiusBlend b);
+using species::division_name;
 const char* uv_name(Uv u);
 const char* bark_surface_name(BarkSurface s);
 
@@ -74,7 +77,7 @@ struct Model {
     RadiusBlend radius_blend = RadiusBlend::linear;  // "spatial" (eq 4) or "linear" (eq 5)
     bool swelling = true;            // cubic swelling of a lateral's base to its parent's radius
     double swelling_extent = 1.5;    // swelling length along the lateral, in parent radii at the junction
-    std::string division = "angiosperm";  // "angiosperm" (tension wood up) or "gymnosperm" (down)
+    Division division = Division::angiosperm;  // "angiosperm" (tension wood up) or "gymnosperm" (down)
     bool reaction_wood_auto = false; // "reaction_wood": "auto" (static moment estimate)
     double reaction_wood = 0;        // Delta r (eq 6) in spec units when not auto
 };
@@ -125,7 +128,7 @@ struct Flow {
 // "species": the preset a request named (resolved by parse(); docs/spec.md).
 struct SpeciesRef {
     std::string name;      // "quaking-aspen", ...
-    std::string division;  // "angiosperm" | "gymnosperm"
+    std::string division;  // "angiosperm" | "gymnosperm" (the preset's, by name for the answers)
     std::string bark;      // "spotted" | "ribbon"
 };
 

@@ -43,10 +43,11 @@ struct Table {
             s.common_name = text(e, "common_name", where);
             s.scientific_name = text(e, "scientific_name", where);
             s.habit = text(e, "habit", where);
-            s.division = text(e, "division", where);
+            const std::string division = text(e, "division", where);
             s.bark = text(e, "bark", where);
-            if (s.division != "angiosperm" && s.division != "gymnosperm")
-                throw std::logic_error("proto/species.json: " + s.name + ": division must be angiosperm or gymnosperm");
+            if (division == division_name(Division::angiosperm)) s.division = Division::angiosperm;
+            else if (division == division_name(Division::gymnosperm)) s.division = Division::gymnosperm;
+            else throw std::logic_error("proto/species.json: " + s.name + ": division must be angiosperm or gymnosperm");
             if (s.bark != "spotted" && s.bark != "ribbon")
                 throw std::logic_error("proto/species.json: " + s.name + ": bark must be spotted or ribbon");
             s.lsystem = object(e, "lsystem", s.name);
@@ -67,6 +68,14 @@ const Table& table() {
 }
 
 }  // namespace
+
+const char* division_name(Division d) {
+    switch (d) {
+        case Division::angiosperm: return "angiosperm";
+        case Division::gymnosperm: return "gymnosperm";
+    }
+    return "angiosperm";  // unreachable: every enumerator is listed
+}
 
 const std::vector<Species>& all() { return table().list; }
 

@@ -23,9 +23,14 @@
 
 namespace cambium::species {
 
+// A preset's division, which a spec's cone-blend model also selects (spec::Division names
+// this one: it is defined here, below spec, so that both read the same names).
+enum class Division { angiosperm, gymnosperm };  // "angiosperm" | "gymnosperm"
+const char* division_name(Division d);
+
 struct Species {
     std::string name, common_name, scientific_name, habit;
-    std::string division;  // "angiosperm" | "gymnosperm"
+    Division division = Division::angiosperm;
     std::string bark;      // "spotted" | "ribbon"
     nlohmann::json lsystem, model, mesh;
 };

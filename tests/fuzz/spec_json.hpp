@@ -64,7 +64,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
         model["radius_blend"] = spec::radius_blend_name(m.radius_blend);
         model["swelling"] = m.swelling;
         model["swelling_extent"] = m.swelling_extent;
-        model["division"] = m.division;
+        model["division"] = spec::division_name(m.division);
         model["reaction_wood"] = m.reaction_wood_auto ? json("auto") : json(m.reaction_wood);
     }
     d["model"] = std::move(model);

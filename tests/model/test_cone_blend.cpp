@@ -303,7 +303,7 @@ TEST(ConeBlendModel, DescriptionNamesEveryParameter) {
     spec::Model d = a;
     d.swelling_extent = 3;
     spec::Model e = a;
-    e.division = "gymnosperm";
+    e.division = spec::Division::gymnosperm;
     const std::set<std::string> all{model::describe(a), model::describe(b), model::describe(c), model::describe(d),
                                     model::describe(e)};
     EXPECT_EQ(all.size(), 5u);

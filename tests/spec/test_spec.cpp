@@ -927,7 +927,7 @@ TEST(SpecSchema, DefaultsMatchStructs) {
     EXPECT_EQ(p["model"]["properties"]["radius_blend"]["default"], spec::radius_blend_name(m.radius_blend));
     EXPECT_EQ(p["model"]["properties"]["swelling"]["default"], m.swelling);
     EXPECT_EQ(p["model"]["properties"]["swelling_extent"]["default"].get<double>(), m.swelling_extent);
-    EXPECT_EQ(p["model"]["properties"]["division"]["default"], m.division);
+    EXPECT_EQ(p["model"]["properties"]["division"]["default"], spec::division_name(m.division));
     EXPECT_EQ(p["model"]["properties"]["reaction_wood"]["default"].get<double>(), m.reaction_wood);
     EXPECT_FALSE(m.reaction_wood_auto);
     EXPECT_EQ(p["mesh"]["properties"]["voxel_size"]["default"].get<double>(), me.voxel_size);
@@ -971,7 +971,7 @@ TEST(SpecModel, ConeBlendOptionsParse) {
     EXPECT_EQ(s.model.radius_blend, spec::RadiusBlend::linear);
     EXPECT_TRUE(s.model.swelling);
     EXPECT_EQ(s.model.swelling_extent, 1.5);
-    EXPECT_EQ(s.model.division, "gymnosperm");
+    EXPECT_EQ(s.model.division, spec::Division::gymnosperm);
     EXPECT_TRUE(s.model.reaction_wood_auto);
     doc["model"] = {{"type", "cone-blend"}, {"reaction_wood", 0.05}, {"radius_blend", "spatial"}, {"swelling", false}};
     s = spec::parse(doc);

@@ -51,7 +51,7 @@ TEST(Species, TheTenNamedPresetsWithDivisionAndBark) {
     for (const auto& [name, db] : want) {
         const species::Species* s = species::find(name);
         ASSERT_NE(s, nullptr) << name;
-        EXPECT_EQ(s->division, db.first) << name;
+        EXPECT_EQ(species::division_name(s->division), db.first) << name;
         EXPECT_EQ(s->bark, db.second) << name;
         EXPECT_FALSE(s->habit.empty());
         EXPECT_FALSE(s->scientific_name.empty());
@@ -71,7 +71,7 @@ TEST(Species, EveryPresetDrawsAReproducibleTree) {
             const spec::TreeSpec t = parse({{"species", s.name}, {"seed", seed}});
             ASSERT_TRUE(t.species.has_value());
             EXPECT_EQ(t.species->name, s.name);
-            EXPECT_EQ(t.species->division, s.division);
+            EXPECT_EQ(t.species->division, species::division_name(s.division));
             EXPECT_EQ(t.species->bark, s.bark);
             EXPECT_GE(t.internodes.size(), 200u);
             EXPECT_LE(t.internodes.size(), 5000u);
@@ -127,12 +127,12 @@ TEST(Species, ModelAndMeshOverrideThePreset) {
     // Another model type replaces the preset's model; cone-blend takes the species' division.
     const spec::TreeSpec fir = parse({{"species", "douglas-fir"}, {"model", {{"type", "cone-blend"}}}});
     EXPECT_EQ(fir.model.type, spec::ModelType::cone_blend);
-    EXPECT_EQ(fir.model.division, "gymnosperm");
+    EXPECT_EQ(fir.model.division, spec::Division::gymnosperm);
     const spec::TreeSpec oak_cb = parse({{"species", "white-oak"}, {"model", {{"type", "cone-blend"}}}});
-    EXPECT_EQ(oak_cb.model.division, "angiosperm");
+    EXPECT_EQ(oak_cb.model.division, spec::Division::angiosperm);
     const spec::TreeSpec fir_up =
         parse({{"species", "douglas-fir"}, {"model", {{"type", "cone-blend"}, {"division", "angiosperm"}}}});
-    EXPECT_EQ(fir_up.model.division, "angiosperm");
+    EXPECT_EQ(fir_up.model.division, spec::Division::angiosperm);
 }
 
 TEST(Species, WithAnExplicitSkeletonGivesModelDefaultsOnly) {
