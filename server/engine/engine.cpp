@@ -263,7 +263,7 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
             m["bark"] = {{"surface", spec::bark_surface_name(s.bark.surface)},
                          {"age", s.bark.age},
                          {"density", s.bark.density},
-                         {"type", s.bark.type},
+                         {"type", s.bark.type ? spec::bark_type_name(*s.bark.type) : ""},
                          {"max_triangles", s.bark.max_triangles},
                          {"species", s.species ? s.species->name : std::string()},
                          {"version", versions::bark},
@@ -297,8 +297,8 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
                       const FlowUv* flow_uv, const CancelCheck& cancelled) const {
     bark::BarkParams bp;
     const double age = s.bark.age;
-    if (!s.bark.type.empty())
-        bp = bark::bark_params_for(s.bark.type == "ribbon" ? bark::BarkType::ribbon : bark::BarkType::spotted, age);
+    if (s.bark.type)
+        bp = bark::bark_params_for(*s.bark.type == spec::BarkType::ribbon ? bark::BarkType::ribbon : bark::BarkType::spotted, age);
     else if (s.species)
         bp = bark::bark_params_for(s.species->name, age);
     else

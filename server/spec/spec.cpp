@@ -439,9 +439,10 @@ Bark parse_bark(const json& v) {
         if (b.density < 0 || b.density > 1) invalid(Ptr(ptr, "density"), "density must be in [0, 1], got " + num(b.density));
     }
     if (const json* x = find(v, "type")) {
-        b.type = get_string(*x, Ptr(ptr, "type"));
-        if (b.type != "spotted" && b.type != "ribbon")
-            invalid(Ptr(ptr, "type"), "type must be \"spotted\" or \"ribbon\", got " + quote_str(b.type));
+        const std::string& t = get_string(*x, Ptr(ptr, "type"));
+        if (t == "spotted") b.type = BarkType::spotted;
+        else if (t == "ribbon") b.type = BarkType::ribbon;
+        else invalid(Ptr(ptr, "type"), "type must be \"spotted\" or \"ribbon\", got " + quote_str(t));
     }
     if (const json* x = find(v, "max_triangles"))
         b.max_triangles = size_t(get_integer(*x, Ptr(ptr, "max_triangles"), 1000, 20000000, "[1000, 20000000]"));
@@ -1169,7 +1170,7 @@ TreeSpec parse(const json& doc, const Limits& limits, ParseBudget* budget) {
     if (!find(doc, "species") && !find(doc, "seed")) return parse_resolved(doc, limits, budget);
     TreeSpec spec = parse_resolved(resolve_species(doc), limits, budget);
     const species::Species* s = species::find(doc.at("species").get_ref<const std::string&>());
-    spec.species = SpeciesRef{s->name, division_name(s->division), s->bark};
+    spec.species = SpeciesRef{s->name, division_name(s->division), bark_type_name(s->bark)};
     return spec;
 }
 

@@ -31,12 +31,14 @@ enum class ModelType { blobtree, cone_blend };    // "model.type": "blobtree", "
 enum class Junction { smooth, ridge };            // "model.junction" and an internode's "junction"
 enum class RadiusBlend { spatial, linear };       // "model.radius_blend"
 using species::Division;                          // "model.division" (a species' division too)
+using species::BarkType;                          // "bark.type" (a species' bark too)
 enum class Uv { blend, flow, none };             // "mesh.uv"
 enum class BarkSurface { implicit, bark, both };  // "bark.surface"
 const char* model_type_name(ModelType t);
 const char* junction_name(Junction j);
 const char* radius_blend_name(RadiusBlend b);
 using species::division_name;
+using species::bark_type_name;
 const char* uv_name(Uv u);
 const char* bark_surface_name(BarkSurface s);
 
@@ -151,7 +153,7 @@ struct Bark {
                                        // geometry) or "both"
     double age = 0.5;                  // [0, 1]: smooth young bark .. heavily textured old bark
     double density = -1;               // [0, 1] fraction of polygons with a feature; < 0: the preset's
-    std::string type;                  // "spotted" | "ribbon"; empty: the species' (else spotted)
+    std::optional<BarkType> type;      // "spotted" | "ribbon"; none: the species' (else spotted)
     size_t max_triangles = 4000000;    // 422 beyond (the estimate is in the problem)
 };
 

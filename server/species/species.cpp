@@ -44,12 +44,13 @@ struct Table {
             s.scientific_name = text(e, "scientific_name", where);
             s.habit = text(e, "habit", where);
             const std::string division = text(e, "division", where);
-            s.bark = text(e, "bark", where);
+            const std::string bark = text(e, "bark", where);
             if (division == division_name(Division::angiosperm)) s.division = Division::angiosperm;
             else if (division == division_name(Division::gymnosperm)) s.division = Division::gymnosperm;
             else throw std::logic_error("proto/species.json: " + s.name + ": division must be angiosperm or gymnosperm");
-            if (s.bark != "spotted" && s.bark != "ribbon")
-                throw std::logic_error("proto/species.json: " + s.name + ": bark must be spotted or ribbon");
+            if (bark == bark_type_name(BarkType::spotted)) s.bark = BarkType::spotted;
+            else if (bark == bark_type_name(BarkType::ribbon)) s.bark = BarkType::ribbon;
+            else throw std::logic_error("proto/species.json: " + s.name + ": bark must be spotted or ribbon");
             s.lsystem = object(e, "lsystem", s.name);
             s.model = object(e, "model", s.name);
             s.mesh = object(e, "mesh", s.name);
@@ -75,6 +76,14 @@ const char* division_name(Division d) {
         case Division::gymnosperm: return "gymnosperm";
     }
     return "angiosperm";  // unreachable: every enumerator is listed
+}
+
+const char* bark_type_name(BarkType b) {
+    switch (b) {
+        case BarkType::spotted: return "spotted";
+        case BarkType::ribbon: return "ribbon";
+    }
+    return "spotted";  // unreachable: every enumerator is listed
 }
 
 const std::vector<Species>& all() { return table().list; }

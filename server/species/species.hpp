@@ -23,15 +23,18 @@
 
 namespace cambium::species {
 
-// A preset's division, which a spec's cone-blend model also selects (spec::Division names
-// this one: it is defined here, below spec, so that both read the same names).
+// A preset's division and bark type, which a spec also selects (the cone-blend model's
+// division, the bark's type): spec::Division and spec::BarkType name these, defined here,
+// below spec, so that presets and specs read the same names.
 enum class Division { angiosperm, gymnosperm };  // "angiosperm" | "gymnosperm"
+enum class BarkType { spotted, ribbon };         // "spotted" | "ribbon"
 const char* division_name(Division d);
+const char* bark_type_name(BarkType b);
 
 struct Species {
     std::string name, common_name, scientific_name, habit;
     Division division = Division::angiosperm;
-    std::string bark;      // "spotted" | "ribbon"
+    BarkType bark = BarkType::spotted;
     nlohmann::json lsystem, model, mesh;
 };
 

@@ -101,7 +101,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
                     {"color", p.color}};
     json bark{{"surface", spec::bark_surface_name(s.bark.surface)}, {"age", s.bark.age}, {"max_triangles", s.bark.max_triangles}};
     if (s.bark.density >= 0) bark["density"] = s.bark.density;
-    if (!s.bark.type.empty()) bark["type"] = s.bark.type;
+    if (s.bark.type) bark["type"] = spec::bark_type_name(*s.bark.type);
     d["bark"] = std::move(bark);
     if (s.thumbnail) d["thumbnail"] = true;
     return d;

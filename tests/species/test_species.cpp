@@ -52,7 +52,7 @@ TEST(Species, TheTenNamedPresetsWithDivisionAndBark) {
         const species::Species* s = species::find(name);
         ASSERT_NE(s, nullptr) << name;
         EXPECT_EQ(species::division_name(s->division), db.first) << name;
-        EXPECT_EQ(s->bark, db.second) << name;
+        EXPECT_EQ(species::bark_type_name(s->bark), db.second) << name;
         EXPECT_FALSE(s->habit.empty());
         EXPECT_FALSE(s->scientific_name.empty());
     }
@@ -72,7 +72,7 @@ TEST(Species, EveryPresetDrawsAReproducibleTree) {
             ASSERT_TRUE(t.species.has_value());
             EXPECT_EQ(t.species->name, s.name);
             EXPECT_EQ(t.species->division, species::division_name(s.division));
-            EXPECT_EQ(t.species->bark, s.bark);
+            EXPECT_EQ(t.species->bark, species::bark_type_name(s.bark));
             EXPECT_GE(t.internodes.size(), 200u);
             EXPECT_LE(t.internodes.size(), 5000u);
             EXPECT_GT(height(t), 2.5);
