@@ -149,21 +149,18 @@ struct Raster {
     }
 };
 
-}  // namespace
+// The mesh's vertex positions, read as doubles.
+struct Positions {
+    const float* P;
+    V3 operator()(size_t i) const { return V3{P[3 * i], P[3 * i + 1], P[3 * i + 2]}; }
+    bool finite(size_t i) const {
+        return std::isfinite(P[3 * i]) && std::isfinite(P[3 * i + 1]) && std::isfinite(P[3 * i + 2]);
+    }
+};
 
-Image render(const TriMesh& mesh, const View& view) {
-    if (view.width < 1 || view.width > 16384 || view.height < 1 || view.height > 16384)
-        throw std::invalid_argument("preview::render: width and height must be in [1, 16384]");
-    if (view.supersample < 1 || view.supersample > 4)
-        throw std::invalid_argument("preview::render: supersample must be in [1, 4]");
-    Image img(view.width, view.height, view.background);
-    const int ss = view.supersample;
-    const int64_t W = int64_t(view.width) * ss, H = int64_t(view.height) * ss;
-    const size_t nv = mesh.vertex_count(), nt = mesh.triangle_count();
-    int threads = view.threads > 0 ? view.threads : int(std::thread::hardware_concurrency());
-    threads = std::clamp(threads, 1, 256);
-
-    // ---- camera basis
+// The camera's basis for the view's azimuth and elevation (z up); its centre and eye
+// come from what is framed (aim_camera).
+Camera camera_basis(const View& view) {
     const double az = view.azimuth_deg * M_PI / 180.0, el = view.elevation_deg * M_PI / 180.0;
     Camera cam;
     cam.ortho = view.projection == Projection::orthographic;
@@ -172,63 +169,85 @@ Image render(const TriMesh& mesh, const View& view) {
     V3 r = cross(fwd, {0, 0, 1});
     cam.right = dot(r, r) > 1e-12 ? normalized(r) : V3{std::cos(az), std::sin(az), 0};
     cam.up = normalized(cross(cam.right, fwd));
+    return cam;
+}
 
-    const float* P = mesh.positions.data();
-    auto pos = [&](size_t i) { return V3{P[3 * i], P[3 * i + 1], P[3 * i + 2]}; };
-    auto finite = [&](size_t i) {
-        return std::isfinite(P[3 * i]) && std::isfinite(P[3 * i + 1]) && std::isfinite(P[3 * i + 2]);
-    };
-
-    // ---- bounds of what is framed
+// Bounds of what is framed: the view's frame box (whose eight corners are then what the
+// extents are taken of), else every finite vertex. lo.x > hi.x: nothing finite to frame.
+struct Framed {
     V3 lo{1e300, 1e300, 1e300}, hi{-1e300, -1e300, -1e300};
-    std::vector<V3> corners;
+    std::vector<V3> corners;  // the frame's, with use_frame
+};
+
+Framed framed_bounds(const View& view, const Positions& pos, size_t nv, int threads) {
+    Framed f;
+    V3& lo = f.lo;
+    V3& hi = f.hi;
     if (view.use_frame) {
         const auto& a = view.frame_lo;
         const auto& b = view.frame_hi;
         lo = {std::min(a[0], b[0]) * 1.0, std::min(a[1], b[1]) * 1.0, std::min(a[2], b[2]) * 1.0};
         hi = {std::max(a[0], b[0]) * 1.0, std::max(a[1], b[1]) * 1.0, std::max(a[2], b[2]) * 1.0};
         for (int k = 0; k < 8; ++k)
-            corners.push_back({k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z});
-    } else {
-        std::vector<V3> plo(size_t(threads), lo), phi(size_t(threads), hi);
-        run_threads(threads, [&](int ti) {
-            auto [b, e] = share(nv, ti, threads);
-            V3 l = plo[size_t(ti)], h = phi[size_t(ti)];
-            for (size_t i = b; i < e; ++i) {
-                if (!finite(i)) continue;
-                const V3 p = pos(i);
-                l = {std::min(l.x, p.x), std::min(l.y, p.y), std::min(l.z, p.z)};
-                h = {std::max(h.x, p.x), std::max(h.y, p.y), std::max(h.z, p.z)};
-            }
-            plo[size_t(ti)] = l;
-            phi[size_t(ti)] = h;
-        });
-        for (int ti = 0; ti < threads; ++ti) {
-            const V3 l = plo[size_t(ti)], h = phi[size_t(ti)];
-            lo = {std::min(lo.x, l.x), std::min(lo.y, l.y), std::min(lo.z, l.z)};
-            hi = {std::max(hi.x, h.x), std::max(hi.y, h.y), std::max(hi.z, h.z)};
-        }
+            f.corners.push_back({k & 1 ? hi.x : lo.x, k & 2 ? hi.y : lo.y, k & 4 ? hi.z : lo.z});
+        return f;
     }
-    if (!(lo.x <= hi.x)) return img;  // nothing finite to frame
-    cam.centre = (lo + hi) * 0.5;
-    const double radius = std::max(0.5 * std::sqrt(dot(hi - lo, hi - lo)), 1e-9);
+    std::vector<V3> plo(size_t(threads), lo), phi(size_t(threads), hi);
+    run_threads(threads, [&](int ti) {
+        auto [b, e] = share(nv, ti, threads);
+        V3 l = plo[size_t(ti)], h = phi[size_t(ti)];
+        for (size_t i = b; i < e; ++i) {
+            if (!pos.finite(i)) continue;
+            const V3 p = pos(i);
+            l = {std::min(l.x, p.x), std::min(l.y, p.y), std::min(l.z, p.z)};
+            h = {std::max(h.x, p.x), std::max(h.y, p.y), std::max(h.z, p.z)};
+        }
+        plo[size_t(ti)] = l;
+        phi[size_t(ti)] = h;
+    });
+    for (int ti = 0; ti < threads; ++ti) {
+        const V3 l = plo[size_t(ti)], h = phi[size_t(ti)];
+        lo = {std::min(lo.x, l.x), std::min(lo.y, l.y), std::min(lo.z, l.z)};
+        hi = {std::max(hi.x, h.x), std::max(hi.y, h.y), std::max(hi.z, h.z)};
+    }
+    return f;
+}
+
+// The camera looks at the centre of the framed bounds; a perspective eye is far enough
+// back for their bounding sphere to fit the field of view.
+void aim_camera(Camera& cam, const Framed& f, const View& view) {
+    cam.centre = (f.lo + f.hi) * 0.5;
+    const double radius = std::max(0.5 * std::sqrt(dot(f.hi - f.lo, f.hi - f.lo)), 1e-9);
     const double half_fov = std::clamp(view.fov_deg, 1.0, 170.0) * M_PI / 360.0;
     cam.eye = cam.centre + cam.toward * (radius / std::sin(half_fov) * 1.05);
+}
 
-    // ---- project every vertex; extents of the framed points
-    std::vector<float> U(nv), Wp(nv), C(nv);
-    std::vector<uint8_t> ok(nv);
+// Every vertex projected (plane coordinates U, Wp, closeness C, and whether it projects
+// at all), with the extents {u min, u max, w min, w max} of the framed points.
+struct Projected {
+    std::vector<float> U, Wp, C;
+    std::vector<uint8_t> ok;
+    std::array<double, 4> extent{1e300, -1e300, 1e300, -1e300};
+};
+
+Projected project_vertices(const Camera& cam, const View& view, const Positions& pos, size_t nv,
+                           const std::vector<V3>& corners, int threads) {
+    Projected pr;
+    pr.U.resize(nv);
+    pr.Wp.resize(nv);
+    pr.C.resize(nv);
+    pr.ok.resize(nv);
     std::vector<std::array<double, 4>> ext(size_t(threads), {1e300, -1e300, 1e300, -1e300});
     run_threads(threads, [&](int ti) {
         auto [b, e] = share(nv, ti, threads);
         auto& x = ext[size_t(ti)];
         for (size_t i = b; i < e; ++i) {
             double u = 0, w = 0, c = 0;
-            ok[i] = finite(i) && cam.project(pos(i), u, w, c);
-            U[i] = float(u);
-            Wp[i] = float(w);
-            C[i] = float(c);
-            if (ok[i] && !view.use_frame) {
+            pr.ok[i] = pos.finite(i) && cam.project(pos(i), u, w, c);
+            pr.U[i] = float(u);
+            pr.Wp[i] = float(w);
+            pr.C[i] = float(c);
+            if (pr.ok[i] && !view.use_frame) {
                 x[0] = std::min(x[0], u);
                 x[1] = std::max(x[1], u);
                 x[2] = std::min(x[2], w);
@@ -236,7 +255,7 @@ Image render(const TriMesh& mesh, const View& view) {
             }
         }
     });
-    std::array<double, 4> E{1e300, -1e300, 1e300, -1e300};
+    std::array<double, 4>& E = pr.extent;
     if (view.use_frame) {
         for (const V3& p : corners) {
             double u, w, c;
@@ -246,24 +265,37 @@ Image render(const TriMesh& mesh, const View& view) {
     } else {
         for (const auto& x : ext) E = {std::min(E[0], x[0]), std::max(E[1], x[1]), std::min(E[2], x[2]), std::max(E[3], x[3])};
     }
-    if (!(E[0] <= E[1])) return img;
+    return pr;
+}
+
+// Samples per plane unit (s) and the plane point at the image's centre (cu, cw) that fit
+// the extents within the margins of a W x H sample buffer.
+struct Fit {
+    double s, cu, cw;
+};
+
+Fit fit_extent(const std::array<double, 4>& E, const View& view, int64_t W, int64_t H) {
     const double m = std::clamp(view.margin, 0.0, 0.45);
     const double span_u = E[1] - E[0], span_w = E[3] - E[2];
     const double avail_w = double(W) * (1 - 2 * m), avail_h = double(H) * (1 - 2 * m);
     double s = std::min(span_u > 0 ? avail_w / span_u : 1e300, span_w > 0 ? avail_h / span_w : 1e300);
     if (!(s < 1e300)) s = 1;
-    const double cu = 0.5 * (E[0] + E[1]), cw = 0.5 * (E[2] + E[3]);
-    if (cam.ortho) img.scale = s / ss;
-    if (nt == 0) return img;
+    return {s, 0.5 * (E[0] + E[1]), 0.5 * (E[2] + E[3])};
+}
 
-    // ---- fixed-point screen coordinates
-    std::vector<int32_t> X(nv), Y(nv);
+// Fixed-point screen coordinates (kSub bits) of every vertex; X is kInvalid where a vertex
+// does not project or lands beyond kGuard.
+void screen_coordinates(const Projected& pr, const Fit& fit, int64_t W, int64_t H, int threads,
+                        std::vector<int32_t>& X, std::vector<int32_t>& Y) {
+    const size_t nv = pr.U.size();
+    X.resize(nv);
+    Y.resize(nv);
     run_threads(threads, [&](int ti) {
         auto [b, e] = share(nv, ti, threads);
         for (size_t i = b; i < e; ++i) {
-            const double sx = 0.5 * double(W) + (double(U[i]) - cu) * s;
-            const double sy = 0.5 * double(H) - (double(Wp[i]) - cw) * s;
-            if (!ok[i] || !(std::fabs(sx) < kGuard) || !(std::fabs(sy) < kGuard) || !std::isfinite(C[i])) {
+            const double sx = 0.5 * double(W) + (double(pr.U[i]) - fit.cu) * fit.s;
+            const double sy = 0.5 * double(H) - (double(pr.Wp[i]) - fit.cw) * fit.s;
+            if (!pr.ok[i] || !(std::fabs(sx) < kGuard) || !(std::fabs(sy) < kGuard) || !std::isfinite(pr.C[i])) {
                 X[i] = kInvalid;
                 Y[i] = 0;
                 continue;
@@ -272,14 +304,13 @@ Image render(const TriMesh& mesh, const View& view) {
             Y[i] = int32_t(std::lround(sy * double(kOne)));
         }
     });
-    std::vector<float>().swap(U);
-    std::vector<float>().swap(Wp);
+}
 
-    Raster R{&mesh, &X, &Y, W, H, view.cull_back_faces};
-    const int64_t bands = (H + kBand - 1) / kBand;
+// Triangles binned by raster band, per thread; each thread takes a contiguous range of
+// triangles, so that bins read thread by thread keep the mesh's order.
+using Bins = std::vector<std::vector<uint32_t>>;
 
-    // ---- bin triangles by band (per thread, contiguous triangle ranges keep the order)
-    using Bins = std::vector<std::vector<uint32_t>>;
+std::vector<Bins> bin_triangles(const Raster& R, size_t nt, int64_t bands, int threads) {
     std::vector<Bins> bins(static_cast<size_t>(threads), Bins(static_cast<size_t>(bands)));
     run_threads(threads, [&](int ti) {
         auto [b, e] = share(nt, ti, threads);
@@ -290,8 +321,14 @@ Image render(const TriMesh& mesh, const View& view) {
             for (int64_t k = st.yi0 / kBand; k <= st.yi1 / kBand; ++k) mine[size_t(k)].push_back(uint32_t(t));
         }
     });
+    return bins;
+}
 
-    // ---- z-buffer: closeness and triangle id per sample
+// The z-buffer pass, band by band: the triangle each sample sees (the nearest by
+// closeness C; kNone where none covers it).
+std::vector<uint32_t> rasterize(const Raster& R, const std::vector<Bins>& bins, const std::vector<float>& C,
+                                int64_t bands, int threads) {
+    const int64_t W = R.W, H = R.H;
     std::vector<float> zbuf(size_t(W * H), -std::numeric_limits<float>::infinity());
     std::vector<uint32_t> ids(size_t(W * H), kNone);
     std::atomic<int64_t> next_band{0};
@@ -329,22 +366,130 @@ Image render(const TriMesh& mesh, const View& view) {
             }
         }
     });
-    bins.clear();
-    bins.shrink_to_fit();
+    return ids;
+}
 
-    // ---- deferred shading and resolve
-    const V3 L = normalized({view.light[0], view.light[1], view.light[2]});
-    const V3 Hv = normalized(L + V3{0, 0, 1});
-    const bool have_normals = mesh.normals.size() == mesh.positions.size();
-    const float* N = mesh.normals.data();
-    const double base_rgb[3] = {view.base.r / 255.0, view.base.g / 255.0, view.base.b / 255.0};
-    const bool textured = bool(view.texture) && nv > 0 && mesh.texcoords.size() == 2 * nv;
-    const bool coloured = !textured && view.vertex_colors && nv > 0 && mesh.colors.size() == 3 * nv;
-    const float* T = mesh.texcoords.data();
-    const double bg[3] = {view.background.r / 255.0, view.background.g / 255.0, view.background.b / 255.0};
-    const double amb = std::clamp(double(view.ambient), 0.0, 1.0);
-    const double spec = std::max(0.0, double(view.specular));
-    const double shin = std::max(1.0, double(view.shininess));
+// Deferred shading: a sample's colour from the triangle it sees, Blinn-Phong in camera
+// space over the base colour (the texture's, the vertex colours' or the view's).
+class Shader {
+public:
+    Shader(const TriMesh& mesh, const View& view, const Camera& cam, const Raster& R, const std::vector<float>& C)
+        : mesh_(mesh), view_(view), cam_(cam), R_(R), C_(C), pos_{mesh.positions.data()} {
+        const size_t nv = mesh.vertex_count();
+        L_ = normalized({view.light[0], view.light[1], view.light[2]});
+        Hv_ = normalized(L_ + V3{0, 0, 1});
+        have_normals_ = mesh.normals.size() == mesh.positions.size();
+        N_ = mesh.normals.data();
+        base_rgb_[0] = view.base.r / 255.0;
+        base_rgb_[1] = view.base.g / 255.0;
+        base_rgb_[2] = view.base.b / 255.0;
+        textured_ = bool(view.texture) && nv > 0 && mesh.texcoords.size() == 2 * nv;
+        coloured_ = !textured_ && view.vertex_colors && nv > 0 && mesh.colors.size() == 3 * nv;
+        T_ = mesh.texcoords.data();
+        bg_[0] = view.background.r / 255.0;
+        bg_[1] = view.background.g / 255.0;
+        bg_[2] = view.background.b / 255.0;
+        amb_ = std::clamp(double(view.ambient), 0.0, 1.0);
+        spec_ = std::max(0.0, double(view.specular));
+        shin_ = std::max(1.0, double(view.shininess));
+    }
+
+    // Adds the colour of sample (xi, yi), which sees triangle t (kNone: the background).
+    void sample(uint32_t t, int64_t xi, int64_t yi, Setup& st, double acc[3]) const {
+        if (t == kNone || !R_.setup(t, st)) {
+            for (int k = 0; k < 3; ++k) acc[k] += bg_[k];
+            return;
+        }
+        const int64_t px = xi * kOne + kHalf, py = yi * kOne + kHalf;
+        const double e01 = double((st.x[1] - st.x[0]) * (py - st.y[0]) - (st.y[1] - st.y[0]) * (px - st.x[0]));
+        const double e12 = double((st.x[2] - st.x[1]) * (py - st.y[1]) - (st.y[2] - st.y[1]) * (px - st.x[1]));
+        const double e20 = double((st.x[0] - st.x[2]) * (py - st.y[2]) - (st.y[0] - st.y[2]) * (px - st.x[2]));
+        double b[3] = {e12, e20, e01};  // barycentric weights, perspective-corrected below
+        if (!cam_.ortho)
+            for (int k = 0; k < 3; ++k) b[k] *= double(C_[st.v[k]]);
+        const double bs = b[0] + b[1] + b[2];
+        const V3 nc = camera_normal(t, st, b, bs);
+        double base[3] = {base_rgb_[0], base_rgb_[1], base_rgb_[2]};
+        if (textured_) texture_colour(st, b, bs, base);
+        else if (coloured_) vertex_colour(st, b, bs, base);
+        const double ndl = std::max(0.0, dot(nc, L_));
+        const double hl = spec_ > 0 ? spec_ * std::pow(std::max(0.0, dot(nc, Hv_)), shin_) : 0.0;
+        for (int k = 0; k < 3; ++k) acc[k] += std::min(1.0, base[k] * (amb_ + (1 - amb_) * ndl) + hl);
+    }
+
+private:
+    // The interpolated vertex normal (the face normal without usable normals), in camera
+    // space, facing the camera.
+    V3 camera_normal(uint32_t t, const Setup& st, const double b[3], double bs) const {
+        V3 n;
+        if (have_normals_ && bs > 0) {
+            for (int k = 0; k < 3; ++k) {
+                const float* nk = N_ + 3 * size_t(st.v[k]);
+                n = n + V3{nk[0], nk[1], nk[2]} * (b[k] / bs);
+            }
+        }
+        if (dot(n, n) < 1e-12) {  // no (usable) normals: the face normal
+            const uint32_t* idx = mesh_.indices.data() + 3 * size_t(t);
+            n = cross(pos_(idx[1]) - pos_(idx[0]), pos_(idx[2]) - pos_(idx[0]));
+        }
+        n = normalized(n);
+        V3 nc{dot(n, cam_.right), dot(n, cam_.up), dot(n, cam_.toward)};
+        if (st.back) nc = nc * -1.0;
+        return nc;
+    }
+    // The texture at the interpolated texture coordinates (u unwrapped across the seam).
+    void texture_colour(const Setup& st, const double b[3], double bs, double base[3]) const {
+        double uk[3], vk[3];
+        for (int k = 0; k < 3; ++k) {
+            uk[k] = T_[2 * size_t(st.v[k])];
+            vk[k] = T_[2 * size_t(st.v[k]) + 1];
+        }
+        if (view_.texture_wrap_u && std::max({uk[0], uk[1], uk[2]}) - std::min({uk[0], uk[1], uk[2]}) > 0.5)
+            for (double& u : uk)
+                if (u < 0.5) u += 1.0;
+        double tu = 0, tv = 0;
+        if (bs > 0) {
+            for (int k = 0; k < 3; ++k) {
+                tu += uk[k] * (b[k] / bs);
+                tv += vk[k] * (b[k] / bs);
+            }
+        } else {
+            tu = uk[0];
+            tv = vk[0];
+        }
+        const Rgb c = view_.texture(tu, tv);
+        base[0] = c.r / 255.0;
+        base[1] = c.g / 255.0;
+        base[2] = c.b / 255.0;
+    }
+    // The interpolated vertex colours.
+    void vertex_colour(const Setup& st, const double b[3], double bs, double base[3]) const {
+        for (int c = 0; c < 3; ++c) {
+            double sum = 0;
+            for (int k = 0; k < 3; ++k)
+                sum += mesh_.colors[3 * size_t(st.v[k]) + c] * (bs > 0 ? b[k] / bs : k == 0 ? 1.0 : 0.0);
+            base[c] = sum / 255.0;
+        }
+    }
+
+    const TriMesh& mesh_;
+    const View& view_;
+    const Camera& cam_;
+    const Raster& R_;
+    const std::vector<float>& C_;
+    Positions pos_;
+    V3 L_, Hv_;
+    bool have_normals_ = false, textured_ = false, coloured_ = false;
+    const float* N_ = nullptr;
+    const float* T_ = nullptr;
+    double base_rgb_[3] = {}, bg_[3] = {};
+    double amb_ = 0, spec_ = 0, shin_ = 1;
+};
+
+// Resolves the samples into the image: each pixel the mean of its ss x ss samples' colours.
+void shade(Image& img, const Shader& shader, const std::vector<uint32_t>& ids, const View& view, int64_t W,
+           int threads) {
+    const int ss = view.supersample;
     const double inv_samples = 1.0 / double(ss * ss);
     std::atomic<int> next_row{0};
     run_threads(threads, [&](int) {
@@ -355,69 +500,7 @@ Image render(const TriMesh& mesh, const View& view) {
                 for (int sy = 0; sy < ss; ++sy) {
                     for (int sx = 0; sx < ss; ++sx) {
                         const int64_t yi = int64_t(row) * ss + sy, xi = int64_t(x) * ss + sx;
-                        const uint32_t t = ids[size_t(yi * W + xi)];
-                        if (t == kNone || !R.setup(t, st)) {
-                            for (int k = 0; k < 3; ++k) acc[k] += bg[k];
-                            continue;
-                        }
-                        const int64_t px = xi * kOne + kHalf, py = yi * kOne + kHalf;
-                        const double e01 = double((st.x[1] - st.x[0]) * (py - st.y[0]) - (st.y[1] - st.y[0]) * (px - st.x[0]));
-                        const double e12 = double((st.x[2] - st.x[1]) * (py - st.y[1]) - (st.y[2] - st.y[1]) * (px - st.x[1]));
-                        const double e20 = double((st.x[0] - st.x[2]) * (py - st.y[2]) - (st.y[0] - st.y[2]) * (px - st.x[2]));
-                        double b[3] = {e12, e20, e01};
-                        if (!cam.ortho)
-                            for (int k = 0; k < 3; ++k) b[k] *= double(C[st.v[k]]);
-                        const double bs = b[0] + b[1] + b[2];
-                        V3 n;
-                        if (have_normals && bs > 0) {
-                            for (int k = 0; k < 3; ++k) {
-                                const float* nk = N + 3 * size_t(st.v[k]);
-                                n = n + V3{nk[0], nk[1], nk[2]} * (b[k] / bs);
-                            }
-                        }
-                        if (dot(n, n) < 1e-12) {  // no (usable) normals: the face normal
-                            const uint32_t* idx = mesh.indices.data() + 3 * size_t(t);
-                            n = cross(pos(idx[1]) - pos(idx[0]), pos(idx[2]) - pos(idx[0]));
-                        }
-                        n = normalized(n);
-                        V3 nc{dot(n, cam.right), dot(n, cam.up), dot(n, cam.toward)};
-                        if (st.back) nc = nc * -1.0;
-                        double base[3] = {base_rgb[0], base_rgb[1], base_rgb[2]};
-                        if (textured) {
-                            double uk[3], vk[3];
-                            for (int k = 0; k < 3; ++k) {
-                                uk[k] = T[2 * size_t(st.v[k])];
-                                vk[k] = T[2 * size_t(st.v[k]) + 1];
-                            }
-                            if (view.texture_wrap_u && std::max({uk[0], uk[1], uk[2]}) - std::min({uk[0], uk[1], uk[2]}) > 0.5)
-                                for (double& u : uk)
-                                    if (u < 0.5) u += 1.0;
-                            double tu = 0, tv = 0;
-                            if (bs > 0) {
-                                for (int k = 0; k < 3; ++k) {
-                                    tu += uk[k] * (b[k] / bs);
-                                    tv += vk[k] * (b[k] / bs);
-                                }
-                            } else {
-                                tu = uk[0];
-                                tv = vk[0];
-                            }
-                            const Rgb c = view.texture(tu, tv);
-                            base[0] = c.r / 255.0;
-                            base[1] = c.g / 255.0;
-                            base[2] = c.b / 255.0;
-                        } else if (coloured) {
-                            for (int c = 0; c < 3; ++c) {
-                                double sum = 0;
-                                for (int k = 0; k < 3; ++k)
-                                    sum += mesh.colors[3 * size_t(st.v[k]) + c] * (bs > 0 ? b[k] / bs : k == 0 ? 1.0 : 0.0);
-                                base[c] = sum / 255.0;
-                            }
-                        }
-                        const double ndl = std::max(0.0, dot(nc, L));
-                        const double hl = spec > 0 ? spec * std::pow(std::max(0.0, dot(nc, Hv)), shin) : 0.0;
-                        for (int k = 0; k < 3; ++k)
-                            acc[k] += std::min(1.0, base[k] * (amb + (1 - amb) * ndl) + hl);
+                        shader.sample(ids[size_t(yi * W + xi)], xi, yi, st, acc);
                     }
                 }
                 uint8_t* px = img.rgb.data() + (size_t(row) * size_t(view.width) + size_t(x)) * 3;
@@ -425,6 +508,47 @@ Image render(const TriMesh& mesh, const View& view) {
             }
         }
     });
+}
+
+}  // namespace
+
+Image render(const TriMesh& mesh, const View& view) {
+    if (view.width < 1 || view.width > 16384 || view.height < 1 || view.height > 16384)
+        throw std::invalid_argument("preview::render: width and height must be in [1, 16384]");
+    if (view.supersample < 1 || view.supersample > 4)
+        throw std::invalid_argument("preview::render: supersample must be in [1, 4]");
+    Image img(view.width, view.height, view.background);
+    const int ss = view.supersample;
+    const int64_t W = int64_t(view.width) * ss, H = int64_t(view.height) * ss;
+    const size_t nv = mesh.vertex_count(), nt = mesh.triangle_count();
+    int threads = view.threads > 0 ? view.threads : int(std::thread::hardware_concurrency());
+    threads = std::clamp(threads, 1, 256);
+
+    const Positions pos{mesh.positions.data()};
+    Camera cam = camera_basis(view);
+    const Framed framed = framed_bounds(view, pos, nv, threads);
+    if (!(framed.lo.x <= framed.hi.x)) return img;  // nothing finite to frame
+    aim_camera(cam, framed, view);
+
+    Projected pr = project_vertices(cam, view, pos, nv, framed.corners, threads);
+    if (!(pr.extent[0] <= pr.extent[1])) return img;
+    const Fit fit = fit_extent(pr.extent, view, W, H);
+    if (cam.ortho) img.scale = fit.s / ss;
+    if (nt == 0) return img;
+
+    std::vector<int32_t> X, Y;
+    screen_coordinates(pr, fit, W, H, threads, X, Y);
+    std::vector<float>().swap(pr.U);
+    std::vector<float>().swap(pr.Wp);
+
+    Raster R{&mesh, &X, &Y, W, H, view.cull_back_faces};
+    const int64_t bands = (H + kBand - 1) / kBand;
+    std::vector<Bins> bins = bin_triangles(R, nt, bands, threads);
+    const std::vector<uint32_t> ids = rasterize(R, bins, pr.C, bands, threads);
+    bins.clear();
+    bins.shrink_to_fit();
+
+    shade(img, Shader(mesh, view, cam, R, pr.C), ids, view, W, threads);
     return img;
 }
 
