@@ -342,47 +342,117 @@ private:
 
 double radius_at(const Internode& n, double t) { return n.base_radius + t * (n.tip_radius - n.base_radius); }
 
-}  // namespace
-
-FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
-    FieldProgram prog;
-    prog.combine = CM_COMBINE_SUM;
+// Breadth-first order from the root: parents before children.
+std::vector<uint32_t> breadth_first(const Skeleton& sk) {
     const auto& nodes = sk.internodes();
-    const size_t N = nodes.size();
-    prog.prims.reserve(N * CM_PRIM_STRIDE);
-    prog.bounds.reserve(N);
-
-    // Breadth-first order from the root: parents before children.
     std::vector<uint32_t> order;
-    order.reserve(N);
+    order.reserve(nodes.size());
     order.push_back(sk.root());
     for (size_t k = 0; k < order.size(); ++k)
         for (uint32_t c : nodes[order[k]].children) order.push_back(c);
+    return order;
+}
 
-    // 1. Dropped: everything below a pruned or scarred internode.
-    std::vector<char> dropped(N, 0);
+// 1. Dropped: everything below a pruned or scarred internode.
+std::vector<char> dropped_below_cuts(const std::vector<Internode>& nodes, const std::vector<uint32_t>& order) {
+    std::vector<char> dropped(nodes.size(), 0);
     for (uint32_t i : order) {
         const Internode& n = nodes[i];
         const bool cut = n.organ.pruned_at >= 0 || n.organ.scar;
         if (dropped[i] || cut)
             for (uint32_t c : n.children) dropped[c] = 1;
     }
-    auto mode_of = [&](uint32_t i) { return nodes[i].organ.junction.value_or(params.junction); };
-    auto tip_children = [&](uint32_t i) {
-        std::vector<uint32_t> t;
-        for (uint32_t c : nodes[i].children)
-            if (!dropped[c] && nodes[c].continuation) t.push_back(c);
-        return t;
-    };
+    return dropped;
+}
 
-    // 2-3. Cone geometry: start displacement (eq 6), tip shortening (eqs 3, 7), bend.
-    std::vector<Cone> cone(N);
-    std::vector<int32_t> group_of(N, -1);  // PCM group (by its basal internode), if any
-    std::vector<char> collar(N, 0);
+// The kept children at an internode's tip (its branches).
+std::vector<uint32_t> tip_children(const std::vector<Internode>& nodes, const std::vector<char>& dropped, uint32_t i) {
+    std::vector<uint32_t> t;
+    for (uint32_t c : nodes[i].children)
+        if (!dropped[c] && nodes[c].continuation) t.push_back(c);
+    return t;
+}
+
+// Every internode's cone and how the terms group them: group_of[i] is the basal internode
+// of the PCM group i is a member of (-1: none); collar[i] marks a lateral combined with
+// its parent's cone by PCM.
+struct Cones {
+    std::vector<Cone> cone;
+    std::vector<int32_t> group_of;
+    std::vector<char> collar;
+};
+
+// 2. At the tip of A (index i): a "ridge" group of two or more plain branches is displaced
+// from the branching point (eq 6) and A's tip moved back (eq 7); otherwise, with
+// bulge_reduction, A's tip is shortened by eq 3.
+void tip_junction(const std::vector<Internode>& nodes, const std::vector<char>& dropped, const spec::Model& params,
+                  uint32_t i, bool ridge, Cones& g) {
+    const Internode& A = nodes[i];
+    const std::vector<uint32_t> tips = tip_children(nodes, dropped, i);
+    const double L = A.length();
+    const P3 u = mul(sub(A.end, A.start), 1.0 / L);
+    double delta_a = 0;
+    bool simple_tips = true;  // a PCM group needs plain members
+    for (uint32_t t : tips)
+        if (nodes[t].organ.pruned_at >= 0 || nodes[t].organ.scar) simple_tips = false;
+    if (ridge && tips.size() >= 2 && tips.size() <= size_t(kMaxPcmGroup) && simple_tips) {
+        const double rA = A.tip_radius;
+        double rmax = 0;  // eq 7's max(r_i): the branches' tip radii, as eq 3's r_Bt
+        for (uint32_t t : tips) {
+            const Internode& B = nodes[t];
+            rmax = std::max(rmax, B.tip_radius);
+            const double LB = B.length();
+            const double d = std::clamp(rA - B.base_radius, 0.0, 0.5 * LB);  // eq 6
+            Cone& cb = g.cone[t];
+            const P3 ub = mul(sub(B.end, B.start), 1.0 / LB);
+            cb.a = add(B.start, mul(ub, d));
+            cb.rb = radius_at(B, d / LB);
+            cb.v0 = d;  // relative; the base v is added below
+            g.group_of[t] = int32_t(i);
+        }
+        delta_a = std::clamp(2.75 * rmax - rA, -rA, 0.9 * L);  // eq 7
+    } else if (params.bulge_reduction && !tips.empty()) {
+        double rbt = 0;
+        for (uint32_t t : tips) rbt = std::max(rbt, nodes[t].tip_radius);
+        delta_a = std::min(params.bulge_factor * rbt, 0.9 * L);  // eq 3
+    }
+    if (delta_a != 0) {
+        Cone& ca = g.cone[i];
+        ca.b = sub(A.end, mul(u, delta_a));
+        ca.rt = radius_at(A, (L - delta_a) / L);
+    }
+}
+
+// 3. Laterals inside A (index i) with a ridge junction: collars (PCM against A), each
+// displaced by r_A(t) - r_L along its axis.
+void collars(const std::vector<Internode>& nodes, const std::vector<char>& dropped, uint32_t i, Cones& g) {
+    const Internode& A = nodes[i];
+    for (uint32_t c : A.children) {
+        const Internode& Lt = nodes[c];
+        if (dropped[c] || Lt.continuation || Lt.organ.pruned_at >= 0 || Lt.organ.scar) continue;
+        const double LL = Lt.length();
+        const double d = std::clamp(radius_at(A, Lt.parent_t) - Lt.base_radius, 0.0, 0.5 * LL);
+        Cone& cl = g.cone[c];
+        const P3 ul = mul(sub(Lt.end, Lt.start), 1.0 / LL);
+        cl.a = add(Lt.start, mul(ul, d));
+        cl.rb = radius_at(Lt, d / LL);
+        cl.v0 = d;
+        g.collar[c] = 1;
+    }
+}
+
+// 2-3. Cone geometry: start displacement (eq 6), tip shortening (eqs 3, 7), bend.
+Cones cone_geometry(const std::vector<Internode>& nodes, const std::vector<uint32_t>& order,
+                    const std::vector<char>& dropped, const spec::Model& params) {
+    const size_t N = nodes.size();
+    Cones g;
+    g.cone.resize(N);
+    g.group_of.assign(N, -1);
+    g.collar.assign(N, 0);
     for (uint32_t i : order) {
         if (dropped[i]) continue;
         const Internode& n = nodes[i];
-        Cone& c = cone[i];
+        Cone& c = g.cone[i];
         c.a = n.start;
         c.b = n.end;
         c.rb = n.base_radius;
@@ -394,57 +464,17 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         if (dropped[i]) continue;
         const Internode& A = nodes[i];
         if (A.organ.pruned_at >= 0 || A.organ.scar) continue;
-        const std::vector<uint32_t> tips = tip_children(i);
-        const bool ridge = mode_of(i) == spec::Junction::ridge;
-        const double L = A.length();
-        const P3 u = mul(sub(A.end, A.start), 1.0 / L);
-        double delta_a = 0;
-        bool simple_tips = true;  // a PCM group needs plain members
-        for (uint32_t t : tips)
-            if (nodes[t].organ.pruned_at >= 0 || nodes[t].organ.scar) simple_tips = false;
-        if (ridge && tips.size() >= 2 && tips.size() <= size_t(kMaxPcmGroup) && simple_tips) {
-            const double rA = A.tip_radius;
-            double rmax = 0;  // eq 7's max(r_i): the branches' tip radii, as eq 3's r_Bt
-            for (uint32_t t : tips) {
-                const Internode& B = nodes[t];
-                rmax = std::max(rmax, B.tip_radius);
-                const double LB = B.length();
-                const double d = std::clamp(rA - B.base_radius, 0.0, 0.5 * LB);  // eq 6
-                Cone& cb = cone[t];
-                const P3 ub = mul(sub(B.end, B.start), 1.0 / LB);
-                cb.a = add(B.start, mul(ub, d));
-                cb.rb = radius_at(B, d / LB);
-                cb.v0 = d;  // relative; the base v is added below
-                group_of[t] = int32_t(i);
-            }
-            delta_a = std::clamp(2.75 * rmax - rA, -rA, 0.9 * L);  // eq 7
-        } else if (params.bulge_reduction && !tips.empty()) {
-            double rbt = 0;
-            for (uint32_t t : tips) rbt = std::max(rbt, nodes[t].tip_radius);
-            delta_a = std::min(params.bulge_factor * rbt, 0.9 * L);  // eq 3
-        }
-        if (delta_a != 0) {
-            Cone& ca = cone[i];
-            ca.b = sub(A.end, mul(u, delta_a));
-            ca.rt = radius_at(A, (L - delta_a) / L);
-        }
-        // Laterals inside A with a ridge junction: collars (PCM against A).
-        if (ridge)
-            for (uint32_t c : A.children) {
-                const Internode& Lt = nodes[c];
-                if (dropped[c] || Lt.continuation || Lt.organ.pruned_at >= 0 || Lt.organ.scar) continue;
-                const double LL = Lt.length();
-                const double d = std::clamp(radius_at(A, Lt.parent_t) - Lt.base_radius, 0.0, 0.5 * LL);
-                Cone& cl = cone[c];
-                const P3 ul = mul(sub(Lt.end, Lt.start), 1.0 / LL);
-                cl.a = add(Lt.start, mul(ul, d));
-                cl.rb = radius_at(Lt, d / LL);
-                cl.v0 = d;
-                collar[c] = 1;
-            }
+        const bool ridge = A.organ.junction.value_or(params.junction) == spec::Junction::ridge;
+        tip_junction(nodes, dropped, params, i, ridge, g);
+        if (ridge) collars(nodes, dropped, i, g);
     }
+    return g;
+}
 
-    // Texture frames: parallel transport of e1 from the root; v is arc length from the root.
+// Texture frames: parallel transport of e1 from the root; v is arc length from the root.
+void texture_frames(const std::vector<Internode>& nodes, const std::vector<uint32_t>& order,
+                    const std::vector<char>& dropped, std::vector<Cone>& cone) {
+    const size_t N = nodes.size();
     std::vector<double> v_base(N, 0.0), len_eff(N, 0.0);
     std::vector<P3> e1(N);
     for (uint32_t i : order) {
@@ -466,78 +496,108 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         c.e1 = e1[i];
         c.v0 += v_base[i];
     }
+}
 
-    const double w = params.pcm_width, k = params.pcm_bulge;
+// The unit axis of internode i's parent (what a bend turns away from); nullptr for the
+// root. Valid until the calling thread's next call.
+const P3* parent_axis(const std::vector<Internode>& nodes, uint32_t i) {
+    static thread_local P3 ax;
+    if (nodes[i].parent < 0) return nullptr;
+    const Internode& p = nodes[size_t(nodes[i].parent)];
+    ax = unit(sub(p.end, p.start));
+    return &ax;
+}
+
+// The PCM group at internode i's tip, if any: one term of its members' cones.
+void emit_group(Writer& wr, const std::vector<Internode>& nodes, const Cones& g, uint32_t i, double w, double k) {
+    std::vector<uint32_t> members;
+    for (uint32_t t : nodes[i].children)
+        if (g.group_of[t] == int32_t(i)) members.push_back(t);
+    if (members.empty()) return;
+    wr.begin(int32_t(members[0]));
+    for (uint32_t t : members) wr.cone(g.cone[t], parent_axis(nodes, t));
+    wr.pcm(int(members.size()), 0, w, k);
+    wr.end();
+}
+
+// Scar: a stub reaching scar_length base radii past the parent's surface, and a negative
+// field centred where the branch's axis leaves the parent.
+void emit_scar(Writer& wr, const std::vector<Internode>& nodes, const Internode& n, const Cone& c) {
+    const double L = n.length();
+    const P3 u = mul(sub(n.end, n.start), 1.0 / L);
+    const double rp = n.parent >= 0 ? radius_at(nodes[size_t(n.parent)], n.parent_t) : 0.0;
+    double exit_len = rp;
+    if (n.parent >= 0) {
+        const Internode& par = nodes[size_t(n.parent)];
+        const double cs = std::fabs(dot(u, unit(sub(par.end, par.start))));
+        exit_len = rp / std::max(std::sqrt(std::max(0.0, 1 - cs * cs)), 0.3);
+    }
+    const double stub = std::min(exit_len + n.organ.scar_length * n.base_radius, L);
+    Cone s = c;
+    s.bend = 0;
+    s.b = add(n.start, mul(u, stub));
+    s.rt = radius_at(n, stub / L);
+    wr.cone(s, nullptr);
+    // where the branch's axis leaves the parent: r_p / sin(angle to the parent's axis)
+    const P3 e = add(n.start, mul(u, std::min(exit_len, stub)));
+    wr.segment(e, add(e, mul(u, 1e-3 * n.base_radius + 1e-9)), n.organ.scar_influence * n.base_radius);
+    wr.scale(-n.organ.scar_depth);
+    wr.op(CM_OP_SUM);
+}
+
+// 4-5. The term of internode i (not in a PCM group): a saw cut, a scar, a collar or the
+// plain (possibly bent) cone.
+void emit_term(Writer& wr, const std::vector<Internode>& nodes, const Cones& g, uint32_t i, const spec::Model& params) {
+    const Internode& n = nodes[i];
+    const Cone& c = g.cone[i];
+    wr.begin(int32_t(i));
+    if (n.organ.pruned_at >= 0) {
+        // Saw cut: the cone intersected with the half-space behind the cut plane.
+        Cone straight = c;
+        straight.bend = 0;
+        wr.cone(straight, nullptr);
+        const P3 u = unit(sub(n.end, n.start));
+        const double rho = n.organ.pruned_influence > 0 ? n.organ.pruned_influence : 0.5 * n.base_radius;
+        wr.halfspace(lerp(n.start, n.end, n.organ.pruned_at), u, rho);
+        wr.op(CM_OP_MIN);
+    } else if (n.organ.scar) {
+        emit_scar(wr, nodes, n, c);
+    } else if (g.collar[i]) {
+        wr.cone(c, parent_axis(nodes, i));
+        // the contact: the parent's cone exactly as its own term has it, without texture
+        // weight (the parent's own term carries it)
+        Cone contact = g.cone[size_t(n.parent)];
+        contact.e1 = P3{0, 0, 0};
+        wr.cone(contact, parent_axis(nodes, uint32_t(n.parent)));
+        wr.pcm(1, 1, params.pcm_width, params.collar_bulge);
+    } else {
+        wr.cone(c, parent_axis(nodes, i));
+    }
+    wr.end();
+}
+
+}  // namespace
+
+FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
+    FieldProgram prog;
+    prog.combine = CM_COMBINE_SUM;
+    const auto& nodes = sk.internodes();
+    const size_t N = nodes.size();
+    prog.prims.reserve(N * CM_PRIM_STRIDE);
+    prog.bounds.reserve(N);
+
+    const std::vector<uint32_t> order = breadth_first(sk);
+    const std::vector<char> dropped = dropped_below_cuts(nodes, order);
+    Cones g = cone_geometry(nodes, order, dropped, params);
+    texture_frames(nodes, order, dropped, g.cone);
+
+    // 4-5. Terms, parents first; a PCM group's term where its basal internode's is.
     Writer wr(prog);
-    auto parent_axis = [&](uint32_t i) -> const P3* {
-        static thread_local P3 ax;
-        if (nodes[i].parent < 0) return nullptr;
-        const Internode& p = nodes[size_t(nodes[i].parent)];
-        ax = unit(sub(p.end, p.start));
-        return &ax;
-    };
-    auto emit_group = [&](uint32_t i) {
-        std::vector<uint32_t> members;
-        for (uint32_t t : nodes[i].children)
-            if (group_of[t] == int32_t(i)) members.push_back(t);
-        if (members.empty()) return;
-        wr.begin(int32_t(members[0]));
-        for (uint32_t t : members) wr.cone(cone[t], parent_axis(t));
-        wr.pcm(int(members.size()), 0, w, k);
-        wr.end();
-    };
-    // 4-5. Terms.
     for (uint32_t i : order) {
         if (dropped[i]) continue;
-        const Internode& n = nodes[i];
-        const Cone& c = cone[i];
-        emit_group(i);  // the PCM group at this internode's tip, if any
-        if (group_of[i] >= 0) continue;  // its cone is in its parent's group
-        wr.begin(int32_t(i));
-        if (n.organ.pruned_at >= 0) {
-            // Saw cut: the cone intersected with the half-space behind the cut plane.
-            Cone straight = c;
-            straight.bend = 0;
-            wr.cone(straight, nullptr);
-            const P3 u = unit(sub(n.end, n.start));
-            const double rho = n.organ.pruned_influence > 0 ? n.organ.pruned_influence : 0.5 * n.base_radius;
-            wr.halfspace(lerp(n.start, n.end, n.organ.pruned_at), u, rho);
-            wr.op(CM_OP_MIN);
-        } else if (n.organ.scar) {
-            // Scar: a stub reaching scar_length base radii past the parent's surface, and a
-            // negative field centred where the branch's axis leaves the parent.
-            const double L = n.length();
-            const P3 u = mul(sub(n.end, n.start), 1.0 / L);
-            const double rp = n.parent >= 0 ? radius_at(nodes[size_t(n.parent)], n.parent_t) : 0.0;
-            double exit_len = rp;
-            if (n.parent >= 0) {
-                const Internode& par = nodes[size_t(n.parent)];
-                const double cs = std::fabs(dot(u, unit(sub(par.end, par.start))));
-                exit_len = rp / std::max(std::sqrt(std::max(0.0, 1 - cs * cs)), 0.3);
-            }
-            const double stub = std::min(exit_len + n.organ.scar_length * n.base_radius, L);
-            Cone s = c;
-            s.bend = 0;
-            s.b = add(n.start, mul(u, stub));
-            s.rt = radius_at(n, stub / L);
-            wr.cone(s, nullptr);
-            // where the branch's axis leaves the parent: r_p / sin(angle to the parent's axis)
-            const P3 e = add(n.start, mul(u, std::min(exit_len, stub)));
-            wr.segment(e, add(e, mul(u, 1e-3 * n.base_radius + 1e-9)), n.organ.scar_influence * n.base_radius);
-            wr.scale(-n.organ.scar_depth);
-            wr.op(CM_OP_SUM);
-        } else if (collar[i]) {
-            wr.cone(c, parent_axis(i));
-            // the contact: the parent's cone exactly as its own term has it, without texture
-            // weight (the parent's own term carries it)
-            Cone contact = cone[size_t(n.parent)];
-            contact.e1 = P3{0, 0, 0};
-            wr.cone(contact, parent_axis(uint32_t(n.parent)));
-            wr.pcm(1, 1, w, params.collar_bulge);
-        } else {
-            wr.cone(c, parent_axis(i));
-        }
-        wr.end();
+        emit_group(wr, nodes, g, i, params.pcm_width, params.pcm_bulge);  // the PCM group at this internode's tip, if any
+        if (g.group_of[i] >= 0) continue;  // its cone is in its parent's group
+        emit_term(wr, nodes, g, i, params);
     }
     prog.description = describe(params);
     check_program(prog);
