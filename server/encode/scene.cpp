@@ -91,56 +91,117 @@ void append_floats(std::vector<uint8_t>& bin, const float* v, size_t n) {
     std::memcpy(bin.data() + at, v, n * sizeof(float));
 }
 
-}  // namespace
+void add_unique(std::vector<std::string>& v, const std::string& s) {
+    for (const auto& x : v)
+        if (x == s) return;
+    v.push_back(s);
+}
 
-std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees) {
-    json accessors = json::array(), views = json::array(), materials = json::array(), meshes = json::array();
-    json nodes = json::array({json{{"name", "forest"}, {"rotation", {-std::sqrt(0.5), 0.0, 0.0, std::sqrt(0.5)}}}});
-    json children = json::array();
-    std::vector<std::string> used{kInstancing}, required;
-    auto add_unique = [](std::vector<std::string>& v, const std::string& s) {
-        for (const auto& x : v)
-            if (x == s) return;
-        v.push_back(s);
-    };
-    std::vector<uint8_t> bin;
-    uint64_t fallback = 0;  // the scene's meshopt fallback buffer (buffer 1), when a tree has one
-    auto align = [&bin] {
-        while (bin.size() % 4) bin.push_back(0);
-    };
+// Checks what a tree's document may hold (no images, textures, samplers, skins or
+// animations; data only in the BIN chunk) and returns the byte length of its meshopt
+// fallback buffer (buffer 1, without data; 0 for a Draco tree).
+uint64_t check_tree_document(size_t t, const json& doc) {
+    for (const char* unsupported : {"images", "textures", "samplers", "skins", "animations"})
+        if (doc.contains(unsupported) && !doc[unsupported].empty())
+            fail(std::string("tree ") + std::to_string(t) + " has " + unsupported + " (not supported)");
+    const json buffers = array_of(doc, "buffers");
+    if (buffers.size() > 2 || (!buffers.empty() && buffers[0].contains("uri")))
+        fail("tree " + std::to_string(t) + ": only the BIN chunk may hold data");
+    uint64_t tree_fallback = 0;
+    if (buffers.size() == 2) {
+        const json& fb = buffers[1];
+        if (fb.contains("uri") || !fb.contains("extensions") || !fb["extensions"].contains(kMeshopt) ||
+            !fb["extensions"][kMeshopt].value("fallback", false))
+            fail("tree " + std::to_string(t) + ": a second buffer must be an EXT_meshopt_compression fallback");
+        tree_fallback = index_of(fb.at("byteLength"), "buffer.byteLength");
+    }
+    return tree_fallback;
+}
 
-    for (size_t t = 0; t < trees.size(); ++t) {
-        const SceneTree& tree = trees[t];
+// A tree's placements with unit rotations, checked once (finite, rotation not zero).
+std::vector<Placement> unit_placements(size_t t, const SceneTree& tree) {
+    std::vector<Placement> placed;
+    placed.reserve(tree.instances.size());
+    for (const Placement& p : tree.instances) {
+        double qn = 0;
+        for (float q : p.rotation) qn += double(q) * q;
+        qn = std::sqrt(qn);
+        bool finite = qn > 0 && std::isfinite(qn);
+        for (float v : p.translation) finite = finite && std::isfinite(v);
+        for (float v : p.scale) finite = finite && std::isfinite(v);
+        if (!finite) throw std::invalid_argument("scene: tree " + std::to_string(t) + " has a non-finite placement");
+        Placement u = p;
+        for (int k = 0; k < 4; ++k) u.rotation[k] = float(p.rotation[k] / qn);
+        placed.push_back(u);
+    }
+    return placed;
+}
+
+// The merged document, built tree by tree: every index of a tree's document shifted by
+// what the trees before it put in each array, its BIN chunk appended at a 4-byte boundary.
+class SceneBuilder {
+public:
+    void add_tree(size_t t, const SceneTree& tree) {
         if (!tree.glb) throw std::invalid_argument("scene: tree " + std::to_string(t) + " has no .glb");
         if (tree.instances.empty()) throw std::invalid_argument("scene: tree " + std::to_string(t) + " has no instances");
         const GlbParts parts = split_glb(*tree.glb);
         const json& doc = parts.doc;
-        for (const char* unsupported : {"images", "textures", "samplers", "skins", "animations"})
-            if (doc.contains(unsupported) && !doc[unsupported].empty())
-                fail(std::string("tree ") + std::to_string(t) + " has " + unsupported + " (not supported)");
-        const json buffers = array_of(doc, "buffers");
-        if (buffers.size() > 2 || (!buffers.empty() && buffers[0].contains("uri")))
-            fail("tree " + std::to_string(t) + ": only the BIN chunk may hold data");
-        uint64_t tree_fallback = 0;  // a meshopt tree's fallback buffer (buffer 1): no data
-        if (buffers.size() == 2) {
-            const json& fb = buffers[1];
-            if (fb.contains("uri") || !fb.contains("extensions") || !fb["extensions"].contains(kMeshopt) ||
-                !fb["extensions"][kMeshopt].value("fallback", false))
-                fail("tree " + std::to_string(t) + ": a second buffer must be an EXT_meshopt_compression fallback");
-            tree_fallback = index_of(fb.at("byteLength"), "buffer.byteLength");
-        }
-        for (const json& e : array_of(doc, "extensionsUsed")) add_unique(used, e.get<std::string>());
-        for (const json& e : array_of(doc, "extensionsRequired")) add_unique(required, e.get<std::string>());
+        const uint64_t tree_fallback = check_tree_document(t, doc);
+        for (const json& e : array_of(doc, "extensionsUsed")) add_unique(used_, e.get<std::string>());
+        for (const json& e : array_of(doc, "extensionsRequired")) add_unique(required_, e.get<std::string>());
 
         align();
-        const uint64_t bin_base = bin.size();
-        if (parts.bin_len) bin.insert(bin.end(), parts.bin, parts.bin + parts.bin_len);
-        const uint64_t view_base = views.size(), acc_base = accessors.size(), mat_base = materials.size(),
-                       mesh_base = meshes.size();
+        const uint64_t bin_base = bin_.size();
+        if (parts.bin_len) bin_.insert(bin_.end(), parts.bin, parts.bin + parts.bin_len);
+        const Bases base{views_.size(), accessors_.size(), materials_.size()};
+        const uint64_t mesh_base = meshes_.size();
         json tv = array_of(doc, "bufferViews"), ta = array_of(doc, "accessors"), tm = array_of(doc, "materials"),
              tmesh = array_of(doc, "meshes");
-        const uint64_t fallback_base = fallback;
-        fallback += (tree_fallback + 3) / 4 * 4;
+        const uint64_t fallback_base = fallback_;
+        fallback_ += (tree_fallback + 3) / 4 * 4;
+        add_views(tv, parts.bin_len, bin_base, tree_fallback, fallback_base);
+        for (json& a : ta) {
+            if (a.contains("sparse")) fail("sparse accessors are not supported");
+            shift(a, "bufferView", base.view, tv.size(), "accessor.bufferView");
+            accessors_.push_back(std::move(a));
+        }
+        for (json& m : tm) materials_.push_back(std::move(m));
+        add_meshes(tmesh, base, tv.size(), ta.size(), tm.size());
+        if (tmesh.empty()) fail("tree " + std::to_string(t) + " has no mesh");
+        add_instance_nodes(t, tree, doc, mesh_base, tmesh.size());
+    }
+
+    std::vector<uint8_t> finish() {
+        align();
+        nodes_[0]["children"] = children_;
+        json doc = {{"asset", {{"version", "2.0"}, {"generator", "cambium"}}},
+                    {"extensionsUsed", used_},
+                    {"scene", 0},
+                    {"scenes", {{{"name", "forest"}, {"nodes", {0}}}}},
+                    {"nodes", nodes_},
+                    {"meshes", meshes_},
+                    {"accessors", accessors_},
+                    {"bufferViews", views_},
+                    {"buffers", {{{"byteLength", bin_.size()}}}}};
+        if (fallback_ > 0)
+            doc["buffers"].push_back({{"byteLength", fallback_}, {"extensions", {{kMeshopt, {{"fallback", true}}}}}});
+        if (!required_.empty()) doc["extensionsRequired"] = required_;
+        if (!materials_.empty()) doc["materials"] = materials_;
+        return glb_container(doc, bin_);
+    }
+
+private:
+    struct Bases {
+        uint64_t view, accessor, material;  // the merged arrays' sizes before this tree
+    };
+
+    void align() {
+        while (bin_.size() % 4) bin_.push_back(0);
+    }
+
+    // A tree's buffer views, into the scene's BIN chunk (buffer 0) or, for meshopt views,
+    // sized in the scene's fallback buffer with their data in the BIN chunk.
+    void add_views(json& tv, uint64_t bin_len, uint64_t bin_base, uint64_t tree_fallback, uint64_t fallback_base) {
         for (json& v : tv) {
             const uint64_t buf = index_of(v.value("buffer", json(0)), "bufferView.buffer");
             const uint64_t off = index_of(v.value("byteOffset", json(0)), "bufferView.byteOffset");
@@ -151,111 +212,105 @@ std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees)
                 json& ext = v.at("extensions").at(kMeshopt);
                 const uint64_t eoff = index_of(ext.value("byteOffset", json(0)), "meshopt byteOffset");
                 const uint64_t elen = index_of(ext.at("byteLength"), "meshopt byteLength");
-                if (index_of(ext.at("buffer"), "meshopt buffer") != 0 || eoff + elen > parts.bin_len)
+                if (index_of(ext.at("buffer"), "meshopt buffer") != 0 || eoff + elen > bin_len)
                     fail("meshopt data outside the BIN chunk");
                 ext["byteOffset"] = bin_base + eoff;
                 v["byteOffset"] = fallback_base + off;
-                views.push_back(std::move(v));
+                views_.push_back(std::move(v));
                 continue;
             }
             if (buf != 0) fail("bufferView of another buffer");
-            if (off + len > parts.bin_len) fail("bufferView overruns the BIN chunk");
+            if (off + len > bin_len) fail("bufferView overruns the BIN chunk");
             v["buffer"] = 0;
             v["byteOffset"] = bin_base + off;
-            views.push_back(std::move(v));
+            views_.push_back(std::move(v));
         }
-        for (json& a : ta) {
-            if (a.contains("sparse")) fail("sparse accessors are not supported");
-            shift(a, "bufferView", view_base, tv.size(), "accessor.bufferView");
-            accessors.push_back(std::move(a));
-        }
-        for (json& m : tm) materials.push_back(std::move(m));
+    }
+
+    // A tree's meshes with their attributes, indices, materials and Draco views shifted.
+    void add_meshes(json& tmesh, const Bases& base, size_t n_views, size_t n_accessors, size_t n_materials) {
         for (json& mesh : tmesh) {
             for (json& prim : mesh.at("primitives")) {
                 if (prim.contains("targets")) fail("morph targets are not supported");
                 for (auto& [name, acc] : prim.at("attributes").items()) {
                     const uint64_t i = index_of(acc, "attribute accessor");
-                    if (i >= ta.size()) fail("attribute " + name + " accessor out of range");
-                    acc = i + acc_base;
+                    if (i >= n_accessors) fail("attribute " + name + " accessor out of range");
+                    acc = i + base.accessor;
                 }
-                shift(prim, "indices", acc_base, ta.size(), "primitive.indices");
-                shift(prim, "material", mat_base, tm.size(), "primitive.material");
+                shift(prim, "indices", base.accessor, n_accessors, "primitive.indices");
+                shift(prim, "material", base.material, n_materials, "primitive.material");
                 if (auto ext = prim.find("extensions"); ext != prim.end())
                     if (auto d = ext->find("KHR_draco_mesh_compression"); d != ext->end())
-                        shift(*d, "bufferView", view_base, tv.size(), "KHR_draco_mesh_compression.bufferView");
+                        shift(*d, "bufferView", base.view, n_views, "KHR_draco_mesh_compression.bufferView");
             }
-            meshes.push_back(std::move(mesh));
-        }
-        if (tmesh.empty()) fail("tree " + std::to_string(t) + " has no mesh");
-
-        // Placements (unit rotations), checked once.
-        const size_t n = tree.instances.size();
-        std::vector<Placement> placed;
-        placed.reserve(n);
-        for (const Placement& p : tree.instances) {
-            double qn = 0;
-            for (float q : p.rotation) qn += double(q) * q;
-            qn = std::sqrt(qn);
-            bool finite = qn > 0 && std::isfinite(qn);
-            for (float v : p.translation) finite = finite && std::isfinite(v);
-            for (float v : p.scale) finite = finite && std::isfinite(v);
-            if (!finite) throw std::invalid_argument("scene: tree " + std::to_string(t) + " has a non-finite placement");
-            Placement u = p;
-            for (int k = 0; k < 4; ++k) u.rotation[k] = float(p.rotation[k] / qn);
-            placed.push_back(u);
-        }
-        // Three accessors, each in its own buffer view, per distinct mesh dequantization
-        // (the instancing node's own transform would apply after the instance's).
-        std::vector<std::pair<Dequant, json>> made;
-        auto attributes_for = [&](const Dequant& d) -> json {
-            for (const auto& [dq, at] : made)
-                if (dq == d) return at;
-            std::vector<float> tr, rot, sc;
-            for (const Placement& p0 : placed) {
-                const Placement p = d == Dequant{} ? p0 : folded(p0, d);
-                tr.insert(tr.end(), p.translation.begin(), p.translation.end());
-                rot.insert(rot.end(), p.rotation.begin(), p.rotation.end());
-                sc.insert(sc.end(), p.scale.begin(), p.scale.end());
-            }
-            json attributes = json::object();
-            auto add = [&](const char* semantic, const std::vector<float>& v, const char* type) {
-                align();
-                views.push_back({{"buffer", 0}, {"byteOffset", bin.size()}, {"byteLength", v.size() * sizeof(float)}});
-                append_floats(bin, v.data(), v.size());
-                attributes[semantic] = accessors.size();
-                accessors.push_back({{"bufferView", views.size() - 1}, {"componentType", kFloat}, {"count", n}, {"type", type}});
-            };
-            add("TRANSLATION", tr, "VEC3");
-            add("ROTATION", rot, "VEC4");
-            add("SCALE", sc, "VEC3");
-            made.push_back({d, attributes});
-            return made.back().second;
-        };
-        for (size_t m = 0; m < tmesh.size(); ++m) {
-            const json attributes = attributes_for(dequant_of(doc, m));
-            json node = {{"mesh", mesh_base + m}, {"extensions", {{kInstancing, {{"attributes", attributes}}}}}};
-            const std::string name = tree.name.empty() ? "tree " + std::to_string(t) : tree.name;
-            node["name"] = tmesh.size() == 1 ? name : name + "/" + std::to_string(m);
-            children.push_back(nodes.size());
-            nodes.push_back(std::move(node));
+            meshes_.push_back(std::move(mesh));
         }
     }
-    align();
-    nodes[0]["children"] = children;
-    json doc = {{"asset", {{"version", "2.0"}, {"generator", "cambium"}}},
-                {"extensionsUsed", used},
-                {"scene", 0},
-                {"scenes", {{{"name", "forest"}, {"nodes", {0}}}}},
-                {"nodes", nodes},
-                {"meshes", meshes},
-                {"accessors", accessors},
-                {"bufferViews", views},
-                {"buffers", {{{"byteLength", bin.size()}}}}};
-    if (fallback > 0)
-        doc["buffers"].push_back({{"byteLength", fallback}, {"extensions", {{kMeshopt, {{"fallback", true}}}}}});
-    if (!required.empty()) doc["extensionsRequired"] = required;
-    if (!materials.empty()) doc["materials"] = materials;
-    return glb_container(doc, bin);
+
+    // One EXT_mesh_gpu_instancing node per mesh of the tree. Three accessors, each in its
+    // own buffer view, per distinct mesh dequantization (the instancing node's own
+    // transform would apply after the instance's).
+    void add_instance_nodes(size_t t, const SceneTree& tree, const json& doc, uint64_t mesh_base, size_t n_meshes) {
+        const std::vector<Placement> placed = unit_placements(t, tree);
+        std::vector<std::pair<Dequant, json>> made;
+        for (size_t m = 0; m < n_meshes; ++m) {
+            const Dequant d = dequant_of(doc, m);
+            const json* attributes = nullptr;
+            for (const auto& [dq, at] : made)
+                if (dq == d) {
+                    attributes = &at;
+                    break;
+                }
+            if (!attributes) {
+                made.push_back({d, placement_attributes(placed, d)});
+                attributes = &made.back().second;
+            }
+            json node = {{"mesh", mesh_base + m}, {"extensions", {{kInstancing, {{"attributes", *attributes}}}}}};
+            const std::string name = tree.name.empty() ? "tree " + std::to_string(t) : tree.name;
+            node["name"] = n_meshes == 1 ? name : name + "/" + std::to_string(m);
+            children_.push_back(nodes_.size());
+            nodes_.push_back(std::move(node));
+        }
+    }
+
+    // The TRANSLATION, ROTATION and SCALE accessors of the placements folded with `d`.
+    json placement_attributes(const std::vector<Placement>& placed, const Dequant& d) {
+        std::vector<float> tr, rot, sc;
+        for (const Placement& p0 : placed) {
+            const Placement p = d == Dequant{} ? p0 : folded(p0, d);
+            tr.insert(tr.end(), p.translation.begin(), p.translation.end());
+            rot.insert(rot.end(), p.rotation.begin(), p.rotation.end());
+            sc.insert(sc.end(), p.scale.begin(), p.scale.end());
+        }
+        json attributes = json::object();
+        auto add = [&](const char* semantic, const std::vector<float>& v, const char* type) {
+            align();
+            views_.push_back({{"buffer", 0}, {"byteOffset", bin_.size()}, {"byteLength", v.size() * sizeof(float)}});
+            append_floats(bin_, v.data(), v.size());
+            attributes[semantic] = accessors_.size();
+            accessors_.push_back(
+                {{"bufferView", views_.size() - 1}, {"componentType", kFloat}, {"count", placed.size()}, {"type", type}});
+        };
+        add("TRANSLATION", tr, "VEC3");
+        add("ROTATION", rot, "VEC4");
+        add("SCALE", sc, "VEC3");
+        return attributes;
+    }
+
+    json accessors_ = json::array(), views_ = json::array(), materials_ = json::array(), meshes_ = json::array();
+    json nodes_ = json::array({json{{"name", "forest"}, {"rotation", {-std::sqrt(0.5), 0.0, 0.0, std::sqrt(0.5)}}}});
+    json children_ = json::array();
+    std::vector<std::string> used_{kInstancing}, required_;
+    std::vector<uint8_t> bin_;
+    uint64_t fallback_ = 0;  // the scene's meshopt fallback buffer (buffer 1), when a tree has one
+};
+
+}  // namespace
+
+std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees) {
+    SceneBuilder scene;
+    for (size_t t = 0; t < trees.size(); ++t) scene.add_tree(t, trees[t]);
+    return scene.finish();
 }
 
 }  // namespace cambium::encode
