@@ -203,6 +203,152 @@ const char* signal_name(int sig) {
     return d ? d : "unknown signal";
 }
 
+// The supervisor's signals (SIGTERM, SIGINT, SIGCHLD) blocked and read from a signalfd;
+// `old` gets the mask before, for the serving process. -1 (reported) on failure.
+int supervisor_signalfd(sigset_t* old) {
+    sigset_t sigs;
+    sigemptyset(&sigs);
+    sigaddset(&sigs, SIGTERM);
+    sigaddset(&sigs, SIGINT);
+    sigaddset(&sigs, SIGCHLD);
+    sigprocmask(SIG_BLOCK, &sigs, old);
+    const int sfd = ::signalfd(-1, &sigs, SFD_CLOEXEC | SFD_NONBLOCK);
+    ::signal(SIGPIPE, SIG_IGN);  // stdout may be a pipe its reader closed after the first line
+    if (sfd < 0) std::fprintf(stderr, "cambiumd: signalfd: %s\n", std::strerror(errno));
+    return sfd;
+}
+
+// The serving process's environment: this one's, less any kServingVar, plus kServingVar
+// naming the inherited descriptors and the restart counts so far.
+std::vector<std::string> serving_environment(const cambium::http::ServiceOptions& opt, int lfd, int hb_write) {
+    std::vector<std::string> env_s;
+    for (char** e = environ; *e; ++e)
+        if (std::strncmp(*e, kServingVar, std::strlen(kServingVar)) != 0 || (*e)[std::strlen(kServingVar)] != '=')
+            env_s.push_back(*e);
+    env_s.push_back(std::string(kServingVar) + "=" + std::to_string(lfd) + ":" + std::to_string(hb_write) + ":" +
+                    std::to_string(opt.restarts_crash) + ":" + std::to_string(opt.restarts_watchdog) + ":" +
+                    std::to_string(opt.restarts_heartbeat) + ":" + std::to_string(opt.restarts_exit));
+    return env_s;
+}
+
+// Forks and execs the serving process (this program again: a fresh process, no library
+// state or threads copied from this one) with the listening socket and the heartbeat
+// pipe's write end. Returns its pid, or -1 when fork fails. Only async-signal-safe calls
+// happen in the child: everything it needs is built before.
+pid_t spawn_serving(char** argv, char* const* envp, int lfd, int hb_write, const sigset_t& old, pid_t self) {
+    const pid_t pid = ::fork();
+    if (pid != 0) return pid;
+    ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // dies with the supervisor, whatever kills it (kept by exec)
+    if (::getppid() != self) ::_exit(1);
+    // Its own process group: a terminal's Ctrl-C reaches the supervisor only, which
+    // forwards it once (two SIGINTs would mean "exit at once").
+    ::setpgid(0, 0);
+    ::fcntl(lfd, F_SETFD, 0);    // inherited across exec
+    ::fcntl(hb_write, F_SETFD, 0);
+    sigprocmask(SIG_SETMASK, &old, nullptr);
+    ::execve("/proc/self/exe", argv, envp);
+    ::_exit(127);
+}
+
+// What the supervisor knows across serving processes.
+struct SupervisorState {
+    bool printed = false;   // the "listening" line, printed at the first ready serving process
+    bool shutting = false;  // a SIGTERM or SIGINT came and was forwarded
+};
+
+// How one serving process ended.
+struct Ended {
+    int status = 0;              // as waitpid gives it
+    bool killed_silent = false;  // the supervisor SIGKILLed it for missing heartbeats
+};
+
+// Watches the serving process `pid`, started at `born`, until it exits: its heartbeats
+// (and its 'R' when ready: the listening line) on the pipe's read end, signals
+// (forwarded), and the heartbeat timeout (SIGKILL).
+Ended watch_serving(const cambium::http::ServiceOptions& opt, int port, int sfd, int hb_read, pid_t pid,
+                    Clock::time_point born, SupervisorState& st) {
+    Ended end;
+    Clock::time_point last_beat = born;
+    bool pipe_open = true, exited = false;
+    while (!exited) {
+        pollfd p[2] = {{sfd, POLLIN, 0}, {pipe_open ? hb_read : -1, POLLIN, 0}};
+        ::poll(p, 2, 200);
+        if (p[1].revents) {
+            char buf[256];
+            const ssize_t n = ::read(hb_read, buf, sizeof buf);
+            if (n > 0) {
+                last_beat = Clock::now();
+                for (ssize_t i = 0; i < n; ++i)
+                    if (buf[i] == 'R') {
+                        if (!st.printed) print_listening(opt, port);
+                        st.printed = true;
+                    }
+            } else if (n == 0 || errno != EINTR) {
+                pipe_open = false;  // it exited (or is exiting): SIGCHLD follows
+            }
+        }
+        if (p[0].revents & POLLIN) {
+            signalfd_siginfo si;
+            while (::read(sfd, &si, sizeof si) == ssize_t(sizeof si)) {
+                if (si.ssi_signo == SIGTERM || si.ssi_signo == SIGINT) {
+                    if (!st.shutting)
+                        std::fprintf(stderr, "cambiumd: supervisor: %s: stopping the serving process %d\n",
+                                     si.ssi_signo == SIGINT ? "SIGINT" : "SIGTERM", int(pid));
+                    st.shutting = true;
+                    ::kill(pid, int(si.ssi_signo));  // a second one makes it exit at once
+                }
+            }
+            if (::waitpid(pid, &end.status, WNOHANG) == pid) exited = true;
+        }
+        if (!exited && !st.shutting && !end.killed_silent &&
+            Clock::now() - last_beat > std::chrono::duration<double>(opt.heartbeat_timeout_s)) {
+            std::fprintf(stderr, "cambiumd: supervisor: serving process %d sent no heartbeat for %g s: SIGKILL\n",
+                         int(pid), opt.heartbeat_timeout_s);
+            ::kill(pid, SIGKILL);
+            end.killed_silent = true;
+        }
+        if (!exited && !pipe_open && ::waitpid(pid, &end.status, WNOHANG) == pid) exited = true;
+    }
+    return end;
+}
+
+// Why a serving process that is restarted ended (its restart count in `opt` incremented):
+// the reason's label and a phrase for the log.
+std::pair<const char*, std::string> restart_reason(const Ended& end, cambium::http::ServiceOptions& opt) {
+    const bool by_signal = WIFSIGNALED(end.status);
+    const int code = WIFEXITED(end.status) ? WEXITSTATUS(end.status) : -1;
+    if (end.killed_silent && by_signal) {
+        ++opt.restarts_heartbeat;
+        return {"heartbeat", "stopped heartbeating and was killed"};
+    }
+    if (by_signal) {
+        ++opt.restarts_crash;
+        const int sig = WTERMSIG(end.status);
+        return {"crash", std::string("was killed by signal ") + std::to_string(sig) + " (" + signal_name(sig) + ")"};
+    }
+    if (code == cambium::http::kWatchdogExit) {
+        ++opt.restarts_watchdog;
+        return {"watchdog", "was ended by its watchdog (a compute stuck past its time budget)"};
+    }
+    ++opt.restarts_exit;
+    return {"exit", "exited with status " + std::to_string(code)};
+}
+
+// Waits `backoff` seconds before a restart, still answering signals: true when a SIGTERM
+// or SIGINT came meanwhile (which ends the supervisor).
+bool stopped_during_backoff(int sfd, double backoff) {
+    const Clock::time_point until = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                                       std::chrono::duration<double>(backoff));
+    while (Clock::now() < until) {
+        pollfd p{sfd, POLLIN, 0};
+        ::poll(&p, 1, 50);
+        signalfd_siginfo si;
+        while ((p.revents & POLLIN) && ::read(sfd, &si, sizeof si) == ssize_t(sizeof si))
+            if (si.ssi_signo == SIGTERM || si.ssi_signo == SIGINT) return true;
+    }
+    return false;
+}
+
 // The supervisor. Returns the process exit status (or, in a forked serving process, never).
 int supervise(cambium::http::ServiceOptions opt, char** argv) {
     int port = 0;
@@ -212,24 +358,13 @@ int supervise(cambium::http::ServiceOptions opt, char** argv) {
         std::fprintf(stderr, "cambiumd: %s\n", err.c_str());
         return 1;
     }
-
-    sigset_t sigs, old;
-    sigemptyset(&sigs);
-    sigaddset(&sigs, SIGTERM);
-    sigaddset(&sigs, SIGINT);
-    sigaddset(&sigs, SIGCHLD);
-    sigprocmask(SIG_BLOCK, &sigs, &old);
-    const int sfd = ::signalfd(-1, &sigs, SFD_CLOEXEC | SFD_NONBLOCK);
-    ::signal(SIGPIPE, SIG_IGN);  // stdout may be a pipe its reader closed after the first line
-    if (sfd < 0) {
-        std::fprintf(stderr, "cambiumd: signalfd: %s\n", std::strerror(errno));
-        return 1;
-    }
+    sigset_t old;
+    const int sfd = supervisor_signalfd(&old);
+    if (sfd < 0) return 1;
     const pid_t self = ::getpid();
-    bool printed = false, shutting = false;
+    SupervisorState st;
     double backoff = 0.1;
     unsigned restarts = 0;
-    int last_sig = 0;
 
     for (;;) {
         int hb[2];
@@ -237,109 +372,26 @@ int supervise(cambium::http::ServiceOptions opt, char** argv) {
             std::fprintf(stderr, "cambiumd: pipe: %s\n", std::strerror(errno));
             return 1;
         }
-        // The serving process is this program again (fork + exec: a fresh process, no
-        // library state or threads copied from this one), told by one variable which
-        // descriptors it inherits and the restart counts so far. Built before fork: only
-        // async-signal-safe calls happen in the child.
-        std::vector<std::string> env_s;
-        for (char** e = environ; *e; ++e)
-            if (std::strncmp(*e, kServingVar, std::strlen(kServingVar)) != 0 || (*e)[std::strlen(kServingVar)] != '=')
-                env_s.push_back(*e);
-        env_s.push_back(std::string(kServingVar) + "=" + std::to_string(lfd) + ":" + std::to_string(hb[1]) + ":" +
-                        std::to_string(opt.restarts_crash) + ":" + std::to_string(opt.restarts_watchdog) + ":" +
-                        std::to_string(opt.restarts_heartbeat) + ":" + std::to_string(opt.restarts_exit));
+        std::vector<std::string> env_s = serving_environment(opt, lfd, hb[1]);
         std::vector<char*> envp;
         for (std::string& e : env_s) envp.push_back(e.data());
         envp.push_back(nullptr);
-        const pid_t pid = ::fork();
+        const pid_t pid = spawn_serving(argv, envp.data(), lfd, hb[1], old, self);
         if (pid < 0) {
             std::fprintf(stderr, "cambiumd: fork: %s\n", std::strerror(errno));
             return 1;
         }
-        if (pid == 0) {
-            ::prctl(PR_SET_PDEATHSIG, SIGKILL);  // dies with the supervisor, whatever kills it (kept by exec)
-            if (::getppid() != self) ::_exit(1);
-            // Its own process group: a terminal's Ctrl-C reaches the supervisor only, which
-            // forwards it once (two SIGINTs would mean "exit at once").
-            ::setpgid(0, 0);
-            ::fcntl(lfd, F_SETFD, 0);    // inherited across exec
-            ::fcntl(hb[1], F_SETFD, 0);
-            sigprocmask(SIG_SETMASK, &old, nullptr);
-            ::execve("/proc/self/exe", argv, envp.data());
-            ::_exit(127);
-        }
         ::close(hb[1]);
         const Clock::time_point born = Clock::now();
-        Clock::time_point last_beat = born;
-        bool killed_silent = false, pipe_open = true;
-        int status = 0;
-        bool exited = false;
-        while (!exited) {
-            pollfd p[2] = {{sfd, POLLIN, 0}, {pipe_open ? hb[0] : -1, POLLIN, 0}};
-            ::poll(p, 2, 200);
-            if (p[1].revents) {
-                char buf[256];
-                const ssize_t n = ::read(hb[0], buf, sizeof buf);
-                if (n > 0) {
-                    last_beat = Clock::now();
-                    for (ssize_t i = 0; i < n; ++i)
-                        if (buf[i] == 'R') {
-                            if (!printed) print_listening(opt, port);
-                            printed = true;
-                        }
-                } else if (n == 0 || errno != EINTR) {
-                    pipe_open = false;  // it exited (or is exiting): SIGCHLD follows
-                }
-            }
-            if (p[0].revents & POLLIN) {
-                signalfd_siginfo si;
-                while (::read(sfd, &si, sizeof si) == ssize_t(sizeof si)) {
-                    if (si.ssi_signo == SIGTERM || si.ssi_signo == SIGINT) {
-                        if (!shutting)
-                            std::fprintf(stderr, "cambiumd: supervisor: %s: stopping the serving process %d\n",
-                                         si.ssi_signo == SIGINT ? "SIGINT" : "SIGTERM", int(pid));
-                        shutting = true;
-                        ::kill(pid, int(si.ssi_signo));  // a second one makes it exit at once
-                    }
-                }
-                if (::waitpid(pid, &status, WNOHANG) == pid) exited = true;
-            }
-            if (!exited && !shutting && !killed_silent &&
-                Clock::now() - last_beat > std::chrono::duration<double>(opt.heartbeat_timeout_s)) {
-                std::fprintf(stderr, "cambiumd: supervisor: serving process %d sent no heartbeat for %g s: SIGKILL\n",
-                             int(pid), opt.heartbeat_timeout_s);
-                ::kill(pid, SIGKILL);
-                killed_silent = true;
-            }
-            if (!exited && !pipe_open && ::waitpid(pid, &status, WNOHANG) == pid) exited = true;
-        }
+        const Ended end = watch_serving(opt, port, sfd, hb[0], pid, born, st);
         ::close(hb[0]);
-        const bool by_signal = WIFSIGNALED(status);
-        const int code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-        last_sig = by_signal ? WTERMSIG(status) : 0;
-        if (shutting) return by_signal ? 1 : code;
+        const bool by_signal = WIFSIGNALED(end.status);
+        const int code = WIFEXITED(end.status) ? WEXITSTATUS(end.status) : -1;
+        if (st.shutting) return by_signal ? 1 : code;
         // 0 (stopped) and 1 (start-up failure: cache folder, OpenCL) are final, as for a
         // single process; restarting would not help.
         if (!by_signal && (code == 0 || code == 1)) return code;
-        const char* reason;
-        std::string what;
-        if (killed_silent && by_signal) {
-            reason = "heartbeat";
-            ++opt.restarts_heartbeat;
-            what = "stopped heartbeating and was killed";
-        } else if (by_signal) {
-            reason = "crash";
-            ++opt.restarts_crash;
-            what = std::string("was killed by signal ") + std::to_string(last_sig) + " (" + signal_name(last_sig) + ")";
-        } else if (code == cambium::http::kWatchdogExit) {
-            reason = "watchdog";
-            ++opt.restarts_watchdog;
-            what = "was ended by its watchdog (a compute stuck past its time budget)";
-        } else {
-            reason = "exit";
-            ++opt.restarts_exit;
-            what = "exited with status " + std::to_string(code);
-        }
+        const auto [reason, what] = restart_reason(end, opt);
         if (Clock::now() - born > std::chrono::seconds(30)) backoff = 0.1;
         ++restarts;
         std::fprintf(stderr, "cambiumd: supervisor: serving process %d %s; restart %u (%s) in %.1f s\n", int(pid),
@@ -347,16 +399,7 @@ int supervise(cambium::http::ServiceOptions opt, char** argv) {
         std::fflush(stderr);
         // The test fault hook fires in the first serving process only.
         ::unsetenv("CAMBIUM_FAULT");
-        // Back off, still answering signals (a SIGTERM now ends the supervisor).
-        const Clock::time_point until = Clock::now() + std::chrono::duration_cast<Clock::duration>(
-                                                           std::chrono::duration<double>(backoff));
-        while (Clock::now() < until) {
-            pollfd p{sfd, POLLIN, 0};
-            ::poll(&p, 1, 50);
-            signalfd_siginfo si;
-            while ((p.revents & POLLIN) && ::read(sfd, &si, sizeof si) == ssize_t(sizeof si))
-                if (si.ssi_signo == SIGTERM || si.ssi_signo == SIGINT) return 0;
-        }
+        if (stopped_during_backoff(sfd, backoff)) return 0;
         backoff = std::min(backoff * 2, 5.0);
     }
 }
