@@ -63,27 +63,15 @@ Coord brick_origin(uint64_t key) {
     return {bx * CM_BRICK, by * CM_BRICK, bz * CM_BRICK};
 }
 
-SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double h, const EvalOptions& opt) {
-    model::check_program(prog);
-    SparseField sf;
-    sf.voxel = h;
-    sf.combine = prog.combine;
-    const bool dist = prog.is_distance();
-    const double band = dist ? kBandVoxels * h : 0.0;
-    if (dist) {
-        sf.band = float(band);
-        sf.outside_value = float(band);
-        sf.inside_value = -float(band);
-    }
-    const double iso = CM_ISO;
+namespace {
+
+// 1. Spatial index: every (brick, term) pair where the term can matter on the grown brick
+//    (voxels [-kMargin, 7 + kMargin] around the brick's own 0..7), with bounds of its
+//    value there; sorted by brick, then term.
+std::vector<Pair> brick_term_pairs(const model::FieldProgram& prog, double h, double band, bool dist) {
     const double B = CM_BRICK;
-    // Grown brick: voxels [-kMargin, 7 + kMargin] around the brick's own 0..7.
     const double half_span = (0.5 * (B - 1) + kMargin) * h;
     const double rho = std::sqrt(3.0) * half_span;
-
-    // 1. Spatial index: every (brick, term) pair where the term can matter on the grown
-    //    brick, with bounds of its value there.
-    auto t0 = clock_type::now();
     tbb::enumerable_thread_specific<std::vector<Pair>> local_pairs;
     tbb::parallel_for(tbb::blocked_range<size_t>(0, prog.size(), 16), [&](const tbb::blocked_range<size_t>& r) {
         auto& out = local_pairs.local();
@@ -112,20 +100,21 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
         }
     });
     std::vector<Pair> pairs;
-    {
-        size_t n = 0;
-        for (auto& v : local_pairs) n += v.size();
-        pairs.reserve(n);
-        for (auto& v : local_pairs) {
-            pairs.insert(pairs.end(), v.begin(), v.end());
-            std::vector<Pair>().swap(v);
-        }
+    size_t n = 0;
+    for (auto& v : local_pairs) n += v.size();
+    pairs.reserve(n);
+    for (auto& v : local_pairs) {
+        pairs.insert(pairs.end(), v.begin(), v.end());
+        std::vector<Pair>().swap(v);
     }
     tbb::parallel_sort(pairs.begin(), pairs.end());
-    sf.stats.index_ms = ms_since(t0);
+    return pairs;
+}
 
-    // 2. Classification of each candidate brick from the terms' bounds.
-    t0 = clock_type::now();
+// 2. Classification of each candidate brick from its terms' bounds (sorted pairs): outside
+//    (counted), inside (listed) or evaluated (listed with its row of term slots).
+void classify_bricks(const model::FieldProgram& prog, bool dist, const std::vector<Pair>& pairs, SparseField& sf) {
+    const double iso = CM_ISO;
     sf.row_begin.push_back(0);
     for (size_t s = 0; s < pairs.size();) {
         size_t e = s;
@@ -164,51 +153,79 @@ SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double 
         }
         s = e;
     }
+}
+
+// 3. Device evaluation of the evaluated bricks into sf.values, in chunks of
+//    opt.chunk_bricks (progress reported after each when asked).
+void evaluate_bricks_on_device(const Runtime& rt, const model::FieldProgram& prog, double h, const EvalOptions& opt,
+                               SparseField& sf) {
+    const size_t nb = sf.eval_origins.size();
+    const size_t per = CM_BRICK * CM_BRICK * CM_BRICK;
+    sf.values = AlignedFloats(nb * per);
+    if (nb == 0) return;
+    const cl::Context& ctx = rt.context();
+    cl::CommandQueue q(ctx, rt.device());
+    Launch<sig::eval_bricks> eval_bricks(rt.program());
+    std::vector<cl_int4> origins(nb);
+    for (size_t b = 0; b < nb; ++b) origins[b] = cl_int4{{sf.eval_origins[b][0], sf.eval_origins[b][1], sf.eval_origins[b][2], 0}};
+    auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
+    cl::Buffer d_prims(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
+    cl::Buffer d_orig(ctx, ro, nb * sizeof(cl_int4), origins.data());
+    cl::Buffer d_begin(ctx, ro, sf.row_begin.size() * sizeof(uint32_t), sf.row_begin.data());
+    cl::Buffer d_list(ctx, ro, std::max<size_t>(1, sf.row_list.size()) * sizeof(uint32_t),
+                      sf.row_list.empty() ? nullptr : sf.row_list.data());
+    cl::Buffer d_out(ctx, CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR, nb * per * sizeof(float), sf.values.data());
+    const size_t local = std::max<size_t>(1, opt.local_size);
+    for (size_t b0 = 0; b0 < nb; b0 += opt.chunk_bricks) {
+        const size_t cnt = std::min(opt.chunk_bricks, nb - b0);
+        // The chunk's brick range travels as the global offset (sub-buffers would
+        // need device-aligned offsets).
+        const size_t items = ((cnt + local - 1) / local) * local;
+        eval_bricks(cl::EnqueueArgs(q, cl::NDRange(b0), cl::NDRange(items), cl::NDRange(local)), d_prims, d_orig,
+                    d_begin, d_list, cl_float(h), cl_uint(nb), cl_uint(sf.combine), sf.band, d_out,
+                    cl_uint(opt.step_culling ? 1 : 0));
+        if (opt.progress) {
+            q.finish();
+            opt.progress(double(b0 + cnt) / double(nb));
+        }
+    }
+    // Map to make the results visible in the host buffer (no copy on CPU devices).
+    void* mapped = q.enqueueMapBuffer(d_out, CL_TRUE, CL_MAP_READ, 0, nb * per * sizeof(float));
+    if (mapped != sf.values.data()) std::memcpy(sf.values.data(), mapped, nb * per * sizeof(float));
+    q.enqueueUnmapMemObject(d_out, mapped);
+    q.finish();
+}
+
+}  // namespace
+
+SparseField evaluate(const Runtime& rt, const model::FieldProgram& prog, double h, const EvalOptions& opt) {
+    model::check_program(prog);
+    SparseField sf;
+    sf.voxel = h;
+    sf.combine = prog.combine;
+    const bool dist = prog.is_distance();
+    const double band = dist ? kBandVoxels * h : 0.0;
+    if (dist) {
+        sf.band = float(band);
+        sf.outside_value = float(band);
+        sf.inside_value = -float(band);
+    }
+
+    auto t0 = clock_type::now();
+    std::vector<Pair> pairs = brick_term_pairs(prog, h, band, dist);
+    sf.stats.index_ms = ms_since(t0);
+
+    t0 = clock_type::now();
+    classify_bricks(prog, dist, pairs, sf);
     std::vector<Pair>().swap(pairs);
     sf.stats.inside_bricks = sf.inside_origins.size();
     sf.stats.evaluated_bricks = sf.eval_origins.size();
     sf.stats.brick_prim_pairs = sf.row_list.size();
-    sf.stats.prim_evals = double(sf.row_list.size()) * B * B * B;
+    sf.stats.prim_evals = double(sf.row_list.size()) * CM_BRICK * CM_BRICK * CM_BRICK;
     sf.stats.classify_ms = ms_since(t0);
 
-    // 3. Device evaluation of the evaluated bricks, in chunks.
     t0 = clock_type::now();
-    const size_t nb = sf.eval_origins.size();
-    const size_t per = CM_BRICK * CM_BRICK * CM_BRICK;
-    sf.values = AlignedFloats(nb * per);
-    if (nb > 0) {
-        const cl::Context& ctx = rt.context();
-        cl::CommandQueue q(ctx, rt.device());
-        Launch<sig::eval_bricks> eval_bricks(rt.program());
-        std::vector<cl_int4> origins(nb);
-        for (size_t b = 0; b < nb; ++b) origins[b] = cl_int4{{sf.eval_origins[b][0], sf.eval_origins[b][1], sf.eval_origins[b][2], 0}};
-        auto ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
-        cl::Buffer d_prims(ctx, ro, prog.prims.size() * sizeof(float), const_cast<float*>(prog.prims.data()));
-        cl::Buffer d_orig(ctx, ro, nb * sizeof(cl_int4), origins.data());
-        cl::Buffer d_begin(ctx, ro, sf.row_begin.size() * sizeof(uint32_t), sf.row_begin.data());
-        cl::Buffer d_list(ctx, ro, std::max<size_t>(1, sf.row_list.size()) * sizeof(uint32_t),
-                          sf.row_list.empty() ? nullptr : sf.row_list.data());
-        cl::Buffer d_out(ctx, CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR, nb * per * sizeof(float), sf.values.data());
-        const size_t local = std::max<size_t>(1, opt.local_size);
-        for (size_t b0 = 0; b0 < nb; b0 += opt.chunk_bricks) {
-            const size_t cnt = std::min(opt.chunk_bricks, nb - b0);
-            // The chunk's brick range travels as the global offset (sub-buffers would
-            // need device-aligned offsets).
-            const size_t items = ((cnt + local - 1) / local) * local;
-            eval_bricks(cl::EnqueueArgs(q, cl::NDRange(b0), cl::NDRange(items), cl::NDRange(local)), d_prims, d_orig,
-                        d_begin, d_list, cl_float(h), cl_uint(nb), cl_uint(sf.combine), sf.band, d_out,
-                        cl_uint(opt.step_culling ? 1 : 0));
-            if (opt.progress) {
-                q.finish();
-                opt.progress(double(b0 + cnt) / double(nb));
-            }
-        }
-        // Map to make the results visible in the host buffer (no copy on CPU devices).
-        void* mapped = q.enqueueMapBuffer(d_out, CL_TRUE, CL_MAP_READ, 0, nb * per * sizeof(float));
-        if (mapped != sf.values.data()) std::memcpy(sf.values.data(), mapped, nb * per * sizeof(float));
-        q.enqueueUnmapMemObject(d_out, mapped);
-        q.finish();
-    }
+    evaluate_bricks_on_device(rt, prog, h, opt, sf);
     sf.stats.kernel_ms = ms_since(t0);
     return sf;
 }
