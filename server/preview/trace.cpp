@@ -367,37 +367,37 @@ TraceFrame trace_frame(const model::FieldProgram& prog, const TraceView& view) {
     return f;
 }
 
-TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, double pixel) {
-    TraceIndex ix;
-    ix.begin = {0, 0};  // row 0: empty
-    ix.lip = {0.0f};
-    V3 lo, hi;
-    if (!surface_box(prog, lo, hi)) {
-        ix.lo = {1, 1, 1};
-        ix.hi = {0, 0, 0};
-        ix.dims = {1, 1, 1};
-        ix.cell = 1;
-        ix.cells = {0};
-        return ix;
-    }
+namespace {
+
+// The grid over the surface's box [lo, hi]: n cells along the longest side (grid_cells, or
+// cells of about 6 pixels, at most 128), centred on the box.
+void place_grid(const model::FieldProgram& prog, const V3& lo, const V3& hi, int grid_cells, double pixel,
+                TraceIndex& ix) {
     ix.lo = lo;
     ix.hi = hi;
     const double ext = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 1e-9});
-    // Automatic: cells of about 6 pixels, at most 128 along the longest side.
     const int n = grid_cells > 0 ? grid_cells : std::clamp(int(std::ceil(ext / (6 * pixel))), 1, 128);
     ix.cell = ext / n * (1 + 1e-6);
-    const bool sum = !prog.is_distance();
-    ix.band = sum ? 0.0f : float(0.5 * ix.cell);
+    ix.band = prog.is_distance() ? float(0.5 * ix.cell) : 0.0f;
     for (int k = 0; k < 3; ++k) {
         ix.dims[size_t(k)] = std::max(1, int(std::ceil((hi[k] - lo[k]) / ix.cell)));
         ix.origin[size_t(k)] = 0.5 * (lo[k] + hi[k]) - 0.5 * ix.dims[size_t(k)] * ix.cell;
     }
+}
+
+// Terms per cell by their boxes (grown by band for a min-combined program: a term is at
+// least band outside), as CSR over all cells: cell c's terms are terms[begin[c] .. begin[c + 1]).
+struct CellTerms {
+    std::vector<uint32_t> begin, terms;
+};
+
+CellTerms terms_by_cell(const model::FieldProgram& prog, const TraceIndex& ix) {
     const size_t nx = size_t(ix.dims[0]), ny = size_t(ix.dims[1]), nz = size_t(ix.dims[2]);
     const size_t ncell = nx * ny * nz;
-    // Terms per cell by their boxes (grown by band for a min-combined program: a term is at
-    // least band outside), as CSR over all cells.
     std::vector<std::array<int, 6>> range(prog.size());
-    std::vector<uint32_t> cnt(ncell + 1, 0);
+    CellTerms ct;
+    std::vector<uint32_t>& cnt = ct.begin;
+    cnt.assign(ncell + 1, 0);
     for (size_t i = 0; i < prog.size(); ++i) {
         model::Point a, b;
         model::term_box(prog, i, ix.band, a, b);
@@ -411,17 +411,24 @@ TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, do
                 for (int x = r[0]; x <= r[3]; ++x) ++cnt[size_t(x) + nx * (size_t(y) + ny * size_t(z)) + 1];
     }
     for (size_t c = 0; c < ncell; ++c) cnt[c + 1] += cnt[c];
-    std::vector<uint32_t> terms(cnt[ncell]);
-    {
-        std::vector<uint32_t> at(cnt.begin(), cnt.end() - 1);
-        for (size_t i = 0; i < prog.size(); ++i) {
-            const auto& r = range[i];
-            for (int z = r[2]; z <= r[5]; ++z)
-                for (int y = r[1]; y <= r[4]; ++y)
-                    for (int x = r[0]; x <= r[3]; ++x) terms[at[size_t(x) + nx * (size_t(y) + ny * size_t(z))]++] = uint32_t(i);
-        }
+    ct.terms.resize(cnt[ncell]);
+    std::vector<uint32_t> at(cnt.begin(), cnt.end() - 1);
+    for (size_t i = 0; i < prog.size(); ++i) {
+        const auto& r = range[i];
+        for (int z = r[2]; z <= r[5]; ++z)
+            for (int y = r[1]; y <= r[4]; ++y)
+                for (int x = r[0]; x <= r[3]; ++x) ct.terms[at[size_t(x) + nx * (size_t(y) + ny * size_t(z))]++] = uint32_t(i);
     }
-    // Cull per cell with the terms' bounds over the cell's circumscribed ball.
+    return ct;
+}
+
+// Cull per cell with the terms' bounds over the cell's circumscribed ball: a cell that can
+// hold the surface gets a row of the slots that matter there and the row's Lipschitz bound.
+void cull_cells(const model::FieldProgram& prog, const CellTerms& ct, TraceIndex& ix) {
+    const size_t nx = size_t(ix.dims[0]), ny = size_t(ix.dims[1]), nz = size_t(ix.dims[2]);
+    const size_t ncell = nx * ny * nz;
+    const bool sum = !prog.is_distance();
+    const std::vector<uint32_t>& cnt = ct.begin;
     ix.cells.assign(ncell, 0);
     std::vector<double> term_lip(prog.size(), -1.0);
     const double rho = ix.cell * std::sqrt(3.0) * 0.5;
@@ -436,7 +443,7 @@ TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, do
         cand.clear();
         double hi_sum = 0, lo_min = 1e300, hi_min = 1e300, L = 0;
         for (uint32_t e = cnt[c]; e < cnt[c + 1]; ++e) {
-            const uint32_t i = terms[e];
+            const uint32_t i = ct.terms[e];
             uint32_t slot;
             const auto [blo, bhi] = model::term_bounds(prog, i, p, rho, &slot);
             if (sum) {
@@ -470,37 +477,60 @@ TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, do
         ix.begin.push_back(uint32_t(ix.list.size()));
         ix.lip.push_back(float(std::max(L, 1e-6)));
     }
-    // Chessboard distance (in cells, capped at 0xFFFF) from each empty cell to the nearest
-    // cell with a row, by two raster passes over the 26-neighbourhood, for the kernel's
-    // empty-space jumps.
-    {
-        const uint32_t cap = 0xFFFFu;
-        std::vector<uint32_t> dist(ncell);
-        for (size_t c = 0; c < ncell; ++c) dist[c] = ix.cells[c] ? 0 : cap;
-        auto pass = [&](bool forward) {
-            for (size_t s = 0; s < ncell; ++s) {
-                const size_t c = forward ? s : ncell - 1 - s;
-                if (dist[c] == 0) continue;
-                const int x = int(c % nx), y = int((c / nx) % ny), z = int(c / (nx * ny));
-                uint32_t best = dist[c];
-                for (int dz = -1; dz <= 1; ++dz)
-                    for (int dy = -1; dy <= 1; ++dy)
-                        for (int dx = -1; dx <= 1; ++dx) {
-                            // neighbours already visited in this pass's order
-                            const int lin = (dz * 3 + dy) * 3 + dx;
-                            if (forward ? lin >= 0 : lin <= 0) continue;
-                            const int X = x + dx, Y = y + dy, Z = z + dz;
-                            if (X < 0 || Y < 0 || Z < 0 || X >= int(nx) || Y >= int(ny) || Z >= int(nz)) continue;
-                            best = std::min(best, dist[size_t(X) + nx * (size_t(Y) + ny * size_t(Z))] + 1);
-                        }
-                dist[c] = best;
-            }
-        };
-        pass(true);
-        pass(false);
-        for (size_t c = 0; c < ncell; ++c)
-            if (!ix.cells[c]) ix.cells[c] = CM_R_EMPTY | std::min(dist[c], cap);
+}
+
+// Chessboard distance (in cells, capped at 0xFFFF) from each empty cell to the nearest
+// cell with a row, by two raster passes over the 26-neighbourhood, for the kernel's
+// empty-space jumps.
+void mark_empty_distances(TraceIndex& ix) {
+    const size_t nx = size_t(ix.dims[0]), ny = size_t(ix.dims[1]), nz = size_t(ix.dims[2]);
+    const size_t ncell = nx * ny * nz;
+    const uint32_t cap = 0xFFFFu;
+    std::vector<uint32_t> dist(ncell);
+    for (size_t c = 0; c < ncell; ++c) dist[c] = ix.cells[c] ? 0 : cap;
+    auto pass = [&](bool forward) {
+        for (size_t s = 0; s < ncell; ++s) {
+            const size_t c = forward ? s : ncell - 1 - s;
+            if (dist[c] == 0) continue;
+            const int x = int(c % nx), y = int((c / nx) % ny), z = int(c / (nx * ny));
+            uint32_t best = dist[c];
+            for (int dz = -1; dz <= 1; ++dz)
+                for (int dy = -1; dy <= 1; ++dy)
+                    for (int dx = -1; dx <= 1; ++dx) {
+                        // neighbours already visited in this pass's order
+                        const int lin = (dz * 3 + dy) * 3 + dx;
+                        if (forward ? lin >= 0 : lin <= 0) continue;
+                        const int X = x + dx, Y = y + dy, Z = z + dz;
+                        if (X < 0 || Y < 0 || Z < 0 || X >= int(nx) || Y >= int(ny) || Z >= int(nz)) continue;
+                        best = std::min(best, dist[size_t(X) + nx * (size_t(Y) + ny * size_t(Z))] + 1);
+                    }
+            dist[c] = best;
+        }
+    };
+    pass(true);
+    pass(false);
+    for (size_t c = 0; c < ncell; ++c)
+        if (!ix.cells[c]) ix.cells[c] = CM_R_EMPTY | std::min(dist[c], cap);
+}
+
+}  // namespace
+
+TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, double pixel) {
+    TraceIndex ix;
+    ix.begin = {0, 0};  // row 0: empty
+    ix.lip = {0.0f};
+    V3 lo, hi;
+    if (!surface_box(prog, lo, hi)) {
+        ix.lo = {1, 1, 1};
+        ix.hi = {0, 0, 0};
+        ix.dims = {1, 1, 1};
+        ix.cell = 1;
+        ix.cells = {0};
+        return ix;
     }
+    place_grid(prog, lo, hi, grid_cells, pixel, ix);
+    cull_cells(prog, terms_by_cell(prog, ix), ix);
+    mark_empty_distances(ix);
     return ix;
 }
 
