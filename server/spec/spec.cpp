@@ -969,15 +969,9 @@ std::shared_ptr<const ParseBudget::Derivation> derivation(ParseBudget& b, const 
     return d;
 }
 
-}  // namespace
-
-// "lsystem": {"axiom", "productions": [text or {predecessor, condition, successor,
-// probability}], "iterations", "defines", "seed", "ignore", "turtle": {step, angle, width}}
-// (docs/spec.md). Errors name the offending member; the string and internode limits are
-// checked while expanding, before anything large is built.
-std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limits, ParseBudget* budget) {
-    const Ptr doc_root, ptr(doc_root, "lsystem");
-    check_object(v, ptr, fields_of("/lsystem"), "lsystem");
+// The L-system's source: axiom, defines, ignore and productions (each a text or an object
+// {predecessor, condition, successor, probability}).
+lsystem::Source lsystem_source(const json& v, const Ptr& ptr) {
     lsystem::Source src;
     src.axiom = get_string(require(v, ptr, "axiom", "lsystem"), Ptr(ptr, "axiom"));
     src.axiom_pointer = "/lsystem/axiom";
@@ -1009,52 +1003,61 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
             invalid(pp, "must be a production string or object, got " + kind_of(prods[i]));
         }
     }
-    const int64_t iterations =
-        get_integer(require(v, ptr, "iterations", "lsystem"), Ptr(ptr, "iterations"), 0, 64, "[0, 64]");
-    uint64_t seed = 1;
-    if (const json* sd = find(v, "seed"))
-        seed = uint64_t(get_integer(*sd, Ptr(ptr, "seed"), 0, std::numeric_limits<int64_t>::max(), "[0, 2^63 - 1]"));
+    return src;
+}
+
+// "lsystem.turtle": the turtle's parameters and its radii: "width" (the turtle's own) or
+// "pipe" (the pipe model, with pipe_exponent, applied after drawing).
+struct TurtleOptions {
     lsystem::TurtleParams tp;
     bool pipe = false;
     double pipe_exponent = 2.0;
-    if (const json* t = find(v, "turtle")) {
-        const Ptr pt(ptr, "turtle");
-        check_object(*t, pt, fields_of("/lsystem/turtle"), "turtle");
-        auto positive = [&](const char* k, double& dst) {
-            if (const json* x = find(*t, k)) {
-                const double d = get_number(*x, Ptr(pt, k));
-                if (!(d > 0)) invalid(Ptr(pt, k), std::string(k) + " must be > 0, got " + num(d));
-                dst = d;
-            }
-        };
-        positive("step", tp.step);
-        positive("width", tp.width);
-        if (const json* x = find(*t, "angle")) tp.angle = get_number(*x, Ptr(pt, "angle"));
-        if (const json* x = find(*t, "tropism")) {
-            const Ptr px(pt, "tropism");
-            if (!x->is_array() || x->size() != 3) invalid(px, "must be an array of 3 numbers [x, y, z]");
-            for (size_t k = 0; k < 3; ++k) tp.tropism[k] = get_number((*x)[k], Ptr(px, k));
-            if (tp.tropism[0] == 0 && tp.tropism[1] == 0 && tp.tropism[2] == 0)
-                invalid(px, "the tropism vector must not be zero");
+};
+
+TurtleOptions turtle_options(const json& t, const Ptr& pt) {
+    TurtleOptions o;
+    lsystem::TurtleParams& tp = o.tp;
+    check_object(t, pt, fields_of("/lsystem/turtle"), "turtle");
+    auto positive = [&](const char* k, double& dst) {
+        if (const json* x = find(t, k)) {
+            const double d = get_number(*x, Ptr(pt, k));
+            if (!(d > 0)) invalid(Ptr(pt, k), std::string(k) + " must be > 0, got " + num(d));
+            dst = d;
         }
-        if (const json* x = find(*t, "elasticity")) {
-            tp.elasticity = get_number(*x, Ptr(pt, "elasticity"));
-            if (std::fabs(tp.elasticity) > 1)
-                invalid(Ptr(pt, "elasticity"), "elasticity must be in [-1, 1], got " + num(tp.elasticity));
-        }
-        if (const json* x = find(*t, "radii")) {
-            const std::string& r = get_string(*x, Ptr(pt, "radii"));
-            if (r != "width" && r != "pipe")
-                invalid(Ptr(pt, "radii"), "unknown radii mode " + quote_str(r) + "; expected \"width\" or \"pipe\"");
-            pipe = r == "pipe";
-        }
-        if (const json* x = find(*t, "pipe_exponent")) {
-            pipe_exponent = get_number(*x, Ptr(pt, "pipe_exponent"));
-            if (pipe_exponent < 1 || pipe_exponent > 4)
-                invalid(Ptr(pt, "pipe_exponent"), "pipe_exponent must be in [1, 4], got " + num(pipe_exponent));
-        }
+    };
+    positive("step", tp.step);
+    positive("width", tp.width);
+    if (const json* x = find(t, "angle")) tp.angle = get_number(*x, Ptr(pt, "angle"));
+    if (const json* x = find(t, "tropism")) {
+        const Ptr px(pt, "tropism");
+        if (!x->is_array() || x->size() != 3) invalid(px, "must be an array of 3 numbers [x, y, z]");
+        for (size_t k = 0; k < 3; ++k) tp.tropism[k] = get_number((*x)[k], Ptr(px, k));
+        if (tp.tropism[0] == 0 && tp.tropism[1] == 0 && tp.tropism[2] == 0)
+            invalid(px, "the tropism vector must not be zero");
     }
-    const lsystem::LSystem sys = lsystem::compile(src);
+    if (const json* x = find(t, "elasticity")) {
+        tp.elasticity = get_number(*x, Ptr(pt, "elasticity"));
+        if (std::fabs(tp.elasticity) > 1)
+            invalid(Ptr(pt, "elasticity"), "elasticity must be in [-1, 1], got " + num(tp.elasticity));
+    }
+    if (const json* x = find(t, "radii")) {
+        const std::string& r = get_string(*x, Ptr(pt, "radii"));
+        if (r != "width" && r != "pipe")
+            invalid(Ptr(pt, "radii"), "unknown radii mode " + quote_str(r) + "; expected \"width\" or \"pipe\"");
+        o.pipe = r == "pipe";
+    }
+    if (const json* x = find(t, "pipe_exponent")) {
+        o.pipe_exponent = get_number(*x, Ptr(pt, "pipe_exponent"));
+        if (o.pipe_exponent < 1 || o.pipe_exponent > 4)
+            invalid(Ptr(pt, "pipe_exponent"), "pipe_exponent must be in [1, 4], got " + num(o.pipe_exponent));
+    }
+    return o;
+}
+
+// The turtle's drawing of the derived string, within the limits. With a batch's budget
+// (ParseBudget), the derivation comes from its memo and the drawing is charged to it.
+std::vector<lsystem::TurtleInternode> draw(const json& v, const lsystem::LSystem& sys, int64_t iterations, uint64_t seed,
+                                           const lsystem::TurtleParams& tp, const Limits& limits, ParseBudget* budget) {
     lsystem::Limits ll;
     ll.max_iterations = 64;
     ll.max_modules = std::max<size_t>(1000, 20 * limits.max_internodes);
@@ -1062,23 +1065,23 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
                                           : 64 * ll.max_modules;  // rewriting work: 64 units per allowed module (docs/spec.md)
     lsystem::TurtleLimits tl;
     tl.max_internodes = limits.max_internodes;
-    std::vector<lsystem::TurtleInternode> drawn;
     if (!budget) {
         const lsystem::ModuleString str = lsystem::derive(sys, int(iterations), seed, ll, "/lsystem/iterations");
-        drawn = lsystem::interpret(str, tp, tl, "/lsystem");
-    } else {
-        const std::shared_ptr<const ParseBudget::Derivation> d =
-            derivation(*budget, v, sys, int(iterations), seed, ll);
-        charge(*budget, kTurtleWorkPerModule * d->modules.size(), "/lsystem",
-               "drawing " + std::to_string(d->modules.size()) + " turtle modules");
-        drawn = lsystem::interpret(d->modules, tp, tl, "/lsystem", &d->positions);
-        // What follows is per internode (validation, the model's checks, the skeleton hash):
-        // charged as an explicit skeleton's internodes are.
-        charge(*budget, kDrawnWorkPerInternode * drawn.size(), "/lsystem",
-               "a skeleton of " + std::to_string(drawn.size()) + " drawn internodes");
+        return lsystem::interpret(str, tp, tl, "/lsystem");
     }
-    if (pipe) lsystem::pipe_model(drawn, pipe_exponent, "/lsystem/turtle/pipe_exponent");
-    if (drawn.empty()) invalid("/lsystem", "the L-system draws no internode (no F after " + std::to_string(iterations) + " iterations)");
+    const std::shared_ptr<const ParseBudget::Derivation> d = derivation(*budget, v, sys, int(iterations), seed, ll);
+    charge(*budget, kTurtleWorkPerModule * d->modules.size(), "/lsystem",
+           "drawing " + std::to_string(d->modules.size()) + " turtle modules");
+    std::vector<lsystem::TurtleInternode> drawn = lsystem::interpret(d->modules, tp, tl, "/lsystem", &d->positions);
+    // What follows is per internode (validation, the model's checks, the skeleton hash):
+    // charged as an explicit skeleton's internodes are.
+    charge(*budget, kDrawnWorkPerInternode * drawn.size(), "/lsystem",
+           "a skeleton of " + std::to_string(drawn.size()) + " drawn internodes");
+    return drawn;
+}
+
+// The spec's internodes of the turtle's, each within the coordinate limit.
+std::vector<Internode> spec_internodes(const std::vector<lsystem::TurtleInternode>& drawn, const Limits& limits) {
     std::vector<Internode> out;
     out.reserve(drawn.size());
     for (const auto& d : drawn) {
@@ -1096,6 +1099,30 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
         out.push_back(n);
     }
     return out;
+}
+
+}  // namespace
+
+// "lsystem": {"axiom", "productions": [text or {predecessor, condition, successor,
+// probability}], "iterations", "defines", "seed", "ignore", "turtle": {step, angle, width}}
+// (docs/spec.md). Errors name the offending member; the string and internode limits are
+// checked while expanding, before anything large is built.
+std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limits, ParseBudget* budget) {
+    const Ptr doc_root, ptr(doc_root, "lsystem");
+    check_object(v, ptr, fields_of("/lsystem"), "lsystem");
+    const lsystem::Source src = lsystem_source(v, ptr);
+    const int64_t iterations =
+        get_integer(require(v, ptr, "iterations", "lsystem"), Ptr(ptr, "iterations"), 0, 64, "[0, 64]");
+    uint64_t seed = 1;
+    if (const json* sd = find(v, "seed"))
+        seed = uint64_t(get_integer(*sd, Ptr(ptr, "seed"), 0, std::numeric_limits<int64_t>::max(), "[0, 2^63 - 1]"));
+    TurtleOptions turtle;
+    if (const json* t = find(v, "turtle")) turtle = turtle_options(*t, Ptr(ptr, "turtle"));
+    const lsystem::LSystem sys = lsystem::compile(src);
+    std::vector<lsystem::TurtleInternode> drawn = draw(v, sys, iterations, seed, turtle.tp, limits, budget);
+    if (turtle.pipe) lsystem::pipe_model(drawn, turtle.pipe_exponent, "/lsystem/turtle/pipe_exponent");
+    if (drawn.empty()) invalid("/lsystem", "the L-system draws no internode (no F after " + std::to_string(iterations) + " iterations)");
+    return spec_internodes(drawn, limits);
 }
 
 namespace {
