@@ -1203,11 +1203,9 @@ TreeSpec parse(const json& doc, const Limits& limits, ParseBudget* budget) {
 
 namespace {
 
-TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budget) {
-    const Ptr root, p_skel(root, "skeleton");
-    check_object(doc, root, fields_of(""), "the document");
-    TreeSpec spec;
-
+// Top-level "version", "format" and "compression".
+void parse_top_level(const json& doc, TreeSpec& spec) {
+    const Ptr root;
     if (const json* v = find(doc, "version")) {
         int64_t ver = get_integer(*v, Ptr(root, "version"), std::numeric_limits<int64_t>::min(),
                                   std::numeric_limits<int64_t>::max(), "[-2^63, 2^63 - 1]");
@@ -1228,21 +1226,22 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         if (spec.compression == Compression::meshopt && spec.format && *spec.format == "drc")
             invalid("/compression", "\"meshopt\" compresses a glb; a drc is Draco by definition (give \"format\": \"glb\")");
     }
+}
 
-    // An L-system instead of a skeleton: expanded and interpreted by the turtle here, so
-    // that everything after (validation, limits, hashing) sees an ordinary skeleton.
-    const json* lsys = find(doc, "lsystem");
-    if (lsys && find(doc, "skeleton"))
-        invalid("/lsystem", "give either \"skeleton\" or \"lsystem\", not both");
-    if (lsys) {
-        if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
-        if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
-        if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
-        if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
-        if (const json* v = find(doc, "flow")) spec.flow = parse_flow(*v);
-        spec.internodes = internodes_from_lsystem(*lsys, limits, budget);
-    } else {
-    // Cheap structural checks and the count limit before touching any internode.
+// The option objects "model", "mesh", "draco", "volume" and "flow".
+void parse_options(const json& doc, TreeSpec& spec) {
+    if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
+    if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
+    if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
+    if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
+    if (const json* v = find(doc, "flow")) spec.flow = parse_flow(*v);
+}
+
+// An explicit "skeleton": cheap structural checks and the count limit (and the batch's
+// charge) before touching any internode, then the options, then the internodes in array
+// order.
+void parse_skeleton(const json& doc, const Limits& limits, ParseBudget* budget, TreeSpec& spec) {
+    const Ptr root, p_skel(root, "skeleton");
     const json& skel = require(doc, root, "skeleton", "the document (or \"lsystem\")");
     check_object(skel, p_skel, fields_of("/skeleton"), "skeleton");
     const json& arr = require(skel, p_skel, "internodes", "skeleton");
@@ -1254,17 +1253,13 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
     if (budget)
         charge(*budget, kSkeletonWorkPerInternode * arr.size(), "/skeleton/internodes",
                "a skeleton of " + std::to_string(arr.size()) + " internodes");
-
-    if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
-    if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
-    if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
-    if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
-    if (const json* v = find(doc, "flow")) spec.flow = parse_flow(*v);
-
-    // Per-internode values, in array order.
+    parse_options(doc, spec);
     spec.internodes.reserve(arr.size());
     for (size_t i = 0; i < arr.size(); ++i) spec.internodes.push_back(parse_internode(arr[i], i, limits));
-    }
+}
+
+// "lod", "preview", "bark" and "thumbnail" (levels of detail only of the implicit surface).
+void parse_outputs(const json& doc, TreeSpec& spec) {
     if (const json* v = find(doc, "lod")) spec.lod = parse_lod(*v, spec.mesh);
     if (const json* v = find(doc, "preview")) spec.preview = parse_preview(*v);
     if (const json* v = find(doc, "bark")) spec.bark = parse_bark(*v);
@@ -1274,16 +1269,23 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         if (!v->is_boolean()) invalid("/thumbnail", "must be a boolean, got " + kind_of(*v));
         spec.thumbnail = v->get<bool>();
     }
-    if (spec.model.type != ModelType::blobtree)
-        for (size_t i = 0; i < spec.internodes.size(); ++i)
-            if (spec.internodes[i].organ.any()) {
-                const Organ& o = spec.internodes[i].organ;
-                const char* k = o.junction ? "junction" : o.pruned_at >= 0 ? "pruned" : o.scar ? "scar" : "bend";
-                invalid(node_ptr(i) + "/" + k, std::string("\"") + k + "\" on an internode applies to model type \"blobtree\", not \"" +
-                                                   model_type_name(spec.model.type) + "\"");
-            }
-    const auto& nodes = spec.internodes;
+}
 
+// Per-internode options apply to the blobtree model only.
+void check_organs_apply(const TreeSpec& spec) {
+    if (spec.model.type == ModelType::blobtree) return;
+    for (size_t i = 0; i < spec.internodes.size(); ++i)
+        if (spec.internodes[i].organ.any()) {
+            const Organ& o = spec.internodes[i].organ;
+            const char* k = o.junction ? "junction" : o.pruned_at >= 0 ? "pruned" : o.scar ? "scar" : "bend";
+            invalid(node_ptr(i) + "/" + k, std::string("\"") + k + "\" on an internode applies to model type \"blobtree\", not \"" +
+                                               model_type_name(spec.model.type) + "\"");
+        }
+}
+
+// The skeleton's geometry: no internode of zero length, a valid graph (check_graph), and
+// every child starting on its parent's axis segment.
+void check_geometry(const std::vector<Internode>& nodes) {
     const double scale = coordinate_scale(nodes);
     const double min_len = min_internode_length(scale);
     for (size_t i = 0; i < nodes.size(); ++i) {
@@ -1295,25 +1297,24 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
 
     check_graph(nodes);
 
-    // Every child starts on its parent's axis segment.
-    {
-        std::unordered_map<int64_t, size_t> index;
-        index.reserve(nodes.size());
-        for (size_t i = 0; i < nodes.size(); ++i) index.emplace(nodes[i].id, i);
-        for (size_t i = 0; i < nodes.size(); ++i) {
-            if (!nodes[i].parent) continue;
-            const Internode& p = nodes[index.at(*nodes[i].parent)];
-            double d = segment_distance(nodes[i].start, p.start, p.end);
-            double tol = attach_tolerance(scale, p.base_radius);
-            if (d > tol)
-                invalid(node_ptr(i) + "/start", "internode id " + id_str(nodes[i].id) + " starts " + num(d) +
-                                                    " away from the axis of its parent id " + id_str(p.id) +
-                                                    " (tolerance " + num(tol) + "); a child must start on its parent");
-        }
+    std::unordered_map<int64_t, size_t> index;
+    index.reserve(nodes.size());
+    for (size_t i = 0; i < nodes.size(); ++i) index.emplace(nodes[i].id, i);
+    for (size_t i = 0; i < nodes.size(); ++i) {
+        if (!nodes[i].parent) continue;
+        const Internode& p = nodes[index.at(*nodes[i].parent)];
+        double d = segment_distance(nodes[i].start, p.start, p.end);
+        double tol = attach_tolerance(scale, p.base_radius);
+        if (d > tol)
+            invalid(node_ptr(i) + "/start", "internode id " + id_str(nodes[i].id) + " starts " + num(d) +
+                                                " away from the axis of its parent id " + id_str(p.id) +
+                                                " (tolerance " + num(tol) + "); a child must start on its parent");
     }
+}
 
-    // Work limits.
-    const double h = spec.mesh.voxel_size;
+// Work limits at the mesh's voxel size: the bounding box's extent per axis and the
+// estimated voxels.
+void check_work_limits(const std::vector<Internode>& nodes, double h, const Limits& limits) {
     Vec3 lo, hi;
     radius_bounds(nodes, lo, hi);
     static const char* axis[3] = {"x", "y", "z"};
@@ -1329,6 +1330,29 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         too_large("/mesh/voxel_size", "estimated " + num(std::round(est)) + " voxels at voxel_size " + num(h) +
                                           " exceed the limit of " + num(limits.max_estimated_voxels) +
                                           "; use a larger voxel_size");
+}
+
+TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budget) {
+    check_object(doc, Ptr(), fields_of(""), "the document");
+    TreeSpec spec;
+    parse_top_level(doc, spec);
+
+    // An L-system instead of a skeleton: expanded and interpreted by the turtle here, so
+    // that everything after (validation, limits, hashing) sees an ordinary skeleton.
+    const json* lsys = find(doc, "lsystem");
+    if (lsys && find(doc, "skeleton"))
+        invalid("/lsystem", "give either \"skeleton\" or \"lsystem\", not both");
+    if (lsys) {
+        parse_options(doc, spec);
+        spec.internodes = internodes_from_lsystem(*lsys, limits, budget);
+    } else {
+        parse_skeleton(doc, limits, budget, spec);
+    }
+    parse_outputs(doc, spec);
+    check_organs_apply(spec);
+    check_geometry(spec.internodes);
+    check_work_limits(spec.internodes, spec.mesh.voxel_size, limits);
+    // Texture coordinates the model cannot give.
     if (spec.mesh.uv == Uv::blend && spec.model.type == ModelType::cone_blend && find(doc, "mesh") && find(*find(doc, "mesh"), "uv"))
         invalid("/mesh/uv", "blended texture coordinates come with the blobtree model; use \"flow\" for cone-blend");
     if (spec.volume.uv && spec.model.type == ModelType::cone_blend)
