@@ -91,7 +91,7 @@ void post_field(ServiceState& st, const Request&, Response& res, std::string& bo
                {"inside", std::move(inside)},
                {"iso", f.iso},
                {"skeleton_hash", *skeleton_hash},
-               {"model", spec->model.type}});
+               {"model", spec::model_type_name(spec->model.type)}});
 }
 
 // POST /v1/skeletons: the skeleton a spec resolves to (internodes, root, hash) and its

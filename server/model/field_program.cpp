@@ -117,7 +117,7 @@ double hull4_distance(const Point& p, const Point& a, const Point& b, const Poin
 }
 
 FieldProgram build(const Skeleton& sk, const spec::Model& params) {
-    return params.type == "cone-blend" ? build_cone_blend(sk, params) : build_blobtree(sk, params);
+    return params.type == spec::ModelType::cone_blend ? build_cone_blend(sk, params) : build_blobtree(sk, params);
 }
 
 void check_program(const FieldProgram& prog) {
@@ -361,9 +361,9 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
     const Reaction rw = reaction_wood(sk, params, is_base);
     // z is up: compression wood (gymnosperms) on the underside, tension wood
     // (angiosperms) on the upper side.
-    const std::array<float, 3> y = params.division == "gymnosperm" ? std::array<float, 3>{0, 0, -1}
+    const std::array<float, 3> y = params.division == spec::Division::gymnosperm ? std::array<float, 3>{0, 0, -1}
                                                                      : std::array<float, 3>{0, 0, 1};
-    const bool linear = params.radius_blend == "linear";
+    const bool linear = params.radius_blend == spec::RadiusBlend::linear;
     prog.prims.reserve(nodes.size() * 2 * CM_PRIM_STRIDE);
     prog.bounds.reserve(nodes.size());
     for (size_t i = 0; i < nodes.size(); ++i) {
@@ -428,19 +428,19 @@ FieldProgram build_cone_blend(const Skeleton& sk, const spec::Model& params) {
 }
 
 nlohmann::json describe_json(const spec::Model& params) {
-    if (params.type == "cone-blend")
+    if (params.type == spec::ModelType::cone_blend)
         return {{"type", "cone-blend"},
                 {"version", versions::cone_blend},
-                {"radius_blend", params.radius_blend},
+                {"radius_blend", spec::radius_blend_name(params.radius_blend)},
                 {"swelling", params.swelling},
                 {"swelling_extent", params.swelling_extent},
-                {"division", params.division},
+                {"division", spec::division_name(params.division)},
                 {"reaction_wood", params.reaction_wood_auto ? nlohmann::json("auto") : nlohmann::json(params.reaction_wood)}};
-    return {{"type", params.type},
+    return {{"type", spec::model_type_name(params.type)},
             {"version", versions::blobtree},
             {"bulge_reduction", params.bulge_reduction},
             {"bulge_factor", params.bulge_factor},
-            {"junction", params.junction},
+            {"junction", spec::junction_name(params.junction)},
             {"pcm_width", params.pcm_width},
             {"pcm_bulge", params.pcm_bulge},
             {"collar_bulge", params.collar_bulge},

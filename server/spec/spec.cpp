@@ -194,20 +194,20 @@ Model parse_model(const json& v) {
     Model m;
     if (const json* t = find(v, "type")) {
         const std::string& s = get_string(*t, Ptr(ptr, "type"));
-        if (s != "blobtree" && s != "cone-blend")
-            invalid(Ptr(ptr, "type"), "unknown model type " + quote_str(s) + "; expected \"blobtree\" or \"cone-blend\"");
-        m.type = s;
+        if (s == "blobtree") m.type = ModelType::blobtree;
+        else if (s == "cone-blend") m.type = ModelType::cone_blend;
+        else invalid(Ptr(ptr, "type"), "unknown model type " + quote_str(s) + "; expected \"blobtree\" or \"cone-blend\"");
     }
     // Parameters belong to one model type; on the other they would be silently ignored.
     static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "junction",
                                                            "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
     static const std::vector<const char*> cone_blend_only = {"radius_blend", "swelling", "swelling_extent",
                                                              "division", "reaction_wood"};
-    const bool cone = m.type == "cone-blend";
+    const bool cone = m.type == ModelType::cone_blend;
     for (const char* k : cone ? blobtree_only : cone_blend_only) {
         if (find(v, k))
             invalid(Ptr(ptr, k), std::string("\"") + k + "\" applies to model type \"" + (cone ? "blobtree" : "cone-blend") +
-                                     "\", not \"" + m.type + "\"");
+                                     "\", not \"" + model_type_name(m.type) + "\"");
     }
     if (const json* b = find(v, "bulge_reduction")) {
         if (!b->is_boolean()) invalid(Ptr(ptr, "bulge_reduction"), "must be a boolean, got " + kind_of(*b));
@@ -220,9 +220,9 @@ Model parse_model(const json& v) {
     }
     if (const json* j = find(v, "junction")) {
         const std::string& s = get_string(*j, Ptr(ptr, "junction"));
-        if (s != "smooth" && s != "ridge")
-            invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
-        m.junction = s;
+        if (s == "smooth") m.junction = Junction::smooth;
+        else if (s == "ridge") m.junction = Junction::ridge;
+        else invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
     }
     if (const json* f = find(v, "pcm_width")) {
         double d = get_number(*f, Ptr(ptr, "pcm_width"));
@@ -246,9 +246,9 @@ Model parse_model(const json& v) {
     }
     if (const json* j = find(v, "radius_blend")) {
         const std::string& s = get_string(*j, Ptr(ptr, "radius_blend"));
-        if (s != "spatial" && s != "linear")
-            invalid(Ptr(ptr, "radius_blend"), "unknown radius_blend " + quote_str(s) + "; expected \"spatial\" or \"linear\"");
-        m.radius_blend = s;
+        if (s == "spatial") m.radius_blend = RadiusBlend::spatial;
+        else if (s == "linear") m.radius_blend = RadiusBlend::linear;
+        else invalid(Ptr(ptr, "radius_blend"), "unknown radius_blend " + quote_str(s) + "; expected \"spatial\" or \"linear\"");
     }
     if (const json* b = find(v, "swelling")) {
         if (!b->is_boolean()) invalid(Ptr(ptr, "swelling"), "must be a boolean, got " + kind_of(*b));
@@ -261,9 +261,9 @@ Model parse_model(const json& v) {
     }
     if (const json* j = find(v, "division")) {
         const std::string& s = get_string(*j, Ptr(ptr, "division"));
-        if (s != "gymnosperm" && s != "angiosperm")
-            invalid(Ptr(ptr, "division"), "unknown division " + quote_str(s) + "; expected \"gymnosperm\" or \"angiosperm\"");
-        m.division = s;
+        if (s == "gymnosperm") m.division = Division::gymnosperm;
+        else if (s == "angiosperm") m.division = Division::angiosperm;
+        else invalid(Ptr(ptr, "division"), "unknown division " + quote_str(s) + "; expected \"gymnosperm\" or \"angiosperm\"");
     }
     if (const json* r = find(v, "reaction_wood")) {
         const Ptr pr(ptr, "reaction_wood");
@@ -439,9 +439,10 @@ Bark parse_bark(const json& v) {
         if (b.density < 0 || b.density > 1) invalid(Ptr(ptr, "density"), "density must be in [0, 1], got " + num(b.density));
     }
     if (const json* x = find(v, "type")) {
-        b.type = get_string(*x, Ptr(ptr, "type"));
-        if (b.type != "spotted" && b.type != "ribbon")
-            invalid(Ptr(ptr, "type"), "type must be \"spotted\" or \"ribbon\", got " + quote_str(b.type));
+        const std::string& t = get_string(*x, Ptr(ptr, "type"));
+        if (t == "spotted") b.type = BarkType::spotted;
+        else if (t == "ribbon") b.type = BarkType::ribbon;
+        else invalid(Ptr(ptr, "type"), "type must be \"spotted\" or \"ribbon\", got " + quote_str(t));
     }
     if (const json* x = find(v, "max_triangles"))
         b.max_triangles = size_t(get_integer(*x, Ptr(ptr, "max_triangles"), 1000, 20000000, "[1000, 20000000]"));
@@ -557,9 +558,9 @@ Internode parse_internode(const json& v, size_t i, const Limits& limits) {
     Organ& o = n.organ;
     if (const json* j = find(v, "junction")) {
         const std::string& s = get_string(*j, Ptr(ptr, "junction"));
-        if (s != "smooth" && s != "ridge")
-            invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
-        o.junction = s;
+        if (s == "smooth") o.junction = Junction::smooth;
+        else if (s == "ridge") o.junction = Junction::ridge;
+        else invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
     }
     if (const json* pr = find(v, "pruned")) {
         const Ptr pp(ptr, "pruned");
@@ -776,6 +777,30 @@ private:
 
 }  // namespace
 
+const char* model_type_name(ModelType t) {
+    switch (t) {
+        case ModelType::blobtree: return "blobtree";
+        case ModelType::cone_blend: return "cone-blend";
+    }
+    return "blobtree";  // unreachable: every enumerator is listed
+}
+
+const char* junction_name(Junction j) {
+    switch (j) {
+        case Junction::smooth: return "smooth";
+        case Junction::ridge: return "ridge";
+    }
+    return "smooth";  // unreachable: every enumerator is listed
+}
+
+const char* radius_blend_name(RadiusBlend b) {
+    switch (b) {
+        case RadiusBlend::spatial: return "spatial";
+        case RadiusBlend::linear: return "linear";
+    }
+    return "linear";  // unreachable: every enumerator is listed
+}
+
 const char* uv_name(Uv u) {
     switch (u) {
         case Uv::blend: return "blend";
@@ -946,15 +971,9 @@ std::shared_ptr<const ParseBudget::Derivation> derivation(ParseBudget& b, const 
     return d;
 }
 
-}  // namespace
-
-// "lsystem": {"axiom", "productions": [text or {predecessor, condition, successor,
-// probability}], "iterations", "defines", "seed", "ignore", "turtle": {step, angle, width}}
-// (docs/spec.md). Errors name the offending member; the string and internode limits are
-// checked while expanding, before anything large is built.
-std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limits, ParseBudget* budget) {
-    const Ptr doc_root, ptr(doc_root, "lsystem");
-    check_object(v, ptr, fields_of("/lsystem"), "lsystem");
+// The L-system's source: axiom, defines, ignore and productions (each a text or an object
+// {predecessor, condition, successor, probability}).
+lsystem::Source lsystem_source(const json& v, const Ptr& ptr) {
     lsystem::Source src;
     src.axiom = get_string(require(v, ptr, "axiom", "lsystem"), Ptr(ptr, "axiom"));
     src.axiom_pointer = "/lsystem/axiom";
@@ -986,52 +1005,61 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
             invalid(pp, "must be a production string or object, got " + kind_of(prods[i]));
         }
     }
-    const int64_t iterations =
-        get_integer(require(v, ptr, "iterations", "lsystem"), Ptr(ptr, "iterations"), 0, 64, "[0, 64]");
-    uint64_t seed = 1;
-    if (const json* sd = find(v, "seed"))
-        seed = uint64_t(get_integer(*sd, Ptr(ptr, "seed"), 0, std::numeric_limits<int64_t>::max(), "[0, 2^63 - 1]"));
+    return src;
+}
+
+// "lsystem.turtle": the turtle's parameters and its radii: "width" (the turtle's own) or
+// "pipe" (the pipe model, with pipe_exponent, applied after drawing).
+struct TurtleOptions {
     lsystem::TurtleParams tp;
     bool pipe = false;
     double pipe_exponent = 2.0;
-    if (const json* t = find(v, "turtle")) {
-        const Ptr pt(ptr, "turtle");
-        check_object(*t, pt, fields_of("/lsystem/turtle"), "turtle");
-        auto positive = [&](const char* k, double& dst) {
-            if (const json* x = find(*t, k)) {
-                const double d = get_number(*x, Ptr(pt, k));
-                if (!(d > 0)) invalid(Ptr(pt, k), std::string(k) + " must be > 0, got " + num(d));
-                dst = d;
-            }
-        };
-        positive("step", tp.step);
-        positive("width", tp.width);
-        if (const json* x = find(*t, "angle")) tp.angle = get_number(*x, Ptr(pt, "angle"));
-        if (const json* x = find(*t, "tropism")) {
-            const Ptr px(pt, "tropism");
-            if (!x->is_array() || x->size() != 3) invalid(px, "must be an array of 3 numbers [x, y, z]");
-            for (size_t k = 0; k < 3; ++k) tp.tropism[k] = get_number((*x)[k], Ptr(px, k));
-            if (tp.tropism[0] == 0 && tp.tropism[1] == 0 && tp.tropism[2] == 0)
-                invalid(px, "the tropism vector must not be zero");
+};
+
+TurtleOptions turtle_options(const json& t, const Ptr& pt) {
+    TurtleOptions o;
+    lsystem::TurtleParams& tp = o.tp;
+    check_object(t, pt, fields_of("/lsystem/turtle"), "turtle");
+    auto positive = [&](const char* k, double& dst) {
+        if (const json* x = find(t, k)) {
+            const double d = get_number(*x, Ptr(pt, k));
+            if (!(d > 0)) invalid(Ptr(pt, k), std::string(k) + " must be > 0, got " + num(d));
+            dst = d;
         }
-        if (const json* x = find(*t, "elasticity")) {
-            tp.elasticity = get_number(*x, Ptr(pt, "elasticity"));
-            if (std::fabs(tp.elasticity) > 1)
-                invalid(Ptr(pt, "elasticity"), "elasticity must be in [-1, 1], got " + num(tp.elasticity));
-        }
-        if (const json* x = find(*t, "radii")) {
-            const std::string& r = get_string(*x, Ptr(pt, "radii"));
-            if (r != "width" && r != "pipe")
-                invalid(Ptr(pt, "radii"), "unknown radii mode " + quote_str(r) + "; expected \"width\" or \"pipe\"");
-            pipe = r == "pipe";
-        }
-        if (const json* x = find(*t, "pipe_exponent")) {
-            pipe_exponent = get_number(*x, Ptr(pt, "pipe_exponent"));
-            if (pipe_exponent < 1 || pipe_exponent > 4)
-                invalid(Ptr(pt, "pipe_exponent"), "pipe_exponent must be in [1, 4], got " + num(pipe_exponent));
-        }
+    };
+    positive("step", tp.step);
+    positive("width", tp.width);
+    if (const json* x = find(t, "angle")) tp.angle = get_number(*x, Ptr(pt, "angle"));
+    if (const json* x = find(t, "tropism")) {
+        const Ptr px(pt, "tropism");
+        if (!x->is_array() || x->size() != 3) invalid(px, "must be an array of 3 numbers [x, y, z]");
+        for (size_t k = 0; k < 3; ++k) tp.tropism[k] = get_number((*x)[k], Ptr(px, k));
+        if (tp.tropism[0] == 0 && tp.tropism[1] == 0 && tp.tropism[2] == 0)
+            invalid(px, "the tropism vector must not be zero");
     }
-    const lsystem::LSystem sys = lsystem::compile(src);
+    if (const json* x = find(t, "elasticity")) {
+        tp.elasticity = get_number(*x, Ptr(pt, "elasticity"));
+        if (std::fabs(tp.elasticity) > 1)
+            invalid(Ptr(pt, "elasticity"), "elasticity must be in [-1, 1], got " + num(tp.elasticity));
+    }
+    if (const json* x = find(t, "radii")) {
+        const std::string& r = get_string(*x, Ptr(pt, "radii"));
+        if (r != "width" && r != "pipe")
+            invalid(Ptr(pt, "radii"), "unknown radii mode " + quote_str(r) + "; expected \"width\" or \"pipe\"");
+        o.pipe = r == "pipe";
+    }
+    if (const json* x = find(t, "pipe_exponent")) {
+        o.pipe_exponent = get_number(*x, Ptr(pt, "pipe_exponent"));
+        if (o.pipe_exponent < 1 || o.pipe_exponent > 4)
+            invalid(Ptr(pt, "pipe_exponent"), "pipe_exponent must be in [1, 4], got " + num(o.pipe_exponent));
+    }
+    return o;
+}
+
+// The turtle's drawing of the derived string, within the limits. With a batch's budget
+// (ParseBudget), the derivation comes from its memo and the drawing is charged to it.
+std::vector<lsystem::TurtleInternode> draw(const json& v, const lsystem::LSystem& sys, int64_t iterations, uint64_t seed,
+                                           const lsystem::TurtleParams& tp, const Limits& limits, ParseBudget* budget) {
     lsystem::Limits ll;
     ll.max_iterations = 64;
     ll.max_modules = std::max<size_t>(1000, 20 * limits.max_internodes);
@@ -1039,23 +1067,23 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
                                           : 64 * ll.max_modules;  // rewriting work: 64 units per allowed module (docs/spec.md)
     lsystem::TurtleLimits tl;
     tl.max_internodes = limits.max_internodes;
-    std::vector<lsystem::TurtleInternode> drawn;
     if (!budget) {
         const lsystem::ModuleString str = lsystem::derive(sys, int(iterations), seed, ll, "/lsystem/iterations");
-        drawn = lsystem::interpret(str, tp, tl, "/lsystem");
-    } else {
-        const std::shared_ptr<const ParseBudget::Derivation> d =
-            derivation(*budget, v, sys, int(iterations), seed, ll);
-        charge(*budget, kTurtleWorkPerModule * d->modules.size(), "/lsystem",
-               "drawing " + std::to_string(d->modules.size()) + " turtle modules");
-        drawn = lsystem::interpret(d->modules, tp, tl, "/lsystem", &d->positions);
-        // What follows is per internode (validation, the model's checks, the skeleton hash):
-        // charged as an explicit skeleton's internodes are.
-        charge(*budget, kDrawnWorkPerInternode * drawn.size(), "/lsystem",
-               "a skeleton of " + std::to_string(drawn.size()) + " drawn internodes");
+        return lsystem::interpret(str, tp, tl, "/lsystem");
     }
-    if (pipe) lsystem::pipe_model(drawn, pipe_exponent, "/lsystem/turtle/pipe_exponent");
-    if (drawn.empty()) invalid("/lsystem", "the L-system draws no internode (no F after " + std::to_string(iterations) + " iterations)");
+    const std::shared_ptr<const ParseBudget::Derivation> d = derivation(*budget, v, sys, int(iterations), seed, ll);
+    charge(*budget, kTurtleWorkPerModule * d->modules.size(), "/lsystem",
+           "drawing " + std::to_string(d->modules.size()) + " turtle modules");
+    std::vector<lsystem::TurtleInternode> drawn = lsystem::interpret(d->modules, tp, tl, "/lsystem", &d->positions);
+    // What follows is per internode (validation, the model's checks, the skeleton hash):
+    // charged as an explicit skeleton's internodes are.
+    charge(*budget, kDrawnWorkPerInternode * drawn.size(), "/lsystem",
+           "a skeleton of " + std::to_string(drawn.size()) + " drawn internodes");
+    return drawn;
+}
+
+// The spec's internodes of the turtle's, each within the coordinate limit.
+std::vector<Internode> spec_internodes(const std::vector<lsystem::TurtleInternode>& drawn, const Limits& limits) {
     std::vector<Internode> out;
     out.reserve(drawn.size());
     for (const auto& d : drawn) {
@@ -1073,6 +1101,30 @@ std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limi
         out.push_back(n);
     }
     return out;
+}
+
+}  // namespace
+
+// "lsystem": {"axiom", "productions": [text or {predecessor, condition, successor,
+// probability}], "iterations", "defines", "seed", "ignore", "turtle": {step, angle, width}}
+// (docs/spec.md). Errors name the offending member; the string and internode limits are
+// checked while expanding, before anything large is built.
+std::vector<Internode> internodes_from_lsystem(const json& v, const Limits& limits, ParseBudget* budget) {
+    const Ptr doc_root, ptr(doc_root, "lsystem");
+    check_object(v, ptr, fields_of("/lsystem"), "lsystem");
+    const lsystem::Source src = lsystem_source(v, ptr);
+    const int64_t iterations =
+        get_integer(require(v, ptr, "iterations", "lsystem"), Ptr(ptr, "iterations"), 0, 64, "[0, 64]");
+    uint64_t seed = 1;
+    if (const json* sd = find(v, "seed"))
+        seed = uint64_t(get_integer(*sd, Ptr(ptr, "seed"), 0, std::numeric_limits<int64_t>::max(), "[0, 2^63 - 1]"));
+    TurtleOptions turtle;
+    if (const json* t = find(v, "turtle")) turtle = turtle_options(*t, Ptr(ptr, "turtle"));
+    const lsystem::LSystem sys = lsystem::compile(src);
+    std::vector<lsystem::TurtleInternode> drawn = draw(v, sys, iterations, seed, turtle.tp, limits, budget);
+    if (turtle.pipe) lsystem::pipe_model(drawn, turtle.pipe_exponent, "/lsystem/turtle/pipe_exponent");
+    if (drawn.empty()) invalid("/lsystem", "the L-system draws no internode (no F after " + std::to_string(iterations) + " iterations)");
+    return spec_internodes(drawn, limits);
 }
 
 namespace {
@@ -1128,7 +1180,7 @@ json resolve_species(const json& doc) {
         else merge_over(model, *m);
     }
     if (model.is_object() && model.value("type", json("blobtree")) == "cone-blend" && !model.contains("division"))
-        model["division"] = s->division;
+        model["division"] = division_name(s->division);
     out["model"] = std::move(model);
     json mesh = s->mesh;
     if (const json* m = find(doc, "mesh")) merge_over(mesh, *m);
@@ -1149,7 +1201,7 @@ TreeSpec parse(const json& doc, const Limits& limits, ParseBudget* budget) {
     const species::Species* s = nullptr;
     if (const json* v = find(doc, "species")) {
         s = species::find(v->get_ref<const std::string&>());
-        spec.species = SpeciesRef{s->name, s->division, s->bark};
+        spec.species = SpeciesRef{s->name, division_name(s->division), bark_type_name(s->bark)};
     }
     // "foliage" defaults to the species' leaves (none for a bare skeleton or L-system).
     const species::Foliage& leaves = s ? s->foliage : generic_foliage();
@@ -1160,11 +1212,9 @@ TreeSpec parse(const json& doc, const Limits& limits, ParseBudget* budget) {
 
 namespace {
 
-TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budget) {
-    const Ptr root, p_skel(root, "skeleton");
-    check_object(doc, root, fields_of(""), "the document");
-    TreeSpec spec;
-
+// Top-level "version", "format" and "compression".
+void parse_top_level(const json& doc, TreeSpec& spec) {
+    const Ptr root;
     if (const json* v = find(doc, "version")) {
         int64_t ver = get_integer(*v, Ptr(root, "version"), std::numeric_limits<int64_t>::min(),
                                   std::numeric_limits<int64_t>::max(), "[-2^63, 2^63 - 1]");
@@ -1185,21 +1235,22 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         if (spec.compression == Compression::meshopt && spec.format && *spec.format == "drc")
             invalid("/compression", "\"meshopt\" compresses a glb; a drc is Draco by definition (give \"format\": \"glb\")");
     }
+}
 
-    // An L-system instead of a skeleton: expanded and interpreted by the turtle here, so
-    // that everything after (validation, limits, hashing) sees an ordinary skeleton.
-    const json* lsys = find(doc, "lsystem");
-    if (lsys && find(doc, "skeleton"))
-        invalid("/lsystem", "give either \"skeleton\" or \"lsystem\", not both");
-    if (lsys) {
-        if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
-        if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
-        if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
-        if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
-        if (const json* v = find(doc, "flow")) spec.flow = parse_flow(*v);
-        spec.internodes = internodes_from_lsystem(*lsys, limits, budget);
-    } else {
-    // Cheap structural checks and the count limit before touching any internode.
+// The option objects "model", "mesh", "draco", "volume" and "flow".
+void parse_options(const json& doc, TreeSpec& spec) {
+    if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
+    if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
+    if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
+    if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
+    if (const json* v = find(doc, "flow")) spec.flow = parse_flow(*v);
+}
+
+// An explicit "skeleton": cheap structural checks and the count limit (and the batch's
+// charge) before touching any internode, then the options, then the internodes in array
+// order.
+void parse_skeleton(const json& doc, const Limits& limits, ParseBudget* budget, TreeSpec& spec) {
+    const Ptr root, p_skel(root, "skeleton");
     const json& skel = require(doc, root, "skeleton", "the document (or \"lsystem\")");
     check_object(skel, p_skel, fields_of("/skeleton"), "skeleton");
     const json& arr = require(skel, p_skel, "internodes", "skeleton");
@@ -1211,17 +1262,13 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
     if (budget)
         charge(*budget, kSkeletonWorkPerInternode * arr.size(), "/skeleton/internodes",
                "a skeleton of " + std::to_string(arr.size()) + " internodes");
-
-    if (const json* v = find(doc, "model")) spec.model = parse_model(*v);
-    if (const json* v = find(doc, "mesh")) spec.mesh = parse_mesh(*v);
-    if (const json* v = find(doc, "draco")) spec.draco = parse_draco(*v);
-    if (const json* v = find(doc, "volume")) spec.volume = parse_volume(*v);
-    if (const json* v = find(doc, "flow")) spec.flow = parse_flow(*v);
-
-    // Per-internode values, in array order.
+    parse_options(doc, spec);
     spec.internodes.reserve(arr.size());
     for (size_t i = 0; i < arr.size(); ++i) spec.internodes.push_back(parse_internode(arr[i], i, limits));
-    }
+}
+
+// "lod", "preview", "bark" and "thumbnail" (levels of detail only of the implicit surface).
+void parse_outputs(const json& doc, TreeSpec& spec) {
     if (const json* v = find(doc, "lod")) spec.lod = parse_lod(*v, spec.mesh);
     if (const json* v = find(doc, "preview")) spec.preview = parse_preview(*v);
     if (const json* v = find(doc, "bark")) spec.bark = parse_bark(*v);
@@ -1231,16 +1278,23 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         if (!v->is_boolean()) invalid("/thumbnail", "must be a boolean, got " + kind_of(*v));
         spec.thumbnail = v->get<bool>();
     }
-    if (spec.model.type != "blobtree")
-        for (size_t i = 0; i < spec.internodes.size(); ++i)
-            if (spec.internodes[i].organ.any()) {
-                const Organ& o = spec.internodes[i].organ;
-                const char* k = !o.junction.empty() ? "junction" : o.pruned_at >= 0 ? "pruned" : o.scar ? "scar" : "bend";
-                invalid(node_ptr(i) + "/" + k, std::string("\"") + k + "\" on an internode applies to model type \"blobtree\", not \"" +
-                                                   spec.model.type + "\"");
-            }
-    const auto& nodes = spec.internodes;
+}
 
+// Per-internode options apply to the blobtree model only.
+void check_organs_apply(const TreeSpec& spec) {
+    if (spec.model.type == ModelType::blobtree) return;
+    for (size_t i = 0; i < spec.internodes.size(); ++i)
+        if (spec.internodes[i].organ.any()) {
+            const Organ& o = spec.internodes[i].organ;
+            const char* k = o.junction ? "junction" : o.pruned_at >= 0 ? "pruned" : o.scar ? "scar" : "bend";
+            invalid(node_ptr(i) + "/" + k, std::string("\"") + k + "\" on an internode applies to model type \"blobtree\", not \"" +
+                                               model_type_name(spec.model.type) + "\"");
+        }
+}
+
+// The skeleton's geometry: no internode of zero length, a valid graph (check_graph), and
+// every child starting on its parent's axis segment.
+void check_geometry(const std::vector<Internode>& nodes) {
     const double scale = coordinate_scale(nodes);
     const double min_len = min_internode_length(scale);
     for (size_t i = 0; i < nodes.size(); ++i) {
@@ -1252,25 +1306,24 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
 
     check_graph(nodes);
 
-    // Every child starts on its parent's axis segment.
-    {
-        std::unordered_map<int64_t, size_t> index;
-        index.reserve(nodes.size());
-        for (size_t i = 0; i < nodes.size(); ++i) index.emplace(nodes[i].id, i);
-        for (size_t i = 0; i < nodes.size(); ++i) {
-            if (!nodes[i].parent) continue;
-            const Internode& p = nodes[index.at(*nodes[i].parent)];
-            double d = segment_distance(nodes[i].start, p.start, p.end);
-            double tol = attach_tolerance(scale, p.base_radius);
-            if (d > tol)
-                invalid(node_ptr(i) + "/start", "internode id " + id_str(nodes[i].id) + " starts " + num(d) +
-                                                    " away from the axis of its parent id " + id_str(p.id) +
-                                                    " (tolerance " + num(tol) + "); a child must start on its parent");
-        }
+    std::unordered_map<int64_t, size_t> index;
+    index.reserve(nodes.size());
+    for (size_t i = 0; i < nodes.size(); ++i) index.emplace(nodes[i].id, i);
+    for (size_t i = 0; i < nodes.size(); ++i) {
+        if (!nodes[i].parent) continue;
+        const Internode& p = nodes[index.at(*nodes[i].parent)];
+        double d = segment_distance(nodes[i].start, p.start, p.end);
+        double tol = attach_tolerance(scale, p.base_radius);
+        if (d > tol)
+            invalid(node_ptr(i) + "/start", "internode id " + id_str(nodes[i].id) + " starts " + num(d) +
+                                                " away from the axis of its parent id " + id_str(p.id) +
+                                                " (tolerance " + num(tol) + "); a child must start on its parent");
     }
+}
 
-    // Work limits.
-    const double h = spec.mesh.voxel_size;
+// Work limits at the mesh's voxel size: the bounding box's extent per axis and the
+// estimated voxels.
+void check_work_limits(const std::vector<Internode>& nodes, double h, const Limits& limits) {
     Vec3 lo, hi;
     radius_bounds(nodes, lo, hi);
     static const char* axis[3] = {"x", "y", "z"};
@@ -1286,9 +1339,32 @@ TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budg
         too_large("/mesh/voxel_size", "estimated " + num(std::round(est)) + " voxels at voxel_size " + num(h) +
                                           " exceed the limit of " + num(limits.max_estimated_voxels) +
                                           "; use a larger voxel_size");
-    if (spec.mesh.uv == Uv::blend && spec.model.type == "cone-blend" && find(doc, "mesh") && find(*find(doc, "mesh"), "uv"))
+}
+
+TreeSpec parse_resolved(const json& doc, const Limits& limits, ParseBudget* budget) {
+    check_object(doc, Ptr(), fields_of(""), "the document");
+    TreeSpec spec;
+    parse_top_level(doc, spec);
+
+    // An L-system instead of a skeleton: expanded and interpreted by the turtle here, so
+    // that everything after (validation, limits, hashing) sees an ordinary skeleton.
+    const json* lsys = find(doc, "lsystem");
+    if (lsys && find(doc, "skeleton"))
+        invalid("/lsystem", "give either \"skeleton\" or \"lsystem\", not both");
+    if (lsys) {
+        parse_options(doc, spec);
+        spec.internodes = internodes_from_lsystem(*lsys, limits, budget);
+    } else {
+        parse_skeleton(doc, limits, budget, spec);
+    }
+    parse_outputs(doc, spec);
+    check_organs_apply(spec);
+    check_geometry(spec.internodes);
+    check_work_limits(spec.internodes, spec.mesh.voxel_size, limits);
+    // Texture coordinates the model cannot give.
+    if (spec.mesh.uv == Uv::blend && spec.model.type == ModelType::cone_blend && find(doc, "mesh") && find(*find(doc, "mesh"), "uv"))
         invalid("/mesh/uv", "blended texture coordinates come with the blobtree model; use \"flow\" for cone-blend");
-    if (spec.volume.uv && spec.model.type == "cone-blend")
+    if (spec.volume.uv && spec.model.type == ModelType::cone_blend)
         invalid("/volume/uv", "texture coordinates come with the blobtree model; cone-blend programs carry none");
     return spec;
 }

@@ -21,14 +21,31 @@
 #include <nlohmann/json.hpp>
 
 #include "core/problem.hpp"
+#include "species/species.hpp"
 
 namespace cambium::spec {
 
 using Vec3 = std::array<double, 3>;
 
+// Modes a spec selects, parsed once here (the names are what the JSON says).
+enum class ModelType { blobtree, cone_blend };    // "model.type": "blobtree", "cone-blend"
+enum class Junction { smooth, ridge };            // "model.junction" and an internode's "junction"
+enum class RadiusBlend { spatial, linear };       // "model.radius_blend"
+using species::Division;                          // "model.division" (a species' division too)
+using species::BarkType;                          // "bark.type" (a species' bark too)
+enum class Uv { blend, flow, none };             // "mesh.uv"
+enum class BarkSurface { implicit, bark, both };  // "bark.surface"
+const char* model_type_name(ModelType t);
+const char* junction_name(Junction j);
+const char* radius_blend_name(RadiusBlend b);
+using species::division_name;
+using species::bark_type_name;
+const char* uv_name(Uv u);
+const char* bark_surface_name(BarkSurface s);
+
 // Per-internode BlobTree options (blobtree model only; docs/spec.md).
 struct Organ {
-    std::string junction;           // "" = the model's; "smooth" or "ridge" at this internode's junctions
+    std::optional<Junction> junction;  // none: the model's; "smooth" or "ridge" at this internode's junctions
     double pruned_at = -1;          // < 0: not pruned; else the saw cut's position t in (0, 1]
     double pruned_influence = 0;    // radius of influence of the cut (0: half the base radius)
     bool scar = false;              // lost: a short stub and a negative field instead of the branch
@@ -36,7 +53,7 @@ struct Organ {
     double scar_influence = 3.0;    // negative field's radius of influence, in base radii
     double scar_depth = 1.0;        // negative field's strength (weight), in [0.05, 2]
     double bend = -1;               // < 0: the model's; else the bend angle in degrees [0, 45]
-    bool any() const { return !junction.empty() || pruned_at >= 0 || scar || bend >= 0; }
+    bool any() const { return junction.has_value() || pruned_at >= 0 || scar || bend >= 0; }
 };
 
 struct Internode {
@@ -50,29 +67,23 @@ struct Internode {
 // "model": field model and its parameters. Defaults are the documented ones.
 // Parameters of one model type are rejected (422, naming them) on the other type.
 struct Model {
-    std::string type = "blobtree";   // "blobtree" (seed 001) or "cone-blend" (seed 000)
+    ModelType type = ModelType::blobtree;  // "blobtree" (seed 001) or "cone-blend" (seed 000)
     // blobtree
     bool bulge_reduction = true;     // shorten a basal internode continuing into one branch
     double bulge_factor = 1.75;      // delta_A = bulge_factor * r_Bt (seed 001 eq. 3)
-    std::string junction = "smooth"; // "smooth" (summation) or "ridge" (PCM among branches, eqs 4-7)
+    Junction junction = Junction::smooth;  // "smooth" (summation) or "ridge" (PCM among branches, eqs 4-7)
     double pcm_width = 0.5;          // PCM propagation width, in field units (0, 0.5]
     double pcm_bulge = 10;           // PCM bulge parameter k in [0, 20] among a tip's branches (ridges)
     double collar_bulge = 3;         // PCM bulge k of a lateral against its parent (collars), [0, 20]
     double bend = 0;                 // Barr bend of laterals, degrees [0, 45]
     // cone-blend (Hart & Baker, seed 000 section 2)
-    std::string radius_blend = "linear";  // "spatial" (eq 4) or "linear" (eq 5)
+    RadiusBlend radius_blend = RadiusBlend::linear;  // "spatial" (eq 4) or "linear" (eq 5)
     bool swelling = true;            // cubic swelling of a lateral's base to its parent's radius
     double swelling_extent = 1.5;    // swelling length along the lateral, in parent radii at the junction
-    std::string division = "angiosperm";  // "angiosperm" (tension wood up) or "gymnosperm" (down)
+    Division division = Division::angiosperm;  // "angiosperm" (tension wood up) or "gymnosperm" (down)
     bool reaction_wood_auto = false; // "reaction_wood": "auto" (static moment estimate)
     double reaction_wood = 0;        // Delta r (eq 6) in spec units when not auto
 };
-
-// Modes a spec selects, parsed once here (the names are what the JSON says).
-enum class Uv { blend, flow, none };             // "mesh.uv"
-enum class BarkSurface { implicit, bark, both };  // "bark.surface"
-const char* uv_name(Uv u);
-const char* bark_surface_name(BarkSurface s);
 
 // "mesh": sampling of the implicit surface.
 struct Mesh {
@@ -120,7 +131,7 @@ struct Flow {
 // "species": the preset a request named (resolved by parse(); docs/spec.md).
 struct SpeciesRef {
     std::string name;      // "quaking-aspen", ...
-    std::string division;  // "angiosperm" | "gymnosperm"
+    std::string division;  // "angiosperm" | "gymnosperm" (the preset's, by name for the answers)
     std::string bark;      // "spotted" | "ribbon"
 };
 
@@ -143,7 +154,7 @@ struct Bark {
                                        // geometry) or "both"
     double age = 0.5;                  // [0, 1]: smooth young bark .. heavily textured old bark
     double density = -1;               // [0, 1] fraction of polygons with a feature; < 0: the preset's
-    std::string type;                  // "spotted" | "ribbon"; empty: the species' (else spotted)
+    std::optional<BarkType> type;      // "spotted" | "ribbon"; none: the species' (else spotted)
     size_t max_triangles = 4000000;    // 422 beyond (the estimate is in the problem)
 };
 

@@ -27,10 +27,18 @@
 
 namespace cambium::species {
 
+// A preset's division and bark type, which a spec also selects (the cone-blend model's
+// division, the bark's type): spec::Division and spec::BarkType name these, defined here,
+// below spec, so that presets and specs read the same names.
+enum class Division { angiosperm, gymnosperm };  // "angiosperm" | "gymnosperm"
+enum class BarkType { spotted, ribbon };         // "spotted" | "ribbon"
+const char* division_name(Division d);
+const char* bark_type_name(BarkType b);
+
 struct Species {
     std::string name, common_name, scientific_name, habit;
-    std::string division;  // "angiosperm" | "gymnosperm"
-    std::string bark;      // "spotted" | "ribbon"
+    Division division = Division::angiosperm;
+    BarkType bark = BarkType::spotted;
     nlohmann::json lsystem, model, mesh;
     Foliage foliage;       // parsed and checked "foliage" (species/leaves.hpp)
 };

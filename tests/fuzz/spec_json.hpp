@@ -39,7 +39,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
                {"base_radius", n.base_radius},
                {"tip_radius", n.tip_radius}};
         const spec::Organ& o = n.organ;
-        if (!o.junction.empty()) j["junction"] = o.junction;
+        if (o.junction) j["junction"] = spec::junction_name(*o.junction);
         if (o.pruned_at >= 0) {
             json p{{"at", o.pruned_at}};
             if (o.pruned_influence > 0) p["influence"] = o.pruned_influence;
@@ -51,20 +51,20 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
     }
     d["skeleton"] = {{"internodes", std::move(nodes)}};
     const spec::Model& m = s.model;
-    json model{{"type", m.type}};
-    if (m.type == "blobtree") {
+    json model{{"type", spec::model_type_name(m.type)}};
+    if (m.type == spec::ModelType::blobtree) {
         model["bulge_reduction"] = m.bulge_reduction;
         model["bulge_factor"] = m.bulge_factor;
-        model["junction"] = m.junction;
+        model["junction"] = spec::junction_name(m.junction);
         model["pcm_width"] = m.pcm_width;
         model["pcm_bulge"] = m.pcm_bulge;
         model["collar_bulge"] = m.collar_bulge;
         model["bend"] = m.bend;
     } else {
-        model["radius_blend"] = m.radius_blend;
+        model["radius_blend"] = spec::radius_blend_name(m.radius_blend);
         model["swelling"] = m.swelling;
         model["swelling_extent"] = m.swelling_extent;
-        model["division"] = m.division;
+        model["division"] = spec::division_name(m.division);
         model["reaction_wood"] = m.reaction_wood_auto ? json("auto") : json(m.reaction_wood);
     }
     d["model"] = std::move(model);
@@ -101,7 +101,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
                     {"color", p.color}};
     json bark{{"surface", spec::bark_surface_name(s.bark.surface)}, {"age", s.bark.age}, {"max_triangles", s.bark.max_triangles}};
     if (s.bark.density >= 0) bark["density"] = s.bark.density;
-    if (!s.bark.type.empty()) bark["type"] = s.bark.type;
+    if (s.bark.type) bark["type"] = spec::bark_type_name(*s.bark.type);
     d["bark"] = std::move(bark);
     if (s.thumbnail) d["thumbnail"] = true;
     return d;

@@ -295,15 +295,15 @@ TEST(ConeBlendModel, HullDistanceMatchesSampling) {
 
 TEST(ConeBlendModel, DescriptionNamesEveryParameter) {
     spec::Model a;
-    a.type = "cone-blend";
+    a.type = spec::ModelType::cone_blend;
     spec::Model b = a;
-    b.radius_blend = "spatial";
+    b.radius_blend = spec::RadiusBlend::spatial;
     spec::Model c = a;
     c.reaction_wood_auto = true;
     spec::Model d = a;
     d.swelling_extent = 3;
     spec::Model e = a;
-    e.division = "gymnosperm";
+    e.division = spec::Division::gymnosperm;
     const std::set<std::string> all{model::describe(a), model::describe(b), model::describe(c), model::describe(d),
                                     model::describe(e)};
     EXPECT_EQ(all.size(), 5u);

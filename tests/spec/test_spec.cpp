@@ -143,7 +143,7 @@ TEST(SpecExamples, TwoBranchIsTheDocumentedExample) {
     EXPECT_EQ(s.internodes[1].start, (spec::Vec3{0, 0, 1.9}));
     EXPECT_DOUBLE_EQ(s.internodes[0].base_radius, 0.5);
     EXPECT_DOUBLE_EQ(s.internodes[1].tip_radius, 0.1);
-    EXPECT_EQ(s.model.type, "blobtree");
+    EXPECT_EQ(s.model.type, spec::ModelType::blobtree);
     EXPECT_DOUBLE_EQ(s.mesh.voxel_size, 0.02);
 }
 
@@ -203,10 +203,10 @@ TEST(SpecParse, DefaultsWhenOptionalObjectsAbsent) {
     doc.erase("model");
     doc.erase("mesh");
     auto s = spec::parse(doc);
-    EXPECT_EQ(s.model.type, "blobtree");
+    EXPECT_EQ(s.model.type, spec::ModelType::blobtree);
     EXPECT_TRUE(s.model.bulge_reduction);
     EXPECT_DOUBLE_EQ(s.model.bulge_factor, 1.75);
-    EXPECT_EQ(s.model.junction, "smooth");
+    EXPECT_EQ(s.model.junction, spec::Junction::smooth);
     EXPECT_DOUBLE_EQ(s.mesh.voxel_size, 0.02);
     EXPECT_EQ(s.draco.position_bits, 0);
     EXPECT_EQ(s.draco.normal_bits, 8);
@@ -921,14 +921,14 @@ TEST(SpecSchema, DefaultsMatchStructs) {
     spec::Model m;
     spec::Mesh me;
     spec::Draco d;
-    EXPECT_EQ(p["model"]["properties"]["type"]["default"], m.type);
+    EXPECT_EQ(p["model"]["properties"]["type"]["default"], spec::model_type_name(m.type));
     EXPECT_EQ(p["model"]["properties"]["bulge_reduction"]["default"], m.bulge_reduction);
     EXPECT_EQ(p["model"]["properties"]["bulge_factor"]["default"].get<double>(), m.bulge_factor);
-    EXPECT_EQ(p["model"]["properties"]["junction"]["default"], m.junction);
-    EXPECT_EQ(p["model"]["properties"]["radius_blend"]["default"], m.radius_blend);
+    EXPECT_EQ(p["model"]["properties"]["junction"]["default"], spec::junction_name(m.junction));
+    EXPECT_EQ(p["model"]["properties"]["radius_blend"]["default"], spec::radius_blend_name(m.radius_blend));
     EXPECT_EQ(p["model"]["properties"]["swelling"]["default"], m.swelling);
     EXPECT_EQ(p["model"]["properties"]["swelling_extent"]["default"].get<double>(), m.swelling_extent);
-    EXPECT_EQ(p["model"]["properties"]["division"]["default"], m.division);
+    EXPECT_EQ(p["model"]["properties"]["division"]["default"], spec::division_name(m.division));
     EXPECT_EQ(p["model"]["properties"]["reaction_wood"]["default"].get<double>(), m.reaction_wood);
     EXPECT_FALSE(m.reaction_wood_auto);
     EXPECT_EQ(p["mesh"]["properties"]["voxel_size"]["default"].get<double>(), me.voxel_size);
@@ -968,17 +968,17 @@ TEST(ParseDocument, DepthBoundNamesTheContainer) {
 TEST(SpecModel, ConeBlendOptionsParse) {
     json doc = json::parse(read_file(kSource / "proto/examples/cone-blend.json"));
     auto s = spec::parse(doc);
-    EXPECT_EQ(s.model.type, "cone-blend");
-    EXPECT_EQ(s.model.radius_blend, "linear");
+    EXPECT_EQ(s.model.type, spec::ModelType::cone_blend);
+    EXPECT_EQ(s.model.radius_blend, spec::RadiusBlend::linear);
     EXPECT_TRUE(s.model.swelling);
     EXPECT_EQ(s.model.swelling_extent, 1.5);
-    EXPECT_EQ(s.model.division, "gymnosperm");
+    EXPECT_EQ(s.model.division, spec::Division::gymnosperm);
     EXPECT_TRUE(s.model.reaction_wood_auto);
     doc["model"] = {{"type", "cone-blend"}, {"reaction_wood", 0.05}, {"radius_blend", "spatial"}, {"swelling", false}};
     s = spec::parse(doc);
     EXPECT_FALSE(s.model.reaction_wood_auto);
     EXPECT_EQ(s.model.reaction_wood, 0.05);
-    EXPECT_EQ(s.model.radius_blend, "spatial");
+    EXPECT_EQ(s.model.radius_blend, spec::RadiusBlend::spatial);
     EXPECT_FALSE(s.model.swelling);
 }
 
@@ -1016,7 +1016,7 @@ TEST(SpecOrgans, InternodeOptionsParse) {
     auto s = spec::parse(doc);
     EXPECT_EQ(s.internodes[1].organ.pruned_at, 0.5);
     EXPECT_EQ(s.internodes[1].organ.pruned_influence, 0.05);
-    EXPECT_EQ(s.internodes[0].organ.junction, "ridge");
+    EXPECT_EQ(s.internodes[0].organ.junction, std::optional<spec::Junction>(spec::Junction::ridge));
     EXPECT_EQ(s.internodes[0].organ.bend, 12);
     EXPECT_EQ(s.model.pcm_width, 0.3);
     EXPECT_EQ(s.model.collar_bulge, 2);

@@ -51,8 +51,8 @@ TEST(Species, TheTenNamedPresetsWithDivisionAndBark) {
     for (const auto& [name, db] : want) {
         const species::Species* s = species::find(name);
         ASSERT_NE(s, nullptr) << name;
-        EXPECT_EQ(s->division, db.first) << name;
-        EXPECT_EQ(s->bark, db.second) << name;
+        EXPECT_EQ(species::division_name(s->division), db.first) << name;
+        EXPECT_EQ(species::bark_type_name(s->bark), db.second) << name;
         EXPECT_FALSE(s->habit.empty());
         EXPECT_FALSE(s->scientific_name.empty());
     }
@@ -71,8 +71,8 @@ TEST(Species, EveryPresetDrawsAReproducibleTree) {
             const spec::TreeSpec t = parse({{"species", s.name}, {"seed", seed}});
             ASSERT_TRUE(t.species.has_value());
             EXPECT_EQ(t.species->name, s.name);
-            EXPECT_EQ(t.species->division, s.division);
-            EXPECT_EQ(t.species->bark, s.bark);
+            EXPECT_EQ(t.species->division, species::division_name(s.division));
+            EXPECT_EQ(t.species->bark, species::bark_type_name(s.bark));
             EXPECT_GE(t.internodes.size(), 200u);
             EXPECT_LE(t.internodes.size(), 5000u);
             EXPECT_GT(height(t), 2.5);
@@ -80,7 +80,7 @@ TEST(Species, EveryPresetDrawsAReproducibleTree) {
             double rmin = 1e9;
             for (const auto& n : t.internodes) rmin = std::min({rmin, n.base_radius, n.tip_radius});
             EXPECT_GE(rmin, 1.5 * t.mesh.voxel_size);
-            EXPECT_EQ(t.model.type, s.model.value("type", "blobtree"));
+            EXPECT_EQ(spec::model_type_name(t.model.type), s.model.value("type", "blobtree"));
             trees.push_back(t);
         }
         EXPECT_TRUE(same_skeleton(trees[0], parse({{"species", s.name}, {"seed", 1}})));
@@ -115,24 +115,24 @@ TEST(Species, LsystemMembersOverrideThePreset) {
 
 TEST(Species, ModelAndMeshOverrideThePreset) {
     const spec::TreeSpec oak = parse({{"species", "white-oak"}});
-    EXPECT_EQ(oak.model.type, "blobtree");
-    EXPECT_EQ(oak.model.junction, "ridge");
+    EXPECT_EQ(oak.model.type, spec::ModelType::blobtree);
+    EXPECT_EQ(oak.model.junction, spec::Junction::ridge);
     EXPECT_DOUBLE_EQ(oak.model.bend, 12);
     EXPECT_DOUBLE_EQ(oak.mesh.voxel_size, 0.015);
     const spec::TreeSpec smooth = parse({{"species", "white-oak"}, {"model", {{"junction", "smooth"}}},
                                          {"mesh", {{"voxel_size", 0.03}}}});
-    EXPECT_EQ(smooth.model.junction, "smooth");
+    EXPECT_EQ(smooth.model.junction, spec::Junction::smooth);
     EXPECT_DOUBLE_EQ(smooth.model.bend, 12);  // kept from the preset
     EXPECT_DOUBLE_EQ(smooth.mesh.voxel_size, 0.03);
     // Another model type replaces the preset's model; cone-blend takes the species' division.
     const spec::TreeSpec fir = parse({{"species", "douglas-fir"}, {"model", {{"type", "cone-blend"}}}});
-    EXPECT_EQ(fir.model.type, "cone-blend");
-    EXPECT_EQ(fir.model.division, "gymnosperm");
+    EXPECT_EQ(fir.model.type, spec::ModelType::cone_blend);
+    EXPECT_EQ(fir.model.division, spec::Division::gymnosperm);
     const spec::TreeSpec oak_cb = parse({{"species", "white-oak"}, {"model", {{"type", "cone-blend"}}}});
-    EXPECT_EQ(oak_cb.model.division, "angiosperm");
+    EXPECT_EQ(oak_cb.model.division, spec::Division::angiosperm);
     const spec::TreeSpec fir_up =
         parse({{"species", "douglas-fir"}, {"model", {{"type", "cone-blend"}, {"division", "angiosperm"}}}});
-    EXPECT_EQ(fir_up.model.division, "angiosperm");
+    EXPECT_EQ(fir_up.model.division, spec::Division::angiosperm);
 }
 
 TEST(Species, WithAnExplicitSkeletonGivesModelDefaultsOnly) {
@@ -140,7 +140,7 @@ TEST(Species, WithAnExplicitSkeletonGivesModelDefaultsOnly) {
                                                      {"end", {0, 0, 1}}, {"base_radius", 0.1}, {"tip_radius", 0.08}}})}};
     const spec::TreeSpec t = parse({{"species", "white-oak"}, {"skeleton", skel}});
     EXPECT_EQ(t.internodes.size(), 1u);
-    EXPECT_EQ(t.model.junction, "ridge");
+    EXPECT_EQ(t.model.junction, spec::Junction::ridge);
     EXPECT_EQ(t.species->bark, "ribbon");
     expect_problem([&] { parse({{"species", "white-oak"}, {"skeleton", skel}, {"seed", 2}}); }, "invalid-spec",
                    "own skeleton", "/seed");
