@@ -167,7 +167,7 @@ TEST(Foliage, CountsFollowTheSeason) {
         SCOPED_TRACE(name);
         const Skeleton& sk = preset(name);
         const bool evergreen = of(name).habit == foliage::LeafHabit::evergreen;
-        EXPECT_EQ(evergreen, species::find(name)->division == "gymnosperm");
+        EXPECT_EQ(evergreen, species::find(name)->division == species::Division::gymnosperm);
         std::map<Season, std::vector<LeafInstance>> by;
         for (Season s : {Season::spring, Season::summer, Season::autumn, Season::winter})
             by[s] = foliage::place(sk, of(name), params(name, s));
