@@ -8,13 +8,8 @@
 
 namespace cambium::kern {
 CM_INLINE float flow_stencil(float px, float py, float pz, float eps, const float* prims, const uint* list, uint b0,
-                             uint b1, uint combine, float band, float* g) {
-    auto F = [&](float x, float y, float z) { return program_field(x, y, z, prims, list, b0, b1, combine, band); };
-    const float inv = 0.5f / eps;
-    g[0] = (F(px + eps, py, pz) - F(px - eps, py, pz)) * inv;
-    g[1] = (F(px, py + eps, pz) - F(px, py - eps, pz)) * inv;
-    g[2] = (F(px, py, pz + eps) - F(px, py, pz - eps)) * inv;
-    return F(px, py, pz);
+                         uint b1, uint combine, float band, float* g) {
+    return cm_stencil_host(px, py, pz, eps, prims, list, b0, b1, combine, band, g);
 }
 #include "kernels/flow_math.inc"
 }  // namespace cambium::kern

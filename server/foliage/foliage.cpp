@@ -141,11 +141,7 @@ void leafy_parts(const Skeleton& sk, uint32_t i, Twig& tw, std::vector<Interval>
 // Steps from each internode to its nearest descendant tip (a tip: 0).
 std::vector<int32_t> steps_to_tip(const Skeleton& sk) {
     const auto& nodes = sk.internodes();
-    std::vector<uint32_t> order;
-    order.reserve(nodes.size());
-    order.push_back(sk.root());
-    for (size_t k = 0; k < order.size(); ++k)
-        for (uint32_t c : nodes[order[k]].children) order.push_back(c);
+    const std::vector<uint32_t> order = sk.breadth_first();
     std::vector<int32_t> steps(nodes.size(), std::numeric_limits<int32_t>::max() / 2);
     for (auto it = order.rbegin(); it != order.rend(); ++it) {
         const Internode& n = nodes[*it];

@@ -342,16 +342,6 @@ private:
 
 double radius_at(const Internode& n, double t) { return n.base_radius + t * (n.tip_radius - n.base_radius); }
 
-// Breadth-first order from the root: parents before children.
-std::vector<uint32_t> breadth_first(const Skeleton& sk) {
-    const auto& nodes = sk.internodes();
-    std::vector<uint32_t> order;
-    order.reserve(nodes.size());
-    order.push_back(sk.root());
-    for (size_t k = 0; k < order.size(); ++k)
-        for (uint32_t c : nodes[order[k]].children) order.push_back(c);
-    return order;
-}
 
 // 1. Dropped: everything below a pruned or scarred internode.
 std::vector<char> dropped_below_cuts(const std::vector<Internode>& nodes, const std::vector<uint32_t>& order) {
@@ -586,7 +576,7 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
     prog.prims.reserve(N * CM_PRIM_STRIDE);
     prog.bounds.reserve(N);
 
-    const std::vector<uint32_t> order = breadth_first(sk);
+    const std::vector<uint32_t> order = sk.breadth_first();
     const std::vector<char> dropped = dropped_below_cuts(nodes, order);
     Cones g = cone_geometry(nodes, order, dropped, params);
     texture_frames(nodes, order, dropped, g.cone);

@@ -268,11 +268,7 @@ Reaction reaction_wood(const Skeleton& sk, const spec::Model& params, const std:
     r.rw0.assign(n, 0.0);
     r.rw1.assign(n, 0.0);
     if (!params.reaction_wood_auto && !(params.reaction_wood > 0)) return r;
-    std::vector<uint32_t> order;  // breadth first from the root: parents before children
-    order.reserve(n);
-    order.push_back(sk.root());
-    for (size_t k = 0; k < order.size(); ++k)
-        for (uint32_t c : nodes[order[k]].children) order.push_back(c);
+    const std::vector<uint32_t> order = sk.breadth_first();
     // Subtree volume and volume-weighted centroid sums, children before parents.
     std::vector<double> vol(n, 0.0);
     std::vector<Point> moment(n, Point{0, 0, 0});

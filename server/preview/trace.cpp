@@ -54,13 +54,8 @@ CM_INLINE void render_samples8(const float* o, const float* d, float t0, float d
     }
 }
 CM_INLINE float render_stencil(float px, float py, float pz, float eps, const float* prims, const uint* list, uint b0,
-                               uint b1, uint combine, float band, float* g) {
-    auto F = [&](float x, float y, float z) { return program_field(x, y, z, prims, list, b0, b1, combine, band); };
-    const float inv = 0.5f / eps;
-    g[0] = (F(px + eps, py, pz) - F(px - eps, py, pz)) * inv;
-    g[1] = (F(px, py + eps, pz) - F(px, py - eps, pz)) * inv;
-    g[2] = (F(px, py, pz + eps) - F(px, py, pz - eps)) * inv;
-    return F(px, py, pz);
+                         uint b1, uint combine, float band, float* g) {
+    return cm_stencil_host(px, py, pz, eps, prims, list, b0, b1, combine, band, g);
 }
 #include "kernels/render_math.inc"
 }  // namespace cambium::kern
@@ -534,15 +529,21 @@ TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, do
     return ix;
 }
 
-Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats) {
+// The start of a trace: the stats reset, the setup, the picture filled with the background;
+// true when there is nothing to trace (the picture is the answer).
+static bool begin_trace(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, Setup& s, Image& img) {
     if (stats) *stats = TraceStats{};
-    const Setup s = setup(prog, view, stats);
-    Image img(view.width, view.height, view.background);
+    s = setup(prog, view, stats);
+    img = Image(view.width, view.height, view.background);
     img.scale = s.scale;
-    if (s.empty) {
-        if (stats) stats->rays = uint64_t(view.width) * uint64_t(view.height);
-        return img;
-    }
+    if (s.empty && stats) stats->rays = uint64_t(view.width) * uint64_t(view.height);
+    return s.empty;
+}
+
+Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats) {
+    Setup s;
+    Image img;
+    if (begin_trace(prog, view, stats, s, img)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<uint32_t> info(size_t(view.width) * size_t(view.height));
     for (int y = 0; y < view.height; ++y)
@@ -559,15 +560,10 @@ Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceSt
 }
 
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view, TraceStats* stats) {
-    if (stats) *stats = TraceStats{};
     model::check_program(prog);
-    const Setup s = setup(prog, view, stats);
-    Image img(view.width, view.height, view.background);
-    img.scale = s.scale;
-    if (s.empty) {
-        if (stats) stats->rays = uint64_t(view.width) * uint64_t(view.height);
-        return img;
-    }
+    Setup s;
+    Image img;
+    if (begin_trace(prog, view, stats, s, img)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     const size_t npix = size_t(view.width) * size_t(view.height);
     std::vector<uint32_t> info(npix);

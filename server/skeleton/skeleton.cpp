@@ -33,6 +33,16 @@ void append_int(std::string& out, int64_t v) {
 
 double Internode::length() const { return spec::distance(start, end); }
 
+std::vector<uint32_t> Skeleton::breadth_first() const {
+    std::vector<uint32_t> order;
+    order.reserve(nodes_.size());
+    if (nodes_.empty()) return order;
+    order.push_back(root_);
+    for (size_t k = 0; k < order.size(); ++k)
+        for (uint32_t c : nodes_[order[k]].children) order.push_back(c);
+    return order;
+}
+
 Skeleton Skeleton::from_spec(const spec::TreeSpec& spec) {
     const auto& in = spec.internodes;
     const size_t n = in.size();

@@ -40,6 +40,9 @@ public:
     const std::string& canonical() const { return canonical_; }
     const std::string& hash() const { return hash_; }
 
+    // Internode indices breadth first from the root: every parent before its children.
+    std::vector<uint32_t> breadth_first() const;
+
 private:
     std::vector<Internode> nodes_;
     uint32_t root_ = 0;
