@@ -121,6 +121,26 @@ std::vector<std::pair<std::string, double>> series(const std::string& text, cons
 
 }  // namespace
 
+// A species tree's .glb with its leaves (EXT_mesh_gpu_instancing nodes, KHR_mesh_quantization
+// records) passes the glTF Validator, as the forest scenes below do.
+TEST(Meshes, FoliageGlbPassesTheValidator) {
+    TempDir dir, work;
+    Daemon d(dir.path());
+    const json spec = {{"species", "white-oak"}, {"seed", 2}, {"lsystem", {{"iterations", 7}}},
+                       {"mesh", {{"voxel_size", 0.03}}}, {"foliage", {{"season", "autumn"}}}};
+    httplib::Headers h = {{"Accept", "model/gltf-binary"}};
+    auto r = d.client()->Post("/v1/meshes", h, spec.dump(), "application/json");
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    auto m = d.client()->Post("/v1/meshes", spec.dump(), "application/json");
+    ASSERT_TRUE(m);
+    const json meta = json::parse(m->body);
+    ASSERT_TRUE(meta.contains("foliage")) << meta.dump();
+    EXPECT_GT(meta["foliage"]["leaves"].get<int>(), 100);
+    EXPECT_GE(meta["foliage"]["leaf_meshes"].get<int>(), 2);
+    expect_valid_gltf(r->body, work.path());
+}
+
 TEST(Batches, AcceptedPolledDoneWithSceneManifestAndTrees) {
     TempDir dir, work;
     Daemon d(dir.path(), {"--debug-compute-delay-ms", "150", "--admin-token-file", admin_token_file(work.path())});

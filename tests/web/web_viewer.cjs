@@ -229,7 +229,8 @@ async function main() {
       }, notKey, { timeout: 120000 });
       return page.evaluate(() => {
         const v = document.getElementById('viewport');
-        return { triangles: Number(v.dataset.triangles), key: v.dataset.key, spec: document.getElementById('spec').value };
+        return { triangles: Number(v.dataset.triangles), leaves: Number(v.dataset.leaves || 0), key: v.dataset.key,
+                 spec: document.getElementById('spec').value };
       });
     };
 
@@ -245,6 +246,10 @@ async function main() {
     check('data-triangles is the triangle count of the model', meta.triangles === first.triangles,
       `server ${meta.triangles}, page ${first.triangles}`);
     check('the same key', meta.key === first.key);
+    // Its leaves: three.js's GLTFLoader turns each EXT_mesh_gpu_instancing node into an
+    // InstancedMesh; the page counts the instances it drew.
+    check('the leaves the server placed are drawn as instances', meta.foliage && meta.foliage.leaves > 0 &&
+      first.leaves === meta.foliage.leaves, `server ${meta.foliage && meta.foliage.leaves}, page ${first.leaves}`);
     const stats = await page.$$eval('#stats tr', (rows) => Object.fromEntries(rows.map((r) => [r.dataset.stat, r.cells[1].textContent])));
     check('stats: triangles, bytes, timings, cache', stats.triangles.includes(first.triangles.toLocaleString('en-US')) &&
       /KiB|MiB/.test(stats.bytes) && /ms|s/.test(stats.server) && /decode/.test(stats.browser) && stats.cache === 'miss',
