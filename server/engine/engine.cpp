@@ -35,13 +35,6 @@ namespace {
 using clock_type = std::chrono::steady_clock;
 }  // namespace
 
-Format format_from_name(const std::string& name) {
-    if (name == "glb") return Format::glb;
-    if (name == "drc") return Format::drc;
-    if (name == "vdb") return Format::vdb;
-    throw Problem(422, "invalid-spec", "Invalid tree spec",
-                  "format must be \"glb\", \"drc\" or \"vdb\", got \"" + name + "\"", "/format");
-}
 const char* format_name(Format f) {
     switch (f) {
         case Format::glb: return "glb";

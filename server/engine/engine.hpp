@@ -36,7 +36,6 @@ namespace cambium {
 // JSON document (POST /v1/flows; format_name "json").
 // png: a sphere-traced preview picture (POST /v1/previews, mesh thumbnails).
 enum class Format { glb, drc, vdb, flow, png };
-Format format_from_name(const std::string& name);  // "glb" / "drc" / "vdb"; throws Problem 422
 const char* format_name(Format f);
 
 struct StageTimes {

@@ -66,10 +66,11 @@ std::optional<OutputChoice> choose_output(OutputKind kind, const spec::TreeSpec&
         refuse_mesh_only(s);
         // One format per route: the route's own type, or JSON.
         const bool preview = kind == OutputKind::preview;
-        const char* name = preview ? "png" : "vdb";
-        if (s.format && *s.format != name)
+        const spec::OutputFormat own = preview ? spec::OutputFormat::png : spec::OutputFormat::vdb;
+        const char* name = spec::output_format_name(own);
+        if (s.format && *s.format != own)
             throw invalid_spec(std::string(preview ? "POST /v1/previews" : "POST /v1/volumes") + " answers \"" + name +
-                                   "\"; for a " + *s.format +
+                                   "\"; for a " + spec::output_format_name(*s.format) +
                                    (preview ? " use POST /v1/meshes or /v1/volumes" : " mesh use POST /v1/meshes"),
                                "/format");
         const char* type = preview ? kPngType : kDrcType;  // a volume is application/octet-stream
@@ -79,11 +80,11 @@ std::optional<OutputChoice> choose_output(OutputKind kind, const spec::TreeSpec&
                                   type + (preview ? "" : " (vdb)"));
         return OutputChoice{preview ? Format::png : Format::vdb, q > q_json};
     }
-    if (s.format && *s.format == "vdb") throw invalid_spec("a vdb volume comes from POST /v1/volumes", "/format");
-    if (s.format && *s.format == "png") throw invalid_spec("a png preview comes from POST /v1/previews", "/format");
+    if (s.format == spec::OutputFormat::vdb) throw invalid_spec("a vdb volume comes from POST /v1/volumes", "/format");
+    if (s.format == spec::OutputFormat::png) throw invalid_spec("a png preview comes from POST /v1/previews", "/format");
     const double q_glb = quality(accept, kGlbType), q_drc = quality(accept, kDrcType);
     if (s.format) {
-        const Format fmt = format_from_name(*s.format);  // drc with meshopt: rejected by spec::parse
+        const Format fmt = *s.format == spec::OutputFormat::glb ? Format::glb : Format::drc;  // drc + meshopt: a 422 of spec::parse
         const double q = fmt == Format::glb ? q_glb : q_drc;
         if (std::max(q_json, q) <= 0)
             return not_acceptable(std::string("a ") + format_name(fmt) + " mesh is available as " + kJson + " or " +

@@ -120,7 +120,10 @@ void post_skeletons(ServiceState& st, const Request&, Response& res, std::string
     res.set_header("Cache-Control", "no-store");
     json out = {{"skeleton", {{"internodes", std::move(arr)}, {"root", nodes.empty() ? json(nullptr) : json(nodes[sk.root()].id)}}},
                 {"skeleton_hash", sk.hash()}};
-    if (s.species) out["species"] = {{"name", s.species->name}, {"division", s.species->division}, {"bark", s.species->bark}};
+    if (s.species)
+        out["species"] = {{"name", s.species->name},
+                          {"division", spec::division_name(s.species->division)},
+                          {"bark", spec::bark_type_name(s.species->bark)}};
     send_json(res, 200, out);
 }
 

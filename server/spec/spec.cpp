@@ -819,6 +819,16 @@ const char* bark_surface_name(BarkSurface s) {
     return "implicit";  // unreachable: every enumerator is listed
 }
 
+const char* output_format_name(OutputFormat f) {
+    switch (f) {
+        case OutputFormat::glb: return "glb";
+        case OutputFormat::drc: return "drc";
+        case OutputFormat::vdb: return "vdb";
+        case OutputFormat::png: return "png";
+    }
+    return "glb";
+}
+
 const char* compression_name(Compression c) {
     switch (c) {
         case Compression::draco: return "draco";
@@ -1201,7 +1211,7 @@ TreeSpec parse(const json& doc, const Limits& limits, ParseBudget* budget) {
     const species::Species* s = nullptr;
     if (const json* v = find(doc, "species")) {
         s = species::find(v->get_ref<const std::string&>());
-        spec.species = SpeciesRef{s->name, division_name(s->division), bark_type_name(s->bark)};
+        spec.species = SpeciesRef{s->name, s->division, s->bark};
     }
     // "foliage" defaults to the species' leaves (none for a bare skeleton or L-system).
     const species::Foliage& leaves = s ? s->foliage : generic_foliage();
@@ -1223,16 +1233,17 @@ void parse_top_level(const json& doc, TreeSpec& spec) {
     }
     if (const json* v = find(doc, "format")) {
         const std::string& s = get_string(*v, Ptr(root, "format"));
-        if (s != "glb" && s != "drc" && s != "vdb" && s != "png")
+        for (OutputFormat f : {OutputFormat::glb, OutputFormat::drc, OutputFormat::vdb, OutputFormat::png})
+            if (s == output_format_name(f)) spec.format = f;
+        if (!spec.format)
             invalid("/format", "unknown format " + quote_str(s) + "; expected \"glb\", \"drc\", \"vdb\" or \"png\"");
-        spec.format = s;
     }
     if (const json* v = find(doc, "compression")) {
         const std::string& s = get_string(*v, Ptr(root, "compression"));
         if (s == "draco") spec.compression = Compression::draco;
         else if (s == "meshopt") spec.compression = Compression::meshopt;
         else invalid("/compression", "unknown compression " + quote_str(s) + "; expected \"draco\" or \"meshopt\"");
-        if (spec.compression == Compression::meshopt && spec.format && *spec.format == "drc")
+        if (spec.compression == Compression::meshopt && spec.format == OutputFormat::drc)
             invalid("/compression", "\"meshopt\" compresses a glb; a drc is Draco by definition (give \"format\": \"glb\")");
     }
 }

@@ -130,9 +130,9 @@ struct Flow {
 
 // "species": the preset a request named (resolved by parse(); docs/spec.md).
 struct SpeciesRef {
-    std::string name;      // "quaking-aspen", ...
-    std::string division;  // "angiosperm" | "gymnosperm" (the preset's, by name for the answers)
-    std::string bark;      // "spotted" | "ribbon"
+    std::string name;   // "quaking-aspen", ...
+    Division division;  // its reaction wood side (seed 000 section 2)
+    BarkType bark;      // its geometric bark class (seed 000 section 4)
 };
 
 // "preview": the picture of POST /v1/previews and of mesh thumbnails (docs/spec.md): a
@@ -175,6 +175,11 @@ constexpr size_t kMaxLodLevels = 8;
 enum class Compression { draco, meshopt };
 const char* compression_name(Compression c);
 
+// Top-level "format": the answer's file type (the HTTP layer picks the route's own or one
+// Accept takes when absent).
+enum class OutputFormat { glb, drc, vdb, png };
+const char* output_format_name(OutputFormat f);
+
 struct TreeSpec {
     std::vector<Internode> internodes;  // in request order
     std::optional<SpeciesRef> species;  // set when the request named a species
@@ -187,8 +192,7 @@ struct TreeSpec {
     Preview preview;                    // "preview"
     Bark bark;                          // "bark"
     bool thumbnail = false;             // "thumbnail": a mesh answer also links the preview
-    std::optional<std::string> format;  // top-level "format" ("glb" | "drc" | "vdb") if given; the
-                                        // HTTP layer reads it, parse() only validates it
+    std::optional<OutputFormat> format;  // top-level "format" if given; the HTTP layer reads it
     Compression compression = Compression::draco;  // "compression"; meshopt with "format": "drc" is a 422
     FoliageParams foliage;              // "foliage" (spec/foliage.hpp): leaves of a glb answer
 };

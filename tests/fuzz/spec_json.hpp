@@ -29,7 +29,7 @@ inline nlohmann::json spec_json(const spec::TreeSpec& s) {
     using nlohmann::json;
     json d = json::object();
     d["version"] = spec::kSpecVersion;
-    if (s.format) d["format"] = *s.format;
+    if (s.format) d["format"] = spec::output_format_name(*s.format);
     json nodes = json::array();
     for (const auto& n : s.internodes) {
         json j{{"id", n.id},

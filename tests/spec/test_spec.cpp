@@ -166,7 +166,7 @@ TEST(SpecExamples, FullOptionsSpellsOutTheDefaults) {
     EXPECT_EQ(s.draco.decode_speed, d.decode_speed);
     EXPECT_EQ(doc["model"].size(), 4u);
     EXPECT_EQ(doc["draco"].size(), 5u);
-    EXPECT_EQ(s.format, std::optional<std::string>("glb"));
+    EXPECT_EQ(s.format, spec::OutputFormat::glb);
 }
 
 TEST(SpecExamples, SaplingShape) {
@@ -236,7 +236,7 @@ TEST(SpecParse, ValuesAreRead) {
     EXPECT_EQ(s.draco.texcoord_bits, 9);
     EXPECT_EQ(s.draco.encode_speed, 0);
     EXPECT_EQ(s.draco.decode_speed, 10);
-    EXPECT_EQ(s.format, std::optional<std::string>("drc"));
+    EXPECT_EQ(s.format, spec::OutputFormat::drc);
 }
 
 TEST(SpecParse, InternodesKeepRequestOrder) {

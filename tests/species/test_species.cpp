@@ -71,8 +71,8 @@ TEST(Species, EveryPresetDrawsAReproducibleTree) {
             const spec::TreeSpec t = parse({{"species", s.name}, {"seed", seed}});
             ASSERT_TRUE(t.species.has_value());
             EXPECT_EQ(t.species->name, s.name);
-            EXPECT_EQ(t.species->division, species::division_name(s.division));
-            EXPECT_EQ(t.species->bark, species::bark_type_name(s.bark));
+            EXPECT_EQ(t.species->division, s.division);
+            EXPECT_EQ(t.species->bark, s.bark);
             EXPECT_GE(t.internodes.size(), 200u);
             EXPECT_LE(t.internodes.size(), 5000u);
             EXPECT_GT(height(t), 2.5);
@@ -141,7 +141,7 @@ TEST(Species, WithAnExplicitSkeletonGivesModelDefaultsOnly) {
     const spec::TreeSpec t = parse({{"species", "white-oak"}, {"skeleton", skel}});
     EXPECT_EQ(t.internodes.size(), 1u);
     EXPECT_EQ(t.model.junction, spec::Junction::ridge);
-    EXPECT_EQ(t.species->bark, "ribbon");
+    EXPECT_EQ(t.species->bark, spec::BarkType::ribbon);
     expect_problem([&] { parse({{"species", "white-oak"}, {"skeleton", skel}, {"seed", 2}}); }, "invalid-spec",
                    "own skeleton", "/seed");
 }
