@@ -342,7 +342,107 @@ private:
 
 double radius_at(const Internode& n, double t) { return n.base_radius + t * (n.tip_radius - n.base_radius); }
 
+// Texture frames: parallel transport of e1 from the root; v is arc length from the root
+// (`order` parents before children; internodes with dropped[i] are skipped).
+void texture_frames(const std::vector<Internode>& nodes, const std::vector<uint32_t>& order,
+                    const std::vector<char>& dropped, std::vector<P3>& e1, std::vector<double>& v_base) {
+    const size_t N = nodes.size();
+    std::vector<double> len_eff(N, 0.0);
+    v_base.assign(N, 0.0);
+    e1.assign(N, P3{});
+    for (uint32_t i : order) {
+        if (dropped[i]) continue;
+        const Internode& n = nodes[i];
+        const P3 axis = sub(n.end, n.start);
+        if (n.parent < 0) {
+            e1[i] = Writer::any_perpendicular(axis);
+            v_base[i] = 0;
+        } else {
+            const uint32_t p = uint32_t(n.parent);
+            const P3 ua = unit(axis);
+            P3 t = sub(e1[p], mul(ua, dot(e1[p], ua)));
+            e1[i] = norm(t) > 1e-3 ? unit(t) : Writer::any_perpendicular(axis);
+            v_base[i] = v_base[p] + (n.continuation ? len_eff[p] : n.parent_t * nodes[p].length());
+        }
+        len_eff[i] = n.length();
+    }
+}
+
+std::vector<uint32_t> breadth_first(const Skeleton& sk) {
+    const auto& nodes = sk.internodes();
+    std::vector<uint32_t> order;
+    order.reserve(nodes.size());
+    order.push_back(sk.root());
+    for (size_t k = 0; k < order.size(); ++k)
+        for (uint32_t c : nodes[order[k]].children) order.push_back(c);
+    return order;
+}
+
 }  // namespace
+
+Point InternodeAxis::point(double f) const {
+    if (!bent) return lerp(a, b, f);
+    const double phi = f * arc / radius;
+    return add(centre, add(mul(er, radius * std::cos(phi)), mul(et, radius * std::sin(phi))));
+}
+
+Point InternodeAxis::tangent(double f) const {
+    if (!bent) return unit(sub(b, a));
+    const double phi = f * arc / radius;
+    return add(mul(er, -std::sin(phi)), mul(et, std::cos(phi)));
+}
+
+void InternodeAxis::frame(double f, Point& u_e1, Point& u_e2) const {
+    if (!bent) {
+        u_e1 = e1;
+        u_e2 = cross(unit(sub(b, a)), e1);  // the kernel's e2 = axis x e1 / |axis|
+        return;
+    }
+    // The bent cone's unbent frame (field_math.inc): u = 1/2 along its local y, the outward
+    // normal of the arc, and its local z along the bend's e_z.
+    const double phi = f * arc / radius;
+    u_e1 = add(mul(er, std::cos(phi)), mul(et, std::sin(phi)));
+    u_e2 = ez;
+}
+
+std::vector<InternodeAxis> internode_axes(const Skeleton& sk, const spec::Model& params) {
+    const auto& nodes = sk.internodes();
+    const size_t N = nodes.size();
+    const std::vector<uint32_t> order = breadth_first(sk);
+    std::vector<P3> e1;
+    std::vector<double> v_base;
+    texture_frames(nodes, order, std::vector<char>(N, 0), e1, v_base);
+    const bool blobtree = params.type != "cone-blend";
+    std::vector<InternodeAxis> out(N);
+    for (size_t i = 0; i < N; ++i) {
+        const Internode& n = nodes[i];
+        InternodeAxis& ax = out[i];
+        ax.a = n.start;
+        ax.b = n.end;
+        ax.v0 = v_base[i];
+        ax.e1 = e1[i];
+        const double bend = n.organ.bend >= 0 ? n.organ.bend : params.bend;
+        if (!blobtree || n.parent < 0 || !(bend > 0) || n.organ.pruned_at >= 0 || n.organ.scar) continue;
+        Cone c;
+        c.a = n.start;
+        c.b = n.end;
+        c.rb = n.base_radius;
+        c.rt = n.tip_radius;
+        c.bend = bend;
+        const Internode& p = nodes[size_t(n.parent)];
+        const P3 pv = unit(sub(p.end, p.start));
+        BendFrame bf;
+        if (!bend_frame(c, pv, bf)) continue;
+        ax.bent = true;
+        ax.centre = bf.C;
+        ax.er = bf.er;
+        ax.et = bf.et;
+        ax.ez = bf.ez;
+        ax.radius = bf.R;
+        ax.arc = bf.arc;
+    }
+    return out;
+}
 
 FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
     FieldProgram prog;
@@ -353,11 +453,7 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
     prog.bounds.reserve(N);
 
     // Breadth-first order from the root: parents before children.
-    std::vector<uint32_t> order;
-    order.reserve(N);
-    order.push_back(sk.root());
-    for (size_t k = 0; k < order.size(); ++k)
-        for (uint32_t c : nodes[order[k]].children) order.push_back(c);
+    const std::vector<uint32_t> order = breadth_first(sk);
 
     // 1. Dropped: everything below a pruned or scarred internode.
     std::vector<char> dropped(N, 0);
@@ -447,23 +543,11 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
     }
 
     // Texture frames: parallel transport of e1 from the root; v is arc length from the root.
-    std::vector<double> v_base(N, 0.0), len_eff(N, 0.0);
-    std::vector<P3> e1(N);
+    std::vector<double> v_base;
+    std::vector<P3> e1;
+    texture_frames(nodes, order, dropped, e1, v_base);
     for (uint32_t i : order) {
         if (dropped[i]) continue;
-        const Internode& n = nodes[i];
-        const P3 axis = sub(n.end, n.start);
-        if (n.parent < 0) {
-            e1[i] = Writer::any_perpendicular(axis);
-            v_base[i] = 0;
-        } else {
-            const uint32_t p = uint32_t(n.parent);
-            const P3 ua = unit(axis);
-            P3 t = sub(e1[p], mul(ua, dot(e1[p], ua)));
-            e1[i] = norm(t) > 1e-3 ? unit(t) : Writer::any_perpendicular(axis);
-            v_base[i] = v_base[p] + (n.continuation ? len_eff[p] : n.parent_t * nodes[p].length());
-        }
-        len_eff[i] = n.length();
         Cone& c = cone[i];
         c.e1 = e1[i];
         c.v0 += v_base[i];

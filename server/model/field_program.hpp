@@ -72,6 +72,30 @@ inline int item_slots(const float* item) {
 // texture frames for the blended texture coordinates.
 FieldProgram build_blobtree(const Skeleton& skeleton, const spec::Model& params);
 
+// The axis of each internode as the BlobTree's cone draws it, with the cone's texture
+// frame (blobtree.cpp): for explicit geometry that has to meet the field's surface and
+// continue its blended texture coordinates (mesh/twigs.hpp). The frames follow the
+// builder's rule: e1 parallel-transported from the root (the parent's e1 projected off the
+// internode's axis), v the arc length from the root along the skeleton's axes (a lateral's
+// v starts at its parent's v at parent_t); u = atan2(w . e2, w . e1) / 2 pi + 1/2 for a
+// direction w off the axis. A Barr bend (blobtree, "bend" > 0, not pruned or scarred,
+// the builder's limit on the angle) makes the axis a circular arc from start to end; its
+// cone's frame is the bend's: e1 the outward normal of the arc, e2 the normal of its plane.
+// Internodes the builder drops (below a pruned or scarred one) get their frames all the same.
+struct InternodeAxis {
+    Point a{}, b{};                 // the internode's start and end
+    double v0 = 0;                  // texture v at a
+    Point e1{};                     // straight: the u = 1/2 direction, perpendicular to b - a
+    bool bent = false;
+    Point centre{}, er{}, et{}, ez{};  // bent: the arc's circle (a = centre + radius er, et the tangent at a)
+    double radius = 0, arc = 0;     // bent: the circle's radius and the arc's length
+    // At fraction f of the axis (f in [0, 1]): its point, unit tangent and texture frame.
+    Point point(double f) const;
+    Point tangent(double f) const;
+    void frame(double f, Point& u_e1, Point& u_e2) const;
+};
+std::vector<InternodeAxis> internode_axes(const Skeleton& skeleton, const spec::Model& params);
+
 // The slot a brick (the ball of radius rho around p) should list for term i, which
 // term_bounds gives with its bounds: the term's own, or a cheaper term with the same
 // values over the ball -- a PCM2 term whose item is exactly zero there is its other item's

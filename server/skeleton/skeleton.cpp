@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <limits>
 #include <numeric>
 #include <stdexcept>
 
@@ -27,6 +28,47 @@ void append_int(std::string& out, int64_t v) {
     char buf[24];
     auto r = std::to_chars(buf, buf + sizeof buf, v);
     out.append(buf, r.ptr);
+}
+
+// The canonical form of internodes sorted by id.
+std::string canonical_of(const std::vector<Internode>& nodes) {
+    std::string c;
+    // Canonical form: header, then per internode (by id):
+    // "id parent sx sy sz ex ey ez base_radius tip_radius\n", parent "-" for the root.
+    c.reserve(24 + nodes.size() * 200);
+    c += "cambium-skeleton-v1\n";
+    for (const Internode& node : nodes) {
+        append_int(c, node.id);
+        c += ' ';
+        if (node.parent < 0) c += '-';
+        else append_int(c, nodes[size_t(node.parent)].id);
+        for (double v : {node.start[0], node.start[1], node.start[2], node.end[0], node.end[1], node.end[2],
+                         node.base_radius, node.tip_radius}) {
+            c += ' ';
+            append_double(c, v);
+        }
+        // Per-internode options, only where set (trees without them keep their hashes):
+        // " junction=<name>", " pruned=<at>,<influence>", " scar=<length>,<influence>,<depth>",
+        // " bend=<degrees>".
+        const spec::Organ& o = node.organ;
+        if (!o.junction.empty()) c += " junction=" + o.junction;
+        auto list = [&](const char* key, std::initializer_list<double> vs) {
+            c += ' ';
+            c += key;
+            c += '=';
+            bool first = true;
+            for (double v : vs) {
+                if (!first) c += ',';
+                first = false;
+                append_double(c, v);
+            }
+        };
+        if (o.pruned_at >= 0) list("pruned", {o.pruned_at, o.pruned_influence});
+        if (o.scar) list("scar", {o.scar_length, o.scar_influence, o.scar_depth});
+        if (o.bend >= 0) list("bend", {o.bend});
+        c += '\n';
+    }
+    return c;
 }
 
 }  // namespace
@@ -83,45 +125,47 @@ Skeleton Skeleton::from_spec(const spec::TreeSpec& spec) {
     if (!have_root) throw std::logic_error("Skeleton::from_spec: no root");
 
     spec::radius_bounds(in, s.lo_, s.hi_);
-
-    // Canonical form: header, then per internode (by id):
-    // "id parent sx sy sz ex ey ez base_radius tip_radius\n", parent "-" for the root.
-    std::string& c = s.canonical_;
-    c.reserve(24 + n * 200);
-    c += "cambium-skeleton-v1\n";
-    for (const Internode& node : s.nodes_) {
-        append_int(c, node.id);
-        c += ' ';
-        if (node.parent < 0) c += '-';
-        else append_int(c, s.nodes_[size_t(node.parent)].id);
-        for (double v : {node.start[0], node.start[1], node.start[2], node.end[0], node.end[1], node.end[2],
-                         node.base_radius, node.tip_radius}) {
-            c += ' ';
-            append_double(c, v);
-        }
-        // Per-internode options, only where set (trees without them keep their hashes):
-        // " junction=<name>", " pruned=<at>,<influence>", " scar=<length>,<influence>,<depth>",
-        // " bend=<degrees>".
-        const spec::Organ& o = node.organ;
-        if (!o.junction.empty()) c += " junction=" + o.junction;
-        auto list = [&](const char* key, std::initializer_list<double> vs) {
-            c += ' ';
-            c += key;
-            c += '=';
-            bool first = true;
-            for (double v : vs) {
-                if (!first) c += ',';
-                first = false;
-                append_double(c, v);
-            }
-        };
-        if (o.pruned_at >= 0) list("pruned", {o.pruned_at, o.pruned_influence});
-        if (o.scar) list("scar", {o.scar_length, o.scar_influence, o.scar_depth});
-        if (o.bend >= 0) list("bend", {o.bend});
-        c += '\n';
-    }
-    s.hash_ = sha256_hex(c.data(), c.size());
+    s.canonical_ = canonical_of(s.nodes_);
+    s.hash_ = sha256_hex(s.canonical_.data(), s.canonical_.size());
     return s;
 }
+
+Skeleton Skeleton::without(const std::vector<char>& drop) const {
+    const size_t n = nodes_.size();
+    if (drop.size() != n) throw std::invalid_argument("Skeleton::without: one flag per internode");
+    if (drop[root_]) throw std::invalid_argument("Skeleton::without: the root cannot be dropped");
+    std::vector<uint32_t> index(n, UINT32_MAX);  // old index -> new
+    Skeleton s;
+    for (size_t k = 0; k < n; ++k) {
+        if (drop[k]) continue;
+        const Internode& node = nodes_[k];
+        if (node.parent >= 0 && drop[size_t(node.parent)])
+            throw std::invalid_argument("Skeleton::without: internode " + std::to_string(node.id) +
+                                        " is kept but its parent is dropped");
+        index[k] = uint32_t(s.nodes_.size());
+        s.nodes_.push_back(node);
+    }
+    for (Internode& node : s.nodes_) {
+        if (node.parent >= 0) node.parent = int32_t(index[size_t(node.parent)]);
+        std::vector<uint32_t> kept;
+        for (uint32_t c : node.children)
+            if (!drop[c]) kept.push_back(index[c]);  // ascending: the order of ids is kept
+        node.children = std::move(kept);
+    }
+    s.root_ = index[root_];
+    const double inf = std::numeric_limits<double>::infinity();
+    s.lo_ = {inf, inf, inf};
+    s.hi_ = {-inf, -inf, -inf};
+    for (const Internode& node : s.nodes_)  // as spec::radius_bounds
+        for (int k = 0; k < 3; ++k) {
+            s.lo_[k] = std::min({s.lo_[k], node.start[k] - node.base_radius, node.end[k] - node.tip_radius});
+            s.hi_[k] = std::max({s.hi_[k], node.start[k] + node.base_radius, node.end[k] + node.tip_radius});
+        }
+    s.canonical_ = canonical_of(s.nodes_);
+    s.hash_ = sha256_hex(s.canonical_.data(), s.canonical_.size());
+    return s;
+}
+
+
 
 }  // namespace cambium

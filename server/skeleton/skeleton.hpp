@@ -30,6 +30,12 @@ struct Internode {
 class Skeleton {
 public:
     static Skeleton from_spec(const spec::TreeSpec& spec);
+    // The skeleton without the internodes i with drop[i] != 0 (one flag per internode; a
+    // dropped internode's children must be dropped too, and the root must stay: else
+    // std::invalid_argument). The rest keep their ids, geometry, organs, parent_t and
+    // continuation flags, in id order; bounds are those of the rest; canonical() and hash()
+    // are the smaller skeleton's own (an engine keys its answers by the whole skeleton's).
+    Skeleton without(const std::vector<char>& drop) const;
 
     const std::vector<Internode>& internodes() const { return nodes_; }
     size_t size() const { return nodes_.size(); }
