@@ -126,6 +126,33 @@ TEST(MeshCheck, TwoDisjointCubesAreTwoComponents) {
     EXPECT_FALSE(is_valid_solid(r, 4));  // still two components
 }
 
+// The multi-component form (a tree's wood and its twigs' tubes): every component closed
+// and outward, of any genus; an inverted component fails it though the total volume is
+// positive.
+TEST(MeshCheck, SeveralSolidsEachOutward) {
+    TriMesh m = make_torus(24, 12);
+    m.normals.clear();
+    add_cube(m, 5, 0, 0);
+    add_cube(m, 8, 0, 0, 0.5f);
+    MeshReport r = check_mesh(m);
+    EXPECT_TRUE(is_valid_solids(r, 3)) << r.summary();
+    EXPECT_TRUE(is_valid_solids(r)) << r.summary();
+    EXPECT_FALSE(is_valid_solids(r, 2));
+    ASSERT_EQ(r.parts.size(), 3u);
+    EXPECT_EQ(r.parts[0].euler, 0);  // the torus, largest first
+    EXPECT_EQ(r.parts[1].euler, 2);
+    EXPECT_NEAR(r.parts[1].volume, 1.0, 1e-6);
+    EXPECT_NEAR(r.parts[2].volume, 0.125, 1e-6);
+    EXPECT_EQ(r.inverted_components, 0u);
+    // the small cube turned inside out: still closed and manifold, but inward
+    const size_t n = m.indices.size();
+    for (size_t t = n - 36; t < n; t += 3) std::swap(m.indices[t + 1], m.indices[t + 2]);
+    r = check_mesh(m);
+    EXPECT_GT(r.volume, 0);
+    EXPECT_EQ(r.inverted_components, 1u) << r.summary();
+    EXPECT_FALSE(is_valid_solids(r, 3));
+}
+
 TEST(MeshCheck, CubesSharingOneVertexAreNonmanifold) {
     TriMesh m;
     add_cube(m);

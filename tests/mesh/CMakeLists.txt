@@ -2,3 +2,5 @@ cambium_test(test_mesher SOURCES test_mesher.cpp LIBS cambium_mesh cambium_spec 
 # Simplifier and LOD chains (meshoptimizer) on meshes made by the mesher.
 cambium_test(test_simplify SOURCES test_simplify.cpp LIBS cambium_mesh cambium_spec cambium_skeleton)
 cambium_test(test_surface SOURCES test_surface.cpp LIBS cambium_mesh cambium_spec cambium_skeleton)
+# Twigs thinner than the grid as tubes (mesh/twigs.hpp; issue 24 part 1).
+cambium_test(test_twigs SOURCES test_twigs.cpp LIBS cambium_mesh cambium_spec cambium_skeleton)

@@ -193,8 +193,40 @@ MeshReport check_mesh(const TriMesh& mesh) {
         verts.unite(a, b);
         verts.unite(a, c);
     }
+    std::vector<int64_t> part_of(nv, -1);
     for (size_t v = 0; v < nv; ++v)
-        if (referenced[v] && verts.find(uint32_t(v)) == v) ++r.components;
+        if (referenced[v] && verts.find(uint32_t(v)) == v) part_of[v] = int64_t(r.components++);
+    // Per component: vertices, edges (by their smaller vertex), triangles and volume.
+    r.parts.assign(r.components, {});
+    for (size_t v = 0; v < nv; ++v)
+        if (referenced[v]) {
+            MeshReport::Component& c = r.parts[size_t(part_of[verts.find(uint32_t(v))])];
+            ++c.euler;
+            for (uint64_t* g = entries.data() + start[v]; g != entries.data() + start[v + 1];) {  // sorted above
+                const uint32_t other = uint32_t(*g >> 32);
+                while (g != entries.data() + start[v + 1] && uint32_t(*g >> 32) == other) ++g;
+                --c.euler;
+            }
+        }
+    for (size_t t = 0; t < nt; ++t) {
+        const uint32_t a = I[3 * t], b = I[3 * t + 1], c = I[3 * t + 2];
+        if (a >= nv || b >= nv || c >= nv) continue;
+        MeshReport::Component& part = r.parts[size_t(part_of[verts.find(a)])];
+        ++part.triangles;
+        if (topo[t]) ++part.euler;
+        double p[3][3];
+        for (int k = 0; k < 3; ++k) {
+            p[0][k] = double(P[3 * a + k]) - center[k];
+            p[1][k] = double(P[3 * b + k]) - center[k];
+            p[2][k] = double(P[3 * c + k]) - center[k];
+        }
+        part.volume += (p[0][0] * (p[1][1] * p[2][2] - p[1][2] * p[2][1]) +
+                        p[0][1] * (p[1][2] * p[2][0] - p[1][0] * p[2][2]) +
+                        p[0][2] * (p[1][0] * p[2][1] - p[1][1] * p[2][0])) / 6.0;
+    }
+    for (const MeshReport::Component& c : r.parts) r.inverted_components += !(c.volume > 0);
+    std::stable_sort(r.parts.begin(), r.parts.end(),
+                     [](const MeshReport::Component& x, const MeshReport::Component& y) { return x.triangles > y.triangles; });
 
     r.euler = long(referenced_count) - long(r.edges) + long(topo_count);
     return r;
@@ -208,7 +240,7 @@ std::string MeshReport::summary() const {
       << " degenerate_triangles=" << degenerate_triangles << " unreferenced_vertices=" << unreferenced_vertices
       << " bad_indices=" << bad_indices << " nonfinite_values=" << nonfinite_values
       << " bad_normals=" << bad_normals << " components=" << components << " euler=" << euler
-      << " volume=" << volume << " area=" << area;
+      << " volume=" << volume << " area=" << area << " inverted_components=" << inverted_components;
     return s.str();
 }
 
@@ -221,6 +253,15 @@ bool is_valid_solid(const MeshReport& r, long euler) {
 
 bool is_valid_solid_any_genus(const MeshReport& r) {
     return r.euler <= 2 && r.euler % 2 == 0 && is_valid_solid(r, r.euler);
+}
+
+bool is_valid_solids(const MeshReport& r, size_t components) {
+    bool genus_ok = true;
+    for (const MeshReport::Component& c : r.parts) genus_ok = genus_ok && c.euler <= 2 && c.euler % 2 == 0;
+    return r.triangles > 0 && r.boundary_edges == 0 && r.nonmanifold_edges == 0 && r.misoriented_edges == 0 &&
+           r.nonmanifold_vertices == 0 && r.degenerate_triangles == 0 && r.bad_indices == 0 &&
+           r.nonfinite_values == 0 && r.bad_normals == 0 && r.inverted_components == 0 && genus_ok &&
+           (components == 0 || r.components == components);
 }
 
 }  // namespace cambium::test

@@ -7,6 +7,7 @@
 #pragma once
 #include <cstddef>
 #include <string>
+#include <vector>
 
 #include "core/trimesh.hpp"
 
@@ -26,6 +27,15 @@ struct MeshReport {
     size_t components = 0;
     long euler = 0;                 // V - E + F over referenced vertices
     double volume = 0, area = 0;
+    // Per component (triangles sharing vertices), largest first (by triangles): its
+    // triangles, Euler characteristic and signed volume.
+    struct Component {
+        size_t triangles = 0;
+        long euler = 0;
+        double volume = 0;
+    };
+    std::vector<Component> parts;
+    size_t inverted_components = 0;  // components of signed volume <= 0 (inward or flat)
     std::string summary() const;    // one line with every figure, for failure messages
 };
 
@@ -37,6 +47,11 @@ bool is_valid_solid(const MeshReport& r, long euler = 2);
 // The same, of any genus (Euler characteristic 2 - 2g, g >= 0): for L-system and random
 // crowns whose branches cross each other and join into handles.
 bool is_valid_solid_any_genus(const MeshReport& r);
+// The multi-component form (a tree's wood and its twigs' tubes, mesh/twigs.hpp): closed,
+// manifold, consistently oriented, free of degenerate triangles, NaNs and bad normals, and
+// every component outward (positive volume) with an Euler characteristic 2 - 2g, g >= 0;
+// `components` of them (0: any number).
+bool is_valid_solids(const MeshReport& r, size_t components = 0);
 
 }  // namespace cambium::test
 
@@ -46,6 +61,14 @@ bool is_valid_solid_any_genus(const MeshReport& r);
     do {                                                                         \
         const auto cambium_report_ = ::cambium::test::check_mesh(mesh);          \
         EXPECT_TRUE(::cambium::test::is_valid_solid(cambium_report_, 2))         \
+            << cambium_report_.summary();                                        \
+    } while (0)
+
+// EXPECT_VALID_SOLIDS(mesh, n): is_valid_solids(check_mesh(mesh), n), report on failure.
+#define EXPECT_VALID_SOLIDS(mesh, n)                                             \
+    do {                                                                         \
+        const auto cambium_report_ = ::cambium::test::check_mesh(mesh);          \
+        EXPECT_TRUE(::cambium::test::is_valid_solids(cambium_report_, (n)))      \
             << cambium_report_.summary();                                        \
     } while (0)
 
