@@ -190,7 +190,12 @@ TubeSelection select_tubes(const Skeleton& sk, double voxel) {
     const double limit = kTubeRadiusVoxels * voxel;
     for (uint32_t i : order) {
         const Internode& n = nodes[i];
-        if (n.parent < 0) continue;  // the root is wood
+        if (n.parent < 0) {  // a root thinner than the grid: the whole tree is tubes
+            sel.tube[i] = sel.drop[i] = n.base_radius < limit && !n.organ.scar;
+            sel.no_wood = sel.tube[i];
+            if (sel.tube[i]) ++sel.tubes, sel.min_radius = std::min(n.base_radius, n.tip_radius);
+            continue;
+        }
         const uint32_t p = uint32_t(n.parent);
         const Internode& par = nodes[p];
         lost[i] = lost[p] || par.organ.pruned_at >= 0 || par.organ.scar;
@@ -203,6 +208,28 @@ TubeSelection select_tubes(const Skeleton& sk, double voxel) {
         }
     }
     return sel;
+}
+
+void leave_out_thinner(TubeSelection& sel, const Skeleton& sk, double min_radius) {
+    const auto& nodes = sk.internodes();
+    std::vector<uint32_t> order{sk.root()};
+    order.reserve(nodes.size());
+    for (size_t k = 0; k < order.size(); ++k)
+        for (uint32_t c : nodes[order[k]].children) order.push_back(c);
+    std::vector<char> out(nodes.size(), 0);
+    sel.tubes = 0;
+    sel.min_radius = 0;
+    for (uint32_t i : order) {
+        const Internode& n = nodes[i];
+        if (n.parent >= 0 && out[size_t(n.parent)]) out[i] = 1;
+        if (sel.tube[i] && n.base_radius < min_radius && n.parent >= 0) out[i] = 1;  // the root stays
+        if (out[i]) sel.tube[i] = 0;
+        if (sel.tube[i]) {
+            ++sel.tubes;
+            const double r = std::min(n.base_radius, n.tip_radius);
+            sel.min_radius = sel.tubes == 1 ? r : std::min(sel.min_radius, r);
+        }
+    }
 }
 
 TriMesh make_tubes(const Skeleton& sk, const std::vector<model::InternodeAxis>& axes, const TubeSelection& sel,

@@ -2,25 +2,27 @@
 // an implicit surface sampled at voxel_size cannot hold, beside the field's mesh of the rest.
 //
 // Selection (select_tubes): an internode is a tube when its base radius is below
-// kTubeRadiusVoxels voxels, or when its parent is a tube (a tube carries only tubes). Never
-// the root (every tree keeps a wood the field meshes), never a scarred internode (its stub
-// and the dimple in its parent are field features; under a tube parent it is left out with
-// the lost branch it stands for), never what the model drops (anything below a pruned or
-// scarred internode). A pruned tube ends at its cut, flat. `drop` is what the wood leaves
-// out: the tubes and everything below them (Skeleton::without).
+// kTubeRadiusVoxels voxels, or when its parent is a tube (a tube carries only tubes); with
+// a root that thin the whole tree is tubes and there is no wood (no_wood). Never a scarred
+// internode (its stub and the dimple in its parent are field features; under a tube parent
+// it is left out with the lost branch it stands for), never what the model drops (anything
+// below a pruned or scarred internode). A pruned tube ends at its cut, flat. `drop` is what
+// the wood leaves out: the tubes and everything below them (Skeleton::without; everything
+// with no_wood, when there is no skeleton to build a field from).
 //
 // Why 1.5 voxels: measured by tests/bench/bench_twigs.cpp (docs/spec.md, "Twigs"; a lone
 // twig off a thick trunk, three directions, four sub-voxel shifts). Below one voxel of
 // radius the field's contour of a twig slanted to the grid breaks into pieces (13 to 29
-// components) or disappears; at 1.0 it still breaks on the grid's diagonal and is 14 %
-// thin with a third of its vertices off by more; at 1.25 it holds but is 9-11 % thin
-// (p95 deviation 24 %); from 1.5 up it is whole in every case, 6 % thin, p95 deviation
-// 14 %, beads (slice-to-slice radius) within 1.32 (at 2: 4 %, 9 %). The old presets' floor,
-// the species tests' "no branch thinner than 1.5 voxels", is the same figure.
+// components) or disappears; at 1.0 it still breaks on the grid's diagonal (4 pieces) and
+// is up to 35 % thin; at 1.25 it holds but is up to 11 % thin (p95 deviation 24 %); from
+// 1.5 up it is whole in every case, 6-8 % thin, p95 deviation 14 %, its slices' radii
+// within 1.32 of each other (at 2 voxels: 3-5 %, 9 %). The old presets' floor, the species
+// tests' "no branch thinner than 1.5 voxels", was the same figure.
+//
 // Tubes (make_tubes): one closed, consistently outward-oriented 2-manifold component per
-// chain: a chain starts at a tube whose parent is wood, or at a lateral, and follows the
-// most aligned continuation child that is a tube (flow::limbs' rule); every other child
-// starts a chain of its own. A ring per joint (perpendicular to the bisector of the two
+// chain: a chain starts at a tube whose parent is wood (or at a thin root), or at a
+// lateral, and follows the most aligned continuation child that is a tube (flow::limbs'
+// rule); every other child starts a chain of its own. A ring per joint (perpendicular to the bisector of the two
 // axes, radius the larger of the incoming tip radius and the outgoing base radius, so a
 // sibling starting there starts inside it) and per end, with `tube_sides` vertices placed by
 // parallel transport along the chain (no twist); a bent internode's arc (model::InternodeAxis)
@@ -57,11 +59,18 @@ struct TubeSelection {
     std::vector<char> drop;  // per internode: not in the wood (tubes and everything below them)
     size_t tubes = 0;        // internodes with tube set
     double min_radius = 0;   // the thinnest radius of a tube (0: none)
+    bool no_wood = false;    // the root is a tube: everything is
     bool any() const { return tubes > 0; }
 };
 
 // The tubes of `sk` at `voxel` (above).
 TubeSelection select_tubes(const Skeleton& sk, double voxel);
+
+// A coarser level of detail at voxel v leaves out the tubes thinner than kLodTubeVoxels x v
+// (a sixteenth of its voxel: sub-pixel where that level is shown), with everything
+// they carry: neither tubes nor wood; never the root. The base mesh leaves out nothing.
+inline constexpr double kLodTubeVoxels = 1.0 / 16;
+void leave_out_thinner(TubeSelection& sel, const Skeleton& sk, double min_radius);
 
 struct TubeStats {
     size_t tubes = 0;       // chains (components)

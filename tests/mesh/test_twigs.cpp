@@ -4,6 +4,7 @@
 // texture coordinates by the BlobTree's frame rule.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "kernels/field.h"
@@ -75,15 +76,18 @@ TEST(Twigs, SelectionByRadiusAndParent) {
     EXPECT_EQ(sel.tube, sel.drop);
     EXPECT_EQ(sel.tubes, 5u);
     EXPECT_DOUBLE_EQ(sel.min_radius, 0.004);
-    // a thick internode under a tube is a tube (a tube carries only tubes); the root never is
+    EXPECT_FALSE(sel.no_wood);
+    // a thick internode under a tube is a tube (a tube carries only tubes)
     json nodes = twig_tree();
     nodes[3]["base_radius"] = 0.05;
-    nodes[0]["base_radius"] = 0.001;
-    nodes[0]["tip_radius"] = 0.001;
+    EXPECT_TRUE(mesh::select_tubes(Skeleton::from_spec(parse(nodes)), 0.01).tube[3]);
+    // a root thinner than the grid: the whole tree is tubes, there is no wood
+    nodes[0]["base_radius"] = 0.01;
+    nodes[0]["tip_radius"] = 0.01;
     const mesh::TubeSelection s2 = mesh::select_tubes(Skeleton::from_spec(parse(nodes)), 0.01);
-    EXPECT_TRUE(s2.tube[3]);
-    EXPECT_FALSE(s2.tube[0]);
-    EXPECT_FALSE(s2.tube[6]) << "a thick child of a thin root: wood";
+    EXPECT_TRUE(s2.no_wood);
+    EXPECT_EQ(s2.tubes, 7u);
+    EXPECT_EQ(std::count(s2.drop.begin(), s2.drop.end(), 1), 7);
     // the threshold is strict: 1.5 voxels exactly is wood
     EXPECT_FALSE(mesh::select_tubes(sk, 0.012 / 1.5).tube[1]);
     EXPECT_TRUE(mesh::select_tubes(sk, 0.012 / 1.5 * 1.0001).tube[1]);
@@ -333,6 +337,33 @@ TEST(Twigs, CostFollowsTheTubes) {
     const Made far = make(parse(nodes));
     EXPECT_EQ(far.mesh.triangle_count(), near);
     EXPECT_VALID_SOLIDS(far.mesh, 3);
+}
+
+// A tree thinner than the grid at its root: all tubes, the root's chain starting flat on
+// the ground; a coarser level of detail leaves out the thinnest, never the root.
+TEST(Twigs, AllTubesAndTheLevelsFloor) {
+    json nodes = twig_tree();
+    for (json& n : nodes) {
+        n["base_radius"] = n["base_radius"].get<double>() / 10;
+        n["tip_radius"] = n["tip_radius"].get<double>() / 10;
+    }
+    const Made m = make(parse(nodes));
+    EXPECT_TRUE(m.sel.no_wood);
+    EXPECT_EQ(m.stats.internodes, 7u);
+    // chains: 0 -> 1 -> 2 -> 3 (the root's continuation: the most aligned of 1 and 6), 4, 5, 6
+    EXPECT_EQ(m.stats.tubes, 4u);
+    EXPECT_VALID_SOLIDS(m.mesh, 4);
+    for (size_t v = 0; v < m.mesh.vertex_count(); ++v) EXPECT_GE(m.mesh.positions[3 * v + 2], -1e-6);
+    mesh::TubeSelection coarse = m.sel;
+    mesh::leave_out_thinner(coarse, m.sk, 0.0011);  // 2 (0.0010) with 3 and 4 below it, and 5 (0.0008)
+    EXPECT_EQ(coarse.tubes, 3u);
+    EXPECT_EQ(std::vector<char>(coarse.tube.begin(), coarse.tube.end()), (std::vector<char>{1, 1, 0, 0, 0, 0, 1}));
+    EXPECT_EQ(coarse.drop, m.sel.drop);  // still not wood
+    EXPECT_DOUBLE_EQ(coarse.min_radius, 0.0010);  // 1's tip
+    mesh::leave_out_thinner(coarse, m.sk, 1.0);  // everything but the root
+    EXPECT_EQ(coarse.tubes, 1u);
+    EXPECT_TRUE(coarse.tube[0]);
+    EXPECT_VALID_SOLIDS(mesh::make_tubes(m.sk, m.axes, coarse, 0.01), 1);
 }
 
 // append_part keeps the attributes the target has.
