@@ -257,9 +257,12 @@ int cmd_mesh(int argc, char** argv) {
                     t.parse_ms, t.skeleton_ms, t.build_ms, t.evaluate_ms(), t.index_ms, t.classify_ms, t.kernel_ms,
                     t.mesh_ms(), t.grid_ms, t.contour_ms, t.project_ms, t.simplify_ms, t.measure_ms,
                     t.normals_ms, t.encode_ms, t.total_ms());
-        if (r.format == cambium::Format::glb || r.format == cambium::Format::drc)
+        if (r.format == cambium::Format::glb || r.format == cambium::Format::drc) {
             std::printf("surface: deviation %.6g (max_error %.6g, max_triangles %zu), contoured at voxel %.6g\n",
                         r.mesh().deviation, r.mesh().max_error, r.mesh().max_triangles, r.mesh().mesh_voxel);
+            const cambium::MeshOutput::Twigs& tw = r.mesh().twigs;
+            if (tw.tubes) std::printf("twigs: %zu tubes of %zu internodes, %zu triangles\n", tw.tubes, tw.internodes, tw.triangles);
+        }
         std::printf("kernel: %.3g primitive evaluations, %.3g evals/s on %s (program build %.0f ms); peak RSS %ld MiB\n",
                     r.eval.prim_evals, t.kernel_ms > 0 ? r.eval.prim_evals / (t.kernel_ms * 1e-3) : 0.0,
                     engine->runtime().describe().c_str(), engine->runtime().build_ms(), ru.ru_maxrss / 1024);

@@ -91,6 +91,7 @@ void describe_mesh(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::
         surf["error_met"] = m.error_met;
     }
     meta["surface"] = std::move(surf);
+    meta["twigs"] = {{"tubes", m.twigs.tubes}, {"triangles", m.twigs.triangles}};
     if (!m.lods.empty() || !s.lod.empty()) meta.update(store_lods(r, m, s, store));
     if (m.bark)
         meta["bark"] = {{"surface", spec::bark_surface_name(s.bark.surface)},

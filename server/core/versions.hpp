@@ -8,8 +8,9 @@
 
 namespace cambium::versions {
 
-// The layout of the key material itself (engine/key.cpp: canonical JSON).
-inline constexpr int key = 2;
+// The layout of the key material itself (engine/key.cpp: canonical JSON; 3: mesh keys
+// carry "twigs").
+inline constexpr int key = 3;
 // Field programs, per model: what model::build writes for the same parameters.
 inline constexpr int blobtree = 3;    // 3: bent cones framed at the arc's middle
 inline constexpr int cone_blend = 1;
@@ -26,6 +27,10 @@ inline constexpr int bark = 3;
 // encode: the bytes written for the same mesh (2: a +Y-up root node, meshes welded on
 // their quantization grid, the meshopt .glb).
 inline constexpr int encoder = 2;
+// twigs: the tubes mesh::make_tubes makes for the same skeleton and voxel, and which
+// internodes mesh::select_tubes makes tubes (mesh/twigs.hpp); part of every mesh key with
+// "twigs": "tubes".
+inline constexpr int twigs = 1;
 // preview: the PNG sphere-traced for the same field and options (with the render kernels' hash).
 inline constexpr int preview = 1;
 

@@ -18,6 +18,7 @@
 #include "mesh/mesher.hpp"
 #include "mesh/simplify.hpp"
 #include "mesh/surface.hpp"
+#include "mesh/twigs.hpp"
 #include "preview/trace.hpp"
 #include "flow/flow.hpp"
 #include "flow/flow_uv.hpp"
@@ -168,9 +169,30 @@ const char* answer_compression(const spec::TreeSpec& s, Format f) {
 // Welds `meshes` (a mesh, or a base and its levels) on the grid the answer's codec encodes
 // them on, and returns that grid: after it no decoded triangle is degenerate
 // (encode::prepare_draco_grid, or prepare_meshopt_grid with the Draco path's error voxel / 4).
-encode::Quantization answer_grid(const std::vector<TriMesh*>& meshes, const spec::TreeSpec& s, Format f) {
-    if (use_meshopt(s, f)) return encode::prepare_meshopt_grid(meshes, s.mesh.voxel_size / 4.0);
-    return encode::prepare_draco_grid(meshes, s.draco, s.mesh.voxel_size);
+// `voxel`: the spec's, or grid_voxel's finer one for meshes with tubes.
+encode::Quantization answer_grid(const std::vector<TriMesh*>& meshes, const spec::TreeSpec& s, Format f,
+                                 double voxel) {
+    if (use_meshopt(s, f)) return encode::prepare_meshopt_grid(meshes, voxel / 4.0);
+    return encode::prepare_draco_grid(meshes, s.draco, voxel);
+}
+
+// The voxel an answer's quantization grid is made for (its error is a quarter of it): the
+// spec's, or with tubes kGridTubeRadii of the thinnest tube's radius where that is finer,
+// so that a tube keeps its section on the grid (error <= r / 8; at the spec's voxel a
+// twig of a few millimetres would be welded flat); at most kGridMaxRefine times finer than
+// the spec's (4 bits; prepare_grid still refines where a triangle would collapse). On the
+// paper birch preset this costs 5 % of its bytes against r / 2 (measured: 51.8 KB against
+// 49.3 KB at r / 4 and 46.2 KB at r / 2, where 44 triangles of the thinnest tubes collapse).
+constexpr double kGridTubeRadii = 0.5, kGridMaxRefine = 16.0;
+double grid_voxel(double voxel, double thinnest_tube) {
+    if (!(thinnest_tube > 0)) return voxel;
+    return std::min(voxel, std::max(kGridTubeRadii * thinnest_tube, voxel / kGridMaxRefine));
+}
+
+// A triangle budget for the wood when the tubes take `tubes` triangles of `budget` (0: none).
+size_t wood_budget(size_t budget, size_t tubes) {
+    if (budget == 0) return 0;
+    return budget > tubes + 4 ? budget - tubes : 4;  // at 4 the surface reports its smallest
 }
 
 // The bytes of one mesh on the grid answer_grid gave.
@@ -269,6 +291,8 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                          {"species", s.species ? s.species->name : std::string()},
                          {"version", versions::bark},
                          {"flow", flow_key(s.flow, rt_->flow_kernel_hash())}};
+        m["twigs"] = {{"mode", spec::twigs_name(s.mesh.twigs)}};
+        if (s.mesh.twigs == spec::Twigs::tubes) m["twigs"]["version"] = versions::twigs;
         if (s.mesh.uv != spec::Uv::blend) {
             m["uv"] = spec::uv_name(s.mesh.uv);
             if (s.mesh.uv == spec::Uv::flow) m["uv_flow"] = flow_key(s.flow, rt_->flow_kernel_hash());
@@ -287,6 +311,37 @@ struct Engine::FlowUv {
     flow::FlowResult result;
     double search = 0, within = 0;
 };
+
+// What the field meshes and what is meshed beside it (spec mesh.twigs, mesh/twigs.hpp): with
+// "tubes" the internodes thinner than the grid are tubes and the wood is the skeleton
+// without them (the field program is the wood's); with "implicit", and for previews,
+// volumes and flows, the wood is the whole skeleton.
+struct Engine::Wood {
+    const Skeleton& skeleton;            // the skeleton the field program was built from
+    bool tubes = false;                  // spec mesh.twigs "tubes" on a mesh answer
+    mesh::TubeSelection selection;       // at the spec's voxel
+    std::vector<model::InternodeAxis> axes;  // of the whole skeleton, with tubes
+};
+
+namespace {
+
+// The tubes of `sel` at voxel v (empty without tubes), with their figures; their time is
+// added to *ms (reported with the mesh stage, as the bark's). Texture coordinates unless the
+// answer has none ("uv": "none", or cone-blend's "blend": append_part drops them anyway
+// where there is a wood).
+TriMesh twig_tubes(const spec::TreeSpec& s, const Skeleton& sk, const std::vector<model::InternodeAxis>& axes,
+                   const mesh::TubeSelection& sel, double v, MeshOutput::Twigs* st, double* ms) {
+    if (!sel.any()) return {};
+    const auto t0 = clock_type::now();
+    mesh::TubeStats ts;
+    TriMesh m = mesh::make_tubes(sk, axes, sel, v, &ts);
+    if (s.mesh.uv == spec::Uv::none || (s.mesh.uv == spec::Uv::blend && s.model.type == "cone-blend")) m.texcoords.clear();
+    if (st) *st = {ts.tubes, ts.internodes, ts.triangles};
+    if (ms) *ms += ms_since(t0);
+    return m;
+}
+
+}  // namespace
 
 // Geometric bark (spec "bark", server/bark): the flow's trails (those of "uv": "flow" when
 // the request has them, else a flow of its own with the "flow" parameters), the bark
@@ -344,7 +399,8 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     bark::BarkStats bs;
     bark::BarkResult br = bark::make_bark(prog, *fr, bp, &bs);
     br.mesh.colors = std::move(br.rgb);
-    out.bark = MeshOutput::Bark{br.mesh.triangle_count(), bs.decorated, bs.coverage};
+    out.bark = MeshOutput::Bark{br.mesh.triangle_count(), bs.decorated, bs.coverage,
+                                {bp.background.r, bp.background.g, bp.background.b}};
     if (s.bark.surface == spec::BarkSurface::bark) {
         out.geometry = std::move(br.mesh);
     } else {
@@ -379,25 +435,38 @@ std::string lod_key(const std::string& base_key, size_t index) {
 // the base and every level encoded on one shared quantization grid
 // (encode::shared_quantization, bits from the base's voxel size) so that levels and GLB
 // chunks never crack.
-void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt,
-                       RunResult& r, const FlowUv* flow_uv,
+void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
+                       const Wood& wood, const RunOptions& opt, RunResult& r, const FlowUv* flow_uv,
                        const Report& report) const {
     MeshOutput& out = r.mesh();
     std::vector<TriMesh> meshes;
     size_t prev = out.geometry.triangle_count();
     double coarsest = s.mesh.voxel_size;  // the coarsest voxel a level was re-meshed at
+    double thinnest = wood.selection.min_radius;  // the thinnest tube of any level (grid_voxel)
     // The surface at voxel v, with the base's error relative to the voxel (a uniform base,
-    // max_error 0, gets uniform levels).
+    // max_error 0, gets uniform levels). With tubes, the level's own: at a coarser voxel more
+    // internodes are thinner than the grid, so its wood is the skeleton without its tubes,
+    // its tubes are made for v, and those thinner than a sixteenth of v are left out
+    // (mesh::leave_out_thinner). Ratio and error levels simplify the base, tubes and all.
     auto level_surface = [&](double v) {
         throw_if_cancelled(opt.cancelled);
-        const compute::SparseField f = compute::evaluate(*rt_, prog, v, {});
+        mesh::TubeSelection sel = wood.tubes ? mesh::select_tubes(sk, v) : mesh::TubeSelection{};
+        if (sel.any() && v > s.mesh.voxel_size) mesh::leave_out_thinner(sel, sk, mesh::kLodTubeVoxels * v);
+        std::optional<model::FieldProgram> own;
+        if (sel.drop != wood.selection.drop && !sel.no_wood) own = model::build(sk.without(sel.drop), s.model);
+        const model::FieldProgram& lp = own ? *own : prog;
+        const compute::SparseField f = sel.no_wood ? compute::SparseField{} : compute::evaluate(*rt_, lp, v, {});
         mesh::SurfaceOptions lo;
         lo.max_error = s.mesh.max_triangles == 0 ? s.mesh.max_error * v / s.mesh.voxel_size : 0.0;
         lo.blended_texcoords = s.mesh.uv == spec::Uv::blend;
         lo.cancelled = opt.cancelled;
-        TriMesh m = f.eval_origins.empty() ? TriMesh{} : mesh::make_surface(*rt_, prog, f, lo);
+        TriMesh m = f.eval_origins.empty() ? TriMesh{} : mesh::make_surface(*rt_, lp, f, lo);
         if (flow_uv && m.vertex_count() > 0)
             m.texcoords = flow::flow_texcoords(m, flow_uv->result, flow_uv->search, flow_uv->within);
+        if (sel.any()) {
+            thinnest = thinnest > 0 ? std::min(thinnest, sel.min_radius) : sel.min_radius;
+            mesh::append_part(m, twig_tubes(s, sk, wood.axes, sel, v, nullptr, nullptr));
+        }
         return m;
     };
     for (size_t i = 0; i < s.lod.size() && prev > 1; ++i) {
@@ -460,7 +529,7 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
     const auto t0 = clock_type::now();
     std::vector<TriMesh*> all{&out.geometry};
     for (TriMesh& m : meshes) all.push_back(&m);
-    const encode::Quantization q = answer_grid(all, s, opt.format);
+    const encode::Quantization q = answer_grid(all, s, opt.format, grid_voxel(s.mesh.voxel_size, thinnest));
     for (size_t i = 0; i < meshes.size(); ++i) {  // welding on the grid may drop triangles
         out.lods[i].vertices = meshes[i].vertex_count();
         out.lods[i].triangles = meshes[i].triangle_count();
@@ -508,8 +577,17 @@ RunResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double par
     r.times.skeleton_ms = ms_since(t0);
     throw_if_cancelled(opt.cancelled);
 
+    // Meshes with "twigs": "tubes": the field program is the wood's (Engine::Wood).
+    const bool tubes = (opt.format == Format::glb || opt.format == Format::drc) && s.mesh.twigs == spec::Twigs::tubes;
+    mesh::TubeSelection selection = tubes ? mesh::select_tubes(sk, s.mesh.voxel_size) : mesh::TubeSelection{};
+    const std::optional<Skeleton> wood_skeleton = selection.any() && !selection.no_wood
+                                                      ? std::optional<Skeleton>(sk.without(selection.drop))
+                                                      : std::nullopt;
+    const Wood wood{wood_skeleton ? *wood_skeleton : sk, tubes, std::move(selection),
+                    tubes ? model::internode_axes(sk, s.model) : std::vector<model::InternodeAxis>{}};
+
     t0 = clock_type::now();
-    const model::FieldProgram prog = model::build(sk, s.model);
+    const model::FieldProgram prog = wood.selection.no_wood ? model::FieldProgram{} : model::build(wood.skeleton, s.model);
     r.primitives = prog.size();
     r.times.build_ms = ms_since(t0);
 
@@ -520,14 +598,15 @@ RunResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double par
     } else {
         compute::EvalOptions eo;
         if (opt.progress || opt.cancelled) eo.progress = [&](double f) { report("evaluate", f); };
-        const compute::SparseField field = compute::evaluate(*rt_, prog, s.mesh.voxel_size, eo);
+        const compute::SparseField field =
+            wood.selection.no_wood ? compute::SparseField{} : compute::evaluate(*rt_, prog, s.mesh.voxel_size, eo);
         r.times.index_ms = field.stats.index_ms;
         r.times.classify_ms = field.stats.classify_ms;
         r.times.kernel_ms = field.stats.kernel_ms;
         r.eval = {field.stats.candidate_bricks, field.stats.evaluated_bricks, field.stats.inside_bricks,
                   field.stats.prim_evals};
         if (opt.format == Format::vdb) run_volume(s, prog, field, r, report);
-        else run_mesh(s, prog, sk, field, opt, r, report);
+        else run_mesh(s, prog, sk, wood, field, opt, r, report);
     }
     report("done", 1);
     return r;
@@ -603,25 +682,31 @@ void Engine::run_volume(const spec::TreeSpec& s, const model::FieldProgram& prog
 
 // glb, drc: the surface within the request's error or budget, its texture coordinates
 // (uv "flow"), geometric bark, then the levels of detail or the encoding of the one mesh.
-void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
+void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, const Wood& wood,
                       const compute::SparseField& field, const RunOptions& opt, RunResult& r,
                       const Report& report) const {
     report("mesh", 0);
     r.output = MeshOutput{};
     MeshOutput& out = r.mesh();
+    // Twigs thinner than the grid: tubes beside the wood's surface (appended below); a
+    // triangle budget counts theirs.
+    const TriMesh tubes = twig_tubes(s, sk, wood.axes, wood.selection, s.mesh.voxel_size, &out.twigs, &r.times.normals_ms);
     mesh::SurfaceOptions so;
     so.max_error = s.mesh.max_error;
-    so.max_triangles = s.mesh.max_triangles;
+    so.max_triangles = wood_budget(s.mesh.max_triangles, out.twigs.triangles);
     so.blended_texcoords = s.mesh.uv == spec::Uv::blend;
     so.cancelled = opt.cancelled;
     mesh::SurfaceStats ss;
+    ss.mesh_voxel = s.mesh.voxel_size;
     try {
-        out.geometry = mesh::make_surface(*rt_, prog, field, so, &ss);
+        if (!wood.selection.no_wood) out.geometry = mesh::make_surface(*rt_, prog, field, so, &ss);
+        else if (so.max_triangles && out.twigs.triangles > s.mesh.max_triangles) throw mesh::BudgetTooSmall(so.max_triangles, 0);
     } catch (const mesh::BudgetTooSmall& e) {
         throw Problem(422, "budget-too-small", "Triangle budget too small",
-                      "max_triangles " + std::to_string(e.requested) +
+                      "max_triangles " + std::to_string(s.mesh.max_triangles) +
                           " is below the smallest closed surface Cambium made for this tree: " +
-                          std::to_string(e.smallest) + " triangles",
+                          std::to_string(e.smallest + out.twigs.triangles) + " triangles" +
+                          (out.twigs.triangles ? " (" + std::to_string(out.twigs.triangles) + " of them its twigs' tubes)" : ""),
                       "/mesh/max_triangles");
     }
     out.deviation = ss.deviation;
@@ -638,24 +723,26 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     if (s.mesh.uv == spec::Uv::flow && out.geometry.vertex_count() > 0) {
         report("flow", 0);
         const auto tf = clock_type::now();
-        flow_uv = flow_texcoords_of(s, prog, sk, opt.cancelled, out);
+        flow_uv = flow_texcoords_of(s, prog, wood.skeleton, opt.cancelled, out);
         r.times.normals_ms += ms_since(tf);  // reported with the mesh stage
     }
-    if (s.bark.surface != spec::BarkSurface::implicit) {
+    if (s.bark.surface != spec::BarkSurface::implicit && !wood.selection.no_wood) {
         report("bark", 0);
         const auto tb = clock_type::now();
-        add_bark(s, prog, sk, r.skeleton_hash, out, flow_uv.get(), opt.cancelled);
+        add_bark(s, prog, wood.skeleton, r.skeleton_hash, out, flow_uv.get(), opt.cancelled);
         r.times.normals_ms += ms_since(tb);  // reported with the mesh stage
     }
+    mesh::append_part(out.geometry, tubes, out.bark ? out.bark->background : std::array<uint8_t, 3>{});
     r.lo = out.geometry.lo();
     r.hi = out.geometry.hi();
     if (!s.lod.empty()) {
-        make_lods(s, prog, opt, r, flow_uv.get(), report);
+        make_lods(s, prog, sk, wood, opt, r, flow_uv.get(), report);
         return;
     }
     report("encode", 0);
     const auto t0 = clock_type::now();
-    const encode::Quantization grid = answer_grid({&out.geometry}, s, opt.format);
+    const encode::Quantization grid =
+        answer_grid({&out.geometry}, s, opt.format, grid_voxel(s.mesh.voxel_size, wood.selection.min_radius));
     r.bytes = encode_answer(out.geometry, s, opt.format, grid);
     r.times.encode_ms = ms_since(t0);
 }

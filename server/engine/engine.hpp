@@ -83,8 +83,16 @@ struct MeshOutput {
     struct Bark {
         size_t triangles = 0, features = 0;
         double coverage = 0;
+        std::array<uint8_t, 3> background{};  // sRGB of the background polygons (and of the tubes)
     };
     std::optional<Bark> bark;
+    // spec mesh.twigs "tubes": the internodes thinner than the grid, meshed as tubes beside the
+    // field's surface (mesh/twigs.hpp) and part of geometry: chains (components), internodes,
+    // triangles (all 0 without such internodes or with "implicit").
+    struct Twigs {
+        size_t tubes = 0, internodes = 0, triangles = 0;
+    };
+    Twigs twigs;
     // mesh.uv "flow": texture coordinates from the particle flow (flow::flow_texcoords).
     struct FlowUv {
         double coverage = 0;      // fraction of vertices within max_link of a trail
@@ -202,21 +210,22 @@ public:
 
 private:
     struct FlowUv;
+    struct Wood;  // the skeleton the field meshes and the tubes beside it (engine.cpp)
     using Report = std::function<void(const char* stage, double fraction)>;
     void run_preview(const spec::TreeSpec& s, const model::FieldProgram& prog, RunResult& r, const Report& report) const;
     void run_flow(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, const RunOptions& opt,
                   RunResult& r, const Report& report) const;
     void run_volume(const spec::TreeSpec& s, const model::FieldProgram& prog, const compute::SparseField& field,
                     RunResult& r, const Report& report) const;
-    void run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
+    void run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, const Wood& wood,
                   const compute::SparseField& field, const RunOptions& opt, RunResult& r, const Report& report) const;
     std::unique_ptr<FlowUv> flow_texcoords_of(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
                                               const CancelCheck& cancelled, MeshOutput& out) const;
     void add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
                   const std::string& skeleton_hash, MeshOutput& out, const FlowUv* flow_uv,
                   const CancelCheck& cancelled) const;
-    void make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const RunOptions& opt, RunResult& r,
-                   const FlowUv* flow_uv, const Report& report) const;
+    void make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, const Wood& wood,
+                   const RunOptions& opt, RunResult& r, const FlowUv* flow_uv, const Report& report) const;
     RequestKey key_of(const Skeleton& sk, const spec::TreeSpec& spec, Format format) const;
 
     std::shared_ptr<compute::Runtime> rt_;

@@ -298,6 +298,12 @@ Mesh parse_mesh(const json& v) {
         else if (t == "none") m.uv = Uv::none;
         else invalid(Ptr(ptr, "uv"), "unknown uv " + quote_str(t) + "; expected \"blend\", \"flow\" or \"none\"");
     }
+    if (const json* w = find(v, "twigs")) {
+        const std::string& t = get_string(*w, Ptr(ptr, "twigs"));
+        if (t == "tubes") m.twigs = Twigs::tubes;
+        else if (t == "implicit") m.twigs = Twigs::implicit;
+        else invalid(Ptr(ptr, "twigs"), "unknown twigs " + quote_str(t) + "; expected \"tubes\" or \"implicit\"");
+    }
     const json* e = find(v, "max_error");
     const json* n = find(v, "max_triangles");
     if (e && n) invalid(Ptr(ptr, "max_triangles"), "give \"max_error\" or \"max_triangles\", not both");
@@ -794,6 +800,14 @@ const char* bark_surface_name(BarkSurface s) {
     return "implicit";  // unreachable: every enumerator is listed
 }
 
+const char* twigs_name(Twigs t) {
+    switch (t) {
+        case Twigs::tubes: return "tubes";
+        case Twigs::implicit: return "implicit";
+    }
+    return "tubes";  // unreachable: every enumerator is listed
+}
+
 const char* compression_name(Compression c) {
     switch (c) {
         case Compression::draco: return "draco";
@@ -818,7 +832,7 @@ const std::vector<ObjectFields>& accepted_fields() {
                                     "bend"}},
         {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
-        {"/mesh", {"voxel_size", "uv", "max_error", "max_triangles"}},
+        {"/mesh", {"voxel_size", "uv", "max_error", "max_triangles", "twigs"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
         {"/volume", {"half_width", "fog", "uv"}},
         {"/flow", {"scale", "steps_per_second", "initial_speed", "tangential_speed", "max_link", "min_link", "link_k",

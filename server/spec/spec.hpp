@@ -70,8 +70,10 @@ struct Model {
 // Modes a spec selects, parsed once here (the names are what the JSON says).
 enum class Uv { blend, flow, none };             // "mesh.uv"
 enum class BarkSurface { implicit, bark, both };  // "bark.surface"
+enum class Twigs { tubes, implicit };             // "mesh.twigs"
 const char* uv_name(Uv u);
 const char* bark_surface_name(BarkSurface s);
+const char* twigs_name(Twigs t);
 
 // "mesh": sampling of the implicit surface.
 struct Mesh {
@@ -84,6 +86,9 @@ struct Mesh {
     double max_error = 0.01;         // voxel_size / 2 unless the request gives it or max_triangles
                                      // (0 by default with uv "flow")
     size_t max_triangles = 0;        // > 0: a triangle budget instead (between 0.8 N and N)
+    // Internodes thinner than the grid (mesh/twigs.hpp): "tubes" meshes them as explicit
+    // tapered tubes beside the field's surface, "implicit" leaves them to the field.
+    Twigs twigs = Twigs::tubes;
 };
 constexpr size_t kMaxMeshTriangles = 50000000;
 

@@ -50,3 +50,8 @@ target_compile_definitions(bench_batch PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOU
 add_executable(bench_foliage bench_foliage.cpp)
 target_link_libraries(bench_foliage PRIVATE cambium_foliage cambium_spec cambium_skeleton cambium_species)
 target_compile_definitions(bench_foliage PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# Twigs (issue 24 part 1): how thin a twig the field's surface holds against the voxel,
+# the measurement behind mesh::kTubeRadiusVoxels (docs/spec.md, "Twigs").
+add_executable(bench_twigs bench_twigs.cpp)
+target_link_libraries(bench_twigs PRIVATE cambium_engine cambium_test_support)

@@ -1,6 +1,7 @@
 // Engine: the whole pipeline from spec text to bytes, decoded again.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -259,4 +260,133 @@ TEST(Engine, GeometricBarkSurfaces) {
         EXPECT_EQ(p.pointer, "/bark/max_triangles");
         EXPECT_NE(p.detail.find("triangles"), std::string::npos);
     }
+}
+
+namespace {
+// A trunk and a limb the field holds at voxel 0.01 (wood), a continuation of the limb
+// thinner than 1.5 voxels with a lateral of its own, a lateral on the limb and a thick
+// second limb: three chains of tubes.
+std::string twig_spec(const char* twigs = nullptr) {
+    nlohmann::json doc = {
+        {"skeleton",
+         {{"internodes",
+           {{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, 0.6}}, {"base_radius", 0.06}, {"tip_radius", 0.04}},
+            {{"id", 1}, {"parent", 0}, {"start", {0, 0, 0.6}}, {"end", {0.15, 0.05, 0.9}}, {"base_radius", 0.03}, {"tip_radius", 0.02}},
+            {{"id", 2}, {"parent", 1}, {"start", {0.15, 0.05, 0.9}}, {"end", {0.25, 0.1, 1.15}}, {"base_radius", 0.012}, {"tip_radius", 0.01}},
+            {{"id", 3}, {"parent", 2}, {"start", {0.25, 0.1, 1.15}}, {"end", {0.3, 0.18, 1.4}}, {"base_radius", 0.01}, {"tip_radius", 0.006}},
+            {{"id", 4}, {"parent", 1}, {"start", {0.075, 0.025, 0.75}}, {"end", {-0.15, 0.1, 0.95}}, {"base_radius", 0.01}, {"tip_radius", 0.006}},
+            {{"id", 5}, {"parent", 2}, {"start", {0.2, 0.075, 1.025}}, {"end", {0.4, 0.0, 1.15}}, {"base_radius", 0.006}, {"tip_radius", 0.004}},
+            {{"id", 6}, {"parent", 0}, {"start", {0, 0, 0.6}}, {"end", {-0.2, -0.1, 0.85}}, {"base_radius", 0.035}, {"tip_radius", 0.025}}}}}},
+        {"model", {{"type", "blobtree"}, {"junction", "ridge"}}},
+        {"mesh", {{"voxel_size", 0.01}}}};
+    if (twigs) doc["mesh"]["twigs"] = twigs;
+    return doc.dump();
+}
+
+// The component of each vertex (triangles sharing vertices) and which is the largest.
+std::vector<uint32_t> component_of(const TriMesh& m, uint32_t* largest) {
+    std::vector<uint32_t> p(m.vertex_count());
+    for (uint32_t i = 0; i < p.size(); ++i) p[i] = i;
+    auto find = [&](uint32_t x) {
+        while (p[x] != x) x = p[x] = p[p[x]];
+        return x;
+    };
+    for (size_t t = 0; t < m.triangle_count(); ++t)
+        for (int k = 1; k < 3; ++k) p[find(m.indices[3 * t + k])] = find(m.indices[3 * t]);
+    std::vector<size_t> count(p.size(), 0);
+    for (uint32_t i = 0; i < p.size(); ++i) ++count[p[i] = find(i)];
+    *largest = uint32_t(std::max_element(count.begin(), count.end()) - count.begin());
+    return p;
+}
+}  // namespace
+
+// "mesh": {"twigs": "tubes"} (the default; issue 24 part 1): the wood is the field's closed,
+// manifold surface, every chain of internodes thinner than 1.5 voxels a closed tube beside
+// it; "implicit" leaves them to the field; each its own key.
+TEST(Engine, TwigsThinnerThanTheGridAreTubes) {
+    RunOptions glb;
+    const RunResult t = engine().run_text(twig_spec(), glb);
+    const RunResult i = engine().run_text(twig_spec("implicit"), glb);
+    const MeshOutput& m = t.mesh();
+    EXPECT_EQ(m.twigs.tubes, 3u);  // 2 -> 3, 4, 5
+    EXPECT_EQ(m.twigs.internodes, 4u);
+    EXPECT_GT(m.twigs.triangles, 0u);
+    EXPECT_EQ(t.primitives, 2u);  // the wood: the trunk and its two limbs (a ridge group)
+    EXPECT_GT(i.primitives, t.primitives);
+    EXPECT_EQ(t.skeleton_hash, i.skeleton_hash);  // the whole skeleton's
+    EXPECT_NE(t.key, i.key);
+    EXPECT_EQ(i.mesh().twigs.tubes, 0u);
+    // the whole answer in the multi-component form; the wood (the largest part) a sphere
+    const test::MeshReport r = test::check_mesh(m.geometry);
+    EXPECT_TRUE(test::is_valid_solids(r, 1 + m.twigs.tubes)) << r.summary();
+    ASSERT_EQ(r.parts.size(), 4u);
+    EXPECT_EQ(r.parts[0].euler, 2) << "the wood is one closed genus-0 surface";
+    for (size_t k = 1; k < r.parts.size(); ++k) EXPECT_EQ(r.parts[k].euler, 2);
+    // tubes and wood alike have normals and texture coordinates
+    EXPECT_EQ(m.geometry.normals.size(), m.geometry.positions.size());
+    EXPECT_EQ(m.geometry.texcoords.size(), 2 * m.geometry.vertex_count());
+    const test::MeshReport ri = test::check_mesh(i.mesh().geometry);
+    std::printf("twigs: tubes %zu (%zu triangles), wood %zu triangles; implicit: %zu triangles in %zu components\n",
+                m.twigs.tubes, m.twigs.triangles, r.parts[0].triangles, ri.triangles, ri.components);
+    // the tubes survive the encoding (the grid is refined for the thinnest one)
+    const TriMesh back = encode::decode_glb(t.bytes);
+    const test::MeshReport rb = test::check_mesh(back);
+    EXPECT_EQ(rb.components, 4u) << rb.summary();
+    EXPECT_EQ(rb.boundary_edges + rb.nonmanifold_edges + rb.misoriented_edges + rb.inverted_components, 0u) << rb.summary();
+    EXPECT_EQ(back.triangle_count(), m.geometry.triangle_count());
+    // texture coordinates continue at the joint: tube 2 leaves the limb's end at (0.15,
+    // 0.05, 0.9); its start ring's u and v match the wood's nearby in the same direction
+    uint32_t wood = 0;
+    const std::vector<uint32_t> comp = component_of(m.geometry, &wood);
+    const double j[3] = {0.15, 0.05, 0.9}, limb[3] = {0.15, 0.05, 0.3};  // the limb's axis
+    const double ll = std::sqrt(limb[0] * limb[0] + limb[1] * limb[1] + limb[2] * limb[2]);
+    auto radial = [&](const float* p, double out[3]) {  // direction off the limb's axis
+        double d[3] = {p[0] - j[0], p[1] - j[1], p[2] - j[2]};
+        const double a = (d[0] * limb[0] + d[1] * limb[1] + d[2] * limb[2]) / ll;
+        for (int k = 0; k < 3; ++k) d[k] -= a * limb[k] / ll;
+        const double n = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        for (int k = 0; k < 3; ++k) out[k] = d[k] / n;
+        return std::sqrt((p[0] - j[0]) * (p[0] - j[0]) + (p[1] - j[1]) * (p[1] - j[1]) + (p[2] - j[2]) * (p[2] - j[2]));
+    };
+    size_t compared = 0;
+    double worst_u = 0, worst_v = 0;
+    for (size_t v = 0; v < m.geometry.vertex_count(); ++v) {
+        if (comp[v] == wood) continue;
+        double w[3];
+        if (std::fabs(radial(&m.geometry.positions[3 * v], w) - 0.012) > 1e-4) continue;  // tube 2's first ring
+        double best = -1;
+        size_t q = 0;
+        for (size_t x = 0; x < m.geometry.vertex_count(); ++x) {
+            if (comp[x] != wood) continue;
+            double wx[3];
+            const double d = radial(&m.geometry.positions[3 * x], wx);
+            if (d < 0.012 || d > 0.03) continue;
+            const double c = w[0] * wx[0] + w[1] * wx[1] + w[2] * wx[2];
+            if (c > best) best = c, q = x;
+        }
+        if (best < std::cos(0.35)) continue;
+        double du = std::fabs(m.geometry.texcoords[2 * v] - m.geometry.texcoords[2 * q]);
+        du = std::min(du, 1 - du);
+        worst_u = std::max(worst_u, du);
+        worst_v = std::max(worst_v, double(std::fabs(m.geometry.texcoords[2 * v + 1] - m.geometry.texcoords[2 * q + 1])));
+        ++compared;
+    }
+    std::printf("twigs: uv at the joint, %zu vertices: worst |du| %.3f, |dv| %.3f\n", compared, worst_u, worst_v);
+    EXPECT_GE(compared, 6u);
+    EXPECT_LT(worst_u, 0.08);
+    EXPECT_LT(worst_v, 0.04);  // the wood's v on its rounded end is its end's
+}
+
+// No internode thinner than 1.5 voxels: no tubes, and the very bytes of "implicit".
+TEST(Engine, NoThinInternodesNoTubes) {
+    nlohmann::json doc = nlohmann::json::parse(read_file("proto/examples/two-branch.json"));
+    const RunResult t = engine().run_text(doc.dump(), {});
+    doc["mesh"]["twigs"] = "implicit";
+    const RunResult i = engine().run_text(doc.dump(), {});
+    EXPECT_EQ(t.mesh().twigs.tubes, 0u);
+    EXPECT_EQ(t.mesh().twigs.triangles, 0u);
+    EXPECT_EQ(t.bytes, i.bytes);
+    EXPECT_EQ(t.primitives, i.primitives);
+    EXPECT_NE(t.key, i.key);  // the mode is part of the key all the same
+    EXPECT_VALID_TREE_MESH(t.mesh().geometry);
 }

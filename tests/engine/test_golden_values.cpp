@@ -91,6 +91,18 @@ json surface_signature(json doc, double max_error) {
     return mesh_signature(r.mesh().geometry);
 }
 
+// A surface with tubes (mesh/twigs.hpp): the whole mesh, wood and tubes, and the tubes' figures.
+json twigs_signature(const json& doc) {
+    RunOptions o;
+    o.format = Format::glb;
+    const RunResult r = engine().run_text(doc.dump(), o);
+    EXPECT_VALID_SOLIDS(r.mesh().geometry, 1 + r.mesh().twigs.tubes);
+    json sig = mesh_signature(r.mesh().geometry);
+    sig["tubes"] = r.mesh().twigs.tubes;
+    sig["tube_triangles"] = r.mesh().twigs.triangles;
+    return sig;
+}
+
 json volume_signature(const json& doc) {
     RunOptions o;
     o.format = Format::vdb;
@@ -128,6 +140,8 @@ std::vector<Case> cases() {
     json cb = example("cone-blend.json");
     cb["mesh"]["voxel_size"] = 0.05;
     json ls = example("lsystem.json");
+    json tw = example("two-branch.json");  // the branch (radius 0.2) thinner than 1.5 voxels: a tube
+    tw["mesh"]["voxel_size"] = 0.15;
     return {
         {"field/blobtree two-branch", {{"blobtree", versions::blobtree}}, [tb] { return field_signature(tb); }},
         {"field/blobtree lsystem", {{"blobtree", versions::blobtree}}, [ls] { return field_signature(ls); }},
@@ -136,6 +150,9 @@ std::vector<Case> cases() {
          [tb] { return surface_signature(tb, 0); }},
         {"mesh/default two-branch", {{"blobtree", versions::blobtree}, {"surface", versions::surface}},
          [tb] { return surface_signature(tb, 0.025); }},
+        {"mesh/twigs two-branch",
+         {{"blobtree", versions::blobtree}, {"surface", versions::surface}, {"twigs", versions::twigs}},
+         [tw] { return twigs_signature(tw); }},
         {"volume/two-branch", {{"blobtree", versions::blobtree}, {"volume", versions::volume}},
          [tb] { return volume_signature(tb); }},
         {"encoder/octahedron", {{"encoder", versions::encoder}}, [] { return encoder_signature(); }},

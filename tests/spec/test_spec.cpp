@@ -1102,6 +1102,29 @@ TEST(SpecLSystem, ErrorsNameTheMember) {
     EXPECT_PROBLEM(parse_json(both), 422, "/lsystem");
 }
 
+// "mesh": {"twigs": ...} (issue 24 part 1): "tubes" by default, "implicit", anything else a
+// 422 naming /mesh/twigs.
+TEST(SpecMesh, TwigsIsTubesOrImplicit) {
+    json doc = json::parse(read_file(kSource / "proto/examples/two-branch.json"));
+    EXPECT_EQ(spec::parse(doc).mesh.twigs, spec::Twigs::tubes);
+    doc["mesh"]["twigs"] = "implicit";
+    EXPECT_EQ(spec::parse(doc).mesh.twigs, spec::Twigs::implicit);
+    doc["mesh"]["twigs"] = "tubes";
+    EXPECT_EQ(spec::parse(doc).mesh.twigs, spec::Twigs::tubes);
+    EXPECT_STREQ(spec::twigs_name(spec::Twigs::tubes), "tubes");
+    EXPECT_STREQ(spec::twigs_name(spec::Twigs::implicit), "implicit");
+    doc["mesh"]["twigs"] = "pipes";
+    EXPECT_PROBLEM_T(parse_json(doc), 422, "invalid-spec", "/mesh/twigs");
+    doc["mesh"]["twigs"] = true;
+    EXPECT_PROBLEM_T(parse_json(doc), 422, "invalid-spec", "/mesh/twigs");
+    doc["mesh"].erase("twigs");
+    doc["mesh"]["twig"] = "tubes";
+    EXPECT_PROBLEM_T(parse_json(doc), 422, "invalid-spec", "/mesh/twig");
+    // a species request overrides it like any mesh member
+    EXPECT_EQ(spec::parse({{"species", "paper-birch"}, {"mesh", {{"twigs", "implicit"}}}}).mesh.twigs,
+              spec::Twigs::implicit);
+}
+
 TEST(SpecMesh, MaxErrorAndMaxTrianglesAreValidatedAtTheirPointers) {
     json doc = json::parse(read_file(kSource / "proto/examples/two-branch.json"));
     auto with = [&](json mesh) {
