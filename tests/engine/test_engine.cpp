@@ -390,3 +390,91 @@ TEST(Engine, NoThinInternodesNoTubes) {
     EXPECT_NE(t.key, i.key);  // the mode is part of the key all the same
     EXPECT_VALID_TREE_MESH(t.mesh().geometry);
 }
+
+// A species preset with botanical twigs: most of it is tubes; with bark "both" they take the
+// bark's background colour; levels of detail stay closed; budgets count the tubes.
+TEST(Engine, TwigsOnASpeciesPreset) {
+    const RunResult r = engine().run_text(R"({"species": "paper-birch", "seed": 1})", {});
+    const MeshOutput& m = r.mesh();
+    std::printf("paper-birch seed 1: %zu triangles (%zu tubes of %zu internodes, %zu triangles), %zu primitives, "
+                "%zu bytes\n", m.geometry.triangle_count(), m.twigs.tubes, m.twigs.internodes, m.twigs.triangles,
+                r.primitives, r.bytes.size());
+    EXPECT_GT(m.twigs.tubes, 100u);
+    EXPECT_GT(m.twigs.triangles, 0u);
+    EXPECT_VALID_SOLIDS(m.geometry, 1 + m.twigs.tubes);
+    const test::MeshReport back = test::check_mesh(encode::decode_glb(r.bytes));
+    EXPECT_EQ(back.components, 1 + m.twigs.tubes) << back.summary();
+    EXPECT_EQ(back.boundary_edges + back.nonmanifold_edges + back.misoriented_edges + back.inverted_components, 0u)
+        << back.summary();
+
+    // levels of detail: a ratio of the base (wood and tubes simplified) and a coarser voxel
+    // (more tubes, a smaller wood)
+    nlohmann::json doc = {{"species", "paper-birch"}, {"seed", 1}, {"lod", {{{"ratio", 0.5}}, {{"voxel_size", 0.06}}}}};
+    const RunResult l = engine().run_text(doc.dump(), {});
+    ASSERT_GE(l.mesh().lods.size(), 1u);
+    size_t prev = l.mesh().geometry.triangle_count();
+    for (const LodResult& lr : l.mesh().lods) {
+        EXPECT_LT(lr.triangles, prev);
+        prev = lr.triangles;
+        const test::MeshReport rl = test::check_mesh(encode::decode_glb(lr.bytes));
+        EXPECT_EQ(rl.boundary_edges + rl.nonmanifold_edges + rl.misoriented_edges, 0u) << rl.summary();
+        std::printf("paper-birch lod: %zu triangles in %zu components\n", lr.triangles, rl.components);
+    }
+
+    // bark "both": the tubes get the bark's background colour
+    doc = {{"species", "paper-birch"}, {"seed", 1}, {"bark", {{"surface", "both"}}}};
+    const RunResult b = engine().run_text(doc.dump(), {});
+    const TriMesh& g = b.mesh().geometry;
+    ASSERT_EQ(g.colors.size(), 3 * g.vertex_count());
+    ASSERT_TRUE(b.mesh().bark.has_value());
+    const auto bg = b.mesh().bark->background;
+    uint32_t wood = 0;
+    const std::vector<uint32_t> comp = component_of(g, &wood);
+    size_t tube_vertices = 0, other = 0;
+    for (size_t v = g.vertex_count() - b.mesh().twigs.triangles / 2; v < g.vertex_count(); ++v) {  // the tubes come last
+        if (comp[v] == wood) continue;
+        ++tube_vertices;
+        other += g.colors[3 * v] != bg[0] || g.colors[3 * v + 1] != bg[1] || g.colors[3 * v + 2] != bg[2];
+    }
+    EXPECT_GT(tube_vertices, 100u);
+    EXPECT_EQ(other, 0u);
+
+    // a budget counts the tubes: the answer is within it; below the tubes alone, a 422
+    doc = {{"species", "paper-birch"}, {"seed", 1}, {"mesh", {{"max_triangles", m.twigs.triangles + 3000}}}};
+    const RunResult n = engine().run_text(doc.dump(), {});
+    EXPECT_LE(n.mesh().geometry.triangle_count(), m.twigs.triangles + 3000);
+    EXPECT_GT(n.mesh().geometry.triangle_count(), m.twigs.triangles);
+    doc["mesh"]["max_triangles"] = m.twigs.triangles / 2;
+    try {
+        engine().run_text(doc.dump(), {});
+        ADD_FAILURE() << "expected a Problem";
+    } catch (const Problem& p) {
+        EXPECT_EQ(p.status, 422);
+        EXPECT_EQ(p.pointer, "/mesh/max_triangles");
+        EXPECT_NE(p.detail.find("tubes"), std::string::npos) << p.detail;
+    }
+}
+
+// A tree thinner than the grid at its root (a preset at a coarse voxel): all tubes, no field
+// to mesh (and so no geometric bark); texture coordinates as asked.
+TEST(Engine, AllTubesWhenTheRootIsThinnerThanTheGrid) {
+    nlohmann::json doc = {{"species", "quaking-aspen"}, {"seed", 1}, {"mesh", {{"voxel_size", 0.05}}}};
+    const RunResult r = engine().run_text(doc.dump(), {});
+    const MeshOutput& m = r.mesh();
+    EXPECT_EQ(r.primitives, 0u);
+    EXPECT_EQ(m.twigs.internodes, r.internodes);
+    EXPECT_EQ(m.geometry.triangle_count(), m.twigs.triangles);
+    EXPECT_VALID_SOLIDS(m.geometry, m.twigs.tubes);
+    EXPECT_EQ(m.geometry.texcoords.size(), 2 * m.geometry.vertex_count());
+    EXPECT_NEAR(r.lo[2], 0.0, 1e-3);  // the root's flat start cap on the ground
+    EXPECT_EQ(test::check_mesh(encode::decode_glb(r.bytes)).components, m.twigs.tubes);
+    doc["mesh"]["uv"] = "none";
+    doc["bark"] = {{"surface", "both"}};
+    const RunResult n = engine().run_text(doc.dump(), {});
+    EXPECT_TRUE(n.mesh().geometry.texcoords.empty());
+    EXPECT_FALSE(n.mesh().bark.has_value());
+    EXPECT_EQ(n.mesh().geometry.triangle_count(), m.geometry.triangle_count());
+    // a budget below the tubes: the 422
+    doc = {{"species", "quaking-aspen"}, {"seed", 1}, {"mesh", {{"voxel_size", 0.05}, {"max_triangles", 100}}}};
+    EXPECT_THROW(engine().run_text(doc.dump(), {}), Problem);
+}

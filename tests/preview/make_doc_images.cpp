@@ -5,8 +5,8 @@
 //
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
-// (letters a-n as printed, e.g. --only gh for the cone-blend pictures, --only i for the
-// BlobTree operators). Not a test: run it by hand after changing the model and commit the
+// (letters a-o as printed, e.g. --only gh for the cone-blend pictures, --only i for the
+// BlobTree operators, --only o for the twigs). Not a test: run it by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
 #include <array>
@@ -1334,6 +1334,30 @@ int main(int argc, char** argv) {
             v.elevation_deg = 22;
             v.azimuth_deg = 35;
             save("forest.png", draw(all, v));
+        }
+
+        // (o) twigs thinner than the grid (issue 24 part 1): the paper birch preset's crotch and
+        // the twigs hanging past it, at the preset's voxel, with "twigs": "implicit" (the field
+        // breaks the 5 mm twigs into beads) and "tubes" (the default), side by side.
+        if (want('o')) {
+            std::printf("(o) twigs: implicit against tubes, paper birch seed 1\n");
+            std::vector<preview::Image> pair;
+            for (const char* mode : {"implicit", "tubes"}) {
+                const std::string spec = std::string("{\"species\":\"paper-birch\",\"seed\":1,\"mesh\":{\"twigs\":\"") +
+                                         mode + "\"" +
+                                         (voxel_scale != 1.0 ? ",\"voxel_size\":" + fmt("%.4f", 0.015 * voxel_scale) : "") +
+                                         "}}";
+                auto r = mesh_of(*engine, std::string("paper-birch ") + mode, spec);
+                std::printf("  %-22s %zu tubes, %zu tube triangles\n", "", r.RunResult::mesh().twigs.tubes,
+                            r.RunResult::mesh().twigs.triangles);
+                preview::View v = doc_view(480, 480);
+                v.elevation_deg = 10;
+                v.use_frame = true;
+                v.frame_lo = {-0.6f, -0.6f, 2.0f};
+                v.frame_hi = {0.6f, 0.6f, 3.2f};
+                pair.push_back(draw(r.mesh, v));
+            }
+            save("twigs.png", preview::side_by_side(pair, 12));
         }
 
         // (j) species presets (issue 6): every preset at seed 1 with its own defaults, in

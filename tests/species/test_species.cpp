@@ -61,8 +61,11 @@ TEST(Species, TheTenNamedPresetsWithDivisionAndBark) {
 }
 
 // Every preset, for several seeds: a tree of hundreds to a few thousand internodes, metres
-// tall, every radius at least 1.5 of the preset's voxels (no branch thinner than the
-// sampling), reproducible by seed, and different seeds give different trees.
+// tall, with pipe-model radii (issue 24 part 1): twigs of a few millimetres at every tip,
+// radii that never grow towards the tips, a trunk as thick as a tree of that height (1 to
+// 1.5 cm of radius per metre), whose base the field holds at the preset's voxel (1.5
+// voxels: mesh/twigs.hpp; everything thinner is a tube); reproducible by seed, and
+// different seeds give different trees.
 TEST(Species, EveryPresetDrawsAReproducibleTree) {
     for (const species::Species& s : species::all()) {
         SCOPED_TRACE(s.name);
@@ -77,9 +80,29 @@ TEST(Species, EveryPresetDrawsAReproducibleTree) {
             EXPECT_LE(t.internodes.size(), 5000u);
             EXPECT_GT(height(t), 2.5);
             EXPECT_LT(height(t), 15.0);
-            double rmin = 1e9;
-            for (const auto& n : t.internodes) rmin = std::min({rmin, n.base_radius, n.tip_radius});
-            EXPECT_GE(rmin, 1.5 * t.mesh.voxel_size);
+            std::map<int64_t, const spec::Internode*> by_id;
+            std::set<int64_t> parents;
+            for (const auto& n : t.internodes) {
+                by_id[n.id] = &n;
+                if (n.parent) parents.insert(*n.parent);
+            }
+            double tip_min = 1e9, tip_max = 0, root = 0;
+            size_t growing = 0;
+            for (const auto& n : t.internodes) {
+                if (!n.parent) root = n.base_radius;
+                else growing += n.base_radius > by_id.at(*n.parent)->base_radius * (1 + 1e-12);
+                growing += n.tip_radius > n.base_radius * (1 + 1e-12);
+                if (!parents.count(n.id)) {
+                    tip_min = std::min(tip_min, n.tip_radius);
+                    tip_max = std::max(tip_max, n.tip_radius);
+                }
+            }
+            EXPECT_GE(tip_min, 0.001);  // twigs 2 to 10 mm thick
+            EXPECT_LE(tip_max, 0.005);
+            EXPECT_EQ(growing, 0u);
+            EXPECT_GE(root, 1.5 * t.mesh.voxel_size);
+            EXPECT_GT(root / height(t), 0.005);
+            EXPECT_LT(root / height(t), 0.015);
             EXPECT_EQ(t.model.type, s.model.value("type", "blobtree"));
             trees.push_back(t);
         }
@@ -107,10 +130,11 @@ TEST(Species, LsystemMembersOverrideThePreset) {
     EXPECT_FALSE(same_skeleton(flat, full));
     // lsystem.seed works as the top-level seed does
     EXPECT_TRUE(same_skeleton(full, parse({{"species", "douglas-fir"}, {"lsystem", {{"seed", 5}}}})));
-    // the turtle: thicker initial width
+    // the twigs' width: the pipe model carries it down to the trunk (twice the twigs, twice
+    // every radius)
     const spec::TreeSpec thick =
-        parse({{"species", "douglas-fir"}, {"seed", 5}, {"lsystem", {{"defines", {{"w0", 0.5}}}}}});
-    EXPECT_GT(thick.internodes[0].base_radius, full.internodes[0].base_radius);
+        parse({{"species", "douglas-fir"}, {"seed", 5}, {"lsystem", {{"defines", {{"wt", 0.01}}}}}});
+    EXPECT_NEAR(thick.internodes[0].base_radius / full.internodes[0].base_radius, 2.0, 1e-9);
 }
 
 TEST(Species, ModelAndMeshOverrideThePreset) {
@@ -167,17 +191,21 @@ TEST(Species, Errors) {
                    "/lsystem/iterations");
 }
 
-// A preset tree through the real engine (coarser voxels to keep CI quick): a valid,
-// closed mesh for one preset of each L-system form.
+// A preset tree through the real engine at the preset's voxel, for one preset of each
+// L-system form: the wood the field meshes (the trunk and the thick limbs) and one tube per
+// chain of twigs thinner than the grid, each a valid closed surface.
 TEST(Species, PresetsMeshIntoValidSurfaces) {
     auto engine = Engine::create_default();
     for (const char* name : {"coast-redwood", "white-oak", "paper-birch"}) {
         SCOPED_TRACE(name);
-        const json doc = {{"species", name}, {"seed", 2}, {"mesh", {{"voxel_size", 0.03}}},
-                          {"lsystem", {{"defines", {{"wmin", 0.1}}}}}};
+        const json doc = {{"species", name}, {"seed", 2}};
         const RunResult r = engine->run_text(doc.dump(), {});
         EXPECT_GT(r.internodes, 200u);
-        EXPECT_VALID_CROWN_MESH(r.mesh().geometry);  // crossing branches join into handles
+        const MeshOutput& m = r.mesh();
+        const test::MeshReport rep = test::check_mesh(m.geometry);
+        EXPECT_TRUE(test::is_valid_solids(rep, 1 + m.twigs.tubes)) << rep.summary();
+        EXPECT_GT(m.twigs.tubes, 100u);
+        EXPECT_GT(m.twigs.internodes, r.internodes / 2);  // most of a tree is thinner than 1.5 cm
         EXPECT_GT(r.hi[2] - r.lo[2], 2.5);
     }
 }

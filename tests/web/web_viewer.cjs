@@ -23,6 +23,7 @@ try {
 }
 
 const build = path.resolve(process.argv[2] || 'build');
+const SOURCE = path.resolve(__dirname, '..', '..');
 const browserPath = process.env.CAMBIUM_CHROMIUM || '/usr/bin/chromium';
 const screenshotOut = process.env.CAMBIUM_WEB_SCREENSHOT || '';
 // Coarse trees keep the test short: the species presets mesh at 0.015.
@@ -279,12 +280,10 @@ async function main() {
     const wire = changed(png0, decodePng(await page.locator('#viewport').screenshot()));
     check('wireframe changes the picture', wire > 0.1 * pic0.fraction, `${(wire * 100).toFixed(2)}% of pixels changed`);
     await page.uncheck('#wireframe');
+    // The checker itself is looked at on a thick tree at the end (step 7): the preset's
+    // twigs and trunk, a few millimetres to centimetres across, are a pixel or two wide at
+    // this framing, where the texture's mipmaps average its squares away.
     check('the UV checker is available (blobtree has texture coordinates)', await page.isEnabled('#uv'));
-    await page.check('#uv');
-    const uv = picture(decodePng(await page.locator('#viewport').screenshot()));
-    check('the UV checker shows its blue squares on the bark', uv.blue > 0.01 * pic0.fraction && pic0.blue < 0.1 * uv.blue,
-      `blue pixels ${(pic0.blue * 100).toFixed(2)}% -> ${(uv.blue * 100).toFixed(2)}%`);
-    await page.uncheck('#uv');
     await page.check('#flow');
     await page.waitForFunction(() => /\d+ trails/.test(document.getElementById('progress').textContent), null, { timeout: 120000 });
     const shownTrails = Number((/([\d,]+) trails/.exec(await page.textContent('#progress'))[1]).replace(/,/g, ''));
@@ -386,6 +385,18 @@ async function main() {
     const malformed = await page.textContent('#problem');
     check('malformed JSON shows the line and column', /at line 3, column \d+/.test(malformed), malformed.replace(/\n/g, ' | '));
     console.log(`(the browser logged ${seenRefusals} refused-fetch console message(s) for the 4xx answers, which are expected)`);
+
+    // 7. The UV checker on a tree whose wood is wide on screen (proto/examples/two-branch.json:
+    // a trunk of radius 0.5 and a branch of 0.2), its blue squares on the bark.
+    await page.fill('#spec', fs.readFileSync(path.join(SOURCE, 'proto/examples/two-branch.json'), 'utf8'));
+    await page.click('#generate');
+    await ready(second.key);
+    const thick0 = picture(decodePng(await page.locator('#viewport').screenshot()));
+    await page.check('#uv');
+    const uv = picture(decodePng(await page.locator('#viewport').screenshot()));
+    check('the UV checker shows its blue squares on the bark', uv.blue > 0.01 * thick0.fraction && thick0.blue < 0.1 * uv.blue,
+      `blue pixels ${(thick0.blue * 100).toFixed(2)}% -> ${(uv.blue * 100).toFixed(2)}%`);
+    await page.uncheck('#uv');
 
     check('no page errors or console errors', errors.length === 0, errors.join('\n  '));
   } finally {
