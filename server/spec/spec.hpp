@@ -35,6 +35,7 @@ using species::Division;                          // "model.division" (a species
 using species::BarkType;                          // "bark.type" (a species' bark too)
 enum class Uv { blend, flow, none };             // "mesh.uv"
 enum class BarkSurface { implicit, bark, both };  // "bark.surface"
+enum class Twigs { tubes, implicit };             // "mesh.twigs"
 const char* model_type_name(ModelType t);
 const char* junction_name(Junction j);
 const char* radius_blend_name(RadiusBlend b);
@@ -42,6 +43,7 @@ using species::division_name;
 using species::bark_type_name;
 const char* uv_name(Uv u);
 const char* bark_surface_name(BarkSurface s);
+const char* twigs_name(Twigs t);
 
 // Per-internode BlobTree options (blobtree model only; docs/spec.md).
 struct Organ {
@@ -96,6 +98,9 @@ struct Mesh {
     double max_error = 0.01;         // voxel_size / 2 unless the request gives it or max_triangles
                                      // (0 by default with uv "flow")
     size_t max_triangles = 0;        // > 0: a triangle budget instead (between 0.8 N and N)
+    // Internodes thinner than the grid (mesh/twigs.hpp): "tubes" meshes them as explicit
+    // tapered tubes beside the field's surface, "implicit" leaves them to the field.
+    Twigs twigs = Twigs::tubes;
 };
 constexpr size_t kMaxMeshTriangles = 50000000;
 
