@@ -343,7 +343,7 @@ TriMesh twig_tubes(const spec::TreeSpec& s, const Skeleton& sk, const std::vecto
     const auto t0 = clock_type::now();
     mesh::TubeStats ts;
     TriMesh m = mesh::make_tubes(sk, axes, sel, v, &ts);
-    if (s.mesh.uv == spec::Uv::none || (s.mesh.uv == spec::Uv::blend && s.model.type == "cone-blend")) m.texcoords.clear();
+    if (s.mesh.uv == spec::Uv::none || (s.mesh.uv == spec::Uv::blend && s.model.type == spec::ModelType::cone_blend)) m.texcoords.clear();
     if (st) *st = {ts.tubes, ts.internodes, ts.triangles};
     if (ms) *ms += ms_since(t0);
     return m;
@@ -757,7 +757,7 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     }
     if (opt.format == Format::glb && s.foliage.enabled) {
         report("foliage", 0);
-        add_foliage(s, sk, prog, r);
+        add_foliage(s, sk, r);
     }
 }
 
@@ -787,15 +787,16 @@ std::vector<foliage::LeafInstance> outside_the_wood(std::vector<foliage::LeafIns
 }  // namespace
 
 // Foliage (spec "foliage", server/foliage): the leaves placed on the skeleton, those
-// outside the wood added to the .glb as one EXT_mesh_gpu_instancing node per leaf mesh. A
+// outside the wood (the field of the whole skeleton: the twigs meshed as tubes included) added to the .glb as one EXT_mesh_gpu_instancing node per leaf mesh. A
 // level of detail n keeps every 2^n-th leaf, scaled by sqrt(2^n) so the crown keeps its
 // leaf area.
-void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const model::FieldProgram& prog,
-                         RunResult& r) const {
+void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, RunResult& r) const {
     const auto t0 = clock_type::now();
     const species::Foliage leaves = foliage::effective(species_foliage(s), s.foliage);
-    const std::vector<foliage::LeafInstance> placed =
-        outside_the_wood(foliage::place(sk, leaves, s.foliage), leaves, prog);
+    // The field of the whole skeleton (the wood's program leaves the tubes out): a blade
+    // must clear the twigs too.
+    const model::FieldProgram whole = model::build(sk, s.model);
+    const std::vector<foliage::LeafInstance> placed = outside_the_wood(foliage::place(sk, leaves, s.foliage), leaves, whole);
     MeshOutput& out = r.mesh();
     out.foliage = MeshOutput::Foliage{};
     out.foliage->leaves = placed.size();

@@ -500,7 +500,6 @@ void frame_cones(const std::vector<Internode>& nodes, const std::vector<uint32_t
         c.v0 += v_base[i];
     }
 }
-}
 
 // The unit axis of internode i's parent (what a bend turns away from); nullptr for the
 // root. Valid until the calling thread's next call.

@@ -377,11 +377,20 @@ TEST(Engine, LeafBladesLieOutsideTheWoodAndPetiolesOnTwigs) {
         ASSERT_EQ(mids.size(), r.mesh().foliage->leaves);
         ASSERT_GT(mids.size(), 50u);
         const FieldSamples f = Engine::sample_field(s, mids);
-        size_t inside = 0;
-        for (bool b : f.inside) inside += b;
-        std::printf("%s: %zu leaves, %zu blade middles inside the wood, petiole base at most %.2f mm off a twig\n", name,
-                    mids.size(), inside, worst_petiole * 1e3);
-        EXPECT_EQ(inside, 0u);
+        // Inside by more than the .glb's precision (half a millimetre: the records' 16-bit
+        // translation and rotation), by the field's first-order distance |f - iso| / |grad f|.
+        size_t inside = 0, deep = 0;
+        for (size_t i = 0; i < mids.size(); ++i) {
+            if (!f.inside[i]) continue;
+            ++inside;
+            const auto& g = f.gradients[i];
+            const double gn = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+            deep += gn > 0 && std::fabs(f.values[i] - f.iso) / gn > 5e-4;
+        }
+        std::printf("%s: %zu leaves, %zu blade middles inside the wood (%zu by more than 0.5 mm), petiole base at most "
+                    "%.2f mm off a twig\n", name, mids.size(), inside, deep, worst_petiole * 1e3);
+        EXPECT_EQ(deep, 0u);
+        EXPECT_LE(inside, mids.size() / 1000);
         EXPECT_LT(worst_petiole, 1e-3 + 2e-4);  // a millimetre, and the quantization's step
     }
 }
