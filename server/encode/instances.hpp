@@ -42,9 +42,6 @@ struct InstancedMaterial {
     bool double_sided = true;
 };
 
-// Bytes one instance costs in the .glb (its record and its colour).
-inline constexpr size_t kInstanceBytes = 24 + 4;
-
 std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const std::vector<InstancedMesh>& meshes,
                                           const InstancedMaterial& material = {});
 

@@ -757,7 +757,10 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     }
     if (opt.format == Format::glb && s.foliage.enabled) {
         report("foliage", 0);
-        add_foliage(s, sk, r);
+        // A blade must clear the twigs too: with tubes, the wood's program leaves them out,
+        // so the leaves are checked against the whole skeleton's.
+        if (wood.selection.any()) add_foliage(s, sk, model::build(sk, s.model), r);
+        else add_foliage(s, sk, prog, r);
     }
 }
 
@@ -767,15 +770,7 @@ namespace {
 // blend wider than their radii) are dropped.
 std::vector<foliage::LeafInstance> outside_the_wood(std::vector<foliage::LeafInstance> placed,
                                                    const species::Foliage& leaves, const model::FieldProgram& prog) {
-    std::vector<std::array<double, 3>> mids;
-    mids.reserve(placed.size());
-    const double along = leaves.leaf.petiole + 0.5 * leaves.leaf.length;
-    for (const foliage::LeafInstance& l : placed) {
-        const double x = l.rotation[0], y = l.rotation[1], z = l.rotation[2], w = l.rotation[3];
-        const double Y[3] = {2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w)};  // the leaf's +y
-        const double d = double(l.scale) * along;
-        mids.push_back({l.position[0] + d * Y[0], l.position[1] + d * Y[1], l.position[2] + d * Y[2]});
-    }
+    const std::vector<std::array<double, 3>> mids = foliage::blade_middles(placed, leaves);
     const FieldSamples f = evaluate_points(prog, mids);
     size_t kept = 0;
     for (size_t i = 0; i < placed.size(); ++i)
@@ -786,17 +781,15 @@ std::vector<foliage::LeafInstance> outside_the_wood(std::vector<foliage::LeafIns
 
 }  // namespace
 
-// Foliage (spec "foliage", server/foliage): the leaves placed on the skeleton, those
-// outside the wood (the field of the whole skeleton: the twigs meshed as tubes included) added to the .glb as one EXT_mesh_gpu_instancing node per leaf mesh. A
-// level of detail n keeps every 2^n-th leaf, scaled by sqrt(2^n) so the crown keeps its
-// leaf area.
-void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, RunResult& r) const {
+// Foliage (spec "foliage", server/foliage): the leaves placed on the skeleton, those whose
+// blade `field` holds outside added to the .glb as one EXT_mesh_gpu_instancing node per
+// leaf mesh. A level of detail n keeps every 2^n-th leaf, scaled by sqrt(2^n) so the crown
+// keeps its leaf area.
+void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const model::FieldProgram& field,
+                         RunResult& r) const {
     const auto t0 = clock_type::now();
     const species::Foliage leaves = foliage::effective(species_foliage(s), s.foliage);
-    // The field of the whole skeleton (the wood's program leaves the tubes out): a blade
-    // must clear the twigs too.
-    const model::FieldProgram whole = model::build(sk, s.model);
-    const std::vector<foliage::LeafInstance> placed = outside_the_wood(foliage::place(sk, leaves, s.foliage), leaves, whole);
+    const std::vector<foliage::LeafInstance> placed = outside_the_wood(foliage::place(sk, leaves, s.foliage), leaves, field);
     MeshOutput& out = r.mesh();
     out.foliage = MeshOutput::Foliage{};
     out.foliage->leaves = placed.size();

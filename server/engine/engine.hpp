@@ -232,7 +232,7 @@ private:
                   const CancelCheck& cancelled) const;
     void make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, const Wood& wood,
                    const RunOptions& opt, RunResult& r, const FlowUv* flow_uv, const Report& report) const;
-    void add_foliage(const spec::TreeSpec& s, const Skeleton& sk, RunResult& r) const;
+    void add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const model::FieldProgram& field, RunResult& r) const;
     RequestKey key_of(const Skeleton& sk, const spec::TreeSpec& spec, Format format) const;
 
     std::shared_ptr<compute::Runtime> rt_;

@@ -429,6 +429,30 @@ std::vector<LeafInstance> place(const Skeleton& skeleton, const Foliage& foliage
     return out;
 }
 
+namespace {
+
+// The rotation matrix of a leaf's unit quaternion (x, y, z, w): leaf frame -> world.
+std::array<std::array<double, 3>, 3> rotation_of(const LeafInstance& l) {
+    const double x = l.rotation[0], y = l.rotation[1], z = l.rotation[2], w = l.rotation[3];
+    return {{{1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)},
+             {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)},
+             {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}}};
+}
+
+}  // namespace
+
+std::vector<std::array<double, 3>> blade_middles(const std::vector<LeafInstance>& leaves, const Foliage& foliage) {
+    std::vector<std::array<double, 3>> out;
+    out.reserve(leaves.size());
+    const double along = foliage.leaf.petiole + 0.5 * foliage.leaf.length;
+    for (const LeafInstance& l : leaves) {
+        const auto R = rotation_of(l);
+        const double d = double(l.scale) * along;
+        out.push_back({l.position[0] + d * R[0][1], l.position[1] + d * R[1][1], l.position[2] + d * R[2][1]});
+    }
+    return out;
+}
+
 TriMesh expand(const std::vector<LeafInstance>& leaves, const std::vector<LeafMesh>& meshes) {
     TriMesh out;
     auto srgb = [](float c) {
@@ -439,11 +463,7 @@ TriMesh expand(const std::vector<LeafInstance>& leaves, const std::vector<LeafMe
     for (const LeafInstance& l : leaves) {
         const TriMesh& m = meshes.at(l.mesh).mesh;
         const uint32_t base = uint32_t(out.vertex_count());
-        const double x = l.rotation[0], y = l.rotation[1], z = l.rotation[2], w = l.rotation[3];
-        // the rotation matrix of the unit quaternion (x, y, z, w)
-        const double R[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)},
-                                {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)},
-                                {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}};
+        const auto R = rotation_of(l);
         const uint8_t rgb[3] = {srgb(l.color[0]), srgb(l.color[1]), srgb(l.color[2])};
         for (size_t v = 0; v < m.vertex_count(); ++v) {
             const float* p = &m.positions[3 * v];

@@ -114,6 +114,10 @@ uint32_t variant_count(const Foliage& foliage, const FoliageParams& params);
 // seed, season, density or size: trees of one species share them.
 std::vector<LeafMesh> leaf_meshes(const Foliage& foliage, const FoliageParams& params);
 
+// The middle of every leaf's blade (petiole plus half the blade along the leaf's +y, at its
+// scale), where a caller checks a leaf against the wood.
+std::vector<std::array<double, 3>> blade_middles(const std::vector<LeafInstance>& leaves, const Foliage& foliage);
+
 // The instances as one mesh: every leaf's triangles placed, with its colour as 8-bit sRGB
 // vertex colours (for CPU pictures and previews; answers keep them instanced).
 TriMesh expand(const std::vector<LeafInstance>& leaves, const std::vector<LeafMesh>& meshes);
