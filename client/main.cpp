@@ -262,6 +262,9 @@ int cmd_mesh(int argc, char** argv) {
                         r.mesh().deviation, r.mesh().max_error, r.mesh().max_triangles, r.mesh().mesh_voxel);
             const cambium::MeshOutput::Twigs& tw = r.mesh().twigs;
             if (tw.tubes) std::printf("twigs: %zu tubes of %zu internodes, %zu triangles\n", tw.tubes, tw.internodes, tw.triangles);
+            if (const auto& fo = r.mesh().foliage)
+                std::printf("foliage: %zu leaves, %zu leaf meshes, %zu triangles drawn, %.1f ms\n", fo->leaves,
+                            fo->leaf_meshes, fo->triangles, fo->ms);
         }
         std::printf("kernel: %.3g primitive evaluations, %.3g evals/s on %s (program build %.0f ms); peak RSS %ld MiB\n",
                     r.eval.prim_evals, t.kernel_ms > 0 ? r.eval.prim_evals / (t.kernel_ms * 1e-3) : 0.0,

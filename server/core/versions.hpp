@@ -29,7 +29,7 @@ inline constexpr int bark = 3;
 inline constexpr int encoder = 2;
 // foliage: the leaves placed and encoded for the same skeleton, species data and
 // parameters (with the species presets' hash in the key).
-inline constexpr int foliage = 1;
+inline constexpr int foliage = 2;  // 2: 20-byte instance views, meshopt-compressed in meshopt .glb
 // twigs: the tubes mesh::make_tubes makes for the same skeleton and voxel, and which
 // internodes mesh::select_tubes makes tubes (mesh/twigs.hpp); part of every mesh key with
 // "twigs": "tubes".

@@ -6,6 +6,7 @@
 #include <cstring>
 #include <stdexcept>
 
+#include "encode/accessors.hpp"
 #include "encode/encode.hpp"
 
 namespace cambium::encode {
@@ -16,7 +17,10 @@ namespace {
 
 constexpr const char* kInstancing = "EXT_mesh_gpu_instancing";
 constexpr const char* kQuantization = "KHR_mesh_quantization";
-constexpr int kFloat = 5126, kShort = 5122, kUnsignedByte = 5121, kUnsignedShort = 5123, kUnsignedInt = 5125;
+constexpr const char* kMeshopt = "EXT_meshopt_compression";
+constexpr const char* kMeshScale = "cambium_mesh_scale";  // node extras: the mesh's positions over the leaf's
+constexpr int kFloat = 5126, kByte = 5120, kShort = 5122, kUnsignedByte = 5121, kUnsignedShort = 5123,
+              kUnsignedInt = 5125;
 constexpr int kArrayBuffer = 34962, kElementArrayBuffer = 34963;
 
 template <class T>
@@ -29,6 +33,7 @@ void append(std::vector<uint8_t>& bin, const T* v, size_t n) {
 struct Writer {
     json& doc;
     std::vector<uint8_t>& bin;
+    size_t material = 0;  // the instanced meshes' material
 
     // A tightly packed buffer view of `bytes` from `data`, 4-byte aligned, and its index.
     size_t view(const void* data, size_t bytes, int target) {
@@ -37,6 +42,27 @@ struct Writer {
         if (target) v["target"] = target;
         append(bin, static_cast<const uint8_t*>(data), bytes);
         doc["bufferViews"].push_back(v);
+        return doc["bufferViews"].size() - 1;
+    }
+    // The view of `count` instance attributes of `stride` bytes: plain, or with meshopt set
+    // compressed by the vertex codec (its data in the BIN chunk, its size in the fallback
+    // buffer, buffer 1, which grows by it).
+    size_t attributes(const void* data, size_t count, size_t stride, bool meshopt) {
+        if (!meshopt) {
+            const size_t v = view(data, count * stride, 0);
+            doc["bufferViews"][v]["byteStride"] = stride;
+            return v;
+        }
+        const std::vector<uint8_t> packed = meshopt_encode_attributes(data, count, stride);
+        while (bin.size() % 4) bin.push_back(0);
+        json& fallback = doc["buffers"][1];
+        const uint64_t at = fallback.at("byteLength").get<uint64_t>(), len = uint64_t(count) * stride;
+        json ext = {{"buffer", 0}, {"byteOffset", bin.size()}, {"byteLength", packed.size()}, {"byteStride", stride},
+                    {"count", count}, {"mode", "ATTRIBUTES"}};
+        bin.insert(bin.end(), packed.begin(), packed.end());
+        fallback["byteLength"] = at + (len + 3) / 4 * 4;
+        doc["bufferViews"].push_back({{"buffer", 1}, {"byteOffset", at}, {"byteLength", len}, {"byteStride", stride},
+                                      {"extensions", {{kMeshopt, ext}}}});
         return doc["bufferViews"].size() - 1;
     }
     size_t accessor(size_t view, int component, size_t count, const char* type, bool normalized = false,
@@ -48,6 +74,18 @@ struct Writer {
         return doc["accessors"].size() - 1;
     }
 };
+
+// True for a .glb as encode_glb_meshopt writes it: EXT_meshopt_compression used, its
+// fallback buffer second.
+bool is_meshopt(const json& doc) {
+    const json used = doc.value("extensionsUsed", json::array());
+    if (std::find(used.begin(), used.end(), kMeshopt) == used.end()) return false;
+    const json& b = doc["buffers"];
+    if (b.size() < 2 || !b[1].contains("extensions") || !b[1]["extensions"].contains(kMeshopt) ||
+        !b[1].contains("byteLength"))
+        throw std::runtime_error("instances: a meshopt .glb without its fallback buffer second");
+    return true;
+}
 
 // The mesh's primitive: float attributes, the smallest index type.
 json leaf_primitive(Writer& w, const TriMesh& m, size_t material) {
@@ -75,24 +113,24 @@ json leaf_primitive(Writer& w, const TriMesh& m, size_t material) {
 }
 
 int16_t snorm16(double v) { return int16_t(std::lround(std::clamp(v, -1.0, 1.0) * 32767.0)); }
-uint16_t unorm16(double v) { return uint16_t(std::lround(std::clamp(v, 0.0, 1.0) * 65535.0)); }
-uint8_t unorm8(float v) { return uint8_t(std::lround(std::clamp(v, 0.0f, 1.0f) * 255.0f)); }
+int8_t snorm8(double v) { return int8_t(std::lround(std::clamp(v, -1.0, 1.0) * 127.0)); }
+uint8_t unorm8(double v) { return uint8_t(std::lround(std::clamp(v, 0.0, 1.0) * 255.0)); }
 
-// One interleaved instance record (KHR_mesh_quantization types): translation and scale
-// normalized over the node's dequantization (translation o, uniform scale k), rotation a
-// normalized unit quaternion.
-struct Record {
-    int16_t t[3];
-    int16_t pad0 = 0;
-    int16_t q[4];
-    uint16_t s[3];
-    uint16_t pad1 = 0;
-};
-static_assert(sizeof(Record) == 24, "instance records are 24 bytes");
+// The instance attributes, one buffer view each (KHR_mesh_quantization types; every
+// element padded to 4 bytes, as EXT_meshopt_compression's ATTRIBUTES mode needs).
+struct Translation { int16_t t[3]; int16_t pad = 0; };
+struct Rotation { int8_t q[4]; };
+struct Scale { uint8_t s[3]; uint8_t pad = 0; };
+struct Colour { uint8_t c[4]; };
+static_assert(sizeof(Translation) == 8 && sizeof(Rotation) == 4 && sizeof(Scale) == 4 && sizeof(Colour) == 4,
+              "instance attributes are 20 bytes");
 
-// The node and the instance attributes of one mesh: world = T(o) S(k) T(p) R S(s / k) v
-// = T(o + k p) R S(s) v, so the node dequantizes p in [-1, 1] and the leaf keeps its size.
-json instance_node(Writer& w, const InstancedMesh& im, size_t mesh) {
+// The node and the instance attributes of one mesh. With the node's translation o and
+// uniform scale k (dequantizing p in [-1, 1]), the instance's scale stored as s / smax and
+// the mesh's positions as the leaf's times f = smax / k:
+//   world = T(o) S(k) T(p) R S(s / smax) (f v) = T(o + k p) R S(s) v,
+// so the leaf keeps its size while its scale has 8 bits over the instances' own range.
+json instance_node(Writer& w, const InstancedMesh& im, bool meshopt) {
     const size_t n = im.instances.size();
     double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300}, smax = 0;
     for (const Placement& p : im.instances) {
@@ -109,43 +147,42 @@ json instance_node(Writer& w, const InstancedMesh& im, size_t mesh) {
         }
     }
     const double o[3] = {float(0.5 * (lo[0] + hi[0])), float(0.5 * (lo[1] + hi[1])), float(0.5 * (lo[2] + hi[2]))};
-    double k = std::max({0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1]), 0.5 * (hi[2] - lo[2]), smax, 1e-6});
+    double k = std::max({0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1]), 0.5 * (hi[2] - lo[2]), 1e-6});
     k = double(float(k * (1 + 1e-6)));  // the float the node holds, covering every instance
-    std::vector<Record> rec(n);
-    std::vector<uint8_t> col;
-    col.reserve(4 * n);
+    if (smax <= 0) smax = 1;
+    const float f = float(smax / k);
+    std::vector<Translation> tr(n);
+    std::vector<Rotation> rot(n);
+    std::vector<Scale> sc(n);
+    std::vector<Colour> col(n);
     for (size_t i = 0; i < n; ++i) {
         const Placement& p = im.instances[i];
         double qn = 0;
         for (float q : p.rotation) qn += double(q) * double(q);
         qn = std::sqrt(qn);
         for (int c = 0; c < 3; ++c) {
-            rec[i].t[c] = snorm16((double(p.translation[c]) - o[c]) / k);
-            rec[i].s[c] = unorm16(double(p.scale[c]) / k);
+            tr[i].t[c] = snorm16((double(p.translation[c]) - o[c]) / k);
+            sc[i].s[c] = unorm8(double(p.scale[c]) / smax);
+            col[i].c[c] = unorm8(im.colors[i][size_t(c)]);
         }
-        for (int c = 0; c < 4; ++c) rec[i].q[c] = snorm16(double(p.rotation[c]) / qn);
-        for (float c : im.colors[i]) col.push_back(unorm8(c));
-        col.push_back(255);
+        col[i].c[3] = 255;
+        for (int c = 0; c < 4; ++c) rot[i].q[c] = snorm8(double(p.rotation[c]) / qn);
     }
-    while (w.bin.size() % 4) w.bin.push_back(0);
-    json view = {{"buffer", 0}, {"byteOffset", w.bin.size()}, {"byteLength", n * sizeof(Record)},
-                 {"byteStride", sizeof(Record)}};
-    append(w.bin, reinterpret_cast<const uint8_t*>(rec.data()), n * sizeof(Record));
-    w.doc["bufferViews"].push_back(view);
-    const size_t v = w.doc["bufferViews"].size() - 1;
-    auto field = [&](size_t offset, int component, const char* type) {
-        w.doc["accessors"].push_back({{"bufferView", v}, {"byteOffset", offset}, {"componentType", component},
-                                      {"normalized", true}, {"count", n}, {"type", type}});
-        return w.doc["accessors"].size() - 1;
+    auto field = [&](const void* data, size_t stride, int component, const char* type) {
+        return w.accessor(w.attributes(data, n, stride, meshopt), component, n, type, true);
     };
-    json attributes = {{"TRANSLATION", field(offsetof(Record, t), kShort, "VEC3")},
-                       {"ROTATION", field(offsetof(Record, q), kShort, "VEC4")},
-                       {"SCALE", field(offsetof(Record, s), kUnsignedShort, "VEC3")},
-                       {"_COLOR_0", w.accessor(w.view(col.data(), col.size(), 0), kUnsignedByte, n, "VEC4", true)}};
+    json attributes = {{"TRANSLATION", field(tr.data(), sizeof(Translation), kShort, "VEC3")},
+                       {"ROTATION", field(rot.data(), sizeof(Rotation), kByte, "VEC4")},
+                       {"SCALE", field(sc.data(), sizeof(Scale), kUnsignedByte, "VEC3")},
+                       {"_COLOR_0", field(col.data(), sizeof(Colour), kUnsignedByte, "VEC4")}};
+    TriMesh leaf = im.mesh;
+    for (float& v : leaf.positions) v *= f;
+    w.doc["meshes"].push_back({{"name", im.name}, {"primitives", {leaf_primitive(w, leaf, w.material)}}});
     return {{"name", im.name},
-            {"mesh", mesh},
+            {"mesh", w.doc["meshes"].size() - 1},
             {"translation", {o[0], o[1], o[2]}},
             {"scale", {k, k, k}},
+            {"extras", {{kMeshScale, f}}},
             {"extensions", {{kInstancing, {{"attributes", attributes}}}}}};
 }
 
@@ -167,6 +204,7 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
     std::vector<uint8_t> bin(parts.bin, parts.bin + parts.bin_len);
     for (const char* k : {"accessors", "bufferViews", "meshes", "materials"})
         if (!doc.contains(k)) doc[k] = json::array();
+    const bool meshopt = is_meshopt(doc);
     Writer w{doc, bin};
     doc["materials"].push_back({{"name", material.name},
                                 {"doubleSided", material.double_sided},
@@ -174,10 +212,9 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
                                  {{"baseColorFactor", {1.0, 1.0, 1.0, 1.0}},
                                   {"metallicFactor", 0.0},
                                   {"roughnessFactor", material.roughness}}}});
-    const size_t mat = doc["materials"].size() - 1;
+    w.material = doc["materials"].size() - 1;
     for (const InstancedMesh& im : meshes) {
-        doc["meshes"].push_back({{"name", im.name}, {"primitives", {leaf_primitive(w, im.mesh, mat)}}});
-        json node = instance_node(w, im, doc["meshes"].size() - 1);
+        json node = instance_node(w, im, meshopt);
         doc["nodes"][0]["children"].push_back(doc["nodes"].size());
         doc["nodes"].push_back(std::move(node));
     }
@@ -189,35 +226,10 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
         if (std::find(l.begin(), l.end(), ext) == l.end()) l.push_back(ext);
     };
     declare("extensionsUsed", kInstancing);
-    declare("extensionsUsed", kQuantization);  // the instances' normalized shorts
+    declare("extensionsUsed", kQuantization);  // the instances' normalized integers
     declare("extensionsRequired", kQuantization);
     return glb_container(doc, bin);
 }
-
-namespace {
-
-// Component `c` of element `i` of an accessor, normalized integers mapped to [-1, 1] / [0, 1].
-double component(const GlbParts& g, const json& a, size_t i, size_t c) {
-    const json& v = g.doc.at("bufferViews").at(a.at("bufferView").get<size_t>());
-    const int type = a.at("componentType").get<int>();
-    const size_t size = type == kFloat || type == kUnsignedInt ? 4 : type == kShort || type == kUnsignedShort ? 2 : 1;
-    const std::string t = a.at("type").get<std::string>();
-    const size_t comps = t == "SCALAR" ? 1 : t == "VEC2" ? 2 : t == "VEC3" ? 3 : 4;
-    const size_t stride = v.value("byteStride", comps * size);
-    const size_t at = v.value("byteOffset", size_t(0)) + a.value("byteOffset", size_t(0)) + i * stride + c * size;
-    if (c >= comps || at + size > g.bin_len) throw std::runtime_error("instances: accessor out of range");
-    const uint8_t* p = g.bin + at;
-    const bool norm = a.value("normalized", false);
-    switch (type) {
-        case kFloat: { float f; std::memcpy(&f, p, 4); return f; }
-        case kShort: { int16_t x; std::memcpy(&x, p, 2); return norm ? std::max(-1.0, x / 32767.0) : x; }
-        case kUnsignedShort: { uint16_t x; std::memcpy(&x, p, 2); return norm ? x / 65535.0 : x; }
-        case kUnsignedByte: return norm ? p[0] / 255.0 : p[0];
-        default: throw std::runtime_error("instances: unsupported component type");
-    }
-}
-
-}  // namespace
 
 std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb) {
     const GlbParts g = split_glb(glb);
@@ -225,27 +237,30 @@ std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb) {
     for (const json& n : g.doc.value("nodes", json::array())) {
         if (!n.contains("extensions") || !n["extensions"].contains(kInstancing)) continue;
         const json& at = n["extensions"][kInstancing].at("attributes");
-        const json& tr = g.doc.at("accessors").at(at.at("TRANSLATION").get<size_t>());
-        const json& rot = g.doc.at("accessors").at(at.at("ROTATION").get<size_t>());
-        const json& sc = g.doc.at("accessors").at(at.at("SCALE").get<size_t>());
-        const size_t count = tr.at("count").get<size_t>();
+        size_t count = 0, c2 = 0, c3 = 0;
+        const std::vector<double> t = read_accessor(g.doc, g, at.at("TRANSLATION").get<uint64_t>(), 3, &count);
+        const std::vector<double> q = read_accessor(g.doc, g, at.at("ROTATION").get<uint64_t>(), 4, &c2);
+        const std::vector<double> sc = read_accessor(g.doc, g, at.at("SCALE").get<uint64_t>(), 3, &c3);
+        if (c2 != count || c3 != count) throw std::runtime_error("instances: attribute counts differ");
+        std::vector<double> col;
+        if (at.contains("_COLOR_0")) {
+            col = read_accessor(g.doc, g, at["_COLOR_0"].get<uint64_t>(), 3, &c2);
+            if (c2 != count) throw std::runtime_error("instances: attribute counts differ");
+        }
         const json t0 = n.value("translation", json::array({0.0, 0.0, 0.0}));
         const double k = n.contains("scale") ? n["scale"][0].get<double>() : 1.0;
+        const double f = n.contains("extras") ? n["extras"].value(kMeshScale, 1.0) : 1.0;
         InstancedMesh im;
         im.name = g.doc.at("meshes").at(n.at("mesh").get<size_t>()).value("name", "");
         for (size_t i = 0; i < count; ++i) {
             Placement p;
             for (size_t c = 0; c < 3; ++c) {
-                p.translation[c] = float(t0[c].get<double>() + k * component(g, tr, i, c));
-                p.scale[c] = float(k * component(g, sc, i, c));
+                p.translation[c] = float(t0[c].get<double>() + k * t[3 * i + c]);
+                p.scale[c] = float(k * f * sc[3 * i + c]);
             }
-            for (size_t c = 0; c < 4; ++c) p.rotation[c] = float(component(g, rot, i, c));
+            for (size_t c = 0; c < 4; ++c) p.rotation[c] = float(q[4 * i + c]);
             im.instances.push_back(p);
-            if (at.contains("_COLOR_0")) {
-                const json& col = g.doc.at("accessors").at(at["_COLOR_0"].get<size_t>());
-                im.colors.push_back({float(component(g, col, i, 0)), float(component(g, col, i, 1)),
-                                     float(component(g, col, i, 2))});
-            }
+            if (!col.empty()) im.colors.push_back({float(col[3 * i]), float(col[3 * i + 1]), float(col[3 * i + 2])});
         }
         out.push_back(std::move(im));
     }

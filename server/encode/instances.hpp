@@ -5,15 +5,24 @@
 // the +Y-up root "tree") and appends, per InstancedMesh: its mesh (plain accessors: float
 // POSITION, NORMAL, TEXCOORD_0 with glTF's v, uint16 or uint32 indices), one material
 // shared by all of them (double-sided, white base colour tinted by the instance colour),
-// and a child node of the root with EXT_mesh_gpu_instancing attributes in one interleaved
-// 24-byte record per instance (KHR_mesh_quantization types, declared required):
-// TRANSLATION (normalized short VEC3) and SCALE (normalized unsigned short VEC3) over the
-// node's own translation and uniform scale (which dequantize them: the node's transform
-// applies after the instance's), ROTATION (normalized short VEC4, a unit quaternion x, y,
-// z, w), and _COLOR_0 (normalized unsigned byte VEC4 in its own view, linear RGB, A = 1), in the service's
-// z-up frame below the root's rotation. EXT_mesh_gpu_instancing is declared used, not
-// required (a viewer without it draws each leaf mesh once). The wood's meshes, accessors
-// and buffer views are kept byte for byte; the BIN chunk grows by the new data.
+// and a child node of the root with EXT_mesh_gpu_instancing attributes, each in its own
+// buffer view, 20 bytes per instance (KHR_mesh_quantization types, declared required):
+//   TRANSLATION  normalized short VEC3 (stride 8), over the node's own translation o and
+//                uniform scale k (half the instances' extent: steps of k / 32767);
+//   ROTATION     normalized byte VEC4 (stride 4), the unit quaternion x, y, z, w (steps of
+//                1/127 per component: about a degree);
+//   SCALE        normalized unsigned byte VEC3 (stride 4), the scale over the mesh's
+//                largest smax (steps of smax / 255); the mesh's positions are stored
+//                multiplied by f = smax / k, which the node's scale k undoes, so a leaf
+//                keeps its size (f is in the node's extras, "cambium_mesh_scale");
+//   _COLOR_0     normalized unsigned byte VEC4 (stride 4), linear RGB, A = 1;
+// in the service's z-up frame below the root's rotation. On a meshopt .glb (its
+// EXT_meshopt_compression fallback buffer second) the four views are compressed with
+// libmeshoptimizer's vertex codec ("ATTRIBUTES" mode, no filter; data in the BIN chunk,
+// sizes in the fallback buffer, which grows by them); the leaf meshes stay plain.
+// EXT_mesh_gpu_instancing is declared used, not required (a viewer without it draws each
+// leaf mesh once). The wood's meshes, accessors and buffer views are kept byte for byte;
+// the BIN chunk grows by the new data.
 //
 // Contract: throws std::invalid_argument for a mesh without triangles or instances, a
 // non-finite placement, or a colour count other than the instances'; std::runtime_error for
@@ -46,8 +55,8 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
                                           const InstancedMaterial& material = {});
 
 // The instanced meshes of a .glb that add_instanced_meshes wrote: each node's mesh name,
-// its instances dequantized (the node's translation and scale applied, in the root's
-// z-up frame), colours. The meshes' geometry is not read (empty). For tests and tools;
+// its instances dequantized (the node's translation and scale and the mesh scale applied,
+// in the root's z-up frame; meshopt views decompressed), colours. The meshes' geometry is not read (empty). For tests and tools;
 // untrusted input: throws std::runtime_error when malformed.
 std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb);
 

@@ -50,6 +50,19 @@ void set_codec_versions() {
     });
 }
 
+}  // namespace
+
+std::vector<uint8_t> meshopt_encode_attributes(const void* data, size_t count, size_t stride) {
+    set_codec_versions();
+    std::vector<uint8_t> out(meshopt_encodeVertexBufferBound(count, stride));
+    const size_t n = meshopt_encodeVertexBuffer(out.data(), out.size(), static_cast<const uint8_t*>(data), count, stride);
+    if (n == 0) fail("meshopt: encoder buffer too small");
+    out.resize(n);
+    return out;
+}
+
+namespace {
+
 // The mesh with triangles in vertex-cache order and vertices in first-use order.
 TriMesh reordered(const TriMesh& in) {
     const size_t nv = in.vertex_count();
@@ -86,11 +99,11 @@ struct Writer {
         if (indices) {
             out.resize(meshopt_encodeIndexBufferBound(count, count));
             n = meshopt_encodeIndexBuffer(out.data(), out.size(), static_cast<const unsigned int*>(data), count);
+            if (n == 0) fail("meshopt: encoder buffer too small");
         } else {
-            out.resize(meshopt_encodeVertexBufferBound(count, stride));
-            n = meshopt_encodeVertexBuffer(out.data(), out.size(), data, count, stride);
+            out = meshopt_encode_attributes(data, count, stride);
+            n = out.size();
         }
-        if (n == 0) fail("meshopt: encoder buffer too small");
         while (bin.size() % 4) bin.push_back(0);
         json ext = {{"buffer", 0}, {"byteOffset", bin.size()}, {"byteLength", n}, {"byteStride", stride},
                     {"count", count}, {"mode", indices ? "TRIANGLES" : "ATTRIBUTES"}};
@@ -351,7 +364,8 @@ size_t component_size(int type) {
     return type == kByte || type == kUnsignedByte ? 1 : type == 5122 || type == kUnsignedShort ? 2 : 4;
 }
 
-// Accessor `ai` as `comps` doubles per element (count elements).
+}  // namespace
+
 std::vector<double> read_accessor(const json& doc, const GlbParts& glb, uint64_t ai, size_t comps, size_t* count_out) {
     const json& acc = item(doc, "accessors", ai);
     if (acc.contains("sparse")) fail("glb: sparse accessors are not supported");
@@ -372,6 +386,8 @@ std::vector<double> read_accessor(const json& doc, const GlbParts& glb, uint64_t
     if (count_out) *count_out = size_t(count);
     return out;
 }
+
+namespace {
 
 // The translation and uniform scale of the node that holds mesh 0 (KHR_mesh_quantization's
 // dequantization); the root's rotation (z-up to y-up) is not applied.

@@ -1024,3 +1024,108 @@ TEST(Scene, RejectsTreesWithoutInstancesBadPlacementsAndBadFiles) {
 
 }  // namespace
 }  // namespace cambium::encode
+
+// ---- Instanced meshes (encode/instances.hpp): the foliage's EXT_mesh_gpu_instancing nodes.
+#include "encode/instances.hpp"
+
+namespace cambium::encode {
+namespace {
+
+// Seeded random placements over a few metres (uniform scales 0.5-1.5, random unit
+// quaternions, colours), on a small leaf mesh.
+InstancedMesh random_instances(uint32_t seed, size_t n) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<float> u(-1, 1), s(0.5f, 1.5f), c(0, 1);
+    std::normal_distribution<float> g;
+    InstancedMesh im;
+    im.name = "leaf";
+    im.mesh = icosphere(1, 0.04);
+    for (size_t i = 0; i < n; ++i) {
+        Placement p;
+        p.translation = {3 * u(rng), 2 * u(rng), 5 + 4 * u(rng)};
+        float q[4], qn = 0;
+        for (float& v : q) v = g(rng), qn += v * v;
+        for (int k = 0; k < 4; ++k) p.rotation[size_t(k)] = q[k] / std::sqrt(qn) * (k == 0 ? 3.0f : 1.0f);  // not unit
+        const float sc = s(rng);
+        p.scale = {sc, sc, sc};
+        im.instances.push_back(p);
+        im.colors.push_back({c(rng), c(rng), c(rng)});
+    }
+    return im;
+}
+
+// Every decoded placement within the records' steps of the one written, for the plain and
+// the meshopt .glb; both validate; the leaf keeps its world size; meshopt is smaller.
+TEST(Instances, RoundTripWithinTheirStepsPlainAndMeshopt) {
+    const uint32_t seed = 20261224;
+    std::printf("seed %u\n", seed);
+    const InstancedMesh im = random_instances(seed, 3000);
+    TriMesh wood = icosphere(3, 0.5);
+    const std::vector<uint8_t> draco = encode_glb(wood, options(), 0.01);
+    const Quantization q = prepare_meshopt_grid({&wood}, 0.001);
+    const std::vector<uint8_t> meshopt = encode_glb_meshopt(wood, q);
+    size_t bytes[2] = {0, 0};
+    for (int variant = 0; variant < 2; ++variant) {
+        SCOPED_TRACE(variant ? "meshopt" : "draco");
+        const std::vector<uint8_t>& base = variant ? meshopt : draco;
+        const std::vector<uint8_t> glb = add_instanced_meshes(base, {im});
+        bytes[variant] = glb.size() - base.size();
+        const std::vector<InstancedMesh> back = decode_instances(glb);
+        ASSERT_EQ(back.size(), 1u);
+        ASSERT_EQ(back[0].instances.size(), im.instances.size());
+        ASSERT_EQ(back[0].colors.size(), im.colors.size());
+        const double k = 4.0;                              // half the largest extent (z: 5 +- 4)
+        double worst_t = 0, worst_q = 0, worst_s = 0, worst_c = 0;
+        for (size_t i = 0; i < im.instances.size(); ++i) {
+            const Placement &a = im.instances[i], &b = back[0].instances[i];
+            double qn = 0, dot = 0;
+            for (float v : a.rotation) qn += double(v) * v;
+            qn = std::sqrt(qn);
+            for (int c = 0; c < 4; ++c) dot += a.rotation[size_t(c)] / qn * b.rotation[size_t(c)];
+            const double sign = dot < 0 ? -1 : 1;
+            for (int c = 0; c < 4; ++c)
+                worst_q = std::max(worst_q, std::fabs(a.rotation[size_t(c)] / qn - sign * b.rotation[size_t(c)]));
+            for (int c = 0; c < 3; ++c) {
+                worst_t = std::max(worst_t, double(std::fabs(a.translation[size_t(c)] - b.translation[size_t(c)])));
+                worst_s = std::max(worst_s, double(std::fabs(a.scale[size_t(c)] - b.scale[size_t(c)])));
+                worst_c = std::max(worst_c, double(std::fabs(im.colors[i][size_t(c)] - back[0].colors[i][size_t(c)])));
+            }
+        }
+        std::printf("worst errors: translation %.3g m, quaternion %.3g, scale %.3g, colour %.3g\n", worst_t, worst_q,
+                    worst_s, worst_c);
+        EXPECT_LE(worst_t, 0.5 * k / 32767 * 1.01 + 1e-6);  // half a step of 16 bits over k
+        EXPECT_LE(worst_q, 0.5 / 127 + 1e-6);                // half a step of 8 bits
+        EXPECT_LE(worst_s, 0.5 * 1.5 / 255 + 1e-6);          // half a step of 8 bits over smax
+        EXPECT_LE(worst_c, 0.5 / 255 + 1e-6);
+        // The stored leaf times the node's scale is the leaf times smax: world size kept.
+        const nlohmann::json doc = split_glb(glb).json;
+        const nlohmann::json& node = doc["nodes"].back();
+        const double f = node["extras"]["cambium_mesh_scale"].get<double>(), ks = node["scale"][0].get<double>();
+        const nlohmann::json& pos = doc["accessors"][doc["meshes"][node["mesh"].get<size_t>()]["primitives"][0]
+                                                        ["attributes"]["POSITION"].get<size_t>()];
+        EXPECT_NEAR(pos["max"][2].get<double>() * ks, im.mesh.hi()[2] * 1.5, 1e-3 * 0.04);
+        EXPECT_NEAR(f * ks, 1.5, 1e-2);
+        expect_validator_happy(glb, variant ? "validator_instances_meshopt" : "validator_instances_draco");
+    }
+    std::printf("instance data: %zu bytes plain, %zu bytes meshopt (%zu instances)\n", bytes[0], bytes[1],
+                im.instances.size());
+    EXPECT_LT(bytes[1], bytes[0]);
+}
+
+TEST(Instances, RejectsEmptyNonFiniteAndMismatchedColours) {
+    const std::vector<uint8_t> base = encode_glb(icosphere(2), options(), 0.01);
+    InstancedMesh im = random_instances(7, 10);
+    InstancedMesh no_colours = im;
+    no_colours.colors.pop_back();
+    EXPECT_THROW(add_instanced_meshes(base, {no_colours}), std::invalid_argument);
+    InstancedMesh nan = im;
+    nan.instances[3].translation[1] = std::nanf("");
+    EXPECT_THROW(add_instanced_meshes(base, {nan}), std::invalid_argument);
+    InstancedMesh none = im;
+    none.instances.clear(), none.colors.clear();
+    EXPECT_THROW(add_instanced_meshes(base, {none}), std::invalid_argument);
+    EXPECT_THROW(add_instanced_meshes(std::vector<uint8_t>{1, 2, 3}, {im}), std::runtime_error);
+}
+
+}  // namespace
+}  // namespace cambium::encode

@@ -377,17 +377,20 @@ TEST(Engine, LeafBladesLieOutsideTheWoodAndPetiolesOnTwigs) {
         ASSERT_EQ(mids.size(), r.mesh().foliage->leaves);
         ASSERT_GT(mids.size(), 50u);
         const FieldSamples f = Engine::sample_field(s, mids);
-        // Inside by more than the .glb's precision (half a millimetre: the records' 16-bit
-        // translation and rotation), by the field's first-order distance |f - iso| / |grad f|.
+        // Inside by more than the .glb's precision, by the field's first-order distance
+        // |f - iso| / |grad f|: the blade's middle lies d = scale (petiole + length / 2) from
+        // the petiole (at most 9 cm here, the oak's), and the records' 8-bit quaternions
+        // turn it by at most about 0.9 degrees (half a step of 1/127 per component), 1.4 mm;
+        // 16-bit translations and 8-bit scales add well under 0.1 mm.
         size_t inside = 0, deep = 0;
         for (size_t i = 0; i < mids.size(); ++i) {
             if (!f.inside[i]) continue;
             ++inside;
             const auto& g = f.gradients[i];
             const double gn = std::sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
-            deep += gn > 0 && std::fabs(f.values[i] - f.iso) / gn > 5e-4;
+            deep += gn > 0 && std::fabs(f.values[i] - f.iso) / gn > 2e-3;
         }
-        std::printf("%s: %zu leaves, %zu blade middles inside the wood (%zu by more than 0.5 mm), petiole base at most "
+        std::printf("%s: %zu leaves, %zu blade middles inside the wood (%zu by more than 2 mm), petiole base at most "
                     "%.2f mm off a twig\n", name, mids.size(), inside, deep, worst_petiole * 1e3);
         EXPECT_EQ(deep, 0u);
         EXPECT_LE(inside, mids.size() / 1000);

@@ -266,6 +266,8 @@ async function main() {
     check('meshopt: the body asks for it', JSON.parse(mo.spec).compression === 'meshopt', mo.spec.replace(/\s+/g, ' '));
     check('meshopt: data-triangles is the server\'s triangle count', moMeta.compression === 'meshopt' &&
       moMeta.triangles === mo.triangles && mo.triangles > 0, `server ${moMeta.triangles} (${moMeta.compression}), page ${mo.triangles}`);
+    check('meshopt: its compressed leaf instances are drawn too', moMeta.foliage && moMeta.foliage.leaves > 0 &&
+      mo.leaves === moMeta.foliage.leaves, `server ${moMeta.foliage && moMeta.foliage.leaves}, page ${mo.leaves}`);
     const moView = await page.evaluate(() => ({ ...document.getElementById('viewport').dataset }));
     check('meshopt: the browser got the gzip copy', Number(moView.transferBytes) > 0 &&
       Number(moView.transferBytes) < Number(moView.bytes), `${moView.transferBytes} bytes transferred for ${moView.bytes}`);
