@@ -31,6 +31,7 @@
 #include "kernels/field.h"
 #include "kernels/field_host_double.h"
 #include "model/field_program.hpp"
+#include "encode/instances.hpp"
 #include "foliage/foliage.hpp"
 #include "species/species.hpp"
 #include "preview/preview.hpp"
@@ -1387,10 +1388,14 @@ int main(int argc, char** argv) {
                 }
             }
         }
-        // (o) foliage: every preset's wood, then its leaves in summer, autumn and winter
-        // (the leaves placed by server/foliage, drawn as the instances they are in the .glb).
+        // (o) foliage: every preset's wood, then its leaves in summer, autumn and winter: the
+        // leaves of the .glb the service answers (decoded from its EXT_mesh_gpu_instancing
+        // nodes, so quantized and without those the wood holds), drawn on the same wood.
+        // One picture per species (docs/model.md, docs/foliage.md) and a grid of all of them
+        // (README): columns the species, rows wood, summer, autumn, winter.
         if (want('o')) {
             std::printf("(o) foliage by season, seed 1\n");
+            std::vector<preview::Image> columns;
             for (const char* name : {"quaking-aspen", "paper-birch", "red-alder", "sugar-maple", "white-oak",
                                      "eastern-redcedar", "coast-redwood", "white-mulberry", "lombardy-poplar",
                                      "douglas-fir"}) {
@@ -1402,20 +1407,24 @@ int main(int argc, char** argv) {
                 for (size_t v = 0; v < wood.vertex_count(); ++v)
                     wood.colors[3 * v] = 120, wood.colors[3 * v + 1] = 100, wood.colors[3 * v + 2] = 84;
                 wood.texcoords.clear();
-                const spec::TreeSpec ts = spec::parse(doc);
-                const Skeleton sk = Skeleton::from_spec(ts);
                 const species::Foliage& leaves = species::find(name)->foliage;
-                preview::View v = doc_view(300, 460);
-                v.elevation_deg = 5;
-                v.cull_back_faces = false;  // leaves are single sheets, seen from both sides
-                v.use_frame = true;
-                v.frame_lo = r.lo, v.frame_hi = r.hi;
-                std::vector<preview::Image> row{draw(wood, v)};
+                std::vector<TriMesh> seasons;
+                std::array<float, 3> lo = r.lo, hi = r.hi;
                 for (spec::Season season : {spec::Season::summer, spec::Season::autumn, spec::Season::winter}) {
-                    spec::FoliageParams fp = spec::default_foliage(leaves);
-                    fp.season = season;
-                    const auto placed = foliage::place(sk, leaves, fp);
-                    const auto meshes = foliage::leaf_meshes(leaves, fp);
+                    doc["foliage"] = {{"season", spec::season_name(season)}};
+                    const RunResult leafy = engine->run_text(doc.dump(), {});
+                    const spec::FoliageParams fp = spec::parse(doc).foliage;
+                    const std::vector<foliage::LeafMesh> meshes = foliage::leaf_meshes(foliage::effective(leaves, fp), fp);
+                    std::vector<foliage::LeafInstance> placed;
+                    for (const encode::InstancedMesh& im : encode::decode_instances(leafy.bytes)) {
+                        uint32_t m = 0;
+                        while (m < meshes.size() && "foliage/" + meshes[m].name != im.name) ++m;
+                        if (m == meshes.size()) throw std::runtime_error("no leaf mesh named " + im.name);
+                        for (size_t i = 0; i < im.instances.size(); ++i) {
+                            const encode::Placement& p = im.instances[i];
+                            placed.push_back({p.translation, p.rotation, p.scale[0], im.colors[i], m, 0});
+                        }
+                    }
                     TriMesh all = wood;
                     const TriMesh lm = foliage::expand(placed, meshes);
                     const uint32_t base = uint32_t(all.vertex_count());
@@ -1423,12 +1432,29 @@ int main(int argc, char** argv) {
                     all.normals.insert(all.normals.end(), lm.normals.begin(), lm.normals.end());
                     all.colors.insert(all.colors.end(), lm.colors.begin(), lm.colors.end());
                     for (uint32_t i : lm.indices) all.indices.push_back(base + i);
+                    for (size_t i = 0; i < lm.positions.size(); ++i)
+                        lo[i % 3] = std::min(lo[i % 3], lm.positions[i]), hi[i % 3] = std::max(hi[i % 3], lm.positions[i]);
                     std::printf("  %-22s %s: %zu leaves, %zu leaf triangles\n", "", spec::season_name(season),
                                 placed.size(), lm.triangle_count());
-                    row.push_back(draw(all, v));
+                    seasons.push_back(std::move(all));
                 }
+                // One frame for the four (the leafy crown's box), the tree filling its panel.
+                const double w = std::max(hi[0] - lo[0], hi[1] - lo[1]), h = hi[2] - lo[2];
+                preview::View v = doc_view(320, int(std::clamp(320 * h / std::max(w, 1e-6), 240.0, 560.0)));
+                v.elevation_deg = 5;
+                v.cull_back_faces = false;  // leaves are single sheets, seen from both sides
+                v.use_frame = true;
+                v.frame_lo = lo, v.frame_hi = hi;
+                std::vector<preview::Image> row{draw(wood, v)};
+                for (const TriMesh& m : seasons) row.push_back(draw(m, v));
                 save(std::string("foliage-") + name + ".png", preview::side_by_side(row, 12));
+                preview::View g = v;
+                g.width = 150, g.height = 210, g.supersample = 3;
+                std::vector<preview::Image> col{draw(wood, g)};
+                for (const TriMesh& m : seasons) col.push_back(draw(m, g));
+                columns.push_back(stack(col, 6));
             }
+            save("foliage-all.png", preview::side_by_side(columns, 4));
         }
     } catch (const std::exception& ex) {
         std::fprintf(stderr, "make_doc_images: %s\n", ex.what());
