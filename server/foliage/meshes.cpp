@@ -67,7 +67,15 @@ int ribbon_rows(const Variant& s) {
         const int half_cycles = s.lobes;  // 2 * ((lobes - 1) / 2 + 0.5)
         return s.shape == LeafOutline::scale ? half_cycles : 2 * half_cycles;
     }
-    return 12;
+    return 8;  // unlobed: 28 triangles, rows spaced as (k / R)^2 (see build_ribbon)
+}
+
+// Where row k of R lies along the blade: evenly for lobed outlines (a row at each lobe and
+// sinus), else as (k / R)^2, dense at the base where the outline rises steeply: 8 rows
+// keep an ovate outline within 3.4% of the blade's width of its curve (12 even rows: 8.9%).
+double ribbon_row(const Variant& s, int k, int R) {
+    const double u = double(k) / R;
+    return s.lobes >= 3 && s.depth > 0 ? u : u * u;
 }
 
 void build_ribbon(const Variant& s, Sheet& sh) {
@@ -78,7 +86,7 @@ void build_ribbon(const Variant& s, Sheet& sh) {
     const uint32_t base = sh.vert(0, 0);
     uint32_t prev[3] = {0, 0, 0};
     for (int k = 1; k < R; ++k) {
-        const double v = double(k) / R;
+        const double v = ribbon_row(s, k, R);
         const double hw = std::max(ribbon_raw(s, v) * hw_scale, 1e-3 * s.W);
         const double y = v * s.L;
         const uint32_t l = sh.vert(-hw, y), m = sh.vert(0, y), r = sh.vert(hw, y);
@@ -135,7 +143,9 @@ double fan_raw(const Variant& s, double theta) {
 }
 
 void build_fan(const Variant& s, Sheet& sh) {
-    const int K = s.lobes >= 5 ? 36 : s.lobes >= 3 ? 30 : 24;  // even: a vertex at the tip
+    // K outline vertices (even: one at the tip; about six per lobe), an inner ring of K / 2
+    // at half the radius so the blade can cup and droop: 2 K triangles.
+    const int K = s.lobes >= 5 ? 30 : s.lobes >= 3 ? 24 : 20;
     std::vector<double> ox(K), oy(K);
     for (int j = 0; j < K; ++j) {
         const double th = -kPi + 2 * kPi * j / K;  // j = 0: the petiole, j = K / 2: the tip
@@ -148,16 +158,17 @@ void build_fan(const Variant& s, Sheet& sh) {
     const double sy = s.L / (oy[K / 2] - oy[0]);  // junction to tip
     const double cy = -oy[0] * sy;                // the centre, with the junction at y = 0
     const uint32_t c = sh.vert(0, cy);
-    std::vector<uint32_t> inner(K), outer(K);
-    for (int j = 0; j < K; ++j) {
-        inner[j] = sh.vert(0.5 * ox[j] * sx, cy + 0.5 * oy[j] * sy);
-        outer[j] = sh.vert(ox[j] * sx, cy + oy[j] * sy);
-    }
-    for (int j = 0; j < K; ++j) {
-        const int k = (j + 1) % K;
-        sh.tri(c, inner[k], inner[j]);
-        sh.tri(inner[j], inner[k], outer[k]);
-        sh.tri(inner[j], outer[k], outer[j]);
+    const int H = K / 2;
+    std::vector<uint32_t> inner(H), outer(K);
+    for (int m = 0; m < H; ++m) inner[m] = sh.vert(0.5 * ox[2 * m] * sx, cy + 0.5 * oy[2 * m] * sy);
+    for (int j = 0; j < K; ++j) outer[j] = sh.vert(ox[j] * sx, cy + oy[j] * sy);
+    for (int m = 0; m < H; ++m) {  // counter-clockwise seen from +z (j runs clockwise)
+        const uint32_t i0 = inner[m], i1 = inner[(m + 1) % H];
+        const uint32_t o0 = outer[2 * m], o1 = outer[2 * m + 1], o2 = outer[(2 * m + 2) % K];
+        sh.tri(c, i1, i0);
+        sh.tri(i0, o1, o0);
+        sh.tri(i0, i1, o1);
+        sh.tri(i1, o2, o1);
     }
 }
 

@@ -1395,7 +1395,7 @@ int main(int argc, char** argv) {
         // (README): columns the species, rows wood, summer, autumn, winter.
         if (want('o')) {
             std::printf("(o) foliage by season, seed 1\n");
-            std::vector<preview::Image> columns;
+            std::vector<preview::Image> columns, leaf_panels;
             for (const char* name : {"quaking-aspen", "paper-birch", "red-alder", "sugar-maple", "white-oak",
                                      "eastern-redcedar", "coast-redwood", "white-mulberry", "lombardy-poplar",
                                      "douglas-fir"}) {
@@ -1436,6 +1436,16 @@ int main(int argc, char** argv) {
                         lo[i % 3] = std::min(lo[i % 3], lm.positions[i]), hi[i % 3] = std::max(hi[i % 3], lm.positions[i]);
                     std::printf("  %-22s %s: %zu leaves, %zu leaf triangles\n", "", spec::season_name(season),
                                 placed.size(), lm.triangle_count());
+                    if (season == spec::Season::summer && !placed.empty()) {  // the leaf itself, large
+                        const foliage::LeafInstance one{{0, 0, 0}, {0, 0, 0, 1}, 1, placed[0].color, 0, 0};
+                        preview::View lv = doc_view(150, 190);
+                        lv.cull_back_faces = false;
+                        lv.azimuth_deg = 0, lv.elevation_deg = 70;
+                        lv.margin = 0.08;
+                        leaf_panels.push_back(draw(foliage::expand({one}, meshes), lv));
+                        std::printf("  %-22s leaf mesh %s: %zu triangles\n", "", meshes[0].name.c_str(),
+                                    meshes[0].mesh.triangle_count());
+                    }
                     seasons.push_back(std::move(all));
                 }
                 // One frame for the four (the leafy crown's box), the tree filling its panel.
@@ -1455,6 +1465,7 @@ int main(int argc, char** argv) {
                 columns.push_back(stack(col, 6));
             }
             save("foliage-all.png", preview::side_by_side(columns, 4));
+            save("foliage-leaves.png", preview::side_by_side(leaf_panels, 8));
         }
     } catch (const std::exception& ex) {
         std::fprintf(stderr, "make_doc_images: %s\n", ex.what());
