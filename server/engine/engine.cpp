@@ -771,7 +771,7 @@ namespace {
 std::vector<foliage::LeafInstance> outside_the_wood(std::vector<foliage::LeafInstance> placed,
                                                    const species::Foliage& leaves, const model::FieldProgram& prog) {
     const std::vector<std::array<double, 3>> mids = foliage::blade_middles(placed, leaves);
-    const FieldSamples f = evaluate_points(prog, mids);
+    const FieldSamples f = evaluate_points(prog, mids, false);
     size_t kept = 0;
     for (size_t i = 0; i < placed.size(); ++i)
         if (!f.inside[i]) placed[kept++] = placed[i];

@@ -144,12 +144,13 @@ struct Query {
 
 }  // namespace
 
-FieldSamples evaluate_points(const model::FieldProgram& prog, const std::vector<std::array<double, 3>>& points) {
+FieldSamples evaluate_points(const model::FieldProgram& prog, const std::vector<std::array<double, 3>>& points,
+                             bool gradients) {
     FieldSamples out;
     const bool dist = prog.is_distance();
     out.iso = dist ? 0.0 : double(CM_ISO);
     out.values.resize(points.size());
-    out.gradients.resize(points.size());
+    if (gradients) out.gradients.resize(points.size());
     out.inside.resize(points.size());
     // Length scale of the field: the smallest support radius (summed) or radius (distance).
     double scale_len = INFINITY;
@@ -166,6 +167,7 @@ FieldSamples evaluate_points(const model::FieldProgram& prog, const std::vector<
         const double f = q.at(p);
         out.values[k] = f;
         out.inside[k] = dist ? f <= 0 : f >= out.iso;
+        if (!gradients) continue;
         // Step of the central differences: small against the field's length scale,
         // large against double rounding of the coordinates.
         const double scale = 1 + std::max({std::fabs(p[0]), std::fabs(p[1]), std::fabs(p[2])});

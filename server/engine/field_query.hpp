@@ -30,6 +30,9 @@ struct FieldSamples {
     double iso = 0.5;
 };
 
-FieldSamples evaluate_points(const model::FieldProgram& prog, const std::vector<std::array<double, 3>>& points);
+// With gradients false, `gradients` is left empty (a seventh of the work: the foliage's
+// inside test needs the values only).
+FieldSamples evaluate_points(const model::FieldProgram& prog, const std::vector<std::array<double, 3>>& points,
+                             bool gradients = true);
 
 }  // namespace cambium
