@@ -2,7 +2,8 @@
 //
 // Contract: positions and normals are xyz float triples (normals unit length, pointing
 // out of the solid); texcoords, when present, are uv pairs with one pair per vertex;
-// colors, when present, are 8-bit sRGB triples, one per vertex;
+// colors, when present, are 8-bit sRGB triples, one per vertex; wind, when present, four
+// normalized bytes per vertex (mesh/wind.hpp);
 // indices are triangles wound counter-clockwise seen from outside. The mesher fills it,
 // encoders only read it.
 #pragma once
@@ -18,6 +19,7 @@ struct TriMesh {
     std::vector<float> normals;      // 3 * vertex_count, or empty
     std::vector<float> texcoords;    // 2 * vertex_count, or empty
     std::vector<uint8_t> colors;     // 3 * vertex_count sRGB (glTF COLOR_0, Draco COLOR), or empty
+    std::vector<uint8_t> wind;       // 4 * vertex_count, normalized (glTF _WIND: mesh/wind.hpp), or empty
     std::vector<uint32_t> indices;   // 3 * triangle_count
 
     size_t vertex_count() const { return positions.size() / 3; }

@@ -34,6 +34,9 @@ inline constexpr int foliage = 2;  // 2: 20-byte instance views, meshopt-compres
 // internodes mesh::select_tubes makes tubes (mesh/twigs.hpp); part of every mesh key with
 // "twigs": "tubes".
 inline constexpr int twigs = 1;
+// wind: the _WIND data mesh::WindField writes (mesh/wind.hpp); part of every .glb key with
+// "mesh": {"wind": true}.
+inline constexpr int wind = 1;
 // preview: the PNG sphere-traced for the same field and options (with the render kernels' hash).
 inline constexpr int preview = 1;
 

@@ -17,10 +17,11 @@ bool glb_uses_accessors(const nlohmann::json& prim);
 // Appends a triangle primitive read from its accessors (EXT_meshopt_compression views are
 // decompressed and unfiltered) to `out`: positions through the mesh node's translation and
 // uniform scale (KHR_mesh_quantization), normals renormalised, texcoords in TriMesh's
-// convention (v flipped back), colours as 8-bit. The booleans choose which attributes to read
-// (each must be present then). Untrusted input: throws std::runtime_error when malformed.
+// convention (v flipped back), colours and _WIND as 8-bit. The booleans choose which
+// attributes to read (each must be present then). Untrusted input: throws
+// std::runtime_error when malformed.
 void append_accessor_primitive(const GlbParts& glb, const nlohmann::json& prim, bool normals, bool texcoords,
-                               bool colors, TriMesh& out);
+                               bool colors, TriMesh& out, bool wind = false);
 
 // Accessor `ai` as `comps` doubles per element (its count in *count_out), through its
 // buffer view (EXT_meshopt_compression views decompressed and unfiltered; normalized

@@ -79,6 +79,8 @@ void check_shape(const TriMesh& mesh) {
         throw std::invalid_argument("encode: texcoords must have one uv per vertex");
     if (!mesh.colors.empty() && mesh.colors.size() != 3 * nv)
         throw std::invalid_argument("encode: colors must have one rgb per vertex");
+    if (!mesh.wind.empty() && mesh.wind.size() != 4 * nv)
+        throw std::invalid_argument("encode: wind must have four bytes per vertex");
 }
 
 std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
@@ -96,6 +98,13 @@ std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
         const int id = dm->AddAttribute(ga, true, uint32_t(nv));
         if (id < 0) fail("draco: could not add attribute");
         dm->attribute(id)->buffer()->Write(0, mesh.colors.data(), 3 * nv);
+    }
+    if (!mesh.wind.empty()) {  // glTF _WIND: a generic attribute of four normalized bytes (lossless)
+        draco::GeometryAttribute ga;
+        ga.Init(draco::GeometryAttribute::GENERIC, nullptr, 4, draco::DT_UINT8, true, 4, 0);
+        const int id = dm->AddAttribute(ga, true, uint32_t(nv));
+        if (id < 0) fail("draco: could not add attribute");
+        dm->attribute(id)->buffer()->Write(0, mesh.wind.data(), 4 * nv);
     }
 
     // Faces: Mesh::Face is std::array<PointIndex, 3> and PointIndex wraps a uint32_t.
@@ -149,7 +158,8 @@ void read_attribute(const draco::PointAttribute* att, int comps, uint32_t num_po
 // Appends decoded mesh `dm` to `out`; attribute pointers choose what to read (may be null).
 void append_from_draco(const draco::Mesh& dm, const draco::PointAttribute* pos,
                        const draco::PointAttribute* nrm, const draco::PointAttribute* tex, bool flip_v,
-                       TriMesh& out, const draco::PointAttribute* col = nullptr) {
+                       TriMesh& out, const draco::PointAttribute* col = nullptr,
+                       const draco::PointAttribute* wind = nullptr) {
     const uint32_t np = dm.num_points();
     const uint32_t nf = dm.num_faces();
     const size_t base = out.vertex_count();
@@ -180,6 +190,18 @@ void append_from_draco(const draco::Mesh& dm, const draco::PointAttribute* pos,
             if (avi.value() >= col->size()) fail("draco: COLOR value index out of range");
             if (!col->ConvertValue<uint8_t>(avi, 3, out.colors.data() + c0 + 3 * size_t(p)))
                 fail("draco: cannot read COLOR");
+        }
+    }
+    if (wind != nullptr) {
+        if (wind->num_components() < 4) fail("draco: _WIND has too few components");
+        if (!wind->is_mapping_identity() && wind->indices_map_size() < np) fail("draco: _WIND point map too short");
+        const size_t w0 = out.wind.size();
+        out.wind.resize(w0 + 4 * size_t(np));
+        for (uint32_t p = 0; p < np; ++p) {
+            const draco::AttributeValueIndex avi = wind->mapped_index(draco::PointIndex(p));
+            if (avi.value() >= wind->size()) fail("draco: _WIND value index out of range");
+            if (!wind->ConvertValue<uint8_t>(avi, 4, out.wind.data() + w0 + 4 * size_t(p)))
+                fail("draco: cannot read _WIND");
         }
     }
     const size_t first = out.indices.size();
@@ -337,7 +359,7 @@ namespace {
 struct EncodedChunk {
     std::vector<uint8_t> bytes;
     size_t points = 0, faces = 0;          // as Draco encoded them (it may split vertices)
-    int position_id = -1, normal_id = -1, texcoord_id = -1, color_id = -1;  // Draco attribute unique ids
+    int position_id = -1, normal_id = -1, texcoord_id = -1, color_id = -1, wind_id = -1;  // Draco unique ids
     std::array<float, 3> lo{}, hi{};       // decoded (dequantized) position bounds
     std::exception_ptr error;
 };
@@ -347,7 +369,8 @@ struct EncodedChunk {
 void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const spec::Draco& opt,
                   const Grid& grid, EncodedChunk& out) {
     const size_t nv = mesh.vertex_count();
-    const bool has_n = !mesh.normals.empty(), has_uv = !mesh.texcoords.empty(), has_c = !mesh.colors.empty();
+    const bool has_n = !mesh.normals.empty(), has_uv = !mesh.texcoords.empty(), has_c = !mesh.colors.empty(),
+               has_w = !mesh.wind.empty();
     constexpr uint32_t kUnused = std::numeric_limits<uint32_t>::max();
     std::vector<uint32_t> local(nv, kUnused);
     for (size_t i = 0; i < count; ++i)
@@ -360,6 +383,7 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
     if (has_n) part.normals.resize(3 * size_t(used));
     if (has_uv) part.texcoords.resize(2 * size_t(used));
     if (has_c) part.colors.resize(3 * size_t(used));
+    if (has_w) part.wind.resize(4 * size_t(used));
     for (size_t v = 0; v < nv; ++v) {
         const size_t l = local[v];
         if (l == kUnused) continue;
@@ -372,6 +396,8 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
         }
         if (has_c)
             for (int k = 0; k < 3; ++k) part.colors[3 * l + k] = mesh.colors[3 * v + k];
+        if (has_w)
+            for (int k = 0; k < 4; ++k) part.wind[4 * l + k] = mesh.wind[4 * v + k];
     }
     part.indices.resize(3 * count);
     for (size_t i = 0; i < count; ++i)
@@ -402,6 +428,7 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
     out.normal_id = uid(draco::GeometryAttribute::NORMAL);
     out.texcoord_id = uid(draco::GeometryAttribute::TEX_COORD);
     out.color_id = uid(draco::GeometryAttribute::COLOR);
+    out.wind_id = uid(draco::GeometryAttribute::GENERIC);
 
     // Bounds the decoder will see: Draco's own quantize / dequantize of the float bounds
     // (both are monotonic, so the extreme values map to the extreme values).
@@ -450,6 +477,7 @@ std::vector<uint8_t> write_glb(const std::vector<EncodedChunk>& chunks) {
         add("NORMAL", c.normal_id, "VEC3", nlohmann::json::object());
         add("TEXCOORD_0", c.texcoord_id, "VEC2", nlohmann::json::object());
         add("COLOR_0", c.color_id, "VEC3", {{"componentType", 5121}, {"normalized", true}});  // UNSIGNED_BYTE
+        add("_WIND", c.wind_id, "VEC4", {{"componentType", 5121}, {"normalized", true}});      // mesh/wind.hpp
         const size_t indices = accessors.size();
         accessors.push_back({{"count", 3 * c.faces}, {"componentType", kUnsignedInt}, {"type", "SCALAR"}});
         prims.push_back({{"attributes", attributes},
@@ -505,16 +533,18 @@ void flag_boundary(const uint32_t* idx, size_t nf, size_t base, size_t np, std::
 // lowest index, drops the merged copies and renumbers; the order of the rest is kept.
 void weld_seams(TriMesh& m, const std::vector<uint8_t>& flag) {
     const size_t nv = m.vertex_count();
-    const bool has_n = !m.normals.empty(), has_uv = !m.texcoords.empty(), has_c = !m.colors.empty();
+    const bool has_n = !m.normals.empty(), has_uv = !m.texcoords.empty(), has_c = !m.colors.empty(),
+               has_w = !m.wind.empty();
     auto bits = [&](uint32_t v) {
-        std::array<uint32_t, 9> k{};
+        std::array<uint32_t, 10> k{};
         std::memcpy(k.data(), &m.positions[3 * size_t(v)], 12);
         if (has_n) std::memcpy(k.data() + 3, &m.normals[3 * size_t(v)], 12);
         if (has_uv) std::memcpy(k.data() + 6, &m.texcoords[2 * size_t(v)], 8);
         if (has_c) std::memcpy(k.data() + 8, &m.colors[3 * size_t(v)], 3);
+        if (has_w) std::memcpy(k.data() + 9, &m.wind[4 * size_t(v)], 4);
         return k;
     };
-    std::vector<std::pair<std::array<uint32_t, 9>, uint32_t>> cand;
+    std::vector<std::pair<std::array<uint32_t, 10>, uint32_t>> cand;
     for (size_t v = 0; v < nv; ++v)
         if (flag[v]) cand.push_back({bits(uint32_t(v)), uint32_t(v)});
     std::sort(cand.begin(), cand.end());
@@ -543,12 +573,15 @@ void weld_seams(TriMesh& m, const std::vector<uint8_t>& flag) {
             for (int k = 0; k < 2; ++k) m.texcoords[2 * kept + k] = m.texcoords[2 * v + k];
         if (has_c)
             for (int k = 0; k < 3; ++k) m.colors[3 * kept + k] = m.colors[3 * v + k];
+        if (has_w)
+            for (int k = 0; k < 4; ++k) m.wind[4 * kept + k] = m.wind[4 * v + k];
         ++kept;
     }
     m.positions.resize(3 * kept);
     if (has_n) m.normals.resize(3 * kept);
     if (has_uv) m.texcoords.resize(2 * kept);
     if (has_c) m.colors.resize(3 * kept);
+    if (has_w) m.wind.resize(4 * kept);
     for (uint32_t& i : m.indices) i = id[i];
 }
 
@@ -809,7 +842,8 @@ TriMesh decode_drc(const std::vector<uint8_t>& bytes) {
     append_from_draco(*dm, dm->GetNamedAttribute(draco::GeometryAttribute::POSITION),
                       dm->GetNamedAttribute(draco::GeometryAttribute::NORMAL),
                       dm->GetNamedAttribute(draco::GeometryAttribute::TEX_COORD), false, out,
-                      dm->GetNamedAttribute(draco::GeometryAttribute::COLOR));
+                      dm->GetNamedAttribute(draco::GeometryAttribute::COLOR),
+                      dm->GetNamedAttribute(draco::GeometryAttribute::GENERIC));
     return out;
 }
 
@@ -817,7 +851,7 @@ namespace {
 
 // decode_glb of a .glb whose primitives are plain accessors (the meshopt .glb).
 TriMesh decode_accessor_glb(const GlbParts& glb, const nlohmann::json& prims) {
-    bool normals = true, texcoords = true, colors = true;
+    bool normals = true, texcoords = true, colors = true, wind = true;
     for (const nlohmann::json& prim : prims) {
         if (!prim.is_object()) fail("glb: primitive is not an object");
         if (optional_index(prim, "mode", 4, "primitive mode") != 4) fail("glb: primitive is not triangles");
@@ -826,9 +860,10 @@ TriMesh decode_accessor_glb(const GlbParts& glb, const nlohmann::json& prims) {
         normals = normals && atts.contains("NORMAL");
         texcoords = texcoords && atts.contains("TEXCOORD_0");
         colors = colors && atts.contains("COLOR_0");
+        wind = wind && atts.contains("_WIND");
     }
     TriMesh out;
-    for (const nlohmann::json& prim : prims) append_accessor_primitive(glb, prim, normals, texcoords, colors, out);
+    for (const nlohmann::json& prim : prims) append_accessor_primitive(glb, prim, normals, texcoords, colors, out, wind);
     return out;
 }
 
@@ -851,8 +886,8 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     // Decoding stays on this thread: on the VMs, a second thread's 4 KiB page faults (its
     // malloc arena gets no huge pages) made a two-primitive decode slower, not faster.
     std::vector<std::unique_ptr<draco::Mesh>> decoded;
-    std::vector<std::array<const draco::PointAttribute*, 4>> atts;
-    bool all_normals = true, all_tex = true, all_col = true;
+    std::vector<std::array<const draco::PointAttribute*, 5>> atts;
+    bool all_normals = true, all_tex = true, all_col = true, all_wind = true;
     for (const nlohmann::json& prim : prims) {
         if (!prim.is_object()) fail("glb: primitive is not an object");
         if (optional_index(prim, "mode", 4, "primitive mode") != 4) fail("glb: primitive is not triangles");
@@ -888,10 +923,12 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
         const draco::PointAttribute* nrm = lookup("NORMAL");
         const draco::PointAttribute* tex = lookup("TEXCOORD_0");
         const draco::PointAttribute* col = lookup("COLOR_0");
+        const draco::PointAttribute* wind = lookup("_WIND");
         all_normals = all_normals && nrm != nullptr;
         all_tex = all_tex && tex != nullptr;
         all_col = all_col && col != nullptr;
-        atts.push_back({pos, nrm, tex, col});
+        all_wind = all_wind && wind != nullptr;
+        atts.push_back({pos, nrm, tex, col, wind});
         decoded.push_back(std::move(dm));
     }
 
@@ -900,7 +937,8 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     for (size_t i = 0; i < decoded.size(); ++i) {
         const size_t v0 = out.vertex_count(), t0 = out.triangle_count();
         append_from_draco(*decoded[i], atts[i][0], all_normals ? atts[i][1] : nullptr,
-                          all_tex ? atts[i][2] : nullptr, /*flip_v=*/true, out, all_col ? atts[i][3] : nullptr);
+                          all_tex ? atts[i][2] : nullptr, /*flip_v=*/true, out, all_col ? atts[i][3] : nullptr,
+                          all_wind ? atts[i][4] : nullptr);
         parts.push_back({v0, out.vertex_count() - v0, t0});
     }
     // Several primitives are chunks of one surface (encode_glb_chunks): weld their seams.

@@ -175,6 +175,7 @@ json instance_node(Writer& w, const InstancedMesh& im, bool meshopt) {
                        {"ROTATION", field(rot.data(), sizeof(Rotation), kByte, "VEC4")},
                        {"SCALE", field(sc.data(), sizeof(Scale), kUnsignedByte, "VEC3")},
                        {"_COLOR_0", field(col.data(), sizeof(Colour), kUnsignedByte, "VEC4")}};
+    if (!im.wind.empty()) attributes["_WIND"] = field(im.wind.data(), 4, kUnsignedByte, "VEC4");
     TriMesh leaf = im.mesh;
     for (float& v : leaf.positions) v *= f;
     w.doc["meshes"].push_back({{"name", im.name}, {"primitives", {leaf_primitive(w, leaf, w.material)}}});
@@ -195,6 +196,8 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
         if (im.instances.empty()) throw std::invalid_argument("instances: " + im.name + " has no instances");
         if (im.colors.size() != im.instances.size())
             throw std::invalid_argument("instances: " + im.name + " needs one colour per instance");
+        if (!im.wind.empty() && im.wind.size() != im.instances.size())
+            throw std::invalid_argument("instances: " + im.name + " needs one wind record per instance, or none");
     }
     const GlbParts parts = split_glb(glb);
     json doc = parts.doc;
@@ -247,6 +250,11 @@ std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb) {
             col = read_accessor(g.doc, g, at["_COLOR_0"].get<uint64_t>(), 3, &c2);
             if (c2 != count) throw std::runtime_error("instances: attribute counts differ");
         }
+        std::vector<double> wind;
+        if (at.contains("_WIND")) {
+            wind = read_accessor(g.doc, g, at["_WIND"].get<uint64_t>(), 4, &c2);
+            if (c2 != count) throw std::runtime_error("instances: attribute counts differ");
+        }
         const json t0 = n.value("translation", json::array({0.0, 0.0, 0.0}));
         const double k = n.contains("scale") ? n["scale"][0].get<double>() : 1.0;
         const double f = n.contains("extras") ? n["extras"].value(kMeshScale, 1.0) : 1.0;
@@ -261,6 +269,11 @@ std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb) {
             for (size_t c = 0; c < 4; ++c) p.rotation[c] = float(q[4 * i + c]);
             im.instances.push_back(p);
             if (!col.empty()) im.colors.push_back({float(col[3 * i]), float(col[3 * i + 1]), float(col[3 * i + 2])});
+            if (!wind.empty()) {
+                std::array<uint8_t, 4> w{};
+                for (int c = 0; c < 4; ++c) w[size_t(c)] = uint8_t(std::lround(wind[4 * i + size_t(c)] * 255.0));
+                im.wind.push_back(w);
+            }
         }
         out.push_back(std::move(im));
     }

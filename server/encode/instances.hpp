@@ -16,6 +16,8 @@
 //                multiplied by f = smax / k, which the node's scale k undoes, so a leaf
 //                keeps its size (f is in the node's extras, "cambium_mesh_scale");
 //   _COLOR_0     normalized unsigned byte VEC4 (stride 4), linear RGB, A = 1;
+//   _WIND        (when the mesh has it) normalized unsigned byte VEC4 (stride 4), the
+//                wind data at the instance's translation (mesh/wind.hpp);
 // in the service's z-up frame below the root's rotation. On a meshopt .glb (its
 // EXT_meshopt_compression fallback buffer second) the four views are compressed with
 // libmeshoptimizer's vertex codec ("ATTRIBUTES" mode, no filter; data in the BIN chunk,
@@ -25,7 +27,8 @@
 // the BIN chunk grows by the new data.
 //
 // Contract: throws std::invalid_argument for a mesh without triangles or instances, a
-// non-finite placement, or a colour count other than the instances'; std::runtime_error for
+// non-finite placement, or a colour (or non-empty wind) count other than the instances';
+// std::runtime_error for
 // a .glb it cannot extend (not encode_glb's layout).
 #pragma once
 #include <array>
@@ -43,6 +46,7 @@ struct InstancedMesh {
     TriMesh mesh;                                    // positions, normals, texcoords (TriMesh's v)
     std::vector<Placement> instances;
     std::vector<std::array<float, 3>> colors;        // linear RGB in [0, 1], one per instance
+    std::vector<std::array<uint8_t, 4>> wind;        // _WIND (mesh/wind.hpp), one per instance, or empty
 };
 
 struct InstancedMaterial {
@@ -56,7 +60,7 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
 
 // The instanced meshes of a .glb that add_instanced_meshes wrote: each node's mesh name,
 // its instances dequantized (the node's translation and scale and the mesh scale applied,
-// in the root's z-up frame; meshopt views decompressed), colours. The meshes' geometry is not read (empty). For tests and tools;
+// in the root's z-up frame; meshopt views decompressed), colours, wind when present. The meshes' geometry is not read (empty). For tests and tools;
 // untrusted input: throws std::runtime_error when malformed.
 std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb);
 

@@ -83,6 +83,7 @@ TriMesh reordered(const TriMesh& in) {
     move(in.normals, m.normals, 3);
     move(in.texcoords, m.texcoords, 2);
     move(in.colors, m.colors, 3);
+    move(in.wind, m.wind, 4);
     return m;
 }
 
@@ -187,6 +188,14 @@ json colors(Writer& w, const TriMesh& m) {
                        {"type", "VEC3"}});
 }
 
+// _WIND (mesh/wind.hpp): four normalized bytes (stride 4).
+json wind(Writer& w, const TriMesh& m) {
+    const size_t nv = m.vertex_count();
+    const size_t view = w.view(m.wind.data(), nv, 4, false, nullptr, kArrayBuffer);
+    return w.accessor({{"bufferView", view}, {"componentType", kUnsignedByte}, {"normalized", true}, {"count", nv},
+                       {"type", "VEC4"}});
+}
+
 json indices(Writer& w, const TriMesh& m) {
     const size_t n = m.indices.size();
     const bool narrow = m.vertex_count() <= 65535;
@@ -224,7 +233,8 @@ std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization&
     for (uint32_t i : mesh.indices)
         if (i >= nv) throw std::invalid_argument("encode: index out of range");
     if ((!mesh.normals.empty() && mesh.normals.size() != 3 * nv) ||
-        (!mesh.texcoords.empty() && mesh.texcoords.size() != 2 * nv) || (!mesh.colors.empty() && mesh.colors.size() != 3 * nv))
+        (!mesh.texcoords.empty() && mesh.texcoords.size() != 2 * nv) || (!mesh.colors.empty() && mesh.colors.size() != 3 * nv) ||
+        (!mesh.wind.empty() && mesh.wind.size() != 4 * nv))
         throw std::invalid_argument("encode: attribute arrays do not match the vertex count");
     if (q.bits < 0 || q.bits > 16) throw std::invalid_argument("encode: a meshopt grid has at most 16 bits (0: floats)");
     if (q.bits > 0)
@@ -240,6 +250,7 @@ std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization&
     if (!m.normals.empty()) attributes["NORMAL"] = normals(w, m);
     if (!m.texcoords.empty()) attributes["TEXCOORD_0"] = texcoords(w, m);
     if (!m.colors.empty()) attributes["COLOR_0"] = colors(w, m);
+    if (!m.wind.empty()) attributes["_WIND"] = wind(w, m);
     const json prim = {{"attributes", attributes}, {"indices", indices(w, m)}, {"material", 0}, {"mode", 4}};
     while (w.bin.size() % 4) w.bin.push_back(0);
 
@@ -416,7 +427,7 @@ bool glb_uses_accessors(const nlohmann::json& prim) {
 }
 
 void append_accessor_primitive(const GlbParts& glb, const nlohmann::json& prim, bool normals, bool texcoords,
-                               bool colors, TriMesh& out) {
+                               bool colors, TriMesh& out, bool wind) {
     const json& doc = glb.doc;
     const json& atts = prim.at("attributes");
     size_t nv = 0;
@@ -452,6 +463,10 @@ void append_accessor_primitive(const GlbParts& glb, const nlohmann::json& prim, 
     if (colors)
         attribute("COLOR_0", 3, [&](const double* c) {
             for (int k = 0; k < 3; ++k) out.colors.push_back(uint8_t(std::lround(std::clamp(c[k], 0.0, 1.0) * 255.0)));
+        });
+    if (wind)
+        attribute("_WIND", 4, [&](const double* c) {
+            for (int k = 0; k < 4; ++k) out.wind.push_back(uint8_t(std::lround(std::clamp(c[k], 0.0, 1.0) * 255.0)));
         });
     if (!prim.contains("indices")) fail("glb: primitive has no indices");
     size_t ni = 0;

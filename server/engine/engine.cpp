@@ -19,6 +19,7 @@
 #include "mesh/simplify.hpp"
 #include "mesh/surface.hpp"
 #include "mesh/twigs.hpp"
+#include "mesh/wind.hpp"
 #include "preview/trace.hpp"
 #include "flow/flow.hpp"
 #include "flow/flow_uv.hpp"
@@ -198,6 +199,14 @@ size_t wood_budget(size_t budget, size_t tubes) {
     return budget > tubes + 4 ? budget - tubes : 4;  // at 4 the surface reports its smallest
 }
 
+// "mesh": {"wind": true} on a .glb: the _WIND data of every mesh (mesh/wind.hpp), from the
+// whole skeleton, after welding (so it is what is encoded).
+void add_wind(const spec::TreeSpec& s, const Skeleton& sk, Format f, const std::vector<TriMesh*>& meshes) {
+    if (f != Format::glb || !s.mesh.wind) return;
+    const mesh::WindField wind(sk);
+    for (TriMesh* m : meshes) wind.apply(*m);
+}
+
 // The bytes of one mesh on the grid answer_grid gave.
 std::vector<uint8_t> encode_answer(const TriMesh& m, const spec::TreeSpec& s, Format f, const encode::Quantization& q) {
     if (use_meshopt(s, f)) return encode::encode_glb_meshopt(m, q);
@@ -299,6 +308,7 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                             {"species", s.species ? s.species->name : std::string()},
                             {"presets", std::string(species::sha256())},
                             {"version", versions::foliage}};
+        if (format == Format::glb && s.mesh.wind) m["wind"] = versions::wind;
         m["twigs"] = {{"mode", spec::twigs_name(s.mesh.twigs)}};
         if (s.mesh.twigs == spec::Twigs::tubes) m["twigs"]["version"] = versions::twigs;
         if (s.mesh.uv != spec::Uv::blend) {
@@ -538,6 +548,7 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
     std::vector<TriMesh*> all{&out.geometry};
     for (TriMesh& m : meshes) all.push_back(&m);
     const encode::Quantization q = answer_grid(all, s, opt.format, grid_voxel(s.mesh.voxel_size, thinnest));
+    add_wind(s, sk, opt.format, all);
     for (size_t i = 0; i < meshes.size(); ++i) {  // welding on the grid may drop triangles
         out.lods[i].vertices = meshes[i].vertex_count();
         out.lods[i].triangles = meshes[i].triangle_count();
@@ -752,6 +763,7 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
         const auto t0 = clock_type::now();
         const encode::Quantization grid =
             answer_grid({&out.geometry}, s, opt.format, grid_voxel(s.mesh.voxel_size, wood.selection.min_radius));
+        add_wind(s, sk, opt.format, {&out.geometry});
         r.bytes = encode_answer(out.geometry, s, opt.format, grid);
         r.times.encode_ms = ms_since(t0);
     }
@@ -800,6 +812,8 @@ void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const mode
     const std::vector<foliage::LeafMesh> meshes = foliage::leaf_meshes(leaves, s.foliage);
     out.foliage->leaf_meshes = meshes.size();
     out.foliage->triangles = foliage::instanced_triangles(placed, meshes);
+    std::optional<mesh::WindField> wind;  // "mesh": {"wind": true}: at each petiole's base
+    if (s.mesh.wind) wind.emplace(sk);
     auto with_leaves = [&](const std::vector<uint8_t>& glb, size_t every) {
         std::vector<encode::InstancedMesh> inst(meshes.size());
         for (size_t m = 0; m < meshes.size(); ++m) inst[m].name = "foliage/" + meshes[m].name, inst[m].mesh = meshes[m].mesh;
@@ -812,6 +826,7 @@ void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const mode
             p.scale = {l.scale * grow, l.scale * grow, l.scale * grow};
             inst[l.mesh].instances.push_back(p);
             inst[l.mesh].colors.push_back(l.color);
+            if (wind) inst[l.mesh].wind.push_back(wind->bytes_at(l.position));
         }
         inst.erase(std::remove_if(inst.begin(), inst.end(), [](const auto& im) { return im.instances.empty(); }),
                    inst.end());

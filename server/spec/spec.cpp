@@ -304,6 +304,10 @@ Mesh parse_mesh(const json& v) {
         else if (t == "implicit") m.twigs = Twigs::implicit;
         else invalid(Ptr(ptr, "twigs"), "unknown twigs " + quote_str(t) + "; expected \"tubes\" or \"implicit\"");
     }
+    if (const json* w = find(v, "wind")) {
+        if (!w->is_boolean()) invalid(Ptr(ptr, "wind"), "must be a boolean, got " + kind_of(*w));
+        m.wind = w->get<bool>();
+    }
     const json* e = find(v, "max_error");
     const json* n = find(v, "max_triangles");
     if (e && n) invalid(Ptr(ptr, "max_triangles"), "give \"max_error\" or \"max_triangles\", not both");
@@ -869,7 +873,7 @@ const std::vector<ObjectFields>& accepted_fields() {
                                     "bend"}},
         {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
-        {"/mesh", {"voxel_size", "uv", "max_error", "max_triangles", "twigs"}},
+        {"/mesh", {"voxel_size", "uv", "max_error", "max_triangles", "twigs", "wind"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
         {"/volume", {"half_width", "fog", "uv"}},
         {"/flow", {"scale", "steps_per_second", "initial_speed", "tangential_speed", "max_link", "min_link", "link_k",

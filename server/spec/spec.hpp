@@ -101,6 +101,9 @@ struct Mesh {
     // Internodes thinner than the grid (mesh/twigs.hpp): "tubes" meshes them as explicit
     // tapered tubes beside the field's surface, "implicit" leaves them to the field.
     Twigs twigs = Twigs::tubes;
+    // Wind-ready vertex data (mesh/wind.hpp): the .glb's wood and leaf instances get the
+    // _WIND attribute (a .drc and the other formats ignore it).
+    bool wind = false;
 };
 constexpr size_t kMaxMeshTriangles = 50000000;
 

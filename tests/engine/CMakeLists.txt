@@ -1,3 +1,5 @@
 cambium_test(test_engine SOURCES test_engine.cpp LIBS cambium_engine)
+# Wind-ready data (mesh/wind.hpp) on whole trees, their leaves and levels, both codecs.
+cambium_test(test_wind SOURCES test_wind.cpp LIBS cambium_engine)
 # Golden values per output version (core/versions.hpp): fails when values change without a bump.
 cambium_test(test_golden_values SOURCES test_golden_values.cpp LIBS cambium_engine)
