@@ -10,7 +10,8 @@
  *   lip:           per row, the bound on the output's gradient there
  *   width, height: the image
  *   rgb:           3 bytes per pixel, rows top to bottom
- *   info:          per pixel, 8-sample evaluations, bit 31 set on a hit */
+ *   info:          per pixel, 8-sample evaluations, bit 31 set on a hit
+ *   depth:         per pixel, the hit's ray parameter t (CM_R_MISS on a miss) */
 #include "field.h"
 
 #define CM_V float8
@@ -40,13 +41,15 @@ inline void render_samples8(const float* o, const float* d, float t0, float dt, 
 
 __kernel void render_trace(__global const float* rp, __global const float* prims, __global const uint* begin,
                            __global const uint* list, __global const uint* cells, __global const float* lip,
-                           const uint width, const uint height, __global uchar* rgb, __global uint* info)
+                           const uint width, const uint height, __global uchar* rgb, __global uint* info,
+                           __global float* depth)
 {
     const uint i = get_global_id(0);
     if (i >= width * height) return;
     const uint px = i % width, py = i / width;
-    float c[3];
-    info[i] = render_pixel(px, py, rp, prims, begin, list, cells, lip, c);
+    float c[3], t;
+    info[i] = render_pixel(px, py, rp, prims, begin, list, cells, lip, c, &t);
+    depth[i] = t;
     rgb[3 * i + 0] = (uchar)render_byte(c[0]);
     rgb[3 * i + 1] = (uchar)render_byte(c[1]);
     rgb[3 * i + 2] = (uchar)render_byte(c[2]);

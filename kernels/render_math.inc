@@ -42,8 +42,9 @@
  * meets the surface.
  *
  * Parameters: the float array rp, indexed by CM_R_* below. Output: rgb (0..255 floats,
- * not yet rounded) and the return value: the number of 8-sample evaluations, bit 31 set
- * when the ray hit. */
+ * not yet rounded), the hit's ray parameter t (the distance from the pixel's ray origin
+ * along the unit direction; CM_R_MISS where the ray found no surface) and the return
+ * value: the number of 8-sample evaluations, bit 31 set when the ray hit. */
 #ifndef CAMBIUM_KERNELS_RENDER_MATH_INC
 #define CAMBIUM_KERNELS_RENDER_MATH_INC
 
@@ -70,6 +71,8 @@
 #define CM_R_NPARAMS 40
 
 #define CM_R_HIT 0x80000000u
+/* render_pixel's ray parameter for a ray that found no surface (finite, above any t) */
+#define CM_R_MISS 3.0e38f
 /* cells[]: a row, or CM_R_EMPTY | k for an empty cell whose chessboard distance to the
  * nearest cell with a row is k (all cells within k - 1 of it on every axis are empty) */
 #define CM_R_EMPTY 0x80000000u
@@ -240,11 +243,12 @@ CM_INLINE int render_march(const float* o, const float* d, CM_GLOBAL const float
     }
 }
 
-/* The ray of pixel (px, py), shaded into rgb; returns its evaluations (the shadow ray's
- * included), bit 31 set on a hit. See the header comment. */
+/* The ray of pixel (px, py), shaded into rgb, its hit's t in *thit (CM_R_MISS on a miss);
+ * returns its evaluations (the shadow ray's included), bit 31 set on a hit. See the
+ * header comment. */
 CM_INLINE uint render_pixel(uint px, uint py, CM_GLOBAL const float* rp, CM_GLOBAL const float* prims,
                             CM_GLOBAL const uint* begin, CM_GLOBAL const uint* list,
-                            CM_GLOBAL const uint* cells, CM_GLOBAL const float* lip, float* rgb)
+                            CM_GLOBAL const uint* cells, CM_GLOBAL const float* lip, float* rgb, float* thit)
 {
     float o[3], d[3];
     for (int k = 0; k < 3; ++k) {
@@ -254,7 +258,9 @@ CM_INLINE uint render_pixel(uint px, uint py, CM_GLOBAL const float* rp, CM_GLOB
     }
     uint evals = 0, row = 0;
     float th = 0.0f;
+    *thit = CM_R_MISS;
     if (!render_march(o, d, rp, prims, begin, list, cells, lip, &th, &row, &evals)) return evals;
+    *thit = th;
     const uint combine = (uint)rp[CM_R_COMBINE];
     const float band = rp[CM_R_BAND];
     const float p[3] = {o[0] + th * d[0], o[1] + th * d[1], o[2] + th * d[2]};

@@ -39,6 +39,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -252,6 +253,7 @@ struct Setup {
     TraceIndex index;
     std::vector<float> rp;
     double scale = 0;
+    double back = 0;  // the rays start this far behind the centre's plane (along forward)
 };
 
 Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats) {
@@ -283,6 +285,7 @@ Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* 
     const double back = 0.5 * std::sqrt(dot(add(hi, mul(lo, -1.0)), add(hi, mul(lo, -1.0)))) +
                         std::sqrt(dot(add(cam.centre, mul(s.index.origin, -1.0)), add(cam.centre, mul(s.index.origin, -1.0)))) +
                         4 * s.index.cell;
+    s.back = back;
     const V3 origin = add(add(add(cam.centre, mul(cam.right, (0.5 - 0.5 * view.width) * pixel)),
                               mul(cam.up, (0.5 * view.height - 0.5) * pixel)),
                           mul(cam.fwd, -back));
@@ -340,6 +343,10 @@ void validate_trace_view(const TraceView& v) {
     if (v.use_frame)
         for (int k = 0; k < 3; ++k)
             if (!std::isfinite(v.frame_lo[k]) || !std::isfinite(v.frame_hi[k])) bad("frame must be finite");
+}
+
+bool trace_box(const model::FieldProgram& prog, std::array<double, 3>& lo, std::array<double, 3>& hi) {
+    return surface_box(prog, lo, hi);
 }
 
 TraceFrame trace_frame(const model::FieldProgram& prog, const TraceView& view) {
@@ -529,44 +536,58 @@ TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, do
     return ix;
 }
 
-// The start of a trace: the stats reset, the setup, the picture filled with the background;
-// true when there is nothing to trace (the picture is the answer).
-static bool begin_trace(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, Setup& s, Image& img) {
+// The start of a trace: the stats reset, the setup, the picture filled with the background
+// (and the depth with misses); true when there is nothing to trace (the picture is the answer).
+static bool begin_trace(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, Setup& s, Image& img,
+                        std::vector<float>* depth) {
     if (stats) *stats = TraceStats{};
     s = setup(prog, view, stats);
     img = Image(view.width, view.height, view.background);
     img.scale = s.scale;
+    if (depth) depth->assign(size_t(view.width) * size_t(view.height), std::numeric_limits<float>::infinity());
     if (s.empty && stats) stats->rays = uint64_t(view.width) * uint64_t(view.height);
     return s.empty;
 }
 
-Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats) {
+// The kernel's ray parameters as depths from the centre's plane (the contract's "Depth").
+static void to_depth(std::vector<float>& t, double back) {
+    for (float& v : t) v = v >= CM_R_MISS ? std::numeric_limits<float>::infinity() : float(double(v) - back);
+}
+
+Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, std::vector<float>* depth) {
     Setup s;
     Image img;
-    if (begin_trace(prog, view, stats, s, img)) return img;
+    if (begin_trace(prog, view, stats, s, img, depth)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<uint32_t> info(size_t(view.width) * size_t(view.height));
+    std::vector<float> th(info.size());
     for (int y = 0; y < view.height; ++y)
         for (int x = 0; x < view.width; ++x) {
             float c[3];
-            info[size_t(y) * size_t(view.width) + size_t(x)] =
-                kern::render_pixel(uint32_t(x), uint32_t(y), s.rp.data(), prog.prims.data(), s.index.begin.data(),
-                                   s.index.list.data(), s.index.cells.data(), s.index.lip.data(), c);
+            const size_t i = size_t(y) * size_t(view.width) + size_t(x);
+            info[i] = kern::render_pixel(uint32_t(x), uint32_t(y), s.rp.data(), prog.prims.data(), s.index.begin.data(),
+                                         s.index.list.data(), s.index.cells.data(), s.index.lip.data(), c, &th[i]);
             img.set(x, y, {uint8_t(kern::render_byte(c[0])), uint8_t(kern::render_byte(c[1])), uint8_t(kern::render_byte(c[2]))});
         }
     if (stats) stats->kernel_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     count(stats, info);
+    if (depth) {
+        to_depth(th, s.back);
+        *depth = std::move(th);
+    }
     return img;
 }
 
-Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view, TraceStats* stats) {
+Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view, TraceStats* stats,
+            std::vector<float>* depth) {
     model::check_program(prog);
     Setup s;
     Image img;
-    if (begin_trace(prog, view, stats, s, img)) return img;
+    if (begin_trace(prog, view, stats, s, img, depth)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     const size_t npix = size_t(view.width) * size_t(view.height);
     std::vector<uint32_t> info(npix);
+    std::vector<float> th(depth ? npix : 0);
     try {
         auto ro = [&](const void* p, size_t bytes) {
             return cl::Buffer(rt.context(), CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, bytes, const_cast<void*>(p));
@@ -581,16 +602,22 @@ Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const T
         cl::Buffer lip = ro(s.index.lip.data(), s.index.lip.size() * 4);
         cl::Buffer rgb(rt.context(), CL_MEM_WRITE_ONLY, npix * 3);
         cl::Buffer inf(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);
+        cl::Buffer dep(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);
         constexpr size_t kLocal = 64;
         render_trace(cl::EnqueueArgs(q, cl::NDRange((npix + kLocal - 1) / kLocal * kLocal), cl::NDRange(kLocal)), rp,
-                     prims, begin, list, cells, lip, cl_uint(view.width), cl_uint(view.height), rgb, inf);
+                     prims, begin, list, cells, lip, cl_uint(view.width), cl_uint(view.height), rgb, inf, dep);
         q.enqueueReadBuffer(rgb, CL_FALSE, 0, npix * 3, img.rgb.data());
+        if (depth) q.enqueueReadBuffer(dep, CL_FALSE, 0, npix * 4, th.data());
         q.enqueueReadBuffer(inf, CL_TRUE, 0, npix * 4, info.data());
     } catch (const cl::Error& e) {
         throw std::runtime_error(std::string("preview trace: OpenCL ") + e.what() + ": " + compute::cl_error_name(e.err()));
     }
     if (stats) stats->kernel_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     count(stats, info);
+    if (depth) {
+        to_depth(th, s.back);
+        *depth = std::move(th);
+    }
     return img;
 }
 

@@ -26,6 +26,18 @@
 //    directional light; with `shadows` a lit hit whose ray towards the light (from 2 h off
 //    the surface) meets the surface gets the ambient term only. Background elsewhere. No
 //    gamma transform.
+//  * Depth (optional: trace(..., depth), trace_host(..., depth)): per pixel, rows top to
+//    bottom, the hit's distance along TraceFrame::forward from the plane through
+//    TraceFrame::centre, i.e. dot(p - centre, forward) for the hit p (negative in front of
+//    the centre), +infinity where the ray found no surface (so a point q of the scene is
+//    in front of the surface at its pixel when dot(q - centre, forward) < depth). It is
+//    the march's hit: within 1.5 h / 162 of a crossing, and that crossing at most h past
+//    the first one along the ray (the march takes a gap of up to h before a grid cell's
+//    exit as clear, so a crossing there is found at the next cell's entry). The kernel
+//    reports the hit's ray parameter t in float; the host subtracts the rays' start
+//    distance behind the centre in double (rounding: a few 1e-7 of t). Device and host
+//    depths agree as their pixels do (float rounding; a grazing ray may hit on one and
+//    miss on the other).
 //  * An empty program gives a plain background image. Throws std::invalid_argument for an
 //    unusable view (width or height outside [1, 4096], non-finite angles, margin outside
 //    [0, 0.45), min_step_px outside [0.05, 4], grid_cells outside {0} or [1, 256],
@@ -102,11 +114,19 @@ struct TraceFrame {
 };
 TraceFrame trace_frame(const model::FieldProgram& prog, const TraceView& view);
 
+// The box the default framing frames: the union of the terms' boxes (model::term_box,
+// band 0); false (and lo > hi) for an empty program. A caller that draws more than the
+// program (preview/composite.hpp's leaves) frames the union of this box and its own with
+// use_frame.
+bool trace_box(const model::FieldProgram& prog, std::array<double, 3>& lo, std::array<double, 3>& hi);
+
 // Throws std::invalid_argument as the contract says.
 void validate_trace_view(const TraceView& view);
 
+// depth: when given, resized to width * height and filled as the contract's "Depth" says.
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view,
-            TraceStats* stats = nullptr);
-Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats = nullptr);
+            TraceStats* stats = nullptr, std::vector<float>* depth = nullptr);
+Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats = nullptr,
+                 std::vector<float>* depth = nullptr);
 
 }  // namespace cambium::preview

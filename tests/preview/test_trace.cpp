@@ -3,7 +3,6 @@
 // came from (silhouette inside and outside bounds), for the summed BlobTree and the
 // min-combined cone blend, on the two-branch example and seeded random trees.
 #include <gtest/gtest.h>
-#include <zlib.h>
 
 #include <algorithm>
 #include <cmath>
@@ -19,6 +18,7 @@
 #include "preview/trace.hpp"
 #include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
+#include "support/png_decode.hpp"
 #include "support/random_tree.hpp"
 
 using namespace cambium;
@@ -131,66 +131,6 @@ Silhouette silhouette(const Image& im, const Tree& tr, const TraceView& view, Rg
     return r;
 }
 
-uint32_t be32(const uint8_t* p) { return uint32_t(p[0]) << 24 | uint32_t(p[1]) << 16 | uint32_t(p[2]) << 8 | p[3]; }
-
-// Decodes an 8-bit RGB PNG as encode_png writes it (checks signature, CRCs, IHDR; undoes
-// the row filters).
-Image decode_png(const std::vector<uint8_t>& png) {
-    static const uint8_t sig[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
-    Image bad;
-    if (png.size() < 8 || std::memcmp(png.data(), sig, 8) != 0) {
-        ADD_FAILURE() << "bad PNG signature";
-        return bad;
-    }
-    size_t at = 8;
-    int w = 0, h = 0;
-    std::vector<uint8_t> idat;
-    while (at + 12 <= png.size()) {
-        const uint32_t len = be32(png.data() + at);
-        if (at + 12 + len > png.size()) break;
-        const std::string type(reinterpret_cast<const char*>(png.data() + at + 4), 4);
-        const uint8_t* data = png.data() + at + 8;
-        EXPECT_EQ(be32(data + len), uint32_t(crc32(crc32(0L, Z_NULL, 0), png.data() + at + 4, len + 4))) << type;
-        if (type == "IHDR") {
-            w = int(be32(data));
-            h = int(be32(data + 4));
-            EXPECT_EQ(data[8], 8);
-            EXPECT_EQ(data[9], 2);
-        } else if (type == "IDAT") {
-            idat.insert(idat.end(), data, data + len);
-        }
-        at += 12 + len;
-    }
-    EXPECT_EQ(at, png.size());
-    if (w <= 0 || h <= 0) return bad;
-    const size_t stride = size_t(w) * 3;
-    std::vector<uint8_t> raw(size_t(h) * (stride + 1));
-    uLongf rawlen = uLongf(raw.size());
-    EXPECT_EQ(uncompress(raw.data(), &rawlen, idat.data(), uLong(idat.size())), Z_OK);
-    EXPECT_EQ(rawlen, raw.size());
-    Image out(w, h, {0, 0, 0});
-    std::vector<uint8_t> prev(stride, 0), cur(stride);
-    for (int y = 0; y < h; ++y) {
-        const uint8_t f = raw[size_t(y) * (stride + 1)];
-        const uint8_t* src = raw.data() + size_t(y) * (stride + 1) + 1;
-        for (size_t i = 0; i < stride; ++i) {
-            const int a = i >= 3 ? cur[i - 3] : 0, b = prev[i], c = i >= 3 ? prev[i - 3] : 0;
-            int p = 0;
-            if (f == 1) p = a;
-            if (f == 2) p = b;
-            if (f == 3) p = (a + b) / 2;
-            if (f == 4) {
-                const int pa = std::abs(b - c), pb = std::abs(a - c), pc = std::abs(a + b - 2 * c);
-                p = pa <= pb && pa <= pc ? a : (pb <= pc ? b : c);
-            }
-            cur[i] = uint8_t(src[i] + p);
-        }
-        std::memcpy(out.rgb.data() + size_t(y) * stride, cur.data(), stride);
-        prev = cur;
-    }
-    return out;
-}
-
 const char* kModels[] = {"blobtree", "cone-blend"};
 
 // Models whose programs use every kind of term: plain cones (blobtree), Hart & Baker
@@ -244,7 +184,10 @@ TEST(Trace, EmptyProgramIsBackground) {
     v.width = 17;
     v.height = 9;
     preview::TraceStats st;
-    const Image im = preview::trace(*runtime(), empty, v, &st);
+    std::vector<float> depth{1.0f};
+    const Image im = preview::trace(*runtime(), empty, v, &st, &depth);
+    ASSERT_EQ(depth.size(), 17u * 9u);
+    for (float z : depth) EXPECT_EQ(z, INFINITY);
     EXPECT_EQ(im.width, 17);
     EXPECT_EQ(im.height, 9);
     EXPECT_EQ(hit_fraction(im, v.background), 0.0);
@@ -253,7 +196,13 @@ TEST(Trace, EmptyProgramIsBackground) {
 
 // Device vs host on small images: the same pixels but for float rounding. Bound: hit
 // masks differ on at most 1% of the hit pixels (+2: rays that graze the silhouette), and
-// where both hit, every channel is within 6 and 99% of them within 2.
+// where both hit, every channel is within 6 and 99% of them within 2. Depths: finite
+// exactly where the pixel shows the surface; where both hit, 99% within 0.05 pixel (both
+// lie within half the final bracket, 1.5 h / 162 = 0.005 pixel at h = 0.5 pixel, of the
+// same crossing; float rounding of t is some 1e-4 pixel here; the rest of the 0.05 is
+// room for rays whose marches, rounded differently, bracket the crossing from other clear
+// points), all within 2 pixels (a grazing ray may find its first crossing on another part
+// of the surface, or, near a cell's exit, h later: DepthIsTheHitsDistance).
 TEST(Trace, DeviceMatchesHost) {
     for (const auto& mj : all_models())
         for (int which = 0; which < 2; ++which) {
@@ -265,34 +214,102 @@ TEST(Trace, DeviceMatchesHost) {
             v.height = 72;
             v.azimuth_deg = 35 + 40 * which;
             preview::TraceStats sd, sh;
-            const Image dev = preview::trace(*runtime(), tr.prog, v, &sd);
-            const Image host = preview::trace_host(tr.prog, v, &sh);
-            size_t mask_diff = 0, both = 0, close = 0;
+            std::vector<float> dd, dh;
+            const Image dev = preview::trace(*runtime(), tr.prog, v, &sd, &dd);
+            const Image host = preview::trace_host(tr.prog, v, &sh, &dh);
+            ASSERT_EQ(dd.size(), size_t(v.width * v.height));
+            ASSERT_EQ(dh.size(), size_t(v.width * v.height));
+            const double px = 1 / preview::trace_frame(tr.prog, v).scale;
+            size_t mask_diff = 0, both = 0, close = 0, depth_close = 0, depth_mask = 0;
             int worst = 0;
+            double worst_depth = 0;
             for (int y = 0; y < v.height; ++y)
                 for (int x = 0; x < v.width; ++x) {
                     const bool a = is_hit(dev, x, y, v.background), b = is_hit(host, x, y, v.background);
+                    const size_t i = size_t(y) * size_t(v.width) + size_t(x);
+                    depth_mask += std::isfinite(dd[i]) != a;
+                    depth_mask += std::isfinite(dh[i]) != b;
+                    depth_mask += (!std::isfinite(dd[i]) && dd[i] != INFINITY) + (!std::isfinite(dh[i]) && dh[i] != INFINITY);
                     if (a != b) {
                         ++mask_diff;
                         continue;
                     }
                     if (!a) continue;
                     ++both;
+                    const double dz = std::fabs(double(dd[i]) - double(dh[i])) / px;
+                    worst_depth = std::max(worst_depth, dz);
+                    depth_close += dz <= 0.05;
                     const Rgb p = dev.at(x, y), q = host.at(x, y);
                     const int d = std::max({std::abs(p.r - q.r), std::abs(p.g - q.g), std::abs(p.b - q.b)});
                     worst = std::max(worst, d);
                     close += d <= 2;
                 }
             std::printf("trace device/host %s tree %d: hits %llu / %llu, mask differs %zu, worst channel %d, "
-                        "within 2: %.4f, steps/ray %.2f / %.2f, %zu rows\n",
+                        "within 2: %.4f, steps/ray %.2f / %.2f, %zu rows; depth: worst %.4f px, within 0.05 px "
+                        "%.4f\n",
                         m, which, (unsigned long long)sd.hits, (unsigned long long)sh.hits, mask_diff, worst,
                         both ? double(close) / both : 1.0, double(sd.steps) / sd.rays, double(sh.steps) / sh.rays,
-                        sd.rows);
+                        sd.rows, worst_depth, both ? double(depth_close) / both : 1.0);
             EXPECT_GT(sh.hits, 0u);
             EXPECT_LE(double(mask_diff), 0.01 * double(sh.hits) + 2) << m << " tree " << which;
             EXPECT_LE(worst, 6) << m << " tree " << which;
             EXPECT_GE(double(close), 0.99 * double(both)) << m << " tree " << which;
             EXPECT_EQ(sd.capped, 0u);
+            EXPECT_EQ(depth_mask, 0u) << m << " tree " << which;
+            EXPECT_GE(double(depth_close), 0.99 * double(both)) << m << " tree " << which;
+            EXPECT_LE(worst_depth, 2.0) << m << " tree " << which;
+        }
+}
+
+// The depth is the hit's distance along forward from the centre's plane (trace.hpp,
+// "Depth"): the point of pixel (x, y) at that depth, built from trace_frame as the
+// composite builds it, lies on the surface or at most h past its first crossing. The
+// program's output (all terms, brute force) is not positive 0.05 pixel after it (the hit
+// is within 1.5 h / 162 = 0.005 pixel of a crossing) and positive h + 0.05 pixel before it
+// (the march takes a gap of up to h before a cell's exit as clear, so a crossing there is
+// found at the next cell's entry), on all but 1% (+2) of the hits: rays that graze the
+// surface may leave it again within 0.05 pixel. Most hits (85%) are within 0.05 pixel.
+TEST(Trace, DepthIsTheHitsDistance) {
+    for (const auto& mj : all_models())
+        for (int which = 0; which < 2; ++which) {
+            const auto tr = build(which == 0 ? two_branch() : random_doc(9), mj);
+            TraceView v;
+            v.width = 64;
+            v.height = 64;
+            v.azimuth_deg = 50 + 60 * which;
+            v.elevation_deg = 25;
+            std::vector<float> depth;
+            preview::TraceStats st;
+            const Image im = preview::trace(*runtime(), tr.prog, v, &st, &depth);
+            const auto f = preview::trace_frame(tr.prog, v);
+            std::vector<uint32_t> all;
+            for (const auto& b : tr.prog.bounds) all.push_back(b.slot);
+            auto g = [&](int x, int y, double z) {
+                double q[3];
+                for (int k = 0; k < 3; ++k)
+                    q[k] = f.centre[k] + f.right[k] * (x + 0.5 - 0.5 * v.width) / f.scale +
+                           f.up[k] * (0.5 * v.height - y - 0.5) / f.scale + f.forward[k] * z;
+                return kern::program_field(float(q[0]), float(q[1]), float(q[2]), tr.prog.prims.data(), all.data(), 0,
+                                           uint32_t(all.size()), tr.prog.combine, 1e30f);
+            };
+            const double d = 0.05 / f.scale, h = v.min_step_px / f.scale;
+            size_t hits = 0, bad = 0, tight = 0;
+            for (int y = 0; y < v.height; ++y)
+                for (int x = 0; x < v.width; ++x) {
+                    const float z = depth[size_t(y) * size_t(v.width) + size_t(x)];
+                    EXPECT_EQ(std::isfinite(z), is_hit(im, x, y, v.background));
+                    if (!std::isfinite(z)) continue;
+                    ++hits;
+                    const bool inside_after = g(x, y, z + d) <= 0;
+                    bad += !(inside_after && g(x, y, z - h - d) > 0);
+                    tight += inside_after && g(x, y, z - d) > 0;
+                }
+            std::printf("trace depth %s tree %d: %zu hits, %zu not within [crossing, crossing + h], %zu within 0.05 px\n",
+                        mj.dump().c_str(), which, hits, bad, tight);
+            EXPECT_EQ(hits, st.hits);
+            EXPECT_GT(hits, 50u);
+            EXPECT_LE(double(bad), 0.01 * double(hits) + 2) << mj.dump() << " tree " << which;
+            EXPECT_GE(double(tight), 0.85 * double(hits)) << mj.dump() << " tree " << which;
         }
 }
 
@@ -440,7 +457,7 @@ TEST(Trace, PngDecodes) {
     v.height = 48;
     const Image im = preview::trace(*runtime(), tr.prog, v);
     const auto png = preview::encode_png(im);
-    const Image back = decode_png(png);
+    const Image back = test::decode_png(png);
     EXPECT_EQ(back.width, 64);
     EXPECT_EQ(back.height, 48);
     EXPECT_EQ(back.rgb, im.rgb);

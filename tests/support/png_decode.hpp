@@ -1,0 +1,78 @@
+// A decoder for the PNGs preview::encode_png writes (8-bit RGB, one IDAT run, the five
+// row filters), for tests: checks the signature, the chunks' CRCs and IHDR with gtest
+// assertions and undoes the filters. Header-only; link zlib.
+#pragma once
+#include <gtest/gtest.h>
+#include <zlib.h>
+
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "preview/preview.hpp"
+
+namespace cambium::test {
+
+inline uint32_t be32(const uint8_t* p) { return uint32_t(p[0]) << 24 | uint32_t(p[1]) << 16 | uint32_t(p[2]) << 8 | p[3]; }
+
+// Decodes an 8-bit RGB PNG as encode_png writes it (checks signature, CRCs, IHDR; undoes
+// the row filters).
+inline preview::Image decode_png(const std::vector<uint8_t>& png) {
+    static const uint8_t sig[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+    preview::Image bad;
+    if (png.size() < 8 || std::memcmp(png.data(), sig, 8) != 0) {
+        ADD_FAILURE() << "bad PNG signature";
+        return bad;
+    }
+    size_t at = 8;
+    int w = 0, h = 0;
+    std::vector<uint8_t> idat;
+    while (at + 12 <= png.size()) {
+        const uint32_t len = be32(png.data() + at);
+        if (at + 12 + len > png.size()) break;
+        const std::string type(reinterpret_cast<const char*>(png.data() + at + 4), 4);
+        const uint8_t* data = png.data() + at + 8;
+        EXPECT_EQ(be32(data + len), uint32_t(crc32(crc32(0L, Z_NULL, 0), png.data() + at + 4, len + 4))) << type;
+        if (type == "IHDR") {
+            w = int(be32(data));
+            h = int(be32(data + 4));
+            EXPECT_EQ(data[8], 8);
+            EXPECT_EQ(data[9], 2);
+        } else if (type == "IDAT") {
+            idat.insert(idat.end(), data, data + len);
+        }
+        at += 12 + len;
+    }
+    EXPECT_EQ(at, png.size());
+    if (w <= 0 || h <= 0) return bad;
+    const size_t stride = size_t(w) * 3;
+    std::vector<uint8_t> raw(size_t(h) * (stride + 1));
+    uLongf rawlen = uLongf(raw.size());
+    EXPECT_EQ(uncompress(raw.data(), &rawlen, idat.data(), uLong(idat.size())), Z_OK);
+    EXPECT_EQ(rawlen, raw.size());
+    preview::Image out(w, h, {0, 0, 0});
+    std::vector<uint8_t> prev(stride, 0), cur(stride);
+    for (int y = 0; y < h; ++y) {
+        const uint8_t f = raw[size_t(y) * (stride + 1)];
+        const uint8_t* src = raw.data() + size_t(y) * (stride + 1) + 1;
+        for (size_t i = 0; i < stride; ++i) {
+            const int a = i >= 3 ? cur[i - 3] : 0, b = prev[i], c = i >= 3 ? prev[i - 3] : 0;
+            int p = 0;
+            if (f == 1) p = a;
+            if (f == 2) p = b;
+            if (f == 3) p = (a + b) / 2;
+            if (f == 4) {
+                const int pa = std::abs(b - c), pb = std::abs(a - c), pc = std::abs(a + b - 2 * c);
+                p = pa <= pb && pa <= pc ? a : (pb <= pc ? b : c);
+            }
+            cur[i] = uint8_t(src[i] + p);
+        }
+        std::memcpy(out.rgb.data() + size_t(y) * stride, cur.data(), stride);
+        prev = cur;
+    }
+    return out;
+}
+
+}  // namespace cambium::test
