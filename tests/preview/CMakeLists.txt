@@ -11,3 +11,6 @@ target_compile_definitions(make_doc_images PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT
 # Preview by ray marching on the OpenCL device against the host reference and the
 # skeleton (issue 9).
 cambium_test(test_trace SOURCES test_trace.cpp LIBS cambium_preview_trace cambium_spec cambium_skeleton ZLIB::ZLIB)
+
+# Leaves composited into a traced preview against its depth (issue 24 part 3).
+cambium_test(test_composite SOURCES test_composite.cpp LIBS cambium_preview_trace cambium_spec cambium_skeleton)
