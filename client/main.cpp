@@ -237,11 +237,14 @@ int cmd_mesh(int argc, char** argv) {
         struct rusage ru {};
         getrusage(RUSAGE_SELF, &ru);
         const auto& t = r.times;
-        if (r.format == cambium::Format::png)
+        if (r.format == cambium::Format::png) {
             std::printf("%s: %zu internodes, %zu primitives, %dx%d preview, %.1f%% of it the tree, %zu bytes png\n",
                         out.c_str(), r.internodes, r.primitives, r.preview().width, r.preview().height,
                         100 * r.preview().hit_fraction, r.bytes.size());
-        else if (r.format == cambium::Format::vdb)
+            if (const auto& f = r.preview().foliage)
+                std::printf("foliage: %zu leaves on %zu meshes, %zu triangles drawn, %.1f ms (in encode)\n", f->leaves,
+                            f->leaf_meshes, f->triangles, f->ms);
+        } else if (r.format == cambium::Format::vdb)
             std::printf("%s: %zu internodes, %zu primitives, %zu active bricks, %zu active voxels, %zu grids, %zu bytes vdb\n",
                         out.c_str(), r.internodes, r.primitives, r.eval.evaluated_bricks, r.volume().active_voxels,
                         r.volume().grids, r.bytes.size());

@@ -144,6 +144,10 @@ cache::Entry entry_of(RunResult& r, const spec::TreeSpec& s, cache::Store& store
         meta["width"] = p->width;
         meta["height"] = p->height;
         meta["hit_fraction"] = round_ms(p->hit_fraction);
+        if (p->foliage)  // as a mesh answer's
+            meta["foliage"] = {{"leaves", p->foliage->leaves},
+                               {"leaf_meshes", p->foliage->leaf_meshes},
+                               {"triangles", p->foliage->triangles}};
     }
     cache::Entry e;
     e.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(r.bytes));

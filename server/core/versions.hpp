@@ -34,7 +34,8 @@ inline constexpr int foliage = 1;
 // internodes mesh::select_tubes makes tubes (mesh/twigs.hpp); part of every mesh key with
 // "twigs": "tubes".
 inline constexpr int twigs = 1;
-// preview: the PNG sphere-traced for the same field and options (with the render kernels' hash).
-inline constexpr int preview = 1;
+// preview: the PNG sphere-traced for the same field and options (with the render kernels'
+// hash; 2: the leaves composited in, framed with the wood, the foliage in the key).
+inline constexpr int preview = 2;
 
 }  // namespace cambium::versions

@@ -19,6 +19,7 @@
 #include "mesh/simplify.hpp"
 #include "mesh/surface.hpp"
 #include "mesh/twigs.hpp"
+#include "preview/composite.hpp"
 #include "preview/trace.hpp"
 #include "flow/flow.hpp"
 #include "flow/flow_uv.hpp"
@@ -160,6 +161,15 @@ const species::Foliage& species_foliage(const spec::TreeSpec& s) {
     return spec::generic_foliage();
 }
 
+// The foliage parameters and the species data the leaves come from, for the keys of the
+// answers that show them (glb, png).
+nlohmann::json foliage_key(const spec::TreeSpec& s) {
+    return {{"params", spec::foliage_json(s.foliage)},
+            {"species", s.species ? s.species->name : std::string()},
+            {"presets", std::string(species::sha256())},
+            {"version", versions::foliage}};
+}
+
 // The codec of a mesh answer: meshopt only for a glb that asks for it (a drc is Draco).
 bool use_meshopt(const spec::TreeSpec& s, Format f) {
     return f == Format::glb && s.compression == spec::Compression::meshopt;
@@ -258,6 +268,7 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                         {"color", pv.color},
                         {"version", versions::preview},
                         {"kernels", rt_->render_kernel_hash()}};
+        if (s.foliage.enabled) m["foliage"] = foliage_key(s);  // the leaves drawn in
     } else if (format == Format::flow) {
         m["flow"] = flow_key(s.flow, rt_->flow_kernel_hash());
         m["trails"] = s.flow.trails;
@@ -294,11 +305,7 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                          {"species", s.species ? s.species->name : std::string()},
                          {"version", versions::bark},
                          {"flow", flow_key(s.flow, rt_->flow_kernel_hash())}};
-        if (format == Format::glb && s.foliage.enabled)  // a .drc is the wood alone
-            m["foliage"] = {{"params", spec::foliage_json(s.foliage)},
-                            {"species", s.species ? s.species->name : std::string()},
-                            {"presets", std::string(species::sha256())},
-                            {"version", versions::foliage}};
+        if (format == Format::glb && s.foliage.enabled) m["foliage"] = foliage_key(s);  // a .drc is the wood alone
         m["twigs"] = {{"mode", spec::twigs_name(s.mesh.twigs)}};
         if (s.mesh.twigs == spec::Twigs::tubes) m["twigs"]["version"] = versions::twigs;
         if (s.mesh.uv != spec::Uv::blend) {
@@ -582,7 +589,7 @@ RunResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double par
     r.skeleton_hash = sk.hash();
     r.key = key_of(sk, s, opt.format).key;
     r.internodes = sk.size();
-    if (opt.format == Format::glb && s.foliage.enabled)  // the leaf count's limit, before any geometry
+    if ((opt.format == Format::glb || opt.format == Format::png) && s.foliage.enabled)  // the leaf count's limit, before any geometry
         foliage::check_count(foliage::estimate_count(sk, species_foliage(s), s.foliage), "/foliage");
     r.times.skeleton_ms = ms_since(t0);
     throw_if_cancelled(opt.cancelled);
@@ -602,7 +609,7 @@ RunResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double par
     r.times.build_ms = ms_since(t0);
 
     if (opt.format == Format::png) {
-        run_preview(s, prog, r, report);
+        run_preview(s, prog, sk, r, report);
     } else if (opt.format == Format::flow) {
         run_flow(s, prog, sk, opt, r, report);
     } else {
@@ -622,9 +629,64 @@ RunResult Engine::run(const spec::TreeSpec& s, const RunOptions& opt, double par
     return r;
 }
 
-// png: the preview traced on the device, then PNG-encoded.
-void Engine::run_preview(const spec::TreeSpec& s, const model::FieldProgram& prog, RunResult& r,
+namespace {
+
+// The leaves whose blade's middle the wood's field holds inside (where branches cross or
+// blend wider than their radii) are dropped.
+std::vector<foliage::LeafInstance> outside_the_wood(std::vector<foliage::LeafInstance> placed,
+                                                   const species::Foliage& leaves, const model::FieldProgram& prog) {
+    const std::vector<std::array<double, 3>> mids = foliage::blade_middles(placed, leaves);
+    const FieldSamples f = evaluate_points(prog, mids);
+    size_t kept = 0;
+    for (size_t i = 0; i < placed.size(); ++i)
+        if (!f.inside[i]) placed[kept++] = placed[i];
+    placed.resize(kept);
+    return placed;
+}
+
+// The leaves of a glb or png answer (spec "foliage", server/foliage), written once for
+// both: placed on the skeleton, those whose blade `wood` holds outside kept, with the leaf
+// meshes they refer to (none without leaves) and the figures the answer reports.
+struct PlacedFoliage {
+    std::vector<foliage::LeafInstance> placed;
+    std::vector<foliage::LeafMesh> meshes;
+    FoliageOutput output;
+};
+
+PlacedFoliage foliage_of(const spec::TreeSpec& s, const Skeleton& sk, const model::FieldProgram& wood) {
+    PlacedFoliage f;
+    const species::Foliage leaves = foliage::effective(species_foliage(s), s.foliage);
+    f.placed = outside_the_wood(foliage::place(sk, leaves, s.foliage), leaves, wood);
+    f.output.leaves = f.placed.size();
+    if (f.placed.empty()) return f;
+    f.meshes = foliage::leaf_meshes(leaves, s.foliage);
+    f.output.leaf_meshes = f.meshes.size();
+    f.output.triangles = foliage::instanced_triangles(f.placed, f.meshes);
+    return f;
+}
+
+// Samples per pixel along each axis of the leaves drawn into a preview (composite.hpp):
+// leaves a pixel or two across keep their area and soft edges.
+constexpr int kPreviewLeafSamples = 2;
+
+}  // namespace
+
+// png: the preview traced on the device, the leaves (spec "foliage") composited into it
+// against its depth, then PNG-encoded. With leaves the picture frames the wood's box and
+// theirs (leaves reach past the wood by up to a leaf's length).
+void Engine::run_preview(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, RunResult& r,
                          const Report& report) const {
+    PreviewOutput out;
+    TriMesh leaves;
+    double foliage_ms = 0;
+    if (s.foliage.enabled) {
+        report("foliage", 0);
+        const auto tf = clock_type::now();
+        const PlacedFoliage f = foliage_of(s, sk, prog);
+        out.foliage = f.output;
+        if (!f.placed.empty()) leaves = foliage::expand(f.placed, f.meshes);
+        foliage_ms = ms_since(tf);
+    }
     report("preview", 0);
     preview::TraceView v;
     const spec::Preview& pv = s.preview;
@@ -639,14 +701,36 @@ void Engine::run_preview(const spec::TreeSpec& s, const model::FieldProgram& pro
     v.shadows = pv.shadows;
     v.background = {uint8_t(pv.background[0]), uint8_t(pv.background[1]), uint8_t(pv.background[2])};
     v.base = {uint8_t(pv.color[0]), uint8_t(pv.color[1]), uint8_t(pv.color[2])};
+    if (leaves.triangle_count() > 0) {
+        std::array<double, 3> lo, hi;
+        const bool wood = preview::trace_box(prog, lo, hi);
+        const std::array<float, 3> llo = leaves.lo(), lhi = leaves.hi();
+        v.use_frame = true;
+        for (size_t k = 0; k < 3; ++k) {
+            v.frame_lo[k] = wood ? std::min(float(lo[k]), llo[k]) : llo[k];
+            v.frame_hi[k] = wood ? std::max(float(hi[k]), lhi[k]) : lhi[k];
+        }
+    }
     preview::TraceStats ts;
-    const preview::Image im = preview::trace(*rt_, prog, v, &ts);
+    std::vector<float> depth;
+    preview::Image im = preview::trace(*rt_, prog, v, &ts, leaves.triangle_count() ? &depth : nullptr);
     r.times.index_ms = ts.index_ms;
     r.times.kernel_ms = ts.kernel_ms;
+    size_t leaf_only = 0;  // pixels the leaves show where the ray found no wood
+    if (leaves.triangle_count() > 0) {
+        preview::CompositeStats cs;
+        preview::composite(im, depth, leaves, preview::trace_frame(prog, v), v, kPreviewLeafSamples, &cs);
+        leaf_only = cs.over_background;
+        foliage_ms += cs.ms;
+    }
     const auto t1 = clock_type::now();
     r.bytes = preview::encode_png(im);
-    r.times.encode_ms = ms_since(t1);
-    r.output = PreviewOutput{im.width, im.height, ts.rays ? double(ts.hits) / double(ts.rays) : 0};
+    r.times.encode_ms = ms_since(t1) + foliage_ms;
+    if (out.foliage) out.foliage->ms = foliage_ms;
+    out.width = im.width;
+    out.height = im.height;
+    out.hit_fraction = ts.rays ? double(ts.hits + leaf_only) / double(ts.rays) : 0;
+    r.output = std::move(out);
 }
 
 // flow: the particle flow over the field program, its trails as JSON; no grid.
@@ -764,42 +848,22 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     }
 }
 
-namespace {
 
-// The leaves whose blade's middle the wood's field holds inside (where branches cross or
-// blend wider than their radii) are dropped.
-std::vector<foliage::LeafInstance> outside_the_wood(std::vector<foliage::LeafInstance> placed,
-                                                   const species::Foliage& leaves, const model::FieldProgram& prog) {
-    const std::vector<std::array<double, 3>> mids = foliage::blade_middles(placed, leaves);
-    const FieldSamples f = evaluate_points(prog, mids);
-    size_t kept = 0;
-    for (size_t i = 0; i < placed.size(); ++i)
-        if (!f.inside[i]) placed[kept++] = placed[i];
-    placed.resize(kept);
-    return placed;
-}
-
-}  // namespace
-
-// Foliage (spec "foliage", server/foliage): the leaves placed on the skeleton, those whose
-// blade `field` holds outside added to the .glb as one EXT_mesh_gpu_instancing node per
+// Foliage on a .glb: the leaves (foliage_of) added as one EXT_mesh_gpu_instancing node per
 // leaf mesh. A level of detail n keeps every 2^n-th leaf, scaled by sqrt(2^n) so the crown
 // keeps its leaf area.
 void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const model::FieldProgram& field,
                          RunResult& r) const {
     const auto t0 = clock_type::now();
-    const species::Foliage leaves = foliage::effective(species_foliage(s), s.foliage);
-    const std::vector<foliage::LeafInstance> placed = outside_the_wood(foliage::place(sk, leaves, s.foliage), leaves, field);
+    const PlacedFoliage f = foliage_of(s, sk, field);
+    const std::vector<foliage::LeafInstance>& placed = f.placed;
+    const std::vector<foliage::LeafMesh>& meshes = f.meshes;
     MeshOutput& out = r.mesh();
-    out.foliage = MeshOutput::Foliage{};
-    out.foliage->leaves = placed.size();
+    out.foliage = f.output;
     if (placed.empty()) {
         out.foliage->ms = ms_since(t0);
         return;
     }
-    const std::vector<foliage::LeafMesh> meshes = foliage::leaf_meshes(leaves, s.foliage);
-    out.foliage->leaf_meshes = meshes.size();
-    out.foliage->triangles = foliage::instanced_triangles(placed, meshes);
     auto with_leaves = [&](const std::vector<uint8_t>& glb, size_t every) {
         std::vector<encode::InstancedMesh> inst(meshes.size());
         for (size_t m = 0; m < meshes.size(); ++m) inst[m].name = "foliage/" + meshes[m].name, inst[m].mesh = meshes[m].mesh;

@@ -68,6 +68,15 @@ struct LodResult {
 // chain whose base has `base_key`.
 std::string lod_key(const std::string& base_key, size_t index);
 
+// spec "foliage" on a glb or png answer: the leaves placed (those whose blade the wood
+// holds outside), the leaf meshes they use and the triangles they stand for (instanced in a
+// .glb, drawn into a preview); the time of placement and encoding (glb) or of placement,
+// expansion and the composite (png), part of StageTimes::encode_ms.
+struct FoliageOutput {
+    size_t leaves = 0, leaf_meshes = 0, triangles = 0;
+    double ms = 0;
+};
+
 // What a mesh answer (glb, drc) has besides its bytes.
 struct MeshOutput {
     TriMesh geometry;             // the mesh encoded (wood, bark or both)
@@ -103,10 +112,7 @@ struct MeshOutput {
     size_t tips_total = 0, tips_reached = 0;  // of the flow behind uv or bark (0: no flow)
     // spec "foliage" (glb only): leaves as EXT_mesh_gpu_instancing nodes of a few leaf
     // meshes; the triangles the instances stand for; placement and encoding time.
-    struct Foliage {
-        size_t leaves = 0, leaf_meshes = 0, triangles = 0;
-        double ms = 0;
-    };
+    using Foliage = FoliageOutput;
     std::optional<Foliage> foliage;
     // spec "lod": the levels after the base and the Draco quantization grid every level
     // shares (bits 0 without levels: a meshopt chain with float positions).
@@ -121,10 +127,11 @@ struct VolumeOutput {
     size_t active_voxels = 0, grids = 0;
 };
 
-// A png answer (a sphere-traced preview).
+// A png answer (a sphere-traced preview, its leaves composited in).
 struct PreviewOutput {
     int width = 0, height = 0;
-    double hit_fraction = 0;      // pixels showing the tree
+    double hit_fraction = 0;      // pixels showing the tree (wood or leaves)
+    std::optional<FoliageOutput> foliage;  // spec "foliage" enabled: the leaves drawn
 };
 
 // A flow answer (the trails as JSON).
@@ -218,7 +225,8 @@ private:
     struct FlowUv;
     struct Wood;  // the skeleton the field meshes and the tubes beside it (engine.cpp)
     using Report = std::function<void(const char* stage, double fraction)>;
-    void run_preview(const spec::TreeSpec& s, const model::FieldProgram& prog, RunResult& r, const Report& report) const;
+    void run_preview(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, RunResult& r,
+                     const Report& report) const;
     void run_flow(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk, const RunOptions& opt,
                   RunResult& r, const Report& report) const;
     void run_volume(const spec::TreeSpec& s, const model::FieldProgram& prog, const compute::SparseField& field,

@@ -172,6 +172,7 @@ void answer_metadata(ServiceState& st, Response& res, const RequestKey& k, Outpu
         j["width"] = meta.value("width", 0);
         j["height"] = meta.value("height", 0);
         j["hit_fraction"] = meta.value("hit_fraction", 0.0);
+        if (meta.contains("foliage")) j["foliage"] = meta["foliage"];
     } else {
         j["compression"] = meta.value("compression", std::string("draco"));
         j["vertices"] = meta.value("vertices", 0);

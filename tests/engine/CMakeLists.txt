@@ -1,3 +1,4 @@
-cambium_test(test_engine SOURCES test_engine.cpp LIBS cambium_engine)
+find_package(ZLIB REQUIRED)
+cambium_test(test_engine SOURCES test_engine.cpp LIBS cambium_engine ZLIB::ZLIB)
 # Golden values per output version (core/versions.hpp): fails when values change without a bump.
 cambium_test(test_golden_values SOURCES test_golden_values.cpp LIBS cambium_engine)

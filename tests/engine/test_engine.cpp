@@ -14,6 +14,7 @@
 #include "species/species.hpp"
 #include "flow/flow_uv.hpp"
 #include "support/mesh_check.hpp"
+#include "support/png_decode.hpp"
 
 using namespace cambium;
 
@@ -393,6 +394,117 @@ TEST(Engine, LeafBladesLieOutsideTheWoodAndPetiolesOnTwigs) {
         EXPECT_LE(inside, mids.size() / 1000);
         EXPECT_LT(worst_petiole, 1e-3 + 2e-4);  // a millimetre, and the quantization's step
     }
+}
+
+namespace {
+
+// The preview of a spec, 160 x 160, decoded.
+struct Preview {
+    RunResult r;
+    preview::Image im;
+};
+Preview preview_of(nlohmann::json doc) {
+    doc["preview"] = {{"width", 160}, {"height", 160}};
+    RunOptions png;
+    png.format = Format::png;
+    Preview p{engine().run_text(doc.dump(), png), {}};
+    p.im = test::decode_png(p.r.bytes);
+    return p;
+}
+
+bool is_background(preview::Rgb c) { return c == preview::Rgb{255, 255, 255}; }
+
+// Pixels of `leafy` the given colour test accepts where `bare` shows the background.
+template <class Test>
+size_t leaf_pixels(const preview::Image& leafy, const preview::Image& bare, Test leaf_colour) {
+    size_t n = 0;
+    for (int y = 0; y < leafy.height; ++y)
+        for (int x = 0; x < leafy.width; ++x) n += is_background(bare.at(x, y)) && leaf_colour(leafy.at(x, y));
+    return n;
+}
+
+bool green(preview::Rgb c) { return c.g > c.r + 15 && c.g > c.b + 15; }
+bool orange(preview::Rgb c) { return c.r > c.g + 30 && c.r > c.b + 60; }
+
+}  // namespace
+
+// Previews show the leaves (issue 24 part 3): a birch preset's preview has green pixels
+// where the leafless one shows the background, none where the bark is all there is; the
+// leaves it reports are the .glb's; the framing holds them (the border is background);
+// the foliage is in the png's key. A sugar maple in autumn has orange leaves.
+TEST(Engine, PreviewShowsTheLeaves) {
+    nlohmann::json doc = small_species("paper-birch");
+    const Preview leafy = preview_of(doc);
+    nlohmann::json bare_doc = doc;
+    bare_doc["foliage"] = {{"enabled", false}};
+    const Preview bare = preview_of(bare_doc);
+    ASSERT_TRUE(leafy.r.preview().foliage);
+    EXPECT_FALSE(bare.r.preview().foliage);
+    const FoliageOutput& f = *leafy.r.preview().foliage;
+    const size_t pixels = size_t(leafy.im.width) * size_t(leafy.im.height);
+    const size_t leaves_only = leaf_pixels(leafy.im, bare.im, green);
+    std::printf("paper-birch preview: %zu leaves, %zu triangles; %zu green pixels where the bare tree has none; hit "
+                "fraction %.3f (bare %.3f)\n",
+                f.leaves, f.triangles, leaves_only, leafy.r.preview().hit_fraction, bare.r.preview().hit_fraction);
+    EXPECT_GT(f.leaves, 100u);
+    EXPECT_GT(leaves_only, pixels / 50);
+    size_t bare_green = 0;
+    for (int y = 0; y < bare.im.height; ++y)
+        for (int x = 0; x < bare.im.width; ++x) bare_green += green(bare.im.at(x, y));
+    EXPECT_EQ(bare_green, 0u);
+    EXPECT_GT(leafy.r.preview().hit_fraction, bare.r.preview().hit_fraction + 0.02);
+    for (int k = 0; k < leafy.im.width; ++k) {  // not cut off at the frame
+        EXPECT_TRUE(is_background(leafy.im.at(k, 0)));
+        EXPECT_TRUE(is_background(leafy.im.at(k, leafy.im.height - 1)));
+        EXPECT_TRUE(is_background(leafy.im.at(0, k)));
+        EXPECT_TRUE(is_background(leafy.im.at(leafy.im.width - 1, k)));
+    }
+    // the leaves are the mesh answer's
+    const RunResult glb = engine().run_text(doc.dump(), {});
+    ASSERT_TRUE(glb.mesh().foliage);
+    EXPECT_EQ(f.leaves, glb.mesh().foliage->leaves);
+    EXPECT_EQ(f.leaf_meshes, glb.mesh().foliage->leaf_meshes);
+    EXPECT_EQ(f.triangles, glb.mesh().foliage->triangles);
+    // keyed: foliage on or off, and its parameters
+    EXPECT_NE(leafy.r.key, bare.r.key);
+    nlohmann::json same = doc;
+    same["preview"] = {{"width", 160}, {"height", 160}};
+    EXPECT_EQ(engine().key_for(spec::parse(same), Format::png).key, leafy.r.key);
+    same["foliage"] = {{"density", 0.5}};
+    EXPECT_NE(engine().key_for(spec::parse(same), Format::png).key, leafy.r.key);
+
+    nlohmann::json maple = small_species("sugar-maple");
+    maple["foliage"] = {{"season", "autumn"}};
+    nlohmann::json maple_bare = small_species("sugar-maple");
+    maple_bare["foliage"] = {{"enabled", false}};
+    const Preview autumn = preview_of(maple), wood = preview_of(maple_bare);
+    const size_t orange_leaves = leaf_pixels(autumn.im, wood.im, orange);
+    std::printf("sugar-maple autumn preview: %zu orange pixels where the bare tree has none\n", orange_leaves);
+    EXPECT_GT(orange_leaves, pixels / 50);
+}
+
+// A deciduous tree in winter has no leaves: its preview is the leafless one, byte for
+// byte (under another key: the season is part of it); an evergreen keeps its needles.
+TEST(Engine, WinterPreviewIsTheLeaflessOne) {
+    nlohmann::json doc = small_species("sugar-maple");
+    doc["foliage"] = {{"season", "winter"}};
+    const Preview winter = preview_of(doc);
+    doc["foliage"] = {{"enabled", false}};
+    const Preview bare = preview_of(doc);
+    ASSERT_TRUE(winter.r.preview().foliage);
+    EXPECT_EQ(winter.r.preview().foliage->leaves, 0u);
+    EXPECT_EQ(winter.r.bytes, bare.r.bytes);
+    EXPECT_EQ(winter.r.preview().hit_fraction, bare.r.preview().hit_fraction);
+    EXPECT_NE(winter.r.key, bare.r.key);
+
+    nlohmann::json fir = small_species("douglas-fir");
+    fir["foliage"] = {{"season", "winter"}};
+    const Preview needles = preview_of(fir);
+    fir["foliage"] = {{"enabled", false}};
+    const Preview fir_bare = preview_of(fir);
+    ASSERT_TRUE(needles.r.preview().foliage);
+    EXPECT_GT(needles.r.preview().foliage->leaves, 100u);
+    EXPECT_NE(needles.r.bytes, fir_bare.r.bytes);
 }
 
 namespace {

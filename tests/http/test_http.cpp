@@ -298,6 +298,35 @@ TEST(Previews, APngAssetAndAMeshThumbnail) {
     EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
+// A preview with leaves (issue 24 part 3) answers "foliage" as the .glb's answer does:
+// the same leaves, leaf meshes and triangles; its thumbnail is that preview.
+TEST(Previews, FoliageInTheAnswer) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json spec = {{"species", "paper-birch"}, {"seed", 1}, {"lsystem", {{"iterations", 7}}}, {"mesh", {{"voxel_size", 0.03}}}};
+    spec["preview"] = {{"width", 96}, {"height", 96}};
+    auto r = post_json(d, "/v1/previews", spec.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const json p = body_json(r);
+    ASSERT_TRUE(p.contains("foliage")) << p.dump();
+    EXPECT_GT(p["foliage"]["leaves"].get<size_t>(), 100u);
+    spec["thumbnail"] = true;
+    const json m = mesh_ok(d, spec);
+    EXPECT_EQ(m["foliage"], p["foliage"]);
+    EXPECT_EQ(m["thumbnail"], p["asset"]);
+    spec["foliage"] = {{"enabled", false}};
+    spec.erase("thumbnail");
+    r = post_json(d, "/v1/previews", spec.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const json bare = body_json(r);
+    EXPECT_FALSE(bare.contains("foliage"));
+    EXPECT_NE(bare["key"], p["key"]);
+    EXPECT_LT(bare["hit_fraction"].get<double>(), p["hit_fraction"].get<double>());
+    EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
 // "bark" (issue 8): a mesh answer with the bark's figures; other endpoints refuse it.
 TEST(Meshes, GeometricBarkThroughTheService) {
     TempDir dir;
