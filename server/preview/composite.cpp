@@ -33,20 +33,10 @@ struct Sample {
     float b1, b2;  // barycentrics of vertices 1 and 2 of that triangle
 };
 
-}  // namespace
-
-void composite(Image& image, const std::vector<float>& depth, const TriMesh& mesh, const TraceFrame& frame,
-               const TraceView& view, int supersample, CompositeStats* stats) {
-    const auto t0 = std::chrono::steady_clock::now();
-    if (stats) *stats = CompositeStats{};
-    const int W = view.width, H = view.height, S = supersample;
-    const size_t npix = size_t(std::max(W, 0)) * size_t(std::max(H, 0));
-    if (image.width != W || image.height != H || image.rgb.size() != 3 * npix)
-        throw std::invalid_argument("preview composite: the image is not the view's size");
-    if (depth.size() != npix) throw std::invalid_argument("preview composite: the depth is not the view's size");
-    if (S < 1 || S > 4) throw std::invalid_argument("preview composite: supersample must be in [1, 4]");
-    if (!(frame.scale > 0) || mesh.indices.empty()) return;
-
+// The first pass: every triangle into the samples (W S x H S, rows top to bottom), each
+// starting at its pixel's traced depth; *drawn counts the triangles not skipped.
+std::vector<Sample> rasterise(const TriMesh& mesh, const TraceFrame& frame, int W, int H, int S,
+                              const std::vector<float>& depth, size_t* drawn) {
     // every vertex projected once: fine-grid coordinates (pixels times S) and depth
     const size_t nv = mesh.vertex_count();
     std::vector<double> px(nv), py(nv), pz(nv);
@@ -59,21 +49,18 @@ void composite(Image& image, const std::vector<float>& depth, const TriMesh& mes
         pz[v] = dot(q, frame.forward);
         finite[v] = std::isfinite(px[v]) && std::isfinite(py[v]) && std::isfinite(pz[v]);
     }
-
     const int FW = W * S, FH = H * S;
     std::vector<Sample> smp(size_t(FW) * size_t(FH));
     for (int Y = 0; Y < FH; ++Y)
         for (int X = 0; X < FW; ++X)
             smp[size_t(Y) * size_t(FW) + size_t(X)] = {depth[size_t(Y / S) * size_t(W) + size_t(X / S)], -1, 0, 0};
-
-    const size_t ntri = mesh.triangle_count();
-    size_t drawn = 0;
-    for (size_t t = 0; t < ntri; ++t) {
+    *drawn = 0;
+    for (size_t t = 0; t < mesh.triangle_count(); ++t) {
         const uint32_t a = mesh.indices[3 * t], b = mesh.indices[3 * t + 1], c = mesh.indices[3 * t + 2];
         if (a >= nv || b >= nv || c >= nv || !finite[a] || !finite[b] || !finite[c]) continue;
         const double area = (px[b] - px[a]) * (py[c] - py[a]) - (py[b] - py[a]) * (px[c] - px[a]);
         if (!(std::fabs(area) > 1e-12)) continue;
-        ++drawn;
+        ++*drawn;
         const double inv = 1.0 / area;
         const int x0 = std::max(0, int(std::ceil(std::min({px[a], px[b], px[c]}) - 0.5)));
         const int x1 = std::min(FW - 1, int(std::floor(std::max({px[a], px[b], px[c]}) - 0.5)));
@@ -94,26 +81,34 @@ void composite(Image& image, const std::vector<float>& depth, const TriMesh& mes
             }
         }
     }
+    return smp;
+}
 
-    // shading: the trace's light (trace.cpp setup), no shadows
-    const V3 toward{-frame.forward[0], -frame.forward[1], -frame.forward[2]};
-    V3 l{}, hv{};
-    for (int k = 0; k < 3; ++k)
-        l[size_t(k)] = frame.right[size_t(k)] * view.light[0] + frame.up[size_t(k)] * view.light[1] +
-                       toward[size_t(k)] * view.light[2];
-    l = unit(l);
-    hv = unit(V3{l[0] + toward[0], l[1] + toward[1], l[2] + toward[2]});
-    const bool normals = mesh.normals.size() == mesh.positions.size();
-    const bool colors = mesh.colors.size() == mesh.positions.size();
-    const double amb = view.ambient;
-    auto shade = [&](const Sample& s, double rgb[3]) {
+// The shading of a sample a triangle shows: the trace's light (trace.cpp setup), no
+// shadows, the normal towards the viewer (composite.hpp).
+struct Shader {
+    const TriMesh& mesh;
+    const TraceView& view;
+    V3 toward, l, hv;
+    bool normals, colors;
+
+    Shader(const TriMesh& m, const TraceFrame& f, const TraceView& v) : mesh(m), view(v) {
+        toward = {-f.forward[0], -f.forward[1], -f.forward[2]};
+        for (size_t k = 0; k < 3; ++k) l[k] = f.right[k] * v.light[0] + f.up[k] * v.light[1] + toward[k] * v.light[2];
+        l = unit(l);
+        hv = unit(V3{l[0] + toward[0], l[1] + toward[1], l[2] + toward[2]});
+        normals = m.normals.size() == m.positions.size();
+        colors = m.colors.size() == m.positions.size();
+    }
+
+    void operator()(const Sample& s, double rgb[3]) const {
         const size_t t = size_t(s.tri);
         const uint32_t i[3] = {mesh.indices[3 * t], mesh.indices[3 * t + 1], mesh.indices[3 * t + 2]};
         const double w[3] = {1.0 - double(s.b1) - double(s.b2), double(s.b1), double(s.b2)};
         V3 n{0, 0, 0};
         if (normals)
             for (int v = 0; v < 3; ++v)
-                for (int k = 0; k < 3; ++k) n[size_t(k)] += w[v] * double(mesh.normals[3 * size_t(i[v]) + size_t(k)]);
+                for (size_t k = 0; k < 3; ++k) n[k] += w[v] * double(mesh.normals[3 * size_t(i[v]) + k]);
         if (!(dot(n, n) > 1e-24)) {
             auto P = [&](uint32_t v) {
                 return V3{mesh.positions[3 * size_t(v)], mesh.positions[3 * size_t(v) + 1], mesh.positions[3 * size_t(v) + 2]};
@@ -122,6 +117,7 @@ void composite(Image& image, const std::vector<float>& depth, const TriMesh& mes
         }
         n = unit(n);
         if (dot(n, toward) < 0) n = {-n[0], -n[1], -n[2]};
+        const double amb = view.ambient;
         const double dif = std::max(0.0, dot(n, l));
         const double spec = 255.0 * view.specular * std::pow(std::max(0.0, dot(n, hv)), double(view.shininess));
         for (int k = 0; k < 3; ++k) {
@@ -132,8 +128,27 @@ void composite(Image& image, const std::vector<float>& depth, const TriMesh& mes
                 base = k == 0 ? view.base.r : k == 1 ? view.base.g : view.base.b;
             rgb[k] = base * (amb + (1 - amb) * dif) + spec;
         }
-    };
+    }
+};
 
+}  // namespace
+
+void composite(Image& image, const std::vector<float>& depth, const TriMesh& mesh, const TraceFrame& frame,
+               const TraceView& view, int supersample, CompositeStats* stats) {
+    const auto t0 = std::chrono::steady_clock::now();
+    if (stats) *stats = CompositeStats{};
+    const int W = view.width, H = view.height, S = supersample;
+    const size_t npix = size_t(std::max(W, 0)) * size_t(std::max(H, 0));
+    if (image.width != W || image.height != H || image.rgb.size() != 3 * npix)
+        throw std::invalid_argument("preview composite: the image is not the view's size");
+    if (depth.size() != npix) throw std::invalid_argument("preview composite: the depth is not the view's size");
+    if (S < 1 || S > 4) throw std::invalid_argument("preview composite: supersample must be in [1, 4]");
+    if (!(frame.scale > 0) || mesh.indices.empty()) return;
+    size_t drawn = 0;
+    const std::vector<Sample> smp = rasterise(mesh, frame, W, H, S, depth, &drawn);
+    const Shader shade(mesh, frame, view);
+    const size_t FW = size_t(W) * size_t(S);
+    // the second pass: each pixel the mean of its samples
     size_t shown = 0, pixels = 0, over_bg = 0;
     for (int y = 0; y < H; ++y)
         for (int x = 0; x < W; ++x) {
@@ -142,7 +157,7 @@ void composite(Image& image, const std::vector<float>& depth, const TriMesh& mes
             const size_t p = size_t(y) * size_t(W) + size_t(x);
             for (int j = 0; j < S; ++j)
                 for (int i = 0; i < S; ++i) {
-                    const Sample& s = smp[size_t(y * S + j) * size_t(FW) + size_t(x * S + i)];
+                    const Sample& s = smp[size_t(y * S + j) * FW + size_t(x * S + i)];
                     double c[3];
                     if (s.tri >= 0) {
                         shade(s, c);
