@@ -194,6 +194,16 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
     return glb_container(doc, bin);
 }
 
+nlohmann::json write_instances(nlohmann::json& doc, std::vector<uint8_t>& bin, const InstancedMesh& im, size_t mesh) {
+    if (im.instances.empty()) throw std::invalid_argument("instances: " + im.name + " has no instances");
+    if (im.colors.size() != im.instances.size())
+        throw std::invalid_argument("instances: " + im.name + " needs one colour per instance");
+    for (const char* k : {"accessors", "bufferViews"})
+        if (!doc.contains(k)) doc[k] = json::array();
+    Writer w{doc, bin};
+    return instance_node(w, im, mesh);
+}
+
 namespace {
 
 // Component `c` of element `i` of an accessor, normalized integers mapped to [-1, 1] / [0, 1].

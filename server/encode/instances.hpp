@@ -24,6 +24,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "core/trimesh.hpp"
 #include "encode/scene.hpp"
 
@@ -44,6 +46,16 @@ struct InstancedMaterial {
 
 std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const std::vector<InstancedMesh>& meshes,
                                           const InstancedMaterial& material = {});
+
+// The instances of `im` (placements and colours; its mesh is not read) written into a
+// document being built, in add_instanced_meshes' encoding: their buffer views (buffer 0,
+// the data appended to `bin` at 4-byte boundaries) and accessors appended to
+// doc["bufferViews"] and doc["accessors"]; returns the node that draws mesh `mesh` with
+// them (named im.name, its translation and scale dequantizing them). The caller adds the
+// node and declares EXT_mesh_gpu_instancing (used) and KHR_mesh_quantization (used and
+// required). For the forest scenes' leaves (scene.hpp). Throws std::invalid_argument for
+// no instances, a non-finite placement or a colour count other than the instances'.
+nlohmann::json write_instances(nlohmann::json& doc, std::vector<uint8_t>& bin, const InstancedMesh& im, size_t mesh);
 
 // The instanced meshes of a .glb that add_instanced_meshes wrote: each node's mesh name,
 // its instances dequantized (the node's translation and scale applied, in the root's

@@ -1,18 +1,22 @@
 // Instanced scenes (see scene.hpp): the trees' .glb documents are merged index by index
 // (accessors, buffer views, materials, meshes shifted by what came before, their BIN chunks
 // concatenated at 4-byte boundaries), then each tree gets its placement accessors and a
-// node carrying EXT_mesh_gpu_instancing. Written by hand: no Debian glTF library merges
+// node carrying EXT_mesh_gpu_instancing; a tree's leaf nodes become nodes of their own whose
+// instances compose the tree's placements with the leaves'. Written by hand: no Debian glTF library merges
 // documents (draco::Scene can hold instances but re-encodes every mesh, the slowest stage).
 #include "encode/scene.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <stdexcept>
 
 #include <nlohmann/json.hpp>
 
 #include "encode/encode.hpp"
+#include "encode/instances.hpp"
 
 namespace cambium::encode {
 namespace {
@@ -22,6 +26,8 @@ using nlohmann::json;
 constexpr int kFloat = 5126;
 constexpr const char* kInstancing = "EXT_mesh_gpu_instancing";
 constexpr const char* kMeshopt = "EXT_meshopt_compression";
+constexpr const char* kQuantization = "KHR_mesh_quantization";
+constexpr uint64_t kDropped = std::numeric_limits<uint64_t>::max();
 
 [[noreturn]] void fail(const std::string& what) { throw std::runtime_error("scene: " + what); }
 
@@ -39,12 +45,22 @@ json array_of(const json& doc, const char* key) {
     return *it;
 }
 
-void shift(json& obj, const char* key, uint64_t by, uint64_t limit, const char* what) {
+// obj[key], an index into a tree's array, as the scene's: map[i] (kDropped: not in the scene).
+void remap(json& obj, const char* key, const std::vector<uint64_t>& map, const char* what) {
     auto it = obj.find(key);
     if (it == obj.end()) return;
     const uint64_t i = index_of(*it, what);
-    if (i >= limit) fail(std::string(what) + " index out of range");
-    *it = i + by;
+    if (i >= map.size()) fail(std::string(what) + " index out of range");
+    if (map[i] == kDropped) fail(std::string(what) + " refers to a leaf node's instance data");
+    *it = map[i];
+}
+
+// The scene's index of each kept element of a tree's array (the kept ones numbered from base).
+std::vector<uint64_t> renumber(const std::vector<bool>& keep, uint64_t base) {
+    std::vector<uint64_t> map(keep.size(), kDropped);
+    for (size_t i = 0; i < keep.size(); ++i)
+        if (keep[i]) map[i] = base++;
+    return map;
 }
 
 // The translation and uniform scale of the node holding mesh `m` of a tree's document
@@ -83,6 +99,235 @@ Placement folded(const Placement& p, const Dequant& d) {
         out.scale[k] = float(p.scale[k] * d.s);
     }
     return out;
+}
+
+// ---- leaves
+
+// A leaf node of a tree's document (add_instanced_meshes' EXT_mesh_gpu_instancing children
+// of the root): its mesh, the accessors of its instance attributes and its instances.
+struct LeafNode {
+    uint64_t mesh = 0;
+    std::vector<uint64_t> accessors;
+    InstancedMesh instances;  // decode_instances: dequantized, in the tree's z-up frame
+};
+
+std::vector<LeafNode> leaf_nodes(size_t t, const std::vector<uint8_t>& glb, const json& doc, size_t n_meshes,
+                                 size_t n_accessors) {
+    const std::string tree = "tree " + std::to_string(t);
+    std::vector<LeafNode> out;
+    for (const json& n : array_of(doc, "nodes")) {
+        if (!n.is_object()) continue;
+        auto ext = n.find("extensions");
+        if (ext == n.end() || !ext->is_object() || !ext->contains(kInstancing)) continue;
+        if (n.contains("rotation") || n.contains("matrix") || n.contains("children"))
+            fail(tree + ": a leaf node with a rotation, a matrix or children is not supported");
+        if (auto sc = n.find("scale"); sc != n.end())
+            if (!sc->is_array() || sc->size() != 3 || sc->at(1) != sc->at(0) || sc->at(2) != sc->at(0))
+                fail(tree + ": a leaf node's scale is not uniform");
+        LeafNode ln;
+        ln.mesh = index_of(n.at("mesh"), "leaf node mesh");
+        if (ln.mesh >= n_meshes) fail(tree + ": a leaf node's mesh is out of range");
+        const json& attributes = ext->at(kInstancing).at("attributes");
+        if (!attributes.is_object()) fail(tree + ": a leaf node's attributes are not an object");
+        for (const auto& [name, a] : attributes.items()) {
+            const uint64_t i = index_of(a, "leaf instance accessor");
+            if (i >= n_accessors) fail(tree + ": leaf instance attribute " + name + " out of range");
+            ln.accessors.push_back(i);
+        }
+        out.push_back(std::move(ln));
+    }
+    if (out.empty()) return out;
+    std::vector<InstancedMesh> decoded = decode_instances(glb);  // its instancing nodes, in order
+    if (decoded.size() != out.size()) fail(tree + ": its leaf nodes do not decode");
+    for (size_t k = 0; k < out.size(); ++k) {
+        if (decoded[k].colors.size() != decoded[k].instances.size()) decoded[k].colors.resize(decoded[k].instances.size(), {1, 1, 1});
+        out[k].instances = std::move(decoded[k]);
+    }
+    return out;
+}
+
+// Which of a tree's accessors and buffer views the scene keeps: all but those that only its
+// leaf nodes' instance attributes use (the scene writes the leaves' instances anew).
+struct Kept {
+    std::vector<bool> accessors, views;
+    bool all = true;
+};
+
+Kept kept_of(const std::vector<LeafNode>& leaves, const json& ta, const json& tv, const json& tmesh) {
+    Kept k;
+    k.accessors.assign(ta.size(), true);
+    k.views.assign(tv.size(), true);
+    if (leaves.empty()) return k;
+    for (const LeafNode& ln : leaves)
+        for (uint64_t a : ln.accessors) k.accessors[a] = false;
+    std::vector<bool> view_used(tv.size(), false);
+    auto use_view = [&](const json& holder) {
+        if (auto v = holder.find("bufferView"); v != holder.end()) {
+            const uint64_t i = index_of(*v, "bufferView");
+            if (i < tv.size()) view_used[i] = true;
+        }
+    };
+    for (const json& mesh : tmesh) {
+        if (!mesh.is_object() || !mesh.contains("primitives") || !mesh["primitives"].is_array()) continue;
+        for (const json& prim : mesh["primitives"]) {
+            if (!prim.is_object()) continue;
+            const json attributes = prim.value("attributes", json::object());
+            for (const auto& [name, a] : attributes.items()) {
+                const uint64_t i = index_of(a, "attribute accessor");
+                if (i < ta.size()) k.accessors[i] = true;
+            }
+            if (prim.contains("indices")) {
+                const uint64_t i = index_of(prim["indices"], "primitive.indices");
+                if (i < ta.size()) k.accessors[i] = true;
+            }
+            if (auto ext = prim.find("extensions"); ext != prim.end())
+                if (auto d = ext->find("KHR_draco_mesh_compression"); d != ext->end()) use_view(*d);
+        }
+    }
+    for (size_t a = 0; a < ta.size(); ++a)
+        if (k.accessors[a]) use_view(ta[a]);
+    for (size_t a = 0; a < ta.size(); ++a) {
+        if (k.accessors[a]) continue;
+        k.all = false;
+        if (auto v = ta[a].find("bufferView"); v != ta[a].end()) {
+            const uint64_t i = index_of(*v, "accessor.bufferView");
+            if (i < tv.size() && !view_used[i]) k.views[i] = false;
+        }
+    }
+    return k;
+}
+
+// A tree's BIN chunk with only the bytes of `views` (each at a 4-byte boundary), their
+// offsets (a meshopt view's: its data's) rewritten into it.
+std::vector<uint8_t> compact_bin(json& views, const uint8_t* bin, uint64_t bin_len, uint64_t tree_fallback) {
+    std::vector<uint8_t> out;
+    for (json& v : views) {
+        const uint64_t buf = index_of(v.value("buffer", json(0)), "bufferView.buffer");
+        json* data = &v;
+        if (buf == 1 && tree_fallback > 0) data = &v.at("extensions").at(kMeshopt);
+        else if (buf != 0) continue;  // add_views refuses it
+        const uint64_t off = index_of(data->value("byteOffset", json(0)), "bufferView.byteOffset");
+        const uint64_t len = index_of(data->at("byteLength"), "bufferView.byteLength");
+        if (off > bin_len || len > bin_len - off) fail("bufferView overruns the BIN chunk");
+        while (out.size() % 4) out.push_back(0);
+        (*data)["byteOffset"] = out.size();
+        out.insert(out.end(), bin + off, bin + off + len);
+    }
+    return out;
+}
+
+using Quat = std::array<double, 4>;  // x, y, z, w
+using Vec3 = std::array<double, 3>;
+
+Quat mul(const Quat& a, const Quat& b) {
+    return {a[3] * b[0] + b[3] * a[0] + a[1] * b[2] - a[2] * b[1], a[3] * b[1] + b[3] * a[1] + a[2] * b[0] - a[0] * b[2],
+            a[3] * b[2] + b[3] * a[2] + a[0] * b[1] - a[1] * b[0], a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2]};
+}
+
+Vec3 rotate(const Quat& q, const Vec3& v) {  // q v q*, q a unit quaternion
+    const Vec3 c1 = {q[1] * v[2] - q[2] * v[1], q[2] * v[0] - q[0] * v[2], q[0] * v[1] - q[1] * v[0]};
+    const Vec3 c2 = {q[1] * c1[2] - q[2] * c1[1], q[2] * c1[0] - q[0] * c1[2], q[0] * c1[1] - q[1] * c1[0]};
+    return {v[0] + 2 * (q[3] * c1[0] + c2[0]), v[1] + 2 * (q[3] * c1[1] + c2[1]), v[2] + 2 * (q[3] * c1[2] + c2[2])};
+}
+
+using Mat3 = std::array<std::array<double, 3>, 3>;
+
+Mat3 matrix_of(const Quat& q) {
+    const double x = q[0], y = q[1], z = q[2], w = q[3];
+    return {{{1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)},
+             {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)},
+             {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}}};
+}
+
+Quat quat_of(const Mat3& c) {  // a rotation matrix (Shepperd: the largest of w, x, y, z first)
+    Quat q;
+    const double tr = c[0][0] + c[1][1] + c[2][2];
+    if (tr > 0) {
+        const double r = std::sqrt(1 + tr) * 2;
+        q = {(c[2][1] - c[1][2]) / r, (c[0][2] - c[2][0]) / r, (c[1][0] - c[0][1]) / r, r / 4};
+    } else if (c[0][0] > c[1][1] && c[0][0] > c[2][2]) {
+        const double r = std::sqrt(1 + c[0][0] - c[1][1] - c[2][2]) * 2;
+        q = {r / 4, (c[0][1] + c[1][0]) / r, (c[0][2] + c[2][0]) / r, (c[2][1] - c[1][2]) / r};
+    } else if (c[1][1] > c[2][2]) {
+        const double r = std::sqrt(1 + c[1][1] - c[0][0] - c[2][2]) * 2;
+        q = {(c[0][1] + c[1][0]) / r, r / 4, (c[1][2] + c[2][1]) / r, (c[0][2] - c[2][0]) / r};
+    } else {
+        const double r = std::sqrt(1 + c[2][2] - c[0][0] - c[1][1]) * 2;
+        q = {(c[0][2] + c[2][0]) / r, (c[1][2] + c[2][1]) / r, r / 4, (c[1][0] - c[0][1]) / r};
+    }
+    return q;
+}
+
+// The rotation nearest to x (det > 0): the polar decomposition's, by x <- (x + x^-T) / 2.
+Mat3 nearest_rotation(Mat3 x) {
+    for (int it = 0; it < 30; ++it) {
+        Mat3 cof;
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) {
+                const int i1 = (i + 1) % 3, i2 = (i + 2) % 3, j1 = (j + 1) % 3, j2 = (j + 2) % 3;
+                cof[i][j] = x[i1][j1] * x[i2][j2] - x[i1][j2] * x[i2][j1];
+            }
+        const double det = x[0][0] * cof[0][0] + x[0][1] * cof[0][1] + x[0][2] * cof[0][2];
+        double change = 0;
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) {
+                const double next = 0.5 * (x[i][j] + cof[i][j] / det);
+                change = std::max(change, std::fabs(next - x[i][j]));
+                x[i][j] = next;
+            }
+        if (change < 1e-13) break;
+    }
+    return x;
+}
+
+// A leaf's placement l (in its tree's z-up frame) placed by its tree's placement p (unit
+// rotation): T_p R_p S_p T_l R_l S_l as a TRS, exact for a uniform S_p (see scene.hpp for a
+// non-uniform one).
+Placement compose(const Placement& p, const Placement& l) {
+    const Quat qp = {p.rotation[0], p.rotation[1], p.rotation[2], p.rotation[3]};
+    Quat ql = {l.rotation[0], l.rotation[1], l.rotation[2], l.rotation[3]};
+    const double ln = std::sqrt(ql[0] * ql[0] + ql[1] * ql[1] + ql[2] * ql[2] + ql[3] * ql[3]);
+    for (double& c : ql) c /= ln;
+    const Vec3 sp = {p.scale[0], p.scale[1], p.scale[2]};
+    const Vec3 at = rotate(qp, {sp[0] * l.translation[0], sp[1] * l.translation[1], sp[2] * l.translation[2]});
+    Placement out;
+    for (int k = 0; k < 3; ++k) out.translation[k] = float(p.translation[k] + at[k]);
+    Quat q;
+    Vec3 s;
+    const double lo = std::min({sp[0], sp[1], sp[2]}), hi = std::max({sp[0], sp[1], sp[2]});
+    if (hi - lo <= 1e-6 * hi) {
+        const double su = lo == hi ? lo : (sp[0] + sp[1] + sp[2]) / 3;
+        q = mul(qp, ql);
+        for (int k = 0; k < 3; ++k) s[k] = su * l.scale[k];
+    } else {
+        const Mat3 r = matrix_of(ql);
+        Mat3 n;  // S_p R_l, its columns made unit
+        for (int j = 0; j < 3; ++j) {
+            const double len = std::sqrt(sp[0] * sp[0] * r[0][j] * r[0][j] + sp[1] * sp[1] * r[1][j] * r[1][j] +
+                                         sp[2] * sp[2] * r[2][j] * r[2][j]);
+            for (int i = 0; i < 3; ++i) n[i][j] = sp[i] * r[i][j] / len;
+            s[j] = len * l.scale[j];
+        }
+        q = mul(qp, quat_of(nearest_rotation(n)));
+    }
+    const double qn = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    for (int k = 0; k < 4; ++k) out.rotation[k] = float(q[k] / qn);
+    for (int k = 0; k < 3; ++k) out.scale[k] = float(s[k]);
+    return out;
+}
+
+// Triangles one instance of mesh m draws (its primitives' index counts / 3).
+size_t triangles_of(const json& mesh, const json& ta) {
+    size_t n = 0;
+    const json primitives = mesh.value("primitives", json::array());
+    for (const json& prim : primitives) {
+        uint64_t a = kDropped;
+        if (prim.contains("indices")) a = index_of(prim["indices"], "primitive.indices");
+        else if (prim.contains("attributes") && prim["attributes"].contains("POSITION"))
+            a = index_of(prim["attributes"]["POSITION"], "POSITION");
+        if (a < ta.size()) n += size_t(index_of(ta[a].value("count", json(0)), "accessor.count") / 3);
+    }
+    return n;
 }
 
 void append_floats(std::vector<uint8_t>& bin, const float* v, size_t n) {
@@ -150,26 +395,49 @@ public:
         for (const json& e : array_of(doc, "extensionsUsed")) add_unique(used_, e.get<std::string>());
         for (const json& e : array_of(doc, "extensionsRequired")) add_unique(required_, e.get<std::string>());
 
-        align();
-        const uint64_t bin_base = bin_.size();
-        if (parts.bin_len) bin_.insert(bin_.end(), parts.bin, parts.bin + parts.bin_len);
-        const Bases base{views_.size(), accessors_.size(), materials_.size()};
-        const uint64_t mesh_base = meshes_.size();
         json tv = array_of(doc, "bufferViews"), ta = array_of(doc, "accessors"), tm = array_of(doc, "materials"),
              tmesh = array_of(doc, "meshes");
+        if (tmesh.empty()) fail("tree " + std::to_string(t) + " has no mesh");
+        const std::vector<LeafNode> leaves = leaf_nodes(t, *tree.glb, doc, tmesh.size(), ta.size());
+        const Kept kept = kept_of(leaves, ta, tv, tmesh);
+        std::vector<size_t> leaf_triangles;
+        for (const LeafNode& ln : leaves) leaf_triangles.push_back(triangles_of(tmesh[ln.mesh], ta));
+
+        align();
+        const uint64_t bin_base = bin_.size();
+        const Maps maps{renumber(kept.views, views_.size()), renumber(kept.accessors, accessors_.size()),
+                        renumber(std::vector<bool>(tm.size(), true), materials_.size())};
+        const uint64_t mesh_base = meshes_.size();
         const uint64_t fallback_base = fallback_;
         fallback_ += (tree_fallback + 3) / 4 * 4;
-        add_views(tv, parts.bin_len, bin_base, tree_fallback, fallback_base);
-        for (json& a : ta) {
+        if (kept.all) {
+            if (parts.bin_len) bin_.insert(bin_.end(), parts.bin, parts.bin + parts.bin_len);
+            add_views(tv, parts.bin_len, bin_base, tree_fallback, fallback_base);
+        } else {
+            // Without the leaves' own instance records: only the kept views' bytes.
+            json views = json::array();
+            for (size_t v = 0; v < tv.size(); ++v)
+                if (kept.views[v]) views.push_back(std::move(tv[v]));
+            const std::vector<uint8_t> bin = compact_bin(views, parts.bin, parts.bin_len, tree_fallback);
+            bin_.insert(bin_.end(), bin.begin(), bin.end());
+            add_views(views, bin.size(), bin_base, tree_fallback, fallback_base);
+        }
+        for (size_t i = 0; i < ta.size(); ++i) {
+            if (!kept.accessors[i]) continue;
+            json& a = ta[i];
             if (a.contains("sparse")) fail("sparse accessors are not supported");
-            shift(a, "bufferView", base.view, tv.size(), "accessor.bufferView");
+            remap(a, "bufferView", maps.view, "accessor.bufferView");
             accessors_.push_back(std::move(a));
         }
         for (json& m : tm) materials_.push_back(std::move(m));
-        add_meshes(tmesh, base, tv.size(), ta.size(), tm.size());
-        if (tmesh.empty()) fail("tree " + std::to_string(t) + " has no mesh");
-        add_instance_nodes(t, tree, doc, mesh_base, tmesh.size());
+        add_meshes(tmesh, maps);
+        std::vector<bool> is_leaf(tmesh.size(), false);
+        for (const LeafNode& ln : leaves) is_leaf[ln.mesh] = true;
+        add_instance_nodes(t, tree, doc, mesh_base, is_leaf);
+        for (size_t k = 0; k < leaves.size(); ++k) add_leaf_node(t, tree, leaves[k], mesh_base, leaf_triangles[k]);
     }
+
+    SceneFoliage foliage() const { return foliage_; }
 
     std::vector<uint8_t> finish() {
         align();
@@ -191,8 +459,8 @@ public:
     }
 
 private:
-    struct Bases {
-        uint64_t view, accessor, material;  // the merged arrays' sizes before this tree
+    struct Maps {
+        std::vector<uint64_t> view, accessor, material;  // a tree's index -> the scene's
     };
 
     void align() {
@@ -227,21 +495,21 @@ private:
         }
     }
 
-    // A tree's meshes with their attributes, indices, materials and Draco views shifted.
-    void add_meshes(json& tmesh, const Bases& base, size_t n_views, size_t n_accessors, size_t n_materials) {
+    // A tree's meshes with their attributes, indices, materials and Draco views renumbered.
+    void add_meshes(json& tmesh, const Maps& maps) {
         for (json& mesh : tmesh) {
             for (json& prim : mesh.at("primitives")) {
                 if (prim.contains("targets")) fail("morph targets are not supported");
                 for (auto& [name, acc] : prim.at("attributes").items()) {
                     const uint64_t i = index_of(acc, "attribute accessor");
-                    if (i >= n_accessors) fail("attribute " + name + " accessor out of range");
-                    acc = i + base.accessor;
+                    if (i >= maps.accessor.size()) fail("attribute " + name + " accessor out of range");
+                    acc = maps.accessor[i];  // a mesh's accessors are always kept
                 }
-                shift(prim, "indices", base.accessor, n_accessors, "primitive.indices");
-                shift(prim, "material", base.material, n_materials, "primitive.material");
+                remap(prim, "indices", maps.accessor, "primitive.indices");
+                remap(prim, "material", maps.material, "primitive.material");
                 if (auto ext = prim.find("extensions"); ext != prim.end())
                     if (auto d = ext->find("KHR_draco_mesh_compression"); d != ext->end())
-                        shift(*d, "bufferView", base.view, n_views, "KHR_draco_mesh_compression.bufferView");
+                        remap(*d, "bufferView", maps.view, "KHR_draco_mesh_compression.bufferView");
             }
             meshes_.push_back(std::move(mesh));
         }
@@ -250,10 +518,16 @@ private:
     // One EXT_mesh_gpu_instancing node per mesh of the tree. Three accessors, each in its
     // own buffer view, per distinct mesh dequantization (the instancing node's own
     // transform would apply after the instance's).
-    void add_instance_nodes(size_t t, const SceneTree& tree, const json& doc, uint64_t mesh_base, size_t n_meshes) {
-        const std::vector<Placement> placed = unit_placements(t, tree);
+    // The leaf meshes (is_leaf) get add_leaf_node's nodes instead.
+    void add_instance_nodes(size_t t, const SceneTree& tree, const json& doc, uint64_t mesh_base,
+                            const std::vector<bool>& is_leaf) {
+        placed_ = unit_placements(t, tree);
+        const std::vector<Placement>& placed = placed_;
+        const size_t n_meshes = is_leaf.size();
+        const size_t n_wood = size_t(std::count(is_leaf.begin(), is_leaf.end(), false));
         std::vector<std::pair<Dequant, json>> made;
         for (size_t m = 0; m < n_meshes; ++m) {
+            if (is_leaf[m]) continue;
             const Dequant d = dequant_of(doc, m);
             const json* attributes = nullptr;
             for (const auto& [dq, at] : made)
@@ -267,10 +541,37 @@ private:
             }
             json node = {{"mesh", mesh_base + m}, {"extensions", {{kInstancing, {{"attributes", *attributes}}}}}};
             const std::string name = tree.name.empty() ? "tree " + std::to_string(t) : tree.name;
-            node["name"] = n_meshes == 1 ? name : name + "/" + std::to_string(m);
+            node["name"] = n_wood == 1 ? name : name + "/" + std::to_string(m);
             children_.push_back(nodes_.size());
             nodes_.push_back(std::move(node));
         }
+    }
+
+    // One leaf mesh of a tree: one node drawing it at every (tree placement x leaf
+    // placement), tree placement first, in write_instances' quantized encoding.
+    void add_leaf_node(size_t t, const SceneTree& tree, const LeafNode& leaf, uint64_t mesh_base, size_t triangles) {
+        const InstancedMesh& own = leaf.instances;
+        if (own.instances.empty()) return;  // nothing to draw (the mesh stays, unused)
+        InstancedMesh im;
+        im.name = (tree.name.empty() ? "tree " + std::to_string(t) : tree.name) + "/" + own.name;
+        im.instances.reserve(placed_.size() * own.instances.size());
+        im.colors.reserve(placed_.size() * own.instances.size());
+        for (const Placement& p : placed_)
+            for (size_t i = 0; i < own.instances.size(); ++i) {
+                im.instances.push_back(compose(p, own.instances[i]));
+                im.colors.push_back(own.colors[i]);
+            }
+        json doc = {{"bufferViews", std::move(views_)}, {"accessors", std::move(accessors_)}};
+        json node = write_instances(doc, bin_, im, mesh_base + leaf.mesh);
+        views_ = std::move(doc["bufferViews"]);
+        accessors_ = std::move(doc["accessors"]);
+        children_.push_back(nodes_.size());
+        nodes_.push_back(std::move(node));
+        add_unique(used_, kQuantization);
+        add_unique(required_, kQuantization);
+        foliage_.leaves += im.instances.size();
+        foliage_.leaf_meshes += 1;
+        foliage_.triangles += triangles * im.instances.size();
     }
 
     // The TRANSLATION, ROTATION and SCALE accessors of the placements folded with `d`.
@@ -303,13 +604,16 @@ private:
     std::vector<std::string> used_{kInstancing}, required_;
     std::vector<uint8_t> bin_;
     uint64_t fallback_ = 0;  // the scene's meshopt fallback buffer (buffer 1), when a tree has one
+    std::vector<Placement> placed_;  // the tree being added's placements, unit rotations
+    SceneFoliage foliage_;
 };
 
 }  // namespace
 
-std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees) {
+std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees, SceneFoliage* foliage) {
     SceneBuilder scene;
     for (size_t t = 0; t < trees.size(); ++t) scene.add_tree(t, trees[t]);
+    if (foliage) *foliage = scene.foliage();
     return scene.finish();
 }
 

@@ -3,7 +3,8 @@
 //
 // Contract: each SceneTree's glb is a .glb as encode_glb writes it (any glTF 2.0 binary
 // whose meshes use only accessors, buffer views and materials: no images, textures,
-// skins or animations), or as encode_glb_meshopt writes it; its meshes are copied with their
+// skins or animations), or as encode_glb_meshopt writes it, either of them possibly with
+// leaves that add_instanced_meshes added (instances.hpp); its meshes are copied with their
 // Draco or EXT_meshopt_compression buffer views untouched (a meshopt tree's views keep their
 // data in the BIN chunk and their sizes in the scene's fallback buffer, buffer 1), so the
 // scene decodes to exactly the trees' own meshes. The translation and uniform scale of a
@@ -14,13 +15,28 @@
 // about x), and below it one node per tree (named by SceneTree::name) with one mesh per
 // source mesh and an EXT_mesh_gpu_instancing extension whose TRANSLATION, ROTATION
 // (unit quaternion x, y, z, w) and SCALE accessors hold the placements in the z-up frame.
-// EXT_mesh_gpu_instancing is declared in extensionsUsed (a viewer without it draws one
-// instance per tree); the trees' required extensions (KHR_draco_mesh_compression,
-// EXT_meshopt_compression, KHR_mesh_quantization) stay required.
-// Throws std::invalid_argument for a tree without instances or a non-finite placement, and
-// std::runtime_error for a malformed or unsupported .glb.
+//
+// Leaves: EXT_mesh_gpu_instancing does not nest, so a tree's leaf nodes (the children of
+// its root with EXT_mesh_gpu_instancing, read with decode_instances) become, per leaf mesh
+// (copied once, byte for byte), one node "<tree name>/<leaf mesh name>" below "forest"
+// whose instances are every (tree placement x leaf placement): world = T_t R_t S_t T_l R_l
+// S_l, the leaf's placement dequantized by its node in the tree's z-up frame, written by
+// write_instances (add_instanced_meshes' quantized encoding, over the whole forest's extent:
+// a translation step of half the leaves' extent / 32767, a scale step of that / 65535),
+// with the leaf's colour. The tree's own leaf records are not copied. For a uniform tree
+// scale the composition is exact; for a non-uniform one (R_t S_t R_l S_l is not a TRS in
+// general) the leaf's position is exact, each leaf axis gets its exact length (|S_t R_l
+// e_k| s_l,k) and the rotation is R_t times the rotation nearest (polar decomposition) to
+// S_t R_l with unit columns: the shear that such a scale puts on a turned leaf is dropped.
+// *foliage (if given) receives the leaf instances, leaf meshes and the triangles those
+// instances draw. EXT_mesh_gpu_instancing is declared in extensionsUsed (a viewer without
+// it draws one instance per tree and leaf mesh); the trees' required extensions
+// (KHR_draco_mesh_compression, EXT_meshopt_compression, KHR_mesh_quantization) stay
+// required. Throws std::invalid_argument for a tree without instances or a non-finite
+// placement, and std::runtime_error for a malformed or unsupported .glb.
 #pragma once
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -39,6 +55,13 @@ struct SceneTree {
     std::string name;
 };
 
-std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees);
+// What a scene's leaves come to.
+struct SceneFoliage {
+    size_t leaves = 0;       // leaf instances: over the trees, leaves x placements
+    size_t leaf_meshes = 0;  // leaf meshes (each tree's, once)
+    size_t triangles = 0;    // triangles the leaf instances draw
+};
+
+std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees, SceneFoliage* foliage = nullptr);
 
 }  // namespace cambium::encode

@@ -25,6 +25,7 @@
 #include <nlohmann/json.hpp>
 
 #include "encode/encode.hpp"
+#include "encode/instances.hpp"
 #include "encode/scene.hpp"
 #include "support/mesh_check.hpp"
 
@@ -1002,6 +1003,210 @@ TEST(Scene, InstancedSceneValidatesAndKeepsTheTreesMeshes) {
     EXPECT_EQ(from_scene.indices, from_tree.indices);
     EXPECT_TRUE(is_valid_solid(check_mesh(from_scene), 2)) << check_mesh(from_scene).summary();
     expect_validator_happy(scene, "validator_scene");
+}
+
+// ---------------------------------------------------------------- leaves in scenes
+
+// A leaf mesh: a sheet along +y (its petiole at the origin), facing +z, with texcoords.
+TriMesh leaf_sheet(float length) {
+    TriMesh m;
+    for (int j = 0; j <= 2; ++j)
+        for (int i = 0; i <= 1; ++i) {
+            const float u = float(i), v = float(j) / 2;
+            m.positions.insert(m.positions.end(), {(u - 0.5f) * 0.4f * length, v * length, 0.02f * length * u});
+            m.normals.insert(m.normals.end(), {0, 0, 1});
+            m.texcoords.insert(m.texcoords.end(), {u, v});
+        }
+    m.indices = {0, 1, 3, 0, 3, 2, 2, 3, 5, 2, 5, 4};
+    return m;
+}
+
+// A placement as a 3 x 4 matrix [R S | t] (rotation normalised).
+using Affine = std::array<std::array<double, 4>, 3>;
+Affine affine_of(const Placement& p) {
+    double n = 0;
+    for (float c : p.rotation) n += double(c) * c;
+    n = std::sqrt(n);
+    const double x = p.rotation[0] / n, y = p.rotation[1] / n, z = p.rotation[2] / n, w = p.rotation[3] / n;
+    const double r[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)},
+                            {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)},
+                            {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}};
+    Affine a;
+    for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) a[i][j] = r[i][j] * p.scale[j];
+        a[i][3] = p.translation[i];
+    }
+    return a;
+}
+Affine operator*(const Affine& a, const Affine& b) {
+    Affine c;
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 4; ++j) {
+            c[i][j] = (j == 3 ? a[i][3] : 0.0);
+            for (int k = 0; k < 3; ++k) c[i][j] += a[i][k] * b[k][j];
+        }
+    return c;
+}
+
+Placement random_placement(std::mt19937& rng, double extent, double smin, double smax) {
+    std::uniform_real_distribution<double> u(-1, 1), s(smin, smax);
+    std::normal_distribution<double> g;
+    Placement p;
+    for (auto& t : p.translation) t = float(extent * u(rng));
+    double q[4], n = 0;
+    for (double& c : q) c = g(rng), n += c * c;
+    for (int k = 0; k < 4; ++k) p.rotation[k] = float(q[k] / std::sqrt(n));
+    const float sc = float(s(rng));
+    p.scale = {sc, sc, sc};
+    return p;
+}
+
+// A wood .glb with `n` random leaves over the meshes `names` (leaf i on mesh i % size).
+std::vector<uint8_t> with_leaves(const std::vector<uint8_t>& wood, const std::vector<std::string>& names, size_t n,
+                                 std::mt19937& rng) {
+    std::vector<InstancedMesh> inst(names.size());
+    for (size_t m = 0; m < names.size(); ++m) inst[m].name = names[m], inst[m].mesh = leaf_sheet(0.08f + 0.04f * float(m));
+    std::uniform_real_distribution<float> c(0, 1);
+    for (size_t i = 0; i < n; ++i) {
+        Placement p = random_placement(rng, 2.5, 0.5, 1.5);
+        p.translation[2] += 2.5f;
+        inst[i % names.size()].instances.push_back(p);
+        inst[i % names.size()].colors.push_back({c(rng), c(rng), c(rng)});
+    }
+    return add_instanced_meshes(wood, inst);
+}
+
+// Two trees with leaves ("species" a with two leaf meshes, b with one), placed turned
+// about random axes and scaled uniformly: the scene holds each leaf mesh once and one node
+// per leaf mesh whose instances are the tree's placements composed with the tree's own leaf
+// placements (as matrices, within the scene's quantization), tree placement first, with
+// the leaves' colours; the tree's own leaf records are not copied; the validator accepts it.
+TEST(Scene, LeavesAreEveryTreePlacementComposedWithTheTreesLeaves) {
+    std::mt19937 rng(24);
+    const std::vector<uint8_t> a = with_leaves(encode_glb(icosphere(2), options(), 0.01),
+                                               {"foliage/a/0", "foliage/a/1"}, 300, rng);
+    const std::vector<uint8_t> b =
+        with_leaves(encode_glb_chunks(capsule(48, 12, 0.3, 1.5), options(), 0.01, 2), {"foliage/b/0"}, 200, rng);
+    std::vector<SceneTree> trees(2);
+    trees[0].glb = &a, trees[0].name = "tree 0";
+    trees[1].glb = &b, trees[1].name = "tree 1";
+    for (int i = 0; i < 4; ++i) trees[0].instances.push_back(random_placement(rng, 30, 0.6, 1.8));
+    for (int i = 0; i < 3; ++i) trees[1].instances.push_back(random_placement(rng, 30, 0.6, 1.8));
+    trees[1].instances[2].rotation = {0, 0, 0.5f, 0.5f};  // not unit: normalised
+    SceneFoliage foliage;
+    const std::vector<uint8_t> scene = encode_instanced_scene(trees, &foliage);
+
+    const GlbParts parts = encode::split_glb(scene);
+    const nlohmann::json& doc = parts.doc;
+    ASSERT_EQ(doc.at("meshes").size(), 5u);  // two woods, three leaf meshes
+    const auto& children = doc.at("nodes").at(0).at("children");
+    ASSERT_EQ(children.size(), 5u);  // tree 0, its two leaf nodes, tree 1, its leaf node
+    const std::vector<InstancedMesh> in_scene = decode_instances(scene);  // the root's children, in order
+    ASSERT_EQ(in_scene.size(), 5u);
+    const std::vector<InstancedMesh> own[2] = {decode_instances(a), decode_instances(b)};
+    size_t leaves = 0, triangles = 0, k = 0;
+    for (size_t t = 0; t < 2; ++t) {
+        const nlohmann::json& wood = doc.at("nodes").at(children[k].get<size_t>());
+        EXPECT_EQ(wood.at("name"), trees[t].name);
+        EXPECT_EQ(in_scene[k].instances.size(), trees[t].instances.size());
+        ++k;
+        for (const InstancedMesh& leaf : own[t]) {
+            const nlohmann::json& node = doc.at("nodes").at(children[k].get<size_t>());
+            const InstancedMesh& got = in_scene[k++];
+            EXPECT_EQ(node.at("name"), trees[t].name + "/" + leaf.name);
+            EXPECT_EQ(got.name, leaf.name);  // the mesh's name
+            const size_t n = leaf.instances.size();
+            ASSERT_EQ(got.instances.size(), trees[t].instances.size() * n);
+            ASSERT_EQ(got.colors.size(), got.instances.size());
+            // One quantization step of the node's dequantization (translation over
+            // [-1, 1] of its scale k, scale over [0, 1] of k), and the rotation's.
+            const double kk = node.at("scale")[0].get<double>();
+            double worst_t = 0, worst_l = 0;
+            for (size_t p = 0; p < trees[t].instances.size(); ++p)
+                for (size_t j = 0; j < n; ++j) {
+                    const Affine want = affine_of(trees[t].instances[p]) * affine_of(leaf.instances[j]);
+                    const Affine have = affine_of(got.instances[p * n + j]);
+                    const double s = double(trees[t].instances[p].scale[0]) * leaf.instances[j].scale[0];
+                    for (int r = 0; r < 3; ++r) {
+                        EXPECT_NEAR(have[r][3], want[r][3], kk / 32767) << "tree " << t << " placement " << p << " leaf " << j;
+                        worst_t = std::max(worst_t, std::fabs(have[r][3] - want[r][3]));
+                        for (int c = 0; c < 3; ++c) {
+                            EXPECT_NEAR(have[r][c], want[r][c], 2e-4 * s + kk / 65535) << "placement " << p << " leaf " << j;
+                            worst_l = std::max(worst_l, std::fabs(have[r][c] - want[r][c]));
+                        }
+                    }
+                    EXPECT_EQ(got.colors[p * n + j], leaf.colors[j]);
+                }
+            std::printf("tree %zu %s: %zu instances, node scale %.3f, worst translation error %.2e, linear %.2e\n", t,
+                        leaf.name.c_str(), got.instances.size(), kk, worst_t, worst_l);
+            leaves += got.instances.size();
+            triangles += got.instances.size() * 4;  // leaf_sheet: 4 triangles
+        }
+    }
+    EXPECT_EQ(foliage.leaves, 4u * 300 + 3u * 200);
+    EXPECT_EQ(foliage.leaves, leaves);
+    EXPECT_EQ(foliage.leaf_meshes, 3u);
+    EXPECT_EQ(foliage.triangles, triangles);
+    // Every accessor and buffer view is used: the trees' own leaf records were left out.
+    std::set<size_t> used_accessors, used_views;
+    for (const auto& mesh : doc.at("meshes"))
+        for (const auto& prim : mesh.at("primitives")) {
+            for (const auto& [name, acc] : prim.at("attributes").items()) used_accessors.insert(acc.get<size_t>());
+            if (prim.contains("indices")) used_accessors.insert(prim["indices"].get<size_t>());
+            if (prim.contains("extensions"))
+                used_views.insert(prim["extensions"]["KHR_draco_mesh_compression"]["bufferView"].get<size_t>());
+        }
+    for (const auto& node : doc.at("nodes"))
+        if (node.contains("extensions"))
+            for (const auto& [name, acc] : node["extensions"]["EXT_mesh_gpu_instancing"]["attributes"].items())
+                used_accessors.insert(acc.get<size_t>());
+    EXPECT_EQ(used_accessors.size(), doc.at("accessors").size());
+    for (size_t i : used_accessors)
+        if (doc["accessors"][i].contains("bufferView"))  // not a Draco one
+            used_views.insert(doc["accessors"][i]["bufferView"].get<size_t>());
+    EXPECT_EQ(used_views.size(), doc.at("bufferViews").size());
+    const auto& required = doc.at("extensionsRequired");
+    EXPECT_NE(std::find(required.begin(), required.end(), "KHR_mesh_quantization"), required.end()) << required;
+    // The woods decode as the trees' own meshes.
+    EXPECT_EQ(decode_glb(scene).positions, decode_glb(a).positions);
+    expect_validator_happy(scene, "validator_scene_leaves");
+}
+
+// A non-uniform tree scale: the leaves' positions stay exact and each leaf axis gets the
+// length the tree's scale gives it (the shear between the axes is dropped).
+TEST(Scene, LeavesUnderANonUniformTreeScaleKeepPositionsAndAxisLengths) {
+    std::mt19937 rng(5);
+    const std::vector<uint8_t> a = with_leaves(encode_glb(icosphere(1), options(), 0.01), {"foliage/a/0"}, 100, rng);
+    std::vector<SceneTree> trees(1);
+    trees[0].glb = &a;
+    Placement p = random_placement(rng, 10, 1, 1);
+    p.scale = {1.0f, 2.0f, 0.5f};
+    trees[0].instances = {p};
+    const std::vector<uint8_t> scene = encode_instanced_scene(trees);
+    const std::vector<InstancedMesh> in_scene = decode_instances(scene), own = decode_instances(a);
+    ASSERT_EQ(in_scene.size(), 2u);
+    const InstancedMesh& got = in_scene[1];
+    ASSERT_EQ(got.instances.size(), own[0].instances.size());
+    const double kk = encode::split_glb(scene).doc.at("nodes").at(2).at("scale")[0].get<double>();
+    double sheared = 0;
+    for (size_t j = 0; j < got.instances.size(); ++j) {
+        const Affine want = affine_of(p) * affine_of(own[0].instances[j]), have = affine_of(got.instances[j]);
+        for (int c = 0; c < 4; ++c) {
+            double lw = 0, lh = 0, dot = 0;
+            for (int r = 0; r < 3; ++r) {
+                if (c == 3) {
+                    EXPECT_NEAR(have[r][3], want[r][3], kk / 32767) << "leaf " << j;
+                    continue;
+                }
+                lw += want[r][c] * want[r][c], lh += have[r][c] * have[r][c], dot += want[r][c] * have[r][c];
+            }
+            if (c == 3) continue;
+            EXPECT_NEAR(std::sqrt(lh), std::sqrt(lw), 4e-4 * std::sqrt(lw) + kk / 65535) << "leaf " << j << " axis " << c;
+            sheared = std::max(sheared, std::acos(std::min(1.0, dot / std::sqrt(lw * lh))));
+        }
+    }
+    std::printf("non-uniform tree scale (1, 2, 0.5): worst leaf axis turned by %.1f degrees\n", sheared * 180 / M_PI);
+    EXPECT_LT(sheared, M_PI / 4);  // the nearest rotation: never far from the sheared axes
 }
 
 TEST(Scene, RejectsTreesWithoutInstancesBadPlacementsAndBadFiles) {
