@@ -4,6 +4,7 @@
 #include <unordered_map>
 
 #include "core/problem.hpp"
+#include "foliage/foliage.hpp"
 
 namespace cambium::batch {
 namespace {
@@ -178,7 +179,7 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
 
     const double max_coord = eng.limits().max_coordinate;
     spec::ParseBudget budget(lim.max_work, "--max-batch-work", cancelled);
-    double cost = 0;
+    double cost = 0, scene_leaves = 0;
     std::unordered_map<std::string, size_t> by_text;     // spec document text -> tree index
     std::unordered_map<std::string, size_t> by_request;  // RequestKey::request -> tree index
     std::vector<size_t> text_tree;                       // by_text value -> tree index
@@ -199,10 +200,19 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
         if (auto it = by_text.find(text); it != by_text.end()) return text_tree[it->second];
         throw_if_cancelled(cancelled);
         auto parsed = std::make_shared<spec::TreeSpec>(parse_at(merged, eng, sptr, budget));
-        // A forest scene is wood for now: its trees' leaves would be instances of instances
-        // (EXT_mesh_gpu_instancing does not nest), one leaf set per tree placement.
-        parsed->foliage.enabled = false;
-        RequestKey key = eng.key_for(*parsed, Format::glb);
+        // The tree keeps its leaves (the scene composes them with its placements); the
+        // same key as a POST /v1/meshes of the spec.
+        double leaves = 0;
+        RequestKey key = eng.key_for(*parsed, Format::glb, &leaves);
+        // The per-tree limit POST /v1/meshes has, before any compute. A "species" tree has
+        // no spec to set its density in: its own pointer then.
+        if (sptr != ptr) foliage::check_count(leaves, sptr + "/foliage");
+        else if (leaves > foliage::kMaxLeavesPerTree)
+            throw limit("the foliage would have about " + std::to_string(uint64_t(std::llround(leaves))) +
+                            " leaves, beyond the limit of " +
+                            std::to_string(uint64_t(foliage::kMaxLeavesPerTree)) +
+                            " per tree; lower \"foliage\": {\"density\"} in \"defaults\"",
+                        ptr);
         size_t tree_index;
         if (auto r = by_request.find(key.request); r != by_request.end()) {
             tree_index = r->second;
@@ -221,6 +231,7 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
                 throw limit(b, ptr);
             }
             cost += ft.cost;
+            ft.leaves = leaves;
             ft.spec = std::move(parsed);
             ft.document = merged;
             ft.key = std::move(key);
@@ -344,7 +355,19 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
             for (size_t k = 0; k < 4; ++k) inst.placement.rotation[k] = float(q_d[k]);
             inst.matrix = trs_matrix(tr_d, q_d, sc_d);
         }
-        ++plan.trees[tree_index].instances;
+        ForestTree& ft = plan.trees[tree_index];
+        ++ft.instances;
+        scene_leaves += ft.leaves;
+        if (scene_leaves > lim.max_scene_leaves) {
+            char b[400];
+            std::snprintf(b, sizeof b,
+                          "the scene's leaves up to this tree are an estimated %.3g (this tree's spec at %s: %.3g "
+                          "leaves x %zu placements so far), beyond the limit of %.3g (--max-scene-leaves); lower "
+                          "\"foliage\": {\"density\"} or set \"foliage\": {\"enabled\": false} in its spec or "
+                          "in \"defaults\"",
+                          scene_leaves, ft.pointer.c_str(), ft.leaves, ft.instances, lim.max_scene_leaves);
+            throw limit(b, ptr);
+        }
         plan.instances.push_back(inst);
     }
     if (work) *work = budget.used;

@@ -24,7 +24,12 @@
 // spec::ParseBudget of ForestLimits::max_work (an L-system derivation shared by several
 // texts, e.g. ones that differ only in "turtle", is expanded once), and the distinct trees'
 // estimated voxels are bounded by ForestLimits::max_cost; beyond either, 422
-// limit-exceeded naming the tree's pointer.
+// limit-exceeded naming the tree's pointer. Trees keep their leaves as their specs say (a
+// species preset has them unless "foliage": {"enabled": false}, in its spec or in
+// "defaults"): a tree's estimated leaves (Engine::key_for, foliage::estimate_count) are
+// bounded per tree (foliage::kMaxLeavesPerTree, as POST /v1/meshes: 422 at the spec's
+// /foliage/density) and, times its placements, summed over the scene
+// (ForestLimits::max_scene_leaves: 422 limit-exceeded at the /trees/i that crosses it).
 #pragma once
 #include <array>
 #include <memory>
@@ -50,6 +55,9 @@ struct ForestLimits {
     size_t max_work = 1'000'000'000;
     // The summed spec::estimate_voxels of the distinct trees (--max-batch-cost).
     double max_cost = 2.0e10;
+    // The scene's leaf instances: the summed estimated leaves x placements of the trees
+    // (--max-scene-leaves; about 28 bytes each in the scene .glb).
+    double max_scene_leaves = 4.0e6;
 };
 
 struct ForestTree {
@@ -59,6 +67,7 @@ struct ForestTree {
     std::string pointer;      // where the first instance of it named it (/trees/i/spec, ...)
     size_t instances = 0;
     double cost = 0;          // spec::estimate_voxels at the tree's voxel size
+    double leaves = 0;        // estimated leaves of one placement (0: none; Engine::key_for)
 };
 
 struct ForestInstance {

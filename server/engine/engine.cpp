@@ -231,6 +231,15 @@ RequestKey Engine::key_for(const spec::TreeSpec& s, Format format) const {
     return key_of(Skeleton::from_spec(s), s, format);
 }
 
+RequestKey Engine::key_for(const spec::TreeSpec& s, Format format, double* leaves) const {
+    const Skeleton sk = Skeleton::from_spec(s);
+    if (leaves)
+        *leaves = format == Format::glb && s.foliage.enabled
+                      ? foliage::estimate_count(sk, species_foliage(s), s.foliage)
+                      : 0.0;
+    return key_of(sk, s, format);
+}
+
 // The key material is canonical JSON (nlohmann's objects keep their keys sorted; doubles
 // are written with the digits that round-trip) of every resolved parameter the result
 // depends on and the versions (core/versions.hpp) of the layers that make it; then a line

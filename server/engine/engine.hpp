@@ -199,6 +199,11 @@ public:
     // and Draco parameters, output format, and engine_version(). Specs that resolve to the
     // same skeleton and parameters share a key whatever their formatting or key order.
     RequestKey key_for(const spec::TreeSpec& spec, Format format) const;
+    // The same, and *leaves (if given): the leaves the answer will hold at most, from the
+    // same skeleton before any geometry (foliage::estimate_count with the species' foliage,
+    // what run() checks against the per-tree limit; 0 without foliage or for another
+    // format than glb). Forest plans bound a scene's leaves with it.
+    RequestKey key_for(const spec::TreeSpec& spec, Format format, double* leaves) const;
     // The same request's key on this engine's device (k from any engine's key_for).
     RequestKey rekey(const RequestKey& k) const;
     // Everything besides the request that can change the bytes: key schema version,

@@ -214,6 +214,10 @@ const std::vector<Flag>& flags() {
         {"max-batch-cost", "N", [](const ServiceOptions& o) { return fmt_num(o.max_batch_cost); },
          "estimated narrow-band voxels of a batch's distinct trees together; beyond it 422 limit-exceeded",
          [](ServiceOptions& o, const std::string& v) { o.max_batch_cost = parse_amount(v, 1, 1e15); }},
+        {"max-scene-leaves", "N", [](const ServiceOptions& o) { return fmt_num(o.max_scene_leaves); },
+         "estimated leaf instances of a batch's scene (each tree's leaves x its placements, summed; about 28 bytes "
+         "each); beyond it 422 limit-exceeded",
+         [](ServiceOptions& o, const std::string& v) { o.max_scene_leaves = parse_amount(v, 0, 1e9); }},
         {"plan-threads", "N", [](const ServiceOptions& o) { return std::to_string(o.plan_threads); },
          "threads that plan (parse and expand) submitted batches, off the connection threads",
          [](ServiceOptions& o, const std::string& v) { o.plan_threads = unsigned(parse_count(v, 1, 64)); }},

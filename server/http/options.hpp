@@ -69,6 +69,7 @@ struct ServiceOptions {
     uint64_t max_batch_trees = 1000;       // distinct trees per batch
     double max_batch_work = 1e9;           // parsing work units per batch (spec::ParseBudget)
     double max_batch_cost = 2e10;          // summed estimated voxels of a batch's distinct trees
+    double max_scene_leaves = 4e6;         // a batch scene's leaf instances (leaves x placements)
     unsigned plan_threads = 1;             // threads that plan batches (off the connection threads)
     double plan_timeout_s = 10;            // arrival to plan; past it 503
     double batch_claim_idle_s = 30;        // --redis: a batch item idle this long is taken over

@@ -371,6 +371,7 @@ struct Service::Impl {
             bo.limits.max_unique_trees = size_t(opt.max_batch_trees);
             bo.limits.max_work = size_t(opt.max_batch_work);
             bo.limits.max_cost = opt.max_batch_cost;
+            bo.limits.max_scene_leaves = opt.max_scene_leaves;
             bo.planner.threads = opt.plan_threads;
             bo.planner.max_queued = opt.max_batches;
             bo.planner.deadline_s = opt.plan_timeout_s;

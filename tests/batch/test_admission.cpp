@@ -1,8 +1,8 @@
 // Batch admission (POST /v1/batches): the work a batch may cost before any compute is
 // bounded and charged before it is done: one spec::ParseBudget per batch (L-system
 // expansions, turtle drawings, skeletons), derivations shared by texts that differ only
-// in what the turtle reads, the distinct trees' estimated voxels, and the planner's
-// threads, queue and deadline.
+// in what the turtle reads, the distinct trees' estimated voxels, the scene's estimated
+// leaves, and the planner's threads, queue and deadline.
 #include <gtest/gtest.h>
 
 #include <chrono>
@@ -143,6 +143,45 @@ TEST(Admission, TheBatchCostLimitIsA422NamingTheTree) {
     EXPECT_NE(p.detail.find("--max-batch-cost"), std::string::npos) << p.detail;
     lim.max_cost = one * 3.5;
     EXPECT_EQ(problem_of({{"trees", trees}}, lim).status, 0);
+}
+
+// Trees keep their leaves (the same key as POST /v1/meshes of the spec), and the scene's
+// leaves, each tree's estimated leaves times its placements, are bounded before any
+// geometry: past --max-scene-leaves, 422 limit-exceeded at the tree that crosses it.
+// "foliage": {"enabled": false} (in "defaults" or a tree's spec) takes them off.
+TEST(Admission, TheSceneLeafLimitIsA422NamingTheTree) {
+    const json birch = {{"species", "paper-birch"}, {"seed", 1}, {"lsystem", {{"iterations", 5}}}};
+    const ForestPlan one = plan_forest({{"trees", {{{"spec", birch}}}}}, engine());
+    ASSERT_EQ(one.trees.size(), 1u);
+    const double leaves = one.trees[0].leaves;
+    EXPECT_GT(leaves, 100) << "the birch's estimated leaves";
+    EXPECT_TRUE(one.trees[0].spec->foliage.enabled);
+    EXPECT_EQ(one.trees[0].key.key, engine().key_for(spec::parse(birch), Format::glb).key);
+    std::ifstream f(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/two-branch.json");
+    const json tb = json::parse(f);  // a bare skeleton: no leaves
+    const json trees = {{{"spec", birch}},
+                        {{"spec", birch}, {"position", {5, 0, 0}}, {"scale", 1.2}},
+                        {{"spec", tb}},
+                        {{"spec", birch}, {"rotation_z", 90}}};
+    ForestLimits lim;
+    lim.max_scene_leaves = leaves * 2.5;  // two placements fit, the third does not
+    const Problem p = problem_of({{"trees", trees}}, lim);
+    EXPECT_EQ(p.status, 422);
+    EXPECT_EQ(p.type, "limit-exceeded");
+    EXPECT_EQ(p.pointer, "/trees/3") << p.detail;
+    EXPECT_NE(p.detail.find("--max-scene-leaves"), std::string::npos) << p.detail;
+    EXPECT_NE(p.detail.find("/trees/0/spec"), std::string::npos) << p.detail;  // where its spec is
+    EXPECT_NE(p.detail.find("x 3 placements"), std::string::npos) << p.detail;
+    // Without leaves the same forest plans; so does it with room for three placements.
+    json bare = {{"defaults", {{"foliage", {{"enabled", false}}}}}, {"trees", trees}};
+    EXPECT_EQ(problem_of(bare, lim).status, 0);
+    const ForestPlan wood = plan_forest(bare, engine(), lim);
+    EXPECT_EQ(wood.trees[0].leaves, 0);
+    EXPECT_NE(wood.trees[0].key.key, one.trees[0].key.key);
+    lim.max_scene_leaves = leaves * 3.5;
+    EXPECT_EQ(problem_of({{"trees", trees}}, lim).status, 0);
+    // The default limit takes this small forest.
+    EXPECT_EQ(problem_of({{"trees", trees}}, ForestLimits{}).status, 0);
 }
 
 TEST(Admission, ACancelledPlanStopsInsideTheExpansion) {
