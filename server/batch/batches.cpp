@@ -722,11 +722,17 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
     }
     const std::string scene_key = sha256_hex(identity.data(), identity.size());
     const std::string scene_asset = std::string(kAssetPrefix) + scene_key + ".glb";
-    if (!store.get(scene_key)) {
-        auto bytes = std::make_shared<const std::vector<uint8_t>>(encode::encode_instanced_scene(scene));
+    // The scene's leaves: what its encoder wrote (a cached scene keeps them in its metadata).
+    json foliage;
+    if (std::optional<cache::Entry> cached = store.get(scene_key); cached && cached->meta.contains("foliage")) {
+        foliage = cached->meta["foliage"];
+    } else {
+        encode::SceneFoliage leaves;
+        auto bytes = std::make_shared<const std::vector<uint8_t>>(encode::encode_instanced_scene(scene, &leaves));
+        foliage = {{"leaves", leaves.leaves}, {"leaf_meshes", leaves.leaf_meshes}, {"triangles", leaves.triangles}};
         cache::Entry e;
         e.meta = {{"key", scene_key}, {"format", "glb"}, {"bytes", bytes->size()}, {"scene", true},
-                  {"instances", plan.instances.size()}, {"unique_trees", plan.trees.size()}};
+                  {"instances", plan.instances.size()}, {"unique_trees", plan.trees.size()}, {"foliage", foliage}};
         e.bytes = bytes;
         store.put(scene_key, e);
     }
@@ -745,6 +751,7 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
                          {"triangles", metas[t].value("triangles", 0)},
                          {"bytes", glbs[t]->size()},
                          {"bounds", metas[t].value("bounds", json::object())}});
+        if (metas[t].contains("foliage")) trees.back()["foliage"] = metas[t]["foliage"];
     }
     // The manifest's key is the hash of its bytes: a content address that covers all of it
     // (the spec pointers and names too), so two batches that differ in any byte of their
@@ -771,6 +778,7 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
                 {"unique_trees", plan.trees.size()},
                 {"manifest", manifest_asset},
                 {"scene", scene_asset},
+                {"foliage", foliage},
                 {"trees", tree_assets}};
 }
 

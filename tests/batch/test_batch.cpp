@@ -456,6 +456,8 @@ TEST(Operations, DedupProgressCacheHitsAndOutputs) {
     const json& resp = first["response"];
     EXPECT_EQ(resp["instances"], 12);
     EXPECT_EQ(resp["trees"].size(), 3u);
+    // The fake's trees have no leaves: nor has the scene (its encoder counts them).
+    EXPECT_EQ(resp["foliage"], json({{"leaves", 0}, {"leaf_meshes", 0}, {"triangles", 0}})) << resp.dump();
     // manifest and scene are cache entries named by the response
     auto key_of = [](const std::string& asset) { return asset.substr(11, 64); };
     auto man = store.get(key_of(resp["manifest"]));
@@ -479,6 +481,7 @@ TEST(Operations, DedupProgressCacheHitsAndOutputs) {
     EXPECT_EQ(second["metadata"]["computed"], 0);
     EXPECT_EQ(second["response"]["scene"], resp["scene"]);
     EXPECT_EQ(second["response"]["manifest"], resp["manifest"]);
+    EXPECT_EQ(second["response"]["foliage"], resp["foliage"]);  // from the cached scene's metadata
     const BatchStats st = m.stats();
     EXPECT_EQ(st.submitted, 2u);
     EXPECT_EQ(st.succeeded, 2u);

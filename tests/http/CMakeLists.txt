@@ -9,7 +9,7 @@ add_test(NAME http_openapi_lint COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/openapi_lint
 set_tests_properties(http_openapi_lint PROPERTIES TIMEOUT 600)
 
 # Batch operations end to end (POST /v1/batches, /v1/operations, restart, two devices).
-cambium_test(test_batches SOURCES test_batches.cpp daemon.cpp LIBS PkgConfig::HTTPLIB nlohmann_json::nlohmann_json)
+cambium_test(test_batches SOURCES test_batches.cpp daemon.cpp LIBS PkgConfig::HTTPLIB nlohmann_json::nlohmann_json cambium_encode)
 add_dependencies(test_batches cambiumd cambium)
 target_compile_definitions(test_batches PRIVATE
   CAMBIUM_VALIDATE_GLTF_SCRIPT="${PROJECT_SOURCE_DIR}/tests/encode/validate_gltf.mjs")

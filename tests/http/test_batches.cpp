@@ -1,19 +1,24 @@
 // Batch operations end to end against a real cambiumd on 127.0.0.1: POST /v1/batches
 // (202 + Location), polling with monotone progress, dedup and cache hits, the scene (glTF
-// Validator), manifest and tree assets, DELETE (cancel), kill -9 mid-batch and resume
-// (with `cambium batch` polling through the restart), two OpenCL devices both used.
+// Validator), manifest and tree assets, species trees' leaves in the scene, DELETE
+// (cancel), kill -9 mid-batch and resume (with `cambium batch` polling through the
+// restart), two OpenCL devices both used.
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
 
+#include <array>
 #include <chrono>
+#include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <map>
 #include <fstream>
 #include <thread>
 
 #include "daemon.hpp"
+#include "encode/instances.hpp"
 
 using nlohmann::json;
 using namespace cambium::test;
@@ -117,6 +122,41 @@ std::vector<std::pair<std::string, double>> series(const std::string& text, cons
         at = end;
     }
     return out;
+}
+
+// A placement as a 3 x 4 matrix [R S | t] (rotation normalised), and their product.
+using Affine = std::array<std::array<double, 4>, 3>;
+Affine affine_of(const cambium::encode::Placement& p) {
+    double n = 0;
+    for (float c : p.rotation) n += double(c) * c;
+    n = std::sqrt(n);
+    const double x = p.rotation[0] / n, y = p.rotation[1] / n, z = p.rotation[2] / n, w = p.rotation[3] / n;
+    const double r[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)},
+                            {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)},
+                            {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}};
+    Affine a;
+    for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) a[i][j] = r[i][j] * p.scale[j];
+        a[i][3] = p.translation[i];
+    }
+    return a;
+}
+Affine operator*(const Affine& a, const Affine& b) {
+    Affine c;
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 4; ++j) {
+            c[i][j] = (j == 3 ? a[i][3] : 0.0);
+            for (int k = 0; k < 3; ++k) c[i][j] += a[i][k] * b[k][j];
+        }
+    return c;
+}
+
+// The JSON chunk of a .glb.
+json glb_json(const std::string& glb) {
+    uint32_t len = 0;
+    if (glb.size() < 20) return json();
+    std::memcpy(&len, glb.data() + 12, 4);
+    return json::parse(glb.substr(20, len));
 }
 
 }  // namespace
@@ -226,6 +266,142 @@ TEST(Batches, AcceptedPolledDoneWithSceneManifestAndTrees) {
     EXPECT_EQ(metric(metrics, "cambium_batch_instances_total"), 12);
     EXPECT_EQ(metric(metrics, "cambium_http_requests_total{route=\"/v1/batches\",status=\"202\"}"), 2);
     expect_valid_gltf(scene->body, work.path());
+}
+
+// Species trees keep their leaves in a batch: each distinct tree is the asset POST
+// /v1/meshes of its spec gives (leaves and all), and the scene draws every tree placement x
+// leaf placement: per leaf mesh one node whose instances are the manifest's placements
+// composed with the tree asset's own leaves (within the scene's quantization), as many as
+// the response's "foliage" says. The scene validates. "foliage": {"enabled": false} in the
+// defaults gives the wood alone. Past --max-scene-leaves a batch is 422 at the tree that
+// crosses it, before any compute.
+TEST(Batches, SpeciesTreesBringTheirLeavesIntoTheScene) {
+    TempDir dir, work;
+    Daemon d(dir.path());
+    const json specs = {{"birch", {{"species", "paper-birch"}, {"seed", 1}}},
+                        {"maple", {{"species", "sugar-maple"}, {"seed", 2}}}};
+    json trees = json::array();
+    for (int i = 0; i < 3; ++i)
+        trees.push_back({{"spec", "birch"}, {"position", {6 * i, 0, 0}}, {"rotation_z", 40 * i + 5}, {"scale", 0.8 + 0.2 * i}});
+    for (int i = 0; i < 2; ++i)
+        trees.push_back({{"spec", "maple"}, {"position", {6 * i, 8, 0.5}}, {"rotation_z", 70 * i + 10}, {"scale", 1.1}});
+    trees.push_back({{"spec", "birch"},
+                     {"transform", {{0, -1.5, 0, -7}, {1.5, 0, 0, 3}, {0, 0, 1.5, 0}, {0, 0, 0, 1}}}});  // turned, scale 1.5
+    const json body = {{"name", "leafy"}, {"specs", specs}, {"trees", trees}};
+    const auto t0 = std::chrono::steady_clock::now();
+    const json op = wait_done(d, submit(d, body));
+    const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    ASSERT_TRUE(op.contains("response")) << op.dump();
+    const json& resp = op["response"];
+    ASSERT_TRUE(resp.contains("foliage")) << resp.dump();
+    auto cli = d.client();
+    const json man = json::parse(cli->Get(resp["manifest"].get<std::string>().c_str())->body);
+    ASSERT_EQ(man["trees"].size(), 2u);
+
+    // Each tree is the mesh answer of its spec: a cache hit with the same leaves.
+    size_t leaves = 0, triangles = 0, leaf_meshes = 0;
+    std::map<size_t, std::string> tree_glb;
+    for (const json& t : man["trees"]) {
+        const std::string name = t["spec_pointer"] == "/specs/birch" ? "birch" : "maple";
+        auto m = cli->Post("/v1/meshes", specs[name].dump(), "application/json");
+        ASSERT_TRUE(m && m->status == 200);
+        const json meta = json::parse(m->body);
+        EXPECT_EQ(meta["cache"], "hit") << name;
+        EXPECT_EQ(meta["key"], t["key"]) << name;
+        ASSERT_TRUE(t.contains("foliage")) << t.dump();
+        EXPECT_EQ(t["foliage"], meta["foliage"]) << name;
+        EXPECT_GT(t["foliage"]["leaves"].get<size_t>(), 1000u) << name;
+        leaves += t["foliage"]["leaves"].get<size_t>() * t["instances"].get<size_t>();
+        triangles += t["foliage"]["triangles"].get<size_t>() * t["instances"].get<size_t>();
+        leaf_meshes += t["foliage"]["leaf_meshes"].get<size_t>();
+        tree_glb[t["tree"].get<size_t>()] = cli->Get(t["asset"].get<std::string>().c_str())->body;
+    }
+    EXPECT_EQ(resp["foliage"]["leaves"], leaves);
+    EXPECT_EQ(resp["foliage"]["triangles"], triangles);
+    EXPECT_EQ(resp["foliage"]["leaf_meshes"], leaf_meshes);
+
+    // The scene's leaf nodes against the trees' own leaves and the manifest's placements.
+    auto scene = cli->Get(resp["scene"].get<std::string>().c_str());
+    ASSERT_TRUE(scene && scene->status == 200);
+    const std::vector<uint8_t> scene_bytes(scene->body.begin(), scene->body.end());
+    const json doc = glb_json(scene->body);
+    const std::vector<cambium::encode::InstancedMesh> in_scene = cambium::encode::decode_instances(scene_bytes);
+    ASSERT_EQ(in_scene.size(), doc["nodes"][0]["children"].size());
+    std::map<size_t, std::vector<cambium::encode::Placement>> placements;  // by tree
+    for (const json& in : man["instances"]) {
+        cambium::encode::Placement p;
+        for (size_t k = 0; k < 3; ++k) p.translation[k] = in["translation"][k], p.scale[k] = in["scale"][k];
+        for (size_t k = 0; k < 4; ++k) p.rotation[k] = in["rotation"][k];
+        placements[in["tree"].get<size_t>()].push_back(p);
+    }
+    size_t leaf_nodes = 0, scene_leaves = 0;
+    for (size_t k = 0; k < in_scene.size(); ++k) {
+        const json& node = doc["nodes"][doc["nodes"][0]["children"][k].get<size_t>()];
+        const std::string node_name = node["name"];
+        if (node_name.find("/foliage/") == std::string::npos) continue;  // a wood node
+        ++leaf_nodes;
+        const size_t t = std::stoul(node_name.substr(5));  // "tree <t>/foliage/..."
+        const std::string& glb = tree_glb.at(t);
+        const auto own_all = cambium::encode::decode_instances(std::vector<uint8_t>(glb.begin(), glb.end()));
+        const cambium::encode::InstancedMesh* own = nullptr;
+        for (const auto& im : own_all)
+            if (im.name == in_scene[k].name) own = &im;
+        ASSERT_TRUE(own) << node_name;
+        const auto& tp = placements.at(t);
+        const size_t n = own->instances.size();
+        ASSERT_EQ(in_scene[k].instances.size(), tp.size() * n) << node_name;
+        const double kk = node["scale"][0].get<double>();
+        size_t bad = 0;
+        for (size_t p = 0; p < tp.size(); ++p)
+            for (size_t j = 0; j < n; ++j) {
+                const Affine want = affine_of(tp[p]) * affine_of(own->instances[j]);
+                const Affine have = affine_of(in_scene[k].instances[p * n + j]);
+                const double s = double(tp[p].scale[0]) * own->instances[j].scale[0];
+                for (int r = 0; r < 3; ++r) {
+                    bad += std::fabs(have[r][3] - want[r][3]) > kk / 32767;
+                    for (int c = 0; c < 3; ++c) bad += std::fabs(have[r][c] - want[r][c]) > 2e-4 * s + kk / 65535;
+                }
+                bad += in_scene[k].colors[p * n + j] != own->colors[j];
+            }
+        EXPECT_EQ(bad, 0u) << node_name << ": " << in_scene[k].instances.size() << " instances";
+        scene_leaves += in_scene[k].instances.size();
+    }
+    EXPECT_EQ(leaf_nodes, leaf_meshes);
+    EXPECT_EQ(scene_leaves, leaves);
+    std::printf("leafy batch: %zu instances, scene %zu bytes with %zu leaves on %zu leaf nodes, %.0f ms\n",
+                man["instances"].size(), scene->body.size(), scene_leaves, leaf_nodes, ms);
+    expect_valid_gltf(scene->body, work.path());
+
+    // The wood alone: other trees (their own keys), no leaves, a smaller scene.
+    json bare = body;
+    bare["defaults"] = {{"foliage", {{"enabled", false}}}};
+    const json wood = wait_done(d, submit(d, bare));
+    ASSERT_TRUE(wood.contains("response")) << wood.dump();
+    EXPECT_EQ(wood["response"]["foliage"]["leaves"], 0);
+    EXPECT_EQ(wood["response"]["foliage"]["leaf_meshes"], 0);
+    EXPECT_NE(wood["response"]["trees"], resp["trees"]);
+    auto wood_scene = cli->Get(wood["response"]["scene"].get<std::string>().c_str());
+    ASSERT_TRUE(wood_scene && wood_scene->status == 200);
+    EXPECT_LT(wood_scene->body.size(), scene->body.size());
+    std::printf("the same without leaves: scene %zu bytes\n", wood_scene->body.size());
+
+    // Past --max-scene-leaves: a leafless tree, then a birch of thousands of leaves.
+    TempDir dir2;
+    Daemon small(dir2.path(), {"--max-scene-leaves", "1000"});
+    json over = {{"specs", specs},
+                 {"trees", {{{"spec", two_branch(0, 0.08)}}, {{"spec", "birch"}, {"position", {5, 0, 0}}}}}};
+    auto r = post(small, over);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, 422) << r->body;
+    EXPECT_EQ(r->get_header_value("Content-Type"), "application/problem+json");
+    const json problem = json::parse(r->body);
+    EXPECT_EQ(problem.value("type", ""), "https://cambium.dev/problems/limit-exceeded") << r->body;
+    EXPECT_EQ(problem.value("pointer", ""), "/trees/1") << r->body;
+    EXPECT_NE(problem.value("detail", "").find("--max-scene-leaves"), std::string::npos) << r->body;
+    over["defaults"] = {{"foliage", {{"enabled", false}}}};  // the wood alone is accepted
+    const json fine = wait_done(small, submit(small, over));
+    EXPECT_EQ(fine["metadata"]["state"], "SUCCEEDED") << fine.dump();
+    EXPECT_EQ(fine["response"]["foliage"]["leaves"], 0);
 }
 
 TEST(Batches, BadBatchesAre422WithPointersAndWrongRoutesAre404Or405) {

@@ -1263,7 +1263,10 @@ int main(int argc, char** argv) {
         // the scene's own EXT_mesh_gpu_instancing placements (read back from the .glb).
         if (want('n')) {
             std::printf("(n) forest scene\n");
-            nlohmann::json forest = {{"defaults", {{"mesh", {{"voxel_size", 0.03 * voxel_scale}}}}},
+            // The wood alone: the picture draws each tree's one mesh at its placements (a
+            // scene's leaf nodes hold quantized instances of other meshes).
+            nlohmann::json forest = {{"defaults", {{"mesh", {{"voxel_size", 0.03 * voxel_scale}}},
+                                                   {"foliage", {{"enabled", false}}}}},
                                      {"trees", nlohmann::json::array()}};
             const std::vector<std::pair<const char*, int>> kinds = {
                 {"quaking-aspen", 1}, {"quaking-aspen", 2}, {"sugar-maple", 1}, {"douglas-fir", 2}, {"paper-birch", 3}};
