@@ -130,7 +130,7 @@ static_assert(sizeof(Translation) == 8 && sizeof(Rotation) == 4 && sizeof(Scale)
 // the mesh's positions as the leaf's times f = smax / k:
 //   world = T(o) S(k) T(p) R S(s / smax) (f v) = T(o + k p) R S(s) v,
 // so the leaf keeps its size while its scale has 8 bits over the instances' own range.
-json instance_node(Writer& w, const InstancedMesh& im, bool meshopt) {
+json instance_node(Writer& w, const InstancedMesh& im, bool meshopt, float& mesh_scale) {
     const size_t n = im.instances.size();
     double lo[3] = {1e300, 1e300, 1e300}, hi[3] = {-1e300, -1e300, -1e300}, smax = 0;
     for (const Placement& p : im.instances) {
@@ -176,11 +176,8 @@ json instance_node(Writer& w, const InstancedMesh& im, bool meshopt) {
                        {"SCALE", field(sc.data(), sizeof(Scale), kUnsignedByte, "VEC3")},
                        {"_COLOR_0", field(col.data(), sizeof(Colour), kUnsignedByte, "VEC4")}};
     if (!im.wind.empty()) attributes["_WIND"] = field(im.wind.data(), 4, kUnsignedByte, "VEC4");
-    TriMesh leaf = im.mesh;
-    for (float& v : leaf.positions) v *= f;
-    w.doc["meshes"].push_back({{"name", im.name}, {"primitives", {leaf_primitive(w, leaf, w.material)}}});
+    mesh_scale = f;
     return {{"name", im.name},
-            {"mesh", w.doc["meshes"].size() - 1},
             {"translation", {o[0], o[1], o[2]}},
             {"scale", {k, k, k}},
             {"extras", {{kMeshScale, f}}},
@@ -217,7 +214,12 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
                                   {"roughnessFactor", material.roughness}}}});
     w.material = doc["materials"].size() - 1;
     for (const InstancedMesh& im : meshes) {
-        json node = instance_node(w, im, meshopt);
+        float f = 1;
+        json node = instance_node(w, im, meshopt, f);
+        TriMesh leaf = im.mesh;
+        for (float& v : leaf.positions) v *= f;
+        doc["meshes"].push_back({{"name", im.name}, {"primitives", {leaf_primitive(w, leaf, w.material)}}});
+        node["mesh"] = doc["meshes"].size() - 1;
         doc["nodes"][0]["children"].push_back(doc["nodes"].size());
         doc["nodes"].push_back(std::move(node));
     }
@@ -232,6 +234,30 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
     declare("extensionsUsed", kQuantization);  // the instances' normalized integers
     declare("extensionsRequired", kQuantization);
     return glb_container(doc, bin);
+}
+
+WrittenInstances write_instances(nlohmann::json& doc, std::vector<uint8_t>& bin, const InstancedMesh& im,
+                                 size_t mesh) {
+    if (im.instances.empty()) throw std::invalid_argument("instances: " + im.name + " has no instances");
+    if (im.colors.size() != im.instances.size())
+        throw std::invalid_argument("instances: " + im.name + " needs one colour per instance");
+    if (!im.wind.empty() && im.wind.size() != im.instances.size())
+        throw std::invalid_argument("instances: " + im.name + " needs one wind record per instance, or none");
+    if (im.mesh.vertex_count() == 0) throw std::invalid_argument("instances: " + im.name + " has no positions");
+    for (const char* k : {"accessors", "bufferViews"})
+        if (!doc.contains(k)) doc[k] = json::array();
+    Writer w{doc, bin};
+    WrittenInstances out;
+    float f = 1;
+    out.node = instance_node(w, im, false, f);
+    out.node["mesh"] = mesh;
+    std::vector<float> pos(im.mesh.positions);
+    for (float& v : pos) v *= f;
+    float lo[3] = {pos[0], pos[1], pos[2]}, hi[3] = {pos[0], pos[1], pos[2]};
+    for (size_t i = 0; i < pos.size(); ++i) lo[i % 3] = std::min(lo[i % 3], pos[i]), hi[i % 3] = std::max(hi[i % 3], pos[i]);
+    out.positions = w.accessor(w.view(pos.data(), pos.size() * 4, kArrayBuffer), kFloat, pos.size() / 3, "VEC3", false,
+                               {lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]});
+    return out;
 }
 
 std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb) {
@@ -259,7 +285,15 @@ std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb) {
         const double k = n.contains("scale") ? n["scale"][0].get<double>() : 1.0;
         const double f = n.contains("extras") ? n["extras"].value(kMeshScale, 1.0) : 1.0;
         InstancedMesh im;
-        im.name = g.doc.at("meshes").at(n.at("mesh").get<size_t>()).value("name", "");
+        const json& mesh = g.doc.at("meshes").at(n.at("mesh").get<size_t>());
+        im.name = mesh.value("name", "");
+        if (mesh.contains("primitives") && !mesh["primitives"].empty() &&
+            mesh["primitives"][0].at("attributes").contains("POSITION")) {
+            size_t nv = 0;
+            const std::vector<double> pos =
+                read_accessor(g.doc, g, mesh["primitives"][0]["attributes"]["POSITION"].get<uint64_t>(), 3, &nv);
+            for (double v : pos) im.mesh.positions.push_back(float(v / f));
+        }
         for (size_t i = 0; i < count; ++i) {
             Placement p;
             for (size_t c = 0; c < 3; ++c) {

@@ -36,6 +36,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "core/trimesh.hpp"
 #include "encode/scene.hpp"
 
@@ -58,9 +60,29 @@ struct InstancedMaterial {
 std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const std::vector<InstancedMesh>& meshes,
                                           const InstancedMaterial& material = {});
 
+// The instances of `im` written into a document being built (a forest scene, scene.hpp),
+// in add_instanced_meshes' encoding (plain views, no meshopt): their buffer views (buffer
+// 0, the data appended to `bin` at 4-byte boundaries) and accessors appended to
+// doc["bufferViews"] and doc["accessors"], and a float POSITION accessor of im.mesh's
+// positions (the leaf's own, unscaled) multiplied by the node's mesh scale, for the mesh
+// `mesh` that the caller has put in the document with its other attributes: the caller
+// points that mesh's POSITION at `positions`. `node` draws mesh `mesh` (named im.name,
+// its translation, scale and extras dequantizing the instances). The caller adds the node
+// and declares EXT_mesh_gpu_instancing (used) and KHR_mesh_quantization (used and
+// required). Throws std::invalid_argument for no instances or positions, a non-finite
+// placement or a colour (or non-empty wind) count other than the instances'.
+struct WrittenInstances {
+    nlohmann::json node;
+    size_t positions = 0;  // the accessor index
+};
+WrittenInstances write_instances(nlohmann::json& doc, std::vector<uint8_t>& bin, const InstancedMesh& im,
+                                 size_t mesh);
+
 // The instanced meshes of a .glb that add_instanced_meshes wrote: each node's mesh name,
 // its instances dequantized (the node's translation and scale and the mesh scale applied,
-// in the root's z-up frame; meshopt views decompressed), colours, wind when present. The meshes' geometry is not read (empty). For tests and tools;
+// in the root's z-up frame; meshopt views decompressed), colours, wind when present, and
+// the mesh's positions (its first primitive's, the mesh scale divided out: the leaf's own;
+// no other attribute is read). For tests and tools;
 // untrusted input: throws std::runtime_error when malformed.
 std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb);
 
