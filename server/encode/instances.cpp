@@ -287,12 +287,16 @@ std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb) {
         InstancedMesh im;
         const json& mesh = g.doc.at("meshes").at(n.at("mesh").get<size_t>());
         im.name = mesh.value("name", "");
+        // The leaf's positions, when the mesh is plain accessors (a forest scene's trees
+        // are Draco or meshopt meshes: not read).
         if (mesh.contains("primitives") && !mesh["primitives"].empty() &&
-            mesh["primitives"][0].at("attributes").contains("POSITION")) {
-            size_t nv = 0;
-            const std::vector<double> pos =
-                read_accessor(g.doc, g, mesh["primitives"][0]["attributes"]["POSITION"].get<uint64_t>(), 3, &nv);
-            for (double v : pos) im.mesh.positions.push_back(float(v / f));
+            mesh["primitives"][0].at("attributes").contains("POSITION") &&
+            !mesh["primitives"][0].contains("extensions")) {
+            const uint64_t ai = mesh["primitives"][0]["attributes"]["POSITION"].get<uint64_t>();
+            if (g.doc.at("accessors").at(ai).contains("bufferView")) {
+                size_t nv = 0;
+                for (double v : read_accessor(g.doc, g, ai, 3, &nv)) im.mesh.positions.push_back(float(v / f));
+            }
         }
         for (size_t i = 0; i < count; ++i) {
             Placement p;

@@ -81,8 +81,8 @@ WrittenInstances write_instances(nlohmann::json& doc, std::vector<uint8_t>& bin,
 // The instanced meshes of a .glb that add_instanced_meshes wrote: each node's mesh name,
 // its instances dequantized (the node's translation and scale and the mesh scale applied,
 // in the root's z-up frame; meshopt views decompressed), colours, wind when present, and
-// the mesh's positions (its first primitive's, the mesh scale divided out: the leaf's own;
-// no other attribute is read). For tests and tools;
+// the mesh's positions when it is plain accessors (its first primitive's, the mesh scale
+// divided out: the leaf's own; no other attribute is read; empty for a compressed mesh). For tests and tools;
 // untrusted input: throws std::runtime_error when malformed.
 std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb);
 

@@ -168,7 +168,14 @@ Kept kept_of(const std::vector<LeafNode>& leaves, const json& ta, const json& tv
         }
     };
     std::vector<bool> leaf_mesh(tmesh.size(), false);
-    for (const LeafNode& ln : leaves) leaf_mesh[ln.mesh] = true;
+    for (const LeafNode& ln : leaves) {
+        leaf_mesh[ln.mesh] = true;
+        for (const json& prim : tmesh[ln.mesh].value("primitives", json::array()))
+            if (prim.is_object() && prim.contains("attributes") && prim["attributes"].contains("POSITION")) {
+                const uint64_t i = index_of(prim["attributes"]["POSITION"], "attribute accessor");
+                if (i < ta.size()) k.accessors[i] = false;  // unless another mesh uses it (below)
+            }
+    }
     for (size_t mi = 0; mi < tmesh.size(); ++mi) {
         const json& mesh = tmesh[mi];
         if (!mesh.is_object() || !mesh.contains("primitives") || !mesh["primitives"].is_array()) continue;

@@ -1119,8 +1119,12 @@ TEST(Scene, LeavesAreEveryTreePlacementComposedWithTheTreesLeaves) {
             ASSERT_EQ(got.instances.size(), trees[t].instances.size() * n);
             ASSERT_EQ(got.colors.size(), got.instances.size());
             // One quantization step of the node's dequantization (translation over
-            // [-1, 1] of its scale k, scale over [0, 1] of k), and the rotation's.
+            // [-1, 1] of its scale k in 16 bits, scale over [0, 1] of the mesh's largest,
+            // smax = k x the mesh scale, in 8 bits), and the 8-bit quaternion's: each of its
+            // components within 0.5 / 127, so a matrix entry within about 4 x that (2%) of
+            // the scale.
             const double kk = node.at("scale")[0].get<double>();
+            const double smax = kk * node.at("extras").at("cambium_mesh_scale").get<double>();
             double worst_t = 0, worst_l = 0;
             for (size_t p = 0; p < trees[t].instances.size(); ++p)
                 for (size_t j = 0; j < n; ++j) {
@@ -1131,7 +1135,7 @@ TEST(Scene, LeavesAreEveryTreePlacementComposedWithTheTreesLeaves) {
                         EXPECT_NEAR(have[r][3], want[r][3], kk / 32767) << "tree " << t << " placement " << p << " leaf " << j;
                         worst_t = std::max(worst_t, std::fabs(have[r][3] - want[r][3]));
                         for (int c = 0; c < 3; ++c) {
-                            EXPECT_NEAR(have[r][c], want[r][c], 2e-4 * s + kk / 65535) << "placement " << p << " leaf " << j;
+                            EXPECT_NEAR(have[r][c], want[r][c], 0.02 * s + smax / 510) << "placement " << p << " leaf " << j;
                             worst_l = std::max(worst_l, std::fabs(have[r][c] - want[r][c]));
                         }
                     }
@@ -1187,7 +1191,9 @@ TEST(Scene, LeavesUnderANonUniformTreeScaleKeepPositionsAndAxisLengths) {
     ASSERT_EQ(in_scene.size(), 2u);
     const InstancedMesh& got = in_scene[1];
     ASSERT_EQ(got.instances.size(), own[0].instances.size());
-    const double kk = encode::split_glb(scene).doc.at("nodes").at(2).at("scale")[0].get<double>();
+    const nlohmann::json leaf_node = encode::split_glb(scene).doc.at("nodes").at(2);
+    const double kk = leaf_node.at("scale")[0].get<double>();
+    const double smax = kk * leaf_node.at("extras").at("cambium_mesh_scale").get<double>();  // 8-bit scale steps
     double sheared = 0;
     for (size_t j = 0; j < got.instances.size(); ++j) {
         const Affine want = affine_of(p) * affine_of(own[0].instances[j]), have = affine_of(got.instances[j]);
@@ -1201,7 +1207,9 @@ TEST(Scene, LeavesUnderANonUniformTreeScaleKeepPositionsAndAxisLengths) {
                 lw += want[r][c] * want[r][c], lh += have[r][c] * have[r][c], dot += want[r][c] * have[r][c];
             }
             if (c == 3) continue;
-            EXPECT_NEAR(std::sqrt(lh), std::sqrt(lw), 4e-4 * std::sqrt(lw) + kk / 65535) << "leaf " << j << " axis " << c;
+            // An axis's length: the 8-bit scale's half step, and the 8-bit quaternion's norm
+            // (its components within 0.5 / 127: |q|^2 within about 2%).
+            EXPECT_NEAR(std::sqrt(lh), std::sqrt(lw), 0.02 * std::sqrt(lw) + smax / 510) << "leaf " << j << " axis " << c;
             sheared = std::max(sheared, std::acos(std::min(1.0, dot / std::sqrt(lw * lh))));
         }
     }

@@ -350,7 +350,11 @@ TEST(Batches, SpeciesTreesBringTheirLeavesIntoTheScene) {
         const auto& tp = placements.at(t);
         const size_t n = own->instances.size();
         ASSERT_EQ(in_scene[k].instances.size(), tp.size() * n) << node_name;
+        // The steps of the 20-byte instance records (instances.hpp): 16-bit translation over
+        // the node's scale, 8-bit scale over the mesh's largest (smax), 8-bit quaternion
+        // components (a matrix entry within about 2% of the scale).
         const double kk = node["scale"][0].get<double>();
+        const double smax = kk * node["extras"]["cambium_mesh_scale"].get<double>();
         size_t bad = 0;
         for (size_t p = 0; p < tp.size(); ++p)
             for (size_t j = 0; j < n; ++j) {
@@ -359,7 +363,7 @@ TEST(Batches, SpeciesTreesBringTheirLeavesIntoTheScene) {
                 const double s = double(tp[p].scale[0]) * own->instances[j].scale[0];
                 for (int r = 0; r < 3; ++r) {
                     bad += std::fabs(have[r][3] - want[r][3]) > kk / 32767;
-                    for (int c = 0; c < 3; ++c) bad += std::fabs(have[r][c] - want[r][c]) > 2e-4 * s + kk / 65535;
+                    for (int c = 0; c < 3; ++c) bad += std::fabs(have[r][c] - want[r][c]) > 0.02 * s + smax / 510;
                 }
                 bad += in_scene[k].colors[p * n + j] != own->colors[j];
             }
