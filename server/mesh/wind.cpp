@@ -11,6 +11,7 @@ namespace {
 
 constexpr double kReach = 3.0;  // weights fall to 0 at kReach radii outside the cone
 constexpr int kMaxCells = 64;   // grid cells along the longest side
+constexpr double kDominance = 1.25;  // a continuation this much thicker than its siblings continues its branch
 
 // splitmix64's finaliser: a well-mixed 64-bit hash of an internode id.
 uint64_t mix64(uint64_t x) {
@@ -40,7 +41,9 @@ WindField::WindField(const Skeleton& sk) {
         axes_[i] = {in[i].start, in[i].end, in[i].base_radius, in[i].tip_radius};
         len[i] = in[i].length();
     }
-    // The child continuing each internode's branch: the continuation most nearly aligned.
+    // The child continuing each internode's branch: the continuation most nearly aligned,
+    // when it dominates (kDominance times thicker than every other child); where a stem
+    // forks into co-dominant ones, every child starts a branch.
     std::vector<int64_t> main(n, -1);
     for (size_t p = 0; p < n; ++p) {
         const std::array<double, 3> dp = sub(in[p].end, in[p].start);
@@ -51,6 +54,9 @@ WindField::WindField(const Skeleton& sk) {
             const double cosine = dot(dp, dc) / std::max(1e-300, std::sqrt(dot(dp, dp) * dot(dc, dc)));
             if (cosine > best) best = cosine, main[p] = c;
         }
+        if (main[p] < 0) continue;
+        for (uint32_t c : in[p].children)
+            if (int64_t(c) != main[p] && in[size_t(main[p])].base_radius < kDominance * in[c].base_radius) main[p] = -1;
     }
     double m1 = 0, m2 = 0;
     for (uint32_t c : sk.breadth_first()) {

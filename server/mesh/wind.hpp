@@ -16,8 +16,10 @@
 // weight still growing along them).
 //
 // Branches: at each internode, the child that is a continuation (starts at its end) and
-// is most nearly aligned with it continues its branch; every other child starts a branch
-// one level finer. Values along an internode grow linearly with the arc length, so every
+// is most nearly aligned with it continues its branch if it is at least 1.25 times as thick
+// at its base as every other child (apical dominance); every other child starts a branch
+// one level finer. So a trunk that forks into co-dominant stems ends at the fork, and the
+// stems sway as limbs. Values along an internode grow linearly with the arc length, so every
 // value is continuous along the skeleton: where a branch leaves its parent, its own flex
 // starts at 0 (its phase then does not show) and the other values are the parent's there.
 // A point's values are the weighted mean of its nearby internodes' values at the point's

@@ -6,7 +6,8 @@
 // DIR defaults to <source>/docs/images, gen_tree.py to <source>/../shared/bench/gen_tree.py.
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
 // (letters a-p as printed, e.g. --only gh for the cone-blend pictures, --only i for the
-// BlobTree operators, --only o for the foliage, --only p for the twigs). Not a test: run it
+// BlobTree operators, --only o for the foliage, --only p for the twigs, --only w for the
+// wind data). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -1365,6 +1366,67 @@ int main(int argc, char** argv) {
                 pair.push_back(draw(r.mesh, v));
             }
             save("twigs.png", preview::side_by_side(pair, 12));
+        }
+
+        // (w) wind data (issue 25 part 4, mesh/wind.hpp): a preset's wood coloured by flex1
+        // (the limbs' sway weight) and by flex2 (the level-2 branches'), then swayed by the
+        // viewer's model with an exaggerated amplitude: every junction and every twig tube
+        // moves with the wood around it.
+        if (want('w')) {
+            std::printf("(w) wind data, seed 1\n");
+            std::vector<preview::Image> rows;
+            for (const char* name : {"white-oak", "paper-birch"}) {
+                const std::string spec = std::string("{\"species\":\"") + name +
+                                         "\",\"seed\":1,\"foliage\":{\"enabled\":false},\"mesh\":{\"wind\":true}}";
+                auto r = mesh_of(*engine, name, spec);
+                TriMesh m = r.mesh;
+                if (m.wind.size() != 4 * m.vertex_count()) throw std::runtime_error("no wind data");
+                m.texcoords.clear();
+                auto heat = [](double x) {  // dark blue -> red -> yellow
+                    const double r = std::clamp(2 * x, 0.0, 1.0), g = std::clamp(2 * x - 1, 0.0, 1.0);
+                    return std::array<uint8_t, 3>{uint8_t(40 + 215 * r), uint8_t(40 + 200 * g), uint8_t(110 * (1 - r))};
+                };
+                preview::View v = doc_view(360, 420);
+                v.use_frame = true;
+                v.frame_lo = r.lo, v.frame_hi = r.hi;
+                std::vector<preview::Image> row;
+                for (int channel : {0, 2}) {
+                    TriMesh c = m;
+                    c.colors.resize(3 * c.vertex_count());
+                    for (size_t i = 0; i < c.vertex_count(); ++i) {
+                        const auto h = heat(c.wind[4 * i + size_t(channel)] / 255.0);
+                        std::copy(h.begin(), h.end(), c.colors.begin() + long(3 * i));
+                    }
+                    row.push_back(draw(c, v));
+                }
+                TriMesh swayed = m;
+                const double height = r.hi[2] - r.lo[2], tau = 6.283185307179586;
+                for (size_t i = 0; i < swayed.vertex_count(); ++i) {
+                    const double f1 = m.wind[4 * i] / 255.0, p1 = m.wind[4 * i + 1] / 255.0;
+                    const double f2 = m.wind[4 * i + 2] / 255.0, p2 = m.wind[4 * i + 3] / 255.0;
+                    const double a = 0.3 * height * f1 * f1 * (std::sin(tau * p1) + 0.6) +
+                                     0.15 * height * f2 * f2 * std::sin(tau * p2 + 1.0);
+                    const double b = 0.12 * height * f1 * f1 * std::cos(tau * p1);
+                    swayed.positions[3 * i] += float(a);
+                    swayed.positions[3 * i + 1] += float(b);
+                }
+                swayed.normals.clear();  // face normals: the sway bends them
+                // The rest pose in light grey behind the swayed tree in brown.
+                TriMesh both = m;
+                both.normals.clear();
+                both.colors.assign(3 * both.vertex_count(), 222);
+                swayed.colors.assign(3 * swayed.vertex_count(), 0);
+                for (size_t i = 0; i < swayed.vertex_count(); ++i)
+                    swayed.colors[3 * i] = 110, swayed.colors[3 * i + 1] = 80, swayed.colors[3 * i + 2] = 60;
+                const uint32_t base = uint32_t(both.vertex_count());
+                both.positions.insert(both.positions.end(), swayed.positions.begin(), swayed.positions.end());
+                both.colors.insert(both.colors.end(), swayed.colors.begin(), swayed.colors.end());
+                for (uint32_t i : swayed.indices) both.indices.push_back(base + i);
+                row.push_back(draw(both, v));
+                std::printf("  %-22s %zu vertices with _WIND\n", "", m.vertex_count());
+                rows.push_back(preview::side_by_side(row, 12));
+            }
+            save("wind.png", stack(rows, 12));
         }
 
         // (j) species presets (issue 6): every preset at seed 1 with its own defaults, in
