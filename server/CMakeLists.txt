@@ -22,7 +22,7 @@ function(cambium_embed_json out src ns name)
 endfunction()
 
 if(NOT CAMBIUM_LAYERS)  # CAMBIUM_FUZZ builds only the parsing layers
-  set(CAMBIUM_LAYERS lsystem species spec skeleton foliage model compute flow bark mesh volume encode preview engine cache asset batch http cambiumd)
+  set(CAMBIUM_LAYERS lsystem species spec skeleton foliage model compute flow bark material mesh volume encode preview engine cache asset batch http cambiumd)
 endif()
 foreach(layer ${CAMBIUM_LAYERS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)

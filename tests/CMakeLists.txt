@@ -17,7 +17,7 @@ function(cambium_test name)
     PROPERTIES ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache")
 endfunction()
 
-foreach(layer lsystem species spec skeleton foliage model compute flow bark mesh volume encode preview engine cache batch http overload faults scaleout soak deploy client e2e fuzz)
+foreach(layer lsystem species spec skeleton foliage model compute flow bark material mesh volume encode preview engine cache batch http overload faults scaleout soak deploy client e2e fuzz)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/CMakeLists.txt)
     add_subdirectory(${layer})
   endif()
