@@ -98,6 +98,11 @@ void describe_mesh(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::
                         {"triangles", m.bark->triangles},
                         {"features", m.bark->features},
                         {"coverage", round_ms(m.bark->coverage)}};
+    if (m.material)
+        meta["material"] = {{"type", "bark"},
+                            {"resolution", m.material->resolution},
+                            {"image_bytes", m.material->image_bytes},
+                            {"texture_scale", {m.material->scale[0], m.material->scale[1]}}};
     if (m.foliage)
         meta["foliage"] = {{"leaves", m.foliage->leaves},
                            {"leaf_meshes", m.foliage->leaf_meshes},

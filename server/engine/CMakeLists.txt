@@ -1,2 +1,2 @@
 add_library(cambium_engine STATIC engine.cpp field_query.cpp)
-target_link_libraries(cambium_engine PUBLIC cambium_mesh cambium_volume cambium_flow cambium_bark cambium_encode cambium_preview_trace cambium_skeleton cambium_spec cambium_foliage)
+target_link_libraries(cambium_engine PUBLIC cambium_mesh cambium_volume cambium_flow cambium_bark cambium_material cambium_encode cambium_preview_trace cambium_skeleton cambium_spec cambium_foliage)

@@ -20,6 +20,8 @@
 #include "mesh/surface.hpp"
 #include "mesh/twigs.hpp"
 #include "mesh/wind.hpp"
+#include "encode/material.hpp"
+#include "material/bark_maps.hpp"
 #include "preview/composite.hpp"
 #include "preview/trace.hpp"
 #include "flow/flow.hpp"
@@ -217,6 +219,84 @@ void add_wind(const spec::TreeSpec& s, const Skeleton& sk, Format f, const std::
     for (TriMesh* m : meshes) wind.apply(*m);
 }
 
+// The bark parameters of a spec at an age: its "bark" type's, else its species', else the
+// generic spotted bark's.
+bark::BarkParams bark_params_of(const spec::TreeSpec& s, double age) {
+    if (s.bark.type)
+        return bark::bark_params_for(*s.bark.type == spec::BarkType::ribbon ? bark::BarkType::ribbon : bark::BarkType::spotted, age);
+    if (s.species) return bark::bark_params_for(s.species->name, age);
+    return bark::bark_params_for(bark::BarkType::spotted, age);
+}
+
+// "material": "bark": the maps of the spec's bark at its age and resolution as PNGs, made
+// once per process for each (parameters, resolution) and shared by every tree of a
+// species and age (a bounded map: the parameters come from presets and an age the request
+// gives, so at most 64 entries are kept, the oldest dropped first).
+std::shared_ptr<const encode::MaterialImages> bark_images(const spec::TreeSpec& s, double* ms) {
+    const double age = s.material.age.value_or(s.bark.age);
+    const bark::BarkParams bp = bark_params_of(s, age);
+    const std::string key = std::string(s.species ? s.species->name : "") + "|" +
+                            (s.bark.type ? spec::bark_type_name(*s.bark.type) : "") + "|" + std::to_string(age) + "|" +
+                            std::to_string(s.material.resolution);
+    static std::mutex mu;
+    static std::vector<std::pair<std::string, std::shared_ptr<const encode::MaterialImages>>> cache;
+    {
+        std::lock_guard<std::mutex> lock(mu);
+        for (const auto& [k, v] : cache)
+            if (k == key) {
+                *ms = 0;
+                return v;
+            }
+    }
+    const auto t0 = clock_type::now();
+    const material::BarkMaps maps = material::make_bark_maps(bp, s.material.resolution);
+    auto png = [&](const std::vector<uint8_t>& rgb) {
+        preview::Image im(maps.size, maps.size, {0, 0, 0});
+        // glTF's texture v runs down the image: image row 0 is the patch's v = 1 edge.
+        for (int y = 0; y < maps.size; ++y)
+            std::copy_n(rgb.begin() + long(3 * size_t(maps.size - 1 - y) * size_t(maps.size)), 3 * size_t(maps.size),
+                        im.rgb.begin() + long(3 * size_t(y) * size_t(maps.size)));
+        return preview::encode_png(im);
+    };
+    auto out = std::make_shared<encode::MaterialImages>();
+    out->base_color_png = png(maps.base_color);
+    out->normal_png = png(maps.normal);
+    out->orm_png = png(maps.orm);
+    // scale[0] is filled per tree (tree_texture_scale); here the patch's period in paper units.
+    out->scale = {maps.period, maps.period};
+    *ms = ms_since(t0);
+    std::lock_guard<std::mutex> lock(mu);
+    if (cache.size() >= 64) cache.erase(cache.begin());
+    cache.emplace_back(key, out);
+    return out;
+}
+
+// "material": "bark" on a .glb: the bark maps embedded as the wood's material, one tile of
+// the patch (its period in the flow's paper units, scale = root base radius / 0.5, as the
+// geometric bark's) per tile of texture: u (around, period 1 = u_period of world length)
+// gets a whole number of tiles, so the seam of u stays seamless; v (the arc length) gets
+// 1 / the tile's world length.
+void add_material(const spec::TreeSpec& s, const Skeleton& sk, Format f, RunResult& r) {
+    MeshOutput& out = r.mesh();
+    if (f != Format::glb || s.material.type != spec::MaterialType::bark) return;
+    double ms = 0;
+    std::shared_ptr<const encode::MaterialImages> base = bark_images(s, &ms);
+    encode::MaterialImages im = *base;
+    const double root_r = sk.size() ? sk.internodes()[sk.root()].base_radius : 0.05;
+    const double tile = base->scale[0] * (root_r / 0.5);
+    const double u_period = out.uv ? out.uv->period : 2 * 3.14159265358979323846 * root_r;
+    im.scale = {std::max(1.0, std::round(u_period / tile)), 1 / tile};
+    r.bytes = encode::add_bark_material(r.bytes, im);
+    for (LodResult& l : out.lods) l.bytes = encode::add_bark_material(l.bytes, im);
+    MeshOutput::Material m;
+    m.resolution = s.material.resolution;
+    m.image_bytes = im.base_color_png.size() + im.normal_png.size() + im.orm_png.size();
+    m.scale = im.scale;
+    m.ms = ms;
+    out.material = m;
+    r.times.encode_ms += ms;
+}
+
 // The bytes of one mesh on the grid answer_grid gave.
 std::vector<uint8_t> encode_answer(const TriMesh& m, const spec::TreeSpec& s, Format f, const encode::Quantization& q) {
     if (use_meshopt(s, f)) return encode::encode_glb_meshopt(m, q);
@@ -325,6 +405,14 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                          {"flow", flow_key(s.flow, rt_->flow_kernel_hash())}};
         if (format == Format::glb && s.foliage.enabled) m["foliage"] = foliage_key(s);  // a .drc is the wood alone
         if (format == Format::glb && s.mesh.wind) m["wind"] = versions::wind;
+        if (format == Format::glb && s.material.type == spec::MaterialType::bark)
+            m["material"] = {{"type", "bark"},
+                             {"resolution", s.material.resolution},
+                             {"age", s.material.age.value_or(s.bark.age)},
+                             {"bark_type", s.bark.type ? spec::bark_type_name(*s.bark.type) : ""},
+                             {"species", s.species ? s.species->name : std::string()},
+                             {"presets", std::string(species::sha256())},
+                             {"version", versions::material}};
         m["twigs"] = {{"mode", spec::twigs_name(s.mesh.twigs)}};
         if (s.mesh.twigs == spec::Twigs::tubes) m["twigs"]["version"] = versions::twigs;
         if (s.mesh.uv != spec::Uv::blend) {
@@ -386,14 +474,7 @@ TriMesh twig_tubes(const spec::TreeSpec& s, const Skeleton& sk, const std::vecto
 void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
                       const std::string& skeleton_hash, MeshOutput& out, const FlowUv* flow_uv,
                       const CancelCheck& cancelled) const {
-    bark::BarkParams bp;
-    const double age = s.bark.age;
-    if (s.bark.type)
-        bp = bark::bark_params_for(*s.bark.type == spec::BarkType::ribbon ? bark::BarkType::ribbon : bark::BarkType::spotted, age);
-    else if (s.species)
-        bp = bark::bark_params_for(s.species->name, age);
-    else
-        bp = bark::bark_params_for(bark::BarkType::spotted, age);
+    bark::BarkParams bp = bark_params_of(s, s.bark.age);
     if (s.bark.density >= 0) bp.density = s.bark.density;
     bp.max_triangles = s.bark.max_triangles;
     // deterministic per tree: the seed from the skeleton's hash
@@ -860,6 +941,7 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
         r.bytes = encode_answer(out.geometry, s, opt.format, grid);
         r.times.encode_ms = ms_since(t0);
     }
+    add_material(s, sk, opt.format, r);
     if (opt.format == Format::glb && s.foliage.enabled) {
         report("foliage", 0);
         // A blade must clear the twigs too: with tubes, the wood's program leaves them out,

@@ -101,6 +101,14 @@ struct MeshOutput {
         size_t tubes = 0, internodes = 0, triangles = 0;
     };
     Twigs twigs;
+    // spec "material": "bark": the embedded bark maps (encode/material.hpp).
+    struct Material {
+        int resolution = 0;
+        size_t image_bytes = 0;           // the three PNGs
+        std::array<double, 2> scale{};    // KHR_texture_transform's
+        double ms = 0;                    // making the maps (0 when cached)
+    };
+    std::optional<Material> material;
     // mesh.uv "flow": texture coordinates from the particle flow (flow::flow_texcoords).
     struct FlowUv {
         double coverage = 0;      // fraction of vertices within max_link of a trail

@@ -858,7 +858,8 @@ const char* compression_name(Compression c) {
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
         {"", {"version", "format", "compression", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco",
-              "volume", "flow", "lod", "preview", "thumbnail", "bark", "foliage"}},
+              "volume", "flow", "lod", "preview", "thumbnail", "bark", "foliage", "material"}},
+        {"/material", {"type", "resolution", "age"}},
         {"/bark", {"surface", "age", "density", "type", "max_triangles"}},
         {"/foliage", {"enabled", "season", "density", "size", "seed", "leaf"}},
         {"/foliage/leaf", {"shape", "length", "width", "petiole", "color"}},
@@ -1296,6 +1297,40 @@ void parse_skeleton(const json& doc, const Limits& limits, ParseBudget* budget, 
     for (size_t i = 0; i < arr.size(); ++i) spec.internodes.push_back(parse_internode(arr[i], i, limits));
 }
 
+// "material": see spec.hpp. Bark maps need texture coordinates: "uv": "flow" unless the
+// request names its own ("none" is a 422), with flow's default of the dense mesh.
+void parse_material(const json& v, const json& doc, TreeSpec& spec) {
+    if (!v.is_object()) invalid("/material", "must be an object, got " + kind_of(v));
+    Material& m = spec.material;
+    const Ptr root, mp(root, "material");
+    if (const json* t = find(v, "type")) {
+        const std::string& s = get_string(*t, Ptr(mp, "type"));
+        if (s == "plain") m.type = MaterialType::plain;
+        else if (s == "bark") m.type = MaterialType::bark;
+        else invalid("/material/type", "unknown material type " + quote_str(s) + "; expected \"plain\" or \"bark\"");
+    }
+    if (const json* r = find(v, "resolution")) {
+        m.resolution = int(get_integer(*r, Ptr(mp, "resolution"), 16, 2048, "[16, 2048]"));
+        if (m.resolution & (m.resolution - 1))
+            invalid("/material/resolution", "must be a power of two (16, 32, ... 2048), got " + std::to_string(m.resolution));
+    }
+    if (const json* a = find(v, "age")) {
+        const double d = get_number(*a, Ptr(mp, "age"));
+        if (!(d >= 0 && d <= 1)) invalid("/material/age", "must be in [0, 1], got " + num(d));
+        m.age = d;
+    }
+    if (m.type != MaterialType::bark) return;
+    const json* mesh = find(doc, "mesh");
+    const bool uv_given = mesh && mesh->is_object() && mesh->contains("uv");
+    if (!uv_given) {
+        spec.mesh.uv = Uv::flow;
+        if (!mesh || !mesh->is_object() || (!mesh->contains("max_error") && !mesh->contains("max_triangles")))
+            spec.mesh.max_error = 0;  // flow's dense mesh (parse_mesh's rule)
+    } else if (spec.mesh.uv == Uv::none) {
+        invalid("/material/type", "\"bark\" maps need texture coordinates; \"mesh\": {\"uv\": \"none\"} has none");
+    }
+}
+
 // "lod", "preview", "bark" and "thumbnail" (levels of detail only of the implicit surface).
 void parse_outputs(const json& doc, TreeSpec& spec) {
     if (const json* v = find(doc, "lod")) spec.lod = parse_lod(*v, spec.mesh);
@@ -1307,6 +1342,7 @@ void parse_outputs(const json& doc, TreeSpec& spec) {
         if (!v->is_boolean()) invalid("/thumbnail", "must be a boolean, got " + kind_of(*v));
         spec.thumbnail = v->get<bool>();
     }
+    if (const json* v = find(doc, "material")) parse_material(*v, doc, spec);
 }
 
 // Per-internode options apply to the blobtree model only.

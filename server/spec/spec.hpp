@@ -166,6 +166,18 @@ struct Bark {
     size_t max_triangles = 4000000;    // 422 beyond (the estimate is in the problem)
 };
 
+// "material" (issue 25; docs/spec.md): the .glb's wood material. "plain" (the default for
+// now) is one base colour; "bark" embeds tileable PBR bark maps of the species (or of the
+// bark type) at `age` (server/material), `resolution` texels square, scaled onto the
+// texture coordinates with KHR_texture_transform; it needs texture coordinates, and
+// implies "mesh": {"uv": "flow"} when the request gives no "uv".
+enum class MaterialType { plain, bark };
+struct Material {
+    MaterialType type = MaterialType::plain;
+    int resolution = 512;             // [16, 2048], a power of two
+    std::optional<double> age;        // [0, 1]; none: bark.age
+};
+
 // "lod": one level of detail after the base mesh (POST /v1/meshes; docs/spec.md). A
 // level re-meshes the tree at `voxel_size` (> the base's) and/or simplifies (from the base,
 // or from its own re-mesh) to `ratio` of the triangles or within `error` (world units) of
@@ -199,6 +211,7 @@ struct TreeSpec {
     std::vector<LodLevel> lod;          // "lod": the chain after the base mesh, fine to coarse
     Preview preview;                    // "preview"
     Bark bark;                          // "bark"
+    Material material;                  // "material"
     bool thumbnail = false;             // "thumbnail": a mesh answer also links the preview
     std::optional<OutputFormat> format;  // top-level "format" if given; the HTTP layer reads it
     Compression compression = Compression::draco;  // "compression"; meshopt with "format": "drc" is a 422
