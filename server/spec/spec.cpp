@@ -1300,9 +1300,9 @@ void parse_skeleton(const json& doc, const Limits& limits, ParseBudget* budget, 
 // "material": see spec.hpp. Bark maps need texture coordinates: "uv": "flow" unless the
 // request names its own ("none" is a 422), with flow's default of the dense mesh.
 void parse_material(const json& v, const json& doc, TreeSpec& spec) {
-    if (!v.is_object()) invalid("/material", "must be an object, got " + kind_of(v));
     Material& m = spec.material;
     const Ptr root, mp(root, "material");
+    check_object(v, mp, fields_of("/material"), "material");
     if (const json* t = find(v, "type")) {
         const std::string& s = get_string(*t, Ptr(mp, "type"));
         if (s == "plain") m.type = MaterialType::plain;

@@ -894,7 +894,7 @@ TEST(SpecSchema, PropertiesMatchParser) {
     for (const auto& [k, v] : schema.at("properties").items()) top.insert(k);
     EXPECT_EQ(top, (std::set<std::string>{"version", "format", "compression", "species", "seed", "skeleton", "lsystem",
                                           "model", "mesh", "draco", "volume", "flow", "lod", "preview", "thumbnail",
-                                          "bark", "foliage"}));
+                                          "bark", "foliage", "material"}));
     json full = json::parse(read_file(kSource / "proto/examples/full-options.json"));
     std::set<std::string> full_keys;
     for (const auto& [k, v] : full.items()) full_keys.insert(k);
@@ -906,6 +906,7 @@ TEST(SpecSchema, PropertiesMatchParser) {
     full_keys.insert("thumbnail");
     full_keys.insert("bark");  // geometric bark: proto/examples/bark.json
     full_keys.insert("foliage");  // leaves: proto/examples/foliage.json
+    full_keys.insert("material");  // bark maps: proto/examples/bark-material.json
     EXPECT_EQ(full_keys, top);
     EXPECT_FALSE(parse_json(full).threw);
 }
