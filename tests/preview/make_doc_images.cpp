@@ -7,7 +7,7 @@
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
 // (letters a-p as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators, --only o for the foliage, --only p for the twigs, --only w for the
-// wind data). Not a test: run it
+// wind data, --only q for the bark maps on trees). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -34,6 +34,8 @@
 #include "model/field_program.hpp"
 #include "encode/instances.hpp"
 #include "foliage/foliage.hpp"
+#include "material/bark_maps.hpp"
+#include "bark/bark.hpp"
 #include "species/species.hpp"
 #include "preview/preview.hpp"
 #include "skeleton/skeleton.hpp"
@@ -1366,6 +1368,38 @@ int main(int argc, char** argv) {
                 pair.push_back(draw(r.mesh, v));
             }
             save("twigs.png", preview::side_by_side(pair, 12));
+        }
+
+        // (q) bark maps on a tree (issue 25 part 1): a preset's lower trunk and limbs with
+        // "material": "bark", the base colour map sampled at the mesh's texture coordinates
+        // times the .glb's KHR_texture_transform scale, lit by the mesh's normals (the
+        // normal map is not applied by this renderer).
+        if (want('q')) {
+            std::printf("(q) bark maps on trees, seed 1\n");
+            std::vector<preview::Image> row;
+            for (const char* name : {"paper-birch", "white-oak", "douglas-fir"}) {
+                const std::string spec = std::string("{\"species\":\"") + name +
+                                         "\",\"seed\":1,\"foliage\":{\"enabled\":false},\"material\":{\"type\":\"bark\"}}";
+                auto r = mesh_of(*engine, name, spec);
+                const auto& mat = *r.RunResult::mesh().material;
+                spec::TreeSpec ts = spec::parse(nlohmann::json::parse(spec));
+                const bark::BarkParams bp = bark::bark_params_for(name, ts.bark.age);
+                const auto maps = std::make_shared<material::BarkMaps>(material::make_bark_maps(bp, 512));
+                preview::View v = doc_view(300, 420);
+                v.use_frame = true;
+                const float zr = r.lo[2] + 0.35f * (r.hi[2] - r.lo[2]);
+                v.frame_lo = {-0.4f, -0.4f, r.lo[2]}, v.frame_hi = {0.4f, 0.4f, zr};
+                const double su = mat.scale[0], sv = mat.scale[1];
+                v.texture = [maps, su, sv](double u, double vv) {
+                    const int n = maps->size;
+                    const double x = u * su - std::floor(u * su), y = vv * sv - std::floor(vv * sv);
+                    const size_t i = 3 * (size_t(std::min(n - 1, int(y * n))) * size_t(n) + size_t(std::min(n - 1, int(x * n))));
+                    return preview::Rgb{maps->base_color[i], maps->base_color[i + 1], maps->base_color[i + 2]};
+                };
+                row.push_back(draw(r.mesh, v));
+                std::printf("  %-22s texture scale %.0f x %.2f, %zu bytes of images\n", "", su, sv, mat.image_bytes);
+            }
+            save("bark-maps-trees.png", preview::side_by_side(row, 12));
         }
 
         // (w) wind data (issue 25 part 4, mesh/wind.hpp): a preset's wood coloured by flex1
