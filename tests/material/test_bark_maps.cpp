@@ -108,11 +108,12 @@ TEST(BarkMaps, NormalsAreUnitAndFaceOut) {
     for (size_t i = 0; i < m.orm.size(); i += 3) EXPECT_EQ(m.orm[i + 2], 0);  // not metallic
 }
 
-// With CAMBIUM_BARK_MAPS_OUT=DIR: every species' maps at 512 as PNG (base colour, normal,
-// occlusion-roughness-metallic side by side), with their times.
-TEST(BarkMaps, PicturesOnRequest) {
-    const char* dir = std::getenv("CAMBIUM_BARK_MAPS_OUT");
-    if (!dir) GTEST_SKIP() << "set CAMBIUM_BARK_MAPS_OUT to write the pictures";
+// Every species' maps at 512 as PNG (base colour, normal, occlusion-roughness-metallic side
+// by side) in CAMBIUM_BARK_MAPS_OUT (default test-output/material), with their times; each
+// PNG decodes to the size written.
+TEST(BarkMaps, PicturesOfEverySpecies) {
+    const char* env = std::getenv("CAMBIUM_BARK_MAPS_OUT");
+    const std::string dir = env ? env : "test-output/material";
     std::filesystem::create_directories(dir);
     for (const char* sp : kSpecies) {
         const auto t0 = std::chrono::steady_clock::now();
@@ -128,7 +129,12 @@ TEST(BarkMaps, PicturesOnRequest) {
                 }
             row.push_back(im);
         }
-        preview::save_png(std::string(dir) + "/bark-maps-" + sp + ".png", preview::side_by_side(row, 8));
+        const preview::Image sheet = preview::side_by_side(row, 8);
+        const std::vector<uint8_t> png = preview::encode_png(sheet);
+        ASSERT_GT(png.size(), 24u);
+        EXPECT_EQ((uint32_t(png[16]) << 24 | uint32_t(png[17]) << 16 | uint32_t(png[18]) << 8 | png[19]),
+                  uint32_t(sheet.width));
+        preview::save_png(dir + "/bark-maps-" + sp + ".png", sheet);
         std::printf("%-17s %zu features, %.0f ms at 512 x 512\n", sp, m.features, ms);
     }
 }
