@@ -4,6 +4,8 @@
 // (cancel), kill -9 mid-batch and resume (with `cambium batch` polling through the
 // restart), two OpenCL devices both used.
 #include <gtest/gtest.h>
+
+#include "support/affine.hpp"
 #include <signal.h>
 #include <sys/wait.h>
 
@@ -124,32 +126,9 @@ std::vector<std::pair<std::string, double>> series(const std::string& text, cons
     return out;
 }
 
-// A placement as a 3 x 4 matrix [R S | t] (rotation normalised), and their product.
-using Affine = std::array<std::array<double, 4>, 3>;
-Affine affine_of(const cambium::encode::Placement& p) {
-    double n = 0;
-    for (float c : p.rotation) n += double(c) * c;
-    n = std::sqrt(n);
-    const double x = p.rotation[0] / n, y = p.rotation[1] / n, z = p.rotation[2] / n, w = p.rotation[3] / n;
-    const double r[3][3] = {{1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)},
-                            {2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)},
-                            {2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)}};
-    Affine a;
-    for (int i = 0; i < 3; ++i) {
-        for (int j = 0; j < 3; ++j) a[i][j] = r[i][j] * p.scale[j];
-        a[i][3] = p.translation[i];
-    }
-    return a;
-}
-Affine operator*(const Affine& a, const Affine& b) {
-    Affine c;
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 4; ++j) {
-            c[i][j] = (j == 3 ? a[i][3] : 0.0);
-            for (int k = 0; k < 3; ++k) c[i][j] += a[i][k] * b[k][j];
-        }
-    return c;
-}
+using cambium::test::Affine;
+using cambium::test::affine_of;
+using cambium::test::operator*;
 
 // The JSON chunk of a .glb.
 json glb_json(const std::string& glb) {
