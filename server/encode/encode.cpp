@@ -155,6 +155,20 @@ void read_attribute(const draco::PointAttribute* att, int comps, uint32_t num_po
     }
 }
 
+// Appends `comps` bytes per point of attribute `att` (COLOR, _WIND: normalized bytes) to `out`.
+void append_bytes(const draco::PointAttribute* att, int comps, uint32_t np, const char* name, std::vector<uint8_t>& out) {
+    if (att->num_components() < comps) fail(std::string("draco: ") + name + " has too few components");
+    if (!att->is_mapping_identity() && att->indices_map_size() < np) fail(std::string("draco: ") + name + " point map too short");
+    const size_t first = out.size();
+    out.resize(first + size_t(comps) * size_t(np));
+    for (uint32_t p = 0; p < np; ++p) {
+        const draco::AttributeValueIndex avi = att->mapped_index(draco::PointIndex(p));
+        if (avi.value() >= att->size()) fail(std::string("draco: ") + name + " value index out of range");
+        if (!att->ConvertValue<uint8_t>(avi, int8_t(comps), out.data() + first + size_t(comps) * p))
+            fail(std::string("draco: cannot read ") + name);
+    }
+}
+
 // Appends decoded mesh `dm` to `out`; attribute pointers choose what to read (may be null).
 void append_from_draco(const draco::Mesh& dm, const draco::PointAttribute* pos,
                        const draco::PointAttribute* nrm, const draco::PointAttribute* tex, bool flip_v,
@@ -180,30 +194,8 @@ void append_from_draco(const draco::Mesh& dm, const draco::PointAttribute* pos,
             for (size_t i = 1; i < tmp.size(); i += 2) tmp[i] = 1.0f - tmp[i];
         out.texcoords.insert(out.texcoords.end(), tmp.begin(), tmp.end());
     }
-    if (col != nullptr) {
-        if (col->num_components() < 3) fail("draco: COLOR has too few components");
-        if (!col->is_mapping_identity() && col->indices_map_size() < np) fail("draco: COLOR point map too short");
-        const size_t c0 = out.colors.size();
-        out.colors.resize(c0 + 3 * size_t(np));
-        for (uint32_t p = 0; p < np; ++p) {
-            const draco::AttributeValueIndex avi = col->mapped_index(draco::PointIndex(p));
-            if (avi.value() >= col->size()) fail("draco: COLOR value index out of range");
-            if (!col->ConvertValue<uint8_t>(avi, 3, out.colors.data() + c0 + 3 * size_t(p)))
-                fail("draco: cannot read COLOR");
-        }
-    }
-    if (wind != nullptr) {
-        if (wind->num_components() < 4) fail("draco: _WIND has too few components");
-        if (!wind->is_mapping_identity() && wind->indices_map_size() < np) fail("draco: _WIND point map too short");
-        const size_t w0 = out.wind.size();
-        out.wind.resize(w0 + 4 * size_t(np));
-        for (uint32_t p = 0; p < np; ++p) {
-            const draco::AttributeValueIndex avi = wind->mapped_index(draco::PointIndex(p));
-            if (avi.value() >= wind->size()) fail("draco: _WIND value index out of range");
-            if (!wind->ConvertValue<uint8_t>(avi, 4, out.wind.data() + w0 + 4 * size_t(p)))
-                fail("draco: cannot read _WIND");
-        }
-    }
+    if (col != nullptr) append_bytes(col, 3, np, "COLOR", out.colors);
+    if (wind != nullptr) append_bytes(wind, 4, np, "_WIND", out.wind);
     const size_t first = out.indices.size();
     out.indices.resize(first + size_t(nf) * 3);
     uint32_t* idx = out.indices.data() + first;
