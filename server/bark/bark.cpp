@@ -1,4 +1,5 @@
 // Geometric bark: see bark.hpp.
+#include "core/splitmix.hpp"
 #include "bark/bark.hpp"
 
 #include <algorithm>
@@ -34,14 +35,8 @@ V3 unit(const V3& a, const V3& fallback) {
 }
 V3 pt(const flow::TrailPoint& p) { return {p.x, p.y, p.z}; }
 
-uint64_t splitmix(uint64_t x) {
-    x += 0x9E3779B97F4A7C15ull;
-    x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-    x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-    return x ^ (x >> 31);
-}
 uint64_t hash3(uint64_t seed, uint64_t trail, uint64_t point, uint64_t salt = 0) {
-    return splitmix(splitmix(splitmix(seed ^ (salt * 0xD1B54A32D192ED03ull)) ^ trail) ^ point);
+    return splitmix64(splitmix64(splitmix64(seed ^ (salt * 0xD1B54A32D192ED03ull)) ^ trail) ^ point);
 }
 double u01(uint64_t h) { return double(h >> 11) * (1.0 / 9007199254740992.0); }
 
@@ -49,7 +44,7 @@ double u01(uint64_t h) { return double(h >> 11) * (1.0 / 9007199254740992.0); }
 struct Rng {
     uint64_t s;
     double next() {
-        s = splitmix(s);
+        s = splitmix64(s);
         return u01(s);
     }
 };
@@ -809,7 +804,7 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
             const Quad& q = quads[i];
             const uint64_t h = hash3(P.seed, samples[i].trail, samples[i].point, 7);
             // uniform in the ellipse of semi-axes 1.5 x the quad's size along a and s
-            const double ang = 2 * M_PI * u01(h), rad = 1.5 * std::sqrt(u01(splitmix(h)));
+            const double ang = 2 * M_PI * u01(h), rad = 1.5 * std::sqrt(u01(splitmix64(h)));
             const V3 x0 = add(q.c, add(mul(q.a, rad * (q.down + q.up) * std::cos(ang)),
                                        mul(q.s, rad * (q.left + q.right) * std::sin(ang))));
             V3 n;

@@ -1,4 +1,5 @@
 // Bark material maps: see bark_maps.hpp.
+#include "core/splitmix.hpp"
 #include "material/bark_maps.hpp"
 
 #include <algorithm>
@@ -12,19 +13,13 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-uint64_t mix64(uint64_t x) {
-    x += 0x9E3779B97F4A7C15ull;
-    x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-    x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-    return x ^ (x >> 31);
-}
 
 // A stream of uniform draws in [0, 1) for one cell (seed, cell, purpose).
 struct Draws {
     uint64_t h;
-    Draws(uint64_t seed, int cell, uint64_t purpose) : h(mix64(seed ^ mix64(uint64_t(cell) * 0x100000001B3ull + purpose))) {}
+    Draws(uint64_t seed, int cell, uint64_t purpose) : h(splitmix64(seed ^ splitmix64(uint64_t(cell) * 0x100000001B3ull + purpose))) {}
     double next() {
-        h = mix64(h);
+        h = splitmix64(h);
         return double(h >> 11) * 0x1.0p-53;
     }
 };
@@ -126,7 +121,7 @@ double value_noise(uint64_t seed, double u, double v, int period) {
     const double fx = x - x0, fy = y - y0;
     auto at = [&](int i, int j) {
         i = (i % period + period) % period, j = (j % period + period) % period;
-        return double(mix64(seed ^ (uint64_t(j) * 7919u + uint64_t(i)) * 0x9E3779B97F4A7C15ull) >> 11) * 0x1.0p-52 - 1;
+        return double(splitmix64(seed ^ (uint64_t(j) * 7919u + uint64_t(i)) * 0x9E3779B97F4A7C15ull) >> 11) * 0x1.0p-52 - 1;
     };
     const double sx = fx * fx * (3 - 2 * fx), sy = fy * fy * (3 - 2 * fy);
     const double a = at(x0, y0) + sx * (at(x0 + 1, y0) - at(x0, y0));

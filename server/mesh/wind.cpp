@@ -1,4 +1,5 @@
 // Wind-ready data: see wind.hpp.
+#include "core/splitmix.hpp"
 #include "mesh/wind.hpp"
 
 #include <algorithm>
@@ -13,14 +14,7 @@ constexpr double kReach = 3.0;  // weights fall to 0 at kReach radii outside the
 constexpr int kMaxCells = 64;   // grid cells along the longest side
 constexpr double kDominance = 1.25;  // a continuation this much thicker than its siblings continues its branch
 
-// splitmix64's finaliser: a well-mixed 64-bit hash of an internode id.
-uint64_t mix64(uint64_t x) {
-    x += 0x9E3779B97F4A7C15ull;
-    x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-    x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-    return x ^ (x >> 31);
-}
-float phase_of(int64_t id) { return float(double(mix64(uint64_t(id) ^ 0x57A1D5ull) >> 11) * 0x1.0p-53); }
+float phase_of(int64_t id) { return float(double(splitmix64(uint64_t(id) ^ 0x57A1D5ull) >> 11) * 0x1.0p-53); }
 
 double dot(const std::array<double, 3>& a, const std::array<double, 3>& b) {
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
