@@ -17,7 +17,7 @@ const $ = (id) => document.getElementById(id);
 const ui = {
   species: $('species'), seed: $('seed'), voxel: $('voxel'), model: $('model'), junction: $('junction'),
   bark: $('bark'), lod: $('lod'), lodShow: $('lod-show'), compression: $('compression'), spec: $('spec'), problem: $('problem'),
-  generate: $('generate'), progress: $('progress'), wireframe: $('wireframe'), flow: $('flow'), uv: $('uv'),
+  generate: $('generate'), progress: $('progress'), wireframe: $('wireframe'), flow: $('flow'), uv: $('uv'), wind: $('wind'),
   stats: $('stats').tBodies[0], recent: $('recent'), viewport: $('viewport'),
 };
 
@@ -68,12 +68,26 @@ function resize() {
 new ResizeObserver(resize).observe(ui.viewport);
 resize();
 controls.addEventListener('change', requestRender);
-renderer.setAnimationLoop(() => {
+// The time between consecutive rendered frames (orbiting, or every frame while the wind
+// blows): a moving mean, shown in the stats and as the viewport's data-frame-ms.
+const frames = { last: 0, mean: 0, n: 0, painted: 0 };
+renderer.setAnimationLoop((now) => {
   const moved = controls.update();
-  if (moved || dirty) {
+  const blowing = windBlowing();
+  if (moved || dirty || blowing) {
     dirty = false;
+    if (blowing) wind.uniforms.uTime.value = now / 1000;
     renderer.render(scene, camera);
-  }
+    if (frames.last && now - frames.last < 10000) {  // a software renderer may take seconds
+      frames.mean = frames.n ? 0.9 * frames.mean + 0.1 * (now - frames.last) : now - frames.last;
+      ++frames.n;
+      if (now - frames.painted > 500) {
+        frames.painted = now;
+        paintFrame();
+      }
+    }
+    frames.last = now;
+  } else frames.last = 0;
 });
 
 const draco = new DRACOLoader();
@@ -100,6 +114,115 @@ function checkerTexture() {
   return t;
 }
 const checker = checkerTexture();
+
+// ---- wind -------------------------------------------------------------------------
+
+// With "mesh": {"wind": true} the server writes the wind data of server/mesh/wind.hpp on
+// the wood (glTF _WIND; three.js's GLTFLoader names it _wind) and on every leaf instance
+// (an InstancedBufferAttribute _WIND): x = flex1 (0 on the trunk, 1 at the farthest tip),
+// y = phase1 (of the limb the point is on), z = flex2 (of the level-2 branch), w = phase2,
+// all continuous in space. The vertex shader moves every point by a smooth function of
+// these four values and the time, so the trunk stays still, the tips move most and the
+// junctions, the twig tubes entering the wood and the leaves on their twigs move together
+// (no tearing). In the tree's frame (metres, z up; the GLB's root node turns it to y up),
+// with d the wind's horizontal direction, p = d turned 90 degrees about z, H the tree's
+// height and t the time in seconds:
+//   offset = d (A1 flex1^2 (sin(w1 t + 2 pi phase1) + 0.6) + A2 flex2^2 sin(w2 t + 2 pi phase2))
+//          + p A3 flex1^2 sin(w3 t + 2 pi phase1 + 1.7)
+// A1 = 0.012 H, A2 = 0.006 H, A3 = 0.004 H: a 10 m tree's tips lean 7 cm downwind and
+// sway 12 cm either side of that; the limbs at about 0.2 Hz, the level-2 branches at
+// 0.45 Hz (w1, w2, w3 = 1.3, 2.8, 1.1 rad/s). The offset is turned into each mesh's own frame by uTreeToLocal (the mesh
+// node's transform under the root, which for meshopt carries the quantization scale); the
+// wood adds it to `transformed` (object space), the leaves after the instance matrix
+// (the node's frame, where the wood's offset lands too). Each leaf also flutters: its
+// blade bends about its petiole's base (the leaf's origin; +y along the midrib, +z its
+// upper side) by at most 12% of its length at the tip, at about 1.2 Hz with a phase
+// hashed from the instance's translation.
+const wind = {
+  uniforms: {
+    uTime: { value: 0 },
+    uWindAmp: { value: new THREE.Vector3() },  // A1, A2, A3 (tree metres); 0 when off
+    uWindDir: { value: new THREE.Vector3(0.96, 0.28, 0).normalize() },  // across the default view
+  },
+  count: 0,  // meshes that sway in the scene on screen
+};
+const WIND_GLSL = /* glsl */ `
+uniform float uTime;
+uniform vec3 uWindAmp;
+uniform vec3 uWindDir;
+uniform mat3 uTreeToLocal;
+vec3 windOffset(vec4 w) {
+  const float TAU = 6.2831853;
+  float f1 = w.x * w.x, f2 = w.z * w.z;
+  float along = uWindAmp.x * f1 * (sin(1.3 * uTime + TAU * w.y) + 0.6) + uWindAmp.y * f2 * sin(2.8 * uTime + TAU * w.w);
+  float across = uWindAmp.z * f1 * sin(1.1 * uTime + TAU * w.y + 1.7);
+  return uTreeToLocal * (uWindDir * along + vec3(-uWindDir.y, uWindDir.x, 0.0) * across);
+}
+`;
+
+// The tree's frame (z up) to the world's (y up), as the GLBs' root node turns it.
+const TREE_TO_WORLD = new THREE.Matrix4().makeRotationX(-Math.PI / 2);
+
+// Makes a mesh's material sway by its wind attribute; `leaf`: an InstancedMesh (_WIND).
+function windMaterial(mesh, leaf) {
+  mesh.updateWorldMatrix(true, false);
+  // tree frame -> the frame the offset is added in: the mesh's (instance matrix applied)
+  const toLocal = new THREE.Matrix3().setFromMatrix4(
+    new THREE.Matrix4().copy(mesh.matrixWorld).invert().multiply(TREE_TO_WORLD));
+  const geo = mesh.geometry;
+  if (!geo.boundingBox) geo.computeBoundingBox();
+  const leafLength = Math.max(geo.boundingBox.max.y, 1e-6);  // the leaf's local units
+  const mat = mesh.material;
+  mat.onBeforeCompile = (shader) => {
+    Object.assign(shader.uniforms, wind.uniforms, { uTreeToLocal: { value: toLocal }, uLeafLength: { value: leafLength } });
+    if (!leaf) {
+      shader.vertexShader = shader.vertexShader
+        .replace('#include <common>', `#include <common>\nattribute vec4 _wind;\n${WIND_GLSL}`)
+        .replace('#include <begin_vertex>', '#include <begin_vertex>\ntransformed += windOffset(_wind);');
+      return;
+    }
+    shader.vertexShader = shader.vertexShader
+      .replace('#include <common>', `#include <common>\nattribute vec4 _WIND;\nuniform float uLeafLength;\n${WIND_GLSL}`)
+      .replace('#include <begin_vertex>', `#include <begin_vertex>
+{  // flutter: the blade bends about the petiole's base, its phase from the instance's place
+  vec3 at = instanceMatrix[3].xyz;
+  float phase = fract(sin(dot(at, vec3(12.9898, 78.233, 37.719))) * 43758.5453);
+  float s = clamp(transformed.y / uLeafLength, 0.0, 1.0);
+  transformed.z += 0.12 * uLeafLength * s * s * min(1.0, 4.0 * _WIND.x) * sign(uWindAmp.x) *
+                   sin(7.5 * uTime + 6.2831853 * phase);
+}`)
+      .replace('#include <project_vertex>', `vec4 mvPosition = vec4( transformed, 1.0 );
+mvPosition = instanceMatrix * mvPosition;
+mvPosition.xyz += windOffset(_WIND);  // the node's frame, as the wood's
+mvPosition = modelViewMatrix * mvPosition;
+gl_Position = projectionMatrix * mvPosition;`);
+  };
+  mat.customProgramCacheKey = () => (leaf ? 'cambium-wind-leaf' : 'cambium-wind-wood');
+  mat.needsUpdate = true;
+}
+
+const windBlowing = () => ui.wind.checked && wind.count > 0;
+
+// Sets the amplitudes for the tree on screen (0 with the toggle off: the tree at rest
+// while the answer without the wind data comes) and the viewport's data-wind.
+function applyWind() {
+  const height = view.group ? new THREE.Box3().setFromObject(view.group).getSize(new THREE.Vector3()).y : 0;
+  const on = ui.wind.checked;
+  wind.uniforms.uWindAmp.value.set(0.012, 0.006, 0.004).multiplyScalar(on ? height : 0);
+  ui.viewport.dataset.wind = on ? 'on' : 'off';
+  if (!on) for (const k of ['windAttributes', 'windWood', 'windLeaves']) delete ui.viewport.dataset[k];
+  frames.n = 0;  // a new measure for another scene or state
+  delete ui.viewport.dataset.frameMs;
+  requestRender();
+}
+
+const fps = (ms) => (ms > 100 ? (1000 / ms).toFixed(1) : (1000 / ms).toFixed(0));
+
+function paintFrame() {
+  ui.viewport.dataset.frameMs = frames.mean.toFixed(1);
+  const row = ui.stats.querySelector('tr[data-stat="frame"] td');
+  if (row) row.textContent = `${fmtMs(frames.mean)} (${fps(frames.mean)} fps)${windBlowing() ? ', wind' : ''}`;
+}
 
 // What is on screen.
 const view = { group: null, meshes: [], flow: null, flowFor: null, meta: null, body: null, text: null, hasUv: false };
@@ -134,12 +257,19 @@ function showModel(root, reframe) {
   const meshes = [];
   let triangles = 0, leaves = 0;
   let hasUv = false;
+  const swaying = { wood: 0, leaves: 0, meshes: 0 };
+  root.updateMatrixWorld(true);
   root.traverse((o) => {
     if (!o.isMesh) return;
+    ++swaying.meshes;
     const geo = o.geometry;
     if (o.isInstancedMesh) {  // foliage: leaf sheets tinted by their instance colour
       o.material = new THREE.MeshStandardMaterial({ color: 0xffffff, side: THREE.DoubleSide, roughness: 0.75, metalness: 0 });
       leaves += o.count;
+      if (geo.attributes._WIND) {
+        windMaterial(o, true);
+        ++swaying.leaves;
+      }
       return;
     }
     const colors = !!geo.attributes.color;
@@ -149,10 +279,15 @@ function showModel(root, reframe) {
       color: colors ? 0xffffff : 0xb6a490, vertexColors: colors, roughness: 0.85, metalness: 0,
       polygonOffset: true, polygonOffsetFactor: 1, polygonOffsetUnits: 1,  // flow trails lie on it
     });
+    if (geo.attributes._wind) {
+      windMaterial(o, false);
+      ++swaying.wood;
+    }
     triangles += (geo.index ? geo.index.count : geo.attributes.position.count) / 3;
     meshes.push(o);
   });
   view.group = root;
+  wind.count = swaying.wood + swaying.leaves;
   view.meshes = meshes;
   view.hasUv = hasUv;
   ui.uv.disabled = !hasUv;
@@ -163,6 +298,33 @@ function showModel(root, reframe) {
   // The axis the model is tallest along (tests check that trees stand along +Y).
   const size = new THREE.Box3().setFromObject(root).getSize(new THREE.Vector3());
   ui.viewport.dataset.upright = size.y >= size.x && size.y >= size.z ? 'y' : size.z >= size.x ? 'z' : 'x';
+  // Where the trunk's base is on screen, as framed, in CSS pixels of the viewport (tests
+  // look for the still trunk there): the mean of the wood's vertices in the lowest 1% of
+  // the tree's height.
+  const box = new THREE.Box3().setFromObject(root);
+  const base = new THREE.Vector3(), p = new THREE.Vector3();
+  let nBase = 0;
+  for (const m of meshes) {
+    const pos = m.geometry.attributes.position;
+    for (let i = 0; i < pos.count; ++i) {
+      p.fromBufferAttribute(pos, i).applyMatrix4(m.matrixWorld);
+      if (p.y <= box.min.y + 0.01 * size.y) {
+        base.add(p);
+        ++nBase;
+      }
+    }
+  }
+  if (nBase) {
+    base.divideScalar(nBase).project(camera);
+    ui.viewport.dataset.base = `${Math.round((base.x + 1) / 2 * ui.viewport.clientWidth)},${Math.round((1 - base.y) / 2 * ui.viewport.clientHeight)}`;
+  } else delete ui.viewport.dataset.base;
+  // The meshes that carry the wind data: wood (_wind) and leaf instances (_WIND), shown
+  // with the toggle on (applyWind drops them with it off).
+  Object.assign(ui.viewport.dataset, {
+    windAttributes: String(wind.count), windWood: String(swaying.wood), windLeaves: String(swaying.leaves),
+    meshes: String(swaying.meshes),
+  });
+  applyWind();
   renderer.render(scene, camera);
   requestRender();
   ui.viewport.dataset.triangles = String(triangles);  // the wood's, as the server counts them
@@ -334,6 +496,7 @@ function applyControls(body) {
   setPath(body, ['model', 'junction'], ui.junction.value || undefined);
   setPath(body, ['bark', 'surface'], ui.bark.value || undefined);
   setPath(body, ['compression'], ui.compression.value || undefined);
+  setPath(body, ['mesh', 'wind'], ui.wind.checked ? true : undefined);
   const lod = Number(ui.lod.value);
   if (lod > 0) body.lod = LOD_LEVELS.slice(0, lod);
   else delete body.lod;
@@ -355,6 +518,8 @@ function syncControls(body) {
   pick(ui.junction, body.model && body.model.junction);
   pick(ui.bark, body.bark && body.bark.surface);
   pick(ui.compression, body.compression);
+  ui.wind.checked = !!(body.mesh && body.mesh.wind === true);
+  applyWind();
   ui.lod.value = String(Array.isArray(body.lod) ? Math.min(body.lod.length, 3) : 0);
 }
 
@@ -399,6 +564,7 @@ function onSpecies() {
 const FIELD_CONTROLS = {
   '/species': 'species', '/seed': 'seed', '/mesh/voxel_size': 'voxel', '/model/type': 'model',
   '/model/junction': 'junction', '/bark': 'bark', '/bark/surface': 'bark', '/lod': 'lod', '/compression': 'compression',
+  '/mesh/wind': 'wind',
 };
 
 function clearProblem() {
@@ -499,6 +665,7 @@ function statsRows(meta, level, shown) {
     meta.bark && ['bark', `${meta.bark.surface}: ${fmtInt(meta.bark.triangles)} triangles, ${fmtInt(meta.bark.features)} features`],
     meta.foliage && ['foliage', `${fmtInt(meta.foliage.leaves)} leaves, ${fmtInt(meta.foliage.triangles)} triangles instanced`],
     meta.lods && ['levels', meta.lods.map((l) => fmtInt(l.triangles)).join(' → ') + ' triangles'],
+    ['frame', frames.n ? `${fmtMs(frames.mean)} (${fps(frames.mean)} fps)` : '– (orbit, or turn the wind on)'],
     ['key', meta.key.slice(0, 16) + '…'],
   ];
 }
@@ -596,6 +763,7 @@ async function showLevel() {
 function derived(body, extra = {}) {
   const b = structuredClone(body);
   for (const k of ['format', 'compression', 'lod', 'bark', 'thumbnail']) delete b[k];
+  if (b.mesh && typeof b.mesh === 'object') setPath(b, ['mesh', 'wind'], undefined);  // the .glb's vertex data only
   return Object.assign(b, extra);
 }
 
@@ -745,7 +913,7 @@ async function addRecent(text, body, meta) {
 // ---- wiring -----------------------------------------------------------------------
 
 ui.species.addEventListener('change', onSpecies);
-for (const c of [ui.seed, ui.voxel, ui.model, ui.junction, ui.bark, ui.lod, ui.compression]) c.addEventListener('change', onControl);
+for (const c of [ui.seed, ui.voxel, ui.model, ui.junction, ui.bark, ui.lod, ui.compression, ui.wind]) c.addEventListener('change', onControl);
 ui.lodShow.addEventListener('change', showLevel);
 ui.generate.addEventListener('click', generate);
 ui.spec.addEventListener('input', () => {
@@ -757,6 +925,7 @@ ui.spec.addEventListener('keydown', (e) => {
 });
 ui.wireframe.addEventListener('change', applyMaterials);
 ui.uv.addEventListener('change', applyMaterials);
+ui.wind.addEventListener('change', applyWind);  // at rest at once; onControl asks for the data
 ui.flow.addEventListener('change', () => {
   if (ui.flow.checked) showFlow();
   else if (view.flow) {
