@@ -3,7 +3,8 @@
 // drives Debian's chromium headless through playwright-core (npm, from NODE_PATH), and
 // checks what docs/http.md says of GET / and the page: the default tree on load, another
 // tree on a species change, a server problem shown at its JSON pointer, a screenshot that
-// is not blank, thumbnails, downloads, the view toggles, and no page or console errors.
+// is not blank, thumbnails, the wind toggle (the tree sways, its trunk's base does not),
+// downloads, the view toggles, and no page or console errors.
 //
 // usage: node web_viewer.cjs BUILD_DIR
 //   CAMBIUM_WEB_SCREENSHOT=docs/images/web-viewer.png also writes a full-page screenshot.
@@ -145,6 +146,35 @@ function picture(png) {
     if (d > 30) ++differ;
   }
   return { fraction: differ / n, colours: counts.size, blue: blue / n };
+}
+
+// The pixels that differ between two pictures of the same size inside [x0, x1) x [y0, y1)
+// (the whole picture by default): their fraction, count and bounding box.
+function changedIn(a, b, x0 = 0, y0 = 0, x1 = a.w, y1 = a.h) {
+  x0 = Math.max(0, x0), y0 = Math.max(0, y0), x1 = Math.min(a.w, x1), y1 = Math.min(a.h, y1);
+  let n = 0;
+  const box = { x0: Infinity, y0: Infinity, x1: -Infinity, y1: -Infinity };
+  for (let y = y0; y < y1; ++y)
+    for (let x = x0; x < x1; ++x) {
+      const o = (y * a.w + x) * a.bpp, q = (y * b.w + x) * b.bpp;
+      if (Math.abs(a.px[o] - b.px[q]) + Math.abs(a.px[o + 1] - b.px[q + 1]) + Math.abs(a.px[o + 2] - b.px[q + 2]) > 30) {
+        ++n;
+        box.x0 = Math.min(box.x0, x), box.y0 = Math.min(box.y0, y), box.x1 = Math.max(box.x1, x), box.y1 = Math.max(box.y1, y);
+      }
+    }
+  return { fraction: n / Math.max(1, (x1 - x0) * (y1 - y0)), n, box };
+}
+
+// Fraction of pixels inside [x0, x1) x [y0, y1) unlike the background colour (the tree, and
+// a grid line or two).
+function coveredIn(png, bg, x0, y0, x1, y1) {
+  let n = 0, all = 0;
+  for (let y = Math.max(0, y0); y < Math.min(png.h, y1); ++y)
+    for (let x = Math.max(0, x0); x < Math.min(png.w, x1); ++x, ++all) {
+      const o = (y * png.w + x) * png.bpp;
+      if (Math.abs(png.px[o] - bg[0]) + Math.abs(png.px[o + 1] - bg[1]) + Math.abs(png.px[o + 2] - bg[2]) > 30) ++n;
+    }
+  return n / Math.max(1, all);
 }
 
 // Fraction of pixels that differ between two pictures of the same size.
@@ -351,6 +381,80 @@ async function main() {
       await page.screenshot({ path: screenshotOut });
       console.log(`wrote ${screenshotOut}`);
     }
+
+    // 4. Wind: the toggle asks for the wind data ("mesh": {"wind": true}); the wood (_wind)
+    // and every leaf mesh (instanced _WIND) carry it, and the vertex shader sways the tree:
+    // two pictures 300 ms apart differ, but not at the trunk's base (flex1 = 0 there).
+    const viewport = () => page.evaluate(() => ({ ...document.getElementById('viewport').dataset }));
+    check('wind: off by default', (await viewport()).wind === 'off' && !(await page.isChecked('#wind')));
+    await page.check('#wind');
+    const windy = await ready(second.key);
+    const windBody = JSON.parse(windy.spec);
+    check('wind: the body asks for the wind data', windBody.mesh && windBody.mesh.wind === true, windy.spec.replace(/\s+/g, ' '));
+    // What the wind does to the tree on screen (`shown`, from ready()), for `label`.
+    const sway = async (label, shown) => {
+      const wv = await viewport();
+      const [wood, leafMeshes, swaying] = [Number(wv.windWood), Number(wv.windLeaves), Number(wv.windAttributes)];
+      check(`${label}: the wood and the leaf instances carry the wind data`, wv.wind === 'on' && wood > 0 && leafMeshes > 0 &&
+        swaying === wood + leafMeshes && swaying === Number(wv.meshes) && shown.leaves === second.leaves &&
+        shown.triangles === second.triangles,
+        `${swaying} of ${wv.meshes} meshes: ${wood} wood, ${leafMeshes} leaf; ${shown.triangles} triangles, ${shown.leaves} leaves`);
+      const still0 = decodePng(await page.locator('#viewport').screenshot());
+      await page.waitForTimeout(300);
+      const still1 = decodePng(await page.locator('#viewport').screenshot());
+      const moved = changedIn(still0, still1);
+      const [bx, by] = wv.base.split(',').map(Number);
+      // the trunk just above the ground, 6 px across and 10 px up (the birch's hanging
+      // branches come down to a few pixels beside it)
+      const trunkBox = [bx - 3, by - 12, bx + 3, by - 2];
+      const trunk = changedIn(still0, still1, ...trunkBox);
+      const trunkThere = coveredIn(still0, [0xe9, 0xe6, 0xe0], ...trunkBox);
+      check(`${label}: the tree moves`, moved.n > 200, `${moved.n} pixels changed in 300 ms (${(moved.fraction * 100).toFixed(2)}%), ` +
+        `in x ${moved.box.x0}..${moved.box.x1}, y ${moved.box.y0}..${moved.box.y1}`);
+      check(`${label}: the trunk's base stays still`, trunkThere > 0.3 && trunk.n === 0 && moved.box.y1 < by - 2,
+        `base at ${bx},${by}: ${(trunkThere * 100).toFixed(0)}% of the region is the tree, ${trunk.n} pixels changed there; ` +
+        `the lowest changed row ${moved.box.y1}`);
+      return moved.box;
+    };
+    const dracoBox = await sway('wind', windy);
+    // meshopt: its wood node carries the quantization's scale and offset, which the
+    // sway is turned into; the same tree moves about as far (not off the screen).
+    await page.selectOption('#compression', 'meshopt');
+    const windyMo = await ready(windy.key);
+    const moBox = await sway('wind (meshopt)', windyMo);
+    const off = Math.max(...['x0', 'y0', 'x1', 'y1'].map((k) => Math.abs(moBox[k] - dracoBox[k])));
+    check('wind (meshopt): it sways as far as with Draco', off <= 20, `the moving pixels' boxes differ by up to ${off} px`);
+    await page.selectOption('#compression', '');
+    await ready(windyMo.key);
+    await page.waitForFunction(() => Number(document.getElementById('viewport').dataset.frameMs) > 0, null, { timeout: 30000 });
+    const windFrame = Number((await viewport()).frameMs);
+    check('wind: the stats show the frame time', /\d ms|\d\.\d+ s/.test(await page.textContent('#stats tr[data-stat="frame"]')),
+      await page.textContent('#stats tr[data-stat="frame"]'));
+    // A pasted spec with the wind sets the toggle, and without it clears it.
+    const withWind = windy.spec;
+    await page.fill('#spec', second.spec);
+    check('wind: a spec without it clears the toggle', !(await page.isChecked('#wind')));
+    await page.fill('#spec', withWind);
+    check('wind: a spec with it sets the toggle', await page.isChecked('#wind'));
+    await page.uncheck('#wind');
+    const calm = await ready(windy.key);
+    const calmBody = JSON.parse(calm.spec);
+    const cv = await viewport();
+    check('wind off: the body no longer has it', !(calmBody.mesh && 'wind' in calmBody.mesh) && calm.key === second.key &&
+      cv.wind === 'off' && cv.windAttributes === undefined, `${calm.spec.replace(/\s+/g, ' ')}; data-wind=${cv.wind}`);
+    const calm0 = decodePng(await page.locator('#viewport').screenshot());
+    await page.waitForTimeout(300);
+    const calmMoved = changedIn(calm0, decodePng(await page.locator('#viewport').screenshot()));
+    check('wind off: the tree is still', calmMoved.n === 0, `${calmMoved.n} pixels changed in 300 ms`);
+    // The frame time without wind: orbit a little (damping renders frame after frame).
+    const vb = await page.locator('#viewport').boundingBox();
+    await page.mouse.move(vb.x + vb.width / 2, vb.y + vb.height / 2);
+    await page.mouse.down();
+    for (let i = 1; i <= 10; ++i) await page.mouse.move(vb.x + vb.width / 2 + 4 * i, vb.y + vb.height / 2);
+    await page.mouse.up();
+    await page.waitForTimeout(500);
+    const calmFrame = Number((await viewport()).frameMs);
+    console.log(`(frame time in this headless chromium (software WebGL): ${windFrame} ms with wind, ${calmFrame || '?'} ms orbiting without)`);
 
     // 5. Downloads: the GLB on screen, a DRC and a VDB of the same tree.
     const magic = { glb: 'glTF', drc: 'DRACO', vdb: ' BDV' };
