@@ -151,6 +151,7 @@ function picture(png) {
 // The pixels that differ between two pictures of the same size inside [x0, x1) x [y0, y1)
 // (the whole picture by default): their fraction, count and bounding box.
 function changedIn(a, b, x0 = 0, y0 = 0, x1 = a.w, y1 = a.h) {
+  if (a.w !== b.w || a.h !== b.h) return { fraction: 1, n: a.w * a.h, box: { x0: 0, y0: 0, x1: a.w - 1, y1: a.h - 1 } };
   x0 = Math.max(0, x0), y0 = Math.max(0, y0), x1 = Math.min(a.w, x1), y1 = Math.min(a.h, y1);
   let n = 0;
   const box = { x0: Infinity, y0: Infinity, x1: -Infinity, y1: -Infinity };
@@ -335,6 +336,83 @@ async function main() {
     check('with the toggles off the picture is as before', back < 0.02 * pic0.fraction, `${(back * 100).toFixed(3)}% of pixels differ`);
 
 
+    // Wind: the toggle asks for the wind data ("mesh": {"wind": true}); the wood (_wind)
+    // and every leaf mesh (instanced _WIND) carry it, and the vertex shader sways the tree:
+    // two pictures 300 ms apart differ, but not at the trunk's base (flex1 = 0 there).
+    const viewport = () => page.evaluate(() => ({ ...document.getElementById('viewport').dataset }));
+    check('wind: off by default', (await viewport()).wind === 'off' && !(await page.isChecked('#wind')));
+    await page.check('#wind');
+    const windy = await ready(first.key);
+    const windBody = JSON.parse(windy.spec);
+    check('wind: the body asks for the wind data', windBody.mesh && windBody.mesh.wind === true, windy.spec.replace(/\s+/g, ' '));
+    // What the wind does to the tree on screen (`shown`, from ready()), for `label`.
+    const sway = async (label, shown) => {
+      const wv = await viewport();
+      const [wood, leafMeshes, swaying] = [Number(wv.windWood), Number(wv.windLeaves), Number(wv.windAttributes)];
+      check(`${label}: the wood and the leaf instances carry the wind data`, wv.wind === 'on' && wood > 0 && leafMeshes > 0 &&
+        swaying === wood + leafMeshes && swaying === Number(wv.meshes) && shown.leaves === first.leaves &&
+        shown.triangles === first.triangles,
+        `${swaying} of ${wv.meshes} meshes: ${wood} wood, ${leafMeshes} leaf; ${shown.triangles} triangles, ${shown.leaves} leaves`);
+      const still0 = decodePng(await page.locator('#viewport').screenshot());
+      await page.waitForTimeout(300);
+      const still1 = decodePng(await page.locator('#viewport').screenshot());
+      const moved = changedIn(still0, still1);
+      // where the trunk's base is now: the stats under the viewport may have resized it
+      const [bx, by] = (await viewport()).base.split(',').map(Number);
+      // the trunk just above the ground, 6 px across and 10 px up (narrow: a tree's lowest
+      // branches may hang down to a few pixels beside it)
+      const trunkBox = [bx - 3, by - 12, bx + 3, by - 2];
+      const trunk = changedIn(still0, still1, ...trunkBox);
+      const trunkThere = coveredIn(still0, [0xe9, 0xe6, 0xe0], ...trunkBox);
+      check(`${label}: the tree moves`, moved.n > 200, `${moved.n} pixels changed in 300 ms (${(moved.fraction * 100).toFixed(2)}%), ` +
+        `in x ${moved.box.x0}..${moved.box.x1}, y ${moved.box.y0}..${moved.box.y1}`);
+      check(`${label}: the trunk's base stays still`, trunkThere > 0.3 && trunk.n === 0 && moved.box.y1 < by - 2,
+        `base at ${bx},${by}: ${(trunkThere * 100).toFixed(0)}% of the region is the tree, ${trunk.n} pixels changed there; ` +
+        `the lowest changed row ${moved.box.y1}`);
+      return { w: moved.box.x1 - moved.box.x0, h: moved.box.y1 - moved.box.y0, view: still0.h };
+    };
+    const dracoBox = await sway('wind', windy);
+    // meshopt: its wood node carries the quantization's scale and offset, which the
+    // sway is turned into; the same tree moves about as far (not off the screen).
+    await page.selectOption('#compression', 'meshopt');
+    const windyMo = await ready(windy.key);
+    const moBox = await sway('wind (meshopt)', windyMo);
+    // the moving pixels' boxes, over the viewport's height (the stats under it may resize it)
+    const ratio = ['w', 'h'].map((k) => (moBox[k] / moBox.view) / (dracoBox[k] / dracoBox.view));
+    check('wind (meshopt): it sways as far as with Draco', ratio.every((r) => Math.abs(r - 1) < 0.2),
+      `the moving pixels' box ${moBox.w}x${moBox.h} px of ${moBox.view}, with Draco ${dracoBox.w}x${dracoBox.h} of ${dracoBox.view}`);
+    await page.selectOption('#compression', '');
+    await ready(windyMo.key);
+    await page.waitForFunction(() => Number(document.getElementById('viewport').dataset.frameMs) > 0, null, { timeout: 30000 });
+    const windFrame = Number((await viewport()).frameMs);
+    check('wind: the stats show the frame time', /\d ms|\d\.\d+ s/.test(await page.textContent('#stats tr[data-stat="frame"]')),
+      await page.textContent('#stats tr[data-stat="frame"]'));
+    // A pasted spec with the wind sets the toggle, and without it clears it.
+    const withWind = windy.spec;
+    await page.fill('#spec', first.spec);
+    check('wind: a spec without it clears the toggle', !(await page.isChecked('#wind')));
+    await page.fill('#spec', withWind);
+    check('wind: a spec with it sets the toggle', await page.isChecked('#wind'));
+    await page.uncheck('#wind');
+    const calm = await ready(windy.key);
+    const calmBody = JSON.parse(calm.spec);
+    const cv = await viewport();
+    check('wind off: the body no longer has it', !(calmBody.mesh && 'wind' in calmBody.mesh) && calm.key === first.key &&
+      cv.wind === 'off' && cv.windAttributes === undefined, `${calm.spec.replace(/\s+/g, ' ')}; data-wind=${cv.wind}`);
+    const calm0 = decodePng(await page.locator('#viewport').screenshot());
+    await page.waitForTimeout(300);
+    const calmMoved = changedIn(calm0, decodePng(await page.locator('#viewport').screenshot()));
+    check('wind off: the tree is still', calmMoved.n === 0, `${calmMoved.n} pixels changed in 300 ms`);
+    // The frame time without wind: orbit a little (damping renders frame after frame).
+    const vb = await page.locator('#viewport').boundingBox();
+    await page.mouse.move(vb.x + vb.width / 2, vb.y + vb.height / 2);
+    await page.mouse.down();
+    for (let i = 1; i <= 10; ++i) await page.mouse.move(vb.x + vb.width / 2 + 4 * i, vb.y + vb.height / 2);
+    await page.mouse.up();
+    await page.waitForTimeout(500);
+    const calmFrame = Number((await viewport()).frameMs);
+    console.log(`(frame time in this headless chromium (software WebGL): ${windFrame} ms with wind, ${calmFrame || '?'} ms orbiting without)`);
+
     // Levels of detail: two levels, each shown with fewer triangles than the base.
     await page.selectOption('#lod', '2');
     const lod = await ready(first.key);
@@ -363,12 +441,13 @@ async function main() {
     // Thumbnails of both results, from POST /v1/previews.
     await page.waitForFunction(() => {
       const imgs = [...document.querySelectorAll('#recent img')];
-      return imgs.length >= 4 && imgs.length === document.querySelectorAll('#recent button').length &&
+      return imgs.length >= 6 && imgs.length === document.querySelectorAll('#recent button').length &&
         imgs.every((i) => i.complete && i.naturalWidth > 0);
     }, null, { timeout: 120000 });
     const thumbs = await page.$$eval('#recent img', (imgs) => imgs.map((i) => i.getAttribute('src')));
-    // four results: the first tree, its meshopt answer, its levels of detail, the second tree
-    check('recent results have preview thumbnails', thumbs.length === 4 && thumbs.every((s) => /^\/v1\/assets\/[0-9a-f]{64}\.png$/.test(s)),
+    // six results: the first tree, its meshopt answer, both with the wind data (their
+    // previews the same: the wind is the .glb's alone), its levels of detail, the second tree
+    check('recent results have preview thumbnails', thumbs.length === 6 && thumbs.every((s) => /^\/v1\/assets\/[0-9a-f]{64}\.png$/.test(s)),
       thumbs.join(' '));
 
     // 3. A screenshot of the canvas is not blank.
@@ -381,80 +460,6 @@ async function main() {
       await page.screenshot({ path: screenshotOut });
       console.log(`wrote ${screenshotOut}`);
     }
-
-    // 4. Wind: the toggle asks for the wind data ("mesh": {"wind": true}); the wood (_wind)
-    // and every leaf mesh (instanced _WIND) carry it, and the vertex shader sways the tree:
-    // two pictures 300 ms apart differ, but not at the trunk's base (flex1 = 0 there).
-    const viewport = () => page.evaluate(() => ({ ...document.getElementById('viewport').dataset }));
-    check('wind: off by default', (await viewport()).wind === 'off' && !(await page.isChecked('#wind')));
-    await page.check('#wind');
-    const windy = await ready(second.key);
-    const windBody = JSON.parse(windy.spec);
-    check('wind: the body asks for the wind data', windBody.mesh && windBody.mesh.wind === true, windy.spec.replace(/\s+/g, ' '));
-    // What the wind does to the tree on screen (`shown`, from ready()), for `label`.
-    const sway = async (label, shown) => {
-      const wv = await viewport();
-      const [wood, leafMeshes, swaying] = [Number(wv.windWood), Number(wv.windLeaves), Number(wv.windAttributes)];
-      check(`${label}: the wood and the leaf instances carry the wind data`, wv.wind === 'on' && wood > 0 && leafMeshes > 0 &&
-        swaying === wood + leafMeshes && swaying === Number(wv.meshes) && shown.leaves === second.leaves &&
-        shown.triangles === second.triangles,
-        `${swaying} of ${wv.meshes} meshes: ${wood} wood, ${leafMeshes} leaf; ${shown.triangles} triangles, ${shown.leaves} leaves`);
-      const still0 = decodePng(await page.locator('#viewport').screenshot());
-      await page.waitForTimeout(300);
-      const still1 = decodePng(await page.locator('#viewport').screenshot());
-      const moved = changedIn(still0, still1);
-      const [bx, by] = wv.base.split(',').map(Number);
-      // the trunk just above the ground, 6 px across and 10 px up (the birch's hanging
-      // branches come down to a few pixels beside it)
-      const trunkBox = [bx - 3, by - 12, bx + 3, by - 2];
-      const trunk = changedIn(still0, still1, ...trunkBox);
-      const trunkThere = coveredIn(still0, [0xe9, 0xe6, 0xe0], ...trunkBox);
-      check(`${label}: the tree moves`, moved.n > 200, `${moved.n} pixels changed in 300 ms (${(moved.fraction * 100).toFixed(2)}%), ` +
-        `in x ${moved.box.x0}..${moved.box.x1}, y ${moved.box.y0}..${moved.box.y1}`);
-      check(`${label}: the trunk's base stays still`, trunkThere > 0.3 && trunk.n === 0 && moved.box.y1 < by - 2,
-        `base at ${bx},${by}: ${(trunkThere * 100).toFixed(0)}% of the region is the tree, ${trunk.n} pixels changed there; ` +
-        `the lowest changed row ${moved.box.y1}`);
-      return moved.box;
-    };
-    const dracoBox = await sway('wind', windy);
-    // meshopt: its wood node carries the quantization's scale and offset, which the
-    // sway is turned into; the same tree moves about as far (not off the screen).
-    await page.selectOption('#compression', 'meshopt');
-    const windyMo = await ready(windy.key);
-    const moBox = await sway('wind (meshopt)', windyMo);
-    const off = Math.max(...['x0', 'y0', 'x1', 'y1'].map((k) => Math.abs(moBox[k] - dracoBox[k])));
-    check('wind (meshopt): it sways as far as with Draco', off <= 20, `the moving pixels' boxes differ by up to ${off} px`);
-    await page.selectOption('#compression', '');
-    await ready(windyMo.key);
-    await page.waitForFunction(() => Number(document.getElementById('viewport').dataset.frameMs) > 0, null, { timeout: 30000 });
-    const windFrame = Number((await viewport()).frameMs);
-    check('wind: the stats show the frame time', /\d ms|\d\.\d+ s/.test(await page.textContent('#stats tr[data-stat="frame"]')),
-      await page.textContent('#stats tr[data-stat="frame"]'));
-    // A pasted spec with the wind sets the toggle, and without it clears it.
-    const withWind = windy.spec;
-    await page.fill('#spec', second.spec);
-    check('wind: a spec without it clears the toggle', !(await page.isChecked('#wind')));
-    await page.fill('#spec', withWind);
-    check('wind: a spec with it sets the toggle', await page.isChecked('#wind'));
-    await page.uncheck('#wind');
-    const calm = await ready(windy.key);
-    const calmBody = JSON.parse(calm.spec);
-    const cv = await viewport();
-    check('wind off: the body no longer has it', !(calmBody.mesh && 'wind' in calmBody.mesh) && calm.key === second.key &&
-      cv.wind === 'off' && cv.windAttributes === undefined, `${calm.spec.replace(/\s+/g, ' ')}; data-wind=${cv.wind}`);
-    const calm0 = decodePng(await page.locator('#viewport').screenshot());
-    await page.waitForTimeout(300);
-    const calmMoved = changedIn(calm0, decodePng(await page.locator('#viewport').screenshot()));
-    check('wind off: the tree is still', calmMoved.n === 0, `${calmMoved.n} pixels changed in 300 ms`);
-    // The frame time without wind: orbit a little (damping renders frame after frame).
-    const vb = await page.locator('#viewport').boundingBox();
-    await page.mouse.move(vb.x + vb.width / 2, vb.y + vb.height / 2);
-    await page.mouse.down();
-    for (let i = 1; i <= 10; ++i) await page.mouse.move(vb.x + vb.width / 2 + 4 * i, vb.y + vb.height / 2);
-    await page.mouse.up();
-    await page.waitForTimeout(500);
-    const calmFrame = Number((await viewport()).frameMs);
-    console.log(`(frame time in this headless chromium (software WebGL): ${windFrame} ms with wind, ${calmFrame || '?'} ms orbiting without)`);
 
     // 5. Downloads: the GLB on screen, a DRC and a VDB of the same tree.
     const magic = { glb: 'glTF', drc: 'DRACO', vdb: ' BDV' };

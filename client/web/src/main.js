@@ -51,6 +51,9 @@ function zUp(obj) {
   return obj;
 }
 
+// What is on screen.
+const view = { group: null, meshes: [], flow: null, flowFor: null, meta: null, body: null, text: null, hasUv: false, base: null };
+
 // Renders only when something changed (a software renderer draws a million triangles a
 // second or so): the controls moving (damping included), or requestRender().
 let dirty = true;
@@ -63,11 +66,15 @@ function resize() {
   renderer.setSize(w, h, false);
   camera.aspect = w / h;
   camera.updateProjectionMatrix();
+  paintBase();
   requestRender();
 }
 new ResizeObserver(resize).observe(ui.viewport);
 resize();
-controls.addEventListener('change', requestRender);
+controls.addEventListener('change', () => {
+  requestRender();
+  paintBase();
+});
 // The time between consecutive rendered frames (orbiting, or every frame while the wind
 // blows): a moving mean, shown in the stats and as the viewport's data-frame-ms.
 const frames = { last: 0, mean: 0, n: 0, painted: 0 };
@@ -224,8 +231,17 @@ function paintFrame() {
   if (row) row.textContent = `${fmtMs(frames.mean)} (${fps(frames.mean)} fps)${windBlowing() ? ', wind' : ''}`;
 }
 
-// What is on screen.
-const view = { group: null, meshes: [], flow: null, flowFor: null, meta: null, body: null, text: null, hasUv: false };
+
+// Where the trunk's base is on screen now, in CSS pixels of the viewport: data-base
+// (again when the viewport is resized or the camera moves).
+function paintBase() {
+  if (!view.base) {
+    delete ui.viewport.dataset.base;
+    return;
+  }
+  const p = view.base.clone().project(camera);
+  ui.viewport.dataset.base = `${Math.round((p.x + 1) / 2 * ui.viewport.clientWidth)},${Math.round((1 - p.y) / 2 * ui.viewport.clientHeight)}`;
+}
 
 function disposeGroup(g) {
   g.traverse((o) => {
@@ -298,9 +314,8 @@ function showModel(root, reframe) {
   // The axis the model is tallest along (tests check that trees stand along +Y).
   const size = new THREE.Box3().setFromObject(root).getSize(new THREE.Vector3());
   ui.viewport.dataset.upright = size.y >= size.x && size.y >= size.z ? 'y' : size.z >= size.x ? 'z' : 'x';
-  // Where the trunk's base is on screen, as framed, in CSS pixels of the viewport (tests
-  // look for the still trunk there): the mean of the wood's vertices in the lowest 1% of
-  // the tree's height.
+  // The trunk's base (tests look for the still trunk there): the mean of the wood's
+  // vertices in the lowest 1% of the tree's height.
   const box = new THREE.Box3().setFromObject(root);
   const base = new THREE.Vector3(), p = new THREE.Vector3();
   let nBase = 0;
@@ -314,10 +329,8 @@ function showModel(root, reframe) {
       }
     }
   }
-  if (nBase) {
-    base.divideScalar(nBase).project(camera);
-    ui.viewport.dataset.base = `${Math.round((base.x + 1) / 2 * ui.viewport.clientWidth)},${Math.round((1 - base.y) / 2 * ui.viewport.clientHeight)}`;
-  } else delete ui.viewport.dataset.base;
+  view.base = nBase ? base.divideScalar(nBase) : null;
+  paintBase();
   // The meshes that carry the wind data: wood (_wind) and leaf instances (_WIND), shown
   // with the toggle on (applyWind drops them with it off).
   Object.assign(ui.viewport.dataset, {
