@@ -3,7 +3,9 @@
 // Contract: positions and normals are xyz float triples (normals unit length, pointing
 // out of the solid); texcoords, when present, are uv pairs with one pair per vertex;
 // colors, when present, are 8-bit sRGB triples, one per vertex; wind, when present, four
-// normalized bytes per vertex (mesh/wind.hpp);
+// normalized bytes per vertex (mesh/wind.hpp); tangents, when present, glTF TANGENT xyzw
+// quadruples (xyz unit, orthogonal to the normal, w = +-1: mesh/texture_space.hpp), made
+// after welding;
 // indices are triangles wound counter-clockwise seen from outside. The mesher fills it,
 // encoders only read it.
 #pragma once
@@ -20,6 +22,7 @@ struct TriMesh {
     std::vector<float> texcoords;    // 2 * vertex_count, or empty
     std::vector<uint8_t> colors;     // 3 * vertex_count sRGB (glTF COLOR_0, Draco COLOR), or empty
     std::vector<uint8_t> wind;       // 4 * vertex_count, normalized (glTF _WIND: mesh/wind.hpp), or empty
+    std::vector<float> tangents;     // 4 * vertex_count (glTF TANGENT: mesh/texture_space.hpp), or empty
     std::vector<uint32_t> indices;   // 3 * triangle_count
 
     size_t vertex_count() const { return positions.size() / 3; }

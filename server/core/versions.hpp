@@ -25,8 +25,9 @@ inline constexpr int flow = 2;
 // bark: the geometric bark for the same trails (3: trails extended to the base).
 inline constexpr int bark = 3;
 // encode: the bytes written for the same mesh (2: a +Y-up root node, meshes welded on
-// their quantization grid, the meshopt .glb).
-inline constexpr int encoder = 2;
+// their quantization grid, the meshopt .glb; 3: texture seams split into u + 1 copies,
+// TANGENT with the bark material, its texcoords at 16 bits).
+inline constexpr int encoder = 3;
 // foliage: the leaves placed and encoded for the same skeleton, species data and
 // parameters (with the species presets' hash in the key).
 inline constexpr int foliage = 2;  // 2: 20-byte instance views, meshopt-compressed in meshopt .glb

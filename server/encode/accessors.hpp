@@ -21,7 +21,7 @@ bool glb_uses_accessors(const nlohmann::json& prim);
 // attributes to read (each must be present then). Untrusted input: throws
 // std::runtime_error when malformed.
 void append_accessor_primitive(const GlbParts& glb, const nlohmann::json& prim, bool normals, bool texcoords,
-                               bool colors, TriMesh& out, bool wind = false);
+                               bool colors, TriMesh& out, bool wind = false, bool tangents = false);
 
 // Accessor `ai` as `comps` doubles per element (its count in *count_out), through its
 // buffer view (EXT_meshopt_compression views decompressed and unfiltered; normalized

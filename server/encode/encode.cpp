@@ -81,6 +81,8 @@ void check_shape(const TriMesh& mesh) {
         throw std::invalid_argument("encode: colors must have one rgb per vertex");
     if (!mesh.wind.empty() && mesh.wind.size() != 4 * nv)
         throw std::invalid_argument("encode: wind must have four bytes per vertex");
+    if (!mesh.tangents.empty() && mesh.tangents.size() != 4 * nv)
+        throw std::invalid_argument("encode: tangents must have four floats per vertex");
 }
 
 std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
@@ -106,6 +108,8 @@ std::unique_ptr<draco::Mesh> to_draco(const TriMesh& mesh) {
         if (id < 0) fail("draco: could not add attribute");
         dm->attribute(id)->buffer()->Write(0, mesh.wind.data(), 4 * nv);
     }
+    if (!mesh.tangents.empty())  // glTF TANGENT: a generic float attribute (quantized by the encoder)
+        add_float_attribute(*dm, draco::GeometryAttribute::GENERIC, 4, mesh.tangents, nv);
 
     // Faces: Mesh::Face is std::array<PointIndex, 3> and PointIndex wraps a uint32_t.
     dm->SetNumFaces(nt);
@@ -173,7 +177,7 @@ void append_bytes(const draco::PointAttribute* att, int comps, uint32_t np, cons
 void append_from_draco(const draco::Mesh& dm, const draco::PointAttribute* pos,
                        const draco::PointAttribute* nrm, const draco::PointAttribute* tex, bool flip_v,
                        TriMesh& out, const draco::PointAttribute* col = nullptr,
-                       const draco::PointAttribute* wind = nullptr) {
+                       const draco::PointAttribute* wind = nullptr, const draco::PointAttribute* tan = nullptr) {
     const uint32_t np = dm.num_points();
     const uint32_t nf = dm.num_faces();
     const size_t base = out.vertex_count();
@@ -196,6 +200,10 @@ void append_from_draco(const draco::Mesh& dm, const draco::PointAttribute* pos,
     }
     if (col != nullptr) append_bytes(col, 3, np, "COLOR", out.colors);
     if (wind != nullptr) append_bytes(wind, 4, np, "_WIND", out.wind);
+    if (tan != nullptr) {
+        read_attribute(tan, 4, np, tmp, "TANGENT");
+        out.tangents.insert(out.tangents.end(), tmp.begin(), tmp.end());
+    }
     const size_t first = out.indices.size();
     out.indices.resize(first + size_t(nf) * 3);
     uint32_t* idx = out.indices.data() + first;
@@ -288,6 +296,7 @@ void run_each(size_t n, Fn fn) {
 // encode_glb's automatic chunk count gives every chunk at least this many triangles:
 // smaller chunks save less time than their cut edges and headers cost in bytes.
 constexpr size_t kMinChunkTriangles = 100000;
+constexpr int kTangentBits = 8;  // TANGENT's quantization: 1/255 of [-1, 1] per component
 constexpr int kMaxChunks = 16;
 
 // One quantization grid for every chunk: positions over the whole mesh's bounding box
@@ -351,7 +360,7 @@ namespace {
 struct EncodedChunk {
     std::vector<uint8_t> bytes;
     size_t points = 0, faces = 0;          // as Draco encoded them (it may split vertices)
-    int position_id = -1, normal_id = -1, texcoord_id = -1, color_id = -1, wind_id = -1;  // Draco unique ids
+    int position_id = -1, normal_id = -1, texcoord_id = -1, color_id = -1, wind_id = -1, tangent_id = -1;  // Draco unique ids
     std::array<float, 3> lo{}, hi{};       // decoded (dequantized) position bounds
     std::exception_ptr error;
 };
@@ -362,7 +371,7 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
                   const Grid& grid, EncodedChunk& out) {
     const size_t nv = mesh.vertex_count();
     const bool has_n = !mesh.normals.empty(), has_uv = !mesh.texcoords.empty(), has_c = !mesh.colors.empty(),
-               has_w = !mesh.wind.empty();
+               has_w = !mesh.wind.empty(), has_t = !mesh.tangents.empty();
     constexpr uint32_t kUnused = std::numeric_limits<uint32_t>::max();
     std::vector<uint32_t> local(nv, kUnused);
     for (size_t i = 0; i < count; ++i)
@@ -376,6 +385,7 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
     if (has_uv) part.texcoords.resize(2 * size_t(used));
     if (has_c) part.colors.resize(3 * size_t(used));
     if (has_w) part.wind.resize(4 * size_t(used));
+    if (has_t) part.tangents.resize(4 * size_t(used));
     for (size_t v = 0; v < nv; ++v) {
         const size_t l = local[v];
         if (l == kUnused) continue;
@@ -390,6 +400,8 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
             for (int k = 0; k < 3; ++k) part.colors[3 * l + k] = mesh.colors[3 * v + k];
         if (has_w)
             for (int k = 0; k < 4; ++k) part.wind[4 * l + k] = mesh.wind[4 * v + k];
+        if (has_t)
+            for (int k = 0; k < 4; ++k) part.tangents[4 * l + k] = mesh.tangents[4 * v + k];
     }
     part.indices.resize(3 * count);
     for (size_t i = 0; i < count; ++i)
@@ -401,6 +413,8 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
     enc.SetAttributeExplicitQuantization(draco::GeometryAttribute::POSITION, grid.position_bits, 3,
                                          grid.origin.data(), grid.range);
     enc.SetAttributeQuantization(draco::GeometryAttribute::NORMAL, opt.normal_bits);
+    // The only float generic attribute is TANGENT (its w is +-1 exactly: a bit of 8 is its step)
+    if (has_t) enc.SetAttributeQuantization(draco::GeometryAttribute::GENERIC, kTangentBits);
     if (grid.has_uv)
         enc.SetAttributeExplicitQuantization(draco::GeometryAttribute::TEX_COORD, opt.texcoord_bits, 2,
                                              grid.uv_origin.data(), grid.uv_range);
@@ -420,7 +434,15 @@ void encode_chunk(const TriMesh& mesh, const uint32_t* tris, size_t count, const
     out.normal_id = uid(draco::GeometryAttribute::NORMAL);
     out.texcoord_id = uid(draco::GeometryAttribute::TEX_COORD);
     out.color_id = uid(draco::GeometryAttribute::COLOR);
-    out.wind_id = uid(draco::GeometryAttribute::GENERIC);
+    // generic attributes in to_draco's order: _WIND (bytes) then TANGENT (floats)
+    auto generic = [&](int i) {
+        const draco::PointAttribute* a = i < dm->NumNamedAttributes(draco::GeometryAttribute::GENERIC)
+                                             ? dm->GetNamedAttribute(draco::GeometryAttribute::GENERIC, i)
+                                             : nullptr;
+        return a == nullptr ? -1 : int(a->unique_id());
+    };
+    out.wind_id = has_w ? generic(0) : -1;
+    out.tangent_id = has_t ? generic(has_w ? 1 : 0) : -1;
 
     // Bounds the decoder will see: Draco's own quantize / dequantize of the float bounds
     // (both are monotonic, so the extreme values map to the extreme values).
@@ -470,6 +492,7 @@ std::vector<uint8_t> write_glb(const std::vector<EncodedChunk>& chunks) {
         add("TEXCOORD_0", c.texcoord_id, "VEC2", nlohmann::json::object());
         add("COLOR_0", c.color_id, "VEC3", {{"componentType", 5121}, {"normalized", true}});  // UNSIGNED_BYTE
         add("_WIND", c.wind_id, "VEC4", {{"componentType", 5121}, {"normalized", true}});      // mesh/wind.hpp
+        add("TANGENT", c.tangent_id, "VEC4", nlohmann::json::object());  // mesh/texture_space.hpp
         const size_t indices = accessors.size();
         accessors.push_back({{"count", 3 * c.faces}, {"componentType", kUnsignedInt}, {"type", "SCALAR"}});
         prims.push_back({{"attributes", attributes},
@@ -567,6 +590,8 @@ void weld_seams(TriMesh& m, const std::vector<uint8_t>& flag) {
             for (int k = 0; k < 3; ++k) m.colors[3 * kept + k] = m.colors[3 * v + k];
         if (has_w)
             for (int k = 0; k < 4; ++k) m.wind[4 * kept + k] = m.wind[4 * v + k];
+        if (!m.tangents.empty())
+            for (int k = 0; k < 4; ++k) m.tangents[4 * kept + k] = m.tangents[4 * v + k];
         ++kept;
     }
     m.positions.resize(3 * kept);
@@ -574,6 +599,7 @@ void weld_seams(TriMesh& m, const std::vector<uint8_t>& flag) {
     if (has_uv) m.texcoords.resize(2 * kept);
     if (has_c) m.colors.resize(3 * kept);
     if (has_w) m.wind.resize(4 * kept);
+    if (!m.tangents.empty()) m.tangents.resize(4 * kept);
     for (uint32_t& i : m.indices) i = id[i];
 }
 
@@ -843,7 +869,7 @@ namespace {
 
 // decode_glb of a .glb whose primitives are plain accessors (the meshopt .glb).
 TriMesh decode_accessor_glb(const GlbParts& glb, const nlohmann::json& prims) {
-    bool normals = true, texcoords = true, colors = true, wind = true;
+    bool normals = true, texcoords = true, colors = true, wind = true, tangents = true;
     for (const nlohmann::json& prim : prims) {
         if (!prim.is_object()) fail("glb: primitive is not an object");
         if (optional_index(prim, "mode", 4, "primitive mode") != 4) fail("glb: primitive is not triangles");
@@ -853,9 +879,11 @@ TriMesh decode_accessor_glb(const GlbParts& glb, const nlohmann::json& prims) {
         texcoords = texcoords && atts.contains("TEXCOORD_0");
         colors = colors && atts.contains("COLOR_0");
         wind = wind && atts.contains("_WIND");
+        tangents = tangents && atts.contains("TANGENT");
     }
     TriMesh out;
-    for (const nlohmann::json& prim : prims) append_accessor_primitive(glb, prim, normals, texcoords, colors, out, wind);
+    for (const nlohmann::json& prim : prims)
+        append_accessor_primitive(glb, prim, normals, texcoords, colors, out, wind, tangents);
     return out;
 }
 
@@ -878,8 +906,8 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     // Decoding stays on this thread: on the VMs, a second thread's 4 KiB page faults (its
     // malloc arena gets no huge pages) made a two-primitive decode slower, not faster.
     std::vector<std::unique_ptr<draco::Mesh>> decoded;
-    std::vector<std::array<const draco::PointAttribute*, 5>> atts;
-    bool all_normals = true, all_tex = true, all_col = true, all_wind = true;
+    std::vector<std::array<const draco::PointAttribute*, 6>> atts;
+    bool all_normals = true, all_tex = true, all_col = true, all_wind = true, all_tan = true;
     for (const nlohmann::json& prim : prims) {
         if (!prim.is_object()) fail("glb: primitive is not an object");
         if (optional_index(prim, "mode", 4, "primitive mode") != 4) fail("glb: primitive is not triangles");
@@ -919,8 +947,10 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
         all_normals = all_normals && nrm != nullptr;
         all_tex = all_tex && tex != nullptr;
         all_col = all_col && col != nullptr;
+        const draco::PointAttribute* tan = lookup("TANGENT");
         all_wind = all_wind && wind != nullptr;
-        atts.push_back({pos, nrm, tex, col, wind});
+        all_tan = all_tan && tan != nullptr;
+        atts.push_back({pos, nrm, tex, col, wind, tan});
         decoded.push_back(std::move(dm));
     }
 
@@ -930,12 +960,14 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
         const size_t v0 = out.vertex_count(), t0 = out.triangle_count();
         append_from_draco(*decoded[i], atts[i][0], all_normals ? atts[i][1] : nullptr,
                           all_tex ? atts[i][2] : nullptr, /*flip_v=*/true, out, all_col ? atts[i][3] : nullptr,
-                          all_wind ? atts[i][4] : nullptr);
+                          all_wind ? atts[i][4] : nullptr, all_tan ? atts[i][5] : nullptr);
         parts.push_back({v0, out.vertex_count() - v0, t0});
     }
     // Several primitives are chunks of one surface (encode_glb_chunks): weld their seams.
-    // A single primitive is returned as decoded.
-    if (parts.size() > 1) {
+    // A single primitive is returned as decoded, but for texture coordinates: along their
+    // seams (mesh/texture_space.hpp) Draco's connectivity splits points of one vertex in
+    // two fans, which are welded back likewise.
+    if (parts.size() > 1 || (parts.size() == 1 && !out.texcoords.empty())) {
         std::vector<uint8_t> flag(out.vertex_count(), 0);
         for (size_t i = 0; i < parts.size(); ++i) {
             const size_t t1 = i + 1 < parts.size() ? parts[i + 1][2] : out.triangle_count();

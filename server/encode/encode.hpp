@@ -8,8 +8,9 @@
 // decodes to a zero-area triangle; the engine welds its own meshes first (their triangle
 // counts are what it reports) and calls the Quantization overloads. Decoders are for tests, the CLI and clients; they take untrusted
 // bytes and throw std::runtime_error on malformed input. decode_glb merges all primitives of
-// mesh 0 into one TriMesh; with several, it welds vertices on primitive boundaries whose
-// position, normal and texcoord are bit-identical.
+// mesh 0 into one TriMesh; with several, or with texture coordinates (whose seams Draco's
+// connectivity may split a vertex along), it welds vertices on boundary edges whose
+// position, normal, texcoord and other attributes are bit-identical.
 //
 // Shared quantization: the overloads taking a Quantization encode positions (and texcoords,
 // when the Quantization has a uv box) on that explicit grid instead of one fitted to the
@@ -168,10 +169,12 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes);
 Quantization prepare_meshopt_grid(const std::vector<TriMesh*>& meshes, double max_error, size_t* welded = nullptr);
 // One .glb with EXT_meshopt_compression (required; the fallback buffer holds no data) and
 // KHR_mesh_quantization: positions as uint16 on q (q.bits in [1, 16]; the mesh node's
-// translation and scale dequantize them) or float (q.bits 0), octahedral 8-bit normals,
-// exponent-filtered float texcoords (12-bit mantissa), 8-bit colours; triangles and vertices reordered for the codecs. The root
-// node turns z-up into +Y up (y_up_nodes). Throws std::invalid_argument for a malformed mesh,
-// other bits, or a position outside q's box.
-std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization& q);
+// translation and scale dequantize them) or float (q.bits 0), octahedral 8-bit normals and
+// tangents (TANGENT's w, the handedness, kept), exponent-filtered float texcoords (one
+// exponent per vertex, a texcoord_bits mantissa as Draco's texcoord_bits), 8-bit colours;
+// triangles and vertices reordered for the codecs. The root node turns z-up into +Y up
+// (y_up_nodes). Throws std::invalid_argument for a malformed mesh, other bits, or a
+// position outside q's box.
+std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization& q, int texcoord_bits = 12);
 
 }  // namespace cambium::encode

@@ -112,6 +112,8 @@ public:
         if (!m_.normals.empty()) m_.normals.resize(3 * kept);
         if (!m_.texcoords.empty()) m_.texcoords.resize(2 * kept);
         if (!m_.colors.empty()) m_.colors.resize(3 * kept);
+        if (!m_.wind.empty()) m_.wind.resize(4 * kept);
+        if (!m_.tangents.empty()) m_.tangents.resize(4 * kept);
         for (uint32_t& i : idx) i = id[i];
         m_.indices = std::move(idx);
     }
@@ -150,6 +152,10 @@ private:
             for (int k = 0; k < 2; ++k) m_.texcoords[2 * to + k] = m_.texcoords[2 * from + k];
         if (!m_.colors.empty())
             for (int k = 0; k < 3; ++k) m_.colors[3 * to + k] = m_.colors[3 * from + k];
+        if (!m_.wind.empty())
+            for (int k = 0; k < 4; ++k) m_.wind[4 * to + k] = m_.wind[4 * from + k];
+        if (!m_.tangents.empty())
+            for (int k = 0; k < 4; ++k) m_.tangents[4 * to + k] = m_.tangents[4 * from + k];
     }
 
     TriMesh& m_;

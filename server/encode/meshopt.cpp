@@ -37,7 +37,6 @@ using nlohmann::json;
 constexpr int kByte = 5120, kUnsignedByte = 5121, kUnsignedShort = 5123, kUnsignedInt = 5125, kFloat = 5126;
 constexpr const char* kMeshopt = "EXT_meshopt_compression";
 constexpr const char* kQuantization = "KHR_mesh_quantization";
-constexpr int kTexcoordMantissa = 12;  // Draco's default texcoord_bits
 
 [[noreturn]] void fail(const std::string& what) { throw std::runtime_error(what); }
 
@@ -84,6 +83,7 @@ TriMesh reordered(const TriMesh& in) {
     move(in.texcoords, m.texcoords, 2);
     move(in.colors, m.colors, 3);
     move(in.wind, m.wind, 4);
+    move(in.tangents, m.tangents, 4);
     return m;
 }
 
@@ -163,7 +163,18 @@ json normals(Writer& w, const TriMesh& m) {
                        {"type", "VEC3"}});
 }
 
-json texcoords(Writer& w, const TriMesh& m) {
+// TANGENT (mesh/texture_space.hpp): the octahedral filter's 8-bit form, whose fourth
+// component keeps the handedness (+-1).
+json tangents(Writer& w, const TriMesh& m) {
+    const size_t nv = m.vertex_count();
+    std::vector<int8_t> out(4 * nv, 0);
+    meshopt_encodeFilterOct(out.data(), nv, 4, 8, m.tangents.data());
+    const size_t view = w.view(out.data(), nv, 4, false, "OCTAHEDRAL", kArrayBuffer);
+    return w.accessor({{"bufferView", view}, {"componentType", kByte}, {"normalized", true}, {"count", nv},
+                       {"type", "VEC4"}});
+}
+
+json texcoords(Writer& w, const TriMesh& m, int mantissa) {
     const size_t nv = m.vertex_count();
     std::vector<float> in(2 * nv);
     for (size_t v = 0; v < nv; ++v) {
@@ -173,7 +184,7 @@ json texcoords(Writer& w, const TriMesh& m) {
     std::vector<uint32_t> out(2 * nv);
     // One exponent per vertex (stride 8): u and v get the same absolute step, that of the
     // larger (v, up to the tree's height), as Draco's uv grid gives one step over the uv box.
-    meshopt_encodeFilterExp(out.data(), nv, 8, kTexcoordMantissa, in.data());
+    meshopt_encodeFilterExp(out.data(), nv, 8, mantissa, in.data());
     const size_t view = w.view(out.data(), nv, 8, false, "EXPONENTIAL", kArrayBuffer);
     return w.accessor({{"bufferView", view}, {"componentType", kFloat}, {"count", nv}, {"type", "VEC2"}});
 }
@@ -225,7 +236,7 @@ Quantization prepare_meshopt_grid(const std::vector<TriMesh*>& meshes, double ma
     return q;
 }
 
-std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization& q) {
+std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization& q, int texcoord_bits) {
     const size_t nv = mesh.vertex_count();
     if (mesh.positions.size() != 3 * nv || mesh.indices.size() % 3 != 0)
         throw std::invalid_argument("encode: positions / indices are not whole triples");
@@ -234,7 +245,7 @@ std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization&
         if (i >= nv) throw std::invalid_argument("encode: index out of range");
     if ((!mesh.normals.empty() && mesh.normals.size() != 3 * nv) ||
         (!mesh.texcoords.empty() && mesh.texcoords.size() != 2 * nv) || (!mesh.colors.empty() && mesh.colors.size() != 3 * nv) ||
-        (!mesh.wind.empty() && mesh.wind.size() != 4 * nv))
+        (!mesh.wind.empty() && mesh.wind.size() != 4 * nv) || (!mesh.tangents.empty() && mesh.tangents.size() != 4 * nv))
         throw std::invalid_argument("encode: attribute arrays do not match the vertex count");
     if (q.bits < 0 || q.bits > 16) throw std::invalid_argument("encode: a meshopt grid has at most 16 bits (0: floats)");
     if (q.bits > 0)
@@ -248,9 +259,10 @@ std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization&
     Writer w;
     json attributes = {{"POSITION", positions(w, m, q)}};
     if (!m.normals.empty()) attributes["NORMAL"] = normals(w, m);
-    if (!m.texcoords.empty()) attributes["TEXCOORD_0"] = texcoords(w, m);
+    if (!m.texcoords.empty()) attributes["TEXCOORD_0"] = texcoords(w, m, texcoord_bits);
     if (!m.colors.empty()) attributes["COLOR_0"] = colors(w, m);
     if (!m.wind.empty()) attributes["_WIND"] = wind(w, m);
+    if (!m.tangents.empty()) attributes["TANGENT"] = tangents(w, m);
     const json prim = {{"attributes", attributes}, {"indices", indices(w, m)}, {"material", 0}, {"mode", 4}};
     while (w.bin.size() % 4) w.bin.push_back(0);
 
@@ -427,7 +439,7 @@ bool glb_uses_accessors(const nlohmann::json& prim) {
 }
 
 void append_accessor_primitive(const GlbParts& glb, const nlohmann::json& prim, bool normals, bool texcoords,
-                               bool colors, TriMesh& out, bool wind) {
+                               bool colors, TriMesh& out, bool wind, bool tangents) {
     const json& doc = glb.doc;
     const json& atts = prim.at("attributes");
     size_t nv = 0;
@@ -467,6 +479,12 @@ void append_accessor_primitive(const GlbParts& glb, const nlohmann::json& prim, 
     if (wind)
         attribute("_WIND", 4, [&](const double* c) {
             for (int k = 0; k < 4; ++k) out.wind.push_back(uint8_t(std::lround(std::clamp(c[k], 0.0, 1.0) * 255.0)));
+        });
+    if (tangents)
+        attribute("TANGENT", 4, [&](const double* c) {
+            const double l = std::sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+            for (int k = 0; k < 3; ++k) out.tangents.push_back(float(l > 0 ? c[k] / l : c[k]));
+            out.tangents.push_back(c[3] < 0 ? -1.0f : 1.0f);
         });
     if (!prim.contains("indices")) fail("glb: primitive has no indices");
     size_t ni = 0;

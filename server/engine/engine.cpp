@@ -19,6 +19,7 @@
 #include "mesh/simplify.hpp"
 #include "mesh/surface.hpp"
 #include "mesh/twigs.hpp"
+#include "mesh/texture_space.hpp"
 #include "mesh/wind.hpp"
 #include "encode/material.hpp"
 #include "material/bark_maps.hpp"
@@ -219,6 +220,21 @@ void add_wind(const spec::TreeSpec& s, const Skeleton& sk, Format f, const std::
     for (TriMesh* m : meshes) wind.apply(*m);
 }
 
+// Texture coordinates on an answer's meshes (mesh/texture_space.hpp), after welding on the
+// grid (whose link condition needs the closed mesh): the u seams split, the grid's uv box
+// widened to the copies' u + 1, and with the bark material (a normal map) the tangents.
+void prepare_texture_space(const spec::TreeSpec& s, Format f, const std::vector<TriMesh*>& meshes,
+                           encode::Quantization& q) {
+    for (TriMesh* m : meshes) {
+        if (m == nullptr || m->texcoords.empty()) continue;
+        mesh::split_uv_seams(*m);
+        if (q.has_uv)
+            for (size_t v = 0; v < m->vertex_count(); ++v) q.uv_hi[0] = std::max(q.uv_hi[0], m->texcoords[2 * v]);
+        if (f == Format::glb && s.material.type == spec::MaterialType::bark && !m->normals.empty())
+            m->tangents = mesh::uv_tangents(*m);
+    }
+}
+
 // The bark parameters of a spec at an age: its "bark" type's, else its species', else the
 // generic spotted bark's.
 bark::BarkParams bark_params_of(const spec::TreeSpec& s, double age) {
@@ -298,9 +314,16 @@ void add_material(const spec::TreeSpec& s, const Skeleton& sk, Format f, RunResu
 }
 
 // The bytes of one mesh on the grid answer_grid gave.
+// With the bark material the texture coordinates get kMaterialTexcoordBits (at least): over
+// a tree's height (v, up to ~10 m) 12 bits step 2.5 mm, a dozen texels of a 512 map of
+// a 9 cm tile; 16 bits step 0.15 mm, under one (white oak seed 3: +22 KB, 3.6%).
+constexpr int kMaterialTexcoordBits = 16;
 std::vector<uint8_t> encode_answer(const TriMesh& m, const spec::TreeSpec& s, Format f, const encode::Quantization& q) {
-    if (use_meshopt(s, f)) return encode::encode_glb_meshopt(m, q);
-    return f == Format::glb ? encode::encode_glb(m, s.draco, q) : encode::encode_drc(m, s.draco, q);
+    spec::Draco d = s.draco;
+    if (f == Format::glb && s.material.type == spec::MaterialType::bark)
+        d.texcoord_bits = std::max(d.texcoord_bits, kMaterialTexcoordBits);
+    if (use_meshopt(s, f)) return encode::encode_glb_meshopt(m, q, d.texcoord_bits);
+    return f == Format::glb ? encode::encode_glb(m, d, q) : encode::encode_drc(m, d, q);
 }
 
 }  // namespace
@@ -644,7 +667,8 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
     const auto t0 = clock_type::now();
     std::vector<TriMesh*> all{&out.geometry};
     for (TriMesh& m : meshes) all.push_back(&m);
-    const encode::Quantization q = answer_grid(all, s, opt.format, grid_voxel(s.mesh.voxel_size, thinnest));
+    encode::Quantization q = answer_grid(all, s, opt.format, grid_voxel(s.mesh.voxel_size, thinnest));
+    prepare_texture_space(s, opt.format, all, q);
     add_wind(s, sk, opt.format, all);
     for (size_t i = 0; i < meshes.size(); ++i) {  // welding on the grid may drop triangles
         out.lods[i].vertices = meshes[i].vertex_count();
@@ -935,8 +959,9 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     } else {
         report("encode", 0);
         const auto t0 = clock_type::now();
-        const encode::Quantization grid =
+        encode::Quantization grid =
             answer_grid({&out.geometry}, s, opt.format, grid_voxel(s.mesh.voxel_size, wood.selection.min_radius));
+        prepare_texture_space(s, opt.format, {&out.geometry}, grid);
         add_wind(s, sk, opt.format, {&out.geometry});
         r.bytes = encode_answer(out.geometry, s, opt.format, grid);
         r.times.encode_ms = ms_since(t0);

@@ -6,3 +6,4 @@ cambium_test(test_wind SOURCES test_wind.cpp LIBS cambium_engine)
 cambium_test(test_material SOURCES test_material.cpp LIBS cambium_engine)
 # Golden values per output version (core/versions.hpp): fails when values change without a bump.
 cambium_test(test_golden_values SOURCES test_golden_values.cpp LIBS cambium_engine)
+cambium_test(test_texture_seams SOURCES test_texture_seams.cpp LIBS cambium_engine ZLIB::ZLIB)

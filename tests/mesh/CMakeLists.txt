@@ -4,3 +4,5 @@ cambium_test(test_simplify SOURCES test_simplify.cpp LIBS cambium_mesh cambium_s
 cambium_test(test_surface SOURCES test_surface.cpp LIBS cambium_mesh cambium_spec cambium_skeleton)
 # Twigs thinner than the grid as tubes (mesh/twigs.hpp; issue 24 part 1).
 cambium_test(test_twigs SOURCES test_twigs.cpp LIBS cambium_mesh cambium_spec cambium_skeleton)
+# Texture seams split and tangents from the uv map (mesh/texture_space.hpp; issue 25 part 1).
+cambium_test(test_texture_space SOURCES test_texture_space.cpp LIBS cambium_mesh)

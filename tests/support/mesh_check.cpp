@@ -9,6 +9,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
+#include <string>
+#include <unordered_map>
 #include <numeric>
 #include <sstream>
 #include <vector>
@@ -41,7 +44,64 @@ inline int corner_of(const uint32_t* tri, uint32_t v) {
 
 }  // namespace
 
+namespace {
+
+// The mesh with its texture seams welded (mesh/texture_space.hpp split_uv_seams: a copy
+// of a vertex with the same position, normal and v, bit for bit, and u a whole number of
+// periods away, within 1e-2 for the codecs' rounding: 12 bits over a 9 m uv box step 2e-3), without texcoords: the geometry
+// the seams' copies close. Vertices that coincide with the same u stay apart (two
+// tubes' caps starting at one point are two solids).
+TriMesh weld_texture_seams(const TriMesh& mesh) {
+    const size_t nv = mesh.vertex_count();
+    const bool has_n = mesh.normals.size() == 3 * nv, has_uv = mesh.texcoords.size() == 2 * nv;
+    std::unordered_map<std::string, std::vector<uint32_t>> group;  // key -> kept vertices (new ids)
+    std::vector<uint32_t> id(nv);
+    std::vector<float> kept_u;
+    TriMesh out;
+    std::string key(28, '\0');
+    for (size_t v = 0; v < nv; ++v) {
+        std::memcpy(key.data(), &mesh.positions[3 * v], 12);
+        if (has_n) std::memcpy(key.data() + 12, &mesh.normals[3 * v], 12);
+        if (has_uv) std::memcpy(key.data() + 24, &mesh.texcoords[2 * v + 1], 4);
+        const float u = has_uv ? mesh.texcoords[2 * v] : 0.0f;
+        std::vector<uint32_t>& g = group[key];
+        uint32_t to = UINT32_MAX;
+        for (uint32_t k : g) {
+            const double d = double(u) - double(kept_u[k]), r = std::round(d);
+            if (r != 0 && std::fabs(d - r) < 1e-2) {
+                to = k;
+                break;
+            }
+        }
+        if (to != UINT32_MAX) {
+            id[v] = to;
+            continue;
+        }
+        id[v] = uint32_t(out.vertex_count());
+        g.push_back(id[v]);
+        kept_u.push_back(u);
+        out.positions.insert(out.positions.end(), mesh.positions.begin() + long(3 * v), mesh.positions.begin() + long(3 * v + 3));
+        if (has_n) out.normals.insert(out.normals.end(), mesh.normals.begin() + long(3 * v), mesh.normals.begin() + long(3 * v + 3));
+    }
+    out.indices.reserve(mesh.indices.size());
+    for (uint32_t i : mesh.indices) out.indices.push_back(i < nv ? id[i] : uint32_t(out.vertex_count() + 1));
+    return out;
+}
+
+MeshReport check_geometry(const TriMesh& mesh);
+
+}  // namespace
+
+// A mesh with texture coordinates may split vertices along its texture seams: it is
+// checked with those welded.
 MeshReport check_mesh(const TriMesh& mesh) {
+    if (!mesh.texcoords.empty() && mesh.positions.size() % 3 == 0) return check_geometry(weld_texture_seams(mesh));
+    return check_geometry(mesh);
+}
+
+namespace {
+
+MeshReport check_geometry(const TriMesh& mesh) {
     MeshReport r;
     const size_t nv = mesh.vertex_count();
     const size_t nt = mesh.triangle_count();
@@ -231,6 +291,8 @@ MeshReport check_mesh(const TriMesh& mesh) {
     r.euler = long(referenced_count) - long(r.edges) + long(topo_count);
     return r;
 }
+
+}  // namespace
 
 std::string MeshReport::summary() const {
     std::ostringstream s;

@@ -4,6 +4,9 @@
 // two triangles, every vertex a single fan), consistently oriented (each edge is used
 // once in each direction), outward (positive signed volume), free of degenerate
 // triangles and NaNs, and for a tree a single component of Euler characteristic 2.
+// A mesh with texture coordinates is checked with its texture seams welded: vertices of
+// bit-identical position, normal and v whose u differs by whole periods
+// (mesh/texture_space.hpp's copies) are one vertex of the geometry.
 #pragma once
 #include <cstddef>
 #include <string>
