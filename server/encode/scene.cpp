@@ -12,9 +12,11 @@
 #include <cstring>
 #include <limits>
 #include <stdexcept>
+#include <unordered_map>
 
 #include <nlohmann/json.hpp>
 
+#include "core/sha256.hpp"
 #include "encode/encode.hpp"
 #include "encode/instances.hpp"
 
@@ -355,13 +357,16 @@ void add_unique(std::vector<std::string>& v, const std::string& s) {
     v.push_back(s);
 }
 
-// Checks what a tree's document may hold (no images, textures, samplers, skins or
-// animations; data only in the BIN chunk) and returns the byte length of its meshopt
-// fallback buffer (buffer 1, without data; 0 for a Draco tree).
+// Checks what a tree's document may hold (no skins or animations; images only in buffer
+// views; data only in the BIN chunk) and returns the byte length of its meshopt fallback
+// buffer (buffer 1, without data; 0 for a Draco tree).
 uint64_t check_tree_document(size_t t, const json& doc) {
-    for (const char* unsupported : {"images", "textures", "samplers", "skins", "animations"})
+    for (const char* unsupported : {"skins", "animations"})
         if (doc.contains(unsupported) && !doc[unsupported].empty())
             fail(std::string("tree ") + std::to_string(t) + " has " + unsupported + " (not supported)");
+    for (const json& im : array_of(doc, "images"))
+        if (!im.is_object() || im.contains("uri") || !im.contains("bufferView"))
+            fail("tree " + std::to_string(t) + ": an image not in a buffer view (not supported)");
     const json buffers = array_of(doc, "buffers");
     if (buffers.size() > 2 || (!buffers.empty() && buffers[0].contains("uri")))
         fail("tree " + std::to_string(t) + ": only the BIN chunk may hold data");
@@ -412,14 +417,16 @@ public:
              tmesh = array_of(doc, "meshes");
         if (tmesh.empty()) fail("tree " + std::to_string(t) + " has no mesh");
         const std::vector<LeafNode> leaves = leaf_nodes(t, *tree.glb, doc, tmesh.size(), ta.size());
-        const Kept kept = kept_of(leaves, ta, tv, tmesh);
+        Kept kept = kept_of(leaves, ta, tv, tmesh);
+        json timg = array_of(doc, "images");
+        const std::vector<uint64_t> image_map = match_images(t, timg, tv, ta, parts, kept);
         std::vector<size_t> leaf_triangles;
         for (const LeafNode& ln : leaves) leaf_triangles.push_back(triangles_of(tmesh[ln.mesh], ta));
 
         align();
         const uint64_t bin_base = bin_.size();
-        const Maps maps{renumber(kept.views, views_.size()), renumber(kept.accessors, accessors_.size()),
-                        renumber(std::vector<bool>(tm.size(), true), materials_.size())};
+        Maps maps{renumber(kept.views, views_.size()), renumber(kept.accessors, accessors_.size()),
+                  renumber(std::vector<bool>(tm.size(), true), materials_.size()), {}};
         const uint64_t mesh_base = meshes_.size();
         const uint64_t fallback_base = fallback_;
         fallback_ += (tree_fallback + 3) / 4 * 4;
@@ -442,7 +449,11 @@ public:
             remap(a, "bufferView", maps.view, "accessor.bufferView");
             accessors_.push_back(std::move(a));
         }
-        for (json& m : tm) materials_.push_back(std::move(m));
+        add_textures(doc, timg, image_map, maps);
+        for (json& m : tm) {
+            remap_textures(m, maps.texture);
+            materials_.push_back(std::move(m));
+        }
         for (const LeafNode& ln : leaves)  // POSITION comes from add_leaf_node
             for (json& prim : tmesh[ln.mesh]["primitives"])
                 if (prim.is_object() && prim.contains("attributes")) prim["attributes"].erase("POSITION");
@@ -454,6 +465,7 @@ public:
     }
 
     SceneFoliage foliage() const { return foliage_; }
+    SceneImages images() const { return images_stats_; }
 
     std::vector<uint8_t> finish() {
         align();
@@ -471,13 +483,109 @@ public:
             doc["buffers"].push_back({{"byteLength", fallback_}, {"extensions", {{kMeshopt, {{"fallback", true}}}}}});
         if (!required_.empty()) doc["extensionsRequired"] = required_;
         if (!materials_.empty()) doc["materials"] = materials_;
+        if (!images_.empty()) doc["images"] = images_;
+        if (!textures_.empty()) doc["textures"] = textures_;
+        if (!samplers_.empty()) doc["samplers"] = samplers_;
         return glb_container(doc, bin_);
     }
 
 private:
     struct Maps {
-        std::vector<uint64_t> view, accessor, material;  // a tree's index -> the scene's
+        std::vector<uint64_t> view, accessor, material, texture;  // a tree's index -> the scene's
     };
+
+    // The scene's index of each of a tree's images. An image is known by its asset key
+    // (extras "cambium_asset", encode/material.hpp), else by the SHA-256 of its bytes; one
+    // the scene has (from an earlier tree, or earlier in this tree) is not copied again:
+    // its buffer view is dropped from `kept`. New images get the next indices, in order.
+    std::vector<uint64_t> match_images(size_t t, const json& timg, const json& tv, const json& ta,
+                                       const GlbParts& parts, Kept& kept) {
+        std::vector<uint64_t> map(timg.size(), kDropped);
+        uint64_t next = images_.size();
+        std::vector<std::pair<std::string, uint64_t>> fresh;  // this tree's new images
+        for (size_t i = 0; i < timg.size(); ++i) {
+            const uint64_t v = index_of(timg[i].at("bufferView"), "image.bufferView");
+            if (v >= tv.size()) fail("tree " + std::to_string(t) + ": an image's buffer view is out of range");
+            for (const json& a : ta)
+                if (a.contains("bufferView") && index_of(a["bufferView"], "accessor.bufferView") == v)
+                    fail("tree " + std::to_string(t) + ": an image's buffer view is an accessor's too");
+            std::string id;
+            if (auto ex = timg[i].find("extras"); ex != timg[i].end() && ex->is_object() && ex->contains("cambium_asset"))
+                id = "asset " + ex->at("cambium_asset").get<std::string>();
+            else {
+                const uint64_t off = index_of(tv[v].value("byteOffset", json(0)), "bufferView.byteOffset");
+                const uint64_t len = index_of(tv[v].at("byteLength"), "bufferView.byteLength");
+                if (index_of(tv[v].value("buffer", json(0)), "bufferView.buffer") != 0 || off > parts.bin_len ||
+                    len > parts.bin_len - off)
+                    fail("tree " + std::to_string(t) + ": an image outside the BIN chunk");
+                id = "sha256 " + sha256_hex(parts.bin + off, len);
+            }
+            auto known = image_ids_.find(id);
+            if (known == image_ids_.end())
+                for (const auto& [fid, at] : fresh)
+                    if (fid == id) {
+                        map[i] = at;
+                        break;
+                    }
+            if (known != image_ids_.end()) map[i] = known->second;
+            if (map[i] != kDropped) {
+                kept.views[v] = false;
+                kept.all = false;
+                continue;
+            }
+            map[i] = next++;
+            fresh.emplace_back(id, map[i]);
+        }
+        for (const auto& [id, at] : fresh) image_ids_[id] = at;
+        return map;
+    }
+
+    // A tree's new images (their views renumbered), samplers (one per distinct sampler),
+    // textures (one per distinct sampler and image) into the scene; maps.texture filled.
+    void add_textures(const json& doc, json& timg, const std::vector<uint64_t>& image_map, Maps& maps) {
+        for (size_t i = 0; i < timg.size(); ++i) {
+            if (image_map[i] != images_.size()) continue;  // known, or a repeat within this tree
+            json& im = timg[i];
+            const uint64_t v = index_of(im.at("bufferView"), "image.bufferView");
+            im["bufferView"] = maps.view.at(v);
+            images_stats_.images += 1;
+            images_stats_.bytes += index_of(views_.at(maps.view[v]).at("byteLength"), "bufferView.byteLength");
+            images_.push_back(std::move(im));
+        }
+        const json ts = array_of(doc, "samplers");
+        std::vector<uint64_t> sampler_map(ts.size());
+        for (size_t i = 0; i < ts.size(); ++i) sampler_map[i] = unique_index(samplers_, ts[i]);
+        const json tt = array_of(doc, "textures");
+        maps.texture.assign(tt.size(), kDropped);
+        for (size_t i = 0; i < tt.size(); ++i) {
+            json tex = tt[i];
+            remap(tex, "sampler", sampler_map, "texture.sampler");
+            remap(tex, "source", image_map, "texture.source");
+            maps.texture[i] = unique_index(textures_, tex);
+        }
+    }
+
+    // The index of `v` in `arr`, appended when absent.
+    static uint64_t unique_index(json& arr, const json& v) {
+        for (size_t i = 0; i < arr.size(); ++i)
+            if (arr[i] == v) return i;
+        arr.push_back(v);
+        return arr.size() - 1;
+    }
+
+    // A material's texture references (the core glTF ones) renumbered; every other member,
+    // KHR_texture_transform on a reference included, kept: each tree keeps its own scale.
+    static void remap_textures(json& m, const std::vector<uint64_t>& texture) {
+        auto ref = [&](json& holder, const char* key) {
+            if (auto it = holder.find(key); it != holder.end() && it->is_object())
+                remap(*it, "index", texture, "material texture index");
+        };
+        if (auto pbr = m.find("pbrMetallicRoughness"); pbr != m.end() && pbr->is_object()) {
+            ref(*pbr, "baseColorTexture");
+            ref(*pbr, "metallicRoughnessTexture");
+        }
+        for (const char* k : {"normalTexture", "occlusionTexture", "emissiveTexture"}) ref(m, k);
+    }
 
     void align() {
         while (bin_.size() % 4) bin_.push_back(0);
@@ -620,6 +728,9 @@ private:
     }
 
     json accessors_ = json::array(), views_ = json::array(), materials_ = json::array(), meshes_ = json::array();
+    json images_ = json::array(), textures_ = json::array(), samplers_ = json::array();
+    std::unordered_map<std::string, uint64_t> image_ids_;  // match_images' identities -> scene image
+    SceneImages images_stats_;
     json nodes_ = json::array({json{{"name", "forest"}, {"rotation", {-std::sqrt(0.5), 0.0, 0.0, std::sqrt(0.5)}}}});
     json children_ = json::array();
     std::vector<std::string> used_{kInstancing}, required_;
@@ -631,10 +742,12 @@ private:
 
 }  // namespace
 
-std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees, SceneFoliage* foliage) {
+std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees, SceneFoliage* foliage,
+                                            SceneImages* images) {
     SceneBuilder scene;
     for (size_t t = 0; t < trees.size(); ++t) scene.add_tree(t, trees[t]);
     if (foliage) *foliage = scene.foliage();
+    if (images) *images = scene.images();
     return scene.finish();
 }
 

@@ -2,9 +2,10 @@
 // of it with EXT_mesh_gpu_instancing (the forest scenes of POST /v1/batches).
 //
 // Contract: each SceneTree's glb is a .glb as encode_glb writes it (any glTF 2.0 binary
-// whose meshes use only accessors, buffer views and materials: no images, textures,
-// skins or animations), or as encode_glb_meshopt writes it, either of them possibly with
-// leaves that add_instanced_meshes added (instances.hpp); its meshes are copied with their
+// whose meshes use only accessors, buffer views, materials and their textures: no skins or
+// animations), or as encode_glb_meshopt writes it, either of them possibly with leaves that
+// add_instanced_meshes added (instances.hpp) and a textured material that
+// add_bark_material added (material.hpp); its meshes are copied with their
 // Draco or EXT_meshopt_compression buffer views untouched (a meshopt tree's views keep their
 // data in the BIN chunk and their sizes in the scene's fallback buffer, buffer 1), so the
 // scene decodes to exactly the trees' own meshes. The translation and uniform scale of a
@@ -28,6 +29,12 @@
 // general) the leaf's position is exact, each leaf axis gets its exact length (|S_t R_l
 // e_k| s_l,k) and the rotation is R_t times the rotation nearest (polar decomposition) to
 // S_t R_l with unit columns: the shear that such a scale puts on a turned leaf is dropped.
+// Images (in buffer views of the BIN chunk) are embedded once per identity: an image's
+// asset key (extras "cambium_asset": the bark maps of a species and age, add_bark_material)
+// or else the SHA-256 of its bytes; the scene has one sampler per distinct sampler and one
+// texture per distinct (sampler, image), and every tree keeps its own materials (each
+// tree's wood material its own KHR_texture_transform scale) referring to them. *images (if
+// given) receives the images embedded and their bytes.
 // *foliage (if given) receives the leaf instances, leaf meshes and the triangles those
 // instances draw. EXT_mesh_gpu_instancing is declared in extensionsUsed (a viewer without
 // it draws one instance per tree and leaf mesh); the trees' required extensions
@@ -62,6 +69,13 @@ struct SceneFoliage {
     size_t triangles = 0;    // triangles the leaf instances draw
 };
 
-std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees, SceneFoliage* foliage = nullptr);
+// What a scene's images come to.
+struct SceneImages {
+    size_t images = 0;  // embedded, each once
+    size_t bytes = 0;   // their bytes
+};
+
+std::vector<uint8_t> encode_instanced_scene(const std::vector<SceneTree>& trees, SceneFoliage* foliage = nullptr,
+                                            SceneImages* images = nullptr);
 
 }  // namespace cambium::encode

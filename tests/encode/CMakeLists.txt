@@ -2,7 +2,7 @@
 cambium_test(test_mesh_check SOURCES test_mesh_check.cpp)
 
 # Encoder round trips, malformed input, draco_decoder CLI and glTF-Validator checks.
-cambium_test(test_encode SOURCES test_encode.cpp LIBS cambium_encode)
+cambium_test(test_encode SOURCES test_encode.cpp LIBS cambium_encode cambium_preview)
 target_compile_definitions(test_encode PRIVATE
   CAMBIUM_VALIDATE_GLTF_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/validate_gltf.mjs")
 

@@ -26,7 +26,9 @@
 
 #include "encode/encode.hpp"
 #include "encode/instances.hpp"
+#include "encode/material.hpp"
 #include "encode/scene.hpp"
+#include "preview/preview.hpp"
 #include "support/affine.hpp"
 #include "support/mesh_check.hpp"
 
@@ -1193,6 +1195,118 @@ TEST(Scene, LeavesUnderANonUniformTreeScaleKeepPositionsAndAxisLengths) {
     }
     std::printf("non-uniform tree scale (1, 2, 0.5): worst leaf axis turned by %.1f degrees\n", sheared * 180 / M_PI);
     EXPECT_LT(sheared, M_PI / 4);  // the nearest rotation: never far from the sheared axes
+}
+
+// A bark material of `key` (add_bark_material's extras) with three small PNGs drawn from
+// `shade`, tiled `scale` times.
+MaterialImages bark_of(const std::string& key, int shade, double scale) {
+    MaterialImages im;
+    auto png = [&](int k) {
+        preview::Image img(16, 16, {uint8_t(shade), uint8_t(40 * k), 90});
+        for (int y = 0; y < 16; ++y) img.rgb[size_t(3 * (16 * y + y))] = uint8_t(shade + y);
+        return preview::encode_png(img);
+    };
+    im.base_color_png = png(1);
+    im.normal_png = png(2);
+    im.orm_png = png(3);
+    im.scale = {scale, 2 * scale};
+    if (!key.empty()) {
+        im.key = key;
+        for (int k = 0; k < 3; ++k) im.image_keys[size_t(k)] = key.substr(0, 60) + "000" + char('0' + k);
+    }
+    return im;
+}
+
+// Trees with bark materials: each distinct material's images once (by their asset keys,
+// else by their bytes), one texture per image, one sampler; every tree its own material
+// with its own KHR_texture_transform scale referring to them; the bytes grow by one
+// material's images per distinct material; the scene validates.
+TEST(Scene, TexturedTreesShareEachMaterialsImagesOnce) {
+    const std::string oak(64, 'a'), birch(64, 'b');
+    const TriMesh sphere = uv_sphere(24, 12), cap = capsule(24, 6, 0.3, 1.5);
+    ASSERT_FALSE(sphere.texcoords.empty());
+    std::vector<std::vector<uint8_t>> glbs;
+    std::vector<double> scales;
+    size_t oak_bytes = 0, birch_bytes = 0;
+    for (int t = 0; t < 4; ++t) {  // three oaks, one birch
+        const bool is_birch = t == 3;
+        const MaterialImages im = bark_of(is_birch ? birch : oak, is_birch ? 200 : 80, 1 + t);
+        (is_birch ? birch_bytes : oak_bytes) = im.base_color_png.size() + im.normal_png.size() + im.orm_png.size();
+        glbs.push_back(add_bark_material(encode_glb(t % 2 ? cap : sphere, options(), 0.01), im));
+        scales.push_back(1 + t);
+        const nlohmann::json doc = encode::split_glb(glbs.back()).doc;
+        EXPECT_EQ(doc["materials"][0]["extras"]["cambium_material"], is_birch ? birch : oak);
+        EXPECT_EQ(doc["images"][0]["extras"]["cambium_asset"], im.image_keys[0]);
+    }
+    auto scene_of = [&](size_t n, SceneImages* images) {
+        std::vector<SceneTree> trees(n);
+        for (size_t t = 0; t < n; ++t) {
+            trees[t].glb = &glbs[t];
+            trees[t].name = "tree " + std::to_string(t);
+            Placement p;
+            p.translation = {3.0f * float(t), 0, 0};
+            trees[t].instances = {p, Placement{}};
+        }
+        return encode_instanced_scene(trees, nullptr, images);
+    };
+    SceneImages one, two;
+    const std::vector<uint8_t> oaks = scene_of(3, &one), mixed = scene_of(4, &two);
+    EXPECT_EQ(one.images, 3u);
+    EXPECT_EQ(one.bytes, oak_bytes);
+    EXPECT_EQ(two.images, 6u);
+    EXPECT_EQ(two.bytes, oak_bytes + birch_bytes);
+    const nlohmann::json d1 = encode::split_glb(oaks).doc, d2 = encode::split_glb(mixed).doc;
+    EXPECT_EQ(d1["images"].size(), 3u);
+    EXPECT_EQ(d1["textures"].size(), 3u);
+    EXPECT_EQ(d1["samplers"].size(), 1u);
+    EXPECT_EQ(d2["images"].size(), 6u);
+    EXPECT_EQ(d2["textures"].size(), 6u);
+    // Per tree a material: its own scale, the shared textures of its species.
+    ASSERT_EQ(d2["materials"].size(), 4u);
+    for (size_t t = 0; t < 4; ++t) {
+        const nlohmann::json& m = d2["materials"][t];
+        const nlohmann::json& base = m["pbrMetallicRoughness"]["baseColorTexture"];
+        EXPECT_EQ(base["extensions"]["KHR_texture_transform"]["scale"][0].get<double>(), scales[t]);
+        const size_t tex = base["index"];
+        EXPECT_EQ(tex, t == 3 ? 3u : 0u) << t;
+        EXPECT_EQ(m["normalTexture"]["index"].get<size_t>(), tex + 1);
+        EXPECT_EQ(m["occlusionTexture"]["index"].get<size_t>(), tex + 2);
+        EXPECT_EQ(m["pbrMetallicRoughness"]["metallicRoughnessTexture"]["index"].get<size_t>(), tex + 2);
+        EXPECT_EQ(d2["images"][d2["textures"][tex]["source"].get<size_t>()]["extras"]["cambium_asset"],
+                  (t == 3 ? birch : oak).substr(0, 60) + "0000");
+        const size_t mesh = d2["nodes"][d2["nodes"][0]["children"][t].get<size_t>()]["mesh"];
+        EXPECT_EQ(d2["meshes"][mesh]["primitives"][0]["material"].get<size_t>(), t);
+    }
+    // The images' bytes are each tree's: the first tree's base colour, byte for byte.
+    const GlbParts p2 = encode::split_glb(mixed), p0 = encode::split_glb(glbs[0]);
+    auto image_bytes = [](const GlbParts& p, size_t i) {
+        const nlohmann::json& v = p.doc["bufferViews"][p.doc["images"][i]["bufferView"].get<size_t>()];
+        const size_t off = v.value("byteOffset", size_t(0));
+        return std::vector<uint8_t>(p.bin + off, p.bin + off + v["byteLength"].get<size_t>());
+    };
+    for (size_t i = 0; i < 3; ++i) EXPECT_EQ(image_bytes(p2, i), image_bytes(p0, i)) << i;
+    // A scene of the trees pays one material's images per distinct material: the oaks
+    // alone are smaller than their three .glb files by two copies of the oak images.
+    size_t three = 0;
+    for (size_t t = 0; t < 3; ++t) three += glbs[t].size();
+    EXPECT_LT(oaks.size() + 2 * oak_bytes, three + 4096) << oaks.size() << " vs " << three;
+    EXPECT_GE(mixed.size(), oaks.size() + glbs[3].size() - 4096);
+    // The first mesh is the first tree's own.
+    EXPECT_EQ(decode_glb(mixed).positions, decode_glb(glbs[0]).positions);
+
+    // Without keys, images of the same bytes are one image all the same.
+    std::vector<uint8_t> a = add_bark_material(encode_glb(sphere, options(), 0.01), bark_of("", 80, 1)),
+                         b = add_bark_material(encode_glb(cap, options(), 0.01), bark_of("", 80, 3)),
+                         c = add_bark_material(encode_glb(cap, options(), 0.01), bark_of("", 81, 3));
+    std::vector<SceneTree> plain(3);
+    plain[0].glb = &a, plain[1].glb = &b, plain[2].glb = &c;
+    for (SceneTree& t : plain) t.instances = {Placement{}};
+    SceneImages by_bytes;
+    const std::vector<uint8_t> unkeyed = encode_instanced_scene(plain, nullptr, &by_bytes);
+    EXPECT_EQ(by_bytes.images, 6u);
+    std::printf("scenes: 3 oaks %zu bytes (their .glb files %zu, oak images %zu); with a birch %zu bytes, 6 images\n",
+                oaks.size(), three, oak_bytes, mixed.size());
+    expect_validator_happy(mixed, "scene_textured");
 }
 
 TEST(Scene, RejectsTreesWithoutInstancesBadPlacementsAndBadFiles) {
