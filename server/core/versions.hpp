@@ -38,8 +38,9 @@ inline constexpr int twigs = 1;
 // "mesh": {"wind": true}.
 inline constexpr int wind = 1;
 // material: the bark maps material::make_bark_maps draws and how encode::add_bark_material
-// embeds them; part of every .glb key with "material": {"type": "bark"}.
-inline constexpr int material = 1;
+// embeds them; part of every .glb key with "material": {"type": "bark"} and of the maps'
+// own asset key (engine material_key; 2: the material's and images' asset keys in extras).
+inline constexpr int material = 2;
 // preview: the PNG sphere-traced for the same field and options (with the render kernels'
 // hash; 2: the leaves composited in, framed with the wood, the foliage in the key).
 inline constexpr int preview = 2;

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <mutex>
 
 #include <draco/core/draco_version.h>
 #include <openvdb/version.h>
@@ -49,6 +50,41 @@ const char* format_name(Format f) {
         case Format::png: return "png";
     }
     return "?";
+}
+
+namespace {
+
+// The process's first level of material images (cached_material), oldest first.
+struct MaterialLevel {
+    std::mutex mu;
+    std::vector<std::pair<std::string, std::shared_ptr<const encode::MaterialImages>>> entries;
+};
+MaterialLevel& material_level() {
+    static MaterialLevel level;
+    return level;
+}
+
+}  // namespace
+
+std::shared_ptr<const encode::MaterialImages> cached_material(const std::string& key) {
+    MaterialLevel& l = material_level();
+    std::lock_guard<std::mutex> lock(l.mu);
+    for (const auto& [k, v] : l.entries)
+        if (k == key) return v;
+    return nullptr;
+}
+
+void keep_material(const std::string& key, std::shared_ptr<const encode::MaterialImages> images) {
+    if (!images) return;
+    MaterialLevel& l = material_level();
+    std::lock_guard<std::mutex> lock(l.mu);
+    for (auto& [k, v] : l.entries)
+        if (k == key) {
+            v = std::move(images);
+            return;
+        }
+    if (l.entries.size() >= 64) l.entries.erase(l.entries.begin());
+    l.entries.emplace_back(key, std::move(images));
 }
 
 namespace {
@@ -229,26 +265,19 @@ bark::BarkParams bark_params_of(const spec::TreeSpec& s, double age) {
 }
 
 // "material": "bark": the maps of the spec's bark at its age and resolution as PNGs, made
-// once per process for each (parameters, resolution) and shared by every tree of a
-// species and age (a bounded map: the parameters come from presets and an age the request
-// gives, so at most 64 entries are kept, the oldest dropped first).
-std::shared_ptr<const encode::MaterialImages> bark_images(const spec::TreeSpec& s, double* ms) {
-    const double age = s.material.age.value_or(s.bark.age);
-    const bark::BarkParams bp = bark_params_of(s, age);
-    const std::string key = std::string(s.species ? s.species->name : "") + "|" +
-                            (s.bark.type ? spec::bark_type_name(*s.bark.type) : "") + "|" + std::to_string(age) + "|" +
-                            std::to_string(s.material.resolution);
-    static std::mutex mu;
-    static std::vector<std::pair<std::string, std::shared_ptr<const encode::MaterialImages>>> cache;
-    {
-        std::lock_guard<std::mutex> lock(mu);
-        for (const auto& [k, v] : cache)
-            if (k == key) {
-                *ms = 0;
-                return v;
-            }
+// once per process for each MaterialKey and shared by every tree of a species and age (the
+// process's first level, cached_material; the asset layer keeps them in the asset cache
+// too and seeds this level from it, so that another process or a restart does not make
+// them again). *source: "made" or "process".
+std::shared_ptr<const encode::MaterialImages> bark_images(const spec::TreeSpec& s, const MaterialKey& key, double* ms,
+                                                          std::string* source) {
+    if (std::shared_ptr<const encode::MaterialImages> v = cached_material(key.key)) {
+        *ms = 0;
+        *source = "process";
+        return v;
     }
     const auto t0 = clock_type::now();
+    const bark::BarkParams bp = bark_params_of(s, s.material.age.value_or(s.bark.age));
     const material::BarkMaps maps = material::make_bark_maps(bp, s.material.resolution);
     auto png = [&](const std::vector<uint8_t>& rgb) {
         preview::Image im(maps.size, maps.size, {0, 0, 0});
@@ -262,12 +291,13 @@ std::shared_ptr<const encode::MaterialImages> bark_images(const spec::TreeSpec& 
     out->base_color_png = png(maps.base_color);
     out->normal_png = png(maps.normal);
     out->orm_png = png(maps.orm);
-    // scale[0] is filled per tree (tree_texture_scale); here the patch's period in paper units.
+    // scale[0] is filled per tree (add_material); here the patch's period in paper units.
     out->scale = {maps.period, maps.period};
+    out->key = key.key;
+    out->image_keys = key.image_keys;
     *ms = ms_since(t0);
-    std::lock_guard<std::mutex> lock(mu);
-    if (cache.size() >= 64) cache.erase(cache.begin());
-    cache.emplace_back(key, out);
+    *source = "made";
+    keep_material(key.key, out);
     return out;
 }
 
@@ -278,22 +308,28 @@ std::shared_ptr<const encode::MaterialImages> bark_images(const spec::TreeSpec& 
 // 1 / the tile's world length.
 void add_material(const spec::TreeSpec& s, const Skeleton& sk, Format f, RunResult& r) {
     MeshOutput& out = r.mesh();
-    if (f != Format::glb || s.material.type != spec::MaterialType::bark) return;
+    const std::optional<MaterialKey> key = material_key(s, f);
+    if (!key) return;
     double ms = 0;
-    std::shared_ptr<const encode::MaterialImages> base = bark_images(s, &ms);
+    MeshOutput::Material m;
+    std::shared_ptr<const encode::MaterialImages> base = bark_images(s, *key, &ms, &m.source);
     encode::MaterialImages im = *base;
+    im.key = key->key;
+    im.image_keys = key->image_keys;
     const double root_r = sk.size() ? sk.internodes()[sk.root()].base_radius : 0.05;
     const double tile = base->scale[0] * (root_r / 0.5);
     const double u_period = out.uv ? out.uv->period : 2 * 3.14159265358979323846 * root_r;
     im.scale = {std::max(1.0, std::round(u_period / tile)), 1 / tile};
     r.bytes = encode::add_bark_material(r.bytes, im);
     for (LodResult& l : out.lods) l.bytes = encode::add_bark_material(l.bytes, im);
-    MeshOutput::Material m;
     m.resolution = s.material.resolution;
     m.image_bytes = im.base_color_png.size() + im.normal_png.size() + im.orm_png.size();
     m.scale = im.scale;
     m.ms = ms;
-    out.material = m;
+    m.key = key->key;
+    m.image_keys = key->image_keys;
+    m.images = std::move(base);
+    out.material = std::move(m);
     r.times.encode_ms += ms;
 }
 
@@ -304,6 +340,48 @@ std::vector<uint8_t> encode_answer(const TriMesh& m, const spec::TreeSpec& s, Fo
 }
 
 }  // namespace
+
+std::optional<MaterialKey> material_key(const spec::TreeSpec& s, Format f) {
+    if (f != Format::glb || s.material.type != spec::MaterialType::bark) return std::nullopt;
+    using nlohmann::json;
+    const double age = s.material.age.value_or(s.bark.age);
+    const bark::BarkParams p = bark_params_of(s, age);
+    auto rgb = [](const bark::Rgb& c) { return json::array({c.r, c.g, c.b}); };
+    // Every parameter make_bark_maps reads (bark_maps.hpp), not the geometric bark's limits.
+    const json bark = {{"type", p.type == bark::BarkType::ribbon ? "ribbon" : "spotted"},
+                       {"seed", p.seed},
+                       {"sample_spacing", p.sample_spacing},
+                       {"density", p.density},
+                       {"spot_size", p.spot_size},
+                       {"spot_height", p.spot_height},
+                       {"spot_elongation", p.spot_elongation},
+                       {"spot_raise", p.spot_raise},
+                       {"spot_cover", p.spot_cover},
+                       {"raise_fraction", p.raise_fraction},
+                       {"ribbon_width", p.ribbon_width},
+                       {"ribbon_height", p.ribbon_height},
+                       {"ribbon_segments", p.ribbon_segments},
+                       {"ribbon_segment", p.ribbon_segment},
+                       {"max_twist_deg", p.max_twist_deg},
+                       {"layers", p.layers},
+                       {"background", rgb(p.background)},
+                       {"feature", rgb(p.feature)},
+                       {"jitter", p.jitter}};
+    MaterialKey k;
+    k.resolution = s.material.resolution;
+    k.text = json{{"material", "bark-maps"},
+                  {"version", versions::material},
+                  {"bark", bark},
+                  {"age", age},
+                  {"resolution", s.material.resolution}}
+                 .dump();
+    k.key = sha256_hex(k.text.data(), k.text.size());
+    for (size_t i = 0; i < kMaterialMaps.size(); ++i) {
+        const std::string t = k.text + "\n" + kMaterialMaps[i];
+        k.image_keys[i] = sha256_hex(t.data(), t.size());
+    }
+    return k;
+}
 
 Engine::Engine(std::shared_ptr<compute::Runtime> rt, spec::Limits limits) : rt_(std::move(rt)), limits_(limits) {
     common_version_ = std::string("kernels=") + rt_->kernel_hash() + " draco=" + draco::kDracoVersion +

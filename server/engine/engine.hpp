@@ -20,6 +20,7 @@
 
 #include "compute/runtime.hpp"
 #include "core/trimesh.hpp"
+#include "encode/material.hpp"
 #include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
 
@@ -101,12 +102,22 @@ struct MeshOutput {
         size_t tubes = 0, internodes = 0, triangles = 0;
     };
     Twigs twigs;
-    // spec "material": "bark": the embedded bark maps (encode/material.hpp).
+    // spec "material": "bark": the embedded bark maps (encode/material.hpp), an asset of
+    // their own (MaterialKey: the same for every tree of a species and age).
     struct Material {
         int resolution = 0;
         size_t image_bytes = 0;           // the three PNGs
         std::array<double, 2> scale{};    // KHR_texture_transform's
         double ms = 0;                    // making the maps (0 when cached)
+        std::string key;                  // MaterialKey::key
+        std::array<std::string, 3> image_keys;  // MaterialKey::image_keys
+        // "made": this run made the maps; "process": the process's first level had them
+        // (cached_material; the asset layer says "store" when it put them there from the
+        // asset cache).
+        std::string source;
+        // The maps as made or cached (scale: the patch's period, MaterialImages' convention
+        // for the cached copy), for the asset layer to store.
+        std::shared_ptr<const encode::MaterialImages> images;
     };
     std::optional<Material> material;
     // mesh.uv "flow": texture coordinates from the particle flow (flow::flow_texcoords).
@@ -179,6 +190,25 @@ private:
         throw std::logic_error(std::string("this result (") + format_name(format) + ") is not " + what);
     }
 };
+
+// spec "material": "bark" on a .glb: the identity of its maps. They depend only on the
+// bark parameters of the spec at its age (bark_params_for: the species' or the "bark"
+// type's), the resolution and versions::material, not on the tree or the device (they are
+// made on the host), so every tree of a species and age shares them.
+inline constexpr std::array<const char*, 3> kMaterialMaps = {"base_color", "normal", "occlusion_roughness_metallic"};
+struct MaterialKey {
+    std::string text;                       // canonical JSON of what the maps depend on
+    std::string key;                        // SHA-256 of text (64 lowercase hex)
+    std::array<std::string, 3> image_keys;  // SHA-256 of text + "\n" + kMaterialMaps[i]
+    int resolution = 0;
+};
+// nullopt unless f is glb and the spec's material is "bark".
+std::optional<MaterialKey> material_key(const spec::TreeSpec& s, Format f);
+// The process's first level of material images by MaterialKey::key, shared by every engine
+// (at most 64 entries, the oldest dropped first; MaterialImages::scale holds the patch's
+// period). cached_material: null when absent.
+std::shared_ptr<const encode::MaterialImages> cached_material(const std::string& key);
+void keep_material(const std::string& key, std::shared_ptr<const encode::MaterialImages> images);
 
 struct RunOptions {
     Format format = Format::glb;

@@ -6,6 +6,7 @@
 #include <cstdio>
 
 #include "core/problem.hpp"
+#include "core/versions.hpp"
 #include "encode/encode.hpp"
 #include "engine/engine.hpp"
 #include "spec/spec.hpp"
@@ -104,5 +105,85 @@ TEST(Material, BarkMapsAreTheWoodsTexturedMaterial) {
     const RunResult r2 = engine().run_text(other.dump(), {});
     ASSERT_TRUE(r2.mesh().material);
     EXPECT_EQ(r2.mesh().material->ms, 0);
+    EXPECT_EQ(r2.mesh().material->source, "process");
     EXPECT_EQ(r2.mesh().material->image_bytes, m.image_bytes);
+    // Both name the maps' asset key, in the metadata and in the .glb's extras.
+    const std::optional<MaterialKey> mk = material_key(spec::parse(doc), Format::glb);
+    ASSERT_TRUE(mk);
+    EXPECT_EQ(m.key, mk->key);
+    EXPECT_EQ(r2.mesh().material->key, mk->key);
+    EXPECT_EQ(m.image_keys, mk->image_keys);
+    EXPECT_EQ(mat["extras"]["cambium_material"], mk->key);
+    for (size_t i = 0; i < 3; ++i) EXPECT_EQ(g.doc["images"][i]["extras"]["cambium_asset"], mk->image_keys[i]);
+    ASSERT_TRUE(m.images);
+    EXPECT_EQ(m.images->base_color_png.size() + m.images->normal_png.size() + m.images->orm_png.size(), m.image_bytes);
+}
+
+// The maps' identity: the bark parameters at the age, the resolution and the version;
+// not the tree, its seed or its mesh.
+TEST(Material, KeyedBySpeciesAgeAndResolutionNotByTree) {
+    auto key_of = [](json d) {
+        const std::optional<MaterialKey> k = material_key(spec::parse(d), Format::glb);
+        return k ? k->key : std::string("none");
+    };
+    const json oak = {{"species", "white-oak"}, {"seed", 1}, {"material", {{"type", "bark"}, {"age", 0.6}}}};
+    json other = oak;
+    other["seed"] = 7;
+    other["mesh"] = {{"voxel_size", 0.05}};
+    EXPECT_EQ(key_of(oak), key_of(other));
+    EXPECT_EQ(key_of(oak).size(), 64u);
+    json d = oak;
+    d["material"]["age"] = 0.3;
+    EXPECT_NE(key_of(d), key_of(oak));
+    d = oak;
+    d["material"]["resolution"] = 256;
+    EXPECT_NE(key_of(d), key_of(oak));
+    d = oak;
+    d["species"] = "paper-birch";
+    EXPECT_NE(key_of(d), key_of(oak));
+    d = oak;
+    d["material"] = {{"type", "plain"}};
+    EXPECT_EQ(key_of(d), "none");
+    EXPECT_FALSE(material_key(spec::parse(oak), Format::drc));
+    // The age defaults to "bark"'s: the same maps as the age written out.
+    json by_bark = oak;
+    by_bark["material"].erase("age");
+    by_bark["bark"] = {{"age", 0.6}};
+    EXPECT_EQ(key_of(by_bark), key_of(oak));
+    const MaterialKey k = *material_key(spec::parse(oak), Format::glb);
+    EXPECT_NE(k.text.find("\"version\":" + std::to_string(versions::material)), std::string::npos) << k.text;
+    EXPECT_EQ(k.resolution, 512);
+    for (size_t i = 0; i < 3; ++i) {
+        EXPECT_EQ(k.image_keys[i].size(), 64u);
+        EXPECT_NE(k.image_keys[i], k.key);
+        for (size_t j = 0; j < i; ++j) EXPECT_NE(k.image_keys[i], k.image_keys[j]);
+    }
+}
+
+// The process's first level is what the engine embeds: maps kept there under a key (as the
+// asset layer does with the maps it found in the asset cache) are used, not made again.
+TEST(Material, MapsKeptInTheFirstLevelAreUsedNotMade) {
+    const json doc = {{"species", "douglas-fir"}, {"seed", 3}, {"lsystem", {{"iterations", 5}}},
+                      {"mesh", {{"voxel_size", 0.04}}}, {"foliage", {{"enabled", false}}},
+                      {"material", {{"type", "bark"}, {"resolution", 32}, {"age", 0.37}}}};
+    const MaterialKey k = *material_key(spec::parse(doc), Format::glb);
+    ASSERT_FALSE(cached_material(k.key));
+    // Made once, then kept.
+    const RunResult made = engine().run_text(doc.dump(), {});
+    ASSERT_TRUE(made.mesh().material);
+    EXPECT_EQ(made.mesh().material->source, "made");
+    EXPECT_GT(made.mesh().material->ms, 0);
+    ASSERT_TRUE(cached_material(k.key));
+    // Replaced by other (valid) PNGs: the next tree embeds those.
+    auto seeded = std::make_shared<encode::MaterialImages>(*cached_material(k.key));
+    seeded->base_color_png = seeded->orm_png;
+    keep_material(k.key, seeded);
+    json other = doc;
+    other["seed"] = 4;
+    const RunResult r = engine().run_text(other.dump(), {});
+    ASSERT_TRUE(r.mesh().material);
+    EXPECT_EQ(r.mesh().material->source, "process");
+    EXPECT_EQ(r.mesh().material->ms, 0);
+    EXPECT_EQ(r.mesh().material->image_bytes, 2 * seeded->orm_png.size() + seeded->normal_png.size());
+    EXPECT_EQ(r.mesh().material->images, std::shared_ptr<const encode::MaterialImages>(seeded));
 }
