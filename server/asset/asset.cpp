@@ -98,11 +98,19 @@ void describe_mesh(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::
                         {"triangles", m.bark->triangles},
                         {"features", m.bark->features},
                         {"coverage", round_ms(m.bark->coverage)}};
-    if (m.material)
+    if (m.material) {
+        store_material(store, *m.material);
+        json images = json::object();
+        for (size_t i = 0; i < kMaterialMaps.size(); ++i) images[kMaterialMaps[i]] = path(m.material->image_keys[i], "png");
         meta["material"] = {{"type", "bark"},
+                            {"key", m.material->key},
                             {"resolution", m.material->resolution},
+                            {"images", images},
                             {"image_bytes", m.material->image_bytes},
-                            {"texture_scale", {m.material->scale[0], m.material->scale[1]}}};
+                            {"texture_scale", {m.material->scale[0], m.material->scale[1]}},
+                            {"source", m.material->source},
+                            {"ms", round_ms(m.material->ms)}};
+    }
     if (m.foliage)
         meta["foliage"] = {{"leaves", m.foliage->leaves},
                            {"leaf_meshes", m.foliage->leaf_meshes},
@@ -118,7 +126,55 @@ void describe_mesh(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::
                       {"tips_reached", m.tips_reached}};
 }
 
+const std::vector<uint8_t>& map_png(const encode::MaterialImages& im, size_t i) {
+    return i == 0 ? im.base_color_png : i == 1 ? im.normal_png : im.orm_png;
+}
+
 }  // namespace
+
+std::shared_ptr<const encode::MaterialImages> load_material(cache::Store& store, const MaterialKey& k) {
+    auto out = std::make_shared<encode::MaterialImages>();
+    std::vector<uint8_t>* const maps[3] = {&out->base_color_png, &out->normal_png, &out->orm_png};
+    double period = 0;
+    for (size_t i = 0; i < kMaterialMaps.size(); ++i) {
+        std::optional<cache::Entry> e = store.get(k.image_keys[i]);
+        if (!e || !e->bytes || e->meta.value("format", "") != "png" || e->meta.value("material", "") != k.key ||
+            e->meta.value("map", "") != kMaterialMaps[i] || e->meta.value("width", 0) != k.resolution)
+            return nullptr;
+        const double p = e->meta.value("period", 0.0);
+        if (!(p > 0) || (i > 0 && p != period)) return nullptr;
+        period = p;
+        *maps[i] = *e->bytes;
+    }
+    out->scale = {period, period};
+    out->key = k.key;
+    out->image_keys = k.image_keys;
+    return out;
+}
+
+size_t store_material(cache::Store& store, const MeshOutput::Material& m) {
+    if (!m.images) return 0;
+    size_t put = 0;
+    for (size_t i = 0; i < kMaterialMaps.size(); ++i) {
+        const std::string& key = m.image_keys[i];
+        if (!cache::Store::valid_key(key)) continue;
+        if (m.source != "made" && store.get(key)) continue;  // found elsewhere: still stored?
+        const std::vector<uint8_t>& png = map_png(*m.images, i);
+        cache::Entry e;
+        e.meta = {{"key", key},
+                  {"format", "png"},
+                  {"bytes", png.size()},
+                  {"width", m.resolution},
+                  {"height", m.resolution},
+                  {"material", m.key},
+                  {"map", kMaterialMaps[i]},
+                  {"period", m.images->scale[0]}};
+        e.bytes = std::make_shared<const std::vector<uint8_t>>(png);
+        store.put(key, e);
+        ++put;
+    }
+    return put;
+}
 
 std::string path(const std::string& key, std::string_view ext) {
     return "/v1/assets/" + key + "." + std::string(ext);
@@ -162,12 +218,23 @@ cache::Entry entry_of(RunResult& r, const spec::TreeSpec& s, cache::Store& store
 
 cache::Entry make(const Engine& eng, const spec::TreeSpec& s, Format fmt, const std::string& key, cache::Store& store,
                   StageTimes* times, CancelCheck cancelled) {
+    // The material's maps from the asset cache when this process has none: another
+    // process (a replica, or this service before a restart) made them.
+    bool from_store = false;
+    if (const std::optional<MaterialKey> mk = material_key(s, fmt); mk && !cached_material(mk->key))
+        if (std::shared_ptr<const encode::MaterialImages> im = load_material(store, *mk)) {
+            keep_material(mk->key, std::move(im));
+            from_store = true;
+        }
     RunOptions ro;
     ro.format = fmt;
     ro.cancelled = std::move(cancelled);
     RunResult r = eng.run(s, ro);
     if (r.key != key) throw std::logic_error("engine key mismatch: key_for gave " + key + ", run gave " + r.key);
     if (times) *times = r.times;
+    if (from_store)
+        if (MeshOutput* m = std::get_if<MeshOutput>(&r.output); m && m->material && m->material->source == "process")
+            m->material->source = "store";
     return entry_of(r, s, store);
 }
 

@@ -10,8 +10,16 @@
 // of its own, with a "lod" member naming its base, put in the store before the base's
 // entry so that a base found in the cache implies its levels were stored.
 //
-// Contract: make() runs the engine and never touches the store except to put the levels;
-// the caller stores the base (usually through Store::get_or_compute). Thread-safe.
+// A .glb with "material": "bark" names its maps (engine MaterialKey): each of the three
+// PNGs is an asset of its own (format "png", /v1/assets/<image key>.png, metadata with the
+// material's key, the map's name, its size and the patch's period), shared by every tree
+// of a species and age. make() looks them up before running the engine when the process's
+// first level (cached_material) lacks them, so that no process makes maps that any
+// replica stored, also after a restart, and puts any that the store lacks afterwards.
+//
+// Contract: make() runs the engine and never touches the store except to put the levels
+// and the material's maps; the caller stores the base (usually through
+// Store::get_or_compute). Thread-safe.
 #pragma once
 #include <string>
 #include <string_view>
@@ -35,6 +43,11 @@ cache::Entry make(const Engine& eng, const spec::TreeSpec& s, Format fmt, const 
 // The entry of a result already made: its bytes (moved out of r) and metadata; levels of
 // detail (moved out of r too) are put in `store`.
 cache::Entry entry_of(RunResult& r, const spec::TreeSpec& s, cache::Store& store);
+
+// The maps of `k` from the store (all three, verified against k), or null.
+std::shared_ptr<const encode::MaterialImages> load_material(cache::Store& store, const MaterialKey& k);
+// Puts the maps of a mesh's material that the store lacks; returns how many it put.
+size_t store_material(cache::Store& store, const MeshOutput::Material& m);
 
 // Every level of detail a base entry lists is still in the store (and is touched, so that
 // a chain in use stays together in the LRU order). True for an entry without levels.

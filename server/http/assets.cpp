@@ -177,8 +177,8 @@ void answer_metadata(ServiceState& st, Response& res, const RequestKey& k, Outpu
         j["compression"] = meta.value("compression", std::string("draco"));
         j["vertices"] = meta.value("vertices", 0);
         j["triangles"] = meta.value("triangles", 0);
-        for (const char* m : {"uv", "bark", "twigs", "foliage", "deviation", "surface", "lods", "lod_levels_requested",
-                              "quantization"})
+        for (const char* m : {"uv", "bark", "material", "twigs", "foliage", "deviation", "surface", "lods",
+                              "lod_levels_requested", "quantization"})
             if (meta.contains(m)) j[m] = meta[m];
         if (spec->thumbnail) {
             const std::string thumb = thumbnail(st, spec, res);

@@ -5,6 +5,8 @@
 // budget, graceful shutdown and the CLI's --server mode. No wall-clock bounds: waits
 // poll /metrics until a state is reached.
 #include <gtest/gtest.h>
+
+#include <map>
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <signal.h>
@@ -1129,6 +1131,67 @@ TEST(Cache, DiskCacheSurvivesARestart) {
     EXPECT_EQ(m["key"], key);
     EXPECT_EQ(metric_of(b, "cambium_cache_hits_total{tier=\"disk\"}"), 1);
     EXPECT_EQ(metric_of(b, "cambium_cache_computes_total"), 0);
+}
+
+// "material": "bark": the maps are assets of their own (GET /v1/assets/<key>.png), named
+// by the mesh answer, made once for every tree of a species and age: a second tree takes
+// them from the process, and after a restart a third takes them from the asset cache.
+TEST(Meshes, BarkMapsAreAssetsSharedByTreesAndRestarts) {
+    TempDir dir;
+    auto tree = [](int seed) {
+        return json{{"species", "white-oak"}, {"seed", seed}, {"lsystem", {{"iterations", 5}}},
+                    {"mesh", {{"voxel_size", 0.04}}}, {"foliage", {{"enabled", false}}},
+                    {"material", {{"type", "bark"}, {"resolution", 64}, {"age", 0.45}}}};
+    };
+    json first;
+    std::map<std::string, std::string> pngs;
+    {
+        Daemon a(dir.path());
+        first = mesh_ok(a, tree(1));
+        ASSERT_TRUE(first.contains("material")) << first.dump();
+        const json& m = first["material"];
+        EXPECT_EQ(m["source"], "made");
+        EXPECT_GT(m["ms"].get<double>(), 0);
+        EXPECT_EQ(m["key"].get<std::string>().size(), 64u);
+        ASSERT_EQ(m["images"].size(), 3u);
+        size_t bytes = 0;
+        for (const auto& [map, asset] : m["images"].items()) {
+            auto g = a.client()->Get(asset.get<std::string>().c_str());
+            ASSERT_TRUE(g);
+            ASSERT_EQ(g->status, 200) << asset;
+            EXPECT_EQ(g->get_header_value("Content-Type"), "image/png");
+            EXPECT_EQ(g->body.substr(1, 3), "PNG");
+            bytes += g->body.size();
+            pngs[map] = g->body;
+        }
+        EXPECT_EQ(bytes, m["image_bytes"].get<size_t>());
+        // The .glb embeds those bytes.
+        const std::string glb = a.client()->Get(first["asset"].get<std::string>().c_str())->body;
+        EXPECT_NE(glb.find(pngs["normal"]), std::string::npos);
+        const json second = mesh_ok(a, tree(2));
+        EXPECT_EQ(second["cache"], "miss");
+        EXPECT_EQ(second["material"]["source"], "process");
+        EXPECT_EQ(second["material"]["ms"], 0);
+        EXPECT_EQ(second["material"]["key"], m["key"]);
+        EXPECT_EQ(second["material"]["images"], m["images"]);
+        EXPECT_EQ(a.stop(), 0) << a.log();
+    }
+    Daemon b(dir.path());
+    const json third = mesh_ok(b, tree(3));
+    EXPECT_EQ(third["cache"], "miss");
+    ASSERT_TRUE(third.contains("material")) << third.dump();
+    EXPECT_EQ(third["material"]["source"], "store");
+    EXPECT_EQ(third["material"]["ms"], 0);
+    EXPECT_EQ(third["material"]["key"], first["material"]["key"]);
+    EXPECT_EQ(third["material"]["image_bytes"], first["material"]["image_bytes"]);
+    for (const auto& [map, asset] : third["material"]["images"].items())
+        EXPECT_EQ(b.client()->Get(asset.get<std::string>().c_str())->body, pngs[map]) << map;
+    // Another age is other maps.
+    json older = tree(3);
+    older["material"]["age"] = 0.9;
+    const json o = mesh_ok(b, older);
+    EXPECT_EQ(o["material"]["source"], "made");
+    EXPECT_NE(o["material"]["key"], first["material"]["key"]);
 }
 
 TEST(Cache, EvictionUnderTheDiskBound) {
