@@ -1,5 +1,6 @@
 #include "batch/batches.hpp"
 
+#include <algorithm>
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -723,16 +724,30 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
     const std::string scene_key = sha256_hex(identity.data(), identity.size());
     const std::string scene_asset = std::string(kAssetPrefix) + scene_key + ".glb";
     // The scene's leaves: what its encoder wrote (a cached scene keeps them in its metadata).
-    json foliage;
-    if (std::optional<cache::Entry> cached = store.get(scene_key); cached && cached->meta.contains("foliage")) {
+    // The scene's materials: the trees' distinct bark maps (by material key), each
+    // embedded once.
+    json material_keys = json::array();
+    for (const json& m : metas)
+        if (auto it = m.find("material"); it != m.end() && it->contains("key") &&
+                                          std::find(material_keys.begin(), material_keys.end(), (*it)["key"]) ==
+                                              material_keys.end())
+            material_keys.push_back((*it)["key"]);
+    json foliage, materials;
+    if (std::optional<cache::Entry> cached = store.get(scene_key);
+        cached && cached->meta.contains("foliage") && cached->meta.contains("materials")) {
         foliage = cached->meta["foliage"];
+        materials = cached->meta["materials"];
     } else {
         encode::SceneFoliage leaves;
-        auto bytes = std::make_shared<const std::vector<uint8_t>>(encode::encode_instanced_scene(scene, &leaves));
+        encode::SceneImages images;
+        auto bytes =
+            std::make_shared<const std::vector<uint8_t>>(encode::encode_instanced_scene(scene, &leaves, &images));
         foliage = {{"leaves", leaves.leaves}, {"leaf_meshes", leaves.leaf_meshes}, {"triangles", leaves.triangles}};
+        materials = {{"keys", material_keys}, {"images", images.images}, {"image_bytes", images.bytes}};
         cache::Entry e;
-        e.meta = {{"key", scene_key}, {"format", "glb"}, {"bytes", bytes->size()}, {"scene", true},
-                  {"instances", plan.instances.size()}, {"unique_trees", plan.trees.size()}, {"foliage", foliage}};
+        e.meta = {{"key", scene_key},         {"format", "glb"},   {"bytes", bytes->size()},
+                  {"scene", true},            {"instances", plan.instances.size()},
+                  {"unique_trees", plan.trees.size()}, {"foliage", foliage}, {"materials", materials}};
         e.bytes = bytes;
         store.put(scene_key, e);
     }
@@ -752,6 +767,10 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
                          {"bytes", glbs[t]->size()},
                          {"bounds", metas[t].value("bounds", json::object())}});
         if (metas[t].contains("foliage")) trees.back()["foliage"] = metas[t]["foliage"];
+        if (auto m = metas[t].find("material"); m != metas[t].end() && m->contains("key"))
+            trees.back()["material"] = {{"key", (*m)["key"]},
+                                        {"images", m->value("images", json::object())},
+                                        {"texture_scale", m->value("texture_scale", json::array())}};
     }
     // The manifest's key is the hash of its bytes: a content address that covers all of it
     // (the spec pointers and names too), so two batches that differ in any byte of their
@@ -779,6 +798,7 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
                 {"manifest", manifest_asset},
                 {"scene", scene_asset},
                 {"foliage", foliage},
+                {"materials", materials},
                 {"trees", tree_assets}};
 }
 

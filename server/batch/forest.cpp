@@ -200,10 +200,6 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
         if (auto it = by_text.find(text); it != by_text.end()) return text_tree[it->second];
         throw_if_cancelled(cancelled);
         auto parsed = std::make_shared<spec::TreeSpec>(parse_at(merged, eng, sptr, budget));
-        // Scenes do not carry images yet (encode/scene.hpp): bark maps are for single trees.
-        if (parsed->material.type != spec::MaterialType::plain)
-            throw invalid("\"material\": \"bark\" applies to POST /v1/meshes, not yet to the trees of a batch",
-                          sptr + "/material/type");
         // The tree keeps its leaves (the scene composes them with its placements); the
         // same key as a POST /v1/meshes of the spec.
         double leaves = 0;

@@ -16,6 +16,7 @@
 #include <cstring>
 #include <filesystem>
 #include <map>
+#include <set>
 #include <fstream>
 #include <thread>
 
@@ -385,6 +386,109 @@ TEST(Batches, SpeciesTreesBringTheirLeavesIntoTheScene) {
     const json fine = wait_done(small, submit(small, over));
     EXPECT_EQ(fine["metadata"]["state"], "SUCCEEDED") << fine.dump();
     EXPECT_EQ(fine["response"]["foliage"]["leaves"], 0);
+}
+
+// "material": "bark" in a batch: each tree's .glb has its maps; the scene embeds each
+// distinct material's three images once (by material key) and gives every tree its own
+// material with its own texture scale over them; it validates.
+TEST(Batches, BarkMaterialsAreEmbeddedOncePerSpeciesAndAge) {
+    TempDir dir, work;
+    Daemon d(dir.path());
+    const json defaults = {{"lsystem", {{"iterations", 5}}},
+                           {"mesh", {{"voxel_size", 0.04}}},
+                           {"foliage", {{"enabled", false}}},
+                           {"material", {{"type", "bark"}, {"resolution", 64}, {"age", 0.45}}}};
+    json oaks = json::array();
+    for (int i = 0; i < 3; ++i)
+        oaks.push_back({{"species", "white-oak"}, {"seed", i + 1}, {"position", {5 * i, 0, 0}}, {"rotation_z", 30 * i}});
+    oaks.push_back({{"species", "white-oak"}, {"seed", 1}, {"position", {0, 6, 0}}, {"scale", 1.3}});
+    auto cli = d.client();
+    struct Scene {
+        json response, manifest, doc;
+        std::string bytes;
+        std::map<std::string, size_t> image_bytes;  // by material key, from the trees' metadata
+        size_t tree_bytes = 0;                       // the distinct trees' .glb files
+    };
+    auto run = [&](const json& trees) {
+        Scene sc;
+        const json op = wait_done(d, submit(d, {{"name", "bark"}, {"defaults", defaults}, {"trees", trees}}));
+        EXPECT_EQ(op["metadata"]["state"], "SUCCEEDED") << op.dump();
+        sc.response = op["response"];
+        sc.manifest = json::parse(cli->Get(sc.response["manifest"].get<std::string>().c_str())->body);
+        auto g = cli->Get(sc.response["scene"].get<std::string>().c_str());
+        EXPECT_TRUE(g && g->status == 200);
+        if (g) sc.bytes = g->body;
+        sc.doc = glb_json(sc.bytes);
+        for (const json& t : sc.manifest["trees"]) {
+            EXPECT_TRUE(t.contains("material")) << t.dump();
+            const std::string tree_glb = cli->Get(t["asset"].get<std::string>().c_str())->body;
+            sc.tree_bytes += tree_glb.size();
+            // The tree's own .glb: its three images, its material named by the key.
+            const json tj = glb_json(tree_glb);
+            EXPECT_EQ(tj["images"].size(), 3u);
+            EXPECT_EQ(tj["materials"][0]["extras"]["cambium_material"], t["material"]["key"]);
+            size_t bytes = 0;
+            for (const json& im : tj["images"]) bytes += tj["bufferViews"][im["bufferView"].get<size_t>()]["byteLength"].get<size_t>();
+            sc.image_bytes[t["material"]["key"]] = bytes;
+            for (const auto& [map, asset] : t["material"]["images"].items()) {
+                auto png = cli->Get(asset.get<std::string>().c_str());
+                EXPECT_TRUE(png && png->status == 200) << asset;
+            }
+        }
+        return sc;
+    };
+
+    const Scene one = run(oaks);
+    ASSERT_EQ(one.manifest["trees"].size(), 3u);
+    ASSERT_EQ(one.image_bytes.size(), 1u);
+    const size_t oak_images = one.image_bytes.begin()->second;
+    EXPECT_EQ(one.response["materials"]["keys"].size(), 1u) << one.response.dump();
+    EXPECT_EQ(one.response["materials"]["images"], 3);
+    EXPECT_EQ(one.response["materials"]["image_bytes"], oak_images);
+    EXPECT_EQ(one.doc["images"].size(), 3u);
+    EXPECT_EQ(one.doc["textures"].size(), 3u);
+    // Every tree's node draws its mesh with a material of its own, at its own scale.
+    std::set<size_t> materials;
+    for (const json& t : one.manifest["trees"]) {
+        const size_t tree = t["tree"];
+        const json* node = nullptr;
+        for (const json& n : one.doc["nodes"])
+            if (n.value("name", "") == "tree " + std::to_string(tree)) node = &n;
+        ASSERT_TRUE(node) << tree;
+        const size_t mi = one.doc["meshes"][(*node)["mesh"].get<size_t>()]["primitives"][0]["material"];
+        materials.insert(mi);
+        const json& mat = one.doc["materials"][mi];
+        EXPECT_EQ(mat["pbrMetallicRoughness"]["baseColorTexture"]["extensions"]["KHR_texture_transform"]["scale"],
+                  t["material"]["texture_scale"])
+            << tree;
+        EXPECT_LT(mat["normalTexture"]["index"].get<size_t>(), 3u);
+    }
+    EXPECT_EQ(materials.size(), 3u);
+    // One copy of the images instead of three.
+    EXPECT_LT(one.bytes.size(), one.tree_bytes - 2 * oak_images + 4096)
+        << one.bytes.size() << " " << one.tree_bytes << " " << oak_images;
+    expect_valid_gltf(one.bytes, work.path());
+
+    // With two paper birches: a second material, three more images.
+    json mixed = oaks;
+    for (int i = 0; i < 2; ++i)
+        mixed.push_back({{"species", "paper-birch"}, {"seed", i + 1}, {"position", {5 * i, -6, 0}}});
+    const Scene two = run(mixed);
+    ASSERT_EQ(two.image_bytes.size(), 2u);
+    size_t birch_images = 0;
+    for (const auto& [k, b] : two.image_bytes)
+        if (k != one.image_bytes.begin()->first) birch_images = b;
+    EXPECT_EQ(two.response["materials"]["keys"].size(), 2u);
+    EXPECT_EQ(two.response["materials"]["images"], 6);
+    EXPECT_EQ(two.response["materials"]["image_bytes"], oak_images + birch_images);
+    EXPECT_EQ(two.doc["images"].size(), 6u);
+    const size_t birch_trees = two.tree_bytes - one.tree_bytes;
+    EXPECT_GT(two.bytes.size(), one.bytes.size() + birch_images);
+    EXPECT_LT(two.bytes.size(), one.bytes.size() + birch_trees - birch_images + 4096);
+    std::printf("bark batch: 3 oaks (4 instances) scene %zu bytes (trees %zu, oak images %zu); with 2 birches %zu bytes "
+                "(birch images %zu)\n",
+                one.bytes.size(), one.tree_bytes, oak_images, two.bytes.size(), birch_images);
+    expect_valid_gltf(two.bytes, work.path());
 }
 
 TEST(Batches, BadBatchesAre422WithPointersAndWrongRoutesAre404Or405) {
