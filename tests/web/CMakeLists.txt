@@ -7,6 +7,12 @@ if(CAMBIUM_WEB_UI_BUILT)
   set_tests_properties(web_viewer PROPERTIES
     ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache;NODE_PATH=${PROJECT_BINARY_DIR}/e2e-tools/node_modules"
     TIMEOUT 600 PROCESSORS 2)
+  # The viewer with "material": {"type": "bark"} (its own chromium and cambiumd, ~80 s).
+  add_test(NAME web_material
+           COMMAND ${CAMBIUM_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/web_material.cjs ${PROJECT_BINARY_DIR})
+  set_tests_properties(web_material PROPERTIES
+    ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache;NODE_PATH=${PROJECT_BINARY_DIR}/e2e-tools/node_modules"
+    TIMEOUT 400 PROCESSORS 2)
 endif()
 
 # How the page finds the text a problem's JSON pointer names (node's test runner; no build).

@@ -17,7 +17,7 @@ const $ = (id) => document.getElementById(id);
 const ui = {
   species: $('species'), seed: $('seed'), voxel: $('voxel'), model: $('model'), junction: $('junction'),
   bark: $('bark'), lod: $('lod'), lodShow: $('lod-show'), compression: $('compression'), spec: $('spec'), problem: $('problem'),
-  generate: $('generate'), progress: $('progress'), wireframe: $('wireframe'), flow: $('flow'), uv: $('uv'), wind: $('wind'),
+  generate: $('generate'), progress: $('progress'), wireframe: $('wireframe'), flow: $('flow'), uv: $('uv'), wind: $('wind'), material: $('material'),
   stats: $('stats').tBodies[0], recent: $('recent'), viewport: $('viewport'),
 };
 
@@ -53,6 +53,9 @@ function zUp(obj) {
 
 // What is on screen.
 const view = { group: null, meshes: [], flow: null, flowFor: null, meta: null, body: null, text: null, hasUv: false, base: null };
+
+// For browser tests (page evaluation): the scene, what is on screen and the renderer.
+window.cambiumViewer = { scene, view, renderer, camera, controls };
 
 // Renders only when something changed (a software renderer draws a million triangles a
 // second or so): the controls moving (damping included), or requestRender().
@@ -102,6 +105,14 @@ draco.setDecoderPath(document.querySelector('meta[name="cambium-draco-path"]').c
 const gltfLoader = new GLTFLoader();
 gltfLoader.setDRACOLoader(draco);
 gltfLoader.setMeshoptDecoder(MeshoptDecoder);  // "compression": "meshopt" answers
+// The images of a "material": {"type": "bark"} answer are PNGs in the GLB's buffer, which
+// GLTFLoader turns into blob: URLs. Its ImageBitmapLoader would fetch() them, which the
+// page's CSP (connect-src 'self') refuses; TextureLoader reads them through an <img>
+// (img-src 'self' blob:), as GLTFLoader itself does on Safari.
+gltfLoader.register((parser) => {
+  parser.textureLoader = new THREE.TextureLoader(parser.options.manager);
+  return { name: 'cambium_images_by_img' };
+});
 
 function checkerTexture() {
   const c = document.createElement('canvas');
@@ -180,7 +191,12 @@ function windMaterial(mesh, leaf) {
   if (!geo.boundingBox) geo.computeBoundingBox();
   const leafLength = Math.max(geo.boundingBox.max.y, 1e-6);  // the leaf's local units
   const mat = mesh.material;
-  mat.onBeforeCompile = (shader) => {
+  // The GLB's own material (a bark material kept as it came) may have a patch of its own:
+  // run it first, then this one; the program cache key names both.
+  const before = mat.onBeforeCompile, beforeKey = mat.customProgramCacheKey;
+  const hadPatch = before !== THREE.Material.prototype.onBeforeCompile;
+  mat.onBeforeCompile = (shader, r) => {
+    before.call(mat, shader, r);
     Object.assign(shader.uniforms, wind.uniforms, { uTreeToLocal: { value: toLocal }, uLeafLength: { value: leafLength } });
     if (!leaf) {
       shader.vertexShader = shader.vertexShader
@@ -204,7 +220,8 @@ mvPosition.xyz += windOffset(_WIND);  // the node's frame, as the wood's
 mvPosition = modelViewMatrix * mvPosition;
 gl_Position = projectionMatrix * mvPosition;`);
   };
-  mat.customProgramCacheKey = () => (leaf ? 'cambium-wind-leaf' : 'cambium-wind-wood');
+  const key = leaf ? 'cambium-wind-leaf' : 'cambium-wind-wood';
+  mat.customProgramCacheKey = hadPatch ? () => `${beforeKey.call(mat)}|${key}` : () => key;
   mat.needsUpdate = true;
 }
 
@@ -243,10 +260,33 @@ function paintBase() {
   ui.viewport.dataset.base = `${Math.round((p.x + 1) / 2 * ui.viewport.clientWidth)},${Math.round((1 - p.y) / 2 * ui.viewport.clientHeight)}`;
 }
 
+const TEXTURE_SLOTS = ['map', 'normalMap', 'roughnessMap', 'metalnessMap', 'aoMap', 'emissiveMap'];
+
+// The viewport's data-material: "plain", or the answer's material type ("bark") when the
+// wood on screen has the GLB's own maps, with data-material-maps (three.js's slots and
+// their images' sizes: "map 512x512, normalMap 512x512, ...") and data-material-meshes.
+function paintMaterial(meta) {
+  const t = view.textured, d = ui.viewport.dataset;
+  if (t && t.meshes) {
+    d.material = (meta && meta.material && meta.material.type) || t.name || 'textured';
+    d.materialMeshes = String(t.meshes);
+    d.materialMaps = Object.entries(t.maps).map(([slot, size]) => `${slot} ${size}`).join(', ');
+  } else {
+    d.material = 'plain';
+    delete d.materialMeshes;
+    delete d.materialMaps;
+  }
+}
+
 function disposeGroup(g) {
   g.traverse((o) => {
     if (o.geometry) o.geometry.dispose();
-    if (o.material) o.material.dispose();
+    if (!o.material) return;
+    // the GLB's own textures (a kept bark material; a mesh's map may be the checker now)
+    const own = o.userData.kept ? [o.userData.kept.map] : [];
+    for (const slot of TEXTURE_SLOTS) if (slot !== 'map') own.push(o.material[slot]);
+    for (const t of own) if (t && t !== checker) t.dispose();
+    o.material.dispose();
   });
 }
 
@@ -254,10 +294,13 @@ function applyMaterials() {
   for (const m of view.meshes) {
     const mat = m.material;
     mat.wireframe = ui.wireframe.checked;
-    const wantMap = ui.uv.checked && view.hasUv ? checker : null;
+    // a kept material (the GLB's bark) lends its base colour map back after the checker
+    const kept = m.userData.kept;
+    const wantMap = ui.uv.checked && view.hasUv ? checker : kept ? kept.map : null;
     if (mat.map !== wantMap) {
       mat.map = wantMap;
-      mat.color.set(wantMap || mat.vertexColors ? 0xffffff : 0xb6a490);
+      if (kept && wantMap === kept.map) mat.color.copy(kept.color);
+      else mat.color.set(wantMap || mat.vertexColors ? 0xffffff : 0xb6a490);
       mat.needsUpdate = true;
     }
   }
@@ -274,6 +317,8 @@ function showModel(root, reframe) {
   let triangles = 0, leaves = 0;
   let hasUv = false;
   const swaying = { wood: 0, leaves: 0, meshes: 0 };
+  // wood meshes with the GLB's own maps: their sizes, the material's name, the maps' scale
+  const textured = { meshes: 0, maps: {}, name: '', scale: null };
   root.updateMatrixWorld(true);
   root.traverse((o) => {
     if (!o.isMesh) return;
@@ -291,10 +336,31 @@ function showModel(root, reframe) {
     const colors = !!geo.attributes.color;
     hasUv = hasUv || !!geo.attributes.uv;
     if (!geo.attributes.normal) geo.computeVertexNormals();
-    o.material = new THREE.MeshStandardMaterial({
+    const own = o.material;
+    if (own && own.isMeshStandardMaterial && geo.attributes.uv && TEXTURE_SLOTS.some((slot) => own[slot])) {
+      // The GLB's own PBR material ("material": {"type": "bark"}): kept with its maps and
+      // their KHR_texture_transform; COLOR_0 multiplies its base colour (GLTFLoader sets
+      // vertexColors). A copy per mesh: the wind's uniforms are the mesh's own.
+      o.material = own.clone();
+      Object.assign(o.material, { polygonOffset: true, polygonOffsetFactor: 1, polygonOffsetUnits: 1 });
+      o.userData.kept = { map: own.map, color: own.color.clone() };
+      for (const slot of TEXTURE_SLOTS) {
+        const t = own[slot];
+        if (!t) continue;
+        t.anisotropy = Math.min(8, renderer.capabilities.getMaxAnisotropy());  // bark seen along the trunk
+        if (t.image && !textured.maps[slot]) textured.maps[slot] = `${t.image.width}x${t.image.height}`;
+      }
+      if (!textured.meshes) {
+        textured.name = own.name;  // the glTF material's name: "bark"
+        const t = own.map || own.normalMap;
+        if (t) textured.scale = [t.repeat.x, t.repeat.y];  // KHR_texture_transform's, on the map
+      }
+      ++textured.meshes;
+    } else o.material = new THREE.MeshStandardMaterial({
       color: colors ? 0xffffff : 0xb6a490, vertexColors: colors, roughness: 0.85, metalness: 0,
       polygonOffset: true, polygonOffsetFactor: 1, polygonOffsetUnits: 1,  // flow trails lie on it
     });
+    own.dispose();
     if (geo.attributes._wind) {
       windMaterial(o, false);
       ++swaying.wood;
@@ -306,6 +372,7 @@ function showModel(root, reframe) {
   wind.count = swaying.wood + swaying.leaves;
   view.meshes = meshes;
   view.hasUv = hasUv;
+  view.textured = textured;
   ui.uv.disabled = !hasUv;
   ui.uv.parentElement.title = hasUv ? '' : 'this mesh has no texture coordinates (cone-blend)';
   applyMaterials();
@@ -510,10 +577,15 @@ function applyControls(body) {
   setPath(body, ['bark', 'surface'], ui.bark.value || undefined);
   setPath(body, ['compression'], ui.compression.value || undefined);
   setPath(body, ['mesh', 'wind'], ui.wind.checked ? true : undefined);
+  // the bark maps; off: no "material" at all (plain, the default)
+  if (ui.material.checked) setPath(body, ['material', 'type'], 'bark');
+  else delete body.material;
   const lod = Number(ui.lod.value);
   if (lod > 0) body.lod = LOD_LEVELS.slice(0, lod);
   else delete body.lod;
-  if (body.species !== undefined) body.seed = Math.max(0, Math.floor(Number(ui.seed.value) || 0));
+  // a seed picks a preset's L-system tree; beside a skeleton (the preset's bark and
+  // defaults only) it is refused
+  if (body.species !== undefined && body.skeleton === undefined) body.seed = Math.max(0, Math.floor(Number(ui.seed.value) || 0));
   return body;
 }
 
@@ -532,6 +604,7 @@ function syncControls(body) {
   pick(ui.bark, body.bark && body.bark.surface);
   pick(ui.compression, body.compression);
   ui.wind.checked = !!(body.mesh && body.mesh.wind === true);
+  ui.material.checked = !!(body.material && body.material.type === 'bark');
   applyWind();
   ui.lod.value = String(Array.isArray(body.lod) ? Math.min(body.lod.length, 3) : 0);
 }
@@ -577,7 +650,7 @@ function onSpecies() {
 const FIELD_CONTROLS = {
   '/species': 'species', '/seed': 'seed', '/mesh/voxel_size': 'voxel', '/model/type': 'model',
   '/model/junction': 'junction', '/bark': 'bark', '/bark/surface': 'bark', '/lod': 'lod', '/compression': 'compression',
-  '/mesh/wind': 'wind',
+  '/mesh/wind': 'wind', '/material': 'material', '/material/type': 'material',
 };
 
 function clearProblem() {
@@ -663,6 +736,19 @@ function showStats(rows) {
   );
 }
 
+// What the wood is drawn with: the GLB's own maps (their images' sizes, the PNG bytes and
+// the texture transform's scale from the answer) or the viewer's plain material.
+function materialRow(meta) {
+  const t = view.textured;
+  if (!t || !t.meshes) return meta.material ? ['material', `${meta.material.type}, not shown (no maps on the wood)`] : null;
+  const names = { map: 'base colour', normalMap: 'normal', roughnessMap: 'ORM' };
+  const maps = Object.keys(names).filter((k) => t.maps[k]).map((k) => `${names[k]} ${t.maps[k].replace('x', '×')}`);
+  const m = meta.material || {};
+  const scale = t.scale ? `, ${t.scale.map((x) => Number(x).toFixed(1)).join(' × ')} tiles per unit of u × v` : '';
+  return ['material', `${m.type || t.name || 'textured'}: ${maps.join(', ')}${m.image_bytes ? `, ${fmtBytes(m.image_bytes)} PNG` : ''}${scale}` +
+    (ui.uv.checked ? ' (base colour swapped for the checker)' : '')];
+}
+
 function statsRows(meta, level, shown) {
   const t = shown.timing;
   const stages = ['evaluate', 'mesh', 'encode'].filter((s) => t[s] !== undefined).map((s) => `${s} ${fmtMs(t[s])}`);
@@ -676,6 +762,7 @@ function statsRows(meta, level, shown) {
     ['browser', `request ${fmtMs(shown.requestMs)}, download ${fmtMs(shown.downloadMs)}, decode ${fmtMs(shown.decodeMs)}`],
     ['tree', `${fmtInt(meta.internodes)} internodes, ${fmtInt(meta.primitives)} field terms`],
     meta.bark && ['bark', `${meta.bark.surface}: ${fmtInt(meta.bark.triangles)} triangles, ${fmtInt(meta.bark.features)} features`],
+    materialRow(meta),
     meta.foliage && ['foliage', `${fmtInt(meta.foliage.leaves)} leaves, ${fmtInt(meta.foliage.triangles)} triangles instanced`],
     meta.lods && ['levels', meta.lods.map((l) => fmtInt(l.triangles)).join(' → ') + ' triangles'],
     ['frame', frames.n ? `${fmtMs(frames.mean)} (${fps(frames.mean)} fps)` : '– (orbit, or turn the wind on)'],
@@ -703,6 +790,7 @@ async function fetchAndShow(meta, url, format, reframe, my, extra) {
     return null;
   }
   const triangles = showModel(root, reframe);
+  paintMaterial(meta);
   let vertices = 0;
   for (const m of view.meshes) vertices += m.geometry.attributes.position.count;
   // What came over the wire: the gzip copy's size when the server sent one.
@@ -775,7 +863,7 @@ async function showLevel() {
 // The same tree for another endpoint: without what only meshes take.
 function derived(body, extra = {}) {
   const b = structuredClone(body);
-  for (const k of ['format', 'compression', 'lod', 'bark', 'thumbnail']) delete b[k];
+  for (const k of ['format', 'compression', 'lod', 'bark', 'thumbnail', 'material']) delete b[k];
   if (b.mesh && typeof b.mesh === 'object') setPath(b, ['mesh', 'wind'], undefined);  // the .glb's vertex data only
   return Object.assign(b, extra);
 }
@@ -836,7 +924,10 @@ async function downloadAs(kind) {
       ui.progress.textContent = `making the ${kind.toUpperCase()}…`;
       const path = kind === 'vdb' ? '/v1/volumes' : '/v1/meshes';
       const body = kind === 'vdb' ? derived(view.body) : { ...view.body, format: kind };
-      if (kind === 'drc') delete body.compression;  // a drc is Draco
+      if (kind === 'drc') {
+        delete body.compression;  // a drc is Draco
+        delete body.material;  // and has no materials
+      }
       const res = await post(path, JSON.stringify(body));
       url = (await res.json()).asset;
       ui.progress.textContent = '';
@@ -926,7 +1017,7 @@ async function addRecent(text, body, meta) {
 // ---- wiring -----------------------------------------------------------------------
 
 ui.species.addEventListener('change', onSpecies);
-for (const c of [ui.seed, ui.voxel, ui.model, ui.junction, ui.bark, ui.lod, ui.compression, ui.wind]) c.addEventListener('change', onControl);
+for (const c of [ui.seed, ui.voxel, ui.model, ui.junction, ui.bark, ui.lod, ui.compression, ui.wind, ui.material]) c.addEventListener('change', onControl);
 ui.lodShow.addEventListener('change', showLevel);
 ui.generate.addEventListener('click', generate);
 ui.spec.addEventListener('input', () => {
@@ -937,7 +1028,11 @@ ui.spec.addEventListener('keydown', (e) => {
   if (e.key === 'Enter' && (e.ctrlKey || e.metaKey)) generate();
 });
 ui.wireframe.addEventListener('change', applyMaterials);
-ui.uv.addEventListener('change', applyMaterials);
+ui.uv.addEventListener('change', () => {
+  applyMaterials();
+  const row = ui.stats.querySelector('tr[data-stat="material"] td');
+  if (row && view.meta) row.textContent = materialRow(view.meta)[1];
+});
 ui.wind.addEventListener('change', applyWind);  // at rest at once; onControl asks for the data
 ui.flow.addEventListener('change', () => {
   if (ui.flow.checked) showFlow();
