@@ -183,7 +183,7 @@ async function main() {
         m.roughnessMap.w === 512 && m.map.channel === 0),
       JSON.stringify(wood[0]));
     check('bark: every map has the KHR_texture_transform scale of the GLB', !!scale && wood.every((m) =>
-      ['map', 'normalMap', 'roughnessMap', 'aoMap'].every((k) => near(m[k].repeat[0], scale[0]) && near(m[k].repeat[1], scale[1]))),
+      ['map', 'normalMap', 'roughnessMap', 'aoMap'].every((k) => m[k] && near(m[k].repeat[0], scale[0]) && near(m[k].repeat[1], scale[1]))),
       `GLB ${JSON.stringify(scale)}, page ${JSON.stringify(wood[0] && wood[0].map && wood[0].map.repeat)}`);
     check('bark: data-material and the maps\' sizes', bark.material === 'bark' && Number(bark.materialMeshes) === wood.length &&
       /map 512x512/.test(bark.materialMaps) && /normalMap 512x512/.test(bark.materialMaps) &&
@@ -269,7 +269,19 @@ async function main() {
     const again = await ready(small.key);
     check('the same body again: the same key as the toggle\'s', again.key === bark.key, `${again.key} vs ${bark.key}`);
 
-    // Off: the plain tree again, the same key and the same picture.
+    // With the geometric bark too ("bark": {"surface": "both"}): its COLOR_0 multiplies the
+    // base colour map (GLTFLoader's vertexColors on the kept material).
+    await page.selectOption('#bark', 'both');
+    const both = await ready(again.key);
+    const bothMats = (await materials()).filter((m) => m.uv);
+    const bothLum = luminance(await shoot(), ...(await trunkBox()));
+    check('bark maps + geometric bark: the kept material takes the vertex colours', both.material === 'bark' &&
+      bothMats.length > 0 && bothMats.every((m) => m.map && m.map.kept && m.vertexColors && m.normalMap) &&
+      bothLum.grain > 3 * plainLum.grain, `${JSON.stringify(bothMats[0])}; trunk grain ${bothLum.grain.toFixed(2)}`);
+    await page.selectOption('#bark', '');
+    await ready(both.key);
+
+    // Off: the plain tree again, its key and its look.
     await page.uncheck('#material');
     const off = await ready(again.key);
     const offBody = JSON.parse(off.spec);
@@ -293,8 +305,7 @@ async function main() {
       await ready(off.key);
       await page.evaluate(() => {
         const { camera, controls } = window.cambiumViewer;
-        controls.target.y -= 0.25;
-        camera.position.sub(controls.target).multiplyScalar(0.62).add(controls.target);
+        camera.position.sub(controls.target).multiplyScalar(0.78).add(controls.target);
         controls.update();
       });
       await page.waitForTimeout(1500);

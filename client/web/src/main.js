@@ -744,7 +744,7 @@ function materialRow(meta) {
   const names = { map: 'base colour', normalMap: 'normal', roughnessMap: 'ORM' };
   const maps = Object.keys(names).filter((k) => t.maps[k]).map((k) => `${names[k]} ${t.maps[k].replace('x', '×')}`);
   const m = meta.material || {};
-  const scale = t.scale ? `, ${t.scale.map((x) => Number(x).toFixed(1)).join(' × ')} tiles per unit of u × v` : '';
+  const scale = t.scale ? `, ${t.scale.map((x) => Number(x.toFixed(2))).join(' × ')} tiles per unit of u × v` : '';
   return ['material', `${m.type || t.name || 'textured'}: ${maps.join(', ')}${m.image_bytes ? `, ${fmtBytes(m.image_bytes)} PNG` : ''}${scale}` +
     (ui.uv.checked ? ' (base colour swapped for the checker)' : '')];
 }
