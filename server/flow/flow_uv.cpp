@@ -42,7 +42,9 @@ std::vector<float> flow_texcoords(const TriMesh& mesh, const FlowResult& flow, d
     for (const Trail& t : flow.trails)
         for (size_t k = 0; k + 1 < t.points.size(); ++k) {
             const TrailPoint &p = t.points[k], &q = t.points[k + 1];
-            if (p.loop != q.loop) continue;  // a relink between them: u's seam moved
+            // across a relink too: u is the particle's own, continuous along its trail
+            // (flow.hpp TrailPoint::u); skipping those segments left a band a trail step
+            // high round the trunk where v stood still and the bark map stretched
             Seg s{{p.x, p.y, p.z}, {q.x, q.y, q.z}, p.u, wrap_near(q.u, p.u), p.v, q.v, t.particle};
             segs.push_back(s);
         }
