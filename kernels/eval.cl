@@ -333,3 +333,21 @@ __kernel void eval_texcoords(__global const float* prims, __global const float* 
     out[2 * i + 0] = u >= 1.0f ? 0.0f : u;
     out[2 * i + 1] = w > 0.0f ? wv / w : 0.0f;
 }
+
+/* The PCM deformation at points (mesh vertices; docs/bark.md, "Ridge discolouration"): the
+ * sum over the terms in the point's list of term_pcm_excess (field_math.inc), each term's
+ * field less its undeformed blend, in field units (iso = CM_ISO).
+ *   rows:  per point, the row (into begin) listing the terms that can deform there
+ *   out:   one float per point; 0 where no PCM term reaches */
+__kernel void eval_pcm_excess(__global const float* prims, __global const float* points,
+                              __global const uint* rows, __global const uint* begin,
+                              __global const uint* list, const uint npoints, __global float* out)
+{
+    const uint i = get_global_id(0);
+    if (i >= npoints) return;
+    const float x = points[3 * i + 0], y = points[3 * i + 1], z = points[3 * i + 2];
+    const uint r = rows[i];
+    float d = 0.0f;
+    for (uint k = begin[r]; k < begin[r + 1]; ++k) d += term_pcm_excess_1(x, y, z, prims + (size_t)list[k] * CM_PRIM_STRIDE);
+    out[i] = d;
+}

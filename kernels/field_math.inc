@@ -289,8 +289,10 @@ CM_INLINE CM_V CM_FN(pcm3_combine)(CM_V f0, CM_V f1, CM_V f2, CM_GLOBAL const fl
 }
 
 /* An EXPR term (field.h): its postfix instructions over a private stack. An instruction
- * it does not know makes the term CM_BAD_OPCODE_VALUE. */
-CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H)
+ * it does not know makes the term CM_BAD_OPCODE_VALUE. With plain set (uniform), every PCM
+ * instruction pushes the plain sum of its members instead (contacts dropped): the
+ * undeformed blend that term_pcm_excess measures the deformation against. */
+CM_INLINE CM_V CM_FN(expr_field_mode)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H, int plain)
 {
     CM_V st[CM_EXPR_STACK];
     int sp = 0;
@@ -334,7 +336,13 @@ CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
         case CM_OP_PCM: {
             const int m = (int)I[CM_PCM_M], all = m + (int)I[CM_PCM_CONTACTS];
             sp -= all;
-            st[sp] = CM_FN(pcm_combine)(st + sp, m, all, I[CM_PCM_W], I[CM_PCM_K]);
+            if (plain) {
+                CM_V sum = 0.0f;
+                for (int j = 0; j < m; ++j) sum += st[sp + j];
+                st[sp] = sum;
+            } else {
+                st[sp] = CM_FN(pcm_combine)(st + sp, m, all, I[CM_PCM_W], I[CM_PCM_K]);
+            }
             ++sp;
             break;
         }
@@ -343,6 +351,11 @@ CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const floa
         }
     }
     return st[0];
+}
+
+CM_INLINE CM_V CM_FN(expr_field)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* H)
+{
+    return CM_FN(expr_field_mode)(px, py, pz, H, 0);
 }
 
 /* One cone item (CONE or BENT_CONE) of a PCM2 or PCMN term; CM_BAD_OPCODE_VALUE for any
@@ -533,5 +546,43 @@ CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
             *wc = *ws = *wv = *w = (CM_V)CM_BAD_OPCODE_VALUE;
             return;
         }
+    }
+}
+
+/* The PCM deformation of one term (docs/bark.md, "Ridge discolouration"): the term's field
+ * less its undeformed blend, the plain sum of the same members (a PCM's contacts, a
+ * collar's parent cone, are terms of their own and not counted again). Positive where the
+ * precise contact raises the field (the bulge of the propagation region: ridges and
+ * collars), negative where it lowers it (the interpenetration region), exactly 0 where no
+ * member's neighbour reaches (pcm(-iso) = 0) and for every term without a PCM.
+ *   PCM2, PCMN: the combination less the sum of its member items;
+ *   EXPR: expr_field less expr_field_mode with plain set (0 for an EXPR without PCM);
+ *   other opcodes: 0 (CONE, BENT_CONE, the Hart & Baker terms); an opcode that is not a
+ *   term's gives CM_BAD_OPCODE_VALUE. */
+CM_INLINE CM_V CM_FN(term_pcm_excess)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const float* P)
+{
+    switch ((int)P[CM_SLOT_OP]) {
+    case CM_OP_CONE:
+    case CM_OP_BENT_CONE:
+    case CM_OP_CB_CONE:
+    case CM_OP_CB_PAIR:
+        return 0.0f;
+    case CM_OP_PCM2: {
+        CM_GLOBAL const float* I0 = P + CM_PRIM_STRIDE;
+        CM_GLOBAL const float* I1 = CM_FN(next_item)(I0);
+        const int two = (int)P[CM_PCM_M] == 2;
+        const CM_V f0 = CM_FN(cone_item)(px, py, pz, I0), f1 = CM_FN(cone_item)(px, py, pz, I1);
+        return CM_FN(pcm2_combine)(f0, f1, two, P) - (two ? f0 + f1 : f0);
+    }
+    case CM_OP_PCMN: {
+        CM_V sum = 0.0f;
+        CM_GLOBAL const float* I = P + CM_PRIM_STRIDE;
+        for (int i = 0; i < (int)P[CM_PCM_M]; ++i, I = CM_FN(next_item)(I)) sum += CM_FN(cone_item)(px, py, pz, I);
+        return CM_FN(pcmn_field_z)(px, py, pz, P, 0u) - sum;
+    }
+    case CM_OP_EXPR:
+        return CM_FN(expr_field_mode)(px, py, pz, P, 0) - CM_FN(expr_field_mode)(px, py, pz, P, 1);
+    default:
+        return (CM_V)CM_BAD_OPCODE_VALUE;
     }
 }

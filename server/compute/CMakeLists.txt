@@ -9,7 +9,7 @@ add_custom_command(
   COMMAND Python3::Interpreter ${PROJECT_SOURCE_DIR}/cmake/kernel_signatures.py ${_sig} ${_kernel_sources}
   DEPENDS ${_kernel_sources} ${PROJECT_SOURCE_DIR}/cmake/kernel_signatures.py
   COMMENT "Kernel signatures for typed launches")
-add_library(cambium_compute STATIC runtime.cpp sparse_field.cpp launch.hpp ${_sig})
+add_library(cambium_compute STATIC runtime.cpp sparse_field.cpp pcm_excess.cpp launch.hpp ${_sig})
 target_include_directories(cambium_compute PUBLIC ${_sig_dir})
 target_link_libraries(cambium_compute PUBLIC cambium_model cambium_kernels OpenCL::OpenCL TBB::tbb)
 target_compile_definitions(cambium_compute PUBLIC CL_TARGET_OPENCL_VERSION=120)

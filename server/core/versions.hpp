@@ -40,6 +40,9 @@ inline constexpr int wind = 1;
 // material: the bark maps material::make_bark_maps draws and how encode::add_bark_material
 // embeds them; part of every .glb key with "material": {"type": "bark"}.
 inline constexpr int material = 1;
+// ridges: the ridge discolouration mesh::darken_ridges writes into COLOR_0 (mesh/ridges.hpp);
+// part of every .glb key with "material": {"ridges": r > 0}.
+inline constexpr int ridges = 1;
 // preview: the PNG sphere-traced for the same field and options (with the render kernels'
 // hash; 2: the leaves composited in, framed with the wood, the foliage in the key).
 inline constexpr int preview = 2;

@@ -16,6 +16,7 @@
 #include "compute/sparse_field.hpp"
 #include "encode/encode.hpp"
 #include "mesh/mesher.hpp"
+#include "mesh/ridges.hpp"
 #include "mesh/simplify.hpp"
 #include "mesh/surface.hpp"
 #include "mesh/twigs.hpp"
@@ -213,6 +214,14 @@ size_t wood_budget(size_t budget, size_t tubes) {
 
 // "mesh": {"wind": true} on a .glb: the _WIND data of every mesh (mesh/wind.hpp), from the
 // whole skeleton, after welding (so it is what is encoded).
+// "material": {"ridges": r > 0} on a .glb: the bark darkened where the PCM deforms the wood's
+// field (mesh/ridges.hpp), at every mesh's own vertices, after welding.
+void add_ridges(const compute::Runtime& rt, const spec::TreeSpec& s, const model::FieldProgram& prog, Format f,
+                const std::vector<TriMesh*>& meshes) {
+    if (f != Format::glb || !(s.material.ridges > 0)) return;
+    for (TriMesh* m : meshes) mesh::darken_ridges(rt, prog, s.material.ridges, *m);
+}
+
 void add_wind(const spec::TreeSpec& s, const Skeleton& sk, Format f, const std::vector<TriMesh*>& meshes) {
     if (f != Format::glb || !s.mesh.wind) return;
     const mesh::WindField wind(sk);
@@ -413,6 +422,8 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                              {"species", s.species ? s.species->name : std::string()},
                              {"presets", std::string(species::sha256())},
                              {"version", versions::material}};
+        if (format == Format::glb && s.material.ridges > 0)
+            m["ridges"] = {{"strength", s.material.ridges}, {"version", versions::ridges}};
         m["twigs"] = {{"mode", spec::twigs_name(s.mesh.twigs)}};
         if (s.mesh.twigs == spec::Twigs::tubes) m["twigs"]["version"] = versions::twigs;
         if (s.mesh.uv != spec::Uv::blend) {
@@ -645,6 +656,7 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
     std::vector<TriMesh*> all{&out.geometry};
     for (TriMesh& m : meshes) all.push_back(&m);
     const encode::Quantization q = answer_grid(all, s, opt.format, grid_voxel(s.mesh.voxel_size, thinnest));
+    add_ridges(*rt_, s, prog, opt.format, all);
     add_wind(s, sk, opt.format, all);
     for (size_t i = 0; i < meshes.size(); ++i) {  // welding on the grid may drop triangles
         out.lods[i].vertices = meshes[i].vertex_count();
@@ -937,6 +949,7 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
         const auto t0 = clock_type::now();
         const encode::Quantization grid =
             answer_grid({&out.geometry}, s, opt.format, grid_voxel(s.mesh.voxel_size, wood.selection.min_radius));
+        add_ridges(*rt_, s, prog, opt.format, {&out.geometry});
         add_wind(s, sk, opt.format, {&out.geometry});
         r.bytes = encode_answer(out.geometry, s, opt.format, grid);
         r.times.encode_ms = ms_since(t0);

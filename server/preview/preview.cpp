@@ -385,6 +385,7 @@ public:
         base_rgb_[2] = view.base.b / 255.0;
         textured_ = bool(view.texture) && nv > 0 && mesh.texcoords.size() == 2 * nv;
         coloured_ = !textured_ && view.vertex_colors && nv > 0 && mesh.colors.size() == 3 * nv;
+        modulated_ = textured_ && view.texture_times_colors && mesh.colors.size() == 3 * nv;
         T_ = mesh.texcoords.data();
         bg_[0] = view.background.r / 255.0;
         bg_[1] = view.background.g / 255.0;
@@ -412,6 +413,11 @@ public:
         double base[3] = {base_rgb_[0], base_rgb_[1], base_rgb_[2]};
         if (textured_) texture_colour(st, b, bs, base);
         else if (coloured_) vertex_colour(st, b, bs, base);
+        if (modulated_) {
+            double c[3];
+            vertex_colour(st, b, bs, c);
+            for (int k = 0; k < 3; ++k) base[k] *= c[k];
+        }
         const double ndl = std::max(0.0, dot(nc, L_));
         const double hl = spec_ > 0 ? spec_ * std::pow(std::max(0.0, dot(nc, Hv_)), shin_) : 0.0;
         for (int k = 0; k < 3; ++k) acc[k] += std::min(1.0, base[k] * (amb_ + (1 - amb_) * ndl) + hl);
@@ -479,7 +485,7 @@ private:
     const std::vector<float>& C_;
     Positions pos_;
     V3 L_, Hv_;
-    bool have_normals_ = false, textured_ = false, coloured_ = false;
+    bool have_normals_ = false, textured_ = false, coloured_ = false, modulated_ = false;
     const float* N_ = nullptr;
     const float* T_ = nullptr;
     double base_rgb_[3] = {}, bg_[3] = {};

@@ -76,6 +76,9 @@ struct View {
     bool texture_wrap_u = true;     // u periodic with period 1 (see contract)
     bool vertex_colors = true;      // without a texture: `base` replaced by the interpolated
                                     // TriMesh::colors when the mesh has one per vertex
+    bool texture_times_colors = false;  // with a texture and one colour per vertex: the texture
+                                        // times the interpolated colours / 255 (as glTF's
+                                        // COLOR_0 multiplies the base colour texture)
 };
 
 struct Image {

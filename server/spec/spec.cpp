@@ -859,7 +859,7 @@ const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
         {"", {"version", "format", "compression", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco",
               "volume", "flow", "lod", "preview", "thumbnail", "bark", "foliage", "material"}},
-        {"/material", {"type", "resolution", "age"}},
+        {"/material", {"type", "resolution", "age", "ridges"}},
         {"/bark", {"surface", "age", "density", "type", "max_triangles"}},
         {"/foliage", {"enabled", "season", "density", "size", "seed", "leaf"}},
         {"/foliage/leaf", {"shape", "length", "width", "petiole", "color"}},
@@ -1319,7 +1319,18 @@ void parse_material(const json& v, const json& doc, TreeSpec& spec) {
         if (!(d >= 0 && d <= 1)) invalid("/material/age", "must be in [0, 1], got " + num(d));
         m.age = d;
     }
-    if (m.type != MaterialType::bark) return;
+    const json* ridges = find(v, "ridges");
+    if (ridges) {
+        const double d = get_number(*ridges, Ptr(mp, "ridges"));
+        if (!(d >= 0 && d <= 1)) invalid("/material/ridges", "must be in [0, 1], got " + num(d));
+        m.ridges = d;
+    }
+    if (m.type != MaterialType::bark) {
+        if (m.ridges > 0)
+            invalid("/material/ridges", "ridges darken the bark maps; they need \"type\": \"bark\"");
+        return;
+    }
+    if (!ridges) m.ridges = kDefaultRidges;
     const json* mesh = find(doc, "mesh");
     const bool uv_given = mesh && mesh->is_object() && mesh->contains("uv");
     if (!uv_given) {

@@ -170,12 +170,17 @@ struct Bark {
 // now) is one base colour; "bark" embeds tileable PBR bark maps of the species (or of the
 // bark type) at `age` (server/material), `resolution` texels square, scaled onto the
 // texture coordinates with KHR_texture_transform; it needs texture coordinates, and
-// implies "mesh": {"uv": "flow"} when the request gives no "uv".
+// implies "mesh": {"uv": "flow"} when the request gives no "uv". `ridges` (issue 25 part 3,
+// docs/bark.md "Ridge discolouration"): how much the bark darkens where the PCM ridges and
+// collars push the surface out (glTF COLOR_0, mesh/ridges.hpp); resolved at parse time:
+// 0.5 with "bark" unless given, 0 (and only 0) with "plain".
 enum class MaterialType { plain, bark };
+inline constexpr double kDefaultRidges = 0.5;
 struct Material {
     MaterialType type = MaterialType::plain;
     int resolution = 512;             // [16, 2048], a power of two
     std::optional<double> age;        // [0, 1]; none: bark.age
+    double ridges = 0;                // [0, 1]
 };
 
 // "lod": one level of detail after the base mesh (POST /v1/meshes; docs/spec.md). A

@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include "compute/launch.hpp"
+#include "compute/pcm_excess.hpp"
 #include "compute/sparse_field.hpp"
 #include "kernels/kernels.hpp"
 #include "kernels/field_host.h"
@@ -471,4 +472,110 @@ TEST(DeviceHost, LayoutCheckFailsTheKernelBuild) {
     // and the embedded program itself builds
     cl::Program ok(rt.context(), std::string(kernels::eval_source));
     EXPECT_NO_THROW(ok.build({rt.device()}));
+}
+
+// The PCM deformation at points (kernels/eval.cl eval_pcm_excess, compute/pcm_excess.hpp)
+// against its host reference, on random ridge-mode trees with bends, saw cuts and scars
+// (PCM2 and PCMN terms, bent items) at points of their evaluated bricks, and on a
+// hand-written EXPR with the general PCM instruction (two members and a contact), where
+// the plain blend is also checked by hand: the EXPR's field less the sum of its members.
+TEST(DeviceHost, PcmExcessKernelMatchesHost) {
+    auto rt = runtime();
+    std::mt19937_64 rng(5);
+    std::uniform_real_distribution<float> U(0.0f, 1.0f);
+    auto points_in = [&](const compute::SparseField& f, size_t n) {
+        std::vector<float> q(3 * n);
+        std::uniform_int_distribution<size_t> pick(0, f.eval_origins.size() - 1);
+        for (size_t i = 0; i < n; ++i) {
+            const size_t br = pick(rng);
+            for (int k = 0; k < 3; ++k) q[3 * i + k] = float((f.eval_origins[br][k] + 8 * U(rng)) * f.voxel);
+        }
+        return q;
+    };
+    for (uint64_t seed : {11u, 12u, 13u}) {
+        SCOPED_TRACE("seed " + std::to_string(seed));
+        auto b = build(seed, 30, 0.02, 0.03, models()[3]);
+        // points in evaluated bricks (near the surface) and in the PCM terms' boxes
+        const auto f = compute::evaluate(*rt, b.prog, b.spec.mesh.voxel_size);
+        std::vector<float> q = points_in(f, 10000);
+        std::vector<std::pair<model::Point, model::Point>> boxes;
+        for (size_t i = 0; i < b.prog.size(); ++i)
+            if (compute::has_pcm(b.prog, i)) {
+                boxes.emplace_back();
+                model::term_box(b.prog, i, 0.0, boxes.back().first, boxes.back().second);
+            }
+        ASSERT_GE(boxes.size(), 2u);
+        for (size_t i = 0; i < 60000; ++i) {
+            const auto& [lo, hi] = boxes[i % boxes.size()];
+            for (int k = 0; k < 3; ++k) q.push_back(float(lo[k] + (hi[k] - lo[k]) * U(rng)));
+        }
+        const std::vector<float> dev = compute::pcm_excess(*rt, b.prog, q), host = compute::pcm_excess_host(b.prog, q);
+        ASSERT_EQ(dev.size(), host.size());
+        double worst = 0, largest = 0;
+        size_t nonzero = 0, positive = 0;
+        for (size_t i = 0; i < dev.size(); ++i) {
+            worst = std::max(worst, std::fabs(double(dev[i]) - double(host[i])));
+            largest = std::max(largest, std::fabs(double(host[i])));
+            nonzero += host[i] != 0.0f;
+            positive += host[i] > 0.0f;
+        }
+        std::printf("seed %llu: %zu PCM terms, %zu points, %zu deformed (%zu raised), max |D| %.3g, max |device - "
+                    "host| %.3g\n",
+                    (unsigned long long)seed, compute::pcm_rows(b.prog, q).terms, dev.size(), nonzero, positive, largest,
+                    worst);
+        EXPECT_GT(positive, 150u);
+        EXPECT_LT(worst, kTol);
+    }
+    // The hand-written EXPR: [cone 0, cone 1, cone 0, PCM(2 members, 1 contact)].
+    const nlohmann::json two = {
+        {"skeleton",
+         {{"internodes",
+           {{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, 1}}, {"base_radius", 0.2}, {"tip_radius", 0.15}},
+            {{"id", 1}, {"parent", 0}, {"start", {0, 0, 0.5}}, {"end", {0.6, 0, 0.9}}, {"base_radius", 0.12}, {"tip_radius", 0.08}}}}}},
+        {"model", {{"type", "blobtree"}, {"bulge_reduction", false}}}};
+    const auto s = spec::parse(two);
+    const auto cones = model::build(Skeleton::from_spec(s), s.model);
+    model::FieldProgram prog;
+    prog.combine = CM_COMBINE_SUM;
+    float h[CM_PRIM_STRIDE] = {};
+    h[CM_SLOT_OP] = float(CM_OP_EXPR);
+    h[CM_EXPR_N] = 4;
+    prog.prims.insert(prog.prims.end(), h, h + CM_PRIM_STRIDE);
+    prog.prims.insert(prog.prims.end(), cones.prims.begin(), cones.prims.begin() + 2 * CM_PRIM_STRIDE);
+    prog.prims.insert(prog.prims.end(), cones.prims.begin(), cones.prims.begin() + CM_PRIM_STRIDE);
+    float o[CM_PRIM_STRIDE] = {};
+    o[CM_SLOT_OP] = float(CM_OP_PCM);
+    o[CM_PCM_M] = 2;
+    o[CM_PCM_CONTACTS] = 1;
+    o[CM_PCM_W] = 0.5f;
+    o[CM_PCM_K] = 10;
+    o[CM_PCM_BULGE_MAX] = float(model::pcm_bulge_max(0.5, 10));
+    prog.prims.insert(prog.prims.end(), o, o + CM_PRIM_STRIDE);
+    model::PrimBounds bd;
+    bd.slot = 0;
+    bd.opcode = CM_OP_EXPR;
+    bd.instructions = 4;
+    bd.box_lo = {-1, -1, -1};
+    bd.box_hi = {1.5, 1, 2};
+    prog.bounds.push_back(bd);
+    ASSERT_TRUE(compute::has_pcm(prog, 0));
+    ASSERT_FALSE(compute::has_pcm(cones, 0));
+    const auto f = compute::evaluate(*rt, prog, 0.01);
+    const std::vector<float> q = points_in(f, 20000);
+    const std::vector<float> dev = compute::pcm_excess(*rt, prog, q), host = compute::pcm_excess_host(prog, q);
+    double worst = 0, by_hand = 0;
+    size_t positive = 0;
+    for (size_t i = 0; i < q.size() / 3; ++i) {
+        const float x = q[3 * i], y = q[3 * i + 1], z = q[3 * i + 2];
+        const float plain = kern::cone_field(x, y, z, cones.prims.data()) +
+                            kern::cone_field(x, y, z, cones.prims.data() + CM_PRIM_STRIDE);
+        by_hand = std::max(by_hand, std::fabs(double(host[i]) - (double(kern::expr_field(x, y, z, prog.prims.data())) - plain)));
+        worst = std::max(worst, std::fabs(double(dev[i]) - double(host[i])));
+        positive += host[i] > 0;
+    }
+    std::printf("EXPR PCM: %zu raised of %zu, max |device - host| %.3g, max |host - by hand| %.3g\n", positive,
+                dev.size(), worst, by_hand);
+    EXPECT_GT(positive, 100u);
+    EXPECT_LT(worst, kTol);
+    EXPECT_LT(by_hand, 1e-6);
 }

@@ -6,3 +6,5 @@ cambium_test(test_wind SOURCES test_wind.cpp LIBS cambium_engine)
 cambium_test(test_material SOURCES test_material.cpp LIBS cambium_engine)
 # Golden values per output version (core/versions.hpp): fails when values change without a bump.
 cambium_test(test_golden_values SOURCES test_golden_values.cpp LIBS cambium_engine)
+# Ridge discolouration (issue 25 part 3, mesh/ridges.hpp): COLOR_0 darkened where the PCM acts.
+cambium_test(test_ridges SOURCES test_ridges.cpp LIBS cambium_engine)
