@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 
 #include "compute/pcm_excess.hpp"
 #include "core/problem.hpp"
@@ -91,6 +92,12 @@ bool pcm_can_act(const model::FieldProgram& prog, const float* p) {
 
 TEST(Ridges, DarkenedExactlyWherePcmActs) {
     const RunResult r = engine().run_text(tree("ridge").dump(), {});
+    if (const char* out = std::getenv("CAMBIUM_RIDGES_GLB")) {  // for the glTF validator
+        FILE* f = std::fopen(out, "wb");
+        ASSERT_TRUE(f);
+        std::fwrite(r.bytes.data(), 1, r.bytes.size(), f);
+        std::fclose(f);
+    }
     const TriMesh m = encode::decode_glb(r.bytes);
     EXPECT_VALID_TREE_MESH(m);
     ASSERT_EQ(m.colors.size(), 3 * m.vertex_count());

@@ -7,7 +7,7 @@
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
 // (letters a-p as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators, --only o for the foliage, --only p for the twigs, --only w for the
-// wind data, --only q for the bark maps on trees). Not a test: run it
+// wind data, --only q for the bark maps on trees, --only r for the ridge discolouration). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -1461,6 +1461,105 @@ int main(int argc, char** argv) {
                 rows.push_back(preview::side_by_side(row, 12));
             }
             save("wind.png", stack(rows, 12));
+        }
+
+        // (r) ridge discolouration (issue 25 part 3, mesh/ridges.hpp; seed 001 section 5 and
+        // Figure 15): top, docs/model.md's Figure 10 junction with a lateral below it in
+        // "ridge" mode, white times the .glb's COLOR_0 (the darkening alone), from the front
+        // and from above; bottom, a lombardy poplar (Figure 15's species) in "ridge" mode
+        // with "material": "bark": the base colour map times COLOR_0, with "ridges" 0 (left)
+        // and the default 0.5 (right), close on the lower crown's forks.
+        if (want('r')) {
+            std::printf("(r) ridge discolouration\n");
+            auto ridge_figures = [](const char* name, const TriMesh& m) {
+                size_t dark = 0, full = 0;
+                int darkest = 255;
+                for (size_t i = 0; i < m.vertex_count(); ++i) {
+                    const int c = m.colors.empty() ? 255 : m.colors[3 * i];
+                    dark += c < 255;
+                    full += c <= 128;
+                    darkest = std::min(darkest, c);
+                }
+                std::printf("  %-22s %zu of %zu vertices darkened, %zu at full strength, darkest red %d\n", name, dark,
+                            m.vertex_count(), full, darkest);
+            };
+            const V3d P{0, 0, 1}, Lb{0, 0, 0.45};
+            auto end_of = [](V3d a, V3d d, double len) { return v_add(a, v_mul(d, len)); };
+            const std::vector<Node> junction = {
+                {0, -1, {0, 0, 0}, P, 0.12, 0.10},
+                {1, 0, P, end_of(P, v_dir(20, 0), 0.9), 0.09, 0.06},
+                {2, 0, P, end_of(P, v_dir(55, 180), 0.7), 0.04, 0.025},
+                {3, 0, P, end_of(P, v_dir(45, 90), 0.7), 0.055, 0.035},
+                {4, 0, Lb, end_of(Lb, v_dir(60, -90), 0.5), 0.04, 0.03},
+            };
+            std::string js = spec_json(junction, 0.003, "{\"junction\":\"ridge\"}");
+            js.pop_back();  // the closing brace: add the material
+            js += ",\"material\":{\"type\":\"bark\",\"resolution\":16}}";
+            {
+                nlohmann::json d = nlohmann::json::parse(js);
+                d["mesh"]["uv"] = "blend";  // no particle flow: the darkening alone is drawn
+                d["mesh"]["max_error"] = 0;
+                js = d.dump();
+            }
+            auto jm = mesh_of(*engine, "junction ridge", js);
+            ridge_figures("junction ridge", jm.mesh);
+            preview::View v = doc_view(360, 360);
+            v.base = {255, 255, 255};
+            v.ambient = 0.85f;  // nearly flat shading: the darkening reads as colour, not shadow
+            v.specular = 0;
+            v.azimuth_deg = -15;
+            v.elevation_deg = 35;
+            v.use_frame = true;
+            v.frame_lo = {-0.3f, -0.35f, 0.3f};
+            v.frame_hi = {0.35f, 0.3f, 1.35f};
+            preview::View t = v;
+            t.elevation_deg = 75;
+            t.frame_lo = {-0.2f, -0.15f, 1.0f};
+            t.frame_hi = {0.25f, 0.25f, 1.15f};
+            TriMesh jw = jm.mesh;
+            jw.texcoords.clear();
+            const preview::Image top = preview::side_by_side({draw(jw, v), draw(jw, t)}, 24);
+            std::vector<preview::Image> row;
+            const double poplar_voxel = std::getenv("RIDGE_VOXEL") ? std::atof(std::getenv("RIDGE_VOXEL")) : 0.006;
+            std::array<float, 3> centre{0, 0, 0};
+            for (double strength : {0.5, 0.0}) {
+                const std::string spec = std::string("{\"species\":\"lombardy-poplar\",\"seed\":1,") +
+                                         "\"mesh\":{\"voxel_size\":" + fmt("%.4f", poplar_voxel) + "}," +
+                                         "\"model\":{\"junction\":\"ridge\"},\"foliage\":{\"enabled\":false}," +
+                                         "\"material\":{\"type\":\"bark\",\"ridges\":" + fmt("%.2f", strength) + "}}";
+                const char* name = strength > 0 ? "poplar ridges 0.5" : "poplar ridges 0";
+                auto r = mesh_of(*engine, name, spec);
+                ridge_figures(name, r.mesh);
+                if (strength > 0) {  // the frame: around the lowest fully darkened vertex (a fork)
+                    float zbest = 1e9f;
+                    for (size_t i = 0; i < r.mesh.vertex_count(); ++i)
+                        if (r.mesh.colors[3 * i] <= 128 && r.mesh.positions[3 * i + 2] < zbest)
+                            zbest = r.mesh.positions[3 * i + 2], centre = {r.mesh.positions[3 * i], r.mesh.positions[3 * i + 1], zbest};
+                    std::printf("  %-22s close-up at (%.3f, %.3f, %.3f)\n", "", centre[0], centre[1], centre[2]);
+                }
+                const auto& mat = *r.RunResult::mesh().material;
+                spec::TreeSpec ts = spec::parse(nlohmann::json::parse(spec));
+                const bark::BarkParams bp = bark::bark_params_for("lombardy-poplar", ts.bark.age);
+                const auto maps = std::make_shared<material::BarkMaps>(material::make_bark_maps(bp, 512));
+                preview::View pv = doc_view(360, 480);
+                pv.texture_times_colors = true;
+                pv.ambient = 0.6f;
+                pv.use_frame = true;
+                pv.azimuth_deg = std::atan2(centre[0], -centre[1]) * 180 / 3.14159265358979;  // facing it (azimuth 0: from -y)
+                pv.elevation_deg = 15;
+                const float hw = 0.09f;
+                pv.frame_lo = {centre[0] - hw, centre[1] - hw, centre[2] - 1.3f * hw};
+                pv.frame_hi = {centre[0] + hw, centre[1] + hw, centre[2] + 1.3f * hw};
+                const double su = mat.scale[0], sv = mat.scale[1];
+                pv.texture = [maps, su, sv](double u, double vv) {
+                    const int n = maps->size;
+                    const double x = u * su - std::floor(u * su), y = vv * sv - std::floor(vv * sv);
+                    const size_t i = 3 * (size_t(std::min(n - 1, int(y * n))) * size_t(n) + size_t(std::min(n - 1, int(x * n))));
+                    return preview::Rgb{maps->base_color[i], maps->base_color[i + 1], maps->base_color[i + 2]};
+                };
+                row.insert(row.begin(), draw(r.mesh, pv));  // ridges 0 on the left
+            }
+            save("ridges.png", stack({top, preview::side_by_side(row, 24)}, 24));
         }
 
         // (j) species presets (issue 6): every preset at seed 1 with its own defaults, in
