@@ -128,6 +128,32 @@ json encoder_signature() {
             {"glb_meshopt", hash(encode::encode_glb_meshopt(mo, qm))}};
 }
 
+// Ridge discolouration (mesh/ridges.hpp) of a ridge junction with three branches: how
+// many vertices of the uniform mesh darken and their mean red.
+json ridges_signature() {
+    auto node = [](int id, json parent, std::array<double, 3> a, std::array<double, 3> b, double rb, double rt) {
+        return json{{"id", id}, {"parent", parent}, {"start", a}, {"end", b}, {"base_radius", rb}, {"tip_radius", rt}};
+    };
+    const json doc = {{"skeleton",
+                       {{"internodes",
+                         {node(0, nullptr, {0, 0, 0}, {0, 0, 1}, 0.12, 0.10), node(1, 0, {0, 0, 1}, {0.3, 0, 1.85}, 0.09, 0.06),
+                          node(2, 0, {0, 0, 1}, {-0.57, 0, 1.4}, 0.04, 0.025),
+                          node(3, 0, {0, 0, 1}, {0, 0.5, 1.5}, 0.055, 0.035)}}}},
+                      {"model", {{"junction", "ridge"}}},
+                      {"mesh", {{"voxel_size", 0.02}, {"uv", "blend"}, {"max_error", 0}}},
+                      {"material", {{"type", "bark"}, {"resolution", 16}}}};
+    RunOptions o;
+    o.format = Format::glb;
+    const RunResult r = engine().run_text(doc.dump(), o);
+    const TriMesh& m = r.mesh().geometry;
+    EXPECT_VALID_TREE_MESH(m);
+    size_t dark = 0;
+    double red = 0;
+    for (size_t v = 0; v < m.vertex_count(); ++v)
+        if (m.colors[3 * v] < 255) ++dark, red += m.colors[3 * v];
+    return {{"vertices", m.vertex_count()}, {"darkened", dark}, {"mean_red", round_sig(dark ? red / double(dark) : 0, 3)}};
+}
+
 struct Case {
     const char* name;
     json versions;                // the entries of core/versions.hpp its values depend on
@@ -156,6 +182,9 @@ std::vector<Case> cases() {
         {"volume/two-branch", {{"blobtree", versions::blobtree}, {"volume", versions::volume}},
          [tb] { return volume_signature(tb); }},
         {"encoder/octahedron", {{"encoder", versions::encoder}}, [] { return encoder_signature(); }},
+        {"ridges/junction",
+         {{"blobtree", versions::blobtree}, {"surface", versions::surface}, {"ridges", versions::ridges}},
+         [] { return ridges_signature(); }},
     };
 }
 
