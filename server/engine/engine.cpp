@@ -212,8 +212,6 @@ size_t wood_budget(size_t budget, size_t tubes) {
     return budget > tubes + 4 ? budget - tubes : 4;  // at 4 the surface reports its smallest
 }
 
-// "mesh": {"wind": true} on a .glb: the _WIND data of every mesh (mesh/wind.hpp), from the
-// whole skeleton, after welding (so it is what is encoded).
 // "material": {"ridges": r > 0} on a .glb: the bark darkened where the PCM deforms the wood's
 // field (mesh/ridges.hpp), at every mesh's own vertices, after welding.
 void add_ridges(const compute::Runtime& rt, const spec::TreeSpec& s, const model::FieldProgram& prog, Format f,
@@ -222,6 +220,8 @@ void add_ridges(const compute::Runtime& rt, const spec::TreeSpec& s, const model
     for (TriMesh* m : meshes) mesh::darken_ridges(rt, prog, s.material.ridges, *m);
 }
 
+// "mesh": {"wind": true} on a .glb: the _WIND data of every mesh (mesh/wind.hpp), from the
+// whole skeleton, after welding (so it is what is encoded).
 void add_wind(const spec::TreeSpec& s, const Skeleton& sk, Format f, const std::vector<TriMesh*>& meshes) {
     if (f != Format::glb || !s.mesh.wind) return;
     const mesh::WindField wind(sk);
