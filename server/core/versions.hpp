@@ -42,6 +42,9 @@ inline constexpr int wind = 1;
 // embeds them; part of every .glb key with "material": {"type": "bark"} and of the maps'
 // own asset key (engine material_key; 2: the material's and images' asset keys in extras).
 inline constexpr int material = 2;
+// ridges: the ridge discolouration mesh::darken_ridges writes into COLOR_0 (mesh/ridges.hpp);
+// part of every .glb key with "material": {"ridges": r > 0}.
+inline constexpr int ridges = 1;
 // preview: the PNG sphere-traced for the same field and options (with the render kernels'
 // hash; 2: the leaves composited in, framed with the wood, the foliage in the key).
 inline constexpr int preview = 2;
