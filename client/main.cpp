@@ -268,6 +268,14 @@ int cmd_mesh(int argc, char** argv) {
             if (const auto& fo = r.mesh().foliage)
                 std::printf("foliage: %zu leaves, %zu leaf meshes, %zu triangles drawn, %.1f ms\n", fo->leaves,
                             fo->leaf_meshes, fo->triangles, fo->ms);
+            if (const auto& uv = r.mesh().uv)
+                std::printf("uv: flow, %.1f%% of vertices within max_link of a trail, period %.4g, tips %zu of %zu\n",
+                            100 * uv->coverage, uv->period, r.mesh().tips_reached, r.mesh().tips_total);
+            if (const auto& mt = r.mesh().material)
+                std::printf("material: bark %dx%d, %zu bytes of images, %zu of mesh, scale %.4g x %.4g, maps %s in "
+                            "%.1f ms (in encode)\n",
+                            mt->resolution, mt->resolution, mt->image_bytes, r.bytes.size() - mt->image_bytes,
+                            mt->scale[0], mt->scale[1], mt->source.empty() ? "made" : mt->source.c_str(), mt->ms);
         }
         std::printf("kernel: %.3g primitive evaluations, %.3g evals/s on %s (program build %.0f ms); peak RSS %ld MiB\n",
                     r.eval.prim_evals, t.kernel_ms > 0 ? r.eval.prim_evals / (t.kernel_ms * 1e-3) : 0.0,

@@ -122,3 +122,18 @@ __kernel void flow_step(__global const float* prims, __global const uint* begin,
     flow_step_one(i, prims, begin, list, rows, pos, vel, prev, next, seg, segs, combine, fp,
                   pos_out, vel_out, drift);
 }
+
+/* flow_step with its per-particle inputs and outputs packed, what server/flow runs: state =
+ * pos | vel (4 n floats each), idx = prev | next | seg | rows (n each), out = pos_out |
+ * vel_out (4 n each) | drift (2 n). One write of each and one read a step instead of six
+ * writes and three reads (each a command the CPU device schedules). */
+__kernel void flow_step_packed(__global const float* prims, __global const uint* begin,
+                               __global const uint* list, __global const float* state,
+                               __global const uint* idx, __global const float* segs, const uint n,
+                               const uint combine, __global const float* fp, __global float* out)
+{
+    const uint i = get_global_id(0);
+    if (i >= n) return;
+    flow_step_one(i, prims, begin, list, idx + 3 * n, state, state + 4 * n, idx, idx + n, idx + 2 * n,
+                  segs, combine, fp, out, out + 4 * n, out + 8 * n);
+}

@@ -18,7 +18,7 @@ int main(int argc, char** argv) {
         auto rt = cambium::compute::Runtime::create();
         // Runtime::create builds the three embedded programs (eval.cl, flow.cl, render.cl)
         // and throws with the build log if one fails; check their entry points exist too.
-        for (const char* k : {"flow_eval", "flow_forces", "flow_integrate", "flow_project", "flow_step"})
+        for (const char* k : {"flow_eval", "flow_forces", "flow_integrate", "flow_project", "flow_step", "flow_step_packed"})
             cl::Kernel(rt->flow_program(), k);
         cl::Kernel(rt->render_program(), "render_trace");
         std::printf("kernels %.12s, flow kernels %.12s and render kernels %.12s built on %s in %.1f ms\n",

@@ -118,26 +118,30 @@ class Device {
     }
 
     // One step of n particles: in = pos, vel (4 floats each) and the per-particle
-    // indices; out = pos, vel, drift (2 floats each).
+    // indices; out = pos, vel, drift (2 floats each). Packed (flow_step_packed): one write
+    // of the state, one of the indices, one read.
     void step(size_t n, const std::vector<float>& pos, const std::vector<float>& vel, const std::vector<uint32_t>& prev,
               const std::vector<uint32_t>& next, const std::vector<uint32_t>& seg, const std::vector<uint32_t>& rows,
               std::vector<float>& pos_out, std::vector<float>& vel_out, std::vector<float>& drift) {
         reserve(n);
-        q_.enqueueWriteBuffer(pos_, CL_FALSE, 0, n * 16, pos.data());
-        q_.enqueueWriteBuffer(vel_, CL_FALSE, 0, n * 16, vel.data());
-        q_.enqueueWriteBuffer(prev_, CL_FALSE, 0, n * 4, prev.data());
-        q_.enqueueWriteBuffer(next_, CL_FALSE, 0, n * 4, next.data());
-        q_.enqueueWriteBuffer(seg_, CL_FALSE, 0, n * 4, seg.data());
-        q_.enqueueWriteBuffer(rows_, CL_FALSE, 0, n * 4, rows.data());
+        state_.resize(8 * n);
+        std::copy_n(pos.begin(), 4 * n, state_.begin());
+        std::copy_n(vel.begin(), 4 * n, state_.begin() + long(4 * n));
+        idx_.resize(4 * n);
+        std::copy_n(prev.begin(), n, idx_.begin());
+        std::copy_n(next.begin(), n, idx_.begin() + long(n));
+        std::copy_n(seg.begin(), n, idx_.begin() + long(2 * n));
+        std::copy_n(rows.begin(), n, idx_.begin() + long(3 * n));
+        q_.enqueueWriteBuffer(state_buf_, CL_FALSE, 0, n * 32, state_.data());
+        q_.enqueueWriteBuffer(idx_buf_, CL_FALSE, 0, n * 16, idx_.data());
         const size_t global = (n + 15) / 16 * 16;
-        flow_step_(cl::EnqueueArgs(q_, cl::NDRange(global), cl::NDRange(16)), prims_, begin_, list_, rows_, pos_, vel_,
-                   prev_, next_, seg_, segs_, cl_uint(n), cl_uint(combine_), fp_, pos_out_, vel_out_, drift_);
-        pos_out.resize(n * 4);
-        vel_out.resize(n * 4);
-        drift.resize(n * 2);
-        q_.enqueueReadBuffer(pos_out_, CL_FALSE, 0, n * 16, pos_out.data());
-        q_.enqueueReadBuffer(vel_out_, CL_FALSE, 0, n * 16, vel_out.data());
-        q_.enqueueReadBuffer(drift_, CL_TRUE, 0, n * 8, drift.data());
+        flow_step_(cl::EnqueueArgs(q_, cl::NDRange(global), cl::NDRange(16)), prims_, begin_, list_, state_buf_, idx_buf_,
+                   segs_, cl_uint(n), cl_uint(combine_), fp_, out_buf_);
+        out_.resize(10 * n);
+        q_.enqueueReadBuffer(out_buf_, CL_TRUE, 0, n * 40, out_.data());
+        pos_out.assign(out_.begin(), out_.begin() + long(4 * n));
+        vel_out.assign(out_.begin() + long(4 * n), out_.begin() + long(8 * n));
+        drift.assign(out_.begin() + long(8 * n), out_.begin() + long(10 * n));
     }
 
    private:
@@ -145,24 +149,20 @@ class Device {
         if (n <= cap_) return;
         cap_ = std::max<size_t>(n + n / 2, 256);
         auto rw = [&](size_t bytes) { return cl::Buffer(rt_.context(), CL_MEM_READ_WRITE, bytes); };
-        pos_ = rw(cap_ * 16);
-        vel_ = rw(cap_ * 16);
-        pos_out_ = rw(cap_ * 16);
-        vel_out_ = rw(cap_ * 16);
-        drift_ = rw(cap_ * 8);
-        prev_ = rw(cap_ * 4);
-        next_ = rw(cap_ * 4);
-        seg_ = rw(cap_ * 4);
-        rows_ = rw(cap_ * 4);
+        state_buf_ = rw(cap_ * 32);
+        idx_buf_ = rw(cap_ * 16);
+        out_buf_ = rw(cap_ * 40);
     }
 
     const compute::Runtime& rt_;
     cl::CommandQueue q_;
-    compute::Launch<compute::sig::flow_step> flow_step_;
+    compute::Launch<compute::sig::flow_step_packed> flow_step_;
     uint32_t combine_;
     size_t cap_ = 0;
     cl::Buffer prims_, begin_, list_, segs_, fp_;
-    cl::Buffer pos_, vel_, pos_out_, vel_out_, drift_, prev_, next_, seg_, rows_;
+    cl::Buffer state_buf_, idx_buf_, out_buf_;
+    std::vector<float> state_, out_;
+    std::vector<uint32_t> idx_;
 };
 
 class Simulation {

@@ -128,6 +128,7 @@ cl::Buffer ro(const compute::Runtime& rt, const void* p, size_t bytes) {
 
 struct DeviceRun {
     std::vector<float> eval, acc, ipos, ivel, idrift, ppos, presid, spos, svel, sdrift;
+    std::vector<float> packed;  // flow_step_packed's out: pos | vel | drift
 };
 
 DeviceRun run_device(const FlowCase& S, const std::vector<float>& acc_in) {
@@ -185,6 +186,19 @@ DeviceRun run_device(const FlowCase& S, const std::vector<float>& acc_in) {
         read(o4a, d.spos, 4 * S.n);
         read(o4b, d.svel, 4 * S.n);
         read(o2, d.sdrift, 2 * S.n);
+    }
+    {  // the packed form server/flow runs: state = pos | vel, idx = prev | next | seg | rows
+        std::vector<float> state(S.pos.begin(), S.pos.begin() + long(4 * S.n));
+        state.insert(state.end(), S.vel.begin(), S.vel.begin() + long(4 * S.n));
+        std::vector<uint32_t> idx;
+        for (const std::vector<uint32_t>* v : {&S.prev, &S.next, &S.seg, &S.rows})
+            idx.insert(idx.end(), v->begin(), v->begin() + long(S.n));
+        auto st = ro(rt, state.data(), state.size() * 4);
+        auto ix = ro(rt, idx.data(), idx.size() * 4);
+        auto out = rw(S.n * 40);
+        compute::Launch<compute::sig::flow_step_packed> k(rt.flow_program());
+        k(range, prims, begin, list, st, ix, segs, n, combine, fp, out);
+        read(out, d.packed, 10 * S.n);
     }
     return d;
 }
@@ -277,6 +291,11 @@ TEST(FlowKernels, EveryKernelMatchesTheHostReference) {
             EXPECT_LT(wsp, tx);
             EXPECT_LT(wsv, tv);
             EXPECT_LT(wsd, tf);
+            // flow_step_packed is flow_step, bit for bit
+            ASSERT_EQ(d.packed.size(), 10 * n);
+            EXPECT_TRUE(std::equal(d.spos.begin(), d.spos.end(), d.packed.begin()));
+            EXPECT_TRUE(std::equal(d.svel.begin(), d.svel.end(), d.packed.begin() + long(4 * n)));
+            EXPECT_TRUE(std::equal(d.sdrift.begin(), d.sdrift.end(), d.packed.begin() + long(8 * n)));
             // the projection does its job: back on the surface to within 1e-4 of the scale
             double worst_resid = 0;
             for (size_t i = 0; i < n; ++i) {
