@@ -7,7 +7,8 @@
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
 // (letters a-p as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators, --only o for the foliage, --only p for the twigs, --only w for the
-// wind data, --only q for the bark maps on trees, --only r for the ridge discolouration). Not a test: run it
+// wind data, --only q for the bark maps on trees, --only r for the ridge discolouration, --only t for
+// the geometric bark beside the bark maps and a whole mulberry: seed 000 Fig 7). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -137,6 +138,22 @@ preview::Image draw(const TriMesh& m, const preview::View& v) {
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     std::printf("  %-22s render %dx%d (ss %d): %.0f ms\n", "", v.width, v.height, v.supersample, ms);
     return im;
+}
+
+// v's texture: a preset's base colour bark map (material::make_bark_maps at the spec's age,
+// 512 x 512) at the mesh's texture coordinates times the .glb's KHR_texture_transform
+// scale (the material's), as glTF samples it with REPEAT (nearest texel).
+void texture_with_bark_map(preview::View& v, const std::string& species, const spec::TreeSpec& ts,
+                           const MeshOutput::Material& mat) {
+    const bark::BarkParams bp = bark::bark_params_for(species, ts.material.age.value_or(ts.bark.age));
+    const auto maps = std::make_shared<material::BarkMaps>(material::make_bark_maps(bp, 512));
+    const double su = mat.scale[0], sv = mat.scale[1];
+    v.texture = [maps, su, sv](double u, double vv) {
+        const int n = maps->size;
+        const double x = u * su - std::floor(u * su), y = vv * sv - std::floor(vv * sv);
+        const size_t i = 3 * (size_t(std::min(n - 1, int(y * n))) * size_t(n) + size_t(std::min(n - 1, int(x * n))));
+        return preview::Rgb{maps->base_color[i], maps->base_color[i + 1], maps->base_color[i + 2]};
+    };
 }
 
 void save(const std::string& name, const preview::Image& im) {
@@ -1382,24 +1399,50 @@ int main(int argc, char** argv) {
                                          "\",\"seed\":1,\"foliage\":{\"enabled\":false},\"material\":{\"type\":\"bark\"}}";
                 auto r = mesh_of(*engine, name, spec);
                 const auto& mat = *r.RunResult::mesh().material;
-                spec::TreeSpec ts = spec::parse(nlohmann::json::parse(spec));
-                const bark::BarkParams bp = bark::bark_params_for(name, ts.bark.age);
-                const auto maps = std::make_shared<material::BarkMaps>(material::make_bark_maps(bp, 512));
                 preview::View v = doc_view(300, 420);
                 v.use_frame = true;
                 const float zr = r.lo[2] + 0.35f * (r.hi[2] - r.lo[2]);
                 v.frame_lo = {-0.4f, -0.4f, r.lo[2]}, v.frame_hi = {0.4f, 0.4f, zr};
-                const double su = mat.scale[0], sv = mat.scale[1];
-                v.texture = [maps, su, sv](double u, double vv) {
-                    const int n = maps->size;
-                    const double x = u * su - std::floor(u * su), y = vv * sv - std::floor(vv * sv);
-                    const size_t i = 3 * (size_t(std::min(n - 1, int(y * n))) * size_t(n) + size_t(std::min(n - 1, int(x * n))));
-                    return preview::Rgb{maps->base_color[i], maps->base_color[i + 1], maps->base_color[i + 2]};
-                };
+                texture_with_bark_map(v, name, spec::parse(nlohmann::json::parse(spec)), mat);
                 row.push_back(draw(r.mesh, v));
-                std::printf("  %-22s texture scale %.0f x %.2f, %zu bytes of images\n", "", su, sv, mat.image_bytes);
+                std::printf("  %-22s texture scale %.0f x %.2f, %zu bytes of images\n", "", mat.scale[0], mat.scale[1],
+                            mat.image_bytes);
             }
             save("bark-maps-trees.png", preview::side_by_side(row, 12));
+        }
+
+        // (t) seed 000 Fig 7 ("A general bark texturing example (left). Mulberry bark
+        // (right)"): per preset, the geometric bark ("bark": {"surface": "bark"}, the
+        // particle flow's polygons and features) beside the bark maps made from the same
+        // feature model on the wood ("material": {"type": "bark"}), the lower trunk at the
+        // same frame; then a white mulberry's trunk, fork and first limbs with the maps.
+        if (want('t')) {
+            std::printf("(t) geometric bark and bark maps, seed 1\n");
+            std::vector<preview::Image> rows;
+            std::vector<preview::Image> row;
+            for (const char* name : {"quaking-aspen", "sugar-maple", "white-oak", "white-mulberry"}) {
+                const std::string base = std::string("{\"species\":\"") + name +
+                                         "\",\"seed\":1,\"foliage\":{\"enabled\":false}";
+                auto g = mesh_of(*engine, std::string(name) + " geometric", base + ",\"bark\":{\"surface\":\"bark\"}}");
+                const std::string ms = base + ",\"material\":{\"type\":\"bark\"}}";
+                auto r = mesh_of(*engine, std::string(name) + " maps", ms);
+                preview::View v = doc_view(240, 400);  // 60 cm of trunk from 30 cm up
+                v.use_frame = true;
+                v.frame_lo = {-0.2f, -0.2f, r.lo[2] + 0.3f}, v.frame_hi = {0.2f, 0.2f, r.lo[2] + 0.9f};
+                row.push_back(draw(g.mesh, v));
+                texture_with_bark_map(v, name, spec::parse(nlohmann::json::parse(ms)), *r.RunResult::mesh().material);
+                row.push_back(draw(r.mesh, v));
+            }
+            save("bark-geometric-and-maps.png", preview::side_by_side(row, 8));
+            const std::string ms = "{\"species\":\"white-mulberry\",\"seed\":1,\"foliage\":{\"enabled\":false},"
+                                   "\"material\":{\"type\":\"bark\"}}";
+            auto r = mesh_of(*engine, "white-mulberry trunk and fork", ms);
+            preview::View v = doc_view(560, 640);  // the trunk, its fork and first limbs
+            v.use_frame = true;
+            const float h = r.hi[2] - r.lo[2];
+            v.frame_lo = {-0.12f * h, -0.12f * h, r.lo[2]}, v.frame_hi = {0.12f * h, 0.12f * h, r.lo[2] + 0.45f * h};
+            texture_with_bark_map(v, "white-mulberry", spec::parse(nlohmann::json::parse(ms)), *r.RunResult::mesh().material);
+            save("bark-maps-mulberry.png", draw(r.mesh, v));
         }
 
         // (w) wind data (issue 25 part 4, mesh/wind.hpp): a preset's wood coloured by flex1
