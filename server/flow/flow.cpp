@@ -117,31 +117,18 @@ class Device {
         fp_ = ro(fp.data(), fp.size() * 4);
     }
 
-    // One step of n particles: in = pos, vel (4 floats each) and the per-particle
-    // indices; out = pos, vel, drift (2 floats each). Packed (flow_step_packed): one write
-    // of the state, one of the indices, one read.
-    void step(size_t n, const std::vector<float>& pos, const std::vector<float>& vel, const std::vector<uint32_t>& prev,
-              const std::vector<uint32_t>& next, const std::vector<uint32_t>& seg, const std::vector<uint32_t>& rows,
-              std::vector<float>& pos_out, std::vector<float>& vel_out, std::vector<float>& drift) {
+    // One step of n particles (flow_step_packed): in = state (pos | vel, 4 floats each) and
+    // idx (prev | next | seg | rows); out = pos | vel | drift (2 floats each). One write of
+    // each, one read.
+    void step(size_t n, const std::vector<float>& state, const std::vector<uint32_t>& idx, std::vector<float>& out) {
         reserve(n);
-        state_.resize(8 * n);
-        std::copy_n(pos.begin(), 4 * n, state_.begin());
-        std::copy_n(vel.begin(), 4 * n, state_.begin() + long(4 * n));
-        idx_.resize(4 * n);
-        std::copy_n(prev.begin(), n, idx_.begin());
-        std::copy_n(next.begin(), n, idx_.begin() + long(n));
-        std::copy_n(seg.begin(), n, idx_.begin() + long(2 * n));
-        std::copy_n(rows.begin(), n, idx_.begin() + long(3 * n));
-        q_.enqueueWriteBuffer(state_buf_, CL_FALSE, 0, n * 32, state_.data());
-        q_.enqueueWriteBuffer(idx_buf_, CL_FALSE, 0, n * 16, idx_.data());
+        q_.enqueueWriteBuffer(state_buf_, CL_FALSE, 0, n * 32, state.data());
+        q_.enqueueWriteBuffer(idx_buf_, CL_FALSE, 0, n * 16, idx.data());
         const size_t global = (n + 15) / 16 * 16;
         flow_step_(cl::EnqueueArgs(q_, cl::NDRange(global), cl::NDRange(16)), prims_, begin_, list_, state_buf_, idx_buf_,
                    segs_, cl_uint(n), cl_uint(combine_), fp_, out_buf_);
-        out_.resize(10 * n);
-        q_.enqueueReadBuffer(out_buf_, CL_TRUE, 0, n * 40, out_.data());
-        pos_out.assign(out_.begin(), out_.begin() + long(4 * n));
-        vel_out.assign(out_.begin() + long(4 * n), out_.begin() + long(8 * n));
-        drift.assign(out_.begin() + long(8 * n), out_.begin() + long(10 * n));
+        out.resize(10 * n);
+        q_.enqueueReadBuffer(out_buf_, CL_TRUE, 0, n * 40, out.data());
     }
 
    private:
@@ -161,8 +148,6 @@ class Device {
     size_t cap_ = 0;
     cl::Buffer prims_, begin_, list_, segs_, fp_;
     cl::Buffer state_buf_, idx_buf_, out_buf_;
-    std::vector<float> state_, out_;
-    std::vector<uint32_t> idx_;
 };
 
 class Simulation {
@@ -251,8 +236,10 @@ class Simulation {
     FlowResult run() {
         const auto t0 = clock_type::now();
         seed_ring();
-        std::vector<float> pos, vel, pos_out, vel_out, drift;
-        std::vector<uint32_t> prev, next, seg, rows;
+        // flow_step_packed's layout: state = pos | vel, idx = prev | next | seg | rows,
+        // out = pos | vel | drift
+        std::vector<float> state, out;
+        std::vector<uint32_t> idx;
         size_t step = 0;
         while (!ps_.empty()) {
             throw_if_cancelled(p_.cancelled);
@@ -261,23 +248,22 @@ class Simulation {
                 break;
             }
             const size_t n = ps_.size();
-            pos.resize(4 * n);
-            vel.resize(4 * n);
-            prev.resize(n);
-            next.resize(n);
-            seg.resize(n);
-            rows.resize(n);
+            state.resize(8 * n);
+            idx.resize(4 * n);
             for (size_t i = 0; i < n; ++i) {
                 const Particle& q = ps_[i];
-                std::copy(q.x.begin(), q.x.end(), pos.begin() + 4 * i);
-                std::copy(q.v.begin(), q.v.end(), vel.begin() + 4 * i);
-                prev[i] = q.prev;
-                next[i] = q.next;
-                seg[i] = uint32_t(q.node);
-                rows[i] = cells_.row(q.x[0], q.x[1], q.x[2]);
+                std::copy(q.x.begin(), q.x.end(), state.begin() + long(4 * i));
+                std::copy(q.v.begin(), q.v.end(), state.begin() + long(4 * (n + i)));
+                idx[i] = q.prev;
+                idx[n + i] = q.next;
+                idx[2 * n + i] = uint32_t(q.node);
+                idx[3 * n + i] = cells_.row(q.x[0], q.x[1], q.x[2]);
             }
             const auto tk = clock_type::now();
-            device_->step(n, pos, vel, prev, next, seg, rows, pos_out, vel_out, drift);
+            device_->step(n, state, idx, out);
+            const float* pos_out = out.data();
+            const float* vel_out = out.data() + 4 * n;
+            const float* drift = out.data() + 8 * n;
             res_.stats.kernel_seconds += std::chrono::duration<double>(clock_type::now() - tk).count();
             res_.stats.particle_steps += double(n);
             for (size_t i = 0; i < n; ++i) {

@@ -16,6 +16,7 @@ const http = require('node:http');
 const os = require('node:os');
 const path = require('node:path');
 const { chromium } = require('playwright-core');
+const { waitReady } = require('./harness.cjs');
 
 const build = path.resolve(process.argv[2] || 'build');
 const specFile = process.argv[3] || '';
@@ -38,17 +39,6 @@ function startDaemon(cache) {
   });
 }
 
-async function waitReady(base) {
-  for (let i = 0; i < 600; ++i) {
-    try {
-      if ((await fetch(`${base}/readyz`)).status === 200) return;
-    } catch {
-      /* not yet */
-    }
-    await new Promise((r) => setTimeout(r, 200));
-  }
-  throw new Error('cambiumd not ready');
-}
 
 // Bytes of an asset as sent for this Accept-Encoding (node's http: no automatic decoding).
 function sentBytes(url, acceptEncoding) {

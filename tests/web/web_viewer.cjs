@@ -9,11 +9,9 @@
 // usage: node web_viewer.cjs BUILD_DIR
 //   CAMBIUM_WEB_SCREENSHOT=docs/images/web-viewer.png also writes a full-page screenshot.
 //   CAMBIUM_CHROMIUM (default /usr/bin/chromium) names the browser.
-const { spawn } = require('node:child_process');
 const fs = require('node:fs');
-const os = require('node:os');
 const path = require('node:path');
-const { decodePng, waitReady } = require('./harness.cjs');  // shared with web_material.cjs
+const { decodePng, waitReady, tempDir, removeTemps, startDaemon } = require('./harness.cjs');  // shared with web_material.cjs
 
 let chromium;
 try {
@@ -40,36 +38,6 @@ function check(name, ok, detail = '') {
   return ok;
 }
 
-const temps = [];
-function tempDir(prefix) {
-  const d = fs.mkdtempSync(path.join(os.tmpdir(), prefix));
-  temps.push(d);
-  return d;
-}
-
-function startDaemon() {
-  const cache = tempDir('cambium-web-cache-');
-  const exe = path.join(build, 'server/cambiumd/cambiumd');
-  const child = spawn(exe, ['--listen', '127.0.0.1:0', '--cache-dir', cache], {
-    stdio: ['ignore', 'pipe', 'pipe'],
-    env: { ...process.env, POCL_CACHE_DIR: process.env.POCL_CACHE_DIR || path.join(build, 'pocl-cache') },
-  });
-  let log = '';
-  child.stderr.on('data', (d) => (log += d));
-  return new Promise((resolve, reject) => {
-    let out = '';
-    const timer = setTimeout(() => reject(new Error(`cambiumd printed no address in 60 s: ${log}`)), 60000);
-    child.stdout.on('data', (d) => {
-      out += d;
-      const m = /listening on (http:\/\/[\d.]+:\d+)/.exec(out);
-      if (m) {
-        clearTimeout(timer);
-        resolve({ child, base: m[1], log: () => log });
-      }
-    });
-    child.on('exit', (code) => reject(new Error(`cambiumd exited (${code}): ${log}`)));
-  });
-}
 
 
 
@@ -173,7 +141,7 @@ async function httpChecks(base) {
 }
 
 async function main() {
-  const daemon = await startDaemon();
+  const daemon = await startDaemon(build);
   const { base } = daemon;
   let context;
   try {
@@ -466,7 +434,7 @@ async function main() {
     if (context) await context.close();
     daemon.child.kill('SIGTERM');
     await new Promise((r) => (daemon.child.exitCode !== null ? r() : daemon.child.on('exit', r)));
-    for (const d of temps) fs.rmSync(d, { recursive: true, force: true });
+    removeTemps();
   }
 }
 
@@ -478,7 +446,7 @@ main().then(
   (e) => {
     console.error(e && e.stack ? e.stack : e);
     console.log(`${passed} passed, ${failed + 1} failed`);
-    for (const d of temps) fs.rmSync(d, { recursive: true, force: true });
+    removeTemps();
     process.exit(1);
   },
 );
