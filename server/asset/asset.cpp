@@ -36,7 +36,13 @@ json store_lods(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::Sto
                     {"vertices", m.geometry.vertex_count()},
                     {"triangles", m.geometry.triangle_count()},
                     {"bytes", r.bytes.size()},
-                    {"voxel_size", s.mesh.voxel_size}});
+                    {"voxel_size", s.mesh.voxel_size},
+                    {"deviation_from_base", 0.0}});
+    if (m.foliage && m.foliage->leaves > 0) {
+        lods[0]["leaves"] = m.foliage->leaves;
+        lods[0]["leaf_triangles"] = m.foliage->triangles;
+        lods[0]["leaf_deviation"] = 0.0;
+    }
     for (size_t i = 0; i < m.lods.size(); ++i) {
         LodResult& l = m.lods[i];
         json level = {{"level", i + 1},
@@ -50,6 +56,13 @@ json store_lods(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::Sto
         if (l.level.error > 0) {
             level["error"] = l.level.error;
             level["deviation"] = l.deviation;
+        }
+        if (l.from_base >= 0) level["deviation_from_base"] = l.from_base;
+        if (l.leaf_deviation >= 0) {
+            level["leaves"] = l.leaves;
+            level["leaf_every"] = l.leaf_every;
+            level["leaf_triangles"] = l.leaf_triangles;
+            level["leaf_deviation"] = l.leaf_deviation;
         }
         if (l.fell_back) level["simplified"] = false;
         level["compute_ms"] = round_ms(l.ms);
@@ -71,7 +84,7 @@ json store_lods(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::Sto
                             ? double(m.quantization_range) / double((uint64_t(1) << m.quantization_bits) - 1)
                             : 0.0;
     return {{"lods", lods},
-            {"lod_levels_requested", s.lod.size()},
+            {"lod_levels_requested", m.lod_levels_requested},
             {"quantization",
              {{"position_bits", m.quantization_bits},
               {"origin", {m.quantization_origin[0], m.quantization_origin[1], m.quantization_origin[2]}},
@@ -92,7 +105,7 @@ void describe_mesh(RunResult& r, MeshOutput& m, const spec::TreeSpec& s, cache::
     }
     meta["surface"] = std::move(surf);
     meta["twigs"] = {{"tubes", m.twigs.tubes}, {"triangles", m.twigs.triangles}};
-    if (!m.lods.empty() || !s.lod.empty()) meta.update(store_lods(r, m, s, store));
+    if (!m.lods.empty() || s.wants_lod()) meta.update(store_lods(r, m, s, store));
     if (m.bark)
         meta["bark"] = {{"surface", spec::bark_surface_name(s.bark.surface)},
                         {"triangles", m.bark->triangles},

@@ -12,6 +12,7 @@
 #include <random>
 #include <sstream>
 
+#include "asset/asset.hpp"
 #include "core/problem.hpp"
 #include "core/text.hpp"
 #include "encode/scene.hpp"
@@ -26,6 +27,10 @@ using Clock = std::chrono::steady_clock;
 namespace {
 
 constexpr const char* kAssetPrefix = "/v1/assets/";
+// The view the levels' switch distances are stated for (lod_switches; docs/batches.md).
+constexpr double kSwitchFovDeg = 60;
+constexpr int kSwitchViewportPx = 1080;
+constexpr double kSwitchErrorPx = 1;
 constexpr int kCancelled = 1, kInvalidArgument = 3, kInternal = 13, kResourceExhausted = 8;
 
 // Atomic file replacement: temp file in the same folder, fsync, rename.
@@ -99,6 +104,10 @@ std::optional<cache::Entry> find_cached(cache::Store& store, const std::vector<c
     for (const Engine* e : engines) {
         const RequestKey dk = e->rekey(k);
         if (std::optional<cache::Entry> hit = store.get(dk.key)) {
+            if (!asset::levels_cached(store, hit->meta)) {  // a level was evicted: the chain is made again
+                store.erase(dk.key);
+                continue;
+            }
             if (key) *key = dk.key;
             return hit;
         }
@@ -675,12 +684,57 @@ void BatchManager::fail(const std::shared_ptr<Op>& op, int code, const std::stri
     trim();
 }
 
+// The switch distances of a tree's levels of detail (its base entry's "lods"): level k
+// (k >= 1) is drawn from the distance where its deviation projects to kSwitchErrorPx pixels
+// on a viewport kSwitchViewportPx high with a vertical field of view kSwitchFovDeg:
+//   d_k = deviation_k * H / (2 tan(fov / 2) * px),
+// deviation_k the larger of the wood's measured distance from the base mesh and the
+// leaves' thinning deviation (engine LodResult), d_0 = 0, and each distance at least the
+// one before (monotone even where a coarser level measured closer). min_screen_coverage
+// (MSFT_lod): the fraction of the viewport's height the tree's bounding sphere covers at
+// the next level's distance (0 for the last level: drawn however small).
+json lod_switches(const json& meta) {
+    const json& lods = meta["lods"];
+    const double k = double(kSwitchViewportPx) / (2 * std::tan(kSwitchFovDeg * M_PI / 360) * kSwitchErrorPx);
+    double radius = 0;
+    if (auto b = meta.find("bounds"); b != meta.end() && b->contains("min") && b->contains("max"))
+        for (int a = 0; a < 3; ++a) {
+            const double e = (*b)["max"][a].get<double>() - (*b)["min"][a].get<double>();
+            radius += 0.25 * e * e;
+        }
+    radius = std::sqrt(radius);
+    json out = json::array();
+    double dist = 0;
+    for (const json& l : lods) {
+        const double dev = std::max(l.value("deviation_from_base", 0.0), l.value("leaf_deviation", 0.0));
+        if (l.value("level", 0) > 0) dist = std::max(dist, dev * k);
+        json level = {{"level", l.value("level", 0)},
+                      {"key", l.value("key", "")},
+                      {"asset", l.value("asset", "")},
+                      {"triangles", l.value("triangles", 0)},
+                      {"leaf_triangles", l.value("leaf_triangles", 0)},
+                      {"bytes", l.value("bytes", 0)},
+                      {"deviation", dev},
+                      {"wood_deviation", l.value("deviation_from_base", 0.0)},
+                      {"switch_distance", dist}};
+        if (l.contains("leaf_deviation")) level["leaf_deviation"] = l["leaf_deviation"];
+        out.push_back(std::move(level));
+    }
+    for (size_t i = 0; i < out.size(); ++i) {
+        const double next = i + 1 < out.size() ? out[i + 1]["switch_distance"].get<double>() : 0.0;
+        const double half_tan = std::tan(kSwitchFovDeg * M_PI / 360);
+        out[i]["min_screen_coverage"] = next > 0 ? std::min(1.0, radius / (next * half_tan)) : 0.0;
+    }
+    return out;
+}
+
 // Scene and manifest from the trees' cached assets. A tree evicted from the cache since it
 // was made is made again (its progress stays counted); after three tries the operation
 // fails (the cache is too small for the batch).
 std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vector<std::string>& keys, cache::Store& store,
                                         std::vector<size_t>* missing) {
     std::vector<std::shared_ptr<const std::vector<uint8_t>>> glbs(plan.trees.size());
+    std::vector<std::vector<std::shared_ptr<const std::vector<uint8_t>>>> levels(plan.trees.size());
     std::vector<json> metas(plan.trees.size());
     missing->clear();
     for (size_t t = 0; t < plan.trees.size(); ++t) {
@@ -689,15 +743,39 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
             missing->push_back(t);
             continue;
         }
+        // Its levels of detail (the base's "lods"), each an asset of its own: one evicted
+        // makes the tree missing, so the tree is made again with its chain.
+        bool all = true;
+        for (const json& l : e->meta.value("lods", json::array())) {
+            if (l.value("level", 0) == 0) continue;
+            const std::string lk = l.value("key", "");
+            std::optional<cache::Entry> le = cache::Store::valid_key(lk) ? store.get(lk) : std::nullopt;
+            if (!le || !le->bytes) {
+                all = false;
+                break;
+            }
+            levels[t].push_back(le->bytes);
+        }
+        if (!all) {
+            levels[t].clear();
+            missing->push_back(t);
+            continue;
+        }
         glbs[t] = e->bytes;
         metas[t] = e->meta;
     }
     if (!missing->empty()) return std::nullopt;
-    // The scene: placements grouped by tree.
+    // The scene: placements grouped by tree, with its levels (MSFT_lod) and their switches.
     std::vector<encode::SceneTree> scene(plan.trees.size());
+    std::vector<json> chains(plan.trees.size());
     for (size_t t = 0; t < plan.trees.size(); ++t) {
         scene[t].glb = glbs[t].get();
         scene[t].name = "tree " + std::to_string(t);
+        if (!metas[t].contains("lods")) continue;
+        chains[t] = lod_switches(metas[t]);
+        if (levels[t].empty()) continue;  // a chain of the base alone (too small to simplify)
+        for (const auto& l : levels[t]) scene[t].levels.push_back(l.get());
+        for (const json& l : chains[t]) scene[t].screen_coverage.push_back(l["min_screen_coverage"].get<double>());
     }
     std::string identity = "cambium-forest-v1\n";
     for (const std::string& k : keys) identity += k + "\n";
@@ -767,6 +845,7 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
                          {"bytes", glbs[t]->size()},
                          {"bounds", metas[t].value("bounds", json::object())}});
         if (metas[t].contains("foliage")) trees.back()["foliage"] = metas[t]["foliage"];
+        if (!chains[t].is_null()) trees.back()["lods"] = chains[t];
         if (auto m = metas[t].find("material"); m != metas[t].end() && m->contains("key"))
             trees.back()["material"] = {{"key", (*m)["key"]},
                                         {"images", m->value("images", json::object())},
@@ -775,7 +854,7 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
     // The manifest's key is the hash of its bytes: a content address that covers all of it
     // (the spec pointers and names too), so two batches that differ in any byte of their
     // manifests never share one, and every replica holds the same bytes under a key.
-    const json manifest = {{"format", "cambium-forest-manifest-1"},
+    json manifest = {{"format", "cambium-forest-manifest-1"},
                            {"name", plan.name},
                            {"up", "+z"},
                            {"scene", scene_asset},
@@ -783,6 +862,11 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
                            {"trees", trees},
                            {"instance_count", plan.instances.size()},
                            {"instances", instances}};
+    if (std::any_of(chains.begin(), chains.end(), [](const json& c) { return !c.is_null(); }))
+        manifest["lod_switch"] = {{"fov_deg", kSwitchFovDeg},
+                                  {"viewport_height_px", kSwitchViewportPx},
+                                  {"max_error_px", kSwitchErrorPx},
+                                  {"distance", "deviation * viewport_height_px / (2 * tan(fov_deg / 2) * max_error_px)"}};
     const std::string text = manifest.dump();
     const std::string manifest_key = sha256_hex(text.data(), text.size());
     const std::string manifest_asset = std::string(kAssetPrefix) + manifest_key + ".json";

@@ -191,10 +191,8 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
         merged.merge_patch(sdoc);
         if (auto f = merged.find("format"); f != merged.end() && !(f->is_string() && *f == "glb"))
             throw invalid("the trees of a batch are .glb meshes: \"format\" may only be \"glb\"", sptr + "/format");
-        for (const char* single : {"lod", "thumbnail"})
-            if (merged.contains(single))
-                throw invalid(std::string("\"") + single + "\" applies to POST /v1/meshes, not to the trees of a batch",
-                              sptr + "/" + single);
+        if (merged.contains("thumbnail"))
+            throw invalid("\"thumbnail\" applies to POST /v1/meshes, not to the trees of a batch", sptr + "/thumbnail");
 
         std::string text = merged.dump();
         if (auto it = by_text.find(text); it != by_text.end()) return text_tree[it->second];

@@ -27,6 +27,7 @@ using nlohmann::json;
 
 constexpr int kFloat = 5126;
 constexpr const char* kInstancing = "EXT_mesh_gpu_instancing";
+constexpr const char* kLod = "MSFT_lod";
 constexpr const char* kMeshopt = "EXT_meshopt_compression";
 constexpr const char* kQuantization = "KHR_mesh_quantization";
 constexpr uint64_t kDropped = std::numeric_limits<uint64_t>::max();
@@ -404,7 +405,41 @@ std::vector<Placement> unit_placements(size_t t, const SceneTree& tree) {
 // what the trees before it put in each array, its BIN chunk appended at a 4-byte boundary.
 class SceneBuilder {
 public:
+    // A tree without levels: its nodes below "forest". With levels: a group node "<name>"
+    // below "forest" holding level 0's nodes, and per level k a group node "<name> lod k"
+    // (outside the scene's hierarchy) holding that level's, named by the group's MSFT_lod.
     void add_tree(size_t t, const SceneTree& tree) {
+        if (tree.levels.empty()) return add_one(t, tree);
+        const std::string name = tree.name.empty() ? "tree " + std::to_string(t) : tree.name;
+        auto group = [&](const SceneTree& level, const std::string& group_name) {
+            const size_t first = children_.size();
+            add_one(t, level);
+            json kids = json::array();
+            for (size_t c = first; c < children_.size(); ++c) kids.push_back(children_[c]);
+            children_.erase(children_.begin() + long(first), children_.end());
+            nodes_.push_back({{"name", group_name}, {"children", kids}});
+            return nodes_.size() - 1;
+        };
+        const size_t top = group(tree, name);
+        children_.push_back(top);
+        const SceneFoliage drawn = foliage_;  // a viewer without MSFT_lod draws level 0
+        json ids = json::array();
+        for (size_t k = 0; k < tree.levels.size(); ++k) {
+            if (!tree.levels[k]) throw std::invalid_argument("scene: tree " + std::to_string(t) + " has a level without a .glb");
+            SceneTree level = tree;
+            level.glb = tree.levels[k];
+            level.levels.clear();
+            level.name = name + " lod " + std::to_string(k + 1);
+            ids.push_back(group(level, level.name));
+        }
+        foliage_ = drawn;
+        nodes_[top]["extensions"] = {{kLod, {{"ids", ids}}}};
+        if (tree.screen_coverage.size() == tree.levels.size() + 1)
+            nodes_[top]["extras"] = {{"MSFT_screencoverage", tree.screen_coverage}};
+        add_unique(used_, kLod);
+    }
+
+    void add_one(size_t t, const SceneTree& tree) {
         if (!tree.glb) throw std::invalid_argument("scene: tree " + std::to_string(t) + " has no .glb");
         if (tree.instances.empty()) throw std::invalid_argument("scene: tree " + std::to_string(t) + " has no instances");
         const GlbParts parts = split_glb(*tree.glb);

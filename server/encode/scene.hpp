@@ -29,6 +29,12 @@
 // general) the leaf's position is exact, each leaf axis gets its exact length (|S_t R_l
 // e_k| s_l,k) and the rotation is R_t times the rotation nearest (polar decomposition) to
 // S_t R_l with unit columns: the shear that such a scale puts on a turned leaf is dropped.
+// Levels: a tree with SceneTree::levels gets a group node "<name>" below "forest" holding
+// its own nodes (wood and leaves, as above) and, per level k, a group node "<name> lod k"
+// holding that level's, placed at the same instances; those groups are not in the scene's
+// hierarchy but named by the first group's MSFT_lod extension ("ids", finest first; with
+// extras "MSFT_screencoverage" when screen_coverage is given), declared in extensionsUsed
+// only, so a viewer without MSFT_lod draws level 0. *foliage counts level 0's leaves.
 // Images (in buffer views of the BIN chunk) are embedded once per identity: an image's
 // asset key (extras "cambium_asset": the bark maps of a species and age, add_bark_material)
 // or else the SHA-256 of its bytes; the scene has one sampler per distinct sampler and one
@@ -60,6 +66,12 @@ struct SceneTree {
     const std::vector<uint8_t>* glb = nullptr;
     std::vector<Placement> instances;
     std::string name;
+    // Levels of detail after glb (each a .glb as glb may be), finest first: see the
+    // contract's "Levels". screen_coverage (empty, or one per level and glb): MSFT_lod's
+    // extras "MSFT_screencoverage", the fraction of the viewport's height below which a
+    // viewer switches to the next level.
+    std::vector<const std::vector<uint8_t>*> levels;
+    std::vector<double> screen_coverage;
 };
 
 // What a scene's leaves come to.

@@ -16,6 +16,7 @@
 #include "bark/bark.hpp"
 #include "compute/sparse_field.hpp"
 #include "encode/encode.hpp"
+#include "mesh/lod_error.hpp"
 #include "mesh/mesher.hpp"
 #include "mesh/ridges.hpp"
 #include "mesh/simplify.hpp"
@@ -498,7 +499,9 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                       {"decode_speed", s.draco.decode_speed}};
         m["compression"] = answer_compression(s, format);
         m["encoder"] = versions::encoder;
-        if (!s.lod.empty()) {
+        if (s.lod_auto) {
+            m["lod"] = {{"auto", {{"step", spec::kAutoLodStep}, {"min_triangles", spec::kAutoLodMinTriangles}}}};
+        } else if (!s.lod.empty()) {
             json lod = json::array();
             for (const spec::LodLevel& l : s.lod)
                 lod.push_back({{"ratio", l.ratio}, {"error", l.error}, {"voxel_size", l.voxel_size}});
@@ -696,9 +699,31 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         }
         return m;
     };
-    for (size_t i = 0; i < s.lod.size() && prev > 1; ++i) {
-        const spec::LodLevel& L = s.lod[i];
-        report("lod", double(i) / double(s.lod.size()));
+    // "auto": ratio levels 4^-k of the base while the tree's drawn triangles (the wood's and,
+    // on a glb with foliage, the leaves' estimate: foliage::estimate_count times the leaf
+    // meshes' mean triangles) would keep kAutoLodMinTriangles.
+    std::vector<spec::LodLevel> levels = s.lod;
+    double leaf_triangles = 0;
+    if (s.lod_auto && opt.format == Format::glb && s.foliage.enabled) {
+        const species::Foliage leaves = foliage::effective(species_foliage(s), s.foliage);
+        const std::vector<foliage::LeafMesh> lm = foliage::leaf_meshes(leaves, s.foliage);
+        double mean = 0;
+        for (const foliage::LeafMesh& m : lm) mean += double(m.mesh.triangle_count()) / double(lm.size());
+        leaf_triangles = foliage::estimate_count(sk, species_foliage(s), s.foliage) * mean;
+    }
+    if (s.lod_auto)
+        for (double ratio = 1 / spec::kAutoLodStep;
+             levels.size() < spec::kMaxLodLevels &&
+             (double(prev) + leaf_triangles) * ratio >= double(spec::kAutoLodMinTriangles);
+             ratio /= spec::kAutoLodStep) {
+            spec::LodLevel l;
+            l.ratio = ratio;
+            levels.push_back(l);
+        }
+    out.lod_levels_requested = levels.size();
+    for (size_t i = 0; i < levels.size() && prev > 1; ++i) {
+        const spec::LodLevel& L = levels[i];
+        report("lod", double(i) / double(levels.size()));
         const auto t0 = clock_type::now();
         LodResult lr;
         lr.level = L;
@@ -743,13 +768,37 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
             if (cand.triangle_count() > 0 && cand.triangle_count() < m.triangle_count())
                 m = std::move(cand), coarsest = v, lr.level.voxel_size = v;
         }
-        if (m.triangle_count() >= prev) break;  // cannot get smaller: the chain ends here
+        if (m.triangle_count() >= prev) {
+            // Cannot get smaller: the chain ends here, unless an "auto" chain's leaves still
+            // thin (add_leaf_levels): the level then keeps the last level's wood.
+            if (!(s.lod_auto && leaf_triangles > 0) || meshes.empty()) break;
+            m = meshes.back();
+            lr.level.voxel_size = out.lods.back().level.voxel_size;
+            lr.fell_back = true;
+        }
         prev = m.triangle_count();
         lr.vertices = m.vertex_count();
         lr.triangles = m.triangle_count();
         lr.ms = ms_since(t0);
         meshes.push_back(std::move(m));
         out.lods.push_back(std::move(lr));
+    }
+
+    // Every level's deviation from the base as a viewer sees it (mesh::lod_error: distances
+    // bounded by the tree's thickness), before welding and seams: the geometry the
+    // simplifier made.
+    if (!meshes.empty()) {
+        const auto tm = clock_type::now();
+        const std::array<float, 3> lo = out.geometry.lo(), hi = out.geometry.hi();
+        const double cap = std::max({double(hi[0] - lo[0]), double(hi[1] - lo[1]), double(hi[2] - lo[2]), 1e-3});
+        const mesh::TriangleIndex base_index(out.geometry, cap);
+        const mesh::SkeletonThickness thickness(sk, 2 * s.mesh.voxel_size);
+        for (size_t i = 0; i < meshes.size(); ++i) {
+            const mesh::LodError le = mesh::lod_error(meshes[i], out.geometry, base_index, thickness, cap);
+            out.lods[i].from_base = le.deviation;
+            out.lods[i].ms += le.ms;
+        }
+        r.times.measure_ms += ms_since(tm);
     }
 
     report("encode", 0);
@@ -1044,7 +1093,7 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     mesh::append_part(out.geometry, tubes, out.bark ? out.bark->background : std::array<uint8_t, 3>{});
     r.lo = out.geometry.lo();
     r.hi = out.geometry.hi();
-    if (!s.lod.empty()) {
+    if (s.wants_lod()) {
         make_lods(s, prog, sk, wood, opt, r, flow_uv.get(), report);
     } else {
         report("encode", 0);
@@ -1068,6 +1117,83 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
 }
 
 
+namespace {
+
+// The sampled two-way distance between a leaf mesh and its simplified copy (mesh_samples
+// of each against the other), at scale 1.
+double leaf_shape_error(const TriMesh& a, const TriMesh& b) {
+    if (a.triangle_count() == 0 || b.triangle_count() == 0) return 0;
+    const std::array<float, 3> lo = a.lo(), hi = a.hi();
+    const double cap = std::max({double(hi[0] - lo[0]), double(hi[1] - lo[1]), double(hi[2] - lo[2]), 1e-6});
+    return std::max(mesh::TriangleIndex(a, cap).max_distance(mesh::mesh_samples(b)),
+                    mesh::TriangleIndex(b, cap).max_distance(mesh::mesh_samples(a)));
+}
+
+// The leaves of levels of detail 1, 2, ...: level i + 1 draws a factor F = 2^(i+1) (an
+// explicit chain) or 4^(i+1) ("auto") fewer leaf triangles than the base. The leaf meshes
+// are simplified first (meshoptimizer, their outlines free) to ceil(triangles / F), at
+// least 2; what that leaves of F is taken by thinning: every `every`-th leaf kept, grown
+// by sqrt(every) (every = the rounded remainder, at least 1). Each level's leaf deviation is
+// measured (as the wood's, mesh/lod_error.hpp: the widest band in which the level's leaves
+// differ from the base's): a simplified leaf's sampled distance from its own shape, times
+// the leaf's scale; a kept leaf's growth (its reach from the petiole times sqrt(every) - 1,
+// at its scale); a dropped leaf's gap to the nearest kept one's blade middle, at most the
+// leaf's own size (twice its reach).
+template <class WithLeaves>
+void add_leaf_levels(const spec::TreeSpec& s, const std::vector<foliage::LeafInstance>& placed,
+                     const std::vector<foliage::LeafMesh>& meshes, MeshOutput& out, WithLeaves&& with_leaves) {
+    const std::vector<std::array<double, 3>> mids =
+        foliage::blade_middles(placed, foliage::effective(species_foliage(s), s.foliage));
+    std::vector<double> reach(meshes.size(), 0.0);  // the farthest a leaf mesh reaches from its petiole's base
+    for (size_t m = 0; m < meshes.size(); ++m)
+        for (size_t v = 0; v < meshes[m].mesh.vertex_count(); ++v) {
+            const float* p = &meshes[m].mesh.positions[3 * v];
+            reach[m] = std::max(reach[m], std::sqrt(double(p[0]) * p[0] + double(p[1]) * p[1] + double(p[2]) * p[2]));
+        }
+    std::vector<double> size(placed.size());
+    double base_triangles = 0;
+    for (size_t k = 0; k < placed.size(); ++k) {
+        size[k] = 2 * double(placed[k].scale) * reach[placed[k].mesh];
+        base_triangles += double(meshes[placed[k].mesh].mesh.triangle_count());
+    }
+    double factor = 1;
+    for (size_t i = 0; i < out.lods.size(); ++i) {
+        LodResult& l = out.lods[i];
+        factor *= s.lod_auto ? spec::kAutoLodStep : 2;
+        std::vector<TriMesh> shapes(meshes.size());
+        std::vector<double> shape_error(meshes.size(), 0.0);
+        for (size_t m = 0; m < meshes.size(); ++m) {
+            const TriMesh& leaf = meshes[m].mesh;
+            mesh::SimplifyOptions so;
+            so.target_triangles = std::max<size_t>(2, size_t(std::ceil(double(leaf.triangle_count()) / factor)));
+            so.lock_border = false;
+            so.validate = false;
+            shapes[m] = so.target_triangles < leaf.triangle_count() ? mesh::simplify(leaf, so) : leaf;
+            shape_error[m] = leaf_shape_error(leaf, shapes[m]);
+        }
+        double simplified = 0;
+        for (const foliage::LeafInstance& p : placed) simplified += double(shapes[p.mesh].triangle_count());
+        const size_t every =
+            base_triangles > 0 ? std::max<size_t>(1, size_t(std::llround(factor * simplified / base_triangles))) : 1;
+        l.bytes = with_leaves(l.bytes, every, shapes);
+        l.leaf_every = every;
+        l.leaves = 0;
+        l.leaf_triangles = 0;
+        double dev = 0;
+        const double grow = std::sqrt(double(every)) - 1;
+        for (size_t k = 0; k < placed.size(); k += every) {
+            const foliage::LeafInstance& p = placed[k];
+            ++l.leaves;
+            l.leaf_triangles += shapes[p.mesh].triangle_count();
+            const double scale = double(p.scale) * (1 + grow);
+            dev = std::max({dev, scale * shape_error[p.mesh], double(p.scale) * reach[p.mesh] * grow});
+        }
+        l.leaf_deviation = std::max(dev, foliage::thinning_gap(mids, every, size));
+    }
+}
+
+}  // namespace
+
 // Foliage on a .glb: the leaves (foliage_of) added as one EXT_mesh_gpu_instancing node per
 // leaf mesh. A level of detail n keeps every 2^n-th leaf, scaled by sqrt(2^n) so the crown
 // keeps its leaf area.
@@ -1085,9 +1211,11 @@ void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const mode
     }
     std::optional<mesh::WindField> wind;  // "mesh": {"wind": true}: at each petiole's base
     if (s.mesh.wind) wind.emplace(sk);
-    auto with_leaves = [&](const std::vector<uint8_t>& glb, size_t every) {
+    // The leaves at one level: every `every`-th leaf, scaled by sqrt(every) so the crown keeps
+    // its leaf area, drawn with `shapes` (the leaf meshes of that level).
+    auto with_leaves = [&](const std::vector<uint8_t>& glb, size_t every, const std::vector<TriMesh>& shapes) {
         std::vector<encode::InstancedMesh> inst(meshes.size());
-        for (size_t m = 0; m < meshes.size(); ++m) inst[m].name = "foliage/" + meshes[m].name, inst[m].mesh = meshes[m].mesh;
+        for (size_t m = 0; m < meshes.size(); ++m) inst[m].name = "foliage/" + meshes[m].name, inst[m].mesh = shapes[m];
         const float grow = float(std::sqrt(double(every)));
         for (size_t i = 0; i < placed.size(); i += every) {
             const foliage::LeafInstance& l = placed[i];
@@ -1103,8 +1231,10 @@ void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const mode
                    inst.end());
         return inst.empty() ? glb : encode::add_instanced_meshes(glb, inst);
     };
-    r.bytes = with_leaves(r.bytes, 1);
-    for (size_t i = 0; i < out.lods.size(); ++i) out.lods[i].bytes = with_leaves(out.lods[i].bytes, size_t(1) << (i + 1));
+    std::vector<TriMesh> shapes(meshes.size());
+    for (size_t m = 0; m < meshes.size(); ++m) shapes[m] = meshes[m].mesh;
+    r.bytes = with_leaves(r.bytes, 1, shapes);
+    if (!out.lods.empty()) add_leaf_levels(s, placed, meshes, out, with_leaves);
     out.foliage->ms = ms_since(t0);
     r.times.encode_ms += out.foliage->ms;
 }

@@ -61,6 +61,17 @@ struct LodResult {
     std::vector<uint8_t> bytes;
     size_t vertices = 0, triangles = 0;
     double deviation = -1;        // measured distance to the level's source surface (error levels)
+    // Measured on every level (mesh::surface_error, a sampled symmetric Hausdorff distance):
+    // the wood's distance from the base mesh, whatever the level's source.
+    double from_base = -1;
+    // The leaves a level keeps (spec "foliage" on a glb; engine.cpp add_leaf_levels): its
+    // simplified leaf meshes on every leaf_every-th of the base's leaves, each scaled by
+    // sqrt(leaf_every) so the crown keeps its leaf area; the triangles those instances draw;
+    // and leaf_deviation, measured: the widest band in which they differ from the base's
+    // leaves (a simplified leaf's shape error, a kept leaf's growth, a dropped leaf's gap
+    // to the nearest kept one bounded by its size). -1: no leaves.
+    size_t leaf_every = 1, leaves = 0, leaf_triangles = 0;
+    double leaf_deviation = -1;
     bool fell_back = false;       // the simplifier kept its input (mesh::SimplifyStats::fell_back)
     double ms = 0;                // re-mesh + simplify + encode
 };
@@ -136,6 +147,7 @@ struct MeshOutput {
     // spec "lod": the levels after the base and the Draco quantization grid every level
     // shares (bits 0 without levels: a meshopt chain with float positions).
     std::vector<LodResult> lods;
+    size_t lod_levels_requested = 0;  // the chain asked for ("auto": the levels it picked)
     int quantization_bits = 0;
     std::array<float, 3> quantization_origin{};
     float quantization_range = 0;

@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <limits>
+#include <stdexcept>
 
 #include "core/problem.hpp"
 #include "core/utf8.hpp"
@@ -486,6 +487,63 @@ size_t instanced_triangles(const std::vector<LeafInstance>& leaves, const std::v
     for (const LeafInstance& l : leaves)
         if (l.mesh < meshes.size()) t += meshes[l.mesh].mesh.triangle_count();
     return t;
+}
+
+double thinning_gap(const std::vector<std::array<double, 3>>& points, size_t every, const std::vector<double>& cap) {
+    if (every <= 1 || points.empty()) return 0;
+    if (cap.size() != points.size()) throw std::invalid_argument("thinning_gap: one cap per point");
+    std::array<double, 3> lo = points[0], hi = points[0];
+    for (const auto& p : points)
+        for (int k = 0; k < 3; ++k) lo[k] = std::min(lo[k], p[k]), hi[k] = std::max(hi[k], p[k]);
+    const size_t kept = (points.size() + every - 1) / every;
+    // Cells of about one kept point each over the box (at least 1 mm).
+    const double vol = std::max((hi[0] - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]), 1e-9);
+    const double cell = std::max(std::cbrt(vol / double(kept)), 1e-3);
+    std::array<int64_t, 3> n;
+    for (int k = 0; k < 3; ++k) n[k] = std::max<int64_t>(1, int64_t((hi[k] - lo[k]) / cell) + 1);
+    auto coord = [&](const std::array<double, 3>& p, int k) {
+        return std::clamp<int64_t>(int64_t((p[k] - lo[k]) / cell), 0, n[k] - 1);
+    };
+    auto cell_of = [&](int64_t i, int64_t j, int64_t l) { return size_t((l * n[1] + j) * n[0] + i); };
+    // CSR of the kept points by cell (n[0] n[1] n[2] <= about 2 kept + the box's slack).
+    const size_t cells = size_t(n[0] * n[1] * n[2]);
+    std::vector<uint32_t> begin(cells + 1, 0), order(kept);
+    for (size_t q = 0; q < points.size(); q += every)
+        ++begin[cell_of(coord(points[q], 0), coord(points[q], 1), coord(points[q], 2)) + 1];
+    for (size_t c = 0; c < cells; ++c) begin[c + 1] += begin[c];
+    {
+        std::vector<uint32_t> at(begin.begin(), begin.end() - 1);
+        for (size_t q = 0; q < points.size(); q += every)
+            order[at[cell_of(coord(points[q], 0), coord(points[q], 1), coord(points[q], 2))]++] = uint32_t(q);
+    }
+    double gap = 0;
+    for (size_t q = 0; q < points.size(); ++q) {
+        if (q % every == 0) continue;  // kept: 0 from itself
+        const auto& p = points[q];
+        const int64_t ci = coord(p, 0), cj = coord(p, 1), cl = coord(p, 2);
+        double best = cap[q];
+        if (!(best > gap)) continue;  // cannot raise the maximum
+        // Shell r holds the cells at Chebyshev distance r; every point beyond it is at least
+        // r * cell away (p lies in its own cell), so the search stops once that exceeds best.
+        for (int64_t r = 0;; ++r) {
+            if (double(r - 1) * cell > best) break;
+            if (r > n[0] && r > n[1] && r > n[2]) break;
+            for (int64_t l = cl - r; l <= cl + r; ++l)
+                for (int64_t j = cj - r; j <= cj + r; ++j)
+                    for (int64_t i = ci - r; i <= ci + r; ++i) {
+                        if (std::max({std::abs(i - ci), std::abs(j - cj), std::abs(l - cl)}) != r) continue;
+                        if (i < 0 || j < 0 || l < 0 || i >= n[0] || j >= n[1] || l >= n[2]) continue;
+                        const size_t c = cell_of(i, j, l);
+                        for (uint32_t a = begin[c]; a < begin[c + 1]; ++a) {
+                            const auto& o = points[order[a]];
+                            const double dx = o[0] - p[0], dy = o[1] - p[1], dz = o[2] - p[2];
+                            best = std::min(best, std::sqrt(dx * dx + dy * dy + dz * dz));
+                        }
+                    }
+        }
+        gap = std::max(gap, best);
+    }
+    return gap;
 }
 
 }  // namespace cambium::foliage

@@ -122,6 +122,13 @@ std::vector<std::array<double, 3>> blade_middles(const std::vector<LeafInstance>
 // vertex colours (for CPU pictures and previews; answers keep them instanced).
 TriMesh expand(const std::vector<LeafInstance>& leaves, const std::vector<LeafMesh>& meshes);
 
+// Thinning a crown for a level of detail (every `every`-th point kept: indices 0, every,
+// 2 every, ...): the largest over the points q of min(distance from q to the nearest kept
+// point, cap[q]), exact (a uniform grid of the kept points searched in shells, stopped at
+// the cap). 0 for every <= 1 or no points; cap has one entry per point. O(n) expected for
+// points spread through a volume.
+double thinning_gap(const std::vector<std::array<double, 3>>& points, size_t every, const std::vector<double>& cap);
+
 // Triangles the instances stand for (the "triangles" an answer reports).
 size_t instanced_triangles(const std::vector<LeafInstance>& leaves, const std::vector<LeafMesh>& meshes);
 

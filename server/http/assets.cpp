@@ -32,7 +32,7 @@ void refuse_mesh_only(const spec::TreeSpec& s) {
     if (s.bark.surface != spec::BarkSurface::implicit)
         throw invalid_spec("geometric bark is a mesh: \"bark\" with a surface other than \"implicit\" applies to POST /v1/meshes",
                            "/bark/surface");
-    if (!s.lod.empty()) throw invalid_spec("levels of detail are meshes: \"lod\" applies to POST /v1/meshes", "/lod");
+    if (s.wants_lod()) throw invalid_spec("levels of detail are meshes: \"lod\" applies to POST /v1/meshes", "/lod");
 }
 
 // The identity and gzip representations of a cached entry: which one this request gets

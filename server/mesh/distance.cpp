@@ -64,6 +64,23 @@ TriangleIndex::TriangleIndex(const TriMesh& mesh, double cap) : mesh_(mesh), cap
     }
     cell_ = edge / double(nt);
     if (!(cell_ > 0)) cell_ = cap;
+    // A mesh of very uneven triangles (a coarse level's trunk beside its twigs) would put its
+    // large triangles in thousands of cells of its mean edge: the cell grows until the
+    // triangle-cell pairs are at most 8 per triangle (distances are exact either way).
+    for (int grow = 0; grow < 24; ++grow) {
+        double pairs_needed = 0;
+        for (size_t t = 0; t < nt && pairs_needed <= 8.0 * double(nt); ++t) {
+            const V3 a = vertex(mesh, mesh.indices[3 * t]), b = vertex(mesh, mesh.indices[3 * t + 1]),
+                     c = vertex(mesh, mesh.indices[3 * t + 2]);
+            double cells = 1;
+            for (int k = 0; k < 3; ++k)
+                cells *= std::floor((std::max({a[k], b[k], c[k]}) - lo_[k]) / cell_) -
+                         std::floor((std::min({a[k], b[k], c[k]}) - lo_[k]) / cell_) + 1;
+            pairs_needed += cells;
+        }
+        if (pairs_needed <= 8.0 * double(nt)) break;
+        cell_ *= 1.5;
+    }
     std::vector<std::pair<uint64_t, uint32_t>> pairs;
     pairs.reserve(nt * 2);
     for (size_t t = 0; t < nt; ++t) {
@@ -90,9 +107,11 @@ TriangleIndex::TriangleIndex(const TriMesh& mesh, double cap) : mesh_(mesh), cap
     begin_.push_back(uint32_t(pairs.size()));
 }
 
-double TriangleIndex::distance(const V3& p) const {
-    double best = cap_;
-    if (keys_.empty()) return best;
+double TriangleIndex::distance(const V3& p) const { return distance(p, cap_); }
+
+double TriangleIndex::distance(const V3& p, double cap) const {
+    double best = std::min(cap, cap_);
+    if (keys_.empty() || !(best > 0)) return std::max(best, 0.0);
     int64_t c0[3];
     for (int k = 0; k < 3; ++k) c0[k] = int64_t(std::floor((p[k] - lo_[k]) / cell_));
     auto visit = [&](int64_t i, int64_t j, int64_t k) {
@@ -114,7 +133,7 @@ double TriangleIndex::distance(const V3& p) const {
         }
     };
     // Shells of cells around p's own: every point of shell r + 1 is at least r cells away.
-    const int64_t rings = int64_t(std::ceil(cap_ / cell_)) + 1;
+    const int64_t rings = int64_t(std::ceil(best / cell_)) + 1;
     for (int64_t r = 0; r <= rings && double(r - 1) * cell_ < best; ++r)
         for (int64_t i = -r; i <= r; ++i)
             for (int64_t j = -r; j <= r; ++j) {

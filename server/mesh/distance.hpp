@@ -1,7 +1,8 @@
 // Point-to-mesh distances: the sampled Hausdorff measures behind every reported deviation.
 //
 // Contract: TriangleIndex bins the triangles of a mesh (which it references, not copies:
-// the mesh must outlive it) in a uniform grid of cells the size of the mesh's mean edge (`cap`
+// the mesh must outlive it) in a uniform grid of cells the size of the mesh's mean edge, grown by 1.5 until a
+// triangle overlaps at most 8 cells on average (`cap`
 // must be > 0). distance(p) is the exact Euclidean distance from p to the nearest triangle
 // when that is < cap, else cap: a query visits shells of cells around p's own, outward,
 // until the next shell lies farther than the best distance found (or than cap), skipping
@@ -22,6 +23,9 @@ class TriangleIndex {
 public:
     TriangleIndex(const TriMesh& mesh, double cap);
     double distance(const std::array<double, 3>& p) const;
+    // The same with the search capped at min(cap, the index's cap): the distance when
+    // below that, else that cap (0 for cap <= 0).
+    double distance(const std::array<double, 3>& p, double cap) const;
     double max_distance(const std::vector<float>& points) const;  // xyz triples
 
 private:

@@ -345,7 +345,7 @@ TriMesh simplify(const TriMesh& mesh, const SimplifyOptions& opt, SimplifyStats*
             idx.resize(mesh.indices.size());
             float err = 0;
             const size_t n = meshopt_simplify(idx.data(), I, mesh.indices.size(), P, work_nv, 3 * sizeof(float),
-                                              3 * target, rel_error, meshopt_SimplifyLockBorder, &err);
+                                              3 * target, rel_error, opt.lock_border ? meshopt_SimplifyLockBorder : 0, &err);
             ++st.attempts;
             if (n / 3 >= nt) break;  // nothing collapses within the error bound: keep the input
             idx.resize(n);

@@ -63,6 +63,8 @@ struct SimplifyOptions {
     bool validate = true;           // check (and retry / fall back) as in the contract
     bool check_deviation = true;    // with a target error, measure the result against the input
                                     // (false: meshoptimizer's error limit alone; the caller measures)
+    bool lock_border = true;        // false: an open sheet's border simplifies too (a leaf's
+                                    // outline; the result is not checked: an open input never is)
 };
 
 struct SimplifyStats {

@@ -1344,10 +1344,18 @@ void parse_material(const json& v, const json& doc, TreeSpec& spec) {
 
 // "lod", "preview", "bark" and "thumbnail" (levels of detail only of the implicit surface).
 void parse_outputs(const json& doc, TreeSpec& spec) {
-    if (const json* v = find(doc, "lod")) spec.lod = parse_lod(*v, spec.mesh);
+    if (const json* v = find(doc, "lod")) {
+        if (v->is_string()) {
+            if (*v != "auto")
+                invalid("/lod", "must be \"auto\" or an array of levels, got the string \"" + v->get<std::string>() + "\"");
+            spec.lod_auto = true;
+        } else {
+            spec.lod = parse_lod(*v, spec.mesh);
+        }
+    }
     if (const json* v = find(doc, "preview")) spec.preview = parse_preview(*v);
     if (const json* v = find(doc, "bark")) spec.bark = parse_bark(*v);
-    if (spec.bark.surface != BarkSurface::implicit && !spec.lod.empty())
+    if (spec.bark.surface != BarkSurface::implicit && spec.wants_lod())
         invalid("/lod", "levels of detail are made from the implicit surface; with \"bark\" give \"surface\": \"implicit\"");
     if (const json* v = find(doc, "thumbnail")) {
         if (!v->is_boolean()) invalid("/thumbnail", "must be a boolean, got " + kind_of(*v));

@@ -193,6 +193,12 @@ struct LodLevel {
     double voxel_size = 0;  // > mesh.voxel_size
 };
 constexpr size_t kMaxLodLevels = 8;
+// "lod": "auto": the chain picked from the tree's size once its base mesh is made (engine
+// make_lods): ratio levels of the base, each about a quarter of the triangles of the one
+// before (ratio 4^-k), while the level would keep at least kAutoLodMinTriangles, at most
+// kMaxLodLevels; leaves thinned to every 4^k-th (docs/spec.md "lod").
+constexpr size_t kAutoLodMinTriangles = 250;
+constexpr double kAutoLodStep = 4;
 
 // "compression": the codec of a glb answer (docs/spec.md). Draco (KHR_draco_mesh_compression)
 // is the default; meshopt (EXT_meshopt_compression + KHR_mesh_quantization) decodes several
@@ -214,6 +220,8 @@ struct TreeSpec {
     Volume volume;
     Flow flow;
     std::vector<LodLevel> lod;          // "lod": the chain after the base mesh, fine to coarse
+    bool lod_auto = false;              // "lod": "auto" (lod is then empty; see kAutoLodStep)
+    bool wants_lod() const { return lod_auto || !lod.empty(); }
     Preview preview;                    // "preview"
     Bark bark;                          // "bark"
     Material material;                  // "material"

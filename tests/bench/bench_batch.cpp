@@ -39,6 +39,10 @@ double secs(Clock::time_point a, Clock::time_point b) { return std::chrono::dura
 struct Result {
     double seconds = 0;
     json op;
+    // What a viewer pays for the whole forest at full detail: the scene's bytes, and the
+    // triangles its instances draw (each instance's tree mesh, and the leaf instances').
+    size_t scene_bytes = 0;
+    double wood_triangles = 0, leaf_triangles = 0;
     std::vector<batch::Scheduler::DeviceStats> devices;
 };
 
@@ -64,6 +68,20 @@ Result run_batch(const std::vector<const Engine*>& engines, const json& forest, 
             std::this_thread::sleep_for(std::chrono::milliseconds(10));
         }
         res.seconds = secs(t0, Clock::now());
+        if (res.op.contains("response")) {
+            const json& r = res.op["response"];
+            auto key_of = [](const std::string& asset) {
+                const std::string k = asset.substr(asset.rfind('/') + 1);
+                return k.substr(0, k.find('.'));
+            };
+            if (auto e = store.get(key_of(r["scene"].get<std::string>())); e && e->bytes) res.scene_bytes = e->bytes->size();
+            if (auto e = store.get(key_of(r["manifest"].get<std::string>())); e && e->bytes) {
+                const json man = json::parse(e->bytes->begin(), e->bytes->end());
+                for (const json& t : man["trees"])
+                    res.wood_triangles += t["triangles"].get<double>() * t["instances"].get<double>();
+            }
+            res.leaf_triangles = r["foliage"].value("triangles", 0.0);
+        }
         m.shutdown();  // the workers' books close just after the last tree finishes the operation
         res.devices = m.devices();
     }
@@ -75,8 +93,9 @@ Result run_batch(const std::vector<const Engine*>& engines, const json& forest, 
 
 int main(int argc, char** argv) {
     int trees = 50, instances = 1000, n = 1000, devices = 1, repeat = 1;
-    double voxel = 0.01;
-    bool child = false;
+    double voxel = 0.01, side = 1000;
+    bool child = false, species = false, voxel_given = false, side_given = false;
+    std::string defaults_text;
     std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
@@ -84,13 +103,17 @@ int main(int argc, char** argv) {
         if (a == "--trees") trees = std::atoi(next().c_str());
         else if (a == "--instances") instances = std::atoi(next().c_str());
         else if (a == "--n") n = std::atoi(next().c_str());
-        else if (a == "--voxel") voxel = std::atof(next().c_str());
+        else if (a == "--voxel") voxel = std::atof(next().c_str()), voxel_given = true;
+        else if (a == "--species") species = true;
+        else if (a == "--side") side = std::atof(next().c_str()), side_given = true;
+        else if (a == "--defaults") defaults_text = next();
         else if (a == "--devices") devices = std::atoi(next().c_str());
         else if (a == "--repeat") repeat = std::max(1, std::atoi(next().c_str()));
         else if (a == "--gen") gen = next();
         else if (a == "--child") child = true;
         else {
-            std::fprintf(stderr, "usage: %s [--trees T] [--instances I] [--n N] [--voxel V] [--devices 1|2] [--gen gen_tree.py]\n",
+            std::fprintf(stderr, "usage: %s [--trees T] [--instances I] [--n N] [--voxel V] [--devices 1|2] [--gen gen_tree.py]\n"
+                         "          [--species] [--side S] [--defaults JSON]\n",
                          argv[0]);
             return 2;
         }
@@ -102,17 +125,30 @@ int main(int argc, char** argv) {
     enable_huge_pages(argv);
     // The forests: the distinct trees as named specs; "alone" places each once, "forest"
     // places instance i of tree i % trees at a random spot.
+    // --species (issue 26's forest): tree t is preset t % 10 (proto/species.json's order)
+    // with seed 1 + t / 10, leaves and all, at voxel 0.02 in a 200 m square unless given.
+    if (species && !voxel_given) voxel = 0.02;
+    if (species && !side_given) side = 200;
+    static const char* kPresets[] = {"quaking-aspen", "paper-birch",    "red-alder",      "sugar-maple",
+                                     "white-oak",     "eastern-redcedar", "coast-redwood", "white-mulberry",
+                                     "lombardy-poplar", "douglas-fir"};
     json specs = json::object();
     for (int t = 0; t < trees; ++t) {
-        std::string what;
-        json doc = bench::tree_doc("", gen, n, t + 1, &what);
-        if (doc.is_null()) return 1;
+        json doc;
+        if (species) {
+            doc = {{"species", kPresets[t % 10]}, {"seed", 1 + t / 10}};
+        } else {
+            std::string what;
+            doc = bench::tree_doc("", gen, n, t + 1, &what);
+            if (doc.is_null()) return 1;
+        }
         doc["mesh"]["voxel_size"] = voxel;
         specs["t" + std::to_string(t)] = doc;
     }
     std::mt19937 rng(1);
-    std::uniform_real_distribution<double> pos(-500, 500), rot(0, 360), sc(0.8, 1.25);
+    std::uniform_real_distribution<double> pos(-side / 2, side / 2), rot(0, 360), sc(0.8, 1.25);
     json alone = {{"specs", specs}, {"trees", json::array()}}, forest = {{"specs", specs}, {"trees", json::array()}};
+    if (!defaults_text.empty()) alone["defaults"] = forest["defaults"] = json::parse(defaults_text);
     for (int t = 0; t < trees; ++t) alone["trees"].push_back({{"spec", "t" + std::to_string(t)}});
     for (int i = 0; i < instances; ++i)
         forest["trees"].push_back({{"spec", "t" + std::to_string(i % trees)},
@@ -132,15 +168,23 @@ int main(int argc, char** argv) {
     }
     std::string names;
     for (const Engine* e : engines) names += (names.empty() ? "" : " + ") + e->runtime().label();
-    std::printf("%d distinct gen_tree %d trees (seeds 1..%d) at voxel %g, %d instances; %zu device(s): %s\n", trees, n,
-                trees, voxel, instances, engines.size(), names.c_str());
+    if (species)
+        std::printf("%d distinct species trees (10 presets, seeds 1..%d) at voxel %g, %d instances in a %g m square; "
+                    "%zu device(s): %s\n",
+                    trees, (trees + 9) / 10, voxel, instances, side, engines.size(), names.c_str());
+    else
+        std::printf("%d distinct gen_tree %d trees (seeds 1..%d) at voxel %g, %d instances; %zu device(s): %s\n", trees,
+                    n, trees, voxel, instances, engines.size(), names.c_str());
+    if (!defaults_text.empty()) std::printf("defaults: %s\n", defaults_text.c_str());
 
     double direct = 0;
     if (!child) {
         const Clock::time_point t0 = Clock::now();
         size_t tris = 0;
         for (const auto& [name, doc] : specs.items()) {
-            const spec::TreeSpec s = spec::parse(doc);
+            json merged = alone.value("defaults", json::object());
+            merged.merge_patch(doc);
+            const spec::TreeSpec s = spec::parse(merged);
             RunOptions ro;
             tris += engines[0]->run(s, ro).mesh().geometry.triangle_count();
         }
@@ -161,6 +205,9 @@ int main(int argc, char** argv) {
                     instances, f.seconds, trees / f.seconds, instances / f.seconds,
                     f.op["metadata"]["state"].get<std::string>().c_str(), f.op["metadata"]["unique_trees"].get<size_t>(),
                     f.op.contains("response") ? "made" : "missing");
+        std::printf("        scene %.1f MB; at full detail it draws %.1f M triangles (wood %.1f M, leaves %.1f M)\n",
+                    f.scene_bytes * 1e-6, (f.wood_triangles + f.leaf_triangles) * 1e-6, f.wood_triangles * 1e-6,
+                    f.leaf_triangles * 1e-6);
         std::fflush(stdout);
     }
     // Each forest run against the alone run just before it (the same machine state), then
@@ -189,7 +236,10 @@ int main(int argc, char** argv) {
         std::string cmd = "POCL_DEVICES='pthread basic' '" + std::string(argv[0]) + "' --child --trees " +
                           std::to_string(trees) + " --instances " + std::to_string(instances) + " --n " +
                           std::to_string(n) + " --voxel " + std::to_string(voxel) + " --repeat " +
-                          std::to_string(repeat) + " --gen '" + gen + "'";
+                          std::to_string(repeat) + " --gen '" + gen + "' --side " + std::to_string(side) +
+                          (species ? " --species" : "");
+        if (!defaults_text.empty() && defaults_text.find('\'') == std::string::npos)
+            cmd += " --defaults '" + defaults_text + "'";
         std::fputs(bench::run_capture(cmd).c_str(), stdout);
     }
     return 0;

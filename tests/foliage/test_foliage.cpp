@@ -579,3 +579,37 @@ TEST(Foliage, PresetReaderRejectsMalformedData) {
     broken([](json& f) { f["colors"]["summer"] = {{1, 2}}; }, "[r, g, b]");
     broken([](json& f) { f["leaf"]["lobes"] = {2}; }, "odd");
 }
+
+// thinning_gap (a level of detail's leaf deviation): exact against brute force on random
+// crowns, capped per point, 0 when nothing is dropped.
+TEST(Foliage, ThinningGapIsTheFarthestDroppedLeafFromAKeptOneCapped) {
+    const unsigned seed = 20261224;
+    std::printf("seed %u\n", seed);
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<double> u(-1, 1);
+    for (int round = 0; round < 4; ++round) {
+        std::vector<std::array<double, 3>> pts(500 + 300 * round);
+        for (auto& p : pts) p = {3 * u(rng), 2 * u(rng), 4 + u(rng)};
+        std::vector<double> cap(pts.size());
+        for (auto& c : cap) c = round % 2 ? 0.05 + 0.2 * (u(rng) + 1) : 1e9;
+        for (size_t every : {2, 4, 16}) {
+            double want = 0;
+            for (size_t q = 0; q < pts.size(); ++q) {
+                if (q % every == 0) continue;
+                double best = cap[q];
+                for (size_t k = 0; k < pts.size(); k += every) {
+                    const double dx = pts[k][0] - pts[q][0], dy = pts[k][1] - pts[q][1], dz = pts[k][2] - pts[q][2];
+                    best = std::min(best, std::sqrt(dx * dx + dy * dy + dz * dz));
+                }
+                want = std::max(want, best);
+            }
+            EXPECT_NEAR(foliage::thinning_gap(pts, every, cap), want, 1e-12) << "round " << round << " every " << every;
+        }
+        EXPECT_EQ(foliage::thinning_gap(pts, 1, cap), 0);
+    }
+    // A line of points 1 apart, every other kept: 1.
+    std::vector<std::array<double, 3>> line;
+    for (int i = 0; i < 9; ++i) line.push_back({double(i), 0, 0});
+    EXPECT_DOUBLE_EQ(foliage::thinning_gap(line, 2, std::vector<double>(9, 10)), 1.0);
+    EXPECT_DOUBLE_EQ(foliage::thinning_gap(line, 2, std::vector<double>(9, 0.25)), 0.25);
+}

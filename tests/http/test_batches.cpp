@@ -21,7 +21,9 @@
 #include <thread>
 
 #include "daemon.hpp"
+#include "encode/encode.hpp"
 #include "encode/instances.hpp"
+#include "support/mesh_check.hpp"
 
 using nlohmann::json;
 using namespace cambium::test;
@@ -386,6 +388,104 @@ TEST(Batches, SpeciesTreesBringTheirLeavesIntoTheScene) {
     const json fine = wait_done(small, submit(small, over));
     EXPECT_EQ(fine["metadata"]["state"], "SUCCEEDED") << fine.dump();
     EXPECT_EQ(fine["response"]["foliage"]["leaves"], 0);
+}
+
+// "lod": "auto" in a batch (issue 26 part 1): every tree's chain in the manifest, each level
+// a quarter or so of the one before (wood and leaves), with measured deviations and the
+// switch distances derived from them by the documented formula, monotone; every level an
+// asset of its own; the scene carries each level once per tree behind MSFT_lod, placed at
+// the same instances, and validates.
+TEST(Batches, LevelsOfDetailCarryMeasuredDeviationsAndMonotoneSwitchDistances) {
+    TempDir dir, work;
+    Daemon d(dir.path());
+    const json defaults = {{"mesh", {{"voxel_size", 0.03}}}, {"foliage", {{"density", 0.3}}}, {"lod", "auto"}};
+    json trees = json::array();
+    for (int i = 0; i < 3; ++i) trees.push_back({{"species", "white-oak"}, {"seed", 1}, {"position", {6 * i, 0, 0}}});
+    trees.push_back({{"species", "paper-birch"}, {"seed", 2}, {"position", {0, 7, 0}}, {"rotation_z", 40}});
+    const json op = wait_done(d, submit(d, {{"name", "lod"}, {"defaults", defaults}, {"trees", trees}}));
+    ASSERT_EQ(op["metadata"]["state"], "SUCCEEDED") << op.dump();
+    auto cli = d.client();
+    const json man = json::parse(cli->Get(op["response"]["manifest"].get<std::string>().c_str())->body);
+    ASSERT_TRUE(man.contains("lod_switch")) << man.dump();
+    const json& sw = man["lod_switch"];
+    const double k = sw["viewport_height_px"].get<double>() /
+                     (2 * std::tan(sw["fov_deg"].get<double>() * M_PI / 360) * sw["max_error_px"].get<double>());
+    ASSERT_EQ(man["trees"].size(), 2u);
+    for (const json& t : man["trees"]) {
+        ASSERT_TRUE(t.contains("lods")) << t.dump();
+        const json& lods = t["lods"];
+        ASSERT_GE(lods.size(), 3u) << lods.dump();
+        EXPECT_EQ(lods[0]["asset"], t["asset"]);
+        EXPECT_EQ(lods[0]["switch_distance"], 0.0);
+        double worst = 0;
+        for (size_t i = 0; i < lods.size(); ++i) {
+            const json& l = lods[i];
+            const double drawn = l["triangles"].get<double>() + l["leaf_triangles"].get<double>();
+            EXPECT_GT(l["leaf_triangles"].get<double>(), 0) << l.dump();
+            if (i > 0) {
+                const json& p = lods[i - 1];
+                const double before = p["triangles"].get<double>() + p["leaf_triangles"].get<double>();
+                EXPECT_LT(drawn, before) << i << " " << lods.dump();
+                EXPECT_LT(drawn, 0.45 * before) << i;  // about a quarter: at most a little under half
+                EXPECT_LE(l["triangles"].get<double>(), p["triangles"].get<double>()) << i;  // the wood may stop at its floor
+                EXPECT_GE(l["switch_distance"].get<double>(), p["switch_distance"].get<double>()) << i;
+                EXPECT_GT(l["deviation"].get<double>(), 0) << i;
+                worst = std::max(worst, l["deviation"].get<double>());
+                EXPECT_NEAR(l["switch_distance"].get<double>(), worst * k, 1e-9 * (1 + worst * k)) << i;
+                EXPECT_GE(l["deviation"].get<double>(),
+                          std::max(l["wood_deviation"].get<double>(), l["leaf_deviation"].get<double>()) - 1e-12);
+            }
+            if (i + 1 < lods.size()) EXPECT_GT(l["min_screen_coverage"].get<double>(), 0) << i;
+            else EXPECT_EQ(l["min_screen_coverage"], 0.0);
+            // Every level is an asset: a .glb of its wood and leaves.
+            auto g = cli->Get(l["asset"].get<std::string>().c_str());
+            ASSERT_TRUE(g && g->status == 200) << l["asset"];
+            const cambium::TriMesh wood =
+                cambium::encode::decode_glb(std::vector<uint8_t>(g->body.begin(), g->body.end()));
+            EXPECT_EQ(wood.triangle_count(), l["triangles"].get<size_t>()) << i;
+            const MeshReport mc = check_mesh(wood);
+            EXPECT_TRUE(is_valid_solids(mc)) << i << " " << mc.summary();
+        }
+        std::printf("tree %s:", t["spec_pointer"].get<std::string>().c_str());
+        for (const json& l : lods)
+            std::printf(" [%zu+%zu tris, dev %.4f m, from %.1f m]", l["triangles"].get<size_t>(),
+                        l["leaf_triangles"].get<size_t>(), l["deviation"].get<double>(),
+                        l["switch_distance"].get<double>());
+        std::printf("\n");
+    }
+    // The scene: per tree a group with MSFT_lod naming one group per level, each group
+    // holding wood and leaf nodes at the tree's instances.
+    auto scene = cli->Get(op["response"]["scene"].get<std::string>().c_str());
+    ASSERT_TRUE(scene && scene->status == 200);
+    const json doc = glb_json(scene->body);
+    EXPECT_NE(std::find(doc["extensionsUsed"].begin(), doc["extensionsUsed"].end(), "MSFT_lod"), doc["extensionsUsed"].end());
+    for (const json& t : man["trees"]) {
+        const std::string name = "tree " + std::to_string(t["tree"].get<size_t>());
+        const json* group = nullptr;
+        for (const json& n : doc["nodes"])
+            if (n.value("name", "") == name && n.contains("children")) group = &n;
+        ASSERT_TRUE(group) << name;
+        const json& ids = (*group)["extensions"]["MSFT_lod"]["ids"];
+        ASSERT_EQ(ids.size(), t["lods"].size() - 1);
+        const json& cov = (*group)["extras"]["MSFT_screencoverage"];
+        ASSERT_EQ(cov.size(), t["lods"].size());
+        for (size_t i = 0; i + 1 < cov.size(); ++i) EXPECT_GE(cov[i].get<double>(), cov[i + 1].get<double>());
+        for (size_t k2 = 0; k2 < ids.size(); ++k2) {
+            const json& g = doc["nodes"][ids[k2].get<size_t>()];
+            EXPECT_EQ(g["name"], name + " lod " + std::to_string(k2 + 1));
+            size_t instances = 0, leaf_nodes = 0;
+            for (const json& c : g["children"]) {
+                const json& n = doc["nodes"][c.get<size_t>()];
+                const json& at = n["extensions"]["EXT_mesh_gpu_instancing"]["attributes"];
+                if (n.value("name", "").find("/foliage/") != std::string::npos) ++leaf_nodes;
+                else instances = doc["accessors"][at["TRANSLATION"].get<size_t>()]["count"];
+            }
+            EXPECT_EQ(instances, t["instances"].get<size_t>()) << g.dump();
+            EXPECT_GT(leaf_nodes, 0u) << g.dump();
+        }
+    }
+    std::printf("scene with levels: %zu bytes\n", scene->body.size());
+    expect_valid_gltf(scene->body, work.path());
 }
 
 // "material": "bark" in a batch: each tree's .glb has its maps; the scene embeds each

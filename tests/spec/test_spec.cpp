@@ -1152,3 +1152,22 @@ TEST(SpecMesh, MaxErrorAndMaxTrianglesAreValidatedAtTheirPointers) {
     EXPECT_PROBLEM_T(parse_json(with({{"max_triangles", 1000}, {"max_error", 0.01}})), 422, "invalid-spec",
                      "/mesh/max_triangles");
 }
+
+// "lod": "auto" (issue 26 part 1): the engine picks the chain; any other string or a
+// non-array is a 422 at /lod; with bark geometry as for an explicit chain.
+TEST(SpecLod, AutoPicksTheChainAndOtherWordsAreRefused) {
+    json doc = base_doc();
+    doc["lod"] = "auto";
+    const spec::TreeSpec s = spec::parse(doc);
+    EXPECT_TRUE(s.lod_auto);
+    EXPECT_TRUE(s.lod.empty());
+    EXPECT_TRUE(s.wants_lod());
+    EXPECT_FALSE(spec::parse(base_doc()).wants_lod());
+    doc["lod"] = "fast";
+    EXPECT_INVALID(doc, 422, "/lod");
+    doc["lod"] = 3;
+    EXPECT_INVALID(doc, 422, "/lod");
+    doc["lod"] = "auto";
+    doc["bark"] = {{"surface", "bark"}};
+    EXPECT_INVALID(doc, 422, "/lod");
+}
