@@ -496,9 +496,11 @@ double thinning_gap(const std::vector<std::array<double, 3>>& points, size_t eve
     for (const auto& p : points)
         for (int k = 0; k < 3; ++k) lo[k] = std::min(lo[k], p[k]), hi[k] = std::max(hi[k], p[k]);
     const size_t kept = (points.size() + every - 1) / every;
-    // Cells of about one kept point each over the box (at least 1 mm).
-    const double vol = std::max((hi[0] - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]), 1e-9);
-    const double cell = std::max(std::cbrt(vol / double(kept)), 1e-3);
+    // Cells of about one kept point each over the box (at least 1 mm), also where the box
+    // is flat or a line (its volume then says nothing: its longest side over the points).
+    const double vol = (hi[0] - lo[0]) * (hi[1] - lo[1]) * (hi[2] - lo[2]);
+    const double longest = std::max({hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]});
+    const double cell = std::max({std::cbrt(vol / double(kept)), longest / double(kept), 1e-3});
     std::array<int64_t, 3> n;
     for (int k = 0; k < 3; ++k) n[k] = std::max<int64_t>(1, int64_t((hi[k] - lo[k]) / cell) + 1);
     auto coord = [&](const std::array<double, 3>& p, int k) {
@@ -528,11 +530,12 @@ double thinning_gap(const std::vector<std::array<double, 3>>& points, size_t eve
         for (int64_t r = 0;; ++r) {
             if (double(r - 1) * cell > best) break;
             if (r > n[0] && r > n[1] && r > n[2]) break;
-            for (int64_t l = cl - r; l <= cl + r; ++l)
-                for (int64_t j = cj - r; j <= cj + r; ++j)
-                    for (int64_t i = ci - r; i <= ci + r; ++i) {
-                        if (std::max({std::abs(i - ci), std::abs(j - cj), std::abs(l - cl)}) != r) continue;
-                        if (i < 0 || j < 0 || l < 0 || i >= n[0] || j >= n[1] || l >= n[2]) continue;
+            for (int64_t l = std::max<int64_t>(cl - r, 0); l <= std::min(cl + r, n[2] - 1); ++l)
+                for (int64_t j = std::max<int64_t>(cj - r, 0); j <= std::min(cj + r, n[1] - 1); ++j) {
+                    // Only the shell's cells: all of a face row, else its two ends.
+                    const bool face = std::abs(l - cl) == r || std::abs(j - cj) == r;
+                    for (int64_t i = ci - r; i <= ci + r; i += face ? 1 : std::max<int64_t>(2 * r, 1)) {
+                        if (i < 0 || i >= n[0]) continue;
                         const size_t c = cell_of(i, j, l);
                         for (uint32_t a = begin[c]; a < begin[c + 1]; ++a) {
                             const auto& o = points[order[a]];
@@ -540,6 +543,7 @@ double thinning_gap(const std::vector<std::array<double, 3>>& points, size_t eve
                             best = std::min(best, std::sqrt(dx * dx + dy * dy + dz * dz));
                         }
                     }
+                }
         }
         gap = std::max(gap, best);
     }

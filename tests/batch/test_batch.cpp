@@ -132,7 +132,8 @@ TEST(Forest, ErrorsNameTheirPointer) {
         {{{"trees", {{{"spec", tb}, {"scale", {1, 0, 1}}}}}}, "/trees/0/scale/1"},
         {{{"trees", {{{"spec", tb}, {"rotation_z", "north"}}}}}, "/trees/0/rotation_z"},
         {{{"trees", {{{"spec", tb_drc}}}}}, "/trees/0/spec/format"},
-        {{{"defaults", {{"lod", {{{"ratio", 0.5}}}}}}, {"trees", {{{"spec", tb}}}}}, "/trees/0/spec/lod"},
+        {{{"defaults", {{"thumbnail", true}}}, {"trees", {{{"spec", tb}}}}}, "/trees/0/spec/thumbnail"},
+        {{{"defaults", {{"lod", "fast"}}}, {"trees", {{{"spec", tb}}}}}, "/trees/0/spec/lod"},
         {{{"defaults", 3}, {"trees", {{{"spec", tb}}}}}, "/defaults"},
         {{{"name", 3}, {"trees", {{{"spec", tb}}}}}, "/name"},
     };

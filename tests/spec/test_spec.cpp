@@ -857,6 +857,9 @@ const json& schema_object_at(const json& schema, const std::string& pattern) {
     while (pos <= p.size()) {
         size_t next = p.find('/', pos);
         std::string tok = p.substr(pos, next == std::string::npos ? std::string::npos : next - pos);
+        if (tok == "*" && !s->contains("items") && s->contains("oneOf"))  // "lod": "auto" or the levels
+            for (const json& alt : s->at("oneOf"))
+                if (alt.contains("items")) s = &alt;
         if (tok == "*") s = &s->at("items");
         else s = &s->at("properties").at(tok);
         if (next == std::string::npos) break;
@@ -874,6 +877,8 @@ void check_properties_documented(const json& s, const std::string& where) {
         }
     }
     if (s.contains("items")) check_properties_documented(s.at("items"), where + "/*");
+    if (s.contains("oneOf"))
+        for (const json& alt : s.at("oneOf")) check_properties_documented(alt, where);
 }
 }  // namespace
 
