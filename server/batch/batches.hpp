@@ -124,6 +124,10 @@ bool token_matches(const std::string& sha256_hex, const std::string& token);
 std::optional<cache::Entry> find_cached(cache::Store& store, const std::vector<const Engine*>& engines,
                                         const RequestKey& k, std::string* key);
 
+// A tree's levels of detail with their switch distances (docs/batches.md "Levels of
+// detail"), from its base entry's metadata ("lods", "bounds"): the manifest's "lods".
+nlohmann::json lod_switches(const nlohmann::json& meta);
+
 // The scene (.glb, instanced) and the manifest of a plan whose tree t is the cached asset
 // keys[t]: both are put in the store, and the operation's response is returned; nullopt
 // (with *missing) when some tree is not in the store. Throws what the scene encoder throws.

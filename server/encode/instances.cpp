@@ -251,13 +251,21 @@ WrittenInstances write_instances(nlohmann::json& doc, std::vector<uint8_t>& bin,
     float f = 1;
     out.node = instance_node(w, im, false, f);
     out.node["mesh"] = mesh;
-    std::vector<float> pos(im.mesh.positions);
-    for (float& v : pos) v *= f;
+    out.positions = write_positions(doc, bin, im.mesh, f);
+    return out;
+}
+
+size_t write_positions(nlohmann::json& doc, std::vector<uint8_t>& bin, const TriMesh& mesh, float scale) {
+    if (mesh.vertex_count() == 0) throw std::invalid_argument("instances: a leaf mesh without positions");
+    for (const char* k : {"accessors", "bufferViews"})
+        if (!doc.contains(k)) doc[k] = json::array();
+    Writer w{doc, bin};
+    std::vector<float> pos(mesh.positions);
+    for (float& v : pos) v *= scale;
     float lo[3] = {pos[0], pos[1], pos[2]}, hi[3] = {pos[0], pos[1], pos[2]};
     for (size_t i = 0; i < pos.size(); ++i) lo[i % 3] = std::min(lo[i % 3], pos[i]), hi[i % 3] = std::max(hi[i % 3], pos[i]);
-    out.positions = w.accessor(w.view(pos.data(), pos.size() * 4, kArrayBuffer), kFloat, pos.size() / 3, "VEC3", false,
-                               {lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]});
-    return out;
+    return w.accessor(w.view(pos.data(), pos.size() * 4, kArrayBuffer), kFloat, pos.size() / 3, "VEC3", false,
+                      {lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]});
 }
 
 std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb) {
@@ -296,6 +304,13 @@ std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb) {
             if (g.doc.at("accessors").at(ai).contains("bufferView")) {
                 size_t nv = 0;
                 for (double v : read_accessor(g.doc, g, ai, 3, &nv)) im.mesh.positions.push_back(float(v / f));
+                if (mesh["primitives"][0].contains("indices")) {
+                    size_t ni = 0;
+                    for (double v : read_accessor(g.doc, g, mesh["primitives"][0]["indices"].get<uint64_t>(), 1, &ni)) {
+                        if (!(v >= 0 && v < double(nv))) throw std::runtime_error("instances: index out of range");
+                        im.mesh.indices.push_back(uint32_t(v));
+                    }
+                }
             }
         }
         for (size_t i = 0; i < count; ++i) {

@@ -77,12 +77,18 @@ struct WrittenInstances {
 };
 WrittenInstances write_instances(nlohmann::json& doc, std::vector<uint8_t>& bin, const InstancedMesh& im,
                                  size_t mesh);
+// The POSITION accessor write_instances writes: `mesh`'s positions times `scale` (the
+// node's extras "cambium_mesh_scale", 1 when absent), float, with min and max; its index.
+// For a node whose instances another node already holds (a scene's level of detail with
+// the same leaves on simplified leaf meshes).
+size_t write_positions(nlohmann::json& doc, std::vector<uint8_t>& bin, const TriMesh& mesh, float scale);
 
 // The instanced meshes of a .glb that add_instanced_meshes wrote: each node's mesh name,
 // its instances dequantized (the node's translation and scale and the mesh scale applied,
 // in the root's z-up frame; meshopt views decompressed), colours, wind when present, and
-// the mesh's positions when it is plain accessors (its first primitive's, the mesh scale
-// divided out: the leaf's own; no other attribute is read; empty for a compressed mesh). For tests and tools;
+// the mesh's positions and indices when it is plain accessors (its first primitive's, the
+// mesh scale divided out: the leaf's own; no other attribute is read; empty for a
+// compressed mesh). For tests and tools;
 // untrusted input: throws std::runtime_error when malformed.
 std::vector<InstancedMesh> decode_instances(const std::vector<uint8_t>& glb);
 

@@ -712,8 +712,38 @@ private:
         const InstancedMesh& own = leaf.instances;
         if (own.instances.empty())  // add_instanced_meshes writes none: its POSITION would be missing
             fail("tree " + std::to_string(t) + ": a leaf node without instances");
+        const std::string node_name = (tree.name.empty() ? "tree " + std::to_string(t) : tree.name) + "/" + own.name;
+        // The same leaves already placed for this tree (a level of detail that simplified its
+        // leaf meshes but kept every leaf): their instance accessors again, with this mesh.
+        std::string same = std::to_string(t) + "/";
+        {
+            std::string raw;
+            auto add = [&raw](const void* p, size_t n) { raw.append(static_cast<const char*>(p), n); };
+            add(own.instances.data(), own.instances.size() * sizeof(Placement));
+            add(own.colors.data(), own.colors.size() * sizeof(own.colors[0]));
+            add(own.wind.data(), own.wind.size() * sizeof(own.wind[0]));
+            same += sha256_hex(raw.data(), raw.size());
+        }
+        if (auto hit = placed_leaves_.find(same); hit != placed_leaves_.end()) {
+            json node = nodes_[hit->second];
+            node["name"] = node_name;
+            node["mesh"] = mesh_base + leaf.mesh;
+            const float f = node.contains("extras") ? node["extras"].value("cambium_mesh_scale", 1.0f) : 1.0f;
+            json doc = {{"bufferViews", std::move(views_)}, {"accessors", std::move(accessors_)}};
+            const size_t positions = write_positions(doc, bin_, own.mesh, f);
+            views_ = std::move(doc["bufferViews"]);
+            accessors_ = std::move(doc["accessors"]);
+            for (json& prim : meshes_[mesh_base + leaf.mesh]["primitives"]) prim["attributes"]["POSITION"] = positions;
+            children_.push_back(nodes_.size());
+            nodes_.push_back(std::move(node));
+            const size_t n = placed_.size() * own.instances.size();
+            foliage_.leaves += n;
+            foliage_.leaf_meshes += 1;
+            foliage_.triangles += triangles * n;
+            return;
+        }
         InstancedMesh im;
-        im.name = (tree.name.empty() ? "tree " + std::to_string(t) : tree.name) + "/" + own.name;
+        im.name = node_name;
         im.mesh = own.mesh;  // the leaf's own positions
         im.instances.reserve(placed_.size() * own.instances.size());
         im.colors.reserve(placed_.size() * own.instances.size());
@@ -729,6 +759,7 @@ private:
         views_ = std::move(doc["bufferViews"]);
         accessors_ = std::move(doc["accessors"]);
         for (json& prim : meshes_[mesh_base + leaf.mesh]["primitives"]) prim["attributes"]["POSITION"] = written.positions;
+        placed_leaves_.emplace(same, nodes_.size());
         children_.push_back(nodes_.size());
         nodes_.push_back(std::move(node));
         add_unique(used_, kQuantization);
@@ -772,6 +803,8 @@ private:
     std::vector<uint8_t> bin_;
     uint64_t fallback_ = 0;  // the scene's meshopt fallback buffer (buffer 1), when a tree has one
     std::vector<Placement> placed_;  // the tree being added's placements, unit rotations
+    // "<tree>/<SHA-256 of a leaf node's own instances>" -> the scene node that holds them.
+    std::unordered_map<std::string, size_t> placed_leaves_;
     SceneFoliage foliage_;
 };
 

@@ -744,13 +744,19 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
             m = mesh::simplify_within(*from, L.error, mesh::kBlockVoxels * s.mesh.voxel_size, &dev);
             lr.deviation = dev;
             lr.fell_back = m.triangle_count() == from->triangle_count();
+        } else if (s.lod_auto && coarsest > s.mesh.voxel_size && !meshes.empty()) {
+            // "auto" past its floor: a level before this one was already re-meshed because
+            // the base would not simplify far enough, so simplifying the base again cannot
+            // help; the re-mesh below starts from the level before.
+            m = meshes.back();
         } else if (L.ratio > 0) {
             m = mesh::simplify(*from, so, &st);
             lr.fell_back = st.fell_back;
         } else {
             m = remeshed;  // kept: the source if the level must be halved below
         }
-        if (m.triangle_count() > prev / 2 && L.error == 0) {  // at most half the level before
+        if (m.triangle_count() > prev / 2 && L.error == 0 &&
+            !(s.lod_auto && coarsest > s.mesh.voxel_size)) {  // at most half the level before
             so.target_triangles = std::max<size_t>(prev / 2, 1);
             TriMesh again = mesh::simplify(*from, so, &st);
             if (again.triangle_count() < m.triangle_count()) {

@@ -7,7 +7,8 @@
 // --quick uses coarser voxels (for a smoke run). --only runs the named sections only
 // (letters a-p as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators, --only o for the foliage, --only p for the twigs, --only w for the
-// wind data, --only q for the bark maps on trees, --only r for the ridge discolouration, --only t for
+// wind data, --only q for the bark maps on trees, --only r for the ridge discolouration, --only v for
+// the levels of detail, --only t for
 // the geometric bark beside the bark maps and a whole mulberry: seed 000 Fig 7). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
@@ -26,6 +27,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "batch/batches.hpp"
 #include "batch/forest.hpp"
 #include "encode/encode.hpp"
 #include "encode/scene.hpp"
@@ -1634,6 +1636,92 @@ int main(int argc, char** argv) {
         // nodes, so quantized and without those the wood holds), drawn on the same wood.
         // One picture per species (docs/model.md, docs/foliage.md) and a grid of all of them
         // (README): columns the species, rows wood, summer, autumn, winter.
+        if (want('v')) {
+            std::printf("(v) levels of detail, \"lod\": \"auto\"\n");
+            // Each level of a leafy preset (the .glb's wood and its instanced leaves, as a
+            // viewer draws them), then each level beside the base at the size the tree has
+            // at the level's switch distance (60 degrees, 1080 pixels: the manifest's).
+            std::vector<preview::Image> rows, pairs_all;
+            for (const char* name : {"white-oak", "douglas-fir"}) {
+                nlohmann::json doc = {{"species", name}, {"seed", 1}, {"lod", "auto"}};
+                if (voxel_scale != 1.0) doc["mesh"] = {{"voxel_size", 0.015 * voxel_scale}};
+                RunResult r = engine->run_text(doc.dump(), {});
+                const MeshOutput& out = r.mesh();
+                // The manifest's switch distances, from the same figures the asset lists.
+                nlohmann::json meta = {{"bounds", {{"min", {r.lo[0], r.lo[1], r.lo[2]}}, {"max", {r.hi[0], r.hi[1], r.hi[2]}}}},
+                                       {"lods", {{{"level", 0}, {"deviation_from_base", 0.0}, {"leaf_deviation", 0.0}}}}};
+                for (size_t i = 0; i < out.lods.size(); ++i)
+                    meta["lods"].push_back({{"level", i + 1},
+                                            {"deviation_from_base", out.lods[i].from_base},
+                                            {"leaf_deviation", std::max(0.0, out.lods[i].leaf_deviation)}});
+                const nlohmann::json chain = batch::lod_switches(meta);
+                auto level_mesh = [&](const std::vector<uint8_t>& glb) {
+                    TriMesh all = encode::decode_glb(glb);
+                    all.colors.assign(3 * all.vertex_count(), 0);
+                    for (size_t v = 0; v < all.vertex_count(); ++v)
+                        all.colors[3 * v] = 120, all.colors[3 * v + 1] = 100, all.colors[3 * v + 2] = 84;
+                    all.texcoords.clear();
+                    all.tangents.clear();
+                    std::vector<foliage::LeafMesh> meshes;
+                    std::vector<foliage::LeafInstance> placed;
+                    for (const encode::InstancedMesh& im : encode::decode_instances(glb)) {
+                        meshes.push_back({im.name, im.mesh});
+                        for (size_t i = 0; i < im.instances.size(); ++i) {
+                            const encode::Placement& p = im.instances[i];
+                            placed.push_back({p.translation, p.rotation, p.scale[0], im.colors[i], uint32_t(meshes.size() - 1), 0});
+                        }
+                    }
+                    const TriMesh lm = foliage::expand(placed, meshes);
+                    const uint32_t base = uint32_t(all.vertex_count());
+                    all.positions.insert(all.positions.end(), lm.positions.begin(), lm.positions.end());
+                    all.normals.clear();  // leaves without normals in the decode: face normals for all
+                    all.colors.insert(all.colors.end(), lm.colors.begin(), lm.colors.end());
+                    for (uint32_t i : lm.indices) all.indices.push_back(base + i);
+                    return all;
+                };
+                std::vector<TriMesh> levels{level_mesh(r.bytes)};
+                for (const LodResult& l : out.lods) levels.push_back(level_mesh(l.bytes));
+                const double height = double(r.hi[2] - r.lo[2]);
+                preview::View v = doc_view(240, int(std::clamp(240 * height / std::max(double(r.hi[0] - r.lo[0]), 1e-6), 240.0, 480.0)));
+                v.elevation_deg = 5;
+                v.cull_back_faces = false;
+                std::vector<const TriMesh*> ptrs;
+                for (const TriMesh& m : levels) ptrs.push_back(&m);
+                frame_union(v, ptrs);
+                std::vector<preview::Image> row;
+                for (size_t k = 0; k < levels.size(); ++k) {
+                    row.push_back(draw(levels[k], v));
+                    const nlohmann::json& c = chain[k];
+                    std::printf("  %-22s level %zu: %zu wood + %zu leaf triangles, deviation %.4f m, from %.1f m\n", name, k,
+                                levels[k].triangle_count() - (k ? out.lods[k - 1].leaf_triangles : out.foliage ? out.foliage->triangles : 0),
+                                k ? out.lods[k - 1].leaf_triangles : (out.foliage ? out.foliage->triangles : 0),
+                                c["deviation"].get<double>(), c["switch_distance"].get<double>());
+                }
+                rows.push_back(preview::side_by_side(row, 8));
+                // At the switch distance: the tree's height in pixels there, base beside level.
+                for (size_t k = 1; k < levels.size(); ++k) {
+                    const double d = chain[k]["switch_distance"].get<double>();
+                    const double px = d > 0 ? height * 1080.0 / (2 * std::tan(M_PI / 6) * d) : 1080;
+                    preview::View s = v;
+                    s.height = std::clamp(int(std::lround(px / (1 - 2 * v.margin))), 16, 480);
+                    s.width = std::max(8, int(std::lround(s.height * double(v.width) / double(v.height))));
+                    s.supersample = 4;
+                    const preview::Image a = preview::render(levels[0], s), b = preview::render(levels[k], s);
+                    size_t differ = 0, covered = 0;
+                    for (int y = 0; y < a.height; ++y)
+                        for (int x = 0; x < a.width; ++x) {
+                            const preview::Rgb p = a.at(x, y), q = b.at(x, y);
+                            covered += p != s.background || q != s.background;
+                            differ += std::abs(int(p.r) - q.r) > 32 || std::abs(int(p.g) - q.g) > 32 || std::abs(int(p.b) - q.b) > 32;
+                        }
+                    std::printf("  %-22s level %zu at %.1f m (%d px tall): %.1f%% of the tree's pixels differ from level 0 by more than 32 levels\n",
+                                name, k, d, s.height, covered ? 100.0 * double(differ) / double(covered) : 0.0);
+                    pairs_all.push_back(preview::side_by_side({a, b}, 2));
+                }
+            }
+            save("lod-chains.png", stack(rows, 12));
+            save("lod-at-switch.png", preview::side_by_side(pairs_all, 10));
+        }
         if (want('o')) {
             std::printf("(o) foliage by season, seed 1\n");
             std::vector<preview::Image> columns, leaf_panels;
