@@ -1,4 +1,5 @@
 #include "batch/batches.hpp"
+#include "batch/tiles.hpp"
 
 #include <algorithm>
 #include <fcntl.h>
@@ -876,14 +877,31 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
         e.meta = {{"key", manifest_key}, {"format", "json"}, {"bytes", text.size()}, {"manifest", true}};
         store.put(manifest_key, e);
     }
-    return json{{"@type", "cambium.v1.BatchResponse"},
-                {"instances", plan.instances.size()},
-                {"unique_trees", plan.trees.size()},
-                {"manifest", manifest_asset},
-                {"scene", scene_asset},
-                {"foliage", foliage},
-                {"materials", materials},
-                {"trees", tree_assets}};
+    json response = {{"@type", "cambium.v1.BatchResponse"},
+                     {"instances", plan.instances.size()},
+                     {"unique_trees", plan.trees.size()},
+                     {"manifest", manifest_asset},
+                     {"scene", scene_asset},
+                     {"foliage", foliage},
+                     {"materials", materials},
+                     {"trees", tree_assets}};
+    if (plan.tiles) {  // "output": "3dtiles" (batch/tiles.hpp)
+        TilesetInput ti;
+        ti.plan = &plan;
+        ti.keys = keys;
+        ti.metas = metas;
+        ti.chains = chains;
+        ti.switch_factor = double(kSwitchViewportPx) / (2 * std::tan(kSwitchFovDeg * M_PI / 360) * kSwitchErrorPx);
+        for (size_t t = 0; t < plan.trees.size(); ++t) {
+            ti.glbs.push_back({glbs[t]});
+            for (const auto& l : levels[t]) ti.glbs.back().push_back(l);
+        }
+        const TilesetOutput to = make_tileset(ti, store);
+        response["tileset"] = std::string(kAssetPrefix) + to.key + ".json";
+        response["tiles"] = {{"tiles", to.tiles}, {"depth", to.depth}, {"bytes", to.bytes},
+                             {"geometric_error", to.geometric_error}};
+    }
+    return response;
 }
 
 // Scene and manifest from the trees' cached assets. A tree evicted from the cache since it

@@ -141,9 +141,15 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
                        size_t* work) {
     if (!doc.is_object()) throw invalid(std::string("a batch is a JSON object, got ") + doc.type_name(), "");
     for (const auto& [k, v] : doc.items())
-        if (k != "trees" && k != "specs" && k != "defaults" && k != "name")
-            throw invalid("unknown member \"" + k + "\" (a batch has trees, specs, defaults, name)", "/" + escape(k));
+        if (k != "trees" && k != "specs" && k != "defaults" && k != "name" && k != "output")
+            throw invalid("unknown member \"" + k + "\" (a batch has trees, specs, defaults, name, output)",
+                          "/" + escape(k));
     ForestPlan plan;
+    if (auto o = doc.find("output"); o != doc.end()) {
+        if (!o->is_string() || (*o != "scene" && *o != "3dtiles"))
+            throw invalid("output must be \"scene\" or \"3dtiles\"", "/output");
+        plan.tiles = *o == "3dtiles";
+    }
     if (auto n = doc.find("name"); n != doc.end()) {
         if (!n->is_string() || n->get<std::string>().size() > 200)
             throw invalid("name must be a string of at most 200 bytes", "/name");
@@ -189,6 +195,8 @@ ForestPlan plan_forest(const json& doc, const Engine& eng, const ForestLimits& l
     auto tree_of = [&](const json& sdoc, const std::string& sptr, const std::string& ptr) -> size_t {
         json merged = defaults;
         merged.merge_patch(sdoc);
+        // A tileset's tiles draw coarser levels higher up: every tree has its chain.
+        if (plan.tiles && !merged.contains("lod")) merged["lod"] = "auto";
         if (auto f = merged.find("format"); f != merged.end() && !(f->is_string() && *f == "glb"))
             throw invalid("the trees of a batch are .glb meshes: \"format\" may only be \"glb\"", sptr + "/format");
         if (merged.contains("thumbnail"))

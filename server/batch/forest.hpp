@@ -2,7 +2,7 @@
 // distinct trees it needs and the instances that place them.
 //
 // A forest is {"trees": [TREE, ...], "specs": {NAME: SPEC, ...}?, "defaults": SPEC?,
-// "name": STRING?}. A TREE names its tree one way:
+// "name": STRING?, "output": "scene" | "3dtiles"?}. A TREE names its tree one way:
 //   "spec": SPEC (a tree spec, as POST /v1/meshes takes) or "spec": NAME (one of "specs"),
 //   "species": NAME with an optional "seed" (the species preset, as {"species", "seed"}),
 // and places it one way:
@@ -78,6 +78,9 @@ struct ForestInstance {
 
 struct ForestPlan {
     std::string name;
+    // "output": "3dtiles": the outputs are a 3D Tiles 1.1 tileset as well (batch/tiles.hpp),
+    // and every tree without "lod" gets "lod": "auto".
+    bool tiles = false;
     std::vector<ForestTree> trees;
     std::vector<ForestInstance> instances;
     double total_cost() const;

@@ -15,6 +15,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <set>
 #include <fstream>
@@ -486,6 +487,89 @@ TEST(Batches, LevelsOfDetailCarryMeasuredDeviationsAndMonotoneSwitchDistances) {
     }
     std::printf("scene with levels: %zu bytes\n", scene->body.size());
     expect_valid_gltf(scene->body, work.path());
+}
+
+// "output": "3dtiles" (issue 26 part 3): a tileset.json served as an asset whose relative
+// content URIs resolve; geometric errors that decrease with depth and bound the children's
+// (0 at the leaves, which draw level 0); boxes that hold their children's; every instance in
+// exactly one leaf tile; each content a .glb with EXT_mesh_gpu_instancing and per-instance
+// metadata (EXT_instance_features, EXT_structural_metadata) that validates.
+TEST(Batches, ThreeDTilesTilesetHasDecreasingErrorsNestedBoxesAndInstanceMetadata) {
+    TempDir dir, work;
+    Daemon d(dir.path());
+    const json defaults = {{"lsystem", {{"iterations", 5}}}, {"mesh", {{"voxel_size", 0.04}}}, {"foliage", {{"density", 0.2}}}};
+    json trees = json::array();
+    for (int i = 0; i < 90; ++i)
+        trees.push_back({{"species", i % 3 ? "white-oak" : "paper-birch"},
+                         {"seed", 1 + i % 2},
+                         {"position", {8.0 * (i % 10) + 0.5 * (i % 3), 9.0 * (i / 10), 0}},
+                         {"rotation_z", 17 * i},
+                         {"scale", 0.9 + 0.02 * (i % 7)}});
+    const json op = wait_done(d, submit(d, {{"name", "tiles"}, {"output", "3dtiles"}, {"defaults", defaults}, {"trees", trees}}));
+    ASSERT_EQ(op["metadata"]["state"], "SUCCEEDED") << op.dump();
+    const json& resp = op["response"];
+    ASSERT_TRUE(resp.contains("tileset")) << resp.dump();
+    auto cli = d.client();
+    const std::string url = resp["tileset"];
+    auto got = cli->Get(url.c_str());
+    ASSERT_TRUE(got && got->status == 200) << url;
+    const json ts = json::parse(got->body);
+    EXPECT_EQ(ts["asset"]["version"], "1.1");
+    EXPECT_EQ(ts["root"]["refine"], "REPLACE");
+    EXPECT_GE(ts["geometricError"].get<double>(), ts["root"]["geometricError"].get<double>());
+    const std::string base = url.substr(0, url.rfind('/') + 1);
+    size_t tiles = 0, leaf_instances = 0, contents_checked = 0;
+    int depth = 0;
+    std::function<void(const json&, int)> walk = [&](const json& tile, int level) {
+        ++tiles;
+        depth = std::max(depth, level);
+        const json& b = tile["boundingVolume"]["box"];
+        ASSERT_EQ(b.size(), 12u);
+        // The content: a .glb at a relative URI, its instances with metadata rows.
+        const std::string uri = tile["content"]["uri"];
+        EXPECT_EQ(uri.find('/'), std::string::npos) << uri;
+        auto g = cli->Get((base + uri).c_str());
+        ASSERT_TRUE(g && g->status == 200) << uri;
+        const json doc = glb_json(g->body);
+        const json& table = doc["extensions"]["EXT_structural_metadata"]["propertyTables"][0];
+        size_t in_nodes = 0;
+        for (const json& n : doc["nodes"]) {
+            if (!n.contains("extensions") || !n["extensions"].contains("EXT_instance_features")) continue;
+            const json& at = n["extensions"]["EXT_mesh_gpu_instancing"]["attributes"];
+            ASSERT_TRUE(at.contains("_FEATURE_ID_0"));
+            in_nodes += doc["accessors"][at["TRANSLATION"].get<size_t>()]["count"].get<size_t>();
+            EXPECT_EQ(n["extensions"]["EXT_instance_features"]["featureIds"][0]["featureCount"], table["count"]);
+        }
+        EXPECT_EQ(in_nodes, table["count"].get<size_t>());
+        if (contents_checked++ < 2) expect_valid_gltf(g->body, work.path());
+        if (!tile.contains("children")) {
+            EXPECT_EQ(tile["geometricError"], 0.0);
+            leaf_instances += in_nodes;
+            return;
+        }
+        EXPECT_GT(tile["geometricError"].get<double>(), 0.0);
+        for (const json& c : tile["children"]) {
+            EXPECT_LE(c["geometricError"].get<double>(), tile["geometricError"].get<double>());
+            const json& cb = c["boundingVolume"]["box"];
+            for (int k = 0; k < 3; ++k) {  // axis-aligned boxes: centre +- the k-th half axis
+                const double h = b[3 + 4 * k].get<double>(), ch = cb[3 + 4 * k].get<double>();
+                EXPECT_LE(b[k].get<double>() - h, cb[k].get<double>() - ch + 1e-6);
+                EXPECT_GE(b[k].get<double>() + h, cb[k].get<double>() + ch - 1e-6);
+            }
+            walk(c, level + 1);
+        }
+    };
+    walk(ts["root"], 0);
+    EXPECT_EQ(leaf_instances, 90u);
+    EXPECT_GE(depth, 1);
+    EXPECT_EQ(resp["tiles"]["tiles"].get<size_t>(), tiles);
+    std::printf("tileset: %zu tiles, depth %d, %llu bytes, root error %.3f m\n", tiles, depth,
+                (unsigned long long)resp["tiles"]["bytes"].get<uint64_t>(), ts["root"]["geometricError"].get<double>());
+    // "output" other than the two is a 422 at /output.
+    auto bad = post(d, {{"output", "cesium"}, {"trees", trees}});
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 422);
+    EXPECT_EQ(json::parse(bad->body).value("pointer", ""), "/output") << bad->body;
 }
 
 // "material": "bark" in a batch: each tree's .glb has its maps; the scene embeds each
