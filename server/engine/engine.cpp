@@ -755,7 +755,11 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         } else {
             m = remeshed;  // kept: the source if the level must be halved below
         }
-        if (m.triangle_count() > prev / 2 && L.error == 0 &&
+        // An "auto" level whose simplification stopped far above its target (above 3/4 of
+        // its source: the tubes' floor) goes straight to the re-mesh below: a second try at
+        // half costs as much (up to kMaxAttempts simplifications) and ends at the same floor.
+        const bool at_floor = s.lod_auto && double(m.triangle_count()) > 0.75 * double(from->triangle_count());
+        if (m.triangle_count() > prev / 2 && L.error == 0 && !at_floor &&
             !(s.lod_auto && coarsest > s.mesh.voxel_size)) {  // at most half the level before
             so.target_triangles = std::max<size_t>(prev / 2, 1);
             TriMesh again = mesh::simplify(*from, so, &st);
