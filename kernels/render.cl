@@ -11,7 +11,8 @@
  *   width, height: the image
  *   rgb:           3 bytes per pixel, rows top to bottom
  *   info:          per pixel, 8-sample evaluations, bit 31 set on a hit
- *   depth:         per pixel, the hit's ray parameter t (CM_R_MISS on a miss) */
+ *   depth:         per pixel, the hit's ray parameter t (CM_R_MISS on a miss)
+ *   normal:        3 floats per pixel, the unit normal of the shading (0 on a miss) */
 #include "field.h"
 
 #define CM_V float8
@@ -42,14 +43,17 @@ inline void render_samples8(const float* o, const float* d, float t0, float dt, 
 __kernel void render_trace(__global const float* rp, __global const float* prims, __global const uint* begin,
                            __global const uint* list, __global const uint* cells, __global const float* lip,
                            const uint width, const uint height, __global uchar* rgb, __global uint* info,
-                           __global float* depth)
+                           __global float* depth, __global float* normal)
 {
     const uint i = get_global_id(0);
     if (i >= width * height) return;
     const uint px = i % width, py = i / width;
-    float c[3], t;
-    info[i] = render_pixel(px, py, rp, prims, begin, list, cells, lip, c, &t);
+    float c[3], t, n[3];
+    info[i] = render_pixel(px, py, rp, prims, begin, list, cells, lip, c, &t, n);
     depth[i] = t;
+    normal[3 * i + 0] = n[0];
+    normal[3 * i + 1] = n[1];
+    normal[3 * i + 2] = n[2];
     rgb[3 * i + 0] = (uchar)render_byte(c[0]);
     rgb[3 * i + 1] = (uchar)render_byte(c[1]);
     rgb[3 * i + 2] = (uchar)render_byte(c[2]);

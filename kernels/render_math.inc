@@ -42,7 +42,7 @@
  * meets the surface.
  *
  * Parameters: the float array rp, indexed by CM_R_* below. Output: rgb (0..255 floats,
- * not yet rounded), the hit's ray parameter t (the distance from the pixel's ray origin
+ * not yet rounded), the shading normal (impostor normal atlases), the hit's ray parameter t (the distance from the pixel's ray origin
  * along the unit direction; CM_R_MISS where the ray found no surface) and the return
  * value: the number of 8-sample evaluations, bit 31 set when the ray hit. */
 #ifndef CAMBIUM_KERNELS_RENDER_MATH_INC
@@ -243,18 +243,21 @@ CM_INLINE int render_march(const float* o, const float* d, CM_GLOBAL const float
     }
 }
 
-/* The ray of pixel (px, py), shaded into rgb, its hit's t in *thit (CM_R_MISS on a miss);
- * returns its evaluations (the shadow ray's included), bit 31 set on a hit. See the
- * header comment. */
+/* The ray of pixel (px, py), shaded into rgb, its hit's t in *thit (CM_R_MISS on a miss)
+ * and the unit normal the shading used in nrm (world space: the output's normalised
+ * gradient, -d where the gradient vanishes; 0, 0, 0 on a miss); returns its evaluations
+ * (the shadow ray's included), bit 31 set on a hit. See the header comment. */
 CM_INLINE uint render_pixel(uint px, uint py, CM_GLOBAL const float* rp, CM_GLOBAL const float* prims,
                             CM_GLOBAL const uint* begin, CM_GLOBAL const uint* list,
-                            CM_GLOBAL const uint* cells, CM_GLOBAL const float* lip, float* rgb, float* thit)
+                            CM_GLOBAL const uint* cells, CM_GLOBAL const float* lip, float* rgb, float* thit,
+                            float* nrm)
 {
     float o[3], d[3];
     for (int k = 0; k < 3; ++k) {
         o[k] = rp[CM_R_ORIGIN + k] + (float)px * rp[CM_R_DX + k] + (float)py * rp[CM_R_DY + k];
         d[k] = rp[CM_R_DIR + k];
         rgb[k] = rp[CM_R_BG + k];
+        nrm[k] = 0.0f;
     }
     uint evals = 0, row = 0;
     float th = 0.0f;
@@ -270,6 +273,7 @@ CM_INLINE uint render_pixel(uint px, uint py, CM_GLOBAL const float* rp, CM_GLOB
     float nv[3] = {-d[0], -d[1], -d[2]};
     if (gn > 1e-30f)
         for (int k = 0; k < 3; ++k) nv[k] = gr[k] / gn;
+    for (int k = 0; k < 3; ++k) nrm[k] = nv[k];
     float dif = cm_fmax(nv[0] * rp[CM_R_LIGHT] + nv[1] * rp[CM_R_LIGHT + 1] + nv[2] * rp[CM_R_LIGHT + 2], 0.0f);
     const float sp = cm_fmax(nv[0] * rp[CM_R_HALF] + nv[1] * rp[CM_R_HALF + 1] + nv[2] * rp[CM_R_HALF + 2], 0.0f);
     float spec = 255.0f * rp[CM_R_SPECULAR] * cm_powr(sp, rp[CM_R_SHININESS]);

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <cstdlib>
 
+#include "core/sha256.hpp"
 #include "core/timing.hpp"
 
 namespace cambium::asset {
@@ -236,6 +237,81 @@ cache::Entry make(const Engine& eng, const spec::TreeSpec& s, Format fmt, const 
         if (MeshOutput* m = std::get_if<MeshOutput>(&r.output); m && m->material && m->material->source == "process")
             m->material->source = "store";
     return entry_of(r, s, store);
+}
+
+std::string impostor_part_key(const std::string& key, std::string_view part) {
+    const std::string t = key + "\nimpostor " + std::string(part);
+    return sha256_hex(t.data(), t.size());
+}
+
+cache::Entry make_impostor(const Engine& eng, const spec::TreeSpec& s, const spec::Impostor& o, const std::string& key,
+                           cache::Store& store, CancelCheck cancelled) {
+    ImpostorResult r = eng.run_impostor(s, o, cancelled);
+    if (r.key != key)
+        throw std::logic_error("impostor key mismatch: impostor_key gave " + key + ", run_impostor gave " + r.key);
+    const std::vector<uint8_t>* bytes[3] = {&r.color_png, &r.normal_depth_png, &r.quad_glb};
+    const char* ext[3] = {"png", "png", "glb"};
+    json parts = json::object(), sizes = json::object(), paths = json::object();
+    for (size_t i = 0; i < kImpostorParts.size(); ++i) {
+        const std::string pk = impostor_part_key(key, kImpostorParts[i]);
+        cache::Entry e;
+        e.meta = {{"key", pk},
+                  {"format", ext[i]},
+                  {"bytes", bytes[i]->size()},
+                  {"impostor", {{"base", key}, {"part", kImpostorParts[i]}}}};
+        if (i < 2) {
+            e.meta["width"] = r.atlas;
+            e.meta["height"] = r.atlas;
+        }
+        e.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(*bytes[i]));
+        sizes[kImpostorParts[i]] = e.bytes->size();
+        store.put(pk, e);
+        parts[kImpostorParts[i]] = pk;
+        paths[kImpostorParts[i]] = path(pk, ext[i]);
+    }
+    json meta = {{"key", key},
+                 {"skeleton_hash", r.skeleton_hash},
+                 {"format", "json"},
+                 {"type", "impostor"},
+                 {"views", o.views},
+                 {"resolution", o.resolution},
+                 {"atlas", r.atlas},
+                 {"mapping", "hemi-octahedral"},
+                 {"frame", "gltf-y-up"},
+                 {"sphere", {{"centre", {r.centre[0], r.centre[1], r.centre[2]}}, {"radius", r.radius}}},
+                 {"images", {{"color", paths["color"]}, {"normal_depth", paths["normal_depth"]}}},
+                 {"quad", paths["quad"]},
+                 {"parts", parts},
+                 {"part_bytes", sizes},
+                 {"coverage", round_ms(r.coverage)},
+                 {"internodes", r.internodes},
+                 {"primitives", r.primitives},
+                 {"compute_ms", round_ms(r.times.total_ms())},
+                 {"timings_ms",
+                  {{"skeleton", round_ms(r.times.skeleton_ms)},
+                   {"build", round_ms(r.times.build_ms)},
+                   {"trace", round_ms(r.times.evaluate_ms())},
+                   {"encode", round_ms(r.times.encode_ms)}}}};
+    if (r.foliage)
+        meta["foliage"] = {{"leaves", r.foliage->leaves},
+                           {"leaf_meshes", r.foliage->leaf_meshes},
+                           {"triangles", r.foliage->triangles}};
+    const std::string doc = meta.dump();
+    cache::Entry e;
+    e.bytes = std::make_shared<const std::vector<uint8_t>>(doc.begin(), doc.end());
+    e.meta = std::move(meta);
+    return e;
+}
+
+bool impostor_cached(cache::Store& store, const json& meta) {
+    if (meta.value("type", "") != "impostor") return false;
+    auto it = meta.find("parts");
+    if (it == meta.end() || !it->is_object() || it->size() != kImpostorParts.size()) return false;
+    for (const char* p : kImpostorParts) {
+        const std::string key = it->value(p, "");
+        if (!cache::Store::valid_key(key) || !store.get(key)) return false;
+    }
+    return true;
 }
 
 bool levels_cached(cache::Store& store, const json& meta) {

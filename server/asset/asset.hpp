@@ -21,6 +21,7 @@
 // and the material's maps; the caller stores the base (usually through
 // Store::get_or_compute). Thread-safe.
 #pragma once
+#include <array>
 #include <string>
 #include <string_view>
 
@@ -52,5 +53,32 @@ size_t store_material(cache::Store& store, const MeshOutput::Material& m);
 // Every level of detail a base entry lists is still in the store (and is touched, so that
 // a chain in use stays together in the LRU order). True for an entry without levels.
 bool levels_cached(cache::Store& store, const nlohmann::json& meta);
+
+// ---- Octahedral impostors (docs/impostors.md)
+//
+// An impostor is a cache entry at Engine::impostor_key (format "json": GET
+// /v1/assets/<key>.json serves its bytes, the metadata document itself) and three parts,
+// each an asset of its own put in the store before the entry (as levels of detail are):
+// the two atlases (format "png", /v1/assets/<part key>.png) and the quad (format "glb").
+// A part's key is impostor_part_key(key, name), name "color", "normal_depth" or "quad".
+// The metadata: key, skeleton_hash, format "json", type "impostor", views, resolution,
+// atlas (px), mapping "hemi-octahedral", frame "gltf-y-up", sphere {centre, radius},
+// images {color, normal_depth} and quad (asset paths), parts {name: key}, part_bytes,
+// coverage, internodes, primitives, foliage (when the spec has leaves), compute_ms and
+// timings_ms (skeleton, build, trace, encode).
+inline constexpr std::array<const char*, 3> kImpostorParts = {"color", "normal_depth", "quad"};
+std::string impostor_part_key(const std::string& key, std::string_view part);
+
+// The impostor of (s, o) made by `eng`, whose impostor_key(s, o).key must be `key`
+// (std::logic_error otherwise): its parts are put in `store`, the entry is returned for
+// the caller to store (Store::get_or_compute, as make()'s). `cancelled` is polled between
+// the views (cambium::Cancelled: nothing stored). Thread-safe. Cost: views^2 traces of
+// resolution^2 rays on eng's device (docs/performance.md).
+cache::Entry make_impostor(const Engine& eng, const spec::TreeSpec& s, const spec::Impostor& o, const std::string& key,
+                           cache::Store& store, CancelCheck cancelled = {});
+
+// Every part an impostor entry lists is still in the store (and touched); false for an
+// entry that is not an impostor's.
+bool impostor_cached(cache::Store& store, const nlohmann::json& meta);
 
 }  // namespace cambium::asset

@@ -49,4 +49,9 @@ inline constexpr int ridges = 1;
 // hash; 2: the leaves composited in, framed with the wood, the foliage in the key).
 inline constexpr int preview = 2;
 
+// impostor: the octahedral impostor's atlases and quad (preview/impostor.hpp, the engine's
+// run_impostor) for the same field, leaves and options; part of every impostor key with the
+// render kernels' hash (engine impostor_key).
+inline constexpr int impostor = 1;
+
 }  // namespace cambium::versions

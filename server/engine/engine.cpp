@@ -26,6 +26,7 @@
 #include "encode/material.hpp"
 #include "material/bark_maps.hpp"
 #include "preview/composite.hpp"
+#include "preview/impostor.hpp"
 #include "preview/trace.hpp"
 #include "flow/flow.hpp"
 #include "flow/flow_uv.hpp"
@@ -532,12 +533,34 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
             if (s.mesh.uv == spec::Uv::flow) m["uv_flow"] = flow_key(s.flow, rt_->flow_kernel_hash());
         }
     }
-    k.request_material = m.dump();
+    return finish_key(std::move(k), m.dump());
+}
+
+RequestKey Engine::finish_key(RequestKey k, const std::string& request_material) const {
+    k.request_material = request_material;
     k.material = k.request_material + "\n" + engine_version_;
     k.key = sha256_hex(k.material.data(), k.material.size());
     const std::string req = k.request_material + "\n" + common_version_;
     k.request = sha256_hex(req.data(), req.size());
     return k;
+}
+
+RequestKey Engine::impostor_key(const spec::TreeSpec& s, const spec::Impostor& o) const {
+    using nlohmann::json;
+    RequestKey k;
+    k.skeleton_hash = Skeleton::from_spec(s).hash();
+    json m = {{"key", versions::key},
+              {"skeleton", k.skeleton_hash},
+              {"model", model::describe_json(s.model)},
+              {"format", "impostor"},
+              {"impostor",
+               {{"views", o.views},
+                {"resolution", o.resolution},
+                {"color", s.preview.color},
+                {"version", versions::impostor},
+                {"kernels", rt_->render_kernel_hash()}}}};
+    if (s.foliage.enabled) m["foliage"] = foliage_key(s);
+    return finish_key(std::move(k), m.dump());
 }
 
 // The flow behind "uv": "flow", kept so that re-meshed levels of detail get the same trails.
@@ -946,6 +969,124 @@ void Engine::run_preview(const spec::TreeSpec& s, const model::FieldProgram& pro
     out.height = im.height;
     out.hit_fraction = ts.rays ? double(ts.hits + leaf_only) / double(ts.rays) : 0;
     r.output = std::move(out);
+}
+
+namespace {
+
+// The impostor's quad (docs/impostors.md): one square of side 2 radius about the ball's
+// centre, in the service frame's x-z plane facing -y (the view from azimuth 0, elevation
+// 0) under the y-up root node as every .glb, texture coordinates over [0, 1]^2 (v down),
+// an alpha-masked material; extras.cambium_impostor names the grid and the ball so that a
+// viewer can turn it to the camera (client/web/src/impostor.js does) and pick the views.
+std::vector<uint8_t> impostor_quad_glb(const preview::Dir& c, double r, const spec::Impostor& o) {
+    const float x0 = float(c[0] - r), x1 = float(c[0] + r), y = float(c[1]), z0 = float(c[2] - r), z1 = float(c[2] + r);
+    const float pos[12] = {x0, y, z0, x1, y, z0, x1, y, z1, x0, y, z1};
+    const float nrm[12] = {0, -1, 0, 0, -1, 0, 0, -1, 0, 0, -1, 0};
+    const float uv[8] = {0, 1, 1, 1, 1, 0, 0, 0};
+    const uint16_t idx[6] = {0, 1, 2, 0, 2, 3};
+    std::vector<uint8_t> bin;
+    auto put = [&](const void* p, size_t n) {
+        const size_t at = bin.size();
+        bin.insert(bin.end(), static_cast<const uint8_t*>(p), static_cast<const uint8_t*>(p) + n);
+        while (bin.size() % 4) bin.push_back(0);
+        return at;
+    };
+    const size_t op = put(pos, sizeof pos), on = put(nrm, sizeof nrm), ou = put(uv, sizeof uv), oi = put(idx, sizeof idx);
+    using nlohmann::json;
+    const json views = json::array({{{"buffer", 0}, {"byteOffset", op}, {"byteLength", sizeof pos}, {"target", 34962}},
+                                    {{"buffer", 0}, {"byteOffset", on}, {"byteLength", sizeof nrm}, {"target", 34962}},
+                                    {{"buffer", 0}, {"byteOffset", ou}, {"byteLength", sizeof uv}, {"target", 34962}},
+                                    {{"buffer", 0}, {"byteOffset", oi}, {"byteLength", sizeof idx}, {"target", 34963}}});
+    const json accessors = json::array(
+        {{{"bufferView", 0}, {"componentType", 5126}, {"count", 4}, {"type", "VEC3"}, {"min", {x0, y, z0}}, {"max", {x1, y, z1}}},
+         {{"bufferView", 1}, {"componentType", 5126}, {"count", 4}, {"type", "VEC3"}},
+         {{"bufferView", 2}, {"componentType", 5126}, {"count", 4}, {"type", "VEC2"}},
+         {{"bufferView", 3}, {"componentType", 5123}, {"count", 6}, {"type", "SCALAR"}}});
+    const json extras = {{"cambium_impostor",
+                          {{"views", o.views},
+                           {"resolution", o.resolution},
+                           {"mapping", "hemi-octahedral"},
+                           {"centre", {c[0], c[2], -c[1]}},  // glTF y-up
+                           {"radius", r}}}};
+    json prim = {{"attributes", {{"POSITION", 0}, {"NORMAL", 1}, {"TEXCOORD_0", 2}}}, {"indices", 3}, {"material", 0}, {"mode", 4}};
+    json mesh = {{"name", "impostor"}, {"primitives", json::array({prim})}};
+    json material = {{"name", "impostor"},
+                     {"alphaMode", "MASK"},
+                     {"alphaCutoff", 0.5},
+                     {"doubleSided", true},
+                     {"pbrMetallicRoughness",
+                      {{"baseColorFactor", {1.0, 1.0, 1.0, 1.0}}, {"metallicFactor", 0.0}, {"roughnessFactor", 1.0}}}};
+    json doc = json::object();
+    doc["asset"] = {{"version", "2.0"}, {"generator", "cambium"}};
+    doc["scene"] = 0;
+    doc["scenes"] = json::array({json{{"nodes", json::array({0})}}});
+    doc["nodes"] = encode::y_up_nodes(json{{"name", "impostor"}, {"extras", extras}});
+    doc["meshes"] = json::array({mesh});
+    doc["materials"] = json::array({material});
+    doc["accessors"] = accessors;
+    doc["bufferViews"] = views;
+    doc["buffers"] = json::array({json{{"byteLength", bin.size()}}});
+    return encode::glb_container(doc, bin);
+}
+
+}  // namespace
+
+// The octahedral impostor: the skeleton, the wood's field program and its leaves as a
+// preview has them, the views traced into the atlases (preview/impostor.hpp), the PNGs and
+// the quad.
+ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Impostor& o, const CancelCheck& cancelled) const {
+    if (o.views < 2 || o.views > 32 || o.resolution < 16 || o.resolution > 512 || o.atlas() > spec::kMaxImpostorAtlas)
+        throw std::invalid_argument("run_impostor: options outside spec::Impostor's limits");
+    ImpostorResult r;
+    r.options = o;
+    auto t0 = clock_type::now();
+    const Skeleton sk = Skeleton::from_spec(s);
+    r.skeleton_hash = sk.hash();
+    r.key = impostor_key(s, o).key;
+    r.internodes = sk.size();
+    if (s.foliage.enabled) foliage::check_count(foliage::estimate_count(sk, species_foliage(s), s.foliage), "/foliage");
+    r.times.skeleton_ms = ms_since(t0);
+    throw_if_cancelled(cancelled);
+    t0 = clock_type::now();
+    const model::FieldProgram prog = model::build(sk, s.model);
+    r.primitives = prog.size();
+    r.times.build_ms = ms_since(t0);
+    throw_if_cancelled(cancelled);
+    t0 = clock_type::now();
+    TriMesh leaves;
+    if (s.foliage.enabled) {
+        const PlacedFoliage f = foliage_of(s, sk, prog);
+        r.foliage = f.output;
+        if (!f.placed.empty()) leaves = foliage::expand(f.placed, f.meshes);
+    }
+    double encode_ms = ms_since(t0);
+    preview::Dir centre{0, 0, 0};
+    double radius = 1;
+    if (!preview::impostor_sphere(prog, leaves, centre, radius)) {  // nothing to draw: a unit ball at the base
+        const std::array<double, 3> base = sk.size() ? sk.internodes().front().start : std::array<double, 3>{0, 0, 0};
+        centre = base;
+    }
+    preview::ImpostorParams p;
+    p.views = o.views;
+    p.resolution = o.resolution;
+    p.base = {uint8_t(s.preview.color[0]), uint8_t(s.preview.color[1]), uint8_t(s.preview.color[2])};
+    const preview::ImpostorAtlas a = preview::render_impostor(*rt_, prog, leaves, centre, radius, p, cancelled);
+    r.times.index_ms = a.trace.index_ms;
+    r.times.kernel_ms = a.trace.kernel_ms;
+    r.rays = a.trace.rays;
+    r.hits = a.trace.hits;
+    r.coverage = a.coverage;
+    if (r.foliage) r.foliage->ms = a.composite_ms;
+    throw_if_cancelled(cancelled);
+    t0 = clock_type::now();
+    r.atlas = a.size;
+    r.color_png = preview::encode_png_rgba(a.size, a.size, a.color);
+    r.normal_depth_png = preview::encode_png_rgba(a.size, a.size, a.normal_depth);
+    r.quad_glb = impostor_quad_glb(centre, radius, o);
+    r.centre = {centre[0], centre[2], -centre[1]};
+    r.radius = radius;
+    r.times.encode_ms = encode_ms + a.composite_ms + a.assemble_ms + ms_since(t0);
+    return r;
 }
 
 // flow: the particle flow over the field program, its trails as JSON; no grid.

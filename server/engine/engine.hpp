@@ -153,6 +153,25 @@ struct PreviewOutput {
     std::optional<FoliageOutput> foliage;  // spec "foliage" enabled: the leaves drawn
 };
 
+// An octahedral impostor (spec "impostor", docs/impostors.md, preview/impostor.hpp): the
+// atlases as PNGs and the quad as a .glb, made by Engine::run_impostor; the asset layer
+// stores them (asset::make_impostor).
+struct ImpostorResult {
+    std::string key, skeleton_hash;   // key: Engine::impostor_key
+    spec::Impostor options;
+    int atlas = 0;                    // px along each side of both atlases
+    std::array<double, 3> centre{};   // the framing ball, glTF y-up frame (x, z, -y of the spec's)
+    double radius = 0;
+    std::vector<uint8_t> color_png, normal_depth_png, quad_glb;
+    double coverage = 0;              // covered fraction of the atlas
+    size_t internodes = 0, primitives = 0;
+    std::optional<FoliageOutput> foliage;
+    uint64_t rays = 0, hits = 0;
+    // skeleton_ms, build_ms; index_ms, kernel_ms: the traces (all views); encode_ms: the
+    // leaves (placement, composite), the atlas assembly, the PNGs and the quad
+    StageTimes times;
+};
+
 // A flow answer (the trails as JSON).
 struct FlowOutput {
     size_t tips_total = 0, tips_reached = 0, trail_points = 0;
@@ -249,6 +268,16 @@ public:
     // what run() checks against the per-tree limit; 0 without foliage or for another
     // format than glb). Forest plans bound a scene's leaves with it.
     RequestKey key_for(const spec::TreeSpec& spec, Format format, double* leaves) const;
+    // Key of the octahedral impostor of `spec` with options `o` (o.enabled is not read):
+    // the skeleton, model, leaves (foliage_key when the spec has them), the wood's colour
+    // (spec preview.color), views, resolution, versions::impostor and the render kernels'
+    // hash, then the engine's version as every key.
+    RequestKey impostor_key(const spec::TreeSpec& spec, const spec::Impostor& o) const;
+    // The impostor itself (preview/impostor.hpp's atlases with the leaves composited as
+    // previews have them, PNG-encoded, and the quad .glb); `cancelled` is polled between
+    // stages and views (cambium::Cancelled). Cost: views^2 traces of resolution^2 rays.
+    ImpostorResult run_impostor(const spec::TreeSpec& spec, const spec::Impostor& o,
+                                const CancelCheck& cancelled = {}) const;
     // The same request's key on this engine's device (k from any engine's key_for).
     RequestKey rekey(const RequestKey& k) const;
     // Everything besides the request that can change the bytes: key schema version,
@@ -285,6 +314,7 @@ private:
                    const RunOptions& opt, RunResult& r, const FlowUv* flow_uv, const Report& report) const;
     void add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const model::FieldProgram& field, RunResult& r) const;
     RequestKey key_of(const Skeleton& sk, const spec::TreeSpec& spec, Format format) const;
+    RequestKey finish_key(RequestKey k, const std::string& request_material) const;
 
     std::shared_ptr<compute::Runtime> rt_;
     spec::Limits limits_;

@@ -373,4 +373,64 @@ void post_flow(ServiceState& st, const Request& req, Response& res, std::string&
     stream_bytes(res, bytes, kJson);
 }
 
+// POST /v1/impostors: the octahedral impostor of a spec (its "impostor" options, the
+// defaults when it has none; docs/impostors.md): the metadata document (the asset
+// /v1/assets/<key>.json) with the atlases' and the quad's asset paths, made once per key
+// through the gate as any asset, a cache hit while the entry and its parts are stored.
+void post_impostor(ServiceState& st, const Request& req, Response& res, std::string& body) {
+    const Clock::time_point t0 = st.request_start();
+    const std::shared_ptr<spec::TreeSpec> spec = parse_spec(st, body);
+    if (spec->format)
+        throw invalid_spec("POST /v1/impostors answers JSON (with the atlases' and the quad's asset paths); \"format\" is for meshes and volumes",
+                           "/format");
+    refuse_mesh_only(*spec);
+    if (spec->thumbnail) throw invalid_spec("\"thumbnail\" applies to POST /v1/meshes", "/thumbnail");
+    const auto accept = parse_accept(req.get_header_value("Accept").empty() ? "*/*" : req.get_header_value("Accept"));
+    if (quality(accept, kJson) <= 0) {
+        send_problem(res, problem(406, "not-acceptable", "Not acceptable", std::string("impostors are described as ") + kJson),
+                     false);
+        return;
+    }
+    const Engine* eng = st.engine_or_503(res);
+    if (!eng) return;
+    const spec::Impostor opts = spec->impostor;  // the defaults unless the spec gives options
+    const RequestKey k = eng->impostor_key(*spec, opts);
+    Produced made;
+    if (std::optional<cache::Entry> cached = st.store->get(k.key); cached && asset::impostor_cached(*st.store, cached->meta)) {
+        made.entry = std::move(*cached);
+        made.hit = true;
+    } else {
+        if (cached) st.store->erase(k.key);  // a part was evicted: make it all again
+        const Clock::time_point tw = Clock::now();
+        ComputeGate::OutcomePtr out =
+            st.gate->await(k.key, st.deadline(), res, [&st, spec, opts, key = k.key](ComputeGate::Outcome& o, const CancelCheck& cancelled) {
+                bool hit = false;
+                o.entry = st.store->get_or_compute(
+                    key,
+                    [&] {
+                        st.fault.in_compute();
+                        return asset::make_impostor(*st.engine.load(), *spec, opts, key, *st.store, cancelled);
+                    },
+                    &hit);
+                o.computed = !hit;
+            });
+        if (!out) return;  // res holds the 503/504
+        if (out->error) std::rethrow_exception(out->error);
+        made.entry = out->entry;
+        made.hit = !out->computed;
+        made.wait_ms = ms_since(tw);
+    }
+    st.metrics.count_mesh_result(made.hit);
+    json j = made.entry.meta;
+    j["asset"] = asset::path(k.key, "json");
+    j["cache"] = made.hit ? "hit" : "miss";
+    j["request_ms"] = {{"wait", round_ms(made.wait_ms)}, {"total", round_ms(ms_since(t0))}};  // timings_ms: the compute's
+    res.set_header("Location", j["asset"].get<std::string>());
+    res.set_header("Cache-Control", "no-store");
+    res.set_header("X-Cambium-Key", k.key);
+    res.set_header("X-Cambium-Cache", made.hit ? "hit" : "miss");
+    res.set_header("Server-Timing", "total;dur=" + fmt_ms(ms_since(t0)));
+    send_json(res, 200, j);
+}
+
 }  // namespace cambium::http

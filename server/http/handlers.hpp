@@ -3,7 +3,8 @@
 // (body.hpp) and may throw cambium::Problem, answered as problem+json with its pointer.
 //
 //   assets.cpp      GET /v1/assets/{key}.{ext}; POST /v1/meshes, /v1/volumes,
-//                   /v1/previews, /v1/flows (choose the answer, key, cache or the gate)
+//                   /v1/previews, /v1/flows, /v1/impostors (choose the answer, key, cache
+//                   or the gate)
 //   operations.cpp  POST /v1/batches; GET /v1/operations[/{id}], DELETE /v1/operations/{id}
 //   queries.cpp     POST /v1/field, /v1/skeletons (no grid, no cache)
 //   status.cpp      /healthz, /readyz, /metrics, /v1/species, the documents, the viewer
@@ -26,6 +27,7 @@ enum class OutputKind { mesh, volume, preview };
 void get_asset(ServiceState& st, const Request& req, Response& res);
 void post_output(ServiceState& st, const Request& req, Response& res, std::string& body, OutputKind kind);
 void post_flow(ServiceState& st, const Request& req, Response& res, std::string& body);
+void post_impostor(ServiceState& st, const Request& req, Response& res, std::string& body);
 
 void post_batch(ServiceState& st, const Request& req, Response& res, std::string& body);
 void operation(ServiceState& st, const Request& req, Response& res);

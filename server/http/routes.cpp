@@ -15,6 +15,7 @@ const std::vector<RouteRow>& route_table() {
         {Route::volumes, "/v1/volumes", false, kCompute, {"/v1/volumes"}},
         {Route::previews, "/v1/previews", false, kCompute, {"/v1/previews"}},
         {Route::flows, "/v1/flows", false, kCompute, {"/v1/flows"}},
+        {Route::impostors, "/v1/impostors", false, kCompute, {"/v1/impostors"}},
         {Route::batches, "/v1/batches", false, kCompute, {"/v1/batches"}},
         {Route::field, "/v1/field", false, kCompute, {"/v1/field"}},
         {Route::skeletons, "/v1/skeletons", false, kCompute, {"/v1/skeletons"}},

@@ -11,7 +11,7 @@ namespace cambium::http {
 
 // Routes as the metrics count them (cambium_http_requests_total{route}).
 enum class Route : int {
-    meshes, volumes, previews, flows, batches, operations, assets, field, skeletons, species, healthz, readyz, metrics,
+    meshes, volumes, previews, flows, impostors, batches, operations, assets, field, skeletons, species, healthz, readyz, metrics,
     openapi, viewer, preflight, other, count_
 };
 

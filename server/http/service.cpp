@@ -81,6 +81,7 @@ const std::array<RouteHandlers, size_t(Route::count_)>& route_handlers() {
             post_output(s, q, a, b, OutputKind::preview);
         });
         post(Route::flows, post_flow);
+        post(Route::impostors, post_impostor);
         post(Route::batches, post_batch);
         post(Route::field, post_field);
         post(Route::skeletons, post_skeletons);

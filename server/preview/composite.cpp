@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <stdexcept>
 
 namespace cambium::preview {
@@ -101,7 +102,8 @@ struct Shader {
         colors = m.colors.size() == m.positions.size();
     }
 
-    void operator()(const Sample& s, double rgb[3]) const {
+    // the shown normal (unit, towards the viewer) into *normal when given
+    void operator()(const Sample& s, double rgb[3], V3* normal = nullptr) const {
         const size_t t = size_t(s.tri);
         const uint32_t i[3] = {mesh.indices[3 * t], mesh.indices[3 * t + 1], mesh.indices[3 * t + 2]};
         const double w[3] = {1.0 - double(s.b1) - double(s.b2), double(s.b1), double(s.b2)};
@@ -117,6 +119,7 @@ struct Shader {
         }
         n = unit(n);
         if (dot(n, toward) < 0) n = {-n[0], -n[1], -n[2]};
+        if (normal) *normal = n;
         const double amb = view.ambient;
         const double dif = std::max(0.0, dot(n, l));
         const double spec = 255.0 * view.specular * std::pow(std::max(0.0, dot(n, hv)), double(view.shininess));
@@ -134,7 +137,7 @@ struct Shader {
 }  // namespace
 
 void composite(Image& image, const std::vector<float>& depth, const TriMesh& mesh, const TraceFrame& frame,
-               const TraceView& view, int supersample, CompositeStats* stats) {
+               const TraceView& view, int supersample, CompositeStats* stats, const CompositeLayers* layers) {
     const auto t0 = std::chrono::steady_clock::now();
     if (stats) *stats = CompositeStats{};
     const int W = view.width, H = view.height, S = supersample;
@@ -143,6 +146,8 @@ void composite(Image& image, const std::vector<float>& depth, const TriMesh& mes
         throw std::invalid_argument("preview composite: the image is not the view's size");
     if (depth.size() != npix) throw std::invalid_argument("preview composite: the depth is not the view's size");
     if (S < 1 || S > 4) throw std::invalid_argument("preview composite: supersample must be in [1, 4]");
+    if (layers && ((layers->normals && layers->normals->size() != 3 * npix) || (layers->depth && layers->depth->size() != npix)))
+        throw std::invalid_argument("preview composite: the layers are not the view's size");
     if (!(frame.scale > 0) || mesh.indices.empty()) return;
     size_t drawn = 0;
     const std::vector<Sample> smp = rasterise(mesh, frame, W, H, S, depth, &drawn);
@@ -153,6 +158,8 @@ void composite(Image& image, const std::vector<float>& depth, const TriMesh& mes
     for (int y = 0; y < H; ++y)
         for (int x = 0; x < W; ++x) {
             double sum[3] = {0, 0, 0};
+            V3 nsum{0, 0, 0};
+            float znear = std::numeric_limits<float>::infinity();
             int covered = 0;
             const size_t p = size_t(y) * size_t(W) + size_t(x);
             for (int j = 0; j < S; ++j)
@@ -160,7 +167,10 @@ void composite(Image& image, const std::vector<float>& depth, const TriMesh& mes
                     const Sample& s = smp[size_t(y * S + j) * FW + size_t(x * S + i)];
                     double c[3];
                     if (s.tri >= 0) {
-                        shade(s, c);
+                        V3 n;
+                        shade(s, c, &n);
+                        for (int k = 0; k < 3; ++k) nsum[k] += n[k];
+                        znear = std::min(znear, s.z);
                         ++covered;
                     } else {
                         for (int k = 0; k < 3; ++k) c[k] = image.rgb[3 * p + size_t(k)];
@@ -172,6 +182,11 @@ void composite(Image& image, const std::vector<float>& depth, const TriMesh& mes
             ++pixels;
             over_bg += std::isinf(depth[p]) ? 1 : 0;
             for (int k = 0; k < 3; ++k) image.rgb[3 * p + size_t(k)] = to_byte(sum[k] / double(S * S));
+            if (layers && layers->normals) {
+                const V3 n = unit(nsum);
+                for (int k = 0; k < 3; ++k) (*layers->normals)[3 * p + size_t(k)] = float(n[k]);
+            }
+            if (layers && layers->depth) (*layers->depth)[p] = znear;
         }
     if (stats) {
         stats->triangles = drawn;

@@ -32,8 +32,13 @@
 //  * Skipped, never an error: triangles with an index out of range or a non-finite
 //    vertex, degenerate (zero projected area) triangles, parts outside the image. An
 //    empty mesh, or a frame of scale 0, changes nothing.
+//  * Layers (optional, impostor atlases): where a pixel shows a triangle, layers->normals
+//    (3 floats per pixel, e.g. the trace's normals) gets the normalised mean of its shown
+//    samples' normals (as shaded: towards the viewer) and layers->depth (1 float per pixel)
+//    the depth of its nearest shown sample; other pixels are left as they were.
 //  * Throws std::invalid_argument when image or depth do not have view's width x height
-//    (3 bytes, 1 float per pixel) or supersample is outside [1, 4].
+//    (3 bytes, 1 float per pixel), layers that are not its size, or supersample is outside
+//    [1, 4].
 //  * Deterministic: the same inputs give the same bytes (one thread, triangles in order).
 #pragma once
 #include <cstddef>
@@ -53,7 +58,13 @@ struct CompositeStats {
     double ms = 0;
 };
 
+struct CompositeLayers {
+    std::vector<float>* normals = nullptr;  // 3 per pixel
+    std::vector<float>* depth = nullptr;    // 1 per pixel
+};
+
 void composite(Image& image, const std::vector<float>& depth, const TriMesh& mesh, const TraceFrame& frame,
-               const TraceView& view, int supersample = 2, CompositeStats* stats = nullptr);
+               const TraceView& view, int supersample = 2, CompositeStats* stats = nullptr,
+               const CompositeLayers* layers = nullptr);
 
 }  // namespace cambium::preview

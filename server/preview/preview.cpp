@@ -593,28 +593,28 @@ uint8_t paeth(int a, int b, int c) {
 
 }  // namespace
 
-std::vector<uint8_t> encode_png(const Image& image) {
-    if (image.width <= 0 || image.height <= 0)
-        throw std::invalid_argument("encode_png: image has no pixels");
-    const size_t stride = size_t(image.width) * 3;
-    if (image.rgb.size() != stride * size_t(image.height))
-        throw std::invalid_argument("encode_png: pixel buffer does not match width * height * 3");
+namespace {
+
+// 8-bit PNG of `channels` (3: RGB, colour type 2; 4: RGBA, colour type 6) per pixel.
+std::vector<uint8_t> encode_png_bytes(int width, int height, int channels, const uint8_t* pixels) {
+    const size_t bpp = size_t(channels);
+    const size_t stride = size_t(width) * bpp;
 
     // filtered scanlines: per row the filter (None, Sub, Up, Average, Paeth) with the
     // smallest sum of |signed residual|, the usual heuristic
-    std::vector<uint8_t> raw(size_t(image.height) * (stride + 1));
+    std::vector<uint8_t> raw(size_t(height) * (stride + 1));
     std::vector<uint8_t> cand[5];
     for (auto& c : cand) c.resize(stride);
     const std::vector<uint8_t> zero(stride, 0);
-    for (int y = 0; y < image.height; ++y) {
-        const uint8_t* cur = image.rgb.data() + size_t(y) * stride;
+    for (int y = 0; y < height; ++y) {
+        const uint8_t* cur = pixels + size_t(y) * stride;
         const uint8_t* prev = y > 0 ? cur - stride : zero.data();
         uint64_t best_sum = ~uint64_t(0);
         int best = 0;
         for (int f = 0; f < 5; ++f) {
             uint64_t sum = 0;
             for (size_t i = 0; i < stride; ++i) {
-                const int a = i >= 3 ? cur[i - 3] : 0, b = prev[i], c = i >= 3 ? prev[i - 3] : 0;
+                const int a = i >= bpp ? cur[i - bpp] : 0, b = prev[i], c = i >= bpp ? prev[i - bpp] : 0;
                 uint8_t v = cur[i];
                 switch (f) {
                     case 1: v = uint8_t(v - a); break;
@@ -644,13 +644,13 @@ std::vector<uint8_t> encode_png(const Image& image) {
 
     std::vector<uint8_t> out = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
     uint8_t ihdr[13];
-    const uint32_t w = uint32_t(image.width), h = uint32_t(image.height);
+    const uint32_t w = uint32_t(width), h = uint32_t(height);
     for (int k = 0; k < 4; ++k) {
         ihdr[k] = uint8_t(w >> (24 - 8 * k));
         ihdr[4 + k] = uint8_t(h >> (24 - 8 * k));
     }
-    ihdr[8] = 8;   // bit depth
-    ihdr[9] = 2;   // colour type: RGB
+    ihdr[8] = 8;                          // bit depth
+    ihdr[9] = channels == 4 ? 6 : 2;      // colour type: RGBA or RGB
     ihdr[10] = 0;  // deflate
     ihdr[11] = 0;  // adaptive filtering
     ihdr[12] = 0;  // no interlace
@@ -658,6 +658,23 @@ std::vector<uint8_t> encode_png(const Image& image) {
     put_chunk(out, "IDAT", z.data(), z.size());
     put_chunk(out, "IEND", nullptr, 0);
     return out;
+}
+
+}  // namespace
+
+std::vector<uint8_t> encode_png(const Image& image) {
+    if (image.width <= 0 || image.height <= 0)
+        throw std::invalid_argument("encode_png: image has no pixels");
+    if (image.rgb.size() != size_t(image.width) * 3 * size_t(image.height))
+        throw std::invalid_argument("encode_png: pixel buffer does not match width * height * 3");
+    return encode_png_bytes(image.width, image.height, 3, image.rgb.data());
+}
+
+std::vector<uint8_t> encode_png_rgba(int width, int height, const std::vector<uint8_t>& rgba) {
+    if (width <= 0 || height <= 0) throw std::invalid_argument("encode_png_rgba: image has no pixels");
+    if (rgba.size() != size_t(width) * 4 * size_t(height))
+        throw std::invalid_argument("encode_png_rgba: pixel buffer does not match width * height * 4");
+    return encode_png_bytes(width, height, 4, rgba.data());
 }
 
 void save_png(const std::string& path, const Image& image) {

@@ -101,6 +101,10 @@ Image render(const TriMesh& mesh, const View& view);
 // zero or negative size or a pixel buffer of the wrong length.
 std::vector<uint8_t> encode_png(const Image& image);
 
+// The same for 8-bit RGBA pixels (colour type 6; rgba: 4 * width * height bytes, rows top
+// to bottom, straight alpha), e.g. impostor atlases. Throws as encode_png does.
+std::vector<uint8_t> encode_png_rgba(int width, int height, const std::vector<uint8_t>& rgba);
+
 // Writes encode_png(image) to `path`; throws std::runtime_error when it cannot.
 void save_png(const std::string& path, const Image& image);
 

@@ -237,11 +237,15 @@ Camera frame(const TraceView& v, const V3& lo, const V3& hi) {
     c.up = unit(cross(c.right, c.fwd));
     c.centre = mul(add(lo, hi), 0.5);
     double ex = 0, ey = 0;
-    for (int k = 0; k < 8; ++k) {
-        const V3 p{k & 1 ? hi[0] : lo[0], k & 2 ? hi[1] : lo[1], k & 4 ? hi[2] : lo[2]};
-        const V3 q = add(p, mul(c.centre, -1.0));
-        ex = std::max(ex, std::fabs(dot(q, c.right)));
-        ey = std::max(ey, std::fabs(dot(q, c.up)));
+    if (v.use_frame && v.frame_radius > 0) {
+        ex = ey = v.frame_radius;  // a ball: the same in every direction
+    } else {
+        for (int k = 0; k < 8; ++k) {
+            const V3 p{k & 1 ? hi[0] : lo[0], k & 2 ? hi[1] : lo[1], k & 4 ? hi[2] : lo[2]};
+            const V3 q = add(p, mul(c.centre, -1.0));
+            ex = std::max(ex, std::fabs(dot(q, c.right)));
+            ey = std::max(ey, std::fabs(dot(q, c.up)));
+        }
     }
     const double w = v.width * (1 - 2 * v.margin), h = v.height * (1 - 2 * v.margin);
     c.scale = std::min(w / std::max(2 * ex, 1e-12), h / std::max(2 * ey, 1e-12));
@@ -343,6 +347,7 @@ void validate_trace_view(const TraceView& v) {
     if (v.use_frame)
         for (int k = 0; k < 3; ++k)
             if (!std::isfinite(v.frame_lo[k]) || !std::isfinite(v.frame_hi[k])) bad("frame must be finite");
+    if (!(std::isfinite(v.frame_radius) && v.frame_radius >= 0)) bad("frame_radius must be finite and >= 0");
 }
 
 bool trace_box(const model::FieldProgram& prog, std::array<double, 3>& lo, std::array<double, 3>& hi) {
@@ -539,12 +544,13 @@ TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, do
 // The start of a trace: the stats reset, the setup, the picture filled with the background
 // (and the depth with misses); true when there is nothing to trace (the picture is the answer).
 static bool begin_trace(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, Setup& s, Image& img,
-                        std::vector<float>* depth) {
+                        std::vector<float>* depth, std::vector<float>* normals) {
     if (stats) *stats = TraceStats{};
     s = setup(prog, view, stats);
     img = Image(view.width, view.height, view.background);
     img.scale = s.scale;
     if (depth) depth->assign(size_t(view.width) * size_t(view.height), std::numeric_limits<float>::infinity());
+    if (normals) normals->assign(3 * size_t(view.width) * size_t(view.height), 0.0f);
     if (s.empty && stats) stats->rays = uint64_t(view.width) * uint64_t(view.height);
     return s.empty;
 }
@@ -554,19 +560,22 @@ static void to_depth(std::vector<float>& t, double back) {
     for (float& v : t) v = v >= CM_R_MISS ? std::numeric_limits<float>::infinity() : float(double(v) - back);
 }
 
-Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, std::vector<float>* depth) {
+Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, std::vector<float>* depth,
+                 std::vector<float>* normals) {
     Setup s;
     Image img;
-    if (begin_trace(prog, view, stats, s, img, depth)) return img;
+    if (begin_trace(prog, view, stats, s, img, depth, normals)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<uint32_t> info(size_t(view.width) * size_t(view.height));
     std::vector<float> th(info.size());
     for (int y = 0; y < view.height; ++y)
         for (int x = 0; x < view.width; ++x) {
-            float c[3];
+            float c[3], n[3];
             const size_t i = size_t(y) * size_t(view.width) + size_t(x);
             info[i] = kern::render_pixel(uint32_t(x), uint32_t(y), s.rp.data(), prog.prims.data(), s.index.begin.data(),
-                                         s.index.list.data(), s.index.cells.data(), s.index.lip.data(), c, &th[i]);
+                                         s.index.list.data(), s.index.cells.data(), s.index.lip.data(), c, &th[i], n);
+            if (normals)
+                for (size_t k = 0; k < 3; ++k) (*normals)[3 * i + k] = n[k];
             img.set(x, y, {uint8_t(kern::render_byte(c[0])), uint8_t(kern::render_byte(c[1])), uint8_t(kern::render_byte(c[2]))});
         }
     if (stats) stats->kernel_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -579,11 +588,11 @@ Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceSt
 }
 
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view, TraceStats* stats,
-            std::vector<float>* depth) {
+            std::vector<float>* depth, std::vector<float>* normals) {
     model::check_program(prog);
     Setup s;
     Image img;
-    if (begin_trace(prog, view, stats, s, img, depth)) return img;
+    if (begin_trace(prog, view, stats, s, img, depth, normals)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     const size_t npix = size_t(view.width) * size_t(view.height);
     std::vector<uint32_t> info(npix);
@@ -603,11 +612,13 @@ Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const T
         cl::Buffer rgb(rt.context(), CL_MEM_WRITE_ONLY, npix * 3);
         cl::Buffer inf(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);
         cl::Buffer dep(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);
+        cl::Buffer nrm(rt.context(), CL_MEM_WRITE_ONLY, npix * 12);
         constexpr size_t kLocal = 64;
         render_trace(cl::EnqueueArgs(q, cl::NDRange((npix + kLocal - 1) / kLocal * kLocal), cl::NDRange(kLocal)), rp,
-                     prims, begin, list, cells, lip, cl_uint(view.width), cl_uint(view.height), rgb, inf, dep);
+                     prims, begin, list, cells, lip, cl_uint(view.width), cl_uint(view.height), rgb, inf, dep, nrm);
         q.enqueueReadBuffer(rgb, CL_FALSE, 0, npix * 3, img.rgb.data());
         if (depth) q.enqueueReadBuffer(dep, CL_FALSE, 0, npix * 4, th.data());
+        if (normals) q.enqueueReadBuffer(nrm, CL_FALSE, 0, npix * 12, normals->data());
         q.enqueueReadBuffer(inf, CL_TRUE, 0, npix * 4, info.data());
     } catch (const cl::Error& e) {
         throw std::runtime_error(std::string("preview trace: OpenCL ") + e.what() + ": " + compute::cl_error_name(e.err()));

@@ -38,10 +38,18 @@
 //    distance behind the centre in double (rounding: a few 1e-7 of t). Device and host
 //    depths agree as their pixels do (float rounding; a grazing ray may hit on one and
 //    miss on the other).
+//  * Normals (optional: trace(..., depth, normals), trace_host(..., depth, normals)): per
+//    pixel three floats, the unit normal the shading used (the output's normalised
+//    central-difference gradient at the hit, world space; -forward where it vanishes),
+//    0, 0, 0 where the ray found no surface. Device and host agree as their pixels do.
+//  * Sphere framing (frame_radius > 0 with use_frame): the ball of that radius about the
+//    centre of frame_lo/frame_hi fills the image less the margin, whatever the direction, so
+//    views from different directions share the scale and the centre (octahedral impostors,
+//    preview/impostor.hpp).
 //  * An empty program gives a plain background image. Throws std::invalid_argument for an
 //    unusable view (width or height outside [1, 4096], non-finite angles, margin outside
 //    [0, 0.45), min_step_px outside [0.05, 4], grid_cells outside {0} or [1, 256],
-//    non-finite light, shading or frame) and std::runtime_error (with the OpenCL error's
+//    non-finite light, shading or frame, frame_radius negative or not finite) and std::runtime_error (with the OpenCL error's
 //    name) when the device fails.
 //  * The tree's bounds come from model::term_box, so the framing is that of the terms'
 //    supports (a BlobTree's Wyvill supports reach past its surface): it always holds the
@@ -65,6 +73,7 @@ struct TraceView {
     double margin = 0.04;           // fraction of width/height left free on each side
     bool use_frame = false;         // frame frame_lo/frame_hi instead of the tree's box
     std::array<float, 3> frame_lo{0, 0, 0}, frame_hi{0, 0, 0};
+    double frame_radius = 0;        // > 0 (with use_frame): frame this ball about the box's centre
     Rgb background{255, 255, 255};
     Rgb base{182, 164, 144};
     std::array<float, 3> light{-0.45f, 0.55f, 0.70f};  // towards the light, camera space
@@ -123,10 +132,11 @@ bool trace_box(const model::FieldProgram& prog, std::array<double, 3>& lo, std::
 // Throws std::invalid_argument as the contract says.
 void validate_trace_view(const TraceView& view);
 
-// depth: when given, resized to width * height and filled as the contract's "Depth" says.
+// depth: when given, resized to width * height and filled as the contract's "Depth" says;
+// normals: when given, resized to 3 * width * height, as "Normals" says.
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view,
-            TraceStats* stats = nullptr, std::vector<float>* depth = nullptr);
+            TraceStats* stats = nullptr, std::vector<float>* depth = nullptr, std::vector<float>* normals = nullptr);
 Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats = nullptr,
-                 std::vector<float>* depth = nullptr);
+                 std::vector<float>* depth = nullptr, std::vector<float>* normals = nullptr);
 
 }  // namespace cambium::preview

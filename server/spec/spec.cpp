@@ -858,7 +858,8 @@ const char* compression_name(Compression c) {
 const std::vector<ObjectFields>& accepted_fields() {
     static const std::vector<ObjectFields> fields = {
         {"", {"version", "format", "compression", "species", "seed", "skeleton", "lsystem", "model", "mesh", "draco",
-              "volume", "flow", "lod", "preview", "thumbnail", "bark", "foliage", "material"}},
+              "volume", "flow", "lod", "preview", "thumbnail", "bark", "foliage", "material", "impostor"}},
+        {"/impostor", {"views", "resolution"}},
         {"/material", {"type", "resolution", "age", "ridges"}},
         {"/bark", {"surface", "age", "density", "type", "max_triangles"}},
         {"/foliage", {"enabled", "season", "density", "size", "seed", "leaf"}},
@@ -1342,8 +1343,35 @@ void parse_material(const json& v, const json& doc, TreeSpec& spec) {
     }
 }
 
-// "lod", "preview", "bark" and "thumbnail" (levels of detail only of the implicit surface).
+// "impostor": true (the defaults), false, or {"views", "resolution"} (which enables it).
+Impostor parse_impostor(const json& v) {
+    const Ptr root, ptr(root, "impostor");
+    Impostor o;
+    if (v.is_boolean()) {
+        o.enabled = v.get<bool>();
+        return o;
+    }
+    if (!v.is_object()) invalid(ptr, "must be a boolean or an object {\"views\", \"resolution\"}, got " + kind_of(v));
+    check_object(v, ptr, fields_of("/impostor"), "impostor");
+    o.enabled = true;
+    if (const json* x = find(v, "views")) o.views = int(get_integer(*x, Ptr(ptr, "views"), 2, 32, "[2, 32]"));
+    if (const json* x = find(v, "resolution")) {
+        o.resolution = int(get_integer(*x, Ptr(ptr, "resolution"), 16, 512, "[16, 512]"));
+        if (o.resolution & (o.resolution - 1))
+            invalid(Ptr(ptr, "resolution"), "resolution must be a power of two, got " + std::to_string(o.resolution));
+    }
+    if (o.atlas() > kMaxImpostorAtlas)
+        too_large(Ptr(ptr, find(v, "resolution") ? "resolution" : "views"),
+                  "the atlas would be " + std::to_string(o.atlas()) + " px square (views " + std::to_string(o.views) +
+                      " x resolution " + std::to_string(o.resolution) + "); at most " +
+                      std::to_string(kMaxImpostorAtlas));
+    return o;
+}
+
+// "lod", "preview", "bark", "thumbnail" and "impostor" (levels of detail only of the
+// implicit surface).
 void parse_outputs(const json& doc, TreeSpec& spec) {
+    if (const json* v = find(doc, "impostor")) spec.impostor = parse_impostor(*v);
     if (const json* v = find(doc, "lod")) spec.lod = parse_lod(*v, spec.mesh);
     if (const json* v = find(doc, "preview")) spec.preview = parse_preview(*v);
     if (const json* v = find(doc, "bark")) spec.bark = parse_bark(*v);

@@ -183,6 +183,19 @@ struct Material {
     double ridges = 0;                // [0, 1]
 };
 
+// "impostor" (issue 26; docs/impostors.md): an octahedral impostor of the tree, an atlas of
+// views x views tiles of resolution px over the upper hemisphere (server/preview/impostor.hpp),
+// POST /v1/impostors and forest batches. `true` takes the defaults, `false` (the default)
+// none; an object the options (and enabled). Limits: views in [2, 32], resolution a power
+// of two in [16, 512], views * resolution (the atlas's side) at most kMaxImpostorAtlas.
+inline constexpr int kMaxImpostorAtlas = 4096;
+struct Impostor {
+    bool enabled = false;
+    int views = 8;
+    int resolution = 128;
+    int atlas() const { return views * resolution; }
+};
+
 // "lod": one level of detail after the base mesh (POST /v1/meshes; docs/spec.md). A
 // level re-meshes the tree at `voxel_size` (> the base's) and/or simplifies (from the base,
 // or from its own re-mesh) to `ratio` of the triangles or within `error` (world units) of
@@ -218,6 +231,8 @@ struct TreeSpec {
     Bark bark;                          // "bark"
     Material material;                  // "material"
     bool thumbnail = false;             // "thumbnail": a mesh answer also links the preview
+    Impostor impostor;                  // "impostor"
+
     std::optional<OutputFormat> format;  // top-level "format" if given; the HTTP layer reads it
     Compression compression = Compression::draco;  // "compression"; meshopt with "format": "drc" is a 422
     FoliageParams foliage;              // "foliage" (spec/foliage.hpp): leaves of a glb answer

@@ -14,3 +14,7 @@ cambium_test(test_trace SOURCES test_trace.cpp LIBS cambium_preview_trace cambiu
 
 # Leaves composited into a traced preview against its depth (issue 24 part 3).
 cambium_test(test_composite SOURCES test_composite.cpp LIBS cambium_preview_trace cambium_spec cambium_skeleton)
+
+# Octahedral impostors: the mapping and the atlases against views traced on their own
+# (issue 26 part 2).
+cambium_test(test_impostor SOURCES test_impostor.cpp LIBS cambium_preview_trace cambium_spec cambium_skeleton ZLIB::ZLIB)

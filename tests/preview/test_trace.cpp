@@ -214,9 +214,36 @@ TEST(Trace, DeviceMatchesHost) {
             v.height = 72;
             v.azimuth_deg = 35 + 40 * which;
             preview::TraceStats sd, sh;
-            std::vector<float> dd, dh;
-            const Image dev = preview::trace(*runtime(), tr.prog, v, &sd, &dd);
-            const Image host = preview::trace_host(tr.prog, v, &sh, &dh);
+            std::vector<float> dd, dh, nd, nh;
+            const Image dev = preview::trace(*runtime(), tr.prog, v, &sd, &dd, &nd);
+            const Image host = preview::trace_host(tr.prog, v, &sh, &dh, &nh);
+            ASSERT_EQ(nd.size(), size_t(3 * v.width * v.height));
+            ASSERT_EQ(nh.size(), size_t(3 * v.width * v.height));
+            // Normals (trace.hpp "Normals"): unit where the pixel hit, 0 where it missed, on
+            // both; where both hit, 99% within 0.01 per component and all within 0.5 (a
+            // grazing ray's hit may move along the surface by float rounding).
+            size_t normal_bad = 0, normal_close = 0, normal_both = 0;
+            double normal_worst = 0;
+            for (size_t i = 0; i < dd.size(); ++i)
+                for (const auto* n : {&nd, &nh}) {
+                    const bool hit = std::isfinite(n == &nd ? dd[i] : dh[i]);
+                    const double len = std::sqrt(double((*n)[3 * i]) * (*n)[3 * i] + double((*n)[3 * i + 1]) * (*n)[3 * i + 1] +
+                                                 double((*n)[3 * i + 2]) * (*n)[3 * i + 2]);
+                    normal_bad += hit ? std::fabs(len - 1) > 1e-4 : len != 0;
+                }
+            for (size_t i = 0; i < dd.size(); ++i) {
+                if (!std::isfinite(dd[i]) || !std::isfinite(dh[i])) continue;
+                ++normal_both;
+                double w = 0;
+                for (size_t k = 0; k < 3; ++k) w = std::max(w, std::fabs(double(nd[3 * i + k]) - nh[3 * i + k]));
+                normal_worst = std::max(normal_worst, w);
+                normal_close += w <= 0.01;
+            }
+            std::printf("trace normals device/host %s tree %d: %zu both hit, within 0.01: %.4f, worst %.4f\n", m, which,
+                        normal_both, normal_both ? double(normal_close) / normal_both : 1.0, normal_worst);
+            EXPECT_EQ(normal_bad, 0u) << m << " tree " << which;
+            EXPECT_GE(double(normal_close), 0.99 * double(normal_both)) << m << " tree " << which;
+            EXPECT_LE(normal_worst, 0.5) << m << " tree " << which;
             ASSERT_EQ(dd.size(), size_t(v.width * v.height));
             ASSERT_EQ(dh.size(), size_t(v.width * v.height));
             const double px = 1 / preview::trace_frame(tr.prog, v).scale;

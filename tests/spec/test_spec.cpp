@@ -882,7 +882,8 @@ TEST(SpecSchema, PropertiesMatchParser) {
     for (const auto& of : spec::accepted_fields()) {
         SCOPED_TRACE("object " + of.pointer);
         const json& obj = schema_object_at(schema, of.pointer);
-        EXPECT_EQ(obj.at("type"), "object");
+        // an object, or ("impostor") a boolean or an object
+        EXPECT_TRUE(obj.at("type") == "object" || obj.at("type") == json::array({"boolean", "object"})) << obj.at("type");
         EXPECT_EQ(obj.at("additionalProperties"), false);
         std::set<std::string> in_schema;
         for (const auto& [k, v] : obj.at("properties").items()) in_schema.insert(k);
@@ -894,7 +895,7 @@ TEST(SpecSchema, PropertiesMatchParser) {
     for (const auto& [k, v] : schema.at("properties").items()) top.insert(k);
     EXPECT_EQ(top, (std::set<std::string>{"version", "format", "compression", "species", "seed", "skeleton", "lsystem",
                                           "model", "mesh", "draco", "volume", "flow", "lod", "preview", "thumbnail",
-                                          "bark", "foliage", "material"}));
+                                          "bark", "foliage", "material", "impostor"}));
     json full = json::parse(read_file(kSource / "proto/examples/full-options.json"));
     std::set<std::string> full_keys;
     for (const auto& [k, v] : full.items()) full_keys.insert(k);
@@ -907,6 +908,7 @@ TEST(SpecSchema, PropertiesMatchParser) {
     full_keys.insert("bark");  // geometric bark: proto/examples/bark.json
     full_keys.insert("foliage");  // leaves: proto/examples/foliage.json
     full_keys.insert("material");  // bark maps: proto/examples/bark-material.json
+    full_keys.insert("impostor");  // octahedral impostors: proto/examples/impostor.json
     EXPECT_EQ(full_keys, top);
     EXPECT_FALSE(parse_json(full).threw);
 }
@@ -1151,4 +1153,52 @@ TEST(SpecMesh, MaxErrorAndMaxTrianglesAreValidatedAtTheirPointers) {
     EXPECT_PROBLEM_T(parse_json(with({{"max_triangles", 1.5}})), 422, "invalid-spec", "/mesh/max_triangles");
     EXPECT_PROBLEM_T(parse_json(with({{"max_triangles", 1000}, {"max_error", 0.01}})), 422, "invalid-spec",
                      "/mesh/max_triangles");
+}
+
+// ---------------------------------------------------------------- impostor (issue 26)
+
+// "impostor": true takes the defaults, false none, an object its options; each bad value
+// is refused with its pointer, and an atlas past 4096 px as a limit at the member that
+// made it so.
+TEST(SpecImpostor, DefaultsOptionsAndPointers) {
+    json doc = json::parse(read_file(kSource / "proto/examples/two-branch.json"));
+    EXPECT_FALSE(spec::parse(doc).impostor.enabled);
+    doc["impostor"] = true;
+    spec::Impostor d = spec::parse(doc).impostor;
+    EXPECT_TRUE(d.enabled);
+    EXPECT_EQ(d.views, 8);
+    EXPECT_EQ(d.resolution, 128);
+    doc["impostor"] = false;
+    EXPECT_FALSE(spec::parse(doc).impostor.enabled);
+    doc["impostor"] = {{"views", 16}, {"resolution", 256}};
+    d = spec::parse(doc).impostor;
+    EXPECT_TRUE(d.enabled);
+    EXPECT_EQ(d.views, 16);
+    EXPECT_EQ(d.resolution, 256);
+    EXPECT_EQ(d.atlas(), 4096);
+    doc["impostor"] = 3;
+    EXPECT_INVALID(doc, 422, "/impostor");
+    doc["impostor"] = {{"view", 8}};
+    EXPECT_INVALID(doc, 422, "/impostor/view");
+    doc["impostor"] = {{"views", 1}};
+    EXPECT_INVALID(doc, 422, "/impostor/views");
+    doc["impostor"] = {{"views", 33}};
+    EXPECT_INVALID(doc, 422, "/impostor/views");
+    doc["impostor"] = {{"views", 8.5}};
+    EXPECT_INVALID(doc, 422, "/impostor/views");
+    doc["impostor"] = {{"resolution", 100}};
+    EXPECT_INVALID(doc, 422, "/impostor/resolution");
+    doc["impostor"] = {{"resolution", 8}};
+    EXPECT_INVALID(doc, 422, "/impostor/resolution");
+    doc["impostor"] = {{"resolution", 1024}};
+    EXPECT_INVALID(doc, 422, "/impostor/resolution");
+    doc["impostor"] = {{"views", 32}, {"resolution", 256}};  // 8192 px
+    EXPECT_INVALID_LIMIT(doc, "/impostor/resolution");
+    doc["impostor"] = {{"views", 32}};  // 32 x 128 = 4096: allowed
+    EXPECT_EQ(spec::parse(doc).impostor.atlas(), 4096);
+    doc["impostor"] = {{"views", 32}, {"resolution", 128}};
+    EXPECT_NO_THROW(spec::parse(doc));
+    json big = json::parse(read_file(kSource / "proto/examples/two-branch.json"));
+    big["impostor"] = {{"views", 32}, {"resolution", 512}};
+    EXPECT_INVALID_LIMIT(big, "/impostor/resolution");
 }

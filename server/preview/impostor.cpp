@@ -1,0 +1,210 @@
+// Octahedral impostors (impostor.hpp): the mapping, and the atlases traced view by view.
+#include "preview/impostor.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include "preview/composite.hpp"
+
+namespace cambium::preview {
+
+namespace {
+
+double dot3(const Dir& a, const Dir& b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+Dir unit3(const Dir& a) {
+    const double n = std::sqrt(dot3(a, a));
+    return n > 0 ? Dir{a[0] / n, a[1] / n, a[2] / n} : a;
+}
+
+uint8_t unorm(double v) { return uint8_t(std::clamp(std::lround(v * 255.0), 0L, 255L)); }
+
+}  // namespace
+
+std::array<double, 2> hemi_oct_encode(const Dir& d) {
+    const double z = std::max(d[2], 0.0);
+    const double s = std::fabs(d[0]) + std::fabs(d[1]) + z;
+    if (!(s > 0)) return {0.5, 0.5};
+    const double x = d[0] / s, y = d[1] / s;
+    return {(x + y + 1) / 2, (x - y + 1) / 2};
+}
+
+Dir hemi_oct_decode(const std::array<double, 2>& p) {
+    const double ax = 2 * p[0] - 1, ay = 2 * p[1] - 1;
+    const double x = (ax + ay) / 2, y = (ax - ay) / 2;
+    return unit3({x, y, 1 - std::fabs(x) - std::fabs(y)});
+}
+
+Dir impostor_view_direction(int i, int j, int views) {
+    const double g = double(views - 1);
+    return hemi_oct_decode({double(i) / g, double(j) / g});
+}
+
+std::array<int, 2> impostor_nearest_view(const Dir& d, int views) {
+    const std::array<double, 2> p = hemi_oct_encode(d);
+    const double g = double(views - 1);
+    return {int(std::clamp(std::lround(p[0] * g), 0L, long(g))), int(std::clamp(std::lround(p[1] * g), 0L, long(g)))};
+}
+
+ImpostorBlend impostor_blend(const Dir& d, int views) {
+    const std::array<double, 2> p = hemi_oct_encode(d);
+    const double g = double(views - 1);
+    const double gx = std::clamp(p[0] * g, 0.0, g), gy = std::clamp(p[1] * g, 0.0, g);
+    const int i = std::min(int(std::floor(gx)), views - 2), j = std::min(int(std::floor(gy)), views - 2);
+    const double fx = gx - i, fy = gy - j;
+    ImpostorBlend b;
+    if (fx >= fy) {
+        b.view = {{{i, j}, {i + 1, j}, {i + 1, j + 1}}};
+        b.weight = {1 - fx, fx - fy, fy};
+    } else {
+        b.view = {{{i, j}, {i + 1, j + 1}, {i, j + 1}}};
+        b.weight = {1 - fy, fx, fy - fx};
+    }
+    return b;
+}
+
+void impostor_view_frame(const Dir& d, Dir& right, Dir& up) {
+    const Dir r{-d[1], d[0], 0};
+    right = dot3(r, r) > 1e-24 ? unit3(r) : Dir{1, 0, 0};
+    const Dir f{-d[0], -d[1], -d[2]};
+    up = unit3({right[1] * f[2] - right[2] * f[1], right[2] * f[0] - right[0] * f[2], right[0] * f[1] - right[1] * f[0]});
+}
+
+TraceView impostor_trace_view(int i, int j, int views, int resolution, const Dir& centre, double radius) {
+    const Dir d = impostor_view_direction(i, j, views);
+    TraceView v;
+    v.width = v.height = resolution;
+    const bool zenith = d[0] * d[0] + d[1] * d[1] <= 1e-24;
+    v.azimuth_deg = zenith ? 0.0 : std::atan2(d[0], -d[1]) * 180.0 / M_PI;
+    v.elevation_deg = std::asin(std::clamp(d[2], -1.0, 1.0)) * 180.0 / M_PI;
+    v.margin = 0;
+    v.use_frame = true;
+    for (size_t k = 0; k < 3; ++k) v.frame_lo[k] = v.frame_hi[k] = float(centre[k]);
+    v.frame_radius = radius;
+    v.ambient = 1;  // unlit: the base colour itself
+    v.specular = 0;
+    v.shadows = false;
+    v.background = {0, 0, 0};
+    return v;
+}
+
+bool impostor_sphere(const model::FieldProgram& prog, const TriMesh& leaves, Dir& centre, double& radius) {
+    std::array<double, 3> lo, hi;
+    bool any = trace_box(prog, lo, hi);
+    if (leaves.vertex_count() > 0) {
+        const std::array<float, 3> llo = leaves.lo(), lhi = leaves.hi();
+        for (size_t k = 0; k < 3; ++k) {
+            lo[k] = any ? std::min(lo[k], double(llo[k])) : double(llo[k]);
+            hi[k] = any ? std::max(hi[k], double(lhi[k])) : double(lhi[k]);
+        }
+        any = true;
+    }
+    if (!any) return false;
+    double r2 = 0;
+    for (size_t k = 0; k < 3; ++k) {
+        centre[k] = 0.5 * (lo[k] + hi[k]);
+        r2 += 0.25 * (hi[k] - lo[k]) * (hi[k] - lo[k]);
+    }
+    radius = std::max(std::sqrt(r2), 1e-6);
+    return true;
+}
+
+ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProgram& prog, const TriMesh& leaves,
+                              const Dir& centre, double radius, const ImpostorParams& p, const CancelCheck& cancelled) {
+    if (p.views < 2 || p.views > 64) throw std::invalid_argument("impostor: views must be in [2, 64]");
+    if (p.resolution < 8 || p.resolution > 1024) throw std::invalid_argument("impostor: resolution must be in [8, 1024]");
+    if (!(std::isfinite(radius) && radius > 0)) throw std::invalid_argument("impostor: radius must be finite and > 0");
+    ImpostorAtlas a;
+    a.views = p.views;
+    a.resolution = p.resolution;
+    a.size = p.views * p.resolution;
+    a.centre = centre;
+    a.radius = radius;
+    const size_t S = size_t(a.size), R = size_t(p.resolution);
+    a.color.assign(S * S * 4, 0);
+    a.normal_depth.assign(S * S * 4, 0);
+    std::vector<uint8_t> covered(S * S, 0);
+    size_t n_covered = 0;
+    for (int j = 0; j < p.views; ++j)
+        for (int i = 0; i < p.views; ++i) {
+            throw_if_cancelled(cancelled);
+            TraceView v = impostor_trace_view(i, j, p.views, p.resolution, centre, radius);
+            v.base = p.base;
+            TraceStats ts;
+            std::vector<float> depth, normals;
+            Image im = trace(rt, prog, v, &ts, &depth, &normals);
+            a.trace.rays += ts.rays;
+            a.trace.hits += ts.hits;
+            a.trace.steps += ts.steps;
+            a.trace.capped += ts.capped;
+            a.trace.index_ms += ts.index_ms;
+            a.trace.kernel_ms += ts.kernel_ms;
+            std::vector<float> shown = depth;  // the trace's, then the leaves' where they are in front
+            if (leaves.triangle_count() > 0) {
+                CompositeStats cs;
+                const CompositeLayers layers{&normals, &shown};
+                composite(im, depth, leaves, trace_frame(prog, v), v, 1, &cs, &layers);
+                a.composite_ms += cs.ms;
+            }
+            const auto t0 = std::chrono::steady_clock::now();
+            for (size_t y = 0; y < R; ++y)
+                for (size_t x = 0; x < R; ++x) {
+                    const size_t q = y * R + x;
+                    const size_t o = (size_t(j) * R + y) * S + size_t(i) * R + x;
+                    uint8_t* c = &a.color[4 * o];
+                    uint8_t* nd = &a.normal_depth[4 * o];
+                    if (!std::isfinite(shown[q])) {
+                        nd[3] = 255;
+                        continue;
+                    }
+                    covered[o] = 1;
+                    ++n_covered;
+                    for (size_t k = 0; k < 3; ++k) c[k] = im.rgb[3 * q + k];
+                    c[3] = 255;
+                    const double nx = normals[3 * q], ny = normals[3 * q + 1], nz = normals[3 * q + 2];
+                    const Dir n = p.y_up ? Dir{nx, nz, -ny} : Dir{nx, ny, nz};
+                    for (size_t k = 0; k < 3; ++k) nd[k] = unorm((n[k] + 1) / 2);
+                    nd[3] = unorm((double(shown[q]) + radius) / (2 * radius));
+                }
+            a.assemble_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        }
+    // the RGB of uncovered pixels from their covered neighbours in the same tile
+    const auto t1 = std::chrono::steady_clock::now();
+    std::vector<uint8_t> filled = covered;
+    for (int pass = 0; pass < p.dilate; ++pass) {
+        std::vector<uint8_t> next = filled;
+        for (size_t y = 0; y < S; ++y)
+            for (size_t x = 0; x < S; ++x) {
+                const size_t o = y * S + x;
+                if (filled[o]) continue;
+                unsigned sc[3] = {0, 0, 0}, sn[3] = {0, 0, 0}, n = 0;
+                const size_t tx = x / R, ty = y / R;
+                for (int dy = -1; dy <= 1; ++dy)
+                    for (int dx = -1; dx <= 1; ++dx) {
+                        const long X = long(x) + dx, Y = long(y) + dy;
+                        if (X < 0 || Y < 0 || X >= long(S) || Y >= long(S) || size_t(X) / R != tx || size_t(Y) / R != ty)
+                            continue;
+                        const size_t q = size_t(Y) * S + size_t(X);
+                        if (!filled[q]) continue;
+                        ++n;
+                        for (size_t k = 0; k < 3; ++k) {
+                            sc[k] += a.color[4 * q + k];
+                            sn[k] += a.normal_depth[4 * q + k];
+                        }
+                    }
+                if (!n) continue;
+                for (size_t k = 0; k < 3; ++k) {
+                    a.color[4 * o + k] = uint8_t((sc[k] + n / 2) / n);
+                    a.normal_depth[4 * o + k] = uint8_t((sn[k] + n / 2) / n);
+                }
+                next[o] = 1;
+            }
+        filled.swap(next);
+    }
+    a.assemble_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t1).count();
+    a.coverage = double(n_covered) / double(S * S);
+    return a;
+}
+
+}  // namespace cambium::preview
