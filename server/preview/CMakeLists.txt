@@ -7,4 +7,4 @@ target_link_libraries(cambium_preview PUBLIC cambium_core PRIVATE ZLIB::ZLIB Thr
 # issue 9), and the composite of triangles (leaves) into it against its depth: its own
 # library so that the rasteriser stays free of OpenCL.
 add_library(cambium_preview_trace STATIC trace.cpp trace.hpp composite.cpp composite.hpp impostor.cpp impostor.hpp)
-target_link_libraries(cambium_preview_trace PUBLIC cambium_preview cambium_compute cambium_model)
+target_link_libraries(cambium_preview_trace PUBLIC cambium_preview cambium_compute cambium_model PRIVATE Threads::Threads)

@@ -2,9 +2,11 @@
 #include "preview/impostor.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
+#include <thread>
 
 #include "preview/composite.hpp"
 
@@ -126,49 +128,97 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
     a.normal_depth.assign(S * S * 4, 0);
     std::vector<uint8_t> covered(S * S, 0);
     size_t n_covered = 0;
-    for (int j = 0; j < p.views; ++j)
-        for (int i = 0; i < p.views; ++i) {
-            throw_if_cancelled(cancelled);
-            TraceView v = impostor_trace_view(i, j, p.views, p.resolution, centre, radius);
-            v.base = p.base;
-            TraceStats ts;
-            std::vector<float> depth, normals;
-            Image im = trace(rt, prog, v, &ts, &depth, &normals);
-            a.trace.rays += ts.rays;
-            a.trace.hits += ts.hits;
-            a.trace.steps += ts.steps;
-            a.trace.capped += ts.capped;
-            a.trace.index_ms += ts.index_ms;
-            a.trace.kernel_ms += ts.kernel_ms;
-            std::vector<float> shown = depth;  // the trace's, then the leaves' where they are in front
-            if (leaves.triangle_count() > 0) {
-                CompositeStats cs;
-                const CompositeLayers layers{&normals, &shown};
-                composite(im, depth, leaves, trace_frame(prog, v), v, 1, &cs, &layers);
-                a.composite_ms += cs.ms;
-            }
-            const auto t0 = std::chrono::steady_clock::now();
-            for (size_t y = 0; y < R; ++y)
-                for (size_t x = 0; x < R; ++x) {
-                    const size_t q = y * R + x;
-                    const size_t o = (size_t(j) * R + y) * S + size_t(i) * R + x;
-                    uint8_t* c = &a.color[4 * o];
-                    uint8_t* nd = &a.normal_depth[4 * o];
-                    if (!std::isfinite(shown[q])) {
-                        nd[3] = 255;
-                        continue;
-                    }
-                    covered[o] = 1;
-                    ++n_covered;
-                    for (size_t k = 0; k < 3; ++k) c[k] = im.rgb[3 * q + k];
-                    c[3] = 255;
-                    const double nx = normals[3 * q], ny = normals[3 * q + 1], nz = normals[3 * q + 2];
-                    const Dir n = p.y_up ? Dir{nx, nz, -ny} : Dir{nx, ny, nz};
-                    for (size_t k = 0; k < 3; ++k) nd[k] = unorm((n[k] + 1) / 2);
-                    nd[3] = unorm((double(shown[q]) + radius) / (2 * radius));
-                }
-            a.assemble_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    // one grid for every view: they share the pixel size (the ball fills each)
+    TraceView v0 = impostor_trace_view(0, 0, p.views, p.resolution, centre, radius);
+    v0.grid_cells = p.grid_cells;
+    const auto ti = std::chrono::steady_clock::now();
+    const TraceIndex index = build_trace_index(prog, p.grid_cells, 1.0 / trace_frame(prog, v0).scale);
+    a.trace.index_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - ti).count();
+    // the views traced one after the other on the device, then the leaves composited and
+    // the tiles written on the host's threads (disjoint tiles; each view's bytes do not
+    // depend on the thread)
+    struct ViewOut {
+        TraceView v;
+        Image im;
+        std::vector<float> depth, normals;
+        double composite_ms = 0, assemble_ms = 0;
+        size_t covered = 0;
+    };
+    const size_t nview = size_t(p.views) * size_t(p.views);
+    std::vector<ViewOut> out(nview);
+    for (size_t k = 0; k < nview; ++k) {
+        throw_if_cancelled(cancelled);
+        ViewOut& w = out[k];
+        w.v = impostor_trace_view(int(k % size_t(p.views)), int(k / size_t(p.views)), p.views, p.resolution, centre, radius);
+        w.v.base = p.base;
+        w.v.grid_cells = p.grid_cells;
+        TraceStats ts;
+        w.im = trace(rt, prog, w.v, &ts, &w.depth, &w.normals, &index);
+        a.trace.rays += ts.rays;
+        a.trace.hits += ts.hits;
+        a.trace.steps += ts.steps;
+        a.trace.capped += ts.capped;
+        a.trace.kernel_ms += ts.kernel_ms;
+    }
+    auto finish_view = [&](size_t k) {
+        ViewOut& w = out[k];
+        const size_t i = k % size_t(p.views), j = k / size_t(p.views);
+        std::vector<float> shown = w.depth;  // the trace's, then the leaves' where they are in front
+        if (leaves.triangle_count() > 0) {
+            CompositeStats cs;
+            const CompositeLayers layers{&w.normals, &shown};
+            composite(w.im, w.depth, leaves, trace_frame(prog, w.v), w.v, 1, &cs, &layers);
+            w.composite_ms = cs.ms;
         }
+        const auto t0 = std::chrono::steady_clock::now();
+        for (size_t y = 0; y < R; ++y)
+            for (size_t x = 0; x < R; ++x) {
+                const size_t q = y * R + x;
+                const size_t o = (j * R + y) * S + i * R + x;
+                uint8_t* c = &a.color[4 * o];
+                uint8_t* nd = &a.normal_depth[4 * o];
+                if (!std::isfinite(shown[q])) {
+                    nd[3] = 255;
+                    continue;
+                }
+                covered[o] = 1;
+                ++w.covered;
+                for (size_t k3 = 0; k3 < 3; ++k3) c[k3] = w.im.rgb[3 * q + k3];
+                c[3] = 255;
+                const double nx = w.normals[3 * q], ny = w.normals[3 * q + 1], nz = w.normals[3 * q + 2];
+                const Dir n = p.y_up ? Dir{nx, nz, -ny} : Dir{nx, ny, nz};
+                for (size_t k3 = 0; k3 < 3; ++k3) nd[k3] = unorm((n[k3] + 1) / 2);
+                nd[3] = unorm((double(shown[q]) + radius) / (2 * radius));
+            }
+        w.assemble_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        w.im = Image();
+        std::vector<float>().swap(w.depth);
+        std::vector<float>().swap(w.normals);
+    };
+    {
+        std::atomic<size_t> next{0};
+        std::atomic<bool> stop{false};
+        auto worker = [&] {
+            for (size_t k; !stop.load() && (k = next.fetch_add(1)) < nview;) {
+                if (cancelled && cancelled()) {
+                    stop = true;
+                    break;
+                }
+                finish_view(k);
+            }
+        };
+        const size_t nthreads = std::clamp<size_t>(std::thread::hardware_concurrency(), 1, 16);
+        std::vector<std::thread> pool;
+        for (size_t t = 1; t < std::min(nthreads, nview); ++t) pool.emplace_back(worker);
+        worker();
+        for (std::thread& t : pool) t.join();
+        if (stop.load()) throw Cancelled();
+    }
+    for (const ViewOut& w : out) {
+        a.composite_ms += w.composite_ms;
+        a.assemble_ms += w.assemble_ms;
+        n_covered += w.covered;
+    }
     // the RGB of uncovered pixels from their covered neighbours in the same tile
     const auto t1 = std::chrono::steady_clock::now();
     std::vector<uint8_t> filled = covered;

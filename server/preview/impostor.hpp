@@ -78,6 +78,10 @@ struct ImpostorParams {
     int views = 8, resolution = 128;
     Rgb base{182, 164, 144};  // the wood's colour
     int dilate = 2;
+    // cells of the one grid every view walks (TraceView::grid_cells; built once): a view's
+    // pixels are few, so the trace's automatic grid (cells of 6 pixels) would be coarse and
+    // its rows long (docs/performance.md has the sweep)
+    int grid_cells = 64;
     bool y_up = true;         // normals in the glTF y-up frame (else the service's z-up)
 };
 
@@ -88,14 +92,15 @@ struct ImpostorAtlas {
     std::vector<uint8_t> color, normal_depth;  // RGBA, size x size
     double coverage = 0;                       // covered fraction of all atlas pixels
     TraceStats trace;                          // summed over the views (index_ms, kernel_ms too)
-    double composite_ms = 0, assemble_ms = 0;
+    double composite_ms = 0, assemble_ms = 0;  // summed over the views (run on the host's threads)
 };
 
 // The ball framing a program and leaves: the centre of the union of trace_box(prog) and the
 // leaves' box, the radius half its diagonal. false when both are empty.
 bool impostor_sphere(const model::FieldProgram& prog, const TriMesh& leaves, Dir& centre, double& radius);
 
-// The atlases of the contract, traced on rt's device; `cancelled` is polled between views.
+// The atlases of the contract, traced on rt's device (one grid, TraceIndex, for all views),
+// the leaves composited on up to 16 host threads; `cancelled` is polled between views.
 ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProgram& prog, const TriMesh& leaves,
                               const Dir& centre, double radius, const ImpostorParams& params,
                               const CancelCheck& cancelled = {});

@@ -40,6 +40,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 #include <string>
 
@@ -254,13 +255,13 @@ Camera frame(const TraceView& v, const V3& lo, const V3& hi) {
 
 struct Setup {
     bool empty = true;
-    TraceIndex index;
+    std::shared_ptr<const TraceIndex> index;  // built here, or the caller's (not owned)
     std::vector<float> rp;
     double scale = 0;
     double back = 0;  // the rays start this far behind the centre's plane (along forward)
 };
 
-Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats) {
+Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, const TraceIndex* shared) {
     validate_trace_view(view);
     Setup s;
     V3 lo, hi;
@@ -277,18 +278,24 @@ Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* 
     if (!any) return s;
     const double pixel = 1.0 / cam.scale;
     const auto t0 = std::chrono::steady_clock::now();
-    s.index = build_trace_index(prog, view.grid_cells, pixel);
+    if (shared) {
+        if (shared->grid_cells != view.grid_cells || shared->pixel != pixel)
+            throw std::invalid_argument("preview trace: the shared index was built for another grid or pixel size");
+        s.index = std::shared_ptr<const TraceIndex>(shared, [](const TraceIndex*) {});
+    } else {
+        s.index = std::make_shared<const TraceIndex>(build_trace_index(prog, view.grid_cells, pixel));
+    }
     if (stats) {
         stats->index_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-        stats->cells = s.index.cells.size();
-        stats->rows = s.index.begin.size() - 1;
-        stats->entries = s.index.list.size();
+        stats->cells = s.index->cells.size();
+        stats->rows = s.index->begin.size() - 1;
+        stats->entries = s.index->list.size();
     }
-    s.empty = s.index.begin.size() <= 2;  // no row but the empty one
+    s.empty = s.index->begin.size() <= 2;  // no row but the empty one
     // the rays start outside the grid
     const double back = 0.5 * std::sqrt(dot(add(hi, mul(lo, -1.0)), add(hi, mul(lo, -1.0)))) +
-                        std::sqrt(dot(add(cam.centre, mul(s.index.origin, -1.0)), add(cam.centre, mul(s.index.origin, -1.0)))) +
-                        4 * s.index.cell;
+                        std::sqrt(dot(add(cam.centre, mul(s.index->origin, -1.0)), add(cam.centre, mul(s.index->origin, -1.0)))) +
+                        4 * s.index->cell;
     s.back = back;
     const V3 origin = add(add(add(cam.centre, mul(cam.right, (0.5 - 0.5 * view.width) * pixel)),
                               mul(cam.up, (0.5 * view.height - 0.5) * pixel)),
@@ -303,9 +310,9 @@ Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* 
     put3(CM_R_DX, mul(cam.right, pixel));
     put3(CM_R_DY, mul(cam.up, -pixel));
     put3(CM_R_DIR, cam.fwd);
-    put3(CM_R_GRID, s.index.origin);
-    s.rp[CM_R_CELL] = float(s.index.cell);
-    for (int k = 0; k < 3; ++k) s.rp[size_t(CM_R_DIMS + k)] = float(s.index.dims[size_t(k)]);
+    put3(CM_R_GRID, s.index->origin);
+    s.rp[CM_R_CELL] = float(s.index->cell);
+    for (int k = 0; k < 3; ++k) s.rp[size_t(CM_R_DIMS + k)] = float(s.index->dims[size_t(k)]);
     s.rp[CM_R_STEP] = float(view.min_step_px * pixel);
     s.rp[CM_R_EPS] = float(0.5 * pixel);
     put3(CM_R_LIGHT, l);
@@ -315,7 +322,7 @@ Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* 
     s.rp[CM_R_AMBIENT] = view.ambient;
     s.rp[CM_R_SPECULAR] = view.specular;
     s.rp[CM_R_SHININESS] = view.shininess;
-    s.rp[CM_R_BAND] = s.index.band;
+    s.rp[CM_R_BAND] = s.index->band;
     s.rp[CM_R_COMBINE] = float(prog.combine);
     s.rp[CM_R_MAXEVAL] = 65536.0f;
     s.rp[CM_R_SHADOW] = view.shadows ? 1.0f : 0.0f;
@@ -524,6 +531,8 @@ void mark_empty_distances(TraceIndex& ix) {
 
 TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, double pixel) {
     TraceIndex ix;
+    ix.grid_cells = grid_cells;
+    ix.pixel = pixel;
     ix.begin = {0, 0};  // row 0: empty
     ix.lip = {0.0f};
     V3 lo, hi;
@@ -544,9 +553,9 @@ TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, do
 // The start of a trace: the stats reset, the setup, the picture filled with the background
 // (and the depth with misses); true when there is nothing to trace (the picture is the answer).
 static bool begin_trace(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, Setup& s, Image& img,
-                        std::vector<float>* depth, std::vector<float>* normals) {
+                        std::vector<float>* depth, std::vector<float>* normals, const TraceIndex* index) {
     if (stats) *stats = TraceStats{};
-    s = setup(prog, view, stats);
+    s = setup(prog, view, stats, index);
     img = Image(view.width, view.height, view.background);
     img.scale = s.scale;
     if (depth) depth->assign(size_t(view.width) * size_t(view.height), std::numeric_limits<float>::infinity());
@@ -561,10 +570,10 @@ static void to_depth(std::vector<float>& t, double back) {
 }
 
 Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, std::vector<float>* depth,
-                 std::vector<float>* normals) {
+                 std::vector<float>* normals, const TraceIndex* index) {
     Setup s;
     Image img;
-    if (begin_trace(prog, view, stats, s, img, depth, normals)) return img;
+    if (begin_trace(prog, view, stats, s, img, depth, normals, index)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<uint32_t> info(size_t(view.width) * size_t(view.height));
     std::vector<float> th(info.size());
@@ -572,8 +581,8 @@ Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceSt
         for (int x = 0; x < view.width; ++x) {
             float c[3], n[3];
             const size_t i = size_t(y) * size_t(view.width) + size_t(x);
-            info[i] = kern::render_pixel(uint32_t(x), uint32_t(y), s.rp.data(), prog.prims.data(), s.index.begin.data(),
-                                         s.index.list.data(), s.index.cells.data(), s.index.lip.data(), c, &th[i], n);
+            info[i] = kern::render_pixel(uint32_t(x), uint32_t(y), s.rp.data(), prog.prims.data(), s.index->begin.data(),
+                                         s.index->list.data(), s.index->cells.data(), s.index->lip.data(), c, &th[i], n);
             if (normals)
                 for (size_t k = 0; k < 3; ++k) (*normals)[3 * i + k] = n[k];
             img.set(x, y, {uint8_t(kern::render_byte(c[0])), uint8_t(kern::render_byte(c[1])), uint8_t(kern::render_byte(c[2]))});
@@ -588,11 +597,11 @@ Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceSt
 }
 
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view, TraceStats* stats,
-            std::vector<float>* depth, std::vector<float>* normals) {
+            std::vector<float>* depth, std::vector<float>* normals, const TraceIndex* index) {
     model::check_program(prog);
     Setup s;
     Image img;
-    if (begin_trace(prog, view, stats, s, img, depth, normals)) return img;
+    if (begin_trace(prog, view, stats, s, img, depth, normals, index)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     const size_t npix = size_t(view.width) * size_t(view.height);
     std::vector<uint32_t> info(npix);
@@ -605,10 +614,10 @@ Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const T
         compute::Launch<compute::sig::render_trace> render_trace(rt.render_program());
         cl::Buffer rp = ro(s.rp.data(), s.rp.size() * 4);
         cl::Buffer prims = ro(prog.prims.data(), prog.prims.size() * 4);
-        cl::Buffer begin = ro(s.index.begin.data(), s.index.begin.size() * 4);
-        cl::Buffer list = ro(s.index.list.data(), s.index.list.size() * 4);
-        cl::Buffer cells = ro(s.index.cells.data(), s.index.cells.size() * 4);
-        cl::Buffer lip = ro(s.index.lip.data(), s.index.lip.size() * 4);
+        cl::Buffer begin = ro(s.index->begin.data(), s.index->begin.size() * 4);
+        cl::Buffer list = ro(s.index->list.data(), s.index->list.size() * 4);
+        cl::Buffer cells = ro(s.index->cells.data(), s.index->cells.size() * 4);
+        cl::Buffer lip = ro(s.index->lip.data(), s.index->lip.size() * 4);
         cl::Buffer rgb(rt.context(), CL_MEM_WRITE_ONLY, npix * 3);
         cl::Buffer inf(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);
         cl::Buffer dep(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);

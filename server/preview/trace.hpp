@@ -109,6 +109,8 @@ struct TraceIndex {
                                          // nearest cell with a row
     std::vector<uint32_t> begin, list;   // CSR over rows (row 0 empty), slot indices
     std::vector<float> lip;              // per row: bound on |grad output| (trace.cpp)
+    int grid_cells = 0;                  // as asked (0: automatic)
+    double pixel = 0;                    // the pixel size it was built for
 };
 // grid_cells: cells along the box's longest side (0: cells of about 6 pixels, at most 128);
 // pixel: the world size of a pixel.
@@ -133,10 +135,16 @@ bool trace_box(const model::FieldProgram& prog, std::array<double, 3>& lo, std::
 void validate_trace_view(const TraceView& view);
 
 // depth: when given, resized to width * height and filled as the contract's "Depth" says;
-// normals: when given, resized to 3 * width * height, as "Normals" says.
+// normals: when given, resized to 3 * width * height, as "Normals" says. index: when given,
+// the grid to walk instead of building one (views that share the pixel size, as an
+// impostor's do): build_trace_index(prog, view.grid_cells, 1 / trace_frame(prog,
+// view).scale) of this program; std::invalid_argument when its grid_cells or pixel differ
+// from the view's. The picture is the same as without it.
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view,
-            TraceStats* stats = nullptr, std::vector<float>* depth = nullptr, std::vector<float>* normals = nullptr);
+            TraceStats* stats = nullptr, std::vector<float>* depth = nullptr, std::vector<float>* normals = nullptr,
+            const TraceIndex* index = nullptr);
 Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats = nullptr,
-                 std::vector<float>* depth = nullptr, std::vector<float>* normals = nullptr);
+                 std::vector<float>* depth = nullptr, std::vector<float>* normals = nullptr,
+                 const TraceIndex* index = nullptr);
 
 }  // namespace cambium::preview

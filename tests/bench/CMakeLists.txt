@@ -55,3 +55,7 @@ target_compile_definitions(bench_foliage PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_S
 # the measurement behind mesh::kTubeRadiusVoxels (docs/spec.md, "Twigs").
 add_executable(bench_twigs bench_twigs.cpp)
 target_link_libraries(bench_twigs PRIVATE cambium_engine cambium_test_support)
+
+# Octahedral impostors (issue 26 part 2): time per impostor and bytes of the atlases.
+add_executable(bench_impostor bench_impostor.cpp)
+target_link_libraries(bench_impostor PRIVATE cambium_engine)

@@ -300,6 +300,93 @@ TEST(Previews, APngAssetAndAMeshThumbnail) {
     EXPECT_EQ(d.stop(), 0) << d.log();
 }
 
+// POST /v1/impostors (issue 26 part 2): the metadata with the atlases' and the quad's
+// assets, all served by GET /v1/assets; the same spec again is a cache hit (no render:
+// the same key and parts); other options another key; errors name the member.
+TEST(Impostors, MetadataPartsAndCacheHit) {
+    TempDir dir;
+    Daemon d(dir.path());
+    json spec = {{"species", "paper-birch"}, {"seed", 1}, {"lsystem", {{"iterations", 6}}}};
+    spec["impostor"] = {{"views", 4}, {"resolution", 32}};
+    auto r = post_json(d, "/v1/impostors", spec.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const json a = body_json(r);
+    EXPECT_EQ(a["type"], "impostor");
+    EXPECT_EQ(a["cache"], "miss");
+    EXPECT_EQ(a["views"], 4);
+    EXPECT_EQ(a["resolution"], 32);
+    EXPECT_EQ(a["atlas"], 128);
+    EXPECT_EQ(a["mapping"], "hemi-octahedral");
+    EXPECT_EQ(a["frame"], "gltf-y-up");
+    EXPECT_GT(a["sphere"]["radius"].get<double>(), 0);
+    EXPECT_GT(a["coverage"].get<double>(), 0.02) << a.dump();
+    ASSERT_TRUE(a.contains("foliage")) << a.dump();
+    EXPECT_GT(a["foliage"]["leaves"].get<size_t>(), 10u);
+    const std::string key = a["key"];
+    EXPECT_EQ(a["asset"], "/v1/assets/" + key + ".json");
+    EXPECT_EQ(r->get_header_value("Location"), a["asset"]);
+    std::printf("impostor: %s\n", a.dump().c_str());
+    // the document itself
+    auto doc = d.client()->Get(a["asset"].get<std::string>().c_str());
+    ASSERT_TRUE(doc);
+    EXPECT_EQ(doc->status, 200);
+    const json stored = json::parse(doc->body);
+    EXPECT_EQ(stored["images"], a["images"]);
+    // the parts
+    for (const char* part : {"color", "normal_depth"}) {
+        const std::string path = a["images"][part];
+        EXPECT_EQ(path, "/v1/assets/" + a["parts"][part].get<std::string>() + ".png");
+        auto g = d.client()->Get(path.c_str());
+        ASSERT_TRUE(g);
+        ASSERT_EQ(g->status, 200) << path;
+        EXPECT_EQ(g->get_header_value("Content-Type"), "image/png");
+        EXPECT_EQ(g->body.substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8));
+        EXPECT_EQ(g->body.substr(12, 4), "IHDR");
+        EXPECT_EQ(uint8_t(g->body[19]), 128);  // width (low byte), 128 px
+        EXPECT_EQ(uint8_t(g->body[25]), 6);    // colour type RGBA
+        EXPECT_EQ(a["part_bytes"][part].get<size_t>(), g->body.size());
+    }
+    auto q = d.client()->Get(a["quad"].get<std::string>().c_str());
+    ASSERT_TRUE(q);
+    ASSERT_EQ(q->status, 200);
+    EXPECT_EQ(q->body.substr(0, 4), "glTF");
+    EXPECT_NE(q->body.find("cambium_impostor"), std::string::npos);
+    // again: a hit, the same parts
+    r = post_json(d, "/v1/impostors", spec.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const json b = body_json(r);
+    EXPECT_EQ(b["cache"], "hit");
+    EXPECT_EQ(b["key"], key);
+    EXPECT_EQ(b["parts"], a["parts"]);
+    EXPECT_EQ(b["compute_ms"], a["compute_ms"]);  // the stored compute, not a new one
+    // "impostor": true: the defaults, another key
+    spec["impostor"] = true;
+    spec["foliage"] = {{"enabled", false}};
+    spec["lsystem"]["iterations"] = 4;
+    r = post_json(d, "/v1/impostors", spec.dump());
+    ASSERT_TRUE(r);
+    ASSERT_EQ(r->status, 200) << r->body;
+    const json c = body_json(r);
+    EXPECT_NE(c["key"], key);
+    EXPECT_EQ(c["views"], 8);
+    EXPECT_EQ(c["resolution"], 128);
+    EXPECT_EQ(c["atlas"], 1024);
+    EXPECT_FALSE(c.contains("foliage"));
+    // errors
+    spec["impostor"] = {{"views", 32}, {"resolution", 256}};
+    expect_problem(post_json(d, "/v1/impostors", spec.dump()), 422, "/impostor/resolution", "limit-exceeded");
+    spec["impostor"] = {{"resolution", 100}};
+    expect_problem(post_json(d, "/v1/impostors", spec.dump()), 422, "/impostor/resolution");
+    spec["impostor"] = true;
+    spec["format"] = "glb";
+    expect_problem(post_json(d, "/v1/impostors", spec.dump()), 422, "/format");
+    spec.erase("format");
+    expect_problem(post_json(d, "/v1/impostors", spec.dump(), {{"Accept", "image/png"}}), 406);
+    EXPECT_EQ(d.stop(), 0) << d.log();
+}
+
 // A preview with leaves (issue 24 part 3) answers "foliage" as the .glb's answer does:
 // the same leaves, leaf meshes and triangles; its thumbnail is that preview.
 TEST(Previews, FoliageInTheAnswer) {

@@ -175,6 +175,7 @@ TEST(Impostor, AtlasMatchesTracedViews) {
                 v.use_frame = true;
                 for (size_t k = 0; k < 3; ++k) v.frame_lo[k] = v.frame_hi[k] = float(c[k]);
                 v.frame_radius = r;
+                v.grid_cells = p.grid_cells;  // the impostor's one grid
                 v.ambient = 1;
                 v.specular = 0;
                 v.shadows = false;
