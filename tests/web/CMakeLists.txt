@@ -13,6 +13,12 @@ if(CAMBIUM_WEB_UI_BUILT)
   set_tests_properties(web_material PROPERTIES
     ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache;NODE_PATH=${PROJECT_BINARY_DIR}/e2e-tools/node_modules"
     TIMEOUT 400 PROCESSORS 2)
+  # The octahedral impostor material beside the mesh (issue 26 part 2; its own chromium and cambiumd).
+  add_test(NAME web_impostor
+           COMMAND ${CAMBIUM_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/web_impostor.cjs ${PROJECT_BINARY_DIR})
+  set_tests_properties(web_impostor PROPERTIES
+    ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache;NODE_PATH=${PROJECT_BINARY_DIR}/e2e-tools/node_modules"
+    TIMEOUT 400 PROCESSORS 2)
 endif()
 
 # How the page finds the text a problem's JSON pointer names (node's test runner; no build).

@@ -7,6 +7,7 @@ import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { DRACOLoader } from 'three/addons/loaders/DRACOLoader.js';
 import { MeshoptDecoder } from 'three/addons/libs/meshopt_decoder.module.js';
 import { lineColumn, locatePointer } from './pointer.js';
+import { impostorMaterial, impostorMesh, loadImpostor } from './impostor.js';
 
 const DEFAULT_SPECIES = 'quaking-aspen';
 const LOD_LEVELS = [{ ratio: 0.5 }, { ratio: 0.2 }, { ratio: 0.05 }];
@@ -55,7 +56,8 @@ function zUp(obj) {
 const view = { group: null, meshes: [], flow: null, flowFor: null, meta: null, body: null, text: null, hasUv: false, base: null };
 
 // For browser tests (page evaluation): the scene, what is on screen and the renderer.
-window.cambiumViewer = { scene, view, renderer, camera, controls };
+// impostor: the octahedral impostor material (impostor.js, docs/impostors.md).
+window.cambiumViewer = { scene, view, renderer, camera, controls, impostor: { loadImpostor, impostorMesh, impostorMaterial } };
 
 // Renders only when something changed (a software renderer draws a million triangles a
 // second or so): the controls moving (damping included), or requestRender().
