@@ -92,23 +92,36 @@ TraceView impostor_trace_view(int i, int j, int views, int resolution, const Dir
 }
 
 bool impostor_sphere(const model::FieldProgram& prog, const TriMesh& leaves, Dir& centre, double& radius) {
+    // The corners of the grid cells that can hold the wood's surface (a 64-cell trace grid:
+    // conservative, rounding included) and the leaves' vertices: their box's centre, and the
+    // largest distance from it (tighter than the box's half diagonal: a crown is round).
+    std::vector<std::array<double, 3>> pts;
     std::array<double, 3> lo, hi;
-    bool any = trace_box(prog, lo, hi);
-    if (leaves.vertex_count() > 0) {
-        const std::array<float, 3> llo = leaves.lo(), lhi = leaves.hi();
-        for (size_t k = 0; k < 3; ++k) {
-            lo[k] = any ? std::min(lo[k], double(llo[k])) : double(llo[k]);
-            hi[k] = any ? std::max(hi[k], double(lhi[k])) : double(lhi[k]);
+    if (trace_box(prog, lo, hi)) {
+        const TraceIndex ix = build_trace_index(prog, 64, 0.0);
+        const size_t nx = size_t(ix.dims[0]), ny = size_t(ix.dims[1]);
+        for (size_t c = 0; c < ix.cells.size(); ++c) {
+            const uint32_t v = ix.cells[c];
+            if (v == 0 || (v & 0x80000000u)) continue;  // CM_R_EMPTY: no row
+            const size_t g[3] = {c % nx, (c / nx) % ny, c / (nx * ny)};
+            for (int k = 0; k < 8; ++k)
+                pts.push_back({ix.origin[0] + double(g[0] + (k & 1)) * ix.cell, ix.origin[1] + double(g[1] + ((k >> 1) & 1)) * ix.cell,
+                               ix.origin[2] + double(g[2] + ((k >> 2) & 1)) * ix.cell});
         }
-        any = true;
     }
-    if (!any) return false;
+    for (size_t v = 0; v < leaves.vertex_count(); ++v)
+        pts.push_back({leaves.positions[3 * v], leaves.positions[3 * v + 1], leaves.positions[3 * v + 2]});
+    if (pts.empty()) return false;
+    lo = hi = pts[0];
+    for (const auto& p : pts)
+        for (size_t k = 0; k < 3; ++k) {
+            lo[k] = std::min(lo[k], p[k]);
+            hi[k] = std::max(hi[k], p[k]);
+        }
+    for (size_t k = 0; k < 3; ++k) centre[k] = 0.5 * (lo[k] + hi[k]);
     double r2 = 0;
-    for (size_t k = 0; k < 3; ++k) {
-        centre[k] = 0.5 * (lo[k] + hi[k]);
-        r2 += 0.25 * (hi[k] - lo[k]) * (hi[k] - lo[k]);
-    }
-    radius = std::max(std::sqrt(r2), 1e-6);
+    for (const auto& p : pts) r2 = std::max(r2, dot3({p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]}, {p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]}));
+    radius = std::max(std::sqrt(r2) * (1 + 1e-6), 1e-6);
     return true;
 }
 

@@ -95,8 +95,10 @@ struct ImpostorAtlas {
     double composite_ms = 0, assemble_ms = 0;  // summed over the views (run on the host's threads)
 };
 
-// The ball framing a program and leaves: the centre of the union of trace_box(prog) and the
-// leaves' box, the radius half its diagonal. false when both are empty.
+// The ball framing a program and leaves: the corners of the cells of a 64-cell trace grid
+// (build_trace_index) that can hold the surface, and the leaves' vertices; the centre of
+// their box, the radius their largest distance from it (so every view holds the whole
+// tree). false when there are none.
 bool impostor_sphere(const model::FieldProgram& prog, const TriMesh& leaves, Dir& centre, double& radius);
 
 // The atlases of the contract, traced on rt's device (one grid, TraceIndex, for all views),

@@ -8,7 +8,8 @@
 // (letters a-p as printed, e.g. --only gh for the cone-blend pictures, --only i for the
 // BlobTree operators, --only o for the foliage, --only p for the twigs, --only w for the
 // wind data, --only q for the bark maps on trees, --only r for the ridge discolouration, --only t for
-// the geometric bark beside the bark maps and a whole mulberry: seed 000 Fig 7). Not a test: run it
+// the geometric bark beside the bark maps and a whole mulberry: seed 000 Fig 7, --only x for the
+// octahedral impostor's atlases: docs/impostors.md). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -25,6 +26,7 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <zlib.h>
 
 #include "batch/forest.hpp"
 #include "encode/encode.hpp"
@@ -154,6 +156,36 @@ void texture_with_bark_map(preview::View& v, const std::string& species, const s
         const size_t i = 3 * (size_t(std::min(n - 1, int(y * n))) * size_t(n) + size_t(std::min(n - 1, int(x * n))));
         return preview::Rgb{maps->base_color[i], maps->base_color[i + 1], maps->base_color[i + 2]};
     };
+}
+
+// The RGBA pixels of an n x n PNG as preview::encode_png_rgba writes it (8-bit RGBA, one
+// IDAT run of the five row filters).
+std::vector<uint8_t> rgba_of_png(const std::vector<uint8_t>& png, int n) {
+    std::vector<uint8_t> idat;
+    for (size_t at = 8; at + 12 <= png.size();) {
+        const uint32_t len = uint32_t(png[at]) << 24 | uint32_t(png[at + 1]) << 16 | uint32_t(png[at + 2]) << 8 | png[at + 3];
+        if (std::memcmp(&png[at + 4], "IDAT", 4) == 0) idat.insert(idat.end(), &png[at + 8], &png[at + 8] + len);
+        at += 12 + len;
+    }
+    const size_t stride = size_t(n) * 4;
+    std::vector<uint8_t> raw(size_t(n) * (stride + 1)), out(size_t(n) * stride);
+    uLongf len = uLongf(raw.size());
+    if (uncompress(raw.data(), &len, idat.data(), uLong(idat.size())) != Z_OK || len != raw.size())
+        throw std::runtime_error("rgba_of_png: bad PNG");
+    for (size_t y = 0; y < size_t(n); ++y) {
+        const uint8_t f = raw[y * (stride + 1)];
+        for (size_t i = 0; i < stride; ++i) {
+            const int a = i >= 4 ? out[y * stride + i - 4] : 0, b = y ? out[(y - 1) * stride + i] : 0,
+                      c = i >= 4 && y ? out[(y - 1) * stride + i - 4] : 0;
+            int pred = f == 1 ? a : f == 2 ? b : f == 3 ? (a + b) / 2 : 0;
+            if (f == 4) {
+                const int p = a + b - c, pa = std::abs(p - a), pb = std::abs(p - b), pc = std::abs(p - c);
+                pred = pa <= pb && pa <= pc ? a : pb <= pc ? b : c;
+            }
+            out[y * stride + i] = uint8_t(raw[y * (stride + 1) + 1 + i] + pred);
+        }
+    }
+    return out;
 }
 
 void save(const std::string& name, const preview::Image& im) {
@@ -1443,6 +1475,52 @@ int main(int argc, char** argv) {
             v.frame_lo = {-0.12f * h, -0.12f * h, r.lo[2]}, v.frame_hi = {0.12f * h, 0.12f * h, r.lo[2] + 0.45f * h};
             texture_with_bark_map(v, "white-mulberry", spec::parse(nlohmann::json::parse(ms)), *r.RunResult::mesh().material);
             save("bark-maps-mulberry.png", draw(r.mesh, v));
+        }
+
+        // (x) an octahedral impostor (issue 26 part 2, docs/impostors.md): the white oak's
+        // (seed 3, summer leaves) two atlases at the defaults (8 x 8 views of 128 px): base
+        // colour over a light grey where the coverage is 0, and the normal (glTF y-up) and
+        // depth (near dark, far light) halves of the other, at half size.
+        if (want('x')) {
+            std::printf("(x) octahedral impostor of the white oak, seed 3\n");
+            const spec::TreeSpec ts = spec::parse(nlohmann::json::parse(R"({"species":"white-oak","seed":3})"));
+            spec::Impostor o;
+            const auto t0 = std::chrono::steady_clock::now();
+            const ImpostorResult r = engine->run_impostor(ts, o);
+            std::printf("  %d x %d views of %d px: %.0f ms (trace %.0f, encode %.0f), coverage %.3f, color %zu B, "
+                        "normal_depth %zu B, %zu leaves\n",
+                        o.views, o.views, o.resolution,
+                        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(),
+                        r.times.evaluate_ms(), r.times.encode_ms, r.coverage, r.color_png.size(), r.normal_depth_png.size(),
+                        r.foliage ? r.foliage->leaves : size_t(0));
+            const std::vector<uint8_t> color = rgba_of_png(r.color_png, r.atlas), nd = rgba_of_png(r.normal_depth_png, r.atlas);
+            const int n = r.atlas;
+            preview::Image c(n, n, {0, 0, 0}), nrm(n / 2, n / 2, {0, 0, 0}), dep(n / 2, n / 2, {0, 0, 0});
+            for (int y = 0; y < n; ++y)
+                for (int x = 0; x < n; ++x) {
+                    const uint8_t* q = &color[4 * (size_t(y) * size_t(n) + size_t(x))];
+                    c.set(x, y, q[3] ? preview::Rgb{q[0], q[1], q[2]} : preview::Rgb{236, 236, 236});
+                }
+            for (int y = 0; y < n / 2; ++y)  // 2 x 2 means of the covered texels
+                for (int x = 0; x < n / 2; ++x) {
+                    int s[4] = {0, 0, 0, 0}, k = 0;
+                    for (int dy = 0; dy < 2; ++dy)
+                        for (int dx = 0; dx < 2; ++dx) {
+                            const size_t i = 4 * (size_t(2 * y + dy) * size_t(n) + size_t(2 * x + dx));
+                            if (!color[i + 3]) continue;
+                            for (int ch = 0; ch < 4; ++ch) s[ch] += nd[i + size_t(ch)];
+                            ++k;
+                        }
+                    if (!k) {
+                        nrm.set(x, y, {236, 236, 236});
+                        dep.set(x, y, {236, 236, 236});
+                        continue;
+                    }
+                    nrm.set(x, y, {uint8_t(s[0] / k), uint8_t(s[1] / k), uint8_t(s[2] / k)});
+                    const uint8_t g = uint8_t(s[3] / k);
+                    dep.set(x, y, {g, g, g});
+                }
+            save("impostor-atlas-white-oak.png", preview::side_by_side({c, stack({nrm, dep}, 0)}, 12));
         }
 
         // (w) wind data (issue 25 part 4, mesh/wind.hpp): a preset's wood coloured by flex1

@@ -163,7 +163,7 @@ TEST(Impostor, AtlasMatchesTracedViews) {
         const preview::ImpostorAtlas a = preview::render_impostor(*runtime(), prog, TriMesh{}, c, r, p);
         ASSERT_EQ(a.size, 128);
         ASSERT_EQ(a.color.size(), 128u * 128u * 4u);
-        size_t covered = 0, device_diff = 0, mask_diff = 0, both = 0, color_close = 0, normal_close = 0, depth_close = 0;
+        size_t border = 0, covered = 0, device_diff = 0, mask_diff = 0, both = 0, color_close = 0, normal_close = 0, depth_close = 0;
         for (int j = 0; j < p.views; ++j)
             for (int i = 0; i < p.views; ++i) {
                 const Dir d = preview::impostor_view_direction(i, j, p.views);
@@ -190,6 +190,8 @@ TEST(Impostor, AtlasMatchesTracedViews) {
                         const bool in_atlas = a.color[o + 3] == 255;
                         EXPECT_TRUE(a.color[o + 3] == 0 || in_atlas);
                         covered += in_atlas;
+                        // the ball holds the tree: nothing on a tile's border
+                        if (x == 0 || y == 0 || x == p.resolution - 1 || y == p.resolution - 1) border += in_atlas;
                         device_diff += in_atlas != std::isfinite(dd[q]);
                         if (in_atlas)
                             for (size_t k = 0; k < 3; ++k) device_diff += a.color[o + k] != dev.rgb[3 * q + k];
@@ -214,6 +216,7 @@ TEST(Impostor, AtlasMatchesTracedViews) {
                     model, covered, a.size * a.size, device_diff, mask_diff, double(color_close) / double(both),
                     double(normal_close) / double(both), double(depth_close) / double(both), both);
         EXPECT_GT(covered, 500u);
+        EXPECT_EQ(border, 0u) << model;
         EXPECT_NEAR(a.coverage, double(covered) / double(a.size * a.size), 1e-12);
         EXPECT_EQ(device_diff, 0u) << model;
         EXPECT_LE(double(mask_diff), 0.01 * double(covered) + 2.0 * p.views * p.views) << model;
