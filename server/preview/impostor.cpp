@@ -232,7 +232,7 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
         a.assemble_ms += w.assemble_ms;
         n_covered += w.covered;
     }
-    // the RGB of uncovered pixels from their covered neighbours in the same tile
+    // the RGB (and depth) of uncovered pixels from their covered neighbours in the same tile
     const auto t1 = std::chrono::steady_clock::now();
     std::vector<uint8_t> filled = covered;
     for (int pass = 0; pass < p.dilate; ++pass) {
@@ -241,7 +241,7 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
             for (size_t x = 0; x < S; ++x) {
                 const size_t o = y * S + x;
                 if (filled[o]) continue;
-                unsigned sc[3] = {0, 0, 0}, sn[3] = {0, 0, 0}, n = 0;
+                unsigned sc[3] = {0, 0, 0}, sn[4] = {0, 0, 0, 0}, n = 0;
                 const size_t tx = x / R, ty = y / R;
                 for (int dy = -1; dy <= 1; ++dy)
                     for (int dx = -1; dx <= 1; ++dx) {
@@ -251,16 +251,12 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
                         const size_t q = size_t(Y) * S + size_t(X);
                         if (!filled[q]) continue;
                         ++n;
-                        for (size_t k = 0; k < 3; ++k) {
-                            sc[k] += a.color[4 * q + k];
-                            sn[k] += a.normal_depth[4 * q + k];
-                        }
+                        for (size_t k = 0; k < 3; ++k) sc[k] += a.color[4 * q + k];
+                        for (size_t k = 0; k < 4; ++k) sn[k] += a.normal_depth[4 * q + k];
                     }
                 if (!n) continue;
-                for (size_t k = 0; k < 3; ++k) {
-                    a.color[4 * o + k] = uint8_t((sc[k] + n / 2) / n);
-                    a.normal_depth[4 * o + k] = uint8_t((sn[k] + n / 2) / n);
-                }
+                for (size_t k = 0; k < 3; ++k) a.color[4 * o + k] = uint8_t((sc[k] + n / 2) / n);
+                for (size_t k = 0; k < 4; ++k) a.normal_depth[4 * o + k] = uint8_t((sn[k] + n / 2) / n);
                 next[o] = 1;
             }
         filled.swap(next);

@@ -35,10 +35,11 @@
 //    -n.y) of the service frame) as round(255 (n + 1) / 2) per channel, and in alpha the
 //    depth along the view from the plane through the centre, round(255 (depth + radius) /
 //    (2 radius)) clamped to [0, 255]: 0 is radius in front of the centre (towards the
-//    viewer), 255 radius behind it. Uncovered pixels: alpha 0 in color, 255 in
-//    normal_depth; their RGB in both atlases is the mean of the covered pixels among their 8
-//    neighbours in the same tile, repeated `dilate` times (so that filtering at a
-//    silhouette does not fetch black), else 0.
+//    viewer), 255 radius behind it. Uncovered pixels: alpha 0 in color; their RGB in both
+//    atlases and their depth are the mean of the covered (or already filled) pixels among
+//    their 8 neighbours in the same tile, repeated `dilate` times (so that filtering at a
+//    silhouette fetches neither black nor a far depth: a twig one texel wide keeps its
+//    depth under bilinear filtering), else RGB 0 and depth 255.
 //  * Throws std::invalid_argument for views outside [2, 64], a resolution outside [8,
 //    1024], or a radius that is not finite and > 0; std::runtime_error when the device fails.
 //  * Deterministic: the same program, leaves and parameters give the same bytes on a device.

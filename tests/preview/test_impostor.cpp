@@ -228,7 +228,7 @@ TEST(Impostor, AtlasMatchesTracedViews) {
 
 // Leaves: a leaf triangle in front of the wood is drawn into every tile it covers with its
 // colour, its normal (towards the viewer) and its depth; the uncovered pixels next to the
-// silhouette take their neighbours' colour (dilation) with alpha 0; the PNG of the atlas
+// silhouette take their neighbours' colour and depth (dilation) with alpha 0; the PNG of the atlas
 // decodes to its bytes.
 TEST(Impostor, LeavesAndDilation) {
     const model::FieldProgram prog = program(4, "blobtree");
@@ -267,12 +267,11 @@ TEST(Impostor, LeavesAndDilation) {
     const int dz = int(std::lround(255 * (-(double(top) - c2[2]) + r2) / (2 * r2)));
     EXPECT_NEAR(a.normal_depth[o + 3], dz, 1);
     // dilation: every uncovered pixel next to a covered one in its tile has some colour
-    size_t edge = 0, coloured = 0;
+    size_t edge = 0, coloured = 0, near_depth = 0;
     for (int y = 1; y < a.size - 1; ++y)
         for (int x = 1; x < a.size - 1; ++x) {
             const size_t q = (size_t(y) * size_t(a.size) + size_t(x)) * 4;
             if (a.color[q + 3]) continue;
-            EXPECT_EQ(a.normal_depth[q + 3], 255);
             const int tx = x / p.resolution, ty = y / p.resolution;
             bool next = false;
             for (int dy = -1; dy <= 1; ++dy)
@@ -284,9 +283,14 @@ TEST(Impostor, LeavesAndDilation) {
             if (!next) continue;
             ++edge;
             coloured += a.color[q] + a.color[q + 1] + a.color[q + 2] > 0;
+            near_depth += a.normal_depth[q + 3] < 255;  // the neighbours' depth, not the far 255
         }
     EXPECT_GT(edge, 100u);
     EXPECT_EQ(coloured, edge);
+    EXPECT_EQ(near_depth, edge);
+    // farther than the dilation from every covered pixel: RGB 0, depth 255
+    EXPECT_EQ(a.normal_depth[3], 255);
+    EXPECT_EQ(a.color[0] + a.color[1] + a.color[2] + a.color[3], 0);
     int w = 0, h = 0;
     const std::vector<uint8_t> back = test::decode_png_pixels(preview::encode_png_rgba(a.size, a.size, a.color), 4, w, h);
     EXPECT_EQ(w, a.size);

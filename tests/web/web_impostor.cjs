@@ -14,7 +14,8 @@
 //
 // usage: node web_impostor.cjs BUILD_DIR
 //   CAMBIUM_WEB_SCREENSHOT=docs/images/impostor-web.png also writes the page's viewport
-//   with the mesh (left) and the impostor (right).
+//   with the mesh (left) and the impostor (right), of the tree CAMBIUM_WEB_SCREENSHOT_SPEC
+//   (a spec, JSON) when given (docs/impostors.md's picture: {"species": "white-oak", "seed": 3}).
 //   CAMBIUM_CHROMIUM (default /usr/bin/chromium) names the browser.
 const fs = require('node:fs');
 const path = require('node:path');
@@ -26,6 +27,7 @@ const build = path.resolve(process.argv[2] || 'build');
 const SOURCE = path.resolve(__dirname, '..', '..');
 const browserPath = process.env.CAMBIUM_CHROMIUM || '/usr/bin/chromium';
 const screenshotOut = process.env.CAMBIUM_WEB_SCREENSHOT || '';
+const screenshotSpec = process.env.CAMBIUM_WEB_SCREENSHOT_SPEC ? JSON.parse(process.env.CAMBIUM_WEB_SCREENSHOT_SPEC) : null;
 
 const twoBranch = JSON.parse(fs.readFileSync(path.join(SOURCE, 'proto/examples/two-branch.json'), 'utf8'));
 const TREE = {
@@ -41,10 +43,9 @@ const TREE = {
 const DIRECTIONS = [[90, 0], [0, 10], [30, 25], [75, 5], [130, 40], [200, 60], [260, 15], [315, 80]];
 // The bounds the test asserts: every direction's masks overlap with IoU >= MIN_IOU, areas
 // within AREA of each other. Measured (software WebGL, 8 x 8 views of 128 px, a 1280 x
-// 800 viewport where the tree is ~330 px tall and a texel ~4 px): IoU 0.889 to 0.932
-// (mean 0.910), the impostor 4 to 8% smaller (the alpha test at 0.5 of bilinear coverage
-// erodes the silhouette by half a texel).
-const MIN_IOU = 0.85, AREA = 0.12;
+// 800 viewport, the ball filling its height): IoU 0.960 to 0.98 (mean 0.971), areas within
+// 1.9% (docs/impostors.md).
+const MIN_IOU = 0.93, AREA = 0.05;
 
 async function main() {
   const t0 = Date.now();
@@ -168,7 +169,21 @@ async function main() {
     console.log(`(silhouettes over ${results.length} directions: IoU min ${worstIou.toFixed(3)}, mean ` +
       `${(results.reduce((s, r) => s + r.iou, 0) / results.length).toFixed(3)}; worst area difference ${(100 * worstArea).toFixed(1)}%)`);
 
-    // Beside the mesh, lit: the picture for the docs.
+    // Beside the mesh, lit: the picture for the docs (of CAMBIUM_WEB_SCREENSHOT_SPEC's tree
+    // when given: the mesh in the viewer, its impostor loaded as above).
+    if (screenshotSpec) {
+      await page.fill('#spec', JSON.stringify(screenshotSpec, null, 2));
+      await page.click('#generate');
+      await ready(tree.key);
+      await page.evaluate(async (spec) => {
+        const v = window.cambiumViewer;
+        v.scene.remove(window.testImpostor);
+        const mesh = await v.impostor.loadImpostor(location.origin, { ...spec, impostor: spec.impostor || true });
+        mesh.matrixAutoUpdate = false;
+        v.scene.add(mesh);
+        window.testImpostor = mesh;
+      }, screenshotSpec);
+    }
     await page.evaluate(() => {
       const v = window.cambiumViewer;
       const imp = window.testImpostor;
@@ -178,23 +193,30 @@ async function main() {
       const c = new v.camera.position.constructor(...imp.userData.impostor.sphere.centre);
       c.x += 0.8 * r;
       v.controls.target.copy(c);
-      v.camera.position.set(c.x + 0.3 * r, c.y + 0.6 * r, c.z + 4.2 * r);
+      // far enough that a texel of the atlas is about a pixel on screen (impostors stand
+      // in for distant trees): the ball's 2 r at about resolution px
+      const dist = 2 * r / (imp.userData.impostor.resolution * 1.4) * v.renderer.domElement.height / (2 * Math.tan(v.camera.fov * Math.PI / 360)) + r;
+      v.camera.position.set(c.x + 0.05 * dist, c.y + 0.12 * dist, c.z + dist);
       v.camera.near = 0.05 * r;
-      v.camera.far = 20 * r;
+      v.camera.far = 4 * dist;
       v.camera.updateProjectionMatrix();
       v.controls.update();
       v.renderer.render(v.scene, v.camera);
     });
     await page.waitForTimeout(500);
-    const shot = h.decodePng(await page.locator('#viewport').screenshot());
+    // the middle of the viewport: both trees
+    const box = await page.locator('#viewport').boundingBox();
+    const clip = { x: box.x + box.width / 2 - 260, y: box.y + box.height / 2 - 150, width: 520, height: 300 };
+    const shotPng = await page.screenshot({ clip });
+    const shot = h.decodePng(shotPng);
     let covered = 0;
     for (let i = 0; i < shot.w * shot.h; ++i) {
       const o = i * shot.bpp;
       if (Math.abs(shot.px[o] - 0xe9) + Math.abs(shot.px[o + 1] - 0xe6) + Math.abs(shot.px[o + 2] - 0xe0) > 30) ++covered;
     }
-    check('the impostor beside the mesh is drawn', covered > 0.03 * shot.w * shot.h, `${(100 * covered / (shot.w * shot.h)).toFixed(1)}% of the viewport`);
+    check('the impostor beside the mesh is drawn', covered > 0.02 * shot.w * shot.h, `${(100 * covered / (shot.w * shot.h)).toFixed(1)}% of the viewport`);
     if (screenshotOut) {
-      fs.writeFileSync(path.resolve(SOURCE, screenshotOut), await page.locator('#viewport').screenshot());
+      fs.writeFileSync(path.resolve(SOURCE, screenshotOut), shotPng);
       console.log(`(screenshot: ${screenshotOut})`);
     }
     check('no console errors, no failed requests', errors.length === 0, errors.join('; '));
