@@ -394,9 +394,19 @@ void post_impostor(ServiceState& st, const Request& req, Response& res, std::str
     const Engine* eng = st.engine_or_503(res);
     if (!eng) return;
     const spec::Impostor opts = spec->impostor;  // the defaults unless the spec gives options
-    const RequestKey k = eng->impostor_key(*spec, opts);
+    RequestKey k = eng->impostor_key(*spec, opts);
     Produced made;
-    if (std::optional<cache::Entry> cached = st.store->get(k.key); cached && asset::impostor_cached(*st.store, cached->meta)) {
+    std::optional<cache::Entry> cached = st.store->get(k.key);
+    // Made on another device (batch work runs on all of them): that impostor is served.
+    for (size_t d = 1; !(cached && asset::impostor_cached(*st.store, cached->meta)) && d < st.engines.size(); ++d) {
+        RequestKey other = st.engines[d]->rekey(k);
+        std::optional<cache::Entry> there = st.store->get(other.key);
+        if (there && asset::impostor_cached(*st.store, there->meta)) {
+            cached = std::move(there);
+            k = std::move(other);
+        }
+    }
+    if (cached && asset::impostor_cached(*st.store, cached->meta)) {
         made.entry = std::move(*cached);
         made.hit = true;
     } else {

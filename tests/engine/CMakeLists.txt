@@ -9,3 +9,6 @@ cambium_test(test_golden_values SOURCES test_golden_values.cpp LIBS cambium_engi
 cambium_test(test_texture_seams SOURCES test_texture_seams.cpp LIBS cambium_engine ZLIB::ZLIB)
 # Ridge discolouration (issue 25 part 3, mesh/ridges.hpp): COLOR_0 darkened where the PCM acts.
 cambium_test(test_ridges SOURCES test_ridges.cpp LIBS cambium_engine)
+
+# Octahedral impostors as engine results and cached assets (issue 26 part 2).
+cambium_test(test_impostor_asset SOURCES test_impostor_asset.cpp LIBS cambium_asset ZLIB::ZLIB)
