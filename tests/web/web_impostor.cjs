@@ -6,7 +6,8 @@
 // several camera directions between and on the atlas's views, draws the mesh alone and the
 // impostor alone and compares their silhouettes (pixels unlike the background): the
 // intersection over the union of the two masks and the ratio of their areas. Then the
-// impostor beside the mesh, lit, for a screenshot; and nothing is logged as an error.
+// viewer's "impostor beside" toggle, the impostor beside the mesh, lit, for a screenshot;
+// and nothing is logged as an error.
 //
 // The tree is small and thick so that software WebGL draws its mesh fast and its
 // silhouette is wider than the views' pixels: proto/examples/two-branch.json's two
@@ -168,6 +169,22 @@ async function main() {
     }
     console.log(`(silhouettes over ${results.length} directions: IoU min ${worstIou.toFixed(3)}, mean ` +
       `${(results.reduce((s, r) => s + r.iou, 0) / results.length).toFixed(3)}; worst area difference ${(100 * worstArea).toFixed(1)}%)`);
+
+    // The viewer's own toggle: "impostor beside" shows the same impostor (its key) to the
+    // right of the tree, and takes it away again.
+    await page.check('#impostor');
+    await page.waitForFunction(() => !!document.getElementById('viewport').dataset.impostor, null, { timeout: 120000 });
+    const shown = await page.evaluate(() => {
+      const v = window.cambiumViewer, m = v.view.impostor;
+      return { key: document.getElementById('viewport').dataset.impostor, inScene: !!m && m.parent === v.scene && m.visible,
+        dx: m ? m.matrix.elements[12] - v.view.group.matrixWorld.elements[12] : 0, r: m ? m.userData.impostor.sphere.radius : 0 };
+    });
+    check('the "impostor beside" toggle shows the tree\'s impostor beside it', shown.key === meta.key && shown.inScene &&
+      Math.abs(shown.dx - 2.2 * shown.r) < 1e-6 * shown.r, JSON.stringify(shown));
+    await page.uncheck('#impostor');
+    const gone = await page.evaluate(() => ({ key: document.getElementById('viewport').dataset.impostor,
+      left: window.cambiumViewer.scene.children.filter((o) => o.name === 'impostor' && o !== window.testImpostor).length }));
+    check('unchecked: the impostor is gone', gone.key === undefined && gone.left === 0, JSON.stringify(gone));
 
     // Beside the mesh, lit: the picture for the docs (of CAMBIUM_WEB_SCREENSHOT_SPEC's tree
     // when given: the mesh in the viewer, its impostor loaded as above).

@@ -18,7 +18,7 @@ const $ = (id) => document.getElementById(id);
 const ui = {
   species: $('species'), seed: $('seed'), voxel: $('voxel'), model: $('model'), junction: $('junction'),
   bark: $('bark'), lod: $('lod'), lodShow: $('lod-show'), compression: $('compression'), spec: $('spec'), problem: $('problem'),
-  generate: $('generate'), progress: $('progress'), wireframe: $('wireframe'), flow: $('flow'), uv: $('uv'), wind: $('wind'), material: $('material'),
+  generate: $('generate'), progress: $('progress'), wireframe: $('wireframe'), flow: $('flow'), uv: $('uv'), wind: $('wind'), material: $('material'), impostor: $('impostor'),
   stats: $('stats').tBodies[0], recent: $('recent'), viewport: $('viewport'),
 };
 
@@ -53,7 +53,7 @@ function zUp(obj) {
 }
 
 // What is on screen.
-const view = { group: null, meshes: [], flow: null, flowFor: null, meta: null, body: null, text: null, hasUv: false, base: null };
+const view = { group: null, meshes: [], flow: null, flowFor: null, meta: null, body: null, text: null, hasUv: false, base: null, impostor: null };
 
 // For browser tests (page evaluation): the scene, what is on screen and the renderer.
 // impostor: the octahedral impostor material (impostor.js, docs/impostors.md).
@@ -832,6 +832,7 @@ async function generate() {
     endBusy('ready', `${fmtInt(shown.triangles)} triangles, ${meta.cache}`);
     addRecent(text, body, meta);
     if (ui.flow.checked) showFlow();
+    if (ui.impostor.checked || view.impostor) showImpostor();
   } catch (e) {
     if (my !== seq) return;
     endBusy('error', 'failed');
@@ -913,6 +914,47 @@ async function showFlow() {
     ui.progress.textContent = prev;
     showProblem(e.problem || { title: 'Flow failed', detail: String(e.message || e) }, null);
     ui.flow.checked = false;
+  }
+}
+
+// "impostor beside": the tree's octahedral impostor (impostor.js, docs/impostors.md) one
+// ball diameter and a bit to the right of it, in the tree's frame; data-impostor is its key.
+async function showImpostor() {
+  if (view.impostor) {
+    scene.remove(view.impostor);
+    view.impostor.geometry.dispose();
+    view.impostor.material.dispose();
+    view.impostor = null;
+    delete ui.viewport.dataset.impostor;
+    requestRender();
+  }
+  if (!ui.impostor.checked || !view.body || !view.group) return;
+  const body = derived(view.body, { preview: undefined });
+  if (!body.impostor) body.impostor = true;
+  const text = JSON.stringify(body);
+  const prev = ui.progress.textContent;
+  ui.progress.textContent = 'tracing the impostor…';
+  try {
+    const mesh = await loadImpostor('', text);
+    if (!ui.impostor.checked || text !== JSON.stringify({ ...derived(view.body, { preview: undefined }), impostor: body.impostor })) {
+      mesh.geometry.dispose();
+      mesh.material.dispose();
+      return;
+    }
+    const r = mesh.userData.impostor.sphere.radius;
+    view.group.updateMatrixWorld(true);
+    mesh.matrixAutoUpdate = false;
+    mesh.matrix.copy(view.group.matrixWorld).premultiply(new THREE.Matrix4().makeTranslation(2.2 * r, 0, 0));
+    view.impostor = mesh;
+    scene.add(mesh);
+    ui.viewport.dataset.impostor = mesh.userData.impostor.key;
+    requestRender();
+    const m = mesh.userData.impostor;
+    ui.progress.textContent = `impostor ${m.views}×${m.views} views of ${m.resolution} px, ${m.cache}`;
+  } catch (e) {
+    ui.progress.textContent = prev;
+    showProblem({ title: 'Impostor failed', detail: String(e.message || e) }, null);
+    ui.impostor.checked = false;
   }
 }
 
@@ -1036,6 +1078,7 @@ ui.uv.addEventListener('change', () => {
   if (row && view.meta) row.textContent = materialRow(view.meta)[1];
 });
 ui.wind.addEventListener('change', applyWind);  // at rest at once; onControl asks for the data
+ui.impostor.addEventListener('change', showImpostor);
 ui.flow.addEventListener('change', () => {
   if (ui.flow.checked) showFlow();
   else if (view.flow) {
