@@ -40,6 +40,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 #include <string>
 
@@ -237,11 +238,15 @@ Camera frame(const TraceView& v, const V3& lo, const V3& hi) {
     c.up = unit(cross(c.right, c.fwd));
     c.centre = mul(add(lo, hi), 0.5);
     double ex = 0, ey = 0;
-    for (int k = 0; k < 8; ++k) {
-        const V3 p{k & 1 ? hi[0] : lo[0], k & 2 ? hi[1] : lo[1], k & 4 ? hi[2] : lo[2]};
-        const V3 q = add(p, mul(c.centre, -1.0));
-        ex = std::max(ex, std::fabs(dot(q, c.right)));
-        ey = std::max(ey, std::fabs(dot(q, c.up)));
+    if (v.use_frame && v.frame_radius > 0) {
+        ex = ey = v.frame_radius;  // a ball: the same in every direction
+    } else {
+        for (int k = 0; k < 8; ++k) {
+            const V3 p{k & 1 ? hi[0] : lo[0], k & 2 ? hi[1] : lo[1], k & 4 ? hi[2] : lo[2]};
+            const V3 q = add(p, mul(c.centre, -1.0));
+            ex = std::max(ex, std::fabs(dot(q, c.right)));
+            ey = std::max(ey, std::fabs(dot(q, c.up)));
+        }
     }
     const double w = v.width * (1 - 2 * v.margin), h = v.height * (1 - 2 * v.margin);
     c.scale = std::min(w / std::max(2 * ex, 1e-12), h / std::max(2 * ey, 1e-12));
@@ -250,13 +255,13 @@ Camera frame(const TraceView& v, const V3& lo, const V3& hi) {
 
 struct Setup {
     bool empty = true;
-    TraceIndex index;
+    std::shared_ptr<const TraceIndex> index;  // built here, or the caller's (not owned)
     std::vector<float> rp;
     double scale = 0;
     double back = 0;  // the rays start this far behind the centre's plane (along forward)
 };
 
-Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats) {
+Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, const TraceIndex* shared) {
     validate_trace_view(view);
     Setup s;
     V3 lo, hi;
@@ -273,18 +278,24 @@ Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* 
     if (!any) return s;
     const double pixel = 1.0 / cam.scale;
     const auto t0 = std::chrono::steady_clock::now();
-    s.index = build_trace_index(prog, view.grid_cells, pixel);
+    if (shared) {
+        if (shared->grid_cells != view.grid_cells || shared->pixel != pixel)
+            throw std::invalid_argument("preview trace: the shared index was built for another grid or pixel size");
+        s.index = std::shared_ptr<const TraceIndex>(shared, [](const TraceIndex*) {});
+    } else {
+        s.index = std::make_shared<const TraceIndex>(build_trace_index(prog, view.grid_cells, pixel));
+    }
     if (stats) {
         stats->index_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-        stats->cells = s.index.cells.size();
-        stats->rows = s.index.begin.size() - 1;
-        stats->entries = s.index.list.size();
+        stats->cells = s.index->cells.size();
+        stats->rows = s.index->begin.size() - 1;
+        stats->entries = s.index->list.size();
     }
-    s.empty = s.index.begin.size() <= 2;  // no row but the empty one
+    s.empty = s.index->begin.size() <= 2;  // no row but the empty one
     // the rays start outside the grid
     const double back = 0.5 * std::sqrt(dot(add(hi, mul(lo, -1.0)), add(hi, mul(lo, -1.0)))) +
-                        std::sqrt(dot(add(cam.centre, mul(s.index.origin, -1.0)), add(cam.centre, mul(s.index.origin, -1.0)))) +
-                        4 * s.index.cell;
+                        std::sqrt(dot(add(cam.centre, mul(s.index->origin, -1.0)), add(cam.centre, mul(s.index->origin, -1.0)))) +
+                        4 * s.index->cell;
     s.back = back;
     const V3 origin = add(add(add(cam.centre, mul(cam.right, (0.5 - 0.5 * view.width) * pixel)),
                               mul(cam.up, (0.5 * view.height - 0.5) * pixel)),
@@ -299,9 +310,9 @@ Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* 
     put3(CM_R_DX, mul(cam.right, pixel));
     put3(CM_R_DY, mul(cam.up, -pixel));
     put3(CM_R_DIR, cam.fwd);
-    put3(CM_R_GRID, s.index.origin);
-    s.rp[CM_R_CELL] = float(s.index.cell);
-    for (int k = 0; k < 3; ++k) s.rp[size_t(CM_R_DIMS + k)] = float(s.index.dims[size_t(k)]);
+    put3(CM_R_GRID, s.index->origin);
+    s.rp[CM_R_CELL] = float(s.index->cell);
+    for (int k = 0; k < 3; ++k) s.rp[size_t(CM_R_DIMS + k)] = float(s.index->dims[size_t(k)]);
     s.rp[CM_R_STEP] = float(view.min_step_px * pixel);
     s.rp[CM_R_EPS] = float(0.5 * pixel);
     put3(CM_R_LIGHT, l);
@@ -311,7 +322,7 @@ Setup setup(const model::FieldProgram& prog, const TraceView& view, TraceStats* 
     s.rp[CM_R_AMBIENT] = view.ambient;
     s.rp[CM_R_SPECULAR] = view.specular;
     s.rp[CM_R_SHININESS] = view.shininess;
-    s.rp[CM_R_BAND] = s.index.band;
+    s.rp[CM_R_BAND] = s.index->band;
     s.rp[CM_R_COMBINE] = float(prog.combine);
     s.rp[CM_R_MAXEVAL] = 65536.0f;
     s.rp[CM_R_SHADOW] = view.shadows ? 1.0f : 0.0f;
@@ -343,6 +354,7 @@ void validate_trace_view(const TraceView& v) {
     if (v.use_frame)
         for (int k = 0; k < 3; ++k)
             if (!std::isfinite(v.frame_lo[k]) || !std::isfinite(v.frame_hi[k])) bad("frame must be finite");
+    if (!(std::isfinite(v.frame_radius) && v.frame_radius >= 0)) bad("frame_radius must be finite and >= 0");
 }
 
 bool trace_box(const model::FieldProgram& prog, std::array<double, 3>& lo, std::array<double, 3>& hi) {
@@ -519,6 +531,8 @@ void mark_empty_distances(TraceIndex& ix) {
 
 TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, double pixel) {
     TraceIndex ix;
+    ix.grid_cells = grid_cells;
+    ix.pixel = pixel;
     ix.begin = {0, 0};  // row 0: empty
     ix.lip = {0.0f};
     V3 lo, hi;
@@ -539,12 +553,13 @@ TraceIndex build_trace_index(const model::FieldProgram& prog, int grid_cells, do
 // The start of a trace: the stats reset, the setup, the picture filled with the background
 // (and the depth with misses); true when there is nothing to trace (the picture is the answer).
 static bool begin_trace(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, Setup& s, Image& img,
-                        std::vector<float>* depth) {
+                        std::vector<float>* depth, std::vector<float>* normals, const TraceIndex* index) {
     if (stats) *stats = TraceStats{};
-    s = setup(prog, view, stats);
+    s = setup(prog, view, stats, index);
     img = Image(view.width, view.height, view.background);
     img.scale = s.scale;
     if (depth) depth->assign(size_t(view.width) * size_t(view.height), std::numeric_limits<float>::infinity());
+    if (normals) normals->assign(3 * size_t(view.width) * size_t(view.height), 0.0f);
     if (s.empty && stats) stats->rays = uint64_t(view.width) * uint64_t(view.height);
     return s.empty;
 }
@@ -554,19 +569,22 @@ static void to_depth(std::vector<float>& t, double back) {
     for (float& v : t) v = v >= CM_R_MISS ? std::numeric_limits<float>::infinity() : float(double(v) - back);
 }
 
-Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, std::vector<float>* depth) {
+Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats, std::vector<float>* depth,
+                 std::vector<float>* normals, const TraceIndex* index) {
     Setup s;
     Image img;
-    if (begin_trace(prog, view, stats, s, img, depth)) return img;
+    if (begin_trace(prog, view, stats, s, img, depth, normals, index)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     std::vector<uint32_t> info(size_t(view.width) * size_t(view.height));
     std::vector<float> th(info.size());
     for (int y = 0; y < view.height; ++y)
         for (int x = 0; x < view.width; ++x) {
-            float c[3];
+            float c[3], n[3];
             const size_t i = size_t(y) * size_t(view.width) + size_t(x);
-            info[i] = kern::render_pixel(uint32_t(x), uint32_t(y), s.rp.data(), prog.prims.data(), s.index.begin.data(),
-                                         s.index.list.data(), s.index.cells.data(), s.index.lip.data(), c, &th[i]);
+            info[i] = kern::render_pixel(uint32_t(x), uint32_t(y), s.rp.data(), prog.prims.data(), s.index->begin.data(),
+                                         s.index->list.data(), s.index->cells.data(), s.index->lip.data(), c, &th[i], n);
+            if (normals)
+                for (size_t k = 0; k < 3; ++k) (*normals)[3 * i + k] = n[k];
             img.set(x, y, {uint8_t(kern::render_byte(c[0])), uint8_t(kern::render_byte(c[1])), uint8_t(kern::render_byte(c[2]))});
         }
     if (stats) stats->kernel_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -579,11 +597,11 @@ Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceSt
 }
 
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view, TraceStats* stats,
-            std::vector<float>* depth) {
+            std::vector<float>* depth, std::vector<float>* normals, const TraceIndex* index) {
     model::check_program(prog);
     Setup s;
     Image img;
-    if (begin_trace(prog, view, stats, s, img, depth)) return img;
+    if (begin_trace(prog, view, stats, s, img, depth, normals, index)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     const size_t npix = size_t(view.width) * size_t(view.height);
     std::vector<uint32_t> info(npix);
@@ -596,18 +614,20 @@ Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const T
         compute::Launch<compute::sig::render_trace> render_trace(rt.render_program());
         cl::Buffer rp = ro(s.rp.data(), s.rp.size() * 4);
         cl::Buffer prims = ro(prog.prims.data(), prog.prims.size() * 4);
-        cl::Buffer begin = ro(s.index.begin.data(), s.index.begin.size() * 4);
-        cl::Buffer list = ro(s.index.list.data(), s.index.list.size() * 4);
-        cl::Buffer cells = ro(s.index.cells.data(), s.index.cells.size() * 4);
-        cl::Buffer lip = ro(s.index.lip.data(), s.index.lip.size() * 4);
+        cl::Buffer begin = ro(s.index->begin.data(), s.index->begin.size() * 4);
+        cl::Buffer list = ro(s.index->list.data(), s.index->list.size() * 4);
+        cl::Buffer cells = ro(s.index->cells.data(), s.index->cells.size() * 4);
+        cl::Buffer lip = ro(s.index->lip.data(), s.index->lip.size() * 4);
         cl::Buffer rgb(rt.context(), CL_MEM_WRITE_ONLY, npix * 3);
         cl::Buffer inf(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);
         cl::Buffer dep(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);
+        cl::Buffer nrm(rt.context(), CL_MEM_WRITE_ONLY, npix * 12);
         constexpr size_t kLocal = 64;
         render_trace(cl::EnqueueArgs(q, cl::NDRange((npix + kLocal - 1) / kLocal * kLocal), cl::NDRange(kLocal)), rp,
-                     prims, begin, list, cells, lip, cl_uint(view.width), cl_uint(view.height), rgb, inf, dep);
+                     prims, begin, list, cells, lip, cl_uint(view.width), cl_uint(view.height), rgb, inf, dep, nrm);
         q.enqueueReadBuffer(rgb, CL_FALSE, 0, npix * 3, img.rgb.data());
         if (depth) q.enqueueReadBuffer(dep, CL_FALSE, 0, npix * 4, th.data());
+        if (normals) q.enqueueReadBuffer(nrm, CL_FALSE, 0, npix * 12, normals->data());
         q.enqueueReadBuffer(inf, CL_TRUE, 0, npix * 4, info.data());
     } catch (const cl::Error& e) {
         throw std::runtime_error(std::string("preview trace: OpenCL ") + e.what() + ": " + compute::cl_error_name(e.err()));
