@@ -106,6 +106,7 @@ flow::FlowParams flow_params(const spec::Flow& f) {
     p.trail_every = f.trail_every;
     p.max_steps = size_t(f.max_steps);
     p.trails = f.trails;
+    p.fallbacks = f.fallbacks;
     return p;
 }
 
@@ -125,6 +126,7 @@ nlohmann::json flow_key(const spec::Flow& f, const std::string& flow_kernels) {
             {"beam_damping", f.beam_damping},
             {"trail_every", f.trail_every},
             {"max_steps", f.max_steps},
+            {"fallbacks", f.fallbacks},
             {"version", versions::flow},
             {"kernels", flow_kernels}};
 }
@@ -155,6 +157,8 @@ std::string flow_document(const flow::FlowResult& fr, const std::string& skeleto
                             {"spawned", st.spawned},
                             {"restarts", st.restarts},
                             {"spawn_failed", st.spawn_failed},
+                            {"lateral_crossings", st.lateral_crossings},
+                            {"crossings_per_m", st.crossings_per_m},
                             {"max_drift", st.max_drift},
                             {"max_drift_distance", st.max_drift_distance},
                             {"particles", st.particles},

@@ -4,6 +4,8 @@
 #include <cassert>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <map>
 #include <memory>
 #include <stdexcept>
@@ -169,6 +171,11 @@ class Simulation {
                 segs_[8 * i + k] = float(nodes_[i].start[k]);
                 segs_[8 * i + 4 + k] = float(nodes_[i].end[k]);
             }
+        // the beam's rest length: the limb's radius at the closest point, times beam_rest
+        for (size_t i = 0; i < nodes_.size(); ++i) {
+            segs_[8 * i + 3] = float(p.beam_rest * nodes_[i].base_radius);
+            segs_[8 * i + 7] = float(p.beam_rest * nodes_[i].tip_radius);
+        }
         // Candidate internodes for reassignment: itself, parent, children, siblings.
         cand_.resize(nodes_.size());
         for (size_t i = 0; i < nodes_.size(); ++i) {
@@ -289,6 +296,7 @@ class Simulation {
                     q.v[k] = vel_out[4 * i + k];
                 }
                 q.arc += std::sqrt(d);
+                if (q.limb != 0) res_.stats.lateral_trail_length += std::sqrt(d);
             }
             ++step;
             res_.stats.steps = step;
@@ -320,6 +328,9 @@ class Simulation {
             else
                 res_.stats.unreached_tips.push_back(nodes_[limbs_.terminal[l]].id);
         }
+        res_.stats.crossings_per_m = res_.stats.lateral_trail_length > 0
+                                         ? double(res_.stats.lateral_crossings) / res_.stats.lateral_trail_length
+                                         : 0.0;
         res_.stats.seconds = std::chrono::duration<double>(clock_type::now() - t0).count();
         return std::move(res_);
     }
@@ -493,8 +504,41 @@ class Simulation {
         rebuild();
         res_.stats.particles = std::max(res_.stats.particles, ps_.size());
         births();
+        count_crossings();
         if (p_.trail_every > 0 && step % size_t(p_.trail_every) == 0)
             for (const Particle& q : ps_) record(q);
+    }
+
+    // FlowStats::lateral_crossings: the signed angle round the axis of a's internode from a
+    // to its next b, for every link of a loop of 3 or more within one lateral limb; a link
+    // whose angle changes sign within a quarter turn of 0 since the last step is a crossing.
+    void count_crossings() {
+        std::unordered_map<uint64_t, float> now;
+        now.reserve(ps_.size());
+        for (size_t i = 0; i < ps_.size();) {
+            const size_t m = loop_size(uint32_t(i));
+            if (m >= 3)
+                for (size_t k = i; k < i + m; ++k) {
+                    const Particle& a = ps_[k];
+                    const Particle& b = ps_[a.next];
+                    if (a.limb == 0 || b.limb != a.limb) continue;
+                    const Internode& nd = nodes_[a.node];
+                    const V3 d = unit(sub(nd.end, nd.start));
+                    const V3 c{nd.start[0], nd.start[1], nd.start[2]};
+                    V3 ra = sub(pos3(a), c), rb = sub(pos3(b), c);
+                    ra = sub(ra, scaled(d, dot(ra, d)));
+                    rb = sub(rb, scaled(d, dot(rb, d)));
+                    const float ang = float(std::atan2(dot(d, cross(ra, rb)), dot(ra, rb)));
+                    const uint64_t key = (uint64_t(a.id) << 32) | b.id;
+                    now[key] = ang;
+                    const auto it = link_angle_.find(key);
+                    if (it != link_angle_.end() && (it->second > 0) != (ang > 0) && std::fabs(it->second) < M_PI / 2 &&
+                        std::fabs(ang) < M_PI / 2)
+                        ++res_.stats.lateral_crossings;
+                }
+            i += m;
+        }
+        link_angle_.swap(now);
     }
 
     void births() {
@@ -565,7 +609,8 @@ class Simulation {
             if (n <= 3) continue;
             const uint32_t b = a.next;
             if (b == i || ps_[b].dead) continue;
-            if (dist2(a, ps_[b]) < min2) {
+            const double ml = p_.local_spacing > 0 ? max_link_at(a, ps_[b]) * (min_link_ / max_link_) : min_link_;
+            if (dist2(a, ps_[b]) < (p_.local_spacing > 0 ? ml * ml : min2)) {
                 end_trail(ps_[b], false);
                 unlink_dead(b);
                 --n;
@@ -597,9 +642,13 @@ class Simulation {
             if (b == i) continue;
             // a loop of two has both links between the same pair: split only one
             if (ps_[b].next == i && b < i) continue;
-            if (dist2(ps_[i], ps_[b]) <= max2) continue;
+            if (!p_.split_across_limbs && ps_[i].limb != ps_[b].limb) continue;
+            if (p_.local_spacing > 0) {
+                const double ml = max_link_at(ps_[i], ps_[b]);
+                if (dist2(ps_[i], ps_[b]) <= ml * ml) continue;
+            } else if (dist2(ps_[i], ps_[b]) <= max2) continue;
             LoopCount& lc = loops[ps_[i].loop];
-            if (double(lc.live) >= std::max(8.0, kLoopCap * 2 * M_PI * lc.r / min_link_)) {
+            if (p_.fallbacks && double(lc.live) >= std::max(8.0, kLoopCap * 2 * M_PI * lc.r / min_link_)) {
                 ++res_.stats.loop_cap_hits;  // a chain stretched across limbs that touch:
                 capped_.insert(ps_[i].loop);  // stopped as stalled (and restarted above)
                 continue;
@@ -642,6 +691,21 @@ class Simulation {
         }
     }
 
+    // Nominal radius of the particle's internode at its closest point.
+    double radius_at(const Particle& q) const {
+        const Internode& nd = nodes_[q.node];
+        const double t = std::clamp(axial(nd, pos3(q)), 0.0, 1.0);
+        return nd.base_radius + t * (nd.tip_radius - nd.base_radius);
+    }
+
+    // Longest link between a and b: max_link, or less where the limb is thin
+    // (local_spacing particles round its circumference at least).
+    double max_link_at(const Particle& a, const Particle& b) const {
+        if (!(p_.local_spacing > 0)) return max_link_;
+        const double r = std::min(radius_at(a), radius_at(b));
+        return std::min(max_link_, 2 * M_PI * r / p_.local_spacing);
+    }
+
     size_t live_count() const {
         size_t n = 0;
         for (const Particle& q : ps_) n += !q.dead;
@@ -657,7 +721,7 @@ class Simulation {
                 ps_[i].next = j;
                 ps_[j].prev = i;
             },
-            require_pinch);
+            require_pinch, p_.min_run);
     }
 
     // Table 1 on every link whose particles are on different limbs; a loop that has
@@ -670,7 +734,8 @@ class Simulation {
             if (b == i || ps_[i].limb == ps_[b].limb) continue;
             const uint32_t loop = ps_[i].loop;
             mixed[loop] = true;
-            const bool force = p_.force_relink_steps > 0 && straddle_[loop] >= p_.force_relink_steps;
+            const bool force =
+                p_.fallbacks && p_.force_relink_steps > 0 && straddle_[loop] >= p_.force_relink_steps;
             const size_t cuts = relink(i, b, true);
             res_.stats.relinks += cuts;
             if (!cuts && force) {
@@ -773,6 +838,20 @@ class Simulation {
                     ++res_.stats.loops_stalled;
                 }
             }
+            if (debug_ && (step_ % size_t(std::abs(debug_)) == 0 || stop)) {
+                std::map<int32_t, int> lc;
+                for (size_t k = i; k < i + m; ++k) ++lc[debug_ < 0 ? ps_[k].node : ps_[k].limb];
+                std::fprintf(stderr, "step %zu loop %u n %zu prog %.3f%s:", step_, q0.loop, m, prog,
+                             stop ? (tip ? " TIP" : " STALL") : "");
+                for (const auto& [l, c] : lc) std::fprintf(stderr, debug_ < 0 ? " n%d x%d" : " L%d x%d", l, c);
+                std::fprintf(stderr, "\n");
+                if (stop && debug_ < 0)
+                    for (size_t k = i; k < i + m; ++k) {
+                        const Particle& q = ps_[k];
+                        std::fprintf(stderr, "  p%u n%d t %.3f x %.4f %.4f %.4f v %.4f %.4f %.4f\n", q.id, q.node,
+                                     axial(nodes_[q.node], pos3(q)), q.x[0], q.x[1], q.x[2], q.v[0], q.v[1], q.v[2]);
+                    }
+            }
             if (!stop)
                 for (size_t k = i; k < i + m; ++k) ++on_limb_[size_t(ps_[k].limb)];
             if (one_limb) {
@@ -805,7 +884,7 @@ class Simulation {
         // its parent limb has passed its base (the root's from the start); a stalled loop
         // restarts further up its limb; a wanted limb, not reached, with no particle on
         // it gets a ring of its own. At most kMaxRings such rings per limb.
-        if (!p_.feed_limbs) return;
+        if (!p_.feed_limbs || !p_.fallbacks) return;
         for (const Seen& e : seen) {
             double fed_to = e.prog;  // child limbs whose base is below this are wanted
             if (e.tip) {
@@ -900,6 +979,8 @@ class Simulation {
     std::map<uint32_t, std::pair<double, size_t>> progress_;  // loop id -> best progress, its step
     std::vector<double> depth_;                               // per internode: skeleton distance from the root's start
     size_t step_ = 0;
+    std::unordered_map<uint64_t, float> link_angle_;  // (id a << 32 | id b) -> angle a to b (count_crossings)
+    int debug_ = std::getenv("CAMBIUM_FLOW_DEBUG") ? std::atoi(std::getenv("CAMBIUM_FLOW_DEBUG")) : 0;
     std::map<uint32_t, int> straddle_;  // loop id -> consecutive steps straddling limbs
     uint32_t next_loop_ = 0;
     FlowResult res_;

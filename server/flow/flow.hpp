@@ -143,6 +143,8 @@ struct FlowParams {
     double max_link = 0.15, min_link = 0.05;
     double link_k = 100, link_damping = 1;   // between linked particles
     double beam_k = 100, beam_damping = 10;  // between a particle and its limb's skeleton
+    double beam_rest = 0;           // the beam's rest length in radii of its internode at the
+                                    //   closest point (0: a zero-rest-length spring)
     // Cambium's choices
     double ring_spacing = 0.1;      // initial distance between ring neighbours, paper units
     double start_height = 0.25;     // ring height above the root's start (capped at 1/4 of its length)
@@ -157,8 +159,15 @@ struct FlowParams {
                                     //   steps is stopped (stuck: circling, or in a crotch)
     bool feed_limbs = true;         // Cambium's rings on limbs no loop feeds and after stalls
                                     //   (false: the flow as the paper gives it; header comment)
+    bool fallbacks = true;          // false: none of Cambium's fallbacks (no rings on starved
+                                    //   limbs or after stalls, no forced relinks, no loop cap):
+                                    //   the flow by itself, spawned = restarts = forced_relinks =
+                                    //   loop_cap_hits = 0 ("flow": {"fallbacks": false})
     int force_relink_steps = 150;   // a loop straddling limbs this long is cut at every
                                     //   change of limb (relink_table1 without the pinch test)
+    bool split_across_limbs = true;  // experiment
+    double local_spacing = 0;        // experiment: max link <= 2 pi r / local_spacing
+    size_t min_run = 1;              // experiment
     int trail_every = 5;            // a trail point every this many steps (and at birth and death)
     bool trails = true;             // false: statistics only
     CancelCheck cancelled;          // polled every step: true -> throws Cancelled (not hashed)
@@ -209,6 +218,13 @@ struct FlowStats {
                                     // off the surface, or a flat field), removed from their loop
     double max_drift = 0;           // max |output| after projection (field or distance units)
     double max_drift_distance = 0;  // the same as a distance: max |output| / |gradient|
+    // Crossing trails on the laterals (every limb but the root's): linked neighbours of a loop
+    // of 3 or more on one lateral limb whose angular order round their internode's axis
+    // swaps (the signed angle from one to the other passes through 0 within a quarter turn:
+    // their trails cross), per world unit (metre) of trail travelled on laterals.
+    size_t lateral_crossings = 0;
+    double lateral_trail_length = 0;  // world units travelled by particles on laterals
+    double crossings_per_m = 0;       // lateral_crossings / lateral_trail_length
     size_t particles = 0;           // peak live particles
     size_t particles_total = 0;     // particles ever
     size_t steps = 0;
@@ -248,16 +264,19 @@ FlowResult simulate(const compute::Runtime& rt, const model::FieldProgram& prog,
 // limb is cut): Cambium's fallback for a loop that has straddled limbs for
 // FlowParams::force_relink_steps without Table 1 cutting it, not the paper's.
 template <class Next, class Limb, class D2, class Link>
-size_t relink_table1(uint32_t a, uint32_t b, Next next, Limb limb, D2 d2, Link link, bool require_pinch = true) {
+size_t relink_table1(uint32_t a, uint32_t b, Next next, Limb limb, D2 d2, Link link, bool require_pinch = true,
+                     size_t min_run = 1) {
     size_t cuts = 0;
     const uint32_t a0 = a;
     uint32_t b0 = b;
     while (limb(a0) != limb(b0)) {
+        size_t run = 0;  // particles in b0 .. a
         do {
             a = b;
             b = next(b);
+            ++run;
             if (b == a0) return cuts;
-        } while (!(limb(a) != limb(b) && (!require_pinch || d2(b0, a) < d2(b, a))));
+        } while (!(limb(a) != limb(b) && run >= min_run && (!require_pinch || d2(b0, a) < d2(b, a))));
         ++cuts;
         link(a, b0);
         link(a0, b);

@@ -543,6 +543,10 @@ Flow parse_flow(const json& v) {
         if (!x->is_boolean()) invalid(Ptr(ptr, "trails"), "must be a boolean, got " + kind_of(*x));
         o.trails = x->get<bool>();
     }
+    if (const json* x = find(v, "fallbacks")) {
+        if (!x->is_boolean()) invalid(Ptr(ptr, "fallbacks"), "must be a boolean, got " + kind_of(*x));
+        o.fallbacks = x->get<bool>();
+    }
     return o;
 }
 
@@ -878,7 +882,7 @@ const std::vector<ObjectFields>& accepted_fields() {
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},
         {"/volume", {"half_width", "fog", "uv"}},
         {"/flow", {"scale", "steps_per_second", "initial_speed", "tangential_speed", "max_link", "min_link", "link_k",
-                   "link_damping", "beam_k", "beam_damping", "trail_every", "max_steps", "trails"}},
+                   "link_damping", "beam_k", "beam_damping", "trail_every", "max_steps", "trails", "fallbacks"}},
     };
     return fields;
 }

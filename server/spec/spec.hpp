@@ -134,6 +134,7 @@ struct Flow {
     int trail_every = 5;
     int max_steps = 20000;
     bool trails = true;
+    bool fallbacks = true;  // false: the flow by itself, without Cambium's fallbacks (docs/flow.md)
 };
 
 // "species": the preset a request named (resolved by parse(); docs/spec.md).

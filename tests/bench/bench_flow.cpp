@@ -40,6 +40,7 @@ int main(int argc, char** argv) {
     bool model_set = false;
     int random_seed = -1;  // --random S: tests/support's random tree (--n internodes, 12 unless given)
     bool n_set = false;
+    int print_nodes = 0;  // --print-skeleton K: the first K internodes (debugging)
     std::string dump;  // --dump FILE: trail points as CSV (particle,x,y,z,u,v,loop)
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
@@ -73,8 +74,26 @@ int main(int argc, char** argv) {
             params.hysteresis = std::atof(argv[++i]);
         else if (a == "--force" && i + 1 < argc)
             params.force_relink_steps = std::atoi(argv[++i]);
+        else if (a == "--beam-rest" && i + 1 < argc)
+            params.beam_rest = std::atof(argv[++i]);
+        else if (a == "--beam-k" && i + 1 < argc)
+            params.beam_k = std::atof(argv[++i]);
+        else if (a == "--beam-c" && i + 1 < argc)
+            params.beam_damping = std::atof(argv[++i]);
+        else if (a == "--speed" && i + 1 < argc)
+            params.initial_speed = std::atof(argv[++i]);
+        else if (a == "--no-split-across")
+            params.split_across_limbs = false;
+        else if (a == "--local" && i + 1 < argc)
+            params.local_spacing = std::atof(argv[++i]);
+        else if (a == "--min-run" && i + 1 < argc)
+            params.min_run = size_t(std::atoi(argv[++i]));
+        else if (a == "--no-fallbacks")
+            params.fallbacks = false;
         else if (a == "--no-feed")
             params.feed_limbs = false;
+        else if (a == "--print-skeleton" && i + 1 < argc)
+            print_nodes = std::atoi(argv[++i]);
         else if (a == "--dump" && i + 1 < argc)
             dump = argv[++i];
         else {
@@ -101,6 +120,12 @@ int main(int argc, char** argv) {
     const auto sp = spec::parse(doc);
     const auto sk = Skeleton::from_spec(sp);
     const auto prog = model::build(sk, sp.model);
+    for (int i = 0; i < print_nodes && i < int(sk.size()); ++i) {
+        const auto& nd = sk.internodes()[size_t(i)];
+        std::printf("node %d id %lld parent %d t %.2f cont %d (%.3f %.3f %.3f) -> (%.3f %.3f %.3f) r %.4f -> %.4f\n", i,
+                    (long long)nd.id, nd.parent, nd.parent_t, int(nd.continuation), nd.start[0], nd.start[1], nd.start[2],
+                    nd.end[0], nd.end[1], nd.end[2], nd.base_radius, nd.tip_radius);
+    }
     auto rt = compute::Runtime::create();
     std::printf("bench_flow: %s, model %s, %zu internodes, %zu terms, device %s\n", what.c_str(),
                 doc["model"].value("type", "blobtree").c_str(), sk.size(), prog.size(), rt->describe().c_str());
@@ -130,6 +155,8 @@ int main(int argc, char** argv) {
         "; limits hit: particles %d steps %d\n",
         st.particles, st.particles_total, res.trails.size(), points, st.max_drift, st.max_drift_distance, st.scale,
         int(st.particle_limit_hit), int(st.step_limit_hit));
+    std::printf("lateral crossings %zu over %.3g m of lateral trails: %.3g per m\n", st.lateral_crossings,
+                st.lateral_trail_length, st.crossings_per_m);
     if (!st.unreached_tips.empty()) {
         std::printf("unreached tips (%zu):", st.unreached_tips.size());
         for (size_t i = 0; i < st.unreached_tips.size() && i < 40; ++i)

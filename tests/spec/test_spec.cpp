@@ -1127,6 +1127,25 @@ TEST(SpecMesh, TwigsIsTubesOrImplicit) {
               spec::Twigs::implicit);
 }
 
+// "flow": {"fallbacks"}: a boolean, true unless given (docs/flow.md, the flow by itself).
+TEST(SpecFlow, FallbacksIsABooleanAtItsPointer) {
+    json doc = json::parse(read_file(kSource / "proto/examples/two-branch.json"));
+    EXPECT_TRUE(spec::parse(doc).flow.fallbacks);
+    doc["flow"] = {{"fallbacks", false}};
+    EXPECT_FALSE(spec::parse(doc).flow.fallbacks);
+    doc["flow"] = {{"fallbacks", true}, {"trails", false}};
+    EXPECT_TRUE(spec::parse(doc).flow.fallbacks);
+    EXPECT_FALSE(spec::parse(doc).flow.trails);
+    for (const json bad : {json(0), json("false"), json(nullptr), json::array({false})}) {
+        doc["flow"] = {{"fallbacks", bad}};
+        EXPECT_PROBLEM_T(parse_json(doc), 422, "invalid-spec", "/flow/fallbacks");
+    }
+    doc["flow"] = {{"fallback", false}};  // misspelt: unknown member, named
+    EXPECT_PROBLEM_T(parse_json(doc), 422, "invalid-spec", "/flow/fallback");
+    json schema = json::parse(read_file(kSource / "proto/spec-v1.schema.json"));
+    EXPECT_EQ(schema["properties"]["flow"]["properties"]["fallbacks"]["default"], spec::Flow{}.fallbacks);
+}
+
 TEST(SpecMesh, MaxErrorAndMaxTrianglesAreValidatedAtTheirPointers) {
     json doc = json::parse(read_file(kSource / "proto/examples/two-branch.json"));
     auto with = [&](json mesh) {
