@@ -47,13 +47,11 @@ CM_INLINE void flow_spring_acc(CM_GLOBAL const float* xa, CM_GLOBAL const float*
     acc[2] += k * dz + damp * dz;
 }
 
-/* The paper's "beam": a damped spring from the particle (x, v) to the closest point of
- * its limb's skeletal segment S (8 floats: a at [0..2], b at [4..6]), a fixed anchor,
- * with rest length S[3] + t (S[7] - S[3]) at the closest point's parameter t ("a beam
- * whose length depends on the location", seed 000 section 3: the host puts the limb's
- * radius there; 0 and 0 give a zero-rest-length spring). Its component along the surface
- * normal is taken up by the surface constraint; what is left steers the particle along
- * its own limb (onto it at a branch point). */
+/* The paper's "beam": a zero-rest-length damped spring from the particle (x, v) to the
+ * closest point of its limb's skeletal segment S (8 floats: a at [0..2], b at [4..6]),
+ * a fixed anchor. Its component along the surface normal is taken up by the surface
+ * constraint; what is left steers the particle along its own limb (onto it at a branch
+ * point, up a taper). */
 CM_INLINE void flow_beam_acc(CM_GLOBAL const float* x, CM_GLOBAL const float* v,
                              CM_GLOBAL const float* S, float k, float c, float* acc)
 {
@@ -65,9 +63,6 @@ CM_INLINE void flow_beam_acc(CM_GLOBAL const float* x, CM_GLOBAL const float* v,
     const float len = cm_sqrt(dx * dx + dy * dy + dz * dz);
     float damp = 0.0f;
     if (len > 1e-20f) damp = -c * (v[0] * dx + v[1] * dy + v[2] * dz) / (len * len);
-    /* rest length: S[3] at a, S[7] at b, linear in t (0: a zero-rest-length spring) */
-    const float rest = S[3] + t * (S[7] - S[3]);
-    if (rest > 0.0f && len > 1e-20f) k *= 1.0f - rest / len;
     acc[0] += k * dx + damp * dx;
     acc[1] += k * dy + damp * dy;
     acc[2] += k * dz + damp * dz;

@@ -91,8 +91,10 @@ void keep_material(const std::string& key, std::shared_ptr<const encode::Materia
 
 namespace {
 
-flow::FlowParams flow_params(const spec::Flow& f) {
+flow::FlowParams flow_params(const spec::TreeSpec& s, const Skeleton& sk) {
+    const spec::Flow& f = s.flow;
     flow::FlowParams p;
+    p.axes = model::internode_axes(sk, s.model);  // bent internodes: the beam follows the arc
     p.scale = f.scale;
     p.steps_per_second = f.steps_per_second;
     p.initial_speed = f.initial_speed;
@@ -601,7 +603,7 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     flow::FlowResult own;
     const flow::FlowResult* fr = flow_uv ? &flow_uv->result : nullptr;
     if (!fr) {
-        flow::FlowParams fp = flow_params(s.flow);
+        flow::FlowParams fp = flow_params(s, sk);
         fp.trails = true;
         fp.cancelled = cancelled;
         own = flow::simulate(*rt_, prog, sk, fp);
@@ -956,7 +958,7 @@ void Engine::run_preview(const spec::TreeSpec& s, const model::FieldProgram& pro
 void Engine::run_flow(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
                       const RunOptions& opt, RunResult& r, const Report& report) const {
     report("flow", 0);
-    flow::FlowParams fp = flow_params(s.flow);
+    flow::FlowParams fp = flow_params(s, sk);
     fp.cancelled = opt.cancelled;
     const flow::FlowResult fr = flow::simulate(*rt_, prog, sk, fp);
     r.times.kernel_ms = fr.stats.kernel_seconds * 1e3;
@@ -1118,7 +1120,7 @@ void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const mode
 std::unique_ptr<Engine::FlowUv> Engine::flow_texcoords_of(const spec::TreeSpec& s, const model::FieldProgram& prog,
                                                            const Skeleton& sk, const CancelCheck& cancelled,
                                                            MeshOutput& out) const {
-    flow::FlowParams fp = flow_params(s.flow);
+    flow::FlowParams fp = flow_params(s, sk);
     fp.trails = true;
     fp.cancelled = cancelled;
     auto flow_uv = std::make_unique<FlowUv>();

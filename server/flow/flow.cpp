@@ -4,8 +4,6 @@
 #include <cassert>
 #include <chrono>
 #include <cmath>
-#include <cstdio>
-#include <cstdlib>
 #include <map>
 #include <memory>
 #include <stdexcept>
@@ -165,16 +163,27 @@ class Simulation {
         // Cells twice the longest link; a particle moves far less than max_link per step
         // (2 scale / s * 0.01 s), so the lists cover it for the whole step.
         cells_ = index_terms(prog, 2 * max_link_, max_link_, fp_[CM_FLOW_BAND]);
-        segs_.assign(nodes_.size() * 8, 0.0f);
-        for (size_t i = 0; i < nodes_.size(); ++i)
-            for (int k = 0; k < 3; ++k) {
-                segs_[8 * i + k] = float(nodes_[i].start[k]);
-                segs_[8 * i + 4 + k] = float(nodes_[i].end[k]);
-            }
-        // the beam's rest length: the limb's radius at the closest point, times beam_rest
+        // The beam's segments: one per internode, its chord; a bent internode (the model's
+        // Barr bend, FlowParams::axes) gets kBentPieces chords of its arc, and a particle's
+        // beam goes to the nearest of them (sub_of), as does its assignment (metric).
+        seg_begin_.assign(nodes_.size() + 1, 0);
         for (size_t i = 0; i < nodes_.size(); ++i) {
-            segs_[8 * i + 3] = float(p.beam_rest * nodes_[i].base_radius);
-            segs_[8 * i + 7] = float(p.beam_rest * nodes_[i].tip_radius);
+            const bool bent = i < p.axes.size() && p.axes[i].bent;
+            const int pieces = bent ? kBentPieces : 1;
+            seg_begin_[i + 1] = seg_begin_[i] + uint32_t(pieces);
+            for (int j = 0; j < pieces; ++j) {
+                const double f0 = double(j) / pieces, f1 = double(j + 1) / pieces;
+                V3 a = nodes_[i].start, b = nodes_[i].end;
+                if (bent) {
+                    const auto pa = p.axes[i].point(f0), pb = p.axes[i].point(f1);
+                    a = {pa[0], pa[1], pa[2]};
+                    b = {pb[0], pb[1], pb[2]};
+                }
+                for (int k = 0; k < 3; ++k) segs_.push_back(float(a[k]));
+                segs_.push_back(0.0f);
+                for (int k = 0; k < 3; ++k) segs_.push_back(float(b[k]));
+                segs_.push_back(0.0f);
+            }
         }
         // Candidate internodes for reassignment: itself, parent, children, siblings.
         cand_.resize(nodes_.size());
@@ -189,6 +198,7 @@ class Simulation {
             }
         }
         reached_.assign(limbs_.terminal.size(), false);
+        res_.stats.limb_peak.assign(limbs_.terminal.size(), 0);
         depth_.assign(nodes_.size(), 0.0);
         for (size_t i = 0; i < nodes_.size(); ++i) {  // parents before children? not guaranteed: walk up
             double d = 0;
@@ -263,7 +273,7 @@ class Simulation {
                 std::copy(q.v.begin(), q.v.end(), state.begin() + long(4 * (n + i)));
                 idx[i] = q.prev;
                 idx[n + i] = q.next;
-                idx[2 * n + i] = uint32_t(q.node);
+                idx[2 * n + i] = sub_of(q);
                 idx[3 * n + i] = cells_.row(q.x[0], q.x[1], q.x[2]);
             }
             const auto tk = clock_type::now();
@@ -336,6 +346,40 @@ class Simulation {
     }
 
    private:
+    // Distance from p to internode i's axis: its chord, or the nearest piece of its arc.
+    double metric(uint32_t i, const V3& p) const {
+        if (seg_begin_[i + 1] - seg_begin_[i] == 1) return skeleton_metric(nodes_[i], p);
+        double best = 1e300;
+        for (uint32_t s = seg_begin_[i]; s < seg_begin_[i + 1]; ++s) best = std::min(best, seg_distance(s, p));
+        return best;
+    }
+
+    double seg_distance(uint32_t s, const V3& p) const {
+        const float* S = &segs_[8 * size_t(s)];
+        const V3 a{S[0], S[1], S[2]}, b{S[4], S[5], S[6]};
+        const V3 ab = sub(b, a);
+        const double l2 = dot(ab, ab);
+        const double t = l2 > 0 ? std::clamp(dot(sub(p, a), ab) / l2, 0.0, 1.0) : 0.0;
+        return norm(sub(p, V3{a[0] + t * ab[0], a[1] + t * ab[1], a[2] + t * ab[2]}));
+    }
+
+    // The beam's segment of particle q: the nearest piece of its internode's axis.
+    uint32_t sub_of(const Particle& q) const {
+        const uint32_t i = uint32_t(q.node);
+        uint32_t best = seg_begin_[i];
+        if (seg_begin_[i + 1] - best == 1) return best;
+        double bd = 1e300;
+        const V3 x = pos3(q);
+        for (uint32_t s = seg_begin_[i]; s < seg_begin_[i + 1]; ++s) {
+            const double d = seg_distance(s, x);
+            if (d < bd) {
+                bd = d;
+                best = s;
+            }
+        }
+        return best;
+    }
+
     // ---- particles and trails ----
     Particle make_particle() {
         Particle q;
@@ -559,10 +603,13 @@ class Simulation {
             const V3 x = pos3(q);
             const Internode& cur = nodes_[q.node];
             const double t = axial(cur, x);
+            // the nearest axis, another limb's counted (1 - hysteresis) times nearer than it is;
+            // the limb's own next or previous internode without hysteresis (limb_hysteresis_only)
             int32_t best = q.node;
-            double best_m = skeleton_metric(cur, x) * (1 - p_.hysteresis);
+            double best_m = metric(uint32_t(q.node), x);
             auto consider = [&](uint32_t c) {
-                const double m = skeleton_metric(nodes_[c], x);
+                const bool same = p_.limb_hysteresis_only && limbs_.limb_of[c] == q.limb;
+                const double m = metric(c, x) / (same ? 1.0 : 1 - p_.hysteresis);
                 if (m < best_m) {
                     best_m = m;
                     best = int32_t(c);
@@ -609,8 +656,7 @@ class Simulation {
             if (n <= 3) continue;
             const uint32_t b = a.next;
             if (b == i || ps_[b].dead) continue;
-            const double ml = p_.local_spacing > 0 ? max_link_at(a, ps_[b]) * (min_link_ / max_link_) : min_link_;
-            if (dist2(a, ps_[b]) < (p_.local_spacing > 0 ? ml * ml : min2)) {
+            if (dist2(a, ps_[b]) < min2) {
                 end_trail(ps_[b], false);
                 unlink_dead(b);
                 --n;
@@ -642,11 +688,7 @@ class Simulation {
             if (b == i) continue;
             // a loop of two has both links between the same pair: split only one
             if (ps_[b].next == i && b < i) continue;
-            if (!p_.split_across_limbs && ps_[i].limb != ps_[b].limb) continue;
-            if (p_.local_spacing > 0) {
-                const double ml = max_link_at(ps_[i], ps_[b]);
-                if (dist2(ps_[i], ps_[b]) <= ml * ml) continue;
-            } else if (dist2(ps_[i], ps_[b]) <= max2) continue;
+            if (dist2(ps_[i], ps_[b]) <= max2) continue;
             LoopCount& lc = loops[ps_[i].loop];
             if (p_.fallbacks && double(lc.live) >= std::max(8.0, kLoopCap * 2 * M_PI * lc.r / min_link_)) {
                 ++res_.stats.loop_cap_hits;  // a chain stretched across limbs that touch:
@@ -679,7 +721,7 @@ class Simulation {
             m.node = a.node;
             // its own limb, from the two neighbours' internodes
             const V3 x = pos3(m);
-            if (skeleton_metric(nodes_[c.node], x) < skeleton_metric(nodes_[a.node], x)) m.node = c.node;
+            if (metric(uint32_t(c.node), x) < metric(uint32_t(a.node), x)) m.node = c.node;
             m.limb = limbs_.limb_of[m.node];
             m.prev = uint32_t(i);
             m.next = b;
@@ -689,21 +731,6 @@ class Simulation {
             ps_[b].prev = mi;
             ++res_.stats.splits;
         }
-    }
-
-    // Nominal radius of the particle's internode at its closest point.
-    double radius_at(const Particle& q) const {
-        const Internode& nd = nodes_[q.node];
-        const double t = std::clamp(axial(nd, pos3(q)), 0.0, 1.0);
-        return nd.base_radius + t * (nd.tip_radius - nd.base_radius);
-    }
-
-    // Longest link between a and b: max_link, or less where the limb is thin
-    // (local_spacing particles round its circumference at least).
-    double max_link_at(const Particle& a, const Particle& b) const {
-        if (!(p_.local_spacing > 0)) return max_link_;
-        const double r = std::min(radius_at(a), radius_at(b));
-        return std::min(max_link_, 2 * M_PI * r / p_.local_spacing);
     }
 
     size_t live_count() const {
@@ -721,7 +748,7 @@ class Simulation {
                 ps_[i].next = j;
                 ps_[j].prev = i;
             },
-            require_pinch, p_.min_run);
+            require_pinch);
     }
 
     // Table 1 on every link whose particles are on different limbs; a loop that has
@@ -838,23 +865,11 @@ class Simulation {
                     ++res_.stats.loops_stalled;
                 }
             }
-            if (debug_ && (step_ % size_t(std::abs(debug_)) == 0 || stop)) {
-                std::map<int32_t, int> lc;
-                for (size_t k = i; k < i + m; ++k) ++lc[debug_ < 0 ? ps_[k].node : ps_[k].limb];
-                std::fprintf(stderr, "step %zu loop %u n %zu prog %.3f%s:", step_, q0.loop, m, prog,
-                             stop ? (tip ? " TIP" : " STALL") : "");
-                for (const auto& [l, c] : lc) std::fprintf(stderr, debug_ < 0 ? " n%d x%d" : " L%d x%d", l, c);
-                std::fprintf(stderr, "\n");
-                if (stop && debug_ < 0)
-                    for (size_t k = i; k < i + m; ++k) {
-                        const Particle& q = ps_[k];
-                        std::fprintf(stderr, "  p%u n%d t %.3f x %.4f %.4f %.4f v %.4f %.4f %.4f\n", q.id, q.node,
-                                     axial(nodes_[q.node], pos3(q)), q.x[0], q.x[1], q.x[2], q.v[0], q.v[1], q.v[2]);
-                    }
-            }
             if (!stop)
                 for (size_t k = i; k < i + m; ++k) ++on_limb_[size_t(ps_[k].limb)];
             if (one_limb) {
+                uint32_t& peak = res_.stats.limb_peak[size_t(q0.limb)];
+                peak = std::max(peak, uint32_t(m));
                 if (!stop) best_prog_[size_t(q0.limb)] = std::max(best_prog_[size_t(q0.limb)], prog);
                 seen.push_back({q0.limb, prog, arc, tip, stop});
             } else if (stop) {
@@ -972,6 +987,8 @@ class Simulation {
     std::array<float, 8> fp_{};
     TermCells cells_;
     std::vector<float> segs_;
+    std::vector<uint32_t> seg_begin_;  // per internode: its beam segments in segs_ (8 floats each)
+    static constexpr int kBentPieces = 6;
     std::vector<std::vector<uint32_t>> cand_;
     std::vector<bool> reached_;
     std::unique_ptr<Device> device_;
@@ -980,7 +997,6 @@ class Simulation {
     std::vector<double> depth_;                               // per internode: skeleton distance from the root's start
     size_t step_ = 0;
     std::unordered_map<uint64_t, float> link_angle_;  // (id a << 32 | id b) -> angle a to b (count_crossings)
-    int debug_ = std::getenv("CAMBIUM_FLOW_DEBUG") ? std::atoi(std::getenv("CAMBIUM_FLOW_DEBUG")) : 0;
     std::map<uint32_t, int> straddle_;  // loop id -> consecutive steps straddling limbs
     uint32_t next_loop_ = 0;
     FlowResult res_;

@@ -143,8 +143,6 @@ struct FlowParams {
     double max_link = 0.15, min_link = 0.05;
     double link_k = 100, link_damping = 1;   // between linked particles
     double beam_k = 100, beam_damping = 10;  // between a particle and its limb's skeleton
-    double beam_rest = 0;           // the beam's rest length in radii of its internode at the
-                                    //   closest point (0: a zero-rest-length spring)
     // Cambium's choices
     double ring_spacing = 0.1;      // initial distance between ring neighbours, paper units
     double start_height = 0.25;     // ring height above the root's start (capped at 1/4 of its length)
@@ -165,11 +163,13 @@ struct FlowParams {
                                     //   loop_cap_hits = 0 ("flow": {"fallbacks": false})
     int force_relink_steps = 150;   // a loop straddling limbs this long is cut at every
                                     //   change of limb (relink_table1 without the pinch test)
-    bool split_across_limbs = true;  // experiment
-    double local_spacing = 0;        // experiment: max link <= 2 pi r / local_spacing
-    size_t min_run = 1;              // experiment
+    bool limb_hysteresis_only = true;   // hysteresis only between limbs (false: also between the
+                                        //   internodes of one limb, as before: a brake at every joint)
     int trail_every = 5;            // a trail point every this many steps (and at birth and death)
     bool trails = true;             // false: statistics only
+    // The model's axes (model::internode_axes): a bent internode's (Barr bend) beam and
+    // assignment follow its arc, not its chord. Empty: every axis straight.
+    std::vector<model::InternodeAxis> axes;
     CancelCheck cancelled;          // polled every step: true -> throws Cancelled (not hashed)
 };
 
@@ -225,6 +225,9 @@ struct FlowStats {
     size_t lateral_crossings = 0;
     double lateral_trail_length = 0;  // world units travelled by particles on laterals
     double crossings_per_m = 0;       // lateral_crossings / lateral_trail_length
+    // Per limb (flow::limbs order): the most particles a loop of its own (every particle on
+    // that limb) held there, 0 where no such loop ever was (the diagnosis in docs/flow.md).
+    std::vector<uint32_t> limb_peak;
     size_t particles = 0;           // peak live particles
     size_t particles_total = 0;     // particles ever
     size_t steps = 0;
@@ -264,19 +267,16 @@ FlowResult simulate(const compute::Runtime& rt, const model::FieldProgram& prog,
 // limb is cut): Cambium's fallback for a loop that has straddled limbs for
 // FlowParams::force_relink_steps without Table 1 cutting it, not the paper's.
 template <class Next, class Limb, class D2, class Link>
-size_t relink_table1(uint32_t a, uint32_t b, Next next, Limb limb, D2 d2, Link link, bool require_pinch = true,
-                     size_t min_run = 1) {
+size_t relink_table1(uint32_t a, uint32_t b, Next next, Limb limb, D2 d2, Link link, bool require_pinch = true) {
     size_t cuts = 0;
     const uint32_t a0 = a;
     uint32_t b0 = b;
     while (limb(a0) != limb(b0)) {
-        size_t run = 0;  // particles in b0 .. a
         do {
             a = b;
             b = next(b);
-            ++run;
             if (b == a0) return cuts;
-        } while (!(limb(a) != limb(b) && run >= min_run && (!require_pinch || d2(b0, a) < d2(b, a))));
+        } while (!(limb(a) != limb(b) && (!require_pinch || d2(b0, a) < d2(b, a))));
         ++cuts;
         link(a, b0);
         link(a0, b);

@@ -13,6 +13,7 @@
 // the time in the device steps, and the flow's statistics (tips reached, relinks, drift,
 // peak particles, steps).
 #include <algorithm>
+#include <cmath>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -40,7 +41,9 @@ int main(int argc, char** argv) {
     bool model_set = false;
     int random_seed = -1;  // --random S: tests/support's random tree (--n internodes, 12 unless given)
     bool n_set = false;
-    int print_nodes = 0;  // --print-skeleton K: the first K internodes (debugging)
+    int print_nodes = 0;
+    bool diag = false;
+    bool straight = false;  // --straight: beams to the chords of bent internodes (as before the arcs)  // --diag: the starvation figures of docs/flow.md  // --print-skeleton K: the first K internodes (debugging)
     std::string dump;  // --dump FILE: trail points as CSV (particle,x,y,z,u,v,loop)
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
@@ -74,22 +77,26 @@ int main(int argc, char** argv) {
             params.hysteresis = std::atof(argv[++i]);
         else if (a == "--force" && i + 1 < argc)
             params.force_relink_steps = std::atoi(argv[++i]);
-        else if (a == "--beam-rest" && i + 1 < argc)
-            params.beam_rest = std::atof(argv[++i]);
         else if (a == "--beam-k" && i + 1 < argc)
             params.beam_k = std::atof(argv[++i]);
         else if (a == "--beam-c" && i + 1 < argc)
             params.beam_damping = std::atof(argv[++i]);
         else if (a == "--speed" && i + 1 < argc)
             params.initial_speed = std::atof(argv[++i]);
-        else if (a == "--no-split-across")
-            params.split_across_limbs = false;
-        else if (a == "--local" && i + 1 < argc)
-            params.local_spacing = std::atof(argv[++i]);
-        else if (a == "--min-run" && i + 1 < argc)
-            params.min_run = size_t(std::atoi(argv[++i]));
         else if (a == "--no-fallbacks")
             params.fallbacks = false;
+        else if (a == "--joint-hyst")
+            params.limb_hysteresis_only = false;
+        else if (a == "--straight")
+            straight = true;
+        else if (a == "--diag")
+            diag = true;
+        else if (a == "--max-particles" && i + 1 < argc)
+            params.max_particles = size_t(std::atol(argv[++i]));
+        else if (a == "--link-k" && i + 1 < argc)
+            params.link_k = std::atof(argv[++i]);
+        else if (a == "--link-c" && i + 1 < argc)
+            params.link_damping = std::atof(argv[++i]);
         else if (a == "--no-feed")
             params.feed_limbs = false;
         else if (a == "--print-skeleton" && i + 1 < argc)
@@ -126,6 +133,7 @@ int main(int argc, char** argv) {
                     (long long)nd.id, nd.parent, nd.parent_t, int(nd.continuation), nd.start[0], nd.start[1], nd.start[2],
                     nd.end[0], nd.end[1], nd.end[2], nd.base_radius, nd.tip_radius);
     }
+    if (!straight) params.axes = model::internode_axes(sk, sp.model);
     auto rt = compute::Runtime::create();
     std::printf("bench_flow: %s, model %s, %zu internodes, %zu terms, device %s\n", what.c_str(),
                 doc["model"].value("type", "blobtree").c_str(), sk.size(), prog.size(), rt->describe().c_str());
@@ -157,6 +165,45 @@ int main(int argc, char** argv) {
         int(st.particle_limit_hit), int(st.step_limit_hit));
     std::printf("lateral crossings %zu over %.3g m of lateral trails: %.3g per m\n", st.lateral_crossings,
                 st.lateral_trail_length, st.crossings_per_m);
+    if (diag) {
+        // Why the chain starves: per limb, the most particles a loop of its own held there,
+        // against its circumference in links (2 pi r / max_link at its base) and whether its
+        // tip was reached; at each fork, how the parent limb's particles were shared.
+        const auto L = flow::limbs(sk);
+        const auto& nodes = sk.internodes();
+        const double max_link = params.max_link * st.scale;
+        std::vector<char> reached(L.terminal.size(), 1);
+        for (int64_t id : st.unreached_tips)
+            for (size_t l = 0; l < L.terminal.size(); ++l)
+                if (nodes[L.terminal[l]].id == id) reached[l] = 0;
+        // limbs by circumference in max_link: < 2, 2-4, 4-8, 8+
+        const char* names[] = {"< 2", "2-4", "4-8", ">= 8"};
+        size_t n[4] = {}, entered[4] = {}, ok[4] = {}, peak3[4] = {};
+        size_t never = 0, never_parent_entered = 0;
+        for (size_t l = 0; l < L.terminal.size(); ++l) {
+            const double c = 2 * M_PI * nodes[L.first[l]].base_radius / max_link;
+            const int b = c < 2 ? 0 : c < 4 ? 1 : c < 8 ? 2 : 3;
+            ++n[b];
+            entered[b] += st.limb_peak[l] > 0;
+            peak3[b] += st.limb_peak[l] >= 3;
+            ok[b] += reached[l];
+            if (st.limb_peak[l] == 0) {
+                ++never;
+                const int32_t par = nodes[L.first[l]].parent;
+                if (par >= 0 && st.limb_peak[size_t(L.limb_of[size_t(par)])] > 0) ++never_parent_entered;
+            }
+        }
+        std::printf("diag: limbs by base circumference in max_link: [class] limbs, entered by a loop of their own, by one of >= 3, tips reached\n");
+        for (int b = 0; b < 4; ++b)
+            std::printf("diag:   %-5s %4zu %4zu %4zu %4zu\n", names[b], n[b], entered[b], peak3[b], ok[b]);
+        std::printf("diag: limbs never entered %zu (of which %zu below an entered parent limb)\n", never,
+                    never_parent_entered);
+        std::vector<size_t> hist(8, 0);
+        for (uint32_t p : st.limb_peak) ++hist[std::min<size_t>(p, 7)];
+        std::printf("diag: limbs by peak loop size 0..6, 7+:");
+        for (size_t h : hist) std::printf(" %zu", h);
+        std::printf("\n");
+    }
     if (!st.unreached_tips.empty()) {
         std::printf("unreached tips (%zu):", st.unreached_tips.size());
         for (size_t i = 0; i < st.unreached_tips.size() && i < 40; ++i)
