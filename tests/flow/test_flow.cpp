@@ -4,7 +4,9 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
+#include <map>
 #include <random>
 #include <set>
 #include <sstream>
@@ -533,4 +535,98 @@ TEST(Flow, CoincidentTwigsShareACap) {
     EXPECT_EQ(r.res.stats.tips_reached, r.res.stats.tips_total);
     EXPECT_LE(r.res.stats.tips_shared, 1u);
     EXPECT_TRUE(r.res.stats.unreached_tips.empty());
+}
+
+// Issue 27 part 4, "the flow by itself": "flow": {"fallbacks": false} turns every one of
+// Cambium's additions off (rings on starved limbs and after stalls, forced relinks, the
+// loop cap), so their counts are 0, on every species preset (seed 3, the model's bent axes
+// as the engine passes them) and on the 1,000-internode benchmark tree (gen_tree.py seed
+// 1, when ../shared/bench is there). The issue's target, 95% of the tips by the flow
+// alone, is NOT met (docs/flow.md#the-flow-by-itself: measured per tree, printed here);
+// the floors below are the measured figures less a margin, to catch a regression. The
+// flows are capped (max_particles 2,000, max_steps 3,000, a coarser setting than the
+// defaults: without the loop cap a chain caught between touching limbs splits up to the
+// particle limit; the benchmark tree's flow without fallbacks runs 11,000 steps at a
+// 5,000-particle limit, 236 s, for 281 tips; capped here it reaches 274 in about 5 s of
+// CPU), so the whole test stays within about a minute on 2 cores.
+TEST(Flow, PresetsAndBenchmarkTreeWithoutFallbacks) {
+    struct Case {
+        std::string name;
+        nlohmann::json doc;
+        double floor;  // tips reached / tips, measured (2026-12-24) less a margin
+    };
+    std::vector<Case> cases;
+    const nlohmann::json presets = load("proto/species.json")["species"];
+    const std::map<std::string, double> floors = {
+        {"quaking-aspen", 0.6}, {"red-alder", 0.6},      {"lombardy-poplar", 0.6}, {"coast-redwood", 0.05},
+        {"douglas-fir", 0.02},  {"eastern-redcedar", 0.04}};
+    for (const auto& sp : presets) {
+        const std::string name = sp["name"];
+        cases.push_back({name, {{"species", name}, {"seed", 3}}, floors.count(name) ? floors.at(name) : 0.0});
+    }
+    const std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
+    if (std::ifstream(gen).good()) {
+        std::string skel;
+        if (FILE* f = popen(("python3 " + gen + " 1000 --seed 1").c_str(), "r")) {
+            char buf[65536];
+            size_t n;
+            while ((n = std::fread(buf, 1, sizeof buf, f)) > 0) skel.append(buf, n);
+            pclose(f);
+        }
+        if (!skel.empty()) cases.push_back({"gen_tree 1000 seed 1", {{"skeleton", nlohmann::json::parse(skel)}}, 0.4});
+    } else {
+        std::printf("no %s: the benchmark tree is left out\n", gen.c_str());
+    }
+    ASSERT_GE(cases.size(), 10u);
+    for (const Case& c : cases) {
+        SCOPED_TRACE(c.name);
+        const auto s = spec::parse(c.doc);
+        const auto sk = Skeleton::from_spec(s);
+        const auto prog = model::build(sk, s.model);
+        flow::FlowParams p;
+        p.axes = model::internode_axes(sk, s.model);
+        p.fallbacks = false;
+        p.trails = false;
+        p.max_particles = 2000;
+        p.max_steps = 3000;
+        const flow::FlowResult r = flow::simulate(*runtime(), prog, sk, p);
+        const auto& st = r.stats;
+        std::printf("%-22s without fallbacks: tips %zu/%zu (%.1f%%), steps %zu, particle-steps %.0f, %.2f s, crossings %.3g/m%s\n",
+                    c.name.c_str(), st.tips_reached, st.tips_total, 100.0 * double(st.tips_reached) / double(st.tips_total),
+                    st.steps, st.particle_steps, st.seconds, st.crossings_per_m,
+                    st.particle_limit_hit ? " (particle limit)" : "");
+        EXPECT_EQ(st.spawned, 0u);
+        EXPECT_EQ(st.restarts, 0u);
+        EXPECT_EQ(st.forced_relinks, 0u);
+        EXPECT_EQ(st.loop_cap_hits, 0u);
+        EXPECT_EQ(st.spawn_failed, 0u);
+        EXPECT_GT(st.tips_total, 50u);
+        EXPECT_GE(double(st.tips_reached), c.floor * double(st.tips_total));
+    }
+}
+
+// FlowStats::lateral_crossings counts linked neighbours on a lateral whose angular order
+// round its axis swaps. The two-branch tree's lateral leaves the trunk at a right angle:
+// the ring's upward momentum turns into motion round it and its trails cross (docs/flow.md,
+// Fig. 6); the Y fork's lateral leaves at 37 degrees and its trails mostly run along it.
+// Measured: 0.58 and 0.11 per metre of lateral trail, with or without the fallbacks.
+TEST(Flow, CrossingsOnLateralsAreCounted) {
+    const FlowRun right = run(load("proto/examples/two-branch.json"));
+    const FlowRun y = run(y_fork());
+    for (const FlowRun* r : {&right, &y}) {
+        std::printf("lateral crossings %zu over %.3g m: %.3g per m\n", r->res.stats.lateral_crossings,
+                    r->res.stats.lateral_trail_length, r->res.stats.crossings_per_m);
+        EXPECT_GT(r->res.stats.lateral_trail_length, 10.0);
+        EXPECT_NEAR(r->res.stats.crossings_per_m,
+                    double(r->res.stats.lateral_crossings) / r->res.stats.lateral_trail_length, 1e-12);
+    }
+    EXPECT_GT(right.res.stats.lateral_crossings, 20u);
+    EXPECT_LT(y.res.stats.crossings_per_m, 0.3);
+    EXPECT_GT(right.res.stats.crossings_per_m, 3 * y.res.stats.crossings_per_m);
+    // the fallbacks change nothing on a tree the flow covers by itself
+    flow::FlowParams p;
+    p.fallbacks = false;
+    const FlowRun right_alone = run(load("proto/examples/two-branch.json"), p);
+    EXPECT_EQ(right_alone.res.stats.lateral_crossings, right.res.stats.lateral_crossings);
+    EXPECT_EQ(right_alone.res.stats.tips_reached, right.res.stats.tips_total);
 }
