@@ -12,8 +12,11 @@
 //    point of its limb's skeletal segment; semi-implicit Euler (v += a dt, v made tangent,
 //    x += v dt); then Newton projection back onto the surface along the field gradient.
 //  * On the host, between steps: each particle is assigned to the internode whose axis
-//    (skeletal segment) is nearest, among its current internode, the parent, children and
-//    siblings, with 5% hysteresis: the skeleton's Voronoi partition, which near a junction
+//    (skeletal segment; a bent internode's arc, FlowParams::axes) is nearest, among its
+//    current internode, the parent, children and siblings, with 5% hysteresis between
+//    limbs (none between the internodes of one limb: there it braked the ring at every
+//    joint, the beam pulling a particle back to the end of the internode it had passed):
+//    the skeleton's Voronoi partition, which near a junction
 //    hands a child the part of the parent's surface around the child's base, so that a
 //    ring rising past a branch wraps round it and its two ends meet above it;
 //    a link longer than max_link gets a particle inserted at its midpoint (projected on
@@ -25,6 +28,8 @@
 //    meet, as at the cone blend's ledges, fills with particles for ever); a loop
 //    stops when it passes its limb's tip (every particle on the limb's terminal internode
 //    and the mean axial parameter there >= 1: the loop is on the tip cap);
+//  * Cambium's fallbacks (all off with FlowParams::fallbacks = false, "flow": {"fallbacks":
+//    false}: the flow by itself, docs/flow.md): forced relinks, the loop cap, and
 //  * Cambium's rings (FlowParams::feed_limbs, see "Why rings" below): a limb is "wanted"
 //    once a loop on its parent limb has passed its base (every child limb of a limb whose
 //    tip a loop reached, the root's limb from the start); a wanted limb, not yet reached,

@@ -3,9 +3,15 @@
 //   bench_flow [--n N] [--gen gen_tree.py] [--seed S] [--spec FILE] [--model blobtree|cone-blend]
 //              [--max-steps K] [--no-trails] [--repeat R] [--dump trails.csv] [--random S]
 //              [--gate] [--hysteresis H] [--force STEPS] [--stall-steps STEPS] [--spacing S] [--no-feed]
+//              [--no-fallbacks] [--diag] [--straight] [--joint-hyst] [--speed V] [--beam-k K]
+//              [--beam-c C] [--link-k K] [--link-c C] [--max-particles N] [--print-skeleton K]
 // (--random: tests/support's random tree of --n internodes, 12 unless given; --no-feed: the
-// flow without Cambium's rings on unfed limbs and after stalls; the other options set
-// FlowParams fields)
+// flow without Cambium's rings on unfed limbs and after stalls; --no-fallbacks: without any
+// fallback ("flow": {"fallbacks": false}); --diag: the starvation figures of docs/flow.md
+// (limbs by circumference, entered, peak loop size); --straight: beams to the chords of bent
+// internodes, --joint-hyst: hysteresis between the internodes of one limb too (both: the
+// flow before issue 27 part 4); --print-skeleton K: the first K internodes; the other
+// options set FlowParams fields)
 //
 // Runs server/flow's whole flow (seed 000 section 3) on the ../shared/bench/gen_tree.py
 // tree of N internodes (default 1,000, seed 1; or on a spec file) and prints the particle
