@@ -20,8 +20,7 @@ inline constexpr int surface = 1;
 // LevelSetTracker::normalize).
 inline constexpr int volume = 2;
 // flow::simulate: the trails for the same field and parameters (2: u carried by the
-// particles, the loop cap; 3: beams and assignment along a bent internode's arc, no
-// hysteresis between the internodes of one limb).
+// particles, the loop cap; 3: beams and assignment along a bent internode's arc).
 inline constexpr int flow = 3;
 // bark: the geometric bark for the same trails (3: trails extended to the base).
 inline constexpr int bark = 3;

@@ -603,14 +603,16 @@ class Simulation {
             const V3 x = pos3(q);
             const Internode& cur = nodes_[q.node];
             const double t = axial(cur, x);
-            // the nearest axis, another limb's counted (1 - hysteresis) times nearer than it is;
-            // the limb's own next or previous internode without hysteresis (limb_hysteresis_only)
+            // the nearest axis of those that take the particle from its current internode:
+            // another limb's must be nearer by the hysteresis fraction, the limb's own next or
+            // previous internode only nearer (limb_hysteresis_only; else by the fraction too)
             int32_t best = q.node;
-            double best_m = metric(uint32_t(q.node), x);
+            const double cur_m = metric(uint32_t(q.node), x);
+            double best_m = 1e300;
             auto consider = [&](uint32_t c) {
                 const bool same = p_.limb_hysteresis_only && limbs_.limb_of[c] == q.limb;
-                const double m = metric(c, x) / (same ? 1.0 : 1 - p_.hysteresis);
-                if (m < best_m) {
+                const double m = metric(c, x);
+                if (m < cur_m * (same ? 1.0 : 1 - p_.hysteresis) && m < best_m) {
                     best_m = m;
                     best = int32_t(c);
                 }

@@ -13,10 +13,10 @@
 //    x += v dt); then Newton projection back onto the surface along the field gradient.
 //  * On the host, between steps: each particle is assigned to the internode whose axis
 //    (skeletal segment; a bent internode's arc, FlowParams::axes) is nearest, among its
-//    current internode, the parent, children and siblings, with 5% hysteresis between
-//    limbs (none between the internodes of one limb: there it braked the ring at every
-//    joint, the beam pulling a particle back to the end of the internode it had passed):
-//    the skeleton's Voronoi partition, which near a junction
+//    current internode, the parent, children and siblings, with 5% hysteresis (between
+//    limbs only with limb_hysteresis_only: between the internodes of one limb it brakes
+//    the ring at every joint, the beam pulling a particle back to the end of the internode
+//    it has passed): the skeleton's Voronoi partition, which near a junction
 //    hands a child the part of the parent's surface around the child's base, so that a
 //    ring rising past a branch wraps round it and its two ends meet above it;
 //    a link longer than max_link gets a particle inserted at its midpoint (projected on
@@ -168,8 +168,11 @@ struct FlowParams {
                                     //   loop_cap_hits = 0 ("flow": {"fallbacks": false})
     int force_relink_steps = 150;   // a loop straddling limbs this long is cut at every
                                     //   change of limb (relink_table1 without the pinch test)
-    bool limb_hysteresis_only = true;   // hysteresis only between limbs (false: also between the
-                                        //   internodes of one limb, as before: a brake at every joint)
+    bool limb_hysteresis_only = false;  // true: hysteresis only between limbs, none between the
+                                        //   internodes of one limb, where it brakes the ring at
+                                        //   every joint (docs/flow.md: more tips on most presets
+                                        //   without fallbacks, but the benchmark tree's flow
+                                        //   2x the steps and a 40x drift; so not the default)
     int trail_every = 5;            // a trail point every this many steps (and at birth and death)
     bool trails = true;             // false: statistics only
     // The model's axes (model::internode_axes): a bent internode's (Barr bend) beam and

@@ -3,14 +3,14 @@
 //   bench_flow [--n N] [--gen gen_tree.py] [--seed S] [--spec FILE] [--model blobtree|cone-blend]
 //              [--max-steps K] [--no-trails] [--repeat R] [--dump trails.csv] [--random S]
 //              [--gate] [--hysteresis H] [--force STEPS] [--stall-steps STEPS] [--spacing S] [--no-feed]
-//              [--no-fallbacks] [--diag] [--straight] [--joint-hyst] [--speed V] [--beam-k K]
+//              [--no-fallbacks] [--diag] [--straight] [--limb-hyst] [--speed V] [--beam-k K]
 //              [--beam-c C] [--link-k K] [--link-c C] [--max-particles N] [--print-skeleton K]
 // (--random: tests/support's random tree of --n internodes, 12 unless given; --no-feed: the
 // flow without Cambium's rings on unfed limbs and after stalls; --no-fallbacks: without any
 // fallback ("flow": {"fallbacks": false}); --diag: the starvation figures of docs/flow.md
 // (limbs by circumference, entered, peak loop size); --straight: beams to the chords of bent
-// internodes, --joint-hyst: hysteresis between the internodes of one limb too (both: the
-// flow before issue 27 part 4); --print-skeleton K: the first K internodes; the other
+// internodes (the flow before issue 27 part 4), --limb-hyst: no hysteresis between the
+// internodes of one limb; --print-skeleton K: the first K internodes; the other
 // options set FlowParams fields)
 //
 // Runs server/flow's whole flow (seed 000 section 3) on the ../shared/bench/gen_tree.py
@@ -91,8 +91,8 @@ int main(int argc, char** argv) {
             params.initial_speed = std::atof(argv[++i]);
         else if (a == "--no-fallbacks")
             params.fallbacks = false;
-        else if (a == "--joint-hyst")
-            params.limb_hysteresis_only = false;
+        else if (a == "--limb-hyst")
+            params.limb_hysteresis_only = true;
         else if (a == "--straight")
             straight = true;
         else if (a == "--diag")
