@@ -1654,7 +1654,22 @@ TEST(Flows, TrailsAndStatsCachedLikeAnAsset) {
     ASSERT_TRUE(r3);
     EXPECT_EQ(r3->get_header_value("X-Cambium-Cache"), "miss");
     EXPECT_NE(r3->body, r->body);
+    // the flow by itself: its own key, no fallback counted; the crossing figures reported
+    json alone = spec;
+    alone["flow"]["fallbacks"] = false;
+    auto r4 = post_json(d, "/v1/flows", alone.dump());
+    ASSERT_TRUE(r4);
+    ASSERT_EQ(r4->status, 200) << r4->body.substr(0, 500);
+    EXPECT_EQ(r4->get_header_value("X-Cambium-Cache"), "miss");
+    EXPECT_NE(r4->get_header_value("Location"), r3->get_header_value("Location"));
+    const json st4 = body_json(r4)["stats"];
+    for (const char* k : {"spawned", "restarts", "forced_relinks", "loop_cap_hits"}) EXPECT_EQ(st4[k], 0) << k;
+    EXPECT_GE(st4["lateral_crossings"].get<double>(), 0.0);
+    EXPECT_GE(st4["crossings_per_m"].get<double>(), 0.0);
+    EXPECT_TRUE(st.contains("crossings_per_m"));
     json bad = spec;
+    bad["flow"] = {{"fallbacks", "no"}};
+    expect_problem(post_json(d, "/v1/flows", bad.dump()), 422, "/flow/fallbacks", "invalid-spec");
     bad["flow"] = {{"max_link", -1}};
     expect_problem(post_json(d, "/v1/flows", bad.dump()), 422, "/flow/max_link", "invalid-spec");
     bad["flow"] = {{"wind", 1}};
