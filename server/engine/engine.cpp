@@ -93,8 +93,10 @@ void keep_material(const std::string& key, std::shared_ptr<const encode::Materia
 
 namespace {
 
-flow::FlowParams flow_params(const spec::Flow& f) {
+flow::FlowParams flow_params(const spec::TreeSpec& s, const Skeleton& sk) {
+    const spec::Flow& f = s.flow;
     flow::FlowParams p;
+    p.axes = model::internode_axes(sk, s.model);  // bent internodes: the beam follows the arc
     p.scale = f.scale;
     p.steps_per_second = f.steps_per_second;
     p.initial_speed = f.initial_speed;
@@ -108,6 +110,7 @@ flow::FlowParams flow_params(const spec::Flow& f) {
     p.trail_every = f.trail_every;
     p.max_steps = size_t(f.max_steps);
     p.trails = f.trails;
+    p.fallbacks = f.fallbacks;
     return p;
 }
 
@@ -127,6 +130,7 @@ nlohmann::json flow_key(const spec::Flow& f, const std::string& flow_kernels) {
             {"beam_damping", f.beam_damping},
             {"trail_every", f.trail_every},
             {"max_steps", f.max_steps},
+            {"fallbacks", f.fallbacks},
             {"version", versions::flow},
             {"kernels", flow_kernels}};
 }
@@ -157,6 +161,8 @@ std::string flow_document(const flow::FlowResult& fr, const std::string& skeleto
                             {"spawned", st.spawned},
                             {"restarts", st.restarts},
                             {"spawn_failed", st.spawn_failed},
+                            {"lateral_crossings", st.lateral_crossings},
+                            {"crossings_per_m", st.crossings_per_m},
                             {"max_drift", st.max_drift},
                             {"max_drift_distance", st.max_drift_distance},
                             {"particles", st.particles},
@@ -623,7 +629,7 @@ void Engine::add_bark(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     flow::FlowResult own;
     const flow::FlowResult* fr = flow_uv ? &flow_uv->result : nullptr;
     if (!fr) {
-        flow::FlowParams fp = flow_params(s.flow);
+        flow::FlowParams fp = flow_params(s, sk);
         fp.trails = true;
         fp.cancelled = cancelled;
         own = flow::simulate(*rt_, prog, sk, fp);
@@ -1152,7 +1158,7 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
 void Engine::run_flow(const spec::TreeSpec& s, const model::FieldProgram& prog, const Skeleton& sk,
                       const RunOptions& opt, RunResult& r, const Report& report) const {
     report("flow", 0);
-    flow::FlowParams fp = flow_params(s.flow);
+    flow::FlowParams fp = flow_params(s, sk);
     fp.cancelled = opt.cancelled;
     const flow::FlowResult fr = flow::simulate(*rt_, prog, sk, fp);
     r.times.kernel_ms = fr.stats.kernel_seconds * 1e3;
@@ -1395,7 +1401,7 @@ void Engine::add_foliage(const spec::TreeSpec& s, const Skeleton& sk, const mode
 std::unique_ptr<Engine::FlowUv> Engine::flow_texcoords_of(const spec::TreeSpec& s, const model::FieldProgram& prog,
                                                            const Skeleton& sk, const CancelCheck& cancelled,
                                                            MeshOutput& out) const {
-    flow::FlowParams fp = flow_params(s.flow);
+    flow::FlowParams fp = flow_params(s, sk);
     fp.trails = true;
     fp.cancelled = cancelled;
     auto flow_uv = std::make_unique<FlowUv>();

@@ -163,12 +163,28 @@ class Simulation {
         // Cells twice the longest link; a particle moves far less than max_link per step
         // (2 scale / s * 0.01 s), so the lists cover it for the whole step.
         cells_ = index_terms(prog, 2 * max_link_, max_link_, fp_[CM_FLOW_BAND]);
-        segs_.assign(nodes_.size() * 8, 0.0f);
-        for (size_t i = 0; i < nodes_.size(); ++i)
-            for (int k = 0; k < 3; ++k) {
-                segs_[8 * i + k] = float(nodes_[i].start[k]);
-                segs_[8 * i + 4 + k] = float(nodes_[i].end[k]);
+        // The beam's segments: one per internode, its chord; a bent internode (the model's
+        // Barr bend, FlowParams::axes) gets kBentPieces chords of its arc, and a particle's
+        // beam goes to the nearest of them (sub_of), as does its assignment (metric).
+        seg_begin_.assign(nodes_.size() + 1, 0);
+        for (size_t i = 0; i < nodes_.size(); ++i) {
+            const bool bent = i < p.axes.size() && p.axes[i].bent;
+            const int pieces = bent ? kBentPieces : 1;
+            seg_begin_[i + 1] = seg_begin_[i] + uint32_t(pieces);
+            for (int j = 0; j < pieces; ++j) {
+                const double f0 = double(j) / pieces, f1 = double(j + 1) / pieces;
+                V3 a = nodes_[i].start, b = nodes_[i].end;
+                if (bent) {
+                    const auto pa = p.axes[i].point(f0), pb = p.axes[i].point(f1);
+                    a = {pa[0], pa[1], pa[2]};
+                    b = {pb[0], pb[1], pb[2]};
+                }
+                for (int k = 0; k < 3; ++k) segs_.push_back(float(a[k]));
+                segs_.push_back(0.0f);
+                for (int k = 0; k < 3; ++k) segs_.push_back(float(b[k]));
+                segs_.push_back(0.0f);
             }
+        }
         // Candidate internodes for reassignment: itself, parent, children, siblings.
         cand_.resize(nodes_.size());
         for (size_t i = 0; i < nodes_.size(); ++i) {
@@ -182,6 +198,7 @@ class Simulation {
             }
         }
         reached_.assign(limbs_.terminal.size(), false);
+        res_.stats.limb_peak.assign(limbs_.terminal.size(), 0);
         depth_.assign(nodes_.size(), 0.0);
         for (size_t i = 0; i < nodes_.size(); ++i) {  // parents before children? not guaranteed: walk up
             double d = 0;
@@ -256,7 +273,7 @@ class Simulation {
                 std::copy(q.v.begin(), q.v.end(), state.begin() + long(4 * (n + i)));
                 idx[i] = q.prev;
                 idx[n + i] = q.next;
-                idx[2 * n + i] = uint32_t(q.node);
+                idx[2 * n + i] = sub_of(q);
                 idx[3 * n + i] = cells_.row(q.x[0], q.x[1], q.x[2]);
             }
             const auto tk = clock_type::now();
@@ -289,6 +306,7 @@ class Simulation {
                     q.v[k] = vel_out[4 * i + k];
                 }
                 q.arc += std::sqrt(d);
+                if (q.limb != 0) res_.stats.lateral_trail_length += std::sqrt(d);
             }
             ++step;
             res_.stats.steps = step;
@@ -320,11 +338,48 @@ class Simulation {
             else
                 res_.stats.unreached_tips.push_back(nodes_[limbs_.terminal[l]].id);
         }
+        res_.stats.crossings_per_m = res_.stats.lateral_trail_length > 0
+                                         ? double(res_.stats.lateral_crossings) / res_.stats.lateral_trail_length
+                                         : 0.0;
         res_.stats.seconds = std::chrono::duration<double>(clock_type::now() - t0).count();
         return std::move(res_);
     }
 
    private:
+    // Distance from p to internode i's axis: its chord, or the nearest piece of its arc.
+    double metric(uint32_t i, const V3& p) const {
+        if (seg_begin_[i + 1] - seg_begin_[i] == 1) return skeleton_metric(nodes_[i], p);
+        double best = 1e300;
+        for (uint32_t s = seg_begin_[i]; s < seg_begin_[i + 1]; ++s) best = std::min(best, seg_distance(s, p));
+        return best;
+    }
+
+    double seg_distance(uint32_t s, const V3& p) const {
+        const float* S = &segs_[8 * size_t(s)];
+        const V3 a{S[0], S[1], S[2]}, b{S[4], S[5], S[6]};
+        const V3 ab = sub(b, a);
+        const double l2 = dot(ab, ab);
+        const double t = l2 > 0 ? std::clamp(dot(sub(p, a), ab) / l2, 0.0, 1.0) : 0.0;
+        return norm(sub(p, V3{a[0] + t * ab[0], a[1] + t * ab[1], a[2] + t * ab[2]}));
+    }
+
+    // The beam's segment of particle q: the nearest piece of its internode's axis.
+    uint32_t sub_of(const Particle& q) const {
+        const uint32_t i = uint32_t(q.node);
+        uint32_t best = seg_begin_[i];
+        if (seg_begin_[i + 1] - best == 1) return best;
+        double bd = 1e300;
+        const V3 x = pos3(q);
+        for (uint32_t s = seg_begin_[i]; s < seg_begin_[i + 1]; ++s) {
+            const double d = seg_distance(s, x);
+            if (d < bd) {
+                bd = d;
+                best = s;
+            }
+        }
+        return best;
+    }
+
     // ---- particles and trails ----
     Particle make_particle() {
         Particle q;
@@ -493,8 +548,41 @@ class Simulation {
         rebuild();
         res_.stats.particles = std::max(res_.stats.particles, ps_.size());
         births();
+        count_crossings();
         if (p_.trail_every > 0 && step % size_t(p_.trail_every) == 0)
             for (const Particle& q : ps_) record(q);
+    }
+
+    // FlowStats::lateral_crossings: the signed angle round the axis of a's internode from a
+    // to its next b, for every link of a loop of 3 or more within one lateral limb; a link
+    // whose angle changes sign within a quarter turn of 0 since the last step is a crossing.
+    void count_crossings() {
+        std::unordered_map<uint64_t, float> now;
+        now.reserve(ps_.size());
+        for (size_t i = 0; i < ps_.size();) {
+            const size_t m = loop_size(uint32_t(i));
+            if (m >= 3)
+                for (size_t k = i; k < i + m; ++k) {
+                    const Particle& a = ps_[k];
+                    const Particle& b = ps_[a.next];
+                    if (a.limb == 0 || b.limb != a.limb) continue;
+                    const Internode& nd = nodes_[a.node];
+                    const V3 d = unit(sub(nd.end, nd.start));
+                    const V3 c{nd.start[0], nd.start[1], nd.start[2]};
+                    V3 ra = sub(pos3(a), c), rb = sub(pos3(b), c);
+                    ra = sub(ra, scaled(d, dot(ra, d)));
+                    rb = sub(rb, scaled(d, dot(rb, d)));
+                    const float ang = float(std::atan2(dot(d, cross(ra, rb)), dot(ra, rb)));
+                    const uint64_t key = (uint64_t(a.id) << 32) | b.id;
+                    now[key] = ang;
+                    const auto it = link_angle_.find(key);
+                    if (it != link_angle_.end() && (it->second > 0) != (ang > 0) && std::fabs(it->second) < M_PI / 2 &&
+                        std::fabs(ang) < M_PI / 2)
+                        ++res_.stats.lateral_crossings;
+                }
+            i += m;
+        }
+        link_angle_.swap(now);
     }
 
     void births() {
@@ -515,11 +603,16 @@ class Simulation {
             const V3 x = pos3(q);
             const Internode& cur = nodes_[q.node];
             const double t = axial(cur, x);
+            // the nearest axis of those that take the particle from its current internode:
+            // another limb's must be nearer by the hysteresis fraction, the limb's own next or
+            // previous internode only nearer (limb_hysteresis_only; else by the fraction too)
             int32_t best = q.node;
-            double best_m = skeleton_metric(cur, x) * (1 - p_.hysteresis);
+            const double cur_m = metric(uint32_t(q.node), x);
+            double best_m = 1e300;
             auto consider = [&](uint32_t c) {
-                const double m = skeleton_metric(nodes_[c], x);
-                if (m < best_m) {
+                const bool same = p_.limb_hysteresis_only && limbs_.limb_of[c] == q.limb;
+                const double m = metric(c, x);
+                if (m < cur_m * (same ? 1.0 : 1 - p_.hysteresis) && m < best_m) {
                     best_m = m;
                     best = int32_t(c);
                 }
@@ -599,7 +692,7 @@ class Simulation {
             if (ps_[b].next == i && b < i) continue;
             if (dist2(ps_[i], ps_[b]) <= max2) continue;
             LoopCount& lc = loops[ps_[i].loop];
-            if (double(lc.live) >= std::max(8.0, kLoopCap * 2 * M_PI * lc.r / min_link_)) {
+            if (p_.fallbacks && double(lc.live) >= std::max(8.0, kLoopCap * 2 * M_PI * lc.r / min_link_)) {
                 ++res_.stats.loop_cap_hits;  // a chain stretched across limbs that touch:
                 capped_.insert(ps_[i].loop);  // stopped as stalled (and restarted above)
                 continue;
@@ -630,7 +723,7 @@ class Simulation {
             m.node = a.node;
             // its own limb, from the two neighbours' internodes
             const V3 x = pos3(m);
-            if (skeleton_metric(nodes_[c.node], x) < skeleton_metric(nodes_[a.node], x)) m.node = c.node;
+            if (metric(uint32_t(c.node), x) < metric(uint32_t(a.node), x)) m.node = c.node;
             m.limb = limbs_.limb_of[m.node];
             m.prev = uint32_t(i);
             m.next = b;
@@ -670,7 +763,8 @@ class Simulation {
             if (b == i || ps_[i].limb == ps_[b].limb) continue;
             const uint32_t loop = ps_[i].loop;
             mixed[loop] = true;
-            const bool force = p_.force_relink_steps > 0 && straddle_[loop] >= p_.force_relink_steps;
+            const bool force =
+                p_.fallbacks && p_.force_relink_steps > 0 && straddle_[loop] >= p_.force_relink_steps;
             const size_t cuts = relink(i, b, true);
             res_.stats.relinks += cuts;
             if (!cuts && force) {
@@ -776,6 +870,8 @@ class Simulation {
             if (!stop)
                 for (size_t k = i; k < i + m; ++k) ++on_limb_[size_t(ps_[k].limb)];
             if (one_limb) {
+                uint32_t& peak = res_.stats.limb_peak[size_t(q0.limb)];
+                peak = std::max(peak, uint32_t(m));
                 if (!stop) best_prog_[size_t(q0.limb)] = std::max(best_prog_[size_t(q0.limb)], prog);
                 seen.push_back({q0.limb, prog, arc, tip, stop});
             } else if (stop) {
@@ -805,7 +901,7 @@ class Simulation {
         // its parent limb has passed its base (the root's from the start); a stalled loop
         // restarts further up its limb; a wanted limb, not reached, with no particle on
         // it gets a ring of its own. At most kMaxRings such rings per limb.
-        if (!p_.feed_limbs) return;
+        if (!p_.feed_limbs || !p_.fallbacks) return;
         for (const Seen& e : seen) {
             double fed_to = e.prog;  // child limbs whose base is below this are wanted
             if (e.tip) {
@@ -893,6 +989,8 @@ class Simulation {
     std::array<float, 8> fp_{};
     TermCells cells_;
     std::vector<float> segs_;
+    std::vector<uint32_t> seg_begin_;  // per internode: its beam segments in segs_ (8 floats each)
+    static constexpr int kBentPieces = 6;
     std::vector<std::vector<uint32_t>> cand_;
     std::vector<bool> reached_;
     std::unique_ptr<Device> device_;
@@ -900,6 +998,7 @@ class Simulation {
     std::map<uint32_t, std::pair<double, size_t>> progress_;  // loop id -> best progress, its step
     std::vector<double> depth_;                               // per internode: skeleton distance from the root's start
     size_t step_ = 0;
+    std::unordered_map<uint64_t, float> link_angle_;  // (id a << 32 | id b) -> angle a to b (count_crossings)
     std::map<uint32_t, int> straddle_;  // loop id -> consecutive steps straddling limbs
     uint32_t next_loop_ = 0;
     FlowResult res_;

@@ -12,8 +12,11 @@
 //    point of its limb's skeletal segment; semi-implicit Euler (v += a dt, v made tangent,
 //    x += v dt); then Newton projection back onto the surface along the field gradient.
 //  * On the host, between steps: each particle is assigned to the internode whose axis
-//    (skeletal segment) is nearest, among its current internode, the parent, children and
-//    siblings, with 5% hysteresis: the skeleton's Voronoi partition, which near a junction
+//    (skeletal segment; a bent internode's arc, FlowParams::axes) is nearest, among its
+//    current internode, the parent, children and siblings, with 5% hysteresis (between
+//    limbs only with limb_hysteresis_only: between the internodes of one limb it brakes
+//    the ring at every joint, the beam pulling a particle back to the end of the internode
+//    it has passed): the skeleton's Voronoi partition, which near a junction
 //    hands a child the part of the parent's surface around the child's base, so that a
 //    ring rising past a branch wraps round it and its two ends meet above it;
 //    a link longer than max_link gets a particle inserted at its midpoint (projected on
@@ -25,6 +28,8 @@
 //    meet, as at the cone blend's ledges, fills with particles for ever); a loop
 //    stops when it passes its limb's tip (every particle on the limb's terminal internode
 //    and the mean axial parameter there >= 1: the loop is on the tip cap);
+//  * Cambium's fallbacks (all off with FlowParams::fallbacks = false, "flow": {"fallbacks":
+//    false}: the flow by itself, docs/flow.md): forced relinks, the loop cap, and
 //  * Cambium's rings (FlowParams::feed_limbs, see "Why rings" below): a limb is "wanted"
 //    once a loop on its parent limb has passed its base (every child limb of a limb whose
 //    tip a loop reached, the root's limb from the start); a wanted limb, not yet reached,
@@ -157,10 +162,22 @@ struct FlowParams {
                                     //   steps is stopped (stuck: circling, or in a crotch)
     bool feed_limbs = true;         // Cambium's rings on limbs no loop feeds and after stalls
                                     //   (false: the flow as the paper gives it; header comment)
+    bool fallbacks = true;          // false: none of Cambium's fallbacks (no rings on starved
+                                    //   limbs or after stalls, no forced relinks, no loop cap):
+                                    //   the flow by itself, spawned = restarts = forced_relinks =
+                                    //   loop_cap_hits = 0 ("flow": {"fallbacks": false})
     int force_relink_steps = 150;   // a loop straddling limbs this long is cut at every
                                     //   change of limb (relink_table1 without the pinch test)
+    bool limb_hysteresis_only = false;  // true: hysteresis only between limbs, none between the
+                                        //   internodes of one limb, where it brakes the ring at
+                                        //   every joint (docs/flow.md: more tips on most presets
+                                        //   without fallbacks, but the benchmark tree's flow
+                                        //   2x the steps and a 40x drift; so not the default)
     int trail_every = 5;            // a trail point every this many steps (and at birth and death)
     bool trails = true;             // false: statistics only
+    // The model's axes (model::internode_axes): a bent internode's (Barr bend) beam and
+    // assignment follow its arc, not its chord. Empty: every axis straight.
+    std::vector<model::InternodeAxis> axes;
     CancelCheck cancelled;          // polled every step: true -> throws Cancelled (not hashed)
 };
 
@@ -209,6 +226,16 @@ struct FlowStats {
                                     // off the surface, or a flat field), removed from their loop
     double max_drift = 0;           // max |output| after projection (field or distance units)
     double max_drift_distance = 0;  // the same as a distance: max |output| / |gradient|
+    // Crossing trails on the laterals (every limb but the root's): linked neighbours of a loop
+    // of 3 or more on one lateral limb whose angular order round their internode's axis
+    // swaps (the signed angle from one to the other passes through 0 within a quarter turn:
+    // their trails cross), per world unit (metre) of trail travelled on laterals.
+    size_t lateral_crossings = 0;
+    double lateral_trail_length = 0;  // world units travelled by particles on laterals
+    double crossings_per_m = 0;       // lateral_crossings / lateral_trail_length
+    // Per limb (flow::limbs order): the most particles a loop of its own (every particle on
+    // that limb) held there, 0 where no such loop ever was (the diagnosis in docs/flow.md).
+    std::vector<uint32_t> limb_peak;
     size_t particles = 0;           // peak live particles
     size_t particles_total = 0;     // particles ever
     size_t steps = 0;
