@@ -116,6 +116,35 @@ std::optional<cache::Entry> find_cached(cache::Store& store, const std::vector<c
     return std::nullopt;
 }
 
+// The key of a tree's impostor (spec "impostor") in the store under any device's key whose
+// parts are all still there; "" when the tree has none or it is not (all) cached.
+std::string cached_impostor(cache::Store& store, const std::vector<const Engine*>& engines, const spec::TreeSpec& s) {
+    if (!s.impostor.enabled) return "";
+    for (const Engine* e : engines) {
+        const RequestKey k = e->impostor_key(s, s.impostor);
+        if (std::optional<cache::Entry> hit = store.get(k.key); hit && asset::impostor_cached(store, hit->meta))
+            return k.key;
+    }
+    return "";
+}
+
+bool ensure_impostor(cache::Store& store, const std::vector<const Engine*>& engines, size_t device,
+                     const spec::TreeSpec& s, const CancelCheck& cancelled) {
+    if (!s.impostor.enabled || !cached_impostor(store, engines, s).empty()) return true;
+    const RequestKey ik = engines[device]->impostor_key(s, s.impostor);
+    bool hit = false;
+    store.get_or_compute(
+        ik.key, [&] { return asset::make_impostor(*engines[device], s, s.impostor, ik.key, store, cancelled); }, &hit);
+    return hit;
+}
+
+std::vector<std::string> cached_impostors(cache::Store& store, const std::vector<const Engine*>& engines,
+                                          const ForestPlan& plan) {
+    std::vector<std::string> out(plan.trees.size());
+    for (size_t t = 0; t < plan.trees.size(); ++t) out[t] = cached_impostor(store, engines, *plan.trees[t].spec);
+    return out;
+}
+
 // ---------------------------------------------------------------------------------------
 
 struct BatchManager::Op {
@@ -563,7 +592,8 @@ void BatchManager::admit(const std::shared_ptr<Op>& op) {
             if (op->state[t] == Op::done) continue;
         }
         std::string key;
-        if (std::optional<cache::Entry> e = find_cached(store_, engines_, plan->trees[t].key, &key)) {
+        if (std::optional<cache::Entry> e = find_cached(store_, engines_, plan->trees[t].key, &key);
+            e && (!plan->trees[t].spec->impostor.enabled || !cached_impostor(store_, engines_, *plan->trees[t].spec).empty())) {
             tree_done(op, t, key, e->bytes ? e->bytes->size() : 0, true, size_t(-1));
             continue;
         }
@@ -603,7 +633,8 @@ void BatchManager::run_tree(const std::shared_ptr<Op>& op, size_t t, size_t devi
     const ForestTree& tree = plan->trees[t];
     try {
         std::string key;
-        if (std::optional<cache::Entry> e = find_cached(store_, engines_, tree.key, &key)) {  // made meanwhile
+        if (std::optional<cache::Entry> e = find_cached(store_, engines_, tree.key, &key);  // made meanwhile
+            e && (!tree.spec->impostor.enabled || !cached_impostor(store_, engines_, *tree.spec).empty())) {
             tree_done(op, t, key, e->bytes ? e->bytes->size() : 0, true, size_t(-1));
             return;
         }
@@ -617,6 +648,7 @@ void BatchManager::run_tree(const std::shared_ptr<Op>& op, size_t t, size_t devi
         };
         cache::Entry e = store_.get_or_compute(
             dk.key, [&] { return compute_(device, *tree.spec, dk, ended); }, &hit);
+        hit = ensure_impostor(store_, engines_, device, *tree.spec, ended) && hit;
         tree_done(op, t, dk.key, e.bytes ? e.bytes->size() : 0, hit, hit ? size_t(-1) : device);
     } catch (const Cancelled&) {
         std::fprintf(stderr, "cambiumd: batch %s: tree %zu stopped: the operation ended\n", op->id.c_str(), t);
@@ -733,7 +765,7 @@ json lod_switches(const json& meta) {
 // was made is made again (its progress stays counted); after three tries the operation
 // fails (the cache is too small for the batch).
 std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vector<std::string>& keys, cache::Store& store,
-                                        std::vector<size_t>* missing) {
+                                        std::vector<size_t>* missing, const std::vector<std::string>& impostors) {
     std::vector<std::shared_ptr<const std::vector<uint8_t>>> glbs(plan.trees.size());
     std::vector<std::vector<std::shared_ptr<const std::vector<uint8_t>>>> levels(plan.trees.size());
     std::vector<json> metas(plan.trees.size());
@@ -759,6 +791,11 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
         }
         if (!all) {
             levels[t].clear();
+            missing->push_back(t);
+            continue;
+        }
+        // Its impostor, when the spec asks for one and it is cached (else it is made again).
+        if (plan.trees[t].spec->impostor.enabled && (t >= impostors.size() || impostors[t].empty())) {
             missing->push_back(t);
             continue;
         }
@@ -847,6 +884,21 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
                          {"bounds", metas[t].value("bounds", json::object())}});
         if (metas[t].contains("foliage")) trees.back()["foliage"] = metas[t]["foliage"];
         if (!chains[t].is_null()) trees.back()["lods"] = chains[t];
+        if (t < impostors.size() && !impostors[t].empty()) {
+            // Drawn from where one atlas texel (the framing ball's diameter over the view's
+            // resolution) is at most one pixel of the stated view (docs/batches.md).
+            const std::optional<cache::Entry> im = store.get(impostors[t]);
+            const json meta = im ? im->meta : json::object();
+            const double radius = meta.contains("sphere") ? meta["sphere"].value("radius", 0.0) : 0.0;
+            const int res = meta.value("resolution", 0);
+            const double k = double(kSwitchViewportPx) / (2 * std::tan(kSwitchFovDeg * M_PI / 360) * kSwitchErrorPx);
+            trees.back()["impostor"] = {{"key", impostors[t]},
+                                        {"asset", std::string(kAssetPrefix) + impostors[t] + ".json"},
+                                        {"views", meta.value("views", 0)},
+                                        {"resolution", res},
+                                        {"radius", radius},
+                                        {"switch_distance", res > 0 ? 2 * radius / res * k : 0.0}};
+        }
         if (auto m = metas[t].find("material"); m != metas[t].end() && m->contains("key"))
             trees.back()["material"] = {{"key", (*m)["key"]},
                                         {"images", m->value("images", json::object())},
@@ -919,8 +971,9 @@ void BatchManager::assemble(const std::shared_ptr<Op>& op) {
     }
     std::vector<size_t> missing;
     std::optional<json> response;
+    const std::vector<std::string> impostors = cached_impostors(store_, engines_, *held);
     try {
-        response = make_forest_outputs(*held, keys, store_, &missing);
+        response = make_forest_outputs(*held, keys, store_, &missing, impostors);
     } catch (const std::exception& e) {
         std::fprintf(stderr, "cambiumd: batch %s: scene failed: %s\n", op->id.c_str(), e.what());
         fail(op, kInternal, std::string("the scene could not be made: ") + e.what(), json::array());

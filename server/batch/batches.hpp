@@ -124,6 +124,17 @@ bool token_matches(const std::string& sha256_hex, const std::string& token);
 std::optional<cache::Entry> find_cached(cache::Store& store, const std::vector<const Engine*>& engines,
                                         const RequestKey& k, std::string* key);
 
+// Impostors of the trees whose spec asks for one ("impostor", docs/impostors.md): the key
+// of s's impostor cached under any engine's key with all its parts ("" for none or not
+// cached); ensure_impostor makes it on engines[device] when it is not (get_or_compute:
+// one render per key), true when it was there (a cache hit); cached_impostors is
+// cached_impostor per tree of a plan.
+std::string cached_impostor(cache::Store& store, const std::vector<const Engine*>& engines, const spec::TreeSpec& s);
+bool ensure_impostor(cache::Store& store, const std::vector<const Engine*>& engines, size_t device,
+                     const spec::TreeSpec& s, const CancelCheck& cancelled);
+std::vector<std::string> cached_impostors(cache::Store& store, const std::vector<const Engine*>& engines,
+                                          const ForestPlan& plan);
+
 // A tree's levels of detail with their switch distances (docs/batches.md "Levels of
 // detail"), from its base entry's metadata ("lods", "bounds"): the manifest's "lods".
 nlohmann::json lod_switches(const nlohmann::json& meta);
@@ -131,8 +142,11 @@ nlohmann::json lod_switches(const nlohmann::json& meta);
 // The scene (.glb, instanced) and the manifest of a plan whose tree t is the cached asset
 // keys[t]: both are put in the store, and the operation's response is returned; nullopt
 // (with *missing) when some tree is not in the store. Throws what the scene encoder throws.
+// impostors[t]: tree t's cached impostor key ("" for none; a tree whose spec asks for one
+// without it is missing).
 std::optional<nlohmann::json> make_forest_outputs(const ForestPlan& plan, const std::vector<std::string>& keys,
-                                                  cache::Store& store, std::vector<size_t>* missing);
+                                                  cache::Store& store, std::vector<size_t>* missing,
+                                                  const std::vector<std::string>& impostors = {});
 
 class BatchManager {
 public:

@@ -268,7 +268,8 @@ void SharedBatches::maybe_finish(const std::string& id) {
     }
     std::vector<size_t> missing;
     try {
-        std::optional<json> response = make_forest_outputs(*plan, keys, store_, &missing);
+        std::optional<json> response =
+            make_forest_outputs(*plan, keys, store_, &missing, cached_impostors(store_, engines_, *plan));
         if (response) {
             finish(id, "SUCCEEDED", *response, json());
         } else {
@@ -428,6 +429,7 @@ void SharedBatches::run_item(const Item& item, std::shared_ptr<const ForestPlan>
                 found = store_.get_or_compute(dk.key, [&] { return compute_(device, *tree.spec, dk, CancelCheck()); }, &hit);
                 key = dk.key;
             }
+            hit = ensure_impostor(store_, engines_, device, *tree.spec, CancelCheck()) && hit;
             record(item.op, item.tree, key, found->bytes ? found->bytes->size() : 0, hit, by, tree.instances);
         }
         must({"XACK", kStream, kGroup, item.entry});

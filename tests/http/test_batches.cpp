@@ -851,6 +851,73 @@ TEST(Batches, KillNineMidBatchThenRestartResumesAndTheClientFinishes) {
     EXPECT_EQ(read_text(out + "/scene.glb"), again.client()->Get(op["response"]["scene"].get<std::string>().c_str())->body);
 }
 
+// "impostor" in a batch (issue 26 part 2): each distinct tree's octahedral impostor is a
+// cached asset named in the manifest with its switch distance; kill -9 while the first
+// tree's impostor is being rendered (its mesh stored, no tree done yet), restart on the same
+// cache: the operation completes with every impostor, and a second batch is all cache hits.
+TEST(Batches, ImpostorsPerDistinctTreeSurviveAKillDuringTheirRender) {
+    TempDir dir, work;
+    const json defaults = {{"lsystem", {{"iterations", 5}}},
+                           {"mesh", {{"voxel_size", 0.04}}},
+                           {"foliage", {{"enabled", false}}},
+                           {"impostor", {{"views", 16}, {"resolution", 128}}}};
+    json trees = json::array();
+    for (int i = 0; i < 4; ++i) trees.push_back({{"species", "white-oak"}, {"seed", 1 + i % 2}, {"position", {6 * i, 0, 0}}});
+    const json body = {{"name", "impostors"}, {"defaults", defaults}, {"trees", trees}};
+    auto d = std::make_unique<Daemon>(dir.path());
+    const int port = d->port();
+    const std::string id = submit(*d, body);
+    auto entries = [&] {
+        size_t n = 0;
+        std::error_code ec;  // the daemon writes (and renames) entries meanwhile
+        for (auto it = fs::recursive_directory_iterator(dir.path(), ec); !ec && it != fs::recursive_directory_iterator();
+             it.increment(ec))
+            n += it->path().extension() == ".cbm";
+        return n;
+    };
+    bool during = false;
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    while (std::chrono::steady_clock::now() < until) {
+        const json op = get_op(*d, id);
+        ASSERT_FALSE(op["done"].get<bool>()) << "the batch finished before the kill: " << op.dump();
+        if (entries() >= 1 && op["metadata"]["progress"]["done"].get<uint64_t>() == 0) {
+            during = true;  // the first tree's mesh is stored; its impostor is not done
+            break;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    ASSERT_TRUE(during);
+    d->stop(SIGKILL);
+    d.reset();
+    Daemon again(dir.path(), {"--listen", "127.0.0.1:" + std::to_string(port)});
+    const json op = wait_done(again, id);
+    ASSERT_EQ(op["metadata"]["state"], "SUCCEEDED") << op.dump();
+    auto cli = again.client();
+    const json man = json::parse(cli->Get(op["response"]["manifest"].get<std::string>().c_str())->body);
+    ASSERT_EQ(man["trees"].size(), 2u);
+    for (const json& t : man["trees"]) {
+        ASSERT_TRUE(t.contains("impostor")) << t.dump();
+        const json& im = t["impostor"];
+        EXPECT_EQ(im["views"], 16);
+        EXPECT_EQ(im["resolution"], 128);
+        EXPECT_GT(im["switch_distance"].get<double>(), 0);
+        // switch distance: the ball's diameter over the resolution is one pixel of the view
+        const double k = man.contains("lod_switch") ? 0 : 1080 / (2 * std::tan(M_PI / 6));
+        if (k > 0) EXPECT_NEAR(im["switch_distance"].get<double>(), 2 * im["radius"].get<double>() / 128 * k, 1e-6);
+        auto meta = cli->Get(im["asset"].get<std::string>().c_str());
+        ASSERT_TRUE(meta && meta->status == 200) << im.dump();
+        const json m = json::parse(meta->body);
+        EXPECT_EQ(m.value("type", ""), "impostor") << meta->body;
+        std::printf("impostor of %s: r %.2f m, from %.1f m\n", t["spec_pointer"].get<std::string>().c_str(),
+                    im["radius"].get<double>(), im["switch_distance"].get<double>());
+    }
+    // The same forest again: everything (meshes and impostors) from the cache.
+    const json second = wait_done(again, submit(again, body));
+    EXPECT_EQ(second["metadata"]["state"], "SUCCEEDED");
+    EXPECT_EQ(second["metadata"]["cache_hits"], 2) << second.dump();
+    EXPECT_EQ(second["metadata"]["computed"], 0);
+}
+
 // POCL_DEVICES="pthread basic": PoCL exposes two CPU devices; the service opens both and
 // the batch's trees run on both (per-device counters in /metrics).
 TEST(Batches, TwoDevicesAreBothUsed) {
