@@ -87,6 +87,20 @@ function launch(chromium, browserPath) {
   });
 }
 
+// The context's page with a 120 s default timeout, and the list its page errors, console
+// errors and failed requests are collected into (every web test asserts it stays empty).
+async function openPage(context) {
+  const page = context.pages()[0] || (await context.newPage());
+  page.setDefaultTimeout(120000);
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`pageerror: ${e.message}`));
+  page.on('console', (m) => {
+    if (m.type() === 'error') errors.push(`console ${m.type()}: ${m.text()} (${m.location().url})`);
+  });
+  page.on('requestfailed', (r) => errors.push(`request failed: ${r.url()} ${r.failure() && r.failure().errorText}`));
+  return { page, errors };
+}
+
 // A PNG decoder (8-bit RGB/RGBA, non-interlaced: what Chromium writes).
 function decodePng(buf) {
   if (buf.readUInt32BE(0) !== 0x89504e47) throw new Error('not a PNG');
@@ -137,4 +151,4 @@ function glbJson(buf) {
   return JSON.parse(buf.toString('utf8', 20, 20 + len));
 }
 
-module.exports = { loadChromium, check, tally, tempDir, removeTemps, startDaemon, stopDaemon, waitReady, launch, decodePng, glbJson };
+module.exports = { loadChromium, check, tally, tempDir, removeTemps, startDaemon, stopDaemon, waitReady, launch, openPage, decodePng, glbJson };

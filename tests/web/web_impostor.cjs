@@ -56,14 +56,7 @@ async function main() {
   try {
     await h.waitReady(base);
     context = await h.launch(chromium, browserPath);
-    const page = context.pages()[0] || (await context.newPage());
-    page.setDefaultTimeout(120000);
-    const errors = [];
-    page.on('pageerror', (e) => errors.push(`pageerror: ${e.message}`));
-    page.on('console', (m) => {
-      if (m.type() === 'error') errors.push(`console ${m.type()}: ${m.text()} (${m.location().url})`);
-    });
-    page.on('requestfailed', (r) => errors.push(`request failed: ${r.url()} ${r.failure() && r.failure().errorText}`));
+    const { page, errors } = await h.openPage(context);
     const viewport = () => page.evaluate(() => ({ ...document.getElementById('viewport').dataset }));
     const ready = async (notKey) => {
       await page.waitForFunction((k) => {
