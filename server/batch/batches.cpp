@@ -32,6 +32,10 @@ constexpr const char* kAssetPrefix = "/v1/assets/";
 constexpr double kSwitchFovDeg = 60;
 constexpr int kSwitchViewportPx = 1080;
 constexpr double kSwitchErrorPx = 1;
+// tan of half the stated field of view, and the distance per metre of deviation at which
+// that deviation is kSwitchErrorPx pixels: switch_distance = deviation x switch_factor().
+double half_fov_tan() { return std::tan(kSwitchFovDeg * M_PI / 360); }
+double switch_factor() { return double(kSwitchViewportPx) / (2 * half_fov_tan() * kSwitchErrorPx); }
 constexpr int kCancelled = 1, kInvalidArgument = 3, kInternal = 13, kResourceExhausted = 8;
 
 // Atomic file replacement: temp file in the same folder, fsync, rename.
@@ -728,7 +732,7 @@ void BatchManager::fail(const std::shared_ptr<Op>& op, int code, const std::stri
 // the next level's distance (0 for the last level: drawn however small).
 json lod_switches(const json& meta) {
     const json& lods = meta["lods"];
-    const double k = double(kSwitchViewportPx) / (2 * std::tan(kSwitchFovDeg * M_PI / 360) * kSwitchErrorPx);
+    const double k = switch_factor();
     double radius = 0;
     if (auto b = meta.find("bounds"); b != meta.end() && b->contains("min") && b->contains("max"))
         for (int a = 0; a < 3; ++a) {
@@ -755,8 +759,7 @@ json lod_switches(const json& meta) {
     }
     for (size_t i = 0; i < out.size(); ++i) {
         const double next = i + 1 < out.size() ? out[i + 1]["switch_distance"].get<double>() : 0.0;
-        const double half_tan = std::tan(kSwitchFovDeg * M_PI / 360);
-        out[i]["min_screen_coverage"] = next > 0 ? std::min(1.0, radius / (next * half_tan)) : 0.0;
+        out[i]["min_screen_coverage"] = next > 0 ? std::min(1.0, radius / (next * half_fov_tan())) : 0.0;
     }
     return out;
 }
@@ -891,13 +894,12 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
             const json meta = im ? im->meta : json::object();
             const double radius = meta.contains("sphere") ? meta["sphere"].value("radius", 0.0) : 0.0;
             const int res = meta.value("resolution", 0);
-            const double k = double(kSwitchViewportPx) / (2 * std::tan(kSwitchFovDeg * M_PI / 360) * kSwitchErrorPx);
             trees.back()["impostor"] = {{"key", impostors[t]},
                                         {"asset", std::string(kAssetPrefix) + impostors[t] + ".json"},
                                         {"views", meta.value("views", 0)},
                                         {"resolution", res},
                                         {"radius", radius},
-                                        {"switch_distance", res > 0 ? 2 * radius / res * k : 0.0}};
+                                        {"switch_distance", res > 0 ? 2 * radius / res * switch_factor() : 0.0}};
         }
         if (auto m = metas[t].find("material"); m != metas[t].end() && m->contains("key"))
             trees.back()["material"] = {{"key", (*m)["key"]},
@@ -943,7 +945,7 @@ std::optional<json> make_forest_outputs(const ForestPlan& plan, const std::vecto
         ti.keys = keys;
         ti.metas = metas;
         ti.chains = chains;
-        ti.switch_factor = double(kSwitchViewportPx) / (2 * std::tan(kSwitchFovDeg * M_PI / 360) * kSwitchErrorPx);
+        ti.switch_factor = switch_factor();
         for (size_t t = 0; t < plan.trees.size(); ++t) {
             ti.glbs.push_back({glbs[t]});
             for (const auto& l : levels[t]) ti.glbs.back().push_back(l);

@@ -125,9 +125,9 @@ TilesetOutput make_tileset(const TilesetInput& in, cache::Store& store) {
     };
     auto tree_seed = [&](size_t t) -> double {
         const json& d = plan.trees[t].document;
-        return d.contains("species") && d.contains("seed") && d["seed"].is_number_integer() ? d["seed"].get<double>()
-               : d.contains("species")                                                     ? 0.0
-                                                                                            : -1.0;
+        if (!d.contains("species")) return -1.0;  // a spec of its own
+        const auto seed = d.find("seed");
+        return seed != d.end() && seed->is_number_integer() ? seed->get<double>() : 0.0;
     };
     auto root_radius = [&](size_t t) {
         double r = 0;

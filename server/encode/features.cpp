@@ -4,6 +4,7 @@
 #include <stdexcept>
 
 #include "encode/encode.hpp"
+#include "encode/instances.hpp"
 
 namespace cambium::encode {
 
@@ -11,13 +12,6 @@ namespace {
 using nlohmann::json;
 constexpr int kFloat = 5126;
 
-void add_unique(json& doc, const char* list, const char* ext) {
-    json& l = doc[list];
-    if (!l.is_array()) l = json::array();
-    for (const json& e : l)
-        if (e == ext) return;
-    l.push_back(ext);
-}
 }  // namespace
 
 std::vector<uint8_t> add_instance_features(const std::vector<uint8_t>& glb, const json& schema, const std::string& cls,
@@ -98,8 +92,8 @@ std::vector<uint8_t> add_instance_features(const std::vector<uint8_t>& glb, cons
     for (const auto& [name, rows] : node_rows)
         if (!seen.count(name)) throw std::invalid_argument("features: no instancing node named " + name);
     doc["extensions"]["EXT_structural_metadata"] = {{"schema", schema}, {"propertyTables", {table}}};
-    add_unique(doc, "extensionsUsed", "EXT_structural_metadata");
-    add_unique(doc, "extensionsUsed", "EXT_instance_features");
+    declare_extension(doc, "extensionsUsed", "EXT_structural_metadata");
+    declare_extension(doc, "extensionsUsed", "EXT_instance_features");
     while (bin.size() % 4) bin.push_back(0);
     doc["buffers"][0]["byteLength"] = bin.size();
     return glb_container(doc, bin);

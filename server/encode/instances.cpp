@@ -225,15 +225,16 @@ std::vector<uint8_t> add_instanced_meshes(const std::vector<uint8_t>& glb, const
     }
     while (bin.size() % 4) bin.push_back(0);
     doc["buffers"][0]["byteLength"] = bin.size();
-    auto declare = [&doc](const char* list, const char* ext) {
-        json& l = doc[list];
-        if (!l.is_array()) l = json::array();
-        if (std::find(l.begin(), l.end(), ext) == l.end()) l.push_back(ext);
-    };
-    declare("extensionsUsed", kInstancing);
-    declare("extensionsUsed", kQuantization);  // the instances' normalized integers
-    declare("extensionsRequired", kQuantization);
+    declare_extension(doc, "extensionsUsed", kInstancing);
+    declare_extension(doc, "extensionsUsed", kQuantization);  // the instances' normalized integers
+    declare_extension(doc, "extensionsRequired", kQuantization);
     return glb_container(doc, bin);
+}
+
+void declare_extension(nlohmann::json& doc, const char* list, const char* ext) {
+    json& l = doc[list];
+    if (!l.is_array()) l = json::array();
+    if (std::find(l.begin(), l.end(), ext) == l.end()) l.push_back(ext);
 }
 
 WrittenInstances write_instances(nlohmann::json& doc, std::vector<uint8_t>& bin, const InstancedMesh& im,

@@ -83,6 +83,10 @@ WrittenInstances write_instances(nlohmann::json& doc, std::vector<uint8_t>& bin,
 // the same leaves on simplified leaf meshes).
 size_t write_positions(nlohmann::json& doc, std::vector<uint8_t>& bin, const TriMesh& mesh, float scale);
 
+// Adds `ext` to the document's `list` ("extensionsUsed" or "extensionsRequired"), made an
+// array if absent, unless it is there.
+void declare_extension(nlohmann::json& doc, const char* list, const char* ext);
+
 // The instanced meshes of a .glb that add_instanced_meshes wrote: each node's mesh name,
 // its instances dequantized (the node's translation and scale and the mesh scale applied,
 // in the root's z-up frame; meshopt views decompressed), colours, wind when present, and

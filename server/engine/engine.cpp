@@ -764,6 +764,9 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
             coarsest = std::max(coarsest, L.voxel_size);
             from = &remeshed;
         }
+        // An "auto" chain whose earlier level had to be re-meshed (coarsest grew: only
+        // auto's own re-meshes do that) is past the base's simplification floor.
+        const bool past_floor = s.lod_auto && coarsest > s.mesh.voxel_size && !meshes.empty();
         TriMesh m;
         mesh::SimplifyStats st;
         mesh::SimplifyOptions so;  // ratio levels, and halving levels without an error
@@ -773,7 +776,7 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
             m = mesh::simplify_within(*from, L.error, mesh::kBlockVoxels * s.mesh.voxel_size, &dev);
             lr.deviation = dev;
             lr.fell_back = m.triangle_count() == from->triangle_count();
-        } else if (s.lod_auto && coarsest > s.mesh.voxel_size && !meshes.empty()) {
+        } else if (past_floor) {
             // "auto" past its floor: a level before this one was already re-meshed because
             // the base would not simplify far enough, so simplifying the base again cannot
             // help; the re-mesh below starts from the level before.
@@ -787,9 +790,9 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         // An "auto" level whose simplification stopped far above its target (above 3/4 of
         // its source: the tubes' floor) goes straight to the re-mesh below: a second try at
         // half costs as much (up to kMaxAttempts simplifications) and ends at the same floor.
-        const bool at_floor = s.lod_auto && double(m.triangle_count()) > 0.75 * double(from->triangle_count());
-        if (m.triangle_count() > prev / 2 && L.error == 0 && !at_floor &&
-            !(s.lod_auto && coarsest > s.mesh.voxel_size)) {  // at most half the level before
+        const bool at_floor =
+            past_floor || (s.lod_auto && double(m.triangle_count()) > 0.75 * double(from->triangle_count()));
+        if (m.triangle_count() > prev / 2 && L.error == 0 && !at_floor) {  // at most half the level before
             so.target_triangles = std::max<size_t>(prev / 2, 1);
             TriMesh again = mesh::simplify(*from, so, &st);
             if (again.triangle_count() < m.triangle_count()) {
