@@ -11,12 +11,15 @@
 // batches in a child process with POCL_DEVICES="pthread basic" (PoCL's two CPU devices) and
 // prints the per-device split. --repeat R alternates the alone and forest batches R times
 // and reports medians (the ratio is then robust to other load on the machine).
+// --write-request FILE writes the forest batch (with --defaults) as POST /v1/batches takes it
+// and exits: tests/web/forest_bench.cjs runs it through a real cambiumd and the forest view.
 #include <unistd.h>
 
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <algorithm>
 #include <random>
 #include <string>
@@ -95,7 +98,7 @@ int main(int argc, char** argv) {
     int trees = 50, instances = 1000, n = 1000, devices = 1, repeat = 1;
     double voxel = 0.01, side = 1000;
     bool child = false, species = false, voxel_given = false, side_given = false;
-    std::string defaults_text;
+    std::string defaults_text, write_request;
     std::string gen = std::string(CAMBIUM_SOURCE_DIR) + "/../shared/bench/gen_tree.py";
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
@@ -111,9 +114,10 @@ int main(int argc, char** argv) {
         else if (a == "--repeat") repeat = std::max(1, std::atoi(next().c_str()));
         else if (a == "--gen") gen = next();
         else if (a == "--child") child = true;
+        else if (a == "--write-request") write_request = next();
         else {
             std::fprintf(stderr, "usage: %s [--trees T] [--instances I] [--n N] [--voxel V] [--devices 1|2] [--gen gen_tree.py]\n"
-                         "          [--species] [--side S] [--defaults JSON]\n",
+                         "          [--species] [--side S] [--defaults JSON] [--write-request FILE]\n",
                          argv[0]);
             return 2;
         }
@@ -155,6 +159,12 @@ int main(int argc, char** argv) {
                                    {"position", {pos(rng), pos(rng), 0}},
                                    {"rotation_z", rot(rng)},
                                    {"scale", sc(rng)}});
+    if (!write_request.empty()) {  // the forest as POST /v1/batches takes it (the forest view's benchmark)
+        forest["name"] = "bench_batch forest";
+        std::ofstream(write_request) << forest.dump() << "\n";
+        std::printf("wrote %s: %d instances of %d trees\n", write_request.c_str(), instances, trees);
+        return 0;
+    }
     const fs::path dir = fs::temp_directory_path() / ("cambium-bench-batch-" + std::to_string(::getpid()));
 
     std::vector<std::unique_ptr<Engine>> owned;

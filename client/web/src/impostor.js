@@ -41,11 +41,17 @@ varying vec3 vPos;     // the billboard point, impostor frame
 varying vec3 vCam;     // the camera, impostor frame
 varying vec3 vAx, vAy, vAz;  // the impostor frame's axes in view space (the normals' transform)
 void main() {
-  mat3 mv = mat3(viewMatrix * modelMatrix);
+  // An InstancedMesh of impostors (the forest view): each instance's matrix places its
+  // tree's .glb frame, as modelMatrix does a single mesh.
+  mat4 model = modelMatrix;
+#ifdef USE_INSTANCING
+  model = modelMatrix * instanceMatrix;
+#endif
+  mat3 mv = mat3(viewMatrix * model);
   vAx = mv[0];
   vAy = mv[1];
   vAz = mv[2];
-  vec3 cam = (inverse(modelMatrix) * vec4(cameraPosition, 1.0)).xyz;
+  vec3 cam = (inverse(model) * vec4(cameraPosition, 1.0)).xyz;
   vec3 toCam = cam - uCentre;
   float dist = max(length(toCam), 1.0001 * uRadius);
   toCam /= dist;
@@ -56,7 +62,7 @@ void main() {
   vec3 p = uCentre + size * (position.x * right + position.y * up);
   vPos = p;
   vCam = cam;
-  gl_Position = projectionMatrix * viewMatrix * modelMatrix * vec4(p, 1.0);
+  gl_Position = projectionMatrix * viewMatrix * model * vec4(p, 1.0);
 }
 `;
 

@@ -8,6 +8,7 @@ import { DRACOLoader } from 'three/addons/loaders/DRACOLoader.js';
 import { MeshoptDecoder } from 'three/addons/libs/meshopt_decoder.module.js';
 import { lineColumn, locatePointer } from './pointer.js';
 import { impostorMaterial, impostorMesh, loadImpostor } from './impostor.js';
+import { ForestView, waitForOperation } from './forest.js';
 
 const DEFAULT_SPECIES = 'quaking-aspen';
 const LOD_LEVELS = [{ ratio: 0.5 }, { ratio: 0.2 }, { ratio: 0.05 }];
@@ -86,10 +87,16 @@ const frames = { last: 0, mean: 0, n: 0, painted: 0 };
 renderer.setAnimationLoop((now) => {
   const moved = controls.update();
   const blowing = windBlowing();
-  if (moved || dirty || blowing) {
+  if (spinning) {  // spin(): a measured orbit, a small step a frame
+    spinning.step();
+  }
+  // the forest view chooses every instance's level (or impostor) for this camera
+  if (forestView && forestView.update()) dirty = true;
+  if (moved || dirty || blowing || spinning) {
     dirty = false;
     if (blowing) wind.uniforms.uTime.value = now / 1000;
     renderer.render(scene, camera);
+    if (forestView) forestDrawn();
     if (frames.last && now - frames.last < 10000) {  // a software renderer may take seconds
       frames.mean = frames.n ? 0.9 * frames.mean + 0.1 * (now - frames.last) : now - frames.last;
       ++frames.n;
@@ -101,6 +108,31 @@ renderer.setAnimationLoop((now) => {
     frames.last = now;
   } else frames.last = 0;
 });
+
+// spin(frames): orbits the camera about its target by half a degree a frame for `frames`
+// rendered frames and resolves to their mean frame time (ms): the figure the stats and
+// data-frame-ms show, for a view that would otherwise render only once.
+let spinning = null;
+function spin(n) {
+  return new Promise((resolve) => {
+    frames.n = 0;
+    frames.last = 0;
+    let left = n;
+    spinning = {
+      step() {
+        const off = camera.position.clone().sub(controls.target);
+        off.applyAxisAngle(new THREE.Vector3(0, 1, 0), THREE.MathUtils.degToRad(0.5));
+        camera.position.copy(controls.target).add(off);
+        camera.lookAt(controls.target);
+        if (--left <= 0) {
+          spinning = null;
+          requestAnimationFrame(() => resolve(frames.mean));
+        }
+      },
+    };
+  });
+}
+window.cambiumViewer.spin = spin;
 
 const draco = new DRACOLoader();
 draco.setDecoderPath(document.querySelector('meta[name="cambium-draco-path"]').content);
@@ -1088,9 +1120,83 @@ ui.flow.addEventListener('change', () => {
 });
 for (const b of document.querySelectorAll('[data-download]')) b.addEventListener('click', () => downloadAs(b.dataset.download));
 
+// ---- the forest view (?operation=ID): forest.js ------------------------------------
+
+let forestView = null;
+let forestPainted = 0;
+
+// After each render of the forest: what it drew (three.js counts an InstancedMesh's
+// triangles times its instances), on the viewport once every instance draws what it
+// wants: data-state "ready", data-triangles-drawn, data-draw-calls, data-bytes-downloaded
+// (the /v1/ bodies since the view opened, as sent), data-levels ("n0,n1,...": instances
+// drawn at each level), data-impostors, data-culled.
+function forestDrawn() {
+  const f = forestView, info = renderer.info.render, d = ui.viewport.dataset;
+  f.stats.triangles = info.triangles;
+  f.stats.calls = info.calls;
+  ++f.stats.frames;
+  const settled = f.settled();
+  if (settled) {
+    const c = f.counts(), bytes = f.downloaded();
+    Object.assign(d, {
+      trianglesDrawn: String(info.triangles), drawCalls: String(info.calls), bytesDownloaded: String(bytes.api),
+      bytesAll: String(bytes.all), levels: c.levels.join(','), impostors: String(c.impostors), culled: String(c.culled),
+    });
+    if (d.state !== 'ready') endBusy('ready', `${fmtInt(f.instances.length)} instances on screen`);
+  } else if (d.state === 'ready') {
+    d.state = 'loading';
+  }
+  const now = performance.now();
+  if (settled || now - forestPainted > 500) {
+    forestPainted = now;
+    showStats(forestRows());
+  }
+}
+
+function forestRows() {
+  const f = forestView, c = f.counts(), bytes = f.downloaded();
+  let full = 0;
+  for (const i of f.instances) {
+    const l = f.trees[i.tree].levels[0];
+    full += l.triangles + l.leafTriangles;
+  }
+  const drawn = c.levels.map((n, k) => `L${k} ${fmtInt(n)}`).concat([`impostors ${fmtInt(c.impostors)}`, `outside the view ${fmtInt(c.culled)}`]);
+  return [
+    ['forest', `${fmtInt(f.instances.length)} instances of ${fmtInt(f.trees.length)} distinct trees`],
+    ['drawn as', drawn.join(' · ')],
+    ['triangles', `${fmtInt(f.stats.triangles)} drawn (all at level 0: ${fmtInt(full)})`],
+    ['draw calls', fmtInt(f.stats.calls)],
+    ['downloaded', `${fmtBytes(bytes.api)} of trees, impostors and manifest${f.pending ? ` (${f.pending} loading)` : ''}`],
+    ['frame', frames.n ? `${fmtMs(frames.mean)} (${fps(frames.mean)} fps)` : '– (orbit)'],
+  ];
+}
+
+async function openForest(id) {
+  document.body.classList.add('forest');
+  performance.setResourceTimingBufferSize(100000);
+  setBusy('waiting for the batch');
+  try {
+    const op = await waitForOperation(id, (done, total) => setBusy(`batch: ${done} of ${total} instances`));
+    setBusy('reading the manifest');
+    const f = new ForestView({ scene, camera, controls, renderer, gltfLoader, grid, viewport: ui.viewport, requestRender });
+    await f.open(op.response.manifest);
+    forestView = f;
+    window.cambiumViewer.forest = f;
+    setBusy('loading the trees in view');
+    requestRender();
+  } catch (e) {
+    endBusy('error', 'failed');
+    showProblem({ title: 'Cannot open the forest', detail: String(e.message || e) }, null);
+  }
+}
+
 async function start() {
   paintRecent();
   const q = new URLSearchParams(location.search);
+  if (q.has('operation')) {
+    await openForest(q.get('operation'));
+    return;
+  }
   setBusy('loading species');
   let list = [];
   try {
