@@ -262,25 +262,44 @@ cache::Entry make_impostor(const Engine& eng, const spec::TreeSpec& s, const spe
     ImpostorResult r = eng.run_impostor(s, o, cancelled);
     if (r.key != key)
         throw std::logic_error("impostor key mismatch: impostor_key gave " + key + ", run_impostor gave " + r.key);
-    const std::vector<uint8_t>* bytes[3] = {&r.color_png, &r.normal_depth_png, &r.quad_glb};
-    const char* ext[3] = {"png", "png", "glb"};
+    // The parts: the three of kImpostorParts, then each mip's two atlases ("color@64",
+    // "normal_depth@64", ...), every one an asset of its own.
+    struct Part {
+        std::string name;
+        std::vector<uint8_t>* bytes;
+        const char* ext;
+        int side;  // px, 0 for the quad
+    };
+    std::vector<Part> all = {{kImpostorParts[0], &r.color_png, "png", r.atlas},
+                             {kImpostorParts[1], &r.normal_depth_png, "png", r.atlas},
+                             {kImpostorParts[2], &r.quad_glb, "glb", 0}};
+    for (ImpostorResult::Mip& m : r.mips) {
+        const std::string at = "@" + std::to_string(m.resolution);
+        all.push_back({std::string(kImpostorParts[0]) + at, &m.color_png, "png", m.atlas});
+        all.push_back({std::string(kImpostorParts[1]) + at, &m.normal_depth_png, "png", m.atlas});
+    }
     json parts = json::object(), sizes = json::object(), paths = json::object();
-    for (size_t i = 0; i < kImpostorParts.size(); ++i) {
-        const std::string pk = impostor_part_key(key, kImpostorParts[i]);
+    for (Part& p : all) {
+        const std::string pk = impostor_part_key(key, p.name);
         cache::Entry e;
-        e.meta = {{"key", pk},
-                  {"format", ext[i]},
-                  {"bytes", bytes[i]->size()},
-                  {"impostor", {{"base", key}, {"part", kImpostorParts[i]}}}};
-        if (i < 2) {
-            e.meta["width"] = r.atlas;
-            e.meta["height"] = r.atlas;
+        e.meta = {{"key", pk}, {"format", p.ext}, {"bytes", p.bytes->size()}, {"impostor", {{"base", key}, {"part", p.name}}}};
+        if (p.side) {
+            e.meta["width"] = p.side;
+            e.meta["height"] = p.side;
         }
-        e.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(*bytes[i]));
-        sizes[kImpostorParts[i]] = e.bytes->size();
+        e.bytes = std::make_shared<const std::vector<uint8_t>>(std::move(*p.bytes));
+        sizes[p.name] = e.bytes->size();
         store.put(pk, e);
-        parts[kImpostorParts[i]] = pk;
-        paths[kImpostorParts[i]] = path(pk, ext[i]);
+        parts[p.name] = pk;
+        paths[p.name] = path(pk, p.ext);
+    }
+    json mips = json::array();
+    for (const ImpostorResult::Mip& m : r.mips) {
+        const std::string at = "@" + std::to_string(m.resolution);
+        mips.push_back({{"resolution", m.resolution},
+                        {"atlas", m.atlas},
+                        {"color", paths[std::string(kImpostorParts[0]) + at]},
+                        {"normal_depth", paths[std::string(kImpostorParts[1]) + at]}});
     }
     json meta = {{"key", key},
                  {"skeleton_hash", r.skeleton_hash},
@@ -294,6 +313,7 @@ cache::Entry make_impostor(const Engine& eng, const spec::TreeSpec& s, const spe
                  {"sphere", {{"centre", {r.centre[0], r.centre[1], r.centre[2]}}, {"radius", r.radius}}},
                  {"images", {{"color", paths["color"]}, {"normal_depth", paths["normal_depth"]}}},
                  {"quad", paths["quad"]},
+                 {"mips", mips},
                  {"parts", parts},
                  {"part_bytes", sizes},
                  {"coverage", round_ms(r.coverage)},
@@ -319,9 +339,11 @@ cache::Entry make_impostor(const Engine& eng, const spec::TreeSpec& s, const spe
 bool impostor_cached(cache::Store& store, const json& meta) {
     if (meta.value("type", "") != "impostor") return false;
     auto it = meta.find("parts");
-    if (it == meta.end() || !it->is_object() || it->size() != kImpostorParts.size()) return false;
-    for (const char* p : kImpostorParts) {
-        const std::string key = it->value(p, "");
+    if (it == meta.end() || !it->is_object()) return false;
+    for (const char* p : kImpostorParts)
+        if (!it->contains(p)) return false;
+    for (const auto& [name, k] : it->items()) {  // the mips' atlases too
+        const std::string key = k.is_string() ? k.get<std::string>() : std::string();
         if (!cache::Store::valid_key(key) || !store.get(key)) return false;
     }
     return true;

@@ -63,7 +63,9 @@ bool levels_cached(cache::Store& store, const nlohmann::json& meta);
 // A part's key is impostor_part_key(key, name), name "color", "normal_depth" or "quad".
 // The metadata: key, skeleton_hash, format "json", type "impostor", views, resolution,
 // atlas (px), mapping "hemi-octahedral", frame "gltf-y-up", sphere {centre, radius},
-// images {color, normal_depth} and quad (asset paths), parts {name: key}, part_bytes,
+// images {color, normal_depth} and quad (asset paths), mips [{resolution, atlas, color,
+// normal_depth}] (the atlases at half, a quarter, ... of the resolution, down to
+// spec::kImpostorMipMin px a view: parts "color@R", "normal_depth@R"), parts {name: key}, part_bytes,
 // coverage, internodes, primitives, foliage (when the spec has leaves), compute_ms and
 // timings_ms (skeleton, build, trace, encode).
 inline constexpr std::array<const char*, 3> kImpostorParts = {"color", "normal_depth", "quad"};

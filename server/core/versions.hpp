@@ -52,6 +52,7 @@ inline constexpr int preview = 2;
 // impostor: the octahedral impostor's atlases and quad (preview/impostor.hpp, the engine's
 // run_impostor) for the same field, leaves and options; part of every impostor key with the
 // render kernels' hash (engine impostor_key).
-inline constexpr int impostor = 1;
+// 2: the atlases' mips (halve_atlas, down to 16 px a view) are parts of the impostor.
+inline constexpr int impostor = 2;
 
 }  // namespace cambium::versions

@@ -1150,6 +1150,12 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
     r.atlas = a.size;
     r.color_png = preview::encode_png_rgba(a.size, a.size, a.color);
     r.normal_depth_png = preview::encode_png_rgba(a.size, a.size, a.normal_depth);
+    for (preview::ImpostorAtlas m = a; m.resolution / 2 >= spec::kImpostorMipMin && m.resolution % 2 == 0;) {
+        throw_if_cancelled(cancelled);
+        m = preview::halve_atlas(m);
+        r.mips.push_back({m.resolution, m.size, preview::encode_png_rgba(m.size, m.size, m.color),
+                          preview::encode_png_rgba(m.size, m.size, m.normal_depth)});
+    }
     r.quad_glb = impostor_quad_glb(centre, radius, o);
     r.centre = {centre[0], centre[2], -centre[1]};
     r.radius = radius;

@@ -175,6 +175,13 @@ struct ImpostorResult {
     std::array<double, 3> centre{};   // the framing ball, glTF y-up frame (x, z, -y of the spec's)
     double radius = 0;
     std::vector<uint8_t> color_png, normal_depth_png, quad_glb;
+    // The atlases at half, a quarter, ... of the views' resolution, down to 16 px a view
+    // (preview::halve_atlas): what a viewer downloads for a tree that is far enough.
+    struct Mip {
+        int resolution = 0, atlas = 0;
+        std::vector<uint8_t> color_png, normal_depth_png;
+    };
+    std::vector<Mip> mips;
     double coverage = 0;              // covered fraction of the atlas
     size_t internodes = 0, primitives = 0;
     std::optional<FoliageOutput> foliage;

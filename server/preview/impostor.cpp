@@ -266,4 +266,55 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
     return a;
 }
 
+ImpostorAtlas halve_atlas(const ImpostorAtlas& a) {
+    if (a.resolution < 2 || a.resolution % 2 != 0 || a.size != a.views * a.resolution ||
+        a.color.size() != size_t(a.size) * a.size * 4 || a.normal_depth.size() != a.color.size())
+        throw std::invalid_argument("halve_atlas: an atlas of even views' resolution >= 2");
+    ImpostorAtlas h;
+    h.views = a.views;
+    h.resolution = a.resolution / 2;
+    h.size = a.size / 2;
+    h.centre = a.centre;
+    h.radius = a.radius;
+    h.color.assign(size_t(h.size) * h.size * 4, 0);
+    h.normal_depth.assign(h.color.size(), 0);
+    size_t covered = 0;
+    // Tiles are resolution x resolution: a 2 x 2 block never straddles two of them.
+    for (int y = 0; y < h.size; ++y)
+        for (int x = 0; x < h.size; ++x) {
+            size_t src[4];
+            int k = 0;
+            for (int dy = 0; dy < 2; ++dy)
+                for (int dx = 0; dx < 2; ++dx) src[k++] = (size_t(2 * y + dy) * a.size + size_t(2 * x + dx)) * 4;
+            int n_cov = 0, alpha = 0;
+            for (size_t o : src) {
+                alpha += a.color[o + 3];
+                n_cov += a.color[o + 3] >= 128;
+            }
+            double rgb[3] = {0, 0, 0}, nrm[3] = {0, 0, 0}, depth = 0;
+            int n = 0;
+            for (size_t o : src) {
+                if (n_cov > 0 && a.color[o + 3] < 128) continue;
+                for (int c = 0; c < 3; ++c) {
+                    rgb[c] += a.color[o + c];
+                    nrm[c] += a.normal_depth[o + c] / 127.5 - 1.0;
+                }
+                depth += a.normal_depth[o + 3];
+                ++n;
+            }
+            const size_t d = (size_t(y) * h.size + size_t(x)) * 4;
+            const double len = std::sqrt(nrm[0] * nrm[0] + nrm[1] * nrm[1] + nrm[2] * nrm[2]);
+            for (int c = 0; c < 3; ++c) {
+                h.color[d + c] = uint8_t(std::lround(rgb[c] / n));
+                const double v = len > 1e-12 ? nrm[c] / len : 0.0;
+                h.normal_depth[d + c] = uint8_t(std::clamp(std::lround(255.0 * (v + 1.0) / 2.0), 0L, 255L));
+            }
+            h.color[d + 3] = uint8_t((alpha + 2) / 4);
+            h.normal_depth[d + 3] = uint8_t(std::lround(depth / n));
+            covered += h.color[d + 3] >= 128;
+        }
+    h.coverage = double(covered) / (double(h.size) * h.size);
+    return h;
+}
+
 }  // namespace cambium::preview

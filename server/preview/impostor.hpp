@@ -108,4 +108,15 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
                               const Dir& centre, double radius, const ImpostorParams& params,
                               const CancelCheck& cancelled = {});
 
+// The atlas at half its views' resolution (a mip of every tile, for a viewer far enough
+// that one texel of the coarser atlas is still at most a pixel: twice the distance). Each
+// texel of the result is the 2 x 2 block of its tile: color's alpha the block's mean
+// (rounded; a viewer's 0.5 threshold keeps a texel at least half covered), RGB the mean
+// of the covered texels (of all four where none is: the dilated values), normal_depth's
+// normal the normalized mean of the covered normals (encoded as above) and its depth their
+// mean (likewise all four where none is covered). coverage is recounted (alpha >= 128);
+// trace and timings are not carried over. Throws std::invalid_argument for an odd or
+// below-2 resolution.
+ImpostorAtlas halve_atlas(const ImpostorAtlas& a);
+
 }  // namespace cambium::preview

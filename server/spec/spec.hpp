@@ -190,6 +190,8 @@ struct Material {
 // none; an object the options (and enabled). Limits: views in [2, 32], resolution a power
 // of two in [16, 512], views * resolution (the atlas's side) at most kMaxImpostorAtlas.
 inline constexpr int kMaxImpostorAtlas = 4096;
+// An impostor's atlases come with their mips down to this many pixels a view.
+inline constexpr int kImpostorMipMin = 16;
 struct Impostor {
     bool enabled = false;
     int views = 8;

@@ -122,6 +122,18 @@ TEST(ImpostorAsset, PartsAreAssetsAndTheSecondCallIsAHit) {
         EXPECT_EQ(m["part_bytes"][part].get<size_t>(), pe->bytes->size());
         EXPECT_EQ(m[std::string(part) == "quad" ? "quad" : "images"].dump().find(pk) != std::string::npos, true) << part;
     }
+    // the mips: 32 -> 16 px a view (kImpostorMipMin), each atlas a stored PNG of its side
+    ASSERT_EQ(m["mips"].size(), 1u);
+    EXPECT_EQ(m["mips"][0]["resolution"], 16);
+    EXPECT_EQ(m["mips"][0]["atlas"], 64);
+    for (const char* part : {"color@16", "normal_depth@16"}) {
+        const std::string pk = m["parts"][part];
+        EXPECT_EQ(pk, asset::impostor_part_key(key, part));
+        const std::optional<cache::Entry> pe = store.get(pk);
+        ASSERT_TRUE(pe && pe->bytes) << part;
+        EXPECT_EQ(pe->meta["width"], 64);
+        EXPECT_EQ(m["mips"][0].dump().find(pk) != std::string::npos, true) << part;
+    }
     // the quad: a .glb with the impostor's extras
     const std::optional<cache::Entry> quad = store.get(m["parts"]["quad"]);
     ASSERT_TRUE(quad);
@@ -131,7 +143,15 @@ TEST(ImpostorAsset, PartsAreAssetsAndTheSecondCallIsAHit) {
     EXPECT_TRUE(hit);
     EXPECT_EQ(made, 1);
     EXPECT_EQ(*b.bytes, *a.bytes);
-    // a part evicted: the entry no longer counts as cached (the HTTP route makes it again)
+    // a part evicted (a mip's too): the entry no longer counts as cached (the HTTP route
+    // makes it again)
+    {
+        const std::optional<cache::Entry> mip = store.get(m["parts"]["color@16"]);
+        store.erase(m["parts"]["color@16"]);
+        EXPECT_FALSE(asset::impostor_cached(store, m));
+        store.put(m["parts"]["color@16"], *mip);
+        EXPECT_TRUE(asset::impostor_cached(store, m));
+    }
     store.erase(m["parts"]["normal_depth"]);
     EXPECT_FALSE(asset::impostor_cached(store, m));
     EXPECT_FALSE(asset::impostor_cached(store, json{{"type", "glb"}}));

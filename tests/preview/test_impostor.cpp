@@ -314,3 +314,59 @@ TEST(Impostor, RejectsBadParameters) {
                  Cancelled);
     EXPECT_EQ(calls, 4);
 }
+
+// halve_atlas: a mip of every tile, by the documented 2 x 2 rules, on a seeded random atlas
+// (each block covered by 0-4 texels); and coverage recounted.
+TEST(Impostor, HalvedAtlasAveragesEachBlock) {
+    const unsigned seed = 26;
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    std::mt19937 rng(seed);
+    preview::ImpostorAtlas a;
+    a.views = 2;
+    a.resolution = 8;
+    a.size = 16;
+    a.radius = 1;
+    a.color.resize(16 * 16 * 4);
+    a.normal_depth.resize(a.color.size());
+    std::uniform_int_distribution<int> byte(0, 255), coin(0, 1);
+    for (size_t i = 0; i < a.color.size(); i += 4) {
+        for (int c = 0; c < 3; ++c) a.color[i + c] = uint8_t(byte(rng)), a.normal_depth[i + c] = uint8_t(byte(rng));
+        a.color[i + 3] = coin(rng) ? 255 : 0;
+        a.normal_depth[i + 3] = uint8_t(byte(rng));
+    }
+    const preview::ImpostorAtlas h = preview::halve_atlas(a);
+    ASSERT_EQ(h.size, 8);
+    ASSERT_EQ(h.resolution, 4);
+    EXPECT_EQ(h.views, 2);
+    size_t covered = 0;
+    int blocks_by_cover[5] = {0, 0, 0, 0, 0};
+    for (int y = 0; y < 8; ++y)
+        for (int x = 0; x < 8; ++x) {
+            std::vector<size_t> all, cov;
+            for (int dy = 0; dy < 2; ++dy)
+                for (int dx = 0; dx < 2; ++dx) {
+                    const size_t o = (size_t(2 * y + dy) * 16 + size_t(2 * x + dx)) * 4;
+                    all.push_back(o);
+                    if (a.color[o + 3] == 255) cov.push_back(o);
+                }
+            ++blocks_by_cover[cov.size()];
+            const std::vector<size_t>& use = cov.empty() ? all : cov;
+            const size_t d = (size_t(y) * 8 + size_t(x)) * 4;
+            EXPECT_EQ(h.color[d + 3], uint8_t((255 * cov.size() + 2) / 4));
+            double n[3] = {0, 0, 0}, depth = 0;
+            for (int c = 0; c < 3; ++c) {
+                double rgb = 0;
+                for (size_t o : use) rgb += a.color[o + c], n[c] += a.normal_depth[o + c] / 127.5 - 1;
+                EXPECT_NEAR(h.color[d + c], rgb / use.size(), 0.51) << x << "," << y;
+            }
+            for (size_t o : use) depth += a.normal_depth[o + 3];
+            EXPECT_NEAR(h.normal_depth[d + 3], depth / use.size(), 0.51);
+            const double len = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+            for (int c = 0; c < 3; ++c) EXPECT_NEAR(h.normal_depth[d + c], 127.5 * (n[c] / len + 1), 0.51);
+            covered += h.color[d + 3] >= 128;
+        }
+    EXPECT_DOUBLE_EQ(h.coverage, double(covered) / 64);
+    for (int k = 0; k <= 4; ++k) EXPECT_GT(blocks_by_cover[k], 0) << k << " covered texels: the case is not exercised";
+    a.resolution = 7;
+    EXPECT_THROW(preview::halve_atlas(a), std::invalid_argument);
+}

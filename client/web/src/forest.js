@@ -92,6 +92,8 @@ export class ForestView {
     this.pending = 0;  // downloads under way
     this.dirty = true;  // the instances' choices must be made again
     this.stats = { triangles: 0, calls: 0, frames: 0 };
+    this.lastFill = 0;
+    this.renderMs = 0;  // the last render call's time (main.js measures it)
     this.t0 = performance.now();
     this.fetchedBytes = 0;  // the bodies this view fetched itself (manifest, levels, impostors)
     this.woodMaterial = new THREE.MeshStandardMaterial({ color: 0xb6a490, roughness: 0.85, metalness: 0 });
@@ -127,7 +129,12 @@ export class ForestView {
       const radius = 0.5 * Math.hypot(b.max[0] - b.min[0], b.max[1] - b.min[1], b.max[2] - b.min[2]);
       this.trees.push({
         index: t.tree, key: t.key, levels, centre, radius, count: 0,
-        impostor: t.impostor ? { ...t.impostor, switchDistance: t.impostor.switch_distance, state: 'none', mesh: null } : null,
+        impostor: t.impostor ? {
+          ...t.impostor, switchDistance: t.impostor.switch_distance, state: 'none', mesh: null,
+          // mips of the atlases, halved down to 16 px a view (the metadata's "mips" say which)
+          mips: Math.max(0, Math.floor(Math.log2(t.impostor.resolution / 16))), mip: -1, upgrading: false,
+        } : null,
+        wantMip: Infinity,  // the finest atlas mip an instance drawn as the impostor needs now
         drawn: new Map(),  // choice -> instance indices drawn with it (this frame's)
       });
     }
@@ -146,28 +153,51 @@ export class ForestView {
     this.frame();
   }
 
-  // The default camera: from above the footprint's near (+z) edge, looking at its centre,
-  // at a height of a sixth of its width, so the near trees are close and the far ones
-  // small: the oblique view of a forest-scene preview.
+  // The default camera: the whole forest in view (the box of its instances' spheres, all
+  // 8 corners inside the view) from +z (the service frame's -y), 25 degrees above
+  // the horizon, as the single-tree view frames its tree.
   frame() {
     const { camera, controls, grid } = this.ctx;
     const box = new THREE.Box3();
-    let top = 0;
     for (const i of this.instances) {
-      box.expandByPoint(i.centre);
-      top = Math.max(top, i.centre.y + i.radius);
+      box.expandByPoint(i.centre.clone().addScalar(i.radius));
+      box.expandByPoint(i.centre.clone().subScalar(i.radius));
     }
     if (box.isEmpty()) return;
     const c = box.getCenter(new THREE.Vector3());
-    const size = box.getSize(new THREE.Vector3());
-    const side = Math.max(size.x, size.z, 10);
-    c.y = 0;
-    controls.target.set(c.x, top / 3, c.z);
-    camera.position.set(c.x, top / 3 + side / 6, c.z + side * 0.62);
-    camera.near = 0.5;
-    camera.far = side * 4;
+    const el = THREE.MathUtils.degToRad(25), az = 0;
+    const dir = new THREE.Vector3(Math.sin(az) * Math.cos(el), Math.sin(el), Math.cos(az) * Math.cos(el));
+    // the nearest distance along dir from which the box's 8 corners are all in view (with
+    // 4% to spare), by bisection on the frustum test
+    const corners = [];
+    for (let k = 0; k < 8; ++k)
+      corners.push(new THREE.Vector3(k & 1 ? box.max.x : box.min.x, k & 2 ? box.max.y : box.min.y, k & 4 ? box.max.z : box.min.z));
+    const fits = (dist) => {
+      camera.position.copy(c).addScaledVector(dir, dist);
+      camera.lookAt(c);
+      camera.updateMatrixWorld();
+      return corners.every((p) => {
+        const q = p.clone().project(camera);
+        return q.z < 1 && Math.abs(q.x) <= 0.96 && Math.abs(q.y) <= 0.96;
+      });
+    };
+    let lo = 0, hi = box.getSize(new THREE.Vector3()).length() * 4;
+    camera.near = 0.01;
+    camera.far = hi * 2;
     camera.updateProjectionMatrix();
-    grid.scale.setScalar(side * 1.2 / 20);
+    for (let k = 0; k < 40; ++k) {
+      const mid = 0.5 * (lo + hi);
+      if (fits(mid)) hi = mid;
+      else lo = mid;
+    }
+    const dist = hi;
+    controls.target.copy(c);
+    camera.position.copy(c).addScaledVector(dir, dist);
+    camera.near = Math.max(0.1, dist / 1000);
+    camera.far = dist * 4;
+    camera.updateProjectionMatrix();
+    const side = Math.max(box.max.x - box.min.x, box.max.z - box.min.z, 10);
+    grid.scale.setScalar(side * 1.1 / 20);
     grid.position.set(c.x, 0, c.z);
     controls.update();
     this.dirty = true;
@@ -217,7 +247,7 @@ export class ForestView {
       console.warn(`forest: tree ${tree.index} ${choice === IMPOSTOR ? 'impostor' : `level ${choice}`}: ${e.message || e}`);
     }).finally(() => {
       --this.pending;
-      this.dirty = true;
+      tree.dirty = true;
       this.ctx.requestRender();
     });
   }
@@ -268,19 +298,64 @@ export class ForestView {
     item.parts = parts;
   }
 
-  async loadImpostor(tree) {
-    const meta = await getJson(tree.impostor.asset);
-    this.fetchedBytes += JSON.stringify(meta).length;
+  // The coarsest atlas mip (0: the atlas itself, m: "mips"[m - 1], 2^m times coarser)
+  // whose texels are at most a pixel at distance d (the tree's units): the impostor's
+  // switch distance times 2^m.
+  mipFor(tree, d) {
+    const imp = tree.impostor;
+    let m = imp.finest || 0;
+    while (m < imp.mips && d >= imp.switchDistance * 2 ** (m + 1)) ++m;
+    return m;
+  }
+
+  // The atlases of mip m as textures and the metadata the material reads for them.
+  async atlas(meta, m) {
+    const src = m === 0 ? { resolution: meta.resolution, ...meta.images } : meta.mips[m - 1];
     // the PNGs' bytes as they are (no premultiplied alpha, no colour conversion), decoded
     // from the fetched body (the page's CSP lets no loader fetch a blob: URL)
-    const [color, nd] = await Promise.all([meta.images.color, meta.images.normal_depth].map(async (path) => {
+    const [color, nd] = await Promise.all([src.color, src.normal_depth].map(async (path) => {
       const buf = await this.bytes(path);
       const bitmap = await createImageBitmap(new Blob([buf], { type: 'image/png' }),
         { imageOrientation: 'none', premultiplyAlpha: 'none', colorSpaceConversion: 'none' });
       return new THREE.Texture(bitmap);
     }));
+    return { color, nd, meta: { ...meta, resolution: src.resolution } };
+  }
+
+  // A finer mip for a tree whose nearest impostor instance came closer.
+  upgradeImpostor(tree) {
+    const imp = tree.impostor;
+    if (imp.state !== 'ready' || imp.upgrading || tree.wantMip >= imp.mip) return;
+    imp.upgrading = true;
+    ++this.pending;
+    const m = tree.wantMip;
+    this.atlas(imp.meta, m).then(({ color, nd, meta }) => {
+      const old = imp.mesh.material;
+      imp.mesh.material = impostorMaterial(meta, color, nd);
+      old.uniforms.uColor.value.dispose();
+      old.uniforms.uNormalDepth.value.dispose();
+      old.dispose();
+      imp.mip = m;
+    }, (e) => {
+      imp.finest = imp.mip;  // no finer one will come
+      console.warn(`forest: tree ${tree.index} impostor mip ${m}: ${e.message || e}`);
+    }).finally(() => {
+      imp.upgrading = false;
+      --this.pending;
+      this.ctx.requestRender();
+    });
+  }
+
+  async loadImpostor(tree) {
+    const meta = await getJson(tree.impostor.asset);
+    this.fetchedBytes += JSON.stringify(meta).length;
+    const imp = tree.impostor;
+    imp.mips = Math.min(imp.mips, (meta.mips || []).length);
+    const m = Math.min(imp.mips, Number.isFinite(tree.wantMip) ? tree.wantMip : imp.mips);
+    const { color, nd, meta: at } = await this.atlas(meta, m);
+    imp.mip = m;
     const geometry = new THREE.PlaneGeometry(2, 2);
-    const mesh = new THREE.InstancedMesh(geometry, impostorMaterial(meta, color, nd), 0);
+    const mesh = new THREE.InstancedMesh(geometry, impostorMaterial(at, color, nd), 0);
     mesh.frustumCulled = false;
     mesh.count = 0;
     mesh.name = `tree ${tree.index} impostor`;
@@ -289,83 +364,98 @@ export class ForestView {
     this.group.add(mesh);
   }
 
-  // Chooses what every instance draws and fills the instance buffers; before a render.
-  update() {
+  // Chooses what every instance draws and fills the instance buffers of the trees whose
+  // instances changed; before a render. Returns whether anything is to be drawn anew.
+  // While levels are still downloading, the buffers are refilled (and so the forest drawn
+  // again) at most every `throttleMs` (3 times the last render's time, at least 250 ms): a
+  // software renderer takes seconds a frame, and the downloads wait for the main thread.
+  update(now = performance.now()) {
     const { camera } = this.ctx;
     camera.updateMatrixWorld();
     this.frustum.setFromProjectionMatrix(new THREE.Matrix4().multiplyMatrices(camera.projectionMatrix, camera.matrixWorldInverse));
     const scale = this.viewScale();
     const cam = camera.position;
-    let changed = this.dirty;
+    if (this.dirty) for (const tree of this.trees) tree.dirty = true;
+    this.dirty = false;
+    for (const tree of this.trees) tree.wantMip = Infinity;
     for (const inst of this.instances) {
       const tree = this.trees[inst.tree];
       this.sphere.set(inst.centre, inst.radius);
       let choice = CULLED;
       if (this.frustum.intersectsSphere(this.sphere)) {
-        choice = this.want(tree, cam.distanceTo(inst.centre) / (inst.scale * scale));
+        const d = cam.distanceTo(inst.centre) / (inst.scale * scale);
+        choice = this.want(tree, d);
+        if (choice === IMPOSTOR) tree.wantMip = Math.min(tree.wantMip, this.mipFor(tree, d));
         this.load(tree, choice);
         inst.choice = choice;
         choice = this.standIn(tree, choice);
       } else inst.choice = CULLED;
       if (choice !== inst.drawn) {
         inst.drawn = choice;
-        changed = true;
+        tree.dirty = true;
       }
     }
-    this.dirty = false;
-    if (!changed) return false;
-    for (const tree of this.trees) tree.drawn.clear();
+    for (const tree of this.trees) if (tree.impostor && Number.isFinite(tree.wantMip)) this.upgradeImpostor(tree);
+    if (!this.trees.some((t) => t.dirty)) return false;
+    if (this.pending > 0 && now - this.lastFill < Math.max(250, 3 * this.renderMs)) return false;
+    this.lastFill = now;
+    for (const tree of this.trees) if (tree.dirty) tree.drawn.clear();
     this.instances.forEach((inst, i) => {
-      if (inst.drawn === CULLED) return;
       const d = this.trees[inst.tree].drawn;
+      if (inst.drawn === CULLED || !this.trees[inst.tree].dirty) return;
       if (!d.has(inst.drawn)) d.set(inst.drawn, []);
       d.get(inst.drawn).push(i);
     });
+    for (const tree of this.trees) if (tree.dirty) this.fill(tree);
+    return true;
+  }
+
+  // Fills tree's instance buffers from tree.drawn (choice -> instances).
+  fill(tree) {
+    tree.dirty = false;
     const m = new THREE.Matrix4(), leaf = new THREE.Matrix4();
-    for (const tree of this.trees) {
-      for (let k = -2; k < tree.levels.length; ++k) {
-        if (k === CULLED) continue;
-        const list = tree.drawn.get(k) || [];
-        if (k === IMPOSTOR) {
-          const mesh = tree.impostor && tree.impostor.mesh;
-          if (!mesh) continue;
-          reserve(mesh, list.length);
-          list.forEach((i, j) => mesh.setMatrixAt(j, this.instances[i].place));
-          mesh.count = list.length;
-          mesh.instanceMatrix.needsUpdate = true;
-          continue;
-        }
-        for (const mesh of tree.levels[k].parts || []) {
-          const u = mesh.userData;
-          if (u.leaves) {
-            const n = list.length * u.leafCount;
-            reserve(mesh, n);
-            const out = mesh.instanceMatrix.array, col = mesh.instanceColor && mesh.instanceColor.array;
-            let at = 0;
-            for (const i of list) {
-              const place = this.instances[i].place;
-              for (let j = 0; j < u.leafCount; ++j, ++at) {
-                leaf.fromArray(u.leaves, j * 16);
-                m.multiplyMatrices(place, leaf).toArray(out, at * 16);
-                if (col) col.set(u.colors.subarray(j * 3, j * 3 + 3), at * 3);
-              }
+    for (let k = -2; k < tree.levels.length; ++k) {
+      if (k === CULLED) continue;
+      const list = tree.drawn.get(k) || [];
+      if (k === IMPOSTOR) {
+        const mesh = tree.impostor && tree.impostor.mesh;
+        if (!mesh) continue;
+        reserve(mesh, list.length);
+        list.forEach((i, j) => mesh.setMatrixAt(j, this.instances[i].place));
+        mesh.count = list.length;
+        mesh.instanceMatrix.needsUpdate = true;
+        continue;
+      }
+      for (const mesh of tree.levels[k].parts || []) {
+        const u = mesh.userData;
+        if (u.leaves) {
+          const n = list.length * u.leafCount;
+          reserve(mesh, n);
+          const out = mesh.instanceMatrix.array, col = mesh.instanceColor && mesh.instanceColor.array;
+          let at = 0;
+          for (const i of list) {
+            const place = this.instances[i].place;
+            for (let j = 0; j < u.leafCount; ++j, ++at) {
+              leaf.fromArray(u.leaves, j * 16);
+              m.multiplyMatrices(place, leaf).toArray(out, at * 16);
+              if (col) col.set(u.colors.subarray(j * 3, j * 3 + 3), at * 3);
             }
-            mesh.count = n;
-            if (col) mesh.instanceColor.needsUpdate = true;
-          } else {
-            reserve(mesh, list.length);
-            list.forEach((i, j) => mesh.setMatrixAt(j, m.multiplyMatrices(this.instances[i].place, u.local)));
-            mesh.count = list.length;
           }
-          mesh.instanceMatrix.needsUpdate = true;
+          mesh.count = n;
+          if (col) mesh.instanceColor.needsUpdate = true;
+        } else {
+          reserve(mesh, list.length);
+          list.forEach((i, j) => mesh.setMatrixAt(j, m.multiplyMatrices(this.instances[i].place, u.local)));
+          mesh.count = list.length;
         }
+        mesh.instanceMatrix.needsUpdate = true;
       }
     }
-    return true;
   }
 
   // Whether every instance draws what it wants (nothing left to download for this view).
   settled() {
+    if (this.trees.some((t) => t.impostor && t.impostor.state === 'ready' && t.wantMip < t.impostor.mip)) return false;
     return this.pending === 0 && this.instances.every((i) => i.choice === i.drawn || i.choice === CULLED ||
       (i.choice === IMPOSTOR ? this.trees[i.tree].impostor.state === 'failed' : this.trees[i.tree].levels[i.choice].state === 'failed'));
   }

@@ -91,12 +91,16 @@ renderer.setAnimationLoop((now) => {
     spinning.step();
   }
   // the forest view chooses every instance's level (or impostor) for this camera
-  if (forestView && forestView.update()) dirty = true;
+  if (forestView && forestView.update(now)) dirty = true;
   if (moved || dirty || blowing || spinning) {
     dirty = false;
     if (blowing) wind.uniforms.uTime.value = now / 1000;
+    const r0 = performance.now();
     renderer.render(scene, camera);
-    if (forestView) forestDrawn();
+    if (forestView) {
+      forestView.renderMs = performance.now() - r0;
+      forestDrawn();
+    }
     if (frames.last && now - frames.last < 10000) {  // a software renderer may take seconds
       frames.mean = frames.n ? 0.9 * frames.mean + 0.1 * (now - frames.last) : now - frames.last;
       ++frames.n;
