@@ -19,6 +19,13 @@ if(CAMBIUM_WEB_UI_BUILT)
   set_tests_properties(web_impostor PROPERTIES
     ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache;NODE_PATH=${PROJECT_BINARY_DIR}/e2e-tools/node_modules"
     TIMEOUT 400 PROCESSORS 2)
+  # The forest view (?operation=ID) and the batch's 3D Tiles tileset in 3d-tiles-renderer
+  # (issue 26 parts 3, 4; its own chromium, cambiumd and batch, ~60 s).
+  add_test(NAME web_forest
+           COMMAND ${CAMBIUM_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/web_forest.cjs ${PROJECT_BINARY_DIR})
+  set_tests_properties(web_forest PROPERTIES
+    ENVIRONMENT "POCL_CACHE_DIR=${PROJECT_BINARY_DIR}/pocl-cache;NODE_PATH=${PROJECT_BINARY_DIR}/e2e-tools/node_modules"
+    TIMEOUT 600 PROCESSORS 2)
 endif()
 
 # How the page finds the text a problem's JSON pointer names (node's test runner; no build).
