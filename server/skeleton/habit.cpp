@@ -135,6 +135,7 @@ Habit measure(const Skeleton& skeleton) {
 
     const std::vector<uint32_t> trunk = axis_from(nodes, skeleton.root());
     h.trunk_internodes = trunk.size();
+    h.base_diameter = 2 * nodes[trunk.front()].base_radius;
     std::vector<double> lengths;
     for (uint32_t i : trunk) lengths.push_back(nodes[i].length());
     h.internode_length = median(lengths);

@@ -24,6 +24,7 @@
 //              one internode of the leader is one year's shoot, from whorl to whorl).
 // trunk_taper  the trunk's diameter at half the height over its diameter at a tenth of it
 //              (Hohenadl's form quotient: 0.56 for a cone, 0.75 for a paraboloid).
+// base_diameter the root internode's base diameter.
 // twig_diameter the median diameter (2 x tip radius) of the internodes without children.
 // whorls       trunk internodes with two or more laterals at their end (a whorl leaves one
 //              node): whorl_size is the mean count of laterals per trunk node that has any,
@@ -52,7 +53,7 @@ struct Habit {
     double crown_base = 0, crown_centroid = 0;
     double branch_angle = 0;
     double internode_length = 0;
-    double trunk_taper = 0;
+    double trunk_taper = 0, base_diameter = 0;
     double twig_diameter = 0;
     std::size_t trunk_internodes = 0, laterals = 0;
     double whorl_size = 0, in_whorls = 0, whorl_spacing = 0;

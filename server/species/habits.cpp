@@ -54,7 +54,7 @@ std::vector<DocumentedHabit> make() {
           {F::crown_centroid, 0.50, 0.08, kTypical, "gilman-watson"},
           {F::branch_angle, 40, 12, kTypical, "silvics"},
           {F::internode_length, 0.40, 0.20, kTypical, "silvics"},
-          {F::trunk_taper, 0.55, 0.15, kTypical, "husch"},
+          {F::trunk_taper, 0.65, 0.12, kTypical, "husch"},
           {F::twig_diameter, 0.0030, 0.0015, kTypical, "harlow"}}},
         {"white-oak",
          {{F::width_to_height, 1.00, 0.20, kPrinted, "gilman-watson"},

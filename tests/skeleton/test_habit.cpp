@@ -53,6 +53,7 @@ TEST(Habit, FiguresOfAKnownTree) {
     EXPECT_NEAR(h.internode_length, 1, 1e-12);
     // d(1.5) on internode 1: 2 * 0.035; d(0.3) on internode 0: 2 * 0.047
     EXPECT_NEAR(h.trunk_taper, 0.035 / 0.047, 1e-12);
+    EXPECT_NEAR(h.base_diameter, 0.1, 1e-12);
     EXPECT_NEAR(h.twig_diameter, 0.005, 1e-12);  // tips: 0.005 (x4) and 0.01 -> median 2 * 0.0025
     EXPECT_NEAR(h.whorl_size, 2, 1e-12);
     EXPECT_NEAR(h.in_whorls, 1, 1e-12);

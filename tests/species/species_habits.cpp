@@ -80,10 +80,10 @@ int main(int argc, char** argv) {
                 const habit::Habit& h = hs.back();
                 std::printf(
                     "%-17s seed %2d  n %4zu  H %5.2f  W %5.2f  W/H %.2f  base %.2f  centroid %.2f  angle %5.1f  "
-                    "internode %.3f  taper %.2f  twig %.1f mm  laterals %3zu  whorl %.2f (%.2f in)  spacing %.3f  "
+                    "internode %.3f  taper %.2f  d0 %.1f cm  twig %.1f mm  laterals %3zu  whorl %.2f (%.2f in)  spacing %.3f  "
                     "droop %5.1f  tip %5.1f\n",
                     name.c_str(), seed, sk.size(), h.height, h.crown_width, h.width_to_height, h.crown_base,
-                    h.crown_centroid, h.branch_angle, h.internode_length, h.trunk_taper, h.twig_diameter * 1000,
+                    h.crown_centroid, h.branch_angle, h.internode_length, h.trunk_taper, h.base_diameter * 100, h.twig_diameter * 1000,
                     h.laterals, h.whorl_size, h.in_whorls, h.whorl_spacing, h.lateral_droop, h.lateral_tip_elevation);
             }
         }

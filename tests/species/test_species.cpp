@@ -132,8 +132,9 @@ TEST(Species, LsystemMembersOverrideThePreset) {
     EXPECT_TRUE(same_skeleton(full, parse({{"species", "douglas-fir"}, {"lsystem", {{"seed", 5}}}})));
     // the twigs' width: the pipe model carries it down to the trunk (twice the twigs, twice
     // every radius)
+    const double wt = species::find("douglas-fir")->lsystem["defines"]["wt"].get<double>();
     const spec::TreeSpec thick =
-        parse({{"species", "douglas-fir"}, {"seed", 5}, {"lsystem", {{"defines", {{"wt", 0.01}}}}}});
+        parse({{"species", "douglas-fir"}, {"seed", 5}, {"lsystem", {{"defines", {{"wt", 2 * wt}}}}}});
     EXPECT_NEAR(thick.internodes[0].base_radius / full.internodes[0].base_radius, 2.0, 1e-9);
 }
 
@@ -187,7 +188,9 @@ TEST(Species, Errors) {
     expect_problem([] { parse({{"species", "white-oak"}, {"lsystem", {{"colour", 1}}}}); }, "invalid-spec", "unknown field",
                    "/lsystem/colour");
     // Growing a preset past the limits is refused while expanding, naming the iterations.
-    expect_problem([] { parse({{"species", "sugar-maple"}, {"lsystem", {{"iterations", 40}}}}); }, "limit-exceeded", "",
+    // (the sympodial oak doubles its apices every step; the maple's and the conifers' laterals
+    // stop growing, so only their leaders would go on)
+    expect_problem([] { parse({{"species", "white-oak"}, {"lsystem", {{"iterations", 40}}}}); }, "limit-exceeded", "",
                    "/lsystem/iterations");
 }
 
