@@ -10,7 +10,7 @@
 // wind data, --only q for the bark maps on trees, --only r for the ridge discolouration, --only v for
 // the levels of detail, --only t for the geometric bark beside the bark maps and a whole
 // mulberry: seed 000 Fig 7, --only x for the octahedral impostor's atlases:
-// docs/impostors.md). Not a test: run it
+// docs/impostors.md, --only s for the presets before and after their habits: docs/species.md). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -1708,6 +1708,36 @@ int main(int argc, char** argv) {
                     row.clear();
                 }
             }
+        }
+        // (s) species against their habit (issue 27 part 6, docs/species.md): the sugar maple
+        // and the three conifers before (their presets at 95d9d8b, given as "lsystem" overrides
+        // from tests/preview/habits_before.json) and now, seed 1, leafless, each framed on its
+        // own; and the douglas-fir from above, before and now.
+        if (want('s')) {
+            std::printf("(s) presets before and after their habits, seed 1\n");
+            const nlohmann::json before = nlohmann::json::parse(
+                read_file(std::string(CAMBIUM_SOURCE_DIR) + "/tests/preview/habits_before.json"));
+            std::vector<preview::Image> top, bottom, above;
+            for (const std::string name : {"sugar-maple", "douglas-fir", "coast-redwood", "eastern-redcedar"}) {
+                nlohmann::json spec = {{"species", name}, {"seed", 1}};
+                if (voxel_scale != 1.0) spec["mesh"] = {{"voxel_size", 0.015 * voxel_scale}};
+                nlohmann::json old = spec;
+                old["lsystem"] = before.at(name);
+                preview::View v = doc_view(360, 560);
+                v.elevation_deg = 5;
+                const auto b = mesh_of(*engine, name + " before", old.dump());
+                top.push_back(draw(b.mesh, v));
+                const auto a = mesh_of(*engine, name + " now", spec.dump());
+                bottom.push_back(draw(a.mesh, v));
+                if (name == "douglas-fir") {
+                    preview::View t = doc_view(420, 420);
+                    t.elevation_deg = 70;
+                    above.push_back(draw(b.mesh, t));
+                    above.push_back(draw(a.mesh, t));
+                }
+            }
+            save("habits-before-after.png", stack({preview::side_by_side(top, 12), preview::side_by_side(bottom, 12)}, 24));
+            save("habits-fir-above.png", preview::side_by_side(above, 24));
         }
         // (o) foliage: every preset's wood, then its leaves in summer, autumn and winter: the
         // leaves of the .glb the service answers (decoded from its EXT_mesh_gpu_instancing
