@@ -1217,8 +1217,10 @@ void Engine::run_mesh(const spec::TreeSpec& s, const model::FieldProgram& prog, 
     mesh::SurfaceStats ss;
     ss.mesh_voxel = s.mesh.voxel_size;
     try {
+        // The tubes alone over the budget: refused whatever the wood (a small wood can vanish
+        // at the coarse grid a 4-triangle budget asks for, and the answer would be the tubes).
+        if (so.max_triangles && out.twigs.triangles > s.mesh.max_triangles) throw mesh::BudgetTooSmall(so.max_triangles, 0);
         if (!wood.selection.no_wood) out.geometry = mesh::make_surface(*rt_, prog, field, so, &ss);
-        else if (so.max_triangles && out.twigs.triangles > s.mesh.max_triangles) throw mesh::BudgetTooSmall(so.max_triangles, 0);
     } catch (const mesh::BudgetTooSmall& e) {
         throw Problem(422, "budget-too-small", "Triangle budget too small",
                       "max_triangles " + std::to_string(s.mesh.max_triangles) +
