@@ -30,9 +30,10 @@ Engine& engine() {
 
 spec::TreeSpec parse(const json& j) { return spec::parse(j); }
 
-// A small sapling without leaves (fast) or with them.
+// A small sapling without leaves (fast) or with them (the monopodial birch at 5 iterations:
+// 27 internodes; at 4 its seeds 2 and 3 drew the same 14).
 json sapling(bool leaves) {
-    json j = {{"species", "paper-birch"}, {"seed", 2}, {"lsystem", {{"iterations", 4}}}};
+    json j = {{"species", "paper-birch"}, {"seed", 2}, {"lsystem", {{"iterations", 5}}}};
     if (!leaves) j["foliage"] = {{"enabled", false}};
     return j;
 }
