@@ -15,6 +15,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/problem.hpp"
 #include "skeleton/habit.hpp"
 #include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
@@ -60,21 +61,29 @@ int main(int argc, char** argv) {
     }
     if (names.empty())
         for (const species::Species& s : species::all()) names.push_back(s.name);
+    if (seeds.empty()) {
+        std::fprintf(stderr, "--seeds needs at least one seed\n");
+        return 2;
+    }
+    std::string seed_list;
+    for (int x : seeds) seed_list += (seed_list.empty() ? "" : ",") + std::to_string(x);
     if (markdown)
         std::printf("| species | figure | documented | tolerance | measured (mean over seeds %s) | min .. max |\n"
                     "|---|---|---|---|---|---|\n",
-                    [&] {
-                        std::string s;
-                        for (int x : seeds) s += (s.empty() ? "" : ",") + std::to_string(x);
-                        return s;
-                    }()
-                        .c_str());
+                    seed_list.c_str());
     for (const std::string& name : names) {
         std::vector<habit::Habit> hs;
         for (int seed : seeds) {
             nlohmann::json doc = {{"species", name}, {"seed", seed}};
             doc.merge_patch(extra);
-            const Skeleton sk = Skeleton::from_spec(spec::parse(doc));
+            spec::TreeSpec tree;
+            try {
+                tree = spec::parse(doc);
+            } catch (const Problem& p) {
+                std::fprintf(stderr, "%s seed %d: %s at %s\n", name.c_str(), seed, p.detail.c_str(), p.pointer.c_str());
+                return 1;
+            }
+            const Skeleton sk = Skeleton::from_spec(tree);
             hs.push_back(habit::measure(sk));
             if (!markdown) {
                 const habit::Habit& h = hs.back();
