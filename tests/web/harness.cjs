@@ -151,4 +151,22 @@ function glbJson(buf) {
   return JSON.parse(buf.toString('utf8', 20, 20 + len));
 }
 
-module.exports = { loadChromium, check, tally, tempDir, removeTemps, startDaemon, stopDaemon, waitReady, launch, openPage, decodePng, glbJson };
+// POSTs a batch and polls its operation until done: { id, response, seconds }.
+async function runBatch(base, body, timeoutS = 900) {
+  const t0 = Date.now();
+  const res = await fetch(`${base}/v1/batches`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: typeof body === 'string' ? body : JSON.stringify(body) });
+  const op = await res.json();
+  if (res.status !== 202) throw new Error(`POST /v1/batches: ${res.status} ${JSON.stringify(op)}`);
+  const id = op.name.slice('operations/'.length);
+  while (Date.now() - t0 < timeoutS * 1000) {
+    const o = await (await fetch(`${base}/v1/operations/${id}`)).json();
+    if (o.done) {
+      if (o.error) throw new Error(`batch failed: ${JSON.stringify(o.error)}`);
+      return { id, response: o.response, seconds: (Date.now() - t0) / 1000 };
+    }
+    await new Promise((r) => setTimeout(r, 250));
+  }
+  throw new Error(`the batch did not finish in ${timeoutS} s`);
+}
+
+module.exports = { loadChromium, check, tally, tempDir, removeTemps, startDaemon, stopDaemon, waitReady, launch, openPage, decodePng, glbJson, runBatch };

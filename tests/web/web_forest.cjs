@@ -47,22 +47,6 @@ function batchBody() {
   };
 }
 
-async function runBatch(base) {
-  const res = await fetch(`${base}/v1/batches`, { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(batchBody()) });
-  const op = await res.json();
-  if (res.status !== 202) throw new Error(`POST /v1/batches: ${res.status} ${JSON.stringify(op)}`);
-  const id = op.name.slice('operations/'.length);
-  for (let i = 0; i < 1200; ++i) {
-    const o = await (await fetch(`${base}/v1/operations/${id}`)).json();
-    if (o.done) {
-      if (o.error) throw new Error(`batch failed: ${JSON.stringify(o.error)}`);
-      return { id, response: o.response };
-    }
-    await new Promise((r) => setTimeout(r, 500));
-  }
-  throw new Error('the batch did not finish in 10 minutes');
-}
-
 async function bundleTilesPage() {
   const esbuild = require(path.join(build, 'web-ui', 'node_modules', 'esbuild'));
   const r = await esbuild.build({
@@ -80,7 +64,7 @@ async function main() {
   let context;
   try {
     await h.waitReady(base);
-    const { id, response } = await runBatch(base);
+    const { id, response } = await h.runBatch(base, batchBody(), 600);
     console.log(`# batch ${id}: ${response.instances} instances of ${response.unique_trees} trees in ${((Date.now() - t0) / 1000).toFixed(1)} s`);
     const manifest = await (await fetch(base + response.manifest)).json();
     let allBytes = 0;
