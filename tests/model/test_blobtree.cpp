@@ -243,6 +243,46 @@ TEST(BlobTreeOrgans, PrunedEndsInAPlanarCapAndScarIndents) {
     EXPECT_LT(sc(0.05, 0, 1.0), 0.0);
 }
 
+// (d2) Section 3.4, Figure 13: "by varying the radius of influence of the branch stub and
+// the negative potential field a variety of different sized scars can be achieved". Three
+// scars on the same trunk, small {1, 2.5, 1}, the default {1, 3, 1} and large {1, 4, 1.3}
+// ({length, influence, depth}): the indentation (the trunk's surface along +x, towards
+// the lost branch, below the trunk alone) is deeper and reaches farther up and down the
+// trunk from each to the next.
+TEST(BlobTreeOrgans, ScarsOfDifferentSizes) {
+    json doc = {{"skeleton",
+                 {{"internodes",
+                   {node(0, nullptr, {0, 0, 0}, {0, 0, 2}, 0.2, 0.16), node(1, 0, {0, 0, 1}, {1, 0, 1}, 0.08, 0.05)}}}},
+                {"model", {{"type", "blobtree"}}}};
+    json plain_doc = doc;
+    plain_doc["skeleton"]["internodes"].erase(1);
+    const Field plain(plain_doc);
+    struct Size {
+        const char* name;
+        double length, influence, depth;
+    };
+    const Size sizes[] = {{"small", 1, 2.5, 1}, {"default", 1, 3, 1}, {"large", 1, 4, 1.3}};
+    double prev_depth = 0, prev_extent = 0;
+    for (const Size& z : sizes) {
+        doc["skeleton"]["internodes"][1]["scar"] = {{"length", z.length}, {"influence", z.influence}, {"depth", z.depth}};
+        const Field sc(doc);
+        double deepest = 0, lo = 1, hi = 1;
+        for (int k = -60; k <= 60; ++k) {
+            const double zz = 1 + 0.005 * k;
+            const double d = sc.hit({0, 0, zz}, {1, 0, 0}, 1.0) - plain.hit({0, 0, zz}, {1, 0, 0}, 1.0);
+            deepest = std::min(deepest, d);
+            if (d < -0.002) lo = std::min(lo, zz), hi = std::max(hi, zz);
+        }
+        const double extent = hi - lo;
+        std::printf("scar %s {length %g, influence %g, depth %g}: deepest %.4f, indented over %.3f of the trunk (radius 0.18)\n",
+                    z.name, z.length, z.influence, z.depth, deepest, extent);
+        EXPECT_LT(deepest, prev_depth - 0.002) << z.name << ": deeper than the one before";
+        EXPECT_GT(extent, prev_extent + 0.01) << z.name << ": wider than the one before";
+        EXPECT_LT(sc(0.05, 0, 1.0), 0.0) << z.name << ": still wood inside";
+        prev_depth = deepest, prev_extent = extent;
+    }
+}
+
 // (e) Section 3.5: bent internodes keep their endpoints; collinear continuations are
 // not bent.
 TEST(BlobTreeOrgans, BentInternodesKeepTheirEndpoints) {

@@ -962,10 +962,16 @@ int main(int argc, char** argv) {
                 return spec_json(n, h);
             };
             const std::string ps = organ("\"pruned\":0.5"), ss = organ("\"scar\":true"),
-                              sl = organ("\"scar\":{\"length\":1,\"influence\":3,\"depth\":1}");
+                              sl = organ("\"scar\":{\"length\":1,\"influence\":3,\"depth\":1}"),
+                              s_small = organ("\"scar\":{\"length\":1,\"influence\":2.5,\"depth\":1}"),
+                              s_large = organ("\"scar\":{\"length\":1,\"influence\":4,\"depth\":1.3}");
             auto pm = mesh_of(*engine, "pruned 0.5", ps);
             auto sm = mesh_of(*engine, "scar", ss);
             auto slm = mesh_of(*engine, "scar 1/3/1", sl);
+            // Figure 13's "variety of different sized scars": smaller and larger than the
+            // default (BlobTreeOrgans.ScarsOfDifferentSizes measures the three)
+            auto ssm = mesh_of(*engine, "scar 1/2.5/1", s_small);
+            auto slg = mesh_of(*engine, "scar 1/4/1.3", s_large);
             {
                 preview::View v = doc_view(300, 420);
                 v.azimuth_deg = 55;
@@ -977,7 +983,8 @@ int main(int argc, char** argv) {
                 w.azimuth_deg = 70;
                 w.frame_lo = {-0.2f, -0.2f, 0.45f};
                 w.frame_hi = {0.3f, 0.2f, 1.25f};
-                save("bt-prune-scar.png", preview::side_by_side({draw(pm.mesh, v), draw(sm.mesh, w), draw(slm.mesh, w)}, 24));
+                save("bt-prune-scar.png",
+                     preview::side_by_side({draw(pm.mesh, v), draw(ssm.mesh, w), draw(sm.mesh, w), draw(slg.mesh, w)}, 24));
             }
             {
                 const BlobField fp(ps), f1(ss), f2(sl), fplain(spec_json({{0, -1, {0, 0, 0}, {0, 0, 2}, 0.15, 0.11}}, h));
