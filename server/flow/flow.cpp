@@ -741,6 +741,25 @@ class Simulation {
         return n;
     }
 
+    // The particles of the loop through s, in link order from s.
+    std::vector<uint32_t> cycle(uint32_t s) const {
+        std::vector<uint32_t> c;
+        uint32_t i = s;
+        do {
+            c.push_back(i);
+            i = ps_[i].next;
+        } while (i != s && c.size() <= ps_.size());
+        return c;
+    }
+    ChainLoop chain_loop(const std::vector<uint32_t>& c) const {
+        ChainLoop l;
+        for (uint32_t i : c) {
+            l.points.push_back({ps_[i].x[0], ps_[i].x[1], ps_[i].x[2]});
+            l.limbs.push_back(ps_[i].limb);
+        }
+        return l;
+    }
+
     // Table 1 (relink_table1 in flow.hpp) on the link (a, next(a)).
     size_t relink(uint32_t a, uint32_t b, bool require_pinch) {
         return relink_table1(
@@ -765,7 +784,22 @@ class Simulation {
             mixed[loop] = true;
             const bool force =
                 p_.fallbacks && p_.force_relink_steps > 0 && straddle_[loop] >= p_.force_relink_steps;
+            // Fig 5: the loop before a cut and the loops after it, to the observer
+            const bool watch = p_.on_relink && !relink_observed_;
+            std::vector<uint32_t> before;
+            if (watch) before = cycle(i);
             const size_t cuts = relink(i, b, true);
+            if (watch && cuts) {
+                std::vector<ChainLoop> after;
+                std::unordered_map<uint32_t, bool> done;
+                for (uint32_t q : before) {
+                    if (done.count(q)) continue;
+                    const std::vector<uint32_t> c = cycle(q);
+                    for (uint32_t r : c) done[r] = true;
+                    after.push_back(chain_loop(c));
+                }
+                relink_observed_ = p_.on_relink({chain_loop(before)}, after);
+            }
             res_.stats.relinks += cuts;
             if (!cuts && force) {
                 res_.stats.forced_relinks += relink(i, b, false);
@@ -1001,6 +1035,7 @@ class Simulation {
     std::unordered_map<uint64_t, float> link_angle_;  // (id a << 32 | id b) -> angle a to b (count_crossings)
     std::map<uint32_t, int> straddle_;  // loop id -> consecutive steps straddling limbs
     uint32_t next_loop_ = 0;
+    bool relink_observed_ = false;  // on_relink returned true
     FlowResult res_;
 };
 

@@ -126,6 +126,7 @@
 #include "core/cancel.hpp"
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "compute/runtime.hpp"
@@ -138,6 +139,16 @@ namespace cambium::flow {
 // table is core/versions.hpp): bumped whenever the host algorithm changes the trails for
 // the same inputs.
 constexpr int kAlgorithmVersion = versions::flow;
+
+// A loop of the chain at one step: its particles' positions in link order (closed: the
+// last links to the first) and each particle's limb (flow::limbs order).
+struct ChainLoop {
+    std::vector<std::array<float, 3>> points;
+    std::vector<int32_t> limbs;
+};
+// Seed 000 Fig 5 ("before and after relinking"): the loop Table 1 is about to cut, and the
+// loops its particles are in right after; called at every cut until it returns true.
+using RelinkObserver = std::function<bool(const std::vector<ChainLoop>& before, const std::vector<ChainLoop>& after)>;
 
 struct FlowParams {
     double scale = 0;  // paper unit in caller units; 0: root base radius / 0.5
@@ -179,6 +190,7 @@ struct FlowParams {
     // assignment follow its arc, not its chord. Empty: every axis straight.
     std::vector<model::InternodeAxis> axes;
     CancelCheck cancelled;          // polled every step: true -> throws Cancelled (not hashed)
+    RelinkObserver on_relink;       // called at Table 1 cuts until it returns true (not hashed)
 };
 
 struct TrailPoint {

@@ -635,3 +635,47 @@ TEST(Flow, CrossingsOnLateralsAreCounted) {
     EXPECT_EQ(right_alone.res.stats.lateral_crossings, right.res.stats.lateral_crossings);
     EXPECT_EQ(right_alone.res.stats.tips_reached, right.res.stats.tips_total);
 }
+
+// Seed 000 Fig 5, "before and after relinking", on the real chain: the two-branch tree's
+// ring reaches the lateral; at the first Table 1 cut that leaves loops of 3 particles or
+// more (the first cuts pinch off single particles that stray onto the lateral) the loop
+// straddling trunk and lateral (before) becomes loops of the same particles (after), with
+// fewer links between limbs and a loop on the lateral alone. The doc figure
+// (make_doc_images --only l, docs/flow.md) draws the same two snapshots.
+TEST(FlowRelink, Fig5ACutSplitsTheStraddlingLoop) {
+    std::vector<flow::ChainLoop> before, after;
+    int calls = 0;
+    flow::FlowParams p;
+    p.on_relink = [&](const std::vector<flow::ChainLoop>& b, const std::vector<flow::ChainLoop>& a) {
+        ++calls;
+        for (const flow::ChainLoop& l : a)
+            if (l.points.size() < 3) return false;
+        before = b;
+        after = a;
+        return true;
+    };
+    const FlowRun r = run(load("proto/examples/two-branch.json"), p);
+    ASSERT_GE(calls, 1);
+    ASSERT_EQ(before.size(), 1u) << "no cut left loops of 3 particles or more";
+    auto straddling = [](const flow::ChainLoop& l) {
+        size_t n = 0;
+        for (size_t i = 0; i < l.limbs.size(); ++i) n += l.limbs[i] != l.limbs[(i + 1) % l.limbs.size()];
+        return n;
+    };
+    auto limbs_of = [](const flow::ChainLoop& l) { return std::set<int32_t>(l.limbs.begin(), l.limbs.end()); };
+    size_t n_after = 0, cross_after = 0, single_limb_loops = 0;
+    for (const flow::ChainLoop& l : after) {
+        n_after += l.points.size();
+        cross_after += straddling(l);
+        single_limb_loops += limbs_of(l).size() == 1 && *limbs_of(l).begin() != 0;
+    }
+    std::printf("Fig 5: cut %d: before 1 loop of %zu particles on %zu limbs, %zu links between limbs; after %zu loops (",
+                calls, before[0].points.size(), limbs_of(before[0]).size(), straddling(before[0]), after.size());
+    for (const flow::ChainLoop& l : after) std::printf(" %zu", l.points.size());
+    std::printf(" particles), %zu links between limbs; %zu relinks in the whole flow\n", cross_after, r.res.stats.relinks);
+    EXPECT_GE(limbs_of(before[0]).size(), 2u);
+    EXPECT_GE(after.size(), 2u);
+    EXPECT_EQ(n_after, before[0].points.size());
+    EXPECT_LT(cross_after, straddling(before[0]));
+    EXPECT_GE(single_limb_loops, 1u) << "a loop on the lateral alone";
+}

@@ -36,6 +36,7 @@
 #include "engine/engine.hpp"
 #include "kernels/field.h"
 #include "kernels/field_host_double.h"
+#include "flow/flow.hpp"
 #include "model/field_program.hpp"
 #include "encode/instances.hpp"
 #include "foliage/foliage.hpp"
@@ -1237,40 +1238,42 @@ int main(int argc, char** argv) {
             // segment (u = the segment's colour index, 0..5, from its loop id)
             TriMesh m = tree.mesh;
             m.texcoords.assign(2 * m.vertex_count(), -1.0f);
-            const float tube = 0.007f;
+            // a square tube of radius `tube` from pa to pb into mesh t, its u the colour index
+            auto add_tube = [](TriMesh& t, const V3d& pa, const V3d& pb, float colour, float tube) {
+                const V3d d = v_sub(pb, pa);
+                if (v_dot(d, d) < 1e-12) return false;
+                const V3d e = v_unit(d);
+                V3d s1 = std::fabs(e[0]) < 0.9 ? V3d{1, 0, 0} : V3d{0, 1, 0};
+                s1 = v_unit(v_sub(s1, v_mul(e, v_dot(s1, e))));
+                const V3d s2{e[1] * s1[2] - e[2] * s1[1], e[2] * s1[0] - e[0] * s1[2], e[0] * s1[1] - e[1] * s1[0]};
+                const uint32_t base = uint32_t(t.vertex_count());
+                for (int end = 0; end < 2; ++end)
+                    for (int c = 0; c < 4; ++c) {
+                        const double ang = M_PI / 2 * c;
+                        const V3d off = v_add(v_mul(s1, std::cos(ang)), v_mul(s2, std::sin(ang)));
+                        const V3d p = v_add(end ? pb : pa, v_mul(off, tube));
+                        for (int j = 0; j < 3; ++j) {
+                            t.positions.push_back(float(p[size_t(j)]));
+                            t.normals.push_back(float(off[size_t(j)]));
+                        }
+                        t.texcoords.push_back(colour);
+                        t.texcoords.push_back(0);
+                    }
+                for (uint32_t c = 0; c < 4; ++c) {
+                    const uint32_t c1 = (c + 1) % 4;
+                    for (uint32_t ix : {base + c, base + c1, base + 4 + c1, base + c, base + 4 + c1, base + 4 + c})
+                        t.indices.push_back(ix);
+                }
+                return true;
+            };
             size_t segments = 0;
             for (const auto& t : flow["trails"]) {
                 const auto& pts = t["points"];
                 for (size_t k = 0; k + 1 < pts.size(); ++k) {
                     const auto &a = pts[k], &b = pts[k + 1];
-                    V3d pa{a[0].get<double>(), a[1].get<double>(), a[2].get<double>()};
-                    V3d pb{b[0].get<double>(), b[1].get<double>(), b[2].get<double>()};
-                    const V3d d = v_sub(pb, pa);
-                    if (v_dot(d, d) < 1e-12) continue;
-                    const V3d e = v_unit(d);
-                    V3d s1 = std::fabs(e[0]) < 0.9 ? V3d{1, 0, 0} : V3d{0, 1, 0};
-                    s1 = v_unit(v_sub(s1, v_mul(e, v_dot(s1, e))));
-                    const V3d s2{e[1] * s1[2] - e[2] * s1[1], e[2] * s1[0] - e[0] * s1[2], e[0] * s1[1] - e[1] * s1[0]};
-                    const float colour = float(a[5].get<int>() % 6);
-                    const uint32_t base = uint32_t(m.vertex_count());
-                    for (int end = 0; end < 2; ++end)
-                        for (int c = 0; c < 4; ++c) {
-                            const double ang = M_PI / 2 * c;
-                            const V3d off = v_add(v_mul(s1, std::cos(ang)), v_mul(s2, std::sin(ang)));
-                            const V3d p = v_add(end ? pb : pa, v_mul(off, tube));
-                            for (int j = 0; j < 3; ++j) {
-                                m.positions.push_back(float(p[size_t(j)]));
-                                m.normals.push_back(float(off[size_t(j)]));
-                            }
-                            m.texcoords.push_back(colour);
-                            m.texcoords.push_back(0);
-                        }
-                    for (uint32_t c = 0; c < 4; ++c) {
-                        const uint32_t c1 = (c + 1) % 4;
-                        for (uint32_t ix : {base + c, base + c1, base + 4 + c1, base + c, base + 4 + c1, base + 4 + c})
-                            m.indices.push_back(ix);
-                    }
-                    ++segments;
+                    const V3d pa{a[0].get<double>(), a[1].get<double>(), a[2].get<double>()};
+                    const V3d pb{b[0].get<double>(), b[1].get<double>(), b[2].get<double>()};
+                    segments += add_tube(m, pa, pb, float(a[5].get<int>() % 6), 0.007f);
                 }
             }
             std::printf("  %zu trail segments as tubes\n", segments);
@@ -1290,6 +1293,50 @@ int main(int argc, char** argv) {
             preview::View w = v;
             w.azimuth_deg = 200;
             save("flow-trails.png", stack({draw(m, v), draw(m, w)}, 16));
+
+            // Fig. 5 of seed 000, "before and after relinking": the chain (particles joined
+            // by their links, closed) at the first Table 1 cut that leaves loops of 3
+            // particles or more (FlowRelink.Fig5ACutSplitsTheStraddlingLoop), before (one
+            // loop, red) and after (one loop per limb, blue and green)
+            std::vector<flow::ChainLoop> before, after;
+            flow::FlowParams fp;
+            fp.on_relink = [&](const std::vector<flow::ChainLoop>& b, const std::vector<flow::ChainLoop>& a) {
+                for (const flow::ChainLoop& l : a)
+                    if (l.points.size() < 3) return false;
+                before = b;
+                after = a;
+                return true;
+            };
+            {
+                const spec::TreeSpec ts = spec::parse(doc);
+                const Skeleton sk = Skeleton::from_spec(ts);
+                flow::simulate(engine->runtime(), model::build(sk, ts.model), sk, fp);
+            }
+            if (before.size() == 1) {
+                auto chain = [&](const std::vector<flow::ChainLoop>& loops, int colour0) {
+                    TriMesh c = tree.mesh;
+                    c.texcoords.assign(2 * c.vertex_count(), -1.0f);
+                    int colour = colour0;
+                    for (const flow::ChainLoop& l : loops) {
+                        for (size_t k = 0; k < l.points.size(); ++k) {
+                            const auto& a = l.points[k];
+                            const auto& b = l.points[(k + 1) % l.points.size()];
+                            add_tube(c, {a[0], a[1], a[2]}, {b[0], b[1], b[2]}, float(colour), 0.012f);
+                        }
+                        colour = colour + 1;
+                    }
+                    return c;
+                };
+                std::printf("  Fig 5: a loop of %zu particles cut into", before[0].points.size());
+                for (const flow::ChainLoop& l : after) std::printf(" %zu", l.points.size());
+                std::printf("\n");
+                preview::View f = v;
+                f.frame_lo = {-0.7f, -0.7f, 1.2f};
+                f.frame_hi = {1.2f, 0.7f, 2.6f};
+                f.azimuth_deg = 35;
+                f.elevation_deg = 25;
+                save("flow-relink.png", preview::side_by_side({draw(chain(before, 0), f), draw(chain(after, 1), f)}, 24));
+            }
         }
 
         // (m) geometric bark (issue 8; seed 000 section 4, Figs 7-8) on the two-branch tree's
