@@ -8,7 +8,10 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <atomic>
+#include <exception>
 #include <mutex>
+#include <thread>
 
 #include <draco/core/draco_version.h>
 #include <openvdb/version.h>
@@ -1148,13 +1151,43 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
     throw_if_cancelled(cancelled);
     t0 = clock_type::now();
     r.atlas = a.size;
-    r.color_png = preview::encode_png_rgba(a.size, a.size, a.color);
-    r.normal_depth_png = preview::encode_png_rgba(a.size, a.size, a.normal_depth);
-    for (preview::ImpostorAtlas m = a; m.resolution / 2 >= spec::kImpostorMipMin && m.resolution % 2 == 0;) {
-        throw_if_cancelled(cancelled);
-        m = preview::halve_atlas(m);
-        r.mips.push_back({m.resolution, m.size, preview::encode_png_rgba(m.size, m.size, m.color),
-                          preview::encode_png_rgba(m.size, m.size, m.normal_depth)});
+    // The mips (cheap), then every PNG of the atlas and its mips encoded at once on the
+    // host's threads (deflate is most of the cost; each image is encoded as it would be
+    // alone, so the bytes do not depend on the threads).
+    std::vector<preview::ImpostorAtlas> mips;
+    for (const preview::ImpostorAtlas* m = &a; m->resolution / 2 >= spec::kImpostorMipMin && m->resolution % 2 == 0;
+         m = &mips.back())
+        mips.push_back(preview::halve_atlas(*m));
+    throw_if_cancelled(cancelled);
+    r.mips.resize(mips.size());
+    std::vector<std::pair<const preview::ImpostorAtlas*, std::vector<uint8_t>*>> jobs = {{&a, &r.color_png},
+                                                                                          {&a, &r.normal_depth_png}};
+    for (size_t k = 0; k < mips.size(); ++k) {
+        r.mips[k].resolution = mips[k].resolution;
+        r.mips[k].atlas = mips[k].size;
+        jobs.push_back({&mips[k], &r.mips[k].color_png});
+        jobs.push_back({&mips[k], &r.mips[k].normal_depth_png});
+    }
+    {
+        std::atomic<size_t> next{0};
+        std::exception_ptr failed;
+        std::mutex failed_mu;
+        auto work = [&] {
+            for (size_t j; (j = next.fetch_add(1)) < jobs.size();) try {
+                    const preview::ImpostorAtlas& m = *jobs[j].first;
+                    // jobs alternate colour, normal + depth
+                    *jobs[j].second = preview::encode_png_rgba(m.size, m.size, j % 2 == 0 ? m.color : m.normal_depth);
+                } catch (...) {
+                    std::lock_guard<std::mutex> lk(failed_mu);
+                    if (!failed) failed = std::current_exception();
+                }
+        };
+        const size_t n = std::min<size_t>(jobs.size(), std::max(1u, std::thread::hardware_concurrency()));
+        std::vector<std::thread> pool;
+        for (size_t t = 1; t < n; ++t) pool.emplace_back(work);
+        work();
+        for (std::thread& t : pool) t.join();
+        if (failed) std::rethrow_exception(failed);
     }
     r.quad_glb = impostor_quad_glb(centre, radius, o);
     r.centre = {centre[0], centre[2], -centre[1]};
