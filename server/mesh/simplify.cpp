@@ -3,8 +3,9 @@
 // meshopt_simplify returns an index buffer into the input's vertices; the result is then
 // vertex-cache ordered, and meshopt_optimizeVertexFetchRemap builds the compact vertex order
 // (first use), through which every vertex stream (positions, normals, texcoords) is copied.
-// The topology check is exact and linear-ish: sorted directed edges (each must appear once,
-// its reverse once), then one walk around every vertex's fan.
+// The topology check is exact and linear-ish: every directed edge looked up among its two
+// vertices' corners (each must appear once, its reverse once), then one walk around every
+// vertex's fan.
 #include "mesh/simplify.hpp"
 #include "core/timing.hpp"
 
@@ -149,32 +150,41 @@ Topology check_topology(const float* P, size_t nv, double diag2, const std::vect
             for (uint32_t v : {a, b, c}) flag(v);
     }
 
-    // Directed edges: each exactly once, and its reverse present (closed, oriented, 2 per edge):
-    // the sorted edges and the sorted reversed edges are then the same list; an edge of the
-    // first missing from the second (a linear merge) has no reverse.
-    std::vector<uint64_t> directed(3 * nt), reversed(3 * nt);
-    for (size_t t = 0; t < nt; ++t)
-        for (int k = 0; k < 3; ++k) {
-            const uint64_t a = I[3 * t + k], b = I[3 * t + (k + 1) % 3];
-            directed[3 * t + k] = (a << 32) | b;
-            reversed[3 * t + k] = (b << 32) | a;
-        }
-    tbb::parallel_sort(directed.begin(), directed.end());
-    tbb::parallel_sort(reversed.begin(), reversed.end());
-    auto flag_edge = [&](uint64_t e) {
-        flag(uint32_t(e >> 32));
-        flag(uint32_t(e));
-    };
-    for (size_t i = 1; i < directed.size() && (ok || collect); ++i)
-        if (directed[i] == directed[i - 1]) flag_edge(directed[i]);
-    for (size_t i = 0, j = 0; i < directed.size() && (ok || collect);) {
-        if (j == reversed.size() || directed[i] < reversed[j]) flag_edge(directed[i++]);
-        else if (reversed[j] < directed[i]) ++j;
-        else ++i, ++j;
+    // Corners at each vertex (by vertex, CSR): triangle (v, b, c) gives v the corner (b, c),
+    // so v's outgoing directed edges are its corners' first members.
+    std::vector<uint32_t> start(nv + 1, 0);
+    for (size_t i = 0; i < 3 * nt; ++i) ++start[I[i] + 1];
+    for (size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+    std::vector<std::pair<uint32_t, uint32_t>> corner(3 * nt);
+    {
+        std::vector<uint32_t> fill(start.begin(), start.end() - 1);
+        for (size_t t = 0; t < nt; ++t)
+            for (int k = 0; k < 3; ++k)
+                corner[fill[I[3 * t + k]]++] = {I[3 * t + (k + 1) % 3], I[3 * t + (k + 2) % 3]};
     }
-    const bool closed_oriented = ok;
-    std::vector<uint64_t>().swap(reversed);
+    auto has_edge = [&](uint32_t a, uint32_t b) {  // the directed edge a -> b
+        for (uint32_t j = start[a]; j < start[a + 1]; ++j)
+            if (corner[j].first == b) return true;
+        return false;
+    };
 
+    // Directed edges: each exactly once, and its reverse present (closed, oriented, 2 per
+    // edge), looked up in the two vertices' corners (linear in the triangles for bounded
+    // valence; it replaced two sorts of all directed edges). `edges` counts the distinct
+    // undirected edges: a -> b at its first occurrence, once per pair with a reverse.
+    size_t edges = 0;
+    for (uint32_t a = 0; a < nv; ++a)
+        for (uint32_t j = start[a]; j < start[a + 1]; ++j) {
+            const uint32_t b = corner[j].first;
+            bool repeated = false;
+            for (uint32_t i = start[a]; i < j && !repeated; ++i) repeated = corner[i].first == b;
+            const bool reverse = has_edge(b, a);
+            if (repeated || !reverse) {
+                flag(a);
+                flag(b);
+            }
+            if (!repeated) edges += !reverse || a <= b;
+        }
     // Two triangles on the same three vertices: in a closed manifold they make a flat,
     // zero-volume pocket of their own (meshoptimizer folds a twig tip into one).
     {
@@ -191,14 +201,6 @@ Topology check_topology(const float* P, size_t nv, double diag2, const std::vect
 
     // Vertex fans: the corners at v, as b -> c (triangle v, b, c), must form one cycle.
     if (ok || collect) {
-        std::vector<uint32_t> start(nv + 1, 0);
-        for (size_t i = 0; i < 3 * nt; ++i) ++start[I[i] + 1];
-        for (size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
-        std::vector<uint32_t> fill(start.begin(), start.end() - 1);
-        std::vector<std::pair<uint32_t, uint32_t>> corner(3 * nt);
-        for (size_t t = 0; t < nt; ++t)
-            for (int k = 0; k < 3; ++k)
-                corner[fill[I[3 * t + k]]++] = {I[3 * t + (k + 1) % 3], I[3 * t + (k + 2) % 3]};
         for (size_t v = 0; v < nv && (ok || collect); ++v) {
             const uint32_t s = start[v], e = start[v + 1];
             if (s == e) continue;
@@ -225,13 +227,6 @@ Topology check_topology(const float* P, size_t nv, double diag2, const std::vect
             referenced[a] = 1;
             parent[find_root(parent, a)] = find_root(parent, b);
         }
-    // Closed and oriented: every undirected edge is two directed ones.
-    size_t edges = directed.size() / 2;
-    if (!closed_oriented) {
-        for (uint64_t& e : directed) e = (std::min(e >> 32, e & 0xffffffffu) << 32) | std::max(e >> 32, e & 0xffffffffu);
-        tbb::parallel_sort(directed.begin(), directed.end());
-        edges = size_t(std::unique(directed.begin(), directed.end()) - directed.begin());
-    }
     size_t verts = 0;
     for (size_t v = 0; v < nv; ++v)
         if (referenced[v]) {

@@ -186,7 +186,12 @@ TEST(Simplify, ClosedManifoldCheckerAgreesWithMeshCheck) {
     EXPECT_EQ(euler, 2);
     TriMesh open = tetra();
     open.indices.resize(9);  // a missing face: boundary
-    EXPECT_FALSE(mesh::is_closed_manifold(open));
+    EXPECT_FALSE(mesh::is_closed_manifold(open, &comps, &euler));
+    EXPECT_EQ(euler, 4 - 6 + 3);  // its 6 distinct edges counted once each
+    TriMesh twice = tetra();      // a face repeated: its three directed edges twice
+    twice.indices.insert(twice.indices.end(), twice.indices.begin(), twice.indices.begin() + 3);
+    EXPECT_FALSE(mesh::is_closed_manifold(twice, &comps, &euler));
+    EXPECT_EQ(euler, 4 - 6 + 5);
     TriMesh flipped = tetra();
     std::swap(flipped.indices[0], flipped.indices[1]);  // misoriented
     EXPECT_FALSE(mesh::is_closed_manifold(flipped));
