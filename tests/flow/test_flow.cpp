@@ -679,3 +679,67 @@ TEST(FlowRelink, Fig5ACutSplitsTheStraddlingLoop) {
     EXPECT_LT(cross_after, straddling(before[0]));
     EXPECT_GE(single_limb_loops, 1u) << "a loop on the lateral alone";
 }
+
+// Seed 000 section 5.1: "an initial tangential velocity component can cause the bark
+// particles to simulate spiral bark, but it is currently unclear how such bark spins its
+// way around a branching point." Measured on the two-branch tree (trunk along +z, radius
+// 0.5 -> 0.3; lateral along +x from z 1.9): the trails' helix angle (between a trail
+// segment and its limb's axis, signed by the turn about the axis, right-handed), weighted by
+// length, on the trunk below the lateral, on the trunk above it and on the lateral, with
+// the ring's tangential speed 0 and 1 (initial speed 2: atan(1 / 2) = 26.6 degrees at
+// the start). docs/flow.md gives the figures.
+TEST(Flow, SpiralThroughABranchPoint) {
+    auto doc = load("proto/examples/two-branch.json");
+    struct Angles {
+        double below = 0, above = 0, lateral = 0;
+    };
+    auto measure = [&](double tangential) {
+        flow::FlowParams p;
+        p.tangential_speed = tangential;
+        const FlowRun r = run(doc, p);
+        double sum[3] = {0, 0, 0}, len[3] = {0, 0, 0};
+        for (const auto& t : r.res.trails)
+            for (size_t k = 0; k + 1 < t.points.size(); ++k) {
+                const auto &a = t.points[k], &b = t.points[k + 1];
+                const double m[3] = {0.5 * (a.x + b.x), 0.5 * (a.y + b.y), 0.5 * (a.z + b.z)};
+                const double d[3] = {b.x - a.x, b.y - a.y, b.z - a.z};
+                const double l = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                if (l < 1e-6) continue;
+                int zone;
+                double axial, turn;  // along the axis; round it (right-handed)
+                if (m[0] > 0.9) {    // the lateral, axis +x through (0, 0, 1.9)
+                    zone = 2;
+                    axial = d[0];
+                    const double ry = m[1], rz = m[2] - 1.9, rr = std::hypot(ry, rz);
+                    turn = (ry * d[2] - rz * d[1]) / std::max(rr, 1e-9);
+                } else if (m[2] < 1.4 || m[2] > 2.5) {  // the trunk, axis +z
+                    zone = m[2] < 1.4 ? 0 : 1;
+                    axial = d[2];
+                    const double rr = std::hypot(m[0], m[1]);
+                    turn = (m[0] * d[1] - m[1] * d[0]) / std::max(rr, 1e-9);
+                } else {
+                    continue;  // the junction itself
+                }
+                if (axial <= 0) continue;  // a trail running back: no helix
+                sum[zone] += l * std::atan2(turn, axial) * 180 / M_PI;
+                len[zone] += l;
+            }
+        Angles a;
+        a.below = len[0] > 0 ? sum[0] / len[0] : 0;
+        a.above = len[1] > 0 ? sum[1] / len[1] : 0;
+        a.lateral = len[2] > 0 ? sum[2] / len[2] : 0;
+        std::printf("tangential speed %g: helix angle %.1f deg on the trunk below the lateral, %.1f above it, %.1f on the "
+                    "lateral (trail length %.1f / %.1f / %.1f); tips %zu/%zu\n",
+                    tangential, a.below, a.above, a.lateral, len[0], len[1], len[2], r.res.stats.tips_reached,
+                    r.res.stats.tips_total);
+        EXPECT_GT(len[0], 1.0);
+        EXPECT_GT(len[1], 1.0);
+        EXPECT_GT(len[2], 1.0);
+        return a;
+    };
+    const Angles straight = measure(0), spiral = measure(1);
+    EXPECT_LT(std::fabs(straight.below), 3.0);
+    EXPECT_LT(std::fabs(straight.above), 3.0);
+    EXPECT_GT(spiral.below, 5.0) << "the ring's turn makes a right-handed helix up the trunk";
+    EXPECT_GT(spiral.above, 2.0) << "and it goes on past the branching point";
+}

@@ -1337,6 +1337,31 @@ int main(int argc, char** argv) {
                 f.elevation_deg = 25;
                 save("flow-relink.png", preview::side_by_side({draw(chain(before, 0), f), draw(chain(after, 1), f)}, 24));
             }
+
+            // Seed 000 section 5.1, spiral bark: the ring started with a tangential speed
+            // (0 and 1, initial speed 2), its trails coloured by loop, through the branching
+            // point (Flow.SpiralThroughABranchPoint measures the helix angles)
+            {
+                const spec::TreeSpec ts = spec::parse(doc);
+                const Skeleton sk = Skeleton::from_spec(ts);
+                const model::FieldProgram prog = model::build(sk, ts.model);
+                std::vector<preview::Image> panels;
+                for (double tangential : {0.0, 1.0}) {
+                    flow::FlowParams sp;
+                    sp.tangential_speed = tangential;
+                    const flow::FlowResult fr2 = flow::simulate(engine->runtime(), prog, sk, sp);
+                    TriMesh c = tree.mesh;
+                    c.texcoords.assign(2 * c.vertex_count(), -1.0f);
+                    for (const flow::Trail& t : fr2.trails)
+                        for (size_t k = 0; k + 1 < t.points.size(); ++k) {
+                            const flow::TrailPoint &a = t.points[k], &b = t.points[k + 1];
+                            add_tube(c, {a.x, a.y, a.z}, {b.x, b.y, b.z}, float(a.loop % 6), 0.007f);
+                        }
+                    std::printf("  spiral: tangential speed %g, %zu trails\n", tangential, fr2.trails.size());
+                    panels.push_back(draw(c, v));
+                }
+                save("flow-spiral.png", preview::side_by_side(panels, 24));
+            }
         }
 
         // (m) geometric bark (issue 8; seed 000 section 4, Figs 7-8) on the two-branch tree's
