@@ -548,6 +548,30 @@ void emit_scar(Writer& wr, const std::vector<Internode>& nodes, const Internode&
     wr.op(CM_OP_SUM);
 }
 
+// Wound healing over a saw cut (seed 000 section 5.1, future work): a callus roll, summed
+// onto the cut cone, that grows from the cut's rim over its face as it closes. With c the
+// closure in (0, 1] and r the radius at the cut, a ring of kCallusSegments segments in the
+// cut plane, of radius r (1 - 0.7 c), each segment's radius of influence r (0.4 + 0.4 c):
+// a low roll at the rim for a young wound, a thick one whose opening shrinks as it grows,
+// and at c = 1 a ring narrow and thick enough to close over the face's centre.
+constexpr int kCallusSegments = 16;
+void emit_callus(Writer& wr, const Internode& n, const P3& u) {
+    const double c = n.organ.pruned_callus;
+    const double r = radius_at(n, n.organ.pruned_at);
+    const P3 centre = lerp(n.start, n.end, n.organ.pruned_at);
+    const P3 helper = std::fabs(u[0]) < 0.9 ? P3{1, 0, 0} : P3{0, 1, 0};
+    const P3 e1 = unit(cross(u, helper)), e2 = cross(u, e1);
+    const double ring = r * (1 - 0.7 * c), influence = r * (0.4 + 0.4 * c);
+    auto at = [&](int k) {
+        const double a = 2 * M_PI * k / kCallusSegments;
+        return add(centre, add(mul(e1, ring * std::cos(a)), mul(e2, ring * std::sin(a))));
+    };
+    for (int k = 0; k < kCallusSegments; ++k) {
+        wr.segment(at(k), at(k + 1), influence);
+        wr.op(CM_OP_SUM);
+    }
+}
+
 // 4-5. The term of internode i (not in a PCM group): a saw cut, a scar, a collar or the
 // plain (possibly bent) cone.
 void emit_term(Writer& wr, const std::vector<Internode>& nodes, const Cones& g, uint32_t i, const spec::Model& params) {
@@ -563,6 +587,7 @@ void emit_term(Writer& wr, const std::vector<Internode>& nodes, const Cones& g, 
         const double rho = n.organ.pruned_influence > 0 ? n.organ.pruned_influence : 0.5 * n.base_radius;
         wr.halfspace(lerp(n.start, n.end, n.organ.pruned_at), u, rho);
         wr.op(CM_OP_MIN);
+        if (n.organ.pruned_callus > 0) emit_callus(wr, n, u);
     } else if (n.organ.scar) {
         emit_scar(wr, nodes, n, c);
     } else if (g.collar[i]) {

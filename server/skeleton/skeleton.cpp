@@ -67,6 +67,7 @@ std::string canonical_of(const std::vector<Internode>& nodes) {
             }
         };
         if (o.pruned_at >= 0) list("pruned", {o.pruned_at, o.pruned_influence});
+        if (o.pruned_at >= 0 && o.pruned_callus > 0) list("callus", {o.pruned_callus});  // (absent at 0: old hashes hold)
         if (o.scar) list("scar", {o.scar_length, o.scar_influence, o.scar_depth});
         if (o.bend >= 0) list("bend", {o.bend});
         c += '\n';

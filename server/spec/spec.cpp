@@ -580,7 +580,7 @@ Internode parse_internode(const json& v, size_t i, const Limits& limits) {
         const Ptr pp(ptr, "pruned");
         const json* at = pr;
         if (pr->is_object()) {
-            check_object(*pr, pp, {"at", "influence"}, "pruned");
+            check_object(*pr, pp, {"at", "influence", "callus"}, "pruned");
             at = &require(*pr, pp, "at", "pruned");
             if (const json* inf = find(*pr, "influence")) {
                 const double d = get_number(*inf, Ptr(pp, "influence"));
@@ -589,8 +589,13 @@ Internode parse_internode(const json& v, size_t i, const Limits& limits) {
                     invalid(Ptr(pp, "influence"), "influence " + num(d) + " exceeds 4 base radii (" + num(4 * n.base_radius) + ")");
                 o.pruned_influence = d;
             }
+            if (const json* ca = find(*pr, "callus")) {
+                const double d = get_number(*ca, Ptr(pp, "callus"));
+                if (!(d >= 0 && d <= 1)) invalid(Ptr(pp, "callus"), "callus " + num(d) + " is outside [0, 1]");
+                o.pruned_callus = d;
+            }
         } else if (!pr->is_number()) {
-            invalid(pp, "must be a number t in (0, 1] or an object {\"at\", \"influence\"}, got " + kind_of(*pr));
+            invalid(pp, "must be a number t in (0, 1] or an object {\"at\", \"influence\", \"callus\"}, got " + kind_of(*pr));
         }
         const Ptr pa = pr->is_object() ? Ptr(pp, "at") : pp;
         const double t = get_number(*at, pa);

@@ -50,6 +50,8 @@ struct Organ {
     std::optional<Junction> junction;  // none: the model's; "smooth" or "ridge" at this internode's junctions
     double pruned_at = -1;          // < 0: not pruned; else the saw cut's position t in (0, 1]
     double pruned_influence = 0;    // radius of influence of the cut (0: half the base radius)
+    double pruned_callus = 0;       // wound healing: how far the callus roll has closed over the
+                                    //   cut, [0, 1] of its radius (0: a fresh cut)
     bool scar = false;              // lost: a short stub and a negative field instead of the branch
     double scar_length = 1.0;       // stub length, in base radii
     double scar_influence = 3.0;    // negative field's radius of influence, in base radii

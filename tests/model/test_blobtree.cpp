@@ -283,6 +283,41 @@ TEST(BlobTreeOrgans, ScarsOfDifferentSizes) {
     }
 }
 
+// (d3) Seed 000 section 5.1's wound healing, one step: "pruned": {"at", "callus": c}. The
+// lateral (0, 0, 1)-(1, 0, 1), radii 0.08 -> 0.05, cut at 0.6 (radius 0.062 there): the
+// surface along the branch's axis from points of the section behind the cut, at offsets
+// rho from the axis, stands h(rho) beyond the cut plane. A fresh cut is planar (h 0); the
+// roll stands out at the rim, its highest point grows with c, the face's centre is open
+// at c 0.3 and starts to close at 0.6; at c 1 it has closed over the centre.
+TEST(BlobTreeOrgans, CallusRollGrowsOverASawCut) {
+    json doc = {{"skeleton",
+                 {{"internodes",
+                   {node(0, nullptr, {0, 0, 0}, {0, 0, 2}, 0.2, 0.16), node(1, 0, {0, 0, 1}, {1, 0, 1}, 0.08, 0.05)}}}},
+                {"model", {{"type", "blobtree"}}}};
+    const double r = 0.062, plane = 0.6;
+    double prev_rim = -1;
+    for (double c : {0.0, 0.3, 0.6, 1.0}) {
+        doc["skeleton"]["internodes"][1]["pruned"] = {{"at", 0.6}, {"callus", c}};
+        const Field f(doc);
+        auto h = [&](double rho) { return 0.45 + f.hit({0.45, rho, 1.0}, {1, 0, 0}, 1.0) - plane; };
+        const double centre = h(0), mid = h(0.5 * r), rim = std::max({h(0.7 * r), h(0.8 * r), h(0.9 * r)});
+        std::printf("callus %.1f: beyond the cut plane at the centre %+.4f, at half the radius %+.4f, at the rim (0.7-0.9 r) "
+                    "%+.4f (r %.3f)\n", c, centre, mid, rim, r);
+        if (c == 0) {
+            EXPECT_NEAR(centre, 0.0, 0.002) << "a fresh cut is planar";
+            EXPECT_NEAR(rim, 0.0, 0.002);
+        } else {
+            const double top = std::max({centre, mid, rim});
+            EXPECT_GT(top, prev_rim + 0.05 * r) << "the roll grows with c";
+            if (c < 0.5) EXPECT_LT(centre, 0.1 * r) << "the face's centre still open";
+            if (c == 1.0) EXPECT_GT(centre, 0.2 * r) << "closed over the centre";
+            prev_rim = top;
+            continue;
+        }
+        prev_rim = rim;
+    }
+}
+
 // (e) Section 3.5: bent internodes keep their endpoints; collinear continuations are
 // not bent.
 TEST(BlobTreeOrgans, BentInternodesKeepTheirEndpoints) {

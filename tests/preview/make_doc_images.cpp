@@ -986,6 +986,20 @@ int main(int argc, char** argv) {
                 w.frame_hi = {0.3f, 0.2f, 1.25f};
                 save("bt-prune-scar.png",
                      preview::side_by_side({draw(pm.mesh, v), draw(ssm.mesh, w), draw(sm.mesh, w), draw(slg.mesh, w)}, 24));
+                // wound healing (seed 000 section 5.1, future work): the same cut with its
+                // callus roll at closure 0, 0.3, 0.6 and 1 (BlobTreeOrgans.CallusRollGrowsOverASawCut)
+                std::vector<preview::Image> healing;
+                preview::View cv = v;
+                cv.azimuth_deg = 20;
+                cv.elevation_deg = 35;
+                cv.frame_lo = {0.0f, -0.2f, 0.75f};
+                cv.frame_hi = {0.45f, 0.2f, 1.25f};
+                for (const char* c : {"0", "0.3", "0.6", "1"}) {
+                    auto cm = mesh_of(*engine, std::string("callus ") + c,
+                                      organ(std::string("\"pruned\":{\"at\":0.5,\"callus\":") + c + "}"));
+                    healing.push_back(draw(cm.mesh, cv));
+                }
+                save("bt-callus.png", preview::side_by_side(healing, 24));
             }
             {
                 const BlobField fp(ps), f1(ss), f2(sl), fplain(spec_json({{0, -1, {0, 0, 0}, {0, 0, 2}, 0.15, 0.11}}, h));

@@ -1024,6 +1024,7 @@ TEST(SpecOrgans, InternodeOptionsParse) {
     auto s = spec::parse(doc);
     EXPECT_EQ(s.internodes[1].organ.pruned_at, 0.5);
     EXPECT_EQ(s.internodes[1].organ.pruned_influence, 0.05);
+    EXPECT_EQ(s.internodes[1].organ.pruned_callus, 0.0);  // a fresh cut unless "callus" says
     EXPECT_EQ(s.internodes[0].organ.junction, std::optional<spec::Junction>(spec::Junction::ridge));
     EXPECT_EQ(s.internodes[0].organ.bend, 12);
     EXPECT_EQ(s.model.pcm_width, 0.3);
@@ -1050,6 +1051,8 @@ TEST(SpecOrgans, InternodeOptionsRejectedWithPointers) {
     EXPECT_PROBLEM(with("pruned", json{{"at", 2}}), 422, "/skeleton/internodes/1/pruned/at");
     EXPECT_PROBLEM(with("pruned", json{{"influence", 0.1}}), 422, "/skeleton/internodes/1/pruned/at");
     EXPECT_PROBLEM(with("pruned", json{{"at", 0.5}, {"influence", -1}}), 422, "/skeleton/internodes/1/pruned/influence");
+    EXPECT_PROBLEM(with("pruned", json{{"at", 0.5}, {"callus", 1.5}}), 422, "/skeleton/internodes/1/pruned/callus");
+    EXPECT_PROBLEM(with("pruned", json{{"at", 0.5}, {"callus", "yes"}}), 422, "/skeleton/internodes/1/pruned/callus");
     EXPECT_PROBLEM(with("pruned", json{{"at", 0.5}, {"depth", 1}}), 422, "/skeleton/internodes/1/pruned/depth");
     EXPECT_PROBLEM(with("scar", "yes"), 422, "/skeleton/internodes/1/scar");
     EXPECT_PROBLEM(with("scar", json{{"depth", 5}}), 422, "/skeleton/internodes/1/scar/depth");
