@@ -59,6 +59,12 @@
  *              [7] 1 / rho: pushes clamp(iso (1 - (x - p).n / rho), 0, 1)
  *   SUM, MIN, MAX, DIFF   binary operators on the two top values
  *   SCALE      [0] w: multiplies the top value
+ *   JOINT      [0] n members: pops J (the joint's weight, used clamped to [0, 1]) and
+ *              then the n member values f_i below it; pushes -J (sum f_i - max f_i), the part of
+ *              the members' sum that counts their overlap more than once. A term
+ *              [members, J, JOINT] summed with the members' own terms makes the field
+ *              max f_i where J = 1 (no summation bulge at a shared joint) and sum f_i
+ *              where J = 0 (docs/model.md, "Joint compensation").
  *   PCM        [0] m members, [1] n contacts, [4] w propagation width, [5] k bulge,
  *              [6] the bulge's maximum (for the host's bounds)
  *              (docs/model.md): member i becomes f_i + chi(f_i) sum over the others j
@@ -107,7 +113,8 @@
     X(PCM, 11, 1)      /* pop m members then n contacts; push their precise contact */ \
     X(BENT_CONE, 12, 2) /* push a Wyvill cone under a Barr bend warp */           \
     X(PCM2, 13, 1)     /* a term: PCM of two cone items without the stack machine */ \
-    X(PCMN, 14, 1)     /* a term: PCM of 3 or more member cone items, no stack machine */
+    X(PCMN, 14, 1)     /* a term: PCM of 3 or more member cone items, no stack machine */ \
+    X(JOINT, 15, 1)    /* pop J, then n members; push -min(J, 1) (sum - max) (joints) */
 
 #define CM_DEFINE_OP(name, num, slots) CM_OP_##name = num,
 enum { CM_OPCODES(CM_DEFINE_OP) CM_OP_COUNT_ };
@@ -166,6 +173,9 @@ enum {
     /* SCALE */
     CM_SCALE_W = 0,
 
+    /* JOINT */
+    CM_JOINT_N = 0, /* members */
+
     /* EXPR header */
     CM_EXPR_N = 0,     /* instruction slots that follow */
     CM_EXPR_DEPTH = 1, /* the deepest stack the instructions reach (for the host) */
@@ -222,6 +232,7 @@ enum {
     F(CM_BEND_C, 3) F(CM_BEND_ATAN, 1) F(CM_BEND_ER, 3) F(CM_BEND_R, 1) F(CM_BEND_ET, 3) F(CM_BEND_EZ, 3)
 #define CM_REC_HALFSPACE(F) F(CM_HALF_P, 3) F(CM_SLOT_OP, 1) F(CM_HALF_N, 3) F(CM_HALF_INV_RHO, 1)
 #define CM_REC_SCALE(F) F(CM_SCALE_W, 1) F(CM_SLOT_OP, 1)
+#define CM_REC_JOINT(F) F(CM_JOINT_N, 1) F(CM_SLOT_OP, 1)
 #define CM_REC_EXPR(F) F(CM_EXPR_N, 1) F(CM_EXPR_DEPTH, 1) F(CM_SLOT_OP, 1)
 #define CM_REC_PCM(F) \
     F(CM_PCM_M, 1) F(CM_PCM_CONTACTS, 1) F(CM_SLOT_OP, 1) F(CM_PCM_W, 1) F(CM_PCM_K, 1) F(CM_PCM_BULGE_MAX, 1)
@@ -236,6 +247,7 @@ CM_CHECK_RECORD(CM_REC_BENT0, bent0);
 CM_CHECK_RECORD(CM_REC_BENT1, bent1);
 CM_CHECK_RECORD(CM_REC_HALFSPACE, halfspace);
 CM_CHECK_RECORD(CM_REC_SCALE, scale);
+CM_CHECK_RECORD(CM_REC_JOINT, joint);
 CM_CHECK_RECORD(CM_REC_EXPR, expr);
 CM_CHECK_RECORD(CM_REC_PCM, pcm);
 CM_CHECK_RECORD(CM_REC_PCM_TERM, pcm_term);

@@ -333,6 +333,18 @@ CM_INLINE CM_V CM_FN(expr_field_mode)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const
         case CM_OP_SCALE:
             st[sp - 1] *= I[CM_SCALE_W];
             break;
+        case CM_OP_JOINT: {
+            const int m = (int)I[CM_JOINT_N];
+            const CM_V J = cm_clamp(st[--sp], 0.0f, 1.0f);
+            sp -= m;
+            CM_V sum = st[sp], top = st[sp];
+            for (int j = 1; j < m; ++j) {
+                sum += st[sp + j];
+                top = CM_FN(vmax)(top, st[sp + j]);
+            }
+            st[sp++] = -J * (sum - top);
+            break;
+        }
         case CM_OP_PCM: {
             const int m = (int)I[CM_PCM_M], all = m + (int)I[CM_PCM_CONTACTS];
             sp -= all;
@@ -541,6 +553,7 @@ CM_INLINE void CM_FN(term_uv_acc)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const flo
         case CM_OP_DIFF:
         case CM_OP_SCALE:
         case CM_OP_PCM:
+        case CM_OP_JOINT:
             break; /* no texture of their own */
         default:
             *wc = *ws = *wv = *w = (CM_V)CM_BAD_OPCODE_VALUE;

@@ -199,6 +199,28 @@ public:
         grow(b, R);
         push();
     }
+    // The joint weight: a Wyvill point field at p of support flat + fall, scaled so that
+    // it reaches 1 at `flat` from p (JOINT clamps it to 1 within; no texture).
+    void ball(const P3& p, double flat, double fall) {
+        const double R = flat + fall, q = flat / R;
+        segment(p, add(p, P3{0, 0, 1e-3 * R}), R);
+        scale(1.0 / std::pow(1.0 - q * q, 3));
+    }
+    // JOINT over the n values below the top one (field.h).
+    void joint(int n) {
+        float s[CM_PRIM_STRIDE] = {};
+        s[CM_SLOT_OP] = float(CM_OP_JOINT);
+        s[CM_JOINT_N] = float(n);
+        slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
+        depth_ -= n;
+    }
+    // Narrows the term's box to the one around p of half-size r (a term that is 0 beyond it).
+    void clip_box(const P3& p, double r) {
+        for (int k = 0; k < 3; ++k) {
+            lo_[k] = std::max(lo_[k], p[k] - r);
+            hi_[k] = std::min(hi_[k], p[k] + r);
+        }
+    }
     void halfspace(const P3& p, const P3& n, double rho) {
         float s[CM_PRIM_STRIDE] = {};
         for (int k = 0; k < 3; ++k) {
@@ -370,7 +392,37 @@ struct Cones {
     std::vector<Cone> cone;
     std::vector<int32_t> group_of;
     std::vector<char> collar;
+    // Joint compensation at a basal internode's tip (joint_terms): its reach, 0 for none.
+    std::vector<double> joint_flat, joint_fall;
 };
+
+constexpr int kMaxJointMembers = CM_EXPR_STACK - 1;  // members and J on the stack at once
+
+// The reach of the joint compensation at A's tip with branches `tips` (docs/model.md,
+// "Joint compensation"): J = 1 within `flat` of the branching point and falls to 0 over
+// `fall` beyond. flat is joint_union joint radii r_P or, where two branches leave at a
+// narrow angle theta, the arc length along them at which their nominal tubes part,
+// (r_i + r_j) / (2 sin(theta / 2)); J reaches to where the thinner one's surface leaves
+// the thicker one's field, (min(r_i, r_j) + R(max(r_i, r_j))) / (2 sin(theta / 2)), R the
+// Wyvill support of that offset, and at least joint_union r_P past flat. Both stop at the
+// shorter branch's length.
+void joint_reach(const std::vector<Internode>& nodes, const Internode& A, const std::vector<uint32_t>& tips,
+                 double joint_union, double& flat, double& fall) {
+    const double rP = A.tip_radius;
+    double part = 0, clear = 0;
+    for (size_t x = 0; x < tips.size(); ++x)
+        for (size_t y = x + 1; y < tips.size(); ++y) {
+            const Internode &p = nodes[tips[x]], &q = nodes[tips[y]];
+            const double cs = std::clamp(dot(unit(sub(p.end, p.start)), unit(sub(q.end, q.start))), -1.0, 1.0);
+            const double chord = 2 * std::max(std::sin(0.5 * std::acos(cs)), 1e-9);
+            const double len = std::min(p.length(), q.length());
+            const double ri = p.base_radius, rj = q.base_radius;
+            part = std::max(part, std::min((ri + rj) / chord, len));
+            clear = std::max(clear, std::min((std::min(ri, rj) + wyvill_support_for_offset(std::max(ri, rj))) / chord, len));
+        }
+    flat = std::max(joint_union * rP, part);
+    fall = std::max(joint_union * rP, clear - flat);
+}
 
 // 2. At the tip of A (index i): a "ridge" group of two or more plain branches is displaced
 // from the branching point (eq 6) and A's tip moved back (eq 7); otherwise, with
@@ -401,6 +453,11 @@ void tip_junction(const std::vector<Internode>& nodes, const std::vector<char>& 
             g.group_of[t] = int32_t(i);
         }
         delta_a = std::clamp(2.75 * rmax - rA, -rA, 0.9 * L);  // eq 7
+    } else if (params.bulge_reduction && params.joint_union > 0 && !tips.empty() && simple_tips && !g.collar[i] &&
+               tips.size() + 1 <= size_t(kMaxJointMembers) && A.tip_radius > 0) {
+        // Joint compensation instead of shortening: A keeps its length, and a term of its
+        // own (joint_terms) removes the overlap of A and its branches near the joint.
+        joint_reach(nodes, A, tips, params.joint_union, g.joint_flat[i], g.joint_fall[i]);
     } else if (params.bulge_reduction && !tips.empty()) {
         double rbt = 0;
         for (uint32_t t : tips) rbt = std::max(rbt, nodes[t].tip_radius);
@@ -439,6 +496,8 @@ Cones cone_geometry(const std::vector<Internode>& nodes, const std::vector<uint3
     g.cone.resize(N);
     g.group_of.assign(N, -1);
     g.collar.assign(N, 0);
+    g.joint_flat.assign(N, 0.0);
+    g.joint_fall.assign(N, 0.0);
     for (uint32_t i : order) {
         if (dropped[i]) continue;
         const Internode& n = nodes[i];
@@ -579,6 +638,29 @@ void emit_term(Writer& wr, const std::vector<Internode>& nodes, const Cones& g, 
     wr.end();
 }
 
+// The joint compensation at internode i's tip (docs/model.md): one summed term
+// [A, B_1 .. B_k, J, JOINT(k + 1)] of the same cones as the members' own terms (plain
+// cones without texture weight), -J (sum - max); zero beyond J's ball, so its box is that
+// ball's.
+void emit_joint(Writer& wr, const std::vector<Internode>& nodes, const std::vector<char>& dropped, const Cones& g,
+                uint32_t i) {
+    const std::vector<uint32_t> tips = tip_children(nodes, dropped, i);
+    wr.begin(int32_t(i));
+    auto member = [&](uint32_t m) {
+        Cone c = g.cone[m];
+        c.e1 = P3{0, 0, 0};
+        wr.cone(c, parent_axis(nodes, m));
+    };
+    member(i);
+    for (uint32_t t : tips) member(t);
+    const P3 P = nodes[i].end;
+    const double flat = g.joint_flat[i], fall = g.joint_fall[i];
+    wr.ball(P, flat, fall);
+    wr.joint(int(tips.size()) + 1);
+    wr.clip_box(P, flat + fall);
+    wr.end();
+}
+
 }  // namespace
 
 Point InternodeAxis::point(double f) const {
@@ -667,6 +749,8 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         if (g.group_of[i] >= 0) continue;  // its cone is in its parent's group
         emit_term(wr, nodes, g, i, params);
     }
+    for (uint32_t i : order)
+        if (!dropped[i] && g.joint_flat[i] > 0) emit_joint(wr, nodes, dropped, g, i);
     prog.description = describe(params);
     check_program(prog);
     return prog;
@@ -866,6 +950,23 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
             const double s = I[CM_SCALE_W];
             const double a = st[sp - 1].lo * s, z = st[sp - 1].hi * s;
             st[sp - 1] = {std::min(a, z), std::max(a, z)};
+            break;
+        }
+        case CM_OP_JOINT: {
+            // sum - max grows with every member (raising one raises the sum by as much as
+            // the max at least), so its bounds are its values at the members' bounds; J >= 0.
+            const int m = int(I[CM_JOINT_N]);
+            const Iv J = st[--sp];
+            sp -= m;
+            double slo = 0, shi = 0, tlo = 0, thi = 0;
+            for (int j = 0; j < m; ++j) {
+                slo += st[sp + j].lo;
+                shi += st[sp + j].hi;
+                tlo = std::max(tlo, st[sp + j].lo);
+                thi = std::max(thi, st[sp + j].hi);
+            }
+            const double olo = std::max(slo - tlo, 0.0), ohi = std::max(shi - thi, 0.0);
+            st[sp++] = {-std::clamp(J.hi, 0.0, 1.0) * ohi, -std::clamp(J.lo, 0.0, 1.0) * olo};
             break;
         }
         case CM_OP_PCM:

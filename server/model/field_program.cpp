@@ -177,6 +177,12 @@ void check_program(const FieldProgram& prog) {
                 case CM_OP_SCALE:
                     if (depth < 1) fail(is, "SCALE on an empty stack");
                     break;
+                case CM_OP_JOINT: {
+                    const int m = int(at(is, CM_JOINT_N));
+                    if (m < 2 || m + 1 > depth) fail(is, "JOINT of more values than the stack holds");
+                    depth -= m;
+                    break;
+                }
                 case CM_OP_PCM: {
                     const int m = int(at(is, CM_PCM_M)), c = int(at(is, CM_PCM_CONTACTS));
                     if (m < 1 || c < 0 || m + c > depth) fail(is, "PCM of more values than the stack holds");
@@ -436,6 +442,7 @@ nlohmann::json describe_json(const spec::Model& params) {
             {"version", versions::blobtree},
             {"bulge_reduction", params.bulge_reduction},
             {"bulge_factor", params.bulge_factor},
+            {"joint_union", params.joint_union},
             {"junction", spec::junction_name(params.junction)},
             {"pcm_width", params.pcm_width},
             {"pcm_bulge", params.pcm_bulge},

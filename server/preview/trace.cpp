@@ -192,6 +192,21 @@ double slot_lipschitz(const float* P) {
             st[sp - 1] = {a.L * std::fabs(w), std::min(a.lo * w, a.hi * w), std::max(a.lo * w, a.hi * w)};
             break;
         }
+        case CM_OP_JOINT: {
+            // -J (sum - max): |grad| <= J_hi sum L_i + (sum - max)_hi L_J
+            const int m = int(I[CM_JOINT_N]);
+            const Lv J = st[--sp];
+            sp -= m;
+            double L = 0, hi = 0;
+            for (int j = 0; j < m; ++j) {
+                L += st[sp + j].L;
+                hi += st[sp + j].hi;
+            }
+            const double over = std::max(hi, 0.0);
+            const double jhi = std::clamp(J.hi, 0.0, 1.0);
+            st[sp++] = {jhi * L + over * J.L, -jhi * over, 0.0};
+            break;
+        }
         case CM_OP_PCM: {
             const int m = int(I[CM_PCM_M]), all = m + int(I[CM_PCM_CONTACTS]);
             const int base = sp - all;

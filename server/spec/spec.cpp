@@ -199,8 +199,8 @@ Model parse_model(const json& v) {
         else invalid(Ptr(ptr, "type"), "unknown model type " + quote_str(s) + "; expected \"blobtree\" or \"cone-blend\"");
     }
     // Parameters belong to one model type; on the other they would be silently ignored.
-    static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "junction",
-                                                           "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
+    static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "joint_union",
+                                                           "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
     static const std::vector<const char*> cone_blend_only = {"radius_blend", "swelling", "swelling_extent",
                                                              "division", "reaction_wood"};
     const bool cone = m.type == ModelType::cone_blend;
@@ -217,6 +217,11 @@ Model parse_model(const json& v) {
         double d = get_number(*f, Ptr(ptr, "bulge_factor"));
         if (d < 0 || d > 3) invalid(Ptr(ptr, "bulge_factor"), "bulge_factor " + num(d) + " is outside [0, 3]");
         m.bulge_factor = d;
+    }
+    if (const json* f = find(v, "joint_union")) {
+        double d = get_number(*f, Ptr(ptr, "joint_union"));
+        if (!(d >= 0 && d <= 8)) invalid(Ptr(ptr, "joint_union"), "joint_union " + num(d) + " is outside [0, 8]");
+        m.joint_union = d;
     }
     if (const json* j = find(v, "junction")) {
         const std::string& s = get_string(*j, Ptr(ptr, "junction"));
@@ -877,7 +882,7 @@ const std::vector<ObjectFields>& accepted_fields() {
         {"/skeleton", {"internodes"}},
         {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius", "junction", "pruned", "scar",
                                     "bend"}},
-        {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
+        {"/model", {"type", "bulge_reduction", "bulge_factor", "joint_union", "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
         {"/mesh", {"voxel_size", "uv", "max_error", "max_triangles", "twigs", "wind"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},

@@ -3,6 +3,7 @@
 // host reference of the kernels' math (kernels/field_host.h) along rays.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -107,6 +108,136 @@ json elbow(bool reduction, std::array<double, 3> b_end) {
             {"model", {{"bulge_reduction", reduction}}}};
 }
 
+
+// Joint rings on a whole tree: at every internode A with branches at its tip (the joint
+// P = A's end), the surface is measured along rays perpendicular to the axis from points
+// on A's axis (up to `span` joint radii r_P back from P, at most half of A) and on the
+// continuing branch C's (the tip child most aligned with A, as far forward), 24 rays
+// around each, skipping rays towards any other branch at the joint or any sibling of A
+// (the crotches, where the blend is wanted). The excess is the distance from the axis
+// to the first crossing of the surface less the exit from the union of the nominal
+// tapered cones (the joint's family: A's parent and siblings, A, its children and their
+// descendants two levels down), over the local nominal radius. Only the family's terms
+// are evaluated, so branches of other limbs that pass close by do not count.
+struct JointRings {
+    double max_excess = -1e9, min_excess = 1e9;  // over every joint, in local radii
+    size_t joints = 0, rays = 0;
+    size_t worst = 0;  // internode of the largest excess
+};
+
+bool inside_nominal(const Internode& n, const std::array<double, 3>& p) {
+    const std::array<double, 3> ab{n.end[0] - n.start[0], n.end[1] - n.start[1], n.end[2] - n.start[2]};
+    const std::array<double, 3> ap{p[0] - n.start[0], p[1] - n.start[1], p[2] - n.start[2]};
+    const double t = std::clamp((ap[0] * ab[0] + ap[1] * ab[1] + ap[2] * ab[2]) / (ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]), 0.0, 1.0);
+    const double r = n.base_radius + t * (n.tip_radius - n.base_radius);
+    const double ex = ap[0] - t * ab[0], ey = ap[1] - t * ab[1], ez = ap[2] - t * ab[2];
+    return ex * ex + ey * ey + ez * ez <= r * r;
+}
+
+JointRings joint_rings(const json& doc, double span = 12) {
+    using V = std::array<double, 3>;
+    auto sub = [](V a, V b) { return V{a[0] - b[0], a[1] - b[1], a[2] - b[2]}; };
+    auto add = [](V a, V b) { return V{a[0] + b[0], a[1] + b[1], a[2] + b[2]}; };
+    auto mul = [](V a, double s) { return V{a[0] * s, a[1] * s, a[2] * s}; };
+    auto dot = [](V a, V b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; };
+    auto unit = [&](V a) { return mul(a, 1.0 / std::sqrt(dot(a, a))); };
+    auto cross = [](V a, V b) { return V{a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]}; };
+    const auto s = spec::parse(doc);
+    const auto sk = Skeleton::from_spec(s);
+    const auto prog = model::build(sk, s.model);
+    const auto& N = sk.internodes();
+    JointRings out;
+    for (size_t i = 0; i < N.size(); ++i) {
+        const Internode& A = N[i];
+        std::vector<uint32_t> tips;
+        for (uint32_t c : A.children)
+            if (N[c].continuation) tips.push_back(c);
+        if (tips.empty()) continue;
+        const V P = A.end, ua = unit(sub(A.end, A.start));
+        auto dir_of = [&](uint32_t k) { return unit(sub(N[k].end, N[k].start)); };
+        uint32_t C = tips[0];
+        for (uint32_t c : tips)
+            if (dot(dir_of(c), ua) > dot(dir_of(C), ua)) C = c;
+        std::vector<uint32_t> others, family = {uint32_t(i)}, joints = {uint32_t(i)};
+        for (uint32_t c : A.children)
+            if (c != C) others.push_back(c);
+        auto descend = [&](uint32_t k, int levels, auto&& self) -> void {
+            for (uint32_t c : N[k].children) {
+                family.push_back(c);
+                if (levels > 1) joints.push_back(c);
+                if (levels > 1) self(c, levels - 1, self);
+            }
+        };
+        if (A.parent >= 0) {
+            family.push_back(uint32_t(A.parent));
+            joints.push_back(uint32_t(A.parent));
+            for (uint32_t sb : N[size_t(A.parent)].children)
+                if (sb != i) {
+                    others.push_back(sb);
+                    family.push_back(sb);
+                    for (uint32_t c : N[sb].children) family.push_back(c);
+                }
+        }
+        descend(uint32_t(i), 3, descend);
+        auto in = [](const std::vector<uint32_t>& v, int64_t k) { return std::find(v.begin(), v.end(), uint32_t(k)) != v.end(); };
+        // the family's terms: its cones, and the joint terms whose members are all in it
+        std::vector<uint32_t> list;
+        for (const auto& b : prog.bounds)
+            if (b.opcode == CM_OP_CONE ? in(family, b.internode) : in(joints, b.internode)) list.push_back(b.slot);
+        auto F = [&](const V& p) {
+            return kern::program_field(float(p[0]), float(p[1]), float(p[2]), prog.prims.data(), list.data(), 0,
+                                       uint32_t(list.size()), prog.combine, 0.0f);
+        };
+        auto nominal = [&](const V& p) {
+            for (uint32_t k : family)
+                if (inside_nominal(N[k], p)) return true;
+            return false;
+        };
+        ++out.joints;
+        const double rP = A.tip_radius;
+        for (int side = 0; side < 2; ++side) {
+            const Internode& ax = side == 0 ? A : N[C];
+            const V u = side == 0 ? ua : dir_of(C);
+            const double reach = std::min(span * rP, 0.5 * ax.length());
+            const V e1 = unit(cross(u, std::fabs(u[2]) < 0.9 ? V{0, 0, 1} : V{1, 0, 0})), e2 = cross(u, e1);
+            for (int si = 0; si <= 8; ++si) {
+                const double sd = reach * si / 8.0;
+                const V o = side == 0 ? sub(P, mul(u, sd)) : add(P, mul(u, sd));
+                const double t = side == 0 ? 1 - sd / ax.length() : sd / ax.length();
+                const double r = ax.base_radius + t * (ax.tip_radius - ax.base_radius);
+                for (int k = 0; k < 24; ++k) {
+                    const double phi = 2 * kPi * k / 24;
+                    const V d = add(mul(e1, std::cos(phi)), mul(e2, std::sin(phi)));
+                    bool towards = false;
+                    for (uint32_t l : others) {
+                        const V lp = sub(dir_of(l), mul(u, dot(dir_of(l), u)));
+                        if (dot(lp, lp) > 1e-12 && dot(d, lp) > 0) towards = true;
+                    }
+                    if (towards) continue;
+                    // first crossings of the surface and of the nominal union, then bisection
+                    const double step = 0.02 * r, far = 6 * r;
+                    double lo = 0, hi = -1, a = 0, b = -1;
+                    for (double q = 0; q < far && (hi < 0 || b < 0); q += step) {
+                        const V x = add(o, mul(d, q));
+                        if (hi < 0) (F(x) > 0 ? hi : lo) = q;
+                        if (b < 0) (nominal(x) ? a : b) = q;
+                    }
+                    if (hi < 0 || b < 0) continue;
+                    for (int it = 0; it < 30; ++it) {
+                        const double m = 0.5 * (lo + hi), n = 0.5 * (a + b);
+                        (F(add(o, mul(d, m))) > 0 ? hi : lo) = m;
+                        (nominal(add(o, mul(d, n))) ? a : b) = n;
+                    }
+                    const double e = (0.5 * (lo + hi) - 0.5 * (a + b)) / r;
+                    ++out.rays;
+                    if (e > out.max_excess) out.max_excess = e, out.worst = i;
+                    out.min_excess = std::min(out.min_excess, e);
+                }
+            }
+        }
+    }
+    return out;
+}
 }  // namespace
 
 // (a) Fig 7-8: the elbow bulge with equal radii, 180 and 90 degrees.
@@ -411,11 +542,12 @@ TEST(BlobTreeBounds, TermBoundsHoldAndListedSlotsAgreeOnRandomBalls) {
     std::mt19937_64 rng(seed);
     std::uniform_real_distribution<double> U(-1, 1);
     size_t balls = 0, nonzero = 0, reduced = 0, zero_slots = 0;
-    for (double bend : {15.0, 45.0}) {
+    // ridge: PCM groups and collars; smooth: the joint compensation's JOINT terms
+    for (auto [junction, bend] : {std::pair<const char*, double>{"ridge", 15.0}, {"ridge", 45.0}, {"smooth", 0.0}, {"smooth", 30.0}}) {
         test::RandomTreeOptions o;
         o.internodes = 30;
         auto doc = test::random_tree(rng(), o);
-        doc["model"] = {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", bend}};
+        doc["model"] = {{"type", "blobtree"}, {"junction", junction}, {"bend", bend}};
         const Field f(doc);
         for (size_t i = 0; i < f.prog.bounds.size(); ++i) {
             const auto& b = f.prog.bounds[i];
@@ -457,4 +589,31 @@ TEST(BlobTreeBounds, TermBoundsHoldAndListedSlotsAgreeOnRandomBalls) {
                 zero_slots, nonzero);
     EXPECT_GT(nonzero, 2000u);
     EXPECT_GT(reduced, 50u);
+}
+
+// Issue 27 part 3: the summed joints of the species trees, where a branch continues and
+// others leave at the same tip, show no ring: within 3% of the nominal taper through
+// every joint, away from the other branches (joint_rings). With the paper's eq 3 alone
+// ("joint_union": 0) the overlap of the branches' bases at a fork stands out by a third
+// of the radius.
+TEST(BlobTreeJunctions, SpeciesJointsShowNoRing) {
+    const char* species[] = {"quaking-aspen", "paper-birch", "red-alder", "sugar-maple", "white-oak",
+                             "eastern-redcedar", "coast-redwood", "white-mulberry", "lombardy-poplar", "douglas-fir"};
+    std::vector<std::pair<std::string, int>> trees;
+    for (const char* sp : species) trees.push_back({sp, 1});
+    trees.push_back({"white-oak", 9});
+    for (const auto& [sp, seed] : trees) {
+        json doc = {{"species", sp}, {"seed", seed}, {"model", {{"junction", "smooth"}, {"bend", 0}}}};
+        const JointRings r = joint_rings(doc);
+        std::printf("%s seed %d: %zu joints, %zu rays: radius %+.2f%% .. %+.2f%% of nominal (largest at internode %zu)\n",
+                    sp.c_str(), seed, r.joints, r.rays, 100 * r.min_excess, 100 * r.max_excess, r.worst);
+        EXPECT_GT(r.rays, 100 * r.joints) << sp;
+        EXPECT_LE(r.max_excess, 0.03) << sp << " seed " << seed;
+        EXPECT_GE(r.min_excess, -0.03) << sp << " seed " << seed;
+    }
+    json oak = {{"species", "white-oak"}, {"seed", 9}, {"model", {{"junction", "smooth"}, {"bend", 0}, {"joint_union", 0}}}};
+    const JointRings eq3 = joint_rings(oak);
+    std::printf("white-oak seed 9 with joint_union 0 (eq 3 only): radius %+.2f%% .. %+.2f%% of nominal\n",
+                100 * eq3.min_excess, 100 * eq3.max_excess);
+    EXPECT_GT(eq3.max_excess, 0.2);  // the ring the compensation removes
 }

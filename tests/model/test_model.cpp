@@ -10,14 +10,14 @@
 using namespace cambium;
 
 namespace {
-nlohmann::json chain(bool bulge, double factor = 1.75) {
+nlohmann::json chain(bool bulge, double factor = 1.75, double joint_union = 0) {
     return {{"skeleton",
              {{"internodes",
                {{{"id", 0}, {"parent", nullptr}, {"start", {0, 0, 0}}, {"end", {0, 0, 2}}, {"base_radius", 0.3}, {"tip_radius", 0.2}},
                 {{"id", 1}, {"parent", 0}, {"start", {0, 0, 2}}, {"end", {0, 0, 4}}, {"base_radius", 0.2}, {"tip_radius", 0.1}},
                 {{"id", 2}, {"parent", 1}, {"start", {0, 0, 4}}, {"end", {0, 0.5, 5}}, {"base_radius", 0.1}, {"tip_radius", 0.05}},
                 {{"id", 3}, {"parent", 1}, {"start", {0, 0, 4}}, {"end", {0, -0.5, 5}}, {"base_radius", 0.1}, {"tip_radius", 0.05}}}}}},
-            {"model", {{"type", "blobtree"}, {"bulge_reduction", bulge}, {"bulge_factor", factor}}}};
+            {"model", {{"type", "blobtree"}, {"bulge_reduction", bulge}, {"bulge_factor", factor}, {"joint_union", joint_union}}}};
 }
 float field_at(const model::FieldProgram& p, float x, float y, float z) {
     std::vector<uint32_t> all(p.size());
@@ -72,6 +72,41 @@ TEST(Model, BulgeReductionShortensBasalInternodesAtTips) {
     auto p2 = model::build_blobtree(Skeleton::from_spec(s2), s2.model);
     EXPECT_NEAR(p2.bounds[0].b[2], 2.0, 1e-6);
     EXPECT_NE(p.description, p2.description);
+}
+
+// With joint_union > 0 (the default) no internode is shortened; each joint gets a JOINT
+// term of its members' cones and the joint weight, boxed to the weight's ball.
+TEST(Model, JointCompensationKeepsLengthsAndAddsOneTermPerJoint) {
+    auto s = spec::parse(chain(true, 1.75, 2));
+    auto p = model::build_blobtree(Skeleton::from_spec(s), s.model);
+    EXPECT_NEAR(p.bounds[0].b[2], 2.0, 1e-6);
+    EXPECT_NEAR(p.bounds[1].b[2], 4.0, 1e-6);
+    size_t joints = 0;
+    for (const auto& b : p.bounds) {
+        if (b.opcode != CM_OP_EXPR) continue;
+        const float* H = p.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+        const int n = int(H[CM_EXPR_N]);
+        const float* last = H + size_t(n) * CM_PRIM_STRIDE;
+        ASSERT_EQ(int(last[CM_SLOT_OP]), CM_OP_JOINT);
+        ++joints;
+        // joint at z = 2 (internodes 0, 1; r_P 0.2) and z = 4 (1, 2, 3; r_P 0.1): the box is
+        // the weight's ball, which is 2 * 2 r_P wide at least
+        const double z = b.internode == 0 ? 2.0 : 4.0, rP = b.internode == 0 ? 0.2 : 0.1;
+        EXPECT_EQ(int(last[CM_JOINT_N]), b.internode == 0 ? 2 : 3);
+        EXPECT_LE(b.box_lo[2], z - 4 * rP + 1e-9);
+        EXPECT_GE(b.box_hi[2], z + 4 * rP - 1e-9);
+        EXPECT_LT(b.box_hi[2] - b.box_lo[2], 4.0);  // not the members' whole boxes
+    }
+    EXPECT_EQ(joints, 2u);
+    // at the straight joint the surface is on the nominal radius 0.2: the union there
+    double lo = 0, hi = 1;
+    for (int i = 0; i < 60; ++i) {
+        const double m = 0.5 * (lo + hi);
+        (field_at(p, float(m), 0, 2.0f) > CM_ISO ? lo : hi) = m;
+    }
+    EXPECT_NEAR(lo, 0.2, 1e-4);
+    auto s0 = spec::parse(chain(true, 1.75, 0));
+    EXPECT_NE(model::build_blobtree(Skeleton::from_spec(s0), s0.model).description, p.description);
 }
 
 TEST(Model, BulgeReductionReducesTheBulge) {

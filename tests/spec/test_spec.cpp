@@ -1069,6 +1069,16 @@ TEST(SpecOrgans, InternodeOptionsRejectedWithPointers) {
     EXPECT_PROBLEM(parse_json(m), 422, "/model/pcm_bulge");
     m["model"] = {{"type", "cone-blend"}, {"collar_bulge", 1}};
     EXPECT_PROBLEM(parse_json(m), 422, "/model/collar_bulge");
+    m["model"] = {{"joint_union", 8.5}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
+    m["model"] = {{"joint_union", -1}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
+    m["model"] = {{"joint_union", "2"}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
+    m["model"] = {{"type", "cone-blend"}, {"joint_union", 1}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
+    m["model"] = {{"joint_union", 0}};
+    EXPECT_EQ(spec::parse(m).model.joint_union, 0);
 }
 
 // ---------------------------------------------------------------- L-system input
