@@ -236,7 +236,7 @@ Model parse_model(const json& v) {
     }
     if (const json* f = find(v, "pcm_bulge")) {
         double d = get_number(*f, Ptr(ptr, "pcm_bulge"));
-        if (!(d >= 0 && d <= 20)) invalid(Ptr(ptr, "pcm_bulge"), "pcm_bulge " + num(d) + " is outside [0, 20]");
+        if (!(d >= 0 && d <= 50)) invalid(Ptr(ptr, "pcm_bulge"), "pcm_bulge " + num(d) + " is outside [0, 50]");
         m.pcm_bulge = d;
     }
     if (const json* f = find(v, "collar_bulge")) {

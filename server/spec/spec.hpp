@@ -76,7 +76,7 @@ struct Model {
     double joint_union = 2;          // joint compensation reach in joint radii, [0, 8]; 0: eq 3 instead
     Junction junction = Junction::smooth;  // "smooth" (summation) or "ridge" (PCM among branches, eqs 4-7)
     double pcm_width = 0.5;          // PCM propagation width, in field units (0, 0.5]
-    double pcm_bulge = 10;           // PCM bulge parameter k in [0, 20] among a tip's branches (ridges)
+    double pcm_bulge = 20;           // PCM bulge parameter k in [0, 50] among a tip's branches (ridges)
     double collar_bulge = 3;         // PCM bulge k of a lateral against its parent (collars), [0, 20]
     double bend = 0;                 // Barr bend of laterals, degrees [0, 45]
     // cone-blend (Hart & Baker, seed 000 section 2)

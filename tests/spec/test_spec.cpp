@@ -1065,7 +1065,7 @@ TEST(SpecOrgans, InternodeOptionsRejectedWithPointers) {
     json m = base;
     m["model"] = {{"pcm_width", 0.6}};
     EXPECT_PROBLEM(parse_json(m), 422, "/model/pcm_width");
-    m["model"] = {{"pcm_bulge", 21}};
+    m["model"] = {{"pcm_bulge", 51}};
     EXPECT_PROBLEM(parse_json(m), 422, "/model/pcm_bulge");
     m["model"] = {{"type", "cone-blend"}, {"collar_bulge", 1}};
     EXPECT_PROBLEM(parse_json(m), 422, "/model/collar_bulge");
