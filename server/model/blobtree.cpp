@@ -444,7 +444,7 @@ void tip_junction(const std::vector<Internode>& nodes, const std::vector<char>& 
             const Internode& B = nodes[t];
             rmax = std::max(rmax, B.tip_radius);
             const double LB = B.length();
-            const double d = std::clamp(rA - B.base_radius, 0.0, 0.5 * LB);  // eq 6
+            const double d = params.ridge_offsets ? std::clamp(rA - B.base_radius, 0.0, 0.5 * LB) : 0.0;  // eq 6
             Cone& cb = g.cone[t];
             const P3 ub = mul(sub(B.end, B.start), 1.0 / LB);
             cb.a = add(B.start, mul(ub, d));
@@ -452,7 +452,7 @@ void tip_junction(const std::vector<Internode>& nodes, const std::vector<char>& 
             cb.v0 = d;  // relative; the base v is added below
             g.group_of[t] = int32_t(i);
         }
-        delta_a = std::clamp(2.75 * rmax - rA, -rA, 0.9 * L);  // eq 7
+        delta_a = params.ridge_offsets ? std::clamp(2.75 * rmax - rA, -rA, 0.9 * L) : 0.0;  // eq 7
     } else if (params.bulge_reduction && params.joint_union > 0 && !tips.empty() && simple_tips && !g.collar[i] &&
                tips.size() + 1 <= size_t(kMaxJointMembers) && A.tip_radius > 0) {
         // Joint compensation instead of shortening: A keeps its length, and a term of its

@@ -444,6 +444,7 @@ nlohmann::json describe_json(const spec::Model& params) {
             {"bulge_factor", params.bulge_factor},
             {"joint_union", params.joint_union},
             {"junction", spec::junction_name(params.junction)},
+            {"ridge_offsets", params.ridge_offsets},
             {"pcm_width", params.pcm_width},
             {"pcm_bulge", params.pcm_bulge},
             {"collar_bulge", params.collar_bulge},

@@ -200,7 +200,7 @@ Model parse_model(const json& v) {
     }
     // Parameters belong to one model type; on the other they would be silently ignored.
     static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "joint_union",
-                                                           "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
+                                                           "junction", "ridge_offsets", "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
     static const std::vector<const char*> cone_blend_only = {"radius_blend", "swelling", "swelling_extent",
                                                              "division", "reaction_wood"};
     const bool cone = m.type == ModelType::cone_blend;
@@ -228,6 +228,10 @@ Model parse_model(const json& v) {
         if (s == "smooth") m.junction = Junction::smooth;
         else if (s == "ridge") m.junction = Junction::ridge;
         else invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
+    }
+    if (const json* b = find(v, "ridge_offsets")) {
+        if (!b->is_boolean()) invalid(Ptr(ptr, "ridge_offsets"), "must be a boolean, got " + kind_of(*b));
+        m.ridge_offsets = b->get<bool>();
     }
     if (const json* f = find(v, "pcm_width")) {
         double d = get_number(*f, Ptr(ptr, "pcm_width"));
@@ -882,7 +886,7 @@ const std::vector<ObjectFields>& accepted_fields() {
         {"/skeleton", {"internodes"}},
         {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius", "junction", "pruned", "scar",
                                     "bend"}},
-        {"/model", {"type", "bulge_reduction", "bulge_factor", "joint_union", "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
+        {"/model", {"type", "bulge_reduction", "bulge_factor", "joint_union", "junction", "ridge_offsets", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
         {"/mesh", {"voxel_size", "uv", "max_error", "max_triangles", "twigs", "wind"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},

@@ -75,6 +75,7 @@ struct Model {
     double bulge_factor = 1.75;      // delta_A = bulge_factor * r_Bt (seed 001 eq. 3)
     double joint_union = 2;          // joint compensation reach in joint radii, [0, 8]; 0: eq 3 instead
     Junction junction = Junction::smooth;  // "smooth" (summation) or "ridge" (PCM among branches, eqs 4-7)
+    bool ridge_offsets = true;       // "ridge": the displacements of eqs 6-7 (false: the paper's panel before them)
     double pcm_width = 0.5;          // PCM propagation width, in field units (0, 0.5]
     double pcm_bulge = 20;           // PCM bulge parameter k in [0, 50] among a tip's branches (ridges)
     double collar_bulge = 3;         // PCM bulge k of a lateral against its parent (collars), [0, 20]

@@ -691,4 +691,10 @@ TEST(BlobTreeJunctions, RidgesStandAThirdOfTheSmallerRadiusAboveTheSmoothBlend) 
     }
     const Field dflt(fig10({{"junction", "ridge"}}));
     EXPECT_GE(ridge_height(dflt, summed, b0, b1, 0.04), 0.30);
+    // Before the offsets of eqs 6-7 ("ridge_offsets": false) PCM bulges below the
+    // branching point: the front of the junction (-y) just below P stands out further.
+    const Field before(fig10({{"junction", "ridge"}, {"ridge_offsets", false}}));
+    const double za = dflt.hit({0, 0, 0.97}, {0, -1, 0}, 0.5), zb = before.hit({0, 0, 0.97}, {0, -1, 0}, 0.5);
+    std::printf("front of the junction at z 0.97: %.4f with the offsets, %.4f before them (nominal 0.1036)\n", za, zb);
+    EXPECT_GT(zb, za + 0.005);
 }

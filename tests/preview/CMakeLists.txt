@@ -5,7 +5,8 @@ cambium_test(test_preview SOURCES test_preview.cpp LIBS cambium_preview ZLIB::ZL
 #   make_doc_images [--out DIR] [--gen gen_tree.py] [--only LETTERS] [--quick]
 # (DIR defaults to <source>/docs/images; see the program's header comment)
 add_executable(make_doc_images make_doc_images.cpp)
-target_link_libraries(make_doc_images PRIVATE cambium_engine cambium_preview cambium_batch cambium_foliage cambium_material ZLIB::ZLIB)
+target_link_libraries(make_doc_images PRIVATE cambium_engine cambium_preview cambium_batch cambium_foliage cambium_material cambium_test_support ZLIB::ZLIB)
+target_include_directories(make_doc_images PRIVATE ${PROJECT_SOURCE_DIR}/tests)
 target_compile_definitions(make_doc_images PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # Preview by ray marching on the OpenCL device against the host reference and the

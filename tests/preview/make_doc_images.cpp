@@ -9,7 +9,7 @@
 // BlobTree operators, --only o for the foliage, --only p for the twigs, --only w for the
 // wind data, --only q for the bark maps on trees, --only r for the ridge discolouration, --only v for
 // the levels of detail, --only t for the geometric bark beside the bark maps and a whole
-// mulberry: seed 000 Fig 7, --only x for the octahedral impostor's atlases:
+// mulberry: seed 000 Fig 7, --only y for Figures 10-11's union / blend / PCM panels, --only x for the octahedral impostor's atlases:
 // docs/impostors.md). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
@@ -45,6 +45,7 @@
 #include "preview/preview.hpp"
 #include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
+#include "support/mesh_check.hpp"
 
 using namespace cambium;
 
@@ -472,8 +473,9 @@ int main(int argc, char** argv) {
             const std::vector<Node> nodes = {{0, -1, {0, 0, 0}, {0, 0, 1}, rAb, rAt}, {1, 0, {0, 0, 1}, {0, 0, 2}, rBb, rBt}};
             auto nominal = [&](double z) { return z < 1 ? rAb + (rAt - rAb) * z : rBb + (rBt - rBb) * (z - 1); };
             const double h = 0.003;
+            // the paper's eq 3: "joint_union": 0 (the default compensates the joint instead)
             auto off = mesh_of(*engine, "bulge_reduction false", spec_json(nodes, h, "{\"bulge_reduction\":false}"));
-            auto on = mesh_of(*engine, "bulge_reduction true", spec_json(nodes, h, "{\"bulge_reduction\":true}"));
+            auto on = mesh_of(*engine, "bulge_reduction true", spec_json(nodes, h, "{\"bulge_reduction\":true,\"joint_union\":0}"));
             preview::View v = doc_view(420, 900);
             v.elevation_deg = 8;
             frame_union(v, {&off.mesh, &on.mesh});
@@ -487,7 +489,7 @@ int main(int argc, char** argv) {
             }
             // the paper: the factor 1.75 may vary by 3% without changing the bulge appreciably
             for (double k : {1.70, 1.75, 1.80}) {
-                auto r = engine->run_text(spec_json(nodes, h, "{\"bulge_factor\":" + fmt("%.3f", k) + "}"), {});
+                auto r = engine->run_text(spec_json(nodes, h, "{\"joint_union\":0,\"bulge_factor\":" + fmt("%.3f", k) + "}"), {});
                 const Excess e = radial_excess(r.mesh().geometry, 0.6, 1.4, nominal);
                 std::printf("  bulge_factor %.2f: max excess %+.4f (%+.1f%%), least %+.4f\n", k, e.max_excess,
                             100 * e.max_excess / rAt, e.min_excess);
@@ -499,9 +501,11 @@ int main(int argc, char** argv) {
             std::printf("(c) Figure 8: 180- and 90-degree junctions\n");
             const double rAb = 0.12, rAt = 0.10, rBb = 0.10, rBt = 0.06, h = 0.003;
             auto straight = mesh_of(*engine, "180 degrees",
-                                    spec_json({{0, -1, {0, 0, 0}, {0, 0, 1}, rAb, rAt}, {1, 0, {0, 0, 1}, {0, 0, 2}, rBb, rBt}}, h));
+                                    spec_json({{0, -1, {0, 0, 0}, {0, 0, 1}, rAb, rAt}, {1, 0, {0, 0, 1}, {0, 0, 2}, rBb, rBt}}, h,
+                                              "{\"joint_union\":0}"));
             auto elbow = mesh_of(*engine, "90 degrees",
-                                 spec_json({{0, -1, {0, 0, 0}, {0, 0, 1}, rAb, rAt}, {1, 0, {0, 0, 1}, {1, 0, 1}, rBb, rBt}}, h));
+                                 spec_json({{0, -1, {0, 0, 0}, {0, 0, 1}, rAb, rAt}, {1, 0, {0, 0, 1}, {1, 0, 1}, rBb, rBt}}, h,
+                                           "{\"joint_union\":0}"));
             preview::View v = doc_view(560, 860);
             v.azimuth_deg = 20;
             v.elevation_deg = 10;
@@ -1174,6 +1178,67 @@ int main(int argc, char** argv) {
                     vmax = std::max(vmax, std::fabs(m.texcoords[2 * i + 1] - z));
                 }
                 std::printf("  trunk z 0.1..0.4: |v - z| <= %.5f\n", vmax);
+            }
+        }
+
+        // (y) Figures 10-11's panels (issue 27 part 2): the tip junction of (i) as the union of
+        // its internodes, the summation blend, PCM before the offsets of eqs 6-7 and PCM with
+        // them (the ridge junction), from the front; the ridges' height on the sections
+        // through the junction between each pair of branches.
+        if (want('y')) {
+            std::printf("(y) Figures 10-11: union, blend, PCM before the offsets, PCM\n");
+            const double h = 0.004;
+            auto end_of = [](V3d a, V3d d, double len) { return v_add(a, v_mul(d, len)); };
+            const V3d P{0, 0, 1};
+            const V3d d0 = v_dir(20, 0), d1 = v_dir(55, 180), d2 = v_dir(45, 90);
+            const std::vector<Node> junction = {
+                {0, -1, {0, 0, 0}, P, 0.12, 0.10},
+                {1, 0, P, end_of(P, d0, 0.9), 0.09, 0.06},
+                {2, 0, P, end_of(P, d1, 0.7), 0.04, 0.025},
+                {3, 0, P, end_of(P, d2, 0.7), 0.055, 0.035},
+            };
+            // the union: the joint compensation's J = 1 over the whole junction
+            const std::string su = spec_json(junction, h, "{\"junction\":\"smooth\",\"joint_union\":8}");
+            const std::string sb = spec_json(junction, h, "{\"junction\":\"smooth\",\"joint_union\":0}");
+            const std::string sp0 = spec_json(junction, h, "{\"junction\":\"ridge\",\"ridge_offsets\":false}");
+            const std::string sp = spec_json(junction, h, "{\"junction\":\"ridge\"}");
+            auto mu = mesh_of(*engine, "union", su);
+            auto mb = mesh_of(*engine, "blend", sb);
+            auto mp0 = mesh_of(*engine, "PCM before offsets", sp0);
+            auto mp = mesh_of(*engine, "PCM", sp);
+            preview::View v = doc_view(300, 330);
+            v.azimuth_deg = -15;
+            v.elevation_deg = 35;
+            v.use_frame = true;
+            v.frame_lo = {-0.25f, -0.2f, 0.78f};
+            v.frame_hi = {0.3f, 0.25f, 1.3f};
+            save("bt-ridge-panels.png",
+                 preview::side_by_side({draw(mu.mesh, v), draw(mb.mesh, v), draw(mp0.mesh, v), draw(mp.mesh, v)}, 18));
+            for (const auto* m : {&mu, &mb, &mp0, &mp}) {
+                const test::MeshReport r = test::check_mesh(m->mesh);
+                std::printf("  %-22s mesh %s: %s\n", m == &mu ? "union" : m == &mb ? "blend" : m == &mp0 ? "PCM before offsets" : "PCM",
+                            test::is_valid_solid(r) ? "valid" : "INVALID", r.summary().c_str());
+            }
+            const BlobField fb(sb), fs(spec_json(junction, h, "{\"junction\":\"smooth\"}"));
+            const V3d dirs[3] = {d0, d1, d2};
+            const char* names[3] = {"B0", "B1", "B2"};
+            const double rb[3] = {0.09, 0.04, 0.055};
+            auto height = [&](const BlobField& f, const BlobField& ref, int i, int j) {
+                double best = -1;
+                for (int k = 1; k < 100; ++k) {
+                    const double t = k / 100.0;
+                    const V3d d = v_unit(v_add(v_mul(dirs[i], 1 - t), v_mul(dirs[j], t)));
+                    best = std::max(best, f.cross(P, d, 0.6) - ref.cross(P, d, 0.6));
+                }
+                return best / std::min(rb[i], rb[j]);
+            };
+            for (const char* opts : {"", ",\"pcm_bulge\":10", ",\"pcm_bulge\":50", ",\"pcm_width\":0.25",
+                                     ",\"pcm_width\":0.25,\"pcm_bulge\":50", ",\"pcm_width\":0.35,\"pcm_bulge\":50"}) {
+                const BlobField fr(spec_json(junction, h, std::string("{\"junction\":\"ridge\"") + opts + "}"));
+                std::printf("  ridge%-34s over the blend / the default smooth junction, in the smaller radius:", opts);
+                for (auto [i, j] : {std::pair{0, 1}, std::pair{0, 2}, std::pair{1, 2}})
+                    std::printf("  %s-%s %.0f%% / %.0f%%", names[i], names[j], 100 * height(fr, fb, i, j), 100 * height(fr, fs, i, j));
+                std::printf("\n");
             }
         }
 

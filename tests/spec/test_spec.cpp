@@ -1077,6 +1077,10 @@ TEST(SpecOrgans, InternodeOptionsRejectedWithPointers) {
     EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
     m["model"] = {{"type", "cone-blend"}, {"joint_union", 1}};
     EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
+    m["model"] = {{"ridge_offsets", 1}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/ridge_offsets");
+    m["model"] = {{"type", "cone-blend"}, {"ridge_offsets", false}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/ridge_offsets");
     m["model"] = {{"joint_union", 0}};
     EXPECT_EQ(spec::parse(m).model.joint_union, 0);
 }
