@@ -289,7 +289,7 @@ TEST(GoldenField, TreesCoverEveryOpcode) {
         }
     }
     for (int op : {CM_OP_CONE, CM_OP_CB_CONE, CM_OP_CB_PAIR, CM_OP_EXPR, CM_OP_HALFSPACE, CM_OP_SUM, CM_OP_MIN,
-                   CM_OP_SCALE, CM_OP_BENT_CONE, CM_OP_PCM2, CM_OP_PCMN})
+                   CM_OP_SCALE, CM_OP_BENT_CONE, CM_OP_PCM2, CM_OP_PCMN, CM_OP_JOINT})
         EXPECT_TRUE(seen.count("op" + std::to_string(op))) << "opcode " << op;
     for (const char* v : {"pcm2-members", "pcm2-contact", "pcmn-3", "pcmn-more", "bent-mid", "bent-any"})
         EXPECT_TRUE(seen.count(v)) << v;
