@@ -59,11 +59,15 @@
  *              [7] 1 / rho: pushes clamp(iso (1 - (x - p).n / rho), 0, 1)
  *   SUM, MIN, MAX, DIFF   binary operators on the two top values
  *   SCALE      [0] w: multiplies the top value
- *   JOINT      [0] n members: pops J (the joint's weight, used clamped to [0, 1]) and
- *              then the n member values f_i below it; pushes -J (sum f_i - max f_i), the part of
- *              the members' sum that counts their overlap more than once. A term
+ *   JOINT      [0] n members, [1] s > 0: pops J (the joint's weight, used clamped to
+ *              [0, 1]) and then the n member values f_i below it; pushes
+ *              -J max(sum f_i - smax f_i, 0), the part of the members' sum that counts
+ *              their overlap more than once. smax folds m(a, b) = max(a, b) + s h^2 / 4,
+ *              h = max(s - |a - b|, 0) / s, over the members in order: the maximum with
+ *              its crease rounded over s (C1, slopes in [0, 1]; at most s / 4 above the
+ *              maximum per fold). A term
  *              [members, J, JOINT] summed with the members' own terms makes the field
- *              max f_i where J = 1 (no summation bulge at a shared joint) and sum f_i
+ *              smax f_i where J = 1 (no summation bulge at a shared joint) and sum f_i
  *              where J = 0 (docs/model.md, "Joint compensation").
  *   PCM        [0] m members, [1] n contacts, [4] w propagation width, [5] k bulge,
  *              [6] the bulge's maximum (for the host's bounds)
@@ -174,7 +178,8 @@ enum {
     CM_SCALE_W = 0,
 
     /* JOINT */
-    CM_JOINT_N = 0, /* members */
+    CM_JOINT_N = 0,      /* members */
+    CM_JOINT_SMOOTH = 1, /* s: the width, in field units, over which the maximum is rounded */
 
     /* EXPR header */
     CM_EXPR_N = 0,     /* instruction slots that follow */
@@ -232,7 +237,7 @@ enum {
     F(CM_BEND_C, 3) F(CM_BEND_ATAN, 1) F(CM_BEND_ER, 3) F(CM_BEND_R, 1) F(CM_BEND_ET, 3) F(CM_BEND_EZ, 3)
 #define CM_REC_HALFSPACE(F) F(CM_HALF_P, 3) F(CM_SLOT_OP, 1) F(CM_HALF_N, 3) F(CM_HALF_INV_RHO, 1)
 #define CM_REC_SCALE(F) F(CM_SCALE_W, 1) F(CM_SLOT_OP, 1)
-#define CM_REC_JOINT(F) F(CM_JOINT_N, 1) F(CM_SLOT_OP, 1)
+#define CM_REC_JOINT(F) F(CM_JOINT_N, 1) F(CM_JOINT_SMOOTH, 1) F(CM_SLOT_OP, 1)
 #define CM_REC_EXPR(F) F(CM_EXPR_N, 1) F(CM_EXPR_DEPTH, 1) F(CM_SLOT_OP, 1)
 #define CM_REC_PCM(F) \
     F(CM_PCM_M, 1) F(CM_PCM_CONTACTS, 1) F(CM_SLOT_OP, 1) F(CM_PCM_W, 1) F(CM_PCM_K, 1) F(CM_PCM_BULGE_MAX, 1)

@@ -337,12 +337,15 @@ CM_INLINE CM_V CM_FN(expr_field_mode)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const
             const int m = (int)I[CM_JOINT_N];
             const CM_V J = cm_clamp(st[--sp], 0.0f, 1.0f);
             sp -= m;
+            const float sw = I[CM_JOINT_SMOOTH];
             CM_V sum = st[sp], top = st[sp];
             for (int j = 1; j < m; ++j) {
-                sum += st[sp + j];
-                top = CM_FN(vmax)(top, st[sp + j]);
+                const CM_V f = st[sp + j];
+                const CM_V h = cm_fmax(sw - cm_fabs(top - f), 0.0f) * (1.0f / sw);
+                sum += f;
+                top = CM_FN(vmax)(top, f) + (0.25f * sw) * h * h;
             }
-            st[sp++] = -J * (sum - top);
+            st[sp++] = -J * cm_fmax(sum - top, 0.0f);
             break;
         }
         case CM_OP_PCM: {

@@ -206,11 +206,12 @@ public:
         segment(p, add(p, P3{0, 0, 1e-3 * R}), R);
         scale(1.0 / std::pow(1.0 - q * q, 3));
     }
-    // JOINT over the n values below the top one (field.h).
-    void joint(int n) {
+    // JOINT over the n values below the top one, the maximum rounded over `smooth` (field.h).
+    void joint(int n, double smooth) {
         float s[CM_PRIM_STRIDE] = {};
         s[CM_SLOT_OP] = float(CM_OP_JOINT);
         s[CM_JOINT_N] = float(n);
+        s[CM_JOINT_SMOOTH] = float(smooth);
         slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
         depth_ -= n;
     }
@@ -397,6 +398,10 @@ struct Cones {
 };
 
 constexpr int kMaxJointMembers = CM_EXPR_STACK - 1;  // members and J on the stack at once
+// The width (field units) over which the joint's maximum is rounded (CM_JOINT_SMOOTH): a
+// C1 union, so that the flow's particles project onto it; where members coincide it is
+// s / 4 = 0.01 above their field (about 1% of the radius outwards).
+constexpr double kJointSmooth = 0.04;
 
 // The reach of the joint compensation at A's tip with branches `tips` (docs/model.md,
 // "Joint compensation"): J = 1 within `flat` of the branching point and falls to 0 over
@@ -656,7 +661,7 @@ void emit_joint(Writer& wr, const std::vector<Internode>& nodes, const std::vect
     const P3 P = nodes[i].end;
     const double flat = g.joint_flat[i], fall = g.joint_fall[i];
     wr.ball(P, flat, fall);
-    wr.joint(int(tips.size()) + 1);
+    wr.joint(int(tips.size()) + 1, kJointSmooth);
     wr.clip_box(P, flat + fall);
     wr.end();
 }
@@ -953,8 +958,8 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
             break;
         }
         case CM_OP_JOINT: {
-            // sum - max grows with every member (raising one raises the sum by as much as
-            // the max at least), so its bounds are its values at the members' bounds; J >= 0.
+            // sum - smax grows with every member (smax's slopes are in [0, 1]), and smax is
+            // within (m - 1) s / 4 above the plain maximum; J is clamped to [0, 1].
             const int m = int(I[CM_JOINT_N]);
             const Iv J = st[--sp];
             sp -= m;
@@ -965,7 +970,9 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
                 tlo = std::max(tlo, st[sp + j].lo);
                 thi = std::max(thi, st[sp + j].hi);
             }
-            const double olo = std::max(slo - tlo, 0.0), ohi = std::max(shi - thi, 0.0);
+            // the rounding raises the maximum by at most s / 4 per fold
+            const double olo = std::max(slo - tlo - 0.25 * double(I[CM_JOINT_SMOOTH]) * (m - 1), 0.0),
+                         ohi = std::max(shi - thi, 0.0);
             st[sp++] = {-std::clamp(J.hi, 0.0, 1.0) * ohi, -std::clamp(J.lo, 0.0, 1.0) * olo};
             break;
         }

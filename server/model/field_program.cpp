@@ -180,6 +180,7 @@ void check_program(const FieldProgram& prog) {
                 case CM_OP_JOINT: {
                     const int m = int(at(is, CM_JOINT_N));
                     if (m < 2 || m + 1 > depth) fail(is, "JOINT of more values than the stack holds");
+                    if (!(at(is, CM_JOINT_SMOOTH) > 0)) fail(is, "JOINT without a positive rounding width");
                     depth -= m;
                     break;
                 }

@@ -204,6 +204,8 @@ double slot_lipschitz(const float* P) {
             }
             const double over = std::max(hi, 0.0);
             const double jhi = std::clamp(J.hi, 0.0, 1.0);
+            // the rounded maximum's slopes are within [0, 1] (field.h), so are those of
+            // sum - smax, which lies in [0, sum]
             st[sp++] = {jhi * L + over * J.L, -jhi * over, 0.0};
             break;
         }
