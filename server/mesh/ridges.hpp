@@ -25,8 +25,9 @@
 namespace cambium::mesh {
 
 // D (field units) at which the darkening is full: a fifth of iso. On ridge-mode trees at
-// the default pcm_width 0.5, pcm_bulge 10 the crotches' ridges reach 0.1-0.2 and collars
-// ~0.05-0.1 (docs/bark.md gives the measured figures).
+// pcm_width 0.5, pcm_bulge 10 (the default before issue 27; now 20, higher ridges) the
+// crotches' ridges reach 0.1-0.2 and collars ~0.05-0.1 (docs/bark.md gives the measured
+// figures).
 inline constexpr double kRidgeReference = 0.1;
 
 // The multiplier of a vertex's colour for deformation d.
