@@ -199,8 +199,8 @@ Model parse_model(const json& v) {
         else invalid(Ptr(ptr, "type"), "unknown model type " + quote_str(s) + "; expected \"blobtree\" or \"cone-blend\"");
     }
     // Parameters belong to one model type; on the other they would be silently ignored.
-    static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "junction",
-                                                           "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
+    static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "joint_union",
+                                                           "junction", "ridge_offsets", "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
     static const std::vector<const char*> cone_blend_only = {"radius_blend", "swelling", "swelling_extent",
                                                              "division", "reaction_wood"};
     const bool cone = m.type == ModelType::cone_blend;
@@ -218,11 +218,20 @@ Model parse_model(const json& v) {
         if (d < 0 || d > 3) invalid(Ptr(ptr, "bulge_factor"), "bulge_factor " + num(d) + " is outside [0, 3]");
         m.bulge_factor = d;
     }
+    if (const json* f = find(v, "joint_union")) {
+        double d = get_number(*f, Ptr(ptr, "joint_union"));
+        if (!(d >= 0 && d <= 8)) invalid(Ptr(ptr, "joint_union"), "joint_union " + num(d) + " is outside [0, 8]");
+        m.joint_union = d;
+    }
     if (const json* j = find(v, "junction")) {
         const std::string& s = get_string(*j, Ptr(ptr, "junction"));
         if (s == "smooth") m.junction = Junction::smooth;
         else if (s == "ridge") m.junction = Junction::ridge;
         else invalid(Ptr(ptr, "junction"), "unknown junction " + quote_str(s) + "; expected \"smooth\" or \"ridge\"");
+    }
+    if (const json* b = find(v, "ridge_offsets")) {
+        if (!b->is_boolean()) invalid(Ptr(ptr, "ridge_offsets"), "must be a boolean, got " + kind_of(*b));
+        m.ridge_offsets = b->get<bool>();
     }
     if (const json* f = find(v, "pcm_width")) {
         double d = get_number(*f, Ptr(ptr, "pcm_width"));
@@ -231,7 +240,7 @@ Model parse_model(const json& v) {
     }
     if (const json* f = find(v, "pcm_bulge")) {
         double d = get_number(*f, Ptr(ptr, "pcm_bulge"));
-        if (!(d >= 0 && d <= 20)) invalid(Ptr(ptr, "pcm_bulge"), "pcm_bulge " + num(d) + " is outside [0, 20]");
+        if (!(d >= 0 && d <= 50)) invalid(Ptr(ptr, "pcm_bulge"), "pcm_bulge " + num(d) + " is outside [0, 50]");
         m.pcm_bulge = d;
     }
     if (const json* f = find(v, "collar_bulge")) {
@@ -882,7 +891,7 @@ const std::vector<ObjectFields>& accepted_fields() {
         {"/skeleton", {"internodes"}},
         {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius", "junction", "pruned", "scar",
                                     "bend"}},
-        {"/model", {"type", "bulge_reduction", "bulge_factor", "junction", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
+        {"/model", {"type", "bulge_reduction", "bulge_factor", "joint_union", "junction", "ridge_offsets", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
         {"/mesh", {"voxel_size", "uv", "max_error", "max_triangles", "twigs", "wind"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},

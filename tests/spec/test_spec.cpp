@@ -1068,10 +1068,24 @@ TEST(SpecOrgans, InternodeOptionsRejectedWithPointers) {
     json m = base;
     m["model"] = {{"pcm_width", 0.6}};
     EXPECT_PROBLEM(parse_json(m), 422, "/model/pcm_width");
-    m["model"] = {{"pcm_bulge", 21}};
+    m["model"] = {{"pcm_bulge", 51}};
     EXPECT_PROBLEM(parse_json(m), 422, "/model/pcm_bulge");
     m["model"] = {{"type", "cone-blend"}, {"collar_bulge", 1}};
     EXPECT_PROBLEM(parse_json(m), 422, "/model/collar_bulge");
+    m["model"] = {{"joint_union", 8.5}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
+    m["model"] = {{"joint_union", -1}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
+    m["model"] = {{"joint_union", "2"}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
+    m["model"] = {{"type", "cone-blend"}, {"joint_union", 1}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/joint_union");
+    m["model"] = {{"ridge_offsets", 1}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/ridge_offsets");
+    m["model"] = {{"type", "cone-blend"}, {"ridge_offsets", false}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/ridge_offsets");
+    m["model"] = {{"joint_union", 0}};
+    EXPECT_EQ(spec::parse(m).model.joint_union, 0);
 }
 
 // ---------------------------------------------------------------- L-system input
