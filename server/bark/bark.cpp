@@ -40,6 +40,40 @@ uint64_t hash3(uint64_t seed, uint64_t trail, uint64_t point, uint64_t salt = 0)
 }
 double u01(uint64_t h) { return double(h >> 11) * (1.0 / 9007199254740992.0); }
 
+// Value noise in [-1, 1] over unbounded 3D space: a hashed lattice of cell `cell` (no
+// wrap-around, so no period), smoothstep-interpolated between its 8 corners.
+double value_noise3(uint64_t seed, const V3& x, double cell) {
+    const double p[3] = {x[0] / cell, x[1] / cell, x[2] / cell};
+    int64_t i0[3];
+    double f[3];
+    for (int k = 0; k < 3; ++k) {
+        i0[k] = int64_t(std::floor(p[k]));
+        const double t = p[k] - double(i0[k]);
+        f[k] = t * t * (3 - 2 * t);
+    }
+    double out = 0;
+    for (int c = 0; c < 8; ++c) {
+        double w = 1;
+        uint64_t h = seed;
+        for (int k = 0; k < 3; ++k) {
+            const int b = (c >> k) & 1;
+            w *= b ? f[k] : 1 - f[k];
+            h = splitmix64(h ^ uint64_t(i0[k] + b));
+        }
+        out += w * (2 * u01(h) - 1);
+    }
+    return out;
+}
+// The background's brightness at x: 1 + jitter x two octaves of value noise at cells of
+// 2.3 and 0.83 sample spacings (incommensurate, and neither a multiple of the sample
+// lattice), so the background's shade varies smoothly over the bark with no period and
+// overlapping quads agree where they overlap.
+double background_bright(const BarkParams& P, const V3& x, double spacing) {
+    const double g = 0.65 * value_noise3(P.seed ^ 0xBAC6ull, x, 2.3 * spacing) +
+                     0.35 * value_noise3(P.seed ^ 0x6A41Eull, x, 0.83 * spacing);
+    return 1 + P.jitter * std::clamp(1.6 * g, -1.0, 1.0);
+}
+
 // Small deterministic stream for one feature.
 struct Rng {
     uint64_t s;
@@ -48,6 +82,17 @@ struct Rng {
         return u01(s);
     }
 };
+
+// The nominal radius at fraction t of a term's segment (s2 = 1: a CB_PAIR's child cone):
+// the cone slot's radius at the base plus its slope (CONE, CB_CONE, CB_PAIR); 0 for other
+// terms.
+double cone_radius(const model::FieldProgram& prog, const model::PrimBounds& b, int s2, double t) {
+    const bool pair = b.opcode == CM_OP_CB_PAIR;
+    if (!(b.opcode == CM_OP_CONE || b.opcode == CM_OP_CB_CONE || pair) || (s2 && !pair)) return 0;
+    const size_t o = size_t(b.slot + uint32_t(s2)) * CM_PRIM_STRIDE;
+    if (o + CM_PRIM_STRIDE > prog.prims.size()) return 0;
+    return double(prog.prims[o + CM_CONE_R0]) + double(prog.prims[o + CM_CONE_DR]) * t;
+}
 
 // The program's output and gradient on the host (server/flow's stencil over cell lists).
 struct Field {
@@ -61,6 +106,39 @@ struct Field {
         static std::atomic<uint64_t> next{0};
         id = ++next;
         cells = flow::index_terms(p, 0.3 * scale, margin, band);
+        for (size_t i = 0; i < p.bounds.size(); ++i) {
+            const uint32_t sl = p.bounds[i].slot;
+            if (sl >= slot_term.size()) slot_term.resize(sl + 1, -1);
+            slot_term[sl] = int32_t(i);
+        }
+    }
+    std::vector<int32_t> slot_term;  // term index of each term's first slot, else -1
+    // The local branch axis at x: the unit direction (base to tip) of the skeletal cone,
+    // among the terms x's cell lists, whose nominal surface is nearest: the least distance
+    // to its segment less its radius there (CONE, CB_CONE, and both cones of a CB_PAIR;
+    // other terms by the distance to their segment alone). Nearest by its surface, not its
+    // segment: on the parent's bark beside a junction the lateral's axis (which starts on
+    // the parent's) is nearer than the parent's. False when the cell lists no term.
+    bool branch_axis(const V3& x, V3& out) const {
+        const uint32_t r = row(float(x[0]), float(x[1]), float(x[2]));
+        double best = 1e300;
+        for (uint32_t k = cells.begin[r]; k < cells.begin[r + 1]; ++k) {
+            const uint32_t sl = cells.list[k];
+            if (sl >= slot_term.size() || slot_term[sl] < 0) continue;
+            const model::PrimBounds& b = prog.bounds[size_t(slot_term[sl])];
+            for (int s2 = 0; s2 < 2; ++s2) {
+                const V3 a = s2 ? b.a2 : b.a, e = sub(s2 ? b.b2 : b.b, a);
+                const double l2 = dot(e, e);
+                if (!(l2 > 0)) continue;
+                const double t = std::clamp(dot(sub(x, a), e) / l2, 0.0, 1.0);
+                const double d = norm(sub(x, add(a, mul(e, t)))) - cone_radius(prog, b, s2, t);
+                if (d < best) {
+                    best = d;
+                    out = mul(e, 1 / std::sqrt(l2));
+                }
+            }
+        }
+        return best < 1e300;
     }
     // The cell-list row to evaluate at x (and its +eps offsets) with: the thread's last row
     // while x lies in that row's cell grown by margin - 2 eps, else x's own row (then
@@ -213,8 +291,11 @@ struct Sample {
 
 double flow_scale(const flow::FlowResult& flow) { return flow.stats.scale > 0 ? flow.stats.scale : 1.0; }
 
-// Samples along each trail: its first point, then each point at least `spacing` from the
-// last sample.
+// Samples along each trail: its first point, then each point at least a gap from the
+// last sample, the gaps drawn uniformly from [0.6, 1.4] x `spacing` (a hash of the trail
+// and the sample's index: deterministic), so the samples, and the background quads and
+// features on them, keep the spacing on average but do not make a lattice along the trail
+// (whose period would show as tiles; docs/bark.md, NoPeriodAlongTheTrail).
 std::vector<Sample> sample_trails(const flow::FlowResult& flow, double spacing) {
     std::vector<Sample> out;
     for (size_t t = 0; t < flow.trails.size(); ++t) {
@@ -222,11 +303,14 @@ std::vector<Sample> sample_trails(const flow::FlowResult& flow, double spacing) 
         if (ps.empty()) continue;
         out.push_back({uint32_t(t), 0});
         V3 last = pt(ps[0]);
+        uint64_t k = 0;
+        double gap = spacing * (0.6 + 0.8 * u01(hash3(0x5A3Bull, t, k, 3)));
         for (size_t j = 1; j < ps.size(); ++j) {
             const V3 p = pt(ps[j]);
-            if (norm(sub(p, last)) >= spacing) {
+            if (norm(sub(p, last)) >= gap) {
                 out.push_back({uint32_t(t), uint32_t(j)});
                 last = p;
+                gap = spacing * (0.6 + 0.8 * u01(hash3(0x5A3Bull, t, ++k, 3)));
             }
         }
     }
@@ -288,6 +372,9 @@ struct RibbonLayer {
 // the two flat normals, so within kCreaseDeg / 2 of each) unless their normals are more
 // than kCreaseDeg apart (a wall folding where a corner was pushed out of a crotch, say).
 constexpr double kCreaseDeg = 30;
+// A ribbon ends where the branch axis at a step's middle turns more than this from the
+// axis at its start (the step crosses a crotch from one branch's cone to another's).
+constexpr double kAxisTurnDeg = 15;
 // Vertices and triangles of a ribbon layer of `nodes` nodes (K = nodes - 1 segments): the
 // top strip and the two walls 2 per node each (6 (K + 1)), plus 2 per crease, the two caps
 // 4 each; 6 K + 4 triangles.
@@ -546,7 +633,7 @@ void add_spot(const FeatureInputs& in, Part& part, const Sample& sm, size_t i, c
         const double lat = norm(sub(d, mul(q.n, dot(d, q.n))));
         width = std::min(width, 2 * std::min(lat, shoulder * norm(off[k])));
     }
-    double H = P.spot_height * size;
+    double H = std::min(P.spot_height, P.spot_max_height) * size;
     if (H > 2 * width) {
         H = 2 * width;
         ++part.clamped;
@@ -589,8 +676,20 @@ void add_ribbon(const FeatureInputs& in, Part& part, RibbonScratch& scratch, con
     auto& line = scratch.line;
     auto& xs = scratch.xs;
     const auto& ps = flow.trails[sm.trail].points;
-    const double v0 = ps[sm.point].v;
     const double L = P.ribbon_segment * spacing;
+    const double v0 = ps[sm.point].v;
+    // The growth axis at x: the local branch axis (the nearest skeletal segment), signed to
+    // agree with `ref` (the trail's direction at the centre, then the last step's axis: a
+    // trail crossing a lateral's axis must not turn the ribbon back); the trail's own chord
+    // where no term is near.
+    auto growth_axis = [&](const V3& x, const V3& n, double v, const V3& ref) {
+        const V3 t = trail_dir(ps, v, 0.5 * L, q.a);
+        V3 b;
+        if (!field.branch_axis(x, b) || std::fabs(dot(b, n)) > 0.7) return t;
+        // signed as the trail runs, or as the last step where the trail crosses the axis
+        const double bt = dot(b, t);
+        return (std::fabs(bt) > 0.3 ? bt : dot(b, ref)) < 0 ? mul(b, -1) : b;
+    };
     for (int layer = 0; layer < P.layers; ++layer) {
         BarkFeature f;
         f.type = BarkType::ribbon;
@@ -614,16 +713,31 @@ void add_ribbon(const FeatureInputs& in, Part& part, RibbonScratch& scratch, con
         for (int dir = -1; dir <= 1; dir += 2) {
             auto& out = dir < 0 ? down_nodes : up_nodes;
             const int count = dir < 0 ? n_dn : n_up;
-            V3 x = q.c, n = q.n;
+            V3 x = q.c, n = q.n, ref = trail_dir(ps, v0, 0.5 * L, q.a);
             double theta = theta0, v = v0;
             for (int k = 0; k < count; ++k) {
                 if (v + dir * L < ps.front().v || v + dir * L > ps.back().v) break;  // trail's end
-                const V3 axis = trail_dir(ps, v + dir * 0.5 * L, 0.5 * L, q.a);
-                const V3 a = tangent(axis, n, q.a);
-                const V3 s = cross(a, n);
-                const V3 d = add(mul(a, std::cos(theta)), mul(s, std::sin(theta)));
-                V3 ny;
-                const V3 y = field.project_n(add(x, mul(d, dir * L)), 3, ny, 2e-4 * scale);
+                // the axis at the step's middle: predicted with the axis at x, then once more
+                // with the axis halfway (where a step crosses from a lateral's bark onto
+                // its parent's, it follows the one it is mostly on)
+                // its parent's, it follows the one it is mostly on); where the two differ
+                // by more than kAxisTurnDeg (a crotch: the step crosses from one branch's
+                // cone to another's) the ribbon ends
+                V3 axis = growth_axis(x, n, v + dir * 0.5 * L, ref), a, y, ny;
+                bool turn = false;
+                for (int pass = 0; pass < 2; ++pass) {
+                    a = tangent(axis, n, q.a);
+                    const V3 s = cross(a, n);
+                    const V3 d = add(mul(a, std::cos(theta)), mul(s, std::sin(theta)));
+                    y = field.project_n(add(x, mul(d, dir * L)), 3, ny, 2e-4 * scale);
+                    if (pass == 0) {
+                        const V3 mid = growth_axis(mul(add(x, y), 0.5), unit(add(n, ny), n), v + dir * 0.5 * L, axis);
+                        turn = std::fabs(dot(mid, axis)) < std::cos(kAxisTurnDeg * M_PI / 180);
+                        axis = mid;
+                    }
+                }
+                if (turn) break;
+                ref = axis;
                 // where the surface turns the projected step off the growth axis by
                 // more than the twist bound (a crotch, a tip cap) the ribbon ends
                 const V3 nm = unit(add(n, ny), ny);
@@ -898,15 +1012,14 @@ BarkResult make_bark(const model::FieldProgram& prog, const flow::FlowResult& fl
                                    add(q.c, add(mul(q.s, q.right), mul(q.a, -q.down))),
                                    add(q.c, add(mul(q.s, q.right), mul(q.a, q.up))),
                                    add(q.c, add(mul(q.s, -q.left), mul(q.a, q.up)))};
-            const double bright =
-                1 + P.jitter * (2 * u01(hash3(P.seed, samples[i].trail, samples[i].point, 2)) - 1);
-            const auto col = shade(P.background, bright);
-            for (int v = 0; v < 4; ++v)
+            for (int v = 0; v < 4; ++v) {
+                const auto col = shade(P.background, background_bright(P, corners[v], spacing));
                 for (int k = 0; k < 3; ++k) {
                     m.positions[12 * i + 3 * v + k] = float(corners[v][k]);
                     m.normals[12 * i + 3 * v + k] = float(q.n[k]);
                     res.rgb[12 * i + 3 * v + k] = col[k];
                 }
+            }
             const uint32_t tri[6] = {0, 1, 2, 0, 2, 3};
             for (int t = 0; t < 6; ++t) m.indices[6 * i + t] = uint32_t(4 * i) + tri[t];
         }

@@ -1,8 +1,10 @@
 // Geometric bark (seed 000 section 4, Hart & Baker, Figs 7-8): polygons attached
 // to the particles of the flow (server/flow), in two phases.
 //
-// Phase 1, background. Each trail is sampled along its arc, a sample every
-// sample_spacing (paper units times the flow's scale; 0.1, the ring spacing, by default).
+// Phase 1, background. Each trail is sampled along its arc, a sample after each gap drawn
+// uniformly from [0.6, 1.4] x sample_spacing (paper units times the flow's scale; 0.1, the
+// ring spacing, by default; a hash of trail and sample index), so the samples make no
+// lattice along the trail whose period would show as tiles.
 // Each sample gets a quadrilateral (two triangles on its own four vertices, one normal:
 // the quad is planar, so that is exact flat shading) in
 // the tangent plane at its trail point (which is on the surface): normal n = the field's
@@ -25,25 +27,31 @@
 // Feature sizes are relative to the sample's quad: size = sqrt(width x height).
 //  * spotted: a fan of spot_sides triangles, the rim an ellipse in the quad's plane (semi-
 //    axes spot_size times the quad's smaller half extents, stretched round the limb by
-//    sqrt(spot_elongation) and shrunk along it by the same), the peak spot_height x size
-//    above the centre along n. The peak's height is clamped to at most twice the spot's
-//    width (the rim's smallest diameter): height-to-width <= 2:1. spot_raise: the whole spot
+//    sqrt(spot_elongation) and shrunk along it by the same), the peak min(spot_height,
+//    spot_max_height) x size above the centre along n: spots sit in the surface (0.1 of
+//    the quad's size by default; with the flat base's sagitta, the most any spot vertex
+//    stands above the smooth surface). The peak's height is also clamped to at most twice
+//    the spot's width (the rim's smallest diameter): height-to-width <= 2:1. spot_raise: the whole spot
 //    raised and enlarged (rim at spot_cover of the quad's half extents, a shoulder ring at
 //    0.85 of the rim raised raise_fraction of the height, then the peak; the width is then
 //    the shoulder's smallest diameter): alder-like plates rather than aspen/birch lenticels.
 //  * ribbon: `layers` strips, each a centreline of nodes on the surface from the particle
 //    up and down the trail, up to ribbon_segments segments each way (a random count in
 //    [ceil(m/2), m] per layer and way), segment length ribbon_segment x sample_spacing. A
-//    segment's direction is the trail's direction at that arc length (tangent at the node)
-//    rotated round n by a twist angle that does a clamped random walk, |twist| <= max_twist_deg
-//    (steps up to max_twist_deg / 2). Each node is projected onto the surface. Layer l
+//    segment's direction is the growth axis -- the local branch axis, the direction of the
+//    skeletal cone whose nominal surface is nearest (among the terms the cell lists: the
+//    distance to its segment less its radius), taken at the step's middle and signed as the
+//    trail runs; the trail's own direction on tip caps (the axis within 45 degrees of the
+//    normal) -- made tangent at the node and rotated round n by a twist angle that does a
+//    clamped random walk, |twist| <= max_twist_deg (steps up to max_twist_deg / 2). So on
+//    a lateral the ribbons run along the lateral, not along the trails, which cross it. Each node is projected onto the surface. Layer l
 //    (0 = lowest) stands (l + 1) / layers x ribbon_height x size above the surface and is
 //    ribbon_width x width x (1 - 0.4 l / layers) wide: a top strip and two side walls down to
 //    the surface per segment (6 triangles) and a cap at each end (2 x 2). A layer ends early
-//    at its trail's ends, and where the surface turns a projected step off the growth axis
-//    by more than max_twist_deg + 1 (in a crotch, on a tip cap): so every segment is within
-//    the twist bound of the trail's chord over the same arc length (the growth axis), both
-//    made tangent with the mean of the two nodes' normals.
+//    at its trail's ends (its arc length run out), where the surface turns a projected step
+//    off the growth axis by more than max_twist_deg + 1 (in a crotch, on a tip cap), and
+//    where the axis at the step's middle turns more than 15 degrees from the axis at its
+//    start (a step crossing a crotch from one branch's cone to another's).
 // A feature's base vertices (rim, wall feet) lie in the tangent plane, pushed out onto the
 // surface where that plane dips inside it (in a crotch), so every feature vertex is on or
 // above the surface, and at most its height (plus the tangent plane's sagitta) above it.
@@ -123,6 +131,8 @@ struct BarkParams {
     // spotted
     double spot_size = 0.6;        // rim semi-axes / the quad's smaller half extents
     double spot_height = 0.3;      // peak height in quad sizes (clamped: height <= 2 x width)
+    double spot_max_height = 0.1;  // the most a spot stands above its base, in quad sizes
+                                   //   (spots sit in the surface, not spikes on its silhouette)
     double spot_elongation = 1;    // round the limb / along it
     int spot_sides = 8;
     bool spot_raise = false;       // raise and enlarge the whole spot
@@ -135,7 +145,8 @@ struct BarkParams {
     double ribbon_segment = 1.0;   // segment length / sample_spacing
     double max_twist_deg = 10;     // bound of the twist from the growth axis
     int layers = 2;
-    // colours (per quad / feature jittered by +-jitter in brightness)
+    // colours: features jittered by +-jitter in brightness each; the background by a
+    // non-periodic value noise over space of at most +-jitter at each quad corner
     Rgb background{200, 200, 190}, feature{60, 50, 40};
     double jitter = 0.08;
     size_t max_triangles = 4000000;

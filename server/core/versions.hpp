@@ -22,8 +22,10 @@ inline constexpr int volume = 2;
 // flow::simulate: the trails for the same field and parameters (2: u carried by the
 // particles, the loop cap; 3: beams and assignment along a bent internode's arc).
 inline constexpr int flow = 3;
-// bark: the geometric bark for the same trails (3: trails extended to the base).
-inline constexpr int bark = 3;
+// bark: the geometric bark for the same trails (3: trails extended to the base; 4: spots
+// at most spot_max_height above their base, samples at jittered gaps along the trail, the
+// background's shade a non-periodic noise over space, ribbons along the branch's axis).
+inline constexpr int bark = 4;
 // encode: the bytes written for the same mesh (2: a +Y-up root node, meshes welded on
 // their quantization grid, the meshopt .glb; 3: texture seams split into u + 1 copies,
 // TANGENT with the bark material, its texcoords at 16 bits).
