@@ -292,7 +292,7 @@ struct Sample {
 double flow_scale(const flow::FlowResult& flow) { return flow.stats.scale > 0 ? flow.stats.scale : 1.0; }
 
 // Samples along each trail: its first point, then each point at least a gap from the
-// last sample, the gaps drawn uniformly from [0.6, 1.4] x `spacing` (a hash of the trail
+// last sample, the gaps drawn uniformly from [0.7, 1.2] x `spacing` (a hash of the trail
 // and the sample's index: deterministic), so the samples, and the background quads and
 // features on them, keep the spacing on average but do not make a lattice along the trail
 // (whose period would show as tiles; docs/bark.md, NoPeriodAlongTheTrail).
@@ -304,13 +304,13 @@ std::vector<Sample> sample_trails(const flow::FlowResult& flow, double spacing) 
         out.push_back({uint32_t(t), 0});
         V3 last = pt(ps[0]);
         uint64_t k = 0;
-        double gap = spacing * (0.6 + 0.8 * u01(hash3(0x5A3Bull, t, k, 3)));
+        double gap = spacing * (0.7 + 0.5 * u01(hash3(0x5A3Bull, t, k, 3)));
         for (size_t j = 1; j < ps.size(); ++j) {
             const V3 p = pt(ps[j]);
             if (norm(sub(p, last)) >= gap) {
                 out.push_back({uint32_t(t), uint32_t(j)});
                 last = p;
-                gap = spacing * (0.6 + 0.8 * u01(hash3(0x5A3Bull, t, ++k, 3)));
+                gap = spacing * (0.7 + 0.5 * u01(hash3(0x5A3Bull, t, ++k, 3)));
             }
         }
     }

@@ -2,7 +2,7 @@
 // to the particles of the flow (server/flow), in two phases.
 //
 // Phase 1, background. Each trail is sampled along its arc, a sample after each gap drawn
-// uniformly from [0.6, 1.4] x sample_spacing (paper units times the flow's scale; 0.1, the
+// uniformly from [0.7, 1.2] x sample_spacing (paper units times the flow's scale; 0.1, the
 // ring spacing, by default; a hash of trail and sample index), so the samples make no
 // lattice along the trail whose period would show as tiles.
 // Each sample gets a quadrilateral (two triangles on its own four vertices, one normal:
