@@ -10,7 +10,8 @@
 // wind data, --only q for the bark maps on trees, --only r for the ridge discolouration, --only v for
 // the levels of detail, --only t for the geometric bark beside the bark maps and a whole
 // mulberry: seed 000 Fig 7, --only x for the octahedral impostor's atlases:
-// docs/impostors.md, --only s for the presets before and after their habits: docs/species.md). Not a test: run it
+// docs/impostors.md, --only s for the presets before and after their habits: docs/species.md, --only y for
+// whole trees with geometric bark: docs/bark.md). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -1477,6 +1478,33 @@ int main(int argc, char** argv) {
             v.frame_lo = {-0.12f * h, -0.12f * h, r.lo[2]}, v.frame_hi = {0.12f * h, 0.12f * h, r.lo[2] + 0.45f * h};
             texture_with_bark_map(v, "white-mulberry", spec::parse(nlohmann::json::parse(ms)), *r.RunResult::mesh().material);
             save("bark-maps-mulberry.png", draw(r.mesh, v));
+        }
+
+        // (y) whole trees with geometric bark (issue 27 part 5; seed 000 Fig 7: "A general
+        // bark texturing example (left). Mulberry bark (right)."): one preset per bark type,
+        // quaking aspen (spotted) and white mulberry (ribbon), seed 1, leafless, "bark":
+        // {"surface": "both"}: the whole tree, then its trunk, fork and first limbs.
+        if (want('y')) {
+            std::printf("(y) whole trees with geometric bark, seed 1\n");
+            std::vector<preview::Image> row;
+            for (const char* name : {"quaking-aspen", "white-mulberry"}) {
+                const std::string spec = std::string("{\"species\":\"") + name +
+                                         "\",\"seed\":1,\"foliage\":{\"enabled\":false},\"bark\":{\"surface\":\"both\"}}";
+                auto r = mesh_of(*engine, std::string(name) + " geometric bark", spec);
+                std::printf("  %-22s bark %zu triangles, %zu features, coverage %.3f\n", "",
+                            r.RunResult::mesh().bark->triangles, r.RunResult::mesh().bark->features,
+                            r.RunResult::mesh().bark->coverage);
+                preview::View v = doc_view(360, 560);
+                v.use_frame = true;
+                v.frame_lo = r.lo, v.frame_hi = r.hi;
+                v.cull_back_faces = false;
+                row.push_back(draw(r.mesh, v));
+                const float h = r.hi[2] - r.lo[2];
+                v.frame_lo = {-0.12f * h, -0.12f * h, r.lo[2] + 0.1f * h};
+                v.frame_hi = {0.12f * h, 0.12f * h, r.lo[2] + 0.45f * h};
+                row.push_back(draw(r.mesh, v));
+            }
+            save("bark-whole-trees.png", preview::side_by_side(row, 12));
         }
 
         // (x) an octahedral impostor (issue 26 part 2, docs/impostors.md): the white oak's
