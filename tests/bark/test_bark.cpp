@@ -1145,6 +1145,7 @@ TEST(Bark, NoPeriodAlongTheTrail) {
 // worst segments (in crotches, where the nearest cone changes) are printed with their
 // place.
 TEST(Bark, RibbonsFollowTheBranchAxis) {
+    std::printf("random tree seed %llu (12 internodes)\n", (unsigned long long)kRandomSeed);
     for (int tree = 0; tree < 2; ++tree) {
         const auto& r = tree ? random_run() : two_branch();
         for (const char* sp : {"sugar-maple", "white-mulberry"}) {
