@@ -118,9 +118,12 @@ struct Field {
     // to its segment less its radius there (CONE, CB_CONE, and both cones of a CB_PAIR;
     // other terms by the distance to their segment alone). Nearest by its surface, not its
     // segment: on the parent's bark beside a junction the lateral's axis (which starts on
-    // the parent's) is nearer than the parent's. False when the cell lists no term.
+    // the parent's) is nearer than the parent's. False when x's cell lists no term.
     bool branch_axis(const V3& x, V3& out) const {
-        const uint32_t r = row(float(x[0]), float(x[1]), float(x[2]));
+        // x's own row, not the thread's cached one (which lists the terms of a nearby cell:
+        // the same field values, but not the same candidates, so the result would depend
+        // on what the thread evaluated before)
+        const uint32_t r = cells.row(float(x[0]), float(x[1]), float(x[2]));
         double best = 1e300;
         for (uint32_t k = cells.begin[r]; k < cells.begin[r + 1]; ++k) {
             const uint32_t sl = cells.list[k];
@@ -733,6 +736,7 @@ void add_ribbon(const FeatureInputs& in, Part& part, RibbonScratch& scratch, con
                     if (pass == 0) {
                         const V3 mid = growth_axis(mul(add(x, y), 0.5), unit(add(n, ny), n), v + dir * 0.5 * L, axis);
                         turn = std::fabs(dot(mid, axis)) < std::cos(kAxisTurnDeg * M_PI / 180);
+                        if (mid == axis) break;  // the same cone's axis: the step stands
                         axis = mid;
                     }
                 }
