@@ -53,14 +53,7 @@ async function main() {
       const context = await h.launch(h.loadChromium(), browserPath);
       try {
         const { page, errors } = await h.openPage(context);
-        const data = () => page.evaluate(() => ({ ...document.getElementById('viewport').dataset }));
-        const onScreen = async (frames) => {
-          await page.waitForFunction((f) => {
-            const v = window.cambiumViewer.forest;
-            return v && v.stats.frames > f + 1 && document.getElementById('viewport').dataset.state === 'ready';
-          }, frames, { timeout: 900000 });
-          return data();
-        };
+        const onScreen = (frames) => h.forestOnScreen(page, frames, 900000);
         const t0 = Date.now();
         await page.goto(`${daemon.base}/?operation=${r.id}`);
         const views = [['default camera', null], ['edge, 30 m up', { position: [0, 30, 115], target: [0, 0, 0] }]];

@@ -169,4 +169,15 @@ async function runBatch(base, body, timeoutS = 900) {
   throw new Error(`the batch did not finish in ${timeoutS} s`);
 }
 
-module.exports = { loadChromium, check, tally, tempDir, removeTemps, startDaemon, stopDaemon, waitReady, launch, openPage, decodePng, glbJson, runBatch };
+// The forest view (/?operation=ID) on screen: every instance drawing what it wants
+// (data-state "ready") after a frame drawn since forest.stats.frames was `frames`;
+// resolves to the viewport's dataset.
+async function forestOnScreen(page, frames, timeout = 300000) {
+  await page.waitForFunction((f) => {
+    const v = window.cambiumViewer.forest;
+    return v && v.stats.frames > f + 1 && document.getElementById('viewport').dataset.state === 'ready';
+  }, frames, { timeout });
+  return page.evaluate(() => ({ ...document.getElementById('viewport').dataset }));
+}
+
+module.exports = { loadChromium, check, tally, tempDir, removeTemps, startDaemon, stopDaemon, waitReady, launch, openPage, decodePng, glbJson, runBatch, forestOnScreen };

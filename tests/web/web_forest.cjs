@@ -76,15 +76,8 @@ async function main() {
 
     context = await h.launch(chromium, browserPath);
     const { page, errors } = await h.openPage(context);
-    const data = () => page.evaluate(() => ({ ...document.getElementById('viewport').dataset }));
     // on screen: ready after a frame drawn since `frames`
-    const onScreen = async (frames) => {
-      await page.waitForFunction((f) => {
-        const v = window.cambiumViewer.forest;
-        return v && v.stats.frames > f + 1 && document.getElementById('viewport').dataset.state === 'ready';
-      }, frames, { timeout: 300000 });
-      return data();
-    };
+    const onScreen = (frames) => h.forestOnScreen(page, frames, 300000);
     await page.goto(`${base}/?operation=${id}`);
     const far = await onScreen(-2);
     console.log(`# default camera: ${JSON.stringify(far)}`);
