@@ -732,7 +732,7 @@ void add_ribbon(const FeatureInputs& in, Part& part, RibbonScratch& scratch, con
                     a = tangent(axis, n, q.a);
                     const V3 s = cross(a, n);
                     const V3 d = add(mul(a, std::cos(theta)), mul(s, std::sin(theta)));
-                    y = field.project_n(add(x, mul(d, dir * L)), 3, ny, 2e-4 * scale);
+                    y = field.project_n(add(x, mul(d, dir * L)), 8, ny, 2e-4 * scale);
                     if (pass == 0) {
                         const V3 mid = growth_axis(mul(add(x, y), 0.5), unit(add(n, ny), n), v + dir * 0.5 * L, axis);
                         turn = std::fabs(dot(mid, axis)) < std::cos(kAxisTurnDeg * M_PI / 180);
