@@ -75,7 +75,7 @@ struct Model {
     // blobtree
     bool bulge_reduction = true;     // shorten a basal internode continuing into one branch
     double bulge_factor = 1.75;      // delta_A = bulge_factor * r_Bt (seed 001 eq. 3)
-    double joint_union = 2;          // joint compensation reach in joint radii, [0, 8]; 0: eq 3 instead
+    double joint_union = 0;          // joint compensation reach in joint radii, [0, 8]; 0 (default): eq 3 (docs/model.md: compensation leaves cavities at some reaches)
     Junction junction = Junction::smooth;  // "smooth" (summation) or "ridge" (PCM among branches, eqs 4-7)
     bool ridge_offsets = true;       // "ridge": the displacements of eqs 6-7 (false: the paper's panel before them)
     double pcm_width = 0.5;          // PCM propagation width, in field units (0, 0.5]

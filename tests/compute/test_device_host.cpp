@@ -42,7 +42,7 @@ const std::vector<nlohmann::json>& models() {
         {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 25}},
         // Strong bends: their slots take the angle by the full fast_atan2 (field.h
         // BENT_CONE slot 1 [3] = 1), gentle ones by mid_atan.
-        {{"type", "blobtree"}, {"bend", 45}},
+        {{"type", "blobtree"}, {"bend", 45}, {"joint_union", 2}},  // JOINT terms: asked for (not the default)
     };
     return m;
 }

@@ -60,7 +60,7 @@ const std::vector<nlohmann::json>& models() {
         {{"type", "cone-blend"}, {"radius_blend", "linear"}, {"division", "gymnosperm"}, {"reaction_wood", "auto"}},
         {{"type", "cone-blend"}, {"radius_blend", "spatial"}, {"swelling", false}, {"reaction_wood", 0.02}},
         {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 25}},
-        {{"type", "blobtree"}, {"bend", 45}},
+        {{"type", "blobtree"}, {"bend", 45}, {"joint_union", 2}},  // JOINT terms: asked for (not the default)
         {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 45}, {"bulge_reduction", false}},
     };
     return m;

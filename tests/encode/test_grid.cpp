@@ -113,7 +113,7 @@ std::string validate(const std::vector<uint8_t>& glb, const std::string& name, i
 // without welding the decoded mesh has zero-area triangles.
 TEST(Grid, RawMesherOutputCollapsesOnTheDracoGrid) {
     const TriMesh& m = tree();
-    EXPECT_TRUE(test::is_valid_solid_any_genus(test::check_mesh(m)));
+    EXPECT_TRUE(test::is_valid_solid_any_genus(test::check_mesh(m))) << test::check_mesh(m).summary();
     const encode::Quantization q = encode::shared_quantization({&m}, spec::Draco{}, kVoxel);
     const size_t flat = encode::degenerate_on_grid(m, q);
     std::printf("  %zu triangles, %zu degenerate on the %d-bit grid before welding\n", m.triangle_count(), flat, q.bits);

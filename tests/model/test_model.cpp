@@ -74,7 +74,7 @@ TEST(Model, BulgeReductionShortensBasalInternodesAtTips) {
     EXPECT_NE(p.description, p2.description);
 }
 
-// With joint_union > 0 (the default) no internode is shortened; each joint gets a JOINT
+// With joint_union > 0 (asked for; 0 is the default) no internode is shortened; each joint gets a JOINT
 // term of its members' cones and the joint weight, boxed to the weight's ball.
 TEST(Model, JointCompensationKeepsLengthsAndAddsOneTermPerJoint) {
     auto s = spec::parse(chain(true, 1.75, 2));
