@@ -8,13 +8,11 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
-#include <atomic>
-#include <exception>
 #include <mutex>
-#include <thread>
 
 #include <draco/core/draco_version.h>
 #include <openvdb/version.h>
+#include <tbb/parallel_for.h>
 
 #include "bark/bark.hpp"
 #include "compute/sparse_field.hpp"
@@ -1160,35 +1158,21 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
         mips.push_back(preview::halve_atlas(*m));
     throw_if_cancelled(cancelled);
     r.mips.resize(mips.size());
-    std::vector<std::pair<const preview::ImpostorAtlas*, std::vector<uint8_t>*>> jobs = {{&a, &r.color_png},
-                                                                                          {&a, &r.normal_depth_png}};
+    struct Png {
+        int side;
+        const std::vector<uint8_t>* rgba;
+        std::vector<uint8_t>* out;
+    };
+    std::vector<Png> jobs = {{a.size, &a.color, &r.color_png}, {a.size, &a.normal_depth, &r.normal_depth_png}};
     for (size_t k = 0; k < mips.size(); ++k) {
         r.mips[k].resolution = mips[k].resolution;
         r.mips[k].atlas = mips[k].size;
-        jobs.push_back({&mips[k], &r.mips[k].color_png});
-        jobs.push_back({&mips[k], &r.mips[k].normal_depth_png});
+        jobs.push_back({mips[k].size, &mips[k].color, &r.mips[k].color_png});
+        jobs.push_back({mips[k].size, &mips[k].normal_depth, &r.mips[k].normal_depth_png});
     }
-    {
-        std::atomic<size_t> next{0};
-        std::exception_ptr failed;
-        std::mutex failed_mu;
-        auto work = [&] {
-            for (size_t j; (j = next.fetch_add(1)) < jobs.size();) try {
-                    const preview::ImpostorAtlas& m = *jobs[j].first;
-                    // jobs alternate colour, normal + depth
-                    *jobs[j].second = preview::encode_png_rgba(m.size, m.size, j % 2 == 0 ? m.color : m.normal_depth);
-                } catch (...) {
-                    std::lock_guard<std::mutex> lk(failed_mu);
-                    if (!failed) failed = std::current_exception();
-                }
-        };
-        const size_t n = std::min<size_t>(jobs.size(), std::max(1u, std::thread::hardware_concurrency()));
-        std::vector<std::thread> pool;
-        for (size_t t = 1; t < n; ++t) pool.emplace_back(work);
-        work();
-        for (std::thread& t : pool) t.join();
-        if (failed) std::rethrow_exception(failed);
-    }
+    tbb::parallel_for(size_t(0), jobs.size(), [&](size_t j) {  // an exception reaches the caller
+        *jobs[j].out = preview::encode_png_rgba(jobs[j].side, jobs[j].side, *jobs[j].rgba);
+    });
     r.quad_glb = impostor_quad_glb(centre, radius, o);
     r.centre = {centre[0], centre[2], -centre[1]};
     r.radius = radius;

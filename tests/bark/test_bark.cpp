@@ -309,6 +309,26 @@ void expect_spot_aspect(const bark::BarkResult& b, const char* name) {
 // The local branch axis at x (defined below): the nearest skeletal segment's direction.
 V3 branch_axis(const FlowRun& r, const V3& x, int* internode = nullptr);
 
+// A ribbon segment's frame: the surface's unit normal averaged over its two ends, and the
+// unit projection of a direction onto the tangent plane of that normal.
+struct SegmentFrame {
+    V3 n;
+    V3 tangent(V3 a) const {
+        const double an = dot(a, n);
+        a = {a[0] - an * n[0], a[1] - an * n[1], a[2] - an * n[2]};
+        const double l = len(a);
+        return V3{a[0] / l, a[1] / l, a[2] / l};
+    }
+};
+SegmentFrame segment_frame(const FlowRun& r, const V3& p0, const V3& p1) {
+    V3 n0, n1;
+    r.distance(p0, &n0);
+    r.distance(p1, &n1);
+    const V3 n{n0[0] + n1[0], n0[1] + n1[1], n0[2] + n1[2]};
+    const double nl = len(n);
+    return {V3{n[0] / nl, n[1] / nl, n[2] / nl}};
+}
+
 // Ribbon segments against the growth axis, the local branch axis (branch_axis: the
 // branch's own on a lateral, not the trail's, which crosses a lateral's), both made
 // tangent with the mean of the two nodes' normals, leaving out tip caps (the axis within
@@ -329,18 +349,9 @@ void expect_ribbon_alignment(const FlowRun& r, const bark::BarkResult& b, const 
             const V3 p0{b.nodes[3 * k], b.nodes[3 * k + 1], b.nodes[3 * k + 2]};
             const V3 p1{b.nodes[3 * k + 3], b.nodes[3 * k + 4], b.nodes[3 * k + 5]};
             EXPECT_LT(std::fabs(r.distance(p0)), 2e-3 * r.res.stats.scale) << name << ": node off the surface";
-            V3 n, n0, n1;
-            r.distance(p0, &n0);
-            r.distance(p1, &n1);
-            n = {n0[0] + n1[0], n0[1] + n1[1], n0[2] + n1[2]};
-            const double nl = len(n);
-            n = {n[0] / nl, n[1] / nl, n[2] / nl};
-            auto tang = [&](V3 a) {
-                const double an = dot(a, n);
-                a = {a[0] - an * n[0], a[1] - an * n[1], a[2] - an * n[2]};
-                const double l = len(a);
-                return V3{a[0] / l, a[1] / l, a[2] / l};
-            };
+            const SegmentFrame sf = segment_frame(r, p0, p1);
+            const V3& n = sf.n;
+            auto tang = [&](const V3& a) { return sf.tangent(a); };
             const V3 bax = branch_axis(r, {(p0[0] + p1[0]) / 2, (p0[1] + p1[1]) / 2, (p0[2] + p1[2]) / 2});
             if (std::fabs(dot(bax, n)) > 0.7) continue;  // a tip cap: the axis is no direction on it
             const V3 axis = tang(bax);
@@ -1050,18 +1061,9 @@ std::array<double, 3> ribbon_axis_angles(const FlowRun& r, const bark::BarkResul
             const V3 p0{b.nodes[3 * k], b.nodes[3 * k + 1], b.nodes[3 * k + 2]};
             const V3 p1{b.nodes[3 * k + 3], b.nodes[3 * k + 4], b.nodes[3 * k + 5]};
             const V3 mid{(p0[0] + p1[0]) / 2, (p0[1] + p1[1]) / 2, (p0[2] + p1[2]) / 2};
-            V3 n0, n1;
-            r.distance(p0, &n0);
-            r.distance(p1, &n1);
-            V3 n{n0[0] + n1[0], n0[1] + n1[1], n0[2] + n1[2]};
-            const double nl = len(n);
-            n = {n[0] / nl, n[1] / nl, n[2] / nl};
-            auto tang = [&](V3 a) {
-                const double an = dot(a, n);
-                a = {a[0] - an * n[0], a[1] - an * n[1], a[2] - an * n[2]};
-                const double l = len(a);
-                return V3{a[0] / l, a[1] / l, a[2] / l};
-            };
+            const SegmentFrame sf = segment_frame(r, p0, p1);
+            const V3& n = sf.n;
+            auto tang = [&](const V3& a) { return sf.tangent(a); };
             int in = 0;
             const V3 bax = branch_axis(r, mid, &in);
             if (std::fabs(dot(bax, n)) > 0.7) {  // a tip cap: the axis is no direction on it

@@ -347,8 +347,7 @@ export class ForestView {
   }
 
   async loadImpostor(tree) {
-    const meta = await getJson(tree.impostor.asset);
-    this.fetchedBytes += JSON.stringify(meta).length;
+    const meta = JSON.parse(new TextDecoder().decode(await this.bytes(tree.impostor.asset)));
     const imp = tree.impostor;
     imp.mips = Math.min(imp.mips, (meta.mips || []).length);
     const m = Math.min(imp.mips, Number.isFinite(tree.wantMip) ? tree.wantMip : imp.mips);
