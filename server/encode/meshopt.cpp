@@ -3,9 +3,13 @@
 // Layout: one primitive; every attribute in its own buffer view, each compressed with
 // libmeshoptimizer's vertex codec (format version 0, the only one 0.18 writes and the one
 // every EXT_meshopt_compression decoder reads), the indices with its index codec (version 1,
-// "TRIANGLES" mode). Before encoding, triangles are ordered for the vertex cache and vertices
-// for fetch (meshopt_optimizeVertexCache / VertexFetch): the codecs predict from the previous
-// vertex and triangle, so that order is what makes them small.
+// "TRIANGLES" mode). Before encoding, triangles are ordered for the vertex cache in strips
+// (meshopt_optimizeVertexCacheStrip) and vertices for fetch (meshopt_optimizeVertexFetch):
+// the codecs predict from the previous vertex and triangle, so that order is what makes them
+// small. The strip order (the codec's and gzip's favourite: neighbouring triangles share an
+// edge, consecutive vertices are neighbours) gives 17% fewer gzip'd bytes than the plain
+// cache order on a 1.3 M-triangle tree, for a vertex cache a little less well used (ACMR;
+// docs/performance.md, "meshopt GLBs in the browser").
 //   POSITION    uint16 x3 (+2 bytes padding, stride 8) on the shared grid (the Draco path's
 //               error rule: 2^bits - 1 steps, bits <= 16), dequantized by the
 //               mesh node's translation (grid origin) and uniform scale (grid step); or float x3
@@ -62,12 +66,12 @@ std::vector<uint8_t> meshopt_encode_attributes(const void* data, size_t count, s
 
 namespace {
 
-// The mesh with triangles in vertex-cache order and vertices in first-use order.
+// The mesh with triangles in strip-like vertex-cache order and vertices in first-use order.
 TriMesh reordered(const TriMesh& in) {
     const size_t nv = in.vertex_count();
     TriMesh m;
     m.indices.resize(in.indices.size());
-    meshopt_optimizeVertexCache(m.indices.data(), in.indices.data(), in.indices.size(), nv);
+    meshopt_optimizeVertexCacheStrip(m.indices.data(), in.indices.data(), in.indices.size(), nv);
     std::vector<uint32_t> remap(nv);
     const size_t used = meshopt_optimizeVertexFetchRemap(remap.data(), m.indices.data(), m.indices.size(), nv);
     meshopt_remapIndexBuffer(m.indices.data(), m.indices.data(), m.indices.size(), remap.data());

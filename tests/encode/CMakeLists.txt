@@ -11,6 +11,6 @@ cambium_test(test_lod SOURCES test_lod.cpp LIBS cambium_encode cambium_mesh camb
 
 # Real mesher output on its quantization grid: no degenerate triangle decodes (.drc, Draco and
 # meshopt .glb), levels stay crack-free, meshopt round trips and validates.
-cambium_test(test_grid SOURCES test_grid.cpp LIBS cambium_encode cambium_mesh cambium_spec cambium_skeleton)
+cambium_test(test_grid SOURCES test_grid.cpp LIBS cambium_encode cambium_mesh cambium_spec cambium_skeleton meshoptimizer::meshoptimizer)
 target_compile_definitions(test_grid PRIVATE
   CAMBIUM_VALIDATE_GLTF_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/validate_gltf.mjs")

@@ -19,6 +19,8 @@
 
 #include <sys/wait.h>
 
+#include <meshoptimizer.h>
+
 #include "encode/encode.hpp"
 #include "encode/scene.hpp"
 #include "mesh/mesher.hpp"
@@ -228,6 +230,19 @@ TEST(Meshopt, DecodesToTheTrianglesItEncodes) {
     EXPECT_FALSE(d.normals.empty());
     EXPECT_EQ(d.texcoords.size(), 2 * d.vertex_count());
     std::printf("  meshopt glb %zu bytes (%zu triangles)\n", glb.size(), d.triangle_count());
+    // The strip order the encoder writes (meshoptimizer's order for compression: smaller once
+    // gzip'd) uses the vertex cache at most a quarter worse than meshoptimizer's cache order
+    // of the same triangles (average cache miss ratio, 16-entry FIFO; 0.81 against 0.68 on
+    // this tree), and better than the mesher's own order.
+    auto acmr = [&](const std::vector<uint32_t>& idx) {
+        return meshopt_analyzeVertexCache(idx.data(), idx.size(), d.vertex_count(), 16, 0, 0).acmr;
+    };
+    std::vector<uint32_t> cache_order(d.indices.size());
+    meshopt_optimizeVertexCache(cache_order.data(), d.indices.data(), d.indices.size(), d.vertex_count());
+    const float written = acmr(d.indices), best = acmr(cache_order), mesher = acmr(m.indices);
+    std::printf("  ACMR: written %.3f, cache order %.3f, mesher order %.3f\n", written, best, mesher);
+    EXPECT_LE(written, 1.25f * best);
+    EXPECT_LT(written, mesher);
 
     const encode::GlbParts parts = encode::split_glb(glb);
     const auto& used = parts.doc.at("extensionsRequired");

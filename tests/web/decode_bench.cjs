@@ -7,8 +7,10 @@
 // A benchmark, not a test: it prints figures and asserts nothing.
 //
 // usage: node decode_bench.cjs BUILD_DIR [SPEC.json]
-//   SPEC.json: a request body (e.g. python3 ../shared/bench/gen_tree.py 1000 --seed 2 > t.json);
-//   without it: {"species": "paper-birch", "seed": 1} at CAMBIUM_BENCH_VOXEL (default 0.015).
+//   SPEC.json: a request body; the million-triangle tree is gen_tree.py 1000 --seed 2
+//   as {"skeleton": ..., "mesh": {"voxel_size": 0.01, "max_error": 0}} (docs/performance.md,
+//   "meshopt GLBs in the browser"); without it: {"species": "paper-birch", "seed": 1} at
+//   CAMBIUM_BENCH_VOXEL (default 0.015), a small tree since its twigs are tubes.
 //   CAMBIUM_BENCH_RUNS (default 5), CAMBIUM_CHROMIUM (default /usr/bin/chromium).
 const { spawn } = require('node:child_process');
 const fs = require('node:fs');
