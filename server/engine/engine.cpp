@@ -601,7 +601,7 @@ TriMesh twig_tubes(const spec::TreeSpec& s, const Skeleton& sk, const std::vecto
     if (!sel.any()) return {};
     const auto t0 = clock_type::now();
     mesh::TubeStats ts;
-    TriMesh m = mesh::make_tubes(sk, axes, sel, v, &ts);
+    TriMesh m = mesh::make_tubes(sk, axes, sel, v, &ts, &s.model);
     if (s.mesh.uv == spec::Uv::none || (s.mesh.uv == spec::Uv::blend && s.model.type == spec::ModelType::cone_blend)) m.texcoords.clear();
     if (st) *st = {ts.tubes, ts.internodes, ts.triangles};
     if (ms) *ms += ms_since(t0);

@@ -39,8 +39,9 @@ struct Ring {
 
 class Builder {
 public:
-    Builder(const Skeleton& sk, const std::vector<model::InternodeAxis>& axes, double voxel, TriMesh& out)
-        : nodes_(sk.internodes()), axes_(axes), voxel_(voxel), m_(out) {}
+    Builder(const Skeleton& sk, const std::vector<model::InternodeAxis>& axes, double voxel, TriMesh& out,
+            const spec::Model* buds)
+        : nodes_(sk.internodes()), axes_(axes), voxel_(voxel), m_(out), buds_(buds) {}
 
     // The tube of one chain: its internodes in order, each the continuation of the one before.
     void chain(const std::vector<uint32_t>& path) {
@@ -73,7 +74,25 @@ public:
                 rings.push_back({ax.point(f), ax.tangent(f), radius_at(n, f), slope, i, f});
             }
         }
-        emit(rings, cut, path.size());
+        const Internode& last = nodes_[path.back()];
+        const bool bud = buds_ && !cut && last.terminal && !last.organ.scar;
+        double apex = -1;  // the bud's point past its crest
+        if (bud) {
+            // the terminal bud (model/field_program.hpp): a ring where it is widest; the apex
+            // comes as the tip cap's
+            const Ring e = rings.back();
+            const double L = buds_->bud_length * e.r, s1 = model::kBudSwell * L;
+            const double rw = model::bud_radius(*buds_, e.r, s1);
+            Ring w = e;
+            w.centre = add(e.centre, mul(e.t, s1));
+            w.r = rw;
+            w.slope = 0;  // the crest: its normal is radial
+            w.f = 1 + s1 / std::max(last.length(), 1e-300);
+            rings.back().slope = 0.5 * (e.slope + (rw - e.r) / s1);  // the twig's taper and the bud's flare
+            rings.push_back(w);
+            apex = L - s1;
+        }
+        emit(rings, cut, path.size(), apex);
     }
 
 private:
@@ -102,7 +121,8 @@ private:
         m_.indices.push_back(c);
     }
 
-    void emit(const std::vector<Ring>& rings, bool cut, size_t internodes) {
+    // apex >= 0: the tip cap is a cone of that height (a bud's point) instead of the tip radius.
+    void emit(const std::vector<Ring>& rings, bool cut, size_t internodes, double apex = -1) {
         double rmax = 0;
         for (const Ring& g : rings) rmax = std::max(rmax, g.r);
         const int n = tube_sides(rmax, voxel_);
@@ -142,11 +162,13 @@ private:
         uv[0] = 0.5f;
         const uint32_t sc = vertex(s.centre, mul(s.t, -1.0), uv);
         for (int j = 0; j < n; ++j) tri(first + uint32_t((j + 1) % n), first + uint32_t(j), sc);
-        // tip cap: a cone of height tip radius (flat at a saw cut)
+        // tip cap: a cone of height tip radius (flat at a saw cut; a bud's point past its crest)
         const Ring& e = rings.back();
         texcoord(e, P3{0, 0, 0}, uv);
         uv[0] = 0.5f;
-        const uint32_t tc = vertex(cut ? e.centre : add(e.centre, mul(e.t, e.r)), e.t, uv);
+        const double h = cut ? 0.0 : apex >= 0 ? apex : e.r;
+        if (apex >= 0) uv[1] += float(apex);
+        const uint32_t tc = vertex(add(e.centre, mul(e.t, h)), e.t, uv);
         const uint32_t last = first + uint32_t((R - 1) * n);
         for (int j = 0; j < n; ++j) tri(last + uint32_t(j), last + uint32_t((j + 1) % n), tc);
         ++stats_.tubes;
@@ -162,6 +184,7 @@ private:
     const std::vector<model::InternodeAxis>& axes_;
     double voxel_;
     TriMesh& m_;
+    const spec::Model* buds_;  // terminal buds (tips "bud"), or nullptr: round tips
 
 public:
     TubeStats stats_;
@@ -233,12 +256,12 @@ void leave_out_thinner(TubeSelection& sel, const Skeleton& sk, double min_radius
 }
 
 TriMesh make_tubes(const Skeleton& sk, const std::vector<model::InternodeAxis>& axes, const TubeSelection& sel,
-                   double voxel, TubeStats* stats) {
+                   double voxel, TubeStats* stats, const spec::Model* tips) {
     const auto& nodes = sk.internodes();
     const size_t N = nodes.size();
     if (sel.tube.size() != N || axes.size() != N) throw std::invalid_argument("make_tubes: one flag and axis per internode");
     TriMesh m;
-    Builder b(sk, axes, voxel, m);
+    Builder b(sk, axes, voxel, m, tips && tips->tip_buds ? tips : nullptr);
     // The continuation a chain follows out of each internode: the most aligned tube.
     auto next_of = [&](uint32_t i) -> int64_t {
         const Internode& n = nodes[i];

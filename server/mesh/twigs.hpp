@@ -79,9 +79,13 @@ struct TubeStats {
 };
 
 // The tubes of `sel` (select_tubes(sk, voxel), or any selection closed under children),
-// axes from model::internode_axes(sk, model). With normals and texture coordinates.
+// axes from model::internode_axes(sk, model). With normals and texture coordinates. With
+// `tips` whose tip_buds is set, a chain that ends at a branch tip (Internode::terminal, not
+// cut) ends in the terminal bud of model::bud_radius: a ring at its crest (kBudSwell L,
+// bud_width tip radii) and a cone to its point at L = bud_length tip radii, instead of the
+// cone of height tip radius.
 TriMesh make_tubes(const Skeleton& sk, const std::vector<model::InternodeAxis>& axes, const TubeSelection& sel,
-                   double voxel, TubeStats* stats = nullptr);
+                   double voxel, TubeStats* stats = nullptr, const spec::Model* tips = nullptr);
 
 // Appends `part` to `into` as separate components: the attributes `into` has are kept
 // (normals, texture coordinates: those of `part`, or (0, 0) where it has none; colours:

@@ -57,9 +57,13 @@ struct Cone {
     double bend = 0;
 };
 
-// Wyvill cone slot in the frame where the cone runs from `a` along `ab` (field.h).
-void cone_slot(float* p, const P3& a, const P3& ab, double rb, double rt, double v0, const P3& e1) {
-    const double offset = std::min(rb, rt);
+// Wyvill cone slot in the frame where the cone runs from `a` along `ab` (field.h), its
+// surface `offset` outside the inner cone (default min(rb, rt): a lone cone's nominal
+// radii; a larger one makes the inner cone's radius negative towards a point, which keeps
+// the surface at the nominal radius while the field's support stays that of `offset`).
+void cone_slot(float* p, const P3& a, const P3& ab, double rb, double rt, double v0, const P3& e1,
+               double offset = -1) {
+    if (offset < 0) offset = std::min(rb, rt);
     const double R = wyvill_support_for_offset(offset);
     const double len2 = dot(ab, ab);
     for (int k = 0; k < 3; ++k) {
@@ -76,8 +80,8 @@ void cone_slot(float* p, const P3& a, const P3& ab, double rb, double rt, double
     p[CM_CONE_V0] = float(v0);
 }
 
-double support_radius(double rb, double rt) {
-    const double offset = std::min(rb, rt);
+double support_radius(double rb, double rt, double offset = -1) {
+    if (offset < 0) offset = std::min(rb, rt);
     return std::max(rb, rt) - offset + wyvill_support_for_offset(offset);
 }
 
@@ -178,6 +182,17 @@ public:
             grow(c.a, sup);
             grow(c.b, sup);
         }
+        push();
+    }
+    // A straight cone from a (radius ra) to b (radius rb) whose surface lies `offset` outside
+    // its inner cone (cone_slot), with texture weight along e1 from v0.
+    void cone_offset(const P3& a, const P3& b, double ra, double rb, double offset, double v0, const P3& e1) {
+        float s[CM_PRIM_STRIDE] = {};
+        cone_slot(s, a, sub(b, a), ra, rb, v0, e1, offset);
+        slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
+        const double sup = support_radius(ra, rb, offset);
+        grow(a, sup);
+        grow(b, sup);
         push();
     }
     // A Wyvill line segment with support R (a negative-field primitive before SCALE).
@@ -668,6 +683,53 @@ void emit_term(Writer& wr, const std::vector<Internode>& nodes, const Cones& g, 
     wr.end();
 }
 
+// The terminal bud past internode i's tip (field_program.hpp, kBudSwell): one term
+// [C, A, MAX, B, MAX, C, SCALE -1, SUM] = max(C, A, B) - C, where C is the twig's cone as
+// its own term has it (without texture weight) and A, B the bud's two cones along the tip's
+// tangent. Summed with the twig's own term it gives the union of twig and bud: no bulge where
+// they meet (a sum would swell there), the bud's surface at its profile's radius, and exactly
+// 0 wherever A and B are (past their supports), so its box is theirs.
+void emit_bud(Writer& wr, const std::vector<Internode>& nodes, const Cones& g, uint32_t i, const spec::Model& params) {
+    const Internode& n = nodes[i];
+    const Cone& c = g.cone[i];
+    const double r = c.rt;
+    P3 tip = c.b, t = unit(sub(c.b, c.a));
+    BendFrame bf;
+    const P3* pv = parent_axis(nodes, i);
+    if (c.bend > 0 && pv && bend_frame(c, *pv, bf)) {
+        const double th = bf.arc / bf.R;
+        t = unit(sub(mul(bf.et, std::cos(th)), mul(bf.er, std::sin(th))));
+    }
+    const double L = params.bud_length * r, s1 = kBudSwell * L;
+    const double rw = params.bud_width * r, rp = kBudPoint * r;
+    // One offset for both cones, half the smaller radius: their rounded ends then reach at
+    // most that far past the crest (a larger one lets B's start round out behind the crest,
+    // past A's flank), and the field's support stays a fair part of the twig's. B ends at
+    // L - c, with the profile's radius r_e there, where its rounded end reaches L:
+    // c = sqrt(2 offset r_e - r_e^2) (a fixed point, found in a few steps).
+    const double offset = 0.5 * std::min(r, rw);
+    double c_end = 0, r_end = rp;
+    for (int k = 0; k < 8; ++k) {
+        c_end = std::sqrt(std::max(0.0, 2 * offset * r_end - r_end * r_end));
+        r_end = bud_radius(params, r, L - c_end);
+    }
+    const P3 m = add(tip, mul(t, s1)), e = add(tip, mul(t, L - c_end));
+    const double v1 = c.v0 + n.length();  // v past the tip (the arc length along the axis)
+    wr.begin(int32_t(i));
+    Cone plain = c;
+    plain.e1 = P3{0, 0, 0};
+    wr.cone(plain, pv);
+    wr.cone_offset(tip, m, r, rw, offset, v1, c.e1);
+    wr.op(CM_OP_MAX);
+    wr.cone_offset(m, e, rw, r_end, offset, v1 + s1, c.e1);
+    wr.op(CM_OP_MAX);
+    wr.cone(plain, pv);
+    wr.scale(-1);
+    wr.op(CM_OP_SUM);
+    wr.clip_box(add(tip, mul(t, 0.5 * L)), 0.5 * L + support_radius(r, rw, offset));
+    wr.end();
+}
+
 // The joint compensation at internode i's tip (docs/model.md): one summed term
 // [A, B_1 .. B_k, J, JOINT(k + 1)] of the same cones as the members' own terms (plain
 // cones without texture weight), -J (sum - max); zero beyond J's ball, so its box is that
@@ -692,6 +754,14 @@ void emit_joint(Writer& wr, const std::vector<Internode>& nodes, const std::vect
 }
 
 }  // namespace
+
+double bud_radius(const spec::Model& params, double r, double s) {
+    const double L = params.bud_length * r, s1 = kBudSwell * L;
+    const double rw = params.bud_width * r, rp = kBudPoint * r;
+    if (s < 0 || s > L) return 0;
+    if (s <= s1) return r + (rw - r) * s / s1;
+    return rw + (rp - rw) * (s - s1) / (L - s1);
+}
 
 Point InternodeAxis::point(double f) const {
     if (!bent) return lerp(a, b, f);
@@ -779,6 +849,11 @@ FieldProgram build_blobtree(const Skeleton& sk, const spec::Model& params) {
         if (g.group_of[i] >= 0) continue;  // its cone is in its parent's group
         emit_term(wr, nodes, g, i, params);
     }
+    if (params.tip_buds)
+        for (uint32_t i : order) {
+            const Internode& n = nodes[i];
+            if (!dropped[i] && n.terminal && n.organ.pruned_at < 0 && !n.organ.scar) emit_bud(wr, nodes, g, i, params);
+        }
     for (uint32_t i : order)
         if (!dropped[i] && g.joint_flat[i] > 0) emit_joint(wr, nodes, dropped, g, i);
     prog.description = describe(params);

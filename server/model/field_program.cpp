@@ -439,7 +439,7 @@ nlohmann::json describe_json(const spec::Model& params) {
                 {"swelling_extent", params.swelling_extent},
                 {"division", spec::division_name(params.division)},
                 {"reaction_wood", params.reaction_wood_auto ? nlohmann::json("auto") : nlohmann::json(params.reaction_wood)}};
-    return {{"type", spec::model_type_name(params.type)},
+    nlohmann::json d = {{"type", spec::model_type_name(params.type)},
             {"version", versions::blobtree},
             {"bulge_reduction", params.bulge_reduction},
             {"bulge_factor", params.bulge_factor},
@@ -450,6 +450,9 @@ nlohmann::json describe_json(const spec::Model& params) {
             {"pcm_bulge", params.pcm_bulge},
             {"collar_bulge", params.collar_bulge},
             {"bend", params.bend}};
+    // named only when on, so the keys of round tips (every earlier result) hold
+    if (params.tip_buds) d["tips"] = {{"bud_length", params.bud_length}, {"bud_width", params.bud_width}};
+    return d;
 }
 
 std::string describe(const spec::Model& params) { return describe_json(params).dump(); }

@@ -96,6 +96,18 @@ struct InternodeAxis {
 };
 std::vector<InternodeAxis> internode_axes(const Skeleton& skeleton, const spec::Model& params);
 
+// Terminal buds ("model": {"tips": "bud"}). Seed 001 section 4 names its hemispherical tip
+// caps as a defect ("more work needs to be done to correctly model the branch tips"); a
+// growing shoot ends in a terminal bud, an ovoid of bud scales wider than the twig below and
+// pointed. Past the tip of every terminal internode (Internode::terminal, not cut, not
+// scarred) of tip radius r, along the axis's tangent there, a solid of revolution of length
+// L = bud_length r whose radius runs linearly from r at its base to bud_width r at
+// kBudSwell L and to kBudPoint r at L. The field takes it as the union of two cones with the
+// twig's (blobtree.cpp emit_bud), the tubes as two rings and an apex (mesh/twigs.cpp).
+inline constexpr double kBudSwell = 0.35, kBudPoint = 0.1;
+// The profile's radius at distance s past the tip (0 beyond L).
+double bud_radius(const spec::Model& params, double tip_radius, double s);
+
 // The slot a brick (the ball of radius rho around p) should list for term i, which
 // term_bounds gives with its bounds: the term's own, or a cheaper term with the same
 // values over the ball -- a PCM2 term whose item is exactly zero there is its other item's

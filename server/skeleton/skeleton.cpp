@@ -137,6 +137,10 @@ Skeleton Skeleton::from_spec(const spec::TreeSpec& spec) {
         node.parent_t = node.continuation ? 1.0 : spec::segment_param(node.start, par.start, par.end);
     }
     if (!have_root) throw std::logic_error("Skeleton::from_spec: no root");
+    // a tip: nothing continues from its end (laterals along it leave the tip a tip)
+    for (Internode& node : s.nodes_)
+        node.terminal = std::none_of(node.children.begin(), node.children.end(),
+                                     [&](uint32_t c) { return s.nodes_[c].continuation; });
 
     spec::radius_bounds(in, s.lo_, s.hi_);
     s.canonical_ = canonical_of(s.nodes_);

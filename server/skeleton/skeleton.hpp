@@ -23,6 +23,9 @@ struct Internode {
     double parent_t = 0;                 // where it starts on the parent's axis, in [0, 1]
     bool continuation = false;           // starts at the parent's end (parent_t == 1)
     std::vector<uint32_t> children;      // indices, sorted by id
+    bool terminal = false;               // a branch tip: no child continues from its end in the
+                                         // whole skeleton (without() keeps it: where tubes
+                                         // continue the wood is not a tip)
     spec::Organ organ;                   // per-internode BlobTree options
     double length() const;
 };

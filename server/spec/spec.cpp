@@ -200,7 +200,8 @@ Model parse_model(const json& v) {
     }
     // Parameters belong to one model type; on the other they would be silently ignored.
     static const std::vector<const char*> blobtree_only = {"bulge_reduction", "bulge_factor", "joint_union",
-                                                           "junction", "ridge_offsets", "pcm_width", "pcm_bulge", "collar_bulge", "bend"};
+                                                           "junction", "ridge_offsets", "pcm_width", "pcm_bulge", "collar_bulge", "bend",
+                                                           "tips", "bud_length", "bud_width"};
     static const std::vector<const char*> cone_blend_only = {"radius_blend", "swelling", "swelling_extent",
                                                              "division", "reaction_wood"};
     const bool cone = m.type == ModelType::cone_blend;
@@ -252,6 +253,25 @@ Model parse_model(const json& v) {
         double d = get_number(*f, Ptr(ptr, "bend"));
         if (!(d >= 0 && d <= 45)) invalid(Ptr(ptr, "bend"), "bend " + num(d) + " degrees is outside [0, 45]");
         m.bend = d;
+    }
+    if (const json* t = find(v, "tips")) {
+        const std::string& s = get_string(*t, Ptr(ptr, "tips"));
+        if (s == "round") m.tip_buds = false;
+        else if (s == "bud") m.tip_buds = true;
+        else invalid(Ptr(ptr, "tips"), "unknown tips " + quote_str(s) + "; expected \"round\" or \"bud\"");
+    }
+    for (const char* k : {"bud_length", "bud_width"})
+        if (find(v, k) && !m.tip_buds)
+            invalid(Ptr(ptr, k), std::string("\"") + k + "\" applies with \"tips\": \"bud\"");
+    if (const json* f = find(v, "bud_length")) {
+        double d = get_number(*f, Ptr(ptr, "bud_length"));
+        if (!(d >= 1 && d <= 12)) invalid(Ptr(ptr, "bud_length"), "bud_length " + num(d) + " tip radii is outside [1, 12]");
+        m.bud_length = d;
+    }
+    if (const json* f = find(v, "bud_width")) {
+        double d = get_number(*f, Ptr(ptr, "bud_width"));
+        if (!(d >= 0.6 && d <= 3)) invalid(Ptr(ptr, "bud_width"), "bud_width " + num(d) + " tip radii is outside [0.6, 3]");
+        m.bud_width = d;
     }
     if (const json* j = find(v, "radius_blend")) {
         const std::string& s = get_string(*j, Ptr(ptr, "radius_blend"));
@@ -891,7 +911,7 @@ const std::vector<ObjectFields>& accepted_fields() {
         {"/skeleton", {"internodes"}},
         {"/skeleton/internodes/*", {"id", "parent", "start", "end", "base_radius", "tip_radius", "junction", "pruned", "scar",
                                     "bend"}},
-        {"/model", {"type", "bulge_reduction", "bulge_factor", "joint_union", "junction", "ridge_offsets", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "radius_blend",
+        {"/model", {"type", "bulge_reduction", "bulge_factor", "joint_union", "junction", "ridge_offsets", "pcm_width", "pcm_bulge", "collar_bulge", "bend", "tips", "bud_length", "bud_width", "radius_blend",
                     "swelling", "swelling_extent", "division", "reaction_wood"}},
         {"/mesh", {"voxel_size", "uv", "max_error", "max_triangles", "twigs", "wind"}},
         {"/draco", {"position_bits", "normal_bits", "texcoord_bits", "encode_speed", "decode_speed"}},

@@ -82,6 +82,12 @@ struct Model {
     double pcm_bulge = 20;           // PCM bulge parameter k in [0, 50] among a tip's branches (ridges)
     double collar_bulge = 3;         // PCM bulge k of a lateral against its parent (collars), [0, 20]
     double bend = 0;                 // Barr bend of laterals, degrees [0, 45]
+    // "tips": "round" (the paper's hemispherical caps) or "bud": a terminal bud past every
+    // branch tip (model/field_program.hpp, BudProfile), bud_length tip radii long, swelling
+    // to bud_width tip radii; applies to the field and to the twig tubes
+    bool tip_buds = false;
+    double bud_length = 4;           // [1, 12] tip radii
+    double bud_width = 1.3;          // [0.6, 3] tip radii
     // cone-blend (Hart & Baker, seed 000 section 2)
     RadiusBlend radius_blend = RadiusBlend::linear;  // "spatial" (eq 4) or "linear" (eq 5)
     bool swelling = true;            // cubic swelling of a lateral's base to its parent's radius

@@ -687,6 +687,18 @@ TEST(Engine, TwigsOnASpeciesPreset) {
     EXPECT_GT(tube_vertices, 100u);
     EXPECT_EQ(other, 0u);
 
+    // terminal buds ("tips": "bud"): every tip chain ends in one, the wood and tubes stay as
+    // many closed solids, the answer is another key
+    doc = {{"species", "paper-birch"}, {"seed", 1}, {"model", {{"tips", "bud"}}}};
+    const RunResult bud = engine().run_text(doc.dump(), {});
+    const MeshOutput& bm = bud.mesh();
+    std::printf("paper-birch with buds: %zu triangles (%zu tubes, %zu triangles; round %zu)\n", bm.geometry.triangle_count(),
+                bm.twigs.tubes, bm.twigs.triangles, m.twigs.triangles);
+    EXPECT_EQ(bm.twigs.tubes, m.twigs.tubes);
+    EXPECT_GT(bm.twigs.triangles, m.twigs.triangles);
+    EXPECT_VALID_SOLIDS(bm.geometry, 1 + bm.twigs.tubes);
+    EXPECT_NE(bud.key, r.key);
+
     // a budget counts the tubes: the answer is within it; below the tubes alone, a 422
     doc = {{"species", "paper-birch"}, {"seed", 1}, {"mesh", {{"max_triangles", m.twigs.triangles + 3000}}}};
     const RunResult n = engine().run_text(doc.dump(), {});

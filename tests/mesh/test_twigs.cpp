@@ -224,6 +224,52 @@ TEST(Twigs, RingsFollowTheTaper) {
     EXPECT_NEAR(dist(apex, centres[2]), 0.003, 1e-6);
 }
 
+// "tips": "bud" (model::bud_radius): a chain that ends at a branch tip ends in its terminal
+// bud -- the crest ring at kBudSwell L of bud_width tip radii, the apex at L = bud_length
+// tip radii past the tip along the axis -- and stays one closed outward solid; a chain that
+// ends at a saw cut keeps its flat cap; the rest of the tube is the same.
+TEST(Twigs, TerminalBudsEndTheTipChains) {
+    const json nodes = json::array({node(0, nullptr, {0, 0, 0}, {0, 0, 0.5}, 0.05, 0.04),
+                                    node(1, 0, {0, 0, 0.5}, {0, 0.1, 0.8}, 0.012, 0.009),
+                                    node(2, 1, {0, 0.1, 0.8}, {0.05, 0.1, 1.1}, 0.008, 0.003)});
+    const Made round = make(parse(nodes));
+    const spec::TreeSpec s = parse(nodes, 0.01, {{"type", "blobtree"}, {"tips", "bud"}, {"bud_length", 5}, {"bud_width", 1.5}});
+    ASSERT_TRUE(s.model.tip_buds);
+    Made m{Skeleton::from_spec(s), {}, {}, {}, {}};
+    m.sel = mesh::select_tubes(m.sk, 0.01);
+    m.axes = model::internode_axes(m.sk, s.model);
+    m.mesh = mesh::make_tubes(m.sk, m.axes, m.sel, 0.01, &m.stats, &s.model);
+    EXPECT_VALID_SOLIDS(m.mesh, 1);
+    const int n = mesh::tube_sides(0.012, 0.01);
+    EXPECT_EQ(m.mesh.vertex_count(), round.mesh.vertex_count() + size_t(n)) << "one ring more: the crest";
+    EXPECT_EQ(m.mesh.triangle_count(), round.mesh.triangle_count() + size_t(2 * n));
+    const P3 tip = {0.05, 0.1, 1.1}, a = {0, 0.1, 0.8};
+    const double len = dist(tip, a);
+    const P3 t = {(tip[0] - a[0]) / len, (tip[1] - a[1]) / len, (tip[2] - a[2]) / len};
+    const double r = 0.003, L = 5 * r, s1 = model::kBudSwell * L;
+    const P3 crest = {tip[0] + s1 * t[0], tip[1] + s1 * t[1], tip[2] + s1 * t[2]};
+    for (int j = 0; j < n; ++j) EXPECT_NEAR(dist(pos(m.mesh, ring_vertex(0, n, 3, j)), crest), 1.5 * r, 1e-6);
+    const P3 apex = pos(m.mesh, m.mesh.vertex_count() - 1);
+    const P3 want = {tip[0] + L * t[0], tip[1] + L * t[1], tip[2] + L * t[2]};
+    EXPECT_NEAR(dist(apex, want), 0.0, 1e-6);
+    EXPECT_NEAR(model::bud_radius(s.model, r, s1), 1.5 * r, 1e-12);
+    EXPECT_NEAR(model::bud_radius(s.model, r, L), model::kBudPoint * r, 1e-12);
+    // the rings before the tip are the round tube's
+    for (size_t v = 0; v < size_t(3 * n); ++v) EXPECT_EQ(pos(m.mesh, v), pos(round.mesh, v));
+    // texture v runs on past the tip to the point
+    EXPECT_GT(m.mesh.texcoords[2 * (m.mesh.vertex_count() - 1) + 1], m.mesh.texcoords[2 * ring_vertex(0, n, 3, 0) + 1]);
+    // a saw cut is not a tip: flat, as without buds
+    json cut = nodes;
+    cut[2]["pruned"] = 0.5;
+    const spec::TreeSpec sc = parse(cut, 0.01, {{"type", "blobtree"}, {"tips", "bud"}});
+    Made c{Skeleton::from_spec(sc), {}, {}, {}, {}};
+    c.sel = mesh::select_tubes(c.sk, 0.01);
+    c.axes = model::internode_axes(c.sk, sc.model);
+    c.mesh = mesh::make_tubes(c.sk, c.axes, c.sel, 0.01, &c.stats, &sc.model);
+    EXPECT_EQ(c.mesh.vertex_count(), round.mesh.vertex_count());
+    EXPECT_VALID_SOLIDS(c.mesh, 1);
+}
+
 // The start cap lies inside the parent's surface: a lateral's on the parent's axis,
 // within its radius; a continuation's within the parent's tip radius of its end.
 TEST(Twigs, StartCapInsideTheParent) {

@@ -452,6 +452,67 @@ TEST(BlobTreeOrgans, CallusRollGrowsOverASawCut) {
     }
 }
 
+// (d4) Seed 001 section 4's defect, one step: "tipped by hemispherical caps". With
+// "tips": "bud" every branch tip ends in a terminal bud (model::bud_radius): on the lateral
+// (0, 0, 1)-(1, 0, 1), radii 0.08 -> 0.05, the surface along its axis reaches the bud's
+// length past the tip (round: one tip radius), is bud_width tip radii wide at its crest,
+// meets the twig without a ring (the union, not a sum), and leaves the twig itself as it was.
+TEST(BlobTreeOrgans, TerminalBudsReplaceTheHemisphericalCaps) {
+    json doc = {{"skeleton",
+                 {{"internodes",
+                   {node(0, nullptr, {0, 0, 0}, {0, 0, 2}, 0.2, 0.15), node(1, 0, {0, 0, 1}, {1, 0, 1}, 0.08, 0.05)}}}},
+                {"model", {{"type", "blobtree"}}}};
+    const double r = 0.05;
+    const Field round(doc);
+    for (const auto& [length, width] : std::vector<std::pair<double, double>>{{4, 1.3}, {6, 0.8}, {2.5, 1.6}}) {
+        doc["model"]["tips"] = "bud";
+        doc["model"]["bud_length"] = length;
+        doc["model"]["bud_width"] = width;
+        const Field bud(doc);
+        const double L = length * r, s1 = model::kBudSwell * L;
+        const double reach = bud.hit({0.9, 0, 1}, {1, 0, 0}, 1.0) - 0.1, reach_round = round.hit({0.9, 0, 1}, {1, 0, 0}, 1.0) - 0.1;
+        const double crest = bud.hit({1 + s1, 0, 1}, {0, 1, 0}, 1.0), base = bud.hit({1.0, 0, 1}, {0, 1, 0}, 1.0);
+        const double mid = bud.hit({0.6, 0, 1}, {0, 0, 1}, 1.0), mid_round = round.hit({0.6, 0, 1}, {0, 0, 1}, 1.0);
+        // the trunk's tip: a bud of length * 0.15 along +z
+        const double top = bud.hit({0, 0, 1.9}, {0, 0, 1}, 2.0) - 0.1;
+        std::printf("bud length %g width %g: past the tip %.4f (L %.4f; round %.4f), crest %.4f (%.4f), at the tip %.4f "
+                    "(r %.3f), mid-twig %.5f (round %.5f), the trunk's bud %.4f (L %.3f)\n", length, width, reach, L,
+                    reach_round, crest, width * r, base, r, mid, mid_round, top, length * 0.15);
+        EXPECT_NEAR(reach_round, r, 0.1 * r) << "the paper's hemispherical cap";
+        EXPECT_GT(reach, 0.9 * L);
+        EXPECT_LT(reach, 1.05 * L);
+        EXPECT_NEAR(crest, width * r, 0.08 * width * r) << "the bud's crest";
+        EXPECT_NEAR(base, r, 0.06 * r) << "no ring where the bud meets the twig";
+        EXPECT_NEAR(mid, mid_round, 1e-4) << "the twig itself is unchanged";
+        EXPECT_GT(top, 0.9 * length * 0.15);
+        EXPECT_LT(top, 1.05 * length * 0.15);
+        // the profile along the bud against model::bud_radius: within 5% of the crest's radius,
+        // but for where the cones' rounded ends round it, over about their offset (half the
+        // smaller radius): either side of the crest, and the point's last offset and more,
+        // blunt there on a stubby bud (up to 11% of the crest at 2.5 x 1.6)
+        const spec::Model params = spec::parse(doc).model;
+        const double offset = 0.5 * std::min(1.0, width) * r;
+        double worst = 0, worst_crest = 0, fattest_point = -1;
+        for (int k = 1; k < 40; ++k) {
+            const double sk = L * k / 40.0;
+            const double d = bud.hit({1 + sk, 0, 1}, {0, 0, 1}, 1.0) - model::bud_radius(params, r, sk);
+            if (std::abs(sk - s1) < offset) worst_crest = std::max(worst_crest, std::abs(d));
+            else if (sk > L - 2 * offset) fattest_point = std::max(fattest_point, d);
+            else worst = std::max(worst, std::abs(d));
+        }
+        std::printf("  profile: worst %.4f from bud_radius (%.1f%% of the crest), %.4f near the crest (%.0f%%), "
+                    "%+.4f at most near the point\n", worst, 100 * worst / (width * r), worst_crest,
+                    100 * worst_crest / (width * r), fattest_point);
+        EXPECT_LT(worst, 0.05 * width * r);
+        EXPECT_LT(worst_crest, 0.2 * width * r);
+        EXPECT_LT(fattest_point, 0.15 * width * r);
+    }
+    // a cut or scarred tip is not a bud
+    doc["skeleton"]["internodes"][1]["pruned"] = 0.8;
+    const Field cut(doc);
+    EXPECT_LT(cut.hit({0.5, 0, 1}, {1, 0, 0}, 1.0), 0.31) << "the saw cut at 0.8 ends the lateral";
+}
+
 // (e) Section 3.5: bent internodes keep their endpoints; collinear continuations are
 // not bent.
 TEST(BlobTreeOrgans, BentInternodesKeepTheirEndpoints) {

@@ -11,7 +11,8 @@
 // the levels of detail, --only t for the geometric bark beside the bark maps and a whole
 // mulberry: seed 000 Fig 7, --only y for Figures 10-11's union / blend / PCM panels, --only x for the octahedral impostor's atlases:
 // docs/impostors.md, --only s for the presets before and after their habits: docs/species.md, --only z for
-// whole trees with geometric bark: docs/bark.md). Not a test: run it
+// whole trees with geometric bark: docs/bark.md, --only T for the branch tips: round caps against
+// terminal buds). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -1559,6 +1560,35 @@ int main(int argc, char** argv) {
         // (p) twigs thinner than the grid (issue 24 part 1): the paper birch preset's crotch and
         // the twigs hanging past it, at the preset's voxel, with "twigs": "implicit" (the field
         // breaks the 5 mm twigs into beads) and "tubes" (the default), side by side.
+        // (T) branch tips (seed 001 section 4's hemispherical caps; issue 27 part 7): a shoot
+        // with two laterals, "tips" round against "bud", meshed fine enough that its tips are
+        // field (left pair) and coarse enough that they are tubes (right pair).
+        if (want('T')) {
+            std::printf("(T) branch tips: round caps against terminal buds, field and tubes\n");
+            const std::vector<Node> shoot = {
+                {0, -1, {0, 0, 0}, {0, 0, 0.12}, 0.010, 0.0075},
+                {1, 0, {0, 0, 0.12}, {0.012, 0, 0.23}, 0.0075, 0.005},
+                {2, 0, {0, 0, 0.075}, {0.07, 0.005, 0.14}, 0.005, 0.0035},
+                {3, 1, {0.006, 0, 0.175}, {-0.05, 0.01, 0.235}, 0.0045, 0.003},
+            };
+            std::vector<preview::Image> row;
+            for (double voxel : {0.0012, 0.004}) {
+                for (const char* tips : {"{\"tips\":\"round\"}", "{\"tips\":\"bud\"}"}) {
+                    auto r = mesh_of(*engine, std::string("shoot ") + tips + " @" + fmt("%g", voxel), spec_json(shoot, voxel, tips));
+                    std::printf("  %-22s %zu tubes, %zu tube triangles\n", "", r.RunResult::mesh().twigs.tubes,
+                                r.RunResult::mesh().twigs.triangles);
+                    preview::View v = doc_view(240, 420);
+                    v.azimuth_deg = -75;
+                    v.elevation_deg = 15;
+                    v.use_frame = true;
+                    v.frame_lo = {-0.06f, -0.02f, 0.08f};
+                    v.frame_hi = {0.08f, 0.02f, 0.25f};
+                    row.push_back(draw(r.mesh, v));
+                }
+            }
+            save("bt-tips.png", preview::side_by_side(row, 20));
+        }
+
         if (want('p')) {
             std::printf("(p) twigs: implicit against tubes, paper birch seed 1\n");
             std::vector<preview::Image> pair;

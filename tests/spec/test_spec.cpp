@@ -1086,6 +1086,26 @@ TEST(SpecOrgans, InternodeOptionsRejectedWithPointers) {
     EXPECT_PROBLEM(parse_json(m), 422, "/model/ridge_offsets");
     m["model"] = {{"joint_union", 0}};
     EXPECT_EQ(spec::parse(m).model.joint_union, 0);
+    // terminal buds
+    m["model"] = {{"tips", "bud"}, {"bud_length", 5}, {"bud_width", 1.5}};
+    const auto buds = spec::parse(m).model;
+    EXPECT_TRUE(buds.tip_buds);
+    EXPECT_EQ(buds.bud_length, 5);
+    EXPECT_EQ(buds.bud_width, 1.5);
+    m["model"] = {{"tips", "round"}};
+    EXPECT_FALSE(spec::parse(m).model.tip_buds);
+    m["model"] = {{"tips", "pointy"}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/tips");
+    m["model"] = {{"tips", true}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/tips");
+    m["model"] = {{"bud_length", 4}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/bud_length");
+    m["model"] = {{"tips", "bud"}, {"bud_length", 13}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/bud_length");
+    m["model"] = {{"tips", "bud"}, {"bud_width", 0.5}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/bud_width");
+    m["model"] = {{"type", "cone-blend"}, {"tips", "bud"}};
+    EXPECT_PROBLEM(parse_json(m), 422, "/model/tips");
 }
 
 // ---------------------------------------------------------------- L-system input
