@@ -11,7 +11,9 @@
 // the levels of detail, --only t for the geometric bark beside the bark maps and a whole
 // mulberry: seed 000 Fig 7, --only y for Figures 10-11's union / blend / PCM panels, --only x for the octahedral impostor's atlases:
 // docs/impostors.md, --only s for the presets before and after their habits: docs/species.md, --only z for
-// whole trees with geometric bark: docs/bark.md). Not a test: run it
+// whole trees with geometric bark: docs/bark.md; upper case for the seed 001 figures of docs/figures.md: --only B
+// for Figure 3's BlobTree, --only C for Figure 4's precise contact, --only G for Figure 6's bulge, --only P for
+// Figure 15's poplar). Not a test: run it
 // by hand after changing the model and commit the
 // pictures with the doc.
 #include <algorithm>
@@ -47,6 +49,7 @@
 #include "preview/preview.hpp"
 #include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
+#include "support/blobtree_listing.hpp"
 #include "support/mesh_check.hpp"
 
 using namespace cambium;
@@ -444,7 +447,7 @@ int main(int argc, char** argv) {
         else if (a == "--quick") voxel_scale = 2.5;
         else if (a == "--only" && i + 1 < argc) only = argv[++i];
         else {
-            std::fprintf(stderr, "usage: %s [--out DIR] [--gen gen_tree.py] [--quick] [--only LETTERS]\n", argv[0]);
+            std::fprintf(stderr, "usage: %s [--out DIR] [--gen gen_tree.py] [--quick] [--only LETTERS] (a-z, and B C G P)\n", argv[0]);
             return 2;
         }
     }
@@ -1263,6 +1266,291 @@ int main(int argc, char** argv) {
                     std::printf("  %s-%s %.0f%% / %.0f%%", names[i], names[j], 100 * height(fr, fb, i, j), 100 * height(fr, fs, i, j));
                 std::printf("\n");
             }
+        }
+
+        // (B) seed 001 Figure 3, "A model built from the BlobTree": one small tree that uses
+        // every operator of the builder (proto/examples/blobtree-operators.json), each
+        // vertex coloured by the BlobTree nodes its surface comes from (the terms' fields
+        // there as weights), and the tree of operators printed (docs/model.md).
+        if (want('B')) {
+            std::printf("(B) Figure 3: a model built from the BlobTree\n");
+            const std::string spec = read_file(std::string(CAMBIUM_SOURCE_DIR) + "/proto/examples/blobtree-operators.json");
+            auto r = mesh_of(*engine, "operators", spec);
+            const BlobField f(spec);
+            const test::BlobTreeListing L = test::blobtree_listing(f.prog);
+            for (size_t i = 0; i < L.terms.size(); ++i)
+                std::printf("  term %zu (internode %d): %s\n", i, f.prog.bounds[i].internode, L.terms[i].text.c_str());
+            std::printf("  nodes:");
+            for (const auto& [k, n] : L.nodes) std::printf(" %s %d,", k.c_str(), n);
+            std::printf("\n");
+            // the colour of a term by the node that makes it: saw cut, scar, ridge junction,
+            // collar, bent cone, plain cone (the summation blend's leaves)
+            std::vector<std::array<double, 3>> colour;
+            size_t kinds[6] = {};
+            for (const auto& t : L.terms) {
+                const auto has = [&](const char* k) { return t.nodes.count(k) > 0; };
+                const int kind = has("min") ? 0 : has("negative") ? 1 : has("pcm") ? 2 : has("pcm-contact") ? 3 : has("bend") ? 4 : 5;
+                static const std::array<double, 3> palette[6] = {{205, 70, 60},  {95, 160, 75},  {70, 120, 205},
+                                                                 {60, 170, 175}, {225, 150, 60}, {214, 197, 176}};
+                colour.push_back(palette[kind]);
+                ++kinds[kind];
+            }
+            std::printf("  terms by colour: saw cut %zu, scar %zu, ridge junction %zu, collar %zu, bent cone %zu, cone %zu\n",
+                        kinds[0], kinds[1], kinds[2], kinds[3], kinds[4], kinds[5]);
+            TriMesh m = r.mesh;
+            m.texcoords.clear();
+            m.colors.assign(3 * m.vertex_count(), 0);
+            for (size_t v = 0; v < m.vertex_count(); ++v) {
+                const double x = m.positions[3 * v], y = m.positions[3 * v + 1], z = m.positions[3 * v + 2];
+                std::array<double, 3> c{0, 0, 0};
+                double wsum = 0;
+                for (size_t i = 0; i < f.prog.size(); ++i) {
+                    const double t = fieldd::term_field_d(x, y, z, f.prog.prims.data() + size_t(f.prog.bounds[i].slot) * CM_PRIM_STRIDE);
+                    const double w = t * t;  // the dominant node's colour, blended where two meet
+                    for (int k = 0; k < 3; ++k) c[size_t(k)] += w * colour[i][size_t(k)];
+                    wsum += w;
+                }
+                for (int k = 0; k < 3; ++k)
+                    m.colors[3 * v + size_t(k)] = uint8_t(std::clamp(wsum > 0 ? c[size_t(k)] / wsum : 214.0, 0.0, 255.0));
+            }
+            preview::View v = doc_view(400, 820);
+            v.azimuth_deg = -25;
+            v.elevation_deg = 14;
+            v.base = {255, 255, 255};
+            v.ambient = 0.45f;
+            preview::View c = doc_view(560, 820);
+            c.base = v.base;
+            c.ambient = v.ambient;
+            c.azimuth_deg = -35;
+            c.elevation_deg = 30;
+            c.use_frame = true;
+            c.frame_lo = {-0.45f, -0.45f, 0.35f};
+            c.frame_hi = {0.35f, 0.2f, 2.15f};
+            save("bt-fig3-operators.png", preview::side_by_side({draw(m, v), draw(m, c)}, 24));
+        }
+
+        // (C) seed 001 Figure 4, "Precise contact modeling": the section y = 0 through a
+        // ridge fork's two branches (the set-up of SeedFigures.Fig4PcmDeformsByRegion), the
+        // PCM term's deformation d of each point's own branch (the one of larger field, where
+        // it is present) by the other, sampled from the kernels' PCM2 term: red d < 0
+        // (interpenetration), blue d > 0 (propagation), pale where d = 0; grey the branches'
+        // undeformed surfaces, black the deformed ones (the contact surface between them).
+        if (want('C')) {
+            std::printf("(C) Figure 4: precise contact modelling\n");
+            const V3d P{0, 0, 0.3};
+            const std::vector<Node> fork = {
+                {0, -1, {0, 0, 0}, P, 0.12, 0.10},
+                {1, 0, P, v_add(P, v_mul(v_dir(35, 0), 0.7)), 0.08, 0.06},
+                {2, 0, P, v_add(P, v_mul(v_dir(35, 180), 0.7)), 0.08, 0.06},
+            };
+            const BlobField f(spec_json(fork, 0.004, "{\"junction\":\"ridge\"}"));
+            std::vector<float> pcm;
+            for (const auto& b : f.prog.bounds)
+                if (b.opcode == CM_OP_PCM2) {
+                    const float* H = f.prog.prims.data() + size_t(b.slot) * CM_PRIM_STRIDE;
+                    pcm.assign(H, H + CM_PRIM_STRIDE * (1 + size_t(H[CM_PCM_ITEM_SLOTS])));
+                }
+            if (pcm.size() != 3 * CM_PRIM_STRIDE) throw std::runtime_error("Figure 4: no PCM2 term of two plain cones");
+            // each branch deformed by the other: the term with one member and the other as contact
+            std::vector<float> d0 = pcm, d1 = pcm;
+            d0[CM_PCM_M] = d1[CM_PCM_M] = 1.0f;
+            std::copy(pcm.begin() + 2 * CM_PRIM_STRIDE, pcm.end(), d1.begin() + CM_PRIM_STRIDE);
+            std::copy(pcm.begin() + CM_PRIM_STRIDE, pcm.begin() + 2 * CM_PRIM_STRIDE, d1.begin() + 2 * CM_PRIM_STRIDE);
+            const double w = pcm[CM_PCM_W], k = pcm[CM_PCM_K], bulge = model::pcm_bulge_max(w, k);
+            std::printf("  w %.2f, k %.0f: the bulge's largest deformation %.4f field units\n", w, k, bulge);
+            const double x0 = -0.42, x1 = 0.42, z0 = 0.12, z1 = 0.84, px = 0.0008;
+            const int W = int(std::lround((x1 - x0) / px)), H = int(std::lround((z1 - z0) / px));
+            struct S {
+                double f0, f1, g0, g1;
+            };
+            std::vector<S> grid(size_t(W + 1) * size_t(H + 1));
+            auto T = [](const float* t, double x, double z) { return fieldd::term_field_d(x, 0, z, t); };
+            for (int j = 0; j <= H; ++j)
+                for (int i = 0; i <= W; ++i) {
+                    const double x = x0 + i * px, z = z1 - j * px;
+                    grid[size_t(j) * size_t(W + 1) + size_t(i)] = {T(pcm.data() + CM_PRIM_STRIDE, x, z),
+                                                                  T(pcm.data() + 2 * CM_PRIM_STRIDE, x, z), T(d0.data(), x, z),
+                                                                  T(d1.data(), x, z)};
+                }
+            preview::Image im(W, H, {255, 255, 255});
+            size_t inter = 0, prop = 0;
+            auto mix = [](preview::Rgb a, preview::Rgb b, double t) {
+                t = std::clamp(t, 0.0, 1.0);
+                return preview::Rgb{uint8_t(a.r + (b.r - a.r) * t), uint8_t(a.g + (b.g - a.g) * t), uint8_t(a.b + (b.b - a.b) * t)};
+            };
+            for (int j = 0; j < H; ++j)
+                for (int i = 0; i < W; ++i) {
+                    // the pixel's colour from its centre: the four corners' mean
+                    S s{0, 0, 0, 0};
+                    for (int c = 0; c < 4; ++c) {
+                        const S& q = grid[size_t(j + c / 2) * size_t(W + 1) + size_t(i + c % 2)];
+                        s.f0 += q.f0 / 4, s.f1 += q.f1 / 4, s.g0 += q.g0 / 4, s.g1 += q.g1 / 4;
+                    }
+                    const bool own0 = s.f0 >= s.f1;
+                    const double fo = own0 ? s.f0 : s.f1, d = (own0 ? s.g0 : s.g1) - fo;
+                    if (fo < CM_ISO / 2) continue;  // neither branch present: white
+                    const preview::Rgb pale = fo >= CM_ISO ? preview::Rgb{236, 228, 214} : preview::Rgb{255, 255, 255};
+                    preview::Rgb c = pale;
+                    if (d < -1e-7) c = mix(pale, {200, 45, 40}, 0.35 + 0.65 * (-d / 0.25)), ++inter;
+                    else if (d > 1e-7) c = mix(pale, {40, 90, 200}, 0.35 + 0.65 * (d / bulge)), ++prop;
+                    im.set(i, j, c);
+                }
+            // contours: where a value crosses iso between a pixel's corners
+            auto contour = [&](auto value, preview::Rgb c, int thick, bool dashed) {
+                for (int j = 0; j < H; ++j)
+                    for (int i = 0; i < W; ++i) {
+                        if (dashed && ((i + j) / 9) % 2) continue;
+                        bool lo = false, hi = false;
+                        for (int q = 0; q < 4; ++q) {
+                            const double v = value(grid[size_t(j + q / 2) * size_t(W + 1) + size_t(i + q % 2)]);
+                            (v > CM_ISO ? hi : lo) = true;
+                        }
+                        if (!(lo && hi)) continue;
+                        for (int dy = -thick; dy <= thick; ++dy)
+                            for (int dx = -thick; dx <= thick; ++dx)
+                                if (i + dx >= 0 && i + dx < W && j + dy >= 0 && j + dy < H) im.set(i + dx, j + dy, c);
+                    }
+            };
+            contour([](const S& s) { return s.f0; }, {120, 120, 120}, 0, true);
+            contour([](const S& s) { return s.f1; }, {120, 120, 120}, 0, true);
+            // the deformed branches' surfaces, each where it is its point's own branch
+            contour([](const S& s) { return s.f0 >= s.f1 ? s.g0 : 0.0; }, {20, 20, 20}, 1, false);
+            contour([](const S& s) { return s.f1 > s.f0 ? s.g1 : 0.0; }, {20, 20, 20}, 1, false);
+            std::printf("  section %d x %d px (%.4f per px): %zu px interpenetration, %zu px propagation\n", W, H, px, inter, prop);
+            save("bt-fig4-pcm.png", im);
+        }
+
+        // (G) seed 001 Figure 6, "Bulge when two line segments with coincident end points
+        // are blended": two segments of radius 0.1 meeting at P = (0, 0, 1), summed with
+        // "bulge_reduction": false, straight (left) and at 90 degrees (right).
+        if (want('G')) {
+            std::printf("(G) Figure 6: bulge of two segments with coincident end points\n");
+            const double r = 0.1, h = 0.003;
+            auto straight = mesh_of(*engine, "segments 180", spec_json({{0, -1, {0, 0, 0}, {0, 0, 1}, r, r}, {1, 0, {0, 0, 1}, {0, 0, 2}, r, r}}, h, "{\"bulge_reduction\":false}"));
+            auto elbow = mesh_of(*engine, "segments 90", spec_json({{0, -1, {0, 0, 0}, {0, 0, 1}, r, r}, {1, 0, {0, 0, 1}, {1, 0, 1}, r, r}}, h, "{\"bulge_reduction\":false}"));
+            const Excess e = radial_excess(straight.mesh, 0.5, 1.5, [r](double) { return r; });
+            const double R = r / std::sqrt(1 - std::cbrt(0.5));
+            std::printf("  straight: largest radius %.4f at z %.3f (+%.1f%% of r); two Wyvill fields summed at P: %.4f\n",
+                        e.max_radius, e.max_z, 100 * e.max_excess / r, R * std::sqrt(1 - std::cbrt(0.25)));
+            preview::View v = doc_view(380, 560);
+            v.azimuth_deg = 0;
+            v.elevation_deg = 8;
+            v.use_frame = true;
+            v.frame_lo = {-0.2f, -0.2f, 0.45f};
+            v.frame_hi = {0.2f, 0.2f, 1.55f};
+            preview::View u = v;
+            u.frame_lo = {-0.2f, -0.2f, 0.45f};
+            u.frame_hi = {0.55f, 0.2f, 1.3f};
+            save("bt-fig6-bulge.png", preview::side_by_side({draw(straight.mesh, v), draw(elbow.mesh, u)}, 24));
+        }
+
+        // (P) seed 001 Figure 15, "A poplar tree model using PCM to simulate the branch bark
+        // ridges": the lombardy-poplar preset with ridge junctions, leafless, its bark maps
+        // times the ridge darkening (docs/bark.md), whole and close on forks.
+        if (want('P')) {
+            std::printf("(P) Figure 15: a poplar with branch bark ridges\n");
+            const double voxel = std::getenv("FIG15_VOXEL") ? std::atof(std::getenv("FIG15_VOXEL")) : 0.005;
+            auto poplar = [&](const char* junction) {
+                return std::string("{\"species\":\"lombardy-poplar\",\"seed\":1,\"mesh\":{\"voxel_size\":") +
+                       fmt("%.4f", voxel * voxel_scale) + ",\"max_error\":0},\"model\":{\"junction\":\"" + junction +
+                       "\",\"joint_union\":0},\"foliage\":{\"enabled\":false},\"material\":{\"type\":\"bark\"}}";
+            };
+            const std::string spec = poplar("ridge");
+            auto r = mesh_of(*engine, "poplar ridge", spec);
+            const auto lo = r.mesh.lo(), hi = r.mesh.hi();
+            std::printf("  extent x %.2f..%.2f y %.2f..%.2f z %.2f..%.2f\n", lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]);
+            const spec::TreeSpec ts = spec::parse(nlohmann::json::parse(spec));
+            // the fork with the thickest basal internode: the close-ups
+            const Skeleton sk = Skeleton::from_spec(ts);
+            const auto& N = sk.internodes();
+            size_t forks = 0;
+            int best = -1;
+            double best_score = 0;
+            auto unit_of = [&](const Internode& c) {
+                return v_unit(v_sub({c.end[0], c.end[1], c.end[2]}, {c.start[0], c.start[1], c.start[2]}));
+            };
+            for (size_t i = 0; i < N.size(); ++i) {
+                std::vector<uint32_t> tips;
+                for (uint32_t c : N[i].children)
+                    if (N[c].continuation) tips.push_back(c);
+                if (tips.size() < 2) continue;
+                ++forks;
+                // the smaller of the two widest-apart branches' base radii, at 20 degrees or more
+                double score = 0;
+                for (uint32_t x : tips)
+                    for (uint32_t y : tips)
+                        if (x < y && v_dot(unit_of(N[x]), unit_of(N[y])) < std::cos(20 * M_PI / 180))
+                            score = std::max(score, std::min(N[x].base_radius, N[y].base_radius));
+                if (score > best_score) best_score = score, best = int(i);
+            }
+            if (best < 0) throw std::runtime_error("Figure 15: the poplar has no fork");
+            const Internode& A = N[size_t(best)];
+            const V3d P{A.end[0], A.end[1], A.end[2]};
+            std::vector<V3d> axes;
+            for (uint32_t c : A.children)
+                if (N[c].continuation) axes.push_back(v_unit(v_sub({N[c].end[0], N[c].end[1], N[c].end[2]}, P)));
+            // facing the plane of the two widest-apart branches, from the side of the crotch
+            V3d a0 = axes[0], a1 = axes[1];
+            for (const V3d& x : axes)
+                for (const V3d& y : axes)
+                    if (v_dot(x, y) < v_dot(a0, a1)) a0 = x, a1 = y;
+            V3d n{a0[1] * a1[2] - a0[2] * a1[1], a0[2] * a1[0] - a0[0] * a1[2], a0[0] * a1[1] - a0[1] * a1[0]};
+            if (n[1] > 0) n = v_mul(n, -1.0);
+            std::printf("  %zu forks; close-ups on internode %lld's (tip radius %.4f, at z %.3f), branches %.0f degrees apart\n",
+                        forks, (long long)A.id, A.tip_radius, P[2], std::acos(std::clamp(v_dot(a0, a1), -1.0, 1.0)) * 180 / M_PI);
+            // a mesh cut to the ball of radius rad around P, so no other branch stands in front
+            auto ball = [&](const TriMesh& m, double rad) {
+                TriMesh c = m;
+                c.indices.clear();
+                auto in = [&](uint32_t v) {
+                    const double dx = m.positions[3 * v] - P[0], dy = m.positions[3 * v + 1] - P[1], dz = m.positions[3 * v + 2] - P[2];
+                    return dx * dx + dy * dy + dz * dz < rad * rad;
+                };
+                for (size_t t = 0; t < m.triangle_count(); ++t)
+                    if (in(m.indices[3 * t]) && in(m.indices[3 * t + 1]) && in(m.indices[3 * t + 2]))
+                        c.indices.insert(c.indices.end(), m.indices.begin() + 3 * t, m.indices.begin() + 3 * t + 3);
+                return c;
+            };
+            auto frame = [&](preview::View& v, double half, V3d c) {
+                v.use_frame = true;
+                v.frame_lo = {float(c[0] - half), float(c[1] - half), float(c[2] - half)};
+                v.frame_hi = {float(c[0] + half), float(c[1] + half), float(c[2] + half)};
+                v.azimuth_deg = std::atan2(n[0], -n[1]) * 180 / M_PI;
+                v.elevation_deg = 10;
+            };
+            preview::View whole = doc_view(420, 1040);
+            whole.texture_times_colors = true;
+            whole.ambient = 0.5f;
+            texture_with_bark_map(whole, "lombardy-poplar", ts, *r.RunResult::mesh().material);
+            whole.azimuth_deg = std::atan2(n[0], -n[1]) * 180 / M_PI;
+            whole.elevation_deg = 6;
+            whole.margin = 0.02;
+            preview::View fork = whole;
+            fork.width = 600;
+            fork.height = 560;
+            frame(fork, 9 * A.tip_radius, P);
+            // the crotch's geometry alone (no texture, no darkening), ridge and summation
+            // blend, meshed finer
+            preview::View crotch = doc_view(288, 456);
+            frame(crotch, 3.2 * A.tip_radius, P);
+            crotch.vertex_colors = false;
+            const double fine = std::getenv("FIG15_FINE") ? std::atof(std::getenv("FIG15_FINE")) : 0.0015;
+            auto fine_spec = [&](const char* junction) {
+                nlohmann::json d = nlohmann::json::parse(poplar(junction));
+                d["mesh"]["voxel_size"] = fine * voxel_scale;
+                d["material"] = {{"type", "plain"}};
+                return d.dump();
+            };
+            auto rf = mesh_of(*engine, "poplar ridge fine", fine_spec("ridge"));
+            auto sf = mesh_of(*engine, "poplar smooth fine", fine_spec("smooth"));
+            const preview::Image right =
+                stack({draw(ball(r.mesh, 12 * A.tip_radius), fork),
+                       preview::side_by_side({draw(ball(rf.mesh, 7 * A.tip_radius), crotch), draw(ball(sf.mesh, 7 * A.tip_radius), crotch)}, 24)},
+                      24);
+            save("bt-fig15-poplar.png", preview::side_by_side({draw(r.mesh, whole), right}, 24));
+            size_t dark = 0;
+            for (size_t i = 0; i < r.mesh.vertex_count(); ++i) dark += !r.mesh.colors.empty() && r.mesh.colors[3 * i] < 255;
+            std::printf("  %zu of %zu vertices darkened by the ridges\n", dark, r.mesh.vertex_count());
         }
 
         // (k) particle flow (issue 7; seed 000 section 3, Figs 5-6): the two-branch tree of
