@@ -59,9 +59,9 @@
  *              [7] 1 / rho: pushes clamp(iso (1 - (x - p).n / rho), 0, 1)
  *   SUM, MIN, MAX, DIFF   binary operators on the two top values
  *   SCALE      [0] w: multiplies the top value
- *   JOINT      [0] n members, [1] s > 0: pops J (the joint's weight, used clamped to
- *              [0, 1]) and then the n member values f_i below it; pushes
- *              -J max(sum f_i - smax f_i, 0), the part of the members' sum that counts
+ *   JOINT      [0] n members, [1] s > 0: pops J (the joint's weight, used as
+ *              w = smoothstep(clamp(J, 0, 1)) = J^2 (3 - 2 J)) and then the n member
+ *              values f_i below it; pushes -w max(sum f_i - smax f_i, 0), the part of the members' sum that counts
  *              their overlap more than once. smax folds m(a, b) = max(a, b) + s h^2 / 4,
  *              h = max(s - |a - b|, 0) / s, over the members in order: the maximum with
  *              its crease rounded over s (C1, slopes in [0, 1]; at most s / 4 above the
@@ -118,7 +118,7 @@
     X(BENT_CONE, 12, 2) /* push a Wyvill cone under a Barr bend warp */           \
     X(PCM2, 13, 1)     /* a term: PCM of two cone items without the stack machine */ \
     X(PCMN, 14, 1)     /* a term: PCM of 3 or more member cone items, no stack machine */ \
-    X(JOINT, 15, 1)    /* pop J, then n members; push -min(J, 1) (sum - max) (joints) */
+    X(JOINT, 15, 1)    /* pop J, then n members; push -smoothstep(J) (sum - max) (joints) */
 
 #define CM_DEFINE_OP(name, num, slots) CM_OP_##name = num,
 enum { CM_OPCODES(CM_DEFINE_OP) CM_OP_COUNT_ };

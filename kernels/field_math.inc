@@ -335,7 +335,9 @@ CM_INLINE CM_V CM_FN(expr_field_mode)(CM_V px, CM_V py, CM_V pz, CM_GLOBAL const
             break;
         case CM_OP_JOINT: {
             const int m = (int)I[CM_JOINT_N];
-            const CM_V J = cm_clamp(st[--sp], 0.0f, 1.0f);
+            /* the weight, clamped to [0, 1], through smoothstep: C1 where it reaches 0 or 1 */
+            const CM_V Jc = cm_clamp(st[--sp], 0.0f, 1.0f);
+            const CM_V J = Jc * Jc * (3.0f - 2.0f * Jc);
             sp -= m;
             const float sw = I[CM_JOINT_SMOOTH];
             CM_V sum = st[sp], top = st[sp];

@@ -12,7 +12,7 @@ namespace cambium::versions {
 // carry "twigs").
 inline constexpr int key = 3;
 // Field programs, per model: what model::build writes for the same parameters.
-inline constexpr int blobtree = 4;    // 3: bent cones framed at the arc's middle; 4: joint compensation (JOINT terms)
+inline constexpr int blobtree = 5;    // 3: bent cones framed at the arc's middle; 4: joint compensation (JOINT terms); 5: its weight axial, smoothstepped, fading no faster than a crotch's fields
 inline constexpr int cone_blend = 1;
 // mesh::make_surface: the adaptive surface for the same field and options.
 inline constexpr int surface = 1;

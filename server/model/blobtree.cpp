@@ -397,11 +397,15 @@ struct Cones {
     std::vector<double> joint_flat, joint_fall;
 };
 
-constexpr int kMaxJointMembers = CM_EXPR_STACK - 1;  // members and J on the stack at once
+constexpr int kMaxJointMembers = CM_EXPR_STACK - 2;  // members and two weights on the stack at once
 // The width (field units) over which the joint's maximum is rounded (CM_JOINT_SMOOTH): a
 // C1 union, so that the flow's particles project onto it; where members coincide it is
 // s / 4 = 0.01 above their field (about 1% of the radius outwards).
 constexpr double kJointSmooth = 0.04;
+// The joint weight's fade across a crotch, in the thicker member's radii over
+// tan(alpha / 2) (joint_reach): 1.0 where the fields' fall just keeps up with it, with a
+// margin.
+constexpr double kJointFade = 1.25;
 
 // The reach of the joint compensation at A's tip with branches `tips` (docs/model.md,
 // "Joint compensation"): J = 1 within `flat` of the branching point and falls to 0 over
@@ -425,8 +429,29 @@ void joint_reach(const std::vector<Internode>& nodes, const Internode& A, const 
             part = std::max(part, std::min((ri + rj) / chord, len));
             clear = std::max(clear, std::min((std::min(ri, rj) + wyvill_support_for_offset(std::max(ri, rj))) / chord, len));
         }
+    // No faster than the members' fields fall across a crotch: along the bisector of two
+    // members at an angle alpha the union's crotch widens and each field falls by about
+    // 0.78 sin(alpha / 2) / r per unit length (a Wyvill field at its iso surface, r the
+    // thicker one's radius), while the weight's smoothstep falls by up to 1.5 cos(alpha / 2)
+    // / fall; faster, the returning summation fillet closes the crotch's mouth over the
+    // union's crease beyond it (the cavities, docs/model.md). Over every pair of members,
+    // A (back along its axis) among them, at most the shorter one's length.
+    std::vector<std::pair<P3, double>> dirs{{unit(sub(A.start, A.end)), rP}};
+    std::vector<double> lens{A.length()};
+    for (uint32_t t : tips) {
+        dirs.push_back({unit(sub(nodes[t].end, nodes[t].start)), nodes[t].base_radius});
+        lens.push_back(nodes[t].length());
+    }
+    double steep = 0;
+    for (size_t x = 0; x < dirs.size(); ++x)
+        for (size_t y = x + 1; y < dirs.size(); ++y) {
+            const double half = 0.5 * std::acos(std::clamp(dot(dirs[x].first, dirs[y].first), -1.0, 1.0));
+            const double need = kJointFade * std::max(dirs[x].second, dirs[y].second) * std::cos(half) /
+                                std::max(std::sin(half), 1e-9);
+            steep = std::max(steep, std::min(need, std::min(lens[x], lens[y])));
+        }
     flat = std::max(joint_union * rP, part);
-    fall = std::max(joint_union * rP, clear - flat);
+    fall = std::max({joint_union * rP, clear - flat, steep});
 }
 
 // 2. At the tip of A (index i): a "ridge" group of two or more plain branches is displaced
@@ -668,26 +693,56 @@ void emit_term(Writer& wr, const std::vector<Internode>& nodes, const Cones& g, 
     wr.end();
 }
 
+// The unit direction in which cone c leaves the joint P: from its start a along its
+// tangent there (`from_start`, a branch B_i), or from its end b back along it (A); a bent
+// cone's tangents are its arc's (bend_frame), a straight one's its axis.
+P3 joint_direction(const Cone& c, const P3* parent_axis, bool from_start) {
+    const P3 u = unit(sub(c.b, c.a));
+    BendFrame bf;
+    if (!(c.bend > 0 && parent_axis && bend_frame(c, *parent_axis, bf))) return from_start ? u : mul(u, -1.0);
+    if (from_start) return bf.et;
+    // the arc's tangent at b is its tangent at a mirrored about the chord's normal plane
+    return sub(bf.et, mul(u, 2.0 * dot(bf.et, u)));  // -(2 (et.u) u - et)
+}
+
 // The joint compensation at internode i's tip (docs/model.md): one summed term
 // [A, B_1 .. B_k, J, JOINT(k + 1)] of the same cones as the members' own terms (plain
-// cones without texture weight), -J (sum - max); zero beyond J's ball, so its box is that
-// ball's.
+// cones without texture weight), -J (sum - max). J is the least of one axial ramp per
+// member, a HALFSPACE across the member's direction u_i from P: 1 where
+// t_i = (x - P).u_i <= flat, 0 where t_i >= flat + fall, linear between (so J is a
+// function of the axial distances from P only, constant across the notch between two
+// members, where a weight falling with the distance from P left pockets: docs/model.md),
+// and of a Wyvill ball at P that is 1 wherever the ramps and two members can be
+// non-zero at once on straight members (t_i < flat + fall within a member's support
+// radius S of its axis: |x - P| < flat + fall + S) and 0 a further S out: the term's box.
 void emit_joint(Writer& wr, const std::vector<Internode>& nodes, const std::vector<char>& dropped, const Cones& g,
                 uint32_t i) {
     const std::vector<uint32_t> tips = tip_children(nodes, dropped, i);
     wr.begin(int32_t(i));
+    double S = 0;
     auto member = [&](uint32_t m) {
         Cone c = g.cone[m];
         c.e1 = P3{0, 0, 0};
         wr.cone(c, parent_axis(nodes, m));
+        S = std::max(S, support_radius(c.rb, c.rt));
     };
     member(i);
     for (uint32_t t : tips) member(t);
     const P3 P = nodes[i].end;
     const double flat = g.joint_flat[i], fall = g.joint_fall[i];
-    wr.ball(P, flat, fall);
+    auto ramp = [&](uint32_t m, bool from_start) {
+        const P3 u = joint_direction(g.cone[m], parent_axis(nodes, m), from_start);
+        wr.halfspace(add(P, mul(u, flat + 0.5 * fall)), u, 0.5 * fall);
+    };
+    ramp(i, false);
+    for (uint32_t t : tips) {
+        ramp(t, true);
+        wr.op(CM_OP_MIN);
+    }
+    wr.ball(P, flat + fall + S, S);
+    wr.op(CM_OP_MIN);
     wr.joint(int(tips.size()) + 1, kJointSmooth);
-    wr.clip_box(P, flat + fall);
+    wr.clip_box(P, flat + fall + 2 * S);
     wr.end();
 }
 
@@ -984,7 +1039,7 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
         }
         case CM_OP_JOINT: {
             // sum - smax grows with every member (smax's slopes are in [0, 1]), and smax is
-            // within (m - 1) s / 4 above the plain maximum; J is clamped to [0, 1].
+            // within (m - 1) s / 4 above the plain maximum.
             const int m = int(I[CM_JOINT_N]);
             const Iv J = st[--sp];
             sp -= m;
@@ -998,7 +1053,12 @@ std::pair<double, double> expr_bounds(const FieldProgram& prog, size_t i, const 
             // the rounding raises the maximum by at most s / 4 per fold
             const double olo = std::max(slo - tlo - 0.25 * double(I[CM_JOINT_SMOOTH]) * (m - 1), 0.0),
                          ohi = std::max(shi - thi, 0.0);
-            st[sp++] = {-std::clamp(J.hi, 0.0, 1.0) * ohi, -std::clamp(J.lo, 0.0, 1.0) * olo};
+            // the weight is smoothstep(clamp(J, 0, 1)), increasing in J
+            auto w = [](double j) {
+                j = std::clamp(j, 0.0, 1.0);
+                return j * j * (3 - 2 * j);
+            };
+            st[sp++] = {-w(J.hi) * ohi, -w(J.lo) * olo};
             break;
         }
         case CM_OP_PCM:

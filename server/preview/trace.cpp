@@ -203,10 +203,11 @@ double slot_lipschitz(const float* P) {
                 hi += st[sp + j].hi;
             }
             const double over = std::max(hi, 0.0);
-            const double jhi = std::clamp(J.hi, 0.0, 1.0);
+            // the weight smoothstep(clamp(J, 0, 1)): increasing, slope at most 1.5
+            const double jc = std::clamp(J.hi, 0.0, 1.0), jhi = jc * jc * (3 - 2 * jc);
             // the rounded maximum's slopes are within [0, 1] (field.h), so are those of
             // sum - smax, which lies in [0, sum]
-            st[sp++] = {jhi * L + over * J.L, -jhi * over, 0.0};
+            st[sp++] = {jhi * L + over * 1.5 * J.L, -jhi * over, 0.0};
             break;
         }
         case CM_OP_PCM: {
