@@ -301,3 +301,29 @@ TEST(Meshopt, FloatPositionsAndScenes) {
     EXPECT_EQ(status, 0) << log;
     std::printf("%s", log.c_str());
 }
+
+// Issue 27 part 3: the joint compensation ("joint_union" > 0) leaves no inside-out shell in
+// the wood of the Grid tests' random tree (seed 21) and of seeds 1-3, 5-7 at the reaches
+// that left them: with a weight falling radially from the branching point and faster than
+// the members' fields, the returning summation fillet closed over the union's crease
+// between two branches where their tubes part, and a grid sample below iso there was
+// cut off from the outside (2 shells at 1 and 1 at 2 on seed 21, before the fix;
+// docs/model.md, "Joint compensation"). Seed 4 is left out: a sample in the union's sharp
+// crease between two branches, every neighbour inside one of them, leaves a one-sample
+// shell at every reach (the limitation docs/model.md describes).
+TEST(Grid, JointCompensationLeavesNoCavityOnTheRandomTrees) {
+    for (uint64_t seed : {21, 1, 2, 3, 5, 6, 7})
+        for (double ju : {1.0, 2.0}) {
+            SCOPED_TRACE("random tree seed " + std::to_string(seed) + ", joint_union " + std::to_string(ju));
+            test::RandomTreeOptions o;
+            o.internodes = 150;
+            o.voxel = 0.01;
+            nlohmann::json doc = test::random_tree(seed, o);
+            doc["model"]["joint_union"] = ju;
+            const test::MeshReport r = test::check_mesh(mesh_of(doc));
+            std::printf("  random tree seed %llu, joint_union %.0f: %zu components, %zu inverted\n",
+                        (unsigned long long)seed, ju, r.components, r.inverted_components);
+            EXPECT_EQ(r.inverted_components, 0u) << r.summary();
+            EXPECT_TRUE(test::is_valid_solid_any_genus(r)) << r.summary();
+        }
+}
