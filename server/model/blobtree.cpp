@@ -55,6 +55,8 @@ struct Cone {
     P3 e1{1, 0, 0};          // texture u = 0 direction, perpendicular to b - a
     // Barr bend (angle theta > 0): the cone follows a circular arc from a to b.
     double bend = 0;
+    // The iso offset of its Wyvill slot (cone_slot): < 0 for the nominal min(rb, rt).
+    double offset = -1;
 };
 
 // Wyvill cone slot in the frame where the cone runs from `a` along `ab` (field.h), its
@@ -132,9 +134,9 @@ public:
     void cone(const Cone& c, const P3* parent_axis) {
         float s[CM_OP_SLOTS_BENT_CONE * CM_PRIM_STRIDE] = {};
         BendFrame bf;
-        const double sup = support_radius(c.rb, c.rt);
+        const double sup = support_radius(c.rb, c.rt, c.offset);
         if (c.bend > 0 && parent_axis && bend_frame(c, *parent_axis, bf)) {
-            cone_slot(s, P3{0, 0, 0}, P3{bf.arc, 0, 0}, c.rb, c.rt, c.v0, P3{0, 1, 0});
+            cone_slot(s, P3{0, 0, 0}, P3{bf.arc, 0, 0}, c.rb, c.rt, c.v0, P3{0, 1, 0}, c.offset);
             s[CM_SLOT_OP] = float(CM_OP_BENT_CONE);
             float* B = s + CM_PRIM_STRIDE;
             // The slot's frame is turned to the arc's middle (field.h): e_r, e_t there, so
@@ -177,22 +179,11 @@ public:
                 grow(q, sup + sag);
             }
         } else {
-            cone_slot(s, c.a, sub(c.b, c.a), c.rb, c.rt, c.v0, c.e1);
+            cone_slot(s, c.a, sub(c.b, c.a), c.rb, c.rt, c.v0, c.e1, c.offset);
             slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
             grow(c.a, sup);
             grow(c.b, sup);
         }
-        push();
-    }
-    // A straight cone from a (radius ra) to b (radius rb) whose surface lies `offset` outside
-    // its inner cone (cone_slot), with texture weight along e1 from v0.
-    void cone_offset(const P3& a, const P3& b, double ra, double rb, double offset, double v0, const P3& e1) {
-        float s[CM_PRIM_STRIDE] = {};
-        cone_slot(s, a, sub(b, a), ra, rb, v0, e1, offset);
-        slots_.insert(slots_.end(), s, s + CM_PRIM_STRIDE);
-        const double sup = support_radius(ra, rb, offset);
-        grow(a, sup);
-        grow(b, sup);
         push();
     }
     // A Wyvill line segment with support R (a negative-field primitive before SCALE).
@@ -751,9 +742,9 @@ void emit_bud(Writer& wr, const std::vector<Internode>& nodes, const Cones& g, u
     Cone plain = c;
     plain.e1 = P3{0, 0, 0};
     wr.cone(plain, pv);
-    wr.cone_offset(tip, m, r, rw, offset, v1, c.e1);
+    wr.cone(Cone{tip, m, r, rw, v1, c.e1, 0, offset}, nullptr);
     wr.op(CM_OP_MAX);
-    wr.cone_offset(m, e, rw, r_end, offset, v1 + s1, c.e1);
+    wr.cone(Cone{m, e, rw, r_end, v1 + s1, c.e1, 0, offset}, nullptr);
     wr.op(CM_OP_MAX);
     wr.cone(plain, pv);
     wr.scale(-1);

@@ -9,6 +9,7 @@
 #include <random>
 
 #include "kernels/field_host.h"
+#include "support/program_field.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
 #include "support/random_tree.hpp"
@@ -25,38 +26,7 @@ json node(int id, json parent, std::array<double, 3> a, std::array<double, 3> b,
     return {{"id", id}, {"parent", parent}, {"start", a}, {"end", b}, {"base_radius", rb}, {"tip_radius", rt}};
 }
 
-struct Field {
-    model::FieldProgram prog;
-    std::vector<uint32_t> all;
-    explicit Field(const json& doc) {
-        const auto s = spec::parse(doc);
-        prog = model::build(Skeleton::from_spec(s), s.model);
-        for (const auto& b : prog.bounds) all.push_back(b.slot);
-    }
-    // The kernel output: CM_ISO - F, negative inside.
-    double operator()(double x, double y, double z) const {
-        return kern::program_field(float(x), float(y), float(z), prog.prims.data(), all.data(), 0, uint32_t(all.size()),
-                                   prog.combine, 0.0f);
-    }
-    double operator()(const std::array<double, 3>& p) const { return (*this)(p[0], p[1], p[2]); }
-    // Distance from o along unit d to where the surface is first crossed (o inside).
-    double hit(const std::array<double, 3>& o, const std::array<double, 3>& d, double max = 4) const {
-        double lo = 0, hi = 0;
-        const double step = 2e-4 * max;
-        for (double t = 0; t < max; t += step) {
-            if ((*this)(o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]) > 0) {
-                hi = t;
-                break;
-            }
-            lo = t;
-        }
-        for (int i = 0; i < 40; ++i) {
-            const double m = 0.5 * (lo + hi);
-            ((*this)(o[0] + m * d[0], o[1] + m * d[1], o[2] + m * d[2]) > 0 ? hi : lo) = m;
-        }
-        return 0.5 * (lo + hi);
-    }
-};
+using Field = test::ProgramField;
 
 // Exit distance along a ray from a point inside a capsule (segment a-b, radius r).
 double capsule_exit(const std::array<double, 3>& o, const std::array<double, 3>& d, const std::array<double, 3>& a,

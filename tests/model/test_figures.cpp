@@ -12,6 +12,7 @@
 #include <sstream>
 
 #include "kernels/field_host.h"
+#include "support/program_field.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
 #include "support/blobtree_listing.hpp"
@@ -36,54 +37,7 @@ V mul(V a, double s) { return {a[0] * s, a[1] * s, a[2] * s}; }
 double dot(V a, V b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 V unit(V a) { return mul(a, 1.0 / std::sqrt(dot(a, a))); }
 
-// The summed field of a program's listed terms, kernel output convention (CM_ISO - F,
-// negative inside), on the host reference of the kernels' math.
-struct Field {
-    model::FieldProgram prog;
-    std::vector<uint32_t> all;
-    Field() = default;
-    explicit Field(const json& doc) {
-        const auto s = spec::parse(doc);
-        prog = model::build(Skeleton::from_spec(s), s.model);
-        for (const auto& b : prog.bounds) all.push_back(b.slot);
-    }
-    double at(const V& p, const std::vector<uint32_t>& list) const {
-        return kern::program_field(float(p[0]), float(p[1]), float(p[2]), prog.prims.data(), list.data(), 0,
-                                   uint32_t(list.size()), prog.combine, 0.0f);
-    }
-    double operator()(const V& p) const { return at(p, all); }
-    // The slots of the terms whose boxes reach the ball of radius r around c.
-    std::vector<uint32_t> near(const V& c, double r) const {
-        std::vector<uint32_t> out;
-        for (size_t i = 0; i < prog.size(); ++i) {
-            model::Point lo, hi;
-            model::term_box(prog, i, 0.0, lo, hi);
-            bool in = true;
-            for (int k = 0; k < 3; ++k) in = in && c[size_t(k)] + r >= lo[size_t(k)] && c[size_t(k)] - r <= hi[size_t(k)];
-            if (in) out.push_back(prog.bounds[i].slot);
-        }
-        return out;
-    }
-    // Distance from o (inside) along unit d to the first crossing of the surface, marched
-    // by `step` up to `max`, then bisected; `max` when the ray does not leave the wood.
-    double hit(const V& o, const V& d, double max, double step, const std::vector<uint32_t>& list) const {
-        double lo = 0, hi = -1;
-        for (double t = step; t <= max; t += step) {
-            if (at(add(o, mul(d, t)), list) > 0) {
-                hi = t;
-                break;
-            }
-            lo = t;
-        }
-        if (hi < 0) return max;
-        for (int i = 0; i < 40; ++i) {
-            const double m = 0.5 * (lo + hi);
-            (at(add(o, mul(d, m)), list) > 0 ? hi : lo) = m;
-        }
-        return 0.5 * (lo + hi);
-    }
-    double hit(const V& o, const V& d, double max = 1.0) const { return hit(o, d, max, 2e-4 * max, all); }
-};
+using Field = test::ProgramField;
 
 json read_json(const std::string& path) {
     std::ifstream f(path);
