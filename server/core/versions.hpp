@@ -29,8 +29,8 @@ inline constexpr int bark = 4;
 // encode: the bytes written for the same mesh (2: a +Y-up root node, meshes welded on
 // their quantization grid, the meshopt .glb; 3: texture seams split into u + 1 copies,
 // TANGENT with the bark material, its texcoords at 16 bits; 4: the meshopt .glb's triangles in
-// strip order).
-inline constexpr int encoder = 4;
+// strip order; 5: the meshopt .glb in spatial chunks of at most 65,535 vertices, 16-bit indices).
+inline constexpr int encoder = 5;
 // foliage: the leaves placed and encoded for the same skeleton, species data and
 // parameters (with the species presets' hash in the key).
 inline constexpr int foliage = 2;  // 2: 20-byte instance views, meshopt-compressed in meshopt .glb

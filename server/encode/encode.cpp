@@ -270,29 +270,6 @@ void put_u32(std::vector<uint8_t>& out, uint32_t v) {
 
 // ---- Chunked GLB encoding.
 
-// Calls fn(i) for every i in [0, n) on min(n, hardware threads) threads, this one included
-// (thread t takes i = t, t + threads, ...). fn must not throw.
-template <typename Fn>
-void run_each(size_t n, Fn fn) {
-    if (n == 0) return;
-    const size_t threads = std::min<size_t>(n, std::max(1u, std::thread::hardware_concurrency()));
-    auto stride = [&](size_t first, size_t step) {
-        for (size_t i = first; i < n; i += step) fn(i);
-    };
-    std::vector<std::thread> pool;
-    size_t started = 1;
-    for (; started < threads; ++started) {
-        try {
-            pool.emplace_back(stride, started, threads);
-        } catch (const std::system_error&) {
-            break;  // cannot start more: this thread takes the remaining strides
-        }
-    }
-    stride(0, threads);
-    for (size_t t = started; t < threads; ++t) stride(t, threads);
-    for (std::thread& t : pool) t.join();
-}
-
 // encode_glb's automatic chunk count gives every chunk at least this many triangles:
 // smaller chunks save less time than their cut edges and headers cost in bytes.
 constexpr size_t kMinChunkTriangles = 100000;
@@ -311,8 +288,20 @@ struct Grid {
     float uv_range = 1;
 };
 
-// Splits order[begin, end) (ascending triangle ids) into `parts` consecutive ranges of
-// nearly equal size: the cut is the matching quantile (the median for an even split) of the
+}  // namespace
+
+std::vector<float> triangle_centroids(const TriMesh& mesh) {
+    const size_t nt = mesh.triangle_count();
+    std::vector<float> centroid(3 * nt);
+    for (size_t t = 0; t < nt; ++t)
+        for (int c = 0; c < 3; ++c)
+            centroid[3 * t + c] = mesh.positions[3 * size_t(mesh.indices[3 * t]) + c] +
+                                  mesh.positions[3 * size_t(mesh.indices[3 * t + 1]) + c] +
+                                  mesh.positions[3 * size_t(mesh.indices[3 * t + 2]) + c];
+    return centroid;
+}
+
+// split_chunks (accessors.hpp): the cut is the matching quantile (the median for an even split) of the
 // triangle centroids along the longest axis of their bounding box, then each side is split
 // again. Ties are broken by triangle id, so the ranges depend only on the mesh; each range
 // stays in ascending id order (a stable partition). Needs end - begin >= parts.
@@ -345,8 +334,6 @@ void split_chunks(const std::vector<float>& centroid, std::vector<uint32_t>& ord
     split_chunks(centroid, order, begin, begin + nl, left, out);
     split_chunks(centroid, order, begin + nl, end, parts - left, out);
 }
-
-}  // namespace
 
 nlohmann::json y_up_nodes(nlohmann::json mesh_node) {
     const double h = std::sqrt(0.5);
@@ -603,6 +590,17 @@ void weld_seams(TriMesh& m, const std::vector<uint8_t>& flag) {
     for (uint32_t& i : m.indices) i = id[i];
 }
 
+// The seams of a mesh decoded in parts (first vertex, vertex count, first triangle each):
+// their boundary vertices flagged, then welded.
+void weld_parts(TriMesh& out, const std::vector<std::array<size_t, 3>>& parts) {
+    std::vector<uint8_t> flag(out.vertex_count(), 0);
+    for (size_t i = 0; i < parts.size(); ++i) {
+        const size_t t1 = i + 1 < parts.size() ? parts[i + 1][2] : out.triangle_count();
+        flag_boundary(out.indices.data() + 3 * parts[i][2], t1 - parts[i][2], parts[i][0], parts[i][1], flag);
+    }
+    weld_seams(out, flag);
+}
+
 }  // namespace
 
 namespace {
@@ -828,13 +826,7 @@ std::vector<uint8_t> encode_glb_on_grid(const TriMesh& mesh, const spec::Draco& 
     if (k == 1) {
         ranges.push_back({0, nt});
     } else {
-        std::vector<float> centroid(3 * nt);
-        for (size_t t = 0; t < nt; ++t)
-            for (int c = 0; c < 3; ++c)
-                centroid[3 * t + c] = mesh.positions[3 * size_t(mesh.indices[3 * t]) + c] +
-                                      mesh.positions[3 * size_t(mesh.indices[3 * t + 1]) + c] +
-                                      mesh.positions[3 * size_t(mesh.indices[3 * t + 2]) + c];
-        split_chunks(centroid, order, 0, nt, k, ranges);
+        split_chunks(triangle_centroids(mesh), order, 0, nt, k, ranges);
     }
 
     // Each chunk writes only its own slot, so the bytes do not depend on scheduling.
@@ -882,8 +874,15 @@ TriMesh decode_accessor_glb(const GlbParts& glb, const nlohmann::json& prims) {
         tangents = tangents && atts.contains("TANGENT");
     }
     TriMesh out;
-    for (const nlohmann::json& prim : prims)
+    std::vector<std::array<size_t, 3>> parts;  // first vertex, vertex count, first triangle
+    for (const nlohmann::json& prim : prims) {
+        const size_t v0 = out.vertex_count(), t0 = out.triangle_count();
         append_accessor_primitive(glb, prim, normals, texcoords, colors, out, wind, tangents);
+        parts.push_back({v0, out.vertex_count() - v0, t0});
+    }
+    // Several primitives are chunks of one surface (encode_glb_meshopt's 16-bit chunks): weld
+    // the vertices their seams copy.
+    if (parts.size() > 1) weld_parts(out, parts);
     return out;
 }
 
@@ -967,14 +966,7 @@ TriMesh decode_glb(const std::vector<uint8_t>& bytes) {
     // A single primitive is returned as decoded, but for texture coordinates: along their
     // seams (mesh/texture_space.hpp) Draco's connectivity splits points of one vertex in
     // two fans, which are welded back likewise.
-    if (parts.size() > 1 || (parts.size() == 1 && !out.texcoords.empty())) {
-        std::vector<uint8_t> flag(out.vertex_count(), 0);
-        for (size_t i = 0; i < parts.size(); ++i) {
-            const size_t t1 = i + 1 < parts.size() ? parts[i + 1][2] : out.triangle_count();
-            flag_boundary(out.indices.data() + 3 * parts[i][2], t1 - parts[i][2], parts[i][0], parts[i][1], flag);
-        }
-        weld_seams(out, flag);
-    }
+    if (parts.size() > 1 || (parts.size() == 1 && !out.texcoords.empty())) weld_parts(out, parts);
     return out;
 }
 

@@ -26,6 +26,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <exception>
+#include <numeric>
 #include <limits>
 #include <mutex>
 #include <stdexcept>
@@ -91,6 +93,35 @@ TriMesh reordered(const TriMesh& in) {
     return m;
 }
 
+// The triangles tris[0, n) of `in` with the vertices they use (numbered in first use).
+TriMesh sub_mesh(const TriMesh& in, const uint32_t* tris, size_t n) {
+    std::vector<uint32_t> id(in.vertex_count(), ~0u), used;
+    TriMesh m;
+    m.indices.reserve(3 * n);
+    for (size_t i = 0; i < n; ++i)
+        for (int k = 0; k < 3; ++k) {
+            const uint32_t v = in.indices[3 * size_t(tris[i]) + k];
+            if (id[v] == ~0u) {
+                id[v] = uint32_t(used.size());
+                used.push_back(v);
+            }
+            m.indices.push_back(id[v]);
+        }
+    auto take = [&](const auto& src, auto& dst, size_t comps) {
+        if (src.empty()) return;
+        dst.resize(used.size() * comps);
+        for (size_t j = 0; j < used.size(); ++j)
+            for (size_t k = 0; k < comps; ++k) dst[comps * j + k] = src[comps * size_t(used[j]) + k];
+    };
+    take(in.positions, m.positions, 3);
+    take(in.normals, m.normals, 3);
+    take(in.texcoords, m.texcoords, 2);
+    take(in.colors, m.colors, 3);
+    take(in.wind, m.wind, 4);
+    take(in.tangents, m.tangents, 4);
+    return m;
+}
+
 // Accumulates compressed buffer views: data in `bin` (buffer 0), sizes in the fallback (buffer 1).
 struct Writer {
     std::vector<uint8_t> bin;
@@ -130,6 +161,9 @@ struct Writer {
 };
 
 constexpr int kArrayBuffer = 34962, kElementArrayBuffer = 34963;
+// A primitive's vertex limit: 16-bit indices. The first guess at a chunk count leaves room
+// for the vertices the chunks' seams copy.
+constexpr size_t kMaxChunkVertices = 65535, kChunkVerticesGuess = 60000;
 
 json positions(Writer& w, const TriMesh& m, const Quantization& q) {
     const size_t nv = m.vertex_count();
@@ -258,16 +292,80 @@ std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization&
             if (!(d >= 0 && d <= q.range)) throw std::invalid_argument("encode: position outside the quantization grid");
         }
     set_codec_versions();
-    const TriMesh m = reordered(mesh);
 
+    // Chunks of at most 65,535 vertices (16-bit indices), spatially compact; one primitive each.
+    const size_t nt = mesh.triangle_count();
+    std::vector<uint32_t> order(nt);
+    std::iota(order.begin(), order.end(), 0u);
+    std::vector<std::pair<size_t, size_t>> ranges;
+    if (nv <= kMaxChunkVertices || nt < 2) {
+        ranges.push_back({0, nt});
+    } else {
+        const std::vector<float> centroid = triangle_centroids(mesh);
+        std::vector<uint32_t> stamp(nv, ~0u);
+        uint32_t mark = 0;
+        // A first guess with room for the seams' copies, raised until every chunk fits.
+        for (size_t parts = (nv + kChunkVerticesGuess - 1) / kChunkVerticesGuess;; ++parts) {
+            std::iota(order.begin(), order.end(), 0u);
+            ranges.clear();
+            split_chunks(centroid, order, 0, nt, int(std::min(parts, nt)), ranges);
+            bool fit = true;
+            for (size_t c = 0; c < ranges.size() && fit; ++c, ++mark) {
+                size_t used = 0;
+                for (size_t i = ranges[c].first; i < ranges[c].second; ++i)
+                    for (int k = 0; k < 3; ++k) {
+                        uint32_t& s = stamp[mesh.indices[3 * size_t(order[i]) + k]];
+                        if (s != mark) s = mark, ++used;
+                    }
+                fit = used <= kMaxChunkVertices;
+            }
+            if (fit || parts >= nt) break;
+        }
+    }
+    std::vector<Writer> parts(ranges.size());
+    std::vector<json> prims(ranges.size());
+    std::vector<std::exception_ptr> errors(ranges.size());
+    bool has_normals = false;
+    run_each(ranges.size(), [&](size_t c) {
+        try {
+            const TriMesh m = ranges.size() == 1 ? reordered(mesh)
+                                                 : reordered(sub_mesh(mesh, order.data() + ranges[c].first,
+                                                                      ranges[c].second - ranges[c].first));
+            Writer& w = parts[c];
+            json attributes = {{"POSITION", positions(w, m, q)}};
+            if (!m.normals.empty()) attributes["NORMAL"] = normals(w, m);
+            if (!m.texcoords.empty()) attributes["TEXCOORD_0"] = texcoords(w, m, texcoord_bits);
+            if (!m.colors.empty()) attributes["COLOR_0"] = colors(w, m);
+            if (!m.wind.empty()) attributes["_WIND"] = wind(w, m);
+            if (!m.tangents.empty()) attributes["TANGENT"] = tangents(w, m);
+            prims[c] = {{"attributes", attributes}, {"indices", indices(w, m)}, {"material", 0}, {"mode", 4}};
+        } catch (...) {
+            errors[c] = std::current_exception();
+        }
+    });
+    for (const std::exception_ptr& e : errors)
+        if (e) std::rethrow_exception(e);
+    has_normals = !mesh.normals.empty();
+    // The chunks' views and accessors one after another, their offsets and indices moved.
     Writer w;
-    json attributes = {{"POSITION", positions(w, m, q)}};
-    if (!m.normals.empty()) attributes["NORMAL"] = normals(w, m);
-    if (!m.texcoords.empty()) attributes["TEXCOORD_0"] = texcoords(w, m, texcoord_bits);
-    if (!m.colors.empty()) attributes["COLOR_0"] = colors(w, m);
-    if (!m.wind.empty()) attributes["_WIND"] = wind(w, m);
-    if (!m.tangents.empty()) attributes["TANGENT"] = tangents(w, m);
-    const json prim = {{"attributes", attributes}, {"indices", indices(w, m)}, {"material", 0}, {"mode", 4}};
+    for (size_t c = 0; c < parts.size(); ++c) {
+        while (w.bin.size() % 4) w.bin.push_back(0);
+        const size_t bin_base = w.bin.size(), view_base = w.views.size(), accessor_base = w.accessors.size();
+        for (json v : parts[c].views) {
+            v["byteOffset"] = v["byteOffset"].get<uint64_t>() + w.fallback;
+            json& ext = v["extensions"][kMeshopt];
+            ext["byteOffset"] = ext["byteOffset"].get<uint64_t>() + bin_base;
+            w.views.push_back(std::move(v));
+        }
+        for (json a : parts[c].accessors) {
+            a["bufferView"] = a["bufferView"].get<size_t>() + view_base;
+            w.accessors.push_back(std::move(a));
+        }
+        for (auto& [name, a] : prims[c]["attributes"].items()) a = a.get<size_t>() + accessor_base;
+        prims[c]["indices"] = prims[c]["indices"].get<size_t>() + accessor_base;
+        w.bin.insert(w.bin.end(), parts[c].bin.begin(), parts[c].bin.end());
+        w.fallback += parts[c].fallback;
+    }
     while (w.bin.size() % 4) w.bin.push_back(0);
 
     json mesh_node = json::object();
@@ -277,7 +375,7 @@ std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization&
         mesh_node["scale"] = {s, s, s};
     }
     std::vector<std::string> exts{kMeshopt};
-    if (q.bits > 0 || !m.normals.empty()) exts.push_back(kQuantization);
+    if (q.bits > 0 || has_normals) exts.push_back(kQuantization);
     const json doc = {
         {"asset", {{"version", "2.0"}, {"generator", "cambium"}}},
         {"extensionsUsed", exts},
@@ -285,7 +383,7 @@ std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization&
         {"scene", 0},
         {"scenes", {{{"nodes", {0}}}}},
         {"nodes", y_up_nodes(mesh_node)},
-        {"meshes", {{{"primitives", {prim}}}}},
+        {"meshes", {{{"primitives", prims}}}},
         {"materials",
          {{{"name", "bark"},
            {"pbrMetallicRoughness",

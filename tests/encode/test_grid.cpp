@@ -250,6 +250,20 @@ TEST(Meshopt, DecodesToTheTrianglesItEncodes) {
     EXPECT_NE(std::find(used.begin(), used.end(), "KHR_mesh_quantization"), used.end());
     EXPECT_EQ(parts.doc.at("nodes").at(1).at("mesh"), 0);
     EXPECT_TRUE(parts.doc.at("nodes").at(0).contains("rotation"));
+    // Chunks of at most 65,535 vertices with 16-bit indices (decoded bytes and GPU memory),
+    // whose seams copy few vertices: decode_glb welded them back above.
+    const auto& prims = parts.doc.at("meshes").at(0).at("primitives");
+    EXPECT_GE(prims.size(), (m.vertex_count() + 65534) / 65535);
+    size_t written_vertices = 0;
+    for (const auto& prim : prims) {
+        const auto& pos = parts.doc.at("accessors").at(prim.at("attributes").at("POSITION").get<size_t>());
+        EXPECT_LE(pos.at("count").get<size_t>(), 65535u);
+        written_vertices += pos.at("count").get<size_t>();
+        EXPECT_EQ(parts.doc.at("accessors").at(prim.at("indices").get<size_t>()).at("componentType"), 5123);
+    }
+    std::printf("  %zu primitives, %zu vertices written for %zu (seam copies %.2f%%)\n", prims.size(),
+                written_vertices, m.vertex_count(), 100.0 * (double(written_vertices) / double(m.vertex_count()) - 1));
+    EXPECT_LT(double(written_vertices), 1.05 * double(m.vertex_count()));
     if (std::system("command -v node > /dev/null 2>&1") != 0) GTEST_SKIP() << "node not on PATH";
     int status = 0;
     const std::string log = validate(glb, "meshopt_tree", &status);
