@@ -172,7 +172,9 @@ Quantization prepare_meshopt_grid(const std::vector<TriMesh*>& meshes, double ma
 // translation and scale dequantize them) or float (q.bits 0), octahedral 8-bit normals and
 // tangents (TANGENT's w, the handedness, kept), exponent-filtered float texcoords (one
 // exponent per vertex, a texcoord_bits mantissa as Draco's texcoord_bits), 8-bit colours;
-// triangles and vertices reordered for the codecs. The root node turns z-up into +Y up
+// triangles and vertices reordered for the codecs; more than 65,535 vertices are written as
+// several primitives (spatial chunks, 16-bit indices, seam vertices copied bit-identically,
+// which decode_glb welds). The root node turns z-up into +Y up
 // (y_up_nodes). Throws std::invalid_argument for a malformed mesh, other bits, or a
 // position outside q's box.
 std::vector<uint8_t> encode_glb_meshopt(const TriMesh& mesh, const Quantization& q, int texcoord_bits = 12);

@@ -1,6 +1,11 @@
 // The meshopt .glb (EXT_meshopt_compression + KHR_mesh_quantization; see encode.hpp).
 //
-// Layout: one primitive; every attribute in its own buffer view, each compressed with
+// Layout: one primitive per chunk of at most 65,535 vertices (the Draco path's spatial split
+// of the triangles by centroid, into as few chunks as fit), so every index is 16-bit: the
+// decoded buffers of a 1.3 M-triangle tree shrink from 29.2 to 21.6 MB, which the browser
+// must allocate and page in on every load; the chunks' seams copy 1-2% of the vertices
+// (decode_glb welds them back) and the chunks are encoded in parallel. In each chunk every
+// attribute has its own buffer view, each compressed with
 // libmeshoptimizer's vertex codec (format version 0, the only one 0.18 writes and the one
 // every EXT_meshopt_compression decoder reads), the indices with its index codec (version 1,
 // "TRIANGLES" mode). Before encoding, triangles are ordered for the vertex cache in strips
