@@ -56,6 +56,7 @@ inline constexpr int preview = 2;
 // run_impostor) for the same field, leaves and options; part of every impostor key with the
 // render kernels' hash (engine impostor_key).
 // 2: the atlases' mips (halve_atlas, down to 16 px a view) are parts of the impostor.
-inline constexpr int impostor = 2;
+// 3: leaves at most 4 px across are splatted (ImpostorParams::splat_px, composite.hpp).
+inline constexpr int impostor = 3;
 
 }  // namespace cambium::versions

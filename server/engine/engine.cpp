@@ -1100,6 +1100,14 @@ std::vector<uint8_t> impostor_quad_glb(const preview::Dir& c, double r, const sp
 
 }  // namespace
 
+TriMesh Engine::impostor_leaves(const spec::TreeSpec& s) const {
+    if (!s.foliage.enabled) return {};
+    const Skeleton sk = Skeleton::from_spec(s);
+    const model::FieldProgram prog = model::build(sk, s.model);
+    const PlacedFoliage f = foliage_of(s, sk, prog);
+    return f.placed.empty() ? TriMesh{} : foliage::expand(f.placed, f.meshes);
+}
+
 // The octahedral impostor: the skeleton, the wood's field program and its leaves as a
 // preview has them, the views traced into the atlases (preview/impostor.hpp), the PNGs and
 // the quad.
@@ -1129,6 +1137,7 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
         if (!f.placed.empty()) leaves = foliage::expand(f.placed, f.meshes);
     }
     double encode_ms = ms_since(t0);
+    r.breakdown.leaves_ms = encode_ms;
     preview::Dir centre{0, 0, 0};
     double radius = 1;
     if (!preview::impostor_sphere(prog, leaves, centre, radius)) {  // nothing to draw: a unit ball at the base
@@ -1146,6 +1155,11 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
     r.hits = a.trace.hits;
     r.coverage = a.coverage;
     if (r.foliage) r.foliage->ms = a.composite_ms;
+    r.breakdown.splat_index_ms = a.splat_index_ms;
+    r.breakdown.composite_ms = a.composite_ms;
+    r.breakdown.assemble_ms = a.assemble_ms;
+    r.breakdown.leaf_splats = a.leaf_splats;
+    r.breakdown.leaf_triangles = a.leaf_triangles;
     throw_if_cancelled(cancelled);
     t0 = clock_type::now();
     r.atlas = a.size;
@@ -1156,7 +1170,9 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
     for (const preview::ImpostorAtlas* m = &a; m->resolution / 2 >= spec::kImpostorMipMin && m->resolution % 2 == 0;
          m = &mips.back())
         mips.push_back(preview::halve_atlas(*m));
+    r.breakdown.mips_ms = ms_since(t0);
     throw_if_cancelled(cancelled);
+    const auto tp = clock_type::now();
     r.mips.resize(mips.size());
     struct Png {
         int side;
@@ -1173,6 +1189,7 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
     tbb::parallel_for(size_t(0), jobs.size(), [&](size_t j) {  // an exception reaches the caller
         *jobs[j].out = preview::encode_png_rgba(jobs[j].side, jobs[j].side, *jobs[j].rgba);
     });
+    r.breakdown.png_ms = ms_since(tp);
     r.quad_glb = impostor_quad_glb(centre, radius, o);
     r.centre = {centre[0], centre[2], -centre[1]};
     r.radius = radius;

@@ -189,6 +189,14 @@ struct ImpostorResult {
     // skeleton_ms, build_ms; index_ms, kernel_ms: the traces (all views); encode_ms: the
     // leaves (placement, composite), the atlas assembly, the PNGs and the quad
     StageTimes times;
+    // encode_ms broken down (bench_impostor prints it): the leaves placed and expanded,
+    // their splat index, the composite and the assembly (thread time summed over the views),
+    // the mips, and every PNG (wall time, encoded at once); splats and triangles drawn,
+    // summed over the views
+    struct Breakdown {
+        double leaves_ms = 0, splat_index_ms = 0, composite_ms = 0, assemble_ms = 0, mips_ms = 0, png_ms = 0;
+        size_t leaf_splats = 0, leaf_triangles = 0;
+    } breakdown;
 };
 
 // A flow answer (the trails as JSON).
@@ -295,6 +303,10 @@ public:
     // The impostor itself (preview/impostor.hpp's atlases with the leaves composited as
     // previews have them, PNG-encoded, and the quad .glb); `cancelled` is polled between
     // stages and views (cambium::Cancelled). Cost: views^2 traces of resolution^2 rays.
+    // The leaves run_impostor composites into the atlas (the spec's foliage placed as a
+    // preview has it, foliage::expand'ed; empty without "foliage"); for benchmarks that
+    // render the atlas with other preview::ImpostorParams.
+    TriMesh impostor_leaves(const spec::TreeSpec& spec) const;
     ImpostorResult run_impostor(const spec::TreeSpec& spec, const spec::Impostor& o,
                                 const CancelCheck& cancelled = {}) const;
     // The same request's key on this engine's device (k from any engine's key_for).

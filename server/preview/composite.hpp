@@ -40,8 +40,36 @@
 //    (3 bytes, 1 float per pixel), layers that are not its size, or supersample is outside
 //    [1, 4].
 //  * Deterministic: the same inputs give the same bytes (one thread, triangles in order).
+//
+// Splats (optional, CompositeOptions::splats; impostor atlases, where a leaf is a pixel or
+// less): the mesh's connected components (clusters: a leaf each for foliage::expand's
+// meshes) are summarised once (index_splats) and, per view, a cluster whose bounding
+// sphere projects to at most splat_px pixels across is drawn as one coverage-weighted
+// footprint instead of its triangles, so that the cost grows with the clusters and the
+// pixels, not the triangles. The splat:
+//  * covers the samples whose centres lie in an ellipse about the cluster's projected
+//    centroid (area-weighted): the ellipse of the projected covariance of its surface
+//    (plus 1/12 sample^2 along each axis, so that a cluster seen edge-on keeps a width),
+//    scaled to the cluster's projected area, estimated as sqrt(A f^T M f) scale^2 (A the
+//    area, M = sum of a_i n_i n_i^T over its faces, f the view's forward: exact for a flat
+//    cluster, an upper bound of sum a_i |n_i.f| otherwise). So a splat smaller than a
+//    sample covers the nearest sample's centre with probability its area over the
+//    sample's, as a rasterised leaf of that size would, and a larger one about as many
+//    samples as its triangles would, in about their shape;
+//  * has the depth of the plane through the centroid with the cluster's normal (clamped
+//    to the centroid's depth +- the cluster's radius), its area-weighted mean vertex
+//    colour (else view.base) and its area-weighted mean normal (vertex normals, else face
+//    normals, each turned to agree with the first face's), normalised and turned towards
+//    the viewer, shaded as a triangle's sample is;
+//  * takes part in the z-test with the traced depth and the rasterised triangles; among
+//    samples at the same depth the first cluster (by its first triangle) wins.
+// Clusters above splat_px are rasterised triangle by triangle as above. splats must be
+// index_splats(mesh) of this mesh (else std::invalid_argument: a triangle count that
+// differs); splat_px <= 0 rasterises everything (the same bytes as without splats).
 #pragma once
+#include <array>
 #include <cstddef>
+#include <cstdint>
 #include <vector>
 
 #include "core/trimesh.hpp"
@@ -55,6 +83,7 @@ struct CompositeStats {
     size_t samples = 0;        // samples showing a triangle at the end
     size_t pixels = 0;         // pixels with at least one such sample
     size_t over_background = 0;  // of those, pixels whose ray found no surface
+    size_t splats = 0;         // clusters drawn as splats (their triangles not counted above)
     double ms = 0;
 };
 
@@ -63,8 +92,40 @@ struct CompositeLayers {
     std::vector<float>* depth = nullptr;    // 1 per pixel
 };
 
+// A mesh's connected components (triangles sharing a vertex index), each summarised for
+// splatting (see the contract). Skipped triangles (bad index, non-finite vertex, zero
+// area) belong to no cluster.
+struct SplatIndex {
+    struct Cluster {
+        std::array<float, 3> centre{};   // area-weighted centroid
+        float radius = 0;                // largest distance of its vertices from centre
+        float area = 0;                  // sum of its triangles' areas
+        std::array<float, 6> moment{};   // sum a n n^T: xx, yy, zz, xy, xz, yz
+        std::array<float, 6> cov{};      // covariance of its surface about centre (area-uniform), same order
+        std::array<float, 3> normal{};   // area-weighted normal sum (see the contract), not unit
+        std::array<float, 9> ncov{};     // Cov(normal, position) over its surface, row-major
+        std::array<float, 3> color{};    // area-weighted mean vertex colour (sRGB bytes)
+        uint32_t first = 0, count = 0;   // its triangles: triangles[first .. first + count)
+    };
+    size_t mesh_triangles = 0;           // the mesh's triangle_count()
+    std::vector<Cluster> clusters;       // in the order of their first triangle
+    std::vector<uint32_t> triangles;     // the clusters' triangles, ascending in each
+};
+
+SplatIndex index_splats(const TriMesh& mesh);
+
+struct CompositeOptions {
+    int supersample = 2;
+    CompositeStats* stats = nullptr;
+    const CompositeLayers* layers = nullptr;
+    const SplatIndex* splats = nullptr;  // index_splats(mesh), or none
+    double splat_px = 0;                 // largest projected diameter splatted (pixels)
+};
+
 void composite(Image& image, const std::vector<float>& depth, const TriMesh& mesh, const TraceFrame& frame,
                const TraceView& view, int supersample = 2, CompositeStats* stats = nullptr,
                const CompositeLayers* layers = nullptr);
+void composite(Image& image, const std::vector<float>& depth, const TriMesh& mesh, const TraceFrame& frame,
+               const TraceView& view, const CompositeOptions& options);
 
 }  // namespace cambium::preview

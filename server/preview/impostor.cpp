@@ -155,7 +155,7 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
         Image im;
         std::vector<float> depth, normals;
         double composite_ms = 0, assemble_ms = 0;
-        size_t covered = 0;
+        size_t covered = 0, splats = 0, triangles = 0;
     };
     const size_t nview = size_t(p.views) * size_t(p.views);
     std::vector<ViewOut> out(nview);
@@ -173,6 +173,13 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
         a.trace.capped += ts.capped;
         a.trace.kernel_ms += ts.kernel_ms;
     }
+    // the leaves' clusters, once for every view (only when some may be splatted)
+    SplatIndex splats;
+    if (p.splat_px > 0 && leaves.triangle_count() > 0) {
+        const auto ts = std::chrono::steady_clock::now();
+        splats = index_splats(leaves);
+        a.splat_index_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - ts).count();
+    }
     auto finish_view = [&](size_t k) {
         ViewOut& w = out[k];
         const size_t i = k % size_t(p.views), j = k / size_t(p.views);
@@ -180,8 +187,18 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
         if (leaves.triangle_count() > 0) {
             CompositeStats cs;
             const CompositeLayers layers{&w.normals, &shown};
-            composite(w.im, w.depth, leaves, trace_frame(prog, w.v), w.v, 1, &cs, &layers);
+            CompositeOptions co;
+            co.supersample = 1;
+            co.stats = &cs;
+            co.layers = &layers;
+            if (p.splat_px > 0) {
+                co.splats = &splats;
+                co.splat_px = p.splat_px;
+            }
+            composite(w.im, w.depth, leaves, trace_frame(prog, w.v), w.v, co);
             w.composite_ms = cs.ms;
+            w.splats = cs.splats;
+            w.triangles = cs.triangles;
         }
         const auto t0 = std::chrono::steady_clock::now();
         for (size_t y = 0; y < R; ++y)
@@ -230,6 +247,8 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
     for (const ViewOut& w : out) {
         a.composite_ms += w.composite_ms;
         a.assemble_ms += w.assemble_ms;
+        a.leaf_splats += w.splats;
+        a.leaf_triangles += w.triangles;
         n_covered += w.covered;
     }
     // the RGB (and depth) of uncovered pixels from their covered neighbours in the same tile

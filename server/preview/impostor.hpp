@@ -84,6 +84,10 @@ struct ImpostorParams {
     // its rows long (docs/performance.md has the sweep)
     int grid_cells = 64;
     bool y_up = true;         // normals in the glTF y-up frame (else the service's z-up)
+    // leaves (the mesh's connected components) whose bounding sphere projects to at most
+    // this many pixels across are drawn as one coverage-weighted splat each, the others
+    // triangle by triangle (composite.hpp); 0 rasterises every leaf
+    double splat_px = 4.0;
 };
 
 struct ImpostorAtlas {
@@ -94,6 +98,8 @@ struct ImpostorAtlas {
     double coverage = 0;                       // covered fraction of all atlas pixels
     TraceStats trace;                          // summed over the views (index_ms, kernel_ms too)
     double composite_ms = 0, assemble_ms = 0;  // summed over the views (run on the host's threads)
+    double splat_index_ms = 0;                 // index_splats of the leaves (once)
+    size_t leaf_splats = 0, leaf_triangles = 0;  // summed over the views: splats, triangles rasterised
 };
 
 // The ball framing a program and leaves: the corners of the cells of a 64-cell trace grid

@@ -32,13 +32,99 @@ void write(const std::string& path, const std::vector<uint8_t>& b) {
     std::ofstream f(path, std::ios::binary);
     f.write(reinterpret_cast<const char*>(b.data()), std::streamsize(b.size()));
 }
+// --compare-splats: the atlas with every leaf rasterised (splat_px 0) against the atlas
+// with leaves splatted below several sizes: composite thread time, and how the atlases
+// agree (coverage IoU, the covered count, the mean coverage difference over 4 x 4 blocks
+// (a texel of the 32 px mip), and over the pixels covered in both: colour, normal, depth).
+void compare_splats(const Engine& eng, const spec::TreeSpec& s, const spec::Impostor& o) {
+    const Skeleton sk = Skeleton::from_spec(s);
+    const model::FieldProgram prog = model::build(sk, s.model);
+    const TriMesh leaves = eng.impostor_leaves(s);
+    preview::Dir c;
+    double r;
+    preview::impostor_sphere(prog, leaves, c, r);
+    preview::ImpostorParams p;
+    p.views = o.views;
+    p.resolution = o.resolution;
+    p.base = {uint8_t(s.preview.color[0]), uint8_t(s.preview.color[1]), uint8_t(s.preview.color[2])};
+    std::printf("compare splats: %zu leaf triangles\n", leaves.triangle_count());
+    p.splat_px = 0;
+    const preview::ImpostorAtlas ref = preview::render_impostor(eng.runtime(), prog, leaves, c, r, p);
+    std::printf("  splat_px 0 (every triangle): composite %.0f ms (thread time), %zu triangles, coverage %.4f\n",
+                ref.composite_ms, ref.leaf_triangles, ref.coverage);
+    const size_t S = size_t(ref.size);
+    auto agree = [&](const char* what, const preview::ImpostorAtlas& a) {
+        size_t both = 0, either = 0, n_ref = 0, n_a = 0, col8 = 0, nrm8 = 0, dep4 = 0;
+        double dcol = 0, dnrm = 0, ddep = 0;
+        for (size_t q = 0; q < S * S; ++q) {
+            const bool x = ref.color[4 * q + 3] == 255, y = a.color[4 * q + 3] == 255;
+            n_ref += x;
+            n_a += y;
+            either += x || y;
+            if (!(x && y)) continue;
+            ++both;
+            int cw = 0, nw = 0;
+            for (int k = 0; k < 3; ++k) {
+                const int dc = std::abs(int(ref.color[4 * q + k]) - int(a.color[4 * q + k]));
+                const int dn = std::abs(int(ref.normal_depth[4 * q + k]) - int(a.normal_depth[4 * q + k]));
+                dcol += dc;
+                dnrm += dn;
+                cw = std::max(cw, dc);
+                nw = std::max(nw, dn);
+            }
+            const int dd = std::abs(int(ref.normal_depth[4 * q + 3]) - int(a.normal_depth[4 * q + 3]));
+            ddep += dd;
+            col8 += cw <= 8;
+            nrm8 += nw <= 8;
+            dep4 += dd <= 4;
+        }
+        // the 32 px mip (two halvings, what a viewer reads from 4x the distance): mean
+        // |difference| of alpha, colour and normal over the texels either covers at all
+        const preview::ImpostorAtlas mr = preview::halve_atlas(preview::halve_atlas(ref));
+        const preview::ImpostorAtlas ma = preview::halve_atlas(preview::halve_atlas(a));
+        double m_alpha = 0, m_col = 0, m_nrm = 0;
+        size_t m_n = 0;
+        for (size_t q = 0; q < size_t(mr.size) * size_t(mr.size); ++q) {
+            if (!mr.color[4 * q + 3] && !ma.color[4 * q + 3]) continue;
+            ++m_n;
+            m_alpha += std::abs(int(mr.color[4 * q + 3]) - int(ma.color[4 * q + 3]));
+            for (int k = 0; k < 3; ++k) {
+                m_col += std::abs(int(mr.color[4 * q + k]) - int(ma.color[4 * q + k])) / 3.0;
+                m_nrm += std::abs(int(mr.normal_depth[4 * q + k]) - int(ma.normal_depth[4 * q + k])) / 3.0;
+            }
+        }
+        std::printf("  %s: composite %.0f ms (thread time), %zu splats + %zu triangles; covered %zu vs %zu (%+.2f%%), "
+                    "IoU %.3f; covered in both: colour within 8 %.3f (mean %.2f), normal within 8 %.3f (mean %.2f), "
+                    "depth within 4 %.3f (mean %.2f); 32 px mip (%zu texels): mean |d| alpha %.2f, colour %.2f, normal %.2f\n",
+                    what, a.composite_ms, a.leaf_splats, a.leaf_triangles, n_a, n_ref,
+                    100.0 * (double(n_a) - double(n_ref)) / double(n_ref), double(both) / double(either),
+                    double(col8) / double(both), dcol / (3.0 * double(both)), double(nrm8) / double(both),
+                    dnrm / (3.0 * double(both)), double(dep4) / double(both), ddep / double(both), m_n, m_alpha / double(m_n),
+                    m_col / double(m_n), m_nrm / double(m_n));
+    };
+    {
+        // the noise floor: the same rasterisation with the ball's centre moved a quarter
+        // pixel along the zenith view's right (every view's picture moves by <= 1/4 px)
+        p.splat_px = 0;
+        const double q = 0.25 * 2 * r / double(p.resolution);
+        const preview::ImpostorAtlas a = preview::render_impostor(eng.runtime(), prog, leaves, {c[0] + q, c[1], c[2]}, r, p);
+        agree("every triangle, centre moved 1/4 px", a);
+    }
+    for (double px : {2.0, 3.0, 4.0}) {
+        p.splat_px = px;
+        char what[64];
+        std::snprintf(what, sizeof what, "splat_px %.0f", px);
+        agree(what, preview::render_impostor(eng.runtime(), prog, leaves, c, r, p));
+    }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
     std::string text = R"({"species": "white-oak", "seed": 3})", out;
     spec::Impostor o;
     int repeat = 3;
-    bool sweep = false;
+    bool sweep = false, compare = false;
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
         if (a == "--spec" && i + 1 < argc) text = argv[++i];
@@ -47,8 +133,9 @@ int main(int argc, char** argv) {
         else if (a == "--repeat" && i + 1 < argc) repeat = std::max(1, std::atoi(argv[++i]));
         else if (a == "--out" && i + 1 < argc) out = argv[++i];
         else if (a == "--grid-sweep") sweep = true;
+        else if (a == "--compare-splats") compare = true;
         else {
-            std::fprintf(stderr, "usage: bench_impostor [--spec JSON] [--views N] [--resolution PX] [--repeat R] [--out PREFIX] [--grid-sweep]\n");
+            std::fprintf(stderr, "usage: bench_impostor [--spec JSON] [--views N] [--resolution PX] [--repeat R] [--out PREFIX] [--grid-sweep] [--compare-splats]\n");
             return 2;
         }
     }
@@ -76,6 +163,7 @@ int main(int argc, char** argv) {
             }
         }
     }
+    if (compare) compare_splats(*eng, s, o);
     std::vector<double> totals;
     for (int k = 0; k < repeat; ++k) {
         const auto t0 = std::chrono::steady_clock::now();
@@ -88,6 +176,13 @@ int main(int argc, char** argv) {
                     res.times.kernel_ms, res.times.encode_ms, res.coverage, (unsigned long long)res.rays,
                     res.color_png.size(), res.normal_depth_png.size(), res.quad_glb.size(),
                     res.foliage ? res.foliage->leaves : size_t(0));
+        size_t mip_bytes = 0;
+        for (const auto& m : res.mips) mip_bytes += m.color_png.size() + m.normal_depth_png.size();
+        const auto& b = res.breakdown;
+        std::printf("  encode: leaves placed %.0f, splat index %.0f, composite %.0f (thread time; %zu splats, %zu "
+                    "triangles over the views), assembly %.0f, mips %.0f, PNGs %.0f ms (wall); mips %zu B\n",
+                    b.leaves_ms, b.splat_index_ms, b.composite_ms, b.leaf_splats, b.leaf_triangles, b.assemble_ms,
+                    b.mips_ms, b.png_ms, mip_bytes);
         if (k == 0 && !out.empty()) {
             write(out + "-color.png", res.color_png);
             write(out + "-normal_depth.png", res.normal_depth_png);

@@ -298,6 +298,97 @@ TEST(Impostor, LeavesAndDilation) {
     EXPECT_TRUE(back == a.color);
 }
 
+// Leaves a pixel or two across are splatted (ImpostorParams::splat_px, composite.hpp):
+// the atlas against the one with every leaf's triangles rasterised (splat_px 0): the
+// covered pixels within 3%, and the 4 x 4 blocks' coverage (a texel of the mip two
+// levels down) within 0.1 on average; the mean colour of the covered pixels within 3
+// levels (a pixel often shows another of the leaves over it: 70% within 12 levels).
+TEST(Impostor, SplattedLeavesAgreeWithRasterised) {
+    const model::FieldProgram prog = program(4, "blobtree");
+    Dir c;
+    double r;
+    ASSERT_TRUE(preview::impostor_sphere(prog, TriMesh{}, c, r));
+    preview::ImpostorParams p;
+    p.views = 4;
+    p.resolution = 32;
+    const double px = 2 * r / p.resolution;
+    // 4,000 leaves of 8 triangles (a fan about a centre: one cluster each), 1-2 px long
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<double> u(-1, 1);
+    TriMesh leaves;
+    for (int i = 0; i < 4000; ++i) {
+        Dir at{c[0] + 0.6 * r * u(rng), c[1] + 0.6 * r * u(rng), c[2] + 0.6 * r * u(rng)};
+        Dir a{u(rng), u(rng), u(rng)}, b{u(rng), u(rng), u(rng)};
+        const double la = std::sqrt(dot(a, a));
+        for (double& x : a) x /= la;
+        const double ab = dot(a, b);
+        for (size_t k = 0; k < 3; ++k) b[k] -= ab * a[k];
+        const double lb = std::sqrt(dot(b, b));
+        for (double& x : b) x /= lb;
+        const double len = px * (1 + (u(rng) + 1) / 2);
+        const uint32_t base = uint32_t(leaves.vertex_count());
+        for (size_t k = 0; k < 3; ++k) leaves.positions.push_back(float(at[k]));
+        for (int j = 0; j < 8; ++j) {
+            const double t = 2 * M_PI * j / 8;
+            for (size_t k = 0; k < 3; ++k)
+                leaves.positions.push_back(float(at[k] + 0.5 * len * (std::cos(t) * a[k] + 0.4 * std::sin(t) * b[k])));
+        }
+        const uint8_t g = uint8_t(100 + 50 * (u(rng) + 1));
+        for (int j = 0; j < 9; ++j) leaves.colors.insert(leaves.colors.end(), {30, g, 40});
+        for (uint32_t j = 0; j < 8; ++j) leaves.indices.insert(leaves.indices.end(), {base, base + 1 + j, base + 1 + (j + 1) % 8});
+    }
+    Dir c2;
+    double r2;
+    ASSERT_TRUE(preview::impostor_sphere(prog, leaves, c2, r2));
+    p.splat_px = 0;
+    const preview::ImpostorAtlas ref = preview::render_impostor(*runtime(), prog, leaves, c2, r2, p);
+    p.splat_px = preview::ImpostorParams{}.splat_px;
+    const preview::ImpostorAtlas a = preview::render_impostor(*runtime(), prog, leaves, c2, r2, p);
+    EXPECT_EQ(ref.leaf_splats, 0u);
+    EXPECT_GT(a.leaf_splats, 0u);
+    const size_t S = size_t(a.size);
+    size_t n_ref = 0, n_a = 0, both = 0, col = 0;
+    double mean_ref[3] = {0, 0, 0}, mean_a[3] = {0, 0, 0};
+    for (size_t q = 0; q < S * S; ++q) {
+        const bool x = ref.color[4 * q + 3] == 255, y = a.color[4 * q + 3] == 255;
+        n_ref += x;
+        n_a += y;
+        for (size_t k = 0; k < 3; ++k) {
+            mean_ref[k] += x ? ref.color[4 * q + k] : 0;
+            mean_a[k] += y ? a.color[4 * q + k] : 0;
+        }
+        if (!(x && y)) continue;
+        ++both;
+        int w = 0;
+        for (size_t k = 0; k < 3; ++k) w = std::max(w, std::abs(int(ref.color[4 * q + k]) - int(a.color[4 * q + k])));
+        col += w <= 12;
+    }
+    double dblock = 0;
+    size_t blocks = 0;
+    for (size_t by = 0; by < S; by += 4)
+        for (size_t bx = 0; bx < S; bx += 4) {
+            int x = 0, y = 0;
+            for (size_t j = by; j < by + 4; ++j)
+                for (size_t i = bx; i < bx + 4; ++i) {
+                    x += ref.color[4 * (j * S + i) + 3] == 255;
+                    y += a.color[4 * (j * S + i) + 3] == 255;
+                }
+            if (!x && !y) continue;
+            dblock += std::abs(x - y) / 16.0;
+            ++blocks;
+        }
+    std::printf("impostor splats: %zu splats, %zu triangles rasterised (%zu with splat_px 0); covered %zu vs %zu, "
+                "4x4 blocks' coverage differs by %.3f, colour within 12 on %.3f of the pixels both cover, mean green "
+                "%.2f vs %.2f\n",
+                a.leaf_splats, a.leaf_triangles, ref.leaf_triangles, n_a, n_ref, dblock / double(blocks),
+                double(col) / double(both), mean_a[1] / double(n_a), mean_ref[1] / double(n_ref));
+    for (size_t k = 0; k < 3; ++k) EXPECT_NEAR(mean_a[k] / double(n_a), mean_ref[k] / double(n_ref), 3.0) << k;
+    EXPECT_GT(n_ref, 2000u);
+    EXPECT_NEAR(double(n_a), double(n_ref), 0.03 * double(n_ref));
+    EXPECT_LE(dblock / double(blocks), 0.1);
+    EXPECT_GE(double(col), 0.7 * double(both));
+}
+
 TEST(Impostor, RejectsBadParameters) {
     const model::FieldProgram prog = program(3, "blobtree");
     preview::ImpostorParams p;
