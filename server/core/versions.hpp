@@ -56,7 +56,8 @@ inline constexpr int preview = 2;
 // run_impostor) for the same field, leaves and options; part of every impostor key with the
 // render kernels' hash (engine impostor_key).
 // 2: the atlases' mips (halve_atlas, down to 16 px a view) are parts of the impostor.
-// 3: leaves at most 4 px across are splatted (ImpostorParams::splat_px, composite.hpp).
+// 3: leaves at most 4 px across are splatted (ImpostorParams::splat_px, composite.hpp);
+//    the PNGs deflated with Z_RLE over Paeth rows (preview::kImpostorPng).
 inline constexpr int impostor = 3;
 
 }  // namespace cambium::versions

@@ -1187,7 +1187,7 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
         jobs.push_back({mips[k].size, &mips[k].normal_depth, &r.mips[k].normal_depth_png});
     }
     tbb::parallel_for(size_t(0), jobs.size(), [&](size_t j) {  // an exception reaches the caller
-        *jobs[j].out = preview::encode_png_rgba(jobs[j].side, jobs[j].side, *jobs[j].rgba);
+        *jobs[j].out = preview::encode_png_rgba(jobs[j].side, jobs[j].side, *jobs[j].rgba, preview::kImpostorPng);
     });
     r.breakdown.png_ms = ms_since(tp);
     r.quad_glb = impostor_quad_glb(centre, radius, o);

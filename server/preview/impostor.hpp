@@ -125,4 +125,10 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
 // below-2 resolution.
 ImpostorAtlas halve_atlas(const ImpostorAtlas& a);
 
+// How the atlases and their mips are written (encode_png_rgba): zlib level 6 with Z_RLE
+// over Paeth-filtered rows. bench_impostor --png-sweep, the white oak's 8 PNGs on one
+// thread: 3.3x faster than encode_png's adaptive filters with the default strategy, 3.7%
+// more bytes (docs/impostors.md).
+inline const PngOptions kImpostorPng{6, 3, 4};
+
 }  // namespace cambium::preview

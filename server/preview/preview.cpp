@@ -596,7 +596,8 @@ uint8_t paeth(int a, int b, int c) {
 namespace {
 
 // 8-bit PNG of `channels` (3: RGB, colour type 2; 4: RGBA, colour type 6) per pixel.
-std::vector<uint8_t> encode_png_bytes(int width, int height, int channels, const uint8_t* pixels) {
+std::vector<uint8_t> encode_png_bytes(int width, int height, int channels, const uint8_t* pixels,
+                                      const PngOptions& o = PngOptions{}) {
     const size_t bpp = size_t(channels);
     const size_t stride = size_t(width) * bpp;
 
@@ -610,8 +611,8 @@ std::vector<uint8_t> encode_png_bytes(int width, int height, int channels, const
         const uint8_t* cur = pixels + size_t(y) * stride;
         const uint8_t* prev = y > 0 ? cur - stride : zero.data();
         uint64_t best_sum = ~uint64_t(0);
-        int best = 0;
-        for (int f = 0; f < 5; ++f) {
+        int best = o.filter >= 0 ? o.filter : 0;
+        for (int f = o.filter >= 0 ? o.filter : 0; f < (o.filter >= 0 ? o.filter + 1 : 5); ++f) {
             uint64_t sum = 0;
             for (size_t i = 0; i < stride; ++i) {
                 const int a = i >= bpp ? cur[i - bpp] : 0, b = prev[i], c = i >= bpp ? prev[i - bpp] : 0;
@@ -626,7 +627,7 @@ std::vector<uint8_t> encode_png_bytes(int width, int height, int channels, const
                 cand[f][i] = v;
                 sum += uint64_t(std::abs(int(int8_t(v))));
             }
-            if (sum < best_sum) {
+            if (o.filter < 0 && sum < best_sum) {
                 best_sum = sum;
                 best = f;
             }
@@ -638,8 +639,22 @@ std::vector<uint8_t> encode_png_bytes(int width, int height, int channels, const
 
     uLongf zlen = compressBound(uLong(raw.size()));
     std::vector<uint8_t> z(zlen);
-    if (compress2(z.data(), &zlen, raw.data(), uLong(raw.size()), 6) != Z_OK)
-        throw std::runtime_error("encode_png: zlib compress2 failed");
+    if (o.strategy == 0) {
+        if (compress2(z.data(), &zlen, raw.data(), uLong(raw.size()), o.level) != Z_OK)
+            throw std::runtime_error("encode_png: zlib compress2 failed");
+    } else {  // compress2's window and memory level, with the strategy
+        z_stream zs{};
+        if (deflateInit2(&zs, o.level, Z_DEFLATED, MAX_WBITS, 8, o.strategy) != Z_OK)
+            throw std::runtime_error("encode_png: zlib deflateInit2 failed");
+        zs.next_in = raw.data();
+        zs.avail_in = uInt(raw.size());
+        zs.next_out = z.data();
+        zs.avail_out = uInt(z.size());
+        const int rc = deflate(&zs, Z_FINISH);
+        zlen = zs.total_out;
+        deflateEnd(&zs);
+        if (rc != Z_STREAM_END) throw std::runtime_error("encode_png: zlib deflate failed");
+    }
     z.resize(zlen);
 
     std::vector<uint8_t> out = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
@@ -675,6 +690,15 @@ std::vector<uint8_t> encode_png_rgba(int width, int height, const std::vector<ui
     if (rgba.size() != size_t(width) * 4 * size_t(height))
         throw std::invalid_argument("encode_png_rgba: pixel buffer does not match width * height * 4");
     return encode_png_bytes(width, height, 4, rgba.data());
+}
+
+std::vector<uint8_t> encode_png_rgba(int width, int height, const std::vector<uint8_t>& rgba, const PngOptions& o) {
+    if (width <= 0 || height <= 0) throw std::invalid_argument("encode_png_rgba: image has no pixels");
+    if (rgba.size() != size_t(width) * 4 * size_t(height))
+        throw std::invalid_argument("encode_png_rgba: pixel buffer does not match width * height * 4");
+    if (o.level < 0 || o.level > 9 || o.strategy < 0 || o.strategy > 3 || o.filter < -1 || o.filter > 4)
+        throw std::invalid_argument("encode_png_rgba: options outside level 0-9, strategy 0-3, filter -1-4");
+    return encode_png_bytes(width, height, 4, rgba.data(), o);
 }
 
 void save_png(const std::string& path, const Image& image) {

@@ -105,6 +105,18 @@ std::vector<uint8_t> encode_png(const Image& image);
 // to bottom, straight alpha), e.g. impostor atlases. Throws as encode_png does.
 std::vector<uint8_t> encode_png_rgba(int width, int height, const std::vector<uint8_t>& rgba);
 
+// How encode_png_rgba's overload below filters and deflates: zlib's level (0-9) and
+// strategy (0 Z_DEFAULT_STRATEGY, 1 Z_FILTERED, 2 Z_HUFFMAN_ONLY, 3 Z_RLE), and the rows'
+// filter (-1: per row the one of the five with the smallest sum of |signed residual|, as
+// encode_png; 0-4: that filter on every row). The defaults are encode_png's bytes.
+struct PngOptions {
+    int level = 6;
+    int strategy = 0;
+    int filter = -1;
+};
+// Throws as encode_png_rgba does, and std::invalid_argument for options outside those ranges.
+std::vector<uint8_t> encode_png_rgba(int width, int height, const std::vector<uint8_t>& rgba, const PngOptions& options);
+
 // Writes encode_png(image) to `path`; throws std::runtime_error when it cannot.
 void save_png(const std::string& path, const Image& image);
 

@@ -22,6 +22,7 @@
 #include "engine/engine.hpp"
 #include "model/field_program.hpp"
 #include "preview/impostor.hpp"
+#include "preview/preview.hpp"
 #include "skeleton/skeleton.hpp"
 #include "spec/spec.hpp"
 
@@ -118,13 +119,55 @@ void compare_splats(const Engine& eng, const spec::TreeSpec& s, const spec::Impo
     }
 }
 
+// --png-sweep: the atlas and its mips (as run_impostor makes them) encoded with several
+// preview::PngOptions, one image after another on one thread: bytes and milliseconds.
+void sweep_png(const Engine& eng, const spec::TreeSpec& s, const spec::Impostor& o) {
+    const Skeleton sk = Skeleton::from_spec(s);
+    const model::FieldProgram prog = model::build(sk, s.model);
+    const TriMesh leaves = eng.impostor_leaves(s);
+    preview::Dir c;
+    double r;
+    preview::impostor_sphere(prog, leaves, c, r);
+    preview::ImpostorParams p;
+    p.views = o.views;
+    p.resolution = o.resolution;
+    p.base = {uint8_t(s.preview.color[0]), uint8_t(s.preview.color[1]), uint8_t(s.preview.color[2])};
+    std::vector<preview::ImpostorAtlas> atlases{preview::render_impostor(eng.runtime(), prog, leaves, c, r, p)};
+    while (atlases.back().resolution / 2 >= spec::kImpostorMipMin) atlases.push_back(preview::halve_atlas(atlases.back()));
+    struct Opt {
+        const char* name;
+        preview::PngOptions o;
+    };
+    const Opt opts[] = {{"level 6, adaptive filters (before)", {6, 0, -1}}, {"level 9, adaptive", {9, 0, -1}},
+                        {"level 3, adaptive", {3, 0, -1}},   {"level 2, adaptive", {2, 0, -1}},
+                        {"level 1, adaptive", {1, 0, -1}},   {"level 6, Paeth", {6, 0, 4}},
+                        {"level 3, Paeth", {3, 0, 4}},       {"level 1, Paeth", {1, 0, 4}},
+                        {"level 1, Sub", {1, 0, 1}},         {"level 1, Up", {1, 0, 2}},
+                        {"level 6, RLE, adaptive", {6, 3, -1}}, {"level 6, RLE, Paeth", {6, 3, 4}},
+                        {"level 2, Up", {2, 0, 2}}, {"level 3, Up", {3, 0, 2}},
+                        {"level 6, RLE, Up", {6, 3, 2}}, {"level 6, RLE, Sub", {6, 3, 1}}};
+    for (int pass = 0; pass < 2; ++pass)
+    for (const Opt& x : opts) {
+        size_t full = 0, mips = 0;
+        const auto t0 = std::chrono::steady_clock::now();
+        for (size_t k = 0; k < atlases.size(); ++k)
+            for (const auto* img : {&atlases[k].color, &atlases[k].normal_depth}) {
+                const size_t b = preview::encode_png_rgba(atlases[k].size, atlases[k].size, *img, x.o).size();
+                (k ? mips : full) += b;
+            }
+        const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        std::printf("  png %-36s: %4.0f ms (one thread, %zu images), atlas %zu B, mips %zu B, all %zu B\n", x.name, ms,
+                    2 * atlases.size(), full, mips, full + mips);
+    }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
     std::string text = R"({"species": "white-oak", "seed": 3})", out;
     spec::Impostor o;
     int repeat = 3;
-    bool sweep = false, compare = false;
+    bool sweep = false, compare = false, png_sweep = false;
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
         if (a == "--spec" && i + 1 < argc) text = argv[++i];
@@ -134,8 +177,9 @@ int main(int argc, char** argv) {
         else if (a == "--out" && i + 1 < argc) out = argv[++i];
         else if (a == "--grid-sweep") sweep = true;
         else if (a == "--compare-splats") compare = true;
+        else if (a == "--png-sweep") png_sweep = true;
         else {
-            std::fprintf(stderr, "usage: bench_impostor [--spec JSON] [--views N] [--resolution PX] [--repeat R] [--out PREFIX] [--grid-sweep] [--compare-splats]\n");
+            std::fprintf(stderr, "usage: bench_impostor [--spec JSON] [--views N] [--resolution PX] [--repeat R] [--out PREFIX] [--grid-sweep] [--compare-splats] [--png-sweep]\n");
             return 2;
         }
     }
@@ -164,6 +208,7 @@ int main(int argc, char** argv) {
         }
     }
     if (compare) compare_splats(*eng, s, o);
+    if (png_sweep) sweep_png(*eng, s, o);
     std::vector<double> totals;
     for (int k = 0; k < repeat; ++k) {
         const auto t0 = std::chrono::steady_clock::now();

@@ -296,6 +296,17 @@ TEST(Impostor, LeavesAndDilation) {
     EXPECT_EQ(w, a.size);
     EXPECT_EQ(h, a.size);
     EXPECT_TRUE(back == a.color);
+    // as the engine writes them (preview::kImpostorPng), and with every other option
+    for (const preview::PngOptions& o : {preview::kImpostorPng, preview::PngOptions{1, 0, 2}, preview::PngOptions{9, 1, 0},
+                                         preview::PngOptions{0, 2, 3}, preview::PngOptions{6, 3, 1}}) {
+        const std::vector<uint8_t> nd = test::decode_png_pixels(preview::encode_png_rgba(a.size, a.size, a.normal_depth, o), 4, w, h);
+        EXPECT_TRUE(nd == a.normal_depth) << o.level << " " << o.strategy << " " << o.filter;
+    }
+    EXPECT_TRUE(preview::encode_png_rgba(a.size, a.size, a.color, preview::PngOptions{}) ==
+                preview::encode_png_rgba(a.size, a.size, a.color));  // the defaults: encode_png's bytes
+    EXPECT_THROW(preview::encode_png_rgba(a.size, a.size, a.color, preview::PngOptions{10, 0, -1}), std::invalid_argument);
+    EXPECT_THROW(preview::encode_png_rgba(a.size, a.size, a.color, preview::PngOptions{6, 4, -1}), std::invalid_argument);
+    EXPECT_THROW(preview::encode_png_rgba(a.size, a.size, a.color, preview::PngOptions{6, 0, 5}), std::invalid_argument);
 }
 
 // Leaves a pixel or two across are splatted (ImpostorParams::splat_px, composite.hpp):
