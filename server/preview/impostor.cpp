@@ -253,30 +253,41 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
     }
     // the RGB (and depth) of uncovered pixels from their covered neighbours in the same tile
     const auto t1 = std::chrono::steady_clock::now();
+    // (tile by tile, so that a neighbour is in the same tile by its bounds; rows of a tile
+    // with nothing filled within one row are skipped: the same bytes as every pixel tested)
     std::vector<uint8_t> filled = covered;
     for (int pass = 0; pass < p.dilate; ++pass) {
         std::vector<uint8_t> next = filled;
-        for (size_t y = 0; y < S; ++y)
-            for (size_t x = 0; x < S; ++x) {
-                const size_t o = y * S + x;
-                if (filled[o]) continue;
-                unsigned sc[3] = {0, 0, 0}, sn[4] = {0, 0, 0, 0}, n = 0;
-                const size_t tx = x / R, ty = y / R;
-                for (int dy = -1; dy <= 1; ++dy)
-                    for (int dx = -1; dx <= 1; ++dx) {
-                        const long X = long(x) + dx, Y = long(y) + dy;
-                        if (X < 0 || Y < 0 || X >= long(S) || Y >= long(S) || size_t(X) / R != tx || size_t(Y) / R != ty)
-                            continue;
-                        const size_t q = size_t(Y) * S + size_t(X);
-                        if (!filled[q]) continue;
-                        ++n;
-                        for (size_t k = 0; k < 3; ++k) sc[k] += a.color[4 * q + k];
-                        for (size_t k = 0; k < 4; ++k) sn[k] += a.normal_depth[4 * q + k];
+        for (size_t ty = 0; ty < size_t(p.views); ++ty)
+            for (size_t tx = 0; tx < size_t(p.views); ++tx) {
+                const size_t x0 = tx * R, y0 = ty * R;
+                std::vector<uint8_t> row_any(R, 0);  // a filled pixel in the tile's row
+                for (size_t y = 0; y < R; ++y) {
+                    const uint8_t* f = &filled[(y0 + y) * S + x0];
+                    for (size_t x = 0; x < R && !row_any[y]; ++x) row_any[y] = f[x];
+                }
+                for (size_t y = 0; y < R; ++y) {
+                    if (!row_any[y] && !(y > 0 && row_any[y - 1]) && !(y + 1 < R && row_any[y + 1])) continue;
+                    const size_t ylo = y > 0 ? y - 1 : 0, yhi = y + 1 < R ? y + 1 : R - 1;
+                    for (size_t x = 0; x < R; ++x) {
+                        const size_t o = (y0 + y) * S + x0 + x;
+                        if (filled[o]) continue;
+                        const size_t xlo = x > 0 ? x - 1 : 0, xhi = x + 1 < R ? x + 1 : R - 1;
+                        unsigned sc[3] = {0, 0, 0}, sn[4] = {0, 0, 0, 0}, n = 0;
+                        for (size_t Y = ylo; Y <= yhi; ++Y)
+                            for (size_t X = xlo; X <= xhi; ++X) {
+                                const size_t q = (y0 + Y) * S + x0 + X;
+                                if (!filled[q]) continue;
+                                ++n;
+                                for (size_t k = 0; k < 3; ++k) sc[k] += a.color[4 * q + k];
+                                for (size_t k = 0; k < 4; ++k) sn[k] += a.normal_depth[4 * q + k];
+                            }
+                        if (!n) continue;
+                        for (size_t k = 0; k < 3; ++k) a.color[4 * o + k] = uint8_t((sc[k] + n / 2) / n);
+                        for (size_t k = 0; k < 4; ++k) a.normal_depth[4 * o + k] = uint8_t((sn[k] + n / 2) / n);
+                        next[o] = 1;
                     }
-                if (!n) continue;
-                for (size_t k = 0; k < 3; ++k) a.color[4 * o + k] = uint8_t((sc[k] + n / 2) / n);
-                for (size_t k = 0; k < 4; ++k) a.normal_depth[4 * o + k] = uint8_t((sn[k] + n / 2) / n);
-                next[o] = 1;
+                }
             }
         filled.swap(next);
     }

@@ -190,17 +190,33 @@ int main(int argc, char** argv) {
     double direct = 0;
     if (!child) {
         const Clock::time_point t0 = Clock::now();
-        size_t tris = 0;
+        size_t tris = 0, n_lods = 0;
+        double st_eval = 0, st_mesh = 0, st_measure = 0, st_encode = 0, st_foliage = 0, st_total = 0, st_lods = 0;
         for (const auto& [name, doc] : specs.items()) {
             json merged = alone.value("defaults", json::object());
             merged.merge_patch(doc);
             const spec::TreeSpec s = spec::parse(merged);
             RunOptions ro;
-            tris += engines[0]->run(s, ro).mesh().geometry.triangle_count();
+            const RunResult rr = engines[0]->run(s, ro);
+            tris += rr.mesh().geometry.triangle_count();
+            const StageTimes& t = rr.times;
+            st_eval += t.evaluate_ms();
+            st_mesh += t.grid_ms + t.contour_ms + t.normals_ms + t.project_ms + t.simplify_ms;
+            st_measure += t.measure_ms;
+            st_encode += t.encode_ms;
+            st_total += t.total_ms();
+            if (rr.mesh().foliage) st_foliage += rr.mesh().foliage->ms;
+            for (const LodResult& l : rr.mesh().lods) st_lods += l.ms, ++n_lods;
         }
         direct = secs(t0, Clock::now());
         std::printf("direct: %d trees back to back with Engine::run: %.2f s (%.2f trees/s, %.1f M triangles)\n", trees,
                     direct, trees / direct, double(tris) * 1e-6);
+        // where it went (summed over the trees; a level's ms is its simplification or
+        // re-mesh, its lod_error measurement and its encode, parts of the stages' times)
+        std::printf("        stages: evaluate %.2f s, mesh %.2f s, measure %.2f s, encode %.2f s, leaves (placement and levels) %.2f s, "
+                    "total %.2f s; %zu levels of detail: %.2f s\n",
+                    st_eval * 1e-3, st_mesh * 1e-3, st_measure * 1e-3, st_encode * 1e-3, st_foliage * 1e-3,
+                    st_total * 1e-3, n_lods, st_lods * 1e-3);
     }
     std::vector<double> ta, tf;
     Result a, f;

@@ -207,6 +207,23 @@ int main(int argc, char** argv) {
             }
         }
     }
+    if (sweep) {
+        // the fixed cost of one trace call: 64 views of 8 x 8 pixels on the impostor's grid
+        const Skeleton sk = Skeleton::from_spec(s);
+        const model::FieldProgram prog = model::build(sk, s.model);
+        preview::Dir c;
+        double r;
+        preview::impostor_sphere(prog, TriMesh{}, c, r);
+        preview::TraceView v = preview::impostor_trace_view(2, 3, 8, o.resolution, c, r);
+        v.width = v.height = 8;  // the same pixel: a ball 8 / resolution the size
+        v.frame_radius = r * 8.0 / double(o.resolution);
+        v.grid_cells = 64;
+        const preview::TraceIndex ix = preview::build_trace_index(prog, 64, 1.0 / preview::trace_frame(prog, v).scale);
+        const auto t0 = std::chrono::steady_clock::now();
+        for (int k = 0; k < 64; ++k) (void)preview::trace(eng->runtime(), prog, v, nullptr, nullptr, nullptr, &ix);
+        std::printf("  64 traces of 8 x 8 pixels on the impostor's grid: %.1f ms\n",
+                    std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    }
     if (compare) compare_splats(*eng, s, o);
     if (png_sweep) sweep_png(*eng, s, o);
     std::vector<double> totals;
