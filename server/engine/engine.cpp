@@ -1160,6 +1160,7 @@ ImpostorResult Engine::run_impostor(const spec::TreeSpec& s, const spec::Imposto
     r.breakdown.assemble_ms = a.assemble_ms;
     r.breakdown.leaf_splats = a.leaf_splats;
     r.breakdown.leaf_triangles = a.leaf_triangles;
+    r.breakdown.rays_traced = a.rays_traced;
     throw_if_cancelled(cancelled);
     t0 = clock_type::now();
     r.atlas = a.size;

@@ -196,6 +196,7 @@ struct ImpostorResult {
     struct Breakdown {
         double leaves_ms = 0, splat_index_ms = 0, composite_ms = 0, assemble_ms = 0, mips_ms = 0, png_ms = 0;
         size_t leaf_splats = 0, leaf_triangles = 0;
+        uint64_t rays_traced = 0;  // of rays, those traced (the others cannot meet the wood)
     } breakdown;
 };
 

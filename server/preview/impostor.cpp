@@ -166,7 +166,10 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
         w.v.base = p.base;
         w.v.grid_cells = p.grid_cells;
         TraceStats ts;
-        w.im = trace(rt, prog, w.v, &ts, &w.depth, &w.normals, &index);
+        // only the rays that can meet a cell with a row (the same picture: trace.hpp)
+        const std::vector<uint32_t> rays = rays_over_cells(index, trace_frame(prog, w.v), p.resolution, p.resolution);
+        a.rays_traced += rays.size();
+        w.im = trace(rt, prog, w.v, &ts, &w.depth, &w.normals, &index, &rays);
         a.trace.rays += ts.rays;
         a.trace.hits += ts.hits;
         a.trace.steps += ts.steps;

@@ -99,6 +99,7 @@ struct ImpostorAtlas {
     TraceStats trace;                          // summed over the views (index_ms, kernel_ms too)
     double composite_ms = 0, assemble_ms = 0;  // summed over the views (run on the host's threads)
     double splat_index_ms = 0;                 // index_splats of the leaves (once)
+    uint64_t rays_traced = 0;                  // of trace.rays, those traced (rays_over_cells)
     size_t leaf_splats = 0, leaf_triangles = 0;  // summed over the views: splats, triangles rasterised
 };
 

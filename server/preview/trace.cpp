@@ -614,16 +614,44 @@ Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceSt
     return img;
 }
 
+std::vector<uint32_t> rays_over_cells(const TraceIndex& ix, const TraceFrame& f, int width, int height) {
+    std::vector<uint8_t> mark(size_t(std::max(width, 0)) * size_t(std::max(height, 0)), 0);
+    const size_t nx = size_t(std::max(ix.dims[0], 0)), ny = size_t(std::max(ix.dims[1], 0));
+    const double half = 0.5 * std::sqrt(3.0) * ix.cell * f.scale + 0.5;  // pixels, and half a pixel more
+    for (size_t c = 0; c < ix.cells.size(); ++c) {
+        const uint32_t v = ix.cells[c];
+        if (v == 0 || (v & CM_R_EMPTY)) continue;
+        const size_t g[3] = {c % nx, (c / nx) % ny, c / (nx * ny)};
+        V3 q;
+        for (size_t k = 0; k < 3; ++k) q[k] = ix.origin[k] + (double(g[k]) + 0.5) * ix.cell - f.centre[k];
+        const double x = 0.5 * width + f.scale * (q[0] * f.right[0] + q[1] * f.right[1] + q[2] * f.right[2]);
+        const double y = 0.5 * height - f.scale * (q[0] * f.up[0] + q[1] * f.up[1] + q[2] * f.up[2]);
+        // pixel centres (X + 0.5, Y + 0.5) within [x - half, x + half] x [y - half, y + half]
+        const int x0 = std::max(0, int(std::ceil(x - half - 0.5))), x1 = std::min(width - 1, int(std::floor(x + half - 0.5)));
+        const int y0 = std::max(0, int(std::ceil(y - half - 0.5))), y1 = std::min(height - 1, int(std::floor(y + half - 0.5)));
+        for (int Y = y0; Y <= y1; ++Y)
+            for (int X = x0; X <= x1; ++X) mark[size_t(Y) * size_t(width) + size_t(X)] = 1;
+    }
+    std::vector<uint32_t> out;
+    for (size_t i = 0; i < mark.size(); ++i)
+        if (mark[i]) out.push_back(uint32_t(i));
+    return out;
+}
+
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view, TraceStats* stats,
-            std::vector<float>* depth, std::vector<float>* normals, const TraceIndex* index) {
+            std::vector<float>* depth, std::vector<float>* normals, const TraceIndex* index,
+            const std::vector<uint32_t>* rays) {
     model::check_program(prog);
     Setup s;
     Image img;
     if (begin_trace(prog, view, stats, s, img, depth, normals, index)) return img;
     const auto t0 = std::chrono::steady_clock::now();
     const size_t npix = size_t(view.width) * size_t(view.height);
+    if (rays)
+        for (uint32_t i : *rays)
+            if (i >= npix) throw std::invalid_argument("preview trace: a ray's pixel is outside the view");
     std::vector<uint32_t> info(npix);
-    std::vector<float> th(depth ? npix : 0);
+    std::vector<float> th(depth || rays ? npix : 0, CM_R_MISS);
     try {
         auto ro = [&](const void* p, size_t bytes) {
             return cl::Buffer(rt.context(), CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, bytes, const_cast<void*>(p));
@@ -641,8 +669,27 @@ Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const T
         cl::Buffer dep(rt.context(), CL_MEM_WRITE_ONLY, npix * 4);
         cl::Buffer nrm(rt.context(), CL_MEM_WRITE_ONLY, npix * 12);
         constexpr size_t kLocal = 64;
-        render_trace(cl::EnqueueArgs(q, cl::NDRange((npix + kLocal - 1) / kLocal * kLocal), cl::NDRange(kLocal)), rp,
-                     prims, begin, list, cells, lip, cl_uint(view.width), cl_uint(view.height), rgb, inf, dep, nrm);
+        if (rays) {
+            // the misses' outputs first (the background, CM_R_MISS, zero normals), then
+            // the listed pixels traced over them
+            std::vector<float> zero(3 * npix, 0.0f);
+            q.enqueueWriteBuffer(rgb, CL_FALSE, 0, npix * 3, img.rgb.data());
+            q.enqueueWriteBuffer(inf, CL_FALSE, 0, npix * 4, info.data());
+            q.enqueueWriteBuffer(dep, CL_FALSE, 0, npix * 4, th.data());
+            q.enqueueWriteBuffer(nrm, CL_FALSE, 0, npix * 12, zero.data());
+            if (!rays->empty()) {
+                const cl_uint n = cl_uint(rays->size());
+                cl::Buffer px = ro(rays->data(), rays->size() * 4);
+                compute::Launch<compute::sig::render_trace_list> list_trace(rt.render_program());
+                list_trace(cl::EnqueueArgs(q, cl::NDRange((n + kLocal - 1) / kLocal * kLocal), cl::NDRange(kLocal)), rp,
+                           prims, begin, list, cells, lip, cl_uint(view.width), n, px, rgb, inf, dep, nrm);
+            }
+            q.finish();  // the writes' host buffers (zero) end with this scope
+        } else {
+            render_trace(cl::EnqueueArgs(q, cl::NDRange((npix + kLocal - 1) / kLocal * kLocal), cl::NDRange(kLocal)),
+                         rp, prims, begin, list, cells, lip, cl_uint(view.width), cl_uint(view.height), rgb, inf, dep,
+                         nrm);
+        }
         q.enqueueReadBuffer(rgb, CL_FALSE, 0, npix * 3, img.rgb.data());
         if (depth) q.enqueueReadBuffer(dep, CL_FALSE, 0, npix * 4, th.data());
         if (normals) q.enqueueReadBuffer(nrm, CL_FALSE, 0, npix * 12, normals->data());

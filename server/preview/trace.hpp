@@ -140,9 +140,19 @@ void validate_trace_view(const TraceView& view);
 // impostor's do): build_trace_index(prog, view.grid_cells, 1 / trace_frame(prog,
 // view).scale) of this program; std::invalid_argument when its grid_cells or pixel differ
 // from the view's. The picture is the same as without it.
+// rays: when given (with index), only these pixels (y * width + x, each below width *
+// height, else std::invalid_argument) are traced; the others are misses (the background,
+// an infinite depth, a zero normal) and count as rays of no evaluation in stats. With
+// rays_over_cells(index, ...) of the view the picture is the same as without.
 Image trace(const compute::Runtime& rt, const model::FieldProgram& prog, const TraceView& view,
             TraceStats* stats = nullptr, std::vector<float>* depth = nullptr, std::vector<float>* normals = nullptr,
-            const TraceIndex* index = nullptr);
+            const TraceIndex* index = nullptr, const std::vector<uint32_t>* rays = nullptr);
+
+// The pixels (y * width + x, ascending) of a view on `frame` whose ray can meet a cell of
+// `index` that has a row: the ray only evaluates the field, so only finds the surface, in
+// such a cell. Conservative: every pixel whose centre lies within half a pixel of the
+// square bounding the projection of such a cell's circumscribed ball.
+std::vector<uint32_t> rays_over_cells(const TraceIndex& index, const TraceFrame& frame, int width, int height);
 Image trace_host(const model::FieldProgram& prog, const TraceView& view, TraceStats* stats = nullptr,
                  std::vector<float>* depth = nullptr, std::vector<float>* normals = nullptr,
                  const TraceIndex* index = nullptr);

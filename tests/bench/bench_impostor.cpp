@@ -242,9 +242,9 @@ int main(int argc, char** argv) {
         for (const auto& m : res.mips) mip_bytes += m.color_png.size() + m.normal_depth_png.size();
         const auto& b = res.breakdown;
         std::printf("  encode: leaves placed %.0f, splat index %.0f, composite %.0f (thread time; %zu splats, %zu "
-                    "triangles over the views), assembly %.0f, mips %.0f, PNGs %.0f ms (wall); mips %zu B\n",
+                    "triangles over the views), assembly %.0f, mips %.0f, PNGs %.0f ms (wall); mips %zu B; rays traced %llu\n",
                     b.leaves_ms, b.splat_index_ms, b.composite_ms, b.leaf_splats, b.leaf_triangles, b.assemble_ms,
-                    b.mips_ms, b.png_ms, mip_bytes);
+                    b.mips_ms, b.png_ms, mip_bytes, (unsigned long long)b.rays_traced);
         if (k == 0 && !out.empty()) {
             write(out + "-color.png", res.color_png);
             write(out + "-normal_depth.png", res.normal_depth_png);

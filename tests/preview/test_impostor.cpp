@@ -400,6 +400,64 @@ TEST(Impostor, SplattedLeavesAgreeWithRasterised) {
     EXPECT_GE(double(col), 0.7 * double(both));
 }
 
+// The rays an impostor traces (preview::rays_over_cells): a view traced over them is the
+// view traced whole (bytes, depth, normals), on both models, from several directions;
+// fewer rays than pixels; a listed subset leaves the other pixels misses; a pixel outside
+// the view is refused.
+TEST(Impostor, RaysOverCellsTraceTheSamePicture) {
+    for (const char* model : {"blobtree", "cone-blend"}) {
+        const model::FieldProgram prog = program(11, model);
+        Dir c;
+        double r;
+        ASSERT_TRUE(preview::impostor_sphere(prog, TriMesh{}, c, r));
+        const int res = 48, views = 4;
+        preview::TraceView v0 = preview::impostor_trace_view(0, 0, views, res, c, r);
+        v0.grid_cells = 64;
+        const preview::TraceIndex ix = preview::build_trace_index(prog, 64, 1.0 / preview::trace_frame(prog, v0).scale);
+        size_t traced = 0, pixels = 0;
+        for (int k = 0; k < views * views; k += 3) {
+            preview::TraceView v = preview::impostor_trace_view(k % views, k / views, views, res, c, r);
+            v.grid_cells = 64;
+            std::vector<float> d0, n0, d1, n1;
+            preview::TraceStats s0, s1;
+            const preview::Image a = preview::trace(*runtime(), prog, v, &s0, &d0, &n0, &ix);
+            const std::vector<uint32_t> rays = preview::rays_over_cells(ix, preview::trace_frame(prog, v), res, res);
+            const preview::Image b = preview::trace(*runtime(), prog, v, &s1, &d1, &n1, &ix, &rays);
+            EXPECT_EQ(a.rgb, b.rgb) << model << " view " << k;
+            EXPECT_EQ(d0, d1) << model << " view " << k;
+            EXPECT_EQ(n0, n1) << model << " view " << k;
+            EXPECT_EQ(s0.hits, s1.hits);
+            EXPECT_GT(s0.hits, 0u);
+            traced += rays.size();
+            pixels += size_t(res) * res;
+        }
+        std::printf("rays over cells %s: %zu of %zu pixels traced\n", model, traced, pixels);
+        EXPECT_LT(traced, pixels);
+        // a subset: the hits outside it become misses
+        preview::TraceView v = preview::impostor_trace_view(1, 1, views, res, c, r);
+        v.grid_cells = 64;
+        std::vector<float> d0, n0, d1, n1;
+        const preview::Image a = preview::trace(*runtime(), prog, v, nullptr, &d0, &n0, &ix);
+        std::vector<uint32_t> half;
+        for (uint32_t i = 0; i < uint32_t(res * res); i += 2) half.push_back(i);
+        const preview::Image b = preview::trace(*runtime(), prog, v, nullptr, &d1, &n1, &ix, &half);
+        size_t odd_hits = 0;
+        for (size_t i = 0; i < d0.size(); ++i) {
+            if (i % 2 == 0) {
+                EXPECT_EQ(d0[i], d1[i]);
+                continue;
+            }
+            odd_hits += std::isfinite(d0[i]);
+            EXPECT_TRUE(std::isinf(d1[i]));
+            EXPECT_EQ(n1[3 * i], 0.0f);
+            for (size_t k = 0; k < 3; ++k) EXPECT_EQ(b.rgb[3 * i + k], 0);  // the impostor's background
+        }
+        EXPECT_GT(odd_hits, 0u);
+        const std::vector<uint32_t> bad{uint32_t(res * res)};
+        EXPECT_THROW(preview::trace(*runtime(), prog, v, nullptr, nullptr, nullptr, &ix, &bad), std::invalid_argument);
+    }
+}
+
 TEST(Impostor, RejectsBadParameters) {
     const model::FieldProgram prog = program(3, "blobtree");
     preview::ImpostorParams p;
