@@ -84,6 +84,10 @@ struct ImpostorParams {
     // its rows long (docs/performance.md has the sweep)
     int grid_cells = 64;
     bool y_up = true;         // normals in the glTF y-up frame (else the service's z-up)
+    // leaves (the mesh's connected components) whose bounding sphere projects to at most
+    // this many pixels across are drawn as one coverage-weighted splat each, the others
+    // triangle by triangle (composite.hpp); 0 rasterises every leaf
+    double splat_px = 4.0;
 };
 
 struct ImpostorAtlas {
@@ -94,6 +98,9 @@ struct ImpostorAtlas {
     double coverage = 0;                       // covered fraction of all atlas pixels
     TraceStats trace;                          // summed over the views (index_ms, kernel_ms too)
     double composite_ms = 0, assemble_ms = 0;  // summed over the views (run on the host's threads)
+    double splat_index_ms = 0;                 // index_splats of the leaves (once)
+    uint64_t rays_traced = 0;                  // of trace.rays, those traced (rays_over_cells)
+    size_t leaf_splats = 0, leaf_triangles = 0;  // summed over the views: splats, triangles rasterised
 };
 
 // The ball framing a program and leaves: the corners of the cells of a 64-cell trace grid
@@ -118,5 +125,11 @@ ImpostorAtlas render_impostor(const compute::Runtime& rt, const model::FieldProg
 // trace and timings are not carried over. Throws std::invalid_argument for an odd or
 // below-2 resolution.
 ImpostorAtlas halve_atlas(const ImpostorAtlas& a);
+
+// How the atlases and their mips are written (encode_png_rgba): zlib level 6 with Z_RLE
+// over Paeth-filtered rows. bench_impostor --png-sweep, the white oak's 8 PNGs on one
+// thread: 3.3x faster than encode_png's adaptive filters with the default strategy, 3.7%
+// more bytes (docs/impostors.md).
+inline const PngOptions kImpostorPng{6, 3, 4};
 
 }  // namespace cambium::preview

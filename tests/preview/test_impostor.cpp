@@ -296,6 +296,166 @@ TEST(Impostor, LeavesAndDilation) {
     EXPECT_EQ(w, a.size);
     EXPECT_EQ(h, a.size);
     EXPECT_TRUE(back == a.color);
+    // as the engine writes them (preview::kImpostorPng), and with every other option
+    for (const preview::PngOptions& o : {preview::kImpostorPng, preview::PngOptions{1, 0, 2}, preview::PngOptions{9, 1, 0},
+                                         preview::PngOptions{0, 2, 3}, preview::PngOptions{6, 3, 1}}) {
+        const std::vector<uint8_t> nd = test::decode_png_pixels(preview::encode_png_rgba(a.size, a.size, a.normal_depth, o), 4, w, h);
+        EXPECT_TRUE(nd == a.normal_depth) << o.level << " " << o.strategy << " " << o.filter;
+    }
+    EXPECT_TRUE(preview::encode_png_rgba(a.size, a.size, a.color, preview::PngOptions{}) ==
+                preview::encode_png_rgba(a.size, a.size, a.color));  // the defaults: encode_png's bytes
+    EXPECT_THROW(preview::encode_png_rgba(a.size, a.size, a.color, preview::PngOptions{10, 0, -1}), std::invalid_argument);
+    EXPECT_THROW(preview::encode_png_rgba(a.size, a.size, a.color, preview::PngOptions{6, 4, -1}), std::invalid_argument);
+    EXPECT_THROW(preview::encode_png_rgba(a.size, a.size, a.color, preview::PngOptions{6, 0, 5}), std::invalid_argument);
+}
+
+// Leaves a pixel or two across are splatted (ImpostorParams::splat_px, composite.hpp):
+// the atlas against the one with every leaf's triangles rasterised (splat_px 0): the
+// covered pixels within 3%, and the 4 x 4 blocks' coverage (a texel of the mip two
+// levels down) within 0.1 on average; the mean colour of the covered pixels within 3
+// levels (a pixel often shows another of the leaves over it: 70% within 12 levels).
+TEST(Impostor, SplattedLeavesAgreeWithRasterised) {
+    const model::FieldProgram prog = program(4, "blobtree");
+    Dir c;
+    double r;
+    ASSERT_TRUE(preview::impostor_sphere(prog, TriMesh{}, c, r));
+    preview::ImpostorParams p;
+    p.views = 4;
+    p.resolution = 32;
+    const double px = 2 * r / p.resolution;
+    // 4,000 leaves of 8 triangles (a fan about a centre: one cluster each), 1-2 px long
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<double> u(-1, 1);
+    TriMesh leaves;
+    for (int i = 0; i < 4000; ++i) {
+        Dir at{c[0] + 0.6 * r * u(rng), c[1] + 0.6 * r * u(rng), c[2] + 0.6 * r * u(rng)};
+        Dir a{u(rng), u(rng), u(rng)}, b{u(rng), u(rng), u(rng)};
+        const double la = std::sqrt(dot(a, a));
+        for (double& x : a) x /= la;
+        const double ab = dot(a, b);
+        for (size_t k = 0; k < 3; ++k) b[k] -= ab * a[k];
+        const double lb = std::sqrt(dot(b, b));
+        for (double& x : b) x /= lb;
+        const double len = px * (1 + (u(rng) + 1) / 2);
+        const uint32_t base = uint32_t(leaves.vertex_count());
+        for (size_t k = 0; k < 3; ++k) leaves.positions.push_back(float(at[k]));
+        for (int j = 0; j < 8; ++j) {
+            const double t = 2 * M_PI * j / 8;
+            for (size_t k = 0; k < 3; ++k)
+                leaves.positions.push_back(float(at[k] + 0.5 * len * (std::cos(t) * a[k] + 0.4 * std::sin(t) * b[k])));
+        }
+        const uint8_t g = uint8_t(100 + 50 * (u(rng) + 1));
+        for (int j = 0; j < 9; ++j) leaves.colors.insert(leaves.colors.end(), {30, g, 40});
+        for (uint32_t j = 0; j < 8; ++j) leaves.indices.insert(leaves.indices.end(), {base, base + 1 + j, base + 1 + (j + 1) % 8});
+    }
+    Dir c2;
+    double r2;
+    ASSERT_TRUE(preview::impostor_sphere(prog, leaves, c2, r2));
+    p.splat_px = 0;
+    const preview::ImpostorAtlas ref = preview::render_impostor(*runtime(), prog, leaves, c2, r2, p);
+    p.splat_px = preview::ImpostorParams{}.splat_px;
+    const preview::ImpostorAtlas a = preview::render_impostor(*runtime(), prog, leaves, c2, r2, p);
+    EXPECT_EQ(ref.leaf_splats, 0u);
+    EXPECT_GT(a.leaf_splats, 0u);
+    const size_t S = size_t(a.size);
+    size_t n_ref = 0, n_a = 0, both = 0, col = 0;
+    double mean_ref[3] = {0, 0, 0}, mean_a[3] = {0, 0, 0};
+    for (size_t q = 0; q < S * S; ++q) {
+        const bool x = ref.color[4 * q + 3] == 255, y = a.color[4 * q + 3] == 255;
+        n_ref += x;
+        n_a += y;
+        for (size_t k = 0; k < 3; ++k) {
+            mean_ref[k] += x ? ref.color[4 * q + k] : 0;
+            mean_a[k] += y ? a.color[4 * q + k] : 0;
+        }
+        if (!(x && y)) continue;
+        ++both;
+        int w = 0;
+        for (size_t k = 0; k < 3; ++k) w = std::max(w, std::abs(int(ref.color[4 * q + k]) - int(a.color[4 * q + k])));
+        col += w <= 12;
+    }
+    double dblock = 0;
+    size_t blocks = 0;
+    for (size_t by = 0; by < S; by += 4)
+        for (size_t bx = 0; bx < S; bx += 4) {
+            int x = 0, y = 0;
+            for (size_t j = by; j < by + 4; ++j)
+                for (size_t i = bx; i < bx + 4; ++i) {
+                    x += ref.color[4 * (j * S + i) + 3] == 255;
+                    y += a.color[4 * (j * S + i) + 3] == 255;
+                }
+            if (!x && !y) continue;
+            dblock += std::abs(x - y) / 16.0;
+            ++blocks;
+        }
+    std::printf("impostor splats: %zu splats, %zu triangles rasterised (%zu with splat_px 0); covered %zu vs %zu, "
+                "4x4 blocks' coverage differs by %.3f, colour within 12 on %.3f of the pixels both cover, mean green "
+                "%.2f vs %.2f\n",
+                a.leaf_splats, a.leaf_triangles, ref.leaf_triangles, n_a, n_ref, dblock / double(blocks),
+                double(col) / double(both), mean_a[1] / double(n_a), mean_ref[1] / double(n_ref));
+    for (size_t k = 0; k < 3; ++k) EXPECT_NEAR(mean_a[k] / double(n_a), mean_ref[k] / double(n_ref), 3.0) << k;
+    EXPECT_GT(n_ref, 2000u);
+    EXPECT_NEAR(double(n_a), double(n_ref), 0.03 * double(n_ref));
+    EXPECT_LE(dblock / double(blocks), 0.1);
+    EXPECT_GE(double(col), 0.7 * double(both));
+}
+
+// The rays an impostor traces (preview::rays_over_cells): a view traced over them is the
+// view traced whole (bytes, depth, normals), on both models, from several directions;
+// fewer rays than pixels; a listed subset leaves the other pixels misses; a pixel outside
+// the view is refused.
+TEST(Impostor, RaysOverCellsTraceTheSamePicture) {
+    for (const char* model : {"blobtree", "cone-blend"}) {
+        const model::FieldProgram prog = program(11, model);
+        Dir c;
+        double r;
+        ASSERT_TRUE(preview::impostor_sphere(prog, TriMesh{}, c, r));
+        const int res = 48, views = 4;
+        preview::TraceView v0 = preview::impostor_trace_view(0, 0, views, res, c, r);
+        v0.grid_cells = 64;
+        const preview::TraceIndex ix = preview::build_trace_index(prog, 64, 1.0 / preview::trace_frame(prog, v0).scale);
+        size_t traced = 0, pixels = 0;
+        for (int k = 0; k < views * views; k += 3) {
+            preview::TraceView v = preview::impostor_trace_view(k % views, k / views, views, res, c, r);
+            v.grid_cells = 64;
+            std::vector<float> d0, n0, d1, n1;
+            preview::TraceStats s0, s1;
+            const preview::Image a = preview::trace(*runtime(), prog, v, &s0, &d0, &n0, &ix);
+            const std::vector<uint32_t> rays = preview::rays_over_cells(ix, preview::trace_frame(prog, v), res, res);
+            const preview::Image b = preview::trace(*runtime(), prog, v, &s1, &d1, &n1, &ix, &rays);
+            EXPECT_EQ(a.rgb, b.rgb) << model << " view " << k;
+            EXPECT_EQ(d0, d1) << model << " view " << k;
+            EXPECT_EQ(n0, n1) << model << " view " << k;
+            EXPECT_EQ(s0.hits, s1.hits);
+            EXPECT_GT(s0.hits, 0u);
+            traced += rays.size();
+            pixels += size_t(res) * res;
+        }
+        std::printf("rays over cells %s: %zu of %zu pixels traced\n", model, traced, pixels);
+        EXPECT_LT(traced, pixels);
+        // a subset: the hits outside it become misses
+        preview::TraceView v = preview::impostor_trace_view(1, 1, views, res, c, r);
+        v.grid_cells = 64;
+        std::vector<float> d0, n0, d1, n1;
+        const preview::Image a = preview::trace(*runtime(), prog, v, nullptr, &d0, &n0, &ix);
+        std::vector<uint32_t> half;
+        for (uint32_t i = 0; i < uint32_t(res * res); i += 2) half.push_back(i);
+        const preview::Image b = preview::trace(*runtime(), prog, v, nullptr, &d1, &n1, &ix, &half);
+        size_t odd_hits = 0;
+        for (size_t i = 0; i < d0.size(); ++i) {
+            if (i % 2 == 0) {
+                EXPECT_EQ(d0[i], d1[i]);
+                continue;
+            }
+            odd_hits += std::isfinite(d0[i]);
+            EXPECT_TRUE(std::isinf(d1[i]));
+            EXPECT_EQ(n1[3 * i], 0.0f);
+            for (size_t k = 0; k < 3; ++k) EXPECT_EQ(b.rgb[3 * i + k], 0);  // the impostor's background
+        }
+        EXPECT_GT(odd_hits, 0u);
+        const std::vector<uint32_t> bad{uint32_t(res * res)};
+        EXPECT_THROW(preview::trace(*runtime(), prog, v, nullptr, nullptr, nullptr, &ix, &bad), std::invalid_argument);
+    }
 }
 
 TEST(Impostor, RejectsBadParameters) {
