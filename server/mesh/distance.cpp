@@ -1,12 +1,14 @@
 #include "mesh/distance.hpp"
 
 #include <algorithm>
+#include <atomic>
+#include <functional>
 #include <cmath>
 #include <stdexcept>
 
 #include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
-#include <tbb/parallel_sort.h>
 
 namespace cambium::mesh {
 
@@ -47,74 +49,120 @@ double point_triangle_distance(const V3& p, const V3& a, const V3& b, const V3& 
     return at(vb * denom, vc * denom);
 }
 
-uint64_t TriangleIndex::key(int64_t i, int64_t j, int64_t k) const {
-    return (uint64_t(i & 0x1fffff) << 42) | (uint64_t(j & 0x1fffff) << 21) | uint64_t(k & 0x1fffff);
-}
-
 TriangleIndex::TriangleIndex(const TriMesh& mesh, double cap) : mesh_(mesh), cap_(cap), cell_(cap) {
     if (!(cap > 0)) throw std::invalid_argument("TriangleIndex: cap must be > 0");
     const size_t nt = mesh.triangle_count();
     if (nt == 0) return;
-    const auto lo = mesh.lo();
+    const auto lo = mesh.lo(), hi = mesh.hi();
     lo_ = {lo[0], lo[1], lo[2]};
-    double edge = 0;
-    for (size_t t = 0; t < nt; ++t) {
-        const V3 d = vsub(vertex(mesh, mesh.indices[3 * t]), vertex(mesh, mesh.indices[3 * t + 1]));
-        edge += std::sqrt(vdot(d, d));
-    }
+    const tbb::blocked_range<size_t> all(0, nt, 16384);
+    const double edge = tbb::parallel_reduce(
+        all, 0.0,
+        [&](const tbb::blocked_range<size_t>& r, double sum) {
+            for (size_t t = r.begin(); t != r.end(); ++t) {
+                const V3 d = vsub(vertex(mesh, mesh.indices[3 * t]), vertex(mesh, mesh.indices[3 * t + 1]));
+                sum += std::sqrt(vdot(d, d));
+            }
+            return sum;
+        },
+        std::plus<double>());
     cell_ = edge / double(nt);
     if (!(cell_ > 0)) cell_ = cap;
-    // A mesh of very uneven triangles (a coarse level's trunk beside its twigs) would put its
-    // large triangles in thousands of cells of its mean edge: the cell grows until the
-    // triangle-cell pairs are at most 8 per triangle (distances are exact either way).
-    for (int grow = 0; grow < 24; ++grow) {
-        double pairs_needed = 0;
-        for (size_t t = 0; t < nt && pairs_needed <= 8.0 * double(nt); ++t) {
-            const V3 a = vertex(mesh, mesh.indices[3 * t]), b = vertex(mesh, mesh.indices[3 * t + 1]),
-                     c = vertex(mesh, mesh.indices[3 * t + 2]);
-            double cells = 1;
-            for (int k = 0; k < 3; ++k)
-                cells *= std::floor((std::max({a[k], b[k], c[k]}) - lo_[k]) / cell_) -
-                         std::floor((std::min({a[k], b[k], c[k]}) - lo_[k]) / cell_) + 1;
-            pairs_needed += cells;
-        }
-        if (pairs_needed <= 8.0 * double(nt)) break;
-        cell_ *= 1.5;
-    }
-    std::vector<std::pair<uint64_t, uint32_t>> pairs;
-    pairs.reserve(nt * 2);
-    for (size_t t = 0; t < nt; ++t) {
+    // The cells (lo, hi) a triangle's box overlaps, per axis.
+    auto range = [&](size_t t, int64_t l[3], int64_t h[3]) {
         const V3 a = vertex(mesh, mesh.indices[3 * t]), b = vertex(mesh, mesh.indices[3 * t + 1]),
                  c = vertex(mesh, mesh.indices[3 * t + 2]);
-        int64_t l[3], h[3];
         for (int k = 0; k < 3; ++k) {
             l[k] = int64_t(std::floor((std::min({a[k], b[k], c[k]}) - lo_[k]) / cell_));
             h[k] = int64_t(std::floor((std::max({a[k], b[k], c[k]}) - lo_[k]) / cell_));
         }
-        for (int64_t i = l[0]; i <= h[0]; ++i)
-            for (int64_t j = l[1]; j <= h[1]; ++j)
-                for (int64_t k = l[2]; k <= h[2]; ++k) pairs.push_back({key(i, j, k), uint32_t(t)});
+    };
+    // A mesh of very uneven triangles (a coarse level's trunk beside its twigs) would put its
+    // large triangles in thousands of cells of its mean edge: the cell grows until the
+    // triangle-cell pairs are at most 8 per triangle, and until the grid's cells number
+    // fewer than 2^32 (distances are exact either way).
+    for (int grow = 0; grow < 64; ++grow) {
+        double cells = 1;
+        for (int k = 0; k < 3; ++k) {
+            n_[k] = int64_t(std::floor((double(hi[k]) - lo_[k]) / cell_)) + 1;
+            cells *= double(n_[k]);
+        }
+        const double pairs_needed = cells >= 4294967295.0 ? 1e300 : tbb::parallel_reduce(
+            all, 0.0,
+            [&](const tbb::blocked_range<size_t>& r, double sum) {
+                for (size_t t = r.begin(); t != r.end(); ++t) {
+                    int64_t l[3], h[3];
+                    range(t, l, h);
+                    sum += double(h[0] - l[0] + 1) * double(h[1] - l[1] + 1) * double(h[2] - l[2] + 1);
+                }
+                return sum;
+            },
+            std::plus<double>());
+        if (pairs_needed <= 8.0 * double(nt)) break;
+        cell_ *= 1.5;
     }
-    tbb::parallel_sort(pairs.begin(), pairs.end());
+    for (int k = 0; k < 3; ++k) n_[k] = int64_t(std::floor((double(hi[k]) - lo_[k]) / cell_)) + 1;
+    // (cell << 32 | triangle), counted, filled in parallel, sorted: the cells' CSR rows.
+    std::vector<uint32_t> offset(nt + 1, 0);
+    tbb::parallel_for(all, [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t t = r.begin(); t != r.end(); ++t) {
+            int64_t l[3], h[3];
+            range(t, l, h);
+            offset[t + 1] = uint32_t((h[0] - l[0] + 1) * (h[1] - l[1] + 1) * (h[2] - l[2] + 1));
+        }
+    });
+    for (size_t t = 0; t < nt; ++t) offset[t + 1] += offset[t];
+    std::vector<uint64_t> pairs(offset[nt]);
+    tbb::parallel_for(all, [&](const tbb::blocked_range<size_t>& r) {
+        for (size_t t = r.begin(); t != r.end(); ++t) {
+            int64_t l[3], h[3];
+            range(t, l, h);
+            uint64_t* out = pairs.data() + offset[t];
+            for (int64_t i = l[0]; i <= h[0]; ++i)
+                for (int64_t j = l[1]; j <= h[1]; ++j)
+                    for (int64_t k = l[2]; k <= h[2]; ++k) *out++ = (uint64_t(key(i, j, k)) << 32) | uint64_t(t);
+        }
+    });
+    // Stable LSD radix sort on the cell (the high half; within a cell the triangles stay in
+    // order), 11 bits a pass over the bits the grid's cells need: 2-3 passes where a
+    // comparison sort of the pairs took ~2x as long.
+    {
+        const uint64_t cells = uint64_t(n_[0] * n_[1] * n_[2]);
+        int bits = 1;
+        while (bits < 32 && (uint64_t(1) << bits) < cells) ++bits;
+        std::vector<uint64_t> tmp(pairs.size());
+        constexpr int kDigit = 11;
+        for (int shift = 0; shift < bits; shift += kDigit) {
+            std::vector<uint32_t> count((size_t(1) << kDigit) + 1, 0);
+            const uint64_t mask = (uint64_t(1) << kDigit) - 1;
+            for (const uint64_t v : pairs) ++count[((v >> (32 + shift)) & mask) + 1];
+            for (size_t d = 1; d < count.size(); ++d) count[d] += count[d - 1];
+            for (const uint64_t v : pairs) tmp[count[(v >> (32 + shift)) & mask]++] = v;
+            pairs.swap(tmp);
+        }
+    }
     tris_.resize(pairs.size());
     for (size_t i = 0; i < pairs.size(); ++i) {
-        if (i == 0 || pairs[i].first != pairs[i - 1].first) {
-            keys_.push_back(pairs[i].first);
+        const uint32_t c = uint32_t(pairs[i] >> 32);
+        if (i == 0 || c != keys_.back()) {
+            keys_.push_back(c);
             begin_.push_back(uint32_t(i));
         }
-        tris_[i] = pairs[i].second;
+        tris_[i] = uint32_t(pairs[i]);
     }
     begin_.push_back(uint32_t(pairs.size()));
 }
 
 double TriangleIndex::distance(const V3& p) const { return distance(p, cap_); }
 
-double TriangleIndex::distance(const V3& p, double cap) const {
+double TriangleIndex::distance(const V3& p, double cap, double enough) const {
     double best = std::min(cap, cap_);
     if (keys_.empty() || !(best > 0)) return std::max(best, 0.0);
     int64_t c0[3];
     for (int k = 0; k < 3; ++k) c0[k] = int64_t(std::floor((p[k] - lo_[k]) / cell_));
+    bool done = false;
     auto visit = [&](int64_t i, int64_t j, int64_t k) {
+        if (done || i < 0 || j < 0 || k < 0 || i >= n_[0] || j >= n_[1] || k >= n_[2]) return;
         double d2 = 0;  // from p to the cell's box: a cell no nearer than the best is skipped
         const int64_t c[3] = {i, j, k};
         for (int a = 0; a < 3; ++a) {
@@ -123,18 +171,22 @@ double TriangleIndex::distance(const V3& p, double cap) const {
             d2 += g * g;
         }
         if (d2 >= best * best) return;
-        const uint64_t kk = key(i, j, k);
+        const uint32_t kk = key(i, j, k);
         const auto it = std::lower_bound(keys_.begin(), keys_.end(), kk);
         if (it == keys_.end() || *it != kk) return;
         const size_t row = size_t(it - keys_.begin());
         for (uint32_t n = begin_[row]; n < begin_[row + 1]; ++n) {
             const uint32_t* t = mesh_.indices.data() + 3 * size_t(tris_[n]);
             best = std::min(best, point_triangle_distance(p, vertex(mesh_, t[0]), vertex(mesh_, t[1]), vertex(mesh_, t[2])));
+            if (best <= enough) {
+                done = true;
+                return;
+            }
         }
     };
     // Shells of cells around p's own: every point of shell r + 1 is at least r cells away.
     const int64_t rings = int64_t(std::ceil(best / cell_)) + 1;
-    for (int64_t r = 0; r <= rings && double(r - 1) * cell_ < best; ++r)
+    for (int64_t r = 0; r <= rings && double(r - 1) * cell_ < best && !done; ++r)
         for (int64_t i = -r; i <= r; ++i)
             for (int64_t j = -r; j <= r; ++j) {
                 const bool face = i == -r || i == r || j == -r || j == r;
@@ -146,14 +198,26 @@ double TriangleIndex::distance(const V3& p, double cap) const {
 
 double TriangleIndex::max_distance(const std::vector<float>& pts) const {
     const size_t n = pts.size() / 3;
-    return tbb::parallel_reduce(
-        tbb::blocked_range<size_t>(0, n, 2048), 0.0,
-        [&](const tbb::blocked_range<size_t>& r, double worst) {
-            for (size_t i = r.begin(); i != r.end() && worst < cap_; ++i)
-                worst = std::max(worst, distance({pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]}));
-            return worst;
-        },
-        [](double a, double b) { return std::max(a, b); });
+    // The largest distance so far, shared: a point's search stops at the first triangle no
+    // farther than it (that point cannot raise the maximum), so only the points that do are
+    // measured to the end.
+    std::atomic<double> worst{0.0};
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 2048), [&](const tbb::blocked_range<size_t>& r) {
+        double w = worst.load(std::memory_order_relaxed);
+        for (size_t i = r.begin(); i != r.end() && w < cap_; ++i) {
+            const double d = distance({pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]}, cap_, w);
+            if (d > w) {
+                w = d;
+                double cur = worst.load(std::memory_order_relaxed);
+                while (cur < w && !worst.compare_exchange_weak(cur, w, std::memory_order_relaxed)) {
+                }
+                w = std::max(w, cur);
+            } else {
+                w = std::max(w, worst.load(std::memory_order_relaxed));
+            }
+        }
+    });
+    return worst.load();
 }
 
 std::vector<float> mesh_samples(const TriMesh& m) {

@@ -2,12 +2,14 @@
 //
 // Contract: TriangleIndex bins the triangles of a mesh (which it references, not copies:
 // the mesh must outlive it) in a uniform grid of cells the size of the mesh's mean edge, grown by 1.5 until a
-// triangle overlaps at most 8 cells on average (`cap`
+// triangle overlaps at most 8 cells on average and the grid has fewer than 2^32 cells (`cap`
 // must be > 0). distance(p) is the exact Euclidean distance from p to the nearest triangle
 // when that is < cap, else cap: a query visits shells of cells around p's own, outward,
 // until the next shell lies farther than the best distance found (or than cap), skipping
 // cells whose box is no nearer than the best so far. Queries are const and may run on many threads at once.
-// max_distance() is the largest distance over a point set (computed in parallel), capped.
+// max_distance() is the largest distance over a point set (computed in parallel), capped:
+// exact, though a point whose search meets a triangle no farther than the largest distance
+// found so far stops there (it cannot raise the maximum).
 // mesh_samples() are a mesh's vertices and triangle centroids, the samples every deviation
 // in server/mesh is measured on.
 #pragma once
@@ -24,16 +26,19 @@ public:
     TriangleIndex(const TriMesh& mesh, double cap);
     double distance(const std::array<double, 3>& p) const;
     // The same with the search capped at min(cap, the index's cap): the distance when
-    // below that, else that cap (0 for cap <= 0).
-    double distance(const std::array<double, 3>& p, double cap) const;
+    // below that, else that cap (0 for cap <= 0). With `enough` >= 0 the search stops at the
+    // first triangle no farther than enough, returning that triangle's distance (<= enough):
+    // exact only above enough.
+    double distance(const std::array<double, 3>& p, double cap, double enough = -1) const;
     double max_distance(const std::vector<float>& points) const;  // xyz triples
 
 private:
-    uint64_t key(int64_t i, int64_t j, int64_t k) const;
+    uint32_t key(int64_t i, int64_t j, int64_t k) const { return uint32_t((i * n_[1] + j) * n_[2] + k); }
     const TriMesh& mesh_;
     double cap_, cell_;
     std::array<double, 3> lo_{};
-    std::vector<uint64_t> keys_;     // sorted distinct cell keys
+    std::array<int64_t, 3> n_{};     // cells per axis (their product < 2^32)
+    std::vector<uint32_t> keys_;     // sorted distinct cell keys
     std::vector<uint32_t> begin_;    // CSR rows into tris_, one per key (+1)
     std::vector<uint32_t> tris_;
 };

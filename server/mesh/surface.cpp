@@ -221,9 +221,13 @@ struct Builder {
     SurfaceError measure(const TriMesh& m) {
         throw_if_cancelled(opt.cancelled);
         // The deviation is exact below the cap: twice the bound (at least a voxel), or for
-        // budgets 64 voxels.
+        // budgets 64 voxels. The reference's index (built once) counts as measurement.
         const double cap = opt.max_triangles > 0 ? 64 * fine.voxel : std::max(2 * opt.max_error, fine.voxel);
-        if (!reference_index) reference_index = std::make_unique<TriangleIndex>(reference, cap);
+        if (!reference_index) {
+            const auto t0 = Clock::now();
+            reference_index = std::make_unique<TriangleIndex>(reference, cap);
+            st.measure_ms += ms_since(t0);
+        }
         SurfaceError e = surface_error(m, reference, *reference_index, cap);
         st.measure_ms += e.ms;
         return e;

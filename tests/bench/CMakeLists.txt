@@ -59,3 +59,9 @@ target_link_libraries(bench_twigs PRIVATE cambium_engine cambium_test_support)
 # Octahedral impostors (issue 26 part 2): time per impostor and bytes of the atlases.
 add_executable(bench_impostor bench_impostor.cpp)
 target_link_libraries(bench_impostor PRIVATE cambium_engine)
+
+# Profiling aid (not a test): the default budgeted surface's stages (issue 21), through the
+# engine, one request at a time.
+add_executable(surface_probe surface_probe.cpp)
+target_link_libraries(surface_probe PRIVATE cambium_engine)
+target_compile_definitions(surface_probe PRIVATE CAMBIUM_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -150,6 +150,41 @@ TEST(SurfaceError, ProjectionMovesLittleAndAShiftedMeshIsFar) {
     EXPECT_GT(s.from_surface, 2 * h);
 }
 
+// max_distance() stops a point's search at the first triangle no farther than the largest
+// distance found so far: the maximum it returns is still the exact one, the largest of the
+// points' own distances (each searched to the end), and those match brute force.
+TEST(TriangleIndex, MaxDistanceIsTheLargestExactDistance) {
+    const Tree t = tree(5, 12, 0.02);
+    const double h = t.fine.voxel, cap = 8 * h;
+    const mesh::TriangleIndex index(t.uniform, cap);
+    std::mt19937_64 rng(5);
+    std::normal_distribution<double> jitter(0, 1.5 * h);
+    std::vector<float> pts;
+    for (size_t v = 0; v < t.uniform.vertex_count(); v += 7)
+        for (int k = 0; k < 3; ++k) pts.push_back(float(t.uniform.positions[3 * v + k] + jitter(rng)));
+    double worst = 0;
+    size_t checked = 0;
+    for (size_t i = 0; i < pts.size() / 3; ++i) {
+        const std::array<double, 3> p{pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]};
+        const double d = index.distance(p);
+        worst = std::max(worst, d);
+        if (i % 97 == 0) {  // brute force on a subset
+            double best = cap;
+            for (size_t tr = 0; tr < t.uniform.triangle_count(); ++tr) {
+                const uint32_t* ti = t.uniform.indices.data() + 3 * tr;
+                best = std::min(best, brute_point_triangle(p.data(), &t.uniform.positions[3 * ti[0]],
+                                                           &t.uniform.positions[3 * ti[1]], &t.uniform.positions[3 * ti[2]]));
+            }
+            EXPECT_NEAR(d, best, 1e-9);
+            ++checked;
+        }
+    }
+    std::printf("%zu points, largest distance %.5g (voxel %.3g), %zu checked by brute force\n", pts.size() / 3, worst, h,
+                checked);
+    EXPECT_GT(worst, h);
+    EXPECT_EQ(index.max_distance(pts), worst);
+}
+
 TEST(Surface, BudgetsLandWithinRangeAndTheirDeviationHoldsAgainstTheUniformMesh) {
     const uint64_t seed = 20261223;
     SCOPED_TRACE("seed " + std::to_string(seed));
