@@ -14,8 +14,10 @@ inline constexpr int key = 3;
 // Field programs, per model: what model::build writes for the same parameters.
 inline constexpr int blobtree = 5;    // 3: bent cones framed at the arc's middle; 4: joint compensation (JOINT terms); 5: its weight axial, smoothstepped, fading no faster than a crotch's fields
 inline constexpr int cone_blend = 1;
-// mesh::make_surface: the adaptive surface for the same field and options.
-inline constexpr int surface = 1;
+// mesh::make_surface: the adaptive surface for the same field and options (2: a max_error
+// that the first simplification misses is tightened only near the samples beyond it, also in
+// simplify_within's levels of detail).
+inline constexpr int surface = 2;
 // volume: the .vdb grids for the same field (2: distances reinitialised by
 // LevelSetTracker::normalize).
 inline constexpr int volume = 2;

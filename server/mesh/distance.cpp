@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 
@@ -196,16 +197,20 @@ double TriangleIndex::distance(const V3& p, double cap, double enough) const {
     return best;
 }
 
-double TriangleIndex::max_distance(const std::vector<float>& pts) const {
+double TriangleIndex::max_distance(const std::vector<float>& pts, double above, std::vector<std::array<float, 4>>* far) const {
     const size_t n = pts.size() / 3;
     // The largest distance so far, shared: a point's search stops at the first triangle no
-    // farther than it (that point cannot raise the maximum), so only the points that do are
-    // measured to the end.
+    // farther than it (or than `above`, when the points beyond that are asked for), so only
+    // the points that can raise the maximum (or that are far) are measured to the end.
     std::atomic<double> worst{0.0};
+    tbb::enumerable_thread_specific<std::vector<std::array<float, 4>>> found;
+    const double limit = far ? std::max(above, 0.0) : cap_;
     tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 2048), [&](const tbb::blocked_range<size_t>& r) {
         double w = worst.load(std::memory_order_relaxed);
-        for (size_t i = r.begin(); i != r.end() && w < cap_; ++i) {
-            const double d = distance({pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]}, cap_, w);
+        auto* mine = far ? &found.local() : nullptr;
+        for (size_t i = r.begin(); i != r.end() && (far || w < cap_); ++i) {
+            const double d = distance({pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]}, cap_, std::min(w, limit));
+            if (mine && d > limit) mine->push_back({pts[3 * i], pts[3 * i + 1], pts[3 * i + 2], float(d)});
             if (d > w) {
                 w = d;
                 double cur = worst.load(std::memory_order_relaxed);
@@ -217,6 +222,8 @@ double TriangleIndex::max_distance(const std::vector<float>& pts) const {
             }
         }
     });
+    if (far)
+        for (const auto& v : found) far->insert(far->end(), v.begin(), v.end());
     return worst.load();
 }
 

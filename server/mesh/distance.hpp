@@ -30,7 +30,10 @@ public:
     // first triangle no farther than enough, returning that triangle's distance (<= enough):
     // exact only above enough.
     double distance(const std::array<double, 3>& p, double cap, double enough = -1) const;
-    double max_distance(const std::vector<float>& points) const;  // xyz triples
+    // xyz triples; with `far`, also every point farther than `above` (x, y, z, its distance),
+    // in no particular order.
+    double max_distance(const std::vector<float>& points, double above = 0,
+                        std::vector<std::array<float, 4>>* far = nullptr) const;
 
 private:
     uint32_t key(int64_t i, int64_t j, int64_t k) const { return uint32_t((i * n_[1] + j) * n_[2] + k); }

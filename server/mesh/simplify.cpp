@@ -13,6 +13,7 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -527,7 +528,9 @@ std::vector<uint32_t> simplify_block(const TriMesh& mesh, const uint32_t* tris, 
 // repair redo only the blocks that hold a newly locked vertex.
 class ParallelPass {
 public:
-    ParallelPass(const TriMesh& mesh, double block, double shift) : mesh_(mesh) {
+    // pass: which pass (its blocks are shifted by `shift`); opt: the limits and the cache.
+    ParallelPass(const TriMesh& mesh, double block, double shift, int pass, const ParallelOptions& opt)
+        : mesh_(mesh) {
         const size_t nt = mesh.triangle_count();
         std::vector<std::pair<uint64_t, uint32_t>> keyed(nt);
         tbb::parallel_for(tbb::blocked_range<size_t>(0, nt, 8192), [&](const tbb::blocked_range<size_t>& r) {
@@ -545,19 +548,43 @@ public:
         tbb::parallel_sort(keyed.begin(), keyed.end());
         order_.resize(nt);
         for (size_t i = 0; i < nt; ++i) {
-            if (i == 0 || keyed[i].first != keyed[i - 1].first) starts_.push_back(i);
+            if (i == 0 || keyed[i].first != keyed[i - 1].first) {
+                starts_.push_back(i);
+                keys_.push_back(keyed[i].first);
+            }
             order_[i] = keyed[i].second;
         }
         starts_.push_back(nt);
         results_.resize(starts_.size() - 1);
         before_.resize(starts_.size() - 1);
+        // Each block's error limit: the smallest of its cells' (edge block / 2; a block of
+        // pass p covers cells 2 b + p % 2 and the next, per axis).
+        limits_.assign(results_.size(), opt.error);
+        if (!opt.tighter.empty())
+            for (size_t b = 0; b < keys_.size(); ++b) {
+                int64_t c[3];
+                for (int k = 0; k < 3; ++k)
+                    c[k] = 2 * (int64_t((keys_[b] >> (21 * (2 - k))) & 0x1fffff) - (1 << 20)) + pass % 2;
+                for (int n = 0; n < 8; ++n) {
+                    const auto it = opt.tighter.find(parallel_cell_key(c[0] + (n & 1), c[1] + ((n >> 1) & 1), c[2] + ((n >> 2) & 1)));
+                    if (it != opt.tighter.end()) limits_[b] = std::min(limits_[b], it->second);
+                }
+            }
+        if (opt.cache) {
+            auto& kept = opt.cache->passes[pass];
+            entries_.resize(keys_.size());
+            for (size_t b = 0; b < keys_.size(); ++b) entries_[b] = &kept[keys_[b]];
+        }
     }
 
     // Simplifies the blocks holding a vertex with redo[v] (every block when redo is null).
-    void run(double abs_error, double fraction, const std::vector<uint8_t>& locked, const std::vector<uint8_t>* redo) {
+    // A block whose input (triangles, locked vertices, limit, target) is its kept result's
+    // input takes that result.
+    void run(double fraction, const std::vector<uint8_t>& locked, const std::vector<uint8_t>* redo) {
         const size_t nb = results_.size();
         tbb::enumerable_thread_specific<std::pair<std::vector<uint32_t>, std::vector<uint32_t>>> scratch(
             [&] { return std::make_pair(std::vector<uint32_t>(mesh_.vertex_count(), 0u), std::vector<uint32_t>()); });
+        std::atomic<size_t> simplified{0}, reused{0};
         tbb::parallel_for(tbb::blocked_range<size_t>(0, nb, 1), [&](const tbb::blocked_range<size_t>& r) {
             auto& [stamp, global] = scratch.local();
             for (size_t b = r.begin(); b != r.end(); ++b) {
@@ -565,9 +592,47 @@ public:
                 const size_t count = starts_[b + 1] - starts_[b];
                 if (redo && !holds(tris, count, *redo)) continue;
                 const size_t target = fraction > 0 ? size_t(std::ceil(fraction * double(count))) : 1;
-                results_[b] = simplify_block(mesh_, tris, count, abs_error, target, locked, stamp, global, before_[b]);
+                std::vector<BlockCache::Entry>* kept = entries_.empty() ? nullptr : entries_[b];
+                if (kept) {
+                    std::vector<uint32_t> in(3 * count), locks;
+                    for (size_t t = 0; t < count; ++t)
+                        for (int k = 0; k < 3; ++k) {
+                            const uint32_t v = mesh_.indices[3 * size_t(tris[t]) + k];
+                            in[3 * t + k] = v;
+                            if (locked[v]) locks.push_back(v);
+                        }
+                    std::sort(locks.begin(), locks.end());
+                    locks.erase(std::unique(locks.begin(), locks.end()), locks.end());
+                    bool hit = false;
+                    for (const auto& e : *kept)
+                        if (e.limit == limits_[b] && e.target == target && e.locked == locks && e.input == in) {
+                            results_[b] = e.result;
+                            hit = true;
+                            break;
+                        }
+                    if (hit) {
+                        ++reused;
+                        continue;
+                    }
+                    results_[b] = simplify_block(mesh_, tris, count, limits_[b], target, locked, stamp, global, before_[b]);
+                    constexpr size_t kKept = 4;  // results kept per block, the oldest replaced
+                    if (kept->size() == kKept) kept->erase(kept->begin());
+                    kept->emplace_back();
+                    BlockCache::Entry* e = &kept->back();
+                    e->valid = true;
+                    e->limit = limits_[b];
+                    e->target = target;
+                    e->input = std::move(in);
+                    e->locked = std::move(locks);
+                    e->result = results_[b];
+                } else {
+                    results_[b] = simplify_block(mesh_, tris, count, limits_[b], target, locked, stamp, global, before_[b]);
+                }
+                ++simplified;
             }
         });
+        simplified_ += simplified;
+        reused_ += reused;
     }
 
     // Puts back the original triangles of every block holding a vertex with mark[v]: with
@@ -588,6 +653,8 @@ public:
         for (const auto& r : results_) out.insert(out.end(), r.begin(), r.end());
         return out;
     }
+    size_t simplified() const { return simplified_; }
+    size_t reused() const { return reused_; }
 
 private:
     bool holds(const uint32_t* tris, size_t count, const std::vector<uint8_t>& mark) const {
@@ -599,8 +666,12 @@ private:
     const TriMesh& mesh_;
     std::vector<uint32_t> order_;
     std::vector<size_t> starts_;
+    std::vector<uint64_t> keys_;   // each block's key (its cell of edge `block`, 21 bits an axis)
+    std::vector<double> limits_;   // each block's error limit
+    std::vector<std::vector<BlockCache::Entry>*> entries_;
     std::vector<std::vector<uint32_t>> results_;
     std::vector<std::optional<std::pair<long, size_t>>> before_;  // each block's topology, once
+    size_t simplified_ = 0, reused_ = 0;
 };
 
 }  // namespace
@@ -623,7 +694,12 @@ TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, Simpl
         in.euler = euler;
         in.components = comps;
     }
-    TriMesh cur = mesh;
+    // Every pass works on indices into mesh's own vertices (compacted once, at the end), so
+    // a block's input is the same from call to call wherever nothing before it changed.
+    TriMesh cur;
+    cur.positions = mesh.positions;
+    cur.indices = mesh.indices;
+    if (opt.cache && opt.cache->passes.size() < size_t(std::max(opt.passes, 0))) opt.cache->passes.resize(size_t(opt.passes));
     for (int pass = 0; pass < opt.passes; ++pass) {
         const size_t nt = cur.triangle_count();
         const double fraction =
@@ -632,13 +708,13 @@ TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, Simpl
         const double shift = (pass % 2) * 0.5 * opt.block;
         std::vector<uint8_t> locked(cur.vertex_count(), 0), fresh_mark;
         std::vector<uint32_t> idx;
-        ParallelPass blocks(cur, opt.block, shift);
+        ParallelPass blocks(cur, opt.block, shift, pass, opt);
         bool ok = false;
         // Rounds of locking the vertices of defects (kLockRounds), then rounds that put back
         // the blocks still holding a defect.
         constexpr int kLockRounds = 2, kRevertRounds = 2;
         for (int round = 0; round < kLockRounds + kRevertRounds; ++round) {
-            if (round < kLockRounds) blocks.run(opt.error, fraction, locked, round == 0 ? nullptr : &fresh_mark);
+            if (round < kLockRounds) blocks.run(fraction, locked, round == 0 ? nullptr : &fresh_mark);
             else blocks.revert(fresh_mark);
             idx = blocks.indices();
             ++st.attempts;
@@ -661,15 +737,26 @@ TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, Simpl
         // simplified without the check, as simplify() does; the full input check is only run
         // then, since it costs as much as a pass.
         if (!ok && !check_topology(cur.positions.data(), cur.vertex_count(), diag2, cur.indices, false).ok) ok = true;
+        st.blocks_simplified += blocks.simplified();
+        st.blocks_reused += blocks.reused();
         if (!ok) break;  // this pass could not keep the topology: keep the previous one's mesh
-        cur = compact(cur, idx);
+        // In vertex-cache order, as compact() leaves a mesh: the next pass's blocks list their
+        // triangles (and so meshopt_simplify its vertices) in this order.
+        cur.indices.resize(idx.size());
+        meshopt_optimizeVertexCache(cur.indices.data(), idx.data(), idx.size(), nv);
     }
-    st.fell_back = cur.triangle_count() == mesh.triangle_count();
-    st.triangles_out = cur.triangle_count();
-    st.vertices_out = cur.vertex_count();
+    TriMesh out = cur.indices.size() == mesh.indices.size() && cur.indices == mesh.indices ? mesh : compact(mesh, cur.indices);
+    st.fell_back = out.triangle_count() == mesh.triangle_count();
+    st.triangles_out = out.triangle_count();
+    st.vertices_out = out.vertex_count();
     st.ms = ms_since(t0);
     if (stats) *stats = st;
-    return cur;
+    return out;
+}
+
+uint64_t parallel_cell_key(int64_t i, int64_t j, int64_t k) {
+    return (uint64_t(i + (1 << 20)) & 0x1fffff) << 42 | (uint64_t(j + (1 << 20)) & 0x1fffff) << 21 |
+           (uint64_t(k + (1 << 20)) & 0x1fffff);
 }
 
 }  // namespace cambium::mesh

@@ -48,6 +48,8 @@
 // [0, 1] or a negative or non-finite error.
 #pragma once
 #include <cstddef>
+#include <cstdint>
+#include <unordered_map>
 #include <vector>
 
 #include "core/trimesh.hpp"
@@ -75,6 +77,7 @@ struct SimplifyStats {
     int attempts = 0;         // meshopt_simplify calls
     size_t locked = 0;        // vertices locked to repair pinches (see the contract)
     bool fell_back = false;   // no attempt was valid (and within the bound): output == input
+    size_t blocks_simplified = 0, blocks_reused = 0;  // simplify_parallel: block simplifications run / taken from its cache
     double ms = 0;            // wall time of the whole call
 };
 
@@ -103,15 +106,40 @@ std::vector<TriMesh> lod_chain(const TriMesh& base, const std::vector<LodLevel>&
 // (kept in place) and their blocks redone (4 rounds in all), then the blocks still holding
 // a defect are put back as they were (3 rounds); a pass that still fails (or changes the
 // topology with no local defect) is dropped and the previous pass's mesh returned. An input
-// that is not a closed manifold is simplified without the check. error: meshoptimizer's error limit in world units
+// that is not a closed manifold is simplified without the check. Every pass works on indices
+// into the input's vertices (the triangles vertex-cache ordered between passes, as compact
+// orders them), and the result is compacted once. error: meshoptimizer's error limit in world units
 // per block (0: none); target_triangles: each block is asked for its share of it (0: as
 // far as the error allows). The result is not measured (the caller measures).
+//
+// tighter: smaller error limits in places, by cell of edge block / 2 (key parallel_cell_key(
+// floor(x / (block / 2)), ...)): a block's limit is the smallest of error and its cells'
+// (both passes' blocks cover whole cells). cache: the blocks' results kept from earlier
+// calls on the same mesh (same positions and triangles, same block and passes); a block
+// whose input (its triangles, locked vertices, limit and target) is the kept one's takes the
+// kept result instead of being simplified again (meshopt_simplify is deterministic), so a
+// call that tightens a few cells simplifies only their blocks and the blocks of later passes
+// that their results reach (SimplifyStats::blocks_simplified, blocks_reused).
+struct BlockCache {
+    struct Entry {
+        bool valid = false;
+        double limit = 0;
+        size_t target = 0;
+        std::vector<uint32_t> input, locked, result;
+    };
+    // per pass, by block key: the block's last results (with and without the locks of the
+    // topology rounds)
+    std::vector<std::unordered_map<uint64_t, std::vector<Entry>>> passes;
+};
 struct ParallelOptions {
     double block = 0;
     double error = 0;
     size_t target_triangles = 0;
     int passes = 2;
+    std::unordered_map<uint64_t, double> tighter;
+    BlockCache* cache = nullptr;
 };
+uint64_t parallel_cell_key(int64_t i, int64_t j, int64_t k);
 TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, SimplifyStats* stats = nullptr);
 
 // True when the mesh is closed, 2-manifold (edges and vertex fans), consistently oriented

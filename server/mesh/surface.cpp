@@ -129,14 +129,21 @@ BudgetTooSmall::BudgetTooSmall(size_t req, size_t small)
       requested(req), smallest(small) {}
 
 SurfaceError surface_error(const TriMesh& mesh, const TriMesh& reference, const TriangleIndex& reference_index,
-                           double cap) {
+                           double cap, double above, std::vector<std::array<float, 4>>* far) {
     const auto t0 = Clock::now();
     SurfaceError e;
     const std::vector<float> samples = mesh_samples(mesh);
     e.mesh_samples = samples.size() / 3;
-    e.to_surface = reference_index.max_distance(samples);
+    e.to_surface = reference_index.max_distance(samples, above, far);
     e.surface_samples = reference.vertex_count();
-    e.from_surface = mesh.triangle_count() ? TriangleIndex(mesh, cap).max_distance(reference.positions) : cap;
+    if (mesh.triangle_count()) {
+        e.from_surface = TriangleIndex(mesh, cap).max_distance(reference.positions, above, far);
+    } else {
+        e.from_surface = cap;
+        if (far)
+            for (size_t v = 0; v < reference.vertex_count(); ++v)
+                far->push_back({reference.positions[3 * v], reference.positions[3 * v + 1], reference.positions[3 * v + 2], float(cap)});
+    }
     e.ms = ms_since(t0);
     return e;
 }
@@ -198,6 +205,74 @@ size_t project_to_surface(const compute::SparseField& fine, TriMesh& m) {
 
 namespace {
 
+// simplify_parallel until the measured deviation from `reference` (the source) is <= E: the
+// first try with meshoptimizer's limit at first_limit E (0.35 E) everywhere; each later try tightens the
+// limit only in the cells (of half a block) within four voxels of a sample farther than E,
+// by 0.7 E / the farthest such sample there, and simplifies again only the blocks whose limit
+// or input changed (the others are taken from the cache). Not met after kSimplifyTries:
+// `met` false, `mesh` empty.
+struct WithinResult {
+    TriMesh mesh;
+    SurfaceError error;
+    bool met = false;
+    int tries = 0;
+    size_t blocks_simplified = 0, blocks_reused = 0;
+    std::vector<size_t> blocks_per_try;
+    double simplify_ms = 0, measure_ms = 0;
+};
+
+WithinResult simplify_to(const TriMesh& source, const TriangleIndex& index, double E, double first_limit, double block,
+                         double voxel, double cap, const CancelCheck& cancelled) {
+    WithinResult r;
+    BlockCache cache;
+    ParallelOptions po;
+    po.block = block;
+    po.error = first_limit * E;
+    po.passes = 2;
+    po.cache = &cache;
+    const double cell = 0.5 * block, reach = 4 * voxel;
+    for (int i = 0; i < kSimplifyTries && source.triangle_count() > 0; ++i) {
+        throw_if_cancelled(cancelled);
+        SimplifyStats ss;
+        TriMesh m = simplify_parallel(source, po, &ss);
+        r.simplify_ms += ss.ms;
+        r.blocks_simplified += ss.blocks_simplified;
+        r.blocks_reused += ss.blocks_reused;
+        r.blocks_per_try.push_back(ss.blocks_simplified);
+        ++r.tries;
+        throw_if_cancelled(cancelled);
+        std::vector<std::array<float, 4>> far;
+        const SurfaceError e = surface_error(m, source, index, cap, E, &far);
+        r.measure_ms += e.ms;
+        if (e.deviation() <= E) {
+            r.mesh = std::move(m);
+            r.error = e;
+            r.met = true;
+            return r;
+        }
+        std::unordered_map<uint64_t, double> worst;  // cell -> the farthest sample within reach
+        for (const auto& f : far) {
+            int64_t l[3], h[3];
+            for (int k = 0; k < 3; ++k) {
+                l[k] = int64_t(std::floor((double(f[k]) - reach) / cell));
+                h[k] = int64_t(std::floor((double(f[k]) + reach) / cell));
+            }
+            for (int64_t a = l[0]; a <= h[0]; ++a)
+                for (int64_t b = l[1]; b <= h[1]; ++b)
+                    for (int64_t c = l[2]; c <= h[2]; ++c) {
+                        double& w = worst[parallel_cell_key(a, b, c)];
+                        w = std::max(w, double(f[3]));
+                    }
+        }
+        for (const auto& [key, d] : worst) {
+            const auto it = po.tighter.find(key);
+            const double limit = it == po.tighter.end() ? po.error : it->second;
+            po.tighter[key] = limit * 0.7 * E / d;
+        }
+    }
+    return r;
+}
+
 struct Builder {
     const compute::Runtime& rt;
     const model::FieldProgram& prog;
@@ -218,17 +293,24 @@ struct Builder {
     TriMesh reference{};                          // the projected uniform contour
     std::unique_ptr<TriangleIndex> reference_index{};
 
-    SurfaceError measure(const TriMesh& m) {
-        throw_if_cancelled(opt.cancelled);
-        // The deviation is exact below the cap: twice the bound (at least a voxel), or for
-        // budgets 64 voxels. The reference's index (built once) counts as measurement.
-        const double cap = opt.max_triangles > 0 ? 64 * fine.voxel : std::max(2 * opt.max_error, fine.voxel);
+    // The deviation is exact below the cap: twice the bound (at least a voxel), or for
+    // budgets 64 voxels.
+    double cap() const { return opt.max_triangles > 0 ? 64 * fine.voxel : std::max(2 * opt.max_error, fine.voxel); }
+
+    // The reference's index, built once (counted as measurement).
+    const TriangleIndex& index() {
         if (!reference_index) {
             const auto t0 = Clock::now();
-            reference_index = std::make_unique<TriangleIndex>(reference, cap);
+            reference_index = std::make_unique<TriangleIndex>(reference, cap());
             st.measure_ms += ms_since(t0);
         }
-        SurfaceError e = surface_error(m, reference, *reference_index, cap);
+        return *reference_index;
+    }
+
+    SurfaceError measure(const TriMesh& m) {
+        throw_if_cancelled(opt.cancelled);
+        index();
+        SurfaceError e = surface_error(m, reference, *reference_index, cap());
         st.measure_ms += e.ms;
         return e;
     }
@@ -293,17 +375,19 @@ TriMesh Builder::to_error() {
     const double E = opt.max_error;
     const TriMesh base = projected_uniform();
     // meshoptimizer's error is a distance to the collapsed triangles' planes, which the
-    // measured deviation exceeds (by ~1.2-1.5x on trees): start below the bound.
-    double limit = 0.35 * E;
-    for (int i = 0; i < kSimplifyTries; ++i) {
-        TriMesh m = parallel(base, limit, 0, 2);
-        const SurfaceError e = measure(m);
-        if (e.deviation() <= E) {
-            record(e);
-            finish(m);
-            return m;
-        }
-        limit *= 0.7 * E / e.deviation();
+    // measured deviation exceeds (by ~1.2-1.5x on trees): start below the bound, then
+    // tighten only where the measured deviation exceeds it.
+    WithinResult w = simplify_to(base, index(), E, opt.first_limit, kBlockVoxels * fine.voxel, fine.voxel, cap(), opt.cancelled);
+    st.simplify_ms += w.simplify_ms;
+    st.measure_ms += w.measure_ms;
+    st.tries = w.tries;
+    st.blocks_simplified = w.blocks_simplified;
+    st.blocks_reused = w.blocks_reused;
+    st.blocks_per_try = w.blocks_per_try;
+    if (w.met) {
+        record(w.error);
+        finish(w.mesh);
+        return std::move(w.mesh);
     }
     TriMesh m = base;  // no simplification met the bound: the projected contour, measured
     record(measure(m));
@@ -329,19 +413,16 @@ TriMesh Builder::to_budget() {
 
 TriMesh simplify_within(const TriMesh& source, double max_error, double block, double* deviation) {
     const double cap = 2 * max_error;
+    if (source.triangle_count() == 0) {
+        if (deviation) *deviation = 0;
+        return source;
+    }
     const TriangleIndex index(source, cap);
-    double limit = 0.35 * max_error;
-    for (int i = 0; i < kSimplifyTries && source.triangle_count() > 0; ++i) {
-        ParallelOptions po;
-        po.block = block;
-        po.error = limit;
-        TriMesh m = simplify_parallel(source, po);
-        const SurfaceError e = surface_error(m, source, index, cap);
-        if (e.deviation() <= max_error) {
-            if (deviation) *deviation = e.deviation();
-            return m;
-        }
-        limit *= 0.7 * max_error / e.deviation();
+    // "Four voxels" of simplify_to: the blocks are kBlockVoxels voxels.
+    WithinResult w = simplify_to(source, index, max_error, 0.35, block, block / kBlockVoxels, cap, CancelCheck{});
+    if (w.met) {
+        if (deviation) *deviation = w.error.deviation();
+        return std::move(w.mesh);
     }
     if (deviation) *deviation = 0;
     return source;

@@ -16,10 +16,13 @@
 // (simplify_parallel: rims locked, two shifted passes, the topology of every block and of
 // the whole kept, so no twig is pinched off or dropped):
 //   max_error > 0 - with meshoptimizer's error limit at 0.35 max_error (its error, a distance
-//     to planes, is 1.2-2.7x below the measured one on trees), measures the result and
-//     scales the limit by 0.7 max_error / deviation until the measured deviation is <=
-//     max_error; after kSimplifyTries, the projected contour itself is the answer (its
-//     deviation is ~0), and SurfaceStats::error_met says whether the bound was met.
+//     to planes, is 1.2-2.7x below the measured one on trees), measures the result; while the
+//     measured deviation exceeds max_error, the limit is scaled by 0.7 max_error / distance
+//     only in the cells (half a block) within four voxels of a sample farther than
+//     max_error, and only the blocks whose limit or input changed are simplified again
+//     (simplify_parallel's BlockCache); the result of every try is measured whole. After
+//     kSimplifyTries, the projected contour itself is the answer (its deviation is ~0), and
+//     SurfaceStats::error_met says whether the bound was met.
 //   max_triangles = N > 0 - parallel passes with each block asked for its share of N, then
 //     (when the blocks' rims held it above N) simplify() on the whole mesh; the result is
 //     measured. A contour with fewer than N triangles is returned as it is, projected (the
@@ -32,7 +35,9 @@
 // Normals come from the field gradient at the final vertices; blended texture coordinates
 // (summed programs) when asked.
 #pragma once
+#include <array>
 #include <cstddef>
+#include <vector>
 #include <stdexcept>
 #include <string>
 
@@ -58,14 +63,16 @@ struct SurfaceError {
     double deviation() const { return to_surface > from_surface ? to_surface : from_surface; }
 };
 
-// reference_index: a TriangleIndex of `reference` built with the same cap.
+// reference_index: a TriangleIndex of `reference` built with the same cap. With `far`, also
+// every sample (of either side) farther than `above` from the other: x, y, z, its distance.
 SurfaceError surface_error(const TriMesh& mesh, const TriMesh& reference, const TriangleIndex& reference_index,
-                           double cap);
+                           double cap, double above = 0, std::vector<std::array<float, 4>>* far = nullptr);
 
 struct SurfaceOptions {
     double max_error = 0;      // world units; 0 with max_triangles 0: the uniform mesh
     size_t max_triangles = 0;  // > 0: a budget (max_error is then ignored)
     bool blended_texcoords = true;
+    double first_limit = 0.35;  // max_error: meshoptimizer's error limit of the first try, times max_error
     CancelCheck cancelled;
 };
 
@@ -76,6 +83,9 @@ struct SurfaceStats {
     double to_surface = -1, from_surface = -1;
     double mesh_voxel = 0;         // the voxel contoured (the fine voxel)
     double contour_ms = 0, project_ms = 0, simplify_ms = 0, measure_ms = 0, normals_ms = 0;
+    int tries = 0;                 // max_error: simplifications measured (the first everywhere, then local)
+    size_t blocks_simplified = 0, blocks_reused = 0;  // over the tries: blocks simplified / taken from the cache
+    std::vector<size_t> blocks_per_try;                // blocks simplified by each try
 };
 
 // No mesh of at most `requested` triangles could be made; `smallest` is the fewest made.
@@ -89,7 +99,7 @@ TriMesh make_surface(const compute::Runtime& rt, const model::FieldProgram& prog
 
 // `source` simplified by simplify_parallel (blocks of edge `block`) until its measured
 // deviation from source (surface_error with source as the reference) is <= max_error, the
-// error limit tightened as make_surface() does; deviation gets the figure (0 when no
+// error limit tightened where it is exceeded as make_surface() does; deviation gets the figure (0 when no
 // simplification met the bound and source itself is returned). For levels of detail.
 TriMesh simplify_within(const TriMesh& source, double max_error, double block, double* deviation);
 

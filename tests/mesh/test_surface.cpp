@@ -9,6 +9,7 @@
 #include <random>
 
 #include "mesh/mesher.hpp"
+#include "mesh/simplify.hpp"
 #include "mesh/surface.hpp"
 #include "model/field_program.hpp"
 #include "skeleton/skeleton.hpp"
@@ -185,6 +186,49 @@ TEST(TriangleIndex, MaxDistanceIsTheLargestExactDistance) {
     EXPECT_EQ(index.max_distance(pts), worst);
 }
 
+// simplify_parallel's BlockCache: a second call with the same options simplifies no block
+// and gives the same mesh; a call that tightens one cell simplifies only the blocks over it
+// and those of the second pass that its result reaches, and gives what a call without the
+// cache gives.
+TEST(SimplifyParallel, OnlyTheBlocksOfTightenedCellsOrChangedInputAreSimplifiedAgain) {
+    const Tree t = tree(3, 24, 0.01);
+    const double h = t.fine.voxel;
+    TriMesh ref = reference_of(t);
+    mesh::BlockCache cache;
+    mesh::ParallelOptions po;
+    po.block = 8 * h;  // many blocks on a small tree
+    po.error = 0.35 * h;
+    po.cache = &cache;
+    mesh::SimplifyStats s1, s2, s3, s4;
+    const TriMesh a = mesh::simplify_parallel(ref, po, &s1);
+    const TriMesh b = mesh::simplify_parallel(ref, po, &s2);
+    std::printf("%zu -> %zu triangles: %zu blocks simplified; again: %zu simplified, %zu reused\n", ref.triangle_count(),
+                a.triangle_count(), s1.blocks_simplified, s2.blocks_simplified, s2.blocks_reused);
+    EXPECT_GT(s1.blocks_simplified, 50u);
+    EXPECT_EQ(s1.blocks_reused, 0u);
+    EXPECT_EQ(s2.blocks_simplified, 0u);
+    EXPECT_EQ(s2.blocks_reused, s1.blocks_simplified);
+    EXPECT_EQ(b.indices, a.indices);
+    EXPECT_EQ(b.positions, a.positions);
+    // One cell (half a block) around a vertex of the middle of the mesh, tightened.
+    const size_t v = ref.vertex_count() / 2;
+    const double cell = 0.5 * po.block;
+    po.tighter[mesh::parallel_cell_key(int64_t(std::floor(ref.positions[3 * v] / cell)),
+                                       int64_t(std::floor(ref.positions[3 * v + 1] / cell)),
+                                       int64_t(std::floor(ref.positions[3 * v + 2] / cell)))] = 1e-4 * h;
+    const TriMesh c = mesh::simplify_parallel(ref, po, &s3);
+    std::printf("one cell tightened: %zu triangles, %zu blocks simplified, %zu reused\n", c.triangle_count(),
+                s3.blocks_simplified, s3.blocks_reused);
+    EXPECT_GT(s3.blocks_simplified, 0u);
+    EXPECT_LT(s3.blocks_simplified, s1.blocks_simplified / 4);
+    EXPECT_GT(c.triangle_count(), a.triangle_count());
+    expect_valid(c, t.uniform);
+    po.cache = nullptr;
+    const TriMesh d = mesh::simplify_parallel(ref, po, &s4);
+    EXPECT_EQ(d.indices, c.indices);
+    EXPECT_EQ(d.positions, c.positions);
+}
+
 TEST(Surface, BudgetsLandWithinRangeAndTheirDeviationHoldsAgainstTheUniformMesh) {
     const uint64_t seed = 20261223;
     SCOPED_TRACE("seed " + std::to_string(seed));
@@ -221,8 +265,10 @@ TEST(Surface, MaxErrorIsMetAndMeasuredOrSaidNotMet) {
     o.max_error = h;
     mesh::SurfaceStats st;
     const TriMesh m = mesh::make_surface(*runtime(), t.prog, t.fine, o, &st);
-    std::printf("max_error %.3g: %zu triangles (uniform %zu), deviation %.4g, contoured at %.3g\n", o.max_error,
-                m.triangle_count(), t.uniform.triangle_count(), st.deviation, st.mesh_voxel);
+    std::printf("max_error %.3g: %zu triangles (uniform %zu), deviation %.4g, contoured at %.3g; %d tries, %zu blocks "
+                "simplified, %zu reused\n",
+                o.max_error, m.triangle_count(), t.uniform.triangle_count(), st.deviation, st.mesh_voxel, st.tries,
+                st.blocks_simplified, st.blocks_reused);
     expect_valid(m, t.uniform);
     EXPECT_TRUE(st.error_met);
     EXPECT_LE(st.deviation, o.max_error);
@@ -265,4 +311,31 @@ TEST(Surface, ImpossibleBudgetThrowsWithTheSmallestMade) {
         EXPECT_EQ(e.requested, 4u);
         EXPECT_GE(e.smallest, 14u);
     }
+}
+
+// A first try whose limit is the bound itself misses it; the later tries tighten only the
+// cells near the samples beyond it and simplify only their blocks (and the second pass's
+// blocks their results reach); the answer is measured whole and within the bound.
+TEST(Surface, LaterTriesSimplifyOnlyTheBlocksNearTheSamplesBeyondTheBound) {
+    const Tree t = tree(1, 20, 0.01);
+    const double h = t.fine.voxel;
+    mesh::SurfaceOptions o;
+    o.max_error = 0.5 * h;
+    o.first_limit = 0.6;  // meshoptimizer's error is below the measured one: the first try misses
+    mesh::SurfaceStats st;
+    const TriMesh m = mesh::make_surface(*runtime(), t.prog, t.fine, o, &st);
+    std::printf("max_error %.3g, first limit %.2f of it: %zu triangles (uniform %zu), deviation %.4g; %d tries, blocks "
+                "simplified per try:",
+                o.max_error, o.first_limit, m.triangle_count(), t.uniform.triangle_count(), st.deviation, st.tries);
+    for (size_t b : st.blocks_per_try) std::printf(" %zu", b);
+    std::printf(" (%zu reused)\n", st.blocks_reused);
+    ASSERT_GT(st.tries, 1);
+    ASSERT_EQ(st.blocks_per_try.size(), size_t(st.tries));
+    for (int i = 1; i < st.tries; ++i) EXPECT_LT(st.blocks_per_try[i], st.blocks_per_try[0]) << "try " << i;
+    EXPECT_GT(st.blocks_reused, 0u);
+    expect_valid(m, t.uniform);
+    EXPECT_TRUE(st.error_met);
+    EXPECT_LE(st.deviation, o.max_error);
+    EXPECT_DOUBLE_EQ(deviation_from_reference(t, reference_of(t), m), st.deviation);  // measured again, whole
+    EXPECT_LT(m.triangle_count(), t.uniform.triangle_count() / 4);
 }
