@@ -741,9 +741,14 @@ TriMesh simplify_parallel(const TriMesh& mesh, const ParallelOptions& opt, Simpl
         st.blocks_reused += blocks.reused();
         if (!ok) break;  // this pass could not keep the topology: keep the previous one's mesh
         // In vertex-cache order, as compact() leaves a mesh: the next pass's blocks list their
-        // triangles (and so meshopt_simplify its vertices) in this order.
-        cur.indices.resize(idx.size());
-        meshopt_optimizeVertexCache(cur.indices.data(), idx.data(), idx.size(), nv);
+        // triangles (and so meshopt_simplify its vertices) in this order (the last pass's
+        // result is ordered by compact itself).
+        if (pass + 1 < opt.passes) {
+            cur.indices.resize(idx.size());
+            meshopt_optimizeVertexCache(cur.indices.data(), idx.data(), idx.size(), nv);
+        } else {
+            cur.indices.swap(idx);
+        }
     }
     TriMesh out = cur.indices.size() == mesh.indices.size() && cur.indices == mesh.indices ? mesh : compact(mesh, cur.indices);
     st.fell_back = out.triangle_count() == mesh.triangle_count();
