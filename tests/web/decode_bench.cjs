@@ -2,7 +2,8 @@
 // Browser decode time of Draco and meshopt GLBs of one tree, in Debian's chromium headless
 // (playwright-core, as tests/web/web_viewer.cjs drives it), through the web viewer itself:
 // the figure is the page's own "decode" stat (GLTFLoader.parseAsync: DRACOLoader's
-// WebAssembly worker, or MeshoptDecoder), the median of RUNS loads after a warm-up load.
+// WebAssembly worker, or MeshoptDecoder), the median of 2 RUNS - 1 loads of each codec after
+// a warm-up load, the codecs alternating so that both see the same machine load.
 // Also prints the bytes: the Draco GLB, the meshopt GLB and its gzip copy as served.
 // A benchmark, not a test: it prints figures and asserts nothing.
 //
@@ -86,26 +87,36 @@ async function main() {
       await page.click('#generate');
       await waitLoad(n);
     }
-    const results = {};
-    for (const [name, value] of [['draco', ''], ['meshopt', 'meshopt']]) {
-      let n = await loads();
-      await page.selectOption('#compression', value);
-      let d = await waitLoad(n);
-      const times = [];
-      for (let i = 0; i < runs; ++i) {  // cache hits: the same asset downloaded and decoded again
-        n = await loads();
-        await page.click('#generate');
-        d = await waitLoad(n);
-        times.push(Number(d.decodeMs));
+    // The two codecs alternate, load for load (each switch of the compression control loads
+    // the tree again, from the cache after the first), so both see the same machine load on
+    // this noisy VM; the first load of each is a warm-up.
+    const codecs = [['draco', ''], ['meshopt', 'meshopt']];
+    const times = { draco: [], meshopt: [] }, last = {};
+    for (let i = 0; i <= runs; ++i)
+      for (const [name, value] of codecs) {
+        const n = await loads();
+        await page.selectOption('#compression', value);
+        last[name] = await waitLoad(n);
+        if (i > 0) times[name].push(Number(last[name].decodeMs));
+        if (i < runs && i > 0) {  // and once more by the generate button, as a user would
+          const m = await loads();
+          await page.click('#generate');
+          last[name] = await waitLoad(m);
+          times[name].push(Number(last[name].decodeMs));
+        }
       }
+    const results = {};
+    for (const [name, value] of codecs) {
+      await page.selectOption('#compression', value);
       const meta = await (await fetch(`${base}/v1/meshes`, {
         method: 'POST', headers: { 'Content-Type': 'application/json' }, body: await page.inputValue('#spec'),
       })).json();
       const identity = await sentBytes(`${base}${meta.asset}`, 'identity');
       const gzip = await sentBytes(`${base}${meta.asset}`, 'gzip');
-      results[name] = { triangles: Number(d.triangles), decode: median(times), times, bytes: identity.bytes, gzip };
+      const t = times[name];
+      results[name] = { triangles: Number(last[name].triangles), decode: median(t), times: t, bytes: identity.bytes, gzip };
       console.log(`${name}: ${results[name].triangles} triangles, decode median ${results[name].decode.toFixed(1)} ms ` +
-        `(${times.map((t) => t.toFixed(0)).join(', ')}), ${identity.bytes} bytes, sent gzip-accepting: ${gzip.bytes} bytes (${gzip.encoding})`);
+        `(${t.map((x) => x.toFixed(0)).join(', ')}), ${identity.bytes} bytes, sent gzip-accepting: ${gzip.bytes} bytes (${gzip.encoding})`);
     }
     const dr = results.draco, mo = results.meshopt;
     console.log(`meshopt decode speed-up over Draco: ${(dr.decode / mo.decode).toFixed(2)}x (target >= 5x)`);
