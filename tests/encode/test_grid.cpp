@@ -331,6 +331,24 @@ TEST(Meshopt, FloatPositionsAndScenes) {
     std::printf("%s", log.c_str());
 }
 
+// The species presets ask for the joint compensation ("joint_union": 2 in
+// proto/species.json): at their own ridge junctions (where it replaces eq 3 at the joints
+// without a PCM group) and at smooth junctions (every tip junction) no preset's wood has an
+// inverted component (a closed cavity), meshed at the preset's own voxel.
+TEST(Grid, SpeciesPresetsJointCompensationLeavesNoCavity) {
+    for (const char* sp : {"quaking-aspen", "paper-birch", "red-alder", "sugar-maple", "white-oak", "eastern-redcedar",
+                           "coast-redwood", "white-mulberry", "lombardy-poplar", "douglas-fir"})
+        for (const char* junction : {"ridge", "smooth"}) {
+            SCOPED_TRACE(std::string(sp) + ", " + junction);
+            const nlohmann::json doc = {{"species", sp}, {"seed", 2}, {"model", {{"junction", junction}}}};
+            ASSERT_EQ(spec::parse(doc).model.joint_union, 2.0);
+            const test::MeshReport r = test::check_mesh(mesh_of(doc));
+            std::printf("  %s seed 2, %s: %zu components, %zu inverted\n", sp, junction, r.components,
+                        r.inverted_components);
+            EXPECT_EQ(r.inverted_components, 0u) << r.summary();
+        }
+}
+
 // Issue 27 part 3: the joint compensation ("joint_union" > 0) leaves no inside-out shell in
 // the wood of the Grid tests' random tree (seed 21) and of seeds 1-3, 5-7 at the reaches
 // that left them: with a weight falling radially from the branching point and faster than

@@ -1642,7 +1642,7 @@ TEST(Species, ListedAndEachServedAndResolvedThroughSkeletons) {
     EXPECT_EQ(skj["species"]["name"], "white-oak");
     EXPECT_EQ(skj["species"]["bark"], "ribbon");
     json explicit_spec = {{"skeleton", {{"internodes", json::array()}}},
-                          {"model", {{"type", "blobtree"}, {"junction", "ridge"}, {"bend", 12}}},
+                          {"model", {{"type", "blobtree"}, {"junction", "ridge"}, {"joint_union", 2}, {"bend", 12}}},
                           {"mesh", {{"voxel_size", 0.03}}}};
     for (const auto& n : skj["skeleton"]["internodes"])
         explicit_spec["skeleton"]["internodes"].push_back({{"id", n["id"]}, {"parent", n["parent"]}, {"start", n["start"]},

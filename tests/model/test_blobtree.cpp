@@ -712,9 +712,10 @@ TEST(BlobTreeJunctions, SpeciesJointsShowNoRing) {
     for (const char* sp : species) trees.push_back({sp, 1});
     trees.push_back({"white-oak", 9});
     for (const auto& [sp, seed] : trees) {
-        // joint compensation asked for ("joint_union": 2): not the default, because at some
-        // reaches it leaves closed cavities in the wood (docs/model.md)
-        json doc = {{"species", sp}, {"seed", seed}, {"model", {{"junction", "smooth"}, {"bend", 0}, {"joint_union", 2}}}};
+        // the presets' own joint compensation ("joint_union": 2 in proto/species.json; the
+        // model's default for other trees is 0, because on some of them it leaves closed
+        // cavities in the wood: docs/model.md), as the issue's /v1/field request asks
+        json doc = {{"species", sp}, {"seed", seed}, {"model", {{"junction", "smooth"}, {"bend", 0}}}};
         const JointRings r = joint_rings(doc);
         std::printf("%s seed %d: %zu joints, %zu rays: radius %+.2f%% .. %+.2f%% of nominal (largest at internode %zu)\n",
                     sp.c_str(), seed, r.joints, r.rays, 100 * r.min_excess, 100 * r.max_excess, r.worst);
