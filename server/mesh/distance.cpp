@@ -197,8 +197,10 @@ double TriangleIndex::distance(const V3& p, double cap, double enough) const {
     return best;
 }
 
-double TriangleIndex::max_distance(const std::vector<float>& pts, double above, std::vector<std::array<float, 4>>* far) const {
+double TriangleIndex::max_distance(const std::vector<float>& pts, double above, std::vector<std::array<float, 4>>* far,
+                                   double cap) const {
     const size_t n = pts.size() / 3;
+    const double cap_ = cap > 0 ? std::min(cap, this->cap_) : this->cap_;  // this call's cap
     // The largest distance so far, shared: a point's search stops at the first triangle no
     // farther than it (or than `above`, when the points beyond that are asked for), so only
     // the points that can raise the maximum (or that are far) are measured to the end.

@@ -31,9 +31,10 @@ public:
     // exact only above enough.
     double distance(const std::array<double, 3>& p, double cap, double enough = -1) const;
     // xyz triples; with `far`, also every point farther than `above` (x, y, z, its distance),
-    // in no particular order.
+    // in no particular order. cap > 0: distances capped at min(cap, the index's cap) (one
+    // index of a base serves callers with different caps).
     double max_distance(const std::vector<float>& points, double above = 0,
-                        std::vector<std::array<float, 4>>* far = nullptr) const;
+                        std::vector<std::array<float, 4>>* far = nullptr, double cap = 0) const;
 
 private:
     uint32_t key(int64_t i, int64_t j, int64_t k) const { return uint32_t((i * n_[1] + j) * n_[2] + k); }

@@ -41,7 +41,12 @@ public:
 
 private:
     double reach(const Internode& in) const;
-    const Skeleton& sk_;
+    // Per internode, what at() needs: start, axis, 1 / |axis|^2, base radius, radius
+    // change, reach.
+    struct Axis {
+        double start[3], d[3], inv_len2, r0, dr, reach;
+    };
+    std::vector<Axis> axes_;
     double slack_ = 0;
     double cell_ = 1;
     std::array<double, 3> lo_{};
@@ -56,8 +61,22 @@ struct LodError {
     double ms = 0;
 };
 
-// `level` against `base` (base_index: a TriangleIndex of base with the cap given).
+// A mesh's samples (mesh_samples) with their thickness and bound min(thickness, cap): the
+// base's, made once for all the levels measured against it.
+struct LodSamples {
+    std::vector<float> points;   // xyz triples
+    std::vector<double> bound;   // min(thickness at the point, cap)
+    std::vector<double> thickness;
+    size_t unbounded = 0;        // points without an internode near
+    double cap = 0;
+};
+LodSamples lod_samples(const TriMesh& mesh, const SkeletonThickness& thickness, double cap);
+
+// `level` against `base` (base_index: a TriangleIndex of base with a cap of at least `cap`).
 LodError lod_error(const TriMesh& level, const TriMesh& base, const TriangleIndex& base_index,
+                   const SkeletonThickness& thickness, double cap);
+// The same with the base's samples made once (lod_samples(base, thickness, cap)): the same figures.
+LodError lod_error(const TriMesh& level, const LodSamples& base_samples, const TriangleIndex& base_index,
                    const SkeletonThickness& thickness, double cap);
 
 }  // namespace cambium::mesh

@@ -97,3 +97,38 @@ TEST(DistanceIndex, ACappedQueryStopsAtItsCap) {
     EXPECT_NEAR(index.distance({1, 0, 1}, 10), index.distance({1, 0, 1}), 1e-12);
     EXPECT_EQ(index.distance({0, 0, 1}, 0), 0);
 }
+
+// The shared-maximum search (samples whose bound cannot raise the maximum skipped, searches
+// stopped at the first triangle within it) and the base's samples made once give the exact
+// maximum of e over the samples: the same figure as every sample measured to the end.
+TEST(LodError, TheMaximumIsExactOverItsSamples) {
+    const Tree t = make_tree();
+    const double cap = 4;
+    const mesh::SkeletonThickness thick(t.sk, 0.02);
+    auto brute = [&](const TriMesh& level, const TriMesh& base) {
+        double e = 0;
+        auto side = [&](const TriMesh& from, const TriMesh& to) {
+            const mesh::TriangleIndex index(to, cap);
+            const std::vector<float> pts = mesh::mesh_samples(from);
+            for (size_t i = 0; i < pts.size() / 3; ++i) {
+                const std::array<double, 3> p{pts[3 * i], pts[3 * i + 1], pts[3 * i + 2]};
+                const double w = thick.at(p);
+                e = std::max(e, std::min(index.distance(p, std::min(w, cap)), w));
+            }
+        };
+        side(level, base);
+        side(base, level);
+        return e;
+    };
+    const mesh::TriangleIndex base_index(t.trunk_and_twig, cap);
+    const mesh::LodSamples base_samples = mesh::lod_samples(t.trunk_and_twig, thick, cap);
+    for (const TriMesh* level : {&t.trunk, &t.wider_trunk_and_twig, &t.trunk_and_twig}) {
+        const double want = brute(*level, t.trunk_and_twig);
+        const mesh::LodError a = mesh::lod_error(*level, t.trunk_and_twig, base_index, thick, cap);
+        const mesh::LodError b = mesh::lod_error(*level, base_samples, base_index, thick, cap);
+        EXPECT_EQ(a.deviation, want);
+        EXPECT_EQ(b.deviation, want);
+        EXPECT_EQ(a.unbounded, b.unbounded);
+        EXPECT_EQ(a.samples, b.samples);
+    }
+}
