@@ -264,6 +264,12 @@ int cmd_mesh(int argc, char** argv) {
             std::printf("surface: deviation %.6g (max_error %.6g, max_triangles %zu), contoured at voxel %.6g\n",
                         r.mesh().deviation, r.mesh().max_error, r.mesh().max_triangles, r.mesh().mesh_voxel);
             const cambium::MeshOutput::Twigs& tw = r.mesh().twigs;
+            for (size_t i = 0; i < r.mesh().lods.size(); ++i) {
+                const cambium::LodResult& l = r.mesh().lods[i];
+                std::printf("lod %zu: %zu triangles, deviation %.6g, from base %.6g, %.1f ms%s\n", i + 1, l.triangles,
+                            l.deviation, l.from_base, l.ms,
+                            l.level.error > 0 ? (l.simplified_from ? " (simplified from the level before)" : " (simplified from the base)") : "");
+            }
             if (tw.tubes) std::printf("twigs: %zu tubes of %zu internodes, %zu triangles\n", tw.tubes, tw.internodes, tw.triangles);
             if (const auto& fo = r.mesh().foliage)
                 std::printf("foliage: %zu leaves, %zu leaf meshes, %zu triangles drawn, %.1f ms\n", fo->leaves,

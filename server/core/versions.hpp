@@ -18,6 +18,12 @@ inline constexpr int cone_blend = 1;
 // that the first simplification misses is tightened only near the samples beyond it, also in
 // simplify_within's levels of detail).
 inline constexpr int surface = 2;
+// lod: the levels of detail Engine::make_lods makes from the same base and chain (in the
+// key of every mesh with "lod"; 1, not in the keys: every error and ratio level simplified
+// from the base; 2: an error level after an error level of the base simplified from that
+// level, a ratio level after a ratio level of the base from that level, both measured
+// against the base).
+inline constexpr int lod = 2;
 // volume: the .vdb grids for the same field (2: distances reinitialised by
 // LevelSetTracker::normalize).
 inline constexpr int volume = 2;

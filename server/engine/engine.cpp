@@ -515,6 +515,7 @@ RequestKey Engine::key_of(const Skeleton& sk, const spec::TreeSpec& s, Format fo
                 lod.push_back({{"ratio", l.ratio}, {"error", l.error}, {"voxel_size", l.voxel_size}});
             m["lod"] = lod;
         }
+        if (s.lod_auto || !s.lod.empty()) m["lod_version"] = versions::lod;
         if (s.bark.surface != spec::BarkSurface::implicit)
             m["bark"] = {{"surface", spec::bark_surface_name(s.bark.surface)},
                          {"age", s.bark.age},
@@ -688,7 +689,9 @@ std::string lod_key(const std::string& base_key, size_t index) {
 
 // The levels of detail (spec "lod"): each level re-meshed at its voxel size (the level's own
 // surface, mesh::make_surface with the base's max_error relative to the voxel) and/or
-// simplified (mesh::simplify, from its own re-mesh or from the base); a level with more than
+// simplified (mesh::simplify, from its own re-mesh or from the base; a ratio level after a
+// ratio level of the base, and an error level after an error level of the base, from that
+// level, the error level measured against the base); a level with more than
 // half the triangles of the level before is simplified again from the same source to that
 // half, within the level's error (so an error level may stay above half, never above its
 // error; the chain ends at a level that cannot get smaller than the one before), then
@@ -751,6 +754,15 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
             levels.push_back(l);
         }
     out.lod_levels_requested = levels.size();
+    // The base's triangle index, built once: error levels simplified from the base or from
+    // the level before are measured against it, and so is every level's lod_error below.
+    const auto tb = clock_type::now();
+    const std::array<float, 3> base_lo = out.geometry.lo(), base_hi = out.geometry.hi();
+    const double cap = std::max({double(base_hi[0] - base_lo[0]), double(base_hi[1] - base_lo[1]),
+                                 double(base_hi[2] - base_lo[2]), 1e-3});
+    std::optional<mesh::TriangleIndex> base_index;
+    if (!levels.empty() && prev > 1) base_index.emplace(out.geometry, cap);
+    r.times.measure_ms += ms_since(tb);
     for (size_t i = 0; i < levels.size() && prev > 1; ++i) {
         const spec::LodLevel& L = levels[i];
         report("lod", double(i) / double(levels.size()));
@@ -772,7 +784,27 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         mesh::SimplifyStats st;
         mesh::SimplifyOptions so;  // ratio levels, and halving levels without an error
         so.ratio = L.ratio > 0 ? L.ratio : 1;
-        if (L.error > 0) {  // as far as the error allows, measured against the source
+        if (L.error > 0 && from == &out.geometry) {
+            // As far as the error allows, measured against the base: from the level before
+            // when that is an error level of the base's (within a smaller error of the base,
+            // so a fraction of the base's triangles to simplify), else, or when that does
+            // not get smaller than the level before, from the base itself.
+            const double block = mesh::kBlockVoxels * s.mesh.voxel_size;
+            double dev = 0;
+            bool met = false;
+            if (!meshes.empty() && out.lods.back().level.error > 0 && out.lods.back().level.voxel_size == 0 &&
+                out.lods.back().level.error < L.error) {
+                m = mesh::simplify_within(meshes.back(), out.geometry, *base_index, L.error, block, &dev, &met);
+                lr.simplified_from = out.lods.size();  // the level before (1-based)
+            }
+            if (!met || m.triangle_count() >= prev) {
+                m = mesh::simplify_within(out.geometry, out.geometry, *base_index, L.error, block, &dev, &met);
+                lr.simplified_from = 0;
+                if (!met) m = out.geometry, dev = 0;  // no simplification met the bound
+            }
+            lr.deviation = dev;
+            lr.fell_back = !met;
+        } else if (L.error > 0) {  // a re-mesh, as far as the error allows, measured against it
             double dev = 0;
             m = mesh::simplify_within(*from, L.error, mesh::kBlockVoxels * s.mesh.voxel_size, &dev);
             lr.deviation = dev;
@@ -783,6 +815,16 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
             // help; the re-mesh below starts from the level before.
             m = meshes.back();
         } else if (L.ratio > 0) {
+            // A ratio of the source's triangles; a ratio level of the base after another
+            // one simplifies that level (a fraction of the base's triangles to work through)
+            // when it is still above the target.
+            const size_t target = std::max<size_t>(size_t(std::ceil(so.ratio * double(from->triangle_count()))), 1);
+            if (from == &out.geometry && !meshes.empty() && out.lods.back().level.ratio > 0 &&
+                out.lods.back().level.voxel_size == 0 && meshes.back().triangle_count() > target) {
+                from = &meshes.back();
+                lr.simplified_from = out.lods.size();
+                so.target_triangles = target;
+            }
             m = mesh::simplify(*from, so, &st);
             lr.fell_back = st.fell_back;
         } else {
@@ -832,12 +874,10 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
     // simplifier made.
     if (!meshes.empty()) {
         const auto tm = clock_type::now();
-        const std::array<float, 3> lo = out.geometry.lo(), hi = out.geometry.hi();
-        const double cap = std::max({double(hi[0] - lo[0]), double(hi[1] - lo[1]), double(hi[2] - lo[2]), 1e-3});
-        const mesh::TriangleIndex base_index(out.geometry, cap);
         const mesh::SkeletonThickness thickness(sk, 2 * s.mesh.voxel_size);
+        const mesh::LodSamples base_samples = mesh::lod_samples(out.geometry, thickness, cap);  // once for every level
         for (size_t i = 0; i < meshes.size(); ++i) {
-            const mesh::LodError le = mesh::lod_error(meshes[i], out.geometry, base_index, thickness, cap);
+            const mesh::LodError le = mesh::lod_error(meshes[i], base_samples, *base_index, thickness, cap);
             out.lods[i].from_base = le.deviation;
             out.lods[i].ms += le.ms;
         }

@@ -60,7 +60,12 @@ struct LodResult {
     std::string key;              // lod_key(base key, index)
     std::vector<uint8_t> bytes;
     size_t vertices = 0, triangles = 0;
-    double deviation = -1;        // measured distance to the level's source surface (error levels)
+    // Error levels: the measured distance to the level's source surface, the base's mesh
+    // (or the level's own re-mesh with a voxel_size), whichever mesh was simplified.
+    double deviation = -1;
+    // Error levels of the base: the mesh simplified, 0 the base, k level k (the level before,
+    // itself within a smaller error of the base).
+    size_t simplified_from = 0;
     // Measured on every level (mesh::surface_error, a sampled symmetric Hausdorff distance):
     // the wood's distance from the base mesh, whatever the level's source.
     double from_base = -1;

@@ -134,7 +134,7 @@ SurfaceError surface_error(const TriMesh& mesh, const TriMesh& reference, const 
     SurfaceError e;
     const std::vector<float> samples = mesh_samples(mesh);
     e.mesh_samples = samples.size() / 3;
-    e.to_surface = reference_index.max_distance(samples, above, far);
+    e.to_surface = reference_index.max_distance(samples, above, far, cap);
     e.surface_samples = reference.vertex_count();
     if (mesh.triangle_count()) {
         e.from_surface = TriangleIndex(mesh, cap).max_distance(reference.positions, above, far);
@@ -221,8 +221,8 @@ struct WithinResult {
     double simplify_ms = 0, measure_ms = 0;
 };
 
-WithinResult simplify_to(const TriMesh& source, const TriangleIndex& index, double E, double first_limit, double block,
-                         double voxel, double cap, const CancelCheck& cancelled) {
+WithinResult simplify_to(const TriMesh& source, const TriMesh& reference, const TriangleIndex& index, double E,
+                         double first_limit, double block, double voxel, double cap, const CancelCheck& cancelled) {
     WithinResult r;
     BlockCache cache;
     ParallelOptions po;
@@ -242,7 +242,7 @@ WithinResult simplify_to(const TriMesh& source, const TriangleIndex& index, doub
         ++r.tries;
         throw_if_cancelled(cancelled);
         std::vector<std::array<float, 4>> far;
-        const SurfaceError e = surface_error(m, source, index, cap, E, &far);
+        const SurfaceError e = surface_error(m, reference, index, cap, E, &far);
         r.measure_ms += e.ms;
         if (e.deviation() <= E) {
             r.mesh = std::move(m);
@@ -377,7 +377,7 @@ TriMesh Builder::to_error() {
     // meshoptimizer's error is a distance to the collapsed triangles' planes, which the
     // measured deviation exceeds (by ~1.2-1.5x on trees): start below the bound, then
     // tighten only where the measured deviation exceeds it.
-    WithinResult w = simplify_to(base, index(), E, opt.first_limit, kBlockVoxels * fine.voxel, fine.voxel, cap(), opt.cancelled);
+    WithinResult w = simplify_to(base, base, index(), E, opt.first_limit, kBlockVoxels * fine.voxel, fine.voxel, cap(), opt.cancelled);
     st.simplify_ms += w.simplify_ms;
     st.measure_ms += w.measure_ms;
     st.tries = w.tries;
@@ -412,20 +412,29 @@ TriMesh Builder::to_budget() {
 }  // namespace
 
 TriMesh simplify_within(const TriMesh& source, double max_error, double block, double* deviation) {
-    const double cap = 2 * max_error;
     if (source.triangle_count() == 0) {
         if (deviation) *deviation = 0;
         return source;
     }
-    const TriangleIndex index(source, cap);
-    // "Four voxels" of simplify_to: the blocks are kBlockVoxels voxels.
-    WithinResult w = simplify_to(source, index, max_error, 0.35, block, block / kBlockVoxels, cap, CancelCheck{});
-    if (w.met) {
-        if (deviation) *deviation = w.error.deviation();
-        return std::move(w.mesh);
-    }
+    const TriangleIndex index(source, 2 * max_error);
+    bool met = false;
+    TriMesh m = simplify_within(source, source, index, max_error, block, deviation, &met);
+    return met ? m : source;
+}
+
+TriMesh simplify_within(const TriMesh& source, const TriMesh& reference, const TriangleIndex& reference_index,
+                        double max_error, double block, double* deviation, bool* met) {
+    const double cap = 2 * max_error;
+    if (met) *met = false;
     if (deviation) *deviation = 0;
-    return source;
+    if (source.triangle_count() == 0) return {};
+    // "Four voxels" of simplify_to: the blocks are kBlockVoxels voxels.
+    WithinResult w = simplify_to(source, reference, reference_index, max_error, 0.35, block, block / kBlockVoxels, cap,
+                                 CancelCheck{});
+    if (!w.met) return {};
+    if (deviation) *deviation = w.error.deviation();
+    if (met) *met = true;
+    return std::move(w.mesh);
 }
 
 TriMesh make_surface(const compute::Runtime& rt, const model::FieldProgram& prog, const compute::SparseField& fine,

@@ -63,7 +63,7 @@ struct SurfaceError {
     double deviation() const { return to_surface > from_surface ? to_surface : from_surface; }
 };
 
-// reference_index: a TriangleIndex of `reference` built with the same cap. With `far`, also
+// reference_index: a TriangleIndex of `reference` with a cap of at least `cap` (its distances are capped at cap). With `far`, also
 // every sample (of either side) farther than `above` from the other: x, y, z, its distance.
 SurfaceError surface_error(const TriMesh& mesh, const TriMesh& reference, const TriangleIndex& reference_index,
                            double cap, double above = 0, std::vector<std::array<float, 4>>* far = nullptr);
@@ -102,6 +102,14 @@ TriMesh make_surface(const compute::Runtime& rt, const model::FieldProgram& prog
 // error limit tightened where it is exceeded as make_surface() does; deviation gets the figure (0 when no
 // simplification met the bound and source itself is returned). For levels of detail.
 TriMesh simplify_within(const TriMesh& source, double max_error, double block, double* deviation);
+
+// The same with the deviation measured against `reference` instead of `source` (a level of
+// detail simplified from the level before, held to the base): reference_index is a
+// TriangleIndex of reference of any cap (the distances to it are capped at 2 max_error
+// here, as above). `met` says whether a simplification met the bound against reference;
+// when none did, the result is empty and deviation 0.
+TriMesh simplify_within(const TriMesh& source, const TriMesh& reference, const TriangleIndex& reference_index,
+                        double max_error, double block, double* deviation, bool* met);
 
 // Moves the vertices onto the reference (Newton on the trilinear interpolant of `fine`'s
 // samples, kNewtonSteps steps of at most half a voxel), leaving in place the corners of any

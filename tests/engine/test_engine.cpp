@@ -13,6 +13,8 @@
 #include "foliage/foliage.hpp"
 #include "species/species.hpp"
 #include "flow/flow_uv.hpp"
+#include "mesh/distance.hpp"
+#include "mesh/surface.hpp"
 #include "support/mesh_check.hpp"
 #include "support/png_decode.hpp"
 
@@ -222,6 +224,45 @@ TEST(Engine, LevelsOfDetailShareOneGrid) {
     // the base of a chain is on the chain's grid: another key than the plain mesh's
     doc.erase("lod");
     EXPECT_NE(engine().run_text(doc.dump(), {}).key, r.key);
+}
+
+// Error levels of the base (issue 21 part 3): each after the first is simplified from the
+// level before, and every one is measured against the base: its deviation is within its
+// error, the decoded level is within its error (and a grid step) of the decoded base, the
+// counts strictly decrease, and every level is closed and manifold.
+TEST(Engine, ErrorLevelsAreSimplifiedFromTheLevelBeforeAndMeasuredAgainstTheBase) {
+    nlohmann::json doc = nlohmann::json::parse(read_file("proto/examples/two-branch.json"));
+    doc["mesh"]["max_error"] = 0;
+    doc["mesh"]["voxel_size"] = 0.02;
+    const std::vector<double> errors = {0.004, 0.008, 0.016, 0.032};
+    doc["lod"] = nlohmann::json::array();
+    for (double e : errors) doc["lod"].push_back({{"error", e}});
+    const RunResult r = engine().run_text(doc.dump(), {});
+    ASSERT_GE(r.mesh().lods.size(), 3u);
+    const TriMesh base = encode::decode_glb(r.bytes);
+    const double step = double(r.mesh().quantization_range) / double((uint64_t(1) << r.mesh().quantization_bits) - 1);
+    size_t prev = r.mesh().geometry.triangle_count();
+    for (size_t i = 0; i < r.mesh().lods.size(); ++i) {
+        const LodResult& l = r.mesh().lods[i];
+        std::printf("error level %zu (%.3f): %zu triangles, deviation %.5f, from base %.5f, simplified from %zu\n", i + 1,
+                    errors[i], l.triangles, l.deviation, l.from_base, l.simplified_from);
+        EXPECT_LT(l.triangles, prev) << "level " << i + 1;
+        prev = l.triangles;
+        EXPECT_GT(l.deviation, 0) << "level " << i + 1;
+        EXPECT_LE(l.deviation, errors[i]) << "level " << i + 1;
+        EXPECT_FALSE(l.fell_back);
+        if (i > 0) EXPECT_EQ(l.simplified_from, i) << "level " << i + 1;  // the level before
+        const TriMesh m = encode::decode_glb(l.bytes);
+        const test::MeshReport rep = test::check_mesh(m);
+        EXPECT_EQ(rep.boundary_edges + rep.nonmanifold_edges + rep.misoriented_edges, 0u) << "level " << i + 1;
+        EXPECT_EQ(rep.degenerate_triangles, 0u) << "level " << i + 1 << ": " << rep.summary();
+        EXPECT_EQ(rep.components, 1u) << "level " << i + 1;
+        // measured again here, on the decoded meshes, against the base (not the level before)
+        const double cap = 4 * errors[i];
+        const mesh::TriangleIndex base_index(base, cap);
+        const double d = mesh::surface_error(m, base, base_index, cap).deviation();
+        EXPECT_LE(d, errors[i] + 2 * step) << "level " << i + 1;
+    }
 }
 
 // "bark" (issue 8): the bark geometry alone, or with the implicit surface, with vertex

@@ -154,6 +154,23 @@ json ridges_signature() {
     return {{"vertices", m.vertex_count()}, {"darkened", dark}, {"mean_red", round_sig(dark ? red / double(dark) : 0, 3)}};
 }
 
+// A chain of levels of detail (Engine::make_lods): ratio levels, then error levels, of a
+// uniform base; each level's triangles and its deviations (measured against the base).
+json lod_signature(json doc) {
+    doc["mesh"]["max_error"] = 0;
+    doc["lod"] = {{{"ratio", 0.25}}, {{"ratio", 0.1}}, {{"error", 0.01}}, {{"error", 0.02}}};
+    RunOptions o;
+    o.format = Format::glb;
+    const RunResult r = engine().run_text(doc.dump(), o);
+    json levels = json::array();
+    for (const LodResult& l : r.mesh().lods)
+        levels.push_back({{"triangles", l.triangles},
+                          {"vertices", l.vertices},
+                          {"deviation", round_sig(l.deviation, 4)},
+                          {"from_base", round_sig(l.from_base, 4)}});
+    return levels;
+}
+
 struct Case {
     const char* name;
     json versions;                // the entries of core/versions.hpp its values depend on
@@ -185,6 +202,12 @@ std::vector<Case> cases() {
           {"twigs", versions::twigs},
           {"encoder", versions::encoder}},
          [tw] { return twigs_signature(tw); }},
+        {"lod/two-branch",
+         {{"blobtree", versions::blobtree},
+          {"surface", versions::surface},
+          {"lod", versions::lod},
+          {"encoder", versions::encoder}},
+         [tb] { return lod_signature(tb); }},
         {"volume/two-branch", {{"blobtree", versions::blobtree}, {"volume", versions::volume}},
          [tb] { return volume_signature(tb); }},
         {"encoder/octahedron", {{"encoder", versions::encoder}}, [] { return encoder_signature(); }},
