@@ -265,6 +265,40 @@ TEST(Engine, ErrorLevelsAreSimplifiedFromTheLevelBeforeAndMeasuredAgainstTheBase
     }
 }
 
+// Ratio levels of the base (issue 26: "auto" chains are ratio levels): each after the
+// first simplifies the level before, to its fraction of the base's triangles; at most half
+// the level before, closed and manifold, its deviation from the base measured.
+TEST(Engine, RatioLevelsAreSimplifiedFromTheLevelBefore) {
+    nlohmann::json doc = nlohmann::json::parse(read_file("proto/examples/two-branch.json"));
+    doc["mesh"]["max_error"] = 0;
+    doc["mesh"]["voxel_size"] = 0.02;
+    const std::vector<double> ratios = {0.25, 0.0625, 0.015625};
+    doc["lod"] = nlohmann::json::array();
+    for (double q : ratios) doc["lod"].push_back({{"ratio", q}});
+    const RunResult r = engine().run_text(doc.dump(), {});
+    ASSERT_EQ(r.mesh().lods.size(), ratios.size());
+    const size_t base = r.mesh().geometry.triangle_count();
+    size_t prev = base;
+    double from_base = 0;
+    for (size_t i = 0; i < r.mesh().lods.size(); ++i) {
+        const LodResult& l = r.mesh().lods[i];
+        std::printf("ratio level %zu (%.4f): %zu triangles, from base %.5f, simplified from %zu\n", i + 1, ratios[i],
+                    l.triangles, l.from_base, l.simplified_from);
+        EXPECT_LE(l.triangles, prev / 2) << "level " << i + 1;
+        EXPECT_NEAR(double(l.triangles), ratios[i] * double(base), 0.02 * ratios[i] * double(base) + 8) << "level " << i + 1;
+        prev = l.triangles;
+        EXPECT_EQ(l.simplified_from, i) << "level " << i + 1;  // 0: the base, then the level before
+        EXPECT_GT(l.from_base, 0) << "level " << i + 1;
+        EXPECT_GE(l.from_base, from_base * 0.5) << "level " << i + 1;  // measured, coarser levels farther
+        from_base = l.from_base;
+        const TriMesh m = encode::decode_glb(l.bytes);
+        const test::MeshReport rep = test::check_mesh(m);
+        EXPECT_EQ(rep.boundary_edges + rep.nonmanifold_edges + rep.misoriented_edges, 0u) << "level " << i + 1;
+        EXPECT_EQ(rep.degenerate_triangles, 0u) << "level " << i + 1 << ": " << rep.summary();
+        EXPECT_EQ(rep.components, 1u) << "level " << i + 1;
+    }
+}
+
 // "bark" (issue 8): the bark geometry alone, or with the implicit surface, with vertex
 // colours, in GLB; its own key; deterministic.
 TEST(Engine, GeometricBarkSurfaces) {
