@@ -152,6 +152,17 @@ TriangleIndex::TriangleIndex(const TriMesh& mesh, double cap) : mesh_(mesh), cap
         tris_[i] = uint32_t(pairs[i]);
     }
     begin_.push_back(uint32_t(pairs.size()));
+    // The cells' rows by key in an open-addressing table (linear probing, at most half
+    // full): a query's cells are found without a binary search over the keys.
+    size_t slots = 16;
+    while (slots < 2 * keys_.size()) slots *= 2;
+    slot_mask_ = slots - 1;
+    slots_.assign(slots, kEmptySlot);
+    for (size_t row = 0; row < keys_.size(); ++row) {
+        size_t h = slot_of(keys_[row]);
+        while (slots_[h] != kEmptySlot) h = (h + 1) & slot_mask_;
+        slots_[h] = (uint64_t(keys_[row]) << 32) | uint64_t(row);
+    }
 }
 
 double TriangleIndex::distance(const V3& p) const { return distance(p, cap_); }
@@ -173,9 +184,10 @@ double TriangleIndex::distance(const V3& p, double cap, double enough) const {
         }
         if (d2 >= best * best) return;
         const uint32_t kk = key(i, j, k);
-        const auto it = std::lower_bound(keys_.begin(), keys_.end(), kk);
-        if (it == keys_.end() || *it != kk) return;
-        const size_t row = size_t(it - keys_.begin());
+        size_t h = slot_of(kk);
+        while (slots_[h] != kEmptySlot && uint32_t(slots_[h] >> 32) != kk) h = (h + 1) & slot_mask_;
+        if (slots_[h] == kEmptySlot) return;
+        const size_t row = size_t(uint32_t(slots_[h]));
         for (uint32_t n = begin_[row]; n < begin_[row + 1]; ++n) {
             const uint32_t* t = mesh_.indices.data() + 3 * size_t(tris_[n]);
             best = std::min(best, point_triangle_distance(p, vertex(mesh_, t[0]), vertex(mesh_, t[1]), vertex(mesh_, t[2])));

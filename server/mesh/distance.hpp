@@ -45,6 +45,11 @@ private:
     std::vector<uint32_t> keys_;     // sorted distinct cell keys
     std::vector<uint32_t> begin_;    // CSR rows into tris_, one per key (+1)
     std::vector<uint32_t> tris_;
+    // key -> row (key << 32 | row), open addressing; kEmptySlot where none
+    static constexpr uint64_t kEmptySlot = ~uint64_t(0);
+    size_t slot_of(uint32_t k) const { return size_t((uint64_t(k) * 0x9E3779B97F4A7C15ull) >> 32) & slot_mask_; }
+    std::vector<uint64_t> slots_;
+    size_t slot_mask_ = 0;
 };
 
 // Vertices then triangle centroids of `mesh`, as xyz triples.
