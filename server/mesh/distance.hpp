@@ -31,9 +31,10 @@ public:
     // exact only above enough.
     double distance(const std::array<double, 3>& p, double cap, double enough = -1) const;
     // xyz triples; with `far`, also every point farther than `above` (x, y, z, its distance),
-    // in no particular order.
+    // in no particular order. cap > 0: distances capped at min(cap, the index's cap) (one
+    // index of a base serves callers with different caps).
     double max_distance(const std::vector<float>& points, double above = 0,
-                        std::vector<std::array<float, 4>>* far = nullptr) const;
+                        std::vector<std::array<float, 4>>* far = nullptr, double cap = 0) const;
 
 private:
     uint32_t key(int64_t i, int64_t j, int64_t k) const { return uint32_t((i * n_[1] + j) * n_[2] + k); }
@@ -44,6 +45,11 @@ private:
     std::vector<uint32_t> keys_;     // sorted distinct cell keys
     std::vector<uint32_t> begin_;    // CSR rows into tris_, one per key (+1)
     std::vector<uint32_t> tris_;
+    // key -> row (key << 32 | row), open addressing; kEmptySlot where none
+    static constexpr uint64_t kEmptySlot = ~uint64_t(0);
+    size_t slot_of(uint32_t k) const { return size_t((uint64_t(k) * 0x9E3779B97F4A7C15ull) >> 32) & slot_mask_; }
+    std::vector<uint64_t> slots_;
+    size_t slot_mask_ = 0;
 };
 
 // Vertices then triangle centroids of `mesh`, as xyz triples.
