@@ -11,6 +11,8 @@
 // batches in a child process with POCL_DEVICES="pthread basic" (PoCL's two CPU devices) and
 // prints the per-device split. --repeat R alternates the alone and forest batches R times
 // and reports medians (the ratio is then robust to other load on the machine).
+// With "impostor" in --defaults the direct row is followed by the distinct trees' impostors
+// made back to back with Engine::run_impostor: where their time went, the slowest trees.
 // --write-request FILE writes the forest batch (with --defaults) as POST /v1/batches takes it
 // and exits: tests/web/forest_bench.cjs runs it through a real cambiumd and the forest view.
 #include <unistd.h>
@@ -217,6 +219,55 @@ int main(int argc, char** argv) {
                     "total %.2f s; %zu levels of detail: %.2f s\n",
                     st_eval * 1e-3, st_mesh * 1e-3, st_measure * 1e-3, st_encode * 1e-3, st_foliage * 1e-3,
                     st_total * 1e-3, n_lods, st_lods * 1e-3);
+        // The impostors (spec "impostor"), made back to back with Engine::run_impostor, and
+        // where their time went (summed over the trees; composite and assembly are thread
+        // time, the rest wall time), the slowest trees named.
+        double im_total = 0, im_sk = 0, im_build = 0, im_index = 0, im_kernel = 0, im_leaves = 0, im_splat = 0,
+               im_comp = 0, im_asm = 0, im_mips = 0, im_png = 0;
+        uint64_t im_rays = 0, im_traced = 0;
+        int n_im = 0;
+        std::vector<std::pair<double, std::string>> slow;
+        const Clock::time_point ti = Clock::now();
+        for (const auto& [name, doc] : specs.items()) {
+            json merged = alone.value("defaults", json::object());
+            merged.merge_patch(doc);
+            const spec::TreeSpec s = spec::parse(merged);
+            if (!s.impostor.enabled) continue;
+            const Clock::time_point t1 = Clock::now();
+            const ImpostorResult ir = engines[0]->run_impostor(s, s.impostor);
+            const double ms = secs(t1, Clock::now()) * 1e3;
+            ++n_im;
+            im_total += ms;
+            im_sk += ir.times.skeleton_ms;
+            im_build += ir.times.build_ms;
+            im_index += ir.times.index_ms;
+            im_kernel += ir.times.kernel_ms;
+            im_leaves += ir.breakdown.leaves_ms;
+            im_splat += ir.breakdown.splat_index_ms;
+            im_comp += ir.breakdown.composite_ms;
+            im_asm += ir.breakdown.assemble_ms;
+            im_mips += ir.breakdown.mips_ms;
+            im_png += ir.breakdown.png_ms;
+            im_rays += ir.rays;
+            im_traced += ir.breakdown.rays_traced;
+            slow.push_back({ms, doc.value("species", name) + " seed " + std::to_string(doc.value("seed", 0)) + " (" +
+                                    std::to_string(ir.primitives) + " prims, " +
+                                    std::to_string(ir.breakdown.rays_traced) + " rays, kernel " +
+                                    std::to_string(int(ir.times.kernel_ms)) + " ms)"});
+        }
+        if (n_im) {
+            const double wall = secs(ti, Clock::now());
+            std::printf("direct impostors: %d back to back with Engine::run_impostor: %.2f s (%.3f s a tree)\n", n_im, wall,
+                        wall / n_im);
+            std::printf("        skeleton %.2f s, build %.2f s, trace index %.2f s, kernel %.2f s (%.1f M of %.1f M rays traced), "
+                        "leaves %.2f s, splat index %.2f s, composite %.2f s (thread), assembly %.2f s (thread), mips %.2f s, "
+                        "PNGs %.2f s\n",
+                        im_sk * 1e-3, im_build * 1e-3, im_index * 1e-3, im_kernel * 1e-3, im_traced * 1e-6, im_rays * 1e-6,
+                        im_leaves * 1e-3, im_splat * 1e-3, im_comp * 1e-3, im_asm * 1e-3, im_mips * 1e-3, im_png * 1e-3);
+            std::sort(slow.rbegin(), slow.rend());
+            for (size_t k = 0; k < std::min<size_t>(5, slow.size()); ++k)
+                std::printf("        slowest %zu: %.0f ms %s\n", k + 1, slow[k].first, slow[k].second.c_str());
+        }
     }
     std::vector<double> ta, tf;
     Result a, f;

@@ -11,6 +11,10 @@
 // bytes of both atlases and the quad, the coverage, and the median total. --out writes
 // PREFIX-color.png, PREFIX-normal_depth.png and PREFIX-quad.glb. --grid-sweep also times
 // one view's trace of the wood at several grid sizes (TraceView::grid_cells).
+// --trace-sweep renders the wood's views (render_impostor, no leaves, the impostor's ball)
+// at grids of 64 to 160 cells and prints the trace's rows, terms a row, evaluations a
+// traced ray, the rays stopped by the evaluation cap, and how each atlas differs from the
+// 64-cell one.
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -167,7 +171,7 @@ int main(int argc, char** argv) {
     std::string text = R"({"species": "white-oak", "seed": 3})", out;
     spec::Impostor o;
     int repeat = 3;
-    bool sweep = false, compare = false, png_sweep = false;
+    bool sweep = false, compare = false, png_sweep = false, trace_sweep = false;
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
         if (a == "--spec" && i + 1 < argc) text = argv[++i];
@@ -178,8 +182,9 @@ int main(int argc, char** argv) {
         else if (a == "--grid-sweep") sweep = true;
         else if (a == "--compare-splats") compare = true;
         else if (a == "--png-sweep") png_sweep = true;
+        else if (a == "--trace-sweep") trace_sweep = true;
         else {
-            std::fprintf(stderr, "usage: bench_impostor [--spec JSON] [--views N] [--resolution PX] [--repeat R] [--out PREFIX] [--grid-sweep] [--compare-splats] [--png-sweep]\n");
+            std::fprintf(stderr, "usage: bench_impostor [--spec JSON] [--views N] [--resolution PX] [--repeat R] [--out PREFIX] [--grid-sweep] [--compare-splats] [--png-sweep] [--trace-sweep]\n");
             return 2;
         }
     }
@@ -223,6 +228,50 @@ int main(int argc, char** argv) {
         for (int k = 0; k < 64; ++k) (void)preview::trace(eng->runtime(), prog, v, nullptr, nullptr, nullptr, &ix);
         std::printf("  64 traces of 8 x 8 pixels on the impostor's grid: %.1f ms\n",
                     std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    }
+    if (trace_sweep) {
+        // the wood's 64 views (render_impostor, no leaves) at several grids: where the
+        // trace's time goes (rows, terms a row, evaluations a traced ray) and how the
+        // atlases differ from the 64-cell grid's (pixels whose coverage differs, bytes)
+        const Skeleton sk = Skeleton::from_spec(s);
+        const model::FieldProgram prog = model::build(sk, s.model);
+        preview::Dir c;
+        double r;
+        preview::impostor_sphere(prog, TriMesh{}, c, r);
+        std::printf("trace sweep: the wood's ball: centre (%.9g, %.9g, %.9g), radius %.9g\n", c[0], c[1], c[2], r);
+        preview::impostor_sphere(prog, eng->impostor_leaves(s), c, r);
+        std::printf("trace sweep: with the leaves (the impostor's): centre (%.9g, %.9g, %.9g), radius %.9g\n", c[0], c[1], c[2], r);
+        preview::ImpostorParams p;
+        p.views = o.views;
+        p.resolution = o.resolution;
+        std::vector<uint8_t> ref_c, ref_n;
+        std::printf("trace sweep: %zu primitives, model %s\n", prog.size(), prog.is_distance() ? "min-combined" : "summed");
+        for (int g : {64, 64, 96, 128, 160}) {
+            p.grid_cells = g;
+            const auto t0 = std::chrono::steady_clock::now();
+            const preview::ImpostorAtlas a = preview::render_impostor(eng->runtime(), prog, TriMesh{}, c, r, p);
+            const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+            const preview::TraceIndex ix = preview::build_trace_index(prog, g, 2 * r / o.resolution);
+            size_t cov = 0, dc = 0, dn = 0;
+            int maxc = 0, maxn = 0;
+            if (ref_c.empty()) ref_c = a.color, ref_n = a.normal_depth;
+            for (size_t q = 0; q < a.color.size() / 4; ++q) {
+                cov += (a.color[4 * q + 3] != 0) != (ref_c[4 * q + 3] != 0);
+                if (a.color[4 * q + 3] && ref_c[4 * q + 3]) {
+                    for (int k = 0; k < 3; ++k) maxc = std::max(maxc, std::abs(int(a.color[4 * q + k]) - int(ref_c[4 * q + k])));
+                    for (int k = 0; k < 4; ++k) maxn = std::max(maxn, std::abs(int(a.normal_depth[4 * q + k]) - int(ref_n[4 * q + k])));
+                    for (int k = 0; k < 3; ++k) dc += a.color[4 * q + k] != ref_c[4 * q + k];
+                    for (int k = 0; k < 4; ++k) dn += a.normal_depth[4 * q + k] != ref_n[4 * q + k];
+                }
+            }
+            std::printf("  grid %3d: %.0f ms (index %.0f, kernel %.0f), rows %zu, %.1f terms a row, %llu rays traced, "
+                        "%.1f evals a traced ray, %llu hits, %llu capped; vs 64: coverage differs at %zu px, colour bytes %zu (max %d), "
+                        "normal/depth bytes %zu (max %d)\n",
+                        g, ms, a.trace.index_ms, a.trace.kernel_ms, ix.begin.size() - 2,
+                        double(ix.list.size()) / double(std::max<size_t>(1, ix.begin.size() - 2)),
+                        (unsigned long long)a.rays_traced, double(a.trace.steps) / double(std::max<uint64_t>(1, a.rays_traced)),
+                        (unsigned long long)a.trace.hits, (unsigned long long)a.trace.capped, cov, dc, maxc, dn, maxn);
+        }
     }
     if (compare) compare_splats(*eng, s, o);
     if (png_sweep) sweep_png(*eng, s, o);
