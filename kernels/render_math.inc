@@ -214,7 +214,11 @@ CM_INLINE int render_march(const float* o, const float* d, CM_GLOBAL const float
                         break;
                     }
                     const float s = g[k] / L;
-                    if (tk - tc > h && tk - s > tc) {
+                    /* lanes at most h apart (dl == h) leave no gap over h from the
+                     * last accepted one: never a restart (computed in float, tk - tc
+                     * can round above h, and a sample whose clear radius is below
+                     * tc's rounding then restarts at the same tc for ever) */
+                    if (dl > h && tk - tc > h && tk - s > tc) {
                         restart = 1;
                         break;
                     }

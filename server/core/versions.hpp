@@ -60,6 +60,9 @@ inline constexpr int preview = 2;
 // 2: the atlases' mips (halve_atlas, down to 16 px a view) are parts of the impostor.
 // 3: leaves at most 4 px across are splatted (ImpostorParams::splat_px, composite.hpp);
 //    the PNGs deflated with Z_RLE over Paeth rows (preview::kImpostorPng).
-inline constexpr int impostor = 3;
+// 4: the march no longer restarts lanes at most h apart (kernels/render_math.inc): rays
+//    that float rounding kept at one point until the evaluation cap (a miss) now reach the
+//    surface, and a few rays' samples move (the render kernels' hash rekeys previews too).
+inline constexpr int impostor = 4;
 
 }  // namespace cambium::versions
