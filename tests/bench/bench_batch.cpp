@@ -48,6 +48,8 @@ struct Result {
     // triangles its instances draw (each instance's tree mesh, and the leaf instances').
     size_t scene_bytes = 0;
     double wood_triangles = 0, leaf_triangles = 0;
+    double impostor_ms = 0;  // the impostors' run_impostor time (their entries' compute_ms), summed
+    size_t impostors = 0;
     std::vector<batch::Scheduler::DeviceStats> devices;
 };
 
@@ -82,8 +84,15 @@ Result run_batch(const std::vector<const Engine*>& engines, const json& forest, 
             if (auto e = store.get(key_of(r["scene"].get<std::string>())); e && e->bytes) res.scene_bytes = e->bytes->size();
             if (auto e = store.get(key_of(r["manifest"].get<std::string>())); e && e->bytes) {
                 const json man = json::parse(e->bytes->begin(), e->bytes->end());
-                for (const json& t : man["trees"])
+                for (const json& t : man["trees"]) {
                     res.wood_triangles += t["triangles"].get<double>() * t["instances"].get<double>();
+                    // the impostors' own compute (run_impostor, as stored in their entries)
+                    if (t.contains("impostor"))
+                        if (auto im = store.get(t["impostor"]["key"].get<std::string>()); im) {
+                            res.impostor_ms += im->meta.value("compute_ms", 0.0);
+                            ++res.impostors;
+                        }
+                }
             }
             res.leaf_triangles = r["foliage"].value("triangles", 0.0);
         }
@@ -285,6 +294,9 @@ int main(int argc, char** argv) {
         std::printf("        scene %.1f MB; at full detail it draws %.1f M triangles (wood %.1f M, leaves %.1f M)\n",
                     f.scene_bytes * 1e-6, (f.wood_triangles + f.leaf_triangles) * 1e-6, f.wood_triangles * 1e-6,
                     f.leaf_triangles * 1e-6);
+        if (f.impostors)
+            std::printf("        %zu impostors: their run_impostor time summed %.2f s (alone batch: %.2f s)\n", f.impostors,
+                        f.impostor_ms * 1e-3, a.impostor_ms * 1e-3);
         std::fflush(stdout);
     }
     // Each forest run against the alone run just before it (the same machine state), then
