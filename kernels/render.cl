@@ -40,13 +40,11 @@ inline void render_samples8(const float* o, const float* d, float t0, float dt, 
 
 #include "render_math.inc"
 
-__kernel void render_trace(__global const float* rp, __global const float* prims, __global const uint* begin,
-                           __global const uint* list, __global const uint* cells, __global const float* lip,
-                           const uint width, const uint height, __global uchar* rgb, __global uint* info,
-                           __global float* depth, __global float* normal)
+/* Traces pixel i (y * width + x) and writes its colour, info, depth and normal there. */
+void trace_pixel(const uint i, __global const float* rp, __global const float* prims, __global const uint* begin,
+                 __global const uint* list, __global const uint* cells, __global const float* lip, const uint width,
+                 __global uchar* rgb, __global uint* info, __global float* depth, __global float* normal)
 {
-    const uint i = get_global_id(0);
-    if (i >= width * height) return;
     const uint px = i % width, py = i / width;
     float c[3], t, n[3];
     info[i] = render_pixel(px, py, rp, prims, begin, list, cells, lip, c, &t, n);
@@ -59,6 +57,16 @@ __kernel void render_trace(__global const float* rp, __global const float* prims
     rgb[3 * i + 2] = (uchar)render_byte(c[2]);
 }
 
+__kernel void render_trace(__global const float* rp, __global const float* prims, __global const uint* begin,
+                           __global const uint* list, __global const uint* cells, __global const float* lip,
+                           const uint width, const uint height, __global uchar* rgb, __global uint* info,
+                           __global float* depth, __global float* normal)
+{
+    const uint i = get_global_id(0);
+    if (i >= width * height) return;
+    trace_pixel(i, rp, prims, begin, list, cells, lip, width, rgb, info, depth, normal);
+}
+
 /* render_trace over a list of pixels: work-item k traces pixel pixels[k] (y * width + x)
  * and writes its outputs at that pixel's place; pixels not in the list are not written
  * (preview/trace.cpp leaves them as misses). */
@@ -69,15 +77,5 @@ __kernel void render_trace_list(__global const float* rp, __global const float* 
 {
     const uint k = get_global_id(0);
     if (k >= count) return;
-    const uint i = pixels[k];
-    const uint px = i % width, py = i / width;
-    float c[3], t, n[3];
-    info[i] = render_pixel(px, py, rp, prims, begin, list, cells, lip, c, &t, n);
-    depth[i] = t;
-    normal[3 * i + 0] = n[0];
-    normal[3 * i + 1] = n[1];
-    normal[3 * i + 2] = n[2];
-    rgb[3 * i + 0] = (uchar)render_byte(c[0]);
-    rgb[3 * i + 1] = (uchar)render_byte(c[1]);
-    rgb[3 * i + 2] = (uchar)render_byte(c[2]);
+    trace_pixel(pixels[k], rp, prims, begin, list, cells, lip, width, rgb, info, depth, normal);
 }
