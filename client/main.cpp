@@ -256,10 +256,10 @@ int cmd_mesh(int argc, char** argv) {
                         r.bytes.size(), cambium::format_name(r.format));
         std::printf("time ms: parse %.1f  skeleton %.1f  build %.1f  evaluate %.1f (index %.1f, classify %.1f, "
                     "kernel %.1f)  mesh %.1f (grid %.1f, contour %.1f, project %.1f, simplify %.1f, "
-                    "measure %.1f, normals %.1f)  encode %.1f  total %.1f\n",
+                    "measure %.1f, normals %.1f, levels %.1f)  encode %.1f  total %.1f\n",
                     t.parse_ms, t.skeleton_ms, t.build_ms, t.evaluate_ms(), t.index_ms, t.classify_ms, t.kernel_ms,
                     t.mesh_ms(), t.grid_ms, t.contour_ms, t.project_ms, t.simplify_ms, t.measure_ms,
-                    t.normals_ms, t.encode_ms, t.total_ms());
+                    t.normals_ms, t.lod_ms, t.encode_ms, t.total_ms());
         if (r.format == cambium::Format::glb || r.format == cambium::Format::drc) {
             std::printf("surface: deviation %.6g (max_error %.6g, max_triangles %zu), contoured at voxel %.6g\n",
                         r.mesh().deviation, r.mesh().max_error, r.mesh().max_triangles, r.mesh().mesh_voxel);

@@ -865,6 +865,7 @@ void Engine::make_lods(const spec::TreeSpec& s, const model::FieldProgram& prog,
         lr.vertices = m.vertex_count();
         lr.triangles = m.triangle_count();
         lr.ms = ms_since(t0);
+        r.times.lod_ms += lr.ms;  // in the request's total (compute_ms), not in any other stage
         meshes.push_back(std::move(m));
         out.lods.push_back(std::move(lr));
     }

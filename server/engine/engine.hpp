@@ -46,9 +46,12 @@ struct StageTimes {
     // The surface's own work (mesh::SurfaceStats): projection onto the zero set,
     // simplification, measurement of the deviation.
     double project_ms = 0, simplify_ms = 0, measure_ms = 0;
+    // spec "lod": the levels' own re-meshes and simplifications (their measured deviations
+    // are in measure_ms, their encodes in encode_ms).
+    double lod_ms = 0;
     double evaluate_ms() const { return index_ms + classify_ms + kernel_ms; }
     double mesh_ms() const {
-        return grid_ms + contour_ms + normals_ms + project_ms + simplify_ms + measure_ms;
+        return grid_ms + contour_ms + normals_ms + project_ms + simplify_ms + measure_ms + lod_ms;
     }
     double total_ms() const { return parse_ms + skeleton_ms + build_ms + evaluate_ms() + mesh_ms() + encode_ms; }
 };

@@ -251,7 +251,9 @@ TEST(Engine, ErrorLevelsAreSimplifiedFromTheLevelBeforeAndMeasuredAgainstTheBase
         EXPECT_GT(l.deviation, 0) << "level " << i + 1;
         EXPECT_LE(l.deviation, errors[i]) << "level " << i + 1;
         EXPECT_FALSE(l.fell_back);
-        if (i > 0) EXPECT_EQ(l.simplified_from, i) << "level " << i + 1;  // the level before
+        if (i > 0) {
+            EXPECT_EQ(l.simplified_from, i) << "level " << i + 1;  // the level before
+        }
         const TriMesh m = encode::decode_glb(l.bytes);
         const test::MeshReport rep = test::check_mesh(m);
         EXPECT_EQ(rep.boundary_edges + rep.nonmanifold_edges + rep.misoriented_edges, 0u) << "level " << i + 1;
