@@ -41,17 +41,31 @@ void write(const std::string& path, const std::vector<uint8_t>& b) {
 // with leaves splatted below several sizes: composite thread time, and how the atlases
 // agree (coverage IoU, the covered count, the mean coverage difference over 4 x 4 blocks
 // (a texel of the 32 px mip), and over the pixels covered in both: colour, normal, depth).
-void compare_splats(const Engine& eng, const spec::TreeSpec& s, const spec::Impostor& o) {
-    const Skeleton sk = Skeleton::from_spec(s);
-    const model::FieldProgram prog = model::build(sk, s.model);
-    const TriMesh leaves = eng.impostor_leaves(s);
+// What one impostor of spec s is rendered from: its program, leaves, bounding sphere and
+// the atlas options o.
+struct Setup {
+    model::FieldProgram prog;
+    TriMesh leaves;
     preview::Dir c;
-    double r;
-    preview::impostor_sphere(prog, leaves, c, r);
+    double r = 0;
     preview::ImpostorParams p;
-    p.views = o.views;
-    p.resolution = o.resolution;
-    p.base = {uint8_t(s.preview.color[0]), uint8_t(s.preview.color[1]), uint8_t(s.preview.color[2])};
+};
+Setup setup_for(const Engine& eng, const spec::TreeSpec& s, const spec::Impostor& o) {
+    Setup u{model::build(Skeleton::from_spec(s), s.model), eng.impostor_leaves(s), {}, 0, {}};
+    preview::impostor_sphere(u.prog, u.leaves, u.c, u.r);
+    u.p.views = o.views;
+    u.p.resolution = o.resolution;
+    u.p.base = {uint8_t(s.preview.color[0]), uint8_t(s.preview.color[1]), uint8_t(s.preview.color[2])};
+    return u;
+}
+
+void compare_splats(const Engine& eng, const spec::TreeSpec& s, const spec::Impostor& o) {
+    Setup u = setup_for(eng, s, o);
+    const model::FieldProgram& prog = u.prog;
+    const TriMesh& leaves = u.leaves;
+    const preview::Dir c = u.c;
+    const double r = u.r;
+    preview::ImpostorParams& p = u.p;
     std::printf("compare splats: %zu leaf triangles\n", leaves.triangle_count());
     p.splat_px = 0;
     const preview::ImpostorAtlas ref = preview::render_impostor(eng.runtime(), prog, leaves, c, r, p);
@@ -126,16 +140,12 @@ void compare_splats(const Engine& eng, const spec::TreeSpec& s, const spec::Impo
 // --png-sweep: the atlas and its mips (as run_impostor makes them) encoded with several
 // preview::PngOptions, one image after another on one thread: bytes and milliseconds.
 void sweep_png(const Engine& eng, const spec::TreeSpec& s, const spec::Impostor& o) {
-    const Skeleton sk = Skeleton::from_spec(s);
-    const model::FieldProgram prog = model::build(sk, s.model);
-    const TriMesh leaves = eng.impostor_leaves(s);
-    preview::Dir c;
-    double r;
-    preview::impostor_sphere(prog, leaves, c, r);
-    preview::ImpostorParams p;
-    p.views = o.views;
-    p.resolution = o.resolution;
-    p.base = {uint8_t(s.preview.color[0]), uint8_t(s.preview.color[1]), uint8_t(s.preview.color[2])};
+    Setup u = setup_for(eng, s, o);
+    const model::FieldProgram& prog = u.prog;
+    const TriMesh& leaves = u.leaves;
+    const preview::Dir c = u.c;
+    const double r = u.r;
+    preview::ImpostorParams& p = u.p;
     std::vector<preview::ImpostorAtlas> atlases{preview::render_impostor(eng.runtime(), prog, leaves, c, r, p)};
     while (atlases.back().resolution / 2 >= spec::kImpostorMipMin) atlases.push_back(preview::halve_atlas(atlases.back()));
     struct Opt {
